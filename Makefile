@@ -1,0 +1,44 @@
+# diffdrive_ros: `make test` and `make demo` build their own environment from nothing.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+# Keep DDS on this machine: shared memory only, localhost discovery.
+export FASTDDS_BUILTIN_TRANSPORTS := SHM
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export PYTHONUNBUFFERED := 1
+export MPLBACKEND := Agg
+# A domain of this make run's own (pytest picks its own per session, see test/conftest.py).
+ROS_DOMAIN_ID ?= $(shell $(PYTHON) -c 'import os; print(os.getpid() % 90 + 5)')
+export ROS_DOMAIN_ID
+
+.PHONY: venv test demo bench lint clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt setup.py package.xml
+	@echo '== building $(VENV) (ROS 2 Jazzy wheels from PyPI)'
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -r requirements.txt 2>&1 | { grep -v "is ignored: it is neither" || true; }
+	$(BIN)/python -m pip install -q --no-deps -e .
+	@touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest test -q -p no:cacheprovider
+
+demo: $(STAMP)
+	$(BIN)/demo --out out/demo
+
+bench: $(STAMP)
+	$(BIN)/python bench/base_node.py
+	$(BIN)/python bench/feedforward.py
+	$(BIN)/python bench/replay.py
+
+lint: $(STAMP)
+	$(BIN)/python -m pytest test/test_lint.py -q -p no:cacheprovider
+
+clean:
+	rm -rf $(VENV) out build install log *.egg-info

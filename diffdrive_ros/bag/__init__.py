@@ -1,0 +1,1 @@
+"""rosbag2-compatible MCAP reading and writing; knows nothing of kinematics."""
