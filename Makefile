@@ -1,4 +1,6 @@
 # diffdrive_ros: `make test` and `make demo` build their own environment from nothing.
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -ec
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
