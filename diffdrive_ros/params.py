@@ -83,17 +83,26 @@ class ParamSpec:
         """Describe the allowed values in words, for errors and the README."""
         if self.choices:
             return 'one of ' + ', '.join(self.choices)
-        if self.low is None and self.high is None:
-            text = 'any' if self.kind != 'floats' else 'finite numbers'
+        kind = self.kind
+        if kind == 'bool':
+            return 'true or false'
+        if kind in ('str', 'strs'):
+            text = 'any string'
+        elif self.low is None and self.high is None:
+            text = 'finite'
         else:
-            low = '-inf' if self.low is None else _num(self.low)
-            high = 'inf' if self.high is None else _num(self.high)
-            text = f'[{low}, {high}]'
+            low = '(-inf' if self.low is None else '[' + _num(self.low)
+            high = 'inf)' if self.high is None else _num(self.high) + ']'
+            text = f'{low}, {high}'
         if self.length is not None:
             text = f'{self.length} values, each {text}'
         if self.allow_nan:
             text += ' or NaN (unset)'
         return text
+
+    def default_text(self) -> str:
+        """Return the default as the README tables write it (``NaN``, ``true``, ``''``)."""
+        return format_value(self.default)
 
     def coerce(self, value: Any) -> Any:
         """
@@ -185,7 +194,25 @@ class ParamSpec:
 
 
 def _num(x: float) -> str:
-    return f'{x:g}'
+    return str(x) if isinstance(x, int) else f'{x:g}'
+
+
+def format_value(value: Any) -> str:
+    """
+    Write a parameter value the way the README tables and error messages show it.
+
+    :param value: a float, int, bool, string or list of those.
+    :returns: e.g. ``0.05``, ``NaN``, ``true``, ``''``, ``[0.0, 0.0, 0.0]``.
+    """
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return 'NaN' if math.isnan(value) else repr(value)
+    if isinstance(value, str):
+        return value if value else "''"
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(format_value(v) for v in value) + ']'
+    return str(value)
 
 
 def _limit_specs(prefix: str, unit: str) -> List[ParamSpec]:
