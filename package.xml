@@ -22,6 +22,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Only for launch/sim.launch.py (ros2 launch); the executables do not need them. -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <!-- Optional: /tf is published only where tf2_msgs is importable. -->
   <exec_depend>tf2_msgs</exec_depend>
 

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-PATHS = [str(REPO / p) for p in ('diffdrive_ros', 'test', 'bench', 'setup.py')]
+PATHS = [str(REPO / p) for p in ('diffdrive_ros', 'test', 'bench', 'launch', 'setup.py')]
 
 
 @pytest.mark.linter

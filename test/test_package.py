@@ -97,6 +97,7 @@ def test_colcon_layout(colcon_install: Path) -> None:
     shipped = {p.name for p in (REPO / 'config').glob('*.yaml')}
     installed = {p.name for p in (share / 'diffdrive_ros' / 'config').glob('*.yaml')}
     assert shipped and shipped == installed
+    assert (share / 'diffdrive_ros' / 'launch' / 'sim.launch.py').is_file()
 
 
 def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context: object,
@@ -134,3 +135,13 @@ def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context
     assert proc.returncode == 0, err
     assert 'Traceback' not in err
     assert got[-1].header.frame_id == 'odom'
+
+
+def test_launch_file_names_shipped_executables_and_configs() -> None:
+    """launch/sim.launch.py compiles and only names executables and configs that exist."""
+    source = (REPO / 'launch' / 'sim.launch.py').read_text()
+    compile(source, 'sim.launch.py', 'exec')
+    for exe in re.findall(r"executable='(\w+)'", source):
+        assert exe in _console_scripts()
+    for cfg in re.findall(r"'(\w+\.yaml)'", source):
+        assert (REPO / 'config' / cfg).is_file(), cfg
