@@ -86,7 +86,7 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_colcon_layout(colcon_install: Path) -> None:
-    """colcon lays out every executable, the ament index marker, package.xml and configs."""
+    """Colcon lays out every executable, the ament index marker, package.xml and configs."""
     lib = colcon_install / 'lib' / 'diffdrive_ros'
     for exe in _console_scripts():
         assert (lib / exe).is_file(), f'lib/diffdrive_ros/{exe} missing'
@@ -138,7 +138,7 @@ def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context
 
 
 def test_launch_file_names_shipped_executables_and_configs() -> None:
-    """launch/sim.launch.py compiles and only names executables and configs that exist."""
+    """The launch file compiles and only names executables and configs that exist."""
     source = (REPO / 'launch' / 'sim.launch.py').read_text()
     compile(source, 'sim.launch.py', 'exec')
     for exe in re.findall(r"executable='(\w+)'", source):
