@@ -1,0 +1,325 @@
+"""
+The simulated differential-drive base: ``cmd_vel`` in; ``odom``, ``joint_states`` out.
+
+A thin node around :class:`diffdrive_ros.core.base.BaseSimulator`, which does every computation
+(rate limits, IK eq. 1.6, saturation, FK eq. 1.5, integration eqs. 1.10/1.11). The node holds
+the parameters (declared from :data:`diffdrive_ros.params.BASE_PARAMS`), the topics and the
+timer. Topic names are relative, so a namespace moves all of them:
+
+=====================  ============================================  ==========================
+topic                  type                                          note
+=====================  ============================================  ==========================
+``cmd_vel`` (sub)      geometry_msgs/Twist or TwistStamped           ``cmd_vel_type``
+``odom``               nav_msgs/Odometry                             odometry pose and twist
+``joint_states``       sensor_msgs/JointState                        wheel angle, speed, effort
+``ground_truth``       nav_msgs/Odometry                             true pose (slip, dynamics)
+``/tf``                tf2_msgs/TFMessage                            only if tf2_msgs imports
+``~/reset_odometry``   std_srvs/Trigger (service)                    back to ``initial_pose``
+=====================  ============================================  ==========================
+
+All topics are reliable, keep-last 10. Each tick of the node clock (``use_sim_time`` works)
+steps the simulator over the time measured since the previous tick and publishes the result
+stamped with the tick's time. While the clock stands still nothing moves; when it jumps
+backwards the step is dropped with a warning and the node re-anchors on the new time.
+"""
+
+import array
+import math
+from typing import Any, List, Mapping, Optional
+
+from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
+from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, resolve_frame_prefix, set_yaw
+from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns
+from diffdrive_ros.params import BASE_PARAMS, ParameterError
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the machine
+    TFMessage = None
+
+TWIST_TYPE = 'geometry_msgs/msg/Twist'
+TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
+_TYPES = {'twist': (Twist, TWIST_TYPE), 'twist_stamped': (TwistStamped, TWIST_STAMPED_TYPE)}
+_THROTTLE_S = 5.0
+_NS = 1_000_000_000
+
+
+def _covariance(diagonal: List[float]) -> np.ndarray:
+    """Return the 6x6 row-major covariance with ``diagonal`` on its diagonal, as 36 floats."""
+    cov = np.zeros(36)
+    cov[::7] = diagonal
+    return cov
+
+
+class BaseNode(SpecNode):
+    """
+    ROS front end of :class:`BaseSimulator`: parameters, topics, timer, service.
+
+    :attr:`simulator` is the core object; :attr:`cmd_vel_type` is the message type currently
+    subscribed (``twist`` or ``twist_stamped``).
+    """
+
+    def __init__(self, node_name: str = 'base_node', **kwargs: Any) -> None:
+        """
+        Declare parameters, build the simulator, create topics, the service and the timers.
+
+        :param node_name: the node's name.
+        :param kwargs: passed to ``rclpy.node.Node`` (``context``, ``namespace``,
+            ``parameter_overrides``...).
+        :raises ParameterError: if a parameter override is invalid.
+        """
+        super().__init__(node_name, BASE_PARAMS, **kwargs)
+        p = self.params
+        self.simulator = BaseSimulator(BaseConfig.from_params(p))
+        self._clock = self.get_clock()
+        self._last_tick_ns: Optional[int] = None
+        self._last_cmd = (0.0, 0.0)
+        self._received_cmd = False
+
+        self._odom_pub = self.create_publisher(Odometry, 'odom', RELIABLE_10)
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', RELIABLE_10)
+        self._truth_pub = self.create_publisher(Odometry, 'ground_truth', RELIABLE_10)
+        self._tf_pub = None
+        if TFMessage is not None:
+            self._tf_pub = self.create_publisher(TFMessage, '/tf', 100)
+        elif p['enable_odom_tf']:
+            self.get_logger().info(
+                'tf2_msgs is not importable: odom -> base is not published on /tf '
+                '(odom carries the same pose)')
+        self._build_messages()
+
+        self._cmd_sub = None
+        self.cmd_vel_type = 'twist' if p['cmd_vel_type'] == 'auto' else p['cmd_vel_type']
+        self._subscribe(self.cmd_vel_type)
+        self._type_timer = None
+        if p['cmd_vel_type'] == 'auto':
+            self._type_timer = self.create_timer(
+                1.0, self._poll_cmd_vel_type, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._poll_cmd_vel_type()
+
+        self.create_service(Trigger, '~/reset_odometry', self._on_reset)
+        self._timer = self.create_timer(1.0 / p['publish_rate'], self._tick)
+        self.get_logger().info(
+            f'base_node ready: {p["publish_rate"]:g} Hz, {p["integration_method"]} odometry, '
+            f'model {p["model"]}, frames {self._odom_frame} -> {self._base_frame}, '
+            f'cmd_vel type {p["cmd_vel_type"]}')
+
+    # -- parameters ----------------------------------------------------------------------------
+
+    def check_parameters(self, values: Mapping[str, Any]) -> None:
+        """
+        Check that the values make a valid :class:`BaseConfig` (cross checks live in the core).
+
+        :param values: every parameter's typed value.
+        :raises ParameterError: if the core refuses the combination.
+        """
+        try:
+            BaseConfig.from_params(values)
+        except ParameterError:
+            raise
+        except ValueError as err:
+            raise ParameterError('base configuration', '', str(err)) from None
+
+    def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
+        """
+        Hand accepted changes to the simulator (state kept) and rebuild the message headers.
+
+        :param changed: the changed parameters.
+        """
+        self.simulator.reconfigure(BaseConfig.from_params(self.params))
+        self._build_messages()
+        self.get_logger().info('parameters changed: ' + ', '.join(
+            f'{name}={value!r}' for name, value in changed.items()))
+
+    # -- pre-built messages --------------------------------------------------------------------
+
+    def _build_messages(self) -> None:
+        """Fill every field that does not change per tick; keep handles to the ones that do."""
+        p = self.params
+        prefix = resolve_frame_prefix(p['tf_frame_prefix'], self.get_namespace(),
+                                      p['tf_frame_prefix_enable'])
+        self._odom_frame = prefix + p['odom_frame_id']
+        self._base_frame = prefix + p['base_frame_id']
+        pose_cov = _covariance(p['pose_covariance_diagonal'])
+        twist_cov = _covariance(p['twist_covariance_diagonal'])
+
+        self._odom = self._odometry_message(pose_cov, twist_cov)
+        self._truth = self._odometry_message(np.zeros(36), np.zeros(36))
+
+        joints = JointState()
+        joints.name = [p['left_wheel_joint'], p['right_wheel_joint']]
+        joints.position = array.array('d', [0.0, 0.0])
+        joints.velocity = array.array('d', [0.0, 0.0])
+        joints.effort = array.array('d', [0.0, 0.0])
+        self._joints = joints
+
+        self._tf = None
+        if self._tf_pub is not None and p['enable_odom_tf']:
+            transform = TransformStamped()
+            transform.header.frame_id = self._odom_frame
+            transform.child_frame_id = self._base_frame
+            transform.transform.rotation.w = 1.0
+            self._tf = TFMessage(transforms=[transform])
+
+    def _odometry_message(self, pose_cov: np.ndarray, twist_cov: np.ndarray) -> Odometry:
+        msg = Odometry()
+        msg.header.frame_id = self._odom_frame
+        msg.child_frame_id = self._base_frame
+        msg.pose.pose.orientation.w = 1.0
+        msg.pose.covariance = pose_cov
+        msg.twist.covariance = twist_cov
+        return msg
+
+    # -- cmd_vel -------------------------------------------------------------------------------
+
+    def _subscribe(self, kind: str) -> None:
+        """Subscribe to ``cmd_vel`` with the message type ``kind`` (twist, twist_stamped)."""
+        if self._cmd_sub is not None:
+            self.destroy_subscription(self._cmd_sub)
+        msg_type = _TYPES[kind][0]
+        callback = self._on_twist if kind == 'twist' else self._on_twist_stamped
+        self._cmd_sub = self.create_subscription(msg_type, 'cmd_vel', callback, RELIABLE_10)
+        self.cmd_vel_type = kind
+
+    def _poll_cmd_vel_type(self) -> None:
+        """Follow the publishers on cmd_vel: switch when only the other type is published."""
+        found = {info.topic_type for info in
+                 self.get_publishers_info_by_topic(self._cmd_sub.topic_name)}
+        current = _TYPES[self.cmd_vel_type][1]
+        if current in found:
+            return
+        other = 'twist_stamped' if self.cmd_vel_type == 'twist' else 'twist'
+        if _TYPES[other][1] in found:
+            self.get_logger().info(
+                f'cmd_vel_type auto: publishers on {self._cmd_sub.topic_name} are '
+                f'{_TYPES[other][1]}; switching from {current}')
+            self._subscribe(other)
+
+    def _on_twist(self, msg: Twist) -> None:
+        self._command(msg.linear, msg.angular, self._clock.now().nanoseconds * 1e-9)
+
+    def _on_twist_stamped(self, msg: TwistStamped) -> None:
+        stamp = msg.header.stamp
+        if stamp.sec == 0 and stamp.nanosec == 0:
+            t = self._clock.now().nanoseconds * 1e-9
+        else:
+            t = stamp.sec + stamp.nanosec * 1e-9
+        self._command(msg.twist.linear, msg.twist.angular, t)
+
+    def _command(self, linear: Any, angular: Any, stamp: float) -> None:
+        v = linear.x
+        omega = angular.z
+        if not math.isfinite(v + omega + linear.y + linear.z + angular.x + angular.y) \
+                or not self.simulator.set_command(v, omega, stamp):
+            self.get_logger().warning(
+                f'cmd_vel dropped: non-finite field (linear.x={v}, angular.z={omega}); '
+                'keeping the last good command', throttle_duration_sec=_THROTTLE_S)
+            return
+        self._last_cmd = (v, omega)
+        self._received_cmd = True
+
+    # -- service -------------------------------------------------------------------------------
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        self.simulator.reset()
+        x, y, yaw = self.params['initial_pose']
+        response.success = True
+        response.message = f'odometry reset to x={x:g} y={y:g} yaw={yaw:g}'
+        self.get_logger().info(response.message)
+        return response
+
+    # -- tick ----------------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        """Step the simulator over the measured dt and publish; no math here."""
+        now = self._clock.now().nanoseconds
+        last = self._last_tick_ns
+        self._last_tick_ns = now
+        if last is None:
+            self._publish(self.simulator.step(now * 1e-9, 0.0), now)
+            return
+        if now <= last:
+            if now < last:
+                self.get_logger().warning(
+                    f'clock jumped backwards by {(last - now) / _NS:.3f} s; step dropped, '
+                    're-anchored on the new time', throttle_duration_sec=_THROTTLE_S)
+                if self._received_cmd:  # the command's age counts from the new time
+                    self.simulator.set_command(*self._last_cmd, now * 1e-9)
+            return
+        self._publish(self.simulator.step(now * 1e-9, (now - last) * 1e-9), now)
+
+    def _publish(self, out: StepOutput, now: int) -> None:
+        pose = out.pose
+        angles = out.wheel_angles
+        speeds = out.wheel_speeds
+        efforts = out.wheel_efforts
+        if not math.isfinite(pose[0] + pose[1] + pose[2] + out.v + out.omega + angles[0]
+                             + angles[1] + speeds[0] + speeds[1] + efforts[0] + efforts[1]):
+            self.get_logger().error(
+                'simulator produced a non-finite value; nothing published this tick',
+                throttle_duration_sec=_THROTTLE_S)
+            return
+        odom = self._odom
+        stamp_from_ns(odom.header.stamp, now)
+        position = odom.pose.pose.position
+        position.x = pose[0]
+        position.y = pose[1]
+        set_yaw(odom.pose.pose.orientation, pose[2])
+        odom.twist.twist.linear.x = out.v
+        odom.twist.twist.angular.z = out.omega
+        self._odom_pub.publish(odom)
+
+        joints = self._joints
+        stamp_from_ns(joints.header.stamp, now)
+        position = joints.position
+        position[0] = angles[0]
+        position[1] = angles[1]
+        velocity = joints.velocity
+        velocity[0] = speeds[0]
+        velocity[1] = speeds[1]
+        effort = joints.effort
+        effort[0] = efforts[0]
+        effort[1] = efforts[1]
+        self._joint_pub.publish(joints)
+
+        if self._tf is not None:
+            transform = self._tf.transforms[0]
+            stamp_from_ns(transform.header.stamp, now)
+            transform.transform.translation.x = pose[0]
+            transform.transform.translation.y = pose[1]
+            set_yaw(transform.transform.rotation, pose[2])
+            self._tf_pub.publish(self._tf)
+
+        if self._truth_pub.get_subscription_count():
+            self._publish_truth(out, now)
+
+    def _publish_truth(self, out: StepOutput, now: int) -> None:
+        true_pose = out.true_pose
+        if not math.isfinite(true_pose[0] + true_pose[1] + true_pose[2] + out.true_v
+                             + out.true_omega):
+            return
+        truth = self._truth
+        stamp_from_ns(truth.header.stamp, now)
+        truth.pose.pose.position.x = true_pose[0]
+        truth.pose.pose.position.y = true_pose[1]
+        set_yaw(truth.pose.pose.orientation, true_pose[2])
+        truth.twist.twist.linear.x = out.true_v
+        truth.twist.twist.angular.z = out.true_omega
+        self._truth_pub.publish(truth)
+
+
+def main(args: Optional[List[str]] = None) -> None:
+    """Run ``base_node`` until SIGINT/SIGTERM; exit 2 with one line on a bad parameter."""
+    main_exit(BaseNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,401 @@
+"""
+ROS helpers shared by every node of the package.
+
+Parameters come from :class:`diffdrive_ros.params.ParamSpec` records, declared once in
+:mod:`diffdrive_ros.params`. :class:`SpecNode` turns each spec into a ``ParameterDescriptor``
+(description, ``FloatingPointRange``/``IntegerRange``, ``read_only``, the allowed values in
+``additional_constraints``), validates every change with :meth:`ParamSpec.validate` in the
+on-set callback and applies accepted changes in the post-set callback, the pattern of ros2/demos
+``set_parameters_callback.py``. A bad override at start-up raises
+:class:`~diffdrive_ros.params.ParameterError`; :func:`run_node` turns it into one line on stderr
+and exit code 2. At run time the same value is refused through the ``SetParametersResult`` with
+the same text.
+
+The message helpers (:func:`set_yaw`, :func:`stamp_from_ns`, :func:`time_to_seconds`,
+:func:`resolve_frame_prefix`) write into pre-built messages so a timer callback allocates as
+little as possible.
+"""
+
+import math
+import signal
+import sys
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+
+from builtin_interfaces.msg import Time
+from diffdrive_ros.params import ParameterError, ParamSpec, spec_map
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: Reliable, keep-last 10: the QoS of every topic of the package's nodes.
+RELIABLE_10 = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE)
+
+_INT64_MIN = -2 ** 63
+_INT64_MAX = 2 ** 63 - 1
+_NS = 1_000_000_000
+
+
+def make_descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """
+    Build the ``ParameterDescriptor`` of one spec.
+
+    Numbers get a ``FloatingPointRange`` or ``IntegerRange`` when the spec has a bound and does
+    not allow NaN (a range would refuse the NaN that means "unset"). Every descriptor carries
+    the allowed values in words in ``additional_constraints``.
+
+    :param spec: the parameter spec.
+    :returns: the descriptor (its type follows from the default value when declared).
+    """
+    descriptor = ParameterDescriptor(
+        name=spec.name,
+        description=spec.description + (f' [{spec.unit}]' if spec.unit else ''),
+        additional_constraints=spec.range_text(),
+        read_only=spec.read_only,
+    )
+    bounded = spec.low is not None or spec.high is not None
+    if bounded and spec.kind == 'float' and not spec.allow_nan:
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if spec.low is None else float(spec.low),
+            to_value=math.inf if spec.high is None else float(spec.high),
+            step=0.0)]
+    elif bounded and spec.kind == 'int':
+        descriptor.integer_range = [IntegerRange(
+            from_value=_INT64_MIN if spec.low is None else int(spec.low),
+            to_value=_INT64_MAX if spec.high is None else int(spec.high),
+            step=0)]
+    return descriptor
+
+
+def _ros_type_of(value: Any) -> Parameter.Type:
+    return Parameter.Type.from_parameter_value(value)
+
+
+class SpecNode(Node):
+    """
+    A ``Node`` whose parameters are declared from a sequence of :class:`ParamSpec`.
+
+    After construction :attr:`params` maps every spec name to its typed, validated value.
+    Subclasses override :meth:`check_parameters` for checks across parameters and
+    :meth:`on_parameters_changed` to apply accepted run-time changes.
+
+    Values of a compatible type are converted as :meth:`ParamSpec.coerce` does (an integer for a
+    float parameter, ``[0, 0, 0]`` for a float list), both in overrides and at run time, so
+    ``-p wheel_radius:=1`` works like ``wheel_radius: 1.0``.
+    """
+
+    def __init__(self, node_name: str, specs: Sequence[ParamSpec], **kwargs: Any) -> None:
+        """
+        Create the node and declare its parameters.
+
+        :param node_name: the node's name.
+        :param specs: the parameter specs to declare.
+        :param kwargs: passed to ``rclpy.node.Node`` (``context``, ``namespace``,
+            ``parameter_overrides``, ``cli_args``...).
+        :raises ParameterError: if an override is invalid; the node is destroyed first.
+        """
+        super().__init__(node_name, **kwargs)
+        self._specs: Dict[str, ParamSpec] = spec_map(specs)
+        self.params: Dict[str, Any] = {}
+        self._declaring = True
+        self._probing = False
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        try:
+            for spec in specs:
+                self.params[spec.name] = self._declare(spec)
+            self.check_parameters(dict(self.params))
+        except ParameterError:
+            self.destroy_node()
+            raise
+        self._declaring = False
+        self.add_post_set_parameters_callback(self._post_set_parameters)
+
+    # -- hooks for subclasses ------------------------------------------------------------------
+
+    def check_parameters(self, values: Mapping[str, Any]) -> None:
+        """
+        Check a complete candidate set of parameter values; override for cross checks.
+
+        :param values: every spec name to its typed value, with the proposed changes applied.
+        :raises ParameterError: if the combination is not allowed.
+        """
+
+    def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
+        """
+        Apply accepted changes; called after :attr:`params` is updated. Override it.
+
+        :param changed: the changed spec names and their typed values.
+        """
+
+    # -- declaration ---------------------------------------------------------------------------
+
+    def _declare(self, spec: ParamSpec) -> Any:
+        default = list(spec.default) if isinstance(spec.default, list) else spec.default
+        try:
+            return self._typed(spec, self.declare_parameter(
+                spec.name, default, make_descriptor(spec)).value)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as err:
+            raw = self._probe_override(spec, default)
+            typed = spec.validate(raw)  # raises ParameterError naming name, value and range
+            if _ros_type_of(typed) != _ros_type_of(default):
+                raise ParameterError(spec.name, raw, f'must be of type {spec.kind}') from None
+            if isinstance(err, InvalidParameterValueException):
+                # The spec accepts what rclpy refused: report rclpy's reason, one line.
+                raise ParameterError(spec.name, raw, str(err)) from None
+            # A compatible type (1 for 1.0): declare the converted value.
+            return self._typed(spec, self.declare_parameter(
+                spec.name, typed, make_descriptor(spec), ignore_override=True).value)
+
+    def _probe_override(self, spec: ParamSpec, default: Any) -> Any:
+        """Read the raw override that was refused, through a declaration that accepts anything."""
+        self._probing = True
+        try:
+            value = self.declare_parameter(
+                spec.name, default, ParameterDescriptor(dynamic_typing=True)).value
+            self.undeclare_parameter(spec.name)
+        finally:
+            self._probing = False
+        return list(value) if isinstance(value, (list, tuple)) or hasattr(value, 'typecode') \
+            else value
+
+    @staticmethod
+    def _typed(spec: ParamSpec, value: Any) -> Any:
+        return spec.coerce(value)
+
+    # -- run-time changes ----------------------------------------------------------------------
+
+    def _prepare(self, parameters: List[Parameter]) -> Tuple[List[Parameter], Optional[str]]:
+        """Convert compatible types and validate against the specs; return (params, refusal)."""
+        prepared = []
+        candidate = dict(self.params)
+        for param in parameters:
+            spec = self._specs.get(param.name)
+            if spec is None or param.type_ == Parameter.Type.NOT_SET or spec.read_only:
+                prepared.append(param)  # rclpy refuses these with its own reason
+                continue
+            try:
+                typed = spec.validate(param.value)
+            except ParameterError as err:
+                return parameters, str(err)
+            candidate[param.name] = typed
+            if _ros_type_of(typed) == _ros_type_of(spec.default):
+                param = Parameter(param.name, value=typed)
+            prepared.append(param)
+        try:
+            self.check_parameters(candidate)
+        except ParameterError as err:
+            return parameters, str(err)
+        return prepared, None
+
+    def set_parameters(self, parameter_list: List[Parameter]) -> List[SetParametersResult]:
+        """
+        Set parameters one by one, refusing invalid values with the spec's reason.
+
+        :param parameter_list: the parameters to set.
+        :returns: one result per parameter.
+        """
+        results = []
+        for param in parameter_list:
+            results.append(self.set_parameters_atomically([param]))
+        return results
+
+    def set_parameters_atomically(self, parameter_list: List[Parameter]) -> SetParametersResult:
+        """
+        Set parameters all at once, refusing invalid values with the spec's reason.
+
+        The ``~/set_parameters`` services call this, so ``ros2 param set`` sees the reason.
+
+        :param parameter_list: the parameters to set.
+        :returns: the aggregate result.
+        """
+        prepared, refusal = self._prepare(list(parameter_list))
+        if refusal is not None:
+            return SetParametersResult(successful=False, reason=refusal)
+        return super().set_parameters_atomically(prepared)
+
+    def _on_set_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
+        """Validate with the specs (on-set callback); nothing is applied here."""
+        if self._probing:
+            return SetParametersResult(successful=True)
+        candidate = dict(self.params)
+        for param in parameters:
+            spec = self._specs.get(param.name)
+            if spec is None:
+                continue
+            try:
+                candidate[param.name] = spec.validate(param.value)
+            except ParameterError as err:
+                return SetParametersResult(successful=False, reason=str(err))
+        if not self._declaring:
+            try:
+                self.check_parameters(candidate)
+            except ParameterError as err:
+                return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _post_set_parameters(self, parameters: List[Parameter]) -> None:
+        """Store accepted values and hand them to :meth:`on_parameters_changed`."""
+        changed = {}
+        for param in parameters:
+            spec = self._specs.get(param.name)
+            if spec is not None:
+                changed[param.name] = self._typed(spec, param.value)
+        if changed:
+            self.params.update(changed)
+            self.on_parameters_changed(changed)
+
+
+# -- main() ------------------------------------------------------------------------------------
+
+def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
+             prog: Optional[str] = None) -> int:
+    """
+    Run one node until SIGINT/SIGTERM, in the Jazzy ``main()`` shape; return the exit code.
+
+    ``rclpy.init(args)``, create the node, ``rclpy.spin`` it; ``KeyboardInterrupt`` and
+    ``ExternalShutdownException`` end the spin quietly; ``finally`` destroys the node and calls
+    ``rclpy.try_shutdown()``. A :class:`ParameterError` while the node is created (a bad
+    override) or a ROS argument error is written to stderr as one line; the code is then 2.
+
+    :param node_factory: builds the node (called after ``rclpy.init``).
+    :param args: command line arguments (``sys.argv`` when None).
+    :param prog: the program name for error lines (the basename of ``argv[0]`` when None).
+    :returns: 0 on a clean shutdown, 2 on a bad parameter or argument.
+    """
+    argv = sys.argv if args is None else args
+    name = prog or (argv[0].rsplit('/', 1)[-1] if argv else 'node')
+    node = None
+    try:
+        rclpy.init(args=argv)
+    except RuntimeError as err:  # rcl's argument parser (RCLError), e.g. a missing params file
+        sys.stderr.write(f'{name}: {_one_line(err)}\n')
+        return 2
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParameterError as err:
+        sys.stderr.write(f'{name}: {err}\n')
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _one_line(err: BaseException) -> str:
+    text = ' '.join(str(err).split())
+    return text or type(err).__name__
+
+
+def main_exit(node_factory: Callable[[], Node], args: Optional[List[str]] = None) -> None:
+    """
+    Run :func:`run_node` and exit the process with its code; SIGTERM ends the spin like SIGINT.
+
+    rclpy installs handlers for SIGINT and SIGTERM on the default context; this only makes sure
+    a SIGTERM that arrives before ``rclpy.init`` also ends the process with code 0.
+
+    :param node_factory: builds the node.
+    :param args: command line arguments (``sys.argv`` when None).
+    """
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    sys.exit(run_node(node_factory, args))
+
+
+# -- message helpers ---------------------------------------------------------------------------
+
+def yaw_to_quaternion(yaw: float) -> Tuple[float, float, float, float]:
+    """
+    Return the unit quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` about z.
+
+    :param yaw: heading in radians.
+    """
+    half = 0.5 * yaw
+    return 0.0, 0.0, math.sin(half), math.cos(half)
+
+
+def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
+    """
+    Return the yaw (rotation about z, radians in (-pi, pi]) of a quaternion.
+
+    :param x: quaternion x.
+    :param y: quaternion y.
+    :param z: quaternion z.
+    :param w: quaternion w.
+    """
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def set_yaw(quaternion: Any, yaw: float) -> None:
+    """
+    Write a rotation by ``yaw`` about z into a ``geometry_msgs/Quaternion`` in place.
+
+    Only z and w are written; x and y stay as built (zero).
+
+    :param quaternion: the message to fill.
+    :param yaw: heading in radians.
+    """
+    half = 0.5 * yaw
+    quaternion.z = math.sin(half)
+    quaternion.w = math.cos(half)
+
+
+def seconds_to_time(seconds: float) -> Time:
+    """
+    Convert seconds to a ``builtin_interfaces/Time`` (nanoseconds rounded).
+
+    :param seconds: the time; must be finite and not negative.
+    :raises ValueError: if ``seconds`` is negative or not finite.
+    """
+    if not math.isfinite(seconds) or seconds < 0.0:
+        raise ValueError(f'time {seconds!r} s cannot be a ROS time (must be finite and >= 0)')
+    ns = int(round(seconds * _NS))
+    return Time(sec=ns // _NS, nanosec=ns % _NS)
+
+
+def time_to_seconds(stamp: Any) -> float:
+    """
+    Convert a ``builtin_interfaces/Time`` to seconds.
+
+    :param stamp: the message (``sec``, ``nanosec``).
+    """
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_from_ns(stamp: Any, nanoseconds: int) -> None:
+    """
+    Write a time given in nanoseconds into a ``builtin_interfaces/Time`` in place.
+
+    :param stamp: the message to fill.
+    :param nanoseconds: the time, ``rclpy.time.Time.nanoseconds``.
+    """
+    stamp.sec = nanoseconds // _NS
+    stamp.nanosec = nanoseconds % _NS
+
+
+def resolve_frame_prefix(tf_frame_prefix: str, namespace: str, enable: bool = True) -> str:
+    """
+    Resolve the prefix for frame ids as diff_drive_controller (Jazzy) does.
+
+    Disabled: no prefix. Enabled: ``tf_frame_prefix``, or the node namespace when it is empty;
+    a ``~`` in it stands for the namespace; the result never starts with ``/`` and ends with
+    ``/`` unless it is empty. So namespace ``/robot1`` gives ``robot1/`` and ``/`` gives ``''``.
+
+    :param tf_frame_prefix: the parameter value.
+    :param namespace: the node's namespace (``Node.get_namespace()``).
+    :param enable: the ``tf_frame_prefix_enable`` parameter.
+    :returns: the prefix to put before ``odom_frame_id`` and ``base_frame_id``.
+    """
+    if not enable:
+        return ''
+    prefix = tf_frame_prefix or namespace
+    prefix = prefix.replace('~', namespace.strip('/'))
+    prefix = prefix.strip('/')
+    return prefix + '/' if prefix else ''
