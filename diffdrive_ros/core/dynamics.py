@@ -1,0 +1,512 @@
+"""
+Rigid-body dynamics of the differential drive (lecture note ch. 2) and a torque-limited plant.
+
+The model is eq. 2.13 with the errata of ``shared/reference/``::
+
+    x_dot = V cos(theta),  y_dot = V sin(theta),  theta_dot = omega
+    V_dot     = (tau_r + tau_l) / (m r)
+    omega_dot = l (tau_r - tau_l) / (2 J r)
+
+and eq. 2.14 is its exact inverse (:func:`torques`).
+
+**Friction** (the dissipation term P of eq. 2.1) is viscous, per wheel:
+``P = b (w_r**2 + w_l**2) / 2`` with the wheel speeds of eq. 1.6,
+``w_{r,l} = (V +- l omega / 2) / r``.
+Its generalised force ``dP/dq_dot`` is a torque ``-b w`` on each wheel, added to the motor torque
+before eq. 2.13. Because the wheel speeds are linear in (V, omega) this decouples into::
+
+    V_dot     = (tau_r + tau_l) / (m r)       - k_v V,      k_v = 2 b / (m r**2)
+    omega_dot = l (tau_r - tau_l) / (2 J r)   - k_w omega,  k_w = b l**2 / (2 J r**2)
+
+so with no motor torque V and omega decay exponentially (time constants 1/k_v and 1/k_w).
+
+**Integration** (:func:`propagate`). For motor torques held constant over an interval, V and
+omega above are linear ODEs with an exact solution, and so is heading (their integral): these are
+evaluated in closed form (``expm1`` with a series near zero friction). Only x and y need a
+quadrature; Simpson's rule on each piece leaves an error of order ``v * omega**4 * h**5``,
+below 1e-15 m per 1 ms piece for any sensible speed.
+
+**The plant** (:class:`DynamicPlant`) adds the wheel-speed controller of a motor driver. It runs
+on a fixed internal clock of period ``substep`` (1 ms by default), counted from
+:meth:`DynamicPlant.reset` and *carried across calls*: at every tick of that clock it computes
+the torques by inverse dynamics (eq. 2.14) on the commanded acceleration
+``(cmd - state) / time_constant`` plus a feed-forward of the friction torque ``b w``, clips each
+wheel to ``+-max_wheel_torque``, and holds them until the next tick (zero-order hold). A call to
+:meth:`DynamicPlant.step` integrates exactly to the end of its ``dt``, splitting at the clock
+ticks that fall inside it. Because the torques only change on the fixed clock and the motion
+between changes is solved exactly, the state after a given time does not depend on how that time
+is cut into ``step`` calls (the publish rate): only rounding and the Simpson error differ. This
+was preferred over "whole substeps plus a shorter remainder", which makes the controller sample
+at rate-dependent instants.
+
+**Step response.** Unsaturated and friction-free, the error ``cmd - V`` shrinks by the factor
+``1 - (h / time_constant) phi`` per tick (``phi = (1 - exp(-k h)) / (k h) <= 1``), and clipping
+only scales a wheel torque towards zero without changing the sign of the sum or difference of
+the two torques, so V and omega approach the command monotonically: **no overshoot** beyond
+rounding (:data:`OVERSHOOT_BOUND`, relative to the step). With friction the same holds as long as
+the friction torque ``b |w|`` of every wheel speed passed on the way stays within
+``max_wheel_torque`` (otherwise the command cannot be held anyway). A step large enough to
+saturate both wheels rises at exactly ``2 max_wheel_torque / (m r)`` (less the friction
+``k_v V``) until the error is below ``2 time_constant max_wheel_torque / (m r)``, then settles
+exponentially with ``time_constant``.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional, Tuple, Union
+
+import numpy as np
+
+ArrayLike = Union[float, np.ndarray]
+
+#: Default period of the internal controller clock and the largest integration piece, s.
+SUBSTEP = 1e-3
+
+#: Default time constant of the wheel-speed controller: the commanded acceleration is
+#: ``(cmd - state) / VELOCITY_TIME_CONSTANT``. Proposed as the parameter
+#: ``velocity_time_constant``; must be at least the substep for the no-overshoot guarantee.
+VELOCITY_TIME_CONSTANT = 0.05
+
+#: Largest overshoot of a step response, as a fraction of the step (rounding only).
+OVERSHOOT_BOUND = 1e-9
+
+#: Below this |k t| the friction factors use their Taylor series (error < 1e-16).
+_SERIES_BELOW = 1e-4
+
+
+@dataclass(frozen=True)
+class Body:
+    """
+    Physical parameters of the body (the *true* ones, not what odometry believes).
+
+    :param mass: m, kg (eq. 2.3).
+    :param inertia: J about the vertical axis through the centre, kg m^2 (eq. 2.3).
+    :param wheel_radius: r, m (eq. 2.9).
+    :param wheel_separation: l, m (eq. 2.10).
+    :param wheel_friction: viscous friction b per wheel, N m s/rad (term P of eq. 2.1).
+    """
+
+    mass: float
+    inertia: float
+    wheel_radius: float
+    wheel_separation: float
+    wheel_friction: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Check every value, naming the bad one."""
+        for name in ('mass', 'inertia', 'wheel_radius', 'wheel_separation'):
+            _check_positive(name, getattr(self, name))
+        b = self.wheel_friction
+        if not (isinstance(b, (int, float, np.floating)) and math.isfinite(b) and b >= 0.0):
+            raise ValueError(f'wheel_friction = {b!r} is invalid: must be a finite number >= 0')
+
+    @property
+    def k_v(self) -> float:
+        """Linear friction decay rate ``2 b / (m r**2)``, 1/s."""
+        return 2.0 * self.wheel_friction / (self.mass * self.wheel_radius ** 2)
+
+    @property
+    def k_omega(self) -> float:
+        """Angular friction decay rate ``b l**2 / (2 J r**2)``, 1/s."""
+        return (self.wheel_friction * self.wheel_separation ** 2
+                / (2.0 * self.inertia * self.wheel_radius ** 2))
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float, np.floating)) and not isinstance(value, bool)
+            and value > 0.0 and not math.isnan(value)):
+        raise ValueError(f'{name} = {value!r} is invalid: must be a number > 0')
+
+
+def accelerations(tau_r: ArrayLike, tau_l: ArrayLike, body: Body) -> Tuple[ArrayLike, ArrayLike]:
+    """
+    Forward dynamics, eq. 2.13 (corrected rows), without friction.
+
+    :param tau_r: right wheel torque, N m.
+    :param tau_l: left wheel torque, N m.
+    :param body: the physical parameters.
+    :returns: ``(V_dot, omega_dot)`` = ``((tau_r + tau_l) / (m r), l (tau_r - tau_l) / (2 J r))``.
+    """
+    tau_r = np.asarray(tau_r, dtype=float)
+    tau_l = np.asarray(tau_l, dtype=float)
+    r = body.wheel_radius
+    v_dot = (tau_r + tau_l) / (body.mass * r)
+    omega_dot = body.wheel_separation * (tau_r - tau_l) / (2.0 * body.inertia * r)
+    return v_dot, omega_dot
+
+
+def torques(v_dot: ArrayLike, omega_dot: ArrayLike, body: Body) -> Tuple[ArrayLike, ArrayLike]:
+    """
+    Inverse dynamics, eq. 2.14: the wheel torques that give the accelerations (no friction).
+
+    :param v_dot: linear acceleration, m/s^2.
+    :param omega_dot: angular acceleration, rad/s^2.
+    :param body: the physical parameters.
+    :returns: ``(tau_r, tau_l)`` = ``m r V_dot / 2 +- J r omega_dot / l``.
+    """
+    v_dot = np.asarray(v_dot, dtype=float)
+    omega_dot = np.asarray(omega_dot, dtype=float)
+    r = body.wheel_radius
+    common = body.mass * r * v_dot / 2.0
+    differential = body.inertia * r * omega_dot / body.wheel_separation
+    return common + differential, common - differential
+
+
+def friction_torques(v: ArrayLike, omega: ArrayLike, body: Body) -> Tuple[ArrayLike, ArrayLike]:
+    """
+    Viscous friction torque on each wheel, ``-b w`` with w from eq. 1.6 (``-dP/dw``, eq. 2.1).
+
+    :param v: linear velocity, m/s.
+    :param omega: angular velocity, rad/s.
+    :param body: the physical parameters.
+    :returns: ``(tau_r, tau_l)``, N m (opposing the wheel motion).
+    """
+    w_r, w_l = wheel_speeds(v, omega, body)
+    return -body.wheel_friction * w_r, -body.wheel_friction * w_l
+
+
+def wheel_speeds(v: ArrayLike, omega: ArrayLike, body: Body) -> Tuple[ArrayLike, ArrayLike]:
+    """
+    Wheel speeds of the true body, eq. 1.6.
+
+    :param v: linear velocity, m/s.
+    :param omega: angular velocity, rad/s.
+    :param body: the physical parameters.
+    :returns: ``(w_r, w_l)``, rad/s.
+    """
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    half = body.wheel_separation * omega / 2.0
+    return (v + half) / body.wheel_radius, (v - half) / body.wheel_radius
+
+
+def clip_torques(tau_r: ArrayLike, tau_l: ArrayLike,
+                 max_wheel_torque: float) -> Tuple[ArrayLike, ArrayLike]:
+    """
+    Clip each wheel torque to ``+-max_wheel_torque`` on its own.
+
+    Per-wheel clipping never flips the sign of ``tau_r + tau_l`` or ``tau_r - tau_l`` and never
+    increases their magnitude, so it slows an approach but never reverses it.
+
+    :param tau_r: right torque, N m.
+    :param tau_l: left torque, N m.
+    :param max_wheel_torque: the limit (> 0; ``inf`` for none).
+    :returns: the clipped ``(tau_r, tau_l)``.
+    """
+    return (np.clip(tau_r, -max_wheel_torque, max_wheel_torque),
+            np.clip(tau_l, -max_wheel_torque, max_wheel_torque))
+
+
+def _phi_array(z: np.ndarray) -> np.ndarray:
+    """Return ``(1 - exp(-z)) / z``, 1 at z = 0 (elementwise)."""
+    small = np.abs(z) < _SERIES_BELOW
+    safe = np.where(small, 1.0, z)
+    return np.where(small, 1.0 - z / 2.0 + z * z / 6.0, -np.expm1(-safe) / safe)
+
+
+def _psi_array(z: np.ndarray) -> np.ndarray:
+    """Return ``(z - 1 + exp(-z)) / z**2``, 1/2 at z = 0 (elementwise)."""
+    small = np.abs(z) < _SERIES_BELOW
+    safe = np.where(small, 1.0, z)
+    return np.where(small, 0.5 - z / 6.0 + z * z / 24.0, (safe + np.expm1(-safe)) / (safe * safe))
+
+
+def _phi_scalar(z: float) -> float:
+    """Return ``(1 - exp(-z)) / z`` for one float."""
+    if abs(z) < _SERIES_BELOW:
+        return 1.0 - z / 2.0 + z * z / 6.0
+    return -math.expm1(-z) / z
+
+
+def _psi_scalar(z: float) -> float:
+    """Return ``(z - 1 + exp(-z)) / z**2`` for one float."""
+    if abs(z) < _SERIES_BELOW:
+        return 0.5 - z / 6.0 + z * z / 24.0
+    return (z + math.expm1(-z)) / (z * z)
+
+
+_ARRAY_OPS = (np.cos, np.sin, _phi_array, _psi_array)
+_SCALAR_OPS = (math.cos, math.sin, _phi_scalar, _psi_scalar)
+
+
+def _kernel(ops, x, y, th0, v0, w0, a_v, a_w, k_v, k_w, t):
+    """
+    Solve one constant-torque piece; the one formula behind both backends.
+
+    ``x_dot = a - k x`` from x0 gives ``x(t) = x0 + (a - k x0) t phi(k t)`` and
+    ``integral = x0 t + (a - k x0) t**2 psi(k t)``; x, y by Simpson's rule.
+    """
+    cos, sin, phi, psi = ops
+    drive_v = a_v - k_v * v0
+    drive_w = a_w - k_w * w0
+    half = t / 2.0
+    v1 = v0 + drive_v * t * phi(k_v * t)
+    vh = v0 + drive_v * half * phi(k_v * half)
+    w1 = w0 + drive_w * t * phi(k_w * t)
+    dist = v0 * t + drive_v * t * t * psi(k_v * t)
+    dth = w0 * t + drive_w * t * t * psi(k_w * t)
+    th_h = th0 + w0 * half + drive_w * half * half * psi(k_w * half)
+    th1 = th0 + dth
+    x1 = x + t / 6.0 * (v0 * cos(th0) + 4.0 * vh * cos(th_h) + v1 * cos(th1))
+    y1 = y + t / 6.0 * (v0 * sin(th0) + 4.0 * vh * sin(th_h) + v1 * sin(th1))
+    return x1, y1, th1, v1, w1, dist, dth
+
+
+def propagate(pose: np.ndarray, v: ArrayLike, omega: ArrayLike, tau_r: ArrayLike,
+              tau_l: ArrayLike, t: ArrayLike, body: Body) -> Tuple[np.ndarray, ...]:
+    """
+    Advance eq. 2.13 (corrected, with friction) over ``t`` with the motor torques held constant.
+
+    V, omega and heading are exact; x, y use Simpson's rule on the one piece, so keep ``t``
+    short (see :data:`SUBSTEP`) for positions. Broadcasts over leading dimensions.
+
+    :param pose: ``(..., 3)`` start pose ``[x, y, theta]``.
+    :param v: start linear velocity, m/s.
+    :param omega: start angular velocity, rad/s.
+    :param tau_r: right motor torque, N m (friction is added from ``body``).
+    :param tau_l: left motor torque, N m.
+    :param t: duration, s (>= 0).
+    :param body: the physical parameters.
+    :returns: ``(pose, v, omega, distance, dtheta)`` at ``t``: the new pose (heading not
+        wrapped), velocities, and the integrals of V and omega over the interval.
+    """
+    pose = np.asarray(pose, dtype=float)
+    a_v, a_w = accelerations(tau_r, tau_l, body)
+    x1, y1, th1, v1, w1, dist, dth = _kernel(
+        _ARRAY_OPS, pose[..., 0], pose[..., 1], pose[..., 2], np.asarray(v, dtype=float),
+        np.asarray(omega, dtype=float), a_v, a_w, body.k_v, body.k_omega,
+        np.asarray(t, dtype=float))
+    new_pose = np.stack(np.broadcast_arrays(x1, y1, th1), axis=-1)
+    return new_pose, v1, w1, dist, dth
+
+
+@dataclass
+class PlantStep:
+    """
+    Result of one :meth:`DynamicPlant.step`.
+
+    :param pose: ``(3,)`` true pose after ``dt`` (heading wrapped to (-pi, pi]).
+    :param v: true linear velocity at the end of ``dt``, m/s.
+    :param omega: true angular velocity at the end of ``dt``, rad/s.
+    :param wheel_travel: ``[left, right]`` wheel rotation over ``dt``, rad (true geometry).
+    :param torques: ``[left, right]`` motor torque averaged over ``dt``, N m (the held torque
+        when ``dt <= 0``).
+    """
+
+    pose: np.ndarray
+    v: float
+    omega: float
+    wheel_travel: np.ndarray
+    torques: np.ndarray
+
+
+def _wrap(a: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    w = math.remainder(a, 2.0 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+class DynamicPlant:
+    """
+    Torque-limited differential drive: eq. 2.13 (corrected) driven by a wheel-speed controller.
+
+    See the module docstring for the controller, its fixed clock and the integration.
+    """
+
+    def __init__(self, *, mass: float, inertia: float, wheel_radius: float,
+                 wheel_separation: float, max_wheel_torque: float, wheel_friction: float,
+                 substep: float = SUBSTEP,
+                 time_constant: float = VELOCITY_TIME_CONSTANT) -> None:
+        """
+        Build the plant at rest.
+
+        :param mass: m, kg.
+        :param inertia: J, kg m^2.
+        :param wheel_radius: true r, m.
+        :param wheel_separation: true l, m.
+        :param max_wheel_torque: per-wheel torque limit, N m (> 0, ``inf`` for none).
+        :param wheel_friction: viscous friction b per wheel, N m s/rad (>= 0).
+        :param substep: controller clock period and longest integration piece, s.
+        :param time_constant: the controller's velocity time constant, s (>= substep).
+        :raises ValueError: naming the parameter that is out of range.
+        """
+        self._body = Body(mass=mass, inertia=inertia, wheel_radius=wheel_radius,
+                          wheel_separation=wheel_separation, wheel_friction=wheel_friction)
+        _check_positive('max_wheel_torque', max_wheel_torque)
+        _check_positive('substep', substep)
+        if not math.isfinite(substep):
+            raise ValueError(f'substep = {substep!r} is invalid: must be finite')
+        _check_positive('time_constant', time_constant)
+        if not (math.isfinite(time_constant) and time_constant >= substep):
+            raise ValueError(f'time_constant = {time_constant!r} is invalid: must be finite '
+                             f'and >= substep ({substep!r})')
+        self._max_torque = float(max_wheel_torque)
+        self._h = float(substep)
+        self._tc = float(time_constant)
+        self.reset()
+
+    @property
+    def body(self) -> Body:
+        """Return the physical parameters."""
+        return self._body
+
+    @property
+    def max_wheel_torque(self) -> float:
+        """Return the per-wheel torque limit, N m."""
+        return self._max_torque
+
+    @property
+    def substep(self) -> float:
+        """Return the controller clock period, s."""
+        return self._h
+
+    @property
+    def time_constant(self) -> float:
+        """Return the controller's velocity time constant, s."""
+        return self._tc
+
+    @property
+    def v(self) -> float:
+        """Return the true linear velocity, m/s."""
+        return self._v
+
+    @property
+    def omega(self) -> float:
+        """Return the true angular velocity, rad/s."""
+        return self._omega
+
+    @property
+    def held_torques(self) -> np.ndarray:
+        """Return the motor torques ``[left, right]`` held since the last tick, N m."""
+        return np.array([self._tau_l, self._tau_r])
+
+    def reset(self, v: float = 0.0, omega: float = 0.0) -> None:
+        """
+        Set the twist, zero the held torques and restart the controller clock.
+
+        :param v: linear velocity, m/s.
+        :param omega: angular velocity, rad/s.
+        :raises ValueError: if v or omega is not finite.
+        """
+        _check_finite(v=v, omega=omega)
+        self._v = float(v)
+        self._omega = float(omega)
+        self._tau_r = 0.0
+        self._tau_l = 0.0
+        self._since_tick = self._h  # the first step ticks the controller at once
+
+    def control(self, v_cmd: float, omega_cmd: float) -> Tuple[float, float]:
+        """
+        Compute the torques the controller applies now for a command.
+
+        Eq. 2.14 on the commanded acceleration ``(cmd - state) / time_constant``, plus the
+        friction feed-forward ``b w``, each wheel clipped to ``+-max_wheel_torque``.
+
+        :param v_cmd: commanded linear velocity, m/s.
+        :param omega_cmd: commanded angular velocity, rad/s.
+        :returns: ``(tau_r, tau_l)``, N m.
+        """
+        body = self._body
+        r, sep, b = body.wheel_radius, body.wheel_separation, body.wheel_friction
+        # eq. 2.14 on (cmd - state) / time_constant, written out for scalar speed
+        common = body.mass * r * (v_cmd - self._v) / (2.0 * self._tc)
+        differential = body.inertia * r * (omega_cmd - self._omega) / (sep * self._tc)
+        # friction feed-forward b w, w from eq. 1.6
+        w_r = (self._v + sep * self._omega / 2.0) / r
+        w_l = (self._v - sep * self._omega / 2.0) / r
+        limit = self._max_torque
+        tau_r = min(max(common + differential + b * w_r, -limit), limit)
+        tau_l = min(max(common - differential + b * w_l, -limit), limit)
+        return tau_r, tau_l
+
+    def step(self, pose: np.ndarray, v_cmd: float, omega_cmd: float, dt: float) -> PlantStep:
+        """
+        Track a commanded twist for ``dt`` seconds.
+
+        ``v_cmd`` and ``omega_cmd`` are the twist the *true* wheels should produce (a caller with
+        calibration error converts its wheel-speed targets with the true geometry first).
+
+        :param pose: ``(3,)`` true pose at the start.
+        :param v_cmd: commanded linear velocity, m/s, held over ``dt``.
+        :param omega_cmd: commanded angular velocity, rad/s, held over ``dt``.
+        :param dt: duration, s; ``dt <= 0`` changes nothing.
+        :returns: the :class:`PlantStep`.
+        :raises ValueError: if a command, ``dt`` or the pose is not finite.
+        """
+        _check_finite(v_cmd=v_cmd, omega_cmd=omega_cmd, dt=dt)
+        return self._advance(pose, dt, (float(v_cmd), float(omega_cmd)), None)
+
+    def step_open_loop(self, pose: np.ndarray, tau_left: float, tau_right: float,
+                       dt: float) -> PlantStep:
+        """
+        Apply constant motor torques for ``dt`` (no controller), clipped to the limit.
+
+        The controller clock restarts at the next :meth:`step`.
+
+        :param pose: ``(3,)`` true pose at the start.
+        :param tau_left: left motor torque, N m.
+        :param tau_right: right motor torque, N m.
+        :param dt: duration, s; ``dt <= 0`` changes nothing.
+        :returns: the :class:`PlantStep`.
+        :raises ValueError: if a torque, ``dt`` or the pose is not finite.
+        """
+        _check_finite(tau_left=tau_left, tau_right=tau_right, dt=dt)
+        tau_r, tau_l = clip_torques(float(tau_right), float(tau_left), self._max_torque)
+        out = self._advance(pose, dt, None, (float(tau_r), float(tau_l)))
+        self._since_tick = self._h
+        return out
+
+    def _advance(self, pose: np.ndarray, dt: float, command: Optional[Tuple[float, float]],
+                 fixed: Optional[Tuple[float, float]]) -> PlantStep:
+        pose = np.array(pose, dtype=float).reshape(3)
+        if not np.all(np.isfinite(pose)):
+            raise ValueError(f'pose = {pose.tolist()!r} is invalid: must be 3 finite numbers')
+        if fixed is not None:
+            self._tau_r, self._tau_l = fixed
+        body = self._body
+        m_r = body.mass * body.wheel_radius
+        two_j_r = 2.0 * body.inertia * body.wheel_radius
+        k_v, k_w = body.k_v, body.k_omega
+        h = self._h
+        tick_slack = 1e-9 * h
+        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+        v, w = self._v, self._omega
+        left = float(dt)
+        dist = dtheta = impulse_r = impulse_l = 0.0
+        while left > 0.0:
+            if command is not None:
+                if self._since_tick >= h - tick_slack:
+                    self._v, self._omega = v, w
+                    self._tau_r, self._tau_l = self.control(*command)
+                    self._since_tick = 0.0
+                piece = min(h - self._since_tick, left)
+            else:
+                piece = min(h, left)
+            tau_r, tau_l = self._tau_r, self._tau_l
+            a_v = (tau_r + tau_l) / m_r  # eq. 2.13 (corrected)
+            a_w = body.wheel_separation * (tau_r - tau_l) / two_j_r
+            x, y, th, v, w, d, dth = _kernel(_SCALAR_OPS, x, y, th, v, w, a_v, a_w, k_v, k_w,
+                                             piece)
+            dist += d
+            dtheta += dth
+            impulse_r += tau_r * piece
+            impulse_l += tau_l * piece
+            self._since_tick += piece
+            left -= piece
+        self._v, self._omega = v, w
+        if dt > 0.0:
+            mean = np.array([impulse_l, impulse_r]) / dt
+        else:
+            mean = self.held_torques
+        r = body.wheel_radius
+        half = body.wheel_separation * dtheta / 2.0
+        travel = np.array([(dist - half) / r, (dist + half) / r])
+        return PlantStep(pose=np.array([x, y, _wrap(th)]), v=v, omega=w, wheel_travel=travel,
+                         torques=mean)
+
+
+def _check_finite(**values: float) -> None:
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
+                or not math.isfinite(value):
+            raise ValueError(f'{name} = {value!r} is invalid: must be a finite number')
