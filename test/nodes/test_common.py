@@ -1,0 +1,243 @@
+"""Tests of diffdrive_ros.nodes.common: descriptors from specs, validation, main, messages."""
+
+import math
+
+from builtin_interfaces.msg import Time
+from diffdrive_ros.nodes import common
+from diffdrive_ros.nodes.common import make_descriptor, resolve_frame_prefix, SpecNode
+from diffdrive_ros.params import BASE_PARAMS, ParameterError, ParamSpec, spec_map
+from geometry_msgs.msg import Quaternion
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from helpers import spin_until
+
+SPECS = (
+    ParamSpec('gain', 1.0, 'A gain.', low=0.0, high=5.0),
+    ParamSpec('limit', float('nan'), 'An optional limit.', low=0.0, allow_nan=True),
+    ParamSpec('count', 3, 'A count.', low=1, high=10),
+    ParamSpec('mode', 'a', 'A mode.', choices=('a', 'b')),
+    ParamSpec('rate', 10.0, 'A fixed rate.', low=1.0, high=100.0, read_only=True),
+    ParamSpec('pose', [0.0, 0.0, 0.0], 'A pose.', length=3),
+    ParamSpec('low', 0.0, 'Lower end.'),
+    ParamSpec('high', 1.0, 'Upper end.'),
+)
+
+
+class RecordingNode(SpecNode):
+    """A SpecNode that records its hook calls and requires low < high."""
+
+    def __init__(self, **kwargs: object) -> None:
+        """Create the node with SPECS."""
+        self.changes = []
+        super().__init__('recording', SPECS, **kwargs)
+
+    def check_parameters(self, values: dict) -> None:
+        """Refuse low >= high."""
+        if values['low'] >= values['high']:
+            raise ParameterError('low', values['low'], f'must be below high ({values["high"]})')
+
+    def on_parameters_changed(self, changed: dict) -> None:
+        """Record the change."""
+        self.changes.append(dict(changed))
+
+
+def _reason(name: str, value: object) -> str:
+    """Return the text ParamSpec.validate gives for a refused value."""
+    with pytest.raises(ParameterError) as info:
+        spec_map(SPECS)[name].validate(value)
+    return str(info.value)
+
+
+def test_descriptor_ranges_follow_the_spec() -> None:
+    """Bounded floats get a FloatingPointRange, ints an IntegerRange, NaN-able ones none."""
+    by_name = spec_map(SPECS)
+    gain = make_descriptor(by_name['gain'])
+    assert gain.description.startswith('A gain.')
+    assert gain.additional_constraints == '[0, 5]'
+    assert len(gain.floating_point_range) == 1
+    assert (gain.floating_point_range[0].from_value, gain.floating_point_range[0].to_value) \
+        == (0.0, 5.0)
+    assert not gain.read_only
+    limit = make_descriptor(by_name['limit'])
+    assert len(limit.floating_point_range) == 0  # a range would refuse NaN ("unset")
+    assert 'NaN' in limit.additional_constraints
+    count = make_descriptor(by_name['count'])
+    assert (count.integer_range[0].from_value, count.integer_range[0].to_value) == (1, 10)
+    assert make_descriptor(by_name['rate']).read_only
+    assert make_descriptor(by_name['mode']).additional_constraints == 'one of a, b'
+
+
+def test_every_base_param_gets_a_descriptor() -> None:
+    """Each base parameter's descriptor carries its range text and read-only flag."""
+    for spec in BASE_PARAMS:
+        descriptor = make_descriptor(spec)
+        assert descriptor.additional_constraints == spec.range_text()
+        assert descriptor.read_only == spec.read_only
+
+
+def test_declares_defaults_and_overrides(context: object) -> None:
+    """Defaults and overrides land in params; an int for a float parameter is converted."""
+    node = RecordingNode(context=context, parameter_overrides=[
+        Parameter('gain', value=2), Parameter('pose', value=[1, 2, 3]),
+        Parameter('mode', value='b')])
+    try:
+        assert node.params['gain'] == 2.0 and isinstance(node.params['gain'], float)
+        assert node.get_parameter('gain').type_ == Parameter.Type.DOUBLE
+        assert node.params['pose'] == [1.0, 2.0, 3.0]
+        assert node.params['mode'] == 'b'
+        assert math.isnan(node.params['limit'])
+        assert node.params['count'] == 3
+        assert node.describe_parameter('gain').floating_point_range[0].to_value == 5.0
+        assert node.changes == []  # the post-set hook is not called for declarations
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('name, value, words', [
+    ('gain', -1.0, ['gain', '-1.0', '[0, 5]']),
+    ('gain', 'fast', ['gain', 'fast', 'float']),
+    ('mode', 'c', ['mode', "'c'", 'one of a, b']),
+    ('count', 11, ['count', '11', '[1, 10]']),
+    ('count', 2.5, ['count', '2.5', 'int']),
+    ('pose', [1.0, 2.0], ['pose', '3 values']),
+    ('limit', -1.0, ['limit', '-1.0', 'NaN']),
+])
+def test_bad_override_raises_one_clear_error(context: object, name: str, value: object,
+                                             words: list) -> None:
+    """A bad override raises ParameterError naming the parameter, the value and the range."""
+    with pytest.raises(ParameterError) as info:
+        RecordingNode(context=context, parameter_overrides=[Parameter(name, value=value)])
+    text = str(info.value)
+    assert '\n' not in text
+    for word in words:
+        assert word in text
+
+
+def test_cross_check_refuses_bad_combination_at_start(context: object) -> None:
+    """check_parameters runs on the complete set of overrides."""
+    with pytest.raises(ParameterError, match='must be below high'):
+        RecordingNode(context=context, parameter_overrides=[Parameter('low', value=2.0)])
+
+
+def test_run_time_refusal_has_the_spec_reason(context: object) -> None:
+    """set_parameters refuses with the text of ParamSpec.validate; the value stays."""
+    node = RecordingNode(context=context)
+    try:
+        result, = node.set_parameters([Parameter('gain', value=7.0)])
+        assert not result.successful
+        assert result.reason == _reason('gain', 7.0)
+        assert node.get_parameter('gain').value == 1.0 and node.params['gain'] == 1.0
+        result = node.set_parameters_atomically([Parameter('mode', value='z')])
+        assert result.reason == _reason('mode', 'z')
+        result, = node.set_parameters([Parameter('high', value=-1.0)])
+        assert not result.successful and 'must be below high' in result.reason
+        result, = node.set_parameters([Parameter('rate', value=20.0)])
+        assert not result.successful and 'read-only' in result.reason
+        assert node.changes == []
+    finally:
+        node.destroy_node()
+
+
+def test_run_time_change_is_converted_stored_and_applied(context: object) -> None:
+    """An accepted change updates params and reaches on_parameters_changed, typed."""
+    node = RecordingNode(context=context)
+    try:
+        result, = node.set_parameters([Parameter('gain', value=3)])
+        assert result.successful
+        assert node.get_parameter('gain').value == 3.0
+        assert node.changes == [{'gain': 3.0}]
+        assert isinstance(node.params['gain'], float)
+        result = node.set_parameters_atomically([Parameter('low', value=0.5),
+                                                 Parameter('limit', value=float('nan'))])
+        assert result.successful
+        assert node.changes[-1]['low'] == 0.5 and math.isnan(node.changes[-1]['limit'])
+    finally:
+        node.destroy_node()
+
+
+def test_refusal_reaches_a_remote_client(context: object, executor: object) -> None:
+    """The ~/set_parameters service (what ros2 param set uses) returns the same reason."""
+    node = RecordingNode(context=context)
+    client_node = rclpy.create_node('param_client', context=context)
+    executor.add_node(node)
+    executor.add_node(client_node)
+    try:
+        client = AsyncParameterClient(client_node, 'recording')
+        assert spin_until(executor, lambda: client.services_are_ready(), timeout=10.0)
+        future = client.set_parameters([Parameter('gain', value=-2.0)])
+        assert spin_until(executor, future.done, timeout=10.0)
+        result, = future.result().results
+        assert not result.successful
+        assert result.reason == _reason('gain', -2.0)
+    finally:
+        client_node.destroy_node()
+        node.destroy_node()
+
+
+def test_run_node_bad_parameter_exits_2_with_one_line(capsys: pytest.CaptureFixture) -> None:
+    """A ParameterError from the factory gives code 2 and one line on stderr."""
+    def factory() -> None:
+        raise ParameterError('wheel_radius', -0.1, 'must be [0.001, 10]')
+
+    code = common.run_node(factory, ['prog'], prog='prog')
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err == "prog: parameter 'wheel_radius' = -0.1 is invalid: must be [0.001, 10]\n"
+
+
+def test_run_node_returns_0_after_shutdown() -> None:
+    """A node whose context is shut down from a callback ends the spin quietly with code 0."""
+    created = []
+
+    def factory() -> rclpy.node.Node:
+        node = rclpy.create_node('short_lived')
+        node.create_timer(0.01, lambda: rclpy.try_shutdown())
+        created.append(node)
+        return node
+
+    assert common.run_node(factory, ['prog']) == 0
+    assert created and not rclpy.ok()
+
+
+@pytest.mark.parametrize('prefix, namespace, enable, expected', [
+    ('', '/', True, ''),
+    ('', '/robot1', True, 'robot1/'),
+    ('', '/fleet/robot1', True, 'fleet/robot1/'),
+    ('r2', '/robot1', True, 'r2/'),
+    ('/r2/', '/', True, 'r2/'),
+    ('~/arm', '/robot1', True, 'robot1/arm/'),
+    ('r2', '/robot1', False, ''),
+])
+def test_frame_prefix_like_diff_drive_controller(prefix: str, namespace: str, enable: bool,
+                                                 expected: str) -> None:
+    """tf_frame_prefix, or the namespace when empty; no leading slash, one trailing slash."""
+    assert resolve_frame_prefix(prefix, namespace, enable) == expected
+
+
+@pytest.mark.parametrize('yaw', [0.0, 0.3, -1.2, math.pi / 2, 3.0, -3.1])
+def test_yaw_quaternion_round_trip(yaw: float) -> None:
+    """set_yaw writes a unit quaternion about z; quaternion_to_yaw reads it back."""
+    q = Quaternion()
+    common.set_yaw(q, yaw)
+    assert (q.x, q.y) == (0.0, 0.0)
+    assert math.isclose(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2, 1.0)
+    assert (q.z, q.w) == pytest.approx(common.yaw_to_quaternion(yaw)[2:])
+    assert common.quaternion_to_yaw(q.x, q.y, q.z, q.w) == pytest.approx(yaw)
+
+
+def test_time_conversions() -> None:
+    """Seconds <-> builtin_interfaces/Time, and nanoseconds written in place."""
+    stamp = common.seconds_to_time(12.25)
+    assert (stamp.sec, stamp.nanosec) == (12, 250_000_000)
+    assert common.time_to_seconds(stamp) == 12.25
+    assert common.seconds_to_time(1.9999999999).sec == 2  # rounded, never nanosec = 1e9
+    target = Time()
+    common.stamp_from_ns(target, 3_000_000_007)
+    assert (target.sec, target.nanosec) == (3, 7)
+    with pytest.raises(ValueError, match='-1'):
+        common.seconds_to_time(-1.0)
+    with pytest.raises(ValueError, match='nan'):
+        common.seconds_to_time(float('nan'))
