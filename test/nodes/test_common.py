@@ -7,12 +7,11 @@ from diffdrive_ros.nodes import common
 from diffdrive_ros.nodes.common import make_descriptor, resolve_frame_prefix, SpecNode
 from diffdrive_ros.params import BASE_PARAMS, ParameterError, ParamSpec, spec_map
 from geometry_msgs.msg import Quaternion
+from helpers import spin_until
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-
-from helpers import spin_until
 
 SPECS = (
     ParamSpec('gain', 1.0, 'A gain.', low=0.0, high=5.0),
