@@ -1,0 +1,473 @@
+"""
+``plot BAG``: trajectory and tracking figures from any bag with odometry.
+
+Reads the bag with :mod:`diffdrive_ros.bag.reader`, turns the messages it finds into arrays
+(:class:`Series`), computes the errors with :mod:`diffdrive_ros.core.analysis` and draws two
+figures with matplotlib's Agg backend (no display needed):
+
+- ``trajectory.png``: reference path and odometry (and ground truth, when recorded) on equal
+  axes, with start and end markers and heading arrows;
+- ``tracking.png``: cross-track and heading error (when there is a ``reference_path``), v and
+  omega commanded (``cmd_vel``, when recorded) vs achieved (odometry), and wheel speeds (from
+  ``joint_states``, when recorded). Panels only for what is in the bag.
+
+Times are the messages' receive times (``log_time``), the one clock every topic of a bag
+shares, in seconds from the first odometry message.
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+import sys
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+
+from diffdrive_ros.core import analysis
+import numpy as np
+
+#: Topics the figures use besides the odometry topic (names without the leading slash).
+REFERENCE_PATH = 'reference_path'
+REFERENCE_POSE = 'reference_pose'
+CMD_VEL = 'cmd_vel'
+JOINT_STATES = 'joint_states'
+GROUND_TRUTH = 'ground_truth'
+
+ODOMETRY_TYPE = 'nav_msgs/msg/Odometry'
+
+
+class PlotError(Exception):
+    """A bag the figures cannot be drawn from; the message names the file and the problem."""
+
+
+@dataclass
+class Track:
+    """
+    A pose stream: times, poses and body twist.
+
+    :param t: ``(N,)`` times, s.
+    :param pose: ``(N, 3)`` poses ``[x, y, yaw]``.
+    :param v: ``(N,)`` linear velocity (body x), m/s; NaN where not known.
+    :param omega: ``(N,)`` angular velocity, rad/s; NaN where not known.
+    """
+
+    t: np.ndarray
+    pose: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+
+
+@dataclass
+class Series:
+    """
+    Everything the figures need, as arrays; optional parts are None when not in the bag.
+
+    :param source: the bag's name, for titles and errors.
+    :param odom_topic: the odometry topic judged (the primary track).
+    :param odom: the primary track.
+    :param others: the bag's other nav_msgs/Odometry topics (``ground_truth``, or ``odom`` when
+        the primary is ``ground_truth``), drawn for comparison.
+    :param path: ``(M, 2)`` reference polyline, the last ``reference_path`` received.
+    :param path_yaw: ``(M,)`` reference headings at its vertices.
+    :param reference: the ``reference_pose`` stream (the time-matched reference).
+    :param cmd_t: command times, s.
+    :param cmd: ``(K, 2)`` commanded ``[v, omega]``.
+    :param wheel_t: joint state times, s.
+    :param wheel_speeds: ``(J, 2)`` wheel speeds ``[left, right]``, rad/s.
+    :param counts: messages per topic in the bag (topic names without the leading slash).
+    """
+
+    source: str
+    odom_topic: str
+    odom: Track
+    others: Dict[str, Track] = field(default_factory=dict)
+    path: Optional[np.ndarray] = None
+    path_yaw: Optional[np.ndarray] = None
+    reference: Optional[Track] = None
+    cmd_t: Optional[np.ndarray] = None
+    cmd: Optional[np.ndarray] = None
+    wheel_t: Optional[np.ndarray] = None
+    wheel_speeds: Optional[np.ndarray] = None
+    counts: Dict[str, int] = field(default_factory=dict)
+
+    @property
+    def start_time(self) -> float:
+        """Return when tracking starts: the first command, else the first odometry message."""
+        if self.cmd_t is not None and self.cmd_t.size:
+            return float(max(self.cmd_t[0], self.odom.t[0]))
+        return float(self.odom.t[0])
+
+
+def _get(msg: Any, path: str) -> Any:
+    """Follow a dotted field path through a decoded message (a dict or a message object)."""
+    for name in path.split('.'):
+        msg = msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
+    return msg
+
+
+def _yaw(q: Any) -> float:
+    """Yaw of a quaternion message (rotation about z; roll and pitch ignored)."""
+    w, x, y, z = (float(_get(q, k)) for k in ('w', 'x', 'y', 'z'))
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _pose2d(pose: Any) -> Tuple[float, float, float]:
+    return (float(_get(pose, 'position.x')), float(_get(pose, 'position.y')),
+            _yaw(_get(pose, 'orientation')))
+
+
+def _twist2d(twist: Any) -> Tuple[float, float]:
+    return (float(_get(twist, 'linear.x')), float(_get(twist, 'angular.z')))
+
+
+def _name(topic: str) -> str:
+    return topic.lstrip('/')
+
+
+def _wheel_pair(names: Sequence[str], values: Sequence[float]) -> Tuple[float, float]:
+    """Pick ``[left, right]`` out of a JointState by name ('left'/'right'), else by order."""
+    left = right = None
+    for i, n in enumerate(names):
+        low = n.lower()
+        if i < len(values):
+            if 'left' in low and left is None:
+                left = values[i]
+            elif 'right' in low and right is None:
+                right = values[i]
+    if left is None or right is None:
+        if len(values) < 2:
+            return (math.nan, math.nan)
+        left, right = values[0], values[1]
+    return (float(left), float(right))
+
+
+def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, source: str,
+                         odom_topic: str = 'odom') -> Series:
+    """
+    Turn decoded bag messages into arrays.
+
+    :param messages: ``(topic, type name, log_time in ns, decoded message)`` tuples in time
+        order (type names as ``pkg/msg/Type``; messages as dicts or message objects).
+    :param source: the bag's name, for messages.
+    :param odom_topic: the odometry topic (nav_msgs/Odometry), with or without leading slash.
+    :returns: the arrays.
+    :raises PlotError: if the bag has no messages on the odometry topic.
+    """
+    want = _name(odom_topic)
+    tracks: Dict[str, List[Tuple[float, ...]]] = {}
+    ref: List[Tuple[float, ...]] = []
+    cmd: List[Tuple[float, float, float]] = []
+    wheels: List[Tuple[float, float, float]] = []
+    path = None
+    counts: Dict[str, int] = {}
+    types: Dict[str, str] = {}
+    for topic, msgtype, log_ns, msg in messages:
+        name = _name(topic)
+        counts[name] = counts.get(name, 0) + 1
+        types[name] = msgtype
+        t = log_ns * 1e-9
+        if msgtype == ODOMETRY_TYPE:
+            tracks.setdefault(name, []).append(
+                (t, *_pose2d(_get(msg, 'pose.pose')), *_twist2d(_get(msg, 'twist.twist'))))
+        elif name == REFERENCE_PATH and msgtype == 'nav_msgs/msg/Path':
+            poses = _get(msg, 'poses')
+            if len(poses) >= 2:
+                path = np.array([_pose2d(_get(p, 'pose')) for p in poses], dtype=float)
+        elif name == REFERENCE_POSE and msgtype == 'geometry_msgs/msg/PoseStamped':
+            ref.append((t, *_pose2d(_get(msg, 'pose')), math.nan, math.nan))
+        elif name == CMD_VEL and msgtype == 'geometry_msgs/msg/Twist':
+            cmd.append((t, *_twist2d(msg)))
+        elif name == CMD_VEL and msgtype == 'geometry_msgs/msg/TwistStamped':
+            cmd.append((t, *_twist2d(_get(msg, 'twist'))))
+        elif name == JOINT_STATES and msgtype == 'sensor_msgs/msg/JointState':
+            wheels.append((t, *_wheel_pair(list(_get(msg, 'name')),
+                                           list(_get(msg, 'velocity')))))
+    if want not in tracks:
+        listed = ', '.join(f'/{n} ({types[n]})' for n in sorted(types)) or 'none'
+        raise PlotError(f"{source}: no {ODOMETRY_TYPE} messages on topic '/{want}'; "
+                        f'topics in the bag: {listed}')
+
+    t0 = tracks[want][0][0]
+
+    def track(rows: List[Tuple[float, ...]]) -> Track:
+        a = np.array(rows, dtype=float)
+        return Track(a[:, 0] - t0, a[:, 1:4], a[:, 4], a[:, 5])
+
+    series = Series(source=source, odom_topic=want, odom=track(tracks.pop(want)),
+                    others={n: track(rows) for n, rows in sorted(tracks.items())},
+                    reference=track(ref) if ref else None, counts=counts)
+    if path is not None:
+        series.path, series.path_yaw = path[:, :2], path[:, 2]
+    if cmd:
+        a = np.array(cmd, dtype=float)
+        series.cmd_t, series.cmd = a[:, 0] - t0, a[:, 1:]
+    if wheels:
+        a = np.array(wheels, dtype=float)
+        series.wheel_t, series.wheel_speeds = a[:, 0] - t0, a[:, 1:]
+    return series
+
+
+def load(bag: str, odom_topic: str = 'odom') -> Series:
+    """
+    Read a bag (directory or ``.mcap``) into arrays.
+
+    :param bag: the bag.
+    :param odom_topic: the odometry topic.
+    :returns: the arrays.
+    :raises PlotError: if the bag cannot be read or has no odometry.
+    """
+    from diffdrive_ros.bag import reader
+
+    try:
+        with reader.open_bag(bag) as r:
+            return series_from_messages(r.messages_with_types(), source=bag,
+                                        odom_topic=odom_topic)
+    except reader.BagError as err:
+        raise PlotError(str(err)) from err
+
+
+def track_projection(series: Series, track: Optional[Track]
+                     ) -> Optional[analysis.Projection]:
+    """
+    Project a track onto the reference path.
+
+    :param series: the arrays (its ``path`` is the reference).
+    :param track: the track, e.g. ``series.odom``.
+    :returns: the projection, or None without a usable reference path or track.
+    """
+    if track is None or series.path is None:
+        return None
+    try:
+        return analysis.project(track.pose, series.path, series.path_yaw)
+    except ValueError:
+        return None
+
+
+def metrics(series: Series, track: Optional[Track] = None,
+            since: Optional[float] = None) -> Optional[analysis.TrackingMetrics]:
+    """
+    Tracking metrics of a track (default: the primary one) against the reference.
+
+    Only the part from ``since`` on counts (default :attr:`Series.start_time`, the first
+    command: before it the base waits at its start pose, which is not tracking). The final pose
+    error is against the reference pose at the track's last time when the bag has
+    ``reference_pose``, else against the nearest point of ``reference_path``.
+
+    :param series: the arrays.
+    :param track: the track to judge; default ``series.odom``.
+    :param since: start of the judged interval, s on the series' time axis.
+    :returns: the metrics, or None when the bag has no usable ``reference_path``.
+    """
+    track = series.odom if track is None else track
+    since = series.start_time if since is None else since
+    if series.path is None:
+        return None
+    keep = track.t >= since
+    if not np.any(keep):
+        keep = np.ones(track.t.shape, dtype=bool)
+    final = None
+    if series.reference is not None:
+        final = analysis.interpolate_poses(track.t[-1:], series.reference.t,
+                                           series.reference.pose)[0]
+    try:
+        return analysis.tracking_metrics(track.t[keep], track.pose[keep], series.path,
+                                         series.path_yaw, final_reference=final)
+    except ValueError:
+        return None
+
+
+def _pyplot() -> Any:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+_PRIMARY_COLOR = 'tab:blue'
+_OTHER_COLORS = ('tab:green', 'tab:olive', 'tab:cyan', 'tab:brown')
+
+
+def _label(topic: str) -> str:
+    return {'odom': 'odometry (/odom)', GROUND_TRUTH: 'ground truth (/ground_truth)'}.get(
+        topic, '/' + topic)
+
+
+def _tracks(series: Series) -> List[Tuple[str, Track, str]]:
+    out = [(series.odom_topic, series.odom, _PRIMARY_COLOR)]
+    for i, (name, track) in enumerate(series.others.items()):
+        out.append((name, track, _OTHER_COLORS[i % len(_OTHER_COLORS)]))
+    return out
+
+
+def _arrows(ax: Any, track: Track, color: str, count: int = 14, zorder: int = 4) -> None:
+    n = track.pose.shape[0]
+    idx = np.unique(np.linspace(0, n - 1, min(count, n)).astype(int))
+    p = track.pose[idx]
+    ax.quiver(p[:, 0], p[:, 1], np.cos(p[:, 2]), np.sin(p[:, 2]), color=color,
+              angles='xy', scale=25, width=0.005, zorder=zorder)
+
+
+def plot_trajectory(series: Series, out: Path) -> Path:
+    """
+    Draw the reference and the odometry paths on equal axes, with start, end and headings.
+
+    The primary track is drawn bold, the bag's other odometry topics (ground truth) thinner.
+
+    :param series: the arrays.
+    :param out: the PNG to write.
+    :returns: ``out``.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 6.5), dpi=110)
+    if series.path is not None:
+        ax.plot(series.path[:, 0], series.path[:, 1], '--', color='0.35', lw=1.6,
+                label='reference_path', zorder=2)
+    for i, (name, track, color) in enumerate(_tracks(series)):
+        p = track.pose
+        z = 3 if i else 6  # the primary track on top
+        ax.plot(p[:, 0], p[:, 1], '-', color=color, lw=2.0 if i == 0 else 1.2,
+                alpha=1.0 if i == 0 else 0.85, label=_label(name), zorder=z)
+        _arrows(ax, track, color, zorder=z + 1)
+        ax.plot(*p[0, :2], 'o', color=color, ms=9, mfc='white', mew=2, zorder=z + 2)
+        ax.plot(*p[-1, :2], 's', color=color, ms=8, zorder=z + 2)
+    ax.plot([], [], 'o', color='k', mfc='white', mew=2, ls='none', label='start')
+    ax.plot([], [], 's', color='k', ls='none', label='end')
+    ax.plot([], [], marker=r'$\rightarrow$', ms=14, color='k', ls='none', label='heading')
+    m = metrics(series)
+    title = f'{Path(series.source).name}: {series.odom.t[-1]:.1f} s of /{series.odom_topic}'
+    if m is not None:
+        title += (f'; cross-track RMS {m.rms_cross_track * 100:.1f} cm,'
+                  f' max {m.max_cross_track * 100:.1f} cm')
+    ax.set_title(title, fontsize=10)
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='best', fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def plot_tracking(series: Series, out: Path) -> Path:
+    """
+    Draw errors, commanded vs achieved twist and wheel speeds over time: one panel each.
+
+    The error panels need ``reference_path``, the commanded curves ``cmd_vel`` and the wheel
+    panel ``joint_states``; what the bag lacks is left out.
+
+    :param series: the arrays.
+    :param out: the PNG to write.
+    :returns: ``out``.
+    """
+    plt = _pyplot()
+    projected = [(name, track, color, track_projection(series, track))
+                 for name, track, color in _tracks(series)]
+    projected = [row for row in projected if row[3] is not None]
+    panels = ['cross', 'heading'] if projected else []
+    panels += ['v', 'omega']
+    if series.wheel_t is not None:
+        panels.append('wheels')
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.0 * len(panels) + 0.7), dpi=110,
+                             sharex=True, squeeze=False)
+    for ax, panel in zip(axes[:, 0], panels):
+        if panel in ('cross', 'heading'):
+            for i, (name, track, color, proj) in enumerate(projected):
+                y = proj.cross_track * 100.0 if panel == 'cross' else np.degrees(
+                    proj.heading_error)
+                ax.plot(track.t, y, color=color, lw=1.4 if i == 0 else 1.0, label=_label(name))
+            ax.set_ylabel('cross-track\n[cm]' if panel == 'cross' else 'heading error\n[deg]')
+        elif panel in ('v', 'omega'):
+            k = 0 if panel == 'v' else 1
+            if series.cmd_t is not None:
+                ax.step(series.cmd_t, series.cmd[:, k], where='post', color='tab:orange',
+                        lw=1.2, label='commanded (cmd_vel)')
+            for i, (name, track, color) in enumerate(_tracks(series)):
+                ax.plot(track.t, track.v if k == 0 else track.omega, color=color,
+                        lw=1.2 if i == 0 else 0.9, label='achieved, ' + _label(name))
+            ax.set_ylabel('v [m/s]' if k == 0 else 'omega\n[rad/s]')
+        else:
+            ax.plot(series.wheel_t, series.wheel_speeds[:, 0], color='tab:purple',
+                    label='left')
+            ax.plot(series.wheel_t, series.wheel_speeds[:, 1], color='tab:red', label='right')
+            ax.set_ylabel('wheel speed\n[rad/s]')
+        ax.grid(True, alpha=0.3)
+        ax.axhline(0.0, color='0.6', lw=0.6)
+        ax.legend(loc='upper right', fontsize=7)
+    axes[-1, 0].set_xlabel('time [s]')
+    axes[0, 0].set_title(f'{Path(series.source).name}: tracking', fontsize=10)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def write_figures(series: Series, out_dir: Path) -> Tuple[Path, Path]:
+    """
+    Write ``trajectory.png`` and ``tracking.png`` into a directory.
+
+    :param series: the arrays.
+    :param out_dir: the directory (created if needed).
+    :returns: the two paths.
+    """
+    out_dir = Path(out_dir)
+    return (plot_trajectory(series, out_dir / 'trajectory.png'),
+            plot_tracking(series, out_dir / 'tracking.png'))
+
+
+def summary_lines(series: Series) -> List[str]:
+    """
+    Describe what was plotted, one fact per line.
+
+    :param series: the arrays.
+    """
+    lines = [f'odometry       /{series.odom_topic}: {series.odom.t.size} messages over '
+             f'{series.odom.t[-1]:.2f} s']
+    m = metrics(series)
+    if m is None:
+        lines.append('reference      none (no reference_path): no tracking errors')
+    else:
+        lines.append(f'cross-track    RMS {m.rms_cross_track:.4f} m, '
+                     f'max {m.max_cross_track:.4f} m')
+        lines.append(f'heading        RMS {math.degrees(m.rms_heading):.2f} deg, '
+                     f'max {math.degrees(m.max_heading):.2f} deg')
+    return lines
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """
+    Run ``plot BAG [-o DIR] [--topic ODOM_TOPIC]``.
+
+    :param argv: the arguments (default ``sys.argv[1:]``).
+    :returns: the exit code: 0, or 2 on a bag that cannot be plotted.
+    """
+    parser = argparse.ArgumentParser(
+        prog='plot', description='Draw trajectory.png and tracking.png from a bag with odometry.')
+    parser.add_argument('bag', help='bag directory or .mcap file')
+    parser.add_argument('-o', '--out', default=None,
+                        help='output directory (default: the bag directory, or next to the .mcap)')
+    parser.add_argument('--topic', default='odom', help='odometry topic (default: odom)')
+    args = parser.parse_args(argv)
+    bag = Path(args.bag)
+    out = Path(args.out) if args.out else (bag if bag.is_dir() else bag.parent)
+    try:
+        series = load(str(bag), args.topic)
+    except PlotError as err:
+        print(f'plot: {err}', file=sys.stderr)
+        return 2
+    try:
+        paths = write_figures(series, out)
+    except OSError as err:
+        print(f'plot: cannot write figures into {out}: {err.strerror or err}', file=sys.stderr)
+        return 2
+    for line in summary_lines(series):
+        print(line)
+    for p in paths:
+        print(f'wrote          {p}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
