@@ -65,7 +65,7 @@ class Field:
     ``type`` is a primitive name (``float64``, ``string``...) or a full type name
     ``pkg/msg/Type``; ``array`` is ``None`` for a scalar, ``-1`` for an unbounded sequence, ``N``
     for a fixed array of N; ``bound`` is the upper bound of a bounded sequence (``array == -1``);
-    ``string_bound`` that of a bounded string.
+    ``string_bound`` that of a bounded string; ``default`` the default value's text, if any.
     """
 
     name: str
@@ -73,6 +73,7 @@ class Field:
     array: Optional[int] = None
     bound: Optional[int] = None
     string_bound: Optional[int] = None
+    default: Optional[str] = None
 
     @property
     def is_primitive(self) -> bool:
@@ -196,11 +197,15 @@ def parse_msg(type_name: str) -> Tuple[Field, ...]:
             raise SchemaError(f"{full} line {lineno}: cannot parse '{raw.strip()}'")
         if match.group(3):
             continue  # a constant: TYPE NAME=VALUE
-        fields.append(_parse_field(full, package, lineno, match.group(1), match.group(2)))
+        field = _parse_field(full, package, lineno, match.group(1), match.group(2))
+        if match.group(4):
+            field = Field(field.name, field.type, field.array, field.bound, field.string_bound,
+                          match.group(4))
+        fields.append(field)
     return tuple(fields)
 
 
-_FIELD_LINE_RE = re.compile(r'^(\S+)\s+([A-Za-z][A-Za-z0-9_]*)\s*(=)?')
+_FIELD_LINE_RE = re.compile(r'^(\S+)\s+([A-Za-z][A-Za-z0-9_]*)\s*(=)?\s*(.*)$')
 _ARRAY_RE = re.compile(r'^([^\[]+)(?:\[(<=)?(\d*)\])?$')
 
 

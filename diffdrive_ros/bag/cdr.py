@@ -1,0 +1,354 @@
+"""
+A small CDR codec (XCDR1, little endian) driven by ``.msg`` definitions, plus numpy fast paths.
+
+ROS 2 serializes a message as a 4-byte encapsulation header (``00 01 00 00``, CDR little endian)
+followed by its fields in order; a primitive of size n is aligned to n bytes counted from the end
+of the header, strings are a ``uint32`` length (including the NUL), the bytes and a NUL, sequences
+are a ``uint32`` count then their elements, fixed arrays their elements only.
+
+:func:`encode` / :func:`decode` work from the definitions in :mod:`diffdrive_ros.bag.schema`, so
+messages whose Python classes are not installed (``tf2_msgs/msg/TFMessage``) can be written and
+read. Decoded messages are plain dicts. :class:`FixedLayout` encodes many messages whose strings
+and array lengths are fixed (Odometry, JointState, TFMessage) into one numpy array at once;
+:func:`twist_records` decodes many Twist/TwistStamped records at once.
+"""
+
+import struct
+from typing import Any, Dict, List, Mapping, Optional, Tuple
+
+import numpy as np
+
+from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg
+
+ENCAPSULATION_CDR_LE = b'\x00\x01\x00\x00'
+_ENCAPSULATIONS_LE = (b'\x00\x01', b'\x00\x03')  # CDR_LE, PL_CDR_LE (XCDR1)
+
+_PRIMITIVES: Dict[str, Tuple[str, int]] = {
+    'bool': ('?', 1), 'byte': ('B', 1), 'char': ('B', 1), 'int8': ('b', 1), 'uint8': ('B', 1),
+    'int16': ('h', 2), 'uint16': ('H', 2), 'int32': ('i', 4), 'uint32': ('I', 4),
+    'int64': ('q', 8), 'uint64': ('Q', 8), 'float32': ('f', 4), 'float64': ('d', 8),
+}
+_NUMPY_DTYPES = {
+    'bool': '?', 'byte': 'u1', 'char': 'u1', 'int8': 'i1', 'uint8': 'u1', 'int16': '<i2',
+    'uint16': '<u2', 'int32': '<i4', 'uint32': '<u4', 'int64': '<i8', 'uint64': '<u8',
+    'float32': '<f4', 'float64': '<f8',
+}
+
+
+class CdrError(ValueError):
+    """Data that cannot be encoded or decoded as the given message type."""
+
+
+def _fields(type_name: str) -> Tuple[Field, ...]:
+    fields = parse_msg(type_name)
+    if not fields:
+        return (Field('structure_needs_at_least_one_member', 'uint8'),)
+    return fields
+
+
+def _get(value: Any, name: str) -> Any:
+    if isinstance(value, Mapping):
+        return value.get(name)
+    return getattr(value, name, None)
+
+
+# --------------------------------------------------------------------------- encoder
+
+class _Encoder:
+    """Serializes into a bytearray; optionally records where each numeric leaf lands."""
+
+    def __init__(self, leaves: Optional[Dict[str, Tuple[int, str, int]]] = None,
+                 padding: int = 0) -> None:
+        self.buf = bytearray(ENCAPSULATION_CDR_LE)
+        self.leaves = leaves
+        self.pad = bytes([padding])
+
+    def align(self, size: int) -> None:
+        pad = -(len(self.buf) - 4) % size
+        if pad:
+            self.buf.extend(self.pad * pad)
+
+    def primitive(self, ptype: str, value: Any, path: str) -> None:
+        if ptype in ('string', 'wstring'):
+            self.string(value, path)
+            return
+        fmt, size = _PRIMITIVES[ptype]
+        self.align(size)
+        if self.leaves is not None:
+            self.leaves[path] = (len(self.buf), _NUMPY_DTYPES[ptype], 1)
+        try:
+            self.buf.extend(struct.pack('<' + fmt, 0 if value is None else value))
+        except struct.error as err:
+            raise CdrError(f'{path}: cannot encode {value!r} as {ptype}: {err}') from err
+
+    def string(self, value: Any, path: str) -> None:
+        data = (value or '').encode('utf-8') if not isinstance(value, bytes) else value
+        self.align(4)
+        self.buf.extend(struct.pack('<I', len(data) + 1))
+        self.buf.extend(data)
+        self.buf.append(0)
+
+    def primitive_array(self, ptype: str, values: Any, path: str) -> None:
+        if ptype in ('string', 'wstring'):
+            for i, v in enumerate(values):
+                self.string(v, f'{path}[{i}]')
+            return
+        fmt, size = _PRIMITIVES[ptype]
+        count = len(values)
+        if count:
+            self.align(size)
+        if self.leaves is not None:
+            self.leaves[path] = (len(self.buf), _NUMPY_DTYPES[ptype], count)
+        if count:
+            if isinstance(values, (bytes, bytearray)) and size == 1:
+                self.buf.extend(values)
+                return
+            array = np.asarray(values, dtype=_NUMPY_DTYPES[ptype])
+            self.buf.extend(array.tobytes())
+
+    def message(self, type_name: str, value: Any, path: str) -> None:
+        for f in _fields(type_name):
+            fpath = f'{path}.{f.name}' if path else f.name
+            v = _get(value, f.name) if value is not None else None
+            if v is None and f.default is not None:
+                v = _default_value(f)
+            if f.array is None:
+                if f.is_primitive:
+                    self.primitive(f.type, v, fpath)
+                else:
+                    self.message(f.type, v, fpath)
+                continue
+            items = [] if v is None else v
+            if f.array >= 0 and len(items) != f.array:
+                if len(items) == 0 and v is None:
+                    items = [None] * f.array if not f.is_primitive else [0] * f.array
+                else:
+                    raise CdrError(f'{fpath}: expected {f.array} elements, got {len(items)}')
+            if f.array < 0:
+                self.align(4)
+                self.buf.extend(struct.pack('<I', len(items)))
+            if f.is_primitive:
+                if f.type in ('string', 'wstring') and v is None and f.array >= 0:
+                    items = [''] * f.array
+                self.primitive_array(f.type, items, fpath)
+            else:
+                for i, item in enumerate(items):
+                    self.message(f.type, item, f'{fpath}[{i}]')
+
+
+def _default_value(field: Field) -> Any:
+    text = field.default.strip()
+    try:
+        if field.array is not None:
+            items = [t.strip() for t in text.strip('[]').split(',') if t.strip()]
+            return [_scalar_default(field.type, t) for t in items]
+        return _scalar_default(field.type, text)
+    except ValueError as err:
+        raise CdrError(f"field '{field.name}': bad default value '{text}'") from err
+
+
+def _scalar_default(ptype: str, text: str) -> Any:
+    if ptype in ('string', 'wstring'):
+        return text[1:-1] if len(text) >= 2 and text[0] == text[-1] and text[0] in '"\'' else text
+    if ptype == 'bool':
+        return text.lower() in ('true', '1')
+    if ptype in ('float32', 'float64'):
+        return float(text)
+    return int(text, 0)
+
+
+def encode(type_name: str, value: Any, *, padding: int = 0) -> bytes:
+    """
+    Serialize ``value`` (a dict, or an object with the fields as attributes) as ``type_name``.
+
+    Missing fields are zero / empty. The output is exactly the data, without the slack that
+    rmw_fastrtps may add at the end (it sizes buffers by an estimate), and alignment padding is
+    ``padding`` (0; other values let tests find the padding bytes).
+
+    :raises CdrError: if a value does not fit its field.
+    :raises SchemaError: if the type is unknown.
+    """
+    enc = _Encoder(padding=padding)
+    enc.message(full_type_name(type_name), value, '')
+    return bytes(enc.buf)
+
+
+# --------------------------------------------------------------------------- decoder
+
+class _Decoder:
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < 4:
+            raise CdrError(f'{len(data)} bytes is too short for a CDR message')
+        if bytes(data[:2]) not in _ENCAPSULATIONS_LE:
+            raise CdrError(f'unsupported CDR encapsulation {bytes(data[:4]).hex()}')
+        self.data = memoryview(data)
+        self.pos = 4
+
+    def align(self, size: int) -> None:
+        self.pos += -(self.pos - 4) % size
+
+    def take(self, size: int) -> memoryview:
+        end = self.pos + size
+        if end > len(self.data):
+            raise CdrError(f'message truncated: need {end} bytes, have {len(self.data)}')
+        chunk = self.data[self.pos:end]
+        self.pos = end
+        return chunk
+
+    def primitive(self, ptype: str) -> Any:
+        if ptype in ('string', 'wstring'):
+            return self.string()
+        fmt, size = _PRIMITIVES[ptype]
+        self.align(size)
+        return struct.unpack('<' + fmt, self.take(size))[0]
+
+    def string(self) -> str:
+        self.align(4)
+        (length,) = struct.unpack('<I', self.take(4))
+        raw = bytes(self.take(length))
+        return raw[:-1].decode('utf-8') if length else ''
+
+    def primitive_array(self, ptype: str, count: int) -> List[Any]:
+        if ptype in ('string', 'wstring'):
+            return [self.string() for _ in range(count)]
+        if count == 0:
+            return []
+        _, size = _PRIMITIVES[ptype]
+        self.align(size)
+        array = np.frombuffer(self.take(size * count), dtype=_NUMPY_DTYPES[ptype])
+        return array.tolist()
+
+    def message(self, type_name: str) -> Dict[str, Any]:
+        out: Dict[str, Any] = {}
+        for f in _fields(type_name):
+            if f.array is None:
+                out[f.name] = self.primitive(f.type) if f.is_primitive else self.message(f.type)
+                continue
+            if f.array >= 0:
+                count = f.array
+            else:
+                self.align(4)
+                (count,) = struct.unpack('<I', self.take(4))
+                if count > len(self.data):
+                    raise CdrError(f'{f.name}: sequence length {count} exceeds the message')
+            if f.is_primitive:
+                out[f.name] = self.primitive_array(f.type, count)
+            else:
+                out[f.name] = [self.message(f.type) for _ in range(count)]
+        return out
+
+
+def decode(type_name: str, data: bytes) -> Dict[str, Any]:
+    """
+    Deserialize CDR ``data`` as ``type_name`` into nested dicts and lists.
+
+    :raises CdrError: if the data is truncated or not little-endian CDR.
+    :raises SchemaError: if the type is unknown.
+    """
+    return _Decoder(data).message(full_type_name(type_name))
+
+
+# --------------------------------------------------------------------------- fast paths
+
+class FixedLayout:
+    """
+    The byte layout of a message type whose strings and array lengths are fixed.
+
+    Built from a template value (dict): its strings and sequence lengths fix the layout, every
+    numeric leaf is then at a known offset. :meth:`encode_many` writes N messages at once.
+    Leaf paths are dotted (``pose.pose.position.x``, ``transforms[0].header.stamp.sec``); a
+    sequence or fixed array of numbers is one leaf of several values (``position``).
+    """
+
+    def __init__(self, type_name: str, template: Any = None) -> None:
+        leaves: Dict[str, Tuple[int, str, int]] = {}
+        enc = _Encoder(leaves)
+        self.type_name = full_type_name(type_name)
+        enc.message(self.type_name, template, '')
+        self.template = bytes(enc.buf)
+        self.size = len(self.template)
+        self.leaves = leaves
+
+    def encode_many(self, count: int, columns: Mapping[str, Any]) -> np.ndarray:
+        """
+        Return ``count`` encoded messages as a ``(count, size)`` uint8 array.
+
+        :param columns: leaf path -> scalar, ``(count,)`` array, or ``(count, k)`` array for a
+            leaf of k values. Leaves not given keep the template's value.
+        :raises CdrError: on an unknown leaf path or a column of the wrong shape.
+        """
+        records = np.empty((count, self.size), dtype=np.uint8)
+        records[:] = np.frombuffer(self.template, dtype=np.uint8)
+        for path, column in columns.items():
+            if path not in self.leaves:
+                raise CdrError(f"{self.type_name} has no numeric field '{path}'")
+            offset, dtype, k = self.leaves[path]
+            width = np.dtype(dtype).itemsize * k
+            view = records[:, offset:offset + width].view(dtype)
+            value = np.asarray(column, dtype=dtype)
+            if k == 1 and value.ndim == 1:
+                value = value[:, None]
+            try:
+                view[...] = value
+            except ValueError as err:
+                raise CdrError(f"'{path}': column of shape {value.shape} does not fit "
+                               f'{count} messages of {k} values') from err
+        return records
+
+
+def gather(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """Return ``buf[s:s+width]`` for each start as an ``(n, width)`` uint8 array."""
+    starts = np.asarray(starts, dtype=np.int64)
+    n = len(starts)
+    if n == 0:
+        return np.empty((0, width), dtype=np.uint8)
+    if n > 1:
+        steps = np.diff(starts)
+        if steps[0] >= width and np.all(steps == steps[0]):
+            view = np.lib.stride_tricks.as_strided(
+                buf[starts[0]:], shape=(n, width), strides=(int(steps[0]), 1), writeable=False)
+            return np.array(view)
+    return buf[starts[:, None] + np.arange(width)]
+
+
+TWIST_SIZE = 4 + 48
+
+
+def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stamped: bool
+                  ) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+    """
+    Decode many Twist or TwistStamped CDR records held in ``buf`` at ``starts``.
+
+    :param buf: uint8 buffer holding the records.
+    :param starts: offset of each record (its encapsulation header) in ``buf``.
+    :param sizes: byte size of each record.
+    :param stamped: ``geometry_msgs/msg/TwistStamped`` (else ``Twist``).
+    :returns: ``(linear (n, 3), angular (n, 3), stamp_ns (n,) int64 or None)``.
+    :raises CdrError: if a record is too short or not little-endian CDR.
+    """
+    starts = np.asarray(starts, dtype=np.int64)
+    sizes = np.asarray(sizes, dtype=np.int64)
+    n = len(starts)
+    if n == 0:
+        empty = np.empty((0, 3))
+        return empty, empty.copy(), (np.empty(0, dtype=np.int64) if stamped else None)
+    enc = gather(buf, starts, 2)
+    if not np.all((enc[:, 0] == 0) & ((enc[:, 1] == 1) | (enc[:, 1] == 3))):
+        raise CdrError('a Twist record is not little-endian CDR')
+    stamp = None
+    if stamped:
+        if np.any(sizes < 4 + 16):
+            raise CdrError('a TwistStamped record is too short')
+        head = gather(buf, starts + 4, 12)
+        sec = head[:, 0:4].copy().view('<i4')[:, 0].astype(np.int64)
+        nsec = head[:, 4:8].copy().view('<u4')[:, 0].astype(np.int64)
+        strlen = head[:, 8:12].copy().view('<u4')[:, 0].astype(np.int64)
+        body = 4 + ((12 + strlen + 7) & ~7)
+        stamp = sec * 1_000_000_000 + nsec
+    else:
+        body = np.full(n, 4, dtype=np.int64)
+    if np.any(sizes < body + 48):
+        raise CdrError('a Twist record is too short')
+    values = gather(buf, starts + body, 48).view('<f8').reshape(n, 6)
+    return values[:, :3].copy(), values[:, 3:].copy(), stamp

@@ -1,0 +1,559 @@
+"""
+Write rosbag2-compatible MCAP bags (the layout ``ros2 bag record -s mcap`` produces in Jazzy).
+
+A bag is a directory ``<dir>`` holding ``<dir>_0.mcap`` and ``metadata.yaml`` (version 9). The
+MCAP file has profile ``ros2``; each message type is a ``ros2msg`` schema holding the full
+definition text; each topic is a ``cdr`` channel whose metadata holds ``offered_qos_profiles``
+and ``topic_type_hash``; messages carry the receive time as ``log_time`` and the send time as
+``publish_time``; a ``rosbag2`` metadata record holds ``serialized_metadata``.
+
+The records themselves are those of the ``mcap`` library; chunks of many messages are built with
+numpy (:meth:`BagWriter.write_many`, :meth:`BagWriter.write_batch`), which is what makes
+offline replay fast.
+
+By default the bag is written under a temporary name next to the output and renamed when it is
+closed, so a crash never leaves a half-written bag under the final name.
+"""
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import shutil
+import struct
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+import zlib
+
+from mcap.data_stream import RecordBuilder
+from mcap.records import (
+    Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
+    Statistics, SummaryOffset)
+import numpy as np
+import yaml
+
+from diffdrive_ros.bag import schema as schema_mod
+from diffdrive_ros.bag.errors import BagError, BagExistsError, BagWriteError
+
+MAGIC = b'\x89MCAP0\r\n'
+PROFILE = 'ros2'
+LIBRARY = 'diffdrive_ros'
+METADATA_VERSION = 9
+COMPRESSIONS = ('none', 'zstd', 'lz4')
+DEFAULT_CHUNK_SIZE = 1024 * 1024
+
+_OP_MESSAGE = 0x05
+_OP_MESSAGE_INDEX = 0x07
+_MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel, sequence, log, publish
+_HEADER_DTYPE = np.dtype([('op', 'u1'), ('length', '<u8'), ('channel', '<u2'),
+                          ('sequence', '<u4'), ('log_time', '<u8'), ('publish_time', '<u8')])
+_MSG_HEAD = struct.Struct('<BQHIQQ')
+
+Data = Union[np.ndarray, Sequence[bytes]]
+
+
+@dataclass
+class _Topic:
+    name: str
+    type: str
+    channel_id: int
+    qos: List[dict]
+    type_hash: str
+    count: int = 0
+
+
+@dataclass
+class _PendingChunk:
+    buf: bytearray = field(default_factory=bytearray)
+    index: Dict[int, List[Tuple[int, int]]] = field(default_factory=dict)
+    start: int = 2 ** 64 - 1
+    end: int = 0
+
+
+def _compressor(compression: str):
+    if compression == 'zstd':
+        import zstandard
+        ctx = zstandard.ZstdCompressor(level=3)
+        return 'zstd', ctx.compress
+    if compression == 'lz4':
+        import lz4.frame
+        return 'lz4', lz4.frame.compress
+    return '', None
+
+
+class BagWriter:
+    """
+    Write a rosbag2 (MCAP) bag directory.
+
+    Use as a context manager: on a clean exit the bag is finished (summary, ``metadata.yaml``)
+    and moved to its final name; on an exception the temporary output is removed.
+
+    :param path: output bag directory.
+    :param compression: chunk compression, ``'none'`` (rosbag2's default), ``'zstd'`` or
+        ``'lz4'``.
+    :param chunk_size: target uncompressed chunk size in bytes.
+    :param overwrite: replace an existing output (else :class:`BagExistsError`).
+    :param atomic: write under a temporary name and rename at :meth:`close` (default). With
+        ``False`` the file is written in place, as a recorder must, so that a killed process
+        still leaves the data it flushed.
+    :param ros_distro: the ``ros_distro`` recorded in the metadata.
+    :raises BagExistsError: if the output exists and ``overwrite`` is false.
+    :raises BagWriteError: on a bad option or when the output cannot be created.
+    """
+
+    def __init__(self, path: Union[str, Path], *, compression: str = 'none',
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
+                 atomic: bool = True, ros_distro: str = 'jazzy') -> None:
+        self.path = Path(path)
+        if compression not in COMPRESSIONS:
+            raise BagWriteError(f"{self.path}: compression '{compression}' is not one of "
+                                f"{', '.join(COMPRESSIONS)}")
+        if int(chunk_size) < 1:
+            raise BagWriteError(f'{self.path}: chunk size {chunk_size} must be positive')
+        if self.path.exists() and not overwrite:
+            raise BagExistsError(f'{self.path}: output exists (use --overwrite to replace it)')
+        if not self.path.parent.is_dir():
+            raise BagWriteError(f'{self.path}: parent directory {self.path.parent} does not exist')
+        self.compression = compression
+        self.chunk_size = int(chunk_size)
+        self.overwrite = overwrite
+        self.atomic = atomic
+        self.ros_distro = ros_distro
+        self.file_name = f'{self.path.name}_0.mcap'
+        if atomic:
+            self._dir = self.path.parent / f'.{self.path.name}.partial-{os.getpid()}'
+            if self._dir.exists():
+                shutil.rmtree(self._dir)
+        else:
+            if self.path.exists():
+                _remove(self.path)
+            self._dir = self.path
+        self._compression_name, self._compress = _compressor(compression)
+        self._topics: Dict[str, _Topic] = {}
+        self._schemas: Dict[str, Schema] = {}
+        self._channels: List[Channel] = []
+        self._chunk_indexes: List[ChunkIndex] = []
+        self._chunk = _PendingChunk()
+        self._start = 2 ** 64 - 1
+        self._end = 0
+        self._count = 0
+        self._closed = False
+        try:
+            self._dir.mkdir()
+            self._stream = open(self._dir / self.file_name, 'wb')
+        except OSError as err:
+            raise BagWriteError(f'{self.path}: cannot create output: {err}') from err
+        self._builder = RecordBuilder()
+        self._stream.write(MAGIC)
+        Header(profile=PROFILE, library=LIBRARY).write(self._builder)
+        self._flush_records()
+
+    # ------------------------------------------------------------------ context manager
+
+    def __enter__(self) -> 'BagWriter':
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    # ------------------------------------------------------------------ topics
+
+    @property
+    def mcap_path(self) -> Path:
+        """The path of the MCAP file being written (the temporary one until closed)."""
+        return self._dir / self.file_name
+
+    @property
+    def topics(self) -> Dict[str, str]:
+        """Topic name -> message type of the topics added so far."""
+        return {name: t.type for name, t in self._topics.items()}
+
+    def add_topic(self, topic: str, msgtype: str, *, qos: Optional[Sequence[dict]] = None,
+                  definition: Optional[str] = None, type_hash: Optional[str] = None) -> int:
+        """
+        Add a topic (MCAP schema and channel); returns its channel id.
+
+        :param topic: topic name.
+        :param msgtype: message type ``pkg/msg/Type``.
+        :param qos: offered QoS profiles (v8 or v9 dicts); default one reliable, volatile,
+            keep-last-10 profile.
+        :param definition: schema text; default built from the installed ``.msg`` files.
+        :param type_hash: ``RIHS01_...``; default read or computed from the definitions.
+        :raises BagWriteError: on a duplicate topic, a type with no definition, or bad QoS.
+        """
+        self._check_open()
+        if topic in self._topics:
+            raise BagWriteError(f"{self.path}: topic '{topic}' added twice")
+        try:
+            msgtype = schema_mod.full_type_name(msgtype)
+            if definition is None:
+                definition = schema_mod.message_definition(msgtype)
+            if type_hash is None:
+                type_hash = schema_mod.type_hash(msgtype)
+            profiles = [schema_mod.qos_profile()] if qos is None else [
+                schema_mod.normalize_qos(p) for p in qos]
+        except (schema_mod.SchemaError, ValueError) as err:
+            raise BagWriteError(f"{self.path}: topic '{topic}': {err}") from err
+        if msgtype not in self._schemas:
+            sch = Schema(id=len(self._schemas) + 1, name=msgtype, encoding='ros2msg',
+                         data=definition.encode('utf-8'))
+            self._schemas[msgtype] = sch
+            sch.write(self._builder)
+        channel = Channel(id=len(self._channels), topic=topic, message_encoding='cdr',
+                          schema_id=self._schemas[msgtype].id,
+                          metadata={'offered_qos_profiles': schema_mod.dump_qos_profiles(profiles),
+                                    'topic_type_hash': type_hash})
+        self._channels.append(channel)
+        channel.write(self._builder)
+        self._flush_records()
+        self._topics[topic] = _Topic(topic, msgtype, channel.id, profiles, type_hash)
+        return channel.id
+
+    def _topic(self, topic: str) -> _Topic:
+        try:
+            return self._topics[topic]
+        except KeyError:
+            raise BagWriteError(f"{self.path}: topic '{topic}' was not added") from None
+
+    # ------------------------------------------------------------------ single messages
+
+    def write(self, topic: str, data: bytes, log_time_ns: int,
+              publish_time_ns: Optional[int] = None, sequence: int = 0) -> None:
+        """
+        Write one serialized (CDR) message.
+
+        :param log_time_ns: receive time (MCAP ``log_time``), nanoseconds.
+        :param publish_time_ns: send time (MCAP ``publish_time``); default the receive time.
+        """
+        self._check_open()
+        t = self._topic(topic)
+        log_time_ns = int(log_time_ns)
+        publish = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        chunk = self._chunk
+        chunk.index.setdefault(t.channel_id, []).append((log_time_ns, len(chunk.buf)))
+        chunk.buf += _MSG_HEAD.pack(_OP_MESSAGE, 22 + len(data), t.channel_id, sequence,
+                                    log_time_ns, publish)
+        chunk.buf += data
+        chunk.start = min(chunk.start, log_time_ns)
+        chunk.end = max(chunk.end, log_time_ns)
+        t.count += 1
+        self._count += 1
+        if len(chunk.buf) >= self.chunk_size:
+            self._finish_chunk()
+
+    # ------------------------------------------------------------------ bulk
+
+    def write_many(self, topic: str, data: Data, log_times_ns: Any,
+                   publish_times_ns: Any = None) -> None:
+        """
+        Write many serialized messages of one topic at once.
+
+        :param data: a ``(n, size)`` uint8 array of equal-size records (e.g. from
+            :meth:`diffdrive_ros.bag.cdr.FixedLayout.encode_many`) or a sequence of bytes.
+        :param log_times_ns: ``(n,)`` receive times.
+        :param publish_times_ns: ``(n,)`` send times; default the receive times.
+        """
+        self.write_batch([(topic, data, log_times_ns, publish_times_ns)])
+
+    def write_batch(self, items: Sequence[Tuple[str, Data, Any, Any]]) -> None:
+        """
+        Write messages of several topics at once, interleaved by receive time.
+
+        Messages with equal receive times keep the order of ``items`` then their own order,
+        so the file stays in time order (as rosbag2 plays it).
+
+        :param items: ``(topic, data, log_times_ns, publish_times_ns or None)`` tuples, with
+            ``data`` as in :meth:`write_many`.
+        :raises BagWriteError: on an unknown topic or mismatched lengths.
+        """
+        self._check_open()
+        prepared = []
+        for topic, data, log, pub in items:
+            t = self._topic(topic)
+            log = np.asarray(log, dtype=np.int64).reshape(-1)
+            pub = log if pub is None else np.asarray(pub, dtype=np.int64).reshape(-1)
+            records = _as_records(data)
+            if records is None:  # unequal sizes: the per-message path
+                if len(data) != len(log) or len(pub) != len(log):
+                    raise BagWriteError(f"{self.path}: topic '{topic}': {len(data)} messages, "
+                                        f'{len(log)} log times, {len(pub)} publish times')
+                prepared.append((t, None, list(data), log, pub))
+                continue
+            if len(records) != len(log) or len(pub) != len(log):
+                raise BagWriteError(f"{self.path}: topic '{topic}': {len(records)} messages, "
+                                    f'{len(log)} log times, {len(pub)} publish times')
+            prepared.append((t, records, None, log, pub))
+        if any(p[1] is None for p in prepared):
+            self._write_batch_slow(prepared)
+            return
+        if not prepared or sum(len(p[3]) for p in prepared) == 0:
+            return
+        self._finish_chunk()
+        self._write_batch_fast(prepared)
+
+    def _write_batch_slow(self, prepared: list) -> None:
+        merged = []
+        for k, (t, records, blobs, log, pub) in enumerate(prepared):
+            rows = blobs if blobs is not None else [r.tobytes() for r in records]
+            merged.extend((int(log[i]), k, i, t.name, rows[i], int(pub[i]))
+                          for i in range(len(rows)))
+        merged.sort(key=lambda m: (m[0], m[1], m[2]))
+        for log, _, _, name, data, pub in merged:
+            self.write(name, data, log, pub)
+
+    def _write_batch_fast(self, prepared: list) -> None:
+        logs = np.concatenate([p[3] for p in prepared])
+        owner = np.concatenate([np.full(len(p[3]), k, dtype=np.int64)
+                                for k, p in enumerate(prepared)])
+        local = np.concatenate([np.arange(len(p[3]), dtype=np.int64) for p in prepared])
+        sizes = np.array([_MESSAGE_HEADER + p[1].shape[1] for p in prepared], dtype=np.int64)
+        order = np.lexsort((owner, logs)) if len(prepared) > 1 else np.argsort(
+            logs, kind='stable')
+        rec_size = sizes[owner[order]]
+        ends = np.cumsum(rec_size)
+        # Split into chunks of about chunk_size bytes.
+        n = len(order)
+        cuts = [0]
+        target = self.chunk_size
+        while cuts[-1] < n:
+            base = ends[cuts[-1] - 1] if cuts[-1] else 0
+            nxt = int(np.searchsorted(ends, base + target, side='left')) + 1
+            period = len(prepared)
+            if period > 1 and nxt - nxt % period > cuts[-1]:
+                nxt -= nxt % period  # keep a regular interleave within the chunk
+            cuts.append(min(max(nxt, cuts[-1] + 1), n))
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            sel = order[a:b]
+            base = ends[a - 1] if a else 0
+            starts = ends[a:b] - rec_size[a:b] - base
+            buf = np.empty(int(ends[b - 1] - base), dtype=np.uint8)
+            index: Dict[int, Any] = {}
+            own = owner[sel]
+            present = list(dict.fromkeys(own[:len(prepared)].tolist()))
+            kk = len(present)
+            periodic = (len(own) % kk == 0
+                        and bool(np.all(own.reshape(-1, kk) == np.array(present))))
+            blocks = []
+            for k in present if periodic else range(len(prepared)):
+                t, records, _, log, pub = prepared[k]
+                mine = own == k
+                if not np.any(mine):
+                    continue
+                rows = local[sel[mine]]
+                dest = starts[mine]
+                block = _message_block(t.channel_id, records[rows], log[rows], pub[rows])
+                if periodic:
+                    blocks.append(block)
+                elif bool(np.all(mine)):
+                    buf[:] = block.reshape(-1)
+                else:
+                    buf[dest[:, None] + np.arange(block.shape[1])] = block
+                index[t.channel_id] = np.stack([log[rows], dest], axis=1)
+                t.count += len(rows)
+                self._count += len(rows)
+            if periodic:
+                buf = np.hstack(blocks).reshape(-1)
+            chunk_logs = logs[sel]
+            self._write_chunk(memoryview(buf), index, int(chunk_logs.min()),
+                              int(chunk_logs.max()))
+
+    # ------------------------------------------------------------------ chunks
+
+    def _finish_chunk(self) -> None:
+        chunk = self._chunk
+        if not chunk.buf:
+            return
+        index = {cid: np.array(entries, dtype=np.int64).reshape(-1, 2)
+                 for cid, entries in chunk.index.items()}
+        self._write_chunk(memoryview(chunk.buf), index, chunk.start, chunk.end)
+        self._chunk = _PendingChunk()
+
+    def _write_chunk(self, data: memoryview, index: Dict[int, Any], start: int,
+                     end: int) -> None:
+        compressed = self._compress(data) if self._compress else bytes(data)
+        chunk = Chunk(compression=self._compression_name, data=compressed,
+                      message_start_time=start, message_end_time=end,
+                      uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
+        chunk_start = self._stream.tell()
+        chunk.write(self._builder)
+        self._flush_records()
+        chunk_end = self._stream.tell()
+        offsets = {}
+        for cid in sorted(index):
+            entries = np.asarray(index[cid], dtype='<u8').reshape(-1, 2)
+            offsets[cid] = self._stream.tell()
+            body = struct.pack('<HI', cid, entries.size * 8) + entries.tobytes()
+            self._stream.write(struct.pack('<BQ', _OP_MESSAGE_INDEX, len(body)) + body)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
+            chunk_length=chunk_end - chunk_start, message_index_offsets=offsets,
+            message_index_length=self._stream.tell() - chunk_end,
+            compression=self._compression_name, compressed_size=len(compressed),
+            uncompressed_size=len(data)))
+        self._start = min(self._start, start)
+        self._end = max(self._end, end)
+
+    def flush(self) -> None:
+        """Write the chunk in progress and flush the file, so the data survives a kill."""
+        self._check_open()
+        self._finish_chunk()
+        self._stream.flush()
+
+    def _flush_records(self) -> None:
+        self._stream.write(self._builder.end())
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagWriteError(f'{self.path}: writer is closed')
+
+    # ------------------------------------------------------------------ finishing
+
+    def metadata(self) -> dict:
+        """Return the ``rosbag2_bagfile_information`` mapping (metadata.yaml v9)."""
+        start = self._start if self._count else 0
+        duration = max(0, self._end - self._start) if self._count else 0
+        return {
+            'version': METADATA_VERSION,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': int(duration)},
+            'starting_time': {'nanoseconds_since_epoch': int(start)},
+            'message_count': int(self._count),
+            'topics_with_message_count': [
+                {
+                    'topic_metadata': {
+                        'name': t.name,
+                        'type': t.type,
+                        'serialization_format': 'cdr',
+                        'offered_qos_profiles': t.qos,
+                        'type_description_hash': t.type_hash,
+                    },
+                    'message_count': int(t.count),
+                }
+                for t in self._topics.values()
+            ],
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [self.file_name],
+            'files': [{
+                'path': self.file_name,
+                'starting_time': {'nanoseconds_since_epoch': int(start)},
+                'duration': {'nanoseconds': int(duration)},
+                'message_count': int(self._count),
+            }],
+            'custom_data': None,
+            'ros_distro': self.ros_distro,
+        }
+
+    def close(self) -> None:
+        """Finish the MCAP file and ``metadata.yaml`` and move the bag to its final name."""
+        if self._closed:
+            return
+        self._finish_chunk()
+        info = self.metadata()
+        serialized = yaml.safe_dump(info, default_flow_style=False, sort_keys=False)
+        meta_start = self._stream.tell()
+        Metadata(name='rosbag2', metadata={'serialized_metadata': serialized}).write(
+            self._builder)
+        self._flush_records()
+        meta_length = self._stream.tell() - meta_start
+        DataEnd(data_section_crc=0).write(self._builder)
+        self._flush_records()
+        self._write_summary(meta_start, meta_length)
+        self._stream.close()
+        self._closed = True
+        with open(self._dir / 'metadata.yaml', 'w', encoding='utf-8') as handle:
+            yaml.safe_dump({'rosbag2_bagfile_information': info}, handle,
+                           default_flow_style=False, sort_keys=False)
+        if self.atomic:
+            if self.path.exists():
+                if not self.overwrite:
+                    shutil.rmtree(self._dir, ignore_errors=True)
+                    raise BagExistsError(f'{self.path}: output appeared while writing')
+                _remove(self.path)
+            os.replace(self._dir, self.path)
+
+    def _write_summary(self, meta_start: int, meta_length: int) -> None:
+        summary_start = self._stream.tell()
+        groups = []
+        b = self._builder
+
+        def group(opcode: int, records: list) -> None:
+            if not records:
+                return
+            start = summary_start + b.count
+            for r in records:
+                r.write(b)
+            groups.append(SummaryOffset(group_opcode=opcode, group_start=start,
+                                        group_length=summary_start + b.count - start))
+
+        group(0x03, list(self._schemas.values()))
+        group(0x04, self._channels)
+        group(0x0B, [Statistics(
+            message_count=self._count, schema_count=len(self._schemas),
+            channel_count=len(self._channels), attachment_count=0, metadata_count=1,
+            chunk_count=len(self._chunk_indexes),
+            message_start_time=self._start if self._count else 0,
+            message_end_time=self._end if self._count else 0,
+            channel_message_counts={t.channel_id: t.count for t in self._topics.values()})])
+        group(0x08, self._chunk_indexes)
+        group(0x0D, [MetadataIndex(offset=meta_start, length=meta_length, name='rosbag2')])
+        offsets_start = summary_start + b.count
+        for g in groups:
+            g.write(b)
+        Footer(summary_start=summary_start, summary_offset_start=offsets_start,
+               summary_crc=0).write(b)
+        self._flush_records()
+        self._stream.write(MAGIC)
+
+    def abort(self) -> None:
+        """Stop writing and remove the temporary output (an in-place output is kept)."""
+        if not self._closed:
+            self._closed = True
+            try:
+                self._stream.close()
+            except OSError:
+                pass
+        if self.atomic and self._dir.exists():
+            shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def _message_block(channel_id: int, records: np.ndarray, log: np.ndarray,
+                   pub: np.ndarray) -> np.ndarray:
+    """Return MCAP Message records (opcode, length, header, data) as an ``(n, size)`` array."""
+    n, size = records.shape
+    head = np.empty(n, dtype=_HEADER_DTYPE)
+    head['op'] = _OP_MESSAGE
+    head['length'] = 22 + size
+    head['channel'] = channel_id
+    head['sequence'] = 0
+    head['log_time'] = log
+    head['publish_time'] = pub
+    block = np.empty((n, _MESSAGE_HEADER + size), dtype=np.uint8)
+    block[:, :_MESSAGE_HEADER] = head.view(np.uint8).reshape(n, -1)
+    block[:, _MESSAGE_HEADER:] = records
+    return block
+
+
+def _as_records(data: Data) -> Optional[np.ndarray]:
+    if isinstance(data, np.ndarray):
+        if data.dtype != np.uint8 or data.ndim != 2:
+            raise BagWriteError(f'records must be a (n, size) uint8 array, got {data.dtype} '
+                                f'{data.shape}')
+        return data
+    if len(data) == 0:
+        return np.empty((0, 0), dtype=np.uint8)
+    size = len(data[0])
+    if all(len(d) == size for d in data):
+        return np.frombuffer(b''.join(data), dtype=np.uint8).reshape(len(data), size)
+    return None
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+__all__ = ['BagWriter', 'BagError', 'BagExistsError', 'BagWriteError', 'COMPRESSIONS']
