@@ -63,7 +63,8 @@ class BaseNode(SpecNode):
     ROS front end of :class:`BaseSimulator`: parameters, topics, timer, service.
 
     :attr:`simulator` is the core object; :attr:`cmd_vel_type` is the message type currently
-    subscribed (``twist`` or ``twist_stamped``).
+    subscribed (``twist`` or ``twist_stamped``); :attr:`last_command` is the last good
+    ``(v, omega)`` and :attr:`commands_handled` counts cmd_vel messages, dropped ones included.
     """
 
     def __init__(self, node_name: str = 'base_node', **kwargs: Any) -> None:
@@ -80,7 +81,8 @@ class BaseNode(SpecNode):
         self.simulator = BaseSimulator(BaseConfig.from_params(p))
         self._clock = self.get_clock()
         self._last_tick_ns: Optional[int] = None
-        self._last_cmd = (0.0, 0.0)
+        self.last_command = (0.0, 0.0)
+        self.commands_handled = 0
         self._received_cmd = False
 
         self._odom_pub = self.create_publisher(Odometry, 'odom', RELIABLE_10)
@@ -214,6 +216,7 @@ class BaseNode(SpecNode):
         self._command(msg.twist.linear, msg.twist.angular, t)
 
     def _command(self, linear: Any, angular: Any, stamp: float) -> None:
+        self.commands_handled += 1
         v = linear.x
         omega = angular.z
         if not math.isfinite(v + omega + linear.y + linear.z + angular.x + angular.y) \
@@ -222,7 +225,7 @@ class BaseNode(SpecNode):
                 f'cmd_vel dropped: non-finite field (linear.x={v}, angular.z={omega}); '
                 'keeping the last good command', throttle_duration_sec=_THROTTLE_S)
             return
-        self._last_cmd = (v, omega)
+        self.last_command = (v, omega)
         self._received_cmd = True
 
     # -- service -------------------------------------------------------------------------------
@@ -246,15 +249,17 @@ class BaseNode(SpecNode):
         if last is None:
             self._publish(self.simulator.step(now * 1e-9, 0.0), now)
             return
-        if now <= last:
-            if now < last:
-                self.get_logger().warning(
-                    f'clock jumped backwards by {(last - now) / _NS:.3f} s; step dropped, '
-                    're-anchored on the new time', throttle_duration_sec=_THROTTLE_S)
-                if self._received_cmd:  # the command's age counts from the new time
-                    self.simulator.set_command(*self._last_cmd, now * 1e-9)
-            return
-        self._publish(self.simulator.step(now * 1e-9, (now - last) * 1e-9), now)
+        if now > last:
+            self._publish(self.simulator.step(now * 1e-9, (now - last) * 1e-9), now)
+        elif now < last:
+            # A looped bag or a restarted simulator: no motion over a negative dt; publish the
+            # unchanged state stamped with the new time, and count the command's age from now.
+            self.get_logger().warning(
+                f'clock jumped backwards by {(last - now) / _NS:.3f} s; step dropped, '
+                're-anchored on the new time', throttle_duration_sec=_THROTTLE_S)
+            if self._received_cmd:
+                self.simulator.set_command(*self.last_command, now * 1e-9)
+            self._publish(self.simulator.step(now * 1e-9, 0.0), now)
 
     def _publish(self, out: StepOutput, now: int) -> None:
         pose = out.pose
