@@ -1,0 +1,526 @@
+"""
+The simulated differential-drive base, stepped live by ``base_node`` and in batch by replay.
+
+Per tick of length dt (the value computed at tick k is integrated over ``(t_{k-1}, t_k]``):
+
+1. target = the last command, or zero when it is older than ``cmd_vel_timeout``;
+2. rate limits on v and omega (:mod:`.limits`);
+3. inverse kinematics eq. 1.6 with the *believed* geometry (what the controller knows);
+4. wheel-speed saturation, one factor for both wheels (keeps curvature, eq. 1.3);
+5. the body moves: kinematic model, the forward kinematics eq. 1.5 of the *true* geometry on
+   the wheel speeds times ``(1 - slip)``; dynamic model, :class:`.dynamics.DynamicPlant`
+   driven by the saturated command;
+6. the encoders turn with the wheels (slip does not reach them) and are read with Gaussian
+   noise; odometry is eq. 1.5 with the believed geometry on the reading increments over dt,
+   integrated with ``integration_method`` (eq. 1.10, eq. 1.11 or the exact arc).
+
+Realism (slip, encoder noise, a true geometry unlike the believed one, the dynamic model) is
+off by default; then, in the kinematic model, odometry equals ground truth exactly. Noise comes
+from a numpy Generator seeded with ``seed`` (and re-seeded by :meth:`BaseSimulator.reset`), so
+runs repeat.
+
+:func:`simulate` runs the same model over a whole sequence at once (bag replay), vectorised:
+commands are looked up with ``np.searchsorted``, the timeout is an age mask, only the rate
+limits (when set) loop, and poses come from :func:`.integrators.integrate`.
+"""
+
+from dataclasses import dataclass, field, replace
+import math
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+
+from diffdrive_ros.core.integrators import integrate, INTEGRATORS
+from diffdrive_ros.core.kinematics import forward, Geometry, inverse, saturate
+from diffdrive_ros.core.limits import _limit_float, limit_sequence, Limits
+from diffdrive_ros.params import BASE_PARAMS, resolve
+import numpy as np
+from numpy.typing import ArrayLike
+
+MODELS = ('kinematic', 'dynamic')
+
+_BASE_NAMES = frozenset(spec.name for spec in BASE_PARAMS)
+
+
+@dataclass(frozen=True)
+class BaseConfig:
+    """
+    Everything :class:`BaseSimulator` needs; build it from parameters with :meth:`from_params`.
+
+    :param geometry: the believed geometry (inverse kinematics and odometry use it).
+    :param max_wheel_speed: wheel speed limit, rad/s (NaN: none).
+    :param linear: limits on v.
+    :param angular: limits on omega.
+    :param integration_method: ``'euler'`` (eq. 1.10), ``'trapezoidal'`` (eq. 1.11) or
+        ``'exact'``; used for odometry and ground truth alike.
+    :param cmd_vel_timeout: a command older than this (s) is replaced by zero; 0 disables.
+    :param initial_pose: ``(x, y, yaw)`` at start and after :meth:`BaseSimulator.reset`.
+    :param model: ``'kinematic'`` or ``'dynamic'`` (eqs. 2.13-2.14).
+    :param mass: m, kg (dynamic model).
+    :param inertia: J, kg m^2 (dynamic model).
+    :param max_wheel_torque: per-wheel torque limit, N m (dynamic model).
+    :param wheel_friction: viscous friction per wheel, N m s/rad (dynamic model).
+    :param left_wheel_slip: fraction of the left rim motion lost to slip, in [0, 1).
+    :param right_wheel_slip: fraction of the right rim motion lost to slip, in [0, 1).
+    :param encoder_noise_stddev: standard deviation of each encoder reading, rad.
+    :param true_wheel_radius: the body's actual wheel radius, m (NaN: as believed, i.e. the
+        radius times its multipliers).
+    :param true_wheel_separation: the body's actual separation, m (NaN: as believed).
+    :param seed: seed of the noise generator.
+    :raises ValueError: naming a field that is out of range.
+    """
+
+    geometry: Geometry
+    max_wheel_speed: float = math.nan
+    linear: Limits = field(default_factory=Limits)
+    angular: Limits = field(default_factory=Limits)
+    integration_method: str = 'trapezoidal'
+    cmd_vel_timeout: float = 0.5
+    initial_pose: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    model: str = 'kinematic'
+    mass: float = 10.0
+    inertia: float = 0.5
+    max_wheel_torque: float = 2.0
+    wheel_friction: float = 0.0
+    left_wheel_slip: float = 0.0
+    right_wheel_slip: float = 0.0
+    encoder_noise_stddev: float = 0.0
+    true_wheel_radius: float = math.nan
+    true_wheel_separation: float = math.nan
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        """Check the fields that the dataclass types do not guarantee."""
+        if self.integration_method not in INTEGRATORS:
+            raise ValueError(f"integration_method '{self.integration_method}' is invalid: "
+                             'must be one of ' + ', '.join(INTEGRATORS))
+        if self.model not in MODELS:
+            raise ValueError(f"model '{self.model}' is invalid: must be one of "
+                             + ', '.join(MODELS))
+        pose = tuple(float(x) for x in self.initial_pose)
+        if len(pose) != 3 or not all(math.isfinite(x) for x in pose):
+            raise ValueError(f'initial_pose = {self.initial_pose!r} is invalid: '
+                             'must be 3 finite numbers [x, y, yaw]')
+        object.__setattr__(self, 'initial_pose', pose)
+        if not (self.max_wheel_speed >= 0 or math.isnan(self.max_wheel_speed)):
+            raise ValueError(f'max_wheel_speed = {self.max_wheel_speed!r} is invalid: '
+                             'must be >= 0 or NaN')
+        if not (self.cmd_vel_timeout >= 0):
+            raise ValueError(f'cmd_vel_timeout = {self.cmd_vel_timeout!r} is invalid: '
+                             'must be >= 0')
+        for name in ('left_wheel_slip', 'right_wheel_slip'):
+            value = getattr(self, name)
+            if not (0.0 <= value < 1.0):
+                raise ValueError(f'{name} = {value!r} is invalid: must be in [0, 1)')
+        if not (0.0 <= self.encoder_noise_stddev < math.inf):
+            raise ValueError(f'encoder_noise_stddev = {self.encoder_noise_stddev!r} is '
+                             'invalid: must be finite and >= 0')
+        for name in ('true_wheel_radius', 'true_wheel_separation'):
+            value = getattr(self, name)
+            if not (math.isnan(value) or 0.0 < value < math.inf):
+                raise ValueError(f'{name} = {value!r} is invalid: must be > 0 or NaN')
+        for name in ('mass', 'inertia', 'max_wheel_torque'):
+            value = getattr(self, name)
+            if not value > 0:
+                raise ValueError(f'{name} = {value!r} is invalid: must be > 0')
+        if not self.wheel_friction >= 0:
+            raise ValueError(f'wheel_friction = {self.wheel_friction!r} is invalid: '
+                             'must be >= 0')
+
+    @property
+    def true_geometry(self) -> Geometry:
+        """
+        Return the geometry the body really has.
+
+        Where ``true_wheel_radius`` / ``true_wheel_separation`` is NaN it is exactly the believed
+        value (nominal times multiplier, the same arithmetic); where set, it replaces both radii
+        or the separation.
+        """
+        g = self.geometry
+        if math.isnan(self.true_wheel_radius):
+            radius, left, right = g.wheel_radius, g.left_radius_multiplier, \
+                g.right_radius_multiplier
+        else:
+            radius, left, right = self.true_wheel_radius, 1.0, 1.0
+        if math.isnan(self.true_wheel_separation):
+            sep, sep_mult = g.wheel_separation, g.separation_multiplier
+        else:
+            sep, sep_mult = self.true_wheel_separation, 1.0
+        return Geometry(radius, sep, left, right, sep_mult)
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, Any]) -> 'BaseConfig':
+        """
+        Build a config from parameter values named as in :data:`diffdrive_ros.params.BASE_PARAMS`.
+
+        Missing names take their defaults; names that are not base parameters (e.g. ROS's
+        ``use_sim_time``) are ignored; every value is validated against its spec.
+
+        :param values: name to value, e.g. ``{'linear.x.max_velocity': 0.5}``.
+        :returns: the config.
+        :raises ParameterError: naming a parameter whose value is out of range.
+        """
+        p = resolve(BASE_PARAMS, {k: v for k, v in values.items() if k in _BASE_NAMES})
+
+        def limits(prefix: str) -> Limits:
+            return Limits(p[f'{prefix}.max_velocity'], p[f'{prefix}.max_acceleration'],
+                          p[f'{prefix}.max_deceleration'])
+
+        return cls(
+            geometry=Geometry(p['wheel_radius'], p['wheel_separation'],
+                              p['left_wheel_radius_multiplier'],
+                              p['right_wheel_radius_multiplier'],
+                              p['wheel_separation_multiplier']),
+            max_wheel_speed=p['max_wheel_speed'],
+            linear=limits('linear.x'),
+            angular=limits('angular.z'),
+            integration_method=p['integration_method'],
+            cmd_vel_timeout=p['cmd_vel_timeout'],
+            initial_pose=tuple(p['initial_pose']),
+            model=p['model'],
+            mass=p['mass'],
+            inertia=p['inertia'],
+            max_wheel_torque=p['max_wheel_torque'],
+            wheel_friction=p['wheel_friction'],
+            left_wheel_slip=p['left_wheel_slip'],
+            right_wheel_slip=p['right_wheel_slip'],
+            encoder_noise_stddev=p['encoder_noise_stddev'],
+            true_wheel_radius=p['true_wheel_radius'],
+            true_wheel_separation=p['true_wheel_separation'],
+            seed=p['seed'],
+        )
+
+
+@dataclass
+class StepOutput:
+    """
+    What one tick produces.
+
+    :param stamp: tick time, s.
+    :param pose: odometry pose ``[x, y, yaw]`` (encoders and believed geometry).
+    :param v: odometry linear velocity (body frame), m/s.
+    :param omega: odometry angular velocity, rad/s.
+    :param wheel_angles: ``[left, right]`` encoder readings, rad, accumulated (not wrapped).
+    :param wheel_speeds: ``[left, right]`` reading increments over dt, rad/s (the wheel speed
+        when there is no encoder noise).
+    :param wheel_efforts: ``[left, right]`` motor torques, N m (zeros for the kinematic model).
+    :param true_pose: ground-truth pose ``[x, y, yaw]``.
+    :param true_v: ground-truth linear velocity, m/s.
+    :param true_omega: ground-truth angular velocity, rad/s.
+    :param cmd_v: the rate-limited linear command of this tick (before wheel saturation), m/s.
+    :param cmd_omega: the rate-limited angular command of this tick, rad/s.
+    """
+
+    stamp: float
+    pose: np.ndarray
+    v: float
+    omega: float
+    wheel_angles: np.ndarray
+    wheel_speeds: np.ndarray
+    wheel_efforts: np.ndarray
+    true_pose: np.ndarray
+    true_v: float
+    true_omega: float
+    cmd_v: float
+    cmd_omega: float
+
+
+def _check_pose(pose: Optional[Sequence[float]], default: Sequence[float]) -> np.ndarray:
+    arr = np.array(default if pose is None else pose, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f'pose = {pose!r} is invalid: must be 3 finite numbers [x, y, yaw]')
+    return arr
+
+
+class BaseSimulator:
+    """
+    The base, one tick at a time (see the module docstring for the model).
+
+    :param config: the configuration.
+    """
+
+    def __init__(self, config: BaseConfig) -> None:
+        """Build the simulator at ``config.initial_pose``, at rest, with no command."""
+        self._config = config
+        self._plant: Any = None
+        self._cmd = (0.0, 0.0)
+        self._stamp = -math.inf
+        self.reset()
+
+    @property
+    def config(self) -> BaseConfig:
+        """Return the current configuration."""
+        return self._config
+
+    def reconfigure(self, config: BaseConfig) -> None:
+        """
+        Apply new parameters and keep the state (poses, twist, wheel angles, command).
+
+        The dynamic plant is rebuilt with the new body and the current true twist.
+
+        :param config: the new configuration.
+        """
+        self._config = config
+        if self._plant is not None:
+            self._plant = None
+            if config.model == 'dynamic':
+                self._make_plant().reset(self._last.true_v, self._last.true_omega)
+
+    def reset(self, pose: Optional[Sequence[float]] = None) -> None:
+        """
+        Put odometry and the body at ``pose``, at rest, wheel angles zero, noise re-seeded.
+
+        The last command is kept (a live ``cmd_vel`` stream carries on, still subject to the
+        timeout); the rate limiters restart from zero.
+
+        :param pose: ``[x, y, yaw]``; defaults to ``config.initial_pose``.
+        :raises ValueError: if the pose is not 3 finite numbers.
+        """
+        start = _check_pose(pose, self._config.initial_pose)
+        self._pose = start.copy()
+        self._true_pose = start.copy()
+        self._angles = np.zeros(2)  # true wheel angles [left, right]
+        self._noise = np.zeros(2)   # reading noise of the last tick [left, right]
+        self._v_cmd = 0.0
+        self._w_cmd = 0.0
+        self._rng = np.random.default_rng(self._config.seed)
+        self._plant = None
+        self._last = StepOutput(math.nan, start.copy(), 0.0, 0.0, np.zeros(2), np.zeros(2),
+                                np.zeros(2), start.copy(), 0.0, 0.0, 0.0, 0.0)
+
+    def set_command(self, v: float, omega: float, stamp: float) -> bool:
+        """
+        Take a new velocity command.
+
+        :param v: linear velocity, m/s.
+        :param omega: angular velocity, rad/s.
+        :param stamp: when it was given, s (the timeout counts from here).
+        :returns: False, changing nothing, if v, omega or stamp is not finite.
+        """
+        try:
+            v, omega, stamp = float(v), float(omega), float(stamp)
+        except (TypeError, ValueError):
+            return False
+        if not (math.isfinite(v) and math.isfinite(omega) and math.isfinite(stamp)):
+            return False
+        self._cmd = (v, omega)
+        self._stamp = stamp
+        return True
+
+    def _make_plant(self) -> Any:
+        from diffdrive_ros.core.dynamics import DynamicPlant  # needed by this model only
+
+        cfg = self._config
+        true = cfg.true_geometry
+        self._plant = DynamicPlant(
+            mass=cfg.mass, inertia=cfg.inertia,
+            wheel_radius=(true.left_radius + true.right_radius) / 2.0,
+            wheel_separation=true.separation, max_wheel_torque=cfg.max_wheel_torque,
+            wheel_friction=cfg.wheel_friction)
+        return self._plant
+
+    def step(self, now: float, dt: float) -> StepOutput:
+        """
+        Advance one tick (steps 1-6 of the module docstring).
+
+        :param now: the tick time, s (for the command timeout).
+        :param dt: time since the previous tick, s; ``dt <= 0`` (or not finite) moves nothing
+            and returns the previous outputs with ``stamp = now``.
+        :returns: the outputs of this tick.
+        """
+        cfg = self._config
+        dt = float(dt)
+        if not (dt > 0 and math.isfinite(dt)):
+            self._last = replace(self._last, stamp=float(now), pose=self._pose.copy(),
+                                 true_pose=self._true_pose.copy())
+            return self._copy(self._last)
+        # 1 target, with the timeout
+        v_t, w_t = self._cmd
+        if cfg.cmd_vel_timeout > 0 and now - self._stamp > cfg.cmd_vel_timeout:
+            v_t, w_t = 0.0, 0.0
+        # 2 rate limits
+        self._v_cmd = _limit_float(v_t, self._v_cmd, dt, *cfg.linear.as_floats())
+        self._w_cmd = _limit_float(w_t, self._w_cmd, dt, *cfg.angular.as_floats())
+        # 3 IK (eq. 1.6) and 4 saturation, believed geometry
+        w_r, w_l = saturate(*inverse(self._v_cmd, self._w_cmd, cfg.geometry),
+                            cfg.max_wheel_speed)
+        slip = np.array([1.0 - cfg.left_wheel_slip, 1.0 - cfg.right_wheel_slip])
+        integrator = INTEGRATORS[cfg.integration_method]
+        # 5 the body moves
+        if cfg.model == 'dynamic':
+            plant = self._plant if self._plant is not None else self._make_plant()
+            v_sat, w_sat = forward(w_r, w_l, cfg.geometry)
+            result = plant.step(self._true_pose, float(v_sat), float(w_sat), dt)
+            true_pose = np.asarray(result.pose, dtype=float)
+            true_v, true_w = float(result.v), float(result.omega)
+            turned = np.asarray(result.wheel_travel, dtype=float) / slip
+            rates = turned / dt
+            efforts = np.asarray(result.torques, dtype=float).copy()
+        else:
+            rates = np.array([w_l, w_r], dtype=float)
+            true_v, true_w = (float(x) for x in forward(rates[1] * slip[1], rates[0] * slip[0],
+                                                        cfg.true_geometry))
+            turned = rates * dt
+            true_pose = integrator(self._true_pose, true_v, true_w, dt)
+            efforts = np.zeros(2)
+        # 6 encoders and odometry
+        self._angles = self._angles + turned
+        if cfg.encoder_noise_stddev > 0:
+            noise = self._rng.standard_normal(2) * cfg.encoder_noise_stddev
+            measured = rates + (noise - self._noise) / dt
+            self._noise = noise
+        else:
+            measured = rates
+            self._noise = np.zeros(2)
+        v, w = (float(x) for x in forward(measured[1], measured[0], cfg.geometry))
+        self._pose = integrator(self._pose, v, w, dt)
+        self._true_pose = true_pose
+        self._last = StepOutput(float(now), self._pose.copy(), v, w, self._angles + self._noise,
+                                np.array(measured, dtype=float), efforts, true_pose.copy(),
+                                true_v, true_w, self._v_cmd, self._w_cmd)
+        return self._copy(self._last)
+
+    @staticmethod
+    def _copy(out: StepOutput) -> StepOutput:
+        return replace(out, pose=out.pose.copy(), wheel_angles=out.wheel_angles.copy(),
+                       wheel_speeds=out.wheel_speeds.copy(),
+                       wheel_efforts=out.wheel_efforts.copy(), true_pose=out.true_pose.copy())
+
+
+OUTPUT_KEYS = ('stamp', 'pose', 'v', 'omega', 'wheel_angles', 'wheel_speeds', 'wheel_efforts',
+               'true_pose', 'true_v', 'true_omega', 'cmd_v', 'cmd_omega')
+
+
+def _commands(cmd_times: ArrayLike, cmd_v: ArrayLike,
+              cmd_omega: ArrayLike) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validate commands, drop the non-finite ones (as set_command does), sort by time."""
+    ct = np.atleast_1d(np.asarray(cmd_times, dtype=float))
+    cv = np.atleast_1d(np.asarray(cmd_v, dtype=float))
+    cw = np.atleast_1d(np.asarray(cmd_omega, dtype=float))
+    if not (ct.ndim == cv.ndim == cw.ndim == 1 and ct.size == cv.size == cw.size):
+        raise ValueError(f'cmd_times, cmd_v and cmd_omega must be 1-D of one length, got '
+                         f'shapes {ct.shape}, {cv.shape}, {cw.shape}')
+    keep = np.isfinite(ct) & np.isfinite(cv) & np.isfinite(cw)
+    ct, cv, cw = ct[keep], cv[keep], cw[keep]
+    order = np.argsort(ct, kind='stable')
+    return ct[order], cv[order], cw[order]
+
+
+def _simulate_stepping(config: BaseConfig, ct: np.ndarray, cv: np.ndarray, cw: np.ndarray,
+                       ticks: np.ndarray) -> Dict[str, np.ndarray]:
+    sim = BaseSimulator(config)
+    outs = []
+    j, n_cmd = 0, ct.size
+    prev = ticks[0] if ticks.size else 0.0
+    for t in ticks.tolist():
+        while j < n_cmd and ct[j] <= t:
+            sim.set_command(cv[j], cw[j], ct[j])
+            j += 1
+        outs.append(sim.step(t, t - prev))
+        prev = t
+    result = {}
+    for key in OUTPUT_KEYS:
+        values = [getattr(o, key) for o in outs]
+        width = {'pose': 3, 'true_pose': 3, 'wheel_angles': 2, 'wheel_speeds': 2,
+                 'wheel_efforts': 2}.get(key)
+        result[key] = (np.array(values, dtype=float).reshape(-1, width) if width
+                       else np.array(values, dtype=float))
+    return result
+
+
+def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_omega: ArrayLike,
+             tick_times: ArrayLike) -> Dict[str, np.ndarray]:
+    """
+    Run the base over a whole command sequence at once (bag replay).
+
+    The result equals a fresh :class:`BaseSimulator` stepped at each tick time ``t_k`` with
+    ``dt = t_k - t_{k-1}`` (``dt = 0`` for the first tick, so the run starts at rest at
+    ``tick_times[0]``), after every command with time ``<= t_k`` was given to
+    :meth:`BaseSimulator.set_command` in time order (the command time is its stamp;
+    non-finite commands are dropped, as ``set_command`` refuses them). The kinematic model is
+    vectorised; the dynamic model steps the plant tick by tick.
+
+    :param config: the configuration.
+    :param cmd_times: command times, s, length M.
+    :param cmd_v: commanded linear velocities, m/s, length M.
+    :param cmd_omega: commanded angular velocities, rad/s, length M.
+    :param tick_times: simulation ticks, s, length N, finite.
+    :returns: arrays keyed as :class:`StepOutput`'s fields: ``'stamp'``, ``'v'``, ``'omega'``,
+        ``'true_v'``, ``'true_omega'``, ``'cmd_v'``, ``'cmd_omega'`` of shape (N,);
+        ``'pose'``, ``'true_pose'`` (N, 3); ``'wheel_angles'``, ``'wheel_speeds'``,
+        ``'wheel_efforts'`` (N, 2), wheels ordered ``[left, right]``.
+    :raises ValueError: on arrays of the wrong shape or non-finite tick times.
+    """
+    ct, cv, cw = _commands(cmd_times, cmd_v, cmd_omega)
+    ticks = np.atleast_1d(np.asarray(tick_times, dtype=float))
+    if ticks.ndim != 1 or not np.all(np.isfinite(ticks)):
+        raise ValueError('tick_times must be a 1-D array of finite times')
+    if config.model == 'dynamic':
+        return _simulate_stepping(config, ct, cv, cw, ticks)
+    n = ticks.size
+    dts = np.diff(ticks, prepend=ticks[:1]) if n else np.zeros(0)
+    # 1 targets: last command at or before each tick, zero when none or timed out
+    idx = np.searchsorted(ct, ticks, side='right') - 1
+    has = idx >= 0
+    safe = np.maximum(idx, 0)
+    if ct.size:
+        stale = ~has
+        if config.cmd_vel_timeout > 0:
+            stale |= ticks - ct[safe] > config.cmd_vel_timeout
+        v_t = np.where(stale, 0.0, cv[safe])
+        w_t = np.where(stale, 0.0, cw[safe])
+    else:
+        v_t = w_t = np.zeros(n)
+    # only ticks where time passes change anything; the others repeat the previous outputs
+    moving = dts > 0
+    mt, mdt = ticks[moving], dts[moving]
+    m = mt.size
+    # 2 rate limits
+    v_cmd = limit_sequence(v_t[moving], mdt, 0.0, config.linear)
+    w_cmd = limit_sequence(w_t[moving], mdt, 0.0, config.angular)
+    # 3 IK, 4 saturation
+    w_r, w_l = saturate(*inverse(v_cmd, w_cmd, config.geometry), config.max_wheel_speed)
+    rates = np.stack([w_l, w_r], axis=-1).reshape(m, 2)
+    # 5 the body (true geometry, slip)
+    keep_l, keep_r = 1.0 - config.left_wheel_slip, 1.0 - config.right_wheel_slip
+    true_v, true_w = forward(rates[:, 1] * keep_r, rates[:, 0] * keep_l, config.true_geometry)
+    pose0 = np.array(config.initial_pose, dtype=float)
+    true_pose = integrate(config.integration_method, pose0, true_v, true_w, mdt)
+    # 6 encoders, odometry
+    turned = rates * mdt[:, None]
+    angles = np.empty((m, 2))
+    for wheel in range(2):
+        angles[:, wheel] = np.cumsum(np.concatenate(([0.0], turned[:, wheel])))[1:]
+    if config.encoder_noise_stddev > 0:
+        rng = np.random.default_rng(config.seed)
+        noise = rng.standard_normal((m, 2)) * config.encoder_noise_stddev
+        before = np.concatenate([np.zeros((1, 2)), noise])[:m]
+        measured = rates + (noise - before) / mdt[:, None]
+        readings = angles + noise
+    else:
+        measured = rates
+        readings = angles + np.zeros((m, 2))
+    v, w = forward(measured[:, 1], measured[:, 0], config.geometry)
+    pose = integrate(config.integration_method, pose0, v, w, mdt)
+    # expand: row 0 is the state before the first moving tick
+    sel = None if m == n else np.cumsum(moving)
+
+    def fill(initial: ArrayLike, values: np.ndarray) -> np.ndarray:
+        values = np.asarray(values, dtype=float)
+        if sel is None:
+            return values.reshape((n,) + values.shape[1:])
+        first = np.broadcast_to(np.asarray(initial, dtype=float), (1,) + values.shape[1:])
+        return np.concatenate([first, values.reshape((m,) + values.shape[1:])])[sel]
+
+    return {
+        'stamp': ticks.copy(),
+        'pose': fill(pose0, pose),
+        'v': fill(0.0, v),
+        'omega': fill(0.0, w),
+        'wheel_angles': fill(0.0, readings),
+        'wheel_speeds': fill(0.0, measured),
+        'wheel_efforts': np.zeros((n, 2)),
+        'true_pose': fill(pose0, true_pose),
+        'true_v': fill(0.0, true_v),
+        'true_omega': fill(0.0, true_w),
+        'cmd_v': fill(0.0, v_cmd),
+        'cmd_omega': fill(0.0, w_cmd),
+    }
