@@ -1,0 +1,205 @@
+"""
+Feedforward (eqs. 1.12-1.13) and closed-loop trajectory tracking (Kanayama et al. 1990).
+
+Feedforward, for a reference ``x(t), y(t)`` from :mod:`.trajectories`:
+
+* eq. 1.12: ``v = +-sqrt(x'^2 + y'^2)``, the sign being the direction of travel (-1 when the
+  trajectory is driven in reverse; the heading then stays tangent, plus pi);
+* eq. 1.13: ``omega = (x' y'' - y' x'') / (x'^2 + y'^2)``.
+
+**Zero-speed rule.** Where the path speed is zero (before the start, after the stop, at a
+cusp) eq. 1.13 is 0/0. :func:`feedforward` divides by ``max(x'^2 + y'^2, eps^2)`` with
+``eps`` = :data:`SPEED_EPS` and clips the result to ``+-omega_limit``. Above ``eps`` this is eq.
+1.13 exactly. Below it, ``|x' y'' - y' x''| <= |p'| |p''|`` gives
+``|omega| <= |p''| |p'| / eps^2 <= |p''| / eps``, which goes to 0 with the speed wherever the
+path comes to rest smoothly (``x' y'' - y' x''`` is cubic in the speed along a regular path,
+so there ``omega = speed * curvature`` is recovered to within ``eps * curvature``); the clip
+bounds it everywhere else. At rest the command is therefore ``v = omega = 0`` and the heading is
+held at the tangent direction (:class:`.trajectories.Sample`).
+
+The wheel speeds follow by eq. 1.6 (:func:`wheel_speeds`, which calls
+:func:`.kinematics.inverse`).
+
+**Feedback.** The tracking law of Y. Kanayama, Y. Kimura, F. Miyazaki and T. Noguchi, "A stable
+tracking control method for an autonomous mobile robot", Proc. IEEE ICRA 1990, pp. 384-389.
+With the pose error in the robot frame
+
+    e_x = cos(theta) (x_r - x) + sin(theta) (y_r - y)
+    e_y = -sin(theta) (x_r - x) + cos(theta) (y_r - y)
+    e_theta = theta_r - theta (wrapped)
+
+the command is
+
+    v = v_r cos(e_theta) + k_x e_x
+    omega = omega_r + v_r (k_y e_y + k_theta sin(e_theta))
+
+with gains ``k_x`` (1/s), ``k_y`` (1/m^2), ``k_theta`` (1/m), all > 0; the paper proves the
+reference pose is a stable equilibrium for ``v_r > 0`` and suggests ``k_theta = 2 sqrt(k_y)``
+(critical damping of the linearised lateral error). For reverse driving (``v_r < 0``) the
+same law is applied with ``|v_r|`` in the omega term and ``k_y e_y`` negated, which is the
+forward law for the mirrored robot (x -> -x, y -> -y), so it stays stable.
+It corrects an initial pose offset, a wrong wheel radius and disturbances (§1.3), where the
+feedforward alone keeps whatever error it started with.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Tuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .integrators import wrap_angle
+from .kinematics import Geometry, inverse
+from .trajectories import Sample
+
+#: Path speed (m/s) below which eq. 1.13's denominator is floored at ``SPEED_EPS**2``.
+SPEED_EPS = 1e-6
+#: Default bound on the feedforward yaw rate (rad/s).
+OMEGA_LIMIT = 100.0
+
+Pair = Tuple[np.ndarray, np.ndarray]
+
+
+def feedforward_from_derivatives(dx: ArrayLike, dy: ArrayLike, ddx: ArrayLike, ddy: ArrayLike,
+                                 direction: ArrayLike = 1.0, *, eps: float = SPEED_EPS,
+                                 omega_limit: float = OMEGA_LIMIT) -> Pair:
+    """
+    Feedforward ``v`` by eq. 1.12 and ``omega`` by eq. 1.13 from the path derivatives.
+
+    :param dx: x' (m/s).
+    :param dy: y' (m/s).
+    :param ddx: x'' (m/s^2).
+    :param ddy: y'' (m/s^2).
+    :param direction: +1 forwards, -1 in reverse: the sign chosen in eq. 1.12.
+    :param eps: the zero-speed floor of eq. 1.13's denominator (m/s), see the module doc.
+    :param omega_limit: bound on ``|omega|`` (rad/s).
+    :returns: ``(v, omega)``.
+    """
+    dx, dy, ddx, ddy = (np.asarray(a, dtype=float) for a in (dx, dy, ddx, ddy))
+    speed2 = dx * dx + dy * dy
+    v = np.sign(direction) * np.sqrt(speed2)
+    omega = (dx * ddy - dy * ddx) / np.maximum(speed2, eps * eps)
+    return v, np.clip(omega, -omega_limit, omega_limit)
+
+
+def feedforward(sample: Sample, *, eps: float = SPEED_EPS,
+                omega_limit: float = OMEGA_LIMIT) -> Pair:
+    """
+    Feedforward ``(v, omega)`` of a sampled reference, eqs. 1.12-1.13 (zero-speed rule above).
+
+    :param sample: the reference at some times.
+    :param eps: the zero-speed floor (m/s).
+    :param omega_limit: bound on ``|omega|`` (rad/s).
+    :returns: ``(v, omega)``, each of the sample's shape.
+    """
+    return feedforward_from_derivatives(sample.dx, sample.dy, sample.ddx, sample.ddy,
+                                        sample.direction, eps=eps, omega_limit=omega_limit)
+
+
+def wheel_speeds(v: ArrayLike, omega: ArrayLike, geometry: Geometry) -> Pair:
+    """
+    Wheel speeds that realise ``(v, omega)``, eq. 1.6.
+
+    :param v: forward speed (m/s).
+    :param omega: yaw rate (rad/s).
+    :param geometry: the wheel geometry.
+    :returns: ``(w_r, w_l)`` (rad/s).
+    """
+    return inverse(v, omega, geometry)
+
+
+@dataclass(frozen=True)
+class Gains:
+    """
+    Kanayama gains.
+
+    :param k_x: along-track gain (1/s).
+    :param k_y: cross-track gain (1/m^2).
+    :param k_theta: heading gain (1/m).
+    """
+
+    k_x: float = 2.0
+    k_y: float = 16.0
+    k_theta: float = 8.0
+
+    def __post_init__(self) -> None:
+        """Check the gains are finite and >= 0."""
+        for name in ('k_x', 'k_y', 'k_theta'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'gains.{name} = {value!r} is invalid: must be finite, >= 0')
+
+
+def robot_frame_error(pose: ArrayLike, reference: ArrayLike) -> np.ndarray:
+    """
+    Return the reference pose seen from the robot, ``[e_x, e_y, e_theta]`` (Kanayama's error).
+
+    :param pose: robot poses ``[x, y, theta]``, shape (..., 3).
+    :param reference: reference poses ``[x_r, y_r, theta_r]``, shape (..., 3).
+    :returns: the errors, shape (..., 3); ``e_theta`` wrapped to (-pi, pi].
+    """
+    pose = np.asarray(pose, dtype=float)
+    ref = np.asarray(reference, dtype=float)
+    dx = ref[..., 0] - pose[..., 0]
+    dy = ref[..., 1] - pose[..., 1]
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    e_th = wrap_angle(ref[..., 2] - pose[..., 2])
+    return np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy, e_th), axis=-1)
+
+
+def path_error(pose: ArrayLike, reference: ArrayLike) -> np.ndarray:
+    """
+    Return the robot seen from the reference: ``[along, cross, heading]`` errors.
+
+    ``along`` is the robot's offset ahead of the reference pose along its heading, ``cross``
+    the offset to its left, ``heading = theta - theta_r`` (wrapped), all at the same time.
+    This is what ``tracking_error`` publishes.
+
+    :param pose: robot poses, shape (..., 3).
+    :param reference: reference poses, shape (..., 3).
+    :returns: the errors, shape (..., 3).
+    """
+    pose = np.asarray(pose, dtype=float)
+    ref = np.asarray(reference, dtype=float)
+    dx = pose[..., 0] - ref[..., 0]
+    dy = pose[..., 1] - ref[..., 1]
+    c, s = np.cos(ref[..., 2]), np.sin(ref[..., 2])
+    e_th = wrap_angle(pose[..., 2] - ref[..., 2])
+    return np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy, e_th), axis=-1)
+
+
+def kanayama(v_r: ArrayLike, omega_r: ArrayLike, error: ArrayLike, gains: Gains) -> Pair:
+    """
+    Apply the Kanayama et al. (1990) tracking law (see the module doc).
+
+    :param v_r: reference (feedforward) speed (m/s); negative when reversing.
+    :param omega_r: reference yaw rate (rad/s).
+    :param error: ``[e_x, e_y, e_theta]`` from :func:`robot_frame_error`, shape (..., 3).
+    :param gains: the gains.
+    :returns: the commanded ``(v, omega)``.
+    """
+    v_r = np.asarray(v_r, dtype=float)
+    error = np.asarray(error, dtype=float)
+    e_x, e_y, e_th = error[..., 0], error[..., 1], error[..., 2]
+    direction = np.where(v_r < 0.0, -1.0, 1.0)
+    v = v_r * np.cos(e_th) + gains.k_x * e_x
+    omega = np.asarray(omega_r, dtype=float) + np.abs(v_r) * (
+        direction * gains.k_y * e_y + gains.k_theta * np.sin(e_th))
+    return v, omega
+
+
+def track(pose: ArrayLike, sample: Sample, gains: Gains, *, eps: float = SPEED_EPS,
+          omega_limit: float = OMEGA_LIMIT) -> Pair:
+    """
+    Tracking command: the feedforward of ``sample`` plus Kanayama feedback on ``pose``.
+
+    :param pose: robot poses, shape (..., 3) matching the sample's shape.
+    :param sample: the reference at the same times.
+    :param gains: the gains.
+    :param eps: zero-speed floor of eq. 1.13 (m/s).
+    :param omega_limit: bound on the feedforward ``|omega|`` (rad/s).
+    :returns: ``(v, omega)``.
+    """
+    v_r, omega_r = feedforward(sample, eps=eps, omega_limit=omega_limit)
+    return kanayama(v_r, omega_r, robot_frame_error(pose, sample.pose), gains)

@@ -1,0 +1,577 @@
+"""
+Reference trajectories ``x(t), y(t)`` with analytic first and second time derivatives.
+
+The inverse-kinematics problem of §1.3 asks for a smooth reference whose velocity and
+acceleration are defined; eqs. 1.12-1.13 (:mod:`.tracking`) turn them into ``v(t)`` and
+``omega(t)``. Every shape here gives ``x, y``, ``x', y'`` and ``x'', y''`` in closed form (the
+spline by the chain rule through its arc-length parametrisation, never by finite differences),
+vectorised over arrays of times.
+
+Shapes, each in its own *shape frame*, as a function of the lap time ``tau``:
+
+* :class:`Line`: ``p = start + speed tau (cos h, sin h)``, one lap is ``length / speed``.
+* :class:`Circle`: ``p = c + R (cos phi, sin phi)``, ``phi = phi0 + d Omega tau`` with
+  ``d = +1`` counter-clockwise, ``-1`` clockwise; ``v = R Omega``, ``omega = d Omega``.
+* :class:`FigureEight`: the lemniscate of Gerono, ``x = a sin(w tau)``,
+  ``y = a sin(w tau) cos(w tau)``, ``w = 2 pi / T``. It starts at the crossing point (the
+  origin) heading 45 degrees, and its path speed ``a w sqrt(cos^2(w tau) + cos^2(2 w tau))``
+  never vanishes (its minimum is ``a w sqrt(7) / 4``, where ``cos^2(w tau) = 3/8``).
+* :class:`Sine`: ``x = u tau``, ``y = A sin(2 pi x / lambda)``; ``u`` is the forward (x) speed,
+  one lap is one wavelength.
+* :class:`Waypoints`: a natural cubic spline (C2, zero curvature at both ends) through the
+  points, its knots placed at arc length, and the arc-length function ``s(q)`` of the spline
+  parameter ``q`` integrated numerically (Gauss-Legendre) once at construction. It is driven by a
+  time scaling ``s(t)``: speed rises as ``V (1 - cos(pi t / t_a)) / 2`` over the ramp time
+  ``t_a``, cruises at ``V`` and falls symmetrically to rest at the end, so ``s, s', s''`` are
+  continuous. ``q(s)`` is found by Newton's method on the exact arc-length integral, and
+  ``p' = p_q q'``, ``p'' = p_qq q'^2 + p_q q''`` with ``q' = s' / |p_q|``,
+  ``q'' = (s'' - q'^2 (p_q . p_qq) / |p_q|) / |p_q|``.
+
+:class:`Trajectory` places a shape in the world: a rigid ``offset`` pose ``[x, y, yaw]`` (the
+shape frame's pose in the output frame), a ``start_time``, ``loop`` and ``reverse``:
+
+* before ``start_time`` the reference rests at its first point; run once (``loop=False``), it
+  rests at its last point after one lap. At rest the derivatives are zero.
+* ``loop=True``: circle and figure-eight repeat their closed lap, line and sine simply continue
+  (their formula holds for any ``tau >= 0``), and waypoints start the lap again from the first
+  point (a jump unless the path is closed, i.e. its last point is its first).
+* ``reverse=True`` drives the same ``x(t), y(t)`` backwards: the body faces away from the
+  direction of travel, so ``v < 0`` (the minus sign of eq. 1.12) and the heading is the
+  tangent plus pi; ``omega`` (eq. 1.13) is unchanged.
+
+The reference heading is ``atan2(y', x')`` (plus pi in reverse). Where the speed is zero (at
+rest, or as the spline starts and stops) it is the direction of the shape's geometric tangent
+at that point (``p_q`` for the spline, the lap-time derivative for the others), which is the
+limit of ``atan2(y', x')`` and is never zero for these shapes.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Sequence, Tuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+_TWO_PI = 2.0 * math.pi
+
+#: Gauss-Legendre nodes and weights on [0, 1], for arc-length integrals of the spline.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(10)
+_GL_X = (_GL_X + 1.0) / 2.0
+_GL_W = _GL_W / 2.0
+
+Arrays = Tuple[np.ndarray, ...]
+
+
+@dataclass(frozen=True)
+class Sample:
+    """
+    A reference sampled at times ``t`` (every field has the shape of ``t``).
+
+    :param t: the times (s).
+    :param x: position x (m).
+    :param y: position y (m).
+    :param dx: x' (m/s).
+    :param dy: y' (m/s).
+    :param ddx: x'' (m/s^2).
+    :param ddy: y'' (m/s^2).
+    :param heading: the reference heading theta_r (rad, wrapped to (-pi, pi]): the tangent
+        ``atan2(y', x')``, plus pi when reversing, defined also where the speed is zero.
+    :param direction: +1 driving forwards, -1 in reverse (the sign of eq. 1.12).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    ddx: np.ndarray
+    ddy: np.ndarray
+    heading: np.ndarray
+    direction: float
+
+    @property
+    def pose(self) -> np.ndarray:
+        """Return the reference poses ``[x, y, theta_r]``, shape ``t.shape + (3,)``."""
+        return np.stack(np.broadcast_arrays(self.x, self.y, self.heading), axis=-1)
+
+    @property
+    def speed(self) -> np.ndarray:
+        """Return the path speed ``sqrt(x'^2 + y'^2)`` (m/s), the magnitude in eq. 1.12."""
+        return np.hypot(self.dx, self.dy)
+
+
+class Shape:
+    """
+    A path in its own frame, as a function of lap time ``tau`` (s).
+
+    Subclasses set :attr:`lap_time` (s), :attr:`closed` (the lap ends where it starts, with the
+    same velocity) and :attr:`continues` (the formula holds for every ``tau >= 0``), and
+    implement :meth:`evaluate`.
+    """
+
+    name = 'shape'
+    lap_time: float = math.inf
+    closed = False
+    continues = False
+
+    def evaluate(self, tau: np.ndarray) -> Arrays:
+        """
+        Evaluate the shape.
+
+        :param tau: lap times (s), an array.
+        :returns: ``x, y, x', y', x'', y'', tx, ty`` where ``(tx, ty)`` is a nonzero tangent
+            direction (used for the heading where the speed is zero).
+        """
+        raise NotImplementedError
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f'{name} = {value!r} is invalid: must be a finite number > 0')
+    return value
+
+
+def _finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{name} = {value!r} is invalid: must be a finite number')
+    return value
+
+
+def _point(name: str, value: Sequence[float]) -> Tuple[float, float]:
+    if len(value) != 2:
+        raise ValueError(f'{name} = {list(value)!r} is invalid: must be 2 numbers [x, y]')
+    return _finite(name, value[0]), _finite(name, value[1])
+
+
+class Line(Shape):
+    """A straight line from ``start`` along ``heading`` at constant ``speed`` for ``length``."""
+
+    name = 'line'
+    continues = True
+
+    def __init__(self, start: Sequence[float] = (0.0, 0.0), heading: float = 0.0,
+                 speed: float = 0.2, length: float = 2.0) -> None:
+        """
+        Build the line.
+
+        :param start: first point ``[x, y]`` (m).
+        :param heading: direction of travel (rad).
+        :param speed: path speed (m/s), > 0.
+        :param length: length of one lap (m), > 0; with loop the line simply goes on.
+        :raises ValueError: on a non-finite or out-of-range value.
+        """
+        self.start = _point('line.start', start)
+        self.heading = _finite('line.heading', heading)
+        self.speed = _positive('line.speed', speed)
+        self.length = _positive('line.length', length)
+        self.lap_time = self.length / self.speed
+
+    def evaluate(self, tau: np.ndarray) -> Arrays:
+        """Evaluate the line (see :meth:`Shape.evaluate`)."""
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        d = self.speed * tau
+        zero = np.zeros_like(tau)
+        vx = np.full_like(tau, self.speed * c)
+        vy = np.full_like(tau, self.speed * s)
+        return self.start[0] + c * d, self.start[1] + s * d, vx, vy, zero, zero, vx, vy
+
+
+class Circle(Shape):
+    """A circle about ``centre`` of ``radius``, at ``angular_rate``, ccw or cw."""
+
+    name = 'circle'
+    closed = True
+    continues = True
+
+    def __init__(self, centre: Sequence[float] = (0.0, 1.0), radius: float = 1.0,
+                 angular_rate: float = 0.2, direction: str = 'ccw',
+                 start_angle: float = -math.pi / 2.0) -> None:
+        """
+        Build the circle.
+
+        :param centre: centre ``[x, y]`` (m).
+        :param radius: R (m), > 0.
+        :param angular_rate: Omega (rad/s), > 0; the robot's yaw rate is +-Omega.
+        :param direction: ``'ccw'`` (omega = +Omega) or ``'cw'`` (omega = -Omega).
+        :param start_angle: polar angle of the first point about the centre (rad); the
+            default with centre ``[0, R]`` starts at the origin heading +x (ccw).
+        :raises ValueError: on a non-finite or out-of-range value.
+        """
+        self.centre = _point('circle.centre', centre)
+        self.radius = _positive('circle.radius', radius)
+        self.angular_rate = _positive('circle.angular_rate', angular_rate)
+        if direction not in ('ccw', 'cw'):
+            raise ValueError(f'circle.direction = {direction!r} is invalid: must be ccw or cw')
+        self.sign = 1.0 if direction == 'ccw' else -1.0
+        self.start_angle = _finite('circle.start_angle', start_angle)
+        self.lap_time = _TWO_PI / self.angular_rate
+
+    def evaluate(self, tau: np.ndarray) -> Arrays:
+        """Evaluate the circle (see :meth:`Shape.evaluate`)."""
+        rate = self.sign * self.angular_rate
+        phi = self.start_angle + rate * tau
+        c, s = np.cos(phi), np.sin(phi)
+        r = self.radius
+        dx, dy = -r * rate * s, r * rate * c
+        w2 = self.angular_rate ** 2
+        return (self.centre[0] + r * c, self.centre[1] + r * s, dx, dy,
+                -r * w2 * c, -r * w2 * s, dx, dy)
+
+
+class FigureEight(Shape):
+    """The lemniscate of Gerono ``x = a sin(w t)``, ``y = a sin(w t) cos(w t)``."""
+
+    name = 'figure_eight'
+    closed = True
+    continues = True
+
+    def __init__(self, size: float = 1.0, period: float = 30.0) -> None:
+        """
+        Build the figure-eight.
+
+        :param size: a (m), > 0: the lobes span ``x`` in ``[-a, a]``, ``y`` in ``[-a/2, a/2]``.
+        :param period: T (s), > 0, one full eight.
+        :raises ValueError: on a non-finite or out-of-range value.
+        """
+        self.size = _positive('figure_eight.size', size)
+        self.period = _positive('figure_eight.period', period)
+        self.lap_time = self.period
+
+    def evaluate(self, tau: np.ndarray) -> Arrays:
+        """Evaluate the figure-eight (see :meth:`Shape.evaluate`)."""
+        a, w = self.size, _TWO_PI / self.period
+        phi = w * tau
+        s1, c1 = np.sin(phi), np.cos(phi)
+        s2, c2 = np.sin(2.0 * phi), np.cos(2.0 * phi)
+        dx, dy = a * w * c1, a * w * c2
+        return (a * s1, 0.5 * a * s2, dx, dy,
+                -a * w * w * s1, -2.0 * a * w * w * s2, dx, dy)
+
+
+class Sine(Shape):
+    """A sine wave ``y = A sin(2 pi x / lambda)`` travelled at forward speed ``u = x'``."""
+
+    name = 'sine'
+    continues = True
+
+    def __init__(self, amplitude: float = 0.5, wavelength: float = 4.0,
+                 speed: float = 0.2) -> None:
+        """
+        Build the sine.
+
+        :param amplitude: A (m), >= 0.
+        :param wavelength: lambda (m), > 0; one lap is one wavelength.
+        :param speed: forward speed u = x' (m/s), > 0.
+        :raises ValueError: on a non-finite or out-of-range value.
+        """
+        self.amplitude = _finite('sine.amplitude', amplitude)
+        if self.amplitude < 0.0:
+            raise ValueError(f'sine.amplitude = {amplitude!r} is invalid: must be >= 0')
+        self.wavelength = _positive('sine.wavelength', wavelength)
+        self.speed = _positive('sine.speed', speed)
+        self.lap_time = self.wavelength / self.speed
+
+    def evaluate(self, tau: np.ndarray) -> Arrays:
+        """Evaluate the sine (see :meth:`Shape.evaluate`)."""
+        k = _TWO_PI / self.wavelength
+        u, amp = self.speed, self.amplitude
+        phase = k * u * tau
+        s, c = np.sin(phase), np.cos(phase)
+        dx = np.full_like(tau, u)
+        dy = amp * k * u * c
+        return (u * tau, amp * s, dx, dy, np.zeros_like(tau), -amp * k * k * u * u * s, dx, dy)
+
+
+def _natural_spline(knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """
+    Natural cubic spline coefficients, one row ``[a, b, c, d]`` per segment and column.
+
+    On segment i, ``S(q) = a + b r + c r^2 + d r^3`` with ``r = q - knots[i]``; the second
+    derivatives ``M`` solve the usual tridiagonal system with ``M_0 = M_n = 0``.
+
+    :param knots: increasing knots, shape (n+1,).
+    :param values: values at the knots, shape (n+1, k).
+    :returns: coefficients, shape (n, 4, k).
+    """
+    h = np.diff(knots)
+    n = len(h)
+    m = np.zeros_like(values)
+    if n >= 2:
+        slopes = np.diff(values, axis=0) / h[:, None]
+        rhs = 6.0 * (slopes[1:] - slopes[:-1])
+        diag = 2.0 * (h[:-1] + h[1:])
+        off = h[1:-1]
+        # Thomas algorithm for the (n-1) x (n-1) symmetric tridiagonal system.
+        cp = np.zeros(n - 1)
+        dp = np.zeros_like(rhs)
+        cp[0] = off[0] / diag[0] if n > 2 else 0.0
+        dp[0] = rhs[0] / diag[0]
+        for i in range(1, n - 1):
+            denom = diag[i] - off[i - 1] * cp[i - 1]
+            cp[i] = off[i] / denom if i < n - 2 else 0.0
+            dp[i] = (rhs[i] - off[i - 1] * dp[i - 1]) / denom
+        inner = np.zeros_like(rhs)
+        inner[-1] = dp[-1]
+        for i in range(n - 3, -1, -1):
+            inner[i] = dp[i] - cp[i] * inner[i + 1]
+        m[1:-1] = inner
+    a = values[:-1]
+    b = np.diff(values, axis=0) / h[:, None] - h[:, None] * (2.0 * m[:-1] + m[1:]) / 6.0
+    c = m[:-1] / 2.0
+    d = np.diff(m, axis=0) / (6.0 * h[:, None])
+    return np.stack([a, b, c, d], axis=1)
+
+
+class Waypoints(Shape):
+    """A C2 natural cubic spline through points, at constant speed with smooth start and stop."""
+
+    name = 'waypoints'
+
+    def __init__(self, points: ArrayLike, speed: float = 0.2, ramp_time: float = 2.0) -> None:
+        """
+        Build the spline and its time scaling.
+
+        Consecutive repeated points are dropped.
+
+        :param points: the waypoints, shape (n, 2), n >= 2 distinct consecutive points (m).
+        :param speed: cruise path speed V (m/s), > 0 (lowered if the path is too short to
+            reach it within the two ramps).
+        :param ramp_time: t_a (s), > 0: time from rest to cruise speed, and back.
+        :raises ValueError: on fewer than 2 points, a wrong shape or non-finite values.
+        """
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ValueError(f'waypoints.points has shape {pts.shape}: must be (n, 2)')
+        if not np.all(np.isfinite(pts)):
+            raise ValueError('waypoints.points contains non-finite numbers')
+        keep = np.ones(len(pts), dtype=bool)
+        keep[1:] = np.any(np.diff(pts, axis=0) != 0.0, axis=1)
+        pts = pts[keep]
+        if len(pts) < 2:
+            raise ValueError(
+                f'waypoints.points has {len(pts)} distinct point(s): at least 2 are needed')
+        self.speed = _positive('waypoints.speed', speed)
+        self.ramp_time = _positive('waypoints.ramp_time', ramp_time)
+        self.points = pts
+        self.closed = bool(np.all(pts[0] == pts[-1]))
+        # Knots at chord length, then twice at the spline's own arc length, so |p_q| ~ 1.
+        knots = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        for _ in range(3):
+            self._knots = knots
+            self._coef = _natural_spline(knots, pts)
+            seg = self._segment_lengths()
+            knots = np.concatenate([[0.0], np.cumsum(seg)])
+        self._cum = np.concatenate([[0.0], np.cumsum(seg)])
+        self.length = float(self._cum[-1])
+        # A table of arc length against q, 32 steps a segment, for Newton's first guess.
+        steps = np.linspace(0.0, 1.0, 33)[:-1]
+        h = np.diff(self._knots)
+        table_seg = np.repeat(np.arange(len(h)), len(steps))
+        table_r = np.tile(steps, len(h)) * h[table_seg]
+        self._table_q = np.append(self._knots[table_seg] + table_r, self._knots[-1])
+        self._table_s = np.append(self._cum[table_seg]
+                                  + self._partial_length(table_seg, table_r), self.length)
+        self.cruise_speed = min(self.speed, self.length / self.ramp_time)
+        self.lap_time = self.length / self.cruise_speed + self.ramp_time
+
+    # -- the spline in its parameter q ---------------------------------------------------------
+
+    def _poly(self, seg: np.ndarray, r: np.ndarray) -> Arrays:
+        """Return p, p_q, p_qq on segments ``seg`` at local parameter ``r`` (each (..., 2))."""
+        a, b, c, d = (self._coef[seg, i] for i in range(4))
+        r = r[..., None]
+        p = a + r * (b + r * (c + r * d))
+        dp = b + r * (2.0 * c + 3.0 * r * d)
+        ddp = 2.0 * c + 6.0 * r * d
+        return p, dp, ddp
+
+    def _partial_length(self, seg: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Arc length from the start of segment ``seg`` to local parameter ``r``."""
+        nodes = r[..., None] * _GL_X
+        _, dp, _ = self._poly(seg[..., None], nodes)
+        return r * np.sum(np.hypot(dp[..., 0], dp[..., 1]) * _GL_W, axis=-1)
+
+    def _segment_lengths(self) -> np.ndarray:
+        seg = np.arange(len(self._knots) - 1)
+        return self._partial_length(seg, np.diff(self._knots))
+
+    def locate(self, s: ArrayLike) -> Tuple[np.ndarray, np.ndarray]:
+        """
+        Invert the arc length: segment index and local parameter of arc length ``s``.
+
+        :param s: arc lengths in ``[0, length]`` (m).
+        :returns: ``(segment, r)``.
+        """
+        s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
+        seg = np.clip(np.searchsorted(self._cum, s, side='right') - 1, 0, len(self._cum) - 2)
+        h = np.diff(self._knots)[seg]
+        rest = s - self._cum[seg]
+        r = np.clip(np.interp(s, self._table_s, self._table_q) - self._knots[seg], 0.0, h)
+        for _ in range(3):
+            _, dp, _ = self._poly(seg, r)
+            speed = np.hypot(dp[..., 0], dp[..., 1])
+            r = np.clip(r - (self._partial_length(seg, r) - rest) / speed, 0.0, h)
+        return seg, r
+
+    # -- the time scaling s(t) -----------------------------------------------------------------
+
+    def scaling(self, tau: ArrayLike) -> Arrays:
+        """
+        Return ``s, s', s''`` of the smooth start-cruise-stop time scaling at lap time ``tau``.
+
+        :param tau: lap times in ``[0, lap_time]`` (s).
+        """
+        tau = np.clip(np.asarray(tau, dtype=float), 0.0, self.lap_time)
+        v, ta, total = self.cruise_speed, self.ramp_time, self.lap_time
+
+        def ramp(t: np.ndarray) -> Arrays:
+            x = np.pi * t / ta
+            return (v * (t / 2.0 - ta * np.sin(x) / _TWO_PI), v * (1.0 - np.cos(x)) / 2.0,
+                    v * np.pi * np.sin(x) / (2.0 * ta))
+
+        s_up, ds_up, dds_up = ramp(np.minimum(tau, ta))
+        back = np.minimum(total - tau, ta)
+        s_dn, ds_dn, dds_dn = ramp(back)
+        cruise = v * ta / 2.0 + v * (tau - ta)
+        up, down = tau < ta, tau > total - ta
+        s = np.where(up, s_up, np.where(down, self.length - s_dn, cruise))
+        ds = np.where(up, ds_up, np.where(down, ds_dn, v))
+        dds = np.where(up, dds_up, np.where(down, -dds_dn, 0.0))
+        return s, ds, dds
+
+    def evaluate(self, tau: np.ndarray) -> Arrays:
+        """Evaluate the spline along the time scaling (see :meth:`Shape.evaluate`)."""
+        s, ds, dds = self.scaling(tau)
+        seg, r = self.locate(s)
+        p, pq, pqq = self._poly(seg, r)
+        norm = np.hypot(pq[..., 0], pq[..., 1])
+        dq = ds / norm
+        ddq = (dds - dq * dq * np.sum(pq * pqq, axis=-1) / norm) / norm
+        vel = pq * dq[..., None]
+        acc = pqq * (dq * dq)[..., None] + pq * ddq[..., None]
+        return (p[..., 0], p[..., 1], vel[..., 0], vel[..., 1], acc[..., 0], acc[..., 1],
+                pq[..., 0], pq[..., 1])
+
+    def evaluate_q(self, q: ArrayLike) -> Arrays:
+        """
+        Evaluate the spline at its own parameter q (for tests: knots and continuity).
+
+        :param q: spline parameters in ``[0, knots[-1]]``.
+        :returns: ``p, p_q, p_qq``, each shape ``q.shape + (2,)``.
+        """
+        q = np.asarray(q, dtype=float)
+        seg = np.clip(np.searchsorted(self._knots, q, side='right') - 1, 0,
+                      len(self._knots) - 2)
+        return self._poly(seg, q - self._knots[seg])
+
+    @property
+    def knots(self) -> np.ndarray:
+        """Return the arc length of the spline at each waypoint (m)."""
+        return self._knots.copy()
+
+
+class Trajectory:
+    """A shape placed in the output frame and in time: offset, start time, loop, reverse."""
+
+    def __init__(self, shape: Shape, *, offset: Sequence[float] = (0.0, 0.0, 0.0),
+                 start_time: float = 0.0, loop: bool = False, reverse: bool = False) -> None:
+        """
+        Place a shape.
+
+        :param shape: the path in its own frame.
+        :param offset: pose ``[x, y, yaw]`` of the shape frame in the output frame.
+        :param start_time: when the lap begins (s, on the caller's clock).
+        :param loop: repeat (or continue) instead of stopping after one lap.
+        :param reverse: drive backwards along the same path (``v < 0``, heading + pi).
+        :raises ValueError: on a non-finite offset or start time.
+        """
+        if len(offset) != 3:
+            raise ValueError(f'offset = {list(offset)!r} is invalid: must be [x, y, yaw]')
+        self.shape = shape
+        self.offset = tuple(_finite('offset', o) for o in offset)
+        self.start_time = _finite('start_time', start_time)
+        self.loop = bool(loop)
+        self.reverse = bool(reverse)
+
+    @property
+    def name(self) -> str:
+        """Return the shape's name."""
+        return self.shape.name
+
+    @property
+    def lap_time(self) -> float:
+        """Return the duration of one lap (s)."""
+        return self.shape.lap_time
+
+    @property
+    def end_time(self) -> float:
+        """Return when the reference comes to rest (s); inf when looping."""
+        return math.inf if self.loop else self.start_time + self.lap_time
+
+    def restarted(self, start_time: float) -> 'Trajectory':
+        """
+        Return the same trajectory starting at another time.
+
+        :param start_time: the new start (s).
+        """
+        return Trajectory(self.shape, offset=self.offset, start_time=start_time,
+                          loop=self.loop, reverse=self.reverse)
+
+    def lap_times(self, t: ArrayLike) -> Tuple[np.ndarray, np.ndarray]:
+        """
+        Map times to lap times.
+
+        :param t: times (s).
+        :returns: ``(tau, moving)``: the lap time to evaluate and whether the reference moves.
+        """
+        tau = np.asarray(t, dtype=float) - self.start_time
+        lap = self.shape.lap_time
+        moving = tau >= 0.0
+        if self.loop:
+            if self.shape.closed or not self.shape.continues:
+                tau = np.remainder(tau, lap)
+        else:
+            moving &= tau <= lap
+            tau = np.minimum(tau, lap)
+        return np.maximum(tau, 0.0), moving
+
+    def sample(self, t: ArrayLike) -> Sample:
+        """
+        Sample the reference.
+
+        :param t: times (s), scalar or array.
+        :returns: positions, velocities, accelerations and headings at ``t``.
+        """
+        t = np.asarray(t, dtype=float)
+        tau, moving = self.lap_times(t)
+        x, y, dx, dy, ddx, ddy, tx, ty = self.shape.evaluate(np.atleast_1d(tau))
+        gate = np.atleast_1d(moving).astype(float)
+        x0, y0, yaw = self.offset
+        c, s = math.cos(yaw), math.sin(yaw)
+
+        def rot(u: np.ndarray, w: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+            return (c * u - s * w).reshape(t.shape), (s * u + c * w).reshape(t.shape)
+
+        px, py = rot(x, y)
+        vx, vy = rot(dx * gate, dy * gate)
+        ax, ay = rot(ddx * gate, ddy * gate)
+        heading = np.arctan2(ty, tx).reshape(t.shape) + yaw + (math.pi if self.reverse else 0.0)
+        heading = np.remainder(heading + math.pi, _TWO_PI) - math.pi
+        heading = np.where(heading <= -math.pi, heading + _TWO_PI, heading)
+        return Sample(t=t, x=px + x0, y=py + y0, dx=vx, dy=vy, ddx=ax, ddy=ay,
+                      heading=heading, direction=-1.0 if self.reverse else 1.0)
+
+    def path(self, count: int = 500) -> np.ndarray:
+        """
+        Return ``count`` poses evenly spaced in time over one lap (for a nav_msgs/Path).
+
+        :param count: number of poses, >= 2.
+        :returns: poses ``[x, y, theta_r]``, shape (count, 3).
+        """
+        count = max(int(count), 2)
+        times = self.start_time + np.linspace(0.0, self.lap_time, count)
+        plain = Trajectory(self.shape, offset=self.offset, start_time=self.start_time,
+                           loop=False, reverse=self.reverse)
+        return plain.sample(times).pose
