@@ -140,12 +140,18 @@ def _wheel_pair(names: Sequence[str], values: Sequence[float]) -> Tuple[float, f
     return (float(left), float(right))
 
 
+def _by_time(rows: List[Tuple[float, ...]]) -> np.ndarray:
+    """Rows as an array sorted by their first column (a bag is in file order, not time order)."""
+    a = np.array(rows, dtype=float)
+    return a[np.argsort(a[:, 0], kind='stable')]
+
+
 def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, source: str,
                          odom_topic: str = 'odom') -> Series:
     """
     Turn decoded bag messages into arrays.
 
-    :param messages: ``(topic, type name, log_time in ns, decoded message)`` tuples in time
+    :param messages: ``(topic, type name, log_time in ns, decoded message)`` tuples in any
         order (type names as ``pkg/msg/Type``; messages as dicts or message objects).
     :param source: the bag's name, for messages.
     :param odom_topic: the odometry topic (nav_msgs/Odometry), with or without leading slash.
@@ -158,6 +164,7 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
     cmd: List[Tuple[float, float, float]] = []
     wheels: List[Tuple[float, float, float]] = []
     path = None
+    path_time = -math.inf
     counts: Dict[str, int] = {}
     types: Dict[str, str] = {}
     for topic, msgtype, log_ns, msg in messages:
@@ -170,7 +177,8 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
                 (t, *_pose2d(_get(msg, 'pose.pose')), *_twist2d(_get(msg, 'twist.twist'))))
         elif name == REFERENCE_PATH and msgtype == 'nav_msgs/msg/Path':
             poses = _get(msg, 'poses')
-            if len(poses) >= 2:
+            if len(poses) >= 2 and t >= path_time:
+                path_time = t
                 path = np.array([_pose2d(_get(p, 'pose')) for p in poses], dtype=float)
         elif name == REFERENCE_POSE and msgtype == 'geometry_msgs/msg/PoseStamped':
             ref.append((t, *_pose2d(_get(msg, 'pose')), math.nan, math.nan))
@@ -186,10 +194,10 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
         raise PlotError(f"{source}: no {ODOMETRY_TYPE} messages on topic '/{want}'; "
                         f'topics in the bag: {listed}')
 
-    t0 = tracks[want][0][0]
+    t0 = min(row[0] for row in tracks[want])
 
     def track(rows: List[Tuple[float, ...]]) -> Track:
-        a = np.array(rows, dtype=float)
+        a = _by_time(rows)
         return Track(a[:, 0] - t0, a[:, 1:4], a[:, 4], a[:, 5])
 
     series = Series(source=source, odom_topic=want, odom=track(tracks.pop(want)),
@@ -198,30 +206,45 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
     if path is not None:
         series.path, series.path_yaw = path[:, :2], path[:, 2]
     if cmd:
-        a = np.array(cmd, dtype=float)
+        a = _by_time(cmd)
         series.cmd_t, series.cmd = a[:, 0] - t0, a[:, 1:]
     if wheels:
-        a = np.array(wheels, dtype=float)
+        a = _by_time(wheels)
         series.wheel_t, series.wheel_speeds = a[:, 0] - t0, a[:, 1:]
     return series
 
 
+def _wanted(name: str, msgtype: str) -> bool:
+    """Whether the figures use a topic (decoding only those keeps big bags quick)."""
+    return msgtype == ODOMETRY_TYPE or name in (REFERENCE_PATH, REFERENCE_POSE, CMD_VEL,
+                                                 JOINT_STATES)
+
+
 def load(bag: str, odom_topic: str = 'odom') -> Series:
     """
-    Read a bag (directory or ``.mcap``) into arrays.
+    Read a bag (directory or ``.mcap``) into arrays, decoding only the topics the figures use.
 
     :param bag: the bag.
     :param odom_topic: the odometry topic.
     :returns: the arrays.
-    :raises PlotError: if the bag cannot be read or has no odometry.
+    :raises PlotError: if the bag cannot be read or has no odometry on ``odom_topic``.
     """
-    from diffdrive_ros.bag import reader
+    from diffdrive_ros.bag.errors import BagError
+    from diffdrive_ros.bag.reader import BagReader
 
     try:
-        with reader.open_bag(bag) as r:
-            return series_from_messages(r.messages_with_types(), source=bag,
-                                        odom_topic=odom_topic)
-    except reader.BagError as err:
+        with BagReader(bag) as reader:
+            types = {name: info.type for name, info in reader.topics.items()}
+            want = _name(odom_topic)
+            if not any(_name(n) == want and t == ODOMETRY_TYPE for n, t in types.items()):
+                listed = ', '.join(f'{n} ({types[n]})' for n in sorted(types)) or 'none'
+                raise PlotError(f"{bag}: no {ODOMETRY_TYPE} topic '/{want}'; "
+                                f'topics in the bag: {listed}')
+            topics = [n for n, t in types.items() if _wanted(_name(n), t)]
+            decoded = ((m.topic, m.type, m.log_time_ns, reader.decode(m))
+                       for m in reader.messages(topics))
+            return series_from_messages(decoded, source=bag, odom_topic=odom_topic)
+    except BagError as err:
         raise PlotError(str(err)) from err
 
 

@@ -1,0 +1,111 @@
+"""
+The demo pipeline in a short form: the real processes, a few seconds of the figure-eight.
+
+Bounds for the short run, and why. The demo starts the base at (0, -0.3) facing +x while the
+reference starts at the origin heading 45 degrees, so the first cross-track error is
+0.3 sin(45 deg) = 0.21 m and the first position error 0.3 m; the true wheels are 3% larger than
+the odometry believes. In 5 s the Kanayama feedback (k_y = 16 /m^2, k_theta = 8 /m at about
+0.4 m/s: a lateral time constant well under a second) must have pulled the body in:
+
+- max cross-track <= 0.35 m: never much worse than where it started (an unstable or
+  wrong-signed loop diverges past this within seconds);
+- final pose error < 0.10 m: at most a third of the 0.3 m start (feedforward alone keeps the
+  offset, so this fails without working feedback);
+- RMS cross-track < 0.15 m: the error does not stay near its initial value.
+No assertion is about speed: the only timeouts are hang guards.
+"""
+
+import math
+from pathlib import Path
+import re
+import subprocess
+import sys
+
+from helpers import ros_env
+import matplotlib.image
+import numpy as np
+import pytest
+
+DURATION = 5.0
+
+
+def assert_png(path: Path) -> None:
+    """Check the file is a real PNG: signature, decodable, non-trivial size, not blank."""
+    assert path.is_file(), path
+    assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert path.stat().st_size > 10_000
+    image = matplotlib.image.imread(str(path))
+    assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 300
+    assert float(np.std(image[..., :3])) > 0.02
+
+
+def _number(pattern: str, text: str) -> float:
+    match = re.search(pattern, text)
+    assert match, f'{pattern!r} not in output:\n{text}'
+    return float(match.group(1))
+
+
+@pytest.fixture(scope='module')
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    """Run the installed ``demo`` once for the module's tests."""
+    out = tmp_path_factory.mktemp('demo') / 'out'
+    exe = Path(sys.executable).parent / 'demo'
+    result = subprocess.run([str(exe), '--out', str(out), '--duration', str(DURATION)],
+                            capture_output=True, text=True, env=ros_env(), timeout=240)
+    return out, result
+
+
+def test_demo_exits_cleanly_and_writes_the_bag_and_figures(demo_run: tuple) -> None:
+    """Exit 0; the bag (MCAP + metadata.yaml) and both PNGs exist; the PNGs are images."""
+    out, result = demo_run
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert (out / 'bag' / 'metadata.yaml').is_file()
+    assert (out / 'bag' / 'bag_0.mcap').stat().st_size > 10_000
+    assert_png(out / 'trajectory.png')
+    assert_png(out / 'tracking.png')
+    for step in ('1/7', '4/7', '5/7', '7/7'):  # progress, one line per step
+        assert f'] {step} ' in result.stdout
+
+
+def test_printed_figures_are_finite_and_within_the_short_run_bounds(demo_run: tuple) -> None:
+    """The table's figures: finite, the duration as asked, the errors within the bounds."""
+    _, result = demo_run
+    text = result.stdout
+    assert _number(r'duration\s+([0-9.]+) s', text) == pytest.approx(DURATION, abs=0.01)
+    rms = _number(r'cross-track RMS\s+([0-9.naif]+) m', text)
+    peak = _number(r'cross-track max\s+([0-9.naif]+) m', text)
+    final = _number(r'final pose error\s+([0-9.naif]+) m', text)
+    for value in (rms, peak, final):
+        assert math.isfinite(value)
+    assert peak <= 0.35
+    assert rms < 0.15
+    assert final < 0.10
+    # 50 Hz for 5 s of tracking plus start-up: at least 4 s worth of each.
+    assert _number(r'cmd_vel messages\s+(\d+)', text) >= 200
+    assert _number(r'odom messages\s+(\d+)', text) >= 200
+
+
+def test_a_second_run_replaces_the_previous_bag(demo_run: tuple) -> None:
+    """The demo owns its output directory: running again replaces the bag, no refusal."""
+    out, first = demo_run
+    assert first.returncode == 0
+    exe = Path(sys.executable).parent / 'demo'
+    result = subprocess.run([str(exe), '--out', str(out), '--duration', '1.5'],
+                            capture_output=True, text=True, env=ros_env(), timeout=240)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert _number(r'duration\s+([0-9.]+) s', result.stdout) == pytest.approx(1.5, abs=0.01)
+    assert_png(out / 'trajectory.png')
+
+
+def test_a_child_that_dies_fails_the_named_step(tmp_path: Path) -> None:
+    """A config the base refuses: exit 1, naming the step and base_node, with its log."""
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('base_node:\n  ros__parameters:\n    wheel_radius: -0.1\n')
+    exe = Path(sys.executable).parent / 'demo'
+    result = subprocess.run([str(exe), '--out', str(tmp_path / 'out'), '--duration', '1',
+                             '--config', str(bad)],
+                            capture_output=True, text=True, env=ros_env(), timeout=240)
+    assert result.returncode == 1
+    assert 'step "start base_node" failed: base_node exited with code' in result.stderr
+    assert 'wheel_radius' in result.stderr  # the tail of base_node's log
+    assert 'Traceback' not in result.stderr

@@ -1,0 +1,187 @@
+"""``plot BAG``: figures from bags written with the package's writer, and from ``replay``."""
+
+import math
+from pathlib import Path
+import subprocess
+import sys
+from typing import List, Optional
+
+from diffdrive_ros.bag.writer import BagWriter
+from diffdrive_ros.tools import plot
+from geometry_msgs.msg import PoseStamped, Twist
+from helpers import ros_env
+import matplotlib.image
+from nav_msgs.msg import Odometry, Path as PathMsg
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+
+PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
+RATE = 50.0
+SPEED = 0.2
+OFFSET = 0.1
+
+
+def _yaw_quaternion(msg: object, yaw: float) -> None:
+    msg.z = math.sin(yaw / 2.0)
+    msg.w = math.cos(yaw / 2.0)
+
+
+def _odom(x: float, y: float, yaw: float, v: float, omega: float) -> Odometry:
+    m = Odometry()
+    m.header.frame_id = 'odom'
+    m.child_frame_id = 'base_link'
+    m.pose.pose.position.x = x
+    m.pose.pose.position.y = y
+    _yaw_quaternion(m.pose.pose.orientation, yaw)
+    m.twist.twist.linear.x = v
+    m.twist.twist.angular.z = omega
+    return m
+
+
+def write_bag(path: Path, *, odom: bool = True, reference: bool = True,
+              extra: Optional[List[str]] = None, seconds: float = 4.0) -> Path:
+    """
+    Write a straight-line run: reference along +x, odometry 0.1 m to its left, at 0.2 m/s.
+
+    Cross-track error is +0.1 m at every pose and the heading error 0, by construction.
+    """
+    n = int(seconds * RATE)
+    t_ns = (np.arange(n) * 1e9 / RATE).astype(np.int64) + 1_000_000_000
+    with BagWriter(path) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        if odom:
+            w.add_topic('/odom', 'nav_msgs/msg/Odometry')
+            w.add_topic('/ground_truth', 'nav_msgs/msg/Odometry')
+        if reference:
+            w.add_topic('/reference_path', 'nav_msgs/msg/Path')
+            w.add_topic('/reference_pose', 'geometry_msgs/msg/PoseStamped')
+            ref = PathMsg()
+            ref.header.frame_id = 'odom'
+            for x in np.linspace(-1.0, 2.0, 31):
+                p = PoseStamped()
+                p.pose.position.x = float(x)
+                _yaw_quaternion(p.pose.orientation, 0.0)
+                ref.poses.append(p)
+            w.write('/reference_path', serialize_message(ref), int(t_ns[0]))
+        for k, t in enumerate(t_ns):
+            x = SPEED * k / RATE
+            cmd = Twist()
+            cmd.linear.x = SPEED
+            w.write('/cmd_vel', serialize_message(cmd), int(t))
+            js = JointState()
+            js.name = ['left_wheel_joint', 'right_wheel_joint']
+            js.position = [x / 0.05, x / 0.05]
+            js.velocity = [SPEED / 0.05, SPEED / 0.05 + 0.5]
+            w.write('/joint_states', serialize_message(js), int(t))
+            if odom:
+                w.write('/odom', serialize_message(_odom(x, OFFSET, 0.0, SPEED, 0.0)), int(t))
+                w.write('/ground_truth',
+                        serialize_message(_odom(1.03 * x, OFFSET, 0.0, SPEED, 0.0)), int(t))
+            if reference:
+                rp = PoseStamped()
+                rp.pose.position.x = x
+                _yaw_quaternion(rp.pose.orientation, 0.0)
+                w.write('/reference_pose', serialize_message(rp), int(t))
+    return path
+
+
+def assert_png(path: Path) -> None:
+    """Check the file is a real PNG: signature, decodable, non-trivial size, not blank."""
+    assert path.is_file(), path
+    assert path.read_bytes()[:8] == PNG_SIGNATURE
+    assert path.stat().st_size > 10_000
+    image = matplotlib.image.imread(str(path))
+    assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 300
+    assert float(np.std(image[..., :3])) > 0.02
+
+
+def run_plot(*args: str) -> subprocess.CompletedProcess:
+    """Run the installed ``plot`` console script."""
+    exe = Path(sys.executable).parent / 'plot'
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, env=ros_env(),
+                          timeout=120)
+
+
+def test_full_bag_gives_both_figures_and_the_hand_computed_error(tmp_path: Path) -> None:
+    """Odometry 0.1 m left of a straight reference: cross-track RMS and max 0.1000 m."""
+    bag = write_bag(tmp_path / 'run')
+    out = tmp_path / 'figs'
+    result = run_plot(str(bag), '-o', str(out))
+    assert result.returncode == 0, result.stderr
+    assert 'cross-track    RMS 0.1000 m, max 0.1000 m' in result.stdout
+    assert 'heading        RMS 0.00 deg' in result.stdout
+    assert_png(out / 'trajectory.png')
+    assert_png(out / 'tracking.png')
+
+
+def test_series_holds_every_topic_and_the_metrics(tmp_path: Path) -> None:
+    """The arrays: counts, the other odometry topic, commands and wheels; final error 0.1 m."""
+    series = plot.load(str(write_bag(tmp_path / 'run')))
+    n = int(4.0 * RATE)
+    assert series.counts['odom'] == n and series.counts['cmd_vel'] == n
+    assert series.counts['reference_path'] == 1
+    assert list(series.others) == ['ground_truth']
+    np.testing.assert_allclose(series.cmd[:, 0], SPEED)
+    np.testing.assert_allclose(series.wheel_speeds[0], [SPEED / 0.05, SPEED / 0.05 + 0.5])
+    m = plot.metrics(series)
+    assert m.rms_cross_track == pytest.approx(OFFSET) and m.max_cross_track == pytest.approx(OFFSET)
+    # reference_pose is time-matched: the last odometry pose is exactly 0.1 m to its left.
+    assert m.final_reference == 'reference_pose'
+    assert m.final_position_error == pytest.approx(OFFSET)
+    truth = plot.metrics(series, series.others['ground_truth'])
+    assert truth.rms_cross_track == pytest.approx(OFFSET)
+
+
+def test_ground_truth_as_the_odometry_topic(tmp_path: Path) -> None:
+    """--topic chooses the judged track; the bag's /odom then becomes the comparison."""
+    series = plot.load(str(write_bag(tmp_path / 'run')), 'ground_truth')
+    assert series.odom_topic == 'ground_truth' and list(series.others) == ['odom']
+    assert series.odom.pose[-1, 0] == pytest.approx(1.03 * SPEED * (4.0 * RATE - 1) / RATE)
+
+
+def test_bag_without_reference_path(tmp_path: Path) -> None:
+    """No reference_path: both figures still drawn (no error panels), exit 0."""
+    bag = write_bag(tmp_path / 'noref', reference=False)
+    result = run_plot(str(bag), '-o', str(tmp_path / 'figs'))
+    assert result.returncode == 0, result.stderr
+    assert 'no reference_path' in result.stdout
+    assert_png(tmp_path / 'figs' / 'trajectory.png')
+    assert_png(tmp_path / 'figs' / 'tracking.png')
+    assert plot.metrics(plot.load(str(bag))) is None
+
+
+def test_default_output_is_the_bag_directory(tmp_path: Path) -> None:
+    """Without -o the figures land in the bag directory."""
+    bag = write_bag(tmp_path / 'run', seconds=1.0)
+    result = run_plot(str(bag))
+    assert result.returncode == 0, result.stderr
+    assert_png(bag / 'trajectory.png')
+
+
+def test_bag_with_no_odometry_topic_is_one_clear_line(tmp_path: Path) -> None:
+    """Exit 2, one line naming the file and listing the topics it has, no traceback."""
+    bag = write_bag(tmp_path / 'cmds', odom=False, reference=False, seconds=1.0)
+    result = run_plot(str(bag), '-o', str(tmp_path / 'figs'))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert str(bag) in lines[0] and "'/odom'" in lines[0]
+    assert '/cmd_vel (geometry_msgs/msg/Twist)' in lines[0]
+    assert '/joint_states (sensor_msgs/msg/JointState)' in lines[0]
+    assert 'Traceback' not in result.stderr
+    assert not (tmp_path / 'figs').exists()
+
+
+def test_wrong_topic_and_missing_bag_are_one_line_errors(tmp_path: Path) -> None:
+    """--topic naming an absent topic, or a bag that does not exist: exit 2, one line."""
+    bag = write_bag(tmp_path / 'run', seconds=1.0)
+    result = run_plot(str(bag), '--topic', 'odometry/filtered')
+    assert result.returncode == 2 and "'/odometry/filtered'" in result.stderr
+    assert '/odom (nav_msgs/msg/Odometry)' in result.stderr
+    result = run_plot(str(tmp_path / 'nope'))
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and 'nope' in result.stderr
+    assert 'Traceback' not in result.stderr
