@@ -16,9 +16,8 @@ and array lengths are fixed (Odometry, JointState, TFMessage) into one numpy arr
 import struct
 from typing import Any, Dict, List, Mapping, Optional, Tuple
 
+from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg, parse_msg_text
 import numpy as np
-
-from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg
 
 ENCAPSULATION_CDR_LE = b'\x00\x01\x00\x00'
 _ENCAPSULATIONS_LE = (b'\x00\x01', b'\x00\x03')  # CDR_LE, PL_CDR_LE (XCDR1)
@@ -39,8 +38,12 @@ class CdrError(ValueError):
     """Data that cannot be encoded or decoded as the given message type."""
 
 
-def _fields(type_name: str) -> Tuple[Field, ...]:
-    fields = parse_msg(type_name)
+def _fields(type_name: str, definitions: Optional[Mapping[str, str]] = None
+            ) -> Tuple[Field, ...]:
+    if definitions is not None and type_name in definitions:
+        fields = parse_msg_text(type_name, definitions[type_name])
+    else:
+        fields = parse_msg(type_name)
     if not fields:
         return (Field('structure_needs_at_least_one_member', 'uint8'),)
     return fields
@@ -177,7 +180,8 @@ def encode(type_name: str, value: Any, *, padding: int = 0) -> bytes:
 
 class _Decoder:
 
-    def __init__(self, data: bytes) -> None:
+    def __init__(self, data: bytes, definitions: Optional[Mapping[str, str]] = None) -> None:
+        self.definitions = definitions
         if len(data) < 4:
             raise CdrError(f'{len(data)} bytes is too short for a CDR message')
         if bytes(data[:2]) not in _ENCAPSULATIONS_LE:
@@ -221,7 +225,7 @@ class _Decoder:
 
     def message(self, type_name: str) -> Dict[str, Any]:
         out: Dict[str, Any] = {}
-        for f in _fields(type_name):
+        for f in _fields(type_name, self.definitions):
             if f.array is None:
                 out[f.name] = self.primitive(f.type) if f.is_primitive else self.message(f.type)
                 continue
@@ -239,14 +243,18 @@ class _Decoder:
         return out
 
 
-def decode(type_name: str, data: bytes) -> Dict[str, Any]:
+def decode(type_name: str, data: bytes, *, definitions: Optional[Mapping[str, str]] = None
+           ) -> Dict[str, Any]:
     """
     Deserialize CDR ``data`` as ``type_name`` into nested dicts and lists.
+
+    :param definitions: full type name -> ``.msg`` text, used before the installed files
+        (e.g. :func:`diffdrive_ros.bag.schema.split_definition` of a bag's schema).
 
     :raises CdrError: if the data is truncated or not little-endian CDR.
     :raises SchemaError: if the type is unknown.
     """
-    return _Decoder(data).message(full_type_name(type_name))
+    return _Decoder(data, definitions).message(full_type_name(type_name))
 
 
 # --------------------------------------------------------------------------- fast paths

@@ -1,9 +1,9 @@
-"""
+r"""
 Message definitions for rosbag2-compatible MCAP: ``ros2msg`` schema text, type hashes, QoS.
 
 The schema text has the form ``rosbag2_storage_mcap`` writes: the root ``.msg`` text, then every
-dependency once, depth first and in sorted order within a message, each as ``'\\n' + '=' * 80 +
-'\\nMSG: pkg/Type\\n' + text``. The ``.msg`` files are read from ``share/<pkg>/msg/`` under the
+dependency once, depth first and in sorted order within a message, each as ``'\n' + '=' * 80 +
+'\nMSG: pkg/Type\n' + text``. The ``.msg`` files are read from ``share/<pkg>/msg/`` under the
 ``AMENT_PREFIX_PATH`` entries (and ``sys.prefix``). ``tf2_msgs/msg/TFMessage`` is built in, so
 ``/tf`` can be written where ``tf2_msgs`` is not installed.
 
@@ -69,7 +69,7 @@ class Field:
     """
 
     name: str
-    type: str
+    type: str  # noqa: A003
     array: Optional[int] = None
     bound: Optional[int] = None
     string_bound: Optional[int] = None
@@ -173,6 +173,23 @@ def message_definition(type_name: str) -> str:
     return append(full_type_name(type_name), 50)
 
 
+def split_definition(type_name: str, text: str) -> Dict[str, str]:
+    """
+    Split a ``ros2msg`` schema text (root plus ``MSG:`` sections) into per-type ``.msg`` texts.
+
+    :returns: full type name (``pkg/msg/Type``) -> ``.msg`` text.
+    :raises SchemaError: on a section header that is not a type name.
+    """
+    sections = re.split(r'\n?' + SEPARATOR + r'\n', text)
+    out = {full_type_name(type_name): sections[0]}
+    for section in sections[1:]:
+        header, _, body = section.partition('\n')
+        if not header.startswith('MSG: '):
+            raise SchemaError(f"schema of '{type_name}': unexpected section '{header}'")
+        out[full_type_name(header[5:].strip())] = body
+    return out
+
+
 def _strip_comment(line: str) -> str:
     # A '#' inside a string constant's value is kept by rosidl; constants are skipped here.
     return line.split('#', 1)[0].strip()
@@ -181,14 +198,25 @@ def _strip_comment(line: str) -> str:
 @functools.lru_cache(maxsize=None)
 def parse_msg(type_name: str) -> Tuple[Field, ...]:
     """
-    Parse the fields of one message type (constants are skipped).
+    Parse the fields of one installed (or built-in) message type; constants are skipped.
 
     :raises SchemaError: on an unknown type or a line that cannot be parsed.
     """
     full = full_type_name(type_name)
+    return parse_msg_text(full, msg_text(full))
+
+
+@functools.lru_cache(maxsize=256)
+def parse_msg_text(type_name: str, text: str) -> Tuple[Field, ...]:
+    """
+    Parse the fields of ``type_name`` from its ``.msg`` text; constants are skipped.
+
+    :raises SchemaError: on a line that cannot be parsed.
+    """
+    full = full_type_name(type_name)
     package = split_type_name(full)[0]
     fields: List[Field] = []
-    for lineno, raw in enumerate(msg_text(full).splitlines(), 1):
+    for lineno, raw in enumerate(text.splitlines(), 1):
         line = _strip_comment(raw)
         if not line:
             continue
@@ -274,7 +302,7 @@ def _individual_description(type_name: str) -> dict:
 
 
 def type_description(type_name: str) -> dict:
-    """Return the ``TypeDescription`` (as a dict) of ``type_name``, computed from ``.msg`` files."""
+    """Return the ``TypeDescription`` dict of ``type_name``, computed from ``.msg`` files."""
     root = full_type_name(type_name)
     referenced: Dict[str, dict] = {}
     pending = [root]

@@ -23,15 +23,14 @@ import struct
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import zlib
 
+from diffdrive_ros.bag import schema as schema_mod
+from diffdrive_ros.bag.errors import BagError, BagExistsError, BagWriteError
 from mcap.data_stream import RecordBuilder
 from mcap.records import (
     Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
     Statistics, SummaryOffset)
 import numpy as np
 import yaml
-
-from diffdrive_ros.bag import schema as schema_mod
-from diffdrive_ros.bag.errors import BagError, BagExistsError, BagWriteError
 
 MAGIC = b'\x89MCAP0\r\n'
 PROFILE = 'ros2'
@@ -53,7 +52,7 @@ Data = Union[np.ndarray, Sequence[bytes]]
 @dataclass
 class _Topic:
     name: str
-    type: str
+    type: str  # noqa: A003
     channel_id: int
     qos: List[dict]
     type_hash: str
@@ -161,7 +160,7 @@ class BagWriter:
 
     @property
     def mcap_path(self) -> Path:
-        """The path of the MCAP file being written (the temporary one until closed)."""
+        """Return the path of the MCAP file being written (the temporary one until closed)."""
         return self._dir / self.file_name
 
     @property
