@@ -3,12 +3,13 @@
 #   base_node --ros-args --params-file config/base.yaml --params-file config/demo.yaml
 #   trajectory_node --ros-args --params-file config/figure_eight.yaml \
 #       --params-file config/demo.yaml -r odom:=ground_truth
-# A figure-eight with feedback, the base starting 0.3 m off the reference's start (and facing
-# 45 degrees away from it), and wheels 3% larger than the odometry believes, so there is
-# something for the feedback to correct.
+# A figure-eight with feedback, the base starting 0.3 m to the right of the reference's start,
+# and wheels 3% larger than the odometry believes, so there is something for the feedback to
+# correct. The feedback closes on ground_truth (the remap above; see tools/demo.py for why).
 base_node:
   ros__parameters:
-    initial_pose: [0.0, -0.3, 0.0]      # x m, y m, yaw rad; the reference starts at (0, 0)
+    # x m, y m, yaw rad: 0.3 m to the right of the reference start (0, 0), facing its way (45 deg)
+    initial_pose: [0.212132, -0.212132, 0.785398]
     wheel_radius: 0.05                  # m, what odometry and inverse kinematics use
     true_wheel_radius: 0.0515           # m, the body's real wheels: 3% larger
 trajectory_node:

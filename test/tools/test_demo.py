@@ -1,17 +1,19 @@
 """
 The demo pipeline in a short form: the real processes, a few seconds of the figure-eight.
 
-Bounds for the short run, and why. The demo starts the base at (0, -0.3) facing +x while the
-reference starts at the origin heading 45 degrees, so the first cross-track error is
-0.3 sin(45 deg) = 0.21 m and the first position error 0.3 m; the true wheels are 3% larger than
-the odometry believes. In 5 s the Kanayama feedback (k_y = 16 /m^2, k_theta = 8 /m at about
-0.4 m/s: a lateral time constant well under a second) must have pulled the body in:
+Bounds for the short run, and why. config/demo.yaml starts the base 0.3 m to the right of the
+reference's start, facing the reference's heading, with true wheels 3% larger than the
+odometry believes; the feedback closes on ground_truth. So the first cross-track error is
+0.30 m. The core simulation of exactly this configuration (BaseSimulator + Kanayama tracking,
+gains k_x = 2 /s, k_y = 16 /m^2, k_theta = 8 /m) gives after 5 s: max 0.30 m, RMS 0.13 m (0.17 m
+if the first commands reach the base 0.5 s late), final pose error 0.005 m; feedforward alone
+ends more than 1 m off. The live run differs from it only by discovery and scheduling delays:
 
-- max cross-track <= 0.35 m: never much worse than where it started (an unstable or
-  wrong-signed loop diverges past this within seconds);
-- final pose error < 0.10 m: at most a third of the 0.3 m start (feedforward alone keeps the
-  offset, so this fails without working feedback);
-- RMS cross-track < 0.15 m: the error does not stay near its initial value.
+- max cross-track <= 0.35 m: never worse than the start plus 5 cm of start-up delay (an
+  unstable or wrong-signed loop diverges past this within seconds);
+- RMS cross-track < 0.20 m: the error does not stay at its initial value;
+- final pose error < 0.05 m: a sixth of the start, ten times the simulated residual, and far
+  below what feedforward alone leaves, so it fails without working feedback.
 No assertion is about speed: the only timeouts are hang guards.
 """
 
@@ -78,8 +80,8 @@ def test_printed_figures_are_finite_and_within_the_short_run_bounds(demo_run: tu
     for value in (rms, peak, final):
         assert math.isfinite(value)
     assert peak <= 0.35
-    assert rms < 0.15
-    assert final < 0.10
+    assert rms < 0.20
+    assert final < 0.05
     # 50 Hz for 5 s of tracking plus start-up: at least 4 s worth of each.
     assert _number(r'cmd_vel messages\s+(\d+)', text) >= 200
     assert _number(r'odom messages\s+(\d+)', text) >= 200
