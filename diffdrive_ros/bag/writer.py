@@ -505,15 +505,20 @@ class BagWriter:
         self._flush_records()
         self._stream.write(MAGIC)
 
-    def abort(self) -> None:
-        """Stop writing and remove the temporary output (an in-place output is kept)."""
+    def abort(self, *, remove: bool = False) -> None:
+        """
+        Stop writing and remove the temporary output.
+
+        :param remove: also remove an in-place (``atomic=False``) output, which is otherwise
+            kept as it is (readable up to its last chunk).
+        """
         if not self._closed:
             self._closed = True
             try:
                 self._stream.close()
             except OSError:
                 pass
-        if self.atomic and self._dir.exists():
+        if (self.atomic or remove) and self._dir.exists():
             shutil.rmtree(self._dir, ignore_errors=True)
 
 

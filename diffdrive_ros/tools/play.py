@@ -1,0 +1,177 @@
+"""
+``play BAG``: publish a bag's messages on their topics, for machines without ``ros2 bag``.
+
+Messages are published as the serialized bytes stored in the bag (no deserialisation), at the
+bag's pace scaled by ``--rate``, with the QoS the recorder saw offered (or reliable, volatile,
+keep-last 10). ``--clock [HZ]`` publishes ``/clock`` from the bag time so nodes with
+``use_sim_time`` follow the bag. Topics whose message type is not installed are skipped with a
+warning, unless asked for with ``--topics`` (then it is an error).
+
+Equivalent on a ROS machine: ``ros2 bag play BAG --rate R --loop --topics ... --remap a:=b
+--clock HZ --start-offset S``.
+"""
+
+import sys
+import time
+from typing import Dict, List, Optional
+
+from diffdrive_ros.bag.errors import UnknownMessageTypeError
+from diffdrive_ros.bag.reader import BagReader, message_class
+from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, parse_remaps, run
+
+PROG = 'play'
+DEFAULT_CLOCK_HZ = 40.0
+
+
+def build_parser() -> ArgumentParser:
+    """Return the command-line parser."""
+    parser = ArgumentParser(prog=PROG, description='Publish the messages of a rosbag2 MCAP bag.')
+    parser.add_argument('bag', help='bag directory or .mcap file')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    parser.add_argument('--loop', action='store_true', help='play again and again')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics')
+    parser.add_argument('--remap', nargs='+', metavar='FROM:=TO', default=[],
+                        help='publish topic FROM as TO')
+    parser.add_argument('--clock', nargs='?', type=float, const=DEFAULT_CLOCK_HZ, default=None,
+                        metavar='HZ', help=f'publish /clock at HZ (default {DEFAULT_CLOCK_HZ})')
+    parser.add_argument('--start-offset', type=float, default=0.0, metavar='SEC',
+                        help='start this many seconds into the bag')
+    parser.add_argument('--delay', type=float, default=0.5, metavar='SEC',
+                        help='wait before the first message, for subscribers to connect')
+    parser.add_argument('--default-qos', action='store_true',
+                        help='ignore the recorded QoS, publish reliable depth 10')
+    return parser
+
+
+def qos_from_profiles(profiles: List[dict]) -> object:
+    """Return the rclpy QoS to offer for recorded profiles (reliable depth-10 default)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    if not profiles:
+        return qos
+    # As rosbag2 does: all alike -> that profile; else the default.
+    first = profiles[0]
+    if any((p['reliability'], p['durability']) != (first['reliability'], first['durability'])
+           for p in profiles):
+        return qos
+    if first['reliability'] == 'best_effort':
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    if first['durability'] == 'transient_local':
+        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of ``play``."""
+    return run(PROG, _main, argv)
+
+
+def _main(argv: Optional[List[str]]) -> int:
+    args = build_parser().parse_args(argv)
+    if not args.rate > 0.0:
+        fail(PROG, f'--rate {args.rate}: must be > 0')
+    if args.clock is not None and not args.clock > 0.0:
+        fail(PROG, f'--clock {args.clock}: must be > 0')
+    if args.start_offset < 0.0:
+        fail(PROG, f'--start-offset {args.start_offset}: must be >= 0')
+    remaps = parse_remaps(PROG, args.remap)
+    with BagReader(args.bag) as bag:
+        for text in bag.warnings:
+            sys.stderr.write(f'{PROG}: warning: {text}\n')
+        if args.topics:
+            missing = [t for t in args.topics if t not in bag.topics]
+            if missing:
+                fail(PROG, f"{args.bag}: no topic {', '.join(missing)} "
+                           f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
+        chosen: Dict[str, type] = {}
+        for name in args.topics or sorted(bag.topics):
+            cls = message_class(bag.topics[name].type)
+            if cls is None:
+                if args.topics:
+                    raise UnknownMessageTypeError(
+                        f"{args.bag}: unknown message type '{bag.topics[name].type}' on topic "
+                        f"'{name}' (not installed)")
+                sys.stderr.write(f"{PROG}: warning: skipping '{name}': message type "
+                                 f"'{bag.topics[name].type}' is not installed\n")
+                continue
+            chosen[name] = cls
+        return _play(bag, args, chosen, remaps)
+
+
+def _play(bag: BagReader, args: object, chosen: Dict[str, type], remaps: Dict[str, str]) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=[PROG])
+    node = None
+    try:
+        from rosgraph_msgs.msg import Clock
+        node = rclpy.create_node('play')
+        pubs = {}
+        for name, cls in chosen.items():
+            qos = qos_from_profiles([] if args.default_qos else list(bag.topics[name].qos))
+            pubs[name] = node.create_publisher(cls, remaps.get(name, name), qos)
+        clock_pub = node.create_publisher(Clock, '/clock', 10) if args.clock else None
+        total = sum(bag.topics[n].count for n in chosen)
+        node.get_logger().info(
+            f'playing {total} messages on {len(chosen)} topics from {args.bag}, '
+            f'{bag.duration_ns * 1e-9:.1f} s at rate {args.rate}')
+        time.sleep(max(0.0, args.delay))
+        start = bag.start_time_ns + int(args.start_offset * 1e9)
+        while True:
+            _play_once(bag, args, pubs, clock_pub, Clock, start)
+            if not args.loop or not rclpy.ok():
+                break
+        report = bag.report()
+        if report:
+            node.get_logger().warning(report)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _play_once(bag: BagReader, args: object, pubs: dict, clock_pub: object, clock_type: type,
+               start: int) -> None:
+    from builtin_interfaces.msg import Time
+
+    wall0 = time.monotonic()
+    period = 1.0 / args.clock if args.clock else None
+    next_clock = wall0
+
+    def bag_now(now: float) -> int:
+        return start + int((now - wall0) * args.rate * 1e9)
+
+    def publish_clock(t_ns: int) -> None:
+        clock_pub.publish(clock_type(clock=Time(sec=t_ns // 1_000_000_000,
+                                                nanosec=t_ns % 1_000_000_000)))
+
+    if clock_pub is not None:
+        publish_clock(start)
+        next_clock += period
+    for msg in bag.messages(list(pubs)):
+        if msg.log_time_ns < start:
+            continue
+        due = wall0 + (msg.log_time_ns - start) * 1e-9 / args.rate
+        while True:
+            now = time.monotonic()
+            if clock_pub is not None and now >= next_clock:
+                publish_clock(bag_now(now))
+                next_clock += period
+                continue
+            if now >= due:
+                break
+            wake = due if clock_pub is None else min(due, next_clock)
+            time.sleep(max(0.0, wake - now))
+        pubs[msg.topic].publish(msg.data)
+    if clock_pub is not None:
+        publish_clock(bag.end_time_ns)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
