@@ -347,11 +347,17 @@ class BaseSimulator:
         # 5 the body moves
         if cfg.model == 'dynamic':
             plant = self._plant if self._plant is not None else self._make_plant()
-            v_sat, w_sat = forward(w_r, w_l, cfg.geometry)
+            # the wheel-speed controller tracks (w_l, w_r); the body follows them through the
+            # true geometry and slip (eq. 1.5), as in the kinematic model
+            true_g = cfg.true_geometry
+            v_sat, w_sat = forward(w_r * slip[1], w_l * slip[0], true_g)
             result = plant.step(self._true_pose, float(v_sat), float(w_sat), dt)
             true_pose = np.asarray(result.pose, dtype=float)
             true_v, true_w = float(result.v), float(result.omega)
-            turned = np.asarray(result.wheel_travel, dtype=float) / slip
+            # the plant's wheels have the mean true radius; rescale to each true wheel
+            radii = np.array([true_g.left_radius, true_g.right_radius])
+            turned = (np.asarray(result.wheel_travel, dtype=float) * plant.body.wheel_radius
+                      / radii / slip)
             rates = turned / dt
             efforts = np.asarray(result.torques, dtype=float).copy()
         else:
