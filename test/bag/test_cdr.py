@@ -1,0 +1,218 @@
+"""The CDR codec against rclpy's serializer (and rosbags' for TFMessage), and its fast paths."""
+
+from builtin_interfaces.msg import Time
+from diffdrive_ros.bag import cdr
+from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+
+def _twist() -> Twist:
+    t = Twist()
+    t.linear.x, t.linear.y, t.angular.z = 0.5, -0.125, 1.75
+    return t
+
+
+def _twist_stamped(frame: str = 'base_link') -> TwistStamped:
+    t = TwistStamped()
+    t.header.stamp = Time(sec=12, nanosec=345)
+    t.header.frame_id = frame
+    t.twist = _twist()
+    return t
+
+
+def _odometry() -> Odometry:
+    o = Odometry()
+    o.header.stamp = Time(sec=3, nanosec=7)
+    o.header.frame_id = 'odom'
+    o.child_frame_id = 'base_link'
+    o.pose.pose.position.x = 1.25
+    o.pose.pose.orientation.z, o.pose.pose.orientation.w = 0.6, 0.8
+    o.pose.covariance = [float(i) for i in range(36)]
+    o.twist.twist.angular.z = -0.5
+    o.twist.covariance[35] = 9.0
+    return o
+
+
+def _joint_state() -> JointState:
+    j = JointState()
+    j.header.frame_id = 'base'
+    j.name = ['left_wheel_joint', 'right_wheel_joint']
+    j.position, j.velocity, j.effort = [1.0, 2.0], [0.5, -0.5], [0.0, 3.0]
+    return j
+
+
+def _same_except_padding(type_name: str, msg: object) -> None:
+    """Our bytes equal rclpy's at every non-padding byte (rclpy leaves padding uninitialised)."""
+    ours = cdr.encode(type_name, msg)
+    marked = cdr.encode(type_name, msg, padding=0xFF)
+    theirs = serialize_message(msg)
+    assert len(ours) == len(theirs)
+    data = np.frombuffer(ours, np.uint8) == np.frombuffer(marked, np.uint8)
+    assert data.sum() > 0.8 * len(ours)
+    assert np.array_equal(np.frombuffer(ours, np.uint8)[data],
+                          np.frombuffer(theirs, np.uint8)[data])
+
+
+@pytest.mark.parametrize('type_name,factory', [
+    ('geometry_msgs/msg/Twist', _twist),
+    ('geometry_msgs/msg/TwistStamped', _twist_stamped),
+    ('nav_msgs/msg/Odometry', _odometry),
+    ('sensor_msgs/msg/JointState', _joint_state),
+])
+def test_encode_matches_rclpy(type_name: str, factory: object) -> None:
+    """Byte-identical to rclpy.serialization (apart from padding content) and decodes back."""
+    msg = factory()
+    _same_except_padding(type_name, msg)
+    assert deserialize_message(cdr.encode(type_name, msg), type(msg)) == msg
+
+
+def test_twist_is_fully_byte_identical() -> None:
+    """Twist has no padding at all: the bytes are exactly rclpy's."""
+    assert cdr.encode('geometry_msgs/msg/Twist', _twist()) == serialize_message(_twist())
+
+
+def test_empty_sequences_decode_in_rclpy() -> None:
+    """
+    With empty float64 sequences rmw_fastrtps appends slack; ours is the exact data.
+
+    rclpy reads our shorter encoding back to the same message.
+    """
+    j = JointState(name=['a'], position=[1.0])
+    ours = cdr.encode('sensor_msgs/msg/JointState', j)
+    theirs = serialize_message(j)
+    assert len(ours) <= len(theirs)
+    assert deserialize_message(ours, JointState) == j
+
+
+@pytest.mark.parametrize('type_name,factory', [
+    ('geometry_msgs/msg/TwistStamped', _twist_stamped),
+    ('nav_msgs/msg/Odometry', _odometry),
+    ('sensor_msgs/msg/JointState', _joint_state),
+])
+def test_decode_rclpy_bytes(type_name: str, factory: object) -> None:
+    """Decoding rclpy's bytes gives the message's field values."""
+    msg = factory()
+    d = cdr.decode(type_name, serialize_message(msg))
+    if type_name.endswith('Odometry'):
+        assert d['child_frame_id'] == 'base_link'
+        assert d['pose']['covariance'] == list(msg.pose.covariance)
+        assert d['pose']['pose']['orientation']['w'] == 0.8
+    elif type_name.endswith('JointState'):
+        assert d['name'] == msg.name and d['velocity'] == [0.5, -0.5]
+    else:
+        assert d['header'] == {'stamp': {'sec': 12, 'nanosec': 345}, 'frame_id': 'base_link'}
+        assert d['twist']['angular']['z'] == 1.75
+
+
+def test_tfmessage_matches_rosbags_serializer() -> None:
+    """TFMessage (no Python class here) encodes as rosbags' independent serializer does."""
+    from rosbags.typesys import get_typestore, Stores
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    tf = {'transforms': [
+        {'header': {'stamp': {'sec': 1, 'nanosec': 2}, 'frame_id': 'odom'},
+         'child_frame_id': 'base_link',
+         'transform': {'translation': {'x': 1.0, 'y': 2.0, 'z': 0.0},
+                       'rotation': {'x': 0.0, 'y': 0.0, 'z': 0.6, 'w': 0.8}}},
+        {'header': {'frame_id': 'base_link'}, 'child_frame_id': 'wheel'}]}
+    ours = cdr.encode('tf2_msgs/msg/TFMessage', tf)
+    types = store.types
+    T = types['builtin_interfaces/msg/Time']
+    H, V = types['std_msgs/msg/Header'], types['geometry_msgs/msg/Vector3']
+    Q, X = types['geometry_msgs/msg/Quaternion'], types['geometry_msgs/msg/Transform']
+    S, M = types['geometry_msgs/msg/TransformStamped'], types['tf2_msgs/msg/TFMessage']
+    msg = M(transforms=[
+        S(header=H(stamp=T(sec=1, nanosec=2), frame_id='odom'), child_frame_id='base_link',
+          transform=X(translation=V(x=1.0, y=2.0, z=0.0), rotation=Q(x=0.0, y=0.0, z=0.6, w=0.8))),
+        S(header=H(stamp=T(sec=0, nanosec=0), frame_id='base_link'), child_frame_id='wheel',
+          transform=X(translation=V(x=0.0, y=0.0, z=0.0), rotation=Q(x=0.0, y=0.0, z=0.0, w=1.0))),
+    ])
+    assert ours == bytes(store.serialize_cdr(msg, 'tf2_msgs/msg/TFMessage'))
+    back = cdr.decode('tf2_msgs/msg/TFMessage', ours)
+    assert back['transforms'][1]['transform']['rotation']['w'] == 1.0  # .msg default
+    assert back['transforms'][0]['child_frame_id'] == 'base_link'
+
+
+def test_transform_stamped_against_rclpy() -> None:
+    """TransformStamped (TFMessage's element) matches rclpy too."""
+    t = TransformStamped()
+    t.header.frame_id, t.child_frame_id = 'odom', 'base_link'
+    t.transform.translation.x = 2.0
+    _same_except_padding('geometry_msgs/msg/TransformStamped', t)
+
+
+def test_fixed_layout_odometry_equals_single_encodes() -> None:
+    """encode_many writes the same bytes as encoding each message on its own."""
+    layout = cdr.FixedLayout('nav_msgs/msg/Odometry',
+                             {'header': {'frame_id': 'odom'}, 'child_frame_id': 'base_link'})
+    n = 5
+    x = np.linspace(0.0, 1.0, n)
+    cov = np.arange(36.0)[None, :] * np.ones((n, 1))
+    recs = layout.encode_many(n, {'header.stamp.sec': np.arange(n), 'header.stamp.nanosec': 7,
+                                  'pose.pose.position.x': x, 'pose.covariance': cov})
+    assert recs.shape == (n, layout.size)
+    for i in range(n):
+        o = Odometry()
+        o.header.frame_id, o.child_frame_id = 'odom', 'base_link'
+        o.header.stamp = Time(sec=i, nanosec=7)
+        o.pose.pose.position.x = float(x[i])
+        o.pose.covariance = [float(c) for c in range(36)]
+        assert bytes(recs[i]) == cdr.encode('nav_msgs/msg/Odometry', o)
+        assert deserialize_message(bytes(recs[i]), Odometry) == o
+
+
+def test_fixed_layout_joint_state_and_tf() -> None:
+    """Array leaves of JointState and nested leaves of TFMessage are written in place."""
+    js = cdr.FixedLayout('sensor_msgs/msg/JointState',
+                         {'name': ['l', 'r'], 'position': [0, 0], 'velocity': [0, 0]})
+    recs = js.encode_many(2, {'position': [[1.0, 2.0], [3.0, 4.0]], 'velocity': 0.5})
+    back = deserialize_message(bytes(recs[1]), JointState)
+    assert back.name == ['l', 'r'] and list(back.position) == [3.0, 4.0]
+    assert list(back.velocity) == [0.5, 0.5]
+    tf = cdr.FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [
+        {'header': {'frame_id': 'odom'}, 'child_frame_id': 'base_link'}]})
+    recs = tf.encode_many(3, {'transforms[0].transform.translation.x': [1.0, 2.0, 3.0]})
+    d = cdr.decode('tf2_msgs/msg/TFMessage', bytes(recs[2]))
+    assert d['transforms'][0]['transform']['translation']['x'] == 3.0
+    assert d['transforms'][0]['transform']['rotation']['w'] == 1.0
+
+
+def test_fixed_layout_rejects_unknown_leaf_and_bad_shape() -> None:
+    """A wrong leaf path or column shape is an error naming it."""
+    layout = cdr.FixedLayout('geometry_msgs/msg/Twist')
+    with pytest.raises(cdr.CdrError, match="'linear.w'"):
+        layout.encode_many(2, {'linear.w': 1.0})
+    with pytest.raises(cdr.CdrError, match="'linear.x'"):
+        layout.encode_many(2, {'linear.x': [1.0, 2.0, 3.0]})
+
+
+def test_twist_records_fast_path() -> None:
+    """Many Twist / TwistStamped records (mixed frame id lengths) decode at once."""
+    msgs = [_twist_stamped(f) for f in ('', 'a', 'base_link', 'odom_frame_x')]
+    blobs = [serialize_message(m) for m in msgs]
+    buf = np.frombuffer(b''.join(blobs), np.uint8)
+    sizes = np.array([len(b) for b in blobs])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    lin, ang, stamp = cdr.twist_records(buf, starts, sizes, stamped=True)
+    assert np.allclose(lin, [[0.5, -0.125, 0.0]] * 4) and np.allclose(ang[:, 2], 1.75)
+    assert list(stamp) == [12 * 10**9 + 345] * 4
+    plain = serialize_message(_twist()) * 3
+    lin, ang, stamp = cdr.twist_records(np.frombuffer(plain, np.uint8), [0, 52, 104],
+                                        [52, 52, 52], stamped=False)
+    assert stamp is None and np.allclose(ang[:, 2], 1.75)
+
+
+def test_decode_errors() -> None:
+    """Truncated data, a big-endian header and short records are CdrErrors."""
+    data = serialize_message(_odometry())
+    with pytest.raises(cdr.CdrError, match='truncated'):
+        cdr.decode('nav_msgs/msg/Odometry', data[:100])
+    with pytest.raises(cdr.CdrError, match='encapsulation'):
+        cdr.decode('geometry_msgs/msg/Twist', b'\x00\x00\x00\x00' + bytes(48))
+    with pytest.raises(cdr.CdrError, match='too short'):
+        cdr.twist_records(np.zeros(30, np.uint8) + np.array([0, 1] + [0] * 28, np.uint8),
+                          [0], [30], stamped=False)
