@@ -58,6 +58,8 @@ class BaseConfig:
     :param inertia: J, kg m^2 (dynamic model).
     :param max_wheel_torque: per-wheel torque limit, N m (dynamic model).
     :param wheel_friction: viscous friction per wheel, N m s/rad (dynamic model).
+    :param velocity_time_constant: time constant of the dynamic model's velocity controller,
+        s: commanded acceleration = (command - state) / this, eq. 2.14 gives the torques.
     :param left_wheel_slip: fraction of the left rim motion lost to slip, in [0, 1).
     :param right_wheel_slip: fraction of the right rim motion lost to slip, in [0, 1).
     :param encoder_noise_stddev: standard deviation of each encoder reading, rad.
@@ -80,6 +82,7 @@ class BaseConfig:
     inertia: float = 0.5
     max_wheel_torque: float = 2.0
     wheel_friction: float = 0.0
+    velocity_time_constant: float = 0.05
     left_wheel_slip: float = 0.0
     right_wheel_slip: float = 0.0
     encoder_noise_stddev: float = 0.0
@@ -180,6 +183,7 @@ class BaseConfig:
             inertia=p['inertia'],
             max_wheel_torque=p['max_wheel_torque'],
             wheel_friction=p['wheel_friction'],
+            velocity_time_constant=p['velocity_time_constant'],
             left_wheel_slip=p['left_wheel_slip'],
             right_wheel_slip=p['right_wheel_slip'],
             encoder_noise_stddev=p['encoder_noise_stddev'],
@@ -314,7 +318,7 @@ class BaseSimulator:
             mass=cfg.mass, inertia=cfg.inertia,
             wheel_radius=(true.left_radius + true.right_radius) / 2.0,
             wheel_separation=true.separation, max_wheel_torque=cfg.max_wheel_torque,
-            wheel_friction=cfg.wheel_friction)
+            wheel_friction=cfg.wheel_friction, time_constant=cfg.velocity_time_constant)
         return self._plant
 
     def step(self, now: float, dt: float) -> StepOutput:

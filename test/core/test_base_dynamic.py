@@ -143,3 +143,14 @@ def test_steady_state_matches_kinematic_model(realism: dict) -> None:
     for name in ('true_v', 'true_omega', 'v', 'omega'):
         assert getattr(dyn, name) == pytest.approx(getattr(kin, name), abs=1e-9), name
     np.testing.assert_allclose(dyn.wheel_speeds, kin.wheel_speeds, atol=1e-8)
+
+
+@pytest.mark.parametrize('tau', [0.05, 0.2])
+def test_velocity_time_constant_sets_the_unsaturated_response(tau: float) -> None:
+    """Below the torque limit, V follows 1 - exp(-t / velocity_time_constant)."""
+    sim = make_sim(velocity_time_constant=tau)
+    command = 0.1                                 # 0.1 / tau <= 2 m/s^2 < 8 m/s^2: unsaturated
+    outs = drive(sim, command, 0.0, tau, 1000.0)
+    # the controller samples every 1 ms, so the discrete law is within ~1 ms of the continuous one
+    assert outs[-1].true_v == pytest.approx(command * (1.0 - math.exp(-1.0)), rel=0.02)
+    assert max(abs(o.wheel_efforts).max() for o in outs) < TORQUE
