@@ -177,8 +177,11 @@ class _File:
         self._scan()
 
     def close(self) -> None:
-        self.buf.release()
-        self._mmap.close()
+        try:
+            self.buf.release()
+            self._mmap.close()
+        except BufferError:
+            pass  # a caller still holds a view; the map goes with its last reference
         self._handle.close()
 
     def _scan(self) -> None:
@@ -283,7 +286,7 @@ class _File:
         """Return a chunk's records, decompressed and checked; raises ValueError on damage."""
         raw = self.buf[chunk.data_offset:chunk.data_offset + chunk.data_size]
         if chunk.compression == '':
-            data = raw
+            data = bytes(raw)  # a copy: nothing handed out refers to the file map
         elif chunk.compression == 'zstd':
             import zstandard
             try:
@@ -537,7 +540,8 @@ class BagReader:
                 op, length = _REC.unpack_from(f.buf, item)
                 cid, _, log, pub = _MSG.unpack_from(f.buf, item + 9)
                 if wanted is None or cid in wanted:
-                    data = np.frombuffer(f.buf[item + 31:item + 9 + length], dtype=np.uint8)
+                    data = np.frombuffer(bytes(f.buf[item + 31:item + 9 + length]),
+                                         dtype=np.uint8)
                     yield (np.array([cid]), np.array([log], dtype=np.int64),
                            np.array([pub], dtype=np.int64), data,
                            np.array([0]), np.array([length - 22]))

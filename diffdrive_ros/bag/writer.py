@@ -272,6 +272,8 @@ class BagWriter:
             t = self._topic(topic)
             log = np.asarray(log, dtype=np.int64).reshape(-1)
             pub = log if pub is None else np.asarray(pub, dtype=np.int64).reshape(-1)
+            if (len(log) and log.min() < 0) or (len(pub) and pub.min() < 0):
+                raise BagWriteError(f"{self.path}: topic '{topic}': negative timestamp")
             records = _as_records(data)
             if records is None:  # unequal sizes: the per-message path
                 if len(data) != len(log) or len(pub) != len(log):

@@ -1,0 +1,177 @@
+"""BagWriter: the rosbag2 MCAP layout, read back by us, the mcap library and rosbags."""
+
+from pathlib import Path
+
+from diffdrive_ros.bag import BagExistsError, BagReader, BagWriteError, BagWriter, cdr
+from geometry_msgs.msg import Twist
+from mcap.reader import make_reader
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+import yaml
+
+TF_TEMPLATE = {'transforms': [{'header': {'frame_id': 'odom'}, 'child_frame_id': 'base_link'}]}
+
+
+def _twist_bytes(vx: float) -> bytes:
+    t = Twist()
+    t.linear.x = vx
+    return serialize_message(t)
+
+
+def _write_sample(path: Path, **options: object) -> None:
+    with BagWriter(path, **options) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.add_topic('/tf', 'tf2_msgs/msg/TFMessage')
+        for i in range(10):
+            w.write('/cmd_vel', _twist_bytes(float(i)), 1_000 + 100 * i, 990 + 100 * i)
+        w.write('/tf', cdr.encode('tf2_msgs/msg/TFMessage', TF_TEMPLATE), 1_050)
+
+
+def test_layout_on_disk(tmp_path: Path) -> None:
+    """The bag is <dir>/<dir>_0.mcap plus metadata.yaml v9 with rosbag2's fields."""
+    out = tmp_path / 'run1'
+    _write_sample(out)
+    assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml', 'run1_0.mcap']
+    assert [p.name for p in tmp_path.iterdir()] == ['run1']  # no temporary left behind
+    info = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert info['relative_file_paths'] == ['run1_0.mcap']
+    assert info['message_count'] == 11 and info['ros_distro'] == 'jazzy'
+    assert info['starting_time'] == {'nanoseconds_since_epoch': 1000}
+    assert info['duration'] == {'nanoseconds': 900}
+    assert info['files'][0]['path'] == 'run1_0.mcap' and info['files'][0]['message_count'] == 11
+    assert (info['compression_format'], info['compression_mode']) == ('', '')
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    cmd = topics['/cmd_vel']
+    assert cmd['message_count'] == 10
+    assert cmd['topic_metadata']['type'] == 'geometry_msgs/msg/Twist'
+    assert cmd['topic_metadata']['serialization_format'] == 'cdr'
+    assert cmd['topic_metadata']['offered_qos_profiles'][0]['reliability'] == 'reliable'
+    assert cmd['topic_metadata']['type_description_hash'].startswith('RIHS01_9c45bf16')
+
+
+def test_mcap_records_follow_rosbag2(tmp_path: Path) -> None:
+    """Profile ros2, ros2msg schemas, cdr channels with QoS and hash, log/publish times."""
+    out = tmp_path / 'b'
+    _write_sample(out)
+    with open(out / 'b_0.mcap', 'rb') as handle:
+        reader = make_reader(handle)
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        schemas = {s.name: s for s in summary.schemas.values()}
+        assert schemas['geometry_msgs/msg/Twist'].encoding == 'ros2msg'
+        assert schemas['tf2_msgs/msg/TFMessage'].data.startswith(
+            b'geometry_msgs/TransformStamped[] transforms\n')
+        for ch in summary.channels.values():
+            assert ch.message_encoding == 'cdr'
+            assert set(ch.metadata) == {'offered_qos_profiles', 'topic_type_hash'}
+            assert yaml.safe_load(ch.metadata['offered_qos_profiles'])[0]['depth'] == 10
+        times = [(m.log_time, m.publish_time) for _, c, m in reader.iter_messages()
+                 if c.topic == '/cmd_vel']
+        assert times[0] == (1000, 990) and times[-1] == (1900, 1890)
+        (meta,) = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
+        assert yaml.safe_load(meta.metadata['serialized_metadata'])['message_count'] == 11
+
+
+def test_rosbags_reads_every_message(tmp_path: Path) -> None:
+    """rosbags (an independent reader) reads and deserializes every message, /tf included."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+
+    out = tmp_path / 'b'
+    _write_sample(out, compression='zstd')
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        got = [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in
+               reader.messages()]
+    assert len(got) == 11
+    cmd = [m for topic, _, m in got if topic == '/cmd_vel']
+    assert [m.linear.x for m in cmd] == [float(i) for i in range(10)]
+    (tf,) = [m for topic, _, m in got if topic == '/tf']
+    assert tf.transforms[0].child_frame_id == 'base_link'
+
+
+def test_zstd_round_trip(tmp_path: Path) -> None:
+    """zstd chunks are written as 'zstd' and read back to the same bytes."""
+    out = tmp_path / 'z'
+    _write_sample(out, compression='zstd')
+    with open(out / 'z_0.mcap', 'rb') as handle:
+        chunks = make_reader(handle).get_summary().chunk_indexes
+    assert {c.compression for c in chunks} == {'zstd'}
+    with BagReader(out) as bag:
+        data = [m.data for m in bag.messages(['/cmd_vel'])]
+    assert data == [_twist_bytes(float(i)) for i in range(10)]
+
+
+def test_write_batch_interleaves_by_time(tmp_path: Path) -> None:
+    """write_batch merges topics by receive time and splits into several chunks."""
+    n = 2000
+    twist = np.tile(np.frombuffer(_twist_bytes(1.0), np.uint8), (n, 1))
+    tf = cdr.FixedLayout('tf2_msgs/msg/TFMessage', TF_TEMPLATE)
+    tfs = tf.encode_many(n, {'transforms[0].transform.translation.x': np.arange(n, dtype=float)})
+    t_cmd = np.arange(n, dtype=np.int64) * 20
+    t_tf = np.arange(n, dtype=np.int64) * 20 + 10
+    out = tmp_path / 'batch'
+    with BagWriter(out, chunk_size=16 * 1024) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.add_topic('/tf', 'tf2_msgs/msg/TFMessage')
+        w.write_batch([('/tf', tfs, t_tf, None), ('/cmd_vel', twist, t_cmd, t_cmd + 1)])
+    with BagReader(out) as bag:
+        msgs = list(bag.messages())
+        assert {k: v.count for k, v in bag.topics.items()} == {'/cmd_vel': n, '/tf': n}
+    assert [m.log_time_ns for m in msgs] == sorted(np.concatenate([t_cmd, t_tf]).tolist())
+    assert msgs[0].topic == '/cmd_vel' and msgs[0].publish_time_ns == 1
+    assert msgs[1].data == bytes(tfs[0]) and msgs[3].data == bytes(tfs[1])
+    with open(out / 'batch_0.mcap', 'rb') as handle:
+        assert len(make_reader(handle).get_summary().chunk_indexes) > 5
+
+
+def test_write_many_with_unequal_sizes(tmp_path: Path) -> None:
+    """A list of differently sized messages takes the per-message path, same result."""
+    out = tmp_path / 'var'
+    blobs = [cdr.encode('std_msgs/msg/String', {'data': 'x' * i}) for i in range(5)]
+    with BagWriter(out) as w:
+        w.add_topic('/s', 'std_msgs/msg/String')
+        w.write_many('/s', blobs, [5, 6, 7, 8, 9])
+    with BagReader(out) as bag:
+        assert [bag.decode(m).data for m in bag.messages()] == ['x' * i for i in range(5)]
+
+
+def test_refuses_existing_output(tmp_path: Path) -> None:
+    """An existing output is refused unless overwrite, which replaces it."""
+    out = tmp_path / 'b'
+    _write_sample(out)
+    before = (out / 'b_0.mcap').read_bytes()
+    with pytest.raises(BagExistsError, match=str(out)):
+        BagWriter(out)
+    assert (out / 'b_0.mcap').read_bytes() == before
+    with BagWriter(out, overwrite=True) as w:
+        w.add_topic('/only', 'std_msgs/msg/String')
+    with BagReader(out) as bag:
+        assert list(bag.topics) == ['/only']
+
+
+def test_crash_leaves_no_partial_output(tmp_path: Path) -> None:
+    """An exception inside the with block leaves neither the bag nor its temporary."""
+    out = tmp_path / 'crash'
+    with pytest.raises(RuntimeError):
+        with BagWriter(out) as w:
+            w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+            w.write('/cmd_vel', _twist_bytes(1.0), 1)
+            assert w.mcap_path.exists() and not out.exists()
+            raise RuntimeError('boom')
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_options_and_topics(tmp_path: Path) -> None:
+    """Bad compression, unknown types and topics are errors naming the problem."""
+    with pytest.raises(BagWriteError, match="compression 'gzip'"):
+        BagWriter(tmp_path / 'x', compression='gzip')
+    with BagWriter(tmp_path / 'y') as w:
+        with pytest.raises(BagWriteError, match="unknown message type 'no_msgs/msg/T'"):
+            w.add_topic('/t', 'no_msgs/msg/T')
+        with pytest.raises(BagWriteError, match="topic '/nope' was not added"):
+            w.write('/nope', b'', 0)
+        w.add_topic('/s', 'std_msgs/msg/String')
+        with pytest.raises(BagWriteError, match='negative timestamp'):
+            w.write_many('/s', [b'\x00\x01\x00\x00\x01\x00\x00\x00\x00'], [-5])
