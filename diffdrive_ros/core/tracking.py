@@ -44,14 +44,14 @@ feedforward alone keeps whatever error it started with.
 
 from dataclasses import dataclass
 import math
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .integrators import wrap_angle
 from .kinematics import Geometry, inverse
-from .trajectories import Sample
+from .trajectories import BLOCK, Sample, Trajectory
 
 #: Path speed (m/s) below which eq. 1.13's denominator is floored at ``SPEED_EPS**2``.
 SPEED_EPS = 1e-6
@@ -78,7 +78,9 @@ def feedforward_from_derivatives(dx: ArrayLike, dy: ArrayLike, ddx: ArrayLike, d
     """
     dx, dy, ddx, ddy = (np.asarray(a, dtype=float) for a in (dx, dy, ddx, ddy))
     speed2 = dx * dx + dy * dy
-    v = np.sign(direction) * np.sqrt(speed2)
+    v = np.sqrt(speed2)
+    if np.ndim(direction) or direction != 1.0:
+        v = np.sign(direction) * v
     omega = (dx * ddy - dy * ddx) / np.maximum(speed2, eps * eps)
     return v, np.clip(omega, -omega_limit, omega_limit)
 
@@ -95,6 +97,39 @@ def feedforward(sample: Sample, *, eps: float = SPEED_EPS,
     """
     return feedforward_from_derivatives(sample.dx, sample.dy, sample.ddx, sample.ddy,
                                         sample.direction, eps=eps, omega_limit=omega_limit)
+
+
+def feedforward_table(trajectory: Trajectory, t: ArrayLike, *, eps: float = SPEED_EPS,
+                      omega_limit: float = OMEGA_LIMIT, block: int = BLOCK,
+                      out: Optional[np.ndarray] = None) -> np.ndarray:
+    """
+    Evaluate the reference pose and feedforward (eqs. 1.12-1.13) at many times, in blocks.
+
+    The speed and eq. 1.13 are invariant under the offset rotation, so they are computed from
+    the shape-frame derivatives (:meth:`.trajectories.Trajectory.sample_shape_frame`).
+
+    :param trajectory: the reference.
+    :param t: times (s), 1-D.
+    :param eps: the zero-speed floor (m/s).
+    :param omega_limit: bound on ``|omega|`` (rad/s).
+    :param block: samples per block.
+    :param out: optional array of shape ``(5, len(t))`` to write into.
+    :returns: rows ``[x, y, theta_r, v, omega]``, shape ``(len(t), 5)`` (a view of ``out``).
+    """
+    t = np.asarray(t, dtype=float).ravel()
+    if out is None:
+        out = np.empty((5, t.size))
+    elif out.shape != (5, t.size):
+        raise ValueError(f'out has shape {out.shape}, needs (5, {t.size})')
+    direction = -1.0 if trajectory.reverse else 1.0
+    for i in range(0, t.size, block):
+        x, y, dx, dy, ddx, ddy, heading = trajectory.sample_shape_frame(t[i:i + block])
+        out[0, i:i + block] = x
+        out[1, i:i + block] = y
+        out[2, i:i + block] = heading
+        out[3:, i:i + block] = feedforward_from_derivatives(
+            dx, dy, ddx, ddy, direction, eps=eps, omega_limit=omega_limit)
+    return out.T
 
 
 def wheel_speeds(v: ArrayLike, omega: ArrayLike, geometry: Geometry) -> Pair:

@@ -58,8 +58,14 @@ _TWO_PI = 2.0 * math.pi
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(10)
 _GL_X = (_GL_X + 1.0) / 2.0
 _GL_W = _GL_W / 2.0
+_GL4_X, _GL4_W = np.polynomial.legendre.leggauss(4)
+_GL4_X = (_GL4_X + 1.0) / 2.0
+_GL4_W = _GL4_W / 2.0
 
 Arrays = Tuple[np.ndarray, ...]
+
+#: Block size (samples) of :meth:`Trajectory.sample` on long arrays.
+BLOCK = 16384
 
 
 @dataclass(frozen=True)
@@ -244,7 +250,7 @@ class FigureEight(Shape):
         a, w = self.size, _TWO_PI / self.period
         phi = w * tau
         s1, c1 = np.sin(phi), np.cos(phi)
-        s2, c2 = np.sin(2.0 * phi), np.cos(2.0 * phi)
+        s2, c2 = 2.0 * s1 * c1, c1 * c1 - s1 * s1
         dx, dy = a * w * c1, a * w * c2
         return (a * s1, 0.5 * a * s2, dx, dy,
                 -a * w * w * s1, -2.0 * a * w * w * s2, dx, dy)
@@ -365,14 +371,16 @@ class Waypoints(Shape):
             knots = np.concatenate([[0.0], np.cumsum(seg)])
         self._cum = np.concatenate([[0.0], np.cumsum(seg)])
         self.length = float(self._cum[-1])
-        # A table of arc length against q, 32 steps a segment, for Newton's first guess.
+        # A table of arc length against q, 32 steps a segment: Newton's method starts at the
+        # table point below s and integrates |p_q| from there with 4 Gauss-Legendre nodes.
         steps = np.linspace(0.0, 1.0, 33)[:-1]
         h = np.diff(self._knots)
-        table_seg = np.repeat(np.arange(len(h)), len(steps))
-        table_r = np.tile(steps, len(h)) * h[table_seg]
-        self._table_q = np.append(self._knots[table_seg] + table_r, self._knots[-1])
-        self._table_s = np.append(self._cum[table_seg]
-                                  + self._partial_length(table_seg, table_r), self.length)
+        self._table_seg = np.append(np.repeat(np.arange(len(h)), len(steps)), len(h) - 1)
+        self._table_r = np.append(np.tile(steps, len(h)) * h[self._table_seg[:-1]], h[-1])
+        self._table_s = self._cum[self._table_seg] + self._partial_length(
+            self._table_seg, self._table_r)
+        self._table_s[-1] = self.length
+        self._table_speed = self._speed(self._table_seg, self._table_r)
         self.cruise_speed = min(self.speed, self.length / self.ramp_time)
         self.lap_time = self.length / self.cruise_speed + self.ramp_time
 
@@ -387,11 +395,19 @@ class Waypoints(Shape):
         ddp = 2.0 * c + 6.0 * r * d
         return p, dp, ddp
 
-    def _partial_length(self, seg: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """Arc length from the start of segment ``seg`` to local parameter ``r``."""
-        nodes = r[..., None] * _GL_X
-        _, dp, _ = self._poly(seg[..., None], nodes)
-        return r * np.sum(np.hypot(dp[..., 0], dp[..., 1]) * _GL_W, axis=-1)
+    def _speed(self, seg: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Return ``|p_q|`` on segments ``seg`` at local parameter ``r``."""
+        b, c, d = self._coef[seg, 1], self._coef[seg, 2], self._coef[seg, 3]
+        r = r[..., None]
+        dp = b + r * (2.0 * c + 3.0 * r * d)
+        return np.hypot(dp[..., 0], dp[..., 1])
+
+    def _partial_length(self, seg: np.ndarray, r: np.ndarray, start: ArrayLike = 0.0,
+                        nodes: np.ndarray = _GL_X, weights: np.ndarray = _GL_W) -> np.ndarray:
+        """Arc length on segment ``seg`` from local parameter ``start`` to ``r``."""
+        span = r - start
+        at = np.asarray(start)[..., None] + span[..., None] * nodes
+        return span * np.sum(self._speed(seg[..., None], at) * weights, axis=-1)
 
     def _segment_lengths(self) -> np.ndarray:
         seg = np.arange(len(self._knots) - 1)
@@ -401,18 +417,32 @@ class Waypoints(Shape):
         """
         Invert the arc length: segment index and local parameter of arc length ``s``.
 
+        Newton's method on ``s_j + integral_{r_j}^{r} |p_q| - s = 0`` from the table point
+        ``(r_j, s_j)`` just below ``s`` (at most 1/32 of a segment away), the integral by
+        4-point Gauss-Legendre; two iterations reach rounding level.
+
         :param s: arc lengths in ``[0, length]`` (m).
         :returns: ``(segment, r)``.
         """
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
-        seg = np.clip(np.searchsorted(self._cum, s, side='right') - 1, 0, len(self._cum) - 2)
+        j = np.clip(np.searchsorted(self._table_s, s, side='right') - 1, 0,
+                    len(self._table_s) - 2)
+        seg, r0, rest = self._table_seg[j], self._table_r[j], s - self._table_s[j]
         h = np.diff(self._knots)[seg]
-        rest = s - self._cum[seg]
-        r = np.clip(np.interp(s, self._table_s, self._table_q) - self._knots[seg], 0.0, h)
-        for _ in range(3):
-            _, dp, _ = self._poly(seg, r)
-            speed = np.hypot(dp[..., 0], dp[..., 1])
-            r = np.clip(r - (self._partial_length(seg, r) - rest) / speed, 0.0, h)
+        # p_q = b + 2 c r + 3 d r^2 per coordinate, gathered once for the block.
+        bx, by = self._coef[seg, 1, 0], self._coef[seg, 1, 1]
+        cx, cy = 2.0 * self._coef[seg, 2, 0], 2.0 * self._coef[seg, 2, 1]
+        dx, dy = 3.0 * self._coef[seg, 3, 0], 3.0 * self._coef[seg, 3, 1]
+
+        def speed(r: np.ndarray) -> np.ndarray:
+            px, py = bx + r * (cx + r * dx), by + r * (cy + r * dy)
+            return np.sqrt(px * px + py * py)
+
+        r = np.minimum(r0 + rest / self._table_speed[j], h)
+        for _ in range(2):
+            span = r - r0
+            arc = sum(w * speed(r0 + x * span) for x, w in zip(_GL4_X, _GL4_W)) * span
+            r = np.clip(r - (arc - rest) / speed(r), 0.0, h)
         return seg, r
 
     # -- the time scaling s(t) -----------------------------------------------------------------
@@ -529,39 +559,75 @@ class Trajectory:
         tau = np.asarray(t, dtype=float) - self.start_time
         lap = self.shape.lap_time
         moving = tau >= 0.0
+        tau = np.maximum(tau, 0.0)
         if self.loop:
             if self.shape.closed or not self.shape.continues:
-                tau = np.remainder(tau, lap)
+                tau = tau - lap * np.floor(tau / lap)  # in [0, lap], cheaper than remainder
         else:
             moving &= tau <= lap
             tau = np.minimum(tau, lap)
-        return np.maximum(tau, 0.0), moving
+        return tau, moving
 
     def sample(self, t: ArrayLike) -> Sample:
         """
         Sample the reference.
 
+        Long arrays are evaluated in blocks of :data:`BLOCK` samples, which keeps the
+        temporaries in cache; the result is the same as one call.
+
         :param t: times (s), scalar or array.
         :returns: positions, velocities, accelerations and headings at ``t``.
         """
         t = np.asarray(t, dtype=float)
+        flat = t.ravel()
+        if flat.size <= BLOCK:
+            fields = self._sample_flat(flat)
+        else:
+            fields = np.empty((7, flat.size))
+            for i in range(0, flat.size, BLOCK):
+                fields[:, i:i + BLOCK] = self._sample_flat(flat[i:i + BLOCK])
+        x, y, dx, dy, ddx, ddy, heading = (f.reshape(t.shape) for f in fields)
+        return Sample(t=t, x=x, y=y, dx=dx, dy=dy, ddx=ddx, ddy=ddy, heading=heading,
+                      direction=-1.0 if self.reverse else 1.0)
+
+    def _sample_flat(self, t: np.ndarray) -> Tuple[np.ndarray, ...]:
+        """Evaluate one block of times (1-D): ``x, y, x', y', x'', y'', heading``."""
+        x, y, dx, dy, ddx, ddy, heading = self.sample_shape_frame(t)
+        yaw = self.offset[2]
+        if yaw != 0.0:
+            c, s = math.cos(yaw), math.sin(yaw)
+            dx, dy = c * dx - s * dy, s * dx + c * dy
+            ddx, ddy = c * ddx - s * ddy, s * ddx + c * ddy
+        return x, y, dx, dy, ddx, ddy, heading
+
+    def sample_shape_frame(self, t: np.ndarray) -> Tuple[np.ndarray, ...]:
+        """
+        Evaluate 1-D times with the derivatives left in the shape frame.
+
+        Positions and heading are in the output frame, ``x', y', x'', y''`` in the shape frame
+        (turned by ``-yaw`` from :meth:`sample`'s). Speed and eq. 1.13 do not change under a
+        rotation, so this is all :func:`.tracking.feedforward_table` needs.
+
+        :param t: times (s), 1-D.
+        :returns: ``x, y, x', y', x'', y'', heading``.
+        """
         tau, moving = self.lap_times(t)
-        x, y, dx, dy, ddx, ddy, tx, ty = self.shape.evaluate(np.atleast_1d(tau))
-        gate = np.atleast_1d(moving).astype(float)
+        x, y, dx, dy, ddx, ddy, tx, ty = self.shape.evaluate(tau)
         x0, y0, yaw = self.offset
-        c, s = math.cos(yaw), math.sin(yaw)
-
-        def rot(u: np.ndarray, w: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-            return (c * u - s * w).reshape(t.shape), (s * u + c * w).reshape(t.shape)
-
-        px, py = rot(x, y)
-        vx, vy = rot(dx * gate, dy * gate)
-        ax, ay = rot(ddx * gate, ddy * gate)
-        heading = np.arctan2(ty, tx).reshape(t.shape) + yaw + (math.pi if self.reverse else 0.0)
-        heading = np.remainder(heading + math.pi, _TWO_PI) - math.pi
-        heading = np.where(heading <= -math.pi, heading + _TWO_PI, heading)
-        return Sample(t=t, x=px + x0, y=py + y0, dx=vx, dy=vy, ddx=ax, ddy=ay,
-                      heading=heading, direction=-1.0 if self.reverse else 1.0)
+        if yaw != 0.0:
+            c, s = math.cos(yaw), math.sin(yaw)
+            x, y = c * x - s * y, s * x + c * y
+            tx, ty = c * tx - s * ty, s * tx + c * ty
+        # atan2 of the tangent, turned by pi in reverse; "+ 0.0" turns -0.0 into +0.0 so the
+        # result stays in (-pi, pi].
+        if self.reverse:
+            heading = np.arctan2(-ty + 0.0, -tx)
+        else:
+            heading = np.arctan2(ty + 0.0, tx)
+        if not moving.all():
+            gate = moving.astype(float)
+            dx, dy, ddx, ddy = dx * gate, dy * gate, ddx * gate, ddy * gate
+        return x + x0, y + y0, dx, dy, ddx, ddy, heading
 
     def path(self, count: int = 500) -> np.ndarray:
         """

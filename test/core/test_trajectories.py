@@ -154,6 +154,7 @@ def test_start_time_run_once_and_loop():
     np.testing.assert_allclose(before.x, 0.0, atol=1e-12)
     np.testing.assert_allclose(before.heading, math.pi / 4)
     looped = Trajectory(shape, start_time=5.0, loop=True)
+    np.testing.assert_allclose(looped.sample(np.array([0.0, 4.9])).pose, before.pose)
     a, b = looped.sample(7.0), looped.sample(37.0)
     np.testing.assert_allclose(a.pose, b.pose, atol=1e-12)
     line = Trajectory(Line(speed=0.5, length=1.0), loop=True)
