@@ -3,9 +3,9 @@ Benchmark: feedforward of every shape, vectorised against a per-sample Python lo
 
 For each shape, :func:`tracking.feedforward_table` (the reference pose plus eqs. 1.12-1.13, in
 cache-sized blocks) evaluates ``--samples`` times (default 1,000,000) in one call. The same
-formulas, written with ``math`` on Python floats (the spline: bisection for the segment, Newton's method on the
-Gauss-Legendre arc length, as the core does), then run one sample at a time for ``--loop``
-samples (default 10,000). Both give the reference pose, its derivatives, the heading and
+formulas, written with ``math`` on Python floats (the spline: bisection in the arc-length
+table, Newton's method on the Gauss-Legendre arc length, as the core does), then run one sample
+at a time for ``--loop`` samples (default 10,000). Both give the reference pose, the heading and
 ``(v, omega)``; the loop's results are checked against the vectorised ones. Each side is timed
 ``--repeat`` times (default 3) and the best kept, the machine being shared. Printed: time per
 sample of each and their ratio; the target is a ratio >= 50.
