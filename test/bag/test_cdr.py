@@ -109,7 +109,7 @@ def test_decode_rclpy_bytes(type_name: str, factory: object) -> None:
 
 
 def test_tfmessage_matches_rosbags_serializer() -> None:
-    """TFMessage (no Python class here) encodes as rosbags' independent serializer does."""
+    """A TFMessage (no Python class here) encodes as rosbags' independent serializer does."""
     from rosbags.typesys import get_typestore, Stores
 
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -138,7 +138,7 @@ def test_tfmessage_matches_rosbags_serializer() -> None:
 
 
 def test_transform_stamped_against_rclpy() -> None:
-    """TransformStamped (TFMessage's element) matches rclpy too."""
+    """A TransformStamped (TFMessage's element) matches rclpy too."""
     t = TransformStamped()
     t.header.frame_id, t.child_frame_id = 'odom', 'base_link'
     t.transform.translation.x = 2.0

@@ -64,7 +64,7 @@ def test_split_definition_inverts_message_definition() -> None:
 
 
 def test_tfmessage_is_built_in() -> None:
-    """TFMessage is available although tf2_msgs is not installed."""
+    """The TFMessage definition is available although tf2_msgs is not installed."""
     assert not os.path.isdir(os.path.join(SHARE, 'tf2_msgs'))
     text = schema.message_definition('tf2_msgs/msg/TFMessage')
     assert text.startswith('geometry_msgs/TransformStamped[] transforms\n' + SEP)

@@ -75,7 +75,7 @@ def test_mcap_records_follow_rosbag2(tmp_path: Path) -> None:
 
 
 def test_rosbags_reads_every_message(tmp_path: Path) -> None:
-    """rosbags (an independent reader) reads and deserializes every message, /tf included."""
+    """The rosbags reader (independent) reads and deserializes every message, /tf included."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import get_typestore, Stores
 
@@ -92,7 +92,7 @@ def test_rosbags_reads_every_message(tmp_path: Path) -> None:
 
 
 def test_zstd_round_trip(tmp_path: Path) -> None:
-    """zstd chunks are written as 'zstd' and read back to the same bytes."""
+    """Chunks compressed with zstd are written as 'zstd' and read back to the same bytes."""
     out = tmp_path / 'z'
     _write_sample(out, compression='zstd')
     with open(out / 'z_0.mcap', 'rb') as handle:
