@@ -8,8 +8,8 @@
 # correct. The feedback closes on ground_truth (the remap above; see tools/demo.py for why).
 base_node:
   ros__parameters:
-    # x m, y m, yaw rad: 0.3 m to the right of the reference start (0, 0), facing its way (45 deg)
-    initial_pose: [0.212132, -0.212132, 0.785398]
+    # x m, y m, yaw rad: 0.3 m to the right of the reference's start (the origin, heading +x)
+    initial_pose: [0.0, -0.3, 0.0]
     wheel_radius: 0.05                  # m, what odometry and inverse kinematics use
     true_wheel_radius: 0.0515           # m, the body's real wheels: 3% larger
 trajectory_node:
@@ -17,7 +17,4 @@ trajectory_node:
     trajectory: figure_eight
     mode: feedback
     figure_eight:
-      size: 1.0                         # m
-      period: 20.0                      # s, one lap: what the demo records
-    start_delay: 0.0                    # s
-    loop: true
+      period: 20.0                      # s, one lap (plus start_delay): what the demo records

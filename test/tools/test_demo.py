@@ -3,17 +3,18 @@ The demo pipeline in a short form: the real processes, a few seconds of the figu
 
 Bounds for the short run, and why. config/demo.yaml starts the base 0.3 m to the right of the
 reference's start, facing the reference's heading, with true wheels 3% larger than the
-odometry believes; the feedback closes on ground_truth. So the first cross-track error is
-0.30 m. The core simulation of exactly this configuration (BaseSimulator + Kanayama tracking,
-gains k_x = 2 /s, k_y = 16 /m^2, k_theta = 8 /m) gives after 5 s: max 0.30 m, RMS 0.13 m (0.17 m
-if the first commands reach the base 0.5 s late), final pose error 0.005 m; feedforward alone
-ends more than 1 m off. The live run differs from it only by discovery and scheduling delays:
+odometry believes; the feedback closes on ground_truth; the reference waits 1 s (start_delay)
+before it moves. So the cross-track error starts at 0.30 m and stays there for the first
+second. The core simulation of exactly this configuration (BaseSimulator + Kanayama tracking,
+gains k_x = 2 /s, k_y = 16 /m^2, k_theta = 8 /m) gives after 5 s: max 0.30 m, RMS 0.185 m,
+final pose error 0.009 m; feedforward alone ends 0.33 m off. The live run differs from it only
+by discovery and scheduling delays:
 
 - max cross-track <= 0.35 m: never worse than the start plus 5 cm of start-up delay (an
   unstable or wrong-signed loop diverges past this within seconds);
-- RMS cross-track < 0.20 m: the error does not stay at its initial value;
-- final pose error < 0.05 m: a sixth of the start, ten times the simulated residual, and far
-  below what feedforward alone leaves, so it fails without working feedback.
+- RMS cross-track < 0.25 m: the error does not stay at its initial 0.30 m;
+- final pose error < 0.05 m: a sixth of the start, five times the simulated residual, and far
+  below the 0.33 m feedforward alone leaves, so it fails without working feedback.
 No assertion is about speed: the only timeouts are hang guards.
 """
 
@@ -80,7 +81,7 @@ def test_printed_figures_are_finite_and_within_the_short_run_bounds(demo_run: tu
     for value in (rms, peak, final):
         assert math.isfinite(value)
     assert peak <= 0.35
-    assert rms < 0.20
+    assert rms < 0.25
     assert final < 0.05
     # 50 Hz for 5 s of tracking plus start-up: at least 4 s worth of each.
     assert _number(r'cmd_vel messages\s+(\d+)', text) >= 200
