@@ -38,6 +38,8 @@ def build_parser() -> ArgumentParser:
                         help='start this many seconds into the bag')
     parser.add_argument('--delay', type=float, default=0.5, metavar='SEC',
                         help='wait before the first message, for subscribers to connect')
+    parser.add_argument('--wait-for-subscribers', action='store_true',
+                        help='before playing, wait until every topic has a subscriber')
     parser.add_argument('--default-qos', action='store_true',
                         help='ignore the recorded QoS, publish reliable depth 10')
     return parser
@@ -118,6 +120,10 @@ def _play(bag: BagReader, args: object, chosen: Dict[str, type], remaps: Dict[st
         node.get_logger().info(
             f'playing {total} messages on {len(chosen)} topics from {args.bag}, '
             f'{bag.duration_ns * 1e-9:.1f} s at rate {args.rate}')
+        if args.wait_for_subscribers:
+            node.get_logger().info('waiting for a subscriber on every topic')
+            while rclpy.ok() and not all(p.get_subscription_count() for p in pubs.values()):
+                time.sleep(0.05)
         time.sleep(max(0.0, args.delay))
         start = bag.start_time_ns + int(args.start_offset * 1e9)
         while True:
@@ -144,8 +150,10 @@ def _play_once(bag: BagReader, args: object, pubs: dict, clock_pub: object, cloc
     period = 1.0 / args.clock if args.clock else None
     next_clock = wall0
 
+    end = bag.end_time_ns
+
     def bag_now(now: float) -> int:
-        return start + int((now - wall0) * args.rate * 1e9)
+        return min(end, start + int((now - wall0) * args.rate * 1e9))
 
     def publish_clock(t_ns: int) -> None:
         clock_pub.publish(clock_type(clock=Time(sec=t_ns // 1_000_000_000,
@@ -170,7 +178,7 @@ def _play_once(bag: BagReader, args: object, pubs: dict, clock_pub: object, cloc
             time.sleep(max(0.0, wake - now))
         pubs[msg.topic].publish(msg.data)
     if clock_pub is not None:
-        publish_clock(bag.end_time_ns)
+        publish_clock(end)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,88 @@
+"""``play`` publishes a bag into an in-test subscriber; bad input exits 2 in one line."""
+
+from pathlib import Path
+import subprocess
+import sys
+
+from diffdrive_ros.bag import BagWriter, cdr
+from geometry_msgs.msg import Twist
+from helpers import ros_env, spin_until
+import pytest
+from rclpy.serialization import serialize_message
+
+PLAY = [sys.executable, '-m', 'diffdrive_ros.tools.play']
+N = 20
+T0 = 1_700_000_000 * 10**9
+
+
+def _bag(path: Path) -> Path:
+    with BagWriter(path) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.add_topic('/tf', 'tf2_msgs/msg/TFMessage')
+        for i in range(N):
+            t = Twist()
+            t.linear.x = float(i)
+            w.write('/cmd_vel', serialize_message(t), T0 + i * 20_000_000)
+        w.write('/tf', cdr.encode('tf2_msgs/msg/TFMessage', {'transforms': []}), T0)
+    return path
+
+
+@pytest.mark.ros
+def test_play_delivers_messages_and_clock(tmp_path: Path, context: object,
+                                          executor: object) -> None:
+    """Every message arrives in order on the remapped topic; /clock follows the bag time."""
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+
+    bag = _bag(tmp_path / 'bag')
+    node = rclpy.create_node('play_test_sub', context=context)
+    executor.add_node(node)
+    got, clock = [], []
+    node.create_subscription(Twist, '/play_test/vel', lambda m: got.append(m.linear.x), 10)
+    node.create_subscription(
+        Clock, '/clock', lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 50)
+    proc = subprocess.Popen(
+        PLAY + [str(bag), '--clock', '100', '--remap', '/cmd_vel:=/play_test/vel',
+                '--wait-for-subscribers', '--delay', '0.5'],
+        env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        done = spin_until(executor, lambda: proc.poll() is not None and len(got) >= N,
+                          timeout=60.0)
+        spin_until(executor, lambda: False, timeout=0.3)  # take what is still queued
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        _, err = proc.communicate()
+    assert done, f'received {len(got)} of {N}; play said: {err}'
+    assert proc.returncode == 0, err
+    assert got == [float(i) for i in range(N)]
+    assert "skipping '/tf'" in err  # TFMessage has no Python class here
+    assert clock, 'no /clock received'
+    assert clock == sorted(clock)
+    assert T0 <= clock[0] and clock[-1] <= T0 + (N - 1) * 20_000_000
+
+
+def _run(args: list) -> subprocess.CompletedProcess:
+    return subprocess.run(PLAY + args, env=ros_env(), capture_output=True, text=True,
+                          timeout=60)
+
+
+def _one_line_exit_2(result: subprocess.CompletedProcess, *needles: str) -> None:
+    assert result.returncode == 2, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and 'Traceback' not in result.stderr, result.stderr
+    for needle in needles:
+        assert needle in lines[0]
+
+
+def test_bad_inputs_exit_2(tmp_path: Path) -> None:
+    """Missing file, not an MCAP, unknown topic, unknown message type, bad option."""
+    _one_line_exit_2(_run([str(tmp_path / 'missing')]), 'missing', 'no such file')
+    junk = tmp_path / 'junk.mcap'
+    junk.write_bytes(b'\x00' * 64)
+    _one_line_exit_2(_run([str(junk)]), 'junk.mcap', 'not an MCAP file')
+    bag = _bag(tmp_path / 'bag')
+    _one_line_exit_2(_run([str(bag), '--topics', '/odom']), 'no topic /odom', '/cmd_vel')
+    _one_line_exit_2(_run([str(bag), '--topics', '/tf']),
+                     "unknown message type 'tf2_msgs/msg/TFMessage'")
+    _one_line_exit_2(_run([str(bag), '--rate', '0']), '--rate')
