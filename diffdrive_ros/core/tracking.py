@@ -224,17 +224,21 @@ def kanayama(v_r: ArrayLike, omega_r: ArrayLike, error: ArrayLike, gains: Gains)
     return v, omega
 
 
-def track(pose: ArrayLike, sample: Sample, gains: Gains, *, eps: float = SPEED_EPS,
+def track(pose: ArrayLike, sample: Sample, gains: Gains, *,
+          feedforward_sample: Optional[Sample] = None, eps: float = SPEED_EPS,
           omega_limit: float = OMEGA_LIMIT) -> Pair:
     """
-    Tracking command: the feedforward of ``sample`` plus Kanayama feedback on ``pose``.
+    Tracking command: the feedforward plus Kanayama feedback on ``pose``.
 
     :param pose: robot poses, shape (..., 3) matching the sample's shape.
-    :param sample: the reference at the same times.
+    :param sample: the reference at the time of ``pose`` (the error is taken against it).
     :param gains: the gains.
+    :param feedforward_sample: the reference where ``v_r, omega_r`` are taken, e.g. the middle
+        of the interval the command will be held over; ``sample`` when None.
     :param eps: zero-speed floor of eq. 1.13 (m/s).
     :param omega_limit: bound on the feedforward ``|omega|`` (rad/s).
     :returns: ``(v, omega)``.
     """
-    v_r, omega_r = feedforward(sample, eps=eps, omega_limit=omega_limit)
+    ff = sample if feedforward_sample is None else feedforward_sample
+    v_r, omega_r = feedforward(ff, eps=eps, omega_limit=omega_limit)
     return kanayama(v_r, omega_r, robot_frame_error(pose, sample.pose), gains)

@@ -186,11 +186,8 @@ def _closed_loop(traj, gains, feedback, pose0, radius_error=1.05, rate=100.0, la
         t = k * dt
         ref_now = traj.sample(t)
         mid = traj.sample(t + dt / 2)
-        if feedback:
-            v, omega = track(pose, ref_now, gains)
-            v_ff, w_ff = feedforward(mid)
-            v_now, w_now = feedforward(ref_now)
-            v, omega = v + v_ff - v_now, omega + w_ff - w_now  # feedforward at the midpoint
+        if feedback:  # error against the reference now, feedforward at the step's midpoint
+            v, omega = track(pose, ref_now, gains, feedforward_sample=mid)
         else:
             v, omega = feedforward(mid)
         w_r, w_l = inverse(v, omega, GEOMETRY)

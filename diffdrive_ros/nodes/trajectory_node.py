@@ -1,0 +1,290 @@
+"""
+The trajectory node: a reference path, its feedforward (eqs. 1.12-1.13) and Kanayama tracking.
+
+A thin node around :mod:`diffdrive_ros.core.trajectories` and :mod:`diffdrive_ros.core.tracking`;
+the parameters are :data:`diffdrive_ros.trajectory_params.TRAJECTORY_PARAMS`. Topics (relative
+names, so a namespace moves them):
+
+======================  ==========================================  =========================
+topic                   type                                        note
+======================  ==========================================  =========================
+``cmd_vel``             geometry_msgs/Twist or TwistStamped         ``cmd_vel_type``
+``reference_path``      nav_msgs/Path                               one lap; transient-local
+``reference_pose``      geometry_msgs/PoseStamped                   the reference now
+``tracking_error``      geometry_msgs/Vector3Stamped                x along, y cross, z heading
+``odom`` (sub)          nav_msgs/Odometry                           only in ``mode: feedback``
+``path`` (sub)          nav_msgs/Path                               replaces the reference
+======================  ==========================================  =========================
+
+Timing. Every tick of the node clock (``use_sim_time`` works) at ``rate`` Hz samples the
+reference. The command published at tick time ``t`` is held by the base until the next tick, so
+its feedforward is taken at the middle of that interval, ``t + 1 / (2 rate)`` (the sampling that
+the open-loop test shows to be second order). In ``feedback`` mode the error is taken between
+the latest ``odom`` pose and the reference at the odom's stamp, in the robot frame, and the
+Kanayama law adds the correction (:func:`diffdrive_ros.core.tracking.track`); without odom, or
+with odom older than ``odom_timeout``, the command is the feedforward alone. ``tracking_error``
+is the odom pose seen from the reference at the same stamp: ``x`` along-track (ahead > 0),
+``y`` cross-track (left > 0), ``z`` heading error ``theta - theta_r`` (rad), stamped with the
+odom's stamp.
+
+The reference starts at the first tick plus ``start_delay``. It restarts from the beginning
+when the clock jumps backwards (a looped bag, a restarted simulation) and when a shape
+parameter changes. A Path received on ``path`` replaces it with a waypoint spline through the
+Path's positions (``waypoints.speed``, ``waypoints.ramp_time``, ``loop`` and ``reverse``
+apply; ``offset`` and ``start_delay`` do not, the positions being in ``frame_id`` already),
+starting at once; a later change of a shape parameter returns to the shape the parameters
+describe. The Path's frame is taken to be ``frame_id`` (there is no tf lookup); a different
+frame is logged.
+"""
+
+import math
+from typing import Any, List, Mapping, Optional
+
+from diffdrive_ros.core.tracking import feedforward, path_error, track
+from diffdrive_ros.core.trajectories import Trajectory
+from diffdrive_ros.nodes.common import main_exit, quaternion_to_yaw, RELIABLE_10, set_yaw
+from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns, time_to_seconds
+from diffdrive_ros.params import ParameterError
+from diffdrive_ros.trajectory_params import (make_gains, make_trajectory, SHAPE_PARAM_NAMES,
+                                             TRAJECTORY_PARAMS)
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry, Path
+import numpy as np
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: QoS of ``reference_path``: the last Path stays available to late subscribers (RViz).
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_NS = 1_000_000_000
+_THROTTLE_S = 5.0
+
+
+class TrajectoryNode(SpecNode):
+    """
+    ROS front end of the trajectory core: parameters, topics, timer.
+
+    :attr:`trajectory` is the current reference (None until the first tick), :attr:`gains`
+    the Kanayama gains, :attr:`ticks` counts timer ticks, :attr:`last_command` is the last
+    ``(v, omega)`` published and :attr:`last_tick_ns` the clock time of the last tick.
+    """
+
+    def __init__(self, node_name: str = 'trajectory_node', **kwargs: Any) -> None:
+        """
+        Declare the parameters, check the shape, create topics and the timer.
+
+        :param node_name: the node's name.
+        :param kwargs: passed to ``rclpy.node.Node`` (``context``, ``parameter_overrides``...).
+        :raises ParameterError: if a parameter override is invalid or the shape cannot be built.
+        """
+        super().__init__(node_name, TRAJECTORY_PARAMS, **kwargs)
+        p = self.params
+        self._clock = self.get_clock()
+        self.gains = make_gains(p)
+        self.trajectory: Optional[Trajectory] = None
+        self._points: Optional[List[List[float]]] = None
+        self._restart_pending = True
+        self.last_tick_ns: Optional[int] = None
+        self.last_command = (0.0, 0.0)
+        self.ticks = 0
+        self._odom_pose: Optional[np.ndarray] = None
+        self._odom_stamp = 0.0
+        self._odom_stamp_ns = 0
+        self._odom_fresh = False
+        self._warned_frame = False
+
+        stamped = p['cmd_vel_type'] == 'twist_stamped'
+        self._cmd = TwistStamped() if stamped else Twist()
+        self._twist = self._cmd.twist if stamped else self._cmd
+        if stamped:
+            self._cmd.header.frame_id = p['base_frame_id']
+        self._cmd_pub = self.create_publisher(type(self._cmd), 'cmd_vel', RELIABLE_10)
+        self._path_pub = self.create_publisher(Path, 'reference_path', LATCHED)
+        self._pose_pub = self.create_publisher(PoseStamped, 'reference_pose', RELIABLE_10)
+        self._error_pub = self.create_publisher(Vector3Stamped, 'tracking_error', RELIABLE_10)
+        self._pose_msg = PoseStamped()
+        self._error_msg = Vector3Stamped()
+        self._odom_sub = None
+        self._set_mode(p['mode'])
+        self.create_subscription(Path, 'path', self._on_path, RELIABLE_10)
+        self._timer = self.create_timer(1.0 / p['rate'], self._tick)
+        self._half_period = 0.5 / p['rate']
+        self.get_logger().info(
+            f'trajectory_node ready: {p["trajectory"]}, {p["mode"]}, {p["rate"]:g} Hz, '
+            f'loop {str(p["loop"]).lower()}, frame {p["frame_id"]}')
+
+    # -- parameters ----------------------------------------------------------------------------
+
+    def check_parameters(self, values: Mapping[str, Any]) -> None:
+        """
+        Refuse a set of values the shape cannot be built from (e.g. fewer than 2 waypoints).
+
+        :param values: every parameter with the proposed changes applied.
+        :raises ParameterError: naming the parameter, value and allowed range.
+        """
+        make_trajectory(values)
+        make_gains(values)
+
+    def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
+        """
+        Apply accepted changes: rebuild the reference, the gains, the odom subscription.
+
+        :param changed: the changed names and values.
+        """
+        if SHAPE_PARAM_NAMES & set(changed):
+            self._points = None
+            self._restart_pending = True
+        if any(name.startswith('gains.') for name in changed):
+            self.gains = make_gains(self.params)
+        if 'mode' in changed:
+            self._set_mode(changed['mode'])
+        if 'base_frame_id' in changed and isinstance(self._cmd, TwistStamped):
+            self._cmd.header.frame_id = changed['base_frame_id']
+        if 'frame_id' in changed or 'path_points' in changed:
+            self._publish_path()
+
+    def _set_mode(self, mode: str) -> None:
+        """Subscribe to odom in feedback mode only."""
+        if mode == 'feedback' and self._odom_sub is None:
+            self._odom_sub = self.create_subscription(Odometry, 'odom', self._on_odom,
+                                                      RELIABLE_10)
+        elif mode != 'feedback' and self._odom_sub is not None:
+            self.destroy_subscription(self._odom_sub)
+            self._odom_sub = None
+            self._odom_pose = None
+
+    # -- subscriptions -------------------------------------------------------------------------
+
+    def _on_odom(self, msg: Odometry) -> None:
+        pose = msg.pose.pose
+        q = pose.orientation
+        self._odom_pose = np.array([pose.position.x, pose.position.y,
+                                    quaternion_to_yaw(q.x, q.y, q.z, q.w)])
+        self._odom_stamp = time_to_seconds(msg.header.stamp)
+        self._odom_stamp_ns = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+        self._odom_fresh = True
+        if msg.header.frame_id and msg.header.frame_id != self.params['frame_id'] \
+                and not self._warned_frame:
+            self._warned_frame = True
+            self.get_logger().warning(
+                f"odom is in frame '{msg.header.frame_id}', the reference in "
+                f"'{self.params['frame_id']}'; they are compared as if the same")
+
+    def _on_path(self, msg: Path) -> None:
+        points = [[ps.pose.position.x, ps.pose.position.y] for ps in msg.poses]
+        now = self._clock.now().nanoseconds / _NS
+        try:
+            trajectory = make_trajectory(self._path_values(), start_time=now, points=points)
+        except ParameterError as err:
+            self.get_logger().error(f'path ignored, the reference is unchanged: {err}')
+            return
+        if msg.header.frame_id and msg.header.frame_id != self.params['frame_id']:
+            self.get_logger().warning(
+                f"path is in frame '{msg.header.frame_id}', taken as "
+                f"'{self.params['frame_id']}' (no tf lookup)")
+        self._points = points
+        self._restart_pending = False
+        self._install(trajectory)
+        self.get_logger().info(
+            f'following a received path: {len(points)} poses, '
+            f'{trajectory.shape.length:.3f} m, {trajectory.lap_time:.2f} s a lap')
+
+    # -- reference -----------------------------------------------------------------------------
+
+    def _path_values(self) -> Mapping[str, Any]:
+        """Return the parameters for a received Path: already in frame_id, no delay."""
+        return dict(self.params, offset=[0.0, 0.0, 0.0], start_delay=0.0)
+
+    def _restart(self, now: float) -> None:
+        """(Re)build the reference to start at ``now`` (+ start_delay for the parameter shape)."""
+        self._restart_pending = False
+        values = self.params if self._points is None else self._path_values()
+        self._install(make_trajectory(values, start_time=now, points=self._points))
+
+    def _install(self, trajectory: Trajectory) -> None:
+        self.trajectory = trajectory
+        self._publish_path()
+
+    def _publish_path(self) -> None:
+        if self.trajectory is None:
+            return
+        msg = Path()
+        msg.header.frame_id = self.params['frame_id']
+        stamp_from_ns(msg.header.stamp, self._clock.now().nanoseconds)
+        for x, y, yaw in self.trajectory.path(self.params['path_points']).tolist():
+            pose = PoseStamped()
+            pose.header = msg.header
+            pose.pose.position.x = x
+            pose.pose.position.y = y
+            set_yaw(pose.pose.orientation, yaw)
+            msg.poses.append(pose)
+        self._path_pub.publish(msg)
+
+    # -- tick ----------------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        """Sample the reference, compute the command with the core, publish; no math here."""
+        now_ns = self._clock.now().nanoseconds
+        last = self.last_tick_ns
+        self.last_tick_ns = now_ns
+        self.ticks += 1
+        now = now_ns / _NS
+        if last is not None and now_ns < last:
+            self.get_logger().warning(
+                f'clock jumped backwards by {(last - now_ns) / _NS:.3f} s; '
+                'the reference restarts', throttle_duration_sec=_THROTTLE_S)
+            self._restart_pending = True
+        if self._restart_pending or self.trajectory is None:
+            self._restart(now)
+        trajectory = self.trajectory
+        ahead = trajectory.sample(now + self._half_period)
+        pose = self._odom_pose
+        if pose is not None and now - self._odom_stamp <= self.params['odom_timeout']:
+            at_odom = trajectory.sample(self._odom_stamp)
+            v, omega = track(pose, at_odom, self.gains, feedforward_sample=ahead)
+            if self._odom_fresh:
+                self._odom_fresh = False
+                self._publish_error(path_error(pose, at_odom.pose))
+        else:
+            if self._odom_sub is not None:
+                self.get_logger().warning(
+                    'feedback mode without recent odom: publishing feedforward only',
+                    throttle_duration_sec=_THROTTLE_S)
+            v, omega = feedforward(ahead)
+        self._publish_command(float(v), float(omega), now_ns)
+        self._publish_pose(trajectory.sample(now).pose, now_ns)
+
+    def _publish_command(self, v: float, omega: float, now_ns: int) -> None:
+        if not math.isfinite(v + omega):
+            self.get_logger().error('non-finite command; nothing published',
+                                    throttle_duration_sec=_THROTTLE_S)
+            return
+        self._twist.linear.x = v
+        self._twist.angular.z = omega
+        if isinstance(self._cmd, TwistStamped):
+            stamp_from_ns(self._cmd.header.stamp, now_ns)
+        self._cmd_pub.publish(self._cmd)
+        self.last_command = (v, omega)
+
+    def _publish_pose(self, pose: np.ndarray, now_ns: int) -> None:
+        msg = self._pose_msg
+        msg.header.frame_id = self.params['frame_id']
+        stamp_from_ns(msg.header.stamp, now_ns)
+        msg.pose.position.x = float(pose[0])
+        msg.pose.position.y = float(pose[1])
+        set_yaw(msg.pose.orientation, float(pose[2]))
+        self._pose_pub.publish(msg)
+
+    def _publish_error(self, error: np.ndarray) -> None:
+        msg = self._error_msg
+        msg.header.frame_id = self.params['frame_id']
+        stamp_from_ns(msg.header.stamp, self._odom_stamp_ns)
+        msg.vector.x = float(error[0])
+        msg.vector.y = float(error[1])
+        msg.vector.z = float(error[2])
+        self._error_pub.publish(msg)
+
+
+def main(args: Optional[List[str]] = None) -> None:
+    """Run ``trajectory_node`` until SIGINT/SIGTERM; exit 2 with one line on a bad parameter."""
+    main_exit(TrajectoryNode, args)
