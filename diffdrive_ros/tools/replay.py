@@ -1,0 +1,633 @@
+"""
+``replay BAG -o OUT``: run a bag's velocity commands through the simulated base, offline.
+
+The commands of one topic (``geometry_msgs/Twist`` or ``TwistStamped``) go through
+:func:`diffdrive_ros.core.base.simulate`, the core that ``base_node`` steps live: the same
+parameters (:data:`diffdrive_ros.params.BASE_PARAMS`, the node's YAML via ``--params-file``,
+``-p name:=value``), limits, timeout, saturation, integrator and model. The output is a rosbag2
+MCAP bag with what the node publishes, built the way :class:`~diffdrive_ros.nodes.base_node.
+BaseNode` builds it (frames with the resolved prefix, covariance diagonals, joint names):
+
+================  =========================  =============================================
+topic             type                       when
+================  =========================  =============================================
+``/odom``         nav_msgs/Odometry          every tick
+``/joint_states`` sensor_msgs/JointState     every tick
+``/tf``           tf2_msgs/TFMessage         every tick, when ``enable_odom_tf`` (encoded
+                                             from its ``.msg`` text: no tf2_msgs needed)
+``/ground_truth`` nav_msgs/Odometry          when the body can differ from the odometry
+                                             (model dynamic, slip, noise, true geometry),
+                                             or always with ``--ground-truth``
+the input topic   as recorded                the input commands, copied byte for byte
+================  =========================  =============================================
+
+Timing (the bag's own clock). A command's time is its receive time (MCAP ``log_time``); for
+TwistStamped it is ``header.stamp``, or the receive time when the stamp is zero, as in the node.
+Ticks are ``t0 + k / publish_rate`` with ``t0`` the first command's time; the first tick
+(``dt = 0``) starts at rest. They run to the later of the bag's last message and the moment the
+base is at rest again: the last command's time plus ``cmd_vel_timeout`` (or the last command's
+time if it is zero and the timeout is off) plus the time the deceleration limits need to bring
+the largest command to zero, plus two ticks. With the timeout off and a last command that is
+not zero the base never stops, so the ticks end at the last message. For the dynamic model the
+plant may still coast then; the tail is doubled (up to five times) until odometry and ground
+truth are at rest. Messages are stamped (header and ``log_time``) with the tick time in
+nanoseconds.
+
+Everything is computed with numpy over the whole bag: the command records are decoded straight
+out of the chunks, the outputs are encoded into fixed-layout records (their strings never
+change) and written in bulk chunks, slab by slab. The output is written under a temporary name
+and renamed when complete. Two runs give byte-identical message data.
+
+Equivalent on a ROS machine: ``ros2 bag play BAG --clock`` into ``base_node --ros-args -p
+use_sim_time:=true`` while ``ros2 bag record /odom /joint_states /tf /cmd_vel``, in real time.
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+import sys
+import time
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+import warnings
+
+from diffdrive_ros.bag import cdr
+from diffdrive_ros.bag import schema as schema_mod
+from diffdrive_ros.bag.errors import BagCorruptError, BagError, UnknownMessageTypeError
+from diffdrive_ros.bag.reader import BagReader, BagWarning, RawBatch, TopicInfo, TWIST_TYPES
+from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
+from diffdrive_ros.core.base import BaseConfig, simulate
+from diffdrive_ros.nodes.common import resolve_frame_prefix
+from diffdrive_ros.params import (
+    BASE_PARAMS, load_params_file, ParameterError, parse_assignment, resolve)
+from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
+import numpy as np
+
+PROG = 'replay'
+NODE_NAME = 'base_node'
+_NS = 1_000_000_000
+#: Parameters every ROS node has; accepted in a params file and ignored.
+ROS_NODE_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
+#: Ticks encoded and written at once (each output array stays well under 32 MB).
+SLAB_TICKS = 16384
+#: Refuse bags that would need more ticks than this (e.g. stamps far from receive times).
+MAX_TICKS = 200_000_000
+#: Show a progress bar (on a terminal) from this many ticks on.
+PROGRESS_TICKS = 200_000
+_REST = 1e-9
+_MAX_TAIL_DOUBLINGS = 5
+
+
+class ReplayError(BagError):
+    """Replay cannot run on this input (no command topic, bad parameter...)."""
+
+
+@dataclass
+class ReplayResult:
+    """What a replay did."""
+
+    output: Path
+    topic: str
+    commands: int
+    ticks: int
+    start_ns: int
+    end_ns: int
+    distance: float
+    final_pose: Tuple[float, float, float]
+    lost_messages: int = 0
+    written: Dict[str, int] = field(default_factory=dict)
+    warnings: List[str] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        """Return the simulated time span, s."""
+        return (self.end_ns - self.start_ns) / _NS
+
+    def summary(self) -> str:
+        """Return the lines printed after a replay."""
+        x, y, yaw = self.final_pose
+        lines = [
+            f'replayed {self.commands} commands on {self.topic} over {self.duration:.3f} s '
+            f'({self.ticks} ticks)',
+            f'distance {self.distance:.3f} m, final pose x={x:.4f} m y={y:.4f} m '
+            f'yaw={yaw:.4f} rad',
+            'wrote ' + ', '.join(f'{t} ({n})' for t, n in self.written.items())
+            + f' to {self.output}',
+        ]
+        if self.lost_messages:
+            lines.append(f'{self.lost_messages} input messages lost to damage')
+        return '\n'.join(lines)
+
+
+# --------------------------------------------------------------------------- parameters
+
+def load_parameters(params_file: Optional[str] = None,
+                    assignments: Sequence[str] = ()) -> Dict[str, Any]:
+    """
+    Read base_node parameters as the node does: the YAML file, then ``-p`` overrides.
+
+    :param params_file: a ROS 2 parameter YAML file (entries for ``base_node`` or ``/**``).
+    :param assignments: ``name:=value`` overrides, applied after the file.
+    :returns: every base parameter, typed and validated.
+    :raises ParameterError: naming the parameter, the value and the allowed range.
+    """
+    raw: Dict[str, Any] = {}
+    if params_file is not None:
+        raw.update(load_params_file(params_file, NODE_NAME))
+    for text in assignments:
+        name, value = parse_assignment(text)
+        raw[name] = value
+    values = resolve(BASE_PARAMS, {k: v for k, v in raw.items()
+                                   if k not in ROS_NODE_PARAMETERS})
+    try:
+        BaseConfig.from_params(values)
+    except ValueError as err:
+        if isinstance(err, ParameterError):
+            raise
+        raise ParameterError('base configuration', '', str(err)) from None
+    return values
+
+
+def realism_on(config: BaseConfig) -> bool:
+    """Return True if the body can move unlike the odometry says (so ground truth matters)."""
+    return (config.model != 'kinematic' or config.left_wheel_slip > 0
+            or config.right_wheel_slip > 0 or config.encoder_noise_stddev > 0
+            or not math.isnan(config.true_wheel_radius)
+            or not math.isnan(config.true_wheel_separation))
+
+
+# --------------------------------------------------------------------------- messages
+
+def _covariance(diagonal: Sequence[float]) -> List[float]:
+    cov = [0.0] * 36
+    for i, value in enumerate(diagonal):
+        cov[7 * i] = float(value)
+    return cov
+
+
+class MessageEncoder:
+    """
+    Encode the node's output messages for many ticks at once.
+
+    The templates mirror ``BaseNode._build_messages``: ``odom`` and ``ground_truth`` carry
+    ``header.frame_id = prefix + odom_frame_id``, ``child_frame_id = prefix + base_frame_id``,
+    the covariance diagonals (ground truth: zero covariance) and the pose as
+    ``z = sin(yaw / 2), w = cos(yaw / 2)``; ``joint_states`` names the two wheel joints, left
+    first; ``/tf`` holds one transform odom -> base.
+
+    :param params: the base parameters.
+    :param namespace: the node namespace the frame prefix falls back to.
+    """
+
+    def __init__(self, params: Mapping[str, Any], namespace: str = '/') -> None:
+        """Build the fixed layouts."""
+        prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
+                                      params['tf_frame_prefix_enable'])
+        self.odom_frame = prefix + params['odom_frame_id']
+        self.base_frame = prefix + params['base_frame_id']
+
+        def odometry(pose_cov: List[float], twist_cov: List[float]) -> cdr.FixedLayout:
+            return cdr.FixedLayout('nav_msgs/msg/Odometry', {
+                'header': {'frame_id': self.odom_frame},
+                'child_frame_id': self.base_frame,
+                'pose': {'pose': {'orientation': {'w': 1.0}}, 'covariance': pose_cov},
+                'twist': {'covariance': twist_cov},
+            })
+
+        self.odom = odometry(_covariance(params['pose_covariance_diagonal']),
+                             _covariance(params['twist_covariance_diagonal']))
+        self.truth = odometry([0.0] * 36, [0.0] * 36)
+        self.joints = cdr.FixedLayout('sensor_msgs/msg/JointState', {
+            'name': [params['left_wheel_joint'], params['right_wheel_joint']],
+            'position': [0.0, 0.0], 'velocity': [0.0, 0.0], 'effort': [0.0, 0.0]})
+        self.tf = cdr.FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [{
+            'header': {'frame_id': self.odom_frame}, 'child_frame_id': self.base_frame,
+            'transform': {'rotation': {'w': 1.0}}}]})
+
+    @staticmethod
+    def _stamp(prefix: str, stamp_ns: np.ndarray) -> Dict[str, np.ndarray]:
+        return {prefix + 'stamp.sec': stamp_ns // _NS, prefix + 'stamp.nanosec': stamp_ns % _NS}
+
+    def odometry(self, stamp_ns: np.ndarray, pose: np.ndarray, v: np.ndarray,
+                 omega: np.ndarray, truth: bool = False) -> np.ndarray:
+        """Return ``(n, size)`` Odometry records (``truth``: the ground-truth layout)."""
+        half = 0.5 * pose[:, 2]
+        columns = self._stamp('header.', stamp_ns)
+        columns.update({
+            'pose.pose.position.x': pose[:, 0], 'pose.pose.position.y': pose[:, 1],
+            'pose.pose.orientation.z': np.sin(half), 'pose.pose.orientation.w': np.cos(half),
+            'twist.twist.linear.x': v, 'twist.twist.angular.z': omega})
+        return (self.truth if truth else self.odom).encode_many(len(stamp_ns), columns)
+
+    def joint_states(self, stamp_ns: np.ndarray, angles: np.ndarray, speeds: np.ndarray,
+                     efforts: np.ndarray) -> np.ndarray:
+        """Return ``(n, size)`` JointState records (wheels ``[left, right]``)."""
+        columns = self._stamp('header.', stamp_ns)
+        columns.update({'position': angles, 'velocity': speeds, 'effort': efforts})
+        return self.joints.encode_many(len(stamp_ns), columns)
+
+    def transforms(self, stamp_ns: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """Return ``(n, size)`` TFMessage records with the transform odom -> base."""
+        half = 0.5 * pose[:, 2]
+        columns = self._stamp('transforms[0].header.', stamp_ns)
+        columns.update({
+            'transforms[0].transform.translation.x': pose[:, 0],
+            'transforms[0].transform.translation.y': pose[:, 1],
+            'transforms[0].transform.rotation.z': np.sin(half),
+            'transforms[0].transform.rotation.w': np.cos(half)})
+        return self.tf.encode_many(len(stamp_ns), columns)
+
+
+# --------------------------------------------------------------------------- input
+
+def find_command_topic(bag: BagReader, name: str) -> TopicInfo:
+    """
+    Return the command topic ``name`` (``cmd_vel`` matches ``/cmd_vel``) of a bag.
+
+    :raises ReplayError: listing the bag's topics if there is none.
+    :raises UnknownMessageTypeError: if its type is not Twist or TwistStamped, or not CDR.
+    """
+    candidates = [name] if name.startswith('/') else ['/' + name, name]
+    for candidate in candidates:
+        info = bag.topics.get(candidate)
+        if info is not None:
+            break
+    else:
+        have = ', '.join(f'{t.name} ({t.type})' for t in bag.topics.values()) or 'none'
+        raise ReplayError(f"{bag.path}: no command topic '{name}' (topics: {have}); choose "
+                          'one with --topic')
+    if info.type not in TWIST_TYPES:
+        raise UnknownMessageTypeError(
+            f"{bag.path}: topic '{info.name}' has message type '{info.type}'; replay needs "
+            f"{' or '.join(TWIST_TYPES)}")
+    if info.serialization_format != 'cdr':
+        raise UnknownMessageTypeError(
+            f"{bag.path}: topic '{info.name}' is encoded as '{info.serialization_format}', "
+            'not cdr')
+    return info
+
+
+@dataclass
+class Commands:
+    """The decoded commands of a bag, in file order."""
+
+    raw: RawBatch
+    time_ns: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+
+
+def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
+    """
+    Read and decode every command of ``info`` (numpy fast path over the chunks).
+
+    A command with a non-finite field gets a NaN velocity, so :func:`simulate` drops it, as the
+    node drops it.
+
+    :raises BagCorruptError: if a record does not decode.
+    :raises ReplayError: if no command could be read.
+    """
+    raw = bag.read_raw([info.name])
+    stamped = info.type.endswith('TwistStamped')
+    try:
+        linear, angular, stamp = cdr.twist_records(raw.data, raw.starts, raw.sizes, stamped)
+    except cdr.CdrError as err:
+        raise BagCorruptError(f"{bag.path}: topic '{info.name}': {err}") from err
+    if len(raw.log_time_ns) == 0:
+        raise ReplayError(f"{bag.path}: topic '{info.name}' has no readable messages")
+    times = raw.log_time_ns.astype(np.int64)
+    if stamp is not None:
+        times = np.where(stamp != 0, stamp, times)
+    good = np.isfinite(linear).all(axis=1) & np.isfinite(angular).all(axis=1)
+    v = np.where(good, linear[:, 0], np.nan)
+    omega = np.where(good, angular[:, 2], np.nan)
+    return Commands(raw, times, v, omega)
+
+
+def _rest_tail_ns(config: BaseConfig, cmds: Commands, last_ns: int) -> Optional[int]:
+    """Return when the base is at rest after the last command (ns), or None if never."""
+    finite = np.isfinite(cmds.v) & np.isfinite(cmds.omega)
+    if not np.any(finite):
+        return last_ns
+    times = cmds.time_ns[finite]
+    last = int(times.max())
+    if config.cmd_vel_timeout > 0:
+        stop = last + int(math.ceil(config.cmd_vel_timeout * _NS))
+    else:
+        final = np.argmax(np.where(times == last, np.arange(len(times)), -1))
+        if cmds.v[finite][final] != 0.0 or cmds.omega[finite][final] != 0.0:
+            return None
+        stop = last
+    ramp = 0.0
+    for values, limits in ((cmds.v[finite], config.linear), (cmds.omega[finite], config.angular)):
+        peak = float(np.max(np.abs(values)))
+        if not math.isnan(limits.max_velocity):
+            peak = min(peak, limits.max_velocity)
+        if not math.isnan(limits.max_deceleration) and limits.max_deceleration > 0:
+            ramp = max(ramp, peak / limits.max_deceleration)
+        elif limits.max_deceleration == 0 and peak > 0:
+            return None  # a zero deceleration limit never stops the base
+    return stop + int(math.ceil(ramp * _NS))
+
+
+def tick_times_ns(t0_ns: int, end_ns: int, rate: float) -> np.ndarray:
+    """
+    Return the ticks ``t0 + round(k * 1e9 / rate)`` ns for k = 0.. until the first >= end.
+
+    :raises ReplayError: if that would be more than :data:`MAX_TICKS` ticks.
+    """
+    period = _NS / rate
+    count = int(math.ceil(max(0, end_ns - t0_ns) / period)) + 1
+    if count > MAX_TICKS:
+        raise ReplayError(f'the replay would need {count} ticks ({(end_ns - t0_ns) / _NS:.0f} s '
+                          f'at {rate:g} Hz); are the command stamps far from the receive times?')
+    return t0_ns + np.round(np.arange(count, dtype=np.float64) * period).astype(np.int64)
+
+
+def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: float
+                   ) -> Tuple[np.ndarray, Dict[str, np.ndarray]]:
+    """
+    Simulate the whole bag at once; return the tick times (ns) and :func:`simulate`'s arrays.
+
+    Times are passed to the core in seconds relative to the first command, computed from
+    integer nanoseconds, so long bags keep full resolution.
+    """
+    t0 = int(cmds.time_ns.min())
+    last_cmd = int(cmds.time_ns.max())
+    end = max(last_cmd, bag_end_ns)
+    rest = _rest_tail_ns(config, cmds, last_cmd)
+    margin = int(2 * _NS / rate)
+    tail = 0 if rest is None else max(0, rest + margin - end)
+    rel_cmd = (cmds.time_ns - t0) * 1e-9
+    for attempt in range(_MAX_TAIL_DOUBLINGS + 1):
+        ticks = tick_times_ns(t0, end + tail, rate)
+        out = simulate(config, rel_cmd, cmds.v, cmds.omega, (ticks - t0) * 1e-9)
+        if rest is None or config.model == 'kinematic' or _at_rest(out):
+            break
+        tail = 2 * tail + int(_NS)
+    return ticks, out
+
+
+def _at_rest(out: Mapping[str, np.ndarray]) -> bool:
+    return all(abs(float(out[k][-1])) < _REST for k in ('v', 'omega', 'true_v', 'true_omega'))
+
+
+# --------------------------------------------------------------------------- output
+
+class _Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total = max(1, total)
+        self.enabled = enabled
+        self._last = -1.0
+        self._start = time.monotonic()
+
+    def update(self, done: int, what: str) -> None:
+        if not self.enabled:
+            return
+        frac = min(1.0, done / self.total)
+        now = time.monotonic()
+        if frac < 1.0 and now - self._last < 0.1:
+            return
+        self._last = now
+        width = 30
+        bar = '#' * int(frac * width)
+        sys.stderr.write(f'\r{PROG}: [{bar:<{width}}] {100 * frac:5.1f}% {what:<12}'
+                         f' {now - self._start:6.1f} s')
+        if frac >= 1.0:
+            sys.stderr.write('\n')
+        sys.stderr.flush()
+
+
+def _output_topics(writer: BagWriter, info: TopicInfo, tf: bool, truth: bool) -> List[str]:
+    reliable = schema_mod.qos_profile()
+    topics = [info.name, '/odom', '/joint_states']
+    clash = [t for t in ('/odom', '/joint_states', '/tf', '/ground_truth') if t == info.name]
+    if clash:
+        raise ReplayError(f"command topic '{info.name}' is an output topic of the base")
+    writer.add_topic(info.name, info.type, qos=list(info.qos) or None,
+                     definition=info.definition or None, type_hash=info.type_hash or None)
+    writer.add_topic('/odom', 'nav_msgs/msg/Odometry', qos=[reliable])
+    writer.add_topic('/joint_states', 'sensor_msgs/msg/JointState', qos=[reliable])
+    if tf:
+        writer.add_topic('/tf', 'tf2_msgs/msg/TFMessage', qos=[schema_mod.qos_profile(depth=100)])
+        topics.append('/tf')
+    if truth:
+        writer.add_topic('/ground_truth', 'nav_msgs/msg/Odometry', qos=[reliable])
+        topics.append('/ground_truth')
+    return topics
+
+
+def _command_records(raw: RawBatch) -> Optional[np.ndarray]:
+    """Return the raw commands as an ``(n, size)`` array if they all have one size."""
+    sizes = raw.sizes
+    if len(sizes) and np.all(sizes == sizes[0]) and np.array_equal(
+            raw.starts, np.arange(len(sizes), dtype=np.int64) * int(sizes[0])):
+        return raw.data[:len(sizes) * int(sizes[0])].reshape(len(sizes), int(sizes[0]))
+    return None
+
+
+def _write(writer: BagWriter, encoder: MessageEncoder, info: TopicInfo, cmds: Commands,
+           ticks: np.ndarray, out: Mapping[str, np.ndarray], tf: bool, truth: bool,
+           progress: _Progress) -> Dict[str, int]:
+    raw = cmds.raw
+    records = _command_records(raw)
+    cmd_log = raw.log_time_ns
+    order = np.argsort(cmd_log, kind='stable')
+    if not np.array_equal(order, np.arange(len(order))):
+        cmd_log = cmd_log[order]
+        if records is not None:
+            records = records[order]
+    cmd_pub = raw.publish_time_ns[order] if len(order) else raw.publish_time_ns
+    finite = np.ones(len(ticks), dtype=bool)
+    for key in ('pose', 'v', 'omega', 'wheel_angles', 'wheel_speeds', 'wheel_efforts'):
+        arr = out[key]
+        finite &= np.isfinite(arr).all(axis=1) if arr.ndim > 1 else np.isfinite(arr)
+    n = len(ticks)
+    counts = {info.name: 0, '/odom': 0, '/joint_states': 0}
+    if tf:
+        counts['/tf'] = 0
+    if truth:
+        counts['/ground_truth'] = 0
+    bounds = list(range(0, n, SLAB_TICKS)) + [n]
+    # commands go with the slab whose ticks reach their receive time
+    cmd_cut = np.searchsorted(cmd_log, ticks[np.array(bounds[1:-1], dtype=np.int64)],
+                              side='right') if n > 1 else np.zeros(0, dtype=np.int64)
+    cmd_cut = [0] + [int(c) for c in cmd_cut] + [len(cmd_log)]
+    for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        sel = slice(a, b)
+        keep = finite[sel]
+        stamps = ticks[sel]
+        pose = out['pose'][sel]
+        v, w = out['v'][sel], out['omega'][sel]
+        angles, speeds = out['wheel_angles'][sel], out['wheel_speeds'][sel]
+        efforts = out['wheel_efforts'][sel]
+        if not keep.all():
+            stamps, pose, v, w = stamps[keep], pose[keep], v[keep], w[keep]
+            angles, speeds, efforts = angles[keep], speeds[keep], efforts[keep]
+        items: List[Tuple[str, Any, np.ndarray, Any]] = []
+        ca, cb = cmd_cut[s], cmd_cut[s + 1]
+        if records is not None and cb > ca:
+            items.append((info.name, records[ca:cb], cmd_log[ca:cb], cmd_pub[ca:cb]))
+        items.append(('/odom', encoder.odometry(stamps, pose, v, w), stamps, None))
+        items.append(('/joint_states', encoder.joint_states(stamps, angles, speeds, efforts),
+                      stamps, None))
+        if tf:
+            items.append(('/tf', encoder.transforms(stamps, pose), stamps, None))
+        if truth:
+            tp = out['true_pose'][sel]
+            tv, tw = out['true_v'][sel], out['true_omega'][sel]
+            ok = np.isfinite(tp).all(axis=1) & np.isfinite(tv) & np.isfinite(tw)
+            items.append(('/ground_truth', encoder.odometry(ticks[sel][ok], tp[ok], tv[ok],
+                                                            tw[ok], truth=True),
+                          ticks[sel][ok], None))
+        writer.write_batch(items)
+        if records is None and cb > ca:
+            idx = order[ca:cb]
+            writer.write_many(info.name, [raw.message(int(i)) for i in idx],
+                              cmd_log[ca:cb], cmd_pub[ca:cb])
+        for topic, data, _, _ in items:
+            counts[topic] += len(data)
+        if records is None:
+            counts[info.name] += cb - ca
+        progress.update(b, 'writing')
+    return counts
+
+
+# --------------------------------------------------------------------------- replay
+
+def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
+           params: Optional[Mapping[str, Any]] = None, strict: bool = False,
+           overwrite: bool = False, compression: str = 'none',
+           ground_truth: Optional[bool] = None, progress: Optional[bool] = None,
+           warn: Optional[Callable[[str], None]] = None) -> ReplayResult:
+    """
+    Replay a bag's commands through the base and write the resulting bag.
+
+    :param bag_path: input bag directory or ``.mcap`` file.
+    :param output: output bag directory (written under a temporary name, then renamed).
+    :param topic: the command topic (``cmd_vel`` matches ``/cmd_vel``).
+    :param params: base parameters (see :func:`load_parameters`); defaults otherwise.
+    :param strict: make damage in the input an error instead of a warning.
+    :param overwrite: replace an existing output.
+    :param compression: output chunk compression (``none``, ``zstd``, ``lz4``).
+    :param ground_truth: write ``/ground_truth`` (None: when :func:`realism_on`).
+    :param progress: show a progress bar (None: on a terminal, for long bags).
+    :param warn: called with each warning line (default: ignored).
+    :returns: what was done.
+    :raises BagError: on bad input (missing file, not MCAP, damage in strict mode, no command
+        topic, unknown type, existing output).
+    :raises ParameterError: on a bad parameter.
+    """
+    values = resolve(BASE_PARAMS, params or {})
+    config = BaseConfig.from_params(values)
+    out_path = Path(output)
+    in_path = Path(bag_path)
+    if out_path.exists():
+        if not overwrite:
+            raise BagError(f'{out_path}: output exists (use --overwrite to replace it)')
+        if in_path.exists() and (out_path.resolve() == in_path.resolve()
+                                 or out_path.resolve() in in_path.resolve().parents):
+            raise BagError(f'{out_path}: output would replace the input bag')
+    if compression not in COMPRESSIONS:
+        raise BagError(f"{out_path}: compression '{compression}' is not one of "
+                       f"{', '.join(COMPRESSIONS)}")
+    notes: List[str] = []
+
+    def note(text: str) -> None:
+        if text not in notes:
+            notes.append(text)
+            if warn is not None:
+                warn(text)
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always', BagWarning)
+        with BagReader(in_path, strict=strict) as bag:
+            info = find_command_topic(bag, topic)
+            cmds = read_commands(bag, info)
+            bag_end = bag.end_time_ns
+            lost = bag.lost_messages
+            report = bag.report()
+    for w in caught:
+        if issubclass(w.category, BagWarning):
+            note(str(w.message))
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    if report:
+        note(report)
+    rate = values['publish_rate']
+    ticks, out = run_simulation(config, cmds, bag_end, rate)
+    tf = bool(values['enable_odom_tf'])
+    truth = realism_on(config) if ground_truth is None else bool(ground_truth)
+    show = (sys.stderr.isatty() and len(ticks) >= PROGRESS_TICKS) if progress is None \
+        else progress
+    bar = _Progress(len(ticks), show)
+    encoder = MessageEncoder(values)
+    with BagWriter(out_path, compression=compression, overwrite=overwrite) as writer:
+        _output_topics(writer, info, tf, truth)
+        written = _write(writer, encoder, info, cmds, ticks, out, tf, truth, bar)
+    pose = out['pose']
+    steps = np.diff(pose[:, :2], axis=0)
+    distance = float(np.sum(np.hypot(steps[:, 0], steps[:, 1]))) if len(steps) else 0.0
+    final = tuple(float(x) for x in pose[-1]) if len(pose) else tuple(config.initial_pose)
+    return ReplayResult(out_path, info.name, len(cmds.time_ns), len(ticks), int(ticks[0]),
+                        int(ticks[-1]), distance, final, lost, written, notes)
+
+
+# --------------------------------------------------------------------------- CLI
+
+def build_parser() -> ArgumentParser:
+    """Return the command-line parser."""
+    parser = ArgumentParser(
+        prog=PROG, description='Replay the velocity commands of a rosbag2 MCAP bag through the '
+        'simulated base (offline) and write odom, joint_states and /tf to a new bag.')
+    parser.add_argument('bag', help='input bag directory or .mcap file')
+    parser.add_argument('-o', '--output', required=True, help='output bag directory')
+    parser.add_argument('--topic', default='cmd_vel',
+                        help='command topic, Twist or TwistStamped (default cmd_vel)')
+    parser.add_argument('--params-file', metavar='FILE',
+                        help="base_node parameter YAML (entries for base_node or '/**')")
+    parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='override one base_node parameter (repeatable)')
+    parser.add_argument('--overwrite', action='store_true', help='replace an existing output')
+    parser.add_argument('--strict', action='store_true',
+                        help='fail on a damaged input instead of keeping what is readable')
+    parser.add_argument('--compression', choices=COMPRESSIONS, default='none',
+                        help='output chunk compression (default none, as rosbag2)')
+    parser.add_argument('--ground-truth', action='store_true', default=None,
+                        help='always write /ground_truth (default: when slip, noise, a true '
+                        'geometry or the dynamic model make it differ from odom)')
+    parser.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
+                        help='show or hide the progress bar (default: on a terminal, for '
+                        f'bags of {PROGRESS_TICKS} ticks or more)')
+    parser.add_argument('-q', '--quiet', action='store_true', help='print no summary')
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of ``replay``; bad input exits 2 with one line."""
+    return run(PROG, _main, argv)
+
+
+def _main(argv: Optional[List[str]]) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        values = load_parameters(args.params_file, args.param)
+    except ParameterError as err:
+        fail(PROG, str(err))
+    try:
+        result = replay(args.bag, args.output, topic=args.topic, params=values,
+                        strict=args.strict, overwrite=args.overwrite,
+                        compression=args.compression, ground_truth=args.ground_truth,
+                        progress=args.progress,
+                        warn=lambda text: sys.stderr.write(f'{PROG}: warning: {text}\n'))
+    except ParameterError as err:
+        fail(PROG, str(err))
+    if not args.quiet:
+        print(result.summary())
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
