@@ -17,4 +17,7 @@ trajectory_node:
     trajectory: figure_eight
     mode: feedback
     figure_eight:
-      period: 20.0                      # s, one lap (plus start_delay): what the demo records
+      period: 20.0                      # s, one lap: what the demo records
+    # The reference waits at its start this long, so every process has discovered the others
+    # before it moves (DDS discovery of a new process takes a second or two on a busy machine).
+    start_delay: 3.0                    # s

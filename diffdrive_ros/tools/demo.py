@@ -96,12 +96,12 @@ def find_config(name: str) -> Path:
                     + ', '.join(str(d) for d in _config_dirs()))
 
 
-def lap_time(param_files: Sequence[Path]) -> float:
+def lap_time(param_files: Sequence[Path]) -> Tuple[float, float]:
     """
-    Time of one lap of the trajectory the files describe, start delay included.
+    Return the start delay and the lap time of the trajectory the files describe.
 
     :param param_files: ``trajectory_node`` parameter files, later ones overriding.
-    :returns: seconds.
+    :returns: ``(start_delay, lap_time)`` in seconds.
     :raises DemoError: on a bad file or parameter.
     """
     from diffdrive_ros.trajectory_params import make_trajectory
@@ -113,7 +113,7 @@ def lap_time(param_files: Sequence[Path]) -> float:
         traj = make_trajectory(values)
     except ParameterError as err:
         raise DemoError('config', str(err)) from err
-    return float(traj.start_time + traj.lap_time)
+    return float(traj.start_time), float(traj.lap_time)
 
 
 def executable(name: str) -> Path:
@@ -249,7 +249,7 @@ class Monitor:
             os.environ[key] = domain_env[key]
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
-        from geometry_msgs.msg import Twist
+        from geometry_msgs.msg import PoseStamped, Twist
         from nav_msgs.msg import Odometry
 
         self._rclpy = rclpy
@@ -258,12 +258,25 @@ class Monitor:
         self.node = rclpy.create_node('demo_monitor', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.counts = {'odom': 0, 'cmd_vel': 0}
+        self.counts = {'odom': 0, 'cmd_vel': 0, 'reference_pose': 0}
+        self.reference_moving = False
+        self._first_reference: Optional[Tuple[float, ...]] = None
         self.node.create_subscription(Odometry, 'odom', lambda _m: self._count('odom'), 10)
         self.node.create_subscription(Twist, 'cmd_vel', lambda _m: self._count('cmd_vel'), 10)
+        self.node.create_subscription(PoseStamped, 'reference_pose', self._on_reference, 10)
 
     def _count(self, topic: str) -> None:
         self.counts[topic] += 1
+
+    def _on_reference(self, msg: Any) -> None:
+        """Note when the reference leaves its first pose: the lap has started."""
+        self._count('reference_pose')
+        p, q = msg.pose.position, msg.pose.orientation
+        pose = (p.x, p.y, q.z, q.w)
+        if self._first_reference is None:
+            self._first_reference = pose
+        elif max(abs(a - b) for a, b in zip(pose, self._first_reference)) > 1e-9:
+            self.reference_moving = True
 
     def spin(self, seconds: float) -> None:
         """Handle callbacks for about ``seconds``."""
@@ -276,7 +289,7 @@ class Monitor:
 
     def subscribers(self, topic: str) -> int:
         """Return how many subscriptions other than the monitor's the topic has."""
-        own = 1 if topic in self.counts else 0
+        own = 1 if topic in self.counts else 0  # the monitor subscribes to these
         return self.node.count_subscribers(topic) - own
 
     def close(self) -> None:
@@ -376,15 +389,13 @@ def _format_table(rows: Sequence[Tuple[str, str]]) -> str:
     return '\n'.join(f'  {k:<{width}}  {v}' for k, v in rows)
 
 
-def results_table(series: Any, duration: float,
-                  feedback_from: str) -> Tuple[str, Dict[str, float]]:
+def results_table(series: Any, files: Sequence[Path] = ()) -> Tuple[str, Dict[str, float]]:
     """
     Build the printed summary and its numbers.
 
     :param series: the bag's arrays (:class:`diffdrive_ros.tools.plot.Series`), its primary
         track being the one the feedback closes on.
-    :param duration: the recorded time, s.
-    :param feedback_from: the feedback topic.
+    :param files: the files written, listed last.
     :returns: the table text and a dict of the figures in SI units.
     """
     from diffdrive_ros.tools import plot
@@ -394,7 +405,7 @@ def results_table(series: Any, duration: float,
         raise DemoError('figures', f'the bag {series.source} has no reference_path, '
                         'so there are no tracking errors to report')
     figures = {
-        'duration': duration,
+        'duration': m.duration,
         'rms_cross_track': m.rms_cross_track,
         'max_cross_track': m.max_cross_track,
         'final_position_error': m.final_position_error,
@@ -402,10 +413,11 @@ def results_table(series: Any, duration: float,
         'cmd_vel': float(series.counts.get('cmd_vel', 0)),
         'odom': float(series.counts.get('odom', 0)),
     }
-    label = 'body (ground_truth)' if feedback_from == 'ground_truth' else 'odometry'
+    label = ('the true pose of the body' if series.odom_topic == 'ground_truth'
+             else 'the odometry pose')
     rows = [
-        ('duration', f'{duration:.2f} s'),
-        ('tracked pose', f'/{series.odom_topic} ({label}), feedback from /{feedback_from}'),
+        ('duration', f'{m.duration:.2f} s of tracking (the bag: {series.odom.t[-1]:.2f} s)'),
+        ('tracked pose', f'/{series.odom_topic}, {label} (the feedback input)'),
         ('cross-track RMS', f'{m.rms_cross_track:.4f} m'),
         ('cross-track max', f'{m.max_cross_track:.4f} m'),
         ('final pose error', f'{m.final_position_error:.4f} m, '
@@ -421,6 +433,7 @@ def results_table(series: Any, duration: float,
             figures[f'{name}_rms_cross_track'] = other.rms_cross_track
     rows += [('cmd_vel messages', str(series.counts.get('cmd_vel', 0))),
              ('odom messages', str(series.counts.get('odom', 0)))]
+    rows += [('written' if i == 0 else '', str(f)) for i, f in enumerate(files)]
     return _format_table(rows), figures
 
 
@@ -443,13 +456,14 @@ def run(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
             raise DemoError('config', f'config file {demo_yaml} not found')
         base_files = [find_config('base.yaml'), demo_yaml]
         traj_files = [find_config('figure_eight.yaml'), demo_yaml]
-        duration = args.duration if args.duration is not None else lap_time(traj_files)
+        start_delay, lap = lap_time(traj_files)
+        duration = args.duration if args.duration is not None else lap
         exe = {n: str(executable(n)) for n in ('base_node', 'trajectory_node', 'record')}
         env, lock = ros_environment()
         out.mkdir(parents=True, exist_ok=True)
         bag, logs = _clear_previous(out)
         r.say(f'  config {demo_yaml}, ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, '
-              f'recording {duration:.1f} s, feedback from /{args.feedback_from}')
+              f'recording {duration:.1f} s of tracking, feedback from /{args.feedback_from}')
         r.monitor = Monitor(env)
 
         def params(files: Sequence[Path]) -> List[str]:
@@ -476,7 +490,10 @@ def run(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         r.wait_for('the first cmd_vel from trajectory_node',
                    lambda: r.monitor.counts['cmd_vel'] > 0)
 
-        r.begin('record', f'recording {duration:.1f} s')
+        r.begin('record', f'recording {duration:.1f} s from the start of the reference')
+        r.say(f'  waiting for the reference to leave its start (start_delay {start_delay:g} s)')
+        r.wait_for('the reference to start (reference_pose to change)',
+                   lambda: r.monitor.reference_moving, timeout=start_delay + READY_TIMEOUT)
         t_start = time.monotonic()
         counts0 = dict(r.monitor.counts)
         last = -PROGRESS_EVERY
@@ -512,10 +529,8 @@ def run(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         except plot.PlotError as err:
             raise DemoError('figures', str(err)) from err
         plot.write_figures(series, out)
-        table, _ = results_table(series, duration, args.feedback_from)
-        stream.write(f'\ndemo results ({out})\n{table}\n')
-        stream.write(f'  files             {bag}, {out / "trajectory.png"}, '
-                     f'{out / "tracking.png"}\n')
+        table, _ = results_table(series, [bag, out / 'trajectory.png', out / 'tracking.png'])
+        stream.write(f'\ndemo results\n{table}\n')
         stream.flush()
         return 0
     except DemoError as err:

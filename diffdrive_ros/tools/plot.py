@@ -91,7 +91,17 @@ class Series:
 
     @property
     def start_time(self) -> float:
-        """Return when tracking starts: the first command, else the first odometry message."""
+        """
+        Return when tracking starts, on the series' time axis.
+
+        That is when ``reference_pose`` first leaves its initial pose (the reference starts
+        moving, after any start delay); without ``reference_pose``, the first command; without
+        either, the first odometry message.
+        """
+        if self.reference is not None and self.reference.t.size > 1:
+            moved = np.any(np.abs(self.reference.pose - self.reference.pose[0]) > 1e-9, axis=1)
+            if np.any(moved):
+                return float(self.reference.t[int(np.argmax(moved))])
         if self.cmd_t is not None and self.cmd_t.size:
             return float(max(self.cmd_t[0], self.odom.t[0]))
         return float(self.odom.t[0])
@@ -309,6 +319,11 @@ _PRIMARY_COLOR = 'tab:blue'
 _OTHER_COLORS = ('tab:green', 'tab:olive', 'tab:cyan', 'tab:brown')
 
 
+def _short(source: str) -> str:
+    """Shorten a bag path to its last two components, for titles."""
+    return '/'.join(Path(source).parts[-2:])
+
+
 def _label(topic: str) -> str:
     return {'odom': 'odometry (/odom)', GROUND_TRUTH: 'ground truth (/ground_truth)'}.get(
         topic, '/' + topic)
@@ -356,7 +371,7 @@ def plot_trajectory(series: Series, out: Path) -> Path:
     ax.plot([], [], 's', color='k', ls='none', label='end')
     ax.plot([], [], marker=r'$\rightarrow$', ms=14, color='k', ls='none', label='heading')
     m = metrics(series)
-    title = f'{Path(series.source).name}: {series.odom.t[-1]:.1f} s of /{series.odom_topic}'
+    title = f'{_short(series.source)}: {series.odom.t[-1]:.1f} s of /{series.odom_topic}'
     if m is not None:
         title += (f'; cross-track RMS {m.rms_cross_track * 100:.1f} cm,'
                   f' max {m.max_cross_track * 100:.1f} cm')
@@ -419,7 +434,7 @@ def plot_tracking(series: Series, out: Path) -> Path:
         ax.axhline(0.0, color='0.6', lw=0.6)
         ax.legend(loc='upper right', fontsize=7)
     axes[-1, 0].set_xlabel('time [s]')
-    axes[0, 0].set_title(f'{Path(series.source).name}: tracking', fontsize=10)
+    axes[0, 0].set_title(f'{_short(series.source)}: tracking', fontsize=10)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
