@@ -1,0 +1,493 @@
+"""
+Tests of ``replay``: results against closed forms, round trips with independent tools, bad input.
+
+Bags are written into ``tmp_path`` with the package's :class:`BagWriter`, with ``rosbags`` and
+with ``mcap-ros2-support``, replayed in-process through :func:`replay.main` (the command-line
+path) and read back with :class:`BagReader` and ``rosbags``.
+"""
+
+import math
+from pathlib import Path
+import subprocess
+import sys
+from typing import Dict, List, Optional, Sequence
+
+from diffdrive_ros.bag.cdr import FixedLayout
+from diffdrive_ros.bag.reader import BagReader
+from diffdrive_ros.bag.writer import BagWriter
+from diffdrive_ros.core.integrators import wrap_angle
+from diffdrive_ros.tools import replay
+import numpy as np
+import pytest
+
+NS = 1_000_000_000
+START_NS = 1_700_000_000 * NS + 10_000_000  # epoch-sized times, off the 20 ms grid
+
+
+def twist_bag(path: Path, times: Sequence[float], v: Sequence[float], omega: Sequence[float],
+              *, stamped: bool = False, stamps: Optional[Sequence[float]] = None,
+              chunk_size: int = 1024 * 1024, extra: Optional[Dict[str, str]] = None) -> Path:
+    """Write commands at ``times`` (s after START_NS) with the package's bulk writer."""
+    msgtype = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
+    pre = 'twist.' if stamped else ''
+    template = {'header': {'frame_id': 'base_link'}} if stamped else None
+    layout = FixedLayout(msgtype, template)
+    n = len(times)
+    columns = {pre + 'linear.x': np.asarray(v, float), pre + 'angular.z': np.asarray(omega, float)}
+    log = START_NS + np.round(np.asarray(times, float) * NS).astype(np.int64)
+    if stamped:
+        st = log if stamps is None else np.asarray(stamps, np.int64)
+        columns['header.stamp.sec'] = st // NS
+        columns['header.stamp.nanosec'] = st % NS
+    with BagWriter(path, chunk_size=chunk_size) as writer:
+        writer.add_topic('/cmd_vel', msgtype)
+        writer.write_many('/cmd_vel', layout.encode_many(n, columns), log)
+        for topic, msgtype in (extra or {}).items():
+            writer.add_topic(topic, msgtype)
+    return path
+
+
+def run_replay(args: List[str], capsys: pytest.CaptureFixture) -> tuple:
+    """Run the CLI in-process; return (exit code, stdout, stderr)."""
+    try:
+        code = replay.main(args)
+    except SystemExit as exc:
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def odometry(path: Path, topic: str = '/odom') -> Dict[str, np.ndarray]:
+    """Return an output bag's odometry as arrays (stamp ns, x, y, yaw, v, omega)."""
+    rows = []
+    with BagReader(path) as bag:
+        for msg in bag.messages([topic]):
+            m = bag.decode(msg)
+            p = m.pose.pose
+            yaw = 2.0 * math.atan2(p.orientation.z, p.orientation.w)
+            rows.append((m.header.stamp.sec * NS + m.header.stamp.nanosec, msg.log_time_ns,
+                         p.position.x, p.position.y, yaw, m.twist.twist.linear.x,
+                         m.twist.twist.angular.z))
+    a = np.array(rows, dtype=object)
+    return {'stamp': a[:, 0].astype(np.int64), 'log': a[:, 1].astype(np.int64),
+            'x': a[:, 2].astype(float), 'y': a[:, 3].astype(float),
+            'yaw': wrap_angle(a[:, 4].astype(float)), 'v': a[:, 5].astype(float),
+            'omega': a[:, 6].astype(float)}
+
+
+def final_pose(path: Path) -> np.ndarray:
+    """Return the last odometry pose of an output bag."""
+    odom = odometry(path)
+    return np.array([odom['x'][-1], odom['y'][-1], odom['yaw'][-1]])
+
+
+def no_partial_output(directory: Path, keep: Sequence[str]) -> bool:
+    """Return True if ``directory`` holds only the names in ``keep``."""
+    return sorted(p.name for p in directory.iterdir()) == sorted(keep)
+
+
+# --------------------------------------------------------------------------- results
+
+def test_constant_command_ends_on_the_analytic_circle(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture) -> None:
+    """
+    Constant (v, omega) for 60 s with the exact integrator ends on the circle of radius v/omega.
+
+    Commands at 10 Hz from 0 to 59.5 s, ``cmd_vel_timeout`` 0.515 s: the last command is fresh
+    at ticks up to 59.5 + 0.50 s (age 0.50 <= 0.515) and stale from 60.02 s, so the base drives
+    exactly 60 s (the first tick has dt = 0) and the closed-form arc is
+    x = R sin(omega T), y = R (1 - cos(omega T)).
+    """
+    v, w, T = 0.4, 0.25, 60.0
+    times = np.arange(0, 596) * 0.1
+    bag = twist_bag(tmp_path / 'in', times, np.full(596, v), np.full(596, w))
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '-p',
+                                 'integration_method:=exact', '-p', 'cmd_vel_timeout:=0.515'],
+                                capsys)
+    assert code == 0, err
+    assert err == ''
+    R = v / w
+    expected = np.array([R * math.sin(w * T), R * (1 - math.cos(w * T)), wrap_angle(w * T)])
+    pose = final_pose(tmp_path / 'out')
+    assert np.hypot(*(pose[:2] - expected[:2])) < 1e-6
+    assert abs(wrap_angle(pose[2] - expected[2])) < 1e-9
+    odom = odometry(tmp_path / 'out')
+    assert odom['v'][-1] == 0.0 and odom['omega'][-1] == 0.0  # at rest at the end
+    # ticks at 50 Hz from the first command, stamped and logged at the tick time
+    assert odom['stamp'][0] == START_NS
+    assert np.all(np.diff(odom['stamp']) == 20_000_000)
+    assert np.array_equal(odom['stamp'], odom['log'])
+    assert 'final pose' in out and f'x={expected[0]:.4f}' in out
+
+
+def test_output_follows_the_node_conventions(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture) -> None:
+    """Frames (with prefix), covariance, joint names and /tf are built as base_node builds them."""
+    bag = twist_bag(tmp_path / 'in', [0.0, 0.5], [0.2, 0.2], [0.1, 0.1])
+    code, _, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '-p',
+                               'tf_frame_prefix:=robot1', '-p', 'left_wheel_joint:=wl',
+                               '-p', 'pose_covariance_diagonal:=[1, 2, 3, 4, 5, 6]'], capsys)
+    assert code == 0, err
+    with BagReader(tmp_path / 'out') as out:
+        assert set(out.topics) == {'/cmd_vel', '/odom', '/joint_states', '/tf'}
+        odom = out.decode(next(out.messages(['/odom'])))
+        assert odom.header.frame_id == 'robot1/odom'
+        assert odom.child_frame_id == 'robot1/base_link'
+        assert list(np.asarray(odom.pose.covariance)[::7]) == [1, 2, 3, 4, 5, 6]
+        assert list(np.asarray(odom.twist.covariance)[::7]) == [0.001] * 5 + [0.01]
+        joints = out.decode(next(out.messages(['/joint_states'])))
+        assert list(joints.name) == ['wl', 'right_wheel_joint']
+        tf = [m for m in out.messages(['/tf'])]
+        last_tf = out.decode(tf[-1])['transforms'][0]  # dicts: tf2_msgs is not installed
+        assert last_tf['header']['frame_id'] == 'robot1/odom'
+        assert last_tf['child_frame_id'] == 'robot1/base_link'
+        last_odom = out.decode(list(out.messages(['/odom']))[-1])
+        assert last_tf['transform']['translation']['x'] == last_odom.pose.pose.position.x
+        assert last_tf['transform']['rotation']['z'] == last_odom.pose.pose.orientation.z
+
+
+def test_two_runs_give_identical_messages(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Replay is deterministic: the same messages, times and bytes, even with encoder noise."""
+    rng = np.random.default_rng(3)
+    times = np.sort(rng.uniform(0, 20, 150))
+    bag = twist_bag(tmp_path / 'in', times, rng.uniform(-1, 1, 150), rng.uniform(-2, 2, 150))
+    outs = []
+    for name in ('a', 'b'):
+        code, _, err = run_replay([str(bag), '-o', str(tmp_path / name), '-p',
+                                   'encoder_noise_stddev:=0.01', '-p', 'left_wheel_slip:=0.1'],
+                                  capsys)
+        assert code == 0, err
+        with BagReader(tmp_path / name) as out:
+            outs.append([(m.topic, m.log_time_ns, m.publish_time_ns, m.data)
+                         for m in out.messages()])
+    assert len(outs[0]) > 4 * 1000
+    assert outs[0] == outs[1]
+
+
+def test_rosbags_reads_every_message_of_the_output(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture) -> None:
+    """An independent reader (rosbags, with its Jazzy type store) decodes the whole output."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+
+    times = np.arange(0, 100) * 0.1
+    bag = twist_bag(tmp_path / 'in', times, np.full(100, 0.5), np.full(100, -0.3))
+    code, _, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '--ground-truth'], capsys)
+    assert code == 0, err
+    counts: Dict[str, int] = {}
+    last = {}
+    with AnyReader([tmp_path / 'out'],
+                   default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            last[conn.topic] = msg
+        types = {c.topic: c.msgtype for c in reader.connections}
+    with BagReader(tmp_path / 'out') as out:
+        expected = {t.name: t.count for t in out.topics.values()}
+    assert counts == expected
+    assert counts['/cmd_vel'] == 100
+    assert types['/tf'] == 'tf2_msgs/msg/TFMessage'
+    ticks = counts['/odom']
+    assert counts['/joint_states'] == counts['/tf'] == counts['/ground_truth'] == ticks
+    pose = final_pose(tmp_path / 'out')
+    assert last['/odom'].pose.pose.position.x == pose[0]
+    assert last['/tf'].transforms[0].transform.translation.y == pose[1]
+    assert last['/cmd_vel'].linear.x == 0.5
+
+
+def _expected_pose(tmp_path: Path, name: str, times: np.ndarray, v: np.ndarray,
+                   w: np.ndarray, capsys: pytest.CaptureFixture, **kwargs: object) -> np.ndarray:
+    ref = twist_bag(tmp_path / f'{name}_ref', times, v, w, **kwargs)
+    code, _, err = run_replay([str(ref), '-o', str(tmp_path / f'{name}_ref_out')], capsys)
+    assert code == 0, err
+    return final_pose(tmp_path / f'{name}_ref_out')
+
+
+def test_a_bag_written_by_rosbags_replays(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A bag from rosbags' writer (MCAP storage, v9) replays like the same commands of ours."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    Twist = store.types['geometry_msgs/msg/Twist']
+    Vector3 = store.types['geometry_msgs/msg/Vector3']
+    times = np.arange(0, 40) * 0.1
+    v = np.linspace(0.1, 0.6, 40)
+    w = np.linspace(0.5, -0.5, 40)
+    path = tmp_path / 'rosbags_bag'
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection('/cmd_vel', 'geometry_msgs/msg/Twist', typestore=store)
+        for t, vi, wi in zip(times, v, w):
+            msg = Twist(linear=Vector3(x=float(vi), y=0.0, z=0.0),
+                        angular=Vector3(x=0.0, y=0.0, z=float(wi)))
+            writer.write(conn, START_NS + int(round(t * NS)),
+                         store.serialize_cdr(msg, 'geometry_msgs/msg/Twist'))
+    code, out, err = run_replay([str(path), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    assert 'replayed 40 commands on /cmd_vel' in out
+    expected = _expected_pose(tmp_path, 'rb', times, v, w, capsys)
+    assert np.array_equal(final_pose(tmp_path / 'out'), expected)
+    assert np.hypot(*expected[:2]) > 0.5
+
+
+def test_a_bag_written_by_mcap_ros2_support_replays(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    """A bare zstd .mcap from mcap-ros2-support (no QoS, no rosbag2 record) with TwistStamped."""
+    from diffdrive_ros.bag.schema import message_definition
+    from mcap_ros2.writer import Writer
+
+    times = np.arange(0, 30) * 0.1
+    v = np.full(30, 0.3)
+    w = np.full(30, 0.2)
+    path = tmp_path / 'plain.mcap'
+    with open(path, 'wb') as stream:
+        writer = Writer(stream)  # zstd chunks by default
+        schema = writer.register_msgdef('geometry_msgs/msg/TwistStamped',
+                                        message_definition('geometry_msgs/msg/TwistStamped'))
+        for i, t in enumerate(times):
+            log = START_NS + int(round(t * NS))
+            stamp = 0 if i % 2 else log  # a zero stamp means "the receive time"
+            writer.write_message('/cmd_vel', schema, {
+                'header': {'stamp': {'sec': stamp // NS, 'nanosec': stamp % NS},
+                           'frame_id': 'base_link'},
+                'twist': {'linear': {'x': float(v[i]), 'y': 0.0, 'z': 0.0},
+                          'angular': {'x': 0.0, 'y': 0.0, 'z': float(w[i])}}},
+                log_time=log, publish_time=log)
+        writer.finish()
+    code, out, err = run_replay([str(path), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    assert 'replayed 30 commands' in out
+    expected = _expected_pose(tmp_path, 'm2', times, v, w, capsys)
+    assert np.array_equal(final_pose(tmp_path / 'out'), expected)
+    with BagReader(tmp_path / 'out') as out_bag:
+        assert out_bag.topics['/cmd_vel'].type == 'geometry_msgs/msg/TwistStamped'
+        assert out_bag.topics['/cmd_vel'].count == 30
+
+
+def test_stamped_commands_take_their_header_stamp(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture) -> None:
+    """TwistStamped commands count from header.stamp: stamps 1 s old time out at once."""
+    times = np.arange(0, 20) * 0.1
+    log = START_NS + np.round(times * NS).astype(np.int64)
+    bag = twist_bag(tmp_path / 'in', times, np.full(20, 0.5), np.zeros(20), stamped=True,
+                    stamps=log - NS)
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    odom = odometry(tmp_path / 'out')
+    # ticks start at the first stamp, 1 s before the first receive time
+    assert odom['stamp'][0] == START_NS - NS
+    # each command applies at its stamp, fresh: 1.9 s of commands plus the 0.5 s timeout
+    assert odom['x'][-1] == pytest.approx(0.5 * (1.9 + 0.5), abs=0.5 * 0.021)
+
+
+def test_params_file_and_overrides_change_the_result(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture) -> None:
+    """
+    ``--params-file`` and ``-p`` reach the core: a velocity limit caps the distance as predicted.
+
+    Commands v = 1 m/s at 10 Hz from 0 to 9.9 s with a 0.505 s timeout: the base moves over
+    the ticks up to 9.9 + 0.5 s, 10.4 s in all, so the distance is v_limit * 10.4 s.
+    """
+    times = np.arange(0, 100) * 0.1
+    bag = twist_bag(tmp_path / 'in', times, np.ones(100), np.zeros(100))
+    params = tmp_path / 'base.yaml'
+    params.write_text('base_node:\n  ros__parameters:\n    use_sim_time: true\n'
+                      '    linear:\n      x:\n        max_velocity: 0.2\n'
+                      '    cmd_vel_timeout: 0.505\n')
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'file'), '--params-file',
+                                 str(params)], capsys)
+    assert code == 0, err
+    assert final_pose(tmp_path / 'file')[0] == pytest.approx(0.2 * 10.4, abs=1e-9)
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'both'), '--params-file',
+                                 str(params), '-p', 'linear.x.max_velocity:=0.5'], capsys)
+    assert code == 0, err
+    assert final_pose(tmp_path / 'both')[0] == pytest.approx(0.5 * 10.4, abs=1e-9)
+    # an acceleration limit: 0.5 m/s^2 to 1 m/s takes 100 ticks of 0.02 s with v_k = 0.01 k
+    # held over the tick before (sum 0.02 * 0.01 * k = 1.01 m instead of 2 m), then 1 m/s and
+    # an instant stop: 10.4 s of motion lose 0.99 m
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'acc'), '-p',
+                                 'linear.x.max_acceleration:=0.5', '-p',
+                                 'cmd_vel_timeout:=0.505'], capsys)
+    assert code == 0, err
+    assert final_pose(tmp_path / 'acc')[0] == pytest.approx(10.4 - 0.99, abs=1e-9)
+
+
+def test_dynamic_model_writes_ground_truth(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """With model dynamic, /ground_truth is written every tick, and the base comes to rest."""
+    times = np.arange(0, 20) * 0.1
+    bag = twist_bag(tmp_path / 'in', times, np.full(20, 0.5), np.full(20, 0.3))
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'dyn'), '-p', 'model:=dynamic'],
+                                capsys)
+    assert code == 0, err
+    with BagReader(tmp_path / 'dyn') as out_bag:
+        assert out_bag.topics['/ground_truth'].count == out_bag.topics['/odom'].count
+    truth = odometry(tmp_path / 'dyn', '/ground_truth')
+    odom = odometry(tmp_path / 'dyn')
+    assert np.array_equal(truth['stamp'], odom['stamp'])
+    assert abs(truth['v'][-1]) < 1e-9 and abs(truth['omega'][-1]) < 1e-9
+    assert truth['x'][-1] > 0.5
+    # kinematic: odometry is the truth, so no ground_truth unless asked for
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'kin')], capsys)
+    assert code == 0, err
+    with BagReader(tmp_path / 'kin') as out_bag:
+        assert '/ground_truth' not in out_bag.topics
+
+
+def test_progress_bar_only_when_asked_or_on_a_terminal(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture) -> None:
+    """Without a terminal there is no bar; --progress forces one, on stderr."""
+    bag = twist_bag(tmp_path / 'in', [0.0, 1.0], [0.1, 0.1], [0.0, 0.0])
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'a')], capsys)
+    assert code == 0 and err == ''
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'b'), '--progress'], capsys)
+    assert code == 0 and '100.0%' in err and '100.0%' not in out
+
+
+# --------------------------------------------------------------------------- bad input
+
+def _bad(args: List[str], capsys: pytest.CaptureFixture) -> str:
+    code, out, err = run_replay(args, capsys)
+    assert code == 2
+    assert out == ''
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert 'Traceback' not in err
+    assert lines[0].startswith('replay: error: ')
+    return lines[0]
+
+
+def test_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A bag that does not exist: exit 2, the path named, no output."""
+    line = _bad([str(tmp_path / 'nope'), '-o', str(tmp_path / 'out')], capsys)
+    assert str(tmp_path / 'nope') in line and 'no such file' in line
+    assert no_partial_output(tmp_path, [])
+
+
+def test_not_an_mcap(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A text file is refused as not MCAP."""
+    (tmp_path / 'notes.mcap').write_text('hello, this is not a bag\n')
+    line = _bad([str(tmp_path / 'notes.mcap'), '-o', str(tmp_path / 'out')], capsys)
+    assert 'notes.mcap' in line and 'not an MCAP' in line
+    assert no_partial_output(tmp_path, ['notes.mcap'])
+
+
+def _chunked_bag(tmp_path: Path) -> Path:
+    times = np.arange(0, 300) * 0.02
+    return twist_bag(tmp_path / 'in', times, np.full(300, 0.5), np.zeros(300),
+                     chunk_size=2000)
+
+
+def test_corrupt_chunk_keeps_the_rest_or_fails_in_strict_mode(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A chunk failing its CRC is skipped with a count of lost messages; --strict refuses."""
+    bag = _chunked_bag(tmp_path)
+    mcap = bag / 'in_0.mcap'
+    with BagReader(bag) as reader:
+        chunks = [item for kind, item in reader._files[0].items if kind == 'chunk']
+        victim = chunks[len(chunks) // 2]
+        offset, lost = victim.data_offset + 100, victim.count
+    data = bytearray(mcap.read_bytes())
+    data[offset] ^= 0xFF
+    mcap.write_bytes(bytes(data))
+    line = _bad([str(bag), '-o', str(tmp_path / 'strict'), '--strict'], capsys)
+    assert 'in_0.mcap' in line and 'CRC' in line
+    assert no_partial_output(tmp_path, ['in'])
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0
+    assert f'{lost} messages lost' in err and err.startswith('replay: warning: ')
+    with BagReader(tmp_path / 'out') as out_bag:
+        assert out_bag.topics['/cmd_vel'].count == 300 - lost
+
+
+def test_truncated_bag_keeps_messages_before_the_damage(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A file cut inside a chunk keeps every complete chunk before the cut; --strict refuses."""
+    bag = _chunked_bag(tmp_path)
+    mcap = bag / 'in_0.mcap'
+    with BagReader(bag) as reader:
+        chunks = [item for kind, item in reader._files[0].items if kind == 'chunk']
+        cut = chunks[5].offset + 50
+        kept = sum(c.count for c in chunks[:5])
+    mcap.write_bytes(mcap.read_bytes()[:cut])
+    (bag / 'metadata.yaml').unlink()  # as a killed recorder leaves it
+    line = _bad([str(bag), '-o', str(tmp_path / 'strict'), '--strict'], capsys)
+    assert 'in_0.mcap' in line and 'truncated' in line
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    assert 'truncated' in err
+    with BagReader(tmp_path / 'out') as out_bag:
+        assert out_bag.topics['/cmd_vel'].count == kept
+
+
+def test_no_command_topic_lists_the_topics(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Without the command topic the error lists the bag's topics; --topic picks another."""
+    path = tmp_path / 'in'
+    with BagWriter(path) as writer:
+        writer.add_topic('/teleop/cmd', 'geometry_msgs/msg/Twist')
+        writer.add_topic('/chatter', 'std_msgs/msg/String')
+        layout = FixedLayout('geometry_msgs/msg/Twist')
+        writer.write_many('/teleop/cmd', layout.encode_many(3, {'linear.x': 0.1}),
+                          START_NS + np.arange(3) * 100_000_000)
+    line = _bad([str(path), '-o', str(tmp_path / 'out')], capsys)
+    assert "no command topic 'cmd_vel'" in line
+    assert '/teleop/cmd (geometry_msgs/msg/Twist)' in line and '/chatter' in line
+    code, out, err = run_replay([str(path), '-o', str(tmp_path / 'out'), '--topic',
+                                 '/teleop/cmd'], capsys)
+    assert code == 0, err
+
+
+def test_unknown_message_type(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A command topic that is not Twist / TwistStamped is refused, naming the type."""
+    path = tmp_path / 'in'
+    with BagWriter(path) as writer:
+        writer.add_topic('/cmd_vel', 'custom_msgs/msg/Drive', definition='float64 speed\n',
+                         type_hash='RIHS01_' + '0' * 64)
+        writer.write('/cmd_vel', b'\x00\x01\x00\x00' + b'\x00' * 8, START_NS)
+    line = _bad([str(path), '-o', str(tmp_path / 'out')], capsys)
+    assert "'custom_msgs/msg/Drive'" in line and 'Twist' in line
+    assert no_partial_output(tmp_path, ['in'])
+
+
+def test_existing_output_is_refused_unless_overwrite(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture) -> None:
+    """An existing output stays untouched without --overwrite; the input is never replaced."""
+    bag = twist_bag(tmp_path / 'in', [0.0, 0.5], [0.2, 0.2], [0.0, 0.0])
+    (tmp_path / 'out').mkdir()
+    (tmp_path / 'out' / 'keep.txt').write_text('mine')
+    line = _bad([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert 'output exists' in line and '--overwrite' in line
+    assert (tmp_path / 'out' / 'keep.txt').read_text() == 'mine'
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '--overwrite'], capsys)
+    assert code == 0, err
+    assert not (tmp_path / 'out' / 'keep.txt').exists()
+    line = _bad([str(bag), '-o', str(bag), '--overwrite'], capsys)
+    assert 'replace the input' in line
+    assert no_partial_output(tmp_path, ['in', 'out'])
+
+
+@pytest.mark.parametrize('args, words', [
+    (['-p', 'wheel_radius:=-1'], ["'wheel_radius'", '-1', '[0.001, 10]']),
+    (['-p', 'integration_method:=rk4'], ["'integration_method'", 'euler, trapezoidal, exact']),
+    (['-p', 'no_such_param:=1'], ["'no_such_param'", 'unknown parameter']),
+    (['-p', 'wheel_radius'], ['name:=value']),
+    (['--params-file', '/nonexistent/base.yaml'], ['/nonexistent/base.yaml', 'cannot be read']),
+])
+def test_bad_parameter(tmp_path: Path, capsys: pytest.CaptureFixture, args: List[str],
+                       words: List[str]) -> None:
+    """A bad parameter names the parameter, the value and the allowed range; nothing is written."""
+    bag = twist_bag(tmp_path / 'in', [0.0, 0.5], [0.2, 0.2], [0.0, 0.0])
+    line = _bad([str(bag), '-o', str(tmp_path / 'out')] + args, capsys)
+    for word in words:
+        assert word in line
+    assert no_partial_output(tmp_path, ['in'])
+
+
+def test_console_script_exits_2_in_one_line(tmp_path: Path) -> None:
+    """The installed ``replay`` executable: exit 2, one line on stderr, no traceback."""
+    exe = Path(sys.executable).with_name('replay')
+    proc = subprocess.run([str(exe), str(tmp_path / 'missing'), '-o', str(tmp_path / 'out')],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stdout == ''
+    assert len(proc.stderr.strip().splitlines()) == 1 and 'Traceback' not in proc.stderr
