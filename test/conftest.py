@@ -5,6 +5,7 @@ The environment is set here, before anything imports rclpy, so every in-process 
 subprocess a test starts stays on shared memory with localhost discovery.
 """
 
+import atexit
 import fcntl
 import os
 from pathlib import Path
@@ -31,7 +32,7 @@ def _claim_domain() -> int:
         except OSError:
             handle.close()
             continue
-        _claim_domain.handle = handle  # keep the lock for the whole session
+        atexit.register(handle.close)  # keep the lock for the whole session
         return domain
     raise RuntimeError('no free ROS domain id in 10..99')
 

@@ -113,7 +113,7 @@ def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context
     probe = subprocess.run(
         [sys.executable, '-c', 'import diffdrive_ros, ament_index_python as a;'
          "print(diffdrive_ros.__file__); print(a.get_package_prefix('diffdrive_ros'))"],
-        env=env, capture_output=True, text=True, timeout=60)
+        env=env, cwd=colcon_install, capture_output=True, text=True, timeout=60)
     assert probe.returncode == 0, probe.stderr
     module_file, prefix = probe.stdout.split()
     assert module_file.startswith(str(site)), 'the built copy was not the one imported'
@@ -124,7 +124,8 @@ def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context
     node.create_subscription(Odometry, 'odom', got.append, 10)
     executor.add_node(node)
     proc = subprocess.Popen([str(colcon_install / 'lib' / 'diffdrive_ros' / 'base_node')],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=env, cwd=colcon_install, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
         assert spin_until(executor, lambda: len(got) >= 3, timeout=30.0), \
             'no odometry from the colcon-built base_node'

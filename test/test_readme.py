@@ -1,0 +1,73 @@
+"""
+The README is the front door: it must list what the nodes really declare and ship.
+
+Every parameter a node declares (read back from a live node, not from the specs) must have a row
+in the README with the same default; every executable and config file must be named; the
+tables must match the specs they are generated from (``diffdrive_ros.params.markdown_table``).
+"""
+
+from pathlib import Path
+import re
+from typing import Dict
+
+from diffdrive_ros.params import BASE_PARAMS, format_value, markdown_table
+from diffdrive_ros.trajectory_params import TRAJECTORY_PARAMS
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+README = (REPO / 'README.md').read_text()
+ROW = re.compile(r'^\| `([\w.]+)` \| `([^`]*)` \|', re.MULTILINE)
+
+
+def _readme_defaults() -> Dict[str, str]:
+    return dict(ROW.findall(README))
+
+
+def _declared(node: object) -> Dict[str, str]:
+    params = node.get_parameters_by_prefix('')
+    return {name: format_value(p.value) for name, p in params.items() if name != 'use_sim_time'}
+
+
+@pytest.mark.parametrize('module, cls', [('base_node', 'BaseNode'),
+                                         ('trajectory_node', 'TrajectoryNode')])
+def test_every_declared_parameter_is_in_the_readme_with_its_default(
+        context: object, module: str, cls: str) -> None:
+    """Start the node, read back every parameter it declares, find each in the README."""
+    import importlib
+
+    node_class = getattr(importlib.import_module(f'diffdrive_ros.nodes.{module}'), cls)
+    node = node_class(context=context)
+    try:
+        declared = _declared(node)
+    finally:
+        node.destroy_node()
+    documented = _readme_defaults()
+    assert declared, 'the node declared no parameters'
+    missing = sorted(set(declared) - set(documented))
+    assert not missing, f'{module} parameters missing from README: {missing}'
+    wrong = {n: (declared[n], documented[n]) for n in declared if declared[n] != documented[n]}
+    assert not wrong, f'README defaults differ from the declared ones: {wrong}'
+
+
+@pytest.mark.parametrize('specs', [BASE_PARAMS, TRAJECTORY_PARAMS])
+def test_parameter_tables_are_the_generated_ones(specs: tuple) -> None:
+    """The README tables are exactly what ``markdown_table`` renders (ranges, units, meaning)."""
+    assert markdown_table(specs) in README
+
+
+def test_readme_names_the_two_commands_every_executable_and_config() -> None:
+    """Both make targets, every console script and every config file appear in the README."""
+    assert 'make test' in README and 'make demo' in README
+    scripts = re.findall(r"'(\w+) = diffdrive_ros", (REPO / 'setup.py').read_text())
+    assert scripts
+    for exe in scripts:
+        assert f'ros2 run diffdrive_ros {exe}' in README, exe
+    for cfg in (REPO / 'config').glob('*.yaml'):
+        assert f'config/{cfg.name}' in README, cfg.name
+
+
+def test_readme_embeds_the_demo_picture() -> None:
+    """The README shows the demo's trajectory plot, and the picture is in the repository."""
+    match = re.search(r'!\[[^\]]*\]\(([^)]+\.png)\)', README)
+    assert match, 'no embedded PNG'
+    assert (REPO / match.group(1)).is_file()
