@@ -74,7 +74,9 @@ def test_printed_figures_are_finite_and_within_the_short_run_bounds(demo_run: tu
     """The table's figures: finite, the duration as asked, the errors within the bounds."""
     _, result = demo_run
     text = result.stdout
-    assert _number(r'duration\s+([0-9.]+) s', text) == pytest.approx(DURATION, abs=0.01)
+    # The recorder stops DURATION after the demo saw the reference start, which is never before
+    # it did start: the tracked span is at least DURATION, less the last message in flight.
+    assert _number(r'duration\s+([0-9.]+) s of tracking', text) >= DURATION - 0.5
     rms = _number(r'cross-track RMS\s+([0-9.naif]+) m', text)
     peak = _number(r'cross-track max\s+([0-9.naif]+) m', text)
     final = _number(r'final pose error\s+([0-9.naif]+) m', text)
@@ -96,14 +98,15 @@ def test_a_second_run_replaces_the_previous_bag(demo_run: tuple) -> None:
     result = subprocess.run([str(exe), '--out', str(out), '--duration', '1.5'],
                             capture_output=True, text=True, env=ros_env(), timeout=240)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert _number(r'duration\s+([0-9.]+) s', result.stdout) == pytest.approx(1.5, abs=0.01)
+    assert _number(r'duration\s+([0-9.]+) s of tracking', result.stdout) >= 1.0
     assert_png(out / 'trajectory.png')
 
 
 def test_a_child_that_dies_fails_the_named_step(tmp_path: Path) -> None:
     """A config the base refuses: exit 1, naming the step and base_node, with its log."""
     bad = tmp_path / 'bad.yaml'
-    bad.write_text('base_node:\n  ros__parameters:\n    wheel_radius: -0.1\n')
+    bad.write_text('base_node:\n  ros__parameters:\n    wheel_radius: -0.1\n'
+                   'trajectory_node:\n  ros__parameters:\n    mode: feedback\n')
     exe = Path(sys.executable).parent / 'demo'
     result = subprocess.run([str(exe), '--out', str(tmp_path / 'out'), '--duration', '1',
                              '--config', str(bad)],
