@@ -43,6 +43,7 @@ use_sim_time:=true`` while ``ros2 bag record /odom /joint_states /tf /cmd_vel``,
 """
 
 import argparse
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -455,6 +456,25 @@ def _write(writer: BagWriter, encoder: MessageEncoder, info: TopicInfo, cmds: Co
     cmd_cut = np.searchsorted(cmd_log, ticks[np.array(bounds[1:-1], dtype=np.int64)],
                               side='right') if n > 1 else np.zeros(0, dtype=np.int64)
     cmd_cut = [0] + [int(c) for c in cmd_cut] + [len(cmd_log)]
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        _write_slabs(pool, writer, encoder, info, raw, records, order, cmd_log, cmd_pub,
+                     cmd_cut, bounds, ticks, out, finite, tf, truth, counts, progress)
+    return counts
+
+
+def _write_slab(writer: BagWriter, topic: str, items: list, slow: Optional[tuple]) -> None:
+    writer.write_batch(items)
+    if slow is not None:
+        writer.write_many(topic, *slow)
+
+
+def _write_slabs(pool: ThreadPoolExecutor, writer: BagWriter, encoder: MessageEncoder,
+                 info: TopicInfo, raw: RawBatch, records: Optional[np.ndarray],
+                 order: np.ndarray, cmd_log: np.ndarray, cmd_pub: np.ndarray,
+                 cmd_cut: List[int], bounds: List[int], ticks: np.ndarray,
+                 out: Mapping[str, np.ndarray], finite: np.ndarray, tf: bool, truth: bool,
+                 counts: Dict[str, int], progress: _Progress) -> None:
+    pending = None
     for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         sel = slice(a, b)
         keep = finite[sel]
@@ -482,17 +502,22 @@ def _write(writer: BagWriter, encoder: MessageEncoder, info: TopicInfo, cmds: Co
             items.append(('/ground_truth', encoder.odometry(ticks[sel][ok], tp[ok], tv[ok],
                                                             tw[ok], truth=True),
                           ticks[sel][ok], None))
-        writer.write_batch(items)
+        slow = None
         if records is None and cb > ca:
             idx = order[ca:cb]
-            writer.write_many(info.name, [raw.message(int(i)) for i in idx],
-                              cmd_log[ca:cb], cmd_pub[ca:cb])
+            slow = ([raw.message(int(i)) for i in idx], cmd_log[ca:cb], cmd_pub[ca:cb])
+        # the writer works in another thread while the next slab is encoded (numpy, zlib and
+        # file writes release the GIL); writes stay in order, one at a time
+        if pending is not None:
+            pending.result()
+        pending = pool.submit(_write_slab, writer, info.name, items, slow)
         for topic, data, _, _ in items:
             counts[topic] += len(data)
-        if records is None:
-            counts[info.name] += cb - ca
+        if slow is not None:
+            counts[info.name] += len(slow[0])
         progress.update(b, 'writing')
-    return counts
+    if pending is not None:
+        pending.result()
 
 
 # --------------------------------------------------------------------------- replay

@@ -267,7 +267,7 @@ def test_a_bag_written_by_mcap_ros2_support_replays(tmp_path: Path,
 
 def test_stamped_commands_take_their_header_stamp(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture) -> None:
-    """TwistStamped commands count from header.stamp: stamps 1 s old time out at once."""
+    """Stamped commands (TwistStamped) take their time from header.stamp, not the receive time."""
     times = np.arange(0, 20) * 0.1
     log = START_NS + np.round(times * NS).astype(np.int64)
     bag = twist_bag(tmp_path / 'in', times, np.full(20, 0.5), np.zeros(20), stamped=True,
