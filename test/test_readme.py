@@ -16,22 +16,29 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / 'README.md').read_text()
+#: Declared by rclpy itself for every node; the README names them in prose.
+RCLPY_BUILTINS = ('use_sim_time', 'start_type_description_service')
 ROW = re.compile(r'^\| `([\w.]+)` \| `([^`]*)` \|', re.MULTILINE)
 
 
-def _readme_defaults() -> Dict[str, str]:
-    return dict(ROW.findall(README))
+def _readme_defaults(table: str) -> Dict[str, str]:
+    """Return name -> default from the README table that follows ``<!-- table:NAME -->``."""
+    start = README.index(f'<!-- table:{table} -->')
+    end = README.find('\n\n', start)
+    return dict(ROW.findall(README[start:end]))
 
 
 def _declared(node: object) -> Dict[str, str]:
     params = node.get_parameters_by_prefix('')
-    return {name: format_value(p.value) for name, p in params.items() if name != 'use_sim_time'}
+    return {name: format_value(p.value) for name, p in params.items()
+            if name not in RCLPY_BUILTINS}
 
 
-@pytest.mark.parametrize('module, cls', [('base_node', 'BaseNode'),
-                                         ('trajectory_node', 'TrajectoryNode')])
+@pytest.mark.parametrize('module, cls, table', [('base_node', 'BaseNode', 'base'),
+                                                ('trajectory_node', 'TrajectoryNode',
+                                                 'trajectory')])
 def test_every_declared_parameter_is_in_the_readme_with_its_default(
-        context: object, module: str, cls: str) -> None:
+        context: object, module: str, cls: str, table: str) -> None:
     """Start the node, read back every parameter it declares, find each in the README."""
     import importlib
 
@@ -41,8 +48,10 @@ def test_every_declared_parameter_is_in_the_readme_with_its_default(
         declared = _declared(node)
     finally:
         node.destroy_node()
-    documented = _readme_defaults()
+    documented = _readme_defaults(table)
     assert declared, 'the node declared no parameters'
+    for builtin in RCLPY_BUILTINS:
+        assert f'`{builtin}`' in README
     missing = sorted(set(declared) - set(documented))
     assert not missing, f'{module} parameters missing from README: {missing}'
     wrong = {n: (declared[n], documented[n]) for n in declared if declared[n] != documented[n]}
