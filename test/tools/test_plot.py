@@ -4,8 +4,6 @@ import math
 from pathlib import Path
 import subprocess
 import sys
-from typing import List, Optional
-
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.tools import plot
 from geometry_msgs.msg import PoseStamped, Twist
@@ -40,8 +38,8 @@ def _odom(x: float, y: float, yaw: float, v: float, omega: float) -> Odometry:
     return m
 
 
-def write_bag(path: Path, *, odom: bool = True, reference: bool = True,
-              extra: Optional[List[str]] = None, seconds: float = 4.0) -> Path:
+def write_bag(path: Path, *, odom: bool = True, reference: bool = True, seconds: float = 4.0,
+              omega: float = 0.0) -> Path:
     """
     Write a straight-line run: reference along +x, odometry 0.1 m to its left, at 0.2 m/s.
 
@@ -70,6 +68,7 @@ def write_bag(path: Path, *, odom: bool = True, reference: bool = True,
             x = SPEED * k / RATE
             cmd = Twist()
             cmd.linear.x = SPEED
+            cmd.angular.z = omega
             w.write('/cmd_vel', serialize_message(cmd), int(t))
             js = JointState()
             js.name = ['left_wheel_joint', 'right_wheel_joint']
@@ -185,3 +184,30 @@ def test_wrong_topic_and_missing_bag_are_one_line_errors(tmp_path: Path) -> None
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1 and 'nope' in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+def test_bag_from_replay(tmp_path: Path) -> None:
+    """
+    ``replay`` output (odom, joint_states, the input cmd_vel; no reference) plots.
+
+    The commands are v = 0.2 m/s, omega = 0.5 rad/s for 4 s from rest at the origin; the
+    odometry plot reads must lie on that circle (radius v / omega = 0.4 m, centre (0, 0.4));
+    the default base has no acceleration limits, and trapezoidal odometry's chord error at
+    50 Hz is far below the 1 mm tolerance.
+    """
+    commands = write_bag(tmp_path / 'cmds', odom=False, reference=False, omega=0.5)
+    replayed = tmp_path / 'replayed'
+    exe = Path(sys.executable).parent / 'replay'
+    result = subprocess.run([str(exe), str(commands), '-o', str(replayed), '-q'],
+                            capture_output=True, text=True, env=ros_env(), timeout=120)
+    assert result.returncode == 0, result.stderr
+    result = run_plot(str(replayed), '-o', str(tmp_path / 'figs'))
+    assert result.returncode == 0, result.stderr
+    assert_png(tmp_path / 'figs' / 'trajectory.png')
+    assert_png(tmp_path / 'figs' / 'tracking.png')
+    series = plot.load(str(replayed))
+    assert series.cmd is not None and series.wheel_speeds is not None
+    radius = np.hypot(series.odom.pose[:, 0], series.odom.pose[:, 1] - SPEED / 0.5)
+    np.testing.assert_allclose(radius, SPEED / 0.5, atol=1e-3)
+    # It went round: at least 0.5 rad/s for the 4 s of commands.
+    assert np.ptp(np.unwrap(series.odom.pose[:, 2])) >= 0.5 * 3.98 - 1e-6
