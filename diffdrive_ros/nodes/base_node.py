@@ -21,6 +21,10 @@ All topics are reliable, keep-last 10. Each tick of the node clock (``use_sim_ti
 steps the simulator over the time measured since the previous tick and publishes the result
 stamped with the tick's time. While the clock stands still nothing moves; when it jumps
 backwards the step is dropped with a warning and the node re-anchors on the new time.
+
+``cmd_vel_type: auto`` starts on Twist and, about once a second of node time (counted in
+ticks), looks at the publishers on ``cmd_vel``; it switches when only publishers of the other
+type remain, and logs the switch.
 """
 
 import array
@@ -34,7 +38,7 @@ from diffdrive_ros.params import BASE_PARAMS, ParameterError
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -85,12 +89,18 @@ class BaseNode(SpecNode):
         self.commands_handled = 0
         self._received_cmd = False
 
-        self._odom_pub = self.create_publisher(Odometry, 'odom', RELIABLE_10)
-        self._joint_pub = self.create_publisher(JointState, 'joint_states', RELIABLE_10)
-        self._truth_pub = self.create_publisher(Odometry, 'ground_truth', RELIABLE_10)
+        # Output publishers without rclpy's default QoS/type event handlers: each handler is
+        # one more entity in every executor wait; the subscriber side still reports mismatches.
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        self._odom_pub = self.create_publisher(Odometry, 'odom', RELIABLE_10,
+                                               event_callbacks=quiet)
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', RELIABLE_10,
+                                                event_callbacks=quiet)
+        self._truth_pub = self.create_publisher(Odometry, 'ground_truth', RELIABLE_10,
+                                                event_callbacks=quiet)
         self._tf_pub = None
         if TFMessage is not None:
-            self._tf_pub = self.create_publisher(TFMessage, '/tf', 100)
+            self._tf_pub = self.create_publisher(TFMessage, '/tf', 100, event_callbacks=quiet)
         elif p['enable_odom_tf']:
             self.get_logger().info(
                 'tf2_msgs is not importable: odom -> base is not published on /tf '
@@ -100,10 +110,12 @@ class BaseNode(SpecNode):
         self._cmd_sub = None
         self.cmd_vel_type = 'twist' if p['cmd_vel_type'] == 'auto' else p['cmd_vel_type']
         self._subscribe(self.cmd_vel_type)
-        self._type_timer = None
-        if p['cmd_vel_type'] == 'auto':
-            self._type_timer = self.create_timer(
-                1.0, self._poll_cmd_vel_type, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # auto: look at the publishers on cmd_vel now and then about once a second, counted in
+        # ticks (no timer of its own, so no extra entity in the executor's wait set).
+        self._poll_every = max(1, int(round(p['publish_rate']))) \
+            if p['cmd_vel_type'] == 'auto' else 0
+        self._ticks_to_poll = self._poll_every
+        if self._poll_every:
             self._poll_cmd_vel_type()
 
         self.create_service(Trigger, '~/reset_odometry', self._on_reset)
@@ -243,6 +255,11 @@ class BaseNode(SpecNode):
 
     def _tick(self) -> None:
         """Step the simulator over the measured dt and publish; no math here."""
+        if self._poll_every:
+            self._ticks_to_poll -= 1
+            if not self._ticks_to_poll:
+                self._ticks_to_poll = self._poll_every
+                self._poll_cmd_vel_type()
         now = self._clock.now().nanoseconds
         last = self._last_tick_ns
         self._last_tick_ns = now

@@ -262,6 +262,12 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
     ``rclpy.try_shutdown()``. A :class:`ParameterError` while the node is created (a bad
     override) or a ROS argument error is written to stderr as one line; the code is then 2.
 
+    SIGINT and SIGTERM only shut the context down (rclpy's handlers); the Python-level handlers
+    just note the signal while the node runs, so no ``KeyboardInterrupt`` lands in the middle
+    of a callback or a finaliser, wherever the signal arrives: the spin ends with
+    ``ExternalShutdownException``, and a signal during start-up ends the start-up (code 0).
+    The previous handlers are restored on return.
+
     :param node_factory: builds the node (called after ``rclpy.init``).
     :param args: command line arguments (``sys.argv`` when None).
     :param prog: the program name for error lines (the basename of ``argv[0]`` when None).
@@ -269,25 +275,49 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
     """
     argv = sys.argv if args is None else args
     name = prog or (argv[0].rsplit('/', 1)[-1] if argv else 'node')
+    received: List[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, _: received.append(signum))
+                for sig in _SHUTDOWN_SIGNALS}
     node = None
     try:
-        rclpy.init(args=argv)
-    except RuntimeError as err:  # rcl's argument parser (RCLError), e.g. a missing params file
-        sys.stderr.write(f'{name}: {_one_line(err)}\n')
-        return 2
-    try:
-        node = node_factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ParameterError as err:
-        sys.stderr.write(f'{name}: {err}\n')
-        return 2
+        try:
+            rclpy.init(args=argv)
+        except RuntimeError as err:  # rcl's argument parser (RCLError), e.g. a missing file
+            sys.stderr.write(f'{name}: {_one_line(err)}\n')
+            return 2
+        try:
+            if not received:  # a signal before rclpy's handlers were in place: stop now
+                node = node_factory()
+            if not received:
+                rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except ParameterError as err:
+            sys.stderr.write(f'{name}: {err}\n')
+            return 2
+        except RuntimeError:
+            if rclpy.ok():
+                raise
+            # A signal shut the context down while the node was being built: a clean stop.
+        finally:
+            if node is not None:
+                node.destroy_node()
+            _try_shutdown()
+        return 0
     finally:
-        if node is not None:
-            node.destroy_node()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+_SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _try_shutdown() -> None:
+    try:
         rclpy.try_shutdown()
-    return 0
+    except RuntimeError:  # the signal handler's shutdown raced ours: already shut down
+        if rclpy.ok():
+            raise
 
 
 def _one_line(err: BaseException) -> str:
@@ -297,15 +327,11 @@ def _one_line(err: BaseException) -> str:
 
 def main_exit(node_factory: Callable[[], Node], args: Optional[List[str]] = None) -> None:
     """
-    Run :func:`run_node` and exit the process with its code; SIGTERM ends the spin like SIGINT.
-
-    rclpy installs handlers for SIGINT and SIGTERM on the default context; this only makes sure
-    a SIGTERM that arrives before ``rclpy.init`` also ends the process with code 0.
+    Run :func:`run_node` and exit the process with its code (the console scripts' ``main``).
 
     :param node_factory: builds the node.
     :param args: command line arguments (``sys.argv`` when None).
     """
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     sys.exit(run_node(node_factory, args))
 
 

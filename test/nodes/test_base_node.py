@@ -246,8 +246,12 @@ def test_auto_type_with_twist_publisher(rig_factory: Any) -> None:
 def test_auto_type_switches_to_twist_stamped(rig_factory: Any, capfd: Any) -> None:
     """Only TwistStamped publishers on cmd_vel: auto switches and uses the stamp."""
     rig = rig_factory(cmd_type=TwistStamped)
-    assert spin_until(rig.executor, lambda: rig.base.cmd_vel_type == 'twist_stamped',
-                      timeout=15.0)
+    assert rig.base.cmd_vel_type == 'twist'  # nothing seen yet at start: Twist
+    for _ in range(3 * 50):  # auto looks at the publishers once a second of node time
+        if rig.base.cmd_vel_type == 'twist_stamped':
+            break
+        rig.tick()
+    assert rig.base.cmd_vel_type == 'twist_stamped'
     assert 'switching from geometry_msgs/msg/Twist' in capfd.readouterr().err
     rig.command(0.5, 0.25)  # zero stamp: now
     assert rig.tick(2).twist.twist.angular.z == pytest.approx(0.25)
