@@ -6,7 +6,7 @@ For each rate, two child processes run in turn for the same time:
 * ``floor``: a node with one timer that stamps and publishes a pre-built ``nav_msgs/Odometry``
   and ``sensor_msgs/JointState`` (the two messages base_node publishes) and nothing else;
 * ``base``: :class:`diffdrive_ros.nodes.base_node.BaseNode` with ``publish_rate`` set, driven
-  by a 10 Hz ``cmd_vel`` circle from this process.
+  by a 10 Hz ``cmd_vel`` circle from this process (``--cmd-rate``; the floor ignores it).
 
 Each child spins for a warm-up second, then measures for ``--duration`` seconds the process
 CPU time (``time.process_time``, all threads, DDS included) and the ticks its timer delivered.
@@ -100,8 +100,8 @@ def child(kind: str, rate: float, namespace: str, warmup: float, duration: float
     rclpy.try_shutdown()
 
 
-def run_one(kind: str, rate: float, index: int, warmup: float, duration: float
-            ) -> Dict[str, float]:
+def run_one(kind: str, rate: float, index: int, warmup: float, duration: float,
+            cmd_rate: float = 10.0) -> Dict[str, float]:
     """Start one child, drive and count its odom from here; return its figures."""
     import rclpy
     from geometry_msgs.msg import Twist
@@ -119,7 +119,8 @@ def run_one(kind: str, rate: float, index: int, warmup: float, duration: float
     cmd_pub = node.create_publisher(Twist, 'cmd_vel', 10)
     cmd = Twist()
     cmd.linear.x, cmd.angular.z = 0.5, 0.5
-    node.create_timer(0.1, lambda: cmd_pub.publish(cmd))
+    if cmd_rate > 0:
+        node.create_timer(1.0 / cmd_rate, lambda: cmd_pub.publish(cmd))
     proc = subprocess.Popen(
         [sys.executable, __file__, '--child', kind, '--rate', str(rate), '--namespace',
          namespace, '--warmup', str(warmup), '--duration', str(duration)],
@@ -183,6 +184,8 @@ def main() -> None:
     parser.add_argument('--warmup', type=float, default=1.0)
     parser.add_argument('--repeats', type=int, default=3,
                         help='runs per node and rate, alternating; medians are compared')
+    parser.add_argument('--cmd-rate', type=float, default=10.0,
+                        help='rate of the cmd_vel circle sent to both nodes; 0: none')
     parser.add_argument('--child', choices=('floor', 'base'))
     parser.add_argument('--rate', type=float)
     parser.add_argument('--namespace', default='bench')
@@ -198,7 +201,8 @@ def main() -> None:
         for rep in range(args.repeats):
             order = ('floor', 'base') if rep % 2 == 0 else ('base', 'floor')
             for kind in order:
-                r = run_one(kind, rate, index * 100 + rep, args.warmup, args.duration)
+                r = run_one(kind, rate, index * 100 + rep, args.warmup, args.duration,
+                            args.cmd_rate)
                 r['cpu_per_tick'] = r['cpu'] / max(r['ticks'], 1)
                 r['expected'] = rate * (r['end'] - r['start'])
                 figures[kind].append(r)
