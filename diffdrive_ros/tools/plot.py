@@ -227,7 +227,7 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
 def _wanted(name: str, msgtype: str) -> bool:
     """Whether the figures use a topic (decoding only those keeps big bags quick)."""
     return msgtype == ODOMETRY_TYPE or name in (REFERENCE_PATH, REFERENCE_POSE, CMD_VEL,
-                                                 JOINT_STATES)
+                                                JOINT_STATES)
 
 
 def load(bag: str, odom_topic: str = 'odom') -> Series:

@@ -2,10 +2,9 @@
 
 import math
 
+from diffdrive_ros.core import analysis
 import numpy as np
 import pytest
-
-from diffdrive_ros.core import analysis
 
 
 def _line(n: int = 11, length: float = 10.0) -> np.ndarray:

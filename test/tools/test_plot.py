@@ -4,6 +4,7 @@ import math
 from pathlib import Path
 import subprocess
 import sys
+
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.tools import plot
 from geometry_msgs.msg import PoseStamped, Twist
@@ -126,7 +127,8 @@ def test_series_holds_every_topic_and_the_metrics(tmp_path: Path) -> None:
     np.testing.assert_allclose(series.cmd[:, 0], SPEED)
     np.testing.assert_allclose(series.wheel_speeds[0], [SPEED / 0.05, SPEED / 0.05 + 0.5])
     m = plot.metrics(series)
-    assert m.rms_cross_track == pytest.approx(OFFSET) and m.max_cross_track == pytest.approx(OFFSET)
+    assert m.rms_cross_track == pytest.approx(OFFSET)
+    assert m.max_cross_track == pytest.approx(OFFSET)
     # reference_pose is time-matched: the last odometry pose is exactly 0.1 m to its left.
     assert m.final_reference == 'reference_pose'
     assert m.final_position_error == pytest.approx(OFFSET)
