@@ -24,12 +24,13 @@ commands are looked up with ``np.searchsorted``, the timeout is an age mask, onl
 limits (when set) loop, and poses come from :func:`.integrators.integrate`.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 import math
 from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
-from diffdrive_ros.core.integrators import integrate, INTEGRATORS
-from diffdrive_ros.core.kinematics import forward, Geometry, inverse, saturate
+from diffdrive_ros.core.integrators import integrate, INTEGRATORS, step_float
+from diffdrive_ros.core.kinematics import (forward, forward_float, Geometry, inverse,
+                                           inverse_float, saturate, saturate_float)
 from diffdrive_ros.core.limits import _limit_float, limit_sequence, Limits
 from diffdrive_ros.params import BASE_PARAMS, resolve
 import numpy as np
@@ -238,16 +239,30 @@ class BaseSimulator:
     """
     The base, one tick at a time (see the module docstring for the model).
 
+    The state is kept in Python floats and a tick runs the scalar forms of the core equations
+    (:func:`.kinematics.forward_float`, :func:`.kinematics.inverse_float`,
+    :func:`.kinematics.saturate_float`, :func:`.integrators.step_float`), which share their
+    arithmetic with the array forms :func:`simulate` uses.
+
     :param config: the configuration.
     """
 
     def __init__(self, config: BaseConfig) -> None:
         """Build the simulator at ``config.initial_pose``, at rest, with no command."""
         self._config = config
+        self._derive()
         self._plant: Any = None
         self._cmd = (0.0, 0.0)
         self._stamp = -math.inf
         self.reset()
+
+    def _derive(self) -> None:
+        """Cache what a tick needs from the config (the config is immutable)."""
+        cfg = self._config
+        self._true_geometry = cfg.true_geometry
+        self._linear = cfg.linear.as_floats()
+        self._angular = cfg.angular.as_floats()
+        self._keep = (1.0 - cfg.left_wheel_slip, 1.0 - cfg.right_wheel_slip)
 
     @property
     def config(self) -> BaseConfig:
@@ -263,10 +278,11 @@ class BaseSimulator:
         :param config: the new configuration.
         """
         self._config = config
+        self._derive()
         if self._plant is not None:
             self._plant = None
             if config.model == 'dynamic':
-                self._make_plant().reset(self._last.true_v, self._last.true_omega)
+                self._make_plant().reset(self._twists[2], self._twists[3])
 
     def reset(self, pose: Optional[Sequence[float]] = None) -> None:
         """
@@ -278,17 +294,19 @@ class BaseSimulator:
         :param pose: ``[x, y, yaw]``; defaults to ``config.initial_pose``.
         :raises ValueError: if the pose is not 3 finite numbers.
         """
-        start = _check_pose(pose, self._config.initial_pose)
-        self._pose = start.copy()
-        self._true_pose = start.copy()
-        self._angles = np.zeros(2)  # true wheel angles [left, right]
-        self._noise = np.zeros(2)   # reading noise of the last tick [left, right]
+        start = tuple(_check_pose(pose, self._config.initial_pose).tolist())
+        self._pose = start        # odometry (x, y, yaw)
+        self._true_pose = start   # ground truth (x, y, yaw)
+        self._angles = (0.0, 0.0)  # true wheel angles (left, right)
+        self._noise = (0.0, 0.0)   # reading noise of the last tick (left, right)
         self._v_cmd = 0.0
         self._w_cmd = 0.0
         self._rng = np.random.default_rng(self._config.seed)
         self._plant = None
-        self._last = StepOutput(math.nan, start.copy(), 0.0, 0.0, np.zeros(2), np.zeros(2),
-                                np.zeros(2), start.copy(), 0.0, 0.0, 0.0, 0.0)
+        # outputs of the last tick: (v, omega, true_v, true_omega), wheel speeds, efforts
+        self._twists = (0.0, 0.0, 0.0, 0.0)
+        self._speeds = (0.0, 0.0)
+        self._efforts = (0.0, 0.0)
 
     def set_command(self, v: float, omega: float, stamp: float) -> bool:
         """
@@ -313,7 +331,7 @@ class BaseSimulator:
         from diffdrive_ros.core.dynamics import DynamicPlant  # needed by this model only
 
         cfg = self._config
-        true = cfg.true_geometry
+        true = self._true_geometry
         self._plant = DynamicPlant(
             mass=cfg.mass, inertia=cfg.inertia,
             wheel_radius=(true.left_radius + true.right_radius) / 2.0,
@@ -328,71 +346,75 @@ class BaseSimulator:
         :param now: the tick time, s (for the command timeout).
         :param dt: time since the previous tick, s; ``dt <= 0`` (or not finite) moves nothing
             and returns the previous outputs with ``stamp = now``.
-        :returns: the outputs of this tick.
+        :returns: the outputs of this tick (fresh arrays, the caller may keep or change them).
         """
         cfg = self._config
+        now = float(now)
         dt = float(dt)
         if not (dt > 0 and math.isfinite(dt)):
-            self._last = replace(self._last, stamp=float(now), pose=self._pose.copy(),
-                                 true_pose=self._true_pose.copy())
-            return self._copy(self._last)
+            return self._output(now)
         # 1 target, with the timeout
         v_t, w_t = self._cmd
         if cfg.cmd_vel_timeout > 0 and now - self._stamp > cfg.cmd_vel_timeout:
             v_t, w_t = 0.0, 0.0
         # 2 rate limits
-        self._v_cmd = _limit_float(v_t, self._v_cmd, dt, *cfg.linear.as_floats())
-        self._w_cmd = _limit_float(w_t, self._w_cmd, dt, *cfg.angular.as_floats())
+        v_cmd = self._v_cmd = _limit_float(v_t, self._v_cmd, dt, *self._linear)
+        w_cmd = self._w_cmd = _limit_float(w_t, self._w_cmd, dt, *self._angular)
         # 3 IK (eq. 1.6) and 4 saturation, believed geometry
-        w_r, w_l = saturate(*inverse(self._v_cmd, self._w_cmd, cfg.geometry),
-                            cfg.max_wheel_speed)
-        slip = np.array([1.0 - cfg.left_wheel_slip, 1.0 - cfg.right_wheel_slip])
-        integrator = INTEGRATORS[cfg.integration_method]
+        w_r, w_l = saturate_float(*inverse_float(v_cmd, w_cmd, cfg.geometry),
+                                  cfg.max_wheel_speed)
+        keep_l, keep_r = self._keep
+        true_g = self._true_geometry
+        method = cfg.integration_method
         # 5 the body moves
         if cfg.model == 'dynamic':
             plant = self._plant if self._plant is not None else self._make_plant()
             # the wheel-speed controller tracks (w_l, w_r); the body follows them through the
             # true geometry and slip (eq. 1.5), as in the kinematic model
-            true_g = cfg.true_geometry
-            v_sat, w_sat = forward(w_r * slip[1], w_l * slip[0], true_g)
-            result = plant.step(self._true_pose, float(v_sat), float(w_sat), dt)
-            true_pose = np.asarray(result.pose, dtype=float)
+            v_sat, w_sat = forward_float(w_r * keep_r, w_l * keep_l, true_g)
+            result = plant.step(np.array(self._true_pose), v_sat, w_sat, dt)
+            self._true_pose = tuple(np.asarray(result.pose, dtype=float).tolist())
             true_v, true_w = float(result.v), float(result.omega)
             # the plant's wheels have the mean true radius; rescale to each true wheel
-            radii = np.array([true_g.left_radius, true_g.right_radius])
-            turned = (np.asarray(result.wheel_travel, dtype=float) * plant.body.wheel_radius
-                      / radii / slip)
-            rates = turned / dt
-            efforts = np.asarray(result.torques, dtype=float).copy()
+            travel_l, travel_r = np.asarray(result.wheel_travel, dtype=float).tolist()
+            mean_radius = plant.body.wheel_radius
+            turned_l = travel_l * mean_radius / true_g.left_radius / keep_l
+            turned_r = travel_r * mean_radius / true_g.right_radius / keep_r
+            rate_l, rate_r = turned_l / dt, turned_r / dt
+            self._efforts = tuple(np.asarray(result.torques, dtype=float).tolist())
         else:
-            rates = np.array([w_l, w_r], dtype=float)
-            true_v, true_w = (float(x) for x in forward(rates[1] * slip[1], rates[0] * slip[0],
-                                                        cfg.true_geometry))
-            turned = rates * dt
-            true_pose = integrator(self._true_pose, true_v, true_w, dt)
-            efforts = np.zeros(2)
+            rate_l, rate_r = w_l, w_r
+            true_v, true_w = forward_float(rate_r * keep_r, rate_l * keep_l, true_g)
+            turned_l, turned_r = rate_l * dt, rate_r * dt
+            self._true_pose = step_float(method, *self._true_pose, true_v, true_w, dt)
+            self._efforts = (0.0, 0.0)
         # 6 encoders and odometry
-        self._angles = self._angles + turned
+        angle_l, angle_r = self._angles
+        self._angles = (angle_l + turned_l, angle_r + turned_r)
         if cfg.encoder_noise_stddev > 0:
-            noise = self._rng.standard_normal(2) * cfg.encoder_noise_stddev
-            measured = rates + (noise - self._noise) / dt
-            self._noise = noise
+            noise_l, noise_r = (self._rng.standard_normal(2)
+                                * cfg.encoder_noise_stddev).tolist()
+            old_l, old_r = self._noise
+            speed_l = rate_l + (noise_l - old_l) / dt
+            speed_r = rate_r + (noise_r - old_r) / dt
+            self._noise = (noise_l, noise_r)
         else:
-            measured = rates
-            self._noise = np.zeros(2)
-        v, w = (float(x) for x in forward(measured[1], measured[0], cfg.geometry))
-        self._pose = integrator(self._pose, v, w, dt)
-        self._true_pose = true_pose
-        self._last = StepOutput(float(now), self._pose.copy(), v, w, self._angles + self._noise,
-                                np.array(measured, dtype=float), efforts, true_pose.copy(),
-                                true_v, true_w, self._v_cmd, self._w_cmd)
-        return self._copy(self._last)
+            speed_l, speed_r = rate_l, rate_r
+            self._noise = (0.0, 0.0)
+        v, w = forward_float(speed_r, speed_l, cfg.geometry)
+        self._pose = step_float(method, *self._pose, v, w, dt)
+        self._twists = (v, w, true_v, true_w)
+        self._speeds = (speed_l, speed_r)
+        return self._output(now)
 
-    @staticmethod
-    def _copy(out: StepOutput) -> StepOutput:
-        return replace(out, pose=out.pose.copy(), wheel_angles=out.wheel_angles.copy(),
-                       wheel_speeds=out.wheel_speeds.copy(),
-                       wheel_efforts=out.wheel_efforts.copy(), true_pose=out.true_pose.copy())
+    def _output(self, stamp: float) -> StepOutput:
+        """Build the outputs of the current state, in fresh arrays."""
+        v, w, true_v, true_w = self._twists
+        (angle_l, angle_r), (noise_l, noise_r) = self._angles, self._noise
+        return StepOutput(stamp, np.array(self._pose), v, w,
+                          np.array((angle_l + noise_l, angle_r + noise_r)),
+                          np.array(self._speeds), np.array(self._efforts),
+                          np.array(self._true_pose), true_v, true_w, self._v_cmd, self._w_cmd)
 
 
 OUTPUT_KEYS = ('stamp', 'pose', 'v', 'omega', 'wheel_angles', 'wheel_speeds', 'wheel_efforts',

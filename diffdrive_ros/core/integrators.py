@@ -15,11 +15,12 @@ steps (pose arrays are shape ``(..., 3)``: ``[x, y, theta]``):
   series and ``sin(x) / x`` agree to machine precision, so there is no jump at small
   ``|omega Ts|`` (``diff_drive_controller`` switches formulas at 1e-6).
 
-Headings are wrapped to ``(-pi, pi]``.
+Headings are wrapped to ``(-pi, pi]``. :func:`step_float` is one step of any rule on Python
+floats for the live tick: the same increment functions, given ``math`` instead of numpy.
 """
 
 import math
-from typing import Callable, Dict, Tuple
+from typing import Any, Callable, Dict, NamedTuple, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -60,11 +61,40 @@ def sinc(x: ArrayLike) -> np.ndarray:
     """
     x = np.asarray(x, dtype=float)
     small = np.abs(x) < SINC_SERIES_THRESHOLD
-    x2 = x * x
-    series = 1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0)))
+    series = _sinc_series(x * x)
     with np.errstate(divide='ignore', invalid='ignore'):
         direct = np.sin(x) / x
     return np.where(small, series, direct)
+
+
+def _sinc_series(x2: Any) -> Any:
+    """Taylor series of ``sin(x) / x`` to x**8, from ``x2 = x * x`` (floats or arrays)."""
+    return 1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0)))
+
+
+def sinc_float(x: float) -> float:
+    """
+    Return :func:`sinc` of a Python float (the same series and switch, on ``math``).
+
+    :param x: the argument (rad).
+    :returns: ``sin(x) / x``.
+    """
+    if abs(x) < SINC_SERIES_THRESHOLD:
+        return _sinc_series(x * x)
+    return math.sin(x) / x
+
+
+def wrap_angle_float(a: float) -> float:
+    """
+    Return :func:`wrap_angle` of a Python float (``%`` rounds as ``np.remainder`` does).
+
+    :param a: an angle (rad).
+    :returns: the equivalent angle in ``(-pi, pi]``; ``a`` itself if already in range.
+    """
+    if -math.pi < a <= math.pi:
+        return a
+    wrapped = (a + math.pi) % _TWO_PI - math.pi  # [-pi, pi]
+    return wrapped + _TWO_PI if wrapped <= -math.pi else wrapped
 
 
 def trapezoidal_chord_error(v: ArrayLike, omega: ArrayLike, dt: ArrayLike) -> np.ndarray:
@@ -85,30 +115,44 @@ def trapezoidal_chord_error(v: ArrayLike, omega: ArrayLike, dt: ArrayLike) -> np
     return v * dt * (1.0 - sinc(np.asarray(omega, dtype=float) * dt / 2.0))
 
 
-def _euler_increment(theta: np.ndarray, v: np.ndarray, omega: np.ndarray,
-                     dt: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+class _Ops(NamedTuple):
+    """The elementary functions an increment uses: numpy's for arrays, math's for floats."""
+
+    cos: Callable[[Any], Any]
+    sin: Callable[[Any], Any]
+    sinc: Callable[[Any], Any]
+
+
+_NUMPY_OPS = _Ops(np.cos, np.sin, sinc)
+_FLOAT_OPS = _Ops(math.cos, math.sin, sinc_float)
+
+Increments = Tuple[Any, Any, Any]
+
+
+def _euler_increment(theta: Any, v: Any, omega: Any, dt: Any,
+                     ops: _Ops = _NUMPY_OPS) -> Increments:
     """Position and heading increments of eq. 1.10."""
     ds = v * dt
-    return ds * np.cos(theta), ds * np.sin(theta), omega * dt
+    return ds * ops.cos(theta), ds * ops.sin(theta), omega * dt
 
 
-def _trapezoidal_increment(theta: np.ndarray, v: np.ndarray, omega: np.ndarray,
-                           dt: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _trapezoidal_increment(theta: Any, v: Any, omega: Any, dt: Any,
+                           ops: _Ops = _NUMPY_OPS) -> Increments:
     """Position and heading increments of eq. 1.11 (midpoint heading)."""
     ds = v * dt
     dtheta = omega * dt
     mid = theta + dtheta / 2.0
-    return ds * np.cos(mid), ds * np.sin(mid), dtheta
+    return ds * ops.cos(mid), ds * ops.sin(mid), dtheta
 
 
-def _exact_increment(theta: np.ndarray, v: np.ndarray, omega: np.ndarray,
-                     dt: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _exact_increment(theta: Any, v: Any, omega: Any, dt: Any,
+                     ops: _Ops = _NUMPY_OPS) -> Increments:
     """Increments along the exact arc: chord ``v Ts sinc(omega Ts / 2)`` at the mid heading."""
     dtheta = omega * dt
     half = dtheta / 2.0
-    chord = v * dt * sinc(half)
+    chord = v * dt * ops.sinc(half)
     mid = theta + half
-    return chord * np.cos(mid), chord * np.sin(mid), dtheta
+    return chord * ops.cos(mid), chord * ops.sin(mid), dtheta
 
 
 _INCREMENTS = {
@@ -183,6 +227,34 @@ def exact(pose: ArrayLike, v: ArrayLike, omega: ArrayLike, dt: ArrayLike) -> np.
     :returns: the pose after the step, shape ``(..., 3)``.
     """
     return _step(_exact_increment, pose, v, omega, dt)
+
+
+def step_float(method: str, x: float, y: float, theta: float, v: float, omega: float,
+               dt: float) -> Tuple[float, float, float]:
+    """
+    One step of :func:`euler`, :func:`trapezoidal` or :func:`exact` on Python floats.
+
+    The same increments (eq. 1.10, eq. 1.11, the exact arc) as the array functions, computed
+    with ``math.cos``/``math.sin``/:func:`sinc_float`, and the heading wrapped by
+    :func:`wrap_angle_float`: no numpy overhead, for one live tick.
+
+    :param method: ``'euler'``, ``'trapezoidal'`` or ``'exact'``.
+    :param x: x before the step (m).
+    :param y: y before the step (m).
+    :param theta: heading before the step (rad).
+    :param v: forward speed held over the step (m/s).
+    :param omega: yaw rate held over the step (rad/s).
+    :param dt: the step Ts (s).
+    :returns: ``(x, y, theta)`` after the step.
+    :raises ValueError: on an unknown method.
+    """
+    try:
+        increment = _INCREMENTS[method]
+    except KeyError:
+        raise ValueError(f"integration method '{method}' is invalid: must be one of "
+                         + ', '.join(_INCREMENTS)) from None
+    dx, dy, dtheta = increment(theta, v, omega, dt, _FLOAT_OPS)
+    return x + dx, y + dy, wrap_angle_float(theta + dtheta)
 
 
 #: Integrator by name, as the ``integration_method`` parameter spells it.

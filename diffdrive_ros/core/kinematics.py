@@ -2,13 +2,15 @@
 Differential-drive kinematics (lecture note §1.1, eqs. 1.2-1.9), vectorised.
 
 Every function takes numpy scalars or arrays (they broadcast) and returns results of the
-broadcast shape. Conventions: ``v`` is the forward speed of the wheel-axle midpoint (m/s),
+broadcast shape. :func:`forward_float`, :func:`inverse_float` and :func:`saturate_float` are the
+same equations on Python floats for the live tick (no numpy overhead); :func:`forward` and
+:func:`inverse` run the very same arithmetic on arrays. Conventions: ``v`` is the forward speed of the wheel-axle midpoint (m/s),
 ``omega`` the yaw rate (rad/s, positive counter-clockwise), ``w_r``/``w_l`` the right and left
 wheel rotational speeds (rad/s), ``v_r``/``v_l`` the rim (ground contact) speeds (m/s).
 """
 
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Any, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -75,9 +77,13 @@ def rim_speeds_to_twist(v_r: ArrayLike, v_l: ArrayLike, separation: ArrayLike) -
     :param separation: wheel separation l (m).
     :returns: ``(v, omega)``.
     """
-    v_r = np.asarray(v_r, dtype=float)
-    v_l = np.asarray(v_l, dtype=float)
-    return (v_r + v_l) / 2.0, (v_r - v_l) / np.asarray(separation, dtype=float)
+    return _twist(np.asarray(v_r, dtype=float), np.asarray(v_l, dtype=float),
+                  np.asarray(separation, dtype=float))
+
+
+def _twist(v_r: Any, v_l: Any, separation: Any) -> Tuple[Any, Any]:
+    """Eqs. 1.4 and 1.2 on anything with arithmetic: Python floats or numpy arrays."""
+    return (v_r + v_l) / 2.0, (v_r - v_l) / separation
 
 
 def turn_radius(v_r: ArrayLike, v_l: ArrayLike, separation: ArrayLike) -> np.ndarray:
@@ -117,9 +123,21 @@ def forward(w_r: ArrayLike, w_l: ArrayLike, geometry: Geometry) -> Pair:
     :param geometry: the geometry (effective radii and separation are used).
     :returns: ``(v, omega)``.
     """
-    v_r = np.asarray(w_r, dtype=float) * geometry.right_radius
-    v_l = np.asarray(w_l, dtype=float) * geometry.left_radius
-    return rim_speeds_to_twist(v_r, v_l, geometry.separation)
+    return forward_float(np.asarray(w_r, dtype=float), np.asarray(w_l, dtype=float), geometry)
+
+
+def forward_float(w_r: float, w_l: float, geometry: Geometry) -> Tuple[float, float]:
+    """
+    Forward kinematics eq. 1.5 on Python floats: the arithmetic of :func:`forward`.
+
+    :func:`forward` calls this with arrays, so both give the same numbers.
+
+    :param w_r: right wheel speed (rad/s).
+    :param w_l: left wheel speed (rad/s).
+    :param geometry: the geometry (effective radii and separation are used).
+    :returns: ``(v, omega)``.
+    """
+    return _twist(w_r * geometry.right_radius, w_l * geometry.left_radius, geometry.separation)
 
 
 def inverse(v: ArrayLike, omega: ArrayLike, geometry: Geometry) -> Pair:
@@ -133,8 +151,21 @@ def inverse(v: ArrayLike, omega: ArrayLike, geometry: Geometry) -> Pair:
     :param geometry: the geometry (effective radii and separation are used).
     :returns: ``(w_r, w_l)`` in rad/s.
     """
-    v = np.asarray(v, dtype=float)
-    turn = geometry.separation * np.asarray(omega, dtype=float)
+    return inverse_float(np.asarray(v, dtype=float), np.asarray(omega, dtype=float), geometry)
+
+
+def inverse_float(v: float, omega: float, geometry: Geometry) -> Tuple[float, float]:
+    """
+    Inverse kinematics eq. 1.6 on Python floats: the arithmetic of :func:`inverse`.
+
+    :func:`inverse` calls this with arrays, so both give the same numbers.
+
+    :param v: forward speed (m/s).
+    :param omega: yaw rate (rad/s).
+    :param geometry: the geometry (effective radii and separation are used).
+    :returns: ``(w_r, w_l)`` in rad/s.
+    """
+    turn = geometry.separation * omega
     return ((2.0 * v + turn) / (2.0 * geometry.right_radius),
             (2.0 * v - turn) / (2.0 * geometry.left_radius))
 
@@ -156,9 +187,27 @@ def saturate(w_r: ArrayLike, w_l: ArrayLike, max_wheel_speed: ArrayLike) -> Pair
     limit = np.asarray(max_wheel_speed, dtype=float)
     fastest = np.maximum(np.abs(w_r), np.abs(w_l))
     over = fastest > limit  # False where the limit is NaN
-    with np.errstate(divide='ignore', invalid='ignore'):
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
         scale = np.where(over, limit / fastest, 1.0)
     return np.where(over, w_r * scale, w_r), np.where(over, w_l * scale, w_l)
+
+
+def saturate_float(w_r: float, w_l: float, max_wheel_speed: float) -> Tuple[float, float]:
+    """
+    :func:`saturate` on Python floats (the same common scale factor ``limit / fastest``).
+
+    For finite wheel speeds the result equals :func:`saturate`'s.
+
+    :param w_r: right wheel speed (rad/s).
+    :param w_l: left wheel speed (rad/s).
+    :param max_wheel_speed: the limit (rad/s, >= 0), or NaN for none.
+    :returns: ``(w_r, w_l)``, scaled down if the faster wheel exceeds the limit.
+    """
+    fastest = max(abs(w_r), abs(w_l))
+    if fastest > max_wheel_speed:  # False where the limit is NaN
+        scale = max_wheel_speed / fastest
+        return w_r * scale, w_l * scale
+    return w_r, w_l
 
 
 def body_velocity(theta: ArrayLike, v: ArrayLike, omega: ArrayLike) -> Triple:

@@ -355,3 +355,18 @@ def test_simulate_starts_at_rest_and_checks_input() -> None:
         simulate(cfg, [0.0, 1.0], [1.0], [0.0], [0.0])
     with pytest.raises(ValueError, match='tick_times'):
         simulate(cfg, [0.0], [1.0], [0.0], [0.0, math.nan])
+
+
+def test_step_outputs_are_fresh_arrays() -> None:
+    """Changing a returned output's arrays does not reach the simulator's state."""
+    sim = BaseSimulator(BaseConfig(GEOM, cmd_vel_timeout=0.0))
+    sim.set_command(0.5, 1.0, 0.0)
+    out = sim.step(0.01, DT)
+    kept = sim.step(0.01, 0.0)
+    for name in ('pose', 'wheel_angles', 'wheel_speeds', 'wheel_efforts', 'true_pose'):
+        getattr(out, name)[:] = 99.0
+    again = sim.step(0.01, 0.0)
+    for name in ('pose', 'wheel_angles', 'wheel_speeds', 'wheel_efforts', 'true_pose'):
+        np.testing.assert_array_equal(getattr(again, name), getattr(kept, name), err_msg=name)
+        assert getattr(again, name).dtype == np.float64
+    assert again.pose[0] == pytest.approx(0.5 * DT * math.cos(DT / 2.0)) and again.v == 0.5

@@ -3,8 +3,11 @@
 import math
 
 from diffdrive_ros.core.integrators import (euler, exact, integrate, INTEGRATORS, sinc,
-                                            SINC_SERIES_THRESHOLD, trapezoidal,
-                                            trapezoidal_chord_error, wrap_angle)
+                                            sinc_float, SINC_SERIES_THRESHOLD, step_float,
+                                            trapezoidal, trapezoidal_chord_error, wrap_angle,
+                                            wrap_angle_float)
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
@@ -191,3 +194,35 @@ def test_bad_input_errors() -> None:
         integrate('euler', [0, 0], [1.0], [0.0], 0.1)
     with pytest.raises(ValueError, match='pose'):
         euler([0.0, 0.0], 1.0, 0.0, 0.1)
+
+
+@settings(max_examples=300, deadline=None)
+@given(method=st.sampled_from(sorted(INTEGRATORS)),
+       x=st.floats(-100.0, 100.0), y=st.floats(-100.0, 100.0), theta=st.floats(-4.0, 4.0),
+       v=st.floats(-5.0, 5.0), omega=st.floats(-20.0, 20.0), dt=st.floats(1e-4, 0.5))
+def test_step_float_equals_array_step(method: str, x: float, y: float, theta: float, v: float,
+                                      omega: float, dt: float) -> None:
+    """step_float (eq. 1.10, eq. 1.11, exact arc on floats) matches the array rule."""
+    got = step_float(method, x, y, theta, v, omega, dt)
+    assert all(type(c) is float for c in got)
+    ref = INTEGRATORS[method]([x, y, theta], v, omega, dt)
+    np.testing.assert_allclose(got[:2], ref[:2], rtol=1e-15, atol=1e-13)
+    assert -math.pi < got[2] <= math.pi
+    assert math.cos(got[2] - ref[2]) == pytest.approx(1.0, abs=1e-15)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.pi, -math.pi, 3 * math.pi,
+                                                          -3 * math.pi, 0.0, 2 * math.pi])))
+def test_wrap_angle_float_equals_wrap_angle(a: float) -> None:
+    """wrap_angle_float gives wrap_angle's value exactly, in (-pi, pi]."""
+    got = wrap_angle_float(a)
+    assert got == float(wrap_angle(a)) and -math.pi < got <= math.pi
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(st.floats(-10.0, 10.0), st.floats(-2 * SINC_SERIES_THRESHOLD,
+                                                   2 * SINC_SERIES_THRESHOLD)))
+def test_sinc_float_equals_sinc(x: float) -> None:
+    """sinc_float uses sinc's series and switch: the same value on either side."""
+    assert sinc_float(x) == pytest.approx(float(sinc(x)), rel=1e-15, abs=0.0)

@@ -2,8 +2,10 @@
 
 import math
 
-from diffdrive_ros.core.kinematics import (body_velocity, forward, Geometry, internal_velocity,
-                                           inverse, rim_speeds_to_twist, saturate, turn_radius)
+from diffdrive_ros.core.kinematics import (body_velocity, forward, forward_float, Geometry,
+                                           internal_velocity, inverse, inverse_float,
+                                           rim_speeds_to_twist, saturate, saturate_float,
+                                           turn_radius)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -151,3 +153,25 @@ def test_geometry_effective_values_and_validation() -> None:
         Geometry(0.0, 0.5)
     with pytest.raises(ValueError, match='separation_multiplier'):
         Geometry(0.1, 0.5, separation_multiplier=math.nan)
+
+
+@settings(max_examples=300, deadline=None)
+@given(geometries, finite, finite)
+def test_float_forms_equal_array_forms_eqs_1_5_1_6(geometry: Geometry, a: float,
+                                                   b: float) -> None:
+    """forward_float / inverse_float (eqs. 1.5, 1.6) give forward / inverse's numbers exactly."""
+    v, omega = forward_float(a, b, geometry)
+    assert type(v) is float and type(omega) is float
+    assert (v, omega) == tuple(float(x) for x in forward(a, b, geometry))
+    w_r, w_l = inverse_float(a, b, geometry)
+    assert type(w_r) is float and type(w_l) is float
+    assert (w_r, w_l) == tuple(float(x) for x in inverse(a, b, geometry))
+
+
+@settings(max_examples=300, deadline=None)
+@given(finite, finite, st.one_of(st.just(math.nan), st.floats(min_value=0.0, max_value=60.0)))
+def test_saturate_float_equals_saturate(w_r: float, w_l: float, limit: float) -> None:
+    """saturate_float gives saturate's wheel speeds exactly (NaN limit: unchanged)."""
+    assert saturate_float(w_r, w_l, limit) == tuple(float(x) for x in saturate(w_r, w_l, limit))
+    if math.isnan(limit):
+        assert saturate_float(w_r, w_l, limit) == (w_r, w_l)
