@@ -24,8 +24,9 @@ the input topic   as recorded                the input commands, copied byte for
 Timing (the bag's own clock). A command's time is its receive time (MCAP ``log_time``); for
 TwistStamped it is ``header.stamp``, or the receive time when the stamp is zero, as in the node.
 Ticks are ``t0 + k / publish_rate`` with ``t0`` the first command's time; the first tick
-(``dt = 0``) starts at rest. They run to the later of the bag's last message and the moment the
-base is at rest again: the last command's time plus ``cmd_vel_timeout`` (or the last command's
+(``dt = 0``) starts at rest. They run to the later of the bag's last message (its receive time
+moved onto the commands' clock by the median difference of receive time and stamp, so stamps in
+sim time recorded with wall-clock receive times work) and the moment the base is at rest again: the last command's time plus ``cmd_vel_timeout`` (or the last command's
 time if it is zero and the timeout is off) plus the time the deceleration limits need to bring
 the largest command to zero, plus two ticks. With the timeout off and a last command that is
 not zero the base never stops, so the ticks end at the last message. For the dynamic model the
@@ -355,7 +356,10 @@ def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: fl
     """
     t0 = int(cmds.time_ns.min())
     last_cmd = int(cmds.time_ns.max())
-    end = max(last_cmd, bag_end_ns)
+    # the bag's last receive time on the commands' clock (stamps may be sim time while the
+    # receive times are wall time, as when a sim-time stream is recorded)
+    offset = int(np.median(cmds.raw.log_time_ns - cmds.time_ns))
+    end = max(last_cmd, bag_end_ns - offset)
     rest = _rest_tail_ns(config, cmds, last_cmd)
     margin = int(2 * _NS / rate)
     tail = 0 if rest is None else max(0, rest + margin - end)

@@ -1,0 +1,179 @@
+"""
+Live against offline: ``play --clock`` into a live ``base_node`` agrees with ``replay``.
+
+A one-minute teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, pauses longer
+than the timeout, a rest at the end) is played with ``play BAG --clock 500`` into ``base_node``
+running
+with ``use_sim_time`` while ``record`` records ``/odom`` and ``/cmd_vel``. The last live odometry
+pose must equal the last pose of ``replay`` of the same bag within 1 cm and 0.01 rad, and
+``replay`` of the bag that ``record`` wrote must agree too (the acceptance check).
+
+Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
+
+* Both runs are the same core with the same parameters; they differ only in *when* each command
+  takes effect. Offline, ticks run on the grid ``t0 + k T`` (T = 20 ms) from the first command;
+  a command at ``t`` is taken by the tick at ``t`` and integrated over the tick before it. Live,
+  the node's timer grid is anchored at sim time 0 (multiples of T) and a tick fires when the
+  first ``/clock`` message at or past a grid point arrives, so its time is ``g + d`` with
+  ``0 <= d``: up to the clock period q = 2 ms, plus the executor's lag when the machine is
+  busy. (A 1 kHz clock is worse: the Python node falls behind and skips ticks; at 200 Hz the
+  5 ms quantum alone cost 1.9 mrad at one change of omega, 7 mm at the end.)
+* The bag's commands sit at 10 ms past a live grid point: a command always arrives 10 ms
+  (sim time) before the tick that takes it, so DDS delivery order cannot move it by a tick, and
+  every segment is shifted by the same 10 ms live. A constant shift of every command leaves the
+  final pose unchanged; what remains is the jitter ``d`` of the first and last tick of each
+  segment: a segment of (v, omega) lasts up to d more or less, i.e. ``|v| d`` along the track
+  and ``|omega| d`` in heading per command change. With |v| <= 0.3 m/s, |omega| <= 0.3 rad/s,
+  8 changes of omega and d <= 2 ms that is at most 0.6 mrad per change, 4.8 mrad if every error
+  had the same sign (about 1.7 mrad for independent ones), and a lateral drift of those heading
+  errors over the rest of the path of a few mm; along the track at most 0.6 mm per change. A
+  one-tick slip (20 ms) of one change of 0.3 rad/s is 6 mrad and 1-5 cm of drift: 1 cm and
+  0.01 rad separate "the same core, jittered by the clock quantum" from "a command applied a
+  tick late".
+* The timeout: a stale command stops the base at the first tick with age > timeout. Live ticks
+  are 10 ms later in phase than offline ones, so a timeout that is a multiple of T (the default
+  0.5 s) ends live segments one tick earlier than offline (age 0.51 + d > 0.5 live, while 0.50
+  is not > 0.5 offline). With 0.519 s the command is kept for the ticks up to 0.50 s
+  after it offline (0.52 > 0.519 is stale) and up to 0.51 + d s live (0.53 is stale): a
+  constant 10 ms shift again, for any d up to 9 ms.
+  The commands are TwistStamped so the age counts from the stamp: for Twist the node takes the
+  sim time at which its callback runs, and under load a callback that runs 40 ms late moves a
+  timeout edge by two ticks (2 cm and 16 mrad were seen that way) -- a property of the
+  executor, not of the base.
+* The bag ends with 5 s of zero commands, because ``play``'s clock stops at the last message:
+  the live base must be at rest by then, as replay brings it to rest.
+"""
+
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import List, Tuple
+
+from diffdrive_ros.bag.cdr import FixedLayout
+from diffdrive_ros.bag.reader import BagReader
+from diffdrive_ros.bag.writer import BagWriter
+from diffdrive_ros.core.integrators import wrap_angle
+from diffdrive_ros.tools import replay
+from helpers import ros_env
+import numpy as np
+import pytest
+
+NS = 1_000_000_000
+START_NS = 1_700_000_000 * NS + 10_000_000  # 10 ms past a multiple of the 20 ms tick
+TIMEOUT = 0.519
+CLOCK_HZ = int(os.environ.get('LIVE_CLOCK_HZ', '500'))
+BIN = Path(sys.executable).parent
+
+#: (start s, end s, v, omega); commands every 0.1 s in [start, end); gaps are pauses.
+SEGMENTS: List[Tuple[float, float, float, float]] = [
+    (0.0, 2.0, 0.0, 0.0),
+    (2.0, 10.0, 0.3, 0.0),
+    (10.0, 14.0, 0.2, 0.3),
+    # 14-16.5 s: no commands; the timeout stops the base
+    (16.5, 25.0, 0.3, -0.2),
+    (25.0, 27.0, 0.0, 0.0),
+    # 27-29 s: silence at rest
+    (29.0, 40.0, 0.25, 0.25),
+    # 40-42 s: no commands; the timeout stops the base
+    (42.0, 47.0, 0.0, 0.3),
+    (47.0, 55.0, 0.3, 0.0),
+    (55.0, 60.05, 0.0, 0.0),
+]
+
+
+def teleop_bag(path: Path) -> Path:
+    """Write the piecewise teleop commands as TwistStamped at 10 Hz, stamped with the bag time."""
+    times, v, w = [], [], []
+    for start, end, vi, wi in SEGMENTS:
+        for k in range(int(round((end - start) * 10))):
+            times.append(start + 0.1 * k)
+            v.append(vi)
+            w.append(wi)
+    log = START_NS + np.round(np.array(times) * NS).astype(np.int64)
+    layout = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
+    with BagWriter(path) as writer:
+        writer.add_topic('/cmd_vel', 'geometry_msgs/msg/TwistStamped')
+        writer.write_many('/cmd_vel', layout.encode_many(len(log), {
+            'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
+            'twist.linear.x': np.array(v), 'twist.angular.z': np.array(w)}), log)
+    return path
+
+
+def last_pose(path: Path) -> np.ndarray:
+    """Return the last /odom pose of a bag."""
+    with BagReader(path) as bag:
+        messages = list(bag.messages(['/odom']))
+        msg = bag.decode(messages[-1])
+    p = msg.pose.pose
+    return np.array([p.position.x, p.position.y,
+                     float(wrap_angle(2.0 * math.atan2(p.orientation.z, p.orientation.w)))])
+
+
+def pose_error(a: np.ndarray, b: np.ndarray) -> Tuple[float, float]:
+    """Return the position and heading differences."""
+    return float(np.hypot(*(a[:2] - b[:2]))), abs(float(wrap_angle(a[2] - b[2])))
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _replay(bag: Path, out: Path) -> np.ndarray:
+    code = replay.main([str(bag), '-o', str(out), '-q', '-p', f'cmd_vel_timeout:={TIMEOUT}'])
+    assert code == 0
+    return last_pose(out)
+
+
+@pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),
+                    reason='play / record are not installed')
+def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path) -> None:
+    """Final poses within 1 cm and 0.01 rad (see the module docstring for why)."""
+    bag = teleop_bag(tmp_path / 'teleop')
+    offline = _replay(bag, tmp_path / 'offline')
+    assert np.hypot(*offline[:2]) > 3.0  # the bag really goes somewhere
+
+    env = ros_env()
+    logs = {name: open(tmp_path / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
+    node = subprocess.Popen(
+        [str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
+         '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped'],
+        env=env, stdout=logs['node'], stderr=subprocess.STDOUT)
+    recorder = subprocess.Popen(
+        [str(BIN / 'record'), '-o', str(tmp_path / 'live'), '/odom', '/cmd_vel'],
+        env=env, stdout=logs['record'], stderr=subprocess.STDOUT)
+    try:
+        time.sleep(3.0)  # discovery; the bag starts with 2 s of zero commands as well
+        play = subprocess.run(
+            [str(BIN / 'play'), str(bag), '--clock', str(CLOCK_HZ), '--delay', '2'],
+            env=env, stdout=logs['play'], stderr=subprocess.STDOUT, timeout=180)
+        assert play.returncode == 0, (tmp_path / 'play.log').read_text()
+        time.sleep(1.0)
+    finally:
+        _stop(recorder)
+        _stop(node)
+        for handle in logs.values():
+            handle.close()
+    assert recorder.returncode == 0, (tmp_path / 'record.log').read_text()
+    live = last_pose(tmp_path / 'live')
+    dp, dyaw = pose_error(live, offline)
+    print(f'live {live}, offline {offline}: {dp * 1000:.2f} mm, {dyaw * 1000:.2f} mrad')
+    assert dp < 0.01 and dyaw < 0.01
+
+    # acceptance: the bag recorded from the live node replays, and its odometry matches
+    with BagReader(bag) as src, BagReader(tmp_path / 'live') as rec:
+        # the first commands (2 s of zeros, at rest) may go out before record subscribes
+        assert rec.topics['/cmd_vel'].count >= src.topics['/cmd_vel'].count - 20
+    rerun = _replay(tmp_path / 'live', tmp_path / 'rerun')
+    dp2, dyaw2 = pose_error(rerun, live)
+    print(f'replay of the recorded bag {rerun}: {dp2 * 1000:.2f} mm, {dyaw2 * 1000:.2f} mrad')
+    assert dp2 < 0.01 and dyaw2 < 0.01
