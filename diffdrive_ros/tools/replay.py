@@ -26,8 +26,9 @@ TwistStamped it is ``header.stamp``, or the receive time when the stamp is zero,
 Ticks are ``t0 + k / publish_rate`` with ``t0`` the first command's time; the first tick
 (``dt = 0``) starts at rest. They run to the later of the bag's last message (its receive time
 moved onto the commands' clock by the median difference of receive time and stamp, so stamps in
-sim time recorded with wall-clock receive times work) and the moment the base is at rest again: the last command's time plus ``cmd_vel_timeout`` (or the last command's
-time if it is zero and the timeout is off) plus the time the deceleration limits need to bring
+sim time recorded with wall-clock receive times work) and the moment the base is at rest
+again: the last command's time plus ``cmd_vel_timeout`` (or the last command's time if it is
+zero and the timeout is off) plus the time the deceleration limits need to bring
 the largest command to zero, plus two ticks. With the timeout off and a last command that is
 not zero the base never stops, so the ticks end at the last message. For the dynamic model the
 plant may still coast then; the tail is doubled (up to five times) until odometry and ground
