@@ -137,7 +137,7 @@ def test_output_follows_the_node_conventions(tmp_path: Path,
         assert list(np.asarray(odom.twist.covariance)[::7]) == [0.001] * 5 + [0.01]
         joints = out.decode(next(out.messages(['/joint_states'])))
         assert list(joints.name) == ['wl', 'right_wheel_joint']
-        tf = [m for m in out.messages(['/tf'])]
+        tf = list(out.messages(['/tf']))
         last_tf = out.decode(tf[-1])['transforms'][0]  # dicts: tf2_msgs is not installed
         assert last_tf['header']['frame_id'] == 'robot1/odom'
         assert last_tf['child_frame_id'] == 'robot1/base_link'
