@@ -4,9 +4,10 @@ Differential-drive kinematics (lecture note §1.1, eqs. 1.2-1.9), vectorised.
 Every function takes numpy scalars or arrays (they broadcast) and returns results of the
 broadcast shape. :func:`forward_float`, :func:`inverse_float` and :func:`saturate_float` are the
 same equations on Python floats for the live tick (no numpy overhead); :func:`forward` and
-:func:`inverse` run the very same arithmetic on arrays. Conventions: ``v`` is the forward speed of the wheel-axle midpoint (m/s),
-``omega`` the yaw rate (rad/s, positive counter-clockwise), ``w_r``/``w_l`` the right and left
-wheel rotational speeds (rad/s), ``v_r``/``v_l`` the rim (ground contact) speeds (m/s).
+:func:`inverse` run the very same arithmetic on arrays. Conventions: ``v`` is the forward
+speed of the wheel-axle midpoint (m/s), ``omega`` the yaw rate (rad/s, positive
+counter-clockwise), ``w_r``/``w_l`` the right and left wheel rotational speeds (rad/s),
+``v_r``/``v_l`` the rim (ground contact) speeds (m/s).
 """
 
 from dataclasses import dataclass

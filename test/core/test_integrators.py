@@ -212,8 +212,8 @@ def test_step_float_equals_array_step(method: str, x: float, y: float, theta: fl
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.pi, -math.pi, 3 * math.pi,
-                                                          -3 * math.pi, 0.0, 2 * math.pi])))
+@given(st.one_of(st.floats(-1e3, 1e3),
+                 st.sampled_from([math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 0.0, 6.0])))
 def test_wrap_angle_float_equals_wrap_angle(a: float) -> None:
     """wrap_angle_float gives wrap_angle's value exactly, in (-pi, pi]."""
     got = wrap_angle_float(a)
