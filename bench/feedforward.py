@@ -4,7 +4,8 @@ Benchmark: feedforward of every shape, vectorised against a per-sample Python lo
 For each shape, :func:`tracking.feedforward_table` (the reference pose plus eqs. 1.12-1.13, in
 cache-sized blocks) evaluates ``--samples`` times (default 1,000,000) in one call. The same
 formulas, written with ``math`` on Python floats (the spline: bisection in the arc-length
-table, Newton's method on the Gauss-Legendre arc length, as the core does), then run one sample
+table, Newton's method on the Gauss-Legendre arc length with the table's quartic ``|p_q|^2``, as
+the core does), then run one sample
 at a time for ``--loop`` samples (default 10,000). Both give the reference pose, the heading and
 ``(v, omega)``; the loop's results are checked against the vectorised ones. Each side is timed
 ``--repeat`` times (default 3) and the best kept, the machine being shared. Printed: time per
@@ -71,23 +72,11 @@ def _sine(shape: tr.Sine) -> Callable[[float], Row]:
 
 
 def _spline(shape: tr.Waypoints) -> Callable[[float], Row]:
-    coef = shape._coef.tolist()
-    knots = shape._knots.tolist()
-    table_s, table_seg = shape._table_s.tolist(), shape._table_seg.tolist()
-    table_r, table_speed = shape._table_r.tolist(), shape._table_speed.tolist()
+    table_s = shape._table_s.tolist()
+    lut = shape._lut.T.tolist()  # per table interval: s_j, -r_j, h - r_j, |p_q|, quartic, p
     gl4 = list(zip(tr._GL4_X.tolist(), tr._GL4_W.tolist()))
     v, ta, total, length = shape.cruise_speed, shape.ramp_time, shape.lap_time, shape.length
     last = len(table_s) - 2
-
-    def poly(i: int, r: float) -> Row:
-        (ax, ay), (bx, by), (cx, cy), (dx, dy) = coef[i]
-        return (ax + r * (bx + r * (cx + r * dx)), ay + r * (by + r * (cy + r * dy)),
-                bx + r * (2 * cx + 3 * r * dx), by + r * (2 * cy + 3 * r * dy),
-                2 * cx + 6 * r * dx, 2 * cy + 6 * r * dy)
-
-    def speed(i: int, r: float) -> float:
-        _, (bx, by), (cx, cy), (dx, dy) = coef[i]
-        return math.hypot(bx + r * (2 * cx + 3 * r * dx), by + r * (2 * cy + 3 * r * dy))
 
     def ramp(t: float) -> Row:
         x = math.pi * t / ta
@@ -105,15 +94,20 @@ def _spline(shape: tr.Waypoints) -> Callable[[float], Row]:
             s, ds, dds = v * ta / 2 + v * (tau - ta), v, 0.0
         s = min(max(s, 0.0), length)
         j = min(max(bisect.bisect_right(table_s, s) - 1, 0), last)
-        i, r0, rest = table_seg[j], table_r[j], s - table_s[j]
-        h = knots[i + 1] - knots[i]
-        r = min(r0 + rest / table_speed[j], h)
+        s_j, lo, hi, speed0, q0, q1, q2, q3, q4, ax, ay, bx, by, cx, cy, dx, dy = lut[j]
+        rest = s - s_j
+
+        def speed(u: float) -> float:
+            return math.sqrt(q0 + u * (q1 + u * (q2 + u * (q3 + u * q4))))
+
+        u = min(rest / speed0, hi)
         for _ in range(2):
-            span = r - r0
-            arc = span * sum(w * speed(i, r0 + span * x) for x, w in gl4)
-            r = min(max(r - (arc - rest) / speed(i, r), 0.0), h)
-        x, y, px, py, pxx, pyy = poly(i, r)
-        norm = math.hypot(px, py)
+            arc = sum(w * speed(u * x) for x, w in gl4) * u
+            u = min(max(u - (arc - rest) / speed(u), lo), hi)
+        x, y = ax + u * (bx + u * (cx + u * dx)), ay + u * (by + u * (cy + u * dy))
+        px, py = bx + u * (2 * cx + 3 * u * dx), by + u * (2 * cy + 3 * u * dy)
+        pxx, pyy = 2 * cx + 6 * u * dx, 2 * cy + 6 * u * dy
+        norm = math.sqrt(px * px + py * py)
         dq = ds / norm
         ddq = (dds - dq * dq * (px * pxx + py * pyy) / norm) / norm
         return (x, y, px * dq, py * dq, pxx * dq * dq + px * ddq, pyy * dq * dq + py * ddq,

@@ -51,7 +51,7 @@ from numpy.typing import ArrayLike
 
 from .integrators import wrap_angle
 from .kinematics import Geometry, inverse
-from .trajectories import BLOCK, Sample, Trajectory
+from .trajectories import Sample, Trajectory
 
 #: Path speed (m/s) below which eq. 1.13's denominator is floored at ``SPEED_EPS**2``.
 SPEED_EPS = 1e-6
@@ -100,7 +100,7 @@ def feedforward(sample: Sample, *, eps: float = SPEED_EPS,
 
 
 def feedforward_table(trajectory: Trajectory, t: ArrayLike, *, eps: float = SPEED_EPS,
-                      omega_limit: float = OMEGA_LIMIT, block: int = BLOCK,
+                      omega_limit: float = OMEGA_LIMIT, block: Optional[int] = None,
                       out: Optional[np.ndarray] = None) -> np.ndarray:
     """
     Evaluate the reference pose and feedforward (eqs. 1.12-1.13) at many times, in blocks.
@@ -112,7 +112,7 @@ def feedforward_table(trajectory: Trajectory, t: ArrayLike, *, eps: float = SPEE
     :param t: times (s), 1-D.
     :param eps: the zero-speed floor (m/s).
     :param omega_limit: bound on ``|omega|`` (rad/s).
-    :param block: samples per block.
+    :param block: samples per block (``trajectory.shape.block`` when None).
     :param out: optional array of shape ``(5, len(t))`` to write into.
     :returns: rows ``[x, y, theta_r, v, omega]``, shape ``(len(t), 5)`` (a view of ``out``).
     """
@@ -121,14 +121,25 @@ def feedforward_table(trajectory: Trajectory, t: ArrayLike, *, eps: float = SPEE
         out = np.empty((5, t.size))
     elif out.shape != (5, t.size):
         raise ValueError(f'out has shape {out.shape}, needs (5, {t.size})')
-    direction = -1.0 if trajectory.reverse else 1.0
+    eps2 = eps * eps
+    block = trajectory.shape.block if block is None else max(int(block), 1)
     for i in range(0, t.size, block):
-        x, y, dx, dy, ddx, ddy, heading = trajectory.sample_shape_frame(t[i:i + block])
-        out[0, i:i + block] = x
-        out[1, i:i + block] = y
-        out[2, i:i + block] = heading
-        out[3:, i:i + block] = feedforward_from_derivatives(
-            dx, dy, ddx, ddy, direction, eps=eps, omega_limit=omega_limit)
+        part = out[:, i:i + block]
+        _, _, dx, dy, ddx, ddy, _ = trajectory.sample_shape_frame(t[i:i + block], out=part[:3])
+        v, omega = part[3], part[4]
+        # feedforward_from_derivatives written into ``out``, the same operations in place.
+        speed2 = dx * dx
+        scratch = dy * dy
+        speed2 += scratch
+        np.sqrt(speed2, out=v)
+        if trajectory.reverse:
+            np.negative(v, out=v)
+        np.multiply(dx, ddy, out=omega)
+        np.multiply(dy, ddx, out=scratch)
+        omega -= scratch
+        np.maximum(speed2, eps2, out=speed2)
+        omega /= speed2
+        np.clip(omega, -omega_limit, omega_limit, out=omega)
     return out.T
 
 
