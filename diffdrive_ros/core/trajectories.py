@@ -61,6 +61,8 @@ _GL_W = _GL_W / 2.0
 _GL4_X, _GL4_W = np.polynomial.legendre.leggauss(4)
 _GL4_X = (_GL4_X + 1.0) / 2.0
 _GL4_W = _GL4_W / 2.0
+#: ``x_k^m`` (k: the nodes, then 1; m = 0..4), evaluates the quartic ``|p_q|^2`` at ``x_k u``.
+_GL4_POWERS = np.append(_GL4_X, 1.0)[:, None] ** np.arange(5)
 
 Arrays = Tuple[np.ndarray, ...]
 
@@ -358,7 +360,6 @@ class Waypoints(Shape):
     """A C2 natural cubic spline through points, at constant speed with smooth start and stop."""
 
     name = 'waypoints'
-    block = 4096  # more temporaries per sample than the analytic shapes: keep them in cache
 
     def __init__(self, points: ArrayLike, speed: float = 0.2, ramp_time: float = 2.0) -> None:
         """
@@ -483,31 +484,26 @@ class Waypoints(Shape):
             np.take(table, j, out=row)
         s_j, lo, hi, speed0, q0, q1, q2, q3, q4 = rows[:9]
         rest = np.subtract(s, s_j)
-        # The four Gauss-Legendre nodes are evaluated together as rows of (4, n) arrays.
-        nodes = np.empty((len(_GL4_X), s.size))
-        quartic = np.empty_like(nodes)
-        p = np.empty_like(s)
-
-        def speed(u: np.ndarray, out: np.ndarray) -> np.ndarray:
-            # |p_q(r_j + u)| from the quartic, Horner in place.
-            np.multiply(u, q4, out)
-            np.add(out, q3, out)
-            np.multiply(out, u, out)
-            np.add(out, q2, out)
-            np.multiply(out, u, out)
-            np.add(out, q1, out)
-            np.multiply(out, u, out)
-            np.add(out, q0, out)
-            return np.sqrt(out, out)
-
-        u = np.divide(rest, speed0)
+        # |p_q|^2 at the four Gauss-Legendre nodes x_k u and at u itself, all at once: rows of
+        # _GL4_POWERS @ (q_m u^m)_m, m = 0..4; then one square root of the (5, n) array.
+        quartic = rows[4:9]
+        powers = np.empty((5, s.size))
+        powers[0] = 1.0
+        terms = np.empty_like(powers)
+        u = powers[1]  # u^1, updated in place
+        np.divide(rest, speed0, u)
         np.minimum(u, hi, u)
         for _ in range(2):
-            np.multiply(_GL4_X[:, None], u, nodes)
-            arc = np.matmul(_GL4_W, speed(nodes, quartic))  # integral from r_j to r_j + u, / u
+            np.multiply(u, u, powers[2])
+            np.multiply(powers[2], u, powers[3])
+            np.multiply(powers[3], u, powers[4])
+            np.multiply(quartic, powers, terms)
+            speed = np.matmul(_GL4_POWERS, terms)
+            np.sqrt(speed, speed)
+            arc = np.matmul(_GL4_W, speed[:4])  # the integral from r_j to r_j + u, over u
             np.multiply(arc, u, arc)
             np.subtract(arc, rest, arc)
-            np.divide(arc, speed(u, p), arc)
+            np.divide(arc, speed[4], arc)
             np.subtract(u, arc, u)
             np.maximum(u, lo, u)
             np.minimum(u, hi, u)
