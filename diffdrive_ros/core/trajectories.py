@@ -479,9 +479,8 @@ class Waypoints(Shape):
         j = np.searchsorted(self._table_s, s, side='right')
         j -= 1
         np.clip(j, 0, self._lut.shape[1] - 1, out=j)
-        rows = np.empty((len(self._lut), s.size))
-        for row, table in zip(rows, self._lut):  # row by row: rows stay contiguous
-            np.take(table, j, out=row)
+        rows = np.empty((len(self._lut), s.size))  # C order: each row contiguous
+        np.take(self._lut, j, axis=1, out=rows, mode='clip')  # j is in range: no check
         s_j, lo, hi, speed0, q0, q1, q2, q3, q4 = rows[:9]
         rest = np.subtract(s, s_j)
         # |p_q|^2 at the four Gauss-Legendre nodes x_k u and at u itself, all at once: rows of
