@@ -2,7 +2,7 @@
 Live against offline: ``play --clock`` into a live ``base_node`` agrees with ``replay``.
 
 A one-minute teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, pauses longer
-than the timeout, a rest at the end) is played with ``play BAG --clock 500`` into ``base_node``
+than the timeout, a rest at the end) is played with ``play BAG --clock 500 --rate 0.5`` into ``base_node``
 running
 with ``use_sim_time`` while ``record`` records ``/odom`` and ``/cmd_vel``. The last live odometry
 pose must equal the last pose of ``replay`` of the same bag within 1 cm and 0.01 rad, and
@@ -40,6 +40,10 @@ Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
   sim time at which its callback runs, and under load a callback that runs 40 ms late moves a
   timeout edge by two ticks (2 cm and 16 mrad were seen that way) -- a property of the
   executor, not of the base.
+* The bag is played at half speed (``--rate 0.5``), so that the machine's load, which delays
+  the node's callbacks in wall-clock time, costs half as much sim time: a 2 ms wall clock
+  period is 1 ms of sim time, and a callback 16 ms late is still inside the 10 ms phase margin
+  above. At full speed this test failed now and then on a loaded 2-core machine.
 * The bag ends with 5 s of zero commands, because ``play``'s clock stops at the last message:
   the live base must be at rest by then, as replay brings it to rest.
 """
@@ -66,6 +70,8 @@ NS = 1_000_000_000
 START_NS = 1_700_000_000 * NS + 10_000_000  # 10 ms past a multiple of the 20 ms tick
 TIMEOUT = 0.519
 CLOCK_HZ = int(os.environ.get('LIVE_CLOCK_HZ', '500'))
+#: Playback speed: at half speed a wall-clock lag L of the node's executor is L / 2 of sim time.
+RATE = float(os.environ.get('LIVE_RATE', '0.5'))
 BIN = Path(sys.executable).parent
 
 #: (start s, end s, v, omega); commands every 0.1 s in [start, end); gaps are pauses.
@@ -154,8 +160,9 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path) -> None:
     try:
         time.sleep(3.0)  # discovery; the bag starts with 2 s of zero commands as well
         play = subprocess.run(
-            [str(BIN / 'play'), str(bag), '--clock', str(CLOCK_HZ), '--delay', '2'],
-            env=env, stdout=logs['play'], stderr=subprocess.STDOUT, timeout=180)
+            [str(BIN / 'play'), str(bag), '--clock', str(CLOCK_HZ), '--delay', '2',
+             '--rate', str(RATE)],
+            env=env, stdout=logs['play'], stderr=subprocess.STDOUT, timeout=400)
         assert play.returncode == 0, (tmp_path / 'play.log').read_text()
         time.sleep(1.0)
     finally:
