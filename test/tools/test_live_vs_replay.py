@@ -1,11 +1,11 @@
 """
 Live against offline: ``play --clock`` into a live ``base_node`` agrees with ``replay``.
 
-A one-minute teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, pauses longer
-than the timeout, a rest at the end) is played with ``play BAG --clock 500 --rate 0.5`` into
-``base_node`` running with ``use_sim_time`` while ``record`` records ``/odom`` and
-``/cmd_vel``. The last live odometry pose must equal the last pose of ``replay`` of the same bag within 1 cm and 0.01 rad, and
-``replay`` of the bag that ``record`` wrote must agree too (the acceptance check).
+A one-minute teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, pauses longer than
+the timeout, a rest at the end) is played with ``play BAG --clock 500 --rate 0.5`` into
+``base_node`` running with ``use_sim_time`` while ``record`` records ``/odom`` and ``/cmd_vel``.
+The last live odometry pose must equal the last pose of ``replay`` of the same bag within 1 cm and
+0.01 rad, and ``replay`` of the bag that ``record`` wrote must agree too (the acceptance check).
 
 Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
 
