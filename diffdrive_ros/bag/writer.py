@@ -27,7 +27,7 @@ from diffdrive_ros.bag import schema as schema_mod
 from diffdrive_ros.bag.errors import BagError, BagExistsError, BagWriteError
 from mcap.data_stream import RecordBuilder
 from mcap.records import (
-    Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
+    Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
     Statistics, SummaryOffset)
 import numpy as np
 import yaml
@@ -40,7 +40,11 @@ COMPRESSIONS = ('none', 'zstd', 'lz4')
 DEFAULT_CHUNK_SIZE = 1024 * 1024
 
 _OP_MESSAGE = 0x05
+_OP_CHUNK = 0x06
 _OP_MESSAGE_INDEX = 0x07
+_INDEX_HEAD = 1 + 8 + 2 + 4  # opcode, length, channel, records length
+_INDEX_HEAD_STRUCT = struct.Struct('<BQHI')
+_CHUNK_HEAD = struct.Struct('<BQQQQII')  # opcode, length, start, end, size, CRC, name length
 _MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel, sequence, log, publish
 _HEADER_DTYPE = np.dtype([('op', 'u1'), ('length', '<u8'), ('channel', '<u2'),
                           ('sequence', '<u4'), ('log_time', '<u8'), ('publish_time', '<u8')])
@@ -131,6 +135,7 @@ class BagWriter:
         self._channels: List[Channel] = []
         self._chunk_indexes: List[ChunkIndex] = []
         self._chunk = _PendingChunk()
+        self._scratch: Optional[np.ndarray] = None
         self._start = 2 ** 64 - 1
         self._end = 0
         self._count = 0
@@ -313,6 +318,9 @@ class BagWriter:
             logs, kind='stable')
         rec_size = sizes[owner[order]]
         ends = np.cumsum(rec_size)
+        # a topic whose times do not decrease keeps its own order, so each chunk holds a
+        # contiguous run of its records (sliced, not gathered)
+        in_order = [len(p[3]) < 2 or bool(np.all(p[3][1:] >= p[3][:-1])) for p in prepared]
         # Split into chunks of about chunk_size bytes.
         n = len(order)
         cuts = [0]
@@ -328,70 +336,115 @@ class BagWriter:
             sel = order[a:b]
             base = ends[a - 1] if a else 0
             starts = ends[a:b] - rec_size[a:b] - base
-            buf = np.empty(int(ends[b - 1] - base), dtype=np.uint8)
-            index: Dict[int, Any] = {}
+            size = int(ends[b - 1] - base)
             own = owner[sel]
-            present = list(dict.fromkeys(own[:len(prepared)].tolist()))
-            kk = len(present)
-            periodic = (len(own) % kk == 0
-                        and bool(np.all(own.reshape(-1, kk) == np.array(present))))
-            blocks = []
-            for k in present if periodic else range(len(prepared)):
-                t, records, _, log, pub = prepared[k]
+            parts = []
+            for k in range(len(prepared)):
                 mine = own == k
                 if not np.any(mine):
                     continue
+                t, records, _, log, pub = prepared[k]
                 rows = local[sel[mine]]
-                dest = starts[mine]
-                block = _message_block(t.channel_id, records[rows], log[rows], pub[rows])
-                if periodic:
-                    blocks.append(block)
-                elif bool(np.all(mine)):
-                    buf[:] = block.reshape(-1)
-                else:
-                    buf[dest[:, None] + np.arange(block.shape[1])] = block
-                index[t.channel_id] = np.stack([log[rows], dest], axis=1)
-                t.count += len(rows)
-                self._count += len(rows)
-            if periodic:
-                buf = np.hstack(blocks).reshape(-1)
+                if in_order[k]:
+                    rows = slice(int(rows[0]), int(rows[-1]) + 1)
+                parts.append((t, records[rows], log[rows], pub[rows], starts[mine]))
+            parts.sort(key=lambda part: part[0].channel_id)
+            head, buf = self._chunk_buffer(size, [len(part[4]) for part in parts])
+            data = buf[head:head + size]
+            index: Dict[int, Any] = {}
+            for t, records, log, pub, dest in parts:
+                _put_messages(data, dest, t.channel_id, records, log, pub)
+                index[t.channel_id] = (log, dest)
+                t.count += len(dest)
+                self._count += len(dest)
             chunk_logs = logs[sel]
-            self._write_chunk(memoryview(buf), index, int(chunk_logs.min()),
+            self._write_chunk(buf, head, size, index, int(chunk_logs.min()),
                               int(chunk_logs.max()))
 
     # ------------------------------------------------------------------ chunks
+
+    def _chunk_buffer(self, size: int, counts: Sequence[int]) -> Tuple[int, np.ndarray]:
+        """
+        Return ``(head, buffer)`` for a chunk of ``size`` data bytes and its message indexes.
+
+        The chunk's data goes at ``buffer[head:head + size]``. Uncompressed, the record header
+        comes before it and the message index records (``counts`` messages per channel) after
+        it, so the chunk is written with one call. The buffer is reused from chunk to chunk.
+        """
+        if self._compress:
+            head, total = 0, size
+        else:
+            head = _chunk_head_size('')
+            total = head + size + sum(_INDEX_HEAD + 16 * c for c in counts)
+        if self._scratch is None or len(self._scratch) < total:
+            self._scratch = np.empty(max(total, 2 * self.chunk_size + 4096), dtype=np.uint8)
+        return head, self._scratch[:total]
 
     def _finish_chunk(self) -> None:
         chunk = self._chunk
         if not chunk.buf:
             return
-        index = {cid: np.array(entries, dtype=np.int64).reshape(-1, 2)
-                 for cid, entries in chunk.index.items()}
-        self._write_chunk(memoryview(chunk.buf), index, chunk.start, chunk.end)
+        index = {}
+        for cid in sorted(chunk.index):
+            entries = np.array(chunk.index[cid], dtype=np.int64).reshape(-1, 2)
+            index[cid] = (entries[:, 0], entries[:, 1])
+        size = len(chunk.buf)
+        head, buf = self._chunk_buffer(size, [len(e[0]) for e in index.values()])
+        buf[head:head + size] = np.frombuffer(chunk.buf, dtype=np.uint8)
+        self._write_chunk(buf, head, size, index, chunk.start, chunk.end)
         self._chunk = _PendingChunk()
 
-    def _write_chunk(self, data: memoryview, index: Dict[int, Any], start: int,
+    def _write_chunk(self, buf: np.ndarray, head: int, size: int,
+                     index: Dict[int, Tuple[np.ndarray, np.ndarray]], start: int,
                      end: int) -> None:
-        compressed = self._compress(data) if self._compress else bytes(data)
-        chunk = Chunk(compression=self._compression_name, data=compressed,
-                      message_start_time=start, message_end_time=end,
-                      uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
+        """
+        Write a Chunk record and its MessageIndex records.
+
+        :param buf: from :meth:`_chunk_buffer`, the chunk's records at ``head:head + size``.
+        :param index: channel id -> (log times, offsets in the chunk) of its messages, in
+            ascending channel id order.
+        """
+        view = memoryview(buf)
+        data = view[head:head + size]
+        crc = zlib.crc32(data)
         chunk_start = self._stream.tell()
-        chunk.write(self._builder)
-        self._flush_records()
-        chunk_end = self._stream.tell()
+        if self._compress:
+            compressed = self._compress(data)
+            csize = len(compressed)
+            self._stream.write(_chunk_head(self._compression_name, start, end, size, crc,
+                                           csize))
+            self._stream.write(compressed)
+            pos = 0
+            tail = np.empty(sum(_INDEX_HEAD + 16 * len(e[0]) for e in index.values()),
+                            dtype=np.uint8)
+        else:
+            csize = size
+            buf[:head] = np.frombuffer(_chunk_head('', start, end, size, crc, csize),
+                                       dtype=np.uint8)
+            pos = head + size
+            tail = buf
+        chunk_end = chunk_start + _chunk_head_size(self._compression_name) + csize
         offsets = {}
-        for cid in sorted(index):
-            entries = np.asarray(index[cid], dtype='<u8').reshape(-1, 2)
-            offsets[cid] = self._stream.tell()
-            body = struct.pack('<HI', cid, entries.size * 8) + entries.tobytes()
-            self._stream.write(struct.pack('<BQ', _OP_MESSAGE_INDEX, len(body)) + body)
+        first = pos
+        for cid, (log, dest) in index.items():
+            n = len(log)
+            offsets[cid] = chunk_end + pos - first
+            tail[pos:pos + _INDEX_HEAD] = np.frombuffer(
+                _INDEX_HEAD_STRUCT.pack(_OP_MESSAGE_INDEX, 6 + 16 * n, cid, 16 * n),
+                dtype=np.uint8)
+            entries = tail[pos + _INDEX_HEAD:pos + _INDEX_HEAD + 16 * n].view('<u8')
+            entries = entries.reshape(n, 2)
+            entries[:, 0] = log
+            entries[:, 1] = dest
+            pos += _INDEX_HEAD + 16 * n
+        self._stream.write(view if not self._compress else memoryview(tail))
+        index_length = pos - first
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
             chunk_length=chunk_end - chunk_start, message_index_offsets=offsets,
-            message_index_length=self._stream.tell() - chunk_end,
-            compression=self._compression_name, compressed_size=len(compressed),
-            uncompressed_size=len(data)))
+            message_index_length=index_length,
+            compression=self._compression_name, compressed_size=csize,
+            uncompressed_size=size))
         self._start = min(self._start, start)
         self._end = max(self._end, end)
 
@@ -524,10 +577,16 @@ class BagWriter:
             shutil.rmtree(self._dir, ignore_errors=True)
 
 
-def _message_block(channel_id: int, records: np.ndarray, log: np.ndarray,
-                   pub: np.ndarray) -> np.ndarray:
-    """Return MCAP Message records (opcode, length, header, data) as an ``(n, size)`` array."""
+def _put_messages(data: np.ndarray, dest: np.ndarray, channel_id: int, records: np.ndarray,
+                  log: np.ndarray, pub: np.ndarray) -> None:
+    """
+    Write MCAP Message records (opcode, length, header, data) into a chunk at ``dest``.
+
+    Equally spaced records (one topic among others ticking at the same rate, or a topic
+    alone) are copied through one strided view; others are scattered byte by byte.
+    """
     n, size = records.shape
+    width = _MESSAGE_HEADER + size
     head = np.empty(n, dtype=_HEADER_DTYPE)
     head['op'] = _OP_MESSAGE
     head['length'] = 22 + size
@@ -535,10 +594,33 @@ def _message_block(channel_id: int, records: np.ndarray, log: np.ndarray,
     head['sequence'] = 0
     head['log_time'] = log
     head['publish_time'] = pub
-    block = np.empty((n, _MESSAGE_HEADER + size), dtype=np.uint8)
-    block[:, :_MESSAGE_HEADER] = head.view(np.uint8).reshape(n, -1)
-    block[:, _MESSAGE_HEADER:] = records
-    return block
+    head_bytes = head.view(np.uint8).reshape(n, _MESSAGE_HEADER)
+    step = int(dest[1] - dest[0]) if n > 1 else width
+    if n == 1 or (step >= width and bool(np.all(np.diff(dest) == step))):
+        view = np.lib.stride_tricks.as_strided(data[int(dest[0]):], shape=(n, width),
+                                               strides=(step, 1))
+        view[:, :_MESSAGE_HEADER] = head_bytes
+        view[:, _MESSAGE_HEADER:] = records
+        return
+    kind = np.int32 if len(data) < 2 ** 31 else np.int64
+    at = dest.astype(kind)[:, None] + np.arange(_MESSAGE_HEADER, dtype=kind)
+    data[at] = head_bytes
+    at = dest.astype(kind)[:, None] + np.arange(_MESSAGE_HEADER, width, dtype=kind)
+    data[at] = records
+
+
+def _chunk_head_size(compression: str) -> int:
+    """Return the bytes of a Chunk record before its data."""
+    return 9 + 8 + 8 + 8 + 4 + 4 + len(compression) + 8
+
+
+def _chunk_head(compression: str, start: int, end: int, size: int, crc: int,
+                csize: int) -> bytes:
+    """Return a Chunk record up to its data (opcode, length, times, sizes, CRC, compression)."""
+    name = compression.encode('ascii')
+    length = _chunk_head_size(compression) - 9 + csize
+    return (_CHUNK_HEAD.pack(_OP_CHUNK, length, start, end, size, crc, len(name)) + name
+            + struct.pack('<Q', csize))
 
 
 def _as_records(data: Data) -> Optional[np.ndarray]:
