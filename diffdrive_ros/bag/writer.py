@@ -332,34 +332,48 @@ class BagWriter:
             if period > 1 and nxt - nxt % period > cuts[-1]:
                 nxt -= nxt % period  # keep a regular interleave within the chunk
             cuts.append(min(max(nxt, cuts[-1] + 1), n))
-        for a, b in zip(cuts[:-1], cuts[1:]):
-            sel = order[a:b]
+        # where each topic's messages land: merged position -> byte offset in the batch
+        at = ends - rec_size
+        merged = np.empty(n, dtype=np.int64)
+        merged[order] = np.arange(n, dtype=np.int64)
+        first = np.concatenate([[0], np.cumsum([len(p[3]) for p in prepared])])
+        positions = [merged[first[k]:first[k + 1]] for k in range(len(prepared))]
+        bounds = [np.searchsorted(positions[k], cuts) if in_order[k] else None
+                  for k in range(len(prepared))]
+        for c, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
             base = ends[a - 1] if a else 0
-            starts = ends[a:b] - rec_size[a:b] - base
             size = int(ends[b - 1] - base)
-            own = owner[sel]
+            own = None
             parts = []
-            for k in range(len(prepared)):
-                mine = own == k
-                if not np.any(mine):
-                    continue
-                t, records, _, log, pub = prepared[k]
-                rows = local[sel[mine]]
+            for k, (t, records, _, log, pub) in enumerate(prepared):
                 if in_order[k]:
-                    rows = slice(int(rows[0]), int(rows[-1]) + 1)
-                parts.append((t, records[rows], log[rows], pub[rows], starts[mine]))
+                    lo, hi = int(bounds[k][c]), int(bounds[k][c + 1])
+                    if lo == hi:
+                        continue
+                    rows = slice(lo, hi)
+                    dest = at[positions[k][lo:hi]] - base
+                else:
+                    if own is None:
+                        sel = order[a:b]
+                        own = owner[sel]
+                    mine = own == k
+                    if not np.any(mine):
+                        continue
+                    rows = local[sel[mine]]
+                    dest = at[a:b][mine] - base
+                parts.append((t, records[rows], log[rows], pub[rows], dest))
             parts.sort(key=lambda part: part[0].channel_id)
             head, buf = self._chunk_buffer(size, [len(part[4]) for part in parts])
             data = buf[head:head + size]
             index: Dict[int, Any] = {}
+            start, end = 2 ** 64 - 1, 0
             for t, records, log, pub, dest in parts:
                 _put_messages(data, dest, t.channel_id, records, log, pub)
                 index[t.channel_id] = (log, dest)
                 t.count += len(dest)
                 self._count += len(dest)
-            chunk_logs = logs[sel]
-            self._write_chunk(buf, head, size, index, int(chunk_logs.min()),
-                              int(chunk_logs.max()))
+                start, end = min(start, int(log.min())), max(end, int(log.max()))
+            self._write_chunk(buf, head, size, index, start, end)
 
     # ------------------------------------------------------------------ chunks
 
