@@ -18,8 +18,10 @@ closed, so a crash never leaves a half-written bag under the final name.
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
+import queue
 import shutil
 import struct
+import threading
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import zlib
 
@@ -38,6 +40,8 @@ LIBRARY = 'diffdrive_ros'
 METADATA_VERSION = 9
 COMPRESSIONS = ('none', 'zstd', 'lz4')
 DEFAULT_CHUNK_SIZE = 1024 * 1024
+#: Chunks built and waiting for the I/O thread (``io_thread=True``) at most.
+IO_QUEUE_CHUNKS = 8
 
 _OP_MESSAGE = 0x05
 _OP_CHUNK = 0x06
@@ -98,13 +102,18 @@ class BagWriter:
         ``False`` the file is written in place, as a recorder must, so that a killed process
         still leaves the data it flushed.
     :param ros_distro: the ``ros_distro`` recorded in the metadata.
+    :param io_thread: hand finished chunks (CRC, compression, file writes) to a background
+        thread, so that the caller builds the next ones meanwhile (bulk writers such as
+        ``replay``); at most :data:`IO_QUEUE_CHUNKS` wait. An error there is raised by the
+        next write, :meth:`flush` or :meth:`close`.
     :raises BagExistsError: if the output exists and ``overwrite`` is false.
     :raises BagWriteError: on a bad option or when the output cannot be created.
     """
 
     def __init__(self, path: Union[str, Path], *, compression: str = 'none',
                  chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
-                 atomic: bool = True, ros_distro: str = 'jazzy') -> None:
+                 atomic: bool = True, ros_distro: str = 'jazzy',
+                 io_thread: bool = False) -> None:
         self.path = Path(path)
         if compression not in COMPRESSIONS:
             raise BagWriteError(f"{self.path}: compression '{compression}' is not one of "
@@ -136,6 +145,10 @@ class BagWriter:
         self._chunk_indexes: List[ChunkIndex] = []
         self._chunk = _PendingChunk()
         self._scratch: Optional[np.ndarray] = None
+        self._io_queue: Optional[queue.Queue] = None
+        self._io_free: 'queue.SimpleQueue[np.ndarray]' = queue.SimpleQueue()
+        self._io_error: Optional[BaseException] = None
+        self._io_stop = False
         self._start = 2 ** 64 - 1
         self._end = 0
         self._count = 0
@@ -149,6 +162,11 @@ class BagWriter:
         self._stream.write(MAGIC)
         Header(profile=PROFILE, library=LIBRARY).write(self._builder)
         self._flush_records()
+        if io_thread:
+            self._io_queue = queue.Queue(maxsize=IO_QUEUE_CHUNKS)
+            self._io = threading.Thread(target=self._io_loop, name=f'BagWriter {self.path}',
+                                        daemon=True)
+            self._io.start()
 
     # ------------------------------------------------------------------ context manager
 
@@ -373,7 +391,7 @@ class BagWriter:
                 t.count += len(dest)
                 self._count += len(dest)
                 start, end = min(start, int(log.min())), max(end, int(log.max()))
-            self._write_chunk(buf, head, size, index, start, end)
+            self._submit(buf, head, size, index, start, end)
 
     # ------------------------------------------------------------------ chunks
 
@@ -390,6 +408,11 @@ class BagWriter:
         else:
             head = _chunk_head_size('')
             total = head + size + sum(_INDEX_HEAD + 16 * c for c in counts)
+        if self._io_queue is not None:  # the I/O thread hands written buffers back
+            try:
+                self._scratch = self._io_free.get_nowait()
+            except queue.Empty:
+                self._scratch = None
         if self._scratch is None or len(self._scratch) < total:
             self._scratch = np.empty(max(total, 2 * self.chunk_size + 4096), dtype=np.uint8)
         return head, self._scratch[:total]
@@ -405,8 +428,50 @@ class BagWriter:
         size = len(chunk.buf)
         head, buf = self._chunk_buffer(size, [len(e[0]) for e in index.values()])
         buf[head:head + size] = np.frombuffer(chunk.buf, dtype=np.uint8)
-        self._write_chunk(buf, head, size, index, chunk.start, chunk.end)
         self._chunk = _PendingChunk()
+        self._submit(buf, head, size, index, chunk.start, chunk.end)
+
+    def _submit(self, buf: np.ndarray, head: int, size: int,
+                index: Dict[int, Tuple[np.ndarray, np.ndarray]], start: int, end: int) -> None:
+        """Write a chunk now, or queue it for the I/O thread."""
+        if self._io_queue is None:
+            self._write_chunk(buf, head, size, index, start, end)
+            return
+        self._raise_io_error()
+        self._io_queue.put((buf, head, size, index, start, end))
+        self._scratch = None  # the buffer belongs to the I/O thread until written
+
+    def _io_loop(self) -> None:
+        while True:
+            item = self._io_queue.get()
+            try:
+                if item is None:
+                    return
+                if self._io_error is None and not self._io_stop:
+                    self._write_chunk(*item)
+                self._io_free.put(item[0].base if item[0].base is not None else item[0])
+            except Exception as err:  # handed to the caller's thread
+                self._io_error = err
+            finally:
+                self._io_queue.task_done()
+
+    def _drain(self) -> None:
+        """Wait until the I/O thread has written every queued chunk."""
+        if self._io_queue is not None:
+            self._io_queue.join()
+            self._raise_io_error()
+
+    def _raise_io_error(self) -> None:
+        if self._io_error is not None:
+            err, self._io_error = self._io_error, None
+            self._io_stop = True
+            raise err
+
+    def _stop_io(self) -> None:
+        if self._io_queue is not None:
+            self._io_queue.put(None)
+            self._io.join()
+            self._io_queue = None
 
     def _write_chunk(self, buf: np.ndarray, head: int, size: int,
                      index: Dict[int, Tuple[np.ndarray, np.ndarray]], start: int,
@@ -466,9 +531,11 @@ class BagWriter:
         """Write the chunk in progress and flush the file, so the data survives a kill."""
         self._check_open()
         self._finish_chunk()
+        self._drain()
         self._stream.flush()
 
     def _flush_records(self) -> None:
+        self._drain()
         self._stream.write(self._builder.end())
 
     def _check_open(self) -> None:
@@ -517,7 +584,13 @@ class BagWriter:
         """Finish the MCAP file and ``metadata.yaml`` and move the bag to its final name."""
         if self._closed:
             return
-        self._finish_chunk()
+        try:
+            self._finish_chunk()
+            self._drain()
+            self._stop_io()
+        except BaseException:
+            self.abort()
+            raise
         info = self.metadata()
         serialized = yaml.safe_dump(info, default_flow_style=False, sort_keys=False)
         meta_start = self._stream.tell()
@@ -583,6 +656,8 @@ class BagWriter:
         """
         if not self._closed:
             self._closed = True
+            self._io_stop = True
+            self._stop_io()
             try:
                 self._stream.close()
             except OSError:

@@ -45,7 +45,6 @@ use_sim_time:=true`` while ``ros2 bag record /odom /joint_states /tf /cmd_vel``,
 """
 
 import argparse
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -461,25 +460,17 @@ def _write(writer: BagWriter, encoder: MessageEncoder, info: TopicInfo, cmds: Co
     cmd_cut = np.searchsorted(cmd_log, ticks[np.array(bounds[1:-1], dtype=np.int64)],
                               side='right') if n > 1 else np.zeros(0, dtype=np.int64)
     cmd_cut = [0] + [int(c) for c in cmd_cut] + [len(cmd_log)]
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        _write_slabs(pool, writer, encoder, info, raw, records, order, cmd_log, cmd_pub,
-                     cmd_cut, bounds, ticks, out, finite, tf, truth, counts, progress)
+    _write_slabs(writer, encoder, info, raw, records, order, cmd_log, cmd_pub, cmd_cut, bounds,
+                 ticks, out, finite, tf, truth, counts, progress)
     return counts
 
 
-def _write_slab(writer: BagWriter, topic: str, items: list, slow: Optional[tuple]) -> None:
-    writer.write_batch(items)
-    if slow is not None:
-        writer.write_many(topic, *slow)
-
-
-def _write_slabs(pool: ThreadPoolExecutor, writer: BagWriter, encoder: MessageEncoder,
+def _write_slabs(writer: BagWriter, encoder: MessageEncoder,
                  info: TopicInfo, raw: RawBatch, records: Optional[np.ndarray],
                  order: np.ndarray, cmd_log: np.ndarray, cmd_pub: np.ndarray,
                  cmd_cut: List[int], bounds: List[int], ticks: np.ndarray,
                  out: Mapping[str, np.ndarray], finite: np.ndarray, tf: bool, truth: bool,
                  counts: Dict[str, int], progress: _Progress) -> None:
-    pending = None
     for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         sel = slice(a, b)
         keep = finite[sel]
@@ -511,18 +502,16 @@ def _write_slabs(pool: ThreadPoolExecutor, writer: BagWriter, encoder: MessageEn
         if records is None and cb > ca:
             idx = order[ca:cb]
             slow = ([raw.message(int(i)) for i in idx], cmd_log[ca:cb], cmd_pub[ca:cb])
-        # the writer works in another thread while the next slab is encoded (numpy, zlib and
-        # file writes release the GIL); writes stay in order, one at a time
-        if pending is not None:
-            pending.result()
-        pending = pool.submit(_write_slab, writer, info.name, items, slow)
+        # the writer's I/O thread checksums and writes the chunks while the next ones are
+        # built (numpy, zlib and file writes release the GIL)
+        writer.write_batch(items)
+        if slow is not None:
+            writer.write_many(info.name, *slow)
         for topic, data, _, _ in items:
             counts[topic] += len(data)
         if slow is not None:
             counts[info.name] += len(slow[0])
         progress.update(b, 'writing')
-    if pending is not None:
-        pending.result()
 
 
 # --------------------------------------------------------------------------- replay
@@ -594,7 +583,8 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
         else progress
     bar = _Progress(len(ticks), show)
     encoder = MessageEncoder(values)
-    with BagWriter(out_path, compression=compression, overwrite=overwrite) as writer:
+    with BagWriter(out_path, compression=compression, overwrite=overwrite,
+                   io_thread=True) as writer:
         _output_topics(writer, info, tf, truth)
         written = _write(writer, encoder, info, cmds, ticks, out, tf, truth, bar)
     pose = out['pose']

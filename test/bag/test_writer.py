@@ -175,3 +175,71 @@ def test_bad_options_and_topics(tmp_path: Path) -> None:
         w.add_topic('/s', 'std_msgs/msg/String')
         with pytest.raises(BagWriteError, match='negative timestamp'):
             w.write_many('/s', [b'\x00\x01\x00\x00\x01\x00\x00\x00\x00'], [-5])
+
+
+def _mixed_bag(path: Path, **options: object) -> None:
+    """Bulk batches (regular and irregular interleave), single writes, a late topic, flush."""
+    n = 3000
+    rng = np.random.default_rng(7)
+    twist = np.tile(np.frombuffer(_twist_bytes(1.0), np.uint8), (n, 1))
+    tf = cdr.FixedLayout('tf2_msgs/msg/TFMessage', TF_TEMPLATE)
+    tfs = tf.encode_many(n, {'transforms[0].transform.translation.x': rng.random(n)})
+    t_tf = np.arange(n, dtype=np.int64) * 20
+    t_cmd = np.sort(rng.integers(0, 20 * n, n))  # irregular against the tf ticks
+    with BagWriter(path, chunk_size=20_000, **options) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.add_topic('/tf', 'tf2_msgs/msg/TFMessage')
+        w.write_batch([('/cmd_vel', twist, t_cmd, t_cmd + 1), ('/tf', tfs, t_tf, None)])
+        w.write_batch([('/cmd_vel', twist, t_tf + 20 * n, None),
+                       ('/tf', tfs, t_tf + 20 * n, None)])
+        w.write('/cmd_vel', _twist_bytes(2.0), 40 * n)
+        w.flush()
+        w.add_topic('/s', 'std_msgs/msg/String')
+        w.write_many('/s', [cdr.encode('std_msgs/msg/String', {'data': 'x' * i})
+                            for i in range(50)], 40 * n + np.arange(50))
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_io_thread_writes_the_same_file(tmp_path: Path, compression: str) -> None:
+    """With io_thread the file is byte for byte the one written without it."""
+    (tmp_path / 'sync').mkdir()
+    (tmp_path / 'io').mkdir()
+    _mixed_bag(tmp_path / 'sync' / 'bag', compression=compression)
+    _mixed_bag(tmp_path / 'io' / 'bag', compression=compression, io_thread=True)
+    sync = (tmp_path / 'sync' / 'bag' / 'bag_0.mcap').read_bytes()
+    assert (tmp_path / 'io' / 'bag' / 'bag_0.mcap').read_bytes() == sync
+    with open(tmp_path / 'io' / 'bag' / 'bag_0.mcap', 'rb') as handle:
+        reader = make_reader(handle, validate_crcs=True)
+        assert sum(1 for _ in reader.iter_messages()) == 2 * 3000 + 2 * 3000 + 1 + 50
+        assert len(reader.get_summary().chunk_indexes) > 10
+
+
+class _FailingStream:
+    """A file whose writes fail once armed."""
+
+    def __init__(self, stream: object) -> None:
+        self.stream = stream
+        self.armed = False
+
+    def write(self, data: object) -> int:
+        if self.armed:
+            raise OSError('No space left on device')
+        return self.stream.write(data)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.stream, name)
+
+
+def test_io_thread_error_reaches_the_caller(tmp_path: Path) -> None:
+    """A write failing in the I/O thread is raised in the caller; no output is left."""
+    out = tmp_path / 'full'
+    n = 2000
+    twist = np.tile(np.frombuffer(_twist_bytes(1.0), np.uint8), (n, 1))
+    with pytest.raises(OSError, match='No space left'):
+        with BagWriter(out, chunk_size=4096, io_thread=True) as w:
+            w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+            w._stream = _FailingStream(w._stream)
+            w._stream.armed = True
+            w.write_many('/cmd_vel', twist, np.arange(n))
+            w.flush()
+    assert list(tmp_path.iterdir()) == []
