@@ -242,3 +242,16 @@ def test_factory_builds_each_shape_from_defaults():
     assert isinstance(traj.shape, Waypoints)  # a received Path replaces the shape
     names = [s.name for s in TRAJECTORY_PARAMS]
     assert len(names) == len(set(names))
+
+
+def test_sincos_from_half_angle_tangent_matches_sin_and_cos() -> None:
+    """The half-angle tangent form of sin/cos is within 1 ulp of 1, including at odd pi."""
+    from diffdrive_ros.core.trajectories import _sincos
+
+    rng = np.random.default_rng(3)
+    phi = np.concatenate([rng.uniform(-1e3, 1e3, 100_000), np.pi * np.arange(-7, 8),
+                          np.pi / 2 * np.arange(-7, 8), [0.0, 1e-300, 1e10, 1e100]])
+    sin, cos = _sincos(phi)
+    assert np.all(np.isfinite(sin)) and np.all(np.isfinite(cos))
+    np.testing.assert_allclose(sin, np.sin(phi), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(cos, np.cos(phi), rtol=0, atol=2.3e-16)
