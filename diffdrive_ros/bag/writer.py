@@ -15,6 +15,7 @@ By default the bag is written under a temporary name next to the output and rena
 closed, so a crash never leaves a half-written bag under the final name.
 """
 
+import abc
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
@@ -54,7 +55,45 @@ _HEADER_DTYPE = np.dtype([('op', 'u1'), ('length', '<u8'), ('channel', '<u2'),
                           ('sequence', '<u4'), ('log_time', '<u8'), ('publish_time', '<u8')])
 _MSG_HEAD = struct.Struct('<BQHIQQ')
 
-Data = Union[np.ndarray, Sequence[bytes]]
+
+class Records(abc.ABC):
+    """
+    Equal-size serialized messages written on demand, straight into the chunk being built.
+
+    Accepted wherever :meth:`BagWriter.write_many` and :meth:`BagWriter.write_batch` take a
+    ``(n, size)`` array: the writer asks for the rows of each chunk in turn, so the records are
+    never held in an array of their own and copied.
+
+    :param count: number of messages.
+    :param size: bytes of each message.
+    """
+
+    def __init__(self, count: int, size: int) -> None:
+        """Record the shape."""
+        self.shape = (int(count), int(size))
+
+    def __len__(self) -> int:
+        """Return the number of messages."""
+        return self.shape[0]
+
+    @abc.abstractmethod
+    def fill(self, rows: slice, out: np.ndarray) -> None:
+        """
+        Write messages ``rows`` into ``out``.
+
+        :param rows: a slice of message numbers (step 1).
+        :param out: a ``(len(rows), size)`` uint8 array, possibly with a row stride larger
+            than ``size`` (a view into the chunk).
+        """
+
+    def array(self) -> np.ndarray:
+        """Return all the messages as a ``(n, size)`` uint8 array."""
+        out = np.empty(self.shape, dtype=np.uint8)
+        self.fill(slice(0, self.shape[0]), out)
+        return out
+
+
+Data = Union[np.ndarray, Records, Sequence[bytes]]
 
 
 @dataclass
@@ -272,7 +311,8 @@ class BagWriter:
         Write many serialized messages of one topic at once.
 
         :param data: a ``(n, size)`` uint8 array of equal-size records (e.g. from
-            :meth:`diffdrive_ros.bag.cdr.FixedLayout.encode_many`) or a sequence of bytes.
+            :meth:`diffdrive_ros.bag.cdr.FixedLayout.encode_many`), :class:`Records`, or a
+            sequence of bytes.
         :param log_times_ns: ``(n,)`` receive times.
         :param publish_times_ns: ``(n,)`` send times; default the receive times.
         """
@@ -309,7 +349,8 @@ class BagWriter:
                                     f'{len(log)} log times, {len(pub)} publish times')
             prepared.append((t, records, None, log, pub))
         if any(p[1] is None for p in prepared):
-            self._write_batch_slow(prepared)
+            self._write_batch_slow([(t, r.array() if isinstance(r, Records) else r, b, lg, pb)
+                                    for t, r, b, lg, pb in prepared])
             return
         if not prepared or sum(len(p[3]) for p in prepared) == 0:
             return
@@ -339,6 +380,8 @@ class BagWriter:
         # a topic whose times do not decrease keeps its own order, so each chunk holds a
         # contiguous run of its records (sliced, not gathered)
         in_order = [len(p[3]) < 2 or bool(np.all(p[3][1:] >= p[3][:-1])) for p in prepared]
+        prepared = [(t, r.array(), b, lg, pb) if isinstance(r, Records) and not ok else
+                    (t, r, b, lg, pb) for (t, r, b, lg, pb), ok in zip(prepared, in_order)]
         # Split into chunks of about chunk_size bytes.
         n = len(order)
         cuts = [0]
@@ -379,14 +422,14 @@ class BagWriter:
                         continue
                     rows = local[sel[mine]]
                     dest = at[a:b][mine] - base
-                parts.append((t, records[rows], log[rows], pub[rows], dest))
+                parts.append((t, records, rows, log[rows], pub[rows], dest))
             parts.sort(key=lambda part: part[0].channel_id)
-            head, buf = self._chunk_buffer(size, [len(part[4]) for part in parts])
+            head, buf = self._chunk_buffer(size, [len(part[5]) for part in parts])
             data = buf[head:head + size]
             index: Dict[int, Any] = {}
             start, end = 2 ** 64 - 1, 0
-            for t, records, log, pub, dest in parts:
-                _put_messages(data, dest, t.channel_id, records, log, pub)
+            for t, records, rows, log, pub, dest in parts:
+                _put_messages(data, dest, t.channel_id, records, rows, log, pub)
                 index[t.channel_id] = (log, dest)
                 t.count += len(dest)
                 self._count += len(dest)
@@ -666,15 +709,17 @@ class BagWriter:
             shutil.rmtree(self._dir, ignore_errors=True)
 
 
-def _put_messages(data: np.ndarray, dest: np.ndarray, channel_id: int, records: np.ndarray,
-                  log: np.ndarray, pub: np.ndarray) -> None:
+def _put_messages(data: np.ndarray, dest: np.ndarray, channel_id: int,
+                  records: Union[np.ndarray, Records], rows: Any, log: np.ndarray,
+                  pub: np.ndarray) -> None:
     """
     Write MCAP Message records (opcode, length, header, data) into a chunk at ``dest``.
 
     Equally spaced records (one topic among others ticking at the same rate, or a topic
     alone) are copied through one strided view; others are scattered byte by byte.
+    ``records[rows]`` are the messages (``rows`` a slice if ``records`` is :class:`Records`).
     """
-    n, size = records.shape
+    n, size = len(log), records.shape[1]
     width = _MESSAGE_HEADER + size
     head = np.empty(n, dtype=_HEADER_DTYPE)
     head['op'] = _OP_MESSAGE
@@ -689,13 +734,21 @@ def _put_messages(data: np.ndarray, dest: np.ndarray, channel_id: int, records: 
         view = np.lib.stride_tricks.as_strided(data[int(dest[0]):], shape=(n, width),
                                                strides=(step, 1))
         view[:, :_MESSAGE_HEADER] = head_bytes
-        view[:, _MESSAGE_HEADER:] = records
+        if isinstance(records, Records):
+            records.fill(rows, view[:, _MESSAGE_HEADER:])
+        else:
+            view[:, _MESSAGE_HEADER:] = records[rows]
         return
+    if isinstance(records, Records):
+        block = np.empty((n, size), dtype=np.uint8)
+        records.fill(rows, block)
+    else:
+        block = records[rows]
     kind = np.int32 if len(data) < 2 ** 31 else np.int64
     at = dest.astype(kind)[:, None] + np.arange(_MESSAGE_HEADER, dtype=kind)
     data[at] = head_bytes
     at = dest.astype(kind)[:, None] + np.arange(_MESSAGE_HEADER, width, dtype=kind)
-    data[at] = records
+    data[at] = block
 
 
 def _chunk_head_size(compression: str) -> int:
@@ -712,7 +765,9 @@ def _chunk_head(compression: str, start: int, end: int, size: int, crc: int,
             + struct.pack('<Q', csize))
 
 
-def _as_records(data: Data) -> Optional[np.ndarray]:
+def _as_records(data: Data) -> Optional[Union[np.ndarray, Records]]:
+    if isinstance(data, Records):
+        return data
     if isinstance(data, np.ndarray):
         if data.dtype != np.uint8 or data.ndim != 2:
             raise BagWriteError(f'records must be a (n, size) uint8 array, got {data.dtype} '
@@ -733,4 +788,4 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
-__all__ = ['BagWriter', 'BagError', 'BagExistsError', 'BagWriteError', 'COMPRESSIONS']
+__all__ = ['BagWriter', 'Records', 'BagError', 'BagExistsError', 'BagWriteError', 'COMPRESSIONS']

@@ -57,7 +57,7 @@ from diffdrive_ros.bag import cdr
 from diffdrive_ros.bag import schema as schema_mod
 from diffdrive_ros.bag.errors import BagCorruptError, BagError, UnknownMessageTypeError
 from diffdrive_ros.bag.reader import BagReader, BagWarning, RawBatch, TopicInfo, TWIST_TYPES
-from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
+from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS, Records
 from diffdrive_ros.core.base import BaseConfig, simulate
 from diffdrive_ros.nodes.common import resolve_frame_prefix
 from diffdrive_ros.params import (
@@ -167,6 +167,37 @@ def _covariance(diagonal: Sequence[float]) -> List[float]:
     return cov
 
 
+class EncodedRecords(Records):
+    """
+    Messages of a :class:`~diffdrive_ros.bag.cdr.FixedLayout` encoded as the writer asks for them.
+
+    The same bytes as ``layout.encode_many(count, columns)``, written straight into the chunk
+    being built.
+
+    :param layout: the fixed layout (template and leaf offsets).
+    :param count: number of messages.
+    :param columns: leaf path -> ``(count,)`` or ``(count, k)`` array (every leaf given is
+        a path of ``layout``).
+    """
+
+    def __init__(self, layout: cdr.FixedLayout, count: int,
+                 columns: Mapping[str, np.ndarray]) -> None:
+        """Keep the columns."""
+        super().__init__(count, layout.size)
+        self._template = np.frombuffer(layout.template, dtype=np.uint8)
+        self._columns = []
+        for path, column in columns.items():
+            offset, dtype, k = layout.leaves[path]
+            value = np.asarray(column).reshape(count, k)
+            self._columns.append((offset, np.dtype(dtype), k, value))
+
+    def fill(self, rows: slice, out: np.ndarray) -> None:
+        """Write the template, then each column, for messages ``rows``."""
+        out[...] = self._template
+        for offset, dtype, k, value in self._columns:
+            out[:, offset:offset + dtype.itemsize * k].view(dtype)[...] = value[rows]
+
+
 class MessageEncoder:
     """
     Encode the node's output messages for many ticks at once.
@@ -210,26 +241,37 @@ class MessageEncoder:
     def _stamp(prefix: str, stamp_ns: np.ndarray) -> Dict[str, np.ndarray]:
         return {prefix + 'stamp.sec': stamp_ns // _NS, prefix + 'stamp.nanosec': stamp_ns % _NS}
 
+    @staticmethod
+    def _records(layout: cdr.FixedLayout, count: int, columns: Dict[str, np.ndarray],
+                 lazy: bool) -> Any:
+        if lazy:
+            return EncodedRecords(layout, count, columns)
+        return layout.encode_many(count, columns)
+
     def odometry(self, stamp_ns: np.ndarray, pose: np.ndarray, v: np.ndarray,
-                 omega: np.ndarray, truth: bool = False) -> np.ndarray:
-        """Return ``(n, size)`` Odometry records (``truth``: the ground-truth layout)."""
+                 omega: np.ndarray, truth: bool = False, lazy: bool = False) -> Any:
+        """
+        Return ``(n, size)`` Odometry records (``truth``: the ground-truth layout).
+
+        ``lazy``: as :class:`EncodedRecords`, encoded when the writer copies them.
+        """
         half = 0.5 * pose[:, 2]
         columns = self._stamp('header.', stamp_ns)
         columns.update({
             'pose.pose.position.x': pose[:, 0], 'pose.pose.position.y': pose[:, 1],
             'pose.pose.orientation.z': np.sin(half), 'pose.pose.orientation.w': np.cos(half),
             'twist.twist.linear.x': v, 'twist.twist.angular.z': omega})
-        return (self.truth if truth else self.odom).encode_many(len(stamp_ns), columns)
+        return self._records(self.truth if truth else self.odom, len(stamp_ns), columns, lazy)
 
     def joint_states(self, stamp_ns: np.ndarray, angles: np.ndarray, speeds: np.ndarray,
-                     efforts: np.ndarray) -> np.ndarray:
-        """Return ``(n, size)`` JointState records (wheels ``[left, right]``)."""
+                     efforts: np.ndarray, lazy: bool = False) -> Any:
+        """Return ``(n, size)`` JointState records (wheels ``[left, right]``; ``lazy``: idem)."""
         columns = self._stamp('header.', stamp_ns)
         columns.update({'position': angles, 'velocity': speeds, 'effort': efforts})
-        return self.joints.encode_many(len(stamp_ns), columns)
+        return self._records(self.joints, len(stamp_ns), columns, lazy)
 
-    def transforms(self, stamp_ns: np.ndarray, pose: np.ndarray) -> np.ndarray:
-        """Return ``(n, size)`` TFMessage records with the transform odom -> base."""
+    def transforms(self, stamp_ns: np.ndarray, pose: np.ndarray, lazy: bool = False) -> Any:
+        """Return ``(n, size)`` TFMessage records with the transform odom -> base (``lazy``)."""
         half = 0.5 * pose[:, 2]
         columns = self._stamp('transforms[0].header.', stamp_ns)
         columns.update({
@@ -237,7 +279,7 @@ class MessageEncoder:
             'transforms[0].transform.translation.y': pose[:, 1],
             'transforms[0].transform.rotation.z': np.sin(half),
             'transforms[0].transform.rotation.w': np.cos(half)})
-        return self.tf.encode_many(len(stamp_ns), columns)
+        return self._records(self.tf, len(stamp_ns), columns, lazy)
 
 
 # --------------------------------------------------------------------------- input
@@ -486,17 +528,18 @@ def _write_slabs(writer: BagWriter, encoder: MessageEncoder,
         ca, cb = cmd_cut[s], cmd_cut[s + 1]
         if records is not None and cb > ca:
             items.append((info.name, records[ca:cb], cmd_log[ca:cb], cmd_pub[ca:cb]))
-        items.append(('/odom', encoder.odometry(stamps, pose, v, w), stamps, None))
-        items.append(('/joint_states', encoder.joint_states(stamps, angles, speeds, efforts),
-                      stamps, None))
+        # encoded straight into the output chunks
+        items.append(('/odom', encoder.odometry(stamps, pose, v, w, lazy=True), stamps, None))
+        items.append(('/joint_states', encoder.joint_states(stamps, angles, speeds, efforts,
+                                                            lazy=True), stamps, None))
         if tf:
-            items.append(('/tf', encoder.transforms(stamps, pose), stamps, None))
+            items.append(('/tf', encoder.transforms(stamps, pose, lazy=True), stamps, None))
         if truth:
             tp = out['true_pose'][sel]
             tv, tw = out['true_v'][sel], out['true_omega'][sel]
             ok = np.isfinite(tp).all(axis=1) & np.isfinite(tv) & np.isfinite(tw)
             items.append(('/ground_truth', encoder.odometry(ticks[sel][ok], tp[ok], tv[ok],
-                                                            tw[ok], truth=True),
+                                                            tw[ok], truth=True, lazy=True),
                           ticks[sel][ok], None))
         slow = None
         if records is None and cb > ca:

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 from diffdrive_ros.bag import BagExistsError, BagReader, BagWriteError, BagWriter, cdr
+from diffdrive_ros.bag.writer import Records
 from geometry_msgs.msg import Twist
 from mcap.reader import make_reader
 import numpy as np
@@ -243,3 +244,42 @@ def test_io_thread_error_reaches_the_caller(tmp_path: Path) -> None:
             w.write_many('/cmd_vel', twist, np.arange(n))
             w.flush()
     assert list(tmp_path.iterdir()) == []
+
+
+class _TfRecords(Records):
+    """TF messages with translation.x = the message number, built on demand."""
+
+    def __init__(self, count: int) -> None:
+        self.layout = cdr.FixedLayout('tf2_msgs/msg/TFMessage', TF_TEMPLATE)
+        super().__init__(count, self.layout.size)
+        self.calls = 0
+
+    def fill(self, rows: slice, out: np.ndarray) -> None:
+        self.calls += 1
+        x = np.arange(rows.start, rows.stop, dtype=float)
+        out[...] = self.layout.encode_many(len(x), {
+            'transforms[0].transform.translation.x': x})
+
+
+@pytest.mark.parametrize('cmd_times', ['regular', 'irregular', 'unsorted'])
+def test_records_on_demand_match_arrays(tmp_path: Path, cmd_times: str) -> None:
+    """Records given as a Records object give the file written from the equal array."""
+    n = 3000
+    rng = np.random.default_rng(5)
+    twist = np.tile(np.frombuffer(_twist_bytes(1.0), np.uint8), (n, 1))
+    t_tf = np.arange(n, dtype=np.int64) * 20
+    t_cmd = {'regular': t_tf, 'irregular': np.sort(rng.integers(0, 20 * n, n)),
+             'unsorted': rng.integers(0, 20 * n, n)}[cmd_times]
+    lazy = _TfRecords(n)
+    for name, tf_data in (('array', lazy.array()), ('records', lazy)):
+        (tmp_path / name).mkdir()
+        with BagWriter(tmp_path / name / 'bag', chunk_size=20_000) as w:
+            w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+            w.add_topic('/tf', 'tf2_msgs/msg/TFMessage')
+            w.write_batch([('/cmd_vel', twist, t_cmd, None), ('/tf', tf_data, t_tf, None)])
+    data = (tmp_path / 'array' / 'bag' / 'bag_0.mcap').read_bytes()
+    assert (tmp_path / 'records' / 'bag' / 'bag_0.mcap').read_bytes() == data
+    assert lazy.calls > 10  # filled chunk by chunk
+    with BagReader(tmp_path / 'records' / 'bag') as bag:
+        tfs = [bag.decode(m) for m in bag.messages(['/tf'])]
+    assert [m['transforms'][0]['transform']['translation']['x'] for m in tfs] == list(range(n))
