@@ -431,9 +431,12 @@ def _commands(cmd_times: ArrayLike, cmd_v: ArrayLike,
         raise ValueError(f'cmd_times, cmd_v and cmd_omega must be 1-D of one length, got '
                          f'shapes {ct.shape}, {cv.shape}, {cw.shape}')
     keep = np.isfinite(ct) & np.isfinite(cv) & np.isfinite(cw)
-    ct, cv, cw = ct[keep], cv[keep], cw[keep]
-    order = np.argsort(ct, kind='stable')
-    return ct[order], cv[order], cw[order]
+    if not keep.all():
+        ct, cv, cw = ct[keep], cv[keep], cw[keep]
+    if ct.size > 1 and not np.all(ct[1:] >= ct[:-1]):  # a recorded bag is usually in order
+        order = np.argsort(ct, kind='stable')
+        ct, cv, cw = ct[order], cv[order], cw[order]
+    return ct, cv, cw
 
 
 def _simulate_stepping(config: BaseConfig, ct: np.ndarray, cv: np.ndarray, cw: np.ndarray,
@@ -534,13 +537,16 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
     pose = integrate(config.integration_method, pose0, v, w, mdt)
     # expand: row 0 is the state before the first moving tick
     sel = None if m == n else np.cumsum(moving)
+    # the usual case: only the first tick (dt = 0) stands still, so it is prepended
+    only_first = m == n - 1 and n > 0 and not moving[0]
 
     def fill(initial: ArrayLike, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values, dtype=float)
         if sel is None:
             return values.reshape((n,) + values.shape[1:])
         first = np.broadcast_to(np.asarray(initial, dtype=float), (1,) + values.shape[1:])
-        return np.concatenate([first, values.reshape((m,) + values.shape[1:])])[sel]
+        stacked = np.concatenate([first, values.reshape((m,) + values.shape[1:])])
+        return stacked if only_first else stacked[sel]
 
     return {
         'stamp': ticks.copy(),

@@ -370,3 +370,20 @@ def test_step_outputs_are_fresh_arrays() -> None:
         np.testing.assert_array_equal(getattr(again, name), getattr(kept, name), err_msg=name)
         assert getattr(again, name).dtype == np.float64
     assert again.pose[0] == pytest.approx(0.5 * DT * math.cos(DT / 2.0)) and again.v == 0.5
+
+
+def test_simulate_regular_ticks_and_unsorted_commands() -> None:
+    """Regular ticks (only the first stands still) and commands out of order equal stepping."""
+    config = CONFIGS[sorted(CONFIGS)[0]]
+    rng = np.random.default_rng(9)
+    ticks = 0.5 + 0.02 * np.arange(1500)
+    ct = rng.uniform(0.0, ticks[-1], 200)  # not sorted
+    cv = rng.uniform(-1.0, 1.0, ct.size)
+    cw = rng.uniform(-3.0, 3.0, ct.size)
+    res = simulate(config, ct, cv, cw, ticks)
+    ref = step_all(config, ct, cv, cw, ticks)
+    for key in OUTPUT_KEYS:
+        assert res[key].shape == ref[key].shape, key
+        np.testing.assert_allclose(res[key], ref[key], atol=1e-9, rtol=0, err_msg=key)
+    assert np.ptp(res['pose'][:, 0]) > 0.1
+    assert np.array_equal(res['pose'][0], np.asarray(config.initial_pose, dtype=float))
