@@ -141,6 +141,9 @@ class BagWriter:
         ``False`` the file is written in place, as a recorder must, so that a killed process
         still leaves the data it flushed.
     :param ros_distro: the ``ros_distro`` recorded in the metadata.
+    :param chunk_crc: store each chunk's CRC-32 (rosbag2's default). ``False`` stores 0, which
+        MCAP defines as "not computed" (readers then skip the check); it saves a pass over
+        the data, e.g. for bags that can be regenerated.
     :param io_thread: hand finished chunks (CRC, compression, file writes) to a background
         thread, so that the caller builds the next ones meanwhile (bulk writers such as
         ``replay``); at most :data:`IO_QUEUE_CHUNKS` wait. An error there is raised by the
@@ -152,7 +155,7 @@ class BagWriter:
     def __init__(self, path: Union[str, Path], *, compression: str = 'none',
                  chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
                  atomic: bool = True, ros_distro: str = 'jazzy',
-                 io_thread: bool = False) -> None:
+                 chunk_crc: bool = True, io_thread: bool = False) -> None:
         self.path = Path(path)
         if compression not in COMPRESSIONS:
             raise BagWriteError(f"{self.path}: compression '{compression}' is not one of "
@@ -168,6 +171,7 @@ class BagWriter:
         self.overwrite = overwrite
         self.atomic = atomic
         self.ros_distro = ros_distro
+        self.chunk_crc = bool(chunk_crc)
         self.file_name = f'{self.path.name}_0.mcap'
         if atomic:
             self._dir = self.path.parent / f'.{self.path.name}.partial-{os.getpid()}'
@@ -528,7 +532,7 @@ class BagWriter:
         """
         view = memoryview(buf)
         data = view[head:head + size]
-        crc = zlib.crc32(data)
+        crc = zlib.crc32(data) if self.chunk_crc else 0
         chunk_start = self._stream.tell()
         if self._compress:
             compressed = self._compress(data)

@@ -283,3 +283,33 @@ def test_records_on_demand_match_arrays(tmp_path: Path, cmd_times: str) -> None:
     with BagReader(tmp_path / 'records' / 'bag') as bag:
         tfs = [bag.decode(m) for m in bag.messages(['/tf'])]
     assert [m['transforms'][0]['transform']['translation']['x'] for m in tfs] == list(range(n))
+
+
+@pytest.mark.parametrize('chunk_crc', [True, False])
+def test_chunk_crc_stored_or_zero(tmp_path: Path, chunk_crc: bool) -> None:
+    """chunk_crc stores each chunk's CRC-32, or 0; the mcap library and rosbags read both."""
+    import zlib
+
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+    from rosbags.rosbag2 import Reader
+
+    out = tmp_path / 'b'
+    n = 2000
+    twist = np.tile(np.frombuffer(_twist_bytes(1.0), np.uint8), (n, 1))
+    with BagWriter(out, chunk_size=8192, chunk_crc=chunk_crc, io_thread=True) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.write_many('/cmd_vel', twist, np.arange(n))
+        w.write('/cmd_vel', _twist_bytes(2.0), n)
+    with open(out / 'b_0.mcap', 'rb') as handle:
+        chunks = [r for r in StreamReader(handle, emit_chunks=True).records
+                  if isinstance(r, Chunk)]
+    assert len(chunks) > 5
+    for chunk in chunks:
+        assert chunk.uncompressed_crc == (zlib.crc32(chunk.data) if chunk_crc else 0)
+    with open(out / 'b_0.mcap', 'rb') as handle:
+        assert sum(1 for _ in make_reader(handle, validate_crcs=True).iter_messages()) == n + 1
+    with Reader(out) as reader:
+        assert sum(1 for _ in reader.messages()) == n + 1
+    with BagReader(out) as bag:
+        assert [m.data for m in bag.messages()][-1] == _twist_bytes(2.0)

@@ -509,3 +509,35 @@ def test_encoded_records_equal_encode_many() -> None:
     lazy.fill(slice(10, 30), wide[:, 5:5 + eager.shape[1]])
     assert np.array_equal(wide[:, 5:5 + eager.shape[1]], eager[10:30])
     assert not wide[:, :5].any() and not wide[:, 5 + eager.shape[1]:].any()
+
+
+def _chunk_crcs(bag: Path) -> List[tuple]:
+    """Return (stored CRC, CRC of the data) of every chunk, read with the mcap library."""
+    import zlib
+
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    with open(next(bag.glob('*.mcap')), 'rb') as handle:
+        records = StreamReader(handle, emit_chunks=True).records
+        return [(r.uncompressed_crc, zlib.crc32(r.data)) for r in records
+                if isinstance(r, Chunk)]
+
+
+def test_chunk_crc_option(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Output chunks carry CRC 0 ('not computed') unless --chunk-crc; both read back."""
+    from mcap.reader import make_reader
+
+    bag = twist_bag(tmp_path / 'in', np.arange(3000) * 0.02, np.full(3000, 0.5),
+                    np.full(3000, 0.2))
+    plain, checked = tmp_path / 'plain', tmp_path / 'checked'
+    assert run_replay([str(bag), '-o', str(plain), '-q'], capsys)[0] == 0
+    assert run_replay([str(bag), '-o', str(checked), '-q', '--chunk-crc'], capsys)[0] == 0
+    crcs = _chunk_crcs(plain)
+    assert len(crcs) > 1 and {stored for stored, _ in crcs} == {0}
+    crcs = _chunk_crcs(checked)
+    assert len(crcs) > 1 and all(stored == actual != 0 for stored, actual in crcs)
+    for out in (plain, checked):
+        with open(next(out.glob('*.mcap')), 'rb') as handle:
+            assert sum(1 for _ in make_reader(handle, validate_crcs=True).iter_messages()) > 9000
+    np.testing.assert_array_equal(odometry(plain)['x'], odometry(checked)['x'])
