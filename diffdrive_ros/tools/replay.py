@@ -561,7 +561,7 @@ def _write_slabs(writer: BagWriter, encoder: MessageEncoder,
 
 def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
            params: Optional[Mapping[str, Any]] = None, strict: bool = False,
-           overwrite: bool = False, compression: str = 'none', chunk_crc: bool = False,
+           overwrite: bool = False, compression: str = 'none', chunk_crc: bool = True,
            ground_truth: Optional[bool] = None, progress: Optional[bool] = None,
            warn: Optional[Callable[[str], None]] = None) -> ReplayResult:
     """
@@ -574,9 +574,9 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
     :param strict: make damage in the input an error instead of a warning.
     :param overwrite: replace an existing output.
     :param compression: output chunk compression (``none``, ``zstd``, ``lz4``).
-    :param chunk_crc: store the output chunks' CRC-32 (off by default: the output can be
-        regenerated, and the checksum is a quarter of the time of a large replay; MCAP's 0
-        means "not computed").
+    :param chunk_crc: store the output chunks' CRC-32, as rosbag2 does (the default); False
+        writes MCAP's 0, "not computed", which saves up to a quarter of a large replay's time
+        but leaves bit flips in the output undetectable.
     :param ground_truth: write ``/ground_truth`` (None: when :func:`realism_on`).
     :param progress: show a progress bar (None: on a terminal, for long bags).
     :param warn: called with each warning line (default: ignored).
@@ -659,9 +659,9 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('--overwrite', action='store_true', help='replace an existing output')
     parser.add_argument('--strict', action='store_true',
                         help='fail on a damaged input instead of keeping what is readable')
-    parser.add_argument('--chunk-crc', action='store_true',
-                        help='store a CRC-32 of every output chunk (default: 0, "not '
-                        'computed"; about a quarter faster on large bags)')
+    parser.add_argument('--no-chunk-crc', dest='chunk_crc', action='store_false',
+                        help='store 0 ("not computed") instead of a CRC-32 of every output '
+                        'chunk: up to a quarter faster on large bags, no corruption check')
     parser.add_argument('--compression', choices=COMPRESSIONS, default='none',
                         help='output chunk compression (default none, as rosbag2)')
     parser.add_argument('--ground-truth', action='store_true', default=None,

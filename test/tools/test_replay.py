@@ -525,14 +525,14 @@ def _chunk_crcs(bag: Path) -> List[tuple]:
 
 
 def test_chunk_crc_option(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    """Output chunks carry CRC 0 ('not computed') unless --chunk-crc; both read back."""
+    """Output chunks carry their CRC-32, or 0 ('not computed') with --no-chunk-crc."""
     from mcap.reader import make_reader
 
     bag = twist_bag(tmp_path / 'in', np.arange(3000) * 0.02, np.full(3000, 0.5),
                     np.full(3000, 0.2))
     plain, checked = tmp_path / 'plain', tmp_path / 'checked'
-    assert run_replay([str(bag), '-o', str(plain), '-q'], capsys)[0] == 0
-    assert run_replay([str(bag), '-o', str(checked), '-q', '--chunk-crc'], capsys)[0] == 0
+    assert run_replay([str(bag), '-o', str(plain), '-q', '--no-chunk-crc'], capsys)[0] == 0
+    assert run_replay([str(bag), '-o', str(checked), '-q'], capsys)[0] == 0
     crcs = _chunk_crcs(plain)
     assert len(crcs) > 1 and {stored for stored, _ in crcs} == {0}
     crcs = _chunk_crcs(checked)
