@@ -38,9 +38,10 @@ def test_play_delivers_messages_and_clock(tmp_path: Path, context: object,
     node = rclpy.create_node('play_test_sub', context=context)
     executor.add_node(node)
     got, clock = [], []
-    node.create_subscription(Twist, '/play_test/vel', lambda m: got.append(m.linear.x), 10)
+    # deep queues: a test executor stalled by the machine's load must not lose messages
+    node.create_subscription(Twist, '/play_test/vel', lambda m: got.append(m.linear.x), 100)
     node.create_subscription(
-        Clock, '/clock', lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 50)
+        Clock, '/clock', lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 1000)
     proc = subprocess.Popen(
         PLAY + [str(bag), '--clock', '100', '--remap', '/cmd_vel:=/play_test/vel',
                 '--wait-for-subscribers', '--delay', '0.5'],
