@@ -32,7 +32,8 @@ import math
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, resolve_frame_prefix, set_yaw
+from diffdrive_ros.frames import OutputFrames
+from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw
 from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns
 from diffdrive_ros.params import BASE_PARAMS, ParameterError
 from geometry_msgs.msg import Twist, TwistStamped
@@ -53,13 +54,6 @@ TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
 _TYPES = {'twist': (Twist, TWIST_TYPE), 'twist_stamped': (TwistStamped, TWIST_STAMPED_TYPE)}
 _THROTTLE_S = 5.0
 _NS = 1_000_000_000
-
-
-def _covariance(diagonal: List[float]) -> np.ndarray:
-    """Return the 6x6 row-major covariance with ``diagonal`` on its diagonal, as 36 floats."""
-    cov = np.zeros(36)
-    cov[::7] = diagonal
-    return cov
 
 
 class BaseNode(SpecNode):
@@ -157,18 +151,15 @@ class BaseNode(SpecNode):
     def _build_messages(self) -> None:
         """Fill every field that does not change per tick; keep handles to the ones that do."""
         p = self.params
-        prefix = resolve_frame_prefix(p['tf_frame_prefix'], self.get_namespace(),
-                                      p['tf_frame_prefix_enable'])
-        self._odom_frame = prefix + p['odom_frame_id']
-        self._base_frame = prefix + p['base_frame_id']
-        pose_cov = _covariance(p['pose_covariance_diagonal'])
-        twist_cov = _covariance(p['twist_covariance_diagonal'])
-
-        self._odom = self._odometry_message(pose_cov, twist_cov)
+        frames = OutputFrames.from_params(p, self.get_namespace())
+        self._odom_frame = frames.odom_frame
+        self._base_frame = frames.base_frame
+        self._odom = self._odometry_message(np.array(frames.pose_covariance),
+                                            np.array(frames.twist_covariance))
         self._truth = self._odometry_message(np.zeros(36), np.zeros(36))
 
         joints = JointState()
-        joints.name = [p['left_wheel_joint'], p['right_wheel_joint']]
+        joints.name = list(frames.joints)
         joints.position = array.array('d', [0.0, 0.0])
         joints.velocity = array.array('d', [0.0, 0.0])
         joints.effort = array.array('d', [0.0, 0.0])

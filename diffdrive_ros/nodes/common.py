@@ -11,9 +11,9 @@ on-set callback and applies accepted changes in the post-set callback, the patte
 and exit code 2. At run time the same value is refused through the ``SetParametersResult`` with
 the same text.
 
-The message helpers (:func:`set_yaw`, :func:`stamp_from_ns`, :func:`time_to_seconds`,
-:func:`resolve_frame_prefix`) write into pre-built messages so a timer callback allocates as
-little as possible.
+The message helpers (:func:`set_yaw`, :func:`stamp_from_ns`, :func:`time_to_seconds`) write
+into pre-built messages so a timer callback allocates as little as possible; frame ids and
+covariances come from the ROS-free :mod:`diffdrive_ros.frames`, which ``replay`` shares.
 """
 
 import math
@@ -404,24 +404,3 @@ def stamp_from_ns(stamp: Any, nanoseconds: int) -> None:
     """
     stamp.sec = nanoseconds // _NS
     stamp.nanosec = nanoseconds % _NS
-
-
-def resolve_frame_prefix(tf_frame_prefix: str, namespace: str, enable: bool = True) -> str:
-    """
-    Resolve the prefix for frame ids as diff_drive_controller (Jazzy) does.
-
-    Disabled: no prefix. Enabled: ``tf_frame_prefix``, or the node namespace when it is empty;
-    a ``~`` in it stands for the namespace; the result never starts with ``/`` and ends with
-    ``/`` unless it is empty. So namespace ``/robot1`` gives ``robot1/`` and ``/`` gives ``''``.
-
-    :param tf_frame_prefix: the parameter value.
-    :param namespace: the node's namespace (``Node.get_namespace()``).
-    :param enable: the ``tf_frame_prefix_enable`` parameter.
-    :returns: the prefix to put before ``odom_frame_id`` and ``base_frame_id``.
-    """
-    if not enable:
-        return ''
-    prefix = tf_frame_prefix or namespace
-    prefix = prefix.replace('~', namespace.strip('/'))
-    prefix = prefix.strip('/')
-    return prefix + '/' if prefix else ''

@@ -59,7 +59,7 @@ from diffdrive_ros.bag.errors import BagCorruptError, BagError, UnknownMessageTy
 from diffdrive_ros.bag.reader import BagReader, BagWarning, RawBatch, TopicInfo, TWIST_TYPES
 from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS, Records
 from diffdrive_ros.core.base import BaseConfig, simulate
-from diffdrive_ros.nodes.common import resolve_frame_prefix
+from diffdrive_ros.frames import OutputFrames
 from diffdrive_ros.params import (
     BASE_PARAMS, load_params_file, ParameterError, parse_assignment, resolve)
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
@@ -160,13 +160,6 @@ def realism_on(config: BaseConfig) -> bool:
 
 # --------------------------------------------------------------------------- messages
 
-def _covariance(diagonal: Sequence[float]) -> List[float]:
-    cov = [0.0] * 36
-    for i, value in enumerate(diagonal):
-        cov[7 * i] = float(value)
-    return cov
-
-
 class EncodedRecords(Records):
     """
     Messages of a :class:`~diffdrive_ros.bag.cdr.FixedLayout` encoded as the writer asks for them.
@@ -202,9 +195,10 @@ class MessageEncoder:
     """
     Encode the node's output messages for many ticks at once.
 
-    The templates mirror ``BaseNode._build_messages``: ``odom`` and ``ground_truth`` carry
-    ``header.frame_id = prefix + odom_frame_id``, ``child_frame_id = prefix + base_frame_id``,
-    the covariance diagonals (ground truth: zero covariance) and the pose as
+    The labels come from :class:`diffdrive_ros.frames.OutputFrames`, as in ``base_node``:
+    ``odom`` and ``ground_truth`` carry ``header.frame_id = prefix + odom_frame_id``,
+    ``child_frame_id = prefix + base_frame_id``, the covariance diagonals (ground truth: zero
+    covariance) and the pose as
     ``z = sin(yaw / 2), w = cos(yaw / 2)``; ``joint_states`` names the two wheel joints, left
     first; ``/tf`` holds one transform odom -> base.
 
@@ -214,24 +208,22 @@ class MessageEncoder:
 
     def __init__(self, params: Mapping[str, Any], namespace: str = '/') -> None:
         """Build the fixed layouts."""
-        prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
-                                      params['tf_frame_prefix_enable'])
-        self.odom_frame = prefix + params['odom_frame_id']
-        self.base_frame = prefix + params['base_frame_id']
+        frames = OutputFrames.from_params(params, namespace)
+        self.odom_frame = frames.odom_frame
+        self.base_frame = frames.base_frame
 
-        def odometry(pose_cov: List[float], twist_cov: List[float]) -> cdr.FixedLayout:
+        def odometry(pose_cov: Sequence[float], twist_cov: Sequence[float]) -> cdr.FixedLayout:
             return cdr.FixedLayout('nav_msgs/msg/Odometry', {
                 'header': {'frame_id': self.odom_frame},
                 'child_frame_id': self.base_frame,
-                'pose': {'pose': {'orientation': {'w': 1.0}}, 'covariance': pose_cov},
-                'twist': {'covariance': twist_cov},
+                'pose': {'pose': {'orientation': {'w': 1.0}}, 'covariance': list(pose_cov)},
+                'twist': {'covariance': list(twist_cov)},
             })
 
-        self.odom = odometry(_covariance(params['pose_covariance_diagonal']),
-                             _covariance(params['twist_covariance_diagonal']))
+        self.odom = odometry(frames.pose_covariance, frames.twist_covariance)
         self.truth = odometry([0.0] * 36, [0.0] * 36)
         self.joints = cdr.FixedLayout('sensor_msgs/msg/JointState', {
-            'name': [params['left_wheel_joint'], params['right_wheel_joint']],
+            'name': list(frames.joints),
             'position': [0.0, 0.0], 'velocity': [0.0, 0.0], 'effort': [0.0, 0.0]})
         self.tf = cdr.FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [{
             'header': {'frame_id': self.odom_frame}, 'child_frame_id': self.base_frame,

@@ -4,7 +4,7 @@ import math
 
 from builtin_interfaces.msg import Time
 from diffdrive_ros.nodes import common
-from diffdrive_ros.nodes.common import make_descriptor, resolve_frame_prefix, SpecNode
+from diffdrive_ros.nodes.common import make_descriptor, SpecNode
 from diffdrive_ros.params import BASE_PARAMS, ParameterError, ParamSpec, spec_map
 from geometry_msgs.msg import Quaternion
 from helpers import spin_until
@@ -199,21 +199,6 @@ def test_run_node_returns_0_after_shutdown() -> None:
 
     assert common.run_node(factory, ['prog']) == 0
     assert created and not rclpy.ok()
-
-
-@pytest.mark.parametrize('prefix, namespace, enable, expected', [
-    ('', '/', True, ''),
-    ('', '/robot1', True, 'robot1/'),
-    ('', '/fleet/robot1', True, 'fleet/robot1/'),
-    ('r2', '/robot1', True, 'r2/'),
-    ('/r2/', '/', True, 'r2/'),
-    ('~/arm', '/robot1', True, 'robot1/arm/'),
-    ('r2', '/robot1', False, ''),
-])
-def test_frame_prefix_like_diff_drive_controller(prefix: str, namespace: str, enable: bool,
-                                                 expected: str) -> None:
-    """tf_frame_prefix, or the namespace when empty; no leading slash, one trailing slash."""
-    assert resolve_frame_prefix(prefix, namespace, enable) == expected
 
 
 @pytest.mark.parametrize('yaw', [0.0, 0.3, -1.2, math.pi / 2, 3.0, -3.1])

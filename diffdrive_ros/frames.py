@@ -1,0 +1,77 @@
+"""
+Frame ids, joint names and covariances of the base's outputs, shared by the node and replay.
+
+``base_node`` (live) and ``replay`` (offline) must label their messages identically, so both
+take them from :class:`OutputFrames`. This module imports nothing from ROS.
+"""
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence, Tuple
+
+
+def resolve_frame_prefix(tf_frame_prefix: str, namespace: str, enable: bool = True) -> str:
+    """
+    Resolve the prefix for frame ids as diff_drive_controller (Jazzy) does.
+
+    Disabled: no prefix. Enabled: ``tf_frame_prefix``, or the node namespace when it is empty;
+    a ``~`` in it stands for the namespace; the result never starts with ``/`` and ends with
+    ``/`` unless it is empty. So namespace ``/robot1`` gives ``robot1/`` and ``/`` gives ``''``.
+
+    :param tf_frame_prefix: the parameter value.
+    :param namespace: the node's namespace (``Node.get_namespace()``).
+    :param enable: the ``tf_frame_prefix_enable`` parameter.
+    :returns: the prefix to put before ``odom_frame_id`` and ``base_frame_id``.
+    """
+    if not enable:
+        return ''
+    prefix = tf_frame_prefix or namespace
+    prefix = prefix.replace('~', namespace.strip('/'))
+    prefix = prefix.strip('/')
+    return prefix + '/' if prefix else ''
+
+
+def covariance(diagonal: Sequence[float]) -> Tuple[float, ...]:
+    """
+    Return the row-major 6x6 covariance with ``diagonal`` on its diagonal, as 36 floats.
+
+    :param diagonal: 6 variances (x, y, z, roll, pitch, yaw or their rates).
+    """
+    cov = [0.0] * 36
+    for i, value in enumerate(diagonal):
+        cov[7 * i] = float(value)
+    return tuple(cov)
+
+
+@dataclass(frozen=True)
+class OutputFrames:
+    """
+    How the base labels ``odom``, ``ground_truth``, ``joint_states`` and ``/tf``.
+
+    :param odom_frame: ``header.frame_id`` of the odometry and parent of the transform.
+    :param base_frame: ``child_frame_id`` of the odometry and child of the transform.
+    :param joints: wheel joint names, ``(left, right)``, in JointState order.
+    :param pose_covariance: 36 floats for ``odom`` (``ground_truth`` carries zeros).
+    :param twist_covariance: 36 floats for ``odom``.
+    """
+
+    odom_frame: str
+    base_frame: str
+    joints: Tuple[str, str]
+    pose_covariance: Tuple[float, ...]
+    twist_covariance: Tuple[float, ...]
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], namespace: str = '/') -> 'OutputFrames':
+        """
+        Build the labels from base parameters (names as in :data:`params.BASE_PARAMS`).
+
+        :param params: the base parameter values.
+        :param namespace: the node namespace, which the frame prefix falls back to.
+        """
+        prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
+                                      params['tf_frame_prefix_enable'])
+        return cls(odom_frame=prefix + params['odom_frame_id'],
+                   base_frame=prefix + params['base_frame_id'],
+                   joints=(params['left_wheel_joint'], params['right_wheel_joint']),
+                   pose_covariance=covariance(params['pose_covariance_diagonal']),
+                   twist_covariance=covariance(params['twist_covariance_diagonal']))

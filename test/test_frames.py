@@ -1,0 +1,39 @@
+"""Output labels shared by base_node and replay (diffdrive_ros.frames); no ROS."""
+
+from diffdrive_ros.frames import covariance, OutputFrames, resolve_frame_prefix
+from diffdrive_ros.params import BASE_PARAMS, resolve
+import pytest
+
+
+@pytest.mark.parametrize('prefix, namespace, enable, expected', [
+    ('', '/', True, ''),
+    ('', '/robot1', True, 'robot1/'),
+    ('', '/fleet/robot1', True, 'fleet/robot1/'),
+    ('r2', '/robot1', True, 'r2/'),
+    ('/r2/', '/', True, 'r2/'),
+    ('~/arm', '/robot1', True, 'robot1/arm/'),
+    ('r2', '/robot1', False, ''),
+])
+def test_frame_prefix_like_diff_drive_controller(prefix: str, namespace: str, enable: bool,
+                                                 expected: str) -> None:
+    """tf_frame_prefix, or the namespace when empty; no leading slash, one trailing slash."""
+    assert resolve_frame_prefix(prefix, namespace, enable) == expected
+
+
+def test_covariance_puts_the_diagonal_on_the_diagonal() -> None:
+    """Six variances land at the row-major 6x6 diagonal, zeros elsewhere."""
+    cov = covariance([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    assert len(cov) == 36
+    assert [cov[7 * i] for i in range(6)] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    assert sum(cov) == 21.0
+
+
+def test_output_frames_from_params_in_a_namespace() -> None:
+    """Frames take the namespace prefix; joints keep left-right order."""
+    params = resolve(BASE_PARAMS, {'left_wheel_joint': 'wl', 'right_wheel_joint': 'wr',
+                                   'base_frame_id': 'base_footprint'})
+    frames = OutputFrames.from_params(params, '/robot1')
+    assert (frames.odom_frame, frames.base_frame) == ('robot1/odom', 'robot1/base_footprint')
+    assert frames.joints == ('wl', 'wr')
+    assert frames.pose_covariance[35] == params['pose_covariance_diagonal'][5]
+    assert OutputFrames.from_params(params).odom_frame == 'odom'
