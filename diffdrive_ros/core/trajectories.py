@@ -492,7 +492,7 @@ class Waypoints(Shape):
         terms = np.empty_like(powers)
         u = powers[1]  # u^1, updated in place
         np.divide(rest, speed0, u)
-        np.minimum(u, hi, u)
+        np.minimum(u, hi, out=u)
         for _ in range(2):
             np.multiply(u, u, powers[2])
             np.multiply(powers[2], u, powers[3])
@@ -505,8 +505,8 @@ class Waypoints(Shape):
             np.subtract(arc, rest, arc)
             np.divide(arc, speed[4], arc)
             np.subtract(u, arc, u)
-            np.maximum(u, lo, u)
-            np.minimum(u, hi, u)
+            np.maximum(u, lo, out=u)
+            np.minimum(u, hi, out=u)
         return j, u, rows
 
     # -- the time scaling s(t) -----------------------------------------------------------------
