@@ -13,7 +13,7 @@ export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export PYTHONUNBUFFERED := 1
 export MPLBACKEND := Agg
 # A domain of this make run's own (pytest picks its own per session, see test/conftest.py).
-ROS_DOMAIN_ID ?= $(shell $(PYTHON) -c 'import os; print(os.getpid() % 90 + 5)')
+ROS_DOMAIN_ID ?= $(shell $(PYTHON) -c "import os; print(os.getpid() % 90 + 5)")
 export ROS_DOMAIN_ID
 
 .PHONY: venv test demo bench lint clean

@@ -6,38 +6,25 @@ subprocess a test starts stays on shared memory with localhost discovery.
 """
 
 import atexit
-import fcntl
 import os
 from pathlib import Path
 import sys
 from typing import Iterator
 
+from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
-os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'SHM'
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+pin_to_this_machine(os.environ)  # FASTDDS_BUILTIN_TRANSPORTS=SHM, LOCALHOST discovery
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 os.environ.setdefault('MPLBACKEND', 'Agg')
 os.environ['PYTHONUNBUFFERED'] = '1'
 
 
-def _claim_domain() -> int:
-    """Hold a lock file for one ROS domain id in 10..99, so parallel sessions never share one."""
-    for domain in list(range(10 + os.getpid() % 90, 100)) + list(range(10, 100)):
-        handle = open(f'/tmp/diffdrive_ros_domain_{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        atexit.register(handle.close)  # keep the lock for the whole session
-        return domain
-    raise RuntimeError('no free ROS domain id in 10..99')
-
-
-os.environ['ROS_DOMAIN_ID'] = str(_claim_domain())
+_domain, _lock = claim_domain()
+atexit.register(_lock.close)  # hold the domain for the whole session
+os.environ['ROS_DOMAIN_ID'] = str(_domain)
 
 
 @pytest.fixture

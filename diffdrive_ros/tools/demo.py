@@ -28,7 +28,6 @@ pinning environment (shared memory only, localhost discovery, this run's ``ROS_D
 
 import argparse
 from dataclasses import dataclass
-import fcntl
 import math
 import os
 from pathlib import Path
@@ -41,6 +40,7 @@ from typing import Any, Dict, IO, List, Optional, Sequence, TextIO, Tuple
 
 import diffdrive_ros
 from diffdrive_ros.params import load_params_file, ParameterError
+from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
 
 #: Topics recorded (those a process does not publish are simply absent from the bag).
 TOPICS = ('cmd_vel', 'odom', 'ground_truth', 'joint_states', 'reference_path', 'reference_pose',
@@ -130,17 +130,11 @@ def executable(name: str) -> Path:
     return path
 
 
-def _claim_domain() -> Tuple[int, Optional[IO[str]]]:
-    """Claim a free ROS domain id (10..99) by a lock file, as the test sessions do."""
-    for domain in list(range(10 + os.getpid() % 90, 100)) + list(range(10, 100)):
-        handle = open(f'/tmp/diffdrive_ros_domain_{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        return domain, handle
-    raise DemoError('config', 'no free ROS domain id in 10..99; set ROS_DOMAIN_ID')
+def _claim_domain_or_fail() -> Tuple[int, IO[str]]:
+    try:
+        return claim_domain()
+    except RuntimeError as err:
+        raise DemoError('config', str(err)) from err
 
 
 def ros_environment() -> Tuple[Dict[str, str], Optional[IO[str]]]:
@@ -152,15 +146,14 @@ def ros_environment() -> Tuple[Dict[str, str], Optional[IO[str]]]:
     :returns: the environment and the domain lock handle (keep it open while running).
     """
     env = dict(os.environ)
-    env['FASTDDS_BUILTIN_TRANSPORTS'] = 'SHM'
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    pin_to_this_machine(env)
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     if sys.prefix not in env['AMENT_PREFIX_PATH'].split(os.pathsep):
         env['AMENT_PREFIX_PATH'] = sys.prefix + os.pathsep + env['AMENT_PREFIX_PATH']
     lock = None
     if not env.get('ROS_DOMAIN_ID', '').strip():
-        domain, lock = _claim_domain()
+        domain, lock = _claim_domain_or_fail()
         env['ROS_DOMAIN_ID'] = str(domain)
     return env, lock
 
