@@ -22,4 +22,5 @@ def test_pin_sets_shared_memory_and_localhost() -> None:
     """The environment for children has shared memory only and localhost discovery."""
     env = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
     pin_to_this_machine(env)
-    assert env == {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    assert env == {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM',
+                   'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
