@@ -12,9 +12,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export PYTHONUNBUFFERED := 1
 export MPLBACKEND := Agg
-# A domain of this make run's own (pytest picks its own per session, see test/conftest.py).
-ROS_DOMAIN_ID ?= $(shell $(PYTHON) -c "import os; print(os.getpid() % 90 + 5)")
-export ROS_DOMAIN_ID
+# ROS_DOMAIN_ID: the test session and demo each claim a free one of their own
+# (diffdrive_ros/tools/local_dds.py) unless it is set.
 
 .PHONY: venv test demo bench lint clean
 

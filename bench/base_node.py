@@ -22,6 +22,7 @@ environment of the working rules (SHM transport, localhost discovery, own domain
 import argparse
 import array
 import json
+import os
 import subprocess
 import sys
 import time
@@ -178,6 +179,13 @@ def _median(values: List[float]) -> float:
 
 def main() -> None:
     """Run the benchmark and print the table."""
+    from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
+
+    pin_to_this_machine(os.environ)  # the children inherit it
+    lock = None
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        domain, lock = claim_domain()
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--rates', type=float, nargs='+', default=[100.0, 1000.0])
     parser.add_argument('--duration', type=float, default=4.0)
@@ -228,6 +236,8 @@ def main() -> None:
     costs = tick_path_cost()
     print('base_node tick path in-process (no executor): ' + ', '.join(
         f'{name} {seconds * 1e6:.1f} us' for name, seconds in costs.items()))
+    if lock is not None:
+        lock.close()
 
 
 if __name__ == '__main__':
