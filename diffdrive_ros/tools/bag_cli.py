@@ -6,8 +6,9 @@ problem, never a traceback.
 """
 
 import argparse
+from contextlib import contextmanager
 import sys
-from typing import Callable, List, NoReturn, Optional
+from typing import Any, Callable, Iterator, List, NoReturn, Optional
 
 from diffdrive_ros.bag.errors import BagError
 
@@ -55,3 +56,30 @@ class ArgumentParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         """Print the error in one line and exit with status 2."""
         fail(self.prog, message)
+
+
+@contextmanager
+def ros_node(prog: str, name: str) -> Iterator[Any]:
+    """
+    Run the body with rclpy initialised and a node ``name``, in the Jazzy ``main()`` shape.
+
+    Ctrl-C (``KeyboardInterrupt``) and an external shutdown end the body quietly; the node is
+    destroyed and rclpy shut down in every case, so a tool exits 0 with no traceback.
+
+    :param prog: the program name, passed to ``rclpy.init``.
+    :param name: the node name.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=[prog])
+    node = None
+    try:
+        node = rclpy.create_node(name)
+        yield node
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

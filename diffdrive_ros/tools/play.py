@@ -17,7 +17,7 @@ from typing import Dict, List, Optional
 
 from diffdrive_ros.bag.errors import UnknownMessageTypeError
 from diffdrive_ros.bag.reader import BagReader, message_class
-from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, parse_remaps, run
+from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, parse_remaps, ros_node, run
 
 PROG = 'play'
 DEFAULT_CLOCK_HZ = 40.0
@@ -104,13 +104,9 @@ def _main(argv: Optional[List[str]]) -> int:
 
 def _play(bag: BagReader, args: object, chosen: Dict[str, type], remaps: Dict[str, str]) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException
 
-    rclpy.init(args=[PROG])
-    node = None
-    try:
+    with ros_node(PROG, 'play') as node:
         from rosgraph_msgs.msg import Clock
-        node = rclpy.create_node('play')
         pubs = {}
         for name, cls in chosen.items():
             qos = qos_from_profiles([] if args.default_qos else list(bag.topics[name].qos))
@@ -133,12 +129,6 @@ def _play(bag: BagReader, args: object, chosen: Dict[str, type], remaps: Dict[st
         report = bag.report()
         if report:
             node.get_logger().warning(report)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
     return 0
 
 

@@ -18,7 +18,7 @@ from typing import Dict, List, Optional
 from diffdrive_ros.bag.errors import BagError, UnknownMessageTypeError
 from diffdrive_ros.bag.reader import message_class
 from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
-from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
+from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, ros_node, run
 
 PROG = 'record'
 
@@ -135,13 +135,9 @@ class _Recorder:
 
 
 def _record(writer: BagWriter, topics: List[str], flush_interval: float) -> int:
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
 
-    rclpy.init(args=[PROG])
-    node = None
-    try:
-        node = rclpy.create_node('record')
+    with ros_node(PROG, 'record') as node:
         recorder = _Recorder(node, writer, topics)
         node.create_timer(0.1, recorder.discover)
         node.create_timer(flush_interval, writer.flush)
@@ -152,12 +148,6 @@ def _record(writer: BagWriter, topics: List[str], flush_interval: float) -> int:
             executor.spin()
         finally:
             executor.shutdown()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
     return 0
 
 
