@@ -23,7 +23,6 @@ setup(
     maintainer_email='maintainers@users.noreply.github.com',
     description='Simulated differential-drive base for ROS 2 Jazzy.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'base_node = diffdrive_ros.nodes.base_node:main',
