@@ -20,7 +20,8 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- The bag tools also need the mcap Python package (PyPI: pip install mcap), which has no
+       rosdep key; rosbag2's MCAP plugin is not needed. -->
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- Only for launch/sim.launch.py (ros2 launch); the executables do not need them. -->
   <exec_depend>launch</exec_depend>
