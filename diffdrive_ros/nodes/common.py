@@ -114,6 +114,21 @@ class SpecNode(Node):
             raise
         self._declaring = False
         self.add_post_set_parameters_callback(self._post_set_parameters)
+        unknown = self.unknown_overrides()
+        if unknown:
+            self.get_logger().warning(
+                'ignoring parameters this node does not have (a typo?): ' + ', '.join(unknown))
+
+    def unknown_overrides(self) -> List[str]:
+        """
+        Return the names given by ``--params-file``/``-p`` that this node does not declare.
+
+        rclpy drops them silently; the node warns once at start so a misspelt name is seen.
+        Names rclpy itself uses (``use_sim_time``, ``qos_overrides.*``...) are not counted.
+        """
+        given = getattr(self, '_parameter_overrides', None) or {}
+        return sorted(name for name in given
+                      if not self.has_parameter(name) and not name.startswith('qos_overrides.'))
 
     # -- hooks for subclasses ------------------------------------------------------------------
 

@@ -225,3 +225,16 @@ def test_time_conversions() -> None:
         common.seconds_to_time(-1.0)
     with pytest.raises(ValueError, match='nan'):
         common.seconds_to_time(float('nan'))
+
+
+def test_unknown_overrides_are_reported(context: object) -> None:
+    """A misspelt name in the overrides is listed (rclpy itself would drop it silently)."""
+    from rclpy.parameter import Parameter
+
+    node = SpecNode('typo_node', BASE_PARAMS, context=context, parameter_overrides=[
+        Parameter('wheel_radious', value=0.1), Parameter('wheel_radius', value=0.1)])
+    try:
+        assert node.unknown_overrides() == ['wheel_radious']
+        assert node.params['wheel_radius'] == 0.1
+    finally:
+        node.destroy_node()
