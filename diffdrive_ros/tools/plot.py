@@ -73,6 +73,7 @@ class Series:
     :param cmd: ``(K, 2)`` commanded ``[v, omega]``.
     :param wheel_t: joint state times, s.
     :param wheel_speeds: ``(J, 2)`` wheel speeds ``[left, right]``, rad/s.
+    :param wheel_efforts: ``(J, 2)`` wheel torques ``[left, right]``, N m (NaN where absent).
     :param counts: messages per topic in the bag (topic names without the leading slash).
     """
 
@@ -87,6 +88,7 @@ class Series:
     cmd: Optional[np.ndarray] = None
     wheel_t: Optional[np.ndarray] = None
     wheel_speeds: Optional[np.ndarray] = None
+    wheel_efforts: Optional[np.ndarray] = None
     counts: Dict[str, int] = field(default_factory=dict)
 
     @property
@@ -172,7 +174,7 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
     tracks: Dict[str, List[Tuple[float, ...]]] = {}
     ref: List[Tuple[float, ...]] = []
     cmd: List[Tuple[float, float, float]] = []
-    wheels: List[Tuple[float, float, float]] = []
+    wheels: List[Tuple[float, float, float, float, float]] = []
     path = None
     path_time = -math.inf
     counts: Dict[str, int] = {}
@@ -197,8 +199,9 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
         elif name == CMD_VEL and msgtype == 'geometry_msgs/msg/TwistStamped':
             cmd.append((t, *_twist2d(_get(msg, 'twist'))))
         elif name == JOINT_STATES and msgtype == 'sensor_msgs/msg/JointState':
-            wheels.append((t, *_wheel_pair(list(_get(msg, 'name')),
-                                           list(_get(msg, 'velocity')))))
+            names = list(_get(msg, 'name'))
+            wheels.append((t, *_wheel_pair(names, list(_get(msg, 'velocity'))),
+                           *_wheel_pair(names, list(_get(msg, 'effort')))))
     if want not in tracks:
         listed = ', '.join(f'/{n} ({types[n]})' for n in sorted(types)) or 'none'
         raise PlotError(f"{source}: no {ODOMETRY_TYPE} messages on topic '/{want}'; "
@@ -220,7 +223,10 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
         series.cmd_t, series.cmd = a[:, 0] - t0, a[:, 1:]
     if wheels:
         a = _by_time(wheels)
-        series.wheel_t, series.wheel_speeds = a[:, 0] - t0, a[:, 1:]
+        series.wheel_t, series.wheel_speeds = a[:, 0] - t0, a[:, 1:3]
+        efforts = a[:, 3:5]
+        if np.any(np.nan_to_num(efforts) != 0.0):  # the dynamic model publishes torques
+            series.wheel_efforts = efforts
     return series
 
 
@@ -407,6 +413,8 @@ def plot_tracking(series: Series, out: Path) -> Path:
     panels += ['v', 'omega']
     if series.wheel_t is not None:
         panels.append('wheels')
+    if series.wheel_efforts is not None:
+        panels.append('efforts')
     fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.0 * len(panels) + 0.7), dpi=110,
                              sharex=True, squeeze=False)
     for ax, panel in zip(axes[:, 0], panels):
@@ -426,10 +434,10 @@ def plot_tracking(series: Series, out: Path) -> Path:
                         lw=1.2 if i == 0 else 0.9, label='achieved, ' + _label(name))
             ax.set_ylabel('v [m/s]' if k == 0 else 'omega\n[rad/s]')
         else:
-            ax.plot(series.wheel_t, series.wheel_speeds[:, 0], color='tab:purple',
-                    label='left')
-            ax.plot(series.wheel_t, series.wheel_speeds[:, 1], color='tab:red', label='right')
-            ax.set_ylabel('wheel speed\n[rad/s]')
+            values = series.wheel_speeds if panel == 'wheels' else series.wheel_efforts
+            ax.plot(series.wheel_t, values[:, 0], color='tab:purple', label='left')
+            ax.plot(series.wheel_t, values[:, 1], color='tab:red', label='right')
+            ax.set_ylabel('wheel speed\n[rad/s]' if panel == 'wheels' else 'wheel torque\n[N m]')
         ax.grid(True, alpha=0.3)
         ax.axhline(0.0, color='0.6', lw=0.6)
         ax.legend(loc='upper right', fontsize=7)

@@ -209,7 +209,26 @@ def test_bag_from_replay(tmp_path: Path) -> None:
     assert_png(tmp_path / 'figs' / 'tracking.png')
     series = plot.load(str(replayed))
     assert series.cmd is not None and series.wheel_speeds is not None
+    assert series.wheel_efforts is None  # the kinematic model has no torques to draw
     radius = np.hypot(series.odom.pose[:, 0], series.odom.pose[:, 1] - SPEED / 0.5)
     np.testing.assert_allclose(radius, SPEED / 0.5, atol=1e-3)
     # It went round: at least 0.5 rad/s for the 4 s of commands.
     assert np.ptp(np.unwrap(series.odom.pose[:, 2])) >= 0.5 * 3.98 - 1e-6
+
+
+def test_dynamic_replay_draws_the_wheel_torques(tmp_path: Path) -> None:
+    """A replay with ``model: dynamic`` carries JointState effort; plot reads and draws it."""
+    commands = write_bag(tmp_path / 'cmds', odom=False, reference=False, omega=0.5)
+    replayed = tmp_path / 'replayed'
+    exe = Path(sys.executable).parent / 'replay'
+    result = subprocess.run([str(exe), str(commands), '-o', str(replayed), '-q',
+                             '-p', 'model:=dynamic', '-p', 'max_wheel_torque:=0.5'],
+                            capture_output=True, text=True, env=ros_env(), timeout=120)
+    assert result.returncode == 0, result.stderr
+    series = plot.load(str(replayed))
+    assert series.wheel_efforts is not None
+    # the step from rest saturates a wheel at the torque limit, then the torques fall back
+    assert np.nanmax(np.abs(series.wheel_efforts)) == pytest.approx(0.5)
+    assert abs(series.wheel_efforts[-1]).max() < 0.5
+    plot.write_figures(series, tmp_path / 'figs')
+    assert_png(tmp_path / 'figs' / 'tracking.png')
