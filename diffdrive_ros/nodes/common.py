@@ -27,7 +27,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -272,7 +272,7 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
     """
     Run one node until SIGINT/SIGTERM, in the Jazzy ``main()`` shape; return the exit code.
 
-    ``rclpy.init(args)``, create the node, ``rclpy.spin`` it; ``KeyboardInterrupt`` and
+    ``rclpy.init(args)``, create the executor and the node, spin; ``KeyboardInterrupt`` and
     ``ExternalShutdownException`` end the spin quietly; ``finally`` destroys the node and calls
     ``rclpy.try_shutdown()``. A :class:`ParameterError` while the node is created (a bad
     override) or a ROS argument error is written to stderr as one line; the code is then 2.
@@ -300,11 +300,16 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
         except RuntimeError as err:  # rcl's argument parser (RCLError), e.g. a missing file
             sys.stderr.write(f'{name}: {_one_line(err)}\n')
             return 2
+        executor = None
         try:
             if not received:  # a signal before rclpy's handlers were in place: stop now
+                # The executor exists before the node says it is ready, so a signal that
+                # shuts the context down after that never meets a half-built executor.
+                executor = SingleThreadedExecutor()
                 node = node_factory()
             if not received:
-                rclpy.spin(node)
+                executor.add_node(node)
+                executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except ParameterError as err:
@@ -315,6 +320,8 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
                 raise
             # A signal shut the context down while the node was being built: a clean stop.
         finally:
+            if executor is not None:
+                executor.shutdown()
             if node is not None:
                 node.destroy_node()
             _try_shutdown()

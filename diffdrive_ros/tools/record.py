@@ -138,13 +138,14 @@ def _record(writer: BagWriter, topics: List[str], flush_interval: float) -> int:
     from rclpy.executors import SingleThreadedExecutor
 
     with ros_node(PROG, 'record') as node:
-        recorder = _Recorder(node, writer, topics)
-        node.create_timer(0.1, recorder.discover)
-        node.create_timer(flush_interval, writer.flush)
-        node.get_logger().info(f'recording to {writer.path}; waiting for {", ".join(topics)}')
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        executor = SingleThreadedExecutor()  # before the first log line: see nodes.common
         try:
+            recorder = _Recorder(node, writer, topics)
+            node.create_timer(0.1, recorder.discover)
+            node.create_timer(flush_interval, writer.flush)
+            node.get_logger().info(
+                f'recording to {writer.path}; waiting for {", ".join(topics)}')
+            executor.add_node(node)
             executor.spin()
         finally:
             executor.shutdown()
