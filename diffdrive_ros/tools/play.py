@@ -13,7 +13,7 @@ Equivalent on a ROS machine: ``ros2 bag play BAG --rate R --loop --topics ... --
 
 import sys
 import time
-from typing import Dict, List, Optional
+from typing import Any, Dict, Iterable, List, Optional
 
 from diffdrive_ros.bag.errors import UnknownMessageTypeError
 from diffdrive_ros.bag.reader import BagReader, message_class
@@ -126,10 +126,29 @@ def _play(bag: BagReader, args: object, chosen: Dict[str, type], remaps: Dict[st
             _play_once(bag, args, pubs, clock_pub, Clock, start)
             if not args.loop or not rclpy.ok():
                 break
+        _wait_for_acks(node, pubs.values())
         report = bag.report()
         if report:
             node.get_logger().warning(report)
     return 0
+
+
+def _wait_for_acks(node: Any, publishers: Iterable[Any], timeout: float = 2.0) -> None:
+    """
+    Give reliable subscribers the last messages before the process exits.
+
+    A publisher that exits right after its last ``publish`` can take unsent samples with it.
+
+    :param node: the node, for the log.
+    :param publishers: the topic publishers.
+    :param timeout: how long to wait for each, s.
+    """
+    from rclpy.duration import Duration
+
+    for pub in publishers:
+        if not pub.wait_for_all_acked(Duration(seconds=timeout)):
+            node.get_logger().warning(f'{pub.topic_name}: not every subscriber acknowledged '
+                                      f'the last messages within {timeout:g} s')
 
 
 def _play_once(bag: BagReader, args: object, pubs: dict, clock_pub: object, clock_type: type,
