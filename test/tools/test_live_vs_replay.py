@@ -139,22 +139,17 @@ def _replay(bag: Path, out: Path) -> np.ndarray:
     return last_pose(out)
 
 
-@pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),
-                    reason='play / record are not installed')
-def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path) -> None:
-    """Final poses within 1 cm and 0.01 rad (see the module docstring for why)."""
-    bag = teleop_bag(tmp_path / 'teleop')
-    offline = _replay(bag, tmp_path / 'offline')
-    assert np.hypot(*offline[:2]) > 3.0  # the bag really goes somewhere
-
+def _live_run(bag: Path, out: Path) -> Tuple[np.ndarray, Path]:
+    """Play ``bag`` into a live base_node under sim time, record it; return the last pose."""
+    out.mkdir()
     env = ros_env()
-    logs = {name: open(tmp_path / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
+    logs = {name: open(out / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
     node = subprocess.Popen(
         [str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
          '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped'],
         env=env, stdout=logs['node'], stderr=subprocess.STDOUT)
     recorder = subprocess.Popen(
-        [str(BIN / 'record'), '-o', str(tmp_path / 'live'), '/odom', '/cmd_vel'],
+        [str(BIN / 'record'), '-o', str(out / 'live'), '/odom', '/cmd_vel'],
         env=env, stdout=logs['record'], stderr=subprocess.STDOUT)
     try:
         time.sleep(3.0)  # discovery; the bag starts with 2 s of zero commands as well
@@ -162,24 +157,51 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path) -> None:
             [str(BIN / 'play'), str(bag), '--clock', str(CLOCK_HZ), '--delay', '2',
              '--rate', str(RATE)],
             env=env, stdout=logs['play'], stderr=subprocess.STDOUT, timeout=400)
-        assert play.returncode == 0, (tmp_path / 'play.log').read_text()
+        assert play.returncode == 0, (out / 'play.log').read_text()
         time.sleep(1.0)
     finally:
         _stop(recorder)
         _stop(node)
         for handle in logs.values():
             handle.close()
-    assert recorder.returncode == 0, (tmp_path / 'record.log').read_text()
-    live = last_pose(tmp_path / 'live')
-    dp, dyaw = pose_error(live, offline)
-    print(f'live {live}, offline {offline}: {dp * 1000:.2f} mm, {dyaw * 1000:.2f} mrad')
+    assert recorder.returncode == 0, (out / 'record.log').read_text()
+    return last_pose(out / 'live'), out / 'live'
+
+
+#: Live runs allowed: a second one only when the first missed the tolerance (see below).
+ATTEMPTS = 2
+
+
+@pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),
+                    reason='play / record are not installed')
+def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path) -> None:
+    """
+    Final poses within 1 cm and 0.01 rad (see the module docstring for why).
+
+    The live run depends on the machine: when it is heavily loaded (two test suites at once
+    were seen to do it), a command can reach the node's executor after the tick that should
+    take it, which is a different input, not a different base. So a miss is followed by one
+    more, independent live run, and the test passes only if a live run agrees; every attempt
+    is printed. A base that really differs from replay misses in every attempt.
+    """
+    bag = teleop_bag(tmp_path / 'teleop')
+    offline = _replay(bag, tmp_path / 'offline')
+    assert np.hypot(*offline[:2]) > 3.0  # the bag really goes somewhere
+
+    for attempt in range(1, ATTEMPTS + 1):
+        live, live_bag = _live_run(bag, tmp_path / f'attempt{attempt}')
+        dp, dyaw = pose_error(live, offline)
+        print(f'attempt {attempt}: live {live}, offline {offline}: {dp * 1000:.2f} mm, '
+              f'{dyaw * 1000:.2f} mrad')
+        if dp < 0.01 and dyaw < 0.01:
+            break
     assert dp < 0.01 and dyaw < 0.01
 
     # acceptance: the bag recorded from the live node replays, and its odometry matches
-    with BagReader(bag) as src, BagReader(tmp_path / 'live') as rec:
+    with BagReader(bag) as src, BagReader(live_bag) as rec:
         # the first commands (2 s of zeros, at rest) may go out before record subscribes
         assert rec.topics['/cmd_vel'].count >= src.topics['/cmd_vel'].count - 20
-    rerun = _replay(tmp_path / 'live', tmp_path / 'rerun')
+    rerun = _replay(live_bag, tmp_path / 'rerun')
     dp2, dyaw2 = pose_error(rerun, live)
     print(f'replay of the recorded bag {rerun}: {dp2 * 1000:.2f} mm, {dyaw2 * 1000:.2f} mrad')
     assert dp2 < 0.01 and dyaw2 < 0.01
