@@ -26,3 +26,25 @@ def spin_until(executor: object, predicate: Callable[[], bool], timeout: float =
             return True
         executor.spin_once(timeout_sec=0.02)
     return bool(predicate())
+
+
+def drive_clock(executor: object, publisher: object, nodes: list, ns: int) -> None:
+    """
+    Publish ``/clock`` = ``ns`` until every node's clock reads it (sim time driven by a test).
+
+    :param executor: spins the nodes.
+    :param publisher: a ``rosgraph_msgs/Clock`` publisher on ``/clock``.
+    :param nodes: the nodes under ``use_sim_time``.
+    :param ns: the time, nanoseconds.
+    """
+    from rosgraph_msgs.msg import Clock
+
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+
+    def arrived() -> bool:
+        if all(n.get_clock().now().nanoseconds == ns for n in nodes):
+            return True
+        publisher.publish(msg)
+        return False
+    assert spin_until(executor, arrived), f'/clock {ns} never reached {len(nodes)} node(s)'

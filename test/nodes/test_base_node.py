@@ -18,7 +18,7 @@ from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.common import quaternion_to_yaw
 from diffdrive_ros.params import BASE_PARAMS, ParameterError, spec_map
 from geometry_msgs.msg import Twist, TwistStamped
-from helpers import ros_env, spin_until
+from helpers import drive_clock, ros_env, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
@@ -81,15 +81,7 @@ class Rig:
     def set_clock(self, ns: int) -> None:
         """Publish /clock = ns until the base node's clock reads it."""
         self.now = ns
-        msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(ns, NS)
-
-        def arrived() -> bool:
-            if self.base.get_clock().now().nanoseconds == ns:
-                return True
-            self.clock_pub.publish(msg)
-            return False
-        assert spin_until(self.executor, arrived), f'/clock {ns} never reached the node'
+        drive_clock(self.executor, self.clock_pub, [self.base], ns)
 
     def wait_odom(self, stamp: int) -> Odometry:
         """Spin until odom stamped ``stamp`` (and the matching joint state) arrived."""

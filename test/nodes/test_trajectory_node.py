@@ -21,7 +21,7 @@ from diffdrive_ros.nodes.trajectory_node import LATCHED, TrajectoryNode
 from diffdrive_ros.params import ParameterError
 from diffdrive_ros.trajectory_params import TRAJECTORY_PARAMS
 from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped
-from helpers import ros_env, spin_until
+from helpers import drive_clock, ros_env, spin_until
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 import pytest
@@ -98,16 +98,8 @@ class Rig:
     def set_clock(self, ns: int) -> None:
         """Publish /clock = ns until every node's clock reads it."""
         self.now = ns
-        msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(ns, NS)
-        sims = [n for n in (self.base, self.traj) if n is not None]
-
-        def arrived() -> bool:
-            if all(n.get_clock().now().nanoseconds == ns for n in sims):
-                return True
-            self.clock_pub.publish(msg)
-            return False
-        assert spin_until(self.executor, arrived), f'/clock {ns} never reached the nodes'
+        drive_clock(self.executor, self.clock_pub,
+                    [n for n in (self.base, self.traj) if n is not None], ns)
 
     def wait_tick(self, ns: int) -> None:
         """Spin until both nodes ticked at ``ns`` and the base handled the new command."""

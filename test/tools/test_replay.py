@@ -378,15 +378,20 @@ def _chunked_bag(tmp_path: Path) -> Path:
                      chunk_size=2000)
 
 
+def _chunks(bag: Path) -> list:
+    """Return the chunk records of a bag's first file, in file order."""
+    with BagReader(bag) as reader:
+        return [item for kind, item in reader._files[0].items if kind == 'chunk']
+
+
 def test_corrupt_chunk_keeps_the_rest_or_fails_in_strict_mode(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """A chunk failing its CRC is skipped with a count of lost messages; --strict refuses."""
     bag = _chunked_bag(tmp_path)
     mcap = bag / 'in_0.mcap'
-    with BagReader(bag) as reader:
-        chunks = [item for kind, item in reader._files[0].items if kind == 'chunk']
-        victim = chunks[len(chunks) // 2]
-        offset, lost = victim.data_offset + 100, victim.count
+    chunks = _chunks(bag)
+    victim = chunks[len(chunks) // 2]
+    offset, lost = victim.data_offset + 100, victim.count
     data = bytearray(mcap.read_bytes())
     data[offset] ^= 0xFF
     mcap.write_bytes(bytes(data))
@@ -405,10 +410,9 @@ def test_truncated_bag_keeps_messages_before_the_damage(
     """A file cut inside a chunk keeps every complete chunk before the cut; --strict refuses."""
     bag = _chunked_bag(tmp_path)
     mcap = bag / 'in_0.mcap'
-    with BagReader(bag) as reader:
-        chunks = [item for kind, item in reader._files[0].items if kind == 'chunk']
-        cut = chunks[5].offset + 50
-        kept = sum(c.count for c in chunks[:5])
+    chunks = _chunks(bag)
+    cut = chunks[5].offset + 50
+    kept = sum(c.count for c in chunks[:5])
     mcap.write_bytes(mcap.read_bytes()[:cut])
     (bag / 'metadata.yaml').unlink()  # as a killed recorder leaves it
     line = _bad([str(bag), '-o', str(tmp_path / 'strict'), '--strict'], capsys)
