@@ -1,7 +1,8 @@
 """
 rosbag2-compatible MCAP reading and writing; knows nothing of kinematics.
 
-:class:`BagWriter` writes the layout ``ros2 bag record -s mcap`` writes in Jazzy,
+:class:`BagWriter` (in bulk, with numpy) and :class:`StreamWriter` (one message at a time, on
+the ``mcap`` library's writer) write the layout ``ros2 bag record -s mcap`` writes in Jazzy,
 :class:`BagReader` reads it (and bags from rosbags, mcap-ros2-support, killed recorders), and
 :mod:`diffdrive_ros.bag.cdr` encodes and decodes CDR, including numpy bulk paths.
 """
@@ -11,10 +12,10 @@ from diffdrive_ros.bag.errors import (
     UnknownMessageTypeError)
 from diffdrive_ros.bag.reader import (
     BagMessage, BagReader, BagWarning, message_class, RawBatch, TopicInfo, TwistBatch)
-from diffdrive_ros.bag.writer import BagWriter
+from diffdrive_ros.bag.writer import BagWriter, StreamWriter
 
 __all__ = [
     'BagCorruptError', 'BagError', 'BagExistsError', 'BagMessage', 'BagNotFoundError',
     'BagReader', 'BagWarning', 'BagWriteError', 'BagWriter', 'NotMcapError', 'RawBatch',
-    'TopicInfo', 'TwistBatch', 'UnknownMessageTypeError', 'message_class',
+    'StreamWriter', 'TopicInfo', 'TwistBatch', 'UnknownMessageTypeError', 'message_class',
 ]

@@ -1,22 +1,23 @@
 """
-A small CDR codec (XCDR1, little endian) driven by ``.msg`` definitions, plus numpy fast paths.
+CDR (XCDR1, little endian) in bulk with numpy: many messages encoded or decoded at once.
 
 ROS 2 serializes a message as a 4-byte encapsulation header (``00 01 00 00``, CDR little endian)
 followed by its fields in order; a primitive of size n is aligned to n bytes counted from the end
 of the header, strings are a ``uint32`` length (including the NUL), the bytes and a NUL, sequences
 are a ``uint32`` count then their elements, fixed arrays their elements only.
 
-:func:`encode` / :func:`decode` work from the definitions in :mod:`diffdrive_ros.bag.schema`, so
-messages whose Python classes are not installed (``tf2_msgs/msg/TFMessage``) can be written and
-read. Decoded messages are plain dicts. :class:`FixedLayout` encodes many messages whose strings
-and array lengths are fixed (Odometry, JointState, TFMessage) into one numpy array at once;
+One message at a time is ``rclpy.serialization``'s job; this module keeps only what it does
+not do. :class:`FixedLayout` lays a message type out from its ``.msg`` definition in
+:mod:`diffdrive_ros.bag.schema` (so types whose Python classes are not installed, such as
+``tf2_msgs/msg/TFMessage``, can be written) and encodes many messages whose strings and array
+lengths are fixed (Odometry, JointState, TFMessage) into one numpy array at once;
 :func:`twist_records` decodes many Twist/TwistStamped records at once.
 """
 
 import struct
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Dict, Mapping, Optional, Tuple
 
-from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg, parse_msg_text
+from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg
 import numpy as np
 
 ENCAPSULATION_CDR_LE = b'\x00\x01\x00\x00'
@@ -38,12 +39,8 @@ class CdrError(ValueError):
     """Data that cannot be encoded or decoded as the given message type."""
 
 
-def _fields(type_name: str, definitions: Optional[Mapping[str, str]] = None
-            ) -> Tuple[Field, ...]:
-    if definitions is not None and type_name in definitions:
-        fields = parse_msg_text(type_name, definitions[type_name])
-    else:
-        fields = parse_msg(type_name)
+def _fields(type_name: str) -> Tuple[Field, ...]:
+    fields = parse_msg(type_name)
     if not fields:
         return (Field('structure_needs_at_least_one_member', 'uint8'),)
     return fields
@@ -60,16 +57,14 @@ def _get(value: Any, name: str) -> Any:
 class _Encoder:
     """Serializes into a bytearray; optionally records where each numeric leaf lands."""
 
-    def __init__(self, leaves: Optional[Dict[str, Tuple[int, str, int]]] = None,
-                 padding: int = 0) -> None:
+    def __init__(self, leaves: Optional[Dict[str, Tuple[int, str, int]]] = None) -> None:
         self.buf = bytearray(ENCAPSULATION_CDR_LE)
         self.leaves = leaves
-        self.pad = bytes([padding])
 
     def align(self, size: int) -> None:
         pad = -(len(self.buf) - 4) % size
         if pad:
-            self.buf.extend(self.pad * pad)
+            self.buf.extend(bytes(pad))
 
     def primitive(self, ptype: str, value: Any, path: str) -> None:
         if ptype in ('string', 'wstring'):
@@ -158,103 +153,6 @@ def _scalar_default(ptype: str, text: str) -> Any:
     if ptype in ('float32', 'float64'):
         return float(text)
     return int(text, 0)
-
-
-def encode(type_name: str, value: Any, *, padding: int = 0) -> bytes:
-    """
-    Serialize ``value`` (a dict, or an object with the fields as attributes) as ``type_name``.
-
-    Missing fields are zero / empty. The output is exactly the data, without the slack that
-    rmw_fastrtps may add at the end (it sizes buffers by an estimate), and alignment padding is
-    ``padding`` (0; other values let tests find the padding bytes).
-
-    :raises CdrError: if a value does not fit its field.
-    :raises SchemaError: if the type is unknown.
-    """
-    enc = _Encoder(padding=padding)
-    enc.message(full_type_name(type_name), value, '')
-    return bytes(enc.buf)
-
-
-# --------------------------------------------------------------------------- decoder
-
-class _Decoder:
-
-    def __init__(self, data: bytes, definitions: Optional[Mapping[str, str]] = None) -> None:
-        self.definitions = definitions
-        if len(data) < 4:
-            raise CdrError(f'{len(data)} bytes is too short for a CDR message')
-        if bytes(data[:2]) not in _ENCAPSULATIONS_LE:
-            raise CdrError(f'unsupported CDR encapsulation {bytes(data[:4]).hex()}')
-        self.data = memoryview(data)
-        self.pos = 4
-
-    def align(self, size: int) -> None:
-        self.pos += -(self.pos - 4) % size
-
-    def take(self, size: int) -> memoryview:
-        end = self.pos + size
-        if end > len(self.data):
-            raise CdrError(f'message truncated: need {end} bytes, have {len(self.data)}')
-        chunk = self.data[self.pos:end]
-        self.pos = end
-        return chunk
-
-    def primitive(self, ptype: str) -> Any:
-        if ptype in ('string', 'wstring'):
-            return self.string()
-        fmt, size = _PRIMITIVES[ptype]
-        self.align(size)
-        return struct.unpack('<' + fmt, self.take(size))[0]
-
-    def string(self) -> str:
-        self.align(4)
-        (length,) = struct.unpack('<I', self.take(4))
-        raw = bytes(self.take(length))
-        return raw[:-1].decode('utf-8') if length else ''
-
-    def primitive_array(self, ptype: str, count: int) -> List[Any]:
-        if ptype in ('string', 'wstring'):
-            return [self.string() for _ in range(count)]
-        if count == 0:
-            return []
-        _, size = _PRIMITIVES[ptype]
-        self.align(size)
-        array = np.frombuffer(self.take(size * count), dtype=_NUMPY_DTYPES[ptype])
-        return array.tolist()
-
-    def message(self, type_name: str) -> Dict[str, Any]:
-        out: Dict[str, Any] = {}
-        for f in _fields(type_name, self.definitions):
-            if f.array is None:
-                out[f.name] = self.primitive(f.type) if f.is_primitive else self.message(f.type)
-                continue
-            if f.array >= 0:
-                count = f.array
-            else:
-                self.align(4)
-                (count,) = struct.unpack('<I', self.take(4))
-                if count > len(self.data):
-                    raise CdrError(f'{f.name}: sequence length {count} exceeds the message')
-            if f.is_primitive:
-                out[f.name] = self.primitive_array(f.type, count)
-            else:
-                out[f.name] = [self.message(f.type) for _ in range(count)]
-        return out
-
-
-def decode(type_name: str, data: bytes, *, definitions: Optional[Mapping[str, str]] = None
-           ) -> Dict[str, Any]:
-    """
-    Deserialize CDR ``data`` as ``type_name`` into nested dicts and lists.
-
-    :param definitions: full type name -> ``.msg`` text, used before the installed files
-        (e.g. :func:`diffdrive_ros.bag.schema.split_definition` of a bag's schema).
-
-    :raises CdrError: if the data is truncated or not little-endian CDR.
-    :raises SchemaError: if the type is unknown.
-    """
-    return _Decoder(data, definitions).message(full_type_name(type_name))
 
 
 # --------------------------------------------------------------------------- fast paths

@@ -221,9 +221,9 @@ class _File:
                 elif op == 0x02 or (op == 0x0F and not summary):
                     return  # footer / data end
                 elif op == 0x03:
-                    self._schema(rec)
+                    self.read_schema(rec)
                 elif op == 0x04:
-                    self._channel(rec)
+                    self.read_channel(rec)
                 elif op == 0x05 and not summary:
                     self.items.append(('message', pos))
                 elif op == 0x06 and not summary:
@@ -251,14 +251,16 @@ class _File:
         self.damage = f'{self.path}: {text}'
         self.damage_offset = pos
 
-    def _schema(self, rec: memoryview) -> None:
+    def read_schema(self, rec: memoryview) -> None:
+        """Add the Schema record ``rec`` (its body); raises ValueError if it is malformed."""
         (sid,) = _U16.unpack_from(rec, 0)
         name, p = _string(rec, 2)
         encoding, p = _string(rec, p)
         data, _ = _bytes(rec, p)
         self.schemas[sid] = (name, encoding, data)
 
-    def _channel(self, rec: memoryview) -> None:
+    def read_channel(self, rec: memoryview) -> None:
+        """Add the Channel record ``rec`` (its body); raises ValueError if it is malformed."""
         cid, sid = struct.unpack_from('<HH', rec, 0)
         topic, p = _string(rec, 4)
         encoding, p = _string(rec, p)
@@ -661,35 +663,25 @@ class BagReader:
 
     # ------------------------------------------------------------------ decoding
 
-    def message_class(self, msgtype: str) -> Optional[type]:
-        """Return the installed Python class of ``msgtype``, or ``None``."""
-        return message_class(msgtype)
-
     def decode(self, message: BagMessage) -> Any:
         """
-        Deserialize a message: an rclpy message object when its class is installed, else dicts.
+        Deserialize a message into an instance of its installed rclpy message class.
 
-        :raises UnknownMessageTypeError: if the type is neither installed nor defined in the bag.
+        :raises UnknownMessageTypeError: if the type's Python class is not installed.
+        :raises BagCorruptError: if the data does not deserialize as that type.
         """
         cls = message_class(message.type) if message.type else None
-        if cls is not None:
-            from rclpy.serialization import deserialize_message
-            return deserialize_message(message.data, cls)
-        info = self.topics.get(message.topic)
-        definitions = None
-        if info is not None and info.definition:
-            try:
-                definitions = schema_mod.split_definition(message.type, info.definition)
-            except schema_mod.SchemaError:
-                definitions = None
-        try:
-            return cdr.decode(message.type, message.data, definitions=definitions)
-        except schema_mod.SchemaError as err:
+        if cls is None:
             raise UnknownMessageTypeError(
-                f"{self.path}: unknown message type '{message.type}' on topic "
-                f"'{message.topic}'") from err
-        except cdr.CdrError as err:
-            raise BagCorruptError(f"{self.path}: topic '{message.topic}': {err}") from err
+                f"{self.path}: topic '{message.topic}': message type '{message.type}' is not "
+                'installed')
+        from rclpy.serialization import deserialize_message
+        try:
+            return deserialize_message(message.data, cls)
+        except (RuntimeError, ValueError) as err:  # rclpy: RMWError, UnicodeDecodeError
+            raise BagCorruptError(f"{self.path}: topic '{message.topic}': a message at "
+                                  f'{message.log_time_ns} ns does not deserialize as '
+                                  f'{message.type}') from err
 
     def report(self) -> Optional[str]:
         """Return a one-line account of lost messages after reading, or ``None``."""
@@ -701,13 +693,20 @@ class BagReader:
 
 
 def message_class(msgtype: str) -> Optional[type]:
-    """Return the installed Python message class for ``pkg/msg/Type``, or ``None``."""
+    """
+    Return the installed Python message class for ``pkg/msg/Type``, or ``None``.
+
+    The lookup ``rosidl_runtime_py.utilities.get_message`` does (import ``pkg.msg``, take the
+    class), which the PyPI wheels do not ship; a class without type support is ``None`` too.
+    """
     try:
         pkg, ns, name = schema_mod.split_type_name(msgtype)
-        module = importlib.import_module(f'{pkg}.{ns}')
-        return getattr(module, name)
-    except (schema_mod.SchemaError, ImportError, AttributeError):
+        cls = getattr(importlib.import_module(f'{pkg}.{ns}'), name)
+        from rclpy.type_support import check_is_valid_msg_type
+        check_is_valid_msg_type(cls)
+    except (schema_mod.SchemaError, ImportError, AttributeError, RuntimeError):
         return None
+    return cls
 
 
 def _pack(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray
@@ -776,9 +775,9 @@ def _chunk_messages(arr: np.ndarray, f: _File, wanted: Optional[set], chunk: _Ch
         if pos + 9 + length > n:
             raise ValueError(f'record at chunk byte {pos} runs past the chunk')
         if op == 0x03:
-            f._schema(view[pos + 9:pos + 9 + length])
+            f.read_schema(view[pos + 9:pos + 9 + length])
         elif op == 0x04:
-            f._channel(view[pos + 9:pos + 9 + length])
+            f.read_channel(view[pos + 9:pos + 9 + length])
         pos += 9 + length
     if pos >= n:
         return None
@@ -819,9 +818,9 @@ def _chunk_messages(arr: np.ndarray, f: _File, wanted: Optional[set], chunk: _Ch
                 st_l.append(pos + 31)
                 sz_l.append(length - 22)
         elif op == 0x03:
-            f._schema(view[pos + 9:end])
+            f.read_schema(view[pos + 9:end])
         elif op == 0x04:
-            f._channel(view[pos + 9:end])
+            f.read_channel(view[pos + 9:end])
         pos = end
     if pos != n:
         raise ValueError(f'{n - pos} stray bytes at the end of the chunk')

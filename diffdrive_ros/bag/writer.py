@@ -16,7 +16,7 @@ closed, so a crash never leaves a half-written bag under the final name.
 """
 
 import abc
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import os
 from pathlib import Path
 import queue
@@ -106,14 +106,6 @@ class _Topic:
     count: int = 0
 
 
-@dataclass
-class _PendingChunk:
-    buf: bytearray = field(default_factory=bytearray)
-    index: Dict[int, List[Tuple[int, int]]] = field(default_factory=dict)
-    start: int = 2 ** 64 - 1
-    end: int = 0
-
-
 def _compressor(compression: str):
     if compression == 'zstd':
         import zstandard
@@ -125,7 +117,184 @@ def _compressor(compression: str):
     return '', None
 
 
-class BagWriter:
+class _BagOutput:
+    """
+    What both writers share: the output directory, the topics and ``metadata.yaml``.
+
+    :param path: output bag directory.
+    :param compression: ``'none'``, ``'zstd'`` or ``'lz4'``.
+    :param chunk_size: target uncompressed chunk size in bytes.
+    :param overwrite: replace an existing output (else :class:`BagExistsError`).
+    :param atomic: write under a temporary name and rename at ``close``.
+    :param ros_distro: the ``ros_distro`` recorded in the metadata.
+    """
+
+    def __init__(self, path: Union[str, Path], *, compression: str, chunk_size: int,
+                 overwrite: bool, atomic: bool, ros_distro: str) -> None:
+        self.path = Path(path)
+        if compression not in COMPRESSIONS:
+            raise BagWriteError(f"{self.path}: compression '{compression}' is not one of "
+                                f"{', '.join(COMPRESSIONS)}")
+        if int(chunk_size) < 1:
+            raise BagWriteError(f'{self.path}: chunk size {chunk_size} must be positive')
+        if self.path.exists() and not overwrite:
+            raise BagExistsError(f'{self.path}: output exists (use --overwrite to replace it)')
+        if not self.path.parent.is_dir():
+            raise BagWriteError(f'{self.path}: parent directory {self.path.parent} does not exist')
+        self.compression = compression
+        self.chunk_size = int(chunk_size)
+        self.overwrite = overwrite
+        self.atomic = atomic
+        self.ros_distro = ros_distro
+        self.file_name = f'{self.path.name}_0.mcap'
+        if atomic:
+            self._dir = self.path.parent / f'.{self.path.name}.partial-{os.getpid()}'
+            if self._dir.exists():
+                shutil.rmtree(self._dir)
+        else:
+            if self.path.exists():
+                _remove(self.path)
+            self._dir = self.path
+        self._topics: Dict[str, _Topic] = {}
+        self._start = 2 ** 64 - 1
+        self._end = 0
+        self._count = 0
+        self._closed = False
+        try:
+            self._dir.mkdir()
+            self._stream = open(self._dir / self.file_name, 'wb')
+        except OSError as err:
+            raise BagWriteError(f'{self.path}: cannot create output: {err}') from err
+
+    def __enter__(self) -> '_BagOutput':
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def close(self) -> None:
+        """Finish the bag (the writers say how)."""
+        raise NotImplementedError
+
+    @property
+    def mcap_path(self) -> Path:
+        """Return the path of the MCAP file being written (the temporary one until closed)."""
+        return self._dir / self.file_name
+
+    @property
+    def topics(self) -> Dict[str, str]:
+        """Topic name -> message type of the topics added so far."""
+        return {name: t.type for name, t in self._topics.items()}
+
+    def _prepare_topic(self, topic: str, msgtype: str, qos: Optional[Sequence[dict]],
+                       definition: Optional[str], type_hash: Optional[str]
+                       ) -> Tuple[str, str, str, List[dict]]:
+        """Return the full type name, definition, type hash and QoS profiles of a new topic."""
+        self._check_open()
+        if topic in self._topics:
+            raise BagWriteError(f"{self.path}: topic '{topic}' added twice")
+        try:
+            msgtype = schema_mod.full_type_name(msgtype)
+            if definition is None:
+                definition = schema_mod.message_definition(msgtype)
+            if type_hash is None:
+                type_hash = schema_mod.type_hash(msgtype)
+            profiles = [schema_mod.qos_profile()] if qos is None else [
+                schema_mod.normalize_qos(p) for p in qos]
+        except (schema_mod.SchemaError, ValueError) as err:
+            raise BagWriteError(f"{self.path}: topic '{topic}': {err}") from err
+        return msgtype, definition, type_hash, profiles
+
+    def _topic(self, topic: str) -> _Topic:
+        try:
+            return self._topics[topic]
+        except KeyError:
+            raise BagWriteError(f"{self.path}: topic '{topic}' was not added") from None
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagWriteError(f'{self.path}: writer is closed')
+
+    def _times(self, topic: str, log_time_ns: int, publish_time_ns: Optional[int]
+               ) -> Tuple[int, int]:
+        log_time_ns = int(log_time_ns)
+        publish = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        if log_time_ns < 0 or publish < 0:
+            raise BagWriteError(f"{self.path}: topic '{topic}': negative timestamp")
+        return log_time_ns, publish
+
+    def metadata(self) -> dict:
+        """Return the ``rosbag2_bagfile_information`` mapping (metadata.yaml v9)."""
+        start = self._start if self._count else 0
+        duration = max(0, self._end - self._start) if self._count else 0
+        return {
+            'version': METADATA_VERSION,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': int(duration)},
+            'starting_time': {'nanoseconds_since_epoch': int(start)},
+            'message_count': int(self._count),
+            'topics_with_message_count': [
+                {
+                    'topic_metadata': {
+                        'name': t.name,
+                        'type': t.type,
+                        'serialization_format': 'cdr',
+                        'offered_qos_profiles': t.qos,
+                        'type_description_hash': t.type_hash,
+                    },
+                    'message_count': int(t.count),
+                }
+                for t in self._topics.values()
+            ],
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [self.file_name],
+            'files': [{
+                'path': self.file_name,
+                'starting_time': {'nanoseconds_since_epoch': int(start)},
+                'duration': {'nanoseconds': int(duration)},
+                'message_count': int(self._count),
+            }],
+            'custom_data': None,
+            'ros_distro': self.ros_distro,
+        }
+
+    def _move_into_place(self, info: dict) -> None:
+        """Close the MCAP file, write ``metadata.yaml`` and rename the bag to its final name."""
+        self._stream.close()
+        self._closed = True
+        with open(self._dir / 'metadata.yaml', 'w', encoding='utf-8') as handle:
+            yaml.safe_dump({'rosbag2_bagfile_information': info}, handle,
+                           default_flow_style=False, sort_keys=False)
+        if self.atomic:
+            if self.path.exists():
+                if not self.overwrite:
+                    shutil.rmtree(self._dir, ignore_errors=True)
+                    raise BagExistsError(f'{self.path}: output appeared while writing')
+                _remove(self.path)
+            os.replace(self._dir, self.path)
+
+    def abort(self, *, remove: bool = False) -> None:
+        """
+        Stop writing and remove the temporary output.
+
+        :param remove: also remove an in-place (``atomic=False``) output, which is otherwise
+            kept as it is (readable up to its last chunk).
+        """
+        if not self._closed:
+            self._closed = True
+            try:
+                self._stream.close()
+            except OSError:
+                pass
+        if (self.atomic or remove) and self._dir.exists():
+            shutil.rmtree(self._dir, ignore_errors=True)
+
+
+class BagWriter(_BagOutput):
     """
     Write a rosbag2 (MCAP) bag directory.
 
@@ -156,51 +325,20 @@ class BagWriter:
                  chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
                  atomic: bool = True, ros_distro: str = 'jazzy',
                  chunk_crc: bool = True, io_thread: bool = False) -> None:
-        self.path = Path(path)
-        if compression not in COMPRESSIONS:
-            raise BagWriteError(f"{self.path}: compression '{compression}' is not one of "
-                                f"{', '.join(COMPRESSIONS)}")
-        if int(chunk_size) < 1:
-            raise BagWriteError(f'{self.path}: chunk size {chunk_size} must be positive')
-        if self.path.exists() and not overwrite:
-            raise BagExistsError(f'{self.path}: output exists (use --overwrite to replace it)')
-        if not self.path.parent.is_dir():
-            raise BagWriteError(f'{self.path}: parent directory {self.path.parent} does not exist')
-        self.compression = compression
-        self.chunk_size = int(chunk_size)
-        self.overwrite = overwrite
-        self.atomic = atomic
-        self.ros_distro = ros_distro
+        super().__init__(path, compression=compression, chunk_size=chunk_size,
+                         overwrite=overwrite, atomic=atomic, ros_distro=ros_distro)
         self.chunk_crc = bool(chunk_crc)
-        self.file_name = f'{self.path.name}_0.mcap'
-        if atomic:
-            self._dir = self.path.parent / f'.{self.path.name}.partial-{os.getpid()}'
-            if self._dir.exists():
-                shutil.rmtree(self._dir)
-        else:
-            if self.path.exists():
-                _remove(self.path)
-            self._dir = self.path
         self._compression_name, self._compress = _compressor(compression)
-        self._topics: Dict[str, _Topic] = {}
         self._schemas: Dict[str, Schema] = {}
         self._channels: List[Channel] = []
         self._chunk_indexes: List[ChunkIndex] = []
-        self._chunk = _PendingChunk()
+        self._pending: List[Tuple[_Topic, bytes, int, int, int]] = []
+        self._pending_bytes = 0
         self._scratch: Optional[np.ndarray] = None
         self._io_queue: Optional[queue.Queue] = None
         self._io_free: 'queue.SimpleQueue[np.ndarray]' = queue.SimpleQueue()
         self._io_error: Optional[BaseException] = None
         self._io_stop = False
-        self._start = 2 ** 64 - 1
-        self._end = 0
-        self._count = 0
-        self._closed = False
-        try:
-            self._dir.mkdir()
-            self._stream = open(self._dir / self.file_name, 'wb')
-        except OSError as err:
-            raise BagWriteError(f'{self.path}: cannot create output: {err}') from err
         self._builder = RecordBuilder()
         self._stream.write(MAGIC)
         Header(profile=PROFILE, library=LIBRARY).write(self._builder)
@@ -211,28 +349,7 @@ class BagWriter:
                                         daemon=True)
             self._io.start()
 
-    # ------------------------------------------------------------------ context manager
-
-    def __enter__(self) -> 'BagWriter':
-        return self
-
-    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-
     # ------------------------------------------------------------------ topics
-
-    @property
-    def mcap_path(self) -> Path:
-        """Return the path of the MCAP file being written (the temporary one until closed)."""
-        return self._dir / self.file_name
-
-    @property
-    def topics(self) -> Dict[str, str]:
-        """Topic name -> message type of the topics added so far."""
-        return {name: t.type for name, t in self._topics.items()}
 
     def add_topic(self, topic: str, msgtype: str, *, qos: Optional[Sequence[dict]] = None,
                   definition: Optional[str] = None, type_hash: Optional[str] = None) -> int:
@@ -247,19 +364,8 @@ class BagWriter:
         :param type_hash: ``RIHS01_...``; default read or computed from the definitions.
         :raises BagWriteError: on a duplicate topic, a type with no definition, or bad QoS.
         """
-        self._check_open()
-        if topic in self._topics:
-            raise BagWriteError(f"{self.path}: topic '{topic}' added twice")
-        try:
-            msgtype = schema_mod.full_type_name(msgtype)
-            if definition is None:
-                definition = schema_mod.message_definition(msgtype)
-            if type_hash is None:
-                type_hash = schema_mod.type_hash(msgtype)
-            profiles = [schema_mod.qos_profile()] if qos is None else [
-                schema_mod.normalize_qos(p) for p in qos]
-        except (schema_mod.SchemaError, ValueError) as err:
-            raise BagWriteError(f"{self.path}: topic '{topic}': {err}") from err
+        msgtype, definition, type_hash, profiles = self._prepare_topic(
+            topic, msgtype, qos, definition, type_hash)
         if msgtype not in self._schemas:
             sch = Schema(id=len(self._schemas) + 1, name=msgtype, encoding='ros2msg',
                          data=definition.encode('utf-8'))
@@ -267,19 +373,12 @@ class BagWriter:
             sch.write(self._builder)
         channel = Channel(id=len(self._channels), topic=topic, message_encoding='cdr',
                           schema_id=self._schemas[msgtype].id,
-                          metadata={'offered_qos_profiles': schema_mod.dump_qos_profiles(profiles),
-                                    'topic_type_hash': type_hash})
+                          metadata=_channel_metadata(profiles, type_hash))
         self._channels.append(channel)
         channel.write(self._builder)
         self._flush_records()
         self._topics[topic] = _Topic(topic, msgtype, channel.id, profiles, type_hash)
         return channel.id
-
-    def _topic(self, topic: str) -> _Topic:
-        try:
-            return self._topics[topic]
-        except KeyError:
-            raise BagWriteError(f"{self.path}: topic '{topic}' was not added") from None
 
     # ------------------------------------------------------------------ single messages
 
@@ -293,18 +392,10 @@ class BagWriter:
         """
         self._check_open()
         t = self._topic(topic)
-        log_time_ns = int(log_time_ns)
-        publish = log_time_ns if publish_time_ns is None else int(publish_time_ns)
-        chunk = self._chunk
-        chunk.index.setdefault(t.channel_id, []).append((log_time_ns, len(chunk.buf)))
-        chunk.buf += _MSG_HEAD.pack(_OP_MESSAGE, 22 + len(data), t.channel_id, sequence,
-                                    log_time_ns, publish)
-        chunk.buf += data
-        chunk.start = min(chunk.start, log_time_ns)
-        chunk.end = max(chunk.end, log_time_ns)
-        t.count += 1
-        self._count += 1
-        if len(chunk.buf) >= self.chunk_size:
+        log_time_ns, publish = self._times(topic, log_time_ns, publish_time_ns)
+        self._pending.append((t, bytes(data), log_time_ns, publish, int(sequence)))
+        self._pending_bytes += _MESSAGE_HEADER + len(data)
+        if self._pending_bytes >= self.chunk_size:
             self._finish_chunk()
 
     # ------------------------------------------------------------------ bulk
@@ -365,11 +456,59 @@ class BagWriter:
         merged = []
         for k, (t, records, blobs, log, pub) in enumerate(prepared):
             rows = blobs if blobs is not None else [r.tobytes() for r in records]
-            merged.extend((int(log[i]), k, i, t.name, rows[i], int(pub[i]))
+            merged.extend((int(log[i]), k, i, t, rows[i], int(pub[i]))
                           for i in range(len(rows)))
         merged.sort(key=lambda m: (m[0], m[1], m[2]))
-        for log, _, _, name, data, pub in merged:
-            self.write(name, data, log, pub)
+        self._finish_chunk()
+        self._write_varied([(t, data, log, pub, 0) for log, _, _, t, data, pub in merged])
+
+    def _write_varied(self, messages: Sequence[Tuple[_Topic, bytes, int, int, int]]) -> None:
+        """
+        Write messages of any sizes in the order given, in chunks of about ``chunk_size``.
+
+        :param messages: ``(topic, data, log time, publish time, sequence)`` tuples.
+        """
+        n = len(messages)
+        if n == 0:
+            return
+        sizes = np.fromiter((len(m[1]) for m in messages), dtype=np.int64, count=n)
+        rec = _MESSAGE_HEADER + sizes
+        ends = np.cumsum(rec)
+        payload = np.frombuffer(b''.join(m[1] for m in messages), dtype=np.uint8)
+        pay_end = np.cumsum(sizes)
+        head = np.empty(n, dtype=_HEADER_DTYPE)
+        head['op'] = _OP_MESSAGE
+        head['length'] = 22 + sizes
+        head['channel'] = [m[0].channel_id for m in messages]
+        head['sequence'] = [m[4] for m in messages]
+        head['log_time'] = [m[2] for m in messages]
+        head['publish_time'] = [m[3] for m in messages]
+        topics = {m[0].channel_id: m[0] for m in messages}
+        span = np.arange(_MESSAGE_HEADER, dtype=np.int64)
+        a = 0
+        while a < n:
+            base = int(ends[a - 1]) if a else 0
+            b = min(n, max(a + 1, int(np.searchsorted(ends, base + self.chunk_size)) + 1))
+            size = int(ends[b - 1]) - base
+            dest = ends[a:b] - rec[a:b] - base
+            cids = head['channel'][a:b].astype(np.int64)
+            log = head['log_time'][a:b].astype(np.int64)
+            channels = np.unique(cids)
+            counts = [int(np.count_nonzero(cids == c)) for c in channels]
+            at, buf = self._chunk_buffer(size, counts)
+            data = buf[at:at + size]
+            is_head = np.zeros(size, dtype=bool)
+            is_head[(dest[:, None] + span).ravel()] = True
+            data[is_head] = head[a:b].view(np.uint8)
+            data[~is_head] = payload[(int(pay_end[a - 1]) if a else 0):int(pay_end[b - 1])]
+            index = {}
+            for c, count in zip(channels.tolist(), counts):
+                mine = cids == c
+                index[c] = (log[mine], dest[mine])
+                topics[c].count += count
+            self._count += b - a
+            self._submit(buf, at, size, index, int(log.min()), int(log.max()))
+            a = b
 
     def _write_batch_fast(self, prepared: list) -> None:
         logs = np.concatenate([p[3] for p in prepared])
@@ -465,18 +604,9 @@ class BagWriter:
         return head, self._scratch[:total]
 
     def _finish_chunk(self) -> None:
-        chunk = self._chunk
-        if not chunk.buf:
-            return
-        index = {}
-        for cid in sorted(chunk.index):
-            entries = np.array(chunk.index[cid], dtype=np.int64).reshape(-1, 2)
-            index[cid] = (entries[:, 0], entries[:, 1])
-        size = len(chunk.buf)
-        head, buf = self._chunk_buffer(size, [len(e[0]) for e in index.values()])
-        buf[head:head + size] = np.frombuffer(chunk.buf, dtype=np.uint8)
-        self._chunk = _PendingChunk()
-        self._submit(buf, head, size, index, chunk.start, chunk.end)
+        """Write the messages of :meth:`write` waiting for a chunk."""
+        pending, self._pending, self._pending_bytes = self._pending, [], 0
+        self._write_varied(pending)
 
     def _submit(self, buf: np.ndarray, head: int, size: int,
                 index: Dict[int, Tuple[np.ndarray, np.ndarray]], start: int, end: int) -> None:
@@ -585,47 +715,7 @@ class BagWriter:
         self._drain()
         self._stream.write(self._builder.end())
 
-    def _check_open(self) -> None:
-        if self._closed:
-            raise BagWriteError(f'{self.path}: writer is closed')
-
     # ------------------------------------------------------------------ finishing
-
-    def metadata(self) -> dict:
-        """Return the ``rosbag2_bagfile_information`` mapping (metadata.yaml v9)."""
-        start = self._start if self._count else 0
-        duration = max(0, self._end - self._start) if self._count else 0
-        return {
-            'version': METADATA_VERSION,
-            'storage_identifier': 'mcap',
-            'duration': {'nanoseconds': int(duration)},
-            'starting_time': {'nanoseconds_since_epoch': int(start)},
-            'message_count': int(self._count),
-            'topics_with_message_count': [
-                {
-                    'topic_metadata': {
-                        'name': t.name,
-                        'type': t.type,
-                        'serialization_format': 'cdr',
-                        'offered_qos_profiles': t.qos,
-                        'type_description_hash': t.type_hash,
-                    },
-                    'message_count': int(t.count),
-                }
-                for t in self._topics.values()
-            ],
-            'compression_format': '',
-            'compression_mode': '',
-            'relative_file_paths': [self.file_name],
-            'files': [{
-                'path': self.file_name,
-                'starting_time': {'nanoseconds_since_epoch': int(start)},
-                'duration': {'nanoseconds': int(duration)},
-                'message_count': int(self._count),
-            }],
-            'custom_data': None,
-            'ros_distro': self.ros_distro,
-        }
 
     def close(self) -> None:
         """Finish the MCAP file and ``metadata.yaml`` and move the bag to its final name."""
@@ -648,18 +738,7 @@ class BagWriter:
         DataEnd(data_section_crc=0).write(self._builder)
         self._flush_records()
         self._write_summary(meta_start, meta_length)
-        self._stream.close()
-        self._closed = True
-        with open(self._dir / 'metadata.yaml', 'w', encoding='utf-8') as handle:
-            yaml.safe_dump({'rosbag2_bagfile_information': info}, handle,
-                           default_flow_style=False, sort_keys=False)
-        if self.atomic:
-            if self.path.exists():
-                if not self.overwrite:
-                    shutil.rmtree(self._dir, ignore_errors=True)
-                    raise BagExistsError(f'{self.path}: output appeared while writing')
-                _remove(self.path)
-            os.replace(self._dir, self.path)
+        self._move_into_place(info)
 
     def _write_summary(self, meta_start: int, meta_length: int) -> None:
         summary_start = self._stream.tell()
@@ -702,15 +781,98 @@ class BagWriter:
             kept as it is (readable up to its last chunk).
         """
         if not self._closed:
-            self._closed = True
             self._io_stop = True
             self._stop_io()
-            try:
-                self._stream.close()
-            except OSError:
-                pass
-        if (self.atomic or remove) and self._dir.exists():
-            shutil.rmtree(self._dir, ignore_errors=True)
+        super().abort(remove=remove)
+
+
+class StreamWriter(_BagOutput):
+    """
+    Write a rosbag2 (MCAP) bag one message at a time, as a recorder does.
+
+    The MCAP records, chunks, indexes and summary are those of the ``mcap`` library's
+    :class:`mcap.writer.Writer`; this class adds the rosbag2 layout (the directory,
+    ``ros2msg`` schemas, channel QoS and type hashes, the ``rosbag2`` metadata record and
+    ``metadata.yaml``). The file is written in place by default, so that a killed process
+    still leaves every chunk it flushed.
+
+    :param path: output bag directory.
+    :param compression: chunk compression, ``'none'``, ``'zstd'`` or ``'lz4'``.
+    :param chunk_size: target uncompressed chunk size in bytes.
+    :param overwrite: replace an existing output (else :class:`BagExistsError`).
+    :param atomic: write under a temporary name and rename at :meth:`close` (default False).
+    :param ros_distro: the ``ros_distro`` recorded in the metadata.
+    :raises BagExistsError: if the output exists and ``overwrite`` is false.
+    :raises BagWriteError: on a bad option or when the output cannot be created.
+    """
+
+    def __init__(self, path: Union[str, Path], *, compression: str = 'none',
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
+                 atomic: bool = False, ros_distro: str = 'jazzy') -> None:
+        from mcap.writer import CompressionType, Writer
+
+        super().__init__(path, compression=compression, chunk_size=chunk_size,
+                         overwrite=overwrite, atomic=atomic, ros_distro=ros_distro)
+        kind = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
+                'lz4': CompressionType.LZ4}[compression]
+        self._mcap = Writer(self._stream, chunk_size=self.chunk_size, compression=kind)
+        self._mcap.start(profile=PROFILE, library=LIBRARY)
+        self._schema_ids: Dict[str, int] = {}
+
+    def add_topic(self, topic: str, msgtype: str, *, qos: Optional[Sequence[dict]] = None,
+                  definition: Optional[str] = None, type_hash: Optional[str] = None) -> int:
+        """Add a topic, as :meth:`BagWriter.add_topic`; returns its channel id."""
+        msgtype, definition, type_hash, profiles = self._prepare_topic(
+            topic, msgtype, qos, definition, type_hash)
+        if msgtype not in self._schema_ids:
+            self._schema_ids[msgtype] = self._mcap.register_schema(
+                msgtype, 'ros2msg', definition.encode('utf-8'))
+        cid = self._mcap.register_channel(topic, 'cdr', self._schema_ids[msgtype],
+                                          _channel_metadata(profiles, type_hash))
+        self._topics[topic] = _Topic(topic, msgtype, cid, profiles, type_hash)
+        return cid
+
+    def write(self, topic: str, data: bytes, log_time_ns: int,
+              publish_time_ns: Optional[int] = None, sequence: int = 0) -> None:
+        """
+        Write one serialized (CDR) message.
+
+        :param log_time_ns: receive time (MCAP ``log_time``), nanoseconds.
+        :param publish_time_ns: send time (MCAP ``publish_time``); default the receive time.
+        """
+        self._check_open()
+        t = self._topic(topic)
+        log_time_ns, publish = self._times(topic, log_time_ns, publish_time_ns)
+        self._mcap.add_message(t.channel_id, log_time_ns, bytes(data), publish, sequence)
+        t.count += 1
+        self._count += 1
+        self._start = min(self._start, log_time_ns)
+        self._end = max(self._end, log_time_ns)
+
+    def flush(self) -> None:
+        """Write the chunk in progress and flush the file, so the data survives a kill."""
+        self._check_open()
+        self._mcap.flush()
+
+    def close(self) -> None:
+        """Finish the MCAP file and ``metadata.yaml`` (and rename, if atomic)."""
+        if self._closed:
+            return
+        info = self.metadata()
+        try:
+            self._mcap.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(
+                info, default_flow_style=False, sort_keys=False)})
+            self._mcap.finish()
+        except BaseException:
+            self.abort()
+            raise
+        self._move_into_place(info)
+
+
+def _channel_metadata(profiles: List[dict], type_hash: str) -> Dict[str, str]:
+    """Return a rosbag2 channel's metadata: offered QoS profiles and type hash."""
+    return {'offered_qos_profiles': schema_mod.dump_qos_profiles(profiles),
+            'topic_type_hash': type_hash}
 
 
 def _put_messages(data: np.ndarray, dest: np.ndarray, channel_id: int,
@@ -792,4 +954,5 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
-__all__ = ['BagWriter', 'Records', 'BagError', 'BagExistsError', 'BagWriteError', 'COMPRESSIONS']
+__all__ = ['BagWriter', 'Records', 'StreamWriter', 'BagError', 'BagExistsError', 'BagWriteError',
+           'COMPRESSIONS']

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import math
 from pathlib import Path
 import sys
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core import analysis
 import numpy as np
@@ -110,9 +110,9 @@ class Series:
 
 
 def _get(msg: Any, path: str) -> Any:
-    """Follow a dotted field path through a decoded message (a dict or a message object)."""
+    """Follow a dotted field path through a decoded message object."""
     for name in path.split('.'):
-        msg = msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
+        msg = getattr(msg, name)
     return msg
 
 

@@ -17,7 +17,7 @@ from typing import Dict, List, Optional
 
 from diffdrive_ros.bag.errors import BagError, UnknownMessageTypeError
 from diffdrive_ros.bag.reader import message_class
-from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
+from diffdrive_ros.bag.writer import COMPRESSIONS, StreamWriter
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, ros_node, run
 
 PROG = 'record'
@@ -69,8 +69,8 @@ def _main(argv: Optional[List[str]]) -> int:
     if not args.flush_interval > 0.0:
         fail(PROG, f'--flush-interval {args.flush_interval}: must be > 0')
     topics = [t if t.startswith('/') else '/' + t for t in args.topics]
-    writer = BagWriter(args.output, compression=args.compression, chunk_size=args.chunk_size,
-                       overwrite=args.overwrite, atomic=False)
+    writer = StreamWriter(args.output, compression=args.compression,
+                          chunk_size=args.chunk_size, overwrite=args.overwrite)
     try:
         status = _record(writer, topics, args.flush_interval)
     except BagError:
@@ -86,7 +86,7 @@ def _main(argv: Optional[List[str]]) -> int:
 class _Recorder:
     """The recording node's state: pending topics, subscriptions and the writer."""
 
-    def __init__(self, node: object, writer: BagWriter, topics: List[str]) -> None:
+    def __init__(self, node: object, writer: StreamWriter, topics: List[str]) -> None:
         self.node = node
         self.writer = writer
         self.pending = list(topics)
@@ -134,7 +134,7 @@ class _Recorder:
         return on_message
 
 
-def _record(writer: BagWriter, topics: List[str], flush_interval: float) -> int:
+def _record(writer: StreamWriter, topics: List[str], flush_interval: float) -> int:
     from rclpy.executors import SingleThreadedExecutor
 
     with ros_node(PROG, 'record') as node:

@@ -1,4 +1,4 @@
-"""The CDR codec against rclpy's serializer (and rosbags' for TFMessage), and its fast paths."""
+"""The numpy CDR paths against rclpy's serializer (and rosbags' for TFMessage)."""
 
 from builtin_interfaces.msg import Time
 from diffdrive_ros.bag import cdr
@@ -45,16 +45,9 @@ def _joint_state() -> JointState:
     return j
 
 
-def _same_except_padding(type_name: str, msg: object) -> None:
-    """Our bytes equal rclpy's at every non-padding byte (rclpy leaves padding uninitialised)."""
-    ours = cdr.encode(type_name, msg)
-    marked = cdr.encode(type_name, msg, padding=0xFF)
-    theirs = serialize_message(msg)
-    assert len(ours) == len(theirs)
-    data = np.frombuffer(ours, np.uint8) == np.frombuffer(marked, np.uint8)
-    assert data.sum() > 0.8 * len(ours)
-    assert np.array_equal(np.frombuffer(ours, np.uint8)[data],
-                          np.frombuffer(theirs, np.uint8)[data])
+def _encode(type_name: str, msg: object) -> bytes:
+    """Our encoding of one message: the template of its fixed layout."""
+    return cdr.FixedLayout(type_name, msg).template
 
 
 @pytest.mark.parametrize('type_name,factory', [
@@ -62,17 +55,19 @@ def _same_except_padding(type_name: str, msg: object) -> None:
     ('geometry_msgs/msg/TwistStamped', _twist_stamped),
     ('nav_msgs/msg/Odometry', _odometry),
     ('sensor_msgs/msg/JointState', _joint_state),
+    ('geometry_msgs/msg/TransformStamped', TransformStamped),
 ])
-def test_encode_matches_rclpy(type_name: str, factory: object) -> None:
-    """Byte-identical to rclpy.serialization (apart from padding content) and decodes back."""
+def test_layout_matches_rclpy(type_name: str, factory: object) -> None:
+    """A layout's template is as long as rclpy's bytes and rclpy reads it back as the message."""
     msg = factory()
-    _same_except_padding(type_name, msg)
-    assert deserialize_message(cdr.encode(type_name, msg), type(msg)) == msg
+    ours = _encode(type_name, msg)
+    assert len(ours) == len(serialize_message(msg))
+    assert deserialize_message(ours, type(msg)) == msg
 
 
 def test_twist_is_fully_byte_identical() -> None:
     """Twist has no padding at all: the bytes are exactly rclpy's."""
-    assert cdr.encode('geometry_msgs/msg/Twist', _twist()) == serialize_message(_twist())
+    assert _encode('geometry_msgs/msg/Twist', _twist()) == serialize_message(_twist())
 
 
 def test_empty_sequences_decode_in_rclpy() -> None:
@@ -82,30 +77,10 @@ def test_empty_sequences_decode_in_rclpy() -> None:
     rclpy reads our shorter encoding back to the same message.
     """
     j = JointState(name=['a'], position=[1.0])
-    ours = cdr.encode('sensor_msgs/msg/JointState', j)
+    ours = _encode('sensor_msgs/msg/JointState', j)
     theirs = serialize_message(j)
     assert len(ours) <= len(theirs)
     assert deserialize_message(ours, JointState) == j
-
-
-@pytest.mark.parametrize('type_name,factory', [
-    ('geometry_msgs/msg/TwistStamped', _twist_stamped),
-    ('nav_msgs/msg/Odometry', _odometry),
-    ('sensor_msgs/msg/JointState', _joint_state),
-])
-def test_decode_rclpy_bytes(type_name: str, factory: object) -> None:
-    """Decoding rclpy's bytes gives the message's field values."""
-    msg = factory()
-    d = cdr.decode(type_name, serialize_message(msg))
-    if type_name.endswith('Odometry'):
-        assert d['child_frame_id'] == 'base_link'
-        assert d['pose']['covariance'] == list(msg.pose.covariance)
-        assert d['pose']['pose']['orientation']['w'] == 0.8
-    elif type_name.endswith('JointState'):
-        assert d['name'] == msg.name and d['velocity'] == [0.5, -0.5]
-    else:
-        assert d['header'] == {'stamp': {'sec': 12, 'nanosec': 345}, 'frame_id': 'base_link'}
-        assert d['twist']['angular']['z'] == 1.75
 
 
 def test_tfmessage_matches_rosbags_serializer() -> None:
@@ -119,7 +94,7 @@ def test_tfmessage_matches_rosbags_serializer() -> None:
          'transform': {'translation': {'x': 1.0, 'y': 2.0, 'z': 0.0},
                        'rotation': {'x': 0.0, 'y': 0.0, 'z': 0.6, 'w': 0.8}}},
         {'header': {'frame_id': 'base_link'}, 'child_frame_id': 'wheel'}]}
-    ours = cdr.encode('tf2_msgs/msg/TFMessage', tf)
+    ours = _encode('tf2_msgs/msg/TFMessage', tf)
     types = store.types
     T = types['builtin_interfaces/msg/Time']
     H, V = types['std_msgs/msg/Header'], types['geometry_msgs/msg/Vector3']
@@ -132,17 +107,9 @@ def test_tfmessage_matches_rosbags_serializer() -> None:
           transform=X(translation=V(x=0.0, y=0.0, z=0.0), rotation=Q(x=0.0, y=0.0, z=0.0, w=1.0))),
     ])
     assert ours == bytes(store.serialize_cdr(msg, 'tf2_msgs/msg/TFMessage'))
-    back = cdr.decode('tf2_msgs/msg/TFMessage', ours)
-    assert back['transforms'][1]['transform']['rotation']['w'] == 1.0  # .msg default
-    assert back['transforms'][0]['child_frame_id'] == 'base_link'
-
-
-def test_transform_stamped_against_rclpy() -> None:
-    """A TransformStamped (TFMessage's element) matches rclpy too."""
-    t = TransformStamped()
-    t.header.frame_id, t.child_frame_id = 'odom', 'base_link'
-    t.transform.translation.x = 2.0
-    _same_except_padding('geometry_msgs/msg/TransformStamped', t)
+    back = store.deserialize_cdr(ours, 'tf2_msgs/msg/TFMessage')
+    assert back.transforms[1].transform.rotation.w == 1.0  # .msg default
+    assert back.transforms[0].child_frame_id == 'base_link'
 
 
 def test_fixed_layout_odometry_equals_single_encodes() -> None:
@@ -161,7 +128,7 @@ def test_fixed_layout_odometry_equals_single_encodes() -> None:
         o.header.stamp = Time(sec=i, nanosec=7)
         o.pose.pose.position.x = float(x[i])
         o.pose.covariance = [float(c) for c in range(36)]
-        assert bytes(recs[i]) == cdr.encode('nav_msgs/msg/Odometry', o)
+        assert bytes(recs[i]) == _encode('nav_msgs/msg/Odometry', o)
         assert deserialize_message(bytes(recs[i]), Odometry) == o
 
 
@@ -176,9 +143,11 @@ def test_fixed_layout_joint_state_and_tf() -> None:
     tf = cdr.FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [
         {'header': {'frame_id': 'odom'}, 'child_frame_id': 'base_link'}]})
     recs = tf.encode_many(3, {'transforms[0].transform.translation.x': [1.0, 2.0, 3.0]})
-    d = cdr.decode('tf2_msgs/msg/TFMessage', bytes(recs[2]))
-    assert d['transforms'][0]['transform']['translation']['x'] == 3.0
-    assert d['transforms'][0]['transform']['rotation']['w'] == 1.0
+    from rosbags.typesys import get_typestore, Stores
+
+    d = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(bytes(recs[2]), 'tf2_msgs/msg/TFMessage')
+    assert d.transforms[0].transform.translation.x == 3.0
+    assert d.transforms[0].transform.rotation.w == 1.0
 
 
 def test_fixed_layout_rejects_unknown_leaf_and_bad_shape() -> None:
@@ -206,13 +175,10 @@ def test_twist_records_fast_path() -> None:
     assert stamp is None and np.allclose(ang[:, 2], 1.75)
 
 
-def test_decode_errors() -> None:
-    """Truncated data, a big-endian header and short records are CdrErrors."""
-    data = serialize_message(_odometry())
-    with pytest.raises(cdr.CdrError, match='truncated'):
-        cdr.decode('nav_msgs/msg/Odometry', data[:100])
-    with pytest.raises(cdr.CdrError, match='encapsulation'):
-        cdr.decode('geometry_msgs/msg/Twist', b'\x00\x00\x00\x00' + bytes(48))
+def test_twist_records_errors() -> None:
+    """A big-endian header and short records are CdrErrors."""
+    with pytest.raises(cdr.CdrError, match='not little-endian'):
+        cdr.twist_records(np.zeros(52, np.uint8), [0], [52], stamped=False)
     with pytest.raises(cdr.CdrError, match='too short'):
         cdr.twist_records(np.zeros(30, np.uint8) + np.array([0, 1] + [0] * 28, np.uint8),
                           [0], [30], stamped=False)

@@ -4,13 +4,14 @@ from pathlib import Path
 import struct
 
 from diffdrive_ros.bag import (
-    BagCorruptError, BagError, BagNotFoundError, BagReader, BagWarning, BagWriter, cdr,
-    NotMcapError, UnknownMessageTypeError)
+    BagCorruptError, BagError, BagNotFoundError, BagReader, BagWarning, BagWriter,
+    NotMcapError, StreamWriter, UnknownMessageTypeError)
 from diffdrive_ros.bag.schema import message_definition
 from geometry_msgs.msg import Twist, TwistStamped
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
+from std_msgs.msg import String
 
 N = 300
 
@@ -29,7 +30,7 @@ def _our_bag(path: Path, *, chunk_size: int = 2048, compression: str = 'none') -
         for i in range(N):
             w.write('/cmd_vel', _twist(float(i)), 1_000_000 * (i + 1))
             if i % 3 == 0:
-                w.write('/chatter', cdr.encode('std_msgs/msg/String', {'data': f'm{i}'}),
+                w.write('/chatter', serialize_message(String(data=f'm{i}')),
                         1_000_000 * (i + 1) + 1)
     return path
 
@@ -125,21 +126,20 @@ def test_round_trip_fast_and_general_paths_agree(tmp_path: Path) -> None:
         assert batch.linear[:, 0].tolist() == [bag.decode(m).linear.x for m in msgs]
         assert batch.log_time_ns.tolist() == [m.log_time_ns for m in msgs]
         raw = bag.read_raw(['/chatter'])
-        assert raw.message(2) == cdr.encode('std_msgs/msg/String', {'data': 'm6'})
+        assert raw.message(2) == serialize_message(String(data='m6'))
         assert bag.lost_messages == 0 and bag.report() is None
 
 
 def test_unclosed_bag_reads_with_warning(tmp_path: Path) -> None:
     """A recorder killed after a flush: no summary, no metadata.yaml; flushed data reads."""
     out = tmp_path / 'killed'
-    w = BagWriter(out, atomic=False, chunk_size=10**6)
+    w = StreamWriter(out, chunk_size=10**6)
     w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
     for i in range(50):
         w.write('/cmd_vel', _twist(float(i)), i + 1)
     w.flush()
     for i in range(50, 60):
         w.write('/cmd_vel', _twist(float(i)), i + 1)  # never flushed: lost in the kill
-    w._stream.flush()  # what the OS holds at the kill: everything written so far
     with pytest.warns(BagWarning, match='not closed'):
         bag = BagReader(out)
     with bag:
@@ -208,8 +208,13 @@ def test_bad_inputs_name_file_and_problem(tmp_path: Path) -> None:
             bag.read_twist('/chatter')
 
 
-def test_decode_from_bag_definition_or_unknown(tmp_path: Path) -> None:
-    """A type not installed decodes from the bag's schema; with no schema it is unknown."""
+def test_decode_needs_the_installed_class(tmp_path: Path) -> None:
+    """
+    Decode gives rclpy messages only.
+
+    A type not installed is unknown, with or without a schema in the bag; bytes that do not
+    deserialize are a corrupt bag.
+    """
     out = tmp_path / 'custom'
     with BagWriter(out) as w:
         w.add_topic('/thing', 'my_msgs/msg/Thing', definition='int32 a\nstring b\n',
@@ -219,6 +224,14 @@ def test_decode_from_bag_definition_or_unknown(tmp_path: Path) -> None:
         w.write('/mystery', b'\x00\x01\x00\x00', 2)
     with BagReader(out) as bag:
         thing, mystery = list(bag.messages())
-        assert bag.decode(thing) == {'a': 7, 'b': 'hi'}
+        with pytest.raises(UnknownMessageTypeError, match="'my_msgs/msg/Thing' is not install"):
+            bag.decode(thing)
         with pytest.raises(UnknownMessageTypeError, match="'other_msgs/msg/Mystery'"):
             bag.decode(mystery)
+    out = tmp_path / 'short'
+    with BagWriter(out) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.write('/cmd_vel', _twist(1.0)[:30], 1)
+    with BagReader(out) as bag:
+        with pytest.raises(BagCorruptError, match='/cmd_vel.*does not deserialize as geometry'):
+            bag.decode(next(bag.messages()))

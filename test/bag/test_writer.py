@@ -3,12 +3,13 @@
 from pathlib import Path
 
 from diffdrive_ros.bag import BagExistsError, BagReader, BagWriteError, BagWriter, cdr
-from diffdrive_ros.bag.writer import Records
+from diffdrive_ros.bag.writer import Records, StreamWriter
 from geometry_msgs.msg import Twist
 from mcap.reader import make_reader
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
+from std_msgs.msg import String
 import yaml
 
 TF_TEMPLATE = {'transforms': [{'header': {'frame_id': 'odom'}, 'child_frame_id': 'base_link'}]}
@@ -20,19 +21,23 @@ def _twist_bytes(vx: float) -> bytes:
     return serialize_message(t)
 
 
-def _write_sample(path: Path, **options: object) -> None:
-    with BagWriter(path, **options) as w:
+def _write_sample(path: Path, writer: type = BagWriter, **options: object) -> None:
+    with writer(path, **options) as w:
         w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
         w.add_topic('/tf', 'tf2_msgs/msg/TFMessage')
         for i in range(10):
             w.write('/cmd_vel', _twist_bytes(float(i)), 1_000 + 100 * i, 990 + 100 * i)
-        w.write('/tf', cdr.encode('tf2_msgs/msg/TFMessage', TF_TEMPLATE), 1_050)
+        w.write('/tf', cdr.FixedLayout('tf2_msgs/msg/TFMessage', TF_TEMPLATE).template, 1_050)
 
 
-def test_layout_on_disk(tmp_path: Path) -> None:
+WRITERS = pytest.mark.parametrize('writer', [BagWriter, StreamWriter])
+
+
+@WRITERS
+def test_layout_on_disk(tmp_path: Path, writer: type) -> None:
     """The bag is <dir>/<dir>_0.mcap plus metadata.yaml v9 with rosbag2's fields."""
     out = tmp_path / 'run1'
-    _write_sample(out)
+    _write_sample(out, writer)
     assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml', 'run1_0.mcap']
     assert [p.name for p in tmp_path.iterdir()] == ['run1']  # no temporary left behind
     info = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -52,10 +57,11 @@ def test_layout_on_disk(tmp_path: Path) -> None:
     assert cmd['topic_metadata']['type_description_hash'].startswith('RIHS01_9c45bf16')
 
 
-def test_mcap_records_follow_rosbag2(tmp_path: Path) -> None:
+@WRITERS
+def test_mcap_records_follow_rosbag2(tmp_path: Path, writer: type) -> None:
     """Profile ros2, ros2msg schemas, cdr channels with QoS and hash, log/publish times."""
     out = tmp_path / 'b'
-    _write_sample(out)
+    _write_sample(out, writer)
     with open(out / 'b_0.mcap', 'rb') as handle:
         reader = make_reader(handle)
         assert reader.get_header().profile == 'ros2'
@@ -75,13 +81,14 @@ def test_mcap_records_follow_rosbag2(tmp_path: Path) -> None:
         assert yaml.safe_load(meta.metadata['serialized_metadata'])['message_count'] == 11
 
 
-def test_rosbags_reads_every_message(tmp_path: Path) -> None:
+@WRITERS
+def test_rosbags_reads_every_message(tmp_path: Path, writer: type) -> None:
     """The rosbags reader (independent) reads and deserializes every message, /tf included."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import get_typestore, Stores
 
     out = tmp_path / 'b'
-    _write_sample(out, compression='zstd')
+    _write_sample(out, writer, compression='zstd')
     with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         got = [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in
                reader.messages()]
@@ -92,10 +99,11 @@ def test_rosbags_reads_every_message(tmp_path: Path) -> None:
     assert tf.transforms[0].child_frame_id == 'base_link'
 
 
-def test_zstd_round_trip(tmp_path: Path) -> None:
+@WRITERS
+def test_zstd_round_trip(tmp_path: Path, writer: type) -> None:
     """Chunks compressed with zstd are written as 'zstd' and read back to the same bytes."""
     out = tmp_path / 'z'
-    _write_sample(out, compression='zstd')
+    _write_sample(out, writer, compression='zstd')
     with open(out / 'z_0.mcap', 'rb') as handle:
         chunks = make_reader(handle).get_summary().chunk_indexes
     assert {c.compression for c in chunks} == {'zstd'}
@@ -130,7 +138,7 @@ def test_write_batch_interleaves_by_time(tmp_path: Path) -> None:
 def test_write_many_with_unequal_sizes(tmp_path: Path) -> None:
     """A list of differently sized messages takes the per-message path, same result."""
     out = tmp_path / 'var'
-    blobs = [cdr.encode('std_msgs/msg/String', {'data': 'x' * i}) for i in range(5)]
+    blobs = [serialize_message(String(data='x' * i)) for i in range(5)]
     with BagWriter(out) as w:
         w.add_topic('/s', 'std_msgs/msg/String')
         w.write_many('/s', blobs, [5, 6, 7, 8, 9])
@@ -196,8 +204,8 @@ def _mixed_bag(path: Path, **options: object) -> None:
         w.write('/cmd_vel', _twist_bytes(2.0), 40 * n)
         w.flush()
         w.add_topic('/s', 'std_msgs/msg/String')
-        w.write_many('/s', [cdr.encode('std_msgs/msg/String', {'data': 'x' * i})
-                            for i in range(50)], 40 * n + np.arange(50))
+        w.write_many('/s', [serialize_message(String(data='x' * i)) for i in range(50)],
+                     40 * n + np.arange(50))
 
 
 @pytest.mark.parametrize('compression', ['none', 'zstd'])
@@ -280,9 +288,12 @@ def test_records_on_demand_match_arrays(tmp_path: Path, cmd_times: str) -> None:
     data = (tmp_path / 'array' / 'bag' / 'bag_0.mcap').read_bytes()
     assert (tmp_path / 'records' / 'bag' / 'bag_0.mcap').read_bytes() == data
     assert lazy.calls > 10  # filled chunk by chunk
+    from rosbags.typesys import get_typestore, Stores
+
+    store = get_typestore(Stores.ROS2_JAZZY)
     with BagReader(tmp_path / 'records' / 'bag') as bag:
-        tfs = [bag.decode(m) for m in bag.messages(['/tf'])]
-    assert [m['transforms'][0]['transform']['translation']['x'] for m in tfs] == list(range(n))
+        tfs = [store.deserialize_cdr(m.data, m.type) for m in bag.messages(['/tf'])]
+    assert [m.transforms[0].transform.translation.x for m in tfs] == list(range(n))
 
 
 @pytest.mark.parametrize('chunk_crc', [True, False])

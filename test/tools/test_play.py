@@ -23,7 +23,7 @@ def _bag(path: Path) -> Path:
             t = Twist()
             t.linear.x = float(i)
             w.write('/cmd_vel', serialize_message(t), T0 + i * 20_000_000)
-        w.write('/tf', cdr.encode('tf2_msgs/msg/TFMessage', {'transforms': []}), T0)
+        w.write('/tf', cdr.FixedLayout('tf2_msgs/msg/TFMessage').template, T0)
     return path
 
 

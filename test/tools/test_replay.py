@@ -19,6 +19,7 @@ from diffdrive_ros.core.integrators import wrap_angle
 from diffdrive_ros.tools import replay
 import numpy as np
 import pytest
+from rosbags.typesys import get_typestore, Stores
 
 NS = 1_000_000_000
 START_NS = 1_700_000_000 * NS + 10_000_000  # epoch-sized times, off the 20 ms grid
@@ -138,12 +139,14 @@ def test_output_follows_the_node_conventions(tmp_path: Path,
         joints = out.decode(next(out.messages(['/joint_states'])))
         assert list(joints.name) == ['wl', 'right_wheel_joint']
         tf = list(out.messages(['/tf']))
-        last_tf = out.decode(tf[-1])['transforms'][0]  # dicts: tf2_msgs is not installed
-        assert last_tf['header']['frame_id'] == 'robot1/odom'
-        assert last_tf['child_frame_id'] == 'robot1/base_link'
+        # tf2_msgs is not installed here: rosbags' Jazzy type store decodes it
+        last_tf = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(
+            tf[-1].data, 'tf2_msgs/msg/TFMessage').transforms[0]
+        assert last_tf.header.frame_id == 'robot1/odom'
+        assert last_tf.child_frame_id == 'robot1/base_link'
         last_odom = out.decode(list(out.messages(['/odom']))[-1])
-        assert last_tf['transform']['translation']['x'] == last_odom.pose.pose.position.x
-        assert last_tf['transform']['rotation']['z'] == last_odom.pose.pose.orientation.z
+        assert last_tf.transform.translation.x == last_odom.pose.pose.position.x
+        assert last_tf.transform.rotation.z == last_odom.pose.pose.orientation.z
 
 
 def test_two_runs_give_identical_messages(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -168,7 +171,6 @@ def test_rosbags_reads_every_message_of_the_output(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture) -> None:
     """An independent reader (rosbags, with its Jazzy type store) decodes the whole output."""
     from rosbags.highlevel import AnyReader
-    from rosbags.typesys import get_typestore, Stores
 
     times = np.arange(0, 100) * 0.1
     bag = twist_bag(tmp_path / 'in', times, np.full(100, 0.5), np.full(100, -0.3))
