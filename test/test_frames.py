@@ -1,7 +1,8 @@
 """Output labels shared by base_node and replay (diffdrive_ros.frames); no ROS."""
 
 from diffdrive_ros.frames import covariance, OutputFrames, resolve_frame_prefix
-from diffdrive_ros.params import BASE_PARAMS, resolve
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.spec import resolve
 import pytest
 
 

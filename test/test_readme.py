@@ -3,15 +3,17 @@ The README is the front door: it must list what the nodes really declare and shi
 
 Every parameter a node declares (read back from a live node, not from the specs) must have a row
 in the README with the same default; every executable and config file must be named; the
-tables must match the specs they are generated from (``diffdrive_ros.params.markdown_table``).
+tables must match the specs they are generated from (``diffdrive_ros.params.tables``).
 """
 
 from pathlib import Path
 import re
 from typing import Dict
 
-from diffdrive_ros.params import BASE_PARAMS, format_value, markdown_table
-from diffdrive_ros.trajectory_params import TRAJECTORY_PARAMS
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.spec import format_value
+from diffdrive_ros.params.tables import markdown_table
+from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]

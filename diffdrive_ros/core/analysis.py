@@ -28,23 +28,13 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from .geometry import pose_error, wrap_angle
+
 #: Metres of distance one radian of heading mismatch is worth when choosing between branches.
 DEFAULT_HEADING_WEIGHT = 0.25
 
 # Largest (points x segments) block evaluated at once, to bound memory on long bags.
 _BLOCK = 2_000_000
-
-
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """
-    Wrap angles into ``(-pi, pi]``.
-
-    :param angle: angles in rad, any shape.
-    :returns: the wrapped angles, same shape.
-    """
-    a = np.asarray(angle, dtype=float)
-    wrapped = np.mod(a + math.pi, 2.0 * math.pi) - math.pi
-    return np.where(wrapped == -math.pi, math.pi, wrapped)
 
 
 @dataclass
@@ -204,24 +194,6 @@ def max_abs(values: np.ndarray) -> float:
     v = np.asarray(values, dtype=float).reshape(-1)
     v = v[np.isfinite(v)]
     return float(np.max(np.abs(v))) if v.size else math.nan
-
-
-def pose_error(poses: np.ndarray, reference: np.ndarray) -> Tuple[np.ndarray, np.ndarray,
-                                                                  np.ndarray]:
-    """
-    Error of poses against reference poses, in the reference's frame.
-
-    :param poses: ``(..., 3)`` actual poses.
-    :param reference: ``(..., 3)`` reference poses (broadcast against ``poses``).
-    :returns: ``(along, cross, heading)``: the position error ``pose - reference`` rotated into
-        the reference frame (along its heading, and to its left), and ``wrap(yaw - yaw_ref)``.
-    """
-    p = np.asarray(poses, dtype=float)
-    r = np.asarray(reference, dtype=float)
-    dx = p[..., 0] - r[..., 0]
-    dy = p[..., 1] - r[..., 1]
-    c, s = np.cos(r[..., 2]), np.sin(r[..., 2])
-    return c * dx + s * dy, -s * dx + c * dy, wrap_angle(p[..., 2] - r[..., 2])
 
 
 def interpolate_poses(t: np.ndarray, t_ref: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -26,25 +26,25 @@ limits (when set) loop, and poses come from :func:`.integrators.integrate`.
 
 from dataclasses import dataclass, field
 import math
-from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.integrators import integrate, INTEGRATORS, step_float
 from diffdrive_ros.core.kinematics import (forward, forward_float, Geometry, inverse,
                                            inverse_float, saturate, saturate_float)
 from diffdrive_ros.core.limits import _limit_float, limit_sequence, Limits
-from diffdrive_ros.params import BASE_PARAMS, resolve
 import numpy as np
 from numpy.typing import ArrayLike
 
 MODELS = ('kinematic', 'dynamic')
 
-_BASE_NAMES = frozenset(spec.name for spec in BASE_PARAMS)
-
 
 @dataclass(frozen=True)
 class BaseConfig:
     """
-    Everything :class:`BaseSimulator` needs; build it from parameters with :meth:`from_params`.
+    Everything :class:`BaseSimulator` needs, as plain values.
+
+    The node and ``replay`` build it from their parameters with
+    :func:`diffdrive_ros.params.base.base_config`; the core never sees a parameter table.
 
     :param geometry: the believed geometry (inverse kinematics and odometry use it).
     :param max_wheel_speed: wheel speed limit, rad/s (NaN: none).
@@ -149,49 +149,6 @@ class BaseConfig:
         else:
             sep, sep_mult = self.true_wheel_separation, 1.0
         return Geometry(radius, sep, left, right, sep_mult)
-
-    @classmethod
-    def from_params(cls, values: Mapping[str, Any]) -> 'BaseConfig':
-        """
-        Build a config from parameter values named as in :data:`diffdrive_ros.params.BASE_PARAMS`.
-
-        Missing names take their defaults; names that are not base parameters (e.g. ROS's
-        ``use_sim_time``) are ignored; every value is validated against its spec.
-
-        :param values: name to value, e.g. ``{'linear.x.max_velocity': 0.5}``.
-        :returns: the config.
-        :raises ParameterError: naming a parameter whose value is out of range.
-        """
-        p = resolve(BASE_PARAMS, {k: v for k, v in values.items() if k in _BASE_NAMES})
-
-        def limits(prefix: str) -> Limits:
-            return Limits(p[f'{prefix}.max_velocity'], p[f'{prefix}.max_acceleration'],
-                          p[f'{prefix}.max_deceleration'])
-
-        return cls(
-            geometry=Geometry(p['wheel_radius'], p['wheel_separation'],
-                              p['left_wheel_radius_multiplier'],
-                              p['right_wheel_radius_multiplier'],
-                              p['wheel_separation_multiplier']),
-            max_wheel_speed=p['max_wheel_speed'],
-            linear=limits('linear.x'),
-            angular=limits('angular.z'),
-            integration_method=p['integration_method'],
-            cmd_vel_timeout=p['cmd_vel_timeout'],
-            initial_pose=tuple(p['initial_pose']),
-            model=p['model'],
-            mass=p['mass'],
-            inertia=p['inertia'],
-            max_wheel_torque=p['max_wheel_torque'],
-            wheel_friction=p['wheel_friction'],
-            velocity_time_constant=p['velocity_time_constant'],
-            left_wheel_slip=p['left_wheel_slip'],
-            right_wheel_slip=p['right_wheel_slip'],
-            encoder_noise_stddev=p['encoder_noise_stddev'],
-            true_wheel_radius=p['true_wheel_radius'],
-            true_wheel_separation=p['true_wheel_separation'],
-            seed=p['seed'],
-        )
 
 
 @dataclass

@@ -57,6 +57,9 @@ from typing import Optional, Tuple, Union
 
 import numpy as np
 
+from .geometry import wrap_angle_float
+from .kinematics import Geometry, inverse
+
 ArrayLike = Union[float, np.ndarray]
 
 #: Default period of the internal controller clock and the largest integration piece, s.
@@ -99,6 +102,11 @@ class Body:
         b = self.wheel_friction
         if not (isinstance(b, (int, float, np.floating)) and math.isfinite(b) and b >= 0.0):
             raise ValueError(f'wheel_friction = {b!r} is invalid: must be a finite number >= 0')
+
+    @property
+    def geometry(self) -> Geometry:
+        """Return the wheel geometry of the body, for the kinematics (eqs. 1.5-1.6)."""
+        return Geometry(self.wheel_radius, self.wheel_separation)
 
     @property
     def k_v(self) -> float:
@@ -161,23 +169,8 @@ def friction_torques(v: ArrayLike, omega: ArrayLike, body: Body) -> Tuple[ArrayL
     :param body: the physical parameters.
     :returns: ``(tau_r, tau_l)``, N m (opposing the wheel motion).
     """
-    w_r, w_l = wheel_speeds(v, omega, body)
+    w_r, w_l = inverse(v, omega, body.geometry)
     return -body.wheel_friction * w_r, -body.wheel_friction * w_l
-
-
-def wheel_speeds(v: ArrayLike, omega: ArrayLike, body: Body) -> Tuple[ArrayLike, ArrayLike]:
-    """
-    Wheel speeds of the true body, eq. 1.6.
-
-    :param v: linear velocity, m/s.
-    :param omega: angular velocity, rad/s.
-    :param body: the physical parameters.
-    :returns: ``(w_r, w_l)``, rad/s.
-    """
-    v = np.asarray(v, dtype=float)
-    omega = np.asarray(omega, dtype=float)
-    half = body.wheel_separation * omega / 2.0
-    return (v + half) / body.wheel_radius, (v - half) / body.wheel_radius
 
 
 def clip_torques(tau_r: ArrayLike, tau_l: ArrayLike,
@@ -298,12 +291,6 @@ class PlantStep:
     omega: float
     wheel_travel: np.ndarray
     torques: np.ndarray
-
-
-def _wrap(a: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    w = math.remainder(a, 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 class DynamicPlant:
@@ -501,8 +488,8 @@ class DynamicPlant:
         r = body.wheel_radius
         half = body.wheel_separation * dtheta / 2.0
         travel = np.array([(dist - half) / r, (dist + half) / r])
-        return PlantStep(pose=np.array([x, y, _wrap(th)]), v=v, omega=w, wheel_travel=travel,
-                         torques=mean)
+        return PlantStep(pose=np.array([x, y, wrap_angle_float(th)]), v=v, omega=w,
+                         wheel_travel=travel, torques=mean)
 
 
 def _check_finite(**values: float) -> None:

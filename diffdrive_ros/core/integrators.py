@@ -25,28 +25,12 @@ from typing import Any, Callable, Dict, NamedTuple, Tuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .geometry import wrap_angle, wrap_angle_float
+
 #: Below this ``|x|``, :func:`sinc` uses its Taylor series to x**8. The first term left out,
 #: ``x**10 / 11!``, is below 3e-18 there, far under half an ulp of 1, and ``sin(x) / x`` is
 #: correct to an ulp or two at the threshold, so both branches agree to machine precision.
 SINC_SERIES_THRESHOLD = 0.1
-
-_TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(a: ArrayLike) -> np.ndarray:
-    """
-    Wrap angles to ``(-pi, pi]``; angles already in range are returned unchanged (bit-exact).
-
-    :param a: angles (rad).
-    :returns: the equivalent angles in ``(-pi, pi]``.
-    """
-    a = np.asarray(a, dtype=float)
-    outside = (a > math.pi) | (a <= -math.pi)
-    if not np.any(outside):
-        return a.copy()
-    wrapped = np.remainder(a + math.pi, _TWO_PI) - math.pi  # [-pi, pi]
-    wrapped = np.where(wrapped <= -math.pi, wrapped + _TWO_PI, wrapped)
-    return np.where(outside, wrapped, a)
 
 
 def sinc(x: ArrayLike) -> np.ndarray:
@@ -82,19 +66,6 @@ def sinc_float(x: float) -> float:
     if abs(x) < SINC_SERIES_THRESHOLD:
         return _sinc_series(x * x)
     return math.sin(x) / x
-
-
-def wrap_angle_float(a: float) -> float:
-    """
-    Return :func:`wrap_angle` of a Python float (``%`` rounds as ``np.remainder`` does).
-
-    :param a: an angle (rad).
-    :returns: the equivalent angle in ``(-pi, pi]``; ``a`` itself if already in range.
-    """
-    if -math.pi < a <= math.pi:
-        return a
-    wrapped = (a + math.pi) % _TWO_PI - math.pi  # [-pi, pi]
-    return wrapped + _TWO_PI if wrapped <= -math.pi else wrapped
 
 
 def trapezoidal_chord_error(v: ArrayLike, omega: ArrayLike, dt: ArrayLike) -> np.ndarray:
@@ -236,7 +207,7 @@ def step_float(method: str, x: float, y: float, theta: float, v: float, omega: f
 
     The same increments (eq. 1.10, eq. 1.11, the exact arc) as the array functions, computed
     with ``math.cos``/``math.sin``/:func:`sinc_float`, and the heading wrapped by
-    :func:`wrap_angle_float`: no numpy overhead, for one live tick.
+    :func:`.geometry.wrap_angle_float`: no numpy overhead, for one live tick.
 
     :param method: ``'euler'``, ``'trapezoidal'`` or ``'exact'``.
     :param x: x before the step (m).

@@ -17,8 +17,7 @@ so there ``omega = speed * curvature`` is recovered to within ``eps * curvature`
 bounds it everywhere else. At rest the command is therefore ``v = omega = 0`` and the heading is
 held at the tangent direction (:class:`.trajectories.Sample`).
 
-The wheel speeds follow by eq. 1.6 (:func:`wheel_speeds`, which calls
-:func:`.kinematics.inverse`).
+The wheel speeds follow by eq. 1.6 (:func:`.kinematics.inverse`).
 
 **Feedback.** The tracking law of Y. Kanayama, Y. Kimura, F. Miyazaki and T. Noguchi, "A stable
 tracking control method for an autonomous mobile robot", Proc. IEEE ICRA 1990, pp. 384-389.
@@ -40,6 +39,13 @@ same law is applied with ``|v_r|`` in the omega term and ``k_y e_y`` negated, wh
 forward law for the mirrored robot (x -> -x, y -> -y), so it stays stable.
 It corrects an initial pose offset, a wrong wheel radius and disturbances (§1.3), where the
 feedforward alone keeps whatever error it started with.
+
+**The tick policy.** :class:`Tracker` decides what one tick of ``trajectory_node`` commands.
+The base holds each command until its next tick, so the feedforward is sampled at the middle
+of that interval, ``t + 1 / (2 rate)`` (the sampling that the open-loop test shows to be second
+order). With odometry no older than ``odom_timeout`` the Kanayama feedback is added, the error
+taken against the reference at the odometry's stamp; without it the command is the feedforward
+alone. The node only reads the clock, hands odometry over and publishes.
 """
 
 from dataclasses import dataclass
@@ -49,8 +55,7 @@ from typing import Optional, Tuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .integrators import wrap_angle
-from .kinematics import Geometry, inverse
+from .geometry import pose_error
 from .trajectories import Sample, Trajectory
 
 #: Path speed (m/s) below which eq. 1.13's denominator is floored at ``SPEED_EPS**2``.
@@ -143,18 +148,6 @@ def feedforward_table(trajectory: Trajectory, t: ArrayLike, *, eps: float = SPEE
     return out.T
 
 
-def wheel_speeds(v: ArrayLike, omega: ArrayLike, geometry: Geometry) -> Pair:
-    """
-    Wheel speeds that realise ``(v, omega)``, eq. 1.6.
-
-    :param v: forward speed (m/s).
-    :param omega: yaw rate (rad/s).
-    :param geometry: the wheel geometry.
-    :returns: ``(w_r, w_l)`` (rad/s).
-    """
-    return inverse(v, omega, geometry)
-
-
 @dataclass(frozen=True)
 class Gains:
     """
@@ -181,38 +174,14 @@ def robot_frame_error(pose: ArrayLike, reference: ArrayLike) -> np.ndarray:
     """
     Return the reference pose seen from the robot, ``[e_x, e_y, e_theta]`` (Kanayama's error).
 
+    This is :func:`.geometry.pose_error` with the roles swapped: the reference in the robot's
+    frame, ``e_theta = theta_r - theta``.
+
     :param pose: robot poses ``[x, y, theta]``, shape (..., 3).
     :param reference: reference poses ``[x_r, y_r, theta_r]``, shape (..., 3).
     :returns: the errors, shape (..., 3); ``e_theta`` wrapped to (-pi, pi].
     """
-    pose = np.asarray(pose, dtype=float)
-    ref = np.asarray(reference, dtype=float)
-    dx = ref[..., 0] - pose[..., 0]
-    dy = ref[..., 1] - pose[..., 1]
-    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    e_th = wrap_angle(ref[..., 2] - pose[..., 2])
-    return np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy, e_th), axis=-1)
-
-
-def path_error(pose: ArrayLike, reference: ArrayLike) -> np.ndarray:
-    """
-    Return the robot seen from the reference: ``[along, cross, heading]`` errors.
-
-    ``along`` is the robot's offset ahead of the reference pose along its heading, ``cross``
-    the offset to its left, ``heading = theta - theta_r`` (wrapped), all at the same time.
-    This is what ``tracking_error`` publishes.
-
-    :param pose: robot poses, shape (..., 3).
-    :param reference: reference poses, shape (..., 3).
-    :returns: the errors, shape (..., 3).
-    """
-    pose = np.asarray(pose, dtype=float)
-    ref = np.asarray(reference, dtype=float)
-    dx = pose[..., 0] - ref[..., 0]
-    dy = pose[..., 1] - ref[..., 1]
-    c, s = np.cos(ref[..., 2]), np.sin(ref[..., 2])
-    e_th = wrap_angle(pose[..., 2] - ref[..., 2])
-    return np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy, e_th), axis=-1)
+    return pose_error(reference, pose)
 
 
 def kanayama(v_r: ArrayLike, omega_r: ArrayLike, error: ArrayLike, gains: Gains) -> Pair:
@@ -253,3 +222,84 @@ def track(pose: ArrayLike, sample: Sample, gains: Gains, *,
     ff = sample if feedforward_sample is None else feedforward_sample
     v_r, omega_r = feedforward(ff, eps=eps, omega_limit=omega_limit)
     return kanayama(v_r, omega_r, robot_frame_error(pose, sample.pose), gains)
+
+
+@dataclass(frozen=True)
+class TrackingCommand:
+    """
+    What one tick of :class:`Tracker` decides.
+
+    :param v: the commanded forward speed, m/s.
+    :param omega: the commanded yaw rate, rad/s.
+    :param reference: the reference pose ``[x, y, theta]`` at the tick time.
+    :param feedback: True if odometry was recent enough for the feedback term.
+    :param error: :func:`.geometry.pose_error` of odometry that arrived since the previous tick
+        against the reference at its stamp (``[along, cross, heading]``), else None.
+    """
+
+    v: float
+    omega: float
+    reference: np.ndarray
+    feedback: bool
+    error: Optional[np.ndarray]
+
+
+class Tracker:
+    """
+    The tick policy of ``trajectory_node``, ROS-free (see the module docstring).
+
+    :param rate: the tick rate, Hz: each command is held for ``1 / rate`` s, so the feedforward
+        is sampled at ``t + 1 / (2 rate)``.
+    :param gains: the Kanayama gains (:attr:`gains` may be replaced at run time).
+    :param odom_timeout: odometry older than this (s, tick time minus its stamp) is not used
+        (:attr:`odom_timeout` may be replaced at run time).
+    """
+
+    def __init__(self, rate: float, gains: Gains, odom_timeout: float) -> None:
+        """Start with no odometry: feedforward only until :meth:`set_odometry`."""
+        self._half_period = 0.5 / rate
+        self.gains = gains
+        self.odom_timeout = odom_timeout
+        self._pose: Optional[np.ndarray] = None
+        self._stamp = 0.0
+        self._fresh = False
+
+    def set_odometry(self, pose: ArrayLike, stamp: float) -> None:
+        """
+        Take a new odometry pose.
+
+        :param pose: ``[x, y, theta]``.
+        :param stamp: its time, s (on the tick clock).
+        """
+        self._pose = np.asarray(pose, dtype=float)
+        self._stamp = stamp
+        self._fresh = True
+
+    def clear_odometry(self) -> None:
+        """Forget the odometry (feedforward only until the next :meth:`set_odometry`)."""
+        self._pose = None
+        self._fresh = False
+
+    def step(self, trajectory: Trajectory, now: float) -> TrackingCommand:
+        """
+        Decide the command of the tick at ``now``.
+
+        :param trajectory: the reference.
+        :param now: the tick time, s.
+        :returns: the command, the reference pose now and the error of new odometry.
+        """
+        ahead = trajectory.sample(now + self._half_period)
+        pose = self._pose
+        error = None
+        if pose is not None and now - self._stamp <= self.odom_timeout:
+            at_odom = trajectory.sample(self._stamp)
+            v, omega = track(pose, at_odom, self.gains, feedforward_sample=ahead)
+            if self._fresh:
+                self._fresh = False
+                error = pose_error(pose, at_odom.pose)
+            feedback = True
+        else:
+            v, omega = feedforward(ahead)
+            feedback = False
+        return TrackingCommand(float(v), float(omega), trajectory.sample(now).pose, feedback,
+                               error)

@@ -3,7 +3,7 @@ The simulated differential-drive base: ``cmd_vel`` in; ``odom``, ``joint_states`
 
 A thin node around :class:`diffdrive_ros.core.base.BaseSimulator`, which does every computation
 (rate limits, IK eq. 1.6, saturation, FK eq. 1.5, integration eqs. 1.10/1.11). The node holds
-the parameters (declared from :data:`diffdrive_ros.params.BASE_PARAMS`), the topics and the
+the parameters (declared from :data:`diffdrive_ros.params.base.BASE_PARAMS`), the topics and the
 timer. Topic names are relative, so a namespace moves all of them:
 
 =====================  ============================================  ==========================
@@ -32,10 +32,11 @@ import math
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
+from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.frames import OutputFrames
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw
 from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns
-from diffdrive_ros.params import BASE_PARAMS, ParameterError
+from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -53,7 +54,6 @@ TWIST_TYPE = 'geometry_msgs/msg/Twist'
 TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
 _TYPES = {'twist': (Twist, TWIST_TYPE), 'twist_stamped': (TwistStamped, TWIST_STAMPED_TYPE)}
 _THROTTLE_S = 5.0
-_NS = 1_000_000_000
 
 
 class BaseNode(SpecNode):
@@ -74,9 +74,10 @@ class BaseNode(SpecNode):
             ``parameter_overrides``...).
         :raises ParameterError: if a parameter override is invalid.
         """
+        self._config: Optional[BaseConfig] = None  # built by check_parameters
         super().__init__(node_name, BASE_PARAMS, **kwargs)
         p = self.params
-        self.simulator = BaseSimulator(BaseConfig.from_params(p))
+        self.simulator = BaseSimulator(self._config)
         self._clock = self.get_clock()
         self._last_tick_ns: Optional[int] = None
         self.last_command = (0.0, 0.0)
@@ -123,17 +124,15 @@ class BaseNode(SpecNode):
 
     def check_parameters(self, values: Mapping[str, Any]) -> None:
         """
-        Check that the values make a valid :class:`BaseConfig` (cross checks live in the core).
+        Build the :class:`BaseConfig` the values make (cross checks live in the core).
 
-        :param values: every parameter's typed value.
+        The config is kept for :meth:`on_parameters_changed`, which follows only when the
+        change is accepted, so a change is validated and built once.
+
+        :param values: every parameter's typed value, the proposed change applied.
         :raises ParameterError: if the core refuses the combination.
         """
-        try:
-            BaseConfig.from_params(values)
-        except ParameterError:
-            raise
-        except ValueError as err:
-            raise ParameterError('base configuration', '', str(err)) from None
+        self._config = base_config(values)
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
         """
@@ -141,7 +140,7 @@ class BaseNode(SpecNode):
 
         :param changed: the changed parameters.
         """
-        self.simulator.reconfigure(BaseConfig.from_params(self.params))
+        self.simulator.reconfigure(self._config)
         self._build_messages()
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
@@ -263,7 +262,7 @@ class BaseNode(SpecNode):
             # A looped bag or a restarted simulator: no motion over a negative dt; publish the
             # unchanged state stamped with the new time, and count the command's age from now.
             self.get_logger().warning(
-                f'clock jumped backwards by {(last - now) / _NS:.3f} s; step dropped, '
+                f'clock jumped backwards by {(last - now) / NS_PER_S:.3f} s; step dropped, '
                 're-anchored on the new time', throttle_duration_sec=_THROTTLE_S)
             if self._received_cmd:
                 self.simulator.set_command(*self.last_command, now * 1e-9)

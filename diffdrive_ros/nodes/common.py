@@ -1,19 +1,21 @@
 """
 ROS helpers shared by every node of the package.
 
-Parameters come from :class:`diffdrive_ros.params.ParamSpec` records, declared once in
+Parameters come from :class:`diffdrive_ros.params.spec.ParamSpec` records, declared once in
 :mod:`diffdrive_ros.params`. :class:`SpecNode` turns each spec into a ``ParameterDescriptor``
 (description, ``FloatingPointRange``/``IntegerRange``, ``read_only``, the allowed values in
-``additional_constraints``), validates every change with :meth:`ParamSpec.validate` in the
-on-set callback and applies accepted changes in the post-set callback, the pattern of ros2/demos
+``additional_constraints``), validates each change once with :meth:`ParamSpec.validate` and the
+node's cross checks (before rclpy's own descriptor checks, so a refusal carries the spec's
+reason) and applies accepted changes in the post-set callback, the pattern of ros2/demos
 ``set_parameters_callback.py``. A bad override at start-up raises
-:class:`~diffdrive_ros.params.ParameterError`; :func:`run_node` turns it into one line on stderr
-and exit code 2. At run time the same value is refused through the ``SetParametersResult`` with
-the same text.
+:class:`~diffdrive_ros.params.spec.ParameterError`; :func:`run_node` turns it into one line on
+stderr and exit code 2. At run time the same value is refused through the
+``SetParametersResult`` with the same text.
 
 The message helpers (:func:`set_yaw`, :func:`stamp_from_ns`, :func:`time_to_seconds`) write
-into pre-built messages so a timer callback allocates as little as possible; frame ids and
-covariances come from the ROS-free :mod:`diffdrive_ros.frames`, which ``replay`` shares.
+into pre-built messages so a timer callback allocates as little as possible; the geometry they
+use is :mod:`diffdrive_ros.core.geometry`, and frame ids and covariances come from the ROS-free
+:mod:`diffdrive_ros.frames`, which ``replay`` shares.
 """
 
 import math
@@ -21,8 +23,9 @@ import signal
 import sys
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from builtin_interfaces.msg import Time
-from diffdrive_ros.params import ParameterError, ParamSpec, spec_map
+from diffdrive_ros.core.geometry import yaw_to_quaternion
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -38,7 +41,6 @@ RELIABLE_10 = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
 
 _INT64_MIN = -2 ** 63
 _INT64_MAX = 2 ** 63 - 1
-_NS = 1_000_000_000
 
 
 def make_descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -104,6 +106,7 @@ class SpecNode(Node):
         self.params: Dict[str, Any] = {}
         self._declaring = True
         self._probing = False
+        self._validated: Optional[List[Parameter]] = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         try:
             for spec in specs:
@@ -183,6 +186,12 @@ class SpecNode(Node):
         return spec.coerce(value)
 
     # -- run-time changes ----------------------------------------------------------------------
+    #
+    # A change is validated once: set_parameters_atomically (which set_parameters and the
+    # ~/set_parameters services call) validates it against the specs and the cross checks
+    # before rclpy's own descriptor checks, so a refusal carries the spec's reason; the on-set
+    # callback then accepts that very list without validating it again. Declarations (the
+    # overrides at start) reach the on-set callback directly and are validated there.
 
     def _prepare(self, parameters: List[Parameter]) -> Tuple[List[Parameter], Optional[str]]:
         """Convert compatible types and validate against the specs; return (params, refusal)."""
@@ -231,12 +240,16 @@ class SpecNode(Node):
         prepared, refusal = self._prepare(list(parameter_list))
         if refusal is not None:
             return SetParametersResult(successful=False, reason=refusal)
-        return super().set_parameters_atomically(prepared)
+        self._validated = prepared
+        try:
+            return super().set_parameters_atomically(prepared)
+        finally:
+            self._validated = None
 
     def _on_set_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
-        """Validate with the specs (on-set callback); nothing is applied here."""
-        if self._probing:
-            return SetParametersResult(successful=True)
+        """Validate declarations with the specs (on-set callback); nothing is applied here."""
+        if self._probing or parameters is self._validated:
+            return SetParametersResult(successful=True)  # validated by _prepare already
         candidate = dict(self.params)
         for param in parameters:
             spec = self._specs.get(param.name)
@@ -359,28 +372,6 @@ def main_exit(node_factory: Callable[[], Node], args: Optional[List[str]] = None
 
 # -- message helpers ---------------------------------------------------------------------------
 
-def yaw_to_quaternion(yaw: float) -> Tuple[float, float, float, float]:
-    """
-    Return the unit quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` about z.
-
-    :param yaw: heading in radians.
-    """
-    half = 0.5 * yaw
-    return 0.0, 0.0, math.sin(half), math.cos(half)
-
-
-def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
-    """
-    Return the yaw (rotation about z, radians in (-pi, pi]) of a quaternion.
-
-    :param x: quaternion x.
-    :param y: quaternion y.
-    :param z: quaternion z.
-    :param w: quaternion w.
-    """
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def set_yaw(quaternion: Any, yaw: float) -> None:
     """
     Write a rotation by ``yaw`` about z into a ``geometry_msgs/Quaternion`` in place.
@@ -390,22 +381,7 @@ def set_yaw(quaternion: Any, yaw: float) -> None:
     :param quaternion: the message to fill.
     :param yaw: heading in radians.
     """
-    half = 0.5 * yaw
-    quaternion.z = math.sin(half)
-    quaternion.w = math.cos(half)
-
-
-def seconds_to_time(seconds: float) -> Time:
-    """
-    Convert seconds to a ``builtin_interfaces/Time`` (nanoseconds rounded).
-
-    :param seconds: the time; must be finite and not negative.
-    :raises ValueError: if ``seconds`` is negative or not finite.
-    """
-    if not math.isfinite(seconds) or seconds < 0.0:
-        raise ValueError(f'time {seconds!r} s cannot be a ROS time (must be finite and >= 0)')
-    ns = int(round(seconds * _NS))
-    return Time(sec=ns // _NS, nanosec=ns % _NS)
+    _, _, quaternion.z, quaternion.w = yaw_to_quaternion(yaw)
 
 
 def time_to_seconds(stamp: Any) -> float:
@@ -424,5 +400,5 @@ def stamp_from_ns(stamp: Any, nanoseconds: int) -> None:
     :param stamp: the message to fill.
     :param nanoseconds: the time, ``rclpy.time.Time.nanoseconds``.
     """
-    stamp.sec = nanoseconds // _NS
-    stamp.nanosec = nanoseconds % _NS
+    stamp.sec = nanoseconds // NS_PER_S
+    stamp.nanosec = nanoseconds % NS_PER_S

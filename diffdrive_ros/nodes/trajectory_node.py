@@ -2,7 +2,7 @@
 The trajectory node: a reference path, its feedforward (eqs. 1.12-1.13) and Kanayama tracking.
 
 A thin node around :mod:`diffdrive_ros.core.trajectories` and :mod:`diffdrive_ros.core.tracking`;
-the parameters are :data:`diffdrive_ros.trajectory_params.TRAJECTORY_PARAMS`. Topics (relative
+the parameters are :data:`diffdrive_ros.params.trajectory.TRAJECTORY_PARAMS`. Topics (relative
 names, so a namespace moves them):
 
 ======================  ==========================================  =========================
@@ -16,16 +16,15 @@ topic                   type                                        note
 ``path`` (sub)          nav_msgs/Path                               replaces the reference
 ======================  ==========================================  =========================
 
-Timing. Every tick of the node clock (``use_sim_time`` works) at ``rate`` Hz samples the
-reference. The command published at tick time ``t`` is held by the base until the next tick, so
-its feedforward is taken at the middle of that interval, ``t + 1 / (2 rate)`` (the sampling that
-the open-loop test shows to be second order). In ``feedback`` mode the error is taken between
-the latest ``odom`` pose and the reference at the odom's stamp, in the robot frame, and the
-Kanayama law adds the correction (:func:`diffdrive_ros.core.tracking.track`); without odom, or
-with odom older than ``odom_timeout``, the command is the feedforward alone. ``tracking_error``
-is the odom pose seen from the reference at the same stamp: ``x`` along-track (ahead > 0),
-``y`` cross-track (left > 0), ``z`` heading error ``theta - theta_r`` (rad), stamped with the
-odom's stamp.
+Timing. Every tick of the node clock (``use_sim_time`` works) at ``rate`` Hz asks the core's
+tick policy, :class:`diffdrive_ros.core.tracking.Tracker`, for the command: the feedforward at
+the middle of the interval the base holds the command for, ``t + 1 / (2 rate)``, plus in
+``feedback`` mode the Kanayama correction on the latest ``odom`` pose against the reference at
+the odom's stamp; without odom, or with odom older than ``odom_timeout``, the feedforward
+alone. ``tracking_error`` is the odom pose seen from the reference at the same stamp
+(:func:`diffdrive_ros.core.geometry.pose_error`): ``x`` along-track (ahead > 0), ``y``
+cross-track (left > 0), ``z`` heading error ``theta - theta_r`` (rad), stamped with the odom's
+stamp.
 
 The reference starts at the first tick plus ``start_delay``. It restarts from the beginning
 when the clock jumps backwards (a looped bag, a restarted simulation) and when a shape
@@ -40,12 +39,14 @@ frame is logged.
 import math
 from typing import Any, List, Mapping, Optional
 
-from diffdrive_ros.core.tracking import feedforward, path_error, track
+from diffdrive_ros.core.geometry import quaternion_to_yaw
+from diffdrive_ros.core.tracking import Gains, Tracker
 from diffdrive_ros.core.trajectories import Trajectory
-from diffdrive_ros.nodes.common import main_exit, quaternion_to_yaw, RELIABLE_10, set_yaw
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw
 from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns, time_to_seconds
-from diffdrive_ros.params import ParameterError
-from diffdrive_ros.trajectory_params import (make_gains, make_trajectory, SHAPE_PARAM_NAMES,
+from diffdrive_ros.params.spec import ParameterError
+from diffdrive_ros.params.trajectory import (make_gains, make_trajectory, SHAPE_PARAM_NAMES,
                                              TRAJECTORY_PARAMS)
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry, Path
@@ -56,7 +57,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_NS = 1_000_000_000
 _THROTTLE_S = 5.0
 
 
@@ -64,9 +64,10 @@ class TrajectoryNode(SpecNode):
     """
     ROS front end of the trajectory core: parameters, topics, timer.
 
-    :attr:`trajectory` is the current reference (None until the first tick), :attr:`gains`
-    the Kanayama gains, :attr:`ticks` counts timer ticks, :attr:`last_command` is the last
-    ``(v, omega)`` published and :attr:`last_tick_ns` the clock time of the last tick.
+    :attr:`trajectory` is the current reference (None until the first tick), :attr:`tracker`
+    the core's tick policy, :attr:`gains` its Kanayama gains, :attr:`ticks` counts timer ticks,
+    :attr:`last_command` is the last ``(v, omega)`` published and :attr:`last_tick_ns` the
+    clock time of the last tick.
     """
 
     def __init__(self, node_name: str = 'trajectory_node', **kwargs: Any) -> None:
@@ -80,17 +81,14 @@ class TrajectoryNode(SpecNode):
         super().__init__(node_name, TRAJECTORY_PARAMS, **kwargs)
         p = self.params
         self._clock = self.get_clock()
-        self.gains = make_gains(p)
+        self.tracker = Tracker(p['rate'], make_gains(p), p['odom_timeout'])
         self.trajectory: Optional[Trajectory] = None
         self._points: Optional[List[List[float]]] = None
         self._restart_pending = True
         self.last_tick_ns: Optional[int] = None
         self.last_command = (0.0, 0.0)
         self.ticks = 0
-        self._odom_pose: Optional[np.ndarray] = None
-        self._odom_stamp = 0.0
         self._odom_stamp_ns = 0
-        self._odom_fresh = False
         self._warned_frame = False
 
         stamped = p['cmd_vel_type'] == 'twist_stamped'
@@ -108,10 +106,14 @@ class TrajectoryNode(SpecNode):
         self._set_mode(p['mode'])
         self.create_subscription(Path, 'path', self._on_path, RELIABLE_10)
         self._timer = self.create_timer(1.0 / p['rate'], self._tick)
-        self._half_period = 0.5 / p['rate']
         self.get_logger().info(
             f'trajectory_node ready: {p["trajectory"]}, {p["mode"]}, {p["rate"]:g} Hz, '
             f'loop {str(p["loop"]).lower()}, frame {p["frame_id"]}')
+
+    @property
+    def gains(self) -> Gains:
+        """Return the Kanayama gains in use."""
+        return self.tracker.gains
 
     # -- parameters ----------------------------------------------------------------------------
 
@@ -123,7 +125,6 @@ class TrajectoryNode(SpecNode):
         :raises ParameterError: naming the parameter, value and allowed range.
         """
         make_trajectory(values)
-        make_gains(values)
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
         """
@@ -135,7 +136,9 @@ class TrajectoryNode(SpecNode):
             self._points = None
             self._restart_pending = True
         if any(name.startswith('gains.') for name in changed):
-            self.gains = make_gains(self.params)
+            self.tracker.gains = make_gains(self.params)
+        if 'odom_timeout' in changed:
+            self.tracker.odom_timeout = changed['odom_timeout']
         if 'mode' in changed:
             self._set_mode(changed['mode'])
         if 'base_frame_id' in changed and isinstance(self._cmd, TwistStamped):
@@ -151,18 +154,17 @@ class TrajectoryNode(SpecNode):
         elif mode != 'feedback' and self._odom_sub is not None:
             self.destroy_subscription(self._odom_sub)
             self._odom_sub = None
-            self._odom_pose = None
+            self.tracker.clear_odometry()
 
     # -- subscriptions -------------------------------------------------------------------------
 
     def _on_odom(self, msg: Odometry) -> None:
         pose = msg.pose.pose
         q = pose.orientation
-        self._odom_pose = np.array([pose.position.x, pose.position.y,
-                                    quaternion_to_yaw(q.x, q.y, q.z, q.w)])
-        self._odom_stamp = time_to_seconds(msg.header.stamp)
-        self._odom_stamp_ns = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
-        self._odom_fresh = True
+        self.tracker.set_odometry((pose.position.x, pose.position.y,
+                                   quaternion_to_yaw(q.x, q.y, q.z, q.w)),
+                                  time_to_seconds(msg.header.stamp))
+        self._odom_stamp_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         if msg.header.frame_id and msg.header.frame_id != self.params['frame_id'] \
                 and not self._warned_frame:
             self._warned_frame = True
@@ -172,7 +174,7 @@ class TrajectoryNode(SpecNode):
 
     def _on_path(self, msg: Path) -> None:
         points = [[ps.pose.position.x, ps.pose.position.y] for ps in msg.poses]
-        now = self._clock.now().nanoseconds / _NS
+        now = self._clock.now().nanoseconds / NS_PER_S
         try:
             trajectory = make_trajectory(self._path_values(), start_time=now, points=points)
         except ParameterError as err:
@@ -223,36 +225,28 @@ class TrajectoryNode(SpecNode):
     # -- tick ----------------------------------------------------------------------------------
 
     def _tick(self) -> None:
-        """Sample the reference, compute the command with the core, publish; no math here."""
+        """Read the clock, ask the core's tick policy for the command, publish; no math here."""
         now_ns = self._clock.now().nanoseconds
         last = self.last_tick_ns
         self.last_tick_ns = now_ns
         self.ticks += 1
-        now = now_ns / _NS
+        now = now_ns / NS_PER_S
         if last is not None and now_ns < last:
             self.get_logger().warning(
-                f'clock jumped backwards by {(last - now_ns) / _NS:.3f} s; '
+                f'clock jumped backwards by {(last - now_ns) / NS_PER_S:.3f} s; '
                 'the reference restarts', throttle_duration_sec=_THROTTLE_S)
             self._restart_pending = True
         if self._restart_pending or self.trajectory is None:
             self._restart(now)
-        trajectory = self.trajectory
-        ahead = trajectory.sample(now + self._half_period)
-        pose = self._odom_pose
-        if pose is not None and now - self._odom_stamp <= self.params['odom_timeout']:
-            at_odom = trajectory.sample(self._odom_stamp)
-            v, omega = track(pose, at_odom, self.gains, feedforward_sample=ahead)
-            if self._odom_fresh:
-                self._odom_fresh = False
-                self._publish_error(path_error(pose, at_odom.pose))
-        else:
-            if self._odom_sub is not None:
-                self.get_logger().warning(
-                    'feedback mode without recent odom: publishing feedforward only',
-                    throttle_duration_sec=_THROTTLE_S)
-            v, omega = feedforward(ahead)
-        self._publish_command(float(v), float(omega), now_ns)
-        self._publish_pose(trajectory.sample(now).pose, now_ns)
+        command = self.tracker.step(self.trajectory, now)
+        if command.error is not None:
+            self._publish_error(command.error)
+        if not command.feedback and self._odom_sub is not None:
+            self.get_logger().warning(
+                'feedback mode without recent odom: publishing feedforward only',
+                throttle_duration_sec=_THROTTLE_S)
+        self._publish_command(command.v, command.omega, now_ns)
+        self._publish_pose(command.reference, now_ns)
 
     def _publish_command(self, v: float, omega: float, now_ns: int) -> None:
         if not math.isfinite(v + omega):

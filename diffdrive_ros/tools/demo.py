@@ -39,7 +39,8 @@ import time
 from typing import Any, Dict, IO, List, Optional, Sequence, TextIO, Tuple
 
 import diffdrive_ros
-from diffdrive_ros.params import load_params_file, ParameterError
+from diffdrive_ros.params.files import load_params_file
+from diffdrive_ros.params.spec import ParameterError, resolve
 from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
 
 #: Topics recorded (those a process does not publish are simply absent from the bag).
@@ -104,13 +105,13 @@ def lap_time(param_files: Sequence[Path]) -> Tuple[float, float]:
     :returns: ``(start_delay, lap_time)`` in seconds.
     :raises DemoError: on a bad file or parameter.
     """
-    from diffdrive_ros.trajectory_params import make_trajectory
+    from diffdrive_ros.params.trajectory import make_trajectory, TRAJECTORY_PARAMS
 
     values: Dict[str, Any] = {}
     try:
         for f in param_files:
             values.update(load_params_file(str(f), 'trajectory_node'))
-        traj = make_trajectory(values)
+        traj = make_trajectory(resolve(TRAJECTORY_PARAMS, values))
     except ParameterError as err:
         raise DemoError('config', str(err)) from err
     return float(traj.start_time), float(traj.lap_time)

@@ -23,6 +23,7 @@ import sys
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core import analysis
+from diffdrive_ros.core.geometry import quaternion_to_yaw
 import numpy as np
 
 #: Topics the figures use besides the odometry topic (names without the leading slash).
@@ -118,8 +119,7 @@ def _get(msg: Any, path: str) -> Any:
 
 def _yaw(q: Any) -> float:
     """Yaw of a quaternion message (rotation about z; roll and pitch ignored)."""
-    w, x, y, z = (float(_get(q, k)) for k in ('w', 'x', 'y', 'z'))
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return quaternion_to_yaw(*(float(_get(q, k)) for k in ('x', 'y', 'z', 'w')))
 
 
 def _pose2d(pose: Any) -> Tuple[float, float, float]:

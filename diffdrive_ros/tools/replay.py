@@ -3,7 +3,7 @@
 
 The commands of one topic (``geometry_msgs/Twist`` or ``TwistStamped``) go through
 :func:`diffdrive_ros.core.base.simulate`, the core that ``base_node`` steps live: the same
-parameters (:data:`diffdrive_ros.params.BASE_PARAMS`, the node's YAML via ``--params-file``,
+parameters (:data:`diffdrive_ros.params.base.BASE_PARAMS`, the node's YAML via ``--params-file``,
 ``-p name:=value``), limits, timeout, saturation, integrator and model. The output is a rosbag2
 MCAP bag with what the node publishes, built the way :class:`~diffdrive_ros.nodes.base_node.
 BaseNode` builds it (frames with the resolved prefix, covariance diagonals, joint names):
@@ -59,15 +59,17 @@ from diffdrive_ros.bag.errors import BagCorruptError, BagError, UnknownMessageTy
 from diffdrive_ros.bag.reader import BagReader, BagWarning, RawBatch, TopicInfo, TWIST_TYPES
 from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS, Records
 from diffdrive_ros.core.base import BaseConfig, simulate
+from diffdrive_ros.core.geometry import yaw_to_quaternion
+from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.frames import OutputFrames
-from diffdrive_ros.params import (
-    BASE_PARAMS, load_params_file, ParameterError, parse_assignment, resolve)
+from diffdrive_ros.params.base import base_config, BASE_PARAMS
+from diffdrive_ros.params.files import load_params_file, parse_assignment
+from diffdrive_ros.params.spec import ParameterError, resolve
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
 import numpy as np
 
 PROG = 'replay'
 NODE_NAME = 'base_node'
-_NS = 1_000_000_000
 #: Parameters every ROS node has; accepted in a params file and ignored.
 ROS_NODE_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 #: Ticks encoded and written at once (each output array stays well under 32 MB).
@@ -103,7 +105,7 @@ class ReplayResult:
     @property
     def duration(self) -> float:
         """Return the simulated time span, s."""
-        return (self.end_ns - self.start_ns) / _NS
+        return (self.end_ns - self.start_ns) / NS_PER_S
 
     def summary(self) -> str:
         """Return the lines printed after a replay."""
@@ -130,7 +132,8 @@ def load_parameters(params_file: Optional[str] = None,
 
     :param params_file: a ROS 2 parameter YAML file (entries for ``base_node`` or ``/**``).
     :param assignments: ``name:=value`` overrides, applied after the file.
-    :returns: every base parameter, typed and validated.
+    :returns: every base parameter, typed and validated (once: :func:`replay` takes them as
+        they are).
     :raises ParameterError: naming the parameter, the value and the allowed range.
     """
     raw: Dict[str, Any] = {}
@@ -139,15 +142,7 @@ def load_parameters(params_file: Optional[str] = None,
     for text in assignments:
         name, value = parse_assignment(text)
         raw[name] = value
-    values = resolve(BASE_PARAMS, {k: v for k, v in raw.items()
-                                   if k not in ROS_NODE_PARAMETERS})
-    try:
-        BaseConfig.from_params(values)
-    except ValueError as err:
-        if isinstance(err, ParameterError):
-            raise
-        raise ParameterError('base configuration', '', str(err)) from None
-    return values
+    return resolve(BASE_PARAMS, {k: v for k, v in raw.items() if k not in ROS_NODE_PARAMETERS})
 
 
 def realism_on(config: BaseConfig) -> bool:
@@ -231,7 +226,8 @@ class MessageEncoder:
 
     @staticmethod
     def _stamp(prefix: str, stamp_ns: np.ndarray) -> Dict[str, np.ndarray]:
-        return {prefix + 'stamp.sec': stamp_ns // _NS, prefix + 'stamp.nanosec': stamp_ns % _NS}
+        return {prefix + 'stamp.sec': stamp_ns // NS_PER_S,
+                prefix + 'stamp.nanosec': stamp_ns % NS_PER_S}
 
     @staticmethod
     def _records(layout: cdr.FixedLayout, count: int, columns: Dict[str, np.ndarray],
@@ -247,11 +243,11 @@ class MessageEncoder:
 
         ``lazy``: as :class:`EncodedRecords`, encoded when the writer copies them.
         """
-        half = 0.5 * pose[:, 2]
+        _, _, qz, qw = yaw_to_quaternion(pose[:, 2])
         columns = self._stamp('header.', stamp_ns)
         columns.update({
             'pose.pose.position.x': pose[:, 0], 'pose.pose.position.y': pose[:, 1],
-            'pose.pose.orientation.z': np.sin(half), 'pose.pose.orientation.w': np.cos(half),
+            'pose.pose.orientation.z': qz, 'pose.pose.orientation.w': qw,
             'twist.twist.linear.x': v, 'twist.twist.angular.z': omega})
         return self._records(self.truth if truth else self.odom, len(stamp_ns), columns, lazy)
 
@@ -264,13 +260,13 @@ class MessageEncoder:
 
     def transforms(self, stamp_ns: np.ndarray, pose: np.ndarray, lazy: bool = False) -> Any:
         """Return ``(n, size)`` TFMessage records with the transform odom -> base (``lazy``)."""
-        half = 0.5 * pose[:, 2]
+        _, _, qz, qw = yaw_to_quaternion(pose[:, 2])
         columns = self._stamp('transforms[0].header.', stamp_ns)
         columns.update({
             'transforms[0].transform.translation.x': pose[:, 0],
             'transforms[0].transform.translation.y': pose[:, 1],
-            'transforms[0].transform.rotation.z': np.sin(half),
-            'transforms[0].transform.rotation.w': np.cos(half)})
+            'transforms[0].transform.rotation.z': qz,
+            'transforms[0].transform.rotation.w': qw})
         return self._records(self.tf, len(stamp_ns), columns, lazy)
 
 
@@ -348,7 +344,7 @@ def _rest_tail_ns(config: BaseConfig, cmds: Commands, last_ns: int) -> Optional[
     times = cmds.time_ns[finite]
     last = int(times.max())
     if config.cmd_vel_timeout > 0:
-        stop = last + int(math.ceil(config.cmd_vel_timeout * _NS))
+        stop = last + int(math.ceil(config.cmd_vel_timeout * NS_PER_S))
     else:
         final = np.argmax(np.where(times == last, np.arange(len(times)), -1))
         if cmds.v[finite][final] != 0.0 or cmds.omega[finite][final] != 0.0:
@@ -363,7 +359,7 @@ def _rest_tail_ns(config: BaseConfig, cmds: Commands, last_ns: int) -> Optional[
             ramp = max(ramp, peak / limits.max_deceleration)
         elif limits.max_deceleration == 0 and peak > 0:
             return None  # a zero deceleration limit never stops the base
-    return stop + int(math.ceil(ramp * _NS))
+    return stop + int(math.ceil(ramp * NS_PER_S))
 
 
 def tick_times_ns(t0_ns: int, end_ns: int, rate: float) -> np.ndarray:
@@ -372,11 +368,12 @@ def tick_times_ns(t0_ns: int, end_ns: int, rate: float) -> np.ndarray:
 
     :raises ReplayError: if that would be more than :data:`MAX_TICKS` ticks.
     """
-    period = _NS / rate
+    period = NS_PER_S / rate
     count = int(math.ceil(max(0, end_ns - t0_ns) / period)) + 1
     if count > MAX_TICKS:
-        raise ReplayError(f'the replay would need {count} ticks ({(end_ns - t0_ns) / _NS:.0f} s '
-                          f'at {rate:g} Hz); are the command stamps far from the receive times?')
+        raise ReplayError(f'the replay would need {count} ticks '
+                          f'({(end_ns - t0_ns) / NS_PER_S:.0f} s at {rate:g} Hz); are the '
+                          'command stamps far from the receive times?')
     return t0_ns + np.round(np.arange(count, dtype=np.float64) * period).astype(np.int64)
 
 
@@ -395,7 +392,7 @@ def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: fl
     offset = int(np.median(cmds.raw.log_time_ns - cmds.time_ns))
     end = max(last_cmd, bag_end_ns - offset)
     rest = _rest_tail_ns(config, cmds, last_cmd)
-    margin = int(2 * _NS / rate)
+    margin = int(2 * NS_PER_S / rate)
     tail = 0 if rest is None else max(0, rest + margin - end)
     rel_cmd = (cmds.time_ns - t0) * 1e-9
     for attempt in range(_MAX_TAIL_DOUBLINGS + 1):
@@ -403,7 +400,7 @@ def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: fl
         out = simulate(config, rel_cmd, cmds.v, cmds.omega, (ticks - t0) * 1e-9)
         if rest is None or config.model == 'kinematic' or _at_rest(out):
             break
-        tail = 2 * tail + int(_NS)
+        tail = 2 * tail + int(NS_PER_S)
     return ticks, out
 
 
@@ -562,7 +559,8 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
     :param bag_path: input bag directory or ``.mcap`` file.
     :param output: output bag directory (written under a temporary name, then renamed).
     :param topic: the command topic (``cmd_vel`` matches ``/cmd_vel``).
-    :param params: base parameters (see :func:`load_parameters`); defaults otherwise.
+    :param params: every base parameter, typed and validated, as :func:`load_parameters`
+        returns them (None: the defaults).
     :param strict: make damage in the input an error instead of a warning.
     :param overwrite: replace an existing output.
     :param compression: output chunk compression (``none``, ``zstd``, ``lz4``).
@@ -577,8 +575,8 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
         topic, unknown type, existing output).
     :raises ParameterError: on a bad parameter.
     """
-    values = resolve(BASE_PARAMS, params or {})
-    config = BaseConfig.from_params(values)
+    values = resolve(BASE_PARAMS, {}) if params is None else params
+    config = base_config(values)
     out_path = Path(output)
     in_path = Path(bag_path)
     if out_path.exists():

@@ -129,14 +129,6 @@ def test_rms_and_max_abs() -> None:
     assert math.isnan(analysis.rms([])) and math.isnan(analysis.max_abs([math.nan]))
 
 
-def test_pose_error_in_the_reference_frame() -> None:
-    """A reference facing +y at the origin; a pose at (1, 2) is 2 ahead and 1 to the right."""
-    along, cross, head = analysis.pose_error(np.array([1.0, 2.0, 0.0]),
-                                             np.array([0.0, 0.0, math.pi / 2]))
-    assert along == pytest.approx(2.0) and cross == pytest.approx(-1.0)
-    assert head == pytest.approx(-math.pi / 2)
-
-
 def test_interpolate_poses_and_hold() -> None:
     """Linear interpolation (yaw across +-pi the short way); zero-order hold of commands."""
     ref = np.array([[0.0, 0.0, 3.0], [2.0, 4.0, -3.0]])
@@ -166,9 +158,3 @@ def test_tracking_metrics_on_a_hand_made_run() -> None:
     assert m.final_position_error == pytest.approx(0.3)
     assert m.final_heading_error == pytest.approx(-0.4)
     assert m.final_reference == 'reference_pose'
-
-
-def test_wrap_angle() -> None:
-    """wrap_angle maps onto (-pi, pi], with -pi going to +pi."""
-    np.testing.assert_allclose(analysis.wrap_angle([-math.pi, 3 * math.pi, 0.5 - 2 * math.pi]),
-                               [math.pi, math.pi, 0.5])

@@ -8,7 +8,6 @@ from diffdrive_ros.core.base import BaseConfig, BaseSimulator, OUTPUT_KEYS, simu
 from diffdrive_ros.core.integrators import trapezoidal_chord_error
 from diffdrive_ros.core.kinematics import Geometry, inverse
 from diffdrive_ros.core.limits import Limits
-from diffdrive_ros.params import ParameterError
 import numpy as np
 import pytest
 
@@ -44,29 +43,6 @@ def step_all(config: BaseConfig, ct: np.ndarray, cv: np.ndarray, cw: np.ndarray,
         for key in OUTPUT_KEYS:
             rows[key].append(getattr(out, key))
     return {key: np.array(value, dtype=float) for key, value in rows.items()}
-
-
-def test_from_params_maps_names_and_validates() -> None:
-    """Parameter names map to the config; believed geometry carries the multipliers."""
-    cfg = BaseConfig.from_params({
-        'wheel_radius': 0.1, 'left_wheel_radius_multiplier': 1.02,
-        'wheel_separation_multiplier': 1.1, 'linear.x.max_deceleration': 2.5,
-        'angular.z.max_velocity': 1.5, 'integration_method': 'exact', 'initial_pose': [1, 2, 3],
-        'true_wheel_radius': 0.11, 'encoder_noise_stddev': 0.01, 'seed': 4,
-        'use_sim_time': False})
-    assert cfg.geometry.left_radius == pytest.approx(0.102)
-    assert cfg.geometry.right_radius == pytest.approx(0.1)
-    assert cfg.geometry.separation == pytest.approx(0.33)
-    assert cfg.linear.max_deceleration == 2.5 and math.isnan(cfg.linear.max_acceleration)
-    assert cfg.angular.max_velocity == 1.5
-    assert cfg.integration_method == 'exact' and cfg.initial_pose == (1.0, 2.0, 3.0)
-    assert cfg.true_geometry.left_radius == cfg.true_geometry.right_radius == 0.11
-    assert cfg.true_geometry.separation == cfg.geometry.separation
-    assert cfg.encoder_noise_stddev == 0.01 and cfg.seed == 4
-    with pytest.raises(ParameterError, match='wheel_radius'):
-        BaseConfig.from_params({'wheel_radius': -1.0})
-    with pytest.raises(ValueError, match='left_wheel_slip'):
-        BaseConfig(GEOM, left_wheel_slip=1.0)
 
 
 def test_true_geometry_defaults_to_believed_exactly() -> None:

@@ -2,8 +2,9 @@
 
 import math
 
-from diffdrive_ros.core.base import BaseConfig, BaseSimulator
-from diffdrive_ros.params import BASE_PARAMS, resolve
+from diffdrive_ros.core.base import BaseSimulator
+from diffdrive_ros.params.base import base_config, BASE_PARAMS
+from diffdrive_ros.params.spec import resolve
 import numpy as np
 import pytest
 
@@ -16,7 +17,7 @@ def make_sim(**overrides: object) -> BaseSimulator:
               'wheel_separation': SEPARATION, 'max_wheel_torque': TORQUE,
               'wheel_friction': 0.0, 'cmd_vel_timeout': 0.0}
     values.update(overrides)
-    return BaseSimulator(BaseConfig.from_params(resolve(BASE_PARAMS, values)))
+    return BaseSimulator(base_config(resolve(BASE_PARAMS, values)))
 
 
 def drive(sim: BaseSimulator, v: float, omega: float, duration: float, rate: float,

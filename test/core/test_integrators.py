@@ -2,10 +2,10 @@
 
 import math
 
+from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.core.integrators import (euler, exact, integrate, INTEGRATORS, sinc,
                                             sinc_float, SINC_SERIES_THRESHOLD, step_float,
-                                            trapezoidal, trapezoidal_chord_error, wrap_angle,
-                                            wrap_angle_float)
+                                            trapezoidal, trapezoidal_chord_error)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -146,21 +146,6 @@ def test_sinc_series_and_direct_agree_at_threshold() -> None:
     assert sinc(0.0) == 1.0
 
 
-def test_wrap_angle_range() -> None:
-    """wrap_angle lands in (-pi, pi], keeps the direction, and leaves in-range values as is."""
-    rng = np.random.default_rng(1)
-    a = np.concatenate([rng.uniform(-1e4, 1e4, 10000),
-                        [math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 2 * math.pi, 0.0]])
-    w = wrap_angle(a)
-    assert np.all(w > -math.pi) and np.all(w <= math.pi)
-    np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-11)
-    np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-11)
-    assert wrap_angle(-math.pi) == math.pi and wrap_angle(math.pi) == math.pi
-    inside = rng.uniform(-3.0, 3.0, 1000)
-    np.testing.assert_array_equal(wrap_angle(inside), inside)
-    assert wrap_angle(1e-300) == 1e-300
-
-
 @pytest.mark.parametrize('method', sorted(INTEGRATORS))
 def test_integrate_equals_chained_steps(method: str) -> None:
     """integrate() equals calling the one-step rule N times (heading wraps several times)."""
@@ -209,15 +194,6 @@ def test_step_float_equals_array_step(method: str, x: float, y: float, theta: fl
     np.testing.assert_allclose(got[:2], ref[:2], rtol=1e-15, atol=1e-13)
     assert -math.pi < got[2] <= math.pi
     assert math.cos(got[2] - ref[2]) == pytest.approx(1.0, abs=1e-15)
-
-
-@settings(max_examples=300, deadline=None)
-@given(st.one_of(st.floats(-1e3, 1e3),
-                 st.sampled_from([math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 0.0, 6.0])))
-def test_wrap_angle_float_equals_wrap_angle(a: float) -> None:
-    """wrap_angle_float gives wrap_angle's value exactly, in (-pi, pi]."""
-    got = wrap_angle_float(a)
-    assert got == float(wrap_angle(a)) and -math.pi < got <= math.pi
 
 
 @settings(max_examples=300, deadline=None)

@@ -175,3 +175,10 @@ def test_saturate_float_equals_saturate(w_r: float, w_l: float, limit: float) ->
     assert saturate_float(w_r, w_l, limit) == tuple(float(x) for x in saturate(w_r, w_l, limit))
     if math.isnan(limit):
         assert saturate_float(w_r, w_l, limit) == (w_r, w_l)
+
+
+def test_wheel_speeds_follow_eq_1_6():
+    """The wheel speeds of a command are eq. 1.6: (2v + l omega)/(2r) and (2v - l omega)/(2r)."""
+    w_r, w_l = inverse(np.array([0.2, -0.1]), np.array([0.5, 1.0]), GEOM)
+    np.testing.assert_allclose(w_r, [(0.4 + 0.15) / 0.1, (-0.2 + 0.3) / 0.1])
+    np.testing.assert_allclose(w_l, [(0.4 - 0.15) / 0.1, (-0.2 - 0.3) / 0.1])

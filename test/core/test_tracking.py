@@ -2,11 +2,12 @@
 
 import math
 
-from diffdrive_ros.core.integrators import integrate, wrap_angle
+from diffdrive_ros.core.geometry import pose_error, wrap_angle
+from diffdrive_ros.core.integrators import integrate
 from diffdrive_ros.core.kinematics import forward, Geometry, inverse
 from diffdrive_ros.core.tracking import (feedforward, feedforward_from_derivatives, Gains,
-                                         kanayama, OMEGA_LIMIT, path_error,
-                                         robot_frame_error, SPEED_EPS, track, wheel_speeds)
+                                         kanayama, OMEGA_LIMIT, robot_frame_error, SPEED_EPS,
+                                         Tracker)
 from diffdrive_ros.core.trajectories import (Circle, FigureEight, Line, Sine, Trajectory,
                                              Waypoints)
 import numpy as np
@@ -97,13 +98,6 @@ def test_zero_speed_rule_is_bounded():
     np.testing.assert_allclose(later.heading, math.pi / 4)
 
 
-def test_wheel_speeds_follow_eq_1_6():
-    """wheel_speeds is eq. 1.6: w_r = (2v + l omega)/(2r), w_l = (2v - l omega)/(2r)."""
-    w_r, w_l = wheel_speeds(np.array([0.2, -0.1]), np.array([0.5, 1.0]), GEOMETRY)
-    np.testing.assert_allclose(w_r, [(0.4 + 0.15) / 0.1, (-0.2 + 0.3) / 0.1])
-    np.testing.assert_allclose(w_l, [(0.4 - 0.15) / 0.1, (-0.2 - 0.3) / 0.1])
-
-
 def _open_loop_error(traj, rate):
     """Integrate the feedforward sampled at step midpoints with the exact arc; max error (m)."""
     dt = 1.0 / rate
@@ -162,8 +156,8 @@ def test_kanayama_law_and_errors():
     # No error: the feedforward passes unchanged.
     v, omega = kanayama(0.4, 0.1, np.zeros(3), gains)
     assert (v, omega) == (pytest.approx(0.4), pytest.approx(0.1))
-    # path_error: the robot seen from the reference (along, cross, heading).
-    err = path_error([1.0, 1.0, 0.0], [0.0, 0.0, math.pi / 2])
+    # pose_error: the robot seen from the reference (along, cross, heading).
+    err = pose_error([1.0, 1.0, 0.0], [0.0, 0.0, math.pi / 2])
     np.testing.assert_allclose(err, [1.0, -1.0, -math.pi / 2], atol=1e-12)
     with pytest.raises(ValueError, match='k_x'):
         Gains(k_x=-1.0)
@@ -173,8 +167,9 @@ def _closed_loop(traj, gains, feedback, pose0, radius_error=1.05, rate=100.0, la
     """
     Simulate a base whose true wheel radius is ``radius_error`` times the believed one.
 
-    Commands go through eq. 1.6 with the believed geometry and back through eq. 1.5 with the
-    true one, then the exact arc; the feedback sees the true pose (perfect localisation; the
+    Each tick asks :class:`Tracker` (the node's tick policy) for the command; commands go
+    through eq. 1.6 with the believed geometry and back through eq. 1.5 with the true one, then
+    the exact arc; the feedback sees the true pose at the tick (perfect localisation; the
     base's own odometry would not see a wrong radius).
     """
     true_geometry = Geometry(GEOMETRY.wheel_radius * radius_error, GEOMETRY.wheel_separation)
@@ -182,15 +177,14 @@ def _closed_loop(traj, gains, feedback, pose0, radius_error=1.05, rate=100.0, la
     n = int(laps * traj.lap_time * rate)
     pose = np.array(pose0, dtype=float)
     errors = np.empty(n)
+    tracker = Tracker(rate, gains, odom_timeout=math.inf)
     for k in range(n):
         t = k * dt
-        ref_now = traj.sample(t)
-        mid = traj.sample(t + dt / 2)
         if feedback:  # error against the reference now, feedforward at the step's midpoint
-            v, omega = track(pose, ref_now, gains, feedforward_sample=mid)
-        else:
-            v, omega = feedforward(mid)
-        w_r, w_l = inverse(v, omega, GEOMETRY)
+            tracker.set_odometry(pose, t)
+        command = tracker.step(traj, t)
+        assert command.feedback == feedback
+        w_r, w_l = inverse(command.v, command.omega, GEOMETRY)
         v_true, w_true = forward(w_r, w_l, true_geometry)
         pose = integrate('exact', pose, [float(v_true)], [float(w_true)], dt)[0]
         ref = traj.sample(t + dt)

@@ -14,9 +14,10 @@ import sys
 import time
 from typing import Any, List, Optional, Sequence
 
+from diffdrive_ros.core.geometry import quaternion_to_yaw
 from diffdrive_ros.nodes.base_node import BaseNode
-from diffdrive_ros.nodes.common import quaternion_to_yaw
-from diffdrive_ros.params import BASE_PARAMS, ParameterError, spec_map
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.spec import ParameterError, spec_map
 from geometry_msgs.msg import Twist, TwistStamped
 from helpers import drive_clock, ros_env, spin_until
 from nav_msgs.msg import Odometry

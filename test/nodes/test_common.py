@@ -3,9 +3,11 @@
 import math
 
 from builtin_interfaces.msg import Time
+from diffdrive_ros.core import geometry
 from diffdrive_ros.nodes import common
 from diffdrive_ros.nodes.common import make_descriptor, SpecNode
-from diffdrive_ros.params import BASE_PARAMS, ParameterError, ParamSpec, spec_map
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
 from geometry_msgs.msg import Quaternion
 from helpers import spin_until
 import pytest
@@ -208,23 +210,16 @@ def test_yaw_quaternion_round_trip(yaw: float) -> None:
     common.set_yaw(q, yaw)
     assert (q.x, q.y) == (0.0, 0.0)
     assert math.isclose(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2, 1.0)
-    assert (q.z, q.w) == pytest.approx(common.yaw_to_quaternion(yaw)[2:])
-    assert common.quaternion_to_yaw(q.x, q.y, q.z, q.w) == pytest.approx(yaw)
+    assert (q.z, q.w) == pytest.approx(geometry.yaw_to_quaternion(yaw)[2:])
+    assert geometry.quaternion_to_yaw(q.x, q.y, q.z, q.w) == pytest.approx(yaw)
 
 
 def test_time_conversions() -> None:
-    """Seconds <-> builtin_interfaces/Time, and nanoseconds written in place."""
-    stamp = common.seconds_to_time(12.25)
-    assert (stamp.sec, stamp.nanosec) == (12, 250_000_000)
-    assert common.time_to_seconds(stamp) == 12.25
-    assert common.seconds_to_time(1.9999999999).sec == 2  # rounded, never nanosec = 1e9
+    """builtin_interfaces/Time -> seconds, and nanoseconds written in place."""
+    assert common.time_to_seconds(Time(sec=12, nanosec=250_000_000)) == 12.25
     target = Time()
     common.stamp_from_ns(target, 3_000_000_007)
     assert (target.sec, target.nanosec) == (3, 7)
-    with pytest.raises(ValueError, match='-1'):
-        common.seconds_to_time(-1.0)
-    with pytest.raises(ValueError, match='nan'):
-        common.seconds_to_time(float('nan'))
 
 
 def test_unknown_overrides_are_reported(context: object) -> None:

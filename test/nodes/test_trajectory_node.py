@@ -13,13 +13,13 @@ import subprocess
 import sys
 from typing import Any, List, Sequence
 
-from diffdrive_ros.core.tracking import feedforward, path_error
+from diffdrive_ros.core.geometry import pose_error, quaternion_to_yaw
+from diffdrive_ros.core.tracking import feedforward
 from diffdrive_ros.core.trajectories import Waypoints
 from diffdrive_ros.nodes.base_node import BaseNode
-from diffdrive_ros.nodes.common import quaternion_to_yaw
 from diffdrive_ros.nodes.trajectory_node import LATCHED, TrajectoryNode
-from diffdrive_ros.params import ParameterError
-from diffdrive_ros.trajectory_params import TRAJECTORY_PARAMS
+from diffdrive_ros.params.spec import ParameterError
+from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
 from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped
 from helpers import drive_clock, ros_env, spin_until
 from nav_msgs.msg import Odometry, Path
@@ -146,7 +146,7 @@ def _odom_errors(rig: Rig) -> np.ndarray:
     """Along, cross, heading errors of every odom pose against the node's reference."""
     stamps = np.array([_stamp(m) for m in rig.odom]) / NS
     poses = np.array([_pose(m) for m in rig.odom])
-    return path_error(poses, rig.traj.trajectory.sample(stamps).pose)
+    return pose_error(poses, rig.traj.trajectory.sample(stamps).pose)
 
 
 def test_figure_eight_end_to_end_with_feedback(rig_factory: Any) -> None:

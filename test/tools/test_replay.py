@@ -15,7 +15,7 @@ from typing import Dict, List, Optional, Sequence
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
-from diffdrive_ros.core.integrators import wrap_angle
+from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.tools import replay
 import numpy as np
 import pytest

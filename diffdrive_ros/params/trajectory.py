@@ -1,10 +1,13 @@
 """
-Parameters of ``trajectory_node`` and the factory from parameter values to a trajectory.
+The parameters of ``trajectory_node`` and the factories of the core objects they describe.
 
-ROS-free, like :mod:`diffdrive_ros.params`: the node declares :data:`TRAJECTORY_PARAMS` through
-:class:`diffdrive_ros.nodes.common.SpecNode`, and :func:`make_trajectory` builds the
-:class:`~diffdrive_ros.core.trajectories.Trajectory` the parameters describe, raising
-:class:`~diffdrive_ros.params.ParameterError` (parameter, value, allowed range) on a bad value.
+ROS-free, like the rest of :mod:`diffdrive_ros.params`: the node declares
+:data:`TRAJECTORY_PARAMS` through :class:`diffdrive_ros.nodes.common.SpecNode`;
+:func:`make_trajectory` builds the :class:`~diffdrive_ros.core.trajectories.Trajectory` that
+resolved values describe and :func:`make_gains` the Kanayama gains. Values are validated once,
+before (:func:`~diffdrive_ros.params.spec.resolve`, or the node's set-parameters path); the
+factories add the checks across parameters (e.g. at least 2 waypoints) and raise
+:class:`~diffdrive_ros.params.spec.ParameterError` (parameter, value, allowed range).
 """
 
 import math
@@ -13,7 +16,7 @@ from typing import Any, Mapping, Optional, Sequence, Tuple
 from diffdrive_ros.core.tracking import Gains
 from diffdrive_ros.core.trajectories import (Circle, FigureEight, Line, Shape, Sine, Trajectory,
                                              Waypoints)
-from diffdrive_ros.params import ParameterError, ParamSpec, resolve, spec_map
+from diffdrive_ros.params.spec import ParameterError, ParamSpec
 
 #: The shapes ``trajectory`` may name.
 SHAPES = ('line', 'circle', 'figure_eight', 'sine', 'waypoints')
@@ -82,8 +85,6 @@ TRAJECTORY_PARAMS: Tuple[ParamSpec, ...] = (
               low=1e-3, high=1e4, unit='s'),
 )
 
-_BY_NAME = spec_map(TRAJECTORY_PARAMS)
-
 #: Parameters that change the reference (a change rebuilds it); the rest change the controller
 #: or the publishing.
 SHAPE_PARAM_NAMES = frozenset(
@@ -150,30 +151,29 @@ def make_shape(values: Mapping[str, Any], points: Optional[Sequence[Sequence[flo
 def make_trajectory(values: Mapping[str, Any], *, start_time: float = 0.0,
                     points: Optional[Sequence[Sequence[float]]] = None) -> Trajectory:
     """
-    Validate parameter values and build the trajectory they describe.
+    Build the trajectory that resolved parameter values describe.
 
-    :param values: parameter names to raw values; missing names take their defaults.
+    :param values: every name of :data:`TRAJECTORY_PARAMS` to its typed value, e.g.
+        ``resolve(TRAJECTORY_PARAMS, {'trajectory': 'circle'})``.
     :param start_time: clock time of the start before ``start_delay`` (s).
     :param points: waypoints replacing ``waypoints.points``; given, the shape is ``waypoints``
         whatever ``trajectory`` says (a nav_msgs/Path received by the node).
     :returns: the trajectory, starting at ``start_time + start_delay``.
-    :raises ParameterError: on an unknown name or a value outside its range (negative radius,
-        fewer than 2 waypoints, non-finite numbers, ...), naming parameter, value and range.
+    :raises ParameterError: if the shape cannot be built (fewer than 2 waypoints, ...), naming
+        the parameter, the value and the reason.
     """
-    typed = resolve(TRAJECTORY_PARAMS, values)
-    shape = make_shape(typed, points)
-    return Trajectory(shape, offset=typed['offset'], start_time=start_time + typed['start_delay'],
-                      loop=typed['loop'], reverse=typed['reverse'])
+    shape = make_shape(values, points)
+    return Trajectory(shape, offset=values['offset'],
+                      start_time=start_time + values['start_delay'],
+                      loop=values['loop'], reverse=values['reverse'])
 
 
 def make_gains(values: Mapping[str, Any]) -> Gains:
     """
-    Build the Kanayama gains from parameter values.
+    Build the Kanayama gains from resolved parameter values.
 
-    :param values: parameter names to raw values; missing gains take their defaults.
+    :param values: the typed values of ``gains.k_x``, ``gains.k_y`` and ``gains.k_theta``
+        (within their ranges, so the gains are valid).
     :returns: the gains.
-    :raises ParameterError: on a gain outside its range.
     """
-    names = ('gains.k_x', 'gains.k_y', 'gains.k_theta')
-    typed = {n: _BY_NAME[n].validate(values.get(n, _BY_NAME[n].default)) for n in names}
-    return Gains(typed['gains.k_x'], typed['gains.k_y'], typed['gains.k_theta'])
+    return Gains(values['gains.k_x'], values['gains.k_y'], values['gains.k_theta'])

@@ -1,0 +1,111 @@
+"""
+Plane geometry every layer shares: angle wrapping, yaw <-> quaternion, pose errors.
+
+Numpy only, no ROS, like the rest of the core. Each helper lives here once: the integrators,
+the tracking law and the metrics of :mod:`.analysis` wrap angles with :func:`wrap_angle`; the
+nodes, ``replay`` and ``plot`` turn headings into quaternions and back with
+:func:`yaw_to_quaternion` and :func:`quaternion_to_yaw`; ``tracking_error``, the plots and the
+demo measure a pose against a reference with :func:`pose_error`.
+
+Poses are ``[x, y, theta]`` (theta in rad, counter-clockwise), as in :mod:`.integrators`. A
+rotation by ``yaw`` about z is the unit quaternion ``(0, 0, sin(yaw / 2), cos(yaw / 2))``.
+"""
+
+import math
+from typing import Any, Tuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(a: ArrayLike) -> np.ndarray:
+    """
+    Wrap angles to ``(-pi, pi]``; angles already in range are returned unchanged (bit-exact).
+
+    :param a: angles (rad).
+    :returns: the equivalent angles in ``(-pi, pi]`` (NaN stays NaN).
+    """
+    a = np.asarray(a, dtype=float)
+    outside = (a > math.pi) | (a <= -math.pi)
+    if not np.any(outside):
+        return a.copy()
+    wrapped = np.remainder(a + math.pi, _TWO_PI) - math.pi  # [-pi, pi]
+    wrapped = np.where(wrapped <= -math.pi, wrapped + _TWO_PI, wrapped)
+    return np.where(outside, wrapped, a)
+
+
+def wrap_angle_float(a: float) -> float:
+    """
+    Return :func:`wrap_angle` of a Python float, for one live tick (no numpy overhead).
+
+    The same numerics: Python's ``%`` on floats rounds exactly as ``np.remainder`` does (both
+    are ``fmod`` plus the divisor when the signs differ), so both give the same bits.
+
+    :param a: an angle (rad).
+    :returns: the equivalent angle in ``(-pi, pi]``; ``a`` itself if already in range.
+    """
+    if -math.pi < a <= math.pi:
+        return a
+    wrapped = (a + math.pi) % _TWO_PI - math.pi  # [-pi, pi]
+    return wrapped + _TWO_PI if wrapped <= -math.pi else wrapped
+
+
+def _ops(*values: Any) -> Any:
+    """Return :mod:`math` for Python (or numpy scalar) floats, numpy for anything else."""
+    return math if all(isinstance(v, (float, int)) for v in values) else np
+
+
+def yaw_to_quaternion(yaw: ArrayLike) -> Tuple[Any, Any, Any, Any]:
+    """
+    Return the unit quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` about z.
+
+    A float gives floats (computed with :mod:`math`, for one message); an array gives arrays
+    for ``z`` and ``w`` (numpy, for a whole bag) and ``x = y = 0.0``.
+
+    :param yaw: heading(s) in radians.
+    :returns: ``(0.0, 0.0, sin(yaw / 2), cos(yaw / 2))``.
+    """
+    ops = _ops(yaw)
+    half = 0.5 * (yaw if ops is math else np.asarray(yaw, dtype=float))
+    return 0.0, 0.0, ops.sin(half), ops.cos(half)
+
+
+def quaternion_to_yaw(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> Any:
+    """
+    Return the yaw (rotation about z, radians in ``(-pi, pi]``) of a quaternion.
+
+    Roll and pitch are ignored. Floats give a float (:mod:`math`), arrays an array (numpy).
+
+    :param x: quaternion x.
+    :param y: quaternion y.
+    :param z: quaternion z.
+    :param w: quaternion w.
+    """
+    ops = _ops(x, y, z, w)
+    atan2 = math.atan2 if ops is math else np.arctan2
+    return atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def pose_error(pose: ArrayLike, reference: ArrayLike) -> np.ndarray:
+    """
+    Return ``pose`` seen from ``reference``: ``[along, cross, heading]``.
+
+    ``along`` is the offset of ``pose`` ahead of ``reference`` along the reference heading,
+    ``cross`` the offset to its left, ``heading = theta - theta_ref`` wrapped to ``(-pi, pi]``.
+    This is what ``tracking_error`` publishes (the robot seen from the reference), and with
+    the arguments swapped it is Kanayama's error ``[e_x, e_y, e_theta]`` (the reference seen
+    from the robot, :func:`.tracking.robot_frame_error`).
+
+    :param pose: poses ``[x, y, theta]``, shape (..., 3).
+    :param reference: reference poses, shape (..., 3), broadcast against ``pose``.
+    :returns: the errors, shape (..., 3).
+    """
+    pose = np.asarray(pose, dtype=float)
+    ref = np.asarray(reference, dtype=float)
+    dx = pose[..., 0] - ref[..., 0]
+    dy = pose[..., 1] - ref[..., 1]
+    c, s = np.cos(ref[..., 2]), np.sin(ref[..., 2])
+    e_th = wrap_angle(pose[..., 2] - ref[..., 2])
+    return np.stack(np.broadcast_arrays(c * dx + s * dy, -s * dx + c * dy, e_th), axis=-1)

@@ -1,0 +1,155 @@
+"""
+The parameters of ``base_node`` (and of ``replay``) and the factory of the core's config.
+
+:data:`BASE_PARAMS` declares every parameter once (the node declares them through
+:class:`diffdrive_ros.nodes.common.SpecNode`, ``replay`` resolves a parameter file against
+them); :func:`base_config` turns resolved values into the plain
+:class:`~diffdrive_ros.core.base.BaseConfig` the core takes. ROS-free.
+"""
+
+from typing import Any, List, Mapping, Tuple
+
+from diffdrive_ros.core.base import BaseConfig
+from diffdrive_ros.core.kinematics import Geometry
+from diffdrive_ros.core.limits import Limits
+from diffdrive_ros.params.spec import NAN, ParameterError, ParamSpec
+
+
+def _limit_specs(prefix: str, unit: str) -> List[ParamSpec]:
+    what = 'linear' if prefix.startswith('linear') else 'angular'
+    return [
+        ParamSpec(f'{prefix}.max_velocity', NAN, f'Largest |{what} velocity| commanded.',
+                  low=0.0, allow_nan=True, unit=unit),
+        ParamSpec(f'{prefix}.max_acceleration', NAN,
+                  f'Largest {what} acceleration while |velocity| grows.',
+                  low=0.0, allow_nan=True, unit=unit + '/s'),
+        ParamSpec(f'{prefix}.max_deceleration', NAN,
+                  f'Largest {what} deceleration while |velocity| shrinks.',
+                  low=0.0, allow_nan=True, unit=unit + '/s'),
+    ]
+
+
+#: Parameters of ``base_node`` (and of ``replay``, which runs the same core).
+BASE_PARAMS: Tuple[ParamSpec, ...] = (
+    ParamSpec('wheel_radius', 0.05, 'Nominal wheel radius r (eqs. 1.5-1.6).',
+              low=1e-3, high=10.0, unit='m'),
+    ParamSpec('wheel_separation', 0.30, 'Nominal distance l between the wheels (eqs. 1.2-1.6).',
+              low=1e-3, high=100.0, unit='m'),
+    ParamSpec('wheel_separation_multiplier', 1.0, 'Calibration factor on wheel_separation.',
+              low=0.1, high=10.0),
+    ParamSpec('left_wheel_radius_multiplier', 1.0, 'Calibration factor on the left radius.',
+              low=0.1, high=10.0),
+    ParamSpec('right_wheel_radius_multiplier', 1.0, 'Calibration factor on the right radius.',
+              low=0.1, high=10.0),
+    ParamSpec('publish_rate', 50.0, 'Simulation and publishing rate.', low=0.1, high=10000.0,
+              read_only=True, unit='Hz'),
+    ParamSpec('integration_method', 'trapezoidal',
+              'Odometry integrator: eq. 1.10, eq. 1.11, or the closed-form arc.',
+              choices=('euler', 'trapezoidal', 'exact')),
+    ParamSpec('cmd_vel_timeout', 0.5,
+              'A command older than this brings the base to rest; 0 disables the timeout.',
+              low=0.0, high=1e6, unit='s'),
+    ParamSpec('cmd_vel_type', 'auto',
+              'cmd_vel message type; auto follows the publishers found on the topic.',
+              choices=('auto', 'twist', 'twist_stamped'), read_only=True),
+    ParamSpec('max_wheel_speed', NAN,
+              'Wheel speed limit; both wheels are scaled by one factor, keeping curvature.',
+              low=0.0, allow_nan=True, unit='rad/s'),
+    *_limit_specs('linear.x', 'm/s'),
+    *_limit_specs('angular.z', 'rad/s'),
+    ParamSpec('odom_frame_id', 'odom', 'Frame of the odometry pose.'),
+    ParamSpec('base_frame_id', 'base_link', 'Frame of the robot body (child frame).'),
+    ParamSpec('tf_frame_prefix_enable', True,
+              'Prefix frame ids with tf_frame_prefix (or the namespace when it is empty).'),
+    ParamSpec('tf_frame_prefix', '',
+              'Prefix for frame ids; empty means the node namespace, e.g. robot1/.'),
+    ParamSpec('left_wheel_joint', 'left_wheel_joint', 'Left wheel name in JointState.'),
+    ParamSpec('right_wheel_joint', 'right_wheel_joint', 'Right wheel name in JointState.'),
+    ParamSpec('pose_covariance_diagonal', [0.001, 0.001, 0.001, 0.001, 0.001, 0.01],
+              'Diagonal of the pose covariance (x, y, z, roll, pitch, yaw).',
+              low=0.0, length=6),
+    ParamSpec('twist_covariance_diagonal', [0.001, 0.001, 0.001, 0.001, 0.001, 0.01],
+              'Diagonal of the twist covariance (vx, vy, vz, wx, wy, wz).',
+              low=0.0, length=6),
+    ParamSpec('enable_odom_tf', True, 'Publish odom -> base on /tf (needs tf2_msgs).'),
+    ParamSpec('initial_pose', [0.0, 0.0, 0.0],
+              'Start pose [x, y, yaw]; ~/reset_odometry returns here.', length=3),
+    # Dynamics and realism (lecture note ch. 2); all off by default.
+    ParamSpec('model', 'kinematic',
+              'kinematic: wheels reach the commanded speed at once; dynamic: eqs. 2.13-2.14.',
+              choices=('kinematic', 'dynamic'), read_only=True),
+    ParamSpec('mass', 10.0, 'Robot mass m (eq. 2.3).', low=1e-3, high=1e5, unit='kg'),
+    ParamSpec('inertia', 0.5, 'Yaw moment of inertia J about the centre (eq. 2.3).',
+              low=1e-6, high=1e5, unit='kg m^2'),
+    ParamSpec('max_wheel_torque', 2.0, 'Torque limit on each wheel (dynamic model).',
+              low=1e-6, high=1e5, unit='N m'),
+    ParamSpec('wheel_friction', 0.0,
+              'Viscous friction per wheel, the dissipation term P of eq. 2.1.',
+              low=0.0, high=1e5, unit='N m s/rad'),
+    ParamSpec('velocity_time_constant', 0.05,
+              'Dynamic model: commanded acceleration = (command - state) / this (eq. 2.14).',
+              low=0.002, high=10.0, unit='s'),
+    ParamSpec('left_wheel_slip', 0.0, 'Fraction of left wheel motion lost to slip.',
+              low=0.0, high=0.99),
+    ParamSpec('right_wheel_slip', 0.0, 'Fraction of right wheel motion lost to slip.',
+              low=0.0, high=0.99),
+    ParamSpec('encoder_noise_stddev', 0.0, 'Gaussian noise on each encoder angle reading.',
+              low=0.0, high=10.0, unit='rad'),
+    ParamSpec('true_wheel_radius', NAN,
+              'Actual wheel radius of the simulated body; NaN: as the odometry believes.',
+              low=1e-3, high=10.0, allow_nan=True, unit='m'),
+    ParamSpec('true_wheel_separation', NAN,
+              'Actual wheel separation of the body; NaN: as the odometry believes.',
+              low=1e-3, high=100.0, allow_nan=True, unit='m'),
+    ParamSpec('seed', 0, 'Seed of the slip and noise generators.', low=0, high=2**31 - 1,
+              read_only=True),
+)
+
+
+def base_config(values: Mapping[str, Any]) -> BaseConfig:
+    """
+    Build the core's config from resolved base parameter values.
+
+    The values are validated already, each once (by :func:`~diffdrive_ros.params.spec.resolve`
+    or by the node's set-parameters path); here the core checks the combination. Names that
+    are not base parameters are not read.
+
+    :param values: every name of :data:`BASE_PARAMS` to its typed value, e.g.
+        ``resolve(BASE_PARAMS, {'linear.x.max_velocity': 0.5})``.
+    :returns: the config.
+    :raises ParameterError: if the core refuses the combination (its ``ValueError``, in one
+        line: the one place where a core error becomes a parameter error).
+    """
+    p = values
+
+    def limits(prefix: str) -> Limits:
+        return Limits(p[f'{prefix}.max_velocity'], p[f'{prefix}.max_acceleration'],
+                      p[f'{prefix}.max_deceleration'])
+
+    try:
+        return BaseConfig(
+            geometry=Geometry(p['wheel_radius'], p['wheel_separation'],
+                              p['left_wheel_radius_multiplier'],
+                              p['right_wheel_radius_multiplier'],
+                              p['wheel_separation_multiplier']),
+            max_wheel_speed=p['max_wheel_speed'],
+            linear=limits('linear.x'),
+            angular=limits('angular.z'),
+            integration_method=p['integration_method'],
+            cmd_vel_timeout=p['cmd_vel_timeout'],
+            initial_pose=tuple(p['initial_pose']),
+            model=p['model'],
+            mass=p['mass'],
+            inertia=p['inertia'],
+            max_wheel_torque=p['max_wheel_torque'],
+            wheel_friction=p['wheel_friction'],
+            velocity_time_constant=p['velocity_time_constant'],
+            left_wheel_slip=p['left_wheel_slip'],
+            right_wheel_slip=p['right_wheel_slip'],
+            encoder_noise_stddev=p['encoder_noise_stddev'],
+            true_wheel_radius=p['true_wheel_radius'],
+            true_wheel_separation=p['true_wheel_separation'],
+            seed=p['seed'],
+        )
+    except ValueError as err:
+        raise ParameterError('base configuration', '', str(err)) from None

@@ -1,0 +1,81 @@
+"""
+Parameter values from outside: ROS 2 parameter YAML files and ``-p name:=value`` overrides.
+
+``replay`` and ``demo`` read the nodes' own parameter files with these, as ``--params-file``
+and ``--ros-args -p`` would give them to a node. ROS-free.
+"""
+
+from pathlib import Path
+from typing import Any, Dict, Mapping, Tuple
+
+from diffdrive_ros.params.spec import NAN, ParameterError
+import yaml
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
+    flat: Dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def load_params_file(path: str, node_name: str) -> Dict[str, Any]:
+    """
+    Read the ``ros__parameters`` for one node from a ROS 2 parameter YAML file.
+
+    Entries under ``/**``, ``node_name``, ``/node_name`` and namespaced forms ending in
+    ``/node_name`` apply, in file order, as ``--params-file`` does for a node.
+
+    :param path: the YAML file.
+    :param node_name: the node whose parameters to take (e.g. ``base_node``).
+    :returns: flat name to raw value (nested keys joined by dots).
+    :raises ParameterError: if the file is missing or not parameter YAML.
+    """
+    try:
+        text = Path(path).read_text()
+    except OSError as err:
+        raise ParameterError('params-file', path, f'cannot be read ({err.strerror})') from err
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ParameterError('params-file', path, f'is not valid YAML ({err})') from err
+    if not isinstance(doc, Mapping):
+        raise ParameterError('params-file', path, 'is not a mapping of node names')
+    flat: Dict[str, Any] = {}
+    found = False
+    for key, body in doc.items():
+        key = str(key)
+        if key in ('/**', node_name, '/' + node_name) or key.endswith('/' + node_name):
+            if not isinstance(body, Mapping) or 'ros__parameters' not in body:
+                raise ParameterError('params-file', path,
+                                     f"entry '{key}' has no ros__parameters")
+            found = True
+            flat.update(_flatten(body['ros__parameters'] or {}))
+    if not found:
+        raise ParameterError('params-file', path,
+                             f"has no entry for '{node_name}' or '/**'")
+    return flat
+
+
+def parse_assignment(text: str) -> Tuple[str, Any]:
+    """
+    Parse a ``name:=value`` override as ``-p`` gives it; the value is read as YAML.
+
+    :param text: the assignment.
+    :returns: name and raw value.
+    :raises ParameterError: if there is no ``:=``.
+    """
+    name, sep, raw = text.partition(':=')
+    if not sep or not name:
+        raise ParameterError(text, text, 'must be written as name:=value')
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        value = raw
+    if isinstance(value, str) and value.lower() == 'nan':
+        value = NAN
+    return name.strip(), value

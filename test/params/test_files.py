@@ -1,0 +1,42 @@
+"""Parameter values from ROS 2 parameter YAML files and ``-p`` overrides (no ROS)."""
+
+import math
+
+from diffdrive_ros.params.files import load_params_file, parse_assignment
+from diffdrive_ros.params.spec import ParameterError
+import pytest
+
+
+def test_load_params_file_flattens_and_selects_node(tmp_path) -> None:
+    """Nested YAML keys become dotted names; /** and the node's own entry both apply."""
+    path = tmp_path / 'p.yaml'
+    path.write_text(
+        '/**:\n  ros__parameters:\n    wheel_radius: 0.1\n'
+        'base_node:\n  ros__parameters:\n    linear:\n      x:\n        max_velocity: 1.5\n'
+        'other_node:\n  ros__parameters:\n    wheel_radius: 9.0\n')
+    flat = load_params_file(str(path), 'base_node')
+    assert flat == {'wheel_radius': 0.1, 'linear.x.max_velocity': 1.5}
+
+
+def test_load_params_file_errors_name_the_file(tmp_path) -> None:
+    """Missing files, bad YAML and files without the node's entry name the file."""
+    with pytest.raises(ParameterError, match='cannot be read'):
+        load_params_file(str(tmp_path / 'missing.yaml'), 'base_node')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('a: [1, 2\n')
+    with pytest.raises(ParameterError, match='not valid YAML'):
+        load_params_file(str(bad), 'base_node')
+    other = tmp_path / 'other.yaml'
+    other.write_text('x:\n  ros__parameters: {}\n')
+    with pytest.raises(ParameterError, match="no entry for 'base_node'"):
+        load_params_file(str(other), 'base_node')
+
+
+def test_parse_assignment() -> None:
+    """``name:=value`` parses the value as YAML, with nan accepted."""
+    assert parse_assignment('wheel_radius:=0.2') == ('wheel_radius', 0.2)
+    assert parse_assignment('integration_method:=exact') == ('integration_method', 'exact')
+    name, value = parse_assignment('max_wheel_speed:=nan')
+    assert name == 'max_wheel_speed' and math.isnan(value)
+    with pytest.raises(ParameterError):
+        parse_assignment('wheel_radius=0.2')
