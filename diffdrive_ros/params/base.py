@@ -7,6 +7,7 @@ them); :func:`base_config` turns resolved values into the plain
 :class:`~diffdrive_ros.core.base.BaseConfig` the core takes. ROS-free.
 """
 
+from dataclasses import fields
 from typing import Any, List, Mapping, Tuple
 
 from diffdrive_ros.core.base import BaseConfig
@@ -105,6 +106,8 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
               read_only=True),
 )
 
+_NAMES = frozenset(spec.name for spec in BASE_PARAMS)
+
 
 def base_config(values: Mapping[str, Any]) -> BaseConfig:
     """
@@ -126,30 +129,16 @@ def base_config(values: Mapping[str, Any]) -> BaseConfig:
         return Limits(p[f'{prefix}.max_velocity'], p[f'{prefix}.max_acceleration'],
                       p[f'{prefix}.max_deceleration'])
 
+    # The config's other fields carry their parameter's name (mass, model, seed, ...).
+    same_name = {f.name: p[f.name] for f in fields(BaseConfig) if f.name in _NAMES}
     try:
         return BaseConfig(
             geometry=Geometry(p['wheel_radius'], p['wheel_separation'],
                               p['left_wheel_radius_multiplier'],
                               p['right_wheel_radius_multiplier'],
                               p['wheel_separation_multiplier']),
-            max_wheel_speed=p['max_wheel_speed'],
             linear=limits('linear.x'),
             angular=limits('angular.z'),
-            integration_method=p['integration_method'],
-            cmd_vel_timeout=p['cmd_vel_timeout'],
-            initial_pose=tuple(p['initial_pose']),
-            model=p['model'],
-            mass=p['mass'],
-            inertia=p['inertia'],
-            max_wheel_torque=p['max_wheel_torque'],
-            wheel_friction=p['wheel_friction'],
-            velocity_time_constant=p['velocity_time_constant'],
-            left_wheel_slip=p['left_wheel_slip'],
-            right_wheel_slip=p['right_wheel_slip'],
-            encoder_noise_stddev=p['encoder_noise_stddev'],
-            true_wheel_radius=p['true_wheel_radius'],
-            true_wheel_separation=p['true_wheel_separation'],
-            seed=p['seed'],
-        )
+            **same_name)
     except ValueError as err:
         raise ParameterError('base configuration', '', str(err)) from None

@@ -50,3 +50,14 @@ def test_a_core_refusal_is_one_parameter_error() -> None:
     text = str(info.value)
     assert info.value.name == 'base configuration' and 'left_wheel_slip' in text
     assert '\n' not in text
+
+
+def test_every_config_field_comes_from_a_parameter() -> None:
+    """base_config fills each BaseConfig field: the three built ones, the rest by name."""
+    from dataclasses import fields
+
+    names = {spec.name for spec in BASE_PARAMS}
+    assert {f.name for f in fields(BaseConfig)} - names == {'geometry', 'linear', 'angular'}
+    values = resolve(BASE_PARAMS, {'mass': 3.0, 'seed': 7, 'model': 'dynamic'})
+    cfg = base_config(values)
+    assert (cfg.mass, cfg.seed, cfg.model) == (3.0, 7, 'dynamic')
