@@ -82,3 +82,15 @@ def test_readme_embeds_the_demo_picture() -> None:
     match = re.search(r'!\[[^\]]*\]\(([^)]+\.png)\)', README)
     assert match, 'no embedded PNG'
     assert (REPO / match.group(1)).is_file()
+
+
+def test_nothing_points_outside_the_repository() -> None:
+    """The README and the code cite the lecture note by title, never by a path of one machine."""
+    forbidden = ('shared' + '/reference', '/work' + '/')
+    files = [REPO / 'README.md', REPO / 'package.xml', REPO / 'setup.py', REPO / 'Makefile']
+    for folder in ('diffdrive_ros', 'bench', 'launch', 'test', 'config'):
+        files += sorted((REPO / folder).rglob('*.py')) + sorted((REPO / folder).rglob('*.yaml'))
+    found = [f'{path.relative_to(REPO)}: {word}' for path in files
+             for word in forbidden if word in path.read_text()]
+    assert not found, found
+    assert 'Phayuth, *My Lecture Note: Mobile Robot*, 2023' in README

@@ -1,6 +1,8 @@
 """
 Controllability by the Lie bracket (lecture note §1.4), computed numerically.
 
+The lecture note is Phayuth, *My Lecture Note: Mobile Robot*, 2023.
+
 The note defines the bracket of two vector fields on the configuration q as::
 
     [p1, p2] = dp2/dq p1 - dp1/dq p2

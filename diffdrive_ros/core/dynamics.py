@@ -1,7 +1,8 @@
 """
 Rigid-body dynamics of the differential drive (lecture note ch. 2) and a torque-limited plant.
 
-The model is eq. 2.13 with the errata of ``shared/reference/``::
+The lecture note is Phayuth, *My Lecture Note: Mobile Robot*, 2023. The model is its eq. 2.13
+with the errata in the note's header (the corrected input matrix rows)::
 
     x_dot = V cos(theta),  y_dot = V sin(theta),  theta_dot = omega
     V_dot     = (tau_r + tau_l) / (m r)

@@ -1,6 +1,8 @@
 """
 Differential-drive kinematics (lecture note §1.1, eqs. 1.2-1.9), vectorised.
 
+The lecture note is Phayuth, *My Lecture Note: Mobile Robot*, 2023; equation numbers are its.
+
 Every function takes numpy scalars or arrays (they broadcast) and returns results of the
 broadcast shape. :func:`forward_float`, :func:`inverse_float` and :func:`saturate_float` are the
 same equations on Python floats for the live tick (no numpy overhead); :func:`forward` and
