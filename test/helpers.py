@@ -1,8 +1,11 @@
 """Shared helpers for the tests (importable because setup.cfg puts test/ on the path)."""
 
+import io
 import os
+from pathlib import Path
+import struct
 import time
-from typing import Callable
+from typing import Callable, List, NamedTuple
 
 
 def ros_env() -> dict:
@@ -28,6 +31,24 @@ def spin_until(executor: object, predicate: Callable[[], bool], timeout: float =
     return bool(predicate())
 
 
+def publisher(node: object, topic: str) -> object:
+    """
+    Return ``node``'s publisher on ``topic`` (a relative name is resolved in its namespace).
+
+    Through rclpy's public ``Node.publishers``, so a test can wait on its subscription count.
+    """
+    name = node.resolve_topic_name(topic)
+    found = [pub for pub in node.publishers if pub.topic_name == name]
+    assert found, f'{node.get_name()} has no publisher on {name}'
+    return found[0]
+
+
+def subscribes(node: object, topic: str) -> bool:
+    """Return True if ``node`` has a subscription on ``topic`` (public ``Node.subscriptions``)."""
+    name = node.resolve_topic_name(topic)
+    return any(sub.topic_name == name for sub in node.subscriptions)
+
+
 def drive_clock(executor: object, publisher: object, nodes: list, ns: int) -> None:
     """
     Publish ``/clock`` = ``ns`` until every node's clock reads it (sim time driven by a test).
@@ -48,3 +69,40 @@ def drive_clock(executor: object, publisher: object, nodes: list, ns: int) -> No
         publisher.publish(msg)
         return False
     assert spin_until(executor, arrived), f'/clock {ns} never reached {len(nodes)} node(s)'
+
+
+class McapChunk(NamedTuple):
+    """One chunk of an MCAP file: where it starts, where its records start, its messages."""
+
+    offset: int
+    data_offset: int
+    count: int
+
+
+def mcap_chunks(path: Path) -> List[McapChunk]:
+    """
+    List the chunks of an MCAP file in file order, read with the ``mcap`` library.
+
+    Independent of the package's reader: offsets come from the summary's chunk indexes and the
+    counts from the messages in each (uncompressed) chunk.
+
+    :param path: the ``.mcap`` file (written with a summary, uncompressed chunks).
+    """
+    from mcap.opcode import Opcode
+    from mcap.reader import make_reader
+
+    MESSAGE_OPCODE = Opcode.MESSAGE
+
+    data = Path(path).read_bytes()
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    chunks = []
+    for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        assert index.compression == '', 'mcap_chunks reads uncompressed chunks only'
+        # opcode, record length, start, end, uncompressed size, CRC, compression, records length
+        offset = index.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4 + 4 + len(index.compression) + 8
+        end, count, at = offset + index.uncompressed_size, 0, offset
+        while at < end:  # the chunk's records: opcode (1 byte), length (uint64), body
+            count += data[at] == MESSAGE_OPCODE
+            at += 9 + struct.unpack_from('<Q', data, at + 1)[0]
+        chunks.append(McapChunk(index.chunk_start_offset, offset, count))
+    return chunks

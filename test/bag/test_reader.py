@@ -8,6 +8,7 @@ from diffdrive_ros.bag import (
     NotMcapError, StreamWriter, UnknownMessageTypeError)
 from diffdrive_ros.bag.schema import message_definition
 from geometry_msgs.msg import Twist, TwistStamped
+from helpers import mcap_chunks
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
@@ -140,6 +141,7 @@ def test_unclosed_bag_reads_with_warning(tmp_path: Path) -> None:
     w.flush()
     for i in range(50, 60):
         w.write('/cmd_vel', _twist(float(i)), i + 1)  # never flushed: lost in the kill
+    # Read now, the writer still open: the file holds what the OS would keep at a kill.
     with pytest.warns(BagWarning, match='not closed'):
         bag = BagReader(out)
     with bag:
@@ -176,8 +178,7 @@ def test_corrupt_chunk_is_skipped_and_counted(tmp_path: Path) -> None:
     bag_dir = _our_bag(tmp_path / 'bad')
     path = bag_dir / 'bad_0.mcap'
     data = bytearray(path.read_bytes())
-    with BagReader(bag_dir) as bag:
-        chunk = [item for kind, item in bag._files[0].items if kind == 'chunk'][1]
+    chunk = mcap_chunks(path)[1]
     data[chunk.data_offset + 40] ^= 0xFF
     path.write_bytes(bytes(data))
     with BagReader(bag_dir) as bag:

@@ -48,11 +48,16 @@ def test_odometry_schema_lists_each_dependency_once() -> None:
 
 def test_schema_is_understood_by_mcap_ros2_parser() -> None:
     """Foxglove's parser (mcap-ros2-support) builds a decoder from our Odometry schema text."""
-    from mcap_ros2._dynamic import generate_dynamic
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
 
-    types = generate_dynamic('nav_msgs/msg/Odometry',
-                             schema.message_definition('nav_msgs/msg/Odometry'))
-    assert 'nav_msgs/msg/Odometry' in types or 'nav_msgs/Odometry' in types
+    decoder = DecoderFactory().decoder_for('cdr', Schema(
+        id=1, name='nav_msgs/msg/Odometry', encoding='ros2msg',
+        data=schema.message_definition('nav_msgs/msg/Odometry').encode()))
+    assert decoder is not None
+    assert decoder(serialize_message(Odometry(child_frame_id='base'))).child_frame_id == 'base'
 
 
 def test_split_definition_inverts_message_definition() -> None:

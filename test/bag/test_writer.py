@@ -223,34 +223,38 @@ def test_io_thread_writes_the_same_file(tmp_path: Path, compression: str) -> Non
         assert len(reader.get_summary().chunk_indexes) > 10
 
 
-class _FailingStream:
-    """A file whose writes fail once armed."""
-
-    def __init__(self, stream: object) -> None:
-        self.stream = stream
-        self.armed = False
-
-    def write(self, data: object) -> int:
-        if self.armed:
-            raise OSError('No space left on device')
-        return self.stream.write(data)
-
-    def __getattr__(self, name: str) -> object:
-        return getattr(self.stream, name)
+#: Run in a child process: the file size limit makes a chunk write fail (EFBIG, as a full
+#: disk gives ENOSPC) in the writer's I/O thread, without touching the writer's insides.
+_FULL_DISK = """
+import resource, signal, sys
+import numpy as np
+from diffdrive_ros.bag.writer import BagWriter
+from geometry_msgs.msg import Twist
+from rclpy.serialization import serialize_message
+twist = np.tile(np.frombuffer(serialize_message(Twist()), np.uint8), (2000, 1))
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails, not kills
+resource.setrlimit(resource.RLIMIT_FSIZE, (8192, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+try:
+    with BagWriter(sys.argv[1], chunk_size=4096, io_thread=True) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.write_many('/cmd_vel', twist, np.arange(len(twist)))
+        w.flush()
+except OSError as err:
+    print('caller got', type(err).__name__, err)
+"""
 
 
 def test_io_thread_error_reaches_the_caller(tmp_path: Path) -> None:
     """A write failing in the I/O thread is raised in the caller; no output is left."""
+    import subprocess
+    import sys
+
     out = tmp_path / 'full'
-    n = 2000
-    twist = np.tile(np.frombuffer(_twist_bytes(1.0), np.uint8), (n, 1))
-    with pytest.raises(OSError, match='No space left'):
-        with BagWriter(out, chunk_size=4096, io_thread=True) as w:
-            w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
-            w._stream = _FailingStream(w._stream)
-            w._stream.armed = True
-            w.write_many('/cmd_vel', twist, np.arange(n))
-            w.flush()
+    proc = subprocess.run([sys.executable, '-c', _FULL_DISK, str(out)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith('caller got') and 'File too large' in proc.stdout, \
+        proc.stdout + proc.stderr
     assert list(tmp_path.iterdir()) == []
 
 

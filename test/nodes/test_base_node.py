@@ -19,7 +19,7 @@ from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import ParameterError, spec_map
 from geometry_msgs.msg import Twist, TwistStamped
-from helpers import drive_clock, ros_env, spin_until
+from helpers import drive_clock, publisher, ros_env, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
@@ -72,9 +72,9 @@ class Rig:
         executor.add_node(self.io)
         assert spin_until(executor, lambda: (
             self.clock_pub.get_subscription_count() >= 1
-            and self.base._odom_pub.get_subscription_count() >= 1
-            and self.base._joint_pub.get_subscription_count() >= 1
-            and self.base._truth_pub.get_subscription_count() >= 1)), 'discovery'
+            and publisher(self.base, 'odom').get_subscription_count() >= 1
+            and publisher(self.base, 'joint_states').get_subscription_count() >= 1
+            and publisher(self.base, 'ground_truth').get_subscription_count() >= 1)), 'discovery'
         self.now = T0
         self.set_clock(T0)
         self.wait_odom(T0)

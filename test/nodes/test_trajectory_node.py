@@ -21,7 +21,7 @@ from diffdrive_ros.nodes.trajectory_node import LATCHED, TrajectoryNode
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
 from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped
-from helpers import drive_clock, ros_env, spin_until
+from helpers import drive_clock, publisher, ros_env, spin_until, subscribes
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 import pytest
@@ -86,10 +86,10 @@ class Rig:
             executor.add_node(node)
         assert spin_until(executor, lambda: (
             self.clock_pub.get_subscription_count() >= len(self.nodes) - 1
-            and self.traj._cmd_pub.get_subscription_count() >= len(self.nodes) - 1
+            and publisher(self.traj, 'cmd_vel').get_subscription_count() >= len(self.nodes) - 1
             and self.path_pub.get_subscription_count() >= 1
-            and (self.base is None or self.base._odom_pub.get_subscription_count()
-                 >= 1 + (self.traj._odom_sub is not None)))), \
+            and (self.base is None or publisher(self.base, 'odom').get_subscription_count()
+                 >= 1 + subscribes(self.traj, 'odom')))), \
             'discovery'
         self.now = T0
         self.set_clock(T0)
@@ -191,7 +191,7 @@ def test_feedback_removes_an_initial_offset_feedforward_does_not(rig_factory: An
 def test_feedforward_mode_publishes_eqs_1_12_1_13(rig_factory: Any) -> None:
     """Feedforward mode: no odom subscription; cmd_vel is eqs. 1.12-1.13 at t + dt/2."""
     rig = rig_factory(EIGHT + [('mode', 'feedforward')], with_base=False)
-    assert rig.traj._odom_sub is None
+    assert not subscribes(rig.traj, 'odom')
     assert rig.traj.count_publishers('odom') == 0 or rig.traj.count_subscribers('odom') == 1
     rig.run(1.0)
     times = T0 / NS + DT * np.arange(len(rig.cmds)) + DT / 2

@@ -17,6 +17,7 @@ from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.tools import replay
+from helpers import mcap_chunks
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
@@ -382,8 +383,7 @@ def _chunked_bag(tmp_path: Path) -> Path:
 
 def _chunks(bag: Path) -> list:
     """Return the chunk records of a bag's first file, in file order."""
-    with BagReader(bag) as reader:
-        return [item for kind, item in reader._files[0].items if kind == 'chunk']
+    return mcap_chunks(bag / f'{bag.name}_0.mcap')
 
 
 def test_corrupt_chunk_keeps_the_rest_or_fails_in_strict_mode(
