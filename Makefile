@@ -15,7 +15,7 @@ export MPLBACKEND := Agg
 # ROS_DOMAIN_ID: the test session and demo each claim a free one of their own
 # (diffdrive_ros/tools/local_dds.py) unless it is set.
 
-.PHONY: venv test demo bench lint clean
+.PHONY: venv test test-fast demo bench lint clean
 
 venv: $(STAMP)
 
@@ -29,6 +29,10 @@ $(STAMP): requirements.txt setup.py package.xml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest test -q -p no:cacheprovider
+
+# The inner loop: everything but the tests marked slow (colcon build, demo runs, live vs replay).
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest test -q -p no:cacheprovider -m 'not slow'
 
 demo: $(STAMP)
 	$(BIN)/demo --out out/demo

@@ -27,6 +27,16 @@ atexit.register(_lock.close)  # hold the domain for the whole session
 os.environ['ROS_DOMAIN_ID'] = str(_domain)
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
+    """Refuse a test that starts rclpy nodes on a private Context without the ``ros`` mark."""
+    unmarked = [item.nodeid for item in items
+                if 'context' in getattr(item, 'fixturenames', ())
+                and item.get_closest_marker('ros') is None]
+    if unmarked:
+        raise pytest.UsageError('tests using the context fixture need @pytest.mark.ros: '
+                                + ', '.join(unmarked))
+
+
 @pytest.fixture
 def context() -> Iterator[object]:
     """Give the test a private rclpy Context, shut down afterwards."""

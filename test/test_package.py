@@ -85,6 +85,7 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return work / 'install' / 'diffdrive_ros'
 
 
+@pytest.mark.slow
 def test_colcon_layout(colcon_install: Path) -> None:
     """Colcon lays out every executable, the ament index marker, package.xml and configs."""
     lib = colcon_install / 'lib' / 'diffdrive_ros'
@@ -100,6 +101,8 @@ def test_colcon_layout(colcon_install: Path) -> None:
     assert (share / 'diffdrive_ros' / 'launch' / 'sim.launch.py').is_file()
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context: object,
                                                    executor: object) -> None:
     """The built lib/diffdrive_ros/base_node starts from the install prefix and publishes odom."""

@@ -36,6 +36,7 @@ def _declared(node: object) -> Dict[str, str]:
             if name not in RCLPY_BUILTINS}
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize('module, cls, table', [('base_node', 'BaseNode', 'base'),
                                                 ('trajectory_node', 'TrajectoryNode',
                                                  'trajectory')])

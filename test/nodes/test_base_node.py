@@ -29,6 +29,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+pytestmark = pytest.mark.ros
+
 NS = 1_000_000_000
 BASE_NODE = str(Path(sys.executable).parent / 'base_node')  # the console script of the venv
 T0 = 100 * NS  # the first /clock value: far from zero, so a "zero stamp" is unambiguous

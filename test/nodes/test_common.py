@@ -79,6 +79,7 @@ def test_every_base_param_gets_a_descriptor() -> None:
         assert descriptor.read_only == spec.read_only
 
 
+@pytest.mark.ros
 def test_declares_defaults_and_overrides(context: object) -> None:
     """Defaults and overrides land in params; an int for a float parameter is converted."""
     node = RecordingNode(context=context, parameter_overrides=[
@@ -97,6 +98,7 @@ def test_declares_defaults_and_overrides(context: object) -> None:
         node.destroy_node()
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize('name, value, words', [
     ('gain', -1.0, ['gain', '-1.0', '[0, 5]']),
     ('gain', 'fast', ['gain', 'fast', 'float']),
@@ -117,12 +119,14 @@ def test_bad_override_raises_one_clear_error(context: object, name: str, value: 
         assert word in text
 
 
+@pytest.mark.ros
 def test_cross_check_refuses_bad_combination_at_start(context: object) -> None:
     """check_parameters runs on the complete set of overrides."""
     with pytest.raises(ParameterError, match='must be below high'):
         RecordingNode(context=context, parameter_overrides=[Parameter('low', value=2.0)])
 
 
+@pytest.mark.ros
 def test_run_time_refusal_has_the_spec_reason(context: object) -> None:
     """set_parameters refuses with the text of ParamSpec.validate; the value stays."""
     node = RecordingNode(context=context)
@@ -142,6 +146,7 @@ def test_run_time_refusal_has_the_spec_reason(context: object) -> None:
         node.destroy_node()
 
 
+@pytest.mark.ros
 def test_run_time_change_is_converted_stored_and_applied(context: object) -> None:
     """An accepted change updates params and reaches on_parameters_changed, typed."""
     node = RecordingNode(context=context)
@@ -159,6 +164,7 @@ def test_run_time_change_is_converted_stored_and_applied(context: object) -> Non
         node.destroy_node()
 
 
+@pytest.mark.ros
 def test_refusal_reaches_a_remote_client(context: object, executor: object) -> None:
     """The ~/set_parameters service (what ros2 param set uses) returns the same reason."""
     node = RecordingNode(context=context)
@@ -178,6 +184,7 @@ def test_refusal_reaches_a_remote_client(context: object, executor: object) -> N
         node.destroy_node()
 
 
+@pytest.mark.ros
 def test_run_node_bad_parameter_exits_2_with_one_line(capsys: pytest.CaptureFixture) -> None:
     """A ParameterError from the factory gives code 2 and one line on stderr."""
     def factory() -> None:
@@ -189,6 +196,7 @@ def test_run_node_bad_parameter_exits_2_with_one_line(capsys: pytest.CaptureFixt
     assert err == "prog: parameter 'wheel_radius' = -0.1 is invalid: must be [0.001, 10]\n"
 
 
+@pytest.mark.ros
 def test_run_node_returns_0_after_shutdown() -> None:
     """A node whose context is shut down from a callback ends the spin quietly with code 0."""
     created = []
@@ -222,6 +230,7 @@ def test_time_conversions() -> None:
     assert (target.sec, target.nanosec) == (3, 7)
 
 
+@pytest.mark.ros
 def test_unknown_overrides_are_reported(context: object) -> None:
     """A misspelt name in the overrides is listed (rclpy itself would drop it silently)."""
     from rclpy.parameter import Parameter

@@ -30,6 +30,8 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
 
+pytestmark = pytest.mark.ros
+
 NS = 1_000_000_000
 T0 = 100 * NS
 DT = 0.02  # both nodes at 50 Hz

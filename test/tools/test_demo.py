@@ -29,6 +29,8 @@ import matplotlib.image
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.ros
+
 DURATION = 5.0
 
 
@@ -58,6 +60,7 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     return out, result
 
 
+@pytest.mark.slow
 def test_demo_exits_cleanly_and_writes_the_bag_and_figures(demo_run: tuple) -> None:
     """Exit 0; the bag (MCAP + metadata.yaml) and both PNGs exist; the PNGs are images."""
     out, result = demo_run
@@ -70,6 +73,7 @@ def test_demo_exits_cleanly_and_writes_the_bag_and_figures(demo_run: tuple) -> N
         assert f'] {step} ' in result.stdout
 
 
+@pytest.mark.slow
 def test_printed_figures_are_finite_and_within_the_short_run_bounds(demo_run: tuple) -> None:
     """The table's figures: finite, the duration as asked, the errors within the bounds."""
     _, result = demo_run
@@ -90,6 +94,7 @@ def test_printed_figures_are_finite_and_within_the_short_run_bounds(demo_run: tu
     assert _number(r'odom messages\s+(\d+)', text) >= 200
 
 
+@pytest.mark.slow
 def test_a_second_run_replaces_the_previous_bag(demo_run: tuple) -> None:
     """The demo owns its output directory: running again replaces the bag, no refusal."""
     out, first = demo_run

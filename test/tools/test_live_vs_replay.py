@@ -53,7 +53,6 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import time
 from typing import List, Tuple
 
 from diffdrive_ros.bag.cdr import FixedLayout
@@ -61,9 +60,11 @@ from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.tools import replay
-from helpers import ros_env
+from helpers import ros_env, spin_until
 import numpy as np
 import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 NS = 1_000_000_000
 START_NS = 1_700_000_000 * NS + 10_000_000  # 10 ms past a multiple of the 20 ms tick
@@ -139,9 +140,27 @@ def _replay(bag: Path, out: Path) -> np.ndarray:
     return last_pose(out)
 
 
-def _live_run(bag: Path, out: Path) -> Tuple[np.ndarray, Path]:
-    """Play ``bag`` into a live base_node under sim time, record it; return the last pose."""
+#: Odometry stamped this far into the bag is from the final rest (the last command is at 59.9 s).
+REST_NS = 58 * NS
+
+
+def _live_run(bag: Path, out: Path, observer: object,
+              executor: object) -> Tuple[np.ndarray, Path]:
+    """
+    Play ``bag`` into a live base_node under sim time, record it; return the last pose.
+
+    ``observer`` (a node of the test) waits on conditions, never on fixed sleeps: before
+    ``play`` until base_node subscribes to ``/cmd_vel`` and ``/clock`` and ``record`` to
+    ``/odom``; after it until odometry from the final rest has been published, which the
+    recorder, subscribed as long as the observer, receives too.
+    """
+    from nav_msgs.msg import Odometry
+
     out.mkdir()
+    stamps: List[int] = []
+    odom_sub = observer.create_subscription(
+        Odometry, '/odom',
+        lambda msg: stamps.append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec), 10)
     env = ros_env()
     logs = {name: open(out / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
     node = subprocess.Popen(
@@ -152,16 +171,27 @@ def _live_run(bag: Path, out: Path) -> Tuple[np.ndarray, Path]:
         [str(BIN / 'record'), '-o', str(out / 'live'), '/odom', '/cmd_vel'],
         env=env, stdout=logs['record'], stderr=subprocess.STDOUT)
     try:
-        time.sleep(3.0)  # discovery; the bag starts with 2 s of zero commands as well
-        play = subprocess.run(
+        assert spin_until(executor, lambda: (
+            observer.count_subscribers('/cmd_vel') >= 1
+            and observer.count_subscribers('/clock') >= 1
+            and observer.count_subscribers('/odom') >= 2), timeout=60), \
+            'base_node and record did not subscribe: ' + (out / 'node.log').read_text()
+        # the bag starts with 2 s of zero commands, while record subscribes to cmd_vel
+        play = subprocess.Popen(
             [str(BIN / 'play'), str(bag), '--clock', str(CLOCK_HZ), '--delay', '2',
              '--rate', str(RATE)],
-            env=env, stdout=logs['play'], stderr=subprocess.STDOUT, timeout=400)
+            env=env, stdout=logs['play'], stderr=subprocess.STDOUT)
+        try:
+            assert spin_until(executor, lambda: play.poll() is not None, timeout=400), 'play hung'
+        finally:
+            _stop(play)
         assert play.returncode == 0, (out / 'play.log').read_text()
-        time.sleep(1.0)
+        assert spin_until(executor, lambda: stamps and stamps[-1] >= START_NS + REST_NS,
+                          timeout=30), f'no odometry from the final rest: {stamps[-1:]}'
     finally:
         _stop(recorder)
         _stop(node)
+        observer.destroy_subscription(odom_sub)
         for handle in logs.values():
             handle.close()
     assert recorder.returncode == 0, (out / 'record.log').read_text()
@@ -174,7 +204,8 @@ ATTEMPTS = 2
 
 @pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),
                     reason='play / record are not installed')
-def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path) -> None:
+def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: object,
+                                                     executor: object) -> None:
     """
     Final poses within 1 cm and 0.01 rad (see the module docstring for why).
 
@@ -188,13 +219,21 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path) -> None:
     offline = _replay(bag, tmp_path / 'offline')
     assert np.hypot(*offline[:2]) > 3.0  # the bag really goes somewhere
 
-    for attempt in range(1, ATTEMPTS + 1):
-        live, live_bag = _live_run(bag, tmp_path / f'attempt{attempt}')
-        dp, dyaw = pose_error(live, offline)
-        print(f'attempt {attempt}: live {live}, offline {offline}: {dp * 1000:.2f} mm, '
-              f'{dyaw * 1000:.2f} mrad')
-        if dp < 0.01 and dyaw < 0.01:
-            break
+    import rclpy
+
+    observer = rclpy.create_node('live_vs_replay_observer', context=context)
+    executor.add_node(observer)
+    try:
+        for attempt in range(1, ATTEMPTS + 1):
+            live, live_bag = _live_run(bag, tmp_path / f'attempt{attempt}', observer, executor)
+            dp, dyaw = pose_error(live, offline)
+            print(f'attempt {attempt}: live {live}, offline {offline}: {dp * 1000:.2f} mm, '
+                  f'{dyaw * 1000:.2f} mrad')
+            if dp < 0.01 and dyaw < 0.01:
+                break
+    finally:
+        executor.remove_node(observer)
+        observer.destroy_node()
     assert dp < 0.01 and dyaw < 0.01
 
     # acceptance: the bag recorded from the live node replays, and its odometry matches
