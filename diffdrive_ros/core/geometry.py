@@ -52,39 +52,38 @@ def wrap_angle_float(a: float) -> float:
     return wrapped + _TWO_PI if wrapped <= -math.pi else wrapped
 
 
-def _ops(*values: Any) -> Any:
-    """Return :mod:`math` for Python (or numpy scalar) floats, numpy for anything else."""
-    return math if all(isinstance(v, (float, int)) for v in values) else np
-
-
 def yaw_to_quaternion(yaw: ArrayLike) -> Tuple[Any, Any, Any, Any]:
     """
     Return the unit quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` about z.
 
-    A float gives floats (computed with :mod:`math`, for one message); an array gives arrays
-    for ``z`` and ``w`` (numpy, for a whole bag) and ``x = y = 0.0``.
+    A number gives floats (computed with :mod:`math`, for one message: a live tick calls this
+    three times); an array gives arrays for ``z`` and ``w`` (numpy, for a whole bag) and
+    ``x = y = 0.0``.
 
     :param yaw: heading(s) in radians.
     :returns: ``(0.0, 0.0, sin(yaw / 2), cos(yaw / 2))``.
     """
-    ops = _ops(yaw)
-    half = 0.5 * (yaw if ops is math else np.asarray(yaw, dtype=float))
-    return 0.0, 0.0, ops.sin(half), ops.cos(half)
+    if isinstance(yaw, (float, int)):  # numpy float64 scalars too
+        half = 0.5 * yaw
+        return 0.0, 0.0, math.sin(half), math.cos(half)
+    half = 0.5 * np.asarray(yaw, dtype=float)
+    return 0.0, 0.0, np.sin(half), np.cos(half)
 
 
 def quaternion_to_yaw(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> Any:
     """
     Return the yaw (rotation about z, radians in ``(-pi, pi]``) of a quaternion.
 
-    Roll and pitch are ignored. Floats give a float (:mod:`math`), arrays an array (numpy).
+    Roll and pitch are ignored. Numbers give a float (:mod:`math`), arrays an array (numpy).
 
     :param x: quaternion x.
     :param y: quaternion y.
     :param z: quaternion z.
     :param w: quaternion w.
     """
-    ops = _ops(x, y, z, w)
-    atan2 = math.atan2 if ops is math else np.arctan2
+    numbers = (float, int)
+    atan2 = math.atan2 if (isinstance(x, numbers) and isinstance(y, numbers)
+                           and isinstance(z, numbers) and isinstance(w, numbers)) else np.arctan2
     return atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
