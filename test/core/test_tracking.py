@@ -7,7 +7,7 @@ from diffdrive_ros.core.integrators import integrate
 from diffdrive_ros.core.kinematics import forward, Geometry, inverse
 from diffdrive_ros.core.tracking import (feedforward, feedforward_from_derivatives, Gains,
                                          kanayama, OMEGA_LIMIT, robot_frame_error, SPEED_EPS,
-                                         Tracker)
+                                         track, Tracker)
 from diffdrive_ros.core.trajectories import (Circle, FigureEight, Line, Sine, Trajectory,
                                              Waypoints)
 import numpy as np
@@ -211,3 +211,29 @@ def test_feedback_converges_from_an_offset_with_a_wrong_wheel_radius(reverse):
     assert closed[0] > 0.25
     assert closed[last_lap].max() < 0.02
     assert opened[last_lap].min() > 0.1  # without feedback the error stays
+
+
+def test_tracker_is_the_tick_policy():
+    """Feedforward at t + 1/(2 rate); feedback on odom no older than the timeout; error once."""
+    traj = Trajectory(Circle((0.0, 1.0), 1.0, 0.2))
+    gains = Gains(2.0, 16.0, 8.0)
+    tracker = Tracker(50.0, gains, odom_timeout=0.5)
+    cmd = tracker.step(traj, 1.0)  # no odometry yet
+    v, omega = feedforward(traj.sample(1.0 + 0.01))
+    assert (cmd.v, cmd.omega) == (float(v), float(omega))
+    assert not cmd.feedback and cmd.error is None
+    np.testing.assert_array_equal(cmd.reference, traj.sample(1.0).pose)
+    pose = traj.sample(1.0).pose + np.array([0.05, -0.02, 0.1])
+    tracker.set_odometry(pose, 1.0)
+    cmd = tracker.step(traj, 1.2)
+    v, omega = track(pose, traj.sample(1.0), gains, feedforward_sample=traj.sample(1.21))
+    assert cmd.feedback and (cmd.v, cmd.omega) == (float(v), float(omega))
+    np.testing.assert_array_equal(cmd.error, pose_error(pose, traj.sample(1.0).pose))
+    again = tracker.step(traj, 1.22)  # the same odometry: still feedback, no new error
+    assert again.feedback and again.error is None
+    stale = tracker.step(traj, 1.51)  # 0.51 s old: feedforward only
+    assert not stale.feedback
+    tracker.odom_timeout = 1.0
+    assert tracker.step(traj, 1.51).feedback
+    tracker.clear_odometry()
+    assert not tracker.step(traj, 1.52).feedback
