@@ -7,9 +7,10 @@ Per tick of length dt (the value computed at tick k is integrated over ``(t_{k-1
 2. rate limits on v and omega (:mod:`.limits`);
 3. inverse kinematics eq. 1.6 with the *believed* geometry (what the controller knows);
 4. wheel-speed saturation, one factor for both wheels (keeps curvature, eq. 1.3);
-5. the body moves: kinematic model, the forward kinematics eq. 1.5 of the *true* geometry on
-   the wheel speeds times ``(1 - slip)``; dynamic model, :class:`.dynamics.DynamicPlant`
-   driven by the saturated command;
+5. the body moves: kinematic model, the forward kinematics eq. 1.5 of the *true* geometry
+   (each wheel its own true radius, :attr:`BaseConfig.true_geometry`) on the wheel speeds
+   times ``(1 - slip)``; dynamic model, :class:`.dynamics.DynamicPlant` with the same true
+   radii, driven by the saturated command;
 6. the encoders turn with the wheels (slip does not reach them) and are read with Gaussian
    noise; odometry is eq. 1.5 with the believed geometry on the reading increments over dt,
    integrated with ``integration_method`` (eq. 1.10, eq. 1.11 or the exact arc).
@@ -64,8 +65,11 @@ class BaseConfig:
     :param left_wheel_slip: fraction of the left rim motion lost to slip, in [0, 1).
     :param right_wheel_slip: fraction of the right rim motion lost to slip, in [0, 1).
     :param encoder_noise_stddev: standard deviation of each encoder reading, rad.
-    :param true_wheel_radius: the body's actual wheel radius, m (NaN: as believed, i.e. the
-        radius times its multipliers).
+    :param true_wheel_radius: the body's actual radius of both wheels, m (NaN: as believed,
+        i.e. the radius times its multipliers).
+    :param true_left_wheel_radius: the body's actual left radius, m; overrides
+        ``true_wheel_radius`` for that wheel (NaN: ``true_wheel_radius``, or as believed).
+    :param true_right_wheel_radius: the same for the right wheel.
     :param true_wheel_separation: the body's actual separation, m (NaN: as believed).
     :param seed: seed of the noise generator.
     :raises ValueError: naming a field that is out of range.
@@ -90,6 +94,8 @@ class BaseConfig:
     true_wheel_radius: float = math.nan
     true_wheel_separation: float = math.nan
     seed: int = 0
+    true_left_wheel_radius: float = math.nan
+    true_right_wheel_radius: float = math.nan
 
     def __post_init__(self) -> None:
         """Check the fields that the dataclass types do not guarantee."""
@@ -117,7 +123,8 @@ class BaseConfig:
         if not (0.0 <= self.encoder_noise_stddev < math.inf):
             raise ValueError(f'encoder_noise_stddev = {self.encoder_noise_stddev!r} is '
                              'invalid: must be finite and >= 0')
-        for name in ('true_wheel_radius', 'true_wheel_separation'):
+        for name in ('true_wheel_radius', 'true_wheel_separation', 'true_left_wheel_radius',
+                     'true_right_wheel_radius'):
             value = getattr(self, name)
             if not (math.isnan(value) or 0.0 < value < math.inf):
                 raise ValueError(f'{name} = {value!r} is invalid: must be > 0 or NaN')
@@ -134,16 +141,29 @@ class BaseConfig:
         """
         Return the geometry the body really has.
 
-        Where ``true_wheel_radius`` / ``true_wheel_separation`` is NaN it is exactly the believed
-        value (nominal times multiplier, the same arithmetic); where set, it replaces both radii
-        or the separation.
+        Each wheel's true radius is the first that is set of ``true_left_wheel_radius`` (or
+        ``true_right_wheel_radius``), ``true_wheel_radius`` (both wheels), and the believed
+        radius (nominal times its multiplier, the same arithmetic); the separation is
+        ``true_wheel_separation``, or the believed one. With everything NaN the true geometry
+        is exactly the believed one. With a per-wheel radius set, the result has
+        ``wheel_radius = 1`` and the radii in metres as its multipliers (the effective
+        ``left_radius`` and ``right_radius`` are what eqs. 1.5-1.6 use).
         """
         g = self.geometry
+        left_set = not (math.isnan(self.true_left_wheel_radius)
+                        and math.isnan(self.true_right_wheel_radius))
         if math.isnan(self.true_wheel_radius):
             radius, left, right = g.wheel_radius, g.left_radius_multiplier, \
                 g.right_radius_multiplier
         else:
             radius, left, right = self.true_wheel_radius, 1.0, 1.0
+        if left_set:
+            base_l, base_r = radius * left, radius * right
+            radius = 1.0
+            left = base_l if math.isnan(self.true_left_wheel_radius) \
+                else self.true_left_wheel_radius
+            right = base_r if math.isnan(self.true_right_wheel_radius) \
+                else self.true_right_wheel_radius
         if math.isnan(self.true_wheel_separation):
             sep, sep_mult = g.wheel_separation, g.separation_multiplier
         else:
@@ -293,7 +313,8 @@ class BaseSimulator:
             mass=cfg.mass, inertia=cfg.inertia,
             wheel_radius=(true.left_radius + true.right_radius) / 2.0,
             wheel_separation=true.separation, max_wheel_torque=cfg.max_wheel_torque,
-            wheel_friction=cfg.wheel_friction, time_constant=cfg.velocity_time_constant)
+            wheel_friction=cfg.wheel_friction, time_constant=cfg.velocity_time_constant,
+            left_wheel_radius=true.left_radius, right_wheel_radius=true.right_radius)
         return self._plant
 
     def step(self, now: float, dt: float) -> StepOutput:
@@ -332,11 +353,11 @@ class BaseSimulator:
             result = plant.step(np.array(self._true_pose), v_sat, w_sat, dt)
             self._true_pose = tuple(np.asarray(result.pose, dtype=float).tolist())
             true_v, true_w = float(result.v), float(result.omega)
-            # the plant's wheels have the mean true radius; rescale to each true wheel
+            # the plant's wheels have each its true radius; slip turns them more than the
+            # ground moved
             travel_l, travel_r = np.asarray(result.wheel_travel, dtype=float).tolist()
-            mean_radius = plant.body.wheel_radius
-            turned_l = travel_l * mean_radius / true_g.left_radius / keep_l
-            turned_r = travel_r * mean_radius / true_g.right_radius / keep_r
+            turned_l = travel_l / keep_l
+            turned_r = travel_r / keep_r
             rate_l, rate_r = turned_l / dt, turned_r / dt
             self._efforts = tuple(np.asarray(result.torques, dtype=float).tolist())
         else:

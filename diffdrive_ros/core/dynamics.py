@@ -21,6 +21,24 @@ before eq. 2.13. Because the wheel speeds are linear in (V, omega) this decouple
 
 so with no motor torque V and omega decay exponentially (time constants 1/k_v and 1/k_w).
 
+**Unequal wheels** (radii r_l != r_r, the body's E_d of UMBmark). Each wheel pushes the body
+with the force ``tau_i / r_i`` at its contact point, which is what eq. 2.13 says with one r::
+
+    V_dot     = (tau_r / r_r + tau_l / r_l) / m
+    omega_dot = l (tau_r / r_r - tau_l / r_l) / (2 J)
+
+and eq. 2.14 inverts it wheel by wheel, ``tau_i = r_i (m V_dot / 2 +- J omega_dot / l)``. The
+friction force of a wheel is then ``-b v_i / r_i**2`` with its rim speed
+``v_i = V +- l omega / 2``, so with ``c_i = b / r_i**2`` the friction couples V and omega::
+
+    [V, omega]_dot = a - K [V, omega],
+    K = M^-1 [[c_r + c_l, (c_r - c_l) l / 2], [(c_r - c_l) l / 2, (c_r + c_l) l**2 / 4]]
+
+with ``M = diag(m, J)``. ``K`` is similar to a symmetric matrix (``M^-1/2 C M^-1/2``), so its
+two decay rates are real and >= 0 and it diagonalises with a rotation: :func:`friction_modes`.
+In those modes the equations decouple again and each is solved exactly as above; with equal
+radii ``K = diag(k_v, k_w)`` and the plant runs the decoupled formulas unchanged.
+
 **Integration** (:func:`propagate`). For motor torques held constant over an interval, V and
 omega above are linear ODEs with an exact solution, and so is heading (their integral): these are
 evaluated in closed form (``expm1`` with a series near zero friction). Only x and y need a
@@ -85,9 +103,11 @@ class Body:
 
     :param mass: m, kg (eq. 2.3).
     :param inertia: J about the vertical axis through the centre, kg m^2 (eq. 2.3).
-    :param wheel_radius: r, m (eq. 2.9).
+    :param wheel_radius: r, m (eq. 2.9), of both wheels unless one is given below.
     :param wheel_separation: l, m (eq. 2.10).
     :param wheel_friction: viscous friction b per wheel, N m s/rad (term P of eq. 2.1).
+    :param left_wheel_radius: r_l, m (None: ``wheel_radius``).
+    :param right_wheel_radius: r_r, m (None: ``wheel_radius``).
     """
 
     mass: float
@@ -95,30 +115,70 @@ class Body:
     wheel_radius: float
     wheel_separation: float
     wheel_friction: float = 0.0
+    left_wheel_radius: Optional[float] = None
+    right_wheel_radius: Optional[float] = None
 
     def __post_init__(self) -> None:
         """Check every value, naming the bad one."""
         for name in ('mass', 'inertia', 'wheel_radius', 'wheel_separation'):
             _check_positive(name, getattr(self, name))
+        for name in ('left_wheel_radius', 'right_wheel_radius'):
+            if getattr(self, name) is not None:
+                _check_positive(name, getattr(self, name))
         b = self.wheel_friction
         if not (isinstance(b, (int, float, np.floating)) and math.isfinite(b) and b >= 0.0):
             raise ValueError(f'wheel_friction = {b!r} is invalid: must be a finite number >= 0')
 
     @property
     def geometry(self) -> Geometry:
-        """Return the wheel geometry of the body, for the kinematics (eqs. 1.5-1.6)."""
-        return Geometry(self.wheel_radius, self.wheel_separation)
+        """
+        Return the wheel geometry of the body, for the kinematics (eqs. 1.5-1.6).
+
+        With unequal wheels its nominal radius is 1 and the radii (m) are the multipliers, so
+        the effective ``left_radius`` and ``right_radius`` are r_l and r_r exactly.
+        """
+        if self.left_wheel_radius is None and self.right_wheel_radius is None:
+            return Geometry(self.wheel_radius, self.wheel_separation)
+        return Geometry(1.0, self.wheel_separation, self.left_radius, self.right_radius)
+
+    @property
+    def left_radius(self) -> float:
+        """Return the left wheel radius r_l, m."""
+        return self.wheel_radius if self.left_wheel_radius is None else self.left_wheel_radius
+
+    @property
+    def right_radius(self) -> float:
+        """Return the right wheel radius r_r, m."""
+        return self.wheel_radius if self.right_wheel_radius is None else self.right_wheel_radius
+
+    @property
+    def equal_wheels(self) -> bool:
+        """Return True if both wheels have the same radius (eqs. 2.13-2.14 with one r)."""
+        return self.left_radius == self.right_radius
 
     @property
     def k_v(self) -> float:
-        """Linear friction decay rate ``2 b / (m r**2)``, 1/s."""
+        """Linear friction decay rate ``2 b / (m r**2)``, 1/s (equal wheels: r_l = r_r = r)."""
         return 2.0 * self.wheel_friction / (self.mass * self.wheel_radius ** 2)
 
     @property
     def k_omega(self) -> float:
-        """Angular friction decay rate ``b l**2 / (2 J r**2)``, 1/s."""
+        """Angular friction decay rate ``b l**2 / (2 J r**2)``, 1/s (equal wheels)."""
         return (self.wheel_friction * self.wheel_separation ** 2
                 / (2.0 * self.inertia * self.wheel_radius ** 2))
+
+    @property
+    def friction_matrix(self) -> np.ndarray:
+        """
+        Return K of ``[V, omega]_dot = a - K [V, omega]`` (module docstring), 1/s.
+
+        Diagonal, ``diag(k_v, k_omega)``, when the wheels are equal.
+        """
+        b, sep = self.wheel_friction, self.wheel_separation
+        c_r, c_l = b / self.right_radius ** 2, b / self.left_radius ** 2
+        cross = (c_r - c_l) * sep / 2.0
+        return np.array([[(c_r + c_l) / self.mass, cross / self.mass],
+                         [cross / self.inertia, (c_r + c_l) * sep * sep / (4.0 * self.inertia)]])
 
 
 def _check_positive(name: str, value: float) -> None:
@@ -134,10 +194,16 @@ def accelerations(tau_r: ArrayLike, tau_l: ArrayLike, body: Body) -> Tuple[Array
     :param tau_r: right wheel torque, N m.
     :param tau_l: left wheel torque, N m.
     :param body: the physical parameters.
-    :returns: ``(V_dot, omega_dot)`` = ``((tau_r + tau_l) / (m r), l (tau_r - tau_l) / (2 J r))``.
+    :returns: ``(V_dot, omega_dot)`` = ``((tau_r + tau_l) / (m r), l (tau_r - tau_l) / (2 J r))``;
+        with unequal wheels ``((tau_r / r_r + tau_l / r_l) / m,
+        l (tau_r / r_r - tau_l / r_l) / (2 J))`` (module docstring).
     """
     tau_r = np.asarray(tau_r, dtype=float)
     tau_l = np.asarray(tau_l, dtype=float)
+    if not body.equal_wheels:
+        f_r, f_l = tau_r / body.right_radius, tau_l / body.left_radius
+        return ((f_r + f_l) / body.mass,
+                body.wheel_separation * (f_r - f_l) / (2.0 * body.inertia))
     r = body.wheel_radius
     v_dot = (tau_r + tau_l) / (body.mass * r)
     omega_dot = body.wheel_separation * (tau_r - tau_l) / (2.0 * body.inertia * r)
@@ -151,10 +217,16 @@ def torques(v_dot: ArrayLike, omega_dot: ArrayLike, body: Body) -> Tuple[ArrayLi
     :param v_dot: linear acceleration, m/s^2.
     :param omega_dot: angular acceleration, rad/s^2.
     :param body: the physical parameters.
-    :returns: ``(tau_r, tau_l)`` = ``m r V_dot / 2 +- J r omega_dot / l``.
+    :returns: ``(tau_r, tau_l)`` = ``m r V_dot / 2 +- J r omega_dot / l`` (with unequal wheels
+        each wheel's own r_r, r_l).
     """
     v_dot = np.asarray(v_dot, dtype=float)
     omega_dot = np.asarray(omega_dot, dtype=float)
+    if not body.equal_wheels:
+        common = body.mass * v_dot / 2.0
+        differential = body.inertia * omega_dot / body.wheel_separation
+        return (body.right_radius * (common + differential),
+                body.left_radius * (common - differential))
     r = body.wheel_radius
     common = body.mass * r * v_dot / 2.0
     differential = body.inertia * r * omega_dot / body.wheel_separation
@@ -172,6 +244,32 @@ def friction_torques(v: ArrayLike, omega: ArrayLike, body: Body) -> Tuple[ArrayL
     """
     w_r, w_l = inverse(v, omega, body.geometry)
     return -body.wheel_friction * w_r, -body.wheel_friction * w_l
+
+
+def friction_modes(body: Body) -> Optional[Tuple[np.ndarray, np.ndarray, Tuple[float, float]]]:
+    """
+    Diagonalise the friction matrix of a body with unequal wheels: ``K = P diag(k) P^-1``.
+
+    With ``S = M^-1/2 C M^-1/2`` (symmetric) rotated by ``phi = atan2(2 S01, S00 - S11) / 2``,
+    ``P = M^-1/2 Q(phi)`` and ``P^-1 = Q(phi)^T M^1/2``.
+
+    :param body: the physical parameters.
+    :returns: ``(P, P_inv, (k1, k2))``, or None when K is diagonal (equal wheels or no
+        friction), where the decoupled rates ``k_v``, ``k_omega`` apply.
+    """
+    if body.equal_wheels or body.wheel_friction == 0.0:
+        return None
+    k = body.friction_matrix
+    sm, sj = math.sqrt(body.mass), math.sqrt(body.inertia)
+    s00, s11 = k[0, 0], k[1, 1]
+    s01 = k[0, 1] * sm / sj  # M^1/2 K M^-1/2 is symmetric
+    phi = 0.5 * math.atan2(2.0 * s01, s00 - s11)
+    c, s = math.cos(phi), math.sin(phi)
+    k1 = s00 * c * c + 2.0 * s01 * s * c + s11 * s * s
+    k2 = s00 * s * s - 2.0 * s01 * s * c + s11 * c * c
+    p = np.array([[c / sm, -s / sm], [s / sj, c / sj]])
+    p_inv = np.array([[c * sm, s * sj], [-s * sm, c * sj]])
+    return p, p_inv, (max(k1, 0.0), max(k2, 0.0))
 
 
 def clip_torques(tau_r: ArrayLike, tau_l: ArrayLike,
@@ -246,6 +344,36 @@ def _kernel(ops, x, y, th0, v0, w0, a_v, a_w, k_v, k_w, t):
     return x1, y1, th1, v1, w1, dist, dth
 
 
+def _kernel_modes(ops, x, y, th0, v0, w0, a_v, a_w, modes, t):
+    """
+    Solve one piece as :func:`_kernel` does, for a coupled friction matrix.
+
+    Each mode of :func:`friction_modes` is one decoupled ``z_dot = alpha - k z``, solved as
+    there; V and omega are ``P z``.
+    """
+    cos, sin, phi, psi = ops
+    p, p_inv, (k1, k2) = modes
+    z1_0 = p_inv[0, 0] * v0 + p_inv[0, 1] * w0
+    z2_0 = p_inv[1, 0] * v0 + p_inv[1, 1] * w0
+    d1 = p_inv[0, 0] * a_v + p_inv[0, 1] * a_w - k1 * z1_0
+    d2 = p_inv[1, 0] * a_v + p_inv[1, 1] * a_w - k2 * z2_0
+    half = t / 2.0
+    z1_t, z2_t = z1_0 + d1 * t * phi(k1 * t), z2_0 + d2 * t * phi(k2 * t)
+    z1_h, z2_h = z1_0 + d1 * half * phi(k1 * half), z2_0 + d2 * half * phi(k2 * half)
+    i1_t, i2_t = z1_0 * t + d1 * t * t * psi(k1 * t), z2_0 * t + d2 * t * t * psi(k2 * t)
+    i1_h = z1_0 * half + d1 * half * half * psi(k1 * half)
+    i2_h = z2_0 * half + d2 * half * half * psi(k2 * half)
+    v1, w1 = p[0, 0] * z1_t + p[0, 1] * z2_t, p[1, 0] * z1_t + p[1, 1] * z2_t
+    vh = p[0, 0] * z1_h + p[0, 1] * z2_h
+    dist = p[0, 0] * i1_t + p[0, 1] * i2_t
+    dth = p[1, 0] * i1_t + p[1, 1] * i2_t
+    th_h = th0 + p[1, 0] * i1_h + p[1, 1] * i2_h
+    th1 = th0 + dth
+    x1 = x + t / 6.0 * (v0 * cos(th0) + 4.0 * vh * cos(th_h) + v1 * cos(th1))
+    y1 = y + t / 6.0 * (v0 * sin(th0) + 4.0 * vh * sin(th_h) + v1 * sin(th1))
+    return x1, y1, th1, v1, w1, dist, dth
+
+
 def propagate(pose: np.ndarray, v: ArrayLike, omega: ArrayLike, tau_r: ArrayLike,
               tau_l: ArrayLike, t: ArrayLike, body: Body) -> Tuple[np.ndarray, ...]:
     """
@@ -266,10 +394,15 @@ def propagate(pose: np.ndarray, v: ArrayLike, omega: ArrayLike, tau_r: ArrayLike
     """
     pose = np.asarray(pose, dtype=float)
     a_v, a_w = accelerations(tau_r, tau_l, body)
-    x1, y1, th1, v1, w1, dist, dth = _kernel(
-        _ARRAY_OPS, pose[..., 0], pose[..., 1], pose[..., 2], np.asarray(v, dtype=float),
-        np.asarray(omega, dtype=float), a_v, a_w, body.k_v, body.k_omega,
-        np.asarray(t, dtype=float))
+    modes = friction_modes(body)
+    args = (pose[..., 0], pose[..., 1], pose[..., 2], np.asarray(v, dtype=float),
+            np.asarray(omega, dtype=float), a_v, a_w)
+    if modes is None:
+        x1, y1, th1, v1, w1, dist, dth = _kernel(_ARRAY_OPS, *args, body.k_v, body.k_omega,
+                                                 np.asarray(t, dtype=float))
+    else:
+        x1, y1, th1, v1, w1, dist, dth = _kernel_modes(_ARRAY_OPS, *args, modes,
+                                                       np.asarray(t, dtype=float))
     new_pose = np.stack(np.broadcast_arrays(x1, y1, th1), axis=-1)
     return new_pose, v1, w1, dist, dth
 
@@ -282,7 +415,8 @@ class PlantStep:
     :param pose: ``(3,)`` true pose after ``dt`` (heading wrapped to (-pi, pi]).
     :param v: true linear velocity at the end of ``dt``, m/s.
     :param omega: true angular velocity at the end of ``dt``, rad/s.
-    :param wheel_travel: ``[left, right]`` wheel rotation over ``dt``, rad (true geometry).
+    :param wheel_travel: ``[left, right]`` wheel rotation over ``dt``, rad (true geometry,
+        each wheel's own radius).
     :param torques: ``[left, right]`` motor torque averaged over ``dt``, N m (the held torque
         when ``dt <= 0``).
     """
@@ -304,7 +438,9 @@ class DynamicPlant:
     def __init__(self, *, mass: float, inertia: float, wheel_radius: float,
                  wheel_separation: float, max_wheel_torque: float, wheel_friction: float,
                  substep: float = SUBSTEP,
-                 time_constant: float = VELOCITY_TIME_CONSTANT) -> None:
+                 time_constant: float = VELOCITY_TIME_CONSTANT,
+                 left_wheel_radius: Optional[float] = None,
+                 right_wheel_radius: Optional[float] = None) -> None:
         """
         Build the plant at rest.
 
@@ -316,10 +452,15 @@ class DynamicPlant:
         :param wheel_friction: viscous friction b per wheel, N m s/rad (>= 0).
         :param substep: controller clock period and longest integration piece, s.
         :param time_constant: the controller's velocity time constant, s (>= substep).
+        :param left_wheel_radius: true r_l, m (None: ``wheel_radius``).
+        :param right_wheel_radius: true r_r, m (None: ``wheel_radius``).
         :raises ValueError: naming the parameter that is out of range.
         """
         self._body = Body(mass=mass, inertia=inertia, wheel_radius=wheel_radius,
-                          wheel_separation=wheel_separation, wheel_friction=wheel_friction)
+                          wheel_separation=wheel_separation, wheel_friction=wheel_friction,
+                          left_wheel_radius=left_wheel_radius,
+                          right_wheel_radius=right_wheel_radius)
+        self._modes = friction_modes(self._body)
         _check_positive('max_wheel_torque', max_wheel_torque)
         _check_positive('substep', substep)
         if not math.isfinite(substep):
@@ -387,8 +528,9 @@ class DynamicPlant:
         """
         Compute the torques the controller applies now for a command.
 
-        Eq. 2.14 on the commanded acceleration ``(cmd - state) / time_constant``, plus the
-        friction feed-forward ``b w``, each wheel clipped to ``+-max_wheel_torque``.
+        Eq. 2.14 on the commanded acceleration ``(cmd - state) / time_constant`` (each wheel
+        with its own radius), plus the friction feed-forward ``b w``, each wheel clipped to
+        ``+-max_wheel_torque``.
 
         :param v_cmd: commanded linear velocity, m/s.
         :param omega_cmd: commanded angular velocity, rad/s.
@@ -396,13 +538,22 @@ class DynamicPlant:
         """
         body = self._body
         r, sep, b = body.wheel_radius, body.wheel_separation, body.wheel_friction
+        limit = self._max_torque
+        if not body.equal_wheels:
+            r_r, r_l = body.right_radius, body.left_radius
+            common = body.mass * (v_cmd - self._v) / (2.0 * self._tc)
+            differential = body.inertia * (omega_cmd - self._omega) / (sep * self._tc)
+            w_r = (self._v + sep * self._omega / 2.0) / r_r
+            w_l = (self._v - sep * self._omega / 2.0) / r_l
+            tau_r = r_r * (common + differential) + b * w_r
+            tau_l = r_l * (common - differential) + b * w_l
+            return min(max(tau_r, -limit), limit), min(max(tau_l, -limit), limit)
         # eq. 2.14 on (cmd - state) / time_constant, written out for scalar speed
         common = body.mass * r * (v_cmd - self._v) / (2.0 * self._tc)
         differential = body.inertia * r * (omega_cmd - self._omega) / (sep * self._tc)
         # friction feed-forward b w, w from eq. 1.6
         w_r = (self._v + sep * self._omega / 2.0) / r
         w_l = (self._v - sep * self._omega / 2.0) / r
-        limit = self._max_torque
         tau_r = min(max(common + differential + b * w_r, -limit), limit)
         tau_l = min(max(common - differential + b * w_l, -limit), limit)
         return tau_r, tau_l
@@ -452,9 +603,12 @@ class DynamicPlant:
         if fixed is not None:
             self._tau_r, self._tau_l = fixed
         body = self._body
+        equal = body.equal_wheels
         m_r = body.mass * body.wheel_radius
         two_j_r = 2.0 * body.inertia * body.wheel_radius
         k_v, k_w = body.k_v, body.k_omega
+        r_r, r_l = body.right_radius, body.left_radius
+        modes = self._modes
         h = self._h
         tick_slack = 1e-9 * h
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
@@ -471,10 +625,19 @@ class DynamicPlant:
             else:
                 piece = min(h, left)
             tau_r, tau_l = self._tau_r, self._tau_l
-            a_v = (tau_r + tau_l) / m_r  # eq. 2.13 (corrected)
-            a_w = body.wheel_separation * (tau_r - tau_l) / two_j_r
-            x, y, th, v, w, d, dth = _kernel(_SCALAR_OPS, x, y, th, v, w, a_v, a_w, k_v, k_w,
-                                             piece)
+            if equal:
+                a_v = (tau_r + tau_l) / m_r  # eq. 2.13 (corrected)
+                a_w = body.wheel_separation * (tau_r - tau_l) / two_j_r
+            else:  # each wheel pushes with tau_i / r_i
+                f_r, f_l = tau_r / r_r, tau_l / r_l
+                a_v = (f_r + f_l) / body.mass
+                a_w = body.wheel_separation * (f_r - f_l) / (2.0 * body.inertia)
+            if modes is None:
+                x, y, th, v, w, d, dth = _kernel(_SCALAR_OPS, x, y, th, v, w, a_v, a_w, k_v,
+                                                 k_w, piece)
+            else:
+                x, y, th, v, w, d, dth = _kernel_modes(_SCALAR_OPS, x, y, th, v, w, a_v, a_w,
+                                                       modes, piece)
             dist += d
             dtheta += dth
             impulse_r += tau_r * piece
@@ -486,9 +649,8 @@ class DynamicPlant:
             mean = np.array([impulse_l, impulse_r]) / dt
         else:
             mean = self.held_torques
-        r = body.wheel_radius
         half = body.wheel_separation * dtheta / 2.0
-        travel = np.array([(dist - half) / r, (dist + half) / r])
+        travel = np.array([(dist - half) / r_l, (dist + half) / r_r])
         return PlantStep(pose=np.array([x, y, wrap_angle_float(th)]), v=v, omega=w,
                          wheel_travel=travel, torques=mean)
 

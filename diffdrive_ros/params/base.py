@@ -97,7 +97,16 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('encoder_noise_stddev', 0.0, 'Gaussian noise on each encoder angle reading.',
               low=0.0, high=10.0, unit='rad'),
     ParamSpec('true_wheel_radius', NAN,
-              'Actual wheel radius of the simulated body; NaN: as the odometry believes.',
+              'Actual radius of both wheels of the simulated body, unless a per-wheel '
+              'true radius below is set; NaN: as the odometry believes.',
+              low=1e-3, high=10.0, allow_nan=True, unit='m'),
+    ParamSpec('true_left_wheel_radius', NAN,
+              'Actual left wheel radius; overrides true_wheel_radius for this wheel; '
+              'NaN: true_wheel_radius, or as believed.',
+              low=1e-3, high=10.0, allow_nan=True, unit='m'),
+    ParamSpec('true_right_wheel_radius', NAN,
+              'Actual right wheel radius; overrides true_wheel_radius for this wheel; '
+              'NaN: true_wheel_radius, or as believed.',
               low=1e-3, high=10.0, allow_nan=True, unit='m'),
     ParamSpec('true_wheel_separation', NAN,
               'Actual wheel separation of the body; NaN: as the odometry believes.',

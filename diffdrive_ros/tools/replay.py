@@ -150,6 +150,8 @@ def realism_on(config: BaseConfig) -> bool:
     return (config.model != 'kinematic' or config.left_wheel_slip > 0
             or config.right_wheel_slip > 0 or config.encoder_noise_stddev > 0
             or not math.isnan(config.true_wheel_radius)
+            or not math.isnan(config.true_left_wheel_radius)
+            or not math.isnan(config.true_right_wheel_radius)
             or not math.isnan(config.true_wheel_separation))
 
 

@@ -363,3 +363,60 @@ def test_simulate_regular_ticks_and_unsorted_commands() -> None:
         np.testing.assert_allclose(res[key], ref[key], atol=1e-9, rtol=0, err_msg=key)
     assert np.ptp(res['pose'][:, 0]) > 0.1
     assert np.array_equal(res['pose'][0], np.asarray(config.initial_pose, dtype=float))
+
+
+def test_true_wheel_radius_and_per_wheel_radii() -> None:
+    """A per-wheel true radius overrides true_wheel_radius for that wheel only; NaN falls back."""
+    both = BaseConfig(GEOM, true_wheel_radius=0.06, true_left_wheel_radius=0.049)
+    assert both.true_geometry.left_radius == 0.049
+    assert both.true_geometry.right_radius == 0.06
+    one = BaseConfig(Geometry(0.05, 0.3, 1.0, 1.01), true_right_wheel_radius=0.052)
+    assert one.true_geometry.left_radius == one.geometry.left_radius
+    assert one.true_geometry.right_radius == 0.052
+    assert one.true_geometry.separation == one.geometry.separation
+    with pytest.raises(ValueError, match='true_left_wheel_radius'):
+        BaseConfig(GEOM, true_left_wheel_radius=-0.05)
+    cfg = BaseConfig(GEOM, true_left_wheel_radius=0.048, true_right_wheel_radius=0.051)
+    assert (cfg.true_geometry.left_radius, cfg.true_geometry.right_radius) == (0.048, 0.051)
+
+
+def straight_with_unequal_wheels(model: str, friction: float = 0.0) -> Dict[str, np.ndarray]:
+    """Drive 'straight' (omega = 0) for 6 s on a body with r_l = 0.0495, r_r = 0.0505, l = 0.31."""
+    cfg = BaseConfig(GEOM, model=model, wheel_friction=friction, integration_method='exact',
+                     cmd_vel_timeout=0.0, true_left_wheel_radius=0.0495,
+                     true_right_wheel_radius=0.0505, true_wheel_separation=0.31)
+    ticks = np.arange(0, 301) * DT
+    return simulate(cfg, [0.0], [0.4], [0.0], ticks)
+
+
+@pytest.mark.parametrize('model, friction', [('kinematic', 0.0), ('dynamic', 0.0),
+                                             ('dynamic', 0.05)])
+def test_straight_command_with_unequal_wheels_curves_with_the_closed_form_radius(
+        model: str, friction: float) -> None:
+    """
+    A straight command on wheels r_l != r_r turns on the circle of eqs. 1.2-1.5.
+
+    IK (eq. 1.6, believed r = 0.05) turns both wheels at w = v / r = 8 rad/s; the rims move at
+    v_i = w r_i (eq. 1.5), so eq. 1.4 gives V = w (r_r + r_l) / 2 = 0.4 m/s, eq. 1.2
+    omega = w (r_r - r_l) / l and eq. 1.3 R = (v_r + v_l) / (v_r - v_l) l / 2 = 15.5 m. The
+    kinematic body stays on the circle of radius R about (0, R) from the first tick; the
+    dynamic one (with and without friction, which couples V and omega) ends on it at the
+    closed-form V and omega once its controller settled, the wheels at exactly w.
+    """
+    w = 0.4 / 0.05
+    v_r, v_l = w * 0.0505, w * 0.0495
+    radius = (v_r + v_l) / (v_r - v_l) * 0.31 / 2
+    assert radius == pytest.approx(15.5)
+    out = straight_with_unequal_wheels(model, friction)
+    pose = out['true_pose']
+    assert out['true_omega'][-1] == pytest.approx((v_r - v_l) / 0.31, rel=1e-9)
+    assert out['true_v'][-1] == pytest.approx((v_r + v_l) / 2, rel=1e-9)
+    np.testing.assert_allclose(out['wheel_speeds'][-1], [w, w], rtol=1e-9)
+    if model == 'kinematic':
+        centre_distance = np.hypot(pose[:, 0], pose[:, 1] - radius)
+        np.testing.assert_allclose(centre_distance, radius, rtol=1e-12)
+        assert pose[-1, 2] == pytest.approx(0.4 * 6.0 / radius, rel=1e-12)
+    else:
+        assert out['true_v'][-1] / out['true_omega'][-1] == pytest.approx(radius, rel=1e-9)
+    # the odometry believes equal wheels: once the wheels turn alike it goes straight
+    np.testing.assert_allclose(out['omega'][-50:], 0.0, atol=1e-9)

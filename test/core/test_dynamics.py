@@ -4,6 +4,7 @@ import math
 
 from diffdrive_ros.core import dynamics
 from diffdrive_ros.core.dynamics import Body, DynamicPlant, OVERSHOOT_BOUND
+from diffdrive_ros.core.kinematics import inverse
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -356,3 +357,73 @@ def test_bad_inputs_are_named() -> None:
         plant.step_open_loop(np.zeros(3), math.nan, 0.0, 0.02)
     with pytest.raises(ValueError, match='pose'):
         plant.step([0.0, math.nan, 0.0], 0.0, 0.0, 0.02)
+
+
+UNEQUAL = Body(mass=M, inertia=J, wheel_radius=R, wheel_separation=L, wheel_friction=0.08,
+               left_wheel_radius=0.047, right_wheel_radius=0.053)
+
+
+def test_unequal_wheels_forward_and_inverse_dynamics_use_each_radius() -> None:
+    """Eq. 2.13 with a force tau_i / r_i per wheel; eq. 2.14 is its exact inverse."""
+    v_dot, w_dot = dynamics.accelerations(0.3, 0.1, UNEQUAL)
+    f_r, f_l = 0.3 / 0.053, 0.1 / 0.047
+    assert v_dot == pytest.approx((f_r + f_l) / M, rel=1e-14)
+    assert w_dot == pytest.approx(L * (f_r - f_l) / (2 * J), rel=1e-14)
+    tau_r, tau_l = dynamics.torques(v_dot, w_dot, UNEQUAL)
+    assert (tau_r, tau_l) == (pytest.approx(0.3, rel=1e-12), pytest.approx(0.1, rel=1e-12))
+    w_r, w_l = inverse(1.0, 2.0, UNEQUAL.geometry)      # eq. 1.6 with each radius
+    assert (w_r, w_l) == (pytest.approx(1.3 / 0.053), pytest.approx(0.7 / 0.047))
+    assert UNEQUAL.geometry.left_radius == 0.047 and UNEQUAL.geometry.right_radius == 0.053
+
+
+def test_friction_modes_diagonalise_the_coupled_friction_matrix() -> None:
+    """K = P diag(k) P^-1 with real rates >= 0; equal wheels need no modes (K diagonal)."""
+    p, p_inv, rates = dynamics.friction_modes(UNEQUAL)
+    k = UNEQUAL.friction_matrix
+    assert k[0, 1] != 0.0 and k[1, 0] != 0.0   # unequal wheels couple V and omega
+    np.testing.assert_allclose(p @ np.diag(rates) @ p_inv, k, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(p @ p_inv, np.eye(2), atol=1e-12)
+    assert min(rates) > 0
+    assert dynamics.friction_modes(Body(mass=M, inertia=J, wheel_radius=R,
+                                        wheel_separation=L, wheel_friction=0.1)) is None
+    equal = Body(mass=M, inertia=J, wheel_radius=R, wheel_separation=L, wheel_friction=0.1)
+    np.testing.assert_allclose(equal.friction_matrix, np.diag([equal.k_v, equal.k_omega]))
+
+
+def _rk4_reference(body: Body, tau_r: float, tau_l: float, state: np.ndarray, t: float,
+                   n: int) -> np.ndarray:
+    """Integrate [x, y, th, V, omega] with friction -b w_i per wheel by RK4 (n steps)."""
+    def rate(s: np.ndarray) -> np.ndarray:
+        w_r, w_l = inverse(s[3], s[4], body.geometry)
+        b = body.wheel_friction
+        v_dot, w_dot = dynamics.accelerations(tau_r - b * w_r, tau_l - b * w_l, body)
+        return np.array([s[3] * math.cos(s[2]), s[3] * math.sin(s[2]), s[4], v_dot, w_dot])
+
+    h = t / n
+    s = state.astype(float)
+    for _ in range(n):
+        k1 = rate(s)
+        k2 = rate(s + h / 2 * k1)
+        k3 = rate(s + h / 2 * k2)
+        k4 = rate(s + h * k3)
+        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return s
+
+
+def test_unequal_wheels_with_friction_match_a_fine_numerical_solution() -> None:
+    """The modal closed form (open loop, 1 ms pieces) equals RK4 on the coupled equations."""
+    plant = DynamicPlant(mass=M, inertia=J, wheel_radius=R, wheel_separation=L,
+                         max_wheel_torque=5.0, wheel_friction=0.08, left_wheel_radius=0.047,
+                         right_wheel_radius=0.053)
+    plant.reset(0.8, -0.5)
+    pose = np.zeros(3)
+    heading = 0.0
+    for _ in range(20):
+        out = plant.step_open_loop(pose, 0.3, 0.7, 0.05)
+        pose = out.pose
+        heading += (out.wheel_travel[1] * 0.053 - out.wheel_travel[0] * 0.047) / L
+    ref = _rk4_reference(UNEQUAL, 0.7, 0.3, np.array([0, 0, 0, 0.8, -0.5]), 1.0, 4000)
+    assert (plant.v, plant.omega) == (pytest.approx(ref[3], abs=1e-12),
+                                      pytest.approx(ref[4], abs=1e-12))
+    np.testing.assert_allclose(pose[:2], ref[:2], atol=1e-10)
+    assert heading == pytest.approx(ref[2], abs=1e-10)
