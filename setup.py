@@ -32,6 +32,8 @@ setup(
             'record = diffdrive_ros.tools.record:main',
             'plot = diffdrive_ros.tools.plot:main',
             'demo = diffdrive_ros.tools.demo:main',
+            'calibrate = diffdrive_ros.tools.calibrate:main',
+            'calibration_demo = diffdrive_ros.tools.calibration_demo:main',
         ],
     },
 )

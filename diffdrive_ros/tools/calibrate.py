@@ -1,0 +1,302 @@
+"""
+``calibrate BAG... [-o params.yaml]``: odometry multipliers from recorded runs.
+
+Reads from each bag the encoder record (``sensor_msgs/JointState`` on ``joint_states``: the
+wheel angles, by the joint names of the believed parameters) and a reference pose stream
+(``--reference``, default ``ground_truth``: any ``nav_msgs/Odometry``,
+``geometry_msgs/PoseStamped`` or ``geometry_msgs/PoseWithCovarianceStamped`` topic, such as
+motion capture), and the believed geometry from ``--params-file`` / ``-p`` (as ``replay`` and
+``base_node`` read it). :func:`diffdrive_ros.core.calibration.calibrate` fits
+``left_wheel_radius_multiplier``, ``right_wheel_radius_multiplier`` and
+``wheel_separation_multiplier`` jointly over all bags, and ``-o`` writes them as a ``base_node``
+parameter file (``/**/base_node: ros__parameters:``) for ``--params-file``, with the
+uncertainties as comments.
+
+Times are the messages' ``header.stamp`` (the receive time where a stamp is zero). Many bags
+(directories, globs, list files: :mod:`diffdrive_ros.tools.batch`) are read in parallel, in
+local processes (``--jobs``) or on a Dask cluster (``--scheduler``); a bag that cannot be read
+is reported in the table and left out of the fit, and the exit status is then 2.
+"""
+
+import argparse
+from functools import partial
+import math
+import os
+from pathlib import Path
+import sys
+from typing import Any, List, Mapping, Optional, Sequence, Tuple
+
+from diffdrive_ros.bag.errors import BagError
+from diffdrive_ros.bag.reader import BagReader
+from diffdrive_ros.core.base import BaseConfig
+from diffdrive_ros.core.calibration import (
+    Calibration, calibrate, CalibrationError, make_run, PARAMETERS, Run, WINDOW)
+from diffdrive_ros.params import ParameterError
+from diffdrive_ros.tools import batch
+from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
+from diffdrive_ros.tools.replay import load_parameters
+import numpy as np
+
+PROG = 'calibrate'
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+#: Reference message types and where their pose is.
+POSE_TYPES = {
+    'nav_msgs/msg/Odometry': 'pose.pose',
+    'geometry_msgs/msg/PoseStamped': 'pose',
+    'geometry_msgs/msg/PoseWithCovarianceStamped': 'pose.pose',
+}
+
+
+def _get(msg: Any, path: str) -> Any:
+    """Follow a dotted field path through a decoded message (a dict or a message object)."""
+    for name in path.split('.'):
+        msg = msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
+    return msg
+
+
+def _yaw(q: Any) -> float:
+    """Yaw of a quaternion message (rotation about z; roll and pitch ignored)."""
+    w, x, y, z = (float(_get(q, k)) for k in ('w', 'x', 'y', 'z'))
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _stamp(msg: Any, log_time_ns: int) -> float:
+    sec, nsec = int(_get(msg, 'header.stamp.sec')), int(_get(msg, 'header.stamp.nanosec'))
+    return sec + nsec * 1e-9 if (sec or nsec) else log_time_ns * 1e-9
+
+
+def _topic(bag: BagReader, name: str, types: Sequence[str], what: str, option: str) -> str:
+    for candidate in ([name] if name.startswith('/') else ['/' + name, name]):
+        info = bag.topics.get(candidate)
+        if info is not None:
+            if info.type not in types:
+                raise CalibrationError(
+                    f"{bag.path}: {what} topic '{info.name}' has type {info.type}, not "
+                    + ' or '.join(types))
+            return info.name
+    have = [f'{t.name} ({t.type})' for t in bag.topics.values() if t.type in types]
+    listed = ', '.join(have) or 'none'
+    raise CalibrationError(f"{bag.path}: no {what} topic '{name}' (topics of that kind: "
+                           f'{listed}); choose one with {option}')
+
+
+def _wheel_columns(names: Sequence[str], joints: Tuple[str, str], bag: Path) -> Tuple[int, int]:
+    names = list(names)
+    if joints[0] in names and joints[1] in names:
+        return names.index(joints[0]), names.index(joints[1])
+    low = [n.lower() for n in names]
+    left = [i for i, n in enumerate(low) if 'left' in n]
+    right = [i for i, n in enumerate(low) if 'right' in n]
+    if len(left) == 1 and len(right) == 1:
+        return left[0], right[0]
+    raise CalibrationError(f'{bag}: joint_states names {names} have no {joints[0]} and '
+                           f'{joints[1]} (set left_wheel_joint / right_wheel_joint)')
+
+
+def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
+             reference_topic: str = 'ground_truth',
+             joints: Tuple[str, str] = ('left_wheel_joint', 'right_wheel_joint')) -> Run:
+    """
+    Read one bag's wheel angles and reference poses into a :class:`~.calibration.Run`.
+
+    :param bag_path: the bag.
+    :param joint_topic: the JointState topic.
+    :param reference_topic: the reference pose topic.
+    :param joints: the left and right wheel joint names.
+    :returns: the run.
+    :raises BagError: if the bag cannot be read.
+    :raises CalibrationError: if a topic is missing or has the wrong type, or the run is too
+        short.
+    """
+    with BagReader(bag_path) as bag:
+        jt = _topic(bag, joint_topic, (JOINT_STATE_TYPE,), 'joint state', '--joint-states')
+        rt = _topic(bag, reference_topic, tuple(POSE_TYPES), 'reference pose', '--reference')
+        ref_type = bag.topics[rt].type
+        enc_t: List[float] = []
+        enc: List[Tuple[float, float]] = []
+        ref_t: List[float] = []
+        ref: List[Tuple[float, float, float]] = []
+        columns: Optional[Tuple[int, int]] = None
+        for m in bag.messages([jt, rt]):
+            msg = bag.decode(m)
+            if m.topic == jt:
+                names = list(_get(msg, 'name'))
+                if columns is None:
+                    columns = _wheel_columns(names, joints, bag.path)
+                position = list(_get(msg, 'position'))
+                if max(columns) >= len(position):
+                    continue
+                enc_t.append(_stamp(msg, m.log_time_ns))
+                enc.append((float(position[columns[0]]), float(position[columns[1]])))
+            else:
+                pose = _get(msg, POSE_TYPES[ref_type])
+                ref_t.append(_stamp(msg, m.log_time_ns))
+                ref.append((float(_get(pose, 'position.x')), float(_get(pose, 'position.y')),
+                            _yaw(_get(pose, 'orientation'))))
+    if not enc:
+        raise CalibrationError(f"{bag_path}: no wheel angles on '{jt}'")
+    if not ref:
+        raise CalibrationError(f"{bag_path}: no reference poses on '{rt}'")
+    return make_run(str(bag_path), np.array(enc_t), np.array(enc), np.array(ref_t),
+                    np.array(ref))
+
+
+# --------------------------------------------------------------------------- output
+
+def params_yaml(cal: Calibration, values: Mapping[str, Any], sources: Sequence[str]) -> str:
+    """
+    Return the fitted multipliers as a ``base_node`` parameter file.
+
+    :param cal: the calibration.
+    :param values: the believed parameters (their nominal radius and separation are kept).
+    :param sources: the bags fitted, named in a comment.
+    :returns: YAML text for ``--params-file``.
+    """
+    lines = [f'# written by calibrate from {len(sources)} bag(s), {cal.windows} windows: '
+             + ', '.join(Path(s).name for s in sources[:10])
+             + (' ...' if len(sources) > 10 else ''),
+             '# estimate +- 1 sigma (believed before):']
+    for name, est, sd, old in zip(PARAMETERS, cal.multipliers, cal.stddev, cal.believed):
+        kept = '' if sd > 0 or name != PARAMETERS[2] or cal.separation_identified \
+            else ' (not identifiable from these runs: kept)'
+        lines.append(f'#   {name}: {est:.6f} +- {sd:.6f} (was {old:.6f}){kept}')
+    lines += ['/**/base_node:', '  ros__parameters:',
+              f"    wheel_radius: {float(values['wheel_radius'])!r}",
+              f"    wheel_separation: {float(values['wheel_separation'])!r}"]
+    for name, est in zip(PARAMETERS, cal.multipliers):
+        lines.append(f'    {name}: {float(est)!r}')
+    return '\n'.join(lines) + '\n'
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f'.{path.name}.tmp-{os.getpid()}')
+    try:
+        tmp.write_text(text, encoding='utf-8')
+        os.replace(tmp, path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise BagError(f'{path}: cannot be written ({err.strerror})') from err
+
+
+def summary_table(outcomes: Sequence[batch.Outcome], cal: Optional[Calibration]) -> str:
+    """Return the per-bag table: what each bag gave and its drift before and after the fit."""
+    fits = {f.name: f for f in (cal.runs if cal else [])}
+    rows = []
+    for o in outcomes:
+        name = batch.bag_name(Path(o.item))
+        if not o.ok:
+            rows.append([name, 'FAILED', '', '', '', '', '', '', '', o.error])
+            continue
+        f = fits.get(str(o.item))
+        if f is None:
+            rows.append([name, 'read', o.value.t.size, '', '', '', '', '', '', ''])
+            continue
+        rows.append([name, 'ok', f.samples, f'{f.duration:.1f}', f'{f.distance:.2f}',
+                     f'{math.degrees(f.turned):.0f}', f.windows, f'{f.drift_before:.4f}',
+                     f'{f.drift_after:.4f}', ''])
+    return batch.format_table(['bag', 'status', 'samples', 'duration_s', 'distance_m',
+                               'turned_deg', 'windows', 'drift_before_m', 'drift_after_m',
+                               'error'], rows)
+
+
+def estimate_lines(cal: Calibration) -> List[str]:
+    """Return the estimates, one line each, with 1-sigma uncertainties."""
+    out = []
+    for name, est, sd, old in zip(PARAMETERS, cal.multipliers, cal.stddev, cal.believed):
+        if sd == 0 and name == PARAMETERS[2] and not cal.separation_identified:
+            out.append(f'{name}: {est:.6f} (not identifiable: kept from the params file)')
+        else:
+            out.append(f'{name}: {est:.6f} +- {sd:.6f} (1 sigma; believed {old:.6f})')
+    return out
+
+
+# --------------------------------------------------------------------------- CLI
+
+def build_parser() -> ArgumentParser:
+    """Return the command-line parser."""
+    parser = ArgumentParser(
+        prog=PROG, description='Estimate the wheel radius and separation multipliers of '
+        'base_node from bags with joint_states and a reference pose topic, by least squares.')
+    parser.add_argument('bags', nargs='+', metavar='BAG',
+                        help='bags, directories of bags, glob patterns or list files')
+    parser.add_argument('-o', '--output', metavar='PARAMS_YAML',
+                        help='write the fitted multipliers as a base_node parameter file')
+    parser.add_argument('--params-file', metavar='FILE',
+                        help='the believed base_node parameters (radius, separation, '
+                        'multipliers, integration_method, joint names)')
+    parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='override one believed base_node parameter (repeatable)')
+    parser.add_argument('--reference', default='ground_truth', metavar='TOPIC',
+                        help='reference pose topic: nav_msgs/Odometry, PoseStamped or '
+                        'PoseWithCovarianceStamped (default ground_truth)')
+    parser.add_argument('--joint-states', default='joint_states', metavar='TOPIC',
+                        help='wheel encoder topic, sensor_msgs/JointState (default '
+                        'joint_states)')
+    parser.add_argument('--window', type=float, default=WINDOW, metavar='S',
+                        help=f'window length of the pose errors, s (default {WINDOW:g})')
+    parser.add_argument('-j', '--jobs', type=int, default=None, metavar='N',
+                        help='local worker processes for many bags (default: CPU count)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='run on a Dask cluster (dask.distributed), e.g. '
+                        'tcp://127.0.0.1:8786')
+    parser.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
+                        help='show or hide the progress bar (default: on a terminal)')
+    parser.add_argument('-q', '--quiet', action='store_true', help='print no table')
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of ``calibrate``; bad input exits 2 with one line."""
+    return run(PROG, _main, argv)
+
+
+def _main(argv: Optional[List[str]]) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        values = load_parameters(args.params_file, args.param)
+    except ParameterError as err:
+        fail(PROG, str(err))
+    if not (args.window > 0 and math.isfinite(args.window)):
+        fail(PROG, f'--window {args.window}: must be > 0 s')
+    geometry = BaseConfig.from_params(values).geometry
+    bags = batch.expand_inputs(args.bags)
+    work = partial(load_run, joint_topic=args.joint_states, reference_topic=args.reference,
+                   joints=(values['left_wheel_joint'], values['right_wheel_joint']))
+    outcomes = batch.run_batch(work, bags, prog=PROG, jobs=args.jobs, scheduler=args.scheduler,
+                               progress=args.progress)
+    good = [o for o in outcomes if o.ok]
+    failed = [o for o in outcomes if not o.ok]
+    if not good:
+        if len(outcomes) == 1:
+            fail(PROG, outcomes[0].error or '')
+        if not args.quiet:
+            print(summary_table(outcomes, None))
+        fail(PROG, f'all {len(outcomes)} bags failed (see the table)')
+    try:
+        cal = calibrate([o.value for o in good], geometry,
+                        method=values['integration_method'], window=args.window)
+    except CalibrationError as err:
+        if not args.quiet and len(outcomes) > 1:
+            print(summary_table(outcomes, None))
+        names = ', '.join(str(o.item) for o in good[:3]) + (' ...' if len(good) > 3 else '')
+        fail(PROG, f'{names}: {err}')
+    for note in cal.notes:
+        sys.stderr.write(f'{PROG}: warning: {note}\n')
+    if not args.quiet:
+        print(summary_table(outcomes, cal))
+        print(f'fitted {len(good)} bag(s), {cal.windows} windows of {args.window:g} s, '
+              f'residual rms {cal.residual_rms:.3g} m:')
+        for line in estimate_lines(cal):
+            print('  ' + line)
+    if args.output:
+        _write_atomic(Path(args.output), params_yaml(cal, values, [str(o.item) for o in good]))
+        if not args.quiet:
+            print(f'wrote {args.output}')
+    if failed:
+        fail(PROG, f'{len(failed)} of {len(outcomes)} bags failed (see the table); the fit '
+             f'used the other {len(good)}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
