@@ -248,7 +248,7 @@ def _dask(fn: Callable, items: Sequence[Any], scheduler: str,
     try:
         futures = [client.submit(call, fn, i, item, pure=False) for i, item in enumerate(items)]
         index = {f.key: i for i, f in enumerate(futures)}
-        for future in dask_completed(futures):
+        for future in dask_completed(futures, loop=client.loop):
             i = index[future.key]
             try:
                 outcome = future.result()

@@ -46,6 +46,7 @@ use_sim_time:=true`` while ``ros2 bag record /odom /joint_states /tf /cmd_vel``,
 
 import argparse
 from dataclasses import dataclass, field
+from functools import partial
 import math
 from pathlib import Path
 import sys
@@ -65,6 +66,7 @@ from diffdrive_ros.frames import OutputFrames
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.files import load_params_file, parse_assignment
 from diffdrive_ros.params.spec import ParameterError, resolve
+from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
 import numpy as np
 
@@ -640,8 +642,12 @@ def build_parser() -> ArgumentParser:
     parser = ArgumentParser(
         prog=PROG, description='Replay the velocity commands of a rosbag2 MCAP bag through the '
         'simulated base (offline) and write odom, joint_states and /tf to a new bag.')
-    parser.add_argument('bag', help='input bag directory or .mcap file')
-    parser.add_argument('-o', '--output', required=True, help='output bag directory')
+    parser.add_argument('bags', nargs='+', metavar='BAG',
+                        help='input bag directory or .mcap file; or many: bags, directories '
+                        'of bags, glob patterns, list files')
+    parser.add_argument('-o', '--output', required=True,
+                        help='output bag directory; for many bags, the directory that '
+                        'receives one output bag per input, named as the input')
     parser.add_argument('--topic', default='cmd_vel',
                         help='command topic, Twist or TwistStamped (default cmd_vel)')
     parser.add_argument('--params-file', metavar='FILE',
@@ -662,6 +668,11 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
                         help='show or hide the progress bar (default: on a terminal, for '
                         f'bags of {PROGRESS_TICKS} ticks or more)')
+    parser.add_argument('-j', '--jobs', type=int, default=None, metavar='N',
+                        help='local worker processes for many bags (default: CPU count)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='replay many bags on a Dask cluster (dask.distributed), e.g. '
+                        'tcp://127.0.0.1:8786')
     parser.add_argument('-q', '--quiet', action='store_true', help='print no summary')
     return parser
 
@@ -677,8 +688,10 @@ def _main(argv: Optional[List[str]]) -> int:
         values = load_parameters(args.params_file, args.param)
     except ParameterError as err:
         fail(PROG, str(err))
+    if not batch.single_bag(args.bags):
+        return _main_many(args, values)
     try:
-        result = replay(args.bag, args.output, topic=args.topic, params=values,
+        result = replay(args.bags[0], args.output, topic=args.topic, params=values,
                         strict=args.strict, overwrite=args.overwrite,
                         compression=args.compression, chunk_crc=args.chunk_crc,
                         ground_truth=args.ground_truth,
@@ -688,6 +701,58 @@ def _main(argv: Optional[List[str]]) -> int:
         fail(PROG, str(err))
     if not args.quiet:
         print(result.summary())
+    return 0
+
+
+def replay_item(item: Tuple[str, str], **options: Any) -> ReplayResult:
+    """Replay ``item = (bag, output)`` with :func:`replay`'s keyword options (batch work)."""
+    return replay(item[0], item[1], **options)
+
+
+def summary_table(outcomes: Sequence[Any]) -> str:
+    """Return the per-bag table of a batch replay."""
+    rows = []
+    for o in outcomes:
+        name = batch.bag_name(Path(o.item[0]))
+        if not o.ok:
+            rows.append([name, 'FAILED', '', '', '', '', '', '', '', o.error])
+            continue
+        r = o.value
+        x, y, yaw = r.final_pose
+        rows.append([name, 'ok', r.commands, r.ticks, f'{r.duration:.2f}', f'{r.distance:.3f}',
+                     f'{x:.4f}', f'{y:.4f}', f'{yaw:.4f}', str(r.output)])
+    return batch.format_table(['bag', 'status', 'commands', 'ticks', 'duration_s',
+                               'distance_m', 'x_m', 'y_m', 'yaw_rad', 'output / error'], rows)
+
+
+def _main_many(args: argparse.Namespace, values: Mapping[str, Any]) -> int:
+    bags = batch.expand_inputs(args.bags)
+    out_dir = Path(args.output)
+    names: Dict[str, Path] = {}
+    for bag in bags:
+        name = batch.bag_name(bag)
+        if name in names:
+            fail(PROG, f"{bag} and {names[name]} would both write {out_dir / name}: rename one "
+                 'or replay them separately')
+        names[name] = bag
+    if out_dir.exists() and not out_dir.is_dir():
+        fail(PROG, f'{out_dir}: not a directory (many bags need an output directory)')
+    out_dir.mkdir(parents=True, exist_ok=True)
+    items = [(str(bag), str(out_dir / batch.bag_name(bag))) for bag in bags]
+    work = partial(replay_item, topic=args.topic, params=values, strict=args.strict,
+                   overwrite=args.overwrite, compression=args.compression,
+                   chunk_crc=args.chunk_crc, ground_truth=args.ground_truth, progress=False)
+    outcomes = batch.run_batch(work, items, prog=PROG, jobs=args.jobs, scheduler=args.scheduler,
+                               progress=args.progress)
+    for o in outcomes:
+        for text in (o.value.warnings if o.ok else []):
+            sys.stderr.write(f'{PROG}: warning: {o.item[0]}: {text}\n')
+    if not args.quiet:
+        print(summary_table(outcomes))
+    failed = [o for o in outcomes if not o.ok]
+    if failed:
+        fail(PROG, f'{len(failed)} of {len(outcomes)} bags failed (see the table); the others '
+             f'were written to {out_dir}')
     return 0
 
 
