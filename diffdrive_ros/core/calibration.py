@@ -12,13 +12,17 @@ re-integrated odometry comes closest to the reference:
 2. in each window the odometry starts at the reference pose and integrates the encoder
    increments, eq. 1.5 per step (``ds = (r_r dphi_r + r_l dphi_l) / 2``,
    ``dtheta = (r_r dphi_r - r_l dphi_l) / l``) with the chosen integrator;
-3. the residual of a window is its end-pose error ``[dx, dy, (l / 2) dtheta]``: heading is
-   weighted by half the separation, which makes the three components about equally noisy under
-   encoder noise (a reading error e moves the distance by r e / 2 and the heading by r e / l
-   per wheel);
+3. the residual of a window is its end-pose error ``[dx, dy, dyaw]``, whitened by the error
+   covariance that independent reading noise on the encoders would give it (its shape,
+   :meth:`_Problem.noise_shape`, follows from the path to first order; its scale is estimated):
+   generalised least squares, so a heading error and the lateral error it causes are not
+   counted twice, and a window that turns on the spot is weighed as it deserves;
 4. Gauss-Newton minimises the sum of squares over all windows of all runs (many bags are one
-   joint problem), with a numerical Jacobian; the covariance of the estimate is
-   ``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom.
+   joint problem), with a numerical Jacobian, twice (the noise shape is re-evaluated at the
+   first estimate); the covariance of the estimate is ``s^2 (J^T J)^-1`` with ``s^2`` the
+   whitened residual variance per degree of freedom (an estimate of the reading variance).
+   The uncertainty is right when encoder noise is what spoils the odometry; other errors
+   (reference noise, random slip) scale it but do not have its shape.
 
 **What it follows.** The least-squares odometry calibration of G. Antonelli, S. Chiaverini and
 G. Fusco, *A calibration method for odometry of mobile robots based on the least-squares
@@ -28,8 +32,8 @@ from the poses reached by runs with known start. It differs in three ways: Anton
 solve two *linear* least-squares problems (heading first, then position given the heading) on
 whole runs with the Euler rule, where this solves one joint nonlinear problem on windows with
 the integrator the odometry really uses; the windows make one long run many independent
-observations and give the uncertainty from the data; and it takes any path, not only their
-test trajectories. The classic alternative, UMBmark (J. Borenstein and L. Feng, *Measurement
+observations, weighted by a noise model, and give the uncertainty from the data; and it takes
+any path, not only their test trajectories. The classic alternative, UMBmark (J. Borenstein and L. Feng, *Measurement
 and correction of systematic odometry errors in mobile robots*, IEEE Transactions on Robotics
 and Automation 12(6), 1996), drives a 4 m square clockwise and counter-clockwise and corrects
 E_d (the wheel diameter ratio) and E_b (the wheelbase) in closed form from the centroids of
@@ -64,10 +68,12 @@ from numpy.typing import ArrayLike
 PARAMETERS = ('left_wheel_radius_multiplier', 'right_wheel_radius_multiplier',
               'wheel_separation_multiplier')
 #: Default window length, s.
-WINDOW = 5.0
+WINDOW = 2.0
 #: Below this ratio of the smallest to the largest singular value of the Jacobian (in
 #: multiplier units) a direction of the parameters is taken as not seen by the data.
 IDENTIFIABLE_RATIO = 1e-3
+#: Fewest windows over all runs (3 residuals each, for 3 parameters and their uncertainty).
+MIN_WINDOWS = 2
 #: Fewest reference samples a run must have.
 MIN_SAMPLES = 10
 _STEP = 1e-6       # central-difference step on the multipliers
@@ -198,7 +204,7 @@ class _Problem:
         self.step = _step_fn(method)
         self.radius = geometry.wheel_radius
         self.separation = geometry.wheel_separation
-        self.scale = geometry.separation / 2.0  # heading weight, m/rad
+        self.whiten: Optional[np.ndarray] = None
         dphi, owner, starts, ends, firsts, per_run = [], [], [], [], [], []
         count = 0
         offset = 0
@@ -226,8 +232,8 @@ class _Problem:
         self.windows = count
         self.per_run = per_run
 
-    def end_poses(self, p: np.ndarray) -> np.ndarray:
-        """Return ``(W, 3)`` odometry poses at the window ends for multipliers ``p``."""
+    def _steps(self, p: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return per-step ``ds``, ``dtheta`` and the position increments ``(K, 2)`` at ``p``."""
         r_l, r_r = self.radius * p[0], self.radius * p[1]
         sep = self.separation * p[2]
         rim_l, rim_r = r_l * self.dphi[:, 0], r_r * self.dphi[:, 1]
@@ -237,6 +243,11 @@ class _Problem:
         heading = self.starts[self.owner, 2] + csum[:-1] - csum[self.firsts][self.owner]
         poses = np.column_stack([np.zeros_like(heading), np.zeros_like(heading), heading])
         inc = self.step(poses, ds, dth, 1.0)       # v dt = ds, omega dt = dtheta
+        return ds, dth, inc
+
+    def end_poses(self, p: np.ndarray) -> np.ndarray:
+        """Return ``(W, 3)`` odometry poses at the window ends for multipliers ``p``."""
+        ds, dth, inc = self._steps(p)
         out = np.empty((self.windows, 3))
         out[:, 0] = self.starts[:, 0] + np.add.reduceat(inc[:, 0], self.firsts)
         out[:, 1] = self.starts[:, 1] + np.add.reduceat(inc[:, 1], self.firsts)
@@ -249,10 +260,67 @@ class _Problem:
         e[:, 2] = wrap_angle(e[:, 2])
         return e
 
+    def noise_shape(self, p: np.ndarray) -> np.ndarray:
+        """
+        Return ``(W, 3, 3)``: each window's end-pose error covariance per unit reading variance.
+
+        The first-order effect of an error e on one encoder reading: with ``A_j = r_i u_j / 2``
+        and ``B_j = s_i r_i ds_j u_j' / (2 l)`` for step j (``u_j`` its direction at the mid
+        heading, ``u_j'`` that turned by 90 degrees, ``s_i`` +1 right, -1 left), a reading
+        between steps j-1 and j moves the end by ``(A_{j-1} + B_{j-1}) - A_j + B_j``; the
+        window's first reading also turns the rest of the window about its first step (by
+        ``-s_i r_i e / l``) and its last one the end heading (by ``s_i r_i e / l``). Summed over
+        the window's readings of both wheels, as independent errors.
+        """
+        r_l, r_r = self.radius * p[0], self.radius * p[1]
+        sep = self.separation * p[2]
+        ds, dth, inc = self._steps(p)
+        heading = self._mid_heading(dth)
+        u = np.column_stack([np.cos(heading), np.sin(heading)])
+        u_perp = np.column_stack([-u[:, 1], u[:, 0]])
+        first = np.zeros(ds.size, dtype=bool)
+        first[self.firsts] = True
+        last = np.zeros(ds.size, dtype=bool)
+        last[np.concatenate((self.firsts[1:], [ds.size])) - 1] = True
+        ends = self.end_poses(p)
+        after_first = self.starts[:, :2] + inc[self.firsts, :2]
+        chord = ends[:, :2] - after_first
+        chord_perp = np.column_stack([-chord[:, 1], chord[:, 0]])
+        shape = np.zeros((self.windows, 3, 3))
+        for r, sign in ((r_l, -1.0), (r_r, 1.0)):
+            a = r / 2.0 * u
+            b = sign * r / (2.0 * sep) * ds[:, None] * u_perp
+            pp, qq = a + b, b - a
+            inner = np.zeros_like(pp)
+            inner[1:] = pp[:-1] + qq[1:]
+            inner[first] = 0.0
+            outer = np.einsum('ki,kj->kij', inner, inner)
+            shape[:, :2, :2] += np.add.reduceat(outer, self.firsts, axis=0)
+            start = np.zeros((self.windows, 3))
+            start[:, :2] = -pp[first] - sign * r / sep * chord_perp
+            start[:, 2] = -sign * r / sep
+            end = np.zeros((self.windows, 3))
+            end[:, :2] = pp[last]
+            end[:, 2] = sign * r / sep
+            shape += np.einsum('wi,wj->wij', start, start) + np.einsum('wi,wj->wij', end, end)
+        floor = 1e-12 * np.diag([r_l * r_l, r_l * r_l, (r_l / sep) ** 2])
+        return shape + floor
+
+    def _mid_heading(self, dth: np.ndarray) -> np.ndarray:
+        csum = np.concatenate(([0.0], np.cumsum(dth)))
+        before = self.starts[self.owner, 2] + csum[:-1] - csum[self.firsts][self.owner]
+        return before + dth / 2.0
+
+    def set_weights(self, p: np.ndarray) -> None:
+        """Whiten each window's residual by its noise shape at ``p`` (generalised LS)."""
+        inv = np.linalg.inv(self.noise_shape(p))
+        self.whiten = np.transpose(np.linalg.cholesky(inv), (0, 2, 1))
+
     def residuals(self, p: np.ndarray) -> np.ndarray:
-        """Return the weighted residual vector (3 W,)."""
+        """Return the whitened residual vector (3 W,)."""
         e = self.errors(p)
-        e[:, 2] *= self.scale
+        if self.whiten is not None:
+            e = np.einsum('wij,wj->wi', self.whiten, e)
         return e.reshape(-1)
 
     def jacobian(self, p: np.ndarray, free: Sequence[int]) -> np.ndarray:
@@ -404,10 +472,11 @@ def calibrate(runs: Sequence[Run], geometry: Geometry, *, method: str = 'trapezo
     identified = ratio >= IDENTIFIABLE_RATIO
     free = (0, 1, 2) if identified else (0, 1)
     n_res = 3 * problem.windows
-    if n_res <= len(free):
+    if problem.windows < MIN_WINDOWS:
         raise CalibrationError(
-            f'too short: {problem.windows} window(s) of {window:g} s give {n_res} residuals '
-            f'for {len(free)} parameters; record a longer run or use a shorter --window')
+            f'too short: {problem.windows} window of {window:g} s; the fit needs at least '
+            f'{MIN_WINDOWS} (to estimate its own uncertainty): record a longer run or use a '
+            'shorter --window')
     notes: List[str] = []
     if not identified:
         notes.append(
@@ -416,7 +485,10 @@ def calibrate(runs: Sequence[Run], geometry: Geometry, *, method: str = 'trapezo
             f'wheel_separation_multiplier kept at {believed[2]:.6g} and only the radii fitted; '
             'drive turns both ways (a UMBmark square clockwise and counter-clockwise, or a '
             'figure-eight) to calibrate it')
+    problem.set_weights(believed)
     p = _gauss_newton(problem, believed, free)
+    problem.set_weights(p)               # the noise shape at the estimate, and refit
+    p = _gauss_newton(problem, p, free)
     jac = problem.jacobian(p, free)
     res = problem.residuals(p)
     dof = n_res - len(free)

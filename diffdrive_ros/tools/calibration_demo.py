@@ -26,7 +26,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.writer import BagWriter
-from diffdrive_ros.core.calibration import Calibration, calibrate, PARAMETERS, \
+from diffdrive_ros.core.calibration import Calibration, calibrate, PARAMETERS, WINDOW, \
     umbmark_commands
 from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.params import BASE_PARAMS, load_params_file, resolve
@@ -153,7 +153,7 @@ class DemoResult:
 
 
 def run_demo(out: Path, *, noise: float = 0.0, slip: Sequence[float] = (0.0, 0.0),
-             seed: int = 0, side: float = 1.0, window: float = 5.0,
+             seed: int = 0, side: float = 1.0, window: float = WINDOW,
              figure: Optional[Path] = None) -> DemoResult:
     """
     Run steps 1-5 of the module docstring into ``out``.
