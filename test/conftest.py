@@ -60,3 +60,20 @@ def executor(context: object) -> Iterator[object]:
         yield ex
     finally:
         ex.shutdown()
+
+
+@pytest.fixture(scope='session')
+def dask_scheduler() -> Iterator[str]:
+    """
+    Give the session a Dask cluster on loopback only: its scheduler address.
+
+    Two single-threaded workers in this process (``processes=False``), scheduler and workers
+    listening on 127.0.0.1 (TCP, so the tools connect by address as to a real cluster), no
+    dashboard.
+    """
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol='tcp://',
+                      host='127.0.0.1', dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith('tcp://127.0.0.1:')
+        yield cluster.scheduler_address

@@ -32,6 +32,8 @@ from typing import Any, Callable, List, Optional, Sequence
 from diffdrive_ros.bag.errors import BagError
 
 _GLOB_CHARS = set('*?[')
+#: How long to try to reach a Dask scheduler.
+CONNECT_TIMEOUT = '10s'
 
 
 class BatchError(BagError):
@@ -241,7 +243,7 @@ def _dask(fn: Callable, items: Sequence[Any], scheduler: str,
     except ImportError:
         raise BatchError('--scheduler needs dask.distributed: pip install distributed') from None
     try:
-        client = Client(scheduler, timeout='10s', set_as_default=False)
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as err:
         raise BatchError(f'cannot connect to the Dask scheduler at {scheduler} ({err})') from None
     done: List[Optional[Outcome]] = [None] * len(items)

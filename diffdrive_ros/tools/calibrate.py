@@ -25,9 +25,10 @@ import os
 from pathlib import Path
 import sys
 from typing import Any, List, Mapping, Optional, Sequence, Tuple
+import warnings
 
 from diffdrive_ros.bag.errors import BagError
-from diffdrive_ros.bag.reader import BagReader
+from diffdrive_ros.bag.reader import BagReader, BagWarning
 from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.core.calibration import (
     Calibration, calibrate, CalibrationError, make_run, PARAMETERS, Run, WINDOW)
@@ -139,6 +140,20 @@ def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
         raise CalibrationError(f"{bag_path}: no reference poses on '{rt}'")
     return make_run(str(bag_path), np.array(enc_t), np.array(enc), np.array(ref_t),
                     np.array(ref))
+
+
+def read_bag(bag_path: Path, **options: Any) -> Tuple[Run, List[str]]:
+    """
+    :func:`load_run` for batch work: the run and the bag's warnings (damage kept readable).
+
+    :param bag_path: the bag.
+    :param options: :func:`load_run`'s keyword options.
+    :returns: the run and the warning lines.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always', BagWarning)
+        run = load_run(bag_path, **options)
+    return run, [str(w.message) for w in caught if issubclass(w.category, BagWarning)]
 
 
 # --------------------------------------------------------------------------- output
@@ -260,10 +275,15 @@ def _main(argv: Optional[List[str]]) -> int:
         fail(PROG, f'--window {args.window}: must be > 0 s')
     geometry = BaseConfig.from_params(values).geometry
     bags = batch.expand_inputs(args.bags)
-    work = partial(load_run, joint_topic=args.joint_states, reference_topic=args.reference,
+    work = partial(read_bag, joint_topic=args.joint_states, reference_topic=args.reference,
                    joints=(values['left_wheel_joint'], values['right_wheel_joint']))
     outcomes = batch.run_batch(work, bags, prog=PROG, jobs=args.jobs, scheduler=args.scheduler,
                                progress=args.progress)
+    for o in outcomes:
+        if o.ok:
+            o.value, notes = o.value
+            for text in notes:
+                sys.stderr.write(f'{PROG}: warning: {text}\n')
     good = [o for o in outcomes if o.ok]
     failed = [o for o in outcomes if not o.ok]
     if not good:
