@@ -33,12 +33,12 @@ solve two *linear* least-squares problems (heading first, then position given th
 whole runs with the Euler rule, where this solves one joint nonlinear problem on windows with
 the integrator the odometry really uses; the windows make one long run many independent
 observations, weighted by a noise model, and give the uncertainty from the data; and it takes
-any path, not only their test trajectories. The classic alternative, UMBmark (J. Borenstein and L. Feng, *Measurement
-and correction of systematic odometry errors in mobile robots*, IEEE Transactions on Robotics
-and Automation 12(6), 1996), drives a 4 m square clockwise and counter-clockwise and corrects
-E_d (the wheel diameter ratio) and E_b (the wheelbase) in closed form from the centroids of
-the return-position errors. Its square both ways is the run the demo drives; its correction
-formulas assume that path and small errors, which the fit here does not.
+any path, not only their test trajectories. The classic alternative, UMBmark (J. Borenstein and
+L. Feng, *Measurement and correction of systematic odometry errors in mobile robots*, IEEE
+Transactions on Robotics and Automation 12(6), 1996), drives a 4 m square clockwise and
+counter-clockwise and corrects E_d (the wheel diameter ratio) and E_b (the wheelbase) in closed
+form from the centroids of the return-position errors. Its square both ways is the run the demo
+drives; its correction formulas assume that path and small errors, which the fit here does not.
 
 **Identifiability.** The model depends on the wheel increments only through eq. 1.5. When every
 window turns its wheels in one ratio (straight driving, or one constant circle), the data see
@@ -524,9 +524,9 @@ def umbmark_commands(*, side: float = 1.0, speed: float = 0.4, turn_rate: float 
                      directions: Sequence[int] = (1, -1), rate: float = 20.0,
                      pause: float = 1.0) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    The UMBmark run of Borenstein and Feng (1996) as velocity commands: squares, turning on
-    the spot.
+    Return the UMBmark run of Borenstein and Feng (1996) as velocity commands.
 
+    Squares, turning on the spot.
     Each direction (+1 counter-clockwise, -1 clockwise) drives one square: four times
     ``side / speed`` seconds straight, then a quarter turn at ``turn_rate`` (the commands only
     know the believed geometry: a miscalibrated base does not close the square). A pause at

@@ -67,7 +67,7 @@ def _expand_one(item: str, base: Path, depth: int, seen_lists: set) -> List[Path
         matches = sorted(Path(p) for p in glob.glob(str(path), recursive=True))
         bags = [m for m in matches if is_bag(m)]
         if not bags:
-            raise BatchError(f"{item}: the pattern matches no bag")
+            raise BatchError(f'{item}: the pattern matches no bag')
         return bags
     if not path.exists():
         raise BatchError(f'{path}: no such file or directory')

@@ -31,7 +31,7 @@ from diffdrive_ros.bag.errors import BagError
 from diffdrive_ros.bag.reader import BagReader, BagWarning
 from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.core.calibration import (
-    Calibration, calibrate, CalibrationError, make_run, PARAMETERS, Run, WINDOW)
+    calibrate, Calibration, CalibrationError, make_run, PARAMETERS, Run, WINDOW)
 from diffdrive_ros.params import ParameterError
 from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run

@@ -26,9 +26,9 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.writer import BagWriter
-from diffdrive_ros.core.calibration import Calibration, calibrate, PARAMETERS, WINDOW, \
-    umbmark_commands
 from diffdrive_ros.core.base import BaseConfig
+from diffdrive_ros.core.calibration import calibrate, Calibration, PARAMETERS, \
+    umbmark_commands, WINDOW
 from diffdrive_ros.params import BASE_PARAMS, load_params_file, resolve
 from diffdrive_ros.tools import plot as plot_tool
 from diffdrive_ros.tools.calibrate import load_run, params_yaml
@@ -60,7 +60,7 @@ def true_multipliers(e_d: float = E_D, separation: float = SEPARATION_ERROR,
 
 def body_params(e_d: float = E_D, separation: float = SEPARATION_ERROR, noise: float = 0.0,
                 slip: Sequence[float] = (0.0, 0.0), seed: int = 0) -> Dict[str, Any]:
-    """Return the replay parameters of the miscalibrated body (believed geometry, multipliers 1)."""
+    """Return the replay parameters of the miscalibrated body (believed multipliers 1)."""
     r, sep = BELIEVED['wheel_radius'], BELIEVED['wheel_separation']
     m_l = 2.0 / (1.0 + e_d)
     return dict(BELIEVED, true_left_wheel_radius=r * m_l, true_right_wheel_radius=r * m_l * e_d,
@@ -129,6 +129,15 @@ class DemoResult:
     before: Drift
     after: Drift
     params_file: Path
+
+    @classmethod
+    def from_directory(cls, out: Path, slip: Sequence[float] = (0.0, 0.0)) -> 'DemoResult':
+        """Re-read a finished demo: the recorded run refitted, the two runs' drift."""
+        values = resolve(BASE_PARAMS, BELIEVED)
+        cal = calibrate([load_run(out / 'recorded')], BaseConfig.from_params(values).geometry,
+                        method=values['integration_method'])
+        return cls(true_multipliers(slip=slip), cal, drift(out / 'recorded'),
+                   drift(out / 'calibrated'), out / 'fitted.yaml')
 
     @property
     def relative_error(self) -> np.ndarray:

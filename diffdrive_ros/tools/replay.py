@@ -732,8 +732,8 @@ def _main_many(args: argparse.Namespace, values: Mapping[str, Any]) -> int:
     for bag in bags:
         name = batch.bag_name(bag)
         if name in names:
-            fail(PROG, f"{bag} and {names[name]} would both write {out_dir / name}: rename one "
-                 'or replay them separately')
+            fail(PROG, f'{bag} and {names[name]} would both write {out_dir / name}: rename '
+                 'one or replay them separately')
         names[name] = bag
     if out_dir.exists() and not out_dir.is_dir():
         fail(PROG, f'{out_dir}: not a directory (many bags need an output directory)')

@@ -65,8 +65,8 @@ def fitted(path: Path) -> np.ndarray:
     return np.array([values[n] for n in NAMES])
 
 
-def test_recovers_the_multipliers_into_a_params_file(bags: dict, tmp_path: Path,
-                                                      capsys: pytest.CaptureFixture) -> None:
+def test_recovers_the_multipliers_into_a_params_file(
+        bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """The written file is base_node parameters (replay reads it) with the true multipliers."""
     out = tmp_path / 'fitted.yaml'
     code, text, err = run_cli([str(bags['umbmark']), '-o', str(out)], capsys)
@@ -112,8 +112,8 @@ def _as_pose_stamped(src: Path, dst: Path, msgtype: str) -> Path:
 @pytest.mark.parametrize('msgtype', ['geometry_msgs/msg/PoseStamped',
                                      'geometry_msgs/msg/PoseWithCovarianceStamped'])
 def test_motion_capture_poses_are_a_reference(bags: dict, tmp_path: Path, msgtype: str,
-                                             capsys: pytest.CaptureFixture) -> None:
-    """PoseStamped and PoseWithCovarianceStamped on any topic give the same estimate."""
+                                              capsys: pytest.CaptureFixture) -> None:
+    """Motion capture (PoseStamped, PoseWithCovarianceStamped) gives the same estimate."""
     bag = _as_pose_stamped(bags['umbmark'], tmp_path / 'mocap_bag', msgtype)
     out = tmp_path / 'fitted.yaml'
     code, _, err = run_cli([str(bag), '--reference', 'mocap', '-o', str(out)], capsys)

@@ -547,3 +547,58 @@ def test_chunk_crc_option(tmp_path: Path, capsys: pytest.CaptureFixture) -> None
         with open(next(out.glob('*.mcap')), 'rb') as handle:
             assert sum(1 for _ in make_reader(handle, validate_crcs=True).iter_messages()) > 9000
     np.testing.assert_array_equal(odometry(plain)['x'], odometry(checked)['x'])
+
+
+def _messages(bag: Path) -> list:
+    """Every message of a bag as (topic, log time, bytes), in file order."""
+    with BagReader(bag) as reader:
+        return [(m.topic, m.log_time_ns, m.data) for m in reader.messages()]
+
+
+def test_many_bags_run_alike_locally_and_on_dask_and_a_bad_bag_fails_alone(
+        tmp_path: Path, capsys: pytest.CaptureFixture, dask_scheduler: str) -> None:
+    """
+    A directory of bags: one output per input, the same bytes with 1 or 2 processes or Dask.
+
+    The broken bag is one FAILED row of the table and the last line (exit 2); the others are
+    written.
+    """
+    src = tmp_path / 'in'
+    src.mkdir()
+    t = np.arange(0, 2, 0.02)
+    for k in range(3):
+        twist_bag(src / f'run{k}', t, 0.2 + 0.1 * k + 0 * t, 0.3 + 0 * t)
+    (src / 'broken').mkdir()
+    (src / 'broken' / 'broken_0.mcap').write_bytes(b'definitely not mcap')
+    results = []
+    for extra in (['-j', '1'], ['-j', '2'], ['--scheduler', dask_scheduler]):
+        out = tmp_path / f'out{len(results)}'
+        code, text, err = run_replay([str(src), '-o', str(out)] + extra, capsys)
+        assert code == 2
+        assert err.splitlines()[-1] == (f'replay: error: 1 of 4 bags failed (see the table); '
+                                        f'the others were written to {out}')
+        rows = [line.split()[:2] for line in text.splitlines()[2:]]
+        assert rows == [['broken', 'FAILED'], ['run0', 'ok'], ['run1', 'ok'], ['run2', 'ok']]
+        assert sorted(p.name for p in out.iterdir()) == ['run0', 'run1', 'run2']
+        results.append([_messages(out / f'run{k}') for k in range(3)])
+    assert results[0] == results[1] == results[2]
+    single = tmp_path / 'single'
+    assert run_replay([str(src / 'run1'), '-o', str(single)], capsys)[0] == 0
+    assert _messages(single) == results[0][1]
+
+
+def test_many_bags_from_globs_and_list_files(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture) -> None:
+    """Globs and list files name the inputs; two inputs of one name are refused up front."""
+    t = np.arange(0, 1, 0.02)
+    (tmp_path / 'other').mkdir()
+    for name in ('a', 'b', 'other/a'):
+        twist_bag(tmp_path / name, t, 0.2 + 0 * t, 0 * t)
+    listing = tmp_path / 'bags.txt'
+    listing.write_text('a\nb\n')
+    code, text, _ = run_replay([str(listing), '-o', str(tmp_path / 'out'), '-j', '1'], capsys)
+    assert code == 0 and sorted(p.name for p in (tmp_path / 'out').iterdir()) == ['a', 'b']
+    code, _, err = run_replay([str(tmp_path / '*'), str(tmp_path / 'other'), '-o',
+                               str(tmp_path / 'out2')], capsys)
+    assert code == 2 and 'would both write' in err and err.count('\n') == 1
+    assert not (tmp_path / 'out2').exists()
