@@ -15,7 +15,7 @@ export MPLBACKEND := Agg
 # ROS_DOMAIN_ID: the test session and demo each claim a free one of their own
 # (diffdrive_ros/tools/local_dds.py) unless it is set.
 
-.PHONY: venv test test-fast demo bench lint clean
+.PHONY: venv test test-fast demo calibration-demo bench lint clean
 
 venv: $(STAMP)
 
@@ -37,10 +37,14 @@ test-fast: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/demo --out out/demo
 
+calibration-demo: $(STAMP)
+	$(BIN)/calibration_demo --out out/calibration
+
 bench: $(STAMP)
 	$(BIN)/python bench/base_node.py
 	$(BIN)/python bench/feedforward.py
 	$(BIN)/python bench/replay.py
+	$(BIN)/python bench/batch.py
 
 lint: $(STAMP)
 	$(BIN)/python -m pytest test/test_lint.py -q -p no:cacheprovider
