@@ -66,8 +66,11 @@ def _stamp(msg: Any, log_time_ns: int) -> float:
     return sec + nsec * 1e-9 if (sec or nsec) else log_time_ns * 1e-9
 
 
-def _topic(bag: BagReader, name: str, types: Sequence[str], what: str, option: str) -> str:
-    for candidate in ([name] if name.startswith('/') else ['/' + name, name]):
+def _topic(bag: BagReader, name: str, types: Sequence[str], what: str, option: str,
+           namespace: str = '/') -> str:
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    candidates = [name] if name.startswith('/') else [f'{ns}/{name}'] + ([] if ns else [name])
+    for candidate in candidates:
         info = bag.topics.get(candidate)
         if info is not None:
             if info.type not in types:
@@ -77,8 +80,8 @@ def _topic(bag: BagReader, name: str, types: Sequence[str], what: str, option: s
             return info.name
     have = [f'{t.name} ({t.type})' for t in bag.topics.values() if t.type in types]
     listed = ', '.join(have) or 'none'
-    raise CalibrationError(f"{bag.path}: no {what} topic '{name}' (topics of that kind: "
-                           f'{listed}); choose one with {option}')
+    raise CalibrationError(f"{bag.path}: no {what} topic '{candidates[0]}' (topics of that "
+                           f'kind: {listed}); choose one with {option}')
 
 
 def _wheel_columns(names: Sequence[str], joints: Tuple[str, str], bag: Path) -> Tuple[int, int]:
@@ -96,7 +99,8 @@ def _wheel_columns(names: Sequence[str], joints: Tuple[str, str], bag: Path) -> 
 
 def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
              reference_topic: str = 'ground_truth',
-             joints: Tuple[str, str] = ('left_wheel_joint', 'right_wheel_joint')) -> Run:
+             joints: Tuple[str, str] = ('left_wheel_joint', 'right_wheel_joint'),
+             namespace: str = '/') -> Run:
     """
     Read one bag's wheel angles and reference poses into a :class:`~.calibration.Run`.
 
@@ -104,14 +108,17 @@ def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
     :param joint_topic: the JointState topic.
     :param reference_topic: the reference pose topic.
     :param joints: the left and right wheel joint names.
+    :param namespace: the namespace relative topic names resolve in (``/robot1``).
     :returns: the run.
     :raises BagError: if the bag cannot be read.
     :raises CalibrationError: if a topic is missing or has the wrong type, or the run is too
         short.
     """
     with BagReader(bag_path) as bag:
-        jt = _topic(bag, joint_topic, (JOINT_STATE_TYPE,), 'joint state', '--joint-states')
-        rt = _topic(bag, reference_topic, tuple(POSE_TYPES), 'reference pose', '--reference')
+        jt = _topic(bag, joint_topic, (JOINT_STATE_TYPE,), 'joint state', '--joint-states',
+                    namespace)
+        rt = _topic(bag, reference_topic, tuple(POSE_TYPES), 'reference pose', '--reference',
+                    namespace)
         ref_type = bag.topics[rt].type
         enc_t: List[float] = []
         enc: List[Tuple[float, float]] = []
@@ -247,6 +254,9 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('--joint-states', default='joint_states', metavar='TOPIC',
                         help='wheel encoder topic, sensor_msgs/JointState (default '
                         'joint_states)')
+    parser.add_argument('--namespace', default='/', metavar='NS',
+                        help='namespace of the robot: relative topic names resolve in it, '
+                        'e.g. /robot1 reads /robot1/joint_states (default /)')
     parser.add_argument('--window', type=float, default=WINDOW, metavar='S',
                         help=f'window length of the pose errors, s (default {WINDOW:g})')
     parser.add_argument('-j', '--jobs', type=int, default=None, metavar='N',
@@ -276,7 +286,8 @@ def _main(argv: Optional[List[str]]) -> int:
     geometry = BaseConfig.from_params(values).geometry
     bags = batch.expand_inputs(args.bags)
     work = partial(read_bag, joint_topic=args.joint_states, reference_topic=args.reference,
-                   joints=(values['left_wheel_joint'], values['right_wheel_joint']))
+                   joints=(values['left_wheel_joint'], values['right_wheel_joint']),
+                   namespace=args.namespace)
     outcomes = batch.run_batch(work, bags, prog=PROG, jobs=args.jobs, scheduler=args.scheduler,
                                progress=args.progress)
     for o in outcomes:

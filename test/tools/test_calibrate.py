@@ -169,9 +169,9 @@ def test_local_processes_and_dask_agree_and_a_bad_bag_fails_alone(
 
 
 @pytest.mark.parametrize('case, args, message', [
-    ('no joint states', ['{commands}'], "no joint state topic 'joint_states'"),
+    ('no joint states', ['{commands}'], "no joint state topic '/joint_states'"),
     ('no reference', ['{umbmark}', '--reference', 'mocap'],
-     "no reference pose topic 'mocap' (topics of that kind: /odom"),
+     "no reference pose topic '/mocap' (topics of that kind: /odom"),
     ('wrong type', ['{umbmark}', '--reference', 'joint_states'], 'has type sensor_msgs'),
     ('too short', ['{short}'], 'too short'),
     ('no motion', ['{still}'], 'did not turn'),
@@ -192,3 +192,22 @@ def test_bad_input_exits_2_with_one_line(bags: dict, tmp_path: Path,
     assert err.count('\n') == 1 and err.startswith('calibrate: error: '), err
     assert message in err, err
     assert not out.exists()
+
+
+def test_a_namespaced_robot(bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """--namespace /robot1 reads /robot1/joint_states and /robot1/ground_truth."""
+    src = bags['umbmark']
+    dst = tmp_path / 'robot1_bag'
+    with BagReader(src) as bag, BagWriter(dst) as writer:
+        for name in ('/joint_states', '/ground_truth'):
+            info = bag.topics[name]
+            writer.add_topic('/robot1' + name, info.type)
+            msgs = list(bag.messages([name]))
+            writer.write_many('/robot1' + name, [m.data for m in msgs],
+                              [m.log_time_ns for m in msgs])
+    out = tmp_path / 'fitted.yaml'
+    code, _, err = run_cli([str(dst), '--namespace', '/robot1', '-o', str(out)], capsys)
+    assert code == 0, err
+    np.testing.assert_allclose(fitted(out), TRUTH, rtol=1e-8)
+    code, _, err = run_cli([str(dst)], capsys)
+    assert code == 2 and "no joint state topic '/joint_states'" in err
