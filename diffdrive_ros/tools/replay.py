@@ -42,6 +42,11 @@ and renamed when complete. Two runs give byte-identical message data.
 
 Equivalent on a ROS machine: ``ros2 bag play BAG --clock`` into ``base_node --ros-args -p
 use_sim_time:=true`` while ``ros2 bag record /odom /joint_states /tf /cmd_vel``, in real time.
+
+Many bags (``replay runs/ -o DIR``: directories, globs, list files, see
+:mod:`diffdrive_ros.tools.batch`) are replayed one output bag per input into ``DIR``, in local
+worker processes (``--jobs``) or on a Dask cluster (``--scheduler``), with a per-bag table; a
+bag that fails is reported and the others are written (exit status 2 if any failed).
 """
 
 import argparse
