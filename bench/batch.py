@@ -15,9 +15,10 @@ exactly as the command lines call it:
 
 with 1 job (in this process), 2 and N local worker processes (N = ``--jobs-max``, default
 twice the CPU count), and on a ``dask.distributed.LocalCluster`` of 2 worker processes
-listening on 127.0.0.1 only. Printed: bags per second, the speed-up over 1 job, and a check
-that every way gave the same results (replay: the same final poses; calibrate: the same
-multipliers, bit for bit).
+listening on 127.0.0.1 only. Printed: bags per second, the speed-up over 1 job, the CPU time
+per bag (this process and its local workers; not measured for Dask), the load average before
+each way (the machine is shared: a speed-up needs idle cores), and a check that every way gave
+the same results (replay: the same final poses; calibrate: the same multipliers, bit for bit).
 
 Run: ``.venv/bin/python bench/batch.py [--bags 200] [--seconds 10] [--repeat 3]``.
 """
@@ -26,6 +27,7 @@ import argparse
 from functools import partial
 import os
 from pathlib import Path
+import resource
 import shutil
 import tempfile
 import time
@@ -60,17 +62,32 @@ def make_bags(root: Path, count: int, seconds: float) -> Tuple[List[Path], List[
     return commands, recordings
 
 
+def _cpu() -> float:
+    """Return CPU seconds of this process and its finished children (user + system)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
+        resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def timed(fn: Callable[[], Any], repeat: int, before: Optional[Callable[[], None]] = None
-          ) -> Tuple[float, Any]:
-    """Run ``fn`` ``repeat`` times (``before`` untimed each time); best wall time, last value."""
-    best, value = float('inf'), None
+          ) -> Tuple[float, float, Any]:
+    """
+    Run ``fn`` ``repeat`` times (``before`` untimed each time).
+
+    :returns: the best wall time, the CPU time of that run (this process and its finished
+        worker processes; a Dask cluster's workers are not counted), and the last value.
+    """
+    best, best_cpu, value = float('inf'), float('nan'), None
     for _ in range(repeat):
         if before is not None:
             before()
+        cpu = _cpu()
         start = time.perf_counter()
         value = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, value
+        wall = time.perf_counter() - start
+        if wall < best:
+            best, best_cpu = wall, _cpu() - cpu
+    return best, best_cpu, value
 
 
 def main() -> None:
@@ -121,29 +138,42 @@ def run(root: Path, args: argparse.Namespace) -> None:
 
     ways: List[Tuple[str, Dict[str, Any]]] = [('1 job', {'jobs': 1}), ('2 jobs', {'jobs': 2}),
                                               (f'{args.jobs_max} jobs', {'jobs': args.jobs_max})]
-    from dask.distributed import LocalCluster
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           host='127.0.0.1', dashboard_address=None)
-    ways.append(('dask, 2 workers', {'scheduler': cluster.scheduler_address}))
+    ways.append(('dask, 2 workers', {'scheduler': None}))
     rows = []
     reference: Dict[str, Any] = {}
+    cluster = None
     try:
         for name, how in ways:
-            t_rep, poses = timed(lambda: do_replay(**how), args.repeat, fresh_output)
-            t_cal, mult = timed(lambda: do_calibrate(**how), args.repeat)
+            if 'scheduler' in how:
+                # started last: its threads would make the local pools use forkserver
+                from dask.distributed import LocalCluster
+                cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       host='127.0.0.1', dashboard_address=None)
+                how = {'scheduler': cluster.scheduler_address}
+            load = os.getloadavg()[0]
+            t_rep, c_rep, poses = timed(lambda: do_replay(**how), args.repeat, fresh_output)
+            t_cal, c_cal, mult = timed(lambda: do_calibrate(**how), args.repeat)
             same_rep = reference.setdefault('replay', poses) == poses
             same_cal = np.array_equal(reference.setdefault('calibrate', mult), mult)
-            rows.append((name, t_rep, t_cal, same_rep and same_cal))
+            if 'scheduler' in how:
+                c_rep = c_cal = float('nan')
+            rows.append((name, t_rep, c_rep, t_cal, c_cal, same_rep and same_cal, load))
     finally:
-        cluster.close()
-    base_rep, base_cal = rows[0][1], rows[0][2]
+        if cluster is not None:
+            cluster.close()
+    base_rep, base_cal = rows[0][1], rows[0][3]
     print(f'load after: {os.getloadavg()[0]:.2f}; best of {args.repeat}; multipliers '
           f'{np.round(reference["calibrate"], 6).tolist()}')
-    print('| way | replay bags/s | speed-up | calibrate bags/s | speed-up | same results |')
-    print('| --- | --- | --- | --- | --- | --- |')
-    for name, t_rep, t_cal, same in rows:
-        print(f'| {name} | {args.bags / t_rep:.1f} | {base_rep / t_rep:.2f}x | '
-              f'{args.bags / t_cal:.1f} | {base_cal / t_cal:.2f}x | {"yes" if same else "NO"} |')
+    print('| way | load before | replay bags/s | speed-up | CPU ms/bag | calibrate bags/s | '
+          'speed-up | CPU ms/bag | same results |')
+    print('| --- | --- | --- | --- | --- | --- | --- | --- | --- |')
+
+    def ms(cpu: float) -> str:
+        return 'n/a' if cpu != cpu else f'{1000 * cpu / args.bags:.0f}'
+    for name, t_rep, c_rep, t_cal, c_cal, same, load in rows:
+        print(f'| {name} | {load:.1f} | {args.bags / t_rep:.1f} | {base_rep / t_rep:.2f}x | '
+              f'{ms(c_rep)} | {args.bags / t_cal:.1f} | {base_cal / t_cal:.2f}x | {ms(c_cal)} | '
+              f'{"yes" if same else "NO"} |')
 
 
 if __name__ == '__main__':

@@ -26,6 +26,7 @@ import multiprocessing
 import os
 from pathlib import Path
 import sys
+import threading
 import time
 from typing import Any, Callable, List, Optional, Sequence
 
@@ -211,6 +212,20 @@ class Progress:
         sys.stderr.flush()
 
 
+def start_method() -> str:
+    """
+    Return how to start worker processes.
+
+    ``fork`` where it is safe (Linux, and this process runs no other thread: workers start in
+    milliseconds with the modules already imported); ``forkserver`` when threads run (a Dask
+    client or cluster in this process, an I/O thread), since a forked child could inherit a
+    lock another thread holds; ``spawn`` elsewhere.
+    """
+    if not sys.platform.startswith('linux'):
+        return 'spawn'
+    return 'fork' if threading.active_count() == 1 else 'forkserver'
+
+
 def _local(fn: Callable, items: Sequence[Any], jobs: int, progress: Progress) -> List[Outcome]:
     if jobs <= 1 or len(items) <= 1:
         outcomes = []
@@ -218,9 +233,7 @@ def _local(fn: Callable, items: Sequence[Any], jobs: int, progress: Progress) ->
             outcomes.append(call(fn, i, item))
             progress.update(outcomes[-1])
         return outcomes
-    # fork: workers start in milliseconds and inherit the imported modules
-    context = multiprocessing.get_context('fork' if sys.platform.startswith('linux')
-                                          else 'spawn')
+    context = multiprocessing.get_context(start_method())
     done: List[Optional[Outcome]] = [None] * len(items)
     with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=context) as pool:
         futures = {pool.submit(call, fn, i, item): i for i, item in enumerate(items)}

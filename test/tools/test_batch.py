@@ -115,3 +115,20 @@ def test_table_aligns_columns_numbers_right() -> None:
     lines = text.splitlines()
     assert lines[0].split() == ['bag', 'n'] and set(lines[1].replace(' ', '')) == {'-'}
     assert lines[2] == 'a            5' and lines[3] == 'long_name  123'
+
+
+def test_worker_processes_start_safely_while_threads_run() -> None:
+    """With another thread alive the pool does not fork this process, and still gives all."""
+    import threading
+
+    stop = threading.Event()
+    thread = threading.Thread(target=stop.wait, daemon=True)
+    thread.start()
+    try:
+        assert batch.start_method() == 'forkserver'
+        outcomes = batch.run_batch(square_or_fail, [1, 2, 3, 4], prog='t', jobs=2,
+                                   progress=False)
+    finally:
+        stop.set()
+        thread.join()
+    assert [o.value for o in outcomes] == [1, 4, None, 16]
