@@ -1,5 +1,6 @@
 """Batch plumbing: inputs (bags, directories, globs, list files), parallel runs, tables."""
 
+import math
 from pathlib import Path
 
 from diffdrive_ros.tools import batch
@@ -126,9 +127,11 @@ def test_worker_processes_start_safely_while_threads_run() -> None:
     thread.start()
     try:
         assert batch.start_method() == 'forkserver'
-        outcomes = batch.run_batch(square_or_fail, [1, 2, 3, 4], prog='t', jobs=2,
+        # a fresh interpreter imports the work by name: a library function, not this module
+        outcomes = batch.run_batch(math.sqrt, [1, 4, -1, 16], prog='t', jobs=2,
                                    progress=False)
     finally:
         stop.set()
         thread.join()
-    assert [o.value for o in outcomes] == [1, 4, None, 16]
+    assert [o.value for o in outcomes] == [1.0, 2.0, None, 4.0]
+    assert outcomes[2].error == 'math domain error'
