@@ -33,9 +33,9 @@ import tempfile
 import time
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.core.calibration import calibrate
-from diffdrive_ros.params import BASE_PARAMS, resolve
+from diffdrive_ros.params.base import base_config, BASE_PARAMS
+from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.calibrate import read_bag
 from diffdrive_ros.tools.calibration_demo import BELIEVED, body_params, write_commands
@@ -56,7 +56,8 @@ def make_bags(root: Path, count: int, seconds: float) -> Tuple[List[Path], List[
         w = np.repeat(rng.uniform(-1.0, 1.0, int(seconds) + 1), 20)[:t.size]
         cmd = write_commands(root / 'commands' / f'bag{k:03d}', t, v, w)
         rec = root / 'recorded' / f'bag{k:03d}'
-        replay(str(cmd), str(rec), params=body_params(noise=0.001, seed=k), ground_truth=True)
+        replay(str(cmd), str(rec), params=resolve(BASE_PARAMS, body_params(noise=0.001, seed=k)),
+               ground_truth=True)
         commands.append(cmd)
         recordings.append(rec)
     return commands, recordings
@@ -116,9 +117,10 @@ def run(root: Path, args: argparse.Namespace) -> None:
           f'{os.getloadavg()[0]:.2f}')
     out = root / 'replayed'
     items = [(str(c), str(out / c.name)) for c in commands]
-    replay_work = partial(replay_item, params=BELIEVED, progress=False, overwrite=True)
+    replay_work = partial(replay_item, params=resolve(BASE_PARAMS, BELIEVED), progress=False,
+                          overwrite=True)
     values = resolve(BASE_PARAMS, BELIEVED)
-    geometry = BaseConfig.from_params(values).geometry
+    geometry = base_config(values).geometry
     read_work = partial(read_bag)
 
     def fresh_output() -> None:

@@ -59,7 +59,8 @@ from dataclasses import dataclass, field
 import math
 from typing import List, Optional, Sequence, Tuple
 
-from diffdrive_ros.core.integrators import integrate, INTEGRATORS, wrap_angle
+from diffdrive_ros.core.geometry import wrap_angle
+from diffdrive_ros.core.integrators import integrate, INTEGRATORS
 from diffdrive_ros.core.kinematics import Geometry
 import numpy as np
 from numpy.typing import ArrayLike

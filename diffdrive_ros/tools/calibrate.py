@@ -29,10 +29,11 @@ import warnings
 
 from diffdrive_ros.bag.errors import BagError
 from diffdrive_ros.bag.reader import BagReader, BagWarning
-from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.core.calibration import (
     calibrate, Calibration, CalibrationError, make_run, PARAMETERS, Run, WINDOW)
-from diffdrive_ros.params import ParameterError
+from diffdrive_ros.core.geometry import quaternion_to_yaw
+from diffdrive_ros.params.base import base_config
+from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
 from diffdrive_ros.tools.replay import load_parameters
@@ -53,12 +54,6 @@ def _get(msg: Any, path: str) -> Any:
     for name in path.split('.'):
         msg = msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
     return msg
-
-
-def _yaw(q: Any) -> float:
-    """Yaw of a quaternion message (rotation about z; roll and pitch ignored)."""
-    w, x, y, z = (float(_get(q, k)) for k in ('w', 'x', 'y', 'z'))
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _stamp(msg: Any, log_time_ns: int) -> float:
@@ -140,7 +135,8 @@ def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
                 pose = _get(msg, POSE_TYPES[ref_type])
                 ref_t.append(_stamp(msg, m.log_time_ns))
                 ref.append((float(_get(pose, 'position.x')), float(_get(pose, 'position.y')),
-                            _yaw(_get(pose, 'orientation'))))
+                            quaternion_to_yaw(*(float(_get(pose, 'orientation.' + k))
+                                                for k in 'xyzw'))))
     if not enc:
         raise CalibrationError(f"{bag_path}: no wheel angles on '{jt}'")
     if not ref:
@@ -283,7 +279,10 @@ def _main(argv: Optional[List[str]]) -> int:
         fail(PROG, str(err))
     if not (args.window > 0 and math.isfinite(args.window)):
         fail(PROG, f'--window {args.window}: must be > 0 s')
-    geometry = BaseConfig.from_params(values).geometry
+    try:
+        geometry = base_config(values).geometry
+    except ParameterError as err:
+        fail(PROG, str(err))
     bags = batch.expand_inputs(args.bags)
     work = partial(read_bag, joint_topic=args.joint_states, reference_topic=args.reference,
                    joints=(values['left_wheel_joint'], values['right_wheel_joint']),

@@ -26,10 +26,11 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.writer import BagWriter
-from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.core.calibration import calibrate, Calibration, PARAMETERS, \
     umbmark_commands, WINDOW
-from diffdrive_ros.params import BASE_PARAMS, load_params_file, resolve
+from diffdrive_ros.params.base import base_config, BASE_PARAMS
+from diffdrive_ros.params.files import load_params_file
+from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.tools import plot as plot_tool
 from diffdrive_ros.tools.calibrate import load_run, params_yaml
 from diffdrive_ros.tools.replay import replay
@@ -134,7 +135,7 @@ class DemoResult:
     def from_directory(cls, out: Path, slip: Sequence[float] = (0.0, 0.0)) -> 'DemoResult':
         """Re-read a finished demo: the recorded run refitted, the two runs' drift."""
         values = resolve(BASE_PARAMS, BELIEVED)
-        cal = calibrate([load_run(out / 'recorded')], BaseConfig.from_params(values).geometry,
+        cal = calibrate([load_run(out / 'recorded')], base_config(values).geometry,
                         method=values['integration_method'])
         return cls(true_multipliers(slip=slip), cal, drift(out / 'recorded'),
                    drift(out / 'calibrated'), out / 'fitted.yaml')
@@ -184,16 +185,17 @@ def run_demo(out: Path, *, noise: float = 0.0, slip: Sequence[float] = (0.0, 0.0
     commands = write_commands(out / 'commands', times, v, omega)
     body = body_params(noise=noise, slip=slip, seed=seed)
     recorded = out / 'recorded'
-    replay(str(commands), str(recorded), params=body, ground_truth=True)
+    replay(str(commands), str(recorded), params=resolve(BASE_PARAMS, body), ground_truth=True)
     values = resolve(BASE_PARAMS, BELIEVED)
-    geometry = BaseConfig.from_params(values).geometry
+    geometry = base_config(values).geometry
     run = load_run(recorded)
     cal = calibrate([run], geometry, method=values['integration_method'], window=window)
     params_file = out / 'fitted.yaml'
     params_file.write_text(params_yaml(cal, values, [str(recorded)]), encoding='utf-8')
     fitted = load_params_file(str(params_file), 'base_node')
     calibrated = out / 'calibrated'
-    replay(str(commands), str(calibrated), params=dict(body, **fitted), ground_truth=True)
+    replay(str(commands), str(calibrated), params=resolve(BASE_PARAMS, dict(body, **fitted)),
+           ground_truth=True)
     result = DemoResult(true_multipliers(slip=slip), cal, drift(recorded), drift(calibrated),
                         params_file)
     draw(result, figure or out / 'calibration.png')

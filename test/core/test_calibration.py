@@ -20,10 +20,9 @@ DT = 0.02
 def recorded(times, v, omega, *, noise: float = 0.0, seed: int = 0,
              method: str = 'trapezoidal', name: str = 'run'):
     """Simulate the miscalibrated body on commands; return the run (encoders + truth)."""
-    cfg = BaseConfig.from_params({
-        'cmd_vel_timeout': 0.0, 'true_left_wheel_radius': R_L, 'true_right_wheel_radius': R_R,
-        'true_wheel_separation': SEP, 'encoder_noise_stddev': noise, 'seed': seed,
-        'integration_method': method})
+    cfg = BaseConfig(BELIEVED, cmd_vel_timeout=0.0, true_left_wheel_radius=R_L,
+                     true_right_wheel_radius=R_R, true_wheel_separation=SEP,
+                     encoder_noise_stddev=noise, seed=seed, integration_method=method)
     ticks = np.arange(0.0, times[-1] + 1.0, DT)
     out = simulate(cfg, times, v, omega, ticks)
     return make_run(name, ticks, out['wheel_angles'], ticks, out['true_pose'])

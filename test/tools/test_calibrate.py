@@ -14,6 +14,8 @@ from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.calibration import umbmark_commands
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.tools import calibrate as tool
 from diffdrive_ros.tools.calibration_demo import body_params, true_multipliers, write_commands
 from diffdrive_ros.tools.replay import load_parameters, replay
@@ -30,7 +32,8 @@ def record(directory: Path, name: str, times, v, omega, **body) -> Path:
     commands = write_commands(directory / f'{name}_commands', np.asarray(times, float),
                               np.asarray(v, float), np.asarray(omega, float))
     out = directory / name
-    replay(str(commands), str(out), params=body_params(**body), ground_truth=True)
+    replay(str(commands), str(out), params=resolve(BASE_PARAMS, body_params(**body)),
+           ground_truth=True)
     shutil.rmtree(commands)
     return out
 
