@@ -12,6 +12,8 @@ from diffdrive_ros.tools import calibration_demo as demo
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # demo runs (about 8 s)
+
 
 def test_noise_free_demo_recovers_the_multipliers_and_removes_the_drift(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
