@@ -15,9 +15,29 @@ export MPLBACKEND := Agg
 # ROS_DOMAIN_ID: the test session and demo each claim a free one of their own
 # (diffdrive_ros/tools/local_dds.py) unless it is set.
 
-.PHONY: venv test test-fast demo calibration-demo bench lint clean
+# tf2_msgs is not on PyPI: tools/build_tf2_msgs.sh builds it from its .msg into TF2_PREFIX with
+# the Jazzy build wheels; the tests run with it on the three paths below. The package itself
+# does not need it (base_node then logs that /tf is off).
+TF2_PREFIX := $(abspath $(VENV))/tf2_msgs
+TF2_STAMP := $(TF2_PREFIX)/.built
+TF2_ENV := AMENT_PREFIX_PATH=$(TF2_PREFIX):$(abspath $(VENV)) \
+	PYTHONPATH=$(TF2_PREFIX)/lib/python3.11/site-packages$${PYTHONPATH:+:$$PYTHONPATH} \
+	LD_LIBRARY_PATH=$(TF2_PREFIX)/lib:$(abspath $(VENV))/lib$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}
+
+.PHONY: venv tf2_msgs tf2-env test test-fast demo calibration-demo bench lint clean
 
 venv: $(STAMP)
+
+tf2_msgs: $(TF2_STAMP)
+
+# Built once; a second run finds the stamp and does nothing.
+$(TF2_STAMP): tools/build_tf2_msgs.sh $(wildcard tools/tf2_msgs/* tools/tf2_msgs/msg/*) \
+		requirements.txt | $(STAMP)
+	tools/build_tf2_msgs.sh $(VENV)
+
+# For running tests by hand: eval "$$(make -s tf2-env)"
+tf2-env: $(TF2_STAMP)
+	@echo export $(TF2_ENV)
 
 $(STAMP): requirements.txt setup.py package.xml
 	@echo '== building $(VENV) (ROS 2 Jazzy wheels from PyPI)'
@@ -27,15 +47,15 @@ $(STAMP): requirements.txt setup.py package.xml
 	$(BIN)/python -m pip install -q --no-deps -e .
 	@touch $(STAMP)
 
-test: $(STAMP)
-	$(BIN)/python -m pytest test -q -p no:cacheprovider
+test: $(STAMP) $(TF2_STAMP)
+	$(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider
 
 # The inner loop: everything but the tests marked slow (colcon build, demo runs, live vs replay).
-test-fast: $(STAMP)
-	$(BIN)/python -m pytest test -q -p no:cacheprovider -m 'not slow'
+test-fast: $(STAMP) $(TF2_STAMP)
+	$(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider -m 'not slow'
 
-demo: $(STAMP)
-	$(BIN)/demo --out out/demo
+demo: $(STAMP) $(TF2_STAMP)
+	$(TF2_ENV) $(BIN)/demo --out out/demo
 
 calibration-demo: $(STAMP)
 	$(BIN)/calibration_demo --out out/calibration

@@ -1,8 +1,14 @@
 """
-Test session set-up: DDS pinned to this machine, a ROS domain of the session's own.
+Test session set-up: DDS pinned to this machine, a ROS domain of the session's own, tf2_msgs.
 
 The environment is set here, before anything imports rclpy, so every in-process node and every
 subprocess a test starts stays on shared memory with localhost discovery.
+
+tf2_msgs (not on PyPI) is built by ``make tf2_msgs`` into ``.venv/tf2_msgs``. Its three paths
+(``AMENT_PREFIX_PATH``, ``PYTHONPATH``, ``LD_LIBRARY_PATH``) are added here for subprocesses.
+In this interpreter they only take effect when set before it starts (the wheels' ``.pth``
+re-executes the interpreter with ``LD_LIBRARY_PATH`` once), which ``make test`` does; the
+``tf2_msgs`` fixture fails with that advice when the type cannot be imported.
 """
 
 import atexit
@@ -12,6 +18,7 @@ import sys
 from typing import Iterator
 
 from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
+from helpers import TF2_PREFIX, with_tf2_msgs
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -20,6 +27,8 @@ pin_to_this_machine(os.environ)  # FASTDDS_BUILTIN_TRANSPORTS=SHM, LOCALHOST dis
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 os.environ.setdefault('MPLBACKEND', 'Agg')
 os.environ['PYTHONUNBUFFERED'] = '1'
+if TF2_PREFIX.is_dir():
+    with_tf2_msgs(os.environ)
 
 
 _domain, _lock = claim_domain()
@@ -77,3 +86,14 @@ def dask_scheduler() -> Iterator[str]:
                       host='127.0.0.1', dashboard_address=None) as cluster:
         assert cluster.scheduler_address.startswith('tcp://127.0.0.1:')
         yield cluster.scheduler_address
+
+
+@pytest.fixture(scope='session')
+def tf2_msgs() -> object:
+    """Return the built ``tf2_msgs.msg`` module; fail (never skip) when it is not importable."""
+    try:
+        from tf2_msgs import msg
+    except ImportError as err:
+        pytest.fail(f'tf2_msgs is not importable in this interpreter ({err}): run the tests '
+                    'with make test, or eval "$(make -s tf2-env)" before pytest', pytrace=False)
+    return msg

@@ -4,15 +4,49 @@ import io
 import os
 from pathlib import Path
 import struct
+import sys
+import sysconfig
 import time
-from typing import Callable, List, NamedTuple
+from typing import Callable, List, MutableMapping, NamedTuple
+
+#: Install prefix of tf2_msgs as ``make tf2_msgs`` (tools/build_tf2_msgs.sh) builds it.
+TF2_PREFIX = Path(sys.prefix) / 'tf2_msgs'
+_TF2_PATHS = {
+    'AMENT_PREFIX_PATH': TF2_PREFIX,
+    'PYTHONPATH': TF2_PREFIX / 'lib' / f'python{sysconfig.get_python_version()}' / 'site-packages',
+    'LD_LIBRARY_PATH': TF2_PREFIX / 'lib',
+}
 
 
-def ros_env() -> dict:
-    """Return the environment for a subprocess: this session's domain and DDS pinning."""
+def with_tf2_msgs(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    """Put the built tf2_msgs first on its three search paths in ``env`` (once); return env."""
+    for name, path in _TF2_PATHS.items():
+        parts = [p for p in env.get(name, '').split(os.pathsep) if p]
+        if str(path) not in parts:
+            env[name] = os.pathsep.join([str(path), *parts])
+    return env
+
+
+def without_tf2_msgs(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    """Take the built tf2_msgs off its three search paths in ``env``; return env."""
+    for name, path in _TF2_PATHS.items():
+        parts = [p for p in env.get(name, '').split(os.pathsep) if p and p != str(path)]
+        if parts:
+            env[name] = os.pathsep.join(parts)
+        else:
+            env.pop(name, None)
+    return env
+
+
+def ros_env(tf2: bool = True) -> dict:
+    """
+    Return the environment for a subprocess: this session's domain and DDS pinning.
+
+    :param tf2: keep the built tf2_msgs on the search paths (False: a machine without it).
+    """
     env = dict(os.environ)
     env['PYTHONUNBUFFERED'] = '1'
-    return env
+    return env if tf2 else dict(without_tf2_msgs(env))
 
 
 def spin_until(executor: object, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:

@@ -140,7 +140,7 @@ def test_output_follows_the_node_conventions(tmp_path: Path,
         joints = out.decode(next(out.messages(['/joint_states'])))
         assert list(joints.name) == ['wl', 'right_wheel_joint']
         tf = list(out.messages(['/tf']))
-        # tf2_msgs is not installed here: rosbags' Jazzy type store decodes it
+        # decoded independently by rosbags' Jazzy type store (test_tf2_msgs: the built type)
         last_tf = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(
             tf[-1].data, 'tf2_msgs/msg/TFMessage').transforms[0]
         assert last_tf.header.frame_id == 'robot1/odom'

@@ -1,0 +1,17 @@
+# tf2_msgs with its one message, TFMessage, as in ros2/geometry2 (Jazzy); built by
+# tools/build_tf2_msgs.sh because tf2_msgs is not on PyPI.
+cmake_minimum_required(VERSION 3.8)
+project(tf2_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(geometry_msgs REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/TFMessage.msg"
+  DEPENDENCIES builtin_interfaces geometry_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()
