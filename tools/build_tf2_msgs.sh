@@ -34,12 +34,16 @@ done
 echo "== tf2_msgs: $patched exported CMake file(s) pointed at $py_include and $np_include"
 
 rm -rf "$PREFIX" "$WORK"
-mkdir -p "$WORK"
+mkdir -p "$WORK/src/tf2_msgs"
+# tools/tf2_msgs carries a COLCON_IGNORE so that a workspace holding diffdrive_ros never builds
+# it over the real tf2_msgs: build a copy without it.
+cp -r "$REPO/tools/tf2_msgs/msg" "$REPO/tools/tf2_msgs/CMakeLists.txt" \
+    "$REPO/tools/tf2_msgs/package.xml" "$WORK/src/tf2_msgs/"
 (
     cd "$WORK"
     export AMENT_PREFIX_PATH=$VENV CMAKE_PREFIX_PATH=$VENV PATH=$VENV/bin:$PATH
     "$VENV/bin/colcon" --log-base "$WORK/log" build --merge-install \
-        --base-paths "$REPO/tools/tf2_msgs" --build-base "$WORK/build" --install-base "$PREFIX" \
+        --base-paths "$WORK/src" --build-base "$WORK/build" --install-base "$PREFIX" \
         --event-handlers console_direct- \
         --cmake-args "-DPython3_EXECUTABLE=$PY" -DBUILD_TESTING=OFF
 ) > "$WORK/colcon.log" 2>&1 || { tail -40 "$WORK/colcon.log"; echo "tf2_msgs: colcon build failed (log: $WORK/colcon.log)" >&2; exit 1; }
