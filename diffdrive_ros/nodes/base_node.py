@@ -17,7 +17,8 @@ topic                  type                                          note
 ``~/reset_odometry``   std_srvs/Trigger (service)                    back to ``initial_pose``
 =====================  ============================================  ==========================
 
-All topics are reliable, keep-last 10. Each tick of the node clock (``use_sim_time`` works)
+All topics are reliable, keep-last 10, except ``/tf`` (reliable, keep-last 100, volatile: tf2's
+broadcaster QoS). Each tick of the node clock (``use_sim_time`` works)
 steps the simulator over the time measured since the previous tick and publishes the result
 stamped with the tick's time. While the clock stands still nothing moves; when it jumps
 backwards the step is dropped with a warning and the node re-anchors on the new time.
@@ -41,6 +42,7 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -49,6 +51,11 @@ try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
     from tf2_msgs.msg import TFMessage
 except ImportError:  # pragma: no cover - depends on the machine
     TFMessage = None
+
+#: QoS of ``/tf``: tf2_ros's TransformBroadcaster default (``QoSProfile(depth=100)``, the
+#: DynamicBroadcasterQoS), which its listeners' DynamicListenerQoS matches.
+TF_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 TWIST_TYPE = 'geometry_msgs/msg/Twist'
 TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
@@ -95,7 +102,7 @@ class BaseNode(SpecNode):
                                                 event_callbacks=quiet)
         self._tf_pub = None
         if TFMessage is not None:
-            self._tf_pub = self.create_publisher(TFMessage, '/tf', 100, event_callbacks=quiet)
+            self._tf_pub = self.create_publisher(TFMessage, '/tf', TF_QOS, event_callbacks=quiet)
         elif p['enable_odom_tf']:
             self.get_logger().info(
                 'tf2_msgs is not importable: odom -> base is not published on /tf '

@@ -69,8 +69,10 @@ def test_split_definition_inverts_message_definition() -> None:
 
 
 def test_tfmessage_is_built_in() -> None:
-    """The TFMessage definition is available although tf2_msgs is not installed."""
+    """The TFMessage definition is built in (tf2_msgs is not in the venv's own share)."""
     assert not os.path.isdir(os.path.join(SHARE, 'tf2_msgs'))
+    assert schema.BUILTIN_DEFINITIONS['tf2_msgs/msg/TFMessage'] \
+        == 'geometry_msgs/TransformStamped[] transforms\n'  # upstream's one field
     text = schema.message_definition('tf2_msgs/msg/TFMessage')
     assert text.startswith('geometry_msgs/TransformStamped[] transforms\n' + SEP)
     assert 'MSG: geometry_msgs/Transform\n' in text
@@ -92,7 +94,7 @@ def test_computed_type_hashes_match_every_installed_json() -> None:
 
 
 def test_type_hash_of_tfmessage_is_computed() -> None:
-    """Without a JSON file the hash is computed (the same path the test above validates)."""
+    """The hash (from the built tf2_msgs' JSON under make test) equals the computed one."""
     h = schema.type_hash('tf2_msgs/msg/TFMessage')
     assert h.startswith('RIHS01_') and len(h) == len('RIHS01_') + 64
     assert h == schema.hash_type_description(schema.type_description('tf2_msgs/msg/TFMessage'))
