@@ -16,6 +16,10 @@ topic                   type                                        note
 ``path`` (sub)          nav_msgs/Path                               replaces the reference
 ======================  ==========================================  =========================
 
+Frames follow base_node's prefix rule (:func:`diffdrive_ros.frames.resolve_frame_prefix`):
+``frame_id`` and ``base_frame_id`` get ``tf_frame_prefix``, or the namespace when it is empty,
+so under ``-r __ns:=/robot1`` the reference is in ``robot1/odom``, the frame of that base's odom.
+
 Timing. Every tick of the node clock (``use_sim_time`` works) at ``rate`` Hz asks the core's
 tick policy, :class:`diffdrive_ros.core.tracking.Tracker`, for the command: the feedforward at
 the middle of the interval the base holds the command for, ``t + 1 / (2 rate)``, plus in
@@ -43,6 +47,7 @@ from diffdrive_ros.core.geometry import quaternion_to_yaw
 from diffdrive_ros.core.tracking import Gains, Tracker
 from diffdrive_ros.core.trajectories import Trajectory
 from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.frames import resolve_frame_prefix
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw
 from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns, time_to_seconds
 from diffdrive_ros.params.spec import ParameterError
@@ -58,6 +63,8 @@ LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _THROTTLE_S = 5.0
+_FRAME_PARAM_NAMES = frozenset({'frame_id', 'base_frame_id', 'tf_frame_prefix',
+                                'tf_frame_prefix_enable'})
 
 
 class TrajectoryNode(SpecNode):
@@ -68,6 +75,8 @@ class TrajectoryNode(SpecNode):
     the core's tick policy, :attr:`gains` its Kanayama gains, :attr:`ticks` counts timer ticks,
     :attr:`last_command` is the last ``(v, omega)`` published and :attr:`last_tick_ns` the
     clock time of the last tick.
+    :attr:`frame_id` and :attr:`base_frame_id` are the parameters with base_node's prefix
+    (``tf_frame_prefix``, or the namespace), as the messages carry them.
     """
 
     def __init__(self, node_name: str = 'trajectory_node', **kwargs: Any) -> None:
@@ -94,8 +103,7 @@ class TrajectoryNode(SpecNode):
         stamped = p['cmd_vel_type'] == 'twist_stamped'
         self._cmd = TwistStamped() if stamped else Twist()
         self._twist = self._cmd.twist if stamped else self._cmd
-        if stamped:
-            self._cmd.header.frame_id = p['base_frame_id']
+        self._set_frames()
         self._cmd_pub = self.create_publisher(type(self._cmd), 'cmd_vel', RELIABLE_10)
         self._path_pub = self.create_publisher(Path, 'reference_path', LATCHED)
         self._pose_pub = self.create_publisher(PoseStamped, 'reference_pose', RELIABLE_10)
@@ -108,7 +116,7 @@ class TrajectoryNode(SpecNode):
         self._timer = self.create_timer(1.0 / p['rate'], self._tick)
         self.get_logger().info(
             f'trajectory_node ready: {p["trajectory"]}, {p["mode"]}, {p["rate"]:g} Hz, '
-            f'loop {str(p["loop"]).lower()}, frame {p["frame_id"]}')
+            f'loop {str(p["loop"]).lower()}, frame {self.frame_id}')
 
     @property
     def gains(self) -> Gains:
@@ -141,10 +149,20 @@ class TrajectoryNode(SpecNode):
             self.tracker.odom_timeout = changed['odom_timeout']
         if 'mode' in changed:
             self._set_mode(changed['mode'])
-        if 'base_frame_id' in changed and isinstance(self._cmd, TwistStamped):
-            self._cmd.header.frame_id = changed['base_frame_id']
-        if 'frame_id' in changed or 'path_points' in changed:
+        if _FRAME_PARAM_NAMES & set(changed):
+            self._set_frames()
+        if {'frame_id', 'tf_frame_prefix', 'tf_frame_prefix_enable', 'path_points'} & set(changed):
             self._publish_path()
+
+    def _set_frames(self) -> None:
+        """Resolve :attr:`frame_id` and :attr:`base_frame_id` with base_node's prefix rule."""
+        p = self.params
+        prefix = resolve_frame_prefix(p['tf_frame_prefix'], self.get_namespace(),
+                                      p['tf_frame_prefix_enable'])
+        self.frame_id = prefix + p['frame_id']
+        self.base_frame_id = prefix + p['base_frame_id']
+        if isinstance(self._cmd, TwistStamped):
+            self._cmd.header.frame_id = self.base_frame_id
 
     def _set_mode(self, mode: str) -> None:
         """Subscribe to odom in feedback mode only."""
@@ -165,12 +183,12 @@ class TrajectoryNode(SpecNode):
                                    quaternion_to_yaw(q.x, q.y, q.z, q.w)),
                                   time_to_seconds(msg.header.stamp))
         self._odom_stamp_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
-        if msg.header.frame_id and msg.header.frame_id != self.params['frame_id'] \
+        if msg.header.frame_id and msg.header.frame_id != self.frame_id \
                 and not self._warned_frame:
             self._warned_frame = True
             self.get_logger().warning(
                 f"odom is in frame '{msg.header.frame_id}', the reference in "
-                f"'{self.params['frame_id']}'; they are compared as if the same")
+                f"'{self.frame_id}'; they are compared as if the same")
 
     def _on_path(self, msg: Path) -> None:
         points = [[ps.pose.position.x, ps.pose.position.y] for ps in msg.poses]
@@ -180,10 +198,10 @@ class TrajectoryNode(SpecNode):
         except ParameterError as err:
             self.get_logger().error(f'path ignored, the reference is unchanged: {err}')
             return
-        if msg.header.frame_id and msg.header.frame_id != self.params['frame_id']:
+        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
             self.get_logger().warning(
                 f"path is in frame '{msg.header.frame_id}', taken as "
-                f"'{self.params['frame_id']}' (no tf lookup)")
+                f"'{self.frame_id}' (no tf lookup)")
         self._points = points
         self._restart_pending = False
         self._install(trajectory)
@@ -211,7 +229,7 @@ class TrajectoryNode(SpecNode):
         if self.trajectory is None:
             return
         msg = Path()
-        msg.header.frame_id = self.params['frame_id']
+        msg.header.frame_id = self.frame_id
         stamp_from_ns(msg.header.stamp, self._clock.now().nanoseconds)
         for x, y, yaw in self.trajectory.path(self.params['path_points']).tolist():
             pose = PoseStamped()
@@ -262,7 +280,7 @@ class TrajectoryNode(SpecNode):
 
     def _publish_pose(self, pose: np.ndarray, now_ns: int) -> None:
         msg = self._pose_msg
-        msg.header.frame_id = self.params['frame_id']
+        msg.header.frame_id = self.frame_id
         stamp_from_ns(msg.header.stamp, now_ns)
         msg.pose.position.x = float(pose[0])
         msg.pose.position.y = float(pose[1])
@@ -271,7 +289,7 @@ class TrajectoryNode(SpecNode):
 
     def _publish_error(self, error: np.ndarray) -> None:
         msg = self._error_msg
-        msg.header.frame_id = self.params['frame_id']
+        msg.header.frame_id = self.frame_id
         stamp_from_ns(msg.header.stamp, self._odom_stamp_ns)
         msg.vector.x = float(error[0])
         msg.vector.y = float(error[1])

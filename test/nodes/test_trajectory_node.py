@@ -9,9 +9,10 @@ command, so the results do not depend on the machine's load. Equations: feedforw
 
 import math
 from pathlib import Path as FsPath
+import signal
 import subprocess
 import sys
-from typing import Any, List, Sequence
+from typing import Any, List, Optional, Sequence
 
 from diffdrive_ros.core.geometry import pose_error, quaternion_to_yaw
 from diffdrive_ros.core.tracking import feedforward
@@ -20,7 +21,7 @@ from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.trajectory_node import LATCHED, TrajectoryNode
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
-from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from helpers import drive_clock, publisher, ros_env, spin_until, subscribes
 from nav_msgs.msg import Odometry, Path
 import numpy as np
@@ -60,17 +61,19 @@ class Rig:
     """base_node + trajectory_node + a test node owning /clock, path and the subscribers."""
 
     def __init__(self, context: Any, executor: Any, traj_params: Sequence[tuple] = (),
-                 base_params: Sequence[tuple] = (), with_base: bool = True) -> None:
-        """Create the nodes, wait for discovery and deliver the first tick at T0."""
+                 base_params: Sequence[tuple] = (), with_base: bool = True,
+                 namespace: Optional[str] = None) -> None:
+        """Create the nodes (in ``namespace``), wait for discovery, deliver the tick at T0."""
         self.executor = executor
         sim = p('use_sim_time', True)
+        ns = {} if namespace is None else {'namespace': namespace}
         self.base = None
         if with_base:
             self.base = BaseNode(context=context, parameter_overrides=[
-                sim, p('publish_rate', 50.0), *(p(*kv) for kv in base_params)])
+                sim, p('publish_rate', 50.0), *(p(*kv) for kv in base_params)], **ns)
         self.traj = TrajectoryNode(context=context, parameter_overrides=[
-            sim, *(p(*kv) for kv in traj_params)])
-        self.io = rclpy.create_node('rig', context=context)
+            sim, *(p(*kv) for kv in traj_params)], **ns)
+        self.io = rclpy.create_node('rig', context=context, **ns)
         self.clock_pub = self.io.create_publisher(Clock, '/clock', 10)
         self.path_pub = self.io.create_publisher(Path, 'path', 10)
         self.odom: List[Odometry] = []
@@ -310,3 +313,109 @@ def test_every_parameter_is_declared_with_its_range(rig_factory: Any) -> None:
         descriptor = rig.traj.describe_parameter(spec.name)
         assert spec.description in descriptor.description
         assert descriptor.read_only == spec.read_only
+
+
+def _frames(rig: Rig) -> set:
+    """Every frame id the trajectory node put on its messages so far, with odom's."""
+    msgs = [*rig.paths, *rig.ref_poses, *rig.errors, *rig.odom]
+    return {m.header.frame_id for m in msgs}
+
+
+def test_namespace_gives_the_bases_prefixed_frames(rig_factory: Any, capfd: Any) -> None:
+    """Under /robot1 the reference is in robot1/odom, odom's frame: no mismatch warning."""
+    rig = rig_factory(EIGHT, namespace='/robot1')
+    rig.run(0.5)
+    assert rig.traj.frame_id == 'robot1/odom' and rig.traj.base_frame_id == 'robot1/base_link'
+    assert rig.paths and rig.ref_poses and rig.errors and rig.odom
+    assert _frames(rig) == {'robot1/odom'}
+    assert rig.paths[-1].poses[0].header.frame_id == 'robot1/odom'
+    assert 'compared as if the same' not in capfd.readouterr().err
+
+
+@pytest.mark.parametrize('prefix, expected', [
+    ([('tf_frame_prefix', 'fleet/r7')], 'fleet/r7/odom'),
+    ([('tf_frame_prefix', '~/sim')], 'robot1/sim/odom'),
+    ([('tf_frame_prefix_enable', False)], 'odom'),
+])
+def test_explicit_prefix_is_base_nodes_rule(rig_factory: Any, capfd: Any, prefix: list,
+                                            expected: str) -> None:
+    """The same prefix parameters on both nodes give the same frame: tf_frame_prefix, ~, off."""
+    rig = rig_factory(EIGHT + prefix, base_params=prefix, namespace='/robot1')
+    rig.run(0.2)
+    assert _frames(rig) == {expected}
+    assert 'compared as if the same' not in capfd.readouterr().err
+
+
+def test_prefix_mismatch_is_still_named(rig_factory: Any, capfd: Any) -> None:
+    """A base with its prefix turned off under /robot1: the frame mismatch is logged once."""
+    rig = rig_factory(EIGHT, base_params=[('tf_frame_prefix_enable', False)],
+                      namespace='/robot1')
+    rig.run(0.2)
+    err = capfd.readouterr().err
+    assert err.count("odom is in frame 'odom', the reference in 'robot1/odom'") == 1, err
+
+
+def test_run_time_prefix_change_applies_at_once(rig_factory: Any) -> None:
+    """A new tf_frame_prefix re-publishes the path and labels the next messages with it."""
+    rig = rig_factory(EIGHT + [('mode', 'feedforward')], with_base=False, namespace='/robot1')
+    client = AsyncParameterClient(rig.io, 'trajectory_node')
+    assert spin_until(rig.executor, client.services_are_ready)
+    future = client.set_parameters([p('tf_frame_prefix', 'r9')])
+    assert spin_until(rig.executor, future.done)
+    assert future.result().results[0].successful
+    assert spin_until(rig.executor, lambda: rig.paths[-1].header.frame_id == 'r9/odom')
+    rig.run(DT)
+    assert rig.ref_poses[-1].header.frame_id == 'r9/odom'
+    assert (rig.traj.frame_id, rig.traj.base_frame_id) == ('r9/odom', 'r9/base_link')
+
+
+def test_stamped_cmd_vel_carries_the_prefixed_base_frame(context: Any, executor: Any) -> None:
+    """Under /robot1 a TwistStamped cmd_vel is in robot1/base_link, the base's child frame."""
+    traj = TrajectoryNode(context=context, namespace='/robot1', parameter_overrides=[
+        p('cmd_vel_type', 'twist_stamped'), p('mode', 'feedforward')])
+    listener = rclpy.create_node('listener', context=context, namespace='/robot1')
+    got: List[TwistStamped] = []
+    listener.create_subscription(TwistStamped, 'cmd_vel', got.append, 10)
+    for node in (traj, listener):
+        executor.add_node(node)
+    try:
+        assert spin_until(executor, lambda: bool(got)), 'no cmd_vel'
+    finally:
+        for node in (traj, listener):
+            executor.remove_node(node)
+            node.destroy_node()
+    assert got[-1].header.frame_id == 'robot1/base_link'
+
+
+def test_console_scripts_under_ns_agree_on_frames(context: Any, executor: Any) -> None:
+    """base_node and trajectory_node with -r __ns:=/robot1, no frame parameters: one frame."""
+    listener = rclpy.create_node('listener', context=context)
+    got: dict = {'odom': [], 'reference_pose': [], 'tracking_error': []}
+    for topic, msg_type in (('odom', Odometry), ('reference_pose', PoseStamped),
+                            ('tracking_error', Vector3Stamped)):
+        listener.create_subscription(msg_type, '/robot1/' + topic, got[topic].append, 10)
+    executor.add_node(listener)
+    args = ['--ros-args', '-r', '__ns:=/robot1']
+    procs = [subprocess.Popen([str(FsPath(sys.executable).parent / exe), *args], env=ros_env(),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             for exe in ('base_node', 'trajectory_node')]
+    try:
+        assert spin_until(executor, lambda: all(len(v) >= 3 for v in got.values()),
+                          timeout=60.0), {k: len(v) for k, v in got.items()}
+    finally:
+        logs = []
+        for proc in procs:
+            proc.send_signal(signal.SIGINT)
+        for proc in procs:
+            try:
+                logs.append(proc.communicate(timeout=30)[1])
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                logs.append(proc.communicate()[1])
+        executor.remove_node(listener)
+        listener.destroy_node()
+    assert [proc.returncode for proc in procs] == [0, 0], logs
+    assert {m.header.frame_id for v in got.values() for m in v} == {'robot1/odom'}
+    assert got['odom'][-1].child_frame_id == 'robot1/base_link'
+    assert 'odom is in frame' not in logs[1], logs[1]
+    assert 'frame robot1/odom' in logs[1]  # the ready line names the resolved frame
