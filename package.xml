@@ -23,9 +23,12 @@
   <!-- The bag tools also need the mcap Python package (PyPI: pip install mcap), which has no
        rosdep key; rosbag2's MCAP plugin is not needed. -->
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Only for launch/sim.launch.py (ros2 launch); the executables do not need them. -->
+  <!-- Only for the launch files (ros2 launch); the executables do not need them. -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>robot_state_publisher</exec_depend>
+  <exec_depend>xacro</exec_depend>
+  <exec_depend>rviz2</exec_depend>
   <!-- Optional: /tf is published only where tf2_msgs is importable. -->
   <exec_depend>tf2_msgs</exec_depend>
 
@@ -33,6 +36,7 @@
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>urdfdom_py</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -23,5 +23,7 @@ trajectory_node:
     rate: 50.0                # Hz, read-only
     frame_id: odom
     base_frame_id: base_link
+    tf_frame_prefix_enable: true
+    tf_frame_prefix: ''       # empty: the node namespace, as base_node (robot1/odom under /robot1)
     cmd_vel_type: twist       # twist | twist_stamped, read-only
     path_points: 500
