@@ -24,7 +24,7 @@ TF2_ENV := AMENT_PREFIX_PATH=$(TF2_PREFIX):$(abspath $(VENV)) \
 	PYTHONPATH=$(TF2_PREFIX)/lib/python3.11/site-packages$${PYTHONPATH:+:$$PYTHONPATH} \
 	LD_LIBRARY_PATH=$(TF2_PREFIX)/lib:$(abspath $(VENV))/lib$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}
 
-.PHONY: venv tf2_msgs tf2-env test test-fast demo calibration-demo bench lint clean
+.PHONY: venv tf2_msgs tf2-env test test-fast demo calibration-demo rviz-view bench lint clean
 
 venv: $(STAMP)
 
@@ -35,8 +35,8 @@ $(TF2_STAMP): tools/build_tf2_msgs.sh $(wildcard tools/tf2_msgs/* tools/tf2_msgs
 		requirements.txt | $(STAMP)
 	tools/build_tf2_msgs.sh $(VENV)
 
-# For running tests by hand: eval "$$(make -s tf2-env)"
-tf2-env: $(TF2_STAMP)
+# For running tests by hand: make tf2_msgs && eval "$$(make -s tf2-env)"
+tf2-env:
 	@echo export $(TF2_ENV)
 
 $(STAMP): requirements.txt setup.py package.xml
@@ -59,6 +59,11 @@ demo: $(STAMP) $(TF2_STAMP)
 
 calibration-demo: $(STAMP)
 	$(BIN)/calibration_demo --out out/calibration
+
+# The README's "With RViz" picture: a live run recorded with /tf, drawn with the URDF.
+rviz-view: $(STAMP) $(TF2_STAMP)
+	$(TF2_ENV) $(BIN)/python tools/rviz_view.py record out/rviz_view/bag --duration 24
+	$(TF2_ENV) $(BIN)/python tools/rviz_view.py draw out/rviz_view/bag -o out/rviz_view/rviz_view.png
 
 bench: $(STAMP)
 	$(BIN)/python bench/base_node.py

@@ -30,6 +30,23 @@ def resolve_frame_prefix(tf_frame_prefix: str, namespace: str, enable: bool = Tr
     return prefix + '/' if prefix else ''
 
 
+def push_namespace(current: str, namespace: str) -> str:
+    """
+    Return the namespace launch_ros's ``PushRosNamespace(namespace)`` gives in ``current``.
+
+    A relative ``namespace`` is appended to ``current``, an absolute one replaces it; trailing
+    slashes go; the root is ``/``. Launch files use it with :func:`resolve_frame_prefix` to
+    prefix frames as the nodes they start will.
+
+    :param current: the enclosing namespace (launch's ``ros_namespace``, ``''`` at the top).
+    :param namespace: the pushed namespace.
+    :returns: the resulting absolute namespace.
+    """
+    if not namespace.startswith('/'):
+        namespace = current.rstrip('/') + '/' + namespace
+    return namespace.rstrip('/') or '/'
+
+
 def covariance(diagonal: Sequence[float]) -> Tuple[float, ...]:
     """
     Return the row-major 6x6 covariance with ``diagonal`` on its diagonal, as 36 floats.

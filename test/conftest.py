@@ -14,11 +14,13 @@ re-executes the interpreter with ``LD_LIBRARY_PATH`` once), which ``make test`` 
 import atexit
 import os
 from pathlib import Path
+import shutil
+import subprocess
 import sys
 from typing import Iterator
 
 from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
-from helpers import TF2_PREFIX, with_tf2_msgs
+from helpers import ros_env, TF2_PREFIX, with_tf2_msgs
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -95,5 +97,33 @@ def tf2_msgs() -> object:
         from tf2_msgs import msg
     except ImportError as err:
         pytest.fail(f'tf2_msgs is not importable in this interpreter ({err}): run the tests '
-                    'with make test, or eval "$(make -s tf2-env)" before pytest', pytrace=False)
+                    'with make test, or make tf2_msgs && eval "$(make -s tf2-env)" before '
+                    'pytest', pytrace=False)
     return msg
+
+
+@pytest.fixture(scope='session')
+def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """
+    Build the package with colcon into a temporary folder, once; return its install prefix.
+
+    Only diffdrive_ros is built: ``tools/tf2_msgs`` (the test environment's tf2_msgs) carries
+    a COLCON_IGNORE, so a workspace holding this repository never builds it.
+    """
+    colcon = Path(sys.executable).parent / 'colcon'
+    if not colcon.exists():
+        pytest.fail(f'colcon is not installed in {colcon.parent}: run make venv')
+    work = tmp_path_factory.mktemp('colcon')
+    src = work / 'src' / 'diffdrive_ros'
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
+        '.venv', '.git', 'out', 'build', 'install', 'log', '*.egg-info', '__pycache__',
+        '.pytest_cache', '.hypothesis'))
+    result = subprocess.run(
+        [str(colcon), '--log-base', str(work / 'log'), 'build',
+         '--base-paths', str(work / 'src'),
+         '--build-base', str(work / 'build'), '--install-base', str(work / 'install')],
+        cwd=work, env=ros_env(), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(p.name for p in (work / 'install').iterdir() if p.is_dir()) \
+        == ['diffdrive_ros'], result.stdout
+    return work / 'install' / 'diffdrive_ros'

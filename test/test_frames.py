@@ -1,6 +1,6 @@
 """Output labels shared by base_node and replay (diffdrive_ros.frames); no ROS."""
 
-from diffdrive_ros.frames import covariance, OutputFrames, resolve_frame_prefix
+from diffdrive_ros.frames import covariance, OutputFrames, push_namespace, resolve_frame_prefix
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
 import pytest
@@ -38,3 +38,21 @@ def test_output_frames_from_params_in_a_namespace() -> None:
     assert frames.joints == ('wl', 'wr')
     assert frames.pose_covariance[35] == params['pose_covariance_diagonal'][5]
     assert OutputFrames.from_params(params).odom_frame == 'odom'
+
+
+@pytest.mark.parametrize('current, pushed, expected', [
+    ('', '', '/'), ('', 'robot1', '/robot1'), ('', '/robot1/', '/robot1'),
+    ('/site', 'robot1', '/site/robot1'), ('/site', '/robot1', '/robot1'),
+    ('/site/', 'a/b', '/site/a/b'), ('/site', '', '/site'),
+])
+def test_push_namespace_is_push_ros_namespaces_rule(
+        current: str, pushed: str, expected: str) -> None:
+    """Relative appends, absolute replaces, trailing slashes go (launch_ros PushRosNamespace)."""
+    assert push_namespace(current, pushed) == expected
+
+
+def test_launch_prefix_matches_the_nodes() -> None:
+    """The prefix a launch file computes is the one base_node resolves in that namespace."""
+    assert resolve_frame_prefix('', push_namespace('', 'robot1')) == 'robot1/'
+    assert resolve_frame_prefix('', push_namespace('', '')) == ''
+    assert resolve_frame_prefix('', push_namespace('/site', 'robot1')) == 'site/robot1/'

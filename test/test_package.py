@@ -1,16 +1,17 @@
 """
 Packaging: ament_python layout, versions, and a colcon build as `ros2 run` would use it.
 
-The colcon check builds the package with colcon (from PyPI) into a temporary folder and checks
-the layout that ``ros2 run diffdrive_ros <exe>`` relies on, then starts the built ``base_node``
-with ``AMENT_PREFIX_PATH`` set to the install prefix and waits for odometry.
+The colcon check builds the package with colcon (from PyPI) into a temporary folder (the
+session's ``colcon_install`` fixture, see conftest) and checks the layout that ``ros2 run
+diffdrive_ros <exe>`` and ``ros2 launch`` rely on (launch, urdf, rviz, config), then starts
+the built ``base_node`` with ``AMENT_PREFIX_PATH`` set to the install prefix and waits for
+odometry. The launch files themselves are checked in ``test_launch.py``.
 """
 
 import configparser
 import os
 from pathlib import Path
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -20,7 +21,6 @@ from helpers import ros_env, spin_until
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-VENV_BIN = Path(sys.executable).parent
 
 
 def _setup_py_text() -> str:
@@ -48,6 +48,8 @@ def test_package_xml_is_ament_python_format_3() -> None:
     assert root.find('export').findtext('build_type') == 'ament_python'
     run_depends = {e.text for e in root.findall('exec_depend')}
     assert {'rclpy', 'geometry_msgs', 'nav_msgs', 'sensor_msgs', 'std_srvs'} <= run_depends
+    assert {'launch', 'launch_ros', 'robot_state_publisher', 'xacro', 'rviz2', 'tf2_msgs'} \
+        <= run_depends  # what the launch files start, and /tf
 
 
 def test_setup_cfg_puts_scripts_where_ros2_run_looks() -> None:
@@ -65,26 +67,6 @@ def test_layout_files_exist() -> None:
     assert list((REPO / 'config').glob('*.yaml')), 'no parameter files in config/'
 
 
-@pytest.fixture(scope='module')
-def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Build the package with colcon into a temporary folder; return the install prefix."""
-    colcon = VENV_BIN / 'colcon'
-    if not colcon.exists():
-        pytest.fail(f'colcon is not installed in {VENV_BIN}: run make venv')
-    work = tmp_path_factory.mktemp('colcon')
-    src = work / 'src' / 'diffdrive_ros'
-    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
-        '.venv', '.git', 'out', 'build', 'install', 'log', '*.egg-info', '__pycache__',
-        '.pytest_cache', '.hypothesis'))
-    result = subprocess.run(
-        [str(colcon), '--log-base', str(work / 'log'), 'build',
-         '--base-paths', str(work / 'src'),
-         '--build-base', str(work / 'build'), '--install-base', str(work / 'install')],
-        cwd=work, env=ros_env(), capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout + result.stderr
-    return work / 'install' / 'diffdrive_ros'
-
-
 @pytest.mark.slow
 def test_colcon_layout(colcon_install: Path) -> None:
     """Colcon lays out every executable, the ament index marker, package.xml and configs."""
@@ -98,7 +80,13 @@ def test_colcon_layout(colcon_install: Path) -> None:
     shipped = {p.name for p in (REPO / 'config').glob('*.yaml')}
     installed = {p.name for p in (share / 'diffdrive_ros' / 'config').glob('*.yaml')}
     assert shipped and shipped == installed
+    for folder, pattern in (('launch', '*.launch.py'), ('urdf', '*.xacro'), ('rviz', '*.rviz')):
+        shipped = {p.name for p in (REPO / folder).glob(pattern)}
+        installed = {p.name for p in (share / 'diffdrive_ros' / folder).glob(pattern)}
+        assert shipped and shipped == installed, folder
     assert (share / 'diffdrive_ros' / 'launch' / 'sim.launch.py').is_file()
+    assert (share / 'diffdrive_ros' / 'urdf' / 'diffdrive.urdf.xacro').is_file()
+    assert (share / 'diffdrive_ros' / 'rviz' / 'diffdrive.rviz').is_file()
 
 
 @pytest.mark.slow
@@ -139,13 +127,3 @@ def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context
     assert proc.returncode == 0, err
     assert 'Traceback' not in err
     assert got[-1].header.frame_id == 'odom'
-
-
-def test_launch_file_names_shipped_executables_and_configs() -> None:
-    """The launch file compiles and only names executables and configs that exist."""
-    source = (REPO / 'launch' / 'sim.launch.py').read_text()
-    compile(source, 'sim.launch.py', 'exec')
-    for exe in re.findall(r"executable='(\w+)'", source):
-        assert exe in _console_scripts()
-    for cfg in re.findall(r"'(\w+\.yaml)'", source):
-        assert (REPO / 'config' / cfg).is_file(), cfg

@@ -107,6 +107,7 @@ def live() -> Any:
     ('base.yaml', '/robot1', 'robot1/'),
     ('dynamic.yaml', None, ''),
     ('dynamic.yaml', '/fleet/r2', 'fleet/r2/'),
+    ('demo.yaml', None, ''),  # parameters under base_node, not /**
 ])
 def test_description_matches_what_the_node_declares_and_publishes(
         live: Any, config: str, namespace: Optional[str], prefix: str) -> None:

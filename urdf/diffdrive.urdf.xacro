@@ -20,10 +20,12 @@
     xacro diffdrive.urdf.xacro prefix:=robot1/ params_file:=../config/dynamic.yaml
 -->
 <robot xmlns:xacro="http://www.ros.org/wiki/xacro" name="diffdrive">
-  <!-- A relative params_file is taken from this file's folder (xacro's rule for load_yaml). -->
+  <!-- A relative params_file is taken from this file's folder (xacro's rule for load_yaml).
+       Its parameters are those under /** or, failing that, under base_node. -->
   <xacro:arg name="params_file" default="../config/base.yaml"/>
-  <xacro:property name="params"
-                  value="${xacro.load_yaml(xacro.arg('params_file'))['/**']['ros__parameters']}"/>
+  <xacro:property name="params_doc" value="${xacro.load_yaml(xacro.arg('params_file'))}"/>
+  <xacro:property name="params" value="${params_doc['/**' if '/**' in params_doc
+                                                     else 'base_node']['ros__parameters']}"/>
 
   <xacro:arg name="prefix" default=""/>
   <xacro:arg name="wheel_radius" default="${params.get('wheel_radius', 0.05)}"/>

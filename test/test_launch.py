@@ -1,0 +1,368 @@
+"""
+The launch files, checked without launch (not on PyPI): they compile, and what they name exists.
+
+Each ``launch/*.launch.py`` is read as Python source (its syntax tree): every executable of this
+package that a ``Node`` names is a console script installed by colcon under
+``lib/diffdrive_ros``, every other package it starts is an ``exec_depend``, every file it joins
+onto the package's share folder exists in the colcon install, every ``xacro`` argument it
+passes is declared in the xacro file, every ``LaunchConfiguration`` is declared, and every
+declared argument is in the README's table for that file with the same default. Then each
+file's ``launch_setup`` is run with launch's classes replaced by recorders (see below), and what
+it builds is checked: the nodes for given arguments, their namespace, parameter files, and the
+robot description that its xacro command gives.
+"""
+
+import ast
+import os
+from pathlib import Path
+import re
+import sys
+from typing import Dict, Iterator, List, Optional, Tuple
+import xml.etree.ElementTree as ElementTree
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+LAUNCH_FILES = sorted(p.name for p in (REPO / 'launch').glob('*.launch.py'))
+#: Share-folder variables of the launch files and the folder each stands for.
+SHARE_VARIABLES = {'share': '', 'config': 'config'}
+
+
+def _console_scripts() -> List[str]:
+    return re.findall(r"'(\w+) = diffdrive_ros\.[\w.]+:main'", (REPO / 'setup.py').read_text())
+
+
+def _launch_params() -> List[object]:
+    """One pytest param per launch file; fleet.launch.py waits for fleet_node (issue 11)."""
+    params = []
+    for name in LAUNCH_FILES:
+        needs = set(re.findall(r"executable='(\w+)'", (REPO / 'launch' / name).read_text()))
+        missing = sorted(e for e in needs if e.endswith('_node') and e not in _console_scripts())
+        marks = [pytest.mark.xfail(strict=True, reason=f'{missing} not in setup.py yet')] \
+            if missing else []
+        params.append(pytest.param(name, marks=marks))
+    return params
+
+
+def _tree(name: str) -> ast.Module:
+    source = (REPO / 'launch' / name).read_text()
+    compile(source, name, 'exec')
+    return ast.parse(source)
+
+
+def _calls(tree: ast.AST, func: str) -> Iterator[ast.Call]:
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            f = node.func
+            if (isinstance(f, ast.Name) and f.id == func) or \
+                    (isinstance(f, ast.Attribute) and f.attr == func):
+                yield node
+
+
+def _keyword(call: ast.Call, key: str) -> Optional[ast.AST]:
+    return next((k.value for k in call.keywords if k.arg == key), None)
+
+
+def _share_path(node: ast.AST) -> Optional[str]:
+    """Return ``folder/file`` for ``os.path.join(share|config, 'a', 'b')``, else None."""
+    if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+            and node.func.attr == 'join' and node.args
+            and isinstance(node.args[0], ast.Name) and node.args[0].id in SHARE_VARIABLES):
+        return None
+    rest = node.args[1:]
+    if not all(isinstance(a, ast.Constant) and isinstance(a.value, str) for a in rest):
+        return None
+    return '/'.join([p for p in [SHARE_VARIABLES[node.args[0].id]] if p]
+                    + [a.value for a in rest])
+
+
+def _declared(tree: ast.AST) -> Dict[str, str]:
+    """Return argument name -> default as the README writes it (a share path or the value)."""
+    declared = {}
+    for call in _calls(tree, 'DeclareLaunchArgument'):
+        name = call.args[0].value
+        default = _keyword(call, 'default_value')
+        path = _share_path(default)
+        declared[name] = path if path is not None else default.value
+    return declared
+
+
+def _configurations(tree: ast.Module) -> set:
+    """
+    Return the names given to ``LaunchConfiguration``.
+
+    A name passed through a helper (``def _true(context, name): LaunchConfiguration(name)``)
+    is taken from every call of that helper.
+    """
+    names = set()
+    helpers = {}
+    for func in (n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)):
+        params = [a.arg for a in func.args.args]
+        for call in _calls(func, 'LaunchConfiguration'):
+            arg = call.args[0]
+            if isinstance(arg, ast.Name) and arg.id in params:
+                helpers[func.name] = params.index(arg.id)
+    for call in _calls(tree, 'LaunchConfiguration'):
+        if isinstance(call.args[0], ast.Constant):
+            names.add(call.args[0].value)
+    for name, index in helpers.items():
+        for call in _calls(tree, name):
+            names.add(call.args[index].value)
+    return names
+
+
+def _readme_table(launch_file: str) -> Dict[str, str]:
+    """Return argument -> default from the README table after ``<!-- launch:FILE -->``."""
+    readme = (REPO / 'README.md').read_text()
+    marker = f'<!-- launch:{launch_file} -->'
+    assert marker in readme, f'README has no argument table for {launch_file} ({marker})'
+    rows = {}
+    for line in readme[readme.index(marker) + len(marker):].strip().splitlines()[2:]:
+        if not line.startswith('|'):
+            break
+        cells = [c.strip() for c in line.strip('|').split('|')]
+        default = cells[1].strip('`')
+        rows[cells[0].strip('`')] = '' if default == "''" else default
+    return rows
+
+
+@pytest.fixture(scope='module')
+def exec_depends() -> set:
+    """Return the exec_depends of package.xml."""
+    root = ElementTree.parse(REPO / 'package.xml').getroot()
+    return {e.text for e in root.findall('exec_depend')}
+
+
+def test_both_launch_files_are_shipped() -> None:
+    """sim.launch.py and fleet.launch.py are in launch/ (and so installed: test_package)."""
+    assert {'sim.launch.py', 'fleet.launch.py'} <= set(LAUNCH_FILES)
+
+
+@pytest.mark.parametrize('name', _launch_params())
+def test_executables_exist_in_the_colcon_install(name: str, colcon_install: Path,
+                                                 exec_depends: set) -> None:
+    """Each Node's executable: ours installed under lib/diffdrive_ros, others exec_depends."""
+    nodes = list(_calls(_tree(name), 'Node'))
+    assert nodes
+    for call in nodes:
+        package = _keyword(call, 'package')
+        executable = _keyword(call, 'executable').value
+        if isinstance(package, ast.Name):  # PACKAGE
+            assert executable in _console_scripts(), executable
+            assert (colcon_install / 'lib' / 'diffdrive_ros' / executable).is_file(), executable
+        else:
+            assert package.value in exec_depends, f'{package.value} is not an exec_depend'
+
+
+@pytest.mark.parametrize('name', LAUNCH_FILES)
+def test_referenced_files_exist_in_the_colcon_install(name: str, colcon_install: Path) -> None:
+    """Every config, URDF and RViz file joined onto the share folder is installed."""
+    paths = {p for p in map(_share_path, ast.walk(_tree(name))) if p is not None}
+    assert 'urdf/diffdrive.urdf.xacro' in paths and 'config/base.yaml' in paths
+    if name == 'sim.launch.py':
+        assert {'rviz/diffdrive.rviz', 'config/figure_eight.yaml'} <= paths
+    for path in paths:
+        assert (colcon_install / 'share' / 'diffdrive_ros' / path).is_file(), path
+
+
+@pytest.mark.parametrize('name', LAUNCH_FILES)
+def test_xacro_arguments_are_declared_in_the_description(name: str) -> None:
+    """The ``name:=`` arguments the launch file gives xacro are xacro:args of the file."""
+    xacro_args = set(re.findall(r'<xacro:arg name="(\w+)"',
+                                (REPO / 'urdf' / 'diffdrive.urdf.xacro').read_text()))
+    passed = set()
+    for call in _calls(_tree(name), 'Command'):
+        for item in call.args[0].elts:
+            if isinstance(item, ast.Constant):
+                passed |= set(re.findall(r'(\w+):=$', item.value))
+    assert passed == {'prefix', 'params_file'}
+    assert passed <= xacro_args
+
+
+@pytest.mark.parametrize('name', LAUNCH_FILES)
+def test_every_argument_is_declared_and_documented(name: str) -> None:
+    """Every LaunchConfiguration is declared; the README table lists each with its default."""
+    tree = _tree(name)
+    declared = _declared(tree)
+    assert _configurations(tree) == set(declared), name
+    documented = _readme_table(name)
+    assert documented == declared
+
+
+def test_sim_launch_has_the_arguments_a_jazzy_user_expects() -> None:
+    """Arguments: namespace, params files, trajectory (none: no node), sim time, model, rviz."""
+    declared = _declared(_tree('sim.launch.py'))
+    assert declared == {
+        'namespace': '', 'params_file': 'config/base.yaml',
+        'trajectory_params_file': 'config/figure_eight.yaml', 'trajectory': 'file',
+        'use_sim_time': 'false', 'description': 'true', 'rviz': 'false'}
+    source = (REPO / 'launch' / 'sim.launch.py').read_text()
+    assert "if trajectory != 'none':" in source
+    assert 'ParameterValue(description, value_type=str)' in source
+
+
+# -- launch_setup run against recording stand-ins of launch's classes -----------------------------
+#
+# launch and launch_ros are not on PyPI. To run each file's generate_launch_description() and
+# launch_setup() all the same, the few classes they use are replaced (in sys.modules, for one
+# test) by recorders that keep their arguments; ament_index_python is the real one, on the colcon
+# install. What the files build (which nodes, parameters, namespaces, the xacro command) is then
+# checked, and the xacro command is run.
+
+class _Recorded:
+    """Keep positional and keyword arguments."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        """Record the arguments."""
+        self.args = args
+        self.kwargs = kwargs
+
+
+class _LaunchConfiguration(_Recorded):
+    """``LaunchConfiguration(name).perform(context)``: the argument's value in the context."""
+
+    def perform(self, context: '_Context') -> str:
+        """Return the value."""
+        return context.launch_configurations[self.args[0]]
+
+
+class _Context:
+    """A launch context: the launch configurations (arguments, ``ros_namespace``)."""
+
+    def __init__(self, configurations: Dict[str, str]) -> None:
+        """Hold ``configurations``."""
+        self.launch_configurations = dict(configurations)
+
+
+def _fake_launch(monkeypatch: pytest.MonkeyPatch) -> None:
+    import types
+
+    classes = {
+        'launch': ['LaunchDescription', 'LaunchContext'],
+        'launch.actions': ['DeclareLaunchArgument', 'GroupAction', 'OpaqueFunction'],
+        'launch.substitutions': ['Command', 'FindExecutable'],
+        'launch_ros.actions': ['Node', 'PushRosNamespace'],
+        'launch_ros.parameter_descriptions': ['ParameterValue'],
+    }
+    for module, names in classes.items():
+        fake = types.ModuleType(module)
+        for cls in names:
+            setattr(fake, cls, type(cls, (_Recorded,), {}))
+        monkeypatch.setitem(sys.modules, module, fake)
+    sys.modules['launch.substitutions'].LaunchConfiguration = _LaunchConfiguration
+    monkeypatch.setitem(sys.modules, 'launch_ros', types.ModuleType('launch_ros'))
+
+
+def _run_launch(name: str, monkeypatch: pytest.MonkeyPatch, colcon_install: Path,
+                **arguments: str) -> Tuple[List[_Recorded], Dict[str, str]]:
+    """Run the file's launch_setup with ``arguments`` over the defaults; return its actions."""
+    import importlib.util
+
+    _fake_launch(monkeypatch)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join([str(colcon_install),
+                                                             os.environ['AMENT_PREFIX_PATH']]))
+    spec = importlib.util.spec_from_file_location(name.split('.')[0] + '_launch',
+                                                  REPO / 'launch' / name)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    description = module.generate_launch_description()
+    entities = description.args[0]
+    defaults = {e.args[0]: e.kwargs['default_value'] for e in entities
+                if type(e).__name__ == 'DeclareLaunchArgument'}
+    for key, value in arguments.items():
+        choices = next(e.kwargs.get('choices') for e in entities
+                       if type(e).__name__ == 'DeclareLaunchArgument' and e.args[0] == key)
+        assert choices is None or value in choices, (key, value, choices)
+    (opaque,) = [e for e in entities if type(e).__name__ == 'OpaqueFunction']
+    context = _Context({**defaults, **arguments})
+    (group,) = opaque.kwargs['function'](context)
+    return _flatten(group.args[0]), defaults
+
+
+def _flatten(actions: list, namespace: str = '') -> List[_Recorded]:
+    """Nodes with the namespace their PushRosNamespace actions give them (``.namespace``)."""
+    out = []
+    for action in actions:
+        kind = type(action).__name__
+        if kind == 'PushRosNamespace':
+            pushed = action.args[0]
+            namespace = pushed if pushed.startswith('/') else namespace + '/' + pushed
+            namespace = namespace.rstrip('/')
+        elif kind == 'GroupAction':
+            out += _flatten(action.args[0], namespace)
+        elif kind == 'Node':
+            action.namespace = namespace or '/'
+            out.append(action)
+    return out
+
+
+def _xacro_urdf(node: _Recorded) -> str:
+    """Run the Command that gives robot_description; return the URDF text."""
+    import shlex
+    import subprocess
+
+    (params,) = [p for p in node.kwargs['parameters'] if 'robot_description' in p]
+    value = params['robot_description']
+    assert type(value).__name__ == 'ParameterValue' and value.kwargs == {'value_type': str}
+    parts = value.args[0].args[0]
+    finder = parts[0]
+    assert type(finder).__name__ == 'FindExecutable' and finder.kwargs == {'name': 'xacro'}
+    command = str(Path(sys.executable).parent / 'xacro') + ''.join(parts[1:])
+    return subprocess.run(shlex.split(command), capture_output=True, text=True, check=True,
+                          timeout=60).stdout
+
+
+@pytest.mark.parametrize('arguments, namespace, prefix', [
+    ({}, '/', ''),
+    ({'namespace': 'robot1', 'rviz': 'true', 'trajectory': 'circle'}, '/robot1', 'robot1/'),
+    ({'namespace': '/site/r2', 'trajectory': 'none', 'description': 'false'}, '/site/r2',
+     'site/r2/'),
+])
+def test_sim_launch_builds_consistent_nodes(monkeypatch: pytest.MonkeyPatch,
+                                            colcon_install: Path, arguments: dict,
+                                            namespace: str, prefix: str) -> None:
+    """Nodes in the namespace; trajectory:=none/shape; description and RViz with the prefix."""
+    from urdf_parser_py.urdf import URDF
+
+    nodes, _ = _run_launch('sim.launch.py', monkeypatch, colcon_install, **arguments)
+    by_exe = {n.kwargs['executable']: n for n in nodes}
+    expected = {'base_node'}
+    if arguments.get('trajectory') != 'none':
+        expected.add('trajectory_node')
+    if arguments.get('description', 'true') == 'true':
+        expected.add('robot_state_publisher')
+    if arguments.get('rviz') == 'true':
+        expected.add('rviz2')
+    assert set(by_exe) == expected
+    assert {n.namespace for n in nodes} == {namespace}
+    share = colcon_install / 'share' / 'diffdrive_ros'
+    base_params = by_exe['base_node'].kwargs['parameters']
+    assert base_params[0] == str(share / 'config' / 'base.yaml')
+    assert {'use_sim_time': False} in base_params
+    if 'trajectory_node' in by_exe:
+        params = by_exe['trajectory_node'].kwargs['parameters']
+        assert params[0] == str(share / 'config' / 'figure_eight.yaml')
+        assert ({'trajectory': 'circle'} in params) == (arguments.get('trajectory') == 'circle')
+    if 'robot_state_publisher' in by_exe:
+        robot = URDF.from_xml_string(_xacro_urdf(by_exe['robot_state_publisher']))
+        assert robot.get_root() == prefix + 'base_link'
+    if 'rviz2' in by_exe:
+        args = by_exe['rviz2'].kwargs['arguments']
+        assert args == ['-d', str(share / 'rviz' / 'diffdrive.rviz'), '-f', prefix + 'odom']
+
+
+def test_fleet_launch_builds_one_description_per_robot(monkeypatch: pytest.MonkeyPatch,
+                                                       colcon_install: Path) -> None:
+    """fleet_node gets robots and initial_poses as lists; each robot a prefixed description."""
+    from urdf_parser_py.urdf import URDF
+
+    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, colcon_install, namespace='site',
+                           robots='[a, b]', initial_poses='[0, 0, 0, 1, 2, 0.5]')
+    (fleet,) = [n for n in nodes if n.kwargs['executable'] == 'fleet_node']
+    assert fleet.namespace == '/site'
+    params = fleet.kwargs['parameters']
+    assert {'robots': ['a', 'b'], 'initial_poses': [0.0, 0.0, 0.0, 1.0, 2.0, 0.5]} in params
+    publishers = [n for n in nodes if n.kwargs['executable'] == 'robot_state_publisher']
+    assert [n.namespace for n in publishers] == ['/site/a', '/site/b']
+    roots = [URDF.from_xml_string(_xacro_urdf(n)).get_root() for n in publishers]
+    assert roots == ['site/a/base_link', 'site/b/base_link']
