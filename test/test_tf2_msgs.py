@@ -64,7 +64,7 @@ def test_built_class_round_trips_with_the_package_codec(tf2_msgs: object) -> Non
     ours = cdr.decode(TF, data)
     assert ours['transforms'][0]['child_frame_id'] == 'base_link'
     assert ours['transforms'][0]['transform']['translation']['x'] == 1.5
-    assert cdr.encode(TF, ours) == data
+    # (not byte for byte: rclpy leaves CDR alignment padding uninitialised, the codec zeroes it)
     assert deserialize_message(cdr.encode(TF, ours), tf2_msgs.TFMessage) == msg
 
 

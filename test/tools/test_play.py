@@ -28,16 +28,25 @@ def _bag(path: Path) -> Path:
 
 
 @pytest.mark.ros
+@pytest.mark.parametrize('tf2', [False, True], ids=['without_tf2_msgs', 'with_tf2_msgs'])
 def test_play_delivers_messages_and_clock(tmp_path: Path, context: object,
-                                          executor: object) -> None:
-    """Every message arrives in order on the remapped topic; /clock follows the bag time."""
+                                          executor: object, tf2: bool) -> None:
+    """
+    Every message arrives in order on the remapped topic; /clock follows the bag time.
+
+    Without tf2_msgs on the machine /tf is skipped with a message; with it (the built one),
+    the TFMessage is played too.
+    """
     import rclpy
     from rosgraph_msgs.msg import Clock
 
     bag = _bag(tmp_path / 'bag')
     node = rclpy.create_node('play_test_sub', context=context)
     executor.add_node(node)
-    got, clock = [], []
+    got, clock, tfs = [], [], []
+    if tf2:
+        from tf2_msgs.msg import TFMessage
+        node.create_subscription(TFMessage, '/tf', tfs.append, 100)
     # deep queues: a test executor stalled by the machine's load must not lose messages
     node.create_subscription(Twist, '/play_test/vel', lambda m: got.append(m.linear.x), 100)
     node.create_subscription(
@@ -45,10 +54,10 @@ def test_play_delivers_messages_and_clock(tmp_path: Path, context: object,
     proc = subprocess.Popen(
         PLAY + [str(bag), '--clock', '100', '--remap', '/cmd_vel:=/play_test/vel',
                 '--wait-for-subscribers', '--delay', '0.5'],
-        env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        env=ros_env(tf2=tf2), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        done = spin_until(executor, lambda: proc.poll() is not None and len(got) >= N,
-                          timeout=60.0)
+        done = spin_until(executor, lambda: proc.poll() is not None and len(got) >= N
+                          and len(tfs) == tf2, timeout=60.0)
         spin_until(executor, lambda: False, timeout=0.3)  # take what is still queued
     finally:
         if proc.poll() is None:
@@ -57,14 +66,17 @@ def test_play_delivers_messages_and_clock(tmp_path: Path, context: object,
     assert done, f'received {len(got)} of {N}; play said: {err}'
     assert proc.returncode == 0, err
     assert got == [float(i) for i in range(N)]
-    assert "skipping '/tf'" in err  # TFMessage has no Python class here
+    if tf2:
+        assert "skipping '/tf'" not in err and list(tfs[0].transforms) == []
+    else:
+        assert "skipping '/tf'" in err  # TFMessage has no Python class there
     assert clock, 'no /clock received'
     assert clock == sorted(clock)
     assert T0 <= clock[0] and clock[-1] <= T0 + (N - 1) * 20_000_000
 
 
-def _run(args: list) -> subprocess.CompletedProcess:
-    return subprocess.run(PLAY + args, env=ros_env(), capture_output=True, text=True,
+def _run(args: list, tf2: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(PLAY + args, env=ros_env(tf2=tf2), capture_output=True, text=True,
                           timeout=60)
 
 
@@ -84,6 +96,6 @@ def test_bad_inputs_exit_2(tmp_path: Path) -> None:
     _one_line_exit_2(_run([str(junk)]), 'junk.mcap', 'not an MCAP file')
     bag = _bag(tmp_path / 'bag')
     _one_line_exit_2(_run([str(bag), '--topics', '/odom']), 'no topic /odom', '/cmd_vel')
-    _one_line_exit_2(_run([str(bag), '--topics', '/tf']),
+    _one_line_exit_2(_run([str(bag), '--topics', '/tf'], tf2=False),  # a machine without it
                      "unknown message type 'tf2_msgs/msg/TFMessage'")
     _one_line_exit_2(_run([str(bag), '--rate', '0']), '--rate')

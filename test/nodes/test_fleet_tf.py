@@ -1,0 +1,78 @@
+"""
+fleet_node's ``/tf`` with the built tf2_msgs: one message per tick carrying every robot.
+
+fleet_node (issue 11) runs as its console script under ``-r __ns:=/site``; a listener with
+tf2's listener QoS checks that each ``/tf`` message holds one transform per robot, labelled
+with that robot's prefixed frames, at the pose and stamp of that robot's ``odom``.
+"""
+
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+from typing import Any, Dict, List
+
+from helpers import ros_env, spin_until
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+from rclpy.qos import QoSProfile
+
+REPO = Path(__file__).resolve().parents[2]
+FLEET_NODE = Path(sys.executable).parent / 'fleet_node'
+NS = 1_000_000_000
+ROBOTS = ['a', 'b', 'c']
+POSES = [0.0, 0.0, 0.0, 1.0, 2.0, 0.5, -1.0, 0.5, -2.0]
+_HAS_FLEET = re.search(r"'fleet_node = ", (REPO / 'setup.py').read_text()) is not None
+
+
+def _stamp(header: Any) -> int:
+    return header.stamp.sec * NS + header.stamp.nanosec
+
+
+@pytest.mark.xfail(not _HAS_FLEET, strict=True, reason='fleet_node (issue 11) not merged yet')
+def test_one_tf_message_per_tick_carries_every_robot(context: Any, executor: Any,
+                                                     tf2_msgs: Any) -> None:
+    """Each /tf message: a, b, c in order, site/<robot>/odom -> base_link, odom's pose."""
+    node = rclpy.create_node('fleet_tf_probe', context=context)
+    tfs: List[Any] = []
+    odom: Dict[str, Dict[int, Odometry]] = {r: {} for r in ROBOTS}
+    node.create_subscription(tf2_msgs.TFMessage, '/tf', tfs.append, QoSProfile(depth=100))
+    for robot in ROBOTS:
+        node.create_subscription(
+            Odometry, f'/site/{robot}/odom',
+            lambda m, r=robot: odom[r].__setitem__(_stamp(m.header), m), 100)
+    executor.add_node(node)
+    proc = subprocess.Popen(
+        [str(FLEET_NODE), '--ros-args', '-r', '__ns:=/site', '-p', f'robots:={ROBOTS}',
+         '-p', f'initial_poses:={POSES}'], env=ros_env(), text=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        def matched() -> bool:
+            return any(all(_stamp(m.transforms[0].header) in odom[r] for r in ROBOTS)
+                       for m in tfs[-20:]) and len(tfs) >= 5
+        assert spin_until(executor, matched, timeout=60.0), f'{len(tfs)} /tf messages'
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        executor.remove_node(node)
+        node.destroy_node()
+    assert proc.returncode == 0, err
+    assert 'tf2_msgs is not importable' not in err
+    for msg in tfs:
+        assert [t.child_frame_id for t in msg.transforms] == [f'site/{r}/base_link'
+                                                              for r in ROBOTS]
+        assert [t.header.frame_id for t in msg.transforms] == [f'site/{r}/odom' for r in ROBOTS]
+        assert len({_stamp(t.header) for t in msg.transforms}) == 1
+    msg = next(m for m in reversed(tfs)
+               if all(_stamp(m.transforms[0].header) in odom[r] for r in ROBOTS))
+    for robot, t in zip(ROBOTS, msg.transforms):
+        pose = odom[robot][_stamp(t.header)].pose.pose
+        assert (t.transform.translation.x, t.transform.translation.y) \
+            == (pose.position.x, pose.position.y)
+        assert t.transform.rotation == pose.orientation
+    assert [t.transform.translation.y for t in msg.transforms] == [0.0, 2.0, 0.5]
