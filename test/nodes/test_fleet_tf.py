@@ -17,7 +17,7 @@ from helpers import ros_env, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 REPO = Path(__file__).resolve().parents[2]
 FLEET_NODE = Path(sys.executable).parent / 'fleet_node'
@@ -34,7 +34,7 @@ def _stamp(header: Any) -> int:
 @pytest.mark.xfail(not _HAS_FLEET, strict=True, reason='fleet_node (issue 11) not merged yet')
 def test_one_tf_message_per_tick_carries_every_robot(context: Any, executor: Any,
                                                      tf2_msgs: Any) -> None:
-    """Each /tf message: a, b, c in order, site/<robot>/odom -> base_link, odom's pose."""
+    """Each /tf message: a, b, c in order, site/<robot>/odom -> base_link, odom's pose, tf QoS."""
     node = rclpy.create_node('fleet_tf_probe', context=context)
     tfs: List[Any] = []
     odom: Dict[str, Dict[int, Odometry]] = {r: {} for r in ROBOTS}
@@ -53,6 +53,9 @@ def test_one_tf_message_per_tick_carries_every_robot(context: Any, executor: Any
             return any(all(_stamp(m.transforms[0].header) in odom[r] for r in ROBOTS)
                        for m in tfs[-20:]) and len(tfs) >= 5
         assert spin_until(executor, matched, timeout=60.0), f'{len(tfs)} /tf messages'
+        (info,) = node.get_publishers_info_by_topic('/tf')  # tf2's broadcaster QoS
+        assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+        assert info.qos_profile.durability == DurabilityPolicy.VOLATILE
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     finally:
