@@ -52,20 +52,29 @@ def test_built_type_hash_is_jazzys() -> None:
     assert get_typestore(Stores.ROS2_JAZZY).hash_rihs01(TF) == built
 
 
-def test_built_class_round_trips_with_the_package_codec(tf2_msgs: object) -> None:
-    """The built class (serialised by rclpy) and the package's CDR codec agree both ways."""
-    from geometry_msgs.msg import TransformStamped
+def test_built_class_reads_the_package_encoder(tf2_msgs: object) -> None:
+    """The TFMessage records of FixedLayout (replay's encoder) read with the built class."""
+    layout = cdr.FixedLayout(TF, {'transforms': [
+        {'header': {'frame_id': 'odom'}, 'child_frame_id': 'base_link',
+         'transform': {'rotation': {'w': 1.0}}},
+        {'header': {'frame_id': 'odom'}, 'child_frame_id': 'other'}]})
+    records = layout.encode_many(3, {'transforms[0].transform.translation.x': [1.0, 2.0, 3.0],
+                                     'transforms[0].header.stamp.sec': [7, 8, 9]})
+    for i, record in enumerate(records):
+        msg = deserialize_message(bytes(record), tf2_msgs.TFMessage)
+        first, second = msg.transforms
+        assert (first.header.frame_id, first.child_frame_id) == ('odom', 'base_link')
+        assert first.header.stamp.sec == 7 + i
+        assert first.transform.translation.x == 1.0 + i
+        assert first.transform.rotation.w == 1.0
+        assert second.child_frame_id == 'other' and second.transform.rotation.w == 1.0
+    # and the other way: rclpy's bytes of the built class read by rosbags' Jazzy store
+    from rosbags.typesys import get_typestore, Stores
 
-    t = TransformStamped()
-    t.header.stamp.sec, t.header.frame_id, t.child_frame_id = 7, 'odom', 'base_link'
-    t.transform.translation.x, t.transform.rotation.w = 1.5, 1.0
-    msg = tf2_msgs.TFMessage(transforms=[t, TransformStamped()])
-    data = serialize_message(msg)
-    ours = cdr.decode(TF, data)
-    assert ours['transforms'][0]['child_frame_id'] == 'base_link'
-    assert ours['transforms'][0]['transform']['translation']['x'] == 1.5
-    # (not byte for byte: rclpy leaves CDR alignment padding uninitialised, the codec zeroes it)
-    assert deserialize_message(cdr.encode(TF, ours), tf2_msgs.TFMessage) == msg
+    theirs = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(
+        serialize_message(deserialize_message(bytes(records[1]), tf2_msgs.TFMessage)), TF)
+    assert theirs.transforms[0].transform.translation.x == 2.0
+    assert theirs.transforms[1].child_frame_id == 'other'
 
 
 def test_replay_tf_without_tf2_msgs_is_the_built_type(tmp_path: Path, tf2_msgs: object) -> None:
