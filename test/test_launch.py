@@ -138,6 +138,7 @@ def test_both_launch_files_are_shipped() -> None:
     assert {'sim.launch.py', 'fleet.launch.py'} <= set(LAUNCH_FILES)
 
 
+@pytest.mark.slow  # the colcon build
 @pytest.mark.parametrize('name', _launch_params())
 def test_executables_exist_in_the_colcon_install(name: str, colcon_install: Path,
                                                  exec_depends: set) -> None:
@@ -154,6 +155,7 @@ def test_executables_exist_in_the_colcon_install(name: str, colcon_install: Path
             assert package.value in exec_depends, f'{package.value} is not an exec_depend'
 
 
+@pytest.mark.slow  # the colcon build
 @pytest.mark.parametrize('name', LAUNCH_FILES)
 def test_referenced_files_exist_in_the_colcon_install(name: str, colcon_install: Path) -> None:
     """Every config, URDF and RViz file joined onto the share folder is installed."""
@@ -312,6 +314,7 @@ def _xacro_urdf(node: _Recorded) -> str:
                           timeout=60).stdout
 
 
+@pytest.mark.slow  # the colcon build
 @pytest.mark.parametrize('arguments, namespace, prefix', [
     ({}, '/', ''),
     ({'namespace': 'robot1', 'rviz': 'true', 'trajectory': 'circle'}, '/robot1', 'robot1/'),
@@ -351,6 +354,7 @@ def test_sim_launch_builds_consistent_nodes(monkeypatch: pytest.MonkeyPatch,
         assert args == ['-d', str(share / 'rviz' / 'diffdrive.rviz'), '-f', prefix + 'odom']
 
 
+@pytest.mark.slow  # the colcon build
 def test_fleet_launch_builds_one_description_per_robot(monkeypatch: pytest.MonkeyPatch,
                                                        colcon_install: Path) -> None:
     """fleet_node gets robots and initial_poses as lists; each robot a prefixed description."""

@@ -29,6 +29,7 @@ import xacro
 REPO = Path(__file__).resolve().parents[1]
 XACRO_FILE = REPO / 'urdf' / 'diffdrive.urdf.xacro'
 NS = 1_000_000_000
+pytestmark = pytest.mark.ros  # starts base_node in-process
 
 
 def describe(**args: str) -> URDF:

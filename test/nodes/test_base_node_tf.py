@@ -32,6 +32,7 @@ DT = NS // 50
 BASE_NODE = str(Path(sys.executable).parent / 'base_node')
 #: tf2_ros DynamicListenerQoS (rclcpp::QoS(100)): what a TF listener subscribes with.
 LISTENER_QOS = QoSProfile(depth=100)
+pytestmark = pytest.mark.ros
 
 
 def _stamp_ns(header: Any) -> int:

@@ -25,6 +25,7 @@ NS = 1_000_000_000
 ROBOTS = ['a', 'b', 'c']
 POSES = [0.0, 0.0, 0.0, 1.0, 2.0, 0.5, -1.0, 0.5, -2.0]
 _HAS_FLEET = re.search(r"'fleet_node = ", (REPO / 'setup.py').read_text()) is not None
+pytestmark = pytest.mark.ros
 
 
 def _stamp(header: Any) -> int:
