@@ -13,7 +13,7 @@ VENV=$(cd "${1:-$REPO/.venv}" && pwd)
 PREFIX=$VENV/tf2_msgs
 WORK=$VENV/tf2_msgs_build
 PY=$VENV/bin/python
-start=$(date +%s.%N)
+start=$(date +%s%N)
 
 echo "== tf2_msgs: build wheels into $VENV"
 "$PY" -m pip install -q -r "$REPO/tools/tf2_msgs/requirements.txt" 2>&1 \
@@ -54,4 +54,4 @@ LD_LIBRARY_PATH=$PREFIX/lib:$VENV/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH} \
     "$PY" -c 'from tf2_msgs.msg import TFMessage; from rclpy.serialization import serialize_message as s; s(TFMessage())' \
     || { echo "tf2_msgs: built, but 'from tf2_msgs.msg import TFMessage' fails" >&2; exit 1; }
 touch "$PREFIX/.built"
-printf '== tf2_msgs: built into %s in %.1f s\n' "$PREFIX" "$(echo "$(date +%s.%N) - $start" | bc)"
+echo "== tf2_msgs: built into $PREFIX in $(( ($(date +%s%N) - start) / 1000000 )) ms"
