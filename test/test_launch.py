@@ -370,3 +370,12 @@ def test_fleet_launch_builds_one_description_per_robot(monkeypatch: pytest.Monke
     assert [n.namespace for n in publishers] == ['/site/a', '/site/b']
     roots = [URDF.from_xml_string(_xacro_urdf(n)).get_root() for n in publishers]
     assert roots == ['site/a/base_link', 'site/b/base_link']
+
+
+def test_sim_launch_shapes_are_the_trajectory_nodes() -> None:
+    """trajectory:= accepts exactly the shapes trajectory_node's ``trajectory`` parameter does."""
+    from diffdrive_ros.params.trajectory import SHAPES
+
+    (assign,) = [n for n in _tree('sim.launch.py').body if isinstance(n, ast.Assign)
+                 and getattr(n.targets[0], 'id', '') == 'SHAPES']
+    assert tuple(ast.literal_eval(assign.value)) == SHAPES
