@@ -18,9 +18,9 @@ topic                  type                                          note
 =====================  ============================================  ==========================
 
 All topics are reliable, keep-last 10, except ``/tf`` (reliable, keep-last 100, volatile: tf2's
-broadcaster QoS). Each tick of the node clock (``use_sim_time`` works)
-steps the simulator over the time measured since the previous tick and publishes the result
-stamped with the tick's time. While the clock stands still nothing moves; when it jumps
+broadcaster QoS). Each tick of the node clock (``use_sim_time`` works) steps the simulator
+over the time measured since the previous tick and publishes the result stamped with the
+tick's time. While the clock stands still nothing moves; when it jumps
 backwards the step is dropped with a warning and the node re-anchors on the new time.
 
 ``cmd_vel_type: auto`` starts on Twist and, about once a second of node time (counted in
