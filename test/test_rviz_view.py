@@ -54,6 +54,7 @@ def test_forward_kinematics_of_the_wheels(view: object) -> None:
                                              [0, 0, 1]]) @ [-0.175, 0, 0.025])
 
 
+@pytest.mark.slow  # replay and matplotlib in subprocesses
 def test_draw_a_replayed_run(tmp_path: Path, tf2_msgs: object) -> None:
     """Draw from replay's output (/tf, joint_states): a PNG, and a line saying what it drew."""
     with BagWriter(tmp_path / 'in') as bag:
