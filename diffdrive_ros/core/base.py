@@ -16,9 +16,10 @@ Per tick of length dt (the value computed at tick k is integrated over ``(t_{k-1
    integrated with ``integration_method`` (eq. 1.10, eq. 1.11 or the exact arc).
 
 Realism (slip, encoder noise, a true geometry unlike the believed one, the dynamic model) is
-off by default; then, in the kinematic model, odometry equals ground truth exactly. Noise comes
-from a numpy Generator seeded with ``seed`` (and re-seeded by :meth:`BaseSimulator.reset`), so
-runs repeat.
+off by default; then, in the kinematic model, odometry equals ground truth exactly. Noise is the
+counter-based stream of :mod:`.noise` keyed by ``seed`` (restarted by
+:meth:`BaseSimulator.reset`), so runs repeat, and a fleet (:mod:`.fleet`) or a replayed bag draws
+the very same numbers as one base.
 
 :func:`simulate` runs the same model over a whole sequence at once (bag replay), vectorised:
 commands are looked up with ``np.searchsorted``, the timeout is an age mask, only the rate
@@ -33,6 +34,7 @@ from diffdrive_ros.core.integrators import integrate, INTEGRATORS, step_float
 from diffdrive_ros.core.kinematics import (forward, forward_float, Geometry, inverse,
                                            inverse_float, saturate, saturate_float)
 from diffdrive_ros.core.limits import _limit_float, limit_sequence, Limits
+from diffdrive_ros.core.noise import noise_key, normal_pair, normal_pairs
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -212,6 +214,23 @@ def _check_pose(pose: Optional[Sequence[float]], default: Sequence[float]) -> np
     return arr
 
 
+def make_plant(config: BaseConfig) -> Any:
+    """
+    Build the :class:`.dynamics.DynamicPlant` of a config's true body, at rest.
+
+    :param config: the configuration (its true geometry, mass, inertia, torque limit...).
+    """
+    from diffdrive_ros.core.dynamics import DynamicPlant  # needed by the dynamic model only
+
+    true = config.true_geometry
+    return DynamicPlant(
+        mass=config.mass, inertia=config.inertia,
+        wheel_radius=(true.left_radius + true.right_radius) / 2.0,
+        wheel_separation=true.separation, max_wheel_torque=config.max_wheel_torque,
+        wheel_friction=config.wheel_friction, time_constant=config.velocity_time_constant,
+        left_wheel_radius=true.left_radius, right_wheel_radius=true.right_radius)
+
+
 class BaseSimulator:
     """
     The base, one tick at a time (see the module docstring for the model).
@@ -278,7 +297,8 @@ class BaseSimulator:
         self._noise = (0.0, 0.0)   # reading noise of the last tick (left, right)
         self._v_cmd = 0.0
         self._w_cmd = 0.0
-        self._rng = np.random.default_rng(self._config.seed)
+        self._noise_key = noise_key(self._config.seed)
+        self._draws = 0  # noise pairs drawn since the reset
         self._plant = None
         # outputs of the last tick: (v, omega, true_v, true_omega), wheel speeds, efforts
         self._twists = (0.0, 0.0, 0.0, 0.0)
@@ -305,16 +325,7 @@ class BaseSimulator:
         return True
 
     def _make_plant(self) -> Any:
-        from diffdrive_ros.core.dynamics import DynamicPlant  # needed by this model only
-
-        cfg = self._config
-        true = self._true_geometry
-        self._plant = DynamicPlant(
-            mass=cfg.mass, inertia=cfg.inertia,
-            wheel_radius=(true.left_radius + true.right_radius) / 2.0,
-            wheel_separation=true.separation, max_wheel_torque=cfg.max_wheel_torque,
-            wheel_friction=cfg.wheel_friction, time_constant=cfg.velocity_time_constant,
-            left_wheel_radius=true.left_radius, right_wheel_radius=true.right_radius)
+        self._plant = make_plant(self._config)
         return self._plant
 
     def step(self, now: float, dt: float) -> StepOutput:
@@ -370,8 +381,10 @@ class BaseSimulator:
         angle_l, angle_r = self._angles
         self._angles = (angle_l + turned_l, angle_r + turned_r)
         if cfg.encoder_noise_stddev > 0:
-            noise_l, noise_r = (self._rng.standard_normal(2)
-                                * cfg.encoder_noise_stddev).tolist()
+            noise_l, noise_r = normal_pair(self._noise_key, self._draws)
+            self._draws += 1
+            noise_l *= cfg.encoder_noise_stddev
+            noise_r *= cfg.encoder_noise_stddev
             old_l, old_r = self._noise
             speed_l = rate_l + (noise_l - old_l) / dt
             speed_r = rate_r + (noise_r - old_r) / dt
@@ -503,8 +516,7 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
     for wheel in range(2):
         angles[:, wheel] = np.cumsum(np.concatenate(([0.0], turned[:, wheel])))[1:]
     if config.encoder_noise_stddev > 0:
-        rng = np.random.default_rng(config.seed)
-        noise = rng.standard_normal((m, 2)) * config.encoder_noise_stddev
+        noise = normal_pairs(noise_key(config.seed), np.arange(m)) * config.encoder_noise_stddev
         before = np.concatenate([np.zeros((1, 2)), noise])[:m]
         measured = rates + (noise - before) / mdt[:, None]
         readings = angles + noise

@@ -72,7 +72,7 @@ exponentially with ``time_constant``.
 
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple, Union
+from typing import Any, Optional, Tuple, Union
 
 import numpy as np
 
@@ -317,6 +317,32 @@ def _psi_scalar(z: float) -> float:
     return (z + math.expm1(-z)) / (z * z)
 
 
+def _control_law(body: Body, time_constant: float, v_cmd: Any, omega_cmd: Any, v: Any,
+                 omega: Any) -> Tuple[Any, Any]:
+    """
+    Return the controller's torques before clipping, on Python floats or arrays alike.
+
+    Eq. 2.14 on the commanded acceleration ``(cmd - state) / time_constant``, plus the friction
+    feed-forward ``b w`` with the wheel speeds w of eq. 1.6 (each wheel its own radius when
+    they differ).
+    """
+    r, sep, b = body.wheel_radius, body.wheel_separation, body.wheel_friction
+    if not body.equal_wheels:
+        r_r, r_l = body.right_radius, body.left_radius
+        common = body.mass * (v_cmd - v) / (2.0 * time_constant)
+        differential = body.inertia * (omega_cmd - omega) / (sep * time_constant)
+        w_r = (v + sep * omega / 2.0) / r_r
+        w_l = (v - sep * omega / 2.0) / r_l
+        return r_r * (common + differential) + b * w_r, r_l * (common - differential) + b * w_l
+    # eq. 2.14 on (cmd - state) / time_constant, written out for scalar speed
+    common = body.mass * r * (v_cmd - v) / (2.0 * time_constant)
+    differential = body.inertia * r * (omega_cmd - omega) / (sep * time_constant)
+    # friction feed-forward b w, w from eq. 1.6
+    w_r = (v + sep * omega / 2.0) / r
+    w_l = (v - sep * omega / 2.0) / r
+    return common + differential + b * w_r, common - differential + b * w_l
+
+
 _ARRAY_OPS = (np.cos, np.sin, _phi_array, _psi_array)
 _SCALAR_OPS = (math.cos, math.sin, _phi_scalar, _psi_scalar)
 
@@ -536,27 +562,9 @@ class DynamicPlant:
         :param omega_cmd: commanded angular velocity, rad/s.
         :returns: ``(tau_r, tau_l)``, N m.
         """
-        body = self._body
-        r, sep, b = body.wheel_radius, body.wheel_separation, body.wheel_friction
+        tau_r, tau_l = _control_law(self._body, self._tc, v_cmd, omega_cmd, self._v, self._omega)
         limit = self._max_torque
-        if not body.equal_wheels:
-            r_r, r_l = body.right_radius, body.left_radius
-            common = body.mass * (v_cmd - self._v) / (2.0 * self._tc)
-            differential = body.inertia * (omega_cmd - self._omega) / (sep * self._tc)
-            w_r = (self._v + sep * self._omega / 2.0) / r_r
-            w_l = (self._v - sep * self._omega / 2.0) / r_l
-            tau_r = r_r * (common + differential) + b * w_r
-            tau_l = r_l * (common - differential) + b * w_l
-            return min(max(tau_r, -limit), limit), min(max(tau_l, -limit), limit)
-        # eq. 2.14 on (cmd - state) / time_constant, written out for scalar speed
-        common = body.mass * r * (v_cmd - self._v) / (2.0 * self._tc)
-        differential = body.inertia * r * (omega_cmd - self._omega) / (sep * self._tc)
-        # friction feed-forward b w, w from eq. 1.6
-        w_r = (self._v + sep * self._omega / 2.0) / r
-        w_l = (self._v - sep * self._omega / 2.0) / r
-        tau_r = min(max(common + differential + b * w_r, -limit), limit)
-        tau_l = min(max(common - differential + b * w_l, -limit), limit)
-        return tau_r, tau_l
+        return min(max(tau_r, -limit), limit), min(max(tau_l, -limit), limit)
 
     def step(self, pose: np.ndarray, v_cmd: float, omega_cmd: float, dt: float) -> PlantStep:
         """
@@ -660,3 +668,105 @@ def _check_finite(**values: float) -> None:
         if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
                 or not math.isfinite(value):
             raise ValueError(f'{name} = {value!r} is invalid: must be a finite number')
+
+
+class DynamicFleetPlant:
+    """
+    N :class:`DynamicPlant` of one body, stepped as arrays: a fleet's dynamic model.
+
+    Robot i behaves exactly as a :class:`DynamicPlant` of its own: the same controller law
+    (:func:`_control_law`, clipped per wheel), the same fixed controller clock carried across
+    calls, here one phase per robot (a robot reset alone restarts its own clock), and the same
+    exact pieces (:func:`_kernel` on numpy). The loop is over clock pieces, never over robots.
+
+    :param count: the number of robots N.
+    :param plant: the body, torque limit, substep and time constant every robot shares.
+    """
+
+    def __init__(self, count: int, plant: DynamicPlant) -> None:
+        """Build N plants at rest with the parameters of ``plant``."""
+        self._n = int(count)
+        self._body = plant.body
+        self._modes = friction_modes(plant.body)
+        self._max_torque = plant.max_wheel_torque
+        self._h = plant.substep
+        self._tc = plant.time_constant
+        self.v = np.zeros(self._n)
+        self.omega = np.zeros(self._n)
+        self._tau_r = np.zeros(self._n)
+        self._tau_l = np.zeros(self._n)
+        self._since = np.full(self._n, self._h)
+
+    @property
+    def body(self) -> Body:
+        """Return the physical parameters every robot shares."""
+        return self._body
+
+    def reset(self, robots: Any, v: ArrayLike = 0.0, omega: ArrayLike = 0.0) -> None:
+        """
+        Do :meth:`DynamicPlant.reset` for some robots: twist set, torques zero, clock restarted.
+
+        :param robots: indices or a boolean mask.
+        :param v: linear velocity of each, m/s.
+        :param omega: angular velocity of each, rad/s.
+        """
+        self.v[robots] = v
+        self.omega[robots] = omega
+        self._tau_r[robots] = 0.0
+        self._tau_l[robots] = 0.0
+        self._since[robots] = self._h
+
+    def step(self, pose: np.ndarray, v_cmd: np.ndarray, omega_cmd: np.ndarray,
+             dt: float) -> PlantStep:
+        """
+        Do :meth:`DynamicPlant.step` for every robot over the same ``dt``.
+
+        :param pose: ``(N, 3)`` true poses at the start.
+        :param v_cmd: ``(N,)`` commanded linear velocities, m/s.
+        :param omega_cmd: ``(N,)`` commanded angular velocities, rad/s.
+        :param dt: duration, s (> 0).
+        :returns: a :class:`PlantStep` of arrays: pose ``(N, 3)``, v and omega ``(N,)``,
+            wheel_travel and torques ``(N, 2)`` ``[left, right]``.
+        """
+        from diffdrive_ros.core.integrators import wrap_angle
+
+        body, h, limit = self._body, self._h, self._max_torque
+        tick_slack = 1e-9 * h
+        modes = self._modes
+        x, y, th = pose[:, 0], pose[:, 1], pose[:, 2]
+        v, w = self.v, self.omega
+        tau_r, tau_l, since = self._tau_r, self._tau_l, self._since
+        left = np.full(self._n, float(dt))
+        dist = dtheta = impulse_r = impulse_l = np.zeros(self._n)
+        while True:
+            active = left > 0.0
+            if not active.any():
+                break
+            tick = active & (since >= h - tick_slack)
+            if tick.any():
+                new_r, new_l = _control_law(body, self._tc, v_cmd, omega_cmd, v, w)
+                tau_r = np.where(tick, np.clip(new_r, -limit, limit), tau_r)
+                tau_l = np.where(tick, np.clip(new_l, -limit, limit), tau_l)
+                since = np.where(tick, 0.0, since)
+            piece = np.where(active, np.minimum(h - since, left), 0.0)
+            a_v, a_w = accelerations(tau_r, tau_l, body)  # eq. 2.13 (corrected)
+            if modes is None:
+                x, y, th, v, w, d, dth = _kernel(_ARRAY_OPS, x, y, th, v, w, a_v, a_w,
+                                                 body.k_v, body.k_omega, piece)
+            else:
+                x, y, th, v, w, d, dth = _kernel_modes(_ARRAY_OPS, x, y, th, v, w, a_v, a_w,
+                                                       modes, piece)
+            dist = dist + d
+            dtheta = dtheta + dth
+            impulse_r = impulse_r + tau_r * piece
+            impulse_l = impulse_l + tau_l * piece
+            since = since + piece
+            left = left - piece
+        self.v, self.omega = v, w
+        self._tau_r, self._tau_l, self._since = tau_r, tau_l, since
+        half = body.wheel_separation * dtheta / 2.0
+        travel = np.stack([(dist - half) / body.left_radius, (dist + half) / body.right_radius],
+                          axis=-1)
+        torques = np.stack([impulse_l, impulse_r], axis=-1) / dt
+        return PlantStep(pose=np.stack([x, y, wrap_angle(th)], axis=-1), v=v, omega=w,
+                         wheel_travel=travel, torques=torques)

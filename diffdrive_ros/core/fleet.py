@@ -1,0 +1,274 @@
+"""
+A fleet of N bases stepped as arrays: one :class:`FleetSimulator.step` per tick for all of them.
+
+Robot i of a fleet is the base of :mod:`.base` with one shared :class:`.base.BaseConfig`, its own
+start pose and its own noise seed: every tick runs steps 1-6 of :mod:`.base` with the array forms
+of the same core functions, each called once on ``(N,)`` or ``(N, 3)`` arrays (the
+``DiffSteer`` shape of robotics-toolbox: one state row per robot):
+
+1. per-robot command ages against ``cmd_vel_timeout``;
+2. :func:`.limits.limit` on v and omega;
+3. :func:`.kinematics.inverse` (eq. 1.6) and 4. :func:`.kinematics.saturate`;
+5. :func:`.kinematics.forward` (eq. 1.5) of the true geometry with slip and the integrator of
+   :data:`.integrators.INTEGRATORS` (eq. 1.10, eq. 1.11 or the exact arc), or the dynamic
+   model :class:`.dynamics.DynamicFleetPlant` (eqs. 2.13-2.14);
+6. encoder noise from :func:`.noise.normal_pairs` (one counter-based stream per robot), then
+   eq. 1.5 with the believed geometry and the integrator again for odometry.
+
+No step loops over robots, so robot i equals a :class:`.base.BaseSimulator` given the same
+commands to rounding (the tests hold them to 1e-12). Robots do not collide: they are kinematic
+bases that pass through each other.
+"""
+
+import math
+from typing import Any, Optional, Sequence
+import zlib
+
+from diffdrive_ros.core.base import BaseConfig, make_plant, StepOutput
+from diffdrive_ros.core.dynamics import DynamicFleetPlant
+from diffdrive_ros.core.integrators import INTEGRATORS
+from diffdrive_ros.core.kinematics import forward, inverse, saturate
+from diffdrive_ros.core.limits import limit
+from diffdrive_ros.core.noise import noise_keys, normal_pairs
+import numpy as np
+from numpy.typing import ArrayLike
+
+_SEED_RANGE = 2 ** 31
+
+
+def robot_seed(seed: int, name: str) -> int:
+    """
+    Return the noise seed of robot ``name`` in a fleet seeded with ``seed``.
+
+    ``(seed + crc32(name)) mod 2**31``: independent per name, the same whichever process or
+    host runs the robot, and within the ``seed`` parameter's range, so a ``base_node`` given
+    this seed draws the same noise.
+
+    :param seed: the fleet's ``seed`` parameter.
+    :param name: the robot's name.
+    """
+    return (int(seed) + zlib.crc32(name.encode('utf-8'))) % _SEED_RANGE
+
+
+def row_poses(count: int, spacing: float = 1.0) -> np.ndarray:
+    """
+    Return ``count`` start poses in a row along y, ``spacing`` apart: robot k at (0, k spacing).
+
+    :param count: the number of robots.
+    :param spacing: the distance between neighbours, m.
+    :returns: ``(count, 3)`` poses ``[x, y, yaw]``.
+    """
+    poses = np.zeros((int(count), 3))
+    poses[:, 1] = np.arange(int(count)) * float(spacing)
+    return poses
+
+
+class FleetSimulator:
+    """
+    N bases, one tick at a time, as arrays (see the module docstring).
+
+    :param config: the configuration of every robot (its ``initial_pose`` and ``seed`` are
+        replaced by ``initial_poses`` and ``seeds``).
+    :param initial_poses: ``(N, 3)`` start poses ``[x, y, yaw]``.
+    :param seeds: N noise seeds (e.g. :func:`robot_seed` of each name).
+    :raises ValueError: on poses that are not ``(N, 3)`` finite numbers or a seed count that
+        does not match.
+    """
+
+    def __init__(self, config: BaseConfig, initial_poses: ArrayLike,
+                 seeds: Sequence[int]) -> None:
+        """Build the fleet at its start poses, at rest, with no command."""
+        poses = np.array(initial_poses, dtype=float)
+        if poses.ndim != 2 or poses.shape[1] != 3 or not np.all(np.isfinite(poses)):
+            raise ValueError(f'initial_poses of shape {poses.shape} is invalid: must be N rows '
+                             'of 3 finite numbers [x, y, yaw]')
+        self._n = poses.shape[0]
+        if len(seeds) != self._n:
+            raise ValueError(f'{len(seeds)} seeds for {self._n} robots')
+        self._initial = poses
+        self._keys = noise_keys(np.asarray(seeds, dtype=np.int64))
+        self._config = config
+        self._plant: Optional[DynamicFleetPlant] = None
+        self._live = np.zeros(self._n, dtype=bool)  # robots whose dynamic plant has run
+        self._cmd_v = np.zeros(self._n)
+        self._cmd_w = np.zeros(self._n)
+        self._stamp = np.full(self._n, -math.inf)
+        self._pose = poses.copy()
+        self._true_pose = poses.copy()
+        self._angles = np.zeros((self._n, 2))
+        self._noise = np.zeros((self._n, 2))
+        self._draws = np.zeros(self._n, dtype=np.uint64)
+        self._v_cmd = np.zeros(self._n)
+        self._w_cmd = np.zeros(self._n)
+        self._twists = np.zeros((4, self._n))  # v, omega, true_v, true_omega
+        self._speeds = np.zeros((self._n, 2))
+        self._efforts = np.zeros((self._n, 2))
+
+    @property
+    def size(self) -> int:
+        """Return the number of robots N."""
+        return self._n
+
+    @property
+    def config(self) -> BaseConfig:
+        """Return the configuration every robot shares."""
+        return self._config
+
+    @property
+    def initial_poses(self) -> np.ndarray:
+        """Return a copy of the ``(N, 3)`` start poses."""
+        return self._initial.copy()
+
+    def reconfigure(self, config: BaseConfig) -> None:
+        """
+        Apply new parameters to every robot and keep the state (:meth:`BaseSimulator.reconfigure`).
+
+        :param config: the new configuration.
+        """
+        self._config = config
+        if self._plant is not None:
+            self._plant = None
+            if config.model == 'dynamic':
+                self._make_plant().reset(self._live, self._twists[2][self._live],
+                                         self._twists[3][self._live])
+        if config.model != 'dynamic':
+            self._live[:] = False
+
+    def reset(self, robots: Any = None, poses: Optional[ArrayLike] = None) -> None:
+        """
+        Do :meth:`BaseSimulator.reset` for some robots (all by default); their commands stay.
+
+        :param robots: indices or a boolean mask; None for every robot.
+        :param poses: ``(M, 3)`` poses for them; their ``initial_poses`` by default.
+        :raises ValueError: if a pose is not finite.
+        """
+        sel = np.arange(self._n) if robots is None else np.asarray(robots)
+        start = self._initial[sel] if poses is None else np.asarray(poses, dtype=float)
+        if not np.all(np.isfinite(start)):
+            raise ValueError(f'poses {start.tolist()!r} are invalid: must be finite')
+        # fresh arrays: outputs handed out earlier never change under the caller
+        self._pose = self._pose.copy()
+        self._true_pose = self._true_pose.copy()
+        self._pose[sel] = start
+        self._true_pose[sel] = start
+        for name in ('_angles', '_noise', '_draws', '_v_cmd', '_w_cmd', '_speeds', '_efforts'):
+            value = getattr(self, name).copy()
+            value[sel] = 0
+            setattr(self, name, value)
+        self._twists = self._twists.copy()
+        self._twists[:, sel] = 0.0
+        self._live = self._live.copy()
+        self._live[sel] = False
+
+    def set_commands(self, robots: ArrayLike, v: ArrayLike, omega: ArrayLike,
+                     stamps: ArrayLike) -> np.ndarray:
+        """
+        Take commands, in order, for the robots named by index (:meth:`BaseSimulator.set_command`).
+
+        A command with a non-finite v, omega or stamp changes nothing; of several for one robot
+        the last good one is kept.
+
+        :param robots: ``(M,)`` robot indices.
+        :param v: ``(M,)`` linear velocities, m/s.
+        :param omega: ``(M,)`` angular velocities, rad/s.
+        :param stamps: ``(M,)`` times given, s (the timeout counts from here).
+        :returns: ``(M,)`` bool, True where the command was accepted.
+        """
+        idx = np.asarray(robots, dtype=np.int64).reshape(-1)
+        v = np.asarray(v, dtype=float).reshape(-1)
+        omega = np.asarray(omega, dtype=float).reshape(-1)
+        stamps = np.broadcast_to(np.asarray(stamps, dtype=float), idx.shape)
+        good = np.isfinite(v) & np.isfinite(omega) & np.isfinite(stamps)
+        taken = np.flatnonzero(good)
+        if taken.size:
+            # the last good command of each robot: first occurrence in the reversed order
+            last = taken[::-1]
+            _, first = np.unique(idx[last], return_index=True)
+            pick = last[first]
+            self._cmd_v[idx[pick]] = v[pick]
+            self._cmd_w[idx[pick]] = omega[pick]
+            self._stamp[idx[pick]] = stamps[pick]
+        return good
+
+    @property
+    def commands(self) -> np.ndarray:
+        """Return the held commands as ``(N, 3)``: v, omega and stamp of each robot."""
+        return np.stack([self._cmd_v, self._cmd_w, self._stamp], axis=-1)
+
+    def _make_plant(self) -> DynamicFleetPlant:
+        self._plant = DynamicFleetPlant(self._n, make_plant(self._config))
+        return self._plant
+
+    def step(self, now: float, dt: float) -> StepOutput:
+        """
+        Advance every robot one tick (:meth:`BaseSimulator.step`, on arrays).
+
+        :param now: the tick time, s (for the command timeouts).
+        :param dt: time since the previous tick, s; ``dt <= 0`` (or not finite) moves nothing.
+        :returns: a :class:`.base.StepOutput` whose fields carry a leading robot axis:
+            ``pose`` ``(N, 3)``, ``v`` ``(N,)``, ``wheel_angles`` ``(N, 2)``... (``stamp`` is
+            the one float ``now``). The arrays are not changed by later calls.
+        """
+        cfg = self._config
+        now = float(now)
+        dt = float(dt)
+        if not (dt > 0 and math.isfinite(dt)):
+            return self._output(now)
+        # 1 targets, with per-robot command ages
+        v_t, w_t = self._cmd_v, self._cmd_w
+        if cfg.cmd_vel_timeout > 0:
+            stale = now - self._stamp > cfg.cmd_vel_timeout
+            v_t = np.where(stale, 0.0, v_t)
+            w_t = np.where(stale, 0.0, w_t)
+        # 2 rate limits
+        v_cmd = self._v_cmd = limit(v_t, self._v_cmd, dt, cfg.linear)
+        w_cmd = self._w_cmd = limit(w_t, self._w_cmd, dt, cfg.angular)
+        # 3 IK (eq. 1.6) and 4 saturation, believed geometry
+        w_r, w_l = saturate(*inverse(v_cmd, w_cmd, cfg.geometry), cfg.max_wheel_speed)
+        keep_l, keep_r = 1.0 - cfg.left_wheel_slip, 1.0 - cfg.right_wheel_slip
+        true_g = cfg.true_geometry
+        integrator = INTEGRATORS[cfg.integration_method]
+        # 5 the bodies move
+        if cfg.model == 'dynamic':
+            plant = self._plant if self._plant is not None else self._make_plant()
+            fresh = ~self._live
+            if fresh.any():  # a robot's first dynamic tick since a reset: its plant at rest
+                plant.reset(fresh)
+                self._live = np.ones(self._n, dtype=bool)
+            v_sat, w_sat = forward(w_r * keep_r, w_l * keep_l, true_g)
+            result = plant.step(self._true_pose, v_sat, w_sat, dt)
+            self._true_pose = result.pose
+            true_v, true_w = result.v, result.omega
+            # each wheel of the plant has its true radius; slip turns it more than the ground
+            turned_l = result.wheel_travel[:, 0] / keep_l
+            turned_r = result.wheel_travel[:, 1] / keep_r
+            rate_l, rate_r = turned_l / dt, turned_r / dt
+            self._efforts = result.torques
+        else:
+            rate_l, rate_r = w_l, w_r
+            true_v, true_w = forward(rate_r * keep_r, rate_l * keep_l, true_g)
+            turned_l, turned_r = rate_l * dt, rate_r * dt
+            self._true_pose = integrator(self._true_pose, true_v, true_w, dt)
+            self._efforts = np.zeros((self._n, 2))
+        # 6 encoders and odometry
+        self._angles = self._angles + np.stack([turned_l, turned_r], axis=-1)
+        rates = np.stack([rate_l, rate_r], axis=-1)
+        if cfg.encoder_noise_stddev > 0:
+            noise = normal_pairs(self._keys, self._draws) * cfg.encoder_noise_stddev
+            self._draws = self._draws + np.uint64(1)
+            speeds = rates + (noise - self._noise) / dt
+            self._noise = noise
+        else:
+            speeds = rates
+            self._noise = np.zeros((self._n, 2))
+        v, w = forward(speeds[:, 1], speeds[:, 0], cfg.geometry)
+        self._pose = integrator(self._pose, v, w, dt)
+        self._twists = np.stack([v, w, true_v, true_w])
+        self._speeds = speeds
+        return self._output(now)
+
+    def _output(self, stamp: float) -> StepOutput:
+        v, w, true_v, true_w = self._twists
+        return StepOutput(stamp, self._pose, v, w, self._angles + self._noise, self._speeds,
+                          self._efforts, self._true_pose, true_v, true_w, self._v_cmd,
+                          self._w_cmd)
