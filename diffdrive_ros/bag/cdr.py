@@ -258,3 +258,87 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
         raise CdrError('a Twist record is too short')
     values = gather(buf, starts + body, 48).view('<f8').reshape(n, 6)
     return values[:, :3].copy(), values[:, 3:].copy(), stamp
+
+
+class ScatterLayout:
+    """
+    One buffer holding many fixed-layout messages (or one message with many repeated parts),
+    whose numeric leaves are written for all of them at once.
+
+    Each leaf name maps to N byte offsets, one per message (or per repeated part), so a column
+    of N values lands with one numpy assignment whatever the strings before it: robots named
+    ``robot9`` and ``robot10`` have layouts of different lengths and still share one write.
+    Build it with :meth:`concat` (N messages back to back, e.g. one per robot) or
+    :meth:`repeated` (the parts of one message, e.g. the transforms of one ``TFMessage``).
+
+    :param template: the buffer with every string and constant in place.
+    :param leaves: leaf name -> ``(offsets (N,), numpy dtype, values per leaf k)``.
+    :param starts: ``(M + 1,)`` message boundaries in the buffer.
+    """
+
+    def __init__(self, template: bytes, leaves: Mapping[str, Tuple[np.ndarray, str, int]],
+                 starts: np.ndarray) -> None:
+        self.template = np.frombuffer(template, dtype=np.uint8)
+        self.starts = np.asarray(starts, dtype=np.int64)
+        self._leaves = {}
+        for name, (offsets, dtype, k) in leaves.items():
+            width = np.dtype(dtype).itemsize * k
+            index = np.asarray(offsets, dtype=np.int64)[:, None] + np.arange(width)
+            self._leaves[name] = (index, np.dtype(dtype), k)
+
+    @classmethod
+    def concat(cls, layouts: 'List[FixedLayout]') -> 'ScatterLayout':
+        """
+        Lay N messages of one type back to back; every leaf of the first must be in all.
+
+        :param layouts: one :class:`FixedLayout` per message.
+        :raises CdrError: if the layouts do not share their numeric leaves.
+        """
+        sizes = np.array([layout.size for layout in layouts], dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(sizes)])
+        leaves = {}
+        for path, (_, dtype, k) in layouts[0].leaves.items():
+            try:
+                offsets = [start + layout.leaves[path][0]
+                           for start, layout in zip(starts.tolist(), layouts)]
+            except KeyError:
+                raise CdrError(f"layouts differ: '{path}' is not in all of them") from None
+            leaves[path] = (np.array(offsets), dtype, k)
+        return cls(b''.join(layout.template for layout in layouts), leaves, starts)
+
+    @classmethod
+    def repeated(cls, layout: 'FixedLayout', pattern: str, count: int) -> 'ScatterLayout':
+        """
+        Address the ``count`` repeated parts of one message, e.g. ``transforms[{}].``.
+
+        :param layout: the message's layout (its template has ``count`` parts).
+        :param pattern: the leaf prefix with ``{}`` for the part's index.
+        :param count: the number of parts.
+        :returns: leaves named by the part of the path after the prefix.
+        """
+        first = pattern.format(0)
+        leaves = {}
+        for path, (_, dtype, k) in layout.leaves.items():
+            if path.startswith(first):
+                rest = path[len(first):]
+                offsets = [layout.leaves[pattern.format(i) + rest][0] for i in range(count)]
+                leaves[rest] = (np.array(offsets), dtype, k)
+        return cls(layout.template, leaves, np.array([0, layout.size]))
+
+    def encode(self, columns: Mapping[str, Any]) -> np.ndarray:
+        """
+        Return a copy of the template with the columns written in.
+
+        :param columns: leaf name -> scalar, ``(N,)`` or ``(N, k)`` values.
+        :raises CdrError: on an unknown leaf name.
+        """
+        buf = self.template.copy()
+        for name, column in columns.items():
+            try:
+                index, dtype, k = self._leaves[name]
+            except KeyError:
+                raise CdrError(f"no numeric field '{name}' in this layout") from None
+            values = np.broadcast_to(np.asarray(column, dtype=dtype).reshape(-1, k),
+                                     (index.shape[0], k))
+            buf[index] = np.ascontiguousarray(values).view(np.uint8).reshape(index.shape)
+        return buf

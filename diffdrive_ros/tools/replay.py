@@ -63,11 +63,10 @@ from diffdrive_ros.bag import cdr
 from diffdrive_ros.bag import schema as schema_mod
 from diffdrive_ros.bag.errors import BagCorruptError, BagError, UnknownMessageTypeError
 from diffdrive_ros.bag.reader import BagReader, BagWarning, RawBatch, TopicInfo, TWIST_TYPES
-from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS, Records
+from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
 from diffdrive_ros.core.base import BaseConfig, simulate
-from diffdrive_ros.core.geometry import yaw_to_quaternion
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.frames import OutputFrames
+from diffdrive_ros.outputs import MessageEncoder
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.files import load_params_file, parse_assignment
 from diffdrive_ros.params.spec import ParameterError, resolve
@@ -160,123 +159,6 @@ def realism_on(config: BaseConfig) -> bool:
             or not math.isnan(config.true_left_wheel_radius)
             or not math.isnan(config.true_right_wheel_radius)
             or not math.isnan(config.true_wheel_separation))
-
-
-# --------------------------------------------------------------------------- messages
-
-class EncodedRecords(Records):
-    """
-    Messages of a :class:`~diffdrive_ros.bag.cdr.FixedLayout` encoded as the writer asks for them.
-
-    The same bytes as ``layout.encode_many(count, columns)``, written straight into the chunk
-    being built.
-
-    :param layout: the fixed layout (template and leaf offsets).
-    :param count: number of messages.
-    :param columns: leaf path -> ``(count,)`` or ``(count, k)`` array (every leaf given is
-        a path of ``layout``).
-    """
-
-    def __init__(self, layout: cdr.FixedLayout, count: int,
-                 columns: Mapping[str, np.ndarray]) -> None:
-        """Keep the columns."""
-        super().__init__(count, layout.size)
-        self._template = np.frombuffer(layout.template, dtype=np.uint8)
-        self._columns = []
-        for path, column in columns.items():
-            offset, dtype, k = layout.leaves[path]
-            value = np.asarray(column).reshape(count, k)
-            self._columns.append((offset, np.dtype(dtype), k, value))
-
-    def fill(self, rows: slice, out: np.ndarray) -> None:
-        """Write the template, then each column, for messages ``rows``."""
-        out[...] = self._template
-        for offset, dtype, k, value in self._columns:
-            out[:, offset:offset + dtype.itemsize * k].view(dtype)[...] = value[rows]
-
-
-class MessageEncoder:
-    """
-    Encode the node's output messages for many ticks at once.
-
-    The labels come from :class:`diffdrive_ros.frames.OutputFrames`, as in ``base_node``:
-    ``odom`` and ``ground_truth`` carry ``header.frame_id = prefix + odom_frame_id``,
-    ``child_frame_id = prefix + base_frame_id``, the covariance diagonals (ground truth: zero
-    covariance) and the pose as
-    ``z = sin(yaw / 2), w = cos(yaw / 2)``; ``joint_states`` names the two wheel joints, left
-    first; ``/tf`` holds one transform odom -> base.
-
-    :param params: the base parameters.
-    :param namespace: the node namespace the frame prefix falls back to.
-    """
-
-    def __init__(self, params: Mapping[str, Any], namespace: str = '/') -> None:
-        """Build the fixed layouts."""
-        frames = OutputFrames.from_params(params, namespace)
-        self.odom_frame = frames.odom_frame
-        self.base_frame = frames.base_frame
-
-        def odometry(pose_cov: Sequence[float], twist_cov: Sequence[float]) -> cdr.FixedLayout:
-            return cdr.FixedLayout('nav_msgs/msg/Odometry', {
-                'header': {'frame_id': self.odom_frame},
-                'child_frame_id': self.base_frame,
-                'pose': {'pose': {'orientation': {'w': 1.0}}, 'covariance': list(pose_cov)},
-                'twist': {'covariance': list(twist_cov)},
-            })
-
-        self.odom = odometry(frames.pose_covariance, frames.twist_covariance)
-        self.truth = odometry([0.0] * 36, [0.0] * 36)
-        self.joints = cdr.FixedLayout('sensor_msgs/msg/JointState', {
-            'name': list(frames.joints),
-            'position': [0.0, 0.0], 'velocity': [0.0, 0.0], 'effort': [0.0, 0.0]})
-        self.tf = cdr.FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [{
-            'header': {'frame_id': self.odom_frame}, 'child_frame_id': self.base_frame,
-            'transform': {'rotation': {'w': 1.0}}}]})
-
-    @staticmethod
-    def _stamp(prefix: str, stamp_ns: np.ndarray) -> Dict[str, np.ndarray]:
-        return {prefix + 'stamp.sec': stamp_ns // NS_PER_S,
-                prefix + 'stamp.nanosec': stamp_ns % NS_PER_S}
-
-    @staticmethod
-    def _records(layout: cdr.FixedLayout, count: int, columns: Dict[str, np.ndarray],
-                 lazy: bool) -> Any:
-        if lazy:
-            return EncodedRecords(layout, count, columns)
-        return layout.encode_many(count, columns)
-
-    def odometry(self, stamp_ns: np.ndarray, pose: np.ndarray, v: np.ndarray,
-                 omega: np.ndarray, truth: bool = False, lazy: bool = False) -> Any:
-        """
-        Return ``(n, size)`` Odometry records (``truth``: the ground-truth layout).
-
-        ``lazy``: as :class:`EncodedRecords`, encoded when the writer copies them.
-        """
-        _, _, qz, qw = yaw_to_quaternion(pose[:, 2])
-        columns = self._stamp('header.', stamp_ns)
-        columns.update({
-            'pose.pose.position.x': pose[:, 0], 'pose.pose.position.y': pose[:, 1],
-            'pose.pose.orientation.z': qz, 'pose.pose.orientation.w': qw,
-            'twist.twist.linear.x': v, 'twist.twist.angular.z': omega})
-        return self._records(self.truth if truth else self.odom, len(stamp_ns), columns, lazy)
-
-    def joint_states(self, stamp_ns: np.ndarray, angles: np.ndarray, speeds: np.ndarray,
-                     efforts: np.ndarray, lazy: bool = False) -> Any:
-        """Return ``(n, size)`` JointState records (wheels ``[left, right]``; ``lazy``: idem)."""
-        columns = self._stamp('header.', stamp_ns)
-        columns.update({'position': angles, 'velocity': speeds, 'effort': efforts})
-        return self._records(self.joints, len(stamp_ns), columns, lazy)
-
-    def transforms(self, stamp_ns: np.ndarray, pose: np.ndarray, lazy: bool = False) -> Any:
-        """Return ``(n, size)`` TFMessage records with the transform odom -> base (``lazy``)."""
-        _, _, qz, qw = yaw_to_quaternion(pose[:, 2])
-        columns = self._stamp('transforms[0].header.', stamp_ns)
-        columns.update({
-            'transforms[0].transform.translation.x': pose[:, 0],
-            'transforms[0].transform.translation.y': pose[:, 1],
-            'transforms[0].transform.rotation.z': qz,
-            'transforms[0].transform.rotation.w': qw})
-        return self._records(self.tf, len(stamp_ns), columns, lazy)
 
 
 # --------------------------------------------------------------------------- input

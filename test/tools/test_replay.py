@@ -499,24 +499,6 @@ def test_console_script_exits_2_in_one_line(tmp_path: Path) -> None:
     assert len(proc.stderr.strip().splitlines()) == 1 and 'Traceback' not in proc.stderr
 
 
-def test_encoded_records_equal_encode_many() -> None:
-    """The on-demand odometry records are encode_many's bytes, also into a strided view."""
-    values = replay.load_parameters()
-    encoder = replay.MessageEncoder(values)
-    n = 50
-    rng = np.random.default_rng(2)
-    stamps = 1_700_000_000 * 10**9 + np.arange(n, dtype=np.int64) * 20_000_001
-    pose, v, w = rng.normal(size=(n, 3)), rng.normal(size=n), rng.normal(size=n)
-    eager = encoder.odometry(stamps, pose, v, w)
-    lazy = encoder.odometry(stamps, pose, v, w, lazy=True)
-    assert isinstance(lazy, replay.EncodedRecords) and lazy.shape == eager.shape
-    assert np.array_equal(lazy.array(), eager)
-    wide = np.zeros((20, eager.shape[1] + 13), dtype=np.uint8)
-    lazy.fill(slice(10, 30), wide[:, 5:5 + eager.shape[1]])
-    assert np.array_equal(wide[:, 5:5 + eager.shape[1]], eager[10:30])
-    assert not wide[:, :5].any() and not wide[:, 5 + eager.shape[1]:].any()
-
-
 def _chunk_crcs(bag: Path) -> List[tuple]:
     """Return (stored CRC, CRC of the data) of every chunk, read with the mcap library."""
     import zlib

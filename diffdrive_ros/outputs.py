@@ -1,0 +1,210 @@
+"""
+The base's output messages as CDR records, many at once: many ticks (replay) or many robots.
+
+``base_node`` fills rclpy messages one at a time; ``replay`` (a whole bag) and ``fleet_node``
+(a whole fleet every tick) encode the same messages with numpy into fixed-layout records
+(:mod:`diffdrive_ros.bag.cdr`). The labels come from :class:`diffdrive_ros.frames.OutputFrames`
+and the values from the column functions below, so the three write identical messages:
+``odom`` and ``ground_truth`` carry ``header.frame_id = prefix + odom_frame_id``,
+``child_frame_id = prefix + base_frame_id``, the covariance diagonals (ground truth: zero
+covariance) and the pose as ``z = sin(yaw / 2), w = cos(yaw / 2)``; ``joint_states`` names the
+two wheel joints, left first; ``/tf`` holds the transforms odom -> base. ROS-free.
+"""
+
+from typing import Any, Dict, List, Mapping, Sequence
+
+from diffdrive_ros.bag import cdr
+from diffdrive_ros.bag.writer import Records
+from diffdrive_ros.core.geometry import yaw_to_quaternion
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.frames import OutputFrames
+import numpy as np
+
+ODOMETRY = 'nav_msgs/msg/Odometry'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
+
+
+def stamp_columns(prefix: str, stamp_ns: Any) -> Dict[str, Any]:
+    """Return ``{prefix + 'stamp.sec': ..., prefix + 'stamp.nanosec': ...}`` of ns times."""
+    return {prefix + 'stamp.sec': stamp_ns // NS_PER_S,
+            prefix + 'stamp.nanosec': stamp_ns % NS_PER_S}
+
+
+def odometry_columns(stamp_ns: Any, pose: np.ndarray, v: Any, omega: Any) -> Dict[str, Any]:
+    """Return the Odometry leaves of ``(n, 3)`` poses and their twists (n ticks or robots)."""
+    _, _, qz, qw = yaw_to_quaternion(pose[:, 2])
+    columns = stamp_columns('header.', stamp_ns)
+    columns.update({
+        'pose.pose.position.x': pose[:, 0], 'pose.pose.position.y': pose[:, 1],
+        'pose.pose.orientation.z': qz, 'pose.pose.orientation.w': qw,
+        'twist.twist.linear.x': v, 'twist.twist.angular.z': omega})
+    return columns
+
+
+def joint_state_columns(stamp_ns: Any, angles: np.ndarray, speeds: np.ndarray,
+                        efforts: np.ndarray) -> Dict[str, Any]:
+    """Return the JointState leaves of ``(n, 2)`` wheel arrays ``[left, right]``."""
+    columns = stamp_columns('header.', stamp_ns)
+    columns.update({'position': angles, 'velocity': speeds, 'effort': efforts})
+    return columns
+
+
+def transform_columns(stamp_ns: Any, pose: np.ndarray, prefix: str = '') -> Dict[str, Any]:
+    """Return the TransformStamped leaves (under ``prefix``) of ``(n, 3)`` poses."""
+    _, _, qz, qw = yaw_to_quaternion(pose[:, 2])
+    columns = stamp_columns(prefix + 'header.', stamp_ns)
+    columns.update({
+        prefix + 'transform.translation.x': pose[:, 0],
+        prefix + 'transform.translation.y': pose[:, 1],
+        prefix + 'transform.rotation.z': qz,
+        prefix + 'transform.rotation.w': qw})
+    return columns
+
+
+def odometry_layout(frames: OutputFrames, truth: bool = False) -> cdr.FixedLayout:
+    """Return the Odometry layout of one base (``truth``: zero covariances)."""
+    pose_cov = [0.0] * 36 if truth else list(frames.pose_covariance)
+    twist_cov = [0.0] * 36 if truth else list(frames.twist_covariance)
+    return cdr.FixedLayout(ODOMETRY, {
+        'header': {'frame_id': frames.odom_frame},
+        'child_frame_id': frames.base_frame,
+        'pose': {'pose': {'orientation': {'w': 1.0}}, 'covariance': pose_cov},
+        'twist': {'covariance': twist_cov},
+    })
+
+
+def joint_state_layout(frames: OutputFrames) -> cdr.FixedLayout:
+    """Return the JointState layout of one base (two wheels)."""
+    return cdr.FixedLayout(JOINT_STATE, {
+        'name': list(frames.joints),
+        'position': [0.0, 0.0], 'velocity': [0.0, 0.0], 'effort': [0.0, 0.0]})
+
+
+def tf_layout(frames: Sequence[OutputFrames]) -> cdr.FixedLayout:
+    """Return the layout of one TFMessage holding odom -> base of each of ``frames``."""
+    return cdr.FixedLayout(TF_MESSAGE, {'transforms': [{
+        'header': {'frame_id': f.odom_frame}, 'child_frame_id': f.base_frame,
+        'transform': {'rotation': {'w': 1.0}}} for f in frames]})
+
+
+class EncodedRecords(Records):
+    """
+    Messages of a :class:`~diffdrive_ros.bag.cdr.FixedLayout` encoded as the writer asks for them.
+
+    The same bytes as ``layout.encode_many(count, columns)``, written straight into the chunk
+    being built.
+
+    :param layout: the fixed layout (template and leaf offsets).
+    :param count: number of messages.
+    :param columns: leaf path -> ``(count,)`` or ``(count, k)`` array (every leaf given is
+        a path of ``layout``).
+    """
+
+    def __init__(self, layout: cdr.FixedLayout, count: int,
+                 columns: Mapping[str, np.ndarray]) -> None:
+        """Keep the columns."""
+        super().__init__(count, layout.size)
+        self._template = np.frombuffer(layout.template, dtype=np.uint8)
+        self._columns = []
+        for path, column in columns.items():
+            offset, dtype, k = layout.leaves[path]
+            value = np.asarray(column).reshape(count, k)
+            self._columns.append((offset, np.dtype(dtype), k, value))
+
+    def fill(self, rows: slice, out: np.ndarray) -> None:
+        """Write the template, then each column, for messages ``rows``."""
+        out[...] = self._template
+        for offset, dtype, k, value in self._columns:
+            out[:, offset:offset + dtype.itemsize * k].view(dtype)[...] = value[rows]
+
+
+class MessageEncoder:
+    """
+    Encode one base's output messages for many ticks at once (replay).
+
+    :param params: the base parameters.
+    :param namespace: the node namespace the frame prefix falls back to.
+    """
+
+    def __init__(self, params: Mapping[str, Any], namespace: str = '/') -> None:
+        """Build the fixed layouts."""
+        frames = OutputFrames.from_params(params, namespace)
+        self.odom_frame = frames.odom_frame
+        self.base_frame = frames.base_frame
+        self.odom = odometry_layout(frames)
+        self.truth = odometry_layout(frames, truth=True)
+        self.joints = joint_state_layout(frames)
+        self.tf = tf_layout([frames])
+
+    @staticmethod
+    def _records(layout: cdr.FixedLayout, count: int, columns: Dict[str, np.ndarray],
+                 lazy: bool) -> Any:
+        if lazy:
+            return EncodedRecords(layout, count, columns)
+        return layout.encode_many(count, columns)
+
+    def odometry(self, stamp_ns: np.ndarray, pose: np.ndarray, v: np.ndarray,
+                 omega: np.ndarray, truth: bool = False, lazy: bool = False) -> Any:
+        """
+        Return ``(n, size)`` Odometry records (``truth``: the ground-truth layout).
+
+        ``lazy``: as :class:`EncodedRecords`, encoded when the writer copies them.
+        """
+        return self._records(self.truth if truth else self.odom, len(stamp_ns),
+                             odometry_columns(stamp_ns, pose, v, omega), lazy)
+
+    def joint_states(self, stamp_ns: np.ndarray, angles: np.ndarray, speeds: np.ndarray,
+                     efforts: np.ndarray, lazy: bool = False) -> Any:
+        """Return ``(n, size)`` JointState records (wheels ``[left, right]``; ``lazy``: idem)."""
+        return self._records(self.joints, len(stamp_ns),
+                             joint_state_columns(stamp_ns, angles, speeds, efforts), lazy)
+
+    def transforms(self, stamp_ns: np.ndarray, pose: np.ndarray, lazy: bool = False) -> Any:
+        """Return ``(n, size)`` TFMessage records with the transform odom -> base (``lazy``)."""
+        return self._records(self.tf, len(stamp_ns),
+                             transform_columns(stamp_ns, pose, 'transforms[0].'), lazy)
+
+
+class FleetEncoder:
+    """
+    Encode the outputs of N robots for one tick: N Odometry, N JointState, one TFMessage.
+
+    Robot i is labelled as ``base_node`` in the namespace ``namespaces[i]`` labels itself. Each
+    method returns one buffer; :meth:`split` cuts it into the N messages (bytes to publish).
+
+    :param params: the base parameters every robot shares.
+    :param namespaces: each robot's full namespace, e.g. ``/site1/robot7``.
+    """
+
+    def __init__(self, params: Mapping[str, Any], namespaces: Sequence[str]) -> None:
+        """Build the layouts of every robot."""
+        frames = [OutputFrames.from_params(params, ns) for ns in namespaces]
+        self.frames = frames
+        self.count = len(frames)
+        self.odom = cdr.ScatterLayout.concat([odometry_layout(f) for f in frames])
+        self.truth = cdr.ScatterLayout.concat([odometry_layout(f, True) for f in frames])
+        self.joints = cdr.ScatterLayout.concat([joint_state_layout(f) for f in frames])
+        self.tf = cdr.ScatterLayout.repeated(tf_layout(frames), 'transforms[{}].', len(frames))
+
+    @staticmethod
+    def split(layout: cdr.ScatterLayout, buf: np.ndarray) -> List[bytes]:
+        """Return the messages of a buffer that ``layout`` encoded, as bytes."""
+        blob = buf.tobytes()
+        bounds = layout.starts.tolist()
+        return [blob[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+
+    def odometry(self, stamp_ns: int, pose: np.ndarray, v: np.ndarray, omega: np.ndarray,
+                 truth: bool = False) -> np.ndarray:
+        """Return the N Odometry messages of one tick (``truth``: ground-truth labels)."""
+        return (self.truth if truth else self.odom).encode(
+            odometry_columns(stamp_ns, pose, v, omega))
+
+    def joint_states(self, stamp_ns: int, angles: np.ndarray, speeds: np.ndarray,
+                     efforts: np.ndarray) -> np.ndarray:
+        """Return the N JointState messages of one tick."""
+        return self.joints.encode(joint_state_columns(stamp_ns, angles, speeds, efforts))
+
+    def transforms(self, stamp_ns: int, pose: np.ndarray) -> bytes:
+        """Return one TFMessage with every robot's odom -> base."""
+        return self.tf.encode(transform_columns(stamp_ns, pose)).tobytes()

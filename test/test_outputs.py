@@ -1,0 +1,53 @@
+"""Tests of outputs.py: the base's messages as CDR records, for many ticks or many robots."""
+
+from diffdrive_ros.bag.cdr import decode
+from diffdrive_ros.outputs import EncodedRecords, FleetEncoder, MessageEncoder
+from diffdrive_ros.params import BASE_PARAMS, resolve
+import numpy as np
+
+
+def test_encoded_records_equal_encode_many() -> None:
+    """The on-demand odometry records are encode_many's bytes, also into a strided view."""
+    encoder = MessageEncoder(resolve(BASE_PARAMS, {}))
+    n = 50
+    rng = np.random.default_rng(2)
+    stamps = 1_700_000_000 * 10**9 + np.arange(n, dtype=np.int64) * 20_000_001
+    pose, v, w = rng.normal(size=(n, 3)), rng.normal(size=n), rng.normal(size=n)
+    eager = encoder.odometry(stamps, pose, v, w)
+    lazy = encoder.odometry(stamps, pose, v, w, lazy=True)
+    assert isinstance(lazy, EncodedRecords) and lazy.shape == eager.shape
+    assert np.array_equal(lazy.array(), eager)
+    wide = np.zeros((20, eager.shape[1] + 13), dtype=np.uint8)
+    lazy.fill(slice(10, 30), wide[:, 5:5 + eager.shape[1]])
+    assert np.array_equal(wide[:, 5:5 + eager.shape[1]], eager[10:30])
+    assert not wide[:, :5].any() and not wide[:, 5 + eager.shape[1]:].any()
+
+
+def test_fleet_records_equal_each_robot_encoded_alone() -> None:
+    """Robot i's message in the fleet buffer is the one-base encoder's, names of any length."""
+    params = resolve(BASE_PARAMS, {})
+    names = ['/a', '/robot9', '/robot10', '/site1/robot100']
+    fleet = FleetEncoder(params, names)
+    rng = np.random.default_rng(4)
+    pose, v, w = rng.normal(size=(4, 3)), rng.normal(size=4), rng.normal(size=4)
+    angles, speeds, efforts = (rng.normal(size=(4, 2)) for _ in range(3))
+    stamp = 1_700_000_123_456_789_012
+    odom = fleet.split(fleet.odom, fleet.odometry(stamp, pose, v, w))
+    truth = fleet.split(fleet.truth, fleet.odometry(stamp, pose, v, w, truth=True))
+    joints = fleet.split(fleet.joints, fleet.joint_states(stamp, angles, speeds, efforts))
+    for i, ns in enumerate(names):
+        one = MessageEncoder(params, ns)
+        stamps = np.array([stamp])
+        assert odom[i] == one.odometry(stamps, pose[i:i + 1], v[i:i + 1], w[i:i + 1]).tobytes()
+        assert truth[i] == one.odometry(stamps, pose[i:i + 1], v[i:i + 1], w[i:i + 1],
+                                        truth=True).tobytes()
+        assert joints[i] == one.joint_states(stamps, angles[i:i + 1], speeds[i:i + 1],
+                                             efforts[i:i + 1]).tobytes()
+    tf = decode('tf2_msgs/msg/TFMessage', fleet.transforms(stamp, pose))['transforms']
+    assert [t['child_frame_id'] for t in tf] == ['a/base_link', 'robot9/base_link',
+                                                 'robot10/base_link', 'site1/robot100/base_link']
+    assert [t['header']['frame_id'] for t in tf][3] == 'site1/robot100/odom'
+    np.testing.assert_array_equal([t['transform']['translation']['x'] for t in tf], pose[:, 0])
+    assert {t['header']['stamp']['nanosec'] for t in tf} == {stamp % 10**9}
+    np.testing.assert_allclose([t['transform']['rotation']['z'] for t in tf],
+                               np.sin(pose[:, 2] / 2), rtol=0, atol=0)
