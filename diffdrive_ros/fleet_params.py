@@ -21,7 +21,7 @@ _NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*')
 #: The parameters only ``fleet_node`` has.
 FLEET_OWN_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('robots', ['robot1', 'robot2', 'robot3'],
-              'Robot names; each is a namespace under the node\'s own (topics, service, '
+              "Robot names; each is a namespace under the node's own (topics, service, "
               'frame prefix).', read_only=True),
     ParamSpec('initial_poses', [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 2.0, 0.0],
               'Start poses, x, y, yaw per robot in robots order (3 values each); '

@@ -262,9 +262,9 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
 
 class ScatterLayout:
     """
-    One buffer holding many fixed-layout messages (or one message with many repeated parts),
-    whose numeric leaves are written for all of them at once.
+    Many fixed-layout messages in one buffer, each numeric leaf written for all at once.
 
+    The buffer holds N messages back to back, or one message with N repeated parts.
     Each leaf name maps to N byte offsets, one per message (or per repeated part), so a column
     of N values lands with one numpy assignment whatever the strings before it: robots named
     ``robot9`` and ``robot10`` have layouts of different lengths and still share one write.

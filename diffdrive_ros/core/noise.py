@@ -41,7 +41,7 @@ def _mix64(z: Any) -> Any:
 
 
 def _uniform(z: Any) -> Any:
-    """The top 53 bits of a 64-bit word as a float in (0, 1]."""
+    """Map the top 53 bits of a 64-bit word to a float in (0, 1]."""
     return ((z >> 11) + 1) * _ULP
 
 

@@ -28,13 +28,12 @@ Robot ``name`` draws its noise from seed ``(seed + crc32(name)) mod 2**31``
 (:func:`diffdrive_ros.core.fleet.robot_seed`). Robots do not collide.
 """
 
-import math
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.bag.cdr import CdrError, twist_records
 from diffdrive_ros.core.base import BaseConfig, StepOutput
 from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
-from diffdrive_ros.fleet_params import base_values, FLEET_PARAMS, fleet_layout
+from diffdrive_ros.fleet_params import base_values, fleet_layout, FLEET_PARAMS
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode
 from diffdrive_ros.outputs import FleetEncoder
 from diffdrive_ros.params import ParameterError
@@ -113,6 +112,10 @@ class FleetNode(SpecNode):
         self._odom_pubs = publishers(Odometry, 'odom')
         self._joint_pubs = publishers(JointState, 'joint_states')
         self._truth_pubs = publishers(Odometry, 'ground_truth')
+        # The raw publish of each handle, bound once: Publisher.publish(bytes) calls it after a
+        # type check, a few microseconds per message that add up over N robots every tick.
+        self._send_odom = [pub.handle.publish_raw for pub in self._odom_pubs]
+        self._send_joints = [pub.handle.publish_raw for pub in self._joint_pubs]
         self._truth_wanted = np.zeros(n, dtype=bool)
         self._tf_pub = None
         if TFMessage is not None:
@@ -121,13 +124,14 @@ class FleetNode(SpecNode):
             self.get_logger().info(
                 'tf2_msgs is not importable: odom -> base is not published on /tf '
                 '(each odom carries the same pose)')
-        self._reset_services = [io.create_service(Trigger, f'{name}/reset_odometry',
-                                            lambda request, response: response)
-                          for name in self.robots]
+        self._reset_services = [
+            io.create_service(Trigger, f'{name}/reset_odometry', lambda _, response: response)
+            for name in self.robots]
 
         auto = p['cmd_vel_type'] == 'auto'
         self._kinds = ['twist' if auto else p['cmd_vel_type']] * n
         self._subs: List[Any] = [None] * n
+        self._takes: List[Any] = [None] * n  # (take_message of the handle, message type)
         for i in range(n):
             self._subscribe(i, self._kinds[i])
         rate = p['publish_rate']
@@ -187,6 +191,7 @@ class FleetNode(SpecNode):
         self._subs[i] = self._io.create_subscription(
             _TYPES[kind][0], f'{self.robots[i]}/cmd_vel', lambda _: None, RELIABLE_10,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False), raw=True)
+        self._takes[i] = (self._subs[i].handle.take_message, self._subs[i].msg_type)
         self._kinds[i] = kind
 
     def _poll_cmd_vel_types(self) -> None:
@@ -209,8 +214,7 @@ class FleetNode(SpecNode):
     def _drain(self, now_ns: int) -> None:
         """Take every waiting command of every robot, raw, and hand them over at once."""
         taken = {'twist': ([], [], []), 'twist_stamped': ([], [], [])}
-        for i, sub in enumerate(self._subs):
-            take, msg_type = sub.handle.take_message, sub.msg_type
+        for i, (take, msg_type) in enumerate(self._takes):
             got = take(msg_type, True)
             if got is None:
                 continue
@@ -313,10 +317,10 @@ class FleetNode(SpecNode):
         joints = enc.split(enc.joints, enc.joint_states(now, out.wheel_angles,
                                                         out.wheel_speeds, out.wheel_efforts))
         robots = range(len(odom)) if every else np.flatnonzero(finite).tolist()
-        odom_pubs, joint_pubs = self._odom_pubs, self._joint_pubs
+        send_odom, send_joints = self._send_odom, self._send_joints
         for i in robots:
-            odom_pubs[i].publish(odom[i])
-            joint_pubs[i].publish(joints[i])
+            send_odom[i](odom[i])
+            send_joints[i](joints[i])
         if self._tf_pub is not None and self.params['enable_odom_tf'] and every:
             self._tf_pub.publish(enc.transforms(now, out.pose))
         wanted = self._truth_wanted

@@ -47,9 +47,10 @@ def _run_one(context: Any, executor: Any, make_node: Any) -> Dict[str, Dict[int,
     node = make_node()
     rig = rclpy.create_node('rig', context=context)
     got: Dict[str, Dict[int, Any]] = {'odom': {}, 'joint_states': {}, 'ground_truth': {}}
-    subs = [rig.create_subscription(t, f'/site1/robot2/{topic}',
-                                    lambda m, topic=topic: got[topic].__setitem__(_stamp_ns(m), m),
-                                    10)
+
+    def keep(topic: str) -> Any:
+        return lambda msg: got[topic].__setitem__(_stamp_ns(msg), msg)
+    subs = [rig.create_subscription(t, f'/site1/robot2/{topic}', keep(topic), 10)
             for topic, t in (('odom', Odometry), ('joint_states', JointState),
                              ('ground_truth', Odometry))]
     clock = rig.create_publisher(Clock, '/clock', 10)
@@ -103,8 +104,8 @@ def test_fleet_messages_equal_base_node_messages(context: Any, executor: Any) ->
                 for name in ('position', 'velocity', 'effort'):
                     np.testing.assert_allclose(getattr(f, name), getattr(b, name), atol=1e-12)
             else:
-                assert (f.header.frame_id, f.child_frame_id) == (b.header.frame_id,
-                                                                  b.child_frame_id)
+                assert f.header.frame_id == b.header.frame_id
+                assert f.child_frame_id == b.child_frame_id
                 np.testing.assert_array_equal(f.pose.covariance, b.pose.covariance)
                 np.testing.assert_array_equal(f.twist.covariance, b.twist.covariance)
                 fp, bp = f.pose.pose, b.pose.pose
@@ -191,8 +192,8 @@ def test_namespaced_fleet_topics_frames_and_reset(context: Any, executor: Any) -
         cmd = ears.node.create_publisher(Twist, '/site1/beta/cmd_vel', 10)
         assert spin_until(executor, lambda: all(ears.odom.values()), timeout=30)
         alpha = ears.odom['/site1/alpha/odom'][-1]
-        assert (alpha.header.frame_id, alpha.child_frame_id) == ('site1/alpha/odom',
-                                                                  'site1/alpha/base_link')
+        assert alpha.header.frame_id == 'site1/alpha/odom'
+        assert alpha.child_frame_id == 'site1/alpha/base_link'
         assert (alpha.pose.pose.position.x, alpha.pose.pose.position.y) == (1.0, 2.0)
         msg = Twist()
         msg.linear.x = 1.0
@@ -230,8 +231,8 @@ def test_fifty_robots_two_driven_trace_their_circles(context: Any, executor: Any
                                                      tmp_path: Path) -> None:
     """Acceptance: 50 robots; robot7 and robot33 circle with R = v / omega, the rest stay."""
     names = [f'robot{i}' for i in range(1, 51)]
-    poses = [value for i in range(50) for value in (float(i % 10) * 3.0, float(i // 10) * 3.0,
-                                                     0.0)]
+    grid = [(float(i % 10) * 3.0, float(i // 10) * 3.0, 0.0) for i in range(50)]
+    poses = [value for pose in grid for value in pose]
     params = tmp_path / 'fleet.yaml'
     params.write_text('fleet_node:\n  ros__parameters:\n'
                       f'    robots: [{", ".join(names)}]\n'
