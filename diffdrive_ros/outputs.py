@@ -130,6 +130,7 @@ class MessageEncoder:
     def __init__(self, params: Mapping[str, Any], namespace: str = '/') -> None:
         """Build the fixed layouts."""
         frames = OutputFrames.from_params(params, namespace)
+        self.frames = frames
         self.odom_frame = frames.odom_frame
         self.base_frame = frames.base_frame
         self.odom = odometry_layout(frames)

@@ -268,13 +268,14 @@ def tick_times_ns(t0_ns: int, end_ns: int, rate: float) -> np.ndarray:
     return t0_ns + np.round(np.arange(count, dtype=np.float64) * period).astype(np.int64)
 
 
-def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: float
-                   ) -> Tuple[np.ndarray, Dict[str, np.ndarray]]:
+def command_span(config: BaseConfig, cmds: Commands, bag_end_ns: int,
+                 rate: float) -> Tuple[int, int, int, Optional[int]]:
     """
-    Simulate the whole bag at once; return the tick times (ns) and :func:`simulate`'s arrays.
+    Return when the ticks of a command stream start and end, ns: ``(t0, end, tail, rest)``.
 
-    Times are passed to the core in seconds relative to the first command, computed from
-    integer nanoseconds, so long bags keep full resolution.
+    ``t0`` is the first command, ``end`` the bag's last message on the commands' clock,
+    ``tail`` the extra time until the base is at rest (plus two ticks), ``rest`` that moment
+    (None if it never rests).
     """
     t0 = int(cmds.time_ns.min())
     last_cmd = int(cmds.time_ns.max())
@@ -285,17 +286,30 @@ def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: fl
     rest = _rest_tail_ns(config, cmds, last_cmd)
     margin = int(2 * NS_PER_S / rate)
     tail = 0 if rest is None else max(0, rest + margin - end)
+    return t0, end, tail, rest
+
+
+def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: float
+                   ) -> Tuple[np.ndarray, Dict[str, np.ndarray]]:
+    """
+    Simulate the whole bag at once; return the tick times (ns) and :func:`simulate`'s arrays.
+
+    Times are passed to the core in seconds relative to the first command, computed from
+    integer nanoseconds, so long bags keep full resolution.
+    """
+    t0, end, tail, rest = command_span(config, cmds, bag_end_ns, rate)
     rel_cmd = (cmds.time_ns - t0) * 1e-9
     for attempt in range(_MAX_TAIL_DOUBLINGS + 1):
         ticks = tick_times_ns(t0, end + tail, rate)
         out = simulate(config, rel_cmd, cmds.v, cmds.omega, (ticks - t0) * 1e-9)
-        if rest is None or config.model == 'kinematic' or _at_rest(out):
+        if rest is None or config.model == 'kinematic' or at_rest(out):
             break
         tail = 2 * tail + int(NS_PER_S)
     return ticks, out
 
 
-def _at_rest(out: Mapping[str, np.ndarray]) -> bool:
+def at_rest(out: Mapping[str, np.ndarray]) -> bool:
+    """Return True if the last tick of :func:`simulate`'s arrays is at rest."""
     return all(abs(float(out[k][-1])) < _REST for k in ('v', 'omega', 'true_v', 'true_omega'))
 
 
@@ -468,17 +482,7 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
     """
     values = resolve(BASE_PARAMS, {}) if params is None else params
     config = base_config(values)
-    out_path = Path(output)
-    in_path = Path(bag_path)
-    if out_path.exists():
-        if not overwrite:
-            raise BagError(f'{out_path}: output exists (use --overwrite to replace it)')
-        if in_path.exists() and (out_path.resolve() == in_path.resolve()
-                                 or out_path.resolve() in in_path.resolve().parents):
-            raise BagError(f'{out_path}: output would replace the input bag')
-    if compression not in COMPRESSIONS:
-        raise BagError(f"{out_path}: compression '{compression}' is not one of "
-                       f"{', '.join(COMPRESSIONS)}")
+    out_path, in_path = check_output(bag_path, output, overwrite, compression)
     notes: List[str] = []
 
     def note(text: str) -> None:
@@ -522,6 +526,30 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
                         int(ticks[-1]), distance, final, lost, written, notes)
 
 
+def check_output(bag_path: str, output: str, overwrite: bool,
+                 compression: str) -> Tuple[Path, Path]:
+    """
+    Return the output and input paths, checked.
+
+    An existing output is replaced only with ``overwrite`` and never when it is the input;
+    the compression must be known.
+
+    :raises BagError: naming the output and the problem.
+    """
+    out_path = Path(output)
+    in_path = Path(bag_path)
+    if out_path.exists():
+        if not overwrite:
+            raise BagError(f'{out_path}: output exists (use --overwrite to replace it)')
+        if in_path.exists() and (out_path.resolve() == in_path.resolve()
+                                 or out_path.resolve() in in_path.resolve().parents):
+            raise BagError(f'{out_path}: output would replace the input bag')
+    if compression not in COMPRESSIONS:
+        raise BagError(f"{out_path}: compression '{compression}' is not one of "
+                       f"{', '.join(COMPRESSIONS)}")
+    return out_path, in_path
+
+
 # --------------------------------------------------------------------------- CLI
 
 def build_parser() -> ArgumentParser:
@@ -535,8 +563,11 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('-o', '--output', required=True,
                         help='output bag directory; for many bags, the directory that '
                         'receives one output bag per input, named as the input')
-    parser.add_argument('--topic', default='cmd_vel',
-                        help='command topic, Twist or TwistStamped (default cmd_vel)')
+    parser.add_argument('--topic', action='append', metavar='TOPIC',
+                        help='command topic, Twist or TwistStamped (default cmd_vel); for one '
+                        "bag, a glob such as '/robot*/cmd_vel', or --topic given several "
+                        'times, replays a fleet: <ns>/odom, <ns>/joint_states per robot and '
+                        'one /tf')
     parser.add_argument('--params-file', metavar='FILE',
                         help="base_node parameter YAML (entries for base_node or '/**')")
     parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME:=VALUE',
@@ -575,10 +606,31 @@ def _main(argv: Optional[List[str]]) -> int:
         values = load_parameters(args.params_file, args.param)
     except ParameterError as err:
         fail(PROG, str(err))
+    topics = args.topic or ['cmd_vel']
+    fleet = len(topics) > 1 or any(c in topics[0] for c in '*?[')
     if not batch.single_bag(args.bags):
+        if fleet:
+            fail(PROG, f'--topic {" --topic ".join(topics)}: a fleet replay takes one bag, '
+                 f'got {len(args.bags)} inputs')
+        args.topic = topics[0]
         return _main_many(args, values)
+    if fleet:
+        from diffdrive_ros.tools.fleet_replay import fleet_replay
+
+        try:
+            result = fleet_replay(args.bags[0], args.output, topics=topics, params=values,
+                                  strict=args.strict, overwrite=args.overwrite,
+                                  compression=args.compression, chunk_crc=args.chunk_crc,
+                                  ground_truth=args.ground_truth,
+                                  warn=lambda text: sys.stderr.write(
+                                      f'{PROG}: warning: {text}\n'))
+        except ParameterError as err:
+            fail(PROG, str(err))
+        if not args.quiet:
+            print(result.summary())
+        return 0
     try:
-        result = replay(args.bags[0], args.output, topic=args.topic, params=values,
+        result = replay(args.bags[0], args.output, topic=topics[0], params=values,
                         strict=args.strict, overwrite=args.overwrite,
                         compression=args.compression, chunk_crc=args.chunk_crc,
                         ground_truth=args.ground_truth,
