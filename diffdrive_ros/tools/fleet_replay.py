@@ -1,5 +1,5 @@
 """
-``replay BAG -o OUT --topic '/robot*/cmd_vel'``: many robots' commands of one bag, replayed at once.
+``replay BAG -o OUT --topic '/robot*/cmd_vel'``: the commands of many robots, replayed at once.
 
 Every command topic matched by a glob (or named by ``--topic`` given several times) is one robot,
 in the namespace of its topic (``/robot3/cmd_vel`` is robot ``robot3``). All robots share one
@@ -51,7 +51,7 @@ class Robot:
 
     @property
     def name(self) -> str:
-        """Return the robot name (its namespace without the leading slash)."""
+        """Return the robot's name: its namespace without the leading slash."""
         return self.namespace.strip('/')
 
 
