@@ -24,7 +24,7 @@ TF2_ENV := AMENT_PREFIX_PATH=$(TF2_PREFIX):$(abspath $(VENV)) \
 	PYTHONPATH=$(TF2_PREFIX)/lib/python3.11/site-packages$${PYTHONPATH:+:$$PYTHONPATH} \
 	LD_LIBRARY_PATH=$(TF2_PREFIX)/lib:$(abspath $(VENV))/lib$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}
 
-.PHONY: venv tf2_msgs tf2-env test test-fast demo calibration-demo rviz-view bench lint clean
+.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet calibration-demo rviz-view bench lint clean
 
 venv: $(STAMP)
 
@@ -57,6 +57,9 @@ test-fast: $(STAMP) $(TF2_STAMP)
 demo: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/demo --out out/demo
 
+demo-fleet: $(STAMP) $(TF2_STAMP)
+	$(TF2_ENV) $(BIN)/demo --fleet 12 --out out/demo-fleet
+
 calibration-demo: $(STAMP)
 	$(BIN)/calibration_demo --out out/calibration
 
@@ -70,6 +73,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/feedforward.py
 	$(BIN)/python bench/replay.py
 	$(BIN)/python bench/batch.py
+	$(BIN)/python bench/fleet.py
 
 lint: $(STAMP)
 	$(BIN)/python -m pytest test/test_lint.py -q -p no:cacheprovider

@@ -234,9 +234,10 @@ class Monitor:
 
     :param domain_env: the environment with the run's ROS settings (applied to this process
         before rclpy starts).
+    :param namespace: where the watched topics are (``/robot3`` in a fleet).
     """
 
-    def __init__(self, domain_env: Dict[str, str]) -> None:
+    def __init__(self, domain_env: Dict[str, str], namespace: Optional[str] = None) -> None:
         """Start rclpy on a private context and subscribe to odom and cmd_vel."""
         for key in ('FASTDDS_BUILTIN_TRANSPORTS', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
                     'ROS_DOMAIN_ID', 'AMENT_PREFIX_PATH'):
@@ -249,7 +250,8 @@ class Monitor:
         self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('demo_monitor', context=self.context)
+        self.node = rclpy.create_node('demo_monitor', context=self.context,
+                                      namespace=namespace)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.counts = {'odom': 0, 'cmd_vel': 0, 'reference_pose': 0}
@@ -567,10 +569,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--feedback-from', default='ground_truth',
                         choices=('ground_truth', 'odom'),
                         help='the pose topic the tracking feedback closes on')
+    parser.add_argument('--fleet', type=int, nargs='?', const=12, default=None, metavar='N',
+                        help='the fleet demo instead: N robots (default 12) each tracking a '
+                        'circle, in fleet_node + one controllers process + record')
     args = parser.parse_args(argv)
+    if args.fleet is not None and not 1 <= args.fleet <= 200:
+        parser.error(f'--fleet must be 1 to 200 robots, got {args.fleet}')
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         parser.error(f'--duration must be a positive number of seconds, got {args.duration}')
     signal.signal(signal.SIGTERM, _interrupt)
+    if args.fleet is not None:
+        from diffdrive_ros.tools.fleet_demo import run_fleet
+
+        return run_fleet(args)
     return run(args)
 
 

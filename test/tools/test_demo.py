@@ -120,3 +120,32 @@ def test_a_child_that_dies_fails_the_named_step(tmp_path: Path) -> None:
     assert 'step "start base_node" failed: base_node exited with code' in result.stderr
     assert 'wheel_radius' in result.stderr  # the tail of base_node's log
     assert 'Traceback' not in result.stderr
+
+
+@pytest.fixture(scope='module')
+def fleet_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    """Run ``demo --fleet 3`` once for the module's fleet tests."""
+    out = tmp_path_factory.mktemp('demo_fleet') / 'out'
+    exe = Path(sys.executable).parent / 'demo'
+    result = subprocess.run([str(exe), '--fleet', '3', '--out', str(out), '--duration', '6'],
+                            capture_output=True, text=True, env=ros_env(), timeout=240)
+    return out, result
+
+
+def test_fleet_demo_three_processes_every_robot_tracks(fleet_run: tuple) -> None:
+    """demo --fleet 3: fleet_node, one controllers process and record; each robot closes in.
+
+    Each robot starts 0.15 m outside its circle and the reference waits 1 s, so a working loop
+    brings the final error well under the start offset within the 6 s.
+    """
+    out, result = fleet_run
+    assert result.returncode == 0, result.stderr
+    assert 'exit codes: record 0, fleet_node 0, controllers 0' in result.stdout
+    for name in ('robot1', 'robot2', 'robot3'):
+        final = _number(rf'{name}\s+cross-track RMS [0-9.]+ m, final ([0-9.]+) m', result.stdout)
+        assert final < 0.05, name
+    assert_png(out / 'fleet.png')
+    from diffdrive_ros.bag.reader import BagReader
+
+    with BagReader(out / 'bag') as bag:
+        assert {'/robot3/odom', '/robot3/cmd_vel', '/robot1/reference_path'} <= set(bag.topics)
