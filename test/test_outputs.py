@@ -1,9 +1,9 @@
 """Tests of outputs.py: the base's messages as CDR records, for many ticks or many robots."""
 
-from diffdrive_ros.bag.cdr import decode
 from diffdrive_ros.outputs import EncodedRecords, FleetEncoder, MessageEncoder
 from diffdrive_ros.params import BASE_PARAMS, resolve
 import numpy as np
+from rosbags.typesys import get_typestore, Stores
 
 
 def test_encoded_records_equal_encode_many() -> None:
@@ -43,11 +43,13 @@ def test_fleet_records_equal_each_robot_encoded_alone() -> None:
                                         truth=True).tobytes()
         assert joints[i] == one.joint_states(stamps, angles[i:i + 1], speeds[i:i + 1],
                                              efforts[i:i + 1]).tobytes()
-    tf = decode('tf2_msgs/msg/TFMessage', fleet.transforms(stamp, pose))['transforms']
-    assert [t['child_frame_id'] for t in tf] == ['a/base_link', 'robot9/base_link',
-                                                 'robot10/base_link', 'site1/robot100/base_link']
-    assert [t['header']['frame_id'] for t in tf][3] == 'site1/robot100/odom'
-    np.testing.assert_array_equal([t['transform']['translation']['x'] for t in tf], pose[:, 0])
-    assert {t['header']['stamp']['nanosec'] for t in tf} == {stamp % 10**9}
-    np.testing.assert_allclose([t['transform']['rotation']['z'] for t in tf],
+    # tf2_msgs is not installed here: rosbags' Jazzy type store decodes it
+    tf = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(
+        fleet.transforms(stamp, pose), 'tf2_msgs/msg/TFMessage').transforms
+    assert [t.child_frame_id for t in tf] == ['a/base_link', 'robot9/base_link',
+                                              'robot10/base_link', 'site1/robot100/base_link']
+    assert [t.header.frame_id for t in tf][3] == 'site1/robot100/odom'
+    np.testing.assert_array_equal([t.transform.translation.x for t in tf], pose[:, 0])
+    assert {t.header.stamp.nanosec for t in tf} == {stamp % 10**9}
+    np.testing.assert_allclose([t.transform.rotation.z for t in tf],
                                np.sin(pose[:, 2] / 2), rtol=0, atol=0)

@@ -1,14 +1,15 @@
 """Tests of fleet replay: ``replay BAG --topic '/robot*/cmd_vel'`` equals each robot alone."""
 
 from pathlib import Path
-from typing import Dict, List
+from typing import Any, List
 
-from diffdrive_ros.bag.cdr import decode, FixedLayout
+from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.fleet import robot_seed
 import numpy as np
 import pytest
+from rosbags.typesys import get_typestore, Stores
 from tools.test_replay import NS, odometry, run_replay, START_NS
 
 ROBOTS = ('robot1', 'robot2', 'robot3')
@@ -39,9 +40,12 @@ def _joints(path: Path, topic: str) -> np.ndarray:
     return np.array(rows)
 
 
-def _tf(path: Path) -> List[Dict]:
+def _tf(path: Path) -> List[Any]:
+    """Return the /tf messages (tf2_msgs is not installed here: rosbags decodes them)."""
+    store = get_typestore(Stores.ROS2_JAZZY)
     with BagReader(path) as bag:
-        return [decode('tf2_msgs/msg/TFMessage', msg.data) for msg in bag.messages(['/tf'])]
+        return [store.deserialize_cdr(msg.data, 'tf2_msgs/msg/TFMessage')
+                for msg in bag.messages(['/tf'])]
 
 
 def test_fleet_replay_equals_each_robot_alone(tmp_path: Path,
@@ -79,11 +83,11 @@ def test_fleet_replay_equals_each_robot_alone(tmp_path: Path,
         np.testing.assert_array_equal(mine['stamp'], stamps)  # one timeline for all
     tf = _tf(fleet)
     assert len(tf) == len(stamps)
-    last = tf[-1]['transforms']
-    assert [t['child_frame_id'] for t in last] == [f'{n}/base_link' for n in ROBOTS]
-    assert [t['header']['frame_id'] for t in last] == [f'{n}/odom' for n in ROBOTS]
+    last = tf[-1].transforms
+    assert [t.child_frame_id for t in last] == [f'{n}/base_link' for n in ROBOTS]
+    assert [t.header.frame_id for t in last] == [f'{n}/odom' for n in ROBOTS]
     x3 = odometry(fleet, '/robot3/odom')['x']
-    assert [m['transforms'][2]['transform']['translation']['x'] for m in tf] == list(x3)
+    assert [m.transforms[2].transform.translation.x for m in tf] == list(x3)
 
 
 def test_repeated_topics_equal_the_glob(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
