@@ -25,7 +25,7 @@ FLEET_OWN_PARAMS: Tuple[ParamSpec, ...] = (
               'frame prefix).', read_only=True),
     ParamSpec('initial_poses', [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 2.0, 0.0],
               'Start poses, x, y, yaw per robot in robots order (3 values each); '
-              '<name>/reset_odometry returns there.', read_only=True),
+              "each robot's reset_odometry returns there.", read_only=True),
 )
 
 #: Every parameter of ``fleet_node``, declared once each.

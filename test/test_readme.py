@@ -11,6 +11,7 @@ import re
 from typing import Dict
 
 from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.fleet import FLEET_OWN_PARAMS
 from diffdrive_ros.params.spec import format_value
 from diffdrive_ros.params.tables import markdown_table
 from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
@@ -61,7 +62,23 @@ def test_every_declared_parameter_is_in_the_readme_with_its_default(
     assert not wrong, f'README defaults differ from the declared ones: {wrong}'
 
 
-@pytest.mark.parametrize('specs', [BASE_PARAMS, TRAJECTORY_PARAMS])
+def test_fleet_node_parameters_are_its_table_plus_the_base_table(context: object) -> None:
+    """fleet_node declares its own table's parameters and every base one but initial_pose."""
+    from diffdrive_ros.nodes.fleet_node import FleetNode
+
+    node = FleetNode(context=context)
+    try:
+        declared = _declared(node)
+    finally:
+        node.destroy_node()
+    documented = {**_readme_defaults('base'), **_readme_defaults('fleet')}
+    del documented['initial_pose']
+    assert set(declared) == set(documented)
+    wrong = {n: (declared[n], documented[n]) for n in declared if declared[n] != documented[n]}
+    assert not wrong, f'README defaults differ from the declared ones: {wrong}'
+
+
+@pytest.mark.parametrize('specs', [BASE_PARAMS, TRAJECTORY_PARAMS, FLEET_OWN_PARAMS])
 def test_parameter_tables_are_the_generated_ones(specs: tuple) -> None:
     """The README tables are exactly what ``markdown_table`` renders (ranges, units, meaning)."""
     assert markdown_table(specs) in README
