@@ -29,8 +29,8 @@ import time
 from typing import Any, Dict, List
 
 
-def _spin_measured(node: Any, executor: Any, ticks: Any, warmup: float, duration: float
-                   ) -> Dict[str, float]:
+def spin_measured(node: Any, executor: Any, ticks: Any, warmup: float,
+                  duration: float) -> Dict[str, float]:
     """Spin ``node``; measure CPU and ticks over ``duration`` s after ``warmup`` s."""
     executor.add_node(node)
     start = time.monotonic() + warmup
@@ -66,7 +66,7 @@ def child(kind: str, rate: float, namespace: str, warmup: float, duration: float
 
         node = CountingBase(namespace=namespace,
                             parameter_overrides=[Parameter('publish_rate', value=rate)])
-        result = _spin_measured(node, executor, lambda: node.count, warmup, duration)
+        result = spin_measured(node, executor, lambda: node.count, warmup, duration)
     else:
         from diffdrive_ros.nodes.common import RELIABLE_10, stamp_from_ns
         from nav_msgs.msg import Odometry
@@ -94,7 +94,7 @@ def child(kind: str, rate: float, namespace: str, warmup: float, duration: float
             joint_pub.publish(joints)
 
         node.create_timer(1.0 / rate, tick)
-        result = _spin_measured(node, executor, lambda: counter[0], warmup, duration)
+        result = spin_measured(node, executor, lambda: counter[0], warmup, duration)
     print(json.dumps(result), flush=True)
     executor.shutdown()
     node.destroy_node()

@@ -31,27 +31,14 @@ import tempfile
 import time
 from typing import Any, Dict, List, Tuple
 
+from base_node import spin_measured  # bench/ is on the path when a bench script runs
+
 CASES = ('1@50', '10@50', '100@50', '1000@10', '1000@50')
 CMD_RATE = 10.0
 
 
 def _names(n: int) -> List[str]:
     return [f'robot{i}' for i in range(1, n + 1)]
-
-
-def _spin_measured(node: Any, executor: Any, ticks: Any, warmup: float,
-                   duration: float) -> Dict[str, float]:
-    """Spin ``node``; measure CPU and ticks over ``duration`` s after ``warmup`` s."""
-    executor.add_node(node)
-    start = time.monotonic() + warmup
-    end = start + duration
-    while time.monotonic() < start:
-        executor.spin_once(timeout_sec=0.05)
-    t0, cpu0, n0 = time.monotonic(), time.process_time(), ticks()
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.05)
-    t1, cpu1, n1 = time.monotonic(), time.process_time(), ticks()
-    return {'start': t0, 'end': t1, 'cpu': cpu1 - cpu0, 'ticks': n1 - n0}
 
 
 def child(kind: str, n: int, rate: float, params_file: str, warmup: float,
@@ -76,7 +63,7 @@ def child(kind: str, n: int, rate: float, params_file: str, warmup: float,
 
         node = CountingFleet()
         sys.stderr.write('child ready\n')
-        result = _spin_measured(node, executor, lambda: node.count, warmup, duration)
+        result = spin_measured(node, executor, lambda: node.count, warmup, duration)
     else:
         from diffdrive_ros.nodes.common import RELIABLE_10, stamp_from_ns
         from geometry_msgs.msg import Twist
@@ -113,7 +100,7 @@ def child(kind: str, n: int, rate: float, params_file: str, warmup: float,
 
         node.create_timer(1.0 / rate, tick)
         sys.stderr.write('child ready\n')
-        result = _spin_measured(node, executor, lambda: count[0], warmup, duration)
+        result = spin_measured(node, executor, lambda: count[0], warmup, duration)
     print(json.dumps(result), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()

@@ -15,7 +15,7 @@ lengths are fixed (Odometry, JointState, TFMessage) into one numpy array at once
 """
 
 import struct
-from typing import Any, Dict, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg
 import numpy as np
@@ -287,7 +287,7 @@ class ScatterLayout:
             self._leaves[name] = (index, np.dtype(dtype), k)
 
     @classmethod
-    def concat(cls, layouts: 'List[FixedLayout]') -> 'ScatterLayout':
+    def concat(cls, layouts: List[FixedLayout]) -> 'ScatterLayout':
         """
         Lay N messages of one type back to back; every leaf of the first must be in all.
 
@@ -307,7 +307,7 @@ class ScatterLayout:
         return cls(b''.join(layout.template for layout in layouts), leaves, starts)
 
     @classmethod
-    def repeated(cls, layout: 'FixedLayout', pattern: str, count: int) -> 'ScatterLayout':
+    def repeated(cls, layout: FixedLayout, pattern: str, count: int) -> 'ScatterLayout':
         """
         Address the ``count`` repeated parts of one message, e.g. ``transforms[{}].``.
 

@@ -312,7 +312,41 @@ class Run:
         self.children: List[Child] = []
         self.step = STEPS[0]
         self.monitor: Optional[Monitor] = None
+        self.lock: Optional[IO[str]] = None
+        self.code = 0
         self._t0 = time.monotonic()
+
+    def __enter__(self) -> 'Run':
+        """Start the steps; leaving the block always stops the children."""
+        return self
+
+    def __exit__(self, kind: Any, err: Any, trace: Any) -> bool:
+        """
+        Stop everything; a failed step becomes one line and code 1, Ctrl-C code 130.
+
+        :returns: True when the exception was handled here (its code is in :attr:`code`).
+        """
+        try:
+            if isinstance(err, DemoError):
+                self.stream.flush()
+                print(f'demo: step "{err.step}" failed: {err}', file=sys.stderr)
+                child = next((c for c in self.children if c.log == err.log), None)
+                if child is not None and child.tail():
+                    print(f'  last lines of {child.log}:\n{child.tail()}', file=sys.stderr)
+                self.code = 1
+                return True
+            if isinstance(err, KeyboardInterrupt):
+                print(f'\ndemo: interrupted during step "{self.step}"; stopping',
+                      file=sys.stderr)
+                self.code = 130
+                return True
+            return False
+        finally:
+            self.stop_all()
+            if self.monitor is not None:
+                self.monitor.close()
+            if self.lock is not None:
+                self.lock.close()
 
     def say(self, text: str) -> None:
         """Print one progress line, with the elapsed time."""
@@ -443,8 +477,7 @@ def run(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
     """
     out = Path(args.out)
     r = Run(out, stream)
-    lock = None
-    try:
+    with r:
         r.begin('config', f'configuration and output directory {out}')
         config_dir = find_config('demo.yaml').parent if args.config is None else None
         demo_yaml = Path(args.config) if args.config else config_dir / 'demo.yaml'
@@ -455,7 +488,7 @@ def run(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         start_delay, lap = lap_time(traj_files)
         duration = args.duration if args.duration is not None else lap
         exe = {n: str(executable(n)) for n in ('base_node', 'trajectory_node', 'record')}
-        env, lock = ros_environment()
+        env, r.lock = ros_environment()
         out.mkdir(parents=True, exist_ok=True)
         bag, logs = _clear_previous(out)
         r.say(f'  config {demo_yaml}, ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, '
@@ -528,23 +561,7 @@ def run(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         table, _ = results_table(series, [bag, out / 'trajectory.png', out / 'tracking.png'])
         stream.write(f'\ndemo results\n{table}\n')
         stream.flush()
-        return 0
-    except DemoError as err:
-        stream.flush()
-        print(f'demo: step "{err.step}" failed: {err}', file=sys.stderr)
-        child = next((c for c in r.children if c.log == err.log), None)
-        if child is not None and child.tail():
-            print(f'  last lines of {child.log}:\n{child.tail()}', file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f'\ndemo: interrupted during step "{r.step}"; stopping', file=sys.stderr)
-        return 130
-    finally:
-        r.stop_all()
-        if r.monitor is not None:
-            r.monitor.close()
-        if lock is not None:
-            lock.close()
+    return r.code
 
 
 def _interrupt(signum: int, frame: Any) -> None:

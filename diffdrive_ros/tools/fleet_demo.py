@@ -168,13 +168,12 @@ def run_fleet(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
     count = args.fleet
     out = Path(args.out)
     r = Run(out, stream)
-    lock = None
-    try:
+    with r:
         r.begin('config', f'{count} robots; output directory {out}')
         lap = 2.0 * math.pi / ANGULAR_RATE
         duration = args.duration if args.duration is not None else lap + START_DELAY
         exe = {n: str(executable(n)) for n in ('fleet_node', 'record')}
-        env, lock = ros_environment()
+        env, r.lock = ros_environment()
         out.mkdir(parents=True, exist_ok=True)
         bag, logs = _clear_previous(out)
         (out / 'fleet.png').unlink(missing_ok=True)
@@ -188,8 +187,8 @@ def run_fleet(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         r.wait_for('the first odom of the last robot', lambda: r.monitor.counts['odom'] > 0)
 
         r.begin('start record', f'starting record into {bag}')
-        topics = [f'/{n}/{t}' for n in names(count) for t in ('odom', 'cmd_vel',
-                                                               'reference_path')]
+        topics = [f'/{n}/{t}' for n in names(count)
+                  for t in ('odom', 'cmd_vel', 'reference_path')]
         r.children.append(start('record', [exe['record'], '-o', str(bag), *topics], env, logs))
         r.wait_for('record to subscribe to the last robot',
                    lambda: r.monitor.subscribers('odom') >= 1
@@ -227,20 +226,7 @@ def run_fleet(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         stream.write('\nfleet demo results (processes: fleet_node, controllers, record)\n'
                      + '\n'.join(rows) + f'\n  written  {bag}, {out / "fleet.png"}\n')
         stream.flush()
-        return 0
-    except DemoError as err:
-        stream.flush()
-        print(f'demo: step "{err.step}" failed: {err}', file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f'\ndemo: interrupted during step "{r.step}"; stopping', file=sys.stderr)
-        return 130
-    finally:
-        r.stop_all()
-        if r.monitor is not None:
-            r.monitor.close()
-        if lock is not None:
-            lock.close()
+    return r.code
 
 
 if __name__ == '__main__':

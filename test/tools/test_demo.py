@@ -133,10 +133,12 @@ def fleet_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
 
 
 def test_fleet_demo_three_processes_every_robot_tracks(fleet_run: tuple) -> None:
-    """demo --fleet 3: fleet_node, one controllers process and record; each robot closes in.
+    """
+    Run demo --fleet 3 in three processes; each robot closes onto its circle.
 
-    Each robot starts 0.15 m outside its circle and the reference waits 1 s, so a working loop
-    brings the final error well under the start offset within the 6 s.
+    The processes are fleet_node, one controllers process and record. Each robot starts
+    0.15 m outside its circle and the reference waits 1 s, so a working loop brings the final
+    error well under the start offset within the 6 s.
     """
     out, result = fleet_run
     assert result.returncode == 0, result.stderr
