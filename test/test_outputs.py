@@ -1,7 +1,8 @@
 """Tests of outputs.py: the base's messages as CDR records, for many ticks or many robots."""
 
 from diffdrive_ros.outputs import EncodedRecords, FleetEncoder, MessageEncoder
-from diffdrive_ros.params import BASE_PARAMS, resolve
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.spec import resolve
 import numpy as np
 from rosbags.typesys import get_typestore, Stores
 

@@ -62,6 +62,7 @@ def test_every_declared_parameter_is_in_the_readme_with_its_default(
     assert not wrong, f'README defaults differ from the declared ones: {wrong}'
 
 
+@pytest.mark.ros
 def test_fleet_node_parameters_are_its_table_plus_the_base_table(context: object) -> None:
     """fleet_node declares its own table's parameters and every base one but initial_pose."""
     from diffdrive_ros.nodes.fleet_node import FleetNode

@@ -76,7 +76,7 @@ from typing import Any, Optional, Tuple, Union
 
 import numpy as np
 
-from .geometry import wrap_angle_float
+from .geometry import wrap_angle, wrap_angle_float
 from .kinematics import Geometry, inverse
 
 ArrayLike = Union[float, np.ndarray]
@@ -728,8 +728,6 @@ class DynamicFleetPlant:
         :returns: a :class:`PlantStep` of arrays: pose ``(N, 3)``, v and omega ``(N,)``,
             wheel_travel and torques ``(N, 2)`` ``[left, right]``.
         """
-        from diffdrive_ros.core.integrators import wrap_angle
-
         body, h, limit = self._body, self._h, self._max_torque
         tick_slack = 1e-9 * h
         modes = self._modes

@@ -24,14 +24,15 @@ import math
 from typing import Any, Optional, Sequence
 import zlib
 
-from diffdrive_ros.core.base import BaseConfig, make_plant, StepOutput
-from diffdrive_ros.core.dynamics import DynamicFleetPlant
-from diffdrive_ros.core.integrators import INTEGRATORS
-from diffdrive_ros.core.kinematics import forward, inverse, saturate
-from diffdrive_ros.core.limits import limit
-from diffdrive_ros.core.noise import noise_keys, normal_pairs
 import numpy as np
 from numpy.typing import ArrayLike
+
+from .base import BaseConfig, make_plant, StepOutput
+from .dynamics import DynamicFleetPlant
+from .integrators import INTEGRATORS
+from .kinematics import forward, inverse, saturate
+from .limits import limit
+from .noise import noise_keys, normal_pairs
 
 _SEED_RANGE = 2 ** 31
 

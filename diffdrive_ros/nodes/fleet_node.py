@@ -31,12 +31,12 @@ Robot ``name`` draws its noise from seed ``(seed + crc32(name)) mod 2**31``
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.bag.cdr import CdrError, twist_records
-from diffdrive_ros.core.base import BaseConfig, StepOutput
+from diffdrive_ros.core.base import StepOutput
 from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
-from diffdrive_ros.fleet_params import base_values, fleet_layout, FLEET_PARAMS
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode
 from diffdrive_ros.outputs import FleetEncoder
-from diffdrive_ros.params import ParameterError
+from diffdrive_ros.params.base import base_config
+from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -88,7 +88,7 @@ class FleetNode(SpecNode):
         p = self.params
         self.robots, poses = fleet_layout(p)
         n = len(self.robots)
-        self.simulator = FleetSimulator(BaseConfig.from_params(base_values(p)), poses,
+        self.simulator = FleetSimulator(base_config(base_values(p)), poses,
                                         [robot_seed(p['seed'], name) for name in self.robots])
         self.namespaces = [_join(self.get_namespace(), name) for name in self.robots]
         self.commands_handled = 0
@@ -157,18 +157,13 @@ class FleetNode(SpecNode):
 
     def check_parameters(self, values: Mapping[str, Any]) -> None:
         """
-        Check the robot list and that the base parameters make a valid :class:`BaseConfig`.
+        Check the robot list and that the base parameters make a valid config.
 
         :param values: every parameter's typed value.
         :raises ParameterError: naming what is wrong.
         """
         fleet_layout(values)
-        try:
-            BaseConfig.from_params(base_values(values))
-        except ParameterError:
-            raise
-        except ValueError as err:
-            raise ParameterError('base configuration', '', str(err)) from None
+        base_config(base_values(values))
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
         """
@@ -176,7 +171,7 @@ class FleetNode(SpecNode):
 
         :param changed: the changed parameters.
         """
-        self.simulator.reconfigure(BaseConfig.from_params(base_values(self.params)))
+        self.simulator.reconfigure(base_config(base_values(self.params)))
         if _LABELS & set(changed):
             self._encoder = FleetEncoder(self.params, self.namespaces)
         self.get_logger().info('parameters changed: ' + ', '.join(

@@ -16,7 +16,7 @@ A robot replayed alone (``--topic /robot3/cmd_vel -p seed:=<its seed>``) gets th
 numbers on the ticks both runs have when its commands start with the fleet's.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import fnmatch
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
@@ -126,8 +126,7 @@ def _simulate_all(config: BaseConfig, values: Mapping[str, Any], robots: List[Ro
     end = max(s[1] for s in spans)
     tail = max(max(0, s[1] + s[2] - end) for s in spans)
     moving = any(s[3] is not None for s in spans)
-    configs = [BaseConfig(**{**config.__dict__, 'seed': robot_seed(values['seed'], r.name)})
-               for r in robots]
+    configs = [replace(config, seed=robot_seed(values['seed'], r.name)) for r in robots]
     for _ in range(_MAX_TAIL_DOUBLINGS + 1):
         ticks = tick_times_ns(t0, end + tail, rate)
         rel = (ticks - t0) * 1e-9

@@ -1,5 +1,6 @@
 """Tests of core/fleet.py: N robots as arrays equal N independent BaseSimulator runs."""
 
+from dataclasses import replace
 import math
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator
@@ -29,10 +30,10 @@ def _run(config: BaseConfig, n: int = 7, ticks: int = 150, seed: int = 1):
     poses = rng.uniform(-3, 3, (n, 3))
     seeds = [robot_seed(5, f'robot{i}') for i in range(n)]
     fleet = FleetSimulator(config, poses, seeds)
-    singles = [BaseSimulator(BaseConfig(**{**config.__dict__, 'initial_pose': tuple(p),
-                                           'seed': s})) for p, s in zip(poses, seeds)]
+    singles = [BaseSimulator(replace(config, initial_pose=tuple(p), seed=s))
+               for p, s in zip(poses, seeds)]
     t, worst = 10.0, 0.0
-    changed = BaseConfig(**{**config.__dict__, 'mass': 14.0, 'max_wheel_speed': 18.0})
+    changed = replace(config, mass=14.0, max_wheel_speed=18.0)
     for k in range(ticks):
         dt = 0.0 if k == 0 else float(rng.uniform(0.008, 0.03))
         t += dt
@@ -52,9 +53,8 @@ def _run(config: BaseConfig, n: int = 7, ticks: int = 150, seed: int = 1):
         if k == 90:
             fleet.reconfigure(changed)
             for s in singles:
-                s.reconfigure(BaseConfig(**{**changed.__dict__,
-                                            'initial_pose': s.config.initial_pose,
-                                            'seed': s.config.seed}))
+                s.reconfigure(replace(changed, initial_pose=s.config.initial_pose,
+                                      seed=s.config.seed))
         out = fleet.step(t, dt)
         for i, single in enumerate(singles):
             one = single.step(t, dt)

@@ -16,8 +16,8 @@ import time
 from typing import Any, Dict, List, Sequence
 
 from diffdrive_ros.core.fleet import robot_seed
+from diffdrive_ros.core.geometry import quaternion_to_yaw
 from diffdrive_ros.nodes.base_node import BaseNode
-from diffdrive_ros.nodes.common import quaternion_to_yaw
 from diffdrive_ros.nodes.fleet_node import FleetNode
 from geometry_msgs.msg import Twist, TwistStamped
 from helpers import drive_clock, ros_env, spin_until
@@ -31,6 +31,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 NS = 1_000_000_000
+pytestmark = pytest.mark.ros
 FLEET_NODE = str(Path(sys.executable).parent / 'fleet_node')  # the venv's console script
 T0 = 100 * NS
 SHARED = {'cmd_vel_type': 'twist_stamped', 'model': 'dynamic', 'encoder_noise_stddev': 0.002,
@@ -227,6 +228,7 @@ def _fit_circle(points: np.ndarray) -> tuple:
     return centre, float(np.sqrt(centre @ centre - f))
 
 
+@pytest.mark.slow
 def test_fifty_robots_two_driven_trace_their_circles(context: Any, executor: Any,
                                                      tmp_path: Path) -> None:
     """Acceptance: 50 robots; robot7 and robot33 circle with R = v / omega, the rest stay."""
@@ -286,6 +288,7 @@ def test_fifty_robots_two_driven_trace_their_circles(context: Any, executor: Any
         _stop(proc)
 
 
+@pytest.mark.slow
 def test_two_processes_disjoint_robots_one_listener_sees_all(context: Any,
                                                              executor: Any) -> None:
     """A fleet split over two fleet_node processes: a third process hears every robot."""

@@ -132,6 +132,7 @@ def fleet_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     return out, result
 
 
+@pytest.mark.slow
 def test_fleet_demo_three_processes_every_robot_tracks(fleet_run: tuple) -> None:
     """
     Run demo --fleet 3 in three processes; each robot closes onto its circle.

@@ -1,17 +1,18 @@
 """
 Parameters of ``fleet_node``: the robots, their start poses, and every base parameter.
 
-ROS-free, like :mod:`diffdrive_ros.params`. :data:`FLEET_PARAMS` is :data:`FLEET_OWN_PARAMS`
-followed by every spec of :data:`~diffdrive_ros.params.BASE_PARAMS` except ``initial_pose``
-(``initial_poses`` replaces it), so each base parameter has one spec, one range and one
-validation whether one base or a fleet uses it. :func:`fleet_layout` checks what the specs
+ROS-free, like the rest of :mod:`diffdrive_ros.params`. :data:`FLEET_PARAMS` is
+:data:`FLEET_OWN_PARAMS` followed by every spec of :data:`.base.BASE_PARAMS` except
+``initial_pose`` (``initial_poses`` replaces it), so each base parameter has one spec, one
+range and one validation whether one base or a fleet uses it. :func:`fleet_layout` checks what the specs
 cannot: the names, their uniqueness, and one pose per name.
 """
 
 import re
-from typing import Any, List, Mapping, Tuple
+from typing import Any, Dict, List, Mapping, Tuple
 
-from diffdrive_ros.params import BASE_PARAMS, ParameterError, ParamSpec
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
 import numpy as np
 
 #: A relative ROS name: tokens of letters, digits and underscores (not starting with a
@@ -27,6 +28,8 @@ FLEET_OWN_PARAMS: Tuple[ParamSpec, ...] = (
               'Start poses, x, y, yaw per robot in robots order (3 values each); '
               "each robot's reset_odometry returns there.", read_only=True),
 )
+
+_INITIAL_POSE = spec_map(BASE_PARAMS)['initial_pose']
 
 #: Every parameter of ``fleet_node``, declared once each.
 FLEET_PARAMS: Tuple[ParamSpec, ...] = FLEET_OWN_PARAMS + tuple(
@@ -61,7 +64,14 @@ def fleet_layout(values: Mapping[str, Any]) -> Tuple[List[str], np.ndarray]:
     return robots, np.array(poses, dtype=float).reshape(len(robots), 3)
 
 
-def base_values(values: Mapping[str, Any]) -> dict:
-    """Return the base parameters among ``values`` (what every robot's config is built from)."""
+def base_values(values: Mapping[str, Any]) -> Dict[str, Any]:
+    """
+    Return every base parameter for :func:`.base.base_config`, from a fleet's values.
+
+    ``initial_pose``, which the fleet does not have, takes its default: each robot's start
+    pose comes from ``initial_poses`` instead.
+    """
     own = {spec.name for spec in FLEET_OWN_PARAMS}
-    return {name: value for name, value in values.items() if name not in own}
+    base = {name: value for name, value in values.items() if name not in own}
+    base.setdefault('initial_pose', list(_INITIAL_POSE.default))
+    return base
