@@ -4,8 +4,8 @@ Parameters of ``fleet_node``: the robots, their start poses, and every base para
 ROS-free, like the rest of :mod:`diffdrive_ros.params`. :data:`FLEET_PARAMS` is
 :data:`FLEET_OWN_PARAMS` followed by every spec of :data:`.base.BASE_PARAMS` except
 ``initial_pose`` (``initial_poses`` replaces it), so each base parameter has one spec, one
-range and one validation whether one base or a fleet uses it. :func:`fleet_layout` checks what the specs
-cannot: the names, their uniqueness, and one pose per name.
+range and one validation whether one base or a fleet uses it. :func:`fleet_layout` checks what
+the specs cannot: the names, their uniqueness, and one pose per name.
 """
 
 import re
