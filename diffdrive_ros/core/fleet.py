@@ -21,7 +21,7 @@ bases that pass through each other.
 """
 
 import math
-from typing import Any, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 import zlib
 
 import numpy as np
@@ -273,3 +273,62 @@ class FleetSimulator:
         return StepOutput(stamp, self._pose, v, w, self._angles + self._noise, self._speeds,
                           self._efforts, self._true_pose, true_v, true_w, self._v_cmd,
                           self._w_cmd)
+
+
+#: The fields of :class:`.base.StepOutput` that :func:`simulate_fleet` returns per robot.
+_FIELDS = ('pose', 'v', 'omega', 'wheel_angles', 'wheel_speeds', 'wheel_efforts', 'true_pose',
+           'true_v', 'true_omega', 'cmd_v', 'cmd_omega')
+
+
+def simulate_fleet(config: BaseConfig, initial_poses: ArrayLike, seeds: Sequence[int],
+                   commands: Sequence[Any], tick_times: ArrayLike) -> List[Dict[str, np.ndarray]]:
+    """
+    Run a fleet over a whole command sequence (fleet replay): one vectorised step per tick.
+
+    Robot i equals :func:`.base.simulate` of its own commands on the same ticks (a fresh base
+    stepped at each tick after every command with time ``<= t_k``), to rounding: this is
+    :class:`FleetSimulator`, the core of ``fleet_node``, stepped over the ticks, each step
+    vectorised over the robots.
+
+    :param config: the configuration every robot shares.
+    :param initial_poses: ``(N, 3)`` start poses.
+    :param seeds: N noise seeds.
+    :param commands: N triples ``(times, v, omega)`` of 1-D arrays, s, m/s, rad/s; commands
+        that :meth:`FleetSimulator.set_commands` refuses are dropped.
+    :param tick_times: the ticks, s, 1-D, finite, non-decreasing.
+    :returns: one dict per robot keyed as :func:`.base.simulate`'s (``'stamp'``, ``'pose'``...).
+    :raises ValueError: on arrays of the wrong shape or non-finite tick times.
+    """
+    ticks = np.atleast_1d(np.asarray(tick_times, dtype=float))
+    if ticks.ndim != 1 or not np.all(np.isfinite(ticks)):
+        raise ValueError('tick_times must be a 1-D array of finite times')
+    fleet = FleetSimulator(config, initial_poses, seeds)
+    n = fleet.size
+    if len(commands) != n:
+        raise ValueError(f'{len(commands)} command sequences for {n} robots')
+    parts = [tuple(np.atleast_1d(np.asarray(c, dtype=float)) for c in triple)
+             for triple in commands]
+    robot = np.concatenate([np.full(p[0].size, i) for i, p in enumerate(parts)] + [[]])
+    t, v, w = (np.concatenate([p[j] for p in parts] + [np.zeros(0)]) for j in range(3))
+    if not (robot.size == t.size == v.size == w.size):
+        raise ValueError('each command sequence needs times, v and omega of one length')
+    keep = np.isfinite(t)
+    order = np.flatnonzero(keep)[np.argsort(t[keep], kind='stable')]
+    robot, t, v, w = robot[order].astype(np.int64), t[order], v[order], w[order]
+    cut = np.searchsorted(t, ticks, side='right').tolist()
+    out: Dict[str, np.ndarray] = {}
+    given = 0
+    previous = ticks[0] if ticks.size else 0.0
+    for k, now in enumerate(ticks.tolist()):
+        if cut[k] > given:
+            fleet.set_commands(robot[given:cut[k]], v[given:cut[k]], w[given:cut[k]],
+                               t[given:cut[k]])
+            given = cut[k]
+        step = fleet.step(now, now - previous)
+        previous = now
+        if not out:
+            out = {key: np.empty((ticks.size,) + np.shape(getattr(step, key)))
+                   for key in _FIELDS}
+        for key in _FIELDS:
+            out[key][k] = getattr(step, key)
+    return [dict({key: out[key][:, i] for key in out}, stamp=ticks.copy()) for i in range(n)]

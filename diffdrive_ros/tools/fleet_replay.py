@@ -4,19 +4,20 @@
 Every command topic matched by a glob (or named by ``--topic`` given several times) is one robot,
 in the namespace of its topic (``/robot3/cmd_vel`` is robot ``robot3``). All robots share one
 tick timeline, ``t0 + k / publish_rate`` from the first command of any of them to the latest end
-any of them needs (the rules of :mod:`.replay` per robot), and each robot's whole command
-sequence goes through :func:`diffdrive_ros.core.base.simulate`, vectorised over the ticks, as a
-one-topic replay does. Robot ``name`` is seeded as ``fleet_node`` seeds it
+any of them needs (the rules of :mod:`.replay` per robot), and one run of
+:func:`diffdrive_ros.core.fleet.simulate_fleet` steps them all: the core of ``fleet_node``, one
+step per tick vectorised over the robots. Robot ``name`` is seeded as ``fleet_node`` seeds it
 (:func:`diffdrive_ros.core.fleet.robot_seed`); every robot starts at ``initial_pose``.
 
 The output has, per robot, ``<ns>/odom``, ``<ns>/joint_states`` (and ``<ns>/ground_truth`` as
 in :mod:`.replay`) labelled as ``fleet_node`` labels them (frames ``robot3/odom``...), the input
 commands copied byte for byte, and one ``/tf`` message per tick with every robot's transform.
 A robot replayed alone (``--topic /robot3/cmd_vel -p seed:=<its seed>``) gets the same
-numbers on the ticks both runs have when its commands start with the fleet's.
+numbers on the ticks both runs have, when its commands start with the fleet's (to rounding:
+the one-topic replay integrates a kinematic run with cumulative sums, about 1e-14 m here).
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 import fnmatch
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
@@ -25,8 +26,8 @@ import warnings
 from diffdrive_ros.bag import schema as schema_mod
 from diffdrive_ros.bag.reader import BagReader, BagWarning, TopicInfo
 from diffdrive_ros.bag.writer import BagWriter
-from diffdrive_ros.core.base import BaseConfig, simulate
-from diffdrive_ros.core.fleet import robot_seed
+from diffdrive_ros.core.base import BaseConfig
+from diffdrive_ros.core.fleet import robot_seed, simulate_fleet
 from diffdrive_ros.outputs import EncodedRecords, MessageEncoder, tf_layout, transform_columns
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
@@ -126,13 +127,14 @@ def _simulate_all(config: BaseConfig, values: Mapping[str, Any], robots: List[Ro
     end = max(s[1] for s in spans)
     tail = max(max(0, s[1] + s[2] - end) for s in spans)
     moving = any(s[3] is not None for s in spans)
-    configs = [replace(config, seed=robot_seed(values['seed'], r.name)) for r in robots]
+    seeds = [robot_seed(values['seed'], r.name) for r in robots]
+    poses = np.tile(np.asarray(config.initial_pose, dtype=float), (len(robots), 1))
+    commands = [((r.cmds.time_ns - t0) * 1e-9, r.cmds.v, r.cmds.omega) for r in robots]
     for _ in range(_MAX_TAIL_DOUBLINGS + 1):
         ticks = tick_times_ns(t0, end + tail, rate)
-        rel = (ticks - t0) * 1e-9
-        for robot, cfg in zip(robots, configs):
-            robot.out = simulate(cfg, (robot.cmds.time_ns - t0) * 1e-9, robot.cmds.v,
-                                 robot.cmds.omega, rel)
+        outs = simulate_fleet(config, poses, seeds, commands, (ticks - t0) * 1e-9)
+        for robot, out in zip(robots, outs):
+            robot.out = out
         if not moving or config.model == 'kinematic' or all(at_rest(r.out) for r in robots):
             break
         tail = 2 * tail + _NS

@@ -138,3 +138,32 @@ def test_bad_shapes_are_refused() -> None:
         FleetSimulator(cfg, [[0, 0, math.nan]], [0])
     with pytest.raises(ValueError, match='seeds'):
         FleetSimulator(cfg, np.zeros((2, 3)), [0])
+
+
+@pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
+def test_simulate_fleet_equals_simulate_per_robot(model: str) -> None:
+    """A whole fleet run (fleet replay) gives each robot what simulate() gives it alone."""
+    from diffdrive_ros.core.base import simulate
+    from diffdrive_ros.core.fleet import simulate_fleet
+
+    cfg = _config(model)
+    rng = np.random.default_rng(3)
+    ticks = np.arange(0, 4.0, 0.02)
+    commands = []
+    for _ in range(3):
+        m = int(rng.integers(5, 30))
+        times = np.sort(rng.uniform(0, 3.0, m))
+        v, w = rng.uniform(-1, 1, m), rng.uniform(-2, 2, m)
+        v[0] = math.nan  # dropped by both
+        commands.append((times, v, w))
+    poses = rng.uniform(-1, 1, (3, 3))
+    seeds = [robot_seed(0, f'r{i}') for i in range(3)]
+    fleet = simulate_fleet(cfg, poses, seeds, commands, ticks)
+    worst = 0.0
+    for i, (times, v, w) in enumerate(commands):
+        alone = simulate(replace(cfg, initial_pose=tuple(poses[i]), seed=seeds[i]), times, v, w,
+                         ticks)
+        for key in ('stamp',) + FIELDS:
+            worst = max(worst, float(np.max(np.abs(fleet[i][key] - alone[key]))))
+    assert worst < 1e-12
+    assert np.ptp(fleet[0]['pose'][:, 0]) > 0.1  # the commands moved it
