@@ -142,13 +142,16 @@ def _wait_ready(proc: subprocess.Popen, timeout: float = 60.0) -> None:
     raise AssertionError('fleet_node did not report ready')
 
 
-def _stop(proc: subprocess.Popen) -> None:
+def _stop(proc: subprocess.Popen) -> str:
+    """Stop with SIGINT, check the clean exit; return the rest of its stderr."""
     proc.send_signal(signal.SIGINT)
     try:
-        assert proc.wait(timeout=30) == 0
+        _, rest = proc.communicate(timeout=30)
+        assert proc.returncode == 0, rest
     finally:
         if proc.poll() is None:
             proc.kill()
+    return rest
 
 
 @pytest.mark.parametrize('args, words', [
@@ -181,8 +184,14 @@ class Listener:
                      for t in topics]
 
 
-def test_namespaced_fleet_topics_frames_and_reset(context: Any, executor: Any) -> None:
-    """-r __ns:=/site1: /site1/<name>/odom, frames site1/<name>/..., reset per robot."""
+def test_namespaced_fleet_topics_frames_reset_and_bad_commands(context: Any,
+                                                               executor: Any) -> None:
+    """
+    Run under -r __ns:=/site1: topics, frames, reset per robot, NaN and TwistStamped commands.
+
+    Topics are /site1/<name>/..., frames site1/<name>/...; reset moves one robot only; a NaN
+    command is dropped with a warning naming the robot; auto follows a TwistStamped publisher.
+    """
     proc = _start(['-r', '__ns:=/site1', '-p', 'robots:=[alpha, beta]',
                    '-p', 'initial_poses:=[1.0, 2.0, 0.5, -1.0, 0.0, 0.0]',
                    '-p', 'cmd_vel_timeout:=0.0'])
@@ -213,10 +222,27 @@ def test_namespaced_fleet_topics_frames_and_reset(context: Any, executor: Any) -
         assert spin_until(executor, lambda: len(beta) > n + 2, timeout=30)
         assert beta[-1].pose.pose.position.x == -1.0
         assert ears.odom['/site1/alpha/odom'][-1].pose.pose.position.x == 1.0
+        # a NaN command is dropped (one warning line) and the last good one (rest) stays
+        bad = Twist()
+        bad.angular.z = math.nan
+        cmd.publish(bad)
+        # auto: alpha only has a TwistStamped publisher, so its subscription switches
+        stamped = ears.node.create_publisher(TwistStamped, '/site1/alpha/cmd_vel', 10)
+        go = TwistStamped()
+        go.twist.linear.x = 0.5
+        alpha = ears.odom['/site1/alpha/odom']
+
+        def alpha_moves() -> bool:
+            stamped.publish(go)
+            return alpha[-1].pose.pose.position.x > 1.05
+        assert spin_until(executor, alpha_moves, timeout=30)
+        assert beta[-1].pose.pose.position.x == -1.0 and beta[-1].twist.twist.linear.x == 0.0
         executor.remove_node(ears.node)
         ears.node.destroy_node()
     finally:
-        _stop(proc)
+        log = _stop(proc)
+    assert 'cmd_vel dropped: non-finite field for beta' in log
+    assert 'publishers on /site1/alpha/cmd_vel are geometry_msgs/msg/TwistStamped' in log
 
 
 def _fit_circle(points: np.ndarray) -> tuple:
