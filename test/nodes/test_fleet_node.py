@@ -331,8 +331,9 @@ def test_two_processes_disjoint_robots_one_listener_sees_all(context: Any,
                           timeout=60)
         assert ears.odom['/a2/odom'][-1].pose.pose.position.y == 1.0
         assert ears.odom['/b3/odom'][-1].pose.pose.position.y == 2.0
-        names = {n for n, _ in ears.node.get_node_names_and_namespaces()}
-        assert {'fleet_a', 'fleet_b'} <= names
+        # the graph lists both processes' nodes (discovery of node names may lag the data)
+        assert spin_until(executor, lambda: {'fleet_a', 'fleet_b'} <= {
+            n for n, _ in ears.node.get_node_names_and_namespaces()}, timeout=30)
         executor.remove_node(ears.node)
         ears.node.destroy_node()
     finally:
