@@ -35,14 +35,13 @@ from typing import Any, List, Mapping, Optional
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.frames import OutputFrames
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw
+from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw, TF_QOS
 from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -51,11 +50,6 @@ try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
     from tf2_msgs.msg import TFMessage
 except ImportError:  # pragma: no cover - depends on the machine
     TFMessage = None
-
-#: QoS of ``/tf``: tf2_ros's TransformBroadcaster default (``QoSProfile(depth=100)``, the
-#: DynamicBroadcasterQoS), which its listeners' DynamicListenerQoS matches.
-TF_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 TWIST_TYPE = 'geometry_msgs/msg/Twist'
 TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'

@@ -33,11 +33,16 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Reliable, keep-last 10: the QoS of every topic of the package's nodes.
 RELIABLE_10 = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
+
+#: QoS of ``/tf``: tf2_ros's TransformBroadcaster default (``QoSProfile(depth=100)``, the
+#: DynamicBroadcasterQoS), which its listeners' DynamicListenerQoS matches.
+TF_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 _INT64_MIN = -2 ** 63
 _INT64_MAX = 2 ** 63 - 1

@@ -33,7 +33,7 @@ from typing import Any, List, Mapping, Optional
 from diffdrive_ros.bag.cdr import CdrError, twist_records
 from diffdrive_ros.core.base import StepOutput
 from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode
+from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
 from diffdrive_ros.outputs import FleetEncoder
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
@@ -119,7 +119,7 @@ class FleetNode(SpecNode):
         self._truth_wanted = np.zeros(n, dtype=bool)
         self._tf_pub = None
         if TFMessage is not None:
-            self._tf_pub = io.create_publisher(TFMessage, '/tf', 100, event_callbacks=quiet)
+            self._tf_pub = io.create_publisher(TFMessage, '/tf', TF_QOS, event_callbacks=quiet)
         elif p['enable_odom_tf']:
             self.get_logger().info(
                 'tf2_msgs is not importable: odom -> base is not published on /tf '

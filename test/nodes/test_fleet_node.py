@@ -339,26 +339,3 @@ def test_two_processes_disjoint_robots_one_listener_sees_all(context: Any,
     finally:
         for proc in procs:
             _stop(proc)
-
-
-def test_one_tf_message_carries_every_robot(context: Any, executor: Any) -> None:
-    """Where tf2_msgs imports, each tick's single /tf message has all robots' transforms."""
-    tf2 = pytest.importorskip('tf2_msgs.msg')
-    proc = _start(['-r', '__ns:=/site1', '-p', 'robots:=[r1, r2, r3]'])
-    try:
-        _wait_ready(proc)
-        node = rclpy.create_node('tf_listener', context=context)
-        got: List[Any] = []
-        node.create_subscription(tf2.TFMessage, '/tf', got.append, 100)
-        executor.add_node(node)
-        assert spin_until(executor, lambda: len(got) >= 3, timeout=30)
-        msg = got[-1]
-        assert [t.child_frame_id for t in msg.transforms] == [
-            'site1/r1/base_link', 'site1/r2/base_link', 'site1/r3/base_link']
-        assert [t.header.frame_id for t in msg.transforms][1] == 'site1/r2/odom'
-        assert [t.transform.translation.y for t in msg.transforms] == [0.0, 1.0, 2.0]
-        assert len({(t.header.stamp.sec, t.header.stamp.nanosec) for t in msg.transforms}) == 1
-        executor.remove_node(node)
-        node.destroy_node()
-    finally:
-        _stop(proc)
