@@ -21,7 +21,6 @@ from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg
 import numpy as np
 
 ENCAPSULATION_CDR_LE = b'\x00\x01\x00\x00'
-_ENCAPSULATIONS_LE = (b'\x00\x01', b'\x00\x03')  # CDR_LE, PL_CDR_LE (XCDR1)
 
 _PRIMITIVES: Dict[str, Tuple[str, int]] = {
     'bool': ('?', 1), 'byte': ('B', 1), 'char': ('B', 1), 'int8': ('b', 1), 'uint8': ('B', 1),
@@ -219,19 +218,44 @@ def gather(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
 
 
 TWIST_SIZE = 4 + 48
+#: Encapsulation kinds (second header byte): the one parsed here, and those refused by name.
+CDR_LE = 0x01
+ENCAPSULATION_NAMES = {0x00: 'CDR_BE', 0x01: 'CDR_LE', 0x02: 'PL_CDR_BE', 0x03: 'PL_CDR_LE',
+                       0x06: 'CDR2_BE', 0x07: 'CDR2_LE', 0x08: 'PL_CDR2_BE',
+                       0x09: 'PL_CDR2_LE', 0x0a: 'D_CDR2_BE', 0x0b: 'D_CDR2_LE'}
 
 
-def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stamped: bool
+def encapsulation_kinds(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """
+    Return each record's encapsulation kind (``CDR_LE`` = 1), or -1 for a malformed header.
+
+    A header is ``00 kk`` then two option bytes; a record shorter than 4 bytes has none.
+    """
+    starts = np.asarray(starts, dtype=np.int64)
+    sizes = np.asarray(sizes, dtype=np.int64)
+    kinds = np.full(len(starts), -1, dtype=np.int64)
+    whole = sizes >= 4
+    if np.any(whole):
+        head = gather(buf, starts[whole], 2)
+        kinds[whole] = np.where(head[:, 0] == 0, head[:, 1].astype(np.int64), -1)
+    return kinds
+
+
+def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stamped: bool,
+                  *, invalid: str = 'raise'
                   ) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
     """
     Decode many Twist or TwistStamped CDR records held in ``buf`` at ``starts``.
 
     :param buf: uint8 buffer holding the records.
-    :param starts: offset of each record (its encapsulation header) in ``buf``.
+    :param starts: offset of each record (its encapsulation header) in ``buf``; each record
+        lies within ``buf``.
     :param sizes: byte size of each record.
     :param stamped: ``geometry_msgs/msg/TwistStamped`` (else ``Twist``).
+    :param invalid: ``'raise'``: a record that is too short or not little-endian CDR is a
+        :class:`CdrError`; ``'nan'``: it decodes to NaN velocities and a zero stamp.
     :returns: ``(linear (n, 3), angular (n, 3), stamp_ns (n,) int64 or None)``.
-    :raises CdrError: if a record is too short or not little-endian CDR.
+    :raises CdrError: if a record is too short or not little-endian CDR (``invalid='raise'``).
     """
     starts = np.asarray(starts, dtype=np.int64)
     sizes = np.asarray(sizes, dtype=np.int64)
@@ -239,24 +263,31 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
     if n == 0:
         empty = np.empty((0, 3))
         return empty, empty.copy(), (np.empty(0, dtype=np.int64) if stamped else None)
-    enc = gather(buf, starts, 2)
-    if not np.all((enc[:, 0] == 0) & ((enc[:, 1] == 1) | (enc[:, 1] == 3))):
-        raise CdrError('a Twist record is not little-endian CDR')
+    ok = encapsulation_kinds(buf, starts, sizes) == CDR_LE
+    if invalid == 'raise' and not np.all(ok):
+        raise CdrError('a Twist record is not little-endian plain CDR (CDR_LE)')
     stamp = None
+    body = np.full(n, 4, dtype=np.int64)
     if stamped:
-        if np.any(sizes < 4 + 16):
+        ok &= sizes >= 4 + 16
+        if invalid == 'raise' and not np.all(ok):
             raise CdrError('a TwistStamped record is too short')
-        head = gather(buf, starts + 4, 12)
+        head = np.zeros((n, 12), dtype=np.uint8)
+        if np.any(ok):
+            head[ok] = gather(buf, starts[ok] + 4, 12)
         sec = head[:, 0:4].copy().view('<i4')[:, 0].astype(np.int64)
         nsec = head[:, 4:8].copy().view('<u4')[:, 0].astype(np.int64)
         strlen = head[:, 8:12].copy().view('<u4')[:, 0].astype(np.int64)
         body = 4 + ((12 + strlen + 7) & ~7)
         stamp = sec * 1_000_000_000 + nsec
-    else:
-        body = np.full(n, 4, dtype=np.int64)
-    if np.any(sizes < body + 48):
+    ok &= sizes >= body + 48
+    if invalid == 'raise' and not np.all(ok):
         raise CdrError('a Twist record is too short')
-    values = gather(buf, starts + body, 48).view('<f8').reshape(n, 6)
+    values = np.full((n, 6), np.nan)
+    if np.any(ok):
+        values[ok] = gather(buf, starts[ok] + body[ok], 48).view('<f8').reshape(-1, 6)
+    if stamp is not None:
+        stamp = np.where(ok, stamp, 0)
     return values[:, :3].copy(), values[:, 3:].copy(), stamp
 
 

@@ -15,6 +15,7 @@ records of one topic out of each chunk with numpy, without a Python object per m
 """
 
 from dataclasses import dataclass
+import functools
 import importlib
 import mmap
 from pathlib import Path
@@ -39,6 +40,7 @@ _U64 = struct.Struct('<Q')
 _REC = struct.Struct('<BQ')
 _MSG = struct.Struct('<HIQQ')
 TWIST_TYPES = ('geometry_msgs/msg/Twist', 'geometry_msgs/msg/TwistStamped')
+_MAX_TIME = 2 ** 63 - 1  # ns; a time past it does not fit the int64 the tools use
 
 
 class BagWarning(UserWarning):
@@ -107,6 +109,7 @@ class _Chunk:
     data_size: int
     count: Optional[int] = None
     indexes: Optional[Dict[int, Tuple[int, int]]] = None
+    index_damaged: bool = False
 
 
 @dataclass
@@ -231,10 +234,15 @@ class _File:
                     self.items.append(('chunk', last_chunk))
                 elif op == 0x07 and not summary and last_chunk is not None:
                     cid, records_len = struct.unpack_from('<HI', rec, 0)
-                    last_chunk.count = (last_chunk.count or 0) + records_len // 16
-                    if last_chunk.indexes is None:
+                    if records_len > length - 6:  # a damaged index: walk the chunk instead
                         last_chunk.indexes = {}
-                    last_chunk.indexes[cid] = (body + 6, records_len // 16)
+                        last_chunk.index_damaged = True
+                        last_chunk.count = None
+                    elif not last_chunk.index_damaged:
+                        last_chunk.count = (last_chunk.count or 0) + records_len // 16
+                        if last_chunk.indexes is None:
+                            last_chunk.indexes = {}
+                        last_chunk.indexes[cid] = (body + 6, records_len // 16)
                 elif op == 0x0B and summary:
                     self._statistics(rec)
                 elif op == 0x0C and not summary:
@@ -289,19 +297,8 @@ class _File:
         raw = self.buf[chunk.data_offset:chunk.data_offset + chunk.data_size]
         if chunk.compression == '':
             data = bytes(raw)  # a copy: nothing handed out refers to the file map
-        elif chunk.compression == 'zstd':
-            import zstandard
-            try:
-                data = zstandard.ZstdDecompressor().decompress(
-                    raw, max_output_size=chunk.uncompressed_size)
-            except zstandard.ZstdError as err:
-                raise ValueError(f'zstd: {err}') from err
-        elif chunk.compression == 'lz4':
-            import lz4.frame
-            try:
-                data = lz4.frame.decompress(bytes(raw))
-            except RuntimeError as err:
-                raise ValueError(f'lz4: {err}') from err
+        elif chunk.compression in ('zstd', 'lz4'):
+            data = _decompress(chunk.compression, raw, chunk.uncompressed_size)
         else:
             raise ValueError(f"unsupported chunk compression '{chunk.compression}'")
         if len(data) != chunk.uncompressed_size:
@@ -336,6 +333,8 @@ class BagReader:
         self.warnings: List[str] = []
         self.lost_messages = 0
         self._lost_unknown = False
+        self._failed: set = set()  # damaged chunks and records counted already
+        self._chunk_damage: Optional[str] = None
         self._files: List[_File] = []
         self._delivered = 0
         self._open()
@@ -350,15 +349,16 @@ class BagReader:
             return [path]
         meta_path = path / 'metadata.yaml'
         if meta_path.is_file():
-            try:
-                meta = yaml.safe_load(meta_path.read_text(encoding='utf-8'))
-                self.metadata = meta['rosbag2_bagfile_information']
-            except (yaml.YAMLError, TypeError, KeyError, UnicodeDecodeError) as err:
-                raise BagCorruptError(f'{meta_path}: not a rosbag2 metadata file ({err})') from err
-            if self.metadata.get('storage_identifier', 'mcap') != 'mcap':
-                raise NotMcapError(f"{path}: storage '{self.metadata['storage_identifier']}' "
-                                   'is not mcap')
-            files = [path / name for name in self.metadata.get('relative_file_paths') or []]
+            self.metadata = self._read_metadata(meta_path)
+        if self.metadata is not None:
+            storage = self.metadata.get('storage_identifier', 'mcap')
+            if storage != 'mcap':
+                if not any(path.glob('*.mcap')):
+                    raise NotMcapError(f"{path}: storage '{storage}' is not mcap")
+                self._metadata_damage(f"{meta_path}: storage '{storage}' is not mcap, but the "
+                                      'directory holds .mcap files; reading them')
+            names = self.metadata.get('relative_file_paths') or []
+            files = [path / n for n in names if Path(n).name == n]  # no paths outside the bag
             existing = [f for f in files if f.is_file()]
             if existing:
                 return existing
@@ -366,6 +366,46 @@ class BagReader:
         if not files:
             raise BagNotFoundError(f'{path}: no .mcap file in the bag directory')
         return files
+
+    def _read_metadata(self, meta_path: Path) -> Optional[dict]:
+        """
+        Return the ``rosbag2_bagfile_information`` of ``metadata.yaml``, or None if damaged.
+
+        A damaged file is a warning (the ``.mcap`` files hold what the tools need), or a
+        :class:`BagCorruptError` in strict mode. Fields of the wrong type are dropped.
+        """
+        try:
+            doc = yaml.safe_load(meta_path.read_text(encoding='utf-8'))
+            info = doc['rosbag2_bagfile_information']
+            if not isinstance(info, dict):
+                raise TypeError('rosbag2_bagfile_information is not a mapping')
+        except (OSError, yaml.YAMLError, TypeError, KeyError, UnicodeDecodeError) as err:
+            self._metadata_damage(
+                f'{meta_path}: not a rosbag2 metadata file ({type(err).__name__}: '
+                f'{str(err).splitlines()[0] if str(err) else "empty"}); reading the .mcap '
+                'files of the directory')
+            return None
+        kinds = {'storage_identifier': str, 'relative_file_paths': list, 'version': int,
+                 'message_count': int, 'topics_with_message_count': list}
+        wrong = sorted(k for k, kind in kinds.items()
+                       if k in info and (not isinstance(info[k], kind)
+                                         or isinstance(info[k], bool)))
+        paths = info.get('relative_file_paths')
+        if isinstance(paths, list) and not all(isinstance(n, str) for n in paths):
+            wrong.append('relative_file_paths')
+        if isinstance(info.get('message_count'), int) and info['message_count'] < 0:
+            wrong.append('message_count')
+        if wrong:
+            wrong = sorted(set(wrong))
+            self._metadata_damage(f"{meta_path}: bad {', '.join(wrong)}; ignored")
+            info = {k: v for k, v in info.items() if k not in wrong}
+        return info
+
+    def _metadata_damage(self, text: str) -> None:
+        """Warn about a damaged metadata.yaml, or raise in strict mode."""
+        if self.strict:
+            raise BagCorruptError(text)
+        self._warn(text)
 
     def _open(self) -> None:
         for p in self._mcap_paths():
@@ -382,6 +422,7 @@ class BagReader:
         self._build_topics()
 
     def _warn(self, text: str) -> None:
+        text = ' '.join(text.split())  # one line, whatever the error texts held
         self.warnings.append(text)
         warnings_mod.warn(text, BagWarning, stacklevel=3)
 
@@ -389,11 +430,12 @@ class BagReader:
         self._channel_topic: List[Dict[int, Tuple[str, str]]] = []
         topics: Dict[str, dict] = {}
         qos_by_topic = {}
-        version = int((self.metadata or {}).get('version', 9))
+        version = (self.metadata or {}).get('version', 9)
         if self.metadata:
             for entry in self.metadata.get('topics_with_message_count') or []:
-                tm = entry.get('topic_metadata', {})
-                qos_by_topic[tm.get('name')] = tm.get('offered_qos_profiles')
+                tm = entry.get('topic_metadata') if isinstance(entry, dict) else None
+                if isinstance(tm, dict) and isinstance(tm.get('name'), str):
+                    qos_by_topic[tm['name']] = tm.get('offered_qos_profiles')
         for f in self._files:
             table = {}
             counts = self._counts(f)
@@ -422,7 +464,7 @@ class BagReader:
             if text:
                 return schema_mod.parse_qos_profiles(text)
             return schema_mod.parse_qos_profiles(from_yaml)
-        except ValueError as err:
+        except (ValueError, TypeError, AttributeError, KeyError) as err:
             self._warn(f"{f.path}: topic '{ch.topic}': bad offered_qos_profiles ({err}); "
                        'using the default')
             return []
@@ -468,7 +510,7 @@ class BagReader:
         for f in self._files:
             if f.damage:
                 return f.damage
-        return self._chunk_damage if hasattr(self, '_chunk_damage') else None
+        return self._chunk_damage
 
     @property
     def message_count(self) -> int:
@@ -522,6 +564,11 @@ class BagReader:
     # ------------------------------------------------------------------ reading
 
     def _chunk_failed(self, f: _File, chunk: _Chunk, err: Exception) -> None:
+        """Count a damaged chunk's messages as lost, once per reader whatever the passes."""
+        key = (str(f.path), chunk.offset)
+        if key in self._failed:
+            return
+        self._failed.add(key)
         text = f'{f.path}: damaged chunk at byte {chunk.offset}: {err}'
         if self.strict:
             raise BagCorruptError(text)
@@ -529,19 +576,41 @@ class BagReader:
             self.lost_messages += chunk.count
         else:
             self._lost_unknown = True
-        if not hasattr(self, '_chunk_damage'):
+        if self._chunk_damage is None:
+            self._chunk_damage = text
+        self._warn(text)
+
+    def _bad_records(self, f: _File, where: int, count: int, why: str) -> None:
+        """Count ``count`` messages of a chunk (or record) as lost, once per reader."""
+        key = (str(f.path), where, why)
+        if key in self._failed:
+            return
+        self._failed.add(key)
+        text = f'{f.path}: {count} messages at byte {where} {why}; dropped as damaged'
+        if self.strict:
+            raise BagCorruptError(text)
+        self.lost_messages += count
+        if self._chunk_damage is None:
             self._chunk_damage = text
         self._warn(text)
 
     def _iter_file_raw(self, f: _File, wanted: Optional[set], count_only: bool = False
                        ) -> Iterator[Tuple[np.ndarray, ...]]:
-        """Yield per-chunk arrays ``(channel, log, publish, buf, starts, sizes)``."""
-        seen_failed = set()
+        """
+        Yield per-chunk arrays ``(channel, log, publish, buf, starts, sizes)``.
+
+        Messages that contradict their chunk (a receive time outside the chunk's time range,
+        a time past 2^63 ns, bytes past the chunk's end) are dropped and counted as lost.
+        """
         for kind, item in f.items:
             if kind == 'message':
                 op, length = _REC.unpack_from(f.buf, item)
                 cid, _, log, pub = _MSG.unpack_from(f.buf, item + 9)
                 if wanted is None or cid in wanted:
+                    if log > _MAX_TIME or pub > _MAX_TIME:
+                        if not count_only:
+                            self._bad_records(f, item, 1, 'have a time past 2^63 ns')
+                        continue
                     data = np.frombuffer(bytes(f.buf[item + 31:item + 9 + length]),
                                          dtype=np.uint8)
                     yield (np.array([cid]), np.array([log], dtype=np.int64),
@@ -553,13 +622,24 @@ class BagReader:
             try:
                 data = f.chunk_data(item)
                 parsed = _chunk_messages(np.frombuffer(data, dtype=np.uint8), f, wanted, item)
-            except ValueError as err:
-                if not count_only and id(item) not in seen_failed:
-                    seen_failed.add(id(item))
+            except (ValueError, struct.error) as err:
+                if not count_only:
                     self._chunk_failed(f, item, err)
                 continue
-            if parsed is not None:
-                yield parsed
+            if parsed is None:
+                continue
+            cids, log, pub, arr, starts, sizes = parsed
+            bad = ((log < item.start) | (log > item.end) | (log > _MAX_TIME)
+                   | (pub > _MAX_TIME) | (sizes < 0) | (starts + sizes > len(arr)))
+            if np.any(bad):
+                if not count_only:
+                    self._bad_records(f, item.offset, int(np.count_nonzero(bad)),
+                                      "have receive times outside their chunk's time range")
+                keep = ~bad
+                cids, log, pub, starts, sizes = (
+                    cids[keep], log[keep], pub[keep], starts[keep], sizes[keep])
+            yield (cids.astype(np.int64), log.astype(np.int64), pub.astype(np.int64), arr,
+                   starts, sizes)
 
     def _resolve(self, topics: Optional[Iterable[str]]) -> Optional[set]:
         if topics is None:
@@ -676,6 +756,13 @@ class BagReader:
                 f"{self.path}: topic '{message.topic}': message type '{message.type}' is not "
                 'installed')
         from rclpy.serialization import deserialize_message
+        head = message.data[:4]
+        if len(head) < 4 or head[0] != 0 or head[1] != cdr.CDR_LE:
+            kind = cdr.ENCAPSULATION_NAMES.get(head[1], 'unknown') if len(head) >= 2 else 'none'
+            raise BagCorruptError(
+                f"{self.path}: topic '{message.topic}': a message at {message.log_time_ns} ns "
+                f"has encapsulation {bytes(head[:2]).hex() or 'none'} ({kind}); only CDR_LE "
+                'is parsed')
         try:
             return deserialize_message(message.data, cls)
         except (RuntimeError, ValueError) as err:  # rclpy: RMWError, UnicodeDecodeError
@@ -692,6 +779,7 @@ class BagReader:
         return f'{self.damage}; {self.lost_messages} messages lost'
 
 
+@functools.lru_cache(maxsize=None)
 def message_class(msgtype: str) -> Optional[type]:
     """
     Return the installed Python message class for ``pkg/msg/Type``, or ``None``.
@@ -707,6 +795,50 @@ def message_class(msgtype: str) -> Optional[type]:
     except (schema_mod.SchemaError, ImportError, AttributeError, RuntimeError):
         return None
     return cls
+
+
+_PIECE = 1 << 20
+
+
+def _decompress(compression: str, raw: memoryview, expected: int) -> bytes:
+    """
+    Decompress a chunk piece by piece, stopping past ``expected`` bytes.
+
+    Memory grows with the data actually produced, never with a size field: a header that
+    claims 2^63 bytes (the frame's or the chunk's) costs nothing until the bytes exist.
+    """
+    pieces: List[bytes] = []
+    total = 0
+    if compression == 'zstd':
+        import zstandard
+        try:
+            reader = zstandard.ZstdDecompressor().stream_reader(bytes(raw),
+                                                                read_across_frames=True)
+            while total <= expected:
+                piece = reader.read(_PIECE)
+                if not piece:
+                    break
+                pieces.append(piece)
+                total += len(piece)
+        except zstandard.ZstdError as err:
+            raise ValueError(f'zstd: {err}') from err
+    else:
+        import lz4.frame
+        dec = lz4.frame.LZ4FrameDecompressor()
+        data = bytes(raw)
+        try:
+            piece = dec.decompress(data, max_length=_PIECE)
+            while True:
+                pieces.append(piece)
+                total += len(piece)
+                if dec.eof or total > expected or (not piece and dec.needs_input):
+                    break
+                piece = dec.decompress(b'', max_length=_PIECE)
+        except RuntimeError as err:
+            raise ValueError(f'lz4: {err}') from err
+    if total > expected:
+        raise ValueError(f'chunk decompresses to more than the {expected} bytes its header says')
+    return b''.join(pieces)
 
 
 def _pack(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray
@@ -731,25 +863,27 @@ def _indexed_messages(arr: np.ndarray, f: _File, wanted: set, chunk: _Chunk
         if cid in chunk.indexes:
             start, count = chunk.indexes[cid]
             entries = np.frombuffer(f.buf[start:start + 16 * count], dtype='<u8')
-            offsets.append(entries[1::2].astype(np.int64))
+            offsets.append(entries[1::2])
     if not offsets:
         e = np.empty(0, dtype=np.int64)
-        return e, e, e, arr, e, e
+        return e, e.astype(np.uint64), e.astype(np.uint64), arr, e, e
     pos = np.sort(np.concatenate(offsets))
     if len(pos) == 0:
         e = np.empty(0, dtype=np.int64)
-        return e, e, e, arr, e, e
-    if pos[-1] + 31 > n or pos[0] < 0:
+        return e, e.astype(np.uint64), e.astype(np.uint64), arr, e, e
+    if n < 31 or pos[-1] > n - 31:  # compared as uint64: a huge offset cannot wrap
         return None
+    pos = pos.astype(np.int64)
     hdr = cdr.gather(arr, pos, 31)
-    length = hdr[:, 1:9].copy().view('<u8')[:, 0].astype(np.int64)
+    length = hdr[:, 1:9].copy().view('<u8')[:, 0]
     cids = hdr[:, 9:11].copy().view('<u2')[:, 0].astype(np.int64)
-    if (not np.all(hdr[:, 0] == 0x05) or np.any(length < 22) or np.any(pos + 9 + length > n)
+    if (not np.all(hdr[:, 0] == 0x05) or np.any(length < 22) or np.any(length > n)
+            or np.any(pos + 9 + length.astype(np.int64) > n)
             or not np.all(np.isin(cids, list(wanted)))):
         return None
-    log = hdr[:, 15:23].copy().view('<u8')[:, 0].astype(np.int64)
-    pub = hdr[:, 23:31].copy().view('<u8')[:, 0].astype(np.int64)
-    return cids, log, pub, arr, pos + 31, length - 22
+    log = hdr[:, 15:23].copy().view('<u8')[:, 0]
+    pub = hdr[:, 23:31].copy().view('<u8')[:, 0]
+    return cids, log, pub, arr, pos + 31, length.astype(np.int64) - 22
 
 
 def _chunk_messages(arr: np.ndarray, f: _File, wanted: Optional[set], chunk: _Chunk
@@ -791,8 +925,8 @@ def _chunk_messages(arr: np.ndarray, f: _File, wanted: Optional[set], chunk: _Ch
                 and np.all(heads[:, 1:9].copy().view('<u8')[:, 0] == length)):
             hdr = np.ascontiguousarray(heads)
             cids = hdr[:, 9:11].view('<u2')[:, 0].astype(np.int64)
-            log = hdr[:, 15:23].view('<u8')[:, 0].astype(np.int64)
-            pub = hdr[:, 23:31].view('<u8')[:, 0].astype(np.int64)
+            log = hdr[:, 15:23].view('<u8')[:, 0].copy()
+            pub = hdr[:, 23:31].view('<u8')[:, 0].copy()
             starts = pos + 31 + np.arange(m, dtype=np.int64) * rec
             sizes = np.full(m, length - 22, dtype=np.int64)
             if wanted is not None:
@@ -824,6 +958,6 @@ def _chunk_messages(arr: np.ndarray, f: _File, wanted: Optional[set], chunk: _Ch
         pos = end
     if pos != n:
         raise ValueError(f'{n - pos} stray bytes at the end of the chunk')
-    return (np.array(cids_l, dtype=np.int64), np.array(log_l, dtype=np.int64),
-            np.array(pub_l, dtype=np.int64), arr, np.array(st_l, dtype=np.int64),
+    return (np.array(cids_l, dtype=np.int64), np.array(log_l, dtype=np.uint64),
+            np.array(pub_l, dtype=np.uint64), arr, np.array(st_l, dtype=np.int64),
             np.array(sz_l, dtype=np.int64))

@@ -33,7 +33,8 @@ from typing import Any, Dict, Optional, Sequence, Tuple
 from diffdrive_ros.core.integrators import integrate, INTEGRATORS, step_float
 from diffdrive_ros.core.kinematics import (forward, forward_float, Geometry, inverse,
                                            inverse_float, saturate, saturate_float)
-from diffdrive_ros.core.limits import _limit_float, limit_sequence, Limits
+from diffdrive_ros.core.limits import (_limit_float, command_problem, commands_ok, limit_sequence,
+                                       Limits)
 from diffdrive_ros.core.noise import noise_key, normal_pair, normal_pairs
 import numpy as np
 from numpy.typing import ArrayLike
@@ -250,6 +251,9 @@ class BaseSimulator:
         self._plant: Any = None
         self._cmd = (0.0, 0.0)
         self._stamp = -math.inf
+        #: Ticks whose state became non-finite and were undone (back to the last finite pose,
+        #: at rest); a node reports a change of this count.
+        self.recoveries = 0
         self.reset()
 
     def _derive(self) -> None:
@@ -312,13 +316,15 @@ class BaseSimulator:
         :param v: linear velocity, m/s.
         :param omega: angular velocity, rad/s.
         :param stamp: when it was given, s (the timeout counts from here).
-        :returns: False, changing nothing, if v, omega or stamp is not finite.
+        :returns: False, changing nothing, if v, omega or stamp is not finite, or v or omega
+            is beyond :data:`.limits.COMMAND_BOUND` (:func:`.limits.command_problem` says
+            which).
         """
         try:
             v, omega, stamp = float(v), float(omega), float(stamp)
         except (TypeError, ValueError):
             return False
-        if not (math.isfinite(v) and math.isfinite(omega) and math.isfinite(stamp)):
+        if command_problem(v, omega) is not None or not math.isfinite(stamp):
             return False
         self._cmd = (v, omega)
         self._stamp = stamp
@@ -336,12 +342,16 @@ class BaseSimulator:
         :param dt: time since the previous tick, s; ``dt <= 0`` (or not finite) moves nothing
             and returns the previous outputs with ``stamp = now``.
         :returns: the outputs of this tick (fresh arrays, the caller may keep or change them).
+            They are always finite: a tick whose state would not be (a finite but enormous dt,
+            an unstable plant) is undone, the base left at rest at its last finite pose, and
+            :attr:`recoveries` counts it.
         """
         cfg = self._config
         now = float(now)
         dt = float(dt)
         if not (dt > 0 and math.isfinite(dt)):
             return self._output(now)
+        before = (self._pose, self._true_pose, self._angles)
         # 1 target, with the timeout
         v_t, w_t = self._cmd
         if cfg.cmd_vel_timeout > 0 and now - self._stamp > cfg.cmd_vel_timeout:
@@ -396,7 +406,21 @@ class BaseSimulator:
         self._pose = step_float(method, *self._pose, v, w, dt)
         self._twists = (v, w, true_v, true_w)
         self._speeds = (speed_l, speed_r)
+        if not math.isfinite(sum(self._pose) + sum(self._true_pose) + sum(self._angles)
+                             + sum(self._twists) + sum(self._speeds) + sum(self._efforts)):
+            self._recover(before)
         return self._output(now)
+
+    def _recover(self, before: Tuple[tuple, tuple, tuple]) -> None:
+        """Go back to the last finite state, at rest (a tick produced a non-finite value)."""
+        self._pose, self._true_pose, self._angles = before
+        self._noise = (0.0, 0.0)
+        self._v_cmd = self._w_cmd = 0.0
+        self._twists = (0.0, 0.0, 0.0, 0.0)
+        self._speeds = (0.0, 0.0)
+        self._efforts = (0.0, 0.0)
+        self._plant = None  # rebuilt at rest on the next tick
+        self.recoveries += 1
 
     def _output(self, stamp: float) -> StepOutput:
         """Build the outputs of the current state, in fresh arrays."""
@@ -414,14 +438,14 @@ OUTPUT_KEYS = ('stamp', 'pose', 'v', 'omega', 'wheel_angles', 'wheel_speeds', 'w
 
 def _commands(cmd_times: ArrayLike, cmd_v: ArrayLike,
               cmd_omega: ArrayLike) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Validate commands, drop the non-finite ones (as set_command does), sort by time."""
+    """Validate commands, drop those set_command refuses (non-finite, beyond the bound), sort."""
     ct = np.atleast_1d(np.asarray(cmd_times, dtype=float))
     cv = np.atleast_1d(np.asarray(cmd_v, dtype=float))
     cw = np.atleast_1d(np.asarray(cmd_omega, dtype=float))
     if not (ct.ndim == cv.ndim == cw.ndim == 1 and ct.size == cv.size == cw.size):
         raise ValueError(f'cmd_times, cmd_v and cmd_omega must be 1-D of one length, got '
                          f'shapes {ct.shape}, {cv.shape}, {cw.shape}')
-    keep = np.isfinite(ct) & np.isfinite(cv) & np.isfinite(cw)
+    keep = np.isfinite(ct) & commands_ok(cv, cw)
     if not keep.all():
         ct, cv, cw = ct[keep], cv[keep], cw[keep]
     if ct.size > 1 and not np.all(ct[1:] >= ct[:-1]):  # a recorded bag is usually in order
@@ -461,8 +485,9 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
     ``dt = t_k - t_{k-1}`` (``dt = 0`` for the first tick, so the run starts at rest at
     ``tick_times[0]``), after every command with time ``<= t_k`` was given to
     :meth:`BaseSimulator.set_command` in time order (the command time is its stamp;
-    non-finite commands are dropped, as ``set_command`` refuses them). The kinematic model is
-    vectorised; the dynamic model steps the plant tick by tick.
+    commands ``set_command`` refuses are dropped). The kinematic model is vectorised; the
+    dynamic model steps the plant tick by tick, and so does a kinematic run whose state would
+    overflow, so that each such tick is undone as :meth:`BaseSimulator.step` undoes it.
 
     :param config: the configuration.
     :param cmd_times: command times, s, length M.
@@ -538,6 +563,10 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
         stacked = np.concatenate([first, values.reshape((m,) + values.shape[1:])])
         return stacked if only_first else stacked[sel]
 
+    if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(true_pose))
+            and np.all(np.isfinite(readings)) and np.all(np.isfinite(measured))):
+        # a state that overflowed: step tick by tick, which undoes such ticks (_recover)
+        return _simulate_stepping(config, ct, cv, cw, ticks)
     return {
         'stamp': ticks.copy(),
         'pose': fill(pose0, pose),

@@ -6,14 +6,49 @@ toward it by at most ``max_acceleration * dt`` while ``|value|`` grows and at mo
 ``max_deceleration * dt`` while it shrinks. A change of sign passes through zero: the part
 toward zero is deceleration and, if zero is reached within the step, the rest of the step
 accelerates toward the target. NaN means no limit. ``dt <= 0`` (or NaN) changes nothing.
+
+Whatever the limits, a command must be *plausible*: finite, and no larger in magnitude than
+:data:`COMMAND_BOUND` (m/s for v, rad/s for omega). Beyond it no body moves, and the products the
+model forms (wheel speeds, poses over a tick) could overflow; :func:`command_problem` says why a
+command is refused and :func:`commands_ok` checks many at once. ``BaseSimulator.set_command``
+and ``simulate`` apply it, so every node and tool on the core drops such a command.
 """
 
 from dataclasses import dataclass
 import math
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+
+#: Largest |v| (m/s) or |omega| (rad/s) a command may have: ten times a rifle bullet's speed.
+COMMAND_BOUND = 1.0e4
+
+
+def command_problem(v: float, omega: float) -> Optional[str]:
+    """
+    Return why a command ``(v, omega)`` is refused, or ``None`` if it is plausible.
+
+    :param v: linear velocity, m/s.
+    :param omega: angular velocity, rad/s.
+    """
+    for name, value in (('linear.x', v), ('angular.z', omega)):
+        if not math.isfinite(value):
+            return f'non-finite field ({name}={value})'
+    for name, value in (('linear.x', v), ('angular.z', omega)):
+        if abs(value) > COMMAND_BOUND:
+            return f'{name}={value:g} is beyond the bound of {COMMAND_BOUND:g}'
+    return None
+
+
+def commands_ok(v: ArrayLike, omega: ArrayLike) -> np.ndarray:
+    """Return, for each command, whether :func:`command_problem` accepts it (vectorised)."""
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    with np.errstate(invalid='ignore'):
+        return (np.isfinite(v) & np.isfinite(omega) & (np.abs(v) <= COMMAND_BOUND)
+                & (np.abs(omega) <= COMMAND_BOUND))
 
 
 @dataclass(frozen=True)

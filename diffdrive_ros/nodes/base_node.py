@@ -21,7 +21,10 @@ All topics are reliable, keep-last 10, except ``/tf`` (reliable, keep-last 100, 
 broadcaster QoS). Each tick of the node clock (``use_sim_time`` works) steps the simulator
 over the time measured since the previous tick and publishes the result stamped with the
 tick's time. While the clock stands still nothing moves; when it jumps
-backwards the step is dropped with a warning and the node re-anchors on the new time.
+backwards the step is dropped with a warning and the node re-anchors on the new time. A
+command the core refuses (non-finite, or beyond :data:`diffdrive_ros.core.limits.
+COMMAND_BOUND`) is dropped with a throttled warning; should the state ever become non-finite,
+the core puts the base back at its last finite pose and the node says so once and carries on.
 
 ``cmd_vel_type: auto`` starts on Twist and, about once a second of node time (counted in
 ticks), looks at the publishers on ``cmd_vel``; it switches when only publishers of the other
@@ -33,6 +36,7 @@ import math
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
+from diffdrive_ros.core.limits import command_problem
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.frames import OutputFrames
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw, TF_QOS
@@ -84,6 +88,7 @@ class BaseNode(SpecNode):
         self.last_command = (0.0, 0.0)
         self.commands_handled = 0
         self._received_cmd = False
+        self._recoveries = 0
 
         # Output publishers without rclpy's default QoS/type event handlers: each handler is
         # one more entity in every executor wait; the subscriber side still reports mismatches.
@@ -222,10 +227,14 @@ class BaseNode(SpecNode):
         self.commands_handled += 1
         v = linear.x
         omega = angular.z
-        if not math.isfinite(v + omega + linear.y + linear.z + angular.x + angular.y) \
-                or not self.simulator.set_command(v, omega, stamp):
+        problem = None
+        if not math.isfinite(linear.y + linear.z + angular.x + angular.y):
+            problem = 'non-finite field'
+        elif not self.simulator.set_command(v, omega, stamp):
+            problem = command_problem(v, omega) or f'non-finite stamp {stamp}'
+        if problem is not None:
             self.get_logger().warning(
-                f'cmd_vel dropped: non-finite field (linear.x={v}, angular.z={omega}); '
+                f'cmd_vel dropped: {problem} (linear.x={v:g}, angular.z={omega:g}); '
                 'keeping the last good command', throttle_duration_sec=_THROTTLE_S)
             return
         self.last_command = (v, omega)
@@ -270,6 +279,12 @@ class BaseNode(SpecNode):
             self._publish(self.simulator.step(now * 1e-9, 0.0), now)
 
     def _publish(self, out: StepOutput, now: int) -> None:
+        if self.simulator.recoveries != self._recoveries:
+            self._recoveries = self.simulator.recoveries
+            x, y, yaw = out.pose
+            self.get_logger().error(
+                f'simulator state became non-finite at t={now / NS_PER_S:.3f} s; reset to the last '
+                f'finite pose x={x:g} y={y:g} yaw={yaw:g}, at rest', once=True)
         pose = out.pose
         angles = out.wheel_angles
         speeds = out.wheel_speeds

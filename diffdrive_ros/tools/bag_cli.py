@@ -9,14 +9,17 @@ import argparse
 from contextlib import contextmanager
 import sys
 from typing import Any, Callable, Iterator, List, NoReturn, Optional
+import warnings
 
 from diffdrive_ros.bag.errors import BagError
+from diffdrive_ros.bag.reader import BagWarning
 
 EXIT_BAD_INPUT = 2
 
 
 def fail(prog: str, message: str) -> NoReturn:
-    """Print ``prog: message`` on stderr and exit with status 2."""
+    """Print ``prog: message`` on stderr (one line) and exit with status 2."""
+    message = ' '.join(str(message).split())
     sys.stderr.write(f'{prog}: error: {message}\n')
     sys.stderr.flush()
     raise SystemExit(EXIT_BAD_INPUT)
@@ -37,6 +40,27 @@ def run(prog: str, body: Callable[[Optional[List[str]]], int],
         fail(prog, f'{err.filename}: no such file or directory')
     except PermissionError as err:
         fail(prog, f'{err.filename}: permission denied')
+
+
+@contextmanager
+def bag_warnings(prog: str) -> Iterator[None]:
+    """
+    Print the bag layer's warnings raised in the body as ``prog: warning: text``, one line each.
+
+    (Python's own display of a warning takes two lines and names the source line.) Each text
+    is printed once, when the body ends normally: a body that fails prints its one error line
+    only. Other warnings pass through.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always', BagWarning)
+        yield
+    seen = set()
+    for w in caught:
+        if not issubclass(w.category, BagWarning):
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        elif str(w.message) not in seen:
+            seen.add(str(w.message))
+            sys.stderr.write(f'{prog}: warning: {w.message}\n')
 
 
 def parse_remaps(prog: str, items: Optional[List[str]]) -> dict:

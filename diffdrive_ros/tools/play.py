@@ -13,11 +13,12 @@ Equivalent on a ROS machine: ``ros2 bag play BAG --rate R --loop --topics ... --
 
 import sys
 import time
-from typing import Any, Dict, Iterable, List, Optional
+from typing import Any, Dict, Iterable, Iterator, List, Optional, Tuple
 
 from diffdrive_ros.bag.errors import UnknownMessageTypeError
-from diffdrive_ros.bag.reader import BagReader, message_class
-from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, parse_remaps, ros_node, run
+from diffdrive_ros.bag.reader import BagMessage, BagReader, message_class
+from diffdrive_ros.tools.bag_cli import (
+    ArgumentParser, bag_warnings, fail, parse_remaps, ros_node, run)
 
 PROG = 'play'
 DEFAULT_CLOCK_HZ = 40.0
@@ -42,6 +43,9 @@ def build_parser() -> ArgumentParser:
                         help='before playing, wait until every topic has a subscriber')
     parser.add_argument('--default-qos', action='store_true',
                         help='ignore the recorded QoS, publish reliable depth 10')
+    parser.add_argument('--dry-run', action='store_true',
+                        help='read the bag as playing would, publish nothing, print what would '
+                        'be played (and what is lost to damage)')
     return parser
 
 
@@ -79,27 +83,69 @@ def _main(argv: Optional[List[str]]) -> int:
     if args.start_offset < 0.0:
         fail(PROG, f'--start-offset {args.start_offset}: must be >= 0')
     remaps = parse_remaps(PROG, args.remap)
-    with BagReader(args.bag) as bag:
-        for text in bag.warnings:
-            sys.stderr.write(f'{PROG}: warning: {text}\n')
-        if args.topics:
-            missing = [t for t in args.topics if t not in bag.topics]
-            if missing:
-                fail(PROG, f"{args.bag}: no topic {', '.join(missing)} "
-                           f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
-        chosen: Dict[str, type] = {}
-        for name in args.topics or sorted(bag.topics):
-            cls = message_class(bag.topics[name].type)
-            if cls is None:
-                if args.topics:
-                    raise UnknownMessageTypeError(
-                        f"{args.bag}: unknown message type '{bag.topics[name].type}' on topic "
-                        f"'{name}' (not installed)")
-                sys.stderr.write(f"{PROG}: warning: skipping '{name}': message type "
-                                 f"'{bag.topics[name].type}' is not installed\n")
-                continue
-            chosen[name] = cls
+    with bag_warnings(PROG), BagReader(args.bag) as bag:
+        chosen = choose_topics(bag, args.bag, args.topics)
+        if args.dry_run:
+            return _dry_run(bag, args, chosen)
         return _play(bag, args, chosen, remaps)
+
+
+def choose_topics(bag: BagReader, name: str, topics: Optional[List[str]]) -> Dict[str, type]:
+    """
+    Return the topics to play and their message classes.
+
+    Topics whose type is not installed are skipped with a warning, unless asked for.
+
+    :param bag: the open bag.
+    :param name: the bag as given on the command line, for messages.
+    :param topics: the ``--topics`` asked for, or None for all.
+    :raises UnknownMessageTypeError: if an asked-for topic's type is not installed.
+    """
+    if topics:
+        missing = [t for t in topics if t not in bag.topics]
+        if missing:
+            fail(PROG, f"{name}: no topic {', '.join(missing)} "
+                       f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
+    chosen: Dict[str, type] = {}
+    for topic in topics or sorted(bag.topics):
+        cls = message_class(bag.topics[topic].type)
+        if cls is None:
+            if topics:
+                raise UnknownMessageTypeError(
+                    f"{name}: unknown message type '{bag.topics[topic].type}' on topic "
+                    f"'{topic}' (not installed)")
+            sys.stderr.write(f"{PROG}: warning: skipping '{topic}': message type "
+                             f"'{bag.topics[topic].type}' is not installed\n")
+            continue
+        chosen[topic] = cls
+    return chosen
+
+
+def schedule(bag: BagReader, topics: List[str], start_ns: int, rate: float
+             ) -> Iterator[Tuple[float, BagMessage]]:
+    """
+    Yield ``(due, message)`` for the messages to play, ``due`` in seconds after the start.
+
+    :param start_ns: the bag time playing starts at; earlier messages are skipped.
+    :param rate: the playback speed factor.
+    """
+    for msg in bag.messages(topics):
+        if msg.log_time_ns >= start_ns:
+            yield (msg.log_time_ns - start_ns) * 1e-9 / rate, msg
+
+
+def _dry_run(bag: BagReader, args: Any, chosen: Dict[str, type]) -> int:
+    start = bag.start_time_ns + int(args.start_offset * 1e9)
+    count, last = 0, 0.0
+    for due, _ in schedule(bag, list(chosen), start, args.rate):
+        count += 1
+        last = max(last, due)
+    print(f'would play {count} messages on {len(chosen)} topics from {args.bag} over '
+          f'{last:.1f} s at rate {args.rate:g}')
+    report = bag.report()
+    if report:
+        sys.stderr.write(f'{PROG}: warning: {report}\n')
+    return 0
 
 
 def _play(bag: BagReader, args: object, chosen: Dict[str, type], remaps: Dict[str, str]) -> int:
@@ -171,10 +217,8 @@ def _play_once(bag: BagReader, args: object, pubs: dict, clock_pub: object, cloc
     if clock_pub is not None:
         publish_clock(start)
         next_clock += period
-    for msg in bag.messages(list(pubs)):
-        if msg.log_time_ns < start:
-            continue
-        due = wall0 + (msg.log_time_ns - start) * 1e-9 / args.rate
+    for offset, msg in schedule(bag, list(pubs), start, args.rate):
+        due = wall0 + offset
         while True:
             now = time.monotonic()
             if clock_pub is not None and now >= next_clock:

@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 import math
 from pathlib import Path
 import sys
-from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core import analysis
 from diffdrive_ros.core.geometry import quaternion_to_yaw
+from diffdrive_ros.tools.bag_cli import bag_warnings
 import numpy as np
 
 #: Topics the figures use besides the odometry topic (names without the leading slash).
@@ -245,11 +246,19 @@ def load(bag: str, odom_topic: str = 'odom') -> Series:
     :returns: the arrays.
     :raises PlotError: if the bag cannot be read or has no odometry on ``odom_topic``.
     """
-    from diffdrive_ros.bag.errors import BagError
+    from diffdrive_ros.bag.errors import BagCorruptError, BagError
     from diffdrive_ros.bag.reader import BagReader
 
+    def decoded(reader: BagReader, topics: List[str]) -> Iterator[Tuple[str, str, int, Any]]:
+        for m in reader.messages(topics):
+            try:
+                yield m.topic, m.type, m.log_time_ns, reader.decode(m)
+            except BagCorruptError:
+                skipped[m.topic] = skipped.get(m.topic, 0) + 1
+
+    skipped: Dict[str, int] = {}
     try:
-        with BagReader(bag) as reader:
+        with bag_warnings('plot'), BagReader(bag) as reader:
             types = {name: info.type for name, info in reader.topics.items()}
             want = _name(odom_topic)
             if not any(_name(n) == want and t == ODOMETRY_TYPE for n, t in types.items()):
@@ -257,9 +266,15 @@ def load(bag: str, odom_topic: str = 'odom') -> Series:
                 raise PlotError(f"{bag}: no {ODOMETRY_TYPE} topic '/{want}'; "
                                 f'topics in the bag: {listed}')
             topics = [n for n, t in types.items() if _wanted(_name(n), t)]
-            decoded = ((m.topic, m.type, m.log_time_ns, reader.decode(m))
-                       for m in reader.messages(topics))
-            return series_from_messages(decoded, source=bag, odom_topic=odom_topic)
+            series = series_from_messages(decoded(reader, topics), source=bag,
+                                          odom_topic=odom_topic)
+            report = reader.report()
+        if report:
+            sys.stderr.write(f'plot: warning: {report}\n')
+        for topic, n in sorted(skipped.items()):
+            sys.stderr.write(f'plot: warning: {bag}: {n} messages on {topic} do not '
+                             'deserialize; skipped\n')
+        return series
     except BagError as err:
         raise PlotError(str(err)) from err
 
@@ -495,16 +510,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('-o', '--out', default=None,
                         help='output directory (default: the bag directory, or next to the .mcap)')
     parser.add_argument('--topic', default='odom', help='odometry topic (default: odom)')
+    parser.add_argument('--no-figures', dest='figures', action='store_false',
+                        help='print the metrics only, draw nothing')
     args = parser.parse_args(argv)
     bag = Path(args.bag)
     out = Path(args.out) if args.out else (bag if bag.is_dir() else bag.parent)
     try:
         series = load(str(bag), args.topic)
     except PlotError as err:
-        print(f'plot: {err}', file=sys.stderr)
+        print('plot: error: ' + ' '.join(str(err).split()), file=sys.stderr)
         return 2
     try:
-        paths = write_figures(series, out)
+        paths = write_figures(series, out) if args.figures else ()
     except OSError as err:
         print(f'plot: cannot write figures into {out}: {err.strerror or err}', file=sys.stderr)
         return 2

@@ -61,10 +61,11 @@ import warnings
 
 from diffdrive_ros.bag import cdr
 from diffdrive_ros.bag import schema as schema_mod
-from diffdrive_ros.bag.errors import BagCorruptError, BagError, UnknownMessageTypeError
+from diffdrive_ros.bag.errors import BagError, UnknownMessageTypeError
 from diffdrive_ros.bag.reader import BagReader, BagWarning, RawBatch, TopicInfo, TWIST_TYPES
 from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
 from diffdrive_ros.core.base import BaseConfig, simulate
+from diffdrive_ros.core.limits import command_problem, commands_ok
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.outputs import MessageEncoder
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
@@ -80,8 +81,10 @@ NODE_NAME = 'base_node'
 ROS_NODE_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 #: Ticks encoded and written at once (each output array stays well under 32 MB).
 SLAB_TICKS = 16384
-#: Refuse bags that would need more ticks than this (e.g. stamps far from receive times).
-MAX_TICKS = 200_000_000
+#: Refuse bags whose commands would need more ticks than this (``--max-ticks`` allows more):
+#: at 50 Hz, 10^7 ticks are 2.3 days, far more than any recording, and a bag that spans years
+#: (a gap between two commands, stamps far from receive times) is damage, not a plan.
+MAX_TICKS = 10_000_000
 #: Show a progress bar (on a terminal) from this many ticks on.
 PROGRESS_TICKS = 200_000
 _REST = 1e-9
@@ -198,33 +201,57 @@ class Commands:
     time_ns: np.ndarray
     v: np.ndarray
     omega: np.ndarray
+    notes: List[str] = field(default_factory=list)  # commands dropped, and why
 
 
 def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
     """
     Read and decode every command of ``info`` (numpy fast path over the chunks).
 
-    A command with a non-finite field gets a NaN velocity, so :func:`simulate` drops it, as the
-    node drops it.
+    A command the node would drop (a non-finite field, a velocity beyond
+    :data:`~diffdrive_ros.core.limits.COMMAND_BOUND`) or a record that does not decode gets a
+    NaN velocity, so :func:`simulate` drops it; :attr:`Commands.notes` says how many and why.
 
-    :raises BagCorruptError: if a record does not decode.
     :raises ReplayError: if no command could be read.
+    :raises UnknownMessageTypeError: if no record is CDR_LE (PL_CDR and others are refused by
+        name rather than decoded wrongly).
     """
     raw = bag.read_raw([info.name])
     stamped = info.type.endswith('TwistStamped')
-    try:
-        linear, angular, stamp = cdr.twist_records(raw.data, raw.starts, raw.sizes, stamped)
-    except cdr.CdrError as err:
-        raise BagCorruptError(f"{bag.path}: topic '{info.name}': {err}") from err
     if len(raw.log_time_ns) == 0:
         raise ReplayError(f"{bag.path}: topic '{info.name}' has no readable messages")
+    kinds = cdr.encapsulation_kinds(raw.data, raw.starts, raw.sizes)
+    if not np.any(kinds == cdr.CDR_LE):
+        common = int(np.bincount(kinds + 1).argmax()) - 1
+        name = cdr.ENCAPSULATION_NAMES.get(common, 'not a CDR header')
+        raise UnknownMessageTypeError(
+            f"{bag.path}: topic '{info.name}': the messages are encoded as {name} "
+            f'(header 00 {common & 0xff:02x}); replay parses only CDR_LE')
+    linear, angular, stamp = cdr.twist_records(raw.data, raw.starts, raw.sizes, stamped,
+                                               invalid='nan')
     times = raw.log_time_ns.astype(np.int64)
     if stamp is not None:
         times = np.where(stamp != 0, stamp, times)
+    unreadable = int(np.count_nonzero(kinds != cdr.CDR_LE))
     good = np.isfinite(linear).all(axis=1) & np.isfinite(angular).all(axis=1)
     v = np.where(good, linear[:, 0], np.nan)
     omega = np.where(good, angular[:, 2], np.nan)
-    return Commands(raw, times, v, omega)
+    refused = ~commands_ok(v, omega)
+    notes = []
+    if unreadable or np.any(refused):
+        bad = int(np.count_nonzero(refused)) - unreadable
+        if unreadable:
+            notes.append(f"{bag.path}: topic '{info.name}': {unreadable} commands are not "
+                         'CDR_LE or too short; dropped')
+        if bad:
+            first = int(np.argmax(refused & (kinds == cdr.CDR_LE)))
+            why = command_problem(float(linear[first, 0]), float(angular[first, 2]))
+            if why is None:
+                why = 'non-finite field'
+            notes.append(f"{bag.path}: topic '{info.name}': {bad} commands dropped as the "
+                         f'node drops them (the first at {int(raw.log_time_ns[first])} ns: '
+                         f'{why})')
+    return Commands(raw, times, v, omega, notes)
 
 
 def _rest_tail_ns(config: BaseConfig, cmds: Commands, last_ns: int) -> Optional[int]:
@@ -253,19 +280,43 @@ def _rest_tail_ns(config: BaseConfig, cmds: Commands, last_ns: int) -> Optional[
     return stop + int(math.ceil(ramp * NS_PER_S))
 
 
-def tick_times_ns(t0_ns: int, end_ns: int, rate: float) -> np.ndarray:
+def tick_times_ns(t0_ns: int, end_ns: int, rate: float, max_ticks: int = MAX_TICKS,
+                  command_times_ns: Optional[np.ndarray] = None) -> np.ndarray:
     """
     Return the ticks ``t0 + round(k * 1e9 / rate)`` ns for k = 0.. until the first >= end.
 
-    :raises ReplayError: if that would be more than :data:`MAX_TICKS` ticks.
+    :param max_ticks: refuse more ticks than this (0: no bound).
+    :param command_times_ns: the command times, to name the largest gap in the error.
+    :raises ReplayError: naming the span, if that would be more than ``max_ticks`` ticks.
     """
     period = NS_PER_S / rate
-    count = int(math.ceil(max(0, end_ns - t0_ns) / period)) + 1
-    if count > MAX_TICKS:
-        raise ReplayError(f'the replay would need {count} ticks '
-                          f'({(end_ns - t0_ns) / NS_PER_S:.0f} s at {rate:g} Hz); are the '
-                          'command stamps far from the receive times?')
+    span = max(0, end_ns - t0_ns)
+    count = int(math.ceil(span / period)) + 1
+    if max_ticks and count > max_ticks:
+        gap = ''
+        if command_times_ns is not None and len(command_times_ns) > 1:
+            steps = np.diff(np.sort(command_times_ns).astype(np.float64))
+            gap = f'; the largest gap between two commands is {_span_text(steps.max())}'
+        raise ReplayError(
+            f'the commands span {_span_text(span)} ({t0_ns} to {end_ns} ns): {count} ticks at '
+            f'{rate:g} Hz, more than --max-ticks {max_ticks}{gap}. A bag spanning years is '
+            'usually damage (a flipped bit in a time, stamps far from the receive times); '
+            'pass --max-ticks with a larger bound (or 0) to replay it anyway')
     return t0_ns + np.round(np.arange(count, dtype=np.float64) * period).astype(np.int64)
+
+
+def _span_text(ns: float) -> str:
+    seconds = ns / NS_PER_S
+    for unit, size in (('years', 365.25 * 86400), ('days', 86400), ('h', 3600)):
+        if seconds >= size:
+            return f'{seconds:.0f} s ({seconds / size:.1f} {unit})'
+    return f'{seconds:.1f} s'
+
+
+def usable_times(cmds: Commands) -> np.ndarray:
+    """Return the times of the commands the base takes (all of them if it takes none)."""
+    usable = np.isfinite(cmds.v) & np.isfinite(cmds.omega)
+    return cmds.time_ns[usable] if np.any(usable) else cmds.time_ns
 
 
 def command_span(config: BaseConfig, cmds: Commands, bag_end_ns: int,
@@ -275,13 +326,16 @@ def command_span(config: BaseConfig, cmds: Commands, bag_end_ns: int,
 
     ``t0`` is the first command, ``end`` the bag's last message on the commands' clock,
     ``tail`` the extra time until the base is at rest (plus two ticks), ``rest`` that moment
-    (None if it never rests).
+    (None if it never rests). The span is that of the commands the base takes (dropped ones
+    do not stretch it).
     """
-    t0 = int(cmds.time_ns.min())
-    last_cmd = int(cmds.time_ns.max())
+    times = usable_times(cmds)
+    t0 = int(times.min())
+    last_cmd = int(times.max())
     # the bag's last receive time on the commands' clock (stamps may be sim time while the
     # receive times are wall time, as when a sim-time stream is recorded)
-    offset = int(np.median(cmds.raw.log_time_ns - cmds.time_ns))
+    offset = int(np.median(cmds.raw.log_time_ns.astype(np.float64)
+                           - cmds.time_ns.astype(np.float64)))
     end = max(last_cmd, bag_end_ns - offset)
     rest = _rest_tail_ns(config, cmds, last_cmd)
     margin = int(2 * NS_PER_S / rate)
@@ -289,18 +343,20 @@ def command_span(config: BaseConfig, cmds: Commands, bag_end_ns: int,
     return t0, end, tail, rest
 
 
-def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: float
-                   ) -> Tuple[np.ndarray, Dict[str, np.ndarray]]:
+def run_simulation(config: BaseConfig, cmds: Commands, bag_end_ns: int, rate: float,
+                   max_ticks: int = MAX_TICKS) -> Tuple[np.ndarray, Dict[str, np.ndarray]]:
     """
     Simulate the whole bag at once; return the tick times (ns) and :func:`simulate`'s arrays.
 
     Times are passed to the core in seconds relative to the first command, computed from
     integer nanoseconds, so long bags keep full resolution.
+
+    :raises ReplayError: if the ticks would be more than ``max_ticks`` (0: no bound).
     """
     t0, end, tail, rest = command_span(config, cmds, bag_end_ns, rate)
     rel_cmd = (cmds.time_ns - t0) * 1e-9
     for attempt in range(_MAX_TAIL_DOUBLINGS + 1):
-        ticks = tick_times_ns(t0, end + tail, rate)
+        ticks = tick_times_ns(t0, end + tail, rate, max_ticks, usable_times(cmds))
         out = simulate(config, rel_cmd, cmds.v, cmds.omega, (ticks - t0) * 1e-9)
         if rest is None or config.model == 'kinematic' or at_rest(out):
             break
@@ -457,7 +513,8 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
            params: Optional[Mapping[str, Any]] = None, strict: bool = False,
            overwrite: bool = False, compression: str = 'none', chunk_crc: bool = True,
            ground_truth: Optional[bool] = None, progress: Optional[bool] = None,
-           warn: Optional[Callable[[str], None]] = None) -> ReplayResult:
+           warn: Optional[Callable[[str], None]] = None,
+           max_ticks: int = MAX_TICKS) -> ReplayResult:
     """
     Replay a bag's commands through the base and write the resulting bag.
 
@@ -475,6 +532,8 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
     :param ground_truth: write ``/ground_truth`` (None: when :func:`realism_on`).
     :param progress: show a progress bar (None: on a terminal, for long bags).
     :param warn: called with each warning line (default: ignored).
+    :param max_ticks: refuse a bag needing more ticks than this (0: no bound); see
+        :data:`MAX_TICKS`.
     :returns: what was done.
     :raises BagError: on bad input (missing file, not MCAP, damage in strict mode, no command
         topic, unknown type, existing output).
@@ -506,8 +565,10 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     if report:
         note(report)
+    for text in cmds.notes:
+        note(text)
     rate = values['publish_rate']
-    ticks, out = run_simulation(config, cmds, bag_end, rate)
+    ticks, out = run_simulation(config, cmds, bag_end, rate, int(max_ticks))
     tf = bool(values['enable_odom_tf'])
     truth = realism_on(config) if ground_truth is None else bool(ground_truth)
     show = (sys.stderr.isatty() and len(ticks) >= PROGRESS_TICKS) if progress is None \
@@ -591,6 +652,9 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('--scheduler', metavar='ADDRESS',
                         help='replay many bags on a Dask cluster (dask.distributed), e.g. '
                         'tcp://127.0.0.1:8786')
+    parser.add_argument('--max-ticks', type=int, default=MAX_TICKS, metavar='N',
+                        help=f'refuse a bag whose commands need more than N ticks (default '
+                        f'{MAX_TICKS}: 2.3 days at 50 Hz; 0: no bound)')
     parser.add_argument('-q', '--quiet', action='store_true', help='print no summary')
     return parser
 
@@ -602,6 +666,8 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def _main(argv: Optional[List[str]]) -> int:
     args = build_parser().parse_args(argv)
+    if args.max_ticks < 0:
+        fail(PROG, f'--max-ticks {args.max_ticks}: must be >= 0')
     try:
         values = load_parameters(args.params_file, args.param)
     except ParameterError as err:
@@ -634,10 +700,11 @@ def _main(argv: Optional[List[str]]) -> int:
                         strict=args.strict, overwrite=args.overwrite,
                         compression=args.compression, chunk_crc=args.chunk_crc,
                         ground_truth=args.ground_truth,
-                        progress=args.progress,
-                        warn=lambda text: sys.stderr.write(f'{PROG}: warning: {text}\n'))
+                        progress=args.progress, max_ticks=args.max_ticks)
     except ParameterError as err:
         fail(PROG, str(err))
+    for text in result.warnings:  # after success: a failure prints its one error line only
+        sys.stderr.write(f'{PROG}: warning: {text}\n')
     if not args.quiet:
         print(result.summary())
     return 0
@@ -680,7 +747,8 @@ def _main_many(args: argparse.Namespace, values: Mapping[str, Any]) -> int:
     items = [(str(bag), str(out_dir / batch.bag_name(bag))) for bag in bags]
     work = partial(replay_item, topic=args.topic, params=values, strict=args.strict,
                    overwrite=args.overwrite, compression=args.compression,
-                   chunk_crc=args.chunk_crc, ground_truth=args.ground_truth, progress=False)
+                   chunk_crc=args.chunk_crc, ground_truth=args.ground_truth, progress=False,
+                   max_ticks=args.max_ticks)
     outcomes = batch.run_batch(work, items, prog=PROG, jobs=args.jobs, scheduler=args.scheduler,
                                progress=args.progress)
     for o in outcomes:
