@@ -101,12 +101,12 @@ def _replayed(work: Path, name: str, stamped: bool, commands: int) -> Path:
     return out
 
 
-def _ours(work: Path, name: str, stamped: bool, compression: str) -> Seed:
+def _ours(work: Path, name: str, stamped: bool, compression: str, commands: int) -> Seed:
     """Rewrite a replay output with BagWriter in 16 KiB chunks (a recording's many chunks)."""
     from diffdrive_ros.bag.reader import BagReader
     from diffdrive_ros.bag.writer import BagWriter
 
-    source = _replayed(work, name, stamped, COMMANDS)
+    source = _replayed(work, name, stamped, commands)
     out = work / name
     writer = BagWriter(out, chunk_size=16 * 1024, compression=compression)
     with BagReader(source) as bag, writer:
@@ -122,7 +122,7 @@ def _ours(work: Path, name: str, stamped: bool, compression: str) -> Seed:
     return Seed(name, out, next(out.glob('*.mcap')))
 
 
-def _rosbags(work: Path) -> Seed:
+def _rosbags(work: Path, commands: int) -> Seed:
     """Copy a replay output's cmd_vel and odom raw with rosbags' writer (1 MiB chunks)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_typestore, Stores
@@ -130,7 +130,7 @@ def _rosbags(work: Path) -> Seed:
     from diffdrive_ros.bag.reader import BagReader
 
     store = get_typestore(Stores.ROS2_JAZZY)
-    source = _replayed(work, 'rosbags', False, 4 * COMMANDS)
+    source = _replayed(work, 'rosbags', False, commands)
     out = work / 'rosbags_twist'
     with BagReader(source) as bag, Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {}
@@ -177,11 +177,16 @@ def _mcap_ros2(work: Path, source: Seed) -> Seed:
     return Seed('mcap_ros2_stamped_lz4', out, out)
 
 
-def build_seeds(work: Path) -> List[Seed]:
-    """Write the seed bags into ``work``."""
-    ours = _ours(work, 'ours_twist', stamped=False, compression='none')
-    stamped = _ours(work, 'ours_stamped_zstd', stamped=True, compression='zstd')
-    return [ours, stamped, _rosbags(work), _mcap_ros2(work, stamped)]
+def build_seeds(work: Path, commands: int = COMMANDS) -> List[Seed]:
+    """
+    Write the seed bags into ``work``.
+
+    :param commands: commands in each seed (50 Hz; odometry and the rest follow); the rosbags
+        seed has eight times as many, as rosbags writes 1 MiB chunks and a seed needs several.
+    """
+    ours = _ours(work, 'ours_twist', False, 'none', commands)
+    stamped = _ours(work, 'ours_stamped_zstd', True, 'zstd', commands)
+    return [ours, stamped, _rosbags(work, 8 * commands), _mcap_ros2(work, stamped)]
 
 
 # --------------------------------------------------------------------------- structure

@@ -66,7 +66,7 @@ def floor_child(seconds: float, namespace: str) -> None:
     import array
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     from diffdrive_ros.nodes.common import RELIABLE_10, stamp_from_ns
     from nav_msgs.msg import Odometry
@@ -96,8 +96,11 @@ def floor_child(seconds: float, namespace: str) -> None:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.05)
+    try:
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # terminated by the bench once it has counted
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()

@@ -420,3 +420,50 @@ def test_straight_command_with_unequal_wheels_curves_with_the_closed_form_radius
         assert out['true_v'][-1] / out['true_omega'][-1] == pytest.approx(radius, rel=1e-9)
     # the odometry believes equal wheels: once the wheels turn alike it goes straight
     np.testing.assert_allclose(out['omega'][-50:], 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize('v,omega', [(1e308, 1e308), (2e4, 0.0), (0.0, -1e5), (math.inf, 0.0)])
+def test_implausible_command_is_refused(v: float, omega: float) -> None:
+    """
+    A command beyond COMMAND_BOUND (1e308 the example) is refused like a NaN one.
+
+    Before: ``set_command(1e308, 1e308, t)`` was accepted and the pose was NaN a tick later.
+    """
+    from diffdrive_ros.core.limits import command_problem, COMMAND_BOUND
+
+    sim = BaseSimulator(BaseConfig(GEOM, cmd_vel_timeout=0.0))
+    assert sim.set_command(0.5, 0.1, 0.0)
+    assert not sim.set_command(v, omega, 0.0)
+    assert command_problem(v, omega) is not None
+    outs = [sim.step(k * DT, DT) for k in range(1, 6)]
+    assert all(np.all(np.isfinite(o.pose)) for o in outs)
+    assert outs[-1].v == pytest.approx(0.5) and outs[-1].omega == pytest.approx(0.1)
+    assert command_problem(COMMAND_BOUND, -COMMAND_BOUND) is None
+    res = simulate(BaseConfig(GEOM, cmd_vel_timeout=0.0), [0.0, 0.05], [0.5, v], [0.1, omega],
+                   np.arange(6) * DT)
+    assert np.all(np.isfinite(res['pose'])) and res['v'][-1] == pytest.approx(0.5)
+
+
+def test_a_tick_that_overflows_is_undone() -> None:
+    """A finite dt so large that the pose overflows: back to the last finite pose, at rest."""
+    cfg = BaseConfig(GEOM, cmd_vel_timeout=0.0)
+    sim = BaseSimulator(cfg)
+    sim.set_command(1.0, 0.0, 0.0)
+    good = sim.step(DT, DT)
+    assert sim.recoveries == 0
+    bad = sim.step(DT + 1e308, 1e308)
+    assert sim.recoveries == 1
+    assert bad.pose.tolist() == good.pose.tolist() and bad.v == 0.0
+    assert all(np.all(np.isfinite(getattr(bad, k))) for k in OUTPUT_KEYS)
+    after = sim.step(2 * DT + 1e308, DT)  # and carries on from there, the command still held
+    assert after.pose[0] == pytest.approx(good.pose[0] + DT) and sim.recoveries == 1
+    res = simulate(cfg, [0.0], [1.0], [0.0], [0.0, DT, 1e308])
+    assert np.all(np.isfinite(res['pose'])) and res['pose'][-1, 0] == pytest.approx(DT)
+
+
+def test_dynamic_plant_survives_an_hour_long_tick() -> None:
+    """The dynamic model over dt = 1 h (a clock jump) stays finite."""
+    sim = BaseSimulator(BaseConfig(GEOM, model='dynamic', cmd_vel_timeout=0.0))
+    sim.set_command(0.5, 0.2, 0.0)
+    out = sim.step(3600.0, 3600.0)
+    assert all(np.all(np.isfinite(getattr(out, k))) for k in OUTPUT_KEYS)

@@ -409,3 +409,94 @@ def test_signal_gives_clean_exit(sig: int) -> None:
     assert proc.returncode == 0, seen + rest
     assert 'Traceback' not in seen + rest
     assert (seen + rest).count('tf2_msgs is not importable') <= 1
+
+
+def test_overflowing_command_is_dropped_and_the_base_keeps_publishing(
+        rig_factory: Any, capfd: Any) -> None:
+    """
+    A finite but absurd command (1e308) is dropped with a warning, as a NaN one is.
+
+    Before: it was accepted, the pose became NaN from the next tick and odom went silent.
+    """
+    rig = rig_factory(p('cmd_vel_timeout', 0.0))
+    rig.command(0.2, 0.1)
+    rig.tick(3)
+    rig.command(1e308, 1e308)
+    rig.command(0.2, -2e4)
+    after = rig.tick(5)
+    assert rig.base.last_command == (0.2, 0.1)
+    assert after.twist.twist.linear.x == pytest.approx(0.2)
+    assert len(rig.odom) == 9  # the first tick, 3 and 5: one per tick, none skipped
+    for msg in rig.odom:
+        assert all(math.isfinite(v) for v in (msg.pose.pose.position.x,
+                                                msg.pose.pose.position.y, _yaw(msg)))
+    err = capfd.readouterr().err
+    assert 'cmd_vel dropped: linear.x=1e+308 is beyond the bound of 10000' in err
+
+
+def test_forward_clock_jump_moves_no_further_than_the_timeout(rig_factory: Any) -> None:
+    """/clock jumping an hour ahead: the command has timed out, so the base does not move."""
+    rig = rig_factory(p('cmd_vel_timeout', 0.5))
+    rig.command(0.4, 0.0)
+    before = rig.tick(10).pose.pose.position.x  # 0.2 s of 0.4 m/s
+    rig.set_clock(rig.now + 3600 * NS)
+    jumped = rig.wait_odom(rig.now)
+    assert jumped.pose.pose.position.x - before <= 0.4 * 0.5
+    assert jumped.pose.pose.position.x == before  # the target at the tick is zero
+    assert jumped.twist.twist.linear.x == 0.0
+    assert rig.tick(3).pose.pose.position.x == before
+
+
+@pytest.mark.parametrize('omega', [0.0, 0.25])
+def test_forward_clock_jump_without_timeout_is_the_closed_form(rig_factory: Any,
+                                                              omega: float) -> None:
+    """With the timeout off, an hour's jump moves exactly the held command's arc (eq. 1.9)."""
+    rig = rig_factory(p('cmd_vel_timeout', 0.0), p('integration_method', 'exact'))
+    rig.command(0.4, omega)
+    start = rig.tick()
+    x0, y0, th0 = start.pose.pose.position.x, start.pose.pose.position.y, _yaw(start)
+    rig.set_clock(rig.now + 3600 * NS)
+    end = rig.wait_odom(rig.now)
+    dt = 3600.0
+    if omega == 0.0:
+        x, y = x0 + 0.4 * dt * math.cos(th0), y0 + 0.4 * dt * math.sin(th0)
+    else:
+        r = 0.4 / omega
+        x = x0 + r * (math.sin(th0 + omega * dt) - math.sin(th0))
+        y = y0 - r * (math.cos(th0 + omega * dt) - math.cos(th0))
+    assert end.pose.pose.position.x == pytest.approx(x, abs=1e-6)
+    assert end.pose.pose.position.y == pytest.approx(y, abs=1e-6)
+    assert end.twist.twist.linear.x == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize('in_flight', [False, True])
+def test_clock_stopping_and_resuming(rig_factory: Any, in_flight: bool) -> None:
+    """
+    /clock stops (no ticks, nothing moves), then resumes from where it stood.
+
+    With a command sent while it stood still, the command is stamped with the stopped time
+    and drives the base once time moves again, until its timeout.
+    """
+    rig = rig_factory(p('cmd_vel_timeout', 0.5))
+    rig.command(0.5, 0.0)
+    x = rig.tick(10).pose.pose.position.x
+    rig.tick(40)  # timed out: at rest
+    x = rig.odom[-1].pose.pose.position.x
+    count = len(rig.odom)
+    if in_flight:
+        rig.command(0.3, 0.0)  # the clock stands still: stamped with the stopped time
+    for _ in range(25):  # about half a second of wall time, no /clock
+        rig.executor.spin_once(timeout_sec=0.02)
+    assert len(rig.odom) == count
+    assert rig.odom[-1].pose.pose.position.x == x
+    resumed = rig.tick(5)
+    assert len(rig.odom) == count + 5
+    if in_flight:
+        assert resumed.twist.twist.linear.x == pytest.approx(0.3)
+        assert resumed.pose.pose.position.x == pytest.approx(x + 0.3 * 0.1)
+        rig.tick(30)  # then the command times out, 0.5 s of sim time after its stamp
+        assert rig.odom[-1].twist.twist.linear.x == 0.0
+        assert rig.odom[-1].pose.pose.position.x == pytest.approx(x + 0.3 * 0.5, abs=0.007)
+    else:
+        assert resumed.twist.twist.linear.x == 0.0
+        assert resumed.pose.pose.position.x == x

@@ -8,6 +8,7 @@ path) and read back with :class:`BagReader` and ``rosbags``.
 
 import math
 from pathlib import Path
+import re
 import subprocess
 import sys
 from typing import Dict, List, Optional, Sequence
@@ -28,7 +29,8 @@ START_NS = 1_700_000_000 * NS + 10_000_000  # epoch-sized times, off the 20 ms g
 
 def twist_bag(path: Path, times: Sequence[float], v: Sequence[float], omega: Sequence[float],
               *, stamped: bool = False, stamps: Optional[Sequence[float]] = None,
-              chunk_size: int = 1024 * 1024, extra: Optional[Dict[str, str]] = None) -> Path:
+              chunk_size: int = 1024 * 1024, extra: Optional[Dict[str, str]] = None,
+              chunk_crc: bool = True) -> Path:
     """Write commands at ``times`` (s after START_NS) with the package's bulk writer."""
     msgtype = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
     pre = 'twist.' if stamped else ''
@@ -41,7 +43,7 @@ def twist_bag(path: Path, times: Sequence[float], v: Sequence[float], omega: Seq
         st = log if stamps is None else np.asarray(stamps, np.int64)
         columns['header.stamp.sec'] = st // NS
         columns['header.stamp.nanosec'] = st % NS
-    with BagWriter(path, chunk_size=chunk_size) as writer:
+    with BagWriter(path, chunk_size=chunk_size, chunk_crc=chunk_crc) as writer:
         writer.add_topic('/cmd_vel', msgtype)
         writer.write_many('/cmd_vel', layout.encode_many(n, columns), log)
         for topic, msgtype in (extra or {}).items():
@@ -584,3 +586,101 @@ def test_many_bags_from_globs_and_list_files(tmp_path: Path,
                                str(tmp_path / 'out2')], capsys)
     assert code == 2 and 'would both write' in err and err.count('\n') == 1
     assert not (tmp_path / 'out2').exists()
+
+
+# --------------------------------------------------------------------------- hostile input
+
+def _message_times(mcap: Path) -> List[int]:
+    """Return the byte offsets of the log_time fields of the messages in uncompressed chunks."""
+    import struct
+
+    data = mcap.read_bytes()
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from('<BQ', data, pos)
+        if op == 0x06:
+            (name_len,) = struct.unpack_from('<I', data, pos + 9 + 28)
+            inner, end = pos + 9 + 32 + name_len + 8, pos + 9 + length
+            while inner + 9 <= end:
+                iop, ilen = struct.unpack_from('<BQ', data, inner)
+                if iop == 0x05:
+                    out.append(inner + 9 + 6)
+                inner += 9 + ilen
+        if op == 0x02:
+            break
+        pos += 9 + length
+    return out
+
+
+def test_one_flipped_time_bit_is_dropped_not_obeyed(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    """
+    One flipped bit (bit 50 of a receive time, in a bag without chunk CRCs) costs one command.
+
+    Before: that command sat 13 days after the others and replay ran past 60 s for ~56
+    million ticks. Now the time contradicts its chunk's range: dropped, counted, warned.
+    """
+    n = 3000
+    bag = twist_bag(tmp_path / 'in', np.arange(n) * 0.02, np.full(n, 0.5), np.zeros(n),
+                    chunk_size=16 * 1024, chunk_crc=False)
+    mcap = bag / 'in_0.mcap'
+    data = bytearray(mcap.read_bytes())
+    at = _message_times(mcap)[n // 2]
+    data[at + 6] ^= 1 << 2  # bit 50 of the little-endian uint64
+    mcap.write_bytes(bytes(data))
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    assert "1 messages at byte" in err and "outside their chunk's time range" in err
+    assert 'replayed 2999 commands' in out
+    ticks = int(out.split('(')[1].split(' ticks')[0])
+    assert ticks < n + 100
+
+
+def test_span_beyond_max_ticks_is_refused_naming_it(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture) -> None:
+    """Two well-formed commands three years apart: refused, naming the span; --max-ticks."""
+    year = 365.25 * 86400
+    stamps = START_NS + np.array([0, int(3 * year * NS)], dtype=np.int64)
+    bag = twist_bag(tmp_path / 'in', [0.0, 0.02], [0.5, 0.0], [0.0, 0.0], stamped=True,
+                    stamps=stamps)
+    line = _bad([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert re.search(r'the commands span 9467280\d s \(3\.0 years\)', line), line
+    assert 'more than --max-ticks 10000000' in line and 'largest gap' in line
+    assert no_partial_output(tmp_path, ['in'])
+    short = twist_bag(tmp_path / 'short', np.arange(500) * 0.02, np.full(500, 0.5),
+                      np.zeros(500))
+    line = _bad([str(short), '-o', str(tmp_path / 'o1'), '--max-ticks', '100'], capsys)
+    assert 'more than --max-ticks 100' in line
+    code, out, err = run_replay([str(short), '-o', str(tmp_path / 'o2'), '--max-ticks',
+                                 '1000'], capsys)
+    assert code == 0, err
+    assert _bad([str(short), '-o', str(tmp_path / 'o3'), '--max-ticks', '-1'],
+                capsys).endswith('--max-ticks -1: must be >= 0')
+
+
+def test_overflowing_command_is_dropped_with_a_warning(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture) -> None:
+    """A 1e308 command is dropped as the node drops it; every output stays finite."""
+    times = np.arange(100) * 0.02
+    v = np.full(100, 0.5)
+    v[50] = 1e308
+    bag = twist_bag(tmp_path / 'in', times, v, np.zeros(100))
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    assert '1 commands dropped as the node drops them' in err
+    assert 'linear.x=1e+308 is beyond the bound of 10000' in err
+    odom = odometry(tmp_path / 'out')
+    assert all(np.all(np.isfinite(col)) for col in odom.values())
+    assert np.all(np.abs(odom['v']) <= 0.5)
+
+
+def test_pl_cdr_commands_are_refused_by_name(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture) -> None:
+    """Commands in PL_CDR (XCDR1 parameter lists) are refused, not decoded as plain CDR."""
+    path = tmp_path / 'in'
+    body = FixedLayout('geometry_msgs/msg/Twist').template[4:]
+    with BagWriter(path) as writer:
+        writer.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        writer.write_many('/cmd_vel', [b'\x00\x03\x00\x00' + body] * 3, [1, 2, 3])
+    line = _bad([str(path), '-o', str(tmp_path / 'out')], capsys)
+    assert 'encoded as PL_CDR_LE (header 00 03); replay parses only CDR_LE' in line

@@ -1,0 +1,100 @@
+"""
+The mutation fuzzer (``bench/fuzz_bags.py``) over replay, plot and play's reader: 320 cases.
+
+Each case is one seeded mutation of a valid bag (ours, rosbags', mcap-ros2-support's; Twist and
+TwistStamped; uncompressed, zstd and lz4), so a failure repeats with its case number. The tools
+run in process through their ``main`` functions; a few cases also run as processes, for the
+exit code and no-traceback contract of the installed console scripts. The time limit here is
+only a guard against hangs (ten times ``2 x intact + 1 s``): no test asserts timing on the
+shared machine; ``bench/fuzz_bags.py`` applies the exact limit.
+"""
+
+import importlib.util
+from pathlib import Path
+import subprocess
+import sys
+from typing import Any, Iterator
+
+from helpers import ros_env
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+BIN = Path(sys.executable).parent
+SEED = 20261215
+BATCHES = 8
+PER_BATCH = 40  # 320 cases in all
+
+
+def _engine() -> Any:
+    spec = importlib.util.spec_from_file_location('fuzz_bags', REPO / 'bench' / 'fuzz_bags.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+fuzz = _engine()
+
+
+@pytest.fixture(scope='module')
+def corpus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
+    """Build the seed bags once and time each tool on them intact."""
+    work = tmp_path_factory.mktemp('fuzz')
+    (work / 'seeds').mkdir()
+    seeds = fuzz.build_seeds(work / 'seeds', commands=200)
+    intact = fuzz.intact_times(seeds, work, repeat=1)
+    yield seeds, intact, work
+
+
+@pytest.mark.parametrize('batch', range(BATCHES))
+def test_fuzz_cases(corpus: tuple, batch: int) -> None:
+    """Every case ends in exit 0 with the loss stated or exit 2 in one line; nothing else."""
+    seeds, intact, work = corpus
+    failures = []
+    kinds = set()
+    with fuzz.address_space_cap(2000):
+        for number in range(batch * PER_BATCH, (batch + 1) * PER_BATCH):
+            case = fuzz.run_case(number, seeds, work, SEED, intact, figures_every=40,
+                                 hang_factor=10.0)
+            kinds.add(case.kind)
+            if case.problems:
+                failures.append(f'case {number} ({case.seed}, {case.kind}: {case.note}): '
+                                + '; '.join(case.problems))
+    assert kinds == set(fuzz.KINDS)
+    assert not failures, '\n'.join(failures)
+
+
+def test_mutations_are_repeatable(corpus: tuple, tmp_path: Path) -> None:
+    """The same case number gives the same mutated bytes."""
+    seeds, _, _ = corpus
+    for number in (3, 17, 45):
+        got = []
+        for k in range(2):
+            target = tmp_path / f'c{number}_{k}'
+            rng = np.random.default_rng([SEED, number])
+            seed = seeds[number % len(seeds)]
+            fuzz.mutate(seed, target, fuzz.KINDS[(number // len(seeds)) % len(fuzz.KINDS)],
+                        rng)
+            got.append(sorted((p.name, p.read_bytes()) for p in target.iterdir()))
+        assert got[0] == got[1]
+
+
+@pytest.mark.parametrize('number', [0, 5, 10, 22, 27, 28, 29])
+def test_console_scripts_keep_the_contract(corpus: tuple, tmp_path: Path, number: int) -> None:
+    """As processes: exit 0, or exit 2 with one stderr line; never a traceback."""
+    seeds, _, _ = corpus
+    seed = seeds[number % len(seeds)]
+    kind = fuzz.KINDS[(number // len(seeds)) % len(fuzz.KINDS)]
+    case = tmp_path / 'case'
+    fuzz.mutate(seed, case, kind, np.random.default_rng([SEED, number]))
+    bag = case if seed.path.is_dir() else case / seed.mcap.name
+    for argv in ([str(BIN / 'replay'), str(bag), '-o', str(tmp_path / 'out'), '-q'],
+                 [str(BIN / 'plot'), str(bag), '-o', str(tmp_path / 'fig'), '--no-figures'],
+                 [str(BIN / 'play'), str(bag), '--dry-run']):
+        run = subprocess.run(argv, capture_output=True, text=True, timeout=120, env=ros_env())
+        assert 'Traceback' not in run.stderr, run.stderr
+        assert run.returncode in (0, 2), (argv[0], run.returncode, run.stderr)
+        if run.returncode == 2:
+            lines = run.stderr.strip().splitlines()
+            assert len(lines) == 1 and ': error: ' in lines[0], run.stderr
+            assert not (tmp_path / 'out').exists()
