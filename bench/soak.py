@@ -62,7 +62,7 @@ def _load() -> str:
 # --------------------------------------------------------------------------- children
 
 def floor_child(seconds: float, namespace: str) -> None:
-    """A bare rclpy node with one 1 kHz timer publishing odom and joint_states (the floor)."""
+    """Run a bare rclpy node with one 1 kHz timer publishing odom and joint_states (the floor)."""
     import array
 
     import rclpy
@@ -186,7 +186,7 @@ def floor_rate(namespace: str, seconds: float) -> float:
 
 def node_soak(minutes: float, work: Path, warmup: float = 60.0,
               floor_seconds: float = FLOOR_SECONDS) -> Dict[str, Any]:
-    """The base_node half; returns its figures."""
+    """Run the base_node half; return its figures."""
     import rclpy
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
@@ -279,7 +279,7 @@ def node_soak(minutes: float, work: Path, warmup: float = 60.0,
 
 def record_soak(minutes: float, work: Path, rng: random.Random, earliest: float = 60.0
                 ) -> Dict[str, Any]:
-    """The record half; returns its figures."""
+    """Run the record half; return its figures."""
     from diffdrive_ros.bag.reader import BagReader
 
     result: Dict[str, Any] = {'load_start': _load()}
@@ -368,7 +368,7 @@ def _summary(results: Dict[str, Any]) -> None:
     if node:
         rss = node['rss_kb']
         floor = min(node['floor_before'], node['floor_after'])
-        print(f"node: RSS {rss[0][1] / 1024:.1f} MB after warm-up -> {rss[-1][1] / 1024:.1f} MB "
+        print(f'node: RSS {rss[0][1] / 1024:.1f} MB after warm-up -> {rss[-1][1] / 1024:.1f} MB '
               f"after {rss[-1][0] / 60:.1f} min; odom {node['odom_per_s']:.1f}/s against the "
               f"floor {node['floor_before']:.1f}/s before, {node['floor_after']:.1f}/s after "
               f"({node['odom_per_s'] / floor:.1%} of the lower); parameter changes "

@@ -428,8 +428,8 @@ def test_overflowing_command_is_dropped_and_the_base_keeps_publishing(
     assert after.twist.twist.linear.x == pytest.approx(0.2)
     assert len(rig.odom) == 9  # the first tick, 3 and 5: one per tick, none skipped
     for msg in rig.odom:
-        assert all(math.isfinite(v) for v in (msg.pose.pose.position.x,
-                                                msg.pose.pose.position.y, _yaw(msg)))
+        pose = (msg.pose.pose.position.x, msg.pose.pose.position.y, _yaw(msg))
+        assert all(math.isfinite(v) for v in pose)
     err = capfd.readouterr().err
     assert 'cmd_vel dropped: linear.x=1e+308 is beyond the bound of 10000' in err
 
@@ -448,8 +448,8 @@ def test_forward_clock_jump_moves_no_further_than_the_timeout(rig_factory: Any) 
 
 
 @pytest.mark.parametrize('omega', [0.0, 0.25])
-def test_forward_clock_jump_without_timeout_is_the_closed_form(rig_factory: Any,
-                                                              omega: float) -> None:
+def test_forward_clock_jump_without_timeout_is_the_closed_form(
+        rig_factory: Any, omega: float) -> None:
     """With the timeout off, an hour's jump moves exactly the held command's arc (eq. 1.9)."""
     rig = rig_factory(p('cmd_vel_timeout', 0.0), p('integration_method', 'exact'))
     rig.command(0.4, omega)

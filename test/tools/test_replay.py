@@ -630,14 +630,14 @@ def test_one_flipped_time_bit_is_dropped_not_obeyed(tmp_path: Path,
     mcap.write_bytes(bytes(data))
     code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
     assert code == 0, err
-    assert "1 messages at byte" in err and "outside their chunk's time range" in err
+    assert '1 messages at byte' in err and "outside their chunk's time range" in err
     assert 'replayed 2999 commands' in out
     ticks = int(out.split('(')[1].split(' ticks')[0])
     assert ticks < n + 100
 
 
-def test_span_beyond_max_ticks_is_refused_naming_it(tmp_path: Path,
-                                                   capsys: pytest.CaptureFixture) -> None:
+def test_span_beyond_max_ticks_is_refused_naming_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """Two well-formed commands three years apart: refused, naming the span; --max-ticks."""
     year = 365.25 * 86400
     stamps = START_NS + np.array([0, int(3 * year * NS)], dtype=np.int64)
@@ -658,8 +658,8 @@ def test_span_beyond_max_ticks_is_refused_naming_it(tmp_path: Path,
                 capsys).endswith('--max-ticks -1: must be >= 0')
 
 
-def test_overflowing_command_is_dropped_with_a_warning(tmp_path: Path,
-                                                      capsys: pytest.CaptureFixture) -> None:
+def test_overflowing_command_is_dropped_with_a_warning(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """A 1e308 command is dropped as the node drops it; every output stays finite."""
     times = np.arange(100) * 0.02
     v = np.full(100, 0.5)
