@@ -25,8 +25,9 @@ no memory growth beyond ``--memory-mb`` (address space is capped, so an allocati
 length field fails), and within ``2 x intact + 1 s`` (reported; the test suite only guards
 against hangs, as no test asserts timing on the shared machine).
 
-Run: ``.venv/bin/python bench/fuzz_bags.py --cases 10000 [--seed 1] [--dir D]``; prints a table
-of outcomes and the slowest cases. ``test/bag/test_fuzz.py`` runs 300+ of the same cases.
+Run: ``.venv/bin/python bench/fuzz_bags.py --cases 10000 [--seed 1] [--commands 1000]
+[--dir D]``; prints a table of outcomes and the slowest cases. ``test/bag/test_fuzz.py`` runs
+320 cases of the same engine.
 """
 
 import argparse
@@ -456,6 +457,8 @@ def check(run: Run, case_dir: Path, out: Path, damaged: bool) -> List[str]:
     elif run.error is None:
         problems.append(f'exit {run.code}')
     leftovers = [p.name for p in out.parent.iterdir() if '.partial' in p.name]
+    if out.is_dir():
+        leftovers += [p.name for p in out.iterdir() if '.partial' in p.name]
     if leftovers:
         problems.append('temporary left: ' + ', '.join(leftovers))
     return problems
@@ -618,12 +621,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--dir', type=Path, default=None)
     parser.add_argument('--figures-every', type=int, default=20)
     parser.add_argument('--memory-mb', type=int, default=3000)
+    parser.add_argument('--commands', type=int, default=COMMANDS,
+                        help='commands per seed bag (50 Hz; the rosbags seed has 8x)')
     args = parser.parse_args(argv)
     os.environ.setdefault('MPLBACKEND', 'Agg')
     work = Path(tempfile.mkdtemp(prefix='fuzz_bags_', dir=args.dir))
     try:
         (work / 'seeds').mkdir()
-        seeds = build_seeds(work / 'seeds')
+        seeds = build_seeds(work / 'seeds', args.commands)
         intact = intact_times(seeds, work)
         print('intact (best of 3): ' + ', '.join(
             f'{s}/{t} {v:.3f} s' for (s, t), v in sorted(intact.items())))

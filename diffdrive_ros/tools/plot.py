@@ -18,6 +18,7 @@ shares, in seconds from the first odometry message.
 import argparse
 from dataclasses import dataclass, field
 import math
+import os
 from pathlib import Path
 import sys
 from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
@@ -404,7 +405,7 @@ def plot_trajectory(series: Series, out: Path) -> Path:
     ax.legend(loc='best', fontsize=8)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    _save(fig, out)
     plt.close(fig)
     return out
 
@@ -460,9 +461,20 @@ def plot_tracking(series: Series, out: Path) -> Path:
     axes[0, 0].set_title(f'{_short(series.source)}: tracking', fontsize=10)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    _save(fig, out)
     plt.close(fig)
     return out
+
+
+def _save(fig: Any, out: Path) -> None:
+    """Save a figure under a temporary name, then rename: never a half-written PNG."""
+    tmp = out.with_name(f'.{out.name}.partial-{os.getpid()}')
+    try:
+        fig.savefig(tmp, format=out.suffix.lstrip('.') or 'png')
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def write_figures(series: Series, out_dir: Path) -> Tuple[Path, Path]:
