@@ -114,7 +114,7 @@ def publisher_child(out: str, namespace: str) -> None:
 
     rclpy.init()
     node = rclpy.create_node('soak_publisher', namespace=namespace)
-    pub = node.create_publisher(TwistStamped, 'data', 100)
+    pub = node.create_publisher(TwistStamped, 'data', 1000)
     sent: List[float] = []
     msg = TwistStamped()
 
@@ -305,7 +305,12 @@ def record_soak(minutes: float, work: Path, rng: random.Random, earliest: float 
         report = reader.report()
         closed = reader.closed_cleanly
     seqs = np.array([int(m.twist.linear.x) for m in decoded])
-    contiguous = bool(len(seqs)) and bool(np.all(np.diff(np.sort(seqs)) == 1))
+    steps = np.diff(np.sort(seqs))
+    contiguous = bool(len(seqs)) and bool(np.all(steps == 1))
+    # messages missing between the first and the last in the bag: never received (DDS under
+    # load), as the chunks holding them are intact (no damage reported)
+    result['missing_inside'] = int(np.sum(steps[steps > 1] - 1)) if len(steps) else 0
+    result['gaps'] = int(np.count_nonzero(steps > 1))
     lost = before_kill - 1 - int(seqs.max()) if len(seqs) else before_kill
     result.update(sent_before_kill=before_kill, in_bag=len(msgs), first_seq=int(seqs.min()),
                   last_seq=int(seqs.max()), contiguous=contiguous, lost_tail=lost,
@@ -379,7 +384,8 @@ def _summary(results: Dict[str, Any]) -> None:
     if rec:
         print(f"record: SIGKILL after {rec['kill_after_s']:.0f} s; {rec['in_bag']} messages "
               f"read (seq {rec['first_seq']}..{rec['last_seq']}, contiguous "
-              f"{rec['contiguous']}); {rec['sent_before_kill']} sent before the kill; tail "
+              f"{rec['contiguous']}; {rec['missing_inside']} missing inside, in {rec['gaps']} "
+              f"gaps); {rec['sent_before_kill']} sent before the kill; tail "
               f"lost {rec['lost_tail']} (one chunk = {rec['one_chunk']}); load "
               f"{rec['load_start']} -> {rec['load_end']}")
 

@@ -21,6 +21,9 @@ from diffdrive_ros.bag.writer import COMPRESSIONS, StreamWriter
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, ros_node, run
 
 PROG = 'record'
+#: Messages each subscription queues while the executor is busy (a second at 1 kHz): a loaded
+#: machine stalls the recorder without losing what it was sent.
+SUBSCRIPTION_DEPTH = 1000
 
 
 def build_parser() -> ArgumentParser:
@@ -110,7 +113,7 @@ class _Recorder:
                 raise UnknownMessageTypeError(self.error)
             infos = self.node.get_publishers_info_by_topic(topic)
             offered = [qos_to_dict(i.qos_profile) for i in infos]
-            qos = QoSProfile(depth=100)
+            qos = QoSProfile(depth=SUBSCRIPTION_DEPTH)
             if infos and not all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                                  for i in infos):
                 qos.reliability = ReliabilityPolicy.BEST_EFFORT
