@@ -283,8 +283,8 @@ class BaseNode(SpecNode):
             self._recoveries = self.simulator.recoveries
             x, y, yaw = out.pose
             self.get_logger().error(
-                f'simulator state became non-finite at t={now / NS_PER_S:.3f} s; reset to the last '
-                f'finite pose x={x:g} y={y:g} yaw={yaw:g}, at rest', once=True)
+                f'simulator state became non-finite at t={now / NS_PER_S:.3f} s; reset to the '
+                f'last finite pose x={x:g} y={y:g} yaw={yaw:g}, at rest', once=True)
         pose = out.pose
         angles = out.wheel_angles
         speeds = out.wheel_speeds
