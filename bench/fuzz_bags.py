@@ -34,6 +34,7 @@ import argparse
 import contextlib
 from dataclasses import dataclass, field
 import io
+import json
 import os
 from pathlib import Path
 import resource
@@ -535,12 +536,18 @@ def run_case(number: int, seeds: Sequence[Seed], work: Path, master_seed: int,
         if hang_factor is not None:
             limit *= hang_factor
         found = check(run, case_dir, out, run.code == 0 and reader_damage(bag, tool))
-        if run.seconds > limit:  # the machine is shared: time it once more before judging
+        if run.seconds > limit:
+            # The machine is shared: time the case again, and the intact seed now, under the
+            # load of the moment; the limit is 2 x the intact time measured then, plus 1 s.
             shutil.rmtree(out, ignore_errors=True)
             again = run_tool(tool, bag, out, figures=figures)
             run.seconds = min(run.seconds, again.seconds)
+            shutil.rmtree(out, ignore_errors=True)
+            now = run_tool(tool, seed.path, out, figures=figures).seconds
+            limit = max(limit, (2 * now + 1.0) * (hang_factor or 1.0))
             if run.seconds > limit:
-                found.append(f'{run.seconds:.2f} s > {limit:.2f} s (twice)')
+                found.append(f'{run.seconds:.2f} s > {limit:.2f} s (twice; intact now '
+                             f'{now:.2f} s)')
         problems += [f'{tool}: {p}' for p in found]
         shutil.rmtree(out, ignore_errors=True)
     shutil.rmtree(case_dir, ignore_errors=True)
@@ -587,6 +594,20 @@ def address_space_cap(extra_mb: int):
 
 # --------------------------------------------------------------------------- report
 
+def case_record(case: Case) -> dict:
+    """Return a case as JSON-able data (for ``--json`` and ``--merge``)."""
+    return {'number': case.number, 'seed': case.seed, 'kind': case.kind, 'note': case.note,
+            'problems': case.problems, 'memory_mb': case.memory_mb,
+            'runs': [{'tool': r.tool, 'code': r.code, 'seconds': r.seconds} for r in case.runs]}
+
+
+def case_from_record(data: dict) -> Case:
+    """Rebuild a :class:`Case` (without the tools' output) from :func:`case_record` data."""
+    runs = [Run(r['tool'], r['code'], '', '', r['seconds']) for r in data['runs']]
+    return Case(data['number'], data['seed'], data['kind'], data['note'], runs,
+                data['problems'], data['memory_mb'])
+
+
 def table(cases: Sequence[Case], seconds: float) -> str:
     """Return the Markdown table of outcomes per tool and mutation kind, and the slowest."""
     lines = [f'{len(cases)} cases in {seconds:.0f} s', '',
@@ -623,7 +644,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--memory-mb', type=int, default=3000)
     parser.add_argument('--commands', type=int, default=COMMANDS,
                         help='commands per seed bag (50 Hz; the rosbags seed has 8x)')
+    parser.add_argument('--json', type=Path, default=None, help='also write every case here')
+    parser.add_argument('--merge', type=Path, nargs='+', default=None,
+                        help='print the table of earlier --json files instead of running')
     args = parser.parse_args(argv)
+    if args.merge:
+        docs = [json.loads(p.read_text()) for p in args.merge]
+        cases = [case_from_record(c) for d in docs for c in d['cases']]
+        print(table(sorted(cases, key=lambda c: c.number), max(d['seconds'] for d in docs)))
+        return 1 if any(c.problems for c in cases) else 0
     os.environ.setdefault('MPLBACKEND', 'Agg')
     work = Path(tempfile.mkdtemp(prefix='fuzz_bags_', dir=args.dir))
     try:
@@ -644,7 +673,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 if len(cases) % 500 == 0:
                     print(f'... {len(cases)} cases, {time.monotonic() - start:.0f} s',
                           flush=True)
-        print(table(cases, time.monotonic() - start))
+        elapsed = time.monotonic() - start
+        if args.json is not None:
+            args.json.write_text(json.dumps({'seconds': elapsed, 'load': os.getloadavg(),
+                                             'cases': [case_record(c) for c in cases]}))
+        print(table(cases, elapsed))
         return 1 if any(c.problems for c in cases) else 0
     finally:
         shutil.rmtree(work, ignore_errors=True)
