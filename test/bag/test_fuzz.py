@@ -6,7 +6,8 @@ TwistStamped; uncompressed, zstd and lz4), so a failure repeats with its case nu
 run in process through their ``main`` functions; a few cases also run as processes, for the
 exit code and no-traceback contract of the installed console scripts. The time limit here is
 only a guard against hangs (ten times ``2 x intact + 1 s``): no test asserts timing on the
-shared machine; ``bench/fuzz_bags.py`` applies the exact limit.
+shared machine; ``bench/fuzz_bags.py`` applies the exact limit. The cases are marked ``slow``
+(about a minute): ``make test`` runs them, ``make test-fast`` leaves them out.
 """
 
 import importlib.util
@@ -46,6 +47,7 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
     yield seeds, intact, work
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('batch', range(BATCHES))
 def test_fuzz_cases(corpus: tuple, batch: int) -> None:
     """Every case ends in exit 0 with the loss stated or exit 2 in one line; nothing else."""
@@ -79,6 +81,7 @@ def test_mutations_are_repeatable(corpus: tuple, tmp_path: Path) -> None:
         assert got[0] == got[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('number', [0, 5, 10, 22, 27, 28, 29])
 def test_console_scripts_keep_the_contract(corpus: tuple, tmp_path: Path, number: int) -> None:
     """As processes: exit 0, or exit 2 with one stderr line; never a traceback."""
