@@ -6,9 +6,14 @@ Reads what ``ros2 bag record`` (Jazzy and older, v8 numeric or v9 QoS), ``rosbag
 and lz4 chunks, unchunked messages, and files without a summary section (a recorder that was
 killed), which are read chunk by chunk with a warning that the bag was not closed.
 
-Damage (a truncated file, a chunk that does not decompress or fails its CRC) keeps every message
-before it; :attr:`BagReader.lost_messages` says how many were lost, and ``strict=True`` makes
-damage a :class:`~diffdrive_ros.bag.errors.BagCorruptError` instead.
+Damage keeps everything readable: a truncated file keeps every record before the cut; a chunk
+that fails its CRC or its size, does not decompress or names an unknown compression loses its
+messages only; a message whose receive time lies outside its chunk's time range (or past 2^63
+ns) is dropped; a damaged ``metadata.yaml`` is set aside for the ``.mcap`` files. Sizes read
+from the file never size an allocation before the bytes exist (decompression goes piece by
+piece, index offsets are checked unsigned). :attr:`BagReader.lost_messages` says how many
+messages were lost, counted once per reader however many times it is read, and
+``strict=True`` makes damage a :class:`~diffdrive_ros.bag.errors.BagCorruptError` instead.
 
 :meth:`BagReader.read_twist` is the fast path for replay: it pulls the Twist / TwistStamped
 records of one topic out of each chunk with numpy, without a Python object per message.

@@ -35,6 +35,13 @@ plant may still coast then; the tail is doubled (up to five times) until odometr
 truth are at rest. Messages are stamped (header and ``log_time``) with the tick time in
 nanoseconds.
 
+Commands the node would drop (a non-finite field, a velocity beyond
+:data:`diffdrive_ros.core.limits.COMMAND_BOUND`) and records that do not decode are dropped
+with a warning counting them; commands in another encapsulation than CDR_LE (PL_CDR...) are
+refused by name. A bag whose commands would need more than ``--max-ticks`` ticks (default
+:data:`MAX_TICKS`, 2.3 days at 50 Hz: a span of years is damage, not a plan) is refused with
+the span and the largest gap named.
+
 Everything is computed with numpy over the whole bag: the command records are decoded straight
 out of the chunks, the outputs are encoded into fixed-layout records (their strings never
 change) and written in bulk chunks, slab by slab. The output is written under a temporary name
