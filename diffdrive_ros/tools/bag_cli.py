@@ -87,8 +87,10 @@ def ros_node(prog: str, name: str) -> Iterator[Any]:
     """
     Run the body with rclpy initialised and a node ``name``, in the Jazzy ``main()`` shape.
 
-    Ctrl-C (``KeyboardInterrupt``) and an external shutdown end the body quietly; the node is
-    destroyed and rclpy shut down in every case, so a tool exits 0 with no traceback.
+    Ctrl-C (``KeyboardInterrupt``) and an external shutdown (SIGTERM) end the body quietly,
+    including the ``RCLError`` rclpy raises when the signal lands while the executor builds a
+    wait set; the node is destroyed and rclpy shut down in every case, so a tool exits 0 with
+    no traceback.
 
     :param prog: the program name, passed to ``rclpy.init``.
     :param name: the node name.
@@ -103,6 +105,13 @@ def ros_node(prog: str, name: str) -> Iterator[Any]:
         yield node
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A signal can shut rclpy down while the executor builds its next wait set; rclpy then
+        # raises RCLError ("the given context is not valid") instead of
+        # ExternalShutdownException (seen once in the demo's record under load). The same
+        # ending; any other error, with rclpy still up, is raised.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
