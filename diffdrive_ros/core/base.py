@@ -506,6 +506,13 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
         raise ValueError('tick_times must be a 1-D array of finite times')
     if config.model == 'dynamic':
         return _simulate_stepping(config, ct, cv, cw, ticks)
+    with np.errstate(over='ignore', invalid='ignore'):  # an overflow is caught and undone below
+        return _simulate_kinematic(config, ct, cv, cw, ticks)
+
+
+def _simulate_kinematic(config: BaseConfig, ct: np.ndarray, cv: np.ndarray, cw: np.ndarray,
+                        ticks: np.ndarray) -> Dict[str, np.ndarray]:
+    """Run the vectorised kinematic model of :func:`simulate` (validated, sorted commands)."""
     n = ticks.size
     dts = np.diff(ticks, prepend=ticks[:1]) if n else np.zeros(0)
     # 1 targets: last command at or before each tick, zero when none or timed out
