@@ -38,13 +38,18 @@ fuzz = _engine()
 
 
 @pytest.fixture(scope='module')
-def corpus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
-    """Build the seed bags once and time each tool on them intact."""
+def seeds(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
+    """Build the seed bags once."""
     work = tmp_path_factory.mktemp('fuzz')
     (work / 'seeds').mkdir()
-    seeds = fuzz.build_seeds(work / 'seeds', commands=200)
-    intact = fuzz.intact_times(seeds, work, repeat=1)
-    yield seeds, intact, work
+    yield fuzz.build_seeds(work / 'seeds', commands=200), work
+
+
+@pytest.fixture(scope='module')
+def corpus(seeds: tuple) -> Iterator[tuple]:
+    """Time each tool on the intact seeds once."""
+    bags, work = seeds
+    yield bags, fuzz.intact_times(bags, work, repeat=1), work
 
 
 @pytest.mark.slow
@@ -66,9 +71,9 @@ def test_fuzz_cases(corpus: tuple, batch: int) -> None:
     assert not failures, '\n'.join(failures)
 
 
-def test_mutations_are_repeatable(corpus: tuple, tmp_path: Path) -> None:
+def test_mutations_are_repeatable(seeds: tuple, tmp_path: Path) -> None:
     """The same case number gives the same mutated bytes."""
-    seeds, _, _ = corpus
+    seeds, _ = seeds
     for number in (3, 17, 45):
         got = []
         for k in range(2):
