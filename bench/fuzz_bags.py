@@ -103,14 +103,15 @@ def _replayed(work: Path, name: str, stamped: bool, commands: int) -> Path:
     return out
 
 
-def _ours(work: Path, name: str, stamped: bool, compression: str, commands: int) -> Seed:
+def _ours(work: Path, name: str, stamped: bool, compression: str, commands: int,
+          chunk_crc: bool = True) -> Seed:
     """Rewrite a replay output with BagWriter in 16 KiB chunks (a recording's many chunks)."""
     from diffdrive_ros.bag.reader import BagReader
     from diffdrive_ros.bag.writer import BagWriter
 
     source = _replayed(work, name, stamped, commands)
     out = work / name
-    writer = BagWriter(out, chunk_size=16 * 1024, compression=compression)
+    writer = BagWriter(out, chunk_size=16 * 1024, compression=compression, chunk_crc=chunk_crc)
     with BagReader(source) as bag, writer:
         items = []
         for topic, info in bag.topics.items():
@@ -179,16 +180,21 @@ def _mcap_ros2(work: Path, source: Seed) -> Seed:
     return Seed('mcap_ros2_stamped_lz4', out, out)
 
 
-def build_seeds(work: Path, commands: int = COMMANDS) -> List[Seed]:
+def build_seeds(work: Path, commands: int = COMMANDS, crcless: bool = False) -> List[Seed]:
     """
     Write the seed bags into ``work``.
 
     :param commands: commands in each seed (50 Hz; odometry and the rest follow); the rosbags
         seed has eight times as many, as rosbags writes 1 MiB chunks and a seed needs several.
+    :param crcless: add a fifth seed without chunk CRCs (as ``replay --no-chunk-crc`` writes),
+        so that damage inside chunks reaches the decoders instead of failing the CRC.
     """
     ours = _ours(work, 'ours_twist', False, 'none', commands)
     stamped = _ours(work, 'ours_stamped_zstd', True, 'zstd', commands)
-    return [ours, stamped, _rosbags(work, 8 * commands), _mcap_ros2(work, stamped)]
+    seeds = [ours, stamped, _rosbags(work, 8 * commands), _mcap_ros2(work, stamped)]
+    if crcless:
+        seeds.append(_ours(work, 'ours_stamped_nocrc', True, 'none', commands, chunk_crc=False))
+    return seeds
 
 
 # --------------------------------------------------------------------------- structure
@@ -644,6 +650,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--memory-mb', type=int, default=3000)
     parser.add_argument('--commands', type=int, default=COMMANDS,
                         help='commands per seed bag (50 Hz; the rosbags seed has 8x)')
+    parser.add_argument('--crcless', action='store_true',
+                        help='add a seed without chunk CRCs (damage reaches the decoders)')
     parser.add_argument('--json', type=Path, default=None, help='also write every case here')
     parser.add_argument('--merge', type=Path, nargs='+', default=None,
                         help='print the table of earlier --json files instead of running')
@@ -657,7 +665,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     work = Path(tempfile.mkdtemp(prefix='fuzz_bags_', dir=args.dir))
     try:
         (work / 'seeds').mkdir()
-        seeds = build_seeds(work / 'seeds', args.commands)
+        seeds = build_seeds(work / 'seeds', args.commands, args.crcless)
         intact = intact_times(seeds, work)
         print('intact (best of 3): ' + ', '.join(
             f'{s}/{t} {v:.3f} s' for (s, t), v in sorted(intact.items())))

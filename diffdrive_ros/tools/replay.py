@@ -258,7 +258,38 @@ def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
             notes.append(f"{bag.path}: topic '{info.name}': {bad} commands dropped as the "
                          f'node drops them (the first at {int(raw.log_time_ns[first])} ns: '
                          f'{why})')
+    if stamp is not None:
+        wild = _wild_stamps(raw.log_time_ns, stamp) & np.isfinite(v)
+        if np.any(wild):
+            v, omega = np.where(wild, np.nan, v), np.where(wild, np.nan, omega)
+            first = int(np.argmax(wild))
+            notes.append(f"{bag.path}: topic '{info.name}': {int(np.count_nonzero(wild))} "
+                         'commands dropped: their header.stamp is further from their receive '
+                         'time than the bag is long (the first at '
+                         f'{int(raw.log_time_ns[first])} ns, stamped {int(stamp[first])} ns)')
     return Commands(raw, times, v, omega, notes)
+
+
+#: A stamp may differ from its receive time (after the bag's median offset) by this much, or by
+#: the command topic's receive-time span if longer (sim time at another rate drifts).
+STAMP_SLACK_NS = 60 * NS_PER_S
+
+
+def _wild_stamps(log_ns: np.ndarray, stamp_ns: np.ndarray) -> np.ndarray:
+    """
+    Return which non-zero stamps no clock could have given (a flipped bit, a garbage stamp).
+
+    The offset between receive times and stamps is the median one (sim-time stamps recorded
+    with wall-clock receive times have a large, steady offset); a stamp deviating from it by
+    more than :data:`STAMP_SLACK_NS` and more than the bag's receive-time span is wild.
+    """
+    used = stamp_ns != 0
+    if not np.any(used):
+        return used
+    diff = log_ns.astype(np.float64) - stamp_ns.astype(np.float64)
+    offset = np.median(diff[used])
+    span = float(log_ns.max() - log_ns.min())
+    return used & (np.abs(diff - offset) > max(float(STAMP_SLACK_NS), span))
 
 
 def _rest_tail_ns(config: BaseConfig, cmds: Commands, last_ns: int) -> Optional[int]:

@@ -1,8 +1,9 @@
 """
 The mutation fuzzer (``bench/fuzz_bags.py``) over replay, plot and play's reader: 320 cases.
 
-Each case is one seeded mutation of a valid bag (ours, rosbags', mcap-ros2-support's; Twist and
-TwistStamped; uncompressed, zstd and lz4), so a failure repeats with its case number. The tools
+Each case is one seeded mutation of a valid bag (ours, with and without chunk CRCs, rosbags',
+mcap-ros2-support's; Twist and TwistStamped; uncompressed, zstd and lz4), so a failure repeats
+with its case number. The tools
 run in process through their ``main`` functions; a few cases also run as processes, for the
 exit code and no-traceback contract of the installed console scripts. The time limit here is
 only a guard against hangs (ten times ``2 x intact + 1 s``): no test asserts timing on the
@@ -42,7 +43,7 @@ def seeds(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
     """Build the seed bags once."""
     work = tmp_path_factory.mktemp('fuzz')
     (work / 'seeds').mkdir()
-    yield fuzz.build_seeds(work / 'seeds', commands=200), work
+    yield fuzz.build_seeds(work / 'seeds', commands=200, crcless=True), work
 
 
 @pytest.fixture(scope='module')
