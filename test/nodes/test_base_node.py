@@ -500,3 +500,19 @@ def test_clock_stopping_and_resuming(rig_factory: Any, in_flight: bool) -> None:
     else:
         assert resumed.twist.twist.linear.x == 0.0
         assert resumed.pose.pose.position.x == x
+
+
+def test_non_finite_state_is_reported_once_and_publishing_goes_on(
+        rig_factory: Any, capfd: Any) -> None:
+    """A tick undone by the core (here: a dt of 1e308 s) is reported once; odom keeps coming."""
+    rig = rig_factory(p('cmd_vel_timeout', 0.0))
+    rig.command(0.5, 0.0)
+    before = rig.tick(3).pose.pose.position.x
+    for _ in range(2):  # two ticks no clock can give, through the node's own simulator
+        rig.base.simulator.step(rig.now * 1e-9 + 1e308, 1e308)
+    after = rig.tick(3)
+    assert rig.base.simulator.recoveries == 2
+    assert after.pose.pose.position.x == pytest.approx(before + 3 * 0.02 * 0.5)
+    err = capfd.readouterr().err
+    assert err.count('simulator state became non-finite') == 1
+    assert 'reset to the last finite pose' in err
