@@ -16,11 +16,13 @@ shares, in seconds from the first odometry message.
 """
 
 import argparse
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 import math
 import os
 from pathlib import Path
 import sys
+import tempfile
 from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core import analysis
@@ -238,6 +240,34 @@ def _wanted(name: str, msgtype: str) -> bool:
                                                 JOINT_STATES)
 
 
+#: What rosidl's C type support prints on stderr when a damaged message does not deserialize.
+_TYPESUPPORT_NOISE = frozenset({'sequence size exceeds remaining buffer'})
+
+
+@contextmanager
+def _typesupport_quiet() -> Iterator[None]:
+    """
+    Hold back the C type support's lines on file descriptor 2 while messages are decoded.
+
+    A damaged message makes rosidl print ``sequence size exceeds remaining buffer`` there,
+    beside the exception rclpy raises (and plot counts); other lines are passed on.
+    """
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            held.seek(0)
+            for line in held.read().decode('utf-8', 'replace').splitlines():
+                if line.strip() not in _TYPESUPPORT_NOISE:
+                    sys.stderr.write(line + '\n')
+
+
 def load(bag: str, odom_topic: str = 'odom') -> Series:
     """
     Read a bag (directory or ``.mcap``) into arrays, decoding only the topics the figures use.
@@ -259,7 +289,7 @@ def load(bag: str, odom_topic: str = 'odom') -> Series:
 
     skipped: Dict[str, int] = {}
     try:
-        with bag_warnings('plot'), BagReader(bag) as reader:
+        with bag_warnings('plot'), BagReader(bag) as reader, _typesupport_quiet():
             types = {name: info.type for name, info in reader.topics.items()}
             want = _name(odom_topic)
             if not any(_name(n) == want and t == ODOMETRY_TYPE for n, t in types.items()):

@@ -232,3 +232,30 @@ def test_dynamic_replay_draws_the_wheel_torques(tmp_path: Path) -> None:
     assert abs(series.wheel_efforts[-1]).max() < 0.5
     plot.write_figures(series, tmp_path / 'figs')
     assert_png(tmp_path / 'figs' / 'tracking.png')
+
+
+def test_a_message_that_does_not_deserialize_is_skipped_and_counted(tmp_path: Path) -> None:
+    """
+    A JointState whose name count says 2^31 - 1: skipped and counted, the rest plotted.
+
+    rosidl's C type support prints ``sequence size exceeds remaining buffer`` on stderr for
+    it; plot holds that line back, as it states the loss itself.
+    """
+    bag = tmp_path / 'bad'
+    good = serialize_message(JointState(name=['a'], position=[1.0]))
+    broken = bytearray(good)
+    at = broken.find(b'\x01\x00\x00\x00\x02\x00\x00\x00a\x00')
+    broken[at:at + 4] = (2 ** 31 - 1).to_bytes(4, 'little')
+    with BagWriter(bag) as w:
+        w.add_topic('/odom', 'nav_msgs/msg/Odometry')
+        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        for k in range(20):
+            t = 1_000_000_000 + k * 20_000_000
+            w.write('/odom', serialize_message(_odom(0.01 * k, 0.0, 0.0, 0.5, 0.0)), t)
+            w.write('/joint_states', bytes(broken) if k == 7 else good, t)
+    result = run_plot(str(bag), '--no-figures')
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == (f'plot: warning: {bag}: 1 messages on /joint_states do not '
+                             'deserialize; skipped\n')
+    assert '/odom: 20 messages' in result.stdout
+    assert not any(bag.glob('*.png'))
