@@ -235,6 +235,9 @@ def encapsulation_kinds(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray) 
     sizes = np.asarray(sizes, dtype=np.int64)
     kinds = np.full(len(starts), -1, dtype=np.int64)
     whole = sizes >= 4
+    if np.all(whole):
+        head = gather(buf, starts, 2)
+        return np.where(head[:, 0] == 0, head[:, 1].astype(np.int64), -1)
     if np.any(whole):
         head = gather(buf, starts[whole], 2)
         kinds[whole] = np.where(head[:, 0] == 0, head[:, 1].astype(np.int64), -1)
@@ -242,7 +245,7 @@ def encapsulation_kinds(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray) 
 
 
 def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stamped: bool,
-                  *, invalid: str = 'raise'
+                  *, invalid: str = 'raise', kinds: Optional[np.ndarray] = None
                   ) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
     """
     Decode many Twist or TwistStamped CDR records held in ``buf`` at ``starts``.
@@ -254,6 +257,7 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
     :param stamped: ``geometry_msgs/msg/TwistStamped`` (else ``Twist``).
     :param invalid: ``'raise'``: a record that is too short or not little-endian CDR is a
         :class:`CdrError`; ``'nan'``: it decodes to NaN velocities and a zero stamp.
+    :param kinds: :func:`encapsulation_kinds` of the records, if the caller has them.
     :returns: ``(linear (n, 3), angular (n, 3), stamp_ns (n,) int64 or None)``.
     :raises CdrError: if a record is too short or not little-endian CDR (``invalid='raise'``).
     """
@@ -263,7 +267,9 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
     if n == 0:
         empty = np.empty((0, 3))
         return empty, empty.copy(), (np.empty(0, dtype=np.int64) if stamped else None)
-    ok = encapsulation_kinds(buf, starts, sizes) == CDR_LE
+    if kinds is None:
+        kinds = encapsulation_kinds(buf, starts, sizes)
+    ok = kinds == CDR_LE
     if invalid == 'raise' and not np.all(ok):
         raise CdrError('a Twist record is not little-endian plain CDR (CDR_LE)')
     stamp = None
@@ -272,8 +278,10 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
         ok &= sizes >= 4 + 16
         if invalid == 'raise' and not np.all(ok):
             raise CdrError('a TwistStamped record is too short')
-        head = np.zeros((n, 12), dtype=np.uint8)
-        if np.any(ok):
+        if np.all(ok):
+            head = gather(buf, starts + 4, 12)
+        else:
+            head = np.zeros((n, 12), dtype=np.uint8)
             head[ok] = gather(buf, starts[ok] + 4, 12)
         sec = head[:, 0:4].copy().view('<i4')[:, 0].astype(np.int64)
         nsec = head[:, 4:8].copy().view('<u4')[:, 0].astype(np.int64)
@@ -283,8 +291,10 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
     ok &= sizes >= body + 48
     if invalid == 'raise' and not np.all(ok):
         raise CdrError('a Twist record is too short')
-    values = np.full((n, 6), np.nan)
-    if np.any(ok):
+    if np.all(ok):
+        values = gather(buf, starts + body, 48).view('<f8').reshape(n, 6)
+    else:
+        values = np.full((n, 6), np.nan)
         values[ok] = gather(buf, starts[ok] + body[ok], 48).view('<f8').reshape(-1, 6)
     if stamp is not None:
         stamp = np.where(ok, stamp, 0)

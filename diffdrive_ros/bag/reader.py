@@ -643,8 +643,9 @@ class BagReader:
                 keep = ~bad
                 cids, log, pub, starts, sizes = (
                     cids[keep], log[keep], pub[keep], starts[keep], sizes[keep])
-            yield (cids.astype(np.int64), log.astype(np.int64), pub.astype(np.int64), arr,
-                   starts, sizes)
+            # checked above: every time fits int64, so a view reinterprets it without a copy
+            yield (cids.astype(np.int64, copy=False), log.view(np.int64), pub.view(np.int64),
+                   arr, starts, sizes)
 
     def _resolve(self, topics: Optional[Iterable[str]]) -> Optional[set]:
         if topics is None:

@@ -235,7 +235,7 @@ def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
             f"{bag.path}: topic '{info.name}': the messages are encoded as {name} "
             f'(header 00 {common & 0xff:02x}); replay parses only CDR_LE')
     linear, angular, stamp = cdr.twist_records(raw.data, raw.starts, raw.sizes, stamped,
-                                               invalid='nan')
+                                               invalid='nan', kinds=kinds)
     times = raw.log_time_ns.astype(np.int64)
     if stamp is not None:
         times = np.where(stamp != 0, stamp, times)
