@@ -140,3 +140,16 @@ def mcap_chunks(path: Path) -> List[McapChunk]:
             at += 9 + struct.unpack_from('<Q', data, at + 1)[0]
         chunks.append(McapChunk(index.chunk_start_offset, offset, count))
     return chunks
+
+
+def square_or_fail(x: int) -> int:
+    """
+    Batch work for the batch tests: ``x * x``, a ValueError for 3.
+
+    It lives in an importable module (not a test module, which ``--import-mode=importlib``
+    does not make importable by name), so a ``forkserver`` worker, which starts when some
+    other test left a thread running, can unpickle it.
+    """
+    if x == 3:
+        raise ValueError(f'item {x} is bad')
+    return x * x

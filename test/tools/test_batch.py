@@ -4,6 +4,7 @@ import math
 from pathlib import Path
 
 from diffdrive_ros.tools import batch
+from helpers import square_or_fail
 import pytest
 
 
@@ -65,13 +66,6 @@ def test_single_bag_is_one_bag_path_only(tree: Path) -> None:
     assert not batch.single_bag([str(tree / 'runs')])
     assert not batch.single_bag([str(tree / 'runs' / 'a'), str(tree / 'runs' / 'b')])
     assert not batch.single_bag([str(tree / 'runs' / '[a]')])
-
-
-def square_or_fail(x: int) -> int:
-    """Batch work for the tests: a ValueError for 3."""
-    if x == 3:
-        raise ValueError(f'item {x} is bad')
-    return x * x
 
 
 @pytest.mark.parametrize('jobs', [1, 2, 4])
