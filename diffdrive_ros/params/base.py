@@ -16,6 +16,21 @@ from diffdrive_ros.core.limits import Limits
 from diffdrive_ros.params.spec import NAN, ParameterError, ParamSpec
 
 
+def frame_prefix_specs(enable_meaning: str) -> List[ParamSpec]:
+    """
+    Return the two parameters of the frame prefix rule, declared once.
+
+    The rule is :func:`diffdrive_ros.frames.resolve_frame_prefix`. base_node declares these, and
+    so does every node whose frames must match the base's (trajectory_node; fleet_node through
+    :data:`BASE_PARAMS`).
+
+    :param enable_meaning: the description of ``tf_frame_prefix_enable`` for that node.
+    """
+    return [ParamSpec('tf_frame_prefix_enable', True, enable_meaning),
+            ParamSpec('tf_frame_prefix', '',
+                      'Prefix for frame ids; empty means the node namespace, e.g. robot1/.')]
+
+
 def _limit_specs(prefix: str, unit: str) -> List[ParamSpec]:
     what = 'linear' if prefix.startswith('linear') else 'angular'
     return [
@@ -60,10 +75,8 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
     *_limit_specs('angular.z', 'rad/s'),
     ParamSpec('odom_frame_id', 'odom', 'Frame of the odometry pose.'),
     ParamSpec('base_frame_id', 'base_link', 'Frame of the robot body (child frame).'),
-    ParamSpec('tf_frame_prefix_enable', True,
-              'Prefix frame ids with tf_frame_prefix (or the namespace when it is empty).'),
-    ParamSpec('tf_frame_prefix', '',
-              'Prefix for frame ids; empty means the node namespace, e.g. robot1/.'),
+    *frame_prefix_specs('Prefix frame ids with tf_frame_prefix (or the namespace when it is '
+                        'empty).'),
     ParamSpec('left_wheel_joint', 'left_wheel_joint', 'Left wheel name in JointState.'),
     ParamSpec('right_wheel_joint', 'right_wheel_joint', 'Right wheel name in JointState.'),
     ParamSpec('pose_covariance_diagonal', [0.001, 0.001, 0.001, 0.001, 0.001, 0.01],

@@ -16,6 +16,7 @@ from typing import Any, Mapping, Optional, Sequence, Tuple
 from diffdrive_ros.core.tracking import Gains
 from diffdrive_ros.core.trajectories import (Circle, FigureEight, Line, Shape, Sine, Trajectory,
                                              Waypoints)
+from diffdrive_ros.params.base import frame_prefix_specs
 from diffdrive_ros.params.spec import ParameterError, ParamSpec
 
 #: The shapes ``trajectory`` may name.
@@ -37,10 +38,7 @@ TRAJECTORY_PARAMS: Tuple[ParamSpec, ...] = (
               'Pose [x, y, yaw] of the shape frame in frame_id.', length=3),
     ParamSpec('frame_id', 'odom', 'Frame of the reference path, pose and odometry.'),
     ParamSpec('base_frame_id', 'base_link', 'Frame id of a TwistStamped cmd_vel.'),
-    ParamSpec('tf_frame_prefix_enable', True,
-              'Prefix frame_id and base_frame_id as base_node prefixes its frames.'),
-    ParamSpec('tf_frame_prefix', '',
-              'Prefix for frame ids; empty means the node namespace, e.g. robot1/.'),
+    *frame_prefix_specs('Prefix frame_id and base_frame_id as base_node prefixes its frames.'),
     ParamSpec('cmd_vel_type', 'twist', 'cmd_vel message type.',
               choices=('twist', 'twist_stamped'), read_only=True),
     ParamSpec('odom_timeout', 0.5,

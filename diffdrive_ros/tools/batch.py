@@ -19,6 +19,7 @@ in input order whatever order they finished in, so the results do not depend on 
 was spread.
 """
 
+import argparse
 from concurrent.futures import as_completed, ProcessPoolExecutor
 from dataclasses import dataclass
 import glob
@@ -275,6 +276,24 @@ def _dask(fn: Callable, items: Sequence[Any], scheduler: str,
     finally:
         client.close()
     return [o for o in done if o is not None]
+
+
+def add_batch_arguments(parser: argparse.ArgumentParser, *, work: str, progress_default: str
+                        ) -> None:
+    """
+    Add the options every many-bag tool shares: ``--progress``, ``-j/--jobs``, ``--scheduler``.
+
+    :param parser: the tool's parser.
+    :param work: what the tool does to each bag, for the help text (e.g. ``'replay'``).
+    :param progress_default: when the progress bar shows by default, for the help text.
+    """
+    parser.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
+                        help=f'show or hide the progress bar (default: {progress_default})')
+    parser.add_argument('-j', '--jobs', type=int, default=None, metavar='N',
+                        help='local worker processes for many bags (default: CPU count)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help=f'{work} many bags on a Dask cluster (dask.distributed), e.g. '
+                        'tcp://127.0.0.1:8786')
 
 
 def run_batch(fn: Callable[[Any], Any], items: Sequence[Any], *, prog: str,

@@ -18,7 +18,6 @@ local processes (``--jobs``) or on a Dask cluster (``--scheduler``); a bag that 
 is reported in the table and left out of the fit, and the exit status is then 2.
 """
 
-import argparse
 from functools import partial
 import math
 import os
@@ -255,13 +254,7 @@ def build_parser() -> ArgumentParser:
                         'e.g. /robot1 reads /robot1/joint_states (default /)')
     parser.add_argument('--window', type=float, default=WINDOW, metavar='S',
                         help=f'window length of the pose errors, s (default {WINDOW:g})')
-    parser.add_argument('-j', '--jobs', type=int, default=None, metavar='N',
-                        help='local worker processes for many bags (default: CPU count)')
-    parser.add_argument('--scheduler', metavar='ADDRESS',
-                        help='run on a Dask cluster (dask.distributed), e.g. '
-                        'tcp://127.0.0.1:8786')
-    parser.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
-                        help='show or hide the progress bar (default: on a terminal)')
+    batch.add_batch_arguments(parser, work='calibrate', progress_default='on a terminal')
     parser.add_argument('-q', '--quiet', action='store_true', help='print no table')
     return parser
 

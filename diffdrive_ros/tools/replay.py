@@ -682,14 +682,8 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('--ground-truth', action='store_true', default=None,
                         help='always write /ground_truth (default: when slip, noise, a true '
                         'geometry or the dynamic model make it differ from odom)')
-    parser.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
-                        help='show or hide the progress bar (default: on a terminal, for '
-                        f'bags of {PROGRESS_TICKS} ticks or more)')
-    parser.add_argument('-j', '--jobs', type=int, default=None, metavar='N',
-                        help='local worker processes for many bags (default: CPU count)')
-    parser.add_argument('--scheduler', metavar='ADDRESS',
-                        help='replay many bags on a Dask cluster (dask.distributed), e.g. '
-                        'tcp://127.0.0.1:8786')
+    batch.add_batch_arguments(parser, work='replay', progress_default=(
+        f'on a terminal, for bags of {PROGRESS_TICKS} ticks or more'))
     parser.add_argument('--max-ticks', type=int, default=MAX_TICKS, metavar='N',
                         help=f'refuse a bag whose commands need more than N ticks (default '
                         f'{MAX_TICKS}: 2.3 days at 50 Hz; 0: no bound)')
