@@ -226,6 +226,23 @@ class _BagOutput:
             raise BagWriteError(f"{self.path}: topic '{topic}': negative timestamp")
         return log_time_ns, publish
 
+    def write(self, topic: str, data: bytes, log_time_ns: int,
+              publish_time_ns: Optional[int] = None, sequence: int = 0) -> None:
+        """
+        Write one serialized (CDR) message.
+
+        :param log_time_ns: receive time (MCAP ``log_time``), nanoseconds.
+        :param publish_time_ns: send time (MCAP ``publish_time``); default the receive time.
+        """
+        self._check_open()
+        t = self._topic(topic)
+        log_time_ns, publish = self._times(topic, log_time_ns, publish_time_ns)
+        self._write_one(t, bytes(data), log_time_ns, publish, int(sequence))
+
+    def _write_one(self, t: _Topic, data: bytes, log_time_ns: int, publish: int,
+                   sequence: int) -> None:
+        raise NotImplementedError  # pragma: no cover - each writer stores its own way
+
     def metadata(self) -> dict:
         """Return the ``rosbag2_bagfile_information`` mapping (metadata.yaml v9)."""
         start = self._start if self._count else 0
@@ -382,18 +399,9 @@ class BagWriter(_BagOutput):
 
     # ------------------------------------------------------------------ single messages
 
-    def write(self, topic: str, data: bytes, log_time_ns: int,
-              publish_time_ns: Optional[int] = None, sequence: int = 0) -> None:
-        """
-        Write one serialized (CDR) message.
-
-        :param log_time_ns: receive time (MCAP ``log_time``), nanoseconds.
-        :param publish_time_ns: send time (MCAP ``publish_time``); default the receive time.
-        """
-        self._check_open()
-        t = self._topic(topic)
-        log_time_ns, publish = self._times(topic, log_time_ns, publish_time_ns)
-        self._pending.append((t, bytes(data), log_time_ns, publish, int(sequence)))
+    def _write_one(self, t: _Topic, data: bytes, log_time_ns: int, publish: int,
+                   sequence: int) -> None:
+        self._pending.append((t, data, log_time_ns, publish, sequence))
         self._pending_bytes += _MESSAGE_HEADER + len(data)
         if self._pending_bytes >= self.chunk_size:
             self._finish_chunk()
@@ -832,18 +840,9 @@ class StreamWriter(_BagOutput):
         self._topics[topic] = _Topic(topic, msgtype, cid, profiles, type_hash)
         return cid
 
-    def write(self, topic: str, data: bytes, log_time_ns: int,
-              publish_time_ns: Optional[int] = None, sequence: int = 0) -> None:
-        """
-        Write one serialized (CDR) message.
-
-        :param log_time_ns: receive time (MCAP ``log_time``), nanoseconds.
-        :param publish_time_ns: send time (MCAP ``publish_time``); default the receive time.
-        """
-        self._check_open()
-        t = self._topic(topic)
-        log_time_ns, publish = self._times(topic, log_time_ns, publish_time_ns)
-        self._mcap.add_message(t.channel_id, log_time_ns, bytes(data), publish, sequence)
+    def _write_one(self, t: _Topic, data: bytes, log_time_ns: int, publish: int,
+                   sequence: int) -> None:
+        self._mcap.add_message(t.channel_id, log_time_ns, data, publish, sequence)
         t.count += 1
         self._count += 1
         self._start = min(self._start, log_time_ns)
