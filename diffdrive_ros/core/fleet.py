@@ -31,7 +31,7 @@ from .base import BaseConfig, make_plant, StepOutput
 from .dynamics import DynamicFleetPlant
 from .integrators import INTEGRATORS
 from .kinematics import forward, inverse, saturate
-from .limits import limit
+from .limits import commands_ok, limit
 from .noise import noise_keys, normal_pairs
 
 _SEED_RANGE = 2 ** 31
@@ -104,6 +104,9 @@ class FleetSimulator:
         self._twists = np.zeros((4, self._n))  # v, omega, true_v, true_omega
         self._speeds = np.zeros((self._n, 2))
         self._efforts = np.zeros((self._n, 2))
+        #: Per robot, the ticks whose state became non-finite and were undone (back to the
+        #: last finite pose, at rest), as :attr:`.base.BaseSimulator.recoveries` counts them.
+        self.recoveries = np.zeros(self._n, dtype=np.int64)
 
     @property
     def size(self) -> int:
@@ -166,8 +169,9 @@ class FleetSimulator:
         """
         Take commands, in order, for the robots named by index (:meth:`BaseSimulator.set_command`).
 
-        A command with a non-finite v, omega or stamp changes nothing; of several for one robot
-        the last good one is kept.
+        A command :func:`.limits.commands_ok` refuses (non-finite, or beyond
+        :data:`.limits.COMMAND_BOUND`) or with a non-finite stamp changes nothing; of several
+        for one robot the last good one is kept.
 
         :param robots: ``(M,)`` robot indices.
         :param v: ``(M,)`` linear velocities, m/s.
@@ -179,7 +183,7 @@ class FleetSimulator:
         v = np.asarray(v, dtype=float).reshape(-1)
         omega = np.asarray(omega, dtype=float).reshape(-1)
         stamps = np.broadcast_to(np.asarray(stamps, dtype=float), idx.shape)
-        good = np.isfinite(v) & np.isfinite(omega) & np.isfinite(stamps)
+        good = commands_ok(v, omega) & np.isfinite(stamps)
         taken = np.flatnonzero(good)
         if taken.size:
             # the last good command of each robot: first occurrence in the reversed order
@@ -208,13 +212,23 @@ class FleetSimulator:
         :param dt: time since the previous tick, s; ``dt <= 0`` (or not finite) moves nothing.
         :returns: a :class:`.base.StepOutput` whose fields carry a leading robot axis:
             ``pose`` ``(N, 3)``, ``v`` ``(N,)``, ``wheel_angles`` ``(N, 2)``... (``stamp`` is
-            the one float ``now``). The arrays are not changed by later calls.
+            the one float ``now``). The arrays are not changed by later calls. They are
+            always finite: a robot whose state would not be (a finite but enormous dt, an
+            unstable plant) has its tick undone, left at rest at its last finite pose, and
+            :attr:`recoveries` counts it; the other robots' ticks stand.
         """
-        cfg = self._config
         now = float(now)
         dt = float(dt)
         if not (dt > 0 and math.isfinite(dt)):
             return self._output(now)
+        with np.errstate(over='ignore', invalid='ignore'):  # an overflow is caught and undone
+            self._advance(now, dt)
+        return self._output(now)
+
+    def _advance(self, now: float, dt: float) -> None:
+        """Run steps 1-6 of one tick (dt > 0), then undo it for robots left non-finite."""
+        cfg = self._config
+        before = (self._pose, self._true_pose, self._angles)
         # 1 targets, with per-robot command ages
         v_t, w_t = self._cmd_v, self._cmd_w
         if cfg.cmd_vel_timeout > 0:
@@ -266,7 +280,26 @@ class FleetSimulator:
         self._pose = integrator(self._pose, v, w, dt)
         self._twists = np.stack([v, w, true_v, true_w])
         self._speeds = speeds
-        return self._output(now)
+        bad = ~(np.isfinite(self._pose).all(axis=1) & np.isfinite(self._true_pose).all(axis=1)
+                & np.isfinite(self._angles).all(axis=1) & np.isfinite(self._twists).all(axis=0)
+                & np.isfinite(self._speeds).all(axis=1) & np.isfinite(self._efforts).all(axis=1))
+        if bad.any():
+            self._recover(bad, before)
+
+    def _recover(self, bad: np.ndarray, before: tuple) -> None:
+        """Put the robots ``bad`` back at their last finite state, at rest (as a base does)."""
+        for name, old in zip(('_pose', '_true_pose', '_angles'), before):
+            value = getattr(self, name).copy()
+            value[bad] = old[bad]
+            setattr(self, name, value)
+        for name in ('_noise', '_v_cmd', '_w_cmd', '_speeds', '_efforts'):
+            value = getattr(self, name).copy()
+            value[bad] = 0.0
+            setattr(self, name, value)
+        self._twists = self._twists.copy()
+        self._twists[:, bad] = 0.0
+        self._live = self._live & ~bad  # their plants restart at rest on the next tick
+        self.recoveries = self.recoveries + bad
 
     def _output(self, stamp: float) -> StepOutput:
         v, w, true_v, true_w = self._twists

@@ -167,3 +167,34 @@ def test_simulate_fleet_equals_simulate_per_robot(model: str) -> None:
             worst = max(worst, float(np.max(np.abs(fleet[i][key] - alone[key]))))
     assert worst < 1e-12
     assert np.ptp(fleet[0]['pose'][:, 0]) > 0.1  # the commands moved it
+
+
+@pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
+def test_absurd_commands_and_overflowing_ticks_as_a_base_handles_them(model: str) -> None:
+    """
+    Apply the core's guard per robot: 1e308 refused; a tick that overflows undone, at rest.
+
+    The enormous dt is for the kinematic model only: the dynamic plant steps its 1 ms clock
+    through any dt, for one base as for a fleet.
+    """
+    cfg = BaseConfig(GEOM, cmd_vel_timeout=0.0, model=model, encoder_noise_stddev=0.001)
+    poses = row_poses(3)
+    seeds = [1, 2, 3]
+    fleet = FleetSimulator(cfg, poses, seeds)
+    singles = [BaseSimulator(replace(cfg, initial_pose=tuple(p), seed=s))
+               for p, s in zip(poses, seeds)]
+    commands = [(1e308, 0.0), (5e3, 1.0), (0.0, 0.0)]
+    ok = fleet.set_commands([0, 1, 2], *zip(*commands), [0.0] * 3)
+    assert ok.tolist() == [False, True, True]
+    assert [s.set_command(v, w, 0.0) for s, (v, w) in zip(singles, commands)] == ok.tolist()
+    ticks = [(0.0, 0.0), (0.02, 0.02), (1e306, 1e306), (1e306 + 0.02, 0.02)]
+    for now, dt in ticks if model == 'kinematic' else ticks[:2]:
+        out = fleet.step(now, dt)
+        for i, single in enumerate(singles):
+            one = single.step(now, dt)
+            for name in FIELDS:
+                np.testing.assert_allclose(np.asarray(getattr(out, name))[i],
+                                           getattr(one, name), rtol=1e-12, atol=1e-12)
+        assert all(np.isfinite(np.asarray(getattr(out, name))).all() for name in FIELDS)
+    expected = [0, 1, 0] if model == 'kinematic' else [0, 0, 0]
+    assert fleet.recoveries.tolist() == [s.recoveries for s in singles] == expected
