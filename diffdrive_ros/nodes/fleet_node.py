@@ -25,14 +25,18 @@ second, ground-truth subscribers and (``cmd_vel_type: auto``) command publishers
 second, spread over the ticks.
 
 Robot ``name`` draws its noise from seed ``(seed + crc32(name)) mod 2**31``
-(:func:`diffdrive_ros.core.fleet.robot_seed`). Robots do not collide.
+(:func:`diffdrive_ros.core.fleet.robot_seed`). Robots do not collide. A command the core refuses
+(non-finite, or beyond :data:`diffdrive_ros.core.limits.COMMAND_BOUND`) is dropped with a
+throttled warning naming the robots; a robot whose state would become non-finite is put back at
+its last finite pose by the core, and the node says so and carries on.
 """
 
-from typing import Any, List, Mapping, Optional
+from typing import Any, Dict, List, Mapping, Optional
 
 from diffdrive_ros.bag.cdr import CdrError, twist_records
 from diffdrive_ros.core.base import StepOutput
 from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
+from diffdrive_ros.core.limits import command_problem
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
 from diffdrive_ros.outputs import FleetEncoder
 from diffdrive_ros.params.base import base_config
@@ -95,6 +99,7 @@ class FleetNode(SpecNode):
         self._clock = self.get_clock()
         self._last_tick_ns: Optional[int] = None
         self._ticks = 0
+        self._recoveries = self.simulator.recoveries
         self._encoder = FleetEncoder(p, self.namespaces)
 
         # Every per-robot entity lives on a node the executor never sees: the wait set holds
@@ -244,13 +249,30 @@ class FleetNode(SpecNode):
         if stamp is not None:
             times = np.where(stamp != 0, stamp, times)
         good = np.isfinite(linear).all(axis=1) & np.isfinite(angular).all(axis=1)
-        if not good.all():
-            bad = sorted({self.robots[i] for i in robots[~good].tolist()})
-            self.get_logger().warning(
-                f'cmd_vel dropped: non-finite field for {", ".join(bad)}; keeping the last '
-                'good command', throttle_duration_sec=_THROTTLE_S)
-        self.simulator.set_commands(robots[good], linear[good, 0], angular[good, 2],
-                                    times[good] * 1e-9)
+        refused = ~good
+        refused[good] = ~self.simulator.set_commands(robots[good], linear[good, 0],
+                                                     angular[good, 2], times[good] * 1e-9)
+        if refused.any():
+            self._warn_refused(robots, linear, angular, refused)
+
+    def _warn_refused(self, robots: np.ndarray, linear: np.ndarray, angular: np.ndarray,
+                      refused: np.ndarray) -> None:
+        """Warn (throttled) naming each refused robot and why: the core's own words."""
+        why: Dict[str, List[str]] = {}
+        for k in np.flatnonzero(refused).tolist():
+            name = self.robots[int(robots[k])]
+            v, omega = float(linear[k, 0]), float(angular[k, 2])
+            finite = bool(np.isfinite(linear[k]).all() and np.isfinite(angular[k]).all())
+            problem = command_problem(v, omega) or (
+                'non-finite stamp' if finite
+                else 'non-finite field (linear.y, linear.z, angular.x or angular.y)')
+            names = why.setdefault(problem, [])
+            if name not in names:
+                names.append(name)
+        text = '; '.join(f'{problem} for {", ".join(sorted(names))}'
+                         for problem, names in why.items())
+        self.get_logger().warning(f'cmd_vel dropped: {text}; keeping the last good command',
+                                  throttle_duration_sec=_THROTTLE_S)
 
     # -- service -------------------------------------------------------------------------------
 
@@ -297,6 +319,14 @@ class FleetNode(SpecNode):
             self._publish(self.simulator.step(now * 1e-9, 0.0), now)
 
     def _publish(self, out: StepOutput, now: int) -> None:
+        recovered = self.simulator.recoveries != self._recoveries
+        if recovered.any():
+            self._recoveries = self.simulator.recoveries
+            self.get_logger().error(
+                f'simulator state became non-finite at t={now / _NS:.3f} s for '
+                + ', '.join(np.array(self.robots)[recovered].tolist())
+                + '; reset to their last finite poses, at rest',
+                throttle_duration_sec=_THROTTLE_S)
         enc = self._encoder
         finite = (np.isfinite(out.pose).all(axis=1) & np.isfinite(out.v)
                   & np.isfinite(out.omega) & np.isfinite(out.wheel_angles).all(axis=1)

@@ -241,8 +241,78 @@ def test_namespaced_fleet_topics_frames_reset_and_bad_commands(context: Any,
         ears.node.destroy_node()
     finally:
         log = _stop(proc)
-    assert 'cmd_vel dropped: non-finite field for beta' in log
+    assert 'cmd_vel dropped: non-finite field (angular.z=nan) for beta' in log
     assert 'publishers on /site1/alpha/cmd_vel are geometry_msgs/msg/TwistStamped' in log
+
+
+def test_absurd_commands_and_undone_ticks_name_the_robot(context: Any, executor: Any,
+                                                         capfd: Any) -> None:
+    """
+    A 1e308 command is refused for its robot only; a non-finite tick is undone for the mover.
+
+    Both commands of a batch are taken by one drain, so one warning names both robots with
+    their reasons; the node keeps publishing every robot's odometry, all finite.
+    """
+    node = FleetNode(context=context, namespace='/site1', parameter_overrides=[
+        Parameter('robots', value=['alpha', 'beta', 'gamma']),
+        Parameter('initial_poses', value=[0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 2.0, 0.0]),
+        Parameter('cmd_vel_timeout', value=0.0), Parameter('use_sim_time', value=True)])
+    rig = rclpy.create_node('rig', context=context)
+    names = ['alpha', 'beta', 'gamma']
+    odom: Dict[str, List[Odometry]] = {n: [] for n in names}
+    subs = [rig.create_subscription(Odometry, f'/site1/{n}/odom', odom[n].append, 10)
+            for n in names]
+    cmds = {n: rig.create_publisher(Twist, f'/site1/{n}/cmd_vel', 10) for n in names}
+    clock = rig.create_publisher(Clock, '/clock', 10)
+    executor.add_node(node)
+    executor.add_node(rig)
+    now = T0
+    try:
+        assert spin_until(executor, lambda: all(s.get_publisher_count() >= 1 for s in subs)
+                          and all(c.get_subscription_count() >= 1 for c in cmds.values())
+                          and clock.get_subscription_count() >= 1)
+
+        def tick() -> None:
+            nonlocal now
+            counts = [len(odom[n]) for n in names]
+            drive_clock(executor, clock, [node], now)
+            assert spin_until(executor, lambda: all(len(odom[n]) > c
+                                                    for n, c in zip(names, counts)))
+            now += 20_000_000
+        tick()
+        for name, (v, w) in zip(names, [(1e308, 0.0), (0.5, -2e4), (0.5, 0.0)]):
+            msg = Twist()
+            msg.linear.x, msg.angular.z = v, w
+            cmds[name].publish(msg)
+            assert cmds[name].wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+        for _ in range(3):
+            tick()
+        assert [odom[n][-1].pose.pose.position.x for n in names[:2]] == [0.0, 0.0]
+        moved = odom['gamma'][-1].pose.pose.position.x
+        assert moved == pytest.approx(3 * 0.02 * 0.5)  # taken and moving from the next tick
+        assert node.simulator.recoveries.tolist() == [0, 0, 0]
+        # a tick no clock can give, through the node's own simulator: only gamma moves
+        node.simulator.step(now * 1e-9 + 1e308, 1e308)
+        assert node.simulator.recoveries.tolist() == [0, 0, 1]
+        for _ in range(3):
+            tick()
+        assert odom['gamma'][-1].pose.pose.position.x == pytest.approx(moved + 3 * 0.02 * 0.5)
+        for name in names:
+            for msg in odom[name]:
+                p = msg.pose.pose.position
+                assert math.isfinite(p.x) and math.isfinite(p.y), name
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(rig)
+        rig.destroy_node()
+        node.destroy_node()
+    err = capfd.readouterr().err
+    dropped = [line for line in err.splitlines() if 'cmd_vel dropped: ' in line]
+    assert len(dropped) == 1, err  # one drain took both: one warning
+    assert 'linear.x=1e+308 is beyond the bound of 10000 for alpha' in dropped[0]
+    assert 'angular.z=-20000 is beyond the bound of 10000 for beta' in dropped[0]
+    assert 'gamma' not in dropped[0] and dropped[0].endswith('keeping the last good command')
+    assert 'became non-finite at t=' in err and 'for gamma; reset to their last finite' in err
 
 
 def _fit_circle(points: np.ndarray) -> tuple:
