@@ -32,8 +32,9 @@ from diffdrive_ros.outputs import EncodedRecords, MessageEncoder, tf_layout, tra
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.tools.replay import (at_rest, check_output, command_span, Commands,
-                                        find_command_topic, read_commands, realism_on,
-                                        ReplayError, SLAB_TICKS, tick_times_ns)
+                                        find_command_topic, MAX_TICKS, read_commands,
+                                        realism_on, ReplayError, SLAB_TICKS, tick_times_ns,
+                                        usable_times)
 import numpy as np
 
 _NS = 1_000_000_000
@@ -120,9 +121,10 @@ def namespace_of(topic: str) -> str:
 
 
 def _simulate_all(config: BaseConfig, values: Mapping[str, Any], robots: List[Robot],
-                  bag_end_ns: int, rate: float) -> np.ndarray:
+                  bag_end_ns: int, rate: float, max_ticks: int) -> np.ndarray:
     """Give every robot its results on one shared timeline; return the ticks (ns)."""
     spans = [command_span(config, r.cmds, bag_end_ns, rate) for r in robots]
+    times = np.concatenate([usable_times(r.cmds) for r in robots])
     t0 = min(s[0] for s in spans)
     end = max(s[1] for s in spans)
     tail = max(max(0, s[1] + s[2] - end) for s in spans)
@@ -131,7 +133,7 @@ def _simulate_all(config: BaseConfig, values: Mapping[str, Any], robots: List[Ro
     poses = np.tile(np.asarray(config.initial_pose, dtype=float), (len(robots), 1))
     commands = [((r.cmds.time_ns - t0) * 1e-9, r.cmds.v, r.cmds.omega) for r in robots]
     for _ in range(_MAX_TAIL_DOUBLINGS + 1):
-        ticks = tick_times_ns(t0, end + tail, rate)
+        ticks = tick_times_ns(t0, end + tail, rate, max_ticks, times)
         outs = simulate_fleet(config, poses, seeds, commands, (ticks - t0) * 1e-9)
         for robot, out in zip(robots, outs):
             robot.out = out
@@ -225,7 +227,7 @@ def _write(writer: BagWriter, values: Mapping[str, Any], robots: List[Robot], ti
 def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str],
                  params: Optional[Mapping[str, Any]] = None, strict: bool = False,
                  overwrite: bool = False, compression: str = 'none', chunk_crc: bool = True,
-                 ground_truth: Optional[bool] = None,
+                 ground_truth: Optional[bool] = None, max_ticks: int = MAX_TICKS,
                  warn: Optional[Callable[[str], None]] = None) -> FleetReplayResult:
     """
     Replay the command topics of several robots of one bag on one timeline.
@@ -239,7 +241,8 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str],
     :param compression: output chunk compression.
     :param chunk_crc: store the output chunks' CRC-32.
     :param ground_truth: write ``<ns>/ground_truth`` (None: when the body can differ).
-    :param warn: called with each warning line.
+    :param max_ticks: refuse a bag needing more ticks than this (0: no bound).
+    :param warn: called with each warning line (they are also in the result).
     :returns: what was done.
     :raises BagError: on bad input (as :func:`.replay.replay`, and topics that match nothing
         or share a namespace).
@@ -265,7 +268,8 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str],
     if warn is not None:
         for text in notes:
             warn(text)
-    ticks = _simulate_all(config, values, robots, bag_end, values['publish_rate'])
+    ticks = _simulate_all(config, values, robots, bag_end, values['publish_rate'],
+                          int(max_ticks))
     truth = realism_on(config) if ground_truth is None else bool(ground_truth)
     with BagWriter(out_path, compression=compression, overwrite=overwrite,
                    chunk_crc=chunk_crc, io_thread=True) as writer:

@@ -719,22 +719,18 @@ def _main(argv: Optional[List[str]]) -> int:
             result = fleet_replay(args.bags[0], args.output, topics=topics, params=values,
                                   strict=args.strict, overwrite=args.overwrite,
                                   compression=args.compression, chunk_crc=args.chunk_crc,
-                                  ground_truth=args.ground_truth,
-                                  warn=lambda text: sys.stderr.write(
-                                      f'{PROG}: warning: {text}\n'))
+                                  ground_truth=args.ground_truth, max_ticks=args.max_ticks)
         except ParameterError as err:
             fail(PROG, str(err))
-        if not args.quiet:
-            print(result.summary())
-        return 0
-    try:
-        result = replay(args.bags[0], args.output, topic=topics[0], params=values,
-                        strict=args.strict, overwrite=args.overwrite,
-                        compression=args.compression, chunk_crc=args.chunk_crc,
-                        ground_truth=args.ground_truth,
-                        progress=args.progress, max_ticks=args.max_ticks)
-    except ParameterError as err:
-        fail(PROG, str(err))
+    else:
+        try:
+            result = replay(args.bags[0], args.output, topic=topics[0], params=values,
+                            strict=args.strict, overwrite=args.overwrite,
+                            compression=args.compression, chunk_crc=args.chunk_crc,
+                            ground_truth=args.ground_truth,
+                            progress=args.progress, max_ticks=args.max_ticks)
+        except ParameterError as err:
+            fail(PROG, str(err))
     for text in result.warnings:  # after success: a failure prints its one error line only
         sys.stderr.write(f'{PROG}: warning: {text}\n')
     if not args.quiet:

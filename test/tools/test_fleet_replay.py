@@ -1,6 +1,7 @@
 """Tests of fleet replay: ``replay BAG --topic '/robot*/cmd_vel'`` equals each robot alone."""
 
 from pathlib import Path
+import re
 from typing import Any, List
 
 from diffdrive_ros.bag.cdr import FixedLayout
@@ -10,7 +11,7 @@ from diffdrive_ros.core.fleet import robot_seed
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
-from tools.test_replay import NS, odometry, run_replay, START_NS
+from tools.test_replay import _bad, NS, odometry, run_replay, START_NS
 
 ROBOTS = ('robot1', 'robot2', 'robot3')
 PARAMS = ['-p', 'encoder_noise_stddev:=0.002', '-p', 'left_wheel_slip:=0.05', '-p', 'seed:=3',
@@ -118,3 +119,55 @@ def test_glob_matching_nothing_exits_2_with_one_line(tmp_path: Path,
     assert len(lines) == 1 and "'/nobody*/cmd_vel'" in lines[0]
     assert 'no topic matches' in lines[0] and '/robot2/cmd_vel' in lines[0]
     assert not (tmp_path / 'out').exists()
+
+
+def test_fleet_span_beyond_max_ticks_is_refused_naming_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """One robot's commands three years apart: the fleet is refused, naming the span."""
+    layout = FixedLayout('geometry_msgs/msg/Twist')
+    year = 365.25 * 86400
+    path = tmp_path / 'in'
+    with BagWriter(path) as writer:
+        for name, offsets in (('robot1', np.arange(50) * 0.02), ('robot2', [0.0, 3 * year])):
+            topic = f'/{name}/cmd_vel'
+            writer.add_topic(topic, 'geometry_msgs/msg/Twist')
+            n = len(offsets)
+            writer.write_many(topic, layout.encode_many(n, {'linear.x': np.full(n, 0.3)}),
+                              START_NS + np.round(np.asarray(offsets) * NS).astype(np.int64))
+    topics = ['--topic', '/robot*/cmd_vel']
+    line = _bad([str(path), '-o', str(tmp_path / 'out'), *topics], capsys)
+    assert re.search(r'the commands span 9467280\d s \(3\.0 years\)', line), line
+    assert 'more than --max-ticks 10000000' in line and 'largest gap' in line
+    assert not (tmp_path / 'out').exists()
+    short = fleet_bag(tmp_path / 'short')
+    line = _bad([str(short), '-o', str(tmp_path / 'o1'), *topics, '--max-ticks', '100'], capsys)
+    assert 'more than --max-ticks 100' in line and 'at 50 Hz' in line
+    assert not (tmp_path / 'o1').exists()
+    code, out, err = run_replay([str(short), '-o', str(tmp_path / 'o2'), *topics,
+                                 '--max-ticks', '1000'], capsys)
+    assert code == 0, err
+    assert 'robots (robot1, robot2, robot3)' in out
+
+
+def test_fleet_absurd_command_is_dropped_for_its_robot(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A 1e308 command of robot2 is dropped by the core; robot2 and robot1 stay finite."""
+    layout = FixedLayout('geometry_msgs/msg/Twist')
+    path = tmp_path / 'in'
+    times = START_NS + np.arange(100) * 20_000_000
+    with BagWriter(path) as writer:
+        for name in ('robot1', 'robot2'):
+            v = np.full(100, 0.5)
+            if name == 'robot2':
+                v[50] = 1e308
+            writer.add_topic(f'/{name}/cmd_vel', 'geometry_msgs/msg/Twist')
+            writer.write_many(f'/{name}/cmd_vel', layout.encode_many(100, {'linear.x': v}),
+                              times)
+    code, out, err = run_replay([str(path), '-o', str(tmp_path / 'out'), '--topic',
+                                 '/robot*/cmd_vel'], capsys)
+    assert code == 0, err
+    one = odometry(tmp_path / 'out', '/robot1/odom')
+    two = odometry(tmp_path / 'out', '/robot2/odom')
+    assert all(np.all(np.isfinite(col)) for col in list(one.values()) + list(two.values()))
+    assert np.all(np.abs(two['v']) <= 0.5)
+    np.testing.assert_allclose(two['x'], one['x'], atol=1e-12)  # the dropped one held 0.5
