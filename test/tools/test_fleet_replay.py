@@ -11,7 +11,7 @@ from diffdrive_ros.core.fleet import robot_seed
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
-from tools.test_replay import _bad, NS, odometry, run_replay, START_NS
+from tools.test_replay import NS, odometry, replay_refuses, run_replay, START_NS
 
 ROBOTS = ('robot1', 'robot2', 'robot3')
 PARAMS = ['-p', 'encoder_noise_stddev:=0.002', '-p', 'left_wheel_slip:=0.05', '-p', 'seed:=3',
@@ -135,12 +135,13 @@ def test_fleet_span_beyond_max_ticks_is_refused_naming_it(
             writer.write_many(topic, layout.encode_many(n, {'linear.x': np.full(n, 0.3)}),
                               START_NS + np.round(np.asarray(offsets) * NS).astype(np.int64))
     topics = ['--topic', '/robot*/cmd_vel']
-    line = _bad([str(path), '-o', str(tmp_path / 'out'), *topics], capsys)
+    line = replay_refuses([str(path), '-o', str(tmp_path / 'out'), *topics], capsys)
     assert re.search(r'the commands span 9467280\d s \(3\.0 years\)', line), line
     assert 'more than --max-ticks 10000000' in line and 'largest gap' in line
     assert not (tmp_path / 'out').exists()
     short = fleet_bag(tmp_path / 'short')
-    line = _bad([str(short), '-o', str(tmp_path / 'o1'), *topics, '--max-ticks', '100'], capsys)
+    line = replay_refuses([str(short), '-o', str(tmp_path / 'o1'), *topics, '--max-ticks', '100'],
+                          capsys)
     assert 'more than --max-ticks 100' in line and 'at 50 Hz' in line
     assert not (tmp_path / 'o1').exists()
     code, out, err = run_replay([str(short), '-o', str(tmp_path / 'o2'), *topics,

@@ -351,7 +351,8 @@ def test_progress_bar_only_when_asked_or_on_a_terminal(tmp_path: Path,
 
 # --------------------------------------------------------------------------- bad input
 
-def _bad(args: List[str], capsys: pytest.CaptureFixture) -> str:
+def replay_refuses(args: List[str], capsys: pytest.CaptureFixture) -> str:
+    """Run replay on ``args``; assert exit 2 with one ``replay: error:`` line and return it."""
     code, out, err = run_replay(args, capsys)
     assert code == 2
     assert out == ''
@@ -364,7 +365,7 @@ def _bad(args: List[str], capsys: pytest.CaptureFixture) -> str:
 
 def test_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """A bag that does not exist: exit 2, the path named, no output."""
-    line = _bad([str(tmp_path / 'nope'), '-o', str(tmp_path / 'out')], capsys)
+    line = replay_refuses([str(tmp_path / 'nope'), '-o', str(tmp_path / 'out')], capsys)
     assert str(tmp_path / 'nope') in line and 'no such file' in line
     assert no_partial_output(tmp_path, [])
 
@@ -372,7 +373,7 @@ def test_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
 def test_not_an_mcap(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """A text file is refused as not MCAP."""
     (tmp_path / 'notes.mcap').write_text('hello, this is not a bag\n')
-    line = _bad([str(tmp_path / 'notes.mcap'), '-o', str(tmp_path / 'out')], capsys)
+    line = replay_refuses([str(tmp_path / 'notes.mcap'), '-o', str(tmp_path / 'out')], capsys)
     assert 'notes.mcap' in line and 'not an MCAP' in line
     assert no_partial_output(tmp_path, ['notes.mcap'])
 
@@ -399,7 +400,7 @@ def test_corrupt_chunk_keeps_the_rest_or_fails_in_strict_mode(
     data = bytearray(mcap.read_bytes())
     data[offset] ^= 0xFF
     mcap.write_bytes(bytes(data))
-    line = _bad([str(bag), '-o', str(tmp_path / 'strict'), '--strict'], capsys)
+    line = replay_refuses([str(bag), '-o', str(tmp_path / 'strict'), '--strict'], capsys)
     assert 'in_0.mcap' in line and 'CRC' in line
     assert no_partial_output(tmp_path, ['in'])
     code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
@@ -419,7 +420,7 @@ def test_truncated_bag_keeps_messages_before_the_damage(
     kept = sum(c.count for c in chunks[:5])
     mcap.write_bytes(mcap.read_bytes()[:cut])
     (bag / 'metadata.yaml').unlink()  # as a killed recorder leaves it
-    line = _bad([str(bag), '-o', str(tmp_path / 'strict'), '--strict'], capsys)
+    line = replay_refuses([str(bag), '-o', str(tmp_path / 'strict'), '--strict'], capsys)
     assert 'in_0.mcap' in line and 'truncated' in line
     code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
     assert code == 0, err
@@ -437,7 +438,7 @@ def test_no_command_topic_lists_the_topics(tmp_path: Path, capsys: pytest.Captur
         layout = FixedLayout('geometry_msgs/msg/Twist')
         writer.write_many('/teleop/cmd', layout.encode_many(3, {'linear.x': 0.1}),
                           START_NS + np.arange(3) * 100_000_000)
-    line = _bad([str(path), '-o', str(tmp_path / 'out')], capsys)
+    line = replay_refuses([str(path), '-o', str(tmp_path / 'out')], capsys)
     assert "no command topic 'cmd_vel'" in line
     assert '/teleop/cmd (geometry_msgs/msg/Twist)' in line and '/chatter' in line
     code, out, err = run_replay([str(path), '-o', str(tmp_path / 'out'), '--topic',
@@ -452,7 +453,7 @@ def test_unknown_message_type(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
         writer.add_topic('/cmd_vel', 'custom_msgs/msg/Drive', definition='float64 speed\n',
                          type_hash='RIHS01_' + '0' * 64)
         writer.write('/cmd_vel', b'\x00\x01\x00\x00' + b'\x00' * 8, START_NS)
-    line = _bad([str(path), '-o', str(tmp_path / 'out')], capsys)
+    line = replay_refuses([str(path), '-o', str(tmp_path / 'out')], capsys)
     assert "'custom_msgs/msg/Drive'" in line and 'Twist' in line
     assert no_partial_output(tmp_path, ['in'])
 
@@ -463,13 +464,13 @@ def test_existing_output_is_refused_unless_overwrite(tmp_path: Path,
     bag = twist_bag(tmp_path / 'in', [0.0, 0.5], [0.2, 0.2], [0.0, 0.0])
     (tmp_path / 'out').mkdir()
     (tmp_path / 'out' / 'keep.txt').write_text('mine')
-    line = _bad([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    line = replay_refuses([str(bag), '-o', str(tmp_path / 'out')], capsys)
     assert 'output exists' in line and '--overwrite' in line
     assert (tmp_path / 'out' / 'keep.txt').read_text() == 'mine'
     code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '--overwrite'], capsys)
     assert code == 0, err
     assert not (tmp_path / 'out' / 'keep.txt').exists()
-    line = _bad([str(bag), '-o', str(bag), '--overwrite'], capsys)
+    line = replay_refuses([str(bag), '-o', str(bag), '--overwrite'], capsys)
     assert 'replace the input' in line
     assert no_partial_output(tmp_path, ['in', 'out'])
 
@@ -485,7 +486,7 @@ def test_bad_parameter(tmp_path: Path, capsys: pytest.CaptureFixture, args: List
                        words: List[str]) -> None:
     """A bad parameter names the parameter, the value and the allowed range; nothing is written."""
     bag = twist_bag(tmp_path / 'in', [0.0, 0.5], [0.2, 0.2], [0.0, 0.0])
-    line = _bad([str(bag), '-o', str(tmp_path / 'out')] + args, capsys)
+    line = replay_refuses([str(bag), '-o', str(tmp_path / 'out')] + args, capsys)
     for word in words:
         assert word in line
     assert no_partial_output(tmp_path, ['in'])
@@ -643,19 +644,19 @@ def test_span_beyond_max_ticks_is_refused_naming_it(
     stamps = START_NS + np.array([0, int(3 * year * NS)], dtype=np.int64)
     bag = twist_bag(tmp_path / 'in', [0.0, 0.02], [0.5, 0.0], [0.0, 0.0], stamped=True,
                     stamps=stamps)
-    line = _bad([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    line = replay_refuses([str(bag), '-o', str(tmp_path / 'out')], capsys)
     assert re.search(r'the commands span 9467280\d s \(3\.0 years\)', line), line
     assert 'more than --max-ticks 10000000' in line and 'largest gap' in line
     assert no_partial_output(tmp_path, ['in'])
     short = twist_bag(tmp_path / 'short', np.arange(500) * 0.02, np.full(500, 0.5),
                       np.zeros(500))
-    line = _bad([str(short), '-o', str(tmp_path / 'o1'), '--max-ticks', '100'], capsys)
+    line = replay_refuses([str(short), '-o', str(tmp_path / 'o1'), '--max-ticks', '100'], capsys)
     assert 'more than --max-ticks 100' in line
     code, out, err = run_replay([str(short), '-o', str(tmp_path / 'o2'), '--max-ticks',
                                  '1000'], capsys)
     assert code == 0, err
-    assert _bad([str(short), '-o', str(tmp_path / 'o3'), '--max-ticks', '-1'],
-                capsys).endswith('--max-ticks -1: must be >= 0')
+    assert replay_refuses([str(short), '-o', str(tmp_path / 'o3'), '--max-ticks', '-1'],
+                          capsys).endswith('--max-ticks -1: must be >= 0')
 
 
 def test_overflowing_command_is_dropped_with_a_warning(
@@ -682,7 +683,7 @@ def test_pl_cdr_commands_are_refused_by_name(tmp_path: Path,
     with BagWriter(path) as writer:
         writer.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
         writer.write_many('/cmd_vel', [b'\x00\x03\x00\x00' + body] * 3, [1, 2, 3])
-    line = _bad([str(path), '-o', str(tmp_path / 'out')], capsys)
+    line = replay_refuses([str(path), '-o', str(tmp_path / 'out')], capsys)
     assert 'encoded as PL_CDR_LE (header 00 03); replay parses only CDR_LE' in line
 
 
