@@ -184,6 +184,7 @@ class Listener:
                      for t in topics]
 
 
+@pytest.mark.slow
 def test_namespaced_fleet_topics_frames_reset_and_bad_commands(context: Any,
                                                                executor: Any) -> None:
     """

@@ -149,6 +149,7 @@ def test_many_bags_fit_one_set_jointly(bags: dict, tmp_path: Path,
     assert 'straight' in text and 'circle' in text and 'fitted 2 bag(s)' in text
 
 
+@pytest.mark.slow
 def test_local_processes_and_dask_agree_and_a_bad_bag_fails_alone(
         bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture, dask_scheduler: str) -> None:
     """-j 1, -j 2 and a Dask cluster write the same file; the broken bag is reported, exit 2."""

@@ -49,6 +49,7 @@ def _tf(path: Path) -> List[Any]:
                 for msg in bag.messages(['/tf'])]
 
 
+@pytest.mark.slow
 def test_fleet_replay_equals_each_robot_alone(tmp_path: Path,
                                               capsys: pytest.CaptureFixture) -> None:
     """A glob replays three robots at once; each equals its one-topic replay, seeded alike."""

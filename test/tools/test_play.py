@@ -27,6 +27,7 @@ def _bag(path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.ros
 @pytest.mark.parametrize('tf2', [False, True], ids=['without_tf2_msgs', 'with_tf2_msgs'])
 def test_play_delivers_messages_and_clock(tmp_path: Path, context: object,

@@ -31,6 +31,7 @@ def _count(out: Path) -> int:
         return 0
 
 
+@pytest.mark.slow
 @pytest.mark.ros
 def test_record_then_sigint_gives_complete_bag(tmp_path: Path, context: object,
                                                executor: object) -> None:
@@ -74,6 +75,7 @@ def test_record_then_sigint_gives_complete_bag(tmp_path: Path, context: object,
         assert sum(1 for _ in reader.messages()) == 60
 
 
+@pytest.mark.slow
 @pytest.mark.ros
 def test_sigkilled_record_is_readable_up_to_last_chunk(tmp_path: Path, context: object,
                                                        executor: object) -> None:
