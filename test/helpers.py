@@ -4,6 +4,7 @@ import io
 import os
 from pathlib import Path
 import struct
+import subprocess
 import sys
 import sysconfig
 import time
@@ -153,3 +154,21 @@ def square_or_fail(x: int) -> int:
     if x == 3:
         raise ValueError(f'item {x} is bad')
     return x * x
+
+
+def read_stderr_until(proc: subprocess.Popen, text: str, timeout: float = 30.0) -> str:
+    """
+    Read a child's stderr lines until one contains ``text``; return what was read.
+
+    The timeout is a hang guard only (checked between lines), never a timing assertion.
+    """
+    deadline = time.monotonic() + timeout
+    seen = ''
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        seen += line
+        if text in line:
+            return seen
+    raise AssertionError(f'{text!r} not seen; stderr so far:\n{seen}')

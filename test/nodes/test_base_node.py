@@ -11,7 +11,6 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import time
 from typing import Any, List, Optional, Sequence
 
 from diffdrive_ros.core.geometry import quaternion_to_yaw
@@ -19,7 +18,7 @@ from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import ParameterError, spec_map
 from geometry_msgs.msg import Twist, TwistStamped
-from helpers import drive_clock, publisher, ros_env, spin_until
+from helpers import drive_clock, publisher, read_stderr_until, ros_env, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
@@ -379,27 +378,13 @@ def test_ground_truth_matches_odometry_without_slip(rig_factory: Any) -> None:
     assert truth.twist.twist.angular.z == pytest.approx(0.4)
 
 
-def _wait_for_line(proc: subprocess.Popen, text: str, timeout: float = 30.0) -> str:
-    """Read stderr lines until one contains ``text`` (hang guard only)."""
-    deadline = time.monotonic() + timeout
-    seen = ''
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line:
-            break
-        seen += line
-        if text in line:
-            return seen
-    raise AssertionError(f'{text!r} not seen; stderr so far:\n{seen}')
-
-
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_signal_gives_clean_exit(sig: int) -> None:
     """SIGINT and SIGTERM end base_node with code 0 and no traceback."""
     proc = subprocess.Popen([BASE_NODE], env=ros_env(), stderr=subprocess.PIPE,
                             stdout=subprocess.DEVNULL, text=True)
     try:
-        seen = _wait_for_line(proc, 'base_node ready')
+        seen = read_stderr_until(proc, 'base_node ready')
         proc.send_signal(sig)
         _, rest = proc.communicate(timeout=30)
     finally:

@@ -12,12 +12,11 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import time
 from typing import Any, Dict, List, Optional, Sequence
 
 from diffdrive_ros.nodes.base_node import BaseNode, TF_QOS
 from geometry_msgs.msg import Twist
-from helpers import drive_clock, ros_env, spin_until
+from helpers import drive_clock, read_stderr_until, ros_env, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
@@ -186,20 +185,6 @@ def test_tf_qos_is_what_tf2_listeners_expect(rig_factory: Any) -> None:
     assert pub.get_subscription_count() == 1  # the listener-QoS subscription matched
 
 
-def _read_until(proc: subprocess.Popen, text: str, timeout: float = 30.0) -> str:
-    """Read stderr lines until one contains ``text`` (hang guard only)."""
-    deadline = time.monotonic() + timeout
-    seen = ''
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line:
-            break
-        seen += line
-        if text in line:
-            return seen
-    raise AssertionError(f'{text!r} not seen; stderr so far:\n{seen}')
-
-
 def _run_base(context: Any, executor: Any, env: dict, args: Sequence[str], topic: str,
               msg_type: type, count: int) -> tuple:
     """Start the console script, collect ``count`` messages of ``topic``, SIGINT it."""
@@ -211,7 +196,7 @@ def _run_base(context: Any, executor: Any, env: dict, args: Sequence[str], topic
     proc = subprocess.Popen([BASE_NODE, '--ros-args', *args], env=env, text=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        seen = _read_until(proc, 'base_node ready')
+        seen = read_stderr_until(proc, 'base_node ready')
         assert spin_until(executor, lambda: len(got) >= count, timeout=30.0), seen
         tf_publishers = node.count_publishers('/tf')
         proc.send_signal(signal.SIGINT)
