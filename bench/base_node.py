@@ -68,7 +68,8 @@ def child(kind: str, rate: float, namespace: str, warmup: float, duration: float
                             parameter_overrides=[Parameter('publish_rate', value=rate)])
         result = spin_measured(node, executor, lambda: node.count, warmup, duration)
     else:
-        from diffdrive_ros.nodes.common import RELIABLE_10, stamp_from_ns
+        from diffdrive_ros.messages.fields import stamp_from_ns
+        from diffdrive_ros.nodes.common import RELIABLE_10
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import JointState
 

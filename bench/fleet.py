@@ -65,7 +65,8 @@ def child(kind: str, n: int, rate: float, params_file: str, warmup: float,
         sys.stderr.write('child ready\n')
         result = spin_measured(node, executor, lambda: node.count, warmup, duration)
     else:
-        from diffdrive_ros.nodes.common import RELIABLE_10, stamp_from_ns
+        from diffdrive_ros.messages.fields import stamp_from_ns
+        from diffdrive_ros.nodes.common import RELIABLE_10
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
         from rclpy.event_handler import PublisherEventCallbacks

@@ -68,7 +68,8 @@ def floor_child(seconds: float, namespace: str) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    from diffdrive_ros.nodes.common import RELIABLE_10, stamp_from_ns
+    from diffdrive_ros.messages.fields import stamp_from_ns
+    from diffdrive_ros.nodes.common import RELIABLE_10
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import JointState
 

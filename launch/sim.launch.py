@@ -17,7 +17,7 @@ links are ``robot1/...`` (xacro ``prefix:=robot1/``) and RViz's fixed frame is `
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from diffdrive_ros.frames import push_namespace, resolve_frame_prefix
+from diffdrive_ros.messages.frames import push_namespace, resolve_frame_prefix
 from launch import LaunchContext, LaunchDescription
 from launch.actions import DeclareLaunchArgument, GroupAction, OpaqueFunction
 from launch.substitutions import Command, FindExecutable, LaunchConfiguration

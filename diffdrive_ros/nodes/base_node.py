@@ -38,9 +38,9 @@ from typing import Any, List, Mapping, Optional
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
 from diffdrive_ros.core.limits import command_problem
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.frames import OutputFrames
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw, TF_QOS
-from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns
+from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
+from diffdrive_ros.messages.frames import OutputFrames
+from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry

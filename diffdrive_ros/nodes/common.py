@@ -12,10 +12,8 @@ reason) and applies accepted changes in the post-set callback, the pattern of ro
 stderr and exit code 2. At run time the same value is refused through the
 ``SetParametersResult`` with the same text.
 
-The message helpers (:func:`set_yaw`, :func:`stamp_from_ns`, :func:`time_to_seconds`) write
-into pre-built messages so a timer callback allocates as little as possible; the geometry they
-use is :mod:`diffdrive_ros.core.geometry`, and frame ids and covariances come from the ROS-free
-:mod:`diffdrive_ros.frames`, which ``replay`` shares.
+Writing into messages (stamps, yaw), frame ids, covariances and CDR encoding live in the
+ROS-free :mod:`diffdrive_ros.messages`, which ``replay`` shares.
 """
 
 import math
@@ -23,8 +21,6 @@ import signal
 import sys
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from diffdrive_ros.core.geometry import yaw_to_quaternion
-from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
@@ -373,37 +369,3 @@ def main_exit(node_factory: Callable[[], Node], args: Optional[List[str]] = None
     :param args: command line arguments (``sys.argv`` when None).
     """
     sys.exit(run_node(node_factory, args))
-
-
-# -- message helpers ---------------------------------------------------------------------------
-
-def set_yaw(quaternion: Any, yaw: float) -> None:
-    """
-    Write a rotation by ``yaw`` about z into a ``geometry_msgs/Quaternion`` in place.
-
-    Only z and w are written; x and y stay as built (zero).
-
-    :param quaternion: the message to fill.
-    :param yaw: heading in radians.
-    """
-    _, _, quaternion.z, quaternion.w = yaw_to_quaternion(yaw)
-
-
-def time_to_seconds(stamp: Any) -> float:
-    """
-    Convert a ``builtin_interfaces/Time`` to seconds.
-
-    :param stamp: the message (``sec``, ``nanosec``).
-    """
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def stamp_from_ns(stamp: Any, nanoseconds: int) -> None:
-    """
-    Write a time given in nanoseconds into a ``builtin_interfaces/Time`` in place.
-
-    :param stamp: the message to fill.
-    :param nanoseconds: the time, ``rclpy.time.Time.nanoseconds``.
-    """
-    stamp.sec = nanoseconds // NS_PER_S
-    stamp.nanosec = nanoseconds % NS_PER_S

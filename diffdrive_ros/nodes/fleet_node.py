@@ -18,7 +18,8 @@ name                        type                                        note
 
 The hot path creates no message object per robot. Commands are taken raw (CDR bytes) from
 subscriptions of a second, hidden node that is never spun, once per tick, and decoded with
-numpy; outputs are encoded for all robots at once (:class:`diffdrive_ros.outputs.FleetEncoder`)
+numpy; outputs are encoded for all robots at once
+(:class:`diffdrive_ros.messages.outputs.FleetEncoder`)
 and published as bytes; publishers have no event handlers. So the executor waits on the timer
 and the parameter services only, whatever N is. The reset services are polled about ten times a
 second, ground-truth subscribers and (``cmd_vel_type: auto``) command publishers about once a
@@ -37,8 +38,9 @@ from diffdrive_ros.bag.cdr import CdrError, twist_records
 from diffdrive_ros.core.base import StepOutput
 from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
 from diffdrive_ros.core.limits import command_problem
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.messages.outputs import FleetEncoder
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
-from diffdrive_ros.outputs import FleetEncoder
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
 from geometry_msgs.msg import Twist, TwistStamped
@@ -57,7 +59,6 @@ except ImportError:  # pragma: no cover - depends on the machine
 _TYPES = {'twist': (Twist, 'geometry_msgs/msg/Twist'),
           'twist_stamped': (TwistStamped, 'geometry_msgs/msg/TwistStamped')}
 _THROTTLE_S = 5.0
-_NS = 1_000_000_000
 #: Parameters that change labels (frames, joints, covariances): the encoder is rebuilt.
 _LABELS = frozenset({'odom_frame_id', 'base_frame_id', 'tf_frame_prefix_enable',
                      'tf_frame_prefix', 'left_wheel_joint', 'right_wheel_joint',
@@ -311,7 +312,7 @@ class FleetNode(SpecNode):
             self._publish(self.simulator.step(now * 1e-9, (now - last) * 1e-9), now)
         else:
             self.get_logger().warning(
-                f'clock jumped backwards by {(last - now) / _NS:.3f} s; step dropped, '
+                f'clock jumped backwards by {(last - now) / NS_PER_S:.3f} s; step dropped, '
                 're-anchored on the new time', throttle_duration_sec=_THROTTLE_S)
             held = self.simulator.commands
             have = np.flatnonzero(np.isfinite(held[:, 2]))
@@ -323,7 +324,7 @@ class FleetNode(SpecNode):
         if recovered.any():
             self._recoveries = self.simulator.recoveries
             self.get_logger().error(
-                f'simulator state became non-finite at t={now / _NS:.3f} s for '
+                f'simulator state became non-finite at t={now / NS_PER_S:.3f} s for '
                 + ', '.join(np.array(self.robots)[recovered].tolist())
                 + '; reset to their last finite poses, at rest',
                 throttle_duration_sec=_THROTTLE_S)

@@ -16,7 +16,7 @@ topic                   type                                        note
 ``path`` (sub)          nav_msgs/Path                               replaces the reference
 ======================  ==========================================  =========================
 
-Frames follow base_node's prefix rule (:func:`diffdrive_ros.frames.resolve_frame_prefix`):
+Frames follow base_node's prefix rule (:func:`diffdrive_ros.messages.frames.resolve_frame_prefix`):
 ``frame_id`` and ``base_frame_id`` get ``tf_frame_prefix``, or the namespace when it is empty,
 so under ``-r __ns:=/robot1`` the reference is in ``robot1/odom``, the frame of that base's odom.
 
@@ -47,9 +47,9 @@ from diffdrive_ros.core.geometry import quaternion_to_yaw
 from diffdrive_ros.core.tracking import Gains, Tracker
 from diffdrive_ros.core.trajectories import Trajectory
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.frames import resolve_frame_prefix
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, set_yaw
-from diffdrive_ros.nodes.common import SpecNode, stamp_from_ns, time_to_seconds
+from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns, time_to_seconds
+from diffdrive_ros.messages.frames import resolve_frame_prefix
+from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.trajectory import (make_gains, make_trajectory, SHAPE_PARAM_NAMES,
                                              TRAJECTORY_PARAMS)

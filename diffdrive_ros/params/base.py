@@ -20,7 +20,8 @@ def frame_prefix_specs(enable_meaning: str) -> List[ParamSpec]:
     """
     Return the two parameters of the frame prefix rule, declared once.
 
-    The rule is :func:`diffdrive_ros.frames.resolve_frame_prefix`. base_node declares these, and
+    The rule is :func:`diffdrive_ros.messages.frames.resolve_frame_prefix`. base_node declares
+    these, and
     so does every node whose frames must match the base's (trajectory_node; fleet_node through
     :data:`BASE_PARAMS`).
 

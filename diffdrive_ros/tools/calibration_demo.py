@@ -28,6 +28,7 @@ from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.calibration import calibrate, Calibration, PARAMETERS, \
     umbmark_commands, WINDOW
+from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.files import load_params_file
 from diffdrive_ros.params.spec import resolve
@@ -37,14 +38,13 @@ from diffdrive_ros.tools.replay import replay
 import numpy as np
 
 PROG = 'calibration_demo'
-_NS = 1_000_000_000
 #: The believed geometry of the demo base.
 BELIEVED = {'wheel_radius': 0.05, 'wheel_separation': 0.3}
 #: UMBmark's E_d = r_r / r_l of the true body, and its separation against the believed one.
 E_D = 1.02
 SEPARATION_ERROR = 1.03
 #: Start of the command bag, ns (an epoch-sized time, as a recording would have).
-START_NS = 1_700_000_000 * _NS
+START_NS = 1_700_000_000 * NS_PER_S
 
 
 def true_multipliers(e_d: float = E_D, separation: float = SEPARATION_ERROR,
@@ -72,7 +72,7 @@ def body_params(e_d: float = E_D, separation: float = SEPARATION_ERROR, noise: f
 def write_commands(path: Path, times: np.ndarray, v: np.ndarray, omega: np.ndarray) -> Path:
     """Write Twist commands at ``times`` (s after :data:`START_NS`) on ``/cmd_vel``."""
     layout = FixedLayout('geometry_msgs/msg/Twist')
-    log = START_NS + np.round(times * _NS).astype(np.int64)
+    log = START_NS + np.round(times * NS_PER_S).astype(np.int64)
     with BagWriter(path) as writer:
         writer.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
         writer.write_many('/cmd_vel', layout.encode_many(len(times), {

@@ -28,7 +28,9 @@ from diffdrive_ros.bag.reader import BagReader, BagWarning, TopicInfo
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.core.fleet import robot_seed, simulate_fleet
-from diffdrive_ros.outputs import EncodedRecords, MessageEncoder, tf_layout, transform_columns
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.messages.outputs import EncodedRecords, MessageEncoder, tf_layout
+from diffdrive_ros.messages.outputs import transform_columns
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.tools.replay import (at_rest, check_output, command_span, Commands,
@@ -37,7 +39,6 @@ from diffdrive_ros.tools.replay import (at_rest, check_output, command_span, Com
                                         usable_times)
 import numpy as np
 
-_NS = 1_000_000_000
 _GLOB = frozenset('*?[')
 _MAX_TAIL_DOUBLINGS = 5
 
@@ -73,7 +74,7 @@ class FleetReplayResult:
 
     def summary(self) -> str:
         """Return the lines printed after a fleet replay."""
-        span = (self.end_ns - self.start_ns) / _NS
+        span = (self.end_ns - self.start_ns) / NS_PER_S
         total = sum(self.written.values())
         lines = [f'replayed {self.commands} commands of {len(self.robots)} robots '
                  f'({", ".join(self.robots)}) over {span:.3f} s ({self.ticks} ticks)',
@@ -139,7 +140,7 @@ def _simulate_all(config: BaseConfig, values: Mapping[str, Any], robots: List[Ro
             robot.out = out
         if not moving or config.model == 'kinematic' or all(at_rest(r.out) for r in robots):
             break
-        tail = 2 * tail + _NS
+        tail = 2 * tail + NS_PER_S
     return ticks
 
 

@@ -74,7 +74,7 @@ from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
 from diffdrive_ros.core.base import BaseConfig, simulate
 from diffdrive_ros.core.limits import command_problem, commands_ok
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.outputs import MessageEncoder
+from diffdrive_ros.messages.outputs import MessageEncoder
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.files import load_params_file, parse_assignment
 from diffdrive_ros.params.spec import ParameterError, resolve

@@ -1,14 +1,11 @@
-"""Tests of diffdrive_ros.nodes.common: descriptors from specs, validation, main, messages."""
+"""Tests of diffdrive_ros.nodes.common: descriptors from specs, validation, main."""
 
 import math
 
-from builtin_interfaces.msg import Time
-from diffdrive_ros.core import geometry
 from diffdrive_ros.nodes import common
 from diffdrive_ros.nodes.common import make_descriptor, SpecNode
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
-from geometry_msgs.msg import Quaternion
 from helpers import spin_until
 import pytest
 import rclpy
@@ -209,25 +206,6 @@ def test_run_node_returns_0_after_shutdown() -> None:
 
     assert common.run_node(factory, ['prog']) == 0
     assert created and not rclpy.ok()
-
-
-@pytest.mark.parametrize('yaw', [0.0, 0.3, -1.2, math.pi / 2, 3.0, -3.1])
-def test_yaw_quaternion_round_trip(yaw: float) -> None:
-    """set_yaw writes a unit quaternion about z; quaternion_to_yaw reads it back."""
-    q = Quaternion()
-    common.set_yaw(q, yaw)
-    assert (q.x, q.y) == (0.0, 0.0)
-    assert math.isclose(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2, 1.0)
-    assert (q.z, q.w) == pytest.approx(geometry.yaw_to_quaternion(yaw)[2:])
-    assert geometry.quaternion_to_yaw(q.x, q.y, q.z, q.w) == pytest.approx(yaw)
-
-
-def test_time_conversions() -> None:
-    """builtin_interfaces/Time -> seconds, and nanoseconds written in place."""
-    assert common.time_to_seconds(Time(sec=12, nanosec=250_000_000)) == 12.25
-    target = Time()
-    common.stamp_from_ns(target, 3_000_000_007)
-    assert (target.sec, target.nanosec) == (3, 7)
 
 
 @pytest.mark.ros

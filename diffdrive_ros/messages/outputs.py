@@ -3,7 +3,8 @@ The base's output messages as CDR records, many at once: many ticks (replay) or 
 
 ``base_node`` fills rclpy messages one at a time; ``replay`` (a whole bag) and ``fleet_node``
 (a whole fleet every tick) encode the same messages with numpy into fixed-layout records
-(:mod:`diffdrive_ros.bag.cdr`). The labels come from :class:`diffdrive_ros.frames.OutputFrames`
+(:mod:`diffdrive_ros.bag.cdr`). The labels come from
+:class:`diffdrive_ros.messages.frames.OutputFrames`
 and the values from the column functions below, so the three write identical messages:
 ``odom`` and ``ground_truth`` carry ``header.frame_id = prefix + odom_frame_id``,
 ``child_frame_id = prefix + base_frame_id``, the covariance diagonals (ground truth: zero
@@ -17,7 +18,7 @@ from diffdrive_ros.bag import cdr
 from diffdrive_ros.bag.writer import Records
 from diffdrive_ros.core.geometry import yaw_to_quaternion
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.frames import OutputFrames
+from diffdrive_ros.messages.frames import OutputFrames
 import numpy as np
 
 ODOMETRY = 'nav_msgs/msg/Odometry'

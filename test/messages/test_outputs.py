@@ -1,6 +1,6 @@
 """Tests of outputs.py: the base's messages as CDR records, for many ticks or many robots."""
 
-from diffdrive_ros.outputs import EncodedRecords, FleetEncoder, MessageEncoder
+from diffdrive_ros.messages.outputs import EncodedRecords, FleetEncoder, MessageEncoder
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
 import numpy as np

@@ -1,6 +1,7 @@
-"""Output labels shared by base_node and replay (diffdrive_ros.frames); no ROS."""
+"""Output labels shared by base_node and replay (diffdrive_ros.messages.frames); no ROS."""
 
-from diffdrive_ros.frames import covariance, OutputFrames, push_namespace, resolve_frame_prefix
+from diffdrive_ros.messages.frames import covariance, OutputFrames, push_namespace
+from diffdrive_ros.messages.frames import resolve_frame_prefix
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
 import pytest
