@@ -11,11 +11,12 @@ not do. :class:`FixedLayout` lays a message type out from its ``.msg`` definitio
 :mod:`diffdrive_ros.bag.schema` (so types whose Python classes are not installed, such as
 ``tf2_msgs/msg/TFMessage``, can be written) and encodes many messages whose strings and array
 lengths are fixed (Odometry, JointState, TFMessage) into one numpy array at once;
-:func:`twist_records` decodes many Twist/TwistStamped records at once.
+:func:`twist_records` (little-endian, as in bags) and :func:`twist_batch` (either byte order,
+record by record, as live nodes take them) decode many Twist/TwistStamped records at once.
 """
 
 import struct
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
 from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg
 import numpy as np
@@ -218,7 +219,9 @@ def gather(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
 
 
 TWIST_SIZE = 4 + 48
-#: Encapsulation kinds (second header byte): the one parsed here, and those refused by name.
+#: Encapsulation kinds (second header byte): the two plain CDR ones parsed here, and those
+#: refused by name.
+CDR_BE = 0x00
 CDR_LE = 0x01
 ENCAPSULATION_NAMES = {0x00: 'CDR_BE', 0x01: 'CDR_LE', 0x02: 'PL_CDR_BE', 0x03: 'PL_CDR_LE',
                        0x06: 'CDR2_BE', 0x07: 'CDR2_LE', 0x08: 'PL_CDR2_BE',
@@ -248,7 +251,10 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
                   *, invalid: str = 'raise', kinds: Optional[np.ndarray] = None
                   ) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
     """
-    Decode many Twist or TwistStamped CDR records held in ``buf`` at ``starts``.
+    Decode many Twist or TwistStamped CDR_LE records held in ``buf`` at ``starts``.
+
+    Little-endian only (what bags hold); :func:`twist_batch` also reads big-endian CDR and
+    says of each record whether and why it was refused.
 
     :param buf: uint8 buffer holding the records.
     :param starts: offset of each record (its encapsulation header) in ``buf``; each record
@@ -261,44 +267,106 @@ def twist_records(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stampe
     :returns: ``(linear (n, 3), angular (n, 3), stamp_ns (n,) int64 or None)``.
     :raises CdrError: if a record is too short or not little-endian CDR (``invalid='raise'``).
     """
+    batch = _twists(buf, starts, sizes, stamped, kinds, (CDR_LE,))
+    if invalid == 'raise' and batch.status.any():
+        first = int(batch.status[np.flatnonzero(batch.status)[0]])
+        if first in (NO_HEADER, ENCAPSULATION):
+            raise CdrError('a Twist record is not little-endian plain CDR (CDR_LE)')
+        raise CdrError(f'a {"TwistStamped" if stamped else "Twist"} record is too short')
+    return batch.linear, batch.angular, batch.stamp
+
+
+#: :attr:`TwistBatch.status` of a record: decoded; no CDR header (fewer than 4 bytes, or a
+#: first byte that is not 0); an encapsulation other than CDR_LE and CDR_BE; too short.
+DECODED, NO_HEADER, ENCAPSULATION, TOO_SHORT = 0, 1, 2, 3
+
+
+class TwistBatch(NamedTuple):
+    """
+    Many Twist or TwistStamped records decoded at once, with the status of each.
+
+    :param linear: ``(n, 3)`` linear velocities, NaN where refused.
+    :param angular: ``(n, 3)`` angular velocities, NaN where refused.
+    :param stamp: ``(n,)`` int64 ``header.stamp`` in ns (TwistStamped), 0 where refused;
+        ``None`` for Twist.
+    :param status: ``(n,)`` int8, :data:`DECODED` or why the record was refused.
+    :param kinds: ``(n,)`` :func:`encapsulation_kinds` of the records.
+    """
+
+    linear: np.ndarray
+    angular: np.ndarray
+    stamp: Optional[np.ndarray]
+    status: np.ndarray
+    kinds: np.ndarray
+
+
+def twist_batch(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stamped: bool
+                ) -> TwistBatch:
+    """
+    Decode many Twist or TwistStamped records, CDR little- or big-endian, record by record.
+
+    What rclpy reads (plain CDR of either byte order) is read; a record that cannot be read
+    is refused alone, its :attr:`TwistBatch.status` saying why, and the others decode. Every
+    record is decoded by the same few numpy operations, whatever their number.
+
+    :param buf: uint8 buffer holding the records.
+    :param starts: offset of each record (its encapsulation header) in ``buf``; each record
+        lies within ``buf``.
+    :param sizes: byte size of each record.
+    :param stamped: ``geometry_msgs/msg/TwistStamped`` (else ``Twist``).
+    """
+    return _twists(buf, starts, sizes, stamped, None, (CDR_LE, CDR_BE))
+
+
+def _swap(raw: np.ndarray, rows: np.ndarray, width: int) -> np.ndarray:
+    """Reverse the bytes of each ``width``-byte word of the rows ``rows`` of ``raw`` in place."""
+    if rows.any():
+        n, size = raw.shape
+        words = raw.reshape(n, size // width, width)
+        words[rows] = words[rows][:, :, ::-1]
+    return raw
+
+
+def _twists(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray, stamped: bool,
+            kinds: Optional[np.ndarray], accept: Tuple[int, ...]) -> TwistBatch:
+    """Decode the records of the encapsulations ``accept``; mark the others."""
     starts = np.asarray(starts, dtype=np.int64)
     sizes = np.asarray(sizes, dtype=np.int64)
     n = len(starts)
-    if n == 0:
-        empty = np.empty((0, 3))
-        return empty, empty.copy(), (np.empty(0, dtype=np.int64) if stamped else None)
     if kinds is None:
         kinds = encapsulation_kinds(buf, starts, sizes)
-    ok = kinds == CDR_LE
-    if invalid == 'raise' and not np.all(ok):
-        raise CdrError('a Twist record is not little-endian plain CDR (CDR_LE)')
+    status = np.where(kinds < 0, NO_HEADER,
+                      np.where(np.isin(kinds, accept), DECODED, ENCAPSULATION)).astype(np.int8)
+    big = kinds == CDR_BE
     stamp = None
     body = np.full(n, 4, dtype=np.int64)
     if stamped:
-        ok &= sizes >= 4 + 16
-        if invalid == 'raise' and not np.all(ok):
-            raise CdrError('a TwistStamped record is too short')
-        if np.all(ok):
-            head = gather(buf, starts + 4, 12)
-        else:
-            head = np.zeros((n, 12), dtype=np.uint8)
+        short = (status == DECODED) & (sizes < 4 + 16)
+        status[short] = TOO_SHORT
+        ok = status == DECODED
+        head = np.zeros((n, 12), dtype=np.uint8)
+        if ok.any():
             head[ok] = gather(buf, starts[ok] + 4, 12)
+        _swap(head, big, 4)
         sec = head[:, 0:4].copy().view('<i4')[:, 0].astype(np.int64)
         nsec = head[:, 4:8].copy().view('<u4')[:, 0].astype(np.int64)
         strlen = head[:, 8:12].copy().view('<u4')[:, 0].astype(np.int64)
         body = 4 + ((12 + strlen + 7) & ~7)
         stamp = sec * 1_000_000_000 + nsec
-    ok &= sizes >= body + 48
-    if invalid == 'raise' and not np.all(ok):
-        raise CdrError('a Twist record is too short')
-    if np.all(ok):
-        values = gather(buf, starts + body, 48).view('<f8').reshape(n, 6)
+    short = (status == DECODED) & (sizes < body + 48)
+    status[short] = TOO_SHORT
+    ok = status == DECODED
+    if ok.all():
+        raw = gather(buf, starts + body, 48)
     else:
-        values = np.full((n, 6), np.nan)
-        values[ok] = gather(buf, starts[ok] + body[ok], 48).view('<f8').reshape(-1, 6)
+        raw = np.zeros((n, 48), dtype=np.uint8)
+        raw[ok] = gather(buf, starts[ok] + body[ok], 48)
+    values = _swap(raw, big, 8).view('<f8').reshape(n, 6)
+    if not ok.all():
+        values = np.where(ok[:, None], values, np.nan)
     if stamp is not None:
         stamp = np.where(ok, stamp, 0)
-    return values[:, :3].copy(), values[:, 3:].copy(), stamp
+    return TwistBatch(values[:, :3].copy(), values[:, 3:].copy(), stamp, status, kinds)
 
 
 class ScatterLayout:

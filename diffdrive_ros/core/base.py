@@ -3,7 +3,8 @@ The simulated differential-drive base, stepped live by ``base_node`` and in batc
 
 Per tick of length dt (the value computed at tick k is integrated over ``(t_{k-1}, t_k]``):
 
-1. target = the last command, or zero when it is older than ``cmd_vel_timeout``;
+1. target = the last command, or zero when it is older than ``cmd_vel_timeout`` (its age is
+   never negative: a command stamped after the tick counts from the tick);
 2. rate limits on v and omega (:mod:`.limits`);
 3. inverse kinematics eq. 1.6 with the *believed* geometry (what the controller knows);
 4. wheel-speed saturation, one factor for both wheels (keeps curvature, eq. 1.3);
@@ -349,6 +350,10 @@ class BaseSimulator:
         cfg = self._config
         now = float(now)
         dt = float(dt)
+        if self._stamp > now:
+            # A command is never later than the tick that sees it, so its age never comes out
+            # negative: a stamp ahead of the clock (or a clock that jumped back) counts from now.
+            self._stamp = now
         if not (dt > 0 and math.isfinite(dt)):
             return self._output(now)
         before = (self._pose, self._true_pose, self._angles)

@@ -219,6 +219,8 @@ class FleetSimulator:
         """
         now = float(now)
         dt = float(dt)
+        # never later than the tick (BaseSimulator.step): ages never come out negative
+        np.fmin(self._stamp, now, out=self._stamp)
         if not (dt > 0 and math.isfinite(dt)):
             return self._output(now)
         with np.errstate(over='ignore', invalid='ignore'):  # an overflow is caught and undone

@@ -6,7 +6,7 @@ take them from :class:`OutputFrames`. This module imports nothing from ROS.
 """
 
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence, Tuple
+from typing import Any, List, Mapping, Sequence, Tuple
 
 
 def resolve_frame_prefix(tf_frame_prefix: str, namespace: str, enable: bool = True) -> str:
@@ -45,6 +45,38 @@ def push_namespace(current: str, namespace: str) -> str:
     if not namespace.startswith('/'):
         namespace = current.rstrip('/') + '/' + namespace
     return namespace.rstrip('/') or '/'
+
+
+def robot_name(robot: str, name: str) -> str:
+    """
+    Return the name of a robot's topic or service: the one naming rule of both nodes.
+
+    Every robot's topics and its ``reset_odometry`` service are relative names in the robot's
+    namespace: ``<robot>/<name>`` in ``fleet_node``, and plain ``<name>`` in ``base_node``,
+    the robot ``''`` whose namespace is the node's. So ``base_node`` under ``/r0`` and robot
+    ``r0`` of a ``fleet_node`` under ``/`` both have ``/r0/cmd_vel`` and
+    ``/r0/reset_odometry``.
+
+    :param robot: the robot's name relative to the node's namespace (``''``: the node's own).
+    :param name: a relative topic or service name, e.g. ``cmd_vel``.
+    """
+    return f'{robot}/{name}' if robot else name
+
+
+def shared_frames(frames: Sequence['OutputFrames']) -> List[str]:
+    """
+    Return the frame ids that more than one robot of ``frames`` would publish, sorted.
+
+    Two robots whose transforms share a tf tree need distinct frames: the same ``odom`` or
+    ``base_link`` for two of them is one frame pulled two ways.
+
+    :param frames: each robot's labels.
+    """
+    seen: dict = {}
+    for i, f in enumerate(frames):
+        for frame in {f.odom_frame, f.base_frame}:
+            seen.setdefault(frame, set()).add(i)
+    return sorted(frame for frame, robots in seen.items() if len(robots) > 1)
 
 
 def covariance(diagonal: Sequence[float]) -> Tuple[float, ...]:

@@ -170,7 +170,8 @@ class MessageEncoder:
 
 class FleetEncoder:
     """
-    Encode the outputs of N robots for one tick: N Odometry, N JointState, one TFMessage.
+    Encode the outputs of N robots for one tick: N Odometry, N JointState, and one TFMessage
+    holding every robot (one tree) or N TFMessages of one transform each (a tree per robot).
 
     Robot i is labelled as ``base_node`` in the namespace ``namespaces[i]`` labels itself. Each
     method returns one buffer; :meth:`split` cuts it into the N messages (bytes to publish).
@@ -188,6 +189,7 @@ class FleetEncoder:
         self.truth = cdr.ScatterLayout.concat([odometry_layout(f, True) for f in frames])
         self.joints = cdr.ScatterLayout.concat([joint_state_layout(f) for f in frames])
         self.tf = cdr.ScatterLayout.repeated(tf_layout(frames), 'transforms[{}].', len(frames))
+        self.robot_tf = cdr.ScatterLayout.concat([tf_layout([f]) for f in frames])
 
     @staticmethod
     def split(layout: cdr.ScatterLayout, buf: np.ndarray) -> List[bytes]:
@@ -210,3 +212,7 @@ class FleetEncoder:
     def transforms(self, stamp_ns: int, pose: np.ndarray) -> bytes:
         """Return one TFMessage with every robot's odom -> base."""
         return self.tf.encode(transform_columns(stamp_ns, pose)).tobytes()
+
+    def robot_transforms(self, stamp_ns: int, pose: np.ndarray) -> np.ndarray:
+        """Return N TFMessages, robot i's odom -> base in the i-th (cut with :meth:`split`)."""
+        return self.robot_tf.encode(transform_columns(stamp_ns, pose, 'transforms[0].'))

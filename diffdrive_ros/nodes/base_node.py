@@ -13,22 +13,26 @@ topic                  type                                          note
 ``odom``               nav_msgs/Odometry                             odometry pose and twist
 ``joint_states``       sensor_msgs/JointState                        wheel angle, speed, effort
 ``ground_truth``       nav_msgs/Odometry                             true pose (slip, dynamics)
-``/tf``                tf2_msgs/TFMessage                            only if tf2_msgs imports
-``~/reset_odometry``   std_srvs/Trigger (service)                    back to ``initial_pose``
+``/tf``                tf2_msgs/TFMessage                            ``tf_topic``; tf2_msgs
+``reset_odometry``     std_srvs/Trigger (service)                    back to ``initial_pose``
 =====================  ============================================  ==========================
 
-All topics are reliable, keep-last 10, except ``/tf`` (reliable, keep-last 100, volatile: tf2's
-broadcaster QoS). Each tick of the node clock (``use_sim_time`` works) steps the simulator
-over the time measured since the previous tick and publishes the result stamped with the
-tick's time. While the clock stands still nothing moves; when it jumps
-backwards the step is dropped with a warning and the node re-anchors on the new time. A
-command the core refuses (non-finite, or beyond :data:`diffdrive_ros.core.limits.
-COMMAND_BOUND`) is dropped with a throttled warning; should the state ever become non-finite,
-the core puts the base back at its last finite pose and the node says so once and carries on.
+All topics are reliable, keep-last 10, except the tf topic (reliable, keep-last 100, volatile:
+tf2's broadcaster QoS): ``/tf`` by default, or ``tf_topic: tf``, ``<namespace>/tf``, a tree of
+the namespace's own. The service follows the rule of both nodes
+(:func:`diffdrive_ros.messages.frames.robot_name`): ``reset_odometry`` in the robot's
+namespace. Each tick of the node clock (``use_sim_time`` works) steps the simulator over the
+time measured since the previous tick and publishes the result stamped with the tick's time.
+While the clock stands still nothing moves.
 
-``cmd_vel_type: auto`` starts on Twist and, about once a second of node time (counted in
-ticks), looks at the publishers on ``cmd_vel``; it switches when only publishers of the other
-type remain, and logs the switch.
+``cmd_vel`` goes through :class:`diffdrive_ros.nodes.intake.CommandIntake`, the intake of
+``fleet_node`` with one robot (this node is the fleet case N = 1): records decoded with numpy
+(little- or big-endian CDR; a bad record is refused with a warning), a stamp far from the node
+clock replaced by the receive time, ``cmd_vel_type: auto`` following the publishers, a
+backwards clock jump dropping the step, and one wording of every problem. A command the core
+refuses (non-finite, or beyond :data:`diffdrive_ros.core.limits.COMMAND_BOUND`) is dropped
+with a throttled warning; should the state ever become non-finite, the core puts the base
+back at its last finite pose and the node says so once and carries on.
 """
 
 import array
@@ -36,13 +40,12 @@ import math
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
-from diffdrive_ros.core.limits import command_problem
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
-from diffdrive_ros.messages.frames import OutputFrames
+from diffdrive_ros.messages.frames import OutputFrames, robot_name
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
+from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
-from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks
@@ -55,9 +58,6 @@ try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
 except ImportError:  # pragma: no cover - depends on the machine
     TFMessage = None
 
-TWIST_TYPE = 'geometry_msgs/msg/Twist'
-TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
-_TYPES = {'twist': (Twist, TWIST_TYPE), 'twist_stamped': (TwistStamped, TWIST_STAMPED_TYPE)}
 _THROTTLE_S = 5.0
 
 
@@ -84,10 +84,7 @@ class BaseNode(SpecNode):
         p = self.params
         self.simulator = BaseSimulator(self._config)
         self._clock = self.get_clock()
-        self._last_tick_ns: Optional[int] = None
         self.last_command = (0.0, 0.0)
-        self.commands_handled = 0
-        self._received_cmd = False
         self._recoveries = 0
 
         # Output publishers without rclpy's default QoS/type event handlers: each handler is
@@ -101,25 +98,18 @@ class BaseNode(SpecNode):
                                                 event_callbacks=quiet)
         self._tf_pub = None
         if TFMessage is not None:
-            self._tf_pub = self.create_publisher(TFMessage, '/tf', TF_QOS, event_callbacks=quiet)
+            self._tf_pub = self.create_publisher(TFMessage, p['tf_topic'], TF_QOS,
+                                                 event_callbacks=quiet)
         elif p['enable_odom_tf']:
             self.get_logger().info(
                 'tf2_msgs is not importable: odom -> base is not published on /tf '
                 '(odom carries the same pose)')
         self._build_messages()
 
-        self._cmd_sub = None
-        self.cmd_vel_type = 'twist' if p['cmd_vel_type'] == 'auto' else p['cmd_vel_type']
-        self._subscribe(self.cmd_vel_type)
-        # auto: look at the publishers on cmd_vel now and then about once a second, counted in
-        # ticks (no timer of its own, so no extra entity in the executor's wait set).
-        self._poll_every = max(1, int(round(p['publish_rate']))) \
-            if p['cmd_vel_type'] == 'auto' else 0
-        self._ticks_to_poll = self._poll_every
-        if self._poll_every:
-            self._poll_cmd_vel_type()
-
-        self.create_service(Trigger, '~/reset_odometry', self._on_reset)
+        # One robot, named '' (its topics are the node's): the fleet's intake with N = 1.
+        self.intake = CommandIntake(self, [''], p['cmd_vel_type'], p['publish_rate'],
+                                    self._take_commands)
+        self.create_service(Trigger, robot_name('', 'reset_odometry'), self._on_reset)
         self._timer = self.create_timer(1.0 / p['publish_rate'], self._tick)
         self.get_logger().info(
             f'base_node ready: {p["publish_rate"]:g} Hz, {p["integration_method"]} odometry, '
@@ -189,56 +179,25 @@ class BaseNode(SpecNode):
 
     # -- cmd_vel -------------------------------------------------------------------------------
 
-    def _subscribe(self, kind: str) -> None:
-        """Subscribe to ``cmd_vel`` with the message type ``kind`` (twist, twist_stamped)."""
-        if self._cmd_sub is not None:
-            self.destroy_subscription(self._cmd_sub)
-        msg_type = _TYPES[kind][0]
-        callback = self._on_twist if kind == 'twist' else self._on_twist_stamped
-        self._cmd_sub = self.create_subscription(msg_type, 'cmd_vel', callback, RELIABLE_10)
-        self.cmd_vel_type = kind
+    @property
+    def cmd_vel_type(self) -> str:
+        """Return the message type subscribed on cmd_vel now: ``twist`` or ``twist_stamped``."""
+        return self.intake.kinds[0]
 
-    def _poll_cmd_vel_type(self) -> None:
-        """Follow the publishers on cmd_vel: switch when only the other type is published."""
-        found = {info.topic_type for info in
-                 self.get_publishers_info_by_topic(self._cmd_sub.topic_name)}
-        current = _TYPES[self.cmd_vel_type][1]
-        if current in found:
-            return
-        other = 'twist_stamped' if self.cmd_vel_type == 'twist' else 'twist'
-        if _TYPES[other][1] in found:
-            self.get_logger().info(
-                f'cmd_vel_type auto: publishers on {self._cmd_sub.topic_name} are '
-                f'{_TYPES[other][1]}; switching from {current}')
-            self._subscribe(other)
+    @property
+    def commands_handled(self) -> int:
+        """Return the number of cmd_vel messages taken, dropped ones included."""
+        return self.intake.commands_handled
 
-    def _on_twist(self, msg: Twist) -> None:
-        self._command(msg.linear, msg.angular, self._clock.now().nanoseconds * 1e-9)
-
-    def _on_twist_stamped(self, msg: TwistStamped) -> None:
-        stamp = msg.header.stamp
-        if stamp.sec == 0 and stamp.nanosec == 0:
-            t = self._clock.now().nanoseconds * 1e-9
-        else:
-            t = stamp.sec + stamp.nanosec * 1e-9
-        self._command(msg.twist.linear, msg.twist.angular, t)
-
-    def _command(self, linear: Any, angular: Any, stamp: float) -> None:
-        self.commands_handled += 1
-        v = linear.x
-        omega = angular.z
-        problem = None
-        if not math.isfinite(linear.y + linear.z + angular.x + angular.y):
-            problem = 'non-finite field'
-        elif not self.simulator.set_command(v, omega, stamp):
-            problem = command_problem(v, omega) or f'non-finite stamp {stamp}'
-        if problem is not None:
-            self.get_logger().warning(
-                f'cmd_vel dropped: {problem} (linear.x={v:g}, angular.z={omega:g}); '
-                'keeping the last good command', throttle_duration_sec=_THROTTLE_S)
-            return
-        self.last_command = (v, omega)
-        self._received_cmd = True
+    def _take_commands(self, robots: np.ndarray, v: np.ndarray, omega: np.ndarray,
+                       times: np.ndarray) -> np.ndarray:
+        """Hand the intake's commands to the simulator in order; return which it took."""
+        taken = np.array([self.simulator.set_command(a, b, t) for a, b, t
+                          in zip(v.tolist(), omega.tolist(), times.tolist())], dtype=bool)
+        if taken.any():
+            k = int(np.flatnonzero(taken)[-1])
+            self.last_command = (float(v[k]), float(omega[k]))
+        return taken
 
     # -- service -------------------------------------------------------------------------------
 
@@ -254,29 +213,9 @@ class BaseNode(SpecNode):
     # -- tick ----------------------------------------------------------------------------------
 
     def _tick(self) -> None:
-        """Step the simulator over the measured dt and publish; no math here."""
-        if self._poll_every:
-            self._ticks_to_poll -= 1
-            if not self._ticks_to_poll:
-                self._ticks_to_poll = self._poll_every
-                self._poll_cmd_vel_type()
+        """Take the commands, step the simulator over the measured dt and publish."""
         now = self._clock.now().nanoseconds
-        last = self._last_tick_ns
-        self._last_tick_ns = now
-        if last is None:
-            self._publish(self.simulator.step(now * 1e-9, 0.0), now)
-            return
-        if now > last:
-            self._publish(self.simulator.step(now * 1e-9, (now - last) * 1e-9), now)
-        elif now < last:
-            # A looped bag or a restarted simulator: no motion over a negative dt; publish the
-            # unchanged state stamped with the new time, and count the command's age from now.
-            self.get_logger().warning(
-                f'clock jumped backwards by {(last - now) / NS_PER_S:.3f} s; step dropped, '
-                're-anchored on the new time', throttle_duration_sec=_THROTTLE_S)
-            if self._received_cmd:
-                self.simulator.set_command(*self.last_command, now * 1e-9)
-            self._publish(self.simulator.step(now * 1e-9, 0.0), now)
+        self._publish(self.simulator.step(now * 1e-9, self.intake.tick(now)), now)
 
     def _publish(self, out: StepOutput, now: int) -> None:
         if self.simulator.recoveries != self._recoveries:

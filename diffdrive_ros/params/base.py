@@ -86,9 +86,12 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('twist_covariance_diagonal', [0.001, 0.001, 0.001, 0.001, 0.001, 0.01],
               'Diagonal of the twist covariance (vx, vy, vz, wx, wy, wz).',
               low=0.0, length=6),
-    ParamSpec('enable_odom_tf', True, 'Publish odom -> base on /tf (needs tf2_msgs).'),
+    ParamSpec('enable_odom_tf', True, 'Publish odom -> base on tf_topic (needs tf2_msgs).'),
+    ParamSpec('tf_topic', '/tf',
+              'Topic of odom -> base: /tf, one tree for every robot; tf, a tree per robot '
+              'namespace (<name>/tf in a fleet).', choices=('/tf', 'tf'), read_only=True),
     ParamSpec('initial_pose', [0.0, 0.0, 0.0],
-              'Start pose [x, y, yaw]; ~/reset_odometry returns here.', length=3),
+              'Start pose [x, y, yaw]; reset_odometry returns here.', length=3),
     # Dynamics and realism (lecture note ch. 2); all off by default.
     ParamSpec('model', 'kinematic',
               'kinematic: wheels reach the commanded speed at once; dynamic: eqs. 2.13-2.14.',

@@ -299,7 +299,7 @@ def test_bad_parameter_at_run_time_refused_with_reason(rig_factory: Any) -> None
 
 
 def test_reset_returns_to_initial_pose(rig_factory: Any) -> None:
-    """~/reset_odometry puts the pose back to initial_pose."""
+    """reset_odometry (in the robot's namespace) puts the pose back to initial_pose."""
     rig = rig_factory(p('initial_pose', [1.0, -2.0, 0.5]), p('cmd_vel_timeout', 0.0))
     start = rig.odom[-1]
     assert (start.pose.pose.position.x, start.pose.pose.position.y) == (1.0, -2.0)
@@ -307,7 +307,7 @@ def test_reset_returns_to_initial_pose(rig_factory: Any) -> None:
     rig.command(0.5, 0.3)
     moved = rig.tick(20).pose.pose.position
     assert math.hypot(moved.x - 1.0, moved.y + 2.0) > 0.1
-    client = rig.io.create_client(Trigger, 'base_node/reset_odometry')
+    client = rig.io.create_client(Trigger, 'reset_odometry')
     assert spin_until(rig.executor, client.service_is_ready)
     rig.command(0.0, 0.0)
     future = client.call_async(Trigger.Request())
@@ -326,7 +326,7 @@ def test_namespace_prefixes_topics_and_frames(rig_factory: Any) -> None:
     assert '/robot1/odom' in topics and '/robot1/joint_states' in topics
     assert '/robot1/cmd_vel' in topics and '/odom' not in topics
     services = dict(rig.base.get_service_names_and_types())
-    assert '/robot1/base_node/reset_odometry' in services
+    assert '/robot1/reset_odometry' in services
     odom = rig.odom[-1]
     assert odom.header.frame_id == 'robot1/odom' and odom.child_frame_id == 'robot1/base_link'
 

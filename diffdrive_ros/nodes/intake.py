@@ -1,0 +1,238 @@
+"""
+The one cmd_vel intake of ``base_node`` and ``fleet_node``: ``base_node`` is the case N = 1.
+
+:class:`CommandIntake` owns, for one robot or N:
+
+- the raw ``<robot>/cmd_vel`` subscriptions and following their type (``cmd_vel_type:
+  auto`` looks at each robot's publishers about once a second, counted in ticks, and switches
+  when only publishers of the other type remain);
+- decoding, record by record, and the stamp policy
+  (:func:`diffdrive_ros.messages.commands.decode_commands`, ROS-free): a bad record is refused
+  for its own robot only, big- and little-endian CDR are both read, a stamp far from the node
+  clock falls back to the receive time;
+- the clock: the time since the last tick, and a backwards jump (a looped bag, a restarted
+  simulator), which drops the step; the core then counts a held command's age from the new
+  time (a command is never later than the tick, :meth:`BaseSimulator.step`);
+- the logging policy: the same words in both nodes, a report at most once per 5 s naming each
+  robot concerned (:class:`diffdrive_ros.messages.commands.ProblemReport`).
+
+The only difference is how messages are taken. ``base_node`` (``io=None``) subscribes on
+itself and queues each record as it arrives (one robot, one entity in the wait set).
+``fleet_node`` subscribes on a hidden node that is never spun and drains every subscription
+once per tick, so the executor is not woken per message, whatever N. Either way the records of
+a tick are decoded together at the tick, and a command's receive time is the node clock when
+it was taken: the middleware's receive time off sim time; under sim time the node clock at
+arrival (``base_node``) or the tick's time (``fleet_node``).
+"""
+
+import time
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+from diffdrive_ros.bag import cdr
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.messages.commands import (
+    command_refusal, decode_commands, ProblemReport, record_problem, stamp_problem)
+from diffdrive_ros.messages.frames import robot_name
+from diffdrive_ros.nodes.common import RELIABLE_10
+from geometry_msgs.msg import Twist, TwistStamped
+import numpy as np
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+
+TWIST_TYPE = 'geometry_msgs/msg/Twist'
+TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
+#: cmd_vel_type -> (message class, type name).
+CMD_VEL_TYPES = {'twist': (Twist, TWIST_TYPE), 'twist_stamped': (TwistStamped, TWIST_STAMPED_TYPE)}
+_THROTTLE_S = 5.0
+
+#: ``apply(robots, v, omega, times_s) -> accepted``: hand commands, in order, to the core.
+Apply = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+class CommandIntake:
+    """
+    Take, decode, time and hand over the cmd_vel commands of ``robots``; report problems.
+
+    :param node: the node whose clock and logger are used (and, with ``io=None``, which holds
+        the subscriptions).
+    :param robots: each robot's name relative to the node's namespace; ``['']`` for
+        ``base_node`` (its topics are then ``cmd_vel``..., and it is not named in reports).
+    :param cmd_vel_type: the parameter: ``auto``, ``twist`` or ``twist_stamped``.
+    :param rate: the tick rate, Hz (auto polls each robot's publishers once per ``rate``
+        ticks).
+    :param apply: gives accepted commands to the simulator, returns which it took.
+    :param io: a node that is never spun to hold the subscriptions, drained at each tick;
+        None: subscribe on ``node`` and queue each record on arrival.
+    """
+
+    def __init__(self, node: Node, robots: Sequence[str], cmd_vel_type: str, rate: float,
+                 apply: Apply, io: Optional[Node] = None) -> None:
+        """Subscribe every robot's cmd_vel (Twist first when auto)."""
+        self._node = node
+        self._io = io
+        self._clock = node.get_clock()
+        self._logger = node.get_logger()
+        self.robots = list(robots)
+        self._apply = apply
+        n = len(self.robots)
+        self.kinds = ['twist' if cmd_vel_type == 'auto' else cmd_vel_type] * n
+        self.commands_handled = 0
+        self._queued: Dict[str, Tuple[List[bytes], List[int], List[int]]] = {
+            'twist': ([], [], []), 'twist_stamped': ([], [], [])}
+        self._subs: List[Any] = [None] * n
+        self._takes: List[Any] = [None] * n
+        for i in range(n):
+            self._subscribe(i, self.kinds[i])
+        self._dropped = ProblemReport('cmd_vel dropped: ', '; keeping the last good command')
+        self._stamps = ProblemReport('cmd_vel stamp not believed: ', '; using the receive time')
+        self._last_tick_ns: Optional[int] = None
+        self._ticks = 0
+        # auto: each robot's publishers are looked at once per second of ticks, the robots
+        # spread over the ticks of that second (for N = 1: once a second).
+        per_second = max(1, int(round(rate)))
+        slots = np.arange(n) * per_second // max(n, 1)
+        self._poll_slots = [np.flatnonzero(slots == s).tolist() for s in range(per_second)] \
+            if cmd_vel_type == 'auto' else []
+        for i in range(n if self._poll_slots else 0):
+            self._follow_type(i)
+
+    def destroy(self) -> None:
+        """Destroy the subscriptions."""
+        owner = self._io if self._io is not None else self._node
+        for sub in self._subs:
+            if sub is not None:
+                owner.destroy_subscription(sub)
+        self._subs = [None] * len(self.robots)
+
+    # -- subscriptions -------------------------------------------------------------------------
+
+    def topic(self, i: int) -> str:
+        """Return robot i's cmd_vel topic, fully resolved."""
+        return self._subs[i].topic_name
+
+    def _subscribe(self, i: int, kind: str) -> None:
+        """(Re)subscribe robot i's cmd_vel, raw, as message type ``kind``."""
+        owner = self._io if self._io is not None else self._node
+        if self._subs[i] is not None:
+            owner.destroy_subscription(self._subs[i])
+        msg_type = CMD_VEL_TYPES[kind][0]
+        topic = robot_name(self.robots[i], 'cmd_vel')
+        if self._io is None:
+            def queue(data: bytes, info: Any, i: int = i, kind: str = kind) -> None:
+                self._queue(kind, i, data, info.get('received_timestamp', 0)
+                            if not self._clock.ros_time_is_active
+                            else self._clock.now().nanoseconds)
+            self._subs[i] = owner.create_subscription(msg_type, topic, queue, RELIABLE_10,
+                                                      raw=True)
+        else:
+            self._subs[i] = owner.create_subscription(
+                msg_type, topic, lambda _: None, RELIABLE_10, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            self._takes[i] = (self._subs[i].handle.take_message, self._subs[i].msg_type)
+        self.kinds[i] = kind
+
+    def _follow_type(self, i: int) -> None:
+        """Switch robot i's subscription when only publishers of the other type remain."""
+        topic = self._subs[i].topic_name
+        found = {info.topic_type for info in
+                 (self._io or self._node).get_publishers_info_by_topic(topic)}
+        current = CMD_VEL_TYPES[self.kinds[i]][1]
+        other = 'twist_stamped' if self.kinds[i] == 'twist' else 'twist'
+        if current not in found and CMD_VEL_TYPES[other][1] in found:
+            self._logger.info(f'cmd_vel_type auto: publishers on {topic} are '
+                              f'{CMD_VEL_TYPES[other][1]}; switching from {current}')
+            self._subscribe(i, other)
+
+    # -- taking --------------------------------------------------------------------------------
+
+    def _queue(self, kind: str, i: int, data: bytes, received_ns: int) -> None:
+        data_list, robots, received = self._queued[kind]
+        data_list.append(data)
+        robots.append(i)
+        received.append(received_ns)
+        self.commands_handled += 1
+
+    def _drain(self, now_ns: int) -> None:
+        """Take every waiting record of every robot (the hidden node's subscriptions)."""
+        sim_time = self._clock.ros_time_is_active
+        queued = self._queued
+        for i, (take, msg_type) in enumerate(self._takes):
+            got = take(msg_type, True)
+            if got is None:
+                continue
+            data, robots, received = queued[self.kinds[i]]
+            while got is not None:
+                data.append(got[0])
+                robots.append(i)
+                received.append(now_ns if sim_time
+                                else got[1].get('received_timestamp', 0) or now_ns)
+                self.commands_handled += 1
+                got = take(msg_type, True)
+
+    # -- the tick ------------------------------------------------------------------------------
+
+    def tick(self, now_ns: int) -> float:
+        """
+        Take this tick's commands and hand them over; return the time to step, s.
+
+        Follows the cmd_vel types (auto), takes and decodes every waiting record, gives the
+        usable commands to ``apply`` and reports what was refused. The time to step is the
+        time since the previous tick: 0 on the first tick, and 0 with a warning when the clock
+        went backwards (the node then re-anchors on the new time).
+
+        :param now_ns: the tick's time on the node clock, ns.
+        """
+        self._ticks += 1
+        if self._poll_slots:  # (all were looked at on construction, slot 0 comes a second on)
+            for i in self._poll_slots[self._ticks % len(self._poll_slots)]:
+                self._follow_type(i)
+        if self._io is not None:
+            self._drain(now_ns)
+        for kind, (data, robots, received) in self._queued.items():
+            if data:
+                self._take(kind == 'twist_stamped', data, robots, received, now_ns)
+                data.clear()
+                robots.clear()
+                received.clear()
+        self._report()
+        last, self._last_tick_ns = self._last_tick_ns, now_ns
+        if last is None or now_ns >= last:
+            return 0.0 if last is None else (now_ns - last) / NS_PER_S
+        self._logger.warning(
+            f'clock jumped backwards by {(last - now_ns) / NS_PER_S:.3f} s; step dropped, '
+            're-anchored on the new time', throttle_duration_sec=_THROTTLE_S)
+        return 0.0
+
+    def _take(self, stamped: bool, data: List[bytes], robots: List[int], received: List[int],
+              now_ns: int) -> None:
+        """Decode one batch and hand the usable commands over; note what was refused."""
+        received_ns = np.array(received, dtype=np.int64)
+        received_ns[received_ns <= 0] = now_ns
+        cmds = decode_commands(data, robots, received_ns, stamped)
+        usable = cmds.usable
+        accepted = usable.copy()
+        if usable.any():
+            accepted[usable] = self._apply(cmds.robots[usable], cmds.v[usable],
+                                           cmds.omega[usable], cmds.times_ns[usable] * 1e-9)
+        if not accepted.all():
+            for k in np.flatnonzero(~accepted).tolist():
+                name = self.robots[int(cmds.robots[k])]
+                if cmds.status[k] != cdr.DECODED:
+                    words = record_problem(int(cmds.status[k]), int(cmds.kinds[k]),
+                                           int(cmds.sizes[k]), stamped)
+                    key = words if cmds.status[k] == cdr.ENCAPSULATION else str(cmds.status[k])
+                else:
+                    key = words = command_refusal(cmds.linear[k], cmds.angular[k])
+                self._dropped.add(key, words, name)
+        if cmds.replaced.any():
+            for k in np.flatnonzero(cmds.replaced & accepted).tolist():
+                key, words = stamp_problem(int(cmds.stamp_ns[k]), int(cmds.received_ns[k]))
+                self._stamps.add(key, words, self.robots[int(cmds.robots[k])])
+
+    def _report(self) -> None:
+        """Log the reports that are due (at most one of each kind per 5 s)."""
+        now = time.monotonic()
+        for report in (self._dropped, self._stamps):
+            line = report.line(now)
+            if line is not None:
+                self._logger.warning(line)
