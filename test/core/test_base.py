@@ -468,3 +468,14 @@ def test_dynamic_plant_survives_an_hour_long_tick() -> None:
     sim.set_command(0.5, 0.2, 0.0)
     out = sim.step(3600.0, 3600.0)
     assert all(np.all(np.isfinite(getattr(out, k))) for k in OUTPUT_KEYS)
+
+
+def test_a_command_stamped_after_the_tick_still_times_out() -> None:
+    """An hour-ahead stamp counts from the tick that sees it: its age is never negative."""
+    base = BaseSimulator(BaseConfig(GEOM, cmd_vel_timeout=0.5))
+    base.step(100.0, 0.0)
+    assert base.set_command(0.4, 0.0, 100.0 + 3600.0)
+    moving = [base.step(100.0 + 0.02 * k, 0.02).cmd_v for k in range(1, 51)]
+    assert moving[0] == 0.4 and moving[-1] == 0.0
+    # stale once older than 0.5 s, counted from the first tick that saw it (t = 100.02 s)
+    assert 25 <= moving.index(0.0) <= 26

@@ -94,11 +94,11 @@ def test_commands_last_good_one_wins_and_timeouts_are_per_robot() -> None:
     """Of several commands per robot the last finite one stays; each robot ages alone."""
     cfg = BaseConfig(GEOM, cmd_vel_timeout=0.5)
     fleet = FleetSimulator(cfg, row_poses(3), [0, 1, 2])
+    fleet.step(0.0, 0.0)
     ok = fleet.set_commands([0, 0, 0, 1], [0.1, 0.2, math.nan, 0.3], [0, 0, 0, 0.5],
                             [0.0, 0.0, 0.0, 0.4])
     assert ok.tolist() == [True, True, False, True]
     assert fleet.commands[:, 0].tolist() == [0.2, 0.3, 0.0]
-    fleet.step(0.0, 0.0)
     out = fleet.step(0.7, 0.1)  # robot 0's command is 0.7 s old, robot 1's 0.3 s
     assert out.cmd_v.tolist() == [0.0, 0.3, 0.0]
     assert out.cmd_omega[1] == 0.5
@@ -198,3 +198,14 @@ def test_absurd_commands_and_overflowing_ticks_as_a_base_handles_them(model: str
         assert all(np.isfinite(np.asarray(getattr(out, name))).all() for name in FIELDS)
     expected = [0, 1, 0] if model == 'kinematic' else [0, 0, 0]
     assert fleet.recoveries.tolist() == [s.recoveries for s in singles] == expected
+
+
+def test_a_command_stamped_after_the_tick_still_times_out_per_robot() -> None:
+    """As for one base: robot 1's hour-ahead stamp counts from the tick; robot 0 is unaffected."""
+    fleet = FleetSimulator(BaseConfig(GEOM, cmd_vel_timeout=0.5), row_poses(2), [0, 1])
+    fleet.step(100.0, 0.0)
+    fleet.set_commands([0, 1], [0.2, 0.4], [0.0, 0.0], [100.0, 100.0 + 3600.0])
+    cmd_v = np.array([fleet.step(100.0 + 0.02 * k, 0.02).cmd_v for k in range(1, 51)])
+    assert cmd_v[0].tolist() == [0.2, 0.4] and cmd_v[-1].tolist() == [0.0, 0.0]
+    stopped = (cmd_v == 0.0).argmax(axis=0)  # robot 1 counts from the tick after t = 100 s
+    assert 24 <= stopped[0] <= 25 and 25 <= stopped[1] <= 26
