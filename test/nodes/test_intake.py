@@ -1,0 +1,312 @@
+"""
+The one command intake (nodes/intake.py), each case run on both nodes.
+
+Two robots, ``r0`` and ``r1`` under ``/site``, are either one ``fleet_node`` (robots r0, r1)
+or two ``base_node`` s in ``/site/r0`` and ``/site/r1``: base_node is the fleet case N = 1, so
+the same topics, services, words and behaviour are expected of both. In-process, under
+``use_sim_time``, every tick driven by ``/clock`` from the test.
+"""
+
+import struct
+from typing import Any, Dict, List, Sequence
+
+from diffdrive_ros.nodes.base_node import BaseNode
+from diffdrive_ros.nodes.fleet_node import FleetNode
+from diffdrive_ros.params.spec import ParameterError
+from geometry_msgs.msg import Twist, TwistStamped
+from helpers import drive_clock, spin_until
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+from rclpy.duration import Duration
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+pytestmark = pytest.mark.ros
+
+NS = 1_000_000_000
+T0 = 100 * NS
+DT = 20_000_000
+ROBOTS = ['r0', 'r1']
+POSES = [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+NODES = ['base', 'fleet']
+
+
+def _stamp(header: Any) -> int:
+    return header.stamp.sec * NS + header.stamp.nanosec
+
+
+def twist_be(v: float, omega: float) -> bytes:
+    """Return a Twist as big-endian CDR (encapsulation 00 00), which rclpy reads too."""
+    return b'\x00\x00\x00\x00' + struct.pack('>6d', v, 0.0, 0.0, 0.0, 0.0, omega)
+
+
+def twist_stamped_be(v: float, omega: float, stamp_ns: int, frame: str = '') -> bytes:
+    """Return a TwistStamped as big-endian CDR."""
+    sec, nsec = divmod(stamp_ns, NS)
+    text = frame.encode() + b'\x00'
+    head = struct.pack('>iII', sec, nsec, len(text)) + text
+    head += bytes(-len(head) % 8)
+    return b'\x00\x00\x00\x00' + head + struct.pack('>6d', v, 0.0, 0.0, 0.0, 0.0, omega)
+
+
+class Robots:
+    """r0 and r1 under /site as one fleet_node or two base_nodes, and a rig that drives them."""
+
+    def __init__(self, context: Any, executor: Any, which: str,
+                 overrides: Sequence[Parameter] = (), cmd_type: type = Twist,
+                 tf2_msgs: Any = None) -> None:
+        """Create the node(s) and the rig; wait for discovery; deliver the first tick at T0."""
+        self.which = which
+        self.executor = executor
+        common = [Parameter('use_sim_time', value=True), *overrides]
+        if which == 'fleet':
+            self.nodes = [FleetNode(context=context, namespace='/site', parameter_overrides=[
+                Parameter('robots', value=ROBOTS),
+                Parameter('initial_poses', value=[x for pose in POSES for x in pose]),
+                *common])]
+        else:
+            self.nodes = [BaseNode(context=context, namespace=f'/site/{robot}',
+                                   parameter_overrides=[Parameter('initial_pose', value=pose),
+                                                        *common])
+                          for robot, pose in zip(ROBOTS, POSES)]
+        self.rig = rclpy.create_node('rig', context=context)
+        self.clock = self.rig.create_publisher(Clock, '/clock', 10)
+        self.odom: Dict[str, List[Odometry]] = {r: [] for r in ROBOTS}
+        subs = [self.rig.create_subscription(Odometry, f'/site/{r}/odom', self.odom[r].append,
+                                             100) for r in ROBOTS]
+        self.cmd = {r: self.rig.create_publisher(cmd_type, f'/site/{r}/cmd_vel', 10)
+                    for r in ROBOTS}
+        self.tf: Dict[str, List[Any]] = {}
+        if tf2_msgs is not None:
+            for topic in ['/tf', '/site/r0/tf', '/site/r1/tf']:
+                self.tf[topic] = []
+                self.rig.create_subscription(tf2_msgs.TFMessage, topic, self.tf[topic].append,
+                                             100)
+        for node in self.nodes:
+            executor.add_node(node)
+        executor.add_node(self.rig)
+        assert spin_until(executor, lambda: (
+            all(s.get_publisher_count() >= 1 for s in subs)
+            and all(c.get_subscription_count() >= 1 for c in self.cmd.values())
+            and self.clock.get_subscription_count() >= len(self.nodes)), timeout=30)
+        self.now = T0 - DT
+        self.tick()
+
+    def handled(self) -> int:
+        """Return the cmd_vel messages the node(s) have taken so far."""
+        return sum(node.commands_handled for node in self.nodes)
+
+    def send(self, robot: str, msg: Any) -> None:
+        """Publish one command (a message or raw CDR bytes) and wait until it can be taken."""
+        before = self.handled()
+        self.cmd[robot].publish(msg)
+        assert self.cmd[robot].wait_for_all_acked(Duration(seconds=10))
+        if self.which == 'base':  # taken on arrival: wait for it (the fleet drains at the tick)
+            assert spin_until(self.executor, lambda: self.handled() > before)
+
+    def tick(self, n: int = 1) -> None:
+        """Advance /clock n times by one tick; wait for every robot's odom of each tick."""
+        for _ in range(n):
+            self.now += DT
+            drive_clock(self.executor, self.clock, self.nodes, self.now)
+            assert spin_until(self.executor, lambda: all(
+                self.odom[r] and _stamp(self.odom[r][-1].header) == self.now for r in ROBOTS))
+
+    def last(self, robot: str) -> Odometry:
+        """Return the robot's last odometry."""
+        return self.odom[robot][-1]
+
+    def close(self) -> None:
+        """Destroy every node."""
+        for node in [*self.nodes, self.rig]:
+            self.executor.remove_node(node)
+            node.destroy_node()
+
+
+@pytest.fixture
+def robots(context: Any, executor: Any) -> Any:
+    """Build :class:`Robots` on the test's context; destroy them afterwards."""
+    made: List[Robots] = []
+
+    def make(which: str, *overrides: Parameter, **kwargs: Any) -> Robots:
+        made.append(Robots(context, executor, which, overrides, **kwargs))
+        return made[-1]
+    yield make
+    for rig in made:
+        rig.close()
+
+
+def p(name: str, value: Any) -> Parameter:
+    """Shorthand for a parameter override."""
+    return Parameter(name, value=value)
+
+
+def twist(v: float, omega: float = 0.0) -> Twist:
+    """Return a Twist."""
+    msg = Twist()
+    msg.linear.x, msg.angular.z = v, omega
+    return msg
+
+
+def twist_stamped(v: float, omega: float, stamp_ns: int) -> TwistStamped:
+    """Return a TwistStamped."""
+    msg = TwistStamped()
+    msg.twist.linear.x, msg.twist.angular.z = v, omega
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, NS)
+    return msg
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_a_bad_record_on_r0_does_not_stop_r1(robots: Any, which: str, capfd: Any) -> None:
+    """2-byte and PL_CDR records on r0 are refused for r0 only; r1 moves; r0 takes good ones."""
+    rig = robots(which, p('cmd_vel_timeout', 0.0), p('cmd_vel_type', 'twist'))
+    rig.send('r0', b'\x00\x01')
+    rig.send('r0', b'\x00\x03\x00\x00' + bytes(48))  # PL_CDR_LE
+    rig.send('r1', twist(0.5))
+    rig.tick(5)
+    assert rig.last('r1').pose.pose.position.x == pytest.approx(5 * 0.02 * 0.5)
+    assert rig.last('r0').pose.pose.position.x == 0.0
+    rig.send('r0', b'\x00\x01')
+    rig.send('r0', twist(0.25))  # the good record after a bad one is taken
+    rig.tick(4)
+    assert rig.last('r0').pose.pose.position.x == pytest.approx(4 * 0.02 * 0.25)
+    err = capfd.readouterr().err
+    dropped = [line for line in err.splitlines() if 'cmd_vel dropped: ' in line]
+    assert len(dropped) == 1, err  # the first report at once, the rest within 5 s wait
+    assert 'a 2-byte record is not CDR (no encapsulation header)' in dropped[0]
+    assert 'encapsulation PL_CDR_LE is not plain CDR (CDR_LE or CDR_BE)' in dropped[0]
+    if which == 'fleet':
+        assert dropped[0].count(' for r0') == 2 and 'r1' not in dropped[0]
+    assert dropped[0].endswith('keeping the last good command')
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_big_endian_cdr_is_read_by_both(robots: Any, which: str) -> None:
+    """Big-endian Twist and TwistStamped records drive the robot as little-endian ones do."""
+    rig = robots(which, p('cmd_vel_timeout', 0.0), p('cmd_vel_type', 'twist_stamped'),
+                 cmd_type=TwistStamped)
+    rig.send('r0', twist_stamped_be(0.5, 0.25, rig.now, 'base_link'))
+    rig.send('r1', twist_stamped(0.5, 0.25, rig.now))
+    rig.tick(3)
+    for robot in ROBOTS:
+        odom = rig.last(robot)
+        assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) \
+            == pytest.approx((0.5, 0.25), abs=1e-12), robot
+    assert rig.last('r0').pose.pose.position.x == pytest.approx(
+        rig.last('r1').pose.pose.position.x, abs=1e-12)
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_big_endian_twist_is_read_by_both(robots: Any, which: str) -> None:
+    """A big-endian Twist (no header) moves r0."""
+    rig = robots(which, p('cmd_vel_timeout', 0.0), p('cmd_vel_type', 'twist'))
+    rig.send('r0', twist_be(0.4, -0.5))
+    rig.tick(2)
+    odom = rig.last('r0')
+    assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) \
+        == pytest.approx((0.4, -0.5), abs=1e-12)
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_an_hour_ahead_stamp_does_not_defeat_the_timeout(robots: Any, which: str,
+                                                         capfd: Any) -> None:
+    """A wall-stamped teleop into a node on sim time: the receive time is used, and said."""
+    rig = robots(which, p('cmd_vel_timeout', 0.5), p('cmd_vel_type', 'twist_stamped'),
+                 cmd_type=TwistStamped)
+    rig.send('r0', twist_stamped(0.4, 0.0, rig.now + 3600 * NS))
+    rig.tick(50)  # 1 s
+    moving = [m for m in rig.odom['r0'] if m.twist.twist.linear.x != 0.0]
+    assert moving and rig.last('r0').twist.twist.linear.x == 0.0
+    assert (_stamp(moving[-1].header) - T0) / NS <= 0.5 + 2 * DT / NS
+    assert rig.last('r0').pose.pose.position.x == pytest.approx(0.4 * 0.5, abs=0.4 * 0.05)
+    err = capfd.readouterr().err
+    lines = [line for line in err.splitlines() if 'cmd_vel stamp not believed: ' in line]
+    assert len(lines) == 1, err
+    assert 's ahead of the node clock (more than 1 s)' in lines[0]
+    assert lines[0].endswith('; using the receive time')
+    if which == 'fleet':
+        assert 'for r0' in lines[0]
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_reset_service_is_reset_odometry_in_the_robot_namespace(robots: Any,
+                                                                which: str) -> None:
+    """One rule: /site/<robot>/reset_odometry, whether the robot is a base_node or in a fleet."""
+    rig = robots(which, p('cmd_vel_timeout', 0.0))
+    rig.send('r1', twist(0.5))
+    rig.send('r0', twist(0.5))
+    rig.tick(5)
+    rig.send('r1', twist(0.0))  # at rest, then reset
+    rig.tick()
+    assert rig.last('r1').pose.pose.position.x > 0.0
+    services = dict(rig.rig.get_service_names_and_types())
+    assert '/site/r0/reset_odometry' in services and '/site/r1/reset_odometry' in services
+    client = rig.rig.create_client(Trigger, '/site/r1/reset_odometry')
+    assert client.wait_for_service(timeout_sec=30)
+    future = client.call_async(Trigger.Request())
+
+    def answered() -> bool:
+        if not future.done():
+            rig.tick()  # the fleet answers from its tick
+        return future.done()
+    assert spin_until(rig.executor, answered, timeout=30)
+    assert future.result().success
+    rig.tick()
+    assert rig.last('r1').pose.pose.position.x == 0.0
+    assert rig.last('r1').pose.pose.position.y == 1.0
+    assert rig.last('r0').pose.pose.position.x > 0.0
+
+
+@pytest.mark.parametrize('layout', ['/tf', 'tf'])
+@pytest.mark.parametrize('which', NODES)
+def test_tf_layouts(robots: Any, which: str, layout: str, tf2_msgs: Any) -> None:
+    """tf_topic /tf: every robot on /tf; tf: each robot's transform on /site/<robot>/tf only."""
+    rig = robots(which, p('tf_topic', layout), tf2_msgs=tf2_msgs)
+    rig.tick(3)
+    assert spin_until(rig.executor, lambda: all(
+        any(t.child_frame_id == f'site/{r}/base_link' for m in msgs for t in m.transforms)
+        for r in ROBOTS for msgs in ([rig.tf['/tf']] if layout == '/tf'
+                                     else [rig.tf[f'/site/{r}/tf']])))
+    if layout == '/tf':
+        assert not rig.tf['/site/r0/tf'] and not rig.tf['/site/r1/tf']
+        if which == 'fleet':  # one message carries every robot
+            assert [t.child_frame_id for t in rig.tf['/tf'][-1].transforms] \
+                == ['site/r0/base_link', 'site/r1/base_link']
+    else:
+        assert not rig.tf['/tf']
+        for robot in ROBOTS:
+            for msg in rig.tf[f'/site/{robot}/tf']:
+                assert [(t.header.frame_id, t.child_frame_id) for t in msg.transforms] \
+                    == [(f'site/{robot}/odom', f'site/{robot}/base_link')]
+    r1 = [t for m in rig.tf['/site/r1/tf' if layout == 'tf' else '/tf'] for t in m.transforms
+          if t.child_frame_id == 'site/r1/base_link']
+    assert r1 and all(t.transform.translation.y == 1.0 for t in r1)
+
+
+@pytest.mark.parametrize('override', [p('tf_frame_prefix', 'fleet'),
+                                      p('tf_frame_prefix_enable', False)])
+def test_a_fleet_sharing_frames_on_one_tree_is_refused(context: Any,
+                                                       override: Parameter) -> None:
+    """
+    Robots with the same frames on one /tf: refused at start, at run time; fine on tf per robot.
+
+    fleet_node only: two base_nodes are two processes that cannot see each other's prefix.
+    """
+    def fleet(*extra: Parameter) -> FleetNode:
+        return FleetNode(context=context, namespace='/site', parameter_overrides=[
+            p('robots', ROBOTS), p('initial_poses', [0.0] * 6), *extra])
+    with pytest.raises(ParameterError, match=override.name) as refused:
+        fleet(override)
+    assert 'gives several robots the same frames' in str(refused.value)
+    assert 'tf_topic: tf' in str(refused.value)
+    fleet(override, p('tf_topic', 'tf')).destroy_node()
+    fleet(override, p('enable_odom_tf', False)).destroy_node()
+    node = fleet()
+    try:
+        result = node.set_parameters([override])[0]
+        assert not result.successful and 'same frames' in result.reason
+        assert node.params[override.name] != override.value
+    finally:
+        node.destroy_node()
