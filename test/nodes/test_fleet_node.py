@@ -161,9 +161,10 @@ def _stop(proc: subprocess.Popen) -> str:
     (['-p', 'robots:=[a]', '-p', 'initial_poses:=[0.0, 1.0]'], ['3 for 1 robots, got 2']),
     (['-p', 'robots:=[]'], ['robots']),
     (['-p', 'wheel_radius:=-0.1'], ['wheel_radius', '[0.001, 10]']),
+    (['-p', 'tf_frame_prefix:=yard'], ["'tf_frame_prefix' = 'yard'", 'the same frames (yard/']),
 ])
 def test_bad_values_exit_2_with_one_line(args: List[str], words: List[str]) -> None:
-    """Invalid or duplicate names, a pose count that does not fit, a bad base value."""
+    """Invalid or duplicate names, a pose count that does not fit, a bad base value, shared frames."""
     proc = subprocess.run([FLEET_NODE, '--ros-args', *args], env=ros_env(),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr

@@ -7,7 +7,6 @@ with that robot's prefixed frames, at the pose and stamp of that robot's ``odom`
 """
 
 from pathlib import Path
-import re
 import signal
 import subprocess
 import sys
@@ -19,12 +18,10 @@ import pytest
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-REPO = Path(__file__).resolve().parents[2]
 FLEET_NODE = Path(sys.executable).parent / 'fleet_node'
 NS = 1_000_000_000
 ROBOTS = ['a', 'b', 'c']
 POSES = [0.0, 0.0, 0.0, 1.0, 2.0, 0.5, -1.0, 0.5, -2.0]
-_HAS_FLEET = re.search(r"'fleet_node = ", (REPO / 'setup.py').read_text()) is not None
 pytestmark = pytest.mark.ros
 
 
@@ -32,7 +29,6 @@ def _stamp(header: Any) -> int:
     return header.stamp.sec * NS + header.stamp.nanosec
 
 
-@pytest.mark.xfail(not _HAS_FLEET, strict=True, reason='fleet_node (issue 11) not merged yet')
 def test_one_tf_message_per_tick_carries_every_robot(context: Any, executor: Any,
                                                      tf2_msgs: Any) -> None:
     """Each /tf message: a, b, c in order, site/<robot>/odom -> base_link, odom's pose, tf QoS."""
@@ -80,3 +76,41 @@ def test_one_tf_message_per_tick_carries_every_robot(context: Any, executor: Any
             == (pose.position.x, pose.position.y)
         assert t.transform.rotation == pose.orientation
     assert [t.transform.translation.y for t in msg.transforms] == [0.0, 2.0, 0.5]
+
+
+def test_tf_per_robot_and_global_remaps_reach_every_topic(context: Any, executor: Any,
+                                                          tf2_msgs: Any) -> None:
+    """tf_topic:=tf: each robot's tree on /site/<robot>/tf; -r remaps reach the hidden I/O node."""
+    node = rclpy.create_node('fleet_tf_probe', context=context)
+    tfs: Dict[str, List[Any]] = {t: [] for t in ['/tf', '/site/a/tf', '/site/b/tf']}
+    for topic, got in tfs.items():
+        node.create_subscription(tf2_msgs.TFMessage, topic, got.append, QoSProfile(depth=100))
+    remapped: List[Odometry] = []
+    node.create_subscription(Odometry, '/site/c/odom_remapped', remapped.append, 10)
+    executor.add_node(node)
+    proc = subprocess.Popen(
+        [str(FLEET_NODE), '--ros-args', '-r', '__ns:=/site', '-r', '__node:=yard',
+         '-r', '/site/c/odom:=/site/c/odom_remapped', '-p', 'tf_topic:=tf',
+         '-p', 'tf_frame_prefix_enable:=false', '-p', f'robots:={ROBOTS}',
+         '-p', f'initial_poses:={POSES}'], env=ros_env(), text=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        assert spin_until(executor, lambda: len(tfs['/site/a/tf']) >= 3
+                          and len(tfs['/site/b/tf']) >= 3 and remapped, timeout=60)
+        names = node.get_node_names()
+        assert 'yard' in names and '_yard_io' in names
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        executor.remove_node(node)
+        node.destroy_node()
+    assert proc.returncode == 0, err
+    assert not tfs['/tf']
+    for robot, pose_y in (('a', 0.0), ('b', 2.0)):  # a tree each: shared frame names are fine
+        for msg in tfs[f'/site/{robot}/tf']:
+            ((parent, child, y),) = [(t.header.frame_id, t.child_frame_id,
+                                      t.transform.translation.y) for t in msg.transforms]
+            assert (parent, child, y) == ('odom', 'base_link', pose_y)
