@@ -1,8 +1,12 @@
 """The numpy CDR paths against rclpy's serializer (and rosbags' for TFMessage)."""
 
+import struct
+
 from builtin_interfaces.msg import Time
 from diffdrive_ros.bag import cdr
 from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
@@ -182,3 +186,53 @@ def test_twist_records_errors() -> None:
     with pytest.raises(cdr.CdrError, match='too short'):
         cdr.twist_records(np.zeros(30, np.uint8) + np.array([0, 1] + [0] * 28, np.uint8),
                           [0], [30], stamped=False)
+
+
+def _big_endian(msg: TwistStamped) -> bytes:
+    """Encode a TwistStamped as big-endian plain CDR (what rclpy also reads)."""
+    text = msg.header.frame_id.encode() + b'\x00'
+    head = struct.pack('>iII', msg.header.stamp.sec, msg.header.stamp.nanosec, len(text)) + text
+    t = msg.twist
+    return (b'\x00\x00\x00\x00' + head + bytes(-len(head) % 8)
+            + struct.pack('>6d', t.linear.x, t.linear.y, t.linear.z,
+                          t.angular.x, t.angular.y, t.angular.z))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.tuples(st.floats(allow_nan=False), st.floats(allow_nan=False),
+                          st.integers(0, 2 ** 31 - 1), st.integers(0, 10 ** 9 - 1),
+                          st.text('abz_/', max_size=9), st.booleans()), min_size=1, max_size=8))
+def test_twist_batch_reads_both_byte_orders_as_rclpy_does(rows: list) -> None:
+    """Little- and big-endian records, mixed in one batch, decode to what rclpy reads."""
+    blobs, expected = [], []
+    for v, omega, sec, nsec, frame, big in rows:
+        msg = TwistStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = sec, nsec, frame
+        msg.twist.linear.x, msg.twist.angular.z = v, omega
+        blobs.append(_big_endian(msg) if big else serialize_message(msg))
+        back = deserialize_message(blobs[-1], TwistStamped)  # rclpy's reading of the record
+        expected.append((back.twist.linear.x, back.twist.angular.z,
+                         back.header.stamp.sec * 10 ** 9 + back.header.stamp.nanosec))
+    sizes = np.array([len(b) for b in blobs])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    batch = cdr.twist_batch(np.frombuffer(b''.join(blobs), np.uint8), starts, sizes, True)
+    assert not batch.status.any()
+    assert list(zip(batch.linear[:, 0], batch.angular[:, 2], batch.stamp)) == expected
+
+
+def test_twist_batch_refuses_each_bad_record_alone() -> None:
+    """No header, another encapsulation, too short: refused with a reason; the rest decode."""
+    good = serialize_message(_twist())
+    blobs = [good, b'\x00\x01', b'\x00\x03\x00\x00' + good[4:], good[:30], b'\x07' * 52, good]
+    sizes = np.array([len(b) for b in blobs])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    batch = cdr.twist_batch(np.frombuffer(b''.join(blobs), np.uint8), starts, sizes, False)
+    assert batch.status.tolist() == [cdr.DECODED, cdr.NO_HEADER, cdr.ENCAPSULATION,
+                                     cdr.TOO_SHORT, cdr.NO_HEADER, cdr.DECODED]
+    assert batch.kinds[2] == 0x03
+    assert batch.angular[[0, 5], 2].tolist() == [1.75, 1.75]
+    assert np.isnan(batch.linear[1:5]).all() and batch.stamp is None
+    # twist_records, what replay and the bag reader call, is unchanged: little-endian only
+    lin, _, _ = cdr.twist_records(np.frombuffer(_big_endian(_twist_stamped()), np.uint8), [0],
+                                  [len(_big_endian(_twist_stamped()))], True, invalid='nan')
+    assert np.isnan(lin).all()

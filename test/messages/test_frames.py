@@ -1,7 +1,7 @@
 """Output labels shared by base_node and replay (diffdrive_ros.messages.frames); no ROS."""
 
 from diffdrive_ros.messages.frames import covariance, OutputFrames, push_namespace
-from diffdrive_ros.messages.frames import resolve_frame_prefix
+from diffdrive_ros.messages.frames import resolve_frame_prefix, robot_name, shared_frames
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
 import pytest
@@ -57,3 +57,21 @@ def test_launch_prefix_matches_the_nodes() -> None:
     assert resolve_frame_prefix('', push_namespace('', 'robot1')) == 'robot1/'
     assert resolve_frame_prefix('', push_namespace('', '')) == ''
     assert resolve_frame_prefix('', push_namespace('/site', 'robot1')) == 'site/robot1/'
+
+
+def test_one_naming_rule_for_a_robot_s_topics_and_service() -> None:
+    """base_node is the robot '': its names are the node's; a fleet's robot r0 has r0/..."""
+    assert robot_name('', 'reset_odometry') == 'reset_odometry'
+    assert robot_name('r0', 'cmd_vel') == 'r0/cmd_vel'
+    assert robot_name('site/r0', 'tf') == 'site/r0/tf'
+
+
+def test_shared_frames_are_found() -> None:
+    """Robots whose prefix lacks their namespace share odom and base_link."""
+    values = resolve(BASE_PARAMS, {})
+    apart = [OutputFrames.from_params(values, f'/{r}') for r in ('r0', 'r1')]
+    assert shared_frames(apart) == []
+    same = [OutputFrames.from_params({**values, 'tf_frame_prefix': 'yard'}, f'/{r}')
+            for r in ('r0', 'r1')]
+    assert shared_frames(same) == ['yard/base_link', 'yard/odom']
+    assert shared_frames(same[:1]) == []

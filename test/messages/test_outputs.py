@@ -44,6 +44,9 @@ def test_fleet_records_equal_each_robot_encoded_alone() -> None:
                                         truth=True).tobytes()
         assert joints[i] == one.joint_states(stamps, angles[i:i + 1], speeds[i:i + 1],
                                              efforts[i:i + 1]).tobytes()
+        # a tree per robot (tf_topic: tf): robot i's TFMessage is the one base's
+        assert fleet.split(fleet.robot_tf, fleet.robot_transforms(stamp, pose))[i] \
+            == one.transforms(stamps, pose[i:i + 1]).tobytes()
     # tf2_msgs is not installed here: rosbags' Jazzy type store decodes it
     tf = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(
         fleet.transforms(stamp, pose), 'tf2_msgs/msg/TFMessage').transforms
