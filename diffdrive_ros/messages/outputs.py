@@ -170,8 +170,10 @@ class MessageEncoder:
 
 class FleetEncoder:
     """
-    Encode the outputs of N robots for one tick: N Odometry, N JointState, and one TFMessage
-    holding every robot (one tree) or N TFMessages of one transform each (a tree per robot).
+    Encode the outputs of N robots for one tick: N Odometry, N JointState, the transforms.
+
+    The transforms are one TFMessage holding every robot (one tree), or N TFMessages of one
+    transform each (:meth:`robot_transforms`, a tree per robot).
 
     Robot i is labelled as ``base_node`` in the namespace ``namespaces[i]`` labels itself. Each
     method returns one buffer; :meth:`split` cuts it into the N messages (bytes to publish).

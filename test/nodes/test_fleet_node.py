@@ -164,7 +164,7 @@ def _stop(proc: subprocess.Popen) -> str:
     (['-p', 'tf_frame_prefix:=yard'], ["'tf_frame_prefix' = 'yard'", 'the same frames (yard/']),
 ])
 def test_bad_values_exit_2_with_one_line(args: List[str], words: List[str]) -> None:
-    """Invalid or duplicate names, a pose count that does not fit, a bad base value, shared frames."""
+    """Invalid or duplicate names, a pose count that does not fit, bad base values or frames."""
     proc = subprocess.run([FLEET_NODE, '--ros-args', *args], env=ros_env(),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
