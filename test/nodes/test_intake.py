@@ -7,14 +7,19 @@ the same topics, services, words and behaviour are expected of both. In-process,
 ``use_sim_time``, every tick driven by ``/clock`` from the test.
 """
 
+from pathlib import Path
+import signal
 import struct
+import subprocess
+import sys
+import time
 from typing import Any, Dict, List, Sequence
 
 from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
 from diffdrive_ros.params.spec import ParameterError
 from geometry_msgs.msg import Twist, TwistStamped
-from helpers import drive_clock, spin_until
+from helpers import drive_clock, ros_env, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
@@ -31,6 +36,7 @@ DT = 20_000_000
 ROBOTS = ['r0', 'r1']
 POSES = [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
 NODES = ['base', 'fleet']
+BIN = Path(sys.executable).parent  # the venv's console scripts
 
 
 def _stamp(header: Any) -> int:
@@ -310,3 +316,67 @@ def test_a_fleet_sharing_frames_on_one_tree_is_refused(context: Any,
         assert node.params[override.name] != override.value
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_a_backwards_clock_jump_drops_the_step_and_ages_count_from_it(robots: Any, which: str,
+                                                                      capfd: Any) -> None:
+    """The same words in both; no motion over the jump; the held command times out after it."""
+    rig = robots(which, p('cmd_vel_timeout', 0.5))
+    rig.send('r0', twist(0.5))
+    rig.tick(10)
+    x = rig.last('r0').pose.pose.position.x
+    rig.now -= 5 * NS
+    drive_clock(rig.executor, rig.clock, rig.nodes, rig.now)  # the timer re-arms on it
+    rig.tick()  # the first tick after the jump
+    assert rig.last('r0').pose.pose.position.x == x
+    assert 'clock jumped backwards by 4.980 s; step dropped, re-anchored on the new time' \
+        in capfd.readouterr().err
+    rig.tick(40)
+    assert rig.last('r0').twist.twist.linear.x == 0.0
+    assert rig.last('r0').pose.pose.position.x == pytest.approx(x + 0.5 * 0.5, abs=0.011)
+
+
+def _console(which: str) -> List[str]:
+    common = ['-p', 'cmd_vel_type:=twist_stamped', '-p', 'cmd_vel_timeout:=0.5']
+    if which == 'base':
+        return [str(BIN / 'base_node'), '--ros-args', '-r', '__ns:=/site/r0', *common]
+    return [str(BIN / 'fleet_node'), '--ros-args', '-r', '__ns:=/site', '-p', 'robots:=[r0]',
+            '-p', 'initial_poses:=[0.0, 0.0, 0.0]', *common]
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_off_sim_time_an_hour_ahead_stamp_stops_once_commands_stop(context: Any,
+                                                                   executor: Any,
+                                                                   which: str) -> None:
+    """The issue's run: wall-stamped an hour ahead, off sim time; the robot still stops."""
+    proc = subprocess.Popen(_console(which), env=ros_env(), text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    node = rclpy.create_node('teleop', context=context)
+    odom: List[Odometry] = []
+    sub = node.create_subscription(Odometry, '/site/r0/odom', odom.append, 10)
+    cmd = node.create_publisher(TwistStamped, '/site/r0/cmd_vel', 10)
+    executor.add_node(node)
+    try:
+        assert spin_until(executor, lambda: sub.get_publisher_count() >= 1
+                          and cmd.get_subscription_count() >= 1, timeout=60)
+
+        def moving() -> bool:
+            cmd.publish(twist_stamped(0.4, 0.0, time.time_ns() + 3600 * NS))
+            return bool(odom) and odom[-1].twist.twist.linear.x == pytest.approx(0.4)
+        assert spin_until(executor, moving, timeout=30)
+        # no more commands: the timeout counts from their receipt, not from an hour ahead
+        assert spin_until(executor, lambda: odom[-1].twist.twist.linear.x == 0.0, timeout=30)
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        proc.send_signal(signal.SIGINT)
+        try:
+            _, err = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert proc.returncode == 0, err
+    assert 'cmd_vel stamp not believed: header.stamp 3' in err
+    assert 's ahead of the node clock (more than 1 s)' in err
