@@ -148,10 +148,13 @@ def tick_path_cost(samples: int = 5000) -> Dict[str, float]:
     """Time the node's tick path in-process, without executor: core step, publish, whole tick."""
     import rclpy
     from diffdrive_ros.nodes.base_node import BaseNode
+    from rclpy.parameter import Parameter
 
     rclpy.init()
-    node = BaseNode()
-    node.simulator.set_command(0.5, 0.5, 1e18)
+    # no timeout: the base keeps moving (a command is never later than the tick, so a far
+    # future stamp no longer keeps it alive)
+    node = BaseNode(parameter_overrides=[Parameter('cmd_vel_timeout', value=0.0)])
+    node.simulator.set_command(0.5, 0.5, 0.0)
     sim = node.simulator
     clock = [0.0]
 
