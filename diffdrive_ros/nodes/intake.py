@@ -96,19 +96,7 @@ class CommandIntake:
         for i in range(n if self._poll_slots else 0):
             self._follow_type(i)
 
-    def destroy(self) -> None:
-        """Destroy the subscriptions."""
-        owner = self._io if self._io is not None else self._node
-        for sub in self._subs:
-            if sub is not None:
-                owner.destroy_subscription(sub)
-        self._subs = [None] * len(self.robots)
-
     # -- subscriptions -------------------------------------------------------------------------
-
-    def topic(self, i: int) -> str:
-        """Return robot i's cmd_vel topic, fully resolved."""
-        return self._subs[i].topic_name
 
     def _subscribe(self, i: int, kind: str) -> None:
         """(Re)subscribe robot i's cmd_vel, raw, as message type ``kind``."""
