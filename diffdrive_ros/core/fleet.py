@@ -64,6 +64,26 @@ def row_poses(count: int, spacing: float = 1.0) -> np.ndarray:
     return poses
 
 
+def grid_poses(count: int, spacing: float = 1.0) -> np.ndarray:
+    """
+    Return ``count`` start poses on a square grid, ``spacing`` apart, every yaw 0.
+
+    Rows of ``ceil(sqrt(count))`` robots along y, the rows stacked along +x: robot k at
+    ``((k // cols) spacing, (k % cols) spacing)``. Up to two robots this is :func:`row_poses`.
+
+    :param count: the number of robots.
+    :param spacing: the distance between neighbours, m.
+    :returns: ``(count, 3)`` poses ``[x, y, yaw]``.
+    """
+    count = int(count)
+    cols = math.isqrt(count - 1) + 1 if count > 0 else 1  # ceil(sqrt(count)), exactly
+    k = np.arange(count)
+    poses = np.zeros((count, 3))
+    poses[:, 0] = (k // cols) * float(spacing)
+    poses[:, 1] = (k % cols) * float(spacing)
+    return poses
+
+
 class FleetSimulator:
     """
     N bases, one tick at a time, as arrays (see the module docstring).

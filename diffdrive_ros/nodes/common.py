@@ -19,7 +19,7 @@ ROS-free :mod:`diffdrive_ros.messages`, which ``replay`` shares.
 import math
 import signal
 import sys
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -53,13 +53,17 @@ def make_descriptor(spec: ParamSpec) -> ParameterDescriptor:
     the allowed values in words in ``additional_constraints``.
 
     :param spec: the parameter spec.
-    :returns: the descriptor (its type follows from the default value when declared).
+    :returns: the descriptor (its type follows from the default value when declared, or
+        from the spec for an empty list default).
     """
     descriptor = ParameterDescriptor(
         name=spec.name,
         description=spec.description + (f' [{spec.unit}]' if spec.unit else ''),
         additional_constraints=spec.range_text(),
         read_only=spec.read_only,
+        # An empty list has no ROS type to infer (rclpy would take it for a byte array): the
+        # spec types and checks the value instead.
+        dynamic_typing=isinstance(spec.default, list) and not spec.default,
     )
     bounded = spec.low is not None or spec.high is not None
     if bounded and spec.kind == 'float' and not spec.allow_nan:
@@ -281,10 +285,12 @@ class SpecNode(Node):
 
 # -- main() ------------------------------------------------------------------------------------
 
-def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
-             prog: Optional[str] = None) -> int:
+def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
+             args: Optional[List[str]] = None, prog: Optional[str] = None) -> int:
     """
-    Run one node until SIGINT/SIGTERM, in the Jazzy ``main()`` shape; return the exit code.
+    Run one node (or several, in one executor) until SIGINT/SIGTERM; return the exit code.
+
+    The Jazzy ``main()`` shape; a factory returning a list of nodes hosts them all alike.
 
     ``rclpy.init(args)``, create the executor and the node, spin; ``KeyboardInterrupt`` and
     ``ExternalShutdownException`` end the spin quietly; ``finally`` destroys the node and calls
@@ -297,7 +303,7 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
     ``ExternalShutdownException``, and a signal during start-up ends the start-up (code 0).
     The previous handlers are restored on return.
 
-    :param node_factory: builds the node (called after ``rclpy.init``).
+    :param node_factory: builds the node, or a list of nodes (called after ``rclpy.init``).
     :param args: command line arguments (``sys.argv`` when None).
     :param prog: the program name for error lines (the basename of ``argv[0]`` when None).
     :returns: 0 on a clean shutdown, 2 on a bad parameter or argument.
@@ -307,7 +313,7 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
     received: List[int] = []
     previous = {sig: signal.signal(sig, lambda signum, _: received.append(signum))
                 for sig in _SHUTDOWN_SIGNALS}
-    node = None
+    nodes: List[Node] = []
     try:
         try:
             rclpy.init(args=argv)
@@ -320,9 +326,11 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
                 # The executor exists before the node says it is ready, so a signal that
                 # shuts the context down after that never meets a half-built executor.
                 executor = SingleThreadedExecutor()
-                node = node_factory()
+                built = node_factory()
+                nodes = [built] if isinstance(built, Node) else list(built)
             if not received:
-                executor.add_node(node)
+                for node in nodes:
+                    executor.add_node(node)
                 executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
@@ -336,7 +344,7 @@ def run_node(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
         finally:
             if executor is not None:
                 executor.shutdown()
-            if node is not None:
+            for node in nodes:
                 node.destroy_node()
             _try_shutdown()
         return 0

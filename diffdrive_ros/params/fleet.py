@@ -5,12 +5,16 @@ ROS-free, like the rest of :mod:`diffdrive_ros.params`. :data:`FLEET_PARAMS` is
 :data:`FLEET_OWN_PARAMS` followed by every spec of :data:`.base.BASE_PARAMS` except
 ``initial_pose`` (``initial_poses`` replaces it), so each base parameter has one spec, one
 range and one validation whether one base or a fleet uses it. :func:`fleet_layout` checks what
-the specs cannot: the names, their uniqueness, and one pose per name.
+the specs cannot: the names, their uniqueness, and one pose per name; with no ``initial_poses``
+it lays the robots out itself (:func:`diffdrive_ros.core.fleet.grid_poses`, ``layout_spacing``
+apart). ``fleet_node``, ``launch/fleet.launch.py`` and ``demo --fleet`` all place robots
+through it.
 """
 
 import re
 from typing import Any, Dict, List, Mapping, Tuple
 
+from diffdrive_ros.core.fleet import grid_poses
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
 import numpy as np
@@ -24,12 +28,19 @@ FLEET_OWN_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('robots', ['robot1', 'robot2', 'robot3'],
               "Robot names; each is a namespace under the node's own (topics, service, "
               'frame prefix).', read_only=True),
-    ParamSpec('initial_poses', [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 2.0, 0.0],
-              'Start poses, x, y, yaw per robot in robots order (3 values each); '
-              "each robot's reset_odometry returns there.", read_only=True),
+    ParamSpec('initial_poses', [],
+              'Start poses, x, y, yaw per robot in robots order (3 values each); empty: '
+              'a square grid, rows of ceil(sqrt(N)) robots along y, layout_spacing apart, '
+              "yaw 0. Each robot's reset_odometry returns there.", read_only=True),
+    ParamSpec('layout_spacing', 1.0,
+              'Distance between neighbours when initial_poses is empty; at least 0.6 m, more '
+              "than the 0.53 m diagonal of the URDF's 0.40 x 0.34 m footprint, so robots "
+              'placed automatically never overlap.', low=0.6, high=1000.0, read_only=True,
+              unit='m'),
 )
 
 _INITIAL_POSE = spec_map(BASE_PARAMS)['initial_pose']
+_SPACING = spec_map(FLEET_OWN_PARAMS)['layout_spacing']
 
 #: Every parameter of ``fleet_node``, declared once each.
 FLEET_PARAMS: Tuple[ParamSpec, ...] = FLEET_OWN_PARAMS + tuple(
@@ -40,9 +51,13 @@ def fleet_layout(values: Mapping[str, Any]) -> Tuple[List[str], np.ndarray]:
     """
     Return the robot names and their ``(N, 3)`` start poses, checked.
 
-    :param values: ``robots`` and ``initial_poses`` (typed, as the specs give them).
-    :raises ParameterError: naming an invalid or duplicate robot name, an empty list, or an
-        ``initial_poses`` length that is not 3 per robot.
+    Poses that are given win; with ``initial_poses`` empty or absent the robots stand on the
+    grid of :func:`diffdrive_ros.core.fleet.grid_poses`, ``layout_spacing`` apart.
+
+    :param values: ``robots``, optionally ``initial_poses`` and ``layout_spacing`` (typed, as
+        the specs give them; a missing spacing takes its default).
+    :raises ParameterError: naming an invalid or duplicate robot name, an empty list, an
+        ``initial_poses`` length that is not 3 per robot, or a spacing out of its range.
     """
     robots = list(values['robots'])
     if not robots:
@@ -56,11 +71,15 @@ def fleet_layout(values: Mapping[str, Any]) -> Tuple[List[str], np.ndarray]:
         if name in seen:
             raise ParameterError('robots', name, 'is listed twice')
         seen.add(name)
-    poses = list(values['initial_poses'])
+    poses = list(values.get('initial_poses') or [])
+    if not poses:
+        spacing = _SPACING.validate(values.get('layout_spacing', _SPACING.default))
+        return robots, grid_poses(len(robots), spacing)
     if len(poses) != 3 * len(robots):
         raise ParameterError('initial_poses', poses if len(poses) <= 12 else f'{len(poses)} '
                              'values', f'must have 3 values (x, y, yaw) per robot: '
-                             f'{3 * len(robots)} for {len(robots)} robots, got {len(poses)}')
+                             f'{3 * len(robots)} for {len(robots)} robots, got {len(poses)} '
+                             '(or none, for the automatic layout)')
     return robots, np.array(poses, dtype=float).reshape(len(robots), 3)
 
 

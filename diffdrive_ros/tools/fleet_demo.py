@@ -2,28 +2,35 @@
 ``demo --fleet N`` (``make demo-fleet``): N robots, each tracking its own circle, in 3 processes.
 
 The processes are ``fleet_node`` (every base, one vectorised step per tick), one controllers
-process hosting N :class:`~diffdrive_ros.nodes.trajectory_node.TrajectoryNode` instances (one
-per robot namespace) in one executor, and ``record``. Robot k of N (from 0) tracks a circle
-about the origin of radius ``0.5 + 0.15 k`` m at 0.4 rad/s, counter-clockwise, starting at the
-polar angle ``2 pi k / N`` (so the fleet fans out like spokes), with feedback on its own
-``odom``; it starts 0.15 m outside its circle, facing along it, so each loop visibly closes.
-All robots share one world frame: ``initial_poses`` are in it and each ``<name>/odom`` frame
-coincides with it. The output directory gets the bag, ``fleet.png`` (every reference and every
-path in one picture) and the logs; the table lists each robot's cross-track error.
+process (:mod:`diffdrive_ros.nodes.trajectory_group`: one ``trajectory_node`` per robot
+namespace, all in one executor) and ``record``, supervised by :mod:`.procs`. The robots stand
+where ``fleet_node`` puts robots listed without ``initial_poses``: the automatic layout of
+:func:`diffdrive_ros.params.fleet.fleet_layout`, here :data:`SPACING` apart, the one rule the
+node, ``launch/fleet.launch.py`` and this demo share. Robot k tracks a circle of radius
+:data:`RADIUS` at 0.4 rad/s, counter-clockwise, that passes :data:`START_OFFSET` m above its
+start pose: it starts outside its circle, facing along it (+x, yaw 0), so each loop visibly
+closes, with feedback on its own ``odom``. Each ``<name>/odom`` frame coincides with the world
+frame the layout is in. The output directory gets the bag, ``fleet.png`` (every reference and
+every path in one picture) and the logs; the table lists each robot's cross-track error.
 """
 
 import argparse
 import math
 from pathlib import Path
 import sys
-import time
-from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
+from typing import Any, Dict, List, TextIO
 
-from diffdrive_ros.tools.demo import (_clear_previous, DemoError, executable, Monitor,
-                                      READY_TIMEOUT, ros_environment, Run, start)
+from diffdrive_ros.params.fleet import fleet_layout
+from diffdrive_ros.tools.procs import (clear_outputs, executable, Monitor, READY_TIMEOUT,
+                                       ros_environment, StepError, Supervisor)
+import numpy as np
+import yaml
 
-RADIUS0 = 0.5
-SPACING = 0.15
+STEPS = ('config', 'start fleet_node', 'start record', 'start controllers', 'record', 'stop',
+         'figures')
+#: The demo's ``layout_spacing``, m: wide enough for a circle per robot.
+SPACING = 1.5
+RADIUS = 0.5
 ANGULAR_RATE = 0.4
 START_OFFSET = 0.15
 START_DELAY = 1.0
@@ -34,76 +41,42 @@ def names(count: int) -> List[str]:
     return [f'robot{k}' for k in range(1, count + 1)]
 
 
-def circle(k: int, count: int) -> Tuple[float, float]:
-    """Return robot k's circle: ``(radius, start angle)``."""
-    return RADIUS0 + SPACING * k, 2.0 * math.pi * k / count
-
-
-def initial_poses(count: int) -> List[float]:
-    """Return the flat ``initial_poses``: each robot outside its circle, facing along it."""
-    poses: List[float] = []
-    for k in range(count):
-        radius, angle = circle(k, count)
-        r = radius + START_OFFSET
-        poses += [r * math.cos(angle), r * math.sin(angle),
-                  math.remainder(angle + math.pi / 2.0, 2.0 * math.pi)]
+def start_poses(count: int) -> np.ndarray:
+    """Return the ``(N, 3)`` start poses: fleet_node's automatic layout, :data:`SPACING` apart."""
+    _, poses = fleet_layout({'robots': names(count), 'initial_poses': [],
+                             'layout_spacing': SPACING})
     return poses
 
 
-def controller_parameters(k: int, count: int) -> Dict[str, Any]:
-    """Return the trajectory_node parameters of robot k (0-based)."""
-    radius, angle = circle(k, count)
+def controller_parameters(k: int, pose: Any) -> Dict[str, Any]:
+    """
+    Return the trajectory_node parameters of robot k (0-based) starting at ``pose``.
+
+    The circle's lowest point is :data:`START_OFFSET` above the start, where a ccw circle's
+    tangent points along +x, the robot's heading (the layout's yaw is 0).
+    """
+    x, y = float(pose[0]), float(pose[1])
     return {'trajectory': 'circle', 'mode': 'feedback', 'frame_id': f'robot{k + 1}/odom',
             'base_frame_id': f'robot{k + 1}/base_link', 'start_delay': START_DELAY,
-            'circle.centre': [0.0, 0.0], 'circle.radius': radius,
+            'circle.centre': [x, y + START_OFFSET + RADIUS], 'circle.radius': RADIUS,
             'circle.angular_rate': ANGULAR_RATE, 'circle.direction': 'ccw',
-            'circle.start_angle': angle}
+            'circle.start_angle': -math.pi / 2.0}
 
 
 def fleet_parameters_file(path: Path, count: int) -> Path:
-    """Write the fleet_node parameter file of the demo."""
-    poses = ', '.join(f'{v:.6f}' for v in initial_poses(count))
-    path.write_text('fleet_node:\n  ros__parameters:\n'
-                    f'    robots: [{", ".join(names(count))}]\n'
-                    f'    initial_poses: [{poses}]\n'
-                    '    publish_rate: 50.0\n    cmd_vel_type: twist\n')
+    """Write the fleet_node parameter file of the demo: the robots, no ``initial_poses``."""
+    path.write_text(yaml.safe_dump({'fleet_node': {'ros__parameters': {
+        'robots': names(count), 'layout_spacing': SPACING, 'publish_rate': 50.0,
+        'cmd_vel_type': 'twist'}}}, sort_keys=False))
     return path
 
 
-def controllers_main(argv: Optional[Sequence[str]] = None) -> int:
-    """
-    Host the N controllers in one process and one executor until SIGINT/SIGTERM.
-
-    :param argv: ``--fleet N``.
-    :returns: 0 on a clean stop.
-    """
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
-    from diffdrive_ros.nodes.trajectory_node import TrajectoryNode
-
-    parser = argparse.ArgumentParser(prog='fleet_demo controllers')
-    parser.add_argument('--fleet', type=int, required=True)
-    args = parser.parse_args(argv)
-    rclpy.init()
-    executor = SingleThreadedExecutor()
-    nodes = []
-    try:
-        for k, name in enumerate(names(args.fleet)):
-            params = [Parameter(n, value=v)
-                      for n, v in controller_parameters(k, args.fleet).items()]
-            nodes.append(TrajectoryNode(namespace=f'/{name}', parameter_overrides=params))
-            executor.add_node(nodes[-1])
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def controllers_parameters_file(path: Path, count: int) -> Path:
+    """Write the controllers' parameter file: one ``/<robot>/trajectory_node`` section each."""
+    sections = {f'/{name}/trajectory_node': {'ros__parameters': controller_parameters(k, pose)}
+                for k, (name, pose) in enumerate(zip(names(count), start_poses(count)))}
+    path.write_text(yaml.safe_dump(sections, sort_keys=False))
+    return path
 
 
 def robot_series(bag: Path, count: int) -> Dict[str, Any]:
@@ -124,7 +97,7 @@ def robot_series(bag: Path, count: int) -> Dict[str, Any]:
         try:
             out[name] = plot.series_from_messages(rows, source=f'{bag} ({name})')
         except plot.PlotError as err:
-            raise DemoError('figures', str(err)) from err
+            raise StepError('figures', str(err)) from err
     return out
 
 
@@ -132,7 +105,7 @@ def draw(series: Dict[str, Any], path: Path) -> Path:
     """Draw every reference (dashed) and every odometry path in one picture."""
     from diffdrive_ros.tools import plot
 
-    plt = plot._pyplot()
+    plt = plot.pyplot()
     fig, ax = plt.subplots(figsize=(8.5, 8.0))
     colors = plt.get_cmap('viridis')
     for i, (name, s) in enumerate(series.items()):
@@ -161,57 +134,50 @@ def run_fleet(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
 
     :param args: the parsed command line (``out``, ``fleet``, ``duration``).
     :param stream: where progress and the table go.
-    :returns: the exit code.
+    :returns: the exit code: 0, or 1 when a step failed (a process included).
     """
     from diffdrive_ros.tools import plot
 
     count = args.fleet
     out = Path(args.out)
-    r = Run(out, stream)
+    r = Supervisor(STEPS, stream)
     with r:
         r.begin('config', f'{count} robots; output directory {out}')
         lap = 2.0 * math.pi / ANGULAR_RATE
         duration = args.duration if args.duration is not None else lap + START_DELAY
         exe = {n: str(executable(n)) for n in ('fleet_node', 'record')}
         env, r.lock = ros_environment()
-        out.mkdir(parents=True, exist_ok=True)
-        bag, logs = _clear_previous(out)
-        (out / 'fleet.png').unlink(missing_ok=True)
+        bag, logs = clear_outputs(out, ('fleet.png',))
         params = fleet_parameters_file(logs / 'fleet.yaml', count)
+        controllers = controllers_parameters_file(logs / 'controllers.yaml', count)
         r.say(f'  ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, recording {duration:.1f} s')
         r.monitor = Monitor(env, namespace=f'/{names(count)[-1]}')
 
-        r.begin('start base_node', f'starting fleet_node with {count} robots')
-        r.children.append(start('fleet_node', [exe['fleet_node'], '--ros-args',
-                                               '--params-file', str(params)], env, logs))
+        r.begin('start fleet_node', f'starting fleet_node with {count} robots')
+        r.start('fleet_node', [exe['fleet_node'], '--ros-args', '--params-file', str(params)],
+                env, logs)
         r.wait_for('the first odom of the last robot', lambda: r.monitor.counts['odom'] > 0)
 
         r.begin('start record', f'starting record into {bag}')
         topics = [f'/{n}/{t}' for n in names(count)
                   for t in ('odom', 'cmd_vel', 'reference_path')]
-        r.children.append(start('record', [exe['record'], '-o', str(bag), *topics], env, logs))
+        r.start('record', [exe['record'], '-o', str(bag), *topics], env, logs)
         r.wait_for('record to subscribe to the last robot',
                    lambda: r.monitor.subscribers('odom') >= 1
                    and r.monitor.subscribers('cmd_vel') >= 2)
 
-        r.begin('start trajectory_node', f'starting {count} controllers in one process')
-        r.children.append(start('controllers', [sys.executable, '-m', __name__, 'controllers',
-                                                '--fleet', str(count)], env, logs))
+        r.begin('start controllers', f'starting {count} controllers in one process')
+        r.start('controllers', [sys.executable, '-m', 'diffdrive_ros.nodes.trajectory_group',
+                                *names(count), '--ros-args', '--params-file', str(controllers)],
+                env, logs)
         r.wait_for('cmd_vel of the last robot', lambda: r.monitor.counts['cmd_vel'] > 0,
                    timeout=READY_TIMEOUT + count)
 
         r.begin('record', f'recording {duration:.1f} s')
-        t_start = time.monotonic()
-        while time.monotonic() - t_start < duration:
-            r.check()
-            r.monitor.spin(0.2)
+        r.run_for(duration)
 
-        r.begin('stop', 'stopping record, the controllers and fleet_node')
-        codes = r.stop_all()
-        if codes.get('record') != 0:
-            raise DemoError('stop', f'record exited with code {codes.get("record")}',
-                            r.children[1].log)
-        r.say('  exit codes: ' + ', '.join(f'{k} {v}' for k, v in codes.items()))
+        r.begin('stop', 'stopping record, fleet_node and the controllers')
+        r.stop_checked()
 
         r.begin('figures', f'drawing {out / "fleet.png"}')
         series = robot_series(bag, count)
@@ -227,9 +193,3 @@ def run_fleet(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
                      + '\n'.join(rows) + f'\n  written  {bag}, {out / "fleet.png"}\n')
         stream.flush()
     return r.code
-
-
-if __name__ == '__main__':
-    if sys.argv[1:2] == ['controllers']:
-        sys.exit(controllers_main(sys.argv[2:]))
-    sys.exit(2)

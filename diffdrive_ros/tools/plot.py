@@ -360,7 +360,8 @@ def metrics(series: Series, track: Optional[Track] = None,
         return None
 
 
-def _pyplot() -> Any:
+def pyplot() -> Any:
+    """Return matplotlib's pyplot on the Agg backend (no display needed)."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -406,7 +407,7 @@ def plot_trajectory(series: Series, out: Path) -> Path:
     :param out: the PNG to write.
     :returns: ``out``.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 6.5), dpi=110)
     if series.path is not None:
         ax.plot(series.path[:, 0], series.path[:, 1], '--', color='0.35', lw=1.6,
@@ -451,7 +452,7 @@ def plot_tracking(series: Series, out: Path) -> Path:
     :param out: the PNG to write.
     :returns: ``out``.
     """
-    plt = _pyplot()
+    plt = pyplot()
     projected = [(name, track, color, track_projection(series, track))
                  for name, track, color in _tracks(series)]
     projected = [row for row in projected if row[3] is not None]

@@ -157,7 +157,8 @@ def _stop(proc: subprocess.Popen) -> str:
 @pytest.mark.parametrize('args, words', [
     (['-p', 'robots:=[a, b, a]'], ["'robots' = 'a'", 'listed twice']),
     (['-p', 'robots:=[a, 7b]'], ["'robots' = '7b'", 'not a valid relative ROS name']),
-    (['-p', 'robots:=[a, b]'], ['initial_poses', '6 for 2 robots, got 9']),
+    (['-p', 'robots:=[a, b]', '-p', 'initial_poses:=[0.0, 0.0, 0.0]'],
+     ['initial_poses', '6 for 2 robots, got 3']),
     (['-p', 'robots:=[a]', '-p', 'initial_poses:=[0.0, 1.0]'], ['3 for 1 robots, got 2']),
     (['-p', 'robots:=[]'], ['robots']),
     (['-p', 'wheel_radius:=-0.1'], ['wheel_radius', '[0.001, 10]']),
@@ -171,6 +172,21 @@ def test_bad_values_exit_2_with_one_line(args: List[str], words: List[str]) -> N
     assert len(lines) == 1 and 'Traceback' not in proc.stderr, proc.stderr
     for word in words:
         assert word in lines[0]
+
+
+def test_robots_listed_without_poses_are_laid_out(context: Any) -> None:
+    """50 names and no initial_poses: 50 robots on the grid, layout_spacing apart (issue 16)."""
+    names = [f'r{i}' for i in range(50)]
+    node = FleetNode(context=context, parameter_overrides=[
+        Parameter('robots', value=names), Parameter('layout_spacing', value=1.5)])
+    try:
+        poses = node.simulator.initial_poses
+        assert node.robots == names and poses.shape == (50, 3)
+        gaps = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
+        assert gaps[~np.eye(50, dtype=bool)].min() == pytest.approx(1.5)
+        assert np.all(poses[:, 2] == 0.0)
+    finally:
+        node.destroy_node()
 
 
 class Listener:
