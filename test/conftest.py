@@ -1,6 +1,10 @@
 """
 Test session set-up: DDS pinned to this machine, a ROS domain of the session's own, tf2_msgs.
 
+The expensive fixtures are session-scoped, shared by every module that asks: one colcon build
+(``colcon_install``), one ``demo`` run (``demo_run``) and one ``demo --fleet 3`` run
+(``fleet_run``) per test session.
+
 The environment is set here, before anything imports rclpy, so every in-process node and every
 subprocess a test starts stays on shared memory with localhost discovery.
 
@@ -20,7 +24,7 @@ import sys
 from typing import Iterator
 
 from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
-from helpers import ros_env, TF2_PREFIX, with_tf2_msgs
+from helpers import DEMO_DURATION, ros_env, TF2_PREFIX, with_tf2_msgs
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -127,3 +131,24 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert sorted(p.name for p in (work / 'install').iterdir() if p.is_dir()) \
         == ['diffdrive_ros'], result.stdout
     return work / 'install' / 'diffdrive_ros'
+
+
+
+def _demo(out: Path, *args: str) -> subprocess.CompletedProcess:
+    exe = Path(sys.executable).parent / 'demo'
+    return subprocess.run([str(exe), '--out', str(out), *args], capture_output=True, text=True,
+                          env=ros_env(), timeout=240)
+
+
+@pytest.fixture(scope='session')
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    """Run the installed ``demo`` once per session: ``(out, CompletedProcess)``."""
+    out = tmp_path_factory.mktemp('demo') / 'out'
+    return out, _demo(out, '--duration', str(DEMO_DURATION))
+
+
+@pytest.fixture(scope='session')
+def fleet_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    """Run ``demo --fleet 3`` once per session: ``(out, CompletedProcess)``."""
+    out = tmp_path_factory.mktemp('demo_fleet') / 'out'
+    return out, _demo(out, '--fleet', '3', '--duration', '6')

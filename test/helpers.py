@@ -10,6 +10,8 @@ import sysconfig
 import time
 from typing import Callable, List, MutableMapping, NamedTuple
 
+#: Seconds of tracking the session's shared demo run records (conftest's ``demo_run``).
+DEMO_DURATION = 5.0
 #: Install prefix of tf2_msgs as ``make tf2_msgs`` (tools/build_tf2_msgs.sh) builds it.
 TF2_PREFIX = Path(sys.prefix) / 'tf2_msgs'
 _TF2_PATHS = {
@@ -172,3 +174,37 @@ def read_stderr_until(proc: subprocess.Popen, text: str, timeout: float = 30.0) 
         if text in line:
             return seen
     raise AssertionError(f'{text!r} not seen; stderr so far:\n{seen}')
+
+
+#: The variable :func:`failing_env` sets: ``<executable>:<when>``, when ``start`` or ``exit``.
+FAIL_VARIABLE = 'DIFFDRIVE_ROS_TEST_FAIL'
+_SITECUSTOMIZE = f'''"""Test hook: make one executable of a run fail, at start or at exit (test/helpers.py)."""
+import atexit
+import os
+import sys
+
+_name, _, _when = os.environ.get({FAIL_VARIABLE!r}, '').partition(':')
+if _name and os.path.basename(sys.argv[0] if sys.argv else '') == _name:
+    if _when == 'start':
+        os._exit(3)
+    atexit.register(os._exit, 3)
+'''
+
+
+def failing_env(tmp: Path, executable: str, when: str) -> dict:
+    """
+    Return :func:`ros_env` in which ``executable`` exits with code 3, at ``start`` or ``exit``.
+
+    A ``sitecustomize`` module first on ``PYTHONPATH`` (every Python process imports it at
+    start) checks the program name: at ``start`` it exits at once, at ``exit`` an ``atexit``
+    hook turns the process's clean exit into code 3. Other processes are untouched.
+
+    :param tmp: a directory for the hook.
+    :param executable: the program's base name, e.g. ``fleet_node``.
+    :param when: ``start`` or ``exit``.
+    """
+    (tmp / 'sitecustomize.py').write_text(_SITECUSTOMIZE)
+    env = ros_env()
+    env['PYTHONPATH'] = os.pathsep.join([str(tmp), *filter(None, [env.get('PYTHONPATH')])])
+    env[FAIL_VARIABLE] = f'{executable}:{when}'
+    return env

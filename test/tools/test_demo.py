@@ -18,20 +18,22 @@ by discovery and scheduling delays:
 No assertion is about speed: the only timeouts are hang guards.
 """
 
+import ast
 import math
 from pathlib import Path
 import re
+import shutil
 import subprocess
 import sys
 
-from helpers import ros_env
+import diffdrive_ros.tools
+from helpers import DEMO_DURATION as DURATION, failing_env, ros_env
 import matplotlib.image
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.ros
-
-DURATION = 5.0
+DEMO = str(Path(sys.executable).parent / 'demo')
 
 
 def assert_png(path: Path) -> None:
@@ -48,16 +50,6 @@ def _number(pattern: str, text: str) -> float:
     match = re.search(pattern, text)
     assert match, f'{pattern!r} not in output:\n{text}'
     return float(match.group(1))
-
-
-@pytest.fixture(scope='module')
-def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
-    """Run the installed ``demo`` once for the module's tests."""
-    out = tmp_path_factory.mktemp('demo') / 'out'
-    exe = Path(sys.executable).parent / 'demo'
-    result = subprocess.run([str(exe), '--out', str(out), '--duration', str(DURATION)],
-                            capture_output=True, text=True, env=ros_env(), timeout=240)
-    return out, result
 
 
 @pytest.mark.slow
@@ -95,12 +87,13 @@ def test_printed_figures_are_finite_and_within_the_short_run_bounds(demo_run: tu
 
 
 @pytest.mark.slow
-def test_a_second_run_replaces_the_previous_bag(demo_run: tuple) -> None:
+def test_a_second_run_replaces_the_previous_bag(demo_run: tuple, tmp_path: Path) -> None:
     """The demo owns its output directory: running again replaces the bag, no refusal."""
-    out, first = demo_run
+    shared, first = demo_run
     assert first.returncode == 0
-    exe = Path(sys.executable).parent / 'demo'
-    result = subprocess.run([str(exe), '--out', str(out), '--duration', '1.5'],
+    out = tmp_path / 'out'
+    shutil.copytree(shared, out)  # the session's run stays as it was for the other tests
+    result = subprocess.run([DEMO, '--out', str(out), '--duration', '1.5'],
                             capture_output=True, text=True, env=ros_env(), timeout=240)
     assert result.returncode == 0, result.stdout + result.stderr
     assert _number(r'duration\s+([0-9.]+) s of tracking', result.stdout) >= 1.0
@@ -112,24 +105,13 @@ def test_a_child_that_dies_fails_the_named_step(tmp_path: Path) -> None:
     bad = tmp_path / 'bad.yaml'
     bad.write_text('base_node:\n  ros__parameters:\n    wheel_radius: -0.1\n'
                    'trajectory_node:\n  ros__parameters:\n    mode: feedback\n')
-    exe = Path(sys.executable).parent / 'demo'
-    result = subprocess.run([str(exe), '--out', str(tmp_path / 'out'), '--duration', '1',
+    result = subprocess.run([DEMO, '--out', str(tmp_path / 'out'), '--duration', '1',
                              '--config', str(bad)],
                             capture_output=True, text=True, env=ros_env(), timeout=240)
     assert result.returncode == 1
     assert 'step "start base_node" failed: base_node exited with code' in result.stderr
     assert 'wheel_radius' in result.stderr  # the tail of base_node's log
     assert 'Traceback' not in result.stderr
-
-
-@pytest.fixture(scope='module')
-def fleet_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
-    """Run ``demo --fleet 3`` once for the module's fleet tests."""
-    out = tmp_path_factory.mktemp('demo_fleet') / 'out'
-    exe = Path(sys.executable).parent / 'demo'
-    result = subprocess.run([str(exe), '--fleet', '3', '--out', str(out), '--duration', '6'],
-                            capture_output=True, text=True, env=ros_env(), timeout=240)
-    return out, result
 
 
 @pytest.mark.slow
@@ -152,3 +134,56 @@ def test_fleet_demo_three_processes_every_robot_tracks(fleet_run: tuple) -> None
 
     with BagReader(out / 'bag') as bag:
         assert {'/robot3/odom', '/robot3/cmd_vel', '/robot1/reference_path'} <= set(bag.topics)
+
+
+@pytest.mark.slow
+def test_a_process_that_fails_at_stop_fails_the_fleet_demo(tmp_path: Path) -> None:
+    """
+    fleet_node exiting 3 when stopped: the demo exits 1 naming it, never 0 (issue 16).
+
+    The failure is injected at fleet_node's exit (helpers.failing_env); the old demo only
+    checked the recorder's code and returned 0.
+    """
+    env = failing_env(tmp_path, 'fleet_node', 'exit')
+    result = subprocess.run([DEMO, '--fleet', '2', '--out', str(tmp_path / 'out'),
+                             '--duration', '1'], capture_output=True, text=True, env=env,
+                            timeout=240)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert 'exit codes: record 0, fleet_node 3, controllers 0' in result.stdout
+    assert 'step "stop" failed: fleet_node exited with code 3' in result.stderr
+    assert 'Traceback' not in result.stderr
+
+
+def test_the_fleet_demo_names_its_own_steps(tmp_path: Path) -> None:
+    """fleet_node dying at start fails step "start fleet_node", not "start base_node"."""
+    env = failing_env(tmp_path, 'fleet_node', 'start')
+    result = subprocess.run([DEMO, '--fleet', '2', '--out', str(tmp_path / 'out'),
+                             '--duration', '1'], capture_output=True, text=True, env=env,
+                            timeout=240)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert 'step "start fleet_node" failed: fleet_node exited with code 3' in result.stderr
+    assert 'base_node' not in result.stdout + result.stderr
+
+
+def _package_imports(path: Path) -> set:
+    """Return the diffdrive_ros modules a file imports, anywhere in it."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+            names.update(f'{node.module}.{a.name}' for a in node.names)
+        elif isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+    return {n for n in names if n.startswith('diffdrive_ros.')}
+
+
+def test_the_demos_share_procs_and_import_no_node() -> None:
+    """fleet_demo imports neither demo nor a node module; procs neither demo; no cycle."""
+    tools = Path(diffdrive_ros.tools.__file__).parent
+    fleet = _package_imports(tools / 'fleet_demo.py')
+    procs = _package_imports(tools / 'procs.py')
+    assert 'diffdrive_ros.tools.procs' in fleet
+    assert not {n for n in fleet | procs if n.startswith('diffdrive_ros.tools.demo')}
+    for path in sorted(tools.glob('*.py')):
+        assert not {n for n in _package_imports(path)
+                    if n.startswith('diffdrive_ros.nodes')}, path.name
