@@ -5,18 +5,27 @@ Usage on a ROS 2 Jazzy machine (every argument is in the README's launch table):
 
     ros2 launch diffdrive_ros fleet.launch.py
     ros2 launch diffdrive_ros fleet.launch.py robots:='[a, b]' initial_poses:='[0, 0, 0, 0, 2, 0]'
+    ros2 launch diffdrive_ros fleet.launch.py robots:='[r0, r1, r2, r3, r4]' layout_spacing:=2.0
 
 fleet_node gives each robot in ``robots`` a namespace under its own (``/robot1/odom``,
 ``/robot1/cmd_vel``...) and base_node's frame prefix (``robot1/odom -> robot1/base_link``), and
 publishes every robot's transform in one ``/tf`` message. With ``description:=true`` each
 robot gets a robot_state_publisher in its namespace, fed by its ``joint_states``, with the
 xacro ``prefix`` that matches those frames.
+
+Robots listed without ``initial_poses`` stand on fleet_node's grid, ``layout_spacing`` apart;
+poses that are given win, and a wrong count stops the launch before anything starts. So does
+a missing robot_state_publisher or xacro with ``description:=true`` (one line naming it;
+``description:=false`` runs without the descriptions).
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from diffdrive_ros.messages.frames import push_namespace, resolve_frame_prefix
+from diffdrive_ros.params.fleet import fleet_layout
+from diffdrive_ros.params.spec import ParameterError
+from diffdrive_ros.tools.executables import DESCRIPTION, require
 from launch import LaunchContext, LaunchDescription
 from launch.actions import DeclareLaunchArgument, GroupAction, OpaqueFunction
 from launch.substitutions import Command, FindExecutable, LaunchConfiguration
@@ -27,32 +36,48 @@ import yaml
 PACKAGE = 'diffdrive_ros'
 
 
-def _list(context: LaunchContext, name: str, kind: type) -> list:
-    """Return a YAML list launch argument as a list of ``kind``."""
+def _list(context: LaunchContext, name: str, kind: type, empty: bool = False) -> list:
+    """Return a YAML list launch argument as a list of ``kind`` (``[]`` only if ``empty``)."""
     text = LaunchConfiguration(name).perform(context)
     value = yaml.safe_load(text)
-    if not isinstance(value, list) or not value:
+    if not isinstance(value, list) or not (value or empty):
         raise ValueError(f"launch argument {name}:='{text}' is not a YAML list, e.g. [a, b]")
     return [kind(v) for v in value]
 
 
 def launch_setup(context: LaunchContext) -> list:
-    """Build fleet_node and one robot_state_publisher per robot once the arguments are known."""
+    """
+    Build fleet_node and one robot_state_publisher per robot once the arguments are known.
+
+    Before anything starts: the robots are placed by fleet_node's own rule
+    (:func:`diffdrive_ros.params.fleet.fleet_layout`: the poses given, or none for the grid
+    ``layout_spacing`` apart) and fleet_node is given the result, so a wrong pose count stops
+    the launch with fleet_node's one line; with ``description:=true`` robot_state_publisher
+    and xacro must be installed (one line naming the missing one and ``description:=false``).
+    """
+    description = LaunchConfiguration('description').perform(context) == 'true'
+    require('fleet.launch.py', DESCRIPTION if description else ())
     share = get_package_share_directory(PACKAGE)
     namespace = LaunchConfiguration('namespace').perform(context)
     fleet_ns = push_namespace(context.launch_configurations.get('ros_namespace', ''), namespace)
     params_file = os.path.abspath(LaunchConfiguration('params_file').perform(context))
     robots = _list(context, 'robots', str)
+    try:
+        _, poses = fleet_layout({
+            'robots': robots, 'initial_poses': _list(context, 'initial_poses', float, True),
+            'layout_spacing': float(LaunchConfiguration('layout_spacing').perform(context))})
+    except (ParameterError, ValueError) as err:
+        raise ValueError(f'fleet.launch.py: {err}') from None
     sim_time = {'use_sim_time': LaunchConfiguration('use_sim_time').perform(context) == 'true'}
     actions = [
         PushRosNamespace(namespace),
         Node(package=PACKAGE, executable='fleet_node', name='fleet_node', output='screen',
              parameters=[params_file, {
                  'robots': robots,
-                 'initial_poses': _list(context, 'initial_poses', float),
+                 'initial_poses': poses.ravel().tolist(),
              }, sim_time]),
     ]
-    if LaunchConfiguration('description').perform(context) == 'true':
+    if description:
         xacro_file = os.path.join(share, 'urdf', 'diffdrive.urdf.xacro')
         for robot in robots:
             prefix = resolve_frame_prefix('', push_namespace(fleet_ns, robot))
@@ -80,8 +105,12 @@ def generate_launch_description() -> LaunchDescription:
             'robots', default_value='[robot1, robot2, robot3]',
             description='Robot names (a YAML list); each is a namespace and a frame prefix.'),
         DeclareLaunchArgument(
-            'initial_poses', default_value='[0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 2.0, 0.0]',
-            description='x, y, yaw per robot (a YAML list, 3 values per robot).'),
+            'initial_poses', default_value='[]',
+            description='x, y, yaw per robot (a YAML list, 3 values per robot); [] for a grid '
+                        'layout_spacing apart.'),
+        DeclareLaunchArgument(
+            'layout_spacing', default_value='1.0',
+            description='Distance between neighbours of the grid when initial_poses is [] (m).'),
         DeclareLaunchArgument(
             'params_file', default_value=os.path.join(config, 'base.yaml'),
             description='base_node parameters, applied to every robot (and the descriptions).'),

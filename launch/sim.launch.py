@@ -8,6 +8,10 @@ Usage on a ROS 2 Jazzy machine (every argument is in the README's launch table):
     ros2 launch diffdrive_ros sim.launch.py namespace:=robot1 trajectory:=circle
     ros2 launch diffdrive_ros sim.launch.py trajectory:=none use_sim_time:=true
 
+Nothing starts unless every executable the arguments ask for is installed: without
+robot_state_publisher the launch stops at once with one line saying so (``description:=false``
+runs without the description), and the same for rviz2 with ``rviz:=true``.
+
 Everything starts in ``namespace`` (PushRosNamespace, so a parent launch file's namespace
 applies too). Frames follow base_node's rule: under ``/robot1`` the base publishes
 ``robot1/odom -> robot1/base_link``, trajectory_node uses ``robot1/odom``, the description's
@@ -18,6 +22,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from diffdrive_ros.messages.frames import push_namespace, resolve_frame_prefix
+from diffdrive_ros.tools.executables import DESCRIPTION, require, RVIZ
 from launch import LaunchContext, LaunchDescription
 from launch.actions import DeclareLaunchArgument, GroupAction, OpaqueFunction
 from launch.substitutions import Command, FindExecutable, LaunchConfiguration
@@ -33,7 +38,15 @@ def _true(context: LaunchContext, name: str) -> bool:
 
 
 def launch_setup(context: LaunchContext) -> list:
-    """Build the nodes once the arguments are known (the frame prefix is computed from them)."""
+    """
+    Build the nodes once the arguments are known (the frame prefix is computed from them).
+
+    First check that robot_state_publisher and xacro (``description:=true``) and rviz2
+    (``rviz:=true``) are installed: if one is not, nothing starts, and the one-line error says
+    which and the argument that does without it.
+    """
+    require('sim.launch.py', (DESCRIPTION if _true(context, 'description') else ())
+            + (RVIZ if _true(context, 'rviz') else ()))
     share = get_package_share_directory(PACKAGE)
     namespace = LaunchConfiguration('namespace').perform(context)
     prefix = resolve_frame_prefix('', push_namespace(

@@ -9,7 +9,8 @@ passes is declared in the xacro file, every ``LaunchConfiguration`` is declared,
 declared argument is in the README's table for that file with the same default. Then each
 file's ``launch_setup`` is run with launch's classes replaced by recorders (see below), and what
 it builds is checked: the nodes for given arguments, their namespace, parameter files, and the
-robot description that its xacro command gives.
+robot description that its xacro command gives; and that it refuses, before building any node,
+when an executable the arguments ask for (robot_state_publisher, xacro, rviz2) is not installed.
 """
 
 import ast
@@ -17,7 +18,7 @@ import os
 from pathlib import Path
 import re
 import sys
-from typing import Dict, Iterator, List, Optional, Tuple
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 import xml.etree.ElementTree as ElementTree
 
 import pytest
@@ -30,18 +31,6 @@ SHARE_VARIABLES = {'share': '', 'config': 'config'}
 
 def _console_scripts() -> List[str]:
     return re.findall(r"'(\w+) = diffdrive_ros\.[\w.]+:main'", (REPO / 'setup.py').read_text())
-
-
-def _launch_params() -> List[object]:
-    """One pytest param per launch file; fleet.launch.py waits for fleet_node (issue 11)."""
-    params = []
-    for name in LAUNCH_FILES:
-        needs = set(re.findall(r"executable='(\w+)'", (REPO / 'launch' / name).read_text()))
-        missing = sorted(e for e in needs if e.endswith('_node') and e not in _console_scripts())
-        marks = [pytest.mark.xfail(strict=True, reason=f'{missing} not in setup.py yet')] \
-            if missing else []
-        params.append(pytest.param(name, marks=marks))
-    return params
 
 
 def _tree(name: str) -> ast.Module:
@@ -139,7 +128,7 @@ def test_both_launch_files_are_shipped() -> None:
 
 
 @pytest.mark.slow  # the colcon build
-@pytest.mark.parametrize('name', _launch_params())
+@pytest.mark.parametrize('name', LAUNCH_FILES)
 def test_executables_exist_in_the_colcon_install(name: str, colcon_install: Path,
                                                  exec_depends: set) -> None:
     """Each Node's executable: ours installed under lib/diffdrive_ros, others exec_depends."""
@@ -211,6 +200,10 @@ def test_sim_launch_has_the_arguments_a_jazzy_user_expects() -> None:
 # install. What the files build (which nodes, parameters, namespaces, the xacro command) is then
 # checked, and the xacro command is run.
 
+#: Every recorder made since the last _fake_launch, in order.
+_MADE: List['_Recorded'] = []
+
+
 class _Recorded:
     """Keep positional and keyword arguments."""
 
@@ -218,6 +211,7 @@ class _Recorded:
         """Record the arguments."""
         self.args = args
         self.kwargs = kwargs
+        _MADE.append(self)
 
 
 class _LaunchConfiguration(_Recorded):
@@ -239,6 +233,8 @@ class _Context:
 def _fake_launch(monkeypatch: pytest.MonkeyPatch) -> None:
     import types
 
+    _MADE.clear()
+
     classes = {
         'launch': ['LaunchDescription', 'LaunchContext'],
         'launch.actions': ['DeclareLaunchArgument', 'GroupAction', 'OpaqueFunction'],
@@ -255,14 +251,53 @@ def _fake_launch(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, 'launch_ros', types.ModuleType('launch_ros'))
 
 
-def _run_launch(name: str, monkeypatch: pytest.MonkeyPatch, colcon_install: Path,
-                **arguments: str) -> Tuple[List[_Recorded], Dict[str, str]]:
-    """Run the file's launch_setup with ``arguments`` over the defaults; return its actions."""
+def _installed(root: Path, packages: Sequence[str] = ('robot_state_publisher', 'rviz2'),
+               xacro: bool = True) -> Tuple[Path, Path]:
+    """
+    Make an install prefix holding ``packages`` (each its executable) and a bin for PATH.
+
+    As launch_ros finds them: an ament index marker per package and an executable file
+    ``lib/<package>/<package>``; ``xacro`` in ``bin`` (found by FindExecutable on the PATH).
+    diffdrive_ros gets a marker and a share folder too, for the launch files' own look-ups.
+    Returns ``(prefix, bin)``.
+    """
+    index = root / 'share' / 'ament_index' / 'resource_index' / 'packages'
+    index.mkdir(parents=True, exist_ok=True)
+    (root / 'share' / 'diffdrive_ros').mkdir(exist_ok=True)
+    (index / 'diffdrive_ros').touch()
+    for package in packages:
+        (index / package).touch()
+        exe = root / 'lib' / package / package
+        exe.parent.mkdir(parents=True, exist_ok=True)
+        exe.write_text('#!/bin/sh\n')
+        exe.chmod(0o755)
+    bin_dir = root / 'bin'
+    bin_dir.mkdir(exist_ok=True)
+    if xacro:
+        (bin_dir / 'xacro').write_text('#!/bin/sh\n')
+        (bin_dir / 'xacro').chmod(0o755)
+    return root, bin_dir
+
+
+@pytest.fixture
+def jazzy(tmp_path: Path) -> Tuple[Path, Path]:
+    """An install prefix with robot_state_publisher and rviz2, and xacro on a PATH entry."""
+    return _installed(tmp_path / 'jazzy')
+
+
+def _run_launch(name: str, monkeypatch: pytest.MonkeyPatch, prefixes: Sequence[Path],
+                path: Path, **arguments: str) -> Tuple[List[_Recorded], Dict[str, str]]:
+    """
+    Run the file's launch_setup with ``arguments`` over the defaults; return its actions.
+
+    :param prefixes: the whole ``AMENT_PREFIX_PATH`` (so the machine's own never counts).
+    :param path: the whole ``PATH``.
+    """
     import importlib.util
 
     _fake_launch(monkeypatch)
-    monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join([str(colcon_install),
-                                                             os.environ['AMENT_PREFIX_PATH']]))
+    monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join(map(str, prefixes)))
+    monkeypatch.setenv('PATH', str(path))
     spec = importlib.util.spec_from_file_location(name.split('.')[0] + '_launch',
                                                   REPO / 'launch' / name)
     module = importlib.util.module_from_spec(spec)
@@ -322,12 +357,14 @@ def _xacro_urdf(node: _Recorded) -> str:
      'site/r2/'),
 ])
 def test_sim_launch_builds_consistent_nodes(monkeypatch: pytest.MonkeyPatch,
-                                            colcon_install: Path, arguments: dict,
-                                            namespace: str, prefix: str) -> None:
+                                            colcon_install: Path, jazzy: Tuple[Path, Path],
+                                            arguments: dict, namespace: str,
+                                            prefix: str) -> None:
     """Nodes in the namespace; trajectory:=none/shape; description and RViz with the prefix."""
     from urdf_parser_py.urdf import URDF
 
-    nodes, _ = _run_launch('sim.launch.py', monkeypatch, colcon_install, **arguments)
+    nodes, _ = _run_launch('sim.launch.py', monkeypatch, [colcon_install, jazzy[0]], jazzy[1],
+                           **arguments)
     by_exe = {n.kwargs['executable']: n for n in nodes}
     expected = {'base_node'}
     if arguments.get('trajectory') != 'none':
@@ -356,12 +393,14 @@ def test_sim_launch_builds_consistent_nodes(monkeypatch: pytest.MonkeyPatch,
 
 @pytest.mark.slow  # the colcon build
 def test_fleet_launch_builds_one_description_per_robot(monkeypatch: pytest.MonkeyPatch,
-                                                       colcon_install: Path) -> None:
+                                                       colcon_install: Path,
+                                                       jazzy: Tuple[Path, Path]) -> None:
     """fleet_node gets robots and initial_poses as lists; each robot a prefixed description."""
     from urdf_parser_py.urdf import URDF
 
-    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, colcon_install, namespace='site',
-                           robots='[a, b]', initial_poses='[0, 0, 0, 1, 2, 0.5]')
+    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, [colcon_install, jazzy[0]],
+                           jazzy[1], namespace='site', robots='[a, b]',
+                           initial_poses='[0, 0, 0, 1, 2, 0.5]')
     (fleet,) = [n for n in nodes if n.kwargs['executable'] == 'fleet_node']
     assert fleet.namespace == '/site'
     params = fleet.kwargs['parameters']
@@ -370,6 +409,109 @@ def test_fleet_launch_builds_one_description_per_robot(monkeypatch: pytest.Monke
     assert [n.namespace for n in publishers] == ['/site/a', '/site/b']
     roots = [URDF.from_xml_string(_xacro_urdf(n)).get_root() for n in publishers]
     assert roots == ['site/a/base_link', 'site/b/base_link']
+
+
+@pytest.mark.parametrize('name, arguments, packages, xacro, words', [
+    ('sim.launch.py', {}, ['rviz2'], True,
+     ['robot_state_publisher is not installed', 'description:=false']),
+    ('sim.launch.py', {}, ['robot_state_publisher'], False,
+     ['xacro is not installed (on the PATH)', 'description:=false']),
+    ('sim.launch.py', {'rviz': 'true'}, ['robot_state_publisher'], True,
+     ['rviz2 is not installed', 'rviz:=false']),
+    ('sim.launch.py', {'rviz': 'true', 'description': 'false'}, [], True,
+     ['rviz2', 'rviz:=false']),
+    ('fleet.launch.py', {}, [], True,
+     ['robot_state_publisher is not installed', 'description:=false']),
+])
+def test_a_missing_executable_stops_the_launch_before_any_node(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str, arguments: dict,
+        packages: list, xacro: bool, words: list) -> None:
+    """One line naming what is missing and the argument without it; no Node was built."""
+    from diffdrive_ros.tools.executables import MissingExecutable
+
+    prefix, bin_dir = _installed(tmp_path, packages, xacro)
+    with pytest.raises(MissingExecutable) as err:
+        _run_launch(name, monkeypatch, [prefix], bin_dir, **arguments)
+    message = str(err.value)
+    assert '\n' not in message and message.startswith(f'{name}: nothing started: ')
+    for word in words:
+        assert word in message
+    assert not [r for r in _MADE if type(r).__name__ == 'Node']
+
+
+@pytest.mark.parametrize('name', LAUNCH_FILES)
+def test_without_the_description_nothing_of_it_is_needed(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str) -> None:
+    """description:=false: no robot_state_publisher, no xacro on the machine, still launches."""
+    prefix, bin_dir = _installed(tmp_path, [], xacro=False)
+    nodes, _ = _run_launch(name, monkeypatch, [prefix], bin_dir, description='false')
+    exes = {n.kwargs['executable'] for n in nodes}
+    assert 'robot_state_publisher' not in exes and exes & {'base_node', 'fleet_node'}
+
+
+def test_the_description_found_where_launch_ros_looks(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An executable under <prefix>/lib/<package>/ of an indexed package counts; else not."""
+    from diffdrive_ros.tools.executables import DESCRIPTION, find, package_executable
+
+    prefix, bin_dir = _installed(tmp_path, ['robot_state_publisher'])
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
+    monkeypatch.setenv('PATH', str(bin_dir))
+    assert package_executable('robot_state_publisher', 'robot_state_publisher') \
+        == prefix / 'lib' / 'robot_state_publisher' / 'robot_state_publisher'
+    assert [find(n) for n in DESCRIPTION] == [
+        str(prefix / 'lib' / 'robot_state_publisher' / 'robot_state_publisher'),
+        str(bin_dir / 'xacro')]
+    (prefix / 'lib' / 'robot_state_publisher' / 'robot_state_publisher').chmod(0o644)
+    assert package_executable('robot_state_publisher', 'robot_state_publisher') is None
+    assert package_executable('rviz2', 'rviz2') is None
+
+
+def _fleet_poses(nodes: List[_Recorded]) -> List[float]:
+    (fleet,) = [n for n in nodes if n.kwargs['executable'] == 'fleet_node']
+    (given,) = [p for p in fleet.kwargs['parameters'] if isinstance(p, dict) and 'robots' in p]
+    return given['initial_poses']
+
+
+def test_fleet_launch_lays_out_robots_listed_without_poses(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No initial_poses: fleet_node gets fleet_layout's grid, at the launch's spacing."""
+    from diffdrive_ros.params.fleet import fleet_layout
+
+    prefix, bin_dir = _installed(tmp_path)
+    names = [f'r{i}' for i in range(50)]
+    nodes, defaults = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                                  robots='[' + ', '.join(names) + ']', layout_spacing='2.0',
+                                  description='false')
+    _, expected = fleet_layout({'robots': names, 'layout_spacing': 2.0})
+    assert _fleet_poses(nodes) == expected.ravel().tolist()
+    assert defaults['initial_poses'] == '[]'
+
+
+def test_fleet_launch_spacing_default_is_fleet_nodes() -> None:
+    """The launch's layout_spacing default is the parameter's (declared once, in params)."""
+    from diffdrive_ros.params.fleet import FLEET_PARAMS
+    from diffdrive_ros.params.spec import spec_map
+
+    declared = _declared(_tree('fleet.launch.py'))
+    assert float(declared['layout_spacing']) == spec_map(FLEET_PARAMS)['layout_spacing'].default
+
+
+@pytest.mark.parametrize('poses, words', [
+    ('[0, 0, 0]', ["'initial_poses'", '6 for 2 robots, got 3']),
+    ('[0, 0, 0, 1, 2]', ['6 for 2 robots, got 5']),
+])
+def test_fleet_launch_refuses_a_wrong_pose_count_before_any_node(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, poses: str, words: list) -> None:
+    """Poses that are given win; a count that does not fit is fleet_node's one line."""
+    prefix, bin_dir = _installed(tmp_path)
+    with pytest.raises(ValueError) as err:
+        _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir, robots='[a, b]',
+                    initial_poses=poses)
+    assert str(err.value).startswith('fleet.launch.py: ')
+    for word in words:
+        assert word in str(err.value)
+    assert not [r for r in _MADE if type(r).__name__ == 'Node']
 
 
 def test_sim_launch_shapes_are_the_trajectory_nodes() -> None:
