@@ -47,12 +47,14 @@ $(STAMP): requirements.txt setup.py package.xml
 	$(BIN)/python -m pip install -q --no-deps -e .
 	@touch $(STAMP)
 
+# Both print the 15 slowest tests (set-up included: the shared colcon build and demo runs are
+# session fixtures, test/conftest.py, paid once per run).
 test: $(STAMP) $(TF2_STAMP)
-	$(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider
+	$(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider --durations=15
 
 # The inner loop: everything but the tests marked slow (colcon build, demo runs, live vs replay).
 test-fast: $(STAMP) $(TF2_STAMP)
-	$(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider -m 'not slow'
+	$(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider -m 'not slow' --durations=15
 
 demo: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/demo --out out/demo

@@ -133,7 +133,6 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return work / 'install' / 'diffdrive_ros'
 
 
-
 def _demo(out: Path, *args: str) -> subprocess.CompletedProcess:
     exe = Path(sys.executable).parent / 'demo'
     return subprocess.run([str(exe), '--out', str(out), *args], capture_output=True, text=True,

@@ -281,7 +281,7 @@ def _installed(root: Path, packages: Sequence[str] = ('robot_state_publisher', '
 
 @pytest.fixture
 def jazzy(tmp_path: Path) -> Tuple[Path, Path]:
-    """An install prefix with robot_state_publisher and rviz2, and xacro on a PATH entry."""
+    """Give an install prefix with robot_state_publisher and rviz2, and xacro in a PATH entry."""
     return _installed(tmp_path / 'jazzy')
 
 
