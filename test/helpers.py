@@ -178,7 +178,7 @@ def read_stderr_until(proc: subprocess.Popen, text: str, timeout: float = 30.0) 
 
 #: The variable :func:`failing_env` sets: ``<executable>:<when>``, when ``start`` or ``exit``.
 FAIL_VARIABLE = 'DIFFDRIVE_ROS_TEST_FAIL'
-_SITECUSTOMIZE = f'''"""Test hook: one executable of a run fails, at start or at exit (helpers.py)."""
+_SITECUSTOMIZE = f'''"""Test hook: one executable fails, at start or at exit (helpers.py)."""
 import atexit
 import os
 import sys
