@@ -415,7 +415,7 @@ def test_fleet_launch_builds_one_description_per_robot(monkeypatch: pytest.Monke
     ('sim.launch.py', {}, ['rviz2'], True,
      ['robot_state_publisher is not installed', 'description:=false']),
     ('sim.launch.py', {}, ['robot_state_publisher'], False,
-     ['xacro is not installed (on the PATH)', 'description:=false']),
+     ['xacro is not installed (not found on the PATH)', 'description:=false']),
     ('sim.launch.py', {'rviz': 'true'}, ['robot_state_publisher'], True,
      ['rviz2 is not installed', 'rviz:=false']),
     ('sim.launch.py', {'rviz': 'true', 'description': 'false'}, [], True,

@@ -87,7 +87,9 @@ def require(launch_file: str, needed: Sequence[Needed]) -> None:
         return
     parts = []
     for n in missing:
-        where = 'on the PATH' if n.package is None else f'in the ament index (package {n.package})'
-        parts.append(f'{n.executable} is not installed ({where}), which {n.argument}:=true '
+        where = ('on the PATH' if n.package is None
+                 else f'in lib/{n.package}/ under AMENT_PREFIX_PATH')
+        parts.append(f'{n.executable} is not installed (not found {where}), which '
+                     f'{n.argument}:=true '
                      f'needs: install {n.install} or launch with {n.argument}:=false')
     raise MissingExecutable(f'{launch_file}: nothing started: ' + '; '.join(parts))
