@@ -417,7 +417,8 @@ def test_two_processes_disjoint_robots_one_listener_sees_all(context: Any,
         assert spin_until(executor, lambda: all(len(v) >= 3 for v in ears.odom.values()),
                           timeout=60)
         assert ears.odom['/a2/odom'][-1].pose.pose.position.y == 1.0
-        assert ears.odom['/b3/odom'][-1].pose.pose.position.y == 2.0
+        b3 = ears.odom['/b3/odom'][-1].pose.pose.position  # no poses: the grid's third
+        assert (b3.x, b3.y) == (1.0, 0.0)
         # the graph lists both processes' nodes (discovery of node names may lag the data)
         assert spin_until(executor, lambda: {'fleet_a', 'fleet_b'} <= {
             n for n, _ in ears.node.get_node_names_and_namespaces()}, timeout=30)
