@@ -78,16 +78,31 @@ def _topic(bag: BagReader, name: str, types: Sequence[str], what: str, option: s
                            f'kind: {listed}); choose one with {option}')
 
 
-def _wheel_columns(names: Sequence[str], joints: Tuple[str, str], bag: Path) -> Tuple[int, int]:
-    names = list(names)
-    if joints[0] in names and joints[1] in names:
-        return names.index(joints[0]), names.index(joints[1])
-    low = [n.lower() for n in names]
-    left = [i for i, n in enumerate(low) if 'left' in n]
-    right = [i for i, n in enumerate(low) if 'right' in n]
-    if len(left) == 1 and len(right) == 1:
-        return left[0], right[0]
-    raise CalibrationError(f'{bag}: joint_states names {names} have no {joints[0]} and '
+class JointStateWarning(UserWarning):
+    """Joint state messages left out of a run (another joint set on the topic)."""
+
+
+def _wheel_names(sets: Sequence[Tuple[str, ...]], joints: Tuple[str, str],
+                 bag: Path) -> Tuple[str, str]:
+    """
+    Pick the wheel joints' names among the joint sets seen on the topic.
+
+    The configured names where any message carries both; otherwise the one ``left`` and one
+    ``right`` name of a set, when every set that has such a pair names the same two joints.
+    """
+    if any(joints[0] in s and joints[1] in s for s in sets):
+        return joints
+    guesses = set()
+    for names in sets:
+        low = [n.lower() for n in names]
+        left = [n for n, k in zip(names, low) if 'left' in k]
+        right = [n for n, k in zip(names, low) if 'right' in k]
+        if len(left) == 1 and len(right) == 1:
+            guesses.add((left[0], right[0]))
+    if len(guesses) == 1:
+        return guesses.pop()
+    listed = '; '.join(str(list(s)) for s in sets[:4]) + (' ...' if len(sets) > 4 else '')
+    raise CalibrationError(f'{bag}: joint_states names {listed} have no {joints[0]} and '
                            f'{joints[1]} (set left_wheel_joint / right_wheel_joint)')
 
 
@@ -114,34 +129,69 @@ def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
         rt = _topic(bag, reference_topic, tuple(POSE_TYPES), 'reference pose', '--reference',
                     namespace)
         ref_type = bag.topics[rt].type
-        enc_t: List[float] = []
-        enc: List[Tuple[float, float]] = []
         ref_t: List[float] = []
         ref: List[Tuple[float, float, float]] = []
-        columns: Optional[Tuple[int, int]] = None
+        states: List[Tuple[float, Tuple[str, ...], List[float]]] = []
         for m in bag.messages([jt, rt]):
             msg = bag.decode(m)
             if m.topic == jt:
-                names = list(_get(msg, 'name'))
-                if columns is None:
-                    columns = _wheel_columns(names, joints, bag.path)
-                position = list(_get(msg, 'position'))
-                if max(columns) >= len(position):
-                    continue
-                enc_t.append(_stamp(msg, m.log_time_ns))
-                enc.append((float(position[columns[0]]), float(position[columns[1]])))
+                states.append((_stamp(msg, m.log_time_ns), tuple(_get(msg, 'name')),
+                               list(_get(msg, 'position'))))
             else:
                 pose = _get(msg, POSE_TYPES[ref_type])
                 ref_t.append(_stamp(msg, m.log_time_ns))
                 ref.append((float(_get(pose, 'position.x')), float(_get(pose, 'position.y')),
                             quaternion_to_yaw(*(float(_get(pose, 'orientation.' + k))
                                                 for k in 'xyzw'))))
+    enc_t, enc = _wheel_angles(states, joints, bag_path, jt)
     if not enc:
         raise CalibrationError(f"{bag_path}: no wheel angles on '{jt}'")
     if not ref:
         raise CalibrationError(f"{bag_path}: no reference poses on '{rt}'")
     return make_run(str(bag_path), np.array(enc_t), np.array(enc), np.array(ref_t),
                     np.array(ref))
+
+
+def _wheel_angles(states: Sequence[Tuple[float, Tuple[str, ...], List[float]]],
+                  joints: Tuple[str, str], bag: Path,
+                  topic: str) -> Tuple[List[float], List[Tuple[float, float]]]:
+    """
+    Take the wheel angles out of joint state messages, by name in each message.
+
+    Two publishers on one topic (the base's wheels and, say, an arm or a caster) send
+    different joint sets: each message's columns are found from its own names, and the
+    messages of a set without both wheels are left out, with one :class:`JointStateWarning`
+    naming those sets. Two different sets that both carry the wheels are two sources of the
+    same angles, which cannot be told apart: refused.
+
+    :raises CalibrationError: if no set names the wheels, or two sets do.
+    """
+    sets = list(dict.fromkeys(names for _, names, _ in states))
+    if not sets:
+        return [], []
+    left, right = _wheel_names(sets, joints, bag)
+    wheels = [s for s in sets if left in s and right in s]
+    if len(wheels) > 1:
+        raise CalibrationError(
+            f"{bag}: '{topic}' has two publishers of the wheel angles, joint sets "
+            f'{list(wheels[0])} and {list(wheels[1])}: record only the base\'s joint states')
+    columns = (wheels[0].index(left), wheels[0].index(right))
+    enc_t: List[float] = []
+    enc: List[Tuple[float, float]] = []
+    for stamp, names, position in states:
+        if names == wheels[0] and max(columns) < len(position):
+            enc_t.append(stamp)
+            enc.append((float(position[columns[0]]), float(position[columns[1]])))
+    others = [s for s in sets if s != wheels[0]]
+    if others:
+        listed = ', '.join(str(list(s)) for s in others[:3]) + (' ...' if len(others) > 3
+                                                                  else '')
+        warnings.warn(JointStateWarning(
+            f"{bag}: left out {sum(n != wheels[0] for _, n, _ in states)} message(s) on "
+            f"'{topic}' of another "
+            f'publisher, joints {listed}; the wheels {left} and {right} are read from '
+            f'{list(wheels[0])} only'))
+    return enc_t, enc
 
 
 def read_bag(bag_path: Path, **options: Any) -> Tuple[Run, List[str]]:
@@ -154,8 +204,10 @@ def read_bag(bag_path: Path, **options: Any) -> Tuple[Run, List[str]]:
     """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always', BagWarning)
+        warnings.simplefilter('always', JointStateWarning)
         run = load_run(bag_path, **options)
-    return run, [str(w.message) for w in caught if issubclass(w.category, BagWarning)]
+    return run, [str(w.message) for w in caught
+                 if issubclass(w.category, (BagWarning, JointStateWarning))]
 
 
 # --------------------------------------------------------------------------- output

@@ -215,3 +215,51 @@ def test_a_namespaced_robot(bags: dict, tmp_path: Path, capsys: pytest.CaptureFi
     np.testing.assert_allclose(fitted(out), TRUTH, rtol=1e-8)
     code, _, err = run_cli([str(dst)], capsys)
     assert code == 2 and "no joint state topic '/joint_states'" in err
+
+
+def _with_second_publisher(src: Path, dst: Path, names: List[str]) -> Path:
+    """Copy the bag; another publisher's JointState precedes every third one, same stamp."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    with BagReader(src) as bag, BagWriter(dst) as writer:
+        msgs = {name: list(bag.messages([name])) for name in ('/joint_states', '/ground_truth')}
+        for name in msgs:
+            writer.add_topic(name, bag.topics[name].type)
+        writer.write_many('/ground_truth', [m.data for m in msgs['/ground_truth']],
+                          [m.log_time_ns for m in msgs['/ground_truth']])
+        rows = []
+        for k, m in enumerate(msgs['/joint_states']):
+            if k % 3 == 1:   # the other publisher, on the same (sim) clock tick, first
+                other = JointState(name=names, position=[7.0 + k, -3.0 * k, 0.5][:len(names)])
+                other.header.stamp = bag.decode(m).header.stamp
+                rows.append((m.log_time_ns, serialize_message(other)))
+            rows.append((m.log_time_ns, m.data))
+        writer.write_many('/joint_states', [d for _, d in rows], [t for t, _ in rows])
+    return dst
+
+
+@pytest.mark.parametrize('names', [['caster_joint', 'arm_joint', 'lift_joint'],
+                                   ['arm_joint', 'caster_joint']])
+def test_a_second_joint_state_publisher_is_left_out_by_name(
+        bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture, names: List[str]) -> None:
+    """Another publisher's joints are not read as wheels: one warning line, the true fit."""
+    bag = _with_second_publisher(bags['umbmark'], tmp_path / 'two_publishers', names)
+    out = tmp_path / 'fitted.yaml'
+    code, _, err = run_cli([str(bag), '-o', str(out)], capsys)
+    assert code == 0, err
+    np.testing.assert_allclose(fitted(out), TRUTH, rtol=1e-8)
+    assert err.count('\n') == 1, err
+    assert err.startswith('calibrate: warning: ') and 'another publisher' in err
+    assert str(names) in err and 'left_wheel_joint' in err
+
+
+def test_two_publishers_of_the_wheels_are_refused(
+        bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A second set that also names the wheels (in another order) is one error, exit 2."""
+    bag = _with_second_publisher(bags['umbmark'], tmp_path / 'two_wheel_publishers',
+                                 ['right_wheel_joint', 'left_wheel_joint'])
+    code, _, err = run_cli([str(bag)], capsys)
+    assert code == 2
+    assert err.count('\n') == 1 and err.startswith('calibrate: error: '), err
+    assert 'two publishers of the wheel angles' in err
