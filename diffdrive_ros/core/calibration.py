@@ -44,9 +44,20 @@ drives; its correction formulas assume that path and small errors, which the fit
 window turns its wheels in one ratio (straight driving, or one constant circle), the data see
 two combinations of the three parameters only (the mean radius and the ratio
 ``(r_r - r_l) / l``, for straight runs), so the separation cannot be told from the radius
-difference. The fit detects this from the normalised Jacobian (smallest singular value against
-the largest, :data:`IDENTIFIABLE_RATIO`) and then keeps the separation at its believed value,
-fits the radii alone and says so (:attr:`Calibration.separation_identified`).
+difference. The fit detects this from the *whitened* Jacobian at the believed multipliers
+(smallest singular value against the largest, :data:`IDENTIFIABLE_RATIO`) and then keeps the
+separation at its believed value, fits the radii alone and says so
+(:attr:`Calibration.separation_identified`). Whitened means: the residuals of step 3, each
+window's ``[dx, dy, dyaw]`` times the Cholesky factor of its inverse noise shape, so every
+residual is in units of the encoder reading noise (radians of reading), whatever the length
+unit of the run; the parameters are multipliers, dimensionless. The squared singular values
+are then those of the Fisher information ``J^T Sigma^-1 J`` of the estimate (up to the reading
+variance), whose rank is the test of local identifiability (T. J. Rothenberg, *Identification
+in parametric models*, Econometrica 39(3), 1971), and their ratio is the inverse condition
+number of the scaled problem (D. A. Belsley, E. Kuh and R. E. Welsch, *Regression
+Diagnostics*, Wiley 1980, ch. 3: scale before judging collinearity). The raw Jacobian would mix
+metres and radians: the same run in kilometres would weigh only its headings, which do not see
+the overall scale, and be called unidentifiable.
 
 **Slip** as this package simulates it (a constant fraction of the rim motion lost) is exactly a
 smaller radius, so the radii found are the *effective* ones, ``r (1 - slip)``: the values that
@@ -70,14 +81,16 @@ PARAMETERS = ('left_wheel_radius_multiplier', 'right_wheel_radius_multiplier',
               'wheel_separation_multiplier')
 #: Default window length, s.
 WINDOW = 2.0
-#: Below this ratio of the smallest to the largest singular value of the Jacobian (in
-#: multiplier units) a direction of the parameters is taken as not seen by the data.
+#: Below this ratio of the smallest to the largest singular value of the whitened Jacobian
+#: (residuals in reading-noise units, parameters as multipliers) a direction of the parameters
+#: is taken as not seen by the data.
 IDENTIFIABLE_RATIO = 1e-3
 #: Fewest windows over all runs (3 residuals each, for 3 parameters and their uncertainty).
 MIN_WINDOWS = 2
 #: Fewest reference samples a run must have.
 MIN_SAMPLES = 10
 _STEP = 1e-6       # central-difference step on the multipliers
+_STILL = 2e-5      # rad: wheels that turned less did not move (1 um of rim at r = 5 cm)
 _ITERATIONS = 20
 _TOLERANCE = 1e-12
 
@@ -377,7 +390,8 @@ class Calibration:
         then kept its believed value.
     :param windows: windows fitted, over all runs.
     :param residual_rms: RMS of the weighted residuals after the fit, m.
-    :param singular_ratio: smallest / largest singular value of the full Jacobian.
+    :param singular_ratio: smallest / largest singular value of the full whitened Jacobian
+        at the believed multipliers (the identifiability test).
     :param runs: per-run figures.
     :param notes: what the user should know (e.g. why the separation was not fitted).
     """
@@ -464,10 +478,11 @@ def calibrate(runs: Sequence[Run], geometry: Geometry, *, method: str = 'trapezo
     problem = _Problem(runs, geometry, method, window)
     believed = np.array([geometry.left_radius_multiplier, geometry.right_radius_multiplier,
                          geometry.separation_multiplier])
-    if np.max(np.abs(problem.dphi).sum(axis=0)) * geometry.wheel_radius < 1e-6:
+    if np.max(np.abs(problem.dphi).sum(axis=0)) < _STILL:
         raise CalibrationError('degenerate run: the wheels did not turn (no motion to '
                                'calibrate from)')
-    full = problem.jacobian(believed, (0, 1, 2))
+    problem.set_weights(believed)
+    full = problem.jacobian(believed, (0, 1, 2))   # whitened: in reading-noise units
     sv = np.linalg.svd(full, compute_uv=False)
     ratio = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
     identified = ratio >= IDENTIFIABLE_RATIO
@@ -486,7 +501,6 @@ def calibrate(runs: Sequence[Run], geometry: Geometry, *, method: str = 'trapezo
             f'wheel_separation_multiplier kept at {believed[2]:.6g} and only the radii fitted; '
             'drive turns both ways (a UMBmark square clockwise and counter-clockwise, or a '
             'figure-eight) to calibrate it')
-    problem.set_weights(believed)
     p = _gauss_newton(problem, believed, free)
     problem.set_weights(p)               # the noise shape at the estimate, and refit
     p = _gauss_newton(problem, p, free)

@@ -154,3 +154,33 @@ def test_parameter_names_are_the_base_node_multipliers() -> None:
     """The estimates are named as base_node's parameters, in the order returned."""
     assert PARAMETERS == ('left_wheel_radius_multiplier', 'right_wheel_radius_multiplier',
                           'wheel_separation_multiplier')
+
+
+def _in_units(run, scale: float):
+    """The same run with every length times ``scale`` (another unit, or a bigger robot)."""
+    from diffdrive_ros.core.calibration import Run
+
+    ref = run.reference.copy()
+    ref[:, :2] *= scale
+    return Run(run.name, run.t, run.angles, ref)
+
+
+@pytest.mark.parametrize('make', [umbmark, _straight, _circle])
+def test_the_identifiability_verdict_does_not_depend_on_units(make) -> None:
+    """
+    The same run in km, m, mm (and a robot 10 x larger): the same verdict and estimates.
+
+    The threshold is applied to the whitened Jacobian, whose residuals are in units of the
+    encoder reading noise whatever the length unit; the raw one mixes lengths and radians.
+    """
+    run = make()
+    results = []
+    for scale in (1e-3, 1.0, 10.0, 1e3):
+        geometry = Geometry(0.05 * scale, 0.3 * scale)
+        results.append(calibrate([_in_units(run, scale)], geometry))
+    verdicts = [cal.separation_identified for cal in results]
+    assert verdicts == [make is umbmark] * 4, verdicts
+    for cal in results[1:]:
+        if cal.separation_identified:     # (else the ratio is rounding, ~1e-9)
+            assert cal.singular_ratio == pytest.approx(results[0].singular_ratio, rel=1e-6)
+        np.testing.assert_allclose(cal.multipliers, results[0].multipliers, rtol=1e-9)
