@@ -7,6 +7,8 @@ integrated with eq. 1.10, eq. 1.11 or the exact arc. Given a run's wheel angles 
 pose stream (ground truth, motion capture), :func:`calibrate` finds the multipliers whose
 re-integrated odometry comes closest to the reference:
 
+0. the encoder angles are interpolated at the reference times, shifted by the clocks'
+   offset when there is one (**Clocks** below);
 1. the run is cut into consecutive **windows** of ``window`` seconds (one sample apart, so two
    windows share no encoder reading and their errors are independent);
 2. in each window the odometry starts at the reference pose and integrates the encoder
@@ -59,6 +61,16 @@ Diagnostics*, Wiley 1980, ch. 3: scale before judging collinearity). The raw Jac
 metres and radians: the same run in kilometres would weigh only its headings, which do not see
 the overall scale, and be called unidentifiable.
 
+**Clocks.** The encoder angles are matched to each reference pose at the same stamp. When
+the two streams are stamped by different clocks (motion capture on another machine, a driver
+that stamps on receipt) a reference pose at ``t`` belongs with the encoder reading stamped
+``t + offset``: give the offset, or let :func:`estimate_offset` find it (``make_run(...,
+offset=None)``). An offset that is ignored biases the fit: 50 ms gave about 1 % on the radii
+in the test on the dynamic plant (``test_calibration.py``), where the estimate leaves less than
+0.1 %. Other things the fit does not model (the dynamic plant's own integration, stamp jitter,
+slip that varies) are left in the residuals; they inflate ``s^2`` and so the reported sigma,
+but they are not in its shape.
+
 **Slip** as this package simulates it (a constant fraction of the rim motion lost) is exactly a
 smaller radius, so the radii found are the *effective* ones, ``r (1 - slip)``: the values that
 make the odometry right.
@@ -89,6 +101,10 @@ IDENTIFIABLE_RATIO = 1e-3
 MIN_WINDOWS = 2
 #: Fewest reference samples a run must have.
 MIN_SAMPLES = 10
+#: Largest time offset between the encoder and reference stamps searched for, s.
+MAX_OFFSET = 0.5
+#: Step of the reference increments the offset estimate compares, s.
+OFFSET_STEP = 0.1
 _STEP = 1e-6       # central-difference step on the multipliers
 _STILL = 2e-5      # rad: wheels that turned less did not move (1 um of rim at r = 5 cm)
 _ITERATIONS = 20
@@ -108,12 +124,15 @@ class Run:
     :param t: ``(N,)`` times, s, strictly increasing.
     :param angles: ``(N, 2)`` encoder angles ``[left, right]``, rad, at ``t``.
     :param reference: ``(N, 3)`` reference poses ``[x, y, yaw]`` at ``t``.
+    :param offset: how much later the encoder stamps are than the reference stamps of the
+        same instant, s (the angles were taken at encoder time ``t + offset``).
     """
 
     name: str
     t: np.ndarray
     angles: np.ndarray
     reference: np.ndarray
+    offset: float = 0.0
 
     @property
     def duration(self) -> float:
@@ -133,20 +152,24 @@ class Run:
 
 
 def make_run(name: str, encoder_t: ArrayLike, encoder_angles: ArrayLike, reference_t: ArrayLike,
-             reference_pose: ArrayLike) -> Run:
+             reference_pose: ArrayLike, *, offset: Optional[float] = 0.0) -> Run:
     """
     Align encoder readings with reference poses: angles interpolated at the reference times.
 
     Samples with a non-finite value are dropped, both streams are sorted by time (repeated
     times keep their first sample), and only reference samples inside the encoder record are
     kept (linear interpolation of the accumulated angles; exact when the two streams share
-    stamps, as ``joint_states`` and ``ground_truth`` do).
+    stamps, as ``joint_states`` and ``ground_truth`` do). A reference pose stamped ``t`` is
+    matched with the encoder angles at encoder time ``t + offset``: the two clocks may differ
+    (motion capture on another machine, a driver that stamps on receipt).
 
     :param name: the run's name, for messages.
     :param encoder_t: ``(M,)`` joint state times, s.
     :param encoder_angles: ``(M, 2)`` wheel angles ``[left, right]``, rad (accumulated).
     :param reference_t: ``(N,)`` reference pose times, s.
     :param reference_pose: ``(N, 3)`` reference poses ``[x, y, yaw]``.
+    :param offset: how much later the encoder stamps are than the reference's, s; None
+        estimates it (:func:`estimate_offset`, within :data:`MAX_OFFSET`).
     :returns: the run.
     :raises CalibrationError: if fewer than :data:`MIN_SAMPLES` aligned samples remain.
     """
@@ -154,15 +177,88 @@ def make_run(name: str, encoder_t: ArrayLike, encoder_angles: ArrayLike, referen
     rt, rp = _clean(reference_t, reference_pose, 3)
     if et.size < 2:
         raise CalibrationError(f'{name}: {et.size} usable joint states; need at least 2')
-    inside = (rt >= et[0]) & (rt <= et[-1])
+    if offset is None:
+        offset = estimate_offset(et, ea, rt, rp, name=name)
+    elif not math.isfinite(offset):
+        raise ValueError(f'offset = {offset!r} is invalid: must be finite')
+    inside = (rt + offset >= et[0]) & (rt + offset <= et[-1])
     rt, rp = rt[inside], rp[inside]
     if rt.size < MIN_SAMPLES:
         raise CalibrationError(
             f'{name}: only {rt.size} reference poses fall within the joint states '
             f'({et[0]:.3f} s to {et[-1]:.3f} s); need at least {MIN_SAMPLES}: too short a run '
             'or the two topics do not overlap in time')
-    angles = np.column_stack([np.interp(rt, et, ea[:, 0]), np.interp(rt, et, ea[:, 1])])
-    return Run(name, rt, angles, rp)
+    at = rt + offset
+    angles = np.column_stack([np.interp(at, et, ea[:, 0]), np.interp(at, et, ea[:, 1])])
+    return Run(name, rt, angles, rp, float(offset))
+
+
+def estimate_offset(encoder_t: np.ndarray, encoder_angles: np.ndarray, reference_t: np.ndarray,
+                    reference_pose: np.ndarray, *, name: str = 'run',
+                    limit: float = MAX_OFFSET) -> float:
+    """
+    Estimate how much later the encoder stamps are than the reference stamps (clean streams).
+
+    For a trial offset d the reference is cut into steps of :data:`OFFSET_STEP` seconds, and
+    its heading change and its advance along the mid heading over each step are regressed,
+    each by linear least squares, on the two wheels' angle changes over the same step shifted
+    by d. Eq. 1.5 makes both exactly linear in the wheel increments, with coefficients that
+    are the unknown geometry (``r_r / l``, ``r_l / l``, ``r_r / 2``, ``r_l / 2``), so no
+    geometry is assumed; the cost is the unexplained fraction of each, summed. It is searched
+    over ``[-limit, limit]`` on a grid (5 ms, then 1 ms around the best) and refined by a
+    parabola through the best three points. This is time-delay estimation by maximising the
+    fit between two records of the same motion, as cross-correlation does (C. H. Knapp and
+    G. C. Carter, *The generalized correlation method for estimation of time delay*, IEEE
+    Transactions on Acoustics, Speech and Signal Processing 24(4), 1976), with the regression
+    in place of a fixed gain. It needs changes of speed (starts, stops, turns): a run at one
+    constant twist does not show its offset. The offset is then held fixed in the fit, so its
+    own uncertainty (a few ms with ms stamp jitter) is not in the multipliers' sigma.
+
+    :param encoder_t: ``(M,)`` increasing encoder times, s.
+    :param encoder_angles: ``(M, 2)`` accumulated angles ``[left, right]``, rad.
+    :param reference_t: ``(N,)`` increasing reference times, s.
+    :param reference_pose: ``(N, 3)`` reference poses.
+    :param name: the run's name, for messages.
+    :param limit: the largest offset searched, s.
+    :returns: the offset, s.
+    :raises CalibrationError: if the streams overlap too little to estimate it.
+    """
+    lo, hi = encoder_t[0] + limit, encoder_t[-1] - limit
+    grid_t = np.arange(max(lo, reference_t[0]), min(hi, reference_t[-1]), OFFSET_STEP)
+    if grid_t.size < MIN_SAMPLES:
+        raise CalibrationError(f'{name}: too short an overlap of the joint states and the '
+                               f'reference to estimate their time offset (+-{limit:g} s)')
+    pose = np.column_stack([np.interp(grid_t, reference_t, reference_pose[:, 0]),
+                            np.interp(grid_t, reference_t, reference_pose[:, 1]),
+                            np.interp(grid_t, reference_t, np.unwrap(reference_pose[:, 2]))])
+    d_pose = np.diff(pose, axis=0)
+    mid = pose[:-1, 2] + d_pose[:, 2] / 2.0
+    targets = np.column_stack([d_pose[:, 2],
+                               d_pose[:, 0] * np.cos(mid) + d_pose[:, 1] * np.sin(mid)])
+    scale = np.sum(targets ** 2, axis=0)
+    if not np.all(scale > 0):
+        raise CalibrationError(f'{name}: the reference does not move and turn, so the time '
+                               'offset of the joint states cannot be estimated')
+
+    def cost(d: float) -> float:
+        at = grid_t + d
+        inc = np.diff(np.column_stack([np.interp(at, encoder_t, encoder_angles[:, 0]),
+                                       np.interp(at, encoder_t, encoder_angles[:, 1])]),
+                      axis=0)
+        coef, *_ = np.linalg.lstsq(inc, targets, rcond=None)
+        return float(np.sum(np.sum((targets - inc @ coef) ** 2, axis=0) / scale))
+
+    coarse = np.linspace(-limit, limit, 2 * int(round(limit / 5e-3)) + 1)   # 5 ms apart
+    best = float(coarse[int(np.argmin([cost(d) for d in coarse]))])
+    fine = np.clip(best + np.arange(-5, 6) * 1e-3, -limit, limit)        # 1 ms apart
+    costs = np.array([cost(d) for d in fine])
+    k = int(np.argmin(costs))
+    if 0 < k < fine.size - 1:
+        c0, c1, c2 = costs[k - 1:k + 2]
+        curve = c0 - 2.0 * c1 + c2
+        if curve > 0:
+            return float(fine[k] + 0.5e-3 * (c0 - c2) / curve)
+    return float(fine[k])
 
 
 def _clean(t: ArrayLike, values: ArrayLike, width: int) -> Tuple[np.ndarray, np.ndarray]:
@@ -363,6 +459,7 @@ class RunFit:
     :param drift_before: end-pose position error of the whole run dead-reckoned from its first
         reference pose with the believed multipliers, m.
     :param drift_after: the same with the fitted multipliers, m.
+    :param offset: the time offset of its encoder stamps used (:attr:`Run.offset`), s.
     """
 
     name: str
@@ -375,6 +472,7 @@ class RunFit:
     rms_after: float
     drift_before: float
     drift_after: float
+    offset: float = 0.0
 
 
 @dataclass
@@ -389,7 +487,8 @@ class Calibration:
     :param separation_identified: False when the data could not see the separation, which
         then kept its believed value.
     :param windows: windows fitted, over all runs.
-    :param residual_rms: RMS of the weighted residuals after the fit, m.
+    :param residual_rms: RMS of the whitened residuals after the fit, rad of encoder reading
+        (an estimate of the reading noise).
     :param singular_ratio: smallest / largest singular value of the full whitened Jacobian
         at the believed multipliers (the identifiability test).
     :param runs: per-run figures.
@@ -530,7 +629,7 @@ def calibrate(runs: Sequence[Run], geometry: Geometry, *, method: str = 'trapezo
 
         fits.append(RunFit(run.name, run.t.size, run.duration, run.distance, run.turned, count,
                            rms(before[sel]), rms(after[sel]), drift(geometry),
-                           drift(fitted_geometry)))
+                           drift(fitted_geometry), run.offset))
     return Calibration(believed, p, np.sqrt(np.diag(cov)), cov, identified, problem.windows,
                        float(np.sqrt(np.mean(res ** 2))), ratio, fits, notes)
 

@@ -12,7 +12,12 @@ motion capture), and the believed geometry from ``--params-file`` / ``-p`` (as `
 parameter file (``/**/base_node: ros__parameters:``) for ``--params-file``, with the
 uncertainties as comments.
 
-Times are the messages' ``header.stamp`` (the receive time where a stamp is zero). Many bags
+Times are the messages' ``header.stamp`` (the receive time where a stamp is zero); when the
+joint states and the reference are stamped by different clocks, ``--time-offset S`` says by how
+much the joint states are later, and ``--time-offset auto`` estimates it per bag (the
+``offset_ms`` column). The wheel angles are taken by joint name from every JointState message:
+the messages of another publisher on the topic (other joints) are left out with one warning,
+and two joint sets that both carry the wheels are refused. Many bags
 (directories, globs, list files: :mod:`diffdrive_ros.tools.batch`) are read in parallel, in
 local processes (``--jobs``) or on a Dask cluster (``--scheduler``); a bag that cannot be read
 is reported in the table and left out of the fit, and the exit status is then 2.
@@ -29,7 +34,7 @@ import warnings
 from diffdrive_ros.bag.errors import BagError
 from diffdrive_ros.bag.reader import BagReader, BagWarning
 from diffdrive_ros.core.calibration import (
-    calibrate, Calibration, CalibrationError, make_run, PARAMETERS, Run, WINDOW)
+    calibrate, Calibration, CalibrationError, make_run, MAX_OFFSET, PARAMETERS, Run, WINDOW)
 from diffdrive_ros.core.geometry import quaternion_to_yaw
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.spec import ParameterError
@@ -109,7 +114,7 @@ def _wheel_names(sets: Sequence[Tuple[str, ...]], joints: Tuple[str, str],
 def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
              reference_topic: str = 'ground_truth',
              joints: Tuple[str, str] = ('left_wheel_joint', 'right_wheel_joint'),
-             namespace: str = '/') -> Run:
+             namespace: str = '/', offset: Optional[float] = 0.0) -> Run:
     """
     Read one bag's wheel angles and reference poses into a :class:`~.calibration.Run`.
 
@@ -118,6 +123,8 @@ def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
     :param reference_topic: the reference pose topic.
     :param joints: the left and right wheel joint names.
     :param namespace: the namespace relative topic names resolve in (``/robot1``).
+    :param offset: how much later the joint state stamps are than the reference's, s; None
+        estimates it (:func:`~.calibration.estimate_offset`).
     :returns: the run.
     :raises BagError: if the bag cannot be read.
     :raises CalibrationError: if a topic is missing or has the wrong type, or the run is too
@@ -149,7 +156,7 @@ def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
     if not ref:
         raise CalibrationError(f"{bag_path}: no reference poses on '{rt}'")
     return make_run(str(bag_path), np.array(enc_t), np.array(enc), np.array(ref_t),
-                    np.array(ref))
+                    np.array(ref), offset=offset)
 
 
 def _wheel_angles(states: Sequence[Tuple[float, Tuple[str, ...], List[float]]],
@@ -174,7 +181,7 @@ def _wheel_angles(states: Sequence[Tuple[float, Tuple[str, ...], List[float]]],
     if len(wheels) > 1:
         raise CalibrationError(
             f"{bag}: '{topic}' has two publishers of the wheel angles, joint sets "
-            f'{list(wheels[0])} and {list(wheels[1])}: record only the base\'s joint states')
+            f'{list(wheels[0])} and {list(wheels[1])}: record only the joint states of the base')
     columns = (wheels[0].index(left), wheels[0].index(right))
     enc_t: List[float] = []
     enc: List[Tuple[float, float]] = []
@@ -184,13 +191,11 @@ def _wheel_angles(states: Sequence[Tuple[float, Tuple[str, ...], List[float]]],
             enc.append((float(position[columns[0]]), float(position[columns[1]])))
     others = [s for s in sets if s != wheels[0]]
     if others:
-        listed = ', '.join(str(list(s)) for s in others[:3]) + (' ...' if len(others) > 3
-                                                                  else '')
+        listed = ', '.join(str(list(s)) for s in others[:3]) + (' ...' if others[3:] else '')
+        count = sum(n != wheels[0] for _, n, _ in states)
         warnings.warn(JointStateWarning(
-            f"{bag}: left out {sum(n != wheels[0] for _, n, _ in states)} message(s) on "
-            f"'{topic}' of another "
-            f'publisher, joints {listed}; the wheels {left} and {right} are read from '
-            f'{list(wheels[0])} only'))
+            f"{bag}: left out {count} message(s) on '{topic}' of another publisher, joints "
+            f'{listed}; the wheels {left} and {right} are read from {list(wheels[0])} only'))
     return enc_t, enc
 
 
@@ -254,18 +259,18 @@ def summary_table(outcomes: Sequence[batch.Outcome], cal: Optional[Calibration])
     for o in outcomes:
         name = batch.bag_name(Path(o.item))
         if not o.ok:
-            rows.append([name, 'FAILED', '', '', '', '', '', '', '', o.error])
+            rows.append([name, 'FAILED', '', '', '', '', '', '', '', '', o.error])
             continue
         f = fits.get(str(o.item))
         if f is None:
-            rows.append([name, 'read', o.value.t.size, '', '', '', '', '', '', ''])
+            rows.append([name, 'read', o.value.t.size, '', '', '', '', '', '', '', ''])
             continue
         rows.append([name, 'ok', f.samples, f'{f.duration:.1f}', f'{f.distance:.2f}',
-                     f'{math.degrees(f.turned):.0f}', f.windows, f'{f.drift_before:.4f}',
-                     f'{f.drift_after:.4f}', ''])
+                     f'{math.degrees(f.turned):.0f}', f.windows, f'{f.offset * 1e3:.1f}',
+                     f'{f.drift_before:.4f}', f'{f.drift_after:.4f}', ''])
     return batch.format_table(['bag', 'status', 'samples', 'duration_s', 'distance_m',
-                               'turned_deg', 'windows', 'drift_before_m', 'drift_after_m',
-                               'error'], rows)
+                               'turned_deg', 'windows', 'offset_ms', 'drift_before_m',
+                               'drift_after_m', 'error'], rows)
 
 
 def estimate_lines(cal: Calibration) -> List[str]:
@@ -304,11 +309,28 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('--namespace', default='/', metavar='NS',
                         help='namespace of the robot: relative topic names resolve in it, '
                         'e.g. /robot1 reads /robot1/joint_states (default /)')
+    parser.add_argument('--time-offset', default='0', metavar='S|auto',
+                        help='how much later the joint state stamps are than the reference '
+                        "stamps, s; 'auto' estimates it per bag (within "
+                        f'+-{MAX_OFFSET:g} s; default 0: one clock)')
     parser.add_argument('--window', type=float, default=WINDOW, metavar='S',
                         help=f'window length of the pose errors, s (default {WINDOW:g})')
     batch.add_batch_arguments(parser, work='calibrate', progress_default='on a terminal')
     parser.add_argument('-q', '--quiet', action='store_true', help='print no table')
     return parser
+
+
+def _time_offset(text: str) -> Optional[float]:
+    """Parse ``--time-offset``: seconds, or ``auto`` (None: estimate)."""
+    if text.strip().lower() == 'auto':
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        fail(PROG, f"--time-offset {text}: must be 'auto' or a number of seconds")
+    return value
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -328,10 +350,11 @@ def _main(argv: Optional[List[str]]) -> int:
         geometry = base_config(values).geometry
     except ParameterError as err:
         fail(PROG, str(err))
+    offset = _time_offset(args.time_offset)
     bags = batch.expand_inputs(args.bags)
     work = partial(read_bag, joint_topic=args.joint_states, reference_topic=args.reference,
                    joints=(values['left_wheel_joint'], values['right_wheel_joint']),
-                   namespace=args.namespace)
+                   namespace=args.namespace, offset=offset)
     outcomes = batch.run_batch(work, bags, prog=PROG, jobs=args.jobs, scheduler=args.scheduler,
                                progress=args.progress)
     for o in outcomes:
@@ -360,7 +383,7 @@ def _main(argv: Optional[List[str]]) -> int:
     if not args.quiet:
         print(summary_table(outcomes, cal))
         print(f'fitted {len(good)} bag(s), {cal.windows} windows of {args.window:g} s, '
-              f'residual rms {cal.residual_rms:.3g} m:')
+              f'residual rms {cal.residual_rms:.3g} rad of reading:')
         for line in estimate_lines(cal):
             print('  ' + line)
     if args.output:

@@ -4,8 +4,8 @@ import math
 
 from diffdrive_ros.core.base import BaseConfig, simulate
 from diffdrive_ros.core.calibration import (
-    calibrate, CalibrationError, dead_reckon, make_run, PARAMETERS, umbmark_commands,
-    window_bounds)
+    calibrate, CalibrationError, dead_reckon, estimate_offset, make_run, PARAMETERS,
+    umbmark_commands, window_bounds)
 from diffdrive_ros.core.integrators import integrate
 from diffdrive_ros.core.kinematics import Geometry
 import numpy as np
@@ -157,7 +157,7 @@ def test_parameter_names_are_the_base_node_multipliers() -> None:
 
 
 def _in_units(run, scale: float):
-    """The same run with every length times ``scale`` (another unit, or a bigger robot)."""
+    """Return the same run with every length times ``scale`` (another unit, a bigger robot)."""
     from diffdrive_ros.core.calibration import Run
 
     ref = run.reference.copy()
@@ -184,3 +184,79 @@ def test_the_identifiability_verdict_does_not_depend_on_units(make) -> None:
         if cal.separation_identified:     # (else the ratio is rounding, ~1e-9)
             assert cal.singular_ratio == pytest.approx(results[0].singular_ratio, rel=1e-6)
         np.testing.assert_allclose(cal.multipliers, results[0].multipliers, rtol=1e-9)
+
+
+def test_a_known_clock_offset_is_undone_exactly() -> None:
+    """Encoder stamps 50 ms late: given the offset the fit is exact; estimated, within 0.5 ms."""
+    cfg = BaseConfig(BELIEVED, cmd_vel_timeout=0.0, true_left_wheel_radius=R_L,
+                     true_right_wheel_radius=R_R, true_wheel_separation=SEP)
+    times, v, omega = umbmark_commands()
+    ticks = np.arange(0.0, times[-1] + 1.0, DT)
+    out = simulate(cfg, times, v, omega, ticks)
+    for offset in (0.05, -0.2):
+        args = (ticks + offset, out['wheel_angles'], ticks, out['true_pose'])
+        cal = calibrate([make_run('late', *args, offset=offset)], BELIEVED)
+        np.testing.assert_allclose(cal.multipliers, TRUTH, rtol=1e-9)
+        assert cal.runs[0].offset == offset
+        assert estimate_offset(*args) == pytest.approx(offset, abs=5e-4)
+        assert make_run('late', *args, offset=None).offset == pytest.approx(offset, abs=5e-4)
+
+
+#: The body of the unmodelled test: the true radii and separation, and slip on both wheels.
+SLIP_L, SLIP_R = 0.01, 0.02
+#: What the fit should find: the effective radii r (1 - slip), the true separation.
+EFFECTIVE = np.array([R_L * (1 - SLIP_L) / 0.05, R_R * (1 - SLIP_R) / 0.05, 1.03])
+
+
+def unmodelled(offset: float, seed: int = 0):
+    """
+    Record a UMBmark run the fit does not model: streams as two real drivers would record them.
+
+    The dynamic plant (eqs. 2.13-2.14, torque-limited, integrated in closed form, not by the
+    fit's integrator), slip of 1 % and 2 %, 2 mrad encoder reading noise (:mod:`.noise`),
+    ticks 100 Hz with +-3 ms jitter; the encoder stamps 2 ms (1 sigma) jittered and ``offset``
+    late; the reference every other tick (50 Hz), its stamps jittered by 2 ms.
+    """
+    rng = np.random.default_rng(seed)
+    times, v, omega = umbmark_commands()
+    cfg = BaseConfig(BELIEVED, cmd_vel_timeout=0.0, model='dynamic', max_wheel_torque=5.0,
+                     true_left_wheel_radius=R_L, true_right_wheel_radius=R_R,
+                     true_wheel_separation=SEP, left_wheel_slip=SLIP_L,
+                     right_wheel_slip=SLIP_R, encoder_noise_stddev=0.002, seed=seed)
+    ticks = np.arange(0.0, times[-1] + 1.0, 0.01)
+    ticks = np.sort(ticks + rng.uniform(-0.003, 0.003, ticks.size))
+    out = simulate(cfg, times, v, omega, ticks)
+    ref = np.arange(0, ticks.size, 2)
+    return (ticks + offset + rng.normal(0.0, 0.002, ticks.size), out['wheel_angles'],
+            ticks[ref] + rng.normal(0.0, 0.002, ref.size), out['true_pose'][ref])
+
+
+def test_data_the_fit_does_not_model_leave_a_small_bias_once_the_offset_is_estimated(
+        capsys: pytest.CaptureFixture) -> None:
+    """
+    Dynamic plant, slip, noise, jittered stamps, encoders 50 ms late: the bias, printed.
+
+    Ignored, the 50 ms offset biases the radii by about 1 % (a limit of a fit that trusts the
+    stamps); estimated (to within 5 ms), it leaves less than 0.2 %, within 3 sigma. Over 8
+    seeds (numbers in the report of issue 16) the mean bias was below 0.03 %, against a spread
+    of 0.03-0.08 %. The test prints one seed's numbers (``pytest -s``).
+    """
+    lines = []
+    data = unmodelled(0.05)
+    for label, offset in (('offset ignored', 0.0), ('offset estimated', None)):
+        run = make_run('unmodelled', *data, offset=offset)
+        cal = calibrate([run], BELIEVED)
+        bias = (cal.multipliers - EFFECTIVE) / EFFECTIVE
+        lines.append(f'{label:17s} offset {run.offset * 1e3:6.2f} ms; bias % '
+                     + ' '.join(f'{b:+.3f}' for b in 100 * bias) + '; bias / sigma '
+                     + ' '.join(f'{z:+.2f}' for z in (cal.multipliers - EFFECTIVE) / cal.stddev))
+        if offset is None:
+            assert run.offset == pytest.approx(0.05, abs=5e-3)
+            assert np.all(np.abs(bias) < 2e-3), bias
+            assert np.all(np.abs(cal.multipliers - EFFECTIVE) < 3 * cal.stddev)
+            assert cal.separation_identified
+        else:
+            assert np.max(np.abs(bias[:2])) > 5e-3, bias    # the limit, when it is ignored
+    with capsys.disabled():
+        print('\nunmodelled UMBmark run, truth [m_l, m_r, m_s] = '
+              + ' '.join(f'{x:.5f}' for x in EFFECTIVE) + '\n' + '\n'.join(lines))

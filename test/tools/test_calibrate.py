@@ -181,6 +181,7 @@ def test_local_processes_and_dask_agree_and_a_bad_bag_fails_alone(
     ('no motion', ['{still}'], 'did not turn'),
     ('missing bag', ['{missing}'], 'no such file'),
     ('bad window', ['{umbmark}', '--window', '0'], '--window 0'),
+    ('bad offset', ['{umbmark}', '--time-offset', 'soon'], '--time-offset soon'),
     ('bad parameter', ['{umbmark}', '-p', 'wheel_radius:=-1'], "'wheel_radius' = -1"),
 ])
 def test_bad_input_exits_2_with_one_line(bags: dict, tmp_path: Path,
@@ -263,3 +264,40 @@ def test_two_publishers_of_the_wheels_are_refused(
     assert code == 2
     assert err.count('\n') == 1 and err.startswith('calibrate: error: '), err
     assert 'two publishers of the wheel angles' in err
+
+
+def _joint_states_late(src: Path, dst: Path, late_ns: int) -> Path:
+    """Copy the bag with every joint state stamped ``late_ns`` later (another clock)."""
+    from rclpy.serialization import serialize_message
+
+    with BagReader(src) as bag, BagWriter(dst) as writer:
+        for name in ('/joint_states', '/ground_truth'):
+            writer.add_topic(name, bag.topics[name].type)
+            msgs = list(bag.messages([name]))
+            data = [m.data for m in msgs]
+            if name == '/joint_states':
+                data = []
+                for m in msgs:
+                    msg = bag.decode(m)
+                    ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec + late_ns
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
+                    data.append(serialize_message(msg))
+            writer.write_many(name, data, [m.log_time_ns for m in msgs])
+    return dst
+
+
+def test_a_clock_offset_is_given_or_estimated(bags: dict, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture) -> None:
+    """Joint states 50 ms late: --time-offset 0.05 undoes it; auto finds it (offset_ms)."""
+    bag = _joint_states_late(bags['umbmark'], tmp_path / 'late', 50_000_000)
+    out = tmp_path / 'fitted.yaml'
+    code, text, err = run_cli([str(bag), '--time-offset', '0.05', '-o', str(out)], capsys)
+    assert code == 0, err
+    np.testing.assert_allclose(fitted(out), TRUTH, rtol=1e-6)     # float stamps: ~1e-8
+    code, text, err = run_cli([str(bag), '--time-offset', 'auto', '-o', str(out)], capsys)
+    assert code == 0, err
+    np.testing.assert_allclose(fitted(out), TRUTH, rtol=1e-4)
+    header, _, row = text.splitlines()[:3]
+    assert float(row.split()[header.split().index('offset_ms')]) == pytest.approx(50.0, abs=0.5)
+    code, text, err = run_cli([str(bag), '-o', str(out)], capsys)     # one clock assumed
+    assert code == 0 and np.max(np.abs(fitted(out) / TRUTH - 1)) > 1e-3
