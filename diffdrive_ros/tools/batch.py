@@ -13,10 +13,17 @@ Batch work over many bags for ``replay`` and ``calibrate``: inputs, parallel run
 **Running** (:func:`run_batch`). Each input is one call of a picklable function. By default the
 calls run in local worker processes (``jobs``, default the CPU count, at most one per bag; one
 job runs in this process); with ``scheduler`` they are submitted to a Dask cluster through
-``dask.distributed`` (an optional dependency). A call that raises is reported as that input's
-failure, with the one-line message of the error, and the others go on; the outcomes come back
-in input order whatever order they finished in, so the results do not depend on how the work
-was spread.
+``dask.distributed`` (an optional dependency). A call that raises, whatever the exception, is
+reported as that input's failure (a FAILED row), with the one-line message of the error
+(:func:`failure_text`), and the others go on, in this process as in a worker; the outcomes come
+back in input order whatever order they finished in, so the results do not depend on how the
+work was spread.
+
+**Paths** reach the workers absolute (:func:`expand_inputs` makes them so against the caller's
+working directory), but they are not copied: every Dask worker must see the bags, and the
+outputs, at the same paths as the caller, on a shared filesystem (NFS, a cluster's shared
+home or scratch) or a copy at the same place on every machine. A worker that does not see a
+bag reports it as a FAILED row naming the path.
 """
 
 import argparse
@@ -29,11 +36,14 @@ from pathlib import Path
 import sys
 import threading
 import time
+import traceback
 from typing import Any, Callable, List, Optional, Sequence
 
 from diffdrive_ros.bag.errors import BagError
 
 _GLOB_CHARS = set('*?[')
+_KNOWN = (KeyError, IndexError, TypeError, RuntimeError, MemoryError)
+_HERE = Path(__file__).resolve()
 #: How long to try to reach a Dask scheduler.
 CONNECT_TIMEOUT = '10s'
 
@@ -110,7 +120,8 @@ def expand_inputs(items: Sequence[str]) -> List[Path]:
     Turn command-line inputs into bags (module docstring), each once, in the order given.
 
     :param items: bags, directories, glob patterns and list files.
-    :returns: the bag paths.
+    :returns: the bag paths, absolute (:func:`absolute`), so that workers with another
+        working directory find them.
     :raises BatchError: naming an input that is missing or yields no bag.
     """
     bags: List[Path] = []
@@ -120,8 +131,21 @@ def expand_inputs(items: Sequence[str]) -> List[Path]:
             key = bag.resolve()
             if key not in seen:
                 seen.add(key)
-                bags.append(bag)
+                bags.append(absolute(bag))
     return bags
+
+
+def absolute(path: Path) -> Path:
+    """
+    Return ``path`` made absolute against this process's working directory (not resolved).
+
+    Batch work runs in other processes, possibly on other machines (a Dask worker starts in
+    its own directory): a path handed to it must not depend on where the caller stands.
+    Symbolic links are kept as given (``os.path.abspath``).
+
+    :param path: a path, relative or absolute.
+    """
+    return Path(os.path.abspath(path))
 
 
 def single_bag(items: Sequence[str]) -> bool:
@@ -170,13 +194,32 @@ def call(fn: Callable[[Any], Any], index: int, item: Any) -> Outcome:
     start = time.perf_counter()
     try:
         value = fn(item)
-    except (BagError, ValueError, OSError, KeyError, IndexError, TypeError,
-            RuntimeError, MemoryError) as err:
-        text = ' '.join(str(err).split()) or type(err).__name__
-        if not isinstance(err, (BagError, ValueError, OSError)):
-            text = f'{type(err).__name__}: {text}'
-        return Outcome(index, item, None, text, time.perf_counter() - start)
+    except Exception as err:  # noqa: B902 - any failure of one item is that item's FAILED row
+        return Outcome(index, item, None, failure_text(err), time.perf_counter() - start)
     return Outcome(index, item, value, None, time.perf_counter() - start)
+
+
+def failure_text(err: BaseException) -> str:
+    """
+    Return the one-line message of a failed call, the same in this process and in a worker.
+
+    An expected error (bad data: :class:`BagError`, ``ValueError``, ``OSError``) is its own
+    message; any other exception is named by type, and one that is not a known kind of
+    trouble (``KeyError``, ``IndexError``, ``TypeError``, ``RuntimeError``, ``MemoryError``)
+    is called unexpected, with the line it was raised at, for a bug report.
+
+    :param err: the exception.
+    """
+    text = ' '.join(str(err).split()) or type(err).__name__
+    if isinstance(err, (BagError, ValueError, OSError)):
+        return text
+    text = f'{type(err).__name__}: {text}'
+    if isinstance(err, _KNOWN):
+        return text
+    frames = [f for f in traceback.extract_tb(err.__traceback__)
+              if Path(f.filename).resolve() != _HERE]
+    where = f' (at {Path(frames[-1].filename).name}:{frames[-1].lineno})' if frames else ''
+    return f'unexpected {text}{where}'
 
 
 class Progress:
@@ -293,7 +336,8 @@ def add_batch_arguments(parser: argparse.ArgumentParser, *, work: str, progress_
                         help='local worker processes for many bags (default: CPU count)')
     parser.add_argument('--scheduler', metavar='ADDRESS',
                         help=f'{work} many bags on a Dask cluster (dask.distributed), e.g. '
-                        'tcp://127.0.0.1:8786')
+                        'tcp://127.0.0.1:8786; its workers must see the bags (and outputs) at '
+                        'the same absolute paths: a shared filesystem')
 
 
 def run_batch(fn: Callable[[Any], Any], items: Sequence[Any], *, prog: str,

@@ -1,6 +1,9 @@
 """Batch plumbing: inputs (bags, directories, globs, list files), parallel runs, tables."""
 
+from fractions import Fraction
+from functools import partial
 import math
+import os
 from pathlib import Path
 
 from diffdrive_ros.tools import batch
@@ -129,3 +132,36 @@ def test_worker_processes_start_safely_while_threads_run() -> None:
         thread.join()
     assert [o.value for o in outcomes] == [1.0, 2.0, None, 4.0]
     assert outcomes[2].error == 'math domain error'
+
+
+@pytest.fixture(params=['jobs 1', 'jobs 2', 'dask'])
+def spread(request: pytest.FixtureRequest) -> dict:
+    """The three ways a batch runs, as run_batch keywords (Dask: the session's cluster)."""
+    if request.param == 'dask':
+        return {'scheduler': request.getfixturevalue('dask_scheduler')}
+    return {'jobs': int(request.param.split()[1])}
+
+
+def test_paths_reach_the_workers_absolute(tree: Path, tmp_path_factory: pytest.TempPathFactory,
+                                          monkeypatch: pytest.MonkeyPatch, spread: dict) -> None:
+    """Bags named relative to here are found by a worker standing anywhere else."""
+    monkeypatch.chdir(tree)
+    bags = batch.expand_inputs(['runs/a', 'runs/*', 'runs/loose/d.mcap'])
+    assert all(b.is_absolute() for b in bags)
+    monkeypatch.chdir(tmp_path_factory.mktemp('elsewhere'))   # a worker's own directory
+    outcomes = batch.run_batch(batch.is_bag, bags, prog='t', progress=False, **spread)
+    assert [o.value for o in outcomes] == [True] * 4
+    assert [Path(o.item).relative_to(tree).as_posix() for o in outcomes] == [
+        'runs/a', 'runs/b', 'runs/loose', 'runs/loose/d.mcap']
+
+
+def test_an_unexpected_exception_is_a_failed_row_everywhere(spread: dict) -> None:
+    """In this process, in worker processes and on Dask: one FAILED row, the same words."""
+    outcomes = batch.run_batch(partial(Fraction, 1), [1, 0, 2], prog='t', progress=False,
+                               **spread)
+    assert [o.value for o in outcomes] == [Fraction(1), None, Fraction(1, 2)]
+    error = outcomes[1].error
+    assert error.startswith('unexpected ZeroDivisionError: Fraction(1, 0) (at fractions.py:')
+    assert error.endswith(')') and '\n' not in error
+    local = batch.call(partial(Fraction, 1), 1, 0)
+    assert local.error == error and os.path.basename(__file__) not in error
