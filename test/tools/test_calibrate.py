@@ -181,7 +181,7 @@ def test_local_processes_and_dask_agree_and_a_bad_bag_fails_alone(
     ('no motion', ['{still}'], 'did not turn'),
     ('missing bag', ['{missing}'], 'no such file'),
     ('bad window', ['{umbmark}', '--window', '0'], '--window 0'),
-    ('bad offset', ['{umbmark}', '--time-offset', 'soon'], '--time-offset soon'),
+    ('bad offset', ['{umbmark}', '--time-offset', 'soon'], "--time-offset soon: must be 'auto'"),
     ('bad parameter', ['{umbmark}', '-p', 'wheel_radius:=-1'], "'wheel_radius' = -1"),
 ])
 def test_bad_input_exits_2_with_one_line(bags: dict, tmp_path: Path,
