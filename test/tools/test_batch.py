@@ -136,7 +136,7 @@ def test_worker_processes_start_safely_while_threads_run() -> None:
 
 @pytest.fixture(params=['jobs 1', 'jobs 2', 'dask'])
 def spread(request: pytest.FixtureRequest) -> dict:
-    """The three ways a batch runs, as run_batch keywords (Dask: the session's cluster)."""
+    """Give the three ways a batch runs, as run_batch keywords (Dask: the session cluster)."""
     if request.param == 'dask':
         return {'scheduler': request.getfixturevalue('dask_scheduler')}
     return {'jobs': int(request.param.split()[1])}
