@@ -1,0 +1,225 @@
+"""
+Disc robots that stop at contact: with the occupied cells of a :class:`.grid.Grid` and each other.
+
+Numpy only, vectorised over robots. A step proposes, for every robot, an end pose (from any of
+:data:`.integrators.INTEGRATORS`); :func:`move_discs` keeps as much of it as leaves the body
+clear. The centre is taken along the chord from the start to the proposed end (for one tick of
+a diff drive the arc is within ``L^2 kappa / 8`` of its chord, below 0.25 mm for 2 cm at
+curvature 5 m^-1; the end pose itself is the integrator's whenever the step is free).
+
+- **Against the map**: the centre may not enter the open set of points closer than the radius
+  to an occupied cell: per cell, the union of two rectangles (the cell grown by the radius
+  along x, and along y) and four discs at its corners. The entry time into each piece is the
+  slab or quadratic root; the first over all cells near the chord is where the body touches.
+- **Against each other**: robots move on one clock ``s`` in ``[0, 1]``; for a pair, the
+  relative centre ``(p_i - p_j) + s (d_i - d_j)`` may not enter the disc of radius
+  ``r_i + r_j``. A robot stops at its first contact with the map or any robot; a pair that
+  would still overlap after the others stopped goes back to its start poses (the fallback that
+  makes "never any overlap" hold for any number of robots).
+- Each stop is backed off by :data:`BACKOFF` along the motion, so the clearance after a stop is
+  in ``[0, BACKOFF]``, exact to far better than 1 mm.
+- **Turning in place and backing out stay free**: a piece counts as entered only if the chord
+  runs inside it for more than :data:`TOLERANCE`, so touching, sliding along a wall and
+  moving away are allowed; a body that already overlaps (placed there) may make any motion
+  that does not deepen the overlap.
+"""
+
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .geometry import wrap_angle
+from .grid import clearance, Grid
+
+TOLERANCE = 1e-9
+BACKOFF = 1e-6
+
+
+@dataclass(frozen=True)
+class Motion:
+    """
+    What :func:`move_discs` let the robots do.
+
+    :param poses: ``(R, 3)`` poses reached: the proposed ends where free.
+    :param fraction: ``(R,)`` share of each proposed step taken, in ``[0, 1]``.
+    :param contact: ``(R,)`` True where a moving robot was stopped short.
+    """
+
+    poses: np.ndarray
+    fraction: np.ndarray
+    contact: np.ndarray
+
+
+def _slab(a: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+          eps: float) -> Tuple[np.ndarray, np.ndarray]:
+    """Interval of ``s`` where ``a + s d`` is in the open interval ``(lo, hi)``."""
+    flat = d == 0.0
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t1 = (lo - a) / np.where(flat, 1.0, d)
+        t2 = (hi - a) / np.where(flat, 1.0, d)
+    inside = (a > lo + eps) & (a < hi - eps)
+    s_in = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+    s_out = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+    return s_in, s_out
+
+
+def _circle(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+            r: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Interval of ``s`` where ``|a + s d| < r`` (empty where the line misses the disc)."""
+    qa = dx * dx + dy * dy
+    qb = ax * dx + ay * dy
+    qc = ax * ax + ay * ay - r * r
+    disc = qb * qb - qa * qc
+    ok = (disc > 0.0) & (qa > 0.0)
+    root = np.sqrt(np.where(ok, disc, 0.0))
+    qa_safe = np.where(qa > 0.0, qa, 1.0)
+    s_in = np.where(ok, (-qb - root) / qa_safe, np.inf)
+    s_out = np.where(ok, (-qb + root) / qa_safe, -np.inf)
+    return s_in, s_out
+
+
+def _first_entry(s_in: np.ndarray, s_out: np.ndarray, length: np.ndarray,
+                 eps: float) -> np.ndarray:
+    """The first ``s`` in ``[0, 1]`` inside a piece, if the chord runs inside more than eps."""
+    a = np.maximum(s_in, 0.0)
+    b = np.minimum(s_out, 1.0)
+    with np.errstate(invalid='ignore'):  # an empty piece of a still pair: -inf * 0
+        entered = (b - a) * length > eps
+    return np.where(entered, a, np.inf)
+
+
+def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """
+    The share of each chord a disc can travel before it touches an occupied cell.
+
+    :param grid: the grid.
+    :param start: ``(R, 2)`` start centres in ``map`` (m).
+    :param end: ``(R, 2)`` proposed end centres (m).
+    :param radius: ``(R,)`` disc radii (m).
+    :returns: ``(R,)`` the first contact ``s`` in ``[0, 1]``, or ``+inf`` for a free chord.
+    """
+    a = grid.to_cells(start)
+    d = grid.to_cells(end) - a
+    r = radius / grid.resolution
+    eps = TOLERANCE / grid.resolution
+    length = np.hypot(d[:, 0], d[:, 1])
+    out = np.full(a.shape[0], np.inf)
+    moving = np.flatnonzero(length > 0.0)
+    if moving.size == 0:
+        return out
+    a, d, r, length = a[moving], d[moving], r[moving], length[moving]
+    lo = np.floor(np.minimum(a, a + d) - r[:, None]).astype(np.int64) - 1
+    k = int(np.ceil(np.max(np.abs(d)) + 2.0 * np.max(r))) + 3
+    span = np.arange(k)
+    ii = lo[:, 0, None, None] + span[None, None, :]
+    jj = lo[:, 1, None, None] + span[None, :, None]
+    occ = grid.occupied_at_cells(ii, jj)
+    m, wj, wi = np.nonzero(occ)
+    if m.size == 0:
+        return out
+    i = (lo[m, 0] + wi).astype(float)
+    j = (lo[m, 1] + wj).astype(float)
+    ax, ay, dx, dy, rm, lm = a[m, 0], a[m, 1], d[m, 0], d[m, 1], r[m], length[m]
+    first = np.full(m.size, np.inf)
+    for gx, gy in ((rm, 0.0), (0.0, rm)):  # the cell grown along x, then along y
+        x_in, x_out = _slab(ax, dx, i - gx, i + 1.0 + gx, eps)
+        y_in, y_out = _slab(ay, dy, j - gy, j + 1.0 + gy, eps)
+        s = _first_entry(np.maximum(x_in, y_in), np.minimum(x_out, y_out), lm, eps)
+        first = np.minimum(first, s)
+    for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):  # the corner discs
+        c_in, c_out = _circle(ax - (i + cx), ay - (j + cy), dx, dy, rm)
+        first = np.minimum(first, _first_entry(c_in, c_out, lm, eps))
+    best = np.full(moving.size, np.inf)
+    np.minimum.at(best, m, first)
+    out[moving] = best
+    return out
+
+
+def pair_entry(start: np.ndarray, end: np.ndarray,
+               radius: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    For every pair of discs moving on one clock, the first ``s`` at which they touch.
+
+    :param start: ``(R, 2)`` start centres (m).
+    :param end: ``(R, 2)`` proposed end centres (m).
+    :param radius: ``(R,)`` radii (m).
+    :returns: ``(R, R)`` contact ``s`` (``+inf``: none; the diagonal is ``+inf``), and
+        ``(R, R)`` whether the pair already overlaps at the start by more than the tolerance.
+    """
+    d = end - start
+    ax = start[:, 0, None] - start[None, :, 0]
+    ay = start[:, 1, None] - start[None, :, 1]
+    dx = d[:, 0, None] - d[None, :, 0]
+    dy = d[:, 1, None] - d[None, :, 1]
+    rr = radius[:, None] + radius[None, :]
+    s_in, s_out = _circle(ax, ay, dx, dy, rr)
+    s = _first_entry(s_in, s_out, np.hypot(dx, dy), TOLERANCE)
+    overlap = np.hypot(ax, ay) < rr - TOLERANCE
+    np.fill_diagonal(s, np.inf)
+    np.fill_diagonal(overlap, False)
+    return s, overlap
+
+
+def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: ArrayLike, *,
+               each_other: bool = True) -> Motion:
+    """
+    Move disc robots from ``start`` towards the proposed ``end``, stopping at contact.
+
+    :param grid: the map, or ``None`` for an empty plane.
+    :param start: ``(R, 3)`` poses before the step (clear of everything, or see the module).
+    :param end: ``(R, 3)`` poses the integrator proposes.
+    :param radius: disc radii (m), one or ``(R,)`` (``footprint_radius``).
+    :param each_other: whether the robots collide with one another.
+    :returns: the :class:`Motion` taken.
+    """
+    p0 = np.atleast_2d(np.asarray(start, dtype=float))
+    p1 = np.atleast_2d(np.asarray(end, dtype=float))
+    n = p0.shape[0]
+    r = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).copy()
+    a, b = p0[:, :2], p1[:, :2]
+    length = np.hypot(*(b - a).T)
+    s = np.ones(n)
+    if grid is not None:
+        s = np.minimum(s, map_entry(grid, a, b, r))
+        deep = clearance(grid, a, r, reach=0.0) < -TOLERANCE
+        if deep.any():  # placed in an obstacle: any motion that does not deepen it
+            worse = clearance(grid, b[deep], r[deep], reach=0.0) < clearance(
+                grid, a[deep], r[deep], reach=0.0)
+            s[deep] = np.where(worse, 0.0, 1.0)
+    pair_s = overlap = None
+    if each_other and n > 1:
+        pair_s, overlap = pair_entry(a, b, r)
+        if overlap.any():  # already overlapping: only motions that do not bring them closer
+            gap0 = np.hypot(*(a[:, None, :] - a[None, :, :]).transpose(2, 0, 1))
+            gap1 = np.hypot(*(b[:, None, :] - b[None, :, :]).transpose(2, 0, 1))
+            pair_s = np.where(overlap, np.where(gap1 < gap0, 0.0, np.inf), pair_s)
+        s = np.minimum(s, pair_s.min(axis=1))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        backed = np.maximum(s - BACKOFF / length, 0.0)
+    s = np.where(s < 1.0, backed, 1.0)
+    s = np.where(length > 0.0, s, 1.0)
+    if each_other and n > 1:
+        s = _settle(a, b, r, s, overlap)
+    xy = a + s[:, None] * (b - a)
+    theta = p0[:, 2] + s * wrap_angle(p1[:, 2] - p0[:, 2])
+    poses = np.where((s == 1.0)[:, None], p1, np.column_stack([xy, theta]))
+    return Motion(poses=poses, fraction=s, contact=(s < 1.0) & (length > 0.0))
+
+
+def _settle(a: np.ndarray, b: np.ndarray, r: np.ndarray, s: np.ndarray,
+            overlap: np.ndarray) -> np.ndarray:
+    """Send both robots of any pair that would overlap after the stops back to their start."""
+    s = s.copy()
+    rr = r[:, None] + r[None, :]
+    gap0 = np.hypot(*(a[:, None, :] - a[None, :, :]).transpose(2, 0, 1))
+    for _ in range(a.shape[0] + 1):
+        xy = a + s[:, None] * (b - a)
+        gap = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        bad = (gap < rr - TOLERANCE) & ~(overlap & (gap >= gap0))
+        np.fill_diagonal(bad, False)
+        if not bad.any():
+            break
+        s[bad.any(axis=1)] = 0.0
+    return s

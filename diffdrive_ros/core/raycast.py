@@ -1,0 +1,259 @@
+"""
+Laser ranges by ray casting on a :class:`.grid.Grid`, vectorised over robots x beams.
+
+Numpy only. Every range is the exact distance along the beam to the *boundary* of the first
+occupied cell it enters (or to the first disc it meets), not a cell-centre distance:
+
+- **Cell traversal** (``method='traverse'``): Amanatides and Woo, "A Fast Voxel Traversal
+  Algorithm for Ray Tracing" (Eurographics 1987), one cell per step. The crossing of the
+  boundary into cell ``(i, j)`` is computed from the ray's origin, ``t = (k - o) / d`` for the
+  grid line ``k``, so a hit costs one rounding. nav2_loopback_sim walks the same cells with a
+  line iterator per beam in Python and reports ``|cell - start cell| * resolution``, which
+  comes in steps of one cell; here all rays advance together, one numpy step per cell.
+- **Ray marching** (``method='march'``, the default): the RM method of Walsh and Karaman's
+  RangeLibc (after Perlin and Hoffert's hypertexture marching) on :attr:`.grid.Grid.free_field`.
+  Where the field of the current cell is ``F > 0`` cells, no occupied point is nearer than
+  ``F`` to any point of that cell, so the ray jumps ``F`` cells at once; where ``F = 0`` it
+  takes one exact Amanatides-Woo step. The answer is the same as the traversal's (jumps
+  never pass an occupied cell; hits are always entries found by a traversal step, or a jump
+  that ends exactly on a boundary), with far fewer steps in open space. RangeLibc's RM stops
+  at a distance threshold and is approximate; the exact finish is what this adds.
+  ``bench/raycast.py`` measures both (CDDT, RangeLibc's fastest CPU method, quantises the
+  beam angle, so it cannot be exact and is not offered).
+
+Cells outside the grid are free, so a ray that leaves the grid's rectangle has no return.
+Other robots are discs: the nearer root of ``|o + t u - c|^2 = r^2``. A sensor's own disc
+(``own``) is left out. Out-of-range values follow REP 117: ``+inf`` for no return within
+``range_max``, ``-inf`` for a return nearer than ``range_min`` (nav2_loopback_sim's
+``use_inf: false`` alternative is the ``no_return`` argument).
+"""
+
+import math
+from typing import Optional
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .grid import Grid
+
+METHODS = ('march', 'traverse')
+_DISC_CHUNK = 1 << 20
+
+
+def beam_angles(angle_min: float, angle_max: float, angle_increment: float) -> np.ndarray:
+    """
+    The beam angles of a ``sensor_msgs/LaserScan``: ``angle_min + k * angle_increment``.
+
+    Beams run while the angle stays at most ``angle_max`` (to 1e-9 of an increment), as the
+    message defines them; for a full turn give ``angle_max = angle_min + 2 pi - increment``.
+
+    :param angle_min: first beam (rad).
+    :param angle_max: last beam at most (rad), >= ``angle_min``.
+    :param angle_increment: step between beams (rad), > 0.
+    :returns: the ``(B,)`` angles on the sensor frame.
+    :raises ValueError: on ``angle_max < angle_min`` or an increment that is not > 0.
+    """
+    if not (math.isfinite(angle_increment) and angle_increment > 0.0):
+        raise ValueError(f'angle_increment must be > 0, not {angle_increment!r}')
+    if not (math.isfinite(angle_min) and math.isfinite(angle_max) and angle_max >= angle_min):
+        raise ValueError(f'angle_max ({angle_max!r}) must be >= angle_min ({angle_min!r})')
+    n = int(math.floor((angle_max - angle_min) / angle_increment + 1e-9)) + 1
+    return angle_min + angle_increment * np.arange(n)
+
+
+def sensor_poses(poses: ArrayLike, mount: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """
+    Sensor poses in ``map`` from body poses and a mount ``[x, y, yaw]`` on ``base_link``.
+
+    :param poses: ``(R, 3)`` body poses ``[x, y, theta]``.
+    :param mount: the sensor's pose on the body.
+    :returns: ``(R, 3)`` sensor poses.
+    """
+    p = np.atleast_2d(np.asarray(poses, dtype=float))
+    mx, my, myaw = (float(v) for v in mount)
+    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+    return np.stack([p[:, 0] + c * mx - s * my, p[:, 1] + s * mx + c * my, p[:, 2] + myaw], 1)
+
+
+def _axis(o: np.ndarray, d: np.ndarray, size: int):
+    """Per axis: the reciprocal direction and the slab interval against ``[0, size]``."""
+    with np.errstate(divide='ignore', invalid='ignore'):
+        inv = np.where(d != 0.0, 1.0 / np.where(d != 0.0, d, 1.0), np.inf)
+        t1 = (0.0 - o) * inv
+        t2 = (size - o) * inv
+    flat = d == 0.0
+    inside = (o >= 0.0) & (o <= size)
+    lo = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+    hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+    return inv, lo, hi
+
+
+def _locate(o: np.ndarray, d: np.ndarray, t: np.ndarray, size: int) -> np.ndarray:
+    """The cell index along one axis at ``o + t d``, a tie on a line going to the cell ahead."""
+    p = o + t * d
+    idx = np.where(d < 0.0, np.ceil(p) - 1.0, np.floor(p))
+    return np.clip(idx, 0.0, size - 1.0)
+
+
+_HIT = 255
+_OUT = 254
+
+
+def step_table(grid: Grid, method: str = 'march') -> np.ndarray:
+    """
+    The one table a ray step reads: per cell, how far it may jump, or whether it is a hit.
+
+    ``255`` marks an occupied cell, ``254`` the one-cell border outside the grid, and other
+    values the free field (``'march'``) or 0 (``'traverse'``). Shape ``(height + 2, width + 2)``.
+
+    :param grid: the grid.
+    :param method: one of :data:`METHODS`.
+    :returns: the padded ``uint8`` table.
+    """
+    if method not in METHODS:
+        raise ValueError(f'method must be one of {METHODS}, not {method!r}')
+    inner = grid.free_field if method == 'march' else np.zeros(grid.occupied.shape, np.uint8)
+    table = np.full((grid.height + 2, grid.width + 2), _OUT, dtype=np.uint8)
+    table[1:-1, 1:-1] = np.where(grid.occupied, _HIT, np.minimum(inner, _OUT - 1))
+    return table
+
+
+def grid_distances(grid: Grid, origins: np.ndarray, directions: np.ndarray, t_max: float,
+                   method: str = 'march', table: Optional[np.ndarray] = None) -> np.ndarray:
+    """
+    Distance along each ray, in cells, to the boundary of the first occupied cell.
+
+    All rays advance together; each loop pass is one jump or one exact cell step per ray.
+    Finished rays stay (frozen) until half are finished, then leave in one gather.
+
+    :param grid: the grid.
+    :param origins: ``(N, 2)`` ray origins in grid units.
+    :param directions: ``(N, 2)`` unit directions in the grid frame.
+    :param t_max: the longest distance of interest (cells).
+    :param method: ``'march'`` (free-field jumps plus exact steps) or ``'traverse'``.
+    :param table: :func:`step_table` of ``grid`` and ``method``, if already built.
+    :returns: ``(N,)`` distances (cells), ``+inf`` where nothing is hit within ``t_max``.
+    """
+    if table is None:
+        table = step_table(grid, method)
+    flat = table.reshape(-1)
+    w, h = grid.width, grid.height
+    stride = float(w + 2)
+    ox, oy = origins[:, 0], origins[:, 1]
+    dx, dy = directions[:, 0], directions[:, 1]
+    inv_x, lox, hix = _axis(ox, dx, w)
+    inv_y, loy, hiy = _axis(oy, dy, h)
+    t_in = np.maximum(np.maximum(lox, loy), 0.0)
+    t_end = np.minimum(np.minimum(hix, hiy), t_max)
+    out = np.full(origins.shape[0], np.inf)
+    idx = np.flatnonzero(t_in <= t_end)
+    ray = idx
+    ox, oy, dx, dy, t_end, t = ox[idx], oy[idx], dx[idx], dy[idx], t_end[idx], t_in[idx]
+    ivx = np.where(dx == 0.0, 0.0, inv_x[idx])
+    ivy = np.where(dy == 0.0, 0.0, inv_y[idx])
+    bx, by = (dx > 0.0).astype(float), (dy > 0.0).astype(float)
+    sx, sy = 2.0 * bx - 1.0, 2.0 * by - 1.0
+    ix, iy = _locate(ox, dx, t, w), _locate(oy, dy, t, h)
+    live = np.ones(ray.size, dtype=bool)
+    while ray.size:
+        code = flat[((iy + 1.0) * stride + (ix + 1.0)).astype(np.intp)]
+        hit = (code == _HIT) & live
+        # one exact Amanatides-Woo step out of the current cell, from the ray's origin
+        tx = np.where(dx == 0.0, np.inf, (ix + bx - ox) * ivx)
+        ty = np.where(dy == 0.0, np.inf, (iy + by - oy) * ivy)
+        along_x = tx <= ty
+        t_step = np.maximum(np.minimum(tx, ty), t)
+        nix = ix + along_x * sx
+        niy = iy + ~along_x * sy
+        ncode = flat[((niy + 1.0) * stride + (nix + 1.0)).astype(np.intp)]
+        jumping = (code > 0) & (code != _HIT)
+        t_jump = t + code
+        going = (ncode != _OUT) & (t_step <= t_end)
+        entered = live & ~jumping & ~hit & going & (ncode == _HIT)
+        out[ray[hit]] = t[hit]
+        out[ray[entered]] = t_step[entered]
+        live &= np.where(jumping, t_jump <= t_end, going & (ncode != _HIT)) & ~hit
+        t = np.where(jumping, t_jump, t_step)
+        # a jump lands anywhere: find its cell again; a step moved to the next cell
+        ix = np.where(live, np.where(jumping, _locate(ox, dx, t, w), nix), ix)
+        iy = np.where(live, np.where(jumping, _locate(oy, dy, t, h), niy), iy)
+        n_live = np.count_nonzero(live)
+        if n_live < ray.size // 2 or n_live == 0:  # compact now and then: a gather is dear
+            k = np.flatnonzero(live)
+            ray, ox, oy, dx, dy, ivx, ivy = (a[k] for a in (ray, ox, oy, dx, dy, ivx, ivy))
+            t_end, t, ix, iy, bx, by, sx, sy = (a[k] for a in (t_end, t, ix, iy, bx, by, sx, sy))
+            live = live[k]
+    return out
+
+
+def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLike,
+                   radii: ArrayLike, own: Optional[ArrayLike] = None) -> np.ndarray:
+    """
+    Distance along each beam to the nearest disc: the first root of ``|o + t u - c| = r``.
+
+    :param origins: ``(R, 2)`` sensor positions (m).
+    :param directions: ``(R, B, 2)`` unit beam directions.
+    :param centres: ``(K, 2)`` disc centres (m).
+    :param radii: ``(K,)`` disc radii (m), or one radius.
+    :param own: ``(R,)`` index of each sensor's own disc, left out (-1: none).
+    :returns: ``(R, B)`` distances (m), ``+inf`` for no disc; 0 from inside a disc.
+    """
+    c = np.asarray(centres, dtype=float).reshape(-1, 2)
+    k = c.shape[0]
+    r_count, b_count = directions.shape[:2]
+    out = np.full((r_count, b_count), np.inf)
+    if k == 0:
+        return out
+    rad = np.broadcast_to(np.asarray(radii, dtype=float), (k,))
+    own_idx = np.full(r_count, -1) if own is None else np.asarray(own).reshape(r_count)
+    rows = max(1, _DISC_CHUNK // max(1, b_count * k))
+    for r0 in range(0, r_count, rows):
+        sl = slice(r0, r0 + rows)
+        rel = c[None, :, :] - origins[sl, None, :]  # (r, K, 2)
+        cc = np.einsum('rkj,rkj->rk', rel, rel) - rad[None, :] ** 2
+        cc = np.where(own_idx[sl, None] == np.arange(k)[None, :], np.inf, cc)  # own body
+        b = np.einsum('rbj,rkj->rbk', directions[sl], rel)
+        disc = b * b - cc[:, None, :]
+        with np.errstate(invalid='ignore'):
+            t = b - np.sqrt(disc)
+        t = np.where(cc[:, None, :] <= 0.0, 0.0, np.where((disc >= 0.0) & (t >= 0.0), t, np.inf))
+        out[sl] = t.min(axis=2)
+    return out
+
+
+def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: float,
+         range_min: float = 0.0, *, centres: Optional[ArrayLike] = None,
+         radii: ArrayLike = 0.0, own: Optional[ArrayLike] = None, method: str = 'march',
+         no_return: float = math.inf, table: Optional[np.ndarray] = None) -> np.ndarray:
+    """
+    Laser ranges for ``R`` sensors x ``B`` beams against a grid and discs, with REP 117 values.
+
+    :param grid: the map, or ``None`` for an empty plane (discs only).
+    :param poses: ``(R, 3)`` sensor poses in ``map`` (:func:`sensor_poses` from bodies).
+    :param angles: ``(B,)`` beam angles on the sensor (:func:`beam_angles`).
+    :param range_max: longest valid return (m); beyond it, ``no_return``.
+    :param range_min: shortest valid return (m); nearer returns are ``-inf``.
+    :param centres: ``(K, 2)`` disc centres (other robots), or ``None``.
+    :param radii: disc radii (m), one or ``(K,)``.
+    :param own: ``(R,)`` index into ``centres`` of each sensor's own body (-1: none).
+    :param method: ray casting on the grid, one of :data:`METHODS`.
+    :param no_return: the value for no return within ``range_max`` (REP 117: ``+inf``).
+    :param table: :func:`step_table` of ``grid`` and ``method``, to build it once per map.
+    :returns: ``(R, B)`` ranges (m).
+    """
+    p = np.atleast_2d(np.asarray(poses, dtype=float))
+    a = np.asarray(angles, dtype=float).reshape(-1)
+    phi = p[:, 2, None] + a[None, :]
+    dist = np.full(phi.shape, np.inf)
+    if grid is not None:
+        o = grid.to_cells(p[:, :2])
+        g = grid.to_grid_angle(phi)
+        dirs = np.stack([np.cos(g), np.sin(g)], axis=-1).reshape(-1, 2)
+        origins = np.repeat(o, a.size, axis=0)
+        cells = grid_distances(grid, origins, dirs, range_max / grid.resolution, method, table)
+        dist = cells.reshape(phi.shape) * grid.resolution
+    if centres is not None:
+        dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        dist = np.minimum(dist, disc_distances(p[:, :2], dirs, centres, radii, own))
+    out = np.where(dist > range_max, no_return, dist)
+    return np.where(dist < range_min, -np.inf, out)

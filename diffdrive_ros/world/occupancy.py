@@ -1,0 +1,64 @@
+"""
+``nav_msgs/OccupancyGrid`` fields to a :class:`~diffdrive_ros.core.grid.Grid` and back.
+
+ROS-free: a node passes the message's fields (``data``, ``info.width``, ``info.height``,
+``info.resolution`` and the origin as ``x, y, yaw``, the yaw from
+:func:`diffdrive_ros.core.geometry.quaternion_to_yaw`), so a map from a real map_server's
+``map`` topic becomes the same grid as a map file would. A malformed message raises
+:class:`OccupancyError` naming the field; the node warns and keeps its last good map.
+"""
+
+import math
+from typing import Any, Sequence
+
+from diffdrive_ros.core.grid import Grid, OCCUPIED_AT
+import numpy as np
+
+
+class OccupancyError(ValueError):
+    """A received OccupancyGrid that cannot be used; the message names the field."""
+
+
+def grid_from_occupancy(data: Any, width: int, height: int, resolution: float,
+                        origin: Sequence[float], *, occupied_at: int = OCCUPIED_AT,
+                        unknown_occupied: bool = False) -> Grid:
+    """
+    Build a grid from an OccupancyGrid's fields (row-major ``data``, row 0 at the lowest y).
+
+    :param data: the ``data`` field: int8 values (a list, ``array('b')``, bytes or an array).
+    :param width: ``info.width`` (cells).
+    :param height: ``info.height`` (cells).
+    :param resolution: ``info.resolution`` (m).
+    :param origin: ``(x, y, yaw)`` of ``info.origin``.
+    :param occupied_at: values at or above this block (see :mod:`diffdrive_ros.core.grid`).
+    :param unknown_occupied: make unknown cells occupied.
+    :returns: the grid.
+    :raises OccupancyError: on an empty map, ``len(data) != width * height``, a resolution
+        that is not > 0 or an origin that is not finite.
+    """
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        values = np.frombuffer(data, dtype=np.int8)
+    else:
+        values = np.asarray(data).astype(np.int8, copy=False).reshape(-1)
+    if width <= 0 or height <= 0:
+        raise OccupancyError(f'OccupancyGrid info.width x info.height is {width} x {height}: '
+                             'the map is empty')
+    if values.size != width * height:
+        raise OccupancyError(f'OccupancyGrid data has {values.size} values, but info.width x '
+                             f'info.height = {width} x {height} = {width * height}')
+    if not (math.isfinite(resolution) and resolution > 0.0):
+        raise OccupancyError(f'OccupancyGrid info.resolution must be > 0, not {resolution!r}')
+    if len(origin) != 3 or not all(math.isfinite(float(c)) for c in origin):
+        raise OccupancyError(f'OccupancyGrid info.origin must be finite, not {origin!r}')
+    return Grid(values.reshape(height, width), resolution, origin, occupied_at=occupied_at,
+                unknown_occupied=unknown_occupied)
+
+
+def occupancy_data(grid: Grid) -> np.ndarray:
+    """
+    The ``data`` field of the OccupancyGrid that carries ``grid``: its values, row-major.
+
+    :param grid: the grid.
+    :returns: flat ``int8`` values (``info.width = grid.width``, ``info.height = grid.height``).
+    """
+    return grid.values.reshape(-1)
