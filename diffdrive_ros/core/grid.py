@@ -26,7 +26,8 @@ Euclidean distance transform of cell centres to the occupied mask dilated by one
 ``sqrt(max(|a| - 1, 0)^2 + max(|b| - 1, 0)^2)`` apart, which is the centre distance to the
 nearest cell of the dilated square), floored and capped at :data:`FIELD_CAP` cells, so it fits
 a ``uint8``. Memory: one byte per cell each for ``values``, ``occupied`` and the field, plus a
-transient of about ``12 * width * ROW_BLOCK`` bytes while the field is built.
+transient of ``3 * width * height`` bytes (dilated mask, column distances) plus about
+``16 * ROW_BLOCK * max(width, height)`` while the field is built.
 """
 
 import math
@@ -185,16 +186,18 @@ def _dilate8(mask: np.ndarray) -> np.ndarray:
 
 def _column_distance(mask: np.ndarray, cap: int) -> np.ndarray:
     """Distance in cells, along each column, to the nearest True cell, capped at ``cap``."""
-    h = mask.shape[0]
+    h, w = mask.shape
     rows = np.arange(h, dtype=np.int32)[:, None]
     far = np.int32(h + cap + 1)
-    last = np.where(mask, rows, -far)
-    np.maximum.accumulate(last, axis=0, out=last)
-    nxt = np.where(mask, rows, far + h)[::-1]
-    np.minimum.accumulate(nxt, axis=0, out=nxt)
-    nxt = nxt[::-1]
-    g = np.minimum(rows - last, nxt - rows)
-    return np.minimum(g, cap).astype(np.int16)
+    out = np.empty((h, w), dtype=np.int16)
+    for c0 in range(0, w, ROW_BLOCK):  # column blocks bound the int32 transients
+        m = mask[:, c0:c0 + ROW_BLOCK]
+        last = np.where(m, rows, -far)
+        np.maximum.accumulate(last, axis=0, out=last)
+        nxt = np.where(m, rows, far + h)[::-1]
+        nxt = np.minimum.accumulate(nxt, axis=0)[::-1]
+        out[:, c0:c0 + ROW_BLOCK] = np.minimum(np.minimum(rows - last, nxt - rows), cap)
+    return out
 
 
 def free_field(occupied: np.ndarray, cap: int = FIELD_CAP) -> np.ndarray:
@@ -207,22 +210,22 @@ def free_field(occupied: np.ndarray, cap: int = FIELD_CAP) -> np.ndarray:
     :data:`ROW_BLOCK` to bound the transient memory.
 
     :param occupied: boolean ``(height, width)`` mask.
-    :param cap: the largest distance kept (cells), <= 255.
+    :param cap: the largest distance kept (cells), <= 126 (int16 arithmetic).
     :returns: ``uint8`` ``(height, width)``: ``floor`` of the distance, at most ``cap``.
     """
-    if not 0 < cap <= 255:
-        raise ValueError(f'cap must be in 1..255, not {cap}')
+    if not 0 < cap <= 126:
+        raise ValueError(f'cap must be in 1..126, not {cap}')
     dil = _dilate8(np.asarray(occupied, dtype=bool))
     g = _column_distance(dil, cap + 1)
     h, w = g.shape
     out = np.empty((h, w), dtype=np.uint8)
-    big = np.int32((cap + 1) ** 2)
+    big = np.int16((cap + 1) ** 2)  # (cap + 1)^2 + cap^2 < 2^15: int16 is enough
     for r0 in range(0, h, ROW_BLOCK):
-        gb = g[r0:r0 + ROW_BLOCK].astype(np.int32)
+        gb = g[r0:r0 + ROW_BLOCK]
         g2 = gb * gb
         d2 = np.minimum(g2, big)
         for k in range(1, min(cap, w - 1) + 1):
-            k2 = np.int32(k * k)
+            k2 = np.int16(k * k)
             np.minimum(d2[:, k:], g2[:, :-k] + k2, out=d2[:, k:])
             np.minimum(d2[:, :-k], g2[:, k:] + k2, out=d2[:, :-k])
         d = np.floor(np.sqrt(d2.astype(np.float64)) + 1e-9)

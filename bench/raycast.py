@@ -1,0 +1,171 @@
+"""
+Ray casting on the warehouse map: which algorithm the scan uses, measured.
+
+Casts 360 beams to ``range_max`` 12 m from robots at random free poses of ``maps/warehouse.yaml``
+(0.05 m cells) with:
+
+- ``loopback``: a per-beam Python caster as nav2_loopback_sim's (a line iterator per beam,
+  a hit at value >= 60, the range as the cell-index distance), on a few robots only;
+- ``traverse``: :func:`diffdrive_ros.core.raycast.grid_distances`, Amanatides-Woo one cell per
+  step, all rays at once (exact);
+- ``march``: the same with free-field jumps (RangeLibc's ray marching with an exact finish);
+- ``march (scipy field)``: the same marching on a field from ``scipy.ndimage``'s Euclidean
+  distance transform, if scipy is installed (it only changes how the field is built).
+
+It prints rays/s per method (best of ``--repeat``), how far each method's ranges are from the
+exact traversal's, the free-field build time and memory on a 4000 x 4000-cell map, and the load
+average before and after (``os.getloadavg``), since the machine may be shared.
+"""
+
+import argparse
+import math
+import os
+from pathlib import Path
+import sys
+import time
+from typing import Callable, List, Optional, Sequence
+
+from diffdrive_ros.core.grid import clearance, free_field, Grid
+from diffdrive_ros.core.raycast import beam_angles, cast, step_table
+from diffdrive_ros.world.mapfile import load_map
+import numpy as np
+
+MAP = Path(__file__).resolve().parents[1] / 'maps' / 'warehouse.yaml'
+
+
+def random_free_poses(grid: Grid, n: int, radius: float, seed: int) -> np.ndarray:
+    """Poses whose disc of ``radius`` is clear, uniform over the grid's rectangle."""
+    rng = np.random.default_rng(seed)
+    out: List[np.ndarray] = []
+    while sum(len(p) for p in out) < n:
+        cells = rng.uniform([0, 0], [grid.width, grid.height], size=(4 * n, 2))
+        xy = grid.to_map(cells)
+        ok = (clearance(grid, xy, radius) > 0.0) & (grid.values[
+            cells[:, 1].astype(int), cells[:, 0].astype(int)] == 0)
+        theta = rng.uniform(-math.pi, math.pi, ok.sum())
+        out.append(np.column_stack([xy[ok], theta]))
+    return np.concatenate(out)[:n]
+
+
+def loopback_scan(grid: Grid, pose: Sequence[float], angles: np.ndarray,
+                  range_max: float) -> np.ndarray:
+    """One scan as nav2_loopback_sim computes it: a Python loop per beam, per cell."""
+    res, (ox, oy, _) = grid.resolution, grid.origin
+    w, h = grid.width, grid.height
+    data = grid.values.reshape(-1).tolist()
+    x0, y0, theta = pose
+    mx0, my0 = int(math.floor((x0 - ox) / res)), int(math.floor((y0 - oy) / res))
+    out = np.full(angles.size, np.inf)
+    for k, a in enumerate(angles):
+        x1 = x0 + range_max * math.cos(theta + a)
+        y1 = y0 + range_max * math.sin(theta + a)
+        mx1, my1 = int(math.floor((x1 - ox) / res)), int(math.floor((y1 - oy) / res))
+        dx, dy = mx1 - mx0, my1 - my0
+        steps = max(abs(dx), abs(dy)) * 2  # the line iterator's half-cell step
+        for s in range(steps + 1):
+            mx = int(mx0 + dx * s / steps) if steps else mx0
+            my = int(my0 + dy * s / steps) if steps else my0
+            if not (0 < mx < w and 0 < my < h):
+                break
+            if data[my * w + mx] >= 60:
+                out[k] = math.hypot(mx - mx0, my - my0) * res
+                break
+    return out
+
+
+def best_time(fn: Callable[[], object], repeat: int) -> float:
+    """The fastest of ``repeat`` runs (s)."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def scipy_field(occupied: np.ndarray, cap: int = 64) -> Optional[np.ndarray]:
+    """The free field from scipy's exact EDT, or None without scipy."""
+    try:
+        from scipy import ndimage
+    except ImportError:
+        return None
+    dil = ndimage.binary_dilation(occupied, structure=np.ones((3, 3), bool))
+    d = ndimage.distance_transform_edt(~dil)
+    return np.minimum(np.floor(d + 1e-9), cap).astype(np.uint8)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the bench; returns the exit code."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('--robots', type=int, default=100)
+    parser.add_argument('--beams', type=int, default=360)
+    parser.add_argument('--range-max', type=float, default=12.0)
+    parser.add_argument('--repeat', type=int, default=3)
+    parser.add_argument('--loopback-robots', type=int, default=3)
+    parser.add_argument('--big', type=int, default=4000, help='edge of the memory test map')
+    args = parser.parse_args(argv)
+    load0 = os.getloadavg()
+    grid = load_map(MAP)
+    inc = 2.0 * math.pi / args.beams
+    angles = beam_angles(-math.pi, math.pi - inc, inc)
+    poses = random_free_poses(grid, args.robots, 0.2, seed=1)
+    rays = poses.shape[0] * angles.size
+    print(f'map {MAP.name}: {grid.width} x {grid.height} cells at {grid.resolution} m; '
+          f'{poses.shape[0]} robots x {angles.size} beams = {rays} rays, '
+          f'range_max {args.range_max} m')
+    print(f'load average before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} '
+          f'({os.cpu_count()} CPUs)')
+    t0 = time.perf_counter()
+    tables = {m: step_table(grid, m) for m in ('traverse', 'march')}
+    print(f'free field + step tables: {time.perf_counter() - t0:.3f} s')
+    exact = cast(grid, poses, angles, args.range_max, method='traverse',
+                 table=tables['traverse'])
+    rows = []
+    for name, method, table in (('traverse', 'traverse', tables['traverse']),
+                                ('march', 'march', tables['march'])):
+        dt = best_time(lambda: cast(grid, poses, angles, args.range_max, method=method,
+                                    table=table), args.repeat)
+        r = cast(grid, poses, angles, args.range_max, method=method, table=table)
+        rows.append((name, rays / dt, _max_diff(r, exact)))
+    field = scipy_field(grid.occupied)
+    if field is None:
+        print('march (scipy field): scipy is not installed here; skipped')
+    else:
+        table = tables['march'].copy()
+        table[1:-1, 1:-1] = np.where(grid.occupied, 255, np.minimum(field, 253))
+        dt = best_time(lambda: cast(grid, poses, angles, args.range_max, method='march',
+                                    table=table), args.repeat)
+        r = cast(grid, poses, angles, args.range_max, method='march', table=table)
+        rows.append(('march (scipy field)', rays / dt, _max_diff(r, exact)))
+    lb = poses[:args.loopback_robots]
+    t0 = time.perf_counter()
+    lb_ranges = np.array([loopback_scan(grid, p, angles, args.range_max) for p in lb])
+    lb_rate = lb_ranges.size / (time.perf_counter() - t0)
+    rows.append(('loopback (per-beam Python)', lb_rate,
+                 _max_diff(lb_ranges, exact[:args.loopback_robots])))
+    print(f'{"method":28s} {"rays/s":>12s} {"x loopback":>11s} {"max |range - exact| m":>22s}')
+    for name, rate, diff in rows:
+        print(f'{name:28s} {rate:12.0f} {rate / lb_rate:11.1f} {diff:22.3g}')
+    big = np.zeros((args.big, args.big), dtype=bool)
+    big[::80, :] = True
+    big[:, ::120] = True
+    t0 = time.perf_counter()
+    f = free_field(big)
+    dt = time.perf_counter() - t0
+    print(f'free field of a {args.big} x {args.big} map: {dt:.2f} s, {f.nbytes / 2**20:.1f} MiB '
+          f'(values + mask + field: 3 bytes per cell = {3 * big.size / 2**20:.1f} MiB; the '
+          f'step table adds {(args.big + 2) ** 2 / 2**20:.1f} MiB)')
+    load1 = os.getloadavg()
+    print(f'load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}')
+    return 0
+
+
+def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
+    both = np.isfinite(a) & np.isfinite(b)
+    if not np.array_equal(np.isfinite(a), np.isfinite(b)):
+        return float('inf')
+    return float(np.max(np.abs(a[both] - b[both]), initial=0.0))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
