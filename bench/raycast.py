@@ -23,6 +23,7 @@ import os
 from pathlib import Path
 import sys
 import time
+import tracemalloc
 from typing import Callable, List, Optional, Sequence
 
 from diffdrive_ros.core.grid import clearance, free_field, Grid
@@ -144,26 +145,30 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rows.append(('loopback (per-beam Python)', lb_rate,
                  _max_diff(lb_ranges, exact[:args.loopback_robots])))
     print(f'{"method":28s} {"rays/s":>12s} {"x loopback":>11s} {"max |range - exact| m":>22s}')
+    print('(the error column compares beams where both have a return)')
     for name, rate, diff in rows:
         print(f'{name:28s} {rate:12.0f} {rate / lb_rate:11.1f} {diff:22.3g}')
     big = np.zeros((args.big, args.big), dtype=bool)
     big[::80, :] = True
     big[:, ::120] = True
+    tracemalloc.start()
     t0 = time.perf_counter()
     f = free_field(big)
     dt = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
     print(f'free field of a {args.big} x {args.big} map: {dt:.2f} s, {f.nbytes / 2**20:.1f} MiB '
-          f'(values + mask + field: 3 bytes per cell = {3 * big.size / 2**20:.1f} MiB; the '
-          f'step table adds {(args.big + 2) ** 2 / 2**20:.1f} MiB)')
+          f'kept, peak while building {peak / 2**20:.1f} MiB (values + mask + field: 3 bytes '
+          f'per cell = {3 * big.size / 2**20:.1f} MiB; the step table adds '
+          f'{(args.big + 2) ** 2 / 2**20:.1f} MiB)')
     load1 = os.getloadavg()
     print(f'load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}')
     return 0
 
 
 def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """The largest difference where both have a return (loopback also drops map-edge rays)."""
     both = np.isfinite(a) & np.isfinite(b)
-    if not np.array_equal(np.isfinite(a), np.isfinite(b)):
-        return float('inf')
     return float(np.max(np.abs(a[both] - b[both]), initial=0.0))
 
 

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .geometry import wrap_angle
-from .grid import clearance, Grid
+from .grid import Grid, square_distance
 
 TOLERANCE = 1e-9
 BACKOFF = 1e-6
@@ -94,6 +94,9 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     """
     The share of each chord a disc can travel before it touches an occupied cell.
 
+    A disc that already overlaps a cell at the start (deeper than :data:`TOLERANCE`) gets 0
+    if the end is nearer to the cells than the start, else ``+inf`` (it may leave).
+
     :param grid: the grid.
     :param start: ``(R, 2)`` start centres in ``map`` (m).
     :param end: ``(R, 2)`` proposed end centres (m).
@@ -133,33 +136,48 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
         first = np.minimum(first, _first_entry(c_in, c_out, lm, eps))
     best = np.full(moving.size, np.inf)
     np.minimum.at(best, m, first)
+    # already overlapping at the start (placed there): leave, but do not go deeper
+    near0 = np.full(moving.size, np.inf)
+    np.minimum.at(near0, m, square_distance(ax, ay, i, j))
+    deep = near0 < r - eps
+    if deep.any():
+        near1 = np.full(moving.size, np.inf)
+        np.minimum.at(near1, m, square_distance(ax + dx, ay + dy, i, j))
+        best = np.where(deep, np.where(near1 < near0, 0.0, np.inf), best)
     out[moving] = best
     return out
 
 
 def pair_entry(start: np.ndarray, end: np.ndarray,
-               radius: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+               radius: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    For every pair of discs moving on one clock, the first ``s`` at which they touch.
+    For the pairs of discs that can meet in this step, the first ``s`` at which they touch.
+
+    Pairs farther apart than their radii plus both step lengths are left out. A pair that
+    already overlaps (deeper than :data:`TOLERANCE`) gets 0 if it would come closer, else
+    ``+inf``.
 
     :param start: ``(R, 2)`` start centres (m).
     :param end: ``(R, 2)`` proposed end centres (m).
     :param radius: ``(R,)`` radii (m).
-    :returns: ``(R, R)`` contact ``s`` (``+inf``: none; the diagonal is ``+inf``), and
-        ``(R, R)`` whether the pair already overlaps at the start by more than the tolerance.
+    :returns: pair indices ``i < j`` and each pair's contact ``s`` (``+inf``: none).
     """
     d = end - start
-    ax = start[:, 0, None] - start[None, :, 0]
-    ay = start[:, 1, None] - start[None, :, 1]
-    dx = d[:, 0, None] - d[None, :, 0]
-    dy = d[:, 1, None] - d[None, :, 1]
-    rr = radius[:, None] + radius[None, :]
+    step = np.hypot(d[:, 0], d[:, 1])
+    gap = np.hypot(start[:, 0, None] - start[None, :, 0], start[:, 1, None] - start[None, :, 1])
+    reach = radius[:, None] + radius[None, :] + step[:, None] + step[None, :] + TOLERANCE
+    i, j = np.nonzero(np.triu(gap < reach, 1))
+    ax, ay = start[i, 0] - start[j, 0], start[i, 1] - start[j, 1]
+    dx, dy = d[i, 0] - d[j, 0], d[i, 1] - d[j, 1]
+    rr = radius[i] + radius[j]
     s_in, s_out = _circle(ax, ay, dx, dy, rr)
     s = _first_entry(s_in, s_out, np.hypot(dx, dy), TOLERANCE)
-    overlap = np.hypot(ax, ay) < rr - TOLERANCE
-    np.fill_diagonal(s, np.inf)
-    np.fill_diagonal(overlap, False)
-    return s, overlap
+    g0 = gap[i, j]
+    deep = g0 < rr - TOLERANCE
+    if deep.any():
+        closer = np.hypot(ax + dx, ay + dy) < g0
+        s = np.where(deep, np.where(closer, 0.0, np.inf), s)
+    return i, j, s
 
 
 def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: ArrayLike, *,
@@ -179,47 +197,40 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     n = p0.shape[0]
     r = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).copy()
     a, b = p0[:, :2], p1[:, :2]
-    length = np.hypot(*(b - a).T)
+    length = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
     s = np.ones(n)
     if grid is not None:
         s = np.minimum(s, map_entry(grid, a, b, r))
-        deep = clearance(grid, a, r, reach=0.0) < -TOLERANCE
-        if deep.any():  # placed in an obstacle: any motion that does not deepen it
-            worse = clearance(grid, b[deep], r[deep], reach=0.0) < clearance(
-                grid, a[deep], r[deep], reach=0.0)
-            s[deep] = np.where(worse, 0.0, 1.0)
-    pair_s = overlap = None
+    pairs = None
     if each_other and n > 1:
-        pair_s, overlap = pair_entry(a, b, r)
-        if overlap.any():  # already overlapping: only motions that do not bring them closer
-            gap0 = np.hypot(*(a[:, None, :] - a[None, :, :]).transpose(2, 0, 1))
-            gap1 = np.hypot(*(b[:, None, :] - b[None, :, :]).transpose(2, 0, 1))
-            pair_s = np.where(overlap, np.where(gap1 < gap0, 0.0, np.inf), pair_s)
-        s = np.minimum(s, pair_s.min(axis=1))
+        pairs = pair_entry(a, b, r)
+        i, j, s_ij = pairs
+        np.minimum.at(s, i, s_ij)
+        np.minimum.at(s, j, s_ij)
     with np.errstate(divide='ignore', invalid='ignore'):
         backed = np.maximum(s - BACKOFF / length, 0.0)
     s = np.where(s < 1.0, backed, 1.0)
     s = np.where(length > 0.0, s, 1.0)
-    if each_other and n > 1:
-        s = _settle(a, b, r, s, overlap)
+    if pairs is not None and pairs[0].size:
+        s = _settle(a, b, r, s, pairs[0], pairs[1])
     xy = a + s[:, None] * (b - a)
     theta = p0[:, 2] + s * wrap_angle(p1[:, 2] - p0[:, 2])
     poses = np.where((s == 1.0)[:, None], p1, np.column_stack([xy, theta]))
     return Motion(poses=poses, fraction=s, contact=(s < 1.0) & (length > 0.0))
 
 
-def _settle(a: np.ndarray, b: np.ndarray, r: np.ndarray, s: np.ndarray,
-            overlap: np.ndarray) -> np.ndarray:
+def _settle(a: np.ndarray, b: np.ndarray, r: np.ndarray, s: np.ndarray, i: np.ndarray,
+            j: np.ndarray) -> np.ndarray:
     """Send both robots of any pair that would overlap after the stops back to their start."""
     s = s.copy()
-    rr = r[:, None] + r[None, :]
-    gap0 = np.hypot(*(a[:, None, :] - a[None, :, :]).transpose(2, 0, 1))
+    rr = r[i] + r[j]
+    gap0 = np.hypot(a[i, 0] - a[j, 0], a[i, 1] - a[j, 1])
     for _ in range(a.shape[0] + 1):
         xy = a + s[:, None] * (b - a)
-        gap = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
-        bad = (gap < rr - TOLERANCE) & ~(overlap & (gap >= gap0))
-        np.fill_diagonal(bad, False)
+        gap = np.hypot(xy[i, 0] - xy[j, 0], xy[i, 1] - xy[j, 1])
+        bad = (gap < rr - TOLERANCE) & (gap < gap0)
         if not bad.any():
             break
-        s[bad.any(axis=1)] = 0.0
+        s[i[bad]] = 0.0
+        s[j[bad]] = 0.0
     return s

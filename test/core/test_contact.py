@@ -1,0 +1,153 @@
+"""Disc robots stopping at contact (diffdrive_ros.core.contact), against closed forms."""
+
+import math
+
+from diffdrive_ros.core.contact import BACKOFF, map_entry, move_discs
+from diffdrive_ros.core.grid import clearance, Grid
+from diffdrive_ros.core.integrators import exact
+import numpy as np
+import pytest
+
+RES = 0.05
+R = 0.2
+
+
+def room(origin=(-2.5, -2.0, 0.0)) -> Grid:
+    """The room of maps/room.yaml: free inside [-2.45, 2.45] x [-1.95, 1.95]."""
+    values = np.zeros((80, 100), dtype=np.int8)
+    values[0, :] = values[-1, :] = 100
+    values[:, 0] = values[:, -1] = 100
+    return Grid(values, RES, origin)
+
+
+def test_head_on_stop_is_exact_to_a_micrometre() -> None:
+    """Driving at the +x wall (inner face 2.45): the centre stops at 2.25, clearance >= 0."""
+    g = room()
+    m = move_discs(g, [[2.1, 0.3, 0.0]], [[2.4, 0.3, 0.0]], R)
+    assert m.contact.tolist() == [True]
+    assert m.poses[0, 0] == pytest.approx(2.25, abs=1e-3)
+    gap = clearance(g, m.poses[:, :2], R)[0]
+    assert 0.0 <= gap <= BACKOFF + 1e-12
+    assert m.fraction[0] == pytest.approx(0.5, abs=1e-5)
+
+
+def test_oblique_and_corner_stops() -> None:
+    """At 30 degrees into the wall, and diagonally into the corner (2.25, 1.75)."""
+    g = room()
+    c, s = math.cos(math.pi / 6), math.sin(math.pi / 6)
+    start = np.array([2.0, 0.0])
+    m = move_discs(g, [[*start, 0.0]], [[*(start + 0.5 * np.array([c, s])), 0.0]], R)
+    # the centre meets x = 2.25 after 0.25 / cos 30 along the chord
+    np.testing.assert_allclose(m.poses[0, :2], start + 0.25 / c * np.array([c, s]), atol=1e-5)
+    m = move_discs(g, [[2.0, 1.5, 0.0]], [[2.5, 2.0, 0.0]], R)
+    np.testing.assert_allclose(m.poses[0, :2], [2.25, 1.75], atol=1e-5)
+    assert clearance(g, m.poses[:, :2], R)[0] >= 0.0
+
+
+def test_a_wall_corner_cell_is_rounded() -> None:
+    """A lone cell: a disc passing its corner diagonally stops at distance R from the corner."""
+    values = np.zeros((40, 40), dtype=np.int8)
+    values[20, 20] = 100  # the square [1.0, 1.05]^2
+    g = Grid(values, RES)
+    d = np.array([1.0, 1.0]) / math.sqrt(2)
+    start = np.array([1.0, 1.0]) - 0.5 * d
+    m = move_discs(g, [[*start, 0.0]], [[*(start + 0.45 * d), 0.0]], R)
+    assert np.hypot(*(m.poses[0, :2] - [1.0, 1.0])) == pytest.approx(R, abs=1e-5)
+
+
+def test_turning_in_place_sliding_and_backing_out_stay_free() -> None:
+    """At contact: a turn, a slide along the wall and a retreat are all taken in full."""
+    g = room()
+    at = move_discs(g, [[2.1, 0.0, 0.0]], [[2.4, 0.0, 0.0]], R).poses
+    for end in ([at[0, 0], at[0, 1], 2.0],  # turn in place
+                [at[0, 0], at[0, 1] + 0.3, 1.0],  # slide along the wall
+                [at[0, 0] - 0.3, at[0, 1], 0.0]):  # back out
+        m = move_discs(g, at, [end], R)
+        assert m.fraction.tolist() == [1.0] and m.contact.tolist() == [False]
+        np.testing.assert_array_equal(m.poses[0], end)
+    pushed = move_discs(g, at, [[at[0, 0] + 0.1, at[0, 1], 0.0]], R)
+    assert pushed.contact.tolist() == [True] and pushed.poses[0, 0] <= at[0, 0]
+
+
+def test_free_steps_keep_the_integrators_pose_bit_for_bit() -> None:
+    """A step that touches nothing returns the integrator's end pose unchanged."""
+    start = np.array([[0.0, 0.0, 0.3], [1.0, 1.0, -2.0]])
+    end = exact(start, np.array([0.5, 0.2]), np.array([1.0, -0.4]), 0.02)
+    m = move_discs(room(), start, end, R)
+    np.testing.assert_array_equal(m.poses, end)
+    assert m.contact.tolist() == [False, False]
+
+
+def test_two_discs_head_on_stop_at_touching() -> None:
+    """Two discs closing at equal speed meet in the middle, 2 R apart."""
+    m = move_discs(None, [[0.0, 0.0, 0.0], [1.0, 0.0, math.pi]],
+                   [[0.5, 0.0, 0.0], [0.5, 0.0, math.pi]], R)
+    assert m.contact.tolist() == [True, True]
+    np.testing.assert_allclose(m.poses[:, 0], [0.5 - R, 0.5 + R], atol=1e-5)
+    assert m.poses[1, 0] - m.poses[0, 0] >= 2 * R
+
+
+def test_a_disc_driving_into_a_standing_one() -> None:
+    """The mover stops at contact; the standing robot is not in contact (it did not move)."""
+    m = move_discs(None, [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]],
+                   [[0.9, 0.0, 0.0], [1.0, 0.0, 0.0]], [0.2, 0.3])
+    assert m.contact.tolist() == [True, False]
+    assert m.poses[0, 0] == pytest.approx(0.5, abs=1e-5)
+    m = move_discs(None, [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]],
+                   [[0.9, 0.0, 0.0], [1.0, 0.0, 0.0]], [0.2, 0.3], each_other=False)
+    assert m.contact.tolist() == [False, False]
+
+
+def test_a_chain_never_overlaps() -> None:
+    """Three discs pushed together: after the stops no pair overlaps."""
+    start = np.array([[0.0, 0.0, 0.0], [0.45, 0.0, 0.0], [0.9, 0.0, 0.0]])
+    end = start + [[0.3, 0.0, 0.0], [0.0, 0.0, 0.0], [-0.3, 0.0, 0.0]]
+    m = move_discs(None, start, end, R)
+    gaps = np.diff(m.poses[:, 0])
+    assert np.all(gaps >= 2 * R - 1e-9)
+
+
+def test_a_body_placed_in_a_wall_may_leave_but_not_go_deeper() -> None:
+    """Overlap already at the start: moving out is free, moving deeper is refused."""
+    g = room()
+    inside = [[2.35, 0.0, 0.0]]  # 0.1 m into the +x wall
+    assert move_discs(g, inside, [[2.2, 0.0, 0.0]], R).fraction.tolist() == [1.0]
+    m = move_discs(g, inside, [[2.4, 0.0, 0.0]], R)
+    assert m.fraction.tolist() == [0.0] and m.poses[0, 0] == 2.35
+
+
+def test_map_entry_is_infinite_for_free_chords() -> None:
+    """No contact ahead: +inf, and a standing robot never touches."""
+    s = map_entry(room(), np.array([[0.0, 0.0], [1.0, 1.0]]),
+                  np.array([[0.1, 0.0], [1.0, 1.0]]), np.array([R, R]))
+    assert s.tolist() == [math.inf, math.inf]
+
+
+def test_fifty_robots_driving_at_random_never_overlap() -> None:
+    """50 discs in a map with racks, random commands at 10 Hz: clearance >= -1e-9 throughout."""
+    rng = np.random.default_rng(11)
+    values = np.zeros((200, 300), dtype=np.int8)
+    values[0, :] = values[-1, :] = values[:, 0] = values[:, -1] = 100
+    for y in (40, 80, 120, 160):
+        values[y:y + 10, 30:140] = 100
+        values[y:y + 10, 170:280] = 100
+    g = Grid(values, RES, (0.0, 0.0, 0.0))
+    poses = []
+    while len(poses) < 50:
+        p = np.array([rng.uniform(0.3, 14.7), rng.uniform(0.3, 9.7), rng.uniform(-3, 3)])
+        if clearance(g, p[None, :2], R)[0] > 0 and all(
+                math.hypot(*(p[:2] - q[:2])) > 2 * R for q in poses):
+            poses.append(p)
+    pose = np.array(poses)
+    contacts = 0
+    for _ in range(400):
+        v = rng.uniform(-0.5, 1.5, 50)
+        w = rng.uniform(-2.0, 2.0, 50)
+        m = move_discs(g, pose, exact(pose, v, w, 0.1), R)
+        pose = m.poses
+        contacts += int(m.contact.sum())
+        assert np.all(clearance(g, pose[:, :2], R, reach=RES) >= -1e-9)
+        d = np.hypot(*(pose[:, None, :2] - pose[None, :, :2]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        assert d.min() >= 2 * R - 1e-9
+    assert contacts > 0

@@ -1,0 +1,210 @@
+"""Exact ray casting (diffdrive_ros.core.raycast) against closed forms and a brute-force marcher."""
+
+import math
+
+from diffdrive_ros.core.grid import Grid
+from diffdrive_ros.core.raycast import (beam_angles, cast, disc_distances, grid_distances,
+                                        METHODS, sensor_poses, step_table)
+import numpy as np
+import pytest
+
+RES = 0.05
+HALF_W, HALF_H = 2.45, 1.95  # the free interior of the room, about map's origin
+
+
+def room(origin=(-2.5, -2.0, 0.0)) -> Grid:
+    """The room of maps/room.yaml: 100 x 80 cells, a one-cell wall on the border."""
+    values = np.zeros((80, 100), dtype=np.int8)
+    values[0, :] = values[-1, :] = 100
+    values[:, 0] = values[:, -1] = 100
+    return Grid(values, RES, origin)
+
+
+def room_closed_form(x: float, y: float, phi: np.ndarray) -> np.ndarray:
+    """Distance from (x, y) inside the room to its walls along each angle (phi in map)."""
+    c, s = np.cos(phi), np.sin(phi)
+    with np.errstate(divide='ignore'):
+        tx = np.where(c > 0, (HALF_W - x) / c, np.where(c < 0, (-HALF_W - x) / c, np.inf))
+        ty = np.where(s > 0, (HALF_H - y) / s, np.where(s < 0, (-HALF_H - y) / s, np.inf))
+    return np.minimum(tx, ty)
+
+
+FULL = beam_angles(-math.pi, math.pi - 2 * math.pi / 360, 2 * math.pi / 360)
+
+
+@pytest.mark.parametrize('method', METHODS)
+def test_centre_beams_hit_at_half_width_and_half_height(method: str) -> None:
+    """From the centre: +x and -x at exactly 2.45 m, +y and -y at 1.95 m."""
+    r = cast(room(), [[0.0, 0.0, 0.0]], [0.0, math.pi, math.pi / 2, -math.pi / 2], 12.0,
+             method=method)
+    np.testing.assert_allclose(r[0], [HALF_W, HALF_W, HALF_H, HALF_H], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize('method', METHODS)
+def test_oblique_beams_are_d_over_cos(method: str) -> None:
+    """Every beam of a full scan, from the centre and off-centre, equals d / cos(theta)."""
+    g = room()
+    for x, y, theta in ((0.0, 0.0, 0.0), (1.3, -0.7, 0.4), (-2.0, 1.5, -2.9)):
+        r = cast(g, [[x, y, theta]], FULL, 12.0, method=method)[0]
+        np.testing.assert_allclose(r, room_closed_form(x, y, theta + FULL), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize('yaw', [0.3, -1.2, math.pi / 2])
+def test_closed_form_holds_with_the_origin_yaw(yaw: float) -> None:
+    """The room turned by the origin's yaw: ranges measured in the turned frame are the same."""
+    g = room(origin=(1.0, -3.0, 0.0))
+    centre_cells = np.array([[50.0, 40.0]])
+    turned = Grid(g.values, RES, (1.0, -3.0, yaw))
+    centre = turned.to_map(centre_cells)[0]
+    r = cast(turned, [[centre[0], centre[1], yaw + 0.2]], FULL, 12.0)[0]
+    np.testing.assert_allclose(r, room_closed_form(0.0, 0.0, 0.2 + FULL), rtol=0, atol=1e-9)
+
+
+def test_range_max_and_range_min_follow_rep_117() -> None:
+    """Beyond range_max: +inf (or no_return); nearer than range_min: -inf."""
+    g = room()
+    r = cast(g, [[0.0, 0.0, 0.0]], [0.0, math.pi / 2], 2.0, 0.0)
+    assert r[0, 0] == math.inf and r[0, 1] == pytest.approx(HALF_H, abs=1e-9)
+    r = cast(g, [[0.0, 0.0, 0.0]], [0.0], 2.0, no_return=1.9)
+    assert r[0, 0] == 1.9
+    r = cast(g, [[2.4, 0.0, 0.0]], [0.0, math.pi], 12.0, 0.12)
+    assert r[0, 0] == -math.inf and r[0, 1] == pytest.approx(4.85, abs=1e-9)
+    r = cast(g, [[0.0, 0.0, 0.0]], [0.0], HALF_W)  # a return at exactly range_max counts
+    assert r[0, 0] == pytest.approx(HALF_W, abs=1e-12)
+
+
+def test_outside_the_map_and_leaving_it() -> None:
+    """A ray from outside enters and hits the outer wall face; a ray away from it gets +inf."""
+    g = room()
+    r = cast(g, [[-4.0, 0.0, 0.0]], [0.0, math.pi], 12.0)
+    np.testing.assert_allclose(r[0, 0], 1.5, atol=1e-9)  # the wall's outer face at x = -2.5
+    assert r[0, 1] == math.inf
+    open_values = np.zeros((10, 10), dtype=np.int8)
+    assert np.all(cast(Grid(open_values, RES), [[0.2, 0.2, 0.0]], FULL, 12.0) == math.inf)
+
+
+def test_inside_an_occupied_cell_is_a_zero_return() -> None:
+    """A sensor inside a wall cell sees 0, below any range_min: -inf."""
+    r = cast(room(), [[2.48, 0.0, 0.0]], [0.0, math.pi], 12.0, 0.0)
+    assert r[0].tolist() == [0.0, 0.0]
+    assert np.all(cast(room(), [[2.48, 0.0, 0.0]], [0.0], 12.0, 0.05) == -math.inf)
+
+
+def test_unknown_cells_return_nothing_unless_occupied() -> None:
+    """A row of -1 cells is seen through by default and is a wall with unknown_occupied."""
+    values = np.zeros((20, 20), dtype=np.int8)
+    values[:, 10] = -1
+    for flag, expected in ((False, math.inf), (True, 0.5 - 0.2)):
+        g = Grid(values, RES, unknown_occupied=flag)
+        assert cast(g, [[0.2, 0.5, 0.0]], [0.0], 12.0)[0, 0] == pytest.approx(expected, abs=1e-9)
+
+
+def test_corner_passes_hit_at_the_corner() -> None:
+    """A beam exactly through the shared corner of two diagonal wall cells stops there."""
+    values = np.zeros((10, 10), dtype=np.int8)
+    values[6, 5] = values[5, 6] = 100  # corner shared at (6, 6) cells
+    g = Grid(values, 1.0)
+    for method in METHODS:
+        r = cast(g, [[0.5, 0.5, math.pi / 4]], [0.0], 100.0, method=method)[0, 0]
+        assert r == pytest.approx(math.hypot(5.5, 5.5), abs=1e-9)
+
+
+def brute_force(g: Grid, pose, angle: float, range_max: float, step: float) -> float:
+    """The first sample, every ``step`` metres, inside an occupied cell (within one step)."""
+    t = np.arange(0.0, range_max + step, step)
+    phi = pose[2] + angle
+    pts = np.column_stack([pose[0] + t * math.cos(phi), pose[1] + t * math.sin(phi)])
+    occ = g.is_occupied(pts)
+    return float(t[np.argmax(occ)]) if occ.any() else math.inf
+
+
+def test_random_maps_agree_with_a_brute_force_marcher() -> None:
+    """Ranges on random maps (origin turned) are within one 1/100-cell step of a marcher."""
+    rng = np.random.default_rng(7)
+    for density in (0.01, 0.05, 0.2):
+        values = np.where(rng.random((60, 80)) < density, 100, 0).astype(np.int8)
+        g = Grid(values, RES, (-1.0, 0.5, 0.37))
+        poses = np.column_stack([rng.uniform(-1.5, 4.0, 6), rng.uniform(-1.0, 4.0, 6),
+                                 rng.uniform(-math.pi, math.pi, 6)])
+        angles = rng.uniform(-math.pi, math.pi, 40)
+        step = RES / 100
+        for method in METHODS:
+            r = cast(g, poses, angles, 3.0, method=method)
+            for i in range(poses.shape[0]):
+                for k in range(0, angles.size, 3):
+                    b = brute_force(g, poses[i], angles[k], 3.0, step)
+                    if math.isinf(b) or b > 3.0:
+                        assert r[i, k] == math.inf or r[i, k] > 3.0 - step
+                    else:
+                        assert b - step - 1e-9 <= r[i, k] <= b + 1e-9, (method, i, k)
+
+
+def test_marching_equals_traversal_bit_for_bit() -> None:
+    """The free-field jumps change the number of steps, not one range."""
+    rng = np.random.default_rng(8)
+    values = np.where(rng.random((120, 150)) < 0.01, 100, 0).astype(np.int8)
+    values[40:45, 20:120] = 100
+    g = Grid(values, RES, (0.0, 0.0, 0.0))
+    poses = np.column_stack([rng.uniform(0, 7.5, 30), rng.uniform(0, 6, 30),
+                             rng.uniform(-3, 3, 30)])
+    a = cast(g, poses, FULL, 12.0, method='march')
+    b = cast(g, poses, FULL, 12.0, method='traverse')
+    np.testing.assert_array_equal(a, b)
+
+
+def test_step_table_marks_hits_and_the_border() -> None:
+    """255 for occupied cells, 254 on the one-cell border, the field elsewhere."""
+    values = np.zeros((4, 5), dtype=np.int8)
+    values[1, 1] = 100
+    t = step_table(Grid(values, 1.0), 'march')
+    assert t.shape == (6, 7) and t[2, 2] == 255 and t[0, 0] == 254 and t[3, 3] == 0
+    assert t[4, 5] == 2  # cell (4, 3): sqrt((3 - 1)^2 + (2 - 1)^2) = 2.24 cells
+    with pytest.raises(ValueError, match='method'):
+        grid_distances(Grid(values, 1.0), np.zeros((1, 2)), np.ones((1, 2)), 1.0, 'cddt')
+
+
+def test_discs_closed_form_own_disc_and_tangent() -> None:
+    """A disc ahead at distance d with radius r is hit at d - r; the own disc is left out."""
+    centres = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, -2.0]])
+    r = cast(None, [[0.0, 0.0, 0.0]], [0.0, -math.pi / 2, math.pi / 2], 12.0,
+             centres=centres, radii=[0.2, 0.5, 0.3], own=[0])
+    np.testing.assert_allclose(r[0], [2.5, 1.7, math.inf], atol=1e-12)
+    # an oblique beam: |o + t u - c| = r solved by hand
+    phi = math.atan2(0.3, 3.0)
+    d = disc_distances(np.zeros((1, 2)), np.array([[[math.cos(phi), math.sin(phi)]]]),
+                       [[3.0, 0.0]], 0.5)
+    b = 3.0 * math.cos(phi)
+    assert d[0, 0] == pytest.approx(b - math.sqrt(b * b - (9.0 - 0.25)), abs=1e-12)
+    # a beam that grazes: tangent at y = 0.5 along x
+    assert cast(None, [[0.0, 0.5, 0.0]], [0.0], 12.0, centres=[[3.0, 0.0]],
+                radii=0.5)[0, 0] == pytest.approx(3.0, abs=1e-6)
+    assert cast(None, [[0.0, 0.5 + 1e-9, 0.0]], [0.0], 12.0, centres=[[3.0, 0.0]],
+                radii=0.5)[0, 0] == math.inf
+
+
+def test_a_fleet_sees_each_other_and_the_walls() -> None:
+    """Two robots face each other in the room; beyond them the wall."""
+    g = room()
+    bodies = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, math.pi]])
+    r = cast(g, bodies, [0.0, math.pi / 2], 12.0, centres=bodies[:, :2], radii=0.2,
+             own=[0, 1])
+    np.testing.assert_allclose(r, [[1.8, HALF_H], [1.8, HALF_H]], atol=1e-9)
+    r = cast(g, bodies[:1], [0.0], 12.0, centres=bodies[1:, :2], radii=0.2)
+    assert r[0, 0] == pytest.approx(1.8, abs=1e-9)
+
+
+def test_beam_angles_and_refusals() -> None:
+    """Beams from angle_min by the increment up to angle_max; bad configurations refused."""
+    np.testing.assert_allclose(beam_angles(-1.0, 1.0, 0.5), [-1.0, -0.5, 0.0, 0.5, 1.0])
+    assert beam_angles(0.0, 0.0, 0.1).tolist() == [0.0]
+    assert FULL.size == 360
+    with pytest.raises(ValueError, match='angle_max'):
+        beam_angles(1.0, 0.5, 0.1)
+    with pytest.raises(ValueError, match='angle_increment'):
+        beam_angles(0.0, 1.0, 0.0)
+
+
+def test_sensor_poses_from_a_mount() -> None:
+    """A mount 0.1 m ahead and turned by pi/2 on a body at (1, 2) heading +y."""
+    p = sensor_poses([[1.0, 2.0, math.pi / 2]], [0.1, 0.0, math.pi / 2])
+    np.testing.assert_allclose(p, [[1.0, 2.1, math.pi]], atol=1e-12)
