@@ -75,7 +75,7 @@ def loopback_scan(grid: Grid, pose: Sequence[float], angles: np.ndarray,
 
 
 def best_time(fn: Callable[[], object], repeat: int) -> float:
-    """The fastest of ``repeat`` runs (s)."""
+    """Return the fastest of ``repeat`` runs (s)."""
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -85,7 +85,7 @@ def best_time(fn: Callable[[], object], repeat: int) -> float:
 
 
 def scipy_field(occupied: np.ndarray, cap: int = 64) -> Optional[np.ndarray]:
-    """The free field from scipy's exact EDT, or None without scipy."""
+    """Build the free field from scipy's exact EDT (None without scipy)."""
     try:
         from scipy import ndimage
     except ImportError:
@@ -167,7 +167,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
-    """The largest difference where both have a return (loopback also drops map-edge rays)."""
+    """Return the largest difference where both have a return (loopback drops edge rays)."""
     both = np.isfinite(a) & np.isfinite(b)
     return float(np.max(np.abs(a[both] - b[both]), initial=0.0))
 

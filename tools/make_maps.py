@@ -34,7 +34,7 @@ def _fill(values: np.ndarray, origin: Sequence[float], x0: float, y0: float, x1:
 
 
 def room() -> np.ndarray:
-    """The room's values: 100 x 80 cells, a one-cell wall on the border, free inside."""
+    """Draw the room: 100 x 80 cells, a one-cell wall on the border, free inside."""
     values = np.zeros((80, 100), dtype=np.int8)
     values[0, :] = values[-1, :] = 100
     values[:, 0] = values[:, -1] = 100
@@ -46,7 +46,7 @@ WAREHOUSE_ORIGIN = (-0.5, -0.5, 0.0)
 
 
 def warehouse() -> np.ndarray:
-    """The warehouse's values: 620 x 420 cells (31 m x 21 m with the unknown margin)."""
+    """Draw the warehouse: 620 x 420 cells (31 m x 21 m with the unknown margin)."""
     o = WAREHOUSE_ORIGIN
     values = np.full((420, 620), -1, dtype=np.int8)
     _fill(values, o, 0.0, 0.0, 30.0, 20.0, 0)  # the hall, free
@@ -65,7 +65,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Write ``room.yaml/.pgm`` and ``warehouse.yaml/.pgm``; returns the exit code."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('--out', default=str(Path(__file__).resolve().parents[1] / 'maps'),
-                        help='directory for the maps (default: the repository\'s maps/)')
+                        help="directory for the maps (default: the repository's maps/)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

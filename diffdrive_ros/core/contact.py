@@ -82,7 +82,7 @@ def _circle(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray,
 
 def _first_entry(s_in: np.ndarray, s_out: np.ndarray, length: np.ndarray,
                  eps: float) -> np.ndarray:
-    """The first ``s`` in ``[0, 1]`` inside a piece, if the chord runs inside more than eps."""
+    """Return the first ``s`` in ``[0, 1]`` inside a piece, if the chord is inside > eps."""
     a = np.maximum(s_in, 0.0)
     b = np.minimum(s_out, 1.0)
     with np.errstate(invalid='ignore'):  # an empty piece of a still pair: -inf * 0
@@ -92,7 +92,7 @@ def _first_entry(s_in: np.ndarray, s_out: np.ndarray, length: np.ndarray,
 
 def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """
-    The share of each chord a disc can travel before it touches an occupied cell.
+    Return the share of each chord a disc can travel before it touches an occupied cell.
 
     A disc that already overlaps a cell at the start (deeper than :data:`TOLERANCE`) gets 0
     if the end is nearer to the cells than the start, else ``+inf`` (it may leave).
@@ -151,7 +151,7 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
 def pair_entry(start: np.ndarray, end: np.ndarray,
                radius: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    For the pairs of discs that can meet in this step, the first ``s`` at which they touch.
+    Find, for the pairs of discs that can meet in this step, the first ``s`` of contact.
 
     Pairs farther apart than their radii plus both step lengths are left out. A pair that
     already overlaps (deeper than :data:`TOLERANCE`) gets 0 if it would come closer, else

@@ -15,8 +15,8 @@ Which cells block (the ``occupied`` mask):
 - a known value ``>= occupied_at`` (default 60: ``nav2_loopback_sim`` counts a cell as a return
   when its value is at least 60; map_server's trinary mode writes 0, 100 or -1, so any
   threshold in ``1..100`` gives the same mask for a trinary map);
-- unknown cells (``-1``; any negative value counts as unknown) neither block nor return a beam, as in nav2_loopback_sim, unless
-  ``unknown_occupied`` is set;
+- unknown cells (``-1``; any negative value counts as unknown) neither block nor return a
+  beam, as in nav2_loopback_sim, unless ``unknown_occupied`` is set;
 - everything outside the grid is free.
 
 The *free field* is the lower bound, in whole cells, of the distance from any point of a cell
@@ -67,7 +67,8 @@ class Grid:
             raise ValueError(f'grid resolution must be > 0, not {resolution!r}')
         o = tuple(float(c) for c in origin)
         if len(o) != 3 or not all(math.isfinite(c) for c in o):
-            raise ValueError(f'grid origin must be three finite numbers [x, y, yaw], not {origin!r}')
+            raise ValueError(
+                f'grid origin must be three finite numbers [x, y, yaw], not {origin!r}')
         self.values = np.ascontiguousarray(v, dtype=np.int8)
         self.values.flags.writeable = False
         self.resolution = float(resolution)
@@ -155,7 +156,7 @@ class Grid:
     @property
     def free_field(self) -> np.ndarray:
         """
-        The free field (see the module), ``uint8`` cells, ``(height, width)``; built once.
+        Return the free field (see the module), ``uint8``, ``(height, width)``, built once.
 
         :returns: for each cell a lower bound, in whole cells, of its distance to occupancy.
         """

@@ -42,7 +42,7 @@ _DISC_CHUNK = 1 << 20
 
 def beam_angles(angle_min: float, angle_max: float, angle_increment: float) -> np.ndarray:
     """
-    The beam angles of a ``sensor_msgs/LaserScan``: ``angle_min + k * angle_increment``.
+    Return the beam angles of a ``sensor_msgs/LaserScan``: ``angle_min + k * increment``.
 
     Beams run while the angle stays at most ``angle_max`` (to 1e-9 of an increment), as the
     message defines them; for a full turn give ``angle_max = angle_min + 2 pi - increment``.
@@ -76,7 +76,7 @@ def sensor_poses(poses: ArrayLike, mount: ArrayLike = (0.0, 0.0, 0.0)) -> np.nda
 
 
 def _axis(o: np.ndarray, d: np.ndarray, size: int):
-    """Per axis: the reciprocal direction and the slab interval against ``[0, size]``."""
+    """Return per axis the reciprocal direction and the slab interval against ``[0, size]``."""
     with np.errstate(divide='ignore', invalid='ignore'):
         inv = np.where(d != 0.0, 1.0 / np.where(d != 0.0, d, 1.0), np.inf)
         t1 = (0.0 - o) * inv
@@ -89,7 +89,7 @@ def _axis(o: np.ndarray, d: np.ndarray, size: int):
 
 
 def _locate(o: np.ndarray, d: np.ndarray, t: np.ndarray, size: int) -> np.ndarray:
-    """The cell index along one axis at ``o + t d``, a tie on a line going to the cell ahead."""
+    """Return the cell index along one axis at ``o + t d`` (a tie goes to the cell ahead)."""
     p = o + t * d
     idx = np.where(d < 0.0, np.ceil(p) - 1.0, np.floor(p))
     return np.clip(idx, 0.0, size - 1.0)
@@ -101,7 +101,7 @@ _OUT = 254
 
 def step_table(grid: Grid, method: str = 'march') -> np.ndarray:
     """
-    The one table a ray step reads: per cell, how far it may jump, or whether it is a hit.
+    Build the one table a ray step reads: per cell, how far it may jump, or a hit.
 
     ``255`` marks an occupied cell, ``254`` the one-cell border outside the grid, and other
     values the free field (``'march'``) or 0 (``'traverse'``). Shape ``(height + 2, width + 2)``.

@@ -56,7 +56,7 @@ def grid_from_occupancy(data: Any, width: int, height: int, resolution: float,
 
 def occupancy_data(grid: Grid) -> np.ndarray:
     """
-    The ``data`` field of the OccupancyGrid that carries ``grid``: its values, row-major.
+    Return the ``data`` field of the OccupancyGrid that carries ``grid`` (row-major values).
 
     :param grid: the grid.
     :returns: flat ``int8`` values (``info.width = grid.width``, ``info.height = grid.height``).

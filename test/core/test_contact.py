@@ -13,7 +13,7 @@ R = 0.2
 
 
 def room(origin=(-2.5, -2.0, 0.0)) -> Grid:
-    """The room of maps/room.yaml: free inside [-2.45, 2.45] x [-1.95, 1.95]."""
+    """Build the room of maps/room.yaml: free inside [-2.45, 2.45] x [-1.95, 1.95]."""
     values = np.zeros((80, 100), dtype=np.int8)
     values[0, :] = values[-1, :] = 100
     values[:, 0] = values[:, -1] = 100

@@ -10,7 +10,7 @@ import pytest
 
 
 def _brute_field(mask: np.ndarray, cap: int) -> np.ndarray:
-    """Distance from every cell to every occupied cell, as unit squares, floored and capped."""
+    """Return every cell's distance to the occupied cells, as squares, floored and capped."""
     occ = np.argwhere(mask)
     rows, cols = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
     a = np.abs(cols[..., None] - occ[:, 1])

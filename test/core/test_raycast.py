@@ -1,4 +1,4 @@
-"""Exact ray casting (diffdrive_ros.core.raycast) against closed forms and a brute-force marcher."""
+"""Exact ray casting (diffdrive_ros.core.raycast) against closed forms and a brute marcher."""
 
 import math
 
@@ -13,7 +13,7 @@ HALF_W, HALF_H = 2.45, 1.95  # the free interior of the room, about map's origin
 
 
 def room(origin=(-2.5, -2.0, 0.0)) -> Grid:
-    """The room of maps/room.yaml: 100 x 80 cells, a one-cell wall on the border."""
+    """Build the room of maps/room.yaml: 100 x 80 cells, a one-cell wall on the border."""
     values = np.zeros((80, 100), dtype=np.int8)
     values[0, :] = values[-1, :] = 100
     values[:, 0] = values[:, -1] = 100
@@ -21,7 +21,7 @@ def room(origin=(-2.5, -2.0, 0.0)) -> Grid:
 
 
 def room_closed_form(x: float, y: float, phi: np.ndarray) -> np.ndarray:
-    """Distance from (x, y) inside the room to its walls along each angle (phi in map)."""
+    """Return the distance from (x, y) in the room to its walls along each angle."""
     c, s = np.cos(phi), np.sin(phi)
     with np.errstate(divide='ignore'):
         tx = np.where(c > 0, (HALF_W - x) / c, np.where(c < 0, (-HALF_W - x) / c, np.inf))
@@ -110,7 +110,7 @@ def test_corner_passes_hit_at_the_corner() -> None:
 
 
 def brute_force(g: Grid, pose, angle: float, range_max: float, step: float) -> float:
-    """The first sample, every ``step`` metres, inside an occupied cell (within one step)."""
+    """Return the first sample, every ``step`` metres, inside an occupied cell."""
     t = np.arange(0.0, range_max + step, step)
     phi = pose[2] + angle
     pts = np.column_stack([pose[0] + t * math.cos(phi), pose[1] + t * math.sin(phi)])
