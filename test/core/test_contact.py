@@ -151,3 +151,36 @@ def test_fifty_robots_driving_at_random_never_overlap() -> None:
         np.fill_diagonal(d, np.inf)
         assert d.min() >= 2 * R - 1e-9
     assert contacts > 0
+
+
+@pytest.mark.slow
+def test_fifty_robots_for_ten_minutes_in_the_warehouse() -> None:
+    """The issue's case: 50 robots at random in maps/warehouse.yaml, 10 simulated minutes."""
+    from pathlib import Path
+
+    from diffdrive_ros.world.mapfile import load_map
+
+    g = load_map(Path(__file__).resolve().parents[2] / 'maps' / 'warehouse.yaml')
+    rng = np.random.default_rng(12)
+    poses = []
+    while len(poses) < 50:
+        p = np.array([rng.uniform(0.3, 29.7), rng.uniform(0.3, 19.7), rng.uniform(-3, 3)])
+        if clearance(g, p[None, :2], R, reach=RES)[0] > 0 and all(
+                math.hypot(*(p[:2] - q[:2])) > 2 * R for q in poses):
+            poses.append(p)
+    pose = np.array(poses)
+    v = rng.uniform(0.2, 1.0, 50)
+    w = np.zeros(50)
+    contacts = 0
+    for k in range(6000):  # 10 Hz for 600 s; a new random command every 2 s
+        if k % 20 == 0:
+            v = rng.uniform(-0.3, 1.0, 50)
+            w = rng.uniform(-1.5, 1.5, 50)
+        m = move_discs(g, pose, exact(pose, v, w, 0.1), R)
+        pose = m.poses
+        contacts += int(m.contact.sum())
+        assert np.all(clearance(g, pose[:, :2], R, reach=RES) >= -1e-9)
+        d = np.hypot(*(pose[:, None, :2] - pose[None, :, :2]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        assert d.min() >= 2 * R - 1e-9
+    assert contacts > 0
