@@ -24,7 +24,7 @@ from pathlib import Path
 import sys
 import time
 import tracemalloc
-from typing import Callable, List, Optional, Sequence
+from typing import Callable, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import clearance, free_field, Grid
 from diffdrive_ros.core.raycast import beam_angles, cast, step_table
@@ -74,14 +74,20 @@ def loopback_scan(grid: Grid, pose: Sequence[float], angles: np.ndarray,
     return out
 
 
-def best_time(fn: Callable[[], object], repeat: int) -> float:
-    """Return the fastest of ``repeat`` runs (s)."""
-    times = []
+def best_time(fn: Callable[[], object], repeat: int) -> Tuple[float, float]:
+    """
+    Return the fastest of ``repeat`` runs: wall time and this process's CPU time (s).
+
+    On a shared machine the CPU time is the fairer "one core" figure: it leaves out the time
+    the process waited for a core (not the slowdown of shared caches).
+    """
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), min(cpu)
 
 
 def scipy_field(occupied: np.ndarray, cap: int = 64) -> Optional[np.ndarray]:
@@ -124,30 +130,33 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rows = []
     for name, method, table in (('traverse', 'traverse', tables['traverse']),
                                 ('march', 'march', tables['march'])):
-        dt = best_time(lambda: cast(grid, poses, angles, args.range_max, method=method,
-                                    table=table), args.repeat)
+        dt, cpu = best_time(lambda: cast(grid, poses, angles, args.range_max, method=method,
+                                         table=table), args.repeat)
         r = cast(grid, poses, angles, args.range_max, method=method, table=table)
-        rows.append((name, rays / dt, _max_diff(r, exact)))
+        rows.append((name, rays / dt, rays / cpu, _max_diff(r, exact)))
     field = scipy_field(grid.occupied)
     if field is None:
         print('march (scipy field): scipy is not installed here; skipped')
     else:
         table = tables['march'].copy()
         table[1:-1, 1:-1] = np.where(grid.occupied, 255, np.minimum(field, 253))
-        dt = best_time(lambda: cast(grid, poses, angles, args.range_max, method='march',
-                                    table=table), args.repeat)
+        dt, cpu = best_time(lambda: cast(grid, poses, angles, args.range_max, method='march',
+                                         table=table), args.repeat)
         r = cast(grid, poses, angles, args.range_max, method='march', table=table)
-        rows.append(('march (scipy field)', rays / dt, _max_diff(r, exact)))
+        rows.append(('march (scipy field)', rays / dt, rays / cpu, _max_diff(r, exact)))
     lb = poses[:args.loopback_robots]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     lb_ranges = np.array([loopback_scan(grid, p, angles, args.range_max) for p in lb])
     lb_rate = lb_ranges.size / (time.perf_counter() - t0)
-    rows.append(('loopback (per-beam Python)', lb_rate,
+    lb_cpu = lb_ranges.size / (time.process_time() - c0)
+    rows.append(('loopback (per-beam Python)', lb_rate, lb_cpu,
                  _max_diff(lb_ranges, exact[:args.loopback_robots])))
-    print(f'{"method":28s} {"rays/s":>12s} {"x loopback":>11s} {"max |range - exact| m":>22s}')
-    print('(the error column compares beams where both have a return)')
-    for name, rate, diff in rows:
-        print(f'{name:28s} {rate:12.0f} {rate / lb_rate:11.1f} {diff:22.3g}')
+    print(f'{"method":28s} {"rays/s wall":>12s} {"rays/s CPU":>12s} {"x loopback":>11s} '
+          f'{"|range - exact| m, median / max":>32s}')
+    print('(x loopback: wall-time ratio in this run; the error columns compare beams where '
+          'both have a return; loopback measures from cell to cell)')
+    for name, rate, cpu_rate, diff in rows:
+        print(f'{name:28s} {rate:12.0f} {cpu_rate:12.0f} {rate / lb_rate:11.1f} {diff:>32s}')
     big = np.zeros((args.big, args.big), dtype=bool)
     big[::80, :] = True
     big[:, ::120] = True
@@ -166,10 +175,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     return 0
 
 
-def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
-    """Return the largest difference where both have a return (loopback drops edge rays)."""
+def _max_diff(a: np.ndarray, b: np.ndarray) -> str:
+    """Return the median and largest difference where both have a return."""
     both = np.isfinite(a) & np.isfinite(b)
-    return float(np.max(np.abs(a[both] - b[both]), initial=0.0))
+    d = np.abs(a[both] - b[both])
+    if d.size == 0:
+        return '-'
+    return f'{np.median(d):.3g} / {d.max():.3g}'
+
 
 
 if __name__ == '__main__':

@@ -92,11 +92,12 @@ def _locate(o: np.ndarray, d: np.ndarray, t: np.ndarray, size: int) -> np.ndarra
     """Return the cell index along one axis at ``o + t d`` (a tie goes to the cell ahead)."""
     p = o + t * d
     idx = np.where(d < 0.0, np.ceil(p) - 1.0, np.floor(p))
-    return np.clip(idx, 0.0, size - 1.0)
+    return np.minimum(np.maximum(idx, 0.0), size - 1.0)
 
 
 _HIT = 255
 _OUT = 254
+_NEVER = 1e300
 
 
 def step_table(grid: Grid, method: str = 'march') -> np.ndarray:
@@ -149,18 +150,23 @@ def grid_distances(grid: Grid, origins: np.ndarray, directions: np.ndarray, t_ma
     idx = np.flatnonzero(t_in <= t_end)
     ray = idx
     ox, oy, dx, dy, t_end, t = ox[idx], oy[idx], dx[idx], dy[idx], t_end[idx], t_in[idx]
-    ivx = np.where(dx == 0.0, 0.0, inv_x[idx])
-    ivy = np.where(dy == 0.0, 0.0, inv_y[idx])
     bx, by = (dx > 0.0).astype(float), (dy > 0.0).astype(float)
     sx, sy = 2.0 * bx - 1.0, 2.0 * by - 1.0
+    # the next grid line along x is crossed at (ix + ex) * ivx, ex = [dx > 0] - ox; along a
+    # flat axis (d = 0) it must never be: ex = ivx = 1e300 make the product +inf
+    ex = np.where(dx == 0.0, _NEVER, bx - ox)
+    ey = np.where(dy == 0.0, _NEVER, by - oy)
+    ivx = np.where(dx == 0.0, _NEVER, inv_x[idx])
+    ivy = np.where(dy == 0.0, _NEVER, inv_y[idx])
     ix, iy = _locate(ox, dx, t, w), _locate(oy, dy, t, h)
     live = np.ones(ray.size, dtype=bool)
     while ray.size:
         code = flat[((iy + 1.0) * stride + (ix + 1.0)).astype(np.intp)]
         hit = (code == _HIT) & live
         # one exact Amanatides-Woo step out of the current cell, from the ray's origin
-        tx = np.where(dx == 0.0, np.inf, (ix + bx - ox) * ivx)
-        ty = np.where(dy == 0.0, np.inf, (iy + by - oy) * ivy)
+        with np.errstate(over='ignore'):
+            tx = (ix + ex) * ivx
+            ty = (iy + ey) * ivy
         along_x = tx <= ty
         t_step = np.maximum(np.minimum(tx, ty), t)
         nix = ix + along_x * sx
@@ -181,7 +187,7 @@ def grid_distances(grid: Grid, origins: np.ndarray, directions: np.ndarray, t_ma
         if n_live < ray.size // 2 or n_live == 0:  # compact now and then: a gather is dear
             k = np.flatnonzero(live)
             ray, ox, oy, dx, dy, ivx, ivy = (a[k] for a in (ray, ox, oy, dx, dy, ivx, ivy))
-            t_end, t, ix, iy, bx, by, sx, sy = (a[k] for a in (t_end, t, ix, iy, bx, by, sx, sy))
+            t_end, t, ix, iy, ex, ey, sx, sy = (a[k] for a in (t_end, t, ix, iy, ex, ey, sx, sy))
             live = live[k]
     return out
 
