@@ -184,6 +184,5 @@ def _max_diff(a: np.ndarray, b: np.ndarray) -> str:
     return f'{np.median(d):.3g} / {d.max():.3g}'
 
 
-
 if __name__ == '__main__':
     sys.exit(main())
