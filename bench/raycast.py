@@ -4,8 +4,9 @@ Ray casting on the warehouse map: which algorithm the scan uses, measured.
 Casts 360 beams to ``range_max`` 12 m from robots at random free poses of ``maps/warehouse.yaml``
 (0.05 m cells) with:
 
-- ``loopback``: a per-beam Python caster as nav2_loopback_sim's (a line iterator per beam,
-  a hit at value >= 60, the range as the cell-index distance), on a few robots only;
+- ``loopback``: a per-beam Python caster as nav2_loopback_sim's, re-implemented here (the
+  line walk of ``nav2_simple_commander``'s ``LineIterator`` per beam, half a cell per step, a
+  hit at value >= 60, the range as the cell-index distance), on a few robots only;
 - ``traverse``: :func:`diffdrive_ros.core.raycast.grid_distances`, Amanatides-Woo one cell per
   step, all rays at once (exact);
 - ``march``: the same with free-field jumps (RangeLibc's ray marching with an exact finish);
@@ -48,29 +49,76 @@ def random_free_poses(grid: Grid, n: int, radius: float, seed: int) -> np.ndarra
     return np.concatenate(out)[:n]
 
 
+class LoopbackLine:
+    """
+    The line walk nav2_loopback_sim uses (``nav2_simple_commander``'s ``LineIterator``).
+
+    From cell ``(x0, y0)`` to ``(x1, y1)`` it steps ``step`` along x (along y for a vertical
+    line), takes y on the line ``y = m x + b``, and rounds both to 5 decimals.
+    """
+
+    def __init__(self, x0: int, y0: int, x1: int, y1: int, step: float = 0.5) -> None:
+        """Start at ``(x0, y0)``."""
+        self.x0, self.y0, self.x1, self.y1, self.step = x0, y0, x1, y1, step
+        self.x, self.y = float(x0), float(y0)
+        self.valid = (x0, y0) != (x1, y1)
+        if x1 != x0:
+            self.m = (y1 - y0) / (x1 - x0)
+            self.b = y1 - self.m * x1
+
+    def is_valid(self) -> bool:
+        """Whether the walk has not passed its end."""
+        return self.valid
+
+    def advance(self) -> None:
+        """Take one step."""
+        if self.x1 != self.x0:
+            forward = self.x1 > self.x0
+            if (self.x < self.x1) if forward else (self.x > self.x1):
+                nxt = self.x + self.step if forward else self.x - self.step
+                lo, hi = min(self.x0, self.x1), max(self.x0, self.x1)
+                self.x = round(min(max(nxt, lo), hi), 5)
+                self.y = round(self.m * self.x + self.b, 5)
+            else:
+                self.valid = False
+        else:
+            forward = self.y1 > self.y0
+            if (self.y < self.y1) if forward else (self.y > self.y1):
+                nxt = self.y + self.step if forward else self.y - self.step
+                lo, hi = min(self.y0, self.y1), max(self.y0, self.y1)
+                self.y = round(min(max(nxt, lo), hi), 5)
+            else:
+                self.valid = False
+
+
 def loopback_scan(grid: Grid, pose: Sequence[float], angles: np.ndarray,
                   range_max: float) -> np.ndarray:
-    """One scan as nav2_loopback_sim computes it: a Python loop per beam, per cell."""
+    """
+    Cast one scan as nav2_loopback_sim does: a Python line walk per beam, per half cell.
+
+    A return is the first cell with a value >= 60; its range is the distance between the start
+    cell and that cell's indices, times the resolution. Cells on the map's first row or column
+    and beyond end the beam, as in the loopback's ``0 < mx < width`` test.
+    """
     res, (ox, oy, _) = grid.resolution, grid.origin
     w, h = grid.width, grid.height
     data = grid.values.reshape(-1).tolist()
-    x0, y0, theta = pose
+    x0, y0, theta = (float(v) for v in pose)
     mx0, my0 = int(math.floor((x0 - ox) / res)), int(math.floor((y0 - oy) / res))
     out = np.full(angles.size, np.inf)
-    for k, a in enumerate(angles):
+    for k, a in enumerate(angles.tolist()):
         x1 = x0 + range_max * math.cos(theta + a)
         y1 = y0 + range_max * math.sin(theta + a)
         mx1, my1 = int(math.floor((x1 - ox) / res)), int(math.floor((y1 - oy) / res))
-        dx, dy = mx1 - mx0, my1 - my0
-        steps = max(abs(dx), abs(dy)) * 2  # the line iterator's half-cell step
-        for s in range(steps + 1):
-            mx = int(mx0 + dx * s / steps) if steps else mx0
-            my = int(my0 + dy * s / steps) if steps else my0
+        line = LoopbackLine(mx0, my0, mx1, my1, 0.5)
+        while line.is_valid():
+            mx, my = int(line.x), int(line.y)
             if not (0 < mx < w and 0 < my < h):
                 break
             if data[my * w + mx] >= 60:
-                out[k] = math.hypot(mx - mx0, my - my0) * res
+                out[k] = math.sqrt((mx - mx0) ** 2 + (my - my0) ** 2) * res
                 break
+            line.advance()
     return out
 
 
@@ -151,12 +199,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     lb_cpu = lb_ranges.size / (time.process_time() - c0)
     rows.append(('loopback (per-beam Python)', lb_rate, lb_cpu,
                  _max_diff(lb_ranges, exact[:args.loopback_robots])))
-    print(f'{"method":28s} {"rays/s wall":>12s} {"rays/s CPU":>12s} {"x loopback":>11s} '
+    print(f'{"method":28s} {"rays/s wall":>12s} {"rays/s CPU":>12s} {"x loopback":>16s} '
           f'{"|range - exact| m, median / max":>32s}')
-    print('(x loopback: wall-time ratio in this run; the error columns compare beams where '
-          'both have a return; loopback measures from cell to cell)')
+    print('(x loopback: wall / CPU-time ratios in this run; the error column compares beams '
+          'where both have a return; loopback measures from cell to cell)')
     for name, rate, cpu_rate, diff in rows:
-        print(f'{name:28s} {rate:12.0f} {cpu_rate:12.0f} {rate / lb_rate:11.1f} {diff:>32s}')
+        ratio = f'{rate / lb_rate:.0f} / {cpu_rate / lb_cpu:.0f}'
+        print(f'{name:28s} {rate:12.0f} {cpu_rate:12.0f} {ratio:>16s} {diff:>32s}')
     big = np.zeros((args.big, args.big), dtype=bool)
     big[::80, :] = True
     big[:, ::120] = True
