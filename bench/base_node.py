@@ -28,6 +28,8 @@ import sys
 import time
 from typing import Any, Dict, List
 
+import docs_tables  # bench/ is on the path when a bench script runs
+
 
 def spin_measured(node: Any, executor: Any, ticks: Any, warmup: float,
                   duration: float) -> Dict[str, float]:
@@ -198,10 +200,12 @@ def main() -> None:
     parser.add_argument('--child', choices=('floor', 'base'))
     parser.add_argument('--rate', type=float)
     parser.add_argument('--namespace', default='bench')
+    docs_tables.add_option(parser)
     args = parser.parse_args()
     if args.child:
         child(args.child, args.rate, args.namespace, args.warmup, args.duration)
         return
+    run = docs_tables.start('base_node')
     print(f'{"rate":>6} {"node":>6} {"CPU/tick us":>12} {"ticks":>7} {"expected":>8} '
           f'{"odom recv":>9}')
     summary = []
@@ -222,21 +226,28 @@ def main() -> None:
                for kind, runs in figures.items()}
         summary.append((rate, med))
     print()
+    rows = ['| rate | floor CPU/tick | base CPU/tick | CPU ratio | floor ticks | base ticks '
+            '(of nominal) | tick ratio | odom received ratio | verdict |',
+            '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     for rate, med in summary:
         cpu_ratio = med['base']['cpu_per_tick'] / med['floor']['cpu_per_tick']
         tick_ratio = med['base']['ticks'] / max(med['floor']['ticks'], 1)
         recv_ratio = med['base']['received'] / max(med['floor']['received'], 1)
         verdict = 'ok' if cpu_ratio <= 1.5 and tick_ratio >= 0.98 else 'MISSED'
-        floor_us = med['floor']['cpu_per_tick'] * 1e6
-        print(f'{rate:6.0f} Hz medians: CPU/tick floor {floor_us:.0f} us,'
-              f' base {med["base"]["cpu_per_tick"] * 1e6:.0f} us, ratio {cpu_ratio:.2f} '
-              f'(target <= 1.5); ticks floor {med["floor"]["ticks"]:.0f}, base '
-              f'{med["base"]["ticks"]:.0f} of {med["base"]["expected"]:.0f}, ratio '
-              f'{tick_ratio:.1%} (target >= 98%); odom received ratio {recv_ratio:.1%} '
-              f'[{verdict}]')
+        rows.append(f'| {rate:g} Hz | {med["floor"]["cpu_per_tick"] * 1e6:.0f} us | '
+                    f'{med["base"]["cpu_per_tick"] * 1e6:.0f} us | {cpu_ratio:.2f}x | '
+                    f'{med["floor"]["ticks"]:.0f} | {med["base"]["ticks"]:.0f} '
+                    f'({med["base"]["expected"]:.0f}) | {tick_ratio:.1%} | {recv_ratio:.1%} | '
+                    f'{verdict} |')
     costs = tick_path_cost()
-    print('base_node tick path in-process (no executor): ' + ', '.join(
-        f'{name} {seconds * 1e6:.1f} us' for name, seconds in costs.items()))
+    rows += ['', f'Medians of {args.repeats} runs of {args.duration:g} s per node and rate; '
+             'targets: CPU ratio <= 1.5x, tick ratio >= 98 %. The base_node tick path '
+             'in-process (no executor): ' + ', '.join(
+                 f'{name} {seconds * 1e6:.1f} us' for name, seconds in costs.items()) + '.']
+    table = '\n'.join(rows)
+    print(table)
+    if args.markdown:
+        run.write(args.markdown, table)
     if lock is not None:
         lock.close()
 

@@ -40,6 +40,7 @@ from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.calibrate import read_bag
 from diffdrive_ros.tools.calibration_demo import BELIEVED, body_params, write_commands
 from diffdrive_ros.tools.replay import replay, replay_item
+import docs_tables  # bench/ is on the path when a bench script runs
 import numpy as np
 
 
@@ -99,6 +100,7 @@ def main() -> None:
     parser.add_argument('--repeat', type=int, default=3)
     parser.add_argument('--jobs-max', type=int, default=2 * (os.cpu_count() or 1))
     parser.add_argument('--dir', default=None, help='work directory (default: a temporary one)')
+    docs_tables.add_option(parser)
     args = parser.parse_args()
     root = Path(args.dir or tempfile.mkdtemp(prefix='bench_batch_'))
     try:
@@ -110,6 +112,7 @@ def main() -> None:
 
 def run(root: Path, args: argparse.Namespace) -> None:
     """Time replay and calibrate every way over the bags in ``root``."""
+    run_stamp = docs_tables.start('batch')
     start = time.perf_counter()
     commands, recordings = make_bags(root, args.bags, args.seconds)
     print(f'{args.bags} bags of {args.seconds:g} s written and recorded in '
@@ -166,16 +169,21 @@ def run(root: Path, args: argparse.Namespace) -> None:
     base_rep, base_cal = rows[0][1], rows[0][3]
     print(f'load after: {os.getloadavg()[0]:.2f}; best of {args.repeat}; multipliers '
           f'{np.round(reference["calibrate"], 6).tolist()}')
-    print('| way | load before | replay bags/s | speed-up | CPU ms/bag | calibrate bags/s | '
-          'speed-up | CPU ms/bag | same results |')
-    print('| --- | --- | --- | --- | --- | --- | --- | --- | --- |')
+    lines = ['| way | load before | replay bags/s | speed-up | CPU ms/bag | calibrate bags/s | '
+             'speed-up | CPU ms/bag | same results |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
 
     def ms(cpu: float) -> str:
         return 'n/a' if cpu != cpu else f'{1000 * cpu / args.bags:.0f}'
     for name, t_rep, c_rep, t_cal, c_cal, same, load in rows:
-        print(f'| {name} | {load:.1f} | {args.bags / t_rep:.1f} | {base_rep / t_rep:.2f}x | '
-              f'{ms(c_rep)} | {args.bags / t_cal:.1f} | {base_cal / t_cal:.2f}x | {ms(c_cal)} | '
-              f'{"yes" if same else "NO"} |')
+        lines.append(f'| {name} | {load:.1f} | {args.bags / t_rep:.1f} | '
+                     f'{base_rep / t_rep:.2f}x | {ms(c_rep)} | {args.bags / t_cal:.1f} | '
+                     f'{base_cal / t_cal:.2f}x | {ms(c_cal)} | {"yes" if same else "NO"} |')
+    lines += ['', f'{args.bags} bags of {args.seconds:g} s, best of {args.repeat}; '
+              '`load before` is the 1-minute load average when each way started.']
+    print('\n'.join(lines))
+    if args.markdown:
+        run_stamp.write(args.markdown, '\n'.join(lines))
 
 
 if __name__ == '__main__':

@@ -22,6 +22,7 @@ from typing import Callable, List, Tuple
 
 from diffdrive_ros.core import trajectories as tr
 from diffdrive_ros.core.tracking import feedforward_table, OMEGA_LIMIT, SPEED_EPS
+import docs_tables  # bench/ is on the path when a bench script runs
 import numpy as np
 
 Row = Tuple[float, ...]
@@ -162,7 +163,9 @@ def main(argv: List[str] = None) -> int:
     parser.add_argument('--samples', type=int, default=1_000_000)
     parser.add_argument('--loop', type=int, default=10_000)
     parser.add_argument('--repeat', type=int, default=3)
+    docs_tables.add_option(parser)
     args = parser.parse_args(argv)
+    run = docs_tables.start('feedforward', argv)
     cases = [
         tr.Trajectory(tr.Line(), loop=True, offset=(0.1, 0.2, 0.3)),
         tr.Trajectory(tr.Circle(), loop=True, offset=(0.1, 0.2, 0.3)),
@@ -172,6 +175,8 @@ def main(argv: List[str] = None) -> int:
                       loop=True, offset=(0.1, 0.2, 0.3)),
     ]
     print(f'{"shape":<14}{"vectorised":>14}{"python loop":>14}{"ratio":>9}   max |diff|')
+    lines = ['| shape | vectorised ns/sample | Python loop ns/sample | ratio | max abs diff |',
+             '| --- | --- | --- | --- | --- |']
     worst = math.inf
     for traj in cases:
         t = np.linspace(-1.0, 3.0 * traj.lap_time, args.samples)
@@ -193,7 +198,13 @@ def main(argv: List[str] = None) -> int:
         worst = min(worst, ratio)
         print(f'{traj.name:<14}{vec * 1e9:>11.1f} ns{loop * 1e9:>11.1f} ns{ratio:>8.1f}x'
               f'   {np.abs(diff).max():.1e}')
+        lines.append(f'| {traj.name} | {vec * 1e9:.1f} | {loop * 1e9:.1f} | {ratio:.1f}x | '
+                     f'{np.abs(diff).max():.1e} |')
     print(f'smallest ratio {worst:.1f}x (target >= 50x)')
+    lines += ['', f'{args.samples:,} samples vectorised, {args.loop:,} through the loop, best '
+              f'of {args.repeat}; smallest ratio {worst:.1f}x (target >= 50x).']
+    if args.markdown:
+        run.write(args.markdown, '\n'.join(lines))
     return 0
 
 

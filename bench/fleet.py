@@ -32,6 +32,7 @@ import time
 from typing import Any, Dict, List, Tuple
 
 from base_node import spin_measured  # bench/ is on the path when a bench script runs
+import docs_tables
 
 CASES = ('1@50', '10@50', '100@50', '1000@10', '1000@50')
 CMD_RATE = 10.0
@@ -170,10 +171,12 @@ def main() -> None:
     parser.add_argument('--n', type=int)
     parser.add_argument('--rate', type=float)
     parser.add_argument('--params')
+    docs_tables.add_option(parser)
     args = parser.parse_args()
     if args.child:
         child(args.child, args.n, args.rate, args.params, args.warmup, args.duration)
         return
+    run = docs_tables.start('fleet')
     os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'SHM')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     with open('/proc/loadavg') as handle:
@@ -210,6 +213,13 @@ def main() -> None:
             print(row, flush=True)
     with open('/proc/loadavg') as handle:
         print('load after: ' + ' '.join(handle.read().split()[:3]))
+    if args.markdown:
+        run.write(args.markdown, '\n'.join(
+            [header, '|' + ' --- |' * (header.count('|') - 1), *rows, '',
+             f'{args.duration:g} s measured per run after a {args.warmup:g} s warm-up; cmd_vel '
+             f'at {CMD_RATE:g} Hz per robot from another process. Targets: 100 robots at 50 Hz '
+             '<= 0.5x the CPU of the floor with >= 98 % of the ticks; 1000 at 50 Hz within one '
+             'core (stretch).']))
 
 
 if __name__ == '__main__':

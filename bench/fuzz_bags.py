@@ -655,7 +655,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--json', type=Path, default=None, help='also write every case here')
     parser.add_argument('--merge', type=Path, nargs='+', default=None,
                         help='print the table of earlier --json files instead of running')
+    # imported here: test/bag/test_fuzz.py loads this file by path, without bench/ on the path
+    import docs_tables
+    docs_tables.add_option(parser)
     args = parser.parse_args(argv)
+    if args.merge and args.markdown:
+        parser.error('--markdown writes the table of a run (its date, commit, load), '
+                     'not of --merge')
+    run = docs_tables.start('fuzz_bags', argv)
     if args.merge:
         docs = [json.loads(p.read_text()) for p in args.merge]
         cases = [case_from_record(c) for d in docs for c in d['cases']]
@@ -686,6 +693,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             args.json.write_text(json.dumps({'seconds': elapsed, 'load': os.getloadavg(),
                                              'cases': [case_record(c) for c in cases]}))
         print(table(cases, elapsed))
+        if args.markdown:
+            run.write(args.markdown, table(cases, elapsed))
         return 1 if any(c.problems for c in cases) else 0
     finally:
         shutil.rmtree(work, ignore_errors=True)

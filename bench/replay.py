@@ -32,6 +32,7 @@ from typing import Callable, Dict, List
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.tools import replay
+import docs_tables  # bench/ is on the path when a bench script runs
 import numpy as np
 
 RATE_HZ = 50
@@ -89,7 +90,9 @@ def main() -> None:
     parser.add_argument('--dir', help='where to put the bags (default: a temporary directory)')
     parser.add_argument('--out-dir', help='where replay writes (default: --dir)')
     parser.add_argument('--compression', default='none')
+    docs_tables.add_option(parser)
     args = parser.parse_args()
+    run = docs_tables.start('replay')
     root = Path(args.dir or tempfile.mkdtemp(prefix='bench_replay_'))
     out_root = Path(args.out_dir) if args.out_dir else root
     bag = root / 'twist_bag'
@@ -125,6 +128,15 @@ def main() -> None:
         r2 = rate['replay'] / rate['rosbags raw']
         print(f'replay / mcap-ros2 decode = {r1:.2f}x (target >= 3)')
         print(f'replay / rosbags raw      = {r2:.2f}x (target >= 1)')
+        rows = ['| loop | best s | median s | msg/s (best) |', '| --- | --- | --- | --- |']
+        rows += [f'| {name} | {min(times):.2f} | {statistics.median(times):.2f} | '
+                 f'{rate[name]:,.0f} |' for name, times in results.items()]
+        rows += ['', f'{args.messages:,} Twist messages at {RATE_HZ} Hz, best of {args.repeat}; '
+                 f'replay output {size:.0f} MB ({args.compression}); the first (cold) replay '
+                 f'run {args.messages / first:,.0f} msg/s. replay / mcap-ros2 decode '
+                 f'{r1:.2f}x (target >= 3), replay / rosbags raw {r2:.2f}x (target >= 1).']
+        if args.markdown:
+            run.write(args.markdown, '\n'.join(rows))
     finally:
         if not args.dir:
             shutil.rmtree(root, ignore_errors=True)

@@ -37,6 +37,7 @@ import threading
 import time
 from typing import Any, Dict, List, Optional
 
+import docs_tables  # bench/ is on the path when a bench script runs
 import numpy as np
 
 NODE_RATE = 1000.0
@@ -331,6 +332,7 @@ def main() -> None:
     parser.add_argument('--warmup', type=float, default=60.0, help='node warm-up, s')
     parser.add_argument('--floor-seconds', type=float, default=FLOOR_SECONDS)
     parser.add_argument('--child', nargs='+')
+    docs_tables.add_option(parser)
     args = parser.parse_args()
     from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
 
@@ -347,6 +349,7 @@ def main() -> None:
         domain, lock = claim_domain()
         os.environ['ROS_DOMAIN_ID'] = str(domain)
     os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    run = docs_tables.start('soak')
     work = Path(tempfile.mkdtemp(prefix='soak_'))
     results: Dict[str, Any] = {}
     try:
@@ -363,32 +366,43 @@ def main() -> None:
             t.join()
     finally:
         print(json.dumps(results, indent=1, default=str), flush=True)
-        _summary(results)
+        print(_summary(results))
+        if args.markdown and results:
+            run.write(args.markdown, _summary(results))
         shutil.rmtree(work, ignore_errors=True)
         if lock is not None:
             lock.close()
 
 
-def _summary(results: Dict[str, Any]) -> None:
+def _summary(results: Dict[str, Any]) -> str:
+    """Return the figures of each half as a Markdown table."""
+    rows = ['| half | what ran | figures |', '| --- | --- | --- |']
     node = results.get('node')
     if node:
         rss = node['rss_kb']
         floor = min(node['floor_before'], node['floor_after'])
-        print(f'node: RSS {rss[0][1] / 1024:.1f} MB after warm-up -> {rss[-1][1] / 1024:.1f} MB '
-              f"after {rss[-1][0] / 60:.1f} min; odom {node['odom_per_s']:.1f}/s against the "
-              f"floor {node['floor_before']:.1f}/s before, {node['floor_after']:.1f}/s after "
-              f"({node['odom_per_s'] / floor:.1%} of the lower); parameter changes "
-              f"{node['changes']['ok']} ok, {node['changes']['failed']} failed; "
-              f"{len(node['warnings'])} warning/error lines; load {node['load_start']} -> "
-              f"{node['load_end']}")
+        rows.append(
+            f'| `base_node` | {NODE_RATE:g} Hz `publish_rate`, a `cmd_vel` circle at '
+            f'{CMD_RATE:g} Hz, one parameter change a second, {rss[-1][0] / 60:.1f} min after '
+            f'the warm-up | RSS {rss[0][1] / 1024:.1f} MB after the warm-up, '
+            f'{rss[-1][1] / 1024:.1f} MB at the end; odometry {node["odom_per_s"]:.1f} /s '
+            f'against the floor at {node["floor_before"]:.1f} /s before and '
+            f'{node["floor_after"]:.1f} /s after ({node["odom_per_s"] / floor:.1%} of the '
+            f'lower); parameter changes {node["changes"]["ok"]} ok, '
+            f'{node["changes"]["failed"]} failed; {len(node["warnings"])} warning or error '
+            f'lines; node alive at the end: {"yes" if node["node_alive"] else "NO"}, exit code '
+            f'{node["exit_code"]}; load {node["load_start"]} -> {node["load_end"]} |')
     rec = results.get('record')
     if rec:
-        print(f"record: SIGKILL after {rec['kill_after_s']:.0f} s; {rec['in_bag']} messages "
-              f"read (seq {rec['first_seq']}..{rec['last_seq']}, contiguous "
-              f"{rec['contiguous']}; {rec['missing_inside']} missing inside, in {rec['gaps']} "
-              f"gaps); {rec['sent_before_kill']} sent before the kill; tail "
-              f"lost {rec['lost_tail']} (one chunk = {rec['one_chunk']}); load "
-              f"{rec['load_start']} -> {rec['load_end']}")
+        rows.append(
+            f'| `record` | `TwistStamped` at {RECORD_RATE:g} Hz, `--flush-interval '
+            f'{FLUSH_INTERVAL:g}`, SIGKILL after {rec["kill_after_s"]:.0f} s | '
+            f'{rec["in_bag"]} messages read (seq {rec["first_seq"]}..{rec["last_seq"]}), '
+            f'contiguous: {"yes" if rec["contiguous"] else "NO"} ({rec["missing_inside"]} '
+            f'missing inside, in {rec["gaps"]} gaps); {rec["sent_before_kill"]} sent before the '
+            f'kill: {rec["lost_tail"]} lost at the tail (one chunk = {rec["one_chunk"]}); load '
+            f'{rec["load_start"]} -> {rec["load_end"]} |')
+    return '\n'.join(rows)
 
 
 if __name__ == '__main__':

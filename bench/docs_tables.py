@@ -1,0 +1,215 @@
+"""
+The benchmarks' tables in ``docs/benchmarks.md``: one writer for every ``bench/*.py``.
+
+A script given ``--markdown FILE`` writes its table into FILE between ``<!-- bench:NAME -->``
+and ``<!-- /bench:NAME -->``, replacing what was there (or appending the block at the end),
+under one line that says what ran (the command line), when (UTC), on which commit
+(``git rev-parse --short HEAD``, ``-dirty`` when tracked files outside ``docs/`` differ from
+it), and the machine's load average (``os.getloadavg()``) at the start and at the end of the
+run. No table is pasted by hand: :func:`blocks` parses the blocks back, and
+``test/bench/test_docs_tables.py`` checks that every block of ``docs/benchmarks.md`` is exactly
+what :func:`render` writes.
+
+Usage in a script (``bench/`` is on the path when a bench script runs)::
+
+    import docs_tables
+    docs_tables.add_option(parser)
+    args = parser.parse_args(argv)
+    run = docs_tables.start('fleet', argv)
+    ...
+    if args.markdown:
+        run.write(args.markdown, table)
+"""
+
+import argparse
+from dataclasses import dataclass
+import datetime
+import os
+from pathlib import Path
+import re
+import shlex
+import subprocess
+import sys
+from typing import Dict, Optional, Sequence, Tuple
+
+REPO = Path(__file__).resolve().parents[1]
+BEGIN = '<!-- bench:{name} -->'
+END = '<!-- /bench:{name} -->'
+_LOAD = r'\d+\.\d\d \d+\.\d\d \d+\.\d\d'
+STAMP = re.compile(
+    r'\*`(?P<command>[^`]+)`: (?P<date>\d{4}-\d\d-\d\d \d\d:\d\d) UTC, commit '
+    r'(?P<commit>[0-9a-f]{7,40}(?:-dirty)?), load (?P<load_start>' + _LOAD + r') at the start '
+    r'and (?P<load_end>' + _LOAD + r') at the end \(1, 5, 15 min\), (?P<cores>\d+) cores\.\*')
+BLOCK = re.compile(r'^<!-- bench:(?P<name>\w+) -->\n(?P<body>.*?)\n<!-- /bench:(?P=name) -->$',
+                   re.MULTILINE | re.DOTALL)
+
+Load = Tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Block:
+    """
+    One benchmark's table as written into the docs page.
+
+    :param name: the benchmark (``bench/NAME.py``).
+    :param command: the command line that ran it, ``--markdown`` left out.
+    :param date: start time, UTC, ``YYYY-MM-DD HH:MM``.
+    :param commit: the short commit hash, with ``-dirty`` for uncommitted changes.
+    :param load_start: the 1, 5 and 15 minute load averages when the run started.
+    :param load_end: the same when it ended.
+    :param cores: ``os.cpu_count()``.
+    :param table: the Markdown the script produced (a table, and any lines around it).
+    """
+
+    name: str
+    command: str
+    date: str
+    commit: str
+    load_start: Load
+    load_end: Load
+    cores: int
+    table: str
+
+
+def _load_text(load: Load) -> str:
+    return ' '.join(f'{x:.2f}' for x in load)
+
+
+def render(block: Block) -> str:
+    """
+    Return the block as it stands in the page, markers included.
+
+    :param block: the block.
+    :returns: the Markdown text, from the opening to the closing marker.
+    """
+    stamp = (f'*`{block.command}`: {block.date} UTC, commit {block.commit}, load '
+             f'{_load_text(block.load_start)} at the start and {_load_text(block.load_end)} '
+             f'at the end (1, 5, 15 min), {block.cores} cores.*')
+    return '\n'.join([BEGIN.format(name=block.name), stamp, '', block.table.strip('\n'),
+                      END.format(name=block.name)])
+
+
+def blocks(text: str) -> Dict[str, Block]:
+    """
+    Parse every benchmark block of a page.
+
+    :param text: the page.
+    :returns: name -> block.
+    :raises ValueError: on a block whose stamp line is not the one :func:`render` writes, a
+        name given twice, or an opening marker without its closing one.
+    """
+    found: Dict[str, Block] = {}
+    for match in BLOCK.finditer(text):
+        name = match.group('name')
+        stamp, _, table = match.group('body').partition('\n\n')
+        fields = STAMP.fullmatch(stamp)
+        if fields is None:
+            raise ValueError(f'bench:{name}: the line under the marker is not a stamp: {stamp!r}')
+        if name in found:
+            raise ValueError(f'bench:{name} appears twice')
+        found[name] = Block(
+            name, fields['command'], fields['date'], fields['commit'],
+            tuple(float(x) for x in fields['load_start'].split()),
+            tuple(float(x) for x in fields['load_end'].split()), int(fields['cores']), table)
+    opened = set(re.findall(r'<!-- bench:(\w+) -->', text))
+    if opened != set(found):
+        raise ValueError(f'blocks without a closing marker: {sorted(opened - set(found))}')
+    return found
+
+
+def replace(text: str, block: Block) -> str:
+    """
+    Return ``text`` with the block of the same name replaced, or appended when there is none.
+
+    :param text: the page.
+    :param block: the new block.
+    :returns: the new page.
+    """
+    new = render(block)
+    pattern = re.compile(re.escape(BEGIN.format(name=block.name)) + r'\n.*?\n'
+                         + re.escape(END.format(name=block.name)), re.DOTALL)
+    if pattern.search(text):
+        return pattern.sub(lambda _: new, text, count=1)
+    return text.rstrip('\n') + '\n\n' + new + '\n'
+
+
+def commit() -> str:
+    """Return the short commit of the checkout, ``-dirty`` when tracked code differs from it."""
+    def git(*args: str) -> str:
+        return subprocess.run(['git', '-C', str(REPO), *args], check=True, text=True,
+                              capture_output=True).stdout.strip()
+    head = git('rev-parse', '--short', 'HEAD')
+    dirty = git('status', '--porcelain', '--untracked-files=no', '--', '.', ':(exclude)docs')
+    return head + ('-dirty' if dirty else '')
+
+
+def add_option(parser: argparse.ArgumentParser) -> None:
+    """
+    Add ``--markdown FILE`` to a benchmark's parser.
+
+    :param parser: the script's parser.
+    """
+    parser.add_argument('--markdown', type=Path, metavar='FILE', default=None,
+                        help='also write the table into FILE (docs/benchmarks.md) between '
+                             'the markers of this benchmark, with the date, commit and load')
+
+
+def _command(name: str, argv: Sequence[str]) -> str:
+    """Return the command line without ``--markdown FILE``."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == '--markdown':
+            skip = True
+        elif not arg.startswith('--markdown='):
+            kept.append(arg)
+    return shlex.join([f'bench/{name}.py', *kept])
+
+
+class Run:
+    """
+    A benchmark run: what :func:`start` noted at the start, written out by :meth:`write`.
+
+    :param name: the benchmark (``bench/NAME.py``).
+    :param argv: its arguments.
+    """
+
+    def __init__(self, name: str, argv: Optional[Sequence[str]]) -> None:
+        self.name = name
+        self.command = _command(name, sys.argv[1:] if argv is None else argv)
+        self.date = datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M')
+        self.load_start: Load = os.getloadavg()
+
+    def block(self, table: str) -> Block:
+        """
+        Return the block for ``table``, stamped now (the end load, the commit).
+
+        :param table: the Markdown the benchmark produced.
+        :returns: the block.
+        """
+        return Block(self.name, self.command, self.date, commit(), self.load_start,
+                     os.getloadavg(), os.cpu_count() or 1, table)
+
+    def write(self, path: Path, table: str) -> None:
+        """
+        Write the table into ``path``, replacing this benchmark's block, and say so.
+
+        :param path: the page (created when missing).
+        :param table: the Markdown the benchmark produced.
+        """
+        path = Path(path)
+        text = path.read_text() if path.exists() else ''
+        path.write_text(replace(text, self.block(table)))
+        print(f'table written into {path} (bench:{self.name})', flush=True)
+
+
+def start(name: str, argv: Optional[Sequence[str]] = None) -> Run:
+    """
+    Note the start of a benchmark run: the time, the load and the command line.
+
+    :param name: the benchmark (``bench/NAME.py``).
+    :param argv: its arguments (default ``sys.argv[1:]``).
+    :returns: the run, whose :meth:`Run.write` writes the table.
+    """
+    return Run(name, argv)
