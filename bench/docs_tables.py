@@ -2,7 +2,8 @@
 The benchmarks' tables in ``docs/benchmarks.md``: one writer for every ``bench/*.py``.
 
 A script given ``--markdown FILE`` writes its table into FILE between ``<!-- bench:NAME -->``
-and ``<!-- /bench:NAME -->``, replacing what was there (or appending the block at the end),
+and ``<!-- /bench:NAME -->``, replacing what was there (the two markers alone reserve the place
+in a page), or appending the block at the end when the page has no such markers,
 under one line that says what ran (the command line), when (UTC), on which commit
 (``git rev-parse --short HEAD``, ``-dirty`` when tracked files outside ``docs/`` differ from
 it), and the machine's load average (``os.getloadavg()``) at the start and at the end of the
@@ -113,7 +114,8 @@ def blocks(text: str) -> Dict[str, Block]:
             tuple(float(x) for x in fields['load_end'].split()), int(fields['cores']), table)
     opened = set(re.findall(r'<!-- bench:(\w+) -->', text))
     if opened != set(found):
-        raise ValueError(f'blocks without a closing marker: {sorted(opened - set(found))}')
+        raise ValueError(f'blocks with no table written by their script, or no closing marker: '
+                         f'{sorted(opened - set(found))}')
     return found
 
 
@@ -126,11 +128,11 @@ def replace(text: str, block: Block) -> str:
     :returns: the new page.
     """
     new = render(block)
-    pattern = re.compile(re.escape(BEGIN.format(name=block.name)) + r'\n.*?\n'
+    pattern = re.compile(re.escape(BEGIN.format(name=block.name)) + r'\n(?:.*?\n)?'
                          + re.escape(END.format(name=block.name)), re.DOTALL)
     if pattern.search(text):
         return pattern.sub(lambda _: new, text, count=1)
-    return text.rstrip('\n') + '\n\n' + new + '\n'
+    return (text.rstrip('\n') + '\n\n' if text.strip() else '') + new + '\n'
 
 
 def commit() -> str:

@@ -177,8 +177,13 @@ def main() -> None:
         child(args.child, args.n, args.rate, args.params, args.warmup, args.duration)
         return
     run = docs_tables.start('fleet')
-    os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'SHM')
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
+
+    pin_to_this_machine(os.environ)  # the children inherit it
+    lock = None
+    if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
+        domain, lock = claim_domain()
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
     with open('/proc/loadavg') as handle:
         load = handle.read().split()[:3]
     print(f'fleet bench: {os.cpu_count()} cores, load {" ".join(load)}, '
@@ -220,6 +225,8 @@ def main() -> None:
              f'at {CMD_RATE:g} Hz per robot from another process. Targets: 100 robots at 50 Hz '
              '<= 0.5x the CPU of the floor with >= 98 % of the ticks; 1000 at 50 Hz within one '
              'core (stretch).']))
+    if lock is not None:
+        lock.close()
 
 
 if __name__ == '__main__':
