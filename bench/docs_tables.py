@@ -5,8 +5,8 @@ A script given ``--markdown FILE`` writes its table into FILE between ``<!-- ben
 and ``<!-- /bench:NAME -->``, replacing what was there (the two markers alone reserve the place
 in a page), or appending the block at the end when the page has no such markers,
 under one line that says what ran (the command line), when (UTC), on which commit
-(``git rev-parse --short HEAD``, ``-dirty`` when tracked files outside ``docs/`` differ from
-it), and the machine's load average (``os.getloadavg()``) at the start and at the end of the
+(``git rev-parse --short HEAD``, ``-dirty`` when the measured code, ``diffdrive_ros/`` or
+``bench/``, differs from it), and the machine's load average (``os.getloadavg()``) at the start and at the end of the
 run. No table is pasted by hand: :func:`blocks` parses the blocks back, and
 ``test/bench/test_docs_tables.py`` checks that every block of ``docs/benchmarks.md`` is exactly
 what :func:`render` writes.
@@ -136,12 +136,12 @@ def replace(text: str, block: Block) -> str:
 
 
 def commit() -> str:
-    """Return the short commit of the checkout, ``-dirty`` when tracked code differs from it."""
+    """Return the short commit of the checkout, ``-dirty`` when the measured code differs."""
     def git(*args: str) -> str:
         return subprocess.run(['git', '-C', str(REPO), *args], check=True, text=True,
                               capture_output=True).stdout.strip()
     head = git('rev-parse', '--short', 'HEAD')
-    dirty = git('status', '--porcelain', '--untracked-files=no', '--', '.', ':(exclude)docs')
+    dirty = git('status', '--porcelain', '--', 'diffdrive_ros', 'bench')
     return head + ('-dirty' if dirty else '')
 
 
