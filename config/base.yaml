@@ -1,6 +1,7 @@
 # Parameters of base_node: a small indoor differential-drive robot (about 10 kg, 10 cm wheels).
 # Run: base_node --ros-args --params-file config/base.yaml
-# Every name, range and meaning is declared once in diffdrive_ros/params.py (BASE_PARAMS).
+# Every name, range and meaning is declared once in diffdrive_ros/params/base.py (BASE_PARAMS);
+# docs/parameters.md has the table.
 /**:
   ros__parameters:
     # Geometry (eqs. 1.5-1.6)

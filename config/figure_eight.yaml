@@ -1,7 +1,8 @@
 # trajectory_node on a figure-eight (the lemniscate of Gerono), feedback on.
 # Run: trajectory_node --ros-args --params-file config/figure_eight.yaml
 #      (with base_node, whose odometry then traces the eight).
-# Every name, range and meaning is declared once in diffdrive_ros/trajectory_params.py.
+# Every name, range and meaning is declared once in diffdrive_ros/params/trajectory.py
+# (TRAJECTORY_PARAMS); docs/parameters.md has the table.
 trajectory_node:
   ros__parameters:
     trajectory: figure_eight

@@ -6,7 +6,7 @@ package that a ``Node`` names is a console script installed by colcon under
 ``lib/diffdrive_ros``, every other package it starts is an ``exec_depend``, every file it joins
 onto the package's share folder exists in the colcon install, every ``xacro`` argument it
 passes is declared in the xacro file, every ``LaunchConfiguration`` is declared, and every
-declared argument is in the README's table for that file with the same default. Then each
+declared argument is in the docs/launch.md table for that file with the same default. Then each
 file's ``launch_setup`` is run with launch's classes replaced by recorders (see below), and what
 it builds is checked: the nodes for given arguments, their namespace, parameter files, and the
 robot description that its xacro command gives.
@@ -112,10 +112,10 @@ def _configurations(tree: ast.Module) -> set:
 
 
 def _readme_table(launch_file: str) -> Dict[str, str]:
-    """Return argument -> default from the README table after ``<!-- launch:FILE -->``."""
-    readme = (REPO / 'README.md').read_text()
+    """Return argument -> default from the docs/launch.md table after ``<!-- launch:FILE -->``."""
+    readme = (REPO / 'docs' / 'launch.md').read_text()
     marker = f'<!-- launch:{launch_file} -->'
-    assert marker in readme, f'README has no argument table for {launch_file} ({marker})'
+    assert marker in readme, f'docs/launch.md has no argument table for {launch_file} ({marker})'
     rows = {}
     for line in readme[readme.index(marker) + len(marker):].strip().splitlines()[2:]:
         if not line.startswith('|'):
@@ -183,7 +183,7 @@ def test_xacro_arguments_are_declared_in_the_description(name: str) -> None:
 
 @pytest.mark.parametrize('name', LAUNCH_FILES)
 def test_every_argument_is_declared_and_documented(name: str) -> None:
-    """Every LaunchConfiguration is declared; the README table lists each with its default."""
+    """Every LaunchConfiguration is declared; docs/launch.md lists each with its default."""
     tree = _tree(name)
     declared = _declared(tree)
     assert _configurations(tree) == set(declared), name
