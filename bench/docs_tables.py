@@ -5,9 +5,9 @@ A script given ``--markdown FILE`` writes its table into FILE between ``<!-- ben
 and ``<!-- /bench:NAME -->``, replacing what was there (the two markers alone reserve the place
 in a page), or appending the block at the end when the page has no such markers,
 under one line that says what ran (the command line), when (UTC), on which commit
-(``git rev-parse --short HEAD``, ``-dirty`` when the measured code, ``diffdrive_ros/`` or
-``bench/``, differs from it), and the machine's load average (``os.getloadavg()``) at the start and at the end of the
-run. No table is pasted by hand: :func:`blocks` parses the blocks back, and
+(``git rev-parse --short HEAD`` at the start, ``-dirty`` when the measured code,
+``diffdrive_ros/`` or ``bench/``, differs from it), and the machine's load average
+(``os.getloadavg()``) at the start and at the end of the run. No table is pasted by hand: :func:`blocks` parses the blocks back, and
 ``test/bench/test_docs_tables.py`` checks that every block of ``docs/benchmarks.md`` is exactly
 what :func:`render` writes.
 
@@ -181,16 +181,17 @@ class Run:
         self.name = name
         self.command = _command(name, sys.argv[1:] if argv is None else argv)
         self.date = datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M')
+        self.commit = commit()  # at the start: the code that runs, and no git is found late
         self.load_start: Load = os.getloadavg()
 
     def block(self, table: str) -> Block:
         """
-        Return the block for ``table``, stamped now (the end load, the commit).
+        Return the block for ``table``, with the load now as the end load.
 
         :param table: the Markdown the benchmark produced.
         :returns: the block.
         """
-        return Block(self.name, self.command, self.date, commit(), self.load_start,
+        return Block(self.name, self.command, self.date, self.commit, self.load_start,
                      os.getloadavg(), os.cpu_count() or 1, table)
 
     def write(self, path: Path, table: str) -> None:
@@ -208,7 +209,7 @@ class Run:
 
 def start(name: str, argv: Optional[Sequence[str]] = None) -> Run:
     """
-    Note the start of a benchmark run: the time, the load and the command line.
+    Note the start of a benchmark run: the time, the commit, the load and the command line.
 
     :param name: the benchmark (``bench/NAME.py``).
     :param argv: its arguments (default ``sys.argv[1:]``).
