@@ -7,9 +7,9 @@ in a page), or appending the block at the end when the page has no such markers,
 under one line that says what ran (the command line), when (UTC), on which commit
 (``git rev-parse --short HEAD`` at the start, ``-dirty`` when the measured code,
 ``diffdrive_ros/`` or ``bench/``, differs from it), and the machine's load average
-(``os.getloadavg()``) at the start and at the end of the run. No table is pasted by hand: :func:`blocks` parses the blocks back, and
-``test/bench/test_docs_tables.py`` checks that every block of ``docs/benchmarks.md`` is exactly
-what :func:`render` writes.
+(``os.getloadavg()``) at the start and at the end of the run. No table is pasted by hand:
+:func:`blocks` parses the blocks back, and ``test/bench/test_docs_tables.py`` checks that every
+block of ``docs/benchmarks.md`` is exactly what :func:`render` writes.
 
 Usage in a script (``bench/`` is on the path when a bench script runs)::
 
