@@ -216,15 +216,15 @@ def main() -> None:
                 f' | {per_robot:.1f} | {ratio:.2f}x |'
             rows.append(row)
             print(row, flush=True)
+            if args.markdown:  # after every case: an interrupted run keeps the cases it ran
+                run.write(args.markdown, '\n'.join(
+                    [header, '|' + ' --- |' * (header.count('|') - 1), *rows, '',
+                     f'{args.duration:g} s measured per run after a {args.warmup:g} s warm-up; '
+                     f'cmd_vel at {CMD_RATE:g} Hz per robot from another process. Targets: 100 '
+                     'robots at 50 Hz <= 0.5x the CPU of the floor with >= 98 % of the ticks; '
+                     '1000 at 50 Hz within one core (stretch).']))
     with open('/proc/loadavg') as handle:
         print('load after: ' + ' '.join(handle.read().split()[:3]))
-    if args.markdown:
-        run.write(args.markdown, '\n'.join(
-            [header, '|' + ' --- |' * (header.count('|') - 1), *rows, '',
-             f'{args.duration:g} s measured per run after a {args.warmup:g} s warm-up; cmd_vel '
-             f'at {CMD_RATE:g} Hz per robot from another process. Targets: 100 robots at 50 Hz '
-             '<= 0.5x the CPU of the floor with >= 98 % of the ticks; 1000 at 50 Hz within one '
-             'core (stretch).']))
     if lock is not None:
         lock.close()
 
