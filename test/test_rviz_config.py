@@ -1,4 +1,4 @@
-"""``rviz/diffdrive.rviz``: a valid RViz 2 config with the displays the README promises."""
+"""``rviz/diffdrive.rviz``: a valid RViz 2 config with the displays the docs promise."""
 
 from pathlib import Path
 

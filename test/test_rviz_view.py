@@ -1,5 +1,5 @@
 """
-``tools/rviz_view.py`` (the README's With RViz picture): URDF forward kinematics and drawing.
+``tools/rviz_view.py`` (the picture of docs/launch.md): URDF forward kinematics and drawing.
 
 The forward kinematics is checked against closed forms (wheel centre at the base pose plus the
 joint origin, rotated about the joint axis by the joint angle); ``draw`` runs on a bag that

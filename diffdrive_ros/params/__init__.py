@@ -1,5 +1,5 @@
 """
-Parameters: declared once, shared by the nodes, ``replay``, ``demo`` and the README. ROS-free.
+Parameters: declared once, shared by the nodes, ``replay``, ``demo`` and the docs. ROS-free.
 
 This layer owns the parameter tables and turns their values into the plain objects the core
 takes (the core never sees a table):
@@ -8,7 +8,7 @@ takes (the core never sees a table):
   :class:`~.spec.ParameterError` and :func:`~.spec.resolve` (defaults plus overrides, each
   value validated once);
 * :mod:`.files`: ROS 2 parameter YAML files and ``-p name:=value`` overrides;
-* :mod:`.tables`: the README's Markdown tables, rendered from the specs;
+* :mod:`.tables`: the Markdown tables of ``docs/parameters.md``, rendered from the specs;
 * :mod:`.base`: the ``base_node`` table and :func:`~.base.base_config`, which builds
   :class:`diffdrive_ros.core.base.BaseConfig`;
 * :mod:`.trajectory`: the ``trajectory_node`` table and its factories of trajectories and

@@ -4,7 +4,7 @@ The generic parameter machinery: one :class:`ParamSpec` per parameter, and valid
 A :class:`ParamSpec` holds a parameter's name, default, range and description. The nodes turn
 each spec into an ``rcl_interfaces/ParameterDescriptor`` (:mod:`diffdrive_ros.nodes.common`),
 :func:`resolve` validates overrides against the specs (``replay``, the nodes' factories), and
-:mod:`.tables` renders them as the README tables. This module imports nothing from ROS.
+:mod:`.tables` renders them as the docs' tables. This module imports nothing from ROS.
 """
 
 from dataclasses import dataclass
@@ -40,14 +40,14 @@ class ParamSpec:
     :param name: the ROS parameter name (dots for nesting, as in ``linear.x.max_velocity``).
     :param default: the default value; its Python type fixes the ROS parameter type
         (``float``, ``int``, ``bool``, ``str``, or a list of floats or strings).
-    :param description: one sentence for the descriptor and the README.
+    :param description: one sentence for the descriptor and the docs.
     :param low: inclusive lower bound for numbers (or for every element of a float list).
     :param high: inclusive upper bound for numbers.
     :param choices: the allowed strings, for string parameters.
     :param read_only: True where a change at run time makes no sense.
     :param length: the required length, for list parameters.
     :param allow_nan: True where NaN means "unset" (no limit).
-    :param unit: the unit, shown in the README.
+    :param unit: the unit, shown in the docs.
     """
 
     name: str
@@ -77,7 +77,7 @@ class ParamSpec:
         return 'floats'
 
     def range_text(self) -> str:
-        """Describe the allowed values in words, for errors and the README."""
+        """Describe the allowed values in words, for errors and the docs."""
         if self.choices:
             return 'one of ' + ', '.join(self.choices)
         kind = self.kind
@@ -98,7 +98,7 @@ class ParamSpec:
         return text
 
     def default_text(self) -> str:
-        """Return the default as the README tables write it (``NaN``, ``true``, ``''``)."""
+        """Return the default as the docs' tables write it (``NaN``, ``true``, ``''``)."""
         return format_value(self.default)
 
     def coerce(self, value: Any) -> Any:
@@ -196,7 +196,7 @@ def _num(x: float) -> str:
 
 def format_value(value: Any) -> str:
     """
-    Write a parameter value the way the README tables and error messages show it.
+    Write a parameter value the way the docs' tables and error messages show it.
 
     :param value: a float, int, bool, string or list of those.
     :returns: e.g. ``0.05``, ``NaN``, ``true``, ``''``, ``[0.0, 0.0, 0.0]``.

@@ -1,4 +1,4 @@
-"""The README's parameter tables, rendered from the specs (``test/test_readme.py`` checks them)."""
+"""The parameter tables of ``docs/parameters.md``, rendered from the specs (``test_readme.py``)."""
 
 from typing import Sequence
 
@@ -7,7 +7,7 @@ from diffdrive_ros.params.spec import ParamSpec
 
 def markdown_table(specs: Sequence[ParamSpec]) -> str:
     """
-    Render specs as the README's parameter table (name, default, range, unit, meaning).
+    Render specs as a parameter table of the docs (name, default, range, unit, meaning).
 
     :param specs: the specs, in declaration order.
     :returns: a GitHub-flavoured Markdown table, one row per parameter.
