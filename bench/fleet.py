@@ -32,6 +32,7 @@ import time
 from typing import Any, Dict, List, Tuple
 
 from base_node import spin_measured  # bench/ is on the path when a bench script runs
+import docs_tables
 
 CASES = ('1@50', '10@50', '100@50', '1000@10', '1000@50')
 CMD_RATE = 10.0
@@ -170,12 +171,19 @@ def main() -> None:
     parser.add_argument('--n', type=int)
     parser.add_argument('--rate', type=float)
     parser.add_argument('--params')
+    docs_tables.add_option(parser)
     args = parser.parse_args()
     if args.child:
         child(args.child, args.n, args.rate, args.params, args.warmup, args.duration)
         return
-    os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'SHM')
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    run = docs_tables.start('fleet')
+    from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
+
+    pin_to_this_machine(os.environ)  # the children inherit it
+    lock = None
+    if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
+        domain, lock = claim_domain()
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
     with open('/proc/loadavg') as handle:
         load = handle.read().split()[:3]
     print(f'fleet bench: {os.cpu_count()} cores, load {" ".join(load)}, '
@@ -208,8 +216,17 @@ def main() -> None:
                 f' | {per_robot:.1f} | {ratio:.2f}x |'
             rows.append(row)
             print(row, flush=True)
+            if args.markdown:  # after every case: an interrupted run keeps the cases it ran
+                run.write(args.markdown, '\n'.join(
+                    [header, '|' + ' --- |' * (header.count('|') - 1), *rows, '',
+                     f'{args.duration:g} s measured per run after a {args.warmup:g} s warm-up; '
+                     f'cmd_vel at {CMD_RATE:g} Hz per robot from another process. Targets: 100 '
+                     'robots at 50 Hz <= 0.5x the CPU of the floor with >= 98 % of the ticks; '
+                     '1000 at 50 Hz within one core (stretch).']))
     with open('/proc/loadavg') as handle:
         print('load after: ' + ' '.join(handle.read().split()[:3]))
+    if lock is not None:
+        lock.close()
 
 
 if __name__ == '__main__':
