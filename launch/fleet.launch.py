@@ -1,7 +1,7 @@
 """
 Launch fleet_node (N simulated bases in one process) and a robot description per robot.
 
-Usage on a ROS 2 Jazzy machine (every argument is in the README's launch table)::
+Usage on a ROS 2 Jazzy machine (every argument is in the table of docs/launch.md)::
 
     ros2 launch diffdrive_ros fleet.launch.py
     ros2 launch diffdrive_ros fleet.launch.py robots:='[a, b]' initial_poses:='[0, 0, 0, 0, 2, 0]'

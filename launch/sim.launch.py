@@ -1,7 +1,7 @@
 """
 Launch the simulated base, its trajectory node, its robot description and RViz (ROS 2 Jazzy).
 
-Usage on a ROS 2 Jazzy machine (every argument is in the README's launch table)::
+Usage on a ROS 2 Jazzy machine (every argument is in the table of docs/launch.md)::
 
     ros2 launch diffdrive_ros sim.launch.py
     ros2 launch diffdrive_ros sim.launch.py rviz:=true
