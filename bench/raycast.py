@@ -30,6 +30,7 @@ from typing import Callable, List, Optional, Sequence, Tuple
 from diffdrive_ros.core.grid import clearance, free_field, Grid
 from diffdrive_ros.core.raycast import beam_angles, cast, step_table
 from diffdrive_ros.world.mapfile import load_map
+import docs_tables  # bench/ is on the path when a bench script runs
 import numpy as np
 
 MAP = Path(__file__).resolve().parents[1] / 'maps' / 'warehouse.yaml'
@@ -158,7 +159,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--repeat', type=int, default=3)
     parser.add_argument('--loopback-robots', type=int, default=3)
     parser.add_argument('--big', type=int, default=4000, help='edge of the memory test map')
+    docs_tables.add_option(parser)
     args = parser.parse_args(argv)
+    run = docs_tables.start('raycast', argv)
     load0 = os.getloadavg()
     grid = load_map(MAP)
     inc = 2.0 * math.pi / args.beams
@@ -203,9 +206,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
           f'{"|range - exact| m, median / max":>32s}')
     print('(x loopback: wall / CPU-time ratios in this run; the error column compares beams '
           'where both have a return; loopback measures from cell to cell)')
+    table = ['| method | rays/s wall | rays/s CPU | x loopback (wall / CPU) '
+             '| abs(range - exact) m, median / max |', '| --- | --- | --- | --- | --- |']
     for name, rate, cpu_rate, diff in rows:
         ratio = f'{rate / lb_rate:.0f} / {cpu_rate / lb_cpu:.0f}'
         print(f'{name:28s} {rate:12.0f} {cpu_rate:12.0f} {ratio:>16s} {diff:>32s}')
+        table.append(f'| {name} | {rate:.0f} | {cpu_rate:.0f} | {ratio} | {diff} |')
     big = np.zeros((args.big, args.big), dtype=bool)
     big[::80, :] = True
     big[:, ::120] = True
@@ -221,6 +227,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
           f'{(args.big + 2) ** 2 / 2**20:.1f} MiB)')
     load1 = os.getloadavg()
     print(f'load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}')
+    if args.markdown:
+        summary = (f'{poses.shape[0]} robots x {angles.size} beams on {MAP.name}, range_max '
+                   f'{args.range_max:g} m, best of {args.repeat}; loopback on '
+                   f'{lb.shape[0]} robots.\n\n' + '\n'.join(table) + '\n\n'
+                   f'Free field of a {args.big} x {args.big} map: {dt:.2f} s, '
+                   f'{f.nbytes / 2**20:.1f} MiB kept, peak while building '
+                   f'{peak / 2**20:.1f} MiB.')
+        run.write(args.markdown, summary)
     return 0
 
 
