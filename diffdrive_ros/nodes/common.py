@@ -286,7 +286,8 @@ class SpecNode(Node):
 # -- main() ------------------------------------------------------------------------------------
 
 def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
-             args: Optional[List[str]] = None, prog: Optional[str] = None) -> int:
+             args: Optional[List[str]] = None, prog: Optional[str] = None,
+             restore_signals: bool = True) -> int:
     """
     Run one node (or several, in one executor) until SIGINT/SIGTERM; return the exit code.
 
@@ -301,7 +302,8 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     just note the signal while the node runs, so no ``KeyboardInterrupt`` lands in the middle
     of a callback or a finaliser, wherever the signal arrives: the spin ends with
     ``ExternalShutdownException``, and a signal during start-up ends the start-up (code 0).
-    The previous handlers are restored on return.
+    The previous handlers are restored on return, unless ``restore_signals`` is False (the
+    process is about to exit: a late signal is then only noted, see :func:`main_exit`).
 
     :param node_factory: builds the node, or a list of nodes (called after ``rclpy.init``).
     :param args: command line arguments (``sys.argv`` when None).
@@ -349,8 +351,9 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
             _try_shutdown()
         return 0
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        if restore_signals:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 _SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -369,11 +372,22 @@ def _one_line(err: BaseException) -> str:
     return text or type(err).__name__
 
 
-def main_exit(node_factory: Callable[[], Node], args: Optional[List[str]] = None) -> None:
+def main_exit(node_factory: Callable[[], Node], args: Optional[List[str]] = None,
+              prog: Optional[str] = None) -> None:
     """
     Run :func:`run_node` and exit the process with its code (the console scripts' ``main``).
 
-    :param node_factory: builds the node.
+    :func:`run_node`'s handlers stay in place when it returns, and the stop signals are then
+    ignored while the interpreter tears down (which would reset a Python handler to the
+    default), so a second Ctrl-C during shutdown, or a supervisor's repeated signal, never
+    turns a clean stop into a ``KeyboardInterrupt`` or a death by signal (code -2). A
+    supervisor that must stop a hung exit still has SIGKILL.
+
+    :param node_factory: builds the node (or a list of nodes).
     :param args: command line arguments (``sys.argv`` when None).
+    :param prog: the program name for error lines (the basename of ``argv[0]`` when None).
     """
-    sys.exit(run_node(node_factory, args))
+    code = run_node(node_factory, args, prog=prog, restore_signals=False)
+    for sig in _SHUTDOWN_SIGNALS:  # the interpreter's teardown would reset a handler to default
+        signal.signal(sig, signal.SIG_IGN)
+    sys.exit(code)

@@ -13,11 +13,10 @@ matches a parameter file to a node; a ``/**:`` section applies to every one of t
 """
 
 import argparse
-import signal
 import sys
 from typing import List, Optional
 
-from diffdrive_ros.nodes.common import run_node
+from diffdrive_ros.nodes.common import main_exit
 from diffdrive_ros.nodes.trajectory_node import TrajectoryNode
 from diffdrive_ros.params.spec import ParameterError
 from rclpy.utilities import remove_ros_args
@@ -54,22 +53,10 @@ def build(namespaces: List[str]) -> List[TrajectoryNode]:
 
 
 def main(args: Optional[List[str]] = None) -> None:
-    """
-    Run the group until SIGINT/SIGTERM; exit 2 with one line on a bad argument.
-
-    Outside :func:`run_node` (before it installs its handlers, and after it restores them)
-    a stop signal is only noted: a second Ctrl-C during shutdown, or a supervisor's repeated
-    signal, never turns a clean stop into a ``KeyboardInterrupt`` (code -2). A signal noted
-    before the nodes start ends the process at once with code 0.
-    """
+    """Run the group until SIGINT/SIGTERM; exit 2 with one line on a bad argument."""
     argv = sys.argv if args is None else args
     namespaces = _namespaces(argv)
-    early: List[int] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: early.append(signum))
-    if early:
-        sys.exit(0)
-    sys.exit(run_node(lambda: build(namespaces), argv, prog=PROG))
+    main_exit(lambda: build(namespaces), argv, prog=PROG)
 
 
 if __name__ == '__main__':

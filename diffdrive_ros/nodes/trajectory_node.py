@@ -300,3 +300,7 @@ class TrajectoryNode(SpecNode):
 def main(args: Optional[List[str]] = None) -> None:
     """Run ``trajectory_node`` until SIGINT/SIGTERM; exit 2 with one line on a bad parameter."""
     main_exit(TrajectoryNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,12 +1,16 @@
 """Tests of diffdrive_ros.nodes.common: descriptors from specs, validation, main."""
 
 import math
+import signal
+import subprocess
+import sys
+import time
 
 from diffdrive_ros.nodes import common
 from diffdrive_ros.nodes.common import make_descriptor, SpecNode
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
-from helpers import spin_until
+from helpers import read_stderr_until, ros_env, spin_until
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
@@ -220,3 +224,30 @@ def test_unknown_overrides_are_reported(context: object) -> None:
         assert node.params['wheel_radius'] == 0.1
     finally:
         node.destroy_node()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('module', ['base_node', 'fleet_node', 'trajectory_node'])
+def test_signals_all_through_shutdown_still_exit_0(module: str) -> None:
+    """
+    SIGINT every 10 ms from "ready" until the process is gone: code 0, no traceback.
+
+    main_exit keeps run_node's noting handlers until the process exits; restored, the default
+    handler turned a signal landing after the spin into a KeyboardInterrupt (code -2).
+    """
+    proc = subprocess.Popen([sys.executable, '-m', f'diffdrive_ros.nodes.{module}'],
+                            env=ros_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        read_stderr_until(proc, 'ready', timeout=60)
+        for _ in range(3000):  # a hang guard: 30 s of signals
+            if proc.poll() is not None:
+                break
+            proc.send_signal(signal.SIGINT)
+            time.sleep(0.01)  # spacing the signals, not waiting for a condition
+        err = proc.communicate(timeout=60)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err, err
