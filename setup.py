@@ -30,7 +30,7 @@ setup(
             'base_node = diffdrive_ros.nodes.base_node:main',
             'fleet_node = diffdrive_ros.nodes.fleet_node:main',
             'trajectory_node = diffdrive_ros.nodes.trajectory_node:main',
-            'replay = diffdrive_ros.tools.replay:main',
+            'replay = diffdrive_ros.replay.cli:main',
             'play = diffdrive_ros.tools.play:main',
             'record = diffdrive_ros.tools.record:main',
             'plot = diffdrive_ros.tools.plot:main',

@@ -39,7 +39,7 @@ from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.calibrate import read_bag
 from diffdrive_ros.tools.calibration_demo import BELIEVED, body_params, write_commands
-from diffdrive_ros.tools.replay import replay, replay_item
+from diffdrive_ros.replay.run import replay, replay_item
 import numpy as np
 
 

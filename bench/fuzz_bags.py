@@ -88,7 +88,7 @@ def _replayed(work: Path, name: str, stamped: bool, commands: int) -> Path:
     """Write ``commands`` commands at 50 Hz and replay them: cmd_vel, odom, joints, /tf."""
     from diffdrive_ros.bag.cdr import FixedLayout
     from diffdrive_ros.bag.writer import BagWriter
-    from diffdrive_ros.tools import replay
+    from diffdrive_ros.replay import run as replay
 
     msgtype = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
     log, columns = _commands(commands, stamped)
@@ -412,7 +412,8 @@ class Run:
 
 def run_tool(tool: str, bag: Path, out: Path, figures: bool) -> Run:
     """Run one tool in process; capture its output, exit code, exceptions and warnings."""
-    from diffdrive_ros.tools import play, plot, replay
+    from diffdrive_ros.replay import cli as replay
+    from diffdrive_ros.tools import play, plot
 
     if tool == 'replay':
         argv = [str(bag), '-o', str(out), '-q']

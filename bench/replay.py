@@ -5,7 +5,7 @@ The bag (``geometry_msgs/Twist`` on ``/cmd_vel`` at 50 Hz, 20,000 s of random co
 written with :meth:`diffdrive_ros.bag.writer.BagWriter.write_many` (the bulk path). On it, in
 turn:
 
-* ``replay``: :func:`diffdrive_ros.tools.replay.main` called in-process with the same argument
+* ``replay``: :func:`diffdrive_ros.replay.cli.main` called in-process with the same argument
   list as the command line (the same code path: parameters, reading, :func:`simulate`, encoding
   odom, joint_states and /tf for every tick, copying the commands, writing the output bag);
 * ``mcap-ros2``: ``mcap_ros2.reader.read_ros2_messages`` over the file, decoding every message;
@@ -31,7 +31,7 @@ from typing import Callable, Dict, List
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.writer import BagWriter
-from diffdrive_ros.tools import replay
+from diffdrive_ros.replay import cli as replay
 import numpy as np
 
 RATE_HZ = 50

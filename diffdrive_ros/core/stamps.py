@@ -12,7 +12,7 @@ tolerance) is kept, but no command is ever later than the time it was received, 
 
 The receive time must be on the same clock as the stamps: in a node, the node clock when the
 command was taken; in replay, the bag's receive times moved onto the commands' clock (the
-median offset of stamps and receive times, see :mod:`diffdrive_ros.tools.replay`).
+median offset of stamps and receive times, see :mod:`diffdrive_ros.replay.commands`).
 
 Times are integer nanoseconds (``builtin_interfaces/Time`` as ``sec * 1e9 + nanosec``), scalars
 or arrays alike.

@@ -1,15 +1,20 @@
 """
 Parameter values from outside: ROS 2 parameter YAML files and ``-p name:=value`` overrides.
 
-``replay`` and ``demo`` read the nodes' own parameter files with these, as ``--params-file``
-and ``--ros-args -p`` would give them to a node. ROS-free.
+``replay``, ``calibrate`` and ``demo`` read the nodes' own parameter files with these, as
+``--params-file`` and ``--ros-args -p`` would give them to a node (:func:`load_parameters`:
+the file, then the overrides, validated against the node's specs). ROS-free.
 """
 
 from pathlib import Path
-from typing import Any, Dict, Mapping, Tuple
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
-from diffdrive_ros.params.spec import NAN, ParameterError
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.spec import NAN, ParameterError, ParamSpec, resolve
 import yaml
+
+#: Parameters every ROS node has; accepted in a params file and ignored.
+ROS_NODE_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 
 
 def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
@@ -35,6 +40,24 @@ def load_params_file(path: str, node_name: str) -> Dict[str, Any]:
     :returns: flat name to raw value (nested keys joined by dots).
     :raises ParameterError: if the file is missing or not parameter YAML.
     """
+    doc = _read(path)
+    flat: Dict[str, Any] = {}
+    found = False
+    for key, body in doc.items():
+        key = str(key)
+        if key == '/**' or _names(key, node_name):
+            if not isinstance(body, Mapping) or 'ros__parameters' not in body:
+                raise ParameterError('params-file', path,
+                                     f"entry '{key}' has no ros__parameters")
+            found = True
+            flat.update(_flatten(body['ros__parameters'] or {}))
+    if not found:
+        raise ParameterError('params-file', path,
+                             f"has no entry for '{node_name}' or '/**'")
+    return flat
+
+
+def _read(path: str) -> Mapping[Any, Any]:
     try:
         text = Path(path).read_text()
     except OSError as err:
@@ -45,20 +68,45 @@ def load_params_file(path: str, node_name: str) -> Dict[str, Any]:
         raise ParameterError('params-file', path, f'is not valid YAML ({err})') from err
     if not isinstance(doc, Mapping):
         raise ParameterError('params-file', path, 'is not a mapping of node names')
-    flat: Dict[str, Any] = {}
-    found = False
-    for key, body in doc.items():
-        key = str(key)
-        if key in ('/**', node_name, '/' + node_name) or key.endswith('/' + node_name):
-            if not isinstance(body, Mapping) or 'ros__parameters' not in body:
-                raise ParameterError('params-file', path,
-                                     f"entry '{key}' has no ros__parameters")
-            found = True
-            flat.update(_flatten(body['ros__parameters'] or {}))
-    if not found:
-        raise ParameterError('params-file', path,
-                             f"has no entry for '{node_name}' or '/**'")
-    return flat
+    return doc
+
+
+def _names(key: str, node_name: str) -> bool:
+    """Return True if the file entry ``key`` names the node ``node_name`` (not ``/**``)."""
+    return key in (node_name, '/' + node_name) or key.endswith('/' + node_name)
+
+
+def has_entry(path: str, node_name: str) -> bool:
+    """
+    Return True if a parameter YAML file has an entry for ``node_name`` itself (not ``/**``).
+
+    :raises ParameterError: if the file is missing or not parameter YAML.
+    """
+    return any(_names(str(key), node_name) for key in _read(path))
+
+
+def load_parameters(params_file: Optional[str] = None, assignments: Sequence[str] = (), *,
+                    node_name: str = 'base_node',
+                    specs: Sequence[ParamSpec] = BASE_PARAMS) -> Dict[str, Any]:
+    """
+    Read a node's parameters as the node does: the YAML file, then ``-p`` overrides.
+
+    :param params_file: a ROS 2 parameter YAML file (entries for ``node_name`` or ``/**``).
+    :param assignments: ``name:=value`` overrides, applied after the file.
+    :param node_name: the node whose entries apply (``base_node``, ``fleet_node``).
+    :param specs: that node's parameters (:data:`.base.BASE_PARAMS`,
+        :data:`.fleet.FLEET_PARAMS`); :data:`ROS_NODE_PARAMETERS` are ignored.
+    :returns: every parameter of ``specs``, typed and validated (once: the tools take them as
+        they are).
+    :raises ParameterError: naming the parameter, the value and the allowed range.
+    """
+    raw: Dict[str, Any] = {}
+    if params_file is not None:
+        raw.update(load_params_file(params_file, node_name))
+    for text in assignments:
+        name, value = parse_assignment(text)
+        raw[name] = value
+    return resolve(specs, {k: v for k, v in raw.items() if k not in ROS_NODE_PARAMETERS})
 
 
 def parse_assignment(text: str) -> Tuple[str, Any]:

@@ -32,10 +32,10 @@ from diffdrive_ros.core.calibration import (
     calibrate, Calibration, CalibrationError, make_run, PARAMETERS, Run, WINDOW)
 from diffdrive_ros.core.geometry import quaternion_to_yaw
 from diffdrive_ros.params.base import base_config
+from diffdrive_ros.params.files import load_parameters
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
-from diffdrive_ros.tools.replay import load_parameters
 import numpy as np
 
 PROG = 'calibrate'

@@ -15,10 +15,11 @@ from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.calibration import umbmark_commands
 from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.files import load_parameters
 from diffdrive_ros.params.spec import resolve
+from diffdrive_ros.replay.run import replay
 from diffdrive_ros.tools import calibrate as tool
 from diffdrive_ros.tools.calibration_demo import body_params, true_multipliers, write_commands
-from diffdrive_ros.tools.replay import load_parameters, replay
 import numpy as np
 import pytest
 
@@ -80,7 +81,7 @@ def test_recovers_the_multipliers_into_a_params_file(
     assert 'wheel_separation_multiplier: 1.03' in text and 'umbmark' in text
     assert err == ''
     replayed = tmp_path / 'replayed'
-    from diffdrive_ros.tools import replay as replay_tool
+    from diffdrive_ros.replay import cli as replay_tool
     assert replay_tool.main([str(bags['umbmark']), '-o', str(replayed), '--params-file',
                              str(out), '-q']) == 0
 

@@ -11,7 +11,7 @@ from diffdrive_ros.core.fleet import robot_seed
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
-from tools.test_replay import NS, odometry, replay_refuses, run_replay, START_NS
+from replay.test_cli import NS, odometry, replay_refuses, run_replay, START_NS
 
 ROBOTS = ('robot1', 'robot2', 'robot3')
 PARAMS = ['-p', 'encoder_noise_stddev:=0.002', '-p', 'left_wheel_slip:=0.05', '-p', 'seed:=3',

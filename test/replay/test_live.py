@@ -59,7 +59,7 @@ from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
-from diffdrive_ros.tools import replay
+from diffdrive_ros.replay import cli as replay
 from helpers import ros_env, spin_until
 import numpy as np
 import pytest

@@ -17,7 +17,7 @@ from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
-from diffdrive_ros.tools import replay
+from diffdrive_ros.replay import cli as replay
 from helpers import mcap_chunks
 import numpy as np
 import pytest

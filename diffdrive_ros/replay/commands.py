@@ -1,0 +1,205 @@
+"""
+The command topics of a bag, decoded, and the notes on what replay leaves out.
+
+A command's time follows the one stamp policy of the nodes,
+:func:`diffdrive_ros.core.stamps.command_times`: its receive time (MCAP ``log_time``) for a
+Twist; for a TwistStamped its ``header.stamp``, or the receive time when the stamp is zero or is
+not believed, and never later than the receive time. The receive times are moved onto the
+commands' clock first, by the median difference of receive time and stamp (stamps in sim time
+recorded with wall-clock receive times have a large, steady offset). A stamp is not believed
+when it is further from its receive time than :data:`STAMP_SLACK_NS` and than the topic's
+receive-time span (sim time at another rate drifts): a flipped bit, a garbage stamp.
+
+A command the node would drop (a non-finite field, a velocity beyond
+:data:`diffdrive_ros.core.limits.COMMAND_BOUND`) and a record that does not decode get a NaN
+velocity, so the core drops it. Every such command, and every stamp not believed, is counted in
+:attr:`Commands.notes`, which replay reports as warnings (:class:`Notes`), for one robot and for
+a fleet alike.
+"""
+
+from dataclasses import dataclass, field
+import fnmatch
+from typing import Callable, Dict, List, Optional, Sequence
+
+from diffdrive_ros.bag import cdr
+from diffdrive_ros.bag.errors import BagError, UnknownMessageTypeError
+from diffdrive_ros.bag.reader import BagReader, RawBatch, TopicInfo, TWIST_TYPES
+from diffdrive_ros.core.limits import command_problem, commands_ok
+from diffdrive_ros.core.stamps import command_times
+from diffdrive_ros.core.units import NS_PER_S
+import numpy as np
+
+#: A stamp may differ from its receive time (after the bag's median offset) by this much, or by
+#: the command topic's receive-time span if longer (sim time at another rate drifts).
+STAMP_SLACK_NS = 60 * NS_PER_S
+
+_GLOB = frozenset('*?[')
+
+
+class ReplayError(BagError):
+    """Replay cannot run on this input (no command topic, bad parameter...)."""
+
+
+class Notes:
+    """
+    The warnings of one replay: each line once, in order, also passed to ``warn``.
+
+    :param warn: called with each new line (None: only collected).
+    """
+
+    def __init__(self, warn: Optional[Callable[[str], None]] = None) -> None:
+        """Start with no lines."""
+        self.lines: List[str] = []
+        self._warn = warn
+
+    def add(self, text: str) -> None:
+        """Add a line, unless it is there already."""
+        if text not in self.lines:
+            self.lines.append(text)
+            if self._warn is not None:
+                self._warn(text)
+
+
+def is_glob(pattern: str) -> bool:
+    """Return True if a topic pattern has glob characters (``*?[``)."""
+    return bool(_GLOB & set(pattern))
+
+
+def find_command_topic(bag: BagReader, name: str) -> TopicInfo:
+    """
+    Return the command topic ``name`` (``cmd_vel`` matches ``/cmd_vel``) of a bag.
+
+    :raises ReplayError: listing the bag's topics if there is none.
+    :raises UnknownMessageTypeError: if its type is not Twist or TwistStamped, or not CDR.
+    """
+    candidates = [name] if name.startswith('/') else ['/' + name, name]
+    for candidate in candidates:
+        info = bag.topics.get(candidate)
+        if info is not None:
+            break
+    else:
+        have = ', '.join(f'{t.name} ({t.type})' for t in bag.topics.values()) or 'none'
+        raise ReplayError(f"{bag.path}: no command topic '{name}' (topics: {have}); choose "
+                          'one with --topic')
+    if info.type not in TWIST_TYPES:
+        raise UnknownMessageTypeError(
+            f"{bag.path}: topic '{info.name}' has message type '{info.type}'; replay needs "
+            f"{' or '.join(TWIST_TYPES)}")
+    if info.serialization_format != 'cdr':
+        raise UnknownMessageTypeError(
+            f"{bag.path}: topic '{info.name}' is encoded as '{info.serialization_format}', "
+            'not cdr')
+    return info
+
+
+def match_topics(bag: BagReader, patterns: Sequence[str]) -> List[TopicInfo]:
+    """
+    Return the command topics that the names or globs match, sorted, each checked.
+
+    A pattern without a leading ``/`` also matches with one (``robot*/cmd_vel``).
+
+    :raises ReplayError: if a pattern matches nothing (listing the bag's topics) or two
+        topics share a namespace.
+    """
+    names: List[str] = []
+    for pattern in patterns:
+        if is_glob(pattern):
+            full = pattern if pattern.startswith('/') else '/' + pattern
+            found = sorted(t for t in bag.topics if fnmatch.fnmatchcase(t, full))
+            if not found:
+                have = ', '.join(bag.topics) or 'none'
+                raise ReplayError(f"{bag.path}: no topic matches '{pattern}' (topics: {have})")
+        else:
+            found = [find_command_topic(bag, pattern).name]
+        names.extend(t for t in found if t not in names)
+    infos = [find_command_topic(bag, name) for name in sorted(names)]
+    spaces: Dict[str, str] = {}
+    for info in infos:
+        ns = namespace_of(info.name)
+        if ns in spaces:
+            raise ReplayError(f"{bag.path}: topics '{spaces[ns]}' and '{info.name}' are in one "
+                              f"namespace '{ns}': their outputs would clash")
+        spaces[ns] = info.name
+    return infos
+
+
+def namespace_of(topic: str) -> str:
+    """Return the namespace of a topic, e.g. ``/robot3`` for ``/robot3/cmd_vel``."""
+    parent = topic.rsplit('/', 1)[0]
+    return parent or '/'
+
+
+@dataclass
+class Commands:
+    """The decoded commands of one topic, in file order."""
+
+    raw: RawBatch
+    time_ns: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    notes: List[str] = field(default_factory=list)  # commands dropped or re-timed, and why
+    #: receive time minus stamp, the median over the stamped commands (0: none stamped)
+    clock_offset_ns: int = 0
+
+
+def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
+    """
+    Read and decode every command of ``info`` (numpy fast path over the chunks).
+
+    :raises ReplayError: if no command could be read.
+    :raises UnknownMessageTypeError: if no record is CDR_LE (PL_CDR and others are refused by
+        name rather than decoded wrongly).
+    """
+    raw = bag.read_raw([info.name])
+    stamped = info.type.endswith('TwistStamped')
+    if len(raw.log_time_ns) == 0:
+        raise ReplayError(f"{bag.path}: topic '{info.name}' has no readable messages")
+    kinds = cdr.encapsulation_kinds(raw.data, raw.starts, raw.sizes)
+    if not np.any(kinds == cdr.CDR_LE):
+        common = int(np.bincount(kinds + 1).argmax()) - 1
+        name = cdr.ENCAPSULATION_NAMES.get(common, 'not a CDR header')
+        raise UnknownMessageTypeError(
+            f"{bag.path}: topic '{info.name}': the messages are encoded as {name} "
+            f'(header 00 {common & 0xff:02x}); replay parses only CDR_LE')
+    linear, angular, stamp = cdr.twist_records(raw.data, raw.starts, raw.sizes, stamped,
+                                               invalid='nan', kinds=kinds)
+    unreadable = int(np.count_nonzero(kinds != cdr.CDR_LE))
+    good = np.isfinite(linear).all(axis=1) & np.isfinite(angular).all(axis=1)
+    v = np.where(good, linear[:, 0], np.nan)
+    omega = np.where(good, angular[:, 2], np.nan)
+    refused = ~commands_ok(v, omega)
+    where = f"{bag.path}: topic '{info.name}'"
+    notes = []
+    if unreadable:
+        notes.append(f'{where}: {unreadable} commands are not CDR_LE or too short; dropped')
+    bad = int(np.count_nonzero(refused)) - unreadable
+    if bad:
+        first = int(np.argmax(refused & (kinds == cdr.CDR_LE)))
+        why = command_problem(float(linear[first, 0]), float(angular[first, 2]))
+        if why is None:
+            why = 'non-finite field'
+        notes.append(f'{where}: {bad} commands dropped as the node drops them (the first at '
+                     f'{int(raw.log_time_ns[first])} ns: {why})')
+    log = raw.log_time_ns.astype(np.int64)
+    if stamp is None:
+        return Commands(raw, log, v, omega, notes)
+    offset = clock_offset_ns(log, stamp)
+    span = float(log.max() - log.min())
+    tolerance = int(max(float(STAMP_SLACK_NS), span))
+    times, replaced = command_times(stamp, log - offset, tolerance)
+    replaced &= np.isfinite(v)
+    if np.any(replaced):
+        first = int(np.argmax(replaced))
+        notes.append(f'{where}: {int(np.count_nonzero(replaced))} commands take their receive '
+                     'time: their header.stamp is further from it than '
+                     f'{tolerance / NS_PER_S:g} s (the first at {int(raw.log_time_ns[first])} '
+                     f'ns, stamped {int(stamp[first])} ns)')
+    return Commands(raw, times, v, omega, notes, offset)
+
+
+def clock_offset_ns(log_ns: np.ndarray, stamp_ns: np.ndarray) -> int:
+    """Return the median of receive time minus stamp over the stamped commands (0: none)."""
+    used = stamp_ns != 0
+    if not np.any(used):
+        return 0
+    return int(np.median(log_ns[used].astype(np.float64) - stamp_ns[used].astype(np.float64)))

@@ -1,0 +1,110 @@
+"""
+Tests of the command intake of replay: one notes path and one stamp policy for one robot and N.
+
+Regression (issue 16, point 2): fleet replay dropped absurd commands and wild stamps without a
+word, while single replay warned. And replay now times stamped commands with the nodes' own
+policy, :func:`diffdrive_ros.core.stamps.command_times`: a stamp far from its receive time
+falls back to the receive time (it was dropped), and no command is later than its receipt.
+"""
+
+from pathlib import Path
+from typing import List
+
+from diffdrive_ros.bag.cdr import FixedLayout
+from diffdrive_ros.bag.writer import BagWriter
+import numpy as np
+import pytest
+from replay.test_cli import NS, odometry, run_replay, START_NS, twist_bag
+
+STAMPED = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
+
+
+def stamped_fleet_bag(path: Path, v2: np.ndarray, stamps2: np.ndarray) -> Path:
+    """robot1 and robot2, 100 TwistStamped each at 50 Hz; robot2's velocities and stamps given."""
+    log = START_NS + np.arange(100, dtype=np.int64) * 20_000_000
+    with BagWriter(path) as writer:
+        for name, v, stamps in (('robot1', np.full(100, 0.5), log), ('robot2', v2, stamps2)):
+            topic = f'/{name}/cmd_vel'
+            writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
+            writer.write_many(topic, STAMPED.encode_many(100, {
+                'header.stamp.sec': stamps // NS, 'header.stamp.nanosec': stamps % NS,
+                'twist.linear.x': v}), log)
+    return path
+
+
+def warnings_of(err: str) -> List[str]:
+    """Return the warning lines of replay's stderr."""
+    return [line for line in err.splitlines() if line.startswith('replay: warning: ')]
+
+
+def test_fleet_warns_about_dropped_and_retimed_commands_naming_the_robot(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """robot2's 1e308 command and its wild stamp are reported as single replay reports them."""
+    log = START_NS + np.arange(100, dtype=np.int64) * 20_000_000
+    v2 = np.full(100, 0.5)
+    v2[50] = 1e308
+    stamps2 = log.copy()
+    stamps2[70] += (1 << 17) * NS  # bit 17 of sec: 36 h ahead
+    bag = stamped_fleet_bag(tmp_path / 'in', v2, stamps2)
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'fleet'), '--topic',
+                                 '/robot*/cmd_vel'], capsys)
+    assert code == 0, err
+    lines = warnings_of(err)
+    assert len(lines) == 2, err
+    assert "topic '/robot2/cmd_vel': 1 commands dropped as the node drops them" in lines[0]
+    assert 'linear.x=1e+308 is beyond the bound' in lines[0]
+    assert "topic '/robot2/cmd_vel': 1 commands take their receive time" in lines[1]
+    assert 'robot1' not in err
+    # the same lines as one robot replayed alone
+    code, _, alone = run_replay([str(bag), '-o', str(tmp_path / 'alone'), '--topic',
+                                 '/robot2/cmd_vel'], capsys)
+    assert code == 0 and warnings_of(alone) == lines
+
+
+def test_a_wild_stamp_takes_its_receive_time(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture) -> None:
+    """
+    A stamp 36 h from its receive time falls back to the receive time: obeyed then, with a note.
+
+    The stamps are 1000 s behind the receive times (sim time recorded with wall-clock receive
+    times); the wild command is the only one of 1.0 m/s, received at 5 s, so the base speeds up
+    there and only there.
+    """
+    n = 500
+    times = np.arange(n) * 0.02
+    log = START_NS + np.round(times * NS).astype(np.int64)
+    stamps = log - 1000 * NS
+    stamps[250] += (1 << 17) * NS
+    v = np.full(n, 0.5)
+    v[250] = 1.0
+    bag = twist_bag(tmp_path / 'in', times, v, np.zeros(n), stamped=True, stamps=stamps)
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    assert '1 commands take their receive time: their header.stamp is further from it' in err
+    assert 'replayed 500 commands' in out
+    odom = odometry(tmp_path / 'out')
+    fast = odom['stamp'][np.isclose(odom['v'], 1.0)] - (START_NS - 1000 * NS)
+    assert fast.tolist() == [250 * 20_000_000]
+    assert len(odom['stamp']) < n + 100
+
+
+def test_no_command_is_later_than_its_receipt(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture) -> None:
+    """
+    A stop stamped 0.5 s after it was received stops the base when received, as a node would.
+
+    Commands of 0.5 m/s for 2 s (stamped with their receive times), then a stop received at
+    2.0 s but stamped 2.5 s: the base stops at 2.0 s (x = 1.0 m, to a tick). Obeying the stamp ran the
+    base until the 0.5 s timeout of the last 0.5 m/s command, 2.4 s (x = 1.2 m).
+    """
+    times = np.arange(21) * 0.1
+    v = np.full(21, 0.5)
+    v[20] = 0.0
+    log = START_NS + np.round(times * NS).astype(np.int64)
+    stamps = log.copy()
+    stamps[20] += NS // 2
+    bag = twist_bag(tmp_path / 'in', times, v, np.zeros(21), stamped=True, stamps=stamps)
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    odom = odometry(tmp_path / 'out')
+    assert odom['x'][-1] == pytest.approx(1.0, abs=0.02)  # a tick (20 ms) of 0.5 m/s

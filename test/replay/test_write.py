@@ -1,0 +1,92 @@
+"""
+Tests of the slab writer: every command is copied once, for one robot and for a fleet.
+
+Regression (issue 16, point 1): fleet replay copied, into every slab after the first, only the
+commands received within that slab's own ticks, so the commands received between the last tick
+of one slab and the first tick of the next were lost: 489 of 500 per robot with 40-tick slabs,
+39,998 of 40,000 per robot in a 400 s bag of two robots at 100 Hz with the real slab size.
+The outputs are read back with rosbags, an independent reader.
+"""
+
+from pathlib import Path
+from typing import Dict, List, Sequence
+
+from diffdrive_ros.bag.cdr import FixedLayout
+from diffdrive_ros.bag.writer import BagWriter
+from diffdrive_ros.replay import write
+import numpy as np
+import pytest
+from replay.test_cli import NS, run_replay, START_NS
+
+ROBOTS = ('robot1', 'robot2')
+
+
+def commands_bag(path: Path, names: Sequence[str], count: int, rate: float,
+                 jitter: float = 0.3) -> Dict[str, np.ndarray]:
+    """
+    Write ``count`` Twist commands per robot at ``rate``; return each topic's receive times.
+
+    Each command is received ``jitter`` of a period after its grid point (off the ticks, as a
+    real teleop's are), and every command is different (linear.x counts them).
+    """
+    layout = FixedLayout('geometry_msgs/msg/Twist')
+    times = {}
+    with BagWriter(path) as writer:
+        for k, name in enumerate(names):
+            topic = f'/{name}/cmd_vel' if name else '/cmd_vel'
+            log = START_NS + np.round((np.arange(count) + jitter + 0.1 * k) * NS
+                                      / rate).astype(np.int64)
+            writer.add_topic(topic, 'geometry_msgs/msg/Twist')
+            writer.write_many(topic, layout.encode_many(count, {
+                'linear.x': 0.5 + 1e-6 * np.arange(count)}), log)
+            times[topic] = log
+    return times
+
+
+def read_back(path: Path) -> Dict[str, List[tuple]]:
+    """Return every topic's messages as (log time, bytes), read with rosbags."""
+    from rosbags.rosbag2 import Reader
+
+    out: Dict[str, List[tuple]] = {}
+    with Reader(path) as reader:
+        for conn, stamp, data in reader.messages():
+            out.setdefault(conn.topic, []).append((stamp, bytes(data)))
+    return out
+
+
+def assert_every_command_copied(out: Path, source: Path, topics: Sequence[str]) -> None:
+    """Assert the output holds each input command once, byte for byte, at its receive time."""
+    copied, given = read_back(out), read_back(source)
+    for topic in topics:
+        assert len(copied[topic]) == len(given[topic]), topic
+        assert sorted(copied[topic]) == sorted(given[topic]), topic
+
+
+@pytest.mark.parametrize('names', [('',), ROBOTS], ids=['one robot', 'fleet'])
+def test_small_slabs_copy_every_command(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                        monkeypatch: pytest.MonkeyPatch,
+                                        names: Sequence[str]) -> None:
+    """With 40-tick slabs, 500 commands per robot at 50 Hz come out 500 (was 489 in a fleet)."""
+    monkeypatch.setattr(write, 'SLAB_TICKS', 40)
+    source = tmp_path / 'in'
+    times = commands_bag(source, names, 500, 50.0)
+    args = [str(source), '-o', str(tmp_path / 'out'), '-q']
+    if len(names) > 1:
+        args += ['--topic', '/robot*/cmd_vel']
+    code, _, err = run_replay(args, capsys)
+    assert code == 0, err
+    assert_every_command_copied(tmp_path / 'out', source, list(times))
+
+
+@pytest.mark.slow
+def test_a_400_s_fleet_at_100_hz_keeps_all_40000_commands(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    """The real slab size: 40,000 commands per robot over 40,000 ticks (three slabs) all copied."""
+    assert write.SLAB_TICKS < 40_000 // 2  # the run crosses slab boundaries
+    source = tmp_path / 'in'
+    times = commands_bag(source, ROBOTS, 40_000, 100.0)
+    code, out, err = run_replay([str(source), '-o', str(tmp_path / 'out'), '--topic',
+                                 '/robot*/cmd_vel', '-p', 'publish_rate:=100.0'], capsys)
+    assert code == 0, err
+    assert 'replayed 80000 commands of 2 robots' in out
+    assert_every_command_copied(tmp_path / 'out', source, list(times))
