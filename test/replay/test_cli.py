@@ -639,11 +639,14 @@ def test_one_flipped_time_bit_is_dropped_not_obeyed(tmp_path: Path,
 
 def test_span_beyond_max_ticks_is_refused_naming_it(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    """Two well-formed commands three years apart: refused, naming the span; --max-ticks."""
+    """
+    Two well-formed commands received three years apart: refused, naming the span; --max-ticks.
+
+    (Stamps three years apart on commands received 20 ms apart are not believed: they take
+    their receive times, see test_commands.py.)
+    """
     year = 365.25 * 86400
-    stamps = START_NS + np.array([0, int(3 * year * NS)], dtype=np.int64)
-    bag = twist_bag(tmp_path / 'in', [0.0, 0.02], [0.5, 0.0], [0.0, 0.0], stamped=True,
-                    stamps=stamps)
+    bag = twist_bag(tmp_path / 'in', [0.0, 3 * year], [0.5, 0.0], [0.0, 0.0])
     line = replay_refuses([str(bag), '-o', str(tmp_path / 'out')], capsys)
     assert re.search(r'the commands span 9467280\d s \(3\.0 years\)', line), line
     assert 'more than --max-ticks 10000000' in line and 'largest gap' in line
@@ -685,26 +688,3 @@ def test_pl_cdr_commands_are_refused_by_name(tmp_path: Path,
         writer.write_many('/cmd_vel', [b'\x00\x03\x00\x00' + body] * 3, [1, 2, 3])
     line = replay_refuses([str(path), '-o', str(tmp_path / 'out')], capsys)
     assert 'encoded as PL_CDR_LE (header 00 03); replay parses only CDR_LE' in line
-
-
-def test_a_wild_stamp_is_dropped_not_obeyed(tmp_path: Path,
-                                            capsys: pytest.CaptureFixture) -> None:
-    """
-    A TwistStamped whose stamp is 36 h from its receive time (bit 17 of sec) is dropped.
-
-    Sim-time stamps with wall-clock receive times (a steady offset) are kept: the test's
-    stamps are all 1000 s behind the receive times.
-    """
-    n = 500
-    times = np.arange(n) * 0.02
-    log = START_NS + np.round(times * NS).astype(np.int64)
-    stamps = log - 1000 * NS
-    stamps[250] += (1 << 17) * NS
-    bag = twist_bag(tmp_path / 'in', times, np.full(n, 0.5), np.zeros(n), stamped=True,
-                    stamps=stamps)
-    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
-    assert code == 0, err
-    assert '1 commands dropped: their header.stamp is further from their receive time' in err
-    assert 'replayed 500 commands' in out
-    ticks = int(out.split('(')[1].split(' ticks')[0])
-    assert ticks < n + 100

@@ -168,8 +168,19 @@ def test_fleet_absurd_command_is_dropped_for_its_robot(
     code, out, err = run_replay([str(path), '-o', str(tmp_path / 'out'), '--topic',
                                  '/robot*/cmd_vel'], capsys)
     assert code == 0, err
+    # said, for robot2 only (fleet replay used to drop it silently)
+    assert "topic '/robot2/cmd_vel': 1 commands dropped as the node drops them" in err
+    assert 'linear.x=1e+308 is beyond the bound' in err and 'robot1' not in err
+    assert 'replayed 200 commands of 2 robots' in out
+    with BagReader(tmp_path / 'out') as bag:  # the dropped command is still copied
+        assert bag.topics['/robot2/cmd_vel'].count == 100
     one = odometry(tmp_path / 'out', '/robot1/odom')
     two = odometry(tmp_path / 'out', '/robot2/odom')
     assert all(np.all(np.isfinite(col)) for col in list(one.values()) + list(two.values()))
-    assert np.all(np.abs(two['v']) <= 0.5)
-    np.testing.assert_allclose(two['x'], one['x'], atol=1e-12)  # the dropped one held 0.5
+    # robot2 holds 0.5 m/s through the dropped command: the same track as robot1, which is
+    # 0.5 m/s from the first tick to the last command plus the 0.5 s timeout
+    np.testing.assert_array_equal(two['stamp'], one['stamp'])
+    for key in ('x', 'y', 'yaw', 'v'):
+        np.testing.assert_allclose(two[key], one[key], rtol=0, atol=1e-12)
+    assert set(np.round(two['v'], 12)) <= {0.0, 0.5}
+    assert two['x'][-1] == pytest.approx(0.5 * (99 * 0.02 + 0.5), abs=0.5 * 0.021)
