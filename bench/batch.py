@@ -36,10 +36,10 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 from diffdrive_ros.core.calibration import calibrate
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
+from diffdrive_ros.replay.run import replay, replay_item
 from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.calibrate import read_bag
 from diffdrive_ros.tools.calibration_demo import BELIEVED, body_params, write_commands
-from diffdrive_ros.replay.run import replay, replay_item
 import numpy as np
 
 

@@ -68,7 +68,7 @@ def build_parser() -> ArgumentParser:
                         help='command topic, Twist or TwistStamped (default cmd_vel); for one '
                         "bag, a glob such as '/robot*/cmd_vel', or --topic given several "
                         'times, replays a fleet: <ns>/odom, <ns>/joint_states per robot and '
-                        'one /tf; with fleet_node parameters, each robot\'s relative command '
+                        "one /tf; with fleet_node parameters, each robot's relative command "
                         'topic')
     parser.add_argument('--params-file', metavar='FILE',
                         help="base_node parameter YAML (entries for base_node or '/**'); or "

@@ -32,9 +32,9 @@ from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.files import load_params_file
 from diffdrive_ros.params.spec import resolve
+from diffdrive_ros.replay.run import replay
 from diffdrive_ros.tools import plot as plot_tool
 from diffdrive_ros.tools.calibrate import load_run, params_yaml
-from diffdrive_ros.replay.run import replay
 import numpy as np
 
 PROG = 'calibration_demo'

@@ -10,8 +10,8 @@ from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.fleet import robot_seed
 import numpy as np
 import pytest
-from rosbags.typesys import get_typestore, Stores
 from replay.test_cli import NS, odometry, replay_refuses, run_replay, START_NS
+from rosbags.typesys import get_typestore, Stores
 
 ROBOTS = ('robot1', 'robot2', 'robot3')
 PARAMS = ['-p', 'encoder_noise_stddev:=0.002', '-p', 'left_wheel_slip:=0.05', '-p', 'seed:=3',

@@ -94,8 +94,8 @@ def test_no_command_is_later_than_its_receipt(tmp_path: Path,
     A stop stamped 0.5 s after it was received stops the base when received, as a node would.
 
     Commands of 0.5 m/s for 2 s (stamped with their receive times), then a stop received at
-    2.0 s but stamped 2.5 s: the base stops at 2.0 s (x = 1.0 m, to a tick). Obeying the stamp ran the
-    base until the 0.5 s timeout of the last 0.5 m/s command, 2.4 s (x = 1.2 m).
+    2.0 s but stamped 2.5 s: the base stops at 2.0 s (x = 1.0 m, to a tick). Obeying the stamp
+    ran the base until the 0.5 s timeout of the last 0.5 m/s command, 2.4 s (x = 1.2 m).
     """
     times = np.arange(21) * 0.1
     v = np.full(21, 0.5)

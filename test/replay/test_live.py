@@ -53,7 +53,8 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-from typing import List, Tuple
+from types import MappingProxyType
+from typing import Dict, List, Mapping, Sequence, Tuple
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
@@ -91,10 +92,15 @@ SEGMENTS: List[Tuple[float, float, float, float]] = [
 ]
 
 
-def teleop_bag(path: Path) -> Path:
-    """Write the piecewise teleop commands as TwistStamped at 10 Hz, stamped with the bag time."""
+def teleop_bag(path: Path, segments: Sequence[Tuple[float, float, float, float]] = SEGMENTS,
+               turns: Mapping[str, float] = MappingProxyType({'/cmd_vel': 1.0})) -> Path:
+    """
+    Write the piecewise teleop commands as TwistStamped at 10 Hz, stamped with the bag time.
+
+    :param turns: command topic -> factor of omega (robots of a fleet that turn differently).
+    """
     times, v, w = [], [], []
-    for start, end, vi, wi in SEGMENTS:
+    for start, end, vi, wi in segments:
         for k in range(int(round((end - start) * 10))):
             times.append(start + 0.1 * k)
             v.append(vi)
@@ -102,17 +108,18 @@ def teleop_bag(path: Path) -> Path:
     log = START_NS + np.round(np.array(times) * NS).astype(np.int64)
     layout = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
     with BagWriter(path) as writer:
-        writer.add_topic('/cmd_vel', 'geometry_msgs/msg/TwistStamped')
-        writer.write_many('/cmd_vel', layout.encode_many(len(log), {
-            'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
-            'twist.linear.x': np.array(v), 'twist.angular.z': np.array(w)}), log)
+        for topic, turn in turns.items():
+            writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
+            writer.write_many(topic, layout.encode_many(len(log), {
+                'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
+                'twist.linear.x': np.array(v), 'twist.angular.z': turn * np.array(w)}), log)
     return path
 
 
-def last_pose(path: Path) -> np.ndarray:
-    """Return the last /odom pose of a bag."""
+def last_pose(path: Path, topic: str = '/odom') -> np.ndarray:
+    """Return the last odometry pose of a bag."""
     with BagReader(path) as bag:
-        messages = list(bag.messages(['/odom']))
+        messages = list(bag.messages([topic]))
         msg = bag.decode(messages[-1])
     p = msg.pose.pose
     return np.array([p.position.x, p.position.y,
@@ -140,14 +147,23 @@ def _replay(bag: Path, out: Path) -> np.ndarray:
     return last_pose(out)
 
 
+def _replay_fleet(bag: Path, out: Path, params: Path) -> Dict[str, np.ndarray]:
+    assert replay.main([str(bag), '-o', str(out), '-q', '--params-file', str(params)]) == 0
+    return {name: last_pose(out, f'/{name}/odom') for name in FLEET}
+
+
 #: Odometry stamped this far into the bag is from the final rest (the last command is at 59.9 s).
 REST_NS = 58 * NS
 
 
-def _live_run(bag: Path, out: Path, observer: object,
-              executor: object) -> Tuple[np.ndarray, Path]:
+def _live_run(bag: Path, out: Path, observer: object, executor: object,
+              node_args: Sequence[str] = (), namespaces: Sequence[str] = ('',),
+              rest_ns: int = REST_NS) -> Tuple[Dict[str, np.ndarray], Path]:
     """
-    Play ``bag`` into a live base_node under sim time, record it; return the last pose.
+    Play ``bag`` into a live node under sim time, record it; return the last pose of each.
+
+    ``node_args``: the node's command line (default: base_node with the test's parameters);
+    ``namespaces``: its robots (``''``: base_node's own topics).
 
     ``observer`` (a node of the test) waits on conditions, never on fixed sleeps: before
     ``play`` until base_node subscribes to ``/cmd_vel`` and ``/clock`` and ``record`` to
@@ -158,24 +174,28 @@ def _live_run(bag: Path, out: Path, observer: object,
 
     out.mkdir()
     stamps: List[int] = []
+    odom = [f'{ns}/odom' for ns in namespaces]
+    cmd_vel = [f'{ns}/cmd_vel' for ns in namespaces]
     odom_sub = observer.create_subscription(
-        Odometry, '/odom',
+        Odometry, odom[-1],
         lambda msg: stamps.append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec), 10)
     env = ros_env()
     logs = {name: open(out / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
     node = subprocess.Popen(
-        [str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
-         '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped'],
+        list(node_args) or [
+            str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
+            '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped'],
         env=env, stdout=logs['node'], stderr=subprocess.STDOUT)
     recorder = subprocess.Popen(
-        [str(BIN / 'record'), '-o', str(out / 'live'), '/odom', '/cmd_vel'],
+        [str(BIN / 'record'), '-o', str(out / 'live'), *odom, *cmd_vel],
         env=env, stdout=logs['record'], stderr=subprocess.STDOUT)
     try:
         assert spin_until(executor, lambda: (
-            observer.count_subscribers('/cmd_vel') >= 1
+            all(observer.count_subscribers(t) >= 1 for t in cmd_vel)
             and observer.count_subscribers('/clock') >= 1
-            and observer.count_subscribers('/odom') >= 2), timeout=60), \
-            'base_node and record did not subscribe: ' + (out / 'node.log').read_text()
+            and all(observer.count_subscribers(t) >= 1 for t in odom)
+            and observer.count_subscribers(odom[-1]) >= 2), timeout=60), \
+            'the node and record did not subscribe: ' + (out / 'node.log').read_text()
         # the bag starts with 2 s of zero commands, while record subscribes to cmd_vel
         play = subprocess.Popen(
             [str(BIN / 'play'), str(bag), '--clock', str(CLOCK_HZ), '--delay', '2',
@@ -186,7 +206,7 @@ def _live_run(bag: Path, out: Path, observer: object,
         finally:
             _stop(play)
         assert play.returncode == 0, (out / 'play.log').read_text()
-        assert spin_until(executor, lambda: stamps and stamps[-1] >= START_NS + REST_NS,
+        assert spin_until(executor, lambda: stamps and stamps[-1] >= START_NS + rest_ns,
                           timeout=30), f'no odometry from the final rest: {stamps[-1:]}'
     finally:
         _stop(recorder)
@@ -195,7 +215,7 @@ def _live_run(bag: Path, out: Path, observer: object,
         for handle in logs.values():
             handle.close()
     assert recorder.returncode == 0, (out / 'record.log').read_text()
-    return last_pose(out / 'live'), out / 'live'
+    return {ns: last_pose(out / 'live', t) for ns, t in zip(namespaces, odom)}, out / 'live'
 
 
 #: Live runs allowed: a second one only when the first missed the tolerance (see below).
@@ -225,7 +245,9 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
     executor.add_node(observer)
     try:
         for attempt in range(1, ATTEMPTS + 1):
-            live, live_bag = _live_run(bag, tmp_path / f'attempt{attempt}', observer, executor)
+            poses, live_bag = _live_run(bag, tmp_path / f'attempt{attempt}', observer,
+                                        executor)
+            live = poses['']
             dp, dyaw = pose_error(live, offline)
             print(f'attempt {attempt}: live {live}, offline {offline}: {dp * 1000:.2f} mm, '
                   f'{dyaw * 1000:.2f} mrad')
@@ -244,3 +266,61 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
     dp2, dyaw2 = pose_error(rerun, live)
     print(f'replay of the recorded bag {rerun}: {dp2 * 1000:.2f} mm, {dyaw2 * 1000:.2f} mrad')
     assert dp2 < 0.01 and dyaw2 < 0.01
+
+
+#: The fleet's robots; r1 turns the other way, half as fast, from another start pose.
+FLEET = ('r0', 'r1')
+FLEET_POSES = [0.0, 0.0, 0.0, 1.0, -2.0, 1.5]
+#: The fleet's teleop: the first 27 s of :data:`SEGMENTS` (ending with 2 s at rest).
+FLEET_SEGMENTS = SEGMENTS[:5]
+FLEET_REST_NS = 26 * NS
+
+
+@pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),
+                    reason='play / record are not installed')
+def test_live_play_into_fleet_node_agrees_with_replay(tmp_path: Path, context: object,
+                                                      executor: object) -> None:
+    """
+    A fleet_node run, recorded, and fleet replay with its parameter file: the same poses.
+
+    The base_node test above, for a fleet_node of two robots with their own start poses
+    (``initial_poses``), names and seeds, run from one parameter file that replay reads too:
+    each robot's final pose within 1 cm and 0.01 rad of replay of the played bag, and replay of
+    the recorded bag (the commands the node received) agrees with the live run.
+    """
+    bag = teleop_bag(tmp_path / 'teleop', FLEET_SEGMENTS,
+                     {f'/{name}/cmd_vel': turn for name, turn in zip(FLEET, (1.0, -0.5))})
+    params = tmp_path / 'fleet.yaml'
+    params.write_text(
+        'fleet_node:\n  ros__parameters:\n    use_sim_time: true\n'
+        f'    robots: [{", ".join(FLEET)}]\n    initial_poses: {FLEET_POSES}\n'
+        f'    cmd_vel_timeout: {TIMEOUT}\n    cmd_vel_type: twist_stamped\n')
+    offline = _replay_fleet(bag, tmp_path / 'offline', params)
+    assert pose_error(offline['r0'], offline['r1'])[0] > 1.0  # the robots go different ways
+    np.testing.assert_allclose(last_pose(tmp_path / 'offline', '/r1/odom'), offline['r1'])
+
+    import rclpy
+
+    observer = rclpy.create_node('live_vs_replay_fleet_observer', context=context)
+    executor.add_node(observer)
+    node = [str(BIN / 'fleet_node'), '--ros-args', '--params-file', str(params)]
+    try:
+        for attempt in range(1, ATTEMPTS + 1):
+            poses, live_bag = _live_run(bag, tmp_path / f'attempt{attempt}', observer, executor,
+                                        node, [f'/{name}' for name in FLEET], FLEET_REST_NS)
+            errors = [pose_error(poses[f'/{name}'], offline[name]) for name in FLEET]
+            print(f'attempt {attempt}: ' + '; '.join(
+                f'{name} {dp * 1000:.2f} mm, {dyaw * 1000:.2f} mrad'
+                for name, (dp, dyaw) in zip(FLEET, errors)))
+            if all(dp < 0.01 and dyaw < 0.01 for dp, dyaw in errors):
+                break
+    finally:
+        executor.remove_node(observer)
+        observer.destroy_node()
+    assert all(dp < 0.01 and dyaw < 0.01 for dp, dyaw in errors), errors
+
+    rerun = _replay_fleet(live_bag, tmp_path / 'rerun', params)
+    for name in FLEET:
+        dp, dyaw = pose_error(rerun[name], poses[f'/{name}'])
+        print(f'replay of the recorded bag, {name}: {dp * 1000:.2f} mm, {dyaw * 1000:.2f} mrad')
+        assert dp < 0.01 and dyaw < 0.01
