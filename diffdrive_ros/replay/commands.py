@@ -5,10 +5,14 @@ A command's time follows the one stamp policy of the nodes,
 :func:`diffdrive_ros.core.stamps.command_times`: its receive time (MCAP ``log_time``) for a
 Twist; for a TwistStamped its ``header.stamp``, or the receive time when the stamp is zero or is
 not believed, and never later than the receive time. The receive times are moved onto the
-commands' clock first, by the median difference of receive time and stamp (stamps in sim time
-recorded with wall-clock receive times have a large, steady offset). A stamp is not believed
-when it is further from its receive time than :data:`STAMP_SLACK_NS` and than the topic's
-receive-time span (sim time at another rate drifts): a flipped bit, a garbage stamp.
+commands' clock first (:class:`Clock`): stamps in sim time recorded with wall-clock receive
+times have a large offset, and a rate when the sim clock ran faster or slower than the wall
+clock (``play --rate 0.5``). The offset is the median difference of receive time and stamp; a
+stamp is not believed when it is further from its receive time than :data:`STAMP_SLACK_NS` and
+than the topic's receive-time span: a flipped bit, a garbage stamp. The rate is the median
+slope between the believed stamps (Theil-Sen: a few stamps ahead or behind do not move it), so
+the receive times keep their own spacing on the commands' clock, and a stamp ahead of its
+receipt is one ahead of the others, not one of a drifting clock.
 
 A command the node would drop (a non-finite field, a velocity beyond
 :data:`diffdrive_ros.core.limits.COMMAND_BOUND`) and a record that does not decode get a NaN
@@ -129,6 +133,26 @@ def namespace_of(topic: str) -> str:
     return parent or '/'
 
 
+@dataclass(frozen=True)
+class Clock:
+    """
+    A receive time on the commands' clock: ``stamp0 + rate * (t - log0)``, ns.
+
+    :param log0: a receive time, ns.
+    :param stamp0: its time on the commands' clock, ns.
+    :param rate: commands' seconds per receive second.
+    """
+
+    log0: int = 0
+    stamp0: int = 0
+    rate: float = 1.0
+
+    def __call__(self, log_ns: np.ndarray) -> np.ndarray:
+        """Return receive times (ns) on the commands' clock, int64."""
+        rel = (np.asarray(log_ns, dtype=np.int64) - self.log0).astype(np.float64)
+        return self.stamp0 + np.round(self.rate * rel).astype(np.int64)
+
+
 @dataclass
 class Commands:
     """The decoded commands of one topic, in file order."""
@@ -138,8 +162,8 @@ class Commands:
     v: np.ndarray
     omega: np.ndarray
     notes: List[str] = field(default_factory=list)  # commands dropped or re-timed, and why
-    #: receive time minus stamp, the median over the stamped commands (0: none stamped)
-    clock_offset_ns: int = 0
+    #: the receive times' clock mapped onto the commands' (identity: unstamped)
+    clock: Clock = field(default_factory=Clock)
 
 
 def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
@@ -183,10 +207,10 @@ def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
     log = raw.log_time_ns.astype(np.int64)
     if stamp is None:
         return Commands(raw, log, v, omega, notes)
-    offset = clock_offset_ns(log, stamp)
     span = float(log.max() - log.min())
     tolerance = int(max(float(STAMP_SLACK_NS), span))
-    times, replaced = command_times(stamp, log - offset, tolerance)
+    clock = command_clock(log, stamp, tolerance)
+    times, replaced = command_times(stamp, clock(log), tolerance)
     replaced &= np.isfinite(v)
     if np.any(replaced):
         first = int(np.argmax(replaced))
@@ -194,12 +218,41 @@ def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
                      'time: their header.stamp is further from it than '
                      f'{tolerance / NS_PER_S:g} s (the first at {int(raw.log_time_ns[first])} '
                      f'ns, stamped {int(stamp[first])} ns)')
-    return Commands(raw, times, v, omega, notes, offset)
+    return Commands(raw, times, v, omega, notes, clock)
 
 
-def clock_offset_ns(log_ns: np.ndarray, stamp_ns: np.ndarray) -> int:
-    """Return the median of receive time minus stamp over the stamped commands (0: none)."""
-    used = stamp_ns != 0
-    if not np.any(used):
-        return 0
-    return int(np.median(log_ns[used].astype(np.float64) - stamp_ns[used].astype(np.float64)))
+#: Stamps the rate of :func:`command_clock` is estimated from, at most (evenly spread).
+_RATE_SAMPLES = 256
+
+
+def command_clock(log_ns: np.ndarray, stamp_ns: np.ndarray, tolerance_ns: int) -> Clock:
+    """
+    Return the map of receive times onto the stamps' clock (see the module docstring).
+
+    :param log_ns: the receive times, ns.
+    :param stamp_ns: the stamps, ns (0: unstamped, not used).
+    :param tolerance_ns: stamps further than this from the median offset are not used.
+    """
+    used = np.flatnonzero(stamp_ns != 0)
+    if not used.size:
+        return Clock()
+    log = log_ns[used].astype(np.float64)
+    diff = log - stamp_ns[used].astype(np.float64)
+    offset = float(np.median(diff))
+    keep = used[np.abs(diff - offset) <= tolerance_ns]
+    log0 = int(log_ns[used[0]])
+    if keep.size < 3:
+        return Clock(log0, int(round(log0 - offset)))
+    pick = keep[np.unique(np.linspace(0, keep.size - 1, min(keep.size, _RATE_SAMPLES))
+                          .astype(np.int64))]
+    x = (log_ns[pick] - log0).astype(np.float64)
+    y = (stamp_ns[pick] - log0).astype(np.float64)
+    i, j = np.triu_indices(len(pick), 1)
+    dx = x[j] - x[i]
+    ok = dx > 0
+    rate = float(np.median((y[j] - y[i])[ok] / dx[ok])) if np.any(ok) else 1.0
+    if not np.isfinite(rate) or rate <= 0:
+        rate = 1.0
+    rel = (log_ns[keep] - log0).astype(np.float64)
+    start = float(np.median((stamp_ns[keep] - log0).astype(np.float64) - rate * rel))
+    return Clock(log0, log0 + int(round(start)), rate)

@@ -3,8 +3,8 @@ The robots of a replay, the one tick timeline they share, and their simulation.
 
 Ticks are ``t0 + k / publish_rate`` with ``t0`` the first command's time (of any robot); the
 first tick (``dt = 0``) starts at rest. They run to the latest end any robot needs: the later of
-the bag's last message (its receive time moved onto the commands' clock, see
-:mod:`.commands`) and the moment the robot is at rest again, i.e. the last command's time plus
+the bag's last message (its receive time moved onto the commands' clock,
+:class:`.commands.Clock`) and the moment the robot is at rest again, i.e. the last command's time plus
 ``cmd_vel_timeout`` (or the last command's time if it is zero and the timeout is off) plus the
 time the deceleration limits need to bring the largest command to zero, plus two ticks. With
 the timeout off and a last command that is not zero the base never stops, so the ticks end at
@@ -147,7 +147,7 @@ def command_span(config: BaseConfig, cmds: Commands, bag_end_ns: int,
     times = usable_times(cmds)
     t0 = int(times.min())
     last_cmd = int(times.max())
-    end = max(last_cmd, bag_end_ns - cmds.clock_offset_ns)
+    end = max(last_cmd, int(cmds.clock(np.array([bag_end_ns]))[0]))
     rest = _rest_tail_ns(config, cmds, last_cmd)
     margin = int(2 * NS_PER_S / rate)
     tail = 0 if rest is None else max(0, rest + margin - end)

@@ -108,3 +108,28 @@ def test_no_command_is_later_than_its_receipt(tmp_path: Path,
     assert code == 0, err
     odom = odometry(tmp_path / 'out')
     assert odom['x'][-1] == pytest.approx(1.0, abs=0.02)  # a tick (20 ms) of 0.5 m/s
+
+
+def test_sim_time_at_half_rate_recorded_with_wall_clock_receive_times(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """
+    A sim-time stream played at half speed and recorded on the wall clock replays as its stamps.
+
+    The receive times run twice as fast as the stamps (``play --rate 0.5``), 1000 s apart:
+    moved onto the commands' clock by offset and rate, no stamp is ahead of its receipt, and the
+    result equals that of the same stamps received on their own clock.
+    """
+    n = 300
+    sim = np.arange(n) * 0.1
+    v = np.where((sim % 6) < 3, 0.4, 0.0)
+    w = np.where((sim % 4) < 2, 0.3, -0.2)
+    stamps = START_NS + np.round(sim * NS).astype(np.int64)
+    own = twist_bag(tmp_path / 'own', sim, v, w, stamped=True, stamps=stamps)
+    wall = twist_bag(tmp_path / 'wall', 1000 + 2 * sim, v, w, stamped=True, stamps=stamps)
+    for bag in (own, wall):
+        code, _, err = run_replay([str(bag), '-o', str(tmp_path / f'{bag.name}_out')], capsys)
+        assert code == 0 and 'warning' not in err, err
+    a, b = odometry(tmp_path / 'own_out'), odometry(tmp_path / 'wall_out')
+    np.testing.assert_array_equal(a['stamp'], b['stamp'])
+    for key in ('x', 'y', 'yaw', 'v', 'omega'):
+        np.testing.assert_array_equal(a[key], b[key])

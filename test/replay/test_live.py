@@ -107,12 +107,19 @@ def teleop_bag(path: Path, segments: Sequence[Tuple[float, float, float, float]]
             w.append(wi)
     log = START_NS + np.round(np.array(times) * NS).astype(np.int64)
     layout = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
+    records = {topic: layout.encode_many(len(log), {
+        'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
+        'twist.linear.x': np.array(v), 'twist.angular.z': turn * np.array(w)})
+        for topic, turn in turns.items()}
     with BagWriter(path) as writer:
-        for topic, turn in turns.items():
+        for topic in turns:
             writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
-            writer.write_many(topic, layout.encode_many(len(log), {
-                'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
-                'twist.linear.x': np.array(v), 'twist.angular.z': turn * np.array(w)}), log)
+        if len(turns) == 1:
+            writer.write_many(topic, records[topic], log)
+        else:  # in time order: play publishes in file order
+            for k in range(len(log)):
+                for topic in turns:
+                    writer.write_many(topic, records[topic][k:k + 1], log[k:k + 1])
     return path
 
 
