@@ -7,7 +7,8 @@ takes (the core never sees a table):
 * :mod:`.spec`: :class:`~.spec.ParamSpec` (name, default, range, meaning),
   :class:`~.spec.ParameterError` and :func:`~.spec.resolve` (defaults plus overrides, each
   value validated once);
-* :mod:`.files`: ROS 2 parameter YAML files and ``-p name:=value`` overrides;
+* :mod:`.files`: ROS 2 parameter YAML files and ``-p name:=value`` overrides, read as a node
+  reads them (:func:`~.files.load_parameters`);
 * :mod:`.tables`: the README's Markdown tables, rendered from the specs;
 * :mod:`.base`: the ``base_node`` table and :func:`~.base.base_config`, which builds
   :class:`diffdrive_ros.core.base.BaseConfig`;

@@ -2,7 +2,9 @@
 
 import math
 
-from diffdrive_ros.params.files import load_params_file, parse_assignment
+from diffdrive_ros.params.files import has_entry, load_parameters, load_params_file
+from diffdrive_ros.params.files import parse_assignment
+from diffdrive_ros.params.fleet import FLEET_PARAMS
 from diffdrive_ros.params.spec import ParameterError
 import pytest
 
@@ -40,3 +42,21 @@ def test_parse_assignment() -> None:
     assert name == 'max_wheel_speed' and math.isnan(value)
     with pytest.raises(ParameterError):
         parse_assignment('wheel_radius=0.2')
+
+
+def test_load_parameters_for_base_node_and_fleet_node(tmp_path) -> None:
+    """A node's file entries, then the -p overrides, validated against that node's specs."""
+    path = tmp_path / 'fleet.yaml'
+    path.write_text('/site/fleet_node:\n  ros__parameters:\n    use_sim_time: true\n'
+                    '    robots: [r0, r1]\n    initial_poses: [0.0, 0.0, 0.0, 1.0, 2.0, 3.0]\n'
+                    '    seed: 5\n')
+    assert has_entry(str(path), 'fleet_node') and not has_entry(str(path), 'base_node')
+    values = load_parameters(str(path), ['seed:=6'], node_name='fleet_node', specs=FLEET_PARAMS)
+    assert values['robots'] == ['r0', 'r1'] and values['seed'] == 6
+    assert 'use_sim_time' not in values and 'initial_pose' not in values
+    base = load_parameters(None, ['wheel_radius:=0.2'])
+    assert base['wheel_radius'] == 0.2 and base['initial_pose'] == [0.0, 0.0, 0.0]
+    with pytest.raises(ParameterError, match="'robots'.*unknown parameter"):
+        load_parameters(None, ['robots:=[r0]'])
+    with pytest.raises(ParameterError, match="has no entry for 'base_node'"):
+        load_parameters(str(path))
