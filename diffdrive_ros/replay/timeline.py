@@ -4,8 +4,8 @@ The robots of a replay, the one tick timeline they share, and their simulation.
 Ticks are ``t0 + k / publish_rate`` with ``t0`` the first command's time (of any robot); the
 first tick (``dt = 0``) starts at rest. They run to the latest end any robot needs: the later of
 the bag's last message (its receive time moved onto the commands' clock,
-:class:`.commands.Clock`) and the moment the robot is at rest again, i.e. the last command's time plus
-``cmd_vel_timeout`` (or the last command's time if it is zero and the timeout is off) plus the
+:class:`.commands.Clock`) and the moment the robot is at rest again, i.e. the last command's time
+plus ``cmd_vel_timeout`` (or the last command's time if it is zero and the timeout is off) plus the
 time the deceleration limits need to bring the largest command to zero, plus two ticks. With
 the timeout off and a last command that is not zero the base never stops, so the ticks end at
 the last message. For the dynamic model the plant may still coast then; the tail is doubled (up
