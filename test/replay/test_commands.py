@@ -14,7 +14,7 @@ from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.writer import BagWriter
 import numpy as np
 import pytest
-from replay.test_cli import NS, odometry, run_replay, START_NS, twist_bag
+from replay_helpers import NS, odometry, run_replay, START_NS, twist_bag
 
 STAMPED = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
 

@@ -16,7 +16,7 @@ from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.fleet import robot_seed
 import numpy as np
 import pytest
-from replay.test_cli import NS, odometry, replay_refuses, run_replay, START_NS
+from replay_helpers import NS, odometry, replay_refuses, run_replay, START_NS
 
 NOISE = ['-p', 'encoder_noise_stddev:=0.002', '-p', 'left_wheel_slip:=0.05']
 POSES = {'r0': (1.0, 2.0, 0.5), 'r1': (-1.0, 0.0, 1.0)}

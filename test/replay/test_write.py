@@ -16,7 +16,7 @@ from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.replay import write
 import numpy as np
 import pytest
-from replay.test_cli import NS, run_replay, START_NS
+from replay_helpers import NS, run_replay, START_NS
 
 ROBOTS = ('robot1', 'robot2')
 

@@ -10,7 +10,7 @@ from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.fleet import robot_seed
 import numpy as np
 import pytest
-from replay.test_cli import NS, odometry, replay_refuses, run_replay, START_NS
+from replay_helpers import NS, odometry, replay_refuses, run_replay, START_NS
 from rosbags.typesys import get_typestore, Stores
 
 ROBOTS = ('robot1', 'robot2', 'robot3')
