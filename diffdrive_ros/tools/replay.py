@@ -2,12 +2,13 @@
 ``replay BAG -o OUT``: run a bag's velocity commands through the simulated base, offline.
 
 The command line of :mod:`diffdrive_ros.replay` (a command line, not a library: the work is
-:func:`diffdrive_ros.replay.run.replay` and :func:`diffdrive_ros.replay.run.fleet_replay`). The commands of one topic
-(``geometry_msgs/Twist`` or ``TwistStamped``) go through the core that ``base_node`` steps
-live: the same parameters (:data:`diffdrive_ros.params.base.BASE_PARAMS`, the node's YAML via
-``--params-file``, ``-p name:=value``), limits, timeout, saturation, integrator and model. The
-output is a rosbag2 MCAP bag with what the node publishes (:mod:`diffdrive_ros.replay.write`), on the
-ticks of :mod:`diffdrive_ros.replay.timeline`.
+:func:`diffdrive_ros.replay.run.replay` and :func:`diffdrive_ros.replay.run.fleet_replay`).
+The commands of one topic (``geometry_msgs/Twist`` or ``TwistStamped``) go through the core
+that ``base_node`` steps live: the same parameters
+(:data:`diffdrive_ros.params.base.BASE_PARAMS`, the node's YAML via ``--params-file``,
+``-p name:=value``), limits, timeout, saturation, integrator and model. The
+output is a rosbag2 MCAP bag with what the node publishes (:mod:`diffdrive_ros.replay.write`),
+on the ticks of :mod:`diffdrive_ros.replay.timeline`.
 
 A fleet: ``--topic`` given several times or as a glob (``'/robot*/cmd_vel'``), or a
 ``fleet_node`` parameter file (an entry for ``fleet_node``, or ``robots`` / ``initial_poses``
@@ -21,8 +22,8 @@ Commands the node would drop (a non-finite field, a velocity beyond
 with a warning counting them; a stamp far from its receive time falls back to the receive time,
 with a warning; commands in another encapsulation than CDR_LE (PL_CDR...) are refused by name.
 A bag whose commands would need more than ``--max-ticks`` ticks (default
-:data:`diffdrive_ros.replay.timeline.MAX_TICKS`, 2.3 days at 50 Hz) is refused with the span and the largest gap
-named.
+:data:`diffdrive_ros.replay.timeline.MAX_TICKS`, 2.3 days at 50 Hz) is refused with the span
+and the largest gap named.
 
 Equivalent on a ROS machine: ``ros2 bag play BAG --clock`` into ``base_node --ros-args -p
 use_sim_time:=true`` while ``ros2 bag record /odom /joint_states /tf /cmd_vel``, in real time.
