@@ -12,7 +12,12 @@ stamp is not believed when it is further from its receive time than :data:`STAMP
 than the topic's receive-time span: a flipped bit, a garbage stamp. The rate is the median
 slope between the believed stamps (Theil-Sen: a few stamps ahead or behind do not move it), so
 the receive times keep their own spacing on the commands' clock, and a stamp ahead of its
-receipt is one ahead of the others, not one of a drifting clock.
+receipt is one ahead of the others, not one of a drifting clock. The line is then placed
+:data:`ENVELOPE_SIGMAS` robust standard deviations (1.4826 median absolute deviations) above the
+stamps' median distance from it, not at the median: a command is stamped before it is received,
+so the mapped receipt lies after nearly every stamp, and delivery jitter does not pull half of
+the commands earlier than their stamps (which made replay of a bag recorded from a live node
+take commands a tick early). A few stamps far ahead do not move it.
 
 A command the node would drop (a non-finite field, a velocity beyond
 :data:`diffdrive_ros.core.limits.COMMAND_BOUND`) and a record that does not decode get a NaN
@@ -221,6 +226,11 @@ def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
     return Commands(raw, times, v, omega, notes, clock)
 
 
+#: Where :func:`command_clock` puts the mapped receipt above the stamps' median distance from
+#: the fitted line, in robust standard deviations of that distance (a stamp precedes its
+#: receipt; the jitter of delivery spreads the distances).
+ENVELOPE_SIGMAS = 3.0
+
 #: Stamps the rate of :func:`command_clock` is estimated from, at most (evenly spread).
 _RATE_SAMPLES = 256
 
@@ -254,5 +264,8 @@ def command_clock(log_ns: np.ndarray, stamp_ns: np.ndarray, tolerance_ns: int) -
     if not np.isfinite(rate) or rate <= 0:
         rate = 1.0
     rel = (log_ns[keep] - log0).astype(np.float64)
-    start = float(np.median((stamp_ns[keep] - log0).astype(np.float64) - rate * rel))
+    above = (stamp_ns[keep] - log0).astype(np.float64) - rate * rel
+    middle = float(np.median(above))
+    spread = 1.4826 * float(np.median(np.abs(above - middle)))
+    start = middle + ENVELOPE_SIGMAS * spread
     return Clock(log0, log0 + int(round(start)), rate)

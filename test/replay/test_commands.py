@@ -133,3 +133,27 @@ def test_sim_time_at_half_rate_recorded_with_wall_clock_receive_times(
     np.testing.assert_array_equal(a['stamp'], b['stamp'])
     for key in ('x', 'y', 'yaw', 'v', 'omega'):
         np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_delivery_jitter_does_not_move_commands_before_their_stamps(tmp_path: Path) -> None:
+    """
+    A bag recorded from a live node: sim-time stamps, wall receive times 1-6 ms after them.
+
+    Every command keeps its stamp. Mapping the receive times by the median offset put half of
+    them before their stamps, and the never-later-than-receipt rule then took those commands
+    up to a tick early: replay of such a bag missed the live run by 17 mm (seen in make test).
+    """
+    from diffdrive_ros.bag.reader import BagReader
+    from diffdrive_ros.replay.commands import find_command_topic, read_commands
+
+    rng = np.random.default_rng(4)
+    n = 500
+    stamps = 5 * NS + np.arange(n, dtype=np.int64) * 20_000_000  # sim time from 5 s
+    latency = rng.uniform(1e6, 6e6, n).astype(np.int64)
+    receipt = (stamps - 5 * NS + latency) * 1e-9  # s after START_NS: the wall clock
+    bag = twist_bag(tmp_path / 'in', receipt, np.full(n, 0.5), np.zeros(n), stamped=True,
+                    stamps=stamps)
+    with BagReader(bag) as reader:
+        cmds = read_commands(reader, find_command_topic(reader, 'cmd_vel'))
+    assert not cmds.notes
+    np.testing.assert_array_equal(cmds.time_ns, stamps)
