@@ -47,14 +47,20 @@ $(STAMP): requirements.txt setup.py package.xml
 	$(BIN)/python -m pip install -q --no-deps -e .
 	@touch $(STAMP)
 
-# Both print the 15 slowest tests (set-up included: the shared colcon build and demo runs are
-# session fixtures, test/conftest.py, paid once per run).
-test: $(STAMP) $(TF2_STAMP)
-	$(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider --durations=15
+# Both run the tests in TEST_WORKERS pytest-xdist workers (each a session with a ROS domain of
+# its own; the users of a session fixture, such as the one colcon build and the demo runs, share
+# a worker: test/conftest.py) and print the 15 slowest tests. TEST_WORKERS=0 runs in-process.
+TEST_WORKERS ?= 3
+PYTEST := $(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider --durations=15 \
+	$(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadgroup)
 
-# The inner loop: everything but the tests marked slow (colcon build, demo runs, live vs replay).
+test: $(STAMP) $(TF2_STAMP)
+	$(PYTEST)
+
+# The inner loop: everything but the tests marked slow (colcon build, demo runs, live vs replay,
+# and any test above about a second).
 test-fast: $(STAMP) $(TF2_STAMP)
-	$(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider -m 'not slow' --durations=15
+	$(PYTEST) -m 'not slow'
 
 demo: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/demo --out out/demo

@@ -3,7 +3,9 @@ Test session set-up: DDS pinned to this machine, a ROS domain of the session's o
 
 The expensive fixtures are session-scoped, shared by every module that asks: one colcon build
 (``colcon_install``), one ``demo`` run (``demo_run``) and one ``demo --fleet 3`` run
-(``fleet_run``) per test session.
+(``fleet_run``) per test session. ``make test`` runs the tests in pytest-xdist workers; each
+worker is a session with a ROS domain of its own, and the tests of one fixture share a worker
+(:data:`FIXTURE_GROUPS`).
 
 The environment is set here, before anything imports rclpy, so every in-process node and every
 subprocess a test starts stays on shared memory with localhost discovery.
@@ -42,14 +44,34 @@ atexit.register(_lock.close)  # hold the domain for the whole session
 os.environ['ROS_DOMAIN_ID'] = str(_domain)
 
 
+#: Session fixtures -> the pytest-xdist group of the tests that use them: with ``-n N
+#: --dist loadgroup`` (``make test``) each group runs in one worker, so each fixture is still
+#: paid once per run, not once per worker.
+FIXTURE_GROUPS = {'colcon_install': 'colcon', 'demo_run': 'demo', 'fleet_run': 'demo',
+                  'dask_scheduler': 'dask'}
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
-    """Refuse a test that starts rclpy nodes on a private Context without the ``ros`` mark."""
+    """
+    Refuse a ``context`` test without the ``ros`` mark; group the session fixtures' users.
+
+    :param config: the pytest config.
+    :param items: the collected tests.
+    """
     unmarked = [item.nodeid for item in items
                 if 'context' in getattr(item, 'fixturenames', ())
                 and item.get_closest_marker('ros') is None]
     if unmarked:
         raise pytest.UsageError('tests using the context fixture need @pytest.mark.ros: '
                                 + ', '.join(unmarked))
+    for item in items:
+        groups = {FIXTURE_GROUPS[name] for name in getattr(item, 'fixturenames', ())
+                  if name in FIXTURE_GROUPS}
+        if len(groups) > 1:
+            raise pytest.UsageError(f'{item.nodeid} uses session fixtures of two xdist '
+                                    f'groups ({", ".join(sorted(groups))}): merge the groups')
+        if groups:
+            item.add_marker(pytest.mark.xdist_group(groups.pop()))
 
 
 @pytest.fixture

@@ -77,6 +77,7 @@ def test_built_class_reads_the_package_encoder(tf2_msgs: object) -> None:
     assert theirs.transforms[1].child_frame_id == 'other'
 
 
+@pytest.mark.slow
 def test_replay_tf_without_tf2_msgs_is_the_built_type(tmp_path: Path, tf2_msgs: object) -> None:
     """Replay on a machine without tf2_msgs writes /tf records the built type reads exactly."""
     with BagWriter(tmp_path / 'in') as bag:

@@ -72,6 +72,7 @@ def test_fuzz_cases(corpus: tuple, batch: int) -> None:
     assert not failures, '\n'.join(failures)
 
 
+@pytest.mark.slow
 def test_mutations_are_repeatable(seeds: tuple, tmp_path: Path) -> None:
     """The same case number gives the same mutated bytes."""
     seeds, _ = seeds

@@ -130,6 +130,7 @@ def test_degenerate_and_short_runs_are_refused() -> None:
         calibrate([umbmark()], BELIEVED, method='rk4')
 
 
+@pytest.mark.slow
 def test_encoder_noise_degrades_gracefully_and_the_uncertainty_covers_the_truth() -> None:
     """
     With 2 mrad reading noise the estimates stay within 0.2 % and within 3 sigma of the truth.
@@ -231,6 +232,7 @@ def unmodelled(offset: float, seed: int = 0):
             ticks[ref] + rng.normal(0.0, 0.002, ref.size), out['true_pose'][ref])
 
 
+@pytest.mark.slow
 def test_data_the_fit_does_not_model_leave_a_small_bias_once_the_offset_is_estimated(
         capsys: pytest.CaptureFixture) -> None:
     """

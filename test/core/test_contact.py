@@ -123,6 +123,7 @@ def test_map_entry_is_infinite_for_free_chords() -> None:
     assert s.tolist() == [math.inf, math.inf]
 
 
+@pytest.mark.slow
 def test_fifty_robots_driving_at_random_never_overlap() -> None:
     """50 discs in a map with racks, random commands at 10 Hz: clearance >= -1e-9 throughout."""
     rng = np.random.default_rng(11)

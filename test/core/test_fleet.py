@@ -66,6 +66,7 @@ def _run(config: BaseConfig, n: int = 7, ticks: int = 150, seed: int = 1):
 
 
 @pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
+@pytest.mark.slow
 def test_fleet_equals_independent_bases(model: str) -> None:
     """Every output of every robot equals its own BaseSimulator within 1e-12, noise on."""
     worst, out = _run(_config(model))
@@ -141,6 +142,7 @@ def test_bad_shapes_are_refused() -> None:
 
 
 @pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
+@pytest.mark.slow
 def test_simulate_fleet_equals_simulate_per_robot(model: str) -> None:
     """A whole fleet run (fleet replay) gives each robot what simulate() gives it alone."""
     from diffdrive_ros.core.base import simulate

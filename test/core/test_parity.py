@@ -98,6 +98,7 @@ def test_every_field_has_a_variant() -> None:
 
 
 @pytest.mark.parametrize('name', sorted(VARIANTS))
+@pytest.mark.slow
 def test_field_is_honoured_alike_by_base_replay_and_fleet(name: str) -> None:
     """The variant changes the run (exercised) and the four implementations agree to 1e-12."""
     value, context = VARIANTS[name]

@@ -200,6 +200,7 @@ def _offset_start(traj, distance=0.3, angle_deg=20.0):
 
 
 @pytest.mark.parametrize('reverse', [False, True], ids=['forward', 'reverse'])
+@pytest.mark.slow
 def test_feedback_converges_from_an_offset_with_a_wrong_wheel_radius(reverse):
     """0.3 m / 20 deg off, 5 % wrong radius: Kanayama tracking ends below 2 cm, ff alone not."""
     traj = Trajectory(FigureEight(1.0, 30.0), loop=True, reverse=reverse)

@@ -143,6 +143,7 @@ def p(name: str, value: Any) -> Parameter:
     return Parameter(name, value=value)
 
 
+@pytest.mark.slow
 def test_commanded_circle_appears_in_odom(rig_factory: Any) -> None:
     """v=0.5, omega=0.5 for one period: every pose on the circle R=1 about (0, 1), closed."""
     rig = rig_factory(p('cmd_vel_timeout', 0.0), p('publish_rate', 10.0))
@@ -267,6 +268,7 @@ def test_bad_parameter_refused_in_process(context: Any) -> None:
         BaseNode(context=context, parameter_overrides=[p('integration_method', 'rk4')])
 
 
+@pytest.mark.slow
 def test_bad_parameter_at_start_exits_2_with_one_line() -> None:
     """base_node -p wheel_radius:=-0.1 exits 2 with one line naming value and range."""
     proc = subprocess.run([BASE_NODE, '--ros-args', '-p', 'wheel_radius:=-0.1'],
@@ -379,6 +381,7 @@ def test_ground_truth_matches_odometry_without_slip(rig_factory: Any) -> None:
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.slow
 def test_signal_gives_clean_exit(sig: int) -> None:
     """SIGINT and SIGTERM end base_node with code 0 and no traceback."""
     proc = subprocess.Popen([BASE_NODE], env=ros_env(), stderr=subprocess.PIPE,
@@ -455,6 +458,7 @@ def test_forward_clock_jump_without_timeout_is_the_closed_form(
 
 
 @pytest.mark.parametrize('in_flight', [False, True])
+@pytest.mark.slow
 def test_clock_stopping_and_resuming(rig_factory: Any, in_flight: bool) -> None:
     """
     /clock stops (no ticks, nothing moves), then resumes from where it stood.

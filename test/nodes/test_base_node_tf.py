@@ -211,6 +211,7 @@ def _run_base(context: Any, executor: Any, env: dict, args: Sequence[str], topic
     return got, seen + rest, tf_publishers
 
 
+@pytest.mark.slow
 def test_console_script_under_namespace_publishes_prefixed_tf(
         context: Any, executor: Any, tf2_msgs: Any) -> None:
     """base_node -r __ns:=/robot1 (a process of its own) sends robot1/odom -> robot1/base_link."""
@@ -221,6 +222,7 @@ def test_console_script_under_namespace_publishes_prefixed_tf(
     assert 'tf2_msgs is not importable' not in log
 
 
+@pytest.mark.slow
 def test_without_tf2_msgs_the_node_says_so_once_and_runs(context: Any, executor: Any) -> None:
     """On a machine without tf2_msgs: one log line, no /tf publisher, odometry as usual."""
     got, log, tf_publishers = _run_base(context, executor, ros_env(tf2=False), [], 'odom',

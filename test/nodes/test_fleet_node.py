@@ -82,6 +82,7 @@ def _run_one(context: Any, executor: Any, make_node: Any) -> Dict[str, Dict[int,
     return got
 
 
+@pytest.mark.slow
 def test_fleet_messages_equal_base_node_messages(context: Any, executor: Any) -> None:
     """Robot2 of a fleet publishes what base_node publishes for it (dynamic model, noise on)."""
     poses = [0.5, -1.0, 0.3, 2.0, 1.0, -2.5]
@@ -164,6 +165,7 @@ def _stop(proc: subprocess.Popen) -> str:
     (['-p', 'wheel_radius:=-0.1'], ['wheel_radius', '[0.001, 10]']),
     (['-p', 'tf_frame_prefix:=yard'], ["'tf_frame_prefix' = 'yard'", 'the same frames (yard/']),
 ])
+@pytest.mark.slow
 def test_bad_values_exit_2_with_one_line(args: List[str], words: List[str]) -> None:
     """Invalid or duplicate names, a pose count that does not fit, bad base values or frames."""
     proc = subprocess.run([FLEET_NODE, '--ros-args', *args], env=ros_env(),

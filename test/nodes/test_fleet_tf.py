@@ -29,6 +29,7 @@ def _stamp(header: Any) -> int:
     return header.stamp.sec * NS + header.stamp.nanosec
 
 
+@pytest.mark.slow
 def test_one_tf_message_per_tick_carries_every_robot(context: Any, executor: Any,
                                                      tf2_msgs: Any) -> None:
     """Each /tf message: a, b, c in order, site/<robot>/odom -> base_link, odom's pose, tf QoS."""
@@ -78,6 +79,7 @@ def test_one_tf_message_per_tick_carries_every_robot(context: Any, executor: Any
     assert [t.transform.translation.y for t in msg.transforms] == [0.0, 2.0, 0.5]
 
 
+@pytest.mark.slow
 def test_tf_per_robot_and_global_remaps_reach_every_topic(context: Any, executor: Any,
                                                           tf2_msgs: Any) -> None:
     """tf_topic:=tf: each robot's tree on /site/<robot>/tf; -r remaps reach the hidden I/O node."""

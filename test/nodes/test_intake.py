@@ -346,6 +346,7 @@ def _console(which: str) -> List[str]:
 
 
 @pytest.mark.parametrize('which', NODES)
+@pytest.mark.slow
 def test_off_sim_time_an_hour_ahead_stamp_stops_once_commands_stop(context: Any,
                                                                    executor: Any,
                                                                    which: str) -> None:

@@ -76,6 +76,7 @@ def test_each_node_takes_its_section_and_a_burst_of_sigints_exits_0(
             proc.wait()
 
 
+@pytest.mark.slow
 def test_a_bad_parameter_exits_2_with_one_line_naming_the_namespace() -> None:
     """A value every node refuses: one line, code 2, naming the parameter and the first node."""
     result = subprocess.run([*GROUP, 'g1', 'g2', '--ros-args', '-p', 'rate:=-1.0'],

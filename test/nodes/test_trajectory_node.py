@@ -154,6 +154,7 @@ def _odom_errors(rig: Rig) -> np.ndarray:
     return pose_error(poses, rig.traj.trajectory.sample(stamps).pose)
 
 
+@pytest.mark.slow
 def test_figure_eight_end_to_end_with_feedback(rig_factory: Any) -> None:
     """base_node + trajectory_node, one period of the eight: RMS cross-track from odom < 1 cm."""
     rig = rig_factory(EIGHT + [('mode', 'feedback')])
@@ -178,6 +179,7 @@ def test_figure_eight_end_to_end_with_feedback(rig_factory: Any) -> None:
     assert len(rig.ref_poses) >= 600
 
 
+@pytest.mark.slow
 def test_feedback_removes_an_initial_offset_feedforward_does_not(rig_factory: Any) -> None:
     """Base starts 5 cm to the side: feedback converges, feedforward alone keeps the offset."""
     start = [('initial_pose', [0.0, 0.05, 0.0])]
@@ -387,6 +389,7 @@ def test_stamped_cmd_vel_carries_the_prefixed_base_frame(context: Any, executor:
     assert got[-1].header.frame_id == 'robot1/base_link'
 
 
+@pytest.mark.slow
 def test_console_scripts_under_ns_agree_on_frames(context: Any, executor: Any) -> None:
     """base_node and trajectory_node with -r __ns:=/robot1, no frame parameters: one frame."""
     listener = rclpy.create_node('listener', context=context)

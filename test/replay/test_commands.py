@@ -110,6 +110,7 @@ def test_no_command_is_later_than_its_receipt(tmp_path: Path,
     assert odom['x'][-1] == pytest.approx(1.0, abs=0.02)  # a tick (20 ms) of 0.5 m/s
 
 
+@pytest.mark.slow
 def test_sim_time_at_half_rate_recorded_with_wall_clock_receive_times(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """

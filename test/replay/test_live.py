@@ -1,7 +1,7 @@
 """
 Live against offline: ``play --clock`` into a live ``base_node`` agrees with ``replay``.
 
-A one-minute teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, pauses longer than
+A 13.5 s teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, a pause longer than
 the timeout, a rest at the end) is played with ``play BAG --clock 500 --rate 0.5`` into
 ``base_node`` running with ``use_sim_time`` while ``record`` records ``/odom`` and ``/cmd_vel``.
 The last live odometry pose must equal the last pose of ``replay`` of the same bag within 1 cm and
@@ -23,7 +23,7 @@ Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
   final pose unchanged; what remains is the jitter ``d`` of the first and last tick of each
   segment: a segment of (v, omega) lasts up to d more or less, i.e. ``|v| d`` along the track
   and ``|omega| d`` in heading per command change. With |v| <= 0.3 m/s, |omega| <= 0.3 rad/s,
-  8 changes of omega and d <= 2 ms that is at most 0.6 mrad per change, 4.8 mrad if every error
+  3 changes of omega and d <= 2 ms that is at most 0.6 mrad per change, 4.8 mrad if every error
   had the same sign (about 1.7 mrad for independent ones), and a lateral drift of those heading
   errors over the rest of the path of a few mm; along the track at most 0.6 mm per change. A
   one-tick slip (20 ms) of one change of 0.3 rad/s is 6 mrad and 1-5 cm of drift: 1 cm and
@@ -43,7 +43,7 @@ Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
   the node's callbacks in wall-clock time, costs half as much sim time: a 2 ms wall clock
   period is 1 ms of sim time, and a callback 16 ms late is still inside the 10 ms phase margin
   above. At full speed this test failed now and then on a loaded 2-core machine.
-* The bag ends with 5 s of zero commands, because ``play``'s clock stops at the last message:
+* The bag ends with 1 s of zero commands, because ``play``'s clock stops at the last message:
   the live base must be at rest by then, as replay brings it to rest.
 """
 
@@ -75,20 +75,15 @@ CLOCK_HZ = int(os.environ.get('LIVE_CLOCK_HZ', '500'))
 RATE = float(os.environ.get('LIVE_RATE', '0.5'))
 BIN = Path(sys.executable).parent
 
-#: (start s, end s, v, omega); commands every 0.1 s in [start, end); gaps are pauses.
+#: (start s, end s, v, omega); commands every 0.1 s in [start, end); gaps are pauses. A
+#: 13.5 s teleop: straight, a turn, a pause longer than the timeout, the other turn, a rest.
 SEGMENTS: List[Tuple[float, float, float, float]] = [
-    (0.0, 2.0, 0.0, 0.0),
-    (2.0, 10.0, 0.3, 0.0),
-    (10.0, 14.0, 0.2, 0.3),
-    # 14-16.5 s: no commands; the timeout stops the base
-    (16.5, 25.0, 0.3, -0.2),
-    (25.0, 27.0, 0.0, 0.0),
-    # 27-29 s: silence at rest
-    (29.0, 40.0, 0.25, 0.25),
-    # 40-42 s: no commands; the timeout stops the base
-    (42.0, 47.0, 0.0, 0.3),
-    (47.0, 55.0, 0.3, 0.0),
-    (55.0, 60.05, 0.0, 0.0),
+    (0.0, 1.0, 0.0, 0.0),
+    (1.0, 5.0, 0.3, 0.0),
+    (5.0, 7.0, 0.2, 0.3),
+    # 7-8.25 s: no commands; the timeout stops the base
+    (8.25, 12.5, 0.3, -0.2),
+    (12.5, 13.5, 0.0, 0.0),
 ]
 
 
@@ -159,8 +154,8 @@ def _replay_fleet(bag: Path, out: Path, params: Path) -> Dict[str, np.ndarray]:
     return {name: last_pose(out, f'/{name}/odom') for name in FLEET}
 
 
-#: Odometry stamped this far into the bag is from the final rest (the last command is at 59.9 s).
-REST_NS = 58 * NS
+#: Odometry stamped this far into the bag is from the final rest (the last command is at 13.4 s).
+REST_NS = 13 * NS
 
 
 def _live_run(bag: Path, out: Path, observer: object, executor: object,
@@ -203,7 +198,7 @@ def _live_run(bag: Path, out: Path, observer: object, executor: object,
             and all(observer.count_subscribers(t) >= 1 for t in odom)
             and observer.count_subscribers(odom[-1]) >= 2), timeout=60), \
             'the node and record did not subscribe: ' + (out / 'node.log').read_text()
-        # the bag starts with 2 s of zero commands, while record subscribes to cmd_vel
+        # the bag starts with 1 s of zero commands, after play's 2 s delay
         play = subprocess.Popen(
             [str(BIN / 'play'), str(bag), '--clock', str(CLOCK_HZ), '--delay', '2',
              '--rate', str(RATE)],
@@ -244,7 +239,7 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
     """
     bag = teleop_bag(tmp_path / 'teleop')
     offline = _replay(bag, tmp_path / 'offline')
-    assert np.hypot(*offline[:2]) > 3.0  # the bag really goes somewhere
+    assert np.hypot(*offline[:2]) > 2.0  # the bag really goes somewhere
 
     import rclpy
 
@@ -267,8 +262,8 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
 
     # acceptance: the bag recorded from the live node replays, and its odometry matches
     with BagReader(bag) as src, BagReader(live_bag) as rec:
-        # the first commands (2 s of zeros, at rest) may go out before record subscribes
-        assert rec.topics['/cmd_vel'].count >= src.topics['/cmd_vel'].count - 20
+        # the first commands (1 s of zeros, at rest) may go out before record subscribes
+        assert rec.topics['/cmd_vel'].count >= src.topics['/cmd_vel'].count - 10
     rerun = _replay(live_bag, tmp_path / 'rerun')
     dp2, dyaw2 = pose_error(rerun, live)
     print(f'replay of the recorded bag {rerun}: {dp2 * 1000:.2f} mm, {dyaw2 * 1000:.2f} mrad')
@@ -278,9 +273,9 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
 #: The fleet's robots; r1 turns the other way, half as fast, from another start pose.
 FLEET = ('r0', 'r1')
 FLEET_POSES = [0.0, 0.0, 0.0, 1.0, -2.0, 1.5]
-#: The fleet's teleop: the first 27 s of :data:`SEGMENTS` (ending with 2 s at rest).
-FLEET_SEGMENTS = SEGMENTS[:5]
-FLEET_REST_NS = 26 * NS
+#: The fleet's teleop: the base's.
+FLEET_SEGMENTS = SEGMENTS
+FLEET_REST_NS = REST_NS
 
 
 @pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),

@@ -63,6 +63,7 @@ def pose_args(name: str) -> List[str]:
     return ['-p', f'initial_pose:=[{", ".join(str(x) for x in POSES[name])}]']
 
 
+@pytest.mark.slow
 def test_robots_are_seeded_from_their_name_in_the_fleet_namespace(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """In /site, robot /site/r0 is r0, seeded robot_seed(seed, 'r0') as fleet_node seeds it."""
@@ -81,6 +82,7 @@ def test_robots_are_seeded_from_their_name_in_the_fleet_namespace(
 
 
 @pytest.mark.parametrize('key', ['fleet_node', '/site/fleet_node', '/**'])
+@pytest.mark.slow
 def test_a_fleet_node_parameter_file_replays_its_robots_at_their_poses(
         tmp_path: Path, capsys: pytest.CaptureFixture, key: str) -> None:
     """

@@ -43,26 +43,28 @@ def commands_bag(path: Path, names: Sequence[str], count: int, rate: float,
     return times
 
 
-def read_back(path: Path) -> Dict[str, List[tuple]]:
-    """Return every topic's messages as (log time, bytes), read with rosbags."""
+def read_back(path: Path, topics: Sequence[str]) -> Dict[str, List[tuple]]:
+    """Return the topics' messages as (log time, bytes), read with rosbags."""
     from rosbags.rosbag2 import Reader
 
-    out: Dict[str, List[tuple]] = {}
+    out: Dict[str, List[tuple]] = {topic: [] for topic in topics}
     with Reader(path) as reader:
-        for conn, stamp, data in reader.messages():
+        connections = [conn for conn in reader.connections if conn.topic in out]
+        for conn, stamp, data in reader.messages(connections=connections):
             out.setdefault(conn.topic, []).append((stamp, bytes(data)))
     return out
 
 
 def assert_every_command_copied(out: Path, source: Path, topics: Sequence[str]) -> None:
     """Assert the output holds each input command once, byte for byte, at its receive time."""
-    copied, given = read_back(out), read_back(source)
+    copied, given = read_back(out, topics), read_back(source, topics)
     for topic in topics:
         assert len(copied[topic]) == len(given[topic]), topic
         assert sorted(copied[topic]) == sorted(given[topic]), topic
 
 
 @pytest.mark.parametrize('names', [('',), ROBOTS], ids=['one robot', 'fleet'])
+@pytest.mark.slow
 def test_small_slabs_copy_every_command(tmp_path: Path, capsys: pytest.CaptureFixture,
                                         monkeypatch: pytest.MonkeyPatch,
                                         names: Sequence[str]) -> None:
@@ -79,14 +81,14 @@ def test_small_slabs_copy_every_command(tmp_path: Path, capsys: pytest.CaptureFi
 
 
 @pytest.mark.slow
-def test_a_400_s_fleet_at_100_hz_keeps_all_40000_commands(tmp_path: Path,
+def test_a_340_s_fleet_at_100_hz_keeps_all_34000_commands(tmp_path: Path,
                                                           capsys: pytest.CaptureFixture) -> None:
-    """The real slab size: 40,000 commands per robot over 40,000 ticks (three slabs) all copied."""
-    assert write.SLAB_TICKS < 40_000 // 2  # the run crosses slab boundaries
+    """The real slab size: 34,000 commands per robot over 34,000 ticks (three slabs) all copied."""
+    assert write.SLAB_TICKS < 34_000 // 2  # the run crosses two slab boundaries
     source = tmp_path / 'in'
-    times = commands_bag(source, ROBOTS, 40_000, 100.0)
+    times = commands_bag(source, ROBOTS, 34_000, 100.0)
     code, out, err = run_replay([str(source), '-o', str(tmp_path / 'out'), '--topic',
                                  '/robot*/cmd_vel', '-p', 'publish_rate:=100.0'], capsys)
     assert code == 0, err
-    assert 'replayed 80000 commands of 2 robots' in out
+    assert 'replayed 68000 commands of 2 robots' in out
     assert_every_command_copied(tmp_path / 'out', source, list(times))

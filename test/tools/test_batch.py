@@ -82,6 +82,7 @@ def test_outcomes_come_back_in_input_order_and_a_failure_stays_alone(jobs: int) 
     assert len(bad) == 1 and bad[0].item == 3 and bad[0].error == 'item 3 is bad'
 
 
+@pytest.mark.slow
 def test_dask_cluster_gives_the_same_outcomes(dask_scheduler: str) -> None:
     """On a (loopback) Dask cluster: the same values, order and failure as locally."""
     local = batch.run_batch(square_or_fail, list(range(7)), prog='t', jobs=1, progress=False)
@@ -90,6 +91,7 @@ def test_dask_cluster_gives_the_same_outcomes(dask_scheduler: str) -> None:
     assert [(o.value, o.error) for o in dask] == [(o.value, o.error) for o in local]
 
 
+@pytest.mark.slow
 def test_bad_jobs_and_an_unreachable_scheduler_are_errors(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """--jobs 0 and a scheduler nobody listens on are one-line errors, not hangs."""

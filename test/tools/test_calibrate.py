@@ -69,6 +69,7 @@ def fitted(path: Path) -> np.ndarray:
     return np.array([values[n] for n in NAMES])
 
 
+@pytest.mark.slow
 def test_recovers_the_multipliers_into_a_params_file(
         bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """The written file is base_node parameters (replay reads it) with the true multipliers."""
@@ -115,6 +116,7 @@ def _as_pose_stamped(src: Path, dst: Path, msgtype: str) -> Path:
 
 @pytest.mark.parametrize('msgtype', ['geometry_msgs/msg/PoseStamped',
                                      'geometry_msgs/msg/PoseWithCovarianceStamped'])
+@pytest.mark.slow
 def test_motion_capture_poses_are_a_reference(bags: dict, tmp_path: Path, msgtype: str,
                                               capsys: pytest.CaptureFixture) -> None:
     """Motion capture (PoseStamped, PoseWithCovarianceStamped) gives the same estimate."""
@@ -139,6 +141,7 @@ def test_straight_runs_say_the_separation_is_not_identifiable(
     assert 'not identifiable' in text and 'not identifiable' in out.read_text()
 
 
+@pytest.mark.slow
 def test_many_bags_fit_one_set_jointly(bags: dict, tmp_path: Path,
                                        capsys: pytest.CaptureFixture) -> None:
     """Straight and circle runs, each blind to the separation, fix it together."""
@@ -200,6 +203,7 @@ def test_bad_input_exits_2_with_one_line(bags: dict, tmp_path: Path,
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_namespaced_robot(bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """--namespace /robot1 reads /robot1/joint_states and /robot1/ground_truth."""
     src = bags['umbmark']
@@ -243,6 +247,7 @@ def _with_second_publisher(src: Path, dst: Path, names: List[str]) -> Path:
 
 @pytest.mark.parametrize('names', [['caster_joint', 'arm_joint', 'lift_joint'],
                                    ['arm_joint', 'caster_joint']])
+@pytest.mark.slow
 def test_a_second_joint_state_publisher_is_left_out_by_name(
         bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture, names: List[str]) -> None:
     """Another publisher's joints are not read as wheels: one warning line, the true fit."""
@@ -256,6 +261,7 @@ def test_a_second_joint_state_publisher_is_left_out_by_name(
     assert str(names) in err and 'left_wheel_joint' in err
 
 
+@pytest.mark.slow
 def test_two_publishers_of_the_wheels_are_refused(
         bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """A second set that also names the wheels (in another order) is one error, exit 2."""
@@ -287,6 +293,7 @@ def _joint_states_late(src: Path, dst: Path, late_ns: int) -> Path:
     return dst
 
 
+@pytest.mark.slow
 def test_a_clock_offset_is_given_or_estimated(bags: dict, tmp_path: Path,
                                               capsys: pytest.CaptureFixture) -> None:
     """Joint states 50 ms late: --time-offset 0.05 undoes it; auto finds it (offset_ms)."""

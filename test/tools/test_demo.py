@@ -100,6 +100,7 @@ def test_a_second_run_replaces_the_previous_bag(demo_run: tuple, tmp_path: Path)
     assert_png(out / 'trajectory.png')
 
 
+@pytest.mark.slow
 def test_a_child_that_dies_fails_the_named_step(tmp_path: Path) -> None:
     """A config the base refuses: exit 1, naming the step and base_node, with its log."""
     bad = tmp_path / 'bad.yaml'
@@ -154,6 +155,7 @@ def test_a_process_that_fails_at_stop_fails_the_fleet_demo(tmp_path: Path) -> No
     assert 'Traceback' not in result.stderr
 
 
+@pytest.mark.slow
 def test_the_fleet_demo_names_its_own_steps(tmp_path: Path) -> None:
     """fleet_node dying at start fails step "start fleet_node", not "start base_node"."""
     env = failing_env(tmp_path, 'fleet_node', 'start')

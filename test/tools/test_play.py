@@ -89,6 +89,7 @@ def _one_line_exit_2(result: subprocess.CompletedProcess, *needles: str) -> None
         assert needle in lines[0]
 
 
+@pytest.mark.slow
 def test_bad_inputs_exit_2(tmp_path: Path) -> None:
     """Missing file, not an MCAP, unknown topic, unknown message type, bad option."""
     _one_line_exit_2(_run([str(tmp_path / 'missing')]), 'missing', 'no such file')

@@ -105,6 +105,7 @@ def run_plot(*args: str) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
+@pytest.mark.slow
 def test_full_bag_gives_both_figures_and_the_hand_computed_error(tmp_path: Path) -> None:
     """Odometry 0.1 m left of a straight reference: cross-track RMS and max 0.1000 m."""
     bag = write_bag(tmp_path / 'run')
@@ -143,6 +144,7 @@ def test_ground_truth_as_the_odometry_topic(tmp_path: Path) -> None:
     assert series.odom.pose[-1, 0] == pytest.approx(1.03 * SPEED * (4.0 * RATE - 1) / RATE)
 
 
+@pytest.mark.slow
 def test_bag_without_reference_path(tmp_path: Path) -> None:
     """No reference_path: both figures still drawn (no error panels), exit 0."""
     bag = write_bag(tmp_path / 'noref', reference=False)
@@ -154,6 +156,7 @@ def test_bag_without_reference_path(tmp_path: Path) -> None:
     assert plot.metrics(plot.load(str(bag))) is None
 
 
+@pytest.mark.slow
 def test_default_output_is_the_bag_directory(tmp_path: Path) -> None:
     """Without -o the figures land in the bag directory."""
     bag = write_bag(tmp_path / 'run', seconds=1.0)
@@ -176,6 +179,7 @@ def test_bag_with_no_odometry_topic_is_one_clear_line(tmp_path: Path) -> None:
     assert not (tmp_path / 'figs').exists()
 
 
+@pytest.mark.slow
 def test_wrong_topic_and_missing_bag_are_one_line_errors(tmp_path: Path) -> None:
     """--topic naming an absent topic, or a bag that does not exist: exit 2, one line."""
     bag = write_bag(tmp_path / 'run', seconds=1.0)
@@ -188,6 +192,7 @@ def test_wrong_topic_and_missing_bag_are_one_line_errors(tmp_path: Path) -> None
     assert 'Traceback' not in result.stderr
 
 
+@pytest.mark.slow
 def test_bag_from_replay(tmp_path: Path) -> None:
     """
     ``replay`` output (odom, joint_states, the input cmd_vel; no reference) plots.
@@ -216,6 +221,7 @@ def test_bag_from_replay(tmp_path: Path) -> None:
     assert np.ptp(np.unwrap(series.odom.pose[:, 2])) >= 0.5 * 3.98 - 1e-6
 
 
+@pytest.mark.slow
 def test_dynamic_replay_draws_the_wheel_torques(tmp_path: Path) -> None:
     """A replay with ``model: dynamic`` carries JointState effort; plot reads and draws it."""
     commands = write_bag(tmp_path / 'cmds', odom=False, reference=False, omega=0.5)

@@ -27,6 +27,7 @@ from rosbags.typesys import get_typestore, Stores
 
 # --------------------------------------------------------------------------- results
 
+@pytest.mark.slow
 def test_constant_command_ends_on_the_analytic_circle(tmp_path: Path,
                                                       capsys: pytest.CaptureFixture) -> None:
     """
@@ -439,6 +440,7 @@ def _chunk_crcs(bag: Path) -> List[tuple]:
                 if isinstance(r, Chunk)]
 
 
+@pytest.mark.slow
 def test_chunk_crc_option(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """Output chunks carry their CRC-32, or 0 ('not computed') with --no-chunk-crc."""
     from mcap.reader import make_reader
@@ -464,6 +466,7 @@ def _messages(bag: Path) -> list:
         return [(m.topic, m.log_time_ns, m.data) for m in reader.messages()]
 
 
+@pytest.mark.slow
 def test_many_bags_run_alike_locally_and_on_dask_and_a_bad_bag_fails_alone(
         tmp_path: Path, capsys: pytest.CaptureFixture, dask_scheduler: str) -> None:
     """

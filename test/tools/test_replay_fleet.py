@@ -92,6 +92,7 @@ def test_fleet_replay_equals_each_robot_alone(tmp_path: Path,
     assert [m.transforms[2].transform.translation.x for m in tf] == list(x3)
 
 
+@pytest.mark.slow
 def test_repeated_topics_equal_the_glob(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """--topic given twice replays those two robots, as the glob does for them."""
     bag = fleet_bag(tmp_path / 'in')
@@ -122,6 +123,7 @@ def test_glob_matching_nothing_exits_2_with_one_line(tmp_path: Path,
     assert not (tmp_path / 'out').exists()
 
 
+@pytest.mark.slow
 def test_fleet_span_beyond_max_ticks_is_refused_naming_it(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """One robot's commands three years apart: the fleet is refused, naming the span."""
