@@ -124,14 +124,20 @@ def choose_topics(bag: BagReader, name: str, topics: Optional[List[str]]) -> Dic
 def schedule(bag: BagReader, topics: List[str], start_ns: int, rate: float
              ) -> Iterator[Tuple[float, BagMessage]]:
     """
-    Yield ``(due, message)`` for the messages to play, ``due`` in seconds after the start.
+    Yield ``(due, message)`` for the messages to play in log-time order, ``due`` in s.
+
+    A bag's file order need not be its time order (a writer may write one topic after
+    another, and several files of a split bag may overlap), so the chosen topics' messages
+    are read, then sorted by log time; messages with the same time keep their file order.
+    This holds them in memory: play the topics you need (``--topics``) of a very large bag.
 
     :param start_ns: the bag time playing starts at; earlier messages are skipped.
     :param rate: the playback speed factor.
     """
-    for msg in bag.messages(topics):
-        if msg.log_time_ns >= start_ns:
-            yield (msg.log_time_ns - start_ns) * 1e-9 / rate, msg
+    chosen = [msg for msg in bag.messages(topics) if msg.log_time_ns >= start_ns]
+    chosen.sort(key=lambda msg: msg.log_time_ns)
+    for msg in chosen:
+        yield (msg.log_time_ns - start_ns) * 1e-9 / rate, msg
 
 
 def _dry_run(bag: BagReader, args: Any, chosen: Dict[str, type]) -> int:

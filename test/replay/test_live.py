@@ -109,12 +109,8 @@ def teleop_bag(path: Path, segments: Sequence[Tuple[float, float, float, float]]
     with BagWriter(path) as writer:
         for topic in turns:
             writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
-        if len(turns) == 1:
+        for topic in turns:  # one topic after the other: play sorts by time
             writer.write_many(topic, records[topic], log)
-        else:  # in time order: play publishes in file order
-            for k in range(len(log)):
-                for topic in turns:
-                    writer.write_many(topic, records[topic][k:k + 1], log[k:k + 1])
     return path
 
 

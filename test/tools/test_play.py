@@ -76,6 +76,28 @@ def test_play_delivers_messages_and_clock(tmp_path: Path, context: object,
     assert T0 <= clock[0] and clock[-1] <= T0 + (N - 1) * 20_000_000
 
 
+def test_messages_play_in_time_order_whatever_the_file_order(tmp_path: Path) -> None:
+    """
+    Two topics written one after the other are played interleaved, by log time.
+
+    Regression: ``schedule`` yielded the file order, so a bag written topic by topic played
+    every message of the first topic before the second's.
+    """
+    from diffdrive_ros.bag import BagReader
+    from diffdrive_ros.tools.play import schedule
+
+    layout = cdr.FixedLayout('geometry_msgs/msg/Twist')
+    with BagWriter(tmp_path / 'bag') as w:
+        for k, topic in enumerate(('/a', '/b')):
+            w.add_topic(topic, 'geometry_msgs/msg/Twist')
+            w.write_many(topic, layout.encode_many(N, {'linear.x': [float(i) for i in range(N)]}),
+                         [T0 + (2 * i + k) * 10_000_000 for i in range(N)])
+    with BagReader(tmp_path / 'bag') as bag:
+        order = [(msg.topic, due) for due, msg in schedule(bag, ['/a', '/b'], T0, 2.0)]
+    assert [topic for topic, _ in order] == ['/a', '/b'] * N
+    assert [due for _, due in order] == pytest.approx([0.005 * i for i in range(2 * N)])
+
+
 def _run(args: list, tf2: bool = True) -> subprocess.CompletedProcess:
     return subprocess.run(PLAY + args, env=ros_env(tf2=tf2), capture_output=True, text=True,
                           timeout=60)
