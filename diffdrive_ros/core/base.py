@@ -4,8 +4,11 @@ The simulated differential-drive base, stepped live by ``base_node`` and in batc
 Per tick of length dt (the value computed at tick k is integrated over ``(t_{k-1}, t_k]``):
 
 1. target = the last command, or zero when it is older than ``cmd_vel_timeout`` (its age is
-   never negative: a command stamped after the tick counts from the tick);
-2. rate limits on v and omega (:mod:`.limits`);
+   never negative: a command stamped after the tick counts from the tick); with a
+   ``cmd_vel_delay`` a command takes effect, and its age counts, that long after its time
+   (:mod:`.response`);
+2. rate limits on v and omega (:mod:`.limits`), then the drive's response: deadbands and
+   gains (:mod:`.response`);
 3. inverse kinematics eq. 1.6 with the *believed* geometry (what the controller knows);
 4. wheel-speed saturation, one factor for both wheels (keeps curvature, eq. 1.3);
 5. the body moves: kinematic model, the forward kinematics eq. 1.5 of the *true* geometry
@@ -37,10 +40,14 @@ from diffdrive_ros.core.kinematics import (forward, forward_float, Geometry, inv
 from diffdrive_ros.core.limits import (_limit_float, command_problem, commands_ok, limit_sequence,
                                        Limits)
 from diffdrive_ros.core.noise import noise_key, normal_pair, normal_pairs
+from diffdrive_ros.core.response import CommandDelay, deadband_gain, deadband_gain_float
 import numpy as np
 from numpy.typing import ArrayLike
 
 MODELS = ('kinematic', 'dynamic')
+#: The fields of the velocity response (:mod:`.response`), each finite and >= 0.
+RESPONSE_FIELDS = ('cmd_vel_delay', 'linear_deadband', 'angular_deadband', 'linear_gain',
+                   'angular_gain')
 
 
 @dataclass(frozen=True)
@@ -76,6 +83,12 @@ class BaseConfig:
     :param true_right_wheel_radius: the same for the right wheel.
     :param true_wheel_separation: the body's actual separation, m (NaN: as believed).
     :param seed: seed of the noise generator.
+    :param cmd_vel_delay: a command takes effect this long after its time, s
+        (:mod:`.response`).
+    :param linear_deadband: a rate-limited |v| below this drives the wheels at 0, m/s.
+    :param angular_deadband: a rate-limited |omega| below this drives the wheels at 0, rad/s.
+    :param linear_gain: the ratio of achieved to commanded v (after the deadband).
+    :param angular_gain: the ratio of achieved to commanded omega (after the deadband).
     :raises ValueError: naming a field that is out of range.
     """
 
@@ -100,6 +113,11 @@ class BaseConfig:
     seed: int = 0
     true_left_wheel_radius: float = math.nan
     true_right_wheel_radius: float = math.nan
+    cmd_vel_delay: float = 0.0
+    linear_deadband: float = 0.0
+    angular_deadband: float = 0.0
+    linear_gain: float = 1.0
+    angular_gain: float = 1.0
 
     def __post_init__(self) -> None:
         """Check the fields that the dataclass types do not guarantee."""
@@ -120,6 +138,10 @@ class BaseConfig:
         if not (self.cmd_vel_timeout >= 0):
             raise ValueError(f'cmd_vel_timeout = {self.cmd_vel_timeout!r} is invalid: '
                              'must be >= 0')
+        for name in RESPONSE_FIELDS:
+            value = getattr(self, name)
+            if not (0.0 <= value < math.inf):
+                raise ValueError(f'{name} = {value!r} is invalid: must be finite and >= 0')
         for name in ('left_wheel_slip', 'right_wheel_slip'):
             value = getattr(self, name)
             if not (0.0 <= value < 1.0):
@@ -252,6 +274,7 @@ class BaseSimulator:
         self._plant: Any = None
         self._cmd = (0.0, 0.0)
         self._stamp = -math.inf
+        self._delayed = CommandDelay()  # commands waiting for their time + cmd_vel_delay
         #: Ticks whose state became non-finite and were undone (back to the last finite pose,
         #: at rest); a node reports a change of this count.
         self.recoveries = 0
@@ -264,6 +287,8 @@ class BaseSimulator:
         self._linear = cfg.linear.as_floats()
         self._angular = cfg.angular.as_floats()
         self._keep = (1.0 - cfg.left_wheel_slip, 1.0 - cfg.right_wheel_slip)
+        self._response = (cfg.linear_deadband, cfg.linear_gain, cfg.angular_deadband,
+                          cfg.angular_gain)
 
     @property
     def config(self) -> BaseConfig:
@@ -316,7 +341,8 @@ class BaseSimulator:
 
         :param v: linear velocity, m/s.
         :param omega: angular velocity, rad/s.
-        :param stamp: when it was given, s (the timeout counts from here).
+        :param stamp: when it was given, s (the timeout counts from here, or from
+            ``stamp + cmd_vel_delay``, when it takes effect).
         :returns: False, changing nothing, if v, omega or stamp is not finite, or v or omega
             is beyond :data:`.limits.COMMAND_BOUND` (:func:`.limits.command_problem` says
             which).
@@ -327,6 +353,9 @@ class BaseSimulator:
             return False
         if command_problem(v, omega) is not None or not math.isfinite(stamp):
             return False
+        if self._config.cmd_vel_delay > 0:
+            self._delayed.push(0, v, omega, stamp)
+            return True
         self._cmd = (v, omega)
         self._stamp = stamp
         return True
@@ -350,6 +379,11 @@ class BaseSimulator:
         cfg = self._config
         now = float(now)
         dt = float(dt)
+        if len(self._delayed):
+            due = self._delayed.pop_due(now, cfg.cmd_vel_delay)
+            if due is not None:
+                self._cmd = (float(due[1][0]), float(due[2][0]))
+                self._stamp = float(due[3][0])
         if self._stamp > now:
             # A command is never later than the tick that sees it, so its age never comes out
             # negative: a stamp ahead of the clock (or a clock that jumped back) counts from now.
@@ -364,8 +398,12 @@ class BaseSimulator:
         # 2 rate limits
         v_cmd = self._v_cmd = _limit_float(v_t, self._v_cmd, dt, *self._linear)
         w_cmd = self._w_cmd = _limit_float(w_t, self._w_cmd, dt, *self._angular)
+        # the drive's response: deadbands, gains
+        lin_band, lin_gain, ang_band, ang_gain = self._response
+        v_drive = deadband_gain_float(v_cmd, lin_band, lin_gain)
+        w_drive = deadband_gain_float(w_cmd, ang_band, ang_gain)
         # 3 IK (eq. 1.6) and 4 saturation, believed geometry
-        w_r, w_l = saturate_float(*inverse_float(v_cmd, w_cmd, cfg.geometry),
+        w_r, w_l = saturate_float(*inverse_float(v_drive, w_drive, cfg.geometry),
                                   cfg.max_wheel_speed)
         keep_l, keep_r = self._keep
         true_g = self._true_geometry
@@ -490,7 +528,8 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
     ``dt = t_k - t_{k-1}`` (``dt = 0`` for the first tick, so the run starts at rest at
     ``tick_times[0]``), after every command with time ``<= t_k`` was given to
     :meth:`BaseSimulator.set_command` in time order (the command time is its stamp;
-    commands ``set_command`` refuses are dropped). The kinematic model is vectorised; the
+    commands ``set_command`` refuses are dropped). A ``cmd_vel_delay`` shifts every command
+    time by the delay (:mod:`.response`). The kinematic model is vectorised; the
     dynamic model steps the plant tick by tick, and so does a kinematic run whose state would
     overflow, so that each such tick is undone as :meth:`BaseSimulator.step` undoes it.
 
@@ -520,14 +559,16 @@ def _simulate_kinematic(config: BaseConfig, ct: np.ndarray, cv: np.ndarray, cw: 
     """Run the vectorised kinematic model of :func:`simulate` (validated, sorted commands)."""
     n = ticks.size
     dts = np.diff(ticks, prepend=ticks[:1]) if n else np.zeros(0)
+    # each command takes effect (and ages) from its time + cmd_vel_delay
+    due = ct + config.cmd_vel_delay if config.cmd_vel_delay > 0 else ct
     # 1 targets: last command at or before each tick, zero when none or timed out
-    idx = np.searchsorted(ct, ticks, side='right') - 1
+    idx = np.searchsorted(due, ticks, side='right') - 1
     has = idx >= 0
     safe = np.maximum(idx, 0)
     if ct.size:
         stale = ~has
         if config.cmd_vel_timeout > 0:
-            stale |= ticks - ct[safe] > config.cmd_vel_timeout
+            stale |= ticks - due[safe] > config.cmd_vel_timeout
         v_t = np.where(stale, 0.0, cv[safe])
         w_t = np.where(stale, 0.0, cw[safe])
     else:
@@ -539,8 +580,11 @@ def _simulate_kinematic(config: BaseConfig, ct: np.ndarray, cv: np.ndarray, cw: 
     # 2 rate limits
     v_cmd = limit_sequence(v_t[moving], mdt, 0.0, config.linear)
     w_cmd = limit_sequence(w_t[moving], mdt, 0.0, config.angular)
+    # the drive's response: deadbands, gains
+    v_drive = deadband_gain(v_cmd, config.linear_deadband, config.linear_gain)
+    w_drive = deadband_gain(w_cmd, config.angular_deadband, config.angular_gain)
     # 3 IK, 4 saturation
-    w_r, w_l = saturate(*inverse(v_cmd, w_cmd, config.geometry), config.max_wheel_speed)
+    w_r, w_l = saturate(*inverse(v_drive, w_drive, config.geometry), config.max_wheel_speed)
     rates = np.stack([w_l, w_r], axis=-1).reshape(m, 2)
     # 5 the body (true geometry, slip)
     keep_l, keep_r = 1.0 - config.left_wheel_slip, 1.0 - config.right_wheel_slip

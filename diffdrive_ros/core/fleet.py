@@ -6,8 +6,9 @@ start pose and its own noise seed: every tick runs steps 1-6 of :mod:`.base` wit
 of the same core functions, each called once on ``(N,)`` or ``(N, 3)`` arrays (the
 ``DiffSteer`` shape of robotics-toolbox: one state row per robot):
 
-1. per-robot command ages against ``cmd_vel_timeout``;
-2. :func:`.limits.limit` on v and omega;
+1. per-robot command ages against ``cmd_vel_timeout`` (commands held back by
+   ``cmd_vel_delay`` in one :class:`.response.CommandDelay` for all robots);
+2. :func:`.limits.limit` on v and omega, then :func:`.response.deadband_gain`;
 3. :func:`.kinematics.inverse` (eq. 1.6) and 4. :func:`.kinematics.saturate`;
 5. :func:`.kinematics.forward` (eq. 1.5) of the true geometry with slip and the integrator of
    :data:`.integrators.INTEGRATORS` (eq. 1.10, eq. 1.11 or the exact arc), or the dynamic
@@ -33,6 +34,7 @@ from .integrators import INTEGRATORS
 from .kinematics import forward, inverse, saturate
 from .limits import commands_ok, limit
 from .noise import noise_keys, normal_pairs
+from .response import CommandDelay, deadband_gain
 
 _SEED_RANGE = 2 ** 31
 
@@ -114,6 +116,7 @@ class FleetSimulator:
         self._cmd_v = np.zeros(self._n)
         self._cmd_w = np.zeros(self._n)
         self._stamp = np.full(self._n, -math.inf)
+        self._delayed = CommandDelay()  # commands waiting for their time + cmd_vel_delay
         self._pose = poses.copy()
         self._true_pose = poses.copy()
         self._angles = np.zeros((self._n, 2))
@@ -196,7 +199,8 @@ class FleetSimulator:
         :param robots: ``(M,)`` robot indices.
         :param v: ``(M,)`` linear velocities, m/s.
         :param omega: ``(M,)`` angular velocities, rad/s.
-        :param stamps: ``(M,)`` times given, s (the timeout counts from here).
+        :param stamps: ``(M,)`` times given, s (the timeout counts from here, or from
+            ``stamp + cmd_vel_delay``, when the command takes effect).
         :returns: ``(M,)`` bool, True where the command was accepted.
         """
         idx = np.asarray(robots, dtype=np.int64).reshape(-1)
@@ -205,7 +209,9 @@ class FleetSimulator:
         stamps = np.broadcast_to(np.asarray(stamps, dtype=float), idx.shape)
         good = commands_ok(v, omega) & np.isfinite(stamps)
         taken = np.flatnonzero(good)
-        if taken.size:
+        if taken.size and self._config.cmd_vel_delay > 0:
+            self._delayed.push(idx[taken], v[taken], omega[taken], stamps[taken])
+        elif taken.size:
             # the last good command of each robot: first occurrence in the reversed order
             last = taken[::-1]
             _, first = np.unique(idx[last], return_index=True)
@@ -239,6 +245,13 @@ class FleetSimulator:
         """
         now = float(now)
         dt = float(dt)
+        if len(self._delayed):
+            due = self._delayed.pop_due(now, self._config.cmd_vel_delay)
+            if due is not None:
+                robots, v, omega, effective = due
+                self._cmd_v[robots] = v
+                self._cmd_w[robots] = omega
+                self._stamp[robots] = effective
         # never later than the tick (BaseSimulator.step): ages never come out negative
         np.fmin(self._stamp, now, out=self._stamp)
         if not (dt > 0 and math.isfinite(dt)):
@@ -260,8 +273,11 @@ class FleetSimulator:
         # 2 rate limits
         v_cmd = self._v_cmd = limit(v_t, self._v_cmd, dt, cfg.linear)
         w_cmd = self._w_cmd = limit(w_t, self._w_cmd, dt, cfg.angular)
+        # the drive's response: deadbands, gains
+        v_drive = deadband_gain(v_cmd, cfg.linear_deadband, cfg.linear_gain)
+        w_drive = deadband_gain(w_cmd, cfg.angular_deadband, cfg.angular_gain)
         # 3 IK (eq. 1.6) and 4 saturation, believed geometry
-        w_r, w_l = saturate(*inverse(v_cmd, w_cmd, cfg.geometry), cfg.max_wheel_speed)
+        w_r, w_l = saturate(*inverse(v_drive, w_drive, cfg.geometry), cfg.max_wheel_speed)
         keep_l, keep_r = 1.0 - cfg.left_wheel_slip, 1.0 - cfg.right_wheel_slip
         true_g = cfg.true_geometry
         integrator = INTEGRATORS[cfg.integration_method]

@@ -13,6 +13,7 @@ from typing import Any, List, Mapping, Tuple
 from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.core.kinematics import Geometry
 from diffdrive_ros.core.limits import Limits
+from diffdrive_ros.params.response import CLOCK_PARAMS, RESPONSE_PARAMS
 from diffdrive_ros.params.spec import NAN, ParameterError, ParamSpec
 
 
@@ -60,6 +61,7 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
               low=0.1, high=10.0),
     ParamSpec('publish_rate', 50.0, 'Simulation and publishing rate.', low=0.1, high=10000.0,
               read_only=True, unit='Hz'),
+    *CLOCK_PARAMS,
     ParamSpec('integration_method', 'trapezoidal',
               'Odometry integrator: eq. 1.10, eq. 1.11, or the closed-form arc.',
               choices=('euler', 'trapezoidal', 'exact')),
@@ -74,6 +76,7 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
               low=0.0, allow_nan=True, unit='rad/s'),
     *_limit_specs('linear.x', 'm/s'),
     *_limit_specs('angular.z', 'rad/s'),
+    *RESPONSE_PARAMS,
     ParamSpec('odom_frame_id', 'odom', 'Frame of the odometry pose.'),
     ParamSpec('base_frame_id', 'base_link', 'Frame of the robot body (child frame).'),
     *frame_prefix_specs('Prefix frame ids with tf_frame_prefix (or the namespace when it is '

@@ -5,11 +5,11 @@ Ticks are ``t0 + k / publish_rate`` with ``t0`` the first command's time (of any
 first tick (``dt = 0``) starts at rest. They run to the latest end any robot needs: the later of
 the bag's last message (its receive time moved onto the commands' clock,
 :class:`.commands.Clock`) and the moment the robot is at rest again, i.e. the last command's time
-plus ``cmd_vel_timeout`` (or the last command's time if it is zero and the timeout is off) plus the
-time the deceleration limits need to bring the largest command to zero, plus two ticks. With
-the timeout off and a last command that is not zero the base never stops, so the ticks end at
-the last message. For the dynamic model the plant may still coast then; the tail is doubled (up
-to five times) until every robot's odometry and ground truth are at rest.
+plus ``cmd_vel_delay`` plus ``cmd_vel_timeout`` (no timeout if the command is zero and the timeout
+is off) plus the time the deceleration limits need to bring the largest command to zero, plus
+two ticks. With the timeout off and a last command that is not zero the base never stops, so
+the ticks end at the last message. For the dynamic model the plant may still coast then; the
+tail is doubled (up to five times) until every robot's odometry and ground truth are at rest.
 
 One robot is the fleet with N = 1: the same span, the same ticks and the same tail. Its
 simulation is :func:`diffdrive_ros.core.base.simulate` (what ``base_node`` steps, with the
@@ -76,13 +76,14 @@ def _rest_tail_ns(config: BaseConfig, cmds: Commands, last_ns: int) -> Optional[
         return last_ns
     times = cmds.time_ns[finite]
     last = int(times.max())
+    delay = int(math.ceil(config.cmd_vel_delay * NS_PER_S))  # it takes effect this much later
     if config.cmd_vel_timeout > 0:
-        stop = last + int(math.ceil(config.cmd_vel_timeout * NS_PER_S))
+        stop = last + delay + int(math.ceil(config.cmd_vel_timeout * NS_PER_S))
     else:
         final = np.argmax(np.where(times == last, np.arange(len(times)), -1))
         if cmds.v[finite][final] != 0.0 or cmds.omega[finite][final] != 0.0:
             return None
-        stop = last
+        stop = last + delay
     ramp = 0.0
     for values, limits in ((cmds.v[finite], config.linear), (cmds.omega[finite], config.angular)):
         peak = float(np.max(np.abs(values)))

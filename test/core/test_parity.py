@@ -8,6 +8,7 @@ equal. It is keyed on ``dataclasses.fields(BaseConfig)``: each field has a varia
 the setting that makes it matter, such as the dynamic model for ``mass``); a run with the
 variant must differ from the run without it (the field is exercised), and the four runs must
 agree to 1e-12. A new field without a variant here fails :func:`test_every_field_has_a_variant`.
+The fields of the velocity response are run in the dynamic model as well.
 """
 
 from dataclasses import fields, replace
@@ -45,7 +46,15 @@ VARIANTS: Dict[str, tuple] = {
     'seed': (7, {'encoder_noise_stddev': 0.01}),
     'true_left_wheel_radius': (0.047, {}),
     'true_right_wheel_radius': (0.053, {}),
+    'cmd_vel_delay': (0.15, {}),
+    'linear_deadband': (0.4, {}),
+    'angular_deadband': (1.0, {}),
+    'linear_gain': (0.7, {}),
+    'angular_gain': (1.4, {}),
 }
+#: The velocity response applies to both models: its fields again, in the dynamic one.
+RESPONSE = ('cmd_vel_delay', 'linear_deadband', 'angular_deadband', 'linear_gain',
+            'angular_gain')
 
 
 def _commands() -> tuple:
@@ -97,11 +106,12 @@ def test_every_field_has_a_variant() -> None:
     assert sorted(VARIANTS) == sorted(f.name for f in fields(BaseConfig))
 
 
-@pytest.mark.parametrize('name', sorted(VARIANTS))
-def test_field_is_honoured_alike_by_base_replay_and_fleet(name: str) -> None:
+@pytest.mark.parametrize('name, model', [(name, 'kinematic') for name in sorted(VARIANTS)]
+                         + [(name, 'dynamic') for name in RESPONSE])
+def test_field_is_honoured_alike_by_base_replay_and_fleet(name: str, model: str) -> None:
     """The variant changes the run (exercised) and the four implementations agree to 1e-12."""
     value, context = VARIANTS[name]
-    plain = replace(BASE, **context)
+    plain = replace(BASE, **context, **({'model': model} if model == 'dynamic' else {}))
     varied = replace(plain, **{name: value})
     runs = _four_ways(varied)
     reference = _flat(runs['BaseSimulator'])
