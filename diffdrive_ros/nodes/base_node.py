@@ -43,6 +43,7 @@ from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
 from diffdrive_ros.messages.frames import OutputFrames, robot_name
+from diffdrive_ros.nodes.clock import check_clock, own_clock
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
 from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
@@ -82,6 +83,7 @@ class BaseNode(SpecNode):
         self._config: Optional[BaseConfig] = None  # built by check_parameters
         super().__init__(node_name, BASE_PARAMS, **kwargs)
         p = self.params
+        self.sim_clock = own_clock(self, p)  # publish_clock: /clock, before any timer
         self.simulator = BaseSimulator(self._config)
         self._clock = self.get_clock()
         self.last_command = (0.0, 0.0)
@@ -128,6 +130,7 @@ class BaseNode(SpecNode):
         :param values: every parameter's typed value, the proposed change applied.
         :raises ParameterError: if the core refuses the combination.
         """
+        check_clock(self, values)
         self._config = base_config(values)
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:

@@ -49,6 +49,7 @@ from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.frames import OutputFrames, robot_name, shared_frames
 from diffdrive_ros.messages.outputs import FleetEncoder
+from diffdrive_ros.nodes.clock import check_clock, own_clock
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
 from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.params.base import base_config
@@ -99,6 +100,7 @@ class FleetNode(SpecNode):
         """
         super().__init__(node_name, FLEET_PARAMS, **kwargs)
         p = self.params
+        self.sim_clock = own_clock(self, p)  # publish_clock: /clock, before any timer
         self.robots, poses = fleet_layout(p)
         n = len(self.robots)
         self.simulator = FleetSimulator(base_config(base_values(p)), poses,
@@ -180,6 +182,7 @@ class FleetNode(SpecNode):
         :raises ParameterError: naming what is wrong.
         """
         robots, _ = fleet_layout(values)
+        check_clock(self, values)
         base_config(base_values(values))
         if values['enable_odom_tf'] and values['tf_topic'] != 'tf' and len(robots) > 1:
             namespace = self.get_namespace()

@@ -1,0 +1,153 @@
+"""
+publish_clock and speed_factor (nodes/clock.py), each case run on base_node and fleet_node.
+
+The node under test owns ``/clock``: nothing here publishes a clock. A follower node started
+with ``use_sim_time`` subscribes to it, as any other node of a simulation would, and drives the
+robot ``/c/r0`` (a ``base_node`` in ``/c/r0``, or a ``fleet_node`` in ``/c`` with the one robot
+``r0``). No assertion is about wall-clock speed: the only wall-time figure is the ratio of
+simulated to wall time seen by the follower, held within a factor of two of ``speed_factor``.
+"""
+
+from pathlib import Path
+import subprocess
+import sys
+import time
+from typing import Any, List, Tuple
+
+from diffdrive_ros.nodes.base_node import BaseNode
+from diffdrive_ros.nodes.fleet_node import FleetNode
+from diffdrive_ros.params.spec import ParameterError
+from geometry_msgs.msg import Twist
+from helpers import publisher, ros_env, spin_until
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+from rclpy.duration import Duration
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+pytestmark = pytest.mark.ros
+
+NS = 1_000_000_000
+NODES = ['base', 'fleet']
+SPEED = 4.0
+RATE = 50.0
+BASE_NODE = str(Path(sys.executable).parent / 'base_node')
+
+
+def p(name: str, value: Any) -> Parameter:
+    """Shorthand for a parameter override."""
+    return Parameter(name, value=value)
+
+
+def make_node(which: str, context: Any, *overrides: Parameter) -> Any:
+    """Return robot /c/r0 as a base_node or as the one robot of a fleet_node."""
+    if which == 'fleet':
+        return FleetNode(context=context, namespace='/c', parameter_overrides=[
+            p('robots', ['r0']), *overrides])
+    return BaseNode(context=context, namespace='/c/r0', parameter_overrides=list(overrides))
+
+
+def _stamp(header: Any) -> int:
+    return header.stamp.sec * NS + header.stamp.nanosec
+
+
+def _stamp_of(msg: Clock) -> int:
+    return msg.clock.sec * NS + msg.clock.nanosec
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_the_node_owns_clock_at_speed_factor_and_use_sim_time_nodes_follow(
+        context: Any, executor: Any, which: str) -> None:
+    """/clock runs at about speed_factor x wall time from 0; odom and the follower are on it."""
+    node = make_node(which, context, p('publish_clock', True), p('speed_factor', SPEED),
+                     p('publish_rate', RATE), p('cmd_vel_timeout', 0.0))
+    follower = rclpy.create_node('follower', context=context,
+                                 parameter_overrides=[p('use_sim_time', True)])
+    seen: List[Tuple[float, int]] = []  # (monotonic s at receipt, /clock ns)
+    odom: List[Odometry] = []
+    clock_sub = follower.create_subscription(
+        Clock, '/clock', lambda m: seen.append((time.monotonic(), _stamp_of(m))), 10)
+    odom_sub = follower.create_subscription(Odometry, '/c/r0/odom', odom.append, 1000)
+    cmd = follower.create_publisher(Twist, '/c/r0/cmd_vel', 10)
+    try:
+        executor.add_node(node)
+        executor.add_node(follower)
+        assert spin_until(executor, lambda: (
+            clock_sub.get_publisher_count() >= 1 and odom_sub.get_publisher_count() >= 1
+            and cmd.get_subscription_count() >= 1), timeout=30), 'discovery'
+        msg = Twist()
+        msg.linear.x = 0.5
+        cmd.publish(msg)
+        assert cmd.wait_for_all_acked(Duration(seconds=10))
+        moving = [o for o in odom if o.twist.twist.linear.x == 0.5]
+
+        def enough() -> bool:
+            moving[:] = [o for o in odom if o.twist.twist.linear.x == 0.5]
+            return follower.get_clock().now().nanoseconds >= 8 * NS and len(moving) >= 10
+        assert spin_until(executor, enough, timeout=120), (len(seen), len(odom))
+        sim_now = node.sim_clock.sim_ns
+        follower_now = follower.get_clock().now().nanoseconds
+    finally:
+        for made in (node, follower):
+            executor.remove_node(made)
+            made.destroy_node()
+    # /clock: from 0, never backwards, at about SPEED x wall time as the follower sees it
+    times = [ns for _, ns in seen]
+    assert times == sorted(times) and times[0] < 4 * NS and times[-1] <= sim_now
+    ratio = (times[-1] - times[0]) / NS / (seen[-1][0] - seen[0][0])
+    assert SPEED / 2 < ratio < SPEED * 2, ratio
+    # the follower's clock is the node's simulated time (not the wall clock's 1.8e9 s)
+    assert 8 * NS <= follower_now <= sim_now
+    # odom is stamped on the simulated time, at most once per tick of it...
+    stamps = [_stamp(o.header) for o in odom]
+    assert stamps == sorted(set(stamps)) and stamps[-1] <= sim_now
+    assert len(odom) <= (stamps[-1] - stamps[0]) / NS * RATE + 1
+    # ...and the simulator steps over it: x grows by v times the stamps' difference
+    first = moving[0]
+    for later in moving[1:]:
+        dt = (_stamp(later.header) - _stamp(first.header)) / NS
+        assert later.pose.pose.position.x - first.pose.pose.position.x == \
+            pytest.approx(0.5 * dt, abs=1e-9)
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_bad_clock_settings_are_refused_with_one_line(context: Any, which: str) -> None:
+    """speed_factor <= 0, or publish_clock with use_sim_time: refused at start and at run time."""
+    with pytest.raises(ParameterError, match=r"'speed_factor' = 0.0 is invalid: must be \[0.001"):
+        make_node(which, context, p('publish_clock', True), p('speed_factor', 0.0))
+    with pytest.raises(ParameterError,
+                       match="'publish_clock' = True is invalid: cannot be combined with "
+                             'use_sim_time: true'):
+        make_node(which, context, p('publish_clock', True), p('use_sim_time', True))
+    node = make_node(which, context, p('publish_clock', True))
+    try:
+        refused = node.set_parameters([p('use_sim_time', True)])[0]
+        assert not refused.successful and 'cannot be combined with use_sim_time' in \
+            refused.reason
+        assert not node.get_clock().now().nanoseconds > 1e6 * NS  # still the simulated time
+        assert not node.set_parameters([p('speed_factor', -1.0)])[0].successful
+        assert node.set_parameters([p('speed_factor', 2.5)])[0].successful
+        assert node.sim_clock.speed_factor == 2.5
+        assert not node.set_parameters([p('publish_clock', False)])[0].successful  # read-only
+    finally:
+        node.destroy_node()
+    plain = make_node(which, context)
+    try:  # the default: no clock of its own, the node clock as before
+        assert plain.sim_clock is None
+        with pytest.raises(AssertionError):
+            publisher(plain, '/clock')
+    finally:
+        plain.destroy_node()
+
+
+def test_publish_clock_with_use_sim_time_exits_2_with_one_line() -> None:
+    """base_node -p publish_clock:=true -p use_sim_time:=true exits 2, one line, no trace."""
+    proc = subprocess.run([BASE_NODE, '--ros-args', '-p', 'publish_clock:=true', '-p',
+                           'use_sim_time:=true'], env=ros_env(), capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "'publish_clock' = True is invalid: cannot be combined with use_sim_time" in lines[0]
+    assert 'Traceback' not in proc.stderr
