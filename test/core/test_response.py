@@ -66,7 +66,7 @@ def run(config: BaseConfig, times: Sequence[float], v: Sequence[float], w: Seque
 
 @pytest.mark.parametrize('way', WAYS)
 def test_a_delayed_command_moves_the_base_from_its_time_plus_the_delay(way: str) -> None:
-    """v = 0.5 at t = 0, delay 1/8 s: x = 0 before the tick at 1/8, then 0.5 (t - 1/8 + dt)."""
+    """Command v = 0.5 at t = 0, delay 1/8: x = 0 before the tick at 1/8, then v (t - 1/8 + dt)."""
     ticks = _ticks(0.5)
     out = run(replace(CFG, cmd_vel_delay=0.125), [0.0], [0.5], [0.0], ticks, way)
     x = out['pose'][:, 0]
