@@ -10,7 +10,7 @@ from replay_helpers import final_pose, odometry, run_replay, twist_bag
 def test_the_ticks_wait_for_delayed_commands(tmp_path: Path,
                                              capsys: pytest.CaptureFixture) -> None:
     """
-    v = 1 m/s at 10 Hz from 0 to 9.9 s, timeout 0.505 s, cmd_vel_delay 1 s: 10.42 m.
+    Commands v = 1 m/s at 10 Hz from 0 to 9.9 s, timeout 0.505 s, delay 1 s: 10.42 m.
 
     Each command takes effect 1 s after its time: the base moves on the ticks from 1.00 s (the
     first command, held over the tick before) to 11.40 s (the last one's age is then 0.5 s),
