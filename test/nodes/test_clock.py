@@ -56,10 +56,12 @@ def _stamp_of(msg: Clock) -> int:
     return msg.clock.sec * NS + msg.clock.nanosec
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('which', NODES)
 def test_the_node_owns_clock_at_speed_factor_and_use_sim_time_nodes_follow(
         context: Any, executor: Any, which: str) -> None:
     """/clock runs at about speed_factor x wall time from 0; odom and the follower are on it."""
+    created = time.monotonic()
     node = make_node(which, context, p('publish_clock', True), p('speed_factor', SPEED),
                      p('publish_rate', RATE), p('cmd_vel_timeout', 0.0))
     follower = rclpy.create_node('follower', context=context,
@@ -87,14 +89,17 @@ def test_the_node_owns_clock_at_speed_factor_and_use_sim_time_nodes_follow(
             return follower.get_clock().now().nanoseconds >= 8 * NS and len(moving) >= 10
         assert spin_until(executor, enough, timeout=120), (len(seen), len(odom))
         sim_now = node.sim_clock.sim_ns
+        wall = time.monotonic() - created
         follower_now = follower.get_clock().now().nanoseconds
     finally:
         for made in (node, follower):
             executor.remove_node(made)
             made.destroy_node()
-    # /clock: from 0, never backwards, at about SPEED x wall time as the follower sees it
+    # /clock: from 0 (no more than SPEED x the wall time since the node was made: discovery
+    # may take seconds on a loaded machine, so the first /clock seen may be late), never
+    # backwards, at about SPEED x wall time as the follower sees it
     times = [ns for _, ns in seen]
-    assert times == sorted(times) and times[0] < 4 * NS and times[-1] <= sim_now
+    assert times == sorted(times) and times[-1] <= sim_now <= SPEED * wall * NS
     ratio = (times[-1] - times[0]) / NS / (seen[-1][0] - seen[0][0])
     assert SPEED / 2 < ratio < SPEED * 2, ratio
     # the follower's clock is the node's simulated time (not the wall clock's 1.8e9 s)
