@@ -26,9 +26,17 @@ Other robots are discs: the nearer root of ``|o + t u - c|^2 = r^2``. A sensor's
 (``own``) is left out. Out-of-range values follow REP 117: ``+inf`` for no return within
 ``range_max``, ``-inf`` for a return nearer than ``range_min`` (nav2_loopback_sim's
 ``use_inf: false`` alternative is the ``no_return`` argument).
+
+**Two engines, one answer.** Where numba can be imported, the loops run compiled, one ray at
+a time (:mod:`.raycast_jit`, the same arithmetic in the same order); otherwise, or with
+``jit=False``, they run as the numpy code here, all rays at once. ``jit=None`` (the default)
+takes numba when it is there; ``jit=True`` requires it. The two give the same ranges
+(``test_numba_and_numpy_give_the_same_ranges``); ``bench/scan.py`` measures both.
 """
 
+import functools
 import math
+from types import ModuleType
 from typing import Optional
 
 import numpy as np
@@ -38,6 +46,35 @@ from .grid import Grid
 
 METHODS = ('march', 'traverse')
 _DISC_CHUNK = 1 << 20
+
+
+@functools.lru_cache(maxsize=None)
+def _load_jit() -> Optional[ModuleType]:
+    """Import the numba kernels once per process; ``None`` where numba cannot be imported."""
+    try:
+        from . import raycast_jit
+    except ImportError:
+        return None
+    return raycast_jit
+
+
+def jit_available() -> bool:
+    """
+    Whether the numba kernels can be used here (numba imports).
+
+    :returns: ``True`` when ``jit=None`` runs compiled.
+    """
+    return _load_jit() is not None
+
+
+def _kernels(jit: Optional[bool]) -> Optional[ModuleType]:
+    """Return the numba kernels for ``jit`` (``None``: if importable), or ``None`` for numpy."""
+    if jit is not None and not jit:
+        return None
+    kernels = _load_jit()
+    if kernels is None and jit:
+        raise RuntimeError('jit=True needs numba, which cannot be imported here')
+    return kernels
 
 
 def beam_angles(angle_min: float, angle_max: float, angle_increment: float) -> np.ndarray:
@@ -120,12 +157,14 @@ def step_table(grid: Grid, method: str = 'march') -> np.ndarray:
 
 
 def grid_distances(grid: Grid, origins: np.ndarray, directions: np.ndarray, t_max: float,
-                   method: str = 'march', table: Optional[np.ndarray] = None) -> np.ndarray:
+                   method: str = 'march', table: Optional[np.ndarray] = None, *,
+                   jit: Optional[bool] = None) -> np.ndarray:
     """
     Distance along each ray, in cells, to the boundary of the first occupied cell.
 
-    All rays advance together; each loop pass is one jump or one exact cell step per ray.
-    Finished rays stay (frozen) until half are finished, then leave in one gather.
+    Compiled (numba), each ray runs its own loop of jumps and exact cell steps. In numpy, all
+    rays advance together, one jump or one exact cell step per ray and loop pass; finished rays
+    stay (frozen) until half are finished, then leave in one gather.
 
     :param grid: the grid.
     :param origins: ``(N, 2)`` ray origins in grid units.
@@ -133,12 +172,25 @@ def grid_distances(grid: Grid, origins: np.ndarray, directions: np.ndarray, t_ma
     :param t_max: the longest distance of interest (cells).
     :param method: ``'march'`` (free-field jumps plus exact steps) or ``'traverse'``.
     :param table: :func:`step_table` of ``grid`` and ``method``, if already built.
+    :param jit: numba (``True``), numpy (``False``) or numba where it imports (``None``).
     :returns: ``(N,)`` distances (cells), ``+inf`` where nothing is hit within ``t_max``.
+    :raises ValueError: on an unknown method or a table not of this grid's shape.
     """
     if table is None:
         table = step_table(grid, method)
-    flat = table.reshape(-1)
     w, h = grid.width, grid.height
+    if table.shape != (h + 2, w + 2) or table.dtype != np.uint8:
+        raise ValueError(f'table must be the uint8 step_table of this grid, shape {(h + 2, w + 2)}'
+                         f', not {table.dtype} {table.shape}')
+    kernels = _kernels(jit)
+    if kernels is not None:
+        out = np.empty(origins.shape[0])
+        kernels.grid_distances(np.ascontiguousarray(table).reshape(-1), w + 2, w, h,
+                               np.ascontiguousarray(origins, dtype=float),
+                               np.ascontiguousarray(directions, dtype=float), float(t_max),
+                               _HIT, _OUT, out)
+        return out
+    flat = table.reshape(-1)
     stride = float(w + 2)
     ox, oy = origins[:, 0], origins[:, 1]
     dx, dy = directions[:, 0], directions[:, 1]
@@ -193,7 +245,9 @@ def grid_distances(grid: Grid, origins: np.ndarray, directions: np.ndarray, t_ma
 
 
 def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLike,
-                   radii: ArrayLike, own: Optional[ArrayLike] = None) -> np.ndarray:
+                   radii: ArrayLike, own: Optional[ArrayLike] = None, *,
+                   jit: Optional[bool] = None, out: Optional[np.ndarray] = None,
+                   reach: float = math.inf) -> np.ndarray:
     """
     Distance along each beam to the nearest disc: the first root of ``|o + t u - c| = r``.
 
@@ -202,16 +256,29 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
     :param centres: ``(K, 2)`` disc centres (m).
     :param radii: ``(K,)`` disc radii (m), or one radius.
     :param own: ``(R,)`` index of each sensor's own disc, left out (-1: none).
-    :returns: ``(R, B)`` distances (m), ``+inf`` for no disc; 0 from inside a disc.
+    :param jit: numba (``True``), numpy (``False``) or numba where it imports (``None``).
+    :param out: ``(R, B)`` float64 ranges to lower in place (the grid's), or ``None``.
+    :param reach: discs whose nearest point is farther than this from a sensor may be skipped
+        (their ranges would exceed it; :func:`cast` passes ``range_max``).
+    :returns: ``(R, B)`` distances (m), ``out`` lowered where a disc is nearer (``+inf`` for no
+        disc when ``out`` is ``None``); 0 from inside a disc.
     """
     c = np.asarray(centres, dtype=float).reshape(-1, 2)
     k = c.shape[0]
     r_count, b_count = directions.shape[:2]
-    out = np.full((r_count, b_count), np.inf)
+    if out is None:
+        out = np.full((r_count, b_count), np.inf)
     if k == 0:
         return out
     rad = np.broadcast_to(np.asarray(radii, dtype=float), (k,))
     own_idx = np.full(r_count, -1) if own is None else np.asarray(own).reshape(r_count)
+    kernels = _kernels(jit)
+    if kernels is not None:
+        kernels.disc_distances(np.ascontiguousarray(origins, dtype=float),
+                               np.ascontiguousarray(directions, dtype=float), c,
+                               np.ascontiguousarray(rad), own_idx.astype(np.int64),
+                               float(reach), out)
+        return out
     rows = max(1, _DISC_CHUNK // max(1, b_count * k))
     for r0 in range(0, r_count, rows):
         sl = slice(r0, r0 + rows)
@@ -223,14 +290,15 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
         with np.errstate(invalid='ignore'):
             t = b - np.sqrt(disc)
         t = np.where(cc[:, None, :] <= 0.0, 0.0, np.where((disc >= 0.0) & (t >= 0.0), t, np.inf))
-        out[sl] = t.min(axis=2)
+        out[sl] = np.minimum(out[sl], t.min(axis=2))
     return out
 
 
 def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: float,
          range_min: float = 0.0, *, centres: Optional[ArrayLike] = None,
          radii: ArrayLike = 0.0, own: Optional[ArrayLike] = None, method: str = 'march',
-         no_return: float = math.inf, table: Optional[np.ndarray] = None) -> np.ndarray:
+         no_return: float = math.inf, table: Optional[np.ndarray] = None,
+         jit: Optional[bool] = None) -> np.ndarray:
     """
     Laser ranges for ``R`` sensors x ``B`` beams against a grid and discs, with REP 117 values.
 
@@ -245,6 +313,8 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     :param method: ray casting on the grid, one of :data:`METHODS`.
     :param no_return: the value for no return within ``range_max`` (REP 117: ``+inf``).
     :param table: :func:`step_table` of ``grid`` and ``method``, to build it once per map.
+    :param jit: numba (``True``), numpy (``False``) or numba where it imports (``None``); the
+        ranges are the same.
     :returns: ``(R, B)`` ranges (m).
     """
     p = np.atleast_2d(np.asarray(poses, dtype=float))
@@ -256,10 +326,12 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         g = grid.to_grid_angle(phi)
         dirs = np.stack([np.cos(g), np.sin(g)], axis=-1).reshape(-1, 2)
         origins = np.repeat(o, a.size, axis=0)
-        cells = grid_distances(grid, origins, dirs, range_max / grid.resolution, method, table)
+        cells = grid_distances(grid, origins, dirs, range_max / grid.resolution, method, table,
+                               jit=jit)
         dist = cells.reshape(phi.shape) * grid.resolution
     if centres is not None:
         dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-        dist = np.minimum(dist, disc_distances(p[:, :2], dirs, centres, radii, own))
+        dist = disc_distances(p[:, :2], dirs, centres, radii, own, jit=jit, out=dist,
+                              reach=range_max)
     out = np.where(dist > range_max, no_return, dist)
     return np.where(dist < range_min, -np.inf, out)

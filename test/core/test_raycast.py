@@ -1,12 +1,22 @@
 """Exact ray casting (diffdrive_ros.core.raycast) against closed forms and a brute marcher."""
 
 import math
+from pathlib import Path
+import subprocess
+import sys
 
 from diffdrive_ros.core.grid import Grid
 from diffdrive_ros.core.raycast import (beam_angles, cast, disc_distances, grid_distances,
-                                        METHODS, sensor_poses, step_table)
+                                        jit_available, METHODS, sensor_poses, step_table)
+from diffdrive_ros.world.mapfile import load_map
 import numpy as np
 import pytest
+
+MAPS = Path(__file__).resolve().parents[2] / 'maps'
+# both engines: numpy (jit=False) and numba (jit=True, where numba imports)
+ENGINES = [pytest.param(False, id='numpy'),
+           pytest.param(True, id='numba', marks=pytest.mark.skipif(
+               not jit_available(), reason='numba cannot be imported here'))]
 
 RES = 0.05
 HALF_W, HALF_H = 2.45, 1.95  # the free interior of the room, about map's origin
@@ -32,21 +42,63 @@ def room_closed_form(x: float, y: float, phi: np.ndarray) -> np.ndarray:
 FULL = beam_angles(-math.pi, math.pi - 2 * math.pi / 360, 2 * math.pi / 360)
 
 
+@pytest.mark.parametrize('jit', ENGINES)
 @pytest.mark.parametrize('method', METHODS)
-def test_centre_beams_hit_at_half_width_and_half_height(method: str) -> None:
+def test_centre_beams_hit_at_half_width_and_half_height(method: str, jit: bool) -> None:
     """From the centre: +x and -x at exactly 2.45 m, +y and -y at 1.95 m."""
     r = cast(room(), [[0.0, 0.0, 0.0]], [0.0, math.pi, math.pi / 2, -math.pi / 2], 12.0,
-             method=method)
+             method=method, jit=jit)
     np.testing.assert_allclose(r[0], [HALF_W, HALF_W, HALF_H, HALF_H], rtol=0, atol=1e-9)
 
 
+@pytest.mark.parametrize('jit', ENGINES)
 @pytest.mark.parametrize('method', METHODS)
-def test_oblique_beams_are_d_over_cos(method: str) -> None:
+def test_oblique_beams_are_d_over_cos(method: str, jit: bool) -> None:
     """Every beam of a full scan, from the centre and off-centre, equals d / cos(theta)."""
     g = room()
     for x, y, theta in ((0.0, 0.0, 0.0), (1.3, -0.7, 0.4), (-2.0, 1.5, -2.9)):
-        r = cast(g, [[x, y, theta]], FULL, 12.0, method=method)[0]
+        r = cast(g, [[x, y, theta]], FULL, 12.0, method=method, jit=jit)[0]
         np.testing.assert_allclose(r, room_closed_form(x, y, theta + FULL), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize('jit', ENGINES)
+def test_the_room_map_file_has_closed_form_ranges(jit: bool) -> None:
+    """maps/room.yaml as loaded: every beam from 200 poses equals the closed form to 1e-9 m."""
+    g = load_map(MAPS / 'room.yaml')
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.uniform(-2.4, 2.4, 200), rng.uniform(-1.9, 1.9, 200),
+                             rng.uniform(-math.pi, math.pi, 200)])
+    for method in METHODS:
+        r = cast(g, poses, FULL, 12.0, method=method, jit=jit)
+        expected = np.array([room_closed_form(x, y, th + FULL) for x, y, th in poses])
+        np.testing.assert_allclose(r, expected, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize('jit', ENGINES)
+def test_discs_in_the_room_closed_form(jit: bool) -> None:
+    """Discs in the room: a beam meets the nearer of the disc's root and the wall, to 1e-9 m."""
+    g = load_map(MAPS / 'room.yaml')
+    rng = np.random.default_rng(4)
+    centres = np.column_stack([rng.uniform(-2.0, 2.0, 12), rng.uniform(-1.5, 1.5, 12)])
+    radii = rng.uniform(0.1, 0.3, 12)
+    poses = np.column_stack([centres, rng.uniform(-math.pi, math.pi, 12)])
+    r = cast(g, poses, FULL, 12.0, centres=centres, radii=radii, own=np.arange(12), jit=jit)
+    for i, (x, y, th) in enumerate(poses):
+        phi = th + FULL
+        u = np.column_stack([np.cos(phi), np.sin(phi)])
+        best = room_closed_form(x, y, phi)
+        for k in range(12):
+            if k == i:
+                continue
+            rel = centres[k] - (x, y)
+            b = u @ rel
+            disc = b * b - (rel @ rel - radii[k] ** 2)
+            with np.errstate(invalid='ignore'):
+                root = np.where(disc >= 0.0, b - np.sqrt(disc), np.inf)
+            inside = rel @ rel <= radii[k] ** 2  # a sensor inside another disc sees 0
+            best = np.minimum(best, 0.0 if inside else np.where(root >= 0.0, root, np.inf))
+        np.testing.assert_allclose(r[i], best, rtol=0, atol=1e-9)
+    assert np.any(r < np.array([room_closed_form(x, y, th + FULL) for x, y, th in poses]) - 0.1)
 
 
 @pytest.mark.parametrize('yaw', [0.3, -1.2, math.pi / 2])
@@ -118,7 +170,8 @@ def brute_force(g: Grid, pose, angle: float, range_max: float, step: float) -> f
     return float(t[np.argmax(occ)]) if occ.any() else math.inf
 
 
-def test_random_maps_agree_with_a_brute_force_marcher() -> None:
+@pytest.mark.parametrize('jit', ENGINES)
+def test_random_maps_agree_with_a_brute_force_marcher(jit: bool) -> None:
     """Ranges on random maps (origin turned) are within one 1/100-cell step of a marcher."""
     rng = np.random.default_rng(7)
     for density in (0.01, 0.05, 0.2):
@@ -129,7 +182,7 @@ def test_random_maps_agree_with_a_brute_force_marcher() -> None:
         angles = rng.uniform(-math.pi, math.pi, 40)
         step = RES / 100
         for method in METHODS:
-            r = cast(g, poses, angles, 3.0, method=method)
+            r = cast(g, poses, angles, 3.0, method=method, jit=jit)
             for i in range(poses.shape[0]):
                 for k in range(0, angles.size, 3):
                     b = brute_force(g, poses[i], angles[k], 3.0, step)
@@ -152,6 +205,54 @@ def test_marching_equals_traversal_bit_for_bit() -> None:
     np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+def test_numba_and_numpy_give_the_same_ranges() -> None:
+    """Warehouse and random turned maps, both methods, with discs: the engines agree."""
+    wh = load_map(MAPS / 'warehouse.yaml')
+    rng = np.random.default_rng(9)
+    values = np.where(rng.random((90, 70)) < 0.03, 100, 0).astype(np.int8)
+    values[rng.random((90, 70)) < 0.05] = -1
+    turned = Grid(values, 0.1, (2.0, -1.0, 0.7), unknown_occupied=True)
+    for g in (wh, turned):
+        lo = g.to_map(np.array([[0.0, 0.0]]))[0]
+        hi = g.to_map(np.array([[g.width, g.height]]))[0]
+        n = 60
+        xy = rng.uniform(np.minimum(lo, hi) - 1.0, np.maximum(lo, hi) + 1.0, (n, 2))
+        poses = np.column_stack([xy, rng.uniform(-math.pi, math.pi, n)])
+        for method in METHODS:
+            for centres in (None, xy[:30]):
+                kw = dict(method=method, centres=centres, radii=0.25,
+                          own=None if centres is None else np.r_[np.arange(30), -np.ones(30)])
+                a = cast(g, poses, FULL, 12.0, 0.1, jit=False, **kw)
+                b = cast(g, poses, FULL, 12.0, 0.1, jit=True, **kw)
+                np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
+                finite = np.isfinite(a)
+                assert finite.mean() > 0.3
+                np.testing.assert_allclose(b[finite], a[finite], rtol=0, atol=1e-9)
+
+
+def test_without_numba_the_numpy_engine_runs() -> None:
+    """Where numba cannot be imported: jit=None runs numpy, jit=True says what is missing."""
+    code = '\n'.join([
+        'import sys',
+        "sys.modules['numba'] = None",
+        'from diffdrive_ros.core.grid import Grid',
+        'from diffdrive_ros.core.raycast import cast, jit_available',
+        'import numpy as np',
+        'assert not jit_available()',
+        'v = np.zeros((10, 10), np.int8); v[:, 9] = 100',
+        'assert abs(cast(Grid(v, 1.0), [[0.5, 0.5, 0.0]], [0.0], 20.0)[0, 0] - 8.5) < 1e-12',
+        'try:',
+        '    cast(Grid(v, 1.0), [[0.5, 0.5, 0.0]], [0.0], 20.0, jit=True)',
+        'except RuntimeError as err:',
+        '    print(err)',
+    ])
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert 'jit=True needs numba' in out.stdout
+
+
 def test_step_table_marks_hits_and_the_border() -> None:
     """255 for occupied cells, 254 on the one-cell border, the field elsewhere."""
     values = np.zeros((4, 5), dtype=np.int8)
@@ -161,25 +262,29 @@ def test_step_table_marks_hits_and_the_border() -> None:
     assert t[4, 5] == 2  # cell (4, 3): sqrt((3 - 1)^2 + (2 - 1)^2) = 2.24 cells
     with pytest.raises(ValueError, match='method'):
         grid_distances(Grid(values, 1.0), np.zeros((1, 2)), np.ones((1, 2)), 1.0, 'cddt')
+    with pytest.raises(ValueError, match='step_table of this grid'):  # never read out of bounds
+        grid_distances(Grid(values, 1.0), np.zeros((1, 2)), np.ones((1, 2)), 1.0,
+                       table=t[1:, :])
 
 
-def test_discs_closed_form_own_disc_and_tangent() -> None:
+@pytest.mark.parametrize('jit', ENGINES)
+def test_discs_closed_form_own_disc_and_tangent(jit: bool) -> None:
     """A disc ahead at distance d with radius r is hit at d - r; the own disc is left out."""
     centres = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, -2.0]])
     r = cast(None, [[0.0, 0.0, 0.0]], [0.0, -math.pi / 2, math.pi / 2], 12.0,
-             centres=centres, radii=[0.2, 0.5, 0.3], own=[0])
+             centres=centres, radii=[0.2, 0.5, 0.3], own=[0], jit=jit)
     np.testing.assert_allclose(r[0], [2.5, 1.7, math.inf], atol=1e-12)
     # an oblique beam: |o + t u - c| = r solved by hand
     phi = math.atan2(0.3, 3.0)
     d = disc_distances(np.zeros((1, 2)), np.array([[[math.cos(phi), math.sin(phi)]]]),
-                       [[3.0, 0.0]], 0.5)
+                       [[3.0, 0.0]], 0.5, jit=jit)
     b = 3.0 * math.cos(phi)
     assert d[0, 0] == pytest.approx(b - math.sqrt(b * b - (9.0 - 0.25)), abs=1e-12)
     # a beam that grazes: tangent at y = 0.5 along x
     assert cast(None, [[0.0, 0.5, 0.0]], [0.0], 12.0, centres=[[3.0, 0.0]],
-                radii=0.5)[0, 0] == pytest.approx(3.0, abs=1e-6)
+                radii=0.5, jit=jit)[0, 0] == pytest.approx(3.0, abs=1e-6)
     assert cast(None, [[0.0, 0.5 + 1e-9, 0.0]], [0.0], 12.0, centres=[[3.0, 0.0]],
-                radii=0.5)[0, 0] == math.inf
+                radii=0.5, jit=jit)[0, 0] == math.inf
 
 
 def test_a_fleet_sees_each_other_and_the_walls() -> None:

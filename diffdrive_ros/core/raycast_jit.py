@@ -1,0 +1,178 @@
+"""
+The compiled twin of :mod:`.raycast`'s numpy loops: the same steps, one ray at a time, by numba.
+
+Importing this module imports numba (``numba.njit(cache=True, nogil=True)``); it raises
+``ImportError`` where numba is missing, and :mod:`.raycast` then keeps its numpy path. Each
+kernel does the arithmetic of its numpy twin in the same order, so the two give the same
+ranges (``test/core/test_raycast.py`` holds them equal, to 1e-9 m).
+
+Cache: numba writes the compiled code next to this file (``__pycache__``), or, where the
+package directory is not writable (an install under ``/opt/ros``), in the user's cache
+directory (``~/.cache/numba``), or in ``NUMBA_CACHE_DIR`` if set. Where neither can be
+written, the kernels compile once per process (about a second) instead of loading.
+"""
+
+import math
+
+import numba
+import numpy as np
+
+
+def _njit(fn):
+    """Compile ``fn`` lazily with an on-disk cache, or without one where none can be written."""
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # numba found no writable cache directory
+        return numba.njit(nogil=True)(fn)
+
+
+@_njit
+def _locate(o, d, t, size):  # pragma: no cover - compiled
+    """Return the cell index along one axis at ``o + t d`` (a tie goes to the cell ahead)."""
+    p = o + t * d
+    idx = np.ceil(p) - 1.0 if d < 0.0 else np.floor(p)
+    return int(min(max(idx, 0.0), size - 1.0))
+
+
+@_njit
+def _one_ray(flat, stride, w, h, ox, oy, dx, dy, t_max, hit, border):  # pragma: no cover
+    """Return the distance (cells) to the first occupied cell's boundary, or +inf."""
+    inf = math.inf
+    never = 1e300
+    # the slab interval of the ray against the grid's rectangle [0, w] x [0, h]
+    if dx != 0.0:
+        inv_x = 1.0 / dx
+        t1 = (0.0 - ox) * inv_x
+        t2 = (w - ox) * inv_x
+        lox, hix = min(t1, t2), max(t1, t2)
+        # the next grid line along x is crossed at (ix + ex) * inv_x, ex = [dx > 0] - ox
+        ex = (1.0 if dx > 0.0 else 0.0) - ox
+    elif 0.0 <= ox <= w:
+        # never crossed: (ix + 1e300) * 1e300 is +inf
+        inv_x, lox, hix, ex = never, -inf, inf, never
+    else:
+        return inf
+    if dy != 0.0:
+        inv_y = 1.0 / dy
+        t1 = (0.0 - oy) * inv_y
+        t2 = (h - oy) * inv_y
+        loy, hiy = min(t1, t2), max(t1, t2)
+        ey = (1.0 if dy > 0.0 else 0.0) - oy
+    elif 0.0 <= oy <= h:
+        inv_y, loy, hiy, ey = never, -inf, inf, never
+    else:
+        return inf
+    t = max(max(lox, loy), 0.0)
+    t_end = min(min(hix, hiy), t_max)
+    if not t <= t_end:  # also NaN
+        return inf
+    sx = 1 if dx > 0.0 else -1
+    sy = 1 if dy > 0.0 else -1
+    row = sy * stride
+    ix = _locate(ox, dx, t, w)
+    iy = _locate(oy, dy, t, h)
+    at = (iy + 1) * stride + ix + 1
+    while True:
+        code = flat[at]
+        if code == hit:
+            return t
+        if code > 0:  # a free-field jump: no occupied point nearer than `code` cells
+            t = t + code
+            if not t <= t_end:
+                return inf
+            ix = _locate(ox, dx, t, w)
+            iy = _locate(oy, dy, t, h)
+            at = (iy + 1) * stride + ix + 1
+            continue
+        # one exact Amanatides-Woo step out of the current cell, from the ray's origin
+        tx = (ix + ex) * inv_x
+        ty = (iy + ey) * inv_y
+        if tx <= ty:
+            t_step = max(tx, t)
+            nat = at + sx
+        else:
+            t_step = max(ty, t)
+            nat = at + row
+        ncode = flat[nat]
+        if ncode == border or not t_step <= t_end:
+            return inf
+        if ncode == hit:
+            return t_step
+        t, at = t_step, nat
+        if tx <= ty:
+            ix += sx
+        else:
+            iy += sy
+
+
+@_njit
+def grid_distances(flat, stride, w, h, origins, directions, t_max, hit, border,
+                   out):  # pragma: no cover - compiled
+    """
+    Fill ``out`` with each ray's distance (cells) to the boundary of the first occupied cell.
+
+    :param flat: the padded step table (:func:`.raycast.step_table`), flattened.
+    :param stride: its row length, ``width + 2``.
+    :param w: grid width (cells).
+    :param h: grid height (cells).
+    :param origins: ``(N, 2)`` ray origins in grid units.
+    :param directions: ``(N, 2)`` unit directions in the grid frame.
+    :param t_max: the longest distance of interest (cells).
+    :param hit: the table's code of an occupied cell.
+    :param border: the table's code of the border outside the grid.
+    :param out: ``(N,)`` float64, written with the distances, ``+inf`` for no hit.
+    """
+    for k in range(origins.shape[0]):
+        out[k] = _one_ray(flat, stride, w, h, origins[k, 0], origins[k, 1],
+                          directions[k, 0], directions[k, 1], t_max, hit, border)
+
+
+@_njit
+def disc_distances(origins, directions, centres, radii, own, reach, out):  # pragma: no cover
+    """
+    Lower ``out`` to each beam's distance to the nearest disc: ``|o + t u - c| = r``.
+
+    Discs whose nearest point is farther than ``reach`` from a sensor are skipped (they cannot
+    lower a range that is already within ``reach``; the caller passes ``range_max``).
+
+    :param origins: ``(R, 2)`` sensor positions (m).
+    :param directions: ``(R, B, 2)`` unit beam directions.
+    :param centres: ``(K, 2)`` disc centres (m).
+    :param radii: ``(K,)`` disc radii (m).
+    :param own: ``(R,)`` index of each sensor's own disc, left out (-1: none).
+    :param reach: discs beyond this distance (m) are not looked at.
+    :param out: ``(R, B)`` ranges (m), lowered in place where a disc is nearer.
+    """
+    k_count = centres.shape[0]
+    near = np.empty(k_count, dtype=np.int64)
+    for r in range(origins.shape[0]):
+        n = 0
+        for k in range(k_count):
+            if k == own[r]:
+                continue
+            rx = centres[k, 0] - origins[r, 0]
+            ry = centres[k, 1] - origins[r, 1]
+            if math.sqrt(rx * rx + ry * ry) - radii[k] <= reach:
+                near[n] = k
+                n += 1
+        if n == 0:
+            continue
+        for b in range(directions.shape[1]):
+            ux = directions[r, b, 0]
+            uy = directions[r, b, 1]
+            best = out[r, b]
+            for m in range(n):
+                k = near[m]
+                rx = centres[k, 0] - origins[r, 0]
+                ry = centres[k, 1] - origins[r, 1]
+                cc = (rx * rx + ry * ry) - radii[k] * radii[k]
+                if cc <= 0.0:  # inside the disc
+                    best = 0.0
+                    break
+                bb = ux * rx + uy * ry
+                disc = bb * bb - cc
+                if disc >= 0.0:
+                    t = bb - math.sqrt(disc)
+                    if 0.0 <= t < best:
+                        best = t
+            out[r, b] = best
