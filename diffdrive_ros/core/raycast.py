@@ -67,6 +67,23 @@ def jit_available() -> bool:
     return _load_jit() is not None
 
 
+def warm_up() -> bool:
+    """
+    Load (or compile) the numba kernels now, so that the first scan does not wait for them.
+
+    The first compiled call in a process imports numba and loads its on-disk cache: about a
+    second on an idle machine, several on a loaded one; a node can call this at start-up.
+
+    :returns: whether the numba engine is available (``False``: numpy is used).
+    """
+    kernels = _load_jit()
+    if kernels is None:
+        return False
+    cast(Grid(np.zeros((2, 2), np.int8), 1.0), [[0.5, 0.5, 0.0]], [0.0], 4.0,
+         centres=[[1.5, 0.5]], radii=0.2, jit=True)
+    return True
+
+
 def _kernels(jit: Optional[bool]) -> Optional[ModuleType]:
     """Return the numba kernels for ``jit`` (``None``: if importable), or ``None`` for numpy."""
     if jit is not None and not jit:

@@ -7,7 +7,8 @@ import sys
 
 from diffdrive_ros.core.grid import Grid
 from diffdrive_ros.core.raycast import (beam_angles, cast, disc_distances, grid_distances,
-                                        jit_available, METHODS, sensor_poses, step_table)
+                                        jit_available, METHODS, sensor_poses, step_table,
+                                        warm_up)
 from diffdrive_ros.world.mapfile import load_map
 import numpy as np
 import pytest
@@ -221,8 +222,8 @@ def test_numba_and_numpy_give_the_same_ranges() -> None:
         poses = np.column_stack([xy, rng.uniform(-math.pi, math.pi, n)])
         for method in METHODS:
             for centres in (None, xy[:30]):
-                kw = dict(method=method, centres=centres, radii=0.25,
-                          own=None if centres is None else np.r_[np.arange(30), -np.ones(30)])
+                kw = {'method': method, 'centres': centres, 'radii': 0.25,
+                      'own': None if centres is None else np.r_[np.arange(30), -np.ones(30)]}
                 a = cast(g, poses, FULL, 12.0, 0.1, jit=False, **kw)
                 b = cast(g, poses, FULL, 12.0, 0.1, jit=True, **kw)
                 np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
@@ -233,13 +234,14 @@ def test_numba_and_numpy_give_the_same_ranges() -> None:
 
 def test_without_numba_the_numpy_engine_runs() -> None:
     """Where numba cannot be imported: jit=None runs numpy, jit=True says what is missing."""
+    assert warm_up() == jit_available()
     code = '\n'.join([
         'import sys',
         "sys.modules['numba'] = None",
         'from diffdrive_ros.core.grid import Grid',
-        'from diffdrive_ros.core.raycast import cast, jit_available',
+        'from diffdrive_ros.core.raycast import cast, jit_available, warm_up',
         'import numpy as np',
-        'assert not jit_available()',
+        'assert not jit_available() and not warm_up()',
         'v = np.zeros((10, 10), np.int8); v[:, 9] = 100',
         'assert abs(cast(Grid(v, 1.0), [[0.5, 0.5, 0.0]], [0.0], 20.0)[0, 0] - 8.5) < 1e-12',
         'try:',
