@@ -348,7 +348,17 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         dist = cells.reshape(phi.shape) * grid.resolution
     if centres is not None:
         dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-        dist = disc_distances(p[:, :2], dirs, centres, radii, own, jit=jit, out=dist,
-                              reach=range_max)
+        kernels = _kernels(jit)
+        if kernels is not None and a.size > 1 and np.all(np.diff(a) > 0.0):
+            # increasing beams (any LaserScan): each disc is tried on its own fan of beams only
+            c = np.asarray(centres, dtype=float).reshape(-1, 2)
+            rad = np.broadcast_to(np.asarray(radii, dtype=float), (c.shape[0],))
+            own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(-1)
+            kernels.disc_distances_fan(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(
+                p[:, 2]), a, dirs, c, np.ascontiguousarray(rad), own_idx.astype(np.int64),
+                float(range_max), dist)
+        else:
+            dist = disc_distances(p[:, :2], dirs, centres, radii, own, jit=jit, out=dist,
+                                  reach=range_max)
     out = np.where(dist > range_max, no_return, dist)
     return np.where(dist < range_min, -np.inf, out)

@@ -176,3 +176,60 @@ def disc_distances(origins, directions, centres, radii, own, reach, out):  # pra
                     if 0.0 <= t < best:
                         best = t
             out[r, b] = best
+
+
+@_njit
+def disc_distances_fan(origins, yaw, angles, directions, centres, radii, own, reach,
+                       out):  # pragma: no cover - compiled
+    """
+    Lower ``out`` as :func:`disc_distances` does, for beams at increasing angles on each sensor.
+
+    A disc is tried only on the beams within its angular half-width ``asin(r / d)`` (plus
+    1e-6 rad) of its bearing, found by bisection, so the cost grows with the beams that can
+    meet it.
+
+    On those beams the arithmetic is :func:`disc_distances`'s, so the ranges are the same; the
+    beams left out miss the disc by far more than rounding (at 1e-6 rad outside the tangent,
+    ``b^2 - c`` is below ``-2e-6 r sqrt(d^2 - r^2)``).
+
+    :param origins: ``(R, 2)`` sensor positions (m).
+    :param yaw: ``(R,)`` sensor headings (rad): beam ``b`` points at ``yaw + angles[b]``.
+    :param angles: ``(B,)`` strictly increasing beam angles on the sensor (rad).
+    :param directions: ``(R, B, 2)`` the beams' unit directions, ``cos`` and ``sin`` of those.
+    :param centres: ``(K, 2)`` disc centres (m).
+    :param radii: ``(K,)`` disc radii (m).
+    :param own: ``(R,)`` index of each sensor's own disc, left out (-1: none).
+    :param reach: discs beyond this distance (m) are not looked at.
+    :param out: ``(R, B)`` ranges (m), lowered in place where a disc is nearer.
+    """
+    two_pi = 2.0 * math.pi
+    b_count = angles.shape[0]
+    first, last = angles[0], angles[b_count - 1]
+    for r in range(origins.shape[0]):
+        for k in range(centres.shape[0]):
+            if k == own[r]:
+                continue
+            rx = centres[k, 0] - origins[r, 0]
+            ry = centres[k, 1] - origins[r, 1]
+            cc = (rx * rx + ry * ry) - radii[k] * radii[k]
+            if cc <= 0.0:  # inside the disc: every beam sees 0
+                for b in range(b_count):
+                    out[r, b] = 0.0
+                break
+            dist = math.sqrt(rx * rx + ry * ry)
+            if dist - radii[k] > reach:
+                continue
+            half = math.asin(min(radii[k] / dist, 1.0)) + 1e-6
+            bearing = math.atan2(ry, rx) - yaw[r]
+            m_lo = math.ceil((first - bearing - half) / two_pi)
+            m_hi = math.floor((last - bearing + half) / two_pi)
+            for m in range(m_lo, m_hi + 1):
+                lo = bearing - half + two_pi * m
+                hi = bearing + half + two_pi * m
+                for b in range(np.searchsorted(angles, lo), np.searchsorted(angles, hi, 'right')):
+                    bb = directions[r, b, 0] * rx + directions[r, b, 1] * ry
+                    disc = bb * bb - cc
+                    if disc >= 0.0:
+                        t = bb - math.sqrt(disc)
+                        if 0.0 <= t < out[r, b]:
+                            out[r, b] = t

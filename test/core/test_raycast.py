@@ -232,6 +232,26 @@ def test_numba_and_numpy_give_the_same_ranges() -> None:
                 np.testing.assert_allclose(b[finite], a[finite], rtol=0, atol=1e-9)
 
 
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+def test_discs_on_any_fan_of_beams_agree_with_numpy() -> None:
+    """Beams that wrap past pi, a narrow fan, a turn and a half, and beams in no order."""
+    rng = np.random.default_rng(10)
+    centres = rng.uniform(-5.0, 5.0, (40, 2))
+    radii = rng.uniform(0.05, 0.6, 40)
+    poses = np.column_stack([centres[:20] + 0.01, rng.uniform(-9.0, 9.0, 20)])
+    fans = [np.linspace(2.0, 4.5, 200), np.linspace(-0.05, 0.05, 31),
+            np.linspace(-7.0, 2.5, 500), rng.uniform(-4.0, 4.0, 300)]
+    seen = 0
+    for angles in fans:
+        kw = {'centres': centres, 'radii': radii, 'own': np.arange(20)}
+        a = cast(None, poses, angles, 8.0, jit=False, **kw)
+        b = cast(None, poses, angles, 8.0, jit=True, **kw)
+        np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
+        np.testing.assert_allclose(b[np.isfinite(a)], a[np.isfinite(a)], rtol=0, atol=1e-9)
+        seen += np.count_nonzero(np.isfinite(a))
+    assert seen > 1000
+
+
 def test_without_numba_the_numpy_engine_runs() -> None:
     """Where numba cannot be imported: jit=None runs numpy, jit=True says what is missing."""
     assert warm_up() == jit_available()
