@@ -18,7 +18,7 @@ occupied cell it enters (or to the first disc it meets), not a cell-centre dista
   never pass an occupied cell; hits are always entries found by a traversal step, or a jump
   that ends exactly on a boundary), with far fewer steps in open space. RangeLibc's RM stops
   at a distance threshold and is approximate; the exact finish is what this adds.
-  ``bench/raycast.py`` measures both (CDDT, RangeLibc's fastest CPU method, quantises the
+  ``bench/scan.py`` measures both (CDDT, RangeLibc's fastest CPU method, quantises the
   beam angle, so it cannot be exact and is not offered).
 
 Cells outside the grid are free, so a ray that leaves the grid's rectangle has no return.
@@ -27,8 +27,8 @@ Other robots are discs: the nearer root of ``|o + t u - c|^2 = r^2``. A sensor's
 ``range_max``, ``-inf`` for a return nearer than ``range_min`` (nav2_loopback_sim's
 ``use_inf: false`` alternative is the ``no_return`` argument).
 
-**Two engines, one answer.** Where numba can be imported, the loops run compiled, one ray at
-a time (:mod:`.raycast_jit`, the same arithmetic in the same order); otherwise, or with
+**Two engines, one answer.** Where numba can be imported, the loops run compiled, ray by ray
+(:mod:`.raycast_jit`, the same arithmetic in the same order); otherwise, or with
 ``jit=False``, they run as the numpy code here, all rays at once. ``jit=None`` (the default)
 takes numba when it is there; ``jit=True`` requires it. The two give the same ranges
 (``test_numba_and_numpy_give_the_same_ranges``); ``bench/scan.py`` measures both.

@@ -1,5 +1,5 @@
 """
-The compiled twin of :mod:`.raycast`'s numpy loops: the same steps, one ray at a time, by numba.
+The compiled twin of :mod:`.raycast`'s numpy loops: the same steps, ray by ray, by numba.
 
 Importing this module imports numba (``numba.njit(cache=True, nogil=True)``); it raises
 ``ImportError`` where numba is missing, and :mod:`.raycast` then keeps its numpy path. Each
