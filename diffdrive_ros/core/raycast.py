@@ -167,9 +167,14 @@ def step_table(grid: Grid, method: str = 'march') -> np.ndarray:
     """
     if method not in METHODS:
         raise ValueError(f'method must be one of {METHODS}, not {method!r}')
-    inner = grid.free_field if method == 'march' else np.zeros(grid.occupied.shape, np.uint8)
+    field = grid.free_field if method == 'march' else None  # its build's transients first
     table = np.full((grid.height + 2, grid.width + 2), _OUT, dtype=np.uint8)
-    table[1:-1, 1:-1] = np.where(grid.occupied, _HIT, np.minimum(inner, _OUT - 1))
+    inner = table[1:-1, 1:-1]  # written in place: no transient beyond the table
+    if field is not None:
+        np.minimum(field, _OUT - 1, out=inner)
+    else:
+        inner[...] = 0
+    inner[grid.occupied] = _HIT
     return table
 
 
