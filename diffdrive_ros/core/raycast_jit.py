@@ -46,7 +46,9 @@ def _start(stride, w, h, ox, oy, dx, dy, t_max):  # pragma: no cover - compiled
     """Clip a ray to the grid's rectangle ``[0, w] x [0, h]``; return its first state."""
     inf = math.inf
     never = 1e300  # along a flat axis: (ix + 1e300) * 1e300 is +inf, never crossed
-    status = _GOING
+    # a NaN or infinite origin or direction has no return (and must never index the table)
+    status = _GOING if (math.isfinite(ox) and math.isfinite(oy) and math.isfinite(dx)
+                        and math.isfinite(dy)) else _MISS
     inv_x, lox, hix, ex = never, -inf, inf, never
     if dx != 0.0:
         inv_x = 1.0 / dx
@@ -68,7 +70,7 @@ def _start(stride, w, h, ox, oy, dx, dy, t_max):  # pragma: no cover - compiled
         status = _MISS
     t = max(max(lox, loy), 0.0)
     t_end = min(min(hix, hiy), t_max)
-    if not t <= t_end:  # also NaN
+    if not t <= t_end or not math.isfinite(t):
         status = _MISS
     sx = 1 if dx > 0.0 else -1
     sy = 1 if dy > 0.0 else -1

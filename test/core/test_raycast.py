@@ -143,6 +143,15 @@ def test_inside_an_occupied_cell_is_a_zero_return() -> None:
     assert np.all(cast(room(), [[2.48, 0.0, 0.0]], [0.0], 12.0, 0.05) == -math.inf)
 
 
+@pytest.mark.filterwarnings('ignore:invalid value:RuntimeWarning')  # 0 * inf placing a pose
+@pytest.mark.parametrize('jit', ENGINES)
+def test_a_pose_that_is_not_finite_has_no_return(jit: bool) -> None:
+    """NaN or infinite poses give +inf on every beam (and never read outside the table)."""
+    poses = [[math.nan, 0.0, 0.0], [0.0, math.inf, 0.0], [0.0, 0.0, math.nan], [0.0, 0.0, 0.0]]
+    r = cast(room(), poses, FULL, 12.0, jit=jit)
+    assert np.all(r[:3] == math.inf) and np.all(np.isfinite(r[3]))
+
+
 def test_unknown_cells_return_nothing_unless_occupied() -> None:
     """A row of -1 cells is seen through by default and is a wall with unknown_occupied."""
     values = np.zeros((20, 20), dtype=np.int8)
