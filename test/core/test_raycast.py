@@ -146,7 +146,7 @@ def test_inside_an_occupied_cell_is_a_zero_return() -> None:
 @pytest.mark.filterwarnings('ignore:invalid value:RuntimeWarning')  # 0 * inf placing a pose
 @pytest.mark.parametrize('jit', ENGINES)
 def test_a_pose_that_is_not_finite_has_no_return(jit: bool) -> None:
-    """NaN or infinite poses give +inf on every beam (and never read outside the table)."""
+    """Poses with NaN or inf give +inf on every beam (and never read outside the table)."""
     poses = [[math.nan, 0.0, 0.0], [0.0, math.inf, 0.0], [0.0, 0.0, math.nan], [0.0, 0.0, 0.0]]
     r = cast(room(), poses, FULL, 12.0, jit=jit)
     assert np.all(r[:3] == math.inf) and np.all(np.isfinite(r[3]))
