@@ -26,14 +26,12 @@ def _njit(fn):
         return numba.njit(nogil=True)(fn)
 
 
-_inline = numba.njit(inline='always')  # compiled into its callers (and their cache)
-
 # A ray's state between steps: (status, t, t_end, ix, iy, at, inv_x, inv_y, ex, ey, sx, sy),
 # status 0 going, 1 no hit, 2 hit at t; (ix, iy) its cell, ``at`` that cell in the flat table.
 _GOING, _MISS, _FOUND = 0, 1, 2
 
 
-@_inline
+@_njit
 def _locate(o, d, t, size):  # pragma: no cover - compiled
     """Return the cell index along one axis at ``o + t d`` (a tie goes to the cell ahead)."""
     p = o + t * d
@@ -41,7 +39,7 @@ def _locate(o, d, t, size):  # pragma: no cover - compiled
     return int(min(max(idx, 0.0), size - 1.0))
 
 
-@_inline
+@_njit
 def _start(stride, w, h, ox, oy, dx, dy, t_max):  # pragma: no cover - compiled
     """Clip a ray to the grid's rectangle ``[0, w] x [0, h]``; return its first state."""
     inf = math.inf
@@ -82,7 +80,7 @@ def _start(stride, w, h, ox, oy, dx, dy, t_max):  # pragma: no cover - compiled
     return status, t, t_end, ix, iy, at, inv_x, inv_y, ex, ey, sx, sy
 
 
-@_inline
+@_njit
 def _step(flat, stride, w, h, ox, oy, dx, dy, t, t_end, ix, iy, at, inv_x, inv_y, ex, ey, sx,
           sy, hit, border):  # pragma: no cover - compiled
     """Take one jump or one exact cell step; return ``(status, t, ix, iy, at)``."""
