@@ -9,7 +9,10 @@ ranges (``test/core/test_raycast.py`` holds them equal, to 1e-9 m).
 Cache: numba writes the compiled code next to this file (``__pycache__``), or, where the
 package directory is not writable (an install under ``/opt/ros``), in the user's cache
 directory (``~/.cache/numba``), or in ``NUMBA_CACHE_DIR`` if set. Where neither can be
-written, the kernels compile once per process (about a second) instead of loading.
+written, the kernels compile once per process instead of loading (a few seconds on an idle
+machine; 12 s were measured at load 11 on two cores). The step helpers are compiled as their
+own functions rather than inlined by numba: that compiles three times faster, and LLVM still
+inlines them.
 """
 
 import math
