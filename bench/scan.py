@@ -158,11 +158,8 @@ def best_time(fn: Callable[[], object], repeat: int) -> Tuple[float, float]:
 def first_call_seconds() -> Optional[float]:
     """Time a new process's first compiled scan (numba import and cache load), or None."""
     code = ('import time; t0 = time.perf_counter()\n'
-            'from diffdrive_ros.core.grid import Grid\n'
-            'from diffdrive_ros.core.raycast import cast\n'
-            'import numpy as np\n'
-            'cast(Grid(np.zeros((4, 4), np.int8), 1.0), [[1.0, 1.0, 0.0]], [0.0], 9.0, '
-            'centres=[[3.0, 1.0]], radii=0.2, jit=True)\n'
+            'from diffdrive_ros.core.raycast import warm_up\n'
+            'assert warm_up()\n'
             'print(time.perf_counter() - t0)\n')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=300, cwd=REPO)
@@ -251,8 +248,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                      f'{best / lb_cpu:,.0f}x the loopback caster (target >= 100).')
         first = first_call_seconds()
         if first is not None:
-            notes.append(f'First compiled scan in a new process (numba import + cache load): '
-                         f'{first:.2f} s.')
+            notes.append(f'First compiled scan in a new process (`raycast.warm_up()`: numba '
+                         f'import and start, the kernels from its cache): {first:.2f} s.')
     published = ', '.join(f'{name} {1.0 / s / 1e6:.1f} M' for name, s in RANGELIBC_S_PER_RAY)
     notes.append(f'RangeLibc, published (CDDT paper, C++, one thread, Intel Core i5-4590 '
                  f'@ 3.30 GHz, random queries on its Basement map): {published} rays/s; '

@@ -79,8 +79,9 @@ def warm_up() -> bool:
     kernels = _load_jit()
     if kernels is None:
         return False
-    cast(Grid(np.zeros((2, 2), np.int8), 1.0), [[0.5, 0.5, 0.0]], [0.0], 4.0,
-         centres=[[1.5, 0.5]], radii=0.2, jit=True)
+    for angles in ([0.0], [0.0, 0.1]):  # the discs' two kernels: any beams, increasing beams
+        cast(Grid(np.zeros((2, 2), np.int8), 1.0), [[0.5, 0.5, 0.0]], angles, 4.0,
+             centres=[[1.5, 0.5]], radii=0.2, jit=True)
     return True
 
 
