@@ -11,8 +11,9 @@ package directory is not writable (an install under ``/opt/ros``), in the user's
 directory (``~/.cache/numba``), or in ``NUMBA_CACHE_DIR`` if set. Where neither can be
 written, the kernels compile once per process instead of loading (a few seconds on an idle
 machine; 12 s were measured at load 11 on two cores). The step helpers are compiled as their
-own functions rather than inlined by numba: that compiles three times faster, and LLVM still
-inlines them.
+own functions rather than inlined by numba (``inline='always'``): that compiles three times
+faster (12 s against 36 s), for about 15 % fewer rays/s (3.6 against 4.2 million per
+CPU-second, measured side by side).
 """
 
 import math
@@ -119,8 +120,8 @@ def grid_distances(flat, stride, w, h, origins, directions, t_max, hit, border,
     Fill ``out`` with each ray's distance (cells) to the boundary of the first occupied cell.
 
     Two rays are in flight at a time, one step of each in turn: a step waits on a table read
-    and the cell index computed from it, and the other ray's step fills that wait (about 1.4x
-    the rays/s of one ray at a time). Each ray's arithmetic is unchanged.
+    and the cell index computed from it, and the other ray's step fills part of that wait
+    (about 1.1x the rays/s of one ray at a time). Each ray's arithmetic is unchanged.
 
     :param flat: the padded step table (:func:`.raycast.step_table`), flattened.
     :param stride: its row length, ``width + 2``.
