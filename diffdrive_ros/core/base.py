@@ -16,6 +16,10 @@ Per tick of length dt (the value computed at tick k is integrated over ``(t_{k-1
    noise; odometry is eq. 1.5 with the believed geometry on the reading increments over dt,
    integrated with ``integration_method`` (eq. 1.10, eq. 1.11 or the exact arc).
 
+With a :class:`.world.World` (a map, ``footprint_radius``), step 5 ends with the collision hook
+:meth:`.world.World.move`: a body that would penetrate stops at contact, and the wheels stall
+(they and the encoders turn by the share of the step taken; see :mod:`.world`).
+
 Realism (slip, encoder noise, a true geometry unlike the believed one, the dynamic model) is
 off by default; then, in the kinematic model, odometry equals ground truth exactly. Noise is the
 counter-based stream of :mod:`.noise` keyed by ``seed`` (restarted by
@@ -243,11 +247,14 @@ class BaseSimulator:
     arithmetic with the array forms :func:`simulate` uses.
 
     :param config: the configuration.
+    :param world: the world the body drives in (robot 0 of it), or ``None``: an empty plane.
     """
 
-    def __init__(self, config: BaseConfig) -> None:
+    def __init__(self, config: BaseConfig, world: Any = None) -> None:
         """Build the simulator at ``config.initial_pose``, at rest, with no command."""
         self._config = config
+        #: The :class:`.world.World` whose collision hook ends step 5 (``None``: none).
+        self.world = world
         self._derive()
         self._plant: Any = None
         self._cmd = (0.0, 0.0)
@@ -392,6 +399,10 @@ class BaseSimulator:
             turned_l, turned_r = rate_l * dt, rate_r * dt
             self._true_pose = step_float(method, *self._true_pose, true_v, true_w, dt)
             self._efforts = (0.0, 0.0)
+        if self.world is not None:  # contact: the body stops, the wheels stall (core.world)
+            k = self._stop_at_contact(before[1])
+            rate_l, rate_r, turned_l, turned_r = rate_l * k, rate_r * k, turned_l * k, turned_r * k
+            true_v, true_w = true_v * k, true_w * k
         # 6 encoders and odometry
         angle_l, angle_r = self._angles
         self._angles = (angle_l + turned_l, angle_r + turned_r)
@@ -415,6 +426,25 @@ class BaseSimulator:
                              + sum(self._twists) + sum(self._speeds) + sum(self._efforts)):
             self._recover(before)
         return self._output(now)
+
+    def _stop_at_contact(self, start: tuple) -> float:
+        """Run the world's collision hook on this tick's body motion; return the share taken."""
+        motion = self.world.move(np.array([start]), np.array([self._true_pose]))
+        k = float(motion.fraction[0])
+        if k < 1.0:
+            self._true_pose = tuple(motion.poses[0].tolist())
+            if self._plant is not None:
+                self._plant.reset()  # the stalled body is at rest
+        return k
+
+    def place(self, pose: Sequence[float]) -> None:
+        """
+        Move the true body to ``pose`` (``initialpose``); odometry, wheels and twist stay.
+
+        :param pose: ``[x, y, yaw]`` in ``map``.
+        :raises ValueError: if the pose is not 3 finite numbers.
+        """
+        self._true_pose = tuple(_check_pose(pose, self._true_pose).tolist())
 
     def _recover(self, before: Tuple[tuple, tuple, tuple]) -> None:
         """Go back to the last finite state, at rest (a tick produced a non-finite value)."""
@@ -460,8 +490,8 @@ def _commands(cmd_times: ArrayLike, cmd_v: ArrayLike,
 
 
 def _simulate_stepping(config: BaseConfig, ct: np.ndarray, cv: np.ndarray, cw: np.ndarray,
-                       ticks: np.ndarray) -> Dict[str, np.ndarray]:
-    sim = BaseSimulator(config)
+                       ticks: np.ndarray, world: Any = None) -> Dict[str, np.ndarray]:
+    sim = BaseSimulator(config, world)
     outs = []
     j, n_cmd = 0, ct.size
     prev = ticks[0] if ticks.size else 0.0
@@ -482,7 +512,7 @@ def _simulate_stepping(config: BaseConfig, ct: np.ndarray, cv: np.ndarray, cw: n
 
 
 def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_omega: ArrayLike,
-             tick_times: ArrayLike) -> Dict[str, np.ndarray]:
+             tick_times: ArrayLike, world: Any = None) -> Dict[str, np.ndarray]:
     """
     Run the base over a whole command sequence at once (bag replay).
 
@@ -499,6 +529,7 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
     :param cmd_v: commanded linear velocities, m/s, length M.
     :param cmd_omega: commanded angular velocities, rad/s, length M.
     :param tick_times: simulation ticks, s, length N, finite.
+    :param world: a :class:`.world.World` (collisions), stepped tick by tick; ``None``: none.
     :returns: arrays keyed as :class:`StepOutput`'s fields: ``'stamp'``, ``'v'``, ``'omega'``,
         ``'true_v'``, ``'true_omega'``, ``'cmd_v'``, ``'cmd_omega'`` of shape (N,);
         ``'pose'``, ``'true_pose'`` (N, 3); ``'wheel_angles'``, ``'wheel_speeds'``,
@@ -509,8 +540,8 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
     ticks = np.atleast_1d(np.asarray(tick_times, dtype=float))
     if ticks.ndim != 1 or not np.all(np.isfinite(ticks)):
         raise ValueError('tick_times must be a 1-D array of finite times')
-    if config.model == 'dynamic':
-        return _simulate_stepping(config, ct, cv, cw, ticks)
+    if config.model == 'dynamic' or world is not None:
+        return _simulate_stepping(config, ct, cv, cw, ticks, world)
     with np.errstate(over='ignore', invalid='ignore'):  # an overflow is caught and undone below
         return _simulate_kinematic(config, ct, cv, cw, ticks)
 

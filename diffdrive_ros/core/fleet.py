@@ -16,8 +16,9 @@ of the same core functions, each called once on ``(N,)`` or ``(N, 3)`` arrays (t
    eq. 1.5 with the believed geometry and the integrator again for odometry.
 
 No step loops over robots, so robot i equals a :class:`.base.BaseSimulator` given the same
-commands to rounding (the tests hold them to 1e-12). Robots do not collide: they are kinematic
-bases that pass through each other.
+commands to rounding (the tests hold them to 1e-12). Without a world the robots pass through
+each other; with a :class:`.world.World` step 5 ends with its collision hook, as in
+:class:`.base.BaseSimulator` (bodies stop at contact with the map and each other, wheels stall).
 """
 
 import math
@@ -92,12 +93,13 @@ class FleetSimulator:
         replaced by ``initial_poses`` and ``seeds``).
     :param initial_poses: ``(N, 3)`` start poses ``[x, y, yaw]``.
     :param seeds: N noise seeds (e.g. :func:`robot_seed` of each name).
+    :param world: the world of the N bodies, or ``None``: an empty plane, no collisions.
     :raises ValueError: on poses that are not ``(N, 3)`` finite numbers or a seed count that
         does not match.
     """
 
     def __init__(self, config: BaseConfig, initial_poses: ArrayLike,
-                 seeds: Sequence[int]) -> None:
+                 seeds: Sequence[int], world: Any = None) -> None:
         """Build the fleet at its start poses, at rest, with no command."""
         poses = np.array(initial_poses, dtype=float)
         if poses.ndim != 2 or poses.shape[1] != 3 or not np.all(np.isfinite(poses)):
@@ -107,6 +109,8 @@ class FleetSimulator:
         if len(seeds) != self._n:
             raise ValueError(f'{len(seeds)} seeds for {self._n} robots')
         self._initial = poses
+        #: The :class:`.world.World` whose collision hook ends step 5 (``None``: none).
+        self.world = world
         self._keys = noise_keys(np.asarray(seeds, dtype=np.int64))
         self._config = config
         self._plant: Optional[DynamicFleetPlant] = None
@@ -287,6 +291,10 @@ class FleetSimulator:
             turned_l, turned_r = rate_l * dt, rate_r * dt
             self._true_pose = integrator(self._true_pose, true_v, true_w, dt)
             self._efforts = np.zeros((self._n, 2))
+        if self.world is not None:  # contact: the bodies stop, the wheels stall (core.world)
+            k = self._stop_at_contact(before[1])
+            rate_l, rate_r, turned_l, turned_r = rate_l * k, rate_r * k, turned_l * k, turned_r * k
+            true_v, true_w = true_v * k, true_w * k
         # 6 encoders and odometry
         self._angles = self._angles + np.stack([turned_l, turned_r], axis=-1)
         rates = np.stack([rate_l, rate_r], axis=-1)
@@ -307,6 +315,31 @@ class FleetSimulator:
                 & np.isfinite(self._speeds).all(axis=1) & np.isfinite(self._efforts).all(axis=1))
         if bad.any():
             self._recover(bad, before)
+
+    def _stop_at_contact(self, start: np.ndarray) -> np.ndarray:
+        """Run the world's collision hook on this tick's motions; return each share taken."""
+        motion = self.world.move(start, self._true_pose)
+        k = motion.fraction
+        if (k < 1.0).any():
+            self._true_pose = motion.poses
+            if self._plant is not None:
+                self._plant.reset(k < 1.0)  # the stalled bodies are at rest
+        return k
+
+    def place(self, robots: ArrayLike, poses: ArrayLike) -> None:
+        """
+        Move true bodies (``initialpose``); odometry, wheels and twists stay (:meth:`.base.BaseSimulator.place`).
+
+        :param robots: robot indices.
+        :param poses: ``(M, 3)`` poses in ``map``.
+        :raises ValueError: if a pose is not finite.
+        """
+        sel = np.asarray(robots, dtype=np.int64).reshape(-1)
+        p = np.asarray(poses, dtype=float).reshape(sel.size, 3)
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f'poses {p.tolist()!r} are invalid: must be finite')
+        self._true_pose = self._true_pose.copy()
+        self._true_pose[sel] = p
 
     def _recover(self, bad: np.ndarray, before: tuple) -> None:
         """Put the robots ``bad`` back at their last finite state, at rest (as a base does)."""
@@ -336,7 +369,8 @@ _FIELDS = ('pose', 'v', 'omega', 'wheel_angles', 'wheel_speeds', 'wheel_efforts'
 
 
 def simulate_fleet(config: BaseConfig, initial_poses: ArrayLike, seeds: Sequence[int],
-                   commands: Sequence[Any], tick_times: ArrayLike) -> List[Dict[str, np.ndarray]]:
+                   commands: Sequence[Any], tick_times: ArrayLike,
+                   world: Any = None) -> List[Dict[str, np.ndarray]]:
     """
     Run a fleet over a whole command sequence (fleet replay): one vectorised step per tick.
 
@@ -351,13 +385,14 @@ def simulate_fleet(config: BaseConfig, initial_poses: ArrayLike, seeds: Sequence
     :param commands: N triples ``(times, v, omega)`` of 1-D arrays, s, m/s, rad/s; commands
         that :meth:`FleetSimulator.set_commands` refuses are dropped.
     :param tick_times: the ticks, s, 1-D, finite, non-decreasing.
+    :param world: a :class:`.world.World` of the N robots (collisions), or ``None``.
     :returns: one dict per robot keyed as :func:`.base.simulate`'s (``'stamp'``, ``'pose'``...).
     :raises ValueError: on arrays of the wrong shape or non-finite tick times.
     """
     ticks = np.atleast_1d(np.asarray(tick_times, dtype=float))
     if ticks.ndim != 1 or not np.all(np.isfinite(ticks)):
         raise ValueError('tick_times must be a 1-D array of finite times')
-    fleet = FleetSimulator(config, initial_poses, seeds)
+    fleet = FleetSimulator(config, initial_poses, seeds, world)
     n = fleet.size
     if len(commands) != n:
         raise ValueError(f'{len(commands)} command sequences for {n} robots')

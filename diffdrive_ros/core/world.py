@@ -1,0 +1,332 @@
+"""
+The world the simulators drive in: a map, disc bodies that stop at contact, laser scans, map -> odom.
+
+Numpy only, vectorised over robots. One :class:`World` serves N robots (``base_node`` is the
+case N = 1, ``fleet_node`` and fleet replay the general one); the simulators call it from their
+step (``BaseSimulator(config, world=...)``, ``FleetSimulator(..., world=...)``), and the nodes and
+replay call it for scans and ``initialpose``:
+
+- **Collisions** (:meth:`World.move`): every robot is a disc of ``footprint_radius``;
+  :func:`.contact.move_discs` keeps as much of each proposed step as leaves every body clear of
+  the occupied cells and of the other robots (it stops at contact, backed off by 1 um, and lets a
+  robot turn in place and back out). Contacts are counted per robot.
+- **What the wheels do in contact: they stall.** A step cut to the fraction ``s`` of its length
+  turns the wheels, and so the encoders, by ``s`` of the tick's wheel motion, as motors that
+  stall against an obstacle (rather than wheels that spin on the floor). Odometry therefore
+  follows the body; the body's twist is ``s`` times the tick's, and the dynamic model's plant
+  restarts from rest. With no other realism the odometry stays within the chord-vs-arc
+  difference of one tick (``L^2 kappa / 8``, below 0.25 mm) of the true pose.
+- **Scans** (:meth:`World.scan`): one :func:`.raycast.cast` call for every robot's sensor (the
+  ``mount`` on ``base_link``), against the map and the other robots' discs, with the REP 117
+  out-of-range values (``use_inf: false``: ``range_max - 0.1`` for no return, as
+  nav2_loopback_sim) and seeded Gaussian range noise per robot. Noise is added to returns only,
+  which stay in ``[range_min, range_max]`` (a return never becomes a "no return" by noise).
+- **map -> odom** (:attr:`World.map_to_odom`, :meth:`World.teleport`): REP 105. ``odom`` starts
+  where ``map`` is: map -> odom is the identity until the first ``initialpose``, and the
+  ``initial_pose`` parameters are poses in ``map`` and odometry starts there too. An
+  ``initialpose`` moves the true body (the simulators' :meth:`place`), odometry stays continuous
+  and map -> odom absorbs the jump: ``map_to_odom = new_pose (+) odom_pose^-1`` (as AMCL or
+  nav2_loopback_sim set it). A pose that overlaps the map or another robot is refused.
+
+Unknown cells (-1) neither block nor return a beam unless the grid was built with
+``unknown_occupied`` (a property of :class:`.grid.Grid`).
+"""
+
+from dataclasses import dataclass
+import math
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from . import raycast
+from .contact import Motion, move_discs
+from .geometry import wrap_angle
+from .grid import clearance, Grid
+from .noise import noise_keys, normal_pairs
+
+#: Offset added to a robot's seed for its scan noise stream, outside the ``seed`` parameter's
+#: range (0 .. 2**31 - 1), so a scan stream never equals any robot's encoder stream.
+SCAN_STREAM = 2 ** 31
+#: nav2_loopback_sim's value for no return with ``use_inf: false``: ``range_max - 0.1``.
+NO_INF_MARGIN = 0.1
+
+
+def compose(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """
+    Compose planar poses ``a (+) b`` (b expressed in a's frame), elementwise over rows.
+
+    :param a: ``(..., 3)`` poses ``[x, y, theta]``.
+    :param b: ``(..., 3)`` poses.
+    :returns: ``(..., 3)`` the pose of b in the frame a is expressed in (theta wrapped).
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    return np.stack([a[..., 0] + c * b[..., 0] - s * b[..., 1],
+                     a[..., 1] + s * b[..., 0] + c * b[..., 1],
+                     wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+
+
+def invert(a: ArrayLike) -> np.ndarray:
+    """
+    Invert planar poses: ``invert(a) (+) a`` is the identity.
+
+    :param a: ``(..., 3)`` poses.
+    :returns: ``(..., 3)`` inverses.
+    """
+    a = np.asarray(a, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    return np.stack([-c * a[..., 0] - s * a[..., 1], s * a[..., 0] - c * a[..., 1],
+                     wrap_angle(-a[..., 2])], axis=-1)
+
+
+@dataclass(frozen=True)
+class ScanConfig:
+    """
+    A planar laser as ``sensor_msgs/LaserScan`` describes it (the ``scan.`` parameters).
+
+    :param angle_min: first beam on the sensor frame (rad).
+    :param angle_max: last beam at most (rad), >= ``angle_min``.
+    :param angle_increment: between beams (rad), > 0.
+    :param range_min: nearest valid return (m), >= 0.
+    :param range_max: farthest valid return (m), > ``range_min``.
+    :param rate: scans per second (Hz), > 0.
+    :param mount: the sensor's pose ``[x, y, yaw]`` on ``base_link``.
+    :param noise_stddev: Gaussian range noise (m), >= 0 (0: exact ranges).
+    :param use_inf: REP 117's ``+inf`` for no return; False: ``range_max - 0.1``.
+    :raises ValueError: naming the field that is out of range.
+    """
+
+    angle_min: float = -math.pi
+    angle_max: float = math.pi - math.pi / 180.0
+    angle_increment: float = math.pi / 180.0
+    range_min: float = 0.05
+    range_max: float = 12.0
+    rate: float = 10.0
+    mount: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    noise_stddev: float = 0.0
+    use_inf: bool = True
+
+    def __post_init__(self) -> None:
+        """Check the fields (the beam angles via :func:`.raycast.beam_angles`)."""
+        raycast.beam_angles(self.angle_min, self.angle_max, self.angle_increment)
+        if not (0.0 <= self.range_min < self.range_max < math.inf):
+            raise ValueError(f'range_min ({self.range_min!r}) and range_max '
+                             f'({self.range_max!r}) must satisfy 0 <= range_min < range_max')
+        if not (0.0 < self.rate < math.inf):
+            raise ValueError(f'rate = {self.rate!r} is invalid: must be > 0')
+        mount = tuple(float(v) for v in self.mount)
+        if len(mount) != 3 or not all(math.isfinite(v) for v in mount):
+            raise ValueError(f'mount = {self.mount!r} is invalid: must be 3 finite numbers '
+                             '[x, y, yaw]')
+        object.__setattr__(self, 'mount', mount)
+        if not (0.0 <= self.noise_stddev < math.inf):
+            raise ValueError(f'noise_stddev = {self.noise_stddev!r} is invalid: must be '
+                             'finite and >= 0')
+
+    @property
+    def angles(self) -> np.ndarray:
+        """Return the ``(B,)`` beam angles (:func:`.raycast.beam_angles`)."""
+        return raycast.beam_angles(self.angle_min, self.angle_max, self.angle_increment)
+
+    @property
+    def no_return(self) -> float:
+        """Return the range written for no return (``+inf``, or ``range_max - 0.1``)."""
+        return math.inf if self.use_inf else self.range_max - NO_INF_MARGIN
+
+
+class World:
+    """
+    The map and the bodies of N robots: contacts, scans and map -> odom (see the module).
+
+    :param grid: the occupancy grid, or ``None`` (robots still collide with each other and see
+        each other; a map can come later with :meth:`set_grid`).
+    :param radius: ``footprint_radius`` (m), one for all or ``(N,)``, >= 0.
+    :param count: N, the number of robots.
+    :param scan: the laser every robot carries, or ``None`` for no scans.
+    :param seeds: the N robots' noise seeds (the ``seed`` of each base, as the encoder noise);
+        scan noise draws from a stream of its own per robot.
+    :raises ValueError: on a negative or non-finite radius or a seed count that is not N.
+    """
+
+    def __init__(self, grid: Optional[Grid], radius: ArrayLike, count: int = 1,
+                 scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None) -> None:
+        """Build the world with no contact yet and map -> odom the identity."""
+        self.count = int(count)
+        r = np.broadcast_to(np.asarray(radius, dtype=float), (self.count,)).copy()
+        if not np.all(np.isfinite(r) & (r >= 0.0)):
+            raise ValueError(f'footprint_radius = {radius!r} is invalid: must be >= 0')
+        self.radius = r
+        seeds = [0] * self.count if seeds is None else list(seeds)
+        if len(seeds) != self.count:
+            raise ValueError(f'{len(seeds)} seeds for {self.count} robots')
+        self._scan_keys = noise_keys(np.asarray(seeds, dtype=np.int64) + SCAN_STREAM)
+        self.scan_config = scan
+        self._angles = scan.angles if scan is not None else np.zeros(0)
+        self.grid: Optional[Grid] = None
+        self._table: Optional[np.ndarray] = None
+        self.set_grid(grid)
+        #: ``(N, 3)`` map -> odom of each robot (identity until a :meth:`teleport`).
+        self.map_to_odom = np.zeros((self.count, 3))
+        #: ``(N,)`` contacts per robot: ticks where a stop began (touching again after a free
+        #: tick counts again; pressing on for many ticks counts once).
+        self.contacts = np.zeros(self.count, dtype=np.int64)
+        #: ``(N,)`` ticks per robot whose step was cut short by a contact.
+        self.contact_ticks = np.zeros(self.count, dtype=np.int64)
+        #: ``(N,)`` whether each robot's last step ended in contact.
+        self.touching = np.zeros(self.count, dtype=bool)
+        self._scans = np.zeros(self.count, dtype=np.uint64)
+
+    def set_grid(self, grid: Optional[Grid]) -> None:
+        """
+        Use a new map (a ``map`` topic's latest good message); the ray-casting table is rebuilt.
+
+        :param grid: the grid, or ``None``.
+        """
+        self.grid = grid
+        self._table = raycast.step_table(grid) if grid is not None else None
+
+    @property
+    def beam_angles(self) -> np.ndarray:
+        """Return the ``(B,)`` beam angles of the scan (empty with no scan)."""
+        return self._angles
+
+    def move(self, start: ArrayLike, end: ArrayLike) -> Motion:
+        """
+        Let every robot move from ``start`` towards ``end`` as far as it stays clear; count contacts.
+
+        This is the collision hook of the simulators' step: ``end`` is what the integrator
+        proposes for the true bodies.
+
+        :param start: ``(N, 3)`` true poses before the step.
+        :param end: ``(N, 3)`` proposed true poses.
+        :returns: the :class:`.contact.Motion` taken (poses, fraction ``s`` and contact mask).
+        """
+        motion = move_discs(self.grid, start, end, self.radius)
+        hit = motion.contact
+        self.contacts += hit & ~self.touching
+        self.contact_ticks += hit
+        self.touching = hit
+        return motion
+
+    def clearances(self, poses: ArrayLike, robots: Optional[ArrayLike] = None) -> np.ndarray:
+        """
+        Exact clearance of the given robots' bodies: to the map and to the other robots.
+
+        :param poses: ``(N, 3)`` true poses of every robot.
+        :param robots: which robots to measure (indices); all by default.
+        :returns: ``(M,)`` clearances (m), negative where a body overlaps (``+inf``: nothing
+            within 1 m of the map and no other robot).
+        """
+        p = np.atleast_2d(np.asarray(poses, dtype=float))
+        sel = np.arange(self.count) if robots is None else np.asarray(robots, dtype=np.int64)
+        out = np.full(sel.size, np.inf)
+        if self.grid is not None:
+            out = clearance(self.grid, p[sel, :2], self.radius[sel])
+        if self.count > 1:
+            gap = np.hypot(p[sel, 0, None] - p[None, :, 0], p[sel, 1, None] - p[None, :, 1])
+            gap = gap - self.radius[sel, None] - self.radius[None, :]
+            gap[np.arange(sel.size), sel] = np.inf
+            out = np.minimum(out, gap.min(axis=1))
+        return out
+
+    def start_problems(self, poses: ArrayLike, names: Optional[Sequence[str]] = None,
+                       tolerance: float = 1e-9) -> List[str]:
+        """
+        Say which start poses put a body inside an obstacle or another robot, one line each.
+
+        :param poses: ``(N, 3)`` start poses (the ``initial_pose`` parameters).
+        :param names: robot names for the messages (default: ``robot 0``, ``robot 1``...).
+        :param tolerance: overlap accepted (m).
+        :returns: the problems, empty if every body is clear.
+        """
+        p = np.atleast_2d(np.asarray(poses, dtype=float))
+        c = self.clearances(p)
+        out = []
+        for i in np.flatnonzero(c < -tolerance).tolist():
+            who = names[i] if names is not None else f'robot {i}'
+            x, y, yaw = p[i].tolist()
+            out.append(f'{who}: start pose [{x:g}, {y:g}, {yaw:g}] puts the body (radius '
+                       f'{self.radius[i]:g} m) inside an obstacle or another robot '
+                       f'(overlap {-c[i]:.3g} m)')
+        return out
+
+    def teleport(self, robot: int, pose: ArrayLike, true_poses: ArrayLike,
+                 odom_pose: ArrayLike, tolerance: float = 1e-9) -> Optional[str]:
+        """
+        Accept or refuse an ``initialpose`` for one robot; on accepting, update map -> odom.
+
+        The caller then moves the true body with the simulator's ``place`` (odometry is left
+        alone, so it stays continuous): ``map_to_odom[robot] = pose (+) odom_pose^-1``.
+
+        :param robot: the robot's index.
+        :param pose: the requested ``[x, y, yaw]`` in ``map``.
+        :param true_poses: ``(N, 3)`` every robot's true pose now (for the overlap test).
+        :param odom_pose: the robot's odometry pose now ``[x, y, yaw]``.
+        :param tolerance: overlap accepted (m).
+        :returns: ``None`` if accepted, else one line saying why it is refused.
+        """
+        target = np.asarray(pose, dtype=float).reshape(-1)
+        if target.size != 3 or not np.all(np.isfinite(target)):
+            return f'pose {target.tolist()!r} is not 3 finite numbers [x, y, yaw]'
+        p = np.array(np.atleast_2d(np.asarray(true_poses, dtype=float)))
+        p[robot] = target
+        c = float(self.clearances(p, [robot])[0])
+        if c < -tolerance:
+            x, y, yaw = target.tolist()
+            return (f'pose [{x:g}, {y:g}, {yaw:g}] puts the body (radius '
+                    f'{self.radius[robot]:g} m) inside an obstacle or another robot '
+                    f'(overlap {-c:.3g} m)')
+        self.map_to_odom = self.map_to_odom.copy()
+        self.map_to_odom[robot] = compose(target, invert(odom_pose))
+        return None
+
+    def scan(self, poses: ArrayLike, robots: Optional[ArrayLike] = None,
+             method: str = 'march') -> np.ndarray:
+        """
+        Cast every listed robot's scan in one call, from the true poses; advance its noise.
+
+        The sensor sits at :attr:`ScanConfig.mount` on each body; the other robots are discs of
+        their ``footprint_radius`` (a sensor's own body is left out). Ranges are float64, exact
+        to rounding before the float32 of the message; noise (``noise_stddev > 0``) is
+        ``noise_stddev * N(0, 1)`` per beam from robot i's counter-based stream, draw numbers
+        ``k * ceil(B / 2) + b`` for its k-th scan, so a replay draws the same.
+
+        :param poses: ``(N, 3)`` true poses of every robot.
+        :param robots: the robots to scan (indices); all by default.
+        :param method: :data:`.raycast.METHODS`.
+        :returns: ``(M, B)`` ranges (m), REP 117 out-of-range values.
+        :raises ValueError: if the world has no scan.
+        """
+        cfg = self.scan_config
+        if cfg is None:
+            raise ValueError('this world has no scan configured')
+        p = np.atleast_2d(np.asarray(poses, dtype=float))
+        sel = np.arange(self.count) if robots is None else np.asarray(robots, dtype=np.int64)
+        sensors = raycast.sensor_poses(p[sel], cfg.mount)
+        kwargs = {}
+        if self.count > 1:
+            kwargs = {'centres': p[:, :2], 'radii': self.radius, 'own': sel}
+        table = self._table if method == 'march' else None
+        ranges = raycast.cast(self.grid, sensors, self._angles, cfg.range_max, cfg.range_min,
+                              method=method, table=table, **kwargs)
+        if cfg.noise_stddev > 0.0:
+            b = self._angles.size
+            half = (b + 1) // 2
+            draws = self._scans[sel, None] * np.uint64(half) + np.arange(half, dtype=np.uint64)
+            noise = normal_pairs(self._scan_keys[sel, None], draws).reshape(sel.size, -1)[:, :b]
+            ret = (ranges >= cfg.range_min) & (ranges <= cfg.range_max)
+            noisy = np.clip(ranges + cfg.noise_stddev * noise, cfg.range_min, cfg.range_max)
+            ranges = np.where(ret, noisy, ranges)
+        if not cfg.use_inf:
+            ranges = np.where(ranges == np.inf, cfg.no_return, ranges)
+        self._scans = self._scans.copy()
+        self._scans[sel] += np.uint64(1)
+        return ranges
+
+    def reset_counts(self) -> None:
+        """Zero the contact counts (the contacts of a new run)."""
+        self.contacts = np.zeros(self.count, dtype=np.int64)
+        self.contact_ticks = np.zeros(self.count, dtype=np.int64)
+        self.touching = np.zeros(self.count, dtype=bool)
