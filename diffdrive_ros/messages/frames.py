@@ -9,6 +9,22 @@ from dataclasses import dataclass
 from typing import Any, List, Mapping, Sequence, Tuple
 
 
+#: The map frame of a world: one for a base or a whole fleet, never prefixed (REP 105).
+MAP_FRAME = 'map'
+
+
+def scan_frame(params: Mapping[str, Any], namespace: str = '/') -> str:
+    """
+    Return the frame of a robot's LaserScan: ``scan.frame_id``, prefixed like ``base_link``.
+
+    :param params: the node's parameter values (``scan.frame_id`` defaults to ``base_scan``).
+    :param namespace: the robot's namespace, which the prefix falls back to.
+    """
+    prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
+                                  params['tf_frame_prefix_enable'])
+    return prefix + params.get('scan.frame_id', 'base_scan')
+
+
 def resolve_frame_prefix(tf_frame_prefix: str, namespace: str, enable: bool = True) -> str:
     """
     Resolve the prefix for frame ids as diff_drive_controller (Jazzy) does.

@@ -10,9 +10,13 @@ and the values from the column functions below, so the three write identical mes
 ``child_frame_id = prefix + base_frame_id``, the covariance diagonals (ground truth: zero
 covariance) and the pose as ``z = sin(yaw / 2), w = cos(yaw / 2)``; ``joint_states`` names the
 two wheel joints, left first; ``/tf`` holds the transforms odom -> base. ROS-free.
+
+With a world (``map_frame`` given), ``/tf`` also carries each robot's map -> odom in the same
+TFMessage (right after its odom -> base), ``ground_truth`` is labelled in ``map`` (the true body
+lives there), and :class:`ScanEncoder` writes the robots' ``sensor_msgs/LaserScan``.
 """
 
-from typing import Any, Dict, List, Mapping, Sequence
+from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.bag import cdr
 from diffdrive_ros.bag.writer import Records
@@ -24,6 +28,7 @@ import numpy as np
 ODOMETRY = 'nav_msgs/msg/Odometry'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
+LASER_SCAN = 'sensor_msgs/msg/LaserScan'
 
 
 def stamp_columns(prefix: str, stamp_ns: Any) -> Dict[str, Any]:
@@ -63,12 +68,13 @@ def transform_columns(stamp_ns: Any, pose: np.ndarray, prefix: str = '') -> Dict
     return columns
 
 
-def odometry_layout(frames: OutputFrames, truth: bool = False) -> cdr.FixedLayout:
-    """Return the Odometry layout of one base (``truth``: zero covariances)."""
+def odometry_layout(frames: OutputFrames, truth: bool = False,
+                    frame: Optional[str] = None) -> cdr.FixedLayout:
+    """Return the Odometry layout of one base (``truth``: zero covariances; ``frame``: header)."""
     pose_cov = [0.0] * 36 if truth else list(frames.pose_covariance)
     twist_cov = [0.0] * 36 if truth else list(frames.twist_covariance)
     return cdr.FixedLayout(ODOMETRY, {
-        'header': {'frame_id': frames.odom_frame},
+        'header': {'frame_id': frame or frames.odom_frame},
         'child_frame_id': frames.base_frame,
         'pose': {'pose': {'orientation': {'w': 1.0}}, 'covariance': pose_cov},
         'twist': {'covariance': twist_cov},
@@ -82,11 +88,73 @@ def joint_state_layout(frames: OutputFrames) -> cdr.FixedLayout:
         'position': [0.0, 0.0], 'velocity': [0.0, 0.0], 'effort': [0.0, 0.0]})
 
 
-def tf_layout(frames: Sequence[OutputFrames]) -> cdr.FixedLayout:
-    """Return the layout of one TFMessage holding odom -> base of each of ``frames``."""
+def tf_layout(frames: Sequence[OutputFrames],
+              map_frame: Optional[str] = None) -> cdr.FixedLayout:
+    """
+    Return the layout of one TFMessage holding odom -> base of each of ``frames``.
+
+    With ``map_frame``, each robot's map -> odom follows its odom -> base (parts 2i, 2i + 1).
+    """
+    parts = []
+    for f in frames:
+        parts.append({'header': {'frame_id': f.odom_frame}, 'child_frame_id': f.base_frame,
+                      'transform': {'rotation': {'w': 1.0}}})
+        if map_frame is not None:
+            parts.append({'header': {'frame_id': map_frame}, 'child_frame_id': f.odom_frame,
+                          'transform': {'rotation': {'w': 1.0}}})
+    return cdr.FixedLayout(TF_MESSAGE, {'transforms': parts})
+
+
+def interleave(pose: np.ndarray, map_to_odom: np.ndarray) -> np.ndarray:
+    """Return ``(2N, 3)`` rows odom -> base, map -> odom of each robot, as :func:`tf_layout`."""
+    out = np.empty((2 * pose.shape[0], 3))
+    out[0::2] = pose
+    out[1::2] = map_to_odom
+    return out
+
+
+def static_tf_layout(parents: Sequence[str], children: Sequence[str]) -> cdr.FixedLayout:
+    """Return the layout of one TFMessage of fixed transforms ``parents[i] -> children[i]``."""
     return cdr.FixedLayout(TF_MESSAGE, {'transforms': [{
-        'header': {'frame_id': f.odom_frame}, 'child_frame_id': f.base_frame,
-        'transform': {'rotation': {'w': 1.0}}} for f in frames]})
+        'header': {'frame_id': parent}, 'child_frame_id': child,
+        'transform': {'rotation': {'w': 1.0}}} for parent, child in zip(parents, children)]})
+
+
+def laser_scan_layout(frame: str, scan: Any) -> cdr.FixedLayout:
+    """
+    Return the LaserScan layout of one robot's laser (no intensities).
+
+    ``angle_max`` is the last beam's angle, so ``len(ranges) = round((angle_max - angle_min)
+    / angle_increment) + 1``; ``scan_time`` is ``1 / rate``.
+
+    :param frame: ``header.frame_id`` (:func:`.frames.scan_frame`).
+    :param scan: the :class:`diffdrive_ros.core.world.ScanConfig`.
+    """
+    beams = scan.angles
+    return cdr.FixedLayout(LASER_SCAN, {
+        'header': {'frame_id': frame}, 'angle_min': float(beams[0]),
+        'angle_max': float(beams[-1]), 'angle_increment': scan.angle_increment,
+        'scan_time': 1.0 / scan.rate, 'range_min': scan.range_min,
+        'range_max': scan.range_max, 'ranges': [0.0] * beams.size, 'intensities': []})
+
+
+class ScanEncoder:
+    """
+    Encode the LaserScans of N robots for one scan time (float32 ranges, as the message has).
+
+    :param frames: each robot's scan frame.
+    :param scan: the :class:`diffdrive_ros.core.world.ScanConfig` they share.
+    """
+
+    def __init__(self, frames: Sequence[str], scan: Any) -> None:
+        """Build the layouts."""
+        self.layout = cdr.ScatterLayout.concat([laser_scan_layout(f, scan) for f in frames])
+
+    def encode(self, stamp_ns: int, ranges: np.ndarray) -> List[bytes]:
+        """Return the N messages of ``(N, B)`` ranges, as bytes to publish."""
+        columns = stamp_columns('header.', stamp_ns)
+        columns['ranges'] = ranges
+        return FleetEncoder.split(self.layout, self.layout.encode(columns))
 
 
 class EncodedRecords(Records):
@@ -180,18 +248,25 @@ class FleetEncoder:
 
     :param params: the base parameters every robot shares.
     :param namespaces: each robot's full namespace, e.g. ``/site1/robot7``.
+    :param map_frame: with a world, the map frame: ``/tf`` carries map -> odom too and
+        ``ground_truth`` is labelled in it; ``None``: no world.
     """
 
-    def __init__(self, params: Mapping[str, Any], namespaces: Sequence[str]) -> None:
+    def __init__(self, params: Mapping[str, Any], namespaces: Sequence[str],
+                 map_frame: Optional[str] = None) -> None:
         """Build the layouts of every robot."""
         frames = [OutputFrames.from_params(params, ns) for ns in namespaces]
         self.frames = frames
         self.count = len(frames)
+        self.map_frame = map_frame
         self.odom = cdr.ScatterLayout.concat([odometry_layout(f) for f in frames])
-        self.truth = cdr.ScatterLayout.concat([odometry_layout(f, True) for f in frames])
+        self.truth = cdr.ScatterLayout.concat([odometry_layout(f, True, map_frame)
+                                               for f in frames])
         self.joints = cdr.ScatterLayout.concat([joint_state_layout(f) for f in frames])
-        self.tf = cdr.ScatterLayout.repeated(tf_layout(frames), 'transforms[{}].', len(frames))
-        self.robot_tf = cdr.ScatterLayout.concat([tf_layout([f]) for f in frames])
+        parts = len(frames) * (1 if map_frame is None else 2)
+        self.tf = cdr.ScatterLayout.repeated(tf_layout(frames, map_frame), 'transforms[{}].',
+                                             parts)
+        self.robot_tf = cdr.ScatterLayout.concat([tf_layout([f], map_frame) for f in frames])
 
     @staticmethod
     def split(layout: cdr.ScatterLayout, buf: np.ndarray) -> List[bytes]:
@@ -211,10 +286,17 @@ class FleetEncoder:
         """Return the N JointState messages of one tick."""
         return self.joints.encode(joint_state_columns(stamp_ns, angles, speeds, efforts))
 
-    def transforms(self, stamp_ns: int, pose: np.ndarray) -> bytes:
-        """Return one TFMessage with every robot's odom -> base."""
+    def transforms(self, stamp_ns: int, pose: np.ndarray,
+                   map_to_odom: Optional[np.ndarray] = None) -> bytes:
+        """Return one TFMessage with every robot's odom -> base (and map -> odom, a world)."""
+        if self.map_frame is not None:
+            pose = interleave(pose, map_to_odom)
         return self.tf.encode(transform_columns(stamp_ns, pose)).tobytes()
 
-    def robot_transforms(self, stamp_ns: int, pose: np.ndarray) -> np.ndarray:
+    def robot_transforms(self, stamp_ns: int, pose: np.ndarray,
+                         map_to_odom: Optional[np.ndarray] = None) -> np.ndarray:
         """Return N TFMessages, robot i's odom -> base in the i-th (cut with :meth:`split`)."""
-        return self.robot_tf.encode(transform_columns(stamp_ns, pose, 'transforms[0].'))
+        columns = transform_columns(stamp_ns, pose, 'transforms[0].')
+        if self.map_frame is not None:
+            columns.update(transform_columns(stamp_ns, map_to_odom, 'transforms[1].'))
+        return self.robot_tf.encode(columns)

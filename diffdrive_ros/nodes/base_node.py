@@ -33,6 +33,11 @@ backwards clock jump dropping the step, and one wording of every problem. A comm
 refuses (non-finite, or beyond :data:`diffdrive_ros.core.limits.COMMAND_BOUND`) is dropped
 with a throttled warning; should the state ever become non-finite, the core puts the base
 back at its last finite pose and the node says so once and carries on.
+
+With a ``map`` (or ``map_topic``) the base drives in a world
+(:class:`diffdrive_ros.nodes.world.NodeWorld`, the fleet's with N = 1): collisions in the
+simulator's step, ``map``, ``scan``, ``initialpose``, map -> odom in the same TFMessage as
+odom -> base, and ``ground_truth`` in ``map``.
 """
 
 import array
@@ -42,10 +47,12 @@ from typing import Any, List, Mapping, Optional
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
-from diffdrive_ros.messages.frames import OutputFrames, robot_name
+from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
 from diffdrive_ros.nodes.intake import CommandIntake
+from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
+from diffdrive_ros.params.world import WORLD_PARAMS
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks
@@ -80,9 +87,10 @@ class BaseNode(SpecNode):
         :raises ParameterError: if a parameter override is invalid.
         """
         self._config: Optional[BaseConfig] = None  # built by check_parameters
-        super().__init__(node_name, BASE_PARAMS, **kwargs)
+        self._world = None  # idem: the core world, None without a map
+        super().__init__(node_name, BASE_PARAMS + WORLD_PARAMS, **kwargs)
         p = self.params
-        self.simulator = BaseSimulator(self._config)
+        self.simulator = BaseSimulator(self._config, self._world)
         self._clock = self.get_clock()
         self.last_command = (0.0, 0.0)
         self._recoveries = 0
@@ -110,6 +118,10 @@ class BaseNode(SpecNode):
         self.intake = CommandIntake(self, [''], p['cmd_vel_type'], p['publish_rate'],
                                     self._take_commands)
         self.create_service(Trigger, robot_name('', 'reset_odometry'), self._on_reset)
+        #: The world's topics (:class:`NodeWorld`, robot ''), or None without a map.
+        self.world = None if self._world is None else NodeWorld(
+            self, self._world, [''], [self.get_namespace()], p,
+            lambda i, pose: self.simulator.place(pose))
         self._timer = self.create_timer(1.0 / p['publish_rate'], self._tick)
         self.get_logger().info(
             f'base_node ready: {p["publish_rate"]:g} Hz, {p["integration_method"]} odometry, '
@@ -129,6 +141,8 @@ class BaseNode(SpecNode):
         :raises ParameterError: if the core refuses the combination.
         """
         self._config = base_config(values)
+        self._world = build_world(values, [values['initial_pose']], [''], [values['seed']],
+                                  'initial_pose', self._world)
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
         """
@@ -152,6 +166,8 @@ class BaseNode(SpecNode):
         self._odom = self._odometry_message(np.array(frames.pose_covariance),
                                             np.array(frames.twist_covariance))
         self._truth = self._odometry_message(np.zeros(36), np.zeros(36))
+        if self._world is not None:  # the true body lives in map
+            self._truth.header.frame_id = MAP_FRAME
 
         joints = JointState()
         joints.name = list(frames.joints)
@@ -167,6 +183,12 @@ class BaseNode(SpecNode):
             transform.child_frame_id = self._base_frame
             transform.transform.rotation.w = 1.0
             self._tf = TFMessage(transforms=[transform])
+            if self._world is not None:  # map -> odom in the same message (REP 105)
+                map_odom = TransformStamped()
+                map_odom.header.frame_id = MAP_FRAME
+                map_odom.child_frame_id = self._odom_frame
+                map_odom.transform.rotation.w = 1.0
+                self._tf.transforms.append(map_odom)
 
     def _odometry_message(self, pose_cov: np.ndarray, twist_cov: np.ndarray) -> Odometry:
         msg = Odometry()
@@ -204,6 +226,8 @@ class BaseNode(SpecNode):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         self.simulator.reset()
+        if self.world is not None:
+            self.world.reset([0])
         x, y, yaw = self.params['initial_pose']
         response.success = True
         response.message = f'odometry reset to x={x:g} y={y:g} yaw={yaw:g}'
@@ -215,7 +239,10 @@ class BaseNode(SpecNode):
     def _tick(self) -> None:
         """Take the commands, step the simulator over the measured dt and publish."""
         now = self._clock.now().nanoseconds
-        self._publish(self.simulator.step(now * 1e-9, self.intake.tick(now)), now)
+        out = self.simulator.step(now * 1e-9, self.intake.tick(now))
+        if self.world is not None:
+            self.world.tick(now, out)
+        self._publish(out, now)
 
     def _publish(self, out: StepOutput, now: int) -> None:
         if self.simulator.recoveries != self._recoveries:
@@ -263,6 +290,13 @@ class BaseNode(SpecNode):
             transform.transform.translation.x = pose[0]
             transform.transform.translation.y = pose[1]
             set_yaw(transform.transform.rotation, pose[2])
+            if self.world is not None:
+                map_odom = self._tf.transforms[1]
+                map_odom.header.stamp = transform.header.stamp
+                mx, my, myaw = self.world.map_to_odom()[0].tolist()
+                map_odom.transform.translation.x = mx
+                map_odom.transform.translation.y = my
+                set_yaw(map_odom.transform.rotation, myaw)
             self._tf_pub.publish(self._tf)
 
         if self._truth_pub.get_subscription_count():

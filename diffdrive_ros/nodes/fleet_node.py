@@ -36,7 +36,11 @@ times a second, ground-truth subscribers and (``cmd_vel_type: auto``) command pu
 once a second, spread over the ticks.
 
 Robot ``name`` draws its noise from seed ``(seed + crc32(name)) mod 2**31``
-(:func:`diffdrive_ros.core.fleet.robot_seed`). Robots do not collide. A command the core refuses
+(:func:`diffdrive_ros.core.fleet.robot_seed`). Without a world robots do not collide; with a
+``map`` (or ``map_topic``) the fleet shares one world (:class:`diffdrive_ros.nodes.world.NodeWorld`):
+one ``map`` topic and one unprefixed ``map`` frame, ``<name>/scan`` (every robot in one
+vectorised call; robots see each other), ``<name>/initialpose``, map -> odom beside each
+odom -> base, and bodies that never overlap. A command the core refuses
 (non-finite, or beyond :data:`diffdrive_ros.core.limits.COMMAND_BOUND`) is dropped with a
 throttled warning naming the robots; a robot whose state would become non-finite is put back at
 its last finite pose by the core, and the node says so and carries on.
@@ -47,10 +51,11 @@ from typing import Any, List, Mapping, Optional
 from diffdrive_ros.core.base import StepOutput
 from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.messages.frames import OutputFrames, robot_name, shared_frames
+from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, shared_frames
 from diffdrive_ros.messages.outputs import FleetEncoder
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
 from diffdrive_ros.nodes.intake import CommandIntake
+from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
 from diffdrive_ros.params.spec import ParameterError
@@ -97,17 +102,20 @@ class FleetNode(SpecNode):
             ``parameter_overrides``...).
         :raises ParameterError: if a parameter override is invalid.
         """
+        self._world = None  # the core world, built by check_parameters; None without a map
         super().__init__(node_name, FLEET_PARAMS, **kwargs)
         p = self.params
         self.robots, poses = fleet_layout(p)
         n = len(self.robots)
         self.simulator = FleetSimulator(base_config(base_values(p)), poses,
-                                        [robot_seed(p['seed'], name) for name in self.robots])
+                                        [robot_seed(p['seed'], name) for name in self.robots],
+                                        self._world)
+        self._map_frame = None if self._world is None else MAP_FRAME
         self.namespaces = [_join(self.get_namespace(), name) for name in self.robots]
         self._clock = self.get_clock()
         self._ticks = 0
         self._recoveries = self.simulator.recoveries
-        self._encoder = FleetEncoder(p, self.namespaces)
+        self._encoder = FleetEncoder(p, self.namespaces, self._map_frame)
 
         # Every per-robot entity lives on a node the executor never sees: the wait set holds
         # the timer and the parameter services only, however many robots there are. It takes
@@ -145,6 +153,10 @@ class FleetNode(SpecNode):
             io.create_service(Trigger, robot_name(name, 'reset_odometry'),
                               lambda _, response: response)
             for name in self.robots]
+        #: The world's topics (:class:`NodeWorld`), or None without a map.
+        self.world = None if self._world is None else NodeWorld(
+            self, self._world, self.robots, self.namespaces, p,
+            lambda i, pose: self.simulator.place([i], [pose]), io=io)
 
         rate = p['publish_rate']
         self.intake = CommandIntake(self, self.robots, p['cmd_vel_type'], rate,
@@ -179,8 +191,11 @@ class FleetNode(SpecNode):
         :param values: every parameter's typed value.
         :raises ParameterError: naming what is wrong.
         """
-        robots, _ = fleet_layout(values)
+        robots, poses = fleet_layout(values)
         base_config(base_values(values))
+        self._world = build_world(values, poses, robots,
+                                  [robot_seed(values['seed'], name) for name in robots],
+                                  'initial_poses', self._world)
         if values['enable_odom_tf'] and values['tf_topic'] != 'tf' and len(robots) > 1:
             namespace = self.get_namespace()
             shared = shared_frames([OutputFrames.from_params(values, _join(namespace, name))
@@ -201,7 +216,7 @@ class FleetNode(SpecNode):
         """
         self.simulator.reconfigure(base_config(base_values(self.params)))
         if _LABELS & set(changed):
-            self._encoder = FleetEncoder(self.params, self.namespaces)
+            self._encoder = FleetEncoder(self.params, self.namespaces, self._map_frame)
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
 
@@ -213,6 +228,8 @@ class FleetNode(SpecNode):
             if got is None or got[1] is None:
                 continue
             self.simulator.reset([i])
+            if self.world is not None:
+                self.world.reset([i])
             x, y, yaw = self.simulator.initial_poses[i].tolist()
             response = Trigger.Response(
                 success=True,
@@ -232,7 +249,10 @@ class FleetNode(SpecNode):
         if self._ticks % self._per_second == 1 % self._per_second:
             self._truth_wanted = np.array([pub.get_subscription_count() > 0
                                            for pub in self._truth_pubs])
-        self._publish(self.simulator.step(now * 1e-9, dt), now)
+        out = self.simulator.step(now * 1e-9, dt)
+        if self.world is not None:
+            self.world.tick(now, out)
+        self._publish(out, now)
 
     def _publish(self, out: StepOutput, now: int) -> None:
         recovered = self.simulator.recoveries != self._recoveries
@@ -263,12 +283,13 @@ class FleetNode(SpecNode):
             send_odom[i](odom[i])
             send_joints[i](joints[i])
         if self._tf_pubs and self.params['enable_odom_tf']:
+            m2o = None if self.world is None else self.world.map_to_odom()
             if self._tf_per_robot:
-                transforms = enc.split(enc.robot_tf, enc.robot_transforms(now, out.pose))
+                transforms = enc.split(enc.robot_tf, enc.robot_transforms(now, out.pose, m2o))
                 for i in robots:
                     self._tf_pubs[i].publish(transforms[i])
             else:
-                self._tf_pubs[0].publish(enc.transforms(now, out.pose))
+                self._tf_pubs[0].publish(enc.transforms(now, out.pose, m2o))
         wanted = self._truth_wanted
         if wanted.any():
             ok = wanted & np.isfinite(out.true_pose).all(axis=1) & np.isfinite(out.true_v) \

@@ -17,6 +17,7 @@ from typing import Any, Dict, List, Mapping, Tuple
 from diffdrive_ros.core.fleet import grid_poses
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
+from diffdrive_ros.params.world import WORLD_PARAMS
 import numpy as np
 
 #: A relative ROS name: tokens of letters, digits and underscores (not starting with a
@@ -42,9 +43,9 @@ FLEET_OWN_PARAMS: Tuple[ParamSpec, ...] = (
 _INITIAL_POSE = spec_map(BASE_PARAMS)['initial_pose']
 _SPACING = spec_map(FLEET_OWN_PARAMS)['layout_spacing']
 
-#: Every parameter of ``fleet_node``, declared once each.
+#: Every parameter of ``fleet_node``, declared once each (the world's last, as in base_node).
 FLEET_PARAMS: Tuple[ParamSpec, ...] = FLEET_OWN_PARAMS + tuple(
-    spec for spec in BASE_PARAMS if spec.name != 'initial_pose')
+    spec for spec in BASE_PARAMS if spec.name != 'initial_pose') + WORLD_PARAMS
 
 
 def fleet_layout(values: Mapping[str, Any]) -> Tuple[List[str], np.ndarray]:

@@ -1,0 +1,328 @@
+"""
+The world side of ``base_node`` and ``fleet_node``: one helper, ``base_node`` is the case N = 1.
+
+:func:`build_world` turns the parameters (:data:`diffdrive_ros.params.world.WORLD_PARAMS`) into
+a :class:`diffdrive_ros.core.world.World`, or ``None`` when ``map`` and ``map_topic`` are empty:
+then the nodes create nothing of this module and run exactly as without a world. With a world,
+:class:`NodeWorld` owns, for one robot or N:
+
+=============================  =====================================  ==========================
+name                           type                                   note
+=============================  =====================================  ==========================
+``map``                        nav_msgs/OccupancyGrid                 the node's (one per fleet),
+                                                                      transient-local, depth 1
+``<robot>/scan``               sensor_msgs/LaserScan                  ``scan.rate``, raw CDR
+``<robot>/initialpose`` (sub)  geometry_msgs/PoseWithCovarianceStamped  in ``map``, RViz's 2D
+                                                                      Pose Estimate
+``map_topic`` (sub)            nav_msgs/OccupancyGrid                 instead of the ``map`` file
+``/tf_static``                 tf2_msgs/TFMessage                     base -> base_scan (mount)
+=============================  =====================================  ==========================
+
+(``<robot>/`` is empty for ``base_node``; with ``tf_topic: tf`` the static transforms go on
+``<robot>/tf_static``.) The collisions run inside the simulators' step (the world is handed to
+:class:`~diffdrive_ros.core.base.BaseSimulator` / :class:`~diffdrive_ros.core.fleet.FleetSimulator`);
+map -> odom goes out in the nodes' own TFMessage. :meth:`NodeWorld.tick`, called after each
+step, applies the ``initialpose`` requests received since the last tick, publishes the scans
+that are due (all robots in one :meth:`~diffdrive_ros.core.world.World.scan` call, encoded with
+numpy by :class:`~diffdrive_ros.messages.outputs.ScanEncoder`) and logs the contact count at
+most every 5 s when it changed.
+"""
+
+import array
+from typing import Any, Callable, List, Mapping, Optional, Sequence
+
+from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.core.world import World
+from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
+from diffdrive_ros.messages.outputs import (ScanEncoder, static_tf_layout, transform_columns)
+from diffdrive_ros.nodes.common import RELIABLE_10
+from diffdrive_ros.params.spec import ParameterError
+from diffdrive_ros.params.world import scan_config, world_enabled
+from diffdrive_ros.world.mapfile import load_map, MapError
+from diffdrive_ros.world.occupancy import grid_from_occupancy, OccupancyError
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import OccupancyGrid
+import numpy as np
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import LaserScan
+
+try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the machine
+    TFMessage = None
+
+#: map_server's QoS for ``map``: reliable, transient-local, keep-last 1.
+MAP_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: tf2_ros's static broadcaster QoS.
+STATIC_TF_QOS = MAP_QOS
+_LOG_EVERY_NS = 5 * NS_PER_S
+_POLL_HZ = 10.0
+
+#: ``place(robot, pose)``: move robot i's true body (the simulator's ``place``).
+Place = Callable[[int, np.ndarray], None]
+
+
+def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
+                seeds: Sequence[int], pose_parameter: str,
+                previous: Optional[World] = None) -> Optional[World]:
+    """
+    Build the world the parameters ask for, or ``None`` for none (``map`` and ``map_topic`` empty).
+
+    The world's parameters are read-only, so a node builds it once (while its parameters are
+    checked at start-up); at a later check ``previous`` is kept and only the poses are checked.
+
+    :param values: the node's typed parameter values.
+    :param poses: ``(N, 3)`` start poses (in ``map``).
+    :param names: the robots' names, for messages (``''``: the node's own robot).
+    :param seeds: the robots' noise seeds (scan noise draws a stream of its own from each).
+    :param pose_parameter: the parameter the start poses come from, for the error.
+    :param previous: the world built before, if any.
+    :returns: the world.
+    :raises ParameterError: one line naming the map file and its problem, a scan
+        configuration the core refuses, ``map`` and ``map_topic`` both set, or a start pose
+        whose body overlaps an obstacle or another robot.
+    """
+    if previous is not None:
+        _check_poses(previous, values, poses, names, pose_parameter)
+        return previous
+    if not world_enabled(values):
+        return None
+    if values['map'] and values['map_topic']:
+        raise ParameterError('map_topic', values['map_topic'],
+                             'must be empty when map (a file) is set: choose one source')
+    scan = scan_config(values)
+    grid = None
+    if values['map']:
+        try:
+            grid = load_map(values['map'], unknown_occupied=values['unknown_occupied'])
+        except MapError as err:
+            raise ParameterError('map', values['map'], str(err)) from None
+    world = World(grid, values['footprint_radius'], len(names), scan, seeds)
+    _check_poses(world, values, poses, names, pose_parameter)
+    return world
+
+
+def _check_poses(world: World, values: Mapping[str, Any], poses: Any, names: Sequence[str],
+                 pose_parameter: str) -> None:
+    problems = world.start_problems(poses, [n or 'the robot' for n in names])
+    if problems:
+        more = f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''
+        raise ParameterError(pose_parameter, values.get(pose_parameter, ''),
+                             f"in map {values['map'] or values['map_topic']}: "
+                             f'{problems[0]}{more}')
+
+
+def occupancy_message(grid: Any, stamp_ns: int) -> OccupancyGrid:
+    """
+    Build the ``nav_msgs/OccupancyGrid`` of a grid, as map_server publishes it.
+
+    :param grid: the :class:`diffdrive_ros.core.grid.Grid`.
+    :param stamp_ns: the stamp (and ``info.map_load_time``), ns.
+    """
+    msg = OccupancyGrid()
+    msg.header.frame_id = MAP_FRAME
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), NS_PER_S)
+    msg.info.map_load_time = msg.header.stamp
+    msg.info.resolution = grid.resolution
+    msg.info.width = grid.width
+    msg.info.height = grid.height
+    x, y, yaw = grid.origin
+    msg.info.origin.position.x = x
+    msg.info.origin.position.y = y
+    _, _, qz, qw = yaw_to_quaternion(yaw)
+    msg.info.origin.orientation.z = float(qz)
+    msg.info.origin.orientation.w = float(qw)
+    msg.data = array.array('b', grid.values.tobytes())
+    return msg
+
+
+class NodeWorld:
+    """
+    The world's topics of one node, for robots ``robots`` (``['']`` for ``base_node``).
+
+    :param node: the node (clock, logger; holds ``map`` and ``map_topic``).
+    :param world: the core world (also given to the simulator).
+    :param robots: robot names relative to the node (``''``: the node's own robot).
+    :param namespaces: each robot's full namespace (frame prefixes).
+    :param params: the node's parameter values.
+    :param place: moves a robot's true body (``initialpose`` accepted).
+    :param io: the hidden node of ``fleet_node`` that holds per-robot entities, polled at the
+        tick; ``None``: per-robot entities on ``node``, with callbacks.
+    """
+
+    def __init__(self, node: Node, world: World, robots: Sequence[str],
+                 namespaces: Sequence[str], params: Mapping[str, Any], place: Place,
+                 io: Optional[Node] = None) -> None:
+        """Create the publishers and subscriptions, publish the map and the static frames."""
+        self.world = world
+        self.robots = list(robots)
+        self._node = node
+        self._io = io
+        self._place = place
+        self._clock = node.get_clock()
+        self._logger = node.get_logger()
+        owner = io if io is not None else node
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        self._map_pub = node.create_publisher(OccupancyGrid, 'map', MAP_QOS,
+                                              event_callbacks=quiet)
+        self._map_source = params['map'] or params['map_topic']
+        self._unknown_occupied = params['unknown_occupied']
+        if params['map_topic']:
+            node.create_subscription(OccupancyGrid, params['map_topic'], self._on_map, MAP_QOS)
+        elif world.grid is not None:
+            self._map_pub.publish(occupancy_message(world.grid, self._clock.now().nanoseconds))
+        #: The ``initialpose`` requests not yet applied: (robot, pose, frame).
+        self._requests: List[tuple] = []
+        self._pose_subs = []
+        for i, name in enumerate(self.robots):
+            topic = robot_name(name, 'initialpose')
+            if io is None:
+                self._pose_subs.append(node.create_subscription(
+                    PoseWithCovarianceStamped, topic,
+                    lambda msg, i=i: self._requests.append((i, msg)), RELIABLE_10))
+            else:
+                self._pose_subs.append(io.create_subscription(
+                    PoseWithCovarianceStamped, topic, lambda _: None, RELIABLE_10,
+                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False)))
+        self._poll_every = max(1, int(params['publish_rate'] / _POLL_HZ))
+        self._ticks = 0
+        scan = world.scan_config
+        self._scan_pubs: List[Any] = []
+        self._next_scan = None
+        if scan is not None:
+            self._scan_period = int(round(NS_PER_S / scan.rate))
+            self._scan_pubs = [owner.create_publisher(LaserScan, robot_name(name, 'scan'),
+                                                      RELIABLE_10, event_callbacks=quiet)
+                               .handle.publish_raw for name in self.robots]
+            frames = [scan_frame(params, ns) for ns in namespaces]
+            self._scans = ScanEncoder(frames, scan)
+            self._static_tf(params, namespaces, frames, owner)
+        self._logged_contacts = 0
+        self._last_log = None
+
+    def _static_tf(self, params: Mapping[str, Any], namespaces: Sequence[str],
+                   frames: Sequence[str], owner: Node) -> None:
+        """Publish base -> base_scan of every robot, latched, without robot_state_publisher."""
+        if TFMessage is None:
+            return
+        bases = [OutputFrames.from_params(params, ns).base_frame for ns in namespaces]
+        mount = np.tile(np.asarray(self.world.scan_config.mount, dtype=float), (len(bases), 1))
+        now = self._clock.now().nanoseconds
+        self._static_pubs = []
+        if params['tf_topic'] == 'tf':
+            pairs = [(robot_name(name, 'tf_static'), [b], [f])
+                     for name, b, f in zip(self.robots, bases, frames)]
+        else:
+            pairs = [('/tf_static', bases, frames)]
+        for topic, parents, children in pairs:
+            layout = static_tf_layout(parents, children)
+            columns = {}
+            for k in range(len(parents)):
+                columns.update(transform_columns(now, mount[k:k + 1], f'transforms[{k}].'))
+            pub = owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
+            pub.publish(layout.encode_many(1, columns)[0].tobytes())
+            self._static_pubs.append(pub)
+
+    # -- the map topic -------------------------------------------------------------------------
+
+    def _on_map(self, msg: OccupancyGrid) -> None:
+        """Take a map_server's map; a malformed one is refused and the last good one kept."""
+        o = msg.info.origin
+        yaw = float(quaternion_to_yaw(o.orientation.x, o.orientation.y, o.orientation.z,
+                                      o.orientation.w))
+        try:
+            grid = grid_from_occupancy(msg.data, msg.info.width, msg.info.height,
+                                       msg.info.resolution, (o.position.x, o.position.y, yaw),
+                                       unknown_occupied=self._unknown_occupied)
+        except OccupancyError as err:
+            self._logger.warning(f'map from {self._map_source} refused: {err}; keeping the '
+                                 + ('last good map' if self.world.grid is not None
+                                    else 'empty plane until a good one arrives'))
+            return
+        self.world.set_grid(grid)
+        self._logger.info(f'map from {self._map_source}: {grid.width} x {grid.height} cells '
+                          f'at {grid.resolution:g} m')
+
+    # -- the tick ------------------------------------------------------------------------------
+
+    def map_to_odom(self) -> np.ndarray:
+        """Return the ``(N, 3)`` map -> odom transforms to publish."""
+        return self.world.map_to_odom
+
+    def reset(self, robots: Any) -> None:
+        """
+        Put map -> odom back to the identity for robots reset to their start (reset_odometry).
+
+        :param robots: indices.
+        """
+        m = self.world.map_to_odom.copy()
+        m[robots] = 0.0
+        self.world.map_to_odom = m
+
+    def tick(self, now: int, out: Any) -> None:
+        """
+        After a step: apply ``initialpose`` requests, publish due scans, log contacts.
+
+        :param now: the tick time, ns.
+        :param out: the step's :class:`~diffdrive_ros.core.base.StepOutput` (one robot or N).
+        """
+        self._ticks += 1
+        if self._io is not None and self._ticks % self._poll_every == 0:
+            for i, sub in enumerate(self._pose_subs):
+                got = sub.handle.take_message(sub.msg_type, False)
+                while got is not None:
+                    self._requests.append((i, got[0]))
+                    got = sub.handle.take_message(sub.msg_type, False)
+        true_poses = np.atleast_2d(out.true_pose)
+        if self._requests:
+            true_poses = self._teleport(true_poses, np.atleast_2d(out.pose))
+        if self._scan_pubs and (self._next_scan is None or now >= self._next_scan):
+            behind = self._next_scan is None or now - self._next_scan >= self._scan_period
+            self._next_scan = (now if behind else self._next_scan) + self._scan_period
+            ranges = self.world.scan(true_poses)
+            for send, msg in zip(self._scan_pubs, self._scans.encode(now, ranges)):
+                send(msg)
+        self._log_contacts(now)
+
+    def _teleport(self, true_poses: np.ndarray, odom: np.ndarray) -> np.ndarray:
+        requests, self._requests = self._requests, []
+        true_poses = true_poses.copy()
+        for i, msg in requests:
+            who = f'{self.robots[i]}: ' if self.robots[i] else ''
+            frame = msg.header.frame_id
+            if frame not in ('', MAP_FRAME):
+                self._logger.warning(f"{who}initialpose refused: frame '{frame}' is not "
+                                     f"'{MAP_FRAME}'")
+                continue
+            p, q = msg.pose.pose.position, msg.pose.pose.orientation
+            pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
+            problem = self.world.teleport(i, pose, true_poses, odom[i])
+            if problem is not None:
+                self._logger.warning(f'{who}initialpose refused: {problem}')
+                continue
+            self._place(i, pose)
+            true_poses[i] = pose
+            x, y, yaw = pose.tolist()
+            self._logger.info(f'{who}initialpose: body moved to x={x:g} y={y:g} yaw={yaw:g}; '
+                              'odometry continues, map -> odom absorbs the jump')
+        return true_poses
+
+    def _log_contacts(self, now: int) -> None:
+        total = int(self.world.contacts.sum())
+        if total == self._logged_contacts:
+            return
+        if self._last_log is not None and now - self._last_log < _LOG_EVERY_NS:
+            return
+        touching = [self.robots[i] or 'the robot'
+                    for i in np.flatnonzero(self.world.touching).tolist()]
+        shown = ', '.join(touching[:5]) + (f' and {len(touching) - 5} more'
+                                           if len(touching) > 5 else '')
+        self._logger.info(f'contacts: {total - self._logged_contacts} new, {total} in all'
+                          + (f'; in contact now: {shown}' if touching else ''))
+        self._logged_contacts = total
+        self._last_log = now
