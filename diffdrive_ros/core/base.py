@@ -400,9 +400,8 @@ class BaseSimulator:
             self._true_pose = step_float(method, *self._true_pose, true_v, true_w, dt)
             self._efforts = (0.0, 0.0)
         if self.world is not None:  # contact: the body stops, the wheels stall (core.world)
-            k = self._stop_at_contact(before[1])
-            rate_l, rate_r, turned_l, turned_r = rate_l * k, rate_r * k, turned_l * k, turned_r * k
-            true_v, true_w = true_v * k, true_w * k
+            rate_l, rate_r, turned_l, turned_r, true_v, true_w = self._stop_at_contact(
+                before[1], rate_l, rate_r, turned_l, turned_r, true_v, true_w)
         # 6 encoders and odometry
         angle_l, angle_r = self._angles
         self._angles = (angle_l + turned_l, angle_r + turned_r)
@@ -427,15 +426,22 @@ class BaseSimulator:
             self._recover(before)
         return self._output(now)
 
-    def _stop_at_contact(self, start: tuple) -> float:
-        """Run the world's collision hook on this tick's body motion; return the share taken."""
-        motion = self.world.move(np.array([start]), np.array([self._true_pose]))
-        k = float(motion.fraction[0])
-        if k < 1.0:
-            self._true_pose = tuple(motion.poses[0].tolist())
-            if self._plant is not None:
-                self._plant.reset()  # the stalled body is at rest
-        return k
+    def _stop_at_contact(self, start: tuple, *motion: float) -> Tuple[float, ...]:
+        """
+        Run the world's collision hook on this tick's body motion (step 5 -> 6).
+
+        :param start: the true pose before the tick.
+        :param motion: the wheel rates, wheel turns and true twist of the tick.
+        :returns: the same scaled by the share of the step taken (the wheels stall).
+        """
+        taken = self.world.move(np.array([start]), np.array([self._true_pose]))
+        k = float(taken.fraction[0])
+        if k == 1.0:
+            return motion
+        self._true_pose = tuple(taken.poses[0].tolist())
+        if self._plant is not None:
+            self._plant.reset()  # the stalled body is at rest
+        return tuple(value * k for value in motion)
 
     def place(self, pose: Sequence[float]) -> None:
         """

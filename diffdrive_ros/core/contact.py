@@ -90,6 +90,23 @@ def _first_entry(s_in: np.ndarray, s_out: np.ndarray, length: np.ndarray,
     return np.where(entered, a, np.inf)
 
 
+def _far(grid: Grid, a: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """
+    Say which discs cannot touch an occupied cell: the free field of the start cell exceeds reach.
+
+    The free field bounds from below, in whole cells, the distance from any point of a cell to
+    any occupied cell (:attr:`.grid.Grid.free_field`), so a centre starting in that cell and
+    moving at most ``length`` stays farther than ``r`` from every occupied cell when the field
+    exceeds ``r + length`` (plus one cell of margin). Starts outside the grid are not skipped.
+    """
+    ci = np.floor(a[:, 0]).astype(np.int64)
+    cj = np.floor(a[:, 1]).astype(np.int64)
+    inside = (ci >= 0) & (ci < grid.width) & (cj >= 0) & (cj < grid.height)
+    field = np.zeros(a.shape[0])
+    field[inside] = grid.free_field[cj[inside], ci[inside]]
+    return inside & (field > reach + 1.0)
+
+
 def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """
     Return the share of each chord a disc can travel before it touches an occupied cell.
@@ -110,6 +127,8 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     length = np.hypot(d[:, 0], d[:, 1])
     out = np.full(a.shape[0], np.inf)
     moving = np.flatnonzero(length > 0.0)
+    if moving.size:
+        moving = moving[~_far(grid, a[moving], r[moving] + length[moving])]
     if moving.size == 0:
         return out
     a, d, r, length = a[moving], d[moving], r[moving], length[moving]

@@ -292,9 +292,8 @@ class FleetSimulator:
             self._true_pose = integrator(self._true_pose, true_v, true_w, dt)
             self._efforts = np.zeros((self._n, 2))
         if self.world is not None:  # contact: the bodies stop, the wheels stall (core.world)
-            k = self._stop_at_contact(before[1])
-            rate_l, rate_r, turned_l, turned_r = rate_l * k, rate_r * k, turned_l * k, turned_r * k
-            true_v, true_w = true_v * k, true_w * k
+            rate_l, rate_r, turned_l, turned_r, true_v, true_w = self._stop_at_contact(
+                before[1], rate_l, rate_r, turned_l, turned_r, true_v, true_w)
         # 6 encoders and odometry
         self._angles = self._angles + np.stack([turned_l, turned_r], axis=-1)
         rates = np.stack([rate_l, rate_r], axis=-1)
@@ -316,15 +315,24 @@ class FleetSimulator:
         if bad.any():
             self._recover(bad, before)
 
-    def _stop_at_contact(self, start: np.ndarray) -> np.ndarray:
-        """Run the world's collision hook on this tick's motions; return each share taken."""
-        motion = self.world.move(start, self._true_pose)
-        k = motion.fraction
-        if (k < 1.0).any():
-            self._true_pose = motion.poses
-            if self._plant is not None:
-                self._plant.reset(k < 1.0)  # the stalled bodies are at rest
-        return k
+    def _stop_at_contact(self, start: np.ndarray, *motion: np.ndarray) -> tuple:
+        """
+        Run the world's collision hook on this tick's motions (:meth:`.base.BaseSimulator`'s).
+
+        :param start: ``(N, 3)`` true poses before the tick.
+        :param motion: the wheel rates, wheel turns and true twists of the tick, ``(N,)`` each.
+        :returns: the same scaled by each robot's share of the step taken (the wheels stall).
+        """
+        taken = self.world.move(start, self._true_pose)
+        k = taken.fraction
+        stalled = k < 1.0
+        if not stalled.any():
+            return motion
+        self._true_pose = taken.poses
+        scaled = tuple(value * k for value in motion)  # before the reset: they may be its state
+        if self._plant is not None:
+            self._plant.reset(stalled)  # the stalled bodies are at rest
+        return scaled
 
     def place(self, robots: ArrayLike, poses: ArrayLike) -> None:
         """

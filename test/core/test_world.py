@@ -1,0 +1,259 @@
+"""
+The world of the simulators (core.world): contacts in the step, scans, map -> odom, initialpose.
+
+No ROS. The collision test drives 50 robots at random in the warehouse for 10 simulated minutes
+and measures every body's clearance after every tick; the closed forms use the room, whose free
+interior is exactly [-2.45, 2.45] x [-1.95, 1.95].
+"""
+
+from dataclasses import replace
+import math
+from pathlib import Path
+
+from diffdrive_ros.core.base import BaseConfig, BaseSimulator, simulate
+from diffdrive_ros.core.fleet import FleetSimulator, simulate_fleet
+from diffdrive_ros.core.grid import clearance
+from diffdrive_ros.core.kinematics import Geometry
+from diffdrive_ros.core.world import compose, invert, ScanConfig, World
+from diffdrive_ros.world.mapfile import load_map
+import numpy as np
+import pytest
+
+MAPS = Path(__file__).resolve().parents[2] / 'maps'
+ROOM = load_map(MAPS / 'room.yaml')
+WAREHOUSE = load_map(MAPS / 'warehouse.yaml')
+CONFIG = BaseConfig(Geometry(0.05, 0.3), cmd_vel_timeout=0.0)
+R = 0.2
+DT = 0.02
+
+
+def _drive(sim: BaseSimulator, v: float, w: float, ticks: int, t0: float = 0.0) -> float:
+    """Command (v, w) and step ``ticks`` times; return the last tick's time."""
+    t = t0
+    sim.set_command(v, w, t)
+    for _ in range(ticks):
+        t += DT
+        out = sim.step(t, DT)
+    return t, out
+
+
+def test_a_robot_stops_at_the_wall_exact_to_1mm_and_its_wheels_stall() -> None:
+    """Driving at a wall: the body stops within 1 mm of contact, wheels and odometry stop too."""
+    world = World(ROOM, R)
+    sim = BaseSimulator(CONFIG, world)
+    t, out = _drive(sim, 1.0, 0.0, 200)
+    gap = 2.45 - R - out.true_pose[0]
+    assert 0.0 <= gap <= 1e-3
+    assert float(world.clearances(out.true_pose[None])[0]) >= -1e-12
+    # stall: the encoders counted only the motion taken, so odometry follows the body
+    np.testing.assert_allclose(out.pose, out.true_pose, atol=1e-12)
+    before = out.wheel_angles.copy()
+    t, out = _drive(sim, 1.0, 0.0, 20, t)
+    np.testing.assert_allclose(out.wheel_angles, before, atol=1e-4)
+    assert abs(out.true_v) < 1e-3
+    assert world.contacts[0] == 1 and world.contact_ticks[0] > 20
+
+
+def test_in_contact_a_robot_can_turn_and_back_out() -> None:
+    """After the stop, turning in place is free, and backing away is free."""
+    world = World(ROOM, R)
+    sim = BaseSimulator(CONFIG, world)
+    t, out = _drive(sim, 1.0, 0.0, 200)
+    x_contact = out.true_pose[0]
+    t, out = _drive(sim, 0.0, 1.0, 50, t)
+    assert out.true_pose[2] == pytest.approx(1.0, abs=1e-9)
+    assert out.true_pose[0] == pytest.approx(x_contact, abs=1e-12)
+    t, out = _drive(sim, 0.0, -1.0, 50, t)
+    t, out = _drive(sim, -0.5, 0.0, 50, t)
+    assert out.true_pose[0] == pytest.approx(x_contact - 0.5, abs=1e-6)
+    assert world.contacts[0] == 1  # one episode, however many ticks it pressed
+
+
+def test_a_contact_is_counted_again_after_leaving() -> None:
+    """Two separate pushes into the wall are two contacts."""
+    world = World(ROOM, R)
+    sim = BaseSimulator(CONFIG, world)
+    t, _ = _drive(sim, 1.0, 0.0, 200)
+    t, _ = _drive(sim, -0.5, 0.0, 10, t)
+    t, _ = _drive(sim, 1.0, 0.0, 20, t)
+    assert world.contacts[0] == 2
+
+
+@pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
+def test_with_a_world_the_base_and_the_fleet_of_one_agree(model: str) -> None:
+    """BaseSimulator, FleetSimulator (N = 1), simulate and simulate_fleet: one hook, 1e-12."""
+    config = replace(CONFIG, model=model, initial_pose=(1.5, 0.3, 0.4), encoder_noise_stddev=0.01,
+                     left_wheel_slip=0.05)
+    times = np.arange(0.0, 4.0, 0.5)
+    rng = np.random.default_rng(3)
+    v, w = rng.uniform(0.6, 1.2, times.size), rng.uniform(-1.0, 1.0, times.size)
+    ticks = np.arange(0.0, 4.0, 2 * DT)
+    base = simulate(config, times, v, w, ticks, world=World(ROOM, R))
+    fleet = simulate_fleet(config, [config.initial_pose], [config.seed], [(times, v, w)], ticks,
+                           world=World(ROOM, R))[0]
+    stepped = FleetSimulator(config, [config.initial_pose], [config.seed], World(ROOM, R))
+    j, rows = 0, []
+    for k, t in enumerate(ticks.tolist()):
+        while j < times.size and times[j] <= t:
+            stepped.set_commands([0], [v[j]], [w[j]], [times[j]])
+            j += 1
+        rows.append(stepped.step(t, t - ticks[max(k - 1, 0)]).true_pose[0].copy())
+    free = simulate(config, times, v, w, ticks)
+    assert np.max(np.abs(free['true_pose'] - base['true_pose'])) > 0.1  # the walls mattered
+    for key in ('pose', 'true_pose', 'wheel_angles', 'true_v', 'v'):
+        np.testing.assert_allclose(fleet[key], base[key], rtol=0, atol=1e-12, err_msg=key)
+    np.testing.assert_allclose(np.array(rows), base['true_pose'], rtol=0, atol=1e-12)
+    assert np.min(clearance(ROOM, base['true_pose'][:, :2], R)) >= -1e-9
+
+
+def _random_free_poses(grid: object, count: int, radius: float, rng: np.random.Generator
+                       ) -> np.ndarray:
+    poses = np.zeros((0, 3))
+    while poses.shape[0] < count:
+        p = np.array([rng.uniform(0.5, 29.5), rng.uniform(0.5, 19.5), rng.uniform(-3, 3)])
+        if clearance(grid, p[None, :2], radius)[0] < 0.05:
+            continue
+        if poses.size and np.min(np.hypot(*(poses[:, :2] - p[:2]).T)) < 2 * radius + 0.05:
+            continue
+        poses = np.vstack([poses, p])
+    return poses
+
+
+@pytest.mark.slow
+def test_fifty_robots_at_random_in_the_warehouse_for_ten_minutes_never_overlap() -> None:
+    """50 robots, random commands every 2 s, 10 simulated minutes at 10 Hz: clearance >= -1e-9."""
+    rng = np.random.default_rng(17)
+    n, radius, dt = 50, 0.27, 0.1
+    poses = _random_free_poses(WAREHOUSE, n, radius, rng)
+    world = World(WAREHOUSE, radius, n)
+    fleet = FleetSimulator(replace(CONFIG, cmd_vel_timeout=0.0), poses, list(range(n)), world)
+    worst = np.inf
+    for k in range(int(600 / dt)):
+        t = k * dt
+        if k % 20 == 0:
+            fleet.set_commands(np.arange(n), rng.uniform(-0.3, 1.2, n), rng.uniform(-1.5, 1.5, n),
+                               np.full(n, t))
+        out = fleet.step(t + dt, dt if k else 0.0)
+        p = out.true_pose
+        cells = np.floor(WAREHOUSE.to_cells(p[:, :2])).astype(int)
+        near = WAREHOUSE.free_field[cells[:, 1], cells[:, 0]] * WAREHOUSE.resolution < 0.5
+        walls = clearance(WAREHOUSE, p[near, :2], radius, reach=0.05)
+        gap = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+        gap[np.arange(n), np.arange(n)] = np.inf
+        worst = min(worst, float(walls.min(initial=np.inf)), float(gap.min() - 2 * radius))
+    assert worst >= -1e-9
+    assert world.contacts.sum() > 50  # robots met walls and each other, and were counted
+    assert np.all(world.contact_ticks >= world.contacts)
+
+
+def test_initialpose_moves_the_body_odometry_continues_map_to_odom_takes_the_jump() -> None:
+    """After a teleport, odom is unchanged, map -> odom (+) odom is the new pose: the jump."""
+    world = World(ROOM, R)
+    sim = BaseSimulator(CONFIG, world)
+    t, out = _drive(sim, 0.5, 0.3, 50)
+    old_true, odom = out.true_pose.copy(), out.pose.copy()
+    target = np.array([-1.0, 1.0, 2.0])
+    assert world.teleport(0, target, out.true_pose[None], out.pose) is None
+    sim.place(target)
+    jump = compose(target, invert(old_true))
+    np.testing.assert_allclose(world.map_to_odom[0], jump, atol=1e-12)
+    np.testing.assert_allclose(compose(world.map_to_odom[0], odom), target, atol=1e-12)
+    t, after = _drive(sim, 0.5, 0.3, 1, t)
+    # odometry continues from where it was; the body from the new pose, by the same step
+    step_odom = compose(invert(odom), after.pose)
+    step_true = compose(invert(target), after.true_pose)
+    np.testing.assert_allclose(step_odom, step_true, atol=1e-12)
+    assert np.hypot(*(after.pose[:2] - odom[:2])) < 0.02
+
+
+def test_initialpose_inside_an_obstacle_or_another_robot_is_refused() -> None:
+    """A pose in the wall or on another robot is refused and map -> odom stays."""
+    world = World(ROOM, R, 2)
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    for pose in ([2.4, 0.0, 0.0], [1.2, 0.1, 0.0], [math.nan, 0.0, 0.0]):
+        problem = world.teleport(0, pose, poses, poses[0])
+        assert problem is not None and '\n' not in problem
+    assert not world.map_to_odom.any()
+    assert world.teleport(0, [-1.0, 0.0, 0.0], poses, poses[0]) is None
+
+
+def test_start_poses_inside_obstacles_are_named() -> None:
+    """start_problems names each robot whose body overlaps a wall or another robot."""
+    world = World(ROOM, R, 3)
+    problems = world.start_problems([[2.4, 0, 0], [0, 0, 0], [0.3, 0, 0]], ['a', 'b', 'c'])
+    assert [p.split(':')[0] for p in problems] == ['a', 'b', 'c']
+    assert World(ROOM, R, 2).start_problems([[0, 0, 0], [1, 0, 0]]) == []
+
+
+def _room_range(a: np.ndarray) -> np.ndarray:
+    with np.errstate(divide='ignore'):
+        return np.minimum(2.45 / np.abs(np.cos(a)), 1.95 / np.abs(np.sin(a)))
+
+
+def test_scans_in_the_room_equal_the_closed_form_and_see_the_other_robot() -> None:
+    """From the centre the walls are min(2.45/|cos|, 1.95/|sin|); robot 1 is a disc at 1 m."""
+    scan = ScanConfig(range_max=10.0, range_min=0.0)
+    world = World(ROOM, 0.25, 2, scan)
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, math.pi / 2]])
+    ranges = world.scan(poses)
+    a = world.beam_angles
+    expected = _room_range(a)
+    # the disc of robot 1 (centre (1, 0), r 0.25) along beam a: 1 cos a - sqrt(r^2 - sin^2 a)
+    s = np.sin(a)
+    hit = (np.cos(a) > 0) & (np.abs(s) < 0.25)
+    disc = np.cos(a) - np.sqrt(np.maximum(0.25 ** 2 - s ** 2, 0.0))
+    expected = np.where(hit, np.minimum(expected, disc), expected)
+    np.testing.assert_allclose(ranges[0], expected, rtol=0, atol=1e-9)
+    # robot 1 looks along +y from (1, 0): the wall at 1.95, robot 0 behind it
+    assert ranges[1][np.argmin(np.abs(a))] == pytest.approx(1.95, abs=1e-9)
+    assert ranges[1][np.argmin(np.abs(a - math.pi / 2))] == pytest.approx(0.75, abs=1e-9)
+
+
+def test_scan_mount_and_out_of_range_values() -> None:
+    """A mounted sensor casts from its own pose; REP 117 +inf, or range_max - 0.1."""
+    scan = ScanConfig(angle_min=0.0, angle_max=0.0, range_max=2.0, mount=(0.1, 0.0, math.pi))
+    world = World(ROOM, R, 1, scan)
+    # mount at +0.1 m looking backwards: the wall at x = -2.45 is 2.45 + 0.1 - ... = 2.55 away
+    assert world.scan([[0.0, 0.0, 0.0]])[0, 0] == math.inf
+    assert world.scan([[-1.0, 0.0, 0.0]])[0, 0] == pytest.approx(1.55, abs=1e-9)
+    quiet = World(ROOM, R, 1, replace(scan, use_inf=False))
+    assert quiet.scan([[0.0, 0.0, 0.0]])[0, 0] == pytest.approx(1.9)
+    near = World(ROOM, R, 1, replace(scan, range_min=0.5))
+    assert near.scan([[-2.1, 0.0, 0.0]])[0, 0] == -math.inf
+
+
+def test_scan_noise_is_seeded_per_robot_and_touches_returns_only() -> None:
+    """Same seeds, same noise; other robots, other noise; std as set; +inf stays +inf."""
+    scan = ScanConfig(noise_stddev=0.02, range_max=2.2)
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.0]])
+    a = World(ROOM, 0.0, 2, scan, seeds=[5, 6]).scan(poses)
+    b = World(ROOM, 0.0, 2, scan, seeds=[5, 6]).scan(poses)
+    np.testing.assert_array_equal(a, b)
+    exact = World(ROOM, 0.0, 2, replace(scan, noise_stddev=0.0), seeds=[5, 6]).scan(poses)
+    ret = np.isfinite(exact)
+    np.testing.assert_array_equal(np.isfinite(a), ret)
+    d = (a - exact)[ret]
+    assert 0.012 < np.std(d) < 0.028
+    noise = a - exact
+    assert not np.allclose(noise[0][ret[0]][:50], noise[1][ret[1]][:50])
+    assert np.all((a[ret] >= scan.range_min) & (a[ret] <= scan.range_max))
+    world = World(ROOM, 0.0, 1, scan, seeds=[5])
+    assert not np.array_equal(world.scan(poses[:1]), world.scan(poses[:1]))  # a new draw
+
+
+@pytest.mark.parametrize('kwargs', [{'angle_min': 0.5, 'angle_max': 0.1},
+                                    {'angle_increment': 0.0}, {'range_min': 3.0, 'range_max': 2.0},
+                                    {'rate': 0.0}, {'mount': (0.0, math.nan, 0.0)},
+                                    {'noise_stddev': -1.0}])
+def test_a_bad_scan_configuration_is_refused(kwargs: dict) -> None:
+    """angle_max < angle_min, a zero increment, ranges out of order...: ValueError."""
+    with pytest.raises(ValueError):
+        ScanConfig(**kwargs)
+
+
+def test_compose_and_invert() -> None:
+    """invert(a) (+) a is the identity; composing is associative."""
+    rng = np.random.default_rng(1)
+    a, b, c = rng.uniform(-3, 3, (3, 10, 3))
+    np.testing.assert_allclose(compose(invert(a), a), 0.0, atol=1e-12)
+    np.testing.assert_allclose(compose(compose(a, b), c), compose(a, compose(b, c)), atol=1e-12)
