@@ -18,6 +18,7 @@ from diffdrive_ros.params.fleet import FLEET_OWN_PARAMS
 from diffdrive_ros.params.spec import format_value
 from diffdrive_ros.params.tables import markdown_table
 from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
+from diffdrive_ros.params.world import WORLD_PARAMS
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -39,10 +40,13 @@ PATH = re.compile(r'(?<![\w/.~$-])((?:diffdrive_ros|bench|test|tools|launch|conf
 
 
 def _table_defaults(table: str) -> Dict[str, str]:
-    """Return name -> default from the parameters page's table after ``<!-- table:NAME -->``."""
-    start = PARAMETERS.index(f'<!-- table:{table} -->')
-    end = PARAMETERS.find('\n\n', start)
-    return dict(ROW.findall(PARAMETERS[start:end]))
+    """Return name -> default from the page's table after ``<!-- table:NAME -->`` (``a+b``: both)."""
+    rows: Dict[str, str] = {}
+    for name in table.split('+'):
+        start = PARAMETERS.index(f'<!-- table:{name} -->')
+        end = PARAMETERS.find('\n\n', start)
+        rows.update(ROW.findall(PARAMETERS[start:end]))
+    return rows
 
 
 def _declared(node: object) -> Dict[str, str]:
@@ -81,7 +85,7 @@ def _anchors(text: str) -> set:
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize('module, cls, table', [('base_node', 'BaseNode', 'base'),
+@pytest.mark.parametrize('module, cls, table', [('base_node', 'BaseNode', 'base+world'),
                                                 ('trajectory_node', 'TrajectoryNode',
                                                  'trajectory')])
 def test_every_declared_parameter_is_in_the_parameters_page_with_its_default(
@@ -115,7 +119,8 @@ def test_fleet_node_parameters_are_its_table_plus_the_base_table(context: object
         declared = _declared(node)
     finally:
         node.destroy_node()
-    documented = {**_table_defaults('base'), **_table_defaults('fleet')}
+    documented = {**_table_defaults('base'), **_table_defaults('fleet'),
+                  **_table_defaults('world')}
     del documented['initial_pose']
     assert set(declared) == set(documented)
     wrong = {n: (declared[n], documented[n]) for n in declared if declared[n] != documented[n]}
@@ -124,7 +129,8 @@ def test_fleet_node_parameters_are_its_table_plus_the_base_table(context: object
 
 @pytest.mark.parametrize('specs, table', [(BASE_PARAMS, 'base'),
                                           (TRAJECTORY_PARAMS, 'trajectory'),
-                                          (FLEET_OWN_PARAMS, 'fleet')])
+                                          (FLEET_OWN_PARAMS, 'fleet'),
+                                          (WORLD_PARAMS, 'world')])
 def test_parameter_tables_are_the_generated_ones(specs: tuple, table: str) -> None:
     """Each table of the parameters page is exactly what ``markdown_table`` renders."""
     marker = f'<!-- table:{table} -->'

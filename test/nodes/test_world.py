@@ -1,0 +1,291 @@
+"""
+The world over ROS (nodes.world, shared by base_node and fleet_node): map, scan, initialpose, tf.
+
+In-process nodes on the test's private context; a probe node subscribes as RViz, Nav2 or a
+map_server would. The room's free interior is [-2.45, 2.45] x [-1.95, 1.95], so ranges from
+known poses are closed forms. The console script is run once, for the exit code of bad input.
+"""
+
+import math
+from pathlib import Path
+import subprocess
+import sys
+from typing import Any, Dict, List
+
+from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from diffdrive_ros.core.world import compose, invert
+from diffdrive_ros.nodes.base_node import BaseNode
+from diffdrive_ros.nodes.fleet_node import FleetNode
+from diffdrive_ros.params.spec import ParameterError
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from helpers import ros_env, spin_until
+from nav_msgs.msg import OccupancyGrid, Odometry
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import LaserScan
+
+MAPS = Path(__file__).resolve().parents[2] / 'maps'
+ROOM = str(MAPS / 'room.yaml')
+BASE_NODE = Path(sys.executable).parent / 'base_node'
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+pytestmark = pytest.mark.ros
+
+
+def _pose(msg: Any) -> np.ndarray:
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    return np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
+
+
+def _tf_pose(t: Any) -> np.ndarray:
+    r = t.transform.rotation
+    return np.array([t.transform.translation.x, t.transform.translation.y,
+                     float(quaternion_to_yaw(r.x, r.y, r.z, r.w))])
+
+
+def _initialpose(x: float, y: float, yaw: float, frame: str = 'map'
+                 ) -> PoseWithCovarianceStamped:
+    msg = PoseWithCovarianceStamped()
+    msg.header.frame_id = frame
+    msg.pose.pose.position.x = x
+    msg.pose.pose.position.y = y
+    _, _, msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = (
+        float(c) for c in yaw_to_quaternion(yaw))
+    return msg
+
+
+def _room_range(a: np.ndarray) -> np.ndarray:
+    with np.errstate(divide='ignore'):
+        return np.minimum(2.45 / np.abs(np.cos(a)), 1.95 / np.abs(np.sin(a)))
+
+
+def _last(got: Dict[str, List[Any]], key: str) -> Any:
+    return got[key][-1] if got[key] else None
+
+
+def test_base_node_under_a_namespace_publishes_map_scan_tf_and_takes_initialpose(
+        context: Any, executor: Any, tf2_msgs: Any) -> None:
+    """/r0/map latched, /r0/scan exact, map -> r0/odom beside odom -> base, initialpose jumps."""
+    base = BaseNode(context=context, namespace='/r0', parameter_overrides=[
+        Parameter('map', value=ROOM), Parameter('initial_pose', value=[0.5, -0.5, 0.3]),
+        Parameter('scan.range_max', value=5.0), Parameter('footprint_radius', value=0.2)])
+    probe = rclpy.create_node('world_probe', context=context)
+    got: Dict[str, List[Any]] = {k: [] for k in ('map', 'scan', 'tf', 'static', 'odom', 'truth')}
+    probe.create_subscription(OccupancyGrid, '/r0/map', got['map'].append, LATCHED)
+    probe.create_subscription(LaserScan, '/r0/scan', got['scan'].append, 10)
+    probe.create_subscription(tf2_msgs.TFMessage, '/tf', got['tf'].append, QoSProfile(depth=100))
+    probe.create_subscription(tf2_msgs.TFMessage, '/tf_static', got['static'].append, LATCHED)
+    probe.create_subscription(Odometry, '/r0/odom', got['odom'].append, 100)
+    probe.create_subscription(Odometry, '/r0/ground_truth', got['truth'].append, 100)
+    pose_pub = probe.create_publisher(PoseWithCovarianceStamped, '/r0/initialpose', 10)
+    executor.add_node(base)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: all(got.values()), timeout=30)
+        grid = got['map'][0]
+        assert (grid.header.frame_id, grid.info.width, grid.info.height) == ('map', 100, 80)
+        assert grid.info.resolution == pytest.approx(0.05)
+        assert list(grid.data[:3]) == [100, 100, 100] and grid.data[100 * 40 + 50] == 0
+        scan = got['scan'][-1]
+        assert scan.header.frame_id == 'r0/base_scan' and len(scan.ranges) == 360
+        a = scan.angle_min + scan.angle_increment * np.arange(360)
+        # from (0.5, -0.5) heading 0.3 the walls are at 2.45 - 0.5 / 2.45 + 0.5 in x, ...
+        phi = a + 0.3
+        with np.errstate(divide='ignore'):
+            ex = np.where(np.cos(phi) > 0, 1.95, 2.95) / np.abs(np.cos(phi))
+            ey = np.where(np.sin(phi) > 0, 2.45, 1.45) / np.abs(np.sin(phi))
+        expected = np.minimum(ex, ey)
+        expected = np.where(expected > 5.0, np.inf, expected)
+        np.testing.assert_allclose(np.array(scan.ranges), expected.astype(np.float32),
+                                   rtol=1e-6, atol=1e-6)
+        (static,) = got['static'][-1].transforms
+        assert (static.header.frame_id, static.child_frame_id) == ('r0/base_link', 'r0/base_scan')
+        frames = [(t.header.frame_id, t.child_frame_id) for t in got['tf'][-1].transforms]
+        assert frames == [('r0/odom', 'r0/base_link'), ('map', 'r0/odom')]
+        np.testing.assert_allclose(_tf_pose(got['tf'][-1].transforms[1]), 0.0, atol=1e-12)
+        assert got['truth'][-1].header.frame_id == 'map'
+
+        # initialpose: the body jumps, odometry stays, map -> odom takes the jump
+        odom_before = _pose(got['odom'][-1])
+        assert pose_pub.get_subscription_count() == 1
+        pose_pub.publish(_initialpose(-1.0, 1.0, 2.0))
+
+        def moved() -> bool:
+            t = _last(got, 'truth')
+            return t is not None and abs(_pose(t)[0] + 1.0) < 1e-9
+
+        assert spin_until(executor, moved, timeout=30)
+        odom_after = _pose(got['odom'][-1])
+        np.testing.assert_allclose(odom_after, odom_before, atol=1e-12)  # no command: at rest
+        assert spin_until(executor, lambda: abs(_tf_pose(got['tf'][-1].transforms[1])[2]) > 0.1)
+        m2o = _tf_pose(got['tf'][-1].transforms[1])
+        np.testing.assert_allclose(m2o, compose([-1.0, 1.0, 2.0], invert(odom_before)),
+                                   atol=1e-9)
+        np.testing.assert_allclose(m2o, base.world.map_to_odom()[0], atol=1e-12)
+        # inside the wall, or in another frame: refused, nothing moves
+        pose_pub.publish(_initialpose(2.45, 0.0, 0.0))
+        pose_pub.publish(_initialpose(0.0, 0.0, 0.0, frame='odom'))
+        count = len(got['truth'])
+        assert spin_until(executor, lambda: len(got['truth']) > count + 10)
+        np.testing.assert_allclose(_pose(got['truth'][-1]), [-1.0, 1.0, 2.0], atol=1e-9)
+        np.testing.assert_allclose(base.world.map_to_odom()[0], m2o, atol=1e-12)
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(base)
+        probe.destroy_node()
+        base.destroy_node()
+
+
+def test_fleet_robots_see_each_other_share_one_map_and_take_their_own_initialpose(
+        context: Any, executor: Any, tf2_msgs: Any) -> None:
+    """a sees b as a disc, b sees a; one /map; b/initialpose moves b only; map unprefixed."""
+    fleet = FleetNode(context=context, parameter_overrides=[
+        Parameter('map', value=ROOM), Parameter('robots', value=['a', 'b']),
+        Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]),
+        Parameter('footprint_radius', value=0.25), Parameter('scan.noise_stddev', value=0.0)])
+    probe = rclpy.create_node('world_probe', context=context)
+    got: Dict[str, List[Any]] = {k: [] for k in ('map', 'a', 'b', 'tf', 'b_truth', 'a_truth')}
+    probe.create_subscription(OccupancyGrid, '/map', got['map'].append, LATCHED)
+    for r in ('a', 'b'):
+        probe.create_subscription(LaserScan, f'/{r}/scan', got[r].append, 10)
+        probe.create_subscription(Odometry, f'/{r}/ground_truth', got[f'{r}_truth'].append, 10)
+    probe.create_subscription(tf2_msgs.TFMessage, '/tf', got['tf'].append, QoSProfile(depth=100))
+    pose_pub = probe.create_publisher(PoseWithCovarianceStamped, '/b/initialpose', 10)
+    executor.add_node(fleet)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: all(got.values()), timeout=30)
+        assert len(got['map']) == 1
+        a_scan, b_scan = got['a'][-1], got['b'][-1]
+        assert (a_scan.header.frame_id, b_scan.header.frame_id) == ('a/base_scan', 'b/base_scan')
+        ang = a_scan.angle_min + a_scan.angle_increment * np.arange(len(a_scan.ranges))
+        ahead = int(np.argmin(np.abs(ang)))
+        behind = int(np.argmin(np.abs(np.abs(ang) - math.pi)))
+        assert a_scan.ranges[ahead] == pytest.approx(0.75, abs=1e-6)  # b's disc
+        assert b_scan.ranges[behind] == pytest.approx(0.75, abs=1e-6)  # a's disc
+        assert a_scan.ranges[behind] == pytest.approx(2.45, abs=1e-6)  # the wall
+        frames = [(t.header.frame_id, t.child_frame_id) for t in got['tf'][-1].transforms]
+        assert frames == [('a/odom', 'a/base_link'), ('map', 'a/odom'),
+                          ('b/odom', 'b/base_link'), ('map', 'b/odom')]
+        pose_pub.publish(_initialpose(-1.0, 1.0, 0.0))
+        assert spin_until(executor, lambda: abs(_pose(got['b_truth'][-1])[0] + 1.0) < 1e-9,
+                          timeout=30)
+        np.testing.assert_allclose(_pose(got['a_truth'][-1]), 0.0, atol=1e-12)
+        np.testing.assert_allclose(fleet.world.map_to_odom()[1], [-2.0, 1.0, 0.0], atol=1e-12)
+        # b now stands at (-1, 1); a's scan sees it there
+        count = len(got['a'])
+        assert spin_until(executor, lambda: len(got['a']) > count + 1)
+        a_scan = got['a'][-1]
+        beam = int(np.argmin(np.abs(ang - 3 * math.pi / 4)))
+        d = math.sqrt(2.0) - 0.25
+        assert a_scan.ranges[beam] == pytest.approx(d, abs=1e-3)
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(fleet)
+        probe.destroy_node()
+        fleet.destroy_node()
+
+
+def _occupancy(width: int, height: int, data: List[int]) -> OccupancyGrid:
+    msg = OccupancyGrid()
+    msg.header.frame_id = 'map'
+    msg.info.width, msg.info.height, msg.info.resolution = width, height, 0.5
+    msg.info.origin.position.x = -1.0
+    msg.info.origin.orientation.w = 1.0
+    msg.data = data
+    return msg
+
+
+def test_a_map_topic_is_taken_a_malformed_one_refused_the_last_good_kept(
+        context: Any, executor: Any) -> None:
+    """map_topic: a good map becomes the grid; data of the wrong length is refused, kept."""
+    base = BaseNode(context=context, parameter_overrides=[
+        Parameter('map_topic', value='/ext_map'), Parameter('scan.rate', value=0.0)])
+    probe = rclpy.create_node('map_server_probe', context=context)
+    pub = probe.create_publisher(OccupancyGrid, '/ext_map', LATCHED)
+    executor.add_node(base)
+    executor.add_node(probe)
+    try:
+        assert base.world is not None and base.world.world.grid is None
+        pub.publish(_occupancy(4, 2, [0] * 7))
+        assert spin_until(executor, lambda: pub.get_subscription_count() == 1)
+        count = base.simulator.step(0.0, 0.0)  # no-op: the clock of the test
+        del count
+        spin_until(executor, lambda: False, timeout=0.5)
+        assert base.world.world.grid is None
+        pub.publish(_occupancy(4, 2, [0, 0, 0, 100, 0, 0, 0, 0]))
+        assert spin_until(executor, lambda: base.world.world.grid is not None)
+        good = base.world.world.grid
+        assert good.width == 4 and good.occupied[0, 3]
+        pub.publish(_occupancy(4, 2, [0] * 9))
+        spin_until(executor, lambda: False, timeout=0.5)
+        assert base.world.world.grid is good
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(base)
+        probe.destroy_node()
+        base.destroy_node()
+
+
+def test_without_a_map_there_is_no_world(context: Any) -> None:
+    """map and map_topic empty: no world object, no map, scan or initialpose entities."""
+    base = BaseNode(context=context)
+    fleet = FleetNode(context=context)
+    try:
+        assert base.world is None and base.simulator.world is None
+        assert fleet.world is None and fleet.simulator.world is None
+        names = {name for name, _ in base.get_topic_names_and_types()}
+        assert not {'/map', '/scan', '/initialpose'} & names
+    finally:
+        base.destroy_node()
+        fleet.destroy_node()
+
+
+@pytest.mark.parametrize('overrides, words', [
+    ({'map': '/nonexistent/map.yaml'}, ['map', '/nonexistent/map.yaml']),
+    ({'map': ROOM, 'initial_pose': [2.4, 0.0, 0.0]}, ['initial_pose', 'inside an obstacle']),
+    ({'map': ROOM, 'scan.angle_min': 1.0, 'scan.angle_max': 0.5}, ['scan.angle_max']),
+    ({'map': ROOM, 'scan.angle_increment': 0.0}, ['scan.angle_increment']),
+    ({'map': ROOM, 'map_topic': '/map'}, ['map_topic']),
+])
+def test_bad_world_parameters_are_refused_in_one_line(context: Any, overrides: dict,
+                                                       words: List[str]) -> None:
+    """A bad map file, a start pose in a wall, a bad scan: ParameterError naming the cause."""
+    with pytest.raises(ParameterError) as err:
+        BaseNode(context=context, parameter_overrides=[Parameter(k, value=v)
+                                                       for k, v in overrides.items()])
+    text = str(err.value)
+    assert '\n' not in text
+    for word in words:
+        assert word in text
+
+
+def test_fleet_start_poses_on_each_other_are_refused(context: Any) -> None:
+    """Two robots whose discs overlap at the start: initial_poses is refused, naming one."""
+    with pytest.raises(ParameterError, match="initial_poses.*a: start pose"):
+        FleetNode(context=context, parameter_overrides=[
+            Parameter('map', value=ROOM), Parameter('robots', value=['a', 'b']),
+            Parameter('initial_poses', value=[0.0, 0.0, 0.0, 0.3, 0.0, 0.0])])
+
+
+@pytest.mark.parametrize('text, problem', [
+    ('image: missing.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n'
+     'occupied_thresh: 0.65\nfree_thresh: 0.2\n', 'missing.pgm'),
+    ('image: room.pgm\nresolution: -1\norigin: [0, 0, 0]\nnegate: 0\n'
+     'occupied_thresh: 0.65\nfree_thresh: 0.2\n', 'resolution'),
+])
+def test_the_console_script_exits_2_with_one_line_naming_the_map_file(
+        tmp_path: Path, text: str, problem: str) -> None:
+    """base_node -p map:=bad.yaml: exit 2, one stderr line with the file and the problem."""
+    (tmp_path / 'room.pgm').write_bytes((MAPS / 'room.pgm').read_bytes())
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(text)
+    proc = subprocess.run([str(BASE_NODE), '--ros-args', '-p', f'map:={bad}'], env=ros_env(),
+                          text=True, capture_output=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'Traceback' not in proc.stderr
+    assert str(tmp_path) in lines[0] and problem in lines[0]
