@@ -18,6 +18,7 @@ setup(
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE + '/urdf', glob('urdf/*.xacro')),
         ('share/' + PACKAGE + '/rviz', glob('rviz/*.rviz')),
+        ('share/' + PACKAGE + '/maps', glob('maps/*.yaml') + glob('maps/*.pgm')),
     ],
     install_requires=['setuptools', 'numpy', 'mcap', 'pyyaml'],
     zip_safe=True,

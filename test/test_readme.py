@@ -40,7 +40,7 @@ PATH = re.compile(r'(?<![\w/.~$-])((?:diffdrive_ros|bench|test|tools|launch|conf
 
 
 def _table_defaults(table: str) -> Dict[str, str]:
-    """Return name -> default from the page's table after ``<!-- table:NAME -->`` (``a+b``: both)."""
+    """Return name -> default from the page's tables after ``<!-- table:NAME -->`` (``a+b``)."""
     rows: Dict[str, str] = {}
     for name in table.split('+'):
         start = PARAMETERS.index(f'<!-- table:{name} -->')

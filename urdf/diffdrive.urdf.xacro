@@ -13,6 +13,10 @@
   (eq. 2.3), the base frame and the joint names. Every one can be overridden by an argument of
   the same name; the other dimensions (chassis, wheel width, caster) only draw the robot.
 
+  The laser link (scan.frame_id, default base_scan) sits at scan.mount [x, y, yaw] on the base,
+  in base_link's plane (z = 0, the plane the 2D scan is cast in), exactly where base_node and
+  fleet_node put it on /tf_static; its drawing sits on top of the chassis.
+
   prefix is put before every link (frame) name, as base_node prefixes its frames under a
   namespace (robot1/ under /robot1); joint names are not frames and stay as joint_states has
   them.
@@ -37,6 +41,9 @@
              default="${params.get('left_wheel_joint', 'left_wheel_joint')}"/>
   <xacro:arg name="right_wheel_joint"
              default="${params.get('right_wheel_joint', 'right_wheel_joint')}"/>
+  <xacro:arg name="scan_frame_id" default="${params.get('scan.frame_id', 'base_scan')}"/>
+  <xacro:arg name="scan_mount" default="${' '.join(str(float(v)) for v in
+                                                  params.get('scan.mount', [0.0, 0.0, 0.0]))}"/>
   <xacro:arg name="wheel_width" default="0.04"/>
   <xacro:arg name="base_length" default="0.40"/>
   <xacro:arg name="base_width" default="0.24"/>
@@ -117,5 +124,21 @@
     <parent link="${prefix}$(arg base_frame_id)"/>
     <child link="${prefix}caster_link"/>
     <origin xyz="${-(base_length / 2 - caster_radius)} 0 ${caster_radius}"/>
+  </joint>
+
+  <xacro:property name="scan_mount" value="${[float(v) for v in
+                                              xacro.arg('scan_mount').split()]}"/>
+  <xacro:property name="laser_height" value="0.04"/>
+  <link name="${prefix}$(arg scan_frame_id)">
+    <visual>
+      <origin xyz="0 0 ${2 * caster_radius + base_height + laser_height / 2}"/>
+      <geometry><cylinder radius="0.035" length="${laser_height}"/></geometry>
+      <material name="wheel"/>
+    </visual>
+  </link>
+  <joint name="scan_joint" type="fixed">
+    <parent link="${prefix}$(arg base_frame_id)"/>
+    <child link="${prefix}$(arg scan_frame_id)"/>
+    <origin xyz="${scan_mount[0]} ${scan_mount[1]} 0" rpy="0 0 ${scan_mount[2]}"/>
   </joint>
 </robot>

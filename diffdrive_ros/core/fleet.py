@@ -336,7 +336,7 @@ class FleetSimulator:
 
     def place(self, robots: ArrayLike, poses: ArrayLike) -> None:
         """
-        Move true bodies (``initialpose``); odometry, wheels and twists stay (:meth:`.base.BaseSimulator.place`).
+        Move true bodies (``initialpose``); odometry, wheels and twists stay (as a base's).
 
         :param robots: robot indices.
         :param poses: ``(M, 3)`` poses in ``map``.

@@ -1,5 +1,5 @@
 """
-The world the simulators drive in: a map, disc bodies that stop at contact, laser scans, map -> odom.
+The world the simulators drive in: a map, disc bodies stopping at contact, scans, map -> odom.
 
 Numpy only, vectorised over robots. One :class:`World` serves N robots (``base_node`` is the
 case N = 1, ``fleet_node`` and fleet replay the general one); the simulators call it from their
@@ -70,7 +70,7 @@ def compose(a: ArrayLike, b: ArrayLike) -> np.ndarray:
 
 def invert(a: ArrayLike) -> np.ndarray:
     """
-    Invert planar poses: ``invert(a) (+) a`` is the identity.
+    Return the inverse of planar poses: composed with the pose, it gives the identity.
 
     :param a: ``(..., 3)`` poses.
     :returns: ``(..., 3)`` inverses.
@@ -127,7 +127,7 @@ class ScanConfig:
 
     @property
     def angles(self) -> np.ndarray:
-        """Return the ``(B,)`` beam angles (:func:`.raycast.beam_angles`)."""
+        """Return the ``(B,)`` beam angles, by :func:`.raycast.beam_angles`."""
         return raycast.beam_angles(self.angle_min, self.angle_max, self.angle_increment)
 
     @property
@@ -194,7 +194,7 @@ class World:
 
     def move(self, start: ArrayLike, end: ArrayLike) -> Motion:
         """
-        Let every robot move from ``start`` towards ``end`` as far as it stays clear; count contacts.
+        Move every robot from ``start`` towards ``end`` as far as it stays clear; count contacts.
 
         This is the collision hook of the simulators' step: ``end`` is what the integrator
         proposes for the true bodies.

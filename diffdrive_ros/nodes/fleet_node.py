@@ -37,10 +37,11 @@ once a second, spread over the ticks.
 
 Robot ``name`` draws its noise from seed ``(seed + crc32(name)) mod 2**31``
 (:func:`diffdrive_ros.core.fleet.robot_seed`). Without a world robots do not collide; with a
-``map`` (or ``map_topic``) the fleet shares one world (:class:`diffdrive_ros.nodes.world.NodeWorld`):
-one ``map`` topic and one unprefixed ``map`` frame, ``<name>/scan`` (every robot in one
-vectorised call; robots see each other), ``<name>/initialpose``, map -> odom beside each
-odom -> base, and bodies that never overlap. A command the core refuses
+``map`` (or ``map_topic``) the fleet shares one world
+(:class:`diffdrive_ros.nodes.world.NodeWorld`): one ``map`` topic and one unprefixed ``map``
+frame, ``<name>/scan`` (every robot in one vectorised call; robots see each other),
+``<name>/initialpose``, map -> odom beside each odom -> base, and bodies that never overlap.
+A command the core refuses
 (non-finite, or beyond :data:`diffdrive_ros.core.limits.COMMAND_BOUND`) is dropped with a
 throttled warning naming the robots; a robot whose state would become non-finite is put back at
 its last finite pose by the core, and the node says so and carries on.

@@ -20,7 +20,8 @@ name                           type                                   note
 
 (``<robot>/`` is empty for ``base_node``; with ``tf_topic: tf`` the static transforms go on
 ``<robot>/tf_static``.) The collisions run inside the simulators' step (the world is handed to
-:class:`~diffdrive_ros.core.base.BaseSimulator` / :class:`~diffdrive_ros.core.fleet.FleetSimulator`);
+:class:`~diffdrive_ros.core.base.BaseSimulator` and
+:class:`~diffdrive_ros.core.fleet.FleetSimulator`);
 map -> odom goes out in the nodes' own TFMessage. :meth:`NodeWorld.tick`, called after each
 step, applies the ``initialpose`` requests received since the last tick, publishes the scans
 that are due (all robots in one :meth:`~diffdrive_ros.core.world.World.scan` call, encoded with

@@ -54,7 +54,7 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('scan.mount', [0.0, 0.0, 0.0], 'Pose [x, y, yaw] of the scan frame on base_link.',
               length=3, read_only=True),
     ParamSpec('scan.noise_stddev', 0.0,
-              "Gaussian range noise, seeded per robot as the encoder noise; 0: exact ranges.",
+              'Gaussian range noise, seeded per robot as the encoder noise; 0: exact ranges.',
               low=0.0, high=100.0, read_only=True, unit='m'),
     ParamSpec('scan.use_inf', True,
               'No return is +inf (REP 117); false: scan.range_max - 0.1, as nav2_loopback_sim.',

@@ -141,7 +141,7 @@ def test_base_node_under_a_namespace_publishes_map_scan_tf_and_takes_initialpose
 
 def test_fleet_robots_see_each_other_share_one_map_and_take_their_own_initialpose(
         context: Any, executor: Any, tf2_msgs: Any) -> None:
-    """a sees b as a disc, b sees a; one /map; b/initialpose moves b only; map unprefixed."""
+    """Robot a sees b as a disc, b sees a; one /map; b/initialpose moves b only."""
     fleet = FleetNode(context=context, parameter_overrides=[
         Parameter('map', value=ROOM), Parameter('robots', value=['a', 'b']),
         Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]),
@@ -231,7 +231,7 @@ def test_a_map_topic_is_taken_a_malformed_one_refused_the_last_good_kept(
 
 
 def test_without_a_map_there_is_no_world(context: Any) -> None:
-    """map and map_topic empty: no world object, no map, scan or initialpose entities."""
+    """Without map and map_topic: no world object, no map, scan or initialpose entities."""
     base = BaseNode(context=context)
     fleet = FleetNode(context=context)
     try:
@@ -252,7 +252,7 @@ def test_without_a_map_there_is_no_world(context: Any) -> None:
     ({'map': ROOM, 'map_topic': '/map'}, ['map_topic']),
 ])
 def test_bad_world_parameters_are_refused_in_one_line(context: Any, overrides: dict,
-                                                       words: List[str]) -> None:
+                                                      words: List[str]) -> None:
     """A bad map file, a start pose in a wall, a bad scan: ParameterError naming the cause."""
     with pytest.raises(ParameterError) as err:
         BaseNode(context=context, parameter_overrides=[Parameter(k, value=v)
@@ -265,7 +265,7 @@ def test_bad_world_parameters_are_refused_in_one_line(context: Any, overrides: d
 
 def test_fleet_start_poses_on_each_other_are_refused(context: Any) -> None:
     """Two robots whose discs overlap at the start: initial_poses is refused, naming one."""
-    with pytest.raises(ParameterError, match="initial_poses.*a: start pose"):
+    with pytest.raises(ParameterError, match='initial_poses.*a: start pose'):
         FleetNode(context=context, parameter_overrides=[
             Parameter('map', value=ROOM), Parameter('robots', value=['a', 'b']),
             Parameter('initial_poses', value=[0.0, 0.0, 0.0, 0.3, 0.0, 0.0])])
