@@ -175,9 +175,19 @@ def test_arguments_override_the_parameter_file() -> None:
     assert left.origin.xyz == [0.0, 0.25, 0.1] and right.origin.xyz == [0.0, -0.25, 0.1]
     assert robot.link_map[left.child].visual.geometry.radius == 0.1
     assert robot.link_map['chassis'].inertial.mass == 3.0
-    (caster,) = [j for j in robot.joints if j.type == 'fixed']
+    (caster,) = [j for j in robot.joints if j.name == 'caster_joint']
     assert robot.link_map[caster.child].collision.geometry.radius == 0.04
     assert caster.origin.xyz[2] == 0.04 and caster.origin.xyz[0] == pytest.approx(-0.26)
+
+
+def test_the_laser_link_is_where_the_nodes_put_base_scan() -> None:
+    """scan.mount [x, y, yaw] and scan.frame_id give the fixed joint base -> laser, z = 0."""
+    robot = describe(prefix='r1/', scan_mount='0.1 -0.05 0.5', scan_frame_id='laser')
+    (joint,) = [j for j in robot.joints if j.name == 'scan_joint']
+    assert (joint.parent, joint.child, joint.type) == ('r1/base_link', 'r1/laser', 'fixed')
+    assert joint.origin.xyz == [0.1, -0.05, 0.0] and joint.origin.rpy == [0.0, 0.0, 0.5]
+    (default,) = [j for j in describe().joints if j.name == 'scan_joint']
+    assert default.child == 'base_scan' and default.origin.xyz == [0.0, 0.0, 0.0]
 
 
 def test_xacro_command_line_as_the_launch_file_runs_it() -> None:
@@ -188,7 +198,7 @@ def test_xacro_command_line_as_the_launch_file_runs_it() -> None:
     robot = URDF.from_xml_string(out)
     assert robot.get_root() == 'robot1/base_link'
     assert sorted(link.name for link in robot.links) == [
-        'robot1/base_link', 'robot1/caster_link', 'robot1/left_wheel_link',
+        'robot1/base_link', 'robot1/base_scan', 'robot1/caster_link', 'robot1/left_wheel_link',
         'robot1/right_wheel_link']
     api = describe(prefix='robot1/')
     assert robot.to_xml_string() == api.to_xml_string()
