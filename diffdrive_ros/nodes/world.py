@@ -205,6 +205,7 @@ class NodeWorld:
             self._static_tf(params, namespaces, frames, owner)
         self._logged_contacts = 0
         self._last_log = None
+        self._true_poses: Optional[np.ndarray] = None
 
     def _static_tf(self, params: Mapping[str, Any], namespaces: Sequence[str],
                    frames: Sequence[str], owner: Node) -> None:
@@ -248,6 +249,11 @@ class NodeWorld:
         self.world.set_grid(grid)
         self._logger.info(f'map from {self._map_source}: {grid.width} x {grid.height} cells '
                           f'at {grid.resolution:g} m')
+        if self._true_poses is not None:
+            for problem in self.world.start_problems(self._true_poses,
+                                                     [n or 'the robot' for n in self.robots]):
+                self._logger.warning(f'map from {self._map_source}: {problem}; it may move '
+                                     'out, not deeper')
 
     # -- the tick ------------------------------------------------------------------------------
 
@@ -282,6 +288,7 @@ class NodeWorld:
         true_poses = np.atleast_2d(out.true_pose)
         if self._requests:
             true_poses = self._teleport(true_poses, np.atleast_2d(out.pose))
+        self._true_poses = true_poses
         if self._scan_pubs and (self._next_scan is None or now >= self._next_scan):
             behind = self._next_scan is None or now - self._next_scan >= self._scan_period
             self._next_scan = (now if behind else self._next_scan) + self._scan_period
