@@ -289,3 +289,48 @@ def test_the_console_script_exits_2_with_one_line_naming_the_map_file(
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and 'Traceback' not in proc.stderr
     assert str(tmp_path) in lines[0] and problem in lines[0]
+
+
+def test_fleet_robots_driving_at_each_other_stop_at_contact_and_it_is_logged(
+        context: Any, executor: Any, capfd: Any) -> None:
+    """Head-on over cmd_vel: both stop with their discs touching (to 1 mm); a contact line."""
+    from geometry_msgs.msg import Twist
+
+    fleet = FleetNode(context=context, parameter_overrides=[
+        Parameter('map', value=ROOM), Parameter('robots', value=['a', 'b']),
+        Parameter('initial_poses', value=[-1.0, 0.0, 0.0, 1.0, 0.0, math.pi]),
+        Parameter('footprint_radius', value=0.25), Parameter('scan.rate', value=0.0),
+        Parameter('cmd_vel_type', value='twist')])
+    probe = rclpy.create_node('drive_probe', context=context)
+    truth: Dict[str, List[Any]] = {'a': [], 'b': []}
+    pubs = {}
+    for r in truth:
+        probe.create_subscription(Odometry, f'/{r}/ground_truth', truth[r].append, 10)
+        pubs[r] = probe.create_publisher(Twist, f'/{r}/cmd_vel', 10)
+    executor.add_node(fleet)
+    executor.add_node(probe)
+    forward = Twist()
+    forward.linear.x = 1.0
+
+    def stopped() -> bool:
+        for pub in pubs.values():
+            pub.publish(forward)
+        if not (truth['a'] and truth['b']):
+            return False
+        gap = _pose(truth['b'][-1])[0] - _pose(truth['a'][-1])[0]
+        return gap < 0.5 + 1e-3 and fleet.world.world.contacts.sum() >= 2
+    try:
+        assert spin_until(executor, stopped, timeout=60)
+        for _ in range(20):  # they keep pushing: nothing moves, nothing overlaps
+            spin_until(executor, lambda: False, timeout=0.02)
+            for pub in pubs.values():
+                pub.publish(forward)
+        a, b = _pose(truth['a'][-1]), _pose(truth['b'][-1])
+        assert 0.5 - 1e-9 <= b[0] - a[0] <= 0.5 + 1e-3
+        assert a[0] == pytest.approx(-0.25, abs=1e-3) and b[0] == pytest.approx(0.25, abs=1e-3)
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(fleet)
+        probe.destroy_node()
+        fleet.destroy_node()
+    assert 'contacts: 2 new, 2 in all; in contact now: a, b' in capfd.readouterr().err
