@@ -177,6 +177,28 @@ class World:
         #: ``(N,)`` whether each robot's last step ended in contact.
         self.touching = np.zeros(self.count, dtype=bool)
         self._scans = np.zeros(self.count, dtype=np.uint64)
+        self._next_scan: Optional[int] = None
+
+    def scan_due(self, now_ns: int) -> bool:
+        """
+        Say whether the scans are due at tick ``now_ns`` (the one schedule of nodes and replay).
+
+        The first tick scans; then every ``1 / rate`` after the previous scan time, at the first
+        tick at or after it (a tick that finds the schedule a whole period behind restarts it
+        from itself, so a stalled clock never causes a burst).
+
+        :param now_ns: the tick time, ns.
+        :returns: True when this tick should call :meth:`scan` (False with no scan).
+        """
+        if self.scan_config is None:
+            return False
+        period = int(round(1e9 / self.scan_config.rate))
+        now_ns = int(now_ns)
+        if self._next_scan is not None and now_ns < self._next_scan:
+            return False
+        behind = self._next_scan is None or now_ns - self._next_scan >= period
+        self._next_scan = (now_ns if behind else self._next_scan) + period
+        return True
 
     def set_grid(self, grid: Optional[Grid]) -> None:
         """

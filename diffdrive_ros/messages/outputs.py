@@ -194,18 +194,22 @@ class MessageEncoder:
 
     :param params: the base parameters.
     :param namespace: the node namespace the frame prefix falls back to.
+    :param map_frame: with a world, as :class:`FleetEncoder`'s (map -> odom in the TFMessage,
+        ground truth in ``map``); ``None``: no world.
     """
 
-    def __init__(self, params: Mapping[str, Any], namespace: str = '/') -> None:
+    def __init__(self, params: Mapping[str, Any], namespace: str = '/',
+                 map_frame: Optional[str] = None) -> None:
         """Build the fixed layouts."""
         frames = OutputFrames.from_params(params, namespace)
         self.frames = frames
         self.odom_frame = frames.odom_frame
         self.base_frame = frames.base_frame
+        self.map_frame = map_frame
         self.odom = odometry_layout(frames)
-        self.truth = odometry_layout(frames, truth=True)
+        self.truth = odometry_layout(frames, truth=True, frame=map_frame)
         self.joints = joint_state_layout(frames)
-        self.tf = tf_layout([frames])
+        self.tf = tf_layout([frames], map_frame)
 
     @staticmethod
     def _records(layout: cdr.FixedLayout, count: int, columns: Dict[str, np.ndarray],
@@ -230,10 +234,17 @@ class MessageEncoder:
         return self._records(self.joints, len(stamp_ns),
                              joint_state_columns(stamp_ns, angles, speeds, efforts), lazy)
 
-    def transforms(self, stamp_ns: np.ndarray, pose: np.ndarray, lazy: bool = False) -> Any:
-        """Return ``(n, size)`` TFMessage records with the transform odom -> base (``lazy``)."""
-        return self._records(self.tf, len(stamp_ns),
-                             transform_columns(stamp_ns, pose, 'transforms[0].'), lazy)
+    def transforms(self, stamp_ns: np.ndarray, pose: np.ndarray, lazy: bool = False,
+                   map_to_odom: Optional[np.ndarray] = None) -> Any:
+        """
+        Return ``(n, size)`` TFMessage records with the transform odom -> base (``lazy``).
+
+        With a ``map_frame``, ``map_to_odom`` ``(n, 3)`` is the second transform of each.
+        """
+        columns = transform_columns(stamp_ns, pose, 'transforms[0].')
+        if self.map_frame is not None:
+            columns.update(transform_columns(stamp_ns, map_to_odom, 'transforms[1].'))
+        return self._records(self.tf, len(stamp_ns), columns, lazy)
 
 
 class FleetEncoder:

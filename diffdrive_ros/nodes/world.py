@@ -194,9 +194,7 @@ class NodeWorld:
         self._ticks = 0
         scan = world.scan_config
         self._scan_pubs: List[Any] = []
-        self._next_scan = None
         if scan is not None:
-            self._scan_period = int(round(NS_PER_S / scan.rate))
             self._scan_pubs = [owner.create_publisher(LaserScan, robot_name(name, 'scan'),
                                                       RELIABLE_10, event_callbacks=quiet)
                                .handle.publish_raw for name in self.robots]
@@ -289,9 +287,7 @@ class NodeWorld:
         if self._requests:
             true_poses = self._teleport(true_poses, np.atleast_2d(out.pose))
         self._true_poses = true_poses
-        if self._scan_pubs and (self._next_scan is None or now >= self._next_scan):
-            behind = self._next_scan is None or now - self._next_scan >= self._scan_period
-            self._next_scan = (now if behind else self._next_scan) + self._scan_period
+        if self._scan_pubs and self.world.scan_due(now):
             ranges = self.world.scan(true_poses)
             for send, msg in zip(self._scan_pubs, self._scans.encode(now, ranges)):
                 send(msg)

@@ -257,3 +257,13 @@ def test_compose_and_invert() -> None:
     a, b, c = rng.uniform(-3, 3, (3, 10, 3))
     np.testing.assert_allclose(compose(invert(a), a), 0.0, atol=1e-12)
     np.testing.assert_allclose(compose(compose(a, b), c), compose(a, compose(b, c)), atol=1e-12)
+
+
+def test_scans_are_due_at_the_rate_on_the_tick_clock() -> None:
+    """10 Hz on 50 Hz ticks: every 5th tick from the first; a stalled clock gives no burst."""
+    world = World(ROOM, R, 1, ScanConfig(rate=10.0))
+    ticks = [k * 20_000_000 for k in range(12)]
+    assert [k for k, t in enumerate(ticks) if world.scan_due(t)] == [0, 5, 10]
+    assert world.scan_due(10 * 1_000_000_000)  # long after: one scan, the schedule restarts
+    assert not world.scan_due(10 * 1_000_000_000 + 20_000_000)
+    assert not World(ROOM, R).scan_due(0)  # no scan configured

@@ -57,3 +57,37 @@ def test_fleet_records_equal_each_robot_encoded_alone() -> None:
     assert {t.header.stamp.nanosec for t in tf} == {stamp % 10**9}
     np.testing.assert_allclose([t.transform.rotation.z for t in tf],
                                np.sin(pose[:, 2] / 2), rtol=0, atol=0)
+
+
+def test_with_a_map_frame_tf_carries_map_to_odom_and_truth_is_in_map() -> None:
+    """Fleet and one-base encoders: map -> odom after each odom -> base; ground truth in map."""
+    from diffdrive_ros.core.world import ScanConfig
+    from diffdrive_ros.messages.outputs import ScanEncoder
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    params = resolve(BASE_PARAMS, {})
+    names = ['/a', '/robot10']
+    fleet = FleetEncoder(params, names, 'map')
+    pose = np.array([[1.0, 2.0, 0.5], [3.0, 4.0, -0.5]])
+    m2o = np.array([[0.1, 0.2, 0.3], [-0.1, -0.2, -0.3]])
+    tf = store.deserialize_cdr(fleet.transforms(7, pose, m2o), 'tf2_msgs/msg/TFMessage')
+    assert [(t.header.frame_id, t.child_frame_id) for t in tf.transforms] == [
+        ('a/odom', 'a/base_link'), ('map', 'a/odom'),
+        ('robot10/odom', 'robot10/base_link'), ('map', 'robot10/odom')]
+    assert [t.transform.translation.x for t in tf.transforms] == [1.0, 0.1, 3.0, -0.1]
+    each = fleet.split(fleet.robot_tf, fleet.robot_transforms(7, pose, m2o))
+    second = store.deserialize_cdr(each[1], 'tf2_msgs/msg/TFMessage').transforms
+    assert [t.transform.translation.y for t in second] == [4.0, -0.2]
+    truth = fleet.split(fleet.truth, fleet.odometry(7, pose, np.zeros(2), np.zeros(2), True))
+    assert store.deserialize_cdr(truth[0], 'nav_msgs/msg/Odometry').header.frame_id == 'map'
+    one = MessageEncoder(params, '/a', 'map')
+    rec = one.transforms(np.array([7]), pose[:1], map_to_odom=m2o[:1])
+    assert rec[0].tobytes() == store.serialize_cdr(
+        store.deserialize_cdr(each[0], 'tf2_msgs/msg/TFMessage'), 'tf2_msgs/msg/TFMessage')
+    scans = ScanEncoder(['a/base_scan'], ScanConfig(angle_min=-0.5, angle_max=0.5,
+                                                    angle_increment=0.5, rate=5.0))
+    (msg,) = scans.encode(3_000_000_001, np.array([[1.0, np.inf, 2.5]]))
+    scan = store.deserialize_cdr(msg, 'sensor_msgs/msg/LaserScan')
+    assert scan.header.frame_id == 'a/base_scan' and scan.header.stamp.sec == 3
+    assert list(scan.ranges) == [1.0, np.inf, 2.5] and scan.angle_max == 0.5
+    assert scan.scan_time == np.float32(0.2) and len(scan.intensities) == 0
