@@ -107,17 +107,48 @@ def _far(grid: Grid, a: np.ndarray, reach: np.ndarray) -> np.ndarray:
     return inside & (field > reach + 1.0)
 
 
-def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray) -> np.ndarray:
+def edge_mask(occupied: np.ndarray) -> np.ndarray:
+    """
+    Return the occupied cells with a free 4-neighbour (cells outside the grid count as free).
+
+    The distance from a point outside the occupied set to the set is its distance to these
+    cells (the nearest point lies on the set's boundary, on an edge or a corner of such a
+    cell), so :func:`map_entry` may test them alone: inside a thick obstacle most cells drop.
+
+    :param occupied: boolean ``(height, width)`` mask.
+    :returns: the boolean mask of the boundary cells.
+    """
+    occ = np.asarray(occupied, dtype=bool)
+    pad = np.pad(occ, 1, constant_values=False)
+    inner = pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:]
+    return occ & ~inner
+
+
+def _cells(mask: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Look ``mask`` up at integer cells; outside the grid is False."""
+    h, w = mask.shape
+    i, j = np.broadcast_arrays(i, j)
+    inside = (i >= 0) & (i < w) & (j >= 0) & (j < h)
+    out = np.zeros(i.shape, dtype=bool)
+    out[inside] = mask[j[inside], i[inside]]
+    return out
+
+
+def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray,
+              edges: Optional[np.ndarray] = None) -> np.ndarray:
     """
     Return the share of each chord a disc can travel before it touches an occupied cell.
 
     A disc that already overlaps a cell at the start (deeper than :data:`TOLERANCE`) gets 0
-    if the end is nearer to the cells than the start, else ``+inf`` (it may leave).
+    if the end is nearer to the cells than the start, else ``+inf`` (it may leave); so does a
+    centre inside an occupied cell (``+inf``: it may move as it likes, as ever).
 
     :param grid: the grid.
     :param start: ``(R, 2)`` start centres in ``map`` (m).
     :param end: ``(R, 2)`` proposed end centres (m).
     :param radius: ``(R,)`` disc radii (m).
+    :param edges: :func:`edge_mask` of ``grid.occupied``, to test the boundary cells only
+        (the same contacts, far fewer cells); ``None``: every occupied cell.
     :returns: ``(R,)`` the first contact ``s`` in ``[0, 1]``, or ``+inf`` for a free chord.
     """
     a = grid.to_cells(start)
@@ -137,7 +168,7 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     span = np.arange(k)
     ii = lo[:, 0, None, None] + span[None, None, :]
     jj = lo[:, 1, None, None] + span[None, :, None]
-    occ = grid.occupied_at_cells(ii, jj)
+    occ = grid.occupied_at_cells(ii, jj) if edges is None else _cells(edges, ii, jj)
     m, wj, wi = np.nonzero(occ)
     if m.size == 0:
         return out
@@ -159,9 +190,17 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     near0 = np.full(moving.size, np.inf)
     np.minimum.at(near0, m, square_distance(ax, ay, i, j))
     deep = near0 < r - eps
+    if edges is not None:  # a centre in an occupied cell is 0 from it, whatever the edges say
+        own = grid.occupied_at_cells(np.floor(a[:, 0]), np.floor(a[:, 1]))
+        near0 = np.where(own, 0.0, near0)
+        deep |= own
     if deep.any():
         near1 = np.full(moving.size, np.inf)
         np.minimum.at(near1, m, square_distance(ax + dx, ay + dy, i, j))
+        if edges is not None:  # an end inside an occupied cell is 0 from the cells
+            b = a + d
+            near1 = np.where(grid.occupied_at_cells(np.floor(b[:, 0]), np.floor(b[:, 1])),
+                             0.0, near1)
         best = np.where(deep, np.where(near1 < near0, 0.0, np.inf), best)
     out[moving] = best
     return out
@@ -200,7 +239,7 @@ def pair_entry(start: np.ndarray, end: np.ndarray,
 
 
 def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: ArrayLike, *,
-               each_other: bool = True) -> Motion:
+               each_other: bool = True, edges: Optional[np.ndarray] = None) -> Motion:
     """
     Move disc robots from ``start`` towards the proposed ``end``, stopping at contact.
 
@@ -209,6 +248,7 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     :param end: ``(R, 3)`` poses the integrator proposes.
     :param radius: disc radii (m), one or ``(R,)`` (``footprint_radius``).
     :param each_other: whether the robots collide with one another.
+    :param edges: :func:`edge_mask` of the grid, built once per map (faster, same motion).
     :returns: the :class:`Motion` taken.
     """
     p0 = np.atleast_2d(np.asarray(start, dtype=float))
@@ -219,7 +259,7 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     length = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
     s = np.ones(n)
     if grid is not None:
-        s = np.minimum(s, map_entry(grid, a, b, r))
+        s = np.minimum(s, map_entry(grid, a, b, r, edges))
     pairs = None
     if each_other and n > 1:
         pairs = pair_entry(a, b, r)

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import raycast
-from .contact import Motion, move_discs
+from .contact import edge_mask, Motion, move_discs
 from .geometry import wrap_angle
 from .grid import clearance, Grid
 from .noise import noise_keys, normal_pairs
@@ -208,6 +208,7 @@ class World:
         """
         self.grid = grid
         self._table = raycast.step_table(grid) if grid is not None else None
+        self._edges = edge_mask(grid.occupied) if grid is not None else None
 
     @property
     def beam_angles(self) -> np.ndarray:
@@ -225,7 +226,7 @@ class World:
         :param end: ``(N, 3)`` proposed true poses.
         :returns: the :class:`.contact.Motion` taken (poses, fraction ``s`` and contact mask).
         """
-        motion = move_discs(self.grid, start, end, self.radius)
+        motion = move_discs(self.grid, start, end, self.radius, edges=self._edges)
         hit = motion.contact
         self.contacts += hit & ~self.touching
         self.contact_ticks += hit

@@ -184,3 +184,27 @@ def test_fifty_robots_for_ten_minutes_in_the_warehouse() -> None:
         np.fill_diagonal(d, np.inf)
         assert d.min() >= 2 * R - 1e-9
     assert contacts > 0
+
+
+def test_testing_the_boundary_cells_only_gives_the_same_motion() -> None:
+    """edges=edge_mask(...): thick obstacles lose their inner cells, the motion stays (1e-12)."""
+    from diffdrive_ros.core.contact import edge_mask
+
+    rng = np.random.default_rng(5)
+    values = np.zeros((120, 160), dtype=np.int8)
+    values[20:60, 30:90] = 100  # a thick block, and a few scattered cells
+    values[rng.integers(0, 120, 200), rng.integers(0, 160, 200)] = 100
+    g = Grid(values, RES, (0.0, 0.0, 0.3))
+    edges = edge_mask(g.occupied)
+    assert edges.sum() < 0.5 * g.occupied.sum()
+    assert not edges[30:50, 40:80].any() and edges[20, 30:90].all()
+    start = np.column_stack([rng.uniform(-1, 8, 400), rng.uniform(-1, 7, 400),
+                             rng.uniform(-3, 3, 400)])
+    end = start + np.column_stack([rng.uniform(-0.6, 0.6, (400, 2)), rng.uniform(-1, 1, 400)])
+    plain = move_discs(g, start, end, R, each_other=False)
+    fast = move_discs(g, start, end, R, each_other=False, edges=edges)
+    np.testing.assert_allclose(fast.fraction, plain.fraction, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.poses, plain.poses, rtol=0, atol=1e-12)
+    assert 50 < int((plain.fraction < 1).sum())
+    overlapping = clearance(g, start[:, :2], R) < 0  # placed in or at the cells: leave only
+    assert overlapping.sum() > 20 and not np.all(plain.fraction[overlapping] == 0)
