@@ -169,13 +169,13 @@ class NodeWorld:
         self._logger = node.get_logger()
         owner = io if io is not None else node
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self._map_pub = node.create_publisher(OccupancyGrid, 'map', MAP_QOS,
-                                              event_callbacks=quiet)
         self._map_source = params['map'] or params['map_topic']
         self._unknown_occupied = params['unknown_occupied']
-        if params['map_topic']:
+        if params['map_topic']:  # a map_server publishes it: no map of our own
             node.create_subscription(OccupancyGrid, params['map_topic'], self._on_map, MAP_QOS)
-        elif world.grid is not None:
+        else:
+            self._map_pub = node.create_publisher(OccupancyGrid, 'map', MAP_QOS,
+                                                  event_callbacks=quiet)
             self._map_pub.publish(occupancy_message(world.grid, self._clock.now().nanoseconds))
         #: The ``initialpose`` requests not yet applied: (robot, pose, frame).
         self._requests: List[tuple] = []
