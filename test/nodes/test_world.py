@@ -141,26 +141,28 @@ def test_base_node_under_a_namespace_publishes_map_scan_tf_and_takes_initialpose
 
 def test_fleet_robots_see_each_other_share_one_map_and_take_their_own_initialpose(
         context: Any, executor: Any, tf2_msgs: Any) -> None:
-    """Robot a sees b as a disc, b sees a; one /map; b/initialpose moves b only."""
-    fleet = FleetNode(context=context, parameter_overrides=[
+    """Under /site: a sees b as a disc, b sees a; one map; b/initialpose moves b only."""
+    fleet = FleetNode(context=context, namespace='/site', parameter_overrides=[
         Parameter('map', value=ROOM), Parameter('robots', value=['a', 'b']),
         Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]),
         Parameter('footprint_radius', value=0.25), Parameter('scan.noise_stddev', value=0.0)])
     probe = rclpy.create_node('world_probe', context=context)
     got: Dict[str, List[Any]] = {k: [] for k in ('map', 'a', 'b', 'tf', 'b_truth', 'a_truth')}
-    probe.create_subscription(OccupancyGrid, '/map', got['map'].append, LATCHED)
+    probe.create_subscription(OccupancyGrid, '/site/map', got['map'].append, LATCHED)
     for r in ('a', 'b'):
-        probe.create_subscription(LaserScan, f'/{r}/scan', got[r].append, 10)
-        probe.create_subscription(Odometry, f'/{r}/ground_truth', got[f'{r}_truth'].append, 10)
+        probe.create_subscription(LaserScan, f'/site/{r}/scan', got[r].append, 10)
+        probe.create_subscription(Odometry, f'/site/{r}/ground_truth', got[f'{r}_truth'].append,
+                                  10)
     probe.create_subscription(tf2_msgs.TFMessage, '/tf', got['tf'].append, QoSProfile(depth=100))
-    pose_pub = probe.create_publisher(PoseWithCovarianceStamped, '/b/initialpose', 10)
+    pose_pub = probe.create_publisher(PoseWithCovarianceStamped, '/site/b/initialpose', 10)
     executor.add_node(fleet)
     executor.add_node(probe)
     try:
         assert spin_until(executor, lambda: all(got.values()), timeout=30)
         assert len(got['map']) == 1
         a_scan, b_scan = got['a'][-1], got['b'][-1]
-        assert (a_scan.header.frame_id, b_scan.header.frame_id) == ('a/base_scan', 'b/base_scan')
+        assert (a_scan.header.frame_id, b_scan.header.frame_id) == ('site/a/base_scan',
+                                                                    'site/b/base_scan')
         ang = a_scan.angle_min + a_scan.angle_increment * np.arange(len(a_scan.ranges))
         ahead = int(np.argmin(np.abs(ang)))
         behind = int(np.argmin(np.abs(np.abs(ang) - math.pi)))
@@ -168,8 +170,8 @@ def test_fleet_robots_see_each_other_share_one_map_and_take_their_own_initialpos
         assert b_scan.ranges[behind] == pytest.approx(0.75, abs=1e-6)  # a's disc
         assert a_scan.ranges[behind] == pytest.approx(2.45, abs=1e-6)  # the wall
         frames = [(t.header.frame_id, t.child_frame_id) for t in got['tf'][-1].transforms]
-        assert frames == [('a/odom', 'a/base_link'), ('map', 'a/odom'),
-                          ('b/odom', 'b/base_link'), ('map', 'b/odom')]
+        assert frames == [('site/a/odom', 'site/a/base_link'), ('map', 'site/a/odom'),
+                          ('site/b/odom', 'site/b/base_link'), ('map', 'site/b/odom')]
         pose_pub.publish(_initialpose(-1.0, 1.0, 0.0))
         assert spin_until(executor, lambda: abs(_pose(got['b_truth'][-1])[0] + 1.0) < 1e-9,
                           timeout=30)
