@@ -170,6 +170,9 @@ class NodeWorld:
         owner = io if io is not None else node
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self._map_source = params['map'] or params['map_topic']
+        #: Maps taken from ``map_topic``, and refused (malformed), so far.
+        self.maps_taken = 0
+        self.maps_refused = 0
         self._unknown_occupied = params['unknown_occupied']
         if params['map_topic']:  # a map_server publishes it: no map of our own
             node.create_subscription(OccupancyGrid, params['map_topic'], self._on_map, MAP_QOS)
@@ -240,11 +243,13 @@ class NodeWorld:
                                        msg.info.resolution, (o.position.x, o.position.y, yaw),
                                        unknown_occupied=self._unknown_occupied)
         except OccupancyError as err:
+            self.maps_refused += 1
             self._logger.warning(f'map from {self._map_source} refused: {err}; keeping the '
                                  + ('last good map' if self.world.grid is not None
                                     else 'empty plane until a good one arrives'))
             return
         self.world.set_grid(grid)
+        self.maps_taken += 1
         self._logger.info(f'map from {self._map_source}: {grid.width} x {grid.height} cells '
                           f'at {grid.resolution:g} m')
         if self._true_poses is not None:

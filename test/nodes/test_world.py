@@ -213,18 +213,15 @@ def test_a_map_topic_is_taken_a_malformed_one_refused_the_last_good_kept(
     try:
         assert base.world is not None and base.world.world.grid is None
         pub.publish(_occupancy(4, 2, [0] * 7))
-        assert spin_until(executor, lambda: pub.get_subscription_count() == 1)
-        count = base.simulator.step(0.0, 0.0)  # no-op: the clock of the test
-        del count
-        spin_until(executor, lambda: False, timeout=0.5)
+        assert spin_until(executor, lambda: base.world.maps_refused == 1)
         assert base.world.world.grid is None
         pub.publish(_occupancy(4, 2, [0, 0, 0, 100, 0, 0, 0, 0]))
-        assert spin_until(executor, lambda: base.world.world.grid is not None)
+        assert spin_until(executor, lambda: base.world.maps_taken == 1)
         good = base.world.world.grid
         assert good.width == 4 and good.occupied[0, 3]
         pub.publish(_occupancy(4, 2, [0] * 9))
-        spin_until(executor, lambda: False, timeout=0.5)
-        assert base.world.world.grid is good
+        assert spin_until(executor, lambda: base.world.maps_refused == 2)
+        assert base.world.world.grid is good and base.world.maps_taken == 1
     finally:
         executor.remove_node(probe)
         executor.remove_node(base)
@@ -323,10 +320,13 @@ def test_fleet_robots_driving_at_each_other_stop_at_contact_and_it_is_logged(
         return gap < 0.5 + 1e-3 and fleet.world.world.contacts.sum() >= 2
     try:
         assert spin_until(executor, stopped, timeout=60)
-        for _ in range(20):  # they keep pushing: nothing moves, nothing overlaps
-            spin_until(executor, lambda: False, timeout=0.02)
+        count = len(truth['a'])
+
+        def pushed_on() -> bool:  # they keep pushing: nothing moves, nothing overlaps
             for pub in pubs.values():
                 pub.publish(forward)
+            return len(truth['a']) > count + 20
+        assert spin_until(executor, pushed_on)
         a, b = _pose(truth['a'][-1]), _pose(truth['b'][-1])
         assert 0.5 - 1e-9 <= b[0] - a[0] <= 0.5 + 1e-3
         assert a[0] == pytest.approx(-0.25, abs=1e-3) and b[0] == pytest.approx(0.25, abs=1e-3)
