@@ -267,3 +267,19 @@ def test_scans_are_due_at_the_rate_on_the_tick_clock() -> None:
     assert world.scan_due(10 * 1_000_000_000)  # long after: one scan, the schedule restarts
     assert not world.scan_due(10 * 1_000_000_000 + 20_000_000)
     assert not World(ROOM, R).scan_due(0)  # no scan configured
+
+
+def test_unknown_cells_are_free_unless_unknown_occupied() -> None:
+    """A band of -1 cells: beams and bodies pass by default; with unknown_occupied they stop."""
+    from diffdrive_ros.core.grid import Grid
+
+    values = np.zeros((40, 80), dtype=np.int8)
+    values[:, 50:60] = -1  # x in [2.5, 3.0) m
+    scan = ScanConfig(angle_min=0.0, angle_max=0.0, range_max=3.9, range_min=0.0)
+    for occupied, hit in ((False, math.inf), (True, 1.5)):
+        grid = Grid(values, 0.05, (0.0, 0.0, 0.0), unknown_occupied=occupied)
+        world = World(grid, R, 1, scan)
+        assert world.scan([[1.0, 1.0, 0.0]])[0, 0] == pytest.approx(hit, abs=1e-9)
+        sim = BaseSimulator(replace(CONFIG, initial_pose=(1.0, 1.0, 0.0)), world)
+        _, out = _drive(sim, 1.0, 0.0, 150)
+        assert (out.true_pose[0] < 2.5 - R + 1e-9) == occupied
