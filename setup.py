@@ -29,6 +29,7 @@ setup(
         'console_scripts': [
             'base_node = diffdrive_ros.nodes.base_node:main',
             'fleet_node = diffdrive_ros.nodes.fleet_node:main',
+            'wander_node = diffdrive_ros.nodes.wander_node:main',
             'trajectory_node = diffdrive_ros.nodes.trajectory_node:main',
             'replay = diffdrive_ros.tools.replay:main',
             'play = diffdrive_ros.tools.play:main',

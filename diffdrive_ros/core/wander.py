@@ -30,9 +30,14 @@ The command, per robot:
   it in different directions.
 
 A return dead ahead (``p_y = 0``) has no side: each robot then takes its own preferred side,
-``sign`` of its first random draw. The draws are counter-based (:mod:`.noise`, SplitMix64):
-the k-th block of robot ``i`` draws ``normal_pair(noise_key(seed_i), k)``, so a robot seeded
-alike turns alike whether it is driven alone or in a fleet, in any process.
+``sign`` of the second normal of its draw 0. The draws are counter-based (:mod:`.noise`,
+SplitMix64): the k-th block (k = 1, 2...) of robot ``i`` draws
+``normal_pair(noise_key(seed_i), k)``, so a robot seeded alike turns alike whether it is driven
+alone or in a fleet, in any process.
+
+A node's tick is :meth:`Wanderer.command`: the latest scan of each robot
+(:class:`LatestScans`, NaN-padded to one array), a robot whose scan is older than a timeout
+stopped, and the commands to send.
 """
 
 from dataclasses import dataclass
@@ -120,6 +125,9 @@ def surroundings(config: WanderConfig, ranges: ArrayLike, angles: ArrayLike,
     :returns: the surroundings of each robot.
     """
     r = np.atleast_2d(np.asarray(ranges, dtype=float))
+    if r.shape[1] == 0:
+        none = np.full(r.shape[0], np.inf)
+        return Surroundings(none, none.copy(), np.zeros(r.shape[0]))
     a = np.broadcast_to(np.asarray(angles, dtype=float), r.shape)
     top = np.asarray(range_max, dtype=float).reshape(-1, 1)
     r = np.where(r == -np.inf, 0.0, r)
@@ -137,6 +145,74 @@ def surroundings(config: WanderConfig, ranges: ArrayLike, angles: ArrayLike,
     nearest = dist[rows, k]
     side = np.where(np.isfinite(nearest), np.sign(py[rows, k]), 0.0)
     return Surroundings(front, nearest, side)
+
+
+class LatestScans:
+    """
+    The latest scan of each of N robots and when it came: what :meth:`Wanderer.command` reads.
+
+    Scans of different lengths are padded with NaN (no return) into one ``(N, B)`` array.
+
+    :param count: the number of robots.
+    """
+
+    def __init__(self, count: int) -> None:
+        """Start with no scan for any robot."""
+        self.count = count
+        self.times = np.full(count, -np.inf)
+        self.range_max = np.full(count, np.inf)
+        self._ranges = [np.zeros(0)] * count
+        self._angles = [np.zeros(0)] * count
+
+    def put(self, robot: int, ranges: ArrayLike, angles: ArrayLike, range_max: float,
+            time: float) -> None:
+        """
+        Keep a robot's newest scan.
+
+        :param robot: the robot's index.
+        :param ranges: ``(B,)`` ranges, m.
+        :param angles: ``(B,)`` beam angles on the scan frame, rad.
+        :param range_max: the scan's ``range_max``, m.
+        :param time: when it was received, s (the node clock).
+        """
+        self._ranges[robot] = np.asarray(ranges, dtype=float)
+        self._angles[robot] = np.asarray(angles, dtype=float)
+        self.range_max[robot] = range_max
+        self.times[robot] = time
+
+    def fresh(self, now: float, timeout: float) -> np.ndarray:
+        """
+        Return which robots have a scan no older than ``timeout`` at ``now``.
+
+        :param now: the time, s.
+        :param timeout: the longest age of a usable scan, s.
+        """
+        return (now - self.times) <= timeout
+
+    def arrays(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Return ``(ranges, angles)``, both ``(N, B)``, NaN-padded to the longest scan."""
+        width = max((r.size for r in self._ranges), default=0)
+        ranges = np.full((self.count, width), np.nan)
+        angles = np.full((self.count, width), np.nan)
+        for i, (r, a) in enumerate(zip(self._ranges, self._angles)):
+            ranges[i, :r.size] = r
+            angles[i, :a.size] = a
+        return ranges, angles
+
+
+class Command(NamedTuple):
+    """
+    One tick's commands for N robots.
+
+    :param v: ``(N,)`` forward speeds, m/s.
+    :param omega: ``(N,)`` turn rates, rad/s.
+    :param send: ``(N,)`` which robots get a command this tick: those with a fresh scan, and
+        once, with ``(0, 0)``, a robot whose scans stopped.
+    """
+
+    v: np.ndarray
+    omega: np.ndarray
+    send: np.ndarray
 
 
 class Wanderer:
@@ -163,6 +239,8 @@ class Wanderer:
         self._turned = np.zeros(n)  # time spent turning in this block, s
         self._extra = np.zeros(n)  # the extra time of this block, s
         self._released = np.zeros(n, dtype=bool)  # the corridor cleared; extra time running
+        self._last: Optional[float] = None  # the previous command()'s time, s
+        self._fresh = np.zeros(n, dtype=bool)  # who had a fresh scan then
 
     @property
     def size(self) -> int:
@@ -179,6 +257,26 @@ class Wanderer:
         pairs = normal_pairs(self._keys[robots], self._draws[robots])
         self._draws[robots] += np.uint64(1)
         return pairs
+
+    def command(self, scans: LatestScans, now: float, timeout: float) -> Command:
+        """
+        Return every robot's command from its latest scan: the tick of a wander node.
+
+        Each step holds for the time since the previous tick (0 at the first, and after the
+        clock went back).
+
+        :param scans: the robots' latest scans.
+        :param now: the tick's time, s.
+        :param timeout: a scan older than this stops its robot, s.
+        :returns: the commands, and which robots to send them to.
+        """
+        fresh = scans.fresh(now, timeout)
+        ranges, angles = scans.arrays()
+        dt = 0.0 if self._last is None else max(now - self._last, 0.0)
+        v, omega = self.step(ranges, angles, dt, scans.range_max, fresh)
+        send = fresh | self._fresh
+        self._last, self._fresh = now, fresh
+        return Command(v, omega, send)
 
     def step(self, ranges: ArrayLike, angles: ArrayLike, dt: ArrayLike,
              range_max: ArrayLike = math.inf, active: Optional[ArrayLike] = None

@@ -3,7 +3,7 @@
 import math
 
 from diffdrive_ros.core.noise import noise_key, normal_pair
-from diffdrive_ros.core.wander import surroundings, WanderConfig, Wanderer
+from diffdrive_ros.core.wander import LatestScans, surroundings, WanderConfig, Wanderer
 import numpy as np
 import pytest
 
@@ -52,7 +52,7 @@ def test_far_wall_goes_straight() -> None:
 
 @pytest.mark.parametrize('d', [0.6, 0.85, 0.99])
 def test_wall_ahead_slows_linearly_and_steers_to_the_preferred_side(d: float) -> None:
-    """front = d: v = speed (d - stop) / (slow - stop); dead ahead, the robot's own side."""
+    """A front at d: v = speed (d - stop) / (slow - stop); dead ahead, the robot's own side."""
     w = Wanderer(CONFIG, [7])
     v, omega = w.step(_wall(d), ANGLES, 0.1)
     assert v[0] == pytest.approx(0.4 * (d - 0.5) / 0.7, abs=1e-12)
@@ -129,7 +129,7 @@ def test_minus_inf_is_a_return_at_the_sensor_and_blocks() -> None:
 
 
 def test_nan_and_ranges_at_range_max_are_no_return() -> None:
-    """NaN (padding, a bad beam) and ranges >= range_max (use_inf: false) are ignored."""
+    """Ranges NaN (padding, a bad beam) and >= range_max (use_inf: false) are ignored."""
     r = np.full((1, ANGLES.size), 12.0)
     r[0, ::7] = np.nan
     v, omega = Wanderer(CONFIG, [1]).step(r, ANGLES, 0.1, range_max=12.0)
@@ -200,3 +200,33 @@ def test_bad_config_is_refused(kwargs: dict, words: str) -> None:
     """Each bad value is refused with its name."""
     with pytest.raises(ValueError, match=words):
         WanderConfig(**kwargs)
+
+
+def test_command_stops_a_robot_whose_scans_stopped_once() -> None:
+    """A stale scan: one (0, 0), then nothing; a robot never scanned gets nothing."""
+    w = Wanderer(CONFIG, [1, 2, 3])
+    scans = LatestScans(3)
+    scans.put(0, _clear()[0], ANGLES, math.inf, 10.0)
+    scans.put(1, _clear()[0][:100], ANGLES[:100], math.inf, 10.0)  # a shorter scan
+    first = w.command(scans, 10.1, 0.5)
+    assert first.send.tolist() == [True, True, False]
+    assert first.v.tolist() == [0.4, 0.4, 0.0]
+    scans.put(0, _clear()[0], ANGLES, math.inf, 10.5)
+    second = w.command(scans, 10.7, 0.5)  # robot 1's scan is 0.7 s old
+    assert second.send.tolist() == [True, True, False]
+    assert second.v.tolist() == [0.4, 0.0, 0.0] and second.omega.tolist() == [0.0, 0.0, 0.0]
+    third = w.command(scans, 10.8, 0.5)
+    assert third.send.tolist() == [True, False, False]
+
+
+def test_latest_scans_pad_with_nan() -> None:
+    """Scans of different lengths stack into one array, NaN beyond each one's beams."""
+    scans = LatestScans(2)
+    scans.put(1, [1.0, 2.0], [0.0, 0.1], 5.0, 1.0)
+    ranges, angles = scans.arrays()
+    assert ranges.shape == (2, 2) and np.isnan(ranges[0]).all()
+    assert ranges[1].tolist() == [1.0, 2.0] and angles[1].tolist() == [0.0, 0.1]
+    assert scans.range_max.tolist() == [math.inf, 5.0]
+    assert LatestScans(2).arrays()[0].shape == (2, 0)
+    v, omega = Wanderer(CONFIG, [1, 2]).step(*LatestScans(2).arrays(), 0.1)
+    assert v.tolist() == [0.4, 0.4]
