@@ -15,6 +15,10 @@ FLEET_PARAMS`) the robots are those of the ``robots`` list, each at its pose of
 :func:`diffdrive_ros.params.fleet.fleet_layout`. With ``base_node`` parameters every robot
 starts at ``initial_pose``.
 
+With a map (``grid``, what ``replay --map`` reads) the robots drive in the world a node with that
+``map`` builds (:mod:`.world`): collisions inside the step, a ``scan`` per robot, map -> odom on
+``/tf``, and the contact count in the result.
+
 Everything is computed with numpy over the whole bag: the command records are decoded straight
 out of the chunks, the outputs encoded into fixed-layout records. Two runs give byte-identical
 message data.
@@ -29,13 +33,17 @@ import warnings
 from diffdrive_ros.bag.reader import BagReader, BagWarning
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.fleet import robot_seed
+from diffdrive_ros.core.grid import Grid
 from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.core.world import World
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.fleet import base_values, fleet_layout
 from diffdrive_ros.params.spec import resolve
+from diffdrive_ros.params.world import WORLD_PARAMS
 from diffdrive_ros.replay.commands import (find_command_topic, is_glob, match_topics,
                                            namespace_of, Notes, read_commands, ReplayError)
 from diffdrive_ros.replay.timeline import MAX_TICKS, realism_on, Robot, simulate_robots
+from diffdrive_ros.replay.world import cast_scans, make_world
 from diffdrive_ros.replay.write import check_output, Progress, write_outputs
 import numpy as np
 
@@ -59,6 +67,8 @@ class ReplayResult:
     lost_messages: int = 0
     written: Dict[str, int] = field(default_factory=dict)
     warnings: List[str] = field(default_factory=list)
+    #: Contacts with the map (with ``grid``; None without a map).
+    contacts: Optional[int] = None
 
     @property
     def duration(self) -> float:
@@ -76,6 +86,8 @@ class ReplayResult:
             'wrote ' + ', '.join(f'{t} ({n})' for t, n in self.written.items())
             + f' to {self.output}',
         ]
+        if self.contacts is not None:
+            lines.append(f'contacts: {self.contacts}')
         if self.lost_messages:
             lines.append(f'{self.lost_messages} input messages lost to damage')
         return '\n'.join(lines)
@@ -94,6 +106,8 @@ class FleetReplayResult:
     lost_messages: int = 0
     written: Dict[str, int] = field(default_factory=dict)
     warnings: List[str] = field(default_factory=list)
+    #: Contacts per robot, in ``robots`` order (with ``grid``; None without a map).
+    contacts: Optional[List[int]] = None
 
     def summary(self) -> str:
         """Return the lines printed after a fleet replay."""
@@ -102,6 +116,10 @@ class FleetReplayResult:
         lines = [f'replayed {self.commands} commands of {len(self.robots)} robots '
                  f'({", ".join(self.robots)}) over {span:.3f} s ({self.ticks} ticks)',
                  f'wrote {total} messages on {len(self.written)} topics to {self.output}']
+        if self.contacts is not None:
+            lines.append(f'contacts: {sum(self.contacts)} ('
+                         + ', '.join(f'{r} {c}' for r, c in zip(self.robots, self.contacts))
+                         + ')')
         if self.lost_messages:
             lines.append(f'{self.lost_messages} input messages lost to damage')
         return '\n'.join(lines)
@@ -114,15 +132,20 @@ class _Run:
     written: Dict[str, int]
     lost: int
     notes: List[str]
+    contacts: Optional[List[int]] = None
 
 
 def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], List[Robot]],
                    values: Mapping[str, Any], *, strict: bool, overwrite: bool,
                    compression: str, chunk_crc: bool, ground_truth: Optional[bool],
                    progress: Optional[bool], warn: Optional[Callable[[str], None]],
-                   max_ticks: int) -> _Run:
+                   max_ticks: int, grid: Optional[Grid] = None, map_source: str = '') -> _Run:
     """Read the robots ``select`` picks, simulate them on one timeline, write the output."""
     config = base_config(values)
+    if grid is not None:  # the world's parameters: the node's, or their defaults
+        names = {spec.name for spec in WORLD_PARAMS}
+        values = {**values, **resolve(WORLD_PARAMS, {k: v for k, v in values.items()
+                                                     if k in names})}
     out_path, in_path = check_output(bag_path, output, overwrite, compression)
     notes = Notes(warn)
     with warnings.catch_warnings(record=True) as caught:
@@ -142,15 +165,29 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
     for robot in robots:
         for text in robot.cmds.notes:
             notes.add(text)
-    ticks = simulate_robots(config, robots, bag_end, values['publish_rate'], int(max_ticks))
+    def new_world() -> World:
+        return make_world(values, grid, [r.name for r in robots], [int(r.seed) for r in robots],
+                          [r.pose for r in robots], map_source or 'the map')
+    if grid is not None:
+        new_world()  # the start poses, checked before the simulation
+    ticks, world = simulate_robots(config, robots, bag_end, values['publish_rate'],
+                                   int(max_ticks), None if grid is None else new_world)
+    contacts = None
+    if world is not None:
+        contacts = world.contacts.tolist()
+        if world.scan_config is not None:
+            index, ranges = cast_scans(world, [r.out['true_pose'] for r in robots], ticks)
+            for robot, scans in zip(robots, ranges):
+                robot.out['scan_index'] = index
+                robot.out['scans'] = scans
     truth = realism_on(config) if ground_truth is None else bool(ground_truth)
     show = (sys.stderr.isatty() and len(ticks) >= PROGRESS_TICKS) if progress is None \
         else progress
     with BagWriter(out_path, compression=compression, overwrite=overwrite,
                    chunk_crc=chunk_crc, io_thread=True) as writer:
         written = write_outputs(writer, values, robots, ticks, bool(values['enable_odom_tf']),
-                                truth, Progress(PROG, len(ticks), show))
-    return _Run(robots, ticks, written, lost, notes.lines)
+                                truth, Progress(PROG, len(ticks), show), world=world)
+    return _Run(robots, ticks, written, lost, notes.lines, contacts)
 
 
 def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
@@ -158,7 +195,8 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
            overwrite: bool = False, compression: str = 'none', chunk_crc: bool = True,
            ground_truth: Optional[bool] = None, progress: Optional[bool] = None,
            warn: Optional[Callable[[str], None]] = None,
-           max_ticks: int = MAX_TICKS) -> ReplayResult:
+           max_ticks: int = MAX_TICKS, grid: Optional[Grid] = None,
+           map_source: str = '') -> ReplayResult:
     """
     Replay a bag's commands through the base and write the resulting bag.
 
@@ -178,6 +216,9 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
     :param warn: called with each warning line (they are also in the result).
     :param max_ticks: refuse a bag needing more ticks than this (0: no bound); see
         :data:`.timeline.MAX_TICKS`.
+    :param grid: a map to drive in (collisions, ``scan``; the world's parameters from
+        ``params``, or their defaults); None: the empty plane.
+    :param map_source: the map's file, for errors.
     :returns: what was done.
     :raises BagError: on bad input (missing file, not MCAP, damage in strict mode, no command
         topic, unknown type, existing output).
@@ -192,7 +233,7 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
     run = _replay_robots(bag_path, output, select, values, strict=strict, overwrite=overwrite,
                          compression=compression, chunk_crc=chunk_crc,
                          ground_truth=ground_truth, progress=progress, warn=warn,
-                         max_ticks=max_ticks)
+                         max_ticks=max_ticks, grid=grid, map_source=map_source)
     robot, ticks = run.robots[0], run.ticks
     pose = robot.out['pose']
     steps = np.diff(pose[:, :2], axis=0)
@@ -200,7 +241,7 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
     final = tuple(float(x) for x in pose[-1]) if len(pose) else tuple(values['initial_pose'])
     return ReplayResult(Path(output), robot.info.name, len(robot.cmds.time_ns), len(ticks),
                         int(ticks[0]), int(ticks[-1]), distance, final, run.lost, run.written,
-                        run.notes)
+                        run.notes, None if run.contacts is None else run.contacts[0])
 
 
 def _join(namespace: str, name: str) -> str:
@@ -225,7 +266,8 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
                  strict: bool = False, overwrite: bool = False, compression: str = 'none',
                  chunk_crc: bool = True, ground_truth: Optional[bool] = None,
                  progress: Optional[bool] = None, max_ticks: int = MAX_TICKS,
-                 warn: Optional[Callable[[str], None]] = None) -> FleetReplayResult:
+                 warn: Optional[Callable[[str], None]] = None, grid: Optional[Grid] = None,
+                 map_source: str = '') -> FleetReplayResult:
     """
     Replay the command topics of several robots of one bag on one timeline.
 
@@ -248,6 +290,9 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
     :param progress: show a progress bar (None: on a terminal, for long bags).
     :param max_ticks: refuse a bag needing more ticks than this (0: no bound).
     :param warn: called with each warning line (they are also in the result).
+    :param grid: a map the fleet drives in (collisions with it and each other, ``scan``);
+        None: the empty plane.
+    :param map_source: the map's file, for errors.
     :returns: what was done.
     :raises BagError: on bad input (as :func:`replay`, and topics that match nothing, share a
         namespace or lie outside ``namespace``).
@@ -277,11 +322,12 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
     run = _replay_robots(bag_path, output, select, base, strict=strict, overwrite=overwrite,
                          compression=compression, chunk_crc=chunk_crc,
                          ground_truth=ground_truth, progress=progress, warn=warn,
-                         max_ticks=max_ticks)
+                         max_ticks=max_ticks, grid=grid, map_source=map_source)
     robots, ticks = run.robots, run.ticks
     return FleetReplayResult(Path(output), [r.name for r in robots],
                              sum(len(r.cmds.time_ns) for r in robots), len(ticks),
-                             int(ticks[0]), int(ticks[-1]), run.lost, run.written, run.notes)
+                             int(ticks[0]), int(ticks[-1]), run.lost, run.written, run.notes,
+                             run.contacts)
 
 
 def replay_item(item: Tuple[str, str], **options: Any) -> ReplayResult:

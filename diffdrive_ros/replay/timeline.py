@@ -16,16 +16,22 @@ simulation is :func:`diffdrive_ros.core.base.simulate` (what ``base_node`` steps
 kinematic model vectorised over the ticks); N robots run
 :func:`diffdrive_ros.core.fleet.simulate_fleet` (what ``fleet_node`` steps, vectorised over the
 robots), which equals :func:`simulate` per robot to rounding (the fleet replay tests hold it).
+
+With a map (``replay --map``) both get a :class:`diffdrive_ros.core.world.World` of the robots
+(:mod:`.world`), built afresh for each run of the tail loop, so the collisions and the contact
+counts are those of one run from the start; the single base then steps tick by tick, as the
+node does.
 """
 
 from dataclasses import dataclass, field, replace
 import math
-from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.bag.reader import TopicInfo
 from diffdrive_ros.core.base import BaseConfig, simulate
 from diffdrive_ros.core.fleet import simulate_fleet
 from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.core.world import World
 from diffdrive_ros.replay.commands import Commands, ReplayError
 import numpy as np
 
@@ -160,19 +166,23 @@ def at_rest(out: Mapping[str, np.ndarray]) -> bool:
 
 
 def _simulate(config: BaseConfig, robots: Sequence[Robot], t0: int,
-              ticks: np.ndarray) -> List[Dict[str, np.ndarray]]:
+              ticks: np.ndarray, world: Optional[World] = None) -> List[Dict[str, np.ndarray]]:
     rel = (ticks - t0) * 1e-9
     if len(robots) == 1:  # the fleet of one: the single base's core, vectorised over the ticks
         r = robots[0]
         mine = replace(config, seed=int(r.seed), initial_pose=tuple(r.pose))
-        return [simulate(mine, (r.cmds.time_ns - t0) * 1e-9, r.cmds.v, r.cmds.omega, rel)]
+        return [simulate(mine, (r.cmds.time_ns - t0) * 1e-9, r.cmds.v, r.cmds.omega, rel,
+                         world=world)]
     poses = np.array([r.pose for r in robots], dtype=float)
     commands = [((r.cmds.time_ns - t0) * 1e-9, r.cmds.v, r.cmds.omega) for r in robots]
-    return simulate_fleet(config, poses, [int(r.seed) for r in robots], commands, rel)
+    return simulate_fleet(config, poses, [int(r.seed) for r in robots], commands, rel,
+                          world=world)
 
 
 def simulate_robots(config: BaseConfig, robots: Sequence[Robot], bag_end_ns: int, rate: float,
-                    max_ticks: int = MAX_TICKS) -> np.ndarray:
+                    max_ticks: int = MAX_TICKS,
+                    make_world: Optional[Callable[[], World]] = None
+                    ) -> Tuple[np.ndarray, Optional[World]]:
     """
     Give every robot its results (:attr:`Robot.out`) on one shared timeline; return the ticks.
 
@@ -184,7 +194,9 @@ def simulate_robots(config: BaseConfig, robots: Sequence[Robot], bag_end_ns: int
     :param bag_end_ns: the bag's last receive time.
     :param rate: the tick rate, Hz.
     :param max_ticks: refuse more ticks than this (0: no bound).
-    :returns: the ticks, int64 ns.
+    :param make_world: builds the robots' world (a map: collisions), afresh for each run;
+        None: no world.
+    :returns: the ticks, int64 ns, and the world of the last run (None without one).
     :raises ReplayError: if the ticks would be more than ``max_ticks``.
     """
     spans = [command_span(config, r.cmds, bag_end_ns, rate) for r in robots]
@@ -193,11 +205,13 @@ def simulate_robots(config: BaseConfig, robots: Sequence[Robot], bag_end_ns: int
     end = max(s[1] for s in spans)
     tail = max(max(0, s[1] + s[2] - end) for s in spans)
     moving = any(s[3] is not None for s in spans)
+    world = None
     for _ in range(_MAX_TAIL_DOUBLINGS + 1):
         ticks = tick_times_ns(t0, end + tail, rate, max_ticks, times)
-        for robot, out in zip(robots, _simulate(config, robots, t0, ticks)):
+        world = None if make_world is None else make_world()
+        for robot, out in zip(robots, _simulate(config, robots, t0, ticks, world)):
             robot.out = out
         if not moving or config.model == 'kinematic' or all(at_rest(r.out) for r in robots):
             break
         tail = 2 * tail + int(NS_PER_S)
-    return ticks
+    return ticks, world

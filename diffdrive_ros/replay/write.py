@@ -16,7 +16,14 @@ topic                  type                       when
 the command topic      as recorded                the input commands, copied byte for byte
 ``/tf``                tf2_msgs/TFMessage         every tick, when ``enable_odom_tf``: one
                                                   message with every robot's transform
+``<ns>/scan``          sensor_msgs/LaserScan      with a map (``replay --map``), at the ticks
+                                                  the node scans at (:mod:`.world`)
 =====================  =========================  ==========================================
+
+With a map the outputs are labelled as a node with a world labels them: ``/tf`` carries each
+robot's map -> odom after its odom -> base (the identity: a bag's replay has no
+``initialpose``), ``ground_truth`` is in ``map``, and the scans are in each robot's
+``base_scan`` frame (:func:`diffdrive_ros.messages.frames.scan_frame`).
 
 Messages are stamped (header and ``log_time``) with the tick time in nanoseconds. The outputs
 are encoded into fixed-layout records (their strings never change) and written in bulk chunks,
@@ -34,8 +41,11 @@ from diffdrive_ros.bag import schema as schema_mod
 from diffdrive_ros.bag.errors import BagError
 from diffdrive_ros.bag.reader import RawBatch
 from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
-from diffdrive_ros.messages.outputs import EncodedRecords, MessageEncoder, tf_layout
-from diffdrive_ros.messages.outputs import transform_columns
+from diffdrive_ros.core.world import World
+from diffdrive_ros.messages.frames import MAP_FRAME, scan_frame
+from diffdrive_ros.messages.outputs import EncodedRecords, LASER_SCAN, laser_scan_layout
+from diffdrive_ros.messages.outputs import MessageEncoder, odometry_columns, odometry_layout
+from diffdrive_ros.messages.outputs import stamp_columns, tf_layout, transform_columns
 from diffdrive_ros.replay.commands import ReplayError
 from diffdrive_ros.replay.timeline import Robot
 import numpy as np
@@ -111,13 +121,15 @@ def _topic(robot: Robot, name: str) -> str:
 
 
 def add_topics(writer: BagWriter, robots: Sequence[Robot], tf: bool,
-               truth: bool) -> Dict[str, int]:
+               truth: bool, scans: bool = False) -> Dict[str, int]:
     """
     Add every output topic and every robot's command topic; return them with zero counts.
 
+    :param scans: add each robot's ``<ns>/scan`` (a map).
     :raises ReplayError: if a command topic is one of the outputs.
     """
-    outputs = {_topic(r, t) for r in robots for t in ('odom', 'joint_states', 'ground_truth')}
+    outputs = {_topic(r, t) for r in robots
+               for t in ('odom', 'joint_states', 'ground_truth', 'scan')}
     outputs.add('/tf')
     whose = 'base' if len(robots) == 1 else 'fleet'
     reliable = schema_mod.qos_profile()
@@ -134,6 +146,9 @@ def add_topics(writer: BagWriter, robots: Sequence[Robot], tf: bool,
             if name != 'ground_truth' or truth:
                 writer.add_topic(_topic(robot, name), msgtype, qos=[reliable])
                 counts[_topic(robot, name)] = 0
+        if scans:
+            writer.add_topic(_topic(robot, 'scan'), LASER_SCAN, qos=[reliable])
+            counts[_topic(robot, 'scan')] = 0
     if tf:
         writer.add_topic('/tf', 'tf2_msgs/msg/TFMessage', qos=[schema_mod.qos_profile(depth=100)])
         counts['/tf'] = 0
@@ -197,23 +212,32 @@ class _CommandCopy:
 def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence[Robot],
                   ticks: np.ndarray, tf: bool, truth: bool,
                   progress: Optional[Progress] = None,
-                  slab_ticks: Optional[int] = None) -> Dict[str, int]:
+                  slab_ticks: Optional[int] = None,
+                  world: Optional[World] = None) -> Dict[str, int]:
     """
     Add the topics and write every robot's outputs and commands, slab by slab.
 
     :param writer: the open output bag.
-    :param values: every base parameter (frames, covariances, joint names).
-    :param robots: the robots, simulated (:attr:`Robot.out` on ``ticks``).
+    :param values: every base parameter (frames, covariances, joint names), and with a
+        ``world`` its parameters (``scan.frame_id``).
+    :param robots: the robots, simulated (:attr:`Robot.out` on ``ticks``; with a world
+        also ``scan_index``, the scan ticks, and ``scans``, their ranges).
     :param ticks: the tick times, ns.
     :param tf: write ``/tf``.
     :param truth: write ``<ns>/ground_truth``.
     :param progress: the progress bar, if any.
     :param slab_ticks: ticks per slab (None: :data:`SLAB_TICKS`).
+    :param world: the robots' world (a map), or None.
     :returns: the messages written per topic.
     """
-    counts = add_topics(writer, robots, tf, truth)
+    scan = world.scan_config if world is not None else None
+    counts = add_topics(writer, robots, tf, truth, scan is not None)
     encoders = [MessageEncoder(values, r.namespace) for r in robots]
-    layout = tf_layout([e.frames for e in encoders]) if tf else None
+    map_frame = MAP_FRAME if world is not None else None
+    layout = tf_layout([e.frames for e in encoders], map_frame) if tf else None
+    truth_layouts = [odometry_layout(e.frames, True, map_frame) for e in encoders]
+    scan_layouts = [laser_scan_layout(scan_frame(values, r.namespace), scan) for r in robots] \
+        if scan is not None else []
     finite = [_finite(r.out, _KEYS) for r in robots]
     good_truth = [_finite(r.out, _TRUTH_KEYS) for r in robots] if truth else []
     every = np.logical_and.reduce(finite) if len(robots) > 1 else finite[0]
@@ -247,15 +271,30 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
                 lazy=True), stamps, None))
             if truth:
                 ok = good_truth[i][a:b]
-                items.append((_topic(robot, 'ground_truth'), enc.odometry(
-                    slab[ok], out['true_pose'][a:b][ok], out['true_v'][a:b][ok],
-                    out['true_omega'][a:b][ok], truth=True, lazy=True), slab[ok], None))
+                items.append((_topic(robot, 'ground_truth'), EncodedRecords(
+                    truth_layouts[i], int(ok.sum()), odometry_columns(
+                        slab[ok], out['true_pose'][a:b][ok], out['true_v'][a:b][ok],
+                        out['true_omega'][a:b][ok])), slab[ok], None))
+            if scan is not None:
+                index = out['scan_index']
+                rows_k = np.flatnonzero((index >= a) & (index < b))
+                if rows_k.size:
+                    stamp = ticks[index[rows_k]]
+                    columns = stamp_columns('header.', stamp)
+                    columns['ranges'] = out['scans'][rows_k]
+                    items.append((_topic(robot, 'scan'), EncodedRecords(
+                        scan_layouts[i], rows_k.size, columns), stamp, None))
         if layout is not None:
             ok = every[a:b]
-            columns: Dict[str, np.ndarray] = {}
+            columns = {}
+            parts = 1 if map_frame is None else 2
             for i, robot in enumerate(robots):
                 columns.update(transform_columns(slab[ok], robot.out['pose'][a:b][ok],
-                                                 f'transforms[{i}].'))
+                                                 f'transforms[{parts * i}].'))
+                if map_frame is not None:  # map -> odom, the identity (no initialpose)
+                    fixed = np.broadcast_to(world.map_to_odom[i], (int(ok.sum()), 3))
+                    columns.update(transform_columns(slab[ok], fixed,
+                                                     f'transforms[{parts * i + 1}].'))
             items.append(('/tf', EncodedRecords(layout, int(ok.sum()), columns), slab[ok],
                           None))
         # the writer's I/O thread checksums and writes the chunks while the next ones are

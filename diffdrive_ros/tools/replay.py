@@ -25,6 +25,13 @@ A bag whose commands would need more than ``--max-ticks`` ticks (default
 :data:`diffdrive_ros.replay.timeline.MAX_TICKS`, 2.3 days at 50 Hz) is refused with the span
 and the largest gap named.
 
+With a map (``--map FILE``, or a ``map`` in the parameters, as a node with that map was
+started) the robots drive in its world as the node's do: bodies of ``footprint_radius`` that
+stop at contact with the map and each other, a ``<ns>/scan`` per robot (the ``scan.*``
+parameters), map -> odom on ``/tf``; the summary gives the contact count
+(:mod:`diffdrive_ros.replay.world`). A map file that cannot be used, or a start pose inside an
+obstacle, exits 2 with one line.
+
 Equivalent on a ROS machine: ``ros2 bag play BAG --clock`` into ``base_node --ros-args -p
 use_sim_time:=true`` while ``ros2 bag record /odom /joint_states /tf /cmd_vel``, in real time.
 
@@ -41,15 +48,18 @@ import sys
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.bag.writer import COMPRESSIONS
+from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.files import (has_entry, load_parameters, load_params_file,
                                         parse_assignment)
 from diffdrive_ros.params.fleet import FLEET_OWN_PARAMS, FLEET_PARAMS
 from diffdrive_ros.params.spec import ParameterError
+from diffdrive_ros.params.world import WORLD_PARAMS
 from diffdrive_ros.replay.commands import is_glob
 from diffdrive_ros.replay.run import fleet_replay, PROG, PROGRESS_TICKS, replay, replay_item
 from diffdrive_ros.replay.timeline import MAX_TICKS
 from diffdrive_ros.tools import batch
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, run
+from diffdrive_ros.world.mapfile import load_map, MapError
 
 _FLEET_OWN = frozenset(spec.name for spec in FLEET_OWN_PARAMS)
 
@@ -77,6 +87,10 @@ def build_parser() -> ArgumentParser:
                         'initial_poses), which replays the fleet it describes')
     parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME:=VALUE',
                         help='override one parameter (repeatable)')
+    parser.add_argument('--map', metavar='FILE',
+                        help='map YAML (map_server format) to drive in: collisions, a scan per '
+                        'robot, map -> odom, as a node given this map (default: the map '
+                        'parameter, if any)')
     parser.add_argument('--namespace', default='/', metavar='NS',
                         help="the namespace fleet_node ran in (default /): a fleet's robots "
                         'are named, seeded and found relative to it')
@@ -135,10 +149,22 @@ def _main(argv: Optional[List[str]]) -> int:
         if fleet_params:
             values = load_parameters(args.params_file, args.param, node_name='fleet_node',
                                      specs=FLEET_PARAMS)
-        else:
-            values = load_parameters(args.params_file, args.param)
+        else:  # base_node's parameters: the base's and the world's
+            values = load_parameters(args.params_file, args.param,
+                                     specs=BASE_PARAMS + WORLD_PARAMS)
     except ParameterError as err:
         fail(PROG, str(err))
+    map_file = args.map or values['map'] or None
+    grid = None
+    if map_file is not None:
+        if values['map_topic'] and not args.map:
+            fail(PROG, f"map_topic {values['map_topic']}: replay reads no topic; give the map "
+                 'file with --map')
+        try:
+            grid = load_map(map_file, unknown_occupied=values['unknown_occupied'])
+        except MapError as err:
+            fail(PROG, str(err))
+    world = {'grid': grid, 'map_source': map_file or ''}
     topics = args.topic or ['cmd_vel']
     fleet = fleet_params or len(topics) > 1 or is_glob(topics[0])
     if not batch.single_bag(args.bags):
@@ -147,20 +173,20 @@ def _main(argv: Optional[List[str]]) -> int:
                     else f'--topic {" --topic ".join(topics)}')
             fail(PROG, f'{what}: a fleet replay takes one bag, got {len(args.bags)} inputs')
         args.topic = topics[0]
-        return _main_many(args, values)
+        return _main_many(args, values, world)
     try:
         if fleet:
             result = fleet_replay(args.bags[0], args.output, topics=topics, params=values,
                                   namespace=args.namespace, strict=args.strict,
                                   overwrite=args.overwrite, compression=args.compression,
                                   chunk_crc=args.chunk_crc, ground_truth=args.ground_truth,
-                                  progress=args.progress, max_ticks=args.max_ticks)
+                                  progress=args.progress, max_ticks=args.max_ticks, **world)
         else:
             result = replay(args.bags[0], args.output, topic=topics[0], params=values,
                             strict=args.strict, overwrite=args.overwrite,
                             compression=args.compression, chunk_crc=args.chunk_crc,
                             ground_truth=args.ground_truth,
-                            progress=args.progress, max_ticks=args.max_ticks)
+                            progress=args.progress, max_ticks=args.max_ticks, **world)
     except ParameterError as err:
         fail(PROG, str(err))
     for text in result.warnings:  # after success: a failure prints its one error line only
@@ -186,7 +212,8 @@ def summary_table(outcomes: Sequence[Any]) -> str:
                                'distance_m', 'x_m', 'y_m', 'yaw_rad', 'output / error'], rows)
 
 
-def _main_many(args: argparse.Namespace, values: Mapping[str, Any]) -> int:
+def _main_many(args: argparse.Namespace, values: Mapping[str, Any],
+               world: Mapping[str, Any]) -> int:
     bags = batch.expand_inputs(args.bags)
     out_dir = batch.absolute(Path(args.output))  # workers may stand elsewhere
     names: Dict[str, Path] = {}
@@ -203,7 +230,7 @@ def _main_many(args: argparse.Namespace, values: Mapping[str, Any]) -> int:
     work = partial(replay_item, topic=args.topic, params=values, strict=args.strict,
                    overwrite=args.overwrite, compression=args.compression,
                    chunk_crc=args.chunk_crc, ground_truth=args.ground_truth, progress=False,
-                   max_ticks=args.max_ticks)
+                   max_ticks=args.max_ticks, **world)
     outcomes = batch.run_batch(work, items, prog=PROG, jobs=args.jobs, scheduler=args.scheduler,
                                progress=args.progress)
     for o in outcomes:

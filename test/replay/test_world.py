@@ -1,0 +1,68 @@
+"""Tests of replay/world.py: the world of a replay, its scan ticks and scans, with no ROS."""
+
+from pathlib import Path
+
+from diffdrive_ros.core.world import ScanConfig, World
+from diffdrive_ros.params.spec import resolve
+from diffdrive_ros.params.world import WORLD_PARAMS
+from diffdrive_ros.replay.commands import ReplayError
+from diffdrive_ros.replay.world import cast_scans, make_world, scan_ticks
+from diffdrive_ros.world.mapfile import load_map
+import numpy as np
+import pytest
+
+ROOM = Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml'
+MS = 1_000_000
+
+
+def test_scan_ticks_every_fifth_tick_of_50_hz_at_10_hz() -> None:
+    """Regular 20 ms ticks and 100 ms scans: the first tick, then every fifth."""
+    ticks = 7 * MS + 20 * MS * np.arange(23)
+    assert scan_ticks(ticks, 10.0).tolist() == [0, 5, 10, 15, 20]
+
+
+def test_scan_ticks_follow_the_nodes_rule_on_late_and_skipped_ticks() -> None:
+    """Late ticks keep the scan grid; a tick a whole period behind restarts it from itself."""
+    # scan times: 0 (due 100), 103 (due 200), 230 (due 300), then 520 is >= 100 behind 300:
+    # restart, due 620; 610 no; 625 yes (due 720).
+    ticks = np.array([0, 50, 99, 103, 180, 230, 290, 520, 610, 625]) * MS
+    assert scan_ticks(ticks, 10.0).tolist() == [0, 3, 5, 7, 9]
+
+
+def _values(**overrides: object) -> dict:
+    return resolve(WORLD_PARAMS, overrides)
+
+
+def test_make_world_takes_the_nodes_parameters() -> None:
+    """Radius, scan and seeds as the node gives them; the start poses checked."""
+    grid = load_map(ROOM)
+    world = make_world(_values(footprint_radius=0.2, **{'scan.range_max': 5.0}), grid,
+                       ['a', 'b'], [1, 2], [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    assert world.radius.tolist() == [0.2, 0.2] and world.scan_config.range_max == 5.0
+    assert world.count == 2 and world.beam_angles.size == 360
+
+
+@pytest.mark.parametrize('poses,words', [
+    ([[2.4, 0.0, 0.0]], 'the robot: start pose [2.4, 0, 0] puts the body'),
+    ([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]], 'inside an obstacle or another robot'),
+])
+def test_a_start_pose_inside_an_obstacle_is_refused(poses: list, words: str) -> None:
+    """A body in a wall or in another robot: ReplayError naming the map and the robot."""
+    names = [''] if len(poses) == 1 else ['r0', 'r1']
+    with pytest.raises(ReplayError, match=r'in map room\.yaml: ') as err:
+        make_world(_values(), load_map(ROOM), names, [0] * len(poses), poses, 'room.yaml')
+    assert words in str(err.value)
+
+
+def test_cast_scans_are_the_worlds_scans_in_tick_order() -> None:
+    """Each scan tick casts every robot from its true pose, noise drawn scan after scan."""
+    grid = load_map(ROOM)
+    scan = ScanConfig(noise_stddev=0.01)
+    poses = [np.column_stack([np.linspace(-1, 0, 11), np.zeros(11), np.zeros(11)]),
+             np.column_stack([np.linspace(1, 0.6, 11), np.ones(11), np.full(11, 3.0)])]
+    ticks = 20 * MS * np.arange(11)
+    index, ranges = cast_scans(World(grid, 0.27, 2, scan, [4, 5]), poses, ticks)
+    assert index.tolist() == [0, 5, 10] and ranges.shape == (2, 3, 360)
+    same = World(grid, 0.27, 2, scan, [4, 5])
+    for k, i in enumerate(index.tolist()):
+        np.testing.assert_array_equal(ranges[:, k], same.scan(np.stack([p[i] for p in poses])))
