@@ -165,9 +165,11 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
     for robot in robots:
         for text in robot.cmds.notes:
             notes.add(text)
+
     def new_world() -> World:
         return make_world(values, grid, [r.name for r in robots], [int(r.seed) for r in robots],
                           [r.pose for r in robots], map_source or 'the map')
+
     if grid is not None:
         new_world()  # the start poses, checked before the simulation
     ticks, world = simulate_robots(config, robots, bag_end, values['publish_rate'],
