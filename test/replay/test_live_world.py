@@ -1,0 +1,237 @@
+"""
+Live against offline, in a world: a node given a ``map`` agrees with ``replay --map``.
+
+The pattern of ``test_live.py`` (read its docstring for the timing argument: TwistStamped
+commands 10 ms past the 20 ms tick grid, a timeout of 0.519 s, ``play --clock 500 --rate 0.5``
+into the node under ``use_sim_time``, 1 cm and 0.01 rad on the final pose), with the room map:
+
+- ``base_node`` drives into the room's east wall and pushes on for 2.7 s, turns in place, drives
+  off and rests; the contact stops the body at the same place in both runs, whatever the
+  timing, so the tolerance covers the later segments only;
+- ``fleet_node`` drives two robots head-on into each other, then each turns and drives off.
+
+In both, the final poses agree, the last scans (taken at rest from those poses) agree to 2 cm on
+nine beams in ten, and the contact count the node logs is the one replay prints.
+"""
+
+import math
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+from typing import List, Sequence, Tuple
+
+from diffdrive_ros.bag.cdr import FixedLayout
+from diffdrive_ros.bag.reader import BagReader
+from diffdrive_ros.bag.writer import BagWriter
+from diffdrive_ros.core.geometry import wrap_angle
+from diffdrive_ros.tools import replay
+from helpers import ros_env, spin_until
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+NS = 1_000_000_000
+START_NS = 1_700_000_000 * NS + 10_000_000  # 10 ms past a multiple of the 20 ms tick
+TIMEOUT = 0.519
+BIN = Path(sys.executable).parent
+ROOM = Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml'
+
+#: (start s, end s, v, omega) for the base: into the wall 2.18 m ahead at 9.3 s, push, turn
+#: 1.8 rad (more than a right angle: the way off the wall is clear),
+#: drive off, rest. Turns at 0.3 rad/s, so that a command taken a tick late live (a loaded
+#: machine) costs 6 mrad, inside the tolerance, as in test_live.py.
+BASE_SEGMENTS = [(0.0, 2.0, 0.0, 0.0), (2.0, 12.0, 0.3, 0.0), (12.0, 18.0, 0.0, 0.3),
+                 (18.0, 21.0, 0.2, 0.0), (21.0, 24.05, 0.0, 0.0)]
+#: For each robot of the fleet: head-on contact at 4.4 s, push, turn 1.8 rad, drive apart, rest.
+FLEET_SEGMENTS = [(0.0, 2.0, 0.0, 0.0), (2.0, 8.0, 0.3, 0.0), (8.0, 14.0, 0.0, 0.3),
+                  (14.0, 17.0, 0.2, 0.0), (17.0, 20.05, 0.0, 0.0)]
+FLEET = ('r0', 'r1')
+FLEET_POSES = [-1.0, 0.0, 0.0, 1.0, 0.0, math.pi]
+
+
+def _bag(path: Path, segments: Sequence[Tuple[float, float, float, float]],
+         topics: Sequence[str]) -> Path:
+    """Write the segments as TwistStamped at 10 Hz on each topic, stamped with the bag time."""
+    times, v, w = [], [], []
+    for start, end, vi, wi in segments:
+        for k in range(int(round((end - start) * 10))):
+            times.append(start + 0.1 * k)
+            v.append(vi)
+            w.append(wi)
+    log = START_NS + np.round(np.array(times) * NS).astype(np.int64)
+    layout = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
+    records = layout.encode_many(len(log), {
+        'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
+        'twist.linear.x': np.array(v), 'twist.angular.z': np.array(w)})
+    with BagWriter(path) as writer:
+        for topic in topics:
+            writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
+        for k in range(len(log)):  # in time order: play publishes in file order
+            for topic in topics:
+                writer.write_many(topic, records[k:k + 1], log[k:k + 1])
+    return path
+
+
+def _last(path: Path, topic: str) -> object:
+    with BagReader(path) as bag:
+        return bag.decode(list(bag.messages([topic]))[-1])
+
+
+def _pose(msg: object) -> np.ndarray:
+    p = msg.pose.pose
+    return np.array([p.position.x, p.position.y,
+                     float(wrap_angle(2.0 * math.atan2(p.orientation.z, p.orientation.w)))])
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _live(bag: Path, out: Path, node_args: List[str], namespaces: Sequence[str],
+          rest_ns: int, observer: object, executor: object) -> Tuple[Path, str]:
+    """Play ``bag`` into the node under sim time and record it; return the bag and node log."""
+    from nav_msgs.msg import Odometry
+
+    out.mkdir()
+    stamps: List[int] = []
+    odom = [f'{ns}/odom' for ns in namespaces]
+    topics = odom + [f'{ns}/cmd_vel' for ns in namespaces] + [f'{ns}/scan' for ns in namespaces]
+    sub = observer.create_subscription(
+        Odometry, odom[-1],
+        lambda msg: stamps.append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec), 10)
+    env = ros_env()
+    logs = {name: open(out / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
+    node = subprocess.Popen(node_args, env=env, stdout=logs['node'], stderr=subprocess.STDOUT)
+    recorder = subprocess.Popen([str(BIN / 'record'), '-o', str(out / 'live'), *topics],
+                                env=env, stdout=logs['record'], stderr=subprocess.STDOUT)
+    try:
+        assert spin_until(executor, lambda: (
+            all(observer.count_subscribers(f'{ns}/cmd_vel') >= 1 for ns in namespaces)
+            and observer.count_subscribers('/clock') >= 1
+            and all(observer.count_subscribers(t) >= 1 for t in topics if 'cmd_vel' not in t)
+            and observer.count_subscribers(odom[-1]) >= 2), timeout=60), \
+            'the node and record did not subscribe: ' + (out / 'node.log').read_text()
+        play = subprocess.Popen([str(BIN / 'play'), str(bag), '--clock', '500', '--delay', '2',
+                                 '--rate', '0.5'],
+                                env=env, stdout=logs['play'], stderr=subprocess.STDOUT)
+        try:
+            assert spin_until(executor, lambda: play.poll() is not None, timeout=400), 'play hung'
+        finally:
+            _stop(play)
+        assert play.returncode == 0, (out / 'play.log').read_text()
+        assert spin_until(executor, lambda: stamps and stamps[-1] >= START_NS + rest_ns,
+                          timeout=30), f'no odometry from the final rest: {stamps[-1:]}'
+    finally:
+        _stop(recorder)
+        _stop(node)
+        observer.destroy_subscription(sub)
+        for handle in logs.values():
+            handle.close()
+    assert recorder.returncode == 0, (out / 'record.log').read_text()
+    return out / 'live', (out / 'node.log').read_text()
+
+
+def _replay(args: List[str], capsys: pytest.CaptureFixture) -> str:
+    assert replay.main(args) == 0
+    return capsys.readouterr().out
+
+
+def _logged_contacts(log: str) -> int:
+    found = re.findall(r'contacts: \d+ new, (\d+) in all', log)
+    assert found, log[-2000:]
+    return int(found[-1])
+
+
+def _compare(live: Path, offline: Path, namespaces: Sequence[str]) -> List[str]:
+    """Return what differs beyond the tolerance between the final poses and scans."""
+    problems = []
+    for ns in namespaces:
+        a, b = _pose(_last(live, f'{ns}/odom')), _pose(_last(offline, f'{ns}/odom'))
+        dp, dyaw = float(np.hypot(*(a[:2] - b[:2]))), abs(float(wrap_angle(a[2] - b[2])))
+        print(f'{ns or "base"}: live {a}, offline {b}: {dp * 1000:.2f} mm, '
+              f'{dyaw * 1000:.2f} mrad')
+        if not (dp < 0.01 and dyaw < 0.01):
+            problems.append(f'{ns or "base"} pose: {dp * 1000:.2f} mm, {dyaw * 1000:.2f} mrad')
+        sa = np.array(_last(live, f'{ns}/scan').ranges)
+        sb = np.array(_last(offline, f'{ns}/scan').ranges)
+        both = np.isfinite(sa) & np.isfinite(sb)
+        assert np.array_equal(np.isfinite(sa), np.isfinite(sb)) or both.mean() > 0.9
+        p90 = float(np.percentile(np.abs(sa[both] - sb[both]), 90))
+        print(f'{ns or "base"}: last scans, 90th percentile of |live - offline| {p90 * 1000:.2f} mm')
+        if p90 >= 0.02:
+            problems.append(f'{ns or "base"} scan: {p90 * 1000:.2f} mm')
+    return problems
+
+
+@pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),
+                    reason='play / record are not installed')
+def test_live_base_node_with_a_map_agrees_with_replay_map(
+        tmp_path: Path, capsys: pytest.CaptureFixture, context: object,
+        executor: object) -> None:
+    """The base against the wall: final pose, last scan and contact count as replay's."""
+    bag = _bag(tmp_path / 'teleop', BASE_SEGMENTS, ['/cmd_vel'])
+    out = _replay([str(bag), '-o', str(tmp_path / 'offline'), '--map', str(ROOM),
+                   '-p', f'cmd_vel_timeout:={TIMEOUT}'], capsys)
+    assert 'contacts: 1' in out.splitlines()
+    import rclpy
+
+    observer = rclpy.create_node('live_world_observer', context=context)
+    executor.add_node(observer)
+    try:
+        for attempt in (1, 2):  # a second, independent run only if the first missed
+            live, log = _live(bag, tmp_path / f'attempt{attempt}', [
+                str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
+                '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped',
+                '-p', f'map:={ROOM}'], [''], 23 * NS, observer, executor)
+            problems = _compare(live, tmp_path / 'offline', [''])
+            if not problems:
+                break
+    finally:
+        executor.remove_node(observer)
+        observer.destroy_node()
+    assert not problems, problems
+    assert _logged_contacts(log) == 1
+
+
+@pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),
+                    reason='play / record are not installed')
+def test_live_fleet_node_with_a_map_agrees_with_fleet_replay(
+        tmp_path: Path, capsys: pytest.CaptureFixture, context: object,
+        executor: object) -> None:
+    """Two robots head-on: final poses, last scans and contacts as fleet replay's."""
+    bag = _bag(tmp_path / 'teleop', FLEET_SEGMENTS, [f'/{name}/cmd_vel' for name in FLEET])
+    params = tmp_path / 'fleet.yaml'
+    params.write_text(
+        'fleet_node:\n  ros__parameters:\n    use_sim_time: true\n'
+        f'    robots: [{", ".join(FLEET)}]\n    initial_poses: {FLEET_POSES}\n'
+        f'    cmd_vel_timeout: {TIMEOUT}\n    cmd_vel_type: twist_stamped\n    map: {ROOM}\n')
+    out = _replay([str(bag), '-o', str(tmp_path / 'offline'), '--params-file', str(params)],
+                  capsys)
+    assert 'contacts: 2 (r0 1, r1 1)' in out
+    import rclpy
+
+    observer = rclpy.create_node('live_world_fleet_observer', context=context)
+    executor.add_node(observer)
+    try:
+        for attempt in (1, 2):
+            live, log = _live(bag, tmp_path / f'attempt{attempt}', [
+                str(BIN / 'fleet_node'), '--ros-args', '--params-file', str(params)],
+                [f'/{name}' for name in FLEET], 19 * NS, observer, executor)
+            problems = _compare(live, tmp_path / 'offline', [f'/{name}' for name in FLEET])
+            if not problems:
+                break
+    finally:
+        executor.remove_node(observer)
+        observer.destroy_node()
+    assert not problems, problems
+    assert _logged_contacts(log) == 2
+
