@@ -166,7 +166,8 @@ def _compare(live: Path, offline: Path, namespaces: Sequence[str]) -> List[str]:
         both = np.isfinite(sa) & np.isfinite(sb)
         assert np.array_equal(np.isfinite(sa), np.isfinite(sb)) or both.mean() > 0.9
         p90 = float(np.percentile(np.abs(sa[both] - sb[both]), 90))
-        print(f'{ns or "base"}: last scans, 90th percentile of |live - offline| {p90 * 1000:.2f} mm')
+        print(f'{ns or "base"}: last scans, 90th percentile of |live - offline| '
+              f'{p90 * 1000:.2f} mm')
         if p90 >= 0.02:
             problems.append(f'{ns or "base"} scan: {p90 * 1000:.2f} mm')
     return problems
@@ -234,4 +235,3 @@ def test_live_fleet_node_with_a_map_agrees_with_fleet_replay(
         observer.destroy_node()
     assert not problems, problems
     assert _logged_contacts(log) == 2
-
