@@ -24,7 +24,7 @@ TF2_ENV := AMENT_PREFIX_PATH=$(TF2_PREFIX):$(abspath $(VENV)) \
 	PYTHONPATH=$(TF2_PREFIX)/lib/python3.11/site-packages$${PYTHONPATH:+:$$PYTHONPATH} \
 	LD_LIBRARY_PATH=$(TF2_PREFIX)/lib:$(abspath $(VENV))/lib$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}
 
-.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet calibration-demo rviz-view bench lint clean
+.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet demo-world calibration-demo rviz-view bench lint clean
 
 venv: $(STAMP)
 
@@ -61,6 +61,11 @@ demo: $(STAMP) $(TF2_STAMP)
 
 demo-fleet: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/demo --fleet 12 --out out/demo-fleet
+
+# Eight robots wander in the warehouse for 60 s; the picture goes to docs/ (the README shows it).
+demo-world: $(STAMP) $(TF2_STAMP)
+	$(TF2_ENV) $(BIN)/demo --world 8 --out out/demo-world
+	cp out/demo-world/world.png docs/world_demo.png
 
 calibration-demo: $(STAMP)
 	$(BIN)/calibration_demo --out out/calibration

@@ -264,7 +264,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--fleet', type=int, nargs='?', const=12, default=None, metavar='N',
                         help='the fleet demo instead: N robots (default 12) each tracking a '
                         'circle, in fleet_node + one controllers process + record')
+    parser.add_argument('--world', type=int, nargs='?', const=8, default=None, metavar='N',
+                        help='the world demo instead: N robots (default 8) wandering in the '
+                        'warehouse map, in fleet_node + wander_node + record; draws world.png')
+    parser.add_argument('--map', default=None,
+                        help="the world demo's map YAML (default: the shipped warehouse)")
     args = parser.parse_args(argv)
+    if args.world is not None and not 1 <= args.world <= 100:
+        parser.error(f'--world must be 1 to 100 robots, got {args.world}')
+    if args.world is not None and args.fleet is not None:
+        parser.error('--world and --fleet are two demos: choose one')
     if args.fleet is not None and not 1 <= args.fleet <= 200:
         parser.error(f'--fleet must be 1 to 200 robots, got {args.fleet}')
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -274,6 +283,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         from diffdrive_ros.tools.fleet_demo import run_fleet
 
         return run_fleet(args)
+    if args.world is not None:
+        from diffdrive_ros.tools.world_demo import run_world
+
+        return run_world(args)
     return run(args)
 
 
