@@ -1,5 +1,5 @@
 """
-The world the simulators drive in: a map, disc bodies that stop at contact, laser scans, map -> odom.
+The world the simulators drive in: a map, disc bodies stopping at contact, scans, map -> odom.
 
 Numpy only, vectorised over robots. One :class:`World` serves N robots (``base_node`` is the
 case N = 1, ``fleet_node`` and fleet replay the general one); the simulators call it from their
@@ -70,7 +70,7 @@ def compose(a: ArrayLike, b: ArrayLike) -> np.ndarray:
 
 def invert(a: ArrayLike) -> np.ndarray:
     """
-    Invert planar poses: ``invert(a) (+) a`` is the identity.
+    Return the inverse of planar poses: composed with the pose, it gives the identity.
 
     :param a: ``(..., 3)`` poses.
     :returns: ``(..., 3)`` inverses.
@@ -127,7 +127,7 @@ class ScanConfig:
 
     @property
     def angles(self) -> np.ndarray:
-        """Return the ``(B,)`` beam angles (:func:`.raycast.beam_angles`)."""
+        """Return the ``(B,)`` beam angles, by :func:`.raycast.beam_angles`."""
         return raycast.beam_angles(self.angle_min, self.angle_max, self.angle_increment)
 
     @property
@@ -177,6 +177,28 @@ class World:
         #: ``(N,)`` whether each robot's last step ended in contact.
         self.touching = np.zeros(self.count, dtype=bool)
         self._scans = np.zeros(self.count, dtype=np.uint64)
+        self._next_scan: Optional[int] = None
+
+    def scan_due(self, now_ns: int) -> bool:
+        """
+        Say whether the scans are due at tick ``now_ns`` (the one schedule of nodes and replay).
+
+        The first tick scans; then every ``1 / rate`` after the previous scan time, at the first
+        tick at or after it (a tick that finds the schedule a whole period behind restarts it
+        from itself, so a stalled clock never causes a burst).
+
+        :param now_ns: the tick time, ns.
+        :returns: True when this tick should call :meth:`scan` (False with no scan).
+        """
+        if self.scan_config is None:
+            return False
+        period = int(round(1e9 / self.scan_config.rate))
+        now_ns = int(now_ns)
+        if self._next_scan is not None and now_ns < self._next_scan:
+            return False
+        behind = self._next_scan is None or now_ns - self._next_scan >= period
+        self._next_scan = (now_ns if behind else self._next_scan) + period
+        return True
 
     def set_grid(self, grid: Optional[Grid]) -> None:
         """
@@ -194,7 +216,7 @@ class World:
 
     def move(self, start: ArrayLike, end: ArrayLike) -> Motion:
         """
-        Let every robot move from ``start`` towards ``end`` as far as it stays clear; count contacts.
+        Move every robot from ``start`` towards ``end`` as far as it stays clear; count contacts.
 
         This is the collision hook of the simulators' step: ``end`` is what the integrator
         proposes for the true bodies.

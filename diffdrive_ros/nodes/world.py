@@ -20,7 +20,8 @@ name                           type                                   note
 
 (``<robot>/`` is empty for ``base_node``; with ``tf_topic: tf`` the static transforms go on
 ``<robot>/tf_static``.) The collisions run inside the simulators' step (the world is handed to
-:class:`~diffdrive_ros.core.base.BaseSimulator` / :class:`~diffdrive_ros.core.fleet.FleetSimulator`);
+:class:`~diffdrive_ros.core.base.BaseSimulator` and
+:class:`~diffdrive_ros.core.fleet.FleetSimulator`);
 map -> odom goes out in the nodes' own TFMessage. :meth:`NodeWorld.tick`, called after each
 step, applies the ``initialpose`` requests received since the last tick, publishes the scans
 that are due (all robots in one :meth:`~diffdrive_ros.core.world.World.scan` call, encoded with
@@ -193,9 +194,7 @@ class NodeWorld:
         self._ticks = 0
         scan = world.scan_config
         self._scan_pubs: List[Any] = []
-        self._next_scan = None
         if scan is not None:
-            self._scan_period = int(round(NS_PER_S / scan.rate))
             self._scan_pubs = [owner.create_publisher(LaserScan, robot_name(name, 'scan'),
                                                       RELIABLE_10, event_callbacks=quiet)
                                .handle.publish_raw for name in self.robots]
@@ -204,6 +203,7 @@ class NodeWorld:
             self._static_tf(params, namespaces, frames, owner)
         self._logged_contacts = 0
         self._last_log = None
+        self._true_poses: Optional[np.ndarray] = None
 
     def _static_tf(self, params: Mapping[str, Any], namespaces: Sequence[str],
                    frames: Sequence[str], owner: Node) -> None:
@@ -247,6 +247,11 @@ class NodeWorld:
         self.world.set_grid(grid)
         self._logger.info(f'map from {self._map_source}: {grid.width} x {grid.height} cells '
                           f'at {grid.resolution:g} m')
+        if self._true_poses is not None:
+            for problem in self.world.start_problems(self._true_poses,
+                                                     [n or 'the robot' for n in self.robots]):
+                self._logger.warning(f'map from {self._map_source}: {problem}; it may move '
+                                     'out, not deeper')
 
     # -- the tick ------------------------------------------------------------------------------
 
@@ -281,9 +286,8 @@ class NodeWorld:
         true_poses = np.atleast_2d(out.true_pose)
         if self._requests:
             true_poses = self._teleport(true_poses, np.atleast_2d(out.pose))
-        if self._scan_pubs and (self._next_scan is None or now >= self._next_scan):
-            behind = self._next_scan is None or now - self._next_scan >= self._scan_period
-            self._next_scan = (now if behind else self._next_scan) + self._scan_period
+        self._true_poses = true_poses
+        if self._scan_pubs and self.world.scan_due(now):
             ranges = self.world.scan(true_poses)
             for send, msg in zip(self._scan_pubs, self._scans.encode(now, ranges)):
                 send(msg)
