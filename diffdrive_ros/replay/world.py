@@ -9,11 +9,9 @@ every robot gets a ``scan``, cast from the true poses of the ticks a live node s
 - :func:`make_world`: the :class:`~diffdrive_ros.core.world.World` the node builds from its
   parameters (``footprint_radius``, ``scan.*``, one seed per robot as the encoder noise), with
   the start poses checked as the node checks them;
-- :func:`scan_ticks`: the ticks a node scans at, by the rule of its tick
-  (:meth:`diffdrive_ros.nodes.world.NodeWorld.tick`): the first tick, then each tick at or past
-  the next scan time, which advances by one scan period (or restarts from the tick when the
-  node fell a whole period behind);
-- :func:`cast_scans`: those scans, every robot in one :meth:`World.scan` call per scan tick in
+- :func:`cast_scans`: the scans, at the ticks a node scans at (the one schedule of nodes and
+  replay, :meth:`diffdrive_ros.core.world.World.scan_due`: the first tick, then the first tick
+  at or past each scan period), every robot in one :meth:`World.scan` call per scan tick, in
   tick order, so the seeded range noise draws what the live node draws.
 
 The map itself is read by the command line (:mod:`diffdrive_ros.tools.replay`, with
@@ -21,10 +19,9 @@ The map itself is read by the command line (:mod:`diffdrive_ros.tools.replay`, w
 :class:`~diffdrive_ros.core.grid.Grid`.
 """
 
-from typing import Any, Mapping, Optional, Sequence, Tuple
+from typing import Any, Mapping, Sequence, Tuple
 
 from diffdrive_ros.core.grid import Grid
-from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.params.world import scan_config
 from diffdrive_ros.replay.commands import ReplayError
@@ -56,38 +53,20 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
     return world
 
 
-def scan_ticks(ticks_ns: np.ndarray, rate: float) -> np.ndarray:
-    """
-    Return the indices of the ticks a node scans at, ``rate`` scans a second.
-
-    :param ticks_ns: the tick times, int64 ns, non-decreasing.
-    :param rate: ``scan.rate``, Hz (> 0).
-    :returns: int64 indices into ``ticks_ns``.
-    """
-    period = int(round(NS_PER_S / rate))
-    times = np.asarray(ticks_ns, dtype=np.int64)
-    out = []
-    due: Optional[int] = None
-    for k, now in enumerate(times.tolist()):
-        if due is None or now >= due:
-            behind = due is None or now - due >= period
-            due = (now if behind else due) + period
-            out.append(k)
-    return np.array(out, dtype=np.int64)
-
-
 def cast_scans(world: World, true_poses: Sequence[np.ndarray], ticks_ns: np.ndarray
                ) -> Tuple[np.ndarray, np.ndarray]:
     """
     Cast every robot's scans at the scan ticks, in tick order, from the true poses.
 
-    :param world: the world the robots drove in (its scan noise streams advance).
+    :param world: the world the robots drove in (its scan schedule and noise streams advance
+        from where the run left them: a world fresh from the simulation starts both).
     :param true_poses: per robot, the ``(T, 3)`` true pose of every tick.
     :param ticks_ns: the ``(T,)`` tick times, ns.
     :returns: ``(index, ranges)``: the scan ticks' indices ``(K,)`` and the ranges
         ``(N, K, B)``.
     """
-    index = scan_ticks(ticks_ns, world.scan_config.rate)
+    index = np.array([k for k, now in enumerate(np.asarray(ticks_ns).tolist())
+                      if world.scan_due(now)], dtype=np.int64)
     poses = np.stack([np.asarray(p, dtype=float)[index] for p in true_poses])  # (N, K, 3)
     ranges = np.empty((poses.shape[0], index.size, world.beam_angles.size))
     for k in range(index.size):

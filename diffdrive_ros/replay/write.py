@@ -44,8 +44,8 @@ from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
 from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, scan_frame
 from diffdrive_ros.messages.outputs import EncodedRecords, LASER_SCAN, laser_scan_layout
-from diffdrive_ros.messages.outputs import MessageEncoder, odometry_columns, odometry_layout
-from diffdrive_ros.messages.outputs import stamp_columns, tf_layout, transform_columns
+from diffdrive_ros.messages.outputs import MessageEncoder, stamp_columns, tf_layout
+from diffdrive_ros.messages.outputs import transform_columns
 from diffdrive_ros.replay.commands import ReplayError
 from diffdrive_ros.replay.timeline import Robot
 import numpy as np
@@ -232,10 +232,9 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
     """
     scan = world.scan_config if world is not None else None
     counts = add_topics(writer, robots, tf, truth, scan is not None)
-    encoders = [MessageEncoder(values, r.namespace) for r in robots]
     map_frame = MAP_FRAME if world is not None else None
+    encoders = [MessageEncoder(values, r.namespace, map_frame) for r in robots]
     layout = tf_layout([e.frames for e in encoders], map_frame) if tf else None
-    truth_layouts = [odometry_layout(e.frames, True, map_frame) for e in encoders]
     scan_layouts = [laser_scan_layout(scan_frame(values, r.namespace), scan) for r in robots] \
         if scan is not None else []
     finite = [_finite(r.out, _KEYS) for r in robots]
@@ -271,10 +270,9 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
                 lazy=True), stamps, None))
             if truth:
                 ok = good_truth[i][a:b]
-                items.append((_topic(robot, 'ground_truth'), EncodedRecords(
-                    truth_layouts[i], int(ok.sum()), odometry_columns(
-                        slab[ok], out['true_pose'][a:b][ok], out['true_v'][a:b][ok],
-                        out['true_omega'][a:b][ok])), slab[ok], None))
+                items.append((_topic(robot, 'ground_truth'), enc.odometry(
+                    slab[ok], out['true_pose'][a:b][ok], out['true_v'][a:b][ok],
+                    out['true_omega'][a:b][ok], truth=True, lazy=True), slab[ok], None))
             if scan is not None:
                 index = out['scan_index']
                 rows_k = np.flatnonzero((index >= a) & (index < b))

@@ -6,7 +6,7 @@ from diffdrive_ros.core.world import ScanConfig, World
 from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.params.world import WORLD_PARAMS
 from diffdrive_ros.replay.commands import ReplayError
-from diffdrive_ros.replay.world import cast_scans, make_world, scan_ticks
+from diffdrive_ros.replay.world import cast_scans, make_world
 from diffdrive_ros.world.mapfile import load_map
 import numpy as np
 import pytest
@@ -15,18 +15,23 @@ ROOM = Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml'
 MS = 1_000_000
 
 
-def test_scan_ticks_every_fifth_tick_of_50_hz_at_10_hz() -> None:
+def _scan_ticks(ticks: np.ndarray) -> list:
+    grid = load_map(ROOM)
+    poses = [np.zeros((ticks.size, 3))]
+    return cast_scans(World(grid, 0.27, 1, ScanConfig(rate=10.0)), poses, ticks)[0].tolist()
+
+
+def test_scans_every_fifth_tick_of_50_hz_at_10_hz() -> None:
     """Regular 20 ms ticks and 100 ms scans: the first tick, then every fifth."""
-    ticks = 7 * MS + 20 * MS * np.arange(23)
-    assert scan_ticks(ticks, 10.0).tolist() == [0, 5, 10, 15, 20]
+    assert _scan_ticks(7 * MS + 20 * MS * np.arange(23)) == [0, 5, 10, 15, 20]
 
 
-def test_scan_ticks_follow_the_nodes_rule_on_late_and_skipped_ticks() -> None:
+def test_scans_follow_the_nodes_schedule_on_late_and_skipped_ticks() -> None:
     """Late ticks keep the scan grid; a tick a whole period behind restarts it from itself."""
     # scan times: 0 (due 100), 103 (due 200), 230 (due 300), then 520 is >= 100 behind 300:
     # restart, due 620; 610 no; 625 yes (due 720).
     ticks = np.array([0, 50, 99, 103, 180, 230, 290, 520, 610, 625]) * MS
-    assert scan_ticks(ticks, 10.0).tolist() == [0, 3, 5, 7, 9]
+    assert _scan_ticks(ticks) == [0, 3, 5, 7, 9]
 
 
 def _values(**overrides: object) -> dict:
