@@ -47,7 +47,7 @@ WANDER_PARAMS: Tuple[ParamSpec, ...] = (
               'Half width of the corridor ahead that counts: footprint_radius and a margin.',
               low=1e-3, high=1000.0, unit='m'),
     ParamSpec('random_turn', 1.0,
-              'After a block the turn goes on |n| random_turn seconds, n standard normal.',
+              'After a block the turn goes on abs(n) random_turn seconds, n standard normal.',
               low=0.0, high=1000.0, unit='s'),
     ParamSpec('scan_mount', [0.0, 0.0, 0.0],
               "Pose [x, y, yaw] of the scan's frame on base_link (the base's scan.mount).",

@@ -47,5 +47,8 @@ def test_the_world_page_has_the_generated_table() -> None:
     """docs/world.md shows exactly the table markdown_table renders from WANDER_PARAMS."""
     marker = '<!-- table:wander -->'
     rendered = markdown_table(WANDER_PARAMS)
-    assert f'{marker}\n{rendered}\n\n' in WORLD_DOCS.read_text(), \
+    text = WORLD_DOCS.read_text()
+    found = f'{marker}\n{rendered}\n' in text
+    after = text.split(f'{marker}\n{rendered}\n', 1)[-1] if found else ''
+    assert found and not after.startswith('|'), \
         f'docs/world.md: the table after {marker} must be, as generated:\n{rendered}'
