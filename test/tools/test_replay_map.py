@@ -143,7 +143,7 @@ def test_a_missing_map_file_exits_2_with_one_line(tmp_path: Path,
     bag = _into_the_wall(tmp_path / 'in')
     line = replay_refuses([str(bag), '-o', str(tmp_path / 'out'), '--map',
                            str(tmp_path / 'nope.yaml')], capsys)
-    assert 'nope.yaml' in line
+    assert f"map file {tmp_path / 'nope.yaml'}: cannot be read" in line
     assert not (tmp_path / 'out').exists()
 
 
