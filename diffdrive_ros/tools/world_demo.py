@@ -273,6 +273,7 @@ def run_world(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
 
         r.begin('replay', 'replaying the recorded commands with the map')
         values = load_parameters(str(params), node_name='fleet_node', specs=FLEET_PARAMS)
+        values['scan.rate'] = 0.0  # the contacts are wanted, not the scans: none is cast
         result = fleet_replay(str(bag), str(out / 'replayed'), params=values, overwrite=True,
                               grid=grid, map_source=str(map_file), progress=False)
 
