@@ -7,10 +7,12 @@ one ``wander_node`` driving every robot from its own scan
 (:mod:`diffdrive_ros.nodes.wander_node`), and ``record``. The robots start at free poses drawn
 with a fixed seed (:func:`start_poses`: in the hall, clear of the racks and each other).
 
-Afterwards the bag is replayed with the map (:func:`diffdrive_ros.replay.run.fleet_replay`, the
-``replay --map`` library): the picture shows the live run, and the contact count is given twice,
-as ``fleet_node`` last logged it (at most every 5 s, so it may lag the last contacts) and as the
-replay of the recorded commands counts it. The output directory gets the bag, ``world.png``
+The contact count is the live run's, as ``fleet_node`` logs it (``contacts: k new, N in all``,
+at most every 5 s): the demo stops ``wander_node`` first, lets the robots come to rest
+(``cmd_vel_timeout``) and waits :data:`CONTACT_LOG_S` for that line before it stops the others.
+(A replay of the recorded commands would not do: wander is a closed loop, and its commands
+replayed open loop drift from the live paths and meet other walls.) The output directory gets
+the bag, ``world.png``
 (:func:`draw`: the map, every robot's true path, its last pose as its disc and its last scan
 as points) and the logs; ``make demo-world`` copies the picture to ``docs/world_demo.png``.
 """
@@ -25,16 +27,17 @@ from typing import Any, Dict, List, Optional, Sequence, TextIO
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.core.grid import clearance, Grid
 from diffdrive_ros.core.world import compose
-from diffdrive_ros.params.files import load_parameters
-from diffdrive_ros.params.fleet import FLEET_PARAMS
 from diffdrive_ros.tools.procs import (clear_outputs, executable, Monitor, READY_TIMEOUT,
-                                       ros_environment, StepError, Supervisor)
+                                       ros_environment, StepError, stop, Supervisor)
 from diffdrive_ros.world.mapfile import load_map, MapError
 import numpy as np
 import yaml
 
 STEPS = ('config', 'start fleet_node', 'start record', 'start wander_node', 'record', 'stop',
-         'replay', 'figure')
+         'figure')
+#: How long the robots stand after wander_node stops, s: fleet_node logs a changed contact
+#: count at most every 5 s, so its last line is then the run's final count.
+CONTACT_LOG_S = 6.0
 #: The demo's length, s, and robots' seed (start poses and turns).
 DURATION = 60.0
 SEED = 7
@@ -223,8 +226,6 @@ def run_world(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
     :param stream: where progress and the results go.
     :returns: the exit code: 0, or 1 when a step failed (a process included).
     """
-    from diffdrive_ros.replay.run import fleet_replay
-
     count = args.world
     out = Path(args.out)
     robots = names(count)
@@ -259,40 +260,35 @@ def run_world(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
                    and r.monitor.subscribers('cmd_vel') >= 2)
 
         r.begin('start wander_node', f'starting one wander_node for the {count} robots')
-        r.start('wander', [sys.executable, '-m', 'diffdrive_ros.nodes.wander_node',
-                           '--ros-args', '--params-file', str(wander)], env, logs)
+        driver = r.start('wander', [sys.executable, '-m', 'diffdrive_ros.nodes.wander_node',
+                                    '--ros-args', '--params-file', str(wander)], env, logs)
         r.wait_for('cmd_vel of the last robot', lambda: r.monitor.counts['cmd_vel'] > 0,
                    timeout=READY_TIMEOUT + count)
 
         r.begin('record', f'recording {duration:.1f} s')
         r.run_for(duration)
 
-        r.begin('stop', 'stopping record, fleet_node and wander_node')
+        r.begin('stop', f'stopping wander_node; {CONTACT_LOG_S:g} s at rest for the contact '
+                'count; stopping record and fleet_node')
+        stop(driver)  # the robots stop at cmd_vel_timeout
+        r.monitor.spin(CONTACT_LOG_S)
         r.stop_checked()
-        live = logged_contacts(logs / 'fleet_node.log')
-
-        r.begin('replay', 'replaying the recorded commands with the map')
-        values = load_parameters(str(params), node_name='fleet_node', specs=FLEET_PARAMS)
-        values['scan.rate'] = 0.0  # the contacts are wanted, not the scans: none is cast
-        result = fleet_replay(str(bag), str(out / 'replayed'), params=values, overwrite=True,
-                              grid=grid, map_source=str(map_file), progress=False)
+        found = logged_contacts(logs / 'fleet_node.log')
+        total = 0 if found is None else found  # no line: no contact
 
         r.begin('figure', f'drawing {out / "world.png"}')
         run = read_run(bag, robots)
-        total = sum(result.contacts)
         draw(grid, run, out / 'world.png',
              f'{count} robots, one fleet_node and one wander_node, {duration:.0f} s in '
              f'{map_file.name}: true paths, last poses and last scans; {total} contacts')
         rows = []
-        for name, contacts in zip(result.robots, result.contacts):
+        for name in robots:
             p = run[name]['path']
             length = float(np.sum(np.hypot(*np.diff(p[:, :2], axis=0).T)))
-            rows.append(f'  {name:<4} {length:6.2f} m driven, {contacts} contacts')
+            rows.append(f'  {name:<4} {length:6.2f} m driven')
         stream.write('\nworld demo results (processes: fleet_node, wander_node, record)\n'
                      + '\n'.join(rows)
-                     + f'\n  contacts: {total} (replay --map of the recorded commands); '
-                     f'fleet_node logged {live if live is not None else 0} live (its log '
-                     'line comes at most every 5 s, so the last contacts may be missing)\n'
+                     + f"\n  contacts: {total} (fleet_node's count)\n"
                      f'  written  {bag}, {out / "world.png"}\n')
         stream.flush()
     return r.code

@@ -7,6 +7,7 @@ wander_node and record in their own processes, then the replay and the picture.
 
 import math
 from pathlib import Path
+import re
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -89,6 +90,16 @@ def test_the_picture_of_a_replayed_fleet(tmp_path: Path) -> None:
     assert float(np.std(image[..., :3])) > 0.05
 
 
+def test_the_contact_count_is_the_last_logged_total(tmp_path: Path) -> None:
+    """The last 'contacts: k new, N in all' line of the node's log; no line: None."""
+    log = tmp_path / 'fleet_node.log'
+    log.write_text('[INFO] [1.0] [fleet_node]: contacts: 2 new, 2 in all; in contact now: r1\n'
+                   '[INFO] [7.0] [fleet_node]: contacts: 3 new, 5 in all\n')
+    assert world_demo.logged_contacts(log) == 5
+    log.write_text('[INFO] [1.0] [fleet_node]: fleet_node ready\n')
+    assert world_demo.logged_contacts(log) is None
+
+
 @pytest.mark.slow
 @pytest.mark.ros
 def test_a_short_world_demo_runs_and_counts_contacts(tmp_path: Path) -> None:
@@ -98,14 +109,14 @@ def test_a_short_world_demo_runs_and_counts_contacts(tmp_path: Path) -> None:
                           capture_output=True, text=True, env=ros_env(), timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert 'exit codes: record 0, fleet_node 0, wander 0' in done.stdout
-    assert 'contacts: ' in done.stdout and '(replay --map of the recorded commands)' in done.stdout
+    assert re.search(r"contacts: \d+ \(fleet_node's count\)", done.stdout), done.stdout
     image = _image(out / 'world.png')
     assert image.shape[0] > 500
     with BagReader(out / 'bag') as bag:
         for name in ('r1', 'r2', 'r3'):
             assert bag.topics[f'/{name}/scan'].count > 20
             assert bag.topics[f'/{name}/cmd_vel'].count > 20
-    moved = [line for line in done.stdout.splitlines() if ' m driven, ' in line]
+    moved = [line for line in done.stdout.splitlines() if line.endswith(' m driven')]
     assert len(moved) == 3 and all(float(line.split()[1]) > 0.5 for line in moved), moved
 
 
