@@ -30,6 +30,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 #: Reliable, keep-last 10: the QoS of every topic of the package's nodes.
 RELIABLE_10 = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
@@ -298,12 +299,16 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     ``rclpy.try_shutdown()``. A :class:`ParameterError` while the node is created (a bad
     override) or a ROS argument error is written to stderr as one line; the code is then 2.
 
-    SIGINT and SIGTERM only shut the context down (rclpy's handlers); the Python-level handlers
-    just note the signal while the node runs, so no ``KeyboardInterrupt`` lands in the middle
-    of a callback or a finaliser, wherever the signal arrives: the spin ends with
-    ``ExternalShutdownException``, and a signal during start-up ends the start-up (code 0).
-    The previous handlers are restored on return, unless ``restore_signals`` is False (the
-    process is about to exit: a late signal is then only noted, see :func:`main_exit`).
+    SIGINT and SIGTERM are Python handlers that only note the signal (rclpy's own handlers are
+    not installed: ``SignalHandlerOptions.NO``), so no ``KeyboardInterrupt`` lands in the middle
+    of a callback or a finaliser, and the context is never shut down under a running callback:
+    the spin looks at the noted signals between callbacks (at least every
+    :data:`SIGNAL_POLL_S`), so the tick in progress completes and no further one starts, even
+    when the timer is overdue all the time (an overloaded fleet); then the nodes are destroyed
+    and the context shut down. A signal during start-up ends the start-up once the node is
+    built (code 0). The previous handlers are restored on return, unless ``restore_signals``
+    is False (the process is about to exit: a late signal is then only noted, see
+    :func:`main_exit`).
 
     :param node_factory: builds the node, or a list of nodes (called after ``rclpy.init``).
     :param args: command line arguments (``sys.argv`` when None).
@@ -318,22 +323,21 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     nodes: List[Node] = []
     try:
         try:
-            rclpy.init(args=argv)
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         except RuntimeError as err:  # rcl's argument parser (RCLError), e.g. a missing file
             sys.stderr.write(f'{name}: {_one_line(err)}\n')
             return 2
         executor = None
         try:
-            if not received:  # a signal before rclpy's handlers were in place: stop now
-                # The executor exists before the node says it is ready, so a signal that
-                # shuts the context down after that never meets a half-built executor.
+            if not received:  # a signal during rclpy.init: stop now
                 executor = SingleThreadedExecutor()
                 built = node_factory()
                 nodes = [built] if isinstance(built, Node) else list(built)
             if not received:
                 for node in nodes:
                     executor.add_node(node)
-                executor.spin()
+                while not received:  # between callbacks only: a tick is never cut short
+                    executor.spin_once(timeout_sec=SIGNAL_POLL_S)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except ParameterError as err:
@@ -342,7 +346,7 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
         except RuntimeError:
             if rclpy.ok():
                 raise
-            # A signal shut the context down while the node was being built: a clean stop.
+            # The context was shut down under us (by another handler): a clean stop.
         finally:
             if executor is not None:
                 executor.shutdown()
@@ -357,6 +361,8 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
 
 
 _SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: The longest wait of the spin before it looks at the noted signals again, s.
+SIGNAL_POLL_S = 0.1
 
 
 def _try_shutdown() -> None:

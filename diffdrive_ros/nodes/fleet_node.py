@@ -12,7 +12,7 @@ name                        type                                        note
 ``<name>/odom``             nav_msgs/Odometry                           frames ``<name>/odom``
 ``<name>/joint_states``     sensor_msgs/JointState                      wheel angle, speed
 ``<name>/ground_truth``     nav_msgs/Odometry                           with subscribers only
-``<name>/reset_odometry``   std_srvs/Trigger (service)                  back to its start pose
+``<name>/reset_odometry``   std_srvs/Trigger (service)                  ``reset_services``
 ``/tf``                     tf2_msgs/TFMessage                          one message, N robots
 ``<name>/tf``               tf2_msgs/TFMessage                          ``tf_topic: tf`` instead
 ==========================  ==========================================  ======================
@@ -42,6 +42,7 @@ throttled warning naming the robots; a robot whose state would become non-finite
 its last finite pose by the core, and the node says so and carries on.
 """
 
+import os
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.core.base import StepOutput
@@ -50,13 +51,14 @@ from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.frames import OutputFrames, robot_name, shared_frames
 from diffdrive_ros.messages.outputs import FleetEncoder
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
+from diffdrive_ros.nodes.entities import (
+    create_publishers, destroy_entities, ignore_local_endpoints)
 from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
 from diffdrive_ros.params.spec import ParameterError
 from nav_msgs.msg import Odometry
 import numpy as np
-from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -116,12 +118,11 @@ class FleetNode(SpecNode):
         self._io = Node(io_name, namespace=self.get_namespace(), context=self.context,
                         cli_args=['--ros-args', '-r', f'__node:={io_name}'],
                         start_parameter_services=False, enable_rosout=False)
-        quiet = PublisherEventCallbacks(use_default_callbacks=False)
         io = self._io
 
         def publishers(msg_type: Any, topic: str) -> List[Any]:
-            return [io.create_publisher(msg_type, robot_name(name, topic), RELIABLE_10,
-                                        event_callbacks=quiet) for name in self.robots]
+            return create_publishers(io, msg_type, [robot_name(name, topic)
+                                                    for name in self.robots], RELIABLE_10)
 
         self._odom_pubs = publishers(Odometry, 'odom')
         self._joint_pubs = publishers(JointState, 'joint_states')
@@ -134,9 +135,9 @@ class FleetNode(SpecNode):
         self._tf_pubs: List[Any] = []  # one on /tf, or one per robot on <name>/tf
         self._tf_per_robot = p['tf_topic'] == 'tf'
         if TFMessage is not None:
-            self._tf_pubs = [io.create_publisher(TFMessage, topic, TF_QOS, event_callbacks=quiet)
-                             for topic in ([robot_name(name, 'tf') for name in self.robots]
-                                           if self._tf_per_robot else [p['tf_topic']])]
+            self._tf_pubs = create_publishers(
+                io, TFMessage, [robot_name(name, 'tf') for name in self.robots]
+                if self._tf_per_robot else [p['tf_topic']], TF_QOS)
         elif p['enable_odom_tf']:
             self.get_logger().info(
                 'tf2_msgs is not importable: odom -> base is not published on /tf '
@@ -144,7 +145,7 @@ class FleetNode(SpecNode):
         self._reset_services = [
             io.create_service(Trigger, robot_name(name, 'reset_odometry'),
                               lambda _, response: response)
-            for name in self.robots]
+            for name in (self.robots if p['reset_services'] else [])]
 
         rate = p['publish_rate']
         self.intake = CommandIntake(self, self.robots, p['cmd_vel_type'], rate,
@@ -163,9 +164,10 @@ class FleetNode(SpecNode):
         return self.intake.commands_handled
 
     def destroy_node(self) -> None:
-        """Destroy the hidden I/O node with this one."""
+        """Destroy the hidden I/O node with this one, its readers first (cheap, see entities)."""
         io = getattr(self, '_io', None)
         if io is not None:
+            destroy_entities(io)
             io.destroy_node()
             self._io = None
         super().destroy_node()
@@ -281,6 +283,7 @@ class FleetNode(SpecNode):
 
 def main(args: Optional[List[str]] = None) -> None:
     """Run ``fleet_node`` until SIGINT/SIGTERM; exit 2 with one line on a bad parameter."""
+    ignore_local_endpoints(os.environ)  # before rclpy starts: see nodes.entities
     main_exit(FleetNode, args)
 
 

@@ -34,9 +34,9 @@ from diffdrive_ros.messages.commands import (
     command_refusal, decode_commands, ProblemReport, record_problem, stamp_problem)
 from diffdrive_ros.messages.frames import robot_name
 from diffdrive_ros.nodes.common import RELIABLE_10
+from diffdrive_ros.nodes.entities import create_subscriptions
 from geometry_msgs.msg import Twist, TwistStamped
 import numpy as np
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 TWIST_TYPE = 'geometry_msgs/msg/Twist'
@@ -113,9 +113,7 @@ class CommandIntake:
             self._subs[i] = owner.create_subscription(msg_type, topic, queue, RELIABLE_10,
                                                       raw=True)
         else:
-            self._subs[i] = owner.create_subscription(
-                msg_type, topic, lambda _: None, RELIABLE_10, raw=True,
-                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            self._subs[i] = create_subscriptions(owner, msg_type, [topic], RELIABLE_10)[0]
             self._takes[i] = (self._subs[i].handle.take_message, self._subs[i].msg_type)
         self.kinds[i] = kind
 

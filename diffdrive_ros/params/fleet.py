@@ -37,6 +37,10 @@ FLEET_OWN_PARAMS: Tuple[ParamSpec, ...] = (
               "than the 0.53 m diagonal of the URDF's 0.40 x 0.34 m footprint, so robots "
               'placed automatically never overlap.', low=0.6, high=1000.0, read_only=True,
               unit='m'),
+    ParamSpec('reset_services', True,
+              "Offer each robot's <name>/reset_odometry (std_srvs/Trigger). Each service is two "
+              'DDS endpoints, the costliest per-robot entities to create and destroy (bench/'
+              'fleet.py); false leaves them out, for fleets of thousands.', read_only=True),
 )
 
 _INITIAL_POSE = spec_map(BASE_PARAMS)['initial_pose']

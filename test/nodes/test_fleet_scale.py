@@ -1,0 +1,102 @@
+"""
+fleet_node at scale (issue 19): hundreds of robots start, and stop at once on SIGINT or SIGTERM.
+
+The 10 s bounds are functional and loose (the machine is shared and noisy); ``bench/fleet.py``
+holds the real start-up and shutdown figures. Each fleet runs as the console script would, as
+``python -m diffdrive_ros.nodes.fleet_node`` in a session of its own, with SIGINT at its default
+in the child (a shell's ``&`` would leave it ignored), and is ready when it logs so.
+"""
+
+from pathlib import Path
+import signal
+import subprocess
+import sys
+from typing import Any, Dict, List
+
+from helpers import read_stderr_until, ros_env, spin_until
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+N = 300
+
+
+def _params(tmp_path: Path, n: int, rate: float) -> Path:
+    path = tmp_path / f'fleet_{n}.yaml'
+    names = ', '.join(f'robot{i}' for i in range(1, n + 1))
+    path.write_text('/**:\n  ros__parameters:\n'
+                    f'    robots: [{names}]\n'
+                    f'    publish_rate: {rate}\n'
+                    '    cmd_vel_type: twist\n')
+    return path
+
+
+def _start(params: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, '-m', 'diffdrive_ros.nodes.fleet_node', '--ros-args',
+         '--params-file', str(params)],
+        env=ros_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+
+def _stop_within(proc: subprocess.Popen, sig: int, bound: float = 10.0) -> str:
+    """Send ``sig``; the process must be gone within ``bound`` s (functional); return stderr."""
+    proc.send_signal(sig)
+    try:
+        _, rest = proc.communicate(timeout=bound)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise AssertionError(f'fleet_node still running {bound:g} s after signal {sig}')
+    return rest
+
+
+def test_300_robots_exit_0_within_10_s_of_sigint(tmp_path: Path) -> None:
+    """300 robots at 50 Hz, SIGINT once ready: exit 0 within 10 s, no traceback."""
+    proc = _start(_params(tmp_path, N, 50.0))
+    try:
+        seen = read_stderr_until(proc, 'fleet_node ready', timeout=120)
+        rest = _stop_within(proc, signal.SIGINT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, seen + rest
+    assert 'Traceback' not in seen + rest
+
+
+def test_overloaded_fleet_exits_within_10_s_of_sigterm_with_its_last_tick_whole(
+        tmp_path: Path, context: Any) -> None:
+    """
+    300 robots at 2 kHz (far beyond what it holds): SIGTERM ends it within 10 s, code 0.
+
+    The last tick is published whole or not at all: the first and the last robot's newest
+    odometry carry the same stamp (a tick publishes robot1 first and robot300 last).
+    """
+    node = rclpy.create_node('scale_ears', context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    stamps: Dict[str, List[int]] = {'robot1': [], f'robot{N}': []}
+    for name, got in stamps.items():
+        node.create_subscription(
+            Odometry, f'/{name}/odom',
+            lambda msg, got=got: got.append(msg.header.stamp.sec * 10**9
+                                            + msg.header.stamp.nanosec), 100)
+    proc = _start(_params(tmp_path, N, 2000.0))
+    try:
+        seen = read_stderr_until(proc, 'fleet_node ready', timeout=120)
+        assert spin_until(executor, lambda: all(len(g) > 20 for g in stamps.values()),
+                          timeout=60), 'no odometry from the overloaded fleet'
+        rest = _stop_within(proc, signal.SIGTERM)
+        last = f'robot{N}'
+        spin_until(executor, lambda: max(stamps['robot1']) == max(stamps[last]), timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        node.destroy_node()
+    assert proc.returncode == 0, seen + rest
+    assert 'Traceback' not in seen + rest
+    assert max(stamps['robot1']) == max(stamps[last]), 'the last tick was cut short'
