@@ -6,6 +6,8 @@ Usage on a ROS 2 Jazzy machine (every argument is in the table of docs/launch.md
     ros2 launch diffdrive_ros fleet.launch.py
     ros2 launch diffdrive_ros fleet.launch.py robots:='[a, b]' initial_poses:='[0, 0, 0, 0, 2, 0]'
     ros2 launch diffdrive_ros fleet.launch.py robots:='[r0, r1, r2, r3, r4]' layout_spacing:=2.0
+    ros2 launch diffdrive_ros fleet.launch.py robots:="[$(seq -s, -f 'r%g' 1 1000)]" workers:=2 \
+        description:=false
 
 fleet_node gives each robot in ``robots`` a namespace under its own (``/robot1/odom``,
 ``/robot1/cmd_vel``...) and base_node's frame prefix (``robot1/odom -> robot1/base_link``), and
@@ -17,13 +19,18 @@ Robots listed without ``initial_poses`` stand on fleet_node's grid, ``layout_spa
 poses that are given win, and a wrong count stops the launch before anything starts. So does
 a missing robot_state_publisher or xacro with ``description:=true`` (one line naming it;
 ``description:=false`` runs without the descriptions).
+
+``workers:=K`` splits the one robot list over K ``fleet_node`` processes (``fleet_node_1`` ..
+``fleet_node_K``, contiguous parts, :func:`diffdrive_ros.params.fleet.split_fleet`) where one
+process cannot hold the rate: every robot keeps its topics, its frames, its pose (laid out on
+the whole list) and its noise seed; each process publishes its own ``/tf`` message.
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from diffdrive_ros.messages.frames import push_namespace, resolve_frame_prefix
-from diffdrive_ros.params.fleet import fleet_layout
+from diffdrive_ros.params.fleet import fleet_layout, split_fleet
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.tools.executables import DESCRIPTION, require
 from launch import LaunchContext, LaunchDescription
@@ -66,17 +73,20 @@ def launch_setup(context: LaunchContext) -> list:
         _, poses = fleet_layout({
             'robots': robots, 'initial_poses': _list(context, 'initial_poses', float, True),
             'layout_spacing': float(LaunchConfiguration('layout_spacing').perform(context))})
+        workers = int(LaunchConfiguration('workers').perform(context))
+        parts = split_fleet(robots, poses, workers)
     except (ParameterError, ValueError) as err:
         raise ValueError(f'fleet.launch.py: {err}') from None
     sim_time = {'use_sim_time': LaunchConfiguration('use_sim_time').perform(context) == 'true'}
-    actions = [
-        PushRosNamespace(namespace),
-        Node(package=PACKAGE, executable='fleet_node', name='fleet_node', output='screen',
-             parameters=[params_file, {
-                 'robots': robots,
-                 'initial_poses': poses.ravel().tolist(),
-             }, sim_time]),
-    ]
+    actions = [PushRosNamespace(namespace)]
+    for k, (names, part) in enumerate(parts, start=1):
+        actions.append(Node(
+            package=PACKAGE, executable='fleet_node',
+            name='fleet_node' if workers == 1 else f'fleet_node_{k}', output='screen',
+            parameters=[params_file, {
+                'robots': names,
+                'initial_poses': part.ravel().tolist(),
+            }, sim_time]))
     if description:
         xacro_file = os.path.join(share, 'urdf', 'diffdrive.urdf.xacro')
         for robot in robots:
@@ -111,6 +121,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument(
             'layout_spacing', default_value='1.0',
             description='Distance between neighbours of the grid when initial_poses is [] (m).'),
+        DeclareLaunchArgument(
+            'workers', default_value='1',
+            description='fleet_node processes sharing the robots (contiguous parts of robots).'),
         DeclareLaunchArgument(
             'params_file', default_value=os.path.join(config, 'base.yaml'),
             description='base_node parameters, applied to every robot (and the descriptions).'),

@@ -497,6 +497,26 @@ def test_fleet_launch_spacing_default_is_fleet_nodes() -> None:
     assert float(declared['layout_spacing']) == spec_map(FLEET_PARAMS)['layout_spacing'].default
 
 
+def test_fleet_launch_splits_the_robots_over_workers(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """workers:=3: three fleet_nodes, contiguous parts of one list, poses laid out on it all."""
+    from diffdrive_ros.params.fleet import fleet_layout
+
+    prefix, bin_dir = _installed(tmp_path)
+    names = [f'r{i}' for i in range(10)]
+    nodes, defaults = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                                  robots='[' + ', '.join(names) + ']', workers='3',
+                                  description='false')
+    fleets = [n for n in nodes if n.kwargs['executable'] == 'fleet_node']
+    assert [n.kwargs['name'] for n in fleets] == ['fleet_node_1', 'fleet_node_2', 'fleet_node_3']
+    parts = [next(p for p in n.kwargs['parameters'] if isinstance(p, dict) and 'robots' in p)
+             for n in fleets]
+    assert [p['robots'] for p in parts] == [names[:3], names[3:6], names[6:]]
+    _, expected = fleet_layout({'robots': names})
+    assert sum((p['initial_poses'] for p in parts), []) == expected.ravel().tolist()
+    assert defaults['workers'] == '1'
+
+
 @pytest.mark.parametrize('poses, words', [
     ('[0, 0, 0]', ["'initial_poses'", '6 for 2 robots, got 3']),
     ('[0, 0, 0, 1, 2]', ['6 for 2 robots, got 5']),

@@ -98,3 +98,25 @@ def base_values(values: Mapping[str, Any]) -> Dict[str, Any]:
     base = {name: value for name, value in values.items() if name not in own}
     base.setdefault('initial_pose', list(_INITIAL_POSE.default))
     return base
+
+
+def split_fleet(robots: List[str], poses: np.ndarray,
+                workers: int) -> List[Tuple[List[str], np.ndarray]]:
+    """
+    Split one fleet into ``workers`` contiguous parts, for as many ``fleet_node`` processes.
+
+    Each robot keeps its name and its pose (laid out on the whole fleet first, by
+    :func:`fleet_layout`), so a robot stands where it would in one process and draws the same
+    noise (its seed comes from its name).
+
+    :param robots: the names, in order.
+    :param poses: their ``(N, 3)`` start poses.
+    :param workers: the number of parts, 1 to N.
+    :returns: ``(names, poses)`` per part, sizes differing by one at most.
+    :raises ParameterError: if ``workers`` is not between 1 and the number of robots.
+    """
+    if not 1 <= workers <= len(robots):
+        raise ParameterError('workers', workers, f'must be between 1 and the number of robots '
+                             f'({len(robots)})')
+    bounds = [len(robots) * k // workers for k in range(workers + 1)]
+    return [(robots[a:b], poses[a:b]) for a, b in zip(bounds, bounds[1:])]

@@ -66,3 +66,18 @@ def test_the_grid_of_two_is_the_row() -> None:
     """Up to two robots the grid is the row along y."""
     np.testing.assert_array_equal(grid_poses(2, 1.5), row_poses(2, 1.5))
     assert grid_poses(0).shape == (0, 3)
+
+
+def test_split_fleet_gives_contiguous_parts_that_differ_by_one_at_most() -> None:
+    """One list over K processes: every robot once, in order, with its own pose; K checked."""
+    from diffdrive_ros.params.fleet import split_fleet
+
+    names = [f'r{i}' for i in range(7)]
+    poses = np.arange(21.0).reshape(7, 3)
+    parts = split_fleet(names, poses, 3)
+    assert [p[0] for p in parts] == [names[:2], names[2:4], names[4:]]
+    np.testing.assert_array_equal(np.vstack([p[1] for p in parts]), poses)
+    assert split_fleet(names, poses, 1)[0][0] == names
+    for workers in (0, 8):
+        with pytest.raises(ParameterError, match='workers'):
+            split_fleet(names, poses, workers)
