@@ -1,24 +1,30 @@
 """
-Benchmark: fleet_node against a bare rclpy floor for N = 1, 10, 100, 1000 robots (not a test).
+Benchmark: fleet_node from 10 to 1000 (3000) robots against a bare rclpy floor (not a test).
 
-For each case (N robots at a rate), two child processes run in turn for the same time:
+For each case ``N@RATE`` (``N@RATExK``: the robots split over K fleet_node processes, as
+``fleet.launch.py workers:=K`` does), child processes run in turn:
 
 * ``floor``: one bare rclpy node with, per robot, the publishers ``<name>/odom`` and
   ``<name>/joint_states`` (default event handlers off) and a ``<name>/cmd_vel`` subscription
   with an empty callback (spun as usual), and one timer that stamps and publishes a pre-built
-  Odometry and JointState (constant content) for every robot;
-* ``fleet``: :class:`diffdrive_ros.nodes.fleet_node.FleetNode` with the same robots.
+  Odometry and JointState (constant content) for every robot (K = 1 only);
+* ``fleet``: :class:`diffdrive_ros.nodes.fleet_node.FleetNode` with the same robots, started as
+  the console script starts it (the Fast DDS profile of :mod:`diffdrive_ros.nodes.entities`);
+  with ``--before TREE`` also the same from an older checkout of ``diffdrive_ros`` (the
+  figures before a change, in the same run and at the same load).
 
-While a child runs, this process publishes a Twist on every robot's ``cmd_vel`` at 10 Hz (raw
-bytes, so that it stays cheap) and listens to ``robot1/odom``. Each child spins for a warm-up,
-then measures for ``--duration`` seconds its own CPU time (``time.process_time``: all threads,
-DDS included) and the ticks its timer ran. Printed per case: CPU per tick, ticks delivered (of
-the nominal ``rate * duration``), CPU as % of a core, and the cost per robot per tick, for the
-floor and the fleet, and the ratio. Targets: 100 robots at 50 Hz <= 0.5x the floor's CPU with
->= 98 % of the ticks; 1000 at 50 Hz within one core (stretch; the floor cannot do it).
+While the children run, this process publishes a Twist on every robot's ``cmd_vel`` at 10 Hz
+(raw bytes) and listens to ``robot1/odom``. Each child spins for a warm-up, then measures for
+``--duration`` seconds its own CPU time (``time.process_time``: all threads, DDS included) and
+the ticks its timer ran. A fleet child also reports its start-up (from the child's start,
+before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs "ready") and its
+shutdown (``destroy_node`` and ``rclpy.try_shutdown``: what follows SIGINT), and the time of
+each stage of its ticks per robot: take (the raw takes of every cmd_vel), decode (decoding
+and handing the commands over), step (the core), encode (every output's CDR) and publish (the
+raw publishes and the checks around them). The floor's child leaves without tearing down.
 
-Run: ``.venv/bin/python bench/fleet.py [--duration 8] [--cases 1@50 10@50 100@50 1000@10
-1000@50]`` with the ROS environment of the working rules (SHM, localhost, own domain id).
+Run: ``.venv/bin/python bench/fleet.py [--duration 4] [--cases 10@50 100@50 ...] [--large]
+[--before DIR]`` with the ROS environment of the working rules (SHM, localhost).
 """
 
 import argparse
@@ -29,109 +35,177 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Any, Dict, List, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from base_node import spin_measured  # bench/ is on the path when a bench script runs
-import docs_tables
+import docs_tables  # bench/ is on the path when a bench script runs
 
-CASES = ('1@50', '10@50', '100@50', '1000@10', '1000@50')
+CASES = ('10@50', '100@50', '300@50', '1000@50', '1000@50x2', '2000@50x2')
+LARGE = ('3000@50', '3000@50x2')
 CMD_RATE = 10.0
+STAGES = ('take', 'decode', 'step', 'encode', 'publish')
 
 
-def _names(n: int) -> List[str]:
-    return [f'robot{i}' for i in range(1, n + 1)]
+def _names(n: int, first: int = 1) -> List[str]:
+    return [f'robot{i}' for i in range(first, first + n)]
 
 
-def child(kind: str, n: int, rate: float, params_file: str, warmup: float,
-          duration: float) -> None:
-    """Run one measured node (``floor`` or ``fleet``) and print its figures as JSON."""
+def _spin(executor: Any, ticks: Callable[[], int], warmup: float, duration: float,
+          mark: Callable[[], None]) -> Dict[str, float]:
+    """Spin; measure CPU and ticks over ``duration`` s after ``warmup`` s (``mark`` at start)."""
+    start = time.monotonic() + warmup
+    end = start + duration
+    while time.monotonic() < start:
+        executor.spin_once(timeout_sec=0.05)
+    mark()
+    t0, cpu0, n0 = time.monotonic(), time.process_time(), ticks()
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    t1, cpu1, n1 = time.monotonic(), time.process_time(), ticks()
+    return {'start': t0, 'end': t1, 'cpu': cpu1 - cpu0, 'ticks': n1 - n0}
+
+
+def _timed(totals: Dict[str, float], stage: str, func: Callable[..., Any]) -> Callable[..., Any]:
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return func(*args, **kwargs)
+        finally:
+            totals[stage] += time.perf_counter() - t0
+    return wrapper
+
+
+def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, Any]:
+    """Build, spin and destroy one FleetNode as fleet_node's main does; return its figures."""
+    started = time.monotonic()
+    try:  # the console script's Fast DDS profile (absent from older checkouts)
+        from diffdrive_ros.nodes.entities import ignore_local_endpoints
+        ignore_local_endpoints(os.environ)
+    except ImportError:
+        pass
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from diffdrive_ros.nodes.fleet_node import FleetNode
 
     rclpy.init(args=['bench', '--ros-args', '--params-file', params_file])
     executor = SingleThreadedExecutor()
-    if kind == 'fleet':
-        from diffdrive_ros.nodes.fleet_node import FleetNode
+    building = time.monotonic()
+    node = FleetNode()
+    ready = time.monotonic()
+    sys.stderr.write('child ready\n')
+    count = [0]
+    tick = node._tick
 
-        class CountingFleet(FleetNode):
-            """FleetNode that counts its ticks."""
+    def counted() -> None:
+        count[0] += 1
+        tick()
 
-            count = 0
-
-            def _tick(self) -> None:
-                self.count += 1
-                super()._tick()
-
-        node = CountingFleet()
-        sys.stderr.write('child ready\n')
-        result = spin_measured(node, executor, lambda: node.count, warmup, duration)
-    else:
-        from diffdrive_ros.messages.fields import stamp_from_ns
-        from diffdrive_ros.nodes.common import RELIABLE_10
-        from geometry_msgs.msg import Twist
-        from nav_msgs.msg import Odometry
-        from rclpy.event_handler import PublisherEventCallbacks
-        from sensor_msgs.msg import JointState
-
-        node = rclpy.create_node('floor')
-        quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        names = _names(n)
-        odom_pubs = [node.create_publisher(Odometry, f'{r}/odom', RELIABLE_10,
-                                           event_callbacks=quiet) for r in names]
-        joint_pubs = [node.create_publisher(JointState, f'{r}/joint_states', RELIABLE_10,
-                                            event_callbacks=quiet) for r in names]
-        for r in names:
-            node.create_subscription(Twist, f'{r}/cmd_vel', lambda _: None, RELIABLE_10)
-        odom = Odometry()
-        odom.header.frame_id, odom.child_frame_id = 'odom', 'base_link'
-        odom.pose.pose.orientation.w = 1.0
-        joints = JointState()
-        joints.name = ['left_wheel_joint', 'right_wheel_joint']
-        joints.position = joints.velocity = joints.effort = [0.0, 0.0]
-        clock = node.get_clock()
-        count = [0]
-
-        def tick() -> None:
-            count[0] += 1
-            now = clock.now().nanoseconds
-            stamp_from_ns(odom.header.stamp, now)
-            stamp_from_ns(joints.header.stamp, now)
-            for odom_pub, joint_pub in zip(odom_pubs, joint_pubs):
-                odom_pub.publish(odom)
-                joint_pub.publish(joints)
-
-        node.create_timer(1.0 / rate, tick)
-        sys.stderr.write('child ready\n')
-        result = spin_measured(node, executor, lambda: count[0], warmup, duration)
-    print(json.dumps(result), flush=True)
+    node._tick = counted
+    node._timer.callback = counted
+    totals = dict.fromkeys(STAGES + ('all_publish',), 0.0)
+    intake, encoder = node.intake, node._encoder
+    intake._drain = _timed(totals, 'take', intake._drain)
+    intake._take = _timed(totals, 'decode', intake._take)
+    node.simulator.step = _timed(totals, 'step', node.simulator.step)
+    for name in ('odometry', 'joint_states', 'split', 'transforms', 'robot_transforms'):
+        if hasattr(encoder, name):
+            setattr(encoder, name, _timed(totals, 'encode', getattr(encoder, name)))
+    node._publish = _timed(totals, 'all_publish', node._publish)
+    snapshot: Dict[str, float] = {}
+    executor.add_node(node)
+    result = _spin(executor, lambda: count[0], warmup, duration,
+                   lambda: snapshot.update(totals))
+    stages = {stage: totals[stage] - snapshot[stage] for stage in totals}
+    stages['publish'] = stages.pop('all_publish') - stages['encode']
+    result['stages'] = stages
+    stop = time.monotonic()
+    executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
+    result['startup'] = ready - started
+    result['build'] = ready - building
+    result['shutdown'] = time.monotonic() - stop
+    return result
 
 
-def _params_file(directory: str, n: int, rate: float) -> str:
-    path = Path(directory) / f'fleet_{n}_{rate:g}.yaml'
-    poses = ', '.join(f'{i % 40 * 2.0}, {i // 40 * 2.0}, 0.0' for i in range(n))
+def floor_child(n: int, rate: float, warmup: float, duration: float) -> Dict[str, Any]:
+    """One bare rclpy node publishing constant messages for N robots; return its figures."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from diffdrive_ros.messages.fields import stamp_from_ns
+    from diffdrive_ros.nodes.common import RELIABLE_10
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.event_handler import PublisherEventCallbacks
+    from sensor_msgs.msg import JointState
+
+    rclpy.init()
+    executor = SingleThreadedExecutor()
+    node = rclpy.create_node('floor')
+    quiet = PublisherEventCallbacks(use_default_callbacks=False)
+    names = _names(n)
+    odom_pubs = [node.create_publisher(Odometry, f'{r}/odom', RELIABLE_10,
+                                       event_callbacks=quiet) for r in names]
+    joint_pubs = [node.create_publisher(JointState, f'{r}/joint_states', RELIABLE_10,
+                                        event_callbacks=quiet) for r in names]
+    for r in names:
+        node.create_subscription(Twist, f'{r}/cmd_vel', lambda _: None, RELIABLE_10)
+    odom = Odometry()
+    odom.header.frame_id, odom.child_frame_id = 'odom', 'base_link'
+    odom.pose.pose.orientation.w = 1.0
+    joints = JointState()
+    joints.name = ['left_wheel_joint', 'right_wheel_joint']
+    joints.position = joints.velocity = joints.effort = [0.0, 0.0]
+    clock = node.get_clock()
+    count = [0]
+
+    def tick() -> None:
+        count[0] += 1
+        now = clock.now().nanoseconds
+        stamp_from_ns(odom.header.stamp, now)
+        stamp_from_ns(joints.header.stamp, now)
+        for odom_pub, joint_pub in zip(odom_pubs, joint_pubs):
+            odom_pub.publish(odom)
+            joint_pub.publish(joints)
+
+    node.create_timer(1.0 / rate, tick)
+    sys.stderr.write('child ready\n')
+    executor.add_node(node)
+    return _spin(executor, lambda: count[0], warmup, duration, lambda: None)
+
+
+def _params_file(directory: str, names: List[str], first: int, rate: float) -> str:
+    path = Path(directory) / f'fleet_{first}_{len(names)}_{rate:g}.yaml'
+    poses = ', '.join(f'{i % 40 * 2.0}, {i // 40 * 2.0}, 0.0'
+                      for i in range(first - 1, first - 1 + len(names)))
     path.write_text('/**:\n  ros__parameters:\n'
-                    f'    robots: [{", ".join(_names(n))}]\n'
+                    f'    robots: [{", ".join(names)}]\n'
                     f'    initial_poses: [{poses}]\n'
                     f'    publish_rate: {rate}\n'
                     '    cmd_vel_type: twist\n')
     return str(path)
 
 
-def measure(kind: str, n: int, rate: float, params_file: str, warmup: float,
-            duration: float) -> Dict[str, float]:
-    """Run one child while this process commands every robot and listens to robot1/odom."""
+def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup: float,
+            duration: float, tree: Optional[str] = None) -> List[Dict[str, Any]]:
+    """Run the children of one case while this process commands every robot; their figures."""
     import rclpy
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.serialization import serialize_message
 
-    proc = subprocess.Popen(
-        [sys.executable, __file__, '--child', kind, '--n', str(n), '--rate', str(rate),
-         '--params', params_file, '--warmup', str(warmup), '--duration', str(duration)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = dict(os.environ)
+    if tree:
+        env['PYTHONPATH'] = tree + os.pathsep + env.get('PYTHONPATH', '')
+    procs = []
+    for k in range(workers):
+        first = 1 + n * k // workers
+        names = _names(n * (k + 1) // workers - n * k // workers, first)
+        params = _params_file(directory, names, first, rate)
+        procs.append(subprocess.Popen(
+            [sys.executable, __file__, '--child', kind, '--n', str(n), '--rate', str(rate),
+             '--params', params, '--warmup', str(warmup), '--duration', str(duration)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env))
     rclpy.init()
     node = rclpy.create_node('commander')
     executor = SingleThreadedExecutor()
@@ -144,29 +218,72 @@ def measure(kind: str, n: int, rate: float, params_file: str, warmup: float,
     node.create_subscription(Odometry, '/robot1/odom',
                              lambda _: stamps.append(time.monotonic()), 10)
     node.create_timer(1.0 / CMD_RATE, lambda: [p.publish(data) for p in pubs])
+    outputs = []
     try:
-        while proc.poll() is None:
+        while any(p.poll() is None for p in procs):
             executor.spin_once(timeout_sec=0.05)
-        out, err = proc.communicate()
+        outputs = [p.communicate() for p in procs]
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
         node.destroy_node()
         rclpy.try_shutdown()
-    lines = [line for line in out.splitlines() if line.startswith('{')]
-    if proc.returncode != 0 or not lines:
-        raise RuntimeError(f'{kind} child failed ({proc.returncode}): {err[-2000:]}')
-    result = json.loads(lines[-1])
-    result['received'] = sum(1 for t in stamps if result['start'] <= t <= result['end'])
-    return result
+    results = []
+    for proc, (out, err) in zip(procs, outputs):
+        lines = [line for line in out.splitlines() if line.startswith('{')]
+        if proc.returncode != 0 or not lines:
+            raise RuntimeError(f'{kind} child failed ({proc.returncode}): {err[-2000:]}')
+        results.append(json.loads(lines[-1]))
+    results[0]['received'] = sum(1 for t in stamps
+                                 if results[0]['start'] <= t <= results[0]['end'])
+    return results
+
+
+def _per_tick(f: Dict[str, Any]) -> float:
+    return f['cpu'] / max(f['ticks'], 1)
+
+
+def _row(n: int, rate: float, workers: int, label: str, fleet: List[Dict[str, Any]],
+         floor: Optional[Dict[str, Any]], duration: float) -> str:
+    nominal = rate * duration
+    cpu = sum(f['cpu'] for f in fleet)
+    ticks = min(f['ticks'] for f in fleet)
+    per_tick = cpu / max(ticks, 1)
+    span = max(f['end'] - f['start'] for f in fleet)
+    cells = [str(n), f'{rate:g} Hz', str(workers), label,
+             f'{max(f["startup"] for f in fleet):.2f} s',
+             f'{max(f["build"] for f in fleet):.2f} s',
+             f'{max(f["shutdown"] for f in fleet):.2f} s']
+    if floor is not None:
+        cells += [f'{_per_tick(floor) * 1e6:.0f} us',
+                  f'{100 * floor["ticks"] / nominal:.1f} %']
+    else:
+        cells += ['-', '-']
+    cells += [f'{per_tick * 1e6:.0f} us', f'{100 * ticks / nominal:.1f} %',
+              f'{100 * cpu / span / workers:.0f} %',
+              f'{per_tick / _per_tick(floor):.2f}x' if floor is not None else '-']
+    for stage in STAGES:
+        spent = sum(f['stages'][stage] for f in fleet)
+        cells.append(f'{spent / max(ticks, 1) / n * 1e6:.2f}')
+    return '| ' + ' | '.join(cells) + ' |'
+
+
+HEADER = ('| N | rate | processes | code | startup | of which build | shutdown | floor CPU/tick | floor ticks | '
+          'fleet CPU/tick | fleet ticks | fleet % core (each) | fleet/floor CPU | '
+          'take | decode | step | encode | publish |')
 
 
 def main() -> None:
     """Run the cases and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--cases', nargs='+', default=list(CASES), help='N@RATE')
-    parser.add_argument('--duration', type=float, default=8.0)
-    parser.add_argument('--warmup', type=float, default=3.0)
+    parser.add_argument('--cases', nargs='+', default=None, help='N@RATE or N@RATExK')
+    parser.add_argument('--large', action='store_true', help='also 3000 robots (slow)')
+    parser.add_argument('--before', metavar='DIR', default=None,
+                        help='a directory holding an older diffdrive_ros package: its fleet '
+                             'runs too, as the "before" rows (not for 3000 robots)')
+    parser.add_argument('--duration', type=float, default=4.0)
+    parser.add_argument('--warmup', type=float, default=2.0)
     parser.add_argument('--child')
     parser.add_argument('--n', type=int)
     parser.add_argument('--rate', type=float)
@@ -174,8 +291,13 @@ def main() -> None:
     docs_tables.add_option(parser)
     args = parser.parse_args()
     if args.child:
-        child(args.child, args.n, args.rate, args.params, args.warmup, args.duration)
-        return
+        if args.child == 'fleet':
+            result = fleet_child(args.params, args.warmup, args.duration)
+        else:
+            result = floor_child(args.n, args.rate, args.warmup, args.duration)
+        print(json.dumps(result), flush=True)
+        os._exit(0)  # the floor is not torn down; the fleet was, measured
+    cases = list(args.cases or CASES) + (list(LARGE) if args.large else [])
     run = docs_tables.start('fleet')
     from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
 
@@ -184,49 +306,46 @@ def main() -> None:
     if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
         domain, lock = claim_domain()
         os.environ['ROS_DOMAIN_ID'] = str(domain)
-    with open('/proc/loadavg') as handle:
-        load = handle.read().split()[:3]
-    print(f'fleet bench: {os.cpu_count()} cores, load {" ".join(load)}, '
-          f'{args.duration:g} s measured per run after {args.warmup:g} s warm-up, '
-          f'cmd_vel at {CMD_RATE:g} Hz per robot from another process')
-    header = ('| N | rate | floor CPU/tick | floor ticks | floor % core | fleet CPU/tick | '
-              'fleet ticks | fleet % core | fleet us/robot/tick | fleet/floor CPU |')
-    print(header)
-    print('|' + ' --- |' * (header.count('|') - 1))
-    rows: List[Tuple[Any, ...]] = []
+    load = ' '.join(f'{x:.2f}' for x in os.getloadavg())
+    print(f'fleet bench: {os.cpu_count()} cores, load {load}, {args.duration:g} s measured per '
+          f'run after {args.warmup:g} s warm-up, cmd_vel at {CMD_RATE:g} Hz per robot from '
+          'another process')
+    rule = '|' + ' --- |' * (HEADER.count('|') - 1)
+    print(HEADER)
+    print(rule)
+    rows: List[str] = []
     with tempfile.TemporaryDirectory() as tmp:
-        for case in args.cases:
-            n, rate = case.split('@')
-            n, rate = int(n), float(rate)
-            params = _params_file(tmp, n, rate)
-            figures = {kind: measure(kind, n, rate, params, args.warmup, args.duration)
-                       for kind in ('floor', 'fleet')}
-            nominal = rate * args.duration
-            cells = []
-            for kind in ('floor', 'fleet'):
-                f = figures[kind]
-                per_tick = f['cpu'] / max(f['ticks'], 1) * 1e6
-                cells += [f'{per_tick:.0f} us', f'{100 * f["ticks"] / nominal:.1f} %',
-                          f'{100 * f["cpu"] / (f["end"] - f["start"]):.0f} %']
-            fleet = figures['fleet']
-            per_robot = fleet['cpu'] / max(fleet['ticks'], 1) / n * 1e6
-            ratio = (fleet['cpu'] / max(fleet['ticks'], 1)) / (
-                figures['floor']['cpu'] / max(figures['floor']['ticks'], 1))
-            row = f'| {n} | {rate:g} Hz | ' + ' | '.join(cells) + \
-                f' | {per_robot:.1f} | {ratio:.2f}x |'
-            rows.append(row)
-            print(row, flush=True)
+        for case in cases:
+            n_text, _, rest = case.partition('@')
+            rate_text, _, workers_text = rest.partition('x')
+            n, rate, workers = int(n_text), float(rate_text), int(workers_text or 1)
+            floor = measure('floor', n, rate, 1, tmp, args.warmup, args.duration)[0] \
+                if workers == 1 else None
+            runs: List[Tuple[str, Optional[str]]] = [('after', None)]
+            if args.before and n <= 1000:
+                runs.insert(0, ('before', args.before))
+            for label, tree in runs:
+                fleet = measure('fleet', n, rate, workers, tmp, args.warmup, args.duration,
+                                tree)
+                rows.append(_row(n, rate, workers, label, fleet, floor, args.duration))
+                print(rows[-1], flush=True)
             if args.markdown:  # after every case: an interrupted run keeps the cases it ran
-                run.write(args.markdown, '\n'.join(
-                    [header, '|' + ' --- |' * (header.count('|') - 1), *rows, '',
-                     f'{args.duration:g} s measured per run after a {args.warmup:g} s warm-up; '
-                     f'cmd_vel at {CMD_RATE:g} Hz per robot from another process. Targets: 100 '
-                     'robots at 50 Hz <= 0.5x the CPU of the floor with >= 98 % of the ticks; '
-                     '1000 at 50 Hz within one core (stretch).']))
-    with open('/proc/loadavg') as handle:
-        print('load after: ' + ' '.join(handle.read().split()[:3]))
+                run.write(args.markdown, '\n'.join([HEADER, rule, *rows, '', _NOTE.format(
+                    duration=args.duration, warmup=args.warmup, rate=CMD_RATE)]))
+    print('load after: ' + ' '.join(f'{x:.2f}' for x in os.getloadavg()))
     if lock is not None:
         lock.close()
+
+
+_NOTE = ('{duration:g} s measured per run after a {warmup:g} s warm-up; cmd_vel at {rate:g} Hz '
+         'per robot from another process. `code`: `before` is the fleet_node of the commit '
+         'before issue 19, `after` this one, in the same run. `startup`: from the child\'s start '
+         'to the node built (fleet_node\'s "ready"; imports and rclpy.init included), `build` the '
+         'FleetNode constructor alone; `shutdown`: destroy_node and '
+         'rclpy.try_shutdown (what follows SIGINT), the slowest process of the case. take, '
+         'decode, step, encode, publish: us per robot per tick. Targets: 1000 robots ready in '
+         '<= 5 s and stopped in <= 2 s; 1000 at 50 Hz >= 98 % of the ticks within one core '
+         '(stretch).')
 
 
 if __name__ == '__main__':
