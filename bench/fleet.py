@@ -269,8 +269,8 @@ def _row(n: int, rate: float, workers: int, label: str, fleet: List[Dict[str, An
     return '| ' + ' | '.join(cells) + ' |'
 
 
-HEADER = ('| N | rate | processes | code | startup | of which build | shutdown | floor CPU/tick | floor ticks | '
-          'fleet CPU/tick | fleet ticks | fleet % core (each) | fleet/floor CPU | '
+HEADER = ('| N | rate | processes | code | startup | of which build | shutdown | '
+          'floor CPU/tick | floor ticks | fleet CPU/tick | fleet ticks | fleet % core (each) | fleet/floor CPU | '
           'take | decode | step | encode | publish |')
 
 

@@ -13,10 +13,13 @@ already in a participant, so N robots cost O(N^2) when created or destroyed the 
   starts; endpoints in other processes, and in other contexts of the same process, still match.
 - **destruction**: destroying an endpoint asks Fast DDS whether its type is still in use, which
   walks the participant's readers in topic-name order (copying each one's topic attributes)
-  until one of that type is found: for a writer type that no reader has (Odometry, JointState,
-  a service's response) it walks them all. :func:`destroy_entities` therefore destroys the
-  readers first (subscriptions, then services, whose request readers sort first), so that a
-  writer finds no reader to walk.
+  until one of that type is found: for a type that no reader has (Odometry, JointState, a
+  service's reply) it walks them all, and a ``cmd_vel`` reader's walk passes every service's
+  request reader (``rq/...`` sorts before ``rt/...``). :func:`destroy_entities` first creates,
+  per type the node uses, one subscription on a topic outside the ROS conventions
+  (``/<namespace>/_type_in_use_<package>_<type>``, which sorts before every ``r...`` topic), so
+  every walk stops at once; then it destroys the readers (whose removal also visits every
+  writer), the writers, and those subscriptions last.
 
 :func:`create_publishers` and :func:`create_subscriptions` are the fast path for N topics of one
 type: no QoS event handlers (so the entities never enter a wait set), raw subscriptions with no
@@ -26,7 +29,7 @@ callback (taken with ``handle.take_message``), names relative to the node's name
 import os
 from pathlib import Path
 import tempfile
-from typing import Any, Iterable, List, MutableMapping
+from typing import Any, Dict, Iterable, List, MutableMapping
 
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -119,15 +122,29 @@ def _never_called(_: Any) -> None:  # the node is never spun: records are taken 
 
 def destroy_entities(node: Node) -> None:
     """
-    Destroy a node's subscriptions, services, clients and publishers, readers first.
+    Destroy a node's subscriptions, services, clients and publishers at a flat cost each.
 
-    Fast DDS's type-in-use check walks the readers on every destruction (see the module
-    docstring); with the readers gone first, destroying N writers costs O(N) instead of
-    O(N^2). ``node.destroy_node()`` afterwards finds only its timers and guards left.
+    One subscription per type in use is made first, where Fast DDS's type-in-use walk finds it
+    at once (see the module docstring), and destroyed last; the readers go before the writers.
+    With them, destroying N robots' entities costs O(N) walks instead of O(N^2).
+    ``node.destroy_node()`` afterwards finds only its timers and guards left.
 
     :param node: the node.
     """
-    for sub in list(node.subscriptions):
+    types: Dict[str, Any] = {}
+    for entity in list(node.subscriptions) + list(node.publishers):
+        types.setdefault(_type_key(entity.msg_type), entity.msg_type)
+    for entity in list(node.services) + list(node.clients):
+        for msg_type in (entity.srv_type.Request, entity.srv_type.Response):
+            types.setdefault(_type_key(msg_type), msg_type)
+    kept = list(node.subscriptions)
+    first = QoSProfile(depth=1, avoid_ros_namespace_conventions=True)
+    sentinels = [node.create_subscription(msg_type, '_type_in_use_' + key, _never_called,
+                                          first, raw=True,
+                                          event_callbacks=SubscriptionEventCallbacks(
+                                              use_default_callbacks=False))
+                 for key, msg_type in sorted(types.items())]
+    for sub in kept:
         node.destroy_subscription(sub)
     for srv in list(node.services):
         node.destroy_service(srv)
@@ -135,3 +152,10 @@ def destroy_entities(node: Node) -> None:
         node.destroy_client(client)
     for pub in list(node.publishers):
         node.destroy_publisher(pub)
+    for sub in sentinels:
+        node.destroy_subscription(sub)
+
+
+def _type_key(msg_type: Any) -> str:
+    """Return ``<package>_<Type>`` for a message class, a valid ROS name token."""
+    return f"{msg_type.__module__.split('.')[0]}_{msg_type.__name__}"
