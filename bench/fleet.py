@@ -88,9 +88,9 @@ def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, A
 
     rclpy.init(args=['bench', '--ros-args', '--params-file', params_file])
     executor = SingleThreadedExecutor()
-    building = time.monotonic()
+    building, building_cpu = time.monotonic(), time.process_time()
     node = FleetNode()
-    ready = time.monotonic()
+    ready, built_cpu = time.monotonic(), time.process_time()
     sys.stderr.write('child ready\n')
     count = [0]
     tick = node._tick
@@ -117,13 +117,15 @@ def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, A
     stages = {stage: totals[stage] - snapshot[stage] for stage in totals}
     stages['publish'] = stages.pop('all_publish') - stages['encode']
     result['stages'] = stages
-    stop = time.monotonic()
+    stop, stop_cpu = time.monotonic(), time.process_time()
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
     result['startup'] = ready - started
     result['build'] = ready - building
+    result['build_cpu'] = built_cpu - building_cpu
     result['shutdown'] = time.monotonic() - stop
+    result['shutdown_cpu'] = time.process_time() - stop_cpu
     return result
 
 
@@ -244,6 +246,10 @@ def _per_tick(f: Dict[str, Any]) -> float:
     return f['cpu'] / max(f['ticks'], 1)
 
 
+def _cpu(fleet: List[Dict[str, Any]], key: str) -> str:
+    return f'{max(f[key] for f in fleet):.2f} s CPU' if key in fleet[0] else 'CPU -'
+
+
 def _row(n: int, rate: float, workers: int, label: str, fleet: List[Dict[str, Any]],
          floor: Optional[Dict[str, Any]], duration: float) -> str:
     nominal = rate * duration
@@ -253,8 +259,8 @@ def _row(n: int, rate: float, workers: int, label: str, fleet: List[Dict[str, An
     span = max(f['end'] - f['start'] for f in fleet)
     cells = [str(n), f'{rate:g} Hz', str(workers), label,
              f'{max(f["startup"] for f in fleet):.2f} s',
-             f'{max(f["build"] for f in fleet):.2f} s',
-             f'{max(f["shutdown"] for f in fleet):.2f} s']
+             f'{max(f["build"] for f in fleet):.2f} s ({_cpu(fleet, "build_cpu")})',
+             f'{max(f["shutdown"] for f in fleet):.2f} s ({_cpu(fleet, "shutdown_cpu")})']
     if floor is not None:
         cells += [f'{_per_tick(floor) * 1e6:.0f} us',
                   f'{100 * floor["ticks"] / nominal:.1f} %']
@@ -341,7 +347,7 @@ _NOTE = ('{duration:g} s measured per run after a {warmup:g} s warm-up; cmd_vel 
          'per robot from another process. `code`: `before` is the fleet_node of the commit '
          'before issue 19, `after` this one, in the same run. `startup`: from the child\'s start '
          'to the node built (fleet_node\'s "ready"; imports and rclpy.init included), `build` the '
-         'FleetNode constructor alone; `shutdown`: destroy_node and '
+         'FleetNode constructor alone, with its CPU time in brackets (all threads); `shutdown`: destroy_node and '
          'rclpy.try_shutdown (what follows SIGINT), the slowest process of the case. take, '
          'decode, step, encode, publish: us per robot per tick. Targets: 1000 robots ready in '
          '<= 5 s and stopped in <= 2 s; 1000 at 50 Hz >= 98 % of the ticks within one core '

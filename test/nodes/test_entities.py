@@ -1,0 +1,61 @@
+"""nodes.entities: many per-robot entities, created and destroyed at a flat cost each."""
+
+from pathlib import Path
+from typing import Any
+
+from diffdrive_ros.nodes.common import RELIABLE_10
+from diffdrive_ros.nodes.entities import (
+    create_publishers, create_subscriptions, destroy_entities, ignore_local_endpoints,
+    PROFILE_VARIABLES)
+from geometry_msgs.msg import Twist
+from helpers import spin_until
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+from rclpy.serialization import serialize_message
+from std_srvs.srv import Trigger
+
+
+def test_the_profile_is_set_unless_one_is_named_already() -> None:
+    """An empty environment gets the profile file; a profile of the user's own is kept."""
+    env: dict = {}
+    assert ignore_local_endpoints(env)
+    text = Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()
+    assert '<name>fastdds.ignore_local_endpoints</name>' in text
+    assert ignore_local_endpoints(env) is False  # already named (ours, now)
+    for name in PROFILE_VARIABLES:
+        mine = {name: '/etc/my_profile.xml'}
+        assert ignore_local_endpoints(mine) is False
+        assert mine == {name: '/etc/my_profile.xml'}
+
+
+@pytest.mark.ros
+def test_raw_subscriptions_take_and_destroy_leaves_nothing(context: Any) -> None:
+    """Records are taken raw by hand; destroy_entities removes every entity, its own too."""
+    io = rclpy.create_node('entities_io', namespace='/site', context=context,
+                           start_parameter_services=False)
+    other = rclpy.create_node('entities_other', context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(other)
+    try:
+        subs = create_subscriptions(io, Twist, ['r0/cmd_vel', 'r1/cmd_vel'], RELIABLE_10)
+        pubs = create_publishers(io, Odometry, ['r0/odom', 'r1/odom'], RELIABLE_10)
+        io.create_service(Trigger, 'r0/reset_odometry', lambda _, response: response)
+        assert [s.topic_name for s in subs] == ['/site/r0/cmd_vel', '/site/r1/cmd_vel']
+        assert [p.topic_name for p in pubs] == ['/site/r0/odom', '/site/r1/odom']
+        assert all(not p.event_handlers for p in pubs + subs)
+        sender = other.create_publisher(Twist, '/site/r1/cmd_vel', RELIABLE_10)
+        assert spin_until(executor, lambda: sender.get_subscription_count() > 0)
+        command = Twist()
+        command.linear.x = 0.5
+        sender.publish(command)
+        got = []
+        assert spin_until(executor, lambda: got.append(
+            subs[1].handle.take_message(subs[1].msg_type, True)) or got[-1] is not None)
+        assert got[-1][0] == serialize_message(command)
+        destroy_entities(io)
+        assert not [*io.subscriptions, *io.publishers, *io.services]
+    finally:
+        io.destroy_node()
+        other.destroy_node()
+        executor.shutdown()
