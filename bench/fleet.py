@@ -276,8 +276,8 @@ def _row(n: int, rate: float, workers: int, label: str, fleet: List[Dict[str, An
 
 
 HEADER = ('| N | rate | processes | code | startup | of which build | shutdown | '
-          'floor CPU/tick | floor ticks | fleet CPU/tick | fleet ticks | fleet % core (each) | fleet/floor CPU | '
-          'take | decode | step | encode | publish |')
+          'floor CPU/tick | floor ticks | fleet CPU/tick | fleet ticks | fleet % core (each) | '
+          'fleet/floor CPU | take | decode | step | encode | publish |')
 
 
 def main() -> None:
@@ -345,13 +345,13 @@ def main() -> None:
 
 _NOTE = ('{duration:g} s measured per run after a {warmup:g} s warm-up; cmd_vel at {rate:g} Hz '
          'per robot from another process. `code`: `before` is the fleet_node of the commit '
-         'before issue 19, `after` this one, in the same run. `startup`: from the child\'s start '
-         'to the node built (fleet_node\'s "ready"; imports and rclpy.init included), `build` the '
-         'FleetNode constructor alone, with its CPU time in brackets (all threads); `shutdown`: destroy_node and '
-         'rclpy.try_shutdown (what follows SIGINT), the slowest process of the case. take, '
-         'decode, step, encode, publish: us per robot per tick. Targets: 1000 robots ready in '
-         '<= 5 s and stopped in <= 2 s; 1000 at 50 Hz >= 98 % of the ticks within one core '
-         '(stretch).')
+         'before issue 19, `after` this one, in the same run. `startup`: from the child start '
+         'to the node built (fleet_node "ready"; imports and rclpy.init included), `build` the '
+         'FleetNode constructor alone, with its CPU time in brackets (all threads); '
+         '`shutdown`: destroy_node and rclpy.try_shutdown (what follows SIGINT), the slowest '
+         'process of the case. take, decode, step, encode, publish: us per robot per tick. '
+         'Targets: 1000 robots ready in <= 5 s and stopped in <= 2 s; 1000 at 50 Hz >= 98 % '
+         'of the ticks within one core (stretch).')
 
 
 if __name__ == '__main__':
