@@ -20,9 +20,9 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- The world: Pillow reads PNG maps (PGM maps need nothing more); scipy is in
-       requirements.txt for the ray caster's precomputation. -->
-  <exec_depend>python3-scipy</exec_depend>
+  <!-- The world: Pillow reads PNG maps (PGM maps need nothing more). The laser's ray caster
+       runs compiled with numba where it imports (pip install numba; docs/world.md) and in
+       numpy otherwise, with the same ranges. -->
   <exec_depend>python3-pil</exec_depend>
   <!-- The bag tools also need the mcap Python package (PyPI: pip install mcap), which has no
        rosdep key; rosbag2's MCAP plugin is not needed. -->

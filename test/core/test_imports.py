@@ -1,4 +1,9 @@
-"""The import rule of the core: the standard library, numpy and the core itself, nothing else."""
+"""
+The import rule of the core: the standard library, numpy and the core itself, nothing else.
+
+One exception, by name: ``raycast_jit.py`` is the ray caster's numba engine and imports numba,
+an optional dependency; ``raycast.py`` imports it lazily and falls back to numpy without it.
+"""
 
 import ast
 from pathlib import Path
@@ -10,6 +15,8 @@ import pytest
 
 CORE = Path(diffdrive_ros.core.__file__).resolve().parent
 ALLOWED = frozenset(sys.stdlib_module_names) | {'numpy'}
+#: Modules that may import more, and what.
+EXTRA = {'raycast_jit.py': {'numba'}}
 MODULES = sorted(CORE.rglob('*.py'))
 
 
@@ -24,17 +31,18 @@ def _imports(path: Path) -> List[str]:
     return names
 
 
-def _allowed(name: str) -> bool:
+def _allowed(name: str, extra: frozenset = frozenset()) -> bool:
     if name.startswith('.'):  # relative: inside the core package
         return True
-    return name.split('.')[0] in ALLOWED or name.startswith('diffdrive_ros.core.') \
+    return name.split('.')[0] in ALLOWED | extra or name.startswith('diffdrive_ros.core.') \
         or name == 'diffdrive_ros.core'
 
 
 @pytest.mark.parametrize('path', MODULES, ids=lambda p: p.name)
 def test_core_module_imports_only_stdlib_numpy_and_core(path: Path) -> None:
     """No ROS, no parameters, no bag layer: only ``sys.stdlib_module_names``, numpy, the core."""
-    bad = [name for name in _imports(path) if not _allowed(name)]
+    extra = frozenset(EXTRA.get(path.name, ()))
+    bad = [name for name in _imports(path) if not _allowed(name, extra)]
     assert not bad, f'{path.name} imports {bad}'
 
 
