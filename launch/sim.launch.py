@@ -7,6 +7,7 @@ Usage on a ROS 2 Jazzy machine (every argument is in the table of docs/launch.md
     ros2 launch diffdrive_ros sim.launch.py rviz:=true
     ros2 launch diffdrive_ros sim.launch.py namespace:=robot1 trajectory:=circle
     ros2 launch diffdrive_ros sim.launch.py trajectory:=none use_sim_time:=true
+    ros2 launch diffdrive_ros sim.launch.py map:=maps/warehouse.yaml trajectory:=none
 
 Nothing starts unless every executable the arguments ask for is installed: without
 robot_state_publisher the launch stops at once with one line saying so (``description:=false``
@@ -53,10 +54,12 @@ def launch_setup(context: LaunchContext) -> list:
         context.launch_configurations.get('ros_namespace', ''), namespace))
     params_file = os.path.abspath(LaunchConfiguration('params_file').perform(context))
     sim_time = {'use_sim_time': _true(context, 'use_sim_time')}
+    map_file = LaunchConfiguration('map').perform(context)
+    world = [{'map': os.path.abspath(map_file)}] if map_file else []  # '': params_file decides
     actions = [
         PushRosNamespace(namespace),
         Node(package=PACKAGE, executable='base_node', name='base_node', output='screen',
-             parameters=[params_file, sim_time]),
+             parameters=[params_file, sim_time, *world]),
     ]
     trajectory = LaunchConfiguration('trajectory').perform(context)
     if trajectory != 'none':
@@ -111,5 +114,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument(
             'rviz', default_value='false', choices=['true', 'false'],
             description='Start RViz with rviz/diffdrive.rviz.'),
+        DeclareLaunchArgument(
+            'map', default_value='',
+            description="base_node's map (a map_server YAML; relative to the working "
+                        "directory); empty: params_file's map, none by default."),
         OpaqueFunction(function=launch_setup),
     ])

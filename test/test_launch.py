@@ -186,7 +186,7 @@ def test_sim_launch_has_the_arguments_a_jazzy_user_expects() -> None:
     assert declared == {
         'namespace': '', 'params_file': 'config/base.yaml',
         'trajectory_params_file': 'config/figure_eight.yaml', 'trajectory': 'file',
-        'use_sim_time': 'false', 'description': 'true', 'rviz': 'false'}
+        'use_sim_time': 'false', 'description': 'true', 'rviz': 'false', 'map': ''}
     source = (REPO / 'launch' / 'sim.launch.py').read_text()
     assert "if trajectory != 'none':" in source
     assert 'ParameterValue(description, value_type=str)' in source
@@ -355,12 +355,13 @@ def _xacro_urdf(node: _Recorded) -> str:
     ({'namespace': 'robot1', 'rviz': 'true', 'trajectory': 'circle'}, '/robot1', 'robot1/'),
     ({'namespace': '/site/r2', 'trajectory': 'none', 'description': 'false'}, '/site/r2',
      'site/r2/'),
+    ({'map': 'maps/warehouse.yaml', 'description': 'false'}, '/', ''),
 ])
 def test_sim_launch_builds_consistent_nodes(monkeypatch: pytest.MonkeyPatch,
                                             colcon_install: Path, jazzy: Tuple[Path, Path],
                                             arguments: dict, namespace: str,
                                             prefix: str) -> None:
-    """Nodes in the namespace; trajectory:=none/shape; description and RViz with the prefix."""
+    """Nodes in the namespace; trajectory, map (base_node's, absolute); description, RViz."""
     from urdf_parser_py.urdf import URDF
 
     nodes, _ = _run_launch('sim.launch.py', monkeypatch, [colcon_install, jazzy[0]], jazzy[1],
@@ -379,6 +380,8 @@ def test_sim_launch_builds_consistent_nodes(monkeypatch: pytest.MonkeyPatch,
     base_params = by_exe['base_node'].kwargs['parameters']
     assert base_params[0] == str(share / 'config' / 'base.yaml')
     assert {'use_sim_time': False} in base_params
+    maps = [p['map'] for p in base_params if isinstance(p, dict) and 'map' in p]
+    assert maps == ([os.path.abspath(arguments['map'])] if 'map' in arguments else [])
     if 'trajectory_node' in by_exe:
         params = by_exe['trajectory_node'].kwargs['parameters']
         assert params[0] == str(share / 'config' / 'figure_eight.yaml')
