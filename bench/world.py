@@ -11,7 +11,9 @@ every body clear of the walls and of the other robots, checked with
 * ``world``: ``map: maps/warehouse.yaml`` (0.05 m cells), collisions on, ``scan.rate``
   ``--scan-rate`` Hz, the default 360 beams (``scan.angle_min`` -pi to ``scan.angle_max``
   pi - 1 deg by 1 deg), ``scan.range_max`` 12 m: every robot's scan in one vectorised call, the
-  robots seeing each other.
+  robots seeing each other;
+* ``world, no scan``: the same world with ``scan.rate: 0`` (collisions alone), which tells the
+  cost of the scans from that of the collisions.
 
 While a child runs, this process publishes on every robot's ``cmd_vel`` at 10 Hz (raw Twist
 bytes; each robot its own seeded forward speed and turn rate, so some drive into walls and into
@@ -20,7 +22,9 @@ then measures for ``--duration`` seconds its own CPU time (``time.process_time``
 DDS included), the ticks its timer ran, the scan calls and the contacts begun
 (:attr:`diffdrive_ros.core.world.World.contacts`). Printed per case: CPU as % of one core,
 CPU per tick, ticks delivered (of the nominal ``rate * duration``), scans per robot per second
-(published, and received here), and the contacts. Then the per-stage split, timed in this
+(published, and received here), the 99th percentile and the longest wall time of one tick (the
+timer drops a tick when one runs later than a whole period) and the ticks longer than a period,
+and the contacts. Then the per-stage split, timed in this
 process on the core without ROS: the fleet's motion step with and without the world, the scan
 of every robot, and its encoding into LaserScan messages.
 
@@ -51,7 +55,7 @@ MAP = REPO / 'maps' / 'warehouse.yaml'
 CMD_RATE = 10.0
 RADIUS = 0.27  # footprint_radius's default
 LISTENED = 5  # robots whose scans this process counts
-KINDS = ('no map', 'world')
+KINDS = ('no map', 'world, no scan', 'world')
 
 
 def _names(n: int) -> List[str]:
@@ -87,11 +91,11 @@ def _params_file(directory: str, kind: str, poses: Any, rate: float, scan_rate: 
             f'    initial_poses: [{flat}]\n'
             f'    publish_rate: {rate}\n'
             '    cmd_vel_type: twist\n')
-    if kind == 'world':
+    if kind != 'no map':
         text += (f'    map: {MAP}\n'
                  f'    footprint_radius: {RADIUS}\n'
                  '    scan:\n'
-                 f'      rate: {scan_rate}\n'
+                 f'      rate: {scan_rate if kind == "world" else 0.0}\n'
                  '      range_max: 12.0\n')
     path.write_text(text)
     return str(path)
@@ -110,10 +114,13 @@ def child(params_file: str, warmup: float, duration: float) -> None:
         """FleetNode that counts its ticks."""
 
         count = 0
+        durations: List[float] = []
 
         def _tick(self) -> None:
             self.count += 1
+            t0 = time.monotonic()
             super()._tick()
+            self.durations.append(time.monotonic() - t0)
 
     node = CountingFleet()
     scans = [0]
@@ -132,12 +139,18 @@ def child(params_file: str, warmup: float, duration: float) -> None:
     def ticks() -> int:  # called once at the start and once at the end of the window
         key = 'end' if 'start' in marks else 'start'
         marks[key + '_scans'], marks[key + '_contacts'] = scans[0], contacts()
+        marks[key + '_ticks'] = len(node.durations)
         marks[key] = 1
         return node.count
 
     sys.stderr.write('child ready\n')
     result = spin_measured(node, executor, ticks, warmup, duration)
     result['scans'] = marks['end_scans'] - marks['start_scans']
+    durations = sorted(node.durations[marks['start_ticks']:marks['end_ticks']])
+    result['longest'] = durations[-1] if durations else 0.0
+    result['p99'] = durations[int(0.99 * (len(durations) - 1))] if durations else 0.0
+    period = 1.0 / node.params['publish_rate']
+    result['over'] = sum(1 for d in durations if d > period)
     result['contacts'] = marks['end_contacts'] - marks['start_contacts']
     result['contacts_total'] = contacts()
     result['touching'] = 0 if world is None else int(world.touching.sum())
@@ -292,7 +305,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     poses = start_poses(n, args.seed)
     commands = _commands(n, args.seed)
     header = ('| case | CPU, % of a core | CPU/tick | ticks delivered | scans/robot/s '
-              '(published) | scans/robot/s (received) | contacts begun |')
+              '(published) | scans/robot/s (received) | tick wall p99 / max | ticks > 1 period '
+              '| contacts begun |')
     rule = '|' + ' --- |' * (header.count('|') - 1)
     print(header)
     print(rule)
@@ -306,10 +320,12 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             scans = f'{f["scans"] / span:.2f}' if kind == 'world' else '-'
             received = f'{f["received"] / LISTENED / span:.2f}' if kind == 'world' else '-'
             contacts = (f'{f["contacts"]} ({f["contacts_total"]} since start, '
-                        f'{f["touching"]} touching at the end)') if kind == 'world' else '-'
+                        f'{f["touching"]} touching at the end)') if kind != 'no map' else '-'
+            wall = f'{f["p99"] * 1e3:.1f} / {f["longest"] * 1e3:.1f} ms'
             row = (f'| {kind} | {100 * f["cpu"] / span:.0f} % | '
                    f'{f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms | '
-                   f'{100 * f["ticks"] / nominal:.1f} % | {scans} | {received} | {contacts} |')
+                   f'{100 * f["ticks"] / nominal:.1f} % | {scans} | {received} | {wall} | '
+                   f'{f["over"]} | {contacts} |')
             rows.append(row)
             print(row, flush=True)
     split = stages(poses, rate, args.scan_rate)
