@@ -331,18 +331,19 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     split = stages(poses, rate, args.scan_rate)
     per_second = {'step, no map': rate, 'step, world': rate, 'scan': args.scan_rate,
                   'encode': args.scan_rate}
-    stage_header = '| stage (core, in-process) | CPU per call | calls/s | % of a core |'
-    stage_rows = [f'| {key} | {split[key] * 1e3:.2f} ms | {per_second[key]:g} | '
-                  f'{100 * split[key] * per_second[key]:.1f} % |' for key in per_second]
+    # a list, not a second table: the page's check wants one table width per block
+    stage_header = ('Stages, the core alone in the bench process (CPU per call x calls per '
+                    's = share of a core):')
+    stage_rows = [f'- {key}: {split[key] * 1e3:.2f} ms x {per_second[key]:g}/s = '
+                  f'{100 * split[key] * per_second[key]:.1f} %' for key in per_second]
     print()
     print(stage_header)
-    print('|' + ' --- |' * 4)
     for row in stage_rows:
         print(row)
     print(f'load after: {_load()}')
     if args.markdown:
         run.write(args.markdown, '\n'.join(
-            [header, rule, *rows, '', stage_header, '|' + ' --- |' * 4, *stage_rows, '',
+            [header, rule, *rows, '', stage_header, '', *stage_rows, '',
              f'{n} robots at {rate:g} Hz on `maps/warehouse.yaml` (0.05 m), random free start '
              f'poses (seed {args.seed}), cmd_vel at {CMD_RATE:g} Hz per robot from another '
              f'process (0.2-0.6 m/s, -0.4-0.4 rad/s); scans at {args.scan_rate:g} Hz, 360 beams '
