@@ -18,6 +18,7 @@ setup(
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE + '/urdf', glob('urdf/*.xacro')),
         ('share/' + PACKAGE + '/rviz', glob('rviz/*.rviz')),
+        ('share/' + PACKAGE + '/foxglove', glob('foxglove/*.json')),
     ],
     install_requires=['setuptools', 'numpy', 'mcap', 'pyyaml'],
     zip_safe=True,
@@ -37,6 +38,7 @@ setup(
             'demo = diffdrive_ros.tools.demo:main',
             'calibrate = diffdrive_ros.tools.calibrate:main',
             'calibration_demo = diffdrive_ros.tools.calibration_demo:main',
+            'view = diffdrive_ros.tools.view:main',
         ],
     },
 )

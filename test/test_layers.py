@@ -15,8 +15,9 @@ layer          may import                                      what it is
 ``nodes``      ``core``, ``bag``, ``params``, ``world``,       the ROS nodes
                ``messages``
 ``replay``     ``core``, ``bag``, ``params``, ``messages``     bag replay
+``view``       ``core``, ``bag``, ``messages``                 the live view's bridge
 ``tools``      ``core``, ``bag``, ``params``, ``world``,       command-line tools
-               ``messages``, ``replay``
+               ``messages``, ``replay``, ``view``
 =============  ==============================================  ===========================
 
 So nodes and tools never import each other (a tool starts nodes as processes), and replay runs
@@ -42,7 +43,8 @@ ALLOWED: Dict[str, Set[str]] = {
     'messages': {'core', 'bag'},
     'nodes': {'core', 'bag', 'params', 'world', 'messages'},
     'replay': {'core', 'bag', 'params', 'messages'},
-    'tools': {'core', 'bag', 'params', 'world', 'messages', 'replay'},
+    'view': {'core', 'bag', 'messages'},
+    'tools': {'core', 'bag', 'params', 'world', 'messages', 'replay', 'view'},
 }
 
 

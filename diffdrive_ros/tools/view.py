@@ -1,0 +1,201 @@
+"""
+``view [TOPIC...]``: watch the base, the fleet and the world live in Foxglove, without RViz.
+
+A Foxglove WebSocket server (``foxglove-sdk``, in-process) on ``127.0.0.1:8765`` (``--host``,
+``--port``) carries every topic of the package's nodes that it finds, each robot of a fleet and
+topics that appear later, as the CDR bytes the nodes published with their ``ros2msg`` schemas
+(:mod:`diffdrive_ros.view.bridge`); ``--bag BAG`` serves a recorded bag as a player instead
+(:mod:`diffdrive_ros.view.player`). The robot description is published for the 3D panel without
+robot_state_publisher (:mod:`diffdrive_ros.view.description`). Open
+``foxglove/diffdrive.json`` (installed under ``share/diffdrive_ros/foxglove/``) as the layout.
+
+Equivalent on a ROS machine: ``ros2 launch foxglove_bridge foxglove_bridge_launch.xml`` plus
+robot_state_publisher.
+"""
+
+import ipaddress
+import logging
+import sys
+import threading
+from typing import Any, List, Optional
+
+from diffdrive_ros.bag.reader import BagReader
+from diffdrive_ros.tools.bag_cli import ArgumentParser, bag_warnings, fail, ros_node, run
+from diffdrive_ros.view.bridge import Bridge
+from diffdrive_ros.view.channels import Channels
+from diffdrive_ros.view.description import DescriptionError, expand
+from diffdrive_ros.view.player import Player
+from diffdrive_ros.view.robots import Robots
+
+PROG = 'view'
+DEFAULT_HOST = '127.0.0.1'
+DEFAULT_PORT = 8765
+INSTALL = 'pip install foxglove-sdk==0.30.3'
+
+
+def build_parser() -> ArgumentParser:
+    """Return the command-line parser."""
+    parser = ArgumentParser(prog=PROG, description="Serve the package's topics (or a bag) to "
+                            'Foxglove over its WebSocket protocol.')
+    parser.add_argument('topics', nargs='*', metavar='TOPIC',
+                        help='view only these topics (default: every topic of the package)')
+    parser.add_argument('--host', default=DEFAULT_HOST,
+                        help=f'address to listen on (default {DEFAULT_HOST}, this machine only)')
+    parser.add_argument('--port', type=int, default=DEFAULT_PORT,
+                        help=f'port to listen on (default {DEFAULT_PORT}; 0: any free port)')
+    parser.add_argument('--bag', metavar='BAG', help='serve this recorded bag as a player')
+    parser.add_argument('--rate', type=float, default=1.0, help='bag playback speed factor')
+    parser.add_argument('--loop', action='store_true', help='play the bag again and again')
+    parser.add_argument('--params-file', metavar='YAML',
+                        help='base_node parameter file for the robot description (wheel radius '
+                        'and separation, frames; default config/base.yaml)')
+    parser.add_argument('--no-description', action='store_true',
+                        help='do not publish the robot description and wheel transforms (when '
+                        'robot_state_publisher runs)')
+    parser.add_argument('--poll-hz', type=float, default=50.0, metavar='HZ',
+                        help='how often the ROS subscriptions are drained (default 50)')
+    return parser
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is an address of this machine only (``localhost`` counts)."""
+    if host == 'localhost':
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of ``view``."""
+    return run(PROG, _main, argv)
+
+
+def _import_foxglove() -> Any:
+    try:
+        import foxglove
+        import foxglove.websocket  # noqa: F401
+    except ImportError:
+        fail(PROG, f'the view needs the foxglove-sdk package: {INSTALL}')
+    return foxglove
+
+
+def _main(argv: Optional[List[str]]) -> int:
+    args = build_parser().parse_args(argv)
+    if not 0 <= args.port <= 65535:
+        fail(PROG, f'--port {args.port}: must be 0..65535')
+    if not args.rate > 0.0:
+        fail(PROG, f'--rate {args.rate}: must be > 0')
+    if not args.poll_hz > 0.0:
+        fail(PROG, f'--poll-hz {args.poll_hz}: must be > 0')
+    foxglove = _import_foxglove()
+    try:
+        urdf = None if args.no_description else expand('', args.params_file)
+    except DescriptionError as err:
+        fail(PROG, str(err))
+    _quiet_sdk_logs(foxglove)
+    channels = Channels(foxglove)
+    robots = Robots(channels, urdf)
+    if args.bag:
+        with bag_warnings(PROG), BagReader(args.bag) as bag:
+            player = Player(bag, channels, robots, rate=args.rate, loop=args.loop,
+                            report=lambda text: _say(f'warning: {text}'))
+            server = _serve(foxglove, args, channels, player)
+            return _play(player, server)
+    server = _serve(foxglove, args, channels, None)
+    try:
+        return _bridge(args, channels, robots)
+    finally:
+        server.stop()
+
+
+class _Listener:
+    """The server's listener: subscriptions to the channels, playback control to the player."""
+
+    def __init__(self, channels: Channels, player: Optional[Player]) -> None:
+        self.on_subscribe = channels.on_subscribe
+        self.on_unsubscribe = channels.on_unsubscribe
+        self._player = player
+
+    def on_playback_control_request(self, request: Any) -> Any:
+        return self._player.control(request) if self._player is not None else None
+
+
+def _serve(foxglove: Any, args: Any, channels: Channels, player: Optional[Player]) -> Any:
+    """Start the server, or exit 2 in one line if the port is taken."""
+    caps = [foxglove.websocket.Capability.Time] if player is not None else []
+    try:
+        server = foxglove.start_server(
+            name=PROG, host=args.host, port=args.port, capabilities=caps,
+            server_listener=_Listener(channels, player), supported_encodings=['cdr'],
+            playback_time_range=player.time_range if player is not None else None)
+    except RuntimeError as err:
+        text = str(err)
+        if 'in use' in text:
+            fail(PROG, f'--port {args.port}: the port is in use on {args.host} (another view '
+                       'or foxglove_bridge?); choose another with --port')
+        fail(PROG, f'--host {args.host} --port {args.port}: cannot listen: '
+                   f'{text.replace("FoxgloveError: ", "")}')
+    if player is not None:
+        player.server, player.foxglove = server, foxglove
+    where = f'ws://{args.host}:{server.port}'
+    if not is_loopback(args.host):
+        _say(f'warning: listening on {args.host}:{server.port}, not only this machine: '
+             'anyone who can reach it sees every topic it serves')
+    _say(f'serving on {where} (Foxglove: Open connection > Foxglove WebSocket > {where})')
+    return server
+
+
+def _say(text: str) -> None:
+    sys.stderr.write(f'{PROG}: {text}\n')
+    sys.stderr.flush()
+
+
+def _quiet_sdk_logs(foxglove: Any) -> None:
+    """Show the SDK's warnings (a client's bad message, a dropped client) as one line each."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f'{PROG}: %(levelname)s: client: %(message)s'))
+    logger = logging.getLogger('foxglove')
+    logger.addHandler(handler)
+    logger.propagate = False
+    logger.setLevel(logging.WARNING)
+    foxglove.set_log_level('WARNING')
+
+
+def _play(player: Player, server: Any) -> int:
+    stop = threading.Event()
+    thread = threading.Thread(target=player.run, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        while thread.is_alive():
+            thread.join(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop.set()
+        thread.join(2.0)
+        server.stop()
+    return 0
+
+
+def _bridge(args: Any, channels: Channels, robots: Robots) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    with ros_node(PROG, 'view') as node:
+        executor = SingleThreadedExecutor()
+        io = rclpy.create_node('view_io', start_parameter_services=False)
+        try:
+            Bridge(node, io, channels, robots, named=args.topics or None,
+                   poll_hz=args.poll_hz)
+            executor.add_node(node)
+            executor.spin()
+        finally:
+            executor.shutdown()
+            io.destroy_node()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

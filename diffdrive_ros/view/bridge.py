@@ -1,0 +1,145 @@
+"""
+The live bridge: the package's topics, taken raw from the ROS graph, on Foxglove channels.
+
+Every half second the bridge looks at the graph: each new topic it views
+(:func:`~diffdrive_ros.view.topics.is_viewed`) gets a channel with its ``ros2msg`` schema, and each
+new ``joint_states`` a robot model (:class:`~diffdrive_ros.view.robots.Robots`), so robots that
+appear later are advertised then. The ROS subscriptions follow the clients: a topic is
+subscribed (raw, with the QoS its publishers offer, as ``record`` does) while some client
+watches it, so the view costs almost nothing with no client. As ``fleet_node`` takes its
+commands, the subscriptions belong to a second node that is never spun and are drained by one
+timer (``poll_hz``), so the executor is not woken once per message whatever the fleet's size.
+"""
+
+import time
+from typing import Any, Dict, Iterable, Optional
+
+from diffdrive_ros.bag.reader import message_class
+from diffdrive_ros.bag.schema import message_definition, SchemaError
+from diffdrive_ros.view.channels import Channels
+from diffdrive_ros.view.robots import Robots
+from diffdrive_ros.view.topics import is_viewed, robot_namespace
+
+#: Messages each ROS subscription queues between two drains.
+SUBSCRIPTION_DEPTH = 1000
+DISCOVER_PERIOD_S = 0.5
+
+
+def subscription_qos(infos: Iterable[Any], depth: int = SUBSCRIPTION_DEPTH) -> Any:
+    """
+    Return the QoS to subscribe with, matching what every publisher offers (as ``record``).
+
+    Best effort if one publisher is, transient local if all are.
+
+    :param infos: the topic's ``TopicEndpointInfo`` of its publishers.
+    """
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    infos = list(infos)
+    qos = QoSProfile(depth=depth)
+    if infos and not all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                     for i in infos):
+        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
+
+
+class Bridge:
+    """
+    The view's ROS side.
+
+    :param node: the spun node (its timers discover and drain).
+    :param io: a node that is never spun, holding the raw subscriptions.
+    :param channels: the server's channels.
+    :param robots: the robots' models.
+    :param named: the topics named on the command line; None: the package's topics.
+    :param poll_hz: how often the subscriptions are drained.
+    """
+
+    def __init__(self, node: Any, io: Any, channels: Channels, robots: Robots,
+                 named: Optional[Iterable[str]] = None, poll_hz: float = 50.0) -> None:
+        """Create the timers; the first discovery runs at once."""
+        self.node = node
+        self.io = io
+        self.channels = channels
+        self.robots = robots
+        self.named = list(named) if named is not None else None
+        self._types: Dict[str, str] = {}
+        self._classes: Dict[str, Any] = {}
+        self._subs: Dict[str, Any] = {}
+        self._skipped: set = set()
+        self._version = -1
+        self.forwarded = 0
+        self.discover()
+        node.create_timer(DISCOVER_PERIOD_S, self.discover)
+        node.create_timer(1.0 / poll_hz, self.drain)
+
+    def discover(self) -> None:
+        """Advertise the viewed topics and robots that appeared since the last look."""
+        now = time.time_ns()
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self._types or topic in self._skipped or not types:
+                continue
+            if not is_viewed(topic, self.named):
+                continue
+            msgtype = types[0]
+            cls = message_class(msgtype)
+            try:
+                definition = message_definition(msgtype) if cls is not None else None
+            except SchemaError:
+                definition = None
+            if definition is None:
+                self._skipped.add(topic)
+                self.node.get_logger().warning(
+                    f"not viewing '{topic}': message type '{msgtype}' is not installed")
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            latched = bool(infos) and subscription_qos(infos).durability.name == \
+                'TRANSIENT_LOCAL'
+            self._types[topic], self._classes[topic] = msgtype, cls
+            self.channels.advertise(topic, msgtype, definition, latched=latched)
+            self.node.get_logger().info(f'advertising {topic} ({msgtype})')
+            namespace = robot_namespace(topic)
+            if namespace is not None and self.robots.add(namespace, topic, now):
+                self.node.get_logger().info(f'robot model for {namespace}')
+        self._version = -1  # publishers may have changed: look at the subscriptions again
+
+    def _reconcile(self) -> None:
+        """Subscribe to what clients watch (and joint_states for the wheels); drop the rest."""
+        wanted = self.channels.wanted() & set(self._types)
+        if self.robots.wants_joint_states():
+            wanted |= {t for t in self._types if robot_namespace(t) is not None}
+        for topic in set(self._subs) - wanted:
+            self.io.destroy_subscription(self._subs.pop(topic))
+            self.channels.forget(topic)
+        for topic in wanted - set(self._subs):
+            qos = subscription_qos(self.io.get_publishers_info_by_topic(topic))
+            self._subs[topic] = self.io.create_subscription(
+                self._classes[topic], topic, _ignore, qos, raw=True)
+
+    def drain(self) -> None:
+        """Forward every message waiting in the subscriptions."""
+        version = self.channels.version
+        if version != self._version:
+            self._version = version
+            self._reconcile()
+        wheels = self.robots.wants_joint_states()
+        for topic, sub in self._subs.items():
+            take, cls = sub.handle.take_message, self._classes[topic]
+            watched = self.channels.subscribed(topic)
+            joints = wheels and robot_namespace(topic) is not None
+            got = take(cls, True)
+            while got is not None:
+                data, info = got
+                received = info.get('received_timestamp') or time.time_ns()
+                if watched:
+                    self.channels.log(topic, data, received)
+                    self.forwarded += 1
+                if joints:
+                    self.robots.joint_states(topic, data, received)
+                got = take(cls, True)
+
+
+def _ignore(_msg: Any) -> None:
+    """Stand in for a callback: the subscriptions are drained, never spun."""

@@ -1,0 +1,107 @@
+"""
+The Foxglove side of the view: one channel per topic, the clients' subscriptions, latched messages.
+
+A channel carries the topic's CDR bytes unchanged (``message_encoding='cdr'``) with its ``ros2msg``
+schema text. The server calls :meth:`Channels.on_subscribe` and :meth:`Channels.on_unsubscribe`
+from its own threads; the bridge reads :meth:`Channels.wanted` to subscribe on the ROS side only
+to what some client watches. Messages of latched topics (``/tf_static``, ``robot_description``,
+``map``: transient-local on the ROS side) are kept and sent again to each client that subscribes
+later, as a transient-local subscriber would receive them.
+"""
+
+from collections import deque
+import threading
+from typing import Any, Deque, Dict, Optional, Set, Tuple
+
+#: Latched messages kept per topic (a ``/tf_static`` publisher sends one message, a fleet many).
+LATCHED_DEPTH = 1000
+
+
+class Channels:
+    """
+    The channels of one Foxglove server, and what its clients subscribe to.
+
+    :param foxglove: the imported ``foxglove`` module.
+    """
+
+    def __init__(self, foxglove: Any) -> None:
+        """Start with no channel."""
+        self._fg = foxglove
+        self._lock = threading.Lock()
+        self._channels: Dict[str, Any] = {}
+        self._types: Dict[str, str] = {}
+        self._latched: Dict[str, Deque[Tuple[bytes, int]]] = {}
+        self._clients: Dict[str, Set[int]] = {}
+        self.version = 0  # bumped on every subscription change
+
+    def advertise(self, topic: str, msgtype: str, definition: str, latched: bool = False) -> bool:
+        """
+        Create the channel of ``topic`` unless it exists; return whether it was created.
+
+        :param msgtype: ``pkg/msg/Type``, the schema name.
+        :param definition: the ``ros2msg`` schema text.
+        :param latched: keep its messages for clients that subscribe later.
+        """
+        with self._lock:
+            if topic in self._channels:
+                if latched:
+                    self._latched.setdefault(topic, deque(maxlen=LATCHED_DEPTH))
+                return False
+            if latched:
+                self._latched[topic] = deque(maxlen=LATCHED_DEPTH)
+            self._types[topic] = msgtype
+        schema = self._fg.Schema(name=msgtype, encoding='ros2msg',
+                                 data=definition.encode('utf-8'))
+        channel = self._fg.Channel(topic, message_encoding='cdr', schema=schema)
+        with self._lock:
+            self._channels[topic] = channel
+        return True
+
+    def topics(self) -> Dict[str, str]:
+        """Return the advertised topics and their types."""
+        with self._lock:
+            return {t: self._types[t] for t in self._channels}
+
+    def log(self, topic: str, data: bytes, log_time: int) -> None:
+        """Send one message on ``topic`` to every subscribed client (and keep it if latched)."""
+        with self._lock:
+            channel = self._channels.get(topic)
+            kept = self._latched.get(topic)
+            if kept is not None:
+                kept.append((data, log_time))
+        if channel is not None:
+            channel.log(data, log_time=log_time)
+
+    def forget(self, topic: str) -> None:
+        """Drop the latched messages of ``topic`` (its ROS subscription is gone)."""
+        with self._lock:
+            if topic in self._latched:
+                self._latched[topic].clear()
+
+    def subscribed(self, topic: str) -> bool:
+        """Whether some client subscribes to ``topic``."""
+        with self._lock:
+            return bool(self._clients.get(topic))
+
+    def wanted(self) -> Set[str]:
+        """Return the topics some client subscribes to."""
+        with self._lock:
+            return {t for t, c in self._clients.items() if c}
+
+    # ---------------------------------------------------------------- the server's listener
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        """Note the subscription; send the topic's latched messages to that client only."""
+        with self._lock:
+            self._clients.setdefault(channel.topic, set()).add(client.id)
+            self.version += 1
+            kept = list(self._latched.get(channel.topic, ()))
+            target: Optional[Any] = self._channels.get(channel.topic)
+        for data, log_time in kept:
+            target.log(data, log_time=log_time, sink_id=client.id)
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        """Forget the subscription (also called when a client goes)."""
+        with self._lock:
+            self._clients.get(channel.topic, set()).discard(client.id)
+            self.version += 1

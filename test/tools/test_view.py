@@ -1,0 +1,392 @@
+"""
+``view``: a real Foxglove client (``@foxglove/ws-protocol`` under node) against the live bridge.
+
+The client is test/js/client.js; its npm packages are installed (``npm ci``) when missing. Without
+node or npm the tests fail in one line: they never skip.
+"""
+
+import base64
+import json
+from pathlib import Path
+import queue
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from typing import Callable, Dict, Iterator, List, Optional
+
+from diffdrive_ros.bag import BagWriter
+from helpers import ros_env
+from nav_msgs.msg import Odometry
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+REPO = Path(__file__).resolve().parents[2]
+JS = REPO / 'test' / 'js'
+VIEW = [sys.executable, '-m', 'diffdrive_ros.tools.view']
+TIMEOUT = 60.0  # a guard against a hang on a loaded machine, never a timing assertion
+NS = 1_000_000_000
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope='module')
+def node_client() -> Path:
+    """Return the client script, its npm packages installed; fail in one line without node."""
+    for tool in ('node', 'npm'):
+        if shutil.which(tool) is None:
+            pytest.fail(f'{tool} is not installed: the view tests need node 20 and npm '
+                        '(the Foxglove client @foxglove/ws-protocol runs on node)', pytrace=False)
+    if not (JS / 'node_modules' / '@foxglove' / 'ws-protocol').is_dir():
+        sys.stderr.write('test_view: installing the test client (npm ci in test/js)\n')
+        done = subprocess.run(['npm', 'ci', '--no-audit', '--no-fund'], cwd=JS,
+                              capture_output=True, text=True, timeout=600)
+        if done.returncode != 0:
+            pytest.fail(f'npm ci in {JS} failed: {done.stderr.strip().splitlines()[-1:]}',
+                        pytrace=False)
+    return JS / 'client.js'
+
+
+class Lines:
+    """A process's output lines, read by a thread, waited on by condition."""
+
+    def __init__(self, stream: object) -> None:
+        self.lines: List[str] = []
+        self._q: 'queue.Queue[str]' = queue.Queue()
+        threading.Thread(target=self._read, args=(stream,), daemon=True).start()
+
+    def _read(self, stream: object) -> None:
+        for line in stream:
+            self._q.put(line.rstrip('\n'))
+
+    def wait(self, predicate: Callable[[List[str]], bool], timeout: float = TIMEOUT) -> bool:
+        end = time.monotonic() + timeout
+        while not predicate(self.lines):
+            try:
+                self.lines.append(self._q.get(timeout=max(0.0, min(0.2, end - time.monotonic()))))
+            except queue.Empty:
+                if time.monotonic() > end:
+                    return False
+        return True
+
+
+class Proc:
+    """A child process with its stdout and stderr lines."""
+
+    def __init__(self, args: List[str], env: Optional[dict] = None) -> None:
+        self.p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  text=True, env=env or ros_env(), cwd=REPO)
+        self.out = Lines(self.p.stdout)
+        self.err = Lines(self.p.stderr)
+
+    def stop(self) -> int:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+            try:
+                self.p.wait(20)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait()
+        return self.p.returncode
+
+
+class View(Proc):
+    """``view --port 0``; :attr:`url` once it listens."""
+
+    def __init__(self, *args: str) -> None:
+        super().__init__(VIEW + ['--port', '0', *args])
+        assert self.err.wait(lambda ls: any('serving on ws://' in s for s in ls)), self.err.lines
+        line = next(s for s in self.err.lines if 'serving on ws://' in s)
+        self.url = re.search(r'ws://[0-9.]+:\d+', line).group(0)
+        self.port = int(self.url.rsplit(':', 1)[1])
+
+
+class Client(Proc):
+    """The node client; :attr:`events` are its JSON lines."""
+
+    def __init__(self, script: Path, url: str, *args: str) -> None:
+        super().__init__(['node', str(script), url, *args])
+
+    @property
+    def events(self) -> List[dict]:
+        return [json.loads(s) for s in self.out.lines]
+
+    def wait(self, predicate: Callable[[List[dict]], bool]) -> bool:
+        return self.out.wait(lambda ls: predicate([json.loads(s) for s in ls]))
+
+    def advertised(self) -> Dict[str, dict]:
+        return {e['topic']: e for e in self.events if e['event'] == 'advertise'}
+
+    def messages(self, topic: str) -> List[bytes]:
+        return [base64.b64decode(e['data']) for e in self.events
+                if e['event'] == 'message' and e['topic'] == topic]
+
+
+@pytest.fixture
+def procs() -> Iterator[List[Proc]]:
+    """Give the test a list of processes, stopped at its end (last started first)."""
+    started: List[Proc] = []
+    yield started
+    for p in reversed(started):
+        p.stop()
+
+
+def _tf_children(data: bytes) -> List[str]:
+    from tf2_msgs.msg import TFMessage
+    return [t.child_frame_id for t in deserialize_message(data, TFMessage).transforms]
+
+
+def test_a_real_client_receives_odom_and_tf_as_the_node_published(
+        node_client: Path, procs: List[Proc], context: object, executor: object) -> None:
+    """The odom and /tf of a live base_node reach the client byte for byte, as published."""
+    import rclpy
+    from tf2_msgs.msg import TFMessage
+
+    probe = rclpy.create_node('view_probe', context=context)
+    published: Dict[str, set] = {'/odom': set(), '/tf': set()}
+    probe.create_subscription(Odometry, '/odom', lambda d: published['/odom'].add(d), 100,
+                              raw=True)
+    probe.create_subscription(TFMessage, '/tf', lambda d: published['/tf'].add(d), 100,
+                              raw=True)
+    executor.add_node(probe)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [executor.spin_once(0.05) for _ in iter(
+        stop.is_set, True)], daemon=True)
+    spinner.start()
+    try:
+        procs.append(Proc(['base_node']))
+        view = View()
+        procs.append(view)
+        client = Client(node_client, view.url, '--subscribe', '/odom', '--subscribe', '/tf')
+        procs.append(client)
+
+        def enough(_: List[dict]) -> bool:
+            odom = [m for m in client.messages('/odom') if m in published['/odom']]
+            tf = [m for m in client.messages('/tf') if m in published['/tf']]
+            return len(odom) >= 20 and len(tf) >= 20
+
+        assert client.wait(enough), (client.events[-5:], view.err.lines[-5:])
+    finally:
+        stop.set()
+        spinner.join()
+    ads = client.advertised()
+    assert ads['/odom']['schemaName'] == 'nav_msgs/msg/Odometry'
+    assert ads['/odom']['schemaEncoding'] == 'ros2msg' and ads['/odom']['encoding'] == 'cdr'
+    odom = [m for m in client.messages('/odom') if m in published['/odom']]
+    for data in odom:
+        msg = deserialize_message(data, Odometry)
+        assert msg.header.frame_id == 'odom' and msg.child_frame_id == 'base_link'
+    # /tf carries the node's odom -> base_link, unchanged, and the view's wheel transforms.
+    node_tf = [m for m in client.messages('/tf') if m in published['/tf']]
+    assert all(_tf_children(m) == ['base_link'] for m in node_tf)
+    # Every odom message the client got is one the node published, with the same content.
+    by_stamp = {}
+    for data in published['/odom']:
+        msg = deserialize_message(data, Odometry)
+        by_stamp[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg
+    for data in odom:
+        msg = deserialize_message(data, Odometry)
+        assert by_stamp[(msg.header.stamp.sec, msg.header.stamp.nanosec)] == msg
+
+
+def test_the_model_draws_without_robot_state_publisher(node_client: Path,
+                                                       procs: List[Proc]) -> None:
+    """The URDF, the caster on /tf_static and wheel transforms that follow joint_states."""
+    from diffdrive_ros.view.description import JointTransforms
+    from std_msgs.msg import String
+    from tf2_msgs.msg import TFMessage
+
+    procs.append(Proc(['base_node']))
+    view = View()
+    procs.append(view)
+    client = Client(node_client, view.url, '--subscribe-all')
+    procs.append(client)
+
+    def wheels(_: List[dict]) -> bool:
+        return (any('left_wheel_link' in _tf_children(m) for m in client.messages('/tf'))
+                and bool(client.messages('/tf_static'))
+                and bool(client.messages('/robot_description'))
+                and len(client.messages('/joint_states')) >= 5)
+
+    assert client.wait(wheels), (view.err.lines[-5:], list(client.advertised()))
+    urdf = deserialize_message(client.messages('/robot_description')[0], String).data
+    assert '<robot' in urdf and 'left_wheel_link' in urdf
+    assert _tf_children(client.messages('/tf_static')[0]) == ['caster_link']
+    # A wheel transform is the joint origin turned by the joint_states position (same stamp).
+    joints = JointTransforms(urdf)
+    states = {}
+    for data in client.messages('/joint_states'):
+        js = deserialize_message(data, JointState)
+        states[(js.header.stamp.sec, js.header.stamp.nanosec)] = dict(zip(js.name, js.position))
+    checked = 0
+    for data in client.messages('/tf'):
+        msg = deserialize_message(data, TFMessage)
+        if [t.child_frame_id for t in msg.transforms] != ['left_wheel_link', 'right_wheel_link']:
+            continue
+        stamp = msg.transforms[0].header.stamp
+        if (stamp.sec, stamp.nanosec) in states:
+            expected = joints.moving_transforms(stamp.sec * NS + stamp.nanosec,
+                                                states[(stamp.sec, stamp.nanosec)])
+            assert deserialize_message(expected, TFMessage) == msg
+            checked += 1
+    assert checked > 0
+
+
+def test_a_fleet_shows_every_robot_and_a_late_robot_is_advertised(
+        node_client: Path, procs: List[Proc]) -> None:
+    """Three robots of a fleet_node, then a base_node under /late: all their channels."""
+    procs.append(Proc(['fleet_node', '--ros-args', '-p', 'robots:=[r1, r2, r3]']))
+    view = View()
+    procs.append(view)
+    client = Client(node_client, view.url)
+    procs.append(client)
+    per_robot = ('odom', 'ground_truth', 'joint_states', 'robot_description')
+
+    def has(names: List[str]) -> Callable[[List[dict]], bool]:
+        return lambda _: set(names) <= set(client.advertised())
+
+    fleet = [f'/{r}/{t}' for r in ('r1', 'r2', 'r3') for t in per_robot] + ['/tf', '/tf_static']
+    assert client.wait(has(fleet)), sorted(client.advertised())
+    assert not any(t.startswith('/late/') for t in client.advertised())
+    procs.append(Proc(['base_node', '--ros-args', '-r', '__ns:=/late']))
+    assert client.wait(has([f'/late/{t}' for t in per_robot])), sorted(client.advertised())
+
+
+def test_port_in_use_is_one_line_and_exit_2() -> None:
+    """A port another server holds: exit 2, one line naming the port."""
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        s.listen()
+        port = s.getsockname()[1]
+        done = subprocess.run(VIEW + ['--port', str(port)], capture_output=True, text=True,
+                              env=ros_env(), timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f'view: error: --port {port}: the port is in use on 127.0.0.1 (another view or '
+        'foxglove_bridge?); choose another with --port']
+
+
+def test_without_foxglove_sdk_it_says_how_to_install() -> None:
+    """foxglove-sdk is optional: without it, one line with the pip command, exit 2."""
+    code = ('import sys; sys.modules["foxglove"] = None; '
+            'from diffdrive_ros.tools.view import main; sys.exit(main([]))')
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          env=ros_env(), timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        'view: error: the view needs the foxglove-sdk package: pip install foxglove-sdk==0.30.3']
+
+
+def _odom_bag(path: Path, n: int = 400) -> Path:
+    with BagWriter(path, chunk_size=4096) as w:
+        w.add_topic('/odom', 'nav_msgs/msg/Odometry')
+        for i in range(n):
+            msg = Odometry()
+            msg.header.stamp.sec, msg.pose.pose.position.x = i, float(i)
+            w.write('/odom', serialize_message(msg), 1_700_000_000 * NS + i * 5_000_000)
+    return path
+
+
+def test_a_damaged_bag_plays_what_is_readable_and_says_what_was_lost(
+        node_client: Path, procs: List[Proc], tmp_path: Path) -> None:
+    """A bag cut in half: the client gets the first messages in order, stderr the loss."""
+    bag = _odom_bag(tmp_path / 'cut')
+    mcap = next(bag.glob('*.mcap'))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:len(data) // 2])
+    view = View('--bag', str(bag), '--rate', '4')
+    procs.append(view)
+    client = Client(node_client, view.url, '--subscribe', '/odom')
+    procs.append(client)
+    assert view.err.wait(lambda ls: any('messages lost' in s for s in ls)), view.err.lines
+    lost = [s for s in view.err.lines if 'messages lost' in s]
+    assert len(lost) == 1 and lost[0].startswith('view: warning: ') and 'cut_0.mcap' in lost[0]
+    count = int(re.search(r'(\d+) messages lost', lost[0]).group(1))
+    assert 0 < count < 400
+    assert client.wait(lambda _: len(client.messages('/odom')) >= 400 - count)
+    got = [deserialize_message(m, Odometry).pose.pose.position.x
+           for m in client.messages('/odom')]
+    assert got == [float(i) for i in range(400 - count)]  # every readable one, in order
+
+
+def test_a_client_sending_garbage_is_dropped_and_the_others_go_on(
+        node_client: Path, procs: List[Proc]) -> None:
+    """Bytes that are no WebSocket frame: that client is disconnected; server and others go on."""
+    procs.append(Proc(['base_node']))
+    view = View()
+    procs.append(view)
+    good = Client(node_client, view.url, '--subscribe', '/odom')
+    procs.append(good)
+    assert good.wait(lambda _: len(good.messages('/odom')) >= 5)
+    chatty = Client(node_client, view.url, '--garbage-text')  # well framed, not the protocol
+    procs.append(chatty)
+    assert chatty.wait(lambda es: any(e['event'] == 'status' for e in es))
+    bad = Client(node_client, view.url, '--garbage-after-open')
+    procs.append(bad)
+    assert bad.wait(lambda es: any(e['event'] == 'close' for e in es)), bad.events
+    before = len(good.messages('/odom'))
+    assert good.wait(lambda _: len(good.messages('/odom')) >= before + 20)
+    assert view.p.poll() is None
+    late = Client(node_client, view.url, '--subscribe', '/odom')
+    procs.append(late)
+    assert late.wait(lambda _: len(late.messages('/odom')) >= 5)
+    assert view.err.wait(lambda ls: any('Invalid message' in s for s in ls)
+                         and any('protocol error' in s.lower() for s in ls)), view.err.lines
+    assert all('\n' not in s and 'Traceback' not in s for s in view.err.lines)
+
+
+def _listening(port: int) -> List[str]:
+    """Return the local addresses listening on ``port`` (from /proc/net/tcp and tcp6)."""
+    found = []
+    for name in ('tcp', 'tcp6'):
+        path = Path('/proc/net') / name
+        if not path.exists():
+            continue
+        for row in path.read_text().splitlines()[1:]:
+            cols = row.split()
+            addr, state = cols[1], cols[3]
+            if state == '0A' and int(addr.rsplit(':', 1)[1], 16) == port:
+                found.append(addr.rsplit(':', 1)[0])
+    return found
+
+
+def test_only_loopback_by_default(procs: List[Proc]) -> None:
+    """The default listens on 127.0.0.1 alone; another --host is said in a warning line."""
+    view = View()
+    procs.append(view)
+    assert _listening(view.port) == ['0100007F']  # 127.0.0.1, little-endian hex
+    assert not any('warning' in s for s in view.err.lines)
+    wide = View('--host', '0.0.0.0')
+    procs.append(wide)
+    assert _listening(wide.port) == ['00000000']
+    assert any(s.startswith('view: warning: listening on 0.0.0.0:') and 'anyone' in s
+               for s in wide.err.lines)
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['--port', '70000'], '--port 70000: must be 0..65535'),
+    (['--rate', '0', '--bag', 'x'], '--rate 0.0: must be > 0'),
+    (['--bag', '/nonexistent/bag'], '/nonexistent/bag'),
+    (['--params-file', '/nonexistent.yaml'], '/nonexistent.yaml: no such parameter file'),
+])
+def test_bad_arguments_are_one_line_and_exit_2(args: List[str], needle: str) -> None:
+    """Each bad argument: one line naming it, exit 2."""
+    done = subprocess.run(VIEW + args, capture_output=True, text=True, env=ros_env(),
+                          timeout=120)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('view: error: ') and needle in lines[0]
+
+
+def test_the_client_offers_the_sdk_subprotocol(node_client: Path, procs: List[Proc]) -> None:
+    """The SDK server speaks foxglove.sdk.v1 (the library's own name is refused with 400)."""
+    view = View()
+    procs.append(view)
+    client = Client(node_client, view.url)
+    procs.append(client)
+    assert client.wait(lambda es: any(e['event'] == 'open' for e in es))
+    assert client.events[0] == {'event': 'open', 'protocol': 'foxglove.sdk.v1'}
