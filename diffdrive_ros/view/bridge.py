@@ -107,9 +107,7 @@ class Bridge:
 
     def _reconcile(self) -> None:
         """Subscribe to what clients watch (and joint_states for the wheels); drop the rest."""
-        wanted = self.channels.wanted() & set(self._types)
-        if self.robots.wants_joint_states():
-            wanted |= {t for t in self._types if robot_namespace(t) is not None}
+        wanted = (self.channels.wanted() | self.robots.sources()) & set(self._types)
         for topic in set(self._subs) - wanted:
             self.io.destroy_subscription(self._subs.pop(topic))
             self.channels.forget(topic)
@@ -124,11 +122,11 @@ class Bridge:
         if version != self._version:
             self._version = version
             self._reconcile()
-        wheels = self.robots.wants_joint_states()
+        sources = self.robots.sources()
         for topic, sub in self._subs.items():
             take, cls = sub.handle.take_message, self._classes[topic]
             watched = self.channels.subscribed(topic)
-            joints = wheels and robot_namespace(topic) is not None
+            joints = topic in sources
             got = take(cls, True)
             while got is not None:
                 data, info = got
@@ -137,7 +135,7 @@ class Bridge:
                     self.channels.log(topic, data, received)
                     self.forwarded += 1
                 if joints:
-                    self.robots.joint_states(topic, data, received)
+                    self.robots.feed(topic, data, received)
                 got = take(cls, True)
 
 

@@ -141,8 +141,7 @@ class Player:
                     anchor_bag, anchor_wall = self.now_ns, time.monotonic()
             self.now_ns = msg.log_time_ns
             self.channels.log(msg.topic, msg.data, msg.log_time_ns)
-            if robot_namespace(msg.topic) is not None:
-                self.robots.joint_states(msg.topic, msg.data, msg.log_time_ns)
+            self.robots.feed(msg.topic, msg.data, msg.log_time_ns)
             self.played += 1
             if self.server is not None:
                 self.server.broadcast_time(msg.log_time_ns)

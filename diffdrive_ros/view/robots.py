@@ -5,10 +5,15 @@ A robot is found by its ``joint_states`` topic (live or in a bag): the robot und
 ``/r1`` gets ``/r1/robot_description`` (the URDF with links prefixed ``r1/``, as base_node
 prefixes its frames), the fixed joints on ``/tf_static`` (both latched), and, from each of its
 ``joint_states`` messages, the wheels' transforms on ``/tf``
-(:class:`~diffdrive_ros.view.description.JointTransforms`).
+(:class:`~diffdrive_ros.view.description.JointTransforms`). Foxglove draws an Odometry as one
+pose, so the view also keeps each robot's track: ``<robot>/odom_path`` and
+``<robot>/ground_truth_path`` (``nav_msgs/msg/Path``, a pose every ``PATH_STEP_NS`` of stamps,
+the last ``PATH_POSES``, sent every ``PATH_PUBLISH_NS``). Each is computed only while a client
+watches it (:meth:`Robots.sources` names the topics it needs).
 """
 
-from typing import Dict, Optional
+from collections import deque
+from typing import Any, Deque, Dict, Optional, Set
 import xml.etree.ElementTree as ElementTree
 
 from diffdrive_ros.bag.schema import message_definition
@@ -19,6 +24,21 @@ from diffdrive_ros.view.description import (
 
 TF = '/tf'
 TF_STATIC = '/tf_static'
+PATH = 'nav_msgs/msg/Path'
+#: The tracks: source topic name -> track topic name, in a robot's namespace.
+TRACKS = {'odom': 'odom_path', 'ground_truth': 'ground_truth_path'}
+PATH_STEP_NS = 100_000_000
+PATH_POSES = 1200
+PATH_PUBLISH_NS = 500_000_000
+
+
+class _Track:
+    """One robot's track of one Odometry topic."""
+
+    def __init__(self) -> None:
+        self.poses: Deque[Any] = deque(maxlen=PATH_POSES)
+        self.last_ns: Optional[int] = None
+        self.sent_ns: Optional[int] = None
 
 
 def prefixed(urdf: str, prefix: str) -> str:
@@ -41,6 +61,11 @@ def prefixed(urdf: str, prefix: str) -> str:
     return ElementTree.tostring(root, encoding='unicode')
 
 
+def _track_topic(source: str) -> str:
+    head, _, last = source.rpartition('/')
+    return f'{head}/{TRACKS[last]}'
+
+
 def description_topic(namespace: str) -> str:
     """Return the robot description's topic for the robot of ``namespace``."""
     return namespace.rstrip('/') + '/robot_description'
@@ -60,6 +85,7 @@ class Robots:
         self._urdf = urdf
         self._robots: Dict[str, JointTransforms] = {}
         self._by_topic: Dict[str, JointTransforms] = {}
+        self._tracks: Dict[str, _Track] = {}  # source topic -> its track
         if urdf is not None:
             channels.advertise(TF, TF_MESSAGE, message_definition(TF_MESSAGE))
             channels.advertise(TF_STATIC, TF_MESSAGE, message_definition(TF_MESSAGE),
@@ -94,7 +120,48 @@ class Robots:
         static = joints.static(now_ns)
         if static is not None:
             self._channels.log(TF_STATIC, static, now_ns)
+        base = namespace.rstrip('/')
+        for source, track in TRACKS.items():
+            self._tracks[f'{base}/{source}'] = _Track()
+            self._channels.advertise(f'{base}/{track}', PATH, message_definition(PATH))
         return True
+
+    def sources(self) -> Set[str]:
+        """Return the topics needed now: joint_states for a watched /tf, odom for its track."""
+        needed = set(self._by_topic) if self.wants_joint_states() else set()
+        for source in self._tracks:
+            if self._channels.subscribed(_track_topic(source)):
+                needed.add(source)
+        return needed
+
+    def feed(self, topic: str, data: bytes, log_time: int) -> None:
+        """Use one message of a source topic: wheels from joint_states, a track from odom."""
+        if topic in self._by_topic and self.wants_joint_states():
+            self.joint_states(topic, data, log_time)
+        elif topic in self._tracks and self._channels.subscribed(_track_topic(topic)):
+            self._track(topic, data, log_time)
+
+    def _track(self, topic: str, data: bytes, log_time: int) -> None:
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry, Path
+        from rclpy.serialization import deserialize_message, serialize_message
+        try:
+            msg = deserialize_message(data, Odometry)
+        except (RuntimeError, ValueError):
+            return
+        track = self._tracks[topic]
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if track.last_ns is not None and stamp < track.last_ns:
+            track.poses.clear()  # the clock went back (a looped bag): a new track
+            track.sent_ns = None
+        if track.last_ns is None or stamp - track.last_ns >= PATH_STEP_NS or not track.poses:
+            pose = PoseStamped(header=msg.header, pose=msg.pose.pose)
+            track.poses.append(pose)
+            track.last_ns = stamp
+        if track.sent_ns is None or stamp - track.sent_ns >= PATH_PUBLISH_NS:
+            track.sent_ns = stamp
+            path = Path(header=msg.header, poses=list(track.poses))
+            self._channels.log(_track_topic(topic), serialize_message(path), log_time)
 
     def wants_joint_states(self) -> bool:
         """Whether ``joint_states`` is needed now: a client watches ``/tf``."""
