@@ -7,6 +7,7 @@
 //   {"event":"message","topic":..,"logTime":"<ns>","data":"<base64 CDR>"}
 //   {"event":"status","level":..,"message":..}  {"event":"close","code":..}
 // Usage: node client.js URL [--subscribe TOPIC]... [--subscribe-all] [--garbage-after-open]
+//   --count prints, instead of each message, the running count once a second (bench/view.py).
 //   --garbage-after-open writes bytes that are no WebSocket frame on the socket once open.
 'use strict';
 const WebSocket = require('ws');
@@ -18,11 +19,15 @@ const wanted = new Set();
 let all = false;
 let garbage = false;
 let garbageText = false;
+let countOnly = false;  // --count: one {"event":"count","messages":n,"bytes":b} line a second
+let counted = 0;
+let bytes = 0;
 for (let i = 1; i < args.length; i++) {
   if (args[i] === '--subscribe') wanted.add(args[++i]);
   else if (args[i] === '--subscribe-all') all = true;
   else if (args[i] === '--garbage-after-open') garbage = true;
   else if (args[i] === '--garbage-text') garbageText = true;
+  else if (args[i] === '--count') countOnly = true;
 }
 const out = (obj) => process.stdout.write(JSON.stringify(obj) + '\n');
 
@@ -46,6 +51,7 @@ client.on('advertise', (channels) => {
   }
 });
 client.on('message', (m) => {
+  if (countOnly) { counted++; bytes += m.data.byteLength; return; }
   const data = Buffer.from(m.data.buffer, m.data.byteOffset, m.data.byteLength);
   out({ event: 'message', topic: topics.get(m.subscriptionId), logTime: String(m.timestamp),
     data: data.toString('base64') });
@@ -54,3 +60,4 @@ client.on('status', (m) => out({ event: 'status', level: m.level, message: m.mes
 client.on('error', (e) => out({ event: 'error', message: String(e) }));
 client.on('close', (e) => { out({ event: 'close', code: e.code }); process.exit(0); });
 process.on('SIGTERM', () => process.exit(0));
+if (countOnly) setInterval(() => out({ event: 'count', messages: counted, bytes }), 1000);

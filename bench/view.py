@@ -1,0 +1,170 @@
+"""
+What the live view costs: ``fleet_node`` with 100 robots at 50 Hz, with and without a client.
+
+One run, one ``fleet_node`` (``--n`` robots at ``--rate`` Hz) and one ``view`` throughout, in three
+phases of ``--duration`` s after a ``--warmup``: no view client; a Foxglove client (the tests'
+``test/js/client.js`` under node, counting) subscribed to every channel; the client gone again.
+Per phase: the ticks ``fleet_node`` made (counted from ``/robot1/odom`` by a probe in this
+process, as a share of the nominal rate), ``fleet_node``'s and the view's CPU (``/proc/PID/stat``
+user + system time over wall time, % of one core), and the messages the client received per
+second. The load average is in the stamp line.
+
+    python bench/view.py [--n 100] [--rate 50] [--markdown docs/benchmarks.md]
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from typing import Dict, List
+
+import docs_tables
+
+REPO = Path(__file__).resolve().parents[1]
+TICK = os.sysconf('SC_CLK_TCK')
+
+
+def cpu_seconds(pid: int) -> float:
+    """Return a process's user + system CPU time, s."""
+    with open(f'/proc/{pid}/stat') as handle:
+        fields = handle.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+class Counter:
+    """Count the messages of one topic in this process (a probe with its own thread)."""
+
+    def __init__(self, topic: str) -> None:
+        import rclpy
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+
+        rclpy.init()
+        self.node = rclpy.create_node('view_bench_probe')
+        self.count = 0
+        self.node.create_subscription(Odometry, topic, self._on, 100, raw=True)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.stop = threading.Event()
+        threading.Thread(target=self._spin, daemon=True).start()
+
+    def _on(self, _data: bytes) -> None:
+        self.count += 1
+
+    def _spin(self) -> None:
+        while not self.stop.is_set():
+            self.executor.spin_once(0.1)
+
+
+def phase(pids: Dict[str, int], counter: Counter, client_counts: List[int],
+          duration: float) -> Dict[str, float]:
+    """Measure one phase: ticks, CPU of each process, client messages."""
+    cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
+    ticks0, msgs0, wall0 = counter.count, (client_counts or [0])[-1], time.monotonic()
+    time.sleep(duration)
+    wall = time.monotonic() - wall0
+    out = {f'{k} cpu': 100 * (cpu_seconds(p) - cpu0[k]) / wall for k, p in pids.items()}
+    out['ticks'] = counter.count - ticks0
+    out['client'] = ((client_counts or [0])[-1] - msgs0) / wall
+    out['wall'] = wall
+    return out
+
+
+def main() -> None:
+    """Run the three phases and print (and write) the table."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--n', type=int, default=100)
+    parser.add_argument('--rate', type=float, default=50.0)
+    parser.add_argument('--duration', type=float, default=10.0)
+    parser.add_argument('--warmup', type=float, default=5.0)
+    docs_tables.add_option(parser)
+    args = parser.parse_args()
+    run = docs_tables.start('view')
+    from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
+
+    pin_to_this_machine(os.environ)
+    lock = None
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        domain, lock = claim_domain()
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+    names = [f'robot{k}' for k in range(1, args.n + 1)]
+    children: List[subprocess.Popen] = []
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            params = Path(tmp) / 'fleet.yaml'
+            params.write_text('/**:\n  ros__parameters:\n    robots: [' + ', '.join(names)
+                              + f']\n    publish_rate: {args.rate}\n')
+            fleet = subprocess.Popen(['fleet_node', '--ros-args', '--params-file', str(params)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            children.append(fleet)
+            view = subprocess.Popen([sys.executable, '-m', 'diffdrive_ros.tools.view',
+                                     '--port', '0'], stderr=subprocess.PIPE, text=True,
+                                    stdout=subprocess.DEVNULL)
+            children.append(view)
+            url = None
+            for line in view.stderr:
+                match = re.search(r'serving on (ws://[0-9.]+:\d+)', line)
+                if match:
+                    url = match.group(1)
+                    break
+            threading.Thread(target=lambda: [None for _ in view.stderr], daemon=True).start()
+            counter = Counter('/robot1/odom')
+            pids = {'fleet_node': fleet.pid, 'view': view.pid}
+            while counter.count < 2 * args.rate:  # fleet_node up and ticking
+                time.sleep(0.2)
+            time.sleep(args.warmup)
+            rows = {'no client': phase(pids, counter, [], args.duration)}
+            client = subprocess.Popen(['node', str(REPO / 'test' / 'js' / 'client.js'), url,
+                                       '--subscribe-all', '--count'],
+                                      stdout=subprocess.PIPE, text=True)
+            children.append(client)
+            counts: List[int] = []
+
+            def read() -> None:
+                for line in client.stdout:
+                    event = json.loads(line)
+                    if event['event'] == 'count':
+                        counts.append(event['messages'])
+
+            threading.Thread(target=read, daemon=True).start()
+            time.sleep(args.warmup)
+            rows['a client on every channel'] = phase(pids, counter, counts, args.duration)
+            client.send_signal(signal.SIGTERM)
+            client.wait(10)
+            time.sleep(args.warmup)
+            rows['client gone'] = phase(pids, counter, [], args.duration)
+            counter.stop.set()
+    finally:
+        for child in reversed(children):
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+                try:
+                    child.wait(15)
+                except subprocess.TimeoutExpired:
+                    child.kill()
+    header = ('| phase | fleet_node ticks | fleet_node % core | view % core | '
+              'messages to the client /s |')
+    lines = [header, '| --- | --- | --- | --- | --- |']
+    for name, r in rows.items():
+        share = 100 * r['ticks'] / (args.rate * r['wall'])
+        lines.append(f"| {name} | {share:.1f} % | {r['fleet_node cpu']:.0f} % | "
+                     f"{r['view cpu']:.0f} % | {r['client']:.0f} |")
+    lines += ['', f'fleet_node with {args.n} robots at {args.rate:g} Hz and one view, '
+              f'{args.duration:g} s per phase after {args.warmup:g} s; ticks counted from '
+              '/robot1/odom (% of the nominal rate); CPU from /proc (100 % = one core).']
+    print('\n'.join(lines))
+    if args.markdown:
+        run.write(args.markdown, '\n'.join(lines))
+    if lock is not None:
+        lock.close()
+
+
+if __name__ == '__main__':
+    main()
