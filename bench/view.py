@@ -1,9 +1,9 @@
 """
 What the live view costs: ``fleet_node`` with 100 robots at 50 Hz, with and without a client.
 
-One run, one ``fleet_node`` (``--n`` robots at ``--rate`` Hz) and one ``view`` throughout, in three
-phases of ``--duration`` s after a ``--warmup``: no view client; a Foxglove client (the tests'
-``test/js/client.js`` under node, counting) subscribed to every channel; the client gone again.
+One run, one ``fleet_node`` (``--n`` robots at ``--rate`` Hz) throughout, in four phases of
+``--duration`` s after a ``--warmup``: no view; a ``view`` with no client; a Foxglove client (the
+tests' ``test/js/client.js`` under node, counting) subscribed to every channel; the client gone.
 Per phase: the ticks ``fleet_node`` made (counted from ``/robot1/odom`` by a probe in this
 process, as a share of the nominal rate), ``fleet_node``'s and the view's CPU (``/proc/PID/stat``
 user + system time over wall time, % of one core), and the messages the client received per
@@ -104,6 +104,12 @@ def main() -> None:
             fleet = subprocess.Popen(['fleet_node', '--ros-args', '--params-file', str(params)],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             children.append(fleet)
+            counter = Counter('/robot1/odom')
+            while counter.count < 2 * args.rate:  # fleet_node up and ticking
+                time.sleep(0.2)
+            time.sleep(args.warmup)
+            rows = {'no view': phase({'fleet_node': fleet.pid}, counter, [], args.duration)}
+            rows['no view']['view cpu'] = 0.0
             view = subprocess.Popen([sys.executable, '-m', 'diffdrive_ros.tools.view',
                                      '--port', '0'], stderr=subprocess.PIPE, text=True,
                                     stdout=subprocess.DEVNULL)
@@ -115,12 +121,9 @@ def main() -> None:
                     url = match.group(1)
                     break
             threading.Thread(target=lambda: [None for _ in view.stderr], daemon=True).start()
-            counter = Counter('/robot1/odom')
             pids = {'fleet_node': fleet.pid, 'view': view.pid}
-            while counter.count < 2 * args.rate:  # fleet_node up and ticking
-                time.sleep(0.2)
-            time.sleep(args.warmup)
-            rows = {'no client': phase(pids, counter, [], args.duration)}
+            time.sleep(2 * args.warmup)  # the view starts and advertises every topic
+            rows['view, no client'] = phase(pids, counter, [], args.duration)
             client = subprocess.Popen(['node', str(REPO / 'test' / 'js' / 'client.js'), url,
                                        '--subscribe-all', '--count'],
                                       stdout=subprocess.PIPE, text=True)
@@ -135,11 +138,11 @@ def main() -> None:
 
             threading.Thread(target=read, daemon=True).start()
             time.sleep(args.warmup)
-            rows['a client on every channel'] = phase(pids, counter, counts, args.duration)
+            rows['view, a client on every channel'] = phase(pids, counter, counts, args.duration)
             client.send_signal(signal.SIGTERM)
             client.wait(10)
             time.sleep(args.warmup)
-            rows['client gone'] = phase(pids, counter, [], args.duration)
+            rows['view, client gone'] = phase(pids, counter, [], args.duration)
             counter.stop.set()
     finally:
         for child in reversed(children):

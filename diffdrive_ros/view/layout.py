@@ -1,5 +1,5 @@
 """
-The shipped Foxglove layout, ``foxglove/diffdrive.json``: the counterpart of ``rviz/diffdrive.rviz``.
+The shipped Foxglove layout, ``foxglove/diffdrive.json``: the Foxglove ``rviz/diffdrive.rviz``.
 
 Written by :func:`layout_json` (``test/view/test_layout.py`` holds the file equal to it and
 rewrites it with ``DIFFDRIVE_WRITE_LAYOUT=1``) in the layout file format that
