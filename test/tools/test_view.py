@@ -42,8 +42,8 @@ def node_client() -> Path:
             pytest.fail(f'{tool} is not installed: the view tests need node 20 and npm '
                         '(the Foxglove client @foxglove/ws-protocol runs on node)', pytrace=False)
     if not (JS / 'node_modules' / '@foxglove' / 'ws-protocol').is_dir():
-        sys.stderr.write('test_view: installing the test client (npm ci in test/js)\n')
-        done = subprocess.run(['npm', 'ci', '--no-audit', '--no-fund'], cwd=JS,
+        sys.stderr.write('test_view: installing the test client (npm ci --omit=dev in test/js)\n')
+        done = subprocess.run(['npm', 'ci', '--omit=dev', '--no-audit', '--no-fund'], cwd=JS,
                               capture_output=True, text=True, timeout=600)
         if done.returncode != 0:
             pytest.fail(f'npm ci in {JS} failed: {done.stderr.strip().splitlines()[-1:]}',
