@@ -68,6 +68,8 @@ class Lines:
         while not predicate(self.lines):
             try:
                 self.lines.append(self._q.get(timeout=max(0.0, min(0.2, end - time.monotonic()))))
+                while not self._q.empty():  # every line waiting, then one look
+                    self.lines.append(self._q.get_nowait())
             except queue.Empty:
                 if time.monotonic() > end:
                     return False
@@ -110,20 +112,29 @@ class Client(Proc):
 
     def __init__(self, script: Path, url: str, *args: str) -> None:
         super().__init__(['node', str(script), url, *args])
+        self._events: List[dict] = []
+        self._by_topic: Dict[str, List[bytes]] = {}
 
     @property
     def events(self) -> List[dict]:
-        return [json.loads(s) for s in self.out.lines]
+        """Return the events so far (each line parsed once)."""
+        for line in self.out.lines[len(self._events):]:
+            event = json.loads(line)
+            self._events.append(event)
+            if event['event'] == 'message':
+                self._by_topic.setdefault(event['topic'], []).append(
+                    base64.b64decode(event['data']))
+        return self._events
 
     def wait(self, predicate: Callable[[List[dict]], bool]) -> bool:
-        return self.out.wait(lambda ls: predicate([json.loads(s) for s in ls]))
+        return self.out.wait(lambda _: predicate(self.events))
 
     def advertised(self) -> Dict[str, dict]:
         return {e['topic']: e for e in self.events if e['event'] == 'advertise'}
 
     def messages(self, topic: str) -> List[bytes]:
-        return [base64.b64decode(e['data']) for e in self.events
-                if e['event'] == 'message' and e['topic'] == topic]
+        self.events  # noqa: B018 (parses the new lines)
+        return self._by_topic.get(topic, [])
 
 
 @pytest.fixture
@@ -165,9 +176,9 @@ def test_a_real_client_receives_odom_and_tf_as_the_node_published(
         procs.append(client)
 
         def enough(_: List[dict]) -> bool:
-            odom = [m for m in client.messages('/odom') if m in published['/odom']]
-            tf = [m for m in client.messages('/tf') if m in published['/tf']]
-            return len(odom) >= 20 and len(tf) >= 20
+            odom = sum(1 for m in client.messages('/odom') if m in published['/odom'])
+            tf = sum(1 for m in client.messages('/tf') if m in published['/tf'])
+            return odom >= 20 and tf >= 20
 
         assert client.wait(enough), (client.events[-5:], view.err.lines[-5:])
     finally:
@@ -207,7 +218,7 @@ def test_the_model_draws_without_robot_state_publisher(node_client: Path,
     procs.append(client)
 
     def wheels(_: List[dict]) -> bool:
-        return (any('left_wheel_link' in _tf_children(m) for m in client.messages('/tf'))
+        return (any(b'left_wheel_link' in m for m in client.messages('/tf'))
                 and bool(client.messages('/tf_static'))
                 and bool(client.messages('/robot_description'))
                 and len(client.messages('/joint_states')) >= 5)
