@@ -30,9 +30,9 @@ docs_tables = _writer()
 
 
 def test_every_benchmark_has_a_block_on_the_page() -> None:
-    """The eight scripts, and no others, each have one parsed block in docs/benchmarks.md."""
+    """The nine scripts, and no others, each have one parsed block in docs/benchmarks.md."""
     assert set(SCRIPTS) == {'base_node', 'batch', 'feedforward', 'fleet', 'fuzz_bags', 'raycast',
-                            'replay', 'soak'}
+                            'replay', 'soak', 'view'}
     assert sorted(docs_tables.blocks(PAGE.read_text())) == SCRIPTS
 
 

@@ -18,7 +18,7 @@ def _rotate(q: tuple, v: np.ndarray) -> np.ndarray:
 
 
 def test_rpy_quaternion_is_fixed_axis_roll_pitch_yaw() -> None:
-    """rpy turns as Rz(yaw) Ry(pitch) Rx(roll), the URDF convention."""
+    """URDF rpy turns as Rz(yaw) Ry(pitch) Rx(roll)."""
     q = rpy_quaternion(0.3, -0.4, 1.1)
     expect = multiply(axis_angle_quaternion((0, 0, 1), 1.1), multiply(
         axis_angle_quaternion((0, 1, 0), -0.4), axis_angle_quaternion((1, 0, 0), 0.3)))
@@ -41,8 +41,8 @@ def test_wheel_transforms_follow_the_joint_positions() -> None:
     joints = JointTransforms(expand(''))
     assert joints.joint_names == ['left_wheel_joint', 'right_wheel_joint']
     assert [j.child for j in joints.fixed] == ['caster_link']
-    data = joints.moving_transforms(1_500_000_000, {'left_wheel_joint': 0.7,
-                                                     'right_wheel_joint': -2.0})
+    positions = {'left_wheel_joint': 0.7, 'right_wheel_joint': -2.0}
+    data = joints.moving_transforms(1_500_000_000, positions)
     layout = FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [
         {'header': {'frame_id': 'base_link'}, 'child_frame_id': c,
          'transform': {'rotation': {'w': 1.0}}} for c in ('left_wheel_link', 'right_wheel_link')]})
