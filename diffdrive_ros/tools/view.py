@@ -155,7 +155,7 @@ def _say(text: str) -> None:
 def _quiet_sdk_logs(foxglove: Any) -> None:
     """Show the SDK's warnings (a client's bad message, a dropped client) as one line each."""
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter(f'{PROG}: %(levelname)s: client: %(message)s'))
+    handler.setFormatter(logging.Formatter(f'{PROG}: foxglove: %(message)s'))
     logger = logging.getLogger('foxglove')
     logger.addHandler(handler)
     logger.propagate = False

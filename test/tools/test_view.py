@@ -151,6 +151,7 @@ def _tf_children(data: bytes) -> List[str]:
     return [t.child_frame_id for t in deserialize_message(data, TFMessage).transforms]
 
 
+@pytest.mark.slow
 def test_a_real_client_receives_odom_and_tf_as_the_node_published(
         node_client: Path, procs: List[Proc], context: object, executor: object) -> None:
     """The odom and /tf of a live base_node reach the client byte for byte, as published."""
@@ -204,6 +205,7 @@ def test_a_real_client_receives_odom_and_tf_as_the_node_published(
         assert by_stamp[(msg.header.stamp.sec, msg.header.stamp.nanosec)] == msg
 
 
+@pytest.mark.slow
 def test_the_model_draws_without_robot_state_publisher(node_client: Path,
                                                        procs: List[Proc]) -> None:
     """The URDF, the caster on /tf_static and wheel transforms that follow joint_states."""
@@ -247,6 +249,7 @@ def test_the_model_draws_without_robot_state_publisher(node_client: Path,
     assert checked > 0
 
 
+@pytest.mark.slow
 def test_a_fleet_shows_every_robot_and_a_late_robot_is_advertised(
         node_client: Path, procs: List[Proc]) -> None:
     """Three robots of a fleet_node, then a base_node under /late: all their channels."""
