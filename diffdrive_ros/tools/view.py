@@ -31,6 +31,9 @@ PROG = 'view'
 DEFAULT_HOST = '127.0.0.1'
 DEFAULT_PORT = 8765
 INSTALL = 'pip install foxglove-sdk==0.30.3'
+#: Messages queued per client before the oldest is dropped (the SDK's default is 1024; a fleet
+#: sends thousands a second, and a latched message dropped is not sent again).
+BACKLOG = 16384
 
 
 def build_parser() -> ArgumentParser:
@@ -129,6 +132,7 @@ def _serve(foxglove: Any, args: Any, channels: Channels, player: Optional[Player
         server = foxglove.start_server(
             name=PROG, host=args.host, port=args.port, capabilities=caps,
             server_listener=_Listener(channels, player), supported_encodings=['cdr'],
+            message_backlog_size=BACKLOG,
             playback_time_range=player.time_range if player is not None else None)
     except RuntimeError as err:
         text = str(err)

@@ -23,6 +23,9 @@ from diffdrive_ros.view.topics import is_viewed, robot_namespace
 #: Messages each ROS subscription queues between two drains.
 SUBSCRIPTION_DEPTH = 1000
 DISCOVER_PERIOD_S = 0.5
+#: How often the subscriptions are checked against the clients' and the robots' models sent again.
+RECONCILE_PERIOD_S = 0.25
+REFRESH_PERIOD_S = 5.0
 
 
 def subscription_qos(infos: Iterable[Any], depth: int = SUBSCRIPTION_DEPTH) -> Any:
@@ -73,6 +76,8 @@ class Bridge:
         self.forwarded = 0
         self.discover()
         node.create_timer(DISCOVER_PERIOD_S, self.discover)
+        node.create_timer(RECONCILE_PERIOD_S, self._reconcile)
+        node.create_timer(REFRESH_PERIOD_S, robots.refresh)
         node.create_timer(1.0 / poll_hz, self.drain)
 
     def discover(self) -> None:
@@ -122,18 +127,17 @@ class Bridge:
         if version != self._version:
             self._version = version
             self._reconcile()
+        self.channels.replay()
         sources = self.robots.sources()
         for topic, sub in self._subs.items():
             take, cls = sub.handle.take_message, self._classes[topic]
-            watched = self.channels.subscribed(topic)
             joints = topic in sources
             got = take(cls, True)
             while got is not None:
                 data, info = got
                 received = info.get('received_timestamp') or time.time_ns()
-                if watched:
-                    self.channels.log(topic, data, received)
-                    self.forwarded += 1
+                self.channels.log(topic, data, received)  # the server sends it to subscribers
+                self.forwarded += 1
                 if joints:
                     self.robots.feed(topic, data, received)
                 got = take(cls, True)

@@ -11,7 +11,7 @@ later, as a transient-local subscriber would receive them.
 
 from collections import deque
 import threading
-from typing import Any, Deque, Dict, Optional, Set, Tuple
+from typing import Any, Deque, Dict, List, Set, Tuple
 
 #: Latched messages kept per topic (a ``/tf_static`` publisher sends one message, a fleet many).
 LATCHED_DEPTH = 1000
@@ -32,6 +32,7 @@ class Channels:
         self._types: Dict[str, str] = {}
         self._latched: Dict[str, Deque[Tuple[bytes, int]]] = {}
         self._clients: Dict[str, Set[int]] = {}
+        self._pending: List[Tuple[int, str]] = []  # (client, topic) owed its latched messages
         self.version = 0  # bumped on every subscription change
 
     def advertise(self, topic: str, msgtype: str, definition: str, latched: bool = False) -> bool:
@@ -72,6 +73,13 @@ class Channels:
         if channel is not None:
             channel.log(data, log_time=log_time)
 
+    def send(self, topic: str, data: bytes, log_time: int) -> None:
+        """Send one message on ``topic`` without keeping it (a latched one sent again)."""
+        with self._lock:
+            channel = self._channels.get(topic)
+        if channel is not None:
+            channel.log(data, log_time=log_time)
+
     def forget(self, topic: str) -> None:
         """Drop the latched messages of ``topic`` (its ROS subscription is gone)."""
         with self._lock:
@@ -79,26 +87,41 @@ class Channels:
                 self._latched[topic].clear()
 
     def subscribed(self, topic: str) -> bool:
-        """Whether some client subscribes to ``topic``."""
+        """Whether some client subscribes to ``topic`` (the server's own account)."""
         with self._lock:
-            return bool(self._clients.get(topic))
+            channel = self._channels.get(topic)
+        return channel is not None and channel.has_sinks()
 
     def wanted(self) -> Set[str]:
-        """Return the topics some client subscribes to."""
+        """Return the topics some client subscribes to (the server's own account)."""
         with self._lock:
-            return {t for t, c in self._clients.items() if c}
+            channels = dict(self._channels)
+        return {t for t, c in channels.items() if c.has_sinks()}
 
     # ---------------------------------------------------------------- the server's listener
 
+    def replay(self) -> None:
+        """
+        Send the latched messages owed to clients that subscribed since the last call.
+
+        Called from the bridge's drain (or the player's loop), after the server has taken the
+        subscription: a message sent to a client from within its ``on_subscribe`` can be lost.
+        """
+        with self._lock:
+            pending, self._pending = self._pending, []
+            owed = [(client, self._channels[topic], list(self._latched.get(topic, ())))
+                    for client, topic in pending if topic in self._channels]
+        for client, channel, kept in owed:
+            for data, log_time in kept:
+                channel.log(data, log_time=log_time, sink_id=client)
+
     def on_subscribe(self, client: Any, channel: Any) -> None:
-        """Note the subscription; send the topic's latched messages to that client only."""
+        """Note the subscription; its latched messages follow at the next :meth:`replay`."""
         with self._lock:
             self._clients.setdefault(channel.topic, set()).add(client.id)
             self.version += 1
-            kept = list(self._latched.get(channel.topic, ()))
-            target: Optional[Any] = self._channels.get(channel.topic)
-        for data, log_time in kept:
-            target.log(data, log_time=log_time, sink_id=client.id)
+            if channel.topic in self._latched:
+                self._pending.append((client.id, channel.topic))
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         """Forget the subscription (also called when a client goes)."""

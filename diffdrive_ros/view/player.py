@@ -98,6 +98,7 @@ class Player:
         """Play until ``stop`` is set (after the end, without ``loop``, wait for a seek)."""
         start = self.bag.start_time_ns
         while not stop.is_set() and not self.channels.wanted():
+            self.channels.replay()
             stop.wait(_WAKE_S)  # nobody watches yet: play from the start when someone does
         while not stop.is_set():
             skip_to, self._seek = (self._seek if self._seek is not None else start), None
@@ -112,6 +113,7 @@ class Player:
             if self.loop:
                 continue
             while not stop.is_set() and self._seek is None:
+                self.channels.replay()
                 self._wake.wait(_WAKE_S)
                 self._wake.clear()
 
@@ -122,6 +124,7 @@ class Player:
             if msg.log_time_ns < skip_to or msg.topic not in self.topics:
                 continue
             while True:
+                self.channels.replay()
                 if stop.is_set():
                     return True
                 if self._seek is not None:

@@ -86,6 +86,7 @@ class Robots:
         self._robots: Dict[str, JointTransforms] = {}
         self._by_topic: Dict[str, JointTransforms] = {}
         self._tracks: Dict[str, _Track] = {}  # source topic -> its track
+        self._latched: list = []  # (topic, data, log_time): sent again by refresh()
         if urdf is not None:
             channels.advertise(TF, TF_MESSAGE, message_definition(TF_MESSAGE))
             channels.advertise(TF_STATIC, TF_MESSAGE, message_definition(TF_MESSAGE),
@@ -116,15 +117,27 @@ class Robots:
         self._by_topic[joint_states_topic] = joints
         topic = description_topic(namespace)
         self._channels.advertise(topic, STRING, message_definition(STRING), latched=True)
-        self._channels.log(topic, string_message(urdf), now_ns)
+        self._latched.append((topic, string_message(urdf), now_ns))
+        self._channels.log(*self._latched[-1])
         static = joints.static(now_ns)
         if static is not None:
-            self._channels.log(TF_STATIC, static, now_ns)
+            self._latched.append((TF_STATIC, static, now_ns))
+            self._channels.log(*self._latched[-1])
         base = namespace.rstrip('/')
         for source, track in TRACKS.items():
             self._tracks[f'{base}/{source}'] = _Track()
             self._channels.advertise(f'{base}/{track}', PATH, message_definition(PATH))
         return True
+
+    def refresh(self) -> None:
+        """
+        Send every robot's description and fixed joints again to the clients watching them.
+
+        A client that subscribed gets them at once (:meth:`Channels.replay`); this covers one
+        that lost them from a full queue. Called every few seconds.
+        """
+        for topic, data, log_time in self._latched:
+            self._channels.send(topic, data, log_time)
 
     def sources(self) -> Set[str]:
         """Return the topics needed now: joint_states for a watched /tf, odom for its track."""

@@ -47,6 +47,7 @@ client.on('advertise', (channels) => {
   for (const ch of channels) {
     out({ event: 'advertise', id: ch.id, topic: ch.topic, encoding: ch.encoding,
       schemaName: ch.schemaName, schemaEncoding: ch.schemaEncoding });
+    byId.set(ch.id, ch);
     if (all || wanted.has(ch.topic)) topics.set(client.subscribe(ch.id), ch.topic);
   }
 });
@@ -56,7 +57,15 @@ client.on('message', (m) => {
   out({ event: 'message', topic: topics.get(m.subscriptionId), logTime: String(m.timestamp),
     data: data.toString('base64') });
 });
-client.on('status', (m) => out({ event: 'status', level: m.level, message: m.message }));
+const byId = new Map();  // channel id -> channel
+client.on('status', (m) => {
+  out({ event: 'status', level: m.level, message: m.message });
+  // foxglove-sdk 0.30.3 can advertise a channel created while a client is connected a moment
+  // before it takes subscriptions to it ("Unknown channel ID: N"): subscribe again shortly.
+  const unknown = /Unknown channel ID: (\d+)/.exec(m.message);
+  const ch = unknown && byId.get(Number(unknown[1]));
+  if (ch) setTimeout(() => topics.set(client.subscribe(ch.id), ch.topic), 200);
+});
 client.on('error', (e) => out({ event: 'error', message: String(e) }));
 client.on('close', (e) => { out({ event: 'close', code: e.code }); process.exit(0); });
 process.on('SIGTERM', () => process.exit(0));

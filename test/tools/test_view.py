@@ -216,7 +216,8 @@ def test_the_model_draws_without_robot_state_publisher(node_client: Path,
     procs.append(Proc(['base_node']))
     view = View()
     procs.append(view)
-    client = Client(node_client, view.url, '--subscribe-all')
+    client = Client(node_client, view.url, *[a for t in (
+        '/tf', '/tf_static', '/robot_description', '/joint_states') for a in ('--subscribe', t)])
     procs.append(client)
 
     def wheels(_: List[dict]) -> bool:
@@ -225,7 +226,9 @@ def test_the_model_draws_without_robot_state_publisher(node_client: Path,
                 and bool(client.messages('/robot_description'))
                 and len(client.messages('/joint_states')) >= 5)
 
-    assert client.wait(wheels), (view.err.lines[-5:], list(client.advertised()))
+    assert client.wait(wheels), (view.err.lines[-5:], {
+        t: len(client.messages(t)) for t in client.advertised()},
+        [e for e in client.events if e['event'] not in ('message', 'advertise')])
     urdf = deserialize_message(client.messages('/robot_description')[0], String).data
     assert '<robot' in urdf and 'left_wheel_link' in urdf
     assert _tf_children(client.messages('/tf_static')[0]) == ['caster_link']
