@@ -19,6 +19,7 @@ setup(
         ('share/' + PACKAGE + '/urdf', glob('urdf/*.xacro')),
         ('share/' + PACKAGE + '/rviz', glob('rviz/*.rviz')),
         ('share/' + PACKAGE + '/maps', glob('maps/*.yaml') + glob('maps/*.pgm')),
+        ('share/' + PACKAGE + '/foxglove', glob('foxglove/*.json')),
     ],
     install_requires=['setuptools', 'numpy', 'mcap', 'pyyaml'],
     zip_safe=True,
@@ -39,6 +40,7 @@ setup(
             'demo = diffdrive_ros.tools.demo:main',
             'calibrate = diffdrive_ros.tools.calibrate:main',
             'calibration_demo = diffdrive_ros.tools.calibration_demo:main',
+            'view = diffdrive_ros.tools.view:main',
         ],
     },
 )

@@ -1,0 +1,197 @@
+"""
+Each robot's model for the viewer: its description, its fixed joints, its turning wheels.
+
+A robot is found by its ``joint_states`` topic (live or in a bag): the robot under namespace
+``/r1`` gets ``/r1/robot_description`` (the URDF with links prefixed ``r1/``, as base_node
+prefixes its frames), the fixed joints on ``/tf_static`` (both latched), and, from each of its
+``joint_states`` messages, the wheels' transforms on ``/tf``
+(:class:`~diffdrive_ros.view.description.JointTransforms`). Foxglove draws an Odometry as one
+pose, so the view also keeps each robot's track: ``<robot>/odom_path`` and
+``<robot>/ground_truth_path`` (``nav_msgs/msg/Path``, a pose every ``PATH_STEP_NS`` of stamps,
+the last ``PATH_POSES``, sent every ``PATH_PUBLISH_NS``). Each is computed only while a client
+watches it (:meth:`Robots.sources` names the topics it needs).
+"""
+
+from collections import deque
+from typing import Any, Deque, Dict, Optional, Set
+import xml.etree.ElementTree as ElementTree
+
+from diffdrive_ros.bag.schema import message_definition
+from diffdrive_ros.messages.frames import resolve_frame_prefix
+from diffdrive_ros.view.channels import Channels
+from diffdrive_ros.view.description import (
+    JointTransforms, STRING, string_message, TF_MESSAGE)
+
+TF = '/tf'
+TF_STATIC = '/tf_static'
+PATH = 'nav_msgs/msg/Path'
+#: The tracks: source topic name -> track topic name, in a robot's namespace.
+TRACKS = {'odom': 'odom_path', 'ground_truth': 'ground_truth_path'}
+PATH_STEP_NS = 100_000_000
+PATH_POSES = 1200
+PATH_PUBLISH_NS = 500_000_000
+
+
+class _Track:
+    """One robot's track of one Odometry topic."""
+
+    def __init__(self) -> None:
+        self.poses: Deque[Any] = deque(maxlen=PATH_POSES)
+        self.last_ns: Optional[int] = None
+        self.sent_ns: Optional[int] = None
+
+
+def prefixed(urdf: str, prefix: str) -> str:
+    """
+    Return ``urdf`` with ``prefix`` before every link name, as the xacro's ``prefix`` argument.
+
+    Joint names stay as ``joint_states`` has them; link names (frames) and the joints' parent
+    and child links get the prefix.
+    """
+    if not prefix:
+        return urdf
+    root = ElementTree.fromstring(urdf)
+    for link in root.iter('link'):
+        link.set('name', prefix + link.get('name', ''))
+    for joint in root.iter('joint'):
+        for end in ('parent', 'child'):
+            element = joint.find(end)
+            if element is not None:
+                element.set('link', prefix + element.get('link', ''))
+    return ElementTree.tostring(root, encoding='unicode')
+
+
+def _track_topic(source: str) -> str:
+    head, _, last = source.rpartition('/')
+    return f'{head}/{TRACKS[last]}'
+
+
+def description_topic(namespace: str) -> str:
+    """Return the robot description's topic for the robot of ``namespace``."""
+    return namespace.rstrip('/') + '/robot_description'
+
+
+class Robots:
+    """
+    The robots' models on a server's channels.
+
+    :param channels: the server's channels.
+    :param urdf: the expanded URDF without prefix; None: no description (``--no-description``).
+    """
+
+    def __init__(self, channels: Channels, urdf: Optional[str]) -> None:
+        """Advertise ``/tf`` and ``/tf_static`` when there is a description."""
+        self._channels = channels
+        self._urdf = urdf
+        self._robots: Dict[str, JointTransforms] = {}
+        self._by_topic: Dict[str, JointTransforms] = {}
+        self._tracks: Dict[str, _Track] = {}  # source topic -> its track
+        self._latched: list = []  # (topic, data, log_time): sent again by refresh()
+        if urdf is not None:
+            channels.advertise(TF, TF_MESSAGE, message_definition(TF_MESSAGE))
+            channels.advertise(TF_STATIC, TF_MESSAGE, message_definition(TF_MESSAGE),
+                               latched=True)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the view publishes the robots' description."""
+        return self._urdf is not None
+
+    @property
+    def namespaces(self) -> list:
+        """Return the namespaces of the robots found so far."""
+        return sorted(self._robots)
+
+    def add(self, namespace: str, joint_states_topic: str, now_ns: int) -> bool:
+        """
+        Publish the model of the robot of ``namespace`` (once); return whether it was new.
+
+        :param joint_states_topic: its ``joint_states`` topic, whose messages turn its wheels.
+        :param now_ns: the time to stamp the fixed joints with.
+        """
+        if self._urdf is None or namespace in self._robots:
+            return False
+        urdf = prefixed(self._urdf, resolve_frame_prefix('', namespace))
+        joints = JointTransforms(urdf)
+        self._robots[namespace] = joints
+        self._by_topic[joint_states_topic] = joints
+        topic = description_topic(namespace)
+        self._channels.advertise(topic, STRING, message_definition(STRING), latched=True)
+        self._latched.append((topic, string_message(urdf), now_ns))
+        self._channels.log(*self._latched[-1])
+        static = joints.static(now_ns)
+        if static is not None:
+            self._latched.append((TF_STATIC, static, now_ns))
+            self._channels.log(*self._latched[-1])
+        base = namespace.rstrip('/')
+        for source, track in TRACKS.items():
+            self._tracks[f'{base}/{source}'] = _Track()
+            self._channels.advertise(f'{base}/{track}', PATH, message_definition(PATH))
+        return True
+
+    def refresh(self) -> None:
+        """
+        Send every robot's description and fixed joints again to the clients watching them.
+
+        A client that subscribed gets them at once (:meth:`Channels.replay`); this covers one
+        that lost them from a full queue. Called every few seconds.
+        """
+        for topic, data, log_time in self._latched:
+            self._channels.send(topic, data, log_time)
+
+    def sources(self) -> Set[str]:
+        """Return the topics needed now: joint_states for a watched /tf, odom for its track."""
+        needed = set(self._by_topic) if self.wants_joint_states() else set()
+        for source in self._tracks:
+            if self._channels.subscribed(_track_topic(source)):
+                needed.add(source)
+        return needed
+
+    def feed(self, topic: str, data: bytes, log_time: int) -> None:
+        """Use one message of a source topic: wheels from joint_states, a track from odom."""
+        if topic in self._by_topic and self.wants_joint_states():
+            self.joint_states(topic, data, log_time)
+        elif topic in self._tracks and self._channels.subscribed(_track_topic(topic)):
+            self._track(topic, data, log_time)
+
+    def _track(self, topic: str, data: bytes, log_time: int) -> None:
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry, Path
+        from rclpy.serialization import deserialize_message, serialize_message
+        try:
+            msg = deserialize_message(data, Odometry)
+        except (RuntimeError, ValueError):
+            return
+        track = self._tracks[topic]
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if track.last_ns is not None and stamp < track.last_ns:
+            track.poses.clear()  # the clock went back (a looped bag): a new track
+            track.sent_ns = None
+        if track.last_ns is None or stamp - track.last_ns >= PATH_STEP_NS or not track.poses:
+            pose = PoseStamped(header=msg.header, pose=msg.pose.pose)
+            track.poses.append(pose)
+            track.last_ns = stamp
+        if track.sent_ns is None or stamp - track.sent_ns >= PATH_PUBLISH_NS:
+            track.sent_ns = stamp
+            path = Path(header=msg.header, poses=list(track.poses))
+            self._channels.log(_track_topic(topic), serialize_message(path), log_time)
+
+    def wants_joint_states(self) -> bool:
+        """Whether ``joint_states`` is needed now: a client watches ``/tf``."""
+        return self._urdf is not None and self._channels.subscribed(TF)
+
+    def joint_states(self, topic: str, data: bytes, log_time: int) -> None:
+        """Send the wheels' transforms for one ``joint_states`` message (CDR) on ``/tf``."""
+        joints = self._by_topic.get(topic)
+        if joints is None:
+            return
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+        try:
+            msg = deserialize_message(data, JointState)
+        except (RuntimeError, ValueError):
+            return  # not a JointState: nothing to draw; the message itself is forwarded as is
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        out = joints.moving_transforms(stamp, dict(zip(msg.name, msg.position)))
+        if out is not None:
+            self._channels.log(TF, out, log_time)
