@@ -9,7 +9,10 @@ process, as a share of the nominal rate), ``fleet_node``'s and the view's CPU (`
 user + system time over wall time, % of one core), and the messages the client received per
 second. The load average is in the stamp line.
 
-    python bench/view.py [--n 100] [--rate 50] [--markdown docs/benchmarks.md]
+    python bench/view.py [--n 100] [--rate 50] [--markdown docs/benchmarks.md] [--readme README.md]
+
+``--readme FILE`` writes the same block into the README too, which shows both figures (the
+docs' block and the README's are checked equal by ``test/bench/test_docs_tables.py``).
 """
 
 import argparse
@@ -85,6 +88,8 @@ def main() -> None:
     parser.add_argument('--duration', type=float, default=10.0)
     parser.add_argument('--warmup', type=float, default=5.0)
     docs_tables.add_option(parser)
+    parser.add_argument('--readme', type=Path, metavar='FILE', default=None,
+                        help='write the same block into FILE (README.md) too')
     args = parser.parse_args()
     run = docs_tables.start('view')
     from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
@@ -165,6 +170,8 @@ def main() -> None:
     print('\n'.join(lines))
     if args.markdown:
         run.write(args.markdown, '\n'.join(lines))
+    if args.readme:
+        run.write(args.readme, '\n'.join(lines))
     if lock is not None:
         lock.close()
 

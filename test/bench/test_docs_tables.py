@@ -36,6 +36,13 @@ def test_every_benchmark_has_a_block_on_the_page() -> None:
     assert sorted(docs_tables.blocks(PAGE.read_text())) == SCRIPTS
 
 
+def test_the_readme_shows_the_views_cost_as_the_page_does() -> None:
+    """The README's view block (both cost figures, issue 18) is the benchmarks page's, verbatim."""
+    readme = docs_tables.blocks((REPO / 'README.md').read_text())
+    assert set(readme) == {'view'}
+    assert readme['view'] == docs_tables.blocks(PAGE.read_text())['view']
+
+
 @pytest.mark.parametrize('name', SCRIPTS)
 def test_each_block_is_what_the_script_wrote(name: str) -> None:
     """The block renders back to itself, and its stamp holds a date, a commit and the load."""
