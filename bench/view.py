@@ -106,7 +106,8 @@ def main() -> None:
             params = Path(tmp) / 'fleet.yaml'
             params.write_text('/**:\n  ros__parameters:\n    robots: [' + ', '.join(names)
                               + f']\n    publish_rate: {args.rate}\n')
-            fleet = subprocess.Popen(['fleet_node', '--ros-args', '--params-file', str(params)],
+            exe = Path(sys.executable).parent / 'fleet_node'
+            fleet = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(params)],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             children.append(fleet)
             counter = Counter('/robot1/odom')

@@ -1,12 +1,16 @@
 """
 Helpers of the replay tests: command bags written with the package's writer, replay run in-process.
 
-Shared by ``test/tools/test_replay.py``, ``test_replay_fleet.py`` and ``test/replay/``.
+Shared by ``test/tools/test_replay.py``, ``test_replay_fleet.py`` and ``test/replay/`` (the
+live-against-replay runs of ``test_live.py`` and ``test_live_world.py``: :func:`live_run`).
 """
 
 import math
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+import signal
+import subprocess
+import sys
+from typing import Dict, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
@@ -14,6 +18,7 @@ from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.tools import replay
+from helpers import ros_env, spin_until
 import numpy as np
 import pytest
 
@@ -94,3 +99,73 @@ def replay_refuses(args: List[str], capsys: pytest.CaptureFixture) -> str:
     assert 'Traceback' not in err
     assert lines[0].startswith('replay: error: ')
     return lines[0]
+
+
+BIN = Path(sys.executable).parent
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """SIGINT a child still running, and wait for it (killed after 20 s)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def live_run(bag: Path, out: Path, node_args: Sequence[str], namespaces: Sequence[str],
+             rest_ns: int, observer: object, executor: object, *, extra: Sequence[str] = (),
+             clock_hz: int = 500, rate: float = 0.5) -> Tuple[Path, str]:
+    """
+    Play ``bag`` into a live node under sim time and record it; return the bag and node log.
+
+    ``record`` records each robot's ``odom``, ``cmd_vel`` and the ``extra`` topics (``scan``)
+    of ``namespaces`` (``''``: base_node's own). ``observer`` (a node of the test) waits on
+    conditions, never on fixed sleeps: before ``play`` (``--clock clock_hz --rate rate``, 2 s
+    delay) until the node subscribes to every ``cmd_vel`` and ``/clock`` and ``record`` to
+    every other topic; after it until the last robot's odometry stamped ``rest_ns`` into the
+    bag (the final rest) has been published, which the recorder, subscribed as long as the
+    observer, receives too.
+    """
+    from nav_msgs.msg import Odometry
+
+    out.mkdir()
+    stamps: List[int] = []
+    odom = [f'{ns}/odom' for ns in namespaces]
+    cmd_vel = [f'{ns}/cmd_vel' for ns in namespaces]
+    recorded = odom + cmd_vel + [f'{ns}/{name}' for name in extra for ns in namespaces]
+    sub = observer.create_subscription(
+        Odometry, odom[-1],
+        lambda msg: stamps.append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec), 10)
+    env = ros_env()
+    logs = {name: open(out / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
+    node = subprocess.Popen(list(node_args), env=env, stdout=logs['node'],
+                            stderr=subprocess.STDOUT)
+    recorder = subprocess.Popen([str(BIN / 'record'), '-o', str(out / 'live'), *recorded],
+                                env=env, stdout=logs['record'], stderr=subprocess.STDOUT)
+    try:
+        assert spin_until(executor, lambda: (
+            all(observer.count_subscribers(t) >= 1 for t in recorded)
+            and observer.count_subscribers('/clock') >= 1
+            and observer.count_subscribers(odom[-1]) >= 2), timeout=60), \
+            'the node and record did not subscribe: ' + (out / 'node.log').read_text()
+        play = subprocess.Popen([str(BIN / 'play'), str(bag), '--clock', str(clock_hz),
+                                 '--delay', '2', '--rate', str(rate)],
+                                env=env, stdout=logs['play'], stderr=subprocess.STDOUT)
+        try:
+            assert spin_until(executor, lambda: play.poll() is not None, timeout=400), 'play hung'
+        finally:
+            stop(play)
+        assert play.returncode == 0, (out / 'play.log').read_text()
+        assert spin_until(executor, lambda: stamps and stamps[-1] >= START_NS + rest_ns,
+                          timeout=30), f'no odometry from the final rest: {stamps[-1:]}'
+    finally:
+        stop(recorder)
+        stop(node)
+        observer.destroy_subscription(sub)
+        for handle in logs.values():
+            handle.close()
+    assert recorder.returncode == 0, (out / 'record.log').read_text()
+    return out / 'live', (out / 'node.log').read_text()

@@ -50,8 +50,6 @@ Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
 import math
 import os
 from pathlib import Path
-import signal
-import subprocess
 import sys
 from types import MappingProxyType
 from typing import Dict, List, Mapping, Sequence, Tuple
@@ -61,9 +59,9 @@ from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.tools import replay
-from helpers import ros_env, spin_until
 import numpy as np
 import pytest
+from replay_helpers import live_run
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -129,16 +127,6 @@ def pose_error(a: np.ndarray, b: np.ndarray) -> Tuple[float, float]:
     return float(np.hypot(*(a[:2] - b[:2]))), abs(float(wrap_angle(a[2] - b[2])))
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def _replay(bag: Path, out: Path) -> np.ndarray:
     code = replay.main([str(bag), '-o', str(out), '-q', '-p', f'cmd_vel_timeout:={TIMEOUT}'])
     assert code == 0
@@ -161,59 +149,14 @@ def _live_run(bag: Path, out: Path, observer: object, executor: object,
     Play ``bag`` into a live node under sim time, record it; return the last pose of each.
 
     ``node_args``: the node's command line (default: base_node with the test's parameters);
-    ``namespaces``: its robots (``''``: base_node's own topics).
-
-    ``observer`` (a node of the test) waits on conditions, never on fixed sleeps: before
-    ``play`` until base_node subscribes to ``/cmd_vel`` and ``/clock`` and ``record`` to
-    ``/odom``; after it until odometry from the final rest has been published, which the
-    recorder, subscribed as long as the observer, receives too.
+    ``namespaces``: its robots (``''``: base_node's own topics). The run is
+    :func:`replay_helpers.live_run`'s, with ``play --clock CLOCK_HZ --rate RATE``.
     """
-    from nav_msgs.msg import Odometry
-
-    out.mkdir()
-    stamps: List[int] = []
-    odom = [f'{ns}/odom' for ns in namespaces]
-    cmd_vel = [f'{ns}/cmd_vel' for ns in namespaces]
-    odom_sub = observer.create_subscription(
-        Odometry, odom[-1],
-        lambda msg: stamps.append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec), 10)
-    env = ros_env()
-    logs = {name: open(out / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
-    node = subprocess.Popen(
-        list(node_args) or [
-            str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
-            '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped'],
-        env=env, stdout=logs['node'], stderr=subprocess.STDOUT)
-    recorder = subprocess.Popen(
-        [str(BIN / 'record'), '-o', str(out / 'live'), *odom, *cmd_vel],
-        env=env, stdout=logs['record'], stderr=subprocess.STDOUT)
-    try:
-        assert spin_until(executor, lambda: (
-            all(observer.count_subscribers(t) >= 1 for t in cmd_vel)
-            and observer.count_subscribers('/clock') >= 1
-            and all(observer.count_subscribers(t) >= 1 for t in odom)
-            and observer.count_subscribers(odom[-1]) >= 2), timeout=60), \
-            'the node and record did not subscribe: ' + (out / 'node.log').read_text()
-        # the bag starts with 1 s of zero commands, after play's 2 s delay
-        play = subprocess.Popen(
-            [str(BIN / 'play'), str(bag), '--clock', str(CLOCK_HZ), '--delay', '2',
-             '--rate', str(RATE)],
-            env=env, stdout=logs['play'], stderr=subprocess.STDOUT)
-        try:
-            assert spin_until(executor, lambda: play.poll() is not None, timeout=400), 'play hung'
-        finally:
-            _stop(play)
-        assert play.returncode == 0, (out / 'play.log').read_text()
-        assert spin_until(executor, lambda: stamps and stamps[-1] >= START_NS + rest_ns,
-                          timeout=30), f'no odometry from the final rest: {stamps[-1:]}'
-    finally:
-        _stop(recorder)
-        _stop(node)
-        observer.destroy_subscription(odom_sub)
-        for handle in logs.values():
-            handle.close()
-    assert recorder.returncode == 0, (out / 'record.log').read_text()
-    return {ns: last_pose(out / 'live', t) for ns, t in zip(namespaces, odom)}, out / 'live'
+    live, _ = live_run(bag, out, list(node_args) or [
+        str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
+        '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped'],
+        namespaces, rest_ns, observer, executor, clock_hz=CLOCK_HZ, rate=RATE)
+    return {ns: last_pose(live, f'{ns}/odom') for ns in namespaces}, live
 
 
 #: Live runs allowed: a second one only when the first missed the tolerance (see below).

@@ -17,8 +17,6 @@ nine beams in ten, and the contact count the node logs is the one replay prints.
 import math
 from pathlib import Path
 import re
-import signal
-import subprocess
 import sys
 from typing import List, Sequence, Tuple
 
@@ -27,9 +25,9 @@ from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.tools import replay
-from helpers import ros_env, spin_until
 import numpy as np
 import pytest
+from replay_helpers import live_run
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -69,9 +67,8 @@ def _bag(path: Path, segments: Sequence[Tuple[float, float, float, float]],
     with BagWriter(path) as writer:
         for topic in topics:
             writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
-        for k in range(len(log)):  # in time order: play publishes in file order
-            for topic in topics:
-                writer.write_many(topic, records[k:k + 1], log[k:k + 1])
+        for topic in topics:  # one topic after the other: play sorts by time
+            writer.write_many(topic, records, log)
     return path
 
 
@@ -86,58 +83,11 @@ def _pose(msg: object) -> np.ndarray:
                      float(wrap_angle(2.0 * math.atan2(p.orientation.z, p.orientation.w)))])
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def _live(bag: Path, out: Path, node_args: List[str], namespaces: Sequence[str],
           rest_ns: int, observer: object, executor: object) -> Tuple[Path, str]:
-    """Play ``bag`` into the node under sim time and record it; return the bag and node log."""
-    from nav_msgs.msg import Odometry
-
-    out.mkdir()
-    stamps: List[int] = []
-    odom = [f'{ns}/odom' for ns in namespaces]
-    topics = odom + [f'{ns}/cmd_vel' for ns in namespaces] + [f'{ns}/scan' for ns in namespaces]
-    sub = observer.create_subscription(
-        Odometry, odom[-1],
-        lambda msg: stamps.append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec), 10)
-    env = ros_env()
-    logs = {name: open(out / f'{name}.log', 'w') for name in ('node', 'record', 'play')}
-    node = subprocess.Popen(node_args, env=env, stdout=logs['node'], stderr=subprocess.STDOUT)
-    recorder = subprocess.Popen([str(BIN / 'record'), '-o', str(out / 'live'), *topics],
-                                env=env, stdout=logs['record'], stderr=subprocess.STDOUT)
-    try:
-        assert spin_until(executor, lambda: (
-            all(observer.count_subscribers(f'{ns}/cmd_vel') >= 1 for ns in namespaces)
-            and observer.count_subscribers('/clock') >= 1
-            and all(observer.count_subscribers(t) >= 1 for t in topics if 'cmd_vel' not in t)
-            and observer.count_subscribers(odom[-1]) >= 2), timeout=60), \
-            'the node and record did not subscribe: ' + (out / 'node.log').read_text()
-        play = subprocess.Popen([str(BIN / 'play'), str(bag), '--clock', '500', '--delay', '2',
-                                 '--rate', '0.5'],
-                                env=env, stdout=logs['play'], stderr=subprocess.STDOUT)
-        try:
-            assert spin_until(executor, lambda: play.poll() is not None, timeout=400), 'play hung'
-        finally:
-            _stop(play)
-        assert play.returncode == 0, (out / 'play.log').read_text()
-        assert spin_until(executor, lambda: stamps and stamps[-1] >= START_NS + rest_ns,
-                          timeout=30), f'no odometry from the final rest: {stamps[-1:]}'
-    finally:
-        _stop(recorder)
-        _stop(node)
-        observer.destroy_subscription(sub)
-        for handle in logs.values():
-            handle.close()
-    assert recorder.returncode == 0, (out / 'record.log').read_text()
-    return out / 'live', (out / 'node.log').read_text()
+    """Play ``bag`` into the node under sim time and record it, scans too; the bag and log."""
+    return live_run(bag, out, node_args, namespaces, rest_ns, observer, executor,
+                    extra=['scan'])
 
 
 def _replay(args: List[str], capsys: pytest.CaptureFixture) -> str:

@@ -26,6 +26,7 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
+BIN = Path(sys.executable).parent  # the venv's console scripts (not on PATH in CI)
 REPO = Path(__file__).resolve().parents[2]
 JS = REPO / 'test' / 'js'
 VIEW = [sys.executable, '-m', 'diffdrive_ros.tools.view']
@@ -170,7 +171,7 @@ def test_a_real_client_receives_odom_and_tf_as_the_node_published(
         stop.is_set, True)], daemon=True)
     spinner.start()
     try:
-        procs.append(Proc(['base_node']))
+        procs.append(Proc([str(BIN / 'base_node')]))
         view = View()
         procs.append(view)
         client = Client(node_client, view.url, '--subscribe', '/odom', '--subscribe', '/tf')
@@ -213,7 +214,7 @@ def test_the_model_draws_without_robot_state_publisher(node_client: Path,
     from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
 
-    procs.append(Proc(['base_node']))
+    procs.append(Proc([str(BIN / 'base_node')]))
     view = View()
     procs.append(view)
     client = Client(node_client, view.url, *[a for t in (
@@ -231,7 +232,7 @@ def test_the_model_draws_without_robot_state_publisher(node_client: Path,
         [e for e in client.events if e['event'] not in ('message', 'advertise')])
     urdf = deserialize_message(client.messages('/robot_description')[0], String).data
     assert '<robot' in urdf and 'left_wheel_link' in urdf
-    assert _tf_children(client.messages('/tf_static')[0]) == ['caster_link']
+    assert _tf_children(client.messages('/tf_static')[0]) == ['caster_link', 'base_scan']
     # A wheel transform is the joint origin turned by the joint_states position (same stamp).
     joints = JointTransforms(urdf)
     states = {}
@@ -256,7 +257,7 @@ def test_the_model_draws_without_robot_state_publisher(node_client: Path,
 def test_a_fleet_shows_every_robot_and_a_late_robot_is_advertised(
         node_client: Path, procs: List[Proc]) -> None:
     """Three robots of a fleet_node, then a base_node under /late: all their channels."""
-    procs.append(Proc(['fleet_node', '--ros-args', '-p', 'robots:=[r1, r2, r3]']))
+    procs.append(Proc([str(BIN / 'fleet_node'), '--ros-args', '-p', 'robots:=[r1, r2, r3]']))
     view = View()
     procs.append(view)
     client = Client(node_client, view.url)
@@ -269,7 +270,7 @@ def test_a_fleet_shows_every_robot_and_a_late_robot_is_advertised(
     fleet = [f'/{r}/{t}' for r in ('r1', 'r2', 'r3') for t in per_robot] + ['/tf', '/tf_static']
     assert client.wait(has(fleet)), sorted(client.advertised())
     assert not any(t.startswith('/late/') for t in client.advertised())
-    procs.append(Proc(['base_node', '--ros-args', '-r', '__ns:=/late']))
+    procs.append(Proc([str(BIN / 'base_node'), '--ros-args', '-r', '__ns:=/late']))
     assert client.wait(has([f'/late/{t}' for t in per_robot])), sorted(client.advertised())
 
 
@@ -333,7 +334,7 @@ def test_a_damaged_bag_plays_what_is_readable_and_says_what_was_lost(
 def test_a_client_sending_garbage_is_dropped_and_the_others_go_on(
         node_client: Path, procs: List[Proc]) -> None:
     """Bytes that are no WebSocket frame: that client is disconnected; server and others go on."""
-    procs.append(Proc(['base_node']))
+    procs.append(Proc([str(BIN / 'base_node')]))
     view = View()
     procs.append(view)
     good = Client(node_client, view.url, '--subscribe', '/odom')
