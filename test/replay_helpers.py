@@ -10,7 +10,8 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-from typing import Dict, List, Optional, Sequence, Tuple
+from types import MappingProxyType
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
@@ -169,3 +170,32 @@ def live_run(bag: Path, out: Path, node_args: Sequence[str], namespaces: Sequenc
             handle.close()
     assert recorder.returncode == 0, (out / 'record.log').read_text()
     return out / 'live', (out / 'node.log').read_text()
+
+
+def teleop_bag(path: Path, segments: Sequence[Tuple[float, float, float, float]],
+               turns: Mapping[str, float] = MappingProxyType({'/cmd_vel': 1.0})) -> Path:
+    """
+    Write the piecewise teleop commands as TwistStamped at 10 Hz, stamped with the bag time.
+
+    :param segments: ``(start s, end s, v, omega)``; commands every 0.1 s in [start, end), gaps
+        are pauses.
+    :param turns: command topic -> factor of omega (robots of a fleet that turn differently).
+    """
+    times, v, w = [], [], []
+    for start, end, vi, wi in segments:
+        for k in range(int(round((end - start) * 10))):
+            times.append(start + 0.1 * k)
+            v.append(vi)
+            w.append(wi)
+    log = START_NS + np.round(np.array(times) * NS).astype(np.int64)
+    layout = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
+    records = {topic: layout.encode_many(len(log), {
+        'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
+        'twist.linear.x': np.array(v), 'twist.angular.z': turn * np.array(w)})
+        for topic, turn in turns.items()}
+    with BagWriter(path) as writer:
+        for topic in turns:
+            writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
+        for topic in turns:  # one topic after the other: play sorts by time
+            writer.write_many(topic, records[topic], log)
+    return path

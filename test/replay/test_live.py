@@ -51,17 +51,14 @@ import math
 import os
 from pathlib import Path
 import sys
-from types import MappingProxyType
-from typing import Dict, List, Mapping, Sequence, Tuple
+from typing import Dict, List, Sequence, Tuple
 
-from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
-from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.tools import replay
 import numpy as np
 import pytest
-from replay_helpers import live_run
+from replay_helpers import live_run, teleop_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -83,33 +80,6 @@ SEGMENTS: List[Tuple[float, float, float, float]] = [
     (8.25, 12.5, 0.3, -0.2),
     (12.5, 13.5, 0.0, 0.0),
 ]
-
-
-def teleop_bag(path: Path, segments: Sequence[Tuple[float, float, float, float]] = SEGMENTS,
-               turns: Mapping[str, float] = MappingProxyType({'/cmd_vel': 1.0})) -> Path:
-    """
-    Write the piecewise teleop commands as TwistStamped at 10 Hz, stamped with the bag time.
-
-    :param turns: command topic -> factor of omega (robots of a fleet that turn differently).
-    """
-    times, v, w = [], [], []
-    for start, end, vi, wi in segments:
-        for k in range(int(round((end - start) * 10))):
-            times.append(start + 0.1 * k)
-            v.append(vi)
-            w.append(wi)
-    log = START_NS + np.round(np.array(times) * NS).astype(np.int64)
-    layout = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
-    records = {topic: layout.encode_many(len(log), {
-        'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
-        'twist.linear.x': np.array(v), 'twist.angular.z': turn * np.array(w)})
-        for topic, turn in turns.items()}
-    with BagWriter(path) as writer:
-        for topic in turns:
-            writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
-        for topic in turns:  # one topic after the other: play sorts by time
-            writer.write_many(topic, records[topic], log)
-    return path
 
 
 def last_pose(path: Path, topic: str = '/odom') -> np.ndarray:
@@ -176,7 +146,7 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
     more, independent live run, and the test passes only if a live run agrees; every attempt
     is printed. A base that really differs from replay misses in every attempt.
     """
-    bag = teleop_bag(tmp_path / 'teleop')
+    bag = teleop_bag(tmp_path / 'teleop', SEGMENTS)
     offline = _replay(bag, tmp_path / 'offline')
     assert np.hypot(*offline[:2]) > 2.0  # the bag really goes somewhere
 

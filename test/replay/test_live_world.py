@@ -20,14 +20,12 @@ import re
 import sys
 from typing import List, Sequence, Tuple
 
-from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
-from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.geometry import wrap_angle
 from diffdrive_ros.tools import replay
 import numpy as np
 import pytest
-from replay_helpers import live_run
+from replay_helpers import live_run, teleop_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -48,28 +46,6 @@ FLEET_SEGMENTS = [(0.0, 2.0, 0.0, 0.0), (2.0, 8.0, 0.3, 0.0), (8.0, 14.0, 0.0, 0
                   (14.0, 17.0, 0.2, 0.0), (17.0, 20.05, 0.0, 0.0)]
 FLEET = ('r0', 'r1')
 FLEET_POSES = [-1.0, 0.0, 0.0, 1.0, 0.0, math.pi]
-
-
-def _bag(path: Path, segments: Sequence[Tuple[float, float, float, float]],
-         topics: Sequence[str]) -> Path:
-    """Write the segments as TwistStamped at 10 Hz on each topic, stamped with the bag time."""
-    times, v, w = [], [], []
-    for start, end, vi, wi in segments:
-        for k in range(int(round((end - start) * 10))):
-            times.append(start + 0.1 * k)
-            v.append(vi)
-            w.append(wi)
-    log = START_NS + np.round(np.array(times) * NS).astype(np.int64)
-    layout = FixedLayout('geometry_msgs/msg/TwistStamped', {'header': {'frame_id': 'base_link'}})
-    records = layout.encode_many(len(log), {
-        'header.stamp.sec': log // NS, 'header.stamp.nanosec': log % NS,
-        'twist.linear.x': np.array(v), 'twist.angular.z': np.array(w)})
-    with BagWriter(path) as writer:
-        for topic in topics:
-            writer.add_topic(topic, 'geometry_msgs/msg/TwistStamped')
-        for topic in topics:  # one topic after the other: play sorts by time
-            writer.write_many(topic, records, log)
-    return path
 
 
 def _last(path: Path, topic: str) -> object:
@@ -129,7 +105,7 @@ def test_live_base_node_with_a_map_agrees_with_replay_map(
         tmp_path: Path, capsys: pytest.CaptureFixture, context: object,
         executor: object) -> None:
     """The base against the wall: final pose, last scan and contact count as replay's."""
-    bag = _bag(tmp_path / 'teleop', BASE_SEGMENTS, ['/cmd_vel'])
+    bag = teleop_bag(tmp_path / 'teleop', BASE_SEGMENTS)
     out = _replay([str(bag), '-o', str(tmp_path / 'offline'), '--map', str(ROOM),
                    '-p', f'cmd_vel_timeout:={TIMEOUT}'], capsys)
     assert 'contacts: 1' in out.splitlines()
@@ -159,7 +135,8 @@ def test_live_fleet_node_with_a_map_agrees_with_fleet_replay(
         tmp_path: Path, capsys: pytest.CaptureFixture, context: object,
         executor: object) -> None:
     """Two robots head-on: final poses, last scans and contacts as fleet replay's."""
-    bag = _bag(tmp_path / 'teleop', FLEET_SEGMENTS, [f'/{name}/cmd_vel' for name in FLEET])
+    bag = teleop_bag(tmp_path / 'teleop', FLEET_SEGMENTS,
+                     {f'/{name}/cmd_vel': 1.0 for name in FLEET})
     params = tmp_path / 'fleet.yaml'
     params.write_text(
         'fleet_node:\n  ros__parameters:\n    use_sim_time: true\n'
