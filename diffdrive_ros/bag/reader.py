@@ -380,7 +380,7 @@ class BagReader:
         :class:`BagCorruptError` in strict mode. Fields of the wrong type are dropped.
         """
         try:
-            doc = yaml.safe_load(meta_path.read_text(encoding='utf-8'))
+            doc = schema_mod.load_yaml(meta_path.read_text(encoding='utf-8'))
             info = doc['rosbag2_bagfile_information']
             if not isinstance(info, dict):
                 raise TypeError('rosbag2_bagfile_information is not a mapping')

@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 import re
 import sys
-from typing import Dict, Iterable, List, Optional, Tuple
+from typing import Any, Dict, Iterable, List, Optional, Tuple
 
 import yaml
 
@@ -51,6 +51,22 @@ _BOUNDED_WSTRING_ID = 22
 _ARRAY_OFFSET = 48
 _BOUNDED_SEQUENCE_OFFSET = 96
 _UNBOUNDED_SEQUENCE_OFFSET = 144
+
+
+#: libyaml's safe loader where PyYAML was built with it (about ten times the pure-Python one's
+#: speed on a bag's metadata), else the pure-Python one: the same documents either way.
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+def load_yaml(text: str) -> Any:
+    """
+    Parse YAML as ``yaml.safe_load`` does, with libyaml when it is there.
+
+    :param text: the document.
+    :returns: the parsed value.
+    :raises yaml.YAMLError: if the text is not YAML.
+    """
+    return yaml.load(text, Loader=_SAFE_LOADER)
 
 
 class SchemaError(LookupError):
@@ -459,7 +475,7 @@ def parse_qos_profiles(text: object) -> List[dict]:
         return []
     if isinstance(text, (bytes, str)):
         try:
-            items = yaml.safe_load(text)
+            items = load_yaml(text)
         except yaml.YAMLError as err:
             raise ValueError(f'offered_qos_profiles is not YAML: {err}') from err
     else:

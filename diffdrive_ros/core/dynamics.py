@@ -58,6 +58,13 @@ is cut into ``step`` calls (the publish rate): only rounding and the Simpson err
 was preferred over "whole substeps plus a shorter remainder", which makes the controller sample
 at rate-dependent instants.
 
+**Steady state.** Once a controller tick finds the twist it found at the previous tick and
+computes the torques it holds already, the clock has reached a fixed point (to rounding): every
+later tick repeats it, V and omega stay put, and the rest of the step is one arc of constant
+twist, solved exactly (:func:`_steady_arc`) instead of piece by piece. So a long ``dt`` (an
+hour-long clock jump) costs one formula once the command is reached, not ``dt / substep``
+pieces, and a robot holding its command costs one piece per step.
+
 **Step response.** Unsaturated and friction-free, the error ``cmd - V`` shrinks by the factor
 ``1 - (h / time_constant) phi`` per tick (``phi = (1 - exp(-k h)) / (k h) <= 1``), and clipping
 only scales a wheel torque towards zero without changing the sign of the sum or difference of
@@ -343,8 +350,20 @@ def _control_law(body: Body, time_constant: float, v_cmd: Any, omega_cmd: Any, v
     return common + differential + b * w_r, common - differential + b * w_l
 
 
-_ARRAY_OPS = (np.cos, np.sin, _phi_array, _psi_array)
-_SCALAR_OPS = (math.cos, math.sin, _phi_scalar, _psi_scalar)
+def _sinc_array(z: np.ndarray) -> np.ndarray:
+    """Return ``sin(z) / z``, 1 at z = 0 (elementwise)."""
+    return np.sinc(z / np.pi)
+
+
+def _sinc_scalar(z: float) -> float:
+    """Return ``sin(z) / z`` for one float."""
+    if abs(z) < _SERIES_BELOW:
+        return 1.0 - z * z / 6.0
+    return math.sin(z) / z
+
+
+_ARRAY_OPS = (np.cos, np.sin, _phi_array, _psi_array, _sinc_array)
+_SCALAR_OPS = (math.cos, math.sin, _phi_scalar, _psi_scalar, _sinc_scalar)
 
 
 def _kernel(ops, x, y, th0, v0, w0, a_v, a_w, k_v, k_w, t):
@@ -354,7 +373,7 @@ def _kernel(ops, x, y, th0, v0, w0, a_v, a_w, k_v, k_w, t):
     ``x_dot = a - k x`` from x0 gives ``x(t) = x0 + (a - k x0) t phi(k t)`` and
     ``integral = x0 t + (a - k x0) t**2 psi(k t)``; x, y by Simpson's rule.
     """
-    cos, sin, phi, psi = ops
+    cos, sin, phi, psi, _ = ops
     drive_v = a_v - k_v * v0
     drive_w = a_w - k_w * w0
     half = t / 2.0
@@ -370,6 +389,26 @@ def _kernel(ops, x, y, th0, v0, w0, a_v, a_w, k_v, k_w, t):
     return x1, y1, th1, v1, w1, dist, dth
 
 
+def _steady_arc(ops, x, y, th0, v, w, t):
+    """
+    Move along one arc of constant twist for ``t``: exact (eqs. 1.1-1.3 integrated).
+
+    ``theta(t) = th0 + w t``, and x, y by the chord ``v t sinc(w t / 2)`` along the mean
+    heading ``th0 + w t / 2``; ``t = 0`` leaves the pose unchanged.
+    """
+    cos, sin, _, _, sinc = ops
+    half = w * t / 2.0
+    chord = v * t * sinc(half)
+    mid = th0 + half
+    return x + chord * cos(mid), y + chord * sin(mid), th0 + w * t
+
+
+def _phase_after(rest: ArrayLike, h: float) -> ArrayLike:
+    """Return the controller clock's phase in (0, h] after ``rest`` s counted from a tick."""
+    pieces = np.maximum(np.ceil(np.asarray(rest) / h), 1.0)
+    return np.clip(rest - (pieces - 1.0) * h, 0.0, h)
+
+
 def _kernel_modes(ops, x, y, th0, v0, w0, a_v, a_w, modes, t):
     """
     Solve one piece as :func:`_kernel` does, for a coupled friction matrix.
@@ -377,7 +416,7 @@ def _kernel_modes(ops, x, y, th0, v0, w0, a_v, a_w, modes, t):
     Each mode of :func:`friction_modes` is one decoupled ``z_dot = alpha - k z``, solved as
     there; V and omega are ``P z``.
     """
-    cos, sin, phi, psi = ops
+    cos, sin, phi, psi, _ = ops
     p, p_inv, (k1, k2) = modes
     z1_0 = p_inv[0, 0] * v0 + p_inv[0, 1] * w0
     z2_0 = p_inv[1, 0] * v0 + p_inv[1, 1] * w0
@@ -498,6 +537,8 @@ class DynamicPlant:
         self._max_torque = float(max_wheel_torque)
         self._h = float(substep)
         self._tc = float(time_constant)
+        #: The constant-torque pieces integrated so far, steady arcs included: the plant's cost.
+        self.pieces = 0
         self.reset()
 
     @property
@@ -549,6 +590,7 @@ class DynamicPlant:
         self._tau_r = 0.0
         self._tau_l = 0.0
         self._since_tick = self._h  # the first step ticks the controller at once
+        self._tick_v = self._tick_w = math.nan  # the twist at the last tick: none yet
 
     def control(self, v_cmd: float, omega_cmd: float) -> Tuple[float, float]:
         """
@@ -601,6 +643,7 @@ class DynamicPlant:
         tau_r, tau_l = clip_torques(float(tau_right), float(tau_left), self._max_torque)
         out = self._advance(pose, dt, None, (float(tau_r), float(tau_l)))
         self._since_tick = self._h
+        self._tick_v = self._tick_w = math.nan
         return out
 
     def _advance(self, pose: np.ndarray, dt: float, command: Optional[Tuple[float, float]],
@@ -627,8 +670,21 @@ class DynamicPlant:
             if command is not None:
                 if self._since_tick >= h - tick_slack:
                     self._v, self._omega = v, w
-                    self._tau_r, self._tau_l = self.control(*command)
+                    tau = self.control(*command)
+                    steady = (v == self._tick_v and w == self._tick_w
+                              and tau == (self._tau_r, self._tau_l))
+                    self._tick_v, self._tick_w = v, w
+                    self._tau_r, self._tau_l = tau
                     self._since_tick = 0.0
+                    if steady:  # a fixed point: the rest of dt is one arc (module docstring)
+                        x, y, th = _steady_arc(_SCALAR_OPS, x, y, th, v, w, left)
+                        dist += v * left
+                        dtheta += w * left
+                        impulse_r += tau[0] * left
+                        impulse_l += tau[1] * left
+                        self._since_tick = float(_phase_after(left, h))
+                        self.pieces += 1
+                        break
                 piece = min(h - self._since_tick, left)
             else:
                 piece = min(h, left)
@@ -652,6 +708,7 @@ class DynamicPlant:
             impulse_l += tau_l * piece
             self._since_tick += piece
             left -= piece
+            self.pieces += 1
         self._v, self._omega = v, w
         if dt > 0.0:
             mean = np.array([impulse_l, impulse_r]) / dt
@@ -696,6 +753,10 @@ class DynamicFleetPlant:
         self._tau_r = np.zeros(self._n)
         self._tau_l = np.zeros(self._n)
         self._since = np.full(self._n, self._h)
+        self._tick_v = np.full(self._n, np.nan)  # each robot's twist at its last tick
+        self._tick_w = np.full(self._n, np.nan)
+        #: The vectorised pieces integrated so far, steady arcs included: the fleet's cost.
+        self.pieces = 0
 
     @property
     def body(self) -> Body:
@@ -715,6 +776,8 @@ class DynamicFleetPlant:
         self._tau_r[robots] = 0.0
         self._tau_l[robots] = 0.0
         self._since[robots] = self._h
+        self._tick_v[robots] = np.nan
+        self._tick_w[robots] = np.nan
 
     def step(self, pose: np.ndarray, v_cmd: np.ndarray, omega_cmd: np.ndarray,
              dt: float) -> PlantStep:
@@ -734,6 +797,7 @@ class DynamicFleetPlant:
         x, y, th = pose[:, 0], pose[:, 1], pose[:, 2]
         v, w = self.v, self.omega
         tau_r, tau_l, since = self._tau_r, self._tau_l, self._since
+        tick_v, tick_w = self._tick_v, self._tick_w
         left = np.full(self._n, float(dt))
         dist = dtheta = impulse_r = impulse_l = np.zeros(self._n)
         while True:
@@ -743,9 +807,26 @@ class DynamicFleetPlant:
             tick = active & (since >= h - tick_slack)
             if tick.any():
                 new_r, new_l = _control_law(body, self._tc, v_cmd, omega_cmd, v, w)
-                tau_r = np.where(tick, np.clip(new_r, -limit, limit), tau_r)
-                tau_l = np.where(tick, np.clip(new_l, -limit, limit), tau_l)
+                new_r, new_l = np.clip(new_r, -limit, limit), np.clip(new_l, -limit, limit)
+                steady = tick & (v == tick_v) & (w == tick_w) & (new_r == tau_r) \
+                    & (new_l == tau_l)
+                tau_r = np.where(tick, new_r, tau_r)
+                tau_l = np.where(tick, new_l, tau_l)
+                tick_v, tick_w = np.where(tick, v, tick_v), np.where(tick, w, tick_w)
                 since = np.where(tick, 0.0, since)
+                if steady.any():  # fixed points: the rest of dt is one arc (module docstring)
+                    rest = np.where(steady, left, 0.0)
+                    x, y, th = _steady_arc(_ARRAY_OPS, x, y, th, v, w, rest)
+                    dist = dist + v * rest
+                    dtheta = dtheta + w * rest
+                    impulse_r = impulse_r + tau_r * rest
+                    impulse_l = impulse_l + tau_l * rest
+                    since = np.where(steady, _phase_after(rest, h), since)
+                    left = np.where(steady, 0.0, left)
+                    active = left > 0.0
+                    self.pieces += 1
+                    if not active.any():
+                        break
             piece = np.where(active, np.minimum(h - since, left), 0.0)
             a_v, a_w = accelerations(tau_r, tau_l, body)  # eq. 2.13 (corrected)
             if modes is None:
@@ -760,8 +841,10 @@ class DynamicFleetPlant:
             impulse_l = impulse_l + tau_l * piece
             since = since + piece
             left = left - piece
+            self.pieces += 1
         self.v, self.omega = v, w
         self._tau_r, self._tau_l, self._since = tau_r, tau_l, since
+        self._tick_v, self._tick_w = tick_v, tick_w
         half = body.wheel_separation * dtheta / 2.0
         travel = np.stack([(dist - half) / body.left_radius, (dist + half) / body.right_radius],
                           axis=-1)

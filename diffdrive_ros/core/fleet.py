@@ -22,6 +22,7 @@ each other; with a :class:`.world.World` step 5 ends with its collision hook, as
 :class:`.base.BaseSimulator` (bodies stop at contact with the map and each other, wheels stall).
 """
 
+from dataclasses import replace
 import math
 from typing import Any, Dict, List, Optional, Sequence
 import zlib
@@ -29,7 +30,7 @@ import zlib
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .base import BaseConfig, make_plant, StepOutput
+from .base import BaseConfig, make_plant, simulate, StepOutput
 from .dynamics import DynamicFleetPlant
 from .integrators import INTEGRATORS
 from .kinematics import forward, inverse, saturate
@@ -396,12 +397,15 @@ def simulate_fleet(config: BaseConfig, initial_poses: ArrayLike, seeds: Sequence
                    commands: Sequence[Any], tick_times: ArrayLike,
                    world: Any = None) -> List[Dict[str, np.ndarray]]:
     """
-    Run a fleet over a whole command sequence (fleet replay): one vectorised step per tick.
+    Run a fleet over a whole command sequence (fleet replay).
 
     Robot i equals :func:`.base.simulate` of its own commands on the same ticks (a fresh base
-    stepped at each tick after every command with time ``<= t_k``), to rounding: this is
-    :class:`FleetSimulator`, the core of ``fleet_node``, stepped over the ticks, each step
-    vectorised over the robots.
+    stepped at each tick after every command with time ``<= t_k``), to rounding. With the
+    dynamic model or a world (the robots meet) this is :class:`FleetSimulator`, the core of
+    ``fleet_node``, stepped over the ticks, each step vectorised over the robots. With the
+    kinematic model and no world the robots never interact, and each one is
+    :func:`.base.simulate` of its own, vectorised over the ticks: the same numbers to rounding
+    (``test/core/test_fleet.py`` holds both equal), without a Python step per tick.
 
     :param config: the configuration every robot shares.
     :param initial_poses: ``(N, 3)`` start poses.
@@ -422,10 +426,15 @@ def simulate_fleet(config: BaseConfig, initial_poses: ArrayLike, seeds: Sequence
         raise ValueError(f'{len(commands)} command sequences for {n} robots')
     parts = [tuple(np.atleast_1d(np.asarray(c, dtype=float)) for c in triple)
              for triple in commands]
+    if any(not (len(p) == 3 and p[0].ndim == p[1].ndim == p[2].ndim == 1
+                and p[0].size == p[1].size == p[2].size) for p in parts):
+        raise ValueError('each command sequence needs times, v and omega of one length')
+    if world is None and config.model != 'dynamic':  # independent robots: each one at once
+        return [simulate(replace(config, initial_pose=tuple(pose), seed=int(seed)), *part,
+                         ticks)
+                for pose, seed, part in zip(fleet.initial_poses.tolist(), seeds, parts)]
     robot = np.concatenate([np.full(p[0].size, i) for i, p in enumerate(parts)] + [[]])
     t, v, w = (np.concatenate([p[j] for p in parts] + [np.zeros(0)]) for j in range(3))
-    if not (robot.size == t.size == v.size == w.size):
-        raise ValueError('each command sequence needs times, v and omega of one length')
     keep = np.isfinite(t)
     order = np.flatnonzero(keep)[np.argsort(t[keep], kind='stable')]
     robot, t, v, w = robot[order].astype(np.int64), t[order], v[order], w[order]

@@ -98,6 +98,8 @@ def limit(target: ArrayLike, previous: ArrayLike, dt: ArrayLike, limits: Limits)
     vmax, amax, dmax = limits.as_floats()
     p = np.asarray(previous, dtype=float)
     dt = np.asarray(dt, dtype=float)
+    if vmax == amax == dmax == math.inf:  # no limits (the default): the target as it is
+        return np.where(dt > 0, np.asarray(target, dtype=float), p)
     t = np.clip(np.asarray(target, dtype=float), -vmax, vmax)
     with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
         cross = p * t < 0

@@ -461,9 +461,8 @@ def test_a_tick_that_overflows_is_undone() -> None:
     assert np.all(np.isfinite(res['pose'])) and res['pose'][-1, 0] == pytest.approx(DT)
 
 
-@pytest.mark.slow
 def test_dynamic_plant_survives_an_hour_long_tick() -> None:
-    """The dynamic model over dt = 1 h (a clock jump) stays finite."""
+    """The dynamic model over dt = 1 h (a clock jump) stays finite, in one steady arc."""
     sim = BaseSimulator(BaseConfig(GEOM, model='dynamic', cmd_vel_timeout=0.0))
     sim.set_command(0.5, 0.2, 0.0)
     out = sim.step(3600.0, 3600.0)

@@ -427,3 +427,34 @@ def test_unequal_wheels_with_friction_match_a_fine_numerical_solution() -> None:
                                       pytest.approx(ref[4], abs=1e-12))
     np.testing.assert_allclose(pose[:2], ref[:2], atol=1e-10)
     assert heading == pytest.approx(ref[2], abs=1e-10)
+
+
+@pytest.mark.parametrize('fleet', [False, True], ids=['plant', 'fleet'])
+def test_a_plant_holding_its_command_covers_a_long_step_in_one_exact_arc(
+        fleet: bool) -> None:
+    """
+    At the controller's fixed point the rest of a step is one arc (the module's steady state).
+
+    After settling on (0.5 m/s, 0.2 rad/s), a 60 s step (60,000 substeps) integrates at most
+    two pieces, and lands where eqs. 1.1-1.3 with a constant twist put it.
+    """
+    plant = make_plant(wheel_friction=0.05)
+    stepper = dynamics.DynamicFleetPlant(1, plant) if fleet else plant
+    pose = np.array([[1.0, -2.0, 0.3]]) if fleet else np.array([1.0, -2.0, 0.3])
+    cmd = (np.array([0.5]), np.array([0.2])) if fleet else (0.5, 0.2)
+    for _ in range(100):  # 2 s: forty time constants
+        pose = stepper.step(pose, *cmd, 0.02).pose
+    before = stepper.pieces
+    out = stepper.step(pose, *cmd, 60.0)
+    assert stepper.pieces - before <= 2
+    x, y, th = np.reshape(pose, 3)
+    v, w = float(np.reshape(out.v, -1)[0]), float(np.reshape(out.omega, -1)[0])
+    assert (v, w) == pytest.approx((0.5, 0.2), abs=1e-12)
+    end = th + w * 60.0
+    expect = [x + v / w * (math.sin(end) - math.sin(th)),
+              y - v / w * (math.cos(end) - math.cos(th)),
+              math.atan2(math.sin(end), math.cos(end))]
+    assert np.reshape(out.pose, 3) == pytest.approx(expect, abs=1e-9)
+    travel = np.reshape(out.wheel_travel, 2)
+    assert travel == pytest.approx([(v - w * L / 2) * 60.0 / R, (v + w * L / 2) * 60.0 / R],
+                                   rel=1e-12)

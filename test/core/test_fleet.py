@@ -161,14 +161,36 @@ def test_simulate_fleet_equals_simulate_per_robot(model: str) -> None:
     poses = rng.uniform(-1, 1, (3, 3))
     seeds = [robot_seed(0, f'r{i}') for i in range(3)]
     fleet = simulate_fleet(cfg, poses, seeds, commands, ticks)
+    stepped = _stepped(cfg, poses, seeds, commands, ticks)  # as fleet_node steps them
     worst = 0.0
     for i, (times, v, w) in enumerate(commands):
         alone = simulate(replace(cfg, initial_pose=tuple(poses[i]), seed=seeds[i]), times, v, w,
                          ticks)
         for key in ('stamp',) + FIELDS:
             worst = max(worst, float(np.max(np.abs(fleet[i][key] - alone[key]))))
+            if key != 'stamp':
+                worst = max(worst, float(np.max(np.abs(stepped[key][:, i] - alone[key]))))
     assert worst < 1e-12
     assert np.ptp(fleet[0]['pose'][:, 0]) > 0.1  # the commands moved it
+
+
+def _stepped(cfg: BaseConfig, poses: np.ndarray, seeds: list, commands: list,
+             ticks: np.ndarray) -> dict:
+    """Step a FleetSimulator over the ticks, each command given once its time has come."""
+    sim = FleetSimulator(cfg, poses, seeds)
+    given = [0] * len(commands)
+    rows = []
+    previous = ticks[0]
+    for now in ticks.tolist():
+        for i, (times, v, w) in enumerate(commands):
+            due = int(np.searchsorted(times, now, side='right'))
+            if due > given[i]:
+                sim.set_commands(np.full(due - given[i], i), v[given[i]:due], w[given[i]:due],
+                                 times[given[i]:due])
+                given[i] = due
+        rows.append(sim.step(now, now - previous))
+        previous = now
+    return {key: np.array([getattr(row, key) for row in rows]) for key in FIELDS}
 
 
 @pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
