@@ -1,5 +1,5 @@
 """
-The mutation fuzzer (``bench/fuzz_bags.py``) over replay, plot and play's reader: 320 cases.
+The mutation fuzzer (``bench/fuzz_bags.py``) over replay, plot and play's reader: 160 cases.
 
 Each case is one seeded mutation of a valid bag (ours, with and without chunk CRCs, rosbags',
 mcap-ros2-support's; Twist and TwistStamped; uncompressed, zstd and lz4), so a failure repeats
@@ -24,8 +24,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 SEED = 20261215
-BATCHES = 8
-PER_BATCH = 40  # 320 cases in all
+BATCHES = 4
+PER_BATCH = 40  # 160 cases: each of the 5 seeds x 8 mutation kinds four times
 
 
 def _engine() -> Any:

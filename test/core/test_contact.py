@@ -155,8 +155,13 @@ def test_fifty_robots_driving_at_random_never_overlap() -> None:
 
 
 @pytest.mark.slow
-def test_fifty_robots_for_ten_minutes_in_the_warehouse() -> None:
-    """The issue's case: 50 robots at random in maps/warehouse.yaml, 10 simulated minutes."""
+def test_fifty_robots_for_a_minute_in_the_warehouse() -> None:
+    """
+    50 robots at random in maps/warehouse.yaml, one simulated minute of move_discs alone.
+
+    The issue's ten minutes run through the whole fleet and world in
+    ``test/core/test_world.py``; here the contact solver alone, with every tick checked.
+    """
     from pathlib import Path
 
     from diffdrive_ros.world.mapfile import load_map
@@ -173,7 +178,7 @@ def test_fifty_robots_for_ten_minutes_in_the_warehouse() -> None:
     v = rng.uniform(0.2, 1.0, 50)
     w = np.zeros(50)
     contacts = 0
-    for k in range(6000):  # 10 Hz for 600 s; a new random command every 2 s
+    for k in range(600):  # 10 Hz for 60 s; a new random command every 2 s
         if k % 20 == 0:
             v = rng.uniform(-0.3, 1.0, 50)
             w = rng.uniform(-1.5, 1.5, 50)
