@@ -364,6 +364,8 @@ def _sinc_scalar(z: float) -> float:
 
 _ARRAY_OPS = (np.cos, np.sin, _phi_array, _psi_array, _sinc_array)
 _SCALAR_OPS = (math.cos, math.sin, _phi_scalar, _psi_scalar, _sinc_scalar)
+#: Arrays of robots, one piece length for all (a float): phi and psi of one float each.
+_UNIFORM_OPS = (np.cos, np.sin, _phi_scalar, _psi_scalar, _sinc_array)
 
 
 def _kernel(ops, x, y, th0, v0, w0, a_v, a_w, k_v, k_w, t):
@@ -829,12 +831,14 @@ class DynamicFleetPlant:
                         break
             piece = np.where(active, np.minimum(h - since, left), 0.0)
             a_v, a_w = accelerations(tau_r, tau_l, body)  # eq. 2.13 (corrected)
+            # robots ticking together (the usual case) share one piece: phi, psi of one float
+            uniform = piece.min() == piece.max()
+            ops, t = (_UNIFORM_OPS, float(piece[0])) if uniform else (_ARRAY_OPS, piece)
             if modes is None:
-                x, y, th, v, w, d, dth = _kernel(_ARRAY_OPS, x, y, th, v, w, a_v, a_w,
-                                                 body.k_v, body.k_omega, piece)
+                x, y, th, v, w, d, dth = _kernel(ops, x, y, th, v, w, a_v, a_w,
+                                                 body.k_v, body.k_omega, t)
             else:
-                x, y, th, v, w, d, dth = _kernel_modes(_ARRAY_OPS, x, y, th, v, w, a_v, a_w,
-                                                       modes, piece)
+                x, y, th, v, w, d, dth = _kernel_modes(ops, x, y, th, v, w, a_v, a_w, modes, t)
             dist = dist + d
             dtheta = dtheta + dth
             impulse_r = impulse_r + tau_r * piece

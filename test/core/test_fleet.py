@@ -161,14 +161,15 @@ def test_simulate_fleet_equals_simulate_per_robot(model: str) -> None:
     poses = rng.uniform(-1, 1, (3, 3))
     seeds = [robot_seed(0, f'r{i}') for i in range(3)]
     fleet = simulate_fleet(cfg, poses, seeds, commands, ticks)
-    stepped = _stepped(cfg, poses, seeds, commands, ticks)  # as fleet_node steps them
+    # as fleet_node steps them (what simulate_fleet itself runs with the dynamic model)
+    stepped = _stepped(cfg, poses, seeds, commands, ticks) if model == 'kinematic' else None
     worst = 0.0
     for i, (times, v, w) in enumerate(commands):
         alone = simulate(replace(cfg, initial_pose=tuple(poses[i]), seed=seeds[i]), times, v, w,
                          ticks)
         for key in ('stamp',) + FIELDS:
             worst = max(worst, float(np.max(np.abs(fleet[i][key] - alone[key]))))
-            if key != 'stamp':
+            if stepped is not None and key != 'stamp':
                 worst = max(worst, float(np.max(np.abs(stepped[key][:, i] - alone[key]))))
     assert worst < 1e-12
     assert np.ptp(fleet[0]['pose'][:, 0]) > 0.1  # the commands moved it
