@@ -153,7 +153,8 @@ def run(root: Path, args: argparse.Namespace) -> None:
                 # started last: its threads would make the local pools use forkserver
                 from dask.distributed import LocalCluster
                 cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       host='127.0.0.1', dashboard_address=None)
+                                       host='127.0.0.1', dashboard_address=None,
+                                       scheduler_kwargs={'dashboard_address': '127.0.0.1:0'})
                 how = {'scheduler': cluster.scheduler_address}
             load = os.getloadavg()[0]
             t_rep, c_rep, poses = timed(lambda: do_replay(**how), args.repeat, fresh_output)

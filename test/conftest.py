@@ -46,9 +46,10 @@ os.environ['ROS_DOMAIN_ID'] = str(_domain)
 
 #: Session fixtures -> the pytest-xdist group of the tests that use them: with ``-n N
 #: --dist loadgroup`` (``make test``) each group runs in one worker, so each fixture is still
-#: paid once per run, not once per worker.
+#: paid once per run, not once per worker. ``spread`` (test_batch.py) reaches ``dask_scheduler``
+#: through ``request.getfixturevalue``, which the grouping cannot see, so it is named too.
 FIXTURE_GROUPS = {'colcon_install': 'colcon', 'demo_run': 'demo', 'fleet_run': 'demo',
-                  'dask_scheduler': 'dask'}
+                  'dask_scheduler': 'dask', 'spread': 'dask'}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
@@ -106,12 +107,14 @@ def dask_scheduler() -> Iterator[str]:
 
     Two single-threaded workers in this process (``processes=False``), scheduler and workers
     listening on 127.0.0.1 (TCP, so the tools connect by address as to a real cluster), no
-    dashboard.
+    dashboard; the scheduler's own HTTP server (health, metrics), which runs even without
+    one, on 127.0.0.1 at a free port rather than 8787.
     """
     from dask.distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol='tcp://',
-                      host='127.0.0.1', dashboard_address=None) as cluster:
+                      host='127.0.0.1', dashboard_address=None,
+                      scheduler_kwargs={'dashboard_address': '127.0.0.1:0'}) as cluster:
         assert cluster.scheduler_address.startswith('tcp://127.0.0.1:')
         yield cluster.scheduler_address
 
