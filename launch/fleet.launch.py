@@ -20,6 +20,11 @@ poses that are given win, and a wrong count stops the launch before anything sta
 a missing robot_state_publisher or xacro with ``description:=true`` (one line naming it;
 ``description:=false`` runs without the descriptions).
 
+``map:=FILE`` (a map_server YAML) gives the fleet one world: the map, collisions between the
+robots and with the walls, scans, ``map -> odom``. It needs ``workers:=1``: robots in different
+processes would each have a world of their own and pass through each other, so the launch
+stops with one line instead.
+
 ``workers:=K`` splits the one robot list over K ``fleet_node`` processes (``fleet_node_1`` ..
 ``fleet_node_K``, contiguous parts, :func:`diffdrive_ros.params.fleet.split_fleet`) where one
 process cannot hold the rate: every robot keeps its topics, its frames, its pose (laid out on
@@ -77,6 +82,12 @@ def launch_setup(context: LaunchContext) -> list:
         parts = split_fleet(robots, poses, workers)
     except (ParameterError, ValueError) as err:
         raise ValueError(f'fleet.launch.py: {err}') from None
+    map_file = LaunchConfiguration('map').perform(context)
+    if map_file and workers > 1:
+        raise ValueError(f'fleet.launch.py: map:={map_file} needs workers:=1 (robots in '
+                         f'different processes would not collide: each would have its own '
+                         f'world), got workers:={workers}')
+    world = [{'map': os.path.abspath(map_file)}] if map_file else []  # '': params_file decides
     sim_time = {'use_sim_time': LaunchConfiguration('use_sim_time').perform(context) == 'true'}
     actions = [PushRosNamespace(namespace)]
     for k, (names, part) in enumerate(parts, start=1):
@@ -86,7 +97,7 @@ def launch_setup(context: LaunchContext) -> list:
             parameters=[params_file, {
                 'robots': names,
                 'initial_poses': part.ravel().tolist(),
-            }, sim_time]))
+            }, sim_time] + world))
     if description:
         xacro_file = os.path.join(share, 'urdf', 'diffdrive.urdf.xacro')
         for robot in robots:
@@ -124,6 +135,11 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument(
             'workers', default_value='1',
             description='fleet_node processes sharing the robots (contiguous parts of robots).'),
+        DeclareLaunchArgument(
+            'map', default_value='',
+            description="The fleet's map (a map_server YAML; relative to the working "
+                        "directory), shared by every robot; empty: params_file's map, none by "
+                        'default. Needs workers:=1.'),
         DeclareLaunchArgument(
             'params_file', default_value=os.path.join(config, 'base.yaml'),
             description='base_node parameters, applied to every robot (and the descriptions).'),

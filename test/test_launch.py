@@ -442,6 +442,29 @@ def test_a_missing_executable_stops_the_launch_before_any_node(
     assert not [r for r in _MADE if type(r).__name__ == 'Node']
 
 
+def test_fleet_launch_map_gives_the_fleet_one_world_in_one_process(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """map:= reaches fleet_node absolute; with workers:=2 it stops with one line, nothing built."""
+    prefix, bin_dir = _installed(tmp_path, [], xacro=False)
+    monkeypatch.chdir(REPO)
+    nodes, defaults = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                                  description='false', map='maps/room.yaml')
+    assert defaults['map'] == ''
+    (fleet,) = nodes
+    assert {'map': str(REPO / 'maps' / 'room.yaml')} in fleet.kwargs['parameters']
+    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                           description='false')
+    assert not [p for p in nodes[0].kwargs['parameters'] if isinstance(p, dict) and 'map' in p]
+    _MADE.clear()
+    with pytest.raises(ValueError) as err:
+        _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir, description='false',
+                    map='maps/room.yaml', workers='2')
+    message = str(err.value)
+    assert '\n' not in message and message.startswith('fleet.launch.py: map:=maps/room.yaml')
+    assert 'workers:=1' in message
+    assert not [r for r in _MADE if type(r).__name__ == 'Node']
+
+
 @pytest.mark.parametrize('name', LAUNCH_FILES)
 def test_without_the_description_nothing_of_it_is_needed(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str) -> None:
