@@ -48,6 +48,7 @@ WANDER = {'speed': 0.5, 'turn_rate': 1.2, 'stop_distance': 0.6, 'slow_distance':
 #: Start poses: this far from the map and from each other, inside the hall's walls.
 START_CLEARANCE = 0.5
 START_SPACING = 1.5
+_CHUNK = 256  # start-pose draws tested against the map per call
 HALL = (0.5, 0.5, 29.5, 19.5)
 
 
@@ -79,17 +80,18 @@ def start_poses(grid: Grid, count: int, seed: int = SEED,
     """
     rng = np.random.default_rng(seed)
     x0, y0, x1, y1 = bounds
+    # up to 200 draws per robot, (x, y, yaw) each, in the order one draw at a time takes them
+    draws = rng.uniform([x0, y0, -math.pi], [x1, y1, math.pi], size=(200 * count, 3))
     poses: List[List[float]] = []
-    for _ in range(200 * count):
+    for start in range(0, len(draws), _CHUNK):  # the map test for a chunk of draws at once
+        chunk = draws[start:start + _CHUNK]
+        clear = clearance(grid, chunk[:, :2], RADIUS, reach=START_CLEARANCE) >= START_CLEARANCE
+        for x, y, yaw in chunk[clear].tolist():
+            if len(poses) < count and all(math.hypot(x - p[0], y - p[1]) >= START_SPACING
+                                          for p in poses):
+                poses.append([x, y, yaw])
         if len(poses) == count:
             break
-        x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
-        yaw = rng.uniform(-math.pi, math.pi)
-        if clearance(grid, [[x, y]], RADIUS)[0] < START_CLEARANCE:
-            continue
-        if any(math.hypot(x - p[0], y - p[1]) < START_SPACING for p in poses):
-            continue
-        poses.append([x, y, yaw])
     if len(poses) < count:
         raise ValueError(f'found room for {len(poses)} of {count} robots')
     return np.array(poses)

@@ -52,8 +52,8 @@ def test_start_poses_are_free_apart_and_the_same_every_run() -> None:
 def test_a_map_with_no_room_is_refused() -> None:
     """Too many robots for the room: a ValueError saying how many fit."""
     grid = load_map(Path(world_demo.default_map()).parent / 'room.yaml')
-    with pytest.raises(ValueError, match=r'found room for \d+ of 40 robots'):
-        world_demo.start_poses(grid, 40, bounds=(-2.0, -1.5, 2.0, 1.5))
+    with pytest.raises(ValueError, match=r'found room for \d+ of 12 robots'):
+        world_demo.start_poses(grid, 12, bounds=(-2.0, -1.5, 2.0, 1.5))
 
 
 def test_scan_points_are_the_returns_in_map() -> None:
