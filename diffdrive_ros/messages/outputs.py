@@ -16,7 +16,9 @@ TFMessage (right after its odom -> base), ``ground_truth`` is labelled in ``map`
 lives there), and :class:`ScanEncoder` writes the robots' ``sensor_msgs/LaserScan``.
 """
 
-from typing import Any, Dict, List, Mapping, Optional, Sequence
+import copy
+from dataclasses import replace
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.bag import cdr
 from diffdrive_ros.bag.writer import Records
@@ -247,6 +249,45 @@ class MessageEncoder:
         return self._records(self.tf, len(stamp_ns), columns, lazy)
 
 
+class LabelShapes:
+    """
+    The layouts of one message type for many robots, each laid out once per shape of labels.
+
+    Robots' messages differ in their labels (frame ids, joint names) only; two robots whose
+    labels have the same byte lengths share every offset, and their templates differ in the
+    label bytes alone. ``build(labels)`` is laid out once per shape, twice in fact (with
+    every label ``'a' * n`` and ``'b' * n``: the bytes that differ are the labels' bytes, in
+    the order given), and each robot's template is that shape's with its own labels written
+    in: the same bytes as ``build(labels)``, at a fraction of the cost for a fleet.
+
+    :param build: lays the message out for labels given in the order they are encoded.
+    """
+
+    def __init__(self, build: Callable[[Sequence[str]], cdr.FixedLayout]) -> None:
+        """Keep the builder."""
+        self._build = build
+        self._shapes: Dict[tuple, Any] = {}
+
+    def __call__(self, labels: Sequence[str]) -> cdr.FixedLayout:
+        """Return the layout of ``labels`` (as ``build(labels)``)."""
+        raw = [label.encode('utf-8') for label in labels]
+        key = tuple(len(data) for data in raw)
+        shape = self._shapes.get(key)
+        if shape is None:
+            a, b = (self._build([char * n for n in key]) for char in 'ab')
+            where = np.flatnonzero(np.frombuffer(a.template, dtype=np.uint8)
+                                   != np.frombuffer(b.template, dtype=np.uint8))
+            shape = self._shapes[key] = (a, where)
+        layout, where = shape
+        if where.size != sum(key):
+            raise ValueError('LabelShapes: the labels are not those the layout holds, in order')
+        template = np.frombuffer(layout.template, dtype=np.uint8).copy()
+        template[where] = np.frombuffer(b''.join(raw), dtype=np.uint8)
+        out = copy.copy(layout)
+        out.template = template.tobytes()
+        return out
+
+
 class FleetEncoder:
     """
     Encode the outputs of N robots for one tick: N Odometry, N JointState, the transforms.
@@ -270,14 +311,29 @@ class FleetEncoder:
         self.frames = frames
         self.count = len(frames)
         self.map_frame = map_frame
-        self.odom = cdr.ScatterLayout.concat([odometry_layout(f) for f in frames])
-        self.truth = cdr.ScatterLayout.concat([odometry_layout(f, True, map_frame)
+        first = frames[0]
+
+        def relabel(odom: str, base: str) -> OutputFrames:
+            return replace(first, odom_frame=odom, base_frame=base)
+
+        # Each robot's labels in the order its message holds them (see LabelShapes).
+        odom = LabelShapes(lambda labels: odometry_layout(relabel(*labels)))
+        self.odom = cdr.ScatterLayout.concat([odom([f.odom_frame, f.base_frame])
+                                              for f in frames])
+        truth = LabelShapes(lambda labels: odometry_layout(relabel(*labels), truth=True))
+        self.truth = cdr.ScatterLayout.concat([truth([map_frame or f.odom_frame, f.base_frame])
                                                for f in frames])
-        self.joints = cdr.ScatterLayout.concat([joint_state_layout(f) for f in frames])
+        joints = LabelShapes(lambda labels: joint_state_layout(replace(first,
+                                                                       joints=tuple(labels))))
+        self.joints = cdr.ScatterLayout.concat([joints(list(f.joints)) for f in frames])
         parts = len(frames) * (1 if map_frame is None else 2)
         self.tf = cdr.ScatterLayout.repeated(tf_layout(frames, map_frame), 'transforms[{}].',
                                              parts)
-        self.robot_tf = cdr.ScatterLayout.concat([tf_layout([f], map_frame) for f in frames])
+        # with a map: odom -> base, then map -> odom (the map frame is the same for all)
+        robot_tf = LabelShapes(lambda labels: tf_layout([relabel(*labels[:2])], map_frame))
+        self.robot_tf = cdr.ScatterLayout.concat([
+            robot_tf([f.odom_frame, f.base_frame] + ([f.odom_frame] if map_frame else []))
+            for f in frames])
 
     @staticmethod
     def split(layout: cdr.ScatterLayout, buf: np.ndarray) -> List[bytes]:

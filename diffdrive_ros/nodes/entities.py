@@ -20,17 +20,29 @@ already in a participant, so N robots cost O(N^2) when created or destroyed the 
   (``/<namespace>/_type_in_use_<package>_<type>``, which sorts before every ``r...`` topic), so
   every walk stops at once; then it destroys the readers (whose removal also visits every
   writer), the writers, and those subscriptions last.
+- **what remains**: removing an endpoint still visits every endpoint of the other kind in its
+  participant (Fast DDS's unpairing), R x W visits for R readers and W writers, and every
+  entity created or destroyed republishes its participant's whole list of entities
+  (``ros_discovery_info``). :class:`IoNodes` spreads the robots over participants of
+  :data:`ROBOTS_PER_PARTICIPANT` robots each (one rclpy ``Context`` each, as rmw_fastrtps
+  makes one participant per context), so both grow with the part, not the fleet. The profile
+  of :func:`ignore_local_endpoints` also sets ``ignoreParticipantFlags`` to
+  ``FILTER_SAME_PROCESS``: the participants of one process do not discover each other (else
+  each would match every endpoint of the others, the O(N^2) cost again); those of other
+  processes discover each as before.
 
 :func:`create_publishers` and :func:`create_subscriptions` are the fast path for N topics of one
 type: no QoS event handlers (so the entities never enter a wait set), raw subscriptions with no
 callback (taken with ``handle.take_message``), names relative to the node's namespace.
 """
 
+import hashlib
 import os
 from pathlib import Path
 import tempfile
-from typing import Any, Dict, Iterable, List, MutableMapping
+from typing import Any, Dict, Iterable, List, MutableMapping, Optional, Sequence
 
+from rclpy.context import Context
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -40,9 +52,15 @@ PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES
 
 _IGNORE_LOCAL_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <!-- diffdrive_ros fleet_node: no matching of endpoints inside one participant -->
+  <!-- diffdrive_ros fleet_node: no matching of endpoints inside one participant, and no
+       discovery between the participants of one process -->
   <participant profile_name="diffdrive_ros_fleet" is_default_profile="true">
     <rtps>
+      <builtin>
+        <discovery_config>
+          <ignoreParticipantFlags>FILTER_SAME_PROCESS</ignoreParticipantFlags>
+        </discovery_config>
+      </builtin>
       <propertiesPolicy>
         <properties>
           <property>
@@ -59,19 +77,23 @@ _IGNORE_LOCAL_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 
 def ignore_local_endpoints(environ: MutableMapping[str, str]) -> bool:
     """
-    Point Fast DDS at a default profile that does not match endpoints within a participant.
+    Point Fast DDS at a default profile that does not match endpoints within a process.
 
     Call it before ``rclpy.init``, in a process whose nodes talk to other processes only (as
-    ``fleet_node``'s do): a subscription and a publisher on the same context would no longer
-    meet. A profile file the user named already (:data:`PROFILE_VARIABLES`) is kept, and
-    ``RMW_IMPLEMENTATION`` other than Fast DDS ignores the variable.
+    ``fleet_node``'s do): a subscription and a publisher in the same process, on one context or
+    on two, would no longer meet. A profile file the user named already
+    (:data:`PROFILE_VARIABLES`) is kept, and ``RMW_IMPLEMENTATION`` other than Fast DDS ignores
+    the variable. The file's name carries a digest of its text, so processes of another
+    version of this package never rewrite the one in use.
 
     :param environ: the environment to change (``os.environ``).
-    :returns: whether the profile was set.
+    :returns: whether the profile is ours (set now, or inherited from a process that set it).
     """
-    if any(environ.get(name) for name in PROFILE_VARIABLES):
-        return False
-    path = Path(tempfile.gettempdir()) / f'diffdrive_ros_fastdds_{os.getuid()}.xml'
+    digest = hashlib.sha1(_IGNORE_LOCAL_XML.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f'diffdrive_ros_fastdds_{os.getuid()}_{digest}.xml'
+    named = [environ.get(name) for name in PROFILE_VARIABLES if environ.get(name)]
+    if named:
+        return named == [str(path)]
     if not path.exists() or path.read_text() != _IGNORE_LOCAL_XML:
         part = path.with_name(f'{path.name}.{os.getpid()}')
         part.write_text(_IGNORE_LOCAL_XML)
@@ -159,3 +181,100 @@ def destroy_entities(node: Node) -> None:
 def _type_key(msg_type: Any) -> str:
     """Return ``<package>_<Type>`` for a message class, a valid ROS name token."""
     return f"{msg_type.__module__.split('.')[0]}_{msg_type.__name__}"
+
+
+#: Robots whose entities share one DDS participant in :class:`IoNodes` (see the module
+#: docstring): 1000 robots start in about a third of the time on participants of 100 robots
+#: than on one, and stop in a tenth (``bench/fleet.py``).
+ROBOTS_PER_PARTICIPANT = 100
+
+#: The ROS arguments that name a value (``-r from:=to``), of which :func:`participant_args`
+#: keeps the remaps and the enclave.
+_KEPT = ('-r', '--remap', '-e', '--enclave')
+_VALUED = _KEPT + ('-p', '--param', '--params-file', '--log-level', '--log-config-file')
+
+
+def participant_args(args: Sequence[str]) -> List[str]:
+    """
+    Return the ROS arguments of a command line that concern hidden nodes: remaps, enclave.
+
+    Parameters and logging options are left out (the hidden nodes have no parameters and no
+    ``rosout``); the program name is kept first.
+
+    :param args: the command line given to ``rclpy.init`` (``sys.argv``).
+    :returns: ``[program, '--ros-args', '-r', rule, ...]``.
+    """
+    kept: List[str] = []
+    ros = False
+    items = list(args[1:])
+    k = 0
+    while k < len(items):
+        item = items[k]
+        if item == '--ros-args':
+            ros = True
+        elif item == '--':
+            ros = False
+        elif ros and item in _VALUED and k + 1 < len(items):
+            if item in _KEPT:
+                kept += [item, items[k + 1]]
+            k += 1
+        k += 1
+    return list(args[:1]) + (['--ros-args'] + kept if kept else [])
+
+
+class IoNodes:
+    """
+    The hidden nodes that hold a fleet's per-robot entities; never spun.
+
+    With ``args`` None, or robots for one part only, one node on ``context``. With the
+    process's command line, one node per
+    :data:`ROBOTS_PER_PARTICIPANT` robots, each on a context (a DDS participant) of its own,
+    initialised with the remaps of ``args`` (:func:`participant_args`) on ``context``'s domain:
+    only with the profile of :func:`ignore_local_endpoints` in place, which keeps the
+    participants of one process from discovering each other.
+
+    The first node is named ``_<name>_io``, the k-th (k >= 1) ``_<name>_io_<k>``; each takes
+    the global arguments (remaps) under its own name. :attr:`nodes` are the nodes,
+    :meth:`of` robot i's.
+
+    :param name: the visible node's name.
+    :param namespace: its namespace.
+    :param count: the number of robots.
+    :param context: the visible node's context.
+    :param args: the process's command line, or None (see above).
+    :param per_participant: robots per participant (with ``args``).
+    """
+
+    def __init__(self, name: str, namespace: str, count: int, context: Context,
+                 args: Optional[Sequence[str]] = None,
+                 per_participant: int = ROBOTS_PER_PARTICIPANT) -> None:
+        """Create the contexts (with ``args``) and the nodes."""
+        self._contexts: List[Context] = []
+        parts = 1 if args is None else max(1, -(-count // max(1, per_participant)))
+        self._per = max(1, -(-count // parts))
+        self.nodes: List[Node] = []
+        for k in range(parts):
+            own = context
+            if parts > 1:
+                own = Context()
+                own.init(participant_args(args), initialize_logging=False,
+                         domain_id=context.get_domain_id())
+                self._contexts.append(own)
+            io_name = f'_{name}_io' + (f'_{k}' if k else '')
+            self.nodes.append(Node(io_name, namespace=namespace, context=own,
+                                   cli_args=['--ros-args', '-r', f'__node:={io_name}'],
+                                   start_parameter_services=False, enable_rosout=False))
+
+    def of(self, i: int) -> Node:
+        """Return the node that holds robot i's entities."""
+        return self.nodes[i // self._per]
+
+    def destroy(self) -> None:
+        """Destroy every node's entities (:func:`destroy_entities`), the nodes, own contexts."""
+        for node in self.nodes:
+            destroy_entities(node)
+            node.destroy_node()
+        for context in self._contexts:
+            context.try_shutdown()
+        self.nodes = []
+        self._contexts = []

@@ -48,7 +48,8 @@ its last finite pose by the core, and the node says so and carries on.
 """
 
 import os
-from typing import Any, List, Mapping, Optional
+import sys
+from typing import Any, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.core.base import StepOutput
 from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
@@ -57,8 +58,7 @@ from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, s
 from diffdrive_ros.messages.outputs import FleetEncoder
 from diffdrive_ros.nodes.clock import check_clock, own_clock
 from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
-from diffdrive_ros.nodes.entities import (
-    create_publishers, destroy_entities, ignore_local_endpoints)
+from diffdrive_ros.nodes.entities import create_publishers, ignore_local_endpoints, IoNodes
 from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config
@@ -66,7 +66,6 @@ from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
 from diffdrive_ros.params.spec import ParameterError
 from nav_msgs.msg import Odometry
 import numpy as np
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -97,11 +96,17 @@ class FleetNode(SpecNode):
     messages taken, dropped ones included.
     """
 
-    def __init__(self, node_name: str = 'fleet_node', **kwargs: Any) -> None:
+    def __init__(self, node_name: str = 'fleet_node', *,
+                 io_args: Optional[Sequence[str]] = None, **kwargs: Any) -> None:
         """
         Declare parameters, build the fleet, create every robot's topics and the timer.
 
         :param node_name: the node's name.
+        :param io_args: the process's command line (as given to ``rclpy.init``): the robots'
+            entities are then spread over DDS participants of their own
+            (:class:`~diffdrive_ros.nodes.entities.IoNodes`), which the Fast DDS profile of
+            :func:`~diffdrive_ros.nodes.entities.ignore_local_endpoints` must keep apart, as
+            ``main`` does; None: on one hidden node of this node's context.
         :param kwargs: passed to ``rclpy.node.Node`` (``context``, ``namespace``,
             ``parameter_overrides``...).
         :raises ParameterError: if a parameter override is invalid.
@@ -124,16 +129,15 @@ class FleetNode(SpecNode):
 
         # Every per-robot entity lives on a node the executor never sees: the wait set holds
         # the timer and the parameter services only, however many robots there are. It takes
-        # the global arguments (remaps) like this node, under a name of its own.
-        io_name = f'_{self.get_name()}_io'
-        self._io = Node(io_name, namespace=self.get_namespace(), context=self.context,
-                        cli_args=['--ros-args', '-r', f'__node:={io_name}'],
-                        start_parameter_services=False, enable_rosout=False)
-        io = self._io
+        # the global arguments (remaps) like this node, under a name of its own; with io_args,
+        # one such node per part of the fleet, each on a DDS participant of its own.
+        self._io = IoNodes(self.get_name(), self.get_namespace(), n, self.context, io_args)
+        io = self._io.nodes[0]
+        ios = [self._io.of(i) for i in range(n)]
 
         def publishers(msg_type: Any, topic: str) -> List[Any]:
-            return create_publishers(io, msg_type, [robot_name(name, topic)
-                                                    for name in self.robots], RELIABLE_10)
+            return [create_publishers(ios[i], msg_type, [robot_name(name, topic)],
+                                      RELIABLE_10)[0] for i, name in enumerate(self.robots)]
 
         self._odom_pubs = publishers(Odometry, 'odom')
         self._joint_pubs = publishers(JointState, 'joint_states')
@@ -146,25 +150,24 @@ class FleetNode(SpecNode):
         self._tf_pubs: List[Any] = []  # one on /tf, or one per robot on <name>/tf
         self._tf_per_robot = p['tf_topic'] == 'tf'
         if TFMessage is not None:
-            self._tf_pubs = create_publishers(
-                io, TFMessage, [robot_name(name, 'tf') for name in self.robots]
-                if self._tf_per_robot else [p['tf_topic']], TF_QOS)
+            self._tf_pubs = publishers(TFMessage, 'tf') if self._tf_per_robot \
+                else create_publishers(io, TFMessage, [p['tf_topic']], TF_QOS)
         elif p['enable_odom_tf']:
             self.get_logger().info(
                 'tf2_msgs is not importable: odom -> base is not published on /tf '
                 '(each odom carries the same pose)')
         self._reset_services = [
-            io.create_service(Trigger, robot_name(name, 'reset_odometry'),
-                              lambda _, response: response)
-            for name in (self.robots if p['reset_services'] else [])]
+            ios[i].create_service(Trigger, robot_name(name, 'reset_odometry'),
+                                  lambda _, response: response)
+            for i, name in enumerate(self.robots if p['reset_services'] else [])]
         #: The world's topics (:class:`NodeWorld`), or None without a map.
         self.world = None if self._world is None else NodeWorld(
             self, self._world, self.robots, self.namespaces, p,
-            lambda i, pose: self.simulator.place([i], [pose]), io=io)
+            lambda i, pose: self.simulator.place([i], [pose]), io=ios)
 
         rate = p['publish_rate']
         self.intake = CommandIntake(self, self.robots, p['cmd_vel_type'], rate,
-                                    self.simulator.set_commands, io=io)
+                                    self.simulator.set_commands, io=ios)
         self._per_second = max(1, int(round(rate)))
         self._service_every = max(1, int(rate / _SERVICE_POLL_HZ))
         self._timer = self.create_timer(1.0 / rate, self._tick)
@@ -179,11 +182,10 @@ class FleetNode(SpecNode):
         return self.intake.commands_handled
 
     def destroy_node(self) -> None:
-        """Destroy the hidden I/O node with this one, its readers first (cheap, see entities)."""
+        """Destroy the hidden I/O nodes with this one, readers first (cheap, see entities)."""
         io = getattr(self, '_io', None)
         if io is not None:
-            destroy_entities(io)
-            io.destroy_node()
+            io.destroy()
             self._io = None
         super().destroy_node()
 
@@ -308,8 +310,10 @@ class FleetNode(SpecNode):
 
 def main(args: Optional[List[str]] = None) -> None:
     """Run ``fleet_node`` until SIGINT/SIGTERM; exit 2 with one line on a bad parameter."""
-    ignore_local_endpoints(os.environ)  # before rclpy starts: see nodes.entities
-    main_exit(FleetNode, args)
+    argv = sys.argv if args is None else args
+    # Before rclpy starts; the robots then go on participants of their own (nodes.entities).
+    io_args = argv if ignore_local_endpoints(os.environ) else None
+    main_exit(lambda: FleetNode(io_args=io_args), args)
 
 
 if __name__ == '__main__':

@@ -26,7 +26,7 @@ arrival (``base_node``) or the tick's time (``fleet_node``).
 """
 
 import time
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 from diffdrive_ros.bag import cdr
 from diffdrive_ros.core.units import NS_PER_S
@@ -61,15 +61,17 @@ class CommandIntake:
     :param rate: the tick rate, Hz (auto polls each robot's publishers once per ``rate``
         ticks).
     :param apply: gives accepted commands to the simulator, returns which it took.
-    :param io: a node that is never spun to hold the subscriptions, drained at each tick;
-        None: subscribe on ``node`` and queue each record on arrival.
+    :param io: a node that is never spun to hold the subscriptions, drained at each tick, or
+        one such node per robot; None: subscribe on ``node`` and queue each record on arrival.
     """
 
     def __init__(self, node: Node, robots: Sequence[str], cmd_vel_type: str, rate: float,
-                 apply: Apply, io: Optional[Node] = None) -> None:
+                 apply: Apply, io: Union[None, Node, Sequence[Node]] = None) -> None:
         """Subscribe every robot's cmd_vel (Twist first when auto)."""
         self._node = node
         self._io = io
+        self._owners: List[Node] = [node] * len(robots) if io is None \
+            else [io] * len(robots) if isinstance(io, Node) else list(io)
         self._clock = node.get_clock()
         self._logger = node.get_logger()
         self.robots = list(robots)
@@ -100,7 +102,7 @@ class CommandIntake:
 
     def _subscribe(self, i: int, kind: str) -> None:
         """(Re)subscribe robot i's cmd_vel, raw, as message type ``kind``."""
-        owner = self._io if self._io is not None else self._node
+        owner = self._owners[i]
         if self._subs[i] is not None:
             owner.destroy_subscription(self._subs[i])
         msg_type = CMD_VEL_TYPES[kind][0]
@@ -121,7 +123,7 @@ class CommandIntake:
         """Switch robot i's subscription when only publishers of the other type remain."""
         topic = self._subs[i].topic_name
         found = {info.topic_type for info in
-                 (self._io or self._node).get_publishers_info_by_topic(topic)}
+                 self._owners[i].get_publishers_info_by_topic(topic)}
         current = CMD_VEL_TYPES[self.kinds[i]][1]
         other = 'twist_stamped' if self.kinds[i] == 'twist' else 'twist'
         if current not in found and CMD_VEL_TYPES[other][1] in found:

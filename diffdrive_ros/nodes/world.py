@@ -30,7 +30,7 @@ most every 5 s when it changed.
 """
 
 import array
-from typing import Any, Callable, List, Mapping, Optional, Sequence
+from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import raycast
 from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
@@ -156,12 +156,13 @@ class NodeWorld:
     :param params: the node's parameter values.
     :param place: moves a robot's true body (``initialpose`` accepted).
     :param io: the hidden node of ``fleet_node`` that holds per-robot entities, polled at the
-        tick; ``None``: per-robot entities on ``node``, with callbacks.
+        tick, or one such node per robot; ``None``: per-robot entities on ``node``, with
+        callbacks.
     """
 
     def __init__(self, node: Node, world: World, robots: Sequence[str],
                  namespaces: Sequence[str], params: Mapping[str, Any], place: Place,
-                 io: Optional[Node] = None) -> None:
+                 io: Union[None, Node, Sequence[Node]] = None) -> None:
         """Create the publishers and subscriptions, publish the map and the static frames."""
         self.world = world
         self.robots = list(robots)
@@ -170,7 +171,8 @@ class NodeWorld:
         self._place = place
         self._clock = node.get_clock()
         self._logger = node.get_logger()
-        owner = io if io is not None else node
+        owners = [node] * len(self.robots) if io is None \
+            else [io] * len(self.robots) if isinstance(io, Node) else list(io)
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self._map_source = params['map'] or params['map_topic']
         #: Maps taken from ``map_topic``, and refused (malformed), so far.
@@ -193,7 +195,7 @@ class NodeWorld:
                     PoseWithCovarianceStamped, topic,
                     lambda msg, i=i: self._requests.append((i, msg)), RELIABLE_10))
             else:
-                self._pose_subs.append(io.create_subscription(
+                self._pose_subs.append(owners[i].create_subscription(
                     PoseWithCovarianceStamped, topic, lambda _: None, RELIABLE_10,
                     event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False)))
         self._poll_every = max(1, int(params['publish_rate'] / _POLL_HZ))
@@ -201,18 +203,18 @@ class NodeWorld:
         scan = world.scan_config
         self._scan_pubs: List[Any] = []
         if scan is not None:
-            self._scan_pubs = [owner.create_publisher(LaserScan, robot_name(name, 'scan'),
-                                                      RELIABLE_10, event_callbacks=quiet)
-                               .handle.publish_raw for name in self.robots]
+            self._scan_pubs = [owners[i].create_publisher(LaserScan, robot_name(name, 'scan'),
+                                                          RELIABLE_10, event_callbacks=quiet)
+                               .handle.publish_raw for i, name in enumerate(self.robots)]
             frames = [scan_frame(params, ns) for ns in namespaces]
             self._scans = ScanEncoder(frames, scan)
-            self._static_tf(params, namespaces, frames, owner)
+            self._static_tf(params, namespaces, frames, owners)
         self._logged_contacts = 0
         self._last_log = None
         self._true_poses: Optional[np.ndarray] = None
 
     def _static_tf(self, params: Mapping[str, Any], namespaces: Sequence[str],
-                   frames: Sequence[str], owner: Node) -> None:
+                   frames: Sequence[str], owners: Sequence[Node]) -> None:
         """Publish base -> base_scan of every robot, latched, without robot_state_publisher."""
         if TFMessage is None:
             return
@@ -221,11 +223,11 @@ class NodeWorld:
         now = self._clock.now().nanoseconds
         self._static_pubs = []
         if params['tf_topic'] == 'tf':
-            pairs = [(robot_name(name, 'tf_static'), [b], [f])
-                     for name, b, f in zip(self.robots, bases, frames)]
+            pairs = [(robot_name(name, 'tf_static'), [b], [f], owner)
+                     for name, b, f, owner in zip(self.robots, bases, frames, owners)]
         else:
-            pairs = [('/tf_static', bases, frames)]
-        for topic, parents, children in pairs:
+            pairs = [('/tf_static', bases, frames, owners[0])]
+        for topic, parents, children, owner in pairs:
             layout = static_tf_layout(parents, children)
             columns = {}
             for k in range(len(parents)):

@@ -91,3 +91,44 @@ def test_with_a_map_frame_tf_carries_map_to_odom_and_truth_is_in_map() -> None:
     assert scan.header.frame_id == 'a/base_scan' and scan.header.stamp.sec == 3
     assert list(scan.ranges) == [1.0, np.inf, 2.5] and scan.angle_max == 0.5
     assert scan.scan_time == np.float32(0.2) and len(scan.intensities) == 0
+
+
+def test_a_fleet_lays_each_message_out_once_per_shape_of_its_labels(monkeypatch) -> None:
+    """
+    300 robots with names of three lengths: a few dozen layouts built, not four per robot.
+
+    Each robot's messages keep the one-base encoder's bytes (with and without a map frame).
+    """
+    from diffdrive_ros.bag import cdr
+
+    built = []
+    original = cdr.FixedLayout.__init__
+
+    def counted(self, *args, **kwargs) -> None:
+        built.append(1)
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(cdr.FixedLayout, '__init__', counted)
+    params = resolve(BASE_PARAMS, {})
+    names = [f'/site/robot{i}' for i in range(1, 301)]
+    rng = np.random.default_rng(5)
+    pose, m2o, v, w = rng.normal(size=(300, 3)), rng.normal(size=(300, 3)), *rng.normal(
+        size=(2, 300))
+    angles, speeds, efforts = (rng.normal(size=(300, 2)) for _ in range(3))
+    for map_frame in (None, 'map'):
+        built.clear()
+        fleet = FleetEncoder(params, names, map_frame)
+        assert len(built) < 40, f'{len(built)} layouts built for 300 robots'
+        odom = fleet.split(fleet.odom, fleet.odometry(5, pose, v, w))
+        truth = fleet.split(fleet.truth, fleet.odometry(5, pose, v, w, truth=True))
+        joints = fleet.split(fleet.joints, fleet.joint_states(5, angles, speeds, efforts))
+        tf = fleet.split(fleet.robot_tf, fleet.robot_transforms(5, pose, m2o))
+        for i in (0, 8, 9, 98, 99, 150, 299):
+            one, at = MessageEncoder(params, names[i], map_frame), slice(i, i + 1)
+            stamps = np.array([5])
+            assert odom[i] == one.odometry(stamps, pose[at], v[at], w[at]).tobytes()
+            assert truth[i] == one.odometry(stamps, pose[at], v[at], w[at], truth=True).tobytes()
+            assert joints[i] == one.joint_states(stamps, angles[at], speeds[at],
+                                                 efforts[at]).tobytes()
+            assert tf[i] == one.transforms(stamps, pose[at],
+                                           map_to_odom=m2o[at]).tobytes()

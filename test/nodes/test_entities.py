@@ -22,7 +22,7 @@ def test_the_profile_is_set_unless_one_is_named_already() -> None:
     assert ignore_local_endpoints(env)
     text = Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()
     assert '<name>fastdds.ignore_local_endpoints</name>' in text
-    assert ignore_local_endpoints(env) is False  # already named (ours, now)
+    assert ignore_local_endpoints(env)  # already named: ours (inherited)
     for name in PROFILE_VARIABLES:
         mine = {name: '/etc/my_profile.xml'}
         assert ignore_local_endpoints(mine) is False

@@ -17,6 +17,7 @@ from helpers import read_stderr_until, ros_env, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
+from std_srvs.srv import Trigger
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 N = 300
@@ -53,16 +54,43 @@ def _stop_within(proc: subprocess.Popen, sig: int, bound: float = 10.0) -> str:
     return rest
 
 
-def test_300_robots_exit_0_within_10_s_of_sigint(tmp_path: Path) -> None:
-    """300 robots at 50 Hz, SIGINT once ready: exit 0 within 10 s, no traceback."""
+def test_300_robots_on_three_participants_exit_0_within_10_s_of_sigint(
+        tmp_path: Path, context: Any) -> None:
+    """
+    300 robots at 50 Hz: on three hidden nodes of 100 robots, SIGINT once ready ends it.
+
+    Each hundred robots has a hidden node (a DDS participant) of its own, seen in the graph;
+    the last robot's reset_odometry answers; then SIGINT: exit 0 within 10 s, no traceback.
+    """
+    node = rclpy.create_node('scale_graph', context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    client = node.create_client(Trigger, f'/robot{N}/reset_odometry')
     proc = _start(_params(tmp_path, N, 50.0))
     try:
         seen = read_stderr_until(proc, 'fleet_node ready', timeout=120)
+
+        def owners(topic: str) -> List[str]:
+            return [info.node_name for info in node.get_publishers_info_by_topic(topic)]
+
+        def named(topic: str) -> bool:  # its participant's node names have arrived
+            return bool(owners(topic)) and '_NODE_NAME_UNKNOWN_' not in owners(topic)
+
+        assert spin_until(executor, lambda: all(named(f'/robot{i}/odom') for i in (1, 101, N)),
+                          timeout=30)
+        assert owners('/robot1/odom') == ['_fleet_node_io']
+        assert owners('/robot101/odom') == ['_fleet_node_io_1']
+        assert owners(f'/robot{N}/odom') == ['_fleet_node_io_2']
+        assert client.wait_for_service(timeout_sec=30)
+        future = client.call_async(Trigger.Request())
+        assert spin_until(executor, future.done, timeout=30)
+        assert future.result().success and future.result().message.startswith(f'robot{N}:')
         rest = _stop_within(proc, signal.SIGINT)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        node.destroy_node()
     assert proc.returncode == 0, seen + rest
     assert 'Traceback' not in seen + rest
 
