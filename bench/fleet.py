@@ -13,15 +13,17 @@ For each case ``N@RATE`` (``N@RATExK``: the robots split over K fleet_node proce
   with ``--before TREE`` also the same from an older checkout of ``diffdrive_ros`` (the
   figures before a change, in the same run and at the same load).
 
-While the children run, this process publishes a Twist on every robot's ``cmd_vel`` at 10 Hz
-(raw bytes) and listens to ``robot1/odom``. Each child spins for a warm-up, then measures for
-``--duration`` seconds its own CPU time (``time.process_time``: all threads, DDS included) and
-the ticks its timer ran. A fleet child also reports its start-up (from the child's start,
-before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs "ready") and its
-shutdown (``destroy_node`` and ``rclpy.try_shutdown``: what follows SIGINT), and the time of
-each stage of its ticks per robot: take (the raw takes of every cmd_vel), decode (decoding
-and handing the commands over), step (the core), encode (every output's CDR) and publish (the
-raw publishes and the checks around them). The floor's child leaves without tearing down.
+While the children run, this process publishes a Twist on every robot's ``cmd_vel`` at 10 Hz (raw
+bytes) and listens to ``robot1/odom`` (a case ``N@RATE+all``: also every robot's ``odom`` and
+``joint_states``, on a node it never spins, so DDS delivers every message and Python takes none;
+fleet_node writes only to writers some reader matches). Each child spins for a warm-up, then
+measures for ``--duration`` seconds its own CPU time (``time.process_time``: all threads, DDS
+included) and the ticks its timer ran. A fleet child also reports its start-up (from the child's
+start, before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs "ready") and
+its shutdown (``destroy_node`` and ``rclpy.try_shutdown``: what follows SIGINT), and the time of
+each stage of its ticks per robot: take (the raw takes of every cmd_vel), decode (decoding and
+handing the commands over), step (the core), encode (every output's CDR) and publish (the raw
+publishes and the checks around them). The floor's child leaves without tearing down.
 
 Run: ``.venv/bin/python bench/fleet.py [--duration 4] [--cases 10@50 100@50 ...] [--large]
 [--before DIR]`` with the ROS environment of the working rules (SHM, localhost).
@@ -77,20 +79,26 @@ def _timed(totals: Dict[str, float], stage: str, func: Callable[..., Any]) -> Ca
 def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, Any]:
     """Build, spin and destroy one FleetNode as fleet_node's main does; return its figures."""
     started = time.monotonic()
+    ours = False
     try:  # the console script's Fast DDS profile (absent from older checkouts)
         from diffdrive_ros.nodes.entities import ignore_local_endpoints
-        ignore_local_endpoints(os.environ)
+        ours = bool(ignore_local_endpoints(os.environ))
     except ImportError:
         pass
+    import inspect
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from diffdrive_ros.nodes.fleet_node import FleetNode
 
-    rclpy.init(args=['bench', '--ros-args', '--params-file', params_file])
+    args = ['bench', '--ros-args', '--params-file', params_file]
+    rclpy.init(args=args)
     executor = SingleThreadedExecutor()
+    # as fleet_node's main builds it (older checkouts have no io_args)
+    split = ours and 'io_args' in inspect.signature(FleetNode.__init__).parameters
     building, building_cpu = time.monotonic(), time.process_time()
-    node = FleetNode()
+    node = FleetNode(io_args=args) if split else FleetNode()
     ready, built_cpu = time.monotonic(), time.process_time()
+    threads = len(os.listdir('/proc/self/task'))
     sys.stderr.write('child ready\n')
     count = [0]
     tick = node._tick
@@ -121,6 +129,7 @@ def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, A
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
+    result['threads'] = threads
     result['startup'] = ready - started
     result['build'] = ready - building
     result['build_cpu'] = built_cpu - building_cpu
@@ -188,8 +197,14 @@ def _params_file(directory: str, names: List[str], first: int, rate: float) -> s
 
 
 def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup: float,
-            duration: float, tree: Optional[str] = None) -> List[Dict[str, Any]]:
-    """Run the children of one case while this process commands every robot; their figures."""
+            duration: float, tree: Optional[str] = None,
+            read_all: bool = False) -> List[Dict[str, Any]]:
+    """
+    Run the children of one case while this process commands every robot; their figures.
+
+    ``read_all``: every robot's odom and joint_states also have a reader here (on a node that
+    is never spun: DDS receives every message, Python takes none).
+    """
     import rclpy
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
@@ -220,6 +235,14 @@ def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup
     node.create_subscription(Odometry, '/robot1/odom',
                              lambda _: stamps.append(time.monotonic()), 10)
     node.create_timer(1.0 / CMD_RATE, lambda: [p.publish(data) for p in pubs])
+    ears = rclpy.create_node('ears') if read_all else None
+    if ears is not None:
+        from sensor_msgs.msg import JointState
+
+        for r in _names(n):
+            ears.create_subscription(Odometry, f'/{r}/odom', lambda _: None, 10, raw=True)
+            ears.create_subscription(JointState, f'/{r}/joint_states', lambda _: None, 10,
+                                     raw=True)
     outputs = []
     try:
         while any(p.poll() is None for p in procs):
@@ -230,6 +253,8 @@ def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup
             if p.poll() is None:
                 p.kill()
         node.destroy_node()
+        if ears is not None:
+            ears.destroy_node()
         rclpy.try_shutdown()
     results = []
     for proc, (out, err) in zip(procs, outputs):
@@ -251,16 +276,17 @@ def _cpu(fleet: List[Dict[str, Any]], key: str) -> str:
 
 
 def _row(n: int, rate: float, workers: int, label: str, fleet: List[Dict[str, Any]],
-         floor: Optional[Dict[str, Any]], duration: float) -> str:
+         floor: Optional[Dict[str, Any]], duration: float, read_all: bool = False) -> str:
     nominal = rate * duration
     cpu = sum(f['cpu'] for f in fleet)
     ticks = min(f['ticks'] for f in fleet)
     per_tick = cpu / max(ticks, 1)
     span = max(f['end'] - f['start'] for f in fleet)
-    cells = [str(n), f'{rate:g} Hz', str(workers), label,
+    cells = [f'{n} (all read)' if read_all else str(n), f'{rate:g} Hz', str(workers), label,
              f'{max(f["startup"] for f in fleet):.2f} s',
              f'{max(f["build"] for f in fleet):.2f} s ({_cpu(fleet, "build_cpu")})',
-             f'{max(f["shutdown"] for f in fleet):.2f} s ({_cpu(fleet, "shutdown_cpu")})']
+             f'{max(f["shutdown"] for f in fleet):.2f} s ({_cpu(fleet, "shutdown_cpu")})',
+             str(max(f.get('threads', 0) for f in fleet))]
     if floor is not None:
         cells += [f'{_per_tick(floor) * 1e6:.0f} us',
                   f'{100 * floor["ticks"] / nominal:.1f} %']
@@ -275,7 +301,7 @@ def _row(n: int, rate: float, workers: int, label: str, fleet: List[Dict[str, An
     return '| ' + ' | '.join(cells) + ' |'
 
 
-HEADER = ('| N | rate | processes | code | startup | of which build | shutdown | '
+HEADER = ('| N | rate | processes | code | startup | of which build | shutdown | threads | '
           'floor CPU/tick | floor ticks | fleet CPU/tick | fleet ticks | fleet % core (each) | '
           'fleet/floor CPU | take | decode | step | encode | publish |')
 
@@ -283,7 +309,8 @@ HEADER = ('| N | rate | processes | code | startup | of which build | shutdown |
 def main() -> None:
     """Run the cases and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--cases', nargs='+', default=None, help='N@RATE or N@RATExK')
+    parser.add_argument('--cases', nargs='+', default=None,
+                        help='N@RATE or N@RATExK, +all: every odom and joint_states read')
     parser.add_argument('--large', action='store_true', help='also 3000 robots (slow)')
     parser.add_argument('--before', metavar='DIR', default=None,
                         help='a directory holding an older diffdrive_ros package: its fleet '
@@ -322,18 +349,23 @@ def main() -> None:
     rows: List[str] = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in cases:
-            n_text, _, rest = case.partition('@')
+            spec, plus, listened = case.partition('+')
+            n_text, _, rest = spec.partition('@')
             rate_text, _, workers_text = rest.partition('x')
             n, rate, workers = int(n_text), float(rate_text), int(workers_text or 1)
-            floor = measure('floor', n, rate, 1, tmp, args.warmup, args.duration)[0] \
-                if workers == 1 else None
+            read_all = bool(plus)
+            if read_all and listened != 'all':
+                parser.error(f'case {case}: the only suffix is +all')
+            floor = measure('floor', n, rate, 1, tmp, args.warmup, args.duration,
+                            read_all=read_all)[0] if workers == 1 else None
             runs: List[Tuple[str, Optional[str]]] = [('after', None)]
             if args.before and n <= 1000:
                 runs.insert(0, ('before', args.before))
             for label, tree in runs:
                 fleet = measure('fleet', n, rate, workers, tmp, args.warmup, args.duration,
-                                tree)
-                rows.append(_row(n, rate, workers, label, fleet, floor, args.duration))
+                                tree, read_all)
+                rows.append(_row(n, rate, workers, label, fleet, floor, args.duration,
+                                 read_all))
                 print(rows[-1], flush=True)
             if args.markdown:  # after every case: an interrupted run keeps the cases it ran
                 run.write(args.markdown, '\n'.join([HEADER, rule, *rows, '', _NOTE.format(
@@ -349,7 +381,10 @@ _NOTE = ('{duration:g} s measured per run after a {warmup:g} s warm-up; cmd_vel 
          'to the node built (fleet_node "ready"; imports and rclpy.init included), `build` the '
          'FleetNode constructor alone, with its CPU time in brackets (all threads); '
          '`shutdown`: destroy_node and rclpy.try_shutdown (what follows SIGINT), the slowest '
-         'process of the case. take, decode, step, encode, publish: us per robot per tick. '
+         "process of the case; `N (all read)`: every robot's odom and joint_states have a "
+         'reader in the commanding process (else robot1/odom only); `threads`: the fleet '
+         "process's OS threads once built (DDS included). take, decode, step, encode, "
+         'publish: us per robot per tick. '
          'Targets: 1000 robots ready in <= 5 s and stopped in <= 2 s; 1000 at 50 Hz >= 98 % '
          'of the ticks within one core (stretch).')
 

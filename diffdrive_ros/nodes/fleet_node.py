@@ -143,9 +143,13 @@ class FleetNode(SpecNode):
         self._joint_pubs = publishers(JointState, 'joint_states')
         self._truth_pubs = publishers(Odometry, 'ground_truth')
         # The raw publish of each handle, bound once: Publisher.publish(bytes) calls it after a
-        # type check, a few microseconds per message that add up over N robots every tick.
-        self._send_odom = [pub.handle.publish_raw for pub in self._odom_pubs]
-        self._send_joints = [pub.handle.publish_raw for pub in self._joint_pubs]
+        # type check, a few microseconds per message that add up over N robots every tick. A
+        # writer no reader matches is not written to: with volatile QoS the message would reach
+        # no one, and asking costs a fifth of writing (bench/fleet.py).
+        self._send_odom = [(pub.handle.get_subscription_count, pub.handle.publish_raw)
+                           for pub in self._odom_pubs]
+        self._send_joints = [(pub.handle.get_subscription_count, pub.handle.publish_raw)
+                             for pub in self._joint_pubs]
         self._truth_wanted = np.zeros(n, dtype=bool)
         self._tf_pubs: List[Any] = []  # one on /tf, or one per robot on <name>/tf
         self._tf_per_robot = p['tf_topic'] == 'tf'
@@ -288,8 +292,12 @@ class FleetNode(SpecNode):
         robots = range(len(odom)) if every else np.flatnonzero(finite).tolist()
         send_odom, send_joints = self._send_odom, self._send_joints
         for i in robots:
-            send_odom[i](odom[i])
-            send_joints[i](joints[i])
+            read, send = send_odom[i]
+            if read():
+                send(odom[i])
+            read, send = send_joints[i]
+            if read():
+                send(joints[i])
         if self._tf_pubs and self.params['enable_odom_tf']:
             m2o = None if self.world is None else self.world.map_to_odom()
             if self._tf_per_robot:
