@@ -6,7 +6,7 @@ from typing import Any
 from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.nodes.entities import (
     create_publishers, create_subscriptions, destroy_entities, ignore_local_endpoints,
-    PROFILE_VARIABLES)
+    participant_args, PROFILE_VARIABLES)
 from geometry_msgs.msg import Twist
 from helpers import spin_until
 from nav_msgs.msg import Odometry
@@ -27,6 +27,26 @@ def test_the_profile_is_set_unless_one_is_named_already() -> None:
         mine = {name: '/etc/my_profile.xml'}
         assert ignore_local_endpoints(mine) is False
         assert mine == {name: '/etc/my_profile.xml'}
+
+
+def test_the_profile_keeps_the_participants_of_one_process_apart() -> None:
+    """The profile also filters out the other participants of the process (IoNodes' parts)."""
+    env: dict = {}
+    ignore_local_endpoints(env)
+    text = Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()
+    assert '<ignoreParticipantFlags>FILTER_SAME_PROCESS</ignoreParticipantFlags>' in text
+
+
+def test_participant_args_keep_the_remaps_and_the_enclave_only() -> None:
+    """The hidden participants get the remaps (and enclave), never parameters or log options."""
+    argv = ['fleet_node', '--ros-args', '--params-file', 'f.yaml', '-r', '__ns:=/site',
+            '-p', 'robots:=[a]', '--remap', '/tf:=/fleet_tf', '--log-level', 'debug',
+            '-e', '/enclave', '--', 'other', '--ros-args', '-r', 'a/odom:=a/odometry']
+    assert participant_args(argv) == [
+        'fleet_node', '--ros-args', '-r', '__ns:=/site', '--remap', '/tf:=/fleet_tf',
+        '-e', '/enclave', '-r', 'a/odom:=a/odometry']
+    assert participant_args(['fleet_node', 'x']) == ['fleet_node']
+    assert participant_args(['fleet_node', '-r', 'not:=ros']) == ['fleet_node']
 
 
 @pytest.mark.ros
