@@ -12,7 +12,7 @@ timer (``poll_hz``), so the executor is not woken once per message whatever the 
 """
 
 import time
-from typing import Any, Dict, Iterable, Optional
+from typing import Any, Dict, Iterable, List, Optional, Tuple
 
 from diffdrive_ros.bag.reader import message_class
 from diffdrive_ros.bag.schema import message_definition, SchemaError
@@ -26,6 +26,8 @@ DISCOVER_PERIOD_S = 0.5
 #: How often the subscriptions are checked against the clients' and the robots' models sent again.
 RECONCILE_PERIOD_S = 0.25
 REFRESH_PERIOD_S = 5.0
+#: What a drain does with a subscription's messages besides forwarding them.
+FEED, JOINTS = 'feed every message to the robots', 'feed the newest to the robots'
 
 
 def subscription_qos(infos: Iterable[Any], depth: int = SUBSCRIPTION_DEPTH) -> Any:
@@ -73,6 +75,7 @@ class Bridge:
         self._subs: Dict[str, Any] = {}
         self._skipped: set = set()
         self._version = -1
+        self._readers: List[Tuple[str, Any, Any, Any, Optional[str]]] = []
         self.forwarded = 0
         self.discover()
         node.create_timer(DISCOVER_PERIOD_S, self.discover)
@@ -112,7 +115,8 @@ class Bridge:
 
     def _reconcile(self) -> None:
         """Subscribe to what clients watch (and joint_states for the wheels); drop the rest."""
-        wanted = (self.channels.wanted() | self.robots.sources()) & set(self._types)
+        sources = self.robots.sources()
+        wanted = (self.channels.wanted() | sources) & set(self._types)
         for topic in set(self._subs) - wanted:
             self.io.destroy_subscription(self._subs.pop(topic))
             self.channels.forget(topic)
@@ -120,27 +124,44 @@ class Bridge:
             qos = subscription_qos(self.io.get_publishers_info_by_topic(topic))
             self._subs[topic] = self.io.create_subscription(
                 self._classes[topic], topic, _ignore, qos, raw=True)
+        self._readers = [
+            (topic, sub.handle.take_message, self._classes[topic],
+             self.channels.sender(topic) if self.channels.subscribed(topic) else None,
+             (JOINTS if topic in self.robots.joint_states_topics else FEED)
+             if topic in sources else None)
+            for topic, sub in self._subs.items()]
 
     def drain(self) -> None:
-        """Forward every message waiting in the subscriptions."""
+        """
+        Forward every message waiting in the subscriptions; feed the robots' models.
+
+        Per message only the take and the send run in Python; the wheels need only the newest
+        ``joint_states`` of each robot, so the others of one drain are not decoded.
+        """
         version = self.channels.version
         if version != self._version:
             self._version = version
             self._reconcile()
         self.channels.replay()
-        sources = self.robots.sources()
-        for topic, sub in self._subs.items():
-            take, cls = sub.handle.take_message, self._classes[topic]
-            joints = topic in sources
+        feed = self.robots.feed
+        now = time.time_ns
+        forwarded = 0
+        for topic, take, cls, send, use in self._readers:
+            newest = None
             got = take(cls, True)
             while got is not None:
                 data, info = got
-                received = info.get('received_timestamp') or time.time_ns()
-                self.channels.log(topic, data, received)  # the server sends it to subscribers
-                self.forwarded += 1
-                if joints:
-                    self.robots.feed(topic, data, received)
+                received = info.get('received_timestamp') or now()
+                if send is not None:
+                    send(data, received)  # the server sends it to the subscribed clients
+                    forwarded += 1
+                if use is FEED:
+                    feed(topic, data, received)
+                newest = got
                 got = take(cls, True)
+            if use is JOINTS and newest is not None:
+                feed(topic, newest[0], newest[1].get('received_timestamp') or now())
+        self.forwarded += forwarded
 
 
 def _ignore(_msg: Any) -> None:

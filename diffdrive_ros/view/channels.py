@@ -11,7 +11,7 @@ later, as a transient-local subscriber would receive them.
 
 from collections import deque
 import threading
-from typing import Any, Deque, Dict, List, Set, Tuple
+from typing import Any, Callable, Deque, Dict, List, Set, Tuple
 
 #: Latched messages kept per topic (a ``/tf_static`` publisher sends one message, a fleet many).
 LATCHED_DEPTH = 1000
@@ -72,6 +72,21 @@ class Channels:
                 kept.append((data, log_time))
         if channel is not None:
             channel.log(data, log_time=log_time)
+
+    def sender(self, topic: str) -> Callable[[bytes, int], None]:
+        """
+        Return ``send(data, log_time)`` for many messages of ``topic``: :meth:`log`, cheaper.
+
+        A topic that is not latched goes straight to its channel (no lock, no lookup): the
+        bridge forwards thousands of messages a second this way.
+        """
+        with self._lock:
+            channel = self._channels.get(topic)
+            latched = topic in self._latched
+        if channel is None or latched:
+            return lambda data, log_time: self.log(topic, data, log_time)
+        log = channel.log
+        return lambda data, log_time: log(data, log_time=log_time)
 
     def send(self, topic: str, data: bytes, log_time: int) -> None:
         """Send one message on ``topic`` without keeping it (a latched one sent again)."""

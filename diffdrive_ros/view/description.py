@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import math
 import os
 from pathlib import Path
+import struct
 import sys
 from typing import Dict, List, Optional, Sequence, Tuple
 import xml.etree.ElementTree as ElementTree
@@ -165,6 +166,15 @@ class JointTransforms:
         self.moving = [j for j in joints if j.type in MOVING]
         self._fixed_layout = _layout(self.fixed)
         self._moving_layout = _layout(self.moving)
+        # The moving message at angle 0, and where each call writes: the stamps, the rotations.
+        self._moving_template = _encode(self._moving_layout, self.moving, 0,
+                                        [0.0] * len(self.moving))
+        leaves = self._moving_layout.leaves
+        self._stamp_at = [leaves[f'transforms[{i}].header.stamp.sec'][0]
+                          for i in range(len(self.moving))]
+        self._rotation_at = [leaves[f'transforms[{i}].transform.rotation.x'][0]
+                             for i in range(len(self.moving))]
+        self._origins = [rpy_quaternion(*j.rpy) for j in self.moving]
 
     @property
     def joint_names(self) -> List[str]:
@@ -187,8 +197,14 @@ class JointTransforms:
         """
         if not self.moving:
             return None
-        angles = [positions.get(j.name, 0.0) for j in self.moving]
-        return _encode(self._moving_layout, self.moving, stamp_ns, angles)
+        out = bytearray(self._moving_template)  # one copy, then only the changing fields
+        sec, nanosec = stamp_ns // NS_PER_S, stamp_ns % NS_PER_S
+        for j, origin, stamp_at, rotation_at in zip(self.moving, self._origins, self._stamp_at,
+                                                    self._rotation_at):
+            q = multiply(origin, axis_angle_quaternion(j.axis, positions.get(j.name, 0.0)))
+            struct.pack_into('<iI', out, stamp_at, sec, nanosec)
+            struct.pack_into('<4d', out, rotation_at, *q)
+        return bytes(out)
 
 
 def _layout(joints: Sequence[Joint]) -> FixedLayout:

@@ -12,12 +12,13 @@ the last ``PATH_POSES``, sent every ``PATH_PUBLISH_NS``). Each is computed only 
 watches it (:meth:`Robots.sources` names the topics it needs).
 """
 
-from collections import deque
-from typing import Any, Deque, Dict, Optional, Set
+import time
+from typing import Dict, Optional, Set
 import xml.etree.ElementTree as ElementTree
 
 from diffdrive_ros.bag.schema import message_definition
 from diffdrive_ros.messages.frames import resolve_frame_prefix
+from diffdrive_ros.view import wire
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.description import (
     JointTransforms, STRING, string_message, TF_MESSAGE)
@@ -30,13 +31,15 @@ TRACKS = {'odom': 'odom_path', 'ground_truth': 'ground_truth_path'}
 PATH_STEP_NS = 100_000_000
 PATH_POSES = 1200
 PATH_PUBLISH_NS = 500_000_000
+#: How old the account of the watched /tf and tracks may be when a message is fed, s.
+WATCH_PERIOD_S = 0.25
 
 
 class _Track:
     """One robot's track of one Odometry topic."""
 
     def __init__(self) -> None:
-        self.poses: Deque[Any] = deque(maxlen=PATH_POSES)
+        self.poses: Optional[wire.PathBuffer] = None
         self.last_ns: Optional[int] = None
         self.sent_ns: Optional[int] = None
 
@@ -87,6 +90,9 @@ class Robots:
         self._by_topic: Dict[str, JointTransforms] = {}
         self._tracks: Dict[str, _Track] = {}  # source topic -> its track
         self._latched: list = []  # (topic, data, log_time): sent again by refresh()
+        self._watched_at = -WATCH_PERIOD_S
+        self._tf_watched = False
+        self._watched_tracks: Set[str] = set()
         if urdf is not None:
             channels.advertise(TF, TF_MESSAGE, message_definition(TF_MESSAGE))
             channels.advertise(TF_STATIC, TF_MESSAGE, message_definition(TF_MESSAGE),
@@ -101,6 +107,11 @@ class Robots:
     def namespaces(self) -> list:
         """Return the namespaces of the robots found so far."""
         return sorted(self._robots)
+
+    @property
+    def joint_states_topics(self) -> Set[str]:
+        """Return the robots' ``joint_states`` topics (only the newest message of each matters)."""
+        return set(self._by_topic)
 
     def add(self, namespace: str, joint_states_topic: str, now_ns: int) -> bool:
         """
@@ -141,57 +152,59 @@ class Robots:
 
     def sources(self) -> Set[str]:
         """Return the topics needed now: joint_states for a watched /tf, odom for its track."""
-        needed = set(self._by_topic) if self.wants_joint_states() else set()
-        for source in self._tracks:
-            if self._channels.subscribed(_track_topic(source)):
-                needed.add(source)
-        return needed
+        self._watch()
+        needed = set(self._by_topic) if self._tf_watched else set()
+        return needed | self._watched_tracks
+
+    def _watch(self) -> None:
+        """Look again at which of the robots' channels clients watch (the server's account)."""
+        self._watched_at = time.monotonic()
+        self._tf_watched = self._urdf is not None and self._channels.subscribed(TF)
+        self._watched_tracks = {s for s in self._tracks
+                                if self._channels.subscribed(_track_topic(s))}
+
+    def _watching(self) -> None:
+        """Refresh :meth:`_watch` if it is older than ``WATCH_PERIOD_S`` (per message: cheap)."""
+        if time.monotonic() - self._watched_at >= WATCH_PERIOD_S:
+            self._watch()
 
     def feed(self, topic: str, data: bytes, log_time: int) -> None:
         """Use one message of a source topic: wheels from joint_states, a track from odom."""
-        if topic in self._by_topic and self.wants_joint_states():
-            self.joint_states(topic, data, log_time)
-        elif topic in self._tracks and self._channels.subscribed(_track_topic(topic)):
+        self._watching()
+        if topic in self._by_topic:
+            if self._tf_watched:
+                self.joint_states(topic, data, log_time)
+        elif topic in self._watched_tracks:
             self._track(topic, data, log_time)
 
     def _track(self, topic: str, data: bytes, log_time: int) -> None:
-        from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Odometry, Path
-        from rclpy.serialization import deserialize_message, serialize_message
-        try:
-            msg = deserialize_message(data, Odometry)
-        except (RuntimeError, ValueError):
-            return
         track = self._tracks[topic]
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if track.last_ns is not None and stamp < track.last_ns:
-            track.poses.clear()  # the clock went back (a looped bag): a new track
-            track.sent_ns = None
-        if track.last_ns is None or stamp - track.last_ns >= PATH_STEP_NS or not track.poses:
-            pose = PoseStamped(header=msg.header, pose=msg.pose.pose)
-            track.poses.append(pose)
-            track.last_ns = stamp
+        try:
+            stamp = wire.stamp_ns(data)
+            if track.last_ns is not None and stamp < track.last_ns and track.poses is not None:
+                track.poses.clear()  # the clock went back (a looped bag): a new track
+                track.sent_ns = None
+            if track.last_ns is None or stamp - track.last_ns >= PATH_STEP_NS or not track.poses:
+                stamp, frame, pose = wire.odometry_pose(data)
+                if track.poses is None or track.poses.frame != frame:
+                    track.poses = wire.PathBuffer(frame, PATH_POSES)
+                track.poses.append(stamp, pose)
+                track.last_ns = stamp
+        except wire.WireError:
+            return  # not an Odometry: no track; the message itself is forwarded as is
         if track.sent_ns is None or stamp - track.sent_ns >= PATH_PUBLISH_NS:
             track.sent_ns = stamp
-            path = Path(header=msg.header, poses=list(track.poses))
-            self._channels.log(_track_topic(topic), serialize_message(path), log_time)
-
-    def wants_joint_states(self) -> bool:
-        """Whether ``joint_states`` is needed now: a client watches ``/tf``."""
-        return self._urdf is not None and self._channels.subscribed(TF)
+            self._channels.log(_track_topic(topic), track.poses.encode(stamp), log_time)
 
     def joint_states(self, topic: str, data: bytes, log_time: int) -> None:
         """Send the wheels' transforms for one ``joint_states`` message (CDR) on ``/tf``."""
         joints = self._by_topic.get(topic)
         if joints is None:
             return
-        from rclpy.serialization import deserialize_message
-        from sensor_msgs.msg import JointState
         try:
-            msg = deserialize_message(data, JointState)
-        except (RuntimeError, ValueError):
+            stamp, positions = wire.joint_positions(data)
+        except wire.WireError:
             return  # not a JointState: nothing to draw; the message itself is forwarded as is
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        out = joints.moving_transforms(stamp, dict(zip(msg.name, msg.position)))
+        out = joints.moving_transforms(stamp, positions)
         if out is not None:
             self._channels.log(TF, out, log_time)

@@ -1,0 +1,158 @@
+"""
+The few CDR fields the view reads, and the ``nav_msgs/msg/Path`` it writes, with ``struct`` only.
+
+The view turns ``joint_states`` into wheel transforms and ``odom`` into tracks for every robot of
+a fleet, thousands of messages a second: a full rclpy ``deserialize_message`` (and a Path of 1200
+poses built as Python messages and serialised) cost hundreds of microseconds each, which starved
+the fleet beside it. These read only the stamp, the joint positions and the pose, at the offsets
+the XCDR1 rules give (alignment counted from after the 4-byte encapsulation header, either byte
+order), and write a Path from the poses' CDR pieces, each encoded once when the pose is taken.
+Truncated or malformed bytes raise :class:`WireError`. ROS-free.
+"""
+
+import struct
+from typing import Dict, Sequence, Tuple
+
+Pose = Tuple[float, float, float, float, float, float, float]  # x y z, qx qy qz qw
+
+
+class WireError(ValueError):
+    """Bytes that are not the expected message."""
+
+
+class _Reader:
+    """A cursor over one CDR payload."""
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < 4 or data[1] not in (0, 1):
+            raise WireError('no CDR encapsulation header')
+        self.data = data
+        self.order = '<' if data[1] == 1 else '>'
+        self.pos = 4
+
+    def align(self, size: int) -> None:
+        self.pos += -(self.pos - 4) % size
+
+    def unpack(self, fmt: str, size: int, align: int) -> tuple:
+        self.align(align)
+        try:
+            out = struct.unpack_from(self.order + fmt, self.data, self.pos)
+        except struct.error as err:
+            raise WireError(f'truncated: {err}') from err
+        self.pos += size
+        return out
+
+    def string(self) -> bytes:
+        (length,) = self.unpack('I', 4, 4)
+        end = self.pos + length
+        if length < 1 or end > len(self.data):
+            raise WireError('bad string length')
+        text = self.data[self.pos:end - 1]
+        self.pos = end
+        return text
+
+    def stamp(self) -> int:
+        sec, nanosec = self.unpack('iI', 8, 4)
+        return sec * 1_000_000_000 + nanosec
+
+
+def stamp_ns(data: bytes) -> int:
+    """Return the header stamp, ns, of a message that starts with a ``std_msgs/Header``."""
+    return _Reader(data).stamp()
+
+
+def joint_positions(data: bytes) -> Tuple[int, Dict[str, float]]:
+    """Return the stamp (ns) and name -> position of a ``sensor_msgs/msg/JointState``."""
+    r = _Reader(data)
+    stamp = r.stamp()
+    r.string()  # frame_id
+    (count,) = r.unpack('I', 4, 4)
+    if count > len(data):
+        raise WireError('bad name count')
+    names = [r.string().decode('utf-8', 'replace') for _ in range(count)]
+    (npos,) = r.unpack('I', 4, 4)
+    if npos > len(data):
+        raise WireError('bad position count')
+    positions = r.unpack(f'{npos}d', 8 * npos, 8) if npos else ()
+    return stamp, dict(zip(names, positions))
+
+
+def odometry_pose(data: bytes) -> Tuple[int, bytes, Pose]:
+    """Return the stamp (ns), header frame id and pose of a ``nav_msgs/msg/Odometry``."""
+    r = _Reader(data)
+    stamp = r.stamp()
+    frame = r.string()
+    r.string()  # child_frame_id
+    return stamp, frame, r.unpack('7d', 56, 8)
+
+
+def _string(text: bytes) -> bytes:
+    return struct.pack('<I', len(text) + 1) + text + b'\0'
+
+
+def pose_stamped(stamp: int, frame: bytes, pose: Sequence[float]) -> bytes:
+    """Return one ``geometry_msgs/msg/PoseStamped``, little-endian CDR, for an 8-aligned start."""
+    head = struct.pack('<iI', stamp // 1_000_000_000, stamp % 1_000_000_000) + _string(frame)
+    pad = -len(head) % 8
+    return head + bytes(pad) + struct.pack('<7d', *pose)
+
+
+class PathBuffer:
+    """
+    A ``nav_msgs/msg/Path`` in one frame, its last ``capacity`` poses kept as CDR in a ring.
+
+    Each pose is encoded once, when appended, for a start 8-aligned in the payload; every pose
+    after the first of a Path starts so (a pose ends with its doubles), and all have one size, so
+    :meth:`encode` copies the ring whole, and pads the first pose again when the Path's header
+    puts it 4 bytes off.
+
+    :param frame: the frame id of the Path and its poses.
+    :param capacity: how many poses it keeps (the oldest go first).
+    """
+
+    def __init__(self, frame: bytes, capacity: int) -> None:
+        """Lay out the Path's header and the poses for ``frame``."""
+        self.frame = frame
+        self.capacity = capacity
+        self._pose_head = 8 + len(_string(frame))  # a pose's stamp and frame id
+        self._count_at = self._pose_head + (-self._pose_head % 4)
+        self._first_pad = -(self._count_at + 4 + self._pose_head) % 8
+        self._size = len(pose_stamped(0, frame, (0.0,) * 7))
+        self._ring = bytearray(capacity * self._size)
+        self._start = 0
+        self._count = 0
+
+    def __len__(self) -> int:
+        """Return how many poses it holds."""
+        return self._count
+
+    def clear(self) -> None:
+        """Drop every pose."""
+        self._start = self._count = 0
+
+    def append(self, stamp: int, pose: Sequence[float]) -> None:
+        """Add one pose (``x y z qx qy qz qw``) stamped ``stamp`` ns, dropping the oldest if full."""
+        at = (self._start + self._count) % self.capacity
+        if self._count == self.capacity:
+            self._start = (self._start + 1) % self.capacity
+        else:
+            self._count += 1
+        self._ring[at * self._size:(at + 1) * self._size] = pose_stamped(stamp, self.frame, pose)
+
+    def encode(self, stamp: int) -> bytes:
+        """Return the Path's CDR, its header stamped ``stamp`` ns, little-endian."""
+        head = bytearray(b'\x00\x01\x00\x00')
+        head += struct.pack('<iI', stamp // 1_000_000_000, stamp % 1_000_000_000)
+        head += _string(self.frame)
+        head += bytes(self._count_at + 4 - len(head)) + struct.pack('<I', self._count)
+        if not self._count:
+            return bytes(head)
+        size, first, end = self._size, self._start * self._size, self._start + self._count
+        if end <= self.capacity:
+            body = self._ring[first:end * size]
+        else:
+            body = self._ring[first:] + self._ring[:(end - self.capacity) * size]
+        if self._first_pad != -self._pose_head % 8:
+            head += body[:self._pose_head] + bytes(self._first_pad) + body[size - 56:size]
+            del body[:size]
+        return bytes(head + body)
