@@ -16,15 +16,12 @@ import time
 from typing import Dict, List, Optional
 
 from diffdrive_ros.bag.errors import BagError, UnknownMessageTypeError
+from diffdrive_ros.bag.qos import subscription_qos
 from diffdrive_ros.bag.reader import message_class
 from diffdrive_ros.bag.writer import COMPRESSIONS, StreamWriter
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, ros_node, run
 
 PROG = 'record'
-#: Messages each subscription queues while the executor is busy (a second at 1 kHz): a loaded
-#: machine stalls the recorder without losing what it was sent.
-SUBSCRIPTION_DEPTH = 1000
-
 
 def build_parser() -> ArgumentParser:
     """Return the command-line parser."""
@@ -97,8 +94,6 @@ class _Recorder:
         self.error: Optional[str] = None
 
     def discover(self) -> None:
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
         if not self.pending:
             return
         types = dict(self.node.get_topic_names_and_types())
@@ -113,13 +108,7 @@ class _Recorder:
                 raise UnknownMessageTypeError(self.error)
             infos = self.node.get_publishers_info_by_topic(topic)
             offered = [qos_to_dict(i.qos_profile) for i in infos]
-            qos = QoSProfile(depth=SUBSCRIPTION_DEPTH)
-            if infos and not all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-                                 for i in infos):
-                qos.reliability = ReliabilityPolicy.BEST_EFFORT
-            if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                             for i in infos):
-                qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+            qos = subscription_qos(infos)  # a loaded machine stalls it without losing messages
             self.writer.add_topic(topic, msgtype, qos=offered or None)
             self.subs[topic] = self.node.create_subscription(
                 cls, topic, self._callback(topic), qos, raw=True)

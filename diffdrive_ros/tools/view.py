@@ -15,6 +15,7 @@ robot_state_publisher.
 
 import ipaddress
 import logging
+import os
 import sys
 import threading
 from typing import Any, List, Optional
@@ -34,6 +35,9 @@ INSTALL = 'pip install foxglove-sdk==0.30.3'
 #: Messages queued per client before the oldest is dropped (the SDK's default is 1024; a fleet
 #: sends thousands a second, and a latched message dropped is not sent again).
 BACKLOG = 16384
+#: How much lower than the shell's the view's CPU priority is (``nice``): on a machine whose
+#: cores the simulation needs, a client watching everything slows the view, not the fleet.
+DEFAULT_NICE = 10
 
 
 def build_parser() -> ArgumentParser:
@@ -57,6 +61,9 @@ def build_parser() -> ArgumentParser:
                         'robot_state_publisher runs)')
     parser.add_argument('--poll-hz', type=float, default=50.0, metavar='HZ',
                         help='how often the ROS subscriptions are drained (default 50)')
+    parser.add_argument('--nice', type=int, default=DEFAULT_NICE, metavar='N',
+                        help=f'lower the view\'s CPU priority by N, 0..19 (default {DEFAULT_NICE}: '
+                        'the simulation beside it wins the core; 0: as started)')
     return parser
 
 
@@ -92,6 +99,10 @@ def _main(argv: Optional[List[str]]) -> int:
         fail(PROG, f'--rate {args.rate}: must be > 0')
     if not args.poll_hz > 0.0:
         fail(PROG, f'--poll-hz {args.poll_hz}: must be > 0')
+    if not 0 <= args.nice <= 19:
+        fail(PROG, f'--nice {args.nice}: must be 0..19')
+    if args.nice:
+        os.nice(args.nice)  # before any thread starts: the server's threads inherit it
     foxglove = _import_foxglove()
     try:
         urdf = None if args.no_description else expand('', args.params_file)

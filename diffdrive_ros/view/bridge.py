@@ -5,49 +5,28 @@ Every half second the bridge looks at the graph: each new topic it views
 (:func:`~diffdrive_ros.view.topics.is_viewed`) gets a channel with its ``ros2msg`` schema, and each
 new ``joint_states`` a robot model (:class:`~diffdrive_ros.view.robots.Robots`), so robots that
 appear later are advertised then. The ROS subscriptions follow the clients: a topic is
-subscribed (raw, with the QoS its publishers offer, as ``record`` does) while some client
-watches it, so the view costs almost nothing with no client. As ``fleet_node`` takes its
-commands, the subscriptions belong to a second node that is never spun and are drained by one
+subscribed (raw, best effort unless it is latched: :func:`~diffdrive_ros.bag.qos.subscription_qos`)
+while some client watches it, so the view costs almost nothing with no client. As
+``fleet_node`` takes its commands, the subscriptions belong to a second node that is never spun and are drained by one
 timer (``poll_hz``), so the executor is not woken once per message whatever the fleet's size.
 """
 
 import time
 from typing import Any, Dict, Iterable, List, Optional, Tuple
 
+from diffdrive_ros.bag.qos import subscription_qos
 from diffdrive_ros.bag.reader import message_class
 from diffdrive_ros.bag.schema import message_definition, SchemaError
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.robots import Robots
 from diffdrive_ros.view.topics import is_viewed, robot_namespace
 
-#: Messages each ROS subscription queues between two drains.
-SUBSCRIPTION_DEPTH = 1000
 DISCOVER_PERIOD_S = 0.5
 #: How often the subscriptions are checked against the clients' and the robots' models sent again.
 RECONCILE_PERIOD_S = 0.25
 REFRESH_PERIOD_S = 5.0
 #: What a drain does with a subscription's messages besides forwarding them.
 FEED, JOINTS = 'feed every message to the robots', 'feed the newest to the robots'
-
-
-def subscription_qos(infos: Iterable[Any], depth: int = SUBSCRIPTION_DEPTH) -> Any:
-    """
-    Return the QoS to subscribe with, matching what every publisher offers (as ``record``).
-
-    Best effort if one publisher is, transient local if all are.
-
-    :param infos: the topic's ``TopicEndpointInfo`` of its publishers.
-    """
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    infos = list(infos)
-    qos = QoSProfile(depth=depth)
-    if infos and not all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
-        qos.reliability = ReliabilityPolicy.BEST_EFFORT
-    if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                     for i in infos):
-        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-    return qos
 
 
 class Bridge:
@@ -121,7 +100,7 @@ class Bridge:
             self.io.destroy_subscription(self._subs.pop(topic))
             self.channels.forget(topic)
         for topic in wanted - set(self._subs):
-            qos = subscription_qos(self.io.get_publishers_info_by_topic(topic))
+            qos = subscription_qos(self.io.get_publishers_info_by_topic(topic), best_effort=True)
             self._subs[topic] = self.io.create_subscription(
                 self._classes[topic], topic, _ignore, qos, raw=True)
         self._readers = [

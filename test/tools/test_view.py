@@ -7,6 +7,7 @@ node or npm the tests fail in one line: they never skip.
 
 import base64
 import json
+import os
 from pathlib import Path
 import queue
 import re
@@ -390,6 +391,7 @@ def test_only_loopback_by_default(procs: List[Proc]) -> None:
     (['--rate', '0', '--bag', 'x'], '--rate 0.0: must be > 0'),
     (['--bag', '/nonexistent/bag'], '/nonexistent/bag'),
     (['--params-file', '/nonexistent.yaml'], '/nonexistent.yaml: no such parameter file'),
+    (['--nice', '20'], '--nice 20: must be 0..19'),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(args: List[str], needle: str) -> None:
     """Each bad argument: one line naming it, exit 2."""
@@ -398,6 +400,21 @@ def test_bad_arguments_are_one_line_and_exit_2(args: List[str], needle: str) -> 
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('view: error: ') and needle in lines[0]
+
+
+def _niceness(pid: int) -> int:
+    with open(f'/proc/{pid}/stat') as handle:
+        return int(handle.read().rsplit(')', 1)[1].split()[16])
+
+
+def test_the_view_yields_the_cpu_to_the_simulation(procs: List[Proc]) -> None:
+    """By default the view runs 10 nicer than it was started, so the fleet wins a busy core."""
+    view = View()
+    procs.append(view)
+    assert _niceness(view.p.pid) == min(_niceness(os.getpid()) + 10, 19)
+    plain = View('--nice', '0')
+    procs.append(plain)
+    assert _niceness(plain.p.pid) == _niceness(os.getpid())
 
 
 def test_the_client_offers_the_sdk_subprotocol(node_client: Path, procs: List[Proc]) -> None:
