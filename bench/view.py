@@ -214,7 +214,7 @@ def main() -> None:
               'client is test/js/client.js under node, counting.']
     if before:
         lines[-1] += (f' "view before ({before})" is the view of commit {before}, measured in '
-                      'the same run just before this commit\'s.')
+                      "the same run just before this commit's.")
     print('\n'.join(lines))
     if args.markdown:
         run.write(args.markdown, '\n'.join(lines))

@@ -23,6 +23,7 @@ from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, ros_node, run
 
 PROG = 'record'
 
+
 def build_parser() -> ArgumentParser:
     """Return the command-line parser."""
     parser = ArgumentParser(prog=PROG, description='Record topics into a rosbag2 MCAP bag.')

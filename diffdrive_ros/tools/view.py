@@ -62,8 +62,8 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('--poll-hz', type=float, default=50.0, metavar='HZ',
                         help='how often the ROS subscriptions are drained (default 50)')
     parser.add_argument('--nice', type=int, default=DEFAULT_NICE, metavar='N',
-                        help=f'lower the view\'s CPU priority by N, 0..19 (default {DEFAULT_NICE}: '
-                        'the simulation beside it wins the core; 0: as started)')
+                        help='lower the view CPU priority by N, 0..19 (default '
+                        f'{DEFAULT_NICE}: the simulation beside it wins the core; 0: as started)')
     return parser
 
 

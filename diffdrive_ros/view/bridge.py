@@ -5,10 +5,11 @@ Every half second the bridge looks at the graph: each new topic it views
 (:func:`~diffdrive_ros.view.topics.is_viewed`) gets a channel with its ``ros2msg`` schema, and each
 new ``joint_states`` a robot model (:class:`~diffdrive_ros.view.robots.Robots`), so robots that
 appear later are advertised then. The ROS subscriptions follow the clients: a topic is
-subscribed (raw, best effort unless it is latched: :func:`~diffdrive_ros.bag.qos.subscription_qos`)
-while some client watches it, so the view costs almost nothing with no client. As
-``fleet_node`` takes its commands, the subscriptions belong to a second node that is never spun and are drained by one
-timer (``poll_hz``), so the executor is not woken once per message whatever the fleet's size.
+subscribed (raw, best effort unless it is latched:
+:func:`~diffdrive_ros.bag.qos.subscription_qos`) while some client watches it, so the view costs
+almost nothing with no client. As ``fleet_node`` takes its commands, the subscriptions belong
+to a second node that is never spun and are drained by one timer (``poll_hz``), so the executor
+is not woken once per message whatever the fleet's size.
 """
 
 import time

@@ -131,7 +131,7 @@ class PathBuffer:
         self._start = self._count = 0
 
     def append(self, stamp: int, pose: Sequence[float]) -> None:
-        """Add one pose (``x y z qx qy qz qw``) stamped ``stamp`` ns, dropping the oldest if full."""
+        """Add one pose (``x y z qx qy qz qw``) stamped ``stamp`` ns; the oldest goes if full."""
         at = (self._start + self._count) % self.capacity
         if self._count == self.capacity:
             self._start = (self._start + 1) % self.capacity
