@@ -8,7 +8,7 @@ import pytest
 
 
 def _publishers(*kinds: str) -> List[SimpleNamespace]:
-    """Publisher infos: each kind is 'reliable' or 'best_effort', '+latched' for transient local."""
+    """Return publisher infos: 'reliable' or 'best_effort', '+latched' for transient local."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     out = []

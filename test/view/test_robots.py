@@ -40,7 +40,7 @@ def _odom(stamp: int, x: float) -> bytes:
 
 
 def test_a_watched_track_is_a_pose_every_step_sent_every_publish_period() -> None:
-    """odom at 50 Hz for 1.2 s: a pose each 0.1 s of stamps, the Path sent each 0.5 s."""
+    """An odom at 50 Hz for 1.2 s: a pose each 0.1 s of stamps, the Path sent each 0.5 s."""
     from nav_msgs.msg import Path
     from rclpy.serialization import deserialize_message
 
