@@ -77,16 +77,19 @@ class Channels:
         """
         Return ``send(data, log_time)`` for many messages of ``topic``: :meth:`log`, cheaper.
 
-        A topic that is not latched goes straight to its channel (no lock, no lookup): the
-        bridge forwards thousands of messages a second this way.
+        A topic that is not latched goes straight to its channel's ``foxglove.BaseChannel``
+        (no lock, no lookup, no Python frame): the bridge forwards thousands of messages a
+        second this way.
         """
         with self._lock:
             channel = self._channels.get(topic)
             latched = topic in self._latched
         if channel is None or latched:
             return lambda data, log_time: self.log(topic, data, log_time)
-        log = channel.log
-        return lambda data, log_time: log(data, log_time=log_time)
+        base = getattr(channel, 'base', None)  # foxglove.BaseChannel: log(data, log_time)
+        if base is not None:
+            return base.log  # no Python frame per message (Channel.log checks its encoding)
+        return lambda data, log_time: channel.log(data, log_time=log_time)
 
     def send(self, topic: str, data: bytes, log_time: int) -> None:
         """Send one message on ``topic`` without keeping it (a latched one sent again)."""

@@ -1,8 +1,8 @@
 """
 The shipped Foxglove layout, ``foxglove/diffdrive.json``: the Foxglove ``rviz/diffdrive.rviz``.
 
-Written by :func:`layout_json` (``test/view/test_layout.py`` holds the file equal to it and
-rewrites it with ``DIFFDRIVE_WRITE_LAYOUT=1``) in the layout file format that
+:func:`layout` is the file's content (``test/view/test_layout.py`` holds the file equal to it as
+JSON with an indent of 2, and rewrites it with ``DIFFDRIVE_WRITE_LAYOUT=1``), in the format that
 Foxglove's and Lichtblick's "Import layout" read (``configById`` and a split tree):
 
 - a 3D panel in ``odom`` with the map, every robot model (``robot_description``), the odom and
@@ -11,7 +11,6 @@ Foxglove's and Lichtblick's "Import layout" read (``configById`` and a split tre
 - plots of v and omega (odom and ground truth), of the tracking error, and of the wheel speeds.
 """
 
-import json
 from typing import Any, Dict, List, Sequence
 
 #: The robots the layout names: the single base (namespace ``/``) and the fleet demo's twelve.
@@ -95,7 +94,3 @@ def layout(robots: Sequence[str] = ROBOTS) -> Dict[str, Any]:
                    'splitPercentage': 60},
     }
 
-
-def layout_json() -> str:
-    """Return the layout file's text."""
-    return json.dumps(layout(), indent=2) + '\n'

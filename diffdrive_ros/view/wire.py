@@ -56,8 +56,14 @@ class _Reader:
         return sec * 1_000_000_000 + nanosec
 
 
+_LE_STAMP = struct.Struct('<iI')
+
+
 def stamp_ns(data: bytes) -> int:
     """Return the header stamp, ns, of a message that starts with a ``std_msgs/Header``."""
+    if len(data) >= 12 and data[1] == 1:  # little-endian, the usual: no reader (every message)
+        sec, nanosec = _LE_STAMP.unpack_from(data, 4)
+        return sec * 1_000_000_000 + nanosec
     return _Reader(data).stamp()
 
 

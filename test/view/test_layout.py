@@ -6,7 +6,7 @@ from pathlib import Path
 import re
 
 from diffdrive_ros.bag.schema import parse_msg
-from diffdrive_ros.view.layout import layout, layout_json
+from diffdrive_ros.view.layout import layout
 from diffdrive_ros.view.robots import TRACKS
 from diffdrive_ros.view.topics import is_viewed
 
@@ -18,11 +18,11 @@ TYPES = {'odom': 'nav_msgs/msg/Odometry', 'ground_truth': 'nav_msgs/msg/Odometry
 
 
 def test_the_shipped_layout_is_the_generated_one() -> None:
-    """foxglove/diffdrive.json is layout_json() (DIFFDRIVE_WRITE_LAYOUT=1 rewrites it)."""
+    """foxglove/diffdrive.json is layout() as JSON (DIFFDRIVE_WRITE_LAYOUT=1 rewrites it)."""
+    text = json.dumps(layout(), indent=2) + '\n'
     if os.environ.get('DIFFDRIVE_WRITE_LAYOUT') == '1':
-        SHIPPED.write_text(layout_json())
-    assert SHIPPED.read_text() == layout_json()
-    assert json.loads(SHIPPED.read_text()) == layout()
+        SHIPPED.write_text(text)
+    assert SHIPPED.read_text() == text
 
 
 def test_the_layout_is_installed_under_share() -> None:
