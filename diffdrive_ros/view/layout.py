@@ -93,4 +93,3 @@ def layout(robots: Sequence[str] = ROBOTS) -> Dict[str, Any]:
         'layout': {'first': '3D!diffdrive', 'second': plots, 'direction': 'row',
                    'splitPercentage': 60},
     }
-
