@@ -135,14 +135,28 @@ def replace(text: str, block: Block) -> str:
     return (text.rstrip('\n') + '\n\n' if text.strip() else '') + new + '\n'
 
 
-def commit() -> str:
-    """Return the short commit of the checkout, ``-dirty`` when the measured code differs."""
+def commit(root: Path = REPO) -> str:
+    """Return the short commit of a checkout, ``-dirty`` when the measured code differs."""
     def git(*args: str) -> str:
-        return subprocess.run(['git', '-C', str(REPO), *args], check=True, text=True,
+        return subprocess.run(['git', '-C', str(root), *args], check=True, text=True,
                               capture_output=True).stdout.strip()
     head = git('rev-parse', '--short', 'HEAD')
     dirty = git('status', '--porcelain', '--', 'diffdrive_ros', 'bench')
     return head + ('-dirty' if dirty else '')
+
+
+def checkout_name(path: str) -> str:
+    """
+    Name an older checkout (``--before DIR``) by its commit, never by a path of this machine.
+
+    :param path: the checkout's directory.
+    :returns: its short commit (``-dirty`` as :func:`commit`), or the directory's own name
+        when it is not a git work tree (a ``git archive`` export named after its commit).
+    """
+    try:
+        return commit(Path(path))
+    except (OSError, subprocess.CalledProcessError):
+        return Path(path).name
 
 
 def add_option(parser: argparse.ArgumentParser) -> None:
@@ -157,13 +171,21 @@ def add_option(parser: argparse.ArgumentParser) -> None:
 
 
 def _command(name: str, argv: Sequence[str]) -> str:
-    """Return the command line without ``--markdown FILE``."""
-    kept, skip = [], False
+    """Return the command line without ``--markdown FILE``, ``--before DIR`` as its commit."""
+    kept, skip, before = [], False, False
     for arg in argv:
         if skip:
             skip = False
+        elif before:
+            before = False
+            kept.append(checkout_name(arg))
         elif arg == '--markdown':
             skip = True
+        elif arg == '--before':
+            before = True
+            kept.append(arg)
+        elif arg.startswith('--before='):
+            kept.append('--before=' + checkout_name(arg.split('=', 1)[1]))
         elif not arg.startswith('--markdown='):
             kept.append(arg)
     return shlex.join([f'bench/{name}.py', *kept])

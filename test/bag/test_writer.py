@@ -244,6 +244,7 @@ except OSError as err:
 """
 
 
+@pytest.mark.slow
 def test_io_thread_error_reaches_the_caller(tmp_path: Path) -> None:
     """A write failing in the I/O thread is raised in the caller; no output is left."""
     import subprocess
@@ -274,6 +275,7 @@ class _TfRecords(Records):
 
 
 @pytest.mark.parametrize('cmd_times', ['regular', 'irregular', 'unsorted'])
+@pytest.mark.slow
 def test_records_on_demand_match_arrays(tmp_path: Path, cmd_times: str) -> None:
     """Records given as a Records object give the file written from the equal array."""
     n = 3000

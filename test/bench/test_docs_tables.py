@@ -119,3 +119,14 @@ def test_a_block_not_in_the_writers_format_is_refused(edit: Any) -> None:
     """A stamp edited by hand, or a block left open, does not parse."""
     with pytest.raises(ValueError):
         docs_tables.blocks(edit(docs_tables.render(_block())))
+
+
+def test_an_older_checkout_is_named_by_its_commit_not_its_path(tmp_path: Path) -> None:
+    """``--before DIR`` is stamped as the checkout's commit (or a plain export's name)."""
+    run = docs_tables.start('fleet', ['--before', str(REPO), '--markdown', 'docs/x.md'])
+    assert run.command == f'bench/fleet.py --before {docs_tables.commit(REPO)}'
+    export = tmp_path / 'd97e4a1'
+    export.mkdir()
+    run = docs_tables.start('view', [f'--before={export}', '--readme', 'README.md'])
+    assert run.command == 'bench/view.py --before=d97e4a1 --readme README.md'
+    assert str(tmp_path) not in run.command

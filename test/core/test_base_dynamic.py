@@ -90,6 +90,7 @@ def odometry_errors(method: str, rate: float):
 
 
 @pytest.mark.parametrize('method', ['euler', 'trapezoidal', 'exact'])
+@pytest.mark.slow
 def test_realism_off_odometry_follows_ground_truth(method: str) -> None:
     """
     With realism off, odometry from the encoders stays on the true path.

@@ -410,6 +410,7 @@ def _rk4_reference(body: Body, tau_r: float, tau_l: float, state: np.ndarray, t:
     return s
 
 
+@pytest.mark.slow
 def test_unequal_wheels_with_friction_match_a_fine_numerical_solution() -> None:
     """The modal closed form (open loop, 1 ms pieces) equals RK4 on the coupled equations."""
     plant = DynamicPlant(mass=M, inertia=J, wheel_radius=R, wheel_separation=L,
@@ -430,6 +431,7 @@ def test_unequal_wheels_with_friction_match_a_fine_numerical_solution() -> None:
 
 
 @pytest.mark.parametrize('fleet', [False, True], ids=['plant', 'fleet'])
+@pytest.mark.slow
 def test_a_plant_holding_its_command_covers_a_long_step_in_one_exact_arc(
         fleet: bool) -> None:
     """

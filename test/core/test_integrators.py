@@ -185,6 +185,7 @@ def test_bad_input_errors() -> None:
 @given(method=st.sampled_from(sorted(INTEGRATORS)),
        x=st.floats(-100.0, 100.0), y=st.floats(-100.0, 100.0), theta=st.floats(-4.0, 4.0),
        v=st.floats(-5.0, 5.0), omega=st.floats(-20.0, 20.0), dt=st.floats(1e-4, 0.5))
+@pytest.mark.slow
 def test_step_float_equals_array_step(method: str, x: float, y: float, theta: float, v: float,
                                       omega: float, dt: float) -> None:
     """step_float (eq. 1.10, eq. 1.11, exact arc on floats) matches the array rule."""

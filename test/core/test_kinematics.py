@@ -157,6 +157,7 @@ def test_geometry_effective_values_and_validation() -> None:
 
 @settings(max_examples=300, deadline=None)
 @given(geometries, finite, finite)
+@pytest.mark.slow
 def test_float_forms_equal_array_forms_eqs_1_5_1_6(geometry: Geometry, a: float,
                                                    b: float) -> None:
     """forward_float / inverse_float (eqs. 1.5, 1.6) give forward / inverse's numbers exactly."""

@@ -74,6 +74,7 @@ def test_sequence_equals_repeated_limit(lim: Limits) -> None:
 @settings(max_examples=300, deadline=None)
 @given(st.floats(-5, 5), st.floats(-5, 5), st.floats(0.0, 1.0),
        st.floats(0.0, 3.0), st.floats(0.0, 10.0), st.floats(0.0, 10.0))
+@pytest.mark.slow
 def test_limits_hold(target: float, prev: float, dt: float, vmax: float, amax: float,
                      dmax: float) -> None:
     """The change never exceeds the larger rate times dt, and growth never exceeds accel."""

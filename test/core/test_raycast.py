@@ -45,6 +45,7 @@ FULL = beam_angles(-math.pi, math.pi - 2 * math.pi / 360, 2 * math.pi / 360)
 
 @pytest.mark.parametrize('jit', ENGINES)
 @pytest.mark.parametrize('method', METHODS)
+@pytest.mark.slow
 def test_centre_beams_hit_at_half_width_and_half_height(method: str, jit: bool) -> None:
     """From the centre: +x and -x at exactly 2.45 m, +y and -y at 1.95 m."""
     r = cast(room(), [[0.0, 0.0, 0.0]], [0.0, math.pi, math.pi / 2, -math.pi / 2], 12.0,
@@ -54,6 +55,7 @@ def test_centre_beams_hit_at_half_width_and_half_height(method: str, jit: bool) 
 
 @pytest.mark.parametrize('jit', ENGINES)
 @pytest.mark.parametrize('method', METHODS)
+@pytest.mark.slow
 def test_oblique_beams_are_d_over_cos(method: str, jit: bool) -> None:
     """Every beam of a full scan, from the centre and off-centre, equals d / cos(theta)."""
     g = room()
@@ -63,6 +65,7 @@ def test_oblique_beams_are_d_over_cos(method: str, jit: bool) -> None:
 
 
 @pytest.mark.parametrize('jit', ENGINES)
+@pytest.mark.slow
 def test_the_room_map_file_has_closed_form_ranges(jit: bool) -> None:
     """maps/room.yaml as loaded: every beam from 200 poses equals the closed form to 1e-9 m."""
     g = load_map(MAPS / 'room.yaml')
@@ -216,6 +219,7 @@ def test_marching_equals_traversal_bit_for_bit() -> None:
 
 
 @pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.slow
 def test_numba_and_numpy_give_the_same_ranges() -> None:
     """Warehouse and random turned maps, both methods, with discs: the engines agree."""
     wh = load_map(MAPS / 'warehouse.yaml')

@@ -196,6 +196,7 @@ def test_the_wheel_speed_limit_applies_after_the_gain(way: str) -> None:
 
 
 @pytest.mark.parametrize('way', WAYS)
+@pytest.mark.slow
 def test_the_dynamic_model_tracks_the_response(way: str) -> None:
     """Dynamic: the plant settles on gain x command, stays at rest inside the deadband, waits."""
     dyn = replace(CFG, model='dynamic', max_wheel_torque=50.0, velocity_time_constant=0.05)

@@ -80,6 +80,7 @@ def test_a_contact_is_counted_again_after_leaving() -> None:
 
 
 @pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
+@pytest.mark.slow
 def test_with_a_world_the_base_and_the_fleet_of_one_agree(model: str) -> None:
     """BaseSimulator, FleetSimulator (N = 1), simulate and simulate_fleet: one hook, 1e-12."""
     config = replace(CONFIG, model=model, initial_pose=(1.5, 0.3, 0.4), encoder_noise_stddev=0.01,

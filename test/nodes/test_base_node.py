@@ -242,6 +242,8 @@ def test_auto_type_switches_to_twist_stamped(rig_factory: Any, capfd: Any) -> No
     """Only TwistStamped publishers on cmd_vel: auto switches and uses the stamp."""
     rig = rig_factory(cmd_type=TwistStamped)
     assert rig.base.cmd_vel_type == 'twist'  # nothing seen yet at start: Twist
+    # the node's graph must know the publisher before node time runs (discovery takes wall time)
+    assert spin_until(rig.executor, lambda: rig.base.count_publishers('cmd_vel') >= 1)
     for _ in range(3 * 50):  # auto looks at the publishers once a second of node time
         if rig.base.cmd_vel_type == 'twist_stamped':
             break

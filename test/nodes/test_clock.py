@@ -146,6 +146,7 @@ def test_bad_clock_settings_are_refused_with_one_line(context: Any, which: str) 
         plain.destroy_node()
 
 
+@pytest.mark.slow
 def test_publish_clock_with_use_sim_time_exits_2_with_one_line() -> None:
     """base_node -p publish_clock:=true -p use_sim_time:=true exits 2, one line, no trace."""
     proc = subprocess.run([BASE_NODE, '--ros-args', '-p', 'publish_clock:=true', '-p',

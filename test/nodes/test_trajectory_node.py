@@ -244,6 +244,7 @@ def test_reference_path_is_latched_and_follows_a_received_path(rig_factory: Any)
     assert rig.traj.trajectory is before
 
 
+@pytest.mark.slow
 def test_backwards_clock_jump_restarts_the_reference(rig_factory: Any) -> None:
     """After the clock jumps back, the reference starts again at the new time + start_delay."""
     rig = rig_factory(EIGHT + [('start_delay', 0.5)], with_base=False)
@@ -266,6 +267,7 @@ def test_bad_shape_parameter_refused_in_process(context: Any) -> None:
             p('trajectory', 'waypoints'), p('waypoints.points', [1.0, 2.0])])
 
 
+@pytest.mark.slow
 def test_bad_parameter_at_start_exits_2_with_one_line() -> None:
     """trajectory_node -p figure_eight.size:=.nan exits 2 with one line, no traceback."""
     proc = subprocess.run([TRAJECTORY_NODE, '--ros-args', '-p', 'figure_eight.size:=-2.0'],

@@ -167,6 +167,7 @@ def _run(*ros_args: str) -> subprocess.CompletedProcess:
     (['-p', 'stop_distance:=2.0'], "'slow_distance' = 1.2 is invalid: must be >= stop_distance"),
     (['-p', 'speed:=-1.0'], "'speed' = -1.0 is invalid"),
 ])
+@pytest.mark.slow
 def test_bad_parameters_exit_2_with_one_line(args: List[str], words: str) -> None:
     """A bad parameter: exit 2, one line naming it, no traceback."""
     done = _run(*args)

@@ -276,6 +276,7 @@ def test_fleet_start_poses_on_each_other_are_refused(context: Any) -> None:
     ('image: room.pgm\nresolution: -1\norigin: [0, 0, 0]\nnegate: 0\n'
      'occupied_thresh: 0.65\nfree_thresh: 0.2\n', 'resolution'),
 ])
+@pytest.mark.slow
 def test_the_console_script_exits_2_with_one_line_naming_the_map_file(
         tmp_path: Path, text: str, problem: str) -> None:
     """base_node -p map:=bad.yaml: exit 2, one stderr line with the file and the problem."""
@@ -290,6 +291,7 @@ def test_the_console_script_exits_2_with_one_line_naming_the_map_file(
     assert str(tmp_path) in lines[0] and problem in lines[0]
 
 
+@pytest.mark.slow
 def test_fleet_robots_driving_at_each_other_stop_at_contact_and_it_is_logged(
         context: Any, executor: Any, capfd: Any) -> None:
     """Head-on over cmd_vel: both stop with their discs touching (to 1 mm); a contact line."""

@@ -72,6 +72,7 @@ def test_single_bag_is_one_bag_path_only(tree: Path) -> None:
 
 
 @pytest.mark.parametrize('jobs', [1, 2, 4])
+@pytest.mark.slow
 def test_outcomes_come_back_in_input_order_and_a_failure_stays_alone(jobs: int) -> None:
     """Whatever the number of processes: input order, one-line errors, the rest done."""
     outcomes = batch.run_batch(square_or_fail, list(range(7)), prog='t', jobs=jobs,
@@ -117,6 +118,7 @@ def test_table_aligns_columns_numbers_right() -> None:
     assert lines[2] == 'a            5' and lines[3] == 'long_name  123'
 
 
+@pytest.mark.slow
 def test_worker_processes_start_safely_while_threads_run() -> None:
     """With another thread alive the pool does not fork this process, and still gives all."""
     import threading
@@ -157,6 +159,7 @@ def test_paths_reach_the_workers_absolute(tree: Path, tmp_path_factory: pytest.T
         'runs/a', 'runs/b', 'runs/loose', 'runs/loose/d.mcap']
 
 
+@pytest.mark.slow
 def test_an_unexpected_exception_is_a_failed_row_everywhere(spread: dict) -> None:
     """In this process, in worker processes and on Dask: one FAILED row, the same words."""
     outcomes = batch.run_batch(partial(Fraction, 1), [1, 0, 2], prog='t', progress=False,

@@ -127,6 +127,7 @@ def test_motion_capture_poses_are_a_reference(bags: dict, tmp_path: Path, msgtyp
     np.testing.assert_allclose(fitted(out), TRUTH, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_straight_runs_say_the_separation_is_not_identifiable(
         bags: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """A warning line, the separation kept from the params file, the radii still fitted."""

@@ -240,6 +240,7 @@ def test_dynamic_replay_draws_the_wheel_torques(tmp_path: Path) -> None:
     assert_png(tmp_path / 'figs' / 'tracking.png')
 
 
+@pytest.mark.slow
 def test_a_message_that_does_not_deserialize_is_skipped_and_counted(tmp_path: Path) -> None:
     """
     A JointState whose name count says 2^31 - 1: skipped and counted, the rest plotted.

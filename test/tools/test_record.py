@@ -108,6 +108,7 @@ def test_sigkilled_record_is_readable_up_to_last_chunk(tmp_path: Path, context: 
             float(i) for i in range(20)]
 
 
+@pytest.mark.slow
 def test_existing_output_is_refused(tmp_path: Path) -> None:
     """An existing output exits 2 in one line and is left untouched."""
     out = tmp_path / 'taken'

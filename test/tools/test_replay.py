@@ -106,6 +106,7 @@ def test_two_runs_give_identical_messages(tmp_path: Path, capsys: pytest.Capture
     assert outs[0] == outs[1]
 
 
+@pytest.mark.slow
 def test_rosbags_reads_every_message_of_the_output(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture) -> None:
     """An independent reader (rosbags, with its Jazzy type store) decodes the whole output."""
@@ -222,6 +223,7 @@ def test_stamped_commands_take_their_header_stamp(tmp_path: Path,
     assert odom['x'][-1] == pytest.approx(0.5 * (1.9 + 0.5), abs=0.5 * 0.021)
 
 
+@pytest.mark.slow
 def test_params_file_and_overrides_change_the_result(tmp_path: Path,
                                                      capsys: pytest.CaptureFixture) -> None:
     """
@@ -417,6 +419,7 @@ def test_bad_parameter(tmp_path: Path, capsys: pytest.CaptureFixture, args: List
     assert no_partial_output(tmp_path, ['in'])
 
 
+@pytest.mark.slow
 def test_console_script_exits_2_in_one_line(tmp_path: Path) -> None:
     """The installed ``replay`` executable: exit 2, one line on stderr, no traceback."""
     exe = Path(sys.executable).with_name('replay')

@@ -42,6 +42,7 @@ def _tf(path: Path) -> List[Any]:
                 for m in bag.messages(['/tf'])]
 
 
+@pytest.mark.slow
 def test_a_robot_stops_at_the_wall_and_scans_it(tmp_path: Path,
                                                 capsys: pytest.CaptureFixture) -> None:
     """Contact at x = 2.45 - r (backed off 1 um), one contact, the forward beam reads r."""
@@ -80,6 +81,7 @@ def test_without_a_map_nothing_changes(tmp_path: Path, capsys: pytest.CaptureFix
     assert len(_tf(tmp_path / 'out')[-1].transforms) == 1
 
 
+@pytest.mark.slow
 def test_the_map_parameter_of_a_params_file_is_the_map(tmp_path: Path,
                                                        capsys: pytest.CaptureFixture) -> None:
     """base_node's parameters with map, footprint_radius and scan.*: replay drives there."""
@@ -115,6 +117,7 @@ def _fleet_bag(path: Path, robots: Dict[str, Sequence[float]]) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_fleet_meets_head_on_and_the_robots_see_each_other(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """Two robots facing each other stop at contact, 2 r apart; each scan sees the other."""

@@ -310,6 +310,7 @@ def _odom_bag(path: Path, n: int = 400) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_damaged_bag_plays_what_is_readable_and_says_what_was_lost(
         node_client: Path, procs: List[Proc], tmp_path: Path) -> None:
     """A bag cut in half: the client gets the first messages in order, stderr the loss."""
@@ -332,6 +333,7 @@ def test_a_damaged_bag_plays_what_is_readable_and_says_what_was_lost(
     assert got == [float(i) for i in range(400 - count)]  # every readable one, in order
 
 
+@pytest.mark.slow
 def test_a_client_sending_garbage_is_dropped_and_the_others_go_on(
         node_client: Path, procs: List[Proc]) -> None:
     """Bytes that are no WebSocket frame: that client is disconnected; server and others go on."""
@@ -373,6 +375,7 @@ def _listening(port: int) -> List[str]:
     return found
 
 
+@pytest.mark.slow
 def test_only_loopback_by_default(procs: List[Proc]) -> None:
     """The default listens on 127.0.0.1 alone; another --host is said in a warning line."""
     view = View()
@@ -393,6 +396,7 @@ def test_only_loopback_by_default(procs: List[Proc]) -> None:
     (['--params-file', '/nonexistent.yaml'], '/nonexistent.yaml: no such parameter file'),
     (['--nice', '20'], '--nice 20: must be 0..19'),
 ])
+@pytest.mark.slow
 def test_bad_arguments_are_one_line_and_exit_2(args: List[str], needle: str) -> None:
     """Each bad argument: one line naming it, exit 2."""
     done = subprocess.run(VIEW + args, capture_output=True, text=True, env=ros_env(),

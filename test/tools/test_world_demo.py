@@ -66,6 +66,7 @@ def test_scan_points_are_the_returns_in_map() -> None:
     np.testing.assert_allclose(shifted, [[1.0, 3.5], [1.0, 0.5]], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_the_picture_of_a_replayed_fleet(tmp_path: Path) -> None:
     """Two robots replayed with the map are drawn: map, paths, discs, scans, one PNG."""
     grid = load_map(world_demo.default_map())
