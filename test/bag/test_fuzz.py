@@ -6,8 +6,10 @@ mcap-ros2-support's; Twist and TwistStamped; uncompressed, zstd and lz4), so a f
 with its case number. The tools
 run in process through their ``main`` functions; a few cases also run as processes, for the
 exit code and no-traceback contract of the installed console scripts. The time limit here is
-only a guard against hangs (ten times ``2 x intact + 1 s``): no test asserts timing on the
-shared machine; ``bench/fuzz_bags.py`` applies the exact limit. The cases are marked ``slow``
+only a guard against hangs, 30 s per tool run (the engine's ``10 x (2 x intact + 1 s)`` with
+:data:`INTACT_S` for every intact time, not measured: the tools take 0.1-2 s on these seeds): no
+test asserts timing on the shared machine; ``bench/fuzz_bags.py`` measures the intact seeds and
+applies the exact limit. The cases are marked ``slow``
 (about a minute): ``make test`` runs them, ``make test-fast`` leaves them out.
 """
 
@@ -25,6 +27,7 @@ REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 SEED = 20261215
 BATCHES = 4
+INTACT_S = 1.0  # the intact time the hang guard assumes for every seed and tool, s
 PER_BATCH = 40  # 160 cases: each of the 5 seeds x 8 mutation kinds four times
 
 
@@ -48,9 +51,19 @@ def seeds(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
 
 @pytest.fixture(scope='module')
 def corpus(seeds: tuple) -> Iterator[tuple]:
-    """Time each tool on the intact seeds once."""
+    """
+    Give the seeds with the intact time of each tool the hang guard assumes (:data:`INTACT_S`).
+
+    Each tool runs once first (plot with its figures), so that their first imports
+    (matplotlib's, and the deprecation warnings of its dependencies) happen here, not inside a
+    case's warning capture.
+    """
     bags, work = seeds
-    yield bags, fuzz.intact_times(bags, work, repeat=1), work
+    for tool in fuzz.TOOLS:
+        warm = fuzz.run_tool(tool, bags[0].path, work / f'warm_{tool}', figures=tool == 'plot')
+        assert warm.code == 0 and warm.error is None, warm.error or warm.stderr
+    tools = fuzz.TOOLS + ('plot+figures',)
+    yield bags, {(bag.name, tool): INTACT_S for bag in bags for tool in tools}, work
 
 
 @pytest.mark.slow
@@ -90,9 +103,9 @@ def test_mutations_are_repeatable(seeds: tuple, tmp_path: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize('number', [0, 5, 10, 22, 27, 28, 29])
-def test_console_scripts_keep_the_contract(corpus: tuple, tmp_path: Path, number: int) -> None:
+def test_console_scripts_keep_the_contract(seeds: tuple, tmp_path: Path, number: int) -> None:
     """As processes: exit 0, or exit 2 with one stderr line; never a traceback."""
-    seeds, _, _ = corpus
+    seeds, _ = seeds
     seed = seeds[number % len(seeds)]
     kind = fuzz.KINDS[(number // len(seeds)) % len(fuzz.KINDS)]
     case = tmp_path / 'case'
