@@ -23,7 +23,7 @@ from pathlib import Path
 import shutil
 import subprocess
 import sys
-from typing import Dict, Iterator
+from typing import Iterator
 
 from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
 from helpers import DEMO_DURATION, ros_env, TF2_PREFIX, with_tf2_msgs
@@ -73,18 +73,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
                                     f'groups ({", ".join(sorted(groups))}): merge the groups')
         if groups:
             item.add_marker(pytest.mark.xdist_group(groups.pop()))
-    # Long tests first, each module's tests kept together (its module fixtures are built
-    # once): first the modules of slow ROS tests (live runs, processes: mostly waiting, they
-    # overlap the CPU-bound ones), then those with the most slow tests; the short ones fill the
-    # workers at the end instead of one long test starting last (pytest-xdist hands the tests
-    # out in this order).
-    weight: Dict[str, int] = {}
-    for item in items:
-        module = item.nodeid.split('::', 1)[0]
-        slow = item.get_closest_marker('slow') is not None
-        ros = item.get_closest_marker('ros') is not None
-        weight[module] = weight.get(module, 0) + slow * (10 if ros else 1)
-    items.sort(key=lambda item: -weight[item.nodeid.split('::', 1)[0]])  # stable: modules whole
 
 
 @pytest.fixture
