@@ -16,6 +16,7 @@ robot_state_publisher.
 import ipaddress
 import logging
 import os
+import signal
 import sys
 import threading
 from typing import Any, List, Optional
@@ -78,8 +79,19 @@ def is_loopback(host: str) -> bool:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Entry point of ``view``."""
-    return run(PROG, _main, argv)
+    """
+    Entry point of ``view``: runs until Ctrl-C (SIGINT) or SIGTERM, then exits 0.
+
+    SIGINT raises ``KeyboardInterrupt`` from the first line on, also where the process was
+    started with SIGINT ignored (``view &`` from a script), as the nodes' own handlers do
+    (:func:`diffdrive_ros.nodes.common.run_node`); an interrupt before the bridge spins is a
+    clean stop too.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return run(PROG, _main, argv)
+    except KeyboardInterrupt:
+        return 0
 
 
 def _import_foxglove() -> Any:

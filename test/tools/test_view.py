@@ -429,3 +429,23 @@ def test_the_client_offers_the_sdk_subprotocol(node_client: Path, procs: List[Pr
     procs.append(client)
     assert client.wait(lambda es: any(e['event'] == 'open' for e in es))
     assert client.events[0] == {'event': 'open', 'protocol': 'foxglove.sdk.v1'}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('wait', [0.0, 2.0], ids=['at once', 'bridge running'])
+def test_sigint_stops_the_view_even_when_started_with_sigint_ignored(wait: float) -> None:
+    """``view &`` from a script inherits SIGINT ignored: Ctrl-C still stops it, exit 0."""
+    p = subprocess.Popen(VIEW + ['--port', '0'], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True, env=ros_env(),
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        err = Lines(p.stderr)
+        assert err.wait(lambda ls: any('serving on ws://' in s for s in ls)), err.lines
+        time.sleep(wait)
+        p.send_signal(signal.SIGINT)
+        assert p.wait(TIMEOUT) == 0, err.lines
+        assert not any('Traceback' in s for s in err.lines), err.lines
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
