@@ -6,6 +6,8 @@ node or npm the tests fail in one line: they never skip.
 """
 
 import base64
+import fcntl
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -16,6 +18,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from typing import Callable, Dict, Iterator, List, Optional
@@ -43,13 +46,21 @@ def node_client() -> Path:
         if shutil.which(tool) is None:
             pytest.fail(f'{tool} is not installed: the view tests need node 20 and npm '
                         '(the Foxglove client @foxglove/ws-protocol runs on node)', pytrace=False)
-    if not (JS / 'node_modules' / '@foxglove' / 'ws-protocol').is_dir():
-        sys.stderr.write('test_view: installing the test client (npm ci --omit=dev in test/js)\n')
-        done = subprocess.run(['npm', 'ci', '--omit=dev', '--no-audit', '--no-fund'], cwd=JS,
-                              capture_output=True, text=True, timeout=600)
-        if done.returncode != 0:
-            pytest.fail(f'npm ci in {JS} failed: {done.stderr.strip().splitlines()[-1:]}',
-                        pytrace=False)
+    # One npm ci at a time: pytest-xdist workers run this fixture side by side, and two
+    # installs into one node_modules break each other (ENOTEMPTY). npm writes
+    # node_modules/.package-lock.json last, so an install cut short is done again.
+    lock = Path(tempfile.gettempdir()) / (
+        'diffdrive_ros_npm_' + hashlib.sha1(str(JS).encode()).hexdigest()[:12] + '.lock')
+    with open(lock, 'w') as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        if not (JS / 'node_modules' / '.package-lock.json').is_file():
+            sys.stderr.write('test_view: installing the test client (npm ci --omit=dev in '
+                             'test/js)\n')
+            done = subprocess.run(['npm', 'ci', '--omit=dev', '--no-audit', '--no-fund'],
+                                  cwd=JS, capture_output=True, text=True, timeout=600)
+            if done.returncode != 0:
+                pytest.fail(f'npm ci in {JS} failed: {done.stderr.strip().splitlines()[-1:]}',
+                            pytrace=False)
     return JS / 'client.js'
 
 
