@@ -34,7 +34,6 @@ takes numba when it is there; ``jit=True`` requires it. The two give the same ra
 (``test_numba_and_numpy_give_the_same_ranges``); ``bench/scan.py`` measures both.
 """
 
-import functools
 import math
 from types import ModuleType
 from typing import Optional
@@ -42,20 +41,12 @@ from typing import Optional
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import jit
 from .grid import Grid
 
 METHODS = ('march', 'traverse')
 _DISC_CHUNK = 1 << 20
-
-
-@functools.lru_cache(maxsize=None)
-def _load_jit() -> Optional[ModuleType]:
-    """Import the numba kernels once per process; ``None`` where numba cannot be imported."""
-    try:
-        from . import raycast_jit
-    except ImportError:
-        return None
-    return raycast_jit
+_ENGINE = 'raycast_jit'
 
 
 def jit_available() -> bool:
@@ -64,7 +55,7 @@ def jit_available() -> bool:
 
     :returns: ``True`` when ``jit=None`` runs compiled.
     """
-    return _load_jit() is not None
+    return jit.available(_ENGINE)
 
 
 def warm_up() -> bool:
@@ -76,8 +67,7 @@ def warm_up() -> bool:
 
     :returns: whether the numba engine is available (``False``: numpy is used).
     """
-    kernels = _load_jit()
-    if kernels is None:
+    if not jit.available(_ENGINE):
         return False
     for angles in ([0.0], [0.0, 0.1]):  # the discs' two kernels: any beams, increasing beams
         cast(Grid(np.zeros((2, 2), np.int8), 1.0), [[0.5, 0.5, 0.0]], angles, 4.0,
@@ -85,14 +75,9 @@ def warm_up() -> bool:
     return True
 
 
-def _kernels(jit: Optional[bool]) -> Optional[ModuleType]:
-    """Return the numba kernels for ``jit`` (``None``: if importable), or ``None`` for numpy."""
-    if jit is not None and not jit:
-        return None
-    kernels = _load_jit()
-    if kernels is None and jit:
-        raise RuntimeError('jit=True needs numba, which cannot be imported here')
-    return kernels
+def _kernels(use: Optional[bool]) -> Optional[ModuleType]:
+    """Return the numba kernels for ``use`` (``None``: if importable), or ``None`` for numpy."""
+    return jit.engine(_ENGINE, use)
 
 
 def beam_angles(angle_min: float, angle_max: float, angle_increment: float) -> np.ndarray:

@@ -18,16 +18,9 @@ CPU-second, measured side by side).
 
 import math
 
-import numba
 import numpy as np
 
-
-def _njit(fn):
-    """Compile ``fn`` lazily with an on-disk cache, or without one where none can be written."""
-    try:
-        return numba.njit(cache=True, nogil=True)(fn)
-    except RuntimeError:  # numba found no writable cache directory
-        return numba.njit(nogil=True)(fn)
+from .jit import njit as _njit
 
 
 # A ray's state between steps: (status, t, t_end, ix, iy, at, inv_x, inv_y, ex, ey, sx, sy),

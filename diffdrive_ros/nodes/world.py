@@ -32,7 +32,7 @@ most every 5 s when it changed.
 import array
 from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
-from diffdrive_ros.core import raycast
+from diffdrive_ros.core import contact, raycast
 from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
@@ -106,8 +106,9 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
             raise ParameterError('map', values['map'], str(err)) from None
     world = World(grid, values['footprint_radius'], len(names), scan, seeds)
     _check_poses(world, values, poses, names, pose_parameter)
+    contact.warm_up()  # numba's kernels now, not in the first contact's or scan's tick
     if scan is not None:
-        raycast.warm_up()  # numba's kernels now, not in the first scan's tick
+        raycast.warm_up()
     return world
 
 

@@ -2,6 +2,7 @@
 
 import math
 
+from diffdrive_ros.core import jit
 from diffdrive_ros.core.contact import BACKOFF, map_entry, move_discs
 from diffdrive_ros.core.grid import clearance, Grid
 from diffdrive_ros.core.integrators import exact
@@ -214,3 +215,27 @@ def test_testing_the_boundary_cells_only_gives_the_same_motion() -> None:
     assert 50 < int((plain.fraction < 1).sum())
     overlapping = clearance(g, start[:, :2], R) < 0  # placed in or at the cells: leave only
     assert overlapping.sum() > 20 and not np.all(plain.fraction[overlapping] == 0)
+
+
+@pytest.mark.skipif(not jit.available('contact_jit'), reason='numba cannot be imported here')
+@pytest.mark.parametrize('boundary', [False, True], ids=['all cells', 'edges'])
+def test_numba_and_numpy_give_the_same_first_contact(boundary: bool) -> None:
+    """contact_jit's kernel against map_entry's numpy path: equal, bit for bit, on every chord."""
+    from diffdrive_ros.core.contact import edge_mask
+
+    rng = np.random.default_rng(8)
+    values = np.zeros((120, 160), dtype=np.int8)
+    values[20:60, 30:90] = 100
+    values[rng.integers(0, 120, 300), rng.integers(0, 160, 300)] = 100
+    g = Grid(values, RES, (0.0, 0.0, 0.3))
+    edges = edge_mask(g.occupied) if boundary else None
+    n = 3000  # some start outside the grid, some inside the cells, some do not move
+    start = np.column_stack([rng.uniform(-1, 8, n), rng.uniform(-1, 7, n)])
+    step = rng.normal(0.0, 1.0, (n, 2)) * rng.choice([0.0, 0.01, 0.1, 0.6], (n, 1))
+    radius = rng.uniform(0.02, 0.4, n)
+    start[:3] = [[np.nan, 1.0], [2.0, np.inf], [3.0, 3.0]]
+    numpy_s = map_entry(g, start, start + step, radius, edges, jit=False)
+    numba_s = map_entry(g, start, start + step, radius, edges, jit=True)
+    np.testing.assert_array_equal(numba_s, numpy_s)
+    assert 300 < np.isfinite(numpy_s).sum() < n - 300  # contacts, free chords and overlaps
+    assert (numpy_s == 0.0).sum() > 20

@@ -1,8 +1,9 @@
 """
 The import rule of the core: the standard library, numpy and the core itself, nothing else.
 
-One exception, by name: ``raycast_jit.py`` is the ray caster's numba engine and imports numba,
-an optional dependency; ``raycast.py`` imports it lazily and falls back to numpy without it.
+The exceptions, by name: the numba engines (``raycast_jit.py``, ``contact_jit.py``) and
+``jit.py``, which compiles their kernels, import numba, an optional dependency; ``raycast.py``
+and ``contact.py`` load their engine lazily (``jit.engine``) and fall back to numpy without it.
 """
 
 import ast
@@ -16,7 +17,7 @@ import pytest
 CORE = Path(diffdrive_ros.core.__file__).resolve().parent
 ALLOWED = frozenset(sys.stdlib_module_names) | {'numpy'}
 #: Modules that may import more, and what.
-EXTRA = {'raycast_jit.py': {'numba'}}
+EXTRA = {name: {'numba'} for name in ('jit.py', 'raycast_jit.py', 'contact_jit.py')}
 MODULES = sorted(CORE.rglob('*.py'))
 
 

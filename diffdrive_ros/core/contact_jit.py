@@ -1,0 +1,125 @@
+"""
+The compiled twin of :func:`.contact.map_entry`'s numpy loops: the same steps, robot by robot.
+
+Importing this module imports numba (:func:`.jit.njit`); :mod:`.contact` loads it through
+:func:`.jit.engine` and keeps its numpy path where numba is missing. For each robot the kernel
+visits the cells of the mask in the box that the swept disc can reach (one cell of margin on
+each side, the numpy path's box is wider), and computes for each the entry into the two grown
+rectangles and the four corner discs with the arithmetic of :func:`.contact._slab`,
+:func:`.contact._circle` and :func:`.contact._first_entry`, in the same order; so the two give
+the same first contact (``test/core/test_contact.py`` holds them equal).
+"""
+
+import math
+
+import numpy as np
+
+from .jit import njit
+
+
+@njit
+def _slab(a, d, lo, hi, eps):  # pragma: no cover - compiled
+    """Interval of ``s`` where ``a + s d`` is in ``(lo, hi)`` (:func:`.contact._slab`)."""
+    if d == 0.0:
+        if a > lo + eps and a < hi - eps:
+            return -math.inf, math.inf
+        return math.inf, -math.inf
+    t1 = (lo - a) / d
+    t2 = (hi - a) / d
+    return min(t1, t2), max(t1, t2)
+
+
+@njit
+def _circle(ax, ay, dx, dy, r):  # pragma: no cover - compiled
+    """Interval of ``s`` where ``|a + s d| < r`` (:func:`.contact._circle`)."""
+    qa = dx * dx + dy * dy
+    qb = ax * dx + ay * dy
+    qc = ax * ax + ay * ay - r * r
+    disc = qb * qb - qa * qc
+    if disc > 0.0 and qa > 0.0:
+        root = math.sqrt(disc)
+        return (-qb - root) / qa, (-qb + root) / qa
+    return math.inf, -math.inf
+
+
+@njit
+def _entry(s_in, s_out, length, eps):  # pragma: no cover - compiled
+    """The first ``s`` in ``[0, 1]`` inside a piece (:func:`.contact._first_entry`)."""
+    a = max(s_in, 0.0)
+    b = min(s_out, 1.0)
+    return a if (b - a) * length > eps else math.inf
+
+
+@njit
+def _square(px, py, i, j):  # pragma: no cover - compiled
+    """Distance from a point to the unit square at ``(i, j)`` (:func:`.grid.square_distance`)."""
+    dx = max(max(i - px, px - (i + 1.0)), 0.0)
+    dy = max(max(j - py, py - (j + 1.0)), 0.0)
+    return math.hypot(dx, dy)
+
+
+@njit
+def _occupied(mask, i, j):  # pragma: no cover - compiled
+    """The mask at an integer cell; outside the grid is free."""
+    return 0 <= i < mask.shape[1] and 0 <= j < mask.shape[0] and mask[j, i]
+
+
+@njit
+def map_entry(a, d, r, length, eps, mask, occupied, edges):  # pragma: no cover - compiled
+    """
+    Return, for each moving robot, the first contact ``s`` with the cells (``+inf``: none).
+
+    :param a: ``(M, 2)`` start centres (cells).
+    :param d: ``(M, 2)`` chords (cells).
+    :param r: ``(M,)`` radii (cells).
+    :param length: ``(M,)`` chord lengths (cells).
+    :param eps: the tolerance (cells).
+    :param mask: the cells to test (boundary cells, or every occupied cell).
+    :param occupied: the occupied mask (for a centre inside an occupied cell).
+    :param edges: whether ``mask`` holds the boundary cells only.
+    :returns: ``(M,)`` the first contact of each.
+    """
+    m = a.shape[0]
+    out = np.full(m, math.inf)
+    for n in range(m):
+        ax, ay, dx, dy, rn, ln = a[n, 0], a[n, 1], d[n, 0], d[n, 1], r[n], length[n]
+        if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(dx)
+                and math.isfinite(dy)):
+            continue
+        i0 = max(int(math.floor(min(ax, ax + dx) - rn)) - 1, 0)
+        i1 = min(int(math.floor(max(ax, ax + dx) + rn)) + 1, mask.shape[1] - 1)
+        j0 = max(int(math.floor(min(ay, ay + dy) - rn)) - 1, 0)
+        j1 = min(int(math.floor(max(ay, ay + dy) + rn)) + 1, mask.shape[0] - 1)
+        best = math.inf
+        near0 = math.inf
+        near1 = math.inf
+        for j in range(j0, j1 + 1):
+            fj = float(j)
+            for i in range(i0, i1 + 1):
+                if not mask[j, i]:
+                    continue
+                fi = float(i)
+                first = math.inf
+                for grow_x in (True, False):  # the cell grown along x, then along y
+                    gx = rn if grow_x else 0.0
+                    gy = 0.0 if grow_x else rn
+                    x_in, x_out = _slab(ax, dx, fi - gx, fi + 1.0 + gx, eps)
+                    y_in, y_out = _slab(ay, dy, fj - gy, fj + 1.0 + gy, eps)
+                    first = min(first, _entry(max(x_in, y_in), min(x_out, y_out), ln, eps))
+                for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):
+                    c_in, c_out = _circle(ax - (fi + cx), ay - (fj + cy), dx, dy, rn)
+                    first = min(first, _entry(c_in, c_out, ln, eps))
+                best = min(best, first)
+                near0 = min(near0, _square(ax, ay, fi, fj))
+                near1 = min(near1, _square(ax + dx, ay + dy, fi, fj))
+        deep = near0 < rn - eps
+        if edges and _occupied(occupied, int(math.floor(ax)), int(math.floor(ay))):
+            near0 = 0.0  # a centre in an occupied cell is 0 from it, whatever the edges say
+            deep = True
+        if deep:
+            if edges and _occupied(occupied, int(math.floor(ax + dx)),
+                                   int(math.floor(ay + dy))):
+                near1 = 0.0
+            best = 0.0 if near1 < near0 else math.inf
+        out[n] = best
+    return out
