@@ -1,7 +1,7 @@
 """
 Live against offline: ``play --clock`` into a live ``base_node`` agrees with ``replay``.
 
-A 13.5 s teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, a pause longer than
+A 9.5 s teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, a pause longer than
 the timeout, a rest at the end) is played with ``play BAG --clock 500 --rate 0.5`` into
 ``base_node`` running with ``use_sim_time`` while ``record`` records ``/odom`` and ``/cmd_vel``.
 The last live odometry pose must equal the last pose of ``replay`` of the same bag within 1 cm and
@@ -71,14 +71,14 @@ RATE = float(os.environ.get('LIVE_RATE', '0.5'))
 BIN = Path(sys.executable).parent
 
 #: (start s, end s, v, omega); commands every 0.1 s in [start, end); gaps are pauses. A
-#: 13.5 s teleop: straight, a turn, a pause longer than the timeout, the other turn, a rest.
+#: 9.5 s teleop: straight, a turn, a pause longer than the timeout, the other turn, a rest.
 SEGMENTS: List[Tuple[float, float, float, float]] = [
     (0.0, 1.0, 0.0, 0.0),
-    (1.0, 5.0, 0.3, 0.0),
-    (5.0, 7.0, 0.2, 0.3),
-    # 7-8.25 s: no commands; the timeout stops the base
-    (8.25, 12.5, 0.3, -0.2),
-    (12.5, 13.5, 0.0, 0.0),
+    (1.0, 3.0, 0.3, 0.0),
+    (3.0, 5.0, 0.2, 0.3),
+    # 5-6.25 s: no commands; the timeout stops the base
+    (6.25, 8.5, 0.3, -0.2),
+    (8.5, 9.5, 0.0, 0.0),
 ]
 
 
@@ -108,8 +108,8 @@ def _replay_fleet(bag: Path, out: Path, params: Path) -> Dict[str, np.ndarray]:
     return {name: last_pose(out, f'/{name}/odom') for name in FLEET}
 
 
-#: Odometry stamped this far into the bag is from the final rest (the last command is at 13.4 s).
-REST_NS = 13 * NS
+#: Odometry stamped this far into the bag is from the final rest (the last command is at 9.4 s).
+REST_NS = 9 * NS
 
 
 def _live_run(bag: Path, out: Path, observer: object, executor: object,
@@ -148,7 +148,7 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
     """
     bag = teleop_bag(tmp_path / 'teleop', SEGMENTS)
     offline = _replay(bag, tmp_path / 'offline')
-    assert np.hypot(*offline[:2]) > 2.0  # the bag really goes somewhere
+    assert np.hypot(*offline[:2]) > 1.2  # the bag really goes somewhere
 
     import rclpy
 
@@ -207,7 +207,8 @@ def test_live_play_into_fleet_node_agrees_with_replay(tmp_path: Path, context: o
         f'    robots: [{", ".join(FLEET)}]\n    initial_poses: {FLEET_POSES}\n'
         f'    cmd_vel_timeout: {TIMEOUT}\n    cmd_vel_type: twist_stamped\n')
     offline = _replay_fleet(bag, tmp_path / 'offline', params)
-    assert pose_error(offline['r0'], offline['r1'])[0] > 1.0  # the robots go different ways
+    apart, turned = pose_error(offline['r0'], offline['r1'])
+    assert apart > 0.5 and turned > 0.5  # the robots end far apart, facing different ways
     np.testing.assert_allclose(last_pose(tmp_path / 'offline', '/r1/odom'), offline['r1'])
 
     import rclpy

@@ -5,7 +5,7 @@ The pattern of ``test_live.py`` (read its docstring for the timing argument: Twi
 commands 10 ms past the 20 ms tick grid, a timeout of 0.519 s, ``play --clock 500 --rate 0.5``
 into the node under ``use_sim_time``, 1 cm and 0.01 rad on the final pose), with the room map:
 
-- ``base_node`` drives into the room's east wall and pushes on for 2.7 s, turns in place, drives
+- ``base_node`` drives into the room's east wall and pushes on for 1 s, turns in place, drives
   off and rests; the contact stops the body at the same place in both runs, whatever the
   timing, so the tolerance covers the later segments only;
 - ``fleet_node`` drives two robots head-on into each other, then each turns and drives off.
@@ -35,15 +35,16 @@ TIMEOUT = 0.519
 BIN = Path(sys.executable).parent
 ROOM = Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml'
 
-#: (start s, end s, v, omega) for the base: into the wall 2.18 m ahead at 9.3 s, push, turn
-#: 1.8 rad (more than a right angle: the way off the wall is clear),
-#: drive off, rest. Turns at 0.3 rad/s, so that a command taken a tick late live (a loaded
-#: machine) costs 6 mrad, inside the tolerance, as in test_live.py.
-BASE_SEGMENTS = [(0.0, 2.0, 0.0, 0.0), (2.0, 12.0, 0.3, 0.0), (12.0, 18.0, 0.0, 0.3),
-                 (18.0, 21.0, 0.2, 0.0), (21.0, 24.05, 0.0, 0.0)]
-#: For each robot of the fleet: head-on contact at 4.4 s, push, turn 1.8 rad, drive apart, rest.
-FLEET_SEGMENTS = [(0.0, 2.0, 0.0, 0.0), (2.0, 8.0, 0.3, 0.0), (8.0, 14.0, 0.0, 0.3),
-                  (14.0, 17.0, 0.2, 0.0), (17.0, 20.05, 0.0, 0.0)]
+#: The base starts 1 m east of the room's centre, drives into the east wall 1.18 m ahead (at
+#: 4.93 s), pushes on for 1.07 s, turns 1.8 rad in place (more than a right angle: the way off
+#: the wall is clear), drives off and rests. Turns at 0.3 rad/s, so that a command taken a
+#: tick late live (a loaded machine) costs 6 mrad, inside the tolerance, as in test_live.py.
+BASE_START = '[1.0, 0.0, 0.0]'
+BASE_SEGMENTS = [(0.0, 1.0, 0.0, 0.0), (1.0, 6.0, 0.3, 0.0), (6.0, 12.0, 0.0, 0.3),
+                 (12.0, 13.5, 0.2, 0.0), (13.5, 14.55, 0.0, 0.0)]
+#: For each robot of the fleet: head-on contact at 3.43 s, push, turn 1.8 rad, drive apart, rest.
+FLEET_SEGMENTS = [(0.0, 1.0, 0.0, 0.0), (1.0, 4.0, 0.3, 0.0), (4.0, 10.0, 0.0, 0.3),
+                  (10.0, 11.5, 0.2, 0.0), (11.5, 12.55, 0.0, 0.0)]
 FLEET = ('r0', 'r1')
 FLEET_POSES = [-1.0, 0.0, 0.0, 1.0, 0.0, math.pi]
 
@@ -107,7 +108,8 @@ def test_live_base_node_with_a_map_agrees_with_replay_map(
     """The base against the wall: final pose, last scan and contact count as replay's."""
     bag = teleop_bag(tmp_path / 'teleop', BASE_SEGMENTS)
     out = _replay([str(bag), '-o', str(tmp_path / 'offline'), '--map', str(ROOM),
-                   '-p', f'cmd_vel_timeout:={TIMEOUT}'], capsys)
+                   '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', f'initial_pose:={BASE_START}'],
+                  capsys)
     assert 'contacts: 1' in out.splitlines()
     import rclpy
 
@@ -118,7 +120,8 @@ def test_live_base_node_with_a_map_agrees_with_replay_map(
             live, log = _live(bag, tmp_path / f'attempt{attempt}', [
                 str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
                 '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped',
-                '-p', f'map:={ROOM}'], [''], 23 * NS, observer, executor)
+                '-p', f'map:={ROOM}', '-p', f'initial_pose:={BASE_START}'], [''],
+                int(13.6 * NS), observer, executor)
             problems = _compare(live, tmp_path / 'offline', [''])
             if not problems:
                 break
@@ -153,7 +156,7 @@ def test_live_fleet_node_with_a_map_agrees_with_fleet_replay(
         for attempt in (1, 2):
             live, log = _live(bag, tmp_path / f'attempt{attempt}', [
                 str(BIN / 'fleet_node'), '--ros-args', '--params-file', str(params)],
-                [f'/{name}' for name in FLEET], 19 * NS, observer, executor)
+                [f'/{name}' for name in FLEET], int(11.6 * NS), observer, executor)
             problems = _compare(live, tmp_path / 'offline', [f'/{name}' for name in FLEET])
             if not problems:
                 break
