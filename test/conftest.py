@@ -172,7 +172,14 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
 
 
 @pytest.fixture(scope='session')
-def fleet_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
-    """Run ``demo --fleet 3`` once per session: ``(out, CompletedProcess)``."""
+def fleet_run(tmp_path_factory: pytest.TempPathFactory, demo_run: tuple) -> tuple:
+    """
+    Run ``demo --fleet 3`` once per session: ``(out, CompletedProcess)``.
+
+    It runs in a copy of ``demo_run``'s output directory, so it is also a second run over a
+    previous one's bag, logs and figures (``test_a_second_run_replaces_the_previous_bag``).
+    """
     out = tmp_path_factory.mktemp('demo_fleet') / 'out'
+    if demo_run[0].is_dir():
+        shutil.copytree(demo_run[0], out)
     return out, _demo(out, '--fleet', '3', '--duration', '6')

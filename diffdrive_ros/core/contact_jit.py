@@ -44,7 +44,7 @@ def _circle(ax, ay, dx, dy, r):  # pragma: no cover - compiled
 
 @njit
 def _entry(s_in, s_out, length, eps):  # pragma: no cover - compiled
-    """The first ``s`` in ``[0, 1]`` inside a piece (:func:`.contact._first_entry`)."""
+    """Return the first ``s`` in ``[0, 1]`` inside a piece (:func:`.contact._first_entry`)."""
     a = max(s_in, 0.0)
     b = min(s_out, 1.0)
     return a if (b - a) * length > eps else math.inf
@@ -60,7 +60,7 @@ def _square(px, py, i, j):  # pragma: no cover - compiled
 
 @njit
 def _occupied(mask, i, j):  # pragma: no cover - compiled
-    """The mask at an integer cell; outside the grid is free."""
+    """Look the mask up at an integer cell; outside the grid is free."""
     return 0 <= i < mask.shape[1] and 0 <= j < mask.shape[0] and mask[j, i]
 
 

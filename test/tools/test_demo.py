@@ -22,7 +22,6 @@ import ast
 import math
 from pathlib import Path
 import re
-import shutil
 import subprocess
 import sys
 
@@ -87,17 +86,22 @@ def test_printed_figures_are_finite_and_within_the_short_run_bounds(demo_run: tu
 
 
 @pytest.mark.slow
-def test_a_second_run_replaces_the_previous_bag(demo_run: tuple, tmp_path: Path) -> None:
-    """The demo owns its output directory: running again replaces the bag, no refusal."""
-    shared, first = demo_run
-    assert first.returncode == 0
-    out = tmp_path / 'out'
-    shutil.copytree(shared, out)  # the session's run stays as it was for the other tests
-    result = subprocess.run([DEMO, '--out', str(out), '--duration', '1.5'],
-                            capture_output=True, text=True, env=ros_env(), timeout=240)
+def test_a_second_run_replaces_the_previous_bag(fleet_run: tuple) -> None:
+    """
+    The demo owns its output directory: running again replaces the bag and logs, no refusal.
+
+    The session's ``demo --fleet 3`` runs in a copy of the ``demo`` run's directory
+    (conftest.py): its bag holds the fleet's topics only, and the logs are the fleet's.
+    """
+    out, result = fleet_run
+    assert (out / 'trajectory.png').is_file()  # it did run over the first run's directory
     assert result.returncode == 0, result.stdout + result.stderr
-    assert _number(r'duration\s+([0-9.]+) s of tracking', result.stdout) >= 1.0
-    assert_png(out / 'trajectory.png')
+    from diffdrive_ros.bag.reader import BagReader
+
+    with BagReader(out / 'bag') as bag:
+        assert '/robot1/odom' in bag.topics and '/odom' not in bag.topics
+    logs = sorted(p.name for p in (out / 'logs').iterdir())
+    assert 'fleet_node.log' in logs and 'base_node.log' not in logs, logs
 
 
 @pytest.mark.slow
