@@ -5,17 +5,31 @@ rosbag2-compatible MCAP reading and writing; knows nothing of kinematics.
 the ``mcap`` library's writer) write the layout ``ros2 bag record -s mcap`` writes in Jazzy,
 :class:`BagReader` reads it (and bags from rosbags, mcap-ros2-support, killed recorders), and
 :mod:`diffdrive_ros.bag.cdr` encodes and decodes CDR, including numpy bulk paths.
+
+The names below are loaded on first use (PEP 562), so a node that needs only :mod:`.cdr` does
+not import the reader, the writer and the ``mcap`` library at start.
 """
 
-from diffdrive_ros.bag.errors import (
-    BagCorruptError, BagError, BagExistsError, BagNotFoundError, BagWriteError, NotMcapError,
-    UnknownMessageTypeError)
-from diffdrive_ros.bag.reader import (
-    BagMessage, BagReader, BagWarning, message_class, RawBatch, TopicInfo, TwistBatch)
-from diffdrive_ros.bag.writer import BagWriter, StreamWriter
+import importlib
+from typing import Any
 
-__all__ = [
-    'BagCorruptError', 'BagError', 'BagExistsError', 'BagMessage', 'BagNotFoundError',
-    'BagReader', 'BagWarning', 'BagWriteError', 'BagWriter', 'NotMcapError', 'RawBatch',
-    'StreamWriter', 'TopicInfo', 'TwistBatch', 'UnknownMessageTypeError', 'message_class',
-]
+#: Public name -> the module of this package that defines it.
+_HOMES = {
+    **dict.fromkeys(('BagCorruptError', 'BagError', 'BagExistsError', 'BagNotFoundError',
+                     'BagWriteError', 'NotMcapError', 'UnknownMessageTypeError'), 'errors'),
+    **dict.fromkeys(('BagMessage', 'BagReader', 'BagWarning', 'message_class', 'RawBatch',
+                     'TopicInfo', 'TwistBatch'), 'reader'),
+    **dict.fromkeys(('BagWriter', 'StreamWriter'), 'writer'),
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str) -> Any:
+    """Load a public name from its module on first use."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'{__name__}.{home}'), name)
+    globals()[name] = value
+    return value

@@ -15,7 +15,6 @@ By default the bag is written under a temporary name next to the output and rena
 closed, so a crash never leaves a half-written bag under the final name.
 """
 
-import abc
 from dataclasses import dataclass
 import os
 from pathlib import Path
@@ -28,6 +27,7 @@ import zlib
 
 from diffdrive_ros.bag import schema as schema_mod
 from diffdrive_ros.bag.errors import BagError, BagExistsError, BagWriteError
+from diffdrive_ros.bag.records import Records
 from mcap.data_stream import RecordBuilder
 from mcap.records import (
     Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
@@ -54,43 +54,6 @@ _MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel, sequence, lo
 _HEADER_DTYPE = np.dtype([('op', 'u1'), ('length', '<u8'), ('channel', '<u2'),
                           ('sequence', '<u4'), ('log_time', '<u8'), ('publish_time', '<u8')])
 _MSG_HEAD = struct.Struct('<BQHIQQ')
-
-
-class Records(abc.ABC):
-    """
-    Equal-size serialized messages written on demand, straight into the chunk being built.
-
-    Accepted wherever :meth:`BagWriter.write_many` and :meth:`BagWriter.write_batch` take a
-    ``(n, size)`` array: the writer asks for the rows of each chunk in turn, so the records are
-    never held in an array of their own and copied.
-
-    :param count: number of messages.
-    :param size: bytes of each message.
-    """
-
-    def __init__(self, count: int, size: int) -> None:
-        """Record the shape."""
-        self.shape = (int(count), int(size))
-
-    def __len__(self) -> int:
-        """Return the number of messages."""
-        return self.shape[0]
-
-    @abc.abstractmethod
-    def fill(self, rows: slice, out: np.ndarray) -> None:
-        """
-        Write messages ``rows`` into ``out``.
-
-        :param rows: a slice of message numbers (step 1).
-        :param out: a ``(len(rows), size)`` uint8 array, possibly with a row stride larger
-            than ``size`` (a view into the chunk).
-        """
-
-    def array(self) -> np.ndarray:
-        """Return all the messages as a ``(n, size)`` uint8 array."""
-        out = np.empty(self.shape, dtype=np.uint8)
-        self.fill(slice(0, self.shape[0]), out)
-        return out
 
 
 Data = Union[np.ndarray, Records, Sequence[bytes]]

@@ -21,7 +21,7 @@ from dataclasses import replace
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.bag import cdr
-from diffdrive_ros.bag.writer import Records
+from diffdrive_ros.bag.records import Records
 from diffdrive_ros.core.geometry import yaw_to_quaternion
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.frames import OutputFrames
