@@ -27,7 +27,10 @@ import numpy as np
 import pytest
 from replay_helpers import live_run, teleop_bag
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+#: ``live``: the live-vs-replay runs of test_live.py and test_live_world.py share one xdist
+#: worker, one after the other, so that two of them never compete for the CPU (each is a timing
+#: test of the live node), and, as a group, they start with the first work of a run.
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.xdist_group('live')]
 
 NS = 1_000_000_000
 START_NS = 1_700_000_000 * NS + 10_000_000  # 10 ms past a multiple of the 20 ms tick
