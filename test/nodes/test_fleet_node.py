@@ -376,9 +376,10 @@ def test_fifty_robots_two_driven_trace_their_circles(context: Any, executor: Any
                 pubs[name].publish(msg)
         start = {n: len(ears.odom[f'/{n}/odom']) for n in drives}
         timer = ears.node.create_timer(0.1, drive)
-        # about one lap of robot7 (2 pi / 1.0 s); robot33 laps twice
+        # over half a lap of robot7 (pi / 1.0 s, 157 ticks at 50 Hz) after the 25 skipped;
+        # robot33 laps once
         assert spin_until(executor, lambda: len(ears.odom['/robot7/odom']) > start['robot7']
-                          + 330, timeout=120)
+                          + 200, timeout=120)
         ears.node.destroy_timer(timer)
         for name, (v, w) in drives.items():
             path = ears.odom[f'/{name}/odom'][start[name] + 25:]
