@@ -132,6 +132,12 @@ class BaseNode(SpecNode):
 
     # -- parameters ----------------------------------------------------------------------------
 
+    def destroy_node(self) -> None:
+        """Log the world's final contact count (if it changed since the last line), then go."""
+        if getattr(self, 'world', None) is not None:
+            self.world.finish()
+        super().destroy_node()
+
     def check_parameters(self, values: Mapping[str, Any]) -> None:
         """
         Build the :class:`BaseConfig` the values make (cross checks live in the core).

@@ -186,7 +186,13 @@ class FleetNode(SpecNode):
         return self.intake.commands_handled
 
     def destroy_node(self) -> None:
-        """Destroy the hidden I/O nodes with this one, readers first (cheap, see entities)."""
+        """
+        Log the world's final contact count, then destroy the hidden I/O nodes with this one.
+
+        The I/O nodes go readers first (cheap, see entities).
+        """
+        if getattr(self, 'world', None) is not None:
+            self.world.finish()
         io = getattr(self, '_io', None)
         if io is not None:
             io.destroy()

@@ -327,11 +327,22 @@ class NodeWorld:
                               'odometry continues, map -> odom absorbs the jump')
         return true_poses
 
-    def _log_contacts(self, now: int) -> None:
+    def finish(self) -> None:
+        """
+        Log the contact count once more if it changed since the last line (the node stops).
+
+        The ticks log a changed count at most every 5 s; this line makes the log end with the
+        run's final count, so a tool reading it (``demo --world``) need not wait 5 s for it.
+        """
+        self._log_contacts(None)
+
+    def _log_contacts(self, now: Optional[int]) -> None:
+        """Log a changed contact count, at most every 5 s of node time (``now=None``: now)."""
         total = int(self.world.contacts.sum())
         if total == self._logged_contacts:
             return
-        if self._last_log is not None and now - self._last_log < _LOG_EVERY_NS:
+        if now is not None and self._last_log is not None \
+                and now - self._last_log < _LOG_EVERY_NS:
             return
         touching = [self.robots[i] or 'the robot'
                     for i in np.flatnonzero(self.world.touching).tolist()]

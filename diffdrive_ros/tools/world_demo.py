@@ -8,8 +8,9 @@ one ``wander_node`` driving every robot from its own scan
 with a fixed seed (:func:`start_poses`: in the hall, clear of the racks and each other).
 
 The contact count is the live run's, as ``fleet_node`` logs it (``contacts: k new, N in all``,
-at most every 5 s): the demo stops ``wander_node`` first, lets the robots come to rest
-(``cmd_vel_timeout``) and waits :data:`CONTACT_LOG_S` for that line before it stops the others.
+at most every 5 s while it runs, and once more as it stops if the count changed since): the
+demo stops ``wander_node`` first, lets the robots come to rest (``cmd_vel_timeout``, within
+:data:`REST_S`), then stops the others and reads the log's last such line.
 (A replay of the recorded commands would not do: wander is a closed loop, and its commands
 replayed open loop drift from the live paths and meet other walls.) The output directory gets
 the bag, ``world.png``
@@ -35,9 +36,9 @@ import yaml
 
 STEPS = ('config', 'start fleet_node', 'start record', 'start wander_node', 'record', 'stop',
          'figure')
-#: How long the robots stand after wander_node stops, s: fleet_node logs a changed contact
-#: count at most every 5 s, so its last line is then the run's final count.
-CONTACT_LOG_S = 6.0
+#: How long fleet_node runs on after wander_node stops, s: the robots stop at cmd_vel_timeout
+#: (0.5 s), and a contact in that time is counted; fleet_node logs the final count as it stops.
+REST_S = 1.0
 #: The demo's length, s, and robots' seed (start poses and turns).
 DURATION = 60.0
 SEED = 7
@@ -270,10 +271,10 @@ def run_world(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         r.begin('record', f'recording {duration:.1f} s')
         r.run_for(duration)
 
-        r.begin('stop', f'stopping wander_node; {CONTACT_LOG_S:g} s at rest for the contact '
-                'count; stopping record and fleet_node')
+        r.begin('stop', f'stopping wander_node; {REST_S:g} s for the robots to stop; stopping '
+                'record and fleet_node')
         stop(driver)  # the robots stop at cmd_vel_timeout
-        r.monitor.spin(CONTACT_LOG_S)
+        r.monitor.spin(REST_S)
         r.stop_checked()
         found = logged_contacts(logs / 'fleet_node.log')
         total = 0 if found is None else found  # no line: no contact

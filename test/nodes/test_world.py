@@ -338,3 +338,39 @@ def test_fleet_robots_driving_at_each_other_stop_at_contact_and_it_is_logged(
         probe.destroy_node()
         fleet.destroy_node()
     assert 'contacts: 2 new, 2 in all; in contact now: a, b' in capfd.readouterr().err
+
+
+@pytest.mark.parametrize('kind', ['base', 'fleet'])
+def test_the_last_contact_count_is_logged_when_the_node_stops(context: Any, executor: Any,
+                                                              capfd: Any, kind: str) -> None:
+    """
+    A count that changed within 5 s of the last line is logged as the node stops, both nodes.
+
+    The contacts are counted as the world counts them (``World.contacts``, one per robot):
+    the first is logged at the next tick, the second is throttled while the node runs, and the
+    log still ends with the total.
+    """
+    params = [Parameter('map', value=ROOM), Parameter('scan.rate', value=0.0)]
+    node = BaseNode(context=context, parameter_overrides=params) if kind == 'base' else \
+        FleetNode(context=context, parameter_overrides=params + [
+            Parameter('robots', value=['a', 'b']),
+            Parameter('initial_poses', value=[-1.0, 0.0, 0.0, 1.0, 0.0, 0.0])])
+    probe = rclpy.create_node('contact_probe', context=context)
+    odom: List[Any] = []
+    probe.create_subscription(Odometry, 'odom' if kind == 'base' else '/a/odom', odom.append, 10)
+    executor.add_node(node)
+    executor.add_node(probe)
+    try:
+        for _ in range(2):
+            node.world.world.contacts[0] += 1
+            seen = len(odom)
+            assert spin_until(executor, lambda: len(odom) > seen + 5)
+        running = capfd.readouterr().err
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(node)
+        probe.destroy_node()
+        node.destroy_node()
+    assert running.count('contacts: ') == 1 and 'contacts: 1 new, 1 in all' in running, running
+    stopped = capfd.readouterr().err
+    assert stopped.count('contacts: ') == 1 and 'contacts: 1 new, 2 in all' in stopped, stopped
