@@ -16,7 +16,7 @@ record by record, as live nodes take them) decode many Twist/TwistStamped record
 """
 
 import struct
-from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 from diffdrive_ros.bag.schema import Field, full_type_name, parse_msg
 import numpy as np
@@ -451,3 +451,202 @@ class ScatterLayout:
                                      (index.shape[0], k))
             buf[index] = np.ascontiguousarray(values).view(np.uint8).reshape(index.shape)
         return buf
+
+
+# --------------------------------------------------------------------------- field reader
+
+class Columns(NamedTuple):
+    """
+    Chosen fields of many records of one message type, decoded at once by :class:`FieldReader`.
+
+    :param ok: ``(n,)`` bool, whether each record deserializes as the type (as rclpy would).
+    :param values: field path -> ``(n,)`` array for a number, ``(n, m)`` array (zero beyond each
+        record's length) for a sequence or fixed array of numbers, a list of ``n`` str for a
+        string and of ``n`` tuples of str for strings; zero or empty where not ``ok``.
+    :param counts: for sequences and arrays, field path -> ``(n,)`` element counts.
+    """
+
+    ok: np.ndarray
+    values: Dict[str, Any]
+    counts: Dict[str, np.ndarray]
+
+
+_STRING_TYPES = ('string', 'wstring')
+
+
+class FieldReader:
+    """
+    Decode chosen fields of many CDR_LE records of one message type at once, with numpy.
+
+    The records are walked field by field in step: each field moves all the records' read
+    positions at once (aligned as CDR aligns it, past the strings and sequences each record
+    has). A record deserializes, as rclpy's Fast CDR does, when its header is ``00 01`` (CDR_LE)
+    and every field lies within its bytes; as rclpy reads them, strings end at their first NUL
+    and read as UTF-8 with invalid bytes replaced, and a ``bool`` byte other than 0 is true. Sequences of
+    messages (``nav_msgs/Path``) are not handled: decode those with rclpy.
+
+    :param type_name: the message type, e.g. ``nav_msgs/msg/Odometry``.
+    :param paths: the fields to decode, dotted (``pose.pose.position.x``, ``name``); a field
+        inside a fixed array of messages is indexed (``transforms[0].header.stamp.sec``).
+    :raises CdrError: on a field the type does not have or that is not a number, string or a
+        sequence of them, or a type holding a sequence of messages or a wstring.
+    """
+
+    def __init__(self, type_name: str, paths: Sequence[str]) -> None:
+        self.type_name = full_type_name(type_name)
+        self.paths = tuple(paths)
+        self._ops: List[Tuple[str, Optional[str], int, int, Optional[str]]] = []
+        self._program(self.type_name, '')
+        have = {op[4] for op in self._ops if op[4] is not None}
+        for path in self.paths:
+            if path not in have:
+                raise CdrError(f"{self.type_name} has no field '{path}' of numbers or strings")
+        wanted = set(self.paths)
+        self._ops = [op[:4] + ((op[4],) if op[4] in wanted else (None,)) for op in self._ops]
+
+    def _program(self, type_name: str, prefix: str) -> None:
+        """Flatten the type into ops ``(kind, primitive, size, count, path)`` in wire order."""
+        for f in _fields(type_name):
+            path = prefix + f.name
+            if f.type == 'wstring':
+                raise CdrError(f"{self.type_name}: '{path}' is a wstring, not read here")
+            if not f.is_primitive:
+                if f.array is None:
+                    self._program(f.type, path + '.')
+                elif f.array >= 0:
+                    for i in range(f.array):
+                        self._program(f.type, f'{path}[{i}].')
+                else:
+                    raise CdrError(f"{self.type_name}: '{path}' is a sequence of messages, "
+                                   'not read here')
+                continue
+            size = 4 if f.type == 'string' else _PRIMITIVES[f.type][1]
+            kind = 'one' if f.array is None else 'array' if f.array >= 0 else 'sequence'
+            self._ops.append((kind, f.type, size, max(f.array or 0, 0), path))
+
+    def read(self, buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray) -> Columns:
+        """
+        Decode the records ``buf[starts[i]:starts[i] + sizes[i]]``.
+
+        :param buf: uint8 buffer holding the records; each record lies within it.
+        :param starts: offset of each record (its encapsulation header) in ``buf``.
+        :param sizes: byte size of each record.
+        """
+        starts = np.asarray(starts, dtype=np.int64)
+        sizes = np.asarray(sizes, dtype=np.int64)
+        # Padded so that a position of a refused record (kept at 0) can always be read.
+        padded = np.concatenate([np.asarray(buf, dtype=np.uint8).reshape(-1),
+                                 np.zeros(8, dtype=np.uint8)])
+        walk = _Walk(padded, starts + 4, starts + sizes,
+                     encapsulation_kinds(padded, starts, sizes) == CDR_LE)
+        values: Dict[str, Any] = {}
+        counts: Dict[str, np.ndarray] = {}
+        for kind, ptype, size, count, path in self._ops:
+            if kind == 'one':
+                got = walk.string(walk.ok) if ptype == 'string' else walk.number(
+                    ptype, size, 1, walk.ok)
+                if path is not None:
+                    values[path] = got if ptype == 'string' else got[0][:, 0]
+                continue
+            n_items = np.full(len(starts), count, dtype=np.int64)
+            if kind == 'sequence':
+                n_items = walk.count(size)
+            if ptype == 'string':
+                got = walk.strings(n_items)
+            else:
+                got = walk.number(ptype, size, n_items, walk.ok)
+            if path is not None:
+                values[path], counts[path] = got
+        ok = walk.ok
+        for path, value in values.items():
+            if isinstance(value, np.ndarray):
+                value[~ok] = 0
+            else:
+                values[path] = [v if k else type(v)() for v, k in zip(value, ok.tolist())]
+        for path in counts:
+            counts[path] = np.where(ok, counts[path], 0)
+        return Columns(ok, values, counts)
+
+
+class _Walk:
+    """The read positions of many records, moved field by field (see :class:`FieldReader`)."""
+
+    def __init__(self, buf: np.ndarray, origin: np.ndarray, end: np.ndarray,
+                 ok: np.ndarray) -> None:
+        self.buf = buf
+        self.origin = origin  # alignment counts from the end of the 4-byte header
+        self.end = end
+        self.ok = ok.copy()
+        self.pos = origin.copy()
+
+    def _align(self, size: int, where: np.ndarray) -> None:
+        if size > 1:
+            rel = self.pos - self.origin
+            self.pos = np.where(where, self.origin + ((rel + size - 1) & ~(size - 1)), self.pos)
+
+    def _fits(self, nbytes: np.ndarray, where: np.ndarray) -> np.ndarray:
+        """Refuse the records of ``where`` with fewer than ``nbytes`` left; return the rest."""
+        self.ok &= ~where | (nbytes <= self.end - self.pos)
+        return where & self.ok
+
+    def _u32(self, where: np.ndarray) -> np.ndarray:
+        """Read a uint32 at each position of ``where`` (0 elsewhere); advance past it."""
+        self._align(4, where)
+        where = self._fits(np.int64(4), where)
+        at = np.where(where, self.pos, 0)
+        value = gather(self.buf, at, 4).view('<u4')[:, 0].astype(np.int64)
+        self.pos = np.where(where, self.pos + 4, self.pos)
+        return np.where(where, value, 0)
+
+    def count(self, size: int) -> np.ndarray:
+        """Read a sequence's length; refuse records whose elements would not fit."""
+        n = self._u32(self.ok)
+        self._align(size, self.ok & (n > 0))
+        self._fits(n * size, self.ok)
+        return np.where(self.ok, n, 0)
+
+    def number(self, ptype: str, size: int, count: Any, where: np.ndarray
+               ) -> Tuple[np.ndarray, np.ndarray]:
+        """Read ``count`` numbers at each position (an int or ``(n,)``); return them padded."""
+        count = np.broadcast_to(np.asarray(count, dtype=np.int64), self.pos.shape)
+        self._align(size, where & (count > 0))
+        where = self._fits(count * size, where)
+        width = int(count[where].max()) if where.any() else 0
+        dtype = np.dtype(_NUMPY_DTYPES[ptype])
+        values = np.zeros((len(self.pos), width), dtype=dtype)
+        if width:
+            col = np.arange(width * size)
+            inside = where[:, None] & (col < (count * size)[:, None])
+            raw = self.buf[np.where(inside, self.pos[:, None] + col, 0)]
+            raw[~inside] = 0
+            if ptype == 'bool':  # any byte but 0 is true, as rclpy reads it
+                values = raw != 0
+            else:
+                values = raw.view(dtype).reshape(len(self.pos), width)
+        self.pos = np.where(where, self.pos + count * size, self.pos)
+        return values, np.where(where, count, 0)
+
+    def string(self, where: np.ndarray) -> List[str]:
+        """Read one string at each position of ``where`` (``''`` elsewhere)."""
+        length = self._u32(where)
+        where = self._fits(length, where)
+        texts = [''] * len(self.pos)
+        cache: Dict[bytes, str] = {}
+        for i in np.flatnonzero(where & (length > 0)).tolist():
+            raw = self.buf[self.pos[i]:self.pos[i] + length[i]].tobytes()
+            text = cache.get(raw)
+            if text is None:
+                text = cache[raw] = raw.split(b'\0', 1)[0].decode('utf-8', 'replace')
+            texts[i] = text
+        self.pos = np.where(where, self.pos + length, self.pos)
+        return texts
+
+    def strings(self, count: np.ndarray) -> Tuple[List[Tuple[str, ...]], np.ndarray]:
+        """Read ``count`` strings at each record (a string takes 4 bytes at least)."""
+        self._fits(count * 4, self.ok)
+        count = np.where(self.ok, count, 0)
+        columns = []
+        for k in range(int(count.max()) if count.size else 0):
+            columns.append(self.string(self.ok & (count > k)))
+        rows = [tuple(col[i] for col in columns[:c]) for i, c in enumerate(count.tolist())]
+        return rows, count

@@ -25,7 +25,8 @@ import importlib
 import mmap
 from pathlib import Path
 import struct
-from typing import Any, Dict, Iterable, Iterator, List, NamedTuple, Optional, Tuple, Union
+from typing import (
+    Any, Dict, Iterable, Iterator, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union)
 import warnings as warnings_mod
 import zlib
 
@@ -100,6 +101,22 @@ class RawBatch(NamedTuple):
         """Return the bytes of message ``i``."""
         s = int(self.starts[i])
         return self.data[s:s + int(self.sizes[i])].tobytes()
+
+
+class FieldBatch(NamedTuple):
+    """
+    Chosen fields of all messages of one topic, decoded at once (:meth:`BagReader.read_fields`).
+
+    :param log_time_ns: ``(n,)`` receive times, in file order.
+    :param publish_time_ns: ``(n,)`` send times.
+    :param columns: the fields; ``columns.ok`` says which messages deserialize.
+    :param type: the topic's message type.
+    """
+
+    log_time_ns: np.ndarray
+    publish_time_ns: np.ndarray
+    columns: cdr.Columns
+    type: str  # noqa: A003
 
 
 @dataclass
@@ -719,6 +736,60 @@ class BagReader:
             np.concatenate([p[1] for p in parts]).astype(np.int64),
             np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
             np.concatenate([p[4] for p in parts]) if stamped else None, msgtype)
+
+    def read_fields(self, fields: Mapping[str, Sequence[str]], *, refuse: bool = False
+                    ) -> Dict[str, FieldBatch]:
+        """
+        Decode chosen fields of every message of some topics with numpy, in one pass.
+
+        What :meth:`decode` gives field by field, without a Python object per message: for
+        each topic, :class:`~diffdrive_ros.bag.cdr.FieldReader` over its type. A message that
+        would not :meth:`decode` (not CDR_LE, too short, a length past its end, a message of
+        another type on the topic) is marked in ``columns.ok``, or with ``refuse`` raised as
+        :meth:`decode` raises it.
+
+        :param fields: topic -> field paths of its type (``pose.pose.position.x``, ``name``).
+        :param refuse: raise on the first message (of the first topic that has one) that does
+            not deserialize, instead of marking it.
+        :returns: topic -> its messages' fields.
+        :raises BagError: on an unknown topic; :class:`BagCorruptError` on damage if strict,
+            or on a message that does not deserialize if ``refuse``;
+            :class:`UnknownMessageTypeError` if a topic's ``.msg`` definition is not installed.
+        :raises cdr.CdrError: on a field the topic's type has not, or cannot be read so.
+        """
+        self._resolve(fields)
+        readers = {}
+        for topic, paths in fields.items():
+            try:
+                readers[topic] = cdr.FieldReader(self.topics[topic].type, paths)
+            except schema_mod.SchemaError as err:
+                raise UnknownMessageTypeError(
+                    f"{self.path}: topic '{topic}': message type '{self.topics[topic].type}' "
+                    f'is not installed ({err})') from err
+        raw = self.read_raw(list(fields))
+        table = {cid + (k << 16): pair for k, channels in enumerate(self._channel_topic)
+                 for cid, pair in channels.items()}
+        chans, which = np.unique(raw.channel, return_inverse=True)
+        chans = chans.tolist()
+        out = {}
+        for topic, reader in readers.items():
+            msgtype = self.topics[topic].type
+            on = [i for i, c in enumerate(chans) if table[c][0] == topic]
+            typed = [i for i in on if table[chans[i]][1] == msgtype]
+            mine = np.flatnonzero(np.isin(which, on))
+            columns = reader.read(raw.data, raw.starts[mine], raw.sizes[mine])
+            columns.ok[~np.isin(which[mine], typed)] = False
+            if refuse and not columns.ok.all():
+                k = int(mine[np.argmin(columns.ok)])
+                pair = table[chans[which[k]]]
+                self.decode(BagMessage(pair[0], pair[1], int(raw.log_time_ns[k]),
+                                       int(raw.publish_time_ns[k]), raw.message(k)))
+                raise BagCorruptError(f"{self.path}: topic '{topic}': a message at "
+                                      f'{int(raw.log_time_ns[k])} ns does not deserialize as '
+                                      f'{msgtype}')
+            out[topic] = FieldBatch(raw.log_time_ns[mine], raw.publish_time_ns[mine], columns,
+                                    msgtype)
+        return out
 
     def messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[BagMessage]:
         """

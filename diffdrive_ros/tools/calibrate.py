@@ -32,7 +32,7 @@ from typing import Any, List, Mapping, Optional, Sequence, Tuple
 import warnings
 
 from diffdrive_ros.bag.errors import BagError
-from diffdrive_ros.bag.reader import BagReader, BagWarning
+from diffdrive_ros.bag.reader import BagReader, BagWarning, FieldBatch
 from diffdrive_ros.core.calibration import (
     calibrate, Calibration, CalibrationError, make_run, MAX_OFFSET, PARAMETERS, Run, WINDOW)
 from diffdrive_ros.core.geometry import quaternion_to_yaw
@@ -135,33 +135,39 @@ def load_run(bag_path: Path, *, joint_topic: str = 'joint_states',
                     namespace)
         rt = _topic(bag, reference_topic, tuple(POSE_TYPES), 'reference pose', '--reference',
                     namespace)
-        ref_type = bag.topics[rt].type
-        ref_t: List[float] = []
-        ref: List[Tuple[float, float, float]] = []
-        states: List[Tuple[float, Tuple[str, ...], List[float]]] = []
-        for m in bag.messages([jt, rt]):
-            msg = bag.decode(m)
-            if m.topic == jt:
-                states.append((_stamp(msg, m.log_time_ns), tuple(_get(msg, 'name')),
-                               list(_get(msg, 'position'))))
-            else:
-                pose = _get(msg, POSE_TYPES[ref_type])
-                ref_t.append(_stamp(msg, m.log_time_ns))
-                ref.append((float(_get(pose, 'position.x')), float(_get(pose, 'position.y')),
-                            quaternion_to_yaw(*(float(_get(pose, 'orientation.' + k))
-                                                for k in 'xyzw'))))
-    enc_t, enc = _wheel_angles(states, joints, bag_path, jt)
-    if not enc:
+        pose = POSE_TYPES[bag.topics[rt].type] + '.'
+        got = bag.read_fields({jt: _STAMP + ('name', 'position'),
+                               rt: _STAMP + tuple(pose + f for f in _POSE)}, refuse=True)
+    joint, reference = got[jt], got[rt]
+    enc_t, enc = _wheel_angles(_stamps(joint), joint.columns.values['name'],
+                               joint.columns.values['position'],
+                               joint.columns.counts['position'], joints, bag_path, jt)
+    if not enc_t.size:
         raise CalibrationError(f"{bag_path}: no wheel angles on '{jt}'")
-    if not ref:
+    if not reference.log_time_ns.size:
         raise CalibrationError(f"{bag_path}: no reference poses on '{rt}'")
-    return make_run(str(bag_path), np.array(enc_t), np.array(enc), np.array(ref_t),
-                    np.array(ref), offset=offset)
+    v = reference.columns.values
+    ref = np.column_stack([v[pose + 'position.x'], v[pose + 'position.y'],
+                           quaternion_to_yaw(*(v[pose + 'orientation.' + k] for k in 'xyzw'))])
+    return make_run(str(bag_path), enc_t, enc, _stamps(reference), ref, offset=offset)
 
 
-def _wheel_angles(states: Sequence[Tuple[float, Tuple[str, ...], List[float]]],
-                  joints: Tuple[str, str], bag: Path,
-                  topic: str) -> Tuple[List[float], List[Tuple[float, float]]]:
+#: The fields :func:`load_run` reads: the header stamp, and a reference's pose.
+_STAMP = ('header.stamp.sec', 'header.stamp.nanosec')
+_POSE = ('position.x', 'position.y', 'orientation.x', 'orientation.y', 'orientation.z',
+         'orientation.w')
+
+
+def _stamps(batch: FieldBatch) -> np.ndarray:
+    """Return the header stamps in s, or the receive times where a stamp is zero."""
+    sec = batch.columns.values[_STAMP[0]].astype(np.int64)
+    nsec = batch.columns.values[_STAMP[1]].astype(np.int64)
+    return np.where((sec != 0) | (nsec != 0), sec + nsec * 1e-9, batch.log_time_ns * 1e-9)
+
+
+def _wheel_angles(stamps: np.ndarray, names: Sequence[Tuple[str, ...]], positions: np.ndarray,
+                  counts: np.ndarray, joints: Tuple[str, str], bag: Path,
+                  topic: str) -> Tuple[np.ndarray, np.ndarray]:
     """
     Take the wheel angles out of joint state messages, by name in each message.
 
@@ -171,32 +177,34 @@ def _wheel_angles(states: Sequence[Tuple[float, Tuple[str, ...], List[float]]],
     naming those sets. Two different sets that both carry the wheels are two sources of the
     same angles, which cannot be told apart: refused.
 
+    :param stamps: ``(n,)`` the messages' times, s.
+    :param names: each message's joint names.
+    :param positions: ``(n, m)`` each message's positions, the first ``counts`` of a row.
+    :param counts: ``(n,)`` how many positions each message has.
+    :returns: ``(k,)`` times and ``(k, 2)`` angles ``[left, right]`` of the wheels' messages.
     :raises CalibrationError: if no set names the wheels, or two sets do.
     """
-    sets = list(dict.fromkeys(names for _, names, _ in states))
+    sets = list(dict.fromkeys(names))
     if not sets:
-        return [], []
+        return np.empty(0), np.empty((0, 2))
     left, right = _wheel_names(sets, joints, bag)
     wheels = [s for s in sets if left in s and right in s]
     if len(wheels) > 1:
         raise CalibrationError(
             f"{bag}: '{topic}' has two publishers of the wheel angles, joint sets "
             f'{list(wheels[0])} and {list(wheels[1])}: record only the joint states of the base')
-    columns = (wheels[0].index(left), wheels[0].index(right))
-    enc_t: List[float] = []
-    enc: List[Tuple[float, float]] = []
-    for stamp, names, position in states:
-        if names == wheels[0] and max(columns) < len(position):
-            enc_t.append(stamp)
-            enc.append((float(position[columns[0]]), float(position[columns[1]])))
+    columns = [wheels[0].index(left), wheels[0].index(right)]
+    mine = np.array([n == wheels[0] for n in names], dtype=bool)
+    keep = mine & (counts > max(columns))
+    enc = positions[keep][:, columns].astype(float)
     others = [s for s in sets if s != wheels[0]]
     if others:
         listed = ', '.join(str(list(s)) for s in others[:3]) + (' ...' if others[3:] else '')
-        count = sum(n != wheels[0] for _, n, _ in states)
+        count = int(np.count_nonzero(~mine))
         warnings.warn(JointStateWarning(
             f"{bag}: left out {count} message(s) on '{topic}' of another publisher, joints "
             f'{listed}; the wheels {left} and {right} are read from {list(wheels[0])} only'))
-    return enc_t, enc
+    return stamps[keep], enc
 
 
 def read_bag(bag_path: Path, **options: Any) -> Tuple[Run, List[str]]:

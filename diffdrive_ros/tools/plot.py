@@ -156,10 +156,62 @@ def _wheel_pair(names: Sequence[str], values: Sequence[float]) -> Tuple[float, f
     return (float(left), float(right))
 
 
-def _by_time(rows: List[Tuple[float, ...]]) -> np.ndarray:
+def _by_time(rows: Any) -> np.ndarray:
     """Rows as an array sorted by their first column (a bag is in file order, not time order)."""
     a = np.array(rows, dtype=float)
     return a[np.argsort(a[:, 0], kind='stable')]
+
+
+#: The message types each kind of topic the figures use is read from.
+TWIST_TYPES = ('geometry_msgs/msg/Twist', 'geometry_msgs/msg/TwistStamped')
+PATH_TYPE = 'nav_msgs/msg/Path'
+POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+_POSE_FIELDS = ('position.x', 'position.y', 'orientation.x', 'orientation.y', 'orientation.z',
+                'orientation.w')
+#: The fields :func:`load` decodes in bulk, per message type (a Path is decoded by rclpy).
+FIELDS = {
+    ODOMETRY_TYPE: tuple('pose.pose.' + f for f in _POSE_FIELDS)
+    + ('twist.twist.linear.x', 'twist.twist.angular.z'),
+    POSE_TYPE: tuple('pose.' + f for f in _POSE_FIELDS),
+    'geometry_msgs/msg/Twist': ('linear.x', 'angular.z'),
+    'geometry_msgs/msg/TwistStamped': ('twist.linear.x', 'twist.angular.z'),
+    JOINT_STATE_TYPE: ('name', 'velocity', 'effort'),
+}
+
+
+def _kind(name: str, msgtype: str) -> Optional[str]:
+    """Say what the figures make of a topic: a track, the path, the reference, commands..."""
+    if msgtype == ODOMETRY_TYPE:
+        return 'track'
+    return {(REFERENCE_PATH, PATH_TYPE): 'path', (REFERENCE_POSE, POSE_TYPE): 'reference',
+            (CMD_VEL, TWIST_TYPES[0]): 'cmd', (CMD_VEL, TWIST_TYPES[1]): 'cmd',
+            (JOINT_STATES, JOINT_STATE_TYPE): 'wheels'}.get((name, msgtype))
+
+
+def _path_poses(poses: Sequence[Any]) -> np.ndarray:
+    """``(M, 3)`` ``[x, y, yaw]`` of a ``nav_msgs/Path``'s poses."""
+    return np.array([_pose2d(_get(p, 'pose')) for p in poses], dtype=float)
+
+
+@dataclass
+class _Parts:
+    """What the topics gave, as rows ``[t, ...]`` in any order, before :func:`_assemble`."""
+
+    tracks: Dict[str, List[np.ndarray]] = field(default_factory=dict)  # [t, x, y, yaw, v, w]
+    reference: List[np.ndarray] = field(default_factory=list)  # [t, x, y, yaw, nan, nan]
+    cmd: List[np.ndarray] = field(default_factory=list)  # [t, v, omega]
+    wheels: List[np.ndarray] = field(default_factory=list)  # [t, speed l, r, effort l, r]
+    path: Optional[np.ndarray] = None
+    path_time: float = -math.inf
+    counts: Dict[str, int] = field(default_factory=dict)
+    types: Dict[str, str] = field(default_factory=dict)
+
+    def add_path(self, t: float, poses: Sequence[Any]) -> None:
+        """Keep the last ``reference_path`` received (of two poses at least)."""
+        if len(poses) >= 2 and t >= self.path_time:
+            self.path_time = t
+            self.path = _path_poses(poses)
 
 
 def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, source: str,
@@ -174,59 +226,58 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
     :returns: the arrays.
     :raises PlotError: if the bag has no messages on the odometry topic.
     """
-    want = _name(odom_topic)
-    tracks: Dict[str, List[Tuple[float, ...]]] = {}
-    ref: List[Tuple[float, ...]] = []
-    cmd: List[Tuple[float, float, float]] = []
-    wheels: List[Tuple[float, float, float, float, float]] = []
-    path = None
-    path_time = -math.inf
-    counts: Dict[str, int] = {}
-    types: Dict[str, str] = {}
+    parts = _Parts()
     for topic, msgtype, log_ns, msg in messages:
         name = _name(topic)
-        counts[name] = counts.get(name, 0) + 1
-        types[name] = msgtype
+        parts.counts[name] = parts.counts.get(name, 0) + 1
+        parts.types[name] = msgtype
         t = log_ns * 1e-9
-        if msgtype == ODOMETRY_TYPE:
-            tracks.setdefault(name, []).append(
-                (t, *_pose2d(_get(msg, 'pose.pose')), *_twist2d(_get(msg, 'twist.twist'))))
-        elif name == REFERENCE_PATH and msgtype == 'nav_msgs/msg/Path':
-            poses = _get(msg, 'poses')
-            if len(poses) >= 2 and t >= path_time:
-                path_time = t
-                path = np.array([_pose2d(_get(p, 'pose')) for p in poses], dtype=float)
-        elif name == REFERENCE_POSE and msgtype == 'geometry_msgs/msg/PoseStamped':
-            ref.append((t, *_pose2d(_get(msg, 'pose')), math.nan, math.nan))
-        elif name == CMD_VEL and msgtype == 'geometry_msgs/msg/Twist':
-            cmd.append((t, *_twist2d(msg)))
-        elif name == CMD_VEL and msgtype == 'geometry_msgs/msg/TwistStamped':
-            cmd.append((t, *_twist2d(_get(msg, 'twist'))))
-        elif name == JOINT_STATES and msgtype == 'sensor_msgs/msg/JointState':
+        kind = _kind(name, msgtype)
+        if kind == 'track':
+            parts.tracks.setdefault(name, []).append(np.array(
+                (t, *_pose2d(_get(msg, 'pose.pose')), *_twist2d(_get(msg, 'twist.twist')))))
+        elif kind == 'path':
+            parts.add_path(t, _get(msg, 'poses'))
+        elif kind == 'reference':
+            parts.reference.append(np.array((t, *_pose2d(_get(msg, 'pose')), math.nan,
+                                             math.nan)))
+        elif kind == 'cmd':
+            twist = msg if msgtype == TWIST_TYPES[0] else _get(msg, 'twist')
+            parts.cmd.append(np.array((t, *_twist2d(twist))))
+        elif kind == 'wheels':
             names = list(_get(msg, 'name'))
-            wheels.append((t, *_wheel_pair(names, list(_get(msg, 'velocity'))),
-                           *_wheel_pair(names, list(_get(msg, 'effort')))))
+            parts.wheels.append(np.array(
+                (t, *_wheel_pair(names, list(_get(msg, 'velocity'))),
+                 *_wheel_pair(names, list(_get(msg, 'effort'))))))
+    return _assemble(parts, source, odom_topic)
+
+
+def _assemble(parts: _Parts, source: str, odom_topic: str) -> Series:
+    """Sort the rows by time into a :class:`Series`; times from the first odometry message."""
+    want = _name(odom_topic)
+    tracks = {name: np.vstack(rows) for name, rows in parts.tracks.items()}
     if want not in tracks:
-        listed = ', '.join(f'/{n} ({types[n]})' for n in sorted(types)) or 'none'
+        listed = ', '.join(f'/{n} ({parts.types[n]})' for n in sorted(parts.types)) or 'none'
         raise PlotError(f"{source}: no {ODOMETRY_TYPE} messages on topic '/{want}'; "
                         f'topics in the bag: {listed}')
 
-    t0 = min(row[0] for row in tracks[want])
+    t0 = float(np.min(tracks[want][:, 0]))
 
-    def track(rows: List[Tuple[float, ...]]) -> Track:
+    def track(rows: np.ndarray) -> Track:
         a = _by_time(rows)
         return Track(a[:, 0] - t0, a[:, 1:4], a[:, 4], a[:, 5])
 
     series = Series(source=source, odom_topic=want, odom=track(tracks.pop(want)),
                     others={n: track(rows) for n, rows in sorted(tracks.items())},
-                    reference=track(ref) if ref else None, counts=counts)
-    if path is not None:
-        series.path, series.path_yaw = path[:, :2], path[:, 2]
-    if cmd:
-        a = _by_time(cmd)
+                    reference=track(np.vstack(parts.reference)) if parts.reference else None,
+                    counts=parts.counts)
+    if parts.path is not None:
+        series.path, series.path_yaw = parts.path[:, :2], parts.path[:, 2]
+    if parts.cmd:
+        a = _by_time(np.vstack(parts.cmd))
         series.cmd_t, series.cmd = a[:, 0] - t0, a[:, 1:]
-    if wheels:
-        a = _by_time(wheels)
+    if parts.wheels:
+        a = _by_time(np.vstack(parts.wheels))
         series.wheel_t, series.wheel_speeds = a[:, 0] - t0, a[:, 1:3]
         efforts = a[:, 3:5]
         if np.any(np.nan_to_num(efforts) != 0.0):  # the dynamic model publishes torques
@@ -234,10 +285,42 @@ def series_from_messages(messages: Iterable[Tuple[str, str, int, Any]], *, sourc
     return series
 
 
-def _wanted(name: str, msgtype: str) -> bool:
-    """Whether the figures use a topic (decoding only those keeps big bags quick)."""
-    return msgtype == ODOMETRY_TYPE or name in (REFERENCE_PATH, REFERENCE_POSE, CMD_VEL,
-                                                JOINT_STATES)
+def _wheel_columns(names: Sequence[Tuple[str, ...]], values: np.ndarray,
+                   counts: np.ndarray) -> np.ndarray:
+    """
+    :func:`_wheel_pair` of many JointState messages at once: ``(n, 2)`` ``[left, right]``.
+
+    The messages are grouped by their names and value count, the pair's columns found once
+    per group.
+    """
+    out = np.full((len(names), 2), math.nan)
+    groups: Dict[Tuple[Tuple[str, ...], int], List[int]] = {}
+    for i, key in enumerate(zip(names, counts.tolist())):
+        groups.setdefault(key, []).append(i)
+    for (joint_names, count), rows in groups.items():
+        left, right = _wheel_pair(joint_names, list(range(count)))
+        if not math.isnan(left):
+            out[rows] = values[rows][:, [int(left), int(right)]]
+    return out
+
+
+def _bulk_rows(kind: str, msgtype: str, t: np.ndarray, values: Dict[str, Any],
+               counts: Dict[str, np.ndarray]) -> np.ndarray:
+    """Return one topic's decoded fields (:data:`FIELDS`) as the rows of its kind."""
+    fields = FIELDS[msgtype]
+    if kind == 'wheels':
+        return np.column_stack([t, _wheel_columns(values['name'], values['velocity'],
+                                                  counts['velocity']),
+                                _wheel_columns(values['name'], values['effort'],
+                                               counts['effort'])])
+    if kind == 'cmd':
+        return np.column_stack([t, values[fields[0]], values[fields[1]]])
+    x, y, qx, qy, qz, qw = (values[f].astype(float) for f in fields[:6])
+    yaw = quaternion_to_yaw(qx, qy, qz, qw)
+    if kind == 'reference':
+        return np.column_stack([t, x, y, yaw, np.full_like(t, math.nan),
+                                np.full_like(t, math.nan)])
+    return np.column_stack([t, x, y, yaw, values[fields[6]], values[fields[7]]])
 
 
 #: What rosidl's C type support prints on stderr when a damaged message does not deserialize.
@@ -272,6 +355,10 @@ def load(bag: str, odom_topic: str = 'odom') -> Series:
     """
     Read a bag (directory or ``.mcap``) into arrays, decoding only the topics the figures use.
 
+    The fields of :data:`FIELDS` are decoded for all messages at once
+    (:meth:`~diffdrive_ros.bag.reader.BagReader.read_fields`), ``reference_path`` message by
+    message with rclpy; a message that does not deserialize is skipped and counted.
+
     :param bag: the bag.
     :param odom_topic: the odometry topic.
     :returns: the arrays.
@@ -280,14 +367,8 @@ def load(bag: str, odom_topic: str = 'odom') -> Series:
     from diffdrive_ros.bag.errors import BagCorruptError, BagError
     from diffdrive_ros.bag.reader import BagReader
 
-    def decoded(reader: BagReader, topics: List[str]) -> Iterator[Tuple[str, str, int, Any]]:
-        for m in reader.messages(topics):
-            try:
-                yield m.topic, m.type, m.log_time_ns, reader.decode(m)
-            except BagCorruptError:
-                skipped[m.topic] = skipped.get(m.topic, 0) + 1
-
     skipped: Dict[str, int] = {}
+    parts = _Parts()
     try:
         with bag_warnings('plot'), BagReader(bag) as reader, _typesupport_quiet():
             types = {name: info.type for name, info in reader.topics.items()}
@@ -296,9 +377,42 @@ def load(bag: str, odom_topic: str = 'odom') -> Series:
                 listed = ', '.join(f'{n} ({types[n]})' for n in sorted(types)) or 'none'
                 raise PlotError(f"{bag}: no {ODOMETRY_TYPE} topic '/{want}'; "
                                 f'topics in the bag: {listed}')
-            topics = [n for n, t in types.items() if _wanted(_name(n), t)]
-            series = series_from_messages(decoded(reader, topics), source=bag,
-                                          odom_topic=odom_topic)
+            kinds = {n: k for n, t in types.items() if (k := _kind(_name(n), t)) is not None}
+            bulk = reader.read_fields({n: FIELDS[types[n]] for n, k in kinds.items()
+                                       if k != 'path'})
+            for topic in sorted(bulk):
+                batch = bulk[topic]
+                ok = batch.columns.ok
+                if not ok.all():
+                    skipped[topic] = int(np.count_nonzero(~ok))
+                if not ok.any():
+                    continue
+                name = _name(topic)
+                parts.counts[name] = int(np.count_nonzero(ok))
+                parts.types[name] = batch.type
+                values = {k: v[ok] if isinstance(v, np.ndarray) else
+                          [x for x, keep in zip(v, ok.tolist()) if keep]
+                          for k, v in batch.columns.values.items()}
+                counts = {k: c[ok] for k, c in batch.columns.counts.items()}
+                rows = _bulk_rows(kinds[topic], batch.type, batch.log_time_ns[ok] * 1e-9,
+                                  values, counts)
+                if kinds[topic] == 'track':
+                    parts.tracks.setdefault(name, []).append(rows)
+                else:
+                    {'reference': parts.reference, 'cmd': parts.cmd,
+                     'wheels': parts.wheels}[kinds[topic]].append(rows)
+            paths = [n for n, k in kinds.items() if k == 'path']
+            for m in reader.messages(paths) if paths else ():
+                try:
+                    msg = reader.decode(m)
+                except BagCorruptError:
+                    skipped[m.topic] = skipped.get(m.topic, 0) + 1
+                    continue
+                name = _name(m.topic)
+                parts.counts[name] = parts.counts.get(name, 0) + 1
+                parts.types[name] = m.type
+                parts.add_path(m.log_time_ns * 1e-9, _get(msg, 'poses'))
+            series = _assemble(parts, bag, odom_topic)
             report = reader.report()
         if report:
             sys.stderr.write(f'plot: warning: {report}\n')

@@ -236,3 +236,121 @@ def test_twist_batch_refuses_each_bad_record_alone() -> None:
     lin, _, _ = cdr.twist_records(np.frombuffer(_big_endian(_twist_stamped()), np.uint8), [0],
                                   [len(_big_endian(_twist_stamped()))], True, invalid='nan')
     assert np.isnan(lin).all()
+
+
+def _get(msg: object, path: str) -> object:
+    for name in path.split('.'):
+        msg = getattr(msg, name)
+    return msg
+
+
+_FIELD_CASES = {
+    Odometry: ['header.stamp.sec', 'header.stamp.nanosec', 'header.frame_id', 'child_frame_id',
+               'pose.pose.position.x', 'pose.pose.orientation.w', 'pose.covariance',
+               'twist.twist.angular.z'],
+    JointState: ['header.stamp.sec', 'name', 'position', 'velocity', 'effort'],
+    TwistStamped: ['header.frame_id', 'twist.linear.x', 'twist.angular.z'],
+}
+
+
+def _random_message(cls: type, rng: np.random.Generator) -> object:
+    msg = cls()
+    msg.header.stamp = Time(sec=int(rng.integers(0, 2 ** 31)), nanosec=int(rng.integers(0, 10 ** 9)))
+    msg.header.frame_id = 'f' * int(rng.integers(0, 9))
+    if cls is Odometry:
+        msg.child_frame_id = 'c' * int(rng.integers(0, 9))
+        msg.pose.pose.position.x, msg.pose.pose.orientation.w = rng.normal(size=2)
+        msg.pose.covariance = rng.normal(size=36).tolist()
+        msg.twist.twist.angular.z = float(rng.normal())
+    elif cls is JointState:
+        msg.name = ['j%d' % i * int(rng.integers(1, 4)) for i in range(int(rng.integers(0, 4)))]
+        for name in ('position', 'velocity', 'effort'):
+            setattr(msg, name, rng.normal(size=int(rng.integers(0, 4))).tolist())
+    else:
+        msg.twist.linear.x, msg.twist.angular.z = rng.normal(size=2)
+    return msg
+
+
+def _damaged(data: bytes, rng: np.random.Generator) -> bytes:
+    """Leave a record intact, flip bits in it, cut it, or write a small length into it."""
+    data = bytearray(data)
+    how = int(rng.integers(0, 4))
+    if how == 1:
+        for _ in range(int(rng.integers(1, 4))):
+            data[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(0, 8))
+    elif how == 2:
+        del data[int(rng.integers(0, len(data))):]
+    elif how == 3:
+        at = int(rng.integers(0, len(data) - 4))
+        data[at:at + 4] = int(rng.integers(0, 40)).to_bytes(4, 'little')
+    return bytes(data)
+
+
+@pytest.mark.parametrize('cls', list(_FIELD_CASES), ids=lambda c: c.__name__)
+def test_field_reader_reads_what_rclpy_reads_and_refuses_what_it_refuses(cls: type) -> None:
+    """
+    On intact and damaged records, in one batch: the same fields, the same refusals.
+
+    Damaged: bit flips, cuts, and small lengths written over strings and sequence counts
+    (the damage that moves every later field), so alignment, string and sequence handling
+    are all exercised; a record rclpy refuses (or that is not CDR_LE) must be refused.
+    """
+    rng = np.random.default_rng(7)
+    blobs = [_damaged(serialize_message(_random_message(cls, rng)), rng) for _ in range(600)]
+    sizes = np.array([len(b) for b in blobs])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    paths = _FIELD_CASES[cls]
+    reader = cdr.FieldReader(f'{cls.__module__.split(".")[0]}/msg/{cls.__name__}', paths)
+    got = reader.read(np.frombuffer(b''.join(blobs), np.uint8), starts, sizes)
+    refused = 0
+    for i, blob in enumerate(blobs):
+        try:
+            msg = deserialize_message(blob, cls) if blob[:2] == b'\x00\x01' else None
+        except RuntimeError:  # rclpy's RMWError
+            msg = None
+        assert bool(got.ok[i]) == (msg is not None), (i, blob.hex())
+        if msg is None:
+            refused += 1
+            continue
+        for path in paths:
+            want, value = _get(msg, path), got.values[path][i]
+            if isinstance(want, str):
+                assert value == want
+            elif path in got.counts:
+                n = got.counts[path][i]
+                assert tuple(value[:n]) == tuple(want) if path == 'name' else \
+                    np.array_equal(value[:n], np.asarray(want, dtype=float), equal_nan=True)
+            else:
+                assert value == want or (np.isnan(value) and np.isnan(want)), path
+    assert 100 < refused < 500  # both kinds of record are there
+
+
+def test_field_reader_strings_and_bools_as_rclpy_reads_them() -> None:
+    """A string ends at its first NUL, invalid UTF-8 is replaced; a bool byte but 0 is true."""
+    from std_msgs.msg import Bool, String
+
+    blobs = [serialize_message(String(data='ab')), b'\x00\x01\x00\x00\x03\x00\x00\x00a\x00c',
+             b'\x00\x01\x00\x00\x03\x00\x00\x00\xffb\x00', b'\x00\x01\x00\x00\x00\x00\x00\x00',
+             b'\x00\x01\x00\x00\x09\x00\x00\x00ab', b'\x00\x00\x00\x00\x03\x00\x00\x00ab\x00']
+    sizes = np.array([len(b) for b in blobs])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    got = cdr.FieldReader('std_msgs/msg/String', ['data']).read(
+        np.frombuffer(b''.join(blobs), np.uint8), starts, sizes)
+    assert got.ok.tolist() == [True, True, True, True, False, False]
+    assert got.values['data'] == [deserialize_message(b, String).data for b in blobs[:4]] + [
+        '', '']
+    flags = [b'\x00\x01\x00\x00' + bytes([v]) for v in (0, 1, 2, 255)]
+    got = cdr.FieldReader('std_msgs/msg/Bool', ['data']).read(
+        np.frombuffer(b''.join(flags), np.uint8), np.arange(4) * 5, np.full(4, 5))
+    assert got.ok.all()
+    assert got.values['data'].tolist() == [deserialize_message(f, Bool).data for f in flags]
+
+
+def test_field_reader_refuses_what_it_cannot_read() -> None:
+    """An unknown field, a field that is a message, a sequence of messages: one clear error."""
+    with pytest.raises(cdr.CdrError, match="no field 'pose.nope'"):
+        cdr.FieldReader('nav_msgs/msg/Odometry', ['pose.nope'])
+    with pytest.raises(cdr.CdrError, match="no field 'pose.pose'"):
+        cdr.FieldReader('nav_msgs/msg/Odometry', ['pose.pose'])
+    with pytest.raises(cdr.CdrError, match='sequence of messages'):
+        cdr.FieldReader('nav_msgs/msg/Path', ['header.frame_id'])

@@ -131,6 +131,38 @@ def test_round_trip_fast_and_general_paths_agree(tmp_path: Path) -> None:
         assert bag.lost_messages == 0 and bag.report() is None
 
 
+def test_read_fields_equals_decoding_each_message(tmp_path: Path) -> None:
+    """read_fields (numpy, one pass) gives decode's values; a bad record is marked, not raised."""
+    from sensor_msgs.msg import JointState
+
+    with BagWriter(tmp_path / 'fields', chunk_size=2048) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
+        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        for i in range(N):
+            w.write('/cmd_vel', _twist(float(i)), 1_000_000 * (i + 1))
+            js = serialize_message(JointState(name=['l', 'r'][:i % 3], velocity=[0.5 * i]))
+            w.write('/joint_states', js[:9] if i == 7 else js, 1_000_000 * (i + 1))
+    with BagReader(tmp_path / 'fields') as bag:
+        got = bag.read_fields({'/cmd_vel': ['linear.x'], '/joint_states': ['name', 'velocity']})
+        msgs = list(bag.messages(['/cmd_vel']))
+        assert got['/cmd_vel'].columns.values['linear.x'].tolist() == [
+            bag.decode(m).linear.x for m in msgs]
+        assert got['/cmd_vel'].log_time_ns.tolist() == [m.log_time_ns for m in msgs]
+        joints = got['/joint_states']
+        assert joints.type == 'sensor_msgs/msg/JointState'
+        assert np.flatnonzero(~joints.columns.ok).tolist() == [7]
+        for k, m in enumerate(bag.messages(['/joint_states'])):
+            if k == 7:
+                with pytest.raises(BagCorruptError):
+                    bag.decode(m)
+                continue
+            msg = bag.decode(m)
+            assert joints.columns.values['name'][k] == tuple(msg.name)
+            assert joints.columns.values['velocity'][k, 0] == msg.velocity[0]
+        with pytest.raises(BagError, match='no topic /odom'):
+            bag.read_fields({'/odom': ['pose.pose.position.x']})
+
+
 def test_unclosed_bag_reads_with_warning(tmp_path: Path) -> None:
     """A recorder killed after a flush: no summary, no metadata.yaml; flushed data reads."""
     out = tmp_path / 'killed'
