@@ -548,11 +548,9 @@ class FieldReader:
                 if path is not None:
                     values[path] = got if ptype == 'string' else got[0][:, 0]
                 continue
-            n_items = np.full(len(starts), count, dtype=np.int64)
-            if kind == 'sequence':
-                n_items = walk.count(size)
+            n_items = walk.count(size) if kind == 'sequence' else count
             if ptype == 'string':
-                got = walk.strings(n_items)
+                got = walk.strings(np.broadcast_to(n_items, starts.shape))
             else:
                 got = walk.number(ptype, size, n_items, walk.ok)
             if path is not None:
@@ -608,10 +606,11 @@ class _Walk:
     def number(self, ptype: str, size: int, count: Any, where: np.ndarray
                ) -> Tuple[np.ndarray, np.ndarray]:
         """Read ``count`` numbers at each position (an int or ``(n,)``); return them padded."""
+        fixed = int(count) if np.ndim(count) == 0 else None  # a scalar or fixed array
         count = np.broadcast_to(np.asarray(count, dtype=np.int64), self.pos.shape)
         self._align(size, where & (count > 0))
         where = self._fits(count * size, where)
-        width = int(count[where].max()) if where.any() else 0
+        width = fixed if fixed is not None else int(count[where].max()) if where.any() else 0
         dtype = np.dtype(_NUMPY_DTYPES[ptype])
         values = np.zeros((len(self.pos), width), dtype=dtype)
         if width:

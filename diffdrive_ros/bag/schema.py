@@ -69,6 +69,24 @@ def load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_SAFE_LOADER)
 
 
+#: libyaml's safe dumper likewise (the writers dump a bag's metadata and every channel's QoS).
+_SAFE_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+
+
+def dump_yaml(value: Any, stream: Any = None) -> Optional[str]:
+    """
+    Serialize as ``yaml.safe_dump(value, default_flow_style=False, sort_keys=False)`` does.
+
+    With libyaml when it is there: the same text (:mod:`test.bag.test_schema` holds them
+    equal on a bag's metadata and QoS profiles), about ten times faster.
+
+    :param value: plain data (dicts, lists, strings, numbers, None).
+    :param stream: a text file to write into; ``None`` returns the text.
+    """
+    return yaml.dump(value, stream, Dumper=_SAFE_DUMPER, default_flow_style=False,
+                     sort_keys=False)
+
+
 class SchemaError(LookupError):
     """A message type's definition cannot be found or parsed."""
 
@@ -410,7 +428,7 @@ def dump_qos_profiles(profiles: Iterable[dict]) -> str:
     profiles = [normalize_qos(p) for p in profiles]
     if not profiles:
         return ''
-    return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).rstrip('\n')
+    return dump_yaml(profiles).rstrip('\n')
 
 
 def _policy(value: object, names: Dict[int, str], what: str) -> str:

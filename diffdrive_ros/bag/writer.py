@@ -33,7 +33,6 @@ from mcap.records import (
     Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
     Statistics, SummaryOffset)
 import numpy as np
-import yaml
 
 MAGIC = b'\x89MCAP0\r\n'
 PROFILE = 'ros2'
@@ -284,8 +283,7 @@ class _BagOutput:
         self._stream.close()
         self._closed = True
         with open(self._dir / 'metadata.yaml', 'w', encoding='utf-8') as handle:
-            yaml.safe_dump({'rosbag2_bagfile_information': info}, handle,
-                           default_flow_style=False, sort_keys=False)
+            schema_mod.dump_yaml({'rosbag2_bagfile_information': info}, handle)
         if self.atomic:
             if self.path.exists():
                 if not self.overwrite:
@@ -737,7 +735,7 @@ class BagWriter(_BagOutput):
             self.abort()
             raise
         info = self.metadata()
-        serialized = yaml.safe_dump(info, default_flow_style=False, sort_keys=False)
+        serialized = schema_mod.dump_yaml(info)
         meta_start = self._stream.tell()
         Metadata(name='rosbag2', metadata={'serialized_metadata': serialized}).write(
             self._builder)
@@ -859,8 +857,8 @@ class StreamWriter(_BagOutput):
             return
         info = self.metadata()
         try:
-            self._mcap.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(
-                info, default_flow_style=False, sort_keys=False)})
+            self._mcap.add_metadata('rosbag2',
+                                    {'serialized_metadata': schema_mod.dump_yaml(info)})
             self._mcap.finish()
         except BaseException:
             self.abort()

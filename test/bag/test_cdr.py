@@ -354,3 +354,18 @@ def test_field_reader_refuses_what_it_cannot_read() -> None:
         cdr.FieldReader('nav_msgs/msg/Odometry', ['pose.pose'])
     with pytest.raises(cdr.CdrError, match='sequence of messages'):
         cdr.FieldReader('nav_msgs/msg/Path', ['header.frame_id'])
+
+
+def test_field_reader_with_no_records_or_none_that_deserializes() -> None:
+    """No records, or only refused ones: every field still has its shape (plot fuzz case 20)."""
+    reader = cdr.FieldReader('sensor_msgs/msg/JointState', ['header.stamp.sec', 'name',
+                                                            'position'])
+    for blobs in ([], [b'\x00\x01\x00', b'\x00\x01\x00\x00\xff']):
+        sizes = np.array([len(b) for b in blobs], dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        got = reader.read(np.frombuffer(b''.join(blobs), np.uint8), starts[:len(blobs)], sizes)
+        n = len(blobs)
+        assert not got.ok.any() and got.ok.shape == (n,)
+        assert got.values['header.stamp.sec'].shape == (n,)
+        assert got.values['position'].shape[0] == n and got.counts['position'].tolist() == [0] * n
+        assert got.values['name'] == [()] * n

@@ -13,8 +13,12 @@ applies the exact limit. The cases are marked ``slow``
 (about a minute): ``make test`` runs them, ``make test-fast`` leaves them out.
 """
 
+import fcntl
 import importlib.util
+import json
+import os
 from pathlib import Path
+import shutil
 import subprocess
 import sys
 from typing import Any, Iterator
@@ -43,10 +47,26 @@ fuzz = _engine()
 
 @pytest.fixture(scope='module')
 def seeds(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
-    """Build the seed bags once."""
-    work = tmp_path_factory.mktemp('fuzz')
-    (work / 'seeds').mkdir()
-    yield fuzz.build_seeds(work / 'seeds', commands=200, crcless=True), work
+    """
+    Build the seed bags once per test run, and give them with a work directory of this worker.
+
+    Under pytest-xdist the workers share the run's temporary root: the first to ask builds the
+    seeds there, under a lock, and the others read them (the seeds are only ever copied).
+    """
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get('PYTEST_XDIST_WORKER') else base
+    shared = root / 'fuzz_seeds'
+    with open(root / 'fuzz_seeds.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (shared / 'seeds.json').exists():
+            shutil.rmtree(shared, ignore_errors=True)
+            shared.mkdir()
+            bags = fuzz.build_seeds(shared, commands=200, crcless=True)
+            (shared / 'seeds.json').write_text(json.dumps(
+                [[b.name, str(b.path), str(b.mcap)] for b in bags]))
+        bags = [fuzz.Seed(name, Path(path), Path(mcap))
+                for name, path, mcap in json.loads((shared / 'seeds.json').read_text())]
+    yield bags, tmp_path_factory.mktemp('fuzz')
 
 
 @pytest.fixture(scope='module')

@@ -147,3 +147,26 @@ def test_bad_qos_is_an_error() -> None:
     with pytest.raises(ValueError, match='not a list'):
         schema.parse_qos_profiles('a: 1')
     assert schema.parse_qos_profiles('') == []
+
+
+def test_dump_yaml_writes_what_safe_dump_writes(tmp_path: object) -> None:
+    """The writers' metadata and QoS text is yaml.safe_dump's, with or without libyaml."""
+    import yaml
+
+    from diffdrive_ros.bag.writer import BagWriter
+
+    with BagWriter(tmp_path / 'bag') as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist',
+                    qos=[schema.qos_profile(reliability='best_effort', depth=7)])
+        w.add_topic('/robot_ä/odom: #1', 'nav_msgs/msg/Odometry')
+        w.write('/cmd_vel', b'\x00\x01\x00\x00' + bytes(48), 5)
+    doc = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text(encoding='utf-8'))
+    odd = {'empty': '', 'colon': 'a: b', 'hash': '# c', 'quote': "it's", 'multi': 'a\nb',
+           'long': 'x ' * 80, 'big': 2 ** 63 - 1, 'float': 0.1, 'none': None, 'yes': 'yes',
+           'list': [[], {}, [1, 'two']], 'unicode': 'ä→', 'number': '0123'}
+    for value in (doc, odd, [schema.normalize_qos(schema.qos_profile())]):
+        expected = yaml.safe_dump(value, default_flow_style=False, sort_keys=False)
+        assert schema.dump_yaml(value) == expected
+    assert schema.dump_qos_profiles([schema.qos_profile()]) == yaml.safe_dump(
+        [schema.normalize_qos(schema.qos_profile())], default_flow_style=False,
+        sort_keys=False).rstrip('\n')
