@@ -484,9 +484,8 @@ def reader_damage(bag: Path, tool: str) -> bool:
         try:
             from diffdrive_ros.bag.reader import BagReader
 
-            with BagReader(bag) as reader:
-                for _ in reader.messages([t for t in READS[tool] if t in reader.topics]):
-                    pass
+            with BagReader(bag) as reader:  # read_raw: what messages() reads, in bulk
+                reader.read_raw([t for t in READS[tool] if t in reader.topics])
                 return reader.damage is not None or bool(reader.warnings)
         except Exception:  # noqa: B902 - a tool then fails or refuses the bag; checked there
             return True

@@ -12,6 +12,7 @@ when it is there and otherwise computed the way ``rosidl_generator_type_descript
 """
 
 from dataclasses import dataclass
+import copy
 import functools
 import hashlib
 import json
@@ -492,12 +493,21 @@ def parse_qos_profiles(text: object) -> List[dict]:
     if text is None or text == '':
         return []
     if isinstance(text, (bytes, str)):
-        try:
-            items = load_yaml(text)
-        except yaml.YAMLError as err:
-            raise ValueError(f'offered_qos_profiles is not YAML: {err}') from err
-    else:
-        items = text
+        return copy.deepcopy(_parse_qos_text(text))
+    return _qos_list(text)
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_qos_text(text: Any) -> List[dict]:
+    """Parse a QoS text for :func:`parse_qos_profiles`, once (a bag repeats it per channel)."""
+    try:
+        items = load_yaml(text)
+    except yaml.YAMLError as err:
+        raise ValueError(f'offered_qos_profiles is not YAML: {err}') from err
+    return _qos_list(items)
+
+
+def _qos_list(items: Any) -> List[dict]:
     if items is None:
         return []
     if not isinstance(items, list):

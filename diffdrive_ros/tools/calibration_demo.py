@@ -22,7 +22,7 @@ import math
 from pathlib import Path
 import shutil
 import sys
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Union
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.writer import BagWriter
@@ -164,7 +164,7 @@ class DemoResult:
 
 def run_demo(out: Path, *, noise: float = 0.0, slip: Sequence[float] = (0.0, 0.0),
              seed: int = 0, side: float = 1.0, window: float = WINDOW,
-             figure: Optional[Path] = None) -> DemoResult:
+             figure: Union[Path, None, bool] = None) -> DemoResult:
     """
     Run steps 1-5 of the module docstring into ``out``.
 
@@ -174,8 +174,9 @@ def run_demo(out: Path, *, noise: float = 0.0, slip: Sequence[float] = (0.0, 0.0
     :param seed: the noise seed.
     :param side: the square's side, m.
     :param window: the calibration window, s.
-    :param figure: where to draw the figure (default ``out/calibration.png``; None to skip is
-        not offered: the figure is part of the demo).
+    :param figure: where to draw the figure (default ``out/calibration.png``); ``False``
+        draws none, for callers that want the numbers only (the ``calibration_demo`` command
+        always draws it: the figure is part of the demo).
     :returns: the numbers.
     """
     if out.exists():
@@ -198,7 +199,8 @@ def run_demo(out: Path, *, noise: float = 0.0, slip: Sequence[float] = (0.0, 0.0
            ground_truth=True)
     result = DemoResult(true_multipliers(slip=slip), cal, drift(recorded), drift(calibrated),
                         params_file)
-    draw(result, figure or out / 'calibration.png')
+    if figure is not False:
+        draw(result, figure or out / 'calibration.png')
     return result
 
 

@@ -42,7 +42,8 @@ def test_noise_and_slip_degrade_gracefully_and_sigma_covers_the_truth(
     With slip the truth is the effective radius r (1 - slip) (the slip here is a constant
     fraction, which is a smaller wheel to the odometry).
     """
-    result = demo.run_demo(tmp_path / 'demo', noise=noise, slip=slip, seed=seed)
+    result = demo.run_demo(tmp_path / 'demo', noise=noise, slip=slip, seed=seed, figure=False)
+    assert not (tmp_path / 'demo' / 'calibration.png').exists()  # drawn in the test above
     cal = result.calibration
     err = cal.multipliers - result.truth
     assert np.all(np.abs(result.relative_error) < 2e-3), result.relative_error
