@@ -482,8 +482,8 @@ class FieldReader:
     positions at once (aligned as CDR aligns it, past the strings and sequences each record
     has). A record deserializes, as rclpy's Fast CDR does, when its header is ``00 01`` (CDR_LE)
     and every field lies within its bytes; as rclpy reads them, strings end at their first NUL
-    and read as UTF-8 with invalid bytes replaced, and a ``bool`` byte other than 0 is true. Sequences of
-    messages (``nav_msgs/Path``) are not handled: decode those with rclpy.
+    and read as UTF-8 with invalid bytes replaced, and a ``bool`` byte other than 0 is true.
+    Sequences of messages (``nav_msgs/Path``) are not handled: decode those with rclpy.
 
     :param type_name: the message type, e.g. ``nav_msgs/msg/Odometry``.
     :param paths: the fields to decode, dotted (``pose.pose.position.x``, ``name``); a field

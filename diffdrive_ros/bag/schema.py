@@ -11,8 +11,8 @@ Type hashes (``RIHS01_<sha256>``) are read from the rosidl-generated ``share/<pk
 when it is there and otherwise computed the way ``rosidl_generator_type_description`` does.
 """
 
-from dataclasses import dataclass
 import copy
+from dataclasses import dataclass
 import functools
 import hashlib
 import json

@@ -255,7 +255,8 @@ _FIELD_CASES = {
 
 def _random_message(cls: type, rng: np.random.Generator) -> object:
     msg = cls()
-    msg.header.stamp = Time(sec=int(rng.integers(0, 2 ** 31)), nanosec=int(rng.integers(0, 10 ** 9)))
+    msg.header.stamp = Time(sec=int(rng.integers(0, 2 ** 31)),
+                            nanosec=int(rng.integers(0, 10 ** 9)))
     msg.header.frame_id = 'f' * int(rng.integers(0, 9))
     if cls is Odometry:
         msg.child_frame_id = 'c' * int(rng.integers(0, 9))
