@@ -105,6 +105,24 @@ def run_plot(*args: str) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
+def plot_main(capsys: pytest.CaptureFixture, *args: str) -> subprocess.CompletedProcess:
+    """
+    Run ``plot``'s ``main`` in process (what the console script runs, without its start-up).
+
+    The console script itself is run by the tests above and below that check its output.
+    """
+    code = plot.main(list(args))
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(['plot', *args], code, out, err)
+
+
+def replay_main(*args: str) -> int:
+    """Run ``replay``'s ``main`` in process (its console script: test/tools/test_replay.py)."""
+    from diffdrive_ros.tools import replay
+
+    return replay.main(list(args))
+
+
 @pytest.mark.slow
 def test_full_bag_gives_both_figures_and_the_hand_computed_error(tmp_path: Path) -> None:
     """Odometry 0.1 m left of a straight reference: cross-track RMS and max 0.1000 m."""
@@ -145,10 +163,10 @@ def test_ground_truth_as_the_odometry_topic(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_bag_without_reference_path(tmp_path: Path) -> None:
+def test_bag_without_reference_path(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """No reference_path: both figures still drawn (no error panels), exit 0."""
     bag = write_bag(tmp_path / 'noref', reference=False)
-    result = run_plot(str(bag), '-o', str(tmp_path / 'figs'))
+    result = plot_main(capsys, str(bag), '-o', str(tmp_path / 'figs'))
     assert result.returncode == 0, result.stderr
     assert 'no reference_path' in result.stdout
     assert_png(tmp_path / 'figs' / 'trajectory.png')
@@ -157,10 +175,11 @@ def test_bag_without_reference_path(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_default_output_is_the_bag_directory(tmp_path: Path) -> None:
+def test_default_output_is_the_bag_directory(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture) -> None:
     """Without -o the figures land in the bag directory."""
     bag = write_bag(tmp_path / 'run', seconds=1.0)
-    result = run_plot(str(bag))
+    result = plot_main(capsys, str(bag))
     assert result.returncode == 0, result.stderr
     assert_png(bag / 'trajectory.png')
 
@@ -193,7 +212,7 @@ def test_wrong_topic_and_missing_bag_are_one_line_errors(tmp_path: Path) -> None
 
 
 @pytest.mark.slow
-def test_bag_from_replay(tmp_path: Path) -> None:
+def test_bag_from_replay(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """
     ``replay`` output (odom, joint_states, the input cmd_vel; no reference) plots.
 
@@ -204,11 +223,8 @@ def test_bag_from_replay(tmp_path: Path) -> None:
     """
     commands = write_bag(tmp_path / 'cmds', odom=False, reference=False, omega=0.5)
     replayed = tmp_path / 'replayed'
-    exe = Path(sys.executable).parent / 'replay'
-    result = subprocess.run([str(exe), str(commands), '-o', str(replayed), '-q'],
-                            capture_output=True, text=True, env=ros_env(), timeout=120)
-    assert result.returncode == 0, result.stderr
-    result = run_plot(str(replayed), '-o', str(tmp_path / 'figs'))
+    assert replay_main(str(commands), '-o', str(replayed), '-q') == 0
+    result = plot_main(capsys, str(replayed), '-o', str(tmp_path / 'figs'))
     assert result.returncode == 0, result.stderr
     assert_png(tmp_path / 'figs' / 'trajectory.png')
     assert_png(tmp_path / 'figs' / 'tracking.png')
@@ -226,11 +242,8 @@ def test_dynamic_replay_draws_the_wheel_torques(tmp_path: Path) -> None:
     """A replay with ``model: dynamic`` carries JointState effort; plot reads and draws it."""
     commands = write_bag(tmp_path / 'cmds', odom=False, reference=False, omega=0.5)
     replayed = tmp_path / 'replayed'
-    exe = Path(sys.executable).parent / 'replay'
-    result = subprocess.run([str(exe), str(commands), '-o', str(replayed), '-q',
-                             '-p', 'model:=dynamic', '-p', 'max_wheel_torque:=0.5'],
-                            capture_output=True, text=True, env=ros_env(), timeout=120)
-    assert result.returncode == 0, result.stderr
+    assert replay_main(str(commands), '-o', str(replayed), '-q', '-p', 'model:=dynamic',
+                       '-p', 'max_wheel_torque:=0.5') == 0
     series = plot.load(str(replayed))
     assert series.wheel_efforts is not None
     # the step from rest saturates a wheel at the torque limit, then the torques fall back
