@@ -477,18 +477,52 @@ READS = {'replay': ('/cmd_vel',), 'plot': ('/cmd_vel', '/odom', '/joint_states')
          'play': ('/cmd_vel', '/odom', '/joint_states', '/ground_truth')}
 
 
+class ReaderDamage:
+    """
+    Whether the reader (not strict) finds damage reading what a tool reads, for one bag.
+
+    One reader answers for every tool: the tools' topics are nested (:data:`READS`), and
+    reading more topics of an open reader finds what a fresh reader reading them all finds.
+    """
+
+    def __init__(self, bag: Path) -> None:
+        self.bag = bag
+        self.reader = None
+        self.read: set = set()
+        self.broken = False
+
+    def __call__(self, tool: str) -> bool:
+        """Return whether the reader finds damage reading ``READS[tool]``."""
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            try:
+                from diffdrive_ros.bag.reader import BagReader
+
+                if self.broken:
+                    return True
+                if self.reader is None:
+                    self.reader = BagReader(self.bag)
+                more = [t for t in READS[tool] if t in self.reader.topics and t not in self.read]
+                self.reader.read_raw(more)  # what messages() reads, in bulk
+                self.read.update(more)
+                return self.reader.damage is not None or bool(self.reader.warnings)
+            except Exception:  # noqa: B902 - a tool then fails or refuses the bag; checked there
+                self.broken = True
+                return True
+
+    def close(self) -> None:
+        """Close the reader."""
+        if self.reader is not None:
+            self.reader.close()
+
+
 def reader_damage(bag: Path, tool: str) -> bool:
     """Whether the reader (not strict) finds damage reading what ``tool`` reads."""
-    with warnings.catch_warnings():
-        warnings.simplefilter('ignore')
-        try:
-            from diffdrive_ros.bag.reader import BagReader
-
-            with BagReader(bag) as reader:  # read_raw: what messages() reads, in bulk
-                reader.read_raw([t for t in READS[tool] if t in reader.topics])
-                return reader.damage is not None or bool(reader.warnings)
-        except Exception:  # noqa: B902 - a tool then fails or refuses the bag; checked there
-            return True
+    probe = ReaderDamage(bag)
+    try:
+        return probe(tool)
+    finally:
+        probe.close()
 
 
 @dataclass
@@ -533,6 +567,7 @@ def run_case(number: int, seeds: Sequence[Seed], work: Path, master_seed: int,
     bag = case_dir if seed.path.is_dir() else case_dir / seed.mcap.name
     rss0 = _max_rss_mb()
     runs, problems = [], []
+    damage = ReaderDamage(bag)
     for tool in TOOLS:
         out = work / f'out{number:05d}_{tool}'
         figures = tool == 'plot' and number % figures_every == 0
@@ -541,7 +576,7 @@ def run_case(number: int, seeds: Sequence[Seed], work: Path, master_seed: int,
         limit = 2 * intact[(seed.name, tool + ('+figures' if figures else ''))] + 1.0
         if hang_factor is not None:
             limit *= hang_factor
-        found = check(run, case_dir, out, run.code == 0 and reader_damage(bag, tool))
+        found = check(run, case_dir, out, run.code == 0 and damage(tool))
         if run.seconds > limit:
             # The machine is shared: time the case again, and the intact seed now, under the
             # load of the moment; the limit is 2 x the intact time measured then, plus 1 s.
@@ -556,6 +591,7 @@ def run_case(number: int, seeds: Sequence[Seed], work: Path, master_seed: int,
                              f'{now:.2f} s)')
         problems += [f'{tool}: {p}' for p in found]
         shutil.rmtree(out, ignore_errors=True)
+    damage.close()
     shutil.rmtree(case_dir, ignore_errors=True)
     return Case(number, seed.name, kind, note, runs, problems, _max_rss_mb() - rss0)
 
