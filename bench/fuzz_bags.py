@@ -27,7 +27,7 @@ against hangs, as no test asserts timing on the shared machine).
 
 Run: ``.venv/bin/python bench/fuzz_bags.py --cases 10000 [--seed 1] [--commands 1000]
 [--dir D]``; prints a table of outcomes and the slowest cases. ``test/bag/test_fuzz.py`` runs
-320 cases of the same engine.
+160 cases of the same engine.
 """
 
 import argparse

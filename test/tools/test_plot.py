@@ -155,6 +155,25 @@ def test_series_holds_every_topic_and_the_metrics(tmp_path: Path) -> None:
     assert truth.rms_cross_track == pytest.approx(OFFSET)
 
 
+def test_decoded_messages_give_what_the_bulk_reader_gives(tmp_path: Path) -> None:
+    """series_from_messages (rclpy objects, as fleet_demo passes them) equals load (numpy)."""
+    from diffdrive_ros.bag.reader import BagReader
+
+    bag = write_bag(tmp_path / 'run', omega=0.3)
+    with BagReader(bag) as reader:
+        rows = [(m.topic, m.type, m.log_time_ns, reader.decode(m)) for m in reader.messages()]
+    by_objects = plot.series_from_messages(rows, source=str(bag))
+    bulk = plot.load(str(bag))
+    assert by_objects.counts == bulk.counts and list(bulk.others) == ['ground_truth']
+    for a, b in ((by_objects.odom, bulk.odom), (by_objects.reference, bulk.reference),
+                 (by_objects.others['ground_truth'], bulk.others['ground_truth'])):
+        for k in ('t', 'pose', 'v', 'omega'):
+            np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=0, atol=1e-15)
+    for k in ('path', 'path_yaw', 'cmd_t', 'cmd', 'wheel_t', 'wheel_speeds'):
+        np.testing.assert_array_equal(getattr(by_objects, k), getattr(bulk, k))
+    assert by_objects.wheel_efforts is None and bulk.wheel_efforts is None
+
+
 def test_ground_truth_as_the_odometry_topic(tmp_path: Path) -> None:
     """--topic chooses the judged track; the bag's /odom then becomes the comparison."""
     series = plot.load(str(write_bag(tmp_path / 'run')), 'ground_truth')
