@@ -174,6 +174,22 @@ def test_decoded_messages_give_what_the_bulk_reader_gives(tmp_path: Path) -> Non
     assert by_objects.wheel_efforts is None and bulk.wheel_efforts is None
 
 
+def test_a_topic_the_figures_do_not_draw_is_not_decoded(tmp_path: Path) -> None:
+    """A ``joint_states`` of a type not installed here is not read: the odometry still plots."""
+    bag = tmp_path / 'custom'
+    with BagWriter(bag) as w:
+        w.add_topic('/odom', 'nav_msgs/msg/Odometry')
+        w.add_topic('/joint_states', 'vendor_msgs/msg/Wheels', definition='float64 left\n',
+                    type_hash='RIHS01_' + '0' * 64)
+        for k in range(5):
+            t = 1_000_000_000 + k * 20_000_000
+            w.write('/odom', serialize_message(_odom(0.01 * k, 0.0, 0.0, 0.5, 0.0)), t)
+            w.write('/joint_states', b'\x00\x01\x00\x00' + bytes(8), t)
+    series = plot.load(str(bag))
+    assert series.odom.t.size == 5 and series.wheel_t is None
+    assert 'joint_states' not in series.counts
+
+
 def test_ground_truth_as_the_odometry_topic(tmp_path: Path) -> None:
     """--topic chooses the judged track; the bag's /odom then becomes the comparison."""
     series = plot.load(str(write_bag(tmp_path / 'run')), 'ground_truth')
