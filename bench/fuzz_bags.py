@@ -516,15 +516,6 @@ class ReaderDamage:
             self.reader.close()
 
 
-def reader_damage(bag: Path, tool: str) -> bool:
-    """Whether the reader (not strict) finds damage reading what ``tool`` reads."""
-    probe = ReaderDamage(bag)
-    try:
-        return probe(tool)
-    finally:
-        probe.close()
-
-
 @dataclass
 class Case:
     """A mutated bag and how each tool did on it."""
