@@ -11,6 +11,7 @@ Type hashes (``RIHS01_<sha256>``) are read from the rosidl-generated ``share/<pk
 when it is there and otherwise computed the way ``rosidl_generator_type_description`` does.
 """
 
+import copy
 from dataclasses import dataclass
 import functools
 import hashlib
@@ -67,6 +68,24 @@ def load_yaml(text: str) -> Any:
     :raises yaml.YAMLError: if the text is not YAML.
     """
     return yaml.load(text, Loader=_SAFE_LOADER)
+
+
+#: libyaml's safe dumper likewise (the writers dump a bag's metadata and every channel's QoS).
+_SAFE_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+
+
+def dump_yaml(value: Any, stream: Any = None) -> Optional[str]:
+    """
+    Serialize as ``yaml.safe_dump(value, default_flow_style=False, sort_keys=False)`` does.
+
+    With libyaml when it is there: the same text (:mod:`test.bag.test_schema` holds them
+    equal on a bag's metadata and QoS profiles), about ten times faster.
+
+    :param value: plain data (dicts, lists, strings, numbers, None).
+    :param stream: a text file to write into; ``None`` returns the text.
+    """
+    return yaml.dump(value, stream, Dumper=_SAFE_DUMPER, default_flow_style=False,
+                     sort_keys=False)
 
 
 class SchemaError(LookupError):
@@ -410,7 +429,7 @@ def dump_qos_profiles(profiles: Iterable[dict]) -> str:
     profiles = [normalize_qos(p) for p in profiles]
     if not profiles:
         return ''
-    return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).rstrip('\n')
+    return dump_yaml(profiles).rstrip('\n')
 
 
 def _policy(value: object, names: Dict[int, str], what: str) -> str:
@@ -474,12 +493,21 @@ def parse_qos_profiles(text: object) -> List[dict]:
     if text is None or text == '':
         return []
     if isinstance(text, (bytes, str)):
-        try:
-            items = load_yaml(text)
-        except yaml.YAMLError as err:
-            raise ValueError(f'offered_qos_profiles is not YAML: {err}') from err
-    else:
-        items = text
+        return copy.deepcopy(_parse_qos_text(text))
+    return _qos_list(text)
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_qos_text(text: Any) -> List[dict]:
+    """Parse a QoS text for :func:`parse_qos_profiles`, once (a bag repeats it per channel)."""
+    try:
+        items = load_yaml(text)
+    except yaml.YAMLError as err:
+        raise ValueError(f'offered_qos_profiles is not YAML: {err}') from err
+    return _qos_list(items)
+
+
+def _qos_list(items: Any) -> List[dict]:
     if items is None:
         return []
     if not isinstance(items, list):

@@ -105,6 +105,24 @@ def run_plot(*args: str) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
+def plot_main(capsys: pytest.CaptureFixture, *args: str) -> subprocess.CompletedProcess:
+    """
+    Run ``plot``'s ``main`` in process (what the console script runs, without its start-up).
+
+    The console script itself is run by the tests above and below that check its output.
+    """
+    code = plot.main(list(args))
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(['plot', *args], code, out, err)
+
+
+def replay_main(*args: str) -> int:
+    """Run ``replay``'s ``main`` in process (its console script: test/tools/test_replay.py)."""
+    from diffdrive_ros.tools import replay
+
+    return replay.main(list(args))
+
+
 @pytest.mark.slow
 def test_full_bag_gives_both_figures_and_the_hand_computed_error(tmp_path: Path) -> None:
     """Odometry 0.1 m left of a straight reference: cross-track RMS and max 0.1000 m."""
@@ -137,6 +155,41 @@ def test_series_holds_every_topic_and_the_metrics(tmp_path: Path) -> None:
     assert truth.rms_cross_track == pytest.approx(OFFSET)
 
 
+def test_decoded_messages_give_what_the_bulk_reader_gives(tmp_path: Path) -> None:
+    """series_from_messages (rclpy objects, as fleet_demo passes them) equals load (numpy)."""
+    from diffdrive_ros.bag.reader import BagReader
+
+    bag = write_bag(tmp_path / 'run', omega=0.3)
+    with BagReader(bag) as reader:
+        rows = [(m.topic, m.type, m.log_time_ns, reader.decode(m)) for m in reader.messages()]
+    by_objects = plot.series_from_messages(rows, source=str(bag))
+    bulk = plot.load(str(bag))
+    assert by_objects.counts == bulk.counts and list(bulk.others) == ['ground_truth']
+    for a, b in ((by_objects.odom, bulk.odom), (by_objects.reference, bulk.reference),
+                 (by_objects.others['ground_truth'], bulk.others['ground_truth'])):
+        for k in ('t', 'pose', 'v', 'omega'):
+            np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=0, atol=1e-15)
+    for k in ('path', 'path_yaw', 'cmd_t', 'cmd', 'wheel_t', 'wheel_speeds'):
+        np.testing.assert_array_equal(getattr(by_objects, k), getattr(bulk, k))
+    assert by_objects.wheel_efforts is None and bulk.wheel_efforts is None
+
+
+def test_a_topic_the_figures_do_not_draw_is_not_decoded(tmp_path: Path) -> None:
+    """A ``joint_states`` of a type not installed here is not read: the odometry still plots."""
+    bag = tmp_path / 'custom'
+    with BagWriter(bag) as w:
+        w.add_topic('/odom', 'nav_msgs/msg/Odometry')
+        w.add_topic('/joint_states', 'vendor_msgs/msg/Wheels', definition='float64 left\n',
+                    type_hash='RIHS01_' + '0' * 64)
+        for k in range(5):
+            t = 1_000_000_000 + k * 20_000_000
+            w.write('/odom', serialize_message(_odom(0.01 * k, 0.0, 0.0, 0.5, 0.0)), t)
+            w.write('/joint_states', b'\x00\x01\x00\x00' + bytes(8), t)
+    series = plot.load(str(bag))
+    assert series.odom.t.size == 5 and series.wheel_t is None
+    assert 'joint_states' not in series.counts
+
+
 def test_ground_truth_as_the_odometry_topic(tmp_path: Path) -> None:
     """--topic chooses the judged track; the bag's /odom then becomes the comparison."""
     series = plot.load(str(write_bag(tmp_path / 'run')), 'ground_truth')
@@ -145,10 +198,10 @@ def test_ground_truth_as_the_odometry_topic(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_bag_without_reference_path(tmp_path: Path) -> None:
+def test_bag_without_reference_path(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """No reference_path: both figures still drawn (no error panels), exit 0."""
     bag = write_bag(tmp_path / 'noref', reference=False)
-    result = run_plot(str(bag), '-o', str(tmp_path / 'figs'))
+    result = plot_main(capsys, str(bag), '-o', str(tmp_path / 'figs'))
     assert result.returncode == 0, result.stderr
     assert 'no reference_path' in result.stdout
     assert_png(tmp_path / 'figs' / 'trajectory.png')
@@ -157,10 +210,11 @@ def test_bag_without_reference_path(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_default_output_is_the_bag_directory(tmp_path: Path) -> None:
+def test_default_output_is_the_bag_directory(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture) -> None:
     """Without -o the figures land in the bag directory."""
     bag = write_bag(tmp_path / 'run', seconds=1.0)
-    result = run_plot(str(bag))
+    result = plot_main(capsys, str(bag))
     assert result.returncode == 0, result.stderr
     assert_png(bag / 'trajectory.png')
 
@@ -193,7 +247,7 @@ def test_wrong_topic_and_missing_bag_are_one_line_errors(tmp_path: Path) -> None
 
 
 @pytest.mark.slow
-def test_bag_from_replay(tmp_path: Path) -> None:
+def test_bag_from_replay(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """
     ``replay`` output (odom, joint_states, the input cmd_vel; no reference) plots.
 
@@ -204,11 +258,8 @@ def test_bag_from_replay(tmp_path: Path) -> None:
     """
     commands = write_bag(tmp_path / 'cmds', odom=False, reference=False, omega=0.5)
     replayed = tmp_path / 'replayed'
-    exe = Path(sys.executable).parent / 'replay'
-    result = subprocess.run([str(exe), str(commands), '-o', str(replayed), '-q'],
-                            capture_output=True, text=True, env=ros_env(), timeout=120)
-    assert result.returncode == 0, result.stderr
-    result = run_plot(str(replayed), '-o', str(tmp_path / 'figs'))
+    assert replay_main(str(commands), '-o', str(replayed), '-q') == 0
+    result = plot_main(capsys, str(replayed), '-o', str(tmp_path / 'figs'))
     assert result.returncode == 0, result.stderr
     assert_png(tmp_path / 'figs' / 'trajectory.png')
     assert_png(tmp_path / 'figs' / 'tracking.png')
@@ -226,11 +277,8 @@ def test_dynamic_replay_draws_the_wheel_torques(tmp_path: Path) -> None:
     """A replay with ``model: dynamic`` carries JointState effort; plot reads and draws it."""
     commands = write_bag(tmp_path / 'cmds', odom=False, reference=False, omega=0.5)
     replayed = tmp_path / 'replayed'
-    exe = Path(sys.executable).parent / 'replay'
-    result = subprocess.run([str(exe), str(commands), '-o', str(replayed), '-q',
-                             '-p', 'model:=dynamic', '-p', 'max_wheel_torque:=0.5'],
-                            capture_output=True, text=True, env=ros_env(), timeout=120)
-    assert result.returncode == 0, result.stderr
+    assert replay_main(str(commands), '-o', str(replayed), '-q', '-p', 'model:=dynamic',
+                       '-p', 'max_wheel_torque:=0.5') == 0
     series = plot.load(str(replayed))
     assert series.wheel_efforts is not None
     # the step from rest saturates a wheel at the torque limit, then the torques fall back
