@@ -183,10 +183,16 @@ def _type_key(msg_type: Any) -> str:
     return f"{msg_type.__module__.split('.')[0]}_{msg_type.__name__}"
 
 
-#: Robots whose entities share one DDS participant in :class:`IoNodes` (see the module
-#: docstring): 1000 robots start in about a third of the time on participants of 100 robots
-#: than on one, and stop in a tenth (``bench/fleet.py``).
-ROBOTS_PER_PARTICIPANT = 100
+#: Robots whose entities of one kind share one DDS participant in :class:`IoNodes` (see the
+#: module docstring): with writers, readers and services on participants of their own, 1000
+#: robots stop in about two thirds of the CPU of participants of 100 robots holding all three,
+#: and start as fast (``bench/fleet.py``).
+ROBOTS_PER_PARTICIPANT = 200
+
+#: The kinds of per-robot entities :class:`IoNodes` keeps on participants of their own, and
+#: the suffix of their hidden nodes' names: the writers (odom, joint_states, ground_truth,
+#: tf), the readers (cmd_vel), the services (reset_odometry).
+KINDS = {'writers': 'out', 'readers': 'in', 'services': 'srv'}
 
 #: The ROS arguments that name a value (``-r from:=to``), of which :func:`participant_args`
 #: keeps the remaps and the enclave.
@@ -226,16 +232,19 @@ class IoNodes:
     """
     The hidden nodes that hold a fleet's per-robot entities; never spun.
 
-    With ``args`` None, or robots for one part only, one node on ``context``. With the
-    process's command line, one node per
-    :data:`ROBOTS_PER_PARTICIPANT` robots, each on a context (a DDS participant) of its own,
-    initialised with the remaps of ``args`` (:func:`participant_args`) on ``context``'s domain:
-    only with the profile of :func:`ignore_local_endpoints` in place, which keeps the
-    participants of one process from discovering each other.
+    With ``args`` None, one node on ``context`` holds every entity. With the process's command
+    line, the robots are cut into parts of :data:`ROBOTS_PER_PARTICIPANT`, and each part has
+    one node per kind of entity (:data:`KINDS`), each on a context (a DDS participant) of its
+    own, initialised with the remaps of ``args`` (:func:`participant_args`) on ``context``'s
+    domain: only with the profile of :func:`ignore_local_endpoints` in place, which keeps the
+    participants of one process from discovering each other. A participant of writers only has
+    no reader to visit when one of its writers goes (Fast DDS's unpairing, see the module
+    docstring), and one of readers only no writer.
 
-    The first node is named ``_<name>_io``, the k-th (k >= 1) ``_<name>_io_<k>``; each takes
-    the global arguments (remaps) under its own name. :attr:`nodes` are the nodes,
-    :meth:`of` robot i's.
+    The nodes are named ``_<name>_<suffix>`` for the first part and ``_<name>_<suffix>_<k>``
+    for the k-th (k >= 1), the suffix that of the kind (``_fleet_node_out``,
+    ``_fleet_node_in_1``, ...); each takes the global arguments (remaps) under its own name.
+    :attr:`nodes` are the nodes, :meth:`of` robot i's of a kind.
 
     :param name: the visible node's name.
     :param namespace: its namespace.
@@ -243,31 +252,47 @@ class IoNodes:
     :param context: the visible node's context.
     :param args: the process's command line, or None (see above).
     :param per_participant: robots per participant (with ``args``).
+    :param kinds: the kinds the fleet has (with ``args``; the others get no participant).
     """
 
     def __init__(self, name: str, namespace: str, count: int, context: Context,
                  args: Optional[Sequence[str]] = None,
-                 per_participant: int = ROBOTS_PER_PARTICIPANT) -> None:
+                 per_participant: int = ROBOTS_PER_PARTICIPANT,
+                 kinds: Iterable[str] = tuple(KINDS)) -> None:
         """Create the contexts (with ``args``) and the nodes."""
         self._contexts: List[Context] = []
         parts = 1 if args is None else max(1, -(-count // max(1, per_participant)))
         self._per = max(1, -(-count // parts))
         self.nodes: List[Node] = []
-        for k in range(parts):
-            own = context
-            if parts > 1:
+        self._kinds: Dict[str, List[Node]] = {}
+        if args is None:
+            io_name = f'_{name}_io'
+            node = Node(io_name, namespace=namespace, context=context,
+                        cli_args=['--ros-args', '-r', f'__node:={io_name}'],
+                        start_parameter_services=False, enable_rosout=False)
+            self.nodes.append(node)
+            self._kinds = {kind: [node] for kind in KINDS}
+            return
+        wanted = set(kinds)
+        for kind, suffix in KINDS.items():
+            if kind not in wanted:
+                continue
+            self._kinds[kind] = []
+            for k in range(parts):
                 own = Context()
                 own.init(participant_args(args), initialize_logging=False,
                          domain_id=context.get_domain_id())
                 self._contexts.append(own)
-            io_name = f'_{name}_io' + (f'_{k}' if k else '')
-            self.nodes.append(Node(io_name, namespace=namespace, context=own,
-                                   cli_args=['--ros-args', '-r', f'__node:={io_name}'],
-                                   start_parameter_services=False, enable_rosout=False))
+                io_name = f'_{name}_{suffix}' + (f'_{k}' if k else '')
+                node = Node(io_name, namespace=namespace, context=own,
+                            cli_args=['--ros-args', '-r', f'__node:={io_name}'],
+                            start_parameter_services=False, enable_rosout=False)
+                self.nodes.append(node)
+                self._kinds[kind].append(node)
 
-    def of(self, i: int) -> Node:
-        """Return the node that holds robot i's entities."""
-        return self.nodes[i // self._per]
+    def of(self, i: int, kind: str = 'writers') -> Node:
+        """Return the node that holds robot i's entities of a kind (:data:`KINDS`)."""
+        return self._kinds[kind][i // self._per]
 
     def destroy(self) -> None:
         """Destroy every node's entities (:func:`destroy_entities`), the nodes, own contexts."""
@@ -277,4 +302,5 @@ class IoNodes:
         for context in self._contexts:
             context.try_shutdown()
         self.nodes = []
+        self._kinds = {}
         self._contexts = []

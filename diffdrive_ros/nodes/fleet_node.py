@@ -130,10 +130,13 @@ class FleetNode(SpecNode):
         # Every per-robot entity lives on a node the executor never sees: the wait set holds
         # the timer and the parameter services only, however many robots there are. It takes
         # the global arguments (remaps) like this node, under a name of its own; with io_args,
-        # one such node per part of the fleet, each on a DDS participant of its own.
-        self._io = IoNodes(self.get_name(), self.get_namespace(), n, self.context, io_args)
-        io = self._io.nodes[0]
-        ios = [self._io.of(i) for i in range(n)]
+        # one such node per part of the fleet and kind of entity (writers, readers, services),
+        # each on a DDS participant of its own.
+        self._io = IoNodes(self.get_name(), self.get_namespace(), n, self.context, io_args,
+                           kinds=('writers', 'readers')
+                           + (('services',) if p['reset_services'] else ()))
+        io = self._io.of(0)
+        ios = [self._io.of(i) for i in range(n)]  # the writers'
 
         def publishers(msg_type: Any, topic: str) -> List[Any]:
             return [create_publishers(ios[i], msg_type, [robot_name(name, topic)],
@@ -161,8 +164,8 @@ class FleetNode(SpecNode):
                 'tf2_msgs is not importable: odom -> base is not published on /tf '
                 '(each odom carries the same pose)')
         self._reset_services = [
-            ios[i].create_service(Trigger, robot_name(name, 'reset_odometry'),
-                                  lambda _, response: response)
+            self._io.of(i, 'services').create_service(
+                Trigger, robot_name(name, 'reset_odometry'), lambda _, response: response)
             for i, name in enumerate(self.robots if p['reset_services'] else [])]
         #: The world's topics (:class:`NodeWorld`), or None without a map.
         self.world = None if self._world is None else NodeWorld(
@@ -171,7 +174,8 @@ class FleetNode(SpecNode):
 
         rate = p['publish_rate']
         self.intake = CommandIntake(self, self.robots, p['cmd_vel_type'], rate,
-                                    self.simulator.set_commands, io=ios)
+                                    self.simulator.set_commands,
+                                    io=[self._io.of(i, 'readers') for i in range(n)])
         self._per_second = max(1, int(round(rate)))
         self._service_every = max(1, int(rate / _SERVICE_POLL_HZ))
         self._timer = self.create_timer(1.0 / rate, self._tick)

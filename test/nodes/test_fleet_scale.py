@@ -54,13 +54,15 @@ def _stop_within(proc: subprocess.Popen, sig: int, bound: float = 10.0) -> str:
     return rest
 
 
-def test_300_robots_on_three_participants_exit_0_within_10_s_of_sigint(
+def test_300_robots_on_participants_of_one_kind_exit_0_within_10_s_of_sigint(
         tmp_path: Path, context: Any) -> None:
     """
-    300 robots at 50 Hz: on three hidden nodes of 100 robots, SIGINT once ready ends it.
+    300 robots at 50 Hz: writers, readers, services on hidden nodes apart; SIGINT ends it.
 
-    Each hundred robots has a hidden node (a DDS participant) of its own, seen in the graph;
-    the last robot's reset_odometry answers; then SIGINT: exit 0 within 10 s, no traceback.
+    300 robots make two parts of 150 (at most 200 each); each part has a hidden node (a DDS
+    participant) of its own for its writers, one for its readers and one for its services,
+    seen in the graph; the last robot's reset_odometry answers; then SIGINT: exit 0 within 10 s, no traceback, and a peer sees
+    every robot's endpoints gone at once (removed one by one, not left to the lease).
     """
     node = rclpy.create_node('scale_graph', context=context)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
@@ -70,22 +72,33 @@ def test_300_robots_on_three_participants_exit_0_within_10_s_of_sigint(
     try:
         seen = read_stderr_until(proc, 'fleet_node ready', timeout=120)
 
-        def owners(topic: str) -> List[str]:
-            return [info.node_name for info in node.get_publishers_info_by_topic(topic)]
+        def owners(topic: str, of: Any = node.get_publishers_info_by_topic) -> List[str]:
+            return [info.node_name for info in of(topic)]
 
-        def named(topic: str) -> bool:  # its participant's node names have arrived
-            return bool(owners(topic)) and '_NODE_NAME_UNKNOWN_' not in owners(topic)
+        def readers(topic: str) -> List[str]:
+            return owners(topic, node.get_subscriptions_info_by_topic)
 
-        assert spin_until(executor, lambda: all(named(f'/robot{i}/odom') for i in (1, 101, N)),
+        def named(names: List[str]) -> bool:  # its participant's node names have arrived
+            return bool(names) and '_NODE_NAME_UNKNOWN_' not in names
+
+        assert spin_until(executor, lambda: all(
+            named(owners(f'/robot{i}/odom')) and named(readers(f'/robot{i}/cmd_vel'))
+            for i in (1, 150, 151, N)), timeout=30)
+        assert owners('/robot1/odom') == owners('/robot150/odom') == ['_fleet_node_out']
+        assert owners(f'/robot{N}/joint_states') == ['_fleet_node_out_1']
+        assert readers('/robot1/cmd_vel') == ['_fleet_node_in']
+        assert readers(f'/robot{N}/cmd_vel') == ['_fleet_node_in_1']
+        assert spin_until(executor, lambda: '_fleet_node_srv_1' in node.get_node_names(),
                           timeout=30)
-        assert owners('/robot1/odom') == ['_fleet_node_io']
-        assert owners('/robot101/odom') == ['_fleet_node_io_1']
-        assert owners(f'/robot{N}/odom') == ['_fleet_node_io_2']
         assert client.wait_for_service(timeout_sec=30)
         future = client.call_async(Trigger.Request())
         assert spin_until(executor, future.done, timeout=30)
         assert future.result().success and future.result().message.startswith(f'robot{N}:')
         rest = _stop_within(proc, signal.SIGINT)
+        topics = [f'/robot{i}/{name}' for i in range(1, N + 1) for name in ('odom', 'cmd_vel')]
+        # functional: left to the participants' lease (20 s) they would linger longer
+        assert spin_until(executor, lambda: not any(
+            node.count_publishers(t) + node.count_subscribers(t) for t in topics), timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
