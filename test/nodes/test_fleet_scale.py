@@ -61,8 +61,9 @@ def test_300_robots_on_participants_of_one_kind_exit_0_within_10_s_of_sigint(
 
     300 robots make two parts of 150 (at most 200 each); each part has a hidden node (a DDS
     participant) of its own for its writers, one for its readers and one for its services,
-    seen in the graph; the last robot's reset_odometry answers; then SIGINT: exit 0 within 10 s, no traceback, and a peer sees
-    every robot's endpoints gone at once (removed one by one, not left to the lease).
+    seen in the graph; the last robot's reset_odometry answers; then SIGINT: exit 0 within
+    10 s, no traceback, and a peer sees every robot's endpoints gone at once (removed one by
+    one, not left to the lease).
     """
     node = rclpy.create_node('scale_graph', context=context)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
