@@ -18,6 +18,7 @@ lives there), and :class:`ScanEncoder` writes the robots' ``sensor_msgs/LaserSca
 
 import copy
 from dataclasses import replace
+from functools import cached_property
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.bag import cdr
@@ -306,34 +307,50 @@ class FleetEncoder:
 
     def __init__(self, params: Mapping[str, Any], namespaces: Sequence[str],
                  map_frame: Optional[str] = None) -> None:
-        """Build the layouts of every robot."""
+        """Build the layouts of every robot's odom and joint_states (the others when used)."""
         frames = [OutputFrames.from_params(params, ns) for ns in namespaces]
         self.frames = frames
         self.count = len(frames)
         self.map_frame = map_frame
-        first = frames[0]
-
-        def relabel(odom: str, base: str) -> OutputFrames:
-            return replace(first, odom_frame=odom, base_frame=base)
-
         # Each robot's labels in the order its message holds them (see LabelShapes).
-        odom = LabelShapes(lambda labels: odometry_layout(relabel(*labels)))
+        odom = LabelShapes(lambda labels: odometry_layout(self._relabel(*labels)))
         self.odom = cdr.ScatterLayout.concat([odom([f.odom_frame, f.base_frame])
                                               for f in frames])
-        truth = LabelShapes(lambda labels: odometry_layout(relabel(*labels), truth=True))
-        self.truth = cdr.ScatterLayout.concat([truth([map_frame or f.odom_frame, f.base_frame])
-                                               for f in frames])
+        first = frames[0]
         joints = LabelShapes(lambda labels: joint_state_layout(replace(first,
                                                                        joints=tuple(labels))))
         self.joints = cdr.ScatterLayout.concat([joints(list(f.joints)) for f in frames])
-        parts = len(frames) * (1 if map_frame is None else 2)
-        self.tf = cdr.ScatterLayout.repeated(tf_layout(frames, map_frame), 'transforms[{}].',
-                                             parts)
+
+    def _relabel(self, odom: str, base: str) -> OutputFrames:
+        return replace(self.frames[0], odom_frame=odom, base_frame=base)
+
+    # The layouts a fleet may never use (ground truth has subscribers only now and then; one of
+    # tf and robot_tf is in use) are laid out on first use: a tenth of a second for 1000.
+
+    @cached_property
+    def truth(self) -> cdr.ScatterLayout:
+        """Return the ground-truth Odometry layout of every robot (labelled in the map)."""
+        truth = LabelShapes(lambda labels: odometry_layout(self._relabel(*labels), truth=True))
+        return cdr.ScatterLayout.concat([truth([self.map_frame or f.odom_frame, f.base_frame])
+                                         for f in self.frames])
+
+    @cached_property
+    def tf(self) -> cdr.ScatterLayout:
+        """Return the layout of the one TFMessage holding every robot's transforms."""
+        parts = len(self.frames) * (1 if self.map_frame is None else 2)
+        return cdr.ScatterLayout.repeated(tf_layout(self.frames, self.map_frame),
+                                          'transforms[{}].', parts)
+
+    @cached_property
+    def robot_tf(self) -> cdr.ScatterLayout:
+        """Return the layout of N TFMessages, robot i's transforms in the i-th."""
         # with a map: odom -> base, then map -> odom (the map frame is the same for all)
-        robot_tf = LabelShapes(lambda labels: tf_layout([relabel(*labels[:2])], map_frame))
-        self.robot_tf = cdr.ScatterLayout.concat([
+        map_frame = self.map_frame
+        robot_tf = LabelShapes(lambda labels: tf_layout([self._relabel(*labels[:2])],
+                                                        map_frame))
+        return cdr.ScatterLayout.concat([
             robot_tf([f.odom_frame, f.base_frame] + ([f.odom_frame] if map_frame else []))
-            for f in frames])
+            for f in self.frames])
 
     @staticmethod
     def split(layout: cdr.ScatterLayout, buf: np.ndarray) -> List[bytes]:
