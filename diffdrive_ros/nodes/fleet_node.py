@@ -81,6 +81,9 @@ _LABELS = frozenset({'odom_frame_id', 'base_frame_id', 'tf_frame_prefix_enable',
                      'pose_covariance_diagonal', 'twist_covariance_diagonal'})
 #: How often a reset service is polled, Hz (at least once per tick below this rate).
 _SERVICE_POLL_HZ = 10.0
+#: Robots whose writers are asked for readers at every tick; more are asked in turn, each
+#: about once a second (FleetNode._look_for_readers).
+_ASKED_PER_TICK = 50
 
 
 def _join(namespace: str, name: str) -> str:
@@ -148,11 +151,18 @@ class FleetNode(SpecNode):
         # The raw publish of each handle, bound once: Publisher.publish(bytes) calls it after a
         # type check, a few microseconds per message that add up over N robots every tick. A
         # writer no reader matches is not written to: with volatile QoS the message would reach
-        # no one, and asking costs a fifth of writing (bench/fleet.py).
-        self._send_odom = [(pub.handle.get_subscription_count, pub.handle.publish_raw)
-                           for pub in self._odom_pubs]
-        self._send_joints = [(pub.handle.get_subscription_count, pub.handle.publish_raw)
-                             for pub in self._joint_pubs]
+        # no one. Asking costs a tenth of a tick's work for 1000 robots (2 us per writer), so
+        # beyond _ASKED_PER_TICK robots each writer is asked about once a second, a share of
+        # the robots each tick (_look_for_readers): a new reader is written to within a second.
+        self._send_odom = [pub.handle.publish_raw for pub in self._odom_pubs]
+        self._send_joints = [pub.handle.publish_raw for pub in self._joint_pubs]
+        self._counts = [(odom.handle.get_subscription_count, joints.handle.get_subscription_count,
+                         truth.handle.get_subscription_count)
+                        for odom, joints, truth in zip(self._odom_pubs, self._joint_pubs,
+                                                       self._truth_pubs)]
+        self._odom_read = [False] * n
+        self._asked = 0  # the next robot whose writers _look_for_readers asks
+        self._joints_read = [False] * n
         self._truth_wanted = np.zeros(n, dtype=bool)
         self._tf_pubs: List[Any] = []  # one on /tf, or one per robot on <name>/tf
         self._tf_per_robot = p['tf_topic'] == 'tf'
@@ -262,13 +272,29 @@ class FleetNode(SpecNode):
         dt = self.intake.tick(now)
         if self._ticks % self._service_every == 0:
             self._poll_services()
-        if self._ticks % self._per_second == 1 % self._per_second:
-            self._truth_wanted = np.array([pub.get_subscription_count() > 0
-                                           for pub in self._truth_pubs])
+        self._look_for_readers()
         out = self.simulator.step(now * 1e-9, dt)
         if self.world is not None:
             self.world.tick(now, out)
         self._publish(out, now)
+
+    def _look_for_readers(self) -> None:
+        """
+        Ask a share of the writers whether a reader matches them, in turn.
+
+        Every robot's at each tick up to :data:`_ASKED_PER_TICK` robots, else each robot's
+        about once a second.
+        """
+        n = len(self.robots)
+        share = min(n, max(_ASKED_PER_TICK, -(-n // self._per_second)))
+        first = self._asked
+        self._asked = (first + share) % n
+        for k in range(first, first + share):
+            i = k % n
+            odom, joints, truth = self._counts[i]
+            self._odom_read[i] = odom() > 0
+            self._joints_read[i] = joints() > 0
+            self._truth_wanted[i] = truth() > 0
 
     def _publish(self, out: StepOutput, now: int) -> None:
         recovered = self.simulator.recoveries != self._recoveries
@@ -290,18 +316,21 @@ class FleetNode(SpecNode):
                 'simulator produced a non-finite value for '
                 + ', '.join(np.array(self.robots)[~finite].tolist())
                 + '; nothing published for them this tick', throttle_duration_sec=_THROTTLE_S)
-        odom = enc.split(enc.odom, enc.odometry(now, out.pose, out.v, out.omega))
-        joints = enc.split(enc.joints, enc.joint_states(now, out.wheel_angles,
-                                                        out.wheel_speeds, out.wheel_efforts))
-        robots = range(len(odom)) if every else np.flatnonzero(finite).tolist()
-        send_odom, send_joints = self._send_odom, self._send_joints
-        for i in robots:
-            read, send = send_odom[i]
-            if read():
-                send(odom[i])
-            read, send = send_joints[i]
-            if read():
-                send(joints[i])
+        robots = range(len(self.robots)) if every else np.flatnonzero(finite).tolist()
+        odom_read, joints_read = self._odom_read, self._joints_read
+        if any(odom_read):  # else no robot's odom has a reader: nothing to encode
+            odom = enc.split(enc.odom, enc.odometry(now, out.pose, out.v, out.omega))
+            send = self._send_odom
+            for i in robots:
+                if odom_read[i]:
+                    send[i](odom[i])
+        if any(joints_read):
+            joints = enc.split(enc.joints, enc.joint_states(now, out.wheel_angles,
+                                                            out.wheel_speeds, out.wheel_efforts))
+            send = self._send_joints
+            for i in robots:
+                if joints_read[i]:
+                    send[i](joints[i])
         if self._tf_pubs and self.params['enable_odom_tf']:
             m2o = None if self.world is None else self.world.map_to_odom()
             if self._tf_per_robot:
