@@ -184,10 +184,12 @@ def _type_key(msg_type: Any) -> str:
 
 
 #: Robots whose entities of one kind share one DDS participant in :class:`IoNodes` (see the
-#: module docstring): with writers, readers and services on participants of their own, 1000
-#: robots stop in about two thirds of the CPU of participants of 100 robots holding all three,
-#: and start as fast (``bench/fleet.py``).
-ROBOTS_PER_PARTICIPANT = 200
+#: module docstring). With writers, readers and services on participants of their own, 1000
+#: robots alone stop in about 0.5-0.8 s of CPU on participants of 200 against 1.3 s on the
+#: 100-robot participants holding all three; with a peer that has a writer per robot
+#: (``cmd_vel``), every participant also discovers all of those, and 1000 robots start in
+#: 4.5 s of CPU on participants of 500 against 5.5-7 s on participants of 200.
+ROBOTS_PER_PARTICIPANT = 500
 
 #: The kinds of per-robot entities :class:`IoNodes` keeps on participants of their own, and
 #: the suffix of their hidden nodes' names: the writers (odom, joint_states, ground_truth,

@@ -5,7 +5,7 @@ from typing import Any
 
 from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.nodes.entities import (
-    create_publishers, create_subscriptions, destroy_entities, ignore_local_endpoints,
+    create_publishers, create_subscriptions, destroy_entities, ignore_local_endpoints, IoNodes,
     participant_args, PROFILE_VARIABLES)
 from geometry_msgs.msg import Twist
 from helpers import spin_until
@@ -79,3 +79,23 @@ def test_raw_subscriptions_take_and_destroy_leaves_nothing(context: Any) -> None
         io.destroy_node()
         other.destroy_node()
         executor.shutdown()
+
+
+@pytest.mark.ros
+def test_io_nodes_keep_each_kind_of_each_part_on_a_participant_of_its_own(context: Any) -> None:
+    """Five robots in parts of two: three writers' nodes, three readers', no services'."""
+    io = IoNodes('fleet', '/site', 5, context, ['prog'], per_participant=2,
+                 kinds=('writers', 'readers'))
+    try:
+        assert [node.get_name() for node in io.nodes] == [
+            '_fleet_out', '_fleet_out_1', '_fleet_out_2',
+            '_fleet_in', '_fleet_in_1', '_fleet_in_2']
+        assert [io.of(i).get_name() for i in range(5)] == [
+            '_fleet_out', '_fleet_out', '_fleet_out_1', '_fleet_out_1', '_fleet_out_2']
+        assert io.of(4, 'readers').get_name() == '_fleet_in_2'
+        assert len({node.context for node in io.nodes} | {context}) == 7
+        pub = create_publishers(io.of(4), Odometry, ['r4/odom'], RELIABLE_10)[0]
+        assert pub.topic_name == '/site/r4/odom'
+    finally:
+        io.destroy()
+    assert io.nodes == []
