@@ -376,8 +376,9 @@ def main() -> None:
 
 
 _NOTE = ('{duration:g} s measured per run after a {warmup:g} s warm-up; cmd_vel at {rate:g} Hz '
-         'per robot from another process. `code`: `before` is the fleet_node of the commit '
-         'before issue 19, `after` this one, in the same run. `startup`: from the child start '
+         'per robot from another process. `code`: `before` is the fleet_node of the checkout '
+         'given with --before (its commit in the stamp), `after` this one, in the same run. '
+         '`startup`: from the child start '
          'to the node built (fleet_node "ready"; imports and rclpy.init included), `build` the '
          'FleetNode constructor alone, with its CPU time in brackets (all threads); '
          '`shutdown`: destroy_node and rclpy.try_shutdown (what follows SIGINT), the slowest '

@@ -20,16 +20,26 @@ already in a participant, so N robots cost O(N^2) when created or destroyed the 
   (``/<namespace>/_type_in_use_<package>_<type>``, which sorts before every ``r...`` topic), so
   every walk stops at once; then it destroys the readers (whose removal also visits every
   writer), the writers, and those subscriptions last.
-- **what remains**: removing an endpoint still visits every endpoint of the other kind in its
-  participant (Fast DDS's unpairing), R x W visits for R readers and W writers, and every
-  entity created or destroyed republishes its participant's whole list of entities
-  (``ros_discovery_info``). :class:`IoNodes` spreads the robots over participants of
-  :data:`ROBOTS_PER_PARTICIPANT` robots each (one rclpy ``Context`` each, as rmw_fastrtps
-  makes one participant per context), so both grow with the part, not the fleet. The profile
-  of :func:`ignore_local_endpoints` also sets ``ignoreParticipantFlags`` to
+- **unpairing and the entity list**: removing an endpoint still visits every endpoint of the
+  other kind in its participant (Fast DDS's unpairing), R x W visits for R readers and W
+  writers, and every entity created or destroyed republishes its participant's whole list of
+  entities (``ros_discovery_info``). :class:`IoNodes` puts each kind of per-robot entity
+  (writers, readers, services: :data:`KINDS`) of each part of :data:`ROBOTS_PER_PARTICIPANT`
+  robots on a participant of its own (one rclpy ``Context`` each, as rmw_fastrtps makes one
+  participant per context): a participant of writers has no reader to visit, one of readers no
+  writer, and the lists grow with the part, not the fleet. The profile of
+  :func:`ignore_local_endpoints` also sets ``ignoreParticipantFlags`` to
   ``FILTER_SAME_PROCESS``: the participants of one process do not discover each other (else
   each would match every endpoint of the others, the O(N^2) cost again); those of other
   processes discover each as before.
+- **what remains**: each participant discovers every endpoint of every peer, so a peer with
+  an endpoint per robot costs each participant of ours a share of the start-up; parts of 500
+  robots keep their number small (6 for 1000 robots). rclpy holds the GIL while it creates or
+  destroys an entity (its pybind11 constructors and ``destroy`` release nothing), so threads
+  would not overlap that work (two threads creating on two participants took as long as one);
+  and a context's participant is destroyed only once every entity on it is (rclpy's handles
+  keep it alive): 1000 robots' entities left to the interpreter's exit took 10 s to go,
+  against 1.5 s destroyed in order here.
 
 :func:`create_publishers` and :func:`create_subscriptions` are the fast path for N topics of one
 type: no QoS event handlers (so the entities never enter a wait set), raw subscriptions with no
