@@ -201,6 +201,11 @@ def _type_key(msg_type: Any) -> str:
 #: 4.5 s of CPU on participants of 500 against 5.5-7 s on participants of 200.
 ROBOTS_PER_PARTICIPANT = 500
 
+#: Fleets of up to this many robots keep every entity on one hidden node of the visible
+#: node's context, with ``args`` too: their teardown is short on one participant, and each
+#: participant costs threads and start-up.
+SHARED_UP_TO = 100
+
 #: The kinds of per-robot entities :class:`IoNodes` keeps on participants of their own, and
 #: the suffix of their hidden nodes' names: the writers (odom, joint_states, ground_truth,
 #: tf), the readers (cmd_vel), the services (reset_odometry).
@@ -244,18 +249,20 @@ class IoNodes:
     """
     The hidden nodes that hold a fleet's per-robot entities; never spun.
 
-    With ``args`` None, one node on ``context`` holds every entity. With the process's command
-    line, the robots are cut into parts of :data:`ROBOTS_PER_PARTICIPANT`, and each part has
-    one node per kind of entity (:data:`KINDS`), each on a context (a DDS participant) of its
-    own, initialised with the remaps of ``args`` (:func:`participant_args`) on ``context``'s
-    domain: only with the profile of :func:`ignore_local_endpoints` in place, which keeps the
-    participants of one process from discovering each other. A participant of writers only has
-    no reader to visit when one of its writers goes (Fast DDS's unpairing, see the module
-    docstring), and one of readers only no writer.
+    With ``args`` None, or at most ``shared_up_to`` robots, one node on ``context`` holds every
+    entity. Else, with the process's command line, the robots are cut into parts of
+    :data:`ROBOTS_PER_PARTICIPANT`, and each part has one node per kind of entity
+    (:data:`KINDS`), each on a context (a DDS participant) of its own, initialised with the
+    remaps of ``args`` (:func:`participant_args`) on ``context``'s domain: only with the
+    profile of :func:`ignore_local_endpoints` in place, which keeps the participants of one
+    process from discovering each other. A participant of writers only has no reader to visit
+    when one of its writers goes (Fast DDS's unpairing, see the module docstring), and one of
+    readers only no writer.
 
-    The nodes are named ``_<name>_<suffix>`` for the first part and ``_<name>_<suffix>_<k>``
-    for the k-th (k >= 1), the suffix that of the kind (``_fleet_node_out``,
-    ``_fleet_node_in_1``, ...); each takes the global arguments (remaps) under its own name.
+    The one node is named ``_<name>_io``; the others ``_<name>_<suffix>`` for the first part
+    and ``_<name>_<suffix>_<k>`` for the k-th (k >= 1), the suffix that of the kind
+    (``_fleet_node_out``, ``_fleet_node_in_1``, ...); each takes the global arguments (remaps)
+    under its own name.
     :attr:`nodes` are the nodes, :meth:`of` robot i's of a kind.
 
     :param name: the visible node's name.
@@ -265,19 +272,22 @@ class IoNodes:
     :param args: the process's command line, or None (see above).
     :param per_participant: robots per participant (with ``args``).
     :param kinds: the kinds the fleet has (with ``args``; the others get no participant).
+    :param shared_up_to: the largest fleet kept on one node of ``context``.
     """
 
     def __init__(self, name: str, namespace: str, count: int, context: Context,
                  args: Optional[Sequence[str]] = None,
                  per_participant: int = ROBOTS_PER_PARTICIPANT,
-                 kinds: Iterable[str] = tuple(KINDS)) -> None:
+                 kinds: Iterable[str] = tuple(KINDS),
+                 shared_up_to: int = SHARED_UP_TO) -> None:
         """Create the contexts (with ``args``) and the nodes."""
         self._contexts: List[Context] = []
         parts = 1 if args is None else max(1, -(-count // max(1, per_participant)))
         self._per = max(1, -(-count // parts))
         self.nodes: List[Node] = []
         self._kinds: Dict[str, List[Node]] = {}
-        if args is None:
+        if args is None or count <= shared_up_to:
+            self._per = max(1, count)
             io_name = f'_{name}_io'
             node = Node(io_name, namespace=namespace, context=context,
                         cli_args=['--ros-args', '-r', f'__node:={io_name}'],

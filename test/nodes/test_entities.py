@@ -83,9 +83,17 @@ def test_raw_subscriptions_take_and_destroy_leaves_nothing(context: Any) -> None
 
 @pytest.mark.ros
 def test_io_nodes_keep_each_kind_of_each_part_on_a_participant_of_its_own(context: Any) -> None:
-    """Five robots in parts of two: three writers' nodes, three readers', no services'."""
+    """
+    Five robots in parts of two: three writers' nodes, three readers', no services'.
+
+    Fleets of up to SHARED_UP_TO robots keep one node on the context, as before.
+    """
+    small = IoNodes('small', '/', 5, context, ['prog'])  # up to SHARED_UP_TO robots
+    assert [node.get_name() for node in small.nodes] == ['_small_io']
+    assert small.of(4, 'readers') is small.of(0) and small.of(0).context is context
+    small.destroy()
     io = IoNodes('fleet', '/site', 5, context, ['prog'], per_participant=2,
-                 kinds=('writers', 'readers'))
+                 kinds=('writers', 'readers'), shared_up_to=0)
     try:
         assert [node.get_name() for node in io.nodes] == [
             '_fleet_out', '_fleet_out_1', '_fleet_out_2',
