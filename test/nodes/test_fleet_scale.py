@@ -82,8 +82,8 @@ def test_300_robots_on_participants_of_one_kind_exit_0_within_10_s_of_sigint(
             return bool(names) and '_NODE_NAME_UNKNOWN_' not in names
 
         assert spin_until(executor, lambda: all(
-            named(owners(f'/robot{i}/odom')) and named(readers(f'/robot{i}/cmd_vel'))
-            for i in (1, N)), timeout=30)
+            named(owners(f'/robot{i}/odom')) and named(owners(f'/robot{i}/joint_states'))
+            and named(readers(f'/robot{i}/cmd_vel')) for i in (1, N)), timeout=30)
         assert owners('/robot1/odom') == owners(f'/robot{N}/joint_states') == ['_fleet_node_out']
         assert readers('/robot1/cmd_vel') == readers(f'/robot{N}/cmd_vel') == ['_fleet_node_in']
         assert spin_until(executor, lambda: '_fleet_node_srv' in node.get_node_names(),
