@@ -32,8 +32,9 @@ outputs are encoded for all robots at once
 and published as bytes; publishers have no event handlers. So the executor waits on the timer
 and the parameter services only, whatever N is. The hidden node takes the global arguments
 (``-r`` remaps) as the node does, under its own name. The reset services are polled about ten
-times a second, ground-truth subscribers and (``cmd_vel_type: auto``) command publishers about
-once a second, spread over the ticks.
+times a second; the writers' readers (beyond 50 robots; a writer no reader matches is not
+written to, and no message is encoded that no reader would get) and (``cmd_vel_type: auto``)
+the command publishers are looked at about once a second; all spread over the ticks.
 
 Robot ``name`` draws its noise from seed ``(seed + crc32(name)) mod 2**31``
 (:func:`diffdrive_ros.core.fleet.robot_seed`). Without a world robots do not collide; with a
@@ -249,7 +250,13 @@ class FleetNode(SpecNode):
     # -- service -------------------------------------------------------------------------------
 
     def _poll_services(self) -> None:
-        for i, srv in enumerate(self._reset_services):
+        """Take the waiting reset requests of a share of the robots: each's every few ticks."""
+        services = self._reset_services
+        every = self._service_every  # each service polled at about _SERVICE_POLL_HZ, spread
+        share = -(-len(services) // every)  # over the ticks, not all on one of them
+        first = (self._ticks % every) * share
+        for i in range(first, min(len(services), first + share)):
+            srv = services[i]
             got = srv.handle.service_take_request(Trigger.Request)
             if got is None or got[1] is None:
                 continue
@@ -270,8 +277,7 @@ class FleetNode(SpecNode):
         self._ticks += 1
         now = self._clock.now().nanoseconds
         dt = self.intake.tick(now)
-        if self._ticks % self._service_every == 0:
-            self._poll_services()
+        self._poll_services()
         self._look_for_readers()
         out = self.simulator.step(now * 1e-9, dt)
         if self.world is not None:
