@@ -114,7 +114,7 @@ def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, A
     intake._drain = _timed(totals, 'take', intake._drain)
     intake._take = _timed(totals, 'decode', intake._take)
     node.simulator.step = _timed(totals, 'step', node.simulator.step)
-    for name in ('odometry', 'joint_states', 'split', 'transforms', 'robot_transforms'):
+    for name in ('odometry', 'joint_states', 'split', 'pick', 'transforms', 'robot_transforms'):
         if hasattr(encoder, name):
             setattr(encoder, name, _timed(totals, 'encode', getattr(encoder, name)))
     node._publish = _timed(totals, 'all_publish', node._publish)

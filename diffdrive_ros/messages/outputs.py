@@ -359,6 +359,13 @@ class FleetEncoder:
         bounds = layout.starts.tolist()
         return [blob[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
+    @staticmethod
+    def pick(layout: cdr.ScatterLayout, buf: np.ndarray, which: Sequence[int]) -> List[bytes]:
+        """Return messages ``which`` of a buffer that ``layout`` encoded, as bytes (in order)."""
+        blob = buf.tobytes()
+        starts = layout.starts
+        return [blob[starts[i]:starts[i + 1]] for i in which]
+
     def odometry(self, stamp_ns: int, pose: np.ndarray, v: np.ndarray, omega: np.ndarray,
                  truth: bool = False) -> np.ndarray:
         """Return the N Odometry messages of one tick (``truth``: ground-truth labels)."""

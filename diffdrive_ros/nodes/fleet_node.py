@@ -323,20 +323,21 @@ class FleetNode(SpecNode):
                 + ', '.join(np.array(self.robots)[~finite].tolist())
                 + '; nothing published for them this tick', throttle_duration_sec=_THROTTLE_S)
         robots = range(len(self.robots)) if every else np.flatnonzero(finite).tolist()
+        # Only the messages of writers a reader matches are cut out and sent (none encoded if
+        # no robot's has a reader).
         odom_read, joints_read = self._odom_read, self._joints_read
-        if any(odom_read):  # else no robot's odom has a reader: nothing to encode
-            odom = enc.split(enc.odom, enc.odometry(now, out.pose, out.v, out.omega))
+        which = [i for i in robots if odom_read[i]]
+        if which:
             send = self._send_odom
-            for i in robots:
-                if odom_read[i]:
-                    send[i](odom[i])
-        if any(joints_read):
-            joints = enc.split(enc.joints, enc.joint_states(now, out.wheel_angles,
-                                                            out.wheel_speeds, out.wheel_efforts))
+            for i, data in zip(which, enc.pick(enc.odom, enc.odometry(now, out.pose, out.v,
+                                                                      out.omega), which)):
+                send[i](data)
+        which = [i for i in robots if joints_read[i]]
+        if which:
             send = self._send_joints
-            for i in robots:
-                if joints_read[i]:
-                    send[i](joints[i])
+            for i, data in zip(which, enc.pick(enc.joints, enc.joint_states(
+                    now, out.wheel_angles, out.wheel_speeds, out.wheel_efforts), which)):
+                send[i](data)
         if self._tf_pubs and self.params['enable_odom_tf']:
             m2o = None if self.world is None else self.world.map_to_odom()
             if self._tf_per_robot:

@@ -36,6 +36,7 @@ def test_fleet_records_equal_each_robot_encoded_alone() -> None:
     odom = fleet.split(fleet.odom, fleet.odometry(stamp, pose, v, w))
     truth = fleet.split(fleet.truth, fleet.odometry(stamp, pose, v, w, truth=True))
     joints = fleet.split(fleet.joints, fleet.joint_states(stamp, angles, speeds, efforts))
+    assert fleet.pick(fleet.odom, fleet.odometry(stamp, pose, v, w), [3, 1]) == [odom[3], odom[1]]
     for i, ns in enumerate(names):
         one = MessageEncoder(params, ns)
         stamps = np.array([stamp])
