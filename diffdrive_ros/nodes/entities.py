@@ -33,8 +33,8 @@ already in a participant, so N robots cost O(N^2) when created or destroyed the 
   each would match every endpoint of the others, the O(N^2) cost again); those of other
   processes discover each as before.
 - **what remains**: each participant discovers every endpoint of every peer, so a peer with
-  an endpoint per robot costs each participant of ours a share of the start-up; parts of 500
-  robots keep their number small (6 for 1000 robots). rclpy holds the GIL while it creates or
+  an endpoint per robot costs each participant of ours a share of the start-up; parts of 200
+  robots keep their number at 15 for 1000 robots. rclpy holds the GIL while it creates or
   destroys an entity (its pybind11 constructors and ``destroy`` release nothing), so threads
   would not overlap that work (two threads creating on two participants took as long as one);
   and a context's participant is destroyed only once every entity on it is (rclpy's handles
@@ -196,10 +196,10 @@ def _type_key(msg_type: Any) -> str:
 #: Robots whose entities of one kind share one DDS participant in :class:`IoNodes` (see the
 #: module docstring). With writers, readers and services on participants of their own, 1000
 #: robots alone stop in about 0.5-0.8 s of CPU on participants of 200 against 1.3 s on the
-#: 100-robot participants holding all three; with a peer that has a writer per robot
-#: (``cmd_vel``), every participant also discovers all of those, and 1000 robots start in
-#: 4.5 s of CPU on participants of 500 against 5.5-7 s on participants of 200.
-ROBOTS_PER_PARTICIPANT = 500
+#: 100-robot participants holding all three. Larger parts make fewer participants (each
+#: discovers every endpoint of every peer) but longer entity lists, republished at every
+#: entity created or destroyed: with a peer, parts of 500 started and stopped no better.
+ROBOTS_PER_PARTICIPANT = 200
 
 #: Fleets of up to this many robots keep every entity on one hidden node of the visible
 #: node's context, with ``args`` too: their teardown is short on one participant, and each

@@ -59,8 +59,9 @@ def test_300_robots_on_participants_of_one_kind_exit_0_within_10_s_of_sigint(
     """
     300 robots at 50 Hz: writers, readers, services on hidden nodes apart; SIGINT ends it.
 
-    The writers, the readers and the services of up to 500 robots have a hidden node (a DDS
-    participant) of their own each, seen in the graph; the last robot's reset_odometry
+    300 robots make two parts of 150 (at most 200 each); the writers, the readers and the
+    services of each part have a hidden node (a DDS participant) of their own, seen in the
+    graph; the last robot's reset_odometry
     answers; then SIGINT: exit 0 within 10 s, no traceback, and a peer sees every robot's
     endpoints gone at once (removed one by one, not left to the lease).
     """
@@ -83,11 +84,14 @@ def test_300_robots_on_participants_of_one_kind_exit_0_within_10_s_of_sigint(
 
         assert spin_until(executor, lambda: all(
             named(owners(f'/robot{i}/odom')) and named(owners(f'/robot{i}/joint_states'))
-            and named(readers(f'/robot{i}/cmd_vel')) for i in (1, N)), timeout=30)
-        assert owners('/robot1/odom') == owners(f'/robot{N}/joint_states') == ['_fleet_node_out']
-        assert readers('/robot1/cmd_vel') == readers(f'/robot{N}/cmd_vel') == ['_fleet_node_in']
-        assert spin_until(executor, lambda: '_fleet_node_srv' in node.get_node_names(),
-                          timeout=30)
+            and named(readers(f'/robot{i}/cmd_vel')) for i in (1, 150, N)), timeout=30)
+        assert owners('/robot1/odom') == owners('/robot150/joint_states') == ['_fleet_node_out']
+        assert owners(f'/robot{N}/odom') == owners(f'/robot{N}/joint_states') \
+            == ['_fleet_node_out_1']
+        assert readers('/robot1/cmd_vel') == ['_fleet_node_in']
+        assert readers(f'/robot{N}/cmd_vel') == ['_fleet_node_in_1']
+        assert spin_until(executor, lambda: {'_fleet_node_srv', '_fleet_node_srv_1'}
+                          <= set(node.get_node_names()), timeout=30)
         assert client.wait_for_service(timeout_sec=30)
         future = client.call_async(Trigger.Request())
         assert spin_until(executor, future.done, timeout=30)
