@@ -114,7 +114,7 @@ def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, A
     intake._drain = _timed(totals, 'take', intake._drain)
     intake._take = _timed(totals, 'decode', intake._take)
     node.simulator.step = _timed(totals, 'step', node.simulator.step)
-    for name in ('odometry', 'joint_states', 'split', 'transforms', 'robot_transforms'):
+    for name in ('odometry', 'joint_states', 'split', 'pick', 'transforms', 'robot_transforms'):
         if hasattr(encoder, name):
             setattr(encoder, name, _timed(totals, 'encode', getattr(encoder, name)))
     node._publish = _timed(totals, 'all_publish', node._publish)
@@ -376,8 +376,9 @@ def main() -> None:
 
 
 _NOTE = ('{duration:g} s measured per run after a {warmup:g} s warm-up; cmd_vel at {rate:g} Hz '
-         'per robot from another process. `code`: `before` is the fleet_node of the commit '
-         'before issue 19, `after` this one, in the same run. `startup`: from the child start '
+         'per robot from another process. `code`: `before` is the fleet_node of the checkout '
+         'given with --before (its commit in the stamp), `after` this one, in the same run. '
+         '`startup`: from the child start '
          'to the node built (fleet_node "ready"; imports and rclpy.init included), `build` the '
          'FleetNode constructor alone, with its CPU time in brackets (all threads); '
          '`shutdown`: destroy_node and rclpy.try_shutdown (what follows SIGINT), the slowest '

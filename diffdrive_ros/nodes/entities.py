@@ -20,16 +20,26 @@ already in a participant, so N robots cost O(N^2) when created or destroyed the 
   (``/<namespace>/_type_in_use_<package>_<type>``, which sorts before every ``r...`` topic), so
   every walk stops at once; then it destroys the readers (whose removal also visits every
   writer), the writers, and those subscriptions last.
-- **what remains**: removing an endpoint still visits every endpoint of the other kind in its
-  participant (Fast DDS's unpairing), R x W visits for R readers and W writers, and every
-  entity created or destroyed republishes its participant's whole list of entities
-  (``ros_discovery_info``). :class:`IoNodes` spreads the robots over participants of
-  :data:`ROBOTS_PER_PARTICIPANT` robots each (one rclpy ``Context`` each, as rmw_fastrtps
-  makes one participant per context), so both grow with the part, not the fleet. The profile
-  of :func:`ignore_local_endpoints` also sets ``ignoreParticipantFlags`` to
+- **unpairing and the entity list**: removing an endpoint still visits every endpoint of the
+  other kind in its participant (Fast DDS's unpairing), R x W visits for R readers and W
+  writers, and every entity created or destroyed republishes its participant's whole list of
+  entities (``ros_discovery_info``). :class:`IoNodes` puts each kind of per-robot entity
+  (writers, readers, services: :data:`KINDS`) of each part of :data:`ROBOTS_PER_PARTICIPANT`
+  robots on a participant of its own (one rclpy ``Context`` each, as rmw_fastrtps makes one
+  participant per context): a participant of writers has no reader to visit, one of readers no
+  writer, and the lists grow with the part, not the fleet. The profile of
+  :func:`ignore_local_endpoints` also sets ``ignoreParticipantFlags`` to
   ``FILTER_SAME_PROCESS``: the participants of one process do not discover each other (else
   each would match every endpoint of the others, the O(N^2) cost again); those of other
   processes discover each as before.
+- **what remains**: each participant discovers every endpoint of every peer, so a peer with
+  an endpoint per robot costs each participant of ours a share of the start-up; parts of 200
+  robots keep their number at 15 for 1000 robots. rclpy holds the GIL while it creates or
+  destroys an entity (its pybind11 constructors and ``destroy`` release nothing), so threads
+  would not overlap that work (two threads creating on two participants took as long as one);
+  and a context's participant is destroyed only once every entity on it is (rclpy's handles
+  keep it alive): 1000 robots' entities left to the interpreter's exit took 10 s to go,
+  against 1.5 s destroyed in order here.
 
 :func:`create_publishers` and :func:`create_subscriptions` are the fast path for N topics of one
 type: no QoS event handlers (so the entities never enter a wait set), raw subscriptions with no
@@ -183,10 +193,23 @@ def _type_key(msg_type: Any) -> str:
     return f"{msg_type.__module__.split('.')[0]}_{msg_type.__name__}"
 
 
-#: Robots whose entities share one DDS participant in :class:`IoNodes` (see the module
-#: docstring): 1000 robots start in about a third of the time on participants of 100 robots
-#: than on one, and stop in a tenth (``bench/fleet.py``).
-ROBOTS_PER_PARTICIPANT = 100
+#: Robots whose entities of one kind share one DDS participant in :class:`IoNodes` (see the
+#: module docstring). With writers, readers and services on participants of their own, 1000
+#: robots alone stop in about 0.5-0.8 s of CPU on participants of 200 against 1.3 s on the
+#: 100-robot participants holding all three. Larger parts make fewer participants (each
+#: discovers every endpoint of every peer) but longer entity lists, republished at every
+#: entity created or destroyed: with a peer, parts of 500 started and stopped no better.
+ROBOTS_PER_PARTICIPANT = 200
+
+#: Fleets of up to this many robots keep every entity on one hidden node of the visible
+#: node's context, with ``args`` too: their teardown is short on one participant, and each
+#: participant costs threads and start-up.
+SHARED_UP_TO = 100
+
+#: The kinds of per-robot entities :class:`IoNodes` keeps on participants of their own, and
+#: the suffix of their hidden nodes' names: the writers (odom, joint_states, ground_truth,
+#: tf), the readers (cmd_vel), the services (reset_odometry).
+KINDS = {'writers': 'out', 'readers': 'in', 'services': 'srv'}
 
 #: The ROS arguments that name a value (``-r from:=to``), of which :func:`participant_args`
 #: keeps the remaps and the enclave.
@@ -226,16 +249,21 @@ class IoNodes:
     """
     The hidden nodes that hold a fleet's per-robot entities; never spun.
 
-    With ``args`` None, or robots for one part only, one node on ``context``. With the
-    process's command line, one node per
-    :data:`ROBOTS_PER_PARTICIPANT` robots, each on a context (a DDS participant) of its own,
-    initialised with the remaps of ``args`` (:func:`participant_args`) on ``context``'s domain:
-    only with the profile of :func:`ignore_local_endpoints` in place, which keeps the
-    participants of one process from discovering each other.
+    With ``args`` None, or at most ``shared_up_to`` robots, one node on ``context`` holds every
+    entity. Else, with the process's command line, the robots are cut into parts of
+    :data:`ROBOTS_PER_PARTICIPANT`, and each part has one node per kind of entity
+    (:data:`KINDS`), each on a context (a DDS participant) of its own, initialised with the
+    remaps of ``args`` (:func:`participant_args`) on ``context``'s domain: only with the
+    profile of :func:`ignore_local_endpoints` in place, which keeps the participants of one
+    process from discovering each other. A participant of writers only has no reader to visit
+    when one of its writers goes (Fast DDS's unpairing, see the module docstring), and one of
+    readers only no writer.
 
-    The first node is named ``_<name>_io``, the k-th (k >= 1) ``_<name>_io_<k>``; each takes
-    the global arguments (remaps) under its own name. :attr:`nodes` are the nodes,
-    :meth:`of` robot i's.
+    The one node is named ``_<name>_io``; the others ``_<name>_<suffix>`` for the first part
+    and ``_<name>_<suffix>_<k>`` for the k-th (k >= 1), the suffix that of the kind
+    (``_fleet_node_out``, ``_fleet_node_in_1``, ...); each takes the global arguments (remaps)
+    under its own name.
+    :attr:`nodes` are the nodes, :meth:`of` robot i's of a kind.
 
     :param name: the visible node's name.
     :param namespace: its namespace.
@@ -243,31 +271,50 @@ class IoNodes:
     :param context: the visible node's context.
     :param args: the process's command line, or None (see above).
     :param per_participant: robots per participant (with ``args``).
+    :param kinds: the kinds the fleet has (with ``args``; the others get no participant).
+    :param shared_up_to: the largest fleet kept on one node of ``context``.
     """
 
     def __init__(self, name: str, namespace: str, count: int, context: Context,
                  args: Optional[Sequence[str]] = None,
-                 per_participant: int = ROBOTS_PER_PARTICIPANT) -> None:
+                 per_participant: int = ROBOTS_PER_PARTICIPANT,
+                 kinds: Iterable[str] = tuple(KINDS),
+                 shared_up_to: int = SHARED_UP_TO) -> None:
         """Create the contexts (with ``args``) and the nodes."""
         self._contexts: List[Context] = []
         parts = 1 if args is None else max(1, -(-count // max(1, per_participant)))
         self._per = max(1, -(-count // parts))
         self.nodes: List[Node] = []
-        for k in range(parts):
-            own = context
-            if parts > 1:
+        self._kinds: Dict[str, List[Node]] = {}
+        if args is None or count <= shared_up_to:
+            self._per = max(1, count)
+            io_name = f'_{name}_io'
+            node = Node(io_name, namespace=namespace, context=context,
+                        cli_args=['--ros-args', '-r', f'__node:={io_name}'],
+                        start_parameter_services=False, enable_rosout=False)
+            self.nodes.append(node)
+            self._kinds = {kind: [node] for kind in KINDS}
+            return
+        wanted = set(kinds)
+        for kind, suffix in KINDS.items():
+            if kind not in wanted:
+                continue
+            self._kinds[kind] = []
+            for k in range(parts):
                 own = Context()
                 own.init(participant_args(args), initialize_logging=False,
                          domain_id=context.get_domain_id())
                 self._contexts.append(own)
-            io_name = f'_{name}_io' + (f'_{k}' if k else '')
-            self.nodes.append(Node(io_name, namespace=namespace, context=own,
-                                   cli_args=['--ros-args', '-r', f'__node:={io_name}'],
-                                   start_parameter_services=False, enable_rosout=False))
+                io_name = f'_{name}_{suffix}' + (f'_{k}' if k else '')
+                node = Node(io_name, namespace=namespace, context=own,
+                            cli_args=['--ros-args', '-r', f'__node:={io_name}'],
+                            start_parameter_services=False, enable_rosout=False)
+                self.nodes.append(node)
+                self._kinds[kind].append(node)
 
-    def of(self, i: int) -> Node:
-        """Return the node that holds robot i's entities."""
-        return self.nodes[i // self._per]
+    def of(self, i: int, kind: str = 'writers') -> Node:
+        """Return the node that holds robot i's entities of a kind (:data:`KINDS`)."""
+        return self._kinds[kind][i // self._per]
 
     def destroy(self) -> None:
         """Destroy every node's entities (:func:`destroy_entities`), the nodes, own contexts."""
@@ -277,4 +324,5 @@ class IoNodes:
         for context in self._contexts:
             context.try_shutdown()
         self.nodes = []
+        self._kinds = {}
         self._contexts = []

@@ -32,8 +32,9 @@ outputs are encoded for all robots at once
 and published as bytes; publishers have no event handlers. So the executor waits on the timer
 and the parameter services only, whatever N is. The hidden node takes the global arguments
 (``-r`` remaps) as the node does, under its own name. The reset services are polled about ten
-times a second, ground-truth subscribers and (``cmd_vel_type: auto``) command publishers about
-once a second, spread over the ticks.
+times a second; the writers' readers (beyond 50 robots; a writer no reader matches is not
+written to, and no message is encoded that no reader would get) and (``cmd_vel_type: auto``)
+the command publishers are looked at about once a second; all spread over the ticks.
 
 Robot ``name`` draws its noise from seed ``(seed + crc32(name)) mod 2**31``
 (:func:`diffdrive_ros.core.fleet.robot_seed`). Without a world robots do not collide; with a
@@ -81,6 +82,9 @@ _LABELS = frozenset({'odom_frame_id', 'base_frame_id', 'tf_frame_prefix_enable',
                      'pose_covariance_diagonal', 'twist_covariance_diagonal'})
 #: How often a reset service is polled, Hz (at least once per tick below this rate).
 _SERVICE_POLL_HZ = 10.0
+#: Robots whose writers are asked for readers at every tick; more are asked in turn, each
+#: about once a second (FleetNode._look_for_readers).
+_ASKED_PER_TICK = 50
 
 
 def _join(namespace: str, name: str) -> str:
@@ -130,10 +134,13 @@ class FleetNode(SpecNode):
         # Every per-robot entity lives on a node the executor never sees: the wait set holds
         # the timer and the parameter services only, however many robots there are. It takes
         # the global arguments (remaps) like this node, under a name of its own; with io_args,
-        # one such node per part of the fleet, each on a DDS participant of its own.
-        self._io = IoNodes(self.get_name(), self.get_namespace(), n, self.context, io_args)
-        io = self._io.nodes[0]
-        ios = [self._io.of(i) for i in range(n)]
+        # one such node per part of the fleet and kind of entity (writers, readers, services),
+        # each on a DDS participant of its own.
+        self._io = IoNodes(self.get_name(), self.get_namespace(), n, self.context, io_args,
+                           kinds=('writers', 'readers')
+                           + (('services',) if p['reset_services'] else ()))
+        io = self._io.of(0)
+        ios = [self._io.of(i) for i in range(n)]  # the writers'
 
         def publishers(msg_type: Any, topic: str) -> List[Any]:
             return [create_publishers(ios[i], msg_type, [robot_name(name, topic)],
@@ -145,11 +152,18 @@ class FleetNode(SpecNode):
         # The raw publish of each handle, bound once: Publisher.publish(bytes) calls it after a
         # type check, a few microseconds per message that add up over N robots every tick. A
         # writer no reader matches is not written to: with volatile QoS the message would reach
-        # no one, and asking costs a fifth of writing (bench/fleet.py).
-        self._send_odom = [(pub.handle.get_subscription_count, pub.handle.publish_raw)
-                           for pub in self._odom_pubs]
-        self._send_joints = [(pub.handle.get_subscription_count, pub.handle.publish_raw)
-                             for pub in self._joint_pubs]
+        # no one. Asking costs a tenth of a tick's work for 1000 robots (2 us per writer), so
+        # beyond _ASKED_PER_TICK robots each writer is asked about once a second, a share of
+        # the robots each tick (_look_for_readers): a new reader is written to within a second.
+        self._send_odom = [pub.handle.publish_raw for pub in self._odom_pubs]
+        self._send_joints = [pub.handle.publish_raw for pub in self._joint_pubs]
+        self._counts = [(odom.handle.get_subscription_count, joints.handle.get_subscription_count,
+                         truth.handle.get_subscription_count)
+                        for odom, joints, truth in zip(self._odom_pubs, self._joint_pubs,
+                                                       self._truth_pubs)]
+        self._odom_read = [False] * n
+        self._asked = 0  # the next robot whose writers _look_for_readers asks
+        self._joints_read = [False] * n
         self._truth_wanted = np.zeros(n, dtype=bool)
         self._tf_pubs: List[Any] = []  # one on /tf, or one per robot on <name>/tf
         self._tf_per_robot = p['tf_topic'] == 'tf'
@@ -161,8 +175,8 @@ class FleetNode(SpecNode):
                 'tf2_msgs is not importable: odom -> base is not published on /tf '
                 '(each odom carries the same pose)')
         self._reset_services = [
-            ios[i].create_service(Trigger, robot_name(name, 'reset_odometry'),
-                                  lambda _, response: response)
+            self._io.of(i, 'services').create_service(
+                Trigger, robot_name(name, 'reset_odometry'), lambda _, response: response)
             for i, name in enumerate(self.robots if p['reset_services'] else [])]
         #: The world's topics (:class:`NodeWorld`), or None without a map.
         self.world = None if self._world is None else NodeWorld(
@@ -171,7 +185,8 @@ class FleetNode(SpecNode):
 
         rate = p['publish_rate']
         self.intake = CommandIntake(self, self.robots, p['cmd_vel_type'], rate,
-                                    self.simulator.set_commands, io=ios)
+                                    self.simulator.set_commands,
+                                    io=[self._io.of(i, 'readers') for i in range(n)])
         self._per_second = max(1, int(round(rate)))
         self._service_every = max(1, int(rate / _SERVICE_POLL_HZ))
         self._timer = self.create_timer(1.0 / rate, self._tick)
@@ -241,7 +256,13 @@ class FleetNode(SpecNode):
     # -- service -------------------------------------------------------------------------------
 
     def _poll_services(self) -> None:
-        for i, srv in enumerate(self._reset_services):
+        """Take the waiting reset requests of a share of the robots: each's every few ticks."""
+        services = self._reset_services
+        every = self._service_every  # each service polled at about _SERVICE_POLL_HZ, spread
+        share = -(-len(services) // every)  # over the ticks, not all on one of them
+        first = (self._ticks % every) * share
+        for i in range(first, min(len(services), first + share)):
+            srv = services[i]
             got = srv.handle.service_take_request(Trigger.Request)
             if got is None or got[1] is None:
                 continue
@@ -262,15 +283,30 @@ class FleetNode(SpecNode):
         self._ticks += 1
         now = self._clock.now().nanoseconds
         dt = self.intake.tick(now)
-        if self._ticks % self._service_every == 0:
-            self._poll_services()
-        if self._ticks % self._per_second == 1 % self._per_second:
-            self._truth_wanted = np.array([pub.get_subscription_count() > 0
-                                           for pub in self._truth_pubs])
+        self._poll_services()
+        self._look_for_readers()
         out = self.simulator.step(now * 1e-9, dt)
         if self.world is not None:
             self.world.tick(now, out)
         self._publish(out, now)
+
+    def _look_for_readers(self) -> None:
+        """
+        Ask a share of the writers whether a reader matches them, in turn.
+
+        Every robot's at each tick up to :data:`_ASKED_PER_TICK` robots, else each robot's
+        about once a second.
+        """
+        n = len(self.robots)
+        share = min(n, max(_ASKED_PER_TICK, -(-n // self._per_second)))
+        first = self._asked
+        self._asked = (first + share) % n
+        for k in range(first, first + share):
+            i = k % n
+            odom, joints, truth = self._counts[i]
+            self._odom_read[i] = odom() > 0
+            self._joints_read[i] = joints() > 0
+            self._truth_wanted[i] = truth() > 0
 
     def _publish(self, out: StepOutput, now: int) -> None:
         recovered = self.simulator.recoveries != self._recoveries
@@ -292,18 +328,22 @@ class FleetNode(SpecNode):
                 'simulator produced a non-finite value for '
                 + ', '.join(np.array(self.robots)[~finite].tolist())
                 + '; nothing published for them this tick', throttle_duration_sec=_THROTTLE_S)
-        odom = enc.split(enc.odom, enc.odometry(now, out.pose, out.v, out.omega))
-        joints = enc.split(enc.joints, enc.joint_states(now, out.wheel_angles,
-                                                        out.wheel_speeds, out.wheel_efforts))
-        robots = range(len(odom)) if every else np.flatnonzero(finite).tolist()
-        send_odom, send_joints = self._send_odom, self._send_joints
-        for i in robots:
-            read, send = send_odom[i]
-            if read():
-                send(odom[i])
-            read, send = send_joints[i]
-            if read():
-                send(joints[i])
+        robots = range(len(self.robots)) if every else np.flatnonzero(finite).tolist()
+        # Only the messages of writers a reader matches are cut out and sent (none encoded if
+        # no robot's has a reader).
+        odom_read, joints_read = self._odom_read, self._joints_read
+        which = [i for i in robots if odom_read[i]]
+        if which:
+            send = self._send_odom
+            for i, data in zip(which, enc.pick(enc.odom, enc.odometry(now, out.pose, out.v,
+                                                                      out.omega), which)):
+                send[i](data)
+        which = [i for i in robots if joints_read[i]]
+        if which:
+            send = self._send_joints
+            for i, data in zip(which, enc.pick(enc.joints, enc.joint_states(
+                    now, out.wheel_angles, out.wheel_speeds, out.wheel_efforts), which)):
+                send[i](data)
         if self._tf_pubs and self.params['enable_odom_tf']:
             m2o = None if self.world is None else self.world.map_to_odom()
             if self._tf_per_robot:
