@@ -18,6 +18,7 @@ re-executes the interpreter with ``LD_LIBRARY_PATH`` once), which ``make test`` 
 """
 
 import atexit
+import compileall
 import os
 from pathlib import Path
 import shutil
@@ -50,6 +51,29 @@ os.environ['ROS_DOMAIN_ID'] = str(_domain)
 #: through ``request.getfixturevalue``, which the grouping cannot see, so it is named too.
 FIXTURE_GROUPS = {'colcon_install': 'colcon', 'demo_run': 'demo', 'fleet_run': 'demo',
                   'dask_scheduler': 'dask', 'spread': 'dask'}
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """
+    Compile, once per run, what every worker and node process would otherwise compile again.
+
+    In the controller (or a run without workers), before any test: the package's byte code
+    (``compileall``, which writes ``__pycache__`` even under ``PYTHONDONTWRITEBYTECODE``), and
+    the numba kernels of the world (:func:`diffdrive_ros.core.raycast.warm_up` and
+    :func:`diffdrive_ros.core.contact.warm_up`, into numba's on-disk cache). On a fresh clone
+    each of the suite's node processes would compile the imported modules anew, and each
+    worker or node that casts a scan or solves a contact before the first cache file is written
+    would compile the kernels (about 10 s of CPU each).
+
+    :param config: the pytest config.
+    """
+    if hasattr(config, 'workerinput'):
+        return
+    compileall.compile_dir(str(REPO / 'diffdrive_ros'), quiet=1)
+    from diffdrive_ros.core import contact, raycast
+
+    raycast.warm_up()
+    contact.warm_up()
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
