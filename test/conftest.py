@@ -53,11 +53,13 @@ FIXTURE_GROUPS = {'colcon_install': 'colcon', 'demo_run': 'demo', 'fleet_run': '
                   'dask_scheduler': 'dask', 'spread': 'dask'}
 
 
-def pytest_configure(config: pytest.Config) -> None:
+@pytest.hookimpl(trylast=True)
+def pytest_sessionstart(session: pytest.Session) -> None:
     """
     Compile, once per run, what every worker and node process would otherwise compile again.
 
-    In the controller (or a run without workers), before any test: the package's byte code
+    In the controller (or a run without workers), once the run's clock has started (the time
+    pytest reports includes this) and before the workers start: the package's byte code
     (``compileall``, which writes ``__pycache__`` even under ``PYTHONDONTWRITEBYTECODE``), and
     the numba kernels of the world (:func:`diffdrive_ros.core.raycast.warm_up` and
     :func:`diffdrive_ros.core.contact.warm_up`, into numba's on-disk cache). On a fresh clone
@@ -65,9 +67,9 @@ def pytest_configure(config: pytest.Config) -> None:
     worker or node that casts a scan or solves a contact before the first cache file is written
     would compile the kernels (about 10 s of CPU each).
 
-    :param config: the pytest config.
+    :param session: the pytest session.
     """
-    if hasattr(config, 'workerinput'):
+    if hasattr(session.config, 'workerinput'):
         return
     compileall.compile_dir(str(REPO / 'diffdrive_ros'), quiet=1)
     from diffdrive_ros.core import contact, raycast
