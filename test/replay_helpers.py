@@ -118,7 +118,7 @@ def stop(proc: subprocess.Popen) -> None:
 
 def live_run(bag: Path, out: Path, node_args: Sequence[str], namespaces: Sequence[str],
              rest_ns: int, observer: object, executor: object, *, extra: Sequence[str] = (),
-             clock_hz: int = 500, rate: float = 0.5) -> Tuple[Path, str]:
+             clock_hz: int = 250, rate: float = 0.5) -> Tuple[Path, str]:
     """
     Play ``bag`` into a live node under sim time and record it; return the bag and node log.
 

@@ -2,7 +2,7 @@
 Live against offline: ``play --clock`` into a live ``base_node`` agrees with ``replay``.
 
 A 9.5 s teleop-like bag (piecewise constant TwistStamped commands at 10 Hz, a pause longer than
-the timeout, a rest at the end) is played with ``play BAG --clock 500 --rate 0.5`` into
+the timeout, a rest at the end) is played with ``play BAG --clock 250 --rate 0.5`` into
 ``base_node`` running with ``use_sim_time`` while ``record`` records ``/odom`` and ``/cmd_vel``.
 The last live odometry pose must equal the last pose of ``replay`` of the same bag within 1 cm and
 0.01 rad, and ``replay`` of the bag that ``record`` wrote must agree too (the acceptance check).
@@ -14,9 +14,11 @@ Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
   a command at ``t`` is taken by the tick at ``t`` and integrated over the tick before it. Live,
   the node's timer grid is anchored at sim time 0 (multiples of T) and a tick fires when the
   first ``/clock`` message at or past a grid point arrives, so its time is ``g + d`` with
-  ``0 <= d``: up to the clock period q = 2 ms, plus the executor's lag when the machine is
-  busy. (A 1 kHz clock is worse: the Python node falls behind and skips ticks; at 200 Hz the
-  5 ms quantum alone cost 1.9 mrad at one change of omega, 7 mm at the end.)
+  ``0 <= d``: up to the clock's sim-time step q = 2 ms (250 Hz of wall clock at half speed),
+  plus the executor's lag when the machine is busy. (A 1 kHz clock is worse: the Python node
+  falls behind and skips ticks; at 200 Hz and full speed the 5 ms quantum alone cost 1.9 mrad
+  at one change of omega, 7 mm at the end. 500 Hz gave the same poses as 250 Hz, to 0.4 mm
+  and 0.4 mrad, at a third more CPU: every ``/clock`` message wakes the node's executor.)
 * The bag's commands sit at 10 ms past a live grid point: a command always arrives 10 ms
   (sim time) before the tick that takes it, so DDS delivery order cannot move it by a tick, and
   every segment is shifted by the same 10 ms live. A constant shift of every command leaves the
@@ -40,8 +42,8 @@ Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
   timeout edge by two ticks (2 cm and 16 mrad were seen that way) -- a property of the
   executor, not of the base.
 * The bag is played at half speed (``--rate 0.5``), so that the machine's load, which delays
-  the node's callbacks in wall-clock time, costs half as much sim time: a 2 ms wall clock
-  period is 1 ms of sim time, and a callback 16 ms late is still inside the 10 ms phase margin
+  the node's callbacks in wall-clock time, costs half as much sim time: a 4 ms wall clock
+  period is 2 ms of sim time, and a callback 16 ms late is still inside the 10 ms phase margin
   above. At full speed this test failed now and then on a loaded 2-core machine.
 * The bag ends with 1 s of zero commands, because ``play``'s clock stops at the last message:
   the live base must be at rest by then, as replay brings it to rest.
@@ -68,7 +70,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.xdist_group('live')
 NS = 1_000_000_000
 START_NS = 1_700_000_000 * NS + 10_000_000  # 10 ms past a multiple of the 20 ms tick
 TIMEOUT = 0.519
-CLOCK_HZ = int(os.environ.get('LIVE_CLOCK_HZ', '500'))
+CLOCK_HZ = int(os.environ.get('LIVE_CLOCK_HZ', '250'))
 #: Playback speed: at half speed a wall-clock lag L of the node's executor is L / 2 of sim time.
 RATE = float(os.environ.get('LIVE_RATE', '0.5'))
 BIN = Path(sys.executable).parent
@@ -79,8 +81,10 @@ SEGMENTS: List[Tuple[float, float, float, float]] = [
     (0.0, 1.0, 0.0, 0.0),
     (1.0, 3.0, 0.3, 0.0),
     (3.0, 5.0, 0.2, 0.3),
-    # 5-6.25 s: no commands; the timeout stops the base
-    (6.25, 8.5, 0.3, -0.2),
+    # 5-6.3 s: no commands; the timeout stops the base. Every start is a multiple of 0.1 s, so
+    # every command keeps the 10 ms phase (6.25 s put this turn on the live grid: one tick late,
+    # 6 mm and 4 mrad of the tolerance, every run)
+    (6.3, 8.5, 0.3, -0.2),
     (8.5, 9.5, 0.0, 0.0),
 ]
 

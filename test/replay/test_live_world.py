@@ -2,7 +2,7 @@
 Live against offline, in a world: a node given a ``map`` agrees with ``replay --map``.
 
 The pattern of ``test_live.py`` (read its docstring for the timing argument: TwistStamped
-commands 10 ms past the 20 ms tick grid, a timeout of 0.519 s, ``play --clock 500 --rate 0.5``
+commands 10 ms past the 20 ms tick grid, a timeout of 0.519 s, ``play --clock 250 --rate 0.5``
 into the node under ``use_sim_time``, 1 cm and 0.01 rad on the final pose), with the room map:
 
 - ``base_node`` drives into the room's east wall and pushes on for 1 s, turns in place, drives
