@@ -366,8 +366,11 @@ def test_fifty_robots_two_driven_trace_their_circles(context: Any, executor: Any
         assert spin_until(executor, lambda: all(ears.odom.values())
                           and all(p.get_subscription_count() for p in pubs.values()),
                           timeout=30)
-        topics = {name for name, _ in ears.node.get_topic_names_and_types()}
-        assert all(f'/{n}/odom' in topics and f'/{n}/cmd_vel' in topics for n in names)
+
+        def every_robot_in_the_graph() -> bool:  # discovery brings them in any order
+            topics = {name for name, _ in ears.node.get_topic_names_and_types()}
+            return all(f'/{n}/odom' in topics and f'/{n}/cmd_vel' in topics for n in names)
+        assert spin_until(executor, every_robot_in_the_graph, timeout=30)
 
         def drive() -> None:
             for name, (v, w) in drives.items():
