@@ -10,6 +10,7 @@ both tools' rules, instead of pydocstyle once inside flake8 and once more for am
 """
 
 import configparser
+import contextlib
 from pathlib import Path
 
 import pytest
@@ -46,9 +47,19 @@ def config(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _flake8(config: Path, paths: list) -> list:
+    """
+    Run ament_flake8 on ``paths`` from the configuration's directory; return its errors.
+
+    ament_flake8 walks its working directory for ``AMENT_IGNORE`` and names every directory
+    there that starts with ``.`` or ``_`` an exclude; from the repository that is the whole
+    ``.venv`` and hundreds of names matched against every file checked (about 3 s of CPU for
+    the tests' part). The paths are absolute and the same files are checked; none of ours
+    is excluded that way (``__pycache__`` holds no ``.py``).
+    """
     from ament_flake8.main import main_with_errors
 
-    rc, errors = main_with_errors(argv=['--config', str(config)] + [str(p) for p in paths])
+    with contextlib.chdir(config.parent):
+        rc, errors = main_with_errors(argv=['--config', str(config)] + [str(p) for p in paths])
     assert rc == 0 or errors, rc
     return errors
 
