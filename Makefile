@@ -50,7 +50,9 @@ $(STAMP): requirements.txt setup.py package.xml
 # Both run the tests in TEST_WORKERS pytest-xdist workers (each a session with a ROS domain of
 # its own; the users of a session fixture, such as the one colcon build and the demo runs, share
 # a worker: test/conftest.py) and print the 15 slowest tests. TEST_WORKERS=0 runs in-process.
-TEST_WORKERS ?= 3
+# Four on two cores: many tests wait (on node processes, on a played bag), and three workers left
+# part of a core idle (fresh clones back to back: 251 s with -n 3, 223 s with -n 4).
+TEST_WORKERS ?= 4
 PYTEST := $(TF2_ENV) $(BIN)/python -m pytest test -q -p no:cacheprovider --durations=15 \
 	$(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadgroup)
 
