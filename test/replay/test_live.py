@@ -18,7 +18,7 @@ Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
   plus the executor's lag when the machine is busy. (A 1 kHz clock is worse: the Python node
   falls behind and skips ticks; at 200 Hz and full speed the 5 ms quantum alone cost 1.9 mrad
   at one change of omega, 7 mm at the end. 500 Hz gave the same poses as 250 Hz, to 0.4 mm
-  and 0.4 mrad, at a third more CPU: every ``/clock`` message wakes the node's executor.)
+  and 0.4 mrad, at 30 % more CPU: every ``/clock`` message wakes the node's executor.)
 * The bag's commands sit at 10 ms past a live grid point: a command always arrives 10 ms
   (sim time) before the tick that takes it, so DDS delivery order cannot move it by a tick, and
   every segment is shifted by the same 10 ms live. A constant shift of every command leaves the
