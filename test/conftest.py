@@ -126,15 +126,18 @@ def executor(context: object) -> Iterator[object]:
         ex.shutdown()
 
 
-@pytest.fixture(scope='session')
+@pytest.fixture(scope='module')
 def dask_scheduler() -> Iterator[str]:
     """
-    Give the session a Dask cluster on loopback only: its scheduler address.
+    Give the module a Dask cluster on loopback only: its scheduler address.
 
     Two single-threaded workers in this process (``processes=False``), scheduler and workers
     listening on 127.0.0.1 (TCP, so the tools connect by address as to a real cluster), no
     dashboard; the scheduler's own HTTP server (health, metrics), which runs even without
-    one, on 127.0.0.1 at a free port rather than 8787.
+    one, on 127.0.0.1 at a free port rather than 8787. One per module (it starts in 0.05 s),
+    not per session: its tornado loop draws from the global ``random`` (timer jitter), and,
+    alive during a later Hypothesis test in the same worker, it made Hypothesis warn that a
+    strategy used ``random``.
     """
     from dask.distributed import LocalCluster
 

@@ -5,9 +5,11 @@ from functools import partial
 import math
 import os
 from pathlib import Path
+import subprocess
+import sys
 
 from diffdrive_ros.tools import batch
-from helpers import square_or_fail
+from helpers import ros_env, square_or_fail
 import pytest
 
 
@@ -90,6 +92,30 @@ def test_dask_cluster_gives_the_same_outcomes(dask_scheduler: str) -> None:
     dask = batch.run_batch(square_or_fail, list(range(7)), prog='t', scheduler=dask_scheduler,
                            progress=False)
     assert [(o.value, o.error) for o in dask] == [(o.value, o.error) for o in local]
+
+
+@pytest.mark.slow
+def test_the_dask_cluster_ends_with_the_module_that_used_it(tmp_path: Path) -> None:
+    """
+    No cluster thread outlives the module: its tornado loop draws from the global ``random``.
+
+    A cluster kept for the whole session changed ``random``'s state while Hypothesis drew the
+    arguments of a later property test in the same worker, and Hypothesis printed a
+    ``HypothesisDeprecationWarning`` ("Do not use the `random` module inside strategies") for
+    a plain ``floats()``. A second file, run after this module in one session, looks for the
+    cluster's ``IO loop`` thread.
+    """
+    after = tmp_path / 'test_after.py'
+    after.write_text('import threading\n\n\ndef test_no_cluster_thread() -> None:\n'
+                     "    assert 'IO loop' not in [t.name for t in threading.enumerate()]\n")
+    repo = Path(__file__).resolve().parents[2]
+    result = subprocess.run(
+        [sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider', '-c',
+         str(repo / 'setup.cfg'), '--rootdir', str(repo),
+         f'{__file__}::test_dask_cluster_gives_the_same_outcomes', str(after)],
+        cwd=repo, env=ros_env(), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
+    assert '2 passed' in result.stdout, result.stdout[-3000:]
 
 
 @pytest.mark.slow
