@@ -24,7 +24,7 @@ TF2_ENV := AMENT_PREFIX_PATH=$(TF2_PREFIX):$(abspath $(VENV)) \
 	PYTHONPATH=$(TF2_PREFIX)/lib/python3.11/site-packages$${PYTHONPATH:+:$$PYTHONPATH} \
 	LD_LIBRARY_PATH=$(TF2_PREFIX)/lib:$(abspath $(VENV))/lib$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}
 
-.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet demo-world calibration-demo rviz-view bench lint clean
+.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet demo-world calibration-demo rviz-view docs-pictures bench lint clean
 
 venv: $(STAMP)
 
@@ -70,10 +70,9 @@ demo: $(STAMP) $(TF2_STAMP)
 demo-fleet: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/demo --fleet 12 --out out/demo-fleet
 
-# Eight robots wander in the warehouse for 60 s; the picture goes to docs/ (the README shows it).
+# Eight robots wander in the warehouse for 60 s.
 demo-world: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/demo --world 8 --out out/demo-world
-	cp out/demo-world/world.png docs/world_demo.png
 
 calibration-demo: $(STAMP)
 	$(BIN)/calibration_demo --out out/calibration
@@ -82,6 +81,16 @@ calibration-demo: $(STAMP)
 rviz-view: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/python tools/rviz_view.py record out/rviz_view/bag --duration 24
 	$(TF2_ENV) $(BIN)/python tools/rviz_view.py draw out/rviz_view/bag -o out/rviz_view/rviz_view.png
+
+# The demos write under out/ only; this target runs them and copies their pictures over the
+# tracked ones in docs/ (docs/view.png: tools/view_picture.py, which needs node and chromium).
+DOCS_PICTURES := out/demo/trajectory.png:docs/trajectory.png \
+	out/demo/tracking.png:docs/tracking.png out/demo-fleet/fleet.png:docs/fleet.png \
+	out/demo-world/world.png:docs/world_demo.png out/calibration/calibration.png:docs/calibration.png \
+	out/rviz_view/rviz_view.png:docs/rviz_view.png
+
+docs-pictures: demo demo-fleet demo-world calibration-demo rviz-view
+	for pair in $(DOCS_PICTURES); do cp "$${pair%%:*}" "$${pair#*:}"; done
 
 bench: $(STAMP)
 	$(BIN)/python bench/base_node.py

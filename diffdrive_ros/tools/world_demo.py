@@ -15,7 +15,7 @@ demo stops ``wander_node`` first, lets the robots come to rest (``cmd_vel_timeou
 replayed open loop drift from the live paths and meet other walls.) The output directory gets
 the bag, ``world.png``
 (:func:`draw`: the map, every robot's true path, its last pose as its disc and its last scan
-as points) and the logs; ``make demo-world`` copies the picture to ``docs/world_demo.png``.
+as points) and the logs; ``make docs-pictures`` copies the picture to ``docs/world_demo.png``.
 """
 
 import argparse
