@@ -30,6 +30,7 @@ most every 5 s when it changed.
 """
 
 import array
+from pathlib import Path
 from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import contact, raycast
@@ -176,6 +177,7 @@ class NodeWorld:
             else [io] * len(self.robots) if isinstance(io, Node) else list(io)
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self._map_source = params['map'] or params['map_topic']
+        self._map_file = bool(params['map'])
         #: Maps taken from ``map_topic``, and refused (malformed), so far.
         self.maps_taken = 0
         self.maps_refused = 0
@@ -236,6 +238,25 @@ class NodeWorld:
             pub = owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
             pub.publish(layout.encode_many(1, columns)[0].tobytes())
             self._static_pubs.append(pub)
+
+    def describe(self) -> str:
+        """
+        Say what the world is, for the nodes' ``ready`` line: the map, its size, the scan.
+
+        For example ``map warehouse.yaml: 600 x 400 cells of 0.05 m (30 x 20 m), scan 10 Hz``;
+        with ``map_topic``, the topic (and the map taken so far, if any). The map file is named
+        by its file name (the parameter holds the whole path).
+        """
+        grid = self.world.grid
+        source = f'map {Path(self._map_source).name}' if self._map_file \
+            else f'map from topic {self._map_source}'
+        if grid is None:
+            size = ' (none yet)'
+        else:
+            size = (f': {grid.width} x {grid.height} cells of {grid.resolution:g} m '
+                    f'({grid.width * grid.resolution:g} x {grid.height * grid.resolution:g} m)')
+        scan = self.world.scan_config
+        return source + size + (f', scan {scan.rate:g} Hz' if scan is not None else ', no scan')
 
     # -- the map topic -------------------------------------------------------------------------
 

@@ -243,6 +243,37 @@ def test_without_a_map_there_is_no_world(context: Any) -> None:
         fleet.destroy_node()
 
 
+@pytest.mark.parametrize('kind', ['base', 'fleet'])
+def test_the_ready_line_names_the_map_its_size_and_the_scan_rate(
+        context: Any, capfd: Any, kind: str) -> None:
+    """Both nodes' ``ready`` line: the map's file name, cells and metres, the scan's rate."""
+    from diffdrive_ros.world.mapfile import load_map
+
+    grid = load_map(ROOM)
+    params = [Parameter('map', value=ROOM), Parameter('scan.rate', value=7.5)]
+    node = BaseNode(context=context, parameter_overrides=params) if kind == 'base' else \
+        FleetNode(context=context, parameter_overrides=params + [
+            Parameter('robots', value=['a', 'b']),
+            Parameter('initial_poses', value=[-1.0, 0.0, 0.0, 1.0, 0.0, 0.0])])
+    node.destroy_node()
+    ready = [line for line in capfd.readouterr().err.splitlines() if f'{kind}_node ready' in line]
+    assert len(ready) == 1
+    size = (f'{grid.width} x {grid.height} cells of {grid.resolution:g} m '
+            f'({grid.width * grid.resolution:g} x {grid.height * grid.resolution:g} m)')
+    assert f'map {Path(ROOM).name}: {size}, scan 7.5 Hz' in ready[0], ready[0]
+    assert str(MAPS) not in ready[0]
+
+
+def test_the_ready_line_names_the_map_topic_and_no_scan(context: Any, capfd: Any) -> None:
+    """With ``map_topic`` and ``scan.rate: 0``: the topic, no map yet, no scan."""
+    base = BaseNode(context=context, parameter_overrides=[
+        Parameter('map_topic', value='/ext_map'), Parameter('scan.rate', value=0.0)])
+    base.destroy_node()
+    ready = [line for line in capfd.readouterr().err.splitlines() if 'base_node ready' in line]
+    assert len(ready) == 1 and ready[0].endswith(
+        '; map from topic /ext_map (none yet), no scan'), ready
+
+
 @pytest.mark.parametrize('overrides, words', [
     ({'map': '/nonexistent/map.yaml'}, ['map', '/nonexistent/map.yaml']),
     ({'map': ROOM, 'initial_pose': [2.4, 0.0, 0.0]}, ['initial_pose', 'inside an obstacle']),
