@@ -482,8 +482,8 @@ def pyplot() -> Any:
     return plt
 
 
-_PRIMARY_COLOR = 'tab:blue'
-_OTHER_COLORS = ('tab:green', 'tab:olive', 'tab:cyan', 'tab:brown')
+PRIMARY_COLOR = 'tab:blue'
+OTHER_COLORS = ('tab:green', 'tab:olive', 'tab:cyan', 'tab:brown')
 
 
 def _short(source: str) -> str:
@@ -497,9 +497,9 @@ def _label(topic: str) -> str:
 
 
 def _tracks(series: Series) -> List[Tuple[str, Track, str]]:
-    out = [(series.odom_topic, series.odom, _PRIMARY_COLOR)]
+    out = [(series.odom_topic, series.odom, PRIMARY_COLOR)]
     for i, (name, track) in enumerate(series.others.items()):
-        out.append((name, track, _OTHER_COLORS[i % len(_OTHER_COLORS)]))
+        out.append((name, track, OTHER_COLORS[i % len(OTHER_COLORS)]))
     return out
 
 
@@ -515,7 +515,8 @@ def plot_trajectory(series: Series, out: Path) -> Path:
     """
     Draw the reference and the odometry paths on equal axes, with start, end and headings.
 
-    The primary track is drawn bold, the bag's other odometry topics (ground truth) thinner.
+    The primary track is drawn bold, the bag's other odometry topics (ground truth) on top of
+    it, thinner and dashed: where they coincide, both show.
 
     :param series: the arrays.
     :param out: the PNG to write.
@@ -526,14 +527,18 @@ def plot_trajectory(series: Series, out: Path) -> Path:
     if series.path is not None:
         ax.plot(series.path[:, 0], series.path[:, 1], '--', color='0.35', lw=1.6,
                 label='reference_path', zorder=2)
+    # The primary track first, wide and solid; the others on top, thinner and dashed, so a
+    # track that coincides with the primary one (ground truth of a replay without noise)
+    # still shows, as dashes along it, and a track apart from it reads as before.
     for i, (name, track, color) in enumerate(_tracks(series)):
         p = track.pose
-        z = 3 if i else 6  # the primary track on top
-        ax.plot(p[:, 0], p[:, 1], '-', color=color, lw=2.0 if i == 0 else 1.2,
-                alpha=1.0 if i == 0 else 0.85, label=_label(name), zorder=z)
+        z = 3 + 4 * i
+        ax.plot(p[:, 0], p[:, 1], color=color, lw=2.6 if i == 0 else 1.4,
+                ls='-' if i == 0 else (0, (5, 3)), label=_label(name), zorder=z)
         _arrows(ax, track, color, zorder=z + 1)
-        ax.plot(*p[0, :2], 'o', color=color, ms=9, mfc='white', mew=2, zorder=z + 2)
-        ax.plot(*p[-1, :2], 's', color=color, ms=8, zorder=z + 2)
+        ax.plot(*p[0, :2], 'o', color=color, ms=10 if i == 0 else 6, mfc='white', mew=2,
+                zorder=z + 2)
+        ax.plot(*p[-1, :2], 's', color=color, ms=9 if i == 0 else 5, zorder=z + 2)
     ax.plot([], [], 'o', color='k', mfc='white', mew=2, ls='none', label='start')
     ax.plot([], [], 's', color='k', ls='none', label='end')
     ax.plot([], [], marker=r'$\rightarrow$', ms=14, color='k', ls='none', label='heading')

@@ -288,6 +288,32 @@ def test_dynamic_replay_draws_the_wheel_torques(tmp_path: Path) -> None:
     assert_png(tmp_path / 'figs' / 'tracking.png')
 
 
+def _pixels_of(image: np.ndarray, color: str, tolerance: float = 0.06) -> int:
+    """Count the pixels of a colour (matplotlib name), each channel within ``tolerance``."""
+    import matplotlib.colors
+
+    rgb = np.array(matplotlib.colors.to_rgb(color))
+    return int(np.all(np.abs(image[..., :3] - rgb) <= tolerance, axis=-1).sum())
+
+
+def test_a_track_that_coincides_with_the_primary_one_still_shows(tmp_path: Path) -> None:
+    """
+    Ground truth equal to the odometry (a replay without noise): both colours are seen.
+
+    The primary track is drawn first, the others on top of it, thinner and dashed; before,
+    the primary covered the others, and only the legend showed the ground truth's colour.
+    """
+    t = np.linspace(0.0, 6.0, 301)
+    pose = np.stack([0.4 * np.sin(0.5 * t), 0.4 - 0.4 * np.cos(0.5 * t), 0.5 * t], axis=-1)
+    track = plot.Track(t, pose, np.full_like(t, SPEED), np.full_like(t, 0.5))
+    series = plot.Series('replayed', 'odom', track, {'ground_truth': track})
+    image = matplotlib.image.imread(str(plot.plot_trajectory(series, tmp_path / 't.png')))
+    primary = _pixels_of(image, plot.PRIMARY_COLOR)
+    other = _pixels_of(image, plot.OTHER_COLORS[0])
+    assert primary > 500, primary
+    assert other > 0.2 * primary, (other, primary)
+
+
 @pytest.mark.slow
 def test_a_message_that_does_not_deserialize_is_skipped_and_counted(tmp_path: Path) -> None:
     """
