@@ -101,18 +101,38 @@ def robot_series(bag: Path, count: int) -> Dict[str, Any]:
     return out
 
 
-def draw(series: Dict[str, Any], path: Path) -> Path:
-    """Draw every reference (dashed) and every odometry path in one picture."""
+#: Distinct colours for the robots' paths: matplotlib's qualitative tab10, then black and gold.
+ROBOT_COLORS = ('tab:blue', 'tab:orange', 'tab:green', 'tab:red', 'tab:purple', 'tab:brown',
+                'tab:pink', 'tab:gray', 'tab:olive', 'tab:cyan', 'black', 'gold')
+#: Beyond len(ROBOT_COLORS) robots the colours come round again, with the next line style.
+ROBOT_STYLES = ('-', '--', ':', '-.')
+
+
+def robot_style(i: int) -> tuple:
+    """Return robot i's (0-based) colour and line style: distinct for the first 48."""
+    k = len(ROBOT_COLORS)
+    return ROBOT_COLORS[i % k], ROBOT_STYLES[(i // k) % len(ROBOT_STYLES)]
+
+
+def figure(series: Dict[str, Any]) -> Any:
+    """
+    Build the picture of every reference (dashed grey) and every odometry path (the caller saves it).
+
+    Each robot has a colour of its own (:func:`robot_style`); the legend is outside the axes,
+    at their right, so it covers no path.
+
+    :param series: robot name -> its :class:`diffdrive_ros.tools.plot.Series`.
+    :returns: the matplotlib figure.
+    """
     from diffdrive_ros.tools import plot
 
     plt = plot.pyplot()
-    fig, ax = plt.subplots(figsize=(8.5, 8.0))
-    colors = plt.get_cmap('viridis')
+    fig, ax = plt.subplots(figsize=(8.0, 8.0))
     for i, (name, s) in enumerate(series.items()):
-        color = colors(i / max(1, len(series) - 1))
+        color, style = robot_style(i)
         if s.path is not None:
             ax.plot(s.path[:, 0], s.path[:, 1], '--', color='0.6', lw=0.8, zorder=1)
-        ax.plot(s.odom.pose[:, 0], s.odom.pose[:, 1], '-', color=color, lw=1.6, zorder=2,
+        ax.plot(s.odom.pose[:, 0], s.odom.pose[:, 1], ls=style, color=color, lw=1.6, zorder=2,
                 label=name)
         ax.plot(s.odom.pose[0, 0], s.odom.pose[0, 1], 'o', color=color, ms=5, zorder=3)
     ax.set_aspect('equal')
@@ -121,10 +141,19 @@ def draw(series: Dict[str, Any], path: Path) -> Path:
     ax.set_title(f'{len(series)} robots, one fleet_node: odometry (solid) and references '
                  '(dashed)')
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, ncol=2, loc='upper right', framealpha=0.8)
+    ax.legend(fontsize=9, ncol=1 + (len(series) - 1) // 24, loc='upper left',
+              bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, framealpha=0.8)
     fig.tight_layout()
+    return fig
+
+
+def draw(series: Dict[str, Any], path: Path) -> Path:
+    """Draw :func:`figure` into ``path``."""
+    from diffdrive_ros.tools import plot
+
+    fig = figure(series)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plot.pyplot().close(fig)
     return path
 
 
