@@ -169,22 +169,27 @@ def scan_points(scan: Any, pose: np.ndarray, mount: Sequence[float] = (0.0, 0.0,
     return compose(np.broadcast_to(sensor, local.shape), local)[:, :2]
 
 
-def draw(grid: Grid, run: Dict[str, Any], path: Path, title: str) -> Path:
+def figure(grid: Grid, run: Dict[str, Any], title: str) -> Any:
     """
-    Draw the map, every robot's path, its final disc and its last scan in one picture.
+    Build the picture of the map, every robot's path, its final disc and its last scan.
+
+    The legend, under the axes, names each robot's colour and what the marks are: the start
+    dot, the last pose (disc and heading), the last scan's returns, occupied and unknown cells.
 
     :param grid: the map (occupied black, free white, unknown grey).
     :param run: :func:`read_run`'s result.
-    :param path: the PNG to write.
     :param title: the picture's title.
+    :returns: the matplotlib figure (the caller saves and closes it).
     """
     from diffdrive_ros.tools import plot
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     plt = plot.pyplot()
     shade = np.where(grid.values < 0, 0.75, 1.0 - np.clip(grid.values, 0, 100) / 100.0)
     ox, oy, _ = grid.origin
     extent = (ox, ox + grid.width * grid.resolution, oy, oy + grid.height * grid.resolution)
-    fig, ax = plt.subplots(figsize=(11.0, 7.8))
+    fig, ax = plt.subplots(figsize=(11.0, 8.4))
     ax.imshow(shade, cmap='gray', vmin=0.0, vmax=1.0, origin='lower', extent=extent,
               interpolation='nearest', zorder=0)
     colors = plt.get_cmap('tab10')
@@ -192,7 +197,7 @@ def draw(grid: Grid, run: Dict[str, Any], path: Path, title: str) -> Path:
         color = colors(i % 10)
         p = r['path']
         ax.plot(p[:, 0], p[:, 1], '-', color=color, lw=1.3, zorder=2, label=name)
-        ax.plot(p[0, 0], p[0, 1], 'o', color=color, ms=4, zorder=3)
+        ax.plot(p[0, 0], p[0, 1], 'o', color=color, ms=5, zorder=3)
         ax.add_patch(plt.Circle((p[-1, 0], p[-1, 1]), RADIUS, color=color, alpha=0.8,
                                 zorder=4))
         ax.plot([p[-1, 0], p[-1, 0] + RADIUS * math.cos(p[-1, 2])],
@@ -207,11 +212,36 @@ def draw(grid: Grid, run: Dict[str, Any], path: Path, title: str) -> Path:
     ax.set_xlabel('x in map [m]')
     ax.set_ylabel('y in map [m]')
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7, ncol=min(len(run), 8), loc='upper center',
-              bbox_to_anchor=(0.5, -0.07), framealpha=0.8)
+    marks = [Line2D([], [], ls='none', marker='o', ms=5, color='0.3', label='start'),
+             Line2D([], [], ls='none', marker='o', ms=13, color='0.3', alpha=0.8,
+                    label='last pose (disc, heading)'),
+             Line2D([], [], ls='none', marker='.', ms=6, color='0.3', label='last scan (returns)'),
+             Patch(facecolor='k', label='occupied'),
+             Patch(facecolor='0.75', edgecolor='0.5', label='unknown')]
+    robots = ax.legend(fontsize=9, ncol=min(len(run), 10), loc='upper center',
+                       bbox_to_anchor=(0.5, -0.07), framealpha=0.8)
+    ax.add_artist(robots)  # a second legend would replace it otherwise
+    ax.legend(handles=marks, fontsize=9, ncol=len(marks), loc='upper center',
+              bbox_to_anchor=(0.5, -0.07 - 0.045 * (1 + (len(run) - 1) // 10)),
+              framealpha=0.8)
     fig.tight_layout()
+    return fig
+
+
+def draw(grid: Grid, run: Dict[str, Any], path: Path, title: str) -> Path:
+    """
+    Draw :func:`figure` into ``path``.
+
+    :param grid: the map.
+    :param run: :func:`read_run`'s result.
+    :param path: the PNG to write.
+    :param title: the picture's title.
+    """
+    from diffdrive_ros.tools import plot
+
+    fig = figure(grid, run, title)
     fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plot.pyplot().close(fig)
     return path
 
 

@@ -19,7 +19,7 @@ from diffdrive_ros.core.grid import clearance
 from diffdrive_ros.params.fleet import FLEET_PARAMS
 from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.replay.run import fleet_replay
-from diffdrive_ros.tools import world_demo
+from diffdrive_ros.tools import plot, world_demo
 from diffdrive_ros.world.mapfile import load_map
 from helpers import ros_env
 import matplotlib.image
@@ -89,6 +89,34 @@ def test_the_picture_of_a_replayed_fleet(tmp_path: Path) -> None:
     image = _image(world_demo.draw(grid, run, tmp_path / 'world.png', 'two robots'))
     assert image.shape[0] > 500 and image.shape[1] > 800
     assert float(np.std(image[..., :3])) > 0.05
+
+
+def test_the_legend_is_readable_names_every_mark_and_covers_no_map() -> None:
+    """
+    The legends: 9 pt, under the axes, each robot and the start dot, disc and scan returns.
+
+    Before, one 7 pt legend named the robots only, so the dots and points were unexplained.
+    """
+    grid = load_map(world_demo.default_map())
+    poses = world_demo.start_poses(grid, 3)
+    scan = SimpleNamespace(ranges=[1.0, float('inf'), 2.0], angle_min=0.0,
+                           angle_increment=math.pi / 2, range_min=0.1, range_max=10.0)
+    run = {f'r{k + 1}': {'path': pose + np.linspace(0.0, 1.0, 20)[:, None] * [1.0, 0.0, 0.0],
+                         'scan': scan, 'scan_pose': pose} for k, pose in enumerate(poses)}
+    fig = world_demo.figure(grid, run, 'three robots')
+    try:
+        fig.canvas.draw()
+        ax = fig.axes[0]
+        legends = [a for a in ax.get_children() if type(a).__name__ == 'Legend']
+        texts = [t for legend in legends for t in legend.get_texts()]
+        labels = ' | '.join(t.get_text() for t in texts)
+        for word in ('r1', 'r2', 'r3', 'start', 'last pose', 'last scan', 'occupied'):
+            assert word in labels, labels
+        assert min(t.get_fontsize() for t in texts) >= 9
+        for legend in legends:
+            assert not legend.get_window_extent().overlaps(ax.get_window_extent())
+    finally:
+        plot.pyplot().close(fig)
 
 
 def test_the_contact_count_is_the_last_logged_total(tmp_path: Path) -> None:
