@@ -116,7 +116,7 @@ def robot_style(i: int) -> tuple:
 
 def figure(series: Dict[str, Any]) -> Any:
     """
-    Build the picture of every reference (dashed grey) and every odometry path (the caller saves it).
+    Build the picture of every reference (dashed grey) and every odometry path (not saved).
 
     Each robot has a colour of its own (:func:`robot_style`); the legend is outside the axes,
     at their right, so it covers no path.
