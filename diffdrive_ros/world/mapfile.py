@@ -12,7 +12,7 @@ The rules are those of ``nav2_map_server``'s ``map_io.cpp`` (``loadMapYaml`` and
   and ``negate`` (an integer or a boolean) are required; ``mode`` defaults to ``trinary``.
   Beyond map_io, which leaves them to the caller, this reader also refuses a resolution that
   is not > 0 and thresholds outside ``0 <= free_thresh < occupied_thresh <= 1`` (the order
-  ``map_saver`` enforces), and images of more than :data:`MAX_PIXELS` pixels.
+  ``map_saver`` enforces), and images of more than :data:`MAX_CELLS` pixels.
 - Per pixel, ``shade`` is the mean of the red, green and blue channels scaled to ``[0, 1]``
   (a grey image has all three equal); in trinary mode an image with alpha also averages in the
   alpha channel (opaque = 1). ``occ = shade`` if ``negate`` else ``1 - shade``.
@@ -27,6 +27,35 @@ The rules are those of ``nav2_map_server``'s ``map_io.cpp`` (``loadMapYaml`` and
   ``data[width * (height - y - 1) + x]``, so the map's lower-left pixel is cell ``(0, 0)`` at
   ``origin``.
 
+**Transparency.** map_io reads images with (Graphics)Magick, which gives every image with
+transparency a matte (alpha) channel: an ``LA`` or ``RGBA`` PNG, a palette PNG with a ``tRNS``
+chunk, and also a grey or RGB PNG whose ``tRNS`` chunk names one transparent colour key. Here
+the key makes the pixels of exactly that value transparent (alpha 0) and all others opaque, as
+for a palette, so such an image is read as having alpha: averaged in for trinary
+(``channels.push_back(MaxRGB - pixel.alphaQuantum())`` when ``img.matte()``), a transparent
+pixel unknown in scale (``pixel.alphaQuantum() != OpaqueOpacity``), ignored in raw.
+
+**The origin's yaw.** map_io puts ``origin[2]`` into ``info.origin.orientation``, but Nav2's
+costmap (``nav2_costmap_2d/plugins/static_layer.cpp``, ``StaticLayer::processMap``: the
+layer is resized at ``info.origin.position.x, .y``) and AMCL
+(``nav2_amcl/src/amcl_node.cpp``, ``AmclNode::convertMap``: ``origin_x, origin_y`` from
+``position`` only) use only x and y; map_server's docs say "many parts of the system currently
+ignore yaw". So :func:`load_map` follows Nav2 by default (``origin_yaw='ignore'``: the grid is
+placed at ``(x, y, 0)``, where Nav2 plans), ``'apply'`` rotates it by the yaw, and either way
+a yaw that is not 0 gives one warning (:func:`origin_yaw_note`). The nodes' parameter is
+``map_origin_yaw`` (:mod:`diffdrive_ros.params.world`).
+
+**Hostile files.** Every failure is a :class:`MapError` of one line naming the file and the
+problem; no other exception leaves :func:`load_map`. Sizes are bounded before memory is
+allocated: the YAML is read only if it is a regular file of at most :data:`MAX_YAML_BYTES`;
+the image must be a regular file, and its width and height are read from its header (a PGM's
+own, a PNG's ``IHDR``, or Pillow's header parse, which decodes nothing) and refused beyond
+:data:`MAX_CELLS` before any pixel is decoded. Memory: the image's own pixels (1 byte per cell
+for an 8-bit grey file, 2 for 16-bit, up to 4 for RGBA) plus the int8 grid; the shades are
+looked up in a table over the channel sums (one entry per possible sum, computed once in
+float64 with map_io's formula), a block of rows at a time, so no float array per cell is ever
+made.
+
 PGM files (P2 and P5, 8 or 16 bit, scaled by their ``maxval``) are read here without
 dependencies; every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the
 inverse, as ``map_saver`` does in trinary mode: occupied 0 (black), free 254, unknown 205.
@@ -34,8 +63,14 @@ inverse, as ``map_saver`` does in trinary mode: occupied 0 (black), free 254, un
 
 from dataclasses import dataclass
 import math
+import os
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence, Tuple
+import re
+import reprlib
+import stat
+import struct
+from typing import Any, BinaryIO, Callable, Mapping, Optional, Sequence, Tuple
+import warnings
 
 from diffdrive_ros.core.grid import Grid, OCCUPIED_AT
 import numpy as np
@@ -43,10 +78,34 @@ from numpy.typing import ArrayLike
 import yaml
 
 MODES = ('trinary', 'scale', 'raw')
-MAX_PIXELS = 4096 * 4096
+#: The largest image read, in pixels (cells): 4096 x 4096, a 205 m square at 0.05 m.
+MAX_CELLS = 4096 * 4096
+MAX_PIXELS = MAX_CELLS  # the former name
+#: The largest map YAML read (a map_server YAML is a few hundred bytes).
+MAX_YAML_BYTES = 1 << 20
+#: What to do with the origin's yaw: ``ignore`` (Nav2's costmap and AMCL) or ``apply``.
+ORIGIN_YAW = ('ignore', 'apply')
 FREE_SHADE = 254
 OCCUPIED_SHADE = 0
 UNKNOWN_SHADE = 205
+_PGM_HEAD_BYTES = 1 << 16  # a PGM header (comments included) longer than this is refused
+_BLOCK_CELLS = 1 << 18  # cells per block of rows while the values are looked up
+_PNG = b'\x89PNG\r\n\x1a\n'
+_SKIP = re.compile(rb'(?:[ \t\n\r\v\f]+|#[^\n\r]*)*')
+_TOKEN = re.compile(rb'[^ \t\n\r\v\f#]{1,32}')
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = _SHOW.maxother = 60
+_SHOW.maxlist = _SHOW.maxdict = 4
+_SHOW.maxlevel = 2
+
+
+def _show(value: Any) -> str:
+    """Return a short repr of a YAML value (bounded however large or nested it is)."""
+    return _SHOW.repr(value)
+
+
+def _one_line(text: str) -> str:
+    return ''.join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class MapError(ValueError):
@@ -54,14 +113,14 @@ class MapError(ValueError):
 
     def __init__(self, path: Any, problem: str) -> None:
         """
-        Build the error.
+        Build the error (one line: control characters in the path or problem are escaped).
 
         :param path: the file at fault (the YAML, or the image it names).
         :param problem: what is wrong, e.g. ``"field 'resolution' must be > 0, not -1"``.
         """
         self.path = str(path)
         self.problem = problem
-        super().__init__(f'map file {self.path}: {problem}')
+        super().__init__(_one_line(f'map file {self.path}: {problem}'))
 
 
 @dataclass(frozen=True)
@@ -73,7 +132,7 @@ class MapMeta:
     :param image: the image path, resolved against the YAML's directory.
     :param mode: ``'trinary'``, ``'scale'`` or ``'raw'``.
     :param resolution: cell edge (m).
-    :param origin: ``(x, y, yaw)`` of the lower-left pixel's corner in ``map``.
+    :param origin: ``(x, y, yaw)`` of the lower-left pixel's corner in ``map``, as written.
     :param negate: swap the meaning of black and white.
     :param occupied_thresh: occupancy above which a cell is occupied.
     :param free_thresh: occupancy below which a cell is free.
@@ -89,15 +148,41 @@ class MapMeta:
     free_thresh: float
 
 
+def _finite(value: Any) -> Optional[float]:
+    """Return a YAML number as a finite float, or None (not a number, too large, NaN, inf)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)  # an int of 400 digits overflows here
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
 def _number(doc: Mapping[str, Any], key: str, path: Path) -> float:
     if key not in doc:
         raise MapError(path, f"field '{key}' is missing")
     value = doc[key]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MapError(path, f"field '{key}' must be a number, not {value!r}")
-    if not math.isfinite(value):
-        raise MapError(path, f"field '{key}' must be finite, not {value!r}")
-    return float(value)
+        raise MapError(path, f"field '{key}' must be a number, not {_show(value)}")
+    number = _finite(value)
+    if number is None:
+        raise MapError(path, f"field '{key}' must be a finite number, not {_show(value)}")
+    return number
+
+
+def _read_bounded(path: Path, limit: int) -> bytes:
+    """Read a regular file of at most ``limit`` bytes (a FIFO or a device is refused)."""
+    info = os.stat(path)
+    if not stat.S_ISREG(info.st_mode):
+        raise ValueError('is not a regular file')
+    if info.st_size > limit:
+        raise ValueError(f'is {info.st_size} bytes, more than the {limit} a map YAML may have')
+    with open(path, 'rb') as f:
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise ValueError(f'is more than the {limit} bytes a map YAML may have')
+    return data
 
 
 def read_map_yaml(path: Any) -> MapMeta:
@@ -110,37 +195,46 @@ def read_map_yaml(path: Any) -> MapMeta:
     """
     path = Path(path)
     try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise MapError(path, f'cannot be read ({err.__class__.__name__}: {err})') from err
+        text = _read_bounded(path, MAX_YAML_BYTES).decode('utf-8')
+    except OSError as err:
+        raise MapError(path, f'cannot be read ({err.__class__.__name__}: {err.strerror})') from err
+    except (ValueError, UnicodeDecodeError) as err:  # embedded NUL, not a file, too big, not UTF-8
+        raise MapError(path, f'cannot be read ({err})') from err
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as err:
-        raise MapError(path, f'is not valid YAML ({" ".join(str(err).split())})') from err
+        raise MapError(path, f'is not valid YAML ({" ".join(str(err).split())[:200]})') from err
+    except RecursionError as err:
+        raise MapError(path, 'is not valid YAML (nested too deeply)') from err
+    except (ValueError, OverflowError, TypeError) as err:  # e.g. a timestamp 2001-02-30
+        raise MapError(path, f'is not valid YAML ({err.__class__.__name__}: '
+                             f'{str(err)[:200]})') from err
     if not isinstance(doc, dict):
         raise MapError(path, f'must be a YAML mapping of map fields, not {type(doc).__name__}')
     image = doc.get('image')
     if not isinstance(image, str) or not image.strip():
-        raise MapError(path, f"field 'image' must be a non-empty file name, not {image!r}")
+        raise MapError(path, f"field 'image' must be a non-empty file name, not {_show(image)}")
+    if '\x00' in image:
+        raise MapError(path, f"field 'image' must be a file name, not {_show(image)}")
     image_path = Path(image)
     if not image_path.is_absolute():
         image_path = path.parent / image_path
     mode = doc.get('mode', 'trinary')
-    if mode not in MODES:
-        raise MapError(path, f"field 'mode' must be one of {', '.join(MODES)}, not {mode!r}")
+    if not isinstance(mode, str) or mode not in MODES:
+        raise MapError(path, f"field 'mode' must be one of {', '.join(MODES)}, not {_show(mode)}")
     resolution = _number(doc, 'resolution', path)
     if resolution <= 0.0:
-        raise MapError(path, f"field 'resolution' must be > 0, not {doc['resolution']!r}")
+        raise MapError(path, f"field 'resolution' must be > 0, not {_show(doc['resolution'])}")
     origin = doc.get('origin')
-    if (not isinstance(origin, list) or len(origin) != 3
-            or any(isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c)
-                   for c in origin)):
-        raise MapError(path, f"field 'origin' must be three numbers [x, y, yaw], not {origin!r}")
+    xyz = [_finite(c) for c in origin] if isinstance(origin, list) and len(origin) == 3 else None
+    if xyz is None or None in xyz:
+        raise MapError(path, 'field \'origin\' must be three finite numbers [x, y, yaw], not '
+                             + _show(origin))
     if 'negate' not in doc:
         raise MapError(path, "field 'negate' is missing")
     negate = doc['negate']
     if not isinstance(negate, (bool, int)):
-        raise MapError(path, f"field 'negate' must be 0, 1, true or false, not {negate!r}")
+        raise MapError(path, f"field 'negate' must be 0, 1, true or false, not {_show(negate)}")
     occupied = _number(doc, 'occupied_thresh', path)
     free = _number(doc, 'free_thresh', path)
     for key, value in (('free_thresh', free), ('occupied_thresh', occupied)):
@@ -150,118 +244,224 @@ def read_map_yaml(path: Any) -> MapMeta:
         raise MapError(path, f"fields 'free_thresh' ({free!r}) and 'occupied_thresh' "
                              f'({occupied!r}) are out of order: free_thresh must be smaller')
     return MapMeta(yaml_path=path, image=image_path, mode=mode, resolution=resolution,
-                   origin=(float(origin[0]), float(origin[1]), float(origin[2])),
-                   negate=bool(negate), occupied_thresh=occupied, free_thresh=free)
+                   origin=(xyz[0], xyz[1], xyz[2]), negate=bool(negate),
+                   occupied_thresh=occupied, free_thresh=free)
 
 
-def _pgm_tokens(data: bytes, count: int) -> Tuple[list, int]:
-    tokens, pos = [], 0
-    while len(tokens) < count:
-        while pos < len(data) and data[pos:pos + 1].isspace():
-            pos += 1
-        if data[pos:pos + 1] == b'#':
-            while pos < len(data) and data[pos:pos + 1] not in (b'\n', b'\r'):
-                pos += 1
-            continue
-        start = pos
-        while pos < len(data) and not data[pos:pos + 1].isspace() and data[pos:pos + 1] != b'#':
-            pos += 1
-        if start == pos:
-            raise ValueError('truncated PGM header')
-        tokens.append(data[start:pos])
-    return tokens, pos
+@dataclass(frozen=True)
+class Pixels:
+    """
+    A map image's pixels, as stored (integers, picture order: row 0 at the top).
 
+    :param colour: ``(height, width)`` grey or ``(height, width, 3)`` RGB, uint8 or uint16.
+    :param alpha: ``(height, width)``, same dtype (``top`` opaque), or None: no alpha at all.
+    :param top: the value of full intensity (255, 65535, or a PGM's ``maxval``).
+    """
 
-def _read_pgm(data: bytes, max_pixels: int) -> Tuple[np.ndarray, bool]:
-    (magic, w, h, maxval), pos = _pgm_tokens(data, 4)
-    if magic not in (b'P2', b'P5'):
-        raise ValueError(f'not a PGM (magic {magic!r})')
-    width, height, top = int(w), int(h), int(maxval)
-    if width <= 0 or height <= 0 or not 0 < top < 65536:
-        raise ValueError(f'bad PGM header {width} x {height}, maxval {top}')
-    _check_size(width, height, max_pixels)
-    if magic == b'P5':
-        dtype = np.dtype('>u2') if top > 255 else np.dtype(np.uint8)
-        body = data[pos + 1:pos + 1 + width * height * dtype.itemsize]
-        if len(body) < width * height * dtype.itemsize:
-            raise ValueError(f'PGM data is short: {len(body)} bytes for {width} x {height}')
-        pixels = np.frombuffer(body, dtype=dtype).reshape(height, width)
-    else:
-        values = data[pos:].split()
-        if len(values) < width * height:
-            raise ValueError(f'PGM data is short: {len(values)} values for {width} x {height}')
-        pixels = np.array(values[:width * height], dtype=np.int64).reshape(height, width)
-    shade = np.minimum(pixels.astype(np.float64) / top, 1.0)
-    return shade[:, :, None], False
+    colour: np.ndarray
+    alpha: Optional[np.ndarray]
+    top: int
+
+    @property
+    def shape(self) -> Tuple[int, int]:
+        """Return ``(height, width)``."""
+        return self.colour.shape[0], self.colour.shape[1]
 
 
 def _check_size(width: int, height: int, max_pixels: int) -> None:
+    if width <= 0 or height <= 0:
+        raise ValueError(f'is empty ({width} x {height} pixels)')
     if width * height > max_pixels:
-        raise ValueError(f'{width} x {height} pixels is beyond the limit of {max_pixels}')
+        raise ValueError(f'is {width} x {height} pixels, beyond the limit of {max_pixels} '
+                         '(mapfile.MAX_CELLS)')
 
 
-def _read_pillow(path: Path, max_pixels: int) -> Tuple[np.ndarray, bool]:
+def _pgm_header(head: bytes) -> Tuple[list, int]:
+    tokens, pos = [], 0
+    while len(tokens) < 4:
+        pos = _SKIP.match(head, pos).end()
+        token = _TOKEN.match(head, pos)
+        if token is None:
+            raise ValueError('has a truncated or malformed PGM header')
+        pos = token.end()
+        if pos < len(head) and not head[pos:pos + 1].isspace() and head[pos:pos + 1] != b'#':
+            raise ValueError('has a PGM header field that is too long')
+        tokens.append(token.group())
+    if pos >= len(head):
+        raise ValueError('has a truncated PGM header')
+    return tokens, pos + 1  # one whitespace byte ends the header
+
+
+def _read_pgm(f: BinaryIO, max_pixels: int) -> Pixels:
+    head = f.read(_PGM_HEAD_BYTES)
+    (magic, w, h, maxval), pos = _pgm_header(head)
+    try:
+        width, height, top = int(w), int(h), int(maxval)
+    except ValueError:
+        raise ValueError(f'has a PGM header that is not numbers: {w!r} {h!r} {maxval!r}') from None
+    if not 0 < top < 65536:
+        raise ValueError(f'has a PGM maxval of {top}, not in 1..65535')
+    _check_size(width, height, max_pixels)
+    dtype = np.dtype('>u2') if top > 255 else np.dtype(np.uint8)
+    count = width * height
+    if magic == b'P5':
+        f.seek(pos)
+        raw = np.empty(count * dtype.itemsize, dtype=np.uint8)
+        got = f.readinto(memoryview(raw))
+        if got < raw.size:
+            raise ValueError(f'has short PGM data: {got} bytes for {width} x {height}')
+        pixels = raw.view(dtype)
+        if dtype.itemsize == 2:
+            pixels = pixels.astype(np.uint16)
+    else:
+        pixels = _read_p2(f, pos, count, top)
+    pixels = pixels.reshape(height, width)
+    if int(pixels.max()) > top:  # beyond maxval: full intensity
+        np.minimum(pixels, top, out=pixels)
+    return Pixels(pixels, None, top)
+
+
+def _read_p2(f: BinaryIO, pos: int, count: int, top: int) -> np.ndarray:
+    """Read ``count`` ASCII values a piece at a time (never a list of every token)."""
+    out = np.empty(count, dtype=np.uint16 if top > 255 else np.uint8)
+    f.seek(pos)
+    filled, rest = 0, b''
+    while filled < count:
+        piece = f.read(1 << 20)
+        text = rest + piece
+        if piece:
+            cut = max(text.rfind(c) for c in (b' ', b'\n', b'\t', b'\r', b'\v', b'\f'))
+            if cut < 0:
+                if len(text) > 64:
+                    raise ValueError('has a PGM value that is too long')
+                rest = text
+                continue
+            text, rest = text[:cut], text[cut:]
+        else:
+            rest = b''
+        tokens = text.split()[:count - filled]
+        if not tokens and not piece:
+            raise ValueError(f'has short PGM data: {filled} values for {count} pixels')
+        try:
+            values = np.array([int(t) for t in tokens], dtype=np.int64)
+        except (ValueError, OverflowError):
+            raise ValueError('has PGM data that is not whole numbers') from None
+        if values.size and (values.min() < 0 or values.max() > 65535):
+            raise ValueError('has PGM values outside 0..65535')
+        out[filled:filled + values.size] = np.minimum(values, top)
+        filled += values.size
+    return out
+
+
+def _key_alpha(colour: np.ndarray, key: Any, top: int) -> Optional[np.ndarray]:
+    """Alpha of a tRNS colour key: 0 where the pixel is the key, ``top`` elsewhere."""
+    if colour.ndim == 3:
+        if not (isinstance(key, tuple) and len(key) == 3):
+            return None
+        match = ((colour[:, :, 0] == key[0]) & (colour[:, :, 1] == key[1])
+                 & (colour[:, :, 2] == key[2]))
+    else:
+        if not isinstance(key, int):
+            return None
+        match = colour == key
+    alpha = np.full(match.shape, top, dtype=colour.dtype)
+    alpha[match] = 0
+    return alpha
+
+
+def _pillow_pixels(img: Any) -> Pixels:
+    mode = img.mode
+    key = img.info.get('transparency')
+    if mode in ('I;16', 'I;16B', 'I;16L', 'I'):
+        arr = np.asarray(img)
+        if mode == 'I':
+            arr = np.clip(arr, 0, 65535)
+        colour = arr.astype(np.uint16)
+        alpha = _key_alpha(colour, key, 65535) if key is not None else None
+        return Pixels(colour, alpha, 65535)
+    if mode == '1':
+        img = img.convert('L')
+        key = None if key is None else (255 if key else 0)
+        mode = 'L'
+    if mode in ('L', 'RGB'):
+        colour = np.asarray(img, dtype=np.uint8)
+        alpha = _key_alpha(colour, key, 255) if key is not None else None
+        return Pixels(colour, alpha, 255)
+    if mode not in ('LA', 'RGBA'):  # palette (its tRNS becomes alpha), CMYK, float, ...
+        has_alpha = 'A' in mode or key is not None
+        img = img.convert('RGBA' if has_alpha else 'RGB')
+        if not has_alpha:
+            return Pixels(np.asarray(img, dtype=np.uint8), None, 255)
+        mode = 'RGBA'
+    arr = np.asarray(img, dtype=np.uint8)
+    colour = arr[:, :, 0] if mode == 'LA' else arr[:, :, :3]
+    return Pixels(colour, arr[:, :, -1], 255)
+
+
+def _png_size(head: bytes) -> Optional[Tuple[int, int]]:
+    if head[:8] == _PNG and head[12:16] == b'IHDR' and len(head) >= 24:
+        return struct.unpack('>II', head[16:24])
+    return None
+
+
+def _read_pillow(path: Path, head: bytes, max_pixels: int) -> Pixels:
     try:
         from PIL import Image
     except ImportError as err:  # pragma: no cover - Pillow is in the venv
-        raise ValueError('reading this format needs Pillow (PGM does not)') from err
-    with Image.open(path) as img:
-        _check_size(img.width, img.height, max_pixels)
-        if img.mode in ('I;16', 'I;16B', 'I;16L', 'I'):
-            top = 65535.0
-            arr = np.asarray(img, dtype=np.float64)[:, :, None]
-            return np.clip(arr / top, 0.0, 1.0), False
-        if img.mode == 'P':
-            img = img.convert('RGBA' if 'transparency' in img.info else 'RGB')
-        elif img.mode not in ('L', 'LA', 'RGB', 'RGBA'):
-            img = img.convert('RGBA' if 'A' in img.mode else 'RGB')
-        arr = np.asarray(img, dtype=np.float64) / 255.0
-    if arr.ndim == 2:
-        arr = arr[:, :, None]
-    return arr, arr.shape[2] in (2, 4)
+        raise ValueError('needs Pillow to be read (PGM does not)') from err
+    size = _png_size(head)
+    if size is not None:
+        _check_size(size[0], size[1], max_pixels)  # before Pillow looks at it
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter('error', Image.DecompressionBombWarning)
+            with Image.open(path) as img:  # parses the header only
+                _check_size(img.width, img.height, max_pixels)
+                return _pillow_pixels(img)
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as err:
+        raise ValueError(f'claims too many pixels: beyond the limit of {max_pixels} '
+                         f'(mapfile.MAX_CELLS; Pillow: {err})') from None
+    except ValueError as err:
+        if str(err).startswith(('is ', 'claims ')):
+            raise
+        raise ValueError(f'is not an image Pillow can read (ValueError: {err})') from None
+    except MemoryError:
+        raise ValueError('is an image too large to decode') from None
+    except Exception as err:  # noqa: B902 - Pillow's decoders raise many types on damage
+        raise ValueError(f'is not an image Pillow can read ({err.__class__.__name__}: '
+                         f'{str(err)[:200]})') from None
 
 
-def read_image(path: Any, max_pixels: int = MAX_PIXELS) -> Tuple[np.ndarray, bool]:
+def read_image(path: Any, max_pixels: int = MAX_CELLS) -> Pixels:
     """
-    Read a map image as channels scaled to ``[0, 1]``, in picture order (row 0 at the top).
+    Read a map image's pixels, its size checked before any pixel is decoded.
 
-    :param path: a PGM (read here) or any format Pillow reads.
+    :param path: a PGM (read here) or any format Pillow reads; a regular file.
     :param max_pixels: the largest image accepted.
-    :returns: ``(height, width, channels)`` floats (colour channels, then alpha if any) and
-        whether the last channel is alpha.
-    :raises ValueError: for a file that cannot be read or decoded, or one too large.
+    :returns: the pixels, as stored (no float copy).
+    :raises ValueError: for a file that cannot be read or decoded, or one too large; the
+        message continues the image's name (``'is not a regular file'``).
     """
     path = Path(path)
     try:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError('is not a regular file')
         with open(path, 'rb') as f:
-            head = f.read(2)
-            if head in (b'P2', b'P5'):
-                return _read_pgm(head + f.read(), max_pixels)
+            head = f.read(32)
+            if head[:2] in (b'P2', b'P5'):
+                f.seek(0)
+                return _read_pgm(f, max_pixels)
     except OSError as err:
         raise ValueError(f'cannot be read ({err.__class__.__name__}: {err.strerror})') from err
-    try:
-        return _read_pillow(path, max_pixels)
-    except (OSError, SyntaxError) as err:  # Pillow's UnidentifiedImageError is an OSError
-        raise ValueError(f'is not an image Pillow can read ({err})') from err
+    except MemoryError:
+        raise ValueError('is an image too large to read') from None
+    return _read_pillow(path, head, max_pixels)
 
 
-def occupancy_values(channels: np.ndarray, has_alpha: bool, meta: MapMeta) -> np.ndarray:
-    """
-    Per-pixel OccupancyGrid values by map_io's rules, flipped into grid row order.
-
-    :param channels: :func:`read_image` channels, ``(height, width, C)`` in ``[0, 1]``.
-    :param has_alpha: whether the last channel is alpha.
-    :param meta: the YAML's fields (mode, negate, thresholds).
-    :returns: ``int8`` ``(height, width)``, row 0 the image's bottom row.
-    """
-    colour = channels[:, :, :-1] if has_alpha else channels
-    alpha = channels[:, :, -1] if has_alpha else np.ones(channels.shape[:2])
-    if colour.shape[2] == 1:  # grey: red = green = blue
-        colour = np.repeat(colour, 3, axis=2)
-    if meta.mode == 'trinary' and has_alpha:
-        shade = (colour.sum(axis=2) + alpha) / 4.0
-    else:
-        shade = colour.sum(axis=2) / 3.0
+def _lookup(meta: MapMeta, n: int, top: int) -> np.ndarray:
+    """Cell value of every channel sum ``0 .. n * top`` (map_io's formulas, in float64)."""
+    shade = np.arange(n * top + 1, dtype=np.float64) / (n * top)
     occ = shade if meta.negate else 1.0 - shade
     hi, lo = meta.occupied_thresh, meta.free_thresh
     if meta.mode == 'raw':
@@ -271,31 +471,114 @@ def occupancy_values(channels: np.ndarray, has_alpha: bool, meta: MapMeta) -> np
         values = np.where(hi < occ, 100, np.where(occ < lo, 0, -1))
         if meta.mode == 'scale':
             between = np.rint((occ - lo) / (hi - lo) * 100.0)
-            values = np.where((values == -1), between, values)
-            values = np.where(alpha < 1.0, -1, values)
-    return np.ascontiguousarray(values[::-1].astype(np.int8))
+            values = np.where(values == -1, between, values)
+    return values.astype(np.int8)
+
+
+def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
+    """
+    Per-pixel OccupancyGrid values by map_io's rules, flipped into grid row order.
+
+    :param pixels: :func:`read_image`'s pixels.
+    :param meta: the YAML's fields (mode, negate, thresholds).
+    :returns: ``int8`` ``(height, width)``, row 0 the image's bottom row.
+    """
+    height, width = pixels.shape
+    colour, alpha, top = pixels.colour, pixels.alpha, pixels.top
+    with_alpha = meta.mode == 'trinary' and alpha is not None  # map_io: img.matte()
+    n = 4 if with_alpha else 3
+    lut = _lookup(meta, n, top)
+    dtype = np.uint16 if n * top < 65536 else np.uint32
+    out = np.empty((height, width), dtype=np.int8)
+    rows = max(1, _BLOCK_CELLS // width)
+    for r0 in range(0, height, rows):
+        r1 = min(height, r0 + rows)
+        c = colour[r0:r1]
+        if c.ndim == 2:  # grey: red = green = blue
+            s = c.astype(dtype)
+            s *= 3
+        else:
+            s = c[:, :, 0].astype(dtype)
+            s += c[:, :, 1]
+            s += c[:, :, 2]
+        if with_alpha:
+            s += alpha[r0:r1]
+        v = lut[s]
+        if meta.mode == 'scale' and alpha is not None:
+            v[alpha[r0:r1] != top] = -1  # map_io: alphaQuantum() != OpaqueOpacity
+        out[height - r1:height - r0] = v[::-1]
+    return out
+
+
+def origin_yaw_note(source: Any, yaw: float, origin_yaw: str) -> Optional[str]:
+    """
+    Return the warning for a map origin whose yaw is not 0, or None when it is 0.
+
+    :param source: the map file or topic, for the message.
+    :param yaw: the origin's yaw (rad).
+    :param origin_yaw: ``'ignore'`` or ``'apply'`` (the ``map_origin_yaw`` parameter).
+    :returns: one line saying what is done with the yaw and what Nav2 does.
+    """
+    if yaw == 0.0:
+        return None
+    nav2 = ("Nav2's costmap (StaticLayer) and AMCL use only the origin's x and y")
+    if origin_yaw == 'apply':
+        return (f'map {source}: origin yaw {yaw:g} rad applied (map_origin_yaw: apply): the '
+                f'walls are rotated by it, but {nav2}, so what Nav2 plans in will not line '
+                'up; map_origin_yaw: ignore follows Nav2')
+    return (f'map {source}: origin yaw {yaw:g} rad ignored (map_origin_yaw: ignore): {nav2}, '
+            'so the walls are placed unrotated, where Nav2 plans; map_origin_yaw: apply '
+            'rotates them')
+
+
+def place_origin(origin: Sequence[float], origin_yaw: str) -> Tuple[float, float, float]:
+    """
+    Return the origin a grid is placed at under the ``map_origin_yaw`` policy.
+
+    :param origin: ``(x, y, yaw)`` as the file or the message gives it.
+    :param origin_yaw: ``'ignore'`` (yaw 0, as Nav2's costmap and AMCL) or ``'apply'``.
+    :returns: ``(x, y, yaw)`` or ``(x, y, 0)``.
+    :raises ValueError: on another policy.
+    """
+    if origin_yaw not in ORIGIN_YAW:
+        raise ValueError(f"origin_yaw must be one of {', '.join(ORIGIN_YAW)}, not {origin_yaw!r}")
+    x, y, yaw = (float(c) for c in origin)
+    return (x, y, yaw if origin_yaw == 'apply' else 0.0)
 
 
 def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: bool = False,
-             max_pixels: int = MAX_PIXELS) -> Grid:
+             max_pixels: int = MAX_CELLS, origin_yaw: str = 'ignore',
+             warn: Optional[Callable[[str], None]] = None) -> Grid:
     """
     Read a map YAML and its image into a :class:`Grid`, as map_server would serve it.
+
+    The one loader of the package: ``base_node``, ``fleet_node`` (``nodes/world.py``),
+    ``replay`` and the world demo all call it, with the ``map_origin_yaw`` parameter.
 
     :param path: the YAML file (the ``map`` parameter).
     :param occupied_at: values at or above this block (see :mod:`diffdrive_ros.core.grid`).
     :param unknown_occupied: make unknown cells occupied.
     :param max_pixels: the largest image accepted.
+    :param origin_yaw: ``'ignore'`` (default, as Nav2) or ``'apply'`` the origin's yaw.
+    :param warn: called once with :func:`origin_yaw_note`'s line when the yaw is not 0.
     :returns: the grid, whose ``values`` are the OccupancyGrid data map_server would publish.
     :raises MapError: naming the YAML or the image and what is wrong with it.
     """
     meta = read_map_yaml(path)
+    if origin_yaw not in ORIGIN_YAW:
+        raise ValueError(f"origin_yaw must be one of {', '.join(ORIGIN_YAW)}, not {origin_yaw!r}")
     try:
-        channels, has_alpha = read_image(meta.image, max_pixels)
+        pixels = read_image(meta.image, max_pixels)
     except ValueError as err:
         raise MapError(meta.yaml_path, f"field 'image': {meta.image} {err}") from err
-    values = occupancy_values(channels, has_alpha, meta)
-    return Grid(values, meta.resolution, meta.origin, occupied_at=occupied_at,
-                unknown_occupied=unknown_occupied)
+    values = occupancy_values(pixels, meta)
+    del pixels
+    grid = Grid(values, meta.resolution, place_origin(meta.origin, origin_yaw),
+                occupied_at=occupied_at, unknown_occupied=unknown_occupied)
+    note = origin_yaw_note(meta.yaml_path, meta.origin[2], origin_yaw)
+    if note is not None and warn is not None:
+        warn(note)
+    return grid
 
 
 def save_map(yaml_path: Any, values: ArrayLike, resolution: float,

@@ -1,11 +1,14 @@
 """map_server map files (diffdrive_ros.world.mapfile): map_io's three modes, cell by cell."""
 
-import math
 from pathlib import Path
+import struct
+import tracemalloc
 from typing import Any, Dict
+import warnings
+import zlib
 
-from diffdrive_ros.world.mapfile import (load_map, MapError, read_image, read_map_yaml,
-                                         save_map)
+from diffdrive_ros.world.mapfile import (load_map, MapError, MODES, origin_yaw_note, read_image,
+                                         read_map_yaml, save_map)
 import numpy as np
 from PIL import Image
 import pytest
@@ -82,7 +85,7 @@ def test_image_rows_are_flipped_into_the_grid(tmp_path: Path) -> None:
     pixels = np.array([[0, 255, 0], [255, 255, 255]], dtype=np.uint8)
     write_pgm(tmp_path / 'm.pgm', pixels)
     write_yaml(tmp_path / 'm.yaml', {**BASE, 'image': 'm.pgm', 'origin': [1.5, -2.0, 0.25]})
-    g = load_map(tmp_path / 'm.yaml')
+    g = load_map(tmp_path / 'm.yaml', origin_yaw='apply')
     assert g.values.tolist() == [[0, 0, 0], [100, 0, 100]]
     assert g.origin == (1.5, -2.0, 0.25) and g.resolution == 0.05
     assert g.is_occupied(g.to_map([[0.5, 1.5], [1.5, 1.5]])).tolist() == [True, False]
@@ -131,7 +134,7 @@ def test_save_map_round_trip(tmp_path: Path) -> None:
     """save_map writes what load_map reads back as the same 100 / 0 / -1 values."""
     values = np.array([[0, 100, -1], [100, 0, 0]], dtype=np.int8)
     save_map(tmp_path / 'r.yaml', values, 0.1, (1.0, 2.0, 0.5))
-    g = load_map(tmp_path / 'r.yaml')
+    g = load_map(tmp_path / 'r.yaml', origin_yaw='apply')
     np.testing.assert_array_equal(g.values, values)
     assert g.origin == (1.0, 2.0, 0.5) and g.resolution == 0.1
 
@@ -140,8 +143,8 @@ BAD = [
     ({'resolution': '0.05'}, "field 'resolution' must be a number"),
     ({'resolution': 0.0}, "field 'resolution' must be > 0"),
     ({'resolution': -1}, "field 'resolution' must be > 0"),
-    ({'origin': [0.0, 0.0]}, "field 'origin' must be three numbers"),
-    ({'origin': '[0, 0, 0]'}, "field 'origin' must be three numbers"),
+    ({'origin': [0.0, 0.0]}, "field 'origin' must be three finite numbers"),
+    ({'origin': '[0, 0, 0]'}, "field 'origin' must be three finite numbers"),
     ({'negate': 'yes'}, "field 'negate' must be 0, 1, true or false"),
     ({'occupied_thresh': 1.5}, "field 'occupied_thresh' must be in [0, 1]"),
     ({'free_thresh': -0.1}, "field 'free_thresh' must be in [0, 1]"),
@@ -200,10 +203,142 @@ def test_bad_files(tmp_path: Path) -> None:
         load_map(tmp_path / 's.yaml')
 
 
-def test_read_image_scales_to_unit_range(tmp_path: Path) -> None:
-    """Channels in [0, 1], picture order, alpha flagged."""
+def test_read_image_keeps_the_stored_integers(tmp_path: Path) -> None:
+    """Pixels as stored (no float copy), picture order, no alpha for a PGM."""
     write_pgm(tmp_path / 'g.pgm', np.array([[0, 255], [51, 102]]))
-    channels, alpha = read_image(tmp_path / 'g.pgm')
-    assert not alpha and channels.shape == (2, 2, 1)
-    np.testing.assert_allclose(channels[:, :, 0], [[0.0, 1.0], [0.2, 0.4]])
-    assert math.isclose(channels.max(), 1.0)
+    pixels = read_image(tmp_path / 'g.pgm')
+    assert pixels.alpha is None and pixels.top == 255 and pixels.colour.dtype == np.uint8
+    assert pixels.colour.tolist() == [[0, 255], [51, 102]]
+
+
+def _png_header_only(width: int, height: int) -> bytes:
+    """A PNG whose IHDR claims ``width x height`` grey pixels, with one tiny IDAT."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack('>I', len(data)) + kind + data
+                + struct.pack('>I', zlib.crc32(kind + data) & 0xffffffff))
+    ihdr = struct.pack('>IIBBBBB', width, height, 8, 0, 0, 0, 0)
+    return (b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', ihdr) + chunk(b'IDAT', zlib.compress(b'\0'))
+            + chunk(b'IEND', b''))
+
+
+def test_an_image_claiming_too_many_pixels_is_one_map_error(tmp_path: Path) -> None:
+    """A PNG (and a BMP) whose header claims 20000 x 20000: MapError, not Pillow's bomb error."""
+    (tmp_path / 'bomb.png').write_bytes(_png_header_only(20000, 20000))
+    write_yaml(tmp_path / 'b.yaml', {**BASE, 'image': 'bomb.png'})
+    with pytest.raises(MapError, match=r'bomb.png is 20000 x 20000 pixels, beyond the limit'):
+        load_map(tmp_path / 'b.yaml')
+    Image.fromarray(np.zeros((2, 2), dtype=np.uint8)).save(tmp_path / 'bomb.bmp')
+    data = bytearray((tmp_path / 'bomb.bmp').read_bytes())
+    data[18:26] = struct.pack('<ii', 20000, 20000)  # BITMAPINFOHEADER width, height
+    (tmp_path / 'bomb.bmp').write_bytes(bytes(data))
+    write_yaml(tmp_path / 'b.yaml', {**BASE, 'image': 'bomb.bmp'})
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with pytest.raises(MapError, match='bomb.bmp .*beyond the limit') as err:
+            load_map(tmp_path / 'b.yaml')
+    assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('fields', [{'resolution': 10 ** 400}, {'occupied_thresh': 10 ** 400},
+                                    {'origin': [0, 10 ** 400, 0]}, {'origin': [0, 0, -10 ** 400]}])
+def test_a_number_too_large_for_a_float_is_one_map_error(tmp_path: Path, fields) -> None:
+    """A 400-digit integer: MapError naming the field, not OverflowError."""
+    write_pgm(tmp_path / 'm.pgm', np.zeros((1, 1)))
+    path = tmp_path / 'm.yaml'
+    lines = [f'{k}: {v}' for k, v in {'image': 'm.pgm', **BASE, **fields}.items()]
+    path.write_text('\n'.join(lines) + '\n')
+    with pytest.raises(MapError, match=f"field '{next(iter(fields))}' must be .*finite"):
+        load_map(path)
+
+
+def _key_png(tmp_path: Path, pixels: np.ndarray, key: Any, mode: str) -> Path:
+    img = Image.fromarray(pixels, 'L' if pixels.ndim == 2 else 'RGB')
+    img.save(tmp_path / 'k.png', transparency=key)
+    return write_yaml(tmp_path / 'k.yaml', {**BASE, 'image': 'k.png', 'mode': mode})
+
+
+# Grey 0, 128, 254 with 254 transparent (tRNS key). trinary averages alpha in (map_io, matte):
+# (3 * 0 + 255) / 1020 = 0.25 -> occ 0.75 (100); (3 * 128 + 255) / 1020 -> occ 0.373 (-1);
+# the key (3 * 254 + 0) / 1020 = 0.747 -> occ 0.253, not < 0.25 (-1). scale: the key is not
+# opaque (-1); 128 -> occ 0.498 -> rint(62.0) = 62. raw: alpha plays no part.
+KEYED = [('trinary', [100, -1, -1]), ('scale', [100, 62, -1]), ('raw', [0, -1, -1])]
+
+
+@pytest.mark.parametrize('mode,expected', KEYED)
+def test_a_grey_png_with_a_trns_key_has_transparency(tmp_path: Path, mode: str,
+                                                      expected: list) -> None:
+    """An L PNG's tRNS key is transparency, as for a palette PNG (map_io reads it as matte)."""
+    path = _key_png(tmp_path, np.array([[0, 128, 254]], dtype=np.uint8), 254, mode)
+    assert load_map(path).values.tolist() == [expected]
+
+
+# RGB black, (254, 254, 254) and white, white transparent: trinary black (0 + 255) / 1020 ->
+# occ 0.75 (100); 254 grey (762 + 255) / 1020 -> occ 0.003 (0); white 765 / 1020 -> occ 0.25
+# (-1). scale: white not opaque (-1). raw: 0, 254 (-1), 255 (-1).
+RGB_KEYED = [('trinary', [100, 0, -1]), ('scale', [100, 0, -1]), ('raw', [0, -1, -1])]
+
+
+@pytest.mark.parametrize('mode,expected', RGB_KEYED)
+def test_an_rgb_png_with_a_trns_key_has_transparency(tmp_path: Path, mode: str,
+                                                      expected: list) -> None:
+    """An RGB PNG's tRNS colour key makes exactly that colour transparent."""
+    rgb = np.array([[[0, 0, 0], [254, 254, 254], [255, 255, 255]]], dtype=np.uint8)
+    path = _key_png(tmp_path, rgb, (255, 255, 255), mode)
+    assert load_map(path).values.tolist() == [expected]
+
+
+def test_loading_allocates_a_few_bytes_per_cell(tmp_path: Path) -> None:
+    """A 1024 x 1024 PGM: the traced peak stays under 6 bytes per cell (the grid keeps 2)."""
+    rng = np.random.default_rng(5)
+    write_pgm(tmp_path / 'm.pgm', rng.choice([0, 205, 254], size=(1024, 1024)))
+    for mode in MODES:
+        write_yaml(tmp_path / 'm.yaml', {**BASE, 'image': 'm.pgm', 'mode': mode})
+        load_map(tmp_path / 'm.yaml')  # imports and caches first
+        tracemalloc.start()
+        try:
+            grid = load_map(tmp_path / 'm.yaml')
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert grid.values.size == 1024 * 1024
+        assert peak / grid.values.size < 6.0, (mode, peak / grid.values.size)
+
+
+def test_the_origin_yaw_is_ignored_by_default_as_nav2_does(tmp_path: Path) -> None:
+    """Default: placed at (x, y, 0) with one warning naming Nav2; 'apply' rotates, warns too."""
+    write_pgm(tmp_path / 'm.pgm', np.array([[0, 255]], dtype=np.uint8))
+    write_yaml(tmp_path / 'm.yaml', {**BASE, 'image': 'm.pgm', 'origin': [1.0, 2.0, 0.5]})
+    said: list = []
+    g = load_map(tmp_path / 'm.yaml', warn=said.append)
+    assert g.origin == (1.0, 2.0, 0.0)
+    assert len(said) == 1 and 'ignored' in said[0] and 'Nav2' in said[0]
+    assert 'StaticLayer' in said[0] and 'AMCL' in said[0] and 'm.yaml' in said[0]
+    said.clear()
+    g = load_map(tmp_path / 'm.yaml', origin_yaw='apply', warn=said.append)
+    assert g.origin == (1.0, 2.0, 0.5)
+    assert len(said) == 1 and 'applied' in said[0] and 'Nav2' in said[0]
+    said.clear()
+    write_yaml(tmp_path / 'm.yaml', {**BASE, 'image': 'm.pgm', 'origin': [1.0, 2.0, 0.0]})
+    load_map(tmp_path / 'm.yaml', warn=said.append)
+    assert said == []
+    assert origin_yaw_note('m', 0.0, 'ignore') is None
+
+
+def test_hostile_yaml_and_image_paths_are_one_line(tmp_path: Path) -> None:
+    """Deep nesting, a huge file, a device as image, a newline in the name, an alias bomb."""
+    def refused(text: str, match: str) -> None:
+        (tmp_path / 'h.yaml').write_text(text)
+        with pytest.raises(MapError, match=match) as err:
+            load_map(tmp_path / 'h.yaml')
+        assert '\n' not in str(err.value) and len(str(err.value)) < 1000
+    base = ''.join(f'{k}: {v}\n' for k, v in BASE.items())
+    refused('image: ' + '[' * 100000 + '\n', 'not valid YAML')
+    refused(base + 'x: ' + 'a' * (2 << 20) + '\n', 'bytes')
+    refused(base + 'image: /dev/zero\n', 'not a regular file')
+    refused(base + 'image: "m\\nFORGED.pgm"\n', r'm\\nFORGED.pgm cannot be read')
+    bomb = 'a: &a [x, x, x, x, x, x, x, x, x]\n' + ''.join(
+        f'{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n'
+        for p, c in zip('abcdefgh', 'bcdefghi'))
+    refused(bomb + base.replace('resolution: 0.05', 'resolution: *i') + 'image: m.pgm\n',
+            "field 'resolution' must be a number")
+    refused(base + 'image: m.pgm\nnegate: 0\nwhen: 2001-02-30\n', 'not valid YAML')
