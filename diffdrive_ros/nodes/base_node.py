@@ -151,7 +151,7 @@ class BaseNode(SpecNode):
         check_clock(self, values)
         self._config = base_config(values)
         self._world = build_world(values, [values['initial_pose']], [''], [values['seed']],
-                                  'initial_pose', self._world)
+                                  'initial_pose', self._world, self.get_logger().warning)
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
         """

@@ -228,7 +228,7 @@ class FleetNode(SpecNode):
         base_config(base_values(values))
         self._world = build_world(values, poses, robots,
                                   [robot_seed(values['seed'], name) for name in robots],
-                                  'initial_poses', self._world)
+                                  'initial_poses', self._world, self.get_logger().warning)
         if values['enable_odom_tf'] and values['tf_topic'] != 'tf' and len(robots) > 1:
             namespace = self.get_namespace()
             shared = shared_frames([OutputFrames.from_params(values, _join(namespace, name))

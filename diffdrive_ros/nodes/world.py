@@ -41,7 +41,7 @@ from diffdrive_ros.messages.outputs import (ScanEncoder, static_tf_layout, trans
 from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import scan_config, world_enabled
-from diffdrive_ros.world.mapfile import load_map, MapError
+from diffdrive_ros.world.mapfile import load_map, MapError, origin_yaw_note, place_origin
 from diffdrive_ros.world.occupancy import grid_from_occupancy, OccupancyError
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid
@@ -71,7 +71,8 @@ Place = Callable[[int, np.ndarray], None]
 
 def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
                 seeds: Sequence[int], pose_parameter: str,
-                previous: Optional[World] = None) -> Optional[World]:
+                previous: Optional[World] = None,
+                warn: Optional[Callable[[str], None]] = None) -> Optional[World]:
     """
     Build the world the parameters ask for, or ``None`` for none (``map`` and ``map_topic`` empty).
 
@@ -84,6 +85,8 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
     :param seeds: the robots' noise seeds (scan noise draws a stream of its own from each).
     :param pose_parameter: the parameter the start poses come from, for the error.
     :param previous: the world built before, if any.
+    :param warn: the node's warning logger: the map file's origin yaw, once, if it is not 0
+        (``map_origin_yaw``).
     :returns: the world.
     :raises ParameterError: one line naming the map file and its problem, a scan
         configuration the core refuses, ``map`` and ``map_topic`` both set, or a start pose
@@ -101,7 +104,8 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
     grid = None
     if values['map']:
         try:
-            grid = load_map(values['map'], unknown_occupied=values['unknown_occupied'])
+            grid = load_map(values['map'], unknown_occupied=values['unknown_occupied'],
+                            origin_yaw=values['map_origin_yaw'], warn=warn)
         except MapError as err:
             raise ParameterError('map', values['map'], str(err)) from None
     world = World(grid, values['footprint_radius'], len(names), scan, seeds)
@@ -180,6 +184,8 @@ class NodeWorld:
         self.maps_taken = 0
         self.maps_refused = 0
         self._unknown_occupied = params['unknown_occupied']
+        self._origin_yaw = params['map_origin_yaw']
+        self._yaw_warned = False
         if params['map_topic']:  # a map_server publishes it: no map of our own
             node.create_subscription(OccupancyGrid, params['map_topic'], self._on_map, MAP_QOS)
         else:
@@ -244,9 +250,11 @@ class NodeWorld:
         o = msg.info.origin
         yaw = float(quaternion_to_yaw(o.orientation.x, o.orientation.y, o.orientation.z,
                                       o.orientation.w))
+        origin = (o.position.x, o.position.y, yaw)
         try:
             grid = grid_from_occupancy(msg.data, msg.info.width, msg.info.height,
-                                       msg.info.resolution, (o.position.x, o.position.y, yaw),
+                                       msg.info.resolution,
+                                       place_origin(origin, self._origin_yaw),
                                        unknown_occupied=self._unknown_occupied)
         except OccupancyError as err:
             self.maps_refused += 1
@@ -254,6 +262,10 @@ class NodeWorld:
                                  + ('last good map' if self.world.grid is not None
                                     else 'empty plane until a good one arrives'))
             return
+        note = origin_yaw_note(self._map_source, yaw, self._origin_yaw)
+        if note is not None and not self._yaw_warned:  # once, as for a map file
+            self._yaw_warned = True
+            self._logger.warning(note)
         self.world.set_grid(grid)
         self.maps_taken += 1
         self._logger.info(f'map from {self._map_source}: {grid.width} x {grid.height} cells '

@@ -4,6 +4,8 @@ The world's parameters (a map, the footprint, the laser), declared once for both
 ``base_node`` declares :data:`WORLD_PARAMS` after :data:`.base.BASE_PARAMS`, ``fleet_node``
 after its own and the base ones, so the names are the same for one base and a fleet: ``map``
 (a YAML path; empty: no world, exactly as without these parameters), ``map_topic``,
+``map_origin_yaw`` (the one policy for a file's and a topic's origin yaw, see
+:mod:`diffdrive_ros.world.mapfile`),
 ``footprint_radius``, ``unknown_occupied`` and the laser under ``scan.``. :func:`scan_config`
 turns the values into the core's :class:`~diffdrive_ros.core.world.ScanConfig`. ROS-free; reading
 the map file is :mod:`diffdrive_ros.world.mapfile`'s job (the nodes call it).
@@ -26,6 +28,10 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('map_topic', '',
               'Take the map from this nav_msgs/OccupancyGrid topic (a map_server, '
               'transient-local) instead of a file, e.g. /map; empty: none.', read_only=True),
+    ParamSpec('map_origin_yaw', 'ignore',
+              "The map origin's yaw: ignore it, as Nav2's costmap (StaticLayer) and AMCL do "
+              '(they use only x and y), or apply it (rotate the walls); a yaw other than 0 is '
+              'warned about once.', choices=('ignore', 'apply'), read_only=True),
     ParamSpec('footprint_radius', 0.27,
               "Radius of each robot's disc body for collisions and other robots' scans "
               "(0.27 m holds the URDF's 0.40 x 0.34 m footprint).", low=0.0, high=100.0,

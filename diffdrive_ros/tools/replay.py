@@ -161,7 +161,9 @@ def _main(argv: Optional[List[str]]) -> int:
             fail(PROG, f"map_topic {values['map_topic']}: replay reads no topic; give the map "
                  'file with --map')
         try:
-            grid = load_map(map_file, unknown_occupied=values['unknown_occupied'])
+            grid = load_map(map_file, unknown_occupied=values['unknown_occupied'],
+                            origin_yaw=values['map_origin_yaw'],
+                            warn=lambda text: sys.stderr.write(f'{PROG}: warning: {text}\n'))
         except MapError as err:
             fail(PROG, str(err))
     world = {'grid': grid, 'map_source': map_file or ''}

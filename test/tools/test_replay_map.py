@@ -158,3 +158,36 @@ def test_a_start_pose_in_a_wall_exits_2_with_one_line(tmp_path: Path,
                            '-p', 'initial_pose:=[2.4, 0.0, 0.0]'], capsys)
     assert f'in map {ROOM}: the robot: start pose [2.4, 0, 0]' in line
     assert not (tmp_path / 'out').exists()
+
+
+@pytest.mark.slow
+def test_a_yawed_map_is_placed_as_nav2_does_unless_map_origin_yaw_is_apply(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """
+    The room with origin yaw pi/2: by default unrotated (the wall at 2.45 m), one warning.
+
+    With ``-p map_origin_yaw:=apply`` the room turns about its corner (-2.5, -2) to
+    x in [-6.5, -2.5]: the robot at (0, 0) is outside it and drives as with no map at all.
+    """
+    (tmp_path / 'room.pgm').write_bytes((MAPS / 'room.pgm').read_bytes())
+    text = (MAPS / 'room.yaml').read_text()
+    (tmp_path / 'yawed.yaml').write_text(
+        '\n'.join(f'origin: [-2.5, -2.0, {math.pi / 2!r}]' if line.startswith('origin:')
+                  else line for line in text.splitlines()) + '\n')
+    bag = _into_the_wall(tmp_path / 'in')
+    yawed = str(tmp_path / 'yawed.yaml')
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '--map', yawed],
+                                capsys)
+    assert code == 0, err
+    assert odometry(tmp_path / 'out')['x'][-1] == pytest.approx(2.45 - RADIUS - BACKOFF,
+                                                                 abs=1e-6)
+    warned = [line for line in err.splitlines() if 'origin yaw' in line]
+    assert len(warned) == 1 and 'ignored' in warned[0] and 'Nav2' in warned[0]
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out2'), '--map', yawed,
+                                 '-p', 'map_origin_yaw:=apply'], capsys)
+    assert code == 0, err
+    assert 'applied' in err
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'free')], capsys)
+    assert code == 0, err
+    free = odometry(tmp_path / 'free')['x'][-1]
+    assert free > 3.5 and odometry(tmp_path / 'out2')['x'][-1] == pytest.approx(free, abs=1e-9)
