@@ -9,6 +9,7 @@ import sys
 import sysconfig
 import time
 from typing import Callable, List, MutableMapping, NamedTuple
+import zlib
 
 #: Seconds of tracking the session's shared demo run records (conftest's ``demo_run``).
 DEMO_DURATION = 5.0
@@ -208,3 +209,19 @@ def failing_env(tmp: Path, executable: str, when: str) -> dict:
     env['PYTHONPATH'] = os.pathsep.join([str(tmp), *filter(None, [env.get('PYTHONPATH')])])
     env[FAIL_VARIABLE] = f'{executable}:{when}'
     return env
+
+
+def png_claiming(width: int, height: int) -> bytes:
+    """
+    Return a PNG whose IHDR claims ``width x height`` grey pixels, with one tiny IDAT.
+
+    :param width: the claimed width.
+    :param height: the claimed height.
+    :returns: the file's bytes (a decompression bomb's header, with no pixels behind it).
+    """
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack('>I', len(data)) + kind + data
+                + struct.pack('>I', zlib.crc32(kind + data) & 0xffffffff))
+    ihdr = struct.pack('>IIBBBBB', width, height, 8, 0, 0, 0, 0)
+    return (b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', ihdr)
+            + chunk(b'IDAT', zlib.compress(b'\0')) + chunk(b'IEND', b''))

@@ -18,7 +18,7 @@ from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
 from diffdrive_ros.params.spec import ParameterError
 from geometry_msgs.msg import PoseWithCovarianceStamped
-from helpers import ros_env, spin_until
+from helpers import png_claiming, ros_env, spin_until
 from nav_msgs.msg import OccupancyGrid, Odometry
 import numpy as np
 import pytest
@@ -229,6 +229,41 @@ def test_a_map_topic_is_taken_a_malformed_one_refused_the_last_good_kept(
         base.destroy_node()
 
 
+@pytest.mark.parametrize('policy, yaw', [('ignore', 0.0), ('apply', 0.5)])
+def test_a_yawed_map_is_placed_by_map_origin_yaw_from_a_file_and_a_topic(
+        context: Any, executor: Any, tmp_path: Path, policy: str, yaw: float) -> None:
+    """Origin yaw 0.5: the grid is at (x, y, 0) by default, as Nav2 plans; 'apply' keeps it."""
+    (tmp_path / 'room.pgm').write_bytes((MAPS / 'room.pgm').read_bytes())
+    text = (MAPS / 'room.yaml').read_text().replace('origin: [-2.5, -2.0, 0.0]',
+                                                    'origin: [-2.5, -2.0, 0.5]')
+    (tmp_path / 'yawed.yaml').write_text(text)
+    overrides = [Parameter('map_origin_yaw', value=policy), Parameter('scan.rate', value=0.0)]
+    base = BaseNode(context=context, parameter_overrides=overrides + [
+        Parameter('map', value=str(tmp_path / 'yawed.yaml'))])
+    try:
+        assert base.world.world.grid.origin == (-2.5, -2.0, yaw)
+    finally:
+        base.destroy_node()
+    fleet = FleetNode(context=context, parameter_overrides=overrides + [
+        Parameter('map_topic', value='/ext_map')])
+    probe = rclpy.create_node('map_server_probe', context=context)
+    pub = probe.create_publisher(OccupancyGrid, '/ext_map', LATCHED)
+    executor.add_node(fleet)
+    executor.add_node(probe)
+    try:
+        msg = _occupancy(4, 2, [0] * 8)
+        _, _, msg.info.origin.orientation.z, msg.info.origin.orientation.w = (
+            float(c) for c in yaw_to_quaternion(0.5))
+        pub.publish(msg)
+        assert spin_until(executor, lambda: fleet.world.maps_taken == 1)
+        assert fleet.world.world.grid.origin == pytest.approx((-1.0, 0.0, yaw))
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(fleet)
+        probe.destroy_node()
+        fleet.destroy_node()
+
+
 def test_without_a_map_there_is_no_world(context: Any) -> None:
     """Without map and map_topic: no world object, no map, scan or initialpose entities."""
     base = BaseNode(context=context)
@@ -275,12 +310,17 @@ def test_fleet_start_poses_on_each_other_are_refused(context: Any) -> None:
      'occupied_thresh: 0.65\nfree_thresh: 0.2\n', 'missing.pgm'),
     ('image: room.pgm\nresolution: -1\norigin: [0, 0, 0]\nnegate: 0\n'
      'occupied_thresh: 0.65\nfree_thresh: 0.2\n', 'resolution'),
+    ('image: room.pgm\nresolution: 1' + '0' * 400 + '\norigin: [0, 0, 0]\nnegate: 0\n'
+     'occupied_thresh: 0.65\nfree_thresh: 0.2\n', "field 'resolution' must be a finite"),
+    ('image: bomb.png\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n'
+     'occupied_thresh: 0.65\nfree_thresh: 0.2\n', 'bomb.png is 20000 x 20000 pixels'),
 ])
 @pytest.mark.slow
 def test_the_console_script_exits_2_with_one_line_naming_the_map_file(
         tmp_path: Path, text: str, problem: str) -> None:
     """base_node -p map:=bad.yaml: exit 2, one stderr line with the file and the problem."""
     (tmp_path / 'room.pgm').write_bytes((MAPS / 'room.pgm').read_bytes())
+    (tmp_path / 'bomb.png').write_bytes(png_claiming(20000, 20000))
     bad = tmp_path / 'bad.yaml'
     bad.write_text(text)
     proc = subprocess.run([str(BASE_NODE), '--ros-args', '-p', f'map:={bad}'], env=ros_env(),

@@ -5,10 +5,10 @@ import struct
 import tracemalloc
 from typing import Any, Dict
 import warnings
-import zlib
 
 from diffdrive_ros.world.mapfile import (load_map, MapError, MODES, origin_yaw_note, read_image,
                                          read_map_yaml, save_map)
+from helpers import png_claiming
 import numpy as np
 from PIL import Image
 import pytest
@@ -211,19 +211,9 @@ def test_read_image_keeps_the_stored_integers(tmp_path: Path) -> None:
     assert pixels.colour.tolist() == [[0, 255], [51, 102]]
 
 
-def _png_header_only(width: int, height: int) -> bytes:
-    """A PNG whose IHDR claims ``width x height`` grey pixels, with one tiny IDAT."""
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (struct.pack('>I', len(data)) + kind + data
-                + struct.pack('>I', zlib.crc32(kind + data) & 0xffffffff))
-    ihdr = struct.pack('>IIBBBBB', width, height, 8, 0, 0, 0, 0)
-    return (b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', ihdr) + chunk(b'IDAT', zlib.compress(b'\0'))
-            + chunk(b'IEND', b''))
-
-
 def test_an_image_claiming_too_many_pixels_is_one_map_error(tmp_path: Path) -> None:
     """A PNG (and a BMP) whose header claims 20000 x 20000: MapError, not Pillow's bomb error."""
-    (tmp_path / 'bomb.png').write_bytes(_png_header_only(20000, 20000))
+    (tmp_path / 'bomb.png').write_bytes(png_claiming(20000, 20000))
     write_yaml(tmp_path / 'b.yaml', {**BASE, 'image': 'bomb.png'})
     with pytest.raises(MapError, match=r'bomb.png is 20000 x 20000 pixels, beyond the limit'):
         load_map(tmp_path / 'b.yaml')
