@@ -8,9 +8,10 @@ reader takes, ``mapfile.MAX_CELLS``; seeded free, occupied and unknown shades) i
 ``git archive`` export, named in the table by its commit), loads a 64 x 64 map first (imports,
 caches), then the measured map, and reports:
 
-* the growth of the process's peak RSS (``ru_maxrss`` after the load minus before it), in MiB
-  and in bytes per cell;
-* the CPU time of the load (user + system, ``resource.getrusage``);
+* the growth of the process's peak RSS (``VmHWM`` of ``/proc/self/status`` after the load minus
+  before it: the child's own high-water mark, which ``ru_maxrss`` is not, as it survives the
+  ``exec`` from this larger parent), in MiB and in bytes per cell;
+* the CPU time of the load (``time.process_time``: user + system);
 * in a second fresh process, the tracemalloc peak of the load per cell (numpy's allocations are
   traced, Pillow's and the file cache are not).
 
@@ -53,22 +54,26 @@ def write_map(directory: Path, size: int, mode: str) -> Path:
 
 def child(root: str, yaml_path: str, small: str, trace: bool) -> None:
     """Load ``small`` then ``yaml_path`` with the code of ``root``; print the figures (JSON)."""
-    import resource
     import time
     import tracemalloc
 
     sys.path.insert(0, root)
     from diffdrive_ros.world.mapfile import load_map
 
+    def peak_kib() -> int:
+        with open('/proc/self/status') as status:
+            line = next(t for t in status if t.startswith('VmHWM:'))
+        return int(line.split()[1])
+
     load_map(small)
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss0 = peak_kib()
     cpu0 = time.process_time()
     if trace:
         tracemalloc.start()
     grid = load_map(yaml_path)
     peak = tracemalloc.get_traced_memory()[1] if trace else 0
     cpu = time.process_time() - cpu0
-    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss1 = peak_kib()
     print(json.dumps({'cells': int(grid.values.size), 'rss_kib': rss1 - rss0, 'cpu_s': cpu,
                       'traced': peak}))
 

@@ -47,14 +47,14 @@ a yaw that is not 0 gives one warning (:func:`origin_yaw_note`). The nodes' para
 
 **Hostile files.** Every failure is a :class:`MapError` of one line naming the file and the
 problem; no other exception leaves :func:`load_map`. Sizes are bounded before memory is
-allocated: the YAML is read only if it is a regular file of at most :data:`MAX_YAML_BYTES`;
-the image must be a regular file, and its width and height are read from its header (a PGM's
-own, a PNG's ``IHDR``, or Pillow's header parse, which decodes nothing) and refused beyond
-:data:`MAX_CELLS` before any pixel is decoded. Memory: the image's own pixels (1 byte per cell
-for an 8-bit grey file, 2 for 16-bit, up to 4 for RGBA) plus the int8 grid; the shades are
-looked up in a table over the channel sums (one entry per possible sum, computed once in
-float64 with map_io's formula), a block of rows at a time, so no float array per cell is ever
-made.
+allocated: the YAML is read only if it is a regular file of at most :data:`MAX_YAML_BYTES`
+(64 KiB); the image must be a regular file, and its width and height are read from its header
+(a PGM's own, a PNG's ``IHDR``, or Pillow's header parse, which decodes nothing) and refused
+beyond :data:`MAX_CELLS` before any pixel is decoded. Memory: the image's own pixels (1 byte
+per cell for an 8-bit grey file, 2 for 16-bit, up to 4 for RGBA) plus the int8 grid; the
+shades are looked up in a table over the channel sums (one entry per possible sum, computed
+once in float64 with map_io's formula), a block of rows at a time, so no float array per cell
+is ever made.
 
 PGM files (P2 and P5, 8 or 16 bit, scaled by their ``maxval``) are read here without
 dependencies; every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the
@@ -81,8 +81,9 @@ MODES = ('trinary', 'scale', 'raw')
 #: The largest image read, in pixels (cells): 4096 x 4096, a 205 m square at 0.05 m.
 MAX_CELLS = 4096 * 4096
 MAX_PIXELS = MAX_CELLS  # the former name
-#: The largest map YAML read (a map_server YAML is a few hundred bytes).
-MAX_YAML_BYTES = 1 << 20
+#: The largest map YAML read (a map_server YAML is a few hundred bytes; PyYAML's pure-Python
+#: parser takes about 0.3 s for 64 KiB of keys, and 12 s for 1 MiB).
+MAX_YAML_BYTES = 1 << 16
 #: What to do with the origin's yaw: ``ignore`` (Nav2's costmap and AMCL) or ``apply``.
 ORIGIN_YAW = ('ignore', 'apply')
 FREE_SHADE = 254
@@ -108,6 +109,12 @@ def _one_line(text: str) -> str:
     return ''.join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
+def _short(path: Any) -> str:
+    """Return a path for a message: a name longer than 240 characters keeps its two ends."""
+    text = str(path)
+    return text if len(text) <= 240 else f'{text[:120]}...{text[-100:]}'
+
+
 class MapError(ValueError):
     """A map file that cannot be used; the message names the file and what is wrong."""
 
@@ -120,7 +127,7 @@ class MapError(ValueError):
         """
         self.path = str(path)
         self.problem = problem
-        super().__init__(_one_line(f'map file {self.path}: {problem}'))
+        super().__init__(_one_line(f'map file {_short(self.path)}: {problem}'))
 
 
 @dataclass(frozen=True)
@@ -216,6 +223,9 @@ def read_map_yaml(path: Any) -> MapMeta:
         raise MapError(path, f"field 'image' must be a non-empty file name, not {_show(image)}")
     if '\x00' in image:
         raise MapError(path, f"field 'image' must be a file name, not {_show(image)}")
+    if len(image) > 4096:
+        raise MapError(path, f"field 'image' is a name of {len(image)} characters, more than "
+                             'a path may have (4096)')
     image_path = Path(image)
     if not image_path.is_absolute():
         image_path = path.parent / image_path
@@ -570,7 +580,7 @@ def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: boo
     try:
         pixels = read_image(meta.image, max_pixels)
     except ValueError as err:
-        raise MapError(meta.yaml_path, f"field 'image': {meta.image} {err}") from err
+        raise MapError(meta.yaml_path, f"field 'image': {_short(meta.image)} {err}") from err
     values = occupancy_values(pixels, meta)
     del pixels
     grid = Grid(values, meta.resolution, place_origin(meta.origin, origin_yaw),

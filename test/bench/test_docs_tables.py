@@ -2,7 +2,9 @@
 ``docs/benchmarks.md``: every benchmark table is written by its script (``bench/docs_tables.py``).
 
 Each block of the page is parsed back and must be exactly what the writer renders, with a date,
-a commit and the load; every benchmark script has its block and offers ``--markdown``.
+a commit and the load; every benchmark script has its block and offers ``--markdown``. The
+fuzzers of hostile input (:data:`PAGES`) write theirs into ``docs/hostile-input.md``, checked
+the same way.
 """
 
 import ast
@@ -17,6 +19,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 PAGE = REPO / 'docs' / 'benchmarks.md'
 SCRIPTS = sorted(p.stem for p in (REPO / 'bench').glob('*.py') if p.stem != 'docs_tables')
+#: Scripts whose block is on another page than docs/benchmarks.md.
+PAGES = {'fuzz_maps': REPO / 'docs' / 'hostile-input.md'}
 
 
 def _writer() -> Any:
@@ -29,11 +33,14 @@ def _writer() -> Any:
 docs_tables = _writer()
 
 
-def test_every_benchmark_has_a_block_on_the_page() -> None:
-    """The ten scripts, and no others, each have one parsed block in docs/benchmarks.md."""
-    assert set(SCRIPTS) == {'base_node', 'batch', 'feedforward', 'fleet', 'fuzz_bags', 'scan',
-                            'replay', 'soak', 'view', 'world'}
-    assert sorted(docs_tables.blocks(PAGE.read_text())) == SCRIPTS
+def test_every_benchmark_has_a_block_on_its_page() -> None:
+    """The scripts, and no others, each have one parsed block: on their page, or benchmarks.md."""
+    assert set(SCRIPTS) == {'base_node', 'batch', 'feedforward', 'fleet', 'fuzz_bags',
+                            'fuzz_maps', 'map_load', 'scan', 'replay', 'soak', 'view', 'world'}
+    assert sorted(docs_tables.blocks(PAGE.read_text())) == sorted(set(SCRIPTS) - set(PAGES))
+    for page in set(PAGES.values()):
+        assert sorted(docs_tables.blocks(page.read_text())) == sorted(
+            name for name, where in PAGES.items() if where == page)
 
 
 def test_the_readme_shows_the_views_cost_as_the_page_does() -> None:
@@ -46,7 +53,7 @@ def test_the_readme_shows_the_views_cost_as_the_page_does() -> None:
 @pytest.mark.parametrize('name', SCRIPTS)
 def test_each_block_is_what_the_script_wrote(name: str) -> None:
     """The block renders back to itself, and its stamp holds a date, a commit and the load."""
-    text = PAGE.read_text()
+    text = PAGES.get(name, PAGE).read_text()
     block = docs_tables.blocks(text)[name]
     assert docs_tables.render(block) in text
     assert block.command.split()[0] == f'bench/{name}.py'

@@ -322,7 +322,7 @@ def test_hostile_yaml_and_image_paths_are_one_line(tmp_path: Path) -> None:
             load_map(tmp_path / 'h.yaml')
         assert '\n' not in str(err.value) and len(str(err.value)) < 1000
     base = ''.join(f'{k}: {v}\n' for k, v in BASE.items())
-    refused('image: ' + '[' * 100000 + '\n', 'not valid YAML')
+    refused('image: ' + '[' * 60000 + '\n', 'not valid YAML')
     refused(base + 'x: ' + 'a' * (2 << 20) + '\n', 'bytes')
     refused(base + 'image: /dev/zero\n', 'not a regular file')
     refused(base + 'image: "m\\nFORGED.pgm"\n', r'm\\nFORGED.pgm cannot be read')
