@@ -122,7 +122,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 traced = measure(root, path, small, trace=True)
                 cells = plain['cells']
                 rss = plain['rss_kib'] * 1024
-                row = (f"| {name} | {mode} | {args.size} x {args.size} | {rss / 2 ** 20:.0f} | "
+                row = (f'| {name} | {mode} | {args.size} x {args.size} | {rss / 2 ** 20:.0f} | '
                        f"{rss / cells:.1f} | {traced['traced'] / cells:.1f} | "
                        f"{plain['cpu_s']:.2f} |")
                 print(row, flush=True)

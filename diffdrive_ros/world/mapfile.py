@@ -238,7 +238,7 @@ def read_map_yaml(path: Any) -> MapMeta:
     origin = doc.get('origin')
     xyz = [_finite(c) for c in origin] if isinstance(origin, list) and len(origin) == 3 else None
     if xyz is None or None in xyz:
-        raise MapError(path, 'field \'origin\' must be three finite numbers [x, y, yaw], not '
+        raise MapError(path, "field 'origin' must be three finite numbers [x, y, yaw], not "
                              + _show(origin))
     if 'negate' not in doc:
         raise MapError(path, "field 'negate' is missing")

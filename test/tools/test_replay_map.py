@@ -179,8 +179,8 @@ def test_a_yawed_map_is_placed_as_nav2_does_unless_map_origin_yaw_is_apply(
     code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '--map', yawed],
                                 capsys)
     assert code == 0, err
-    assert odometry(tmp_path / 'out')['x'][-1] == pytest.approx(2.45 - RADIUS - BACKOFF,
-                                                                 abs=1e-6)
+    stop = 2.45 - RADIUS - BACKOFF
+    assert odometry(tmp_path / 'out')['x'][-1] == pytest.approx(stop, abs=1e-6)
     warned = [line for line in err.splitlines() if 'origin yaw' in line]
     assert len(warned) == 1 and 'ignored' in warned[0] and 'Nav2' in warned[0]
     code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out2'), '--map', yawed,

@@ -256,7 +256,7 @@ KEYED = [('trinary', [100, -1, -1]), ('scale', [100, 62, -1]), ('raw', [0, -1, -
 
 @pytest.mark.parametrize('mode,expected', KEYED)
 def test_a_grey_png_with_a_trns_key_has_transparency(tmp_path: Path, mode: str,
-                                                      expected: list) -> None:
+                                                     expected: list) -> None:
     """An L PNG's tRNS key is transparency, as for a palette PNG (map_io reads it as matte)."""
     path = _key_png(tmp_path, np.array([[0, 128, 254]], dtype=np.uint8), 254, mode)
     assert load_map(path).values.tolist() == [expected]
@@ -270,7 +270,7 @@ RGB_KEYED = [('trinary', [100, 0, -1]), ('scale', [100, 0, -1]), ('raw', [0, -1,
 
 @pytest.mark.parametrize('mode,expected', RGB_KEYED)
 def test_an_rgb_png_with_a_trns_key_has_transparency(tmp_path: Path, mode: str,
-                                                      expected: list) -> None:
+                                                     expected: list) -> None:
     """An RGB PNG's tRNS colour key makes exactly that colour transparent."""
     rgb = np.array([[[0, 0, 0], [254, 254, 254], [255, 255, 255]]], dtype=np.uint8)
     path = _key_png(tmp_path, rgb, (255, 255, 255), mode)
