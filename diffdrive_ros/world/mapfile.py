@@ -531,7 +531,8 @@ def origin_yaw_note(source: Any, yaw: float, origin_yaw: str) -> Optional[str]:
     """
     if yaw == 0.0:
         return None
-    nav2 = ("Nav2's costmap (StaticLayer) and AMCL use only the origin's x and y")
+    nav2 = "Nav2's costmap (StaticLayer) and AMCL use only the origin's x and y"
+    source = _one_line(_short(source))
     if origin_yaw == 'apply':
         return (f'map {source}: origin yaw {yaw:g} rad applied (map_origin_yaw: apply): the '
                 f'walls are rotated by it, but {nav2}, so what Nav2 plans in will not line '
