@@ -314,6 +314,10 @@ def _read_pgm(f: BinaryIO, max_pixels: int) -> Pixels:
     _check_size(width, height, max_pixels)
     dtype = np.dtype('>u2') if top > 255 else np.dtype(np.uint8)
     count = width * height
+    have = os.fstat(f.fileno()).st_size - pos  # nothing is allocated for bytes not there
+    need = count * dtype.itemsize if magic == b'P5' else 2 * count - 1
+    if have < need:
+        raise ValueError(f'has short PGM data: {max(have, 0)} bytes for {width} x {height}')
     if magic == b'P5':
         f.seek(pos)
         raw = np.empty(count * dtype.itemsize, dtype=np.uint8)

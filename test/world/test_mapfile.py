@@ -201,6 +201,17 @@ def test_bad_files(tmp_path: Path) -> None:
     write_yaml(tmp_path / 's.yaml', {**BASE, 'image': 'short.pgm'})
     with pytest.raises(MapError, match='short'):
         load_map(tmp_path / 's.yaml')
+    (tmp_path / 'short.pgm').write_bytes(b'P5\n4096 4096\n255\n\x00\x00')
+    tracemalloc.start()
+    try:
+        with pytest.raises(MapError, match='short PGM data: 2 bytes for 4096 x 4096'):
+            load_map(tmp_path / 's.yaml')
+        assert tracemalloc.get_traced_memory()[1] < 1 << 20  # no 16 MiB buffer for it
+    finally:
+        tracemalloc.stop()
+    (tmp_path / 'short.pgm').write_bytes(b'P2\n3 1\n255\n0 1\n')
+    with pytest.raises(MapError, match='short'):
+        load_map(tmp_path / 's.yaml')
 
 
 def test_read_image_keeps_the_stored_integers(tmp_path: Path) -> None:
