@@ -5,12 +5,14 @@ Each case is one seeded mutation of a valid map (PGM P5 8 and 16 bit, P2, grey /
 RGBA / LA / palette PNGs, the project's room), so a failure repeats with its case number:
 ``bench/fuzz_maps.py --cases 1 --start N``. 63 cases are each of the 9 seeds under each of the 7
 mutation kinds once. The alarm is only a hang guard (no test asserts timing on the shared
-machine).
+machine). About 3 s: marked ``slow`` (``make test`` runs it, ``make test-fast`` does not).
 """
 
 import importlib.util
 from pathlib import Path
 from typing import Any
+
+import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -25,6 +27,7 @@ def _engine() -> Any:
 fuzz = _engine()
 
 
+@pytest.mark.slow
 def test_mutated_maps_load_or_raise_one_map_error(tmp_path: Path) -> None:
     """No exception but MapError, no warning, no hang, one-line messages naming the YAML."""
     cases = fuzz.run_cases(63, tmp_path, master_seed=20261225, timeout=60.0)
