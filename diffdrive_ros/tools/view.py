@@ -122,7 +122,7 @@ def _main(argv: Optional[List[str]]) -> int:
         fail(PROG, str(err))
     _quiet_sdk_logs(foxglove)
     channels = Channels(foxglove)
-    robots = Robots(channels, urdf)
+    robots = Robots(channels, urdf, warn=lambda line: _say(f'warning: {line}'))
     if args.bag:
         with bag_warnings(PROG), BagReader(args.bag) as bag:
             player = Player(bag, channels, robots, rate=args.rate, loop=args.loop,

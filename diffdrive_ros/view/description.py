@@ -20,7 +20,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import xml.etree.ElementTree as ElementTree
 
 from diffdrive_ros.bag.cdr import FixedLayout
-from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.view.wire import stamp_fields
 
 PACKAGE = 'diffdrive_ros'
 XACRO = 'diffdrive.urdf.xacro'
@@ -198,7 +198,7 @@ class JointTransforms:
         if not self.moving:
             return None
         out = bytearray(self._moving_template)  # one copy, then only the changing fields
-        sec, nanosec = stamp_ns // NS_PER_S, stamp_ns % NS_PER_S
+        sec, nanosec = stamp_fields(stamp_ns)
         for j, origin, stamp_at, rotation_at in zip(self.moving, self._origins, self._stamp_at,
                                                     self._rotation_at):
             q = multiply(origin, axis_angle_quaternion(j.axis, positions.get(j.name, 0.0)))
@@ -221,8 +221,8 @@ def _encode(layout: FixedLayout, joints: Sequence[Joint], stamp_ns: int,
         if j.type in MOVING:
             q = multiply(q, axis_angle_quaternion(j.axis, angle))
         t = f'transforms[{i}].'
-        columns[t + 'header.stamp.sec'] = stamp_ns // NS_PER_S
-        columns[t + 'header.stamp.nanosec'] = stamp_ns % NS_PER_S
+        columns[t + 'header.stamp.sec'], columns[t + 'header.stamp.nanosec'] = \
+            stamp_fields(stamp_ns)
         for name, value in zip('xyz', j.xyz):
             columns[f'{t}transform.translation.{name}'] = value
         for name, value in zip('xyzw', q):

@@ -10,10 +10,16 @@ pose, so the view also keeps each robot's track: ``<robot>/odom_path`` and
 ``<robot>/ground_truth_path`` (``nav_msgs/msg/Path``, a pose every ``PATH_STEP_NS`` of stamps,
 the last ``PATH_POSES``, sent every ``PATH_PUBLISH_NS``). Each is computed only while a client
 watches it (:meth:`Robots.sources` names the topics it needs).
+
+Message content never stops the view: :meth:`Robots.feed` is the one place every conversion
+(wheels, tracks) runs through, and a message it cannot convert (truncated, not the type, a
+frame id or joint name past ``wire.MAX_NAME_BYTES``, a pose that is not finite) is dropped for
+that channel, with at most one warning per channel every ``WARN_PERIOD_S``
+(:class:`DropWarnings`); the message itself is still forwarded on its own channel as it came.
 """
 
 import time
-from typing import Dict, Optional, Set
+from typing import Callable, Dict, Optional, Set, Tuple
 import xml.etree.ElementTree as ElementTree
 
 from diffdrive_ros.bag.schema import message_definition
@@ -33,6 +39,47 @@ PATH_POSES = 1200
 PATH_PUBLISH_NS = 500_000_000
 #: How old the account of the watched /tf and tracks may be when a message is fed, s.
 WATCH_PERIOD_S = 0.25
+#: How often one channel's warning about dropped messages may be repeated, s.
+WARN_PERIOD_S = 5.0
+#: The longest piece of an error's text put in a warning, characters.
+WARN_TEXT = 200
+
+
+def _escaped(text: str) -> str:
+    """Return ``text`` on one printable line (peers' bytes can hold newlines), cut short."""
+    return text[:WARN_TEXT].encode('unicode_escape').decode('ascii')
+
+
+class DropWarnings:
+    """
+    The throttled warnings for messages a channel could not convert.
+
+    :param warn: called with each warning line.
+    :param period: at most one line per channel this often, s; the others are counted.
+    :param clock: monotonic seconds.
+    """
+
+    def __init__(self, warn: Callable[[str], None], period: float = WARN_PERIOD_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        """Start with nothing dropped."""
+        self._warn = warn
+        self._period = period
+        self._clock = clock
+        self._last: Dict[str, Tuple[float, int]] = {}  # channel -> (last warned, dropped since)
+        self.dropped = 0
+
+    def __call__(self, channel: str, source: str, err: BaseException) -> None:
+        """Count one message of ``source`` dropped for ``channel``; warn if the period is up."""
+        self.dropped += 1
+        now = self._clock()
+        last, since = self._last.get(channel, (None, 0))
+        if last is not None and now - last < self._period:
+            self._last[channel] = (last, since + 1)
+            return
+        self._last[channel] = (now, 0)
+        more = f'; {since} more since the last warning' if since else ''
+        self._warn(f'{channel}: dropped a message of {source} that cannot be converted '
+                   f'({type(err).__name__}: {_escaped(str(err))}){more}')
 
 
 class _Track:
@@ -80,11 +127,14 @@ class Robots:
 
     :param channels: the server's channels.
     :param urdf: the expanded URDF without prefix; None: no description (``--no-description``).
+    :param warn: called with the warning line of a message dropped (throttled per channel).
     """
 
-    def __init__(self, channels: Channels, urdf: Optional[str]) -> None:
+    def __init__(self, channels: Channels, urdf: Optional[str],
+                 warn: Callable[[str], None] = lambda line: None) -> None:
         """Advertise ``/tf`` and ``/tf_static`` when there is a description."""
         self._channels = channels
+        self.drops = DropWarnings(warn)
         self._urdf = urdf
         self._robots: Dict[str, JointTransforms] = {}
         self._by_topic: Dict[str, JointTransforms] = {}
@@ -169,42 +219,53 @@ class Robots:
             self._watch()
 
     def feed(self, topic: str, data: bytes, log_time: int) -> None:
-        """Use one message of a source topic: wheels from joint_states, a track from odom."""
+        """
+        Use one message of a source topic: wheels from joint_states, a track from odom.
+
+        Whatever the message holds, nothing is raised: a message that cannot be converted is
+        dropped for the channel it feeds, with a throttled warning (:class:`DropWarnings`).
+        """
         self._watching()
         if topic in self._by_topic:
             if self._tf_watched:
-                self.joint_states(topic, data, log_time)
+                channel, convert = TF, self.joint_states
+            else:
+                return
         elif topic in self._watched_tracks:
-            self._track(topic, data, log_time)
+            channel, convert = _track_topic(topic), self._track
+        else:
+            return
+        try:
+            convert(topic, data, log_time)
+        except Exception as err:  # noqa: B902 (message content never stops the view)
+            self.drops(channel, topic, err)
 
     def _track(self, topic: str, data: bytes, log_time: int) -> None:
         track = self._tracks[topic]
-        try:
-            stamp = wire.stamp_ns(data)
-            if track.last_ns is not None and stamp < track.last_ns and track.poses is not None:
-                track.poses.clear()  # the clock went back (a looped bag): a new track
-                track.sent_ns = None
-            if track.last_ns is None or stamp - track.last_ns >= PATH_STEP_NS or not track.poses:
-                stamp, frame, pose = wire.odometry_pose(data)
-                if track.poses is None or track.poses.frame != frame:
-                    track.poses = wire.PathBuffer(frame, PATH_POSES)
-                track.poses.append(stamp, pose)
-                track.last_ns = stamp
-        except wire.WireError:
-            return  # not an Odometry: no track; the message itself is forwarded as is
+        stamp = wire.stamp_ns(data)
+        if track.last_ns is not None and stamp < track.last_ns and track.poses is not None:
+            track.poses.clear()  # the clock went back (a looped bag): a new track
+            track.sent_ns = None
+        if track.last_ns is None or stamp - track.last_ns >= PATH_STEP_NS or not track.poses:
+            stamp, frame, pose = wire.odometry_pose(data)
+            if track.poses is None or track.poses.frame != frame:
+                track.poses = wire.PathBuffer(frame, PATH_POSES)
+            track.poses.append(stamp, pose)
+            track.last_ns = stamp
         if track.sent_ns is None or stamp - track.sent_ns >= PATH_PUBLISH_NS:
             track.sent_ns = stamp
             self._channels.log(_track_topic(topic), track.poses.encode(stamp), log_time)
 
     def joint_states(self, topic: str, data: bytes, log_time: int) -> None:
-        """Send the wheels' transforms for one ``joint_states`` message (CDR) on ``/tf``."""
+        """
+        Send the wheels' transforms for one ``joint_states`` message (CDR) on ``/tf``.
+
+        :raises wire.WireError: if the bytes are not a JointState the view can use.
+        """
         joints = self._by_topic.get(topic)
         if joints is None:
             return
-        try:
-            stamp, positions = wire.joint_positions(data)
-        except wire.WireError:
-            return  # not a JointState: nothing to draw; the message itself is forwarded as is
+        stamp, positions = wire.joint_positions(data)
         out = joints.moving_transforms(stamp, positions)
         if out is not None:
             self._channels.log(TF, out, log_time)

@@ -7,13 +7,41 @@ poses built as Python messages and serialised) cost hundreds of microseconds eac
 the fleet beside it. These read only the stamp, the joint positions and the pose, at the offsets
 the XCDR1 rules give (alignment counted from after the 4-byte encapsulation header, either byte
 order), and write a Path from the poses' CDR pieces, each encoded once when the pose is taken.
-Truncated or malformed bytes raise :class:`WireError`. ROS-free.
+Truncated or malformed bytes raise :class:`WireError`, and so does content the view will not
+keep: a frame id or joint name longer than ``MAX_NAME_BYTES``, more than ``MAX_JOINTS`` joints,
+a pose or joint position that is not finite (tf2's ``BufferCore::setTransform`` refuses those
+too). Every stamp written goes through :func:`stamp_fields`, so a stamp read as
+``sec = 2**31 - 1, nanosec = 2**32 - 1`` is written as the latest time a
+``builtin_interfaces/Time`` holds, never one that ``struct`` cannot pack. ROS-free.
 """
 
+import math
 import struct
 from typing import Dict, Sequence, Tuple
 
+from diffdrive_ros.core.units import NS_PER_S
+
 Pose = Tuple[float, float, float, float, float, float, float]  # x y z, qx qy qz qw
+#: The longest frame id or joint name the view keeps, bytes: a track holds its frame id once per
+#: pose (``PATH_POSES``), so one Odometry with a 200 KB frame id would cost 240 MB.
+MAX_NAME_BYTES = 256
+#: The most joints of one ``JointState`` the view reads (a robot model has a few).
+MAX_JOINTS = 256
+#: The span of ``builtin_interfaces/Time``: ``sec`` is an int32, ``0 <= nanosec < 1e9``.
+STAMP_MIN_NS = -2 ** 31 * NS_PER_S
+STAMP_MAX_NS = (2 ** 31 - 1) * NS_PER_S + NS_PER_S - 1
+
+
+def stamp_fields(stamp_ns: int) -> Tuple[int, int]:
+    """
+    Return ``(sec, nanosec)`` of a stamp, clamped to what ``builtin_interfaces/Time`` holds.
+
+    A stamp read from a message is ``sec * 1e9 + nanosec`` whatever ``nanosec`` was (4294967295
+    carries into the seconds); written back, ``nanosec`` is below 1e9 and ``sec`` an int32.
+
+    :param stamp_ns: the stamp, ns.
+    """
+    return divmod(min(max(int(stamp_ns), STAMP_MIN_NS), STAMP_MAX_NS), NS_PER_S)
 
 
 class WireError(ValueError):
@@ -42,12 +70,15 @@ class _Reader:
         self.pos += size
         return out
 
-    def string(self) -> bytes:
+    def string(self, keep: bool = True) -> bytes:
+        """Return the next string's bytes (b'' if not ``keep``), at most ``MAX_NAME_BYTES``."""
         (length,) = self.unpack('I', 4, 4)
         end = self.pos + length
         if length < 1 or end > len(self.data):
             raise WireError('bad string length')
-        text = self.data[self.pos:end - 1]
+        if keep and length - 1 > MAX_NAME_BYTES:
+            raise WireError(f'a name of {length - 1} bytes (more than {MAX_NAME_BYTES})')
+        text = self.data[self.pos:end - 1] if keep else b''
         self.pos = end
         return text
 
@@ -71,15 +102,17 @@ def joint_positions(data: bytes) -> Tuple[int, Dict[str, float]]:
     """Return the stamp (ns) and name -> position of a ``sensor_msgs/msg/JointState``."""
     r = _Reader(data)
     stamp = r.stamp()
-    r.string()  # frame_id
+    r.string(keep=False)  # frame_id
     (count,) = r.unpack('I', 4, 4)
-    if count > len(data):
-        raise WireError('bad name count')
+    if count > MAX_JOINTS:
+        raise WireError(f'{count} joint names (more than {MAX_JOINTS})')
     names = [r.string().decode('utf-8', 'replace') for _ in range(count)]
     (npos,) = r.unpack('I', 4, 4)
-    if npos > len(data):
-        raise WireError('bad position count')
+    if npos > MAX_JOINTS:
+        raise WireError(f'{npos} joint positions (more than {MAX_JOINTS})')
     positions = r.unpack(f'{npos}d', 8 * npos, 8) if npos else ()
+    if not all(map(math.isfinite, positions)):
+        raise WireError('a joint position that is not finite')
     return stamp, dict(zip(names, positions))
 
 
@@ -88,8 +121,11 @@ def odometry_pose(data: bytes) -> Tuple[int, bytes, Pose]:
     r = _Reader(data)
     stamp = r.stamp()
     frame = r.string()
-    r.string()  # child_frame_id
-    return stamp, frame, r.unpack('7d', 56, 8)
+    r.string(keep=False)  # child_frame_id
+    pose = r.unpack('7d', 56, 8)
+    if not all(map(math.isfinite, pose)):
+        raise WireError('a pose that is not finite')
+    return stamp, frame, pose
 
 
 def _string(text: bytes) -> bytes:
@@ -98,7 +134,7 @@ def _string(text: bytes) -> bytes:
 
 def pose_stamped(stamp: int, frame: bytes, pose: Sequence[float]) -> bytes:
     """Return one ``geometry_msgs/msg/PoseStamped``, little-endian CDR, for an 8-aligned start."""
-    head = struct.pack('<iI', stamp // 1_000_000_000, stamp % 1_000_000_000) + _string(frame)
+    head = struct.pack('<iI', *stamp_fields(stamp)) + _string(frame)
     pad = -len(head) % 8
     return head + bytes(pad) + struct.pack('<7d', *pose)
 
@@ -112,12 +148,15 @@ class PathBuffer:
     :meth:`encode` copies the ring whole, and pads the first pose again when the Path's header
     puts it 4 bytes off.
 
-    :param frame: the frame id of the Path and its poses.
+    :param frame: the frame id of the Path and its poses, at most ``MAX_NAME_BYTES``.
     :param capacity: how many poses it keeps (the oldest go first).
+    :raises WireError: for a longer frame id.
     """
 
     def __init__(self, frame: bytes, capacity: int) -> None:
         """Lay out the Path's header and the poses for ``frame``."""
+        if len(frame) > MAX_NAME_BYTES:
+            raise WireError(f'a frame id of {len(frame)} bytes (more than {MAX_NAME_BYTES})')
         self.frame = frame
         self.capacity = capacity
         self._pose_head = 8 + len(_string(frame))  # a pose's stamp and frame id
@@ -148,7 +187,7 @@ class PathBuffer:
     def encode(self, stamp: int) -> bytes:
         """Return the Path's CDR, its header stamped ``stamp`` ns, little-endian."""
         head = bytearray(b'\x00\x01\x00\x00')
-        head += struct.pack('<iI', stamp // 1_000_000_000, stamp % 1_000_000_000)
+        head += struct.pack('<iI', *stamp_fields(stamp))
         head += _string(self.frame)
         head += bytes(self._count_at + 4 - len(head)) + struct.pack('<I', self._count)
         if not self._count:

@@ -3,7 +3,8 @@
 from typing import Dict, List, Set, Tuple
 
 from diffdrive_ros.view.description import expand, JointTransforms
-from diffdrive_ros.view.robots import PATH_PUBLISH_NS, PATH_STEP_NS, prefixed, Robots
+from diffdrive_ros.view.robots import (
+    DropWarnings, PATH_PUBLISH_NS, PATH_STEP_NS, prefixed, Robots, WARN_PERIOD_S)
 
 NS = 1_000_000_000
 
@@ -88,3 +89,77 @@ def test_the_wheels_follow_joint_states_only_while_tf_is_watched() -> None:
     expected = JointTransforms(prefixed(urdf, 'r1/')).moving_transforms(
         2 * NS + 5, {'left_wheel_joint': 0.7, 'right_wheel_joint': -2.0})
     assert channels.logged['/tf'] == [(expected, 9)]
+
+
+def _js(sec: int, nanosec: int, names: List[str], positions: List[float]) -> bytes:
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    js = JointState()
+    js.header.stamp.sec, js.header.stamp.nanosec = sec, nanosec
+    js.name, js.position = names, positions
+    return serialize_message(js)
+
+
+def _absurd_odom(frame: str = 'r1/odom') -> bytes:
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+
+    msg = Odometry()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 2 ** 31 - 1, 2 ** 32 - 1
+    msg.pose.pose.orientation.w = 1.0
+    return serialize_message(msg)
+
+
+def test_the_latest_stamp_a_message_holds_is_written_as_the_latest_time() -> None:
+    """sec 2**31 - 1, nanosec 2**32 - 1 (issue 26): /tf and the track go out, stamp clamped."""
+    from nav_msgs.msg import Path
+    from rclpy.serialization import deserialize_message
+    from tf2_msgs.msg import TFMessage
+
+    channels = FakeChannels({'/tf', '/r1/odom_path'})
+    robots = Robots(channels, expand(''))
+    robots.add('/r1', '/r1/joint_states', 0)
+    robots.feed('/r1/joint_states', _js(2 ** 31 - 1, 2 ** 32 - 1, ['left_wheel_joint'], [1.0]),
+                5)
+    robots.feed('/r1/odom', _absurd_odom(), 6)
+    latest = (2 ** 31 - 1, NS - 1)
+    tf = deserialize_message(channels.logged['/tf'][0][0], TFMessage)
+    assert {(t.header.stamp.sec, t.header.stamp.nanosec) for t in tf.transforms} == {latest}
+    path = deserialize_message(channels.logged['/r1/odom_path'][0][0], Path)
+    assert (path.header.stamp.sec, path.header.stamp.nanosec) == latest
+    assert (path.poses[0].header.stamp.sec, path.poses[0].header.stamp.nanosec) == latest
+    assert robots.drops.dropped == 0
+
+
+def test_a_message_that_cannot_be_converted_is_dropped_with_a_throttled_warning() -> None:
+    """A 200 KB frame id, NaN poses, garbage: dropped per channel, one line per period."""
+    lines: List[str] = []
+    channels = FakeChannels({'/tf', '/r1/odom_path'})
+    robots = Robots(channels, expand(''), warn=lines.append)
+    robots.add('/r1', '/r1/joint_states', 0)
+    for _ in range(50):
+        robots.feed('/r1/odom', _absurd_odom('x' * 200_000 + '\nFORGED'), 1)
+        robots.feed('/r1/joint_states', _js(1, 0, ['left_wheel_joint'], [float('nan')]), 1)
+        robots.feed('/r1/joint_states', b'\x00\x01\x00\x00\xff', 1)
+    assert '/r1/odom_path' not in channels.logged and '/tf' not in channels.logged
+    assert robots.drops.dropped == 150
+    assert len(lines) == 2 and all('\n' not in s for s in lines)
+    assert lines[0].startswith('/r1/odom_path: dropped a message of /r1/odom')
+    assert 'a name of 200007 bytes (more than 256)' in lines[0]
+    assert lines[1].startswith('/tf: dropped a message of /r1/joint_states')
+    robots.feed('/r1/odom', _odom(NS, 1.0), 2)  # a good one after them is drawn
+    assert len(channels.logged['/r1/odom_path']) == 1
+
+
+def test_the_warning_repeats_after_its_period_with_the_count() -> None:
+    """After ``WARN_PERIOD_S`` the next drop warns again and says how many were not told."""
+    lines: List[str] = []
+    now = [0.0]
+    drops = DropWarnings(lines.append, clock=lambda: now[0])
+    for _ in range(4):
+        drops('/tf', '/r1/joint_states', ValueError('bad'))
+    now[0] = WARN_PERIOD_S
+    drops('/tf', '/r1/joint_states', ValueError('bad'))
+    assert len(lines) == 2 and lines[1].endswith('; 3 more since the last warning')

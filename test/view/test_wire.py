@@ -1,6 +1,7 @@
 """The view's struct-level CDR reads and its Path writer agree with rclpy's (de)serialisation."""
 
 import math
+import struct
 
 from diffdrive_ros.view import wire
 import pytest
@@ -97,3 +98,65 @@ def test_bytes_that_are_no_such_message_are_a_wire_error(data: bytes) -> None:
             continue  # the stamp alone is there
         with pytest.raises(wire.WireError):
             read(data)
+
+
+@pytest.mark.parametrize('stamp, fields', [
+    (0, (0, 0)),
+    (-1, (-1, 999_999_999)),
+    ((2 ** 31 - 1) * 1_000_000_000 + 2 ** 32 - 1, (2 ** 31 - 1, 999_999_999)),  # issue 26
+    (10 ** 30, (2 ** 31 - 1, 999_999_999)),
+    (-10 ** 30, (-2 ** 31, 0)),
+])
+def test_stamps_are_written_within_what_builtin_interfaces_time_holds(
+        stamp: int, fields: tuple) -> None:
+    """sec an int32, 0 <= nanosec < 1e9: clamped, and packed without a struct.error."""
+    assert wire.stamp_fields(stamp) == fields
+    data = wire.pose_stamped(stamp, b'odom', (0.0,) * 7)
+    assert data[:8] == struct.pack('<iI', *fields)
+    assert wire.PathBuffer(b'odom', 2).encode(stamp)[4:12] == struct.pack('<iI', *fields)
+
+
+def _joint_state(names: list, positions: list) -> bytes:
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    js = JointState()
+    js.name, js.position = names, positions
+    return serialize_message(js)
+
+
+def test_sizes_taken_from_a_message_are_bounded() -> None:
+    """Frame ids and names past MAX_NAME_BYTES, joints past MAX_JOINTS: WireError, no copy."""
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+
+    with pytest.raises(wire.WireError, match='more than 256'):
+        wire.PathBuffer(b'x' * (wire.MAX_NAME_BYTES + 1), 1200)
+    assert wire.PathBuffer(b'x' * wire.MAX_NAME_BYTES, 3).encode(0)
+    odom = Odometry()
+    odom.header.frame_id = 'f' * 200_000
+    with pytest.raises(wire.WireError, match='200000 bytes'):
+        wire.odometry_pose(serialize_message(odom))
+    odom.header.frame_id, odom.child_frame_id = 'odom', 'c' * 200_000  # skipped, not kept
+    assert wire.odometry_pose(serialize_message(odom))[1] == b'odom'
+    many = wire.MAX_JOINTS + 1
+    with pytest.raises(wire.WireError, match=f'{many} joint names'):
+        wire.joint_positions(_joint_state(['j'] * many, []))
+    with pytest.raises(wire.WireError, match=f'{many} joint positions'):
+        wire.joint_positions(_joint_state([], [0.0] * many))
+    with pytest.raises(wire.WireError, match='more than 256'):
+        wire.joint_positions(_joint_state(['n' * 300], [0.0]))
+
+
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
+def test_values_that_are_not_finite_are_refused(bad: float) -> None:
+    """A pose or a joint position that is not finite is no transform (tf2 refuses them too)."""
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+
+    odom = Odometry()
+    odom.pose.pose.orientation.z = bad
+    with pytest.raises(wire.WireError, match='not finite'):
+        wire.odometry_pose(serialize_message(odom))
+    with pytest.raises(wire.WireError, match='not finite'):
+        wire.joint_positions(_joint_state(['a', 'b'], [0.0, bad]))
