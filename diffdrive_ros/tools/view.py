@@ -15,6 +15,7 @@ robot_state_publisher.
 
 import ipaddress
 import logging
+import math
 import os
 import signal
 import sys
@@ -107,8 +108,8 @@ def _main(argv: Optional[List[str]]) -> int:
     args = build_parser().parse_args(argv)
     if not 0 <= args.port <= 65535:
         fail(PROG, f'--port {args.port}: must be 0..65535')
-    if not args.rate > 0.0:
-        fail(PROG, f'--rate {args.rate}: must be > 0')
+    if not (math.isfinite(args.rate) and args.rate > 0.0):
+        fail(PROG, f'--rate {args.rate}: must be finite and > 0')
     if not args.poll_hz > 0.0:
         fail(PROG, f'--poll-hz {args.poll_hz}: must be > 0')
     if not 0 <= args.nice <= 19:
@@ -126,7 +127,8 @@ def _main(argv: Optional[List[str]]) -> int:
     if args.bag:
         with bag_warnings(PROG), BagReader(args.bag) as bag:
             player = Player(bag, channels, robots, rate=args.rate, loop=args.loop,
-                            report=lambda text: _say(f'warning: {text}'))
+                            report=lambda text: _say(f'warning: {text}'),
+                            warn=lambda text: _say(f'warning: {text}'))
             server = _serve(foxglove, args, channels, player)
             return _play(player, server)
     server = _serve(foxglove, args, channels, None)
@@ -191,8 +193,22 @@ def _quiet_sdk_logs(foxglove: Any) -> None:
 
 
 def _play(player: Player, server: Any) -> int:
+    """
+    Run the player's thread until Ctrl-C; exit 2 in one line if the thread dies.
+
+    Message content cannot stop the player (:meth:`~diffdrive_ros.view.robots.Robots.feed`);
+    anything else that ends its thread is an error exit, never a traceback and exit 0.
+    """
     stop = threading.Event()
-    thread = threading.Thread(target=player.run, args=(stop,), daemon=True)
+    died: List[BaseException] = []
+
+    def play() -> None:
+        try:
+            player.run(stop)
+        except Exception as err:  # noqa: B902 (said in one line by the main thread)
+            died.append(err)
+
+    thread = threading.Thread(target=play, daemon=True)
     thread.start()
     try:
         while thread.is_alive():
@@ -203,6 +219,9 @@ def _play(player: Player, server: Any) -> int:
         stop.set()
         thread.join(2.0)
         server.stop()
+    if died:
+        fail(PROG, f'the bag player stopped: {type(died[0]).__name__}: '
+                   + str(died[0])[:200].encode('unicode_escape').decode('ascii'))
     return 0
 
 

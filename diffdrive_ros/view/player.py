@@ -9,8 +9,14 @@ asked time). The robots' models come from the bag's ``joint_states`` as they do 
 damaged bag plays what is readable; what was lost is said in one line after the first pass,
 as ``play`` says it. Playing starts when the first client subscribes to a topic, so a
 viewer that connects after the server starts sees the bag from its first message.
+
+A client's controls are bounded by the bag: a seek outside its span goes to its start or end (a
+seek to 0 had scheduled the first message 31 years ahead), and a speed that is not finite and
+positive is refused in one line, the playback going on at the speed it had (a speed of +inf
+sent the whole bag at once).
 """
 
+import math
 import threading
 import time
 from typing import Any, Callable, Dict, Optional
@@ -35,12 +41,15 @@ class Player:
     :param rate: the playback speed factor.
     :param loop: play again from the start after the end.
     :param report: called once with the one-line account of lost messages, if any.
+    :param warn: called with the line that refuses a client's playback speed.
     """
 
     def __init__(self, bag: BagReader, channels: Channels, robots: Robots, rate: float = 1.0,
-                 loop: bool = False, report: Optional[Callable[[str], None]] = None) -> None:
+                 loop: bool = False, report: Optional[Callable[[str], None]] = None,
+                 warn: Callable[[str], None] = lambda line: None) -> None:
         """Advertise every topic of the bag."""
         self.bag = bag
+        self._warn = warn
         self.channels = channels
         self.robots = robots
         self.speed = rate
@@ -76,11 +85,17 @@ class Player:
         """Apply a client's playback control request; return the new playback state."""
         fg = self.foxglove.websocket
         self.playing = request.playback_command == fg.PlaybackCommand.Play
-        if request.playback_speed and request.playback_speed > 0:
-            self.speed = float(request.playback_speed)
+        speed = request.playback_speed
+        if speed is not None:
+            if math.isfinite(speed) and speed > 0:
+                self.speed = float(speed)
+            else:
+                self._warn(f'playback speed {speed} refused: it must be finite and > 0; '
+                           f'playing on at {self.speed:g}')
         did_seek = request.seek_time is not None
         if did_seek:
-            self._seek = int(request.seek_time)
+            start, end = self.time_range
+            self._seek = min(max(int(request.seek_time), start), end)
             self.now_ns = self._seek
         self._wake.set()
         return self._state(did_seek, request.request_id)

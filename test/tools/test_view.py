@@ -371,6 +371,68 @@ def test_a_client_sending_garbage_is_dropped_and_the_others_go_on(
     assert all('\n' not in s and 'Traceback' not in s for s in view.err.lines)
 
 
+def _absurd_bag(path: Path, n: int = 200) -> Path:
+    """/odom and /joint_states; message 100 of each stamped sec 2**31 - 1, nanosec 2**32 - 1."""
+    with BagWriter(path) as w:
+        w.add_topic('/odom', 'nav_msgs/msg/Odometry')
+        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        for i in range(n):
+            odom, js = Odometry(), JointState()
+            odom.header.frame_id, odom.pose.pose.orientation.w = 'odom', 1.0
+            odom.pose.pose.position.x = float(i)
+            js.name, js.position = ['left_wheel_joint', 'right_wheel_joint'], [0.1 * i, 0.0]
+            for msg in (odom, js):
+                if i == 100:
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = 2 ** 31 - 1, 2 ** 32 - 1
+                else:
+                    msg.header.stamp.sec = i
+            log = 1_700_000_000 * NS + i * 20_000_000
+            w.write('/odom', serialize_message(odom), log)
+            w.write('/joint_states', serialize_message(js), log + 1)
+    return path
+
+
+@pytest.mark.slow
+def test_one_absurd_stamp_does_not_stop_the_bag_player(
+        node_client: Path, procs: List[Proc], tmp_path: Path) -> None:
+    """Issue 26: the stamp that ended the player (struct.error, exit 0); the rest plays on."""
+    view = View('--bag', str(_absurd_bag(tmp_path / 'absurd')), '--rate', '4')
+    procs.append(view)
+    client = Client(node_client, view.url, '--subscribe', '/tf', '--subscribe', '/odom_path',
+                    '--subscribe', '/odom')
+    procs.append(client)
+    assert client.wait(lambda _: len(client.messages('/odom')) >= 200
+                       or view.p.poll() is not None), view.err.lines
+    assert view.p.poll() is None, view.err.lines  # it ended with exit 0
+    assert len(client.messages('/odom')) == 200 and len(client.messages('/tf')) >= 100
+    assert view.stop() == 0
+    assert not any('Traceback' in s or 'struct.error' in s for s in view.err.lines), \
+        view.err.lines
+
+
+class _DyingPlayer:
+    def run(self, stop: threading.Event) -> None:
+        raise RuntimeError('broken\nreader')
+
+
+class _Server:
+    def stop(self) -> None:
+        self.stopped = True
+
+
+def test_a_player_thread_that_dies_is_an_error_exit_in_one_line(
+        capsys: pytest.CaptureFixture) -> None:
+    """Whatever ends the player's thread: exit 2, one line, no traceback (it was exit 0)."""
+    from diffdrive_ros.tools import view
+
+    server = _Server()
+    with pytest.raises(SystemExit) as exited:
+        view._play(_DyingPlayer(), server)
+    assert exited.value.code == 2 and server.stopped
+    assert capsys.readouterr().err.splitlines() == [
+        r'view: error: the bag player stopped: RuntimeError: broken\nreader']
+
+
 def _listening(port: int) -> List[str]:
     """Return the local addresses listening on ``port`` (from /proc/net/tcp and tcp6)."""
     found = []
@@ -402,7 +464,9 @@ def test_only_loopback_by_default(procs: List[Proc]) -> None:
 
 @pytest.mark.parametrize('args, needle', [
     (['--port', '70000'], '--port 70000: must be 0..65535'),
-    (['--rate', '0', '--bag', 'x'], '--rate 0.0: must be > 0'),
+    (['--rate', '0', '--bag', 'x'], '--rate 0.0: must be finite and > 0'),
+    (['--rate', 'inf', '--bag', 'x'], '--rate inf: must be finite and > 0'),
+    (['--rate', 'nan', '--bag', 'x'], '--rate nan: must be finite and > 0'),
     (['--bag', '/nonexistent/bag'], '/nonexistent/bag'),
     (['--params-file', '/nonexistent.yaml'], '/nonexistent.yaml: no such parameter file'),
     (['--nice', '20'], '--nice 20: must be 0..19'),

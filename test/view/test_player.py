@@ -1,0 +1,54 @@
+"""The bag player's controls: seeks within the bag's span, speeds finite and positive."""
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import List, Optional
+
+from diffdrive_ros.view.player import Player
+import pytest
+
+foxglove = pytest.importorskip('foxglove')
+import foxglove.websocket  # noqa: E402,I100,I202
+
+START, END = 1_700_000_000_000_000_000, 1_700_000_010_000_000_000
+
+
+@dataclass
+class _Bag:
+    topics: dict
+    start_time_ns: int = START
+    end_time_ns: int = END
+
+
+def _player() -> tuple:
+    lines: List[str] = []
+    player = Player(_Bag({}), SimpleNamespace(), SimpleNamespace(), rate=2.0,
+                    warn=lines.append)
+    player.foxglove = foxglove
+    return player, lines
+
+
+def _request(speed: float, seek: Optional[int] = None) -> SimpleNamespace:
+    return SimpleNamespace(playback_command=foxglove.websocket.PlaybackCommand.Play,
+                           playback_speed=speed, seek_time=seek, request_id='r')
+
+
+@pytest.mark.parametrize('seek, now', [
+    (0, START), (START - 1, START), (START + 5, START + 5), (END, END), (2 ** 64 - 1, END)])
+def test_a_seek_goes_no_further_than_the_bags_span(seek: int, now: int) -> None:
+    """A seek before the start (it froze playback, 31 years ahead) goes to the start."""
+    player, lines = _player()
+    state = player.control(_request(1.0, seek))
+    assert player.now_ns == now and state.current_time == now and state.did_seek
+    assert lines == []
+
+
+@pytest.mark.parametrize('speed', [float('inf'), float('-inf'), float('nan'), 0.0, -1.0])
+def test_a_speed_that_is_not_finite_and_positive_is_refused_in_one_line(speed: float) -> None:
+    """+inf sent the whole bag in one burst: now the speed stays, and one line says so."""
+    player, lines = _player()
+    state = player.control(_request(speed))
+    assert player.speed == 2.0 and state.playback_speed == 2.0
+    assert len(lines) == 1 and 'must be finite and > 0; playing on at 2' in lines[0]
+    player.control(_request(0.5))
+    assert player.speed == 0.5 and len(lines) == 1
