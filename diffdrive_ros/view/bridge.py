@@ -79,8 +79,7 @@ class Bridge:
                 definition = None
             if definition is None:
                 self._skipped.add(topic)
-                self.node.get_logger().warning(
-                    f"not viewing '{topic}': message type '{msgtype}' is not installed")
+                self.node.get_logger().warning(self._not_bridged(topic, msgtype))
                 continue
             infos = self.node.get_publishers_info_by_topic(topic)
             latched = bool(infos) and subscription_qos(infos).durability.name == \
@@ -92,6 +91,14 @@ class Bridge:
             if namespace is not None and self.robots.add(namespace, topic, now):
                 self.node.get_logger().info(f'robot model for {namespace}')
         self._version = -1  # publishers may have changed: look at the subscriptions again
+
+    def _not_bridged(self, topic: str, msgtype: str) -> str:
+        """Say that ``topic`` of the graph is not bridged, and what its channel serves if any."""
+        why = f"message type '{msgtype}' is not installed"
+        if topic not in self.channels.topics():
+            return f"not viewing '{topic}': {why}"
+        return (f"'{topic}' serves only the view's own robot model transforms: the graph's "
+                f"'{topic}' is not bridged ({why})")
 
     def _reconcile(self) -> None:
         """Subscribe to what clients watch (and joint_states for the wheels); drop the rest."""
