@@ -6,15 +6,37 @@ schema text. The server calls :meth:`Channels.on_subscribe` and :meth:`Channels.
 from its own threads; the bridge reads :meth:`Channels.wanted` to subscribe on the ROS side only
 to what some client watches. Messages of latched topics (``/tf_static``, ``robot_description``,
 ``map``: transient-local on the ROS side) are kept and sent again to each client that subscribes
-later, as a transient-local subscriber would receive them.
+later, as a transient-local subscriber would receive them: at most ``LATCHED_DEPTH`` messages and
+``LATCHED_BYTES`` per topic (the oldest go first, the newest is always kept), so a map
+republished a thousand times is not kept a thousand times.
 """
 
 from collections import deque
 import threading
-from typing import Any, Callable, Deque, Dict, List, Set, Tuple
+from typing import Any, Callable, Dict, List, Set, Tuple
 
 #: Latched messages kept per topic (a ``/tf_static`` publisher sends one message, a fleet many).
 LATCHED_DEPTH = 1000
+#: The bytes of latched messages kept per topic (beyond the newest message, whatever its size).
+LATCHED_BYTES = 64 * 1024 * 1024
+
+
+class _Kept(deque):
+    """A latched topic's messages, bounded in count and in bytes."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.size = 0
+
+    def append(self, item: Tuple[bytes, int]) -> None:
+        super().append(item)
+        self.size += len(item[0])
+        while len(self) > 1 and (len(self) > LATCHED_DEPTH or self.size > LATCHED_BYTES):
+            self.size -= len(self.popleft()[0])
+
+    def clear(self) -> None:
+        super().clear()
+        self.size = 0
 
 
 class Channels:
@@ -30,7 +52,7 @@ class Channels:
         self._lock = threading.Lock()
         self._channels: Dict[str, Any] = {}
         self._types: Dict[str, str] = {}
-        self._latched: Dict[str, Deque[Tuple[bytes, int]]] = {}
+        self._latched: Dict[str, _Kept] = {}
         self._clients: Dict[str, Set[int]] = {}
         self._pending: List[Tuple[int, str]] = []  # (client, topic) owed its latched messages
         self.version = 0  # bumped on every subscription change
@@ -46,10 +68,10 @@ class Channels:
         with self._lock:
             if topic in self._channels:
                 if latched:
-                    self._latched.setdefault(topic, deque(maxlen=LATCHED_DEPTH))
+                    self._latched.setdefault(topic, _Kept())
                 return False
             if latched:
-                self._latched[topic] = deque(maxlen=LATCHED_DEPTH)
+                self._latched[topic] = _Kept()
             self._types[topic] = msgtype
         schema = self._fg.Schema(name=msgtype, encoding='ros2msg',
                                  data=definition.encode('utf-8'))
