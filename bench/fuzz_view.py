@@ -467,7 +467,7 @@ class Socket:
         return head.split(b'\r\n', 1)[0].decode('latin-1')
 
     def frame(self) -> Optional[Tuple[int, bytes]]:
-        """Read one frame (the server's are not masked); None on close, reset or timeout."""
+        """Return the server's next frame, unmasked; None on close, reset or timeout."""
         while True:
             if len(self.buf) >= 2:
                 n, at = self.buf[1] & 0x7F, 2
@@ -611,7 +611,7 @@ def _probe(sock: Socket, timeout: float) -> str:
 
 
 def health(port: int, timeout: float) -> Optional[str]:
-    """A new client gets serverInfo, subscribes to /r1/odom and receives one: None, or why not."""
+    """Connect anew, get serverInfo, subscribe to /r1/odom, receive one: None, or why not."""
     try:
         sock = Socket(port, timeout)
     except OSError as err:

@@ -1,5 +1,5 @@
 """
-The view's fuzzer (``bench/fuzz_view.py``), a few cases of each half: message content, client frames.
+The view's fuzzer (``bench/fuzz_view.py``), a few cases of each half: content, client frames.
 
 Every kind of mutation runs at least twice, seeded, so a failure repeats with its case number.
 ``bench/fuzz_view.py --cases 1000`` is the long run; its table is in ``docs/hostile-input.md``.

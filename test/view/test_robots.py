@@ -113,7 +113,7 @@ def _absurd_odom(frame: str = 'r1/odom') -> bytes:
 
 
 def test_the_latest_stamp_a_message_holds_is_written_as_the_latest_time() -> None:
-    """sec 2**31 - 1, nanosec 2**32 - 1 (issue 26): /tf and the track go out, stamp clamped."""
+    """Stamped sec 2**31 - 1, nanosec 2**32 - 1 (issue 26): /tf and the track go out, clamped."""
     from nav_msgs.msg import Path
     from rclpy.serialization import deserialize_message
     from tf2_msgs.msg import TFMessage

@@ -109,7 +109,7 @@ def test_bytes_that_are_no_such_message_are_a_wire_error(data: bytes) -> None:
 ])
 def test_stamps_are_written_within_what_builtin_interfaces_time_holds(
         stamp: int, fields: tuple) -> None:
-    """sec an int32, 0 <= nanosec < 1e9: clamped, and packed without a struct.error."""
+    """Seconds an int32, 0 <= nanosec < 1e9: clamped, and packed without a struct.error."""
     assert wire.stamp_fields(stamp) == fields
     data = wire.pose_stamped(stamp, b'odom', (0.0,) * 7)
     assert data[:8] == struct.pack('<iI', *fields)
