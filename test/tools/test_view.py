@@ -16,6 +16,7 @@ import re
 import shutil
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -216,6 +217,58 @@ def test_a_real_client_receives_odom_and_tf_as_the_node_published(
     for data in odom:
         msg = deserialize_message(data, Odometry)
         assert by_stamp[(msg.header.stamp.sec, msg.header.stamp.nanosec)] == msg
+
+
+@pytest.mark.slow
+def test_absurd_messages_from_the_graph_are_dropped_and_the_view_goes_on(
+        node_client: Path, procs: List[Proc], context: object, executor: object) -> None:
+    """Issue 26: a JointState or Odometry stamped sec 2**31 - 1, nanosec 2**32 - 1, an Odometry
+    with a 200 KB frame id, while /tf and the track are watched: the view keeps serving both."""
+    import rclpy
+
+    node = rclpy.create_node('view_hostile', context=context)
+    js_pub = node.create_publisher(JointState, '/hostile/joint_states', 10)
+    odom_pub = node.create_publisher(Odometry, '/hostile/odom', 10)
+    sent = [0]
+
+    def publish() -> None:
+        i = sent[0] = sent[0] + 1
+        js, odom = JointState(), Odometry()
+        js.name, js.position = ['left_wheel_joint', 'right_wheel_joint'], [0.1 * i, 0.0]
+        odom.header.frame_id, odom.pose.pose.orientation.w = 'hostile/odom', 1.0
+        for msg in (js, odom):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * NS // 20, NS)
+            if i % 4 == 0:
+                msg.header.stamp.sec, msg.header.stamp.nanosec = 2 ** 31 - 1, 2 ** 32 - 1
+        if i % 4 == 2:
+            odom.header.frame_id = 'x' * 200_000
+        js_pub.publish(js)
+        odom_pub.publish(odom)
+
+    node.create_timer(0.05, publish)
+    executor.add_node(node)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [executor.spin_once(0.05) for _ in iter(
+        stop.is_set, True)], daemon=True)
+    spinner.start()
+    try:
+        view = View()
+        procs.append(view)
+        client = Client(node_client, view.url, '--subscribe', '/tf', '--subscribe',
+                        '/hostile/odom_path')
+        procs.append(client)
+        assert client.wait(lambda _: len(client.messages('/tf')) >= 40
+                           and len(client.messages('/hostile/odom_path')) >= 4
+                           or view.p.poll() is not None), view.err.lines[-5:]
+        assert view.p.poll() is None, view.err.lines[-5:]  # it ended with a struct.error
+        assert view.err.wait(lambda ls: any(
+            '/hostile/odom_path: dropped a message of /hostile/odom' in s for s in ls))
+    finally:
+        stop.set()
+        spinner.join()
+    assert not any('Traceback' in s for s in view.err.lines), view.err.lines
+    latest = [m for m in client.messages('/tf') if struct.pack('<iI', 2 ** 31 - 1, NS - 1) in m]
+    assert latest  # the absurd stamp is drawn at the latest time a stamp holds
 
 
 @pytest.mark.slow
