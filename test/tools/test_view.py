@@ -222,8 +222,12 @@ def test_a_real_client_receives_odom_and_tf_as_the_node_published(
 @pytest.mark.slow
 def test_absurd_messages_from_the_graph_are_dropped_and_the_view_goes_on(
         node_client: Path, procs: List[Proc], context: object, executor: object) -> None:
-    """Issue 26: a JointState or Odometry stamped sec 2**31 - 1, nanosec 2**32 - 1, an Odometry
-    with a 200 KB frame id, while /tf and the track are watched: the view keeps serving both."""
+    """
+    Absurd stamps and a 200 KB frame id from the graph (issue 26): the view keeps serving.
+
+    JointState and Odometry stamped sec 2**31 - 1, nanosec 2**32 - 1, and an Odometry with a
+    200 KB frame id, while /tf and the track are watched.
+    """
     import rclpy
 
     node = rclpy.create_node('view_hostile', context=context)
