@@ -220,6 +220,7 @@ class Case:
     outcome: str = ''  # content: converted / dropped; frames: kept open / closed
     problems: List[str] = field(default_factory=list)
     seconds: float = 0.0
+    lines: int = 0  # frames: the view's stderr lines during the case
 
 
 def _rss_mb(pid: int) -> float:
@@ -677,7 +678,9 @@ def run_frames(cases: int, seed: int, memory_mb: float, timeout: float, check_ev
                 checks += 1
                 if problem:
                     case.problems.append(f'health check: {problem}')
-            for line in view.poll():
+            new = view.poll()
+            case.lines = len(new)
+            for line in new:
                 if 'Traceback' in line or not line.startswith('view: '):
                     case.problems.append(f'stderr: {line[:200]!r}')
             if view.p.poll() is not None:
@@ -754,6 +757,11 @@ def table(cases: Sequence[Case], content_mem: Dict[str, float], frames_mem: Dict
                      f'warm-up, at most {frames_mem["peak"]:.0f} MB, {frames_mem["end"]:.0f} MB '
                      f'at the end; {frames_mem["checks"]:.0f} health checks (a new client '
                      f'served); {frames_mem["lines"]:.0f} stderr lines')
+    frames = [c for c in cases if c.half == 'client frames']
+    if frames:
+        loud = max(frames, key=lambda c: c.lines)
+        lines.append(f'most stderr lines during one client-frame case: {loud.lines} (case '
+                     f'{loud.number}, {loud.kind}: {loud.note[:40]})')
     for half in ('message content', 'client frames'):
         mine = [c for c in cases if c.half == half]
         if mine:
