@@ -244,7 +244,7 @@ def test_absurd_messages_from_the_graph_are_dropped_and_the_view_goes_on(
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * NS // 20, NS)
             if i % 4 == 0:
                 msg.header.stamp.sec, msg.header.stamp.nanosec = 2 ** 31 - 1, 2 ** 32 - 1
-        if i % 4 == 2:
+        if i % 4 == 1:  # after the absurd stamp has cleared the track: it is read
             odom.header.frame_id = 'x' * 200_000
         js_pub.publish(js)
         odom_pub.publish(odom)
