@@ -25,7 +25,8 @@ Two halves, each ``--cases`` cases, seeded (``--seed``):
   continuation), ``http`` (no handshake, garbage, a 64 KB header line, a wrong version) and
   ``abrupt`` (the connection cut mid-handshake or mid-frame, or reset). Each case ends with a
   ping: the connection was ``kept open`` (pong) or ``closed`` by the server. A case fails on a
-  traceback or a line of stderr that is not one ``view: ...`` line, a view that exits, a case
+  traceback, a line of stderr that is not one ``view: ...`` line or more than
+  ``LINES_PER_CASE`` lines, a view that exits, a case
   that hangs (``--timeout``), or a health check that fails: every ``--check-every`` cases and at
   the end a new client gets ``serverInfo``, subscribes to ``/r1/odom`` and receives a message.
 
@@ -66,6 +67,8 @@ FRAME_KINDS = ('json', 'unknown_op', 'subscribe', 'binary', 'playback', 'oversiz
 SOURCES = ('/r1/joint_states', '/r1/odom', '/r1/ground_truth')
 WATCHED = {'/tf', '/r1/odom_path', '/r1/ground_truth_path'}
 PROTOCOL = 'foxglove.sdk.v1'
+#: The most stderr lines one client-frame case may cause (the view holds floods back).
+LINES_PER_CASE = 250
 LOOPBACK = ('127.0.0.1', 'localhost')
 
 
@@ -680,6 +683,8 @@ def run_frames(cases: int, seed: int, memory_mb: float, timeout: float, check_ev
                     case.problems.append(f'health check: {problem}')
             new = view.poll()
             case.lines = len(new)
+            if case.lines > LINES_PER_CASE:
+                case.problems.append(f'{case.lines} stderr lines (more than {LINES_PER_CASE})')
             for line in new:
                 if 'Traceback' in line or not line.startswith('view: '):
                     case.problems.append(f'stderr: {line[:200]!r}')

@@ -20,13 +20,14 @@ import os
 import signal
 import sys
 import threading
-from typing import Any, List, Optional
+from typing import Any, Callable, List, Optional
 
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.tools.bag_cli import ArgumentParser, bag_warnings, fail, ros_node, run
 from diffdrive_ros.view.bridge import Bridge
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.description import DescriptionError, expand
+from diffdrive_ros.view.logs import escaped, Throttle
 from diffdrive_ros.view.player import Player
 from diffdrive_ros.view.robots import Robots
 
@@ -128,7 +129,7 @@ def _main(argv: Optional[List[str]]) -> int:
         with bag_warnings(PROG), BagReader(args.bag) as bag:
             player = Player(bag, channels, robots, rate=args.rate, loop=args.loop,
                             report=lambda text: _say(f'warning: {text}'),
-                            warn=lambda text: _say(f'warning: {text}'))
+                            warn=_throttled(Throttle()))
             server = _serve(foxglove, args, channels, player)
             return _play(player, server)
     server = _serve(foxglove, args, channels, None)
@@ -181,10 +182,20 @@ def _say(text: str) -> None:
     sys.stderr.flush()
 
 
+def _throttled(throttle: Throttle) -> Callable[[str], None]:
+    """Return ``warn(text)``: a warning line, held back in a flood (a client's requests)."""
+    def warn(text: str) -> None:
+        line = throttle.line(text)
+        if line is not None:
+            _say(f'warning: {line}')
+    return warn
+
+
 def _quiet_sdk_logs(foxglove: Any) -> None:
     """Show the SDK's warnings (a client's bad message, a dropped client) as one line each."""
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter(f'{PROG}: foxglove: %(message)s'))
+    handler.addFilter(Throttle())  # escaped, and a flood from one client held back
     logger = logging.getLogger('foxglove')
     logger.addHandler(handler)
     logger.propagate = False
@@ -220,8 +231,7 @@ def _play(player: Player, server: Any) -> int:
         thread.join(2.0)
         server.stop()
     if died:
-        fail(PROG, f'the bag player stopped: {type(died[0]).__name__}: '
-                   + str(died[0])[:200].encode('unicode_escape').decode('ascii'))
+        fail(PROG, f'the bag player stopped: {type(died[0]).__name__}: {escaped(str(died[0]))}')
     return 0
 
 

@@ -28,6 +28,7 @@ from diffdrive_ros.view import wire
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.description import (
     JointTransforms, STRING, string_message, TF_MESSAGE)
+from diffdrive_ros.view.logs import escaped
 
 TF = '/tf'
 TF_STATIC = '/tf_static'
@@ -43,11 +44,6 @@ WATCH_PERIOD_S = 0.25
 WARN_PERIOD_S = 5.0
 #: The longest piece of an error's text put in a warning, characters.
 WARN_TEXT = 200
-
-
-def _escaped(text: str) -> str:
-    """Return ``text`` on one printable line (peers' bytes can hold newlines), cut short."""
-    return text[:WARN_TEXT].encode('unicode_escape').decode('ascii')
 
 
 class DropWarnings:
@@ -79,7 +75,7 @@ class DropWarnings:
         self._last[channel] = (now, 0)
         more = f'; {since} more since the last warning' if since else ''
         self._warn(f'{channel}: dropped a message of {source} that cannot be converted '
-                   f'({type(err).__name__}: {_escaped(str(err))}){more}')
+                   f'({type(err).__name__}: {escaped(str(err), WARN_TEXT)}){more}')
 
 
 class _Track:
