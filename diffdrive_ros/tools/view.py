@@ -15,17 +15,19 @@ robot_state_publisher.
 
 import ipaddress
 import logging
+import math
 import os
 import signal
 import sys
 import threading
-from typing import Any, List, Optional
+from typing import Any, Callable, List, Optional
 
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.tools.bag_cli import ArgumentParser, bag_warnings, fail, ros_node, run
 from diffdrive_ros.view.bridge import Bridge
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.description import DescriptionError, expand
+from diffdrive_ros.view.logs import escaped, Throttle
 from diffdrive_ros.view.player import Player
 from diffdrive_ros.view.robots import Robots
 
@@ -107,8 +109,8 @@ def _main(argv: Optional[List[str]]) -> int:
     args = build_parser().parse_args(argv)
     if not 0 <= args.port <= 65535:
         fail(PROG, f'--port {args.port}: must be 0..65535')
-    if not args.rate > 0.0:
-        fail(PROG, f'--rate {args.rate}: must be > 0')
+    if not (math.isfinite(args.rate) and args.rate > 0.0):
+        fail(PROG, f'--rate {args.rate}: must be finite and > 0')
     if not args.poll_hz > 0.0:
         fail(PROG, f'--poll-hz {args.poll_hz}: must be > 0')
     if not 0 <= args.nice <= 19:
@@ -122,11 +124,12 @@ def _main(argv: Optional[List[str]]) -> int:
         fail(PROG, str(err))
     _quiet_sdk_logs(foxglove)
     channels = Channels(foxglove)
-    robots = Robots(channels, urdf)
+    robots = Robots(channels, urdf, warn=lambda line: _say(f'warning: {line}'))
     if args.bag:
         with bag_warnings(PROG), BagReader(args.bag) as bag:
             player = Player(bag, channels, robots, rate=args.rate, loop=args.loop,
-                            report=lambda text: _say(f'warning: {text}'))
+                            report=lambda text: _say(f'warning: {text}'),
+                            warn=_throttled(Throttle()))
             server = _serve(foxglove, args, channels, player)
             return _play(player, server)
     server = _serve(foxglove, args, channels, None)
@@ -179,10 +182,20 @@ def _say(text: str) -> None:
     sys.stderr.flush()
 
 
+def _throttled(throttle: Throttle) -> Callable[[str], None]:
+    """Return ``warn(text)``: a warning line, held back in a flood (a client's requests)."""
+    def warn(text: str) -> None:
+        line = throttle.line(text)
+        if line is not None:
+            _say(f'warning: {line}')
+    return warn
+
+
 def _quiet_sdk_logs(foxglove: Any) -> None:
     """Show the SDK's warnings (a client's bad message, a dropped client) as one line each."""
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter(f'{PROG}: foxglove: %(message)s'))
+    handler.addFilter(Throttle())  # escaped, and a flood from one client held back
     logger = logging.getLogger('foxglove')
     logger.addHandler(handler)
     logger.propagate = False
@@ -191,8 +204,22 @@ def _quiet_sdk_logs(foxglove: Any) -> None:
 
 
 def _play(player: Player, server: Any) -> int:
+    """
+    Run the player's thread until Ctrl-C; exit 2 in one line if the thread dies.
+
+    Message content cannot stop the player (:meth:`~diffdrive_ros.view.robots.Robots.feed`);
+    anything else that ends its thread is an error exit, never a traceback and exit 0.
+    """
     stop = threading.Event()
-    thread = threading.Thread(target=player.run, args=(stop,), daemon=True)
+    died: List[BaseException] = []
+
+    def play() -> None:
+        try:
+            player.run(stop)
+        except Exception as err:  # noqa: B902 (said in one line by the main thread)
+            died.append(err)
+
+    thread = threading.Thread(target=play, daemon=True)
     thread.start()
     try:
         while thread.is_alive():
@@ -203,6 +230,8 @@ def _play(player: Player, server: Any) -> int:
         stop.set()
         thread.join(2.0)
         server.stop()
+    if died:
+        fail(PROG, f'the bag player stopped: {type(died[0]).__name__}: {escaped(str(died[0]))}')
     return 0
 
 

@@ -16,6 +16,7 @@ import re
 import shutil
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -219,6 +220,62 @@ def test_a_real_client_receives_odom_and_tf_as_the_node_published(
 
 
 @pytest.mark.slow
+def test_absurd_messages_from_the_graph_are_dropped_and_the_view_goes_on(
+        node_client: Path, procs: List[Proc], context: object, executor: object) -> None:
+    """
+    Absurd stamps and a 200 KB frame id from the graph (issue 26): the view keeps serving.
+
+    JointState and Odometry stamped sec 2**31 - 1, nanosec 2**32 - 1, and an Odometry with a
+    200 KB frame id, while /tf and the track are watched.
+    """
+    import rclpy
+
+    node = rclpy.create_node('view_hostile', context=context)
+    js_pub = node.create_publisher(JointState, '/hostile/joint_states', 10)
+    odom_pub = node.create_publisher(Odometry, '/hostile/odom', 10)
+    sent = [0]
+
+    def publish() -> None:
+        i = sent[0] = sent[0] + 1
+        js, odom = JointState(), Odometry()
+        js.name, js.position = ['left_wheel_joint', 'right_wheel_joint'], [0.1 * i, 0.0]
+        odom.header.frame_id, odom.pose.pose.orientation.w = 'hostile/odom', 1.0
+        for msg in (js, odom):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * NS // 20, NS)
+            if i % 4 == 0:
+                msg.header.stamp.sec, msg.header.stamp.nanosec = 2 ** 31 - 1, 2 ** 32 - 1
+        if i % 4 == 1:  # after the absurd stamp has cleared the track: it is read
+            odom.header.frame_id = 'x' * 200_000
+        js_pub.publish(js)
+        odom_pub.publish(odom)
+
+    node.create_timer(0.05, publish)
+    executor.add_node(node)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [executor.spin_once(0.05) for _ in iter(
+        stop.is_set, True)], daemon=True)
+    spinner.start()
+    try:
+        view = View()
+        procs.append(view)
+        client = Client(node_client, view.url, '--subscribe', '/tf', '--subscribe',
+                        '/hostile/odom_path')
+        procs.append(client)
+        assert client.wait(lambda _: len(client.messages('/tf')) >= 40
+                           and len(client.messages('/hostile/odom_path')) >= 4
+                           or view.p.poll() is not None), view.err.lines[-5:]
+        assert view.p.poll() is None, view.err.lines[-5:]  # it ended with a struct.error
+        assert view.err.wait(lambda ls: any(
+            '/hostile/odom_path: dropped a message of /hostile/odom' in s for s in ls))
+    finally:
+        stop.set()
+        spinner.join()
+    assert not any('Traceback' in s for s in view.err.lines), view.err.lines
+    latest = [m for m in client.messages('/tf') if struct.pack('<iI', 2 ** 31 - 1, NS - 1) in m]
+    assert latest  # the absurd stamp is drawn at the latest time a stamp holds
+
+
+@pytest.mark.slow
 def test_the_model_draws_without_robot_state_publisher(node_client: Path,
                                                        procs: List[Proc]) -> None:
     """The URDF, the caster on /tf_static and wheel transforms that follow joint_states."""
@@ -371,6 +428,68 @@ def test_a_client_sending_garbage_is_dropped_and_the_others_go_on(
     assert all('\n' not in s and 'Traceback' not in s for s in view.err.lines)
 
 
+def _absurd_bag(path: Path, n: int = 200) -> Path:
+    """/odom and /joint_states; message 100 of each stamped sec 2**31 - 1, nanosec 2**32 - 1."""
+    with BagWriter(path) as w:
+        w.add_topic('/odom', 'nav_msgs/msg/Odometry')
+        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        for i in range(n):
+            odom, js = Odometry(), JointState()
+            odom.header.frame_id, odom.pose.pose.orientation.w = 'odom', 1.0
+            odom.pose.pose.position.x = float(i)
+            js.name, js.position = ['left_wheel_joint', 'right_wheel_joint'], [0.1 * i, 0.0]
+            for msg in (odom, js):
+                if i == 100:
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = 2 ** 31 - 1, 2 ** 32 - 1
+                else:
+                    msg.header.stamp.sec = i
+            log = 1_700_000_000 * NS + i * 20_000_000
+            w.write('/odom', serialize_message(odom), log)
+            w.write('/joint_states', serialize_message(js), log + 1)
+    return path
+
+
+@pytest.mark.slow
+def test_one_absurd_stamp_does_not_stop_the_bag_player(
+        node_client: Path, procs: List[Proc], tmp_path: Path) -> None:
+    """Issue 26: the stamp that ended the player (struct.error, exit 0); the rest plays on."""
+    view = View('--bag', str(_absurd_bag(tmp_path / 'absurd')), '--rate', '4')
+    procs.append(view)
+    client = Client(node_client, view.url, '--subscribe', '/tf', '--subscribe', '/odom_path',
+                    '--subscribe', '/odom')
+    procs.append(client)
+    assert client.wait(lambda _: len(client.messages('/odom')) >= 200
+                       or view.p.poll() is not None), view.err.lines
+    assert view.p.poll() is None, view.err.lines  # it ended with exit 0
+    assert len(client.messages('/odom')) == 200 and len(client.messages('/tf')) >= 100
+    assert view.stop() == 0
+    assert not any('Traceback' in s or 'struct.error' in s for s in view.err.lines), \
+        view.err.lines
+
+
+class _DyingPlayer:
+    def run(self, stop: threading.Event) -> None:
+        raise RuntimeError('broken\nreader')
+
+
+class _Server:
+    def stop(self) -> None:
+        self.stopped = True
+
+
+def test_a_player_thread_that_dies_is_an_error_exit_in_one_line(
+        capsys: pytest.CaptureFixture) -> None:
+    """Whatever ends the player's thread: exit 2, one line, no traceback (it was exit 0)."""
+    from diffdrive_ros.tools import view
+
+    server = _Server()
+    with pytest.raises(SystemExit) as exited:
+        view._play(_DyingPlayer(), server)
+    assert exited.value.code == 2 and server.stopped
+    assert capsys.readouterr().err.splitlines() == [
+        r'view: error: the bag player stopped: RuntimeError: broken\nreader']
+
+
 def _listening(port: int) -> List[str]:
     """Return the local addresses listening on ``port`` (from /proc/net/tcp and tcp6)."""
     found = []
@@ -402,7 +521,9 @@ def test_only_loopback_by_default(procs: List[Proc]) -> None:
 
 @pytest.mark.parametrize('args, needle', [
     (['--port', '70000'], '--port 70000: must be 0..65535'),
-    (['--rate', '0', '--bag', 'x'], '--rate 0.0: must be > 0'),
+    (['--rate', '0', '--bag', 'x'], '--rate 0.0: must be finite and > 0'),
+    (['--rate', 'inf', '--bag', 'x'], '--rate inf: must be finite and > 0'),
+    (['--rate', 'nan', '--bag', 'x'], '--rate nan: must be finite and > 0'),
     (['--bag', '/nonexistent/bag'], '/nonexistent/bag'),
     (['--params-file', '/nonexistent.yaml'], '/nonexistent.yaml: no such parameter file'),
     (['--nice', '20'], '--nice 20: must be 0..19'),
