@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[2]
 PAGE = REPO / 'docs' / 'benchmarks.md'
 SCRIPTS = sorted(p.stem for p in (REPO / 'bench').glob('*.py') if p.stem != 'docs_tables')
 #: Scripts whose block is on another page than docs/benchmarks.md.
-PAGES = {'fuzz_maps': REPO / 'docs' / 'hostile-input.md'}
+PAGES = {name: REPO / 'docs' / 'hostile-input.md' for name in ('fuzz_maps', 'fuzz_view')}
 
 
 def _writer() -> Any:
@@ -36,7 +36,7 @@ docs_tables = _writer()
 def test_every_benchmark_has_a_block_on_its_page() -> None:
     """The scripts, and no others, each have one parsed block: on their page, or benchmarks.md."""
     assert set(SCRIPTS) == {'base_node', 'batch', 'feedforward', 'fleet', 'fuzz_bags',
-                            'fuzz_maps', 'map_load', 'scan', 'replay', 'soak', 'view', 'world'}
+                            'fuzz_maps', 'fuzz_view', 'map_load', 'scan', 'replay', 'soak', 'view', 'world'}
     assert sorted(docs_tables.blocks(PAGE.read_text())) == sorted(set(SCRIPTS) - set(PAGES))
     for page in set(PAGES.values()):
         assert sorted(docs_tables.blocks(page.read_text())) == sorted(
