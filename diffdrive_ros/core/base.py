@@ -4,7 +4,9 @@ The simulated differential-drive base, stepped live by ``base_node`` and in batc
 Per tick of length dt (the value computed at tick k is integrated over ``(t_{k-1}, t_k]``):
 
 1. target = the last command, or zero when it is older than ``cmd_vel_timeout`` (its age is
-   never negative: a command stamped after the tick counts from the tick); with a
+   never negative: a command stamped after the tick counts from the tick; after a backwards
+   clock jump a command received before it never drives, :func:`.stamps.held_command_times`);
+   with a
    ``cmd_vel_delay`` a command takes effect, and its age counts, that long after its time
    (:mod:`.response`);
 2. rate limits on v and omega (:mod:`.limits`), then the drive's response: deadbands and
@@ -45,6 +47,7 @@ from diffdrive_ros.core.limits import (_limit_float, command_problem, commands_o
                                        Limits)
 from diffdrive_ros.core.noise import noise_key, normal_pair, normal_pairs
 from diffdrive_ros.core.response import CommandDelay, deadband_gain, deadband_gain_float
+from diffdrive_ros.core.stamps import held_command_times
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -281,6 +284,8 @@ class BaseSimulator:
         self._plant: Any = None
         self._cmd = (0.0, 0.0)
         self._stamp = -math.inf
+        self._given = False  # a command was given since the last tick
+        self._last_now: Optional[float] = None  # the last tick's time (a backwards jump)
         self._delayed = CommandDelay()  # commands waiting for their time + cmd_vel_delay
         #: Ticks whose state became non-finite and were undone (back to the last finite pose,
         #: at rest); a node reports a change of this count.
@@ -365,6 +370,7 @@ class BaseSimulator:
             return True
         self._cmd = (v, omega)
         self._stamp = stamp
+        self._given = True
         return True
 
     def _make_plant(self) -> Any:
@@ -386,15 +392,24 @@ class BaseSimulator:
         cfg = self._config
         now = float(now)
         dt = float(dt)
+        last_now, self._last_now = self._last_now, now
         if len(self._delayed):
+            self._delayed.forget_before_jump(now, last_now)
             due = self._delayed.pop_due(now, cfg.cmd_vel_delay)
+            self._delayed.settle()
             if due is not None:
                 self._cmd = (float(due[1][0]), float(due[2][0]))
                 self._stamp = float(due[3][0])
-        if self._stamp > now:
+                self._given = True
+        if self._stamp > now or (last_now is not None and now < last_now):
             # A command is never later than the tick that sees it, so its age never comes out
-            # negative: a stamp ahead of the clock (or a clock that jumped back) counts from now.
-            self._stamp = now
+            # negative; one received before a backwards clock jump never drives again
+            # (stamps.held_command_times, the rule FleetSimulator.step shares).
+            times, forgotten = held_command_times(self._stamp, self._given, now, last_now)
+            self._stamp = float(times)
+            if forgotten:
+                self._cmd = (0.0, 0.0)
+        self._given = False
         if not (dt > 0 and math.isfinite(dt)):
             return self._output(now)
         before = (self._pose, self._true_pose, self._angles)

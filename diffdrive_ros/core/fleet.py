@@ -37,6 +37,7 @@ from .kinematics import forward, inverse, saturate
 from .limits import commands_ok, limit
 from .noise import noise_keys, normal_pairs
 from .response import CommandDelay, deadband_gain
+from .stamps import held_command_times
 
 _SEED_RANGE = 2 ** 31
 
@@ -121,6 +122,8 @@ class FleetSimulator:
         self._cmd_v = np.zeros(self._n)
         self._cmd_w = np.zeros(self._n)
         self._stamp = np.full(self._n, -math.inf)
+        self._given = np.zeros(self._n, dtype=bool)  # a command given since the last tick
+        self._last_now: Optional[float] = None  # the last tick's time (a backwards jump)
         self._delayed = CommandDelay()  # commands waiting for their time + cmd_vel_delay
         self._pose = poses.copy()
         self._true_pose = poses.copy()
@@ -224,6 +227,7 @@ class FleetSimulator:
             self._cmd_v[idx[pick]] = v[pick]
             self._cmd_w[idx[pick]] = omega[pick]
             self._stamp[idx[pick]] = stamps[pick]
+            self._given[idx[pick]] = True
         return good
 
     @property
@@ -250,15 +254,24 @@ class FleetSimulator:
         """
         now = float(now)
         dt = float(dt)
+        last_now, self._last_now = self._last_now, now
         if len(self._delayed):
+            self._delayed.forget_before_jump(now, last_now)
             due = self._delayed.pop_due(now, self._config.cmd_vel_delay)
+            self._delayed.settle()
             if due is not None:
                 robots, v, omega, effective = due
                 self._cmd_v[robots] = v
                 self._cmd_w[robots] = omega
                 self._stamp[robots] = effective
-        # never later than the tick (BaseSimulator.step): ages never come out negative
-        np.fmin(self._stamp, now, out=self._stamp)
+                self._given[robots] = True
+        # never later than the tick, and forgotten if received before a backwards clock jump
+        # (BaseSimulator.step, stamps.held_command_times): ages never come out negative
+        self._stamp, forgotten = held_command_times(self._stamp, self._given, now, last_now)
+        if forgotten.any():
+            self._cmd_v[forgotten] = 0.0
+            self._cmd_w[forgotten] = 0.0
+        self._given[:] = False
         if not (dt > 0 and math.isfinite(dt)):
             return self._output(now)
         with np.errstate(over='ignore', invalid='ignore'):  # an overflow is caught and undone

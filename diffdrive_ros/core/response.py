@@ -26,6 +26,7 @@ without the response: ``|v| < 0`` never holds and ``v * 1.0 == v``.
 
 from typing import List, Optional, Tuple
 
+from diffdrive_ros.core.stamps import held_command_times
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -68,6 +69,7 @@ class CommandDelay:
         """Start empty."""
         self._chunks: List[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._size = 0
+        self._settled = 0  # the first so many were queued before the previous tick
 
     def __len__(self) -> int:
         """Return the number of commands waiting."""
@@ -88,6 +90,29 @@ class CommandDelay:
         if chunk[0].size:
             self._chunks.append(chunk)
             self._size += chunk[0].size
+
+    def settle(self) -> None:
+        """Mark every waiting command as held at a tick (call it at the end of each tick)."""
+        self._settled = self._size
+
+    def forget_before_jump(self, now: float, last_now: Optional[float]) -> None:
+        """
+        Drop the waiting commands received before a backwards clock jump.
+
+        The rule of :func:`.stamps.held_command_times`: when ``now`` is earlier than the previous
+        tick, those queued before that tick, and those since whose time is later than ``now``.
+
+        :param now: the tick time, s.
+        :param last_now: the previous tick's time, s (None before the first tick).
+        """
+        if not self._size or last_now is None or not now < last_now:
+            return
+        robots, v, omega, times = (np.concatenate(parts) for parts in zip(*self._chunks))
+        given = np.arange(self._size) >= self._settled
+        keep = ~held_command_times(times, given, now, last_now)[1]
+        self._chunks = [(robots[keep], v[keep], omega[keep], times[keep])] if keep.any() else []
+        self._size = int(keep.sum())
+        self._settled = 0
 
     def pop_due(self, now: float, delay: float
                 ) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:

@@ -18,7 +18,8 @@ Times are integer nanoseconds (``builtin_interfaces/Time`` as ``sec * 1e9 + nano
 or arrays alike.
 """
 
-from typing import Tuple
+import math
+from typing import Optional, Tuple
 
 from diffdrive_ros.core.units import NS_PER_S
 import numpy as np
@@ -47,3 +48,67 @@ def command_times(stamp_ns: ArrayLike, received_ns: ArrayLike,
     replaced = stamped & far
     times = np.where(stamped & ~far, np.minimum(stamp, received), received)
     return times.astype(np.int64), replaced
+
+
+def held_command_times(times_s: ArrayLike, given: ArrayLike, now_s: float,
+                       last_now_s: Optional[float]) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return the held commands' times for the tick at ``now_s`` and which commands are forgotten.
+
+    The one rule of a clock that jumps backwards (a looped bag played with ``--clock``, a
+    restarted simulator), for :class:`.base.BaseSimulator`, :class:`.fleet.FleetSimulator` (and
+    their :class:`.response.CommandDelay`) and so for replay: **a command received before the
+    jump never drives.** A command's time is never later than its receipt
+    (:func:`command_times`), and its receipt never later than the tick that takes it, so:
+
+    - with no jump (``now_s >= last_now_s``, or no tick yet), a time later than the tick is
+      clock skew within the tolerance, or a command that arrived while the tick was being
+      read: it counts from the tick (``min(time, now)``), so its age is never negative;
+    - when the tick is earlier than the previous one (the clock jumped back since), every
+      command held at the previous tick (``given`` false) was received before the jump, and
+      so was a command given since whose time is later than the tick (what is received after
+      the jump is stamped at most ``now_s``). Those are forgotten: the caller drops them (the
+      base stops until a new command comes), whatever ``cmd_vel_timeout``. Clamping their time
+      to the tick instead made a stale command fresh again.
+
+    :param times_s: each held command's time, s (``-inf``: none held).
+    :param given: True where the command was given since the previous tick.
+    :param now_s: this tick's time, s.
+    :param last_now_s: the previous tick's time, s (None before the first tick).
+    :returns: ``(times, forgotten)``: float64 times, ``-inf`` where forgotten and never later
+        than ``now_s``, and the boolean mask of the commands forgotten.
+    """
+    times = np.asarray(times_s, dtype=np.float64)
+    if last_now_s is not None and now_s < last_now_s:
+        forgotten = ~np.asarray(given, dtype=bool) | (times > now_s)
+        forgotten &= times > -math.inf
+    else:
+        forgotten = np.zeros(times.shape, dtype=bool)
+    return np.where(forgotten, -math.inf, np.fmin(times, now_s)), forgotten
+
+
+def received_before_jump(received_ns: ArrayLike,
+                         min_jump_ns: int = STAMP_TOLERANCE_NS) -> np.ndarray:
+    """
+    Return which commands, in the order received, came before the clock's last backwards jump.
+
+    Replay's form of :func:`held_command_times`: a bag recorded on a clock that jumped back (a
+    looped bag played with ``--clock``, recorded on sim time) holds, in file order, receive
+    times that go back. Replay runs one timeline that never goes back, so it keeps the rule by
+    dropping every command received before the last jump: none of them ever drives on the
+    timeline of the commands after it. A receive time more than ``min_jump_ns`` earlier than
+    the one received just before it is a jump; less is delivery order, which replay sorts as
+    before.
+
+    :param received_ns: the receive times in the order received (file order), ns.
+    :param min_jump_ns: the smallest step back that counts as a jump, ns.
+    :returns: a boolean mask, True for the commands received before the last jump.
+    """
+    received = np.asarray(received_ns, dtype=np.int64).reshape(-1)
+    before = np.zeros(received.size, dtype=bool)
+    if received.size < 2:
+        return before
+    back = received[:-1].astype(np.float64) - received[1:].astype(np.float64) > min_jump_ns
+    if back.any():
+        before[:int(np.flatnonzero(back)[-1]) + 1] = True
+    return before

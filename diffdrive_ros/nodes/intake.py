@@ -11,8 +11,8 @@ The one cmd_vel intake of ``base_node`` and ``fleet_node``: ``base_node`` is the
   for its own robot only, big- and little-endian CDR are both read, a stamp far from the node
   clock falls back to the receive time;
 - the clock: the time since the last tick, and a backwards jump (a looped bag, a restarted
-  simulator), which drops the step; the core then counts a held command's age from the new
-  time (a command is never later than the tick, :meth:`BaseSimulator.step`);
+  simulator), which drops the step; a command received before the jump never drives again
+  (the core's rule, :func:`diffdrive_ros.core.stamps.held_command_times`);
 - the logging policy: the same words in both nodes, a report at most once per 5 s naming each
   robot concerned (:class:`diffdrive_ros.messages.commands.ProblemReport`).
 

@@ -19,6 +19,11 @@ so the mapped receipt lies after nearly every stamp, and delivery jitter does no
 the commands earlier than their stamps (which made replay of a bag recorded from a live node
 take commands a tick early). A few stamps far ahead do not move it.
 
+A bag whose receive times jump back (recorded on a clock that jumped backwards: a looped bag
+played with ``--clock``) keeps the nodes' rule, a command received before the jump never drives:
+the commands before the last jump are dropped, with a note
+(:func:`diffdrive_ros.core.stamps.received_before_jump`).
+
 A command the node would drop (a non-finite field, a velocity beyond
 :data:`diffdrive_ros.core.limits.COMMAND_BOUND`) and a record that does not decode get a NaN
 velocity, so the core drops it. Every such command, and every stamp not believed, is counted in
@@ -34,7 +39,7 @@ from diffdrive_ros.bag import cdr
 from diffdrive_ros.bag.errors import BagError, UnknownMessageTypeError
 from diffdrive_ros.bag.reader import BagReader, RawBatch, TopicInfo, TWIST_TYPES
 from diffdrive_ros.core.limits import command_problem, commands_ok
-from diffdrive_ros.core.stamps import command_times
+from diffdrive_ros.core.stamps import command_times, received_before_jump
 from diffdrive_ros.core.units import NS_PER_S
 import numpy as np
 
@@ -210,6 +215,17 @@ def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
         notes.append(f'{where}: {bad} commands dropped as the node drops them (the first at '
                      f'{int(raw.log_time_ns[first])} ns: {why})')
     log = raw.log_time_ns.astype(np.int64)
+    jumped = received_before_jump(log) & np.isfinite(v)
+    if np.any(jumped):
+        # the nodes' rule: a command received before a backwards clock jump never drives
+        last = int(np.flatnonzero(jumped)[-1])
+        notes.append(f'{where}: the receive times jump back by '
+                     f'{(int(log[:last + 1].max()) - int(log[last + 1])) / NS_PER_S:.3f} s at '
+                     f'{int(log[last + 1])} ns (a clock that jumped backwards); the '
+                     f'{int(np.count_nonzero(jumped))} commands received before it are dropped, '
+                     'as the nodes drop them: replay starts after the jump')
+        v = np.where(jumped, np.nan, v)
+        omega = np.where(jumped, np.nan, omega)
     if stamp is None:
         return Commands(raw, log, v, omega, notes)
     span = float(log.max() - log.min())

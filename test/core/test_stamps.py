@@ -1,10 +1,22 @@
-"""The one stamp policy (core.stamps): believed stamps, fallback to the receive time."""
+"""
+The one stamp policy (core.stamps): believed stamps, fallback to the receive time.
 
-from diffdrive_ros.core.stamps import command_times, STAMP_TOLERANCE_NS
+And the rule of a clock that jumps backwards, held in both models (the single base and the
+fleet).
+"""
+
+import math
+from typing import Any, Optional
+
+from diffdrive_ros.core.base import BaseConfig, BaseSimulator
+from diffdrive_ros.core.fleet import FleetSimulator
+from diffdrive_ros.core.kinematics import Geometry
+from diffdrive_ros.core.stamps import command_times, held_command_times, STAMP_TOLERANCE_NS
 from diffdrive_ros.core.units import NS_PER_S
 from hypothesis import given
 from hypothesis import strategies as st
 import numpy as np
+import pytest
 
 T = 1_700_000_000 * NS_PER_S  # a wall-clock-like receive time
 
@@ -51,3 +63,90 @@ def test_time_is_never_after_receipt_nor_beyond_the_tolerance(stamp: int, receiv
     times, replaced = command_times([stamp], [received])
     assert received - STAMP_TOLERANCE_NS <= times[0] <= received
     assert bool(replaced[0]) == (stamp != 0 and abs(stamp - received) > STAMP_TOLERANCE_NS)
+
+
+class _One:
+    """The single base behind the fleet's interface (robot 0)."""
+
+    def __init__(self, config: BaseConfig) -> None:
+        self.sim = BaseSimulator(config)
+
+    def command(self, v: float, stamp: float) -> None:
+        self.sim.set_command(v, 0.0, stamp)
+
+    def step(self, now: float, dt: float) -> float:
+        return float(self.sim.step(now, dt).pose[0])
+
+
+class _Fleet:
+    """A fleet of two; robot 0 is driven, robot 1 never is."""
+
+    def __init__(self, config: BaseConfig) -> None:
+        self.sim = FleetSimulator(config, [[0.0, 0.0, 0.0], [0.0, 5.0, 0.0]], [1, 2])
+
+    def command(self, v: float, stamp: float) -> None:
+        self.sim.set_commands([0], [v], [0.0], [stamp])
+
+    def step(self, now: float, dt: float) -> float:
+        return float(self.sim.step(now, dt).pose[0, 0])
+
+
+MODELS = {'base': _One, 'fleet': _Fleet}
+DT = 0.02
+
+
+def _run(sim: Any, start: float, ticks: int, command: Optional[float] = None) -> float:
+    """Tick ``ticks`` times from ``start``, giving ``command`` before each tick; return x."""
+    x = 0.0
+    for k in range(ticks):
+        now = start + k * DT
+        if command is not None:
+            sim.command(command, now)
+        x = sim.step(now, 0.0 if k == 0 else DT)
+    return x
+
+
+@pytest.mark.parametrize('which', MODELS)
+@pytest.mark.parametrize('timeout', [0.5, 0.0])
+@pytest.mark.parametrize('delay', [0.0, 0.1])
+def test_a_command_received_before_a_backwards_jump_never_drives(which: str, timeout: float,
+                                                                 delay: float) -> None:
+    """
+    The issue's run: v = 1 for 1 s, stop; /clock jumps back 52 s; nothing drives.
+
+    Before: the held command's stamp was clamped to the new time, fresh again, and the base
+    drove at 1 m/s for the timeout (0.5 m), or for ever with the timeout off.
+    """
+    cfg = BaseConfig(Geometry(0.05, 0.3), cmd_vel_timeout=timeout, cmd_vel_delay=delay)
+    sim = MODELS[which](cfg)
+    x = _run(sim, 60.0, 51, command=1.0)  # 1 s at 1 m/s, the last command at t = 61
+    if timeout > 0:
+        x = _run(sim, 61.02, 50)  # no more commands: the base stops
+    # a command that arrived before the jump but after the last tick (stamped 62)
+    sim.command(1.0, 62.0)
+    after = [sim.step(10.0 + k * DT, 0.0 if k == 0 else DT) for k in range(60)]
+    assert after == [x] * 60
+    # after the jump, a new command drives at once, as any command does
+    assert _run(sim, 11.2, 10, command=0.5) > x
+
+
+@pytest.mark.parametrize('which', MODELS)
+def test_a_command_given_after_the_jump_drives(which: str) -> None:
+    """Stamped at or before the new time, a command given since the last tick is kept."""
+    cfg = BaseConfig(Geometry(0.05, 0.3), cmd_vel_timeout=0.5)
+    sim = MODELS[which](cfg)
+    x = _run(sim, 60.0, 10, command=1.0)
+    sim.command(1.0, 9.99)
+    y = [sim.step(10.0 + k * DT, 0.0 if k == 0 else DT) for k in range(11)]
+    assert y[0] == x and y[-1] == pytest.approx(x + 0.2, abs=1e-9)
+
+
+def test_the_rule_itself() -> None:
+    """No jump: clamped to the tick. A jump: held ones and later-than-the-tick ones go."""
+    times, gone = held_command_times([5.0, 12.0, -math.inf], [False, True, False], 10.0, 9.0)
+    np.testing.assert_array_equal(times, [5.0, 10.0, -math.inf])
+    assert not gone.any()
+    times, gone = held_command_times([5.0, 12.0, 7.0, -math.inf], [False, True, True, False],
+                                     10.0, 60.0)
+    np.testing.assert_array_equal(gone, [True, True, False, False])
+    np.testing.assert_array_equal(times, [-math.inf, -math.inf, 7.0, -math.inf])

@@ -360,12 +360,14 @@ def test_sim_time_still_clock_and_backwards_jump(rig_factory: Any, capfd: Any) -
     assert _stamp_ns(dropped) == jump_to + int(0.02 * NS)
     assert dropped.pose.pose.position.x == x_before
     assert 'clock jumped backwards by 4.980 s' in capfd.readouterr().err
-    after = rig.tick(4)  # still running, from the pose before the jump
-    assert after.pose.pose.position.x == pytest.approx(x_before + 4 * 0.02 * 0.5)
-    # The command's age counts from the jump (not from its pre-jump stamp, 5 s ahead):
-    rig.tick(30)
+    # still running, from the pose before the jump; the command received before the jump
+    # never drives again (before the fix its age counted from the jump: 0.25 m more)
+    rig.tick(34)
     assert rig.odom[-1].twist.twist.linear.x == 0.0
-    assert rig.odom[-1].pose.pose.position.x == pytest.approx(x_before + 0.5 * 0.5, abs=0.011)
+    assert rig.odom[-1].pose.pose.position.x == x_before
+    rig.command(0.5, 0.0)
+    after = rig.tick(4)
+    assert after.pose.pose.position.x == pytest.approx(x_before + 4 * 0.02 * 0.5)
     assert all(math.isfinite(m.pose.pose.position.x) for m in rig.odom)
 
 

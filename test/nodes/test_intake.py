@@ -319,9 +319,14 @@ def test_a_fleet_sharing_frames_on_one_tree_is_refused(context: Any,
 
 
 @pytest.mark.parametrize('which', NODES)
-def test_a_backwards_clock_jump_drops_the_step_and_ages_count_from_it(robots: Any, which: str,
-                                                                      capfd: Any) -> None:
-    """The same words in both; no motion over the jump; the held command times out after it."""
+def test_a_backwards_clock_jump_drops_the_step_and_the_held_command(robots: Any, which: str,
+                                                                    capfd: Any) -> None:
+    """
+    The same words in both; no motion over the jump, nor after it.
+
+    The held command was received before the jump and never drives again (before the fix it
+    drove 0.25 m, its age counted from the jump).
+    """
     rig = robots(which, p('cmd_vel_timeout', 0.5))
     rig.send('r0', twist(0.5))
     rig.tick(10)
@@ -334,7 +339,10 @@ def test_a_backwards_clock_jump_drops_the_step_and_ages_count_from_it(robots: An
         in capfd.readouterr().err
     rig.tick(40)
     assert rig.last('r0').twist.twist.linear.x == 0.0
-    assert rig.last('r0').pose.pose.position.x == pytest.approx(x + 0.5 * 0.5, abs=0.011)
+    assert rig.last('r0').pose.pose.position.x == x
+    rig.send('r0', twist(0.5))  # a new command drives
+    rig.tick(5)
+    assert rig.last('r0').pose.pose.position.x > x
 
 
 def _console(which: str) -> List[str]:

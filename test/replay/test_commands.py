@@ -158,3 +158,41 @@ def test_delivery_jitter_does_not_move_commands_before_their_stamps(tmp_path: Pa
         cmds = read_commands(reader, find_command_topic(reader, 'cmd_vel'))
     assert not cmds.notes
     np.testing.assert_array_equal(cmds.time_ns, stamps)
+
+
+@pytest.mark.parametrize('stamped', [False, True])
+def test_a_command_received_before_a_backwards_clock_jump_never_drives(
+        tmp_path: Path, capsys: pytest.CaptureFixture, stamped: bool) -> None:
+    """
+    A bag recorded on sim time over a jump back of 52 s: the pre-jump commands never drive.
+
+    v = 1 for 1 s received at 52-53 s, then the clock jumps back and v = 0.3 for 1 s is received
+    at 0-1 s (file order). Before the fix replay sorted both onto one timeline and the pre-jump
+    commands drove 1.5 m from 52 s: x = 1.97 m instead of 0.45 m (0.3 m/s for 1 s and the
+    0.5 s timeout). Now they are dropped with a note, as the nodes drop a command received
+    before a backwards jump.
+    """
+    times = np.concatenate([52.0 + np.arange(51) * 0.02, np.arange(51) * 0.02])
+    v = np.concatenate([np.full(51, 1.0), np.full(51, 0.3)])
+    log = START_NS + np.round(times * NS).astype(np.int64)
+    msgtype = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
+    layout = STAMPED if stamped else FixedLayout(msgtype)
+    pre = 'twist.' if stamped else ''
+    columns = {pre + 'linear.x': v, 'header.stamp.sec': log // NS,
+               'header.stamp.nanosec': log % NS}
+    records = layout.encode_many(102, {k: c for k, c in columns.items()
+                                       if stamped or k.startswith('linear')})
+    bag = tmp_path / 'in'
+    with BagWriter(bag) as writer:  # one by one: file order is the order received
+        writer.add_topic('/cmd_vel', msgtype)
+        for k in range(102):
+            writer.write('/cmd_vel', bytes(records[k]), int(log[k]))
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out')], capsys)
+    assert code == 0, err
+    lines = warnings_of(err)
+    assert len(lines) == 1, err
+    assert 'the receive times jump back by 53.000 s' in lines[0]
+    assert 'the 51 commands received before it are dropped' in lines[0]
+    odom = odometry(tmp_path / 'out')
+    assert odom['x'][-1] == pytest.approx(0.3 * 1.5, abs=0.01)  # 1 s and the 0.5 s timeout
+    assert odom['v'].max() == pytest.approx(0.3)
