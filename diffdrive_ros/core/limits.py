@@ -24,6 +24,10 @@ from numpy.typing import ArrayLike
 
 #: Largest |v| (m/s) or |omega| (rad/s) a command may have: ten times a rifle bullet's speed.
 COMMAND_BOUND = 1.0e4
+#: The largest ``|x|`` or ``|y|`` of a pose (a start pose, an ``initialpose``), m, with or
+#: without a map: 1000 km, where float64 still resolves 0.1 nm. A map bounds poses further (its
+#: extent, :func:`.world.pose_problem`); the ``initial_pose`` parameters carry it as their range.
+POSE_BOUND = 1.0e6
 
 
 def command_problem(v: float, omega: float) -> Optional[str]:

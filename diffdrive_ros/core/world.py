@@ -42,7 +42,8 @@ from numpy.typing import ArrayLike
 from . import raycast
 from .contact import edge_mask, Motion, move_discs
 from .geometry import wrap_angle
-from .grid import clearance, Grid
+from .grid import clearance, FIELD_CAP, free_field, Grid
+from .limits import POSE_BOUND
 from .noise import noise_keys, normal_pairs
 
 #: Offset added to a robot's seed for its scan noise stream, outside the ``seed`` parameter's
@@ -50,6 +51,107 @@ from .noise import noise_keys, normal_pairs
 SCAN_STREAM = 2 ** 31
 #: nav2_loopback_sim's value for no return with ``use_inf: false``: ``range_max - 0.1``.
 NO_INF_MARGIN = 0.1
+
+
+def pose_problem(pose: ArrayLike, grid: Optional[Grid] = None) -> Optional[str]:
+    """
+    Say why a pose cannot be a body's pose, or return None.
+
+    A pose is 3 finite numbers, with ``|x|`` and ``|y|`` at most :data:`POSE_BOUND`; with a map,
+    its position lies on the map (its cells' extent: unknown cells included, not beyond them).
+
+    :param pose: ``[x, y, yaw]`` in ``map``.
+    :param grid: the map, or None.
+    :returns: one line, or None if the pose is acceptable.
+    """
+    p = np.asarray(pose, dtype=float).reshape(-1)
+    if p.size != 3 or not np.all(np.isfinite(p)):
+        return f'pose {p.tolist()!r} is not 3 finite numbers [x, y, yaw]'
+    x, y, yaw = p.tolist()
+    if max(abs(x), abs(y)) > POSE_BOUND:
+        return (f'pose [{x:g}, {y:g}, {yaw:g}] is beyond the bound of {POSE_BOUND:g} m on '
+                '|x| and |y|')
+    if grid is not None:
+        u, w = grid.to_cells([x, y]).tolist()
+        if not (0.0 <= u <= grid.width and 0.0 <= w <= grid.height):
+            ox, oy, _ = grid.origin
+            return (f'pose [{x:g}, {y:g}, {yaw:g}] is outside the map ({grid.width} x '
+                    f'{grid.height} cells of {grid.resolution:g} m from [{ox:g}, {oy:g}])')
+    return None
+
+
+def _lattice_places(grid: Grid, clear: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    p: float) -> np.ndarray:
+    """Return the points of the lattice of pitch ``p`` (anchored at 0, 0) on ``clear`` cells."""
+    i = np.arange(math.ceil(lo[0] / p), math.floor(hi[0] / p) + 1)
+    j = np.arange(math.ceil(lo[1] / p), math.floor(hi[1] / p) + 1)
+    jj, ii = np.meshgrid(j, i, indexing='ij')
+    xy = np.stack([ii.ravel() * p, jj.ravel() * p], axis=-1)
+    c = np.floor(grid.to_cells(xy)).astype(np.int64)
+    inside = (c[:, 0] >= 0) & (c[:, 0] < grid.width) & (c[:, 1] >= 0) & (c[:, 1] < grid.height)
+    ok = np.zeros(len(xy), dtype=bool)
+    ok[inside] = clear[c[inside, 1], c[inside, 0]]
+    return xy[ok]
+
+
+def free_places(grid: Grid, radius: float, count: int, pitch: float,
+                min_pitch: Optional[float] = None) -> Tuple[np.ndarray, float]:
+    """
+    Place ``count`` robots in free space on a map: deterministic, vectorised, numpy only.
+
+    The places are the points of a square lattice of ``pitch`` in the ``map`` frame, anchored
+    at its origin ``(0, 0)``, on a known free cell (not unknown, below the occupied threshold)
+    whose distance to every blocked cell (occupied, unknown, or off the map) is at least
+    ``2 * radius``: the body is clear of the walls by its radius. That distance is the free
+    field of the blocked cells (:func:`.grid.free_field`, a lower bound in whole cells, so a
+    place is never closer). Of the places, the ``count`` nearest ``(0, 0)`` are taken (ties by
+    y, then x); they are ``pitch`` apart at least, and the pitch is more than ``2 * radius``
+    plus a cell, so the bodies are clear of each other. If the lattice has fewer places than
+    robots, the pitch shrinks by 10 % at a time, down to ``min_pitch``; if that is still too
+    few, the same again with the bodies clear of the walls by one cell instead of their radius
+    (1000 robots of 0.27 m fill the 31 x 21 m warehouse map so). Every robot faces +x (yaw 0).
+
+    :param grid: the map.
+    :param radius: the bodies' radius, m, >= 0.
+    :param count: the number of robots, >= 1.
+    :param pitch: the lattice pitch to try first, m.
+    :param min_pitch: the smallest pitch to try, m (default ``pitch``); at least
+        ``2 * radius`` plus one cell is used.
+    :returns: ``(poses, pitch)``: ``(count, 3)`` poses, and the pitch they stand on.
+    :raises ValueError: if even the smallest pitch has fewer places than robots (the message
+        says how many there are).
+    """
+    radius = float(radius)
+    floor = 2.0 * radius + grid.resolution
+    low = max(floor, float(pitch if min_pitch is None else min_pitch))
+    blocked = np.pad(grid.occupied | (grid.values < 0), 1, constant_values=True)
+    field = free_field(blocked)[1:-1, 1:-1]
+    # the map's extent in map coordinates (its four corners), for the lattice's bounds
+    corners = grid.to_map(np.array([[0.0, 0.0], [grid.width, 0.0], [0.0, grid.height],
+                                    [grid.width, grid.height]]))
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    for gap in sorted({radius, min(radius, grid.resolution)}, reverse=True):
+        need = (radius + gap) / grid.resolution
+        if need > FIELD_CAP:
+            raise ValueError(f'a radius of {radius:g} m is beyond what placement measures on '
+                             f'this map ({FIELD_CAP * grid.resolution / 2:g} m)')
+        clear = field >= need
+        p = max(float(pitch), low)
+        while True:
+            found = _lattice_places(grid, clear, lo, hi, p)
+            if len(found) >= count or p <= low:
+                break
+            p = max(low, p * 0.9)
+        if len(found) >= count:
+            break
+    if len(found) < count:
+        raise ValueError(f'only {len(found)} free places for {count} robots of radius '
+                         f'{radius:g} m ({p:g} m apart, each clear of the walls)')
+    key = np.round(np.hypot(found[:, 0], found[:, 1]) / p, 9)
+    order = np.lexsort((found[:, 0], found[:, 1], key))[:count]
+    poses = np.zeros((count, 3))
+    poses[:, :2] = found[order]
+    return poses, p
 
 
 def compose(a: ArrayLike, b: ArrayLike) -> np.ndarray:
@@ -166,6 +268,10 @@ class World:
         self._angles = scan.angles if scan is not None else np.zeros(0)
         self.grid: Optional[Grid] = None
         self._table: Optional[np.ndarray] = None
+        #: ``(N, 3)`` the start poses :meth:`place` chose in free space (None: poses given).
+        self.start_poses: Optional[np.ndarray] = None
+        #: The lattice pitch of those places (m).
+        self.start_pitch = 0.0
         self.set_grid(grid)
         #: ``(N, 3)`` map -> odom of each robot (identity until a :meth:`teleport`).
         self.map_to_odom = np.zeros((self.count, 3))
@@ -178,6 +284,49 @@ class World:
         self.touching = np.zeros(self.count, dtype=bool)
         self._scans = np.zeros(self.count, dtype=np.uint64)
         self._next_scan: Optional[int] = None
+
+    def place(self, poses: ArrayLike, pitch: float,
+              min_pitch: Optional[float] = None) -> np.ndarray:
+        """
+        Return start poses for robots whose poses were not given: ``poses``, or free places.
+
+        The one placement of ``base_node`` (N = 1), ``fleet_node`` and replay, when a map is
+        given and start poses are not. The layout the robots have without a map (``poses``:
+        ``(0, 0, 0)``, the fleet's grid) is kept if every body is clear there; otherwise the
+        robots stand on :func:`free_places`, kept in :attr:`start_poses`.
+
+        :param poses: ``(N, 3)`` the layout without a map.
+        :param pitch: the lattice pitch to try first (``layout_spacing``), m.
+        :param min_pitch: the smallest pitch to fall back to, m.
+        :returns: the ``(N, 3)`` poses.
+        :raises ValueError: if the map has no room for the robots.
+        """
+        p = np.atleast_2d(np.asarray(poses, dtype=float))
+        if self.grid is None or not self.start_problems(p):
+            return p
+        self.start_poses, self.start_pitch = free_places(
+            self.grid, float(self.radius.max(initial=0.0)), self.count, pitch, min_pitch)
+        return self.start_poses
+
+    def placement_line(self, names: Sequence[str]) -> str:
+        """
+        Say in one line where :meth:`place` put the robots (the nodes log it, replay notes it).
+
+        :param names: the robots' names (``''``: the one robot of ``base_node``).
+        """
+        p = self.start_poses
+        if p is None:
+            return ''
+
+        def at(i: int) -> str:
+            return f'[{p[i, 0]:g}, {p[i, 1]:g}, {p[i, 2]:g}]'
+        if self.count == 1:
+            who = f'{names[0]} ' if names and names[0] else ''
+            return f'no start pose given: {who}placed in free space at {at(0)}, the free place ' \
+                'nearest (0, 0), clear of the walls'
+        return (f'no start poses given: {self.count} robots placed in free space, '
+                f'{self.start_pitch:g} m apart, nearest (0, 0) first: {names[0]} at {at(0)} .. '
+                f'{names[-1]} at {at(self.count - 1)}')
 
     def scan_due(self, now_ns: int) -> bool:
         """
@@ -254,53 +403,94 @@ class World:
             out = np.minimum(out, gap.min(axis=1))
         return out
 
+    def _overlaps(self, p: np.ndarray, sel: np.ndarray) -> Tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+        """Return the map clearance, the nearest other robot and the gap to it, per robot."""
+        wall = np.full(sel.size, np.inf)
+        if self.grid is not None and sel.size:
+            wall = clearance(self.grid, p[sel, :2], self.radius[sel])
+        nearest = np.full(sel.size, -1, dtype=np.int64)
+        gap = np.full(sel.size, np.inf)
+        if self.count > 1:
+            d = np.hypot(p[sel, 0, None] - p[None, :, 0], p[sel, 1, None] - p[None, :, 1])
+            d = d - self.radius[sel, None] - self.radius[None, :]
+            d[np.arange(sel.size), sel] = np.inf
+            nearest = d.argmin(axis=1)
+            gap = d[np.arange(sel.size), nearest]
+        return wall, nearest, gap
+
+    def _refusal(self, robot: int, pose: np.ndarray, wall: float, other: int, gap: float,
+                 names: Optional[Sequence[str]], tolerance: float) -> Optional[str]:
+        """Say what a body at ``pose`` is inside of (the map, which robot), or None."""
+        inside = []
+        if wall < -tolerance:
+            inside.append(f'an obstacle of the map (overlap {-wall:.3g} m)')
+        if gap < -tolerance:
+            who = names[other] if names is not None else f'robot {other}'
+            inside.append(f'another robot, {who} (overlap {-gap:.3g} m)')
+        if not inside:
+            return None
+        x, y, yaw = pose.tolist()
+        return (f'pose [{x:g}, {y:g}, {yaw:g}] puts the body (radius {self.radius[robot]:g} m) '
+                f'inside ' + ' and '.join(inside))
+
     def start_problems(self, poses: ArrayLike, names: Optional[Sequence[str]] = None,
                        tolerance: float = 1e-9) -> List[str]:
         """
-        Say which start poses put a body inside an obstacle or another robot, one line each.
+        Say which start poses are refused, one line each, and why.
+
+        A pose off the map or beyond :data:`POSE_BOUND` (:func:`pose_problem`), or one that puts
+        the body inside an obstacle of the map or another robot (named), is refused.
 
         :param poses: ``(N, 3)`` start poses (the ``initial_pose`` parameters).
         :param names: robot names for the messages (default: ``robot 0``, ``robot 1``...).
         :param tolerance: overlap accepted (m).
         :returns: the problems, empty if every body is clear.
         """
-        p = np.atleast_2d(np.asarray(poses, dtype=float))
-        c = self.clearances(p)
-        out = []
-        for i in np.flatnonzero(c < -tolerance).tolist():
-            who = names[i] if names is not None else f'robot {i}'
-            x, y, yaw = p[i].tolist()
-            out.append(f'{who}: start pose [{x:g}, {y:g}, {yaw:g}] puts the body (radius '
-                       f'{self.radius[i]:g} m) inside an obstacle or another robot '
-                       f'(overlap {-c[i]:.3g} m)')
-        return out
+        p = np.array(np.atleast_2d(np.asarray(poses, dtype=float)))
+        lines: List[Optional[str]] = [pose_problem(pose, self.grid) for pose in p]
+        bad = np.array([line is not None for line in lines], dtype=bool)
+        if bad.any():  # far apart and off the map, so the others' overlaps stay exact
+            far = 2.0 * POSE_BOUND + np.arange(int(bad.sum())) * (2.0 * self.radius.max() + 1.0)
+            p[bad] = np.stack([far, np.zeros_like(far), np.zeros_like(far)], axis=-1)
+        good = np.flatnonzero(~bad)
+        wall, nearest, gap = self._overlaps(p, good)
+        for k, i in enumerate(good.tolist()):
+            lines[i] = self._refusal(i, p[i], float(wall[k]), int(nearest[k]), float(gap[k]),
+                                     names, tolerance)
+        return [f"{names[i] if names is not None else f'robot {i}'}: start {line}"
+                for i, line in enumerate(lines) if line is not None]
 
     def teleport(self, robot: int, pose: ArrayLike, true_poses: ArrayLike,
-                 odom_pose: ArrayLike, tolerance: float = 1e-9) -> Optional[str]:
+                 odom_pose: ArrayLike, tolerance: float = 1e-9,
+                 names: Optional[Sequence[str]] = None) -> Optional[str]:
         """
         Accept or refuse an ``initialpose`` for one robot; on accepting, update map -> odom.
 
         The caller then moves the true body with the simulator's ``place`` (odometry is left
-        alone, so it stays continuous): ``map_to_odom[robot] = pose (+) odom_pose^-1``.
+        alone, so it stays continuous): ``map_to_odom[robot] = pose (+) odom_pose^-1``. A pose
+        :func:`pose_problem` refuses (off the map, beyond :data:`POSE_BOUND`), or that puts the
+        body inside an obstacle or another robot, is refused, saying which.
 
         :param robot: the robot's index.
         :param pose: the requested ``[x, y, yaw]`` in ``map``.
         :param true_poses: ``(N, 3)`` every robot's true pose now (for the overlap test).
         :param odom_pose: the robot's odometry pose now ``[x, y, yaw]``.
         :param tolerance: overlap accepted (m).
+        :param names: the robots' names, to say which one is in the way (default ``robot i``).
         :returns: ``None`` if accepted, else one line saying why it is refused.
         """
         target = np.asarray(pose, dtype=float).reshape(-1)
-        if target.size != 3 or not np.all(np.isfinite(target)):
-            return f'pose {target.tolist()!r} is not 3 finite numbers [x, y, yaw]'
+        problem = pose_problem(target, self.grid)
+        if problem is not None:
+            return problem
         p = np.array(np.atleast_2d(np.asarray(true_poses, dtype=float)))
         p[robot] = target
-        c = float(self.clearances(p, [robot])[0])
-        if c < -tolerance:
-            x, y, yaw = target.tolist()
-            return (f'pose [{x:g}, {y:g}, {yaw:g}] puts the body (radius '
-                    f'{self.radius[robot]:g} m) inside an obstacle or another robot '
-                    f'(overlap {-c:.3g} m)')
+        wall, nearest, gap = self._overlaps(p, np.array([robot]))
+        problem = self._refusal(robot, target, float(wall[0]), int(nearest[0]), float(gap[0]),
+                                names, tolerance)
+        if problem is not None:
+            return problem
         self.map_to_odom = self.map_to_odom.copy()
         self.map_to_odom[robot] = compose(target, invert(odom_pose))
         return None

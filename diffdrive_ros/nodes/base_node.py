@@ -41,6 +41,7 @@ odom -> base, and ``ground_truth`` in ``map``.
 """
 
 import array
+from dataclasses import replace
 import math
 from typing import Any, List, Mapping, Optional
 
@@ -151,7 +152,12 @@ class BaseNode(SpecNode):
         check_clock(self, values)
         self._config = base_config(values)
         self._world = build_world(values, [values['initial_pose']], [''], [values['seed']],
-                                  'initial_pose', self._world)
+                                  'initial_pose', self._world,
+                                  given=self.given('initial_pose', values))
+        if self._world is not None and self._world.start_poses is not None \
+                and not self.given('initial_pose', values):  # placed in free space of the map
+            self._config = replace(self._config,
+                                   initial_pose=tuple(self._world.start_poses[0].tolist()))
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
         """
@@ -237,7 +243,7 @@ class BaseNode(SpecNode):
         self.simulator.reset()
         if self.world is not None:
             self.world.reset([0])
-        x, y, yaw = self.params['initial_pose']
+        x, y, yaw = self.simulator.config.initial_pose
         response.success = True
         response.message = f'odometry reset to x={x:g} y={y:g} yaw={yaw:g}'
         self.get_logger().info(response.message)

@@ -139,6 +139,16 @@ class SpecNode(Node):
         return sorted(name for name in given
                       if not self.has_parameter(name) and not name.startswith('qos_overrides.'))
 
+    def given(self, name: str, values: Mapping[str, Any]) -> bool:
+        """
+        Return True if parameter ``name`` was given: overridden at start, or not its default.
+
+        :param name: a spec name.
+        :param values: the candidate values (those of :meth:`check_parameters`).
+        """
+        overrides = getattr(self, '_parameter_overrides', None) or {}
+        return name in overrides or values[name] != self._specs[name].default
+
     # -- hooks for subclasses ------------------------------------------------------------------
 
     def check_parameters(self, values: Mapping[str, Any]) -> None:

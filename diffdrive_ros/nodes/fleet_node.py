@@ -120,6 +120,8 @@ class FleetNode(SpecNode):
         p = self.params
         self.sim_clock = own_clock(self, p)  # publish_clock: /clock, before any timer
         self.robots, poses = fleet_layout(p)
+        if self._world is not None and self._world.start_poses is not None:
+            poses = self._world.start_poses  # no initial_poses: placed in free space of the map
         n = len(self.robots)
         self.simulator = FleetSimulator(base_config(base_values(p)), poses,
                                         [robot_seed(p['seed'], name) for name in self.robots],
@@ -228,7 +230,8 @@ class FleetNode(SpecNode):
         base_config(base_values(values))
         self._world = build_world(values, poses, robots,
                                   [robot_seed(values['seed'], name) for name in robots],
-                                  'initial_poses', self._world)
+                                  'initial_poses', self._world,
+                                  given=bool(values['initial_poses']))
         if values['enable_odom_tf'] and values['tf_topic'] != 'tf' and len(robots) > 1:
             namespace = self.get_namespace()
             shared = shared_frames([OutputFrames.from_params(values, _join(namespace, name))

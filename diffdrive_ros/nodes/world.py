@@ -39,6 +39,7 @@ from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
 from diffdrive_ros.messages.outputs import (ScanEncoder, static_tf_layout, transform_columns)
 from diffdrive_ros.nodes.common import RELIABLE_10
+from diffdrive_ros.params.fleet import placement_pitch
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import scan_config, world_enabled
 from diffdrive_ros.world.mapfile import load_map, MapError
@@ -71,7 +72,7 @@ Place = Callable[[int, np.ndarray], None]
 
 def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
                 seeds: Sequence[int], pose_parameter: str,
-                previous: Optional[World] = None) -> Optional[World]:
+                previous: Optional[World] = None, given: bool = True) -> Optional[World]:
     """
     Build the world the parameters ask for, or ``None`` for none (``map`` and ``map_topic`` empty).
 
@@ -84,12 +85,18 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
     :param seeds: the robots' noise seeds (scan noise draws a stream of its own from each).
     :param pose_parameter: the parameter the start poses come from, for the error.
     :param previous: the world built before, if any.
+    :param given: whether the start poses were given (the parameter set); if not, there is a
+        map file and a body is not clear at ``poses``, the robots are placed in free space
+        (:meth:`World.place`, :attr:`World.start_poses`), the same places replay chooses.
     :returns: the world.
     :raises ParameterError: one line naming the map file and its problem, a scan
-        configuration the core refuses, ``map`` and ``map_topic`` both set, or a start pose
-        whose body overlaps an obstacle or another robot.
+        configuration the core refuses, ``map`` and ``map_topic`` both set, a start pose
+        off the map, beyond the bound, or whose body overlaps an obstacle or another robot
+        (saying which), or a map with no room for the robots placed.
     """
     if previous is not None:
+        if not given and previous.start_poses is not None:
+            poses = previous.start_poses
         _check_poses(previous, values, poses, names, pose_parameter)
         return previous
     if not world_enabled(values):
@@ -105,6 +112,13 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
         except MapError as err:
             raise ParameterError('map', values['map'], str(err)) from None
     world = World(grid, values['footprint_radius'], len(names), scan, seeds)
+    if not given and grid is not None:
+        try:
+            poses = world.place(poses, *placement_pitch(values))
+        except ValueError as err:
+            raise ParameterError(pose_parameter, values.get(pose_parameter, ''),
+                                 f"in map {values['map']}: {err}: give {pose_parameter}"
+                                 + (', or a smaller layout_spacing' if len(names) > 1 else ''))
     _check_poses(world, values, poses, names, pose_parameter)
     contact.warm_up()  # numba's kernels now, not in the first contact's or scan's tick
     if scan is not None:
@@ -119,7 +133,8 @@ def _check_poses(world: World, values: Mapping[str, Any], poses: Any, names: Seq
         more = f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''
         raise ParameterError(pose_parameter, values.get(pose_parameter, ''),
                              f"in map {values['map'] or values['map_topic']}: "
-                             f'{problems[0]}{more}')
+                             f'{problems[0]}{more}; change {pose_parameter}, or leave it '
+                             'unset to place the robots in free space')
 
 
 def occupancy_message(grid: Any, stamp_ns: int) -> OccupancyGrid:
@@ -213,6 +228,8 @@ class NodeWorld:
         self._logged_contacts = 0
         self._last_log = None
         self._true_poses: Optional[np.ndarray] = None
+        if world.start_poses is not None:
+            self._logger.info(f'map {self._map_source}: {world.placement_line(self.robots)}')
 
     def _static_tf(self, params: Mapping[str, Any], namespaces: Sequence[str],
                    frames: Sequence[str], owners: Sequence[Node]) -> None:
@@ -316,7 +333,8 @@ class NodeWorld:
                 continue
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
             pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
-            problem = self.world.teleport(i, pose, true_poses, odom[i])
+            problem = self.world.teleport(i, pose, true_poses, odom[i],
+                                          names=[n or 'the robot' for n in self.robots])
             if problem is not None:
                 self._logger.warning(f'{who}initialpose refused: {problem}')
                 continue

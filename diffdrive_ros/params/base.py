@@ -12,7 +12,7 @@ from typing import Any, List, Mapping, Tuple
 
 from diffdrive_ros.core.base import BaseConfig
 from diffdrive_ros.core.kinematics import Geometry
-from diffdrive_ros.core.limits import Limits
+from diffdrive_ros.core.limits import Limits, POSE_BOUND
 from diffdrive_ros.params.response import CLOCK_PARAMS, RESPONSE_PARAMS
 from diffdrive_ros.params.spec import NAN, ParameterError, ParamSpec
 
@@ -94,7 +94,9 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
               'Topic of odom -> base: /tf, one tree for every robot; tf, a tree per robot '
               'namespace (<name>/tf in a fleet).', choices=('/tf', 'tf'), read_only=True),
     ParamSpec('initial_pose', [0.0, 0.0, 0.0],
-              'Start pose [x, y, yaw]; reset_odometry returns here.', length=3),
+              'Start pose [x, y, yaw]; reset_odometry returns here. With a map file and no '
+              'initial_pose given, the free place nearest (0, 0) (docs/world.md).',
+              low=-POSE_BOUND, high=POSE_BOUND, length=3),
     # Dynamics and realism (lecture note ch. 2); all off by default.
     ParamSpec('model', 'kinematic',
               'kinematic: wheels reach the commanded speed at once; dynamic: eqs. 2.13-2.14.',

@@ -15,6 +15,7 @@ import re
 from typing import Any, Dict, List, Mapping, Tuple
 
 from diffdrive_ros.core.fleet import grid_poses
+from diffdrive_ros.core.limits import POSE_BOUND
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
 from diffdrive_ros.params.world import WORLD_PARAMS
@@ -32,7 +33,9 @@ FLEET_OWN_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('initial_poses', [],
               'Start poses, x, y, yaw per robot in robots order (3 values each); empty: '
               'a square grid, rows of ceil(sqrt(N)) robots along y, layout_spacing apart, '
-              "yaw 0. Each robot's reset_odometry returns there.", read_only=True),
+              'yaw 0, or with a map file free places layout_spacing apart nearest (0, 0) '
+              "(docs/world.md). Each robot's reset_odometry returns there.",
+              low=-POSE_BOUND, high=POSE_BOUND, read_only=True),
     ParamSpec('layout_spacing', 1.0,
               'Distance between neighbours when initial_poses is empty; at least 0.6 m, more '
               "than the 0.53 m diagonal of the URDF's 0.40 x 0.34 m footprint, so robots "
@@ -86,6 +89,16 @@ def fleet_layout(values: Mapping[str, Any]) -> Tuple[List[str], np.ndarray]:
                              f'{3 * len(robots)} for {len(robots)} robots, got {len(poses)} '
                              '(or none, for the automatic layout)')
     return robots, np.array(poses, dtype=float).reshape(len(robots), 3)
+
+
+def placement_pitch(values: Mapping[str, Any]) -> Tuple[float, float]:
+    """
+    Return the pitch of the free places of a map, and the smallest one to fall back to, m.
+
+    ``layout_spacing`` (its default for ``base_node``, which has none) and its lower bound:
+    the one placement of :meth:`diffdrive_ros.core.world.World.place`.
+    """
+    return float(values.get('layout_spacing', _SPACING.default)), float(_SPACING.low)
 
 
 def base_values(values: Mapping[str, Any]) -> Dict[str, Any]:

@@ -37,8 +37,8 @@ from diffdrive_ros.core.grid import Grid
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
-from diffdrive_ros.params.fleet import base_values, fleet_layout
-from diffdrive_ros.params.spec import resolve
+from diffdrive_ros.params.fleet import base_values, fleet_layout, placement_pitch
+from diffdrive_ros.params.spec import resolve, spec_map
 from diffdrive_ros.params.world import WORLD_PARAMS
 from diffdrive_ros.replay.commands import (find_command_topic, is_glob, match_topics,
                                            namespace_of, Notes, read_commands, ReplayError)
@@ -139,8 +139,14 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
                    values: Mapping[str, Any], *, strict: bool, overwrite: bool,
                    compression: str, chunk_crc: bool, ground_truth: Optional[bool],
                    progress: Optional[bool], warn: Optional[Callable[[str], None]],
-                   max_ticks: int, grid: Optional[Grid] = None, map_source: str = '') -> _Run:
-    """Read the robots ``select`` picks, simulate them on one timeline, write the output."""
+                   max_ticks: int, grid: Optional[Grid] = None, map_source: str = '',
+                   place: Optional[Tuple[float, float]] = None) -> _Run:
+    """
+    Read the robots ``select`` picks, simulate them on one timeline, write the output.
+
+    ``place``: no start poses were given, so with a map the robots are placed as the nodes
+    place them (:func:`.world.make_world`), with a note saying where.
+    """
     config = base_config(values)
     if grid is not None:  # the world's parameters: the node's, or their defaults
         names = {spec.name for spec in WORLD_PARAMS}
@@ -167,8 +173,16 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
             notes.add(text)
 
     def new_world() -> World:
-        return make_world(values, grid, [r.name for r in robots], [int(r.seed) for r in robots],
-                          [r.pose for r in robots], map_source or 'the map')
+        nonlocal place
+        names = [r.name for r in robots]
+        world = make_world(values, grid, names, [int(r.seed) for r in robots],
+                           [r.pose for r in robots], map_source or 'the map', place)
+        if world.start_poses is not None:  # placed once; the later runs start there too
+            for robot, pose in zip(robots, world.start_poses.tolist()):
+                robot.pose = tuple(pose)
+            notes.add(f"map {map_source or 'the map'}: {world.placement_line(names)}")
+        place = None
+        return world
 
     if grid is not None:
         new_world()  # the start poses, checked before the simulation
@@ -232,10 +246,12 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
         info = find_command_topic(bag, topic)
         return [Robot(info, '/', '', int(values['seed']), tuple(values['initial_pose']),
                       read_commands(bag, info))]
+    given = list(values['initial_pose']) != list(spec_map(BASE_PARAMS)['initial_pose'].default)
     run = _replay_robots(bag_path, output, select, values, strict=strict, overwrite=overwrite,
                          compression=compression, chunk_crc=chunk_crc,
                          ground_truth=ground_truth, progress=progress, warn=warn,
-                         max_ticks=max_ticks, grid=grid, map_source=map_source)
+                         max_ticks=max_ticks, grid=grid, map_source=map_source,
+                         place=None if given else placement_pitch(values))
     robot, ticks = run.robots[0], run.ticks
     pose = robot.out['pose']
     steps = np.diff(pose[:, :2], axis=0)
@@ -321,10 +337,13 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
         return [Robot(info, namespace_of(info.name), name, robot_seed(base['seed'], name),
                       tuple(float(x) for x in pose), read_commands(bag, info))
                 for info, name, pose in zip(infos, names, poses)]
+    given = bool(values['initial_poses']) if layout is not None else list(
+        values['initial_pose']) != list(spec_map(BASE_PARAMS)['initial_pose'].default)
     run = _replay_robots(bag_path, output, select, base, strict=strict, overwrite=overwrite,
                          compression=compression, chunk_crc=chunk_crc,
                          ground_truth=ground_truth, progress=progress, warn=warn,
-                         max_ticks=max_ticks, grid=grid, map_source=map_source)
+                         max_ticks=max_ticks, grid=grid, map_source=map_source,
+                         place=None if given else placement_pitch(values))
     robots, ticks = run.robots, run.ticks
     return FleetReplayResult(Path(output), [r.name for r in robots],
                              sum(len(r.cmds.time_ns) for r in robots), len(ticks),

@@ -19,7 +19,7 @@ The map itself is read by the command line (:mod:`diffdrive_ros.tools.replay`, w
 :class:`~diffdrive_ros.core.grid.Grid`.
 """
 
-from typing import Any, Mapping, Sequence, Tuple
+from typing import Any, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import Grid
 from diffdrive_ros.core.world import World
@@ -29,9 +29,15 @@ import numpy as np
 
 
 def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
-               seeds: Sequence[int], poses: Any, source: str = 'the map') -> World:
+               seeds: Sequence[int], poses: Any, source: str = 'the map',
+               place: Optional[Tuple[float, float]] = None) -> World:
     """
     Build the world of a replay as the node builds it, and check the start poses.
+
+    With ``place`` (no start poses given: the pitch and the smallest pitch of
+    :func:`~diffdrive_ros.params.fleet.placement_pitch`) the robots are placed as the node
+    places them (:meth:`World.place`: kept at ``poses`` if clear, else in free space, in
+    :attr:`World.start_poses`).
 
     :param values: the node's typed parameter values (``footprint_radius``, ``scan.*``).
     :param grid: the map.
@@ -45,6 +51,12 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
     """
     world = World(grid, values['footprint_radius'], len(names), scan_config(values),
                   list(seeds))
+    if place is not None:
+        try:
+            poses = world.place(poses, *place)
+        except ValueError as err:
+            raise ReplayError(f'in map {source}: {err}: give the start poses (initial_pose, '
+                              'initial_poses) or a smaller layout_spacing') from None
     problems = world.start_problems(np.asarray(poses, dtype=float),
                                     [n or 'the robot' for n in names])
     if problems:

@@ -9,12 +9,14 @@ interior is exactly [-2.45, 2.45] x [-1.95, 1.95].
 from dataclasses import replace
 import math
 from pathlib import Path
+import warnings
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, simulate
 from diffdrive_ros.core.fleet import FleetSimulator, simulate_fleet
 from diffdrive_ros.core.grid import clearance
 from diffdrive_ros.core.kinematics import Geometry
-from diffdrive_ros.core.world import compose, invert, ScanConfig, World
+from diffdrive_ros.core.world import (compose, free_places, invert, POSE_BOUND, pose_problem,
+                                      ScanConfig, World)
 from diffdrive_ros.world.mapfile import load_map
 import numpy as np
 import pytest
@@ -184,6 +186,79 @@ def test_start_poses_inside_obstacles_are_named() -> None:
     problems = world.start_problems([[2.4, 0, 0], [0, 0, 0], [0.3, 0, 0]], ['a', 'b', 'c'])
     assert [p.split(':')[0] for p in problems] == ['a', 'b', 'c']
     assert World(ROOM, R, 2).start_problems([[0, 0, 0], [1, 0, 0]]) == []
+
+
+def test_absurd_poses_are_refused_off_the_map_and_beyond_the_bound() -> None:
+    """
+    A pose at x = 1e300 is refused in one line, with no numpy warning; so is one off the map.
+
+    Before: accepted ("body moved to x=1e+300"), with a RuntimeWarning from core/grid.py.
+    """
+    poses = np.array([[0.0, 0.0, 0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        for world in (World(ROOM, R), World(None, R)):
+            problem = world.teleport(0, [1e300, 0.0, 0.0], poses, poses[0])
+            assert problem == 'pose [1e+300, 0, 0] is beyond the bound of 1e+06 m on |x| and |y|'
+            assert world.start_problems([[0.0, -1e300, 0.0]], ['r0']) == [
+                'r0: start pose [0, -1e+300, 0] is beyond the bound of 1e+06 m on |x| and |y|']
+        assert World(None, R).teleport(0, [POSE_BOUND, 0.0, 0.0], poses, poses[0]) is None
+        off = World(ROOM, R).teleport(0, [100.0, 0.0, 0.0], poses, poses[0])
+        assert off is not None and off.startswith('pose [100, 0, 0] is outside the map (')
+        assert pose_problem([2.0, 1.0, 0.0], ROOM) is None
+    assert not World(ROOM, R).map_to_odom.any()
+
+
+def test_a_refused_pose_says_which_obstacle_or_robot() -> None:
+    """The map, or the other robot by name (before: 'an obstacle or another robot')."""
+    world = World(ROOM, R, 3)
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    names = ['r0', 'r1', 'r2']
+    on_r1 = world.teleport(0, [1.2, 0.0, 0.0], poses, poses[0], names=names)
+    assert 'inside another robot, r1 (overlap 0.2 m)' in on_r1
+    assert 'obstacle' not in on_r1
+    wall = world.teleport(0, [2.4, 0.0, 0.0], poses, poses[0], names=names)
+    assert 'inside an obstacle of the map (overlap' in wall and 'robot' not in wall
+    problems = world.start_problems([[2.4, 0, 0], [0, 0, 0], [0.3, 0, 0]], names)
+    assert 'r0: start pose [2.4, 0, 0] puts the body (radius 0.2 m) inside an obstacle of ' \
+        'the map' in problems[0]
+    assert problems[1].startswith('r1: ') and problems[1].endswith(
+        'inside another robot, r2 (overlap 0.1 m)')
+
+
+@pytest.mark.parametrize('count', [1, 20, 1000])
+def test_free_places_are_clear_of_the_walls_and_of_each_other(count: int) -> None:
+    """
+    With no poses, robots stand in free space of the warehouse: deterministic and clear.
+
+    Before: the fleet laid its grid from (0, 0), inside the wall, and exited 2.
+    """
+    r = 0.27
+    poses, pitch = free_places(WAREHOUSE, r, count, 1.0, 0.6)
+    again, _ = free_places(WAREHOUSE, r, count, 1.0, 0.6)
+    np.testing.assert_array_equal(poses, again)
+    assert poses.shape == (count, 3) and not poses[:, 2].any()
+    # each body clear of the walls by its radius; 1000 need the fallback: by a cell
+    gap = r if count <= 20 else WAREHOUSE.resolution
+    assert clearance(WAREHOUSE, poses[:, :2], r).min() >= gap - 1e-9
+    cells = np.floor(WAREHOUSE.to_cells(poses[:, :2])).astype(int)
+    assert (WAREHOUSE.values[cells[:, 1], cells[:, 0]] == 0).all()
+    assert World(WAREHOUSE, r, count).start_problems(poses) == []
+    if count > 1:
+        d = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
+        d[np.arange(count), np.arange(count)] = np.inf
+        assert d.min() >= pitch - 1e-9 and pitch > 2 * r
+    if count <= 20:
+        assert pitch == 1.0  # room enough at the pitch asked for
+    # the nearest places to (0, 0) come first
+    dist = np.hypot(poses[:, 0], poses[:, 1])
+    assert np.all(np.diff(np.round(dist / pitch, 9)) >= 0)
+
+
+def test_free_places_refuses_a_map_without_room() -> None:
+    """More robots than places: one line saying how many places there are."""
+    with pytest.raises(ValueError, match=r'^only \d+ free places for 5000 robots of radius 0.27'):
+        free_places(WAREHOUSE, 0.27, 5000, 1.0, 0.6)
 
 
 def _room_range(a: np.ndarray) -> np.ndarray:

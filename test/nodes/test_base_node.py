@@ -501,8 +501,10 @@ def test_non_finite_state_is_reported_once_and_publishing_goes_on(
     rig = rig_factory(p('cmd_vel_timeout', 0.0))
     rig.command(0.5, 0.0)
     before = rig.tick(3).pose.pose.position.x
-    for _ in range(2):  # two ticks no clock can give, through the node's own simulator
-        rig.base.simulator.step(rig.now * 1e-9 + 1e308, 1e308)
+    for _ in range(2):  # two ticks no clock can give, through the node's own simulator (at
+        # the node's time: 1e308 s ahead, the next tick would be a backwards jump, which forgets
+        # the held command)
+        rig.base.simulator.step(rig.now * 1e-9, 1e308)
     after = rig.tick(3)
     assert rig.base.simulator.recoveries == 2
     assert after.pose.pose.position.x == pytest.approx(before + 3 * 0.02 * 0.5)

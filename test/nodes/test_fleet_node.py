@@ -311,8 +311,10 @@ def test_absurd_commands_and_undone_ticks_name_the_robot(context: Any, executor:
         moved = odom['gamma'][-1].pose.pose.position.x
         assert moved == pytest.approx(3 * 0.02 * 0.5)  # taken and moving from the next tick
         assert node.simulator.recoveries.tolist() == [0, 0, 0]
-        # a tick no clock can give, through the node's own simulator: only gamma moves
-        node.simulator.step(now * 1e-9 + 1e308, 1e308)
+        # a tick no clock can give, through the node's own simulator: only gamma moves (at the
+        # next tick's time, not 1e308 s ahead: the ticks after that would be a backwards jump,
+        # which forgets every held command)
+        node.simulator.step(now * 1e-9, 1e308)
         assert node.simulator.recoveries.tolist() == [0, 0, 1]
         for _ in range(3):
             tick()

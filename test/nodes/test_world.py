@@ -374,3 +374,97 @@ def test_the_last_contact_count_is_logged_when_the_node_stops(context: Any, exec
     assert running.count('contacts: ') == 1 and 'contacts: 1 new, 1 in all' in running, running
     stopped = capfd.readouterr().err
     assert stopped.count('contacts: ') == 1 and 'contacts: 1 new, 2 in all' in stopped, stopped
+
+
+def test_initialpose_refusals_say_why_absurd_off_the_map_or_which_robot(
+        context: Any, executor: Any, capfd: Any) -> None:
+    """
+    A pose at x = 1e300, one off the map, one on robot a: each refused in one line, b stays.
+
+    Before: 1e300 was accepted ("body moved to x=1e+300", a numpy RuntimeWarning), and a pose
+    on a said "an obstacle or another robot" without naming a.
+    """
+    fleet = FleetNode(context=context, namespace='/site', parameter_overrides=[
+        Parameter('map', value=ROOM), Parameter('robots', value=['a', 'b']),
+        Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]),
+        Parameter('footprint_radius', value=0.25)])
+    probe = rclpy.create_node('world_probe', context=context)
+    truth: List[Any] = []
+    probe.create_subscription(Odometry, '/site/b/ground_truth', truth.append, 100)
+    pose_pub = probe.create_publisher(PoseWithCovarianceStamped, '/site/b/initialpose', 10)
+    executor.add_node(fleet)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: truth and pose_pub.get_subscription_count() == 1,
+                          timeout=30)
+        for x in (1e300, 40.0, 0.3):
+            pose_pub.publish(_initialpose(x, 0.0, 0.0))
+        err = ''
+
+        def refused() -> bool:
+            nonlocal err
+            err += capfd.readouterr().err
+            return err.count('b: initialpose refused') == 3
+        assert spin_until(executor, refused, timeout=30), err
+        assert 'b: initialpose refused: pose [1e+300, 0, 0] is beyond the bound of 1e+06 m' in err
+        assert 'b: initialpose refused: pose [40, 0, 0] is outside the map (100 x 80 cells' in err
+        assert 'b: initialpose refused: pose [0.3, 0, 0] puts the body (radius 0.25 m) inside ' \
+            'another robot, a (overlap 0.2 m)' in err
+        assert 'RuntimeWarning' not in err and 'body moved' not in err
+        np.testing.assert_allclose(_pose(truth[-1]), [1.0, 0.0, 0.0], atol=1e-12)
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(fleet)
+        probe.destroy_node()
+        fleet.destroy_node()
+
+
+WAREHOUSE = str(MAPS / 'warehouse.yaml')
+
+
+@pytest.mark.parametrize('which', ['base', 'fleet'])
+def test_with_a_map_and_no_poses_the_robots_start_in_free_space(context: Any, capfd: Any,
+                                                                which: str) -> None:
+    """
+    No initial_pose(s) in the warehouse: placed in free space, clear, logged in one line.
+
+    Before: (0, 0) is inside the warehouse's wall: base_node and fleet_node (20 robots) exited 2.
+    """
+    if which == 'base':
+        node = BaseNode(context=context, parameter_overrides=[Parameter('map', value=WAREHOUSE)])
+        poses = np.array([node.simulator.config.initial_pose])
+    else:
+        names = [f'r{i}' for i in range(20)]
+        node = FleetNode(context=context, parameter_overrides=[
+            Parameter('map', value=WAREHOUSE), Parameter('robots', value=names)])
+        poses = node.simulator.initial_poses
+    try:
+        world = node.simulator.world
+        np.testing.assert_array_equal(poses, world.start_poses)
+        assert world.start_problems(poses) == [] and world.clearances(poses).min() >= 0.27
+        err = capfd.readouterr().err
+        assert err.count('placed in free space') == 1
+        if which == 'fleet':
+            assert 'no start poses given: 20 robots placed in free space, 1 m apart' in err
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('overrides, words', [
+    ({'map': WAREHOUSE, 'initial_pose': [0.0, 0.0, 0.0]},
+     ["'initial_pose'", 'inside an obstacle of the map', 'leave it unset']),
+    ({'initial_pose': [1e300, 0.0, 0.0]}, ["'initial_pose'", '[-1e+06, 1e+06]']),
+    ({'robots': ['a'], 'initial_poses': [0.0, 1e300, 0.0]},
+     ["'initial_poses'", '[-1e+06, 1e+06]']),
+])
+def test_a_start_pose_given_but_blocked_or_absurd_names_its_parameter(
+        context: Any, overrides: dict, words: List[str]) -> None:
+    """A given pose stays an error, one line naming the parameter that fixes it."""
+    node = FleetNode if 'robots' in overrides else BaseNode
+    with pytest.raises(ParameterError) as err:
+        node(context=context, parameter_overrides=[Parameter(k, value=v)
+                                                   for k, v in overrides.items()])
+    text = str(err.value)
+    assert '\n' not in text
+    for word in words:
+        assert word in text, text

@@ -49,7 +49,8 @@ def test_make_world_takes_the_nodes_parameters() -> None:
 
 @pytest.mark.parametrize('poses,words', [
     ([[2.4, 0.0, 0.0]], 'the robot: start pose [2.4, 0, 0] puts the body'),
-    ([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]], 'inside an obstacle or another robot'),
+    ([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]], 'r0: start pose [0, 0, 0] puts the body (radius 0.27 m) '
+                                         'inside another robot, r1 (overlap 0.24 m)'),
 ])
 def test_a_start_pose_inside_an_obstacle_is_refused(poses: list, words: str) -> None:
     """A body in a wall or in another robot: ReplayError naming the map and the robot."""

@@ -158,3 +158,28 @@ def test_a_start_pose_in_a_wall_exits_2_with_one_line(tmp_path: Path,
                            '-p', 'initial_pose:=[2.4, 0.0, 0.0]'], capsys)
     assert f'in map {ROOM}: the robot: start pose [2.4, 0, 0]' in line
     assert not (tmp_path / 'out').exists()
+
+
+def test_with_a_map_and_no_start_pose_the_robot_starts_where_the_node_places_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """
+    The warehouse's (0, 0) is inside its wall: replay places the robot as base_node does.
+
+    Before: exit 2, "the robot: start pose [0, 0, 0] puts the body ... inside an obstacle".
+    """
+    from diffdrive_ros.core.world import World
+    from diffdrive_ros.world.mapfile import load_map
+    warehouse = str(MAPS / 'warehouse.yaml')
+    t = np.arange(0.0, 1.0, 0.1)
+    bag = twist_bag(tmp_path / 'in', t, np.zeros(t.size), np.zeros(t.size))
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '--map', warehouse],
+                                capsys)
+    assert code == 0, err
+    world = World(load_map(warehouse), RADIUS)
+    expected = world.place([[0.0, 0.0, 0.0]], 1.0, 0.6)[0]
+    assert expected.tolist() != [0.0, 0.0, 0.0]
+    x, y, yaw = expected.tolist()
+    assert err.count('placed in free space') == 1
+    assert f'no start pose given: placed in free space at [{x:g}, {y:g}, {yaw:g}]' in err
+    odom = odometry(tmp_path / 'out')
+    assert (odom['x'][0], odom['y'][0]) == (x, y)
