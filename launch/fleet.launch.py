@@ -23,7 +23,8 @@ a missing robot_state_publisher or xacro with ``description:=true`` (one line na
 ``map:=FILE`` (a map_server YAML) gives the fleet one world: the map, collisions between the
 robots and with the walls, scans, ``map -> odom``. It needs ``workers:=1``: robots in different
 processes would each have a world of their own and pass through each other, so the launch
-stops with one line instead.
+stops with one line instead. With ``map:=`` and no ``initial_poses``, fleet_node places the
+robots in free space of the map itself (``docs/world.md``), rather than on the grid from (0, 0).
 
 ``workers:=K`` splits the one robot list over K ``fleet_node`` processes (``fleet_node_1`` ..
 ``fleet_node_K``, contiguous parts, :func:`diffdrive_ros.params.fleet.split_fleet`) where one
@@ -74,9 +75,10 @@ def launch_setup(context: LaunchContext) -> list:
     fleet_ns = push_namespace(context.launch_configurations.get('ros_namespace', ''), namespace)
     params_file = os.path.abspath(LaunchConfiguration('params_file').perform(context))
     robots = _list(context, 'robots', str)
+    given = _list(context, 'initial_poses', float, True)
     try:
         _, poses = fleet_layout({
-            'robots': robots, 'initial_poses': _list(context, 'initial_poses', float, True),
+            'robots': robots, 'initial_poses': given,
             'layout_spacing': float(LaunchConfiguration('layout_spacing').perform(context))})
         workers = int(LaunchConfiguration('workers').perform(context))
         parts = split_fleet(robots, poses, workers)
@@ -91,13 +93,12 @@ def launch_setup(context: LaunchContext) -> list:
     sim_time = {'use_sim_time': LaunchConfiguration('use_sim_time').perform(context) == 'true'}
     actions = [PushRosNamespace(namespace)]
     for k, (names, part) in enumerate(parts, start=1):
+        # with map:= and no initial_poses, fleet_node places the robots in free space itself
+        layout = {} if map_file and not given else {'initial_poses': part.ravel().tolist()}
         actions.append(Node(
             package=PACKAGE, executable='fleet_node',
             name='fleet_node' if workers == 1 else f'fleet_node_{k}', output='screen',
-            parameters=[params_file, {
-                'robots': names,
-                'initial_poses': part.ravel().tolist(),
-            }, sim_time] + world))
+            parameters=[params_file, {'robots': names, **layout}, sim_time] + world))
     if description:
         xacro_file = os.path.join(share, 'urdf', 'diffdrive.urdf.xacro')
         for robot in robots:

@@ -465,6 +465,30 @@ def test_fleet_launch_map_gives_the_fleet_one_world_in_one_process(
     assert not [r for r in _MADE if type(r).__name__ == 'Node']
 
 
+def test_fleet_launch_with_a_map_and_no_poses_lets_fleet_node_place_the_robots(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    map:= without initial_poses passes no poses: fleet_node places the robots in free space.
+
+    Before: the launch laid the grid out from (0, 0) and passed it as initial_poses, inside the
+    warehouse's wall, and fleet_node exited 2.
+    """
+    prefix, bin_dir = _installed(tmp_path, [], xacro=False)
+    monkeypatch.chdir(REPO)
+    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                           description='false', map='maps/warehouse.yaml')
+    (fleet,) = nodes
+    given = [p for p in fleet.kwargs['parameters'] if isinstance(p, dict) and 'robots' in p]
+    assert given and all('initial_poses' not in p for p in given)
+    _MADE.clear()
+    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                           description='false', map='maps/warehouse.yaml',
+                           initial_poses='[1.0, 2.0, 0.0, 3.0, 2.0, 0.0, 5.0, 2.0, 0.0]')
+    assert {'robots': ['robot1', 'robot2', 'robot3'],
+            'initial_poses': [1.0, 2.0, 0.0, 3.0, 2.0, 0.0, 5.0, 2.0, 0.0]} \
+        in nodes[0].kwargs['parameters']
+
+
 @pytest.mark.parametrize('name', LAUNCH_FILES)
 def test_without_the_description_nothing_of_it_is_needed(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str) -> None:
