@@ -588,7 +588,9 @@ def simulate(config: BaseConfig, cmd_times: ArrayLike, cmd_v: ArrayLike, cmd_ome
     :param cmd_times: command times, s, length M.
     :param cmd_v: commanded linear velocities, m/s, length M.
     :param cmd_omega: commanded angular velocities, rad/s, length M.
-    :param tick_times: simulation ticks, s, length N, finite.
+    :param tick_times: simulation ticks, s, length N, finite and non-decreasing, as replay's
+        timeline is (a tick earlier than the one before is a backwards clock jump, after which
+        the stepping model forgets the held command, :func:`.stamps.held_command_times`).
     :param world: a :class:`.world.World` (collisions), stepped tick by tick; ``None``: none.
     :returns: arrays keyed as :class:`StepOutput`'s fields: ``'stamp'``, ``'v'``, ``'omega'``,
         ``'true_v'``, ``'true_omega'``, ``'cmd_v'``, ``'cmd_omega'`` of shape (N,);
