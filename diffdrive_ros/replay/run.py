@@ -206,13 +206,20 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
     return _Run(robots, ticks, written, lost, notes.lines, contacts)
 
 
+def _given(values: Mapping[str, Any], poses_given: Optional[bool]) -> bool:
+    """Return whether ``initial_pose`` counts as given (``poses_given``, or not the default)."""
+    if poses_given is not None:
+        return poses_given
+    return list(values['initial_pose']) != list(spec_map(BASE_PARAMS)['initial_pose'].default)
+
+
 def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
            params: Optional[Mapping[str, Any]] = None, strict: bool = False,
            overwrite: bool = False, compression: str = 'none', chunk_crc: bool = True,
            ground_truth: Optional[bool] = None, progress: Optional[bool] = None,
            warn: Optional[Callable[[str], None]] = None,
            max_ticks: int = MAX_TICKS, grid: Optional[Grid] = None,
-           map_source: str = '') -> ReplayResult:
+           map_source: str = '', poses_given: Optional[bool] = None) -> ReplayResult:
     """
     Replay a bag's commands through the base and write the resulting bag.
 
@@ -235,6 +242,9 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
     :param grid: a map to drive in (collisions, ``scan``; the world's parameters from
         ``params``, or their defaults); None: the empty plane.
     :param map_source: the map's file, for errors.
+    :param poses_given: whether ``initial_pose`` was given (the node's rule: then a blocked one
+        is an error; if not, with a map, the robot is placed as the node places it); None:
+        given when it is not the default.
     :returns: what was done.
     :raises BagError: on bad input (missing file, not MCAP, damage in strict mode, no command
         topic, unknown type, existing output).
@@ -246,7 +256,7 @@ def replay(bag_path: str, output: str, *, topic: str = 'cmd_vel',
         info = find_command_topic(bag, topic)
         return [Robot(info, '/', '', int(values['seed']), tuple(values['initial_pose']),
                       read_commands(bag, info))]
-    given = list(values['initial_pose']) != list(spec_map(BASE_PARAMS)['initial_pose'].default)
+    given = _given(values, poses_given)
     run = _replay_robots(bag_path, output, select, values, strict=strict, overwrite=overwrite,
                          compression=compression, chunk_crc=chunk_crc,
                          ground_truth=ground_truth, progress=progress, warn=warn,
@@ -285,7 +295,7 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
                  chunk_crc: bool = True, ground_truth: Optional[bool] = None,
                  progress: Optional[bool] = None, max_ticks: int = MAX_TICKS,
                  warn: Optional[Callable[[str], None]] = None, grid: Optional[Grid] = None,
-                 map_source: str = '') -> FleetReplayResult:
+                 map_source: str = '', poses_given: Optional[bool] = None) -> FleetReplayResult:
     """
     Replay the command topics of several robots of one bag on one timeline.
 
@@ -311,6 +321,8 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
     :param grid: a map the fleet drives in (collisions with it and each other, ``scan``);
         None: the empty plane.
     :param map_source: the map's file, for errors.
+    :param poses_given: with ``base_node`` parameters, whether ``initial_pose`` was given (as
+        :func:`replay`); ``fleet_node``'s are given when ``initial_poses`` is not empty.
     :returns: what was done.
     :raises BagError: on bad input (as :func:`replay`, and topics that match nothing, share a
         namespace or lie outside ``namespace``).
@@ -337,8 +349,7 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
         return [Robot(info, namespace_of(info.name), name, robot_seed(base['seed'], name),
                       tuple(float(x) for x in pose), read_commands(bag, info))
                 for info, name, pose in zip(infos, names, poses)]
-    given = bool(values['initial_poses']) if layout is not None else list(
-        values['initial_pose']) != list(spec_map(BASE_PARAMS)['initial_pose'].default)
+    given = bool(values['initial_poses']) if layout is not None else _given(values, poses_given)
     run = _replay_robots(bag_path, output, select, base, strict=strict, overwrite=overwrite,
                          compression=compression, chunk_crc=chunk_crc,
                          ground_truth=ground_truth, progress=progress, warn=warn,

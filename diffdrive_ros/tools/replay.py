@@ -164,7 +164,11 @@ def _main(argv: Optional[List[str]]) -> int:
             grid = load_map(map_file, unknown_occupied=values['unknown_occupied'])
         except MapError as err:
             fail(PROG, str(err))
-    world = {'grid': grid, 'map_source': map_file or ''}
+    # initial_pose is given when the file's entry or a -p names it (the node's rule)
+    given = {parse_assignment(text)[0] for text in args.param}
+    if args.params_file is not None and not fleet_params:
+        given |= set(load_params_file(args.params_file, 'base_node'))
+    world = {'grid': grid, 'map_source': map_file or '', 'poses_given': 'initial_pose' in given}
     topics = args.topic or ['cmd_vel']
     fleet = fleet_params or len(topics) > 1 or is_glob(topics[0])
     if not batch.single_bag(args.bags):

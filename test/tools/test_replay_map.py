@@ -183,3 +183,15 @@ def test_with_a_map_and_no_start_pose_the_robot_starts_where_the_node_places_it(
     assert f'no start pose given: placed in free space at [{x:g}, {y:g}, {yaw:g}]' in err
     odom = odometry(tmp_path / 'out')
     assert (odom['x'][0], odom['y'][0]) == (x, y)
+
+
+def test_a_given_start_pose_in_a_wall_stays_an_error_even_the_default(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """-p initial_pose:=[0, 0, 0] in the warehouse is given: exit 2, as base_node does."""
+    t = np.arange(0.0, 1.0, 0.1)
+    bag = twist_bag(tmp_path / 'in', t, np.zeros(t.size), np.zeros(t.size))
+    line = replay_refuses([str(bag), '-o', str(tmp_path / 'out'), '--map',
+                           str(MAPS / 'warehouse.yaml'), '-p', 'initial_pose:=[0.0, 0.0, 0.0]'],
+                          capsys)
+    assert 'the robot: start pose [0, 0, 0] puts the body (radius 0.27 m) inside an obstacle ' \
+        'of the map' in line
