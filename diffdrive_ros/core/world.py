@@ -26,7 +26,10 @@ replay call it for scans and ``initialpose``:
   ``initial_pose`` parameters are poses in ``map`` and odometry starts there too. An
   ``initialpose`` moves the true body (the simulators' :meth:`place`), odometry stays continuous
   and map -> odom absorbs the jump: ``map_to_odom = new_pose (+) odom_pose^-1`` (as AMCL or
-  nav2_loopback_sim set it). A pose that overlaps the map or another robot is refused.
+  nav2_loopback_sim set it). A pose that overlaps the map or another robot (saying which), is
+  off the map or beyond :data:`.limits.POSE_BOUND` (:func:`pose_problem`) is refused.
+- **Where robots start** with a map and no poses given (:meth:`World.place`,
+  :func:`free_places`): where they stand without a map if clear, else in free space.
 
 Unknown cells (-1) neither block nor return a beam unless the grid was built with
 ``unknown_occupied`` (a property of :class:`.grid.Grid`).
