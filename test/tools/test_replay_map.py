@@ -167,7 +167,7 @@ def test_a_yawed_map_is_placed_as_nav2_does_unless_map_origin_yaw_is_apply(
     The room with origin yaw pi/2: by default unrotated (the wall at 2.45 m), one warning.
 
     With ``-p map_origin_yaw:=apply`` the room turns about its corner (-2.5, -2) to
-    x in [-6.5, -2.5]: the robot at (0, 0) is outside it and drives as with no map at all.
+    x in [-6.5, -2.5]: (0, 0) is off it, so the robot, given no start pose, is placed in it.
     """
     (tmp_path / 'room.pgm').write_bytes((MAPS / 'room.pgm').read_bytes())
     text = (MAPS / 'room.yaml').read_text()
@@ -187,7 +187,44 @@ def test_a_yawed_map_is_placed_as_nav2_does_unless_map_origin_yaw_is_apply(
                                  '-p', 'map_origin_yaw:=apply'], capsys)
     assert code == 0, err
     assert 'applied' in err
-    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'free')], capsys)
+    # (0, 0) is off the turned room, so no start pose given: placed in its free space
+    assert 'placed in free space' in err
+    start = odometry(tmp_path / 'out2')
+    assert -6.5 < start['x'][0] < -2.5 and -2.0 < start['y'][0] < 2.0
+
+
+def test_with_a_map_and_no_start_pose_the_robot_starts_where_the_node_places_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """
+    The warehouse's (0, 0) is inside its wall: replay places the robot as base_node does.
+
+    Before: exit 2, "the robot: start pose [0, 0, 0] puts the body ... inside an obstacle".
+    """
+    from diffdrive_ros.core.world import World
+    from diffdrive_ros.world.mapfile import load_map
+    warehouse = str(MAPS / 'warehouse.yaml')
+    t = np.arange(0.0, 1.0, 0.1)
+    bag = twist_bag(tmp_path / 'in', t, np.zeros(t.size), np.zeros(t.size))
+    code, out, err = run_replay([str(bag), '-o', str(tmp_path / 'out'), '--map', warehouse],
+                                capsys)
     assert code == 0, err
-    free = odometry(tmp_path / 'free')['x'][-1]
-    assert free > 3.5 and odometry(tmp_path / 'out2')['x'][-1] == pytest.approx(free, abs=1e-9)
+    world = World(load_map(warehouse), RADIUS)
+    expected = world.place([[0.0, 0.0, 0.0]], 1.0, 0.6)[0]
+    assert expected.tolist() != [0.0, 0.0, 0.0]
+    x, y, yaw = expected.tolist()
+    assert err.count('placed in free space') == 1
+    assert f'no start pose given: placed in free space at [{x:g}, {y:g}, {yaw:g}]' in err
+    odom = odometry(tmp_path / 'out')
+    assert (odom['x'][0], odom['y'][0]) == (x, y)
+
+
+def test_a_given_start_pose_in_a_wall_stays_an_error_even_the_default(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """-p initial_pose:=[0, 0, 0] in the warehouse is given: exit 2, as base_node does."""
+    t = np.arange(0.0, 1.0, 0.1)
+    bag = twist_bag(tmp_path / 'in', t, np.zeros(t.size), np.zeros(t.size))
+    line = replay_refuses([str(bag), '-o', str(tmp_path / 'out'), '--map',
+                           str(MAPS / 'warehouse.yaml'), '-p', 'initial_pose:=[0.0, 0.0, 0.0]'],
+                          capsys)
+    assert 'the robot: start pose [0, 0, 0] puts the body (radius 0.27 m) inside an obstacle ' \
+        'of the map' in line
