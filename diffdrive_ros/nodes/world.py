@@ -35,6 +35,7 @@ from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import contact, raycast
 from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
@@ -182,8 +183,11 @@ class NodeWorld:
         self.maps_taken = 0
         self.maps_refused = 0
         self._unknown_occupied = params['unknown_occupied']
+        self._tick_rate = params['publish_rate']
         if params['map_topic']:  # a map_server publishes it: no map of our own
-            node.create_subscription(OccupancyGrid, params['map_topic'], self._on_map, MAP_QOS)
+            sub = node.create_subscription(OccupancyGrid, params['map_topic'], self._on_map,
+                                           MAP_QOS)
+            self._map_topic = sub.topic_name  # resolved in the node's namespace
         else:
             self._map_pub = node.create_publisher(OccupancyGrid, 'map', MAP_QOS,
                                                   event_callbacks=quiet)
@@ -244,19 +248,28 @@ class NodeWorld:
         Say what the world is, for the nodes' ``ready`` line: the map, its size, the scan.
 
         For example ``map warehouse.yaml: 600 x 400 cells of 0.05 m (30 x 20 m), scan 10 Hz``;
-        with ``map_topic``, the topic (and the map taken so far, if any). The map file is named
-        by its file name (the parameter holds the whole path).
+        with ``map_topic``, the topic resolved in the node's namespace (and the map taken so
+        far, if any). The map file is named by its file name (the parameter holds the whole
+        path), escaped (:func:`~diffdrive_ros.core.text.peer_text`): a name with a newline or
+        an escape sequence stays in the one line. The scan rate is the one published: at most
+        one scan per tick (:meth:`~diffdrive_ros.core.world.World.scan_due`), so a
+        ``scan.rate`` above ``publish_rate`` gives ``publish_rate``, and the line says so.
         """
         grid = self.world.grid
-        source = f'map {Path(self._map_source).name}' if self._map_file \
-            else f'map from topic {self._map_source}'
+        source = f'map {peer_text(Path(self._map_source).name)}' if self._map_file \
+            else f'map from topic {self._map_topic}'
         if grid is None:
             size = ' (none yet)'
         else:
             size = (f': {grid.width} x {grid.height} cells of {grid.resolution:g} m '
                     f'({grid.width * grid.resolution:g} x {grid.height * grid.resolution:g} m)')
         scan = self.world.scan_config
-        return source + size + (f', scan {scan.rate:g} Hz' if scan is not None else ', no scan')
+        if scan is None:
+            return source + size + ', no scan'
+        if scan.rate > self._tick_rate:
+            return source + size + (f', scan {self._tick_rate:g} Hz (scan.rate {scan.rate:g} '
+                                    'Hz: one scan per tick at most)')
+        return source + size + f', scan {scan.rate:g} Hz'
 
     # -- the map topic -------------------------------------------------------------------------
 

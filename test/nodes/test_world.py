@@ -274,6 +274,46 @@ def test_the_ready_line_names_the_map_topic_and_no_scan(context: Any, capfd: Any
         '; map from topic /ext_map (none yet), no scan'), ready
 
 
+def test_the_ready_line_is_one_line_whatever_the_map_file_is_named(
+        context: Any, capfd: Any, tmp_path: Path) -> None:
+    """A map file named with a newline and an escape sequence: escaped, one line, no forgery."""
+    import shutil
+
+    name = 'a\n[ERROR] [base_node]: FORGED \x1b[31mred.yaml'
+    shutil.copy(MAPS / 'room.pgm', tmp_path / 'room.pgm')
+    (tmp_path / name).write_text((MAPS / 'room.yaml').read_text())
+    base = BaseNode(context=context, parameter_overrides=[
+        Parameter('map', value=str(tmp_path / name))])
+    base.destroy_node()
+    err = capfd.readouterr().err
+    assert '\x1b' not in err
+    lines = [line for line in err.splitlines() if 'FORGED' in line]
+    assert len(lines) == 1 and 'base_node ready' in lines[0], lines
+    assert 'map a\\n[ERROR] [base_node]: FORGED \\x1b[31mred.yaml: 100 x 80 cells' in lines[0]
+
+
+def test_the_ready_line_names_the_map_topic_resolved_in_the_namespace(
+        context: Any, capfd: Any) -> None:
+    """A relative ``map_topic`` in namespace /ns is /ns/ext_map, the name to echo or remap."""
+    base = BaseNode(context=context, namespace='/ns', parameter_overrides=[
+        Parameter('map_topic', value='ext_map'), Parameter('scan.rate', value=0.0)])
+    base.destroy_node()
+    ready = [line for line in capfd.readouterr().err.splitlines() if 'base_node ready' in line]
+    assert len(ready) == 1 and ready[0].endswith(
+        '; map from topic /ns/ext_map (none yet), no scan'), ready
+
+
+def test_the_ready_line_gives_the_scan_rate_the_ticks_allow(context: Any, capfd: Any) -> None:
+    """``scan.rate`` above ``publish_rate``: one scan per tick at most, so the tick rate."""
+    base = BaseNode(context=context, parameter_overrides=[
+        Parameter('map', value=ROOM), Parameter('publish_rate', value=20.0),
+        Parameter('scan.rate', value=50.0)])
+    base.destroy_node()
+    ready = [line for line in capfd.readouterr().err.splitlines() if 'base_node ready' in line]
+    assert len(ready) == 1 and ready[0].endswith(
+        ', scan 20 Hz (scan.rate 50 Hz: one scan per tick at most)'), ready
+
+
 @pytest.mark.parametrize('overrides, words', [
     ({'map': '/nonexistent/map.yaml'}, ['map', '/nonexistent/map.yaml']),
     ({'map': ROOM, 'initial_pose': [2.4, 0.0, 0.0]}, ['initial_pose', 'inside an obstacle']),
