@@ -101,17 +101,21 @@ def robot_series(bag: Path, count: int) -> Dict[str, Any]:
     return out
 
 
-#: Distinct colours for the robots' paths: matplotlib's qualitative tab10, then black and gold.
+#: Distinct colours for the robots' paths: matplotlib's qualitative tab10 with navy for its
+#: grey (the references are grey), then black and gold.
 ROBOT_COLORS = ('tab:blue', 'tab:orange', 'tab:green', 'tab:red', 'tab:purple', 'tab:brown',
-                'tab:pink', 'tab:gray', 'tab:olive', 'tab:cyan', 'black', 'gold')
-#: Beyond len(ROBOT_COLORS) robots the colours come round again, with the next line style.
-ROBOT_STYLES = ('-', '--', ':', '-.')
+                'tab:pink', 'navy', 'tab:olive', 'tab:cyan', 'black', 'gold')
+#: The references' colour.
+REFERENCE_COLOR = '0.6'
+#: The robots the legend names: those whose look (:func:`robot_style`) is their own.
+LEGEND_ROBOTS = 48
 
 
 def robot_style(i: int) -> tuple:
     """Return robot i's (0-based) colour and line style: distinct for the first 48."""
-    k = len(ROBOT_COLORS)
-    return ROBOT_COLORS[i % k], ROBOT_STYLES[(i // k) % len(ROBOT_STYLES)]
+    from diffdrive_ros.tools import plot
+
+    return plot.robot_style(i, ROBOT_COLORS)
 
 
 def figure(series: Dict[str, Any]) -> Any:
@@ -119,7 +123,8 @@ def figure(series: Dict[str, Any]) -> Any:
     Build the picture of every reference (dashed grey) and every odometry path (not saved).
 
     Each robot has a colour of its own (:func:`robot_style`); the legend is outside the axes,
-    at their right, so it covers no path.
+    at their right, so it covers no path, and the figure widens by its columns (24 robots
+    each, the first :data:`LEGEND_ROBOTS` named) so that nothing is cut off.
 
     :param series: robot name -> its :class:`diffdrive_ros.tools.plot.Series`.
     :returns: the matplotlib figure.
@@ -127,23 +132,24 @@ def figure(series: Dict[str, Any]) -> Any:
     from diffdrive_ros.tools import plot
 
     plt = plot.pyplot()
-    fig, ax = plt.subplots(figsize=(8.0, 8.0))
+    named = min(len(series), LEGEND_ROBOTS)
+    ncol = 1 + (named - 1) // 24
+    fig, ax = plt.subplots(figsize=(7.0 + 1.3 * ncol, 8.0), layout='constrained')
     for i, (name, s) in enumerate(series.items()):
         color, style = robot_style(i)
         if s.path is not None:
-            ax.plot(s.path[:, 0], s.path[:, 1], '--', color='0.6', lw=0.8, zorder=1)
+            ax.plot(s.path[:, 0], s.path[:, 1], '--', color=REFERENCE_COLOR, lw=0.8, zorder=1)
         ax.plot(s.odom.pose[:, 0], s.odom.pose[:, 1], ls=style, color=color, lw=1.6, zorder=2,
-                label=name)
+                label=name if i < named else '_')
         ax.plot(s.odom.pose[0, 0], s.odom.pose[0, 1], 'o', color=color, ms=5, zorder=3)
     ax.set_aspect('equal')
     ax.set_xlabel('x [m]')
     ax.set_ylabel('y [m]')
-    ax.set_title(f'{len(series)} robots, one fleet_node: odometry (solid) and references '
-                 '(dashed)')
+    ax.set_title(f'{len(series)} robots, one fleet_node: odometry (in colour) and references '
+                 '(dashed grey)')
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=9, ncol=1 + (len(series) - 1) // 24, loc='upper left',
-              bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, framealpha=0.8)
-    fig.tight_layout()
+    fig.legend(fontsize=9, ncol=ncol, loc='outside right upper', framealpha=0.8,
+               title=None if named == len(series) else f'the first {named}')
     return fig
 
 

@@ -484,6 +484,21 @@ def pyplot() -> Any:
 
 PRIMARY_COLOR = 'tab:blue'
 OTHER_COLORS = ('tab:green', 'tab:olive', 'tab:cyan', 'tab:brown')
+#: Robots past a palette's length come round to its colours again, with the next line style.
+ROBOT_STYLES = ('-', '--', ':', '-.')
+
+
+def robot_style(i: int, colors: Sequence[str]) -> Tuple[str, str]:
+    """
+    Return robot i's (0-based) colour and line style in a picture of many robots.
+
+    The fleet's and the world's pictures share it: distinct for the first ``4 * len(colors)``.
+
+    :param i: the robot's index.
+    :param colors: the picture's palette.
+    """
+    k = len(colors)
+    return colors[i % k], ROBOT_STYLES[(i // k) % len(ROBOT_STYLES)]
 
 
 def _short(source: str) -> str:

@@ -6,6 +6,7 @@ import math
 from diffdrive_ros.tools import fleet_demo, plot
 import matplotlib.colors
 import numpy as np
+import pytest
 
 
 def _series(count: int) -> dict:
@@ -33,7 +34,7 @@ def test_the_legend_covers_no_path_and_every_robot_has_a_colour_of_its_own() -> 
     try:
         fig.canvas.draw()
         ax = fig.axes[0]
-        legend = ax.get_legend().get_window_extent()
+        legend = fig.legends[0].get_window_extent()
         assert not legend.overlaps(ax.get_window_extent())
         lines = [line for line in ax.get_lines() if line.get_label() in series]
         assert len(lines) == 12
@@ -49,3 +50,36 @@ def test_robots_past_the_palette_get_the_next_line_style() -> None:
     """Robot k and robot k + 12 share a colour, never a colour and a style (up to 48)."""
     looks = [fleet_demo.robot_style(i) for i in range(48)]
     assert len(set(looks)) == 48
+
+
+@pytest.mark.parametrize('count', [1, 12, 13, 40, 100])
+def test_the_legend_and_the_labels_are_inside_the_picture_whatever_the_fleet(count: int) -> None:
+    """
+    1 to 100 robots: legend, axis labels and ticks within the figure; the axes keep their room.
+
+    Before, 40 robots' two-column legend ran off the figure's right edge and the y labels off
+    its left; 100 robots left the axes a sixth of the width.
+    """
+    fig = fleet_demo.figure(_series(count))
+    try:
+        fig.canvas.draw()
+        ax = fig.axes[0]
+        renderer = fig.canvas.get_renderer()
+        page = fig.bbox.padded(4.0)  # a label a pixel or two past the edge still reads
+        legend = fig.legends[0].get_window_extent(renderer)
+        for box in (legend, ax.get_tightbbox(renderer)):
+            assert page.containsx(box.x0) and page.containsx(box.x1), (box, page)
+            assert page.containsy(box.y0) and page.containsy(box.y1), (box, page)
+        assert not legend.overlaps(ax.get_window_extent())
+        assert ax.get_window_extent().width > 0.5 * fig.bbox.width
+        assert len(fig.legends[0].get_texts()) == min(count, fleet_demo.LEGEND_ROBOTS)
+    finally:
+        plot.pyplot().close(fig)
+
+
+def test_no_robot_is_drawn_in_the_references_grey() -> None:
+    """Every robot's colour is far from the references' grey (tab:gray was 0.18 from it)."""
+    grey = matplotlib.colors.to_rgb(fleet_demo.REFERENCE_COLOR)
+    for i in range(48):
+        color, _ = fleet_demo.robot_style(i)
+        assert math.dist(matplotlib.colors.to_rgb(color), grey) > 0.2, (i, color)
