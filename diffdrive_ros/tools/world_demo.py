@@ -169,12 +169,23 @@ def scan_points(scan: Any, pose: np.ndarray, mount: Sequence[float] = (0.0, 0.0,
     return compose(np.broadcast_to(sensor, local.shape), local)[:, :2]
 
 
+#: The robots' colours on the map: matplotlib's qualitative tab10 (no black: the walls are);
+#: past ten robots, the colours come round with the next line style (:func:`plot.robot_style`).
+ROBOT_COLORS = ('tab:blue', 'tab:orange', 'tab:green', 'tab:red', 'tab:purple', 'tab:brown',
+                'tab:pink', 'tab:gray', 'tab:olive', 'tab:cyan')
+#: The robots' legend's columns.
+LEGEND_COLUMNS = 10
+
+
 def figure(grid: Grid, run: Dict[str, Any], title: str) -> Any:
     """
     Build the picture of the map, every robot's path, its final disc and its last scan.
 
-    The legend, under the axes, names each robot's colour and what the marks are: the start
-    dot, the last pose (disc and heading), the last scan's returns, occupied and unknown cells.
+    The legends, under the axes, name each robot's colour and line style, and what the marks
+    are: the start dot, the last pose (disc and heading), the last scan's returns (if any
+    robot has one), occupied and unknown cells (if the map has any). They are placed a fixed
+    distance under the axes, the marks under the robots, and the margins are measured from
+    them, so both are within the figure whatever the number of robots.
 
     :param grid: the map (occupied black, free white, unknown grey).
     :param run: :func:`read_run`'s result.
@@ -184,19 +195,20 @@ def figure(grid: Grid, run: Dict[str, Any], title: str) -> Any:
     from diffdrive_ros.tools import plot
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
+    from matplotlib.transforms import ScaledTranslation
 
     plt = plot.pyplot()
     shade = np.where(grid.values < 0, 0.75, 1.0 - np.clip(grid.values, 0, 100) / 100.0)
     ox, oy, _ = grid.origin
     extent = (ox, ox + grid.width * grid.resolution, oy, oy + grid.height * grid.resolution)
-    fig, ax = plt.subplots(figsize=(11.0, 8.4))
+    rows = 1 + (len(run) - 1) // LEGEND_COLUMNS
+    fig, ax = plt.subplots(figsize=(11.0, 8.0 + 0.25 * rows))
     ax.imshow(shade, cmap='gray', vmin=0.0, vmax=1.0, origin='lower', extent=extent,
               interpolation='nearest', zorder=0)
-    colors = plt.get_cmap('tab10')
     for i, (name, r) in enumerate(run.items()):
-        color = colors(i % 10)
+        color, style = plot.robot_style(i, ROBOT_COLORS)
         p = r['path']
-        ax.plot(p[:, 0], p[:, 1], '-', color=color, lw=1.3, zorder=2, label=name)
+        ax.plot(p[:, 0], p[:, 1], ls=style, color=color, lw=1.3, zorder=2, label=name)
         ax.plot(p[0, 0], p[0, 1], 'o', color=color, ms=5, zorder=3)
         ax.add_patch(plt.Circle((p[-1, 0], p[-1, 1]), RADIUS, color=color, alpha=0.8,
                                 zorder=4))
@@ -214,17 +226,34 @@ def figure(grid: Grid, run: Dict[str, Any], title: str) -> Any:
     ax.set_title(title, fontsize=10)
     marks = [Line2D([], [], ls='none', marker='o', ms=5, color='0.3', label='start'),
              Line2D([], [], ls='none', marker='o', ms=13, color='0.3', alpha=0.8,
-                    label='last pose (disc, heading)'),
-             Line2D([], [], ls='none', marker='.', ms=6, color='0.3', label='last scan (returns)'),
-             Patch(facecolor='k', label='occupied'),
-             Patch(facecolor='0.75', edgecolor='0.5', label='unknown')]
-    robots = ax.legend(fontsize=9, ncol=min(len(run), 10), loc='upper center',
-                       bbox_to_anchor=(0.5, -0.07), framealpha=0.8)
+                    label='last pose (disc, heading)')]
+    if any(r['scan'] is not None for r in run.values()):
+        marks.append(Line2D([], [], ls='none', marker='.', ms=6, color='0.3',
+                            label='last scan (returns)'))
+    if np.any(grid.values > 0):
+        marks.append(Patch(facecolor='k', label='occupied'))
+    if np.any(grid.values < 0):
+        marks.append(Patch(facecolor='0.75', edgecolor='0.5', label='unknown'))
+
+    def under(inches: float) -> Any:  # the axes' bottom centre, ``inches`` lower
+        return ax.transAxes + ScaledTranslation(0.0, -inches, fig.dpi_scale_trans)
+
+    below = 0.5  # the x tick labels and the x label
+    robots = ax.legend(fontsize=9, ncol=min(len(run), LEGEND_COLUMNS), loc='upper center',
+                       bbox_to_anchor=(0.5, 0.0), bbox_transform=under(below),
+                       framealpha=0.8)
     ax.add_artist(robots)  # a second legend would replace it otherwise
-    ax.legend(handles=marks, fontsize=9, ncol=len(marks), loc='upper center',
-              bbox_to_anchor=(0.5, -0.07 - 0.045 * (1 + (len(run) - 1) // 10)),
-              framealpha=0.8)
-    fig.tight_layout()
+    height = robots.get_window_extent(fig.canvas.get_renderer()).height / fig.dpi
+    lower = below + height + 0.08
+    legend = ax.legend(handles=marks, fontsize=9, ncol=len(marks), loc='upper center',
+                       bbox_to_anchor=(0.5, 0.0), bbox_transform=under(lower),
+                       framealpha=0.8)
+    # The margins in inches: the title above, the tick labels and label at the left, and the
+    # two legends under the axes (the equal aspect then shrinks the axes within, never out).
+    width, tall = fig.get_size_inches()
+    bottom = lower + legend.get_window_extent(fig.canvas.get_renderer()).height / fig.dpi
+    fig.subplots_adjust(left=0.75 / width, right=1.0 - 0.15 / width,
+                        bottom=(bottom + 0.1) / tall, top=1.0 - 0.4 / tall)
     return fig
 
 

@@ -11,17 +11,19 @@ import re
 import subprocess
 import sys
 from types import SimpleNamespace
+from typing import Any
 
 from diffdrive_ros.bag.cdr import FixedLayout
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.bag.writer import BagWriter
-from diffdrive_ros.core.grid import clearance
+from diffdrive_ros.core.grid import clearance, Grid
 from diffdrive_ros.params.fleet import FLEET_PARAMS
 from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.replay.run import fleet_replay
 from diffdrive_ros.tools import plot, world_demo
 from diffdrive_ros.world.mapfile import load_map
 from helpers import ros_env
+import matplotlib.colors
 import matplotlib.image
 import numpy as np
 import pytest
@@ -117,6 +119,61 @@ def test_the_legend_is_readable_names_every_mark_and_covers_no_map() -> None:
             assert not legend.get_window_extent().overlaps(ax.get_window_extent())
     finally:
         plot.pyplot().close(fig)
+
+
+def _legend_run(grid: Any, count: int, scan: bool = True) -> dict:
+    """``count`` robots at the demo's start poses, each driven 1 m east, with a scan or none."""
+    beams = SimpleNamespace(ranges=[1.0, float('inf'), 2.0], angle_min=0.0,
+                            angle_increment=math.pi / 2, range_min=0.1, range_max=10.0)
+    return {f'r{k + 1}': {'path': pose + np.linspace(0.0, 1.0, 20)[:, None] * [1.0, 0.0, 0.0],
+                          'scan': beams if scan else None, 'scan_pose': pose}
+            for k, pose in enumerate(world_demo.start_poses(grid, count))}
+
+
+@pytest.mark.parametrize('count', [1, 12, 13, 40])
+def test_both_legends_are_inside_the_picture_and_every_robot_looks_its_own(count: int) -> None:
+    """
+    1 to 40 robots: the two legends within the figure, apart; no two robots drawn alike.
+
+    Before, from 11 robots (a second row of robots) the marks' legend was cut off the bottom,
+    and robot k and robot k + 10 had the same colour and line.
+    """
+    grid = load_map(world_demo.default_map())
+    fig = world_demo.figure(grid, _legend_run(grid, count), f'{count} robots')
+    try:
+        fig.canvas.draw()
+        ax = fig.axes[0]
+        boxes = [a.get_window_extent() for a in ax.get_children()
+                 if type(a).__name__ == 'Legend']
+        assert len(boxes) == 2
+        page = fig.bbox
+        for box in boxes:
+            assert page.containsx(box.x0) and page.containsx(box.x1), (box, page)
+            assert page.containsy(box.y0) and page.containsy(box.y1), (box, page)
+            assert not box.overlaps(ax.get_window_extent())
+        assert not boxes[0].overlaps(boxes[1])
+        paths = [line for line in ax.get_lines() if line.get_label().startswith('r')]
+        looks = {(matplotlib.colors.to_rgb(line.get_color()), line.get_linestyle())
+                 for line in paths}
+        assert len(paths) == count and len(looks) == count
+    finally:
+        plot.pyplot().close(fig)
+
+
+def test_the_legend_names_only_the_marks_drawn() -> None:
+    """No scan recorded: no 'last scan' in the legend; a map with no unknown cell: no 'unknown'."""
+    grid = load_map(world_demo.default_map())
+    known = Grid(np.where(grid.values < 0, 0, grid.values), grid.resolution, grid.origin)
+    for g, scan, absent, present in ((grid, False, ['last scan'], ['unknown', 'occupied']),
+                                     (known, True, ['unknown'], ['last scan', 'occupied'])):
+        fig = world_demo.figure(g, _legend_run(g, 2, scan), 'two robots')
+        try:
+            labels = ' | '.join(t.get_text() for a in fig.axes[0].get_children()
+                                if type(a).__name__ == 'Legend' for t in a.get_texts())
+            assert all(word not in labels for word in absent), labels
+            assert all(word in labels for word in present), labels
+        finally:
+            plot.pyplot().close(fig)
 
 
 def test_the_contact_count_is_the_last_logged_total(tmp_path: Path) -> None:
