@@ -52,3 +52,14 @@ def test_docs_pictures_refreshes_every_picture_a_demo_draws() -> None:
     copied = {name for _, name in pairs}
     tracked = {p.name for p in (REPO / 'docs').glob('*.png')}
     assert copied == tracked - NOT_FROM_A_DEMO
+
+
+def test_the_rviz_view_usage_is_what_make_rviz_view_runs() -> None:
+    """tools/rviz_view.py's docstring says ``make rviz-view`` runs its two steps: the same."""
+    recipe = _recipe('rviz-view')
+    doc = (REPO / 'tools' / 'rviz_view.py').read_text().split('"""')[1]
+    steps = [line.strip()[len('python '):] for line in doc.splitlines()
+             if line.strip().startswith('python tools/rviz_view.py')]
+    assert len(steps) == 2, doc
+    for step in steps:
+        assert step in recipe, f'{step!r} is not what make rviz-view runs:\n{recipe}'

@@ -1,10 +1,11 @@
 """
 Draw what RViz shows for diffdrive_ros: the robot model's frames and a recorded run.
 
-Two steps (``make rviz-view`` runs both)::
+Two steps (``make rviz-view`` runs both; ``make docs-pictures`` copies the picture to
+``docs/rviz_view.png``)::
 
-    python tools/rviz_view.py record out/rviz_view/bag --duration 22
-    python tools/rviz_view.py draw out/rviz_view/bag -o docs/rviz_view.png
+    python tools/rviz_view.py record out/rviz_view/bag --duration 24
+    python tools/rviz_view.py draw out/rviz_view/bag -o out/rviz_view/rviz_view.png
 
 ``record`` runs ``base_node`` (config/base.yaml), ``trajectory_node`` (config/figure_eight.yaml,
 one 20 s lap) and ``record`` on a ROS domain of its own and records ``/tf``, ``joint_states``,
