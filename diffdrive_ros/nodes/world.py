@@ -187,7 +187,7 @@ class NodeWorld:
         if params['map_topic']:  # a map_server publishes it: no map of our own
             sub = node.create_subscription(OccupancyGrid, params['map_topic'], self._on_map,
                                            MAP_QOS)
-            self._map_topic = sub.topic_name  # resolved in the node's namespace
+            self._map_source = sub.topic_name  # resolved in the node's namespace
         else:
             self._map_pub = node.create_publisher(OccupancyGrid, 'map', MAP_QOS,
                                                   event_callbacks=quiet)
@@ -257,7 +257,7 @@ class NodeWorld:
         """
         grid = self.world.grid
         source = f'map {peer_text(Path(self._map_source).name)}' if self._map_file \
-            else f'map from topic {self._map_topic}'
+            else f'map from topic {self._map_source}'
         if grid is None:
             size = ' (none yet)'
         else:

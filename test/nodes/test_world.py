@@ -293,14 +293,34 @@ def test_the_ready_line_is_one_line_whatever_the_map_file_is_named(
 
 
 def test_the_ready_line_names_the_map_topic_resolved_in_the_namespace(
-        context: Any, capfd: Any) -> None:
-    """A relative ``map_topic`` in namespace /ns is /ns/ext_map, the name to echo or remap."""
+        context: Any, executor: Any, capfd: Any) -> None:
+    """
+    A relative ``map_topic`` in namespace /ns is /ns/ext_map, the name to echo or remap.
+
+    The ready line and the lines of the maps taken and refused say so.
+    """
     base = BaseNode(context=context, namespace='/ns', parameter_overrides=[
         Parameter('map_topic', value='ext_map'), Parameter('scan.rate', value=0.0)])
-    base.destroy_node()
-    ready = [line for line in capfd.readouterr().err.splitlines() if 'base_node ready' in line]
+    probe = rclpy.create_node('map_server_probe', context=context)
+    pub = probe.create_publisher(OccupancyGrid, '/ns/ext_map', LATCHED)
+    executor.add_node(base)
+    executor.add_node(probe)
+    try:
+        pub.publish(_occupancy(4, 2, [0] * 7))
+        assert spin_until(executor, lambda: base.world.maps_refused == 1)
+        pub.publish(_occupancy(4, 2, [0] * 8))
+        assert spin_until(executor, lambda: base.world.maps_taken == 1)
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(base)
+        probe.destroy_node()
+        base.destroy_node()
+    lines = capfd.readouterr().err.splitlines()
+    ready = [line for line in lines if 'base_node ready' in line]
     assert len(ready) == 1 and ready[0].endswith(
         '; map from topic /ns/ext_map (none yet), no scan'), ready
+    maps = [line for line in lines if 'map from /ns/ext_map' in line]
+    assert len(maps) == 2 and 'refused' in maps[0] and '4 x 2 cells' in maps[1], lines
 
 
 def test_the_ready_line_gives_the_scan_rate_the_ticks_allow(context: Any, capfd: Any) -> None:
