@@ -247,7 +247,7 @@ class NodeWorld:
         """
         Say what the world is, for the nodes' ``ready`` line: the map, its size, the scan.
 
-        For example ``map warehouse.yaml: 600 x 400 cells of 0.05 m (30 x 20 m), scan 10 Hz``;
+        For example ``map warehouse.yaml: 620 x 420 cells of 0.05 m (31 x 21 m), scan 10 Hz``;
         with ``map_topic``, the topic resolved in the node's namespace (and the map taken so
         far, if any). The map file is named by its file name (the parameter holds the whole
         path), escaped (:func:`~diffdrive_ros.core.text.peer_text`): a name with a newline or
