@@ -123,8 +123,9 @@ def figure(series: Dict[str, Any]) -> Any:
     Build the picture of every reference (dashed grey) and every odometry path (not saved).
 
     Each robot has a colour of its own (:func:`robot_style`); the legend is outside the axes,
-    at their right, so it covers no path, and the figure widens by its columns (24 robots
-    each, the first :data:`LEGEND_ROBOTS` named) so that nothing is cut off.
+    at their right, so it covers no path; the figure is as wide as the paths' extent and the
+    legend's columns (24 robots each, the first :data:`LEGEND_ROBOTS` named) need, so that
+    nothing is cut off.
 
     :param series: robot name -> its :class:`diffdrive_ros.tools.plot.Series`.
     :returns: the matplotlib figure.
@@ -134,7 +135,12 @@ def figure(series: Dict[str, Any]) -> Any:
     plt = plot.pyplot()
     named = min(len(series), LEGEND_ROBOTS)
     ncol = 1 + (named - 1) // 24
-    fig, ax = plt.subplots(figsize=(7.0 + 1.3 * ncol, 8.0), layout='constrained')
+    # The axes as wide as the paths' extent at a height of 6.8 in, and the legend beside them.
+    points = np.concatenate([s.odom.pose[:, :2] for s in series.values()]
+                            + [s.path[:, :2] for s in series.values() if s.path is not None])
+    span = np.ptp(points, axis=0) + 0.5
+    wide = float(np.clip(6.8 * span[0] / span[1], 3.0, 11.0))
+    fig, ax = plt.subplots(figsize=(wide + 1.2 + 1.3 * ncol, 8.0), layout='constrained')
     for i, (name, s) in enumerate(series.items()):
         color, style = robot_style(i)
         if s.path is not None:
@@ -145,8 +151,8 @@ def figure(series: Dict[str, Any]) -> Any:
     ax.set_aspect('equal')
     ax.set_xlabel('x [m]')
     ax.set_ylabel('y [m]')
-    ax.set_title(f'{len(series)} robots, one fleet_node: odometry (in colour) and references '
-                 '(dashed grey)')
+    robots = '1 robot' if len(series) == 1 else f'{len(series)} robots'
+    ax.set_title(f'{robots}, one fleet_node: odometry (in colour) and references (dashed grey)')
     ax.grid(True, alpha=0.3)
     fig.legend(fontsize=9, ncol=ncol, loc='outside right upper', framealpha=0.8,
                title=None if named == len(series) else f'the first {named}')

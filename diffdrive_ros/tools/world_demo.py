@@ -341,7 +341,8 @@ def run_world(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         r.begin('figure', f'drawing {out / "world.png"}')
         run = read_run(bag, robots)
         draw(grid, run, out / 'world.png',
-             f'{count} robots, one fleet_node and one wander_node, {duration:.0f} s in '
+             f'{count} robot{"" if count == 1 else "s"}, one fleet_node and one wander_node, '
+             f'{duration:.0f} s in '
              f'{map_file.name}: true paths, last poses and last scans; {total} contacts')
         rows = []
         for name in robots:

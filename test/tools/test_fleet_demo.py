@@ -73,6 +73,7 @@ def test_the_legend_and_the_labels_are_inside_the_picture_whatever_the_fleet(cou
         assert not legend.overlaps(ax.get_window_extent())
         assert ax.get_window_extent().width > 0.5 * fig.bbox.width
         assert len(fig.legends[0].get_texts()) == min(count, fleet_demo.LEGEND_ROBOTS)
+        assert ax.get_title().startswith('1 robot,' if count == 1 else f'{count} robots,')
     finally:
         plot.pyplot().close(fig)
 
