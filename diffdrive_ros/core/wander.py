@@ -147,11 +147,40 @@ def surroundings(config: WanderConfig, ranges: ArrayLike, angles: ArrayLike,
     return Surroundings(front, nearest, side)
 
 
+def scan_problem(angle_min: float, angle_increment: float, range_min: float,
+                 range_max: float, beams: int) -> Optional[str]:
+    """
+    Return why a scan's geometry cannot be used, or None if it can.
+
+    The beams' angles ``angle_min + k angle_increment`` must all be finite, and the valid
+    ranges an interval: ``0 <= range_min < range_max`` (``range_max`` may be ``+inf``).
+    With anything else (NaN, an infinite angle, ``range_max`` NaN or negative) no return could
+    be placed, and a robot would drive on as if the way were clear.
+
+    :param angle_min: the first beam's angle, rad.
+    :param angle_increment: the angle between beams, rad.
+    :param range_min: the scan's ``range_min``, m.
+    :param range_max: the scan's ``range_max``, m.
+    :param beams: the number of ranges.
+    :returns: the problem in words, or None.
+    """
+    last = angle_min + angle_increment * max(beams - 1, 0)
+    if not (math.isfinite(angle_min) and math.isfinite(angle_increment) and math.isfinite(last)):
+        return (f'beam angles are not finite (angle_min {angle_min!r}, angle_increment '
+                f'{angle_increment!r}, {beams} beams)')
+    if not (math.isfinite(range_min) and 0.0 <= range_min < range_max):
+        return (f'range_min {range_min!r} and range_max {range_max!r} are not a valid '
+                'interval (0 <= range_min < range_max)')
+    return None
+
+
 class LatestScans:
     """
     The latest scan of each of N robots and when it came: what :meth:`Wanderer.command` reads.
 
-    Scans of different lengths are padded with NaN (no return) into one ``(N, B)`` array.
+    Scans of different lengths are padded with NaN (no return) into one ``(N, B)`` array. A
+    scan whose geometry :func:`scan_problem` refuses is not kept, and the robot's scan is
+    then stale: it stops (one zero command) until a good scan comes.
 
     :param count: the number of robots.
     """
@@ -179,6 +208,28 @@ class LatestScans:
         self._angles[robot] = np.asarray(angles, dtype=float)
         self.range_max[robot] = range_max
         self.times[robot] = time
+
+    def take(self, robot: int, ranges: ArrayLike, angle_min: float, angle_increment: float,
+             range_min: float, range_max: float, time: float) -> Optional[str]:
+        """
+        Keep a robot's newest scan if its geometry is sound; else drop its scan (it stops).
+
+        :param robot: the robot's index.
+        :param ranges: ``(B,)`` ranges, m.
+        :param angle_min: the first beam's angle, rad.
+        :param angle_increment: the angle between beams, rad.
+        :param range_min: the scan's ``range_min``, m.
+        :param range_max: the scan's ``range_max``, m.
+        :param time: when it was received, s (the node clock).
+        :returns: None if kept, else the problem (:func:`scan_problem`).
+        """
+        r = np.asarray(ranges, dtype=float)
+        problem = scan_problem(angle_min, angle_increment, range_min, range_max, r.size)
+        if problem is not None:
+            self.put(robot, np.zeros(0), np.zeros(0), math.inf, -np.inf)
+            return problem
+        self.put(robot, r, angle_min + angle_increment * np.arange(r.size), range_max, time)
+        return None
 
     def fresh(self, now: float, timeout: float) -> np.ndarray:
         """

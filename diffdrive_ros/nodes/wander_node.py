@@ -24,7 +24,9 @@ tick the timer takes every waiting scan raw (CDR bytes, read with numpy by
 call, so the executor is woken by the timer alone, whatever the number of robots. A robot
 whose latest scan is older than ``scan_timeout`` (node clock; received time) gets one zero
 command and then none until its scans come back. A scan that cannot be read is dropped with a
-throttled warning naming the robot.
+throttled warning naming the robot; a scan whose geometry is not sound (non-finite angles, no
+valid range interval: :func:`diffdrive_ros.core.wander.scan_problem`) is refused, and its robot
+stops as if its scans had stopped, with a throttled warning.
 
 The subscriptions are best effort (the sensor-data QoS), so they match a reliable publisher
 and a best-effort one alike.
@@ -77,6 +79,7 @@ class WanderNode(SpecNode):
         self._clock = self.get_clock()
         self._twist = cdr.FixedLayout('geometry_msgs/msg/Twist')
         self._unreadable = ProblemReport('scan dropped: ', '; keeping the last good scan')
+        self._refused = ProblemReport('scan refused: ', '; stopped until a sound scan comes')
 
         io_name = f'_{self.get_name()}_io'
         self._io = Node(io_name, namespace=self.get_namespace(), context=self.context,
@@ -151,16 +154,20 @@ class WanderNode(SpecNode):
             except ValueError as err:
                 self._unreadable.add(str(err), str(err), self.robots[i])
                 continue
-            self.scans.put(i, scan.ranges, scan.angles, scan.range_max, received / NS_PER_S)
+            problem = self.scans.take(i, scan.ranges, scan.angle_min, scan.angle_increment,
+                                      scan.range_min, scan.range_max, received / NS_PER_S)
+            if problem is not None:
+                self._refused.add(problem, problem, self.robots[i])
 
     def _tick(self) -> None:
         """Take the scans, one core call for every robot, publish; no math here."""
         now = self._clock.now().nanoseconds
         self._take(now)
         out = self.wanderer.command(self.scans, now / NS_PER_S, self.params['scan_timeout'])
-        line = self._unreadable.line(time.monotonic())
-        if line is not None:
-            self.get_logger().warning(line)
+        for report in (self._unreadable, self._refused):
+            line = report.line(time.monotonic())
+            if line is not None:
+                self.get_logger().warning(line)
         robots = np.flatnonzero(out.send).tolist()
         if not robots:
             return

@@ -3,7 +3,8 @@
 import math
 
 from diffdrive_ros.core.noise import noise_key, normal_pair
-from diffdrive_ros.core.wander import LatestScans, surroundings, WanderConfig, Wanderer
+from diffdrive_ros.core.wander import (LatestScans, scan_problem, surroundings, WanderConfig,
+                                        Wanderer)
 import numpy as np
 import pytest
 
@@ -230,3 +231,27 @@ def test_latest_scans_pad_with_nan() -> None:
     assert LatestScans(2).arrays()[0].shape == (2, 0)
     v, omega = Wanderer(CONFIG, [1, 2]).step(*LatestScans(2).arrays(), 0.1)
     assert v.tolist() == [0.4, 0.4]
+
+
+@pytest.mark.parametrize('field,value', [
+    ('angle_increment', math.nan), ('angle_min', math.inf), ('angle_min', -math.inf),
+    ('range_max', math.nan), ('range_max', -1.0), ('range_min', math.nan),
+    ('range_min', 13.0), ('angle_increment', 1e308),
+])
+def test_a_scan_with_unsound_geometry_is_refused_and_its_robot_stops(field: str,
+                                                                     value: float) -> None:
+    """Returns at 0.2 m (stop at 0.5) that the geometry hides: refused, one (0, 0), no drive."""
+    geometry = {'angle_min': -math.pi, 'angle_increment': 2 * math.pi / ANGLES.size,
+                'range_min': 0.05, 'range_max': 12.0}
+    assert scan_problem(beams=ANGLES.size, **geometry) is None
+    w = Wanderer(CONFIG, [1])
+    scans = LatestScans(1)
+    assert scans.take(0, np.full(ANGLES.size, 5.0), time=10.0, **geometry) is None
+    assert w.command(scans, 10.0, 0.5).v.tolist() == [0.4]
+    geometry[field] = value
+    problem = scans.take(0, np.full(ANGLES.size, 0.2), time=10.1, **geometry)
+    assert problem is not None and field in problem
+    first = w.command(scans, 10.1, 0.5)
+    assert first.send.tolist() == [True]
+    assert (first.v.tolist(), first.omega.tolist()) == ([0.0], [0.0])
+    assert w.command(scans, 10.2, 0.5).send.tolist() == [False]

@@ -155,6 +155,45 @@ def test_one_robot_uses_the_nodes_own_topics(context: Any, executor: Any) -> Non
         node.destroy_node()
 
 
+@pytest.mark.parametrize('field,value', [
+    ('angle_increment', math.nan), ('angle_min', math.inf), ('range_max', math.nan),
+    ('range_max', -1.0)])
+def test_a_scan_with_unsound_geometry_stops_the_robot_with_a_warning(
+        context: Any, executor: Any, capfd: Any, field: str, value: float) -> None:
+    """Ranges of 0.2 m (stop at 0.5) behind a NaN angle or range_max: one (0, 0), never v > 0."""
+    node = WanderNode(context=context, namespace='/geo')
+    rig = rclpy.create_node('rig', context=context)
+    got: List[Twist] = []
+    sub = rig.create_subscription(Twist, '/geo/cmd_vel', got.append, 10)
+    scan = rig.create_publisher(LaserScan, '/geo/scan', 10)
+    executor.add_node(node)
+    executor.add_node(rig)
+    try:
+        assert spin_until(executor, lambda: sub.get_publisher_count() >= 1
+                          and scan.get_subscription_count() >= 1)
+
+        def clear() -> bool:
+            scan.publish(_scan(_clear(), 0))
+            return bool(got) and got[-1].linear.x > 0.0
+        assert spin_until(executor, clear)
+        bad = _scan(np.full(BEAMS, 0.2), 0)
+        setattr(bad, field, value)
+
+        def stopped() -> bool:
+            scan.publish(bad)
+            return got[-1].linear.x == 0.0 and got[-1].angular.z == 0.0
+        assert spin_until(executor, stopped)
+        count = len(got)
+        spin_until(executor, lambda: (scan.publish(bad), False)[1], timeout=0.5)
+        assert len(got) == count  # refused scans drive nothing, not even a turn
+        assert 'scan refused: ' in capfd.readouterr().err
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(rig)
+        rig.destroy_node()
+        node.destroy_node()
+
+
 def _run(*ros_args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, '-m', 'diffdrive_ros.nodes.wander_node',
                            '--ros-args', *ros_args], env=ros_env(), capture_output=True,
