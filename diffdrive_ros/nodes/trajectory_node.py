@@ -44,6 +44,7 @@ import math
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.core.geometry import quaternion_to_yaw
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.tracking import Gains, Tracker
 from diffdrive_ros.core.trajectories import Trajectory
 from diffdrive_ros.core.units import NS_PER_S
@@ -187,7 +188,7 @@ class TrajectoryNode(SpecNode):
                 and not self._warned_frame:
             self._warned_frame = True
             self.get_logger().warning(
-                f"odom is in frame '{msg.header.frame_id}', the reference in "
+                f"odom is in frame '{peer_text(msg.header.frame_id)}', the reference in "
                 f"'{self.frame_id}'; they are compared as if the same")
 
     def _on_path(self, msg: Path) -> None:
@@ -200,7 +201,7 @@ class TrajectoryNode(SpecNode):
             return
         if msg.header.frame_id and msg.header.frame_id != self.frame_id:
             self.get_logger().warning(
-                f"path is in frame '{msg.header.frame_id}', taken as "
+                f"path is in frame '{peer_text(msg.header.frame_id)}', taken as "
                 f"'{self.frame_id}' (no tf lookup)")
         self._points = points
         self._restart_pending = False

@@ -34,6 +34,7 @@ from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import contact, raycast
 from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
@@ -311,8 +312,8 @@ class NodeWorld:
             who = f'{self.robots[i]}: ' if self.robots[i] else ''
             frame = msg.header.frame_id
             if frame not in ('', MAP_FRAME):
-                self._logger.warning(f"{who}initialpose refused: frame '{frame}' is not "
-                                     f"'{MAP_FRAME}'")
+                self._logger.warning(f"{who}initialpose refused: frame "
+                                     f"'{peer_text(frame)}' is not '{MAP_FRAME}'")
                 continue
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
             pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])

@@ -19,6 +19,7 @@ from diffdrive_ros.bag.errors import BagError, UnknownMessageTypeError
 from diffdrive_ros.bag.qos import subscription_qos
 from diffdrive_ros.bag.reader import message_class
 from diffdrive_ros.bag.writer import COMPRESSIONS, StreamWriter
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.tools.bag_cli import ArgumentParser, fail, ros_node, run
 
 PROG = 'record'
@@ -104,7 +105,8 @@ class _Recorder:
             msgtype = types[topic][0]
             cls = message_class(msgtype)
             if cls is None:
-                self.error = (f"topic '{topic}': unknown message type '{msgtype}' "
+                self.error = (f"topic '{peer_text(topic)}': unknown message type "
+                              f"'{peer_text(msgtype)}' "
                               '(not installed)')
                 raise UnknownMessageTypeError(self.error)
             infos = self.node.get_publishers_info_by_topic(topic)
@@ -114,7 +116,7 @@ class _Recorder:
             self.subs[topic] = self.node.create_subscription(
                 cls, topic, self._callback(topic), qos, raw=True)
             self.pending.remove(topic)
-            self.node.get_logger().info(f'recording {topic} ({msgtype})')
+            self.node.get_logger().info(f'recording {topic} ({peer_text(msgtype)})')
 
     def _callback(self, topic: str):
         writer = self.writer

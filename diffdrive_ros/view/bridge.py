@@ -18,6 +18,7 @@ from typing import Any, Dict, Iterable, List, Optional, Tuple
 from diffdrive_ros.bag.qos import subscription_qos
 from diffdrive_ros.bag.reader import message_class
 from diffdrive_ros.bag.schema import message_definition, SchemaError
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.robots import Robots
 from diffdrive_ros.view.topics import is_viewed, robot_namespace
@@ -80,17 +81,18 @@ class Bridge:
             if definition is None:
                 self._skipped.add(topic)
                 self.node.get_logger().warning(
-                    f"not viewing '{topic}': message type '{msgtype}' is not installed")
+                    f"not viewing '{peer_text(topic)}': message type '{peer_text(msgtype)}' is not "
+                    'installed')
                 continue
             infos = self.node.get_publishers_info_by_topic(topic)
             latched = bool(infos) and subscription_qos(infos).durability.name == \
                 'TRANSIENT_LOCAL'
             self._types[topic], self._classes[topic] = msgtype, cls
             self.channels.advertise(topic, msgtype, definition, latched=latched)
-            self.node.get_logger().info(f'advertising {topic} ({msgtype})')
+            self.node.get_logger().info(f'advertising {peer_text(topic)} ({peer_text(msgtype)})')
             namespace = robot_namespace(topic)
             if namespace is not None and self.robots.add(namespace, topic, now):
-                self.node.get_logger().info(f'robot model for {namespace}')
+                self.node.get_logger().info(f'robot model for {peer_text(namespace)}')
         self._version = -1  # publishers may have changed: look at the subscriptions again
 
     def _reconcile(self) -> None:

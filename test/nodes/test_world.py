@@ -13,6 +13,7 @@ import sys
 from typing import Any, Dict, List
 
 from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from diffdrive_ros.core.text import PEER_TEXT_LIMIT
 from diffdrive_ros.core.world import compose, invert
 from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
@@ -189,6 +190,39 @@ def test_fleet_robots_see_each_other_share_one_map_and_take_their_own_initialpos
         executor.remove_node(fleet)
         probe.destroy_node()
         fleet.destroy_node()
+
+
+@pytest.mark.parametrize('kind', ['base', 'fleet'])
+def test_a_frame_id_with_a_newline_forges_no_log_line(context: Any, executor: Any, capfd: Any,
+                                                       kind: str) -> None:
+    """An initialpose frame_id holding a newline is logged escaped, on one line, both nodes."""
+    params = [Parameter('map', value=ROOM), Parameter('scan.rate', value=0.0)]
+    node = BaseNode(context=context, parameter_overrides=params) if kind == 'base' else \
+        FleetNode(context=context, parameter_overrides=params + [
+            Parameter('robots', value=['a']), Parameter('initial_poses', value=[0.0, 0.0, 0.0])])
+    probe = rclpy.create_node('forger', context=context)
+    pub = probe.create_publisher(PoseWithCovarianceStamped,
+                                 'initialpose' if kind == 'base' else '/a/initialpose', 10)
+    forged = 'odom\n[ERROR] [1.0] [fleet_node]: FORGED LINE\x1b[2K' + 'x' * 5000
+    executor.add_node(node)
+    executor.add_node(probe)
+    err: List[str] = []
+    try:
+        def refused() -> bool:
+            pub.publish(_initialpose(0.0, 0.0, 0.0, frame=forged))
+            err.append(capfd.readouterr().err)
+            return 'initialpose refused' in ''.join(err)
+        assert spin_until(executor, refused)
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(node)
+        probe.destroy_node()
+        node.destroy_node()
+    lines = ''.join(err).splitlines()
+    assert not [line for line in lines if line.startswith('[ERROR]')], lines
+    refusal = next(line for line in lines if 'initialpose refused' in line)
+    assert "frame 'odom\\n[ERROR] [1.0] [fleet_node]: FORGED LINE\\x1b[2K" in refusal
+    assert f'({len(forged) - PEER_TEXT_LIMIT} more characters)' in refusal and len(refusal) < 600
 
 
 def _occupancy(width: int, height: int, data: List[int]) -> OccupancyGrid:
