@@ -49,7 +49,8 @@ from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name
 from diffdrive_ros.nodes.clock import check_clock, own_clock
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
+from diffdrive_ros.nodes.common import (check_robot_names, main_exit, RELIABLE_10, SpecNode,
+                                        TF_QOS)
 from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
@@ -149,6 +150,7 @@ class BaseNode(SpecNode):
         :raises ParameterError: if the core refuses the combination.
         """
         check_clock(self, values)
+        check_robot_names(self, [''], parameter='namespace')
         self._config = base_config(values)
         self._world = build_world(values, [values['initial_pose']], [''], [values['seed']],
                                   'initial_pose', self._world)

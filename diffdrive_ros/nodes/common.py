@@ -21,16 +21,22 @@ import signal
 import sys
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
-from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
+from diffdrive_ros.core.text import peer_text
+from diffdrive_ros.messages.frames import robot_name
+from diffdrive_ros.params.spec import format_value, ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import NameValidationException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.validate_full_topic_name import validate_full_topic_name
+from rclpy.validate_namespace import validate_namespace
 
 #: Reliable, keep-last 10: the QoS of every topic of the package's nodes.
 RELIABLE_10 = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
@@ -78,6 +84,42 @@ def make_descriptor(spec: ParamSpec) -> ParameterDescriptor:
             to_value=_INT64_MAX if spec.high is None else int(spec.high),
             step=0)]
     return descriptor
+
+
+#: The names every robot of ``base_node`` and ``fleet_node`` has in its namespace.
+ROBOT_TOPICS = ('cmd_vel', 'odom', 'joint_states', 'ground_truth', 'reset_odometry', 'tf',
+                'tf_static', 'scan', 'initialpose')
+
+
+def check_robot_names(node: Node, robots: Sequence[str], names: Sequence[str] = ROBOT_TOPICS,
+                      parameter: str = 'robots') -> None:
+    """
+    Refuse a robot name that would give a topic or namespace name ROS refuses.
+
+    Each ``<robot>/<name>`` is expanded in the node's namespace and checked as rcl checks it
+    when the entity is created, with rclpy's own ``expand_topic_name``,
+    ``validate_full_topic_name`` and ``validate_namespace`` (rclpy/rclpy/expand_topic_name.py,
+    validate_full_topic_name.py, validate_namespace.py), so a name that is too long once
+    expanded (a 250-character robot) is one line naming the parameter, not a traceback.
+
+    :param node: the node (its name and namespace).
+    :param robots: the robot names relative to the node's namespace (``''``: the node's own).
+    :param names: the relative topic and service names each robot has.
+    :param parameter: the parameter the names come from.
+    :raises ParameterError: naming the robot, the expanded name and rcl's reason.
+    """
+    namespace = node.get_namespace()
+    for robot in robots:
+        full = namespace.rstrip('/') + '/' + robot if robot else namespace
+        try:
+            validate_namespace(full)
+            for name in names:
+                full = expand_topic_name(robot_name(robot, name), node.get_name(), namespace)
+                validate_full_topic_name(full)
+        except (NameValidationException, ValueError) as err:
+            reason = str(err.args[0] if err.args else err).splitlines()[0].rstrip(':')
+            raise ParameterError(parameter, robot or namespace, f"gives the name '{peer_text(full, 80)}', "
+                                 f'which ROS refuses ({reason})') from None
 
 
 def _ros_type_of(value: Any) -> Parameter.Type:
@@ -165,6 +207,14 @@ class SpecNode(Node):
                 spec.name, default, make_descriptor(spec)).value)
         except (InvalidParameterTypeException, InvalidParameterValueException) as err:
             raw = self._probe_override(spec, default)
+            if raw is None and isinstance(default, list):
+                # rcl reads an empty YAML list ([]) as no value: it has no element type.
+                raw = spec.validate([])  # a list of fixed length is refused here
+                if raw == default:
+                    return self._typed(spec, self.declare_parameter(
+                        spec.name, default, make_descriptor(spec), ignore_override=True).value)
+                raise ParameterError(spec.name, raw, 'is an empty list: give at least one value '
+                                     f'(the default is {format_value(spec.default)})')
             typed = spec.validate(raw)  # raises ParameterError naming name, value and range
             if _ros_type_of(typed) != _ros_type_of(default):
                 raise ParameterError(spec.name, raw, f'must be of type {spec.kind}') from None
@@ -342,6 +392,9 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
             pass
         except ParameterError as err:
             sys.stderr.write(f'{name}: {err}\n')
+            return 2
+        except NameValidationException as err:  # e.g. a namespace too long for the services
+            sys.stderr.write(f'{name}: {_one_line(err)}\n')
             return 2
         except RuntimeError:
             if rclpy.ok():

@@ -58,7 +58,8 @@ from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, shared_frames
 from diffdrive_ros.messages.outputs import FleetEncoder
 from diffdrive_ros.nodes.clock import check_clock, own_clock
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
+from diffdrive_ros.nodes.common import (check_robot_names, main_exit, RELIABLE_10, SpecNode,
+                                        TF_QOS)
 from diffdrive_ros.nodes.entities import create_publishers, ignore_local_endpoints, IoNodes
 from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.nodes.world import build_world, NodeWorld
@@ -224,6 +225,7 @@ class FleetNode(SpecNode):
         :raises ParameterError: naming what is wrong.
         """
         robots, poses = fleet_layout(values)
+        check_robot_names(self, robots)
         check_clock(self, values)
         base_config(base_values(values))
         self._world = build_world(values, poses, robots,

@@ -41,7 +41,7 @@ from diffdrive_ros.core.wander import LatestScans, Wanderer
 from diffdrive_ros.messages.commands import ProblemReport
 from diffdrive_ros.messages.frames import robot_name
 from diffdrive_ros.messages.scans import decode_scan
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode
+from diffdrive_ros.nodes.common import check_robot_names, main_exit, RELIABLE_10, SpecNode
 from diffdrive_ros.params.wander import wander_config, WANDER_PARAMS, wander_robots, wander_seeds
 from geometry_msgs.msg import Twist
 import numpy as np
@@ -119,7 +119,7 @@ class WanderNode(SpecNode):
         :param values: every parameter's typed value.
         :raises ParameterError: naming what is wrong.
         """
-        wander_robots(values)
+        check_robot_names(self, wander_robots(values), ('scan', 'cmd_vel'))
         wander_config(values)
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:

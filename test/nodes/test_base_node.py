@@ -282,6 +282,17 @@ def test_bad_parameter_at_start_exits_2_with_one_line() -> None:
     assert 'Traceback' not in proc.stderr
 
 
+@pytest.mark.slow
+def test_a_namespace_too_long_for_the_nodes_names_exits_2_with_one_line() -> None:
+    """A namespace rcl refuses once expanded (the parameter services) is one line, exit 2."""
+    proc = subprocess.run([BASE_NODE, '--ros-args', '-r', '__ns:=/' + 'n' * 236],
+                          env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'Traceback' not in proc.stderr, proc.stderr
+    assert 'should not exceed' in lines[0]
+
+
 def test_bad_parameter_at_run_time_refused_with_reason(rig_factory: Any) -> None:
     """The set-parameters service refuses with the start-up reason; good changes apply."""
     rig = rig_factory()

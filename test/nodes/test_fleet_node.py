@@ -161,7 +161,11 @@ def _stop(proc: subprocess.Popen) -> str:
     (['-p', 'robots:=[a, b]', '-p', 'initial_poses:=[0.0, 0.0, 0.0]'],
      ['initial_poses', '6 for 2 robots, got 3']),
     (['-p', 'robots:=[a]', '-p', 'initial_poses:=[0.0, 1.0]'], ['3 for 1 robots, got 2']),
-    (['-p', 'robots:=[]'], ['robots']),
+    (['-p', 'robots:=[]'], ["'robots' = [] is invalid: is an empty list"]),
+    (['-p', 'initial_poses:=[]', '-p', 'robots:=[a]', '-p', 'publish_rate:=-1.0'],
+     ["'publish_rate' = -1.0"]),  # [] for a list whose default is empty: taken
+    (['-p', f'robots:=[a, {"r" * 250}]'], ["'robots' = 'rrr", "which ROS refuses", 'namespace']),
+    (['-p', f'robots:=[{"r" * 240}]'], ["'robots' = 'rrr", 'which ROS refuses (Invalid topic name']),
     (['-p', 'wheel_radius:=-0.1'], ['wheel_radius', '[0.001, 10]']),
     (['-p', 'tf_frame_prefix:=yard'], ["'tf_frame_prefix' = 'yard'", 'the same frames (yard/']),
 ])

@@ -203,6 +203,8 @@ def _run(*ros_args: str) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize('args,words', [
     (['-p', 'robots:=[r1, r1]'], "'robots' = 'r1' is invalid: is listed twice"),
     (['-p', 'robots:=[r1, 2x]'], 'is not a valid relative ROS name'),
+    (['-p', 'robots:=[]'], "'robots' = [] is invalid: is an empty list"),
+    (['-p', f'robots:=[{"r" * 250}]'], 'which ROS refuses'),
     (['-p', 'stop_distance:=2.0'], "'slow_distance' = 1.2 is invalid: must be >= stop_distance"),
     (['-p', 'speed:=-1.0'], "'speed' = -1.0 is invalid"),
 ])
