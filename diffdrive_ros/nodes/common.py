@@ -23,6 +23,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.messages.frames import robot_name
+from diffdrive_ros.params.files import check_params_args
 from diffdrive_ros.params.spec import format_value, ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
@@ -373,7 +374,11 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     nodes: List[Node] = []
     try:
         try:
+            check_params_args(argv)  # one line naming a file rcl could not parse
             rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        except ParameterError as err:
+            sys.stderr.write(f'{name}: {err}\n')
+            return 2
         except RuntimeError as err:  # rcl's argument parser (RCLError), e.g. a missing file
             sys.stderr.write(f'{name}: {_one_line(err)}\n')
             return 2

@@ -40,7 +40,7 @@ def load_params_file(path: str, node_name: str) -> Dict[str, Any]:
     :returns: flat name to raw value (nested keys joined by dots).
     :raises ParameterError: if the file is missing or not parameter YAML.
     """
-    doc = _read(path)
+    doc = read_params_file(path)
     flat: Dict[str, Any] = {}
     found = False
     for key, body in doc.items():
@@ -57,18 +57,94 @@ def load_params_file(path: str, node_name: str) -> Dict[str, Any]:
     return flat
 
 
-def _read(path: str) -> Mapping[Any, Any]:
+def read_params_file(path: str) -> Mapping[Any, Any]:
+    """
+    Read a ROS 2 parameter YAML file and check it as rcl's parser would, before rcl sees it.
+
+    The one reader of ``--params-file`` for the nodes (:func:`check_params_args`, called by
+    ``run_node`` before ``rclpy.init``) and the tools (:func:`load_params_file`): a file rcl
+    cannot parse gives one line naming the file and the problem, not rcl's two lines ending
+    in ``parse.c``. Checked: the YAML itself, a mapping at the top (an empty file is no
+    entries), mappings down to each ``ros__parameters`` (rcl: no value before it), and each
+    value: not empty, and a list of one type (rcl refuses ``[1, 2.5]``) of plain values.
+
+    :param path: the YAML file.
+    :returns: the document (``{}`` for an empty file).
+    :raises ParameterError: naming the file and the problem.
+    """
     try:
         text = Path(path).read_text()
-    except OSError as err:
-        raise ParameterError('params-file', path, f'cannot be read ({err.strerror})') from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise ParameterError('params-file', path, 'cannot be read '
+                             f'({getattr(err, "strerror", None) or err})') from err
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as err:
-        raise ParameterError('params-file', path, f'is not valid YAML ({err})') from err
+        raise ParameterError('params-file', path, f'is not valid YAML ({_yaml_problem(err)})'
+                             ) from err
+    if doc is None:
+        return {}
     if not isinstance(doc, Mapping):
         raise ParameterError('params-file', path, 'is not a mapping of node names')
+    _check_entries(path, doc, '')
     return doc
+
+
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    """Return PyYAML's problem and where, on one line, without its excerpt of the file."""
+    mark = getattr(err, 'problem_mark', None)
+    problem = getattr(err, 'problem', None)
+    if problem and mark is not None:
+        return f'{problem} at line {mark.line + 1}, column {mark.column + 1}'
+    return ' '.join(str(err).split())
+
+
+def _check_entries(path: str, tree: Mapping[Any, Any], prefix: str) -> None:
+    for key, body in tree.items():
+        name = f'{prefix}{key}'
+        if key == 'ros__parameters':
+            if body is not None and not isinstance(body, Mapping):
+                raise ParameterError('params-file', path,
+                                     f"entry '{name}' is not a mapping of parameters")
+            _check_values(path, body or {}, '')
+        elif isinstance(body, Mapping):
+            _check_entries(path, body, name + '/')
+        else:
+            raise ParameterError('params-file', path,
+                                 f"entry '{name}' has a value but no ros__parameters")
+
+
+def _check_values(path: str, tree: Mapping[Any, Any], prefix: str) -> None:
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            _check_values(path, value, name + '.')
+            continue
+        if value is None:
+            raise ParameterError('params-file', path, f"parameter '{name}' has no value")
+        if isinstance(value, list):
+            kinds = {type(v) for v in value}
+            if not kinds <= {bool, int, float, str} or len(kinds) > 1:
+                raise ParameterError('params-file', path, f"parameter '{name}' is not a list "
+                                     'of values of one type (write 1.0, not 1, among floats)')
+
+
+def check_params_args(argv: Sequence[str]) -> None:
+    """
+    Read every ``--params-file`` of a node's command line with :func:`read_params_file`.
+
+    :param argv: the command line (``--params-file`` counts after ``--ros-args``).
+    :raises ParameterError: naming the first file that rcl could not parse.
+    """
+    args = list(argv)
+    ros = False
+    for i, arg in enumerate(args):
+        if arg == '--ros-args':
+            ros = True
+        elif arg == '--':
+            ros = False
+        elif ros and arg == '--params-file' and i + 1 < len(args):
+            read_params_file(args[i + 1])
 
 
 def _names(key: str, node_name: str) -> bool:
@@ -82,7 +158,7 @@ def has_entry(path: str, node_name: str) -> bool:
 
     :raises ParameterError: if the file is missing or not parameter YAML.
     """
-    return any(_names(str(key), node_name) for key in _read(path))
+    return any(_names(str(key), node_name) for key in read_params_file(path))
 
 
 def load_parameters(params_file: Optional[str] = None, assignments: Sequence[str] = (), *,

@@ -1,6 +1,7 @@
 """Tests of diffdrive_ros.nodes.common: descriptors from specs, validation, main."""
 
 import math
+from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -251,3 +252,29 @@ def test_signals_all_through_shutdown_still_exit_0(module: str) -> None:
             proc.kill()
     assert proc.returncode == 0, err
     assert 'Traceback' not in err, err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('text,words', [
+    ('{\n', "is not valid YAML (expected the node content, but found '<stream end>' at line 2"),
+    ('a: b: c\n', 'is not valid YAML (mapping values are not allowed here at line 1, column 5)'),
+    ('base_node:\n  wheel_radius: 0.1\n', "entry 'base_node/wheel_radius' has a value but no "
+     'ros__parameters'),
+    ('base_node:\n  ros__parameters:\n    wheel_radius: [1, 2.5]\n',
+     "parameter 'wheel_radius' is not a list of values of one type"),
+    ('base_node:\n  ros__parameters:\n    wheel_radius:\n', "parameter 'wheel_radius' has no "
+     'value'),
+])
+def test_a_params_file_rcl_cannot_parse_is_one_line_naming_it(tmp_path: object, text: str,
+                                                               words: str) -> None:
+    """Read before rcl: one line naming the file and the problem, exit 2 (not parse.c's two)."""
+    path = tmp_path / 'params.yaml'
+    path.write_text(text)
+    proc = subprocess.run([str(Path(sys.executable).parent / 'base_node'), '--ros-args',
+                           '--params-file', str(path)], env=ros_env(), capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'parse.c' not in proc.stderr, proc.stderr
+    assert lines[0].startswith(f"base_node: parameter 'params-file' = '{path}' is invalid: ")
+    assert words in lines[0]

@@ -2,7 +2,8 @@
 
 import math
 
-from diffdrive_ros.params.files import has_entry, load_parameters, load_params_file
+from diffdrive_ros.params.files import (check_params_args, has_entry, load_parameters,
+                                        load_params_file, read_params_file)
 from diffdrive_ros.params.files import parse_assignment
 from diffdrive_ros.params.fleet import FLEET_PARAMS
 from diffdrive_ros.params.spec import ParameterError
@@ -60,3 +61,26 @@ def test_load_parameters_for_base_node_and_fleet_node(tmp_path) -> None:
         load_parameters(None, ['robots:=[r0]'])
     with pytest.raises(ParameterError, match="has no entry for 'base_node'"):
         load_parameters(str(path))
+
+
+def test_read_params_file_checks_what_rcl_refuses(tmp_path) -> None:
+    """Nested namespaces and typed lists pass; a value before ros__parameters does not."""
+    good = tmp_path / 'good.yaml'
+    good.write_text('ns:\n  base_node:\n    ros__parameters:\n      pose: [0.0, 1.5]\n'
+                    '      robots: [a, b]\n      linear: {x: {max_velocity: 1}}\n')
+    assert read_params_file(str(good))['ns']['base_node']['ros__parameters']['pose'] == [0.0, 1.5]
+    empty = tmp_path / 'empty.yaml'
+    empty.write_text('')
+    assert read_params_file(str(empty)) == {}
+    for text, words in [('- 1\n', 'not a mapping of node names'),
+                        ('n:\n  ros__parameters: [1]\n', "entry 'n/ros__parameters' is not a "
+                         'mapping'),
+                        ('n:\n  ros__parameters:\n    a: [[1]]\n', "'a' is not a list"),
+                        ('n:\n  ros__parameters:\n    a: [true, 1]\n', "'a' is not a list")]:
+        bad = tmp_path / 'bad.yaml'
+        bad.write_text(text)
+        with pytest.raises(ParameterError, match=words):
+            read_params_file(str(bad))
+    with pytest.raises(ParameterError, match="bad.yaml' is invalid"):
+        check_params_args(['prog', '--ros-args', '-p', 'a:=1', '--params-file', str(bad)])
+    check_params_args(['prog', '--params-file', str(bad)])  # not a ROS argument
