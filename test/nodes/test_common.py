@@ -278,3 +278,38 @@ def test_a_params_file_rcl_cannot_parse_is_one_line_naming_it(tmp_path: object, 
     assert len(lines) == 1 and 'parse.c' not in proc.stderr, proc.stderr
     assert lines[0].startswith(f"base_node: parameter 'params-file' = '{path}' is invalid: ")
     assert words in lines[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize('script', ['base_node', 'fleet_node'])
+def test_a_signal_while_the_modules_load_exits_quietly(script: str, sig: int) -> None:
+    """
+    SIGINT or SIGTERM while rclpy and numpy load: code 0, no traceback, as a later one.
+
+    ``-X importtime`` prints a line as each import ends: the signal goes once the package's
+    ``diffdrive_ros.nodes`` has loaded, while the node's module is still loading.
+    """
+    proc = subprocess.Popen([sys.executable, '-X', 'importtime',
+                             str(Path(sys.executable).parent / script)], env=ros_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        seen = read_stderr_until(proc, '|   diffdrive_ros.nodes\n', timeout=60)
+        proc.send_signal(sig)
+        err = seen + proc.communicate(timeout=60)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-2000:]
+    assert 'Traceback' not in err and 'ready' not in err, err[-2000:]
+
+
+def test_the_quiet_start_up_knows_every_node_executable() -> None:
+    """NODE_EXECUTABLES is setup.py's console scripts that run diffdrive_ros.nodes modules."""
+    import re
+
+    from diffdrive_ros.nodes import NODE_EXECUTABLES, quiet_start_up
+
+    setup = (Path(__file__).resolve().parents[2] / 'setup.py').read_text()
+    assert NODE_EXECUTABLES == set(re.findall(r"'(\w+) = diffdrive_ros\.nodes\.", setup))
+    assert not quiet_start_up('/usr/bin/pytest')
