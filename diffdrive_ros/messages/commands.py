@@ -174,13 +174,16 @@ class ProblemReport:
         if name not in names:
             names.append(name)
 
-    def line(self, now_s: float) -> Optional[str]:
+    def line(self, now_s: float, flush: bool = False) -> Optional[str]:
         """
         Return the report if one is due at ``now_s`` (a monotonic time, s), else None.
 
         :param now_s: the time now, on a clock that does not jump (``time.monotonic()``).
+        :param flush: return what is noted even within ``every_s`` of the last report (the
+            node stops: nothing noted goes unsaid).
         """
-        if not self._noted or (self._last is not None and now_s - self._last < self.every_s):
+        if not self._noted or (not flush and self._last is not None
+                               and now_s - self._last < self.every_s):
             return None
         self._last = now_s
         parts = []

@@ -134,7 +134,9 @@ class BaseNode(SpecNode):
     # -- parameters ----------------------------------------------------------------------------
 
     def destroy_node(self) -> None:
-        """Log the world's final contact count (if it changed since the last line), then go."""
+        """Log the pending problem reports and the world's final contact count, then go."""
+        if getattr(self, 'intake', None) is not None:
+            self.intake.finish()
         if getattr(self, 'world', None) is not None:
             self.world.finish()
         super().destroy_node()

@@ -203,10 +203,13 @@ class FleetNode(SpecNode):
 
     def destroy_node(self) -> None:
         """
-        Log the world's final contact count, then destroy the hidden I/O nodes with this one.
+        Log what is pending, then destroy the hidden I/O nodes with this one.
 
-        The I/O nodes go readers first (cheap, see entities).
+        The pending problem reports and the world's final contact count are logged; the I/O
+        nodes go readers first (cheap, see entities).
         """
+        if getattr(self, 'intake', None) is not None:
+            self.intake.finish()
         if getattr(self, 'world', None) is not None:
             self.world.finish()
         io = getattr(self, '_io', None)

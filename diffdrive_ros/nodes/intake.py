@@ -217,10 +217,14 @@ class CommandIntake:
                 key, words = stamp_problem(int(cmds.stamp_ns[k]), int(cmds.received_ns[k]))
                 self._stamps.add(key, words, self.robots[int(cmds.robots[k])])
 
-    def _report(self) -> None:
-        """Log the reports that are due (at most one of each kind per 5 s)."""
+    def _report(self, flush: bool = False) -> None:
+        """Log the reports that are due (at most one of each kind per 5 s; all if ``flush``)."""
         now = time.monotonic()
         for report in (self._dropped, self._stamps):
-            line = report.line(now)
+            line = report.line(now, flush)
             if line is not None:
                 self._logger.warning(line)
+
+    def finish(self) -> None:
+        """Log every problem noted since the last report (the node stops), throttled or not."""
+        self._report(flush=True)

@@ -103,7 +103,8 @@ class WanderNode(SpecNode):
             f'{p["speed"]:g} m/s, stop at {p["stop_distance"]:g} m')
 
     def destroy_node(self) -> None:
-        """Destroy the hidden I/O node with this one."""
+        """Log the pending problem reports; destroy the hidden I/O node with this one."""
+        self._report(flush=True)
         io = getattr(self, '_io', None)
         if io is not None:
             io.destroy_node()
@@ -159,15 +160,19 @@ class WanderNode(SpecNode):
             if problem is not None:
                 self._refused.add(problem, problem, self.robots[i])
 
+    def _report(self, flush: bool = False) -> None:
+        """Log the problem reports that are due (all that are noted if ``flush``)."""
+        for report in (getattr(self, '_unreadable', None), getattr(self, '_refused', None)):
+            line = None if report is None else report.line(time.monotonic(), flush)
+            if line is not None:
+                self.get_logger().warning(line)
+
     def _tick(self) -> None:
         """Take the scans, one core call for every robot, publish; no math here."""
         now = self._clock.now().nanoseconds
         self._take(now)
         out = self.wanderer.command(self.scans, now / NS_PER_S, self.params['scan_timeout'])
-        for report in (self._unreadable, self._refused):
-            line = report.line(time.monotonic())
-            if line is not None:
-                self.get_logger().warning(line)
+        self._report()
         robots = np.flatnonzero(out.send).tolist()
         if not robots:
             return

@@ -75,3 +75,14 @@ def test_a_report_comes_at_once_then_at_most_once_per_window() -> None:
     report.add('x', 'non-finite field (linear.x=nan)', '')  # base_node's one robot: unnamed
     assert report.line(30.0) == 'cmd_vel dropped: non-finite field (linear.x=nan); keeping ' \
         'the last good command'
+
+
+def test_a_flush_reports_what_the_window_still_holds() -> None:
+    """Within every_s of a report nothing is due, but a flush (the node stops) says it."""
+    report = ProblemReport('scan refused: ', '; stopped')
+    report.add('k', 'bad angles', 'r1')
+    assert report.line(0.0) == 'scan refused: bad angles for r1; stopped'
+    report.add('k', 'bad angles', 'r2')
+    assert report.line(1.0) is None
+    assert report.line(1.0, flush=True) == 'scan refused: bad angles for r2; stopped'
+    assert report.line(2.0, flush=True) is None

@@ -189,6 +189,23 @@ def test_a_bad_record_on_r0_does_not_stop_r1(robots: Any, which: str, capfd: Any
 
 
 @pytest.mark.parametrize('which', NODES)
+def test_problems_still_pending_when_the_node_stops_are_logged(robots: Any, which: str,
+                                                                capfd: Any) -> None:
+    """A refusal within 5 s of the last report, throttled, is logged as the node stops."""
+    rig = robots(which, p('cmd_vel_timeout', 0.0), p('cmd_vel_type', 'twist'))
+    rig.send('r0', b'\x00\x01')
+    rig.tick(2)
+    rig.send('r0', twist(float('nan')))
+    rig.tick(2)
+    running = capfd.readouterr().err
+    assert running.count('cmd_vel dropped: ') == 1 and 'non-finite' not in running, running
+    rig.close()
+    stopped = [line for line in capfd.readouterr().err.splitlines()
+               if 'cmd_vel dropped: ' in line]
+    assert len(stopped) == 1 and 'linear.x' in stopped[0], stopped
+
+
+@pytest.mark.parametrize('which', NODES)
 def test_big_endian_cdr_is_read_by_both(robots: Any, which: str) -> None:
     """Big-endian Twist and TwistStamped records drive the robot as little-endian ones do."""
     rig = robots(which, p('cmd_vel_timeout', 0.0), p('cmd_vel_type', 'twist_stamped'),
