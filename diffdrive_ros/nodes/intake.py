@@ -5,7 +5,8 @@ The one cmd_vel intake of ``base_node`` and ``fleet_node``: ``base_node`` is the
 
 - the raw ``<robot>/cmd_vel`` subscriptions and following their type (``cmd_vel_type:
   auto`` looks at each robot's publishers about once a second, counted in ticks, and switches
-  when only publishers of the other type remain);
+  when only publishers of the other type remain; a fixed type says once, naming the robots,
+  when a robot's cmd_vel has only publishers of another type, whose commands it never takes);
 - decoding, record by record, and the stamp policy
   (:func:`diffdrive_ros.messages.commands.decode_commands`, ROS-free): a bad record is refused
   for its own robot only, big- and little-endian CDR are both read, a stamp far from the node
@@ -29,6 +30,7 @@ import time
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 from diffdrive_ros.bag import cdr
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.commands import (
     command_refusal, decode_commands, ProblemReport, record_problem, stamp_problem)
@@ -87,15 +89,21 @@ class CommandIntake:
             self._subscribe(i, self.kinds[i])
         self._dropped = ProblemReport('cmd_vel dropped: ', '; keeping the last good command')
         self._stamps = ProblemReport('cmd_vel stamp not believed: ', '; using the receive time')
+        # A fixed type: each robot's publishers are looked at until one of that type is seen,
+        # or only others are (then it is said once): commands of another type are never taken.
+        self._auto = cmd_vel_type == 'auto'
+        self._unmatched = [not self._auto] * n
+        self._types = ProblemReport(f'cmd_vel_type {cmd_vel_type}: ',
+                                    '; no command of theirs is taken (cmd_vel_type auto follows '
+                                    'the publishers)')
         self._last_tick_ns: Optional[int] = None
         self._ticks = 0
         # auto: each robot's publishers are looked at once per second of ticks, the robots
         # spread over the ticks of that second (for N = 1: once a second).
         per_second = max(1, int(round(rate)))
         slots = np.arange(n) * per_second // max(n, 1)
-        self._poll_slots = [np.flatnonzero(slots == s).tolist() for s in range(per_second)] \
-            if cmd_vel_type == 'auto' else []
-        for i in range(n if self._poll_slots else 0):
+        self._poll_slots = [np.flatnonzero(slots == s).tolist() for s in range(per_second)]
+        for i in range(n if self._auto else 0):
             self._follow_type(i)
 
     # -- subscriptions -------------------------------------------------------------------------
@@ -130,6 +138,17 @@ class CommandIntake:
             self._logger.info(f'cmd_vel_type auto: publishers on {topic} are '
                               f'{CMD_VEL_TYPES[other][1]}; switching from {current}')
             self._subscribe(i, other)
+
+    def _check_type(self, i: int) -> None:
+        """Fixed type: note robot i once if its cmd_vel has only publishers of other types."""
+        found = {info.topic_type for info in
+                 self._owners[i].get_publishers_info_by_topic(self._subs[i].topic_name)}
+        if not found:
+            return
+        self._unmatched[i] = False
+        if CMD_VEL_TYPES[self.kinds[i]][1] not in found:
+            types = ', '.join(peer_text(t) for t in sorted(found))
+            self._types.add(types, f'only publishers of {types} on cmd_vel', self.robots[i])
 
     # -- taking --------------------------------------------------------------------------------
 
@@ -171,9 +190,14 @@ class CommandIntake:
         :param now_ns: the tick's time on the node clock, ns.
         """
         self._ticks += 1
-        if self._poll_slots:  # (all were looked at on construction, slot 0 comes a second on)
-            for i in self._poll_slots[self._ticks % len(self._poll_slots)]:
+        slot = self._poll_slots[self._ticks % len(self._poll_slots)]
+        if self._auto:  # (all were looked at on construction, slot 0 comes a second on)
+            for i in slot:
                 self._follow_type(i)
+        elif any(self._unmatched):
+            for i in slot:
+                if self._unmatched[i]:
+                    self._check_type(i)
         if self._io is not None:
             self._drain(now_ns)
         for kind, (data, robots, received) in self._queued.items():
@@ -220,7 +244,7 @@ class CommandIntake:
     def _report(self, flush: bool = False) -> None:
         """Log the reports that are due (at most one of each kind per 5 s; all if ``flush``)."""
         now = time.monotonic()
-        for report in (self._dropped, self._stamps):
+        for report in (self._dropped, self._stamps, self._types):
             line = report.line(now, flush)
             if line is not None:
                 self._logger.warning(line)

@@ -206,6 +206,42 @@ def test_problems_still_pending_when_the_node_stops_are_logged(robots: Any, whic
 
 
 @pytest.mark.parametrize('which', NODES)
+def test_a_fixed_type_with_only_publishers_of_the_other_says_so_once(
+        context: Any, executor: Any, which: str, capfd: Any) -> None:
+    """cmd_vel_type twist, a TwistStamped publisher on b's cmd_vel only: one warning, for b."""
+    fixed = [Parameter('cmd_vel_type', value='twist')]
+    node = BaseNode(context=context, namespace='/yard/b', parameter_overrides=fixed) \
+        if which == 'base' else FleetNode(context=context, namespace='/yard', parameter_overrides=[
+            *fixed, Parameter('robots', value=['a', 'b'])])
+    own = rclpy.Context()  # a participant of its own: one may not hold a topic of two types
+    rclpy.init(context=own)
+    rig = rclpy.create_node('typed_rig', context=own)
+    rig.create_publisher(Twist, '/yard/a/cmd_vel', 10)
+    rig.create_publisher(TwistStamped, '/yard/b/cmd_vel', 10)
+    executor.add_node(node)
+    err: List[str] = []
+    try:
+        def warned() -> bool:
+            err.append(capfd.readouterr().err)
+            return 'cmd_vel_type twist: ' in ''.join(err)
+        assert spin_until(executor, warned)
+        spin_until(executor, lambda: False, timeout=2.5)  # two more rounds of looking
+        err.append(capfd.readouterr().err)
+    finally:
+        executor.remove_node(node)
+        rig.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=own)
+    lines = [line for line in ''.join(err).splitlines() if 'cmd_vel_type twist: ' in line]
+    assert len(lines) == 1, lines
+    assert lines[0].endswith('cmd_vel_type twist: only publishers of '
+                             'geometry_msgs/msg/TwistStamped on cmd_vel'
+                             + (' for b' if which == 'fleet' else '')
+                             + '; no command of theirs is taken (cmd_vel_type auto follows '
+                             'the publishers)'), lines[0]
+
+
+@pytest.mark.parametrize('which', NODES)
 def test_big_endian_cdr_is_read_by_both(robots: Any, which: str) -> None:
     """Big-endian Twist and TwistStamped records drive the robot as little-endian ones do."""
     rig = robots(which, p('cmd_vel_timeout', 0.0), p('cmd_vel_type', 'twist_stamped'),
