@@ -1,4 +1,4 @@
-"""
+r"""
 Text a peer sent, made safe to put in a log line or an error message.
 
 A frame id, a topic or type name from the graph, a node name: anything another process chose
@@ -6,8 +6,8 @@ can hold a newline (which would forge a log line of its own), a carriage return,
 escape sequence, a bidirectional override, or megabytes. :func:`peer_text` is the one helper
 every layer (``messages``, ``nodes``, ``view``) sends such a string through before logging it:
 it cuts the text to :data:`PEER_TEXT_LIMIT` characters and escapes every character that is not
-printable, and the backslash, as Python's ``repr`` writes them (``\\n``, ``\\x1b``,
-``\\u2028``), so the line stays one line and shows what was sent. Standard library only.
+printable, and the backslash, as Python's ``repr`` writes them (``\n``, ``\x1b``,
+``\u2028``), so the line stays one line and shows what was sent. Standard library only.
 """
 
 #: The longest peer text shown, in characters; the rest is counted, not shown.

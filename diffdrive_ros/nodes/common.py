@@ -119,8 +119,10 @@ def check_robot_names(node: Node, robots: Sequence[str], names: Sequence[str] = 
                 validate_full_topic_name(full)
         except (NameValidationException, ValueError) as err:
             reason = str(err.args[0] if err.args else err).splitlines()[0].rstrip(':')
-            raise ParameterError(parameter, robot or namespace, f"gives the name '{peer_text(full, 80)}', "
-                                 f'which ROS refuses ({reason})') from None
+            shown = peer_text(full, 80)
+            raise ParameterError(parameter, robot or namespace,
+                                 f"gives the name '{shown}', which ROS refuses ({reason})"
+                                 ) from None
 
 
 def _ros_type_of(value: Any) -> Parameter.Type:

@@ -140,7 +140,7 @@ class CommandIntake:
             self._subscribe(i, other)
 
     def _check_type(self, i: int) -> None:
-        """Fixed type: note robot i once if its cmd_vel has only publishers of other types."""
+        """Note robot i once (fixed type) if its cmd_vel has only publishers of other types."""
         found = {info.topic_type for info in
                  self._owners[i].get_publishers_info_by_topic(self._subs[i].topic_name)}
         if not found:

@@ -312,7 +312,7 @@ class NodeWorld:
             who = f'{self.robots[i]}: ' if self.robots[i] else ''
             frame = msg.header.frame_id
             if frame not in ('', MAP_FRAME):
-                self._logger.warning(f"{who}initialpose refused: frame "
+                self._logger.warning(f'{who}initialpose refused: frame '
                                      f"'{peer_text(frame)}' is not '{MAP_FRAME}'")
                 continue
             p, q = msg.pose.pose.position, msg.pose.pose.orientation

@@ -81,8 +81,8 @@ class Bridge:
             if definition is None:
                 self._skipped.add(topic)
                 self.node.get_logger().warning(
-                    f"not viewing '{peer_text(topic)}': message type '{peer_text(msgtype)}' is not "
-                    'installed')
+                    f"not viewing '{peer_text(topic)}': message type "
+                    f"'{peer_text(msgtype)}' is not installed")
                 continue
             infos = self.node.get_publishers_info_by_topic(topic)
             latched = bool(infos) and subscription_qos(infos).durability.name == \

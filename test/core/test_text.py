@@ -1,6 +1,6 @@
 """Tests of core/text.py: peer text escaped and cut before it is logged."""
 
-from diffdrive_ros.core.text import PEER_TEXT_LIMIT, peer_text
+from diffdrive_ros.core.text import peer_text, PEER_TEXT_LIMIT
 import pytest
 
 

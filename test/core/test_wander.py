@@ -4,7 +4,7 @@ import math
 
 from diffdrive_ros.core.noise import noise_key, normal_pair
 from diffdrive_ros.core.wander import (LatestScans, scan_problem, surroundings, WanderConfig,
-                                        Wanderer)
+                                       Wanderer)
 import numpy as np
 import pytest
 

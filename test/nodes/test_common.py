@@ -266,7 +266,7 @@ def test_signals_all_through_shutdown_still_exit_0(module: str) -> None:
      'value'),
 ])
 def test_a_params_file_rcl_cannot_parse_is_one_line_naming_it(tmp_path: object, text: str,
-                                                               words: str) -> None:
+                                                              words: str) -> None:
     """Read before rcl: one line naming the file and the problem, exit 2 (not parse.c's two)."""
     path = tmp_path / 'params.yaml'
     path.write_text(text)

@@ -164,8 +164,9 @@ def _stop(proc: subprocess.Popen) -> str:
     (['-p', 'robots:=[]'], ["'robots' = [] is invalid: is an empty list"]),
     (['-p', 'initial_poses:=[]', '-p', 'robots:=[a]', '-p', 'publish_rate:=-1.0'],
      ["'publish_rate' = -1.0"]),  # [] for a list whose default is empty: taken
-    (['-p', f'robots:=[a, {"r" * 250}]'], ["'robots' = 'rrr", "which ROS refuses", 'namespace']),
-    (['-p', f'robots:=[{"r" * 240}]'], ["'robots' = 'rrr", 'which ROS refuses (Invalid topic name']),
+    (['-p', f'robots:=[a, {"r" * 250}]'], ["'robots' = 'rrr", 'which ROS refuses', 'namespace']),
+    (['-p', f'robots:=[{"r" * 240}]'],
+     ["'robots' = 'rrr", 'which ROS refuses (Invalid topic name']),
     (['-p', 'wheel_radius:=-0.1'], ['wheel_radius', '[0.001, 10]']),
     (['-p', 'tf_frame_prefix:=yard'], ["'tf_frame_prefix' = 'yard'", 'the same frames (yard/']),
 ])

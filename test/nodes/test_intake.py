@@ -190,7 +190,7 @@ def test_a_bad_record_on_r0_does_not_stop_r1(robots: Any, which: str, capfd: Any
 
 @pytest.mark.parametrize('which', NODES)
 def test_problems_still_pending_when_the_node_stops_are_logged(robots: Any, which: str,
-                                                                capfd: Any) -> None:
+                                                               capfd: Any) -> None:
     """A refusal within 5 s of the last report, throttled, is logged as the node stops."""
     rig = robots(which, p('cmd_vel_timeout', 0.0), p('cmd_vel_type', 'twist'))
     rig.send('r0', b'\x00\x01')

@@ -194,7 +194,7 @@ def test_fleet_robots_see_each_other_share_one_map_and_take_their_own_initialpos
 
 @pytest.mark.parametrize('kind', ['base', 'fleet'])
 def test_a_frame_id_with_a_newline_forges_no_log_line(context: Any, executor: Any, capfd: Any,
-                                                       kind: str) -> None:
+                                                      kind: str) -> None:
     """An initialpose frame_id holding a newline is logged escaped, on one line, both nodes."""
     params = [Parameter('map', value=ROOM), Parameter('scan.rate', value=0.0)]
     node = BaseNode(context=context, parameter_overrides=params) if kind == 'base' else \
