@@ -359,8 +359,11 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     :data:`SIGNAL_POLL_S`), so the tick in progress completes and no further one starts, even
     when the timer is overdue all the time (an overloaded fleet); then the nodes are destroyed
     and the context shut down. A signal during start-up ends the start-up once the node is
-    built (code 0). The previous handlers are restored on return, unless ``restore_signals``
-    is False (the process is about to exit: a late signal is then only noted, see
+    built (code 0); one while the modules load is the package's (:mod:`diffdrive_ros.nodes`),
+    code 0 too. Each ``--params-file`` is read first
+    (:func:`diffdrive_ros.params.files.check_params_args`): a file rcl could not parse is one
+    line naming it, code 2. The previous handlers are restored on return, unless
+    ``restore_signals`` is False (the process is about to exit: a late signal is then only noted, see
     :func:`main_exit`).
 
     :param node_factory: builds the node, or a list of nodes (called after ``rclpy.init``).
