@@ -363,8 +363,8 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     code 0 too. Each ``--params-file`` is read first
     (:func:`diffdrive_ros.params.files.check_params_args`): a file rcl could not parse is one
     line naming it, code 2. The previous handlers are restored on return, unless
-    ``restore_signals`` is False (the process is about to exit: a late signal is then only noted, see
-    :func:`main_exit`).
+    ``restore_signals`` is False (the process is about to exit: a late signal is then only
+    noted, see :func:`main_exit`).
 
     :param node_factory: builds the node, or a list of nodes (called after ``rclpy.init``).
     :param args: command line arguments (``sys.argv`` when None).
