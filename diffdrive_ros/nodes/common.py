@@ -23,6 +23,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.messages.frames import robot_name
+from diffdrive_ros.nodes import EARLY_SIGNALS
 from diffdrive_ros.params.files import check_params_args
 from diffdrive_ros.params.spec import format_value, ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -376,6 +377,8 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     received: List[int] = []
     previous = {sig: signal.signal(sig, lambda signum, _: received.append(signum))
                 for sig in _SHUTDOWN_SIGNALS}
+    received.extend(EARLY_SIGNALS)  # noted while the modules loaded: stop at once
+    EARLY_SIGNALS.clear()
     nodes: List[Node] = []
     try:
         try:
