@@ -58,7 +58,8 @@ from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, shared_frames
 from diffdrive_ros.messages.outputs import FleetEncoder
 from diffdrive_ros.nodes.clock import check_clock, own_clock
-from diffdrive_ros.nodes.common import main_exit, RELIABLE_10, SpecNode, TF_QOS
+from diffdrive_ros.nodes.common import (check_robot_names, main_exit, RELIABLE_10, SpecNode,
+                                        TF_QOS)
 from diffdrive_ros.nodes.entities import create_publishers, ignore_local_endpoints, IoNodes
 from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.nodes.world import build_world, NodeWorld
@@ -204,10 +205,13 @@ class FleetNode(SpecNode):
 
     def destroy_node(self) -> None:
         """
-        Log the world's final contact count, then destroy the hidden I/O nodes with this one.
+        Log what is pending, then destroy the hidden I/O nodes with this one.
 
-        The I/O nodes go readers first (cheap, see entities).
+        The pending problem reports and the world's final contact count are logged; the I/O
+        nodes go readers first (cheap, see entities).
         """
+        if getattr(self, 'intake', None) is not None:
+            self.intake.finish()
         if getattr(self, 'world', None) is not None:
             self.world.finish()
         io = getattr(self, '_io', None)
@@ -226,6 +230,7 @@ class FleetNode(SpecNode):
         :raises ParameterError: naming what is wrong.
         """
         robots, poses = fleet_layout(values)
+        check_robot_names(self, robots)
         check_clock(self, values)
         base_config(base_values(values))
         self._world = build_world(values, poses, robots,

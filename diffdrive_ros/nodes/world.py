@@ -374,8 +374,8 @@ class NodeWorld:
             who = f'{self.robots[i]}: ' if self.robots[i] else ''
             frame = msg.header.frame_id
             if frame not in ('', MAP_FRAME):
-                self._logger.warning(f"{who}initialpose refused: frame '{frame}' is not "
-                                     f"'{MAP_FRAME}'")
+                self._logger.warning(f'{who}initialpose refused: frame '
+                                     f"'{peer_text(frame)}' is not '{MAP_FRAME}'")
                 continue
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
             pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])

@@ -18,6 +18,7 @@ from typing import Any, Dict, Iterable, List, Optional, Tuple
 from diffdrive_ros.bag.qos import subscription_qos
 from diffdrive_ros.bag.reader import message_class
 from diffdrive_ros.bag.schema import message_definition, SchemaError
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.robots import Robots
 from diffdrive_ros.view.topics import is_viewed, robot_namespace
@@ -86,19 +87,20 @@ class Bridge:
                 'TRANSIENT_LOCAL'
             self._types[topic], self._classes[topic] = msgtype, cls
             self.channels.advertise(topic, msgtype, definition, latched=latched)
-            self.node.get_logger().info(f'advertising {topic} ({msgtype})')
+            self.node.get_logger().info(f'advertising {peer_text(topic)} ({peer_text(msgtype)})')
             namespace = robot_namespace(topic)
             if namespace is not None and self.robots.add(namespace, topic, now):
-                self.node.get_logger().info(f'robot model for {namespace}')
+                self.node.get_logger().info(f'robot model for {peer_text(namespace)}')
         self._version = -1  # publishers may have changed: look at the subscriptions again
 
     def _not_bridged(self, topic: str, msgtype: str) -> str:
         """Say that ``topic`` of the graph is not bridged, and what its channel serves if any."""
-        why = f"message type '{msgtype}' is not installed"
+        name = peer_text(topic)
+        why = f"message type '{peer_text(msgtype)}' is not installed"
         if topic not in self.channels.topics():
-            return f"not viewing '{topic}': {why}"
-        return (f"'{topic}' serves only the view's own robot model transforms: the graph's "
-                f"'{topic}' is not bridged ({why})")
+            return f"not viewing '{name}': {why}"
+        return (f"'{name}' serves only the view's own robot model transforms: the graph's "
+                f"'{name}' is not bridged ({why})")
 
     def _reconcile(self) -> None:
         """Subscribe to what clients watch (and joint_states for the wheels); drop the rest."""
