@@ -217,6 +217,7 @@ def test_testing_the_boundary_cells_only_gives_the_same_motion() -> None:
     assert overlapping.sum() > 20 and not np.all(plain.fraction[overlapping] == 0)
 
 
+@pytest.mark.filterwarnings('error::RuntimeWarning')  # non-finite starts: no nan arithmetic
 @pytest.mark.skipif(not jit.available('contact_jit'), reason='numba cannot be imported here')
 @pytest.mark.parametrize('boundary', [False, True], ids=['all cells', 'edges'])
 def test_numba_and_numpy_give_the_same_first_contact(boundary: bool) -> None:
@@ -239,3 +240,46 @@ def test_numba_and_numpy_give_the_same_first_contact(boundary: bool) -> None:
     np.testing.assert_array_equal(numba_s, numpy_s)
     assert 300 < np.isfinite(numpy_s).sum() < n - 300  # contacts, free chords and overlaps
     assert (numpy_s == 0.0).sum() > 20
+
+
+def test_turning_while_pressing_against_a_wall_is_free() -> None:
+    """Against the +x wall, v = 0.1 m/s and w = 1 rad/s for 1 s at 50 Hz: the yaw reaches 1."""
+    g = room()
+    pose = move_discs(g, [[2.1, 0.0, 0.0]], [[2.4, 0.0, 0.0]], R).poses
+    for _ in range(50):
+        pose = move_discs(g, pose, exact(pose, np.array([0.1]), np.array([1.0]), 0.02), R).poses
+        assert clearance(g, pose[:, :2], R)[0] >= 0.0
+    assert pose[0, 2] == pytest.approx(1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize('order', [(0, 1, 2), (2, 1, 0), (1, 2, 0)], ids=str)
+def test_a_queue_behind_a_wall_closes_up_to_a_micrometre(order: tuple) -> None:
+    """Three robots at 1 m/s, 50 Hz, towards the +x wall: the wall cuts the first, all touch."""
+    g = room()
+    gap = 2 * R + 1e-3  # 1 mm between bodies; the first is 5 mm from the wall
+    x = np.array([2.245, 2.245 - gap, 2.245 - 2 * gap])
+    start = np.column_stack([x, np.zeros(3), np.zeros(3)])[list(order)]
+    end = start + [0.02, 0.0, 0.0]
+    m = move_discs(g, start, end, R)
+    back = np.argsort(order)
+    xs = m.poses[back, 0]
+    assert 0.0 <= clearance(g, m.poses[back[:1], :2], R)[0] <= 1e-6 + 1e-12
+    np.testing.assert_array_less(xs[1:] - xs[:-1], 0.0)
+    assert np.all(np.abs(np.diff(xs)) - 2 * R <= 1e-6 + 1e-9)
+    assert np.all(np.abs(np.diff(xs)) - 2 * R >= -1e-9)
+
+
+def test_a_body_in_a_thin_wall_does_not_cross_it() -> None:
+    """A disc 5 cm into a 5 cm wall, stepping to a clear place beyond it, stays put."""
+    values = np.zeros((40, 60), dtype=np.int8)
+    values[:, 20] = 100  # the wall x in [1.0, 1.05]
+    g = Grid(values, RES)
+    m = move_discs(g, [[0.85, 1.0, 0.0]], [[1.25, 1.0, 0.0]], R)
+    assert m.poses[0, 0] <= 0.85 + 1e-12
+
+
+def test_two_overlapping_discs_do_not_swap_sides() -> None:
+    """Centres 0.3 m apart with radii 0.2: exchanging places is refused, they stay apart."""
+    m = move_discs(None, [[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]],
+                   [[0.3, 0.0, 0.0], [0.0, 0.0, 0.0]], R)
+    assert m.poses[1, 0] - m.poses[0, 0] >= 0.3 - 1e-12
