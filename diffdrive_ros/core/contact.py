@@ -152,7 +152,7 @@ def warm_up() -> bool:
         return False
     cells = np.ones((1, 2))
     mask = np.ones((2, 2), dtype=bool)
-    kernels.map_entry(cells, cells, np.ones(1), np.ones(1), TOLERANCE, mask, mask, True)
+    kernels.map_entry(cells, cells, np.ones(1), np.ones(1), TOLERANCE, mask, ~mask)
     return True
 
 
@@ -161,9 +161,12 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     """
     Return the share of each chord a disc can travel before it touches an occupied cell.
 
-    A disc that already overlaps a cell at the start (deeper than :data:`TOLERANCE`) gets 0
-    if the end is nearer to the cells than the start, else ``+inf`` (it may leave); so does a
-    centre inside an occupied cell (``+inf``: it may move as it likes, as ever).
+    A disc that already overlaps the cells at the start (its centre nearer to them than the
+    radius by more than :data:`TOLERANCE`) is taken with the radius shrunk to that distance:
+    along the whole chord it may not come nearer to any cell than it starts, so it never goes
+    deeper and never crosses a wall, yet it may slide along or leave. A centre inside an
+    occupied cell gets 0 (it may turn, not translate). A chord with a non-finite end gets
+    ``+inf`` (no arithmetic on it).
 
     :param grid: the grid.
     :param start: ``(R, 2)`` start centres in ``map`` (m).
@@ -176,12 +179,15 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     :returns: ``(R,)`` the first contact ``s`` in ``[0, 1]``, or ``+inf`` for a free chord.
     """
     a = grid.to_cells(start)
-    d = grid.to_cells(end) - a
+    b = grid.to_cells(end)
+    out = np.full(a.shape[0], np.inf)
+    finite = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+    d = np.zeros_like(a)
+    d[finite] = b[finite] - a[finite]
     r = radius / grid.resolution
     eps = TOLERANCE / grid.resolution
     length = np.hypot(d[:, 0], d[:, 1])
-    out = np.full(a.shape[0], np.inf)
-    moving = np.flatnonzero(length > 0.0)
+    moving = np.flatnonzero(finite & (length > 0.0))
     if moving.size:
         moving = moving[~_far(grid, a[moving], r[moving] + length[moving])]
     if moving.size == 0:
@@ -190,8 +196,7 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     kernels = _engine.engine('contact_jit', jit)
     if kernels is not None:
         mask = grid.occupied if edges is None else edges
-        out[moving] = kernels.map_entry(a, d, r, length, eps, mask, grid.occupied,
-                                        edges is not None)
+        out[moving] = kernels.map_entry(a, d, r, length, eps, mask, grid.occupied)
         return out
     lo = np.floor(np.minimum(a, a + d) - r[:, None]).astype(np.int64) - 1
     k = int(np.ceil(np.max(np.abs(d)) + 2.0 * np.max(r))) + 3
@@ -204,7 +209,11 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
         return out
     i = (lo[m, 0] + wi).astype(float)
     j = (lo[m, 1] + wj).astype(float)
-    ax, ay, dx, dy, rm, lm = a[m, 0], a[m, 1], d[m, 0], d[m, 1], r[m], length[m]
+    ax, ay, dx, dy, lm = a[m, 0], a[m, 1], d[m, 0], d[m, 1], length[m]
+    # already overlapping at the start (placed there): the radius shrinks to the start distance
+    near0 = np.full(moving.size, np.inf)
+    np.minimum.at(near0, m, square_distance(ax, ay, i, j))
+    rm = np.where(near0 < r - eps, near0, r)[m]
     first = np.full(m.size, np.inf)
     for gx, gy in ((rm, 0.0), (0.0, rm)):  # the cell grown along x, then along y
         x_in, x_out = _slab(ax, dx, i - gx, i + 1.0 + gx, eps)
@@ -216,56 +225,118 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
         first = np.minimum(first, _first_entry(c_in, c_out, lm, eps))
     best = np.full(moving.size, np.inf)
     np.minimum.at(best, m, first)
-    # already overlapping at the start (placed there): leave, but do not go deeper
-    near0 = np.full(moving.size, np.inf)
-    np.minimum.at(near0, m, square_distance(ax, ay, i, j))
-    deep = near0 < r - eps
-    if edges is not None:  # a centre in an occupied cell is 0 from it, whatever the edges say
-        own = grid.occupied_at_cells(np.floor(a[:, 0]), np.floor(a[:, 1]))
-        near0 = np.where(own, 0.0, near0)
-        deep |= own
-    if deep.any():
-        near1 = np.full(moving.size, np.inf)
-        np.minimum.at(near1, m, square_distance(ax + dx, ay + dy, i, j))
-        if edges is not None:  # an end inside an occupied cell is 0 from the cells
-            b = a + d
-            near1 = np.where(grid.occupied_at_cells(np.floor(b[:, 0]), np.floor(b[:, 1])),
-                             0.0, near1)
-        best = np.where(deep, np.where(near1 < near0, 0.0, np.inf), best)
-    out[moving] = best
+    buried = grid.occupied_at_cells(np.floor(a[:, 0]), np.floor(a[:, 1]))
+    out[moving] = np.where(buried, 0.0, best)
     return out
 
 
-def pair_entry(start: np.ndarray, end: np.ndarray,
+def near_pairs(start: np.ndarray, end: np.ndarray,
                radius: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    Find, for the pairs of discs that can meet in this step, the first ``s`` of contact.
+    Find the pairs of discs that can meet in this step, and the radius each pair keeps apart.
 
     Pairs farther apart than their radii plus both step lengths are left out. A pair that
-    already overlaps (deeper than :data:`TOLERANCE`) gets 0 if it would come closer, else
-    ``+inf``.
+    already overlaps (deeper than :data:`TOLERANCE`) keeps its start distance instead of the
+    sum of the radii: it may slide or part, never come closer, never pass through.
 
     :param start: ``(R, 2)`` start centres (m).
     :param end: ``(R, 2)`` proposed end centres (m).
     :param radius: ``(R,)`` radii (m).
-    :returns: pair indices ``i < j`` and each pair's contact ``s`` (``+inf``: none).
+    :returns: pair indices ``i < j`` and the distance each pair may not go below (m).
     """
     d = end - start
     step = np.hypot(d[:, 0], d[:, 1])
     gap = np.hypot(start[:, 0, None] - start[None, :, 0], start[:, 1, None] - start[None, :, 1])
     reach = radius[:, None] + radius[None, :] + step[:, None] + step[None, :] + TOLERANCE
     i, j = np.nonzero(np.triu(gap < reach, 1))
-    ax, ay = start[i, 0] - start[j, 0], start[i, 1] - start[j, 1]
-    dx, dy = d[i, 0] - d[j, 0], d[i, 1] - d[j, 1]
     rr = radius[i] + radius[j]
-    s_in, s_out = _circle(ax, ay, dx, dy, rr)
-    s = _first_entry(s_in, s_out, np.hypot(dx, dy), TOLERANCE)
     g0 = gap[i, j]
-    deep = g0 < rr - TOLERANCE
-    if deep.any():
-        closer = np.hypot(ax + dx, ay + dy) < g0
-        s = np.where(deep, np.where(closer, 0.0, np.inf), s)
-    return i, j, s
+    return i, j, np.where(g0 < rr - TOLERANCE, g0, rr)
+
+
+def _window_entry(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+                  rho: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
+    """
+    Return the first ``t`` in ``[t0, t1]`` where ``a + t d`` runs inside the disc ``rho``.
+
+    The chord counts as inside only if it runs inside for more than :data:`TOLERANCE` (touching
+    and sliding are free); ``+inf`` where it does not.
+    """
+    s_in, s_out = _circle(ax, ay, dx, dy, rho)
+    lo = np.maximum(s_in, t0)
+    hi = np.minimum(s_out, t1)
+    with np.errstate(invalid='ignore'):  # an empty piece of a still pair: -inf * 0
+        entered = (hi - lo) * np.hypot(dx, dy) > TOLERANCE
+    return np.where(entered, lo, np.inf)
+
+
+def _cut_by_robots(a: np.ndarray, d: np.ndarray, s: np.ndarray, i: np.ndarray, j: np.ndarray,
+                   rho: np.ndarray) -> np.ndarray:
+    """
+    Return, for each ordered pair, when robot ``i`` at full speed would run into robot ``j``.
+
+    Robot ``j`` moves along its chord until ``s[j]`` and stands there; both keep one clock ``t``
+    in ``[0, 1]``. A contact counts against ``i`` only where ``i``'s own motion closes the gap
+    (``d_i . (p_i - p_j) < 0``): a robot that is caught up from behind is not stopped, the one
+    that catches up is.
+
+    :returns: ``(P,)`` the first such ``t`` (``+inf``: none).
+    """
+    sj = s[j]
+    ax, ay = a[i, 0] - a[j, 0], a[i, 1] - a[j, 1]
+    dix, diy = d[i, 0], d[i, 1]
+    # both move: p_i - p_j = A + t (d_i - d_j), t in [0, s_j]
+    rx, ry = dix - d[j, 0], diy - d[j, 1]
+    t = _window_entry(ax, ay, rx, ry, rho, 0.0, sj)
+    hit = np.isfinite(t)
+    tt = np.where(hit, t, 0.0)
+    first = np.where(hit & (dix * (ax + tt * rx) + diy * (ay + tt * ry) < 0.0), t, np.inf)
+    # j stands at its stop: p_i - p_j = (A + s_j (d_i - d_j)) + (t - s_j) d_i, t in [s_j, 1]
+    bx, by = ax + sj * rx - sj * dix, ay + sj * ry - sj * diy
+    t = _window_entry(bx, by, dix, diy, rho, sj, 1.0)
+    hit = np.isfinite(t)
+    tt = np.where(hit, t, 0.0)
+    later = np.where(hit & (dix * (bx + tt * dix) + diy * (by + tt * diy) < 0.0), t, np.inf)
+    return np.where(np.isfinite(first), first, later)
+
+
+def _stops(entry: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Turn first contacts into fractions taken: :data:`BACKOFF` before a contact, else 1."""
+    with np.errstate(divide='ignore', invalid='ignore'):
+        backed = np.maximum(entry - BACKOFF / length, 0.0)
+    return np.where((entry <= 1.0) & (length > 0.0), backed, 1.0)
+
+
+def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
+            i: np.ndarray, j: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """
+    Find every robot's largest fraction that stays clear of the map and of the others' motions.
+
+    The fractions are a fixed point: each robot goes to its first contact with the map or with
+    another robot's actual (cut) motion. Iterating from the map's cuts settles one contact of a
+    chain per round, in time order, so a queue of ``k`` robots behind a wall takes about ``k``
+    rounds. If the rounds do not settle in ``2 R + 8``, the fractions only decrease from then
+    on (any fixed point of that is clear), and a robot still changing after another ``R + 8``
+    rounds keeps its start, until nothing changes; every round is vectorised over the pairs.
+    """
+    n = a.shape[0]
+    ii, jj, rr = np.concatenate([i, j]), np.concatenate([j, i]), np.concatenate([rho, rho])
+    fixed = np.zeros(n, dtype=bool)
+    s = _stops(s_map, length)
+    for k in range(4 * n + 17):
+        cut = np.full(n, np.inf)
+        np.minimum.at(cut, ii, _cut_by_robots(a, d, s, ii, jj, rr))
+        new = np.where(fixed, 0.0, _stops(np.minimum(s_map, cut), length))
+        if k >= 2 * n + 8:  # from here on the fractions only decrease
+            new = np.minimum(new, s)
+        changed = new != s
+        if not changed.any():
+            break
+        if k >= 3 * n + 16:  # from here on a robot that still changes keeps its start
+            fixed |= changed
+            new = np.where(fixed, 0.0, new)
+        s = new
+    return s
 
 
 def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: ArrayLike, *,
@@ -273,6 +344,9 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
                jit: Optional[bool] = None) -> Motion:
     """
     Move disc robots from ``start`` towards the proposed ``end``, stopping at contact.
+
+    The heading always takes the proposed end's (a disc's turn cannot penetrate); the centre
+    goes along the chord to the largest fraction that stays clear (see the module).
 
     :param grid: the map, or ``None`` for an empty plane.
     :param start: ``(R, 3)`` poses before the step (clear of everything, or see the module).
@@ -289,39 +363,14 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     r = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).copy()
     a, b = p0[:, :2], p1[:, :2]
     length = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
-    s = np.ones(n)
+    entry = np.full(n, np.inf)
     if grid is not None:
-        s = np.minimum(s, map_entry(grid, a, b, r, edges, jit))
-    pairs = None
-    if each_other and n > 1:
-        pairs = pair_entry(a, b, r)
-        i, j, s_ij = pairs
-        np.minimum.at(s, i, s_ij)
-        np.minimum.at(s, j, s_ij)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        backed = np.maximum(s - BACKOFF / length, 0.0)
-    s = np.where(s < 1.0, backed, 1.0)
-    s = np.where(length > 0.0, s, 1.0)
+        entry = map_entry(grid, a, b, r, edges, jit)
+    pairs = near_pairs(a, b, r) if each_other and n > 1 else None
     if pairs is not None and pairs[0].size:
-        s = _settle(a, b, r, s, pairs[0], pairs[1])
+        s = _settle(a, b - a, length, entry, *pairs)
+    else:
+        s = _stops(entry, length)
     xy = a + s[:, None] * (b - a)
-    theta = p0[:, 2] + s * wrap_angle(p1[:, 2] - p0[:, 2])
-    poses = np.where((s == 1.0)[:, None], p1, np.column_stack([xy, theta]))
+    poses = np.where((s == 1.0)[:, None], p1, np.column_stack([xy, p1[:, 2]]))
     return Motion(poses=poses, fraction=s, contact=(s < 1.0) & (length > 0.0))
-
-
-def _settle(a: np.ndarray, b: np.ndarray, r: np.ndarray, s: np.ndarray, i: np.ndarray,
-            j: np.ndarray) -> np.ndarray:
-    """Send both robots of any pair that would overlap after the stops back to their start."""
-    s = s.copy()
-    rr = r[i] + r[j]
-    gap0 = np.hypot(a[i, 0] - a[j, 0], a[i, 1] - a[j, 1])
-    for _ in range(a.shape[0] + 1):
-        xy = a + s[:, None] * (b - a)
-        gap = np.hypot(xy[i, 0] - xy[j, 0], xy[i, 1] - xy[j, 1])
-        bad = (gap < rr - TOLERANCE) & (gap < gap0)
-        if not bad.any():
-            break
-        s[i[bad]] = 0.0
-        s[j[bad]] = 0.0
-    return s

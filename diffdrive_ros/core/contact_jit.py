@@ -7,7 +7,8 @@ visits the cells of the mask in the box that the swept disc can reach (one cell 
 each side, the numpy path's box is wider), and computes for each the entry into the two grown
 rectangles and the four corner discs with the arithmetic of :func:`.contact._slab`,
 :func:`.contact._circle` and :func:`.contact._first_entry`, in the same order; so the two give
-the same first contact (``test/core/test_contact.py`` holds them equal).
+the same first contact (``test/core/test_contact.py`` holds them equal). A first pass over the
+same cells finds the start distance, to which the radius of a body that overlaps them shrinks.
 """
 
 import math
@@ -65,34 +66,38 @@ def _occupied(mask, i, j):  # pragma: no cover - compiled
 
 
 @njit
-def map_entry(a, d, r, length, eps, mask, occupied, edges):  # pragma: no cover - compiled
+def map_entry(a, d, r, length, eps, mask, occupied):  # pragma: no cover - compiled
     """
     Return, for each moving robot, the first contact ``s`` with the cells (``+inf``: none).
 
-    :param a: ``(M, 2)`` start centres (cells).
-    :param d: ``(M, 2)`` chords (cells).
+    :param a: ``(M, 2)`` start centres (cells), finite.
+    :param d: ``(M, 2)`` chords (cells), finite.
     :param r: ``(M,)`` radii (cells).
     :param length: ``(M,)`` chord lengths (cells).
     :param eps: the tolerance (cells).
     :param mask: the cells to test (boundary cells, or every occupied cell).
-    :param occupied: the occupied mask (for a centre inside an occupied cell).
-    :param edges: whether ``mask`` holds the boundary cells only.
+    :param occupied: the occupied mask (a centre inside an occupied cell gets 0).
     :returns: ``(M,)`` the first contact of each.
     """
     m = a.shape[0]
     out = np.full(m, math.inf)
     for n in range(m):
         ax, ay, dx, dy, rn, ln = a[n, 0], a[n, 1], d[n, 0], d[n, 1], r[n], length[n]
-        if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(dx)
-                and math.isfinite(dy)):
+        if _occupied(occupied, int(math.floor(ax)), int(math.floor(ay))):
+            out[n] = 0.0  # buried: it may turn, not translate
             continue
         i0 = max(int(math.floor(min(ax, ax + dx) - rn)) - 1, 0)
         i1 = min(int(math.floor(max(ax, ax + dx) + rn)) + 1, mask.shape[1] - 1)
         j0 = max(int(math.floor(min(ay, ay + dy) - rn)) - 1, 0)
         j1 = min(int(math.floor(max(ay, ay + dy) + rn)) + 1, mask.shape[0] - 1)
-        best = math.inf
         near0 = math.inf
-        near1 = math.inf
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                if mask[j, i]:
+                    near0 = min(near0, _square(ax, ay, float(i), float(j)))
+        if near0 < rn - eps:  # overlapping at the start: the radius shrinks to the distance
+            rn = near0
+        best = math.inf
         for j in range(j0, j1 + 1):
             fj = float(j)
             for i in range(i0, i1 + 1):
@@ -110,16 +115,5 @@ def map_entry(a, d, r, length, eps, mask, occupied, edges):  # pragma: no cover 
                     c_in, c_out = _circle(ax - (fi + cx), ay - (fj + cy), dx, dy, rn)
                     first = min(first, _entry(c_in, c_out, ln, eps))
                 best = min(best, first)
-                near0 = min(near0, _square(ax, ay, fi, fj))
-                near1 = min(near1, _square(ax + dx, ay + dy, fi, fj))
-        deep = near0 < rn - eps
-        if edges and _occupied(occupied, int(math.floor(ax)), int(math.floor(ay))):
-            near0 = 0.0  # a centre in an occupied cell is 0 from it, whatever the edges say
-            deep = True
-        if deep:
-            if edges and _occupied(occupied, int(math.floor(ax + dx)),
-                                   int(math.floor(ay + dy))):
-                near1 = 0.0
-            best = 0.0 if near1 < near0 else math.inf
         out[n] = best
     return out
