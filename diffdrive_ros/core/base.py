@@ -45,6 +45,7 @@ from diffdrive_ros.core.limits import (_limit_float, command_problem, commands_o
                                        Limits)
 from diffdrive_ros.core.noise import noise_key, normal_pair, normal_pairs
 from diffdrive_ros.core.response import CommandDelay, deadband_gain, deadband_gain_float
+from diffdrive_ros.core.world import stall
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -470,16 +471,18 @@ class BaseSimulator:
 
         :param start: the true pose before the tick.
         :param motion: the wheel rates, wheel turns and true twist of the tick.
-        :returns: the same scaled by the share of the step taken (the wheels stall).
+        :returns: the same with the forward part scaled by the share of the step taken
+            (:func:`.world.stall`).
         """
         taken = self.world.move(np.array([start]), np.array([self._true_pose]))
         k = float(taken.fraction[0])
         if k == 1.0:
             return motion
         self._true_pose = tuple(taken.poses[0].tolist())
+        stalled = stall(k, self._keep, self._true_geometry, *motion)
         if self._plant is not None:
-            self._plant.reset()  # the stalled body is at rest
-        return tuple(value * k for value in motion)
+            self._plant.reset(stalled[4], stalled[5])  # the stalled body: its translation stops
+        return stalled
 
     def place(self, pose: Sequence[float]) -> None:
         """

@@ -36,6 +36,7 @@ from .integrators import INTEGRATORS
 from .kinematics import forward, inverse, saturate
 from .limits import commands_ok, limit
 from .noise import noise_keys, normal_pairs
+from .world import stall
 from .response import CommandDelay, deadband_gain
 
 _SEED_RANGE = 2 ** 31
@@ -338,7 +339,8 @@ class FleetSimulator:
 
         :param start: ``(N, 3)`` true poses before the tick.
         :param motion: the wheel rates, wheel turns and true twists of the tick, ``(N,)`` each.
-        :returns: the same scaled by each robot's share of the step taken (the wheels stall).
+        :returns: the same with the forward parts scaled by each robot's share of the step
+            taken (:func:`.world.stall`).
         """
         taken = self.world.move(start, self._true_pose)
         k = taken.fraction
@@ -346,9 +348,12 @@ class FleetSimulator:
         if not stalled.any():
             return motion
         self._true_pose = taken.poses
-        scaled = tuple(value * k for value in motion)  # before the reset: they may be its state
-        if self._plant is not None:
-            self._plant.reset(stalled)  # the stalled bodies are at rest
+        cfg = self.config
+        keep = (1.0 - cfg.left_wheel_slip, 1.0 - cfg.right_wheel_slip)
+        # new arrays, before the reset: the plant's state may be among the inputs
+        scaled = stall(k, keep, cfg.true_geometry, *motion)
+        if self._plant is not None:  # the stalled bodies: their translation stops
+            self._plant.reset(stalled, scaled[4][stalled], scaled[5][stalled])
         return scaled
 
     def place(self, robots: ArrayLike, poses: ArrayLike) -> None:

@@ -10,11 +10,12 @@ replay call it for scans and ``initialpose``:
   :func:`.contact.move_discs` keeps as much of each proposed step as leaves every body clear of
   the occupied cells and of the other robots (it stops at contact, backed off by 1 um, and lets a
   robot turn in place and back out). Contacts are counted per robot.
-- **What the wheels do in contact: they stall.** A step cut to the fraction ``s`` of its length
-  turns the wheels, and so the encoders, by ``s`` of the tick's wheel motion, as motors that
+- **What the wheels do in contact: the forward part stalls** (:func:`stall`). Contact cuts a
+  step's translation to the fraction ``s`` of its length and never its turn, so the wheels,
+  and so the encoders, keep the tick's turn and ``s`` of its forward motion, as motors that
   stall against an obstacle (rather than wheels that spin on the floor). Odometry therefore
-  follows the body; the body's twist is ``s`` times the tick's, and the dynamic model's plant
-  restarts from rest. With no other realism the odometry stays within the chord-vs-arc
+  follows the body; the body's twist is ``(s v, w)``, and the dynamic model's plant restarts
+  with that twist. With no other realism the odometry stays within the chord-vs-arc
   difference of one tick (``L^2 kappa / 8``, below 0.25 mm) of the true pose.
 - **Scans** (:meth:`World.scan`): one :func:`.raycast.cast` call for every robot's sensor (the
   ``mount`` on ``base_link``), against the map and the other robots' discs, with the REP 117
@@ -79,6 +80,30 @@ def invert(a: ArrayLike) -> np.ndarray:
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     return np.stack([-c * a[..., 0] - s * a[..., 1], s * a[..., 0] - c * a[..., 1],
                      wrap_angle(-a[..., 2])], axis=-1)
+
+
+def stall(share: ArrayLike, keep: Tuple[float, float], geometry, rate_l: ArrayLike,
+          rate_r: ArrayLike, turned_l: ArrayLike, turned_r: ArrayLike, true_v: ArrayLike,
+          true_w: ArrayLike) -> tuple:
+    """
+    Return a tick's wheel motion when contact keeps the share ``s`` of its translation.
+
+    Each wheel's rim motion (rate x (1 - slip) x true radius, eq. 1.5) is the body's forward
+    motion plus or minus its turn: the forward part shrinks to ``s`` of itself, the turn stays.
+    One formula for the base (floats) and the fleet (arrays).
+
+    :param share: the fraction of the step taken, ``s`` in ``[0, 1]``.
+    :param keep: ``(1 - left slip, 1 - right slip)``.
+    :param geometry: the true geometry (its effective radii).
+    :returns: ``(rate_l, rate_r, turned_l, turned_r, true_v, true_w)`` of the tick, stalled.
+    """
+    rim_l = keep[0] * geometry.left_radius
+    rim_r = keep[1] * geometry.right_radius
+    lost = 1.0 - share
+    rate = 0.5 * (rate_l * rim_l + rate_r * rim_r) * lost
+    turn = 0.5 * (turned_l * rim_l + turned_r * rim_r) * lost
+    return (rate_l - rate / rim_l, rate_r - rate / rim_r, turned_l - turn / rim_l,
+            turned_r - turn / rim_r, true_v * share, true_w)
 
 
 @dataclass(frozen=True)

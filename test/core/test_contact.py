@@ -3,9 +3,11 @@
 import math
 
 from diffdrive_ros.core import jit
-from diffdrive_ros.core.contact import BACKOFF, map_entry, move_discs
-from diffdrive_ros.core.grid import clearance, Grid
+from diffdrive_ros.core.contact import BACKOFF, edge_mask, map_entry, move_discs
+from diffdrive_ros.core.grid import clearance, Grid, square_distance
 from diffdrive_ros.core.integrators import exact
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
@@ -283,3 +285,176 @@ def test_two_overlapping_discs_do_not_swap_sides() -> None:
     m = move_discs(None, [[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]],
                    [[0.3, 0.0, 0.0], [0.0, 0.0, 0.0]], R)
     assert m.poses[1, 0] - m.poses[0, 0] >= 0.3 - 1e-12
+
+
+# --- properties over random maps, fleets and steps (hypothesis) -------------------------------
+
+SIDE = 40  # cells of the random maps: 2 m x 2 m at RES
+
+
+def _segment_square(p: np.ndarray, q: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """
+    Exact distance from the segments ``p q`` to the unit squares ``(i, j)`` (cells), by cases.
+
+    0 where a segment meets a square (slab test); else the nearest of the two ends to the
+    square and of the four corners to the segment (two disjoint convex sets are nearest at a
+    vertex of one of them).
+    """
+    d = q - p
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t = []
+        for k, lo in ((0, i), (1, j)):
+            flat = d[..., k] == 0.0
+            t1 = np.where(flat, -np.inf, (lo - p[..., k]) / d[..., k])
+            t2 = np.where(flat, np.inf, (lo + 1.0 - p[..., k]) / d[..., k])
+            inside = (p[..., k] >= lo) & (p[..., k] <= lo + 1.0)
+            t.append((np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)),
+                      np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))))
+    t_in = np.maximum(np.maximum(t[0][0], t[1][0]), 0.0)
+    t_out = np.minimum(np.minimum(t[0][1], t[1][1]), 1.0)
+    best = np.minimum(square_distance(p[..., 0], p[..., 1], i, j),
+                      square_distance(q[..., 0], q[..., 1], i, j))
+    dd = np.maximum((d * d).sum(axis=-1), 1e-300)
+    for cx, cy in ((0, 0), (1, 0), (0, 1), (1, 1)):
+        cx_, cy_ = i + cx - p[..., 0], j + cy - p[..., 1]
+        u = np.clip((cx_ * d[..., 0] + cy_ * d[..., 1]) / dd, 0.0, 1.0)
+        best = np.minimum(best, np.hypot(cx_ - u * d[..., 0], cy_ - u * d[..., 1]))
+    return np.where(t_in <= t_out, 0.0, best)
+
+
+def _path_clearance(g: Grid, p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Clearance (m) of discs ``r`` swept along the segments ``p q`` (m) to every cell."""
+    jj, ii = np.nonzero(g.occupied)
+    if ii.size == 0:
+        return np.full(p.shape[0], np.inf)
+    a, b = g.to_cells(p)[:, None, :], g.to_cells(q)[:, None, :]
+    d = _segment_square(a, b, ii[None, :].astype(float), jj[None, :].astype(float))
+    return d.min(axis=1) * g.resolution - r
+
+
+def _pair_gap(a, d, s, i, j) -> float:
+    """Exact smallest centre distance of robots i and j, each along its chord until s, one clock."""
+    ts = sorted({0.0, float(s[i]), float(s[j]), 1.0})
+
+    def rel(t: float) -> np.ndarray:
+        return (a[i] + min(t, s[i]) * d[i]) - (a[j] + min(t, s[j]) * d[j])
+
+    best = math.inf
+    for t0, t1 in zip(ts[:-1], ts[1:]):
+        p, q = rel(t0), rel(t1)
+        e = q - p
+        u = 0.0 if not e.any() else min(max(-(p @ e) / (e @ e), 0.0), 1.0)
+        best = min(best, float(np.hypot(*(p + u * e))), float(np.hypot(*p)), float(np.hypot(*q)))
+    return best
+
+
+def _check_motion(g, start, end, radius, m) -> None:
+    """The three rules (heading free, never deeper or through, as far as allowed) and more."""
+    n = start.shape[0]
+    a, d = start[:, :2], end[:, :2] - start[:, :2]
+    length = np.hypot(d[:, 0], d[:, 1])
+    s = m.fraction
+    assert np.all((s >= 0.0) & (s <= 1.0))
+    np.testing.assert_array_equal(m.poses[:, 2], end[:, 2])  # the heading is never cut
+    free = s == 1.0
+    np.testing.assert_array_equal(m.poses[free], end[free])  # bit for bit
+    np.testing.assert_array_equal(m.contact, (s < 1.0) & (length > 0.0))
+    xy = m.poses[:, :2]
+    if g is not None:
+        c0 = clearance(g, a, radius, reach=2.0)
+        swept = _path_clearance(g, a, xy, radius)
+        buried = g.is_occupied(a)
+        assert np.all(xy[buried] == a[buried])  # a buried centre only turns
+        ok = ~buried
+        assert np.all(swept[ok] >= np.minimum(c0[ok], 0.0) - 1e-9)  # never deeper, not through
+    g0 = np.hypot(*(a[:, None] - a[None, :]).transpose(2, 0, 1))
+    rr = radius[:, None] + radius[None, :]
+    keep = np.where(g0 < rr - 1e-9, g0, rr)
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert _pair_gap(a, d, s, i, j) >= keep[i, j] - 1e-9
+    # as far as allowed: 2 um further, each cut robot would touch the map or a robot
+    for i in np.flatnonzero(s < 1.0):
+        if g is not None and g.is_occupied(a[i:i + 1])[0]:
+            continue
+        further = s.copy()
+        further[i] = min(s[i] + 3e-6 / length[i], 1.0)
+        blocked = any(_pair_gap(a, d, further, i, j) < keep[i, j] + 1e-9
+                      for j in range(n) if j != i)
+        if g is not None:
+            p = a[i:i + 1] + s[i] * d[i:i + 1]
+            q = a[i:i + 1] + further[i] * d[i:i + 1]
+            near = _path_clearance(g, p, q, radius[i:i + 1])[0]
+            blocked |= bool(near < min(c0[i], 0.0) + 1e-9)
+        assert blocked, f'robot {i} stopped at {s[i]} with nothing in its way'
+
+
+@st.composite
+def worlds(draw):
+    """A 2 m room with random blocks, and 1 to 6 discs (scattered, or in a crowd) stepping."""
+    values = np.zeros((SIDE, SIDE), dtype=np.int8)
+    if draw(st.booleans()):
+        values[0, :] = values[-1, :] = values[:, 0] = values[:, -1] = 100
+    for _ in range(draw(st.integers(0, 3))):
+        x, y = draw(st.integers(0, SIDE - 1)), draw(st.integers(0, SIDE - 1))
+        w, h = draw(st.integers(1, 6)), draw(st.integers(1, 6))
+        values[y:y + h, x:x + w] = 100
+    grid = Grid(values, RES) if values.any() or draw(st.booleans()) else None
+    n = draw(st.integers(1, 6))
+    if draw(st.booleans()):  # a crowd: a row or a block of discs about touching
+        r = draw(st.floats(0.05, 0.2))
+        radius = np.full(n, r)
+        pitch = 2 * r + draw(st.sampled_from([0.0, 1e-6, 1e-3, 0.01]))
+        cols = draw(st.integers(1, n))
+        x0, y0 = draw(st.floats(0.2, 1.0)), draw(st.floats(0.2, 1.0))
+        jitter = st.floats(-2e-3, 2e-3)
+        start = np.array([[x0 + pitch * (k % cols) + draw(jitter),
+                           y0 + pitch * (k // cols) + draw(jitter), 0.0] for k in range(n)])
+        heading = draw(st.floats(-math.pi, math.pi))
+        speed = [draw(st.floats(0.0, 0.05)) for _ in range(n)]
+        spread = draw(st.floats(0.0, 0.5))
+        step = np.array([[v * math.cos(heading + spread * draw(st.floats(-1.0, 1.0))),
+                          v * math.sin(heading + spread * draw(st.floats(-1.0, 1.0))),
+                          draw(st.floats(-1.0, 1.0))] for v in speed])
+        return grid, start, start + step, radius
+    coord = st.floats(0.0, SIDE * RES, allow_nan=False)
+    start = np.array([[draw(coord), draw(coord), draw(st.floats(-3.0, 3.0))]
+                      for _ in range(n)])
+    scale = draw(st.sampled_from([0.0, 1e-4, 0.02, 0.1, 0.5]))
+    step = np.array([[draw(st.floats(-1.0, 1.0)) * scale, draw(st.floats(-1.0, 1.0)) * scale,
+                      draw(st.floats(-1.0, 1.0))] for _ in range(n)])
+    radius = np.array([draw(st.floats(0.05, 0.25)) for _ in range(n)])
+    return grid, start, start + step, radius
+
+
+@settings(max_examples=300, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(worlds(), st.booleans())
+def test_random_worlds_keep_the_three_rules(world, compiled: bool) -> None:
+    """Random maps, fleets and steps: free turns, never deeper or through, as far as allowed."""
+    g, start, end, radius = world
+    use_jit = compiled and jit.available('contact_jit')
+    edges = None if g is None else edge_mask(g.occupied)
+    m = move_discs(g, start, end, radius, edges=edges, jit=use_jit)
+    _check_motion(g, start, end, radius, m)
+    if g is not None:  # every cell or the boundary cells, either engine: the same motion
+        other = move_discs(g, start, end, radius, jit=not use_jit and jit.available('contact_jit'))
+        np.testing.assert_array_equal(other.fraction, m.fraction)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.permutations(range(5)), st.lists(st.floats(0.0, 5e-3), min_size=5, max_size=5),
+       st.lists(st.floats(1e-3, 0.03), min_size=5, max_size=5), st.floats(-0.5, 0.5),
+       st.floats(-0.3, 0.3))
+def test_queues_behind_a_wall_close_up(order, gaps, steps, y, angle) -> None:
+    """Five robots in a row driving at the +x wall, in any list order, at any speeds."""
+    g = room()
+    x = 2.25 - np.cumsum(np.array(gaps) + np.r_[0.0, np.full(4, 2 * R)])
+    start = np.column_stack([x, np.full(5, y), np.zeros(5)])[list(order)]
+    step = np.array(steps)[list(order)]
+    end = start + np.column_stack([step * math.cos(angle), step * math.sin(angle), np.zeros(5)])
+    m = move_discs(g, start, end, np.full(5, R))
+    _check_motion(g, start, end, np.full(5, R), m)
+    head = list(order).index(0)
+    if m.fraction[head] < 1.0:  # the wall stopped the first: it is at the wall
+        assert clearance(g, m.poses[head:head + 1, :2], R)[0] <= BACKOFF + 1e-9

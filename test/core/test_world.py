@@ -69,6 +69,42 @@ def test_in_contact_a_robot_can_turn_and_back_out() -> None:
     assert world.contacts[0] == 1  # one episode, however many ticks it pressed
 
 
+@pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
+def test_pressing_on_a_wall_a_robot_still_turns_and_odometry_follows(model: str) -> None:
+    """v = 0.1 m/s, w = 1 rad/s for 1 s against the +x wall: the yaw turns 1 rad, as odometry's."""
+    config = replace(CONFIG, model=model)
+    for fleet in (False, True):
+        world = World(ROOM, R)
+        if fleet:
+            sim = FleetSimulator(config, [config.initial_pose], [config.seed], world)
+
+            def command(v: float, w: float, t: float) -> None:
+                sim.set_commands([0], [v], [w], [t])
+        else:
+            sim = BaseSimulator(config, world)
+            command = sim.set_command
+
+        def step(t: float):
+            return sim.step(t, DT)
+
+        t = 0.0
+        command(1.0, 0.0, t)
+        for _ in range(200):
+            t += DT
+            step(t)
+        command(0.1, 1.0, t)
+        yaw0 = float(np.ravel(step(t + DT).true_pose)[2])
+        t += DT
+        for _ in range(50):
+            t += DT
+            out = step(t)
+        true_pose, pose = np.ravel(out.true_pose), np.ravel(out.pose)
+        assert world.contact_ticks[0] > 50  # it pressed on the wall all the while
+        assert true_pose[2] - yaw0 == pytest.approx(1.0, abs=0.05 if model == 'dynamic' else 1e-9)
+        assert pose[2] == pytest.approx(true_pose[2], abs=1e-9)  # the turn reached the encoders
+        assert float(world.clearances(np.atleast_2d(out.true_pose))[0]) >= -1e-12
+
+
 def test_a_contact_is_counted_again_after_leaving() -> None:
     """Two separate pushes into the wall are two contacts."""
     world = World(ROOM, R)
