@@ -11,23 +11,28 @@ curvature 5 m^-1; the end pose itself is the integrator's whenever the step is f
   to an occupied cell: per cell, the union of two rectangles (the cell grown by the radius
   along x, and along y) and four discs at its corners. The entry time into each piece is the
   slab or quadratic root; the first over all cells near the chord is where the body touches.
-- **Against each other**: robots move on one clock ``s`` in ``[0, 1]``; for a pair, the
-  relative centre ``(p_i - p_j) + s (d_i - d_j)`` may not enter the disc of radius
-  ``r_i + r_j``. A robot stops at its first contact with the map or any robot; a pair that
-  would still overlap after the others stopped goes back to its start poses (the fallback that
-  makes "never any overlap" hold for any number of robots).
+- **Against each other**: robots move on one clock ``t`` in ``[0, 1]``, each along its chord
+  until its stop; for a pair the relative centre may not enter the disc of radius
+  ``r_i + r_j``. A contact stops the robot whose own motion closes the gap (both, head on; the
+  one behind, when it catches up). The stops are a fixed point (:func:`_settle`): each robot
+  goes to its first contact with the map or with the others' actual, cut motions, so a queue
+  behind a wall closes up, in any order of the robot list.
 - Each stop is backed off by :data:`BACKOFF` along the motion, so the clearance after a stop is
-  in ``[0, BACKOFF]``, exact to far better than 1 mm.
-- **Turning in place and backing out stay free**: a piece counts as entered only if the chord
-  runs inside it for more than :data:`TOLERANCE`, so touching, sliding along a wall and
-  moving away are allowed; a body that already overlaps (placed there) may make any motion
-  that does not deepen the overlap.
+  in ``[0, BACKOFF]``, and a robot stopped short is within ``BACKOFF`` of its first contact.
+- **Three rules.** (1) The heading is never cut: a disc's turn cannot penetrate, so the end
+  pose's heading is always the integrator's. (2) A body never goes deeper into a wall or a
+  robot, and never through one: one that overlaps at the start (placed there, or a new map)
+  keeps its start distance as its radius along the whole chord, to the cells and to each
+  robot it overlaps; a centre inside an occupied cell only turns. (3) Each body takes the
+  largest fraction of its step that keeps (1) and (2), to :data:`BACKOFF`. A piece counts
+  as entered only if the chord runs inside it for more than :data:`TOLERANCE`, so touching,
+  sliding along a wall and moving away are free.
 
 **Two engines, one answer.** Where numba imports, :func:`map_entry`'s loop over the cells near
 each chord runs compiled, robot by robot (:mod:`.contact_jit`, the same arithmetic in the same
 order, about 6x faster for 50 robots in the warehouse); otherwise, or with ``jit=False``, it is
 the numpy code here, all robots and cells at once. :func:`warm_up` loads the kernel ahead of the
-first step.
+first step. The robots' fixed point is numpy for both, vectorised over the pairs near each other.
 """
 
 from dataclasses import dataclass
@@ -302,7 +307,7 @@ def _cut_by_robots(a: np.ndarray, d: np.ndarray, s: np.ndarray, i: np.ndarray, j
 
 def _stops(entry: np.ndarray, length: np.ndarray) -> np.ndarray:
     """Turn first contacts into fractions taken: :data:`BACKOFF` before a contact, else 1."""
-    with np.errstate(divide='ignore', invalid='ignore'):
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):  # still or subnormal
         backed = np.maximum(entry - BACKOFF / length, 0.0)
     return np.where((entry <= 1.0) & (length > 0.0), backed, 1.0)
 

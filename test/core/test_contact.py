@@ -301,7 +301,7 @@ def _segment_square(p: np.ndarray, q: np.ndarray, i: np.ndarray, j: np.ndarray) 
     vertex of one of them).
     """
     d = q - p
-    with np.errstate(divide='ignore', invalid='ignore'):
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
         t = []
         for k, lo in ((0, i), (1, j)):
             flat = d[..., k] == 0.0
@@ -343,7 +343,8 @@ def _pair_gap(a, d, s, i, j) -> float:
     for t0, t1 in zip(ts[:-1], ts[1:]):
         p, q = rel(t0), rel(t1)
         e = q - p
-        u = 0.0 if not e.any() else min(max(-(p @ e) / (e @ e), 0.0), 1.0)
+        ee = float(e @ e)
+        u = 0.0 if ee == 0.0 else min(max(-float(p @ e) / ee, 0.0), 1.0)
         best = min(best, float(np.hypot(*(p + u * e))), float(np.hypot(*p)), float(np.hypot(*q)))
     return best
 
@@ -375,8 +376,8 @@ def _check_motion(g, start, end, radius, m) -> None:
             assert _pair_gap(a, d, s, i, j) >= keep[i, j] - 1e-9
     # as far as allowed: 2 um further, each cut robot would touch the map or a robot
     for i in np.flatnonzero(s < 1.0):
-        if g is not None and g.is_occupied(a[i:i + 1])[0]:
-            continue
+        if length[i] < 1e-12 or g is not None and g.is_occupied(a[i:i + 1])[0]:
+            continue  # buried, or too short a step to go 3 um further
         further = s.copy()
         further[i] = min(s[i] + 3e-6 / length[i], 1.0)
         blocked = any(_pair_gap(a, d, further, i, j) < keep[i, j] + 1e-9
