@@ -240,9 +240,11 @@ def near_pairs(start: np.ndarray, end: np.ndarray,
     """
     Find the pairs of discs that can meet in this step, and the radius each pair keeps apart.
 
-    Pairs farther apart than their radii plus both step lengths are left out. A pair that
-    already overlaps (deeper than :data:`TOLERANCE`) keeps its start distance instead of the
-    sum of the radii: it may slide or part, never come closer, never pass through.
+    Pairs farther apart than their radii plus both step lengths are left out. The candidates
+    come from a sweep along x (sorted centres, each robot's window found by bisection), so the
+    cost grows with the pairs near each other, not with ``R^2``. A pair that already overlaps
+    (deeper than :data:`TOLERANCE`) keeps its start distance instead of the sum of the radii:
+    it may slide or part, never come closer, never pass through.
 
     :param start: ``(R, 2)`` start centres (m).
     :param end: ``(R, 2)`` proposed end centres (m).
@@ -251,12 +253,26 @@ def near_pairs(start: np.ndarray, end: np.ndarray,
     """
     d = end - start
     step = np.hypot(d[:, 0], d[:, 1])
-    gap = np.hypot(start[:, 0, None] - start[None, :, 0], start[:, 1, None] - start[None, :, 1])
-    reach = radius[:, None] + radius[None, :] + step[:, None] + step[None, :] + TOLERANCE
-    i, j = np.nonzero(np.triu(gap < reach, 1))
+    n = start.shape[0]
+    ok = np.isfinite(start).all(axis=1) & np.isfinite(step)
+    idx = np.flatnonzero(ok)
+    order = idx[np.argsort(start[idx, 0], kind='stable')]
+    xs = start[order, 0]
+    window = 2.0 * (np.max(radius[idx], initial=0.0) + np.max(step[idx], initial=0.0)) + TOLERANCE
+    k = np.arange(order.size)
+    hi = np.searchsorted(xs, xs + window, side='right')
+    count = hi - k - 1
+    first = np.repeat(k, count)
+    offset = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count)
+    p, q = order[first], order[first + 1 + offset]
+    i, j = np.minimum(p, q), np.maximum(p, q)
+    gap = np.hypot(start[i, 0] - start[j, 0], start[i, 1] - start[j, 1])
     rr = radius[i] + radius[j]
-    g0 = gap[i, j]
-    return i, j, np.where(g0 < rr - TOLERANCE, g0, rr)
+    near = gap < rr + step[i] + step[j] + TOLERANCE
+    i, j, gap, rr = i[near], j[near], gap[near], rr[near]
+    keyed = np.argsort(i * n + j, kind='stable')  # the pairs in one order, whatever the sort
+    i, j, gap, rr = i[keyed], j[keyed], gap[keyed], rr[keyed]
+    return i, j, np.where(gap < rr - TOLERANCE, gap, rr)
 
 
 def _window_entry(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray,
@@ -326,11 +342,21 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
     """
     n = a.shape[0]
     ii, jj, rr = np.concatenate([i, j]), np.concatenate([j, i]), np.concatenate([rho, rho])
+    keep = length[ii] > 0.0  # a robot that stands is never cut (its own motion closes nothing)
+    by = np.argsort(ii[keep], kind='stable')
+    ii, jj, rr = ii[keep][by], jj[keep][by], rr[keep][by]
+    heads = np.flatnonzero(np.r_[True, ii[1:] != ii[:-1]]) if ii.size else ii
+    owners = ii[heads]
     fixed = np.zeros(n, dtype=bool)
     s = _stops(s_map, length)
+    c = np.full(ii.size, np.inf)
+    stale = np.ones(ii.size, dtype=bool)  # pairs whose other robot's stop changed
     for k in range(4 * n + 17):
+        if stale.any():
+            c[stale] = _cut_by_robots(a, d, s, ii[stale], jj[stale], rr[stale])
         cut = np.full(n, np.inf)
-        np.minimum.at(cut, ii, _cut_by_robots(a, d, s, ii, jj, rr))
+        if ii.size:
+            cut[owners] = np.minimum.reduceat(c, heads)
         new = np.where(fixed, 0.0, _stops(np.minimum(s_map, cut), length))
         if k >= 2 * n + 8:  # from here on the fractions only decrease
             new = np.minimum(new, s)
@@ -340,7 +366,9 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
         if k >= 3 * n + 16:  # from here on a robot that still changes keeps its start
             fixed |= changed
             new = np.where(fixed, 0.0, new)
+            changed = new != s
         s = new
+        stale = changed[jj]
     return s
 
 
