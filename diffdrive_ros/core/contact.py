@@ -42,7 +42,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import jit as _engine
-from .geometry import wrap_angle
 from .grid import Grid, square_distance
 
 TOLERANCE = 1e-9

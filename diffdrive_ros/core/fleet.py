@@ -36,8 +36,8 @@ from .integrators import INTEGRATORS
 from .kinematics import forward, inverse, saturate
 from .limits import commands_ok, limit
 from .noise import noise_keys, normal_pairs
-from .world import stall
 from .response import CommandDelay, deadband_gain
+from .world import stall
 
 _SEED_RANGE = 2 ** 31
 

@@ -333,7 +333,7 @@ def _path_clearance(g: Grid, p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.
 
 
 def _pair_gap(a, d, s, i, j) -> float:
-    """Exact smallest centre distance of robots i and j, each along its chord until s, one clock."""
+    """Return the exact least centre distance of robots i and j (each to its stop, one clock)."""
     ts = sorted({0.0, float(s[i]), float(s[j]), 1.0})
 
     def rel(t: float) -> np.ndarray:
@@ -350,7 +350,7 @@ def _pair_gap(a, d, s, i, j) -> float:
 
 
 def _check_motion(g, start, end, radius, m) -> None:
-    """The three rules (heading free, never deeper or through, as far as allowed) and more."""
+    """Check the three rules (heading free, never deeper nor through, as far as allowed)."""
     n = start.shape[0]
     a, d = start[:, :2], end[:, :2] - start[:, :2]
     length = np.hypot(d[:, 0], d[:, 1])
@@ -392,7 +392,7 @@ def _check_motion(g, start, end, radius, m) -> None:
 
 @st.composite
 def worlds(draw):
-    """A 2 m room with random blocks, and 1 to 6 discs (scattered, or in a crowd) stepping."""
+    """Draw a 2 m room with random blocks, and 1 to 6 discs (scattered, or a crowd) stepping."""
     values = np.zeros((SIDE, SIDE), dtype=np.int8)
     if draw(st.booleans()):
         values[0, :] = values[-1, :] = values[:, 0] = values[:, -1] = 100

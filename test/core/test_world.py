@@ -71,7 +71,7 @@ def test_in_contact_a_robot_can_turn_and_back_out() -> None:
 
 @pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
 def test_pressing_on_a_wall_a_robot_still_turns_and_odometry_follows(model: str) -> None:
-    """v = 0.1 m/s, w = 1 rad/s for 1 s against the +x wall: the yaw turns 1 rad, as odometry's."""
+    """Pressed on the +x wall, v = 0.1 m/s, w = 1 rad/s for 1 s: yaw and odometry turn 1 rad."""
     config = replace(CONFIG, model=model)
     for fleet in (False, True):
         world = World(ROOM, R)
