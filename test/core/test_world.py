@@ -105,6 +105,24 @@ def test_pressing_on_a_wall_a_robot_still_turns_and_odometry_follows(model: str)
         assert float(world.clearances(np.atleast_2d(out.true_pose))[0]) >= -1e-12
 
 
+@pytest.mark.parametrize('order', [(0, 1), (1, 0)], ids=['leader first', 'follower first'])
+def test_in_the_fleet_a_robot_behind_a_stopped_one_closes_up(order: tuple) -> None:
+    """r1 drives behind r0 at 1 m/s, 50 Hz, into the +x wall: r0 at the wall, r1 at r0, 1 um."""
+    poses = np.array([[1.5, 0.0, 0.0], [1.5 - 2 * R - 0.01, 0.0, 0.0]])[list(order)]
+    world = World(ROOM, R, 2)
+    sim = FleetSimulator(CONFIG, poses, [1, 2], world)
+    sim.set_commands([0, 1], [1.0, 1.0], [0.0, 0.0], [0.0, 0.0])
+    t = 0.0
+    for _ in range(100):
+        t += DT
+        out = sim.step(t, DT)
+    lead, follow = np.argsort(order)
+    x = out.true_pose[:, 0]
+    assert 0.0 <= 2.45 - R - x[lead] <= 1e-6 + 1e-12
+    assert 0.0 <= x[lead] - x[follow] - 2 * R <= 1e-6 + 1e-12
+    assert np.all(world.clearances(out.true_pose) >= -1e-12)
+
+
 def test_a_contact_is_counted_again_after_leaving() -> None:
     """Two separate pushes into the wall are two contacts."""
     world = World(ROOM, R)
