@@ -275,39 +275,43 @@ def near_pairs(start: np.ndarray, end: np.ndarray,
 
 
 def _window_entry(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray,
-                  rho: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
+                  rho: np.ndarray, t0: np.ndarray, t1: np.ndarray,
+                  to_end: bool = False) -> np.ndarray:
     """
     Return the first ``t`` in ``[t0, t1]`` where ``a + t d`` runs inside the disc ``rho``.
 
     The chord counts as inside only if it runs inside for more than :data:`TOLERANCE` (touching
-    and sliding are free); ``+inf`` where it does not.
+    and sliding are free), within the window or, with ``to_end``, from the entry on to ``t = 1``
+    (an entry at ``t1`` itself counts); ``+inf`` where it does not.
     """
     s_in, s_out = _circle(ax, ay, dx, dy, rho)
     lo = np.maximum(s_in, t0)
-    hi = np.minimum(s_out, t1)
+    hi = np.minimum(s_out, 1.0 if to_end else t1)
     with np.errstate(invalid='ignore'):  # an empty piece of a still pair: -inf * 0
-        entered = (hi - lo) * np.hypot(dx, dy) > TOLERANCE
+        entered = ((hi - lo) * np.hypot(dx, dy) > TOLERANCE) & (lo <= t1)
     return np.where(entered, lo, np.inf)
 
 
-def _cut_by_robots(a: np.ndarray, d: np.ndarray, s: np.ndarray, i: np.ndarray, j: np.ndarray,
-                   rho: np.ndarray) -> np.ndarray:
+def _cut_by_robots(a: np.ndarray, d: np.ndarray, s: np.ndarray, e: np.ndarray, i: np.ndarray,
+                   j: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """
     Return, for each ordered pair, when robot ``i`` at full speed would run into robot ``j``.
 
     Robot ``j`` moves along its chord until ``s[j]`` and stands there; both keep one clock ``t``
     in ``[0, 1]``. A contact counts against ``i`` only where ``i``'s own motion closes the gap
     (``d_i . (p_i - p_j) < 0``): a robot that is caught up from behind is not stopped, the one
-    that catches up is.
+    that catches up is. ``j`` counts as moving up to its contact ``e[j]`` itself, not only to
+    its stop ``s[j]`` (:data:`BACKOFF` before): two robots meeting head on both stop there,
+    instead of each going on towards where the other stopped, and so on, round after round.
 
     :returns: ``(P,)`` the first such ``t`` (``+inf``: none).
     """
-    sj = s[j]
+    sj, ej = s[j], np.minimum(e[j], 1.0)
     ax, ay = a[i, 0] - a[j, 0], a[i, 1] - a[j, 1]
     dix, diy = d[i, 0], d[i, 1]
-    # both move: p_i - p_j = A + t (d_i - d_j), t in [0, s_j]
+    # both move: p_i - p_j = A + t (d_i - d_j), t in [0, e_j]
     rx, ry = dix - d[j, 0], diy - d[j, 1]
-    t = _window_entry(ax, ay, rx, ry, rho, 0.0, sj)
+    t = _window_entry(ax, ay, rx, ry, rho, 0.0, ej, to_end=True)
     hit = np.isfinite(t)
     tt = np.where(hit, t, 0.0)
     first = np.where(hit & (dix * (ax + tt * rx) + diy * (ay + tt * ry) < 0.0), t, np.inf)
@@ -317,7 +321,7 @@ def _cut_by_robots(a: np.ndarray, d: np.ndarray, s: np.ndarray, i: np.ndarray, j
     hit = np.isfinite(t)
     tt = np.where(hit, t, 0.0)
     later = np.where(hit & (dix * (bx + tt * dix) + diy * (by + tt * diy) < 0.0), t, np.inf)
-    return np.where(np.isfinite(first), first, later)
+    return np.minimum(first, later)
 
 
 def _stops(entry: np.ndarray, length: np.ndarray) -> np.ndarray:
@@ -334,10 +338,11 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
 
     The fractions are a fixed point: each robot goes to its first contact with the map or with
     another robot's actual (cut) motion. Iterating from the map's cuts settles one contact of a
-    chain per round, in time order, so a queue of ``k`` robots behind a wall takes about ``k``
-    rounds. If the rounds do not settle in ``2 R + 8``, the fractions only decrease from then
-    on (any fixed point of that is clear), and a robot still changing after another ``R + 8``
-    rounds keeps its start, until nothing changes; every round is vectorised over the pairs.
+    chain per round, so a queue of ``k`` robots behind a wall takes about ``k`` rounds. If the
+    rounds do not settle in ``2 R + 8``, the fractions only decrease from then on (any
+    fixed point of that is clear), and a robot still changing after another ``R + 8`` rounds
+    keeps its start, until nothing changes; every round is vectorised over the pairs, and
+    recomputes only the pairs whose other robot's stop changed.
     """
     n = a.shape[0]
     ii, jj, rr = np.concatenate([i, j]), np.concatenate([j, i]), np.concatenate([rho, rho])
@@ -347,26 +352,29 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
     heads = np.flatnonzero(np.r_[True, ii[1:] != ii[:-1]]) if ii.size else ii
     owners = ii[heads]
     fixed = np.zeros(n, dtype=bool)
-    s = _stops(s_map, length)
+    e = s_map  # each robot's first contact; s: its stop
+    s = _stops(e, length)
     c = np.full(ii.size, np.inf)
     stale = np.ones(ii.size, dtype=bool)  # pairs whose other robot's stop changed
     for k in range(4 * n + 17):
         if stale.any():
-            c[stale] = _cut_by_robots(a, d, s, ii[stale], jj[stale], rr[stale])
+            c[stale] = _cut_by_robots(a, d, s, e, ii[stale], jj[stale], rr[stale])
         cut = np.full(n, np.inf)
         if ii.size:
             cut[owners] = np.minimum.reduceat(c, heads)
-        new = np.where(fixed, 0.0, _stops(np.minimum(s_map, cut), length))
+        e_new = np.where(fixed, 0.0, np.minimum(s_map, cut))
+        new = _stops(e_new, length)
         if k >= 2 * n + 8:  # from here on the fractions only decrease
+            e_new = np.minimum(e_new, e)
             new = np.minimum(new, s)
-        changed = new != s
+        changed = (new != s) | (np.minimum(e_new, 1.0) != np.minimum(e, 1.0))
         if not changed.any():
             break
         if k >= 3 * n + 16:  # from here on a robot that still changes keeps its start
             fixed |= changed
+            e_new = np.where(fixed, 0.0, e_new)
             new = np.where(fixed, 0.0, new)
-            changed = new != s
-        s = new
+        s, e = new, e_new
         stale = changed[jj]
     return s
 
