@@ -374,14 +374,18 @@ def _check_motion(g, start, end, radius, m) -> None:
     for i in range(n):
         for j in range(i + 1, n):
             assert _pair_gap(a, d, s, i, j) >= keep[i, j] - 1e-9
-    # as far as allowed: 2 um further, each cut robot would touch the map or a robot
+    # as far as allowed: 2 um past its stop, each cut robot would touch the map or a robot
+    # (alone, or with the robot it met, both closing: they stop together, one clock)
+    ahead = np.where(length > 0.0, np.minimum(s + 3e-6 / np.maximum(length, 1e-300), 1.0), s)
     for i in np.flatnonzero(s < 1.0):
         if length[i] < 1e-12 or g is not None and g.is_occupied(a[i:i + 1])[0]:
             continue  # buried, or too short a step to go 3 um further
         further = s.copy()
-        further[i] = min(s[i] + 3e-6 / length[i], 1.0)
-        blocked = any(_pair_gap(a, d, further, i, j) < keep[i, j] + 1e-9
-                      for j in range(n) if j != i)
+        further[i] = ahead[i]
+        both = np.where(s < 1.0, ahead, s)
+        blocked = any(min(_pair_gap(a, d, further, i, j),
+                          _pair_gap(a, d, np.where(np.arange(n) == j, both, further), i, j))
+                      < keep[i, j] + 1e-9 for j in range(n) if j != i)
         if g is not None:
             p = a[i:i + 1] + s[i] * d[i:i + 1]
             q = a[i:i + 1] + further[i] * d[i:i + 1]
