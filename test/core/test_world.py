@@ -71,6 +71,60 @@ def test_in_contact_a_robot_can_turn_and_back_out() -> None:
     assert world.contacts[0] == 1  # one episode, however many ticks it pressed
 
 
+@pytest.mark.parametrize('model', ['kinematic', 'dynamic'])
+def test_pressing_on_a_wall_a_robot_still_turns_and_odometry_follows(model: str) -> None:
+    """Pressed on the +x wall, v = 0.1 m/s, w = 1 rad/s for 1 s: yaw and odometry turn 1 rad."""
+    config = replace(CONFIG, model=model)
+    for fleet in (False, True):
+        world = World(ROOM, R)
+        if fleet:
+            sim = FleetSimulator(config, [config.initial_pose], [config.seed], world)
+
+            def command(v: float, w: float, t: float) -> None:
+                sim.set_commands([0], [v], [w], [t])
+        else:
+            sim = BaseSimulator(config, world)
+            command = sim.set_command
+
+        def step(t: float):
+            return sim.step(t, DT)
+
+        t = 0.0
+        command(1.0, 0.0, t)
+        for _ in range(200):
+            t += DT
+            step(t)
+        command(0.1, 1.0, t)
+        yaw0 = float(np.ravel(step(t + DT).true_pose)[2])
+        t += DT
+        for _ in range(50):
+            t += DT
+            out = step(t)
+        true_pose, pose = np.ravel(out.true_pose), np.ravel(out.pose)
+        assert world.contact_ticks[0] > 50  # it pressed on the wall all the while
+        assert true_pose[2] - yaw0 == pytest.approx(1.0, abs=0.05 if model == 'dynamic' else 1e-9)
+        assert pose[2] == pytest.approx(true_pose[2], abs=1e-9)  # the turn reached the encoders
+        assert float(world.clearances(np.atleast_2d(out.true_pose))[0]) >= -1e-12
+
+
+@pytest.mark.parametrize('order', [(0, 1), (1, 0)], ids=['leader first', 'follower first'])
+def test_in_the_fleet_a_robot_behind_a_stopped_one_closes_up(order: tuple) -> None:
+    """r1 drives behind r0 at 1 m/s, 50 Hz, into the +x wall: r0 at the wall, r1 at r0, 1 um."""
+    poses = np.array([[1.5, 0.0, 0.0], [1.5 - 2 * R - 0.01, 0.0, 0.0]])[list(order)]
+    world = World(ROOM, R, 2)
+    sim = FleetSimulator(CONFIG, poses, [1, 2], world)
+    sim.set_commands([0, 1], [1.0, 1.0], [0.0, 0.0], [0.0, 0.0])
+    t = 0.0
+    for _ in range(100):
+        t += DT
+        out = sim.step(t, DT)
+    lead, follow = np.argsort(order)
+    x = out.true_pose[:, 0]
+    assert 0.0 <= 2.45 - R - x[lead] <= 1e-6 + 1e-12
+    assert 0.0 <= x[lead] - x[follow] - 2 * R <= 1e-6 + 1e-12
+    assert np.all(world.clearances(out.true_pose) >= -1e-12)
+
+
 def test_a_contact_is_counted_again_after_leaving() -> None:
     """Two separate pushes into the wall are two contacts."""
     world = World(ROOM, R)
