@@ -1,5 +1,6 @@
 """Shared helpers for the tests (importable because setup.cfg puts test/ on the path)."""
 
+import importlib.util
 import io
 import os
 from pathlib import Path
@@ -8,6 +9,7 @@ import subprocess
 import sys
 import sysconfig
 import time
+from types import ModuleType
 from typing import Callable, List, MutableMapping, NamedTuple
 import zlib
 
@@ -225,3 +227,16 @@ def png_claiming(width: int, height: int) -> bytes:
     ihdr = struct.pack('>IIBBBBB', width, height, 8, 0, 0, 0, 0)
     return (b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', ihdr)
             + chunk(b'IDAT', zlib.compress(b'\0')) + chunk(b'IEND', b''))
+
+
+def script_module(path: Path, name: str = '') -> ModuleType:
+    """
+    Import a script that is not in a package (``bench/NAME.py``, ``tools/NAME.py``) by its path.
+
+    :param path: the script.
+    :param name: the module's name (default: the file's stem).
+    """
+    spec = importlib.util.spec_from_file_location(name or path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

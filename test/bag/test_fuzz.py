@@ -14,16 +14,15 @@ applies the exact limit. The cases are marked ``slow``
 """
 
 import fcntl
-import importlib.util
 import json
 import os
 from pathlib import Path
 import shutil
 import subprocess
 import sys
-from typing import Any, Iterator
+from typing import Iterator
 
-from helpers import ros_env
+from helpers import ros_env, script_module
 import numpy as np
 import pytest
 
@@ -35,14 +34,7 @@ INTACT_S = 1.0  # the intact time the hang guard assumes for every seed and tool
 PER_BATCH = 40  # 160 cases: each of the 5 seeds x 8 mutation kinds four times
 
 
-def _engine() -> Any:
-    spec = importlib.util.spec_from_file_location('fuzz_bags', REPO / 'bench' / 'fuzz_bags.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-fuzz = _engine()
+fuzz = script_module(REPO / 'bench' / 'fuzz_bags.py')
 
 
 @pytest.fixture(scope='module')

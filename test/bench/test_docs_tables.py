@@ -9,11 +9,11 @@ the same way.
 
 import ast
 import datetime
-import importlib.util
 from pathlib import Path
 import re
 from typing import Any
 
+from helpers import script_module
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
@@ -23,20 +23,14 @@ SCRIPTS = sorted(p.stem for p in (REPO / 'bench').glob('*.py') if p.stem != 'doc
 PAGES = {name: REPO / 'docs' / 'hostile-input.md' for name in ('fuzz_maps', 'fuzz_view')}
 
 
-def _writer() -> Any:
-    spec = importlib.util.spec_from_file_location('docs_tables', REPO / 'bench' / 'docs_tables.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-docs_tables = _writer()
+docs_tables = script_module(REPO / 'bench' / 'docs_tables.py')
 
 
 def test_every_benchmark_has_a_block_on_its_page() -> None:
     """The scripts, and no others, each have one parsed block: on their page, or benchmarks.md."""
     assert set(SCRIPTS) == {'base_node', 'batch', 'feedforward', 'fleet', 'fuzz_bags',
-                            'fuzz_maps', 'fuzz_view', 'map_load', 'scan', 'replay', 'soak', 'view', 'world'}
+                            'fuzz_maps', 'fuzz_view', 'map_load', 'scan', 'replay', 'soak',
+                            'view', 'world'}
     assert sorted(docs_tables.blocks(PAGE.read_text())) == sorted(set(SCRIPTS) - set(PAGES))
     for page in set(PAGES.values()):
         assert sorted(docs_tables.blocks(page.read_text())) == sorted(

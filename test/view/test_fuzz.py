@@ -6,24 +6,16 @@ Every kind of mutation runs at least twice, seeded, so a failure repeats with it
 The time limits of the engine only guard against hangs: no test asserts timing.
 """
 
-import importlib.util
 from pathlib import Path
-from typing import Any
 
+from helpers import script_module
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 SEED = 20261225
 
 
-def _engine() -> Any:
-    spec = importlib.util.spec_from_file_location('fuzz_view', REPO / 'bench' / 'fuzz_view.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-fuzz_view = _engine()
+fuzz_view = script_module(REPO / 'bench' / 'fuzz_view.py')
 
 
 def test_message_content_never_escapes_the_views_conversions() -> None:

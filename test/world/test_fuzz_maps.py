@@ -8,23 +8,15 @@ mutation kinds once. The alarm is only a hang guard (no test asserts timing on t
 machine). About 3 s: marked ``slow`` (``make test`` runs it, ``make test-fast`` does not).
 """
 
-import importlib.util
 from pathlib import Path
-from typing import Any
 
+from helpers import script_module
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _engine() -> Any:
-    spec = importlib.util.spec_from_file_location('fuzz_maps', REPO / 'bench' / 'fuzz_maps.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-fuzz = _engine()
+fuzz = script_module(REPO / 'bench' / 'fuzz_maps.py')
 
 
 @pytest.mark.slow
