@@ -10,9 +10,14 @@ The rules are those of ``nav2_map_server``'s ``map_io.cpp`` (``loadMapYaml`` and
 - ``image`` is required and not empty; a relative path is relative to the YAML's directory.
   ``resolution``, ``origin`` (exactly three numbers), ``occupied_thresh``, ``free_thresh``
   and ``negate`` (an integer or a boolean) are required; ``mode`` defaults to ``trinary``.
-  Beyond map_io, which leaves them to the caller, this reader also refuses a resolution that
-  is not > 0 and thresholds outside ``0 <= free_thresh < occupied_thresh <= 1`` (the order
-  ``map_saver`` enforces), and images of more than :data:`MAX_CELLS` pixels.
+  Beyond map_io, which leaves them to the caller, this reader also refuses a resolution
+  outside 1 mm .. 1 km (:data:`~diffdrive_ros.world.occupancy.MIN_RESOLUTION`, ``MAX_RESOLUTION``,
+  the same for a map topic), an origin more than ``MAX_ORIGIN_CELLS`` (2^31) cells from the
+  map frame's (0, 0), thresholds outside ``0 <= free_thresh < occupied_thresh <= 1`` (the
+  order ``map_saver`` enforces), a key given twice, and images of more than
+  :data:`MAX_CELLS` pixels. Numbers are read as map_io's yaml-cpp reads them (``5e-2`` is
+  0.05, ``010`` is 10; ``0x10``, ``1_0`` and ``1:30`` are not numbers), not by PyYAML's
+  YAML 1.1 rules.
 - Per pixel, ``shade`` is the mean of the red, green and blue channels scaled to ``[0, 1]``
   (a grey image has all three equal); in trinary mode an image with alpha also averages in the
   alpha channel (opaque = 1). ``occ = shade`` if ``negate`` else ``1 - shade``.
@@ -72,7 +77,9 @@ import struct
 from typing import Any, BinaryIO, Callable, Mapping, Optional, Sequence, Tuple
 import warnings
 
+from diffdrive_ros.core.geometry import wrap_angle_float
 from diffdrive_ros.core.grid import Grid, OCCUPIED_AT
+from diffdrive_ros.world.occupancy import origin_problem, resolution_problem
 import numpy as np
 from numpy.typing import ArrayLike
 import yaml
@@ -94,6 +101,7 @@ _BLOCK_CELLS = 1 << 18  # cells per block of rows while the values are looked up
 _PNG = b'\x89PNG\r\n\x1a\n'
 _SKIP = re.compile(rb'(?:[ \t\n\r\v\f]+|#[^\n\r]*)*')
 _TOKEN = re.compile(rb'[^ \t\n\r\v\f#]{1,32}')
+_NOT_DIGITS = re.compile(rb'[^0-9 \t\n\r\v\f]')
 _SHOW = reprlib.Repr()
 _SHOW.maxstring = _SHOW.maxother = 60
 _SHOW.maxlist = _SHOW.maxdict = 4
@@ -155,6 +163,46 @@ class MapMeta:
     free_thresh: float
 
 
+_INT = 'tag:yaml.org,2002:int'
+_FLOAT = 'tag:yaml.org,2002:float'
+
+
+class _MapLoader(yaml.SafeLoader):
+    """
+    PyYAML's safe loader, reading numbers as map_io's yaml-cpp does, and refusing duplicate keys.
+
+    PyYAML resolves plain scalars by YAML 1.1: ``5e-2`` (no dot) and ``1.0e5`` (no exponent
+    sign) are strings, ``010`` is octal 8, ``1_000`` and ``1:30`` are numbers. yaml-cpp's
+    ``as<double>()`` and ``as<int>()`` (``yaml_get_value`` in map_io's ``loadMapYaml``) read
+    decimal numbers with any exponent and leading zeros as decimal, and nothing else. So here a
+    plain scalar is an int if it is ``[-+]?[0-9]+`` (decimal) and a float if it is a decimal
+    number with an optional exponent, ``.inf`` or ``.nan`` (YAML 1.2's core schema); a key given
+    twice is refused, as a careful reader expects (yaml-cpp would silently take the first).
+    """
+
+    yaml_implicit_resolvers = {
+        first: [(tag, rx) for tag, rx in resolvers if tag not in (_INT, _FLOAT)]
+        for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict:
+        """Build a mapping, refusing a scalar key that appears twice in it."""
+        seen = set()
+        for key, _ in node.value:
+            if isinstance(key, yaml.ScalarNode) and key.tag != 'tag:yaml.org,2002:merge':
+                if key.value in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f'found the key {_show(key.value)} twice', key.start_mark)
+                seen.add(key.value)
+        return super().construct_mapping(node, deep=deep)
+
+
+_MapLoader.add_implicit_resolver(_INT, re.compile(r'^[-+]?[0-9]+$'), list('-+0123456789'))
+_MapLoader.add_implicit_resolver(
+    _FLOAT, re.compile(r'^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?'
+                       r'|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$'), list('-+0123456789.'))
+_MapLoader.add_constructor(_INT, lambda loader, node: int(loader.construct_scalar(node), 10))
+
+
 def _finite(value: Any) -> Optional[float]:
     """Return a YAML number as a finite float, or None (not a number, too large, NaN, inf)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -208,7 +256,7 @@ def read_map_yaml(path: Any) -> MapMeta:
     except (ValueError, UnicodeDecodeError) as err:  # embedded NUL, not a file, too big, not UTF-8
         raise MapError(path, f'cannot be read ({err})') from err
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_MapLoader)  # a SafeLoader
     except yaml.YAMLError as err:
         raise MapError(path, f'is not valid YAML ({" ".join(str(err).split())[:200]})') from err
     except RecursionError as err:
@@ -235,11 +283,17 @@ def read_map_yaml(path: Any) -> MapMeta:
     resolution = _number(doc, 'resolution', path)
     if resolution <= 0.0:
         raise MapError(path, f"field 'resolution' must be > 0, not {_show(doc['resolution'])}")
+    problem = resolution_problem(resolution)
+    if problem is not None:
+        raise MapError(path, f"field 'resolution' {problem}")
     origin = doc.get('origin')
     xyz = [_finite(c) for c in origin] if isinstance(origin, list) and len(origin) == 3 else None
     if xyz is None or None in xyz:
         raise MapError(path, "field 'origin' must be three finite numbers [x, y, yaw], not "
                              + _show(origin))
+    problem = origin_problem(xyz, resolution)
+    if problem is not None:
+        raise MapError(path, f"field 'origin' {problem}")
     if 'negate' not in doc:
         raise MapError(path, "field 'negate' is missing")
     negate = doc['negate']
@@ -305,10 +359,9 @@ def _pgm_header(head: bytes) -> Tuple[list, int]:
 def _read_pgm(f: BinaryIO, max_pixels: int) -> Pixels:
     head = f.read(_PGM_HEAD_BYTES)
     (magic, w, h, maxval), pos = _pgm_header(head)
-    try:
-        width, height, top = int(w), int(h), int(maxval)
-    except ValueError:
-        raise ValueError(f'has a PGM header that is not numbers: {w!r} {h!r} {maxval!r}') from None
+    if not (w.isdigit() and h.isdigit() and maxval.isdigit()):  # int() takes '+3' and '1_0'
+        raise ValueError(f'has a PGM header that is not numbers: {w!r} {h!r} {maxval!r}')
+    width, height, top = int(w), int(h), int(maxval)
     if not 0 < top < 65536:
         raise ValueError(f'has a PGM maxval of {top}, not in 1..65535')
     _check_size(width, height, max_pixels)
@@ -353,9 +406,14 @@ def _read_p2(f: BinaryIO, pos: int, count: int, top: int) -> np.ndarray:
             text, rest = text[:cut], text[cut:]
         else:
             rest = b''
-        tokens = text.split()[:count - filled]
+        every = text.split()
+        tokens = every[:count - filled]
         if not tokens and not piece:
             raise ValueError(f'has short PGM data: {filled} values for {count} pixels')
+        # digits only (int() takes '+1', '-1' and '1_0'); what follows the last value is not read
+        if (_NOT_DIGITS.search(text) is not None if len(tokens) == len(every)
+                else not all(t.isdigit() for t in tokens)):
+            raise ValueError('has PGM data that is not whole numbers')
         try:
             values = np.array([int(t) for t in tokens], dtype=np.int64)
         except (ValueError, OverflowError):
@@ -383,9 +441,24 @@ def _key_alpha(colour: np.ndarray, key: Any, top: int) -> Optional[np.ndarray]:
     return alpha
 
 
-def _pillow_pixels(img: Any) -> Pixels:
+def _pillow_pixels(img: Any, png: Optional[Tuple[int, int]] = None) -> Pixels:
+    """
+    Pixels of an opened Pillow image.
+
+    :param img: the image (header parsed, nothing decoded yet).
+    :param png: a PNG's ``(bit depth, colour type)`` from its IHDR, else None.
+    """
     mode = img.mode
     key = img.info.get('transparency')
+    if key is not None and png is not None:
+        depth, colour_type = png
+        if colour_type == 0 and depth in (2, 4) and isinstance(key, int):
+            # Pillow scales 2- and 4-bit grey to 0..255 but leaves the tRNS key as stored
+            key *= 255 // ((1 << depth) - 1)
+        if colour_type == 2 and depth == 16:
+            raise ValueError('is a 16-bit RGB PNG with a tRNS colour key: Pillow reads it '
+                             'as 8 bits a channel, so the transparent colour cannot be told '
+                             'exactly; save it with an alpha channel (RGBA) or as 8-bit')
     if mode in ('I;16', 'I;16B', 'I;16L', 'I'):
         arr = np.asarray(img)
         if mode == 'I':
@@ -413,7 +486,7 @@ def _pillow_pixels(img: Any) -> Pixels:
 
 
 def _png_size(head: bytes) -> Optional[Tuple[int, int]]:
-    if head[:8] == _PNG and head[12:16] == b'IHDR' and len(head) >= 24:
+    if head[:8] == _PNG and head[12:16] == b'IHDR' and len(head) >= 26:
         return struct.unpack('>II', head[16:24])
     return None
 
@@ -431,7 +504,7 @@ def _read_pillow(path: Path, head: bytes, max_pixels: int) -> Pixels:
             warnings.simplefilter('error', Image.DecompressionBombWarning)
             with Image.open(path) as img:  # parses the header only
                 _check_size(img.width, img.height, max_pixels)
-                return _pillow_pixels(img)
+                return _pillow_pixels(img, None if size is None else (head[24], head[25]))
     except (Image.DecompressionBombError, Image.DecompressionBombWarning) as err:
         raise ValueError(f'claims too many pixels: beyond the limit of {max_pixels} '
                          f'(mapfile.MAX_CELLS; Pillow: {err})') from None
@@ -552,13 +625,14 @@ def place_origin(origin: Sequence[float], origin_yaw: str) -> Tuple[float, float
 
     :param origin: ``(x, y, yaw)`` as the file or the message gives it.
     :param origin_yaw: ``'ignore'`` (yaw 0, as Nav2's costmap and AMCL) or ``'apply'``.
-    :returns: ``(x, y, yaw)`` or ``(x, y, 0)``.
+    :returns: ``(x, y, yaw)`` (the yaw wrapped into ``(-pi, pi]``: a yaw of ``1e300`` as
+        written would leave no precision in the headings measured from it) or ``(x, y, 0)``.
     :raises ValueError: on another policy.
     """
     if origin_yaw not in ORIGIN_YAW:
         raise ValueError(f"origin_yaw must be one of {', '.join(ORIGIN_YAW)}, not {origin_yaw!r}")
     x, y, yaw = (float(c) for c in origin)
-    return (x, y, yaw if origin_yaw == 'apply' else 0.0)
+    return (x, y, wrap_angle_float(yaw) if origin_yaw == 'apply' else 0.0)
 
 
 def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: bool = False,

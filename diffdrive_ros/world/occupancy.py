@@ -9,10 +9,48 @@ ROS-free: a node passes the message's fields (``data``, ``info.width``, ``info.h
 """
 
 import math
-from typing import Any, Sequence
+from typing import Any, Optional, Sequence
 
 from diffdrive_ros.core.grid import Grid, OCCUPIED_AT
 import numpy as np
+
+#: The finest cell edge a map may have (m). The collision and clearance windows of a body of
+#: radius r span ``2 (r + 1 m) / resolution`` cells a side: 2543 at 1 mm for the 0.27 m base,
+#: and ``1e-300`` (or ``5e-324``, whose inverse is inf) made ``base_node`` die in its start check.
+MIN_RESOLUTION = 1e-3
+#: The coarsest cell edge (m); the OccupancyGrid carries it as a float32.
+MAX_RESOLUTION = 1e3
+#: How far (in cells) the origin may be from the map frame's (0, 0): cell indices stay exact
+#: integers and every cell edge is far above the float64 spacing of its coordinates.
+MAX_ORIGIN_CELLS = 2 ** 31
+
+
+def resolution_problem(resolution: float) -> Optional[str]:
+    """
+    Say what is wrong with a map's cell edge, or None when it is usable.
+
+    :param resolution: the cell edge (m), of a map file or an OccupancyGrid.
+    :returns: the problem (``'must be ...'``), or None.
+    """
+    if not (math.isfinite(resolution) and MIN_RESOLUTION <= resolution <= MAX_RESOLUTION):
+        return (f'must be a cell edge in [{MIN_RESOLUTION:g}, {MAX_RESOLUTION:g}] m, '
+                f'not {resolution!r}')
+    return None
+
+
+def origin_problem(origin: Sequence[float], resolution: float) -> Optional[str]:
+    """
+    Say what is wrong with a map's origin, or None when it is usable.
+
+    :param origin: ``(x, y, yaw)``; the caller has checked that the three are finite.
+    :param resolution: the (usable) cell edge (m).
+    :returns: the problem (``'must be ...'``), or None.
+    """
+    reach = MAX_ORIGIN_CELLS * resolution
+    if abs(origin[0]) > reach or abs(origin[1]) > reach:
+        return (f'must lie within {MAX_ORIGIN_CELLS} cells ({reach:g} m at {resolution:g} m) '
+                f'of the map frame, not at ({origin[0]!r}, {origin[1]!r})')
+    return None
 
 
 class OccupancyError(ValueError):
@@ -34,7 +72,8 @@ def grid_from_occupancy(data: Any, width: int, height: int, resolution: float,
     :param unknown_occupied: make unknown cells occupied.
     :returns: the grid.
     :raises OccupancyError: on an empty map, ``len(data) != width * height``, a resolution
-        that is not > 0 or an origin that is not finite.
+        outside ``[MIN_RESOLUTION, MAX_RESOLUTION]`` or an origin that is not finite or lies
+        beyond ``MAX_ORIGIN_CELLS`` cells.
     """
     if isinstance(data, (bytes, bytearray, memoryview)):
         values = np.frombuffer(data, dtype=np.int8)
@@ -48,8 +87,14 @@ def grid_from_occupancy(data: Any, width: int, height: int, resolution: float,
                              f'info.height = {width} x {height} = {width * height}')
     if not (math.isfinite(resolution) and resolution > 0.0):
         raise OccupancyError(f'OccupancyGrid info.resolution must be > 0, not {resolution!r}')
+    problem = resolution_problem(resolution)
+    if problem is not None:
+        raise OccupancyError(f'OccupancyGrid info.resolution {problem}')
     if len(origin) != 3 or not all(math.isfinite(float(c)) for c in origin):
         raise OccupancyError(f'OccupancyGrid info.origin must be finite, not {origin!r}')
+    problem = origin_problem([float(c) for c in origin], resolution)
+    if problem is not None:
+        raise OccupancyError(f'OccupancyGrid info.origin {problem}')
     return Grid(values.reshape(height, width), resolution, origin, occupied_at=occupied_at,
                 unknown_occupied=unknown_occupied)
 
