@@ -345,6 +345,8 @@ def test_fleet_start_poses_on_each_other_are_refused(context: Any) -> None:
      'occupied_thresh: 0.65\nfree_thresh: 0.2\n', "field 'resolution' must be a finite"),
     ('image: bomb.png\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n'
      'occupied_thresh: 0.65\nfree_thresh: 0.2\n', 'bomb.png is 20000 x 20000 pixels'),
+    ('image: room.pgm\nresolution: 1.0e-300\norigin: [0, 0, 0]\nnegate: 0\n'
+     'occupied_thresh: 0.65\nfree_thresh: 0.2\n', "field 'resolution' must be a cell edge"),
 ])
 @pytest.mark.slow
 def test_the_console_script_exits_2_with_one_line_naming_the_map_file(
