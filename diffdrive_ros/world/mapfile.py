@@ -394,7 +394,7 @@ def _read_p2(f: BinaryIO, pos: int, count: int, top: int) -> np.ndarray:
     f.seek(pos)
     filled, rest = 0, b''
     while filled < count:
-        piece = f.read(1 << 20)
+        piece = f.read(1 << 18)
         text = rest + piece
         if piece:
             cut = max(text.rfind(c) for c in (b' ', b'\n', b'\t', b'\r', b'\v', b'\f'))
@@ -406,18 +406,16 @@ def _read_p2(f: BinaryIO, pos: int, count: int, top: int) -> np.ndarray:
             text, rest = text[:cut], text[cut:]
         else:
             rest = b''
-        every = text.split()
-        tokens = every[:count - filled]
-        if not tokens and not piece:
-            raise ValueError(f'has short PGM data: {filled} values for {count} pixels')
-        # digits only (int() takes '+1', '-1' and '1_0'); what follows the last value is not read
-        if (_NOT_DIGITS.search(text) is not None if len(tokens) == len(every)
-                else not all(t.isdigit() for t in tokens)):
-            raise ValueError('has PGM data that is not whole numbers')
-        try:
+        need = count - filled
+        if _NOT_DIGITS.search(text) is None:  # digits and whitespace: parsed in C
+            values = np.fromstring(text, dtype=np.int64, sep=' ')[:need]
+        else:  # refused, unless all of it follows the last value needed
+            tokens = text.split()[:need]
+            if not all(t.isdigit() for t in tokens):  # int() would take '+1', '-1', '1_0'
+                raise ValueError('has PGM data that is not whole numbers')
             values = np.array([int(t) for t in tokens], dtype=np.int64)
-        except (ValueError, OverflowError):
-            raise ValueError('has PGM data that is not whole numbers') from None
+        if not values.size and not piece:
+            raise ValueError(f'has short PGM data: {filled} values for {count} pixels')
         if values.size and (values.min() < 0 or values.max() > 65535):
             raise ValueError('has PGM values outside 0..65535')
         out[filled:filled + values.size] = np.minimum(values, top)

@@ -2,11 +2,13 @@
 
 from pathlib import Path
 import struct
+import tracemalloc
 from typing import List
 import zlib
 
 from diffdrive_ros.world.mapfile import load_map, MapError, place_origin, read_map_yaml
 from diffdrive_ros.world.occupancy import grid_from_occupancy, OccupancyError
+import numpy as np
 import pytest
 
 FIELDS = {'image': 'm.pgm', 'resolution': '0.05', 'origin': '[0, 0, 0]', 'negate': '0',
@@ -129,3 +131,22 @@ def test_pgm_numbers_are_digits_only(tmp_path: Path, data: bytes) -> None:
     (tmp_path / 'm.pgm').write_bytes(data)
     with pytest.raises(MapError, match='m.pgm has (a )?PGM (header|data) that is not'):
         load_map(path)
+
+
+def test_an_ascii_pgm_loads_in_a_few_bytes_per_cell(tmp_path: Path) -> None:
+    """A 1024 x 1024 P2: traced peak under 6 bytes per cell (a Python int per token before)."""
+    rng = np.random.default_rng(3)
+    rows = rng.choice([0, 205, 254], size=(1024, 1024))
+    path = write(tmp_path)  # writes a 2 x 1 m.pgm: replaced by the P2 image
+    (tmp_path / 'm.pgm').write_text('P2\n1024 1024\n255\n'
+                                    + '\n'.join(' '.join(map(str, r)) for r in rows) + '\n')
+    load_map(path)  # imports and caches first
+    tracemalloc.start()
+    try:
+        grid = load_map(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    # 205 -> occ 0.196 < free_thresh 0.25: free
+    assert grid.values[::-1].tolist() == np.where(rows == 0, 100, 0).tolist()
+    assert peak / grid.values.size < 6.0
