@@ -56,10 +56,10 @@ allocated: the YAML is read only if it is a regular file of at most :data:`MAX_Y
 (64 KiB); the image must be a regular file, and its width and height are read from its header
 (a PGM's own, a PNG's ``IHDR``, or Pillow's header parse, which decodes nothing) and refused
 beyond :data:`MAX_CELLS` before any pixel is decoded. Memory: the image's own pixels (1 byte
-per cell for an 8-bit grey file, 2 for 16-bit, up to 4 for RGBA) plus the int8 grid; the
-shades are looked up in a table over the channel sums (one entry per possible sum, computed
-once in float64 with map_io's formula), a block of rows at a time, so no float array per cell
-is ever made.
+per cell for an 8-bit grey file or a palette image, whose indices are looked up a block of
+rows at a time, 2 for 16-bit, up to 4 for RGBA) plus the int8 grid; the shades are looked up
+in a table over the channel sums (one entry per possible sum, computed once in float64 with
+map_io's formula), a block of rows at a time, so no float array per cell is ever made.
 
 PGM files (P2 and P5, 8 or 16 bit, scaled by their ``maxval``) are read here without
 dependencies; every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the
@@ -317,19 +317,44 @@ class Pixels:
     """
     A map image's pixels, as stored (integers, picture order: row 0 at the top).
 
-    :param colour: ``(height, width)`` grey or ``(height, width, 3)`` RGB, uint8 or uint16.
+    :param colour: ``(height, width)`` grey or ``(height, width, 3)`` RGB, uint8 or uint16;
+        with a ``palette``, the ``(height, width)`` uint8 palette indices.
     :param alpha: ``(height, width)``, same dtype (``top`` opaque), or None: no alpha at all.
     :param top: the value of full intensity (255, 65535, or a PGM's ``maxval``).
+    :param palette: ``(256, 3)`` RGB or ``(256, 4)`` RGBA uint8 colours of the indices (as
+        Pillow converts them, the tRNS chunk included), or None. A palette image is looked
+        up a block of rows at a time, never expanded to 3 or 4 bytes per cell.
     """
 
     colour: np.ndarray
     alpha: Optional[np.ndarray]
     top: int
+    palette: Optional[np.ndarray] = None
 
     @property
     def shape(self) -> Tuple[int, int]:
         """Return ``(height, width)``."""
         return self.colour.shape[0], self.colour.shape[1]
+
+    @property
+    def has_alpha(self) -> bool:
+        """Say whether the image has alpha (map_io: ``img.matte()``)."""
+        return self.alpha is not None or (self.palette is not None
+                                          and self.palette.shape[1] == 4)
+
+    def rows(self, r0: int, r1: int) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """
+        Return the colour and alpha of rows ``r0:r1`` (a palette's looked up).
+
+        :param r0: first row.
+        :param r1: row after the last.
+        :returns: ``(colour, alpha)`` of those rows; alpha None without alpha.
+        """
+        c = self.colour[r0:r1]
+        if self.palette is None:
+            return c, None if self.alpha is None else self.alpha[r0:r1]
+        rgba = self.palette[c]
+        return rgba[..., :3], rgba[..., 3] if rgba.shape[-1] == 4 else None
 
 
 def _check_size(width: int, height: int, max_pixels: int) -> None:
@@ -472,7 +497,15 @@ def _pillow_pixels(img: Any, png: Optional[Tuple[int, int]] = None) -> Pixels:
         colour = np.asarray(img, dtype=np.uint8)
         alpha = _key_alpha(colour, key, 255) if key is not None else None
         return Pixels(colour, alpha, 255)
-    if mode not in ('LA', 'RGBA'):  # palette (its tRNS becomes alpha), CMYK, float, ...
+    if mode == 'P':  # the indices, and the 256 colours as Pillow converts them (tRNS too)
+        from PIL import Image
+
+        ramp = Image.frombytes('P', (256, 1), bytes(range(256)))
+        ramp.putpalette(img.getpalette(rawmode=img.palette.mode), rawmode=img.palette.mode)
+        ramp.info = dict(img.info)
+        palette = np.asarray(ramp.convert('RGB' if key is None else 'RGBA'), dtype=np.uint8)
+        return Pixels(np.asarray(img, dtype=np.uint8), None, 255, palette[0])
+    if mode not in ('LA', 'RGBA'):  # CMYK, float, ...
         has_alpha = 'A' in mode or key is not None
         img = img.convert('RGBA' if has_alpha else 'RGB')
         if not has_alpha:
@@ -569,8 +602,8 @@ def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
     :returns: ``int8`` ``(height, width)``, row 0 the image's bottom row.
     """
     height, width = pixels.shape
-    colour, alpha, top = pixels.colour, pixels.alpha, pixels.top
-    with_alpha = meta.mode == 'trinary' and alpha is not None  # map_io: img.matte()
+    top = pixels.top
+    with_alpha = meta.mode == 'trinary' and pixels.has_alpha  # map_io: img.matte()
     n = 4 if with_alpha else 3
     lut = _lookup(meta, n, top)
     dtype = np.uint16 if n * top < 65536 else np.uint32
@@ -578,7 +611,7 @@ def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
     rows = max(1, _BLOCK_CELLS // width)
     for r0 in range(0, height, rows):
         r1 = min(height, r0 + rows)
-        c = colour[r0:r1]
+        c, alpha = pixels.rows(r0, r1)
         if c.ndim == 2:  # grey: red = green = blue
             s = c.astype(dtype)
             s *= 3
@@ -587,10 +620,10 @@ def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
             s += c[:, :, 1]
             s += c[:, :, 2]
         if with_alpha:
-            s += alpha[r0:r1]
+            s += alpha
         v = lut[s]
         if meta.mode == 'scale' and alpha is not None:
-            v[alpha[r0:r1] != top] = -1  # map_io: alphaQuantum() != OpaqueOpacity
+            v[alpha != top] = -1  # map_io: alphaQuantum() != OpaqueOpacity
         out[height - r1:height - r0] = v[::-1]
     return out
 

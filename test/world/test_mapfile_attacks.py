@@ -9,6 +9,7 @@ import zlib
 from diffdrive_ros.world.mapfile import load_map, MapError, place_origin, read_map_yaml
 from diffdrive_ros.world.occupancy import grid_from_occupancy, OccupancyError
 import numpy as np
+from PIL import Image
 import pytest
 
 FIELDS = {'image': 'm.pgm', 'resolution': '0.05', 'origin': '[0, 0, 0]', 'negate': '0',
@@ -149,4 +150,38 @@ def test_an_ascii_pgm_loads_in_a_few_bytes_per_cell(tmp_path: Path) -> None:
         tracemalloc.stop()
     # 205 -> occ 0.196 < free_thresh 0.25: free
     assert grid.values[::-1].tolist() == np.where(rows == 0, 100, 0).tolist()
+    assert peak / grid.values.size < 6.0
+
+
+def _palette_png(tmp_path: Path, size: int, seed: int, trns: bool) -> Image.Image:
+    rng = np.random.default_rng(seed)
+    img = Image.fromarray(rng.integers(0, 256, size=(size, size), dtype=np.uint8), 'P')
+    img.putpalette(rng.integers(0, 256, size=768, dtype=np.uint8).tobytes())
+    extra = {'transparency': rng.integers(0, 256, size=256, dtype=np.uint8).tobytes()} \
+        if trns else {}
+    img.save(tmp_path / 'p.png', **extra)
+    return Image.open(tmp_path / 'p.png')
+
+
+@pytest.mark.parametrize('trns', [False, True])
+@pytest.mark.parametrize('mode', ['trinary', 'scale', 'raw'])
+def test_a_palette_png_reads_as_its_colours(tmp_path: Path, mode: str, trns: bool) -> None:
+    """Random palette (and tRNS alphas): the same cells as the image Pillow converts."""
+    img = _palette_png(tmp_path, 64, 11, trns)
+    img.convert('RGBA' if trns else 'RGB').save(tmp_path / 'c.png')
+    expected = load_map(write(tmp_path, image='c.png', mode=mode)).values
+    assert (load_map(write(tmp_path, image='p.png', mode=mode)).values == expected).all()
+
+
+def test_a_palette_png_loads_in_a_few_bytes_per_cell(tmp_path: Path) -> None:
+    """A 1024 x 1024 palette PNG with tRNS: under 6 bytes per cell (8 before: RGBA, copied)."""
+    _palette_png(tmp_path, 1024, 12, True)
+    path = write(tmp_path, image='p.png')
+    load_map(path)  # imports and caches first
+    tracemalloc.start()
+    try:
+        grid = load_map(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
     assert peak / grid.values.size < 6.0
