@@ -522,7 +522,13 @@ def _png_size(head: bytes) -> Optional[Tuple[int, int]]:
     return None
 
 
-def _read_pillow(path: Path, head: bytes, max_pixels: int) -> Pixels:
+def _pillow_said(caught: Sequence[Any]) -> str:
+    """Return Pillow's first warning, bounded, to end a message (or '')."""
+    return f'; Pillow warned: {str(caught[0].message)[:200]}' if caught else ''
+
+
+def _read_pillow(path: Path, head: bytes, max_pixels: int,
+                 warn: Optional[Callable[[str], None]] = None) -> Pixels:
     try:
         from PIL import Image
     except ImportError as err:  # pragma: no cover - Pillow is in the venv
@@ -530,32 +536,43 @@ def _read_pillow(path: Path, head: bytes, max_pixels: int) -> Pixels:
     size = _png_size(head)
     if size is not None:
         _check_size(size[0], size[1], max_pixels)  # before Pillow looks at it
+    caught: list = []
     try:
-        with warnings.catch_warnings():
+        # Pillow's warnings (a damaged TIFF's tags, ...) would print two lines to stderr:
+        # they end the error's line, or go to ``warn``, one line each
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter('always')
             warnings.simplefilter('error', Image.DecompressionBombWarning)
             with Image.open(path) as img:  # parses the header only
                 _check_size(img.width, img.height, max_pixels)
-                return _pillow_pixels(img, None if size is None else (head[24], head[25]))
+                pixels = _pillow_pixels(img, None if size is None else (head[24], head[25]))
     except (Image.DecompressionBombError, Image.DecompressionBombWarning) as err:
         raise ValueError(f'claims too many pixels: beyond the limit of {max_pixels} '
                          f'(mapfile.MAX_CELLS; Pillow: {err})') from None
     except ValueError as err:
         if str(err).startswith(('is ', 'claims ')):
             raise
-        raise ValueError(f'is not an image Pillow can read (ValueError: {err})') from None
+        raise ValueError(f'is not an image Pillow can read (ValueError: {err})'
+                         + _pillow_said(caught)) from None
     except MemoryError:
         raise ValueError('is an image too large to decode') from None
     except Exception as err:  # noqa: B902 - Pillow's decoders raise many types on damage
         raise ValueError(f'is not an image Pillow can read ({err.__class__.__name__}: '
-                         f'{str(err)[:200]})') from None
+                         f'{str(err)[:200]})' + _pillow_said(caught)) from None
+    if warn is not None:
+        for text in dict.fromkeys(str(w.message)[:200] for w in caught[:8]):
+            warn(_one_line(f'map image {_short(path)}: Pillow warned while reading it: {text}'))
+    return pixels
 
 
-def read_image(path: Any, max_pixels: int = MAX_CELLS) -> Pixels:
+def read_image(path: Any, max_pixels: int = MAX_CELLS,
+               warn: Optional[Callable[[str], None]] = None) -> Pixels:
     """
     Read a map image's pixels, its size checked before any pixel is decoded.
 
     :param path: a PGM (read here) or any format Pillow reads; a regular file.
     :param max_pixels: the largest image accepted.
+    :param warn: given one line per warning Pillow gave while reading an image it did read.
     :returns: the pixels, as stored (no float copy).
     :raises ValueError: for a file that cannot be read or decoded, or one too large; the
         message continues the image's name (``'is not a regular file'``).
@@ -574,7 +591,7 @@ def read_image(path: Any, max_pixels: int = MAX_CELLS) -> Pixels:
         raise ValueError(f'cannot be read ({err.__class__.__name__}: {err.strerror})') from err
     except MemoryError:
         raise ValueError('is an image too large to read') from None
-    return _read_pillow(path, head, max_pixels)
+    return _read_pillow(path, head, max_pixels, warn)
 
 
 def _lookup(meta: MapMeta, n: int, top: int) -> np.ndarray:
@@ -680,7 +697,8 @@ def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: boo
     :param unknown_occupied: make unknown cells occupied.
     :param max_pixels: the largest image accepted.
     :param origin_yaw: ``'ignore'`` (default, as Nav2) or ``'apply'`` the origin's yaw.
-    :param warn: called once with :func:`origin_yaw_note`'s line when the yaw is not 0.
+    :param warn: called once with :func:`origin_yaw_note`'s line when the yaw is not 0, and
+        with a line for each warning Pillow gave while reading an image it could read.
     :returns: the grid, whose ``values`` are the OccupancyGrid data map_server would publish.
     :raises MapError: naming the YAML or the image and what is wrong with it.
     """
@@ -688,7 +706,7 @@ def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: boo
     if origin_yaw not in ORIGIN_YAW:
         raise ValueError(f"origin_yaw must be one of {', '.join(ORIGIN_YAW)}, not {origin_yaw!r}")
     try:
-        pixels = read_image(meta.image, max_pixels)
+        pixels = read_image(meta.image, max_pixels, warn)
     except ValueError as err:
         raise MapError(meta.yaml_path, f"field 'image': {_short(meta.image)} {err}") from err
     values = occupancy_values(pixels, meta)

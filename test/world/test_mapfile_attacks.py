@@ -4,12 +4,13 @@ from pathlib import Path
 import struct
 import tracemalloc
 from typing import List
+import warnings
 import zlib
 
 from diffdrive_ros.world.mapfile import load_map, MapError, place_origin, read_map_yaml
 from diffdrive_ros.world.occupancy import grid_from_occupancy, OccupancyError
 import numpy as np
-from PIL import Image
+from PIL import Image, TiffImagePlugin
 import pytest
 
 FIELDS = {'image': 'm.pgm', 'resolution': '0.05', 'origin': '[0, 0, 0]', 'negate': '0',
@@ -185,3 +186,37 @@ def test_a_palette_png_loads_in_a_few_bytes_per_cell(tmp_path: Path) -> None:
     finally:
         tracemalloc.stop()
     assert peak / grid.values.size < 6.0
+
+
+def _tiff_with_a_tag_past_its_end(path: Path, offset: bool) -> None:
+    """A 3 x 1 TIFF whose ImageDescription claims 1 MiB (or lies after the file's end)."""
+    info = TiffImagePlugin.ImageFileDirectory_v2()
+    info[270] = 'a map description'
+    Image.fromarray(np.array([[0, 128, 255]], np.uint8)).save(path, tiffinfo=info)
+    data = bytearray(path.read_bytes())
+    ifd = struct.unpack('<I', data[4:8])[0]
+    for i in range(struct.unpack('<H', data[ifd:ifd + 2])[0]):
+        entry = ifd + 2 + 12 * i
+        if struct.unpack('<H', data[entry:entry + 2])[0] == 270:
+            data[entry + 4:entry + 12] = struct.pack('<II', 17, len(data) - 4) if offset \
+                else struct.pack('<II', 1 << 20, 8)
+    path.write_bytes(bytes(data))
+
+
+def test_pillow_warnings_become_part_of_one_line(tmp_path: Path) -> None:
+    """A damaged TIFF: Pillow's UserWarning (two stderr lines) ends the MapError or is warned."""
+    _tiff_with_a_tag_past_its_end(tmp_path / 'w.tif', offset=False)
+    path = write(tmp_path, image='w.tif')
+    said: List[str] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        grid = load_map(path, warn=said.append)
+    assert grid.values.tolist() == [[100, -1, 0]]
+    assert said == [f'map image {tmp_path / "w.tif"}: Pillow warned while reading it: Tag data '
+                    'larger than file. Skipping tag 270']
+    _tiff_with_a_tag_past_its_end(tmp_path / 'w.tif', offset=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with pytest.raises(MapError, match='w.tif is not an image .*; Pillow warned: ') as err:
+            load_map(path)
+    assert '\n' not in str(err.value)
