@@ -189,7 +189,7 @@ def test_a_palette_png_loads_in_a_few_bytes_per_cell(tmp_path: Path) -> None:
 
 
 def _tiff_with_a_tag_past_its_end(path: Path, offset: bool) -> None:
-    """A 3 x 1 TIFF whose ImageDescription claims 1 MiB (or lies after the file's end)."""
+    """Write a 3 x 1 TIFF whose ImageDescription claims 1 MiB (or lies past the end)."""
     info = TiffImagePlugin.ImageFileDirectory_v2()
     info[270] = 'a map description'
     Image.fromarray(np.array([[0, 128, 255]], np.uint8)).save(path, tiffinfo=info)
