@@ -61,8 +61,9 @@ rows at a time, 2 for 16-bit, up to 4 for RGBA) plus the int8 grid; the shades a
 in a table over the channel sums (one entry per possible sum, computed once in float64 with
 map_io's formula), a block of rows at a time, so no float array per cell is ever made.
 
-PGM files (P2 and P5, 8 or 16 bit, scaled by their ``maxval``) are read here without
-dependencies; every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the
+PGM files (P2 and P5, 8 or 16 bit, scaled by their ``maxval``; a maxval other than 255 or
+65535 is first scaled to the nearest of 0..65535, as (Graphics)Magick's 16-bit quanta, which
+Debian's and Ubuntu's builds use, hold it for map_io) are read here without dependencies; every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the
 inverse, as ``map_saver`` does in trinary mode: occupied 0 (black), free 254, unknown 205.
 """
 
@@ -410,6 +411,12 @@ def _read_pgm(f: BinaryIO, max_pixels: int) -> Pixels:
     pixels = pixels.reshape(height, width)
     if int(pixels.max()) > top:  # beyond maxval: full intensity
         np.minimum(pixels, top, out=pixels)
+    if top not in (255, 65535):
+        # (Graphics)Magick at quantum depth 16, as map_io reads it, scales a sample v of another
+        # maxval to the nearest of 0..65535 first (v 35 of 100 is 22937 / 65535 = 0.349996,
+        # occ 0.650004: above an occupied_thresh of 0.65, where 35 / 100 is not)
+        scale = np.floor(np.arange(top + 1, dtype=np.float64) * 65535.0 / top + 0.5)
+        return Pixels(scale.astype(np.uint16)[pixels], None, 65535)
     return Pixels(pixels, None, top)
 
 

@@ -220,3 +220,18 @@ def test_pillow_warnings_become_part_of_one_line(tmp_path: Path) -> None:
         with pytest.raises(MapError, match='w.tif is not an image .*; Pillow warned: ') as err:
             load_map(path)
     assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('mode,expected', [('trinary', [100, 100, -1, 0]),
+                                           ('scale', [100, 100, 97, 0])])
+def test_a_pgm_of_another_maxval_is_scaled_to_sixteen_bits_as_magick_does(
+        tmp_path: Path, mode: str, expected: List[int]) -> None:
+    """
+    Maxval 100: 35 is 22937 / 65535 (occ 0.650004 > 0.65: occupied), not 35 / 100 (0.65).
+
+    36 is 23593 / 65535: occ 0.639994, rint(97.4985) = 97 in scale mode (36 / 100 gave
+    rint(97.5) = 98).
+    """
+    path = write(tmp_path, mode=mode)
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n4 1\n100\n' + bytes([0, 35, 36, 100]))
+    assert load_map(path).values.tolist() == [expected]
