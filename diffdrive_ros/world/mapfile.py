@@ -63,8 +63,9 @@ map_io's formula), a block of rows at a time, so no float array per cell is ever
 
 PGM files (P2 and P5, 8 or 16 bit, scaled by their ``maxval``; a maxval other than 255 or
 65535 is first scaled to the nearest of 0..65535, as (Graphics)Magick's 16-bit quanta, which
-Debian's and Ubuntu's builds use, hold it for map_io) are read here without dependencies; every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the
-inverse, as ``map_saver`` does in trinary mode: occupied 0 (black), free 254, unknown 205.
+Debian's and Ubuntu's builds use, hold it for map_io) are read here without dependencies;
+every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the inverse, as
+``map_saver`` does in trinary mode: occupied 0 (black), free 254, unknown 205.
 """
 
 from dataclasses import dataclass
