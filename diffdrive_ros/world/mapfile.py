@@ -344,17 +344,17 @@ class Pixels:
         return self.alpha is not None or (self.palette is not None
                                           and self.palette.shape[1] == 4)
 
-    def rows(self, r0: int, r1: int) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+    def block(self, rows: slice, cols: slice) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         """
-        Return the colour and alpha of rows ``r0:r1`` (a palette's looked up).
+        Return the colour and alpha of a block of pixels (a palette's looked up).
 
-        :param r0: first row.
-        :param r1: row after the last.
-        :returns: ``(colour, alpha)`` of those rows; alpha None without alpha.
+        :param rows: the block's rows.
+        :param cols: its columns.
+        :returns: ``(colour, alpha)`` of the block; alpha None without alpha.
         """
-        c = self.colour[r0:r1]
+        c = self.colour[rows, cols]
         if self.palette is None:
-            return c, None if self.alpha is None else self.alpha[r0:r1]
+            return c, None if self.alpha is None else self.alpha[rows, cols]
         rgba = self.palette[c]
         return rgba[..., :3], rgba[..., 3] if rgba.shape[-1] == 4 else None
 
@@ -634,9 +634,10 @@ def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
     dtype = np.uint16 if n * top < 65536 else np.uint32
     out = np.empty((height, width), dtype=np.int8)
     rows = max(1, _BLOCK_CELLS // width)
-    for r0 in range(0, height, rows):
-        r1 = min(height, r0 + rows)
-        c, alpha = pixels.rows(r0, r1)
+    cols = min(width, _BLOCK_CELLS)  # a map of one very long row, too, in blocks
+    for r0, c0 in ((r, c) for r in range(0, height, rows) for c in range(0, width, cols)):
+        r1, c1 = min(height, r0 + rows), min(width, c0 + cols)
+        c, alpha = pixels.block(slice(r0, r1), slice(c0, c1))
         if c.ndim == 2:  # grey: red = green = blue
             s = c.astype(dtype)
             s *= 3
@@ -649,7 +650,7 @@ def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
         v = lut[s]
         if meta.mode == 'scale' and alpha is not None:
             v[alpha != top] = -1  # map_io: alphaQuantum() != OpaqueOpacity
-        out[height - r1:height - r0] = v[::-1]
+        out[height - r1:height - r0, c0:c1] = v[::-1]
     return out
 
 

@@ -235,3 +235,20 @@ def test_a_pgm_of_another_maxval_is_scaled_to_sixteen_bits_as_magick_does(
     path = write(tmp_path, mode=mode)
     (tmp_path / 'm.pgm').write_bytes(b'P5\n4 1\n100\n' + bytes([0, 35, 36, 100]))
     assert load_map(path).values.tolist() == [expected]
+
+
+def test_a_map_of_one_long_row_loads_in_a_few_bytes_per_cell(tmp_path: Path) -> None:
+    """A 2^21 x 1 PGM: under 4 bytes per cell (one block of the whole row before: 5)."""
+    rng = np.random.default_rng(4)
+    row = rng.choice(np.array([0, 205, 254], dtype=np.uint8), size=1 << 21)
+    path = write(tmp_path)
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n%d 1\n255\n' % row.size + row.tobytes())
+    load_map(path)  # imports and caches first
+    tracemalloc.start()
+    try:
+        grid = load_map(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert (grid.values[0] == np.where(row == 0, 100, 0)).all()
+    assert peak / grid.values.size < 4.0
