@@ -81,14 +81,12 @@ import warnings
 
 from diffdrive_ros.core.geometry import wrap_angle_float
 from diffdrive_ros.core.grid import Grid, OCCUPIED_AT
-from diffdrive_ros.world.occupancy import origin_problem, resolution_problem
+from diffdrive_ros.world.occupancy import MAX_CELLS, origin_problem, resolution_problem
 import numpy as np
 from numpy.typing import ArrayLike
 import yaml
 
 MODES = ('trinary', 'scale', 'raw')
-#: The largest image read, in pixels (cells): 4096 x 4096, a 205 m square at 0.05 m.
-MAX_CELLS = 4096 * 4096
 MAX_PIXELS = MAX_CELLS  # the former name
 #: The largest map YAML read (a map_server YAML is a few hundred bytes; PyYAML's pure-Python
 #: parser takes about 0.3 s for 64 KiB of keys, and 12 s for 1 MiB).

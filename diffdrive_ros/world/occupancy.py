@@ -14,6 +14,9 @@ from typing import Any, Optional, Sequence
 from diffdrive_ros.core.grid import Grid, OCCUPIED_AT
 import numpy as np
 
+#: The largest map, in cells, from a file (its image's pixels) or a topic: 4096 x 4096, a
+#: 205 m square at 0.05 m (``mapfile.MAX_CELLS`` is this one).
+MAX_CELLS = 4096 * 4096
 #: The finest cell edge a map may have (m). The collision and clearance windows of a body of
 #: radius r span ``2 (r + 1 m) / resolution`` cells a side: 2543 at 1 mm for the 0.27 m base,
 #: and ``1e-300`` (or ``5e-324``, whose inverse is inf) made ``base_node`` die in its start check.
@@ -71,7 +74,8 @@ def grid_from_occupancy(data: Any, width: int, height: int, resolution: float,
     :param occupied_at: values at or above this block (see :mod:`diffdrive_ros.core.grid`).
     :param unknown_occupied: make unknown cells occupied.
     :returns: the grid.
-    :raises OccupancyError: on an empty map, ``len(data) != width * height``, a resolution
+    :raises OccupancyError: on an empty map, one of more than :data:`MAX_CELLS` cells,
+        ``len(data) != width * height``, a resolution
         outside ``[MIN_RESOLUTION, MAX_RESOLUTION]`` or an origin that is not finite or lies
         beyond ``MAX_ORIGIN_CELLS`` cells.
     """
@@ -82,6 +86,10 @@ def grid_from_occupancy(data: Any, width: int, height: int, resolution: float,
     if width <= 0 or height <= 0:
         raise OccupancyError(f'OccupancyGrid info.width x info.height is {width} x {height}: '
                              'the map is empty')
+    if width * height > MAX_CELLS:
+        raise OccupancyError(f'OccupancyGrid info.width x info.height is {width} x {height}, '
+                             f'beyond the limit of {MAX_CELLS} cells (occupancy.MAX_CELLS, '
+                             'as for a map file)')
     if values.size != width * height:
         raise OccupancyError(f'OccupancyGrid data has {values.size} values, but info.width x '
                              f'info.height = {width} x {height} = {width * height}')

@@ -252,3 +252,11 @@ def test_a_map_of_one_long_row_loads_in_a_few_bytes_per_cell(tmp_path: Path) -> 
         tracemalloc.stop()
     assert (grid.values[0] == np.where(row == 0, 100, 0)).all()
     assert peak / grid.values.size < 4.0
+
+
+def test_a_map_topic_beyond_max_cells_is_refused_as_a_file_is() -> None:
+    """A 4097 x 4096 OccupancyGrid: refused naming the limit (a file's image of it already was)."""
+    with pytest.raises(OccupancyError, match='4097 x 4096, beyond the limit of 16777216 cells'):
+        grid_from_occupancy(bytes(4097 * 4096), 4097, 4096, 0.05, (0.0, 0.0, 0.0))
+    assert grid_from_occupancy(bytes(4096 * 4096), 4096, 4096, 0.05, (0.0, 0.0, 0.0)).width \
+        == 4096
