@@ -324,12 +324,15 @@ class Pixels:
     :param palette: ``(256, 3)`` RGB or ``(256, 4)`` RGBA uint8 colours of the indices (as
         Pillow converts them, the tRNS chunk included), or None. A palette image is looked
         up a block of rows at a time, never expanded to 3 or 4 bytes per cell.
+    :param alpha_lost: why the image's transparency could not be read (then only raw mode,
+        which ignores alpha, can use it), or ``''``.
     """
 
     colour: np.ndarray
     alpha: Optional[np.ndarray]
     top: int
     palette: Optional[np.ndarray] = None
+    alpha_lost: str = ''
 
     @property
     def shape(self) -> Tuple[int, int]:
@@ -484,10 +487,11 @@ def _pillow_pixels(img: Any, png: Optional[Tuple[int, int]] = None) -> Pixels:
         if colour_type == 0 and depth in (2, 4) and isinstance(key, int):
             # Pillow scales 2- and 4-bit grey to 0..255 but leaves the tRNS key as stored
             key *= 255 // ((1 << depth) - 1)
-        if colour_type == 2 and depth == 16:
-            raise ValueError('is a 16-bit RGB PNG with a tRNS colour key: Pillow reads it '
-                             'as 8 bits a channel, so the transparent colour cannot be told '
-                             'exactly; save it with an alpha channel (RGBA) or as 8-bit')
+        if colour_type == 2 and depth == 16:  # raw mode, which ignores alpha, can read it
+            return Pixels(np.asarray(img, dtype=np.uint8), None, 255, alpha_lost=(
+                'is a 16-bit RGB PNG with a tRNS colour key: Pillow reads it as 8 bits a '
+                'channel, so the transparent colour cannot be told exactly; save it with an '
+                'alpha channel (RGBA) or as 8-bit'))
     if mode in ('I;16', 'I;16B', 'I;16L', 'I'):
         arr = np.asarray(img)
         if mode == 'I':
@@ -623,7 +627,10 @@ def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
     :param pixels: :func:`read_image`'s pixels.
     :param meta: the YAML's fields (mode, negate, thresholds).
     :returns: ``int8`` ``(height, width)``, row 0 the image's bottom row.
+    :raises ValueError: ``pixels.alpha_lost`` outside raw mode.
     """
+    if pixels.alpha_lost and meta.mode != 'raw':
+        raise ValueError(pixels.alpha_lost)
     height, width = pixels.shape
     top = pixels.top
     with_alpha = meta.mode == 'trinary' and pixels.has_alpha  # map_io: img.matte()
@@ -714,9 +721,9 @@ def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: boo
         raise ValueError(f"origin_yaw must be one of {', '.join(ORIGIN_YAW)}, not {origin_yaw!r}")
     try:
         pixels = read_image(meta.image, max_pixels, warn)
+        values = occupancy_values(pixels, meta)
     except ValueError as err:
         raise MapError(meta.yaml_path, f"field 'image': {_short(meta.image)} {err}") from err
-    values = occupancy_values(pixels, meta)
     del pixels
     grid = Grid(values, meta.resolution, place_origin(meta.origin, origin_yaw),
                 occupied_at=occupied_at, unknown_occupied=unknown_occupied)

@@ -117,12 +117,16 @@ def test_a_low_bit_grey_png_keeps_its_trns_key(tmp_path: Path, depth: int, row: 
 
 
 def test_a_sixteen_bit_rgb_png_with_a_trns_key_is_refused(tmp_path: Path) -> None:
-    """Pillow reads 16-bit RGB as 8 bits: the key 0x00ff matched white (0xffff), not itself."""
-    row = struct.pack('>9H', 0, 0, 0, 0xff, 0xff, 0xff, 0xffff, 0xffff, 0xffff)
+    """Pillow reads 16-bit RGB as 8 bits: the key 0x00ff matched white (0xffff); raw is read."""
+    row = struct.pack('>9H', 0, 0, 0, 0x1a1a, 0x1a1a, 0x1a1a, 0xffff, 0xffff, 0xffff)
     (tmp_path / 'k.png').write_bytes(_png(3, 16, 2, row, struct.pack('>3H', 0xff, 0xff, 0xff)))
-    with pytest.raises(MapError, match='k.png is a 16-bit RGB PNG with a tRNS colour key') as e:
-        load_map(write(tmp_path, image='k.png', mode='scale'))
-    assert '\n' not in str(e.value)
+    for mode in ('scale', 'trinary'):
+        with pytest.raises(MapError, match='k.png is a 16-bit RGB PNG with a tRNS colour key') \
+                as e:
+            load_map(write(tmp_path, image='k.png', mode=mode))
+        assert '\n' not in str(e.value)
+    # raw mode ignores alpha: read (0x1a1a is 26 / 255 exactly; 0xffff is 255: beyond 100)
+    assert load_map(write(tmp_path, image='k.png', mode='raw')).values.tolist() == [[0, 26, -1]]
 
 
 @pytest.mark.parametrize('data', [b'P5\n+2 1\n255\n\x00\xff', b'P5\n2 1\n2_55\n\x00\xff',
