@@ -10,9 +10,14 @@ The rules are those of ``nav2_map_server``'s ``map_io.cpp`` (``loadMapYaml`` and
 - ``image`` is required and not empty; a relative path is relative to the YAML's directory.
   ``resolution``, ``origin`` (exactly three numbers), ``occupied_thresh``, ``free_thresh``
   and ``negate`` (an integer or a boolean) are required; ``mode`` defaults to ``trinary``.
-  Beyond map_io, which leaves them to the caller, this reader also refuses a resolution that
-  is not > 0 and thresholds outside ``0 <= free_thresh < occupied_thresh <= 1`` (the order
-  ``map_saver`` enforces), and images of more than :data:`MAX_CELLS` pixels.
+  Beyond map_io, which leaves them to the caller, this reader also refuses a resolution
+  outside 1 mm .. 1 km (:data:`~diffdrive_ros.world.occupancy.MIN_RESOLUTION`, ``MAX_RESOLUTION``,
+  the same for a map topic), an origin more than ``MAX_ORIGIN_CELLS`` (2^31) cells from the
+  map frame's (0, 0), thresholds outside ``0 <= free_thresh < occupied_thresh <= 1`` (the
+  order ``map_saver`` enforces), a key given twice, and images of more than
+  :data:`MAX_CELLS` pixels. Numbers are read as map_io's yaml-cpp reads them (``5e-2`` is
+  0.05, ``010`` is 10; ``0x10``, ``1_0`` and ``1:30`` are not numbers), not by PyYAML's
+  YAML 1.1 rules.
 - Per pixel, ``shade`` is the mean of the red, green and blue channels scaled to ``[0, 1]``
   (a grey image has all three equal); in trinary mode an image with alpha also averages in the
   alpha channel (opaque = 1). ``occ = shade`` if ``negate`` else ``1 - shade``.
@@ -51,14 +56,16 @@ allocated: the YAML is read only if it is a regular file of at most :data:`MAX_Y
 (64 KiB); the image must be a regular file, and its width and height are read from its header
 (a PGM's own, a PNG's ``IHDR``, or Pillow's header parse, which decodes nothing) and refused
 beyond :data:`MAX_CELLS` before any pixel is decoded. Memory: the image's own pixels (1 byte
-per cell for an 8-bit grey file, 2 for 16-bit, up to 4 for RGBA) plus the int8 grid; the
-shades are looked up in a table over the channel sums (one entry per possible sum, computed
-once in float64 with map_io's formula), a block of rows at a time, so no float array per cell
-is ever made.
+per cell for an 8-bit grey file or a palette image, whose indices are looked up a block of
+rows at a time, 2 for 16-bit, up to 4 for RGBA) plus the int8 grid; the shades are looked up
+in a table over the channel sums (one entry per possible sum, computed once in float64 with
+map_io's formula), a block of rows at a time, so no float array per cell is ever made.
 
-PGM files (P2 and P5, 8 or 16 bit, scaled by their ``maxval``) are read here without
-dependencies; every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the
-inverse, as ``map_saver`` does in trinary mode: occupied 0 (black), free 254, unknown 205.
+PGM files (P2 and P5, 8 or 16 bit, scaled by their ``maxval``; a maxval other than 255 or
+65535 is first scaled to the nearest of 0..65535, as (Graphics)Magick's 16-bit quanta, which
+Debian's and Ubuntu's builds use, hold it for map_io) are read here without dependencies;
+every other format (PNG, BMP, ...) needs Pillow. :func:`save_map` writes the inverse, as
+``map_saver`` does in trinary mode: occupied 0 (black), free 254, unknown 205.
 """
 
 from dataclasses import dataclass
@@ -72,14 +79,14 @@ import struct
 from typing import Any, BinaryIO, Callable, Mapping, Optional, Sequence, Tuple
 import warnings
 
+from diffdrive_ros.core.geometry import wrap_angle_float
 from diffdrive_ros.core.grid import Grid, OCCUPIED_AT
+from diffdrive_ros.world.occupancy import MAX_CELLS, origin_problem, resolution_problem
 import numpy as np
 from numpy.typing import ArrayLike
 import yaml
 
 MODES = ('trinary', 'scale', 'raw')
-#: The largest image read, in pixels (cells): 4096 x 4096, a 205 m square at 0.05 m.
-MAX_CELLS = 4096 * 4096
 MAX_PIXELS = MAX_CELLS  # the former name
 #: The largest map YAML read (a map_server YAML is a few hundred bytes; PyYAML's pure-Python
 #: parser takes about 0.3 s for 64 KiB of keys, and 12 s for 1 MiB).
@@ -94,6 +101,7 @@ _BLOCK_CELLS = 1 << 18  # cells per block of rows while the values are looked up
 _PNG = b'\x89PNG\r\n\x1a\n'
 _SKIP = re.compile(rb'(?:[ \t\n\r\v\f]+|#[^\n\r]*)*')
 _TOKEN = re.compile(rb'[^ \t\n\r\v\f#]{1,32}')
+_NOT_DIGITS = re.compile(rb'[^0-9 \t\n\r\v\f]')
 _SHOW = reprlib.Repr()
 _SHOW.maxstring = _SHOW.maxother = 60
 _SHOW.maxlist = _SHOW.maxdict = 4
@@ -155,6 +163,46 @@ class MapMeta:
     free_thresh: float
 
 
+_INT = 'tag:yaml.org,2002:int'
+_FLOAT = 'tag:yaml.org,2002:float'
+
+
+class _MapLoader(yaml.SafeLoader):
+    """
+    PyYAML's safe loader, reading numbers as map_io's yaml-cpp does, and refusing duplicate keys.
+
+    PyYAML resolves plain scalars by YAML 1.1: ``5e-2`` (no dot) and ``1.0e5`` (no exponent
+    sign) are strings, ``010`` is octal 8, ``1_000`` and ``1:30`` are numbers. yaml-cpp's
+    ``as<double>()`` and ``as<int>()`` (``yaml_get_value`` in map_io's ``loadMapYaml``) read
+    decimal numbers with any exponent and leading zeros as decimal, and nothing else. So here a
+    plain scalar is an int if it is ``[-+]?[0-9]+`` (decimal) and a float if it is a decimal
+    number with an optional exponent, ``.inf`` or ``.nan`` (YAML 1.2's core schema); a key given
+    twice is refused, as a careful reader expects (yaml-cpp would silently take the first).
+    """
+
+    yaml_implicit_resolvers = {
+        first: [(tag, rx) for tag, rx in resolvers if tag not in (_INT, _FLOAT)]
+        for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict:
+        """Build a mapping, refusing a scalar key that appears twice in it."""
+        seen = set()
+        for key, _ in node.value:
+            if isinstance(key, yaml.ScalarNode) and key.tag != 'tag:yaml.org,2002:merge':
+                if key.value in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f'found the key {_show(key.value)} twice', key.start_mark)
+                seen.add(key.value)
+        return super().construct_mapping(node, deep=deep)
+
+
+_MapLoader.add_implicit_resolver(_INT, re.compile(r'^[-+]?[0-9]+$'), list('-+0123456789'))
+_MapLoader.add_implicit_resolver(
+    _FLOAT, re.compile(r'^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?'
+                       r'|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$'), list('-+0123456789.'))
+_MapLoader.add_constructor(_INT, lambda loader, node: int(loader.construct_scalar(node), 10))
+
+
 def _finite(value: Any) -> Optional[float]:
     """Return a YAML number as a finite float, or None (not a number, too large, NaN, inf)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -208,7 +256,7 @@ def read_map_yaml(path: Any) -> MapMeta:
     except (ValueError, UnicodeDecodeError) as err:  # embedded NUL, not a file, too big, not UTF-8
         raise MapError(path, f'cannot be read ({err})') from err
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_MapLoader)  # a SafeLoader
     except yaml.YAMLError as err:
         raise MapError(path, f'is not valid YAML ({" ".join(str(err).split())[:200]})') from err
     except RecursionError as err:
@@ -235,11 +283,17 @@ def read_map_yaml(path: Any) -> MapMeta:
     resolution = _number(doc, 'resolution', path)
     if resolution <= 0.0:
         raise MapError(path, f"field 'resolution' must be > 0, not {_show(doc['resolution'])}")
+    problem = resolution_problem(resolution)
+    if problem is not None:
+        raise MapError(path, f"field 'resolution' {problem}")
     origin = doc.get('origin')
     xyz = [_finite(c) for c in origin] if isinstance(origin, list) and len(origin) == 3 else None
     if xyz is None or None in xyz:
         raise MapError(path, "field 'origin' must be three finite numbers [x, y, yaw], not "
                              + _show(origin))
+    problem = origin_problem(xyz, resolution)
+    if problem is not None:
+        raise MapError(path, f"field 'origin' {problem}")
     if 'negate' not in doc:
         raise MapError(path, "field 'negate' is missing")
     negate = doc['negate']
@@ -263,19 +317,47 @@ class Pixels:
     """
     A map image's pixels, as stored (integers, picture order: row 0 at the top).
 
-    :param colour: ``(height, width)`` grey or ``(height, width, 3)`` RGB, uint8 or uint16.
+    :param colour: ``(height, width)`` grey or ``(height, width, 3)`` RGB, uint8 or uint16;
+        with a ``palette``, the ``(height, width)`` uint8 palette indices.
     :param alpha: ``(height, width)``, same dtype (``top`` opaque), or None: no alpha at all.
     :param top: the value of full intensity (255, 65535, or a PGM's ``maxval``).
+    :param palette: ``(256, 3)`` RGB or ``(256, 4)`` RGBA uint8 colours of the indices (as
+        Pillow converts them, the tRNS chunk included), or None. A palette image is looked
+        up a block of rows at a time, never expanded to 3 or 4 bytes per cell.
+    :param alpha_lost: why the image's transparency could not be read (then only raw mode,
+        which ignores alpha, can use it), or ``''``.
     """
 
     colour: np.ndarray
     alpha: Optional[np.ndarray]
     top: int
+    palette: Optional[np.ndarray] = None
+    alpha_lost: str = ''
 
     @property
     def shape(self) -> Tuple[int, int]:
         """Return ``(height, width)``."""
         return self.colour.shape[0], self.colour.shape[1]
+
+    @property
+    def has_alpha(self) -> bool:
+        """Say whether the image has alpha (map_io: ``img.matte()``)."""
+        return self.alpha is not None or (self.palette is not None
+                                          and self.palette.shape[1] == 4)
+
+    def block(self, rows: slice, cols: slice) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """
+        Return the colour and alpha of a block of pixels (a palette's looked up).
+
+        :param rows: the block's rows.
+        :param cols: its columns.
+        :returns: ``(colour, alpha)`` of the block; alpha None without alpha.
+        """
+        c = self.colour[rows, cols]
+        if self.palette is None:
+            return c, None if self.alpha is None else self.alpha[rows, cols]
+        rgba = self.palette[c]
+        return rgba[..., :3], rgba[..., 3] if rgba.shape[-1] == 4 else None
 
 
 def _check_size(width: int, height: int, max_pixels: int) -> None:
@@ -305,10 +387,9 @@ def _pgm_header(head: bytes) -> Tuple[list, int]:
 def _read_pgm(f: BinaryIO, max_pixels: int) -> Pixels:
     head = f.read(_PGM_HEAD_BYTES)
     (magic, w, h, maxval), pos = _pgm_header(head)
-    try:
-        width, height, top = int(w), int(h), int(maxval)
-    except ValueError:
-        raise ValueError(f'has a PGM header that is not numbers: {w!r} {h!r} {maxval!r}') from None
+    if not (w.isdigit() and h.isdigit() and maxval.isdigit()):  # int() takes '+3' and '1_0'
+        raise ValueError(f'has a PGM header that is not numbers: {w!r} {h!r} {maxval!r}')
+    width, height, top = int(w), int(h), int(maxval)
     if not 0 < top < 65536:
         raise ValueError(f'has a PGM maxval of {top}, not in 1..65535')
     _check_size(width, height, max_pixels)
@@ -332,6 +413,12 @@ def _read_pgm(f: BinaryIO, max_pixels: int) -> Pixels:
     pixels = pixels.reshape(height, width)
     if int(pixels.max()) > top:  # beyond maxval: full intensity
         np.minimum(pixels, top, out=pixels)
+    if top not in (255, 65535):
+        # (Graphics)Magick at quantum depth 16, as map_io reads it, scales a sample v of another
+        # maxval to the nearest of 0..65535 first (v 35 of 100 is 22937 / 65535 = 0.349996,
+        # occ 0.650004: above an occupied_thresh of 0.65, where 35 / 100 is not)
+        scale = np.floor(np.arange(top + 1, dtype=np.float64) * 65535.0 / top + 0.5)
+        return Pixels(scale.astype(np.uint16)[pixels], None, 65535)
     return Pixels(pixels, None, top)
 
 
@@ -341,7 +428,7 @@ def _read_p2(f: BinaryIO, pos: int, count: int, top: int) -> np.ndarray:
     f.seek(pos)
     filled, rest = 0, b''
     while filled < count:
-        piece = f.read(1 << 20)
+        piece = f.read(1 << 18)
         text = rest + piece
         if piece:
             cut = max(text.rfind(c) for c in (b' ', b'\n', b'\t', b'\r', b'\v', b'\f'))
@@ -353,13 +440,16 @@ def _read_p2(f: BinaryIO, pos: int, count: int, top: int) -> np.ndarray:
             text, rest = text[:cut], text[cut:]
         else:
             rest = b''
-        tokens = text.split()[:count - filled]
-        if not tokens and not piece:
-            raise ValueError(f'has short PGM data: {filled} values for {count} pixels')
-        try:
+        need = count - filled
+        if _NOT_DIGITS.search(text) is None:  # digits and whitespace: parsed in C
+            values = np.fromstring(text, dtype=np.int64, sep=' ')[:need]
+        else:  # refused, unless all of it follows the last value needed
+            tokens = text.split()[:need]
+            if not all(t.isdigit() for t in tokens):  # int() would take '+1', '-1', '1_0'
+                raise ValueError('has PGM data that is not whole numbers')
             values = np.array([int(t) for t in tokens], dtype=np.int64)
-        except (ValueError, OverflowError):
-            raise ValueError('has PGM data that is not whole numbers') from None
+        if not values.size and not piece:
+            raise ValueError(f'has short PGM data: {filled} values for {count} pixels')
         if values.size and (values.min() < 0 or values.max() > 65535):
             raise ValueError('has PGM values outside 0..65535')
         out[filled:filled + values.size] = np.minimum(values, top)
@@ -383,9 +473,25 @@ def _key_alpha(colour: np.ndarray, key: Any, top: int) -> Optional[np.ndarray]:
     return alpha
 
 
-def _pillow_pixels(img: Any) -> Pixels:
+def _pillow_pixels(img: Any, png: Optional[Tuple[int, int]] = None) -> Pixels:
+    """
+    Pixels of an opened Pillow image.
+
+    :param img: the image (header parsed, nothing decoded yet).
+    :param png: a PNG's ``(bit depth, colour type)`` from its IHDR, else None.
+    """
     mode = img.mode
     key = img.info.get('transparency')
+    if key is not None and png is not None:
+        depth, colour_type = png
+        if colour_type == 0 and depth in (2, 4) and isinstance(key, int):
+            # Pillow scales 2- and 4-bit grey to 0..255 but leaves the tRNS key as stored
+            key *= 255 // ((1 << depth) - 1)
+        if colour_type == 2 and depth == 16:  # raw mode, which ignores alpha, can read it
+            return Pixels(np.asarray(img, dtype=np.uint8), None, 255, alpha_lost=(
+                'is a 16-bit RGB PNG with a tRNS colour key: Pillow reads it as 8 bits a '
+                'channel, so the transparent colour cannot be told exactly; save it with an '
+                'alpha channel (RGBA) or as 8-bit'))
     if mode in ('I;16', 'I;16B', 'I;16L', 'I'):
         arr = np.asarray(img)
         if mode == 'I':
@@ -401,7 +507,15 @@ def _pillow_pixels(img: Any) -> Pixels:
         colour = np.asarray(img, dtype=np.uint8)
         alpha = _key_alpha(colour, key, 255) if key is not None else None
         return Pixels(colour, alpha, 255)
-    if mode not in ('LA', 'RGBA'):  # palette (its tRNS becomes alpha), CMYK, float, ...
+    if mode == 'P':  # the indices, and the 256 colours as Pillow converts them (tRNS too)
+        from PIL import Image
+
+        ramp = Image.frombytes('P', (256, 1), bytes(range(256)))
+        ramp.putpalette(img.getpalette(rawmode=img.palette.mode), rawmode=img.palette.mode)
+        ramp.info = dict(img.info)
+        palette = np.asarray(ramp.convert('RGB' if key is None else 'RGBA'), dtype=np.uint8)
+        return Pixels(np.asarray(img, dtype=np.uint8), None, 255, palette[0])
+    if mode not in ('LA', 'RGBA'):  # CMYK, float, ...
         has_alpha = 'A' in mode or key is not None
         img = img.convert('RGBA' if has_alpha else 'RGB')
         if not has_alpha:
@@ -413,12 +527,18 @@ def _pillow_pixels(img: Any) -> Pixels:
 
 
 def _png_size(head: bytes) -> Optional[Tuple[int, int]]:
-    if head[:8] == _PNG and head[12:16] == b'IHDR' and len(head) >= 24:
+    if head[:8] == _PNG and head[12:16] == b'IHDR' and len(head) >= 26:
         return struct.unpack('>II', head[16:24])
     return None
 
 
-def _read_pillow(path: Path, head: bytes, max_pixels: int) -> Pixels:
+def _pillow_said(caught: Sequence[Any]) -> str:
+    """Return Pillow's first warning, bounded, to end a message (or '')."""
+    return f'; Pillow warned: {str(caught[0].message)[:200]}' if caught else ''
+
+
+def _read_pillow(path: Path, head: bytes, max_pixels: int,
+                 warn: Optional[Callable[[str], None]] = None) -> Pixels:
     try:
         from PIL import Image
     except ImportError as err:  # pragma: no cover - Pillow is in the venv
@@ -426,32 +546,43 @@ def _read_pillow(path: Path, head: bytes, max_pixels: int) -> Pixels:
     size = _png_size(head)
     if size is not None:
         _check_size(size[0], size[1], max_pixels)  # before Pillow looks at it
+    caught: list = []
     try:
-        with warnings.catch_warnings():
+        # Pillow's warnings (a damaged TIFF's tags, ...) would print two lines to stderr:
+        # they end the error's line, or go to ``warn``, one line each
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter('always')
             warnings.simplefilter('error', Image.DecompressionBombWarning)
             with Image.open(path) as img:  # parses the header only
                 _check_size(img.width, img.height, max_pixels)
-                return _pillow_pixels(img)
+                pixels = _pillow_pixels(img, None if size is None else (head[24], head[25]))
     except (Image.DecompressionBombError, Image.DecompressionBombWarning) as err:
         raise ValueError(f'claims too many pixels: beyond the limit of {max_pixels} '
                          f'(mapfile.MAX_CELLS; Pillow: {err})') from None
     except ValueError as err:
         if str(err).startswith(('is ', 'claims ')):
             raise
-        raise ValueError(f'is not an image Pillow can read (ValueError: {err})') from None
+        raise ValueError(f'is not an image Pillow can read (ValueError: {err})'
+                         + _pillow_said(caught)) from None
     except MemoryError:
         raise ValueError('is an image too large to decode') from None
     except Exception as err:  # noqa: B902 - Pillow's decoders raise many types on damage
         raise ValueError(f'is not an image Pillow can read ({err.__class__.__name__}: '
-                         f'{str(err)[:200]})') from None
+                         f'{str(err)[:200]})' + _pillow_said(caught)) from None
+    if warn is not None:
+        for text in dict.fromkeys(str(w.message)[:200] for w in caught[:8]):
+            warn(_one_line(f'map image {_short(path)}: Pillow warned while reading it: {text}'))
+    return pixels
 
 
-def read_image(path: Any, max_pixels: int = MAX_CELLS) -> Pixels:
+def read_image(path: Any, max_pixels: int = MAX_CELLS,
+               warn: Optional[Callable[[str], None]] = None) -> Pixels:
     """
     Read a map image's pixels, its size checked before any pixel is decoded.
 
     :param path: a PGM (read here) or any format Pillow reads; a regular file.
     :param max_pixels: the largest image accepted.
+    :param warn: given one line per warning Pillow gave while reading an image it did read.
     :returns: the pixels, as stored (no float copy).
     :raises ValueError: for a file that cannot be read or decoded, or one too large; the
         message continues the image's name (``'is not a regular file'``).
@@ -470,7 +601,7 @@ def read_image(path: Any, max_pixels: int = MAX_CELLS) -> Pixels:
         raise ValueError(f'cannot be read ({err.__class__.__name__}: {err.strerror})') from err
     except MemoryError:
         raise ValueError('is an image too large to read') from None
-    return _read_pillow(path, head, max_pixels)
+    return _read_pillow(path, head, max_pixels, warn)
 
 
 def _lookup(meta: MapMeta, n: int, top: int) -> np.ndarray:
@@ -496,18 +627,22 @@ def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
     :param pixels: :func:`read_image`'s pixels.
     :param meta: the YAML's fields (mode, negate, thresholds).
     :returns: ``int8`` ``(height, width)``, row 0 the image's bottom row.
+    :raises ValueError: ``pixels.alpha_lost`` outside raw mode.
     """
+    if pixels.alpha_lost and meta.mode != 'raw':
+        raise ValueError(pixels.alpha_lost)
     height, width = pixels.shape
-    colour, alpha, top = pixels.colour, pixels.alpha, pixels.top
-    with_alpha = meta.mode == 'trinary' and alpha is not None  # map_io: img.matte()
+    top = pixels.top
+    with_alpha = meta.mode == 'trinary' and pixels.has_alpha  # map_io: img.matte()
     n = 4 if with_alpha else 3
     lut = _lookup(meta, n, top)
     dtype = np.uint16 if n * top < 65536 else np.uint32
     out = np.empty((height, width), dtype=np.int8)
     rows = max(1, _BLOCK_CELLS // width)
-    for r0 in range(0, height, rows):
-        r1 = min(height, r0 + rows)
-        c = colour[r0:r1]
+    cols = min(width, _BLOCK_CELLS)  # a map of one very long row, too, in blocks
+    for r0, c0 in ((r, c) for r in range(0, height, rows) for c in range(0, width, cols)):
+        r1, c1 = min(height, r0 + rows), min(width, c0 + cols)
+        c, alpha = pixels.block(slice(r0, r1), slice(c0, c1))
         if c.ndim == 2:  # grey: red = green = blue
             s = c.astype(dtype)
             s *= 3
@@ -516,11 +651,11 @@ def occupancy_values(pixels: Pixels, meta: MapMeta) -> np.ndarray:
             s += c[:, :, 1]
             s += c[:, :, 2]
         if with_alpha:
-            s += alpha[r0:r1]
+            s += alpha
         v = lut[s]
         if meta.mode == 'scale' and alpha is not None:
-            v[alpha[r0:r1] != top] = -1  # map_io: alphaQuantum() != OpaqueOpacity
-        out[height - r1:height - r0] = v[::-1]
+            v[alpha != top] = -1  # map_io: alphaQuantum() != OpaqueOpacity
+        out[height - r1:height - r0, c0:c1] = v[::-1]
     return out
 
 
@@ -552,13 +687,14 @@ def place_origin(origin: Sequence[float], origin_yaw: str) -> Tuple[float, float
 
     :param origin: ``(x, y, yaw)`` as the file or the message gives it.
     :param origin_yaw: ``'ignore'`` (yaw 0, as Nav2's costmap and AMCL) or ``'apply'``.
-    :returns: ``(x, y, yaw)`` or ``(x, y, 0)``.
+    :returns: ``(x, y, yaw)`` (the yaw wrapped into ``(-pi, pi]``: a yaw of ``1e300`` as
+        written would leave no precision in the headings measured from it) or ``(x, y, 0)``.
     :raises ValueError: on another policy.
     """
     if origin_yaw not in ORIGIN_YAW:
         raise ValueError(f"origin_yaw must be one of {', '.join(ORIGIN_YAW)}, not {origin_yaw!r}")
     x, y, yaw = (float(c) for c in origin)
-    return (x, y, yaw if origin_yaw == 'apply' else 0.0)
+    return (x, y, wrap_angle_float(yaw) if origin_yaw == 'apply' else 0.0)
 
 
 def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: bool = False,
@@ -575,7 +711,8 @@ def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: boo
     :param unknown_occupied: make unknown cells occupied.
     :param max_pixels: the largest image accepted.
     :param origin_yaw: ``'ignore'`` (default, as Nav2) or ``'apply'`` the origin's yaw.
-    :param warn: called once with :func:`origin_yaw_note`'s line when the yaw is not 0.
+    :param warn: called once with :func:`origin_yaw_note`'s line when the yaw is not 0, and
+        with a line for each warning Pillow gave while reading an image it could read.
     :returns: the grid, whose ``values`` are the OccupancyGrid data map_server would publish.
     :raises MapError: naming the YAML or the image and what is wrong with it.
     """
@@ -583,10 +720,10 @@ def load_map(path: Any, *, occupied_at: int = OCCUPIED_AT, unknown_occupied: boo
     if origin_yaw not in ORIGIN_YAW:
         raise ValueError(f"origin_yaw must be one of {', '.join(ORIGIN_YAW)}, not {origin_yaw!r}")
     try:
-        pixels = read_image(meta.image, max_pixels)
+        pixels = read_image(meta.image, max_pixels, warn)
+        values = occupancy_values(pixels, meta)
     except ValueError as err:
         raise MapError(meta.yaml_path, f"field 'image': {_short(meta.image)} {err}") from err
-    values = occupancy_values(pixels, meta)
     del pixels
     grid = Grid(values, meta.resolution, place_origin(meta.origin, origin_yaw),
                 occupied_at=occupied_at, unknown_occupied=unknown_occupied)
