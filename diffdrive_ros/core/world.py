@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike
 from . import raycast
 from .contact import edge_mask, Motion, move_discs
 from .geometry import wrap_angle
-from .grid import clearance, FIELD_CAP, free_field, Grid
+from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
 from .noise import noise_keys, normal_pairs
 
@@ -138,7 +138,7 @@ def free_places(grid: Grid, radius: float, count: int, pitch: float,
         if need > FIELD_CAP:
             raise ValueError(f'a radius of {radius:g} m is beyond what placement measures on '
                              f'this map ({FIELD_CAP * grid.resolution / 2:g} m)')
-        clear = field >= need
+        clear = field >= max(need, 1.0)  # a known free cell, even for a point (radius 0)
         p = max(float(pitch), low)
         while True:
             found = _lattice_places(grid, clear, lo, hi, p)
@@ -155,6 +155,28 @@ def free_places(grid: Grid, radius: float, count: int, pitch: float,
     poses = np.zeros((count, 3))
     poses[:, :2] = found[order]
     return poses, p
+
+
+def _depth(grid: Grid, xy: np.ndarray, reach: int = 8) -> np.ndarray:
+    """
+    Return how deep each point lies in the occupied cells: its distance to the nearest free one.
+
+    0 for a point in a free cell or on its edge; a point inside the occupied cells gets its
+    distance (m) to the nearest cell that is not occupied (outside the grid is free), at least
+    ``reach`` cells where none is nearer. A point in a wall is inside it, whatever the radius.
+
+    :param grid: the map.
+    :param xy: ``(N, 2)`` points in ``map`` (m).
+    :param reach: how many cells around each point to look at.
+    """
+    c = np.atleast_2d(grid.to_cells(xy))
+    k = np.arange(-reach, reach + 1)
+    ii = np.floor(c[:, 0]).astype(np.int64)[:, None, None] + k[None, None, :]
+    jj = np.floor(c[:, 1]).astype(np.int64)[:, None, None] + k[None, :, None]
+    free = ~grid.occupied_at_cells(ii, jj)
+    d = square_distance(c[:, 0, None, None], c[:, 1, None, None], ii, jj)
+    d = np.where(free, d, np.inf).reshape(len(c), -1).min(axis=1)
+    return np.minimum(d, reach) * grid.resolution
 
 
 def compose(a: ArrayLike, b: ArrayLike) -> np.ndarray:
@@ -412,6 +434,10 @@ class World:
         wall = np.full(sel.size, np.inf)
         if self.grid is not None and sel.size:
             wall = clearance(self.grid, p[sel, :2], self.radius[sel])
+            # a centre inside an occupied cell is in the obstacle by the radius plus its
+            # distance to free space (clearance says only -radius: 0 for a point)
+            depth = _depth(self.grid, p[sel, :2])
+            wall = np.where(depth > 0, np.minimum(wall, -self.radius[sel] - depth), wall)
         nearest = np.full(sel.size, -1, dtype=np.int64)
         gap = np.full(sel.size, np.inf)
         if self.count > 1:

@@ -255,6 +255,27 @@ def test_free_places_are_clear_of_the_walls_and_of_each_other(count: int) -> Non
     assert np.all(np.diff(np.round(dist / pitch, 9)) >= 0)
 
 
+def test_a_point_body_is_never_placed_nor_accepted_inside_a_wall() -> None:
+    """
+    footprint_radius 0 (its range allows it): free places are known free cells, and a centre
+    in an occupied cell is refused.
+
+    Before: free_places put 50 points on occupied cells of the warehouse (need = 0 cells), and
+    start_problems / teleport accepted a centre inside a wall (clearance -0 m), so World.place
+    kept a start pose in the warehouse's wall.
+    """
+    poses, _ = free_places(WAREHOUSE, 0.0, 50, 1.0, 0.6)
+    cells = np.floor(WAREHOUSE.to_cells(poses[:, :2])).astype(int)
+    assert (WAREHOUSE.values[cells[:, 1], cells[:, 0]] == 0).all()
+    world = World(WAREHOUSE, 0.0, 1)
+    in_wall = [[0.025, 0.025, 0.0]]  # the centre of an occupied cell, by the unknown corner
+    assert WAREHOUSE.occupied_at_cells(*np.floor(WAREHOUSE.to_cells(in_wall[0][:2])).astype(int))
+    assert 'inside an obstacle of the map (overlap 0.025 m)' in world.start_problems(in_wall)[0]
+    assert 'inside an obstacle of the map' in world.teleport(0, in_wall[0], in_wall, in_wall[0])
+    placed = world.place(in_wall, 1.0, 0.6)
+    assert world.start_poses is not None and world.start_problems(placed) == []
+
+
 def test_free_places_refuses_a_map_without_room() -> None:
     """More robots than places: one line saying how many places there are."""
     with pytest.raises(ValueError, match=r'^only \d+ free places for 5000 robots of radius 0.27'):
