@@ -141,7 +141,13 @@ class CommandIntake:
         self.commands_handled += 1
 
     def _drain(self, now_ns: int) -> None:
-        """Take every waiting record of every robot (the hidden node's subscriptions)."""
+        """
+        Take every waiting record of every robot (the hidden node's subscriptions).
+
+        :param now_ns: the receipt of a record whose arrival is not known (under sim time,
+            where records wait for the tick): the tick's time, or, at the first tick after a
+            backwards jump, the tick before it (they may have arrived before the jump).
+        """
         sim_time = self._clock.ros_time_is_active
         queued = self._queued
         for i, (take, msg_type) in enumerate(self._takes):
@@ -174,16 +180,25 @@ class CommandIntake:
         if self._poll_slots:  # (all were looked at on construction, slot 0 comes a second on)
             for i in self._poll_slots[self._ticks % len(self._poll_slots)]:
                 self._follow_type(i)
+        last = self._last_tick_ns
+        jumped = last is not None and now_ns < last
         if self._io is not None:
-            self._drain(now_ns)
+            self._drain(last if jumped else now_ns)
         for kind, (data, robots, received) in self._queued.items():
+            if data and jumped:
+                # received before the backwards jump: never drives (the core's rule,
+                # stamps.held_command_times, which sees only their times, not their receipt)
+                keep = [k for k, r in enumerate(received) if r <= now_ns]
+                data[:] = [data[k] for k in keep]
+                robots[:] = [robots[k] for k in keep]
+                received[:] = [received[k] for k in keep]
             if data:
                 self._take(kind == 'twist_stamped', data, robots, received, now_ns)
                 data.clear()
                 robots.clear()
                 received.clear()
         self._report()
-        last, self._last_tick_ns = self._last_tick_ns, now_ns
+        self._last_tick_ns = now_ns
         if last is None or now_ns >= last:
             return 0.0 if last is None else (now_ns - last) / NS_PER_S
         self._logger.warning(

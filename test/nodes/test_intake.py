@@ -345,6 +345,28 @@ def test_a_backwards_clock_jump_drops_the_step_and_the_held_command(robots: Any,
     assert rig.last('r0').pose.pose.position.x > x
 
 
+@pytest.mark.parametrize('which', NODES)
+def test_a_command_received_just_before_a_backwards_jump_never_drives(robots: Any,
+                                                                      which: str) -> None:
+    """
+    A command taken at the first tick after the jump, but received before it, does not drive.
+
+    base_node takes it on arrival (its receipt is before the jump, so the core forgets it);
+    fleet_node drains it at the tick. Before the fix the fleet counted its receipt from the
+    tick after the jump, so it drove 0.5 s (0.25 m) with no command after the jump.
+    """
+    rig = robots(which, p('cmd_vel_timeout', 0.5))
+    rig.send('r0', twist(0.5))
+    rig.tick(10)
+    rig.send('r0', twist(0.5))  # received before the jump, taken at the tick after it
+    x = rig.last('r0').pose.pose.position.x
+    rig.now -= 5 * NS
+    drive_clock(rig.executor, rig.clock, rig.nodes, rig.now)
+    rig.tick(30)
+    assert rig.last('r0').pose.pose.position.x == x
+    assert rig.last('r0').twist.twist.linear.x == 0.0
+
+
 def _console(which: str) -> List[str]:
     common = ['-p', 'cmd_vel_type:=twist_stamped', '-p', 'cmd_vel_timeout:=0.5']
     if which == 'base':
