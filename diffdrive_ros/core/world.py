@@ -118,14 +118,15 @@ def free_places(grid: Grid, radius: float, count: int, pitch: float,
     :param radius: the bodies' radius, m, >= 0.
     :param count: the number of robots, >= 1.
     :param pitch: the lattice pitch to try first, m.
-    :param min_pitch: the smallest pitch to try, m (default ``pitch``); at least
-        ``2 * radius`` plus one cell is used.
+    :param min_pitch: the smallest pitch to try, m (default ``pitch``); for several robots
+        at least ``2 * radius`` plus one cell is used.
     :returns: ``(poses, pitch)``: ``(count, 3)`` poses, and the pitch they stand on.
     :raises ValueError: if even the smallest pitch has fewer places than robots (the message
         says how many there are).
     """
     radius = float(radius)
-    floor = 2.0 * radius + grid.resolution
+    # robots a pitch apart are clear of each other; one robot needs no more than the pitch asked
+    floor = 2.0 * radius + grid.resolution if count > 1 else grid.resolution
     low = max(floor, float(pitch if min_pitch is None else min_pitch))
     blocked = np.pad(grid.occupied | (grid.values < 0), 1, constant_values=True)
     field = free_field(blocked)[1:-1, 1:-1]
@@ -133,11 +134,13 @@ def free_places(grid: Grid, radius: float, count: int, pitch: float,
     corners = grid.to_map(np.array([[0.0, 0.0], [grid.width, 0.0], [0.0, grid.height],
                                     [grid.width, grid.height]]))
     lo, hi = corners.min(axis=0), corners.max(axis=0)
-    for gap in sorted({radius, min(radius, grid.resolution)}, reverse=True):
+    gaps = [gap for gap in sorted({radius, min(radius, grid.resolution)}, reverse=True)
+            if (radius + gap) / grid.resolution <= FIELD_CAP]  # the field measures so far
+    if not gaps:
+        raise ValueError(f'a radius of {radius:g} m is beyond what placement measures on '
+                         f'this map ({FIELD_CAP * grid.resolution - grid.resolution:g} m)')
+    for gap in gaps:
         need = (radius + gap) / grid.resolution
-        if need > FIELD_CAP:
-            raise ValueError(f'a radius of {radius:g} m is beyond what placement measures on '
-                             f'this map ({FIELD_CAP * grid.resolution / 2:g} m)')
         clear = field >= max(need, 1.0)  # a known free cell, even for a point (radius 0)
         p = max(float(pitch), low)
         while True:

@@ -276,6 +276,23 @@ def test_a_point_body_is_never_placed_nor_accepted_inside_a_wall() -> None:
     assert world.start_poses is not None and world.start_problems(placed) == []
 
 
+def test_a_large_body_is_placed_clear_of_the_walls_by_a_cell() -> None:
+    """
+    A radius the free field cannot measure twice over (2 r > 64 cells) still gets the fallback,
+    and one robot is looked for on the lattice of the pitch asked, whatever its radius.
+
+    Before: free_places raised 'beyond what placement measures' for r > 1.6 m in the
+    warehouse before trying the places clear of the walls by one cell, which exist; and one
+    robot's lattice was 2 r + 1 cell coarse, so r = 1.5 m found a place and 1.61-1.65 m none.
+    """
+    for r in (1.5, 1.61, 1.65, 1.7):
+        poses, _ = free_places(WAREHOUSE, r, 1, 1.0, 0.6)
+        assert clearance(WAREHOUSE, poses[:, :2], r, reach=2.0).min() >= 0.0
+        assert World(WAREHOUSE, r, 1).start_problems(poses) == []
+    with pytest.raises(ValueError, match='beyond what placement measures on this map'):
+        free_places(WAREHOUSE, 3.2, 1, 1.0, 0.6)
+
+
 def test_free_places_refuses_a_map_without_room() -> None:
     """More robots than places: one line saying how many places there are."""
     with pytest.raises(ValueError, match=r'^only \d+ free places for 5000 robots of radius 0.27'):
