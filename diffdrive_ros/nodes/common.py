@@ -113,6 +113,8 @@ class SpecNode(Node):
         self._declaring = True
         self._probing = False
         self._validated: Optional[List[Parameter]] = None
+        self._setting: frozenset = frozenset()  # the names of the change being checked
+        self._set_at_run_time: set = set()  # the names of every change accepted since
         self.add_on_set_parameters_callback(self._on_set_parameters)
         try:
             for spec in specs:
@@ -141,13 +143,17 @@ class SpecNode(Node):
 
     def given(self, name: str, values: Mapping[str, Any]) -> bool:
         """
-        Return True if parameter ``name`` was given: overridden at start, or not its default.
+        Return True if parameter ``name`` was given: overridden at start, set at run time
+        (in the change being checked, or accepted before), or not its default.
 
         :param name: a spec name.
         :param values: the candidate values (those of :meth:`check_parameters`).
         """
+        # rclpy (Jazzy) keeps the overrides in Node._parameter_overrides and offers no public
+        # accessor (rclpy/node.py, Node.__init__); unknown_overrides reads them the same way.
         overrides = getattr(self, '_parameter_overrides', None) or {}
-        return name in overrides or values[name] != self._specs[name].default
+        return (name in overrides or name in self._setting or name in self._set_at_run_time
+                or values[name] != self._specs[name].default)
 
     # -- hooks for subclasses ------------------------------------------------------------------
 
@@ -226,10 +232,13 @@ class SpecNode(Node):
             if _ros_type_of(typed) == _ros_type_of(spec.default):
                 param = Parameter(param.name, value=typed)
             prepared.append(param)
+        self._setting = frozenset(param.name for param in parameters)
         try:
             self.check_parameters(candidate)
         except ParameterError as err:
             return parameters, str(err)
+        finally:
+            self._setting = frozenset()
         return prepared, None
 
     def set_parameters(self, parameter_list: List[Parameter]) -> List[SetParametersResult]:
@@ -290,6 +299,7 @@ class SpecNode(Node):
             if spec is not None:
                 changed[param.name] = self._typed(spec, param.value)
         if changed:
+            self._set_at_run_time.update(changed)
             self.params.update(changed)
             self.on_parameters_changed(changed)
 

@@ -521,6 +521,30 @@ def test_with_a_map_and_no_poses_the_robots_start_in_free_space(context: Any, ca
         node.destroy_node()
 
 
+def test_an_initial_pose_set_at_run_time_counts_as_given(context: Any) -> None:
+    """
+    Placed in free space, then ``initial_pose := [0, 0, 0]`` at run time: refused (in the wall).
+
+    Before: the value equals the default, so it did not count as given; the set succeeded and
+    was silently ignored (reset_odometry kept returning to the placed pose). An accepted set
+    stays given through later changes of other parameters.
+    """
+    node = BaseNode(context=context, parameter_overrides=[Parameter('map', value=WAREHOUSE)])
+    try:
+        placed = node.simulator.config.initial_pose
+        assert placed != (0.0, 0.0, 0.0)
+        result = node.set_parameters([Parameter('initial_pose', value=[0.0, 0.0, 0.0])])[0]
+        assert not result.successful
+        assert "'initial_pose'" in result.reason and 'inside an obstacle' in result.reason
+        assert node.simulator.config.initial_pose == placed
+        there = [2.0, 2.0, 0.5]
+        assert node.set_parameters([Parameter('initial_pose', value=there)])[0].successful
+        assert node.set_parameters([Parameter('cmd_vel_timeout', value=0.3)])[0].successful
+        assert node.simulator.config.initial_pose == tuple(there)
+    finally:
+        node.destroy_node()
+
+
 @pytest.mark.parametrize('overrides, words', [
     ({'map': WAREHOUSE, 'initial_pose': [0.0, 0.0, 0.0]},
      ["'initial_pose'", 'inside an obstacle of the map', 'leave it unset']),
