@@ -77,9 +77,9 @@ def launch_setup(context: LaunchContext) -> list:
     robots = _list(context, 'robots', str)
     given = _list(context, 'initial_poses', float, True)
     try:
-        _, poses = fleet_layout({
-            'robots': robots, 'initial_poses': given,
-            'layout_spacing': float(LaunchConfiguration('layout_spacing').perform(context))})
+        spacing = float(LaunchConfiguration('layout_spacing').perform(context))
+        _, poses = fleet_layout({'robots': robots, 'initial_poses': given,
+                                 'layout_spacing': spacing})
         workers = int(LaunchConfiguration('workers').perform(context))
         parts = split_fleet(robots, poses, workers)
     except (ParameterError, ValueError) as err:
@@ -93,8 +93,10 @@ def launch_setup(context: LaunchContext) -> list:
     sim_time = {'use_sim_time': LaunchConfiguration('use_sim_time').perform(context) == 'true'}
     actions = [PushRosNamespace(namespace)]
     for k, (names, part) in enumerate(parts, start=1):
-        # with map:= and no initial_poses, fleet_node places the robots in free space itself
-        layout = {} if map_file and not given else {'initial_poses': part.ravel().tolist()}
+        # with map:= and no initial_poses, fleet_node places the robots in free space itself,
+        # layout_spacing apart
+        layout = {'layout_spacing': spacing} if map_file and not given \
+            else {'initial_poses': part.ravel().tolist()}
         actions.append(Node(
             package=PACKAGE, executable='fleet_node',
             name='fleet_node' if workers == 1 else f'fleet_node_{k}', output='screen',

@@ -480,6 +480,13 @@ def test_fleet_launch_with_a_map_and_no_poses_lets_fleet_node_place_the_robots(
     (fleet,) = nodes
     given = [p for p in fleet.kwargs['parameters'] if isinstance(p, dict) and 'robots' in p]
     assert given and all('initial_poses' not in p for p in given)
+    # the launch's layout_spacing reaches fleet_node's placement (before: dropped with the
+    # poses, so layout_spacing:=2.0 was ignored with a map)
+    _MADE.clear()
+    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                           description='false', map='maps/warehouse.yaml', layout_spacing='2.0')
+    assert {'robots': ['robot1', 'robot2', 'robot3'], 'layout_spacing': 2.0} \
+        in nodes[0].kwargs['parameters']
     _MADE.clear()
     nodes, _ = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
                            description='false', map='maps/warehouse.yaml',
