@@ -143,8 +143,10 @@ class SpecNode(Node):
 
     def given(self, name: str, values: Mapping[str, Any]) -> bool:
         """
-        Return True if parameter ``name`` was given: overridden at start, set at run time
-        (in the change being checked, or accepted before), or not its default.
+        Return True if parameter ``name`` was given: overridden, set, or not its default.
+
+        Overridden at start, set at run time (in the change being checked, or accepted
+        before), or a value other than its default.
 
         :param name: a spec name.
         :param values: the candidate values (those of :meth:`check_parameters`).

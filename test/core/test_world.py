@@ -257,8 +257,9 @@ def test_free_places_are_clear_of_the_walls_and_of_each_other(count: int) -> Non
 
 def test_a_point_body_is_never_placed_nor_accepted_inside_a_wall() -> None:
     """
-    footprint_radius 0 (its range allows it): free places are known free cells, and a centre
-    in an occupied cell is refused.
+    A point body (footprint_radius 0, which its range allows) is never placed in a wall.
+
+    Free places are known free cells, and a centre in an occupied cell is refused.
 
     Before: free_places put 50 points on occupied cells of the warehouse (need = 0 cells), and
     start_problems / teleport accepted a centre inside a wall (clearance -0 m), so World.place
@@ -278,6 +279,8 @@ def test_a_point_body_is_never_placed_nor_accepted_inside_a_wall() -> None:
 
 def test_a_large_body_is_placed_clear_of_the_walls_by_a_cell() -> None:
     """
+    A large body is placed: on the one-cell fallback, on the lattice of the pitch asked.
+
     A radius the free field cannot measure twice over (2 r > 64 cells) still gets the fallback,
     and one robot is looked for on the lattice of the pitch asked, whatever its radius.
 
