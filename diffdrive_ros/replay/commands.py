@@ -174,6 +174,9 @@ class Commands:
     notes: List[str] = field(default_factory=list)  # commands dropped or re-timed, and why
     #: the receive times' clock mapped onto the commands' (identity: unstamped)
     clock: Clock = field(default_factory=Clock)
+    #: after a backwards jump of the receive times, the last one after it (the bag's end on
+    #: the clock replay keeps: the later times before the jump never come); None: no jump
+    end_ns: Optional[int] = None
 
 
 def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
@@ -226,8 +229,11 @@ def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
                      'as the nodes drop them: replay starts after the jump')
         v = np.where(jumped, np.nan, v)
         omega = np.where(jumped, np.nan, omega)
+        end = int(log[last + 1:].max())
+    else:
+        end = None
     if stamp is None:
-        return Commands(raw, log, v, omega, notes)
+        return Commands(raw, log, v, omega, notes, end_ns=end)
     span = float(log.max() - log.min())
     tolerance = int(max(float(STAMP_SLACK_NS), span))
     clock = command_clock(log, stamp, tolerance)
@@ -239,7 +245,7 @@ def read_commands(bag: BagReader, info: TopicInfo) -> Commands:
                      'time: their header.stamp is further from it than '
                      f'{tolerance / NS_PER_S:g} s (the first at {int(raw.log_time_ns[first])} '
                      f'ns, stamped {int(stamp[first])} ns)')
-    return Commands(raw, times, v, omega, notes, clock)
+    return Commands(raw, times, v, omega, notes, clock, end)
 
 
 #: Where :func:`command_clock` puts the mapped receipt above the stamps' median distance from

@@ -148,12 +148,15 @@ def command_span(config: BaseConfig, cmds: Commands, bag_end_ns: int,
 
     ``t0`` is the first command, ``end`` the bag's last message on the commands' clock,
     ``tail`` the extra time until the base is at rest (plus two ticks), ``rest`` that moment
-    (None if it never rests). The span is that of the commands the base takes (dropped ones
+    (None if it never rests). After a backwards jump of the receive times the bag ends, for
+    these commands, at their last receive time after it (:attr:`Commands.end_ns`). The span is that of the commands the base takes (dropped ones
     do not stretch it).
     """
     times = usable_times(cmds)
     t0 = int(times.min())
     last_cmd = int(times.max())
+    if cmds.end_ns is not None:  # the receive times jumped back: the bag ends there for them
+        bag_end_ns = min(bag_end_ns, cmds.end_ns)
     end = max(last_cmd, int(cmds.clock(np.array([bag_end_ns]))[0]))
     rest = _rest_tail_ns(config, cmds, last_cmd)
     margin = int(2 * NS_PER_S / rate)

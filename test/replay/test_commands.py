@@ -196,3 +196,6 @@ def test_a_command_received_before_a_backwards_clock_jump_never_drives(
     odom = odometry(tmp_path / 'out')
     assert odom['x'][-1] == pytest.approx(0.3 * 1.5, abs=0.01)  # 1 s and the 0.5 s timeout
     assert odom['v'].max() == pytest.approx(0.3)
+    # the timeline ends after the commands after the jump, not at the times before it (before:
+    # 2701 ticks, to 54 s, the robot at rest where the live one drove at 1 m/s before the jump)
+    assert (odom['stamp'][-1] - START_NS) / NS < 3.0
