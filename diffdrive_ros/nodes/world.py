@@ -40,7 +40,7 @@ from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
 from diffdrive_ros.messages.outputs import (ScanEncoder, static_tf_layout, transform_columns)
 from diffdrive_ros.nodes.common import RELIABLE_10
-from diffdrive_ros.params.fleet import placement_pitch
+from diffdrive_ros.params.fleet import placement_fix, placement_pitch
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import scan_config, world_enabled
 from diffdrive_ros.world.mapfile import load_map, MapError, origin_yaw_note, place_origin
@@ -122,8 +122,8 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
             poses = world.place(poses, *placement_pitch(values))
         except ValueError as err:
             raise ParameterError(pose_parameter, values.get(pose_parameter, ''),
-                                 f"in map {values['map']}: {err}: give {pose_parameter}"
-                                 + (', or a smaller layout_spacing' if len(names) > 1 else ''))
+                                 f"in map {values['map']}: {err}: "
+                                 + placement_fix(pose_parameter, len(names)))
     _check_poses(world, values, poses, names, pose_parameter)
     contact.warm_up()  # numba's kernels now, not in the first contact's or scan's tick
     if scan is not None:

@@ -101,6 +101,21 @@ def placement_pitch(values: Mapping[str, Any]) -> Tuple[float, float]:
     return float(values.get('layout_spacing', _SPACING.default)), float(_SPACING.low)
 
 
+def placement_fix(pose_parameter: str, count: int) -> str:
+    """
+    Say what fixes a map with no room for the robots placed (nodes and replay alike).
+
+    :func:`placement_pitch` already shrinks the pitch to its lower bound whatever
+    ``layout_spacing`` is, so a smaller one never helps: the poses, a smaller body or fewer
+    robots do.
+
+    :param pose_parameter: the parameter of the start poses (``initial_pose(s)``).
+    :param count: the number of robots.
+    """
+    return (f'give {pose_parameter}, or a smaller footprint_radius'
+            + (', or fewer robots' if count > 1 else ''))
+
+
 def base_values(values: Mapping[str, Any]) -> Dict[str, Any]:
     """
     Return every base parameter for :func:`.base.base_config`, from a fleet's values.

@@ -23,6 +23,7 @@ from typing import Any, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import Grid
 from diffdrive_ros.core.world import World
+from diffdrive_ros.params.fleet import placement_fix
 from diffdrive_ros.params.world import scan_config
 from diffdrive_ros.replay.commands import ReplayError
 import numpy as np
@@ -55,8 +56,9 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
         try:
             poses = world.place(poses, *place)
         except ValueError as err:
-            raise ReplayError(f'in map {source}: {err}: give the start poses (initial_pose, '
-                              'initial_poses) or a smaller layout_spacing') from None
+            parameter = 'initial_pose' if list(names) == [''] else 'initial_poses'
+            raise ReplayError(f'in map {source}: {err}: '
+                              + placement_fix(parameter, len(names))) from None
     problems = world.start_problems(np.asarray(poses, dtype=float),
                                     [n or 'the robot' for n in names])
     if problems:

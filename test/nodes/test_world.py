@@ -545,6 +545,32 @@ def test_an_initial_pose_set_at_run_time_counts_as_given(context: Any) -> None:
         node.destroy_node()
 
 
+@pytest.mark.parametrize('which', ['base', 'fleet'])
+def test_a_map_with_no_room_names_what_fixes_it(context: Any, tmp_path: Path,
+                                                which: str) -> None:
+    """
+    A map with no free place: one line naming the poses, footprint_radius (and the count).
+
+    Before: it advised a smaller layout_spacing, which cannot help: the pitch already shrinks to
+    its 0.6 m bound whatever layout_spacing is.
+    """
+    (tmp_path / 'full.pgm').write_bytes(b'P5\n40 40\n255\n' + bytes(1600))  # all occupied
+    (tmp_path / 'full.yaml').write_text(
+        'image: full.pgm\nmode: trinary\nresolution: 0.05\norigin: [-1.0, -1.0, 0.0]\n'
+        'negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n')
+    overrides = [Parameter('map', value=str(tmp_path / 'full.yaml'))]
+    if which == 'fleet':
+        overrides.append(Parameter('robots', value=['a', 'b']))
+    with pytest.raises(ParameterError) as err:
+        (BaseNode if which == 'base' else FleetNode)(context=context,
+                                                     parameter_overrides=overrides)
+    text = str(err.value)
+    assert '\n' not in text and 'only 0 free places' in text
+    assert 'layout_spacing' not in text and 'footprint_radius' in text
+    assert ('give initial_poses' in text and 'fewer robots' in text) if which == 'fleet' \
+        else 'give initial_pose,' in text
+
+
 @pytest.mark.parametrize('overrides, words', [
     ({'map': WAREHOUSE, 'initial_pose': [0.0, 0.0, 0.0]},
      ["'initial_pose'", 'inside an obstacle of the map', 'leave it unset']),
