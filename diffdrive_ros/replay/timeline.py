@@ -149,8 +149,8 @@ def command_span(config: BaseConfig, cmds: Commands, bag_end_ns: int,
     ``t0`` is the first command, ``end`` the bag's last message on the commands' clock,
     ``tail`` the extra time until the base is at rest (plus two ticks), ``rest`` that moment
     (None if it never rests). After a backwards jump of the receive times the bag ends, for
-    these commands, at their last receive time after it (:attr:`Commands.end_ns`). The span is that of the commands the base takes (dropped ones
-    do not stretch it).
+    these commands, at their last receive time after it (:attr:`Commands.end_ns`). The span
+    is that of the commands the base takes (dropped ones do not stretch it).
     """
     times = usable_times(cmds)
     t0 = int(times.min())
