@@ -12,7 +12,7 @@ rotation by ``yaw`` about z is the unit quaternion ``(0, 0, sin(yaw / 2), cos(ya
 """
 
 import math
-from typing import Any, Tuple
+from typing import Any, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -68,6 +68,34 @@ def yaw_to_quaternion(yaw: ArrayLike) -> Tuple[Any, Any, Any, Any]:
         return 0.0, 0.0, math.sin(half), math.cos(half)
     half = 0.5 * np.asarray(yaw, dtype=float)
     return 0.0, 0.0, np.sin(half), np.cos(half)
+
+
+#: How far a quaternion's squared norm may be from 1 (tf2's ``QUATERNION_NORMALIZATION_TOLERANCE``
+#: of ``buffer_core.cpp``, which refuses a transform beyond it).
+QUATERNION_TOLERANCE = 10e-3
+
+
+def quaternion_problem(x: float, y: float, z: float, w: float) -> Optional[str]:
+    """
+    Say why a quaternion is not an orientation, or return None.
+
+    Four finite numbers whose squared norm is within :data:`QUATERNION_TOLERANCE` of 1, as tf2
+    checks a transform's rotation; a zero quaternion (a message left at its defaults) or one of
+    1e300 has no yaw, though :func:`quaternion_to_yaw` returns one.
+
+    :param x: quaternion x.
+    :param y: quaternion y.
+    :param z: quaternion z.
+    :param w: quaternion w.
+    :returns: one line, or None.
+    """
+    q = [float(c) for c in (x, y, z, w)]
+    if not all(math.isfinite(c) for c in q):
+        return f'orientation {q!r} is not 4 finite numbers'
+    norm2 = math.fsum(c * c for c in q)
+    if not abs(norm2 - 1.0) <= QUATERNION_TOLERANCE:
+        return f'orientation {q!r} is not a unit quaternion (squared norm {norm2:.3g})'
+    return None
 
 
 def quaternion_to_yaw(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> Any:

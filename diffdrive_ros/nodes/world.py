@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import contact, raycast
-from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from diffdrive_ros.core.geometry import quaternion_problem, quaternion_to_yaw, yaw_to_quaternion
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
@@ -366,8 +366,8 @@ class NodeWorld:
                 continue
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
             pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
-            problem = self.world.teleport(i, pose, true_poses, odom[i],
-                                          names=[n or 'the robot' for n in self.robots])
+            problem = quaternion_problem(q.x, q.y, q.z, q.w) or self.world.teleport(
+                i, pose, true_poses, odom[i], names=[n or 'the robot' for n in self.robots])
             if problem is not None:
                 self._logger.warning(f'{who}initialpose refused: {problem}')
                 continue

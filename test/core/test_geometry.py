@@ -76,3 +76,14 @@ def test_yaw_quaternion_floats_and_arrays(yaw: float) -> None:
     np.testing.assert_array_equal(zs, np.sin(0.5 * yaws))
     np.testing.assert_array_equal(ws, np.cos(0.5 * yaws))
     np.testing.assert_allclose(geometry.quaternion_to_yaw(0.0, 0.0, zs, ws), yaws, atol=1e-15)
+
+
+def test_a_quaternion_that_is_no_orientation_is_named() -> None:
+    """Zero, huge, non-finite or far from unit: refused in one line; tf2's tolerance accepted."""
+    for yaw in (0.0, 1.0, -3.0):
+        assert geometry.quaternion_problem(*geometry.yaw_to_quaternion(yaw)) is None
+    assert geometry.quaternion_problem(0.0, 0.0, 0.0, 1.004) is None  # within 10e-3
+    for q in ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e300, 1e300), (0.0, 0.0, 0.0, 1.1),
+              (math.nan, 0.0, 0.0, 1.0), (0.0, math.inf, 0.0, 1.0)):
+        problem = geometry.quaternion_problem(*q)
+        assert problem is not None and problem.startswith('orientation [') and '\n' not in problem

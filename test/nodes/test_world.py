@@ -470,17 +470,26 @@ def test_initialpose_refusals_say_why_absurd_off_the_map_or_which_robot(
                           timeout=30)
         for x in (1e300, 40.0, 0.3):
             pose_pub.publish(_initialpose(x, 0.0, 0.0))
+        for q in ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e300, 1e300)):  # no orientation: refused
+            msg = _initialpose(-1.0, 0.0, 0.0)  # a clear place (before: accepted, yaw 0, 2.36)
+            o = msg.pose.pose.orientation
+            o.x, o.y, o.z, o.w = q
+            pose_pub.publish(msg)
         err = ''
 
         def refused() -> bool:
             nonlocal err
             err += capfd.readouterr().err
-            return err.count('b: initialpose refused') == 3
+            return err.count('b: initialpose refused') == 5
         assert spin_until(executor, refused, timeout=30), err
         assert 'b: initialpose refused: pose [1e+300, 0, 0] is beyond the bound of 1e+06 m' in err
         assert 'b: initialpose refused: pose [40, 0, 0] is outside the map (100 x 80 cells' in err
         assert 'b: initialpose refused: pose [0.3, 0, 0] puts the body (radius 0.25 m) inside ' \
             'another robot, a (overlap 0.2 m)' in err
+        assert 'b: initialpose refused: orientation [0.0, 0.0, 0.0, 0.0] is not a unit ' \
+            'quaternion (squared norm 0)' in err
+        assert 'b: initialpose refused: orientation [0.0, 0.0, 1e+300, 1e+300] is not a unit ' \
+            'quaternion (squared norm inf)' in err
         assert 'RuntimeWarning' not in err and 'body moved' not in err
         np.testing.assert_allclose(_pose(truth[-1]), [1.0, 0.0, 0.0], atol=1e-12)
     finally:
