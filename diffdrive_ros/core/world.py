@@ -150,6 +150,9 @@ def free_places(grid: Grid, radius: float, count: int, pitch: float,
             p = max(low, p * 0.9)
         if len(found) >= count:
             break
+    if len(found) < count and count == 1:
+        raise ValueError(f'no free place for a body of radius {radius:g} m clear of the walls '
+                         '(known free cells only)')
     if len(found) < count:
         raise ValueError(f'only {len(found)} free places for {count} robots of radius '
                          f'{radius:g} m ({p:g} m apart, each clear of the walls)')

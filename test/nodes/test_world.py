@@ -574,8 +574,11 @@ def test_a_map_with_no_room_names_what_fixes_it(context: Any, tmp_path: Path,
         (BaseNode if which == 'base' else FleetNode)(context=context,
                                                      parameter_overrides=overrides)
     text = str(err.value)
-    assert '\n' not in text and 'only 0 free places' in text
-    assert 'layout_spacing' not in text and 'footprint_radius' in text
+    assert '\n' not in text and 'layout_spacing' not in text and 'footprint_radius' in text
+    # one robot: no pitch, no '1 robots' (before: 'only 0 free places for 1 robots ... 0.6 m
+    # apart')
+    assert ('only 0 free places for 2 robots' in text) if which == 'fleet' \
+        else 'no free place for a body of radius 0.27 m clear of the walls' in text
     assert ('give initial_poses' in text and 'fewer robots' in text) if which == 'fleet' \
         else 'give initial_pose,' in text
 
