@@ -34,14 +34,14 @@ from pathlib import Path
 from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import contact, raycast
-from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
+from diffdrive_ros.core.geometry import quaternion_problem, quaternion_to_yaw, yaw_to_quaternion
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
 from diffdrive_ros.messages.outputs import (ScanEncoder, static_tf_layout, transform_columns)
 from diffdrive_ros.nodes.common import RELIABLE_10
-from diffdrive_ros.params.fleet import placement_pitch
+from diffdrive_ros.params.fleet import placement_fix, placement_pitch
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import scan_config, world_enabled
 from diffdrive_ros.world.mapfile import load_map, MapError, origin_yaw_note, place_origin
@@ -123,8 +123,8 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
             poses = world.place(poses, *placement_pitch(values))
         except ValueError as err:
             raise ParameterError(pose_parameter, values.get(pose_parameter, ''),
-                                 f"in map {values['map']}: {err}: give {pose_parameter}"
-                                 + (', or a smaller layout_spacing' if len(names) > 1 else ''))
+                                 f"in map {values['map']}: {err}: "
+                                 + placement_fix(pose_parameter, len(names)))
     _check_poses(world, values, poses, names, pose_parameter)
     contact.warm_up()  # numba's kernels now, not in the first contact's or scan's tick
     if scan is not None:
@@ -379,8 +379,8 @@ class NodeWorld:
                 continue
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
             pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
-            problem = self.world.teleport(i, pose, true_poses, odom[i],
-                                          names=[n or 'the robot' for n in self.robots])
+            problem = quaternion_problem(q.x, q.y, q.z, q.w) or self.world.teleport(
+                i, pose, true_poses, odom[i], names=[n or 'the robot' for n in self.robots])
             if problem is not None:
                 self._logger.warning(f'{who}initialpose refused: {problem}')
                 continue

@@ -566,17 +566,26 @@ def test_initialpose_refusals_say_why_absurd_off_the_map_or_which_robot(
                           timeout=30)
         for x in (1e300, 40.0, 0.3):
             pose_pub.publish(_initialpose(x, 0.0, 0.0))
+        for q in ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e300, 1e300)):  # no orientation: refused
+            msg = _initialpose(-1.0, 0.0, 0.0)  # a clear place (before: accepted, yaw 0, 2.36)
+            o = msg.pose.pose.orientation
+            o.x, o.y, o.z, o.w = q
+            pose_pub.publish(msg)
         err = ''
 
         def refused() -> bool:
             nonlocal err
             err += capfd.readouterr().err
-            return err.count('b: initialpose refused') == 3
+            return err.count('b: initialpose refused') == 5
         assert spin_until(executor, refused, timeout=30), err
         assert 'b: initialpose refused: pose [1e+300, 0, 0] is beyond the bound of 1e+06 m' in err
         assert 'b: initialpose refused: pose [40, 0, 0] is outside the map (100 x 80 cells' in err
         assert 'b: initialpose refused: pose [0.3, 0, 0] puts the body (radius 0.25 m) inside ' \
             'another robot, a (overlap 0.2 m)' in err
+        assert 'b: initialpose refused: orientation [0.0, 0.0, 0.0, 0.0] is not a unit ' \
+            'quaternion (squared norm 0)' in err
+        assert 'b: initialpose refused: orientation [0.0, 0.0, 1e+300, 1e+300] is not a unit ' \
+            'quaternion (squared norm inf)' in err
         assert 'RuntimeWarning' not in err and 'body moved' not in err
         np.testing.assert_allclose(_pose(truth[-1]), [1.0, 0.0, 0.0], atol=1e-12)
     finally:
@@ -615,6 +624,59 @@ def test_with_a_map_and_no_poses_the_robots_start_in_free_space(context: Any, ca
             assert 'no start poses given: 20 robots placed in free space, 1 m apart' in err
     finally:
         node.destroy_node()
+
+
+def test_an_initial_pose_set_at_run_time_counts_as_given(context: Any) -> None:
+    """
+    Placed in free space, then ``initial_pose := [0, 0, 0]`` at run time: refused (in the wall).
+
+    Before: the value equals the default, so it did not count as given; the set succeeded and
+    was silently ignored (reset_odometry kept returning to the placed pose). An accepted set
+    stays given through later changes of other parameters.
+    """
+    node = BaseNode(context=context, parameter_overrides=[Parameter('map', value=WAREHOUSE)])
+    try:
+        placed = node.simulator.config.initial_pose
+        assert placed != (0.0, 0.0, 0.0)
+        result = node.set_parameters([Parameter('initial_pose', value=[0.0, 0.0, 0.0])])[0]
+        assert not result.successful
+        assert "'initial_pose'" in result.reason and 'inside an obstacle' in result.reason
+        assert node.simulator.config.initial_pose == placed
+        there = [2.0, 2.0, 0.5]
+        assert node.set_parameters([Parameter('initial_pose', value=there)])[0].successful
+        assert node.set_parameters([Parameter('cmd_vel_timeout', value=0.3)])[0].successful
+        assert node.simulator.config.initial_pose == tuple(there)
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('which', ['base', 'fleet'])
+def test_a_map_with_no_room_names_what_fixes_it(context: Any, tmp_path: Path,
+                                                which: str) -> None:
+    """
+    A map with no free place: one line naming the poses, footprint_radius (and the count).
+
+    Before: it advised a smaller layout_spacing, which cannot help: the pitch already shrinks to
+    its 0.6 m bound whatever layout_spacing is.
+    """
+    (tmp_path / 'full.pgm').write_bytes(b'P5\n40 40\n255\n' + bytes(1600))  # all occupied
+    (tmp_path / 'full.yaml').write_text(
+        'image: full.pgm\nmode: trinary\nresolution: 0.05\norigin: [-1.0, -1.0, 0.0]\n'
+        'negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n')
+    overrides = [Parameter('map', value=str(tmp_path / 'full.yaml'))]
+    if which == 'fleet':
+        overrides.append(Parameter('robots', value=['a', 'b']))
+    with pytest.raises(ParameterError) as err:
+        (BaseNode if which == 'base' else FleetNode)(context=context,
+                                                     parameter_overrides=overrides)
+    text = str(err.value)
+    assert '\n' not in text and 'layout_spacing' not in text and 'footprint_radius' in text
+    # one robot: no pitch, no '1 robots' (before: 'only 0 free places for 1 robots ... 0.6 m
+    # apart')
+    assert ('only 0 free places for 2 robots' in text) if which == 'fleet' \
+        else 'no free place for a body of radius 0.27 m clear of the walls' in text
+    assert ('give initial_poses' in text and 'fewer robots' in text) if which == 'fleet' \
+        else 'give initial_pose,' in text
 
 
 @pytest.mark.parametrize('overrides, words', [
