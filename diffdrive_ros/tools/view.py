@@ -13,19 +13,22 @@ Equivalent on a ROS machine: ``ros2 launch foxglove_bridge foxglove_bridge_launc
 robot_state_publisher.
 """
 
+import errno
 import ipaddress
 import logging
 import os
 import signal
 import sys
 import threading
-from typing import Any, List, Optional
+from typing import Any, List, Optional, Tuple
 
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.tools.bag_cli import ArgumentParser, bag_warnings, fail, ros_node, run
 from diffdrive_ros.view.bridge import Bridge
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.description import DescriptionError, expand
+from diffdrive_ros.view.gate import DEFAULT_ORIGINS, DEFAULT_QUEUE_BYTES, Gate, GateError
+from diffdrive_ros.view.gate import normalize_origin
 from diffdrive_ros.view.player import Player
 from diffdrive_ros.view.robots import Robots
 
@@ -33,9 +36,11 @@ PROG = 'view'
 DEFAULT_HOST = '127.0.0.1'
 DEFAULT_PORT = 8765
 INSTALL = 'pip install foxglove-sdk==0.30.3'
-#: Messages queued per client before the oldest is dropped (the SDK's default is 1024; a fleet
-#: sends thousands a second, and a latched message dropped is not sent again).
-BACKLOG = 16384
+#: Messages the SDK queues per client before it drops the oldest (its default is 1024): its only
+#: client is the gate (:mod:`diffdrive_ros.view.gate`), which reads them at once and keeps each
+#: real client's queue bounded in bytes (``--client-queue-mib``), so this holds a burst only.
+BACKLOG = 256
+MIB = 1024 * 1024
 #: How much lower than the shell's the view's CPU priority is (``nice``): on a machine whose
 #: cores the simulation needs, a client watching everything slows the view, not the fleet.
 DEFAULT_NICE = 10
@@ -51,6 +56,16 @@ def build_parser() -> ArgumentParser:
                         help=f'address to listen on (default {DEFAULT_HOST}, this machine only)')
     parser.add_argument('--port', type=int, default=DEFAULT_PORT,
                         help=f'port to listen on (default {DEFAULT_PORT}; 0: any free port)')
+    parser.add_argument('--allow-origin', action='append', default=[], metavar='ORIGIN',
+                        help='also accept WebSocket clients from this web origin '
+                        '(scheme://host[:port]; repeatable). Accepted always: clients that send '
+                        'no Origin (native apps) and ' + ', '.join(DEFAULT_ORIGINS)
+                        + '; any other page is refused (HTTP 403)')
+    parser.add_argument('--client-queue-mib', type=float, default=DEFAULT_QUEUE_BYTES / MIB,
+                        metavar='MIB',
+                        help='how much may wait for a client that reads slowly before its '
+                        'oldest messages are dropped (default '
+                        f'{DEFAULT_QUEUE_BYTES / MIB:g} MiB)')
     parser.add_argument('--bag', metavar='BAG', help='serve this recorded bag as a player')
     parser.add_argument('--rate', type=float, default=1.0, help='bag playback speed factor')
     parser.add_argument('--loop', action='store_true', help='play the bag again and again')
@@ -113,6 +128,13 @@ def _main(argv: Optional[List[str]]) -> int:
         fail(PROG, f'--poll-hz {args.poll_hz}: must be > 0')
     if not 0 <= args.nice <= 19:
         fail(PROG, f'--nice {args.nice}: must be 0..19')
+    if not 0.0 < args.client_queue_mib <= 65536.0:
+        fail(PROG, f'--client-queue-mib {args.client_queue_mib}: must be > 0 and at most 65536')
+    for origin in args.allow_origin:
+        try:
+            normalize_origin(origin)
+        except GateError as err:
+            fail(PROG, f'--allow-origin {err}')
     if args.nice:
         os.nice(args.nice)  # before any thread starts: the server's threads inherit it
     foxglove = _import_foxglove()
@@ -127,12 +149,13 @@ def _main(argv: Optional[List[str]]) -> int:
         with bag_warnings(PROG), BagReader(args.bag) as bag:
             player = Player(bag, channels, robots, rate=args.rate, loop=args.loop,
                             report=lambda text: _say(f'warning: {text}'))
-            server = _serve(foxglove, args, channels, player)
-            return _play(player, server)
-    server = _serve(foxglove, args, channels, None)
+            server, gate = _serve(foxglove, args, channels, player)
+            return _play(player, server, gate)
+    server, gate = _serve(foxglove, args, channels, None)
     try:
         return _bridge(args, channels, robots)
     finally:
+        gate.stop()
         server.stop()
 
 
@@ -148,30 +171,45 @@ class _Listener:
         return self._player.control(request) if self._player is not None else None
 
 
-def _serve(foxglove: Any, args: Any, channels: Channels, player: Optional[Player]) -> Any:
-    """Start the server, or exit 2 in one line if the port is taken."""
+def _serve(foxglove: Any, args: Any, channels: Channels,
+           player: Optional[Player]) -> Tuple[Any, Gate]:
+    """
+    Start the server behind its gate, or exit 2 in one line if the port is taken.
+
+    The server listens on a free port of 127.0.0.1 that only the gate connects to; the gate on
+    ``--host``/``--port`` checks each client's Origin and bounds its queue in bytes
+    (:mod:`diffdrive_ros.view.gate`: foxglove-sdk has no hook for either).
+    """
     caps = [foxglove.websocket.Capability.Time] if player is not None else []
     try:
         server = foxglove.start_server(
-            name=PROG, host=args.host, port=args.port, capabilities=caps,
+            name=PROG, host='127.0.0.1', port=0, capabilities=caps,
             server_listener=_Listener(channels, player), supported_encodings=['cdr'],
             message_backlog_size=BACKLOG,
             playback_time_range=player.time_range if player is not None else None)
     except RuntimeError as err:
-        text = str(err)
-        if 'in use' in text:
+        text = str(err).replace('FoxgloveError: ', '')
+        fail(PROG, f'cannot start the server on 127.0.0.1: {text}')
+    gate = Gate(server.port, host=args.host, port=args.port,
+                origins=list(DEFAULT_ORIGINS) + args.allow_origin,
+                queue_bytes=int(args.client_queue_mib * MIB), say=_say)
+    try:
+        port = gate.start()
+    except OSError as err:
+        server.stop()
+        if err.errno == errno.EADDRINUSE:
             fail(PROG, f'--port {args.port}: the port is in use on {args.host} (another view '
                        'or foxglove_bridge?); choose another with --port')
         fail(PROG, f'--host {args.host} --port {args.port}: cannot listen: '
-                   f'{text.replace("FoxgloveError: ", "")}')
+                   f'{err.strerror or err}')
     if player is not None:
         player.server, player.foxglove = server, foxglove
-    where = f'ws://{args.host}:{server.port}'
+    where = f'ws://{args.host}:{port}'
     if not is_loopback(args.host):
-        _say(f'warning: listening on {args.host}:{server.port}, not only this machine: '
+        _say(f'warning: listening on {args.host}:{port}, not only this machine: '
              'anyone who can reach it sees every topic it serves')
     _say(f'serving on {where} (Foxglove: Open connection > Foxglove WebSocket > {where})')
-    return server
+    return server, gate
 
 
 def _say(text: str) -> None:
@@ -190,7 +228,7 @@ def _quiet_sdk_logs(foxglove: Any) -> None:
     foxglove.set_log_level('WARNING')
 
 
-def _play(player: Player, server: Any) -> int:
+def _play(player: Player, server: Any, gate: Gate) -> int:
     stop = threading.Event()
     thread = threading.Thread(target=player.run, args=(stop,), daemon=True)
     thread.start()
@@ -202,6 +240,7 @@ def _play(player: Player, server: Any) -> int:
     finally:
         stop.set()
         thread.join(2.0)
+        gate.stop()
         server.stop()
     return 0
 
