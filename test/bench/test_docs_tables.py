@@ -30,9 +30,9 @@ docs_tables = _writer()
 
 
 def test_every_benchmark_has_a_block_on_the_page() -> None:
-    """The ten scripts, and no others, each have one parsed block in docs/benchmarks.md."""
+    """The eleven scripts, and no others, each have one parsed block in docs/benchmarks.md."""
     assert set(SCRIPTS) == {'base_node', 'batch', 'feedforward', 'fleet', 'fuzz_bags', 'scan',
-                            'replay', 'soak', 'view', 'world'}
+                            'replay', 'soak', 'soak_view', 'view', 'world'}
     assert sorted(docs_tables.blocks(PAGE.read_text())) == SCRIPTS
 
 
@@ -41,6 +41,13 @@ def test_the_readme_shows_the_views_cost_as_the_page_does() -> None:
     readme = docs_tables.blocks((REPO / 'README.md').read_text())
     assert set(readme) == {'view'}
     assert readme['view'] == docs_tables.blocks(PAGE.read_text())['view']
+
+
+def test_the_view_page_shows_the_soak_as_the_benchmarks_page_does() -> None:
+    """docs/view.md's soak block (issue 26) is the benchmarks page's, verbatim."""
+    view = docs_tables.blocks((REPO / 'docs' / 'view.md').read_text())
+    assert set(view) == {'soak_view'}
+    assert view['soak_view'] == docs_tables.blocks(PAGE.read_text())['soak_view']
 
 
 @pytest.mark.parametrize('name', SCRIPTS)

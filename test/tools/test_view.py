@@ -406,6 +406,9 @@ def test_only_loopback_by_default(procs: List[Proc]) -> None:
     (['--bag', '/nonexistent/bag'], '/nonexistent/bag'),
     (['--params-file', '/nonexistent.yaml'], '/nonexistent.yaml: no such parameter file'),
     (['--nice', '20'], '--nice 20: must be 0..19'),
+    (['--allow-origin', 'evil.example'], "--allow-origin 'evil.example': not an origin"),
+    (['--allow-origin', 'https://x/page'], "--allow-origin 'https://x/page': not an origin"),
+    (['--client-queue-mib', '0'], '--client-queue-mib 0.0: must be > 0'),
 ])
 @pytest.mark.slow
 def test_bad_arguments_are_one_line_and_exit_2(args: List[str], needle: str) -> None:
@@ -430,6 +433,43 @@ def test_the_view_yields_the_cpu_to_the_simulation(procs: List[Proc]) -> None:
     plain = View('--nice', '0')
     procs.append(plain)
     assert _niceness(plain.p.pid) == _niceness(os.getpid())
+
+
+def _handshake(port: int, origin: Optional[str]) -> bytes:
+    """Return the answer to an upgrade with ``Origin: origin`` (through serverInfo, or 403)."""
+    lines = ['GET / HTTP/1.1', f'Host: 127.0.0.1:{port}', 'Upgrade: websocket',
+             'Connection: Upgrade', 'Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==',
+             'Sec-WebSocket-Version: 13', 'Sec-WebSocket-Protocol: foxglove.sdk.v1']
+    lines += [f'Origin: {origin}'] if origin is not None else []
+    with socket.create_connection(('127.0.0.1', port), timeout=TIMEOUT) as s:
+        s.sendall(('\r\n'.join(lines) + '\r\n\r\n').encode())
+        data = b''
+        while not (data.startswith(b'HTTP/1.1 403') and data.endswith(b'\n')) \
+                and b'serverInfo' not in data:
+            got = s.recv(65536)
+            if not got:
+                break
+            data += got
+    return data
+
+
+def test_a_web_page_of_another_origin_is_refused(procs: List[Proc]) -> None:
+    """
+    Any page open in a browser could read every topic: an Origin not allowed gets 403.
+
+    Native clients (no Origin), Foxglove's web app and an origin given with ``--allow-origin``
+    get the server; a refusal is one line naming the origin.
+    """
+    view = View('--allow-origin', 'http://localhost:5173')
+    procs.append(view)
+    for origin in (None, 'https://app.foxglove.dev', 'http://localhost:5173'):
+        answer = _handshake(view.port, origin)
+        assert answer.startswith(b'HTTP/1.1 101') and b'"op":"serverInfo"' in answer, origin
+    assert _handshake(view.port, 'https://evil.example').startswith(b'HTTP/1.1 403 Forbidden')
+    assert view.err.wait(lambda ls: any('refused' in s for s in ls))
+    refused = [s for s in view.err.lines if 'refused' in s]
+    assert len(refused) == 1 and "Origin 'https://evil.example' is not allowed" in refused[0]
+    assert refused[0].startswith('view: ')
 
 
 def test_the_client_offers_the_sdk_subprotocol(node_client: Path, procs: List[Proc]) -> None:
