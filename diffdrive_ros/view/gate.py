@@ -122,6 +122,7 @@ class _Queue:
         self.dropped = 0
         self.peak = 0
         self.closing = False
+        self.cut = False  # disconnected for what it let wait: nothing more is sent
         self.wake = asyncio.Event()
 
     def put(self, data: bytes, droppable: bool) -> bool:
@@ -361,7 +362,8 @@ class Gate:
                  asyncio.ensure_future(_send(queue, writer))]
         try:
             await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-            if not tasks[0].done() and tasks[1].done() and not tasks[2].done():
+            if not tasks[0].done() and tasks[1].done() and not tasks[2].done() \
+                    and not queue.cut:
                 # the server ended: what it sent last (its close frame) still reaches the client
                 queue.closing = True
                 queue.wake.set()
@@ -414,8 +416,11 @@ class Gate:
         except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, ValueError):
             return
         queue.put(head, False)
-        if not head.startswith(b'HTTP/1.1 101'):
-            return
+        if not head.startswith(b'HTTP/1.1 101'):  # a refusal: its body too, as it comes
+            while True:
+                data = await reader.read(_READ)
+                if not data or not queue.put(data, False):
+                    return
         frames = _Frames()
         said = False
         while True:
@@ -426,6 +431,7 @@ class Gate:
                 if not queue.put(message, droppable):
                     self.say(f'client {peer} disconnected: it did not read, and more than '
                              f'{self.queue_bytes} bytes that cannot be dropped waited for it')
+                    queue.closing = queue.cut = True
                     return
             self.peak_bytes = max(self.peak_bytes, queue.peak)
             if queue.dropped and not said:

@@ -357,6 +357,23 @@ def test_a_client_that_reads_loses_nothing(server: FakeServer) -> None:
     assert g.dropped == 0 and said == []
 
 
+def test_the_servers_refusal_reaches_the_client_whole(gate: Tuple[Gate, Said],
+                                                      server: FakeServer) -> None:
+    """A 400 of the server (the old subprotocol alone) reaches the client with its body."""
+    g, _ = gate
+    refusal = b'HTTP/1.1 400 Bad Request\r\ncontent-length: 12\r\n\r\nno protocol\n'
+
+    def refuse(conn: socket.socket) -> None:
+        conn.recv(65536)
+        conn.sendall(refusal)
+        conn.close()
+
+    server._one = refuse
+    with connect(g) as s:
+        s.sendall(request())
+        assert read_all(s) == refusal
+
+
 def test_a_client_is_dropped_when_undroppable_frames_exceed_the_limit(
         server: FakeServer) -> None:
     """Text frames are never dropped: past the limit the client is disconnected, in one line."""
