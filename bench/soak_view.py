@@ -268,9 +268,24 @@ def soak(args: argparse.Namespace) -> Dict[str, object]:
                     child.wait(15)
                 except subprocess.TimeoutExpired:
                     child.kill()
+    t0 = sampler.samples[0][0]
     return {'rows': rows, 'channels': channels, 'rss_before': rss_before, 'alive': alive,
+            'samples': [(round(t - t0, 1), kb) for t, kb in sampler.samples],
             'lines': lines, 'exit': view.returncode, 'reader_mb': reader.bytes_in / 1e6,
             'ports': {'reader': reader.port, 'silent': silent.port}}
+
+
+def figures(result: Dict[str, object], args: argparse.Namespace) -> Dict[str, object]:
+    """Return what the view's lines say (messages dropped per client, SDK errors), the ticks."""
+    log = result['lines']
+    dropped = {who: sum(int(m.group(1)) for m in (
+        re.search(rf':{port} left; (\d+) messages', s) for s in log) if m)
+        for who, port in result['ports'].items()}
+    ticks = sum(r['ticks'] for r in result['rows'])
+    wall = sum(r['wall'] for r in result['rows'])
+    return {'dropped': dropped, 'errors': sum('Error sending message' in s for s in log),
+            'ticks_share': ticks / (args.rate * wall), 'wall': wall,
+            'tracebacks': sum('Traceback' in s for s in log)}
 
 
 def summary(result: Dict[str, object], args: argparse.Namespace) -> str:
@@ -283,24 +298,18 @@ def summary(result: Dict[str, object], args: argparse.Namespace) -> str:
         lines.append(f"| {r['name']} | {r['wall']:.0f} | {share:.1f} % | "
                      f"{r['rss_end']:.0f} MB | {r['rss_max']:.0f} MB | {r['view cpu']:.0f} % | "
                      f"{r['reader']:.0f} |")
-    log = result['lines']
-    dropped = {who: sum(int(m.group(1)) for m in (
-        re.search(rf':{port} left; (\d+) messages', s) for s in log) if m)
-        for who, port in result['ports'].items()}
-    errors = sum('Error sending message' in s for s in log)
-    ticks = sum(r['ticks'] for r in result['rows'])
-    wall = sum(r['wall'] for r in result['rows'])
+    f = figures(result, args)
+    dropped = f['dropped']
     lines += ['', f'fleet_node with {args.n} robots at {args.rate:g} Hz and one view '
               f'(`--client-queue-mib {args.queue_mib:g}`) serving {result["channels"]} channels; '
               'both clients subscribed to every channel (raw sockets, no Origin). '
-              f'fleet_node made {100 * ticks / (args.rate * wall):.1f} % of its ticks over the '
-              f"{wall:.0f} s (counted from /robot1/odom); the view's RSS was "
+              f'fleet_node made {100 * f["ticks_share"]:.1f} % of its ticks over the '
+              f"{f['wall']:.0f} s (counted from /robot1/odom); the view's RSS was "
               f'{result["rss_before"]:.0f} MB before the clients came. The view dropped '
               f'{dropped["silent"]} messages for the silent client and {dropped["reader"]} for '
-              f'the reader (which read {result["reader_mb"]:.0f} MB); the SDK wrote {errors} '
-              '"Error sending '
-              f'message" lines; view alive at the end: {"yes" if result["alive"] else "NO"}, '
-              f'exit code {result["exit"]}.']
+              f'the reader (which read {result["reader_mb"]:.0f} MB); the SDK wrote '
+              f'{f["errors"]} "Error sending message" lines; view alive at the end: '
+              f'{"yes" if result["alive"] else "NO"}, exit code {result["exit"]}.']
     return '\n'.join(lines)
 
 
@@ -335,7 +344,7 @@ def main(argv: Optional[List[str]] = None) -> None:
     print(table)
     if args.json:
         args.json.write_text(json.dumps({k: v for k, v in result.items() if k != 'lines'}
-                                        | {'table': table}, indent=1))
+                                        | figures(result, args) | {'table': table}, indent=1))
     if args.markdown:
         run.write(args.markdown, table)
     if args.page:

@@ -32,6 +32,8 @@ import asyncio
 import collections
 import ctypes
 import ctypes.util
+import os
+import struct
 import threading
 import time
 from typing import Callable, Deque, Iterable, List, Optional, Set, Tuple
@@ -53,6 +55,8 @@ REQUEST_TIMEOUT_S = 10.0
 MAX_LOGGED_ORIGIN = 120
 #: Refusals logged per second at most; the others are counted into the next line.
 REFUSALS_PER_S = 1.0
+#: How long the server may take to answer the gate's close frame when a client has gone.
+GOODBYE_S = 2.0
 #: The Foxglove WebSocket protocol's binary opcode of a channel's message (``MessageData``).
 MESSAGE_DATA = 0x01
 _READ = 256 * 1024
@@ -372,8 +376,10 @@ class Gate:
             for task in tasks:
                 task.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
-            for w in (writer, up_writer):
-                w.close()
+            writer.close()
+            if not up_reader.at_eof():
+                await _goodbye(up_reader, up_writer)
+            up_writer.close()
             self._queues.discard(queue)
             self.dropped += queue.dropped
             if queue.dropped:
@@ -444,6 +450,28 @@ def normalize_key(origin: str) -> str:
     """Return a received origin as :attr:`Gate.origins` holds them (lower case, no ``/``)."""
     text = origin.strip().lower()
     return text if text == 'file://' else text.rstrip('/')
+
+
+async def _goodbye(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    """
+    Close the connection to the server as a client does: a close frame, then read to its end.
+
+    A socket closed under the server while it still sends makes it log one ``Error sending
+    message`` per message it had queued for the client; a close frame makes it stop and close.
+    """
+    mask = os.urandom(4)
+    body = struct.pack('>H', 1001)  # going away
+    writer.write(bytes([0x80 | _CLOSE, 0x80 | len(body)]) + mask
+                 + bytes(b ^ mask[i % 4] for i, b in enumerate(body)))
+    try:
+        await asyncio.wait_for(_read_to_end(reader), GOODBYE_S)
+    except (asyncio.TimeoutError, ConnectionError):
+        pass
+
+
+async def _read_to_end(reader: asyncio.StreamReader) -> None:
+    while await reader.read(_READ):
+        pass
 
 
 async def _send(queue: _Queue, writer: asyncio.StreamWriter) -> None:

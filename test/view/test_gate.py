@@ -113,6 +113,9 @@ class FakeServer:
             if not got:
                 return
             self.received += got
+            if got.startswith(b'\x88'):  # a close frame: the server closes, as the SDK does
+                conn.close()
+                return
 
     def close(self) -> None:
         self.sock.close()
@@ -355,6 +358,23 @@ def test_a_client_that_reads_loses_nothing(server: FakeServer) -> None:
     # the ping between the fragments goes first: the gate sends whole messages
     assert data[len(RESPONSE):] == b''.join(frames[1:2] + frames[0:1] + frames[2:])
     assert g.dropped == 0 and said == []
+
+
+def test_a_client_that_vanishes_is_closed_at_the_server_with_a_close_frame(
+        gate: Tuple[Gate, Said], server: FakeServer) -> None:
+    """
+    Not by a socket closed under it: the SDK logged one error per message it still had queued.
+
+    The gate sends a (masked) close frame, going away, and reads what the server still sends.
+    """
+    g, _ = gate
+    with connect(g) as s:
+        s.sendall(request())
+        read_until(s, lambda d: d.startswith(RESPONSE))
+    assert wait_for(lambda: len(server.received) >= 8)
+    data = bytes(server.received)
+    assert data[0] == 0x88 and data[1] == 0x82  # close, masked, two bytes of status
+    assert bytes(b ^ data[2 + i % 4] for i, b in enumerate(data[6:8])) == struct.pack('>H', 1001)
 
 
 def test_the_servers_refusal_reaches_the_client_whole(gate: Tuple[Gate, Said],
