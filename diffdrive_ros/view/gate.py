@@ -336,6 +336,18 @@ class Gate:
     # ------------------------------------------------------------------ one client
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        """
+        Serve one client until it or the server goes, or the gate stops.
+
+        Its task must not end cancelled: Python 3.11's ``start_server`` logs a traceback for a
+        client task that does (``task.exception()`` in its done callback).
+        """
+        try:
+            await self._serve(reader, writer)
+        except asyncio.CancelledError:
+            writer.close()
+
+    async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         peer = _peer(writer)
         try:
             head = await asyncio.wait_for(reader.readuntil(b'\r\n\r\n'), self.request_timeout)

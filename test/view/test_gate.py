@@ -412,6 +412,23 @@ def test_a_client_is_dropped_when_undroppable_frames_exceed_the_limit(
     assert len(said) == 1
 
 
+def test_stopping_with_clients_connected_logs_nothing(server: FakeServer,
+                                                     caplog: pytest.LogCaptureFixture) -> None:
+    """The view stopped (Ctrl-C) with clients connected: no asyncio traceback."""
+    said = Said()
+    g = Gate(server.port, say=said)
+    g.start()
+    clients = [connect(g) for _ in range(3)]
+    for s in clients:
+        s.sendall(request())
+        read_until(s, lambda d: d.startswith(RESPONSE))
+    assert wait_for(lambda: g.clients == 3)
+    g.stop()
+    for s in clients:
+        s.close()
+    assert [r for r in caplog.records if r.levelname == 'ERROR'] == [] and said == []
+
+
 def test_the_port_in_use_is_an_os_error(server: FakeServer) -> None:
     """start() raises what the view turns into its one line."""
     with socket.socket() as taken:
