@@ -412,8 +412,8 @@ def test_a_client_is_dropped_when_undroppable_frames_exceed_the_limit(
     assert len(said) == 1
 
 
-def test_stopping_with_clients_connected_logs_nothing(server: FakeServer,
-                                                     caplog: pytest.LogCaptureFixture) -> None:
+def test_stopping_with_clients_connected_logs_nothing(
+        server: FakeServer, caplog: pytest.LogCaptureFixture) -> None:
     """The view stopped (Ctrl-C) with clients connected: no asyncio traceback."""
     said = Said()
     g = Gate(server.port, say=said)
