@@ -13,7 +13,7 @@ republished a thousand times is not kept a thousand times.
 
 from collections import deque
 import threading
-from typing import Any, Callable, Dict, List, Set, Tuple
+from typing import Any, Callable, Dict, Set, Tuple
 
 #: Latched messages kept per topic (a ``/tf_static`` publisher sends one message, a fleet many).
 LATCHED_DEPTH = 1000
@@ -54,7 +54,8 @@ class Channels:
         self._types: Dict[str, str] = {}
         self._latched: Dict[str, _Kept] = {}
         self._clients: Dict[str, Set[int]] = {}
-        self._pending: List[Tuple[int, str]] = []  # (client, topic) owed its latched messages
+        #: (client, topic) owed its latched messages, each once, in the order subscribed
+        self._pending: Dict[Tuple[int, str], None] = {}
         self.version = 0  # bumped on every subscription change
 
     def advertise(self, topic: str, msgtype: str, definition: str, latched: bool = False) -> bool:
@@ -148,7 +149,7 @@ class Channels:
         subscription: a message sent to a client from within its ``on_subscribe`` can be lost.
         """
         with self._lock:
-            pending, self._pending = self._pending, []
+            pending, self._pending = self._pending, {}
             owed = [(client, self._channels[topic], list(self._latched.get(topic, ())))
                     for client, topic in pending if topic in self._channels]
         for client, channel, kept in owed:
@@ -156,15 +157,21 @@ class Channels:
                 channel.log(data, log_time=log_time, sink_id=client)
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
-        """Note the subscription; its latched messages follow at the next :meth:`replay`."""
+        """
+        Note the subscription; its latched messages follow at the next :meth:`replay`.
+
+        A client owes them once however often it subscribes before that replay (a client
+        sending subscribe and unsubscribe a thousand times was sent them a thousand times).
+        """
         with self._lock:
             self._clients.setdefault(channel.topic, set()).add(client.id)
             self.version += 1
             if channel.topic in self._latched:
-                self._pending.append((client.id, channel.topic))
+                self._pending[(client.id, channel.topic)] = None
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        """Forget the subscription (also called when a client goes)."""
+        """Forget the subscription (also called when a client goes) and what it was owed."""
         with self._lock:
             self._clients.get(channel.topic, set()).discard(client.id)
+            self._pending.pop((client.id, channel.topic), None)
             self.version += 1

@@ -40,3 +40,28 @@ def test_a_latched_topic_keeps_a_bounded_number_of_bytes(monkeypatch: object) ->
     channel.sent.clear()
     channels.replay()
     assert [(len(d), t, c) for d, t, c in channel.sent] == [(20 * 65536, 1000, 8)]
+
+
+def test_a_client_that_subscribes_again_and_again_gets_the_latched_messages_once() -> None:
+    """
+    Subscribing and unsubscribing fast does not multiply what a client is owed.
+
+    One client that sent 1000 subscribe/unsubscribe pairs before the next replay was owed the
+    latched messages 1000 times (a 4 MB map: 4 GB queued for it); one that unsubscribed was
+    still sent them.
+    """
+    channels = Channels(FOXGLOVE)
+    channels.advertise('/map', 'nav_msgs/msg/OccupancyGrid', '', latched=True)
+    channel = CREATED[-1]
+    channels.log('/map', b'map', 1)
+    client, other = SimpleNamespace(id=7), SimpleNamespace(id=8)
+    topic = SimpleNamespace(topic='/map')
+    for _ in range(1000):
+        channels.on_subscribe(client, topic)
+        channels.on_unsubscribe(client, topic)
+        channels.on_subscribe(other, topic)
+    channels.on_subscribe(client, topic)
+    channels.on_unsubscribe(other, topic)
+    channel.sent.clear()
+    channels.replay()
+    assert channel.sent == [(b'map', 1, 7)]
