@@ -27,7 +27,7 @@ from diffdrive_ros.messages.frames import resolve_frame_prefix
 from diffdrive_ros.view import wire
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.description import (
-    JointTransforms, STRING, string_message, TF_MESSAGE)
+    DescriptionError, JointTransforms, STRING, string_message, TF_MESSAGE)
 from diffdrive_ros.view.logs import escaped
 
 TF = '/tf'
@@ -74,8 +74,8 @@ class DropWarnings:
             return
         self._last[channel] = (now, 0)
         more = f'; {since} more since the last warning' if since else ''
-        self._warn(f'{channel}: dropped a message of {source} that cannot be converted '
-                   f'({type(err).__name__}: {escaped(str(err), WARN_TEXT)}){more}')
+        self._warn(f'{escaped(channel)}: dropped a message of {escaped(source)} that cannot be '
+                   f'converted ({type(err).__name__}: {escaped(str(err), WARN_TEXT)}){more}')
 
 
 class _Track:
@@ -130,7 +130,9 @@ class Robots:
                  warn: Callable[[str], None] = lambda line: None) -> None:
         """Advertise ``/tf`` and ``/tf_static`` when there is a description."""
         self._channels = channels
+        self._warn = warn
         self.drops = DropWarnings(warn)
+        self._refused: Set[str] = set()  # namespaces no robot model can be made for
         self._urdf = urdf
         self._robots: Dict[str, JointTransforms] = {}
         self._by_topic: Dict[str, JointTransforms] = {}
@@ -165,11 +167,20 @@ class Robots:
 
         :param joint_states_topic: its ``joint_states`` topic, whose messages turn its wheels.
         :param now_ns: the time to stamp the fixed joints with.
+
+        A namespace whose prefixed link names are not XML (a bag's topic name can hold any
+        character: ``view --bag`` ended in a traceback) gets no model, and one warning.
         """
-        if self._urdf is None or namespace in self._robots:
+        if self._urdf is None or namespace in self._robots or namespace in self._refused:
             return False
-        urdf = prefixed(self._urdf, resolve_frame_prefix('', namespace))
-        joints = JointTransforms(urdf)
+        try:
+            urdf = prefixed(self._urdf, resolve_frame_prefix('', namespace))
+            joints = JointTransforms(urdf)
+        except (DescriptionError, ElementTree.ParseError) as err:
+            self._refused.add(namespace)
+            self._warn(f'no robot model for the namespace {escaped(namespace)} of '
+                       f'{escaped(joint_states_topic)}: {escaped(str(err), WARN_TEXT)}')
+            return False
         self._robots[namespace] = joints
         self._by_topic[joint_states_topic] = joints
         topic = description_topic(namespace)

@@ -163,3 +163,30 @@ def test_the_warning_repeats_after_its_period_with_the_count() -> None:
     now[0] = WARN_PERIOD_S
     drops('/tf', '/r1/joint_states', ValueError('bad'))
     assert len(lines) == 2 and lines[1].endswith('; 3 more since the last warning')
+
+
+def test_a_namespace_no_urdf_can_hold_is_one_warning_not_a_traceback() -> None:
+    """
+    A bag's topic ``/r<ESC>[31m1/joint_states``: no model for it, one escaped line, no raise.
+
+    The prefixed URDF was not XML, and ``view --bag`` ended in a DescriptionError traceback.
+    """
+    lines: List[str] = []
+    channels = FakeChannels({'/tf'})
+    robots = Robots(channels, expand(''), warn=lines.append)
+    namespace = '/r\x1b[31m\n1'
+    assert not robots.add(namespace, namespace + '/joint_states', 0)
+    assert not robots.add(namespace, namespace + '/joint_states', 0)
+    assert robots.namespaces == [] and robots.sources() == set()
+    assert len(lines) == 1 and '\x1b' not in lines[0] and '\n' not in lines[0]
+    assert '/r\\x1b[31m\\n1' in lines[0] and 'no robot model' in lines[0]
+    assert robots.add('/r2', '/r2/joint_states', 0)
+
+
+def test_the_warning_escapes_the_topic_names_of_a_bag() -> None:
+    """The channel and source of a drop warning come from a bag's topic names: escaped."""
+    lines: List[str] = []
+    drops = DropWarnings(lines.append)
+    drops('/a\x1b[2J\n/odom_path', '/a\x1b[2J\n/odom', ValueError('x'))
+    assert len(lines) == 1 and '\x1b' not in lines[0] and '\n' not in lines[0]
+    assert lines[0].startswith('/a\\x1b[2J\\n/odom_path: dropped a message of /a\\x1b[2J\\n/odom')
