@@ -82,6 +82,13 @@ class Bridge:
                 self._skipped.add(topic)
                 self.node.get_logger().warning(self._not_bridged(topic, msgtype))
                 continue
+            own = self.channels.topics().get(topic)
+            if own is not None and own != msgtype:  # the view's own /tf: one schema a channel
+                self._skipped.add(topic)
+                self.node.get_logger().warning(
+                    f"not viewing '{peer_text(topic)}': its type '{peer_text(msgtype)}' is not "
+                    f"that of the view's own '{peer_text(topic)}' ({own})")
+                continue
             infos = self.node.get_publishers_info_by_topic(topic)
             latched = bool(infos) and subscription_qos(infos).durability.name == \
                 'TRANSIENT_LOCAL'

@@ -23,6 +23,7 @@ from typing import Any, Callable, Dict, Optional
 
 from diffdrive_ros.bag.reader import BagReader
 from diffdrive_ros.view.channels import Channels
+from diffdrive_ros.view.logs import escaped
 from diffdrive_ros.view.robots import Robots
 from diffdrive_ros.view.topics import robot_namespace
 
@@ -41,7 +42,8 @@ class Player:
     :param rate: the playback speed factor.
     :param loop: play again from the start after the end.
     :param report: called once with the one-line account of lost messages, if any.
-    :param warn: called with the line that refuses a client's playback speed.
+    :param warn: called with the line that refuses a client's playback speed, or a topic of the
+        bag whose type is not that of the view's own channel of that name (``/tf``).
     """
 
     def __init__(self, bag: BagReader, channels: Channels, robots: Robots, rate: float = 1.0,
@@ -66,6 +68,11 @@ class Player:
         self.topics: Dict[str, str] = {}
         for name, info in sorted(bag.topics.items()):
             if not info.definition or info.serialization_format != 'cdr':
+                continue
+            own = channels.topics().get(name)
+            if own is not None and own != info.type:  # the view's own /tf: one schema a channel
+                warn(f"not playing '{escaped(name)}': its type '{escaped(info.type)}' is not "
+                     f"that of the view's own '{escaped(name)}' ({own})")
                 continue
             latched = name in _LATCHED or name.endswith('robot_description')
             channels.advertise(name, info.type, info.definition, latched=latched)

@@ -54,3 +54,13 @@ def test_a_topic_the_view_serves_itself_is_not_called_not_viewed(monkeypatch: ob
     Bridge(node, SimpleNamespace(), _Channels({}), SimpleNamespace(refresh=None), named=None)
     assert node.logger.lines == [
         "not viewing '/r1/tf': message type 'tf2_msgs/msg/TFMessage' is not installed"]
+
+
+def test_a_graph_topic_of_another_type_than_the_views_own_channel_is_not_bridged() -> None:
+    """A ``/tf`` of ``std_msgs/msg/String`` on the graph went out on the TFMessage channel."""
+    node = _Node({TF: 'std_msgs/msg/String'})
+    Bridge(node, SimpleNamespace(), _Channels({TF: 'tf2_msgs/msg/TFMessage'}),
+           SimpleNamespace(refresh=None), named=None)
+    assert node.logger.lines == [
+        "not viewing '/tf': its type 'std_msgs/msg/String' is not that of the view's own "
+        "'/tf' (tf2_msgs/msg/TFMessage)"]

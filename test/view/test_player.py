@@ -52,3 +52,26 @@ def test_a_speed_that_is_not_finite_and_positive_is_refused_in_one_line(speed: f
     assert len(lines) == 1 and 'must be finite and > 0; playing on at 2' in lines[0]
     player.control(_request(0.5))
     assert player.speed == 0.5 and len(lines) == 1
+
+
+def test_a_bag_topic_of_another_type_than_the_views_own_channel_is_not_played() -> None:
+    """A bag's ``/tf`` of ``std_msgs/msg/String`` was played on the TFMessage channel."""
+    from diffdrive_ros.view.channels import Channels
+    from diffdrive_ros.view.description import expand
+    from diffdrive_ros.view.robots import Robots
+
+    fake = SimpleNamespace(Schema=lambda **_: None,
+                           Channel=lambda topic, **_: SimpleNamespace(log=lambda *a, **k: None))
+    channels = Channels(fake)
+    robots = Robots(channels, expand(''))
+    info = SimpleNamespace(type='std_msgs/msg/String', definition='string data',
+                           serialization_format='cdr')
+    joints = SimpleNamespace(type='sensor_msgs/msg/JointState', definition='x',
+                             serialization_format='cdr')
+    lines: List[str] = []
+    player = Player(_Bag({'/tf': info, '/r1/joint_states': joints}), channels, robots,
+                    warn=lines.append)
+    assert player.topics == {'/r1/joint_states': 'sensor_msgs/msg/JointState'}
+    assert channels.topics()['/tf'] == 'tf2_msgs/msg/TFMessage'
+    assert lines == ["not playing '/tf': its type 'std_msgs/msg/String' is not that of the "
+                     "view's own '/tf' (tf2_msgs/msg/TFMessage)"]
