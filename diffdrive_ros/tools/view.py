@@ -15,7 +15,6 @@ robot_state_publisher.
 
 import ipaddress
 import logging
-import math
 import os
 import signal
 import sys
@@ -28,7 +27,7 @@ from diffdrive_ros.view.bridge import Bridge
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.description import DescriptionError, expand
 from diffdrive_ros.view.logs import escaped, Throttle
-from diffdrive_ros.view.player import Player
+from diffdrive_ros.view.player import Player, SPEEDS, speed_ok
 from diffdrive_ros.view.robots import Robots
 
 PROG = 'view'
@@ -54,7 +53,8 @@ def build_parser() -> ArgumentParser:
     parser.add_argument('--port', type=int, default=DEFAULT_PORT,
                         help=f'port to listen on (default {DEFAULT_PORT}; 0: any free port)')
     parser.add_argument('--bag', metavar='BAG', help='serve this recorded bag as a player')
-    parser.add_argument('--rate', type=float, default=1.0, help='bag playback speed factor')
+    parser.add_argument('--rate', type=float, default=1.0,
+                        help=f'bag playback speed factor, {SPEEDS}')
     parser.add_argument('--loop', action='store_true', help='play the bag again and again')
     parser.add_argument('--params-file', metavar='YAML',
                         help='base_node parameter file for the robot description (wheel radius '
@@ -109,8 +109,8 @@ def _main(argv: Optional[List[str]]) -> int:
     args = build_parser().parse_args(argv)
     if not 0 <= args.port <= 65535:
         fail(PROG, f'--port {args.port}: must be 0..65535')
-    if not (math.isfinite(args.rate) and args.rate > 0.0):
-        fail(PROG, f'--rate {args.rate}: must be finite and > 0')
+    if not speed_ok(args.rate):
+        fail(PROG, f'--rate {args.rate}: must be {SPEEDS}')
     if not args.poll_hz > 0.0:
         fail(PROG, f'--poll-hz {args.poll_hz}: must be > 0')
     if not 0 <= args.nice <= 19:

@@ -12,8 +12,8 @@ viewer that connects after the server starts sees the bag from its first message
 
 A client's controls are bounded by the bag: a seek outside its span goes to its start or end (a
 seek to 0 had scheduled the first message 31 years ahead), and a speed that is not finite and
-positive is refused in one line, the playback going on at the speed it had (a speed of +inf
-sent the whole bag at once).
+positive, or is past ``MAX_SPEED``, is refused in one line, the playback going on at the speed
+it had (a speed of +inf, or 1e38, sent the whole bag at once).
 """
 
 import math
@@ -30,6 +30,16 @@ from diffdrive_ros.view.topics import robot_namespace
 #: How often the player wakes while waiting (to see pause, seek or stop), s.
 _WAKE_S = 0.05
 _LATCHED = {'/tf_static', '/map'}
+#: The fastest playback (a client's speed, ``--rate``): 1e38, a float32 a client can send, is
+#: finite and sent the whole bag in one burst as +inf did.
+MAX_SPEED = 100.0
+#: What a playback speed must be, said when one is refused.
+SPEEDS = f'finite and > 0, at most {MAX_SPEED:g}'
+
+
+def speed_ok(speed: float) -> bool:
+    """Whether ``speed`` is a playback speed the player takes (finite, > 0, <= MAX_SPEED)."""
+    return math.isfinite(speed) and 0.0 < speed <= MAX_SPEED
 
 
 class Player:
@@ -94,10 +104,10 @@ class Player:
         self.playing = request.playback_command == fg.PlaybackCommand.Play
         speed = request.playback_speed
         if speed is not None:
-            if math.isfinite(speed) and speed > 0:
+            if speed_ok(speed):
                 self.speed = float(speed)
             else:
-                self._warn(f'playback speed {speed} refused: it must be finite and > 0; '
+                self._warn(f'playback speed {speed:g} refused: it must be {SPEEDS}; '
                            f'playing on at {self.speed:g}')
         did_seek = request.seek_time is not None
         if did_seek:

@@ -524,6 +524,7 @@ def test_only_loopback_by_default(procs: List[Proc]) -> None:
     (['--rate', '0', '--bag', 'x'], '--rate 0.0: must be finite and > 0'),
     (['--rate', 'inf', '--bag', 'x'], '--rate inf: must be finite and > 0'),
     (['--rate', 'nan', '--bag', 'x'], '--rate nan: must be finite and > 0'),
+    (['--rate', '1e300', '--bag', 'x'], '--rate 1e+300: must be finite and > 0, at most 100'),
     (['--bag', '/nonexistent/bag'], '/nonexistent/bag'),
     (['--params-file', '/nonexistent.yaml'], '/nonexistent.yaml: no such parameter file'),
     (['--nice', '20'], '--nice 20: must be 0..19'),

@@ -43,13 +43,18 @@ def test_a_seek_goes_no_further_than_the_bags_span(seek: int, now: int) -> None:
     assert lines == []
 
 
-@pytest.mark.parametrize('speed', [float('inf'), float('-inf'), float('nan'), 0.0, -1.0])
+@pytest.mark.parametrize('speed', [float('inf'), float('-inf'), float('nan'), 0.0, -1.0,
+                                   1e38, 100.001])
 def test_a_speed_that_is_not_finite_and_positive_is_refused_in_one_line(speed: float) -> None:
-    """+inf sent the whole bag in one burst: now the speed stays, and one line says so."""
+    """
+    +inf sent the whole bag in one burst: now the speed stays, and one line says so.
+
+    So did 1e38 (a float32 a client can send), and any speed past ``MAX_SPEED``.
+    """
     player, lines = _player()
     state = player.control(_request(speed))
     assert player.speed == 2.0 and state.playback_speed == 2.0
-    assert len(lines) == 1 and 'must be finite and > 0; playing on at 2' in lines[0]
+    assert len(lines) == 1 and 'must be finite and > 0, at most 100; playing on at 2' in lines[0]
     player.control(_request(0.5))
     assert player.speed == 0.5 and len(lines) == 1
 
