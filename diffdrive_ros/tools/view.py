@@ -40,6 +40,8 @@ BACKLOG = 16384
 #: How much lower than the shell's the view's CPU priority is (``nice``): on a machine whose
 #: cores the simulation needs, a client watching everything slows the view, not the fleet.
 DEFAULT_NICE = 10
+#: How long the server may take to stop (close its clients) at Ctrl-C, s.
+STOP_S = 5.0
 
 
 def build_parser() -> ArgumentParser:
@@ -136,7 +138,7 @@ def _main(argv: Optional[List[str]]) -> int:
     try:
         return _bridge(args, channels, robots)
     finally:
-        server.stop()
+        stop_server(server)
 
 
 class _Listener:
@@ -177,6 +179,24 @@ def _serve(foxglove: Any, args: Any, channels: Channels, player: Optional[Player
     return server
 
 
+def stop_server(server: Any, wait: float = STOP_S) -> bool:
+    """
+    Stop the server, waiting at most ``wait`` s; return whether it stopped.
+
+    The SDK's ``stop()`` closes each client after what is queued for it: one that does not
+    read (its socket full, a bag's 16 MB scans queued) held it, and Ctrl-C, forever. After
+    ``wait`` the view says so in one line and exits all the same.
+    """
+    thread = threading.Thread(target=server.stop, daemon=True)
+    thread.start()
+    thread.join(wait)
+    if thread.is_alive():
+        _say(f'warning: the server did not stop within {wait:g} s (a client that does not '
+             'read); exiting anyway')
+        return False
+    return True
+
+
 def _say(text: str) -> None:
     sys.stderr.write(f'{PROG}: {text}\n')
     sys.stderr.flush()
@@ -208,7 +228,9 @@ def _play(player: Player, server: Any) -> int:
     Run the player's thread until Ctrl-C; exit 2 in one line if the thread dies.
 
     Message content cannot stop the player (:meth:`~diffdrive_ros.view.robots.Robots.feed`);
-    anything else that ends its thread is an error exit, never a traceback and exit 0.
+    anything else that ends its thread is an error exit, never a traceback and exit 0; but
+    not an error raised once Ctrl-C has set ``stop`` (``broadcast_time`` meeting the server's
+    ``stop()``: "Already mutably borrowed", exit 2).
     """
     stop = threading.Event()
     died: List[BaseException] = []
@@ -217,7 +239,8 @@ def _play(player: Player, server: Any) -> int:
         try:
             player.run(stop)
         except Exception as err:  # noqa: B902 (said in one line by the main thread)
-            died.append(err)
+            if not stop.is_set():  # after Ctrl-C, an SDK call can meet the server stopping
+                died.append(err)
 
     thread = threading.Thread(target=play, daemon=True)
     thread.start()
@@ -229,7 +252,7 @@ def _play(player: Player, server: Any) -> int:
     finally:
         stop.set()
         thread.join(2.0)
-        server.stop()
+        stop_server(server)
     if died:
         fail(PROG, f'the bag player stopped: {type(died[0]).__name__}: {escaped(str(died[0]))}')
     return 0

@@ -490,6 +490,28 @@ def test_a_player_thread_that_dies_is_an_error_exit_in_one_line(
         r'view: error: the bag player stopped: RuntimeError: broken\nreader']
 
 
+class _RacingPlayer:
+    """Ctrl-C, then an SDK call that raced the server's ``stop()`` (as ``broadcast_time`` did)."""
+
+    def run(self, stop: threading.Event) -> None:
+        signal.raise_signal(signal.SIGINT)
+        assert stop.wait(TIMEOUT)
+        raise RuntimeError('Already mutably borrowed')
+
+
+def test_an_error_of_the_player_after_ctrl_c_is_no_error_exit(
+        capsys: pytest.CaptureFixture) -> None:
+    """At Ctrl-C the player's last call could meet the server stopping: that was exit 2."""
+    from diffdrive_ros.tools import view
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert view._play(_RacingPlayer(), _Server()) == 0
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert capsys.readouterr().err == ''
+
+
 def _listening(port: int) -> List[str]:
     """Return the local addresses listening on ``port`` (from /proc/net/tcp and tcp6)."""
     found = []
@@ -582,3 +604,78 @@ def test_sigint_stops_the_view_even_when_started_with_sigint_ignored(wait: float
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def _scan_bag(path: Path, size: int = 16 * 1024 * 1024) -> Path:
+    """/scan of ``size`` bytes of ranges at 0 and 1 s (a 4,194,304-range LaserScan)."""
+    from sensor_msgs.msg import LaserScan
+
+    msg = LaserScan()
+    msg.header.frame_id, msg.ranges = 'laser', [1.0] * (size // 4)
+    data = serialize_message(msg)
+    with BagWriter(path) as w:
+        w.add_topic('/scan', 'sensor_msgs/msg/LaserScan')
+        for i in range(2):
+            w.write('/scan', data, 1_700_000_000 * NS + i * NS)
+    return path
+
+
+def _silent_client(port: int) -> socket.socket:
+    """Connect over a raw WebSocket, subscribe to every channel, read a message and a half."""
+    sock = socket.create_connection(('127.0.0.1', port), timeout=TIMEOUT)
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall(f'GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n'
+                 f'Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: '
+                 '13\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n'.encode())
+    buf = b''
+
+    def take(n: int) -> bytes:
+        nonlocal buf
+        while len(buf) < n:
+            chunk = sock.recv(65536)
+            assert chunk, 'the view closed the connection'
+            buf += chunk
+        out, buf = buf[:n], buf[n:]
+        return out
+
+    while b'\r\n\r\n' not in buf:
+        buf += sock.recv(65536)
+    buf = buf.split(b'\r\n\r\n', 1)[1]
+    while True:
+        head = take(2)
+        n = head[1] & 0x7F
+        n = struct.unpack('>H', take(2))[0] if n == 126 else \
+            struct.unpack('>Q', take(8))[0] if n == 127 else n
+        data = take(n)
+        if head[0] & 0x0F == 2 and data[:1] == b'\x01':
+            take(len(buf) + 65536)  # the next message is on its way: from now on nothing is read
+            return sock
+        if head[0] & 0x0F == 1 and json.loads(data).get('op') == 'advertise':
+            subs = [{'id': c['id'], 'channelId': c['id']} for c in json.loads(data)['channels']]
+            body = json.dumps({'op': 'subscribe', 'subscriptions': subs}).encode()
+            mask = os.urandom(4)
+            sock.sendall(bytes([0x81, 0x80 | 126]) + struct.pack('>H', len(body)) + mask
+                         + bytes(b ^ mask[i % 4] for i, b in enumerate(body)))
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_view_while_a_client_does_not_read(
+        procs: List[Proc], tmp_path: Path) -> None:
+    """
+    A client that stopped reading 16 MB scans held the SDK's ``stop()``, and Ctrl-C, forever.
+
+    Now the server gets ``STOP_S`` to close its clients; then one line, and exit 0.
+    """
+    view = View('--bag', str(_scan_bag(tmp_path / 'scans')), '--loop')
+    procs.append(view)
+    sock = _silent_client(view.port)
+    try:
+        view.p.send_signal(signal.SIGINT)
+        try:
+            code = view.p.wait(TIMEOUT)
+        except subprocess.TimeoutExpired:
+            code = None
+        stopped = view.err.wait(lambda ls: any('did not stop within' in s for s in ls))
+        assert code == 0 and stopped, (code, view.err.lines)
+    finally:
+        sock.close()
