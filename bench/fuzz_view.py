@@ -13,7 +13,9 @@ Two halves, each ``--cases`` cases, seeded (``--seed``):
   elements: 0, too many, 2^32 - 1), ``truncate``, ``bitflip`` and ``header`` (the encapsulation
   bytes). A case passes when nothing escapes ``feed``, every message the view sends decodes with
   rclpy with ``nanosec < 1e9``, each warning is one line, and a good message fed after it is
-  converted again;
+  converted again, the error of each message dropped is a ``WireError`` (bad content; any other
+  is a conversion's bug, as ``struct.error`` on the latest stamp was) and no message the view
+  sends is longer than a full track with the longest names;
 * **client frames**: the view (``view --bag SEED --loop --port 0``, a subprocess) is connected to
   at the address it prints (loopback only: the script refuses any other) over a WebSocket written
   by hand here, so that it can send what no library would: ``json`` (text that is not JSON, not an
@@ -70,6 +72,9 @@ PROTOCOL = 'foxglove.sdk.v1'
 #: The most stderr lines one client-frame case may cause (the view holds floods back).
 LINES_PER_CASE = 250
 LOOPBACK = ('127.0.0.1', 'localhost')
+#: The longest frame id the view keeps, as docs/hostile-input.md states it (the fuzzer's own
+#: figure, not ``wire.MAX_NAME_BYTES``: a bound raised in the code must fail here).
+NAME_BYTES = 256
 
 
 # --------------------------------------------------------------------------- a CDR writer
@@ -251,6 +256,29 @@ def _decodes(topic: str, data: bytes) -> Optional[str]:
     return None
 
 
+def _most_sent() -> int:
+    """Return the most bytes one message the view sends may hold (a full track, longest names)."""
+    from diffdrive_ros.view.robots import PATH_POSES
+
+    return 64 + NAME_BYTES + PATH_POSES * (8 + 4 + NAME_BYTES + 1 + 7 + 56)
+
+
+class _Drops:
+    """The robots' drop warnings, noting each error (the fuzzer looks at its type)."""
+
+    def __init__(self, drops: Callable[[str, str, BaseException], None],
+                 errors: List[BaseException]) -> None:
+        self._drops, self._errors = drops, errors
+
+    @property
+    def dropped(self) -> int:
+        return self._drops.dropped
+
+    def __call__(self, channel: str, source: str, err: BaseException) -> None:
+        self._errors.append(err)
+        self._drops(channel, source, err)
+
+
 class ContentFuzzer:
     """The robots' models of one robot, ``/r1``, fed the cases one after the other."""
 
@@ -261,15 +289,19 @@ class ContentFuzzer:
         self.channels = _Recorder()
         self.lines: List[str] = []
         self.robots = Robots(self.channels, expand(''), warn=self.lines.append)
+        self.errors: List[BaseException] = []  # why each message was dropped
+        self.robots.drops = _Drops(self.robots.drops, self.errors)
         self.robots.add('/r1', '/r1/joint_states', T0)
         self.robots.sources()
         self.good_stamp = 0
 
     def run(self, case: Case, topic: str, data: bytes) -> None:
         """Feed one case, then a good message of each source; note what went wrong."""
+        from diffdrive_ros.view.wire import WireError
+
         robots, channels = self.robots, self.channels
         channels.sent.clear()
-        before, lines = robots.drops.dropped, len(self.lines)
+        before, lines, errors = robots.drops.dropped, len(self.lines), len(self.errors)
         try:
             robots.feed(topic, data, T0)
         except BaseException as err:  # noqa: B902 (the fuzzer's whole point)
@@ -277,6 +309,10 @@ class ContentFuzzer:
                 traceback.format_exception_only(type(err), err)).strip()[:300])
             return
         case.outcome = 'dropped' if robots.drops.dropped > before else 'converted'
+        for err in self.errors[errors:]:
+            if not isinstance(err, WireError):  # bad content is a WireError; else a bug
+                case.problems.append(f'the conversion raised {type(err).__name__}: '
+                                     f'{str(err)[:200]}')
         for line in self.lines[lines:]:
             if '\n' in line or '\r' in line or len(line) > 500:
                 case.problems.append(f'warning not one short line: {line[:120]!r}')
@@ -288,6 +324,9 @@ class ContentFuzzer:
         if robots.drops.dropped != before + (case.outcome == 'dropped'):
             case.problems.append('a good message after it was dropped')
         for sent_topic, sent in channels.sent:
+            if len(sent) > _most_sent():
+                case.problems.append(f'{sent_topic}: {len(sent)} bytes sent (the bounds give at '
+                                     f'most {_most_sent()}): a size from content not bounded')
             try:
                 wrong = _decodes(sent_topic, sent)
             except Exception as err:  # noqa: B902
@@ -313,7 +352,7 @@ def run_content(cases: int, seed: int, memory_mb: float, log: Callable[[str], No
         fuzzer.run(case, topic, data)
         case.seconds = time.monotonic() - start
         out.append(case)
-        if number == min(cases - 1, 50):
+        if number == min(cases // 2, 50):  # (cases - 1 left a short run no check at all)
             base = peak = _rss_mb(os.getpid())  # after every kind has run once
         if number % 50 == 0 or number == cases - 1:
             peak = max(peak, _rss_mb(os.getpid()))
@@ -691,8 +730,8 @@ def run_frames(cases: int, seed: int, memory_mb: float, timeout: float, check_ev
             if view.p.poll() is not None:
                 case.problems.append(f'the view exited {view.p.returncode}')
             rss = _rss_mb(view.p.pid) if view.p.poll() is None else peak
-            if number == min(cases - 1, 2 * len(FRAME_KINDS)):
-                base = peak = rss  # after every kind has run twice
+            if number == min(cases // 2, 2 * len(FRAME_KINDS)):
+                base = peak = rss  # after every kind has run (twice in a long run)
             peak = max(peak, rss)
             if peak - base > memory_mb:
                 case.problems.append(f'view RSS grew {peak - base:.0f} MB (more than '

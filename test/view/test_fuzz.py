@@ -27,8 +27,14 @@ fuzz_view = _engine()
 
 
 def test_message_content_never_escapes_the_views_conversions() -> None:
-    """Absurd stamps, NaN, 1 MB names, 10^5 joints, wrong counts, cut and flipped CDR."""
-    cases, memory = fuzz_view.run_content(3 * len(fuzz_view.CONTENT_KINDS), SEED, 200.0,
+    """
+    Absurd stamps, NaN, 1 MB names, 10^5 joints, wrong counts, cut and flipped CDR.
+
+    Eight of each kind, so that a struct.error on the latest stamp (case 8) and a frame id
+    kept past 256 bytes (case 26), each only dropped by ``feed``, fail here: with three of
+    each and no look at why a message was dropped, this test passed with both bugs back.
+    """
+    cases, memory = fuzz_view.run_content(8 * len(fuzz_view.CONTENT_KINDS), SEED, 200.0,
                                           lambda line: None)
     assert {c.kind for c in cases} == set(fuzz_view.CONTENT_KINDS)
     assert [(c.number, c.kind, c.note, c.problems) for c in cases if c.problems] == []
