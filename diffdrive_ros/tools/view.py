@@ -27,7 +27,7 @@ from diffdrive_ros.view.bridge import Bridge
 from diffdrive_ros.view.channels import Channels
 from diffdrive_ros.view.description import DescriptionError, expand
 from diffdrive_ros.view.logs import escaped, Throttle
-from diffdrive_ros.view.player import Player, SPEEDS, speed_ok
+from diffdrive_ros.view.player import Player, speed_ok, SPEEDS
 from diffdrive_ros.view.robots import Robots
 
 PROG = 'view'
