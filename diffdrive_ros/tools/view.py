@@ -243,15 +243,16 @@ def _play(player: Player, server: Any) -> int:
                 died.append(err)
 
     thread = threading.Thread(target=play, daemon=True)
-    thread.start()
     try:
+        thread.start()  # in the try: a Ctrl-C as soon as it runs stops it and the server too
         while thread.is_alive():
             thread.join(0.2)
     except KeyboardInterrupt:
         pass
     finally:
         stop.set()
-        thread.join(2.0)
+        if thread.ident is not None:
+            thread.join(2.0)
         stop_server(server)
     if died:
         fail(PROG, f'the bag player stopped: {type(died[0]).__name__}: {escaped(str(died[0]))}')
