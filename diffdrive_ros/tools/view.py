@@ -16,7 +16,6 @@ robot_state_publisher.
 import errno
 import ipaddress
 import logging
-import math
 import os
 import signal
 import sys
@@ -31,7 +30,7 @@ from diffdrive_ros.view.description import DescriptionError, expand
 from diffdrive_ros.view.gate import DEFAULT_ORIGINS, DEFAULT_QUEUE_BYTES, Gate, GateError
 from diffdrive_ros.view.gate import normalize_origin
 from diffdrive_ros.view.logs import escaped, Throttle
-from diffdrive_ros.view.player import Player
+from diffdrive_ros.view.player import Player, speed_ok, SPEEDS
 from diffdrive_ros.view.robots import Robots
 
 PROG = 'view'
@@ -46,6 +45,8 @@ MIB = 1024 * 1024
 #: How much lower than the shell's the view's CPU priority is (``nice``): on a machine whose
 #: cores the simulation needs, a client watching everything slows the view, not the fleet.
 DEFAULT_NICE = 10
+#: How long the server may take to stop (close its clients) at Ctrl-C, s.
+STOP_S = 5.0
 
 
 def build_parser() -> ArgumentParser:
@@ -69,7 +70,8 @@ def build_parser() -> ArgumentParser:
                         'oldest messages are dropped (default '
                         f'{DEFAULT_QUEUE_BYTES / MIB:g} MiB)')
     parser.add_argument('--bag', metavar='BAG', help='serve this recorded bag as a player')
-    parser.add_argument('--rate', type=float, default=1.0, help='bag playback speed factor')
+    parser.add_argument('--rate', type=float, default=1.0,
+                        help=f'bag playback speed factor, {SPEEDS}')
     parser.add_argument('--loop', action='store_true', help='play the bag again and again')
     parser.add_argument('--params-file', metavar='YAML',
                         help='base_node parameter file for the robot description (wheel radius '
@@ -124,8 +126,8 @@ def _main(argv: Optional[List[str]]) -> int:
     args = build_parser().parse_args(argv)
     if not 0 <= args.port <= 65535:
         fail(PROG, f'--port {args.port}: must be 0..65535')
-    if not (math.isfinite(args.rate) and args.rate > 0.0):
-        fail(PROG, f'--rate {args.rate}: must be finite and > 0')
+    if not speed_ok(args.rate):
+        fail(PROG, f'--rate {args.rate}: must be {SPEEDS}')
     if not args.poll_hz > 0.0:
         fail(PROG, f'--poll-hz {args.poll_hz}: must be > 0')
     if not 0 <= args.nice <= 19:
@@ -159,7 +161,7 @@ def _main(argv: Optional[List[str]]) -> int:
         return _bridge(args, channels, robots)
     finally:
         gate.stop()
-        server.stop()
+        stop_server(server)
 
 
 class _Listener:
@@ -215,6 +217,24 @@ def _serve(foxglove: Any, args: Any, channels: Channels,
     return server, gate
 
 
+def stop_server(server: Any, wait: float = STOP_S) -> bool:
+    """
+    Stop the server, waiting at most ``wait`` s; return whether it stopped.
+
+    The SDK's ``stop()`` closes each client after what is queued for it: one that does not
+    read (its socket full, a bag's 16 MB scans queued) held it, and Ctrl-C, forever. After
+    ``wait`` the view says so in one line and exits all the same.
+    """
+    thread = threading.Thread(target=server.stop, daemon=True)
+    thread.start()
+    thread.join(wait)
+    if thread.is_alive():
+        _say(f'warning: the server did not stop within {wait:g} s (a client that does not '
+             'read); exiting anyway')
+        return False
+    return True
+
+
 def _say(text: str) -> None:
     sys.stderr.write(f'{PROG}: {text}\n')
     sys.stderr.flush()
@@ -246,7 +266,9 @@ def _play(player: Player, server: Any, gate: Gate) -> int:
     Run the player's thread until Ctrl-C; exit 2 in one line if the thread dies.
 
     Message content cannot stop the player (:meth:`~diffdrive_ros.view.robots.Robots.feed`);
-    anything else that ends its thread is an error exit, never a traceback and exit 0.
+    anything else that ends its thread is an error exit, never a traceback and exit 0; but
+    not an error raised once Ctrl-C has set ``stop`` (``broadcast_time`` meeting the server's
+    ``stop()``: "Already mutably borrowed", exit 2).
     """
     stop = threading.Event()
     died: List[BaseException] = []
@@ -255,20 +277,22 @@ def _play(player: Player, server: Any, gate: Gate) -> int:
         try:
             player.run(stop)
         except Exception as err:  # noqa: B902 (said in one line by the main thread)
-            died.append(err)
+            if not stop.is_set():  # after Ctrl-C, an SDK call can meet the server stopping
+                died.append(err)
 
     thread = threading.Thread(target=play, daemon=True)
-    thread.start()
     try:
+        thread.start()  # in the try: a Ctrl-C as soon as it runs stops it and the server too
         while thread.is_alive():
             thread.join(0.2)
     except KeyboardInterrupt:
         pass
     finally:
         stop.set()
-        thread.join(2.0)
+        if thread.ident is not None:
+            thread.join(2.0)
         gate.stop()
-        server.stop()
+        stop_server(server)
     if died:
         fail(PROG, f'the bag player stopped: {type(died[0]).__name__}: {escaped(str(died[0]))}')
     return 0
