@@ -362,9 +362,9 @@ def test_scan_noise_is_seeded_per_robot_and_touches_returns_only() -> None:
     exact = World(ROOM, 0.0, 2, replace(scan, noise_stddev=0.0), seeds=[5, 6]).scan(poses)
     ret = np.isfinite(exact)
     np.testing.assert_array_equal(np.isfinite(a), ret)
-    d = (a - exact)[ret]
+    noise = np.where(ret, a, 0.0) - np.where(ret, exact, 0.0)  # no inf - inf at no return
+    d = noise[ret]
     assert 0.012 < np.std(d) < 0.028
-    noise = a - exact
     assert not np.allclose(noise[0][ret[0]][:50], noise[1][ret[1]][:50])
     assert np.all((a[ret] >= scan.range_min) & (a[ret] <= scan.range_max))
     world = World(ROOM, 0.0, 1, scan, seeds=[5])
