@@ -46,6 +46,7 @@ from .grid import Grid, square_distance
 
 TOLERANCE = 1e-9
 BACKOFF = 1e-6
+CHUNK = 1 << 22  # cells per chunk of robots in map_entry's numpy loop
 
 
 @dataclass(frozen=True)
@@ -110,12 +111,36 @@ def _far(grid: Grid, a: np.ndarray, reach: np.ndarray) -> np.ndarray:
     moving at most ``length`` stays farther than ``r`` from every occupied cell when the field
     exceeds ``r + length`` (plus one cell of margin). Starts outside the grid are not skipped.
     """
-    ci = np.floor(a[:, 0]).astype(np.int64)
-    cj = np.floor(a[:, 1]).astype(np.int64)
-    inside = (ci >= 0) & (ci < grid.width) & (cj >= 0) & (cj < grid.height)
+    inside = (a[:, 0] >= 0.0) & (a[:, 0] < grid.width) & (a[:, 1] >= 0.0) & (a[:, 1] < grid.height)
+    ci = np.floor(a[inside, 0]).astype(np.int64)  # cast only inside: no overflow far away
+    cj = np.floor(a[inside, 1]).astype(np.int64)
     field = np.zeros(a.shape[0])
-    field[inside] = grid.free_field[cj[inside], ci[inside]]
+    field[inside] = grid.free_field[cj, ci]
     return inside & (field > reach + 1.0)
+
+
+def _clip(grid: Grid, a: np.ndarray, d: np.ndarray,
+          r: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return the share ``[s0, s1]`` of each chord inside the grid grown by the radius and 2 cells.
+
+    Outside that box a disc touches no cell, so :func:`map_entry` tests only this part of a
+    chord: its cost and the box of cells it visits are bounded by the grid, however long the
+    step (a step of 1e10 m tried to allocate 1.46 TiB in numpy, and one of 1e19 m overflowed
+    the compiled kernel's indices). ``s0 >= s1`` where the chord misses the box.
+    """
+    pad = r + 2.0
+    s0, s1 = np.zeros(a.shape[0]), np.ones(a.shape[0])
+    for axis, size in ((0, grid.width), (1, grid.height)):
+        lo, hi = -pad, size + pad
+        flat = d[:, axis] == 0.0
+        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+            t1 = (lo - a[:, axis]) / np.where(flat, 1.0, d[:, axis])
+            t2 = (hi - a[:, axis]) / np.where(flat, 1.0, d[:, axis])
+        inside = (a[:, axis] > lo) & (a[:, axis] < hi)
+        s0 = np.maximum(s0, np.where(flat, np.where(inside, 0.0, np.inf), np.minimum(t1, t2)))
+        s1 = np.minimum(s1, np.where(flat, np.where(inside, 1.0, -np.inf), np.maximum(t1, t2)))
+    return s0, s1
 
 
 def edge_mask(occupied: np.ndarray) -> np.ndarray:
@@ -182,28 +207,69 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
         (``False``), or numba where it imports (``None``); the same contacts.
     :returns: ``(R,)`` the first contact ``s`` in ``[0, 1]``, or ``+inf`` for a free chord.
     """
-    a = grid.to_cells(start)
-    b = grid.to_cells(end)
+    with np.errstate(invalid='ignore', over='ignore'):  # inf * 0 of a non-finite pose
+        a = grid.to_cells(start)
+        b = grid.to_cells(end)
     out = np.full(a.shape[0], np.inf)
     finite = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
     d = np.zeros_like(a)
-    d[finite] = b[finite] - a[finite]
+    with np.errstate(over='ignore'):
+        d[finite] = b[finite] - a[finite]
+    finite &= np.isfinite(d).all(axis=1)
+    d[~finite] = 0.0
     r = radius / grid.resolution
     eps = TOLERANCE / grid.resolution
     length = np.hypot(d[:, 0], d[:, 1])
     moving = np.flatnonzero(finite & (length > 0.0))
     if moving.size:
         moving = moving[~_far(grid, a[moving], r[moving] + length[moving])]
+    s0, s1 = _clip(grid, a[moving], d[moving], r[moving])
+    moving, s0, s1 = moving[s0 < s1], s0[s0 < s1], s1[s0 < s1]
     if moving.size == 0:
         return out
     a, d, r, length = a[moving], d[moving], r[moving], length[moving]
+    cut = (s0 > 0.0) | (s1 < 1.0)  # the part of a long chord near the grid, in its own s
+    if cut.any():
+        box = np.array([grid.width, grid.height], dtype=float)
+        pad = (r[cut] + 2.0)[:, None]
+        head = np.clip(a[cut] + s0[cut, None] * d[cut], -pad, box + pad)
+        tail = np.clip(a[cut] + s1[cut, None] * d[cut], -pad, box + pad)
+        a[cut], d[cut] = head, tail - head
+        length[cut] = np.hypot(d[cut, 0], d[cut, 1])
+    span = s1 - s0
+    s = _cells_entry(grid, a, d, r, length, eps, edges, jit)
+    out[moving] = np.where(cut, np.where(np.isfinite(s), s0 + s * span, np.inf), s)
+    return out
+
+
+def _cells_entry(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length: np.ndarray,
+                 eps: float, edges: Optional[np.ndarray], jit: Optional[bool]) -> np.ndarray:
+    """Run :func:`map_entry`'s loop over the cells, numba or numpy (in chunks of robots)."""
     kernels = _engine.engine('contact_jit', jit)
     if kernels is not None:
         mask = grid.occupied if edges is None else edges
-        out[moving] = kernels.map_entry(a, d, r, length, eps, mask, grid.occupied)
-        return out
+        return kernels.map_entry(a, d, r, length, eps, mask, grid.occupied)
+    # each robot's box of cells is k x k; robots of alike k go together, CHUNK cells at most
+    k = np.ceil(np.max(np.abs(d), axis=1) + 2.0 * r).astype(np.int64) + 3
+    order = np.argsort(k, kind='stable')
+    out = np.full(a.shape[0], np.inf)
+    begin = 0
+    while begin < order.size:
+        end = begin + 1
+        while end < order.size and (end + 1 - begin) * k[order[end]] ** 2 <= CHUNK:
+            end += 1
+        part = order[begin:end]
+        out[part] = _cells_numpy(grid, a[part], d[part], r[part], length[part], eps, edges,
+                                 int(k[part[-1]]))
+        begin = end
+    return out
+
+
+def _cells_numpy(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length: np.ndarray,
+                 eps: float, edges: Optional[np.ndarray], k: int) -> np.ndarray:
+    """Run the numpy loop of :func:`map_entry` over a ``k x k`` box of cells per robot."""
+    out = np.full(a.shape[0], np.inf)
     lo = np.floor(np.minimum(a, a + d) - r[:, None]).astype(np.int64) - 1
-    k = int(np.ceil(np.max(np.abs(d)) + 2.0 * np.max(r))) + 3
     span = np.arange(k)
     ii = lo[:, 0, None, None] + span[None, None, :]
     jj = lo[:, 1, None, None] + span[None, :, None]
@@ -215,7 +281,7 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     j = (lo[m, 1] + wj).astype(float)
     ax, ay, dx, dy, lm = a[m, 0], a[m, 1], d[m, 0], d[m, 1], length[m]
     # already overlapping at the start (placed there): the radius shrinks to the start distance
-    near0 = np.full(moving.size, np.inf)
+    near0 = np.full(a.shape[0], np.inf)
     np.minimum.at(near0, m, square_distance(ax, ay, i, j))
     rm = np.where(near0 < r - eps, near0, r)[m]
     first = np.full(m.size, np.inf)
@@ -227,11 +293,10 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):  # the corner discs
         c_in, c_out = _circle(ax - (i + cx), ay - (j + cy), dx, dy, rm)
         first = np.minimum(first, _first_entry(c_in, c_out, lm, eps))
-    best = np.full(moving.size, np.inf)
+    best = np.full(a.shape[0], np.inf)
     np.minimum.at(best, m, first)
     buried = grid.occupied_at_cells(np.floor(a[:, 0]), np.floor(a[:, 1]))
-    out[moving] = np.where(buried, 0.0, best)
-    return out
+    return np.where(buried, 0.0, best)
 
 
 def near_pairs(start: np.ndarray, end: np.ndarray,

@@ -463,3 +463,50 @@ def test_queues_behind_a_wall_close_up(order, gaps, steps, y, angle) -> None:
     head = list(order).index(0)
     if m.fraction[head] < 1.0:  # the wall stopped the first: it is at the wall
         assert clearance(g, m.poses[head:head + 1, :2], R)[0] <= BACKOFF + 1e-9
+
+
+ENGINES = [False] + ([True] if jit.available('contact_jit') else [])
+
+
+@pytest.mark.parametrize('compiled', ENGINES, ids=lambda c: 'numba' if c else 'numpy')
+def test_a_step_far_beyond_the_map_is_cut_at_the_wall_and_harms_no_other(compiled: bool) -> None:
+    """
+    A finite but absurd step (1e10 m, 1e19 m, from -1e5 m): the wall stops it, others go on.
+
+    Failed before: numpy tried to allocate 1.46 TiB (a box of cells as long as the step), the
+    compiled kernel overflowed its cell indices and crashed the process (SIGSEGV).
+    """
+    g = room()
+    start = [[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [-1e5, -0.5, 0.0]]
+    for far in (1e10, 1e19):
+        end = [[far, 0.0, 1.0], [0.3, 0.5, 0.0], [1e5, -0.5, 0.0]]
+        m = move_discs(g, start, end, R, jit=compiled)
+        np.testing.assert_allclose(m.poses[0], [2.25, 0.0, 1.0], atol=2 * BACKOFF)
+        np.testing.assert_array_equal(m.poses[1], end[1])
+        # from far outside, the chord meets the -x wall first: the body stops at its outer face
+        np.testing.assert_allclose(m.poses[2, :2], [-2.5 - R, -0.5], atol=1e-5)
+
+
+def test_one_long_step_does_not_widen_every_robots_box_of_cells() -> None:
+    """
+    200 robots and one 30 m step: numpy's boxes of cells stay small (peak below 64 MiB).
+
+    Failed before: every robot got the long chord's box of cells (about 600 MiB at the peak).
+    """
+    import tracemalloc
+
+    g = room()
+    # along the +y wall, where the free field skips none of them
+    start = np.column_stack([np.linspace(-2.2, 2.2, 200), np.full(200, 1.9), np.zeros(200)])
+    end = start + [0.01, 0.0, 0.0]
+    end[0, :2] = [30.0, 0.0]
+    tracemalloc.start()
+    try:
+        m = move_discs(g, start, end, 0.0, each_other=False, jit=False)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 << 20
+    assert m.poses[0, 0] == pytest.approx(2.45, abs=2 * BACKOFF)
+    assert move_discs(g, start, end, 0.0, each_other=False, jit=False).fraction.tolist() == \
+        m.fraction.tolist()
