@@ -3,7 +3,7 @@ Benchmark: fleet_node with a world, 100 robots at 50 Hz with 360-beam scans at 1
 
 In one run, two child processes run in turn for the same time, each a
 :class:`diffdrive_ros.nodes.fleet_node.FleetNode` with the same ``--robots`` robots at
-``--rate`` Hz, at the same start poses (random free poses of ``maps/warehouse.yaml``, seeded,
+``--rate`` Hz, at the same start poses (the nodes' free places of ``maps/warehouse.yaml``,
 every body clear of the walls and of the other robots, checked with
 :meth:`diffdrive_ros.core.world.World.start_problems`):
 
@@ -37,7 +37,6 @@ ROS environment of the working rules (SHM, localhost, own domain id).
 
 import argparse
 import json
-import math
 import os
 from pathlib import Path
 import subprocess
@@ -48,7 +47,6 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from base_node import spin_measured  # bench/ is on the path when a bench script runs
 import docs_tables
-from scan import random_free_poses
 
 REPO = Path(__file__).resolve().parents[1]
 MAP = REPO / 'maps' / 'warehouse.yaml'
@@ -63,23 +61,30 @@ def _names(n: int) -> List[str]:
 
 
 def start_poses(n: int, seed: int) -> Any:
-    """Return ``(n, 3)`` seeded poses whose bodies clear the map and each other by 5 cm."""
-    import numpy as np
+    """
+    Return ``(n, 3)`` start poses on the map: the nodes' own placement of robots without poses.
+
+    :meth:`diffdrive_ros.core.world.World.place` with ``layout_spacing``'s default and bound
+    (:func:`diffdrive_ros.params.fleet.placement_pitch`): free places nearest ``(0, 0)``, every
+    body clear of the walls and of the others, for 1000 robots too (the seeded random poses of
+    before ran out of candidates there, an IndexError). ``seed`` is kept for the commands.
+    """
+    from diffdrive_ros.core.fleet import grid_poses
     from diffdrive_ros.core.world import World
+    from diffdrive_ros.params.fleet import placement_pitch
     from diffdrive_ros.world.mapfile import load_map
 
+    del seed  # the placement is deterministic
     grid = load_map(str(MAP))
-    candidates = random_free_poses(grid, 20 * n, RADIUS + 0.05, seed)
-    chosen: List[Any] = []
-    for pose in candidates:
-        if all(math.hypot(*(pose[:2] - c[:2])) > 2 * RADIUS + 0.05 for c in chosen):
-            chosen.append(pose)
-            if len(chosen) == n:
-                break
-    poses = np.array(chosen)
-    problems = World(grid, RADIUS, n).start_problems(poses)
-    if len(poses) != n or problems:
-        raise SystemExit(f'could not place {n} robots: {problems[:1] or len(poses)}')
+    world = World(grid, RADIUS, n)
+    pitch, low = placement_pitch({})
+    try:
+        poses = world.place(grid_poses(n, pitch), pitch, low)
+    except ValueError as err:
+        raise SystemExit(f'could not place {n} robots: {err}') from None
+    problems = world.start_problems(poses)
+    if problems:
+        raise SystemExit(f'could not place {n} robots: {problems[0]}')
     return poses
 
 
