@@ -23,7 +23,8 @@ curvature 5 m^-1; the end pose itself is the integrator's whenever the step is f
   pose's heading is always the integrator's. (2) A body never goes deeper into a wall or a
   robot, and never through one: one that overlaps at the start (placed there, or a new map)
   keeps its start distance as its radius along the whole chord, to the cells and to each
-  robot it overlaps; a centre inside an occupied cell only turns. (3) Each body takes the
+  robot it overlaps; a centre inside an occupied cell may not get deeper (its distance to
+  the nearest cell not occupied, :func:`_buried_exit`), so it backs out. (3) Each body takes the
   largest fraction of its step that keeps (1) and (2), to :data:`BACKOFF`. A piece counts
   as entered only if the chord runs inside it for more than :data:`TOLERANCE`, so touching,
   sliding along a wall and moving away are free.
@@ -194,7 +195,8 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     radius by more than :data:`TOLERANCE`) is taken with the radius shrunk to that distance:
     along the whole chord it may not come nearer to any cell than it starts, so it never goes
     deeper and never crosses a wall, yet it may slide along or leave. A centre inside an
-    occupied cell gets 0 (it may turn, not translate). A chord with a non-finite end gets
+    occupied cell goes as far as its depth does not grow (:func:`_buried_exit`, numpy for both
+    engines). Only the part of a chord near the grid is tested. A chord with a non-finite end gets
     ``+inf`` (no arithmetic on it).
 
     :param grid: the grid.
@@ -237,7 +239,12 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
         a[cut], d[cut] = head, tail - head
         length[cut] = np.hypot(d[cut, 0], d[cut, 1])
     span = s1 - s0
-    s = _cells_entry(grid, a, d, r, length, eps, edges, jit)
+    buried = grid.occupied_at_cells(np.floor(a[:, 0]), np.floor(a[:, 1]))
+    s = np.empty(a.shape[0])
+    s[~buried] = _cells_entry(grid, a[~buried], d[~buried], r[~buried], length[~buried], eps,
+                              edges, jit)
+    for n in np.flatnonzero(buried):
+        s[n] = _buried_exit(grid, a[n], d[n], length[n], eps)
     out[moving] = np.where(cut, np.where(np.isfinite(s), s0 + s * span, np.inf), s)
     return out
 
@@ -263,6 +270,87 @@ def _cells_entry(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length
                                  int(k[part[-1]]))
         begin = end
     return out
+
+
+def _depth(grid: Grid, a: np.ndarray, reach: float) -> float:
+    """
+    Return the distance (cells) from a centre in an occupied cell to the nearest other cell.
+
+    ``+inf`` if no cell within ``reach`` cells of the centre's cell is free of obstacles: the
+    search stays within the reach of one step, however deep the body is.
+    """
+    h = 1
+    while True:  # boxes of 3, 5, 9, ... cells, until one holds a cell not occupied
+        i, j = np.floor(a[0]) + np.arange(-h, h + 1), np.floor(a[1]) + np.arange(-h, h + 1)
+        free = ~grid.occupied_at_cells(i[None, :], j[:, None])
+        if free.any():
+            break
+        if h >= reach:
+            return np.inf
+        h *= 2
+    k = h + 1  # every cell nearer than the nearest found lies within k of the centre's cell
+    i, j = np.floor(a[0]) + np.arange(-k, k + 1), np.floor(a[1]) + np.arange(-k, k + 1)
+    ii, jj = np.broadcast_arrays(i[None, :], j[:, None])
+    free = ~grid.occupied_at_cells(ii, jj)
+    return float(np.min(square_distance(a[0], a[1], ii[free], jj[free])))
+
+
+def _buried_exit(grid: Grid, a: np.ndarray, d: np.ndarray, length: float, eps: float) -> float:
+    """
+    Return how far a centre inside an occupied cell may go along its chord (``+inf``: all).
+
+    Its depth is its distance ``D0`` to the nearest cell not occupied. Along the chord the depth
+    may not grow above ``D0`` (the centre stays in the cells not occupied grown by ``D0``: the
+    union of the pieces of :func:`map_entry`, its covered share from ``s = 0`` on, gaps up to
+    the tolerance): it backs out, slides at its depth, never goes deeper nor through the wall
+    where the wall is deeper than ``D0``. Once out (inside a cell not occupied for more than
+    the tolerance), the rest of the chord may not enter an occupied cell (the radius of a body
+    that starts at distance 0, :func:`map_entry`). Robot by robot, in numpy for both engines:
+    only a new map drops centres into walls. A centre with no such cell within its step and
+    2 cells of it only turns.
+    """
+    ax, ay, dx, dy = float(a[0]), float(a[1]), float(d[0]), float(d[1])
+    grow = _depth(grid, a, length + 2.0) + 2.0 * eps
+    if not np.isfinite(grow):  # deeper than its step: it can only turn
+        return 0.0
+    k = int(np.ceil(grow)) + 2
+    i = np.arange(np.floor(min(ax, ax + dx)) - k, np.floor(max(ax, ax + dx)) + k + 1)
+    j = np.arange(np.floor(min(ay, ay + dy)) - k, np.floor(max(ay, ay + dy)) + k + 1)
+    ii, jj = np.broadcast_arrays(i[None, :], j[:, None])
+    free = ~grid.occupied_at_cells(ii, jj)
+    i, j = ii[free].astype(float), jj[free].astype(float)
+    lo, hi = [], []
+    for gx, gy in ((grow, 0.0), (0.0, grow)):  # the cells grown along x, then along y
+        x_in, x_out = _slab(ax, dx, i - gx, i + 1.0 + gx, eps)
+        y_in, y_out = _slab(ay, dy, j - gy, j + 1.0 + gy, eps)
+        lo.append(np.maximum(x_in, y_in))
+        hi.append(np.minimum(x_out, y_out))
+    for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):  # the corner discs
+        c_in, c_out = _circle(ax - (i + cx), ay - (j + cy), dx, dy, np.full(i.size, grow))
+        lo.append(c_in)
+        hi.append(c_out)
+    lo, hi = np.concatenate(lo), np.concatenate(hi)
+    keep = hi > lo
+    lo, hi = lo[keep], hi[keep]
+    order = np.argsort(lo, kind='stable')
+    reach, gap = 0.0, eps / length
+    for start, stop in zip(lo[order], hi[order]):  # the covered share from s = 0
+        if start > reach + gap:
+            break
+        reach = max(reach, stop)
+    x_in, x_out = _slab(ax, dx, i, i + 1.0, eps)  # out: first inside a cell not occupied
+    y_in, y_out = _slab(ay, dy, j, j + 1.0, eps)
+    out = float(np.min(_first_entry(np.maximum(x_in, y_in), np.minimum(x_out, y_out),
+                                    np.full(i.size, length), eps), initial=np.inf))
+    if not out < min(reach, 1.0):
+        return reach if reach < 1.0 else np.inf
+    # the rest from where it is out, by at most the tolerance, as a body of radius 0
+    nudge = out + min(eps / length, 0.5 * (min(reach, 1.0) - out))
+    rest_a = np.array([[ax + nudge * dx, ay + nudge * dy]])
+    rest_d = np.array([[dx, dy]]) * (1.0 - nudge)
+    rest = _cells_numpy(grid, rest_a, rest_d, np.zeros(1), np.array([length * (1.0 - nudge)]),
+                        eps, None, int(np.ceil(np.max(np.abs(rest_d)))) + 3)[0]
+    return nudge + rest * (1.0 - nudge) if np.isfinite(rest) else np.inf
 
 
 def _cells_numpy(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length: np.ndarray,

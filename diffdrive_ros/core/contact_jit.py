@@ -76,7 +76,8 @@ def map_entry(a, d, r, length, eps, mask, occupied):  # pragma: no cover - compi
     :param length: ``(M,)`` chord lengths (cells).
     :param eps: the tolerance (cells).
     :param mask: the cells to test (boundary cells, or every occupied cell).
-    :param occupied: the occupied mask (a centre inside an occupied cell gets 0).
+    :param occupied: the occupied mask (a centre inside an occupied cell gets 0;
+        :func:`.contact.map_entry` sends such centres to :func:`.contact._buried_exit`).
     :returns: ``(M,)`` the first contact of each.
     """
     m = a.shape[0]

@@ -332,6 +332,29 @@ def _path_clearance(g: Grid, p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.
     return d.min(axis=1) * g.resolution - r
 
 
+def _depth(g: Grid, p: np.ndarray) -> np.ndarray:
+    """Return the distance (cells) from points (cells) to the nearest cell not occupied."""
+    jj, ii = np.nonzero(~g.occupied)
+    d = square_distance(p[:, 0, None], p[:, 1, None], ii[None, :].astype(float),
+                        jj[None, :].astype(float)).min(axis=1, initial=np.inf)
+    outside = np.maximum(np.minimum(np.minimum(p[:, 0], g.width - p[:, 0]),
+                                    np.minimum(p[:, 1], g.height - p[:, 1])), 0.0)
+    return np.minimum(d, outside)
+
+
+def _check_buried(g: Grid, a: np.ndarray, b: np.ndarray) -> None:
+    """Check a buried centre (m): never deeper along its path (sampled), once out never in."""
+    ca, cb = g.to_cells(a), g.to_cells(b)
+    pts = ca + np.linspace(0.0, 1.0, 401)[:, None] * (cb - ca)
+    depth = _depth(g, pts)
+    eps = 1e-9 / g.resolution
+    assert np.all(depth <= depth[0] + 2.5 * eps)  # the pieces are grown by 2 TOLERANCE
+    inside = g.occupied_at_cells(np.floor(pts[:, 0]), np.floor(pts[:, 1])) & (depth > eps)
+    out = np.flatnonzero(~g.occupied_at_cells(np.floor(pts[:, 0]), np.floor(pts[:, 1])))
+    if out.size:
+        assert not inside[out[0]:].any()
+
+
 def _pair_gap(a, d, s, i, j) -> float:
     """Return the exact least centre distance of robots i and j (each to its stop, one clock)."""
     ts = sorted({0.0, float(s[i]), float(s[j]), 1.0})
@@ -365,7 +388,8 @@ def _check_motion(g, start, end, radius, m) -> None:
         c0 = clearance(g, a, radius, reach=2.0)
         swept = _path_clearance(g, a, xy, radius)
         buried = g.is_occupied(a)
-        assert np.all(xy[buried] == a[buried])  # a buried centre only turns
+        for k in np.flatnonzero(buried):
+            _check_buried(g, a[k], xy[k])
         ok = ~buried
         assert np.all(swept[ok] >= np.minimum(c0[ok], 0.0) - 1e-9)  # never deeper, not through
     g0 = np.hypot(*(a[:, None] - a[None, :]).transpose(2, 0, 1))
@@ -510,3 +534,50 @@ def test_one_long_step_does_not_widen_every_robots_box_of_cells() -> None:
     assert m.poses[0, 0] == pytest.approx(2.45, abs=2 * BACKOFF)
     assert move_discs(g, start, end, 0.0, each_other=False, jit=False).fraction.tolist() == \
         m.fraction.tolist()
+
+
+def _thick_wall() -> Grid:
+    """Build a 2 m x 2 m map with a wall 10 cells (0.5 m) thick: x in [1.0, 1.5)."""
+    values = np.zeros((40, 40), dtype=np.int8)
+    values[:, 20:30] = 100
+    return Grid(values, RES)
+
+
+@pytest.mark.parametrize('compiled', ENGINES, ids=lambda c: 'numba' if c else 'numpy')
+def test_a_centre_dropped_into_a_wall_gets_out_by_the_shallow_side(compiled: bool) -> None:
+    """
+    A new map puts a centre 2 cm into a 50 cm wall: it backs out west, never goes deeper.
+
+    Failed before: a centre inside an occupied cell only turned, tick after tick, forever.
+    """
+    g = _thick_wall()
+    start = [[1.02, 1.0, 0.0]] * 4
+    end = [[0.9, 1.0, 0.5],  # out west: free to the face, then on
+           [1.1, 1.0, 0.5],  # deeper east: refused
+           [1.02, 1.3, 0.5],  # along the wall at its depth: free
+           [0.99, 1.03, 0.5]]  # out and on, diagonally
+    m = move_discs(g, start, end, R, each_other=False, jit=compiled)
+    np.testing.assert_array_equal(m.poses[0], end[0])
+    assert m.fraction[1] <= 1e-6 and m.poses[1, 2] == 0.5
+    np.testing.assert_array_equal(m.poses[2], end[2])
+    np.testing.assert_array_equal(m.poses[3], end[3])
+
+
+@pytest.mark.parametrize('compiled', ENGINES, ids=lambda c: 'numba' if c else 'numpy')
+def test_a_buried_centre_goes_no_deeper_and_crosses_no_wall(compiled: bool) -> None:
+    """
+    Its depth (distance to the nearest cell not occupied) never grows along the chord.
+
+    Through the wall is refused where the middle is deeper than the start; leaving and driving
+    into the next cell (an obstacle of its own) stops at that cell's face.
+    """
+    g = _thick_wall()
+    m = move_discs(g, [[1.03, 1.0, 0.0]], [[1.6, 1.0, 0.0]], R, each_other=False, jit=compiled)
+    assert m.poses[0, 0] <= 1.03 + 1e-6
+    values = np.zeros((40, 40), dtype=np.int8)
+    values[20, 20] = values[20, 23] = 100  # two lone cells: [1.0, 1.05) and [1.15, 1.2) in x
+    g = Grid(values, RES)
+    m = move_discs(g, [[1.04, 1.025, 0.0]], [[1.3, 1.025, 0.0]], R, each_other=False,
+                   jit=compiled)
+    assert m.poses[0, 0] == pytest.approx(1.15, abs=2 * BACKOFF)
+    assert m.poses[0, 0] <= 1.15
