@@ -410,13 +410,18 @@ def near_pairs(start: np.ndarray, end: np.ndarray,
     idx = np.flatnonzero(ok)
     order = idx[np.argsort(start[idx, 0], kind='stable')]
     xs = start[order, 0]
-    window = 2.0 * (np.max(radius[idx], initial=0.0) + np.max(step[idx], initial=0.0)) + TOLERANCE
+    # a pair is found by the robot of the longer reach (radius + step), in its own window:
+    # one fast robot looks at all the others, not all the others at all
+    reach = radius[order] + step[order]
+    window = 2.0 * reach + TOLERANCE
     k = np.arange(order.size)
+    lo = np.searchsorted(xs, xs - window, side='left')
     hi = np.searchsorted(xs, xs + window, side='right')
-    count = hi - k - 1
+    count = hi - lo
     first = np.repeat(k, count)
-    offset = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count)
-    p, q = order[first], order[first + 1 + offset]
+    other = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count) + lo[first]
+    mine = (reach[first] > reach[other]) | ((reach[first] == reach[other]) & (first < other))
+    p, q = order[first[mine]], order[other[mine]]
     i, j = np.minimum(p, q), np.maximum(p, q)
     gap = np.hypot(start[i, 0] - start[j, 0], start[i, 1] - start[j, 1])
     rr = radius[i] + radius[j]

@@ -581,3 +581,30 @@ def test_a_buried_centre_goes_no_deeper_and_crosses_no_wall(compiled: bool) -> N
                    jit=compiled)
     assert m.poses[0, 0] == pytest.approx(1.15, abs=2 * BACKOFF)
     assert m.poses[0, 0] <= 1.15
+
+
+def test_one_fast_robot_does_not_pair_every_robot_with_every_other() -> None:
+    """
+    3000 robots 1 m apart, one of them stepping 1e6 m: the candidates stay O(R) (peak < 16 MiB).
+
+    Failed before: the sweep's window was the longest step for every robot, 4.5 million
+    candidate pairs (about 2 s and 300 MiB); the pairs found are the same.
+    """
+    import tracemalloc
+
+    from diffdrive_ros.core.contact import near_pairs
+
+    side = np.arange(60.0)
+    start = np.column_stack([np.repeat(side, 50), np.tile(side[:50], 60)])
+    end = start + [0.01, 0.0]
+    end[0] = [1e6, 0.5]
+    radius = np.full(start.shape[0], 0.2)
+    tracemalloc.start()
+    try:
+        i, j, keep = near_pairs(start, end, radius)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 << 20
+    # the fast robot may meet any other (its step bounds it); no other two robots come near
+    assert np.all(i == 0) and j.size == start.shape[0] - 1 and np.all(keep == 0.4)
