@@ -442,7 +442,8 @@ def _window_entry(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray
     and sliding are free), within the window or, with ``to_end``, from the entry on to ``t = 1``
     (an entry at ``t1`` itself counts); ``+inf`` where it does not.
     """
-    s_in, s_out = _circle(ax, ay, dx, dy, rho)
+    with np.errstate(over='ignore', invalid='ignore'):  # a step beyond 1e154 m: no contact
+        s_in, s_out = _circle(ax, ay, dx, dy, rho)
     lo = np.maximum(s_in, t0)
     hi = np.minimum(s_out, 1.0 if to_end else t1)
     with np.errstate(invalid='ignore'):  # an empty piece of a still pair: -inf * 0

@@ -502,7 +502,7 @@ def test_a_step_far_beyond_the_map_is_cut_at_the_wall_and_harms_no_other(compile
     """
     g = room()
     start = [[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [-1e5, -0.5, 0.0]]
-    for far in (1e10, 1e19):
+    for far in (1e10, 1e19, 1e300):
         end = [[far, 0.0, 1.0], [0.3, 0.5, 0.0], [1e5, -0.5, 0.0]]
         m = move_discs(g, start, end, R, jit=compiled)
         np.testing.assert_allclose(m.poses[0], [2.25, 0.0, 1.0], atol=2 * BACKOFF)
