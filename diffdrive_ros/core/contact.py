@@ -567,7 +567,8 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
         entry = map_entry(grid, a, b, r, edges, jit)
     pairs = near_pairs(a, b, r) if each_other and n > 1 else None
     if pairs is not None and pairs[0].size:
-        s = _settle(a, b - a, length, entry, *pairs)
+        with np.errstate(over='ignore'):  # steps beyond 1e154 m: no contact between them
+            s = _settle(a, b - a, length, entry, *pairs)
     else:
         s = _stops(entry, length)
     xy = a + s[:, None] * (b - a)

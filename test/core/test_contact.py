@@ -1,6 +1,7 @@
 """Disc robots stopping at contact (diffdrive_ros.core.contact), against closed forms."""
 
 import math
+import warnings
 
 from diffdrive_ros.core import jit
 from diffdrive_ros.core.contact import BACKOFF, edge_mask, map_entry, move_discs
@@ -502,6 +503,10 @@ def test_a_step_far_beyond_the_map_is_cut_at_the_wall_and_harms_no_other(compile
     """
     g = room()
     start = [[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [-1e5, -0.5, 0.0]]
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # and no RuntimeWarning (overflow) either
+        move_discs(g, [[1e300, 0.0, 0.0], start[1]], [[-1e300, 0.0, 0.0], start[1]], R,
+                   jit=compiled)
     for far in (1e10, 1e19, 1e300):
         end = [[far, 0.0, 1.0], [0.3, 0.5, 0.0], [1e5, -0.5, 0.0]]
         m = move_discs(g, start, end, R, jit=compiled)
