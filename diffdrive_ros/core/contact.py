@@ -243,8 +243,7 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     s = np.empty(a.shape[0])
     s[~buried] = _cells_entry(grid, a[~buried], d[~buried], r[~buried], length[~buried], eps,
                               edges, jit)
-    for n in np.flatnonzero(buried):
-        s[n] = _buried_exit(grid, a[n], d[n], length[n], eps)
+    s[buried] = _buried_exit(grid, a[buried], d[buried], length[buried], eps)
     out[moving] = np.where(cut, np.where(np.isfinite(s), s0 + s * span, np.inf), s)
     return out
 
@@ -258,99 +257,129 @@ def _cells_entry(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length
         return kernels.map_entry(a, d, r, length, eps, mask, grid.occupied)
     # each robot's box of cells is k x k; robots of alike k go together, CHUNK cells at most
     k = np.ceil(np.max(np.abs(d), axis=1) + 2.0 * r).astype(np.int64) + 3
-    order = np.argsort(k, kind='stable')
     out = np.full(a.shape[0], np.inf)
-    begin = 0
-    while begin < order.size:
-        end = begin + 1
-        while end < order.size and (end + 1 - begin) * k[order[end]] ** 2 <= CHUNK:
-            end += 1
-        part = order[begin:end]
+    for part in _chunks(k):
         out[part] = _cells_numpy(grid, a[part], d[part], r[part], length[part], eps, edges,
-                                 int(k[part[-1]]))
-        begin = end
+                                 int(k[part].max()))
     return out
 
 
-def _depth(grid: Grid, a: np.ndarray, reach: float) -> float:
-    """
-    Return the distance (cells) from a centre in an occupied cell to the nearest other cell.
-
-    ``+inf`` if no cell within ``reach`` cells of the centre's cell is free of obstacles: the
-    search stays within the reach of one step, however deep the body is.
-    """
-    h = 1
-    while True:  # boxes of 3, 5, 9, ... cells, until one holds a cell not occupied
-        i, j = np.floor(a[0]) + np.arange(-h, h + 1), np.floor(a[1]) + np.arange(-h, h + 1)
-        free = ~grid.occupied_at_cells(i[None, :], j[:, None])
-        if free.any():
-            break
-        if h >= reach:
-            return np.inf
-        h *= 2
-    k = h + 1  # every cell nearer than the nearest found lies within k of the centre's cell
-    i, j = np.floor(a[0]) + np.arange(-k, k + 1), np.floor(a[1]) + np.arange(-k, k + 1)
-    ii, jj = np.broadcast_arrays(i[None, :], j[:, None])
-    free = ~grid.occupied_at_cells(ii, jj)
-    return float(np.min(square_distance(a[0], a[1], ii[free], jj[free])))
+def _chunks(k: np.ndarray) -> list:
+    """Split robots into groups of alike box sides ``k``, :data:`CHUNK` cells a group at most."""
+    order = np.argsort(k, kind='stable')
+    groups, begin = [], 0
+    while begin < order.size:
+        end = begin + 1
+        while end < order.size and (end + 1 - begin) * int(k[order[end]]) ** 2 <= CHUNK:
+            end += 1
+        groups.append(order[begin:end])
+        begin = end
+    return groups
 
 
-def _buried_exit(grid: Grid, a: np.ndarray, d: np.ndarray, length: float, eps: float) -> float:
+def _buried_depth(grid: Grid, a: np.ndarray, reach: np.ndarray) -> np.ndarray:
     """
-    Return how far a centre inside an occupied cell may go along its chord (``+inf``: all).
+    Return the distance (cells) from centres in occupied cells to the nearest other cell.
 
-    Its depth is its distance ``D0`` to the nearest cell not occupied. Along the chord the depth
-    may not grow above ``D0`` (the centre stays in the cells not occupied grown by ``D0``: the
-    union of the pieces of :func:`map_entry`, its covered share from ``s = 0`` on, gaps up to
-    the tolerance): it backs out, slides at its depth, never goes deeper nor through the wall
-    where the wall is deeper than ``D0``. Once out (inside a cell not occupied for more than
-    the tolerance), the rest of the chord may not enter an occupied cell (the radius of a body
-    that starts at distance 0, :func:`map_entry`). Robot by robot, in numpy for both engines:
-    only a new map drops centres into walls. A centre with no such cell within its step and
-    2 cells of it only turns.
+    Sought within ``reach`` cells (the step and 2 cells): ``+inf`` where no cell that near is
+    free of obstacles, so the search is bounded by the step however deep a body is.
     """
-    ax, ay, dx, dy = float(a[0]), float(a[1]), float(d[0]), float(d[1])
-    grow = _depth(grid, a, length + 2.0) + 2.0 * eps
-    if not np.isfinite(grow):  # deeper than its step: it can only turn
-        return 0.0
-    k = int(np.ceil(grow)) + 2
-    i = np.arange(np.floor(min(ax, ax + dx)) - k, np.floor(max(ax, ax + dx)) + k + 1)
-    j = np.arange(np.floor(min(ay, ay + dy)) - k, np.floor(max(ay, ay + dy)) + k + 1)
-    ii, jj = np.broadcast_arrays(i[None, :], j[:, None])
-    free = ~grid.occupied_at_cells(ii, jj)
-    i, j = ii[free].astype(float), jj[free].astype(float)
-    lo, hi = [], []
-    for gx, gy in ((grow, 0.0), (0.0, grow)):  # the cells grown along x, then along y
-        x_in, x_out = _slab(ax, dx, i - gx, i + 1.0 + gx, eps)
-        y_in, y_out = _slab(ay, dy, j - gy, j + 1.0 + gy, eps)
-        lo.append(np.maximum(x_in, y_in))
-        hi.append(np.minimum(x_out, y_out))
-    for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):  # the corner discs
-        c_in, c_out = _circle(ax - (i + cx), ay - (j + cy), dx, dy, np.full(i.size, grow))
-        lo.append(c_in)
-        hi.append(c_out)
-    lo, hi = np.concatenate(lo), np.concatenate(hi)
-    keep = hi > lo
-    lo, hi = lo[keep], hi[keep]
-    order = np.argsort(lo, kind='stable')
-    reach, gap = 0.0, eps / length
-    for start, stop in zip(lo[order], hi[order]):  # the covered share from s = 0
-        if start > reach + gap:
-            break
-        reach = max(reach, stop)
-    x_in, x_out = _slab(ax, dx, i, i + 1.0, eps)  # out: first inside a cell not occupied
-    y_in, y_out = _slab(ay, dy, j, j + 1.0, eps)
-    out = float(np.min(_first_entry(np.maximum(x_in, y_in), np.minimum(x_out, y_out),
-                                    np.full(i.size, length), eps), initial=np.inf))
-    if not out < min(reach, 1.0):
-        return reach if reach < 1.0 else np.inf
-    # the rest from where it is out, by at most the tolerance, as a body of radius 0
-    nudge = out + min(eps / length, 0.5 * (min(reach, 1.0) - out))
-    rest_a = np.array([[ax + nudge * dx, ay + nudge * dy]])
-    rest_d = np.array([[dx, dy]]) * (1.0 - nudge)
-    rest = _cells_numpy(grid, rest_a, rest_d, np.zeros(1), np.array([length * (1.0 - nudge)]),
-                        eps, None, int(np.ceil(np.max(np.abs(rest_d)))) + 3)[0]
-    return nudge + rest * (1.0 - nudge) if np.isfinite(rest) else np.inf
+    out = np.full(a.shape[0], np.inf)
+    half = np.ceil(reach).astype(np.int64) + 1
+    for part in _chunks(2 * half + 1):
+        h = half[part]
+        span = np.arange(-int(h.max()), int(h.max()) + 1)
+        ci, cj = np.floor(a[part, 0]).astype(np.int64), np.floor(a[part, 1]).astype(np.int64)
+        ii = ci[:, None, None] + span[None, None, :]
+        jj = cj[:, None, None] + span[None, :, None]
+        box = (np.abs(span)[None, None, :] <= h[:, None, None]) & \
+            (np.abs(span)[None, :, None] <= h[:, None, None])
+        m, wj, wi = np.nonzero(~grid.occupied_at_cells(ii, jj) & box)
+        near = np.full(part.size, np.inf)
+        np.minimum.at(near, m, square_distance(a[part[m], 0], a[part[m], 1],
+                                               (ci[m] + span[wi]).astype(float),
+                                               (cj[m] + span[wj]).astype(float)))
+        out[part] = np.where(near <= reach[part], near, np.inf)  # none nearer outside the box
+    return out
+
+
+def _buried_exit(grid: Grid, a: np.ndarray, d: np.ndarray, length: np.ndarray,
+                 eps: float) -> np.ndarray:
+    """
+    Return how far centres inside occupied cells may go along their chords (``+inf``: all).
+
+    A centre's depth is its distance ``D0`` to the nearest cell not occupied. Along the chord
+    the depth may not grow above ``D0`` (the centre stays in the cells not occupied grown by
+    ``D0``: the union of the pieces of :func:`map_entry`, its covered share from ``s = 0`` on,
+    gaps up to the tolerance): it backs out, slides at its depth, never goes deeper nor through
+    the wall where the wall is deeper than ``D0``. Once out (inside a cell not occupied for more
+    than the tolerance), the rest of the chord may not enter an occupied cell (the radius of a
+    body that starts at distance 0, :func:`map_entry`). A centre with no such cell within its
+    step and 2 cells only turns. Numpy for both engines, vectorised over the robots.
+    """
+    n = a.shape[0]
+    grow = _buried_depth(grid, a, length + 2.0) + 2.0 * eps
+    result = np.zeros(n)
+    ok = np.flatnonzero(np.isfinite(grow))
+    reach, out = np.zeros(n), np.full(n, np.inf)
+    kk = np.ceil(np.where(np.isfinite(grow), grow, 0.0)).astype(np.int64) + 2
+    lo_c = np.floor(np.minimum(a, a + d)).astype(np.int64) - kk[:, None]
+    side = np.ceil(np.max(np.abs(d), axis=1)).astype(np.int64) + 2 * kk + 3
+    for part in _chunks(side[ok]):
+        part = ok[part]
+        span = np.arange(int(side[part].max()))
+        ii = lo_c[part, 0, None, None] + span[None, None, :]
+        jj = lo_c[part, 1, None, None] + span[None, :, None]
+        m, wj, wi = np.nonzero(~grid.occupied_at_cells(ii, jj))
+        i = (lo_c[part[m], 0] + wi).astype(float)
+        j = (lo_c[part[m], 1] + wj).astype(float)
+        ax, ay, dx, dy = a[part[m], 0], a[part[m], 1], d[part[m], 0], d[part[m], 1]
+        g = grow[part[m]]
+        lo, hi = [], []
+        for gx, gy in ((g, 0.0), (0.0, g)):  # the cells grown along x, then along y
+            x_in, x_out = _slab(ax, dx, i - gx, i + 1.0 + gx, eps)
+            y_in, y_out = _slab(ay, dy, j - gy, j + 1.0 + gy, eps)
+            lo.append(np.maximum(x_in, y_in))
+            hi.append(np.minimum(x_out, y_out))
+        for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):  # the corner discs
+            c_in, c_out = _circle(ax - (i + cx), ay - (j + cy), dx, dy, g)
+            lo.append(c_in)
+            hi.append(c_out)
+        rid = np.tile(m, 6)
+        lo, hi = np.concatenate(lo), np.concatenate(hi)
+        keep = hi > lo
+        rid, lo, hi = rid[keep], np.clip(lo[keep], -1.0, 2.0), np.clip(hi[keep], -1.0, 2.0)
+        by = np.lexsort((lo, rid))  # each robot's pieces by entry
+        rid, lo, hi = rid[by], lo[by], hi[by]
+        head = np.r_[True, rid[1:] != rid[:-1]] if rid.size else np.zeros(0, dtype=bool)
+        covered = np.maximum.accumulate(hi + 4.0 * rid) - 4.0 * rid if rid.size else hi
+        before = np.maximum(np.where(head, 0.0, np.r_[0.0, covered[:-1]]), 0.0)
+        gap = lo > before + eps / length[part[rid]]
+        got = np.full(part.size, 0.0)
+        np.maximum.at(got, rid, np.maximum(covered, 0.0))  # no gap: all that is covered
+        first = np.full(part.size, rid.size)
+        np.minimum.at(first, rid[gap], np.flatnonzero(gap))
+        stop = first < rid.size
+        got[stop] = before[first[stop]]  # the covered share ends at the first gap
+        reach[part] = got
+        x_in, x_out = _slab(ax, dx, i, i + 1.0, eps)  # out: first inside a cell not occupied
+        y_in, y_out = _slab(ay, dy, j, j + 1.0, eps)
+        enter = _first_entry(np.maximum(x_in, y_in), np.minimum(x_out, y_out), length[part[m]],
+                             eps)
+        first_out = np.full(part.size, np.inf)
+        np.minimum.at(first_out, m, enter)
+        out[part] = first_out
+    top = np.minimum(reach, 1.0)
+    result[ok] = np.where(reach[ok] < 1.0, reach[ok], np.inf)
+    leave = ok[out[ok] < top[ok]]
+    if leave.size:  # the rest from where it is out, by the tolerance, as a body of radius 0
+        nudge = out[leave] + np.minimum(eps / length[leave], 0.5 * (top[leave] - out[leave]))
+        rest_a = a[leave] + nudge[:, None] * d[leave]
+        rest_d = d[leave] * (1.0 - nudge)[:, None]
+        rest = _cells_entry(grid, rest_a, rest_d, np.zeros(leave.size), length[leave] *
+                            (1.0 - nudge), eps, None, False)
+        result[leave] = np.where(np.isfinite(rest), nudge + rest * (1.0 - nudge), np.inf)
+    return result
 
 
 def _cells_numpy(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length: np.ndarray,

@@ -579,6 +579,9 @@ def test_a_buried_centre_goes_no_deeper_and_crosses_no_wall(compiled: bool) -> N
     g = _thick_wall()
     m = move_discs(g, [[1.03, 1.0, 0.0]], [[1.6, 1.0, 0.0]], R, each_other=False, jit=compiled)
     assert m.poses[0, 0] <= 1.03 + 1e-6
+    # 5 cells deep, a 1 cm step: no free cell within the step and 2 cells, it only turns
+    m = move_discs(g, [[1.25, 1.0, 0.0]], [[1.24, 1.0, 0.5]], R, each_other=False, jit=compiled)
+    assert m.poses[0].tolist() == [1.25, 1.0, 0.5]
     values = np.zeros((40, 40), dtype=np.int8)
     values[20, 20] = values[20, 23] = 100  # two lone cells: [1.0, 1.05) and [1.15, 1.2) in x
     g = Grid(values, RES)
