@@ -413,3 +413,26 @@ def test_unknown_cells_are_free_unless_unknown_occupied() -> None:
         sim = BaseSimulator(replace(CONFIG, initial_pose=(1.0, 1.0, 0.0)), world)
         _, out = _drive(sim, 1.0, 0.0, 150)
         assert (out.true_pose[0] < 2.5 - R + 1e-9) == occupied
+
+
+def test_a_new_map_with_a_wall_through_the_robot_lets_it_back_out() -> None:
+    """
+    A new map (``map_topic``) puts a 0.5 m wall under the body's centre: it backs out west.
+
+    Forward (deeper) it does not move, its wheels stall; backing, it leaves the wall and drives
+    on until its body is clear. Failed before: the centre in an occupied cell only turned.
+    """
+    from diffdrive_ros.core.grid import Grid
+
+    world = World(ROOM, R)
+    sim = BaseSimulator(replace(CONFIG, initial_pose=(1.0, 0.0, 0.0)), world)
+    t, out = _drive(sim, 0.0, 0.0, 1)
+    values = ROOM.values.copy()
+    cells = np.floor(ROOM.to_cells([[0.98, 0.0], [1.48, 0.0]])).astype(int)
+    values[:, cells[0, 0]:cells[1, 0]] = 100  # x in [0.95, 1.45): the centre 5 cm deep
+    world.set_grid(Grid(values, ROOM.resolution, ROOM.origin))
+    t, out = _drive(sim, 0.2, 0.0, 25, t)
+    assert out.true_pose[0] == pytest.approx(1.0, abs=1e-6)
+    t, out = _drive(sim, -0.2, 0.0, 100, t)
+    assert out.true_pose[0] < 0.95 - R
+    assert float(world.clearances(out.true_pose[None])[0]) >= -1e-12
