@@ -23,7 +23,8 @@ curvature 5 m^-1; the end pose itself is the integrator's whenever the step is f
   pose's heading is always the integrator's. (2) A body never goes deeper into a wall or a
   robot, and never through one: one that overlaps at the start (placed there, or a new map)
   keeps its start distance as its radius along the whole chord, to the cells and to each
-  robot it overlaps; a centre inside an occupied cell only turns. (3) Each body takes the
+  robot it overlaps; a centre inside an occupied cell may not get deeper (its distance to
+  the nearest cell not occupied, :func:`_buried_exit`), so it backs out. (3) Each body takes the
   largest fraction of its step that keeps (1) and (2), to :data:`BACKOFF`. A piece counts
   as entered only if the chord runs inside it for more than :data:`TOLERANCE`, so touching,
   sliding along a wall and moving away are free.
@@ -46,6 +47,7 @@ from .grid import Grid, square_distance
 
 TOLERANCE = 1e-9
 BACKOFF = 1e-6
+CHUNK = 1 << 22  # cells per chunk of robots in map_entry's numpy loop
 
 
 @dataclass(frozen=True)
@@ -110,12 +112,36 @@ def _far(grid: Grid, a: np.ndarray, reach: np.ndarray) -> np.ndarray:
     moving at most ``length`` stays farther than ``r`` from every occupied cell when the field
     exceeds ``r + length`` (plus one cell of margin). Starts outside the grid are not skipped.
     """
-    ci = np.floor(a[:, 0]).astype(np.int64)
-    cj = np.floor(a[:, 1]).astype(np.int64)
-    inside = (ci >= 0) & (ci < grid.width) & (cj >= 0) & (cj < grid.height)
+    inside = (a[:, 0] >= 0.0) & (a[:, 0] < grid.width) & (a[:, 1] >= 0.0) & (a[:, 1] < grid.height)
+    ci = np.floor(a[inside, 0]).astype(np.int64)  # cast only inside: no overflow far away
+    cj = np.floor(a[inside, 1]).astype(np.int64)
     field = np.zeros(a.shape[0])
-    field[inside] = grid.free_field[cj[inside], ci[inside]]
+    field[inside] = grid.free_field[cj, ci]
     return inside & (field > reach + 1.0)
+
+
+def _clip(grid: Grid, a: np.ndarray, d: np.ndarray,
+          r: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return the share ``[s0, s1]`` of each chord inside the grid grown by the radius and 2 cells.
+
+    Outside that box a disc touches no cell, so :func:`map_entry` tests only this part of a
+    chord: its cost and the box of cells it visits are bounded by the grid, however long the
+    step (a step of 1e10 m tried to allocate 1.46 TiB in numpy, and one of 1e19 m overflowed
+    the compiled kernel's indices). ``s0 >= s1`` where the chord misses the box.
+    """
+    pad = r + 2.0
+    s0, s1 = np.zeros(a.shape[0]), np.ones(a.shape[0])
+    for axis, size in ((0, grid.width), (1, grid.height)):
+        lo, hi = -pad, size + pad
+        flat = d[:, axis] == 0.0
+        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+            t1 = (lo - a[:, axis]) / np.where(flat, 1.0, d[:, axis])
+            t2 = (hi - a[:, axis]) / np.where(flat, 1.0, d[:, axis])
+        inside = (a[:, axis] > lo) & (a[:, axis] < hi)
+        s0 = np.maximum(s0, np.where(flat, np.where(inside, 0.0, np.inf), np.minimum(t1, t2)))
+        s1 = np.minimum(s1, np.where(flat, np.where(inside, 1.0, -np.inf), np.maximum(t1, t2)))
+    return s0, s1
 
 
 def edge_mask(occupied: np.ndarray) -> np.ndarray:
@@ -169,7 +195,8 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     radius by more than :data:`TOLERANCE`) is taken with the radius shrunk to that distance:
     along the whole chord it may not come nearer to any cell than it starts, so it never goes
     deeper and never crosses a wall, yet it may slide along or leave. A centre inside an
-    occupied cell gets 0 (it may turn, not translate). A chord with a non-finite end gets
+    occupied cell goes as far as its depth does not grow (:func:`_buried_exit`, numpy for both
+    engines). Only the part of a chord near the grid is tested. A chord with a non-finite end gets
     ``+inf`` (no arithmetic on it).
 
     :param grid: the grid.
@@ -182,28 +209,184 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
         (``False``), or numba where it imports (``None``); the same contacts.
     :returns: ``(R,)`` the first contact ``s`` in ``[0, 1]``, or ``+inf`` for a free chord.
     """
-    a = grid.to_cells(start)
-    b = grid.to_cells(end)
+    with np.errstate(invalid='ignore', over='ignore'):  # inf * 0 of a non-finite pose
+        a = grid.to_cells(start)
+        b = grid.to_cells(end)
     out = np.full(a.shape[0], np.inf)
     finite = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
     d = np.zeros_like(a)
-    d[finite] = b[finite] - a[finite]
+    with np.errstate(over='ignore'):
+        d[finite] = b[finite] - a[finite]
+    finite &= np.isfinite(d).all(axis=1)
+    d[~finite] = 0.0
     r = radius / grid.resolution
     eps = TOLERANCE / grid.resolution
     length = np.hypot(d[:, 0], d[:, 1])
     moving = np.flatnonzero(finite & (length > 0.0))
     if moving.size:
         moving = moving[~_far(grid, a[moving], r[moving] + length[moving])]
+    s0, s1 = _clip(grid, a[moving], d[moving], r[moving])
+    moving, s0, s1 = moving[s0 < s1], s0[s0 < s1], s1[s0 < s1]
     if moving.size == 0:
         return out
     a, d, r, length = a[moving], d[moving], r[moving], length[moving]
+    cut = (s0 > 0.0) | (s1 < 1.0)  # the part of a long chord near the grid, in its own s
+    if cut.any():
+        box = np.array([grid.width, grid.height], dtype=float)
+        pad = (r[cut] + 2.0)[:, None]
+        head = np.clip(a[cut] + s0[cut, None] * d[cut], -pad, box + pad)
+        tail = np.clip(a[cut] + s1[cut, None] * d[cut], -pad, box + pad)
+        a[cut], d[cut] = head, tail - head
+        length[cut] = np.hypot(d[cut, 0], d[cut, 1])
+    span = s1 - s0
+    buried = grid.occupied_at_cells(np.floor(a[:, 0]), np.floor(a[:, 1]))
+    s = np.empty(a.shape[0])
+    s[~buried] = _cells_entry(grid, a[~buried], d[~buried], r[~buried], length[~buried], eps,
+                              edges, jit)
+    s[buried] = _buried_exit(grid, a[buried], d[buried], length[buried], eps)
+    out[moving] = np.where(cut, np.where(np.isfinite(s), s0 + s * span, np.inf), s)
+    return out
+
+
+def _cells_entry(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length: np.ndarray,
+                 eps: float, edges: Optional[np.ndarray], jit: Optional[bool]) -> np.ndarray:
+    """Run :func:`map_entry`'s loop over the cells, numba or numpy (in chunks of robots)."""
     kernels = _engine.engine('contact_jit', jit)
     if kernels is not None:
         mask = grid.occupied if edges is None else edges
-        out[moving] = kernels.map_entry(a, d, r, length, eps, mask, grid.occupied)
-        return out
+        return kernels.map_entry(a, d, r, length, eps, mask, grid.occupied)
+    # each robot's box of cells is k x k; robots of alike k go together, CHUNK cells at most
+    k = np.ceil(np.max(np.abs(d), axis=1) + 2.0 * r).astype(np.int64) + 3
+    out = np.full(a.shape[0], np.inf)
+    for part in _chunks(k):
+        out[part] = _cells_numpy(grid, a[part], d[part], r[part], length[part], eps, edges,
+                                 int(k[part].max()))
+    return out
+
+
+def _chunks(k: np.ndarray) -> list:
+    """Split robots into groups of alike box sides ``k``, :data:`CHUNK` cells a group at most."""
+    order = np.argsort(k, kind='stable')
+    groups, begin = [], 0
+    while begin < order.size:
+        end = begin + 1
+        while end < order.size and (end + 1 - begin) * int(k[order[end]]) ** 2 <= CHUNK:
+            end += 1
+        groups.append(order[begin:end])
+        begin = end
+    return groups
+
+
+def _buried_depth(grid: Grid, a: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """
+    Return the distance (cells) from centres in occupied cells to the nearest other cell.
+
+    Sought within ``reach`` cells (the step and 2 cells): ``+inf`` where no cell that near is
+    free of obstacles, so the search is bounded by the step however deep a body is.
+    """
+    out = np.full(a.shape[0], np.inf)
+    half = np.ceil(reach).astype(np.int64) + 1
+    for part in _chunks(2 * half + 1):
+        h = half[part]
+        span = np.arange(-int(h.max()), int(h.max()) + 1)
+        ci, cj = np.floor(a[part, 0]).astype(np.int64), np.floor(a[part, 1]).astype(np.int64)
+        ii = ci[:, None, None] + span[None, None, :]
+        jj = cj[:, None, None] + span[None, :, None]
+        box = (np.abs(span)[None, None, :] <= h[:, None, None]) & \
+            (np.abs(span)[None, :, None] <= h[:, None, None])
+        m, wj, wi = np.nonzero(~grid.occupied_at_cells(ii, jj) & box)
+        near = np.full(part.size, np.inf)
+        np.minimum.at(near, m, square_distance(a[part[m], 0], a[part[m], 1],
+                                               (ci[m] + span[wi]).astype(float),
+                                               (cj[m] + span[wj]).astype(float)))
+        out[part] = np.where(near <= reach[part], near, np.inf)  # none nearer outside the box
+    return out
+
+
+def _buried_exit(grid: Grid, a: np.ndarray, d: np.ndarray, length: np.ndarray,
+                 eps: float) -> np.ndarray:
+    """
+    Return how far centres inside occupied cells may go along their chords (``+inf``: all).
+
+    A centre's depth is its distance ``D0`` to the nearest cell not occupied. Along the chord
+    the depth may not grow above ``D0`` (the centre stays in the cells not occupied grown by
+    ``D0``: the union of the pieces of :func:`map_entry`, its covered share from ``s = 0`` on,
+    gaps up to the tolerance): it backs out, slides at its depth, never goes deeper nor through
+    the wall where the wall is deeper than ``D0``. Once out (inside a cell not occupied for more
+    than the tolerance), the rest of the chord may not enter an occupied cell (the radius of a
+    body that starts at distance 0, :func:`map_entry`). A centre with no such cell within its
+    step and 2 cells only turns. Numpy for both engines, vectorised over the robots.
+    """
+    n = a.shape[0]
+    grow = _buried_depth(grid, a, length + 2.0) + 2.0 * eps
+    result = np.zeros(n)
+    ok = np.flatnonzero(np.isfinite(grow))
+    reach, out = np.zeros(n), np.full(n, np.inf)
+    kk = np.ceil(np.where(np.isfinite(grow), grow, 0.0)).astype(np.int64) + 2
+    lo_c = np.floor(np.minimum(a, a + d)).astype(np.int64) - kk[:, None]
+    side = np.ceil(np.max(np.abs(d), axis=1)).astype(np.int64) + 2 * kk + 3
+    for part in _chunks(side[ok]):
+        part = ok[part]
+        span = np.arange(int(side[part].max()))
+        ii = lo_c[part, 0, None, None] + span[None, None, :]
+        jj = lo_c[part, 1, None, None] + span[None, :, None]
+        m, wj, wi = np.nonzero(~grid.occupied_at_cells(ii, jj))
+        i = (lo_c[part[m], 0] + wi).astype(float)
+        j = (lo_c[part[m], 1] + wj).astype(float)
+        ax, ay, dx, dy = a[part[m], 0], a[part[m], 1], d[part[m], 0], d[part[m], 1]
+        g = grow[part[m]]
+        lo, hi = [], []
+        for gx, gy in ((g, 0.0), (0.0, g)):  # the cells grown along x, then along y
+            x_in, x_out = _slab(ax, dx, i - gx, i + 1.0 + gx, eps)
+            y_in, y_out = _slab(ay, dy, j - gy, j + 1.0 + gy, eps)
+            lo.append(np.maximum(x_in, y_in))
+            hi.append(np.minimum(x_out, y_out))
+        for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):  # the corner discs
+            c_in, c_out = _circle(ax - (i + cx), ay - (j + cy), dx, dy, g)
+            lo.append(c_in)
+            hi.append(c_out)
+        rid = np.tile(m, 6)
+        lo, hi = np.concatenate(lo), np.concatenate(hi)
+        keep = hi > lo
+        rid, lo, hi = rid[keep], np.clip(lo[keep], -1.0, 2.0), np.clip(hi[keep], -1.0, 2.0)
+        by = np.lexsort((lo, rid))  # each robot's pieces by entry
+        rid, lo, hi = rid[by], lo[by], hi[by]
+        head = np.r_[True, rid[1:] != rid[:-1]] if rid.size else np.zeros(0, dtype=bool)
+        covered = np.maximum.accumulate(hi + 4.0 * rid) - 4.0 * rid if rid.size else hi
+        before = np.maximum(np.where(head, 0.0, np.r_[0.0, covered[:-1]]), 0.0)
+        gap = lo > before + eps / length[part[rid]]
+        got = np.full(part.size, 0.0)
+        np.maximum.at(got, rid, np.maximum(covered, 0.0))  # no gap: all that is covered
+        first = np.full(part.size, rid.size)
+        np.minimum.at(first, rid[gap], np.flatnonzero(gap))
+        stop = first < rid.size
+        got[stop] = before[first[stop]]  # the covered share ends at the first gap
+        reach[part] = got
+        x_in, x_out = _slab(ax, dx, i, i + 1.0, eps)  # out: first inside a cell not occupied
+        y_in, y_out = _slab(ay, dy, j, j + 1.0, eps)
+        enter = _first_entry(np.maximum(x_in, y_in), np.minimum(x_out, y_out), length[part[m]],
+                             eps)
+        first_out = np.full(part.size, np.inf)
+        np.minimum.at(first_out, m, enter)
+        out[part] = first_out
+    top = np.minimum(reach, 1.0)
+    result[ok] = np.where(reach[ok] < 1.0, reach[ok], np.inf)
+    leave = ok[out[ok] < top[ok]]
+    if leave.size:  # the rest from where it is out, by the tolerance, as a body of radius 0
+        nudge = out[leave] + np.minimum(eps / length[leave], 0.5 * (top[leave] - out[leave]))
+        rest_a = a[leave] + nudge[:, None] * d[leave]
+        rest_d = d[leave] * (1.0 - nudge)[:, None]
+        rest = _cells_entry(grid, rest_a, rest_d, np.zeros(leave.size), length[leave] *
+                            (1.0 - nudge), eps, None, False)
+        result[leave] = np.where(np.isfinite(rest), nudge + rest * (1.0 - nudge), np.inf)
+    return result
+
+
+def _cells_numpy(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length: np.ndarray,
+                 eps: float, edges: Optional[np.ndarray], k: int) -> np.ndarray:
+    """Run the numpy loop of :func:`map_entry` over a ``k x k`` box of cells per robot."""
+    out = np.full(a.shape[0], np.inf)
     lo = np.floor(np.minimum(a, a + d) - r[:, None]).astype(np.int64) - 1
-    k = int(np.ceil(np.max(np.abs(d)) + 2.0 * np.max(r))) + 3
     span = np.arange(k)
     ii = lo[:, 0, None, None] + span[None, None, :]
     jj = lo[:, 1, None, None] + span[None, :, None]
@@ -215,7 +398,7 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     j = (lo[m, 1] + wj).astype(float)
     ax, ay, dx, dy, lm = a[m, 0], a[m, 1], d[m, 0], d[m, 1], length[m]
     # already overlapping at the start (placed there): the radius shrinks to the start distance
-    near0 = np.full(moving.size, np.inf)
+    near0 = np.full(a.shape[0], np.inf)
     np.minimum.at(near0, m, square_distance(ax, ay, i, j))
     rm = np.where(near0 < r - eps, near0, r)[m]
     first = np.full(m.size, np.inf)
@@ -227,11 +410,10 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):  # the corner discs
         c_in, c_out = _circle(ax - (i + cx), ay - (j + cy), dx, dy, rm)
         first = np.minimum(first, _first_entry(c_in, c_out, lm, eps))
-    best = np.full(moving.size, np.inf)
+    best = np.full(a.shape[0], np.inf)
     np.minimum.at(best, m, first)
     buried = grid.occupied_at_cells(np.floor(a[:, 0]), np.floor(a[:, 1]))
-    out[moving] = np.where(buried, 0.0, best)
-    return out
+    return np.where(buried, 0.0, best)
 
 
 def near_pairs(start: np.ndarray, end: np.ndarray,
@@ -257,13 +439,18 @@ def near_pairs(start: np.ndarray, end: np.ndarray,
     idx = np.flatnonzero(ok)
     order = idx[np.argsort(start[idx, 0], kind='stable')]
     xs = start[order, 0]
-    window = 2.0 * (np.max(radius[idx], initial=0.0) + np.max(step[idx], initial=0.0)) + TOLERANCE
+    # a pair is found by the robot of the longer reach (radius + step), in its own window:
+    # one fast robot looks at all the others, not all the others at all
+    reach = radius[order] + step[order]
+    window = 2.0 * reach + TOLERANCE
     k = np.arange(order.size)
+    lo = np.searchsorted(xs, xs - window, side='left')
     hi = np.searchsorted(xs, xs + window, side='right')
-    count = hi - k - 1
+    count = hi - lo
     first = np.repeat(k, count)
-    offset = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count)
-    p, q = order[first], order[first + 1 + offset]
+    other = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count) + lo[first]
+    mine = (reach[first] > reach[other]) | ((reach[first] == reach[other]) & (first < other))
+    p, q = order[first[mine]], order[other[mine]]
     i, j = np.minimum(p, q), np.maximum(p, q)
     gap = np.hypot(start[i, 0] - start[j, 0], start[i, 1] - start[j, 1])
     rr = radius[i] + radius[j]
@@ -284,7 +471,8 @@ def _window_entry(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray
     and sliding are free), within the window or, with ``to_end``, from the entry on to ``t = 1``
     (an entry at ``t1`` itself counts); ``+inf`` where it does not.
     """
-    s_in, s_out = _circle(ax, ay, dx, dy, rho)
+    with np.errstate(over='ignore', invalid='ignore'):  # a step beyond 1e154 m: no contact
+        s_in, s_out = _circle(ax, ay, dx, dy, rho)
     lo = np.maximum(s_in, t0)
     hi = np.minimum(s_out, 1.0 if to_end else t1)
     with np.errstate(invalid='ignore'):  # an empty piece of a still pair: -inf * 0
@@ -408,7 +596,8 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
         entry = map_entry(grid, a, b, r, edges, jit)
     pairs = near_pairs(a, b, r) if each_other and n > 1 else None
     if pairs is not None and pairs[0].size:
-        s = _settle(a, b - a, length, entry, *pairs)
+        with np.errstate(over='ignore'):  # steps beyond 1e154 m: no contact between them
+            s = _settle(a, b - a, length, entry, *pairs)
     else:
         s = _stops(entry, length)
     xy = a + s[:, None] * (b - a)
