@@ -29,10 +29,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'base_node = diffdrive_ros.nodes.base_node:main',
-            'fleet_node = diffdrive_ros.nodes.fleet_node:main',
-            'wander_node = diffdrive_ros.nodes.wander_node:main',
-            'trajectory_node = diffdrive_ros.nodes.trajectory_node:main',
+            'base_node = diffdrive_ros.nodes.console:base_node',
+            'fleet_node = diffdrive_ros.nodes.console:fleet_node',
+            'wander_node = diffdrive_ros.nodes.console:wander_node',
+            'trajectory_node = diffdrive_ros.nodes.console:trajectory_node',
             'replay = diffdrive_ros.tools.replay:main',
             'play = diffdrive_ros.tools.play:main',
             'record = diffdrive_ros.tools.record:main',

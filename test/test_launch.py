@@ -30,7 +30,7 @@ SHARE_VARIABLES = {'share': '', 'config': 'config'}
 
 
 def _console_scripts() -> List[str]:
-    return re.findall(r"'(\w+) = diffdrive_ros\.[\w.]+:main'", (REPO / 'setup.py').read_text())
+    return re.findall(r"'(\w+) = diffdrive_ros\.[\w.]+:\w+'", (REPO / 'setup.py').read_text())
 
 
 def _tree(name: str) -> ast.Module:

@@ -28,7 +28,7 @@ def _setup_py_text() -> str:
 
 
 def _console_scripts() -> list:
-    return re.findall(r"'(\w+) = diffdrive_ros\.[\w.]+:main'", _setup_py_text())
+    return re.findall(r"'(\w+) = diffdrive_ros\.[\w.]+:\w+'", _setup_py_text())
 
 
 def test_versions_agree() -> None:

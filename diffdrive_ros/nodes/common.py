@@ -23,7 +23,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.messages.frames import robot_name
-from diffdrive_ros.nodes import EARLY_SIGNALS
+from diffdrive_ros.nodes.console import EarlySignals
 from diffdrive_ros.params.files import check_params_args
 from diffdrive_ros.params.spec import format_value, ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -370,7 +370,8 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     :data:`SIGNAL_POLL_S`), so the tick in progress completes and no further one starts, even
     when the timer is overdue all the time (an overloaded fleet); then the nodes are destroyed
     and the context shut down. A signal during start-up ends the start-up once the node is
-    built (code 0); one while the modules load is the package's (:mod:`diffdrive_ros.nodes`),
+    built (code 0); one while the modules load is noted by the console script
+    (:mod:`diffdrive_ros.nodes.console`) and taken over here,
     code 0 too. Each ``--params-file`` is read first
     (:func:`diffdrive_ros.params.files.check_params_args`): a file rcl could not parse is one
     line naming it, code 2. The previous handlers are restored on return, unless
@@ -387,8 +388,10 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     received: List[int] = []
     previous = {sig: signal.signal(sig, lambda signum, _: received.append(signum))
                 for sig in _SHUTDOWN_SIGNALS}
-    received.extend(EARLY_SIGNALS)  # noted while the modules loaded: stop at once
-    EARLY_SIGNALS.clear()
+    for handler in previous.values():  # noted while the modules loaded: stop at once
+        if isinstance(handler, EarlySignals):
+            received.extend(handler.noted)
+            handler.noted.clear()
     nodes: List[Node] = []
     try:
         try:

@@ -280,21 +280,42 @@ def test_a_params_file_rcl_cannot_parse_is_one_line_naming_it(tmp_path: object, 
     assert words in lines[0]
 
 
+def _entry_points() -> dict:
+    """Return setup.py's console scripts: name to (module, function)."""
+    import re
+
+    setup = (Path(__file__).resolve().parents[2] / 'setup.py').read_text()
+    return {name: (module, func) for name, module, func
+            in re.findall(r"'(\w+) = (diffdrive_ros\.[\w.]+):(\w+)'", setup)}
+
+
+def _console_script(tmp_path: Path, name: str) -> Path:
+    """Write ``name``'s console script as setuptools writes it, from setup.py's entry point."""
+    module, func = _entry_points()[name]
+    path = tmp_path / name
+    path.write_text(f'#!{sys.executable}\nimport sys\nfrom {module} import {func}\n'
+                    f"if __name__ == '__main__':\n    sys.exit({func}())\n")
+    path.chmod(0o755)
+    return path
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
-@pytest.mark.parametrize('script', ['base_node', 'fleet_node'])
-def test_a_signal_while_the_modules_load_exits_quietly(script: str, sig: int) -> None:
+@pytest.mark.parametrize('script', ['base_node', 'fleet_node', 'wander_node',
+                                    'trajectory_node'])
+def test_a_signal_while_the_modules_load_exits_quietly(tmp_path: Path, script: str,
+                                                       sig: int) -> None:
     """
     SIGINT or SIGTERM while rclpy and numpy load: code 0, no traceback, as a later one.
 
-    ``-X importtime`` prints a line as each import ends: the signal goes once the package's
-    ``diffdrive_ros.nodes`` has loaded, while the node's module is still loading.
+    ``-X importtime`` prints a line as each import ends: the signal goes once numpy has loaded
+    (the node's module imports it), while the rest of the node's modules are still loading.
     """
     proc = subprocess.Popen([sys.executable, '-X', 'importtime',
-                             str(Path(sys.executable).parent / script)], env=ros_env(),
+                             str(_console_script(tmp_path, script))], env=ros_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        seen = read_stderr_until(proc, '|   diffdrive_ros.nodes\n', timeout=60)
+        seen = read_stderr_until(proc, ' numpy\n', timeout=60)
         proc.send_signal(sig)
         err = seen + proc.communicate(timeout=60)[1]
     finally:
@@ -304,12 +325,40 @@ def test_a_signal_while_the_modules_load_exits_quietly(script: str, sig: int) ->
     assert 'Traceback' not in err and 'ready' not in err, err[-2000:]
 
 
-def test_the_quiet_start_up_knows_every_node_executable() -> None:
-    """NODE_EXECUTABLES is setup.py's console scripts that run diffdrive_ros.nodes modules."""
-    import re
+def test_every_node_executable_enters_through_the_console_module() -> None:
+    """setup.py's node scripts are diffdrive_ros.nodes.console's, one per node module."""
+    from diffdrive_ros.nodes import console
 
-    from diffdrive_ros.nodes import NODE_EXECUTABLES, quiet_start_up
+    nodes = {name: target for name, target in _entry_points().items()
+             if target[0].startswith('diffdrive_ros.nodes')}
+    assert set(nodes) == {'base_node', 'fleet_node', 'wander_node', 'trajectory_node'}
+    for name, (module, func) in nodes.items():
+        assert (module, func) == ('diffdrive_ros.nodes.console', name)
+        assert callable(getattr(console, func))
+        assert (Path(common.__file__).parent / f'{name}.py').is_file()
 
-    setup = (Path(__file__).resolve().parents[2] / 'setup.py').read_text()
-    assert NODE_EXECUTABLES == set(re.findall(r"'(\w+) = diffdrive_ros\.nodes\.", setup))
-    assert not quiet_start_up('/usr/bin/pytest')
+
+@pytest.mark.slow
+def test_a_program_named_like_a_node_keeps_its_ctrl_c(tmp_path: Path) -> None:
+    """
+    Importing the nodes installs no signal handler, whatever the program is called.
+
+    A program of another package called ``base_node`` that imports ``diffdrive_ros.nodes``
+    had SIGINT and SIGTERM only noted, in a list nobody read: it could not be stopped.
+    """
+    path = tmp_path / 'base_node'
+    path.write_text(f'#!{sys.executable}\nimport sys\nimport time\n'
+                    'import diffdrive_ros.nodes.common\n'
+                    "sys.stderr.write('imported\\n')\n"
+                    'time.sleep(120)\n')
+    path.chmod(0o755)
+    proc = subprocess.Popen([str(path)], env=ros_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        read_stderr_until(proc, 'imported', timeout=60)
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGTERM
