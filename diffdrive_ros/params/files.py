@@ -9,9 +9,29 @@ the file, then the overrides, validated against the node's specs). ROS-free.
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import NAN, ParameterError, ParamSpec, resolve
 import yaml
+
+#: The largest parameter file read, bytes: a node's own files are a few kilobytes.
+PARAMS_FILE_MAX_BYTES = 1 << 20
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """
+    PyYAML's safe loader, refusing aliases as rcl's parser does ("Will not support aliasing").
+
+    An alias bomb is then refused before anything is expanded.
+    """
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            raise yaml.composer.ComposerError(
+                None, None, 'aliases (*name) are not supported by rcl',
+                self.peek_event().start_mark)
+        return super().compose_node(parent, index)
+
 
 #: Parameters every ROS node has; accepted in a params file and ignored.
 ROS_NODE_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
@@ -73,20 +93,33 @@ def read_params_file(path: str) -> Mapping[Any, Any]:
     :raises ParameterError: naming the file and the problem.
     """
     try:
-        text = Path(path).read_text()
+        if Path(path).exists() and not Path(path).is_file():
+            # a directory, a FIFO (open would wait for a writer), /dev/zero (endless)
+            raise ParameterError('params-file', path, 'is not a regular file')
+        with open(path, 'rb') as stream:
+            data = stream.read(PARAMS_FILE_MAX_BYTES + 1)
+        if len(data) > PARAMS_FILE_MAX_BYTES:
+            raise ParameterError('params-file', path, 'is larger than '
+                                 f'{PARAMS_FILE_MAX_BYTES} bytes')
+        text = data.decode('utf-8')
     except (OSError, UnicodeDecodeError) as err:
         raise ParameterError('params-file', path, 'cannot be read '
                              f'({getattr(err, "strerror", None) or err})') from err
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 (a SafeLoader)
     except yaml.YAMLError as err:
         raise ParameterError('params-file', path, f'is not valid YAML ({_yaml_problem(err)})'
                              ) from err
+    except RecursionError:
+        raise ParameterError('params-file', path, 'nests too deeply') from None
     if doc is None:
         return {}
     if not isinstance(doc, Mapping):
         raise ParameterError('params-file', path, 'is not a mapping of node names')
-    _check_entries(path, doc, '')
+    try:
+        _check_entries(path, doc, '')
+    except RecursionError:
+        raise ParameterError('params-file', path, 'nests too deeply') from None
     return doc
 
 
@@ -101,7 +134,7 @@ def _yaml_problem(err: yaml.YAMLError) -> str:
 
 def _check_entries(path: str, tree: Mapping[Any, Any], prefix: str) -> None:
     for key, body in tree.items():
-        name = f'{prefix}{key}'
+        name = peer_text(f'{prefix}{key}', 80)
         if key == 'ros__parameters':
             if body is not None and not isinstance(body, Mapping):
                 raise ParameterError('params-file', path,
@@ -116,7 +149,7 @@ def _check_entries(path: str, tree: Mapping[Any, Any], prefix: str) -> None:
 
 def _check_values(path: str, tree: Mapping[Any, Any], prefix: str) -> None:
     for key, value in tree.items():
-        name = f'{prefix}{key}'
+        name = peer_text(f'{prefix}{key}', 80)
         if isinstance(value, Mapping):
             _check_values(path, value, name + '.')
             continue

@@ -1,6 +1,7 @@
 """Parameter values from ROS 2 parameter YAML files and ``-p`` overrides (no ROS)."""
 
 import math
+import os
 
 from diffdrive_ros.params.files import (check_params_args, has_entry, load_parameters,
                                         load_params_file, read_params_file)
@@ -84,3 +85,27 @@ def test_read_params_file_checks_what_rcl_refuses(tmp_path) -> None:
     with pytest.raises(ParameterError, match="bad.yaml' is invalid"):
         check_params_args(['prog', '--ros-args', '-p', 'a:=1', '--params-file', str(bad)])
     check_params_args(['prog', '--params-file', str(bad)])  # not a ROS argument
+
+
+@pytest.mark.parametrize('make, words', [
+    (lambda p: os.mkfifo(p), 'is not a regular file'),
+    (lambda p: p.write_bytes(b'a: ' + b' ' * (2 << 20) + b'1\n'), 'is larger than'),
+    (lambda p: p.write_text('a: &a [1, 1]\nb: &b [*a, *a]\nc: [*b, *b]\n'), 'aliases'),
+    (lambda p: p.write_text('n:\n  ros__parameters:\n    x: ' + '[' * 5000 + ']' * 5000 + '\n'),
+     'nests too deeply'),
+    (lambda p: p.write_bytes(b'\xff\xfe\x00garbage'), 'cannot be read'),
+    (lambda p: p.write_text('n:\n  ros__parameters:\n    "a\\nFORGED": [1, 2.5]\n'), 'a\\nFORGED'),
+])
+def test_read_params_file_bounds_what_it_reads(tmp_path, make, words) -> None:
+    """A FIFO, a huge file, an alias bomb, deep nesting, garbage: one ParameterError line."""
+    path = tmp_path / 'params.yaml'
+    make(path)
+    with pytest.raises(ParameterError) as info:
+        read_params_file(str(path))
+    assert words in str(info.value) and '\n' not in str(info.value), str(info.value)
+
+
+def test_read_params_file_refuses_special_files_before_reading(tmp_path) -> None:
+    """/dev/zero is endless: refused before a byte is read."""
+    with pytest.raises(ParameterError, match='not a regular file'):
+        read_params_file('/dev/zero')
