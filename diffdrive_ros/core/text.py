@@ -10,6 +10,8 @@ printable, and the backslash, as Python's ``repr`` writes them (``\n``, ``\x1b``
 ``\u2028``), so the line stays one line and shows what was sent. Standard library only.
 """
 
+from typing import Optional
+
 #: The longest peer text shown, in characters; the rest is counted, not shown.
 PEER_TEXT_LIMIT = 200
 
@@ -27,7 +29,7 @@ def _escape(ch: str) -> str:
         else f'\\U{code:08x}'
 
 
-def peer_text(value: object, limit: int = PEER_TEXT_LIMIT) -> str:
+def peer_text(value: object, limit: Optional[int] = PEER_TEXT_LIMIT) -> str:
     """
     Return ``value`` as one printable line of at most about ``limit`` characters.
 
@@ -36,11 +38,11 @@ def peer_text(value: object, limit: int = PEER_TEXT_LIMIT) -> str:
     is cut and ends with ``...(N more characters)``.
 
     :param value: the peer's string (anything else is taken as ``str(value)``).
-    :param limit: the most characters of ``value`` shown.
+    :param limit: the most characters of ``value`` shown (None: all, the caller bounds it).
     """
     text = value if isinstance(value, str) else str(value)
-    shown = text[:limit]
+    shown = text if limit is None else text[:limit]
     out = shown if shown.isprintable() and '\\' not in shown else ''.join(map(_escape, shown))
-    if len(text) > limit:
+    if limit is not None and len(text) > limit:
         out += f'...({len(text) - limit} more characters)'
     return out

@@ -73,6 +73,7 @@ from typing import Any, BinaryIO, Callable, Mapping, Optional, Sequence, Tuple
 import warnings
 
 from diffdrive_ros.core.grid import Grid, OCCUPIED_AT
+from diffdrive_ros.core.text import peer_text
 import numpy as np
 from numpy.typing import ArrayLike
 import yaml
@@ -105,10 +106,6 @@ def _show(value: Any) -> str:
     return _SHOW.repr(value)
 
 
-def _one_line(text: str) -> str:
-    return ''.join(c if c.isprintable() else repr(c)[1:-1] for c in text)
-
-
 def _short(path: Any) -> str:
     """Return a path for a message: a name longer than 240 characters keeps its two ends."""
     text = str(path)
@@ -127,7 +124,7 @@ class MapError(ValueError):
         """
         self.path = str(path)
         self.problem = problem
-        super().__init__(_one_line(f'map file {_short(self.path)}: {problem}'))
+        super().__init__(peer_text(f'map file {_short(self.path)}: {problem}', None))
 
 
 @dataclass(frozen=True)
@@ -536,7 +533,7 @@ def origin_yaw_note(source: Any, yaw: float, origin_yaw: str) -> Optional[str]:
     if yaw == 0.0:
         return None
     nav2 = "Nav2's costmap (StaticLayer) and AMCL use only the origin's x and y"
-    source = _one_line(_short(source))
+    source = peer_text(_short(source), None)
     if origin_yaw == 'apply':
         return (f'map {source}: origin yaw {yaw:g} rad applied (map_origin_yaw: apply): the '
                 f'walls are rotated by it, but {nav2}, so what Nav2 plans in will not line '

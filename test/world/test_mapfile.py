@@ -343,3 +343,17 @@ def test_hostile_yaml_and_image_paths_are_one_line(tmp_path: Path) -> None:
     refused(bomb + base.replace('resolution: 0.05', 'resolution: *i') + 'image: m.pgm\n',
             "field 'resolution' must be a number")
     refused(base + 'image: m.pgm\nnegate: 0\nwhen: 2001-02-30\n', 'not valid YAML')
+
+
+def test_map_errors_escape_as_peer_text_does(tmp_path: Path) -> None:
+    """One escape (core.text.peer_text): a real newline and a written backslash-n differ."""
+    from diffdrive_ros.core.text import peer_text
+
+    messages = []
+    for name in ('a\nb.yaml', 'a\\nb.yaml'):
+        with pytest.raises(MapError) as err:
+            load_map(tmp_path / name)
+        messages.append(str(err.value))
+        assert peer_text(str(tmp_path / name), 10 ** 6) in messages[-1]
+        assert '\n' not in messages[-1]
+    assert messages[0] != messages[1]
