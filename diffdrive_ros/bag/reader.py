@@ -34,6 +34,7 @@ from diffdrive_ros.bag import cdr
 from diffdrive_ros.bag import schema as schema_mod
 from diffdrive_ros.bag.errors import (
     BagCorruptError, BagError, BagNotFoundError, NotMcapError, UnknownMessageTypeError)
+from diffdrive_ros.core.text import peer_text
 import numpy as np
 import yaml
 
@@ -487,7 +488,8 @@ class BagReader:
                 return schema_mod.parse_qos_profiles(text)
             return schema_mod.parse_qos_profiles(from_yaml)
         except (ValueError, TypeError, AttributeError, KeyError) as err:
-            self._warn(f"{f.path}: topic '{ch.topic}': bad offered_qos_profiles ({err}); "
+            self._warn(f"{f.path}: topic '{peer_text(ch.topic)}': bad offered_qos_profiles "
+                       f'({err}); '
                        'using the default')
             return []
 
@@ -670,8 +672,9 @@ class BagReader:
         topics = list(topics)
         unknown = [t for t in topics if t not in self.topics]
         if unknown:
-            have = ', '.join(sorted(self.topics)) or 'none'
-            raise BagError(f"{self.path}: no topic {', '.join(unknown)} (topics: {have})")
+            have = peer_text(', '.join(sorted(self.topics)) or 'none', 2000)
+            raise BagError(f"{self.path}: no topic {peer_text(', '.join(unknown))} "
+                           f'(topics: {have})')
         return set(topics)
 
     def read_raw(self, topics: Optional[Iterable[str]] = None) -> RawBatch:
@@ -712,7 +715,8 @@ class BagReader:
         self._resolve([topic])
         msgtype = self.topics[topic].type
         if msgtype not in TWIST_TYPES:
-            raise BagError(f"{self.path}: topic '{topic}' has type {msgtype}, not "
+            raise BagError(f"{self.path}: topic '{peer_text(topic)}' has type "
+                           f'{peer_text(msgtype)}, not '
                            f"{' or '.join(TWIST_TYPES)}")
         stamped = msgtype.endswith('TwistStamped')
         parts = []
@@ -723,7 +727,7 @@ class BagReader:
                 try:
                     lin, ang, stamp = cdr.twist_records(buf, st, sz, stamped)
                 except cdr.CdrError as err:
-                    raise BagCorruptError(f'{f.path}: topic {topic}: {err}') from err
+                    raise BagCorruptError(f'{f.path}: topic {peer_text(topic)}: {err}') from err
                 parts.append((log, pub, lin, ang, stamp))
                 total += len(log)
         self._after_read(total, False)
@@ -764,7 +768,8 @@ class BagReader:
                 readers[topic] = cdr.FieldReader(self.topics[topic].type, paths)
             except schema_mod.SchemaError as err:
                 raise UnknownMessageTypeError(
-                    f"{self.path}: topic '{topic}': message type '{self.topics[topic].type}' "
+                    f"{self.path}: topic '{peer_text(topic)}': message type "
+                    f"'{peer_text(self.topics[topic].type)}' "
                     f'is not installed ({err})') from err
         raw = self.read_raw(list(fields))
         table = {cid + (k << 16): pair for k, channels in enumerate(self._channel_topic)
@@ -784,9 +789,9 @@ class BagReader:
                 pair = table[chans[which[k]]]
                 self.decode(BagMessage(pair[0], pair[1], int(raw.log_time_ns[k]),
                                        int(raw.publish_time_ns[k]), raw.message(k)))
-                raise BagCorruptError(f"{self.path}: topic '{topic}': a message at "
+                raise BagCorruptError(f"{self.path}: topic '{peer_text(topic)}': a message at "
                                       f'{int(raw.log_time_ns[k])} ns does not deserialize as '
-                                      f'{msgtype}')
+                                      f'{peer_text(msgtype)}')
             out[topic] = FieldBatch(raw.log_time_ns[mine], raw.publish_time_ns[mine], columns,
                                     msgtype)
         return out
@@ -830,22 +835,24 @@ class BagReader:
         cls = message_class(message.type) if message.type else None
         if cls is None:
             raise UnknownMessageTypeError(
-                f"{self.path}: topic '{message.topic}': message type '{message.type}' is not "
+                f"{self.path}: topic '{peer_text(message.topic)}': message type "
+                f"'{peer_text(message.type)}' is not "
                 'installed')
         from rclpy.serialization import deserialize_message
         head = message.data[:4]
         if len(head) < 4 or head[0] != 0 or head[1] != cdr.CDR_LE:
             kind = cdr.ENCAPSULATION_NAMES.get(head[1], 'unknown') if len(head) >= 2 else 'none'
             raise BagCorruptError(
-                f"{self.path}: topic '{message.topic}': a message at {message.log_time_ns} ns "
+                f"{self.path}: topic '{peer_text(message.topic)}': a message at "
+                f'{message.log_time_ns} ns '
                 f"has encapsulation {bytes(head[:2]).hex() or 'none'} ({kind}); only CDR_LE "
                 'is parsed')
         try:
             return deserialize_message(message.data, cls)
         except (RuntimeError, ValueError) as err:  # rclpy: RMWError, UnicodeDecodeError
-            raise BagCorruptError(f"{self.path}: topic '{message.topic}': a message at "
+            raise BagCorruptError(f"{self.path}: topic '{peer_text(message.topic)}': a message at "
                                   f'{message.log_time_ns} ns does not deserialize as '
-                                  f'{message.type}') from err
+                                  f'{peer_text(message.type)}') from err
 
     def report(self) -> Optional[str]:
         """Return a one-line account of lost messages after reading, or ``None``."""

@@ -40,6 +40,7 @@ from diffdrive_ros.bag.errors import BagError, UnknownMessageTypeError
 from diffdrive_ros.bag.reader import BagReader, RawBatch, TopicInfo, TWIST_TYPES
 from diffdrive_ros.core.limits import command_problem, commands_ok
 from diffdrive_ros.core.stamps import command_times, received_before_jump
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
 import numpy as np
 
@@ -92,16 +93,19 @@ def find_command_topic(bag: BagReader, name: str) -> TopicInfo:
         if info is not None:
             break
     else:
-        have = ', '.join(f'{t.name} ({t.type})' for t in bag.topics.values()) or 'none'
+        have = peer_text(', '.join(f'{t.name} ({t.type})' for t in bag.topics.values())
+                         or 'none', 2000)
         raise ReplayError(f"{bag.path}: no command topic '{name}' (topics: {have}); choose "
                           'one with --topic')
     if info.type not in TWIST_TYPES:
         raise UnknownMessageTypeError(
-            f"{bag.path}: topic '{info.name}' has message type '{info.type}'; replay needs "
+            f"{bag.path}: topic '{peer_text(info.name)}' has message type "
+            f"'{peer_text(info.type)}'; replay needs "
             f"{' or '.join(TWIST_TYPES)}")
     if info.serialization_format != 'cdr':
         raise UnknownMessageTypeError(
-            f"{bag.path}: topic '{info.name}' is encoded as '{info.serialization_format}', "
+            f"{bag.path}: topic '{peer_text(info.name)}' is encoded as "
+            f"'{peer_text(info.serialization_format)}', "
             'not cdr')
     return info
 
@@ -121,7 +125,7 @@ def match_topics(bag: BagReader, patterns: Sequence[str]) -> List[TopicInfo]:
             full = pattern if pattern.startswith('/') else '/' + pattern
             found = sorted(t for t in bag.topics if fnmatch.fnmatchcase(t, full))
             if not found:
-                have = ', '.join(bag.topics) or 'none'
+                have = peer_text(', '.join(bag.topics) or 'none', 2000)
                 raise ReplayError(f"{bag.path}: no topic matches '{pattern}' (topics: {have})")
         else:
             found = [find_command_topic(bag, pattern).name]
@@ -131,8 +135,9 @@ def match_topics(bag: BagReader, patterns: Sequence[str]) -> List[TopicInfo]:
     for info in infos:
         ns = namespace_of(info.name)
         if ns in spaces:
-            raise ReplayError(f"{bag.path}: topics '{spaces[ns]}' and '{info.name}' are in one "
-                              f"namespace '{ns}': their outputs would clash")
+            raise ReplayError(f"{bag.path}: topics '{peer_text(spaces[ns])}' and "
+                              f"'{peer_text(info.name)}' are in one namespace "
+                              f"'{peer_text(ns)}': their outputs would clash")
         spaces[ns] = info.name
     return infos
 

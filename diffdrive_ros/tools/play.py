@@ -17,6 +17,7 @@ from typing import Any, Dict, Iterable, Iterator, List, Optional, Tuple
 
 from diffdrive_ros.bag.errors import UnknownMessageTypeError
 from diffdrive_ros.bag.reader import BagMessage, BagReader, message_class
+from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.tools.bag_cli import (
     ArgumentParser, bag_warnings, fail, parse_remaps, ros_node, run)
 
@@ -104,18 +105,18 @@ def choose_topics(bag: BagReader, name: str, topics: Optional[List[str]]) -> Dic
     if topics:
         missing = [t for t in topics if t not in bag.topics]
         if missing:
-            fail(PROG, f"{name}: no topic {', '.join(missing)} "
-                       f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
+            fail(PROG, f"{name}: no topic {peer_text(', '.join(missing))} (topics: "
+                       f"{peer_text(', '.join(sorted(bag.topics)) or 'none', 2000)})")
     chosen: Dict[str, type] = {}
     for topic in topics or sorted(bag.topics):
         cls = message_class(bag.topics[topic].type)
         if cls is None:
             if topics:
                 raise UnknownMessageTypeError(
-                    f"{name}: unknown message type '{bag.topics[topic].type}' on topic "
-                    f"'{topic}' (not installed)")
-            sys.stderr.write(f"{PROG}: warning: skipping '{topic}': message type "
-                             f"'{bag.topics[topic].type}' is not installed\n")
+                    f"{name}: unknown message type '{peer_text(bag.topics[topic].type)}' on topic "
+                    f"'{peer_text(topic)}' (not installed)")
+            sys.stderr.write(f"{PROG}: warning: skipping '{peer_text(topic)}': message type "
+                             f"'{peer_text(bag.topics[topic].type)}' is not installed\n")
             continue
         chosen[topic] = cls
     return chosen

@@ -268,3 +268,26 @@ def test_decode_needs_the_installed_class(tmp_path: Path) -> None:
     with BagReader(out) as bag:
         with pytest.raises(BagCorruptError, match='/cmd_vel.*does not deserialize as geometry'):
             bag.decode(next(bag.messages()))
+
+
+def test_topic_names_from_the_file_are_escaped_in_errors(tmp_path: Path) -> None:
+    """A topic name holding a newline or ESC cannot forge a line in a BagError (peer_text)."""
+    from mcap.writer import Writer
+
+    forged = '/cmd_vel\n[ERROR] [fleet_node]: FORGED\x1b[2J\u202e'
+    path = tmp_path / 'forged.mcap'
+    with open(path, 'wb') as handle:
+        w = Writer(handle)
+        w.start(profile='ros2', library='test')
+        sid = w.register_schema('std_msgs/msg/String', 'ros2msg',
+                                message_definition('std_msgs/msg/String').encode())
+        cid = w.register_channel(forged, 'cdr', sid)
+        w.add_message(cid, log_time=1, data=serialize_message(String(data='x')), publish_time=1)
+        w.finish()
+    with BagReader(path) as bag:
+        for call in (lambda: bag.read_twist('/nope'), lambda: bag.read_twist(forged)):
+            with pytest.raises(BagError) as err:
+                call()
+            text = str(err.value)
+            assert 'FORGED' in text and '\\n[ERROR]' in text, text
+            assert not any(c in text for c in '\n\x1b\u202e'), text
