@@ -155,7 +155,8 @@ def scan_problem(angle_min: float, angle_increment: float, range_min: float,
     The beams' angles ``angle_min + k angle_increment`` must all be finite, and the valid
     ranges an interval: ``0 <= range_min < range_max`` (``range_max`` may be ``+inf``).
     With anything else (NaN, an infinite angle, ``range_max`` NaN or negative) no return could
-    be placed, and a robot would drive on as if the way were clear.
+    be placed, and a robot would drive on as if the way were clear; so too with no ranges at
+    all. A negative ``angle_increment`` (a scan taken clockwise) is valid.
 
     :param angle_min: the first beam's angle, rad.
     :param angle_increment: the angle between beams, rad.
@@ -164,6 +165,8 @@ def scan_problem(angle_min: float, angle_increment: float, range_min: float,
     :param beams: the number of ranges.
     :returns: the problem in words, or None.
     """
+    if beams < 1:  # no beam at all: nothing is known of the way ahead
+        return 'the scan has no ranges'
     last = angle_min + angle_increment * max(beams - 1, 0)
     if not (math.isfinite(angle_min) and math.isfinite(angle_increment) and math.isfinite(last)):
         return (f'beam angles are not finite (angle_min {angle_min!r}, angle_increment '

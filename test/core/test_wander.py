@@ -255,3 +255,14 @@ def test_a_scan_with_unsound_geometry_is_refused_and_its_robot_stops(field: str,
     assert first.send.tolist() == [True]
     assert (first.v.tolist(), first.omega.tolist()) == ([0.0], [0.0])
     assert w.command(scans, 10.2, 0.5).send.tolist() == [False]
+
+
+def test_a_scan_with_no_ranges_is_refused_and_a_clockwise_one_is_kept() -> None:
+    """No beams say nothing of the way ahead (refused); a negative increment is valid ROS."""
+    scans = LatestScans(2)
+    assert 'no ranges' in scans.take(0, [], 0.0, 0.01, 0.1, 10.0, 1.0)
+    assert not scans.fresh(1.0, 1.0)[0]
+    beams = 629
+    assert scan_problem(math.pi, -0.01, 0.1, 10.0, beams) is None
+    assert scans.take(1, np.full(beams, 0.2), math.pi, -0.01, 0.1, 10.0, 1.0) is None
+    assert scans.fresh(1.0, 1.0)[1]
