@@ -120,7 +120,9 @@ def check_robot_names(node: Node, robots: Sequence[str], names: Sequence[str] = 
                 validate_full_topic_name(full)
         except (NameValidationException, ValueError) as err:
             reason = str(err.args[0] if err.args else err).splitlines()[0].rstrip(':')
-            shown = peer_text(full, 80)
+            # both ends: under a long namespace the robot's part is at the end
+            shown = peer_text(full, None) if len(full) <= 120 else \
+                f'{peer_text(full[:40], None)}...{peer_text(full[-70:], None)}'
             raise ParameterError(parameter, robot or namespace,
                                  f"gives the name '{shown}', which ROS refuses ({reason})"
                                  ) from None

@@ -362,3 +362,20 @@ def test_a_program_named_like_a_node_keeps_its_ctrl_c(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == -signal.SIGTERM
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('robot, shown', [('~', '/~'), ('bot{1}', '/bot{1}'),
+                                          ('a\nb', '/a\\nb')])
+def test_a_refused_robot_name_under_a_long_namespace_shows_the_robot(
+        context: object, robot: str, shown: str) -> None:
+    """The name ROS refuses keeps its end (the robot's part), escaped, on one line."""
+    node = rclpy.create_node('fleet_node', namespace='/' + 'n' * 200, context=context)
+    try:
+        with pytest.raises(ParameterError) as err:
+            common.check_robot_names(node, [robot])
+    finally:
+        node.destroy_node()
+    text = str(err.value)
+    assert "gives the name '/nnn" in text and f"{shown}'" in text, text
+    assert '\n' not in text
