@@ -23,7 +23,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.messages.frames import robot_name
-from diffdrive_ros.nodes import EARLY_SIGNALS
+from diffdrive_ros.nodes.console import EarlySignals
 from diffdrive_ros.params.files import check_params_args
 from diffdrive_ros.params.spec import format_value, ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -120,7 +120,9 @@ def check_robot_names(node: Node, robots: Sequence[str], names: Sequence[str] = 
                 validate_full_topic_name(full)
         except (NameValidationException, ValueError) as err:
             reason = str(err.args[0] if err.args else err).splitlines()[0].rstrip(':')
-            shown = peer_text(full, 80)
+            # both ends: under a long namespace the robot's part is at the end
+            shown = peer_text(full, None) if len(full) <= 120 else \
+                f'{peer_text(full[:40], None)}...{peer_text(full[-70:], None)}'
             raise ParameterError(parameter, robot or namespace,
                                  f"gives the name '{shown}', which ROS refuses ({reason})"
                                  ) from None
@@ -382,7 +384,8 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     :data:`SIGNAL_POLL_S`), so the tick in progress completes and no further one starts, even
     when the timer is overdue all the time (an overloaded fleet); then the nodes are destroyed
     and the context shut down. A signal during start-up ends the start-up once the node is
-    built (code 0); one while the modules load is the package's (:mod:`diffdrive_ros.nodes`),
+    built (code 0); one while the modules load is noted by the console script
+    (:mod:`diffdrive_ros.nodes.console`) and taken over here,
     code 0 too. Each ``--params-file`` is read first
     (:func:`diffdrive_ros.params.files.check_params_args`): a file rcl could not parse is one
     line naming it, code 2. The previous handlers are restored on return, unless
@@ -399,8 +402,10 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     received: List[int] = []
     previous = {sig: signal.signal(sig, lambda signum, _: received.append(signum))
                 for sig in _SHUTDOWN_SIGNALS}
-    received.extend(EARLY_SIGNALS)  # noted while the modules loaded: stop at once
-    EARLY_SIGNALS.clear()
+    for handler in previous.values():  # noted while the modules loaded: stop at once
+        if isinstance(handler, EarlySignals):
+            received.extend(handler.noted)
+            handler.noted.clear()
     nodes: List[Node] = []
     try:
         try:
