@@ -568,8 +568,8 @@ def _read_pillow(path: Path, head: bytes, max_pixels: int,
                          f'{str(err)[:200]})' + _pillow_said(caught)) from None
     if warn is not None:
         for text in dict.fromkeys(str(w.message)[:200] for w in caught[:8]):
-            warn(peer_text(f'map image {_short(path)}: Pillow warned while reading it: {text}',
-                            None))
+            said = f'map image {_short(path)}: Pillow warned while reading it: {text}'
+            warn(peer_text(said, None))
     return pixels
 
 
