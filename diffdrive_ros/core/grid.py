@@ -249,6 +249,10 @@ def square_distance(px: np.ndarray, py: np.ndarray, i: np.ndarray, j: np.ndarray
     return np.hypot(dx, dy)
 
 
+#: Window cells :func:`clearance` looks at in one go, at most (about 40 bytes each at the peak).
+CLEARANCE_CELLS = 1 << 20
+
+
 def clearance(grid: Grid, xy: ArrayLike, radius: ArrayLike, reach: float = 1.0) -> np.ndarray:
     """
     Exact clearance of discs against the occupied cells: distance to the nearest minus radius.
@@ -256,6 +260,10 @@ def clearance(grid: Grid, xy: ArrayLike, radius: ArrayLike, reach: float = 1.0) 
     Occupied cells farther than ``radius + reach`` (m) are not looked at; a disc with none
     nearer gets ``+inf``. Negative values are overlaps (their depth, for a disc whose centre is
     outside every occupied cell).
+
+    The discs are measured in groups of at most :data:`CLEARANCE_CELLS` window cells, so the
+    memory does not grow with robots x window (a fine map's windows are large: at 1 mm, a
+    0.27 m disc's is 2545^2 cells).
 
     :param grid: the grid.
     :param xy: disc centres ``(N, 2)`` in ``map`` (m).
@@ -267,6 +275,16 @@ def clearance(grid: Grid, xy: ArrayLike, radius: ArrayLike, reach: float = 1.0) 
     n = c.shape[0]
     r = np.broadcast_to(np.asarray(radius, dtype=float), (n,)) / grid.resolution
     half = int(math.ceil(float(np.max(r, initial=0.0)) + reach / grid.resolution)) + 1
+    group = max(1, CLEARANCE_CELLS // (2 * half + 1) ** 2)
+    if n > group:
+        return np.concatenate([_clearance_cells(grid, c[s:s + group], r[s:s + group], half)
+                               for s in range(0, n, group)])
+    return _clearance_cells(grid, c, r, half)
+
+
+def _clearance_cells(grid: Grid, c: np.ndarray, r: np.ndarray, half: int) -> np.ndarray:
+    """:func:`clearance` of ``(n, 2)`` centres and radii in cells, in a window of ``half``."""
+    n = c.shape[0]
     k = np.arange(-half, half + 1)
     ci = np.floor(c[:, 0]).astype(np.int64)
     cj = np.floor(c[:, 1]).astype(np.int64)

@@ -111,3 +111,28 @@ def test_field_bytes_is_three_bytes_per_cell() -> None:
     assert g.field_bytes() == 2 * 2000
     assert g.free_field.dtype == np.uint8
     assert g.field_bytes() == 3 * 2000
+
+
+def test_clearance_of_many_discs_on_a_fine_map_is_measured_in_groups() -> None:
+    """
+    Sixteen discs on a 2 mm map: each window is 1023^2 cells, measured one disc at a time.
+
+    Before, all the windows were built at once (the maps review measured 447 MiB for four
+    robots at 1 mm): about 300 MB here, where one disc at a time keeps under 60 MB. The
+    values are those of the discs one by one.
+    """
+    import tracemalloc
+    values = np.zeros((200, 200), dtype=np.int8)
+    values[:, 120:] = 100  # a wall 0.24 m east of the origin, the rest free
+    g = Grid(values, 0.002)
+    xy = np.column_stack([np.linspace(0.05, 0.2, 16), np.linspace(0.05, 0.35, 16)])
+    tracemalloc.start()
+    try:
+        got = clearance(g, xy, 0.02)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    alone = [float(clearance(g, p[None, :], 0.02)[0]) for p in xy]
+    assert got.tolist() == alone
+    assert got == pytest.approx(0.24 - xy[:, 0] - 0.02, abs=1e-12)
+    assert peak < 60e6, peak
