@@ -9,21 +9,27 @@ ephemeral port of 127.0.0.1 that only this gate connects to. For each client the
 
 * reads the HTTP upgrade request (at most :data:`MAX_REQUEST_BYTES`, within
   :data:`REQUEST_TIMEOUT_S`) and checks its ``Origin`` header: no ``Origin`` (a native client:
-  a browser always sends one) or one of :data:`DEFAULT_ORIGINS` and the added ones is forwarded to
-  the server; any other is answered ``403 Forbidden`` and logged in one line (the origin escaped
-  and cut to :data:`MAX_LOGGED_ORIGIN` characters), and the server never sees it;
+  a browser always sends one; the drafts' ``Sec-WebSocket-Origin`` counts as one) or one of
+  :data:`DEFAULT_ORIGINS` and the added ones is forwarded to the server; any other is answered
+  ``403 Forbidden`` and logged in one line (the origin escaped and cut to
+  :data:`MAX_LOGGED_ORIGIN` characters), and the server never sees it;
 * then forwards the client's bytes to the server untouched, and reads the server's promptly,
   whatever the client does: the WebSocket frames the server sends are not masked (RFC 6455,
   5.1), so their boundaries are read from their headers. They wait for the client in a queue of
   at most ``queue_bytes``; when a client falls behind, its oldest *message data* (a binary
   message whose first byte is the Foxglove opcode 1, ``MessageData``) is dropped first. Text
   frames (server info, advertisements, status), the other binary messages and control frames
-  are never dropped; a client whose queue holds more than ``queue_bytes`` of those is
-  disconnected. Each client that loses messages gets one line when it starts and one when it
-  leaves, with the count. The queue is freed when the client leaves.
+  are never dropped; a client whose queue holds more than ``queue_bytes`` of those besides the
+  newest is disconnected (so one larger than the limit still reaches a client that reads). Each
+  client that loses messages gets one line when it starts and one when it leaves, with the
+  count. The queue is freed when the client leaves.
 
 The gate asks the server for no WebSocket extension (``Sec-WebSocket-Extensions`` is removed from
 the request), so no frame is compressed and the opcode of every message can be read.
+
+At most ``max_connections`` (:data:`MAX_CONNECTIONS`) are open at once; a connection past them
+is answered ``503`` and closed (one line until there are fewer), so clients that connect and
+never send cannot take the process's file descriptors.
 
 It imports nothing from ROS or from foxglove and runs its own asyncio loop in a thread.
 """
@@ -57,6 +63,12 @@ MAX_LOGGED_ORIGIN = 120
 REFUSALS_PER_S = 1.0
 #: How long the server may take to answer the gate's close frame when a client has gone.
 GOODBYE_S = 2.0
+#: The headers that carry a browser's origin: ``Origin`` (RFC 6455, 4.1), and
+#: ``Sec-WebSocket-Origin``, which the drafts hybi-07 to hybi-10 had browsers send instead.
+ORIGIN_HEADERS = (b'origin', b'sec-websocket-origin')
+#: Connections open at once (clients and requests still coming) past which a new one gets 503:
+#: each takes a file descriptor or two of the view's process, whose other parts need them too.
+MAX_CONNECTIONS = 256
 #: The Foxglove WebSocket protocol's binary opcode of a channel's message (``MessageData``).
 MESSAGE_DATA = 0x01
 _READ = 256 * 1024
@@ -100,14 +112,14 @@ def parse_request(head: bytes) -> Tuple[List[bytes], Optional[List[str]]]:
     Split an upgrade request's head into lines; return them and its ``Origin`` values.
 
     :param head: the request line and headers, through the blank line.
-    :returns: the lines (without ``\\r\\n``) and the values of every ``Origin`` header, or None
-        for the values when there is none.
+    :returns: the lines (without ``\\r\\n``) and the values of every ``Origin`` (and old
+        ``Sec-WebSocket-Origin``) header, or None for the values when there is none.
     """
     lines = head.split(b'\r\n')
     while lines and not lines[-1]:
         lines.pop()
     origins = [line.split(b':', 1)[1].strip().decode('latin-1') for line in lines[1:]
-               if line.split(b':', 1)[0].strip().lower() == b'origin' and b':' in line]
+               if b':' in line and line.split(b':', 1)[0].strip().lower() in ORIGIN_HEADERS]
     return lines, origins or None
 
 
@@ -123,6 +135,7 @@ class _Queue:
         self._empty = 0
         self.bytes = 0
         self.fixed = 0  # bytes of the frames that are never dropped
+        self._newest_fixed: list = [None, False]
         self.dropped = 0
         self.peak = 0
         self.closing = False
@@ -151,7 +164,12 @@ class _Queue:
             self._empty = 0
         self.peak = max(self.peak, self.bytes)
         self.wake.set()
-        return self.fixed <= self.limit
+        # the newest undroppable frame stays too (one larger than the limit reaches a client
+        # that reads); the client goes when those before it exceed the limit
+        if not droppable:
+            self._newest_fixed = item
+        newest = self._newest_fixed[0]
+        return self.fixed - (len(newest) if newest is not None else 0) <= self.limit
 
     def take(self, most: int) -> bytes:
         """Return the oldest queued frames, about ``most`` bytes of them joined."""
@@ -248,12 +266,16 @@ class Gate:
         ones, any form :func:`normalize_origin` takes).
     :param queue_bytes: each client's queue limit, bytes.
     :param say: where the gate's lines go (one call per line).
+    :param request_timeout: how long a client may take to send its upgrade request, s.
+    :param max_connections: connections open at once past which a new one is answered 503 and
+        closed (:data:`MAX_CONNECTIONS`).
     """
 
     def __init__(self, upstream_port: int, *, host: str = '127.0.0.1', port: int = 0,
                  origins: Iterable[str] = DEFAULT_ORIGINS,
                  queue_bytes: int = DEFAULT_QUEUE_BYTES, say: Say = print,
-                 request_timeout: float = REQUEST_TIMEOUT_S) -> None:
+                 request_timeout: float = REQUEST_TIMEOUT_S,
+                 max_connections: int = MAX_CONNECTIONS) -> None:
         """Check the options; nothing listens before :meth:`start`."""
         if queue_bytes < 1:
             raise GateError(f'queue limit {queue_bytes}: must be at least 1 byte')
@@ -264,6 +286,9 @@ class Gate:
         self.queue_bytes = queue_bytes
         self.say = say
         self.request_timeout = request_timeout
+        self.max_connections = max_connections
+        self.connections = 0
+        self._full_said = False
         self.refused = 0
         self.dropped = 0
         self.peak_bytes = 0
@@ -342,10 +367,22 @@ class Gate:
         Its task must not end cancelled: Python 3.11's ``start_server`` logs a traceback for a
         client task that does (``task.exception()`` in its done callback).
         """
+        if self.connections >= self.max_connections:
+            if not self._full_said:
+                self._full_said = True
+                self.say(f'refused a client from {_peer(writer)}: {self.connections} connections '
+                         'are open already (HTTP 503; said once until there are fewer)')
+            await _answer(writer, 503, 'Service Unavailable')
+            return
+        self.connections += 1
         try:
             await self._serve(reader, writer)
         except asyncio.CancelledError:
             writer.close()
+        finally:
+            self.connections -= 1
+            if self.connections < self.max_connections:
+                self._full_said = False
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         peer = _peer(writer)

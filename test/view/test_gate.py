@@ -450,3 +450,63 @@ def test_escape() -> None:
     """One printable line, cut."""
     assert escape('a\nb') == "'a\\nb'"
     assert escape('x' * 10, limit=4) == "'xxxx' (cut at 4 of 10 characters)"
+
+
+def test_one_undroppable_frame_larger_than_the_limit_reaches_a_reading_client(
+        server: FakeServer) -> None:
+    """A text frame bigger than the whole limit (a large advertise) is sent, not a disconnect."""
+    big = frame(b'{' + bytes(300_000) + b'}', opcode=0x1)
+    small = message_data(1, 100)
+    server.frames = [big, small]
+    said = Said()
+    g = Gate(server.port, say=said, queue_bytes=64 * 1024)
+    g.start()
+    try:
+        with connect(g) as s:
+            s.sendall(request())
+            data = read_until(s, lambda d: len(d) >= len(RESPONSE) + len(big) + len(small))
+        assert [op for op, _ in parse(data[len(RESPONSE):])] == [0x1, 0x2]
+    finally:
+        g.stop()
+    assert said == []
+
+
+@pytest.mark.parametrize('name', ['Sec-WebSocket-Origin', 'sec-websocket-origin'])
+def test_the_old_sec_websocket_origin_header_is_checked_too(
+        gate: Tuple[Gate, Said], server: FakeServer, name: str) -> None:
+    """Old browsers (hybi-08..10) send ``Sec-WebSocket-Origin``: a foreign one is refused."""
+    g, said = gate
+    with connect(g) as s:
+        s.sendall(request(extra=f'{name}: https://evil.example\r\n'))
+        assert read_all(s).startswith(b'HTTP/1.1 403')
+    assert server.requests == [] and len(said) == 1
+
+
+def test_pipelined_bytes_after_the_request_reach_the_server(
+        gate: Tuple[Gate, Said], server: FakeServer) -> None:
+    """Bytes sent in the same segment as the request (a first frame) are forwarded, not lost."""
+    g, _ = gate
+    tail = bytes([0x81, 0x80 | 5]) + b'\0\0\0\0' + b'hello'
+    with connect(g) as s:
+        s.sendall(request() + tail)
+        read_until(s, lambda d: d.startswith(RESPONSE))
+        assert wait_for(lambda: bytes(server.received).startswith(tail))
+
+
+def test_connections_past_the_cap_are_closed_at_once(server: FakeServer) -> None:
+    """Clients that open connections and send nothing cannot take every file descriptor."""
+    said = Said()
+    g = Gate(server.port, say=said, max_connections=8)
+    g.start()
+    socks = []
+    try:
+        socks = [connect(g) for _ in range(8)]
+        assert wait_for(lambda: g.connections == 8)
+        with connect(g) as extra:
+            assert read_all(extra).startswith(b'HTTP/1.1 503')
+        assert g.connections == 8
+    finally:
+        for s in socks:
+            s.close()
+        g.stop()
+    assert len([line for line in said if 'connections' in line]) == 1
