@@ -69,6 +69,10 @@ ORIGIN_HEADERS = (b'origin', b'sec-websocket-origin')
 #: Connections open at once (clients and requests still coming) past which a new one gets 503:
 #: each takes a file descriptor or two of the view's process, whose other parts need them too.
 MAX_CONNECTIONS = 256
+#: The body of the answer to a request that is no WebSocket upgrade (a browser opened the URL).
+NOT_A_PAGE = ('This is the diffdrive_ros view, a Foxglove WebSocket server, not a web page: in '
+              'Foxglove or Lichtblick choose Open connection > Foxglove WebSocket and enter '
+              'this address as ws://.\n')
 #: The Foxglove WebSocket protocol's binary opcode of a channel's message (``MessageData``).
 MESSAGE_DATA = 0x01
 _READ = 256 * 1024
@@ -399,6 +403,11 @@ class Gate:
             self._refuse(origins, peer)
             await _answer(writer, 403, 'Forbidden')
             return
+        if not _upgrade(lines):
+            # a browser opened the port as a page: say what it is (the server closes without a
+            # word, and names the gate's socket in its log line, not the client)
+            await _answer(writer, 426, 'Upgrade Required', NOT_A_PAGE)
+            return
         try:
             up_reader, up_writer = await asyncio.open_connection(
                 '127.0.0.1', self.upstream_port, limit=MAX_REQUEST_BYTES)
@@ -535,10 +544,21 @@ async def _send(queue: _Queue, writer: asyncio.StreamWriter) -> None:
         await writer.drain()
 
 
-async def _answer(writer: asyncio.StreamWriter, status: int, reason: str) -> None:
-    """Answer a request that is not forwarded, and close."""
-    body = f'{status} {reason}\n'.encode()
-    writer.write(f'HTTP/1.1 {status} {reason}\r\nContent-Type: text/plain\r\n'
+def _upgrade(lines: List[bytes]) -> bool:
+    """Return whether a request asks for a WebSocket (an ``Upgrade`` header naming it)."""
+    for line in lines[1:]:
+        name, sep, value = line.partition(b':')
+        if sep and name.strip().lower() == b'upgrade' and b'websocket' in value.lower():
+            return True
+    return False
+
+
+async def _answer(writer: asyncio.StreamWriter, status: int, reason: str,
+                  text: str = '') -> None:
+    """Answer a request that is not forwarded (``text`` after the status line), and close."""
+    body = f'{status} {reason}\n{text}'.encode()
+    upgrade = 'Upgrade: websocket\r\n' if status == 426 else ''
+    writer.write(f'HTTP/1.1 {status} {reason}\r\nContent-Type: text/plain\r\n{upgrade}'
                  f'Content-Length: {len(body)}\r\nConnection: close\r\n\r\n'.encode() + body)
     try:
         await asyncio.wait_for(writer.drain(), 2.0)

@@ -510,3 +510,17 @@ def test_connections_past_the_cap_are_closed_at_once(server: FakeServer) -> None
             s.close()
         g.stop()
     assert len([line for line in said if 'connections' in line]) == 1
+
+
+@pytest.mark.parametrize('head', [b'GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n',
+                                  b'GET /favicon.ico HTTP/1.0\r\n\r\n',
+                                  b'POST / HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\n\r\nhello'])
+def test_a_request_that_is_no_upgrade_gets_426_saying_what_the_port_is(
+        gate: Tuple[Gate, Said], server: FakeServer, head: bytes) -> None:
+    """A browser that opens ``http://127.0.0.1:8765`` as a page is told what to do instead."""
+    g, said = gate
+    with connect(g) as s:
+        s.sendall(head)
+        answer = read_all(s)
+    assert answer.startswith(b'HTTP/1.1 426') and b'Foxglove WebSocket' in answer
+    assert server.requests == [] and said == []
