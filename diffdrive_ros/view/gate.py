@@ -73,6 +73,10 @@ MAX_CONNECTIONS = 256
 NOT_A_PAGE = ('This is the diffdrive_ros view, a Foxglove WebSocket server, not a web page: in '
               'Foxglove or Lichtblick choose Open connection > Foxglove WebSocket and enter '
               'this address as ws://.\n')
+#: The largest message a client may send (its frames' lengths added up): a client of the view
+#: sends ``subscribe`` and ``unsubscribe`` (about 30 bytes a channel) and playback controls; the
+#: SDK takes up to 16 MiB and holds it all while it comes, for each client.
+MAX_CLIENT_MESSAGE = 1024 * 1024
 #: The Foxglove WebSocket protocol's binary opcode of a channel's message (``MessageData``).
 MESSAGE_DATA = 0x01
 _READ = 256 * 1024
@@ -203,6 +207,50 @@ class _Queue:
         self.items.clear()
         self._droppable.clear()
         self.bytes = self.fixed = 0
+
+
+class _Sizes:
+    """Follow a client's frames (masked, RFC 6455 5.2) through its bytes: each message's size."""
+
+    def __init__(self) -> None:
+        self.head = bytearray()  # the current frame's header, while it is incomplete
+        self.left = 0  # payload bytes of the current frame still to come
+        self.message = 0  # bytes of the current data message so far (its frames' lengths)
+
+    def feed(self, data: bytes) -> int:
+        """Return the largest size a message or frame announced in ``data`` has reached."""
+        most = 0
+        at, end = 0, len(data)
+        while at < end:
+            if self.left:
+                step = min(self.left, end - at)
+                self.left -= step
+                at += step
+                continue
+            take = min(14 - len(self.head), end - at)
+            head = self.head + data[at:at + take]
+            need = 2
+            if len(head) >= 2:
+                n = head[1] & 0x7F
+                need += (2 if n == 126 else 8 if n == 127 else 0) + (4 if head[1] & 0x80 else 0)
+            if len(head) < need:
+                self.head = head
+                at += take
+                continue
+            n = head[1] & 0x7F
+            length = (int.from_bytes(head[2:4], 'big') if n == 126 else
+                      int.from_bytes(head[2:10], 'big') if n == 127 else n)
+            at += need - len(self.head)
+            self.head = bytearray()
+            self.left = length
+            if head[0] & 0x0F < 0x8:  # a data frame: it adds to its message
+                self.message = length + (self.message if head[0] & 0x0F == 0 else 0)
+                most = max(most, self.message)
+                if head[0] & 0x80:
+                    self.message = 0
+            else:
+                most = max(most, length)
+        return most
 
 
 class _Frames:
@@ -419,7 +467,7 @@ class Gate:
         up_writer.write(b'\r\n'.join(kept) + b'\r\n\r\n')
         queue = _Queue(self.queue_bytes)
         self._queues.add(queue)
-        tasks = [asyncio.ensure_future(self._upward(reader, up_writer)),
+        tasks = [asyncio.ensure_future(self._upward(reader, up_writer, peer)),
                  asyncio.ensure_future(self._downward(up_reader, queue, peer)),
                  asyncio.ensure_future(_send(queue, writer))]
         try:
@@ -464,11 +512,18 @@ class Gate:
         self.say(f'refused a client from {peer}: Origin {shown} is not allowed (HTTP 403; '
                  f'allow it with --allow-origin){more}')
 
-    async def _upward(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        """Forward the client's bytes to the server as they come (the server checks them)."""
+    async def _upward(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                      peer: str) -> None:
+        """Forward the client's bytes to the server as they come, its messages bounded."""
+        sizes = _Sizes()
         while True:
             data = await reader.read(_READ)
             if not data:
+                return
+            size = sizes.feed(data)
+            if size > MAX_CLIENT_MESSAGE:
+                self.say(f'client {peer} disconnected: it sent a message of {size} bytes, more '
+                         f'than the {MAX_CLIENT_MESSAGE} a client of the view needs')
                 return
             writer.write(data)
             await writer.drain()

@@ -524,3 +524,52 @@ def test_a_request_that_is_no_upgrade_gets_426_saying_what_the_port_is(
         answer = read_all(s)
     assert answer.startswith(b'HTTP/1.1 426') and b'Foxglove WebSocket' in answer
     assert server.requests == [] and said == []
+
+
+def masked(payload: bytes, opcode: int = 0x1, fin: bool = True, length: int = -1) -> bytes:
+    """Return one frame as a client sends it (masked), its header announcing ``length``."""
+    n = len(payload) if length < 0 else length
+    head = bytes([(0x80 if fin else 0) | opcode])
+    if n < 126:
+        head += bytes([0x80 | n])
+    elif n < 65536:
+        head += bytes([0x80 | 126]) + struct.pack('>H', n)
+    else:
+        head += bytes([0x80 | 127]) + struct.pack('>Q', n)
+    return head + b'\0\0\0\0' + payload
+
+
+@pytest.mark.parametrize('frames', [
+    [masked(b'', opcode=0x2, length=2 * 1024 * 1024)],
+    [masked(bytes(60_000), opcode=0x1, fin=False)]
+    + [masked(bytes(60_000), opcode=0x0, fin=False) for _ in range(20)]])
+def test_a_client_message_larger_than_the_limit_never_reaches_the_server(
+        gate: Tuple[Gate, Said], server: FakeServer, frames: List[bytes]) -> None:
+    """The SDK would hold up to 16 MiB of each client's message while it comes: 1 MiB is cut."""
+    g, said = gate
+    hello = masked(b'{"op":"unsubscribe","subscriptionIds":[]}')
+    with connect(g) as s:
+        s.sendall(request())
+        read_until(s, lambda d: d.startswith(RESPONSE))
+        s.sendall(hello)
+        assert wait_for(lambda: bytes(server.received) == hello)
+        try:
+            for f in frames:
+                s.sendall(f)
+        except OSError:
+            pass  # disconnected while it sent
+        assert read_all(s) == b''
+    assert wait_for(lambda: g.clients == 0)
+    assert len(server.received) < len(hello) + 1024 * 1024 + 65536
+    assert [line for line in said if 'more than the 1048576' in line] != []
+
+
+def test_client_message_sizes_are_followed_across_any_split() -> None:
+    """Headers and payloads split anywhere, control frames between fragments."""
+    from diffdrive_ros.view.gate import _Sizes
+    stream = (masked(bytes(200), fin=False) + masked(b'ab', opcode=0x9)
+              + masked(bytes(70_000), opcode=0x0) + masked(bytes(10), opcode=0x2))
+    for step in (1, 3, 7, 1000, len(stream)):
+        sizes = _Sizes()
+        most = max(sizes.feed(stream[k:k + step]) for k in range(0, len(stream), step))
+        assert most == 70_200 and sizes.left == 0 and sizes.message == 0
