@@ -216,6 +216,7 @@ class _Sizes:
         self.head = bytearray()  # the current frame's header, while it is incomplete
         self.left = 0  # payload bytes of the current frame still to come
         self.message = 0  # bytes of the current data message so far (its frames' lengths)
+        self.closed = False  # the client sent a close frame
 
     def feed(self, data: bytes) -> int:
         """Return the largest size a message or frame announced in ``data`` has reached."""
@@ -250,6 +251,7 @@ class _Sizes:
                     self.message = 0
             else:
                 most = max(most, length)
+                self.closed = self.closed or head[0] & 0x0F == _CLOSE
         return most
 
 
@@ -467,13 +469,19 @@ class Gate:
         up_writer.write(b'\r\n'.join(kept) + b'\r\n\r\n')
         queue = _Queue(self.queue_bytes)
         self._queues.add(queue)
-        tasks = [asyncio.ensure_future(self._upward(reader, up_writer, peer)),
+        sizes = _Sizes()
+        tasks = [asyncio.ensure_future(self._upward(reader, up_writer, peer, sizes)),
                  asyncio.ensure_future(self._downward(up_reader, queue, peer)),
                  asyncio.ensure_future(_send(queue, writer))]
         try:
             await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-            if not tasks[0].done() and tasks[1].done() and not tasks[2].done() \
-                    and not queue.cut:
+            if tasks[0].done() and sizes.closed and not tasks[1].done() \
+                    and not tasks[2].done():
+                # the client sent its close frame and half-closed: the server answers and ends
+                await asyncio.wait(tasks[1:], timeout=GOODBYE_S,
+                                   return_when=asyncio.FIRST_COMPLETED)
+            if (not tasks[0].done() or sizes.closed) and tasks[1].done() \
+                    and not tasks[2].done() and not queue.cut:
                 # the server ended: what it sent last (its close frame) still reaches the client
                 queue.closing = True
                 queue.wake.set()
@@ -513,9 +521,8 @@ class Gate:
                  f'allow it with --allow-origin){more}')
 
     async def _upward(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
-                      peer: str) -> None:
+                      peer: str, sizes: '_Sizes') -> None:
         """Forward the client's bytes to the server as they come, its messages bounded."""
-        sizes = _Sizes()
         while True:
             data = await reader.read(_READ)
             if not data:

@@ -573,3 +573,28 @@ def test_client_message_sizes_are_followed_across_any_split() -> None:
         sizes = _Sizes()
         most = max(sizes.feed(stream[k:k + step]) for k in range(0, len(stream), step))
         assert most == 70_200 and sizes.left == 0 and sizes.message == 0
+
+
+def test_a_client_that_closes_and_half_closes_gets_the_servers_close_frame(
+        gate: Tuple[Gate, Said], server: FakeServer) -> None:
+    """A client may send its close frame and shut its side: the server's answer reaches it."""
+    g, _ = gate
+    answer = frame(struct.pack('>H', 1000), opcode=0x8)
+
+    def echo_close(conn: socket.socket) -> None:
+        data = b''
+        while b'\x88' not in data.partition(b'\r\n\r\n')[2]:
+            got = conn.recv(65536)
+            if not got:
+                return
+            data += got
+        conn.sendall(answer)
+        conn.close()
+
+    server._one = lambda conn: (conn.sendall(RESPONSE), echo_close(conn))
+    with connect(g) as s:
+        s.sendall(request())
+        read_until(s, lambda d: d.startswith(RESPONSE))
+        s.sendall(masked(struct.pack('>H', 1000), opcode=0x8))
+        s.shutdown(socket.SHUT_WR)
+        assert read_all(s) == answer
