@@ -450,3 +450,151 @@ def test_escape() -> None:
     """One printable line, cut."""
     assert escape('a\nb') == "'a\\nb'"
     assert escape('x' * 10, limit=4) == "'xxxx' (cut at 4 of 10 characters)"
+
+
+def test_one_undroppable_frame_larger_than_the_limit_reaches_a_reading_client(
+        server: FakeServer) -> None:
+    """A text frame bigger than the whole limit (a large advertise) is sent, not a disconnect."""
+    big = frame(b'{' + bytes(300_000) + b'}', opcode=0x1)
+    small = message_data(1, 100)
+    server.frames = [big, small]
+    said = Said()
+    g = Gate(server.port, say=said, queue_bytes=64 * 1024)
+    g.start()
+    try:
+        with connect(g) as s:
+            s.sendall(request())
+            data = read_until(s, lambda d: len(d) >= len(RESPONSE) + len(big) + len(small))
+        assert [op for op, _ in parse(data[len(RESPONSE):])] == [0x1, 0x2]
+    finally:
+        g.stop()
+    assert said == []
+
+
+@pytest.mark.parametrize('name', ['Sec-WebSocket-Origin', 'sec-websocket-origin'])
+def test_the_old_sec_websocket_origin_header_is_checked_too(
+        gate: Tuple[Gate, Said], server: FakeServer, name: str) -> None:
+    """Old browsers (hybi-08..10) send ``Sec-WebSocket-Origin``: a foreign one is refused."""
+    g, said = gate
+    with connect(g) as s:
+        s.sendall(request(extra=f'{name}: https://evil.example\r\n'))
+        assert read_all(s).startswith(b'HTTP/1.1 403')
+    assert server.requests == [] and len(said) == 1
+
+
+def test_pipelined_bytes_after_the_request_reach_the_server(
+        gate: Tuple[Gate, Said], server: FakeServer) -> None:
+    """Bytes sent in the same segment as the request (a first frame) are forwarded, not lost."""
+    g, _ = gate
+    tail = bytes([0x81, 0x80 | 5]) + b'\0\0\0\0' + b'hello'
+    with connect(g) as s:
+        s.sendall(request() + tail)
+        read_until(s, lambda d: d.startswith(RESPONSE))
+        assert wait_for(lambda: bytes(server.received).startswith(tail))
+
+
+def test_connections_past_the_cap_are_closed_at_once(server: FakeServer) -> None:
+    """Clients that open connections and send nothing cannot take every file descriptor."""
+    said = Said()
+    g = Gate(server.port, say=said, max_connections=8)
+    g.start()
+    socks = []
+    try:
+        socks = [connect(g) for _ in range(8)]
+        assert wait_for(lambda: g.connections == 8)
+        with connect(g) as extra:
+            assert read_all(extra).startswith(b'HTTP/1.1 503')
+        assert g.connections == 8
+    finally:
+        for s in socks:
+            s.close()
+        g.stop()
+    assert len([line for line in said if 'connections' in line]) == 1
+
+
+@pytest.mark.parametrize('head', [b'GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n',
+                                  b'GET /favicon.ico HTTP/1.0\r\n\r\n',
+                                  b'POST / HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\n\r\nhello'])
+def test_a_request_that_is_no_upgrade_gets_426_saying_what_the_port_is(
+        gate: Tuple[Gate, Said], server: FakeServer, head: bytes) -> None:
+    """A browser that opens ``http://127.0.0.1:8765`` as a page is told what to do instead."""
+    g, said = gate
+    with connect(g) as s:
+        s.sendall(head)
+        answer = read_all(s)
+    assert answer.startswith(b'HTTP/1.1 426') and b'Foxglove WebSocket' in answer
+    assert server.requests == [] and said == []
+
+
+def masked(payload: bytes, opcode: int = 0x1, fin: bool = True, length: int = -1) -> bytes:
+    """Return one frame as a client sends it (masked), its header announcing ``length``."""
+    n = len(payload) if length < 0 else length
+    head = bytes([(0x80 if fin else 0) | opcode])
+    if n < 126:
+        head += bytes([0x80 | n])
+    elif n < 65536:
+        head += bytes([0x80 | 126]) + struct.pack('>H', n)
+    else:
+        head += bytes([0x80 | 127]) + struct.pack('>Q', n)
+    return head + b'\0\0\0\0' + payload
+
+
+@pytest.mark.parametrize('frames', [
+    [masked(b'', opcode=0x2, length=2 * 1024 * 1024)],
+    [masked(bytes(60_000), opcode=0x1, fin=False)]
+    + [masked(bytes(60_000), opcode=0x0, fin=False) for _ in range(20)]])
+def test_a_client_message_larger_than_the_limit_never_reaches_the_server(
+        gate: Tuple[Gate, Said], server: FakeServer, frames: List[bytes]) -> None:
+    """The SDK would hold up to 16 MiB of each client's message while it comes: 1 MiB is cut."""
+    g, said = gate
+    hello = masked(b'{"op":"unsubscribe","subscriptionIds":[]}')
+    with connect(g) as s:
+        s.sendall(request())
+        read_until(s, lambda d: d.startswith(RESPONSE))
+        s.sendall(hello)
+        assert wait_for(lambda: bytes(server.received) == hello)
+        try:
+            for f in frames:
+                s.sendall(f)
+        except OSError:
+            pass  # disconnected while it sent
+        assert read_all(s) == b''
+    assert wait_for(lambda: g.clients == 0)
+    assert len(server.received) < len(hello) + 1024 * 1024 + 65536
+    assert [line for line in said if 'more than the 1048576' in line] != []
+
+
+def test_client_message_sizes_are_followed_across_any_split() -> None:
+    """Headers and payloads split anywhere, control frames between fragments."""
+    from diffdrive_ros.view.gate import _Sizes
+    stream = (masked(bytes(200), fin=False) + masked(b'ab', opcode=0x9)
+              + masked(bytes(70_000), opcode=0x0) + masked(bytes(10), opcode=0x2))
+    for step in (1, 3, 7, 1000, len(stream)):
+        sizes = _Sizes()
+        most = max(sizes.feed(stream[k:k + step]) for k in range(0, len(stream), step))
+        assert most == 70_200 and sizes.left == 0 and sizes.message == 0
+
+
+def test_a_client_that_closes_and_half_closes_gets_the_servers_close_frame(
+        gate: Tuple[Gate, Said], server: FakeServer) -> None:
+    """A client may send its close frame and shut its side: the server's answer reaches it."""
+    g, _ = gate
+    answer = frame(struct.pack('>H', 1000), opcode=0x8)
+
+    def echo_close(conn: socket.socket) -> None:
+        data = b''
+        while b'\x88' not in data.partition(b'\r\n\r\n')[2]:
+            got = conn.recv(65536)
+            if not got:
+                return
+            data += got
+        conn.sendall(answer)
+        conn.close()
+
+    server._one = lambda conn: (conn.sendall(RESPONSE), echo_close(conn))
+    with connect(g) as s:
+        s.sendall(request())
+        read_until(s, lambda d: d.startswith(RESPONSE))
+        s.sendall(masked(struct.pack('>H', 1000), opcode=0x8))
+        s.shutdown(socket.SHUT_WR)
+        assert read_all(s) == answer
