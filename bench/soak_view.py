@@ -41,7 +41,7 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 import docs_tables  # bench/ is on the path when a bench script runs
-from view import Counter, cpu_seconds  # bench/view.py
+from view import Counter, cpu_seconds, start_fleet  # bench/view.py
 
 REPO = Path(__file__).resolve().parents[1]
 KEY = 'dGhlIHNhbXBsZSBub25jZQ=='
@@ -228,16 +228,7 @@ def soak(args: argparse.Namespace) -> Dict[str, object]:
     children: List[subprocess.Popen] = []
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            params = Path(tmp) / 'fleet.yaml'
-            params.write_text('/**:\n  ros__parameters:\n    robots: [' + ', '.join(names)
-                              + f']\n    publish_rate: {args.rate}\n')
-            exe = Path(sys.executable).parent / 'fleet_node'
-            fleet = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(params)],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            children.append(fleet)
-            counter = Counter('/robot1/odom')
-            while counter.count < 2 * args.rate:  # fleet_node up and ticking
-                time.sleep(0.2)
+            fleet, counter = start_fleet(Path(tmp), names, args.rate, children)
             view, port, lines = start_view(args.queue_mib)
             children.append(view)
             time.sleep(args.warmup)  # the view advertises every topic

@@ -147,6 +147,27 @@ def view_phases(fleet: subprocess.Popen, counter: Counter, source: Optional[Path
     return rows
 
 
+def start_fleet(tmp: Path, names: List[str], rate: float,
+                children: List[subprocess.Popen]) -> Tuple[subprocess.Popen, Counter]:
+    """
+    Start ``fleet_node`` with ``names`` at ``rate`` Hz; return it once it ticks, and a counter.
+
+    The process is put in ``children`` at once, so the caller stops it whatever happens next.
+    The counter counts ``/robot1/odom`` (the first robot's, as every bench names them).
+    """
+    params = tmp / 'fleet.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    robots: [' + ', '.join(names)
+                      + f']\n    publish_rate: {rate}\n')
+    exe = Path(sys.executable).parent / 'fleet_node'
+    fleet = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(params)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    children.append(fleet)
+    counter = Counter('/robot1/odom')
+    while counter.count < 2 * rate:  # fleet_node up and ticking
+        time.sleep(0.2)
+    return fleet, counter
+
+
 def main() -> None:
     """Run the phases and print (and write) the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -174,16 +195,7 @@ def main() -> None:
     before = ''
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            params = Path(tmp) / 'fleet.yaml'
-            params.write_text('/**:\n  ros__parameters:\n    robots: [' + ', '.join(names)
-                              + f']\n    publish_rate: {args.rate}\n')
-            exe = Path(sys.executable).parent / 'fleet_node'
-            fleet = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(params)],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            children.append(fleet)
-            counter = Counter('/robot1/odom')
-            while counter.count < 2 * args.rate:  # fleet_node up and ticking
-                time.sleep(0.2)
+            fleet, counter = start_fleet(Path(tmp), names, args.rate, children)
             time.sleep(args.warmup)
             rows = {'no view': phase({'fleet_node': fleet.pid}, counter, [], args.duration)}
             if args.before is not None:
