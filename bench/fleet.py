@@ -110,7 +110,9 @@ def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, A
     node._tick = counted
     node._timer.callback = counted
     totals = dict.fromkeys(STAGES + ('all_publish',), 0.0)
-    intake, encoder = node.intake, node._encoder
+    intake = node.intake
+    # the output path of both nodes since issue 30; older checkouts keep the encoder on the node
+    encoder = node.outputs.encoder if hasattr(node, 'outputs') else node._encoder
     intake._drain = _timed(totals, 'take', intake._drain)
     intake._take = _timed(totals, 'decode', intake._take)
     node.simulator.step = _timed(totals, 'step', node.simulator.step)

@@ -1,9 +1,9 @@
 """
 The base's output messages as CDR records, many at once: many ticks (replay) or many robots.
 
-``base_node`` fills rclpy messages one at a time; ``replay`` (a whole bag) and ``fleet_node``
-(a whole fleet every tick) encode the same messages with numpy into fixed-layout records
-(:mod:`diffdrive_ros.bag.cdr`). The labels come from
+``replay`` (a whole bag), ``fleet_node`` (a whole fleet every tick) and ``base_node`` (the
+fleet case N = 1, through the nodes' one output path, ``nodes.outputs``) encode the same
+messages with numpy into fixed-layout records (:mod:`diffdrive_ros.bag.cdr`). The labels come from
 :class:`diffdrive_ros.messages.frames.OutputFrames`
 and the values from the column functions below, so the three write identical messages:
 ``odom`` and ``ground_truth`` carry ``header.frame_id = prefix + odom_frame_id``,
@@ -383,6 +383,22 @@ class FleetEncoder:
         if self.map_frame is not None:
             pose = interleave(pose, map_to_odom)
         return self.tf.encode(transform_columns(stamp_ns, pose)).tobytes()
+
+    def transforms_of(self, which: Sequence[int], stamp_ns: int, pose: np.ndarray,
+                      map_to_odom: Optional[np.ndarray] = None) -> bytes:
+        """
+        Return one TFMessage with the transforms of robots ``which`` only (of the N rows).
+
+        For a tick where some robots' outputs are not finite; laid out anew at each call.
+        """
+        keep = np.asarray(which, dtype=np.intp)
+        layout = tf_layout([self.frames[i] for i in keep.tolist()], self.map_frame)
+        rows = pose[keep] if self.map_frame is None \
+            else interleave(pose[keep], map_to_odom[keep])
+        columns = {}
+        for k in range(rows.shape[0]):
+            columns.update(transform_columns(stamp_ns, rows[k:k + 1], f'transforms[{k}].'))
+        return layout.encode_many(1, columns)[0].tobytes()
 
     def robot_transforms(self, stamp_ns: int, pose: np.ndarray,
                          map_to_odom: Optional[np.ndarray] = None) -> np.ndarray:

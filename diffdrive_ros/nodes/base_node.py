@@ -17,7 +17,10 @@ topic                  type                                          note
 ``reset_odometry``     std_srvs/Trigger (service)                    back to ``initial_pose``
 =====================  ============================================  ==========================
 
-All topics are reliable, keep-last 10, except the tf topic (reliable, keep-last 100, volatile:
+The outputs take the fleet's path with N = 1 (:class:`diffdrive_ros.nodes.outputs.NodeOutputs`):
+encoded as CDR with numpy and published as bytes, on writers without event handlers, and a
+writer no reader matches is not written to (``/tf`` always is). All topics are reliable,
+keep-last 10, except the tf topic (reliable, keep-last 100, volatile:
 tf2's broadcaster QoS): ``/tf`` by default, or ``tf_topic: tf``, ``<namespace>/tf``, a tree of
 the namespace's own. The service follows the rule of both nodes
 (:func:`diffdrive_ros.messages.frames.robot_name`): ``reset_odometry`` in the robot's
@@ -40,35 +43,20 @@ simulator's step, ``map``, ``scan``, ``initialpose``, map -> odom in the same TF
 odom -> base, and ``ground_truth`` in ``map``.
 """
 
-import array
 from dataclasses import replace
-import math
 from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
-from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
-from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name
+from diffdrive_ros.messages.frames import MAP_FRAME, robot_name
 from diffdrive_ros.nodes.clock import check_clock, own_clock
-from diffdrive_ros.nodes.common import (check_robot_names, main_exit, RELIABLE_10, SpecNode,
-                                        TF_QOS)
+from diffdrive_ros.nodes.common import check_robot_names, main_exit, SpecNode
 from diffdrive_ros.nodes.intake import CommandIntake
+from diffdrive_ros.nodes.outputs import NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.world import WORLD_PARAMS
-from nav_msgs.msg import Odometry
 import numpy as np
-from rclpy.event_handler import PublisherEventCallbacks
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-
-try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
-    from geometry_msgs.msg import TransformStamped
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # pragma: no cover - depends on the machine
-    TFMessage = None
-
-_THROTTLE_S = 5.0
 
 
 class BaseNode(SpecNode):
@@ -97,26 +85,13 @@ class BaseNode(SpecNode):
         self.simulator = BaseSimulator(self._config, self._world)
         self._clock = self.get_clock()
         self.last_command = (0.0, 0.0)
-        self._recoveries = 0
 
-        # Output publishers without rclpy's default QoS/type event handlers: each handler is
-        # one more entity in every executor wait; the subscriber side still reports mismatches.
-        quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self._odom_pub = self.create_publisher(Odometry, 'odom', RELIABLE_10,
-                                               event_callbacks=quiet)
-        self._joint_pub = self.create_publisher(JointState, 'joint_states', RELIABLE_10,
-                                                event_callbacks=quiet)
-        self._truth_pub = self.create_publisher(Odometry, 'ground_truth', RELIABLE_10,
-                                                event_callbacks=quiet)
-        self._tf_pub = None
-        if TFMessage is not None:
-            self._tf_pub = self.create_publisher(TFMessage, p['tf_topic'], TF_QOS,
-                                                 event_callbacks=quiet)
-        elif p['enable_odom_tf']:
-            self.get_logger().info(
-                'tf2_msgs is not importable: odom -> base is not published on /tf '
-                '(odom carries the same pose)')
-        self._build_messages()
+        # The fleet's output path with N = 1: CDR for odom, joint_states, ground_truth and /tf,
+        # on writers without event handlers (they never enter the executor's wait set).
+        self.outputs = NodeOutputs(self, [''], [self.get_namespace()], p,
+                                   None if self._world is None else MAP_FRAME)
+        frames = self.outputs.frames[0]
+        self._odom_frame, self._base_frame = frames.odom_frame, frames.base_frame
 
         # One robot, named '' (its topics are the node's): the fleet's intake with N = 1.
         self.intake = CommandIntake(self, [''], p['cmd_vel_type'], p['publish_rate'],
@@ -167,58 +142,16 @@ class BaseNode(SpecNode):
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:
         """
-        Hand accepted changes to the simulator (state kept) and rebuild the message headers.
+        Hand accepted changes to the simulator (state kept); relabel if a label changed.
 
         :param changed: the changed parameters.
         """
         self.simulator.reconfigure(self._config)
-        self._build_messages()
+        self.outputs.relabel(self.params, changed)
+        frames = self.outputs.frames[0]
+        self._odom_frame, self._base_frame = frames.odom_frame, frames.base_frame
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
-
-    # -- pre-built messages --------------------------------------------------------------------
-
-    def _build_messages(self) -> None:
-        """Fill every field that does not change per tick; keep handles to the ones that do."""
-        p = self.params
-        frames = OutputFrames.from_params(p, self.get_namespace())
-        self._odom_frame = frames.odom_frame
-        self._base_frame = frames.base_frame
-        self._odom = self._odometry_message(np.array(frames.pose_covariance),
-                                            np.array(frames.twist_covariance))
-        self._truth = self._odometry_message(np.zeros(36), np.zeros(36))
-        if self._world is not None:  # the true body lives in map
-            self._truth.header.frame_id = MAP_FRAME
-
-        joints = JointState()
-        joints.name = list(frames.joints)
-        joints.position = array.array('d', [0.0, 0.0])
-        joints.velocity = array.array('d', [0.0, 0.0])
-        joints.effort = array.array('d', [0.0, 0.0])
-        self._joints = joints
-
-        self._tf = None
-        if self._tf_pub is not None and p['enable_odom_tf']:
-            transform = TransformStamped()
-            transform.header.frame_id = self._odom_frame
-            transform.child_frame_id = self._base_frame
-            transform.transform.rotation.w = 1.0
-            self._tf = TFMessage(transforms=[transform])
-            if self._world is not None:  # map -> odom in the same message (REP 105)
-                map_odom = TransformStamped()
-                map_odom.header.frame_id = MAP_FRAME
-                map_odom.child_frame_id = self._odom_frame
-                map_odom.transform.rotation.w = 1.0
-                self._tf.transforms.append(map_odom)
-
-    def _odometry_message(self, pose_cov: np.ndarray, twist_cov: np.ndarray) -> Odometry:
-        msg = Odometry()
-        msg.header.frame_id = self._odom_frame
-        msg.child_frame_id = self._base_frame
-        msg.pose.pose.orientation.w = 1.0
-        msg.pose.covariance = pose_cov
-        msg.twist.covariance = twist_cov
-        return msg
 
     # -- cmd_vel -------------------------------------------------------------------------------
 
@@ -266,76 +199,11 @@ class BaseNode(SpecNode):
         self._publish(out, now)
 
     def _publish(self, out: StepOutput, now: int) -> None:
-        if self.simulator.recoveries != self._recoveries:
-            self._recoveries = self.simulator.recoveries
-            x, y, yaw = out.pose
-            self.get_logger().error(
-                f'simulator state became non-finite at t={now / NS_PER_S:.3f} s; reset to the '
-                f'last finite pose x={x:g} y={y:g} yaw={yaw:g}, at rest', once=True)
-        pose = out.pose
-        angles = out.wheel_angles
-        speeds = out.wheel_speeds
-        efforts = out.wheel_efforts
-        if not math.isfinite(pose[0] + pose[1] + pose[2] + out.v + out.omega + angles[0]
-                             + angles[1] + speeds[0] + speeds[1] + efforts[0] + efforts[1]):
-            self.get_logger().error(
-                'simulator produced a non-finite value; nothing published this tick',
-                throttle_duration_sec=_THROTTLE_S)
-            return
-        odom = self._odom
-        stamp_from_ns(odom.header.stamp, now)
-        position = odom.pose.pose.position
-        position.x = pose[0]
-        position.y = pose[1]
-        set_yaw(odom.pose.pose.orientation, pose[2])
-        odom.twist.twist.linear.x = out.v
-        odom.twist.twist.angular.z = out.omega
-        self._odom_pub.publish(odom)
-
-        joints = self._joints
-        stamp_from_ns(joints.header.stamp, now)
-        position = joints.position
-        position[0] = angles[0]
-        position[1] = angles[1]
-        velocity = joints.velocity
-        velocity[0] = speeds[0]
-        velocity[1] = speeds[1]
-        effort = joints.effort
-        effort[0] = efforts[0]
-        effort[1] = efforts[1]
-        self._joint_pub.publish(joints)
-
-        if self._tf is not None:
-            transform = self._tf.transforms[0]
-            stamp_from_ns(transform.header.stamp, now)
-            transform.transform.translation.x = pose[0]
-            transform.transform.translation.y = pose[1]
-            set_yaw(transform.transform.rotation, pose[2])
-            if self.world is not None:
-                map_odom = self._tf.transforms[1]
-                map_odom.header.stamp = transform.header.stamp
-                mx, my, myaw = self.world.map_to_odom()[0].tolist()
-                map_odom.transform.translation.x = mx
-                map_odom.transform.translation.y = my
-                set_yaw(map_odom.transform.rotation, myaw)
-            self._tf_pub.publish(self._tf)
-
-        if self._truth_pub.get_subscription_count():
-            self._publish_truth(out, now)
-
-    def _publish_truth(self, out: StepOutput, now: int) -> None:
-        true_pose = out.true_pose
-        if not math.isfinite(true_pose[0] + true_pose[1] + true_pose[2] + out.true_v
-                             + out.true_omega):
-            return
-        truth = self._truth
-        stamp_from_ns(truth.header.stamp, now)
-        truth.pose.pose.position.x = true_pose[0]
-        truth.pose.pose.position.y = true_pose[1]
-        set_yaw(truth.pose.pose.orientation, true_pose[2])
-        truth.twist.twist.linear.x = out.true_v
-        truth.twist.twist.angular.z = out.true_omega
-        self._truth_pub.publish(truth)
+        """Publish a tick's output through the fleet's path (:class:`NodeOutputs`, N = 1)."""
+        outputs = self.outputs
+        outputs.look_for_readers()
+        outputs.publish(out, now, self.simulator.recoveries,
+                        None if self.world is None else self.world.map_to_odom())
 
 
 def main(args: Optional[List[str]] = None) -> None:

@@ -27,11 +27,12 @@ The hot path creates no message object per robot. Commands go through
 :class:`diffdrive_ros.nodes.intake.CommandIntake`, the intake ``base_node`` uses with N = 1:
 taken raw (CDR bytes) from subscriptions of a second, hidden node that is never spun, once per
 tick, and decoded with numpy record by record, so a bad record stops its own robot only;
-outputs are encoded for all robots at once
-(:class:`diffdrive_ros.messages.outputs.FleetEncoder`)
-and published as bytes; publishers have no event handlers. So the executor waits on the timer
-and the parameter services only, whatever N is. The hidden node takes the global arguments
-(``-r`` remaps) as the node does, under its own name. The reset services are polled about ten
+outputs go through :class:`diffdrive_ros.nodes.outputs.NodeOutputs`, the output path
+``base_node`` uses with N = 1: encoded for all robots at once and published as bytes, on
+publishers without event handlers (``<name>/tf`` with tf2's broadcaster QoS, keep-last
+100). So the executor waits on the timer and the parameter services only, whatever N is.
+The hidden node takes the global arguments (``-r`` remaps) as the node does, under its own
+name. The reset services are polled about ten
 times a second; the writers' readers (beyond 50 robots; a writer no reader matches is not
 written to, and no message is encoded that no reader would get) and (``cmd_vel_type: auto``)
 the command publishers are looked at about once a second; all spread over the ticks.
@@ -54,38 +55,20 @@ from typing import Any, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.core.base import StepOutput
 from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
-from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, shared_frames
-from diffdrive_ros.messages.outputs import FleetEncoder
 from diffdrive_ros.nodes.clock import check_clock, own_clock
-from diffdrive_ros.nodes.common import (check_robot_names, main_exit, RELIABLE_10, SpecNode,
-                                        TF_QOS)
-from diffdrive_ros.nodes.entities import create_publishers, ignore_local_endpoints, IoNodes
+from diffdrive_ros.nodes.common import check_robot_names, main_exit, SpecNode
+from diffdrive_ros.nodes.entities import ignore_local_endpoints, IoNodes
 from diffdrive_ros.nodes.intake import CommandIntake
+from diffdrive_ros.nodes.outputs import NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
 from diffdrive_ros.params.spec import ParameterError
-from nav_msgs.msg import Odometry
-import numpy as np
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # pragma: no cover - depends on the machine
-    TFMessage = None
-
-_THROTTLE_S = 5.0
-#: Parameters that change labels (frames, joints, covariances): the encoder is rebuilt.
-_LABELS = frozenset({'odom_frame_id', 'base_frame_id', 'tf_frame_prefix_enable',
-                     'tf_frame_prefix', 'left_wheel_joint', 'right_wheel_joint',
-                     'pose_covariance_diagonal', 'twist_covariance_diagonal'})
 #: How often a reset service is polled, Hz (at least once per tick below this rate).
 _SERVICE_POLL_HZ = 10.0
-#: Robots whose writers are asked for readers at every tick; more are asked in turn, each
-#: about once a second (FleetNode._look_for_readers).
-_ASKED_PER_TICK = 50
 
 
 def _join(namespace: str, name: str) -> str:
@@ -131,8 +114,6 @@ class FleetNode(SpecNode):
         self.namespaces = [_join(self.get_namespace(), name) for name in self.robots]
         self._clock = self.get_clock()
         self._ticks = 0
-        self._recoveries = self.simulator.recoveries
-        self._encoder = FleetEncoder(p, self.namespaces, self._map_frame)
 
         # Every per-robot entity lives on a node the executor never sees: the wait set holds
         # the timer and the parameter services only, however many robots there are. It takes
@@ -142,41 +123,10 @@ class FleetNode(SpecNode):
         self._io = IoNodes(self.get_name(), self.get_namespace(), n, self.context, io_args,
                            kinds=('writers', 'readers')
                            + (('services',) if p['reset_services'] else ()))
-        io = self._io.of(0)
         ios = [self._io.of(i) for i in range(n)]  # the writers'
-
-        def publishers(msg_type: Any, topic: str) -> List[Any]:
-            return [create_publishers(ios[i], msg_type, [robot_name(name, topic)],
-                                      RELIABLE_10)[0] for i, name in enumerate(self.robots)]
-
-        self._odom_pubs = publishers(Odometry, 'odom')
-        self._joint_pubs = publishers(JointState, 'joint_states')
-        self._truth_pubs = publishers(Odometry, 'ground_truth')
-        # The raw publish of each handle, bound once: Publisher.publish(bytes) calls it after a
-        # type check, a few microseconds per message that add up over N robots every tick. A
-        # writer no reader matches is not written to: with volatile QoS the message would reach
-        # no one. Asking costs a tenth of a tick's work for 1000 robots (2 us per writer), so
-        # beyond _ASKED_PER_TICK robots each writer is asked about once a second, a share of
-        # the robots each tick (_look_for_readers): a new reader is written to within a second.
-        self._send_odom = [pub.handle.publish_raw for pub in self._odom_pubs]
-        self._send_joints = [pub.handle.publish_raw for pub in self._joint_pubs]
-        self._counts = [(odom.handle.get_subscription_count, joints.handle.get_subscription_count,
-                         truth.handle.get_subscription_count)
-                        for odom, joints, truth in zip(self._odom_pubs, self._joint_pubs,
-                                                       self._truth_pubs)]
-        self._odom_read = [False] * n
-        self._asked = 0  # the next robot whose writers _look_for_readers asks
-        self._joints_read = [False] * n
-        self._truth_wanted = np.zeros(n, dtype=bool)
-        self._tf_pubs: List[Any] = []  # one on /tf, or one per robot on <name>/tf
-        self._tf_per_robot = p['tf_topic'] == 'tf'
-        if TFMessage is not None:
-            self._tf_pubs = publishers(TFMessage, 'tf') if self._tf_per_robot \
-                else create_publishers(io, TFMessage, [p['tf_topic']], TF_QOS)
-        elif p['enable_odom_tf']:
-            self.get_logger().info(
-                'tf2_msgs is not importable: odom -> base is not published on /tf '
-                '(each odom carries the same pose)')
+        #: The output path of both nodes (:class:`NodeOutputs`): CDR for all robots at once.
+        self.outputs = NodeOutputs(self, self.robots, self.namespaces, p, self._map_frame,
+                                   owners=ios)
         self._reset_services = [
             self._io.of(i, 'services').create_service(
                 Trigger, robot_name(name, 'reset_odometry'), lambda _, response: response)
@@ -190,7 +140,6 @@ class FleetNode(SpecNode):
         self.intake = CommandIntake(self, self.robots, p['cmd_vel_type'], rate,
                                     self.simulator.set_commands,
                                     io=[self._io.of(i, 'readers') for i in range(n)])
-        self._per_second = max(1, int(round(rate)))
         self._service_every = max(1, int(rate / _SERVICE_POLL_HZ))
         self._timer = self.create_timer(1.0 / rate, self._tick)
         self.get_logger().info(
@@ -257,8 +206,7 @@ class FleetNode(SpecNode):
         :param changed: the changed parameters.
         """
         self.simulator.reconfigure(base_config(base_values(self.params)))
-        if _LABELS & set(changed):
-            self._encoder = FleetEncoder(self.params, self.namespaces, self._map_frame)
+        self.outputs.relabel(self.params, changed)
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
 
@@ -293,82 +241,16 @@ class FleetNode(SpecNode):
         now = self._clock.now().nanoseconds
         dt = self.intake.tick(now)
         self._poll_services()
-        self._look_for_readers()
+        self.outputs.look_for_readers()
         out = self.simulator.step(now * 1e-9, dt)
         if self.world is not None:
             self.world.tick(now, out)
         self._publish(out, now)
 
-    def _look_for_readers(self) -> None:
-        """
-        Ask a share of the writers whether a reader matches them, in turn.
-
-        Every robot's at each tick up to :data:`_ASKED_PER_TICK` robots, else each robot's
-        about once a second.
-        """
-        n = len(self.robots)
-        share = min(n, max(_ASKED_PER_TICK, -(-n // self._per_second)))
-        first = self._asked
-        self._asked = (first + share) % n
-        for k in range(first, first + share):
-            i = k % n
-            odom, joints, truth = self._counts[i]
-            self._odom_read[i] = odom() > 0
-            self._joints_read[i] = joints() > 0
-            self._truth_wanted[i] = truth() > 0
-
     def _publish(self, out: StepOutput, now: int) -> None:
-        recovered = self.simulator.recoveries != self._recoveries
-        if recovered.any():
-            self._recoveries = self.simulator.recoveries
-            self.get_logger().error(
-                f'simulator state became non-finite at t={now / NS_PER_S:.3f} s for '
-                + ', '.join(np.array(self.robots)[recovered].tolist())
-                + '; reset to their last finite poses, at rest',
-                throttle_duration_sec=_THROTTLE_S)
-        enc = self._encoder
-        finite = (np.isfinite(out.pose).all(axis=1) & np.isfinite(out.v)
-                  & np.isfinite(out.omega) & np.isfinite(out.wheel_angles).all(axis=1)
-                  & np.isfinite(out.wheel_speeds).all(axis=1)
-                  & np.isfinite(out.wheel_efforts).all(axis=1))
-        every = bool(finite.all())
-        if not every:
-            self.get_logger().error(
-                'simulator produced a non-finite value for '
-                + ', '.join(np.array(self.robots)[~finite].tolist())
-                + '; nothing published for them this tick', throttle_duration_sec=_THROTTLE_S)
-        robots = range(len(self.robots)) if every else np.flatnonzero(finite).tolist()
-        # Only the messages of writers a reader matches are cut out and sent (none encoded if
-        # no robot's has a reader).
-        odom_read, joints_read = self._odom_read, self._joints_read
-        which = [i for i in robots if odom_read[i]]
-        if which:
-            send = self._send_odom
-            for i, data in zip(which, enc.pick(enc.odom, enc.odometry(now, out.pose, out.v,
-                                                                      out.omega), which)):
-                send[i](data)
-        which = [i for i in robots if joints_read[i]]
-        if which:
-            send = self._send_joints
-            for i, data in zip(which, enc.pick(enc.joints, enc.joint_states(
-                    now, out.wheel_angles, out.wheel_speeds, out.wheel_efforts), which)):
-                send[i](data)
-        if self._tf_pubs and self.params['enable_odom_tf']:
-            m2o = None if self.world is None else self.world.map_to_odom()
-            if self._tf_per_robot:
-                transforms = enc.split(enc.robot_tf, enc.robot_transforms(now, out.pose, m2o))
-                for i in robots:
-                    self._tf_pubs[i].publish(transforms[i])
-            else:
-                self._tf_pubs[0].publish(enc.transforms(now, out.pose, m2o))
-        wanted = self._truth_wanted
-        if wanted.any():
-            ok = wanted & np.isfinite(out.true_pose).all(axis=1) & np.isfinite(out.true_v) \
-                & np.isfinite(out.true_omega)
-            truth = enc.split(enc.truth, enc.odometry(now, out.true_pose, out.true_v,
-                                                      out.true_omega, truth=True))
-            for i in np.flatnonzero(ok).tolist():
-                self._truth_pubs[i].publish(truth[i])
+        """Publish a tick's output (:class:`NodeOutputs`, the path ``base_node`` uses too)."""
+        self.outputs.publish(out, now, self.simulator.recoveries,
+                             None if self.world is None else self.world.map_to_odom())
 
 
 def main(args: Optional[List[str]] = None) -> None:

@@ -14,7 +14,8 @@ import subprocess
 import sys
 from typing import Any, Dict, List, Optional, Sequence
 
-from diffdrive_ros.nodes.base_node import BaseNode, TF_QOS
+from diffdrive_ros.nodes.base_node import BaseNode
+from diffdrive_ros.nodes.common import TF_QOS
 from geometry_msgs.msg import Twist
 from helpers import drive_clock, read_stderr_until, ros_env, spin_until
 from nav_msgs.msg import Odometry

@@ -1,0 +1,254 @@
+"""
+The one output path of ``base_node`` and ``fleet_node``: ``base_node`` is the case N = 1.
+
+:class:`NodeOutputs` owns, for one robot or N, the writers of each robot's odometry and wheel
+states and the transforms, and publishes a tick's :class:`~diffdrive_ros.core.base.StepOutput`
+through them:
+
+=========================  =====================  ============================================
+name                       type                   note
+=========================  =====================  ============================================
+``<robot>/odom``           nav_msgs/Odometry      odometry pose and twist (eqs. 1.5, 1.10/1.11)
+``<robot>/joint_states``   sensor_msgs/JointState wheel angle, speed, effort (left first)
+``<robot>/ground_truth``   nav_msgs/Odometry      the true body; only while a reader is there
+``tf_topic`` (``/tf``)     tf2_msgs/TFMessage     one message, every robot's odom -> base
+``<robot>/tf``             tf2_msgs/TFMessage     ``tf_topic: tf``: a tree per robot
+=========================  =====================  ============================================
+
+(``<robot>/`` is empty for ``base_node``, whose topics are in its own namespace.) Every message
+is encoded as CDR for all robots at once by
+:class:`~diffdrive_ros.messages.outputs.FleetEncoder` (numpy, no message object per robot) and
+published as bytes, so an output is written once for both nodes, and a base costs less than
+filling and serialising rclpy messages (``bench/base_node.py``). With a world, each robot's
+map -> odom goes in the same TFMessage, right after its odom -> base (REP 105), and
+``ground_truth`` is labelled in ``map``.
+
+The publishers have no QoS event handlers (they never enter an executor's wait set). A writer
+no reader matches is not written to (volatile QoS: the message would reach no one): each
+robot's writers are asked for readers at every tick up to :data:`ASKED_PER_TICK` robots, and
+beyond that about once a second, a share of the robots each tick (2 us a writer). ``/tf`` is
+always written (tf2 listeners come and go).
+
+A robot whose state became non-finite (the core put it back at its last finite pose) is named
+in one error line, and a tick whose output is not finite publishes nothing for that robot; the
+others publish as usual.
+"""
+
+from typing import Any, List, Mapping, Optional, Sequence
+
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.messages.frames import robot_name
+from diffdrive_ros.messages.outputs import FleetEncoder
+from diffdrive_ros.nodes.common import RELIABLE_10, TF_QOS
+from diffdrive_ros.nodes.entities import create_publishers
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the machine
+    TFMessage = None
+
+#: Parameters that change labels (frames, joints, covariances): the encoder is rebuilt.
+LABELS = frozenset({'odom_frame_id', 'base_frame_id', 'tf_frame_prefix_enable',
+                    'tf_frame_prefix', 'left_wheel_joint', 'right_wheel_joint',
+                    'pose_covariance_diagonal', 'twist_covariance_diagonal'})
+#: Robots whose writers are asked for readers at every tick; more are asked in turn, each
+#: about once a second (:meth:`NodeOutputs.look_for_readers`).
+ASKED_PER_TICK = 50
+_THROTTLE_S = 5.0
+
+
+def _rows(out: Any) -> tuple:
+    """Return a step output's published fields with a leading robot axis (one robot or N)."""
+    return (np.atleast_2d(out.pose), np.atleast_1d(out.v), np.atleast_1d(out.omega),
+            np.atleast_2d(out.wheel_angles), np.atleast_2d(out.wheel_speeds),
+            np.atleast_2d(out.wheel_efforts))
+
+
+def _truth_rows(out: Any) -> tuple:
+    return np.atleast_2d(out.true_pose), np.atleast_1d(out.true_v), np.atleast_1d(out.true_omega)
+
+
+class NodeOutputs:
+    """
+    The output writers of robots ``robots`` and the encoder that fills them.
+
+    :param node: the node (logger, ``params``: ``enable_odom_tf`` is read at each tick).
+    :param robots: robot names relative to the node (``['']`` for ``base_node``).
+    :param namespaces: each robot's full namespace (the frame prefixes follow it).
+    :param params: the node's parameter values.
+    :param map_frame: with a world, the map frame (map -> odom in the TFMessage, ground truth
+        labelled in it); None: no world.
+    :param owners: the node that holds each robot's writers (``fleet_node``'s hidden I/O
+        nodes; ``base_node`` itself); ``None``: ``node`` for every robot.
+    :param tf_owner: the node that holds the one ``tf_topic`` writer (default: the first
+        owner).
+    """
+
+    def __init__(self, node: Node, robots: Sequence[str], namespaces: Sequence[str],
+                 params: Mapping[str, Any], map_frame: Optional[str] = None,
+                 owners: Optional[Sequence[Node]] = None,
+                 tf_owner: Optional[Node] = None) -> None:
+        """Build the encoder and create every robot's writers."""
+        self._node = node
+        self._logger = node.get_logger()
+        self.robots = list(robots)
+        self.namespaces = list(namespaces)
+        self.map_frame = map_frame
+        n = len(self.robots)
+        owners = [node] * n if owners is None else list(owners)
+        #: The CDR encoder of every output (:class:`FleetEncoder`); rebuilt by :meth:`relabel`.
+        self.encoder = FleetEncoder(params, self.namespaces, map_frame)
+
+        def writers(msg_type: Any, topic: str, qos: Any = RELIABLE_10) -> List[Any]:
+            return [create_publishers(owners[i], msg_type, [robot_name(name, topic)], qos)[0]
+                    for i, name in enumerate(self.robots)]
+
+        self.odom_pubs = writers(Odometry, 'odom')
+        self.joint_pubs = writers(JointState, 'joint_states')
+        self.truth_pubs = writers(Odometry, 'ground_truth')
+        # The raw publish of each handle, bound once: Publisher.publish(bytes) calls it after a
+        # type check, a few microseconds per message that add up over N robots every tick.
+        self._send_odom = [pub.handle.publish_raw for pub in self.odom_pubs]
+        self._send_joints = [pub.handle.publish_raw for pub in self.joint_pubs]
+        self._send_truth = [pub.handle.publish_raw for pub in self.truth_pubs]
+        self._counts = [(odom.handle.get_subscription_count, joints.handle.get_subscription_count,
+                         truth.handle.get_subscription_count)
+                        for odom, joints, truth in zip(self.odom_pubs, self.joint_pubs,
+                                                       self.truth_pubs)]
+        self._odom_read = [False] * n
+        self._joints_read = [False] * n
+        self._truth_wanted = np.zeros(n, dtype=bool)
+        self._asked = 0  # the next robot whose writers look_for_readers asks
+        self._per_second = max(1, int(round(params['publish_rate'])))
+        #: ``tf_topic: tf``: a TFMessage per robot on ``<robot>/tf``; else one on ``tf_topic``.
+        self.tf_per_robot = params['tf_topic'] == 'tf'
+        self.tf_pubs: List[Any] = []
+        if TFMessage is not None:
+            self.tf_pubs = writers(TFMessage, 'tf', TF_QOS) if self.tf_per_robot \
+                else create_publishers(tf_owner or owners[0], TFMessage, [params['tf_topic']],
+                                       TF_QOS)
+        elif params['enable_odom_tf']:
+            self._logger.info(
+                'tf2_msgs is not importable: odom -> base is not published on '
+                f"{params['tf_topic']} ("
+                + ('odom carries' if n == 1 else 'each odom carries') + ' the same pose)')
+        self._send_tf = [pub.handle.publish_raw for pub in self.tf_pubs]
+        self._recoveries = np.zeros(n, dtype=np.int64)
+        self._alone = self.robots == ['']  # base_node: its robot is not named
+
+    @property
+    def frames(self) -> Any:
+        """Return each robot's :class:`~diffdrive_ros.messages.frames.OutputFrames`."""
+        return self.encoder.frames
+
+    def relabel(self, params: Mapping[str, Any], changed: Any) -> None:
+        """
+        Rebuild the encoder if a changed parameter is a label (:data:`LABELS`).
+
+        :param params: the node's parameter values, the change applied.
+        :param changed: the names of the changed parameters.
+        """
+        if LABELS & set(changed):
+            self.encoder = FleetEncoder(params, self.namespaces, self.map_frame)
+
+    def look_for_readers(self) -> None:
+        """
+        Ask a share of the writers whether a reader matches them, in turn.
+
+        Every robot's at each tick up to :data:`ASKED_PER_TICK` robots, else each robot's
+        about once a second.
+        """
+        n = len(self.robots)
+        share = min(n, max(ASKED_PER_TICK, -(-n // self._per_second)))
+        first = self._asked
+        self._asked = (first + share) % n
+        for k in range(first, first + share):
+            i = k % n
+            odom, joints, truth = self._counts[i]
+            self._odom_read[i] = odom() > 0
+            self._joints_read[i] = joints() > 0
+            self._truth_wanted[i] = truth() > 0
+
+    def _who(self, mask: np.ndarray) -> str:
+        return ', '.join(self.robots[i] or 'the robot' for i in np.flatnonzero(mask).tolist())
+
+    def publish(self, out: Any, now: int, recoveries: Any,
+                map_to_odom: Optional[np.ndarray] = None) -> None:
+        """
+        Publish one tick: odom, joint_states, the transforms and (with readers) ground truth.
+
+        :param out: the step's :class:`~diffdrive_ros.core.base.StepOutput`, of one robot
+            (scalars) or N (arrays).
+        :param now: the tick time, ns (every stamp).
+        :param recoveries: the simulator's count of recoveries from a non-finite state, per
+            robot (or the one count); a count that grew is reported.
+        :param map_to_odom: with a world, the ``(N, 3)`` map -> odom transforms.
+        """
+        recoveries = np.atleast_1d(recoveries)
+        recovered = recoveries != self._recoveries
+        pose, v, omega, angles, speeds, efforts = _rows(out)
+        if recovered.any():
+            self._recoveries = recoveries.copy()
+            self._report_recovery(recovered, pose, now)
+        enc = self.encoder
+        finite = (np.isfinite(pose).all(axis=1) & np.isfinite(v) & np.isfinite(omega)
+                  & np.isfinite(angles).all(axis=1) & np.isfinite(speeds).all(axis=1)
+                  & np.isfinite(efforts).all(axis=1))
+        every = bool(finite.all())
+        if not every:
+            self._logger.error('simulator produced a non-finite value' + (
+                '; nothing published this tick' if self._alone else
+                f' for {self._who(~finite)}; nothing published for them this tick'),
+                throttle_duration_sec=_THROTTLE_S)
+        robots = range(len(self.robots)) if every else np.flatnonzero(finite).tolist()
+        # Only the messages of writers a reader matches are cut out and sent (none encoded if
+        # no robot's has a reader).
+        odom_read, joints_read = self._odom_read, self._joints_read
+        which = [i for i in robots if odom_read[i]]
+        if which:
+            send = self._send_odom
+            for i, data in zip(which, enc.pick(enc.odom, enc.odometry(now, pose, v, omega),
+                                               which)):
+                send[i](data)
+        which = [i for i in robots if joints_read[i]]
+        if which:
+            send = self._send_joints
+            for i, data in zip(which, enc.pick(enc.joints, enc.joint_states(
+                    now, angles, speeds, efforts), which)):
+                send[i](data)
+        if self._send_tf and self._node.params['enable_odom_tf']:
+            if self.tf_per_robot:
+                send = self._send_tf
+                transforms = enc.split(enc.robot_tf, enc.robot_transforms(now, pose,
+                                                                          map_to_odom))
+                for i in robots:
+                    send[i](transforms[i])
+            elif every:
+                self._send_tf[0](enc.transforms(now, pose, map_to_odom))
+            elif robots:  # one tree: the finite robots' transforms only
+                self._send_tf[0](enc.transforms_of(robots, now, pose, map_to_odom))
+        wanted = self._truth_wanted
+        if wanted.any():
+            true_pose, true_v, true_omega = _truth_rows(out)
+            ok = wanted & np.isfinite(true_pose).all(axis=1) & np.isfinite(true_v) \
+                & np.isfinite(true_omega)
+            which = np.flatnonzero(ok).tolist()
+            if which:
+                send = self._send_truth
+                for i, data in zip(which, enc.pick(enc.truth, enc.odometry(
+                        now, true_pose, true_v, true_omega, truth=True), which)):
+                    send[i](data)
+
+    def _report_recovery(self, recovered: np.ndarray, pose: np.ndarray, now: int) -> None:
+        at = f'simulator state became non-finite at t={now / NS_PER_S:.3f} s'
+        if self._alone:
+            x, y, yaw = pose[0].tolist()
+            self._logger.error(f'{at}; reset to the last finite pose x={x:g} y={y:g} '
+                               f'yaw={yaw:g}, at rest', throttle_duration_sec=_THROTTLE_S)
+        else:
+            self._logger.error(f'{at} for {self._who(recovered)}; reset to their last finite '
+                               'poses, at rest', throttle_duration_sec=_THROTTLE_S)

@@ -1,0 +1,501 @@
+"""
+The one output path (nodes.outputs): the bytes equal rclpy's serialisation of base_node's messages.
+
+Until issue 30, ``base_node`` filled ``Odometry``, ``JointState``, ``TFMessage`` and ground-truth
+objects and published them through rclpy (``nodes/base_node.py`` at 011e99b, ``_build_messages``,
+``_publish`` and ``_publish_truth``). :class:`Reference` is that code, kept here as the reference:
+for every tick a node publishes, the messages it would have filled are serialised with
+``rclpy.serialization.serialize_message`` and compared, byte for byte, with what a raw subscription
+received, but for the alignment bytes (:func:`padding`), which rclpy's serialisation leaves unset
+and the node writes as zeros; on a difference the fields are compared one by one, so the message
+names the field. Every output is covered (odom, joint_states, ground_truth, /tf or tf with map ->
+odom, scan, /tf_static), for both tf layouts, under a namespace, with a prefix, with and without a
+world, and for a fleet, each of whose robots publishes what a base_node in its namespace would (a
+test of the single base that covers the fleet too).
+"""
+
+import array
+import copy
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Tuple
+
+from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
+from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, scan_frame
+from diffdrive_ros.nodes.base_node import BaseNode
+from diffdrive_ros.nodes.fleet_node import FleetNode
+from geometry_msgs.msg import TransformStamped, Twist
+from helpers import spin_until
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState, LaserScan
+
+ROOM = str(Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml')
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+pytestmark = pytest.mark.ros
+
+
+class Reference:
+    """
+    base_node's messages as it filled them before issue 30 (rclpy objects, one robot).
+
+    :param params: the node's parameter values.
+    :param namespace: the robot's namespace.
+    :param world: whether it drives in a world (map -> odom, ground truth in ``map``).
+    :param tf_message: the TFMessage class (tf2_msgs).
+    """
+
+    def __init__(self, params: Dict[str, Any], namespace: str, world: bool,
+                 tf_message: Any) -> None:
+        """Fill every field that does not change per tick (``_build_messages``)."""
+        frames = OutputFrames.from_params(params, namespace)
+        self.odom_frame, self.base_frame = frames.odom_frame, frames.base_frame
+        self.world = world
+        self.odom = self._odometry(np.array(frames.pose_covariance),
+                                   np.array(frames.twist_covariance))
+        self.truth = self._odometry(np.zeros(36), np.zeros(36))
+        if world:
+            self.truth.header.frame_id = MAP_FRAME
+        joints = JointState()
+        joints.name = list(frames.joints)
+        joints.position = array.array('d', [0.0, 0.0])
+        joints.velocity = array.array('d', [0.0, 0.0])
+        joints.effort = array.array('d', [0.0, 0.0])
+        self.joints = joints
+        transform = TransformStamped()
+        transform.header.frame_id = self.odom_frame
+        transform.child_frame_id = self.base_frame
+        transform.transform.rotation.w = 1.0
+        self.tf = tf_message(transforms=[transform])
+        if world:
+            map_odom = TransformStamped()
+            map_odom.header.frame_id = MAP_FRAME
+            map_odom.child_frame_id = self.odom_frame
+            map_odom.transform.rotation.w = 1.0
+            self.tf.transforms.append(map_odom)
+
+    def _odometry(self, pose_cov: np.ndarray, twist_cov: np.ndarray) -> Odometry:
+        msg = Odometry()
+        msg.header.frame_id = self.odom_frame
+        msg.child_frame_id = self.base_frame
+        msg.pose.pose.orientation.w = 1.0
+        msg.pose.covariance = pose_cov
+        msg.twist.covariance = twist_cov
+        return msg
+
+    def messages(self, out: Any, now: int, m2o: Optional[np.ndarray]) -> Dict[str, bytes]:
+        """Return the serialised odom, joint_states, tf and ground_truth of one tick (_publish)."""
+        pose, angles = out.pose, out.wheel_angles
+        odom = self.odom
+        stamp_from_ns(odom.header.stamp, now)
+        odom.pose.pose.position.x = pose[0]
+        odom.pose.pose.position.y = pose[1]
+        set_yaw(odom.pose.pose.orientation, pose[2])
+        odom.twist.twist.linear.x = out.v
+        odom.twist.twist.angular.z = out.omega
+        joints = self.joints
+        stamp_from_ns(joints.header.stamp, now)
+        joints.position[0], joints.position[1] = angles[0], angles[1]
+        joints.velocity[0], joints.velocity[1] = out.wheel_speeds[0], out.wheel_speeds[1]
+        joints.effort[0], joints.effort[1] = out.wheel_efforts[0], out.wheel_efforts[1]
+        transform = self.tf.transforms[0]
+        stamp_from_ns(transform.header.stamp, now)
+        transform.transform.translation.x = pose[0]
+        transform.transform.translation.y = pose[1]
+        set_yaw(transform.transform.rotation, pose[2])
+        if self.world:
+            map_odom = self.tf.transforms[1]
+            map_odom.header.stamp = transform.header.stamp
+            mx, my, myaw = m2o.tolist()
+            map_odom.transform.translation.x = mx
+            map_odom.transform.translation.y = my
+            set_yaw(map_odom.transform.rotation, myaw)
+        truth = self.truth
+        stamp_from_ns(truth.header.stamp, now)
+        truth.pose.pose.position.x = out.true_pose[0]
+        truth.pose.pose.position.y = out.true_pose[1]
+        set_yaw(truth.pose.pose.orientation, out.true_pose[2])
+        truth.twist.twist.linear.x = out.true_v
+        truth.twist.twist.angular.z = out.true_omega
+        return {'odom': serialize_message(odom), 'joint_states': serialize_message(joints),
+                'tf': serialize_message(self.tf), 'ground_truth': serialize_message(truth)}
+
+
+def scan_message(frame: str, scan: Any, now: int, ranges: np.ndarray) -> bytes:
+    """Return the serialised LaserScan of one robot's ranges, filled field by field."""
+    msg = LaserScan()
+    msg.header.frame_id = frame
+    stamp_from_ns(msg.header.stamp, now)
+    msg.angle_min = float(scan.angles[0])
+    msg.angle_max = float(scan.angles[-1])
+    msg.angle_increment = float(scan.angle_increment)
+    msg.scan_time = 1.0 / scan.rate
+    msg.range_min = float(scan.range_min)
+    msg.range_max = float(scan.range_max)
+    msg.ranges = array.array('f', np.asarray(ranges, dtype=np.float32).tobytes())
+    return serialize_message(msg)
+
+
+def _fields(msg: Any, prefix: str = '') -> Dict[str, Any]:
+    """Return every leaf of a message, by path."""
+    out: Dict[str, Any] = {}
+    for name in msg.get_fields_and_field_types():
+        value = getattr(msg, name)
+        if hasattr(value, 'get_fields_and_field_types'):
+            out.update(_fields(value, f'{prefix}{name}.'))
+        elif isinstance(value, list) and value and hasattr(value[0],
+                                                           'get_fields_and_field_types'):
+            for k, item in enumerate(value):
+                out.update(_fields(item, f'{prefix}{name}[{k}].'))
+        else:
+            out[prefix + name] = list(value) if not isinstance(value, (str, int, float)) \
+                else value
+    return out
+
+
+_SIZES = {'boolean': 1, 'octet': 1, 'char': 1, 'int8': 1, 'uint8': 1, 'int16': 2,
+          'uint16': 2, 'int32': 4, 'uint32': 4, 'float': 4, 'int64': 8, 'uint64': 8,
+          'double': 8}
+
+
+def padding(msg: Any) -> List[int]:
+    """
+    Return the offsets of the alignment bytes in ``msg``'s CDR (after the 4-byte header).
+
+    rclpy's serialisation leaves those bytes as it finds them in its buffer (not always 0),
+    so they are left out of the comparison; the node's must be zeros. Walked from the
+    message's rosidl type description, independently of the encoder under test.
+    """
+    gaps: List[int] = []
+    at = [0]
+
+    def align(n: int) -> None:
+        while at[0] % n:
+            gaps.append(4 + at[0])
+            at[0] += 1
+
+    def walk(value: Any, slot: Any) -> None:
+        kind = type(slot).__name__
+        if kind == 'BasicType':
+            size = _SIZES[slot.typename]
+            align(size)
+            at[0] += size
+        elif kind == 'UnboundedString':
+            align(4)
+            at[0] += 4 + len(value.encode('utf-8')) + 1
+        elif kind in ('UnboundedSequence', 'Array'):
+            if kind == 'UnboundedSequence':
+                align(4)
+                at[0] += 4
+            for item in value:
+                walk(item, slot.value_type)
+        else:
+            for name, sub in zip(value.get_fields_and_field_types(), value.SLOT_TYPES):
+                walk(getattr(value, name), sub)
+
+    walk(msg, None)
+    return gaps
+
+
+def assert_same(got: bytes, expected: bytes, msg_type: Any, what: str) -> None:
+    """Assert equal bytes but the alignment's, and zeros there; else name the fields."""
+    gaps = padding(deserialize_message(expected, msg_type))
+    pad = np.zeros(max(len(got), len(expected)), dtype=bool)
+    pad[gaps] = True
+    a, b = (np.frombuffer(data, dtype=np.uint8) for data in (got, expected))
+    if a.size == b.size and np.array_equal(a[~pad], b[~pad]) and not a[pad].any():
+        return
+    fa, fb = (_fields(deserialize_message(data, msg_type)) for data in (got, expected))
+    differ = {k: (fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb))
+              if fa.get(k) != fb.get(k)}
+    raise AssertionError(f'{what}: {len(got)} bytes against {len(expected)}; fields that '
+                         f'differ (got, expected): {differ or "none: the padding"}')
+
+
+def _stamp(msg: Any) -> int:
+    header = msg.transforms[0].header if hasattr(msg, 'transforms') else msg.header
+    return header.stamp.sec * NS_PER_S + header.stamp.nanosec
+
+
+class Recorder:
+    """
+    Record what a node's output path is handed at each tick, and what a probe receives raw.
+
+    :param node: a BaseNode or FleetNode.
+    :param probe: the probe node (raw subscriptions).
+    :param topics: name -> (topic, message class, QoS) to subscribe raw.
+    """
+
+    def __init__(self, node: Any, probe: Any, topics: Dict[str, Tuple[str, Any, Any]]) -> None:
+        """Wrap the node's publish and scan encoder; subscribe every topic raw."""
+        self.ticks: Dict[int, Tuple[Any, Optional[np.ndarray]]] = {}
+        self.scans: Dict[int, np.ndarray] = {}
+        self.got: Dict[str, List[bytes]] = {name: [] for name in topics}
+        publish = node.outputs.publish
+
+        def recording(out: Any, now: int, recoveries: Any, m2o: Any = None) -> None:
+            self.ticks[now] = (copy.deepcopy(out), None if m2o is None else m2o.copy())
+            publish(out, now, recoveries, m2o)
+
+        node.outputs.publish = recording
+        if node.world is not None and node.world.world.scan_config is not None:
+            encode = node.world._scans.encode
+
+            def scans(stamp_ns: int, ranges: np.ndarray) -> Any:
+                self.scans[stamp_ns] = ranges.copy()
+                return encode(stamp_ns, ranges)
+
+            node.world._scans.encode = scans
+        for name, (topic, msg_type, qos) in topics.items():
+            probe.create_subscription(msg_type, topic, self.got[name].append, qos, raw=True)
+
+    def ready(self, count: int) -> bool:
+        """Return whether every topic has received ``count`` messages (latched ones: one)."""
+        return all(len(v) >= (1 if k.endswith('static') else count) for k, v in self.got.items())
+
+
+BASE_CASES = {
+    'plain': ('/', [], False, ('odom', 'base_link')),
+    'namespace_tf_per_tree': ('/r0', [('tf_topic', 'tf')], False, ('r0/odom', 'r0/base_link')),
+    'prefix_and_labels': ('/r0', [('tf_frame_prefix', 'site/~'), ('odom_frame_id', 'o'),
+                                  ('left_wheel_joint', 'wl'), ('right_wheel_joint', 'wr'),
+                                  ('pose_covariance_diagonal', [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]),
+                                  ('tf_frame_prefix_enable', True)], False,
+                          ('site/r0/o', 'site/r0/base_link')),
+    'world': ('/r1', [('map', ROOM), ('initial_pose', [0.5, -0.5, 0.3])], True,
+              ('r1/odom', 'r1/base_link')),
+    'world_tf_per_tree_no_prefix': ('/r2', [('map', ROOM), ('tf_topic', 'tf'),
+                                            ('tf_frame_prefix_enable', False),
+                                            ('scan.beams', 90)], True, ('odom', 'base_link')),
+}
+
+
+def _topics(ns: str, tf_topic: str, tf2_msgs: Any, world: bool) -> Dict[str, Tuple]:
+    root = ns.rstrip('/')
+    topics = {'odom': (f'{root}/odom', Odometry, 100),
+              'joint_states': (f'{root}/joint_states', JointState, 100),
+              'ground_truth': (f'{root}/ground_truth', Odometry, 100),
+              'tf': ('/tf' if tf_topic == '/tf' else f'{root}/tf', tf2_msgs.TFMessage,
+                     QoSProfile(depth=100))}
+    if world:
+        topics['scan'] = (f'{root}/scan', LaserScan, 100)
+        topics['static'] = ('/tf_static' if tf_topic == '/tf' else f'{root}/tf_static',
+                            tf2_msgs.TFMessage, LATCHED)
+    return topics
+
+
+def _check(rec: Recorder, refs: Dict[str, Tuple[Reference, int]], scan: Any,
+           scan_frames: Dict[str, str], tf2_msgs: Any) -> int:
+    """Compare every message a robot's topics received with the reference; return the count."""
+    types = {'odom': Odometry, 'joint_states': JointState, 'ground_truth': Odometry,
+             'tf': tf2_msgs.TFMessage}
+    checked = 0
+    for key, received in rec.got.items():
+        name, _, topic = key.rpartition(':')
+        if topic in ('scan', 'static'):
+            continue
+        ref, i = refs[name]
+        for data in received:
+            now = _stamp(deserialize_message(data, types[topic]))
+            out, m2o = rec.ticks[now]
+            row = _robot(out, i)
+            expected = ref.messages(row, now, None if m2o is None else m2o[i])
+            assert_same(data, expected[topic], types[topic], f'{key} at {now} ns')
+            checked += 1
+    for key, received in rec.got.items():
+        name, _, topic = key.rpartition(':')
+        if topic != 'scan':
+            continue
+        _, i = refs[name]
+        for data in received:
+            now = _stamp(deserialize_message(data, LaserScan))
+            assert_same(data, scan_message(scan_frames[name], scan, now, rec.scans[now][i]),
+                        LaserScan, f'{key} at {now} ns')
+            checked += 1
+    return checked
+
+
+def _robot(out: Any, i: int) -> Any:
+    """Return robot i's row of a step output (a base's output as it is)."""
+    if np.ndim(out.v) == 0:
+        return out
+    row = copy.copy(out)
+    for field in ('pose', 'v', 'omega', 'wheel_angles', 'wheel_speeds', 'wheel_efforts',
+                  'true_pose', 'true_v', 'true_omega'):
+        setattr(row, field, getattr(out, field)[i])
+    return row
+
+
+def _static_reference(parents: List[str], children: List[str], mount: Any, stamp: Any,
+                      tf2_msgs: Any) -> bytes:
+    msg = tf2_msgs.TFMessage()
+    for parent, child in zip(parents, children):
+        t = TransformStamped()
+        t.header.frame_id, t.child_frame_id = parent, child
+        t.header.stamp = stamp
+        t.transform.translation.x, t.transform.translation.y = float(mount[0]), float(mount[1])
+        set_yaw(t.transform.rotation, float(mount[2]))
+        msg.transforms.append(t)
+    return serialize_message(msg)
+
+
+@pytest.mark.parametrize('case', sorted(BASE_CASES))
+def test_base_node_bytes_equal_rclpy_serialisation_of_its_old_messages(
+        context: Any, executor: Any, tf2_msgs: Any, case: str) -> None:
+    """Every output of base_node, byte for byte, is what its rclpy messages serialised to."""
+    ns, overrides, world, frames = BASE_CASES[case]
+    base = BaseNode(context=context, namespace=ns, parameter_overrides=[
+        Parameter(name, value=value) for name, value in overrides])
+    params = base.params
+    probe = rclpy.create_node('outputs_probe', context=context)
+    topics = _topics(ns, params['tf_topic'], tf2_msgs, world)
+    rec = Recorder(base, probe, {f':{k}': v for k, v in topics.items()})
+    pub = probe.create_publisher(Twist, f'{ns.rstrip("/")}/cmd_vel', 10)
+    cmd = Twist()
+    cmd.linear.x, cmd.angular.z = 0.4, 0.7
+    executor.add_node(base)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: pub.publish(cmd) or rec.ready(15), timeout=30), \
+            str({k: len(v) for k, v in rec.got.items()})
+        ref = Reference(params, ns, world, tf2_msgs.TFMessage)
+        assert (ref.odom_frame, ref.base_frame) == frames
+        scan = base.world.world.scan_config if world else None
+        checked = _check(rec, {'': (ref, 0)}, scan, {'': scan_frame(params, ns)}, tf2_msgs)
+        assert checked >= 4 * 15 + (15 if world else 0)
+        moved = [out.pose for out, _ in rec.ticks.values()]
+        assert np.ptp(np.array(moved)[:, 2]) > 0  # the ticks compared were not all at rest
+        if world:
+            (static,) = rec.got[':static']
+            parsed = deserialize_message(static, tf2_msgs.TFMessage)
+            assert_same(static, _static_reference(
+                [frames[1]], [scan_frame(params, ns)], scan.mount,
+                parsed.transforms[0].header.stamp, tf2_msgs), tf2_msgs.TFMessage, 'tf_static')
+    finally:
+        executor.remove_node(base)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        base.destroy_node()
+
+
+@pytest.mark.parametrize('tf_topic,world', [('/tf', False), ('tf', True), ('/tf', True)])
+def test_each_fleet_robot_publishes_what_a_base_node_in_its_namespace_would(
+        context: Any, executor: Any, tf2_msgs: Any, tf_topic: str, world: bool) -> None:
+    """fleet_node's robot i: the bytes of base_node under /site/<robot>; one /tf of both."""
+    robots = ['a', 'b']
+    overrides = [('robots', robots), ('tf_topic', tf_topic),
+                 ('initial_poses', [0.0, 0.0, 0.0, 1.0, -1.0, 0.5])]
+    if world:
+        overrides.append(('map', ROOM))
+    fleet = FleetNode(context=context, namespace='/site', parameter_overrides=[
+        Parameter(name, value=value) for name, value in overrides])
+    params = fleet.params
+    probe = rclpy.create_node('outputs_fleet_probe', context=context)
+    topics: Dict[str, Tuple] = {}
+    for r in robots:
+        for key, value in _topics(f'/site/{r}', tf_topic, tf2_msgs, world).items():
+            if key == 'tf' and tf_topic == '/tf' or key == 'static':
+                continue
+            topics[f'{r}:{key}'] = value
+    tfs: List[bytes] = []
+    if tf_topic == '/tf':
+        probe.create_subscription(tf2_msgs.TFMessage, '/tf', tfs.append, QoSProfile(depth=100),
+                                  raw=True)
+    rec = Recorder(fleet, probe, topics)
+    pubs = [probe.create_publisher(Twist, f'/site/{r}/cmd_vel', 10) for r in robots]
+    cmds = [Twist(), Twist()]
+    cmds[0].linear.x, cmds[0].angular.z = 0.3, 0.5
+    cmds[1].linear.x, cmds[1].angular.z = -0.2, -0.4
+
+    def drive() -> None:
+        for pub, cmd in zip(pubs, cmds):
+            pub.publish(cmd)
+
+    executor.add_node(fleet)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: drive() or (rec.ready(10) and (
+            tf_topic != '/tf' or len(tfs) >= 10)), timeout=60), \
+            {k: len(v) for k, v in rec.got.items()}
+        refs = {r: (Reference(params, f'/site/{r}', world, tf2_msgs.TFMessage), i)
+                for i, r in enumerate(robots)}
+        scan = fleet.world.world.scan_config if world else None
+        frames = {r: scan_frame(params, f'/site/{r}') for r in robots}
+        checked = _check(rec, refs, scan, frames, tf2_msgs)
+        assert checked >= len(robots) * (3 + (tf_topic == 'tf') + world) * 10
+        for data in tfs:  # one TFMessage: each robot's transforms, in order, as each base's
+            msg = deserialize_message(data, tf2_msgs.TFMessage)
+            now = _stamp(msg)
+            out, m2o = rec.ticks[now]
+            expected = tf2_msgs.TFMessage()
+            for r, (ref, i) in refs.items():
+                ref.messages(_robot(out, i), now, None if m2o is None else m2o[i])
+                expected.transforms.extend(copy.deepcopy(ref.tf.transforms))
+            assert_same(data, serialize_message(expected), tf2_msgs.TFMessage, f'/tf at {now}')
+    finally:
+        executor.remove_node(fleet)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        fleet.destroy_node()
+
+
+def test_a_robot_whose_output_is_not_finite_is_left_out_of_the_one_tf_message(
+        context: Any, executor: Any, tf2_msgs: Any, capfd: Any) -> None:
+    """
+    A non-finite output publishes nothing for its robot: no odom, and no transform in /tf.
+
+    Before issue 30 the fleet's one TFMessage still carried that robot's NaN transform (tf2
+    rejects the whole message's NaN transform with an error in every listener).
+    """
+    fleet = FleetNode(context=context, namespace='/site', parameter_overrides=[
+        Parameter('robots', value=['a', 'b']),
+        Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, -1.0, 0.5])])
+    fleet._timer.cancel()  # the test publishes the ticks itself
+    probe = rclpy.create_node('outputs_nan_probe', context=context)
+    tfs: List[Any] = []
+    odom: Dict[str, List[Any]] = {'a': [], 'b': []}
+    probe.create_subscription(tf2_msgs.TFMessage, '/tf', tfs.append, QoSProfile(depth=100))
+    for r in odom:
+        probe.create_subscription(Odometry, f'/site/{r}/odom', odom[r].append, 100)
+    executor.add_node(fleet)
+    executor.add_node(probe)
+    try:
+        out = fleet.simulator.step(1.0, 0.02)
+        now = NS_PER_S
+
+        def tick() -> None:
+            fleet.outputs.look_for_readers()
+            fleet._publish(out, now)
+
+        assert spin_until(executor, lambda: tick() or (odom['a'] and odom['b'] and tfs),
+                          timeout=30)
+        for _ in range(20):  # what the loop above sent arrives
+            executor.spin_once(timeout_sec=0.01)
+        bad = copy.deepcopy(out)
+        bad.pose[1, 0] = float('nan')
+        count_a, count_b, count_tf = len(odom['a']), len(odom['b']), len(tfs)
+        for _ in range(3):
+            fleet.outputs.look_for_readers()
+            fleet._publish(bad, now + 1)
+        assert spin_until(executor, lambda: len(tfs) >= count_tf + 3
+                          and len(odom['a']) >= count_a + 3, timeout=30)
+        for _ in range(20):
+            executor.spin_once(timeout_sec=0.01)
+        assert len(odom['b']) == count_b
+        last = tfs[-1]
+        assert [(t.header.frame_id, t.child_frame_id) for t in last.transforms] == [
+            ('site/a/odom', 'site/a/base_link')]
+        assert all(np.isfinite(t.transform.translation.x) for m in tfs for t in m.transforms)
+        err = capfd.readouterr().err
+        assert 'simulator produced a non-finite value for b; nothing published for them' in err
+    finally:
+        executor.remove_node(fleet)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        fleet.destroy_node()
