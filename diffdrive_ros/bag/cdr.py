@@ -390,10 +390,20 @@ class ScatterLayout:
         self.template = np.frombuffer(template, dtype=np.uint8)
         self.starts = np.asarray(starts, dtype=np.int64)
         self._leaves = {}
+        # A leaf of at most _PACKED values in all (a base's pose, a stamp) can be written with
+        # struct, at a fraction of numpy's cost for so few values, the same bytes: encode does
+        # so when every column given is such a leaf (one robot's odom, not a scan's ranges).
+        self._packers: Dict[str, Tuple[List[Tuple[int, Any]], int]] = {}
         for name, (offsets, dtype, k) in leaves.items():
-            width = np.dtype(dtype).itemsize * k
-            index = np.asarray(offsets, dtype=np.int64)[:, None] + np.arange(width)
-            self._leaves[name] = (index, np.dtype(dtype), k)
+            dtype = np.dtype(dtype)
+            width = dtype.itemsize * k
+            offsets = np.asarray(offsets, dtype=np.int64)
+            index = offsets[:, None] + np.arange(width)
+            self._leaves[name] = (index, dtype, k)
+            code = _STRUCT_CODES.get((dtype.kind, dtype.itemsize))
+            if code is not None and offsets.size * k <= _PACKED:
+                self._packers[name] = ([(int(o), struct.Struct('<' + code * k))
+                                        for o in offsets.tolist()], k)
 
     @classmethod
     def concat(cls, layouts: List[FixedLayout]) -> 'ScatterLayout':
@@ -441,16 +451,51 @@ class ScatterLayout:
         :param columns: leaf name -> scalar, ``(N,)`` or ``(N, k)`` values.
         :raises CdrError: on an unknown leaf name.
         """
+        packers = self._packers
+        if all(name in packers for name in columns):
+            try:
+                return self._pack(columns)
+            except (struct.error, OverflowError, ValueError, TypeError):
+                pass  # a value struct will not take as numpy does (a float32 overflow): numpy
         buf = self.template.copy()
         for name, column in columns.items():
-            try:
-                index, dtype, k = self._leaves[name]
-            except KeyError:
-                raise CdrError(f"no numeric field '{name}' in this layout") from None
-            values = np.broadcast_to(np.asarray(column, dtype=dtype).reshape(-1, k),
-                                     (index.shape[0], k))
-            buf[index] = np.ascontiguousarray(values).view(np.uint8).reshape(index.shape)
+            self._write(buf, name, column)
         return buf
+
+    def _write(self, buf: np.ndarray, name: str, column: Any) -> None:
+        """Write one leaf's values into ``buf`` with numpy."""
+        try:
+            index, dtype, k = self._leaves[name]
+        except KeyError:
+            raise CdrError(f"no numeric field '{name}' in this layout") from None
+        values = np.broadcast_to(np.asarray(column, dtype=dtype).reshape(-1, k),
+                                 (index.shape[0], k))
+        buf[index] = np.ascontiguousarray(values).view(np.uint8).reshape(index.shape)
+
+
+    def _pack(self, columns: Mapping[str, Any]) -> np.ndarray:
+        """Return what :meth:`encode` returns, the leaves packed with struct."""
+        buf = bytearray(self.template.tobytes())
+        packers = self._packers
+        for name, column in columns.items():
+            spots, k = packers[name]
+            flat = column.ravel().tolist() if isinstance(column, np.ndarray) else \
+                list(column) if isinstance(column, (list, tuple)) else [column]
+            if len(flat) != len(spots) * k:
+                if len(flat) != k:
+                    raise ValueError('not the leaf\'s shape')
+                flat = flat * len(spots)  # one value (or k) for every message, as numpy's
+            for j, (offset, packer) in enumerate(spots):
+                packer.pack_into(buf, offset, *flat[j * k:(j + 1) * k])
+        return np.frombuffer(buf, dtype=np.uint8)
+
+
+#: numpy (kind, itemsize) -> struct code, for :class:`ScatterLayout`'s packed leaves.
+_STRUCT_CODES = {('f', 4): 'f', ('f', 8): 'd', ('i', 1): 'b', ('i', 2): 'h', ('i', 4): 'i',
+                 ('i', 8): 'q', ('u', 1): 'B', ('u', 2): 'H', ('u', 4): 'I', ('u', 8): 'Q',
+                 ('b', 1): '?'}
+#: The most values a leaf may hold in all to be packed with struct.
+_PACKED = 8
 
 
 # --------------------------------------------------------------------------- field reader

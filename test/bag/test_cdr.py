@@ -11,7 +11,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, LaserScan
 
 
 def _twist() -> Twist:
@@ -370,3 +370,58 @@ def test_field_reader_with_no_records_or_none_that_deserializes() -> None:
         assert got.values['header.stamp.sec'].shape == (n,)
         assert got.values['position'].shape[0] == n and got.counts['position'].tolist() == [0] * n
         assert got.values['name'] == [()] * n
+
+
+def _numpy_encode(layout: cdr.ScatterLayout, columns: dict) -> np.ndarray:
+    """ScatterLayout.encode's numpy path, leaf by leaf (the reference for the packed one)."""
+    buf = layout.template.copy()
+    for name, column in columns.items():
+        layout._write(buf, name, column)
+    return buf
+
+
+def _odometry_layouts(count: int) -> cdr.ScatterLayout:
+    return cdr.ScatterLayout.concat([cdr.FixedLayout('nav_msgs/msg/Odometry', {
+        'header': {'frame_id': f'r{i}/odom'}, 'child_frame_id': 'base_link',
+        'pose': {'covariance': [0.1 * i] * 36}}) for i in range(count)])
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=6,
+                max_size=6), st.integers(0, 2 ** 31 - 1), st.integers(0, 10 ** 9 - 1))
+@settings(max_examples=200, deadline=None, derandomize=True)
+def test_scatter_encode_packs_small_leaves_as_numpy_writes_them(
+        values: list, sec: int, nanosec: int) -> None:
+    """One base's odom (struct) and a fleet of three (numpy): the same bytes as numpy's path."""
+    for count in (1, 3):
+        layout = _odometry_layouts(count)
+        pose = np.tile(np.array(values[:3]), (count, 1))
+        columns = {'header.stamp.sec': sec, 'header.stamp.nanosec': nanosec,
+                   'pose.pose.position.x': pose[:, 0], 'pose.pose.position.y': pose[:, 1],
+                   'pose.pose.orientation.z': pose[:, 2],
+                   'twist.twist.linear.x': np.full(count, values[3]),
+                   'twist.twist.angular.z': values[4]}
+        got, expected = layout.encode(columns), _numpy_encode(layout, columns)
+        assert got.tobytes() == expected.tobytes()
+        msg = deserialize_message(got.tobytes()[:int(layout.starts[1])], Odometry)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (sec, nanosec)
+
+
+def test_scatter_encode_falls_back_to_numpy_where_struct_refuses() -> None:
+    """A float32 beyond its range (inf in numpy), a bad shape, an unknown leaf: numpy's answers."""
+    scan = cdr.ScatterLayout.concat([cdr.FixedLayout('sensor_msgs/msg/LaserScan', {
+        'header': {'frame_id': 'laser'}, 'ranges': [0.0] * 3})])
+    columns = {'range_max': 1e39, 'angle_min': -1.0, 'header.stamp.sec': 5}
+    assert scan.encode(columns).tobytes() == _numpy_encode(scan, columns).tobytes()
+    msg = deserialize_message(scan.encode(columns).tobytes(), LaserScan)
+    assert msg.range_max == float('inf') and msg.angle_min == -1.0
+    ranges = {'ranges': np.array([1.0, 2.0, 3.0])}  # 3 values: packed too
+    assert scan.encode(ranges).tobytes() == _numpy_encode(scan, ranges).tobytes()
+    with pytest.raises(ValueError):  # numpy's error for a wrong shape, as before
+        scan.encode({'angle_min': [1.0, 2.0]})
+    with pytest.raises(cdr.CdrError, match="no numeric field 'nope'"):
+        scan.encode({'nope': 1.0})
+    tf = cdr.ScatterLayout.repeated(cdr.FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [
+        {'header': {'frame_id': 'a'}, 'child_frame_id': 'b'},
+        {'header': {'frame_id': 'c'}, 'child_frame_id': 'd'}]}), 'transforms[{}].', 2)
+    parts = {'header.stamp.sec': 7, 'transform.translation.x': np.array([1.5, -2.5])}
+    assert tf.encode(parts).tobytes() == _numpy_encode(tf, parts).tobytes()
