@@ -472,7 +472,6 @@ class ScatterLayout:
                                  (index.shape[0], k))
         buf[index] = np.ascontiguousarray(values).view(np.uint8).reshape(index.shape)
 
-
     def _pack(self, columns: Mapping[str, Any]) -> np.ndarray:
         """Return what :meth:`encode` returns, the leaves packed with struct."""
         buf = bytearray(self.template.tobytes())
@@ -483,7 +482,7 @@ class ScatterLayout:
                 list(column) if isinstance(column, (list, tuple)) else [column]
             if len(flat) != len(spots) * k:
                 if len(flat) != k:
-                    raise ValueError('not the leaf\'s shape')
+                    raise ValueError("not the leaf's shape")
                 flat = flat * len(spots)  # one value (or k) for every message, as numpy's
             for j, (offset, packer) in enumerate(spots):
                 packer.pack_into(buf, offset, *flat[j * k:(j + 1) * k])
