@@ -24,6 +24,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.messages.frames import robot_name
 from diffdrive_ros.nodes.console import EarlySignals
+from diffdrive_ros.nodes.executor import TickExecutor
 from diffdrive_ros.params.files import check_params_args
 from diffdrive_ros.params.spec import format_value, ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -31,7 +32,7 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.exceptions import NameValidationException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -370,6 +371,9 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
     """
     Run one node (or several, in one executor) until SIGINT/SIGTERM; return the exit code.
 
+    The executor is :class:`~diffdrive_ros.nodes.executor.TickExecutor`, rclpy's
+    ``SingleThreadedExecutor`` without its per-wake rebuild of the wait set.
+
     The Jazzy ``main()`` shape; a factory returning a list of nodes hosts them all alike.
 
     ``rclpy.init(args)``, create the executor and the node, spin; ``KeyboardInterrupt`` and
@@ -420,7 +424,7 @@ def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
         executor = None
         try:
             if not received:  # a signal during rclpy.init: stop now
-                executor = SingleThreadedExecutor()
+                executor = TickExecutor()  # rclpy's, without its per-wake rebuild
                 built = node_factory()
                 nodes = [built] if isinstance(built, Node) else list(built)
             if not received:
