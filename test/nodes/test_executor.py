@@ -67,7 +67,7 @@ def test_runs_typed_raw_and_info_subscriptions(tick: TickExecutor, node: object)
 
 @pytest.mark.ros
 def test_serves_a_client_of_another_executor(context: object, tick: TickExecutor,
-                                            node: object, executor: object) -> None:
+                                             node: object, executor: object) -> None:
     """A service spun by TickExecutor answers a client spun by rclpy's executor, and back."""
     node.create_service(Trigger, 'poke',
                         lambda req, resp: setattr(resp, 'message', 'poked') or resp)
@@ -102,7 +102,7 @@ def test_serves_a_client_of_another_executor(context: object, tick: TickExecutor
 @pytest.mark.ros
 def test_parameter_services_answer_a_parameter_client(
         context: object, tick: TickExecutor, node: object) -> None:
-    """rclpy's parameter services, served by TickExecutor, set and get for a real client."""
+    """The parameter services of rclpy, served by TickExecutor, set and get for a client."""
     node.declare_parameter('gain', 1.0)
     other = rclpy.create_node('tick_params', context=context)
     tick.add_node(other)
@@ -222,7 +222,7 @@ def test_shutdown_ends_spin(context: object, tick: TickExecutor, node: object) -
     ex.shutdown()
 
 
-NODE_SCRIPT = '''
+NODE_SCRIPT = """
 import sys
 from diffdrive_ros.nodes.common import main_exit
 import rclpy
@@ -234,7 +234,7 @@ def build():
     return node
 
 main_exit(build, sys.argv)
-'''
+"""
 
 
 @pytest.mark.ros
