@@ -229,8 +229,7 @@ import rclpy
 
 def build():
     node = rclpy.create_node('tick_main')
-    node.create_timer(0.001, lambda: None)
-    node.get_logger().info('tick_main ready')
+    node.create_timer(0.001, lambda: node.get_logger().info('tick_main spinning', once=True))
     return node
 
 main_exit(build, sys.argv)
@@ -244,7 +243,7 @@ def test_run_node_stops_on_a_signal(sig: int) -> None:
     proc = subprocess.Popen([sys.executable, '-c', NODE_SCRIPT], env=ros_env(),
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     try:
-        seen = read_stderr_until(proc, 'tick_main ready')
+        seen = read_stderr_until(proc, 'tick_main spinning')
         proc.send_signal(sig)
         _, rest = proc.communicate(timeout=5)
     finally:
