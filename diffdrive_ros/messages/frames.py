@@ -90,7 +90,7 @@ def shared_frames(frames: Sequence['OutputFrames']) -> List[str]:
     """
     seen: dict = {}
     for i, f in enumerate(frames):
-        for frame in {f.odom_frame, f.base_frame}:
+        for frame in {f.odom_frame, f.base_frame, f.child_frame}:
             seen.setdefault(frame, set()).add(i)
     return sorted(frame for frame, robots in seen.items() if len(robots) > 1)
 
@@ -110,13 +110,23 @@ def covariance(diagonal: Sequence[float]) -> Tuple[float, ...]:
 @dataclass(frozen=True)
 class OutputFrames:
     """
-    How the base labels ``odom``, ``ground_truth``, ``joint_states`` and ``/tf``.
+    How the base labels ``odom``, ``ground_truth``, ``joint_states``, ``/tf`` and ``/tf_static``.
+
+    Two layouts (REP 105): without a footprint frame, ``odom -> base_link`` on ``/tf`` and
+    ``base_link`` the odometry's child (the package's own); with one, as nav2_loopback_sim and
+    TurtleBot3 lay it out (Nav2's default parameters name ``base_footprint``), ``odom ->
+    base_footprint`` on ``/tf``, ``base_footprint`` the odometry's child, and ``base_footprint
+    -> base_link`` (the identity: base_link is on the ground) on ``/tf_static``
+    (:meth:`static_pairs`).
 
     :param odom_frame: ``header.frame_id`` of the odometry and parent of the transform.
-    :param base_frame: ``child_frame_id`` of the odometry and child of the transform.
+    :param base_frame: the body, ``base_link``: parent of the sensors' frames; the odometry's
+        child without a footprint frame.
     :param joints: wheel joint names, ``(left, right)``, in JointState order.
     :param pose_covariance: 36 floats for ``odom`` (``ground_truth`` carries zeros).
     :param twist_covariance: 36 floats for ``odom``.
+    :param footprint_frame: ``''`` (none), or the footprint frame (``base_footprint``,
+        prefixed): the odometry's child and the parent of ``base_frame``.
     """
 
     odom_frame: str
@@ -124,6 +134,18 @@ class OutputFrames:
     joints: Tuple[str, str]
     pose_covariance: Tuple[float, ...]
     twist_covariance: Tuple[float, ...]
+    footprint_frame: str = ''
+
+    @property
+    def child_frame(self) -> str:
+        """Return the odometry's ``child_frame_id``, the child of odom on ``/tf``."""
+        return self.footprint_frame or self.base_frame
+
+    def static_pairs(self) -> List[Tuple[str, str]]:
+        """Return the fixed transforms ``(parent, child)`` of the layout (identity poses)."""
+        if self.footprint_frame:
+            return [(self.footprint_frame, self.base_frame)]
+        return []
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], namespace: str = '/') -> 'OutputFrames':
@@ -135,8 +157,10 @@ class OutputFrames:
         """
         prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
                                       params['tf_frame_prefix_enable'])
+        footprint = params.get('footprint_frame_id', '')
         return cls(odom_frame=prefix + params['odom_frame_id'],
                    base_frame=prefix + params['base_frame_id'],
                    joints=(params['left_wheel_joint'], params['right_wheel_joint']),
                    pose_covariance=covariance(params['pose_covariance_diagonal']),
-                   twist_covariance=covariance(params['twist_covariance_diagonal']))
+                   twist_covariance=covariance(params['twist_covariance_diagonal']),
+                   footprint_frame=prefix + footprint if footprint else '')

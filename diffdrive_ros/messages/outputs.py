@@ -78,7 +78,7 @@ def odometry_layout(frames: OutputFrames, truth: bool = False,
     twist_cov = [0.0] * 36 if truth else list(frames.twist_covariance)
     return cdr.FixedLayout(ODOMETRY, {
         'header': {'frame_id': frame or frames.odom_frame},
-        'child_frame_id': frames.base_frame,
+        'child_frame_id': frames.child_frame,
         'pose': {'pose': {'orientation': {'w': 1.0}}, 'covariance': pose_cov},
         'twist': {'covariance': twist_cov},
     })
@@ -100,7 +100,7 @@ def tf_layout(frames: Sequence[OutputFrames],
     """
     parts = []
     for f in frames:
-        parts.append({'header': {'frame_id': f.odom_frame}, 'child_frame_id': f.base_frame,
+        parts.append({'header': {'frame_id': f.odom_frame}, 'child_frame_id': f.child_frame,
                       'transform': {'rotation': {'w': 1.0}}})
         if map_frame is not None:
             parts.append({'header': {'frame_id': map_frame}, 'child_frame_id': f.odom_frame,
@@ -199,20 +199,23 @@ class MessageEncoder:
     :param namespace: the node namespace the frame prefix falls back to.
     :param map_frame: with a world, as :class:`FleetEncoder`'s (map -> odom in the TFMessage,
         ground truth in ``map``); ``None``: no world.
+    :param map_tf: with a world, put map -> odom in the TFMessage (``enable_map_tf``).
     """
 
     def __init__(self, params: Mapping[str, Any], namespace: str = '/',
-                 map_frame: Optional[str] = None) -> None:
+                 map_frame: Optional[str] = None, map_tf: bool = True) -> None:
         """Build the fixed layouts."""
         frames = OutputFrames.from_params(params, namespace)
         self.frames = frames
         self.odom_frame = frames.odom_frame
-        self.base_frame = frames.base_frame
+        self.base_frame = frames.child_frame
         self.map_frame = map_frame
+        #: The map frame of the TFMessage's map -> odom (None: not published).
+        self.tf_map_frame = map_frame if map_tf else None
         self.odom = odometry_layout(frames)
         self.truth = odometry_layout(frames, truth=True, frame=map_frame)
         self.joints = joint_state_layout(frames)
-        self.tf = tf_layout([frames], map_frame)
+        self.tf = tf_layout([frames], self.tf_map_frame)
 
     @staticmethod
     def _records(layout: cdr.FixedLayout, count: int, columns: Dict[str, np.ndarray],
@@ -242,10 +245,11 @@ class MessageEncoder:
         """
         Return ``(n, size)`` TFMessage records with the transform odom -> base (``lazy``).
 
-        With a ``map_frame``, ``map_to_odom`` ``(n, 3)`` is the second transform of each.
+        With a ``map_frame`` (and ``map_tf``), ``map_to_odom`` ``(n, 3)`` is the second
+        transform of each.
         """
         columns = transform_columns(stamp_ns, pose, 'transforms[0].')
-        if self.map_frame is not None:
+        if self.tf_map_frame is not None:
             columns.update(transform_columns(stamp_ns, map_to_odom, 'transforms[1].'))
         return self._records(self.tf, len(stamp_ns), columns, lazy)
 
@@ -303,26 +307,30 @@ class FleetEncoder:
     :param namespaces: each robot's full namespace, e.g. ``/site1/robot7``.
     :param map_frame: with a world, the map frame: ``/tf`` carries map -> odom too and
         ``ground_truth`` is labelled in it; ``None``: no world.
+    :param map_tf: with a world, put map -> odom on ``/tf`` (``enable_map_tf``); False:
+        AMCL owns it, ``ground_truth`` is still labelled in the map.
     """
 
     def __init__(self, params: Mapping[str, Any], namespaces: Sequence[str],
-                 map_frame: Optional[str] = None) -> None:
+                 map_frame: Optional[str] = None, map_tf: bool = True) -> None:
         """Build the layouts of every robot's odom and joint_states (the others when used)."""
         frames = [OutputFrames.from_params(params, ns) for ns in namespaces]
         self.frames = frames
         self.count = len(frames)
         self.map_frame = map_frame
+        #: The map frame of map -> odom on ``/tf`` (None: not published).
+        self.tf_map_frame = map_frame if map_tf else None
         # Each robot's labels in the order its message holds them (see LabelShapes).
         odom = LabelShapes(lambda labels: odometry_layout(self._relabel(*labels)))
-        self.odom = cdr.ScatterLayout.concat([odom([f.odom_frame, f.base_frame])
+        self.odom = cdr.ScatterLayout.concat([odom([f.odom_frame, f.child_frame])
                                               for f in frames])
         first = frames[0]
         joints = LabelShapes(lambda labels: joint_state_layout(replace(first,
                                                                        joints=tuple(labels))))
         self.joints = cdr.ScatterLayout.concat([joints(list(f.joints)) for f in frames])
 
-    def _relabel(self, odom: str, base: str) -> OutputFrames:
-        return replace(self.frames[0], odom_frame=odom, base_frame=base)
+    def _relabel(self, odom: str, child: str) -> OutputFrames:
+        return replace(self.frames[0], odom_frame=odom, base_frame=child, footprint_frame='')
 
     # The layouts a fleet may never use (ground truth has subscribers only now and then; one of
     # tf and robot_tf is in use) are laid out on first use: a tenth of a second for 1000.
@@ -331,25 +339,25 @@ class FleetEncoder:
     def truth(self) -> cdr.ScatterLayout:
         """Return the ground-truth Odometry layout of every robot (labelled in the map)."""
         truth = LabelShapes(lambda labels: odometry_layout(self._relabel(*labels), truth=True))
-        return cdr.ScatterLayout.concat([truth([self.map_frame or f.odom_frame, f.base_frame])
+        return cdr.ScatterLayout.concat([truth([self.map_frame or f.odom_frame, f.child_frame])
                                          for f in self.frames])
 
     @cached_property
     def tf(self) -> cdr.ScatterLayout:
         """Return the layout of the one TFMessage holding every robot's transforms."""
-        parts = len(self.frames) * (1 if self.map_frame is None else 2)
-        return cdr.ScatterLayout.repeated(tf_layout(self.frames, self.map_frame),
+        parts = len(self.frames) * (1 if self.tf_map_frame is None else 2)
+        return cdr.ScatterLayout.repeated(tf_layout(self.frames, self.tf_map_frame),
                                           'transforms[{}].', parts)
 
     @cached_property
     def robot_tf(self) -> cdr.ScatterLayout:
         """Return the layout of N TFMessages, robot i's transforms in the i-th."""
         # with a map: odom -> base, then map -> odom (the map frame is the same for all)
-        map_frame = self.map_frame
+        map_frame = self.tf_map_frame
         robot_tf = LabelShapes(lambda labels: tf_layout([self._relabel(*labels[:2])],
                                                         map_frame))
         return cdr.ScatterLayout.concat([
-            robot_tf([f.odom_frame, f.base_frame] + ([f.odom_frame] if map_frame else []))
+            robot_tf([f.odom_frame, f.child_frame] + ([f.odom_frame] if map_frame else []))
             for f in self.frames])
 
     @staticmethod
@@ -380,7 +388,7 @@ class FleetEncoder:
     def transforms(self, stamp_ns: int, pose: np.ndarray,
                    map_to_odom: Optional[np.ndarray] = None) -> bytes:
         """Return one TFMessage with every robot's odom -> base (and map -> odom, a world)."""
-        if self.map_frame is not None:
+        if self.tf_map_frame is not None:
             pose = interleave(pose, map_to_odom)
         return self.tf.encode(transform_columns(stamp_ns, pose)).tobytes()
 
@@ -392,8 +400,8 @@ class FleetEncoder:
         For a tick where some robots' outputs are not finite; laid out anew at each call.
         """
         keep = np.asarray(which, dtype=np.intp)
-        layout = tf_layout([self.frames[i] for i in keep.tolist()], self.map_frame)
-        rows = pose[keep] if self.map_frame is None \
+        layout = tf_layout([self.frames[i] for i in keep.tolist()], self.tf_map_frame)
+        rows = pose[keep] if self.tf_map_frame is None \
             else interleave(pose[keep], map_to_odom[keep])
         columns = {}
         for k in range(rows.shape[0]):
@@ -404,6 +412,6 @@ class FleetEncoder:
                          map_to_odom: Optional[np.ndarray] = None) -> np.ndarray:
         """Return N TFMessages, robot i's odom -> base in the i-th (cut with :meth:`split`)."""
         columns = transform_columns(stamp_ns, pose, 'transforms[0].')
-        if self.map_frame is not None:
+        if self.tf_map_frame is not None:
             columns.update(transform_columns(stamp_ns, map_to_odom, 'transforms[1].'))
         return self.robot_tf.encode(columns)

@@ -91,7 +91,7 @@ class BaseNode(SpecNode):
         self.outputs = NodeOutputs(self, [''], [self.get_namespace()], p,
                                    None if self._world is None else MAP_FRAME)
         frames = self.outputs.frames[0]
-        self._odom_frame, self._base_frame = frames.odom_frame, frames.base_frame
+        self._odom_frame, self._base_frame = frames.odom_frame, frames.child_frame
 
         # One robot, named '' (its topics are the node's): the fleet's intake with N = 1.
         self.intake = CommandIntake(self, [''], p['cmd_vel_type'], p['publish_rate'],
@@ -149,7 +149,7 @@ class BaseNode(SpecNode):
         self.simulator.reconfigure(self._config)
         self.outputs.relabel(self.params, changed)
         frames = self.outputs.frames[0]
-        self._odom_frame, self._base_frame = frames.odom_frame, frames.base_frame
+        self._odom_frame, self._base_frame = frames.odom_frame, frames.child_frame
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
 

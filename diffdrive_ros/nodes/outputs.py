@@ -13,6 +13,9 @@ name                       type                   note
 ``<robot>/ground_truth``   nav_msgs/Odometry      the true body; only while a reader is there
 ``tf_topic`` (``/tf``)     tf2_msgs/TFMessage     one message, every robot's odom -> base
 ``<robot>/tf``             tf2_msgs/TFMessage     ``tf_topic: tf``: a tree per robot
+``/tf_static``             tf2_msgs/TFMessage     ``footprint_frame_id`` set: base_footprint
+                                                  -> base_link (``<robot>/tf_static`` with
+                                                  ``tf_topic: tf``), latched
 =========================  =====================  ============================================
 
 (``<robot>/`` is empty for ``base_node``, whose topics are in its own namespace.) Every message
@@ -20,8 +23,10 @@ is encoded as CDR for all robots at once by
 :class:`~diffdrive_ros.messages.outputs.FleetEncoder` (numpy, no message object per robot) and
 published as bytes, so an output is written once for both nodes, and a base costs less than
 filling and serialising rclpy messages (``bench/base_node.py``). With a world, each robot's
-map -> odom goes in the same TFMessage, right after its odom -> base (REP 105), and
-``ground_truth`` is labelled in ``map``.
+map -> odom goes in the same TFMessage, right after its odom -> base (REP 105), unless
+``enable_map_tf`` is false (AMCL owns it), and ``ground_truth`` is labelled in ``map``. With
+``footprint_frame_id`` (Nav2's and nav2_loopback_sim's layout), odom's child is the footprint
+frame and the footprint -> base_link identity is latched once (:func:`publish_static`).
 
 The publishers have no QoS event handlers (they never enter an executor's wait set). A writer
 no reader matches is not written to (volatile QoS: the message would reach no one): each
@@ -38,12 +43,13 @@ from typing import Any, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.frames import robot_name
-from diffdrive_ros.messages.outputs import FleetEncoder
+from diffdrive_ros.messages.outputs import FleetEncoder, static_tf_layout, transform_columns
 from diffdrive_ros.nodes.common import RELIABLE_10, TF_QOS
 from diffdrive_ros.nodes.entities import create_publishers
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
@@ -59,6 +65,60 @@ LABELS = frozenset({'odom_frame_id', 'base_frame_id', 'tf_frame_prefix_enable',
 #: about once a second (:meth:`NodeOutputs.look_for_readers`).
 ASKED_PER_TICK = 50
 _THROTTLE_S = 5.0
+#: tf2_ros's StaticBroadcasterQoS (tf2_ros/qos.hpp): reliable, transient local, keep-last 1.
+STATIC_TF_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def static_topics(robots: Sequence[str], tf_topic: str) -> List[str]:
+    """
+    Return the static tf topic of each robot: ``<robot>/tf_static`` with ``tf_topic: tf``.
+
+    Otherwise every robot's is ``/tf_static`` (one tree), as tf2_ros's static broadcaster's.
+
+    :param robots: robot names relative to the node (``''``: the node's own).
+    :param tf_topic: the ``tf_topic`` parameter.
+    """
+    if tf_topic == 'tf':
+        return [robot_name(name, 'tf_static') for name in robots]
+    return ['/tf_static'] * len(robots)
+
+
+def publish_static(owners: Sequence[Node], topics: Sequence[str],
+                   pairs: Sequence[Sequence[tuple]], poses: Sequence[np.ndarray],
+                   now: int) -> List[Any]:
+    """
+    Latch fixed transforms as tf2_ros's StaticTransformBroadcaster does: one message a topic.
+
+    Robot i's transforms ``pairs[i]`` (``(parent, child)``, poses ``poses[i]`` ``(k, 3)``) go
+    on ``topics[i]``; the robots sharing a topic share its one message.
+
+    :param owners: the node holding each robot's writers.
+    :param topics: each robot's static topic (:func:`static_topics`).
+    :param pairs: each robot's ``(parent, child)`` frames.
+    :param poses: each robot's ``(k, 3)`` poses ``[x, y, yaw]``.
+    :param now: the stamp, ns.
+    :returns: ``(owner, publisher)`` of each topic (kept alive by the caller: a latched
+        message lives with its writer).
+    """
+    merged: dict = {}
+    for owner, topic, robot_pairs, robot_poses in zip(owners, topics, pairs, poses):
+        entry = merged.setdefault(topic, (owner, [], []))
+        entry[1].extend(robot_pairs)
+        entry[2].extend(np.asarray(robot_poses, dtype=float).reshape(-1, 3))
+    pubs = []
+    for topic, (owner, topic_pairs, topic_poses) in merged.items():
+        if not topic_pairs or TFMessage is None:
+            continue
+        layout = static_tf_layout([a for a, _ in topic_pairs], [b for _, b in topic_pairs])
+        columns: dict = {}
+        for k, pose in enumerate(topic_poses):
+            columns.update(transform_columns(now, pose[None, :], f'transforms[{k}].'))
+        pub = owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
+        pub.publish(layout.encode_many(1, columns)[0].tobytes())
+        pubs.append((owner, pub))
+    return pubs
 
 
 def _rows(out: Any) -> tuple:
@@ -100,8 +160,11 @@ class NodeOutputs:
         self.map_frame = map_frame
         n = len(self.robots)
         owners = [node] * n if owners is None else list(owners)
+        self._owners = owners
+        #: With a world, whether map -> odom is ours (``enable_map_tf``; false: AMCL's).
+        self.map_tf = bool(params.get('enable_map_tf', True))
         #: The CDR encoder of every output (:class:`FleetEncoder`); rebuilt by :meth:`relabel`.
-        self.encoder = FleetEncoder(params, self.namespaces, map_frame)
+        self.encoder = FleetEncoder(params, self.namespaces, map_frame, self.map_tf)
 
         def writers(msg_type: Any, topic: str, qos: Any = RELIABLE_10) -> List[Any]:
             return [create_publishers(owners[i], msg_type, [robot_name(name, topic)], qos)[0]
@@ -137,6 +200,9 @@ class NodeOutputs:
                 f"{params['tf_topic']} ("
                 + ('odom carries' if n == 1 else 'each odom carries') + ' the same pose)')
         self._send_tf = [pub.handle.publish_raw for pub in self.tf_pubs]
+        self._static_topics = static_topics(self.robots, params['tf_topic'])
+        self._static_pubs: List[Any] = []
+        self._publish_static()
         self._recoveries = np.zeros(n, dtype=np.int64)
         self._alone = self.robots == ['']  # base_node: its robot is not named
 
@@ -153,7 +219,17 @@ class NodeOutputs:
         :param changed: the names of the changed parameters.
         """
         if LABELS & set(changed):
-            self.encoder = FleetEncoder(params, self.namespaces, self.map_frame)
+            self.encoder = FleetEncoder(params, self.namespaces, self.map_frame, self.map_tf)
+            self._publish_static()
+
+    def _publish_static(self) -> None:
+        """Latch each robot's footprint -> base_link (REP 105), if the layout has one."""
+        for owner, pub in self._static_pubs:
+            owner.destroy_publisher(pub)
+        pairs = [f.static_pairs() for f in self.frames]
+        self._static_pubs = publish_static(
+            self._owners, self._static_topics, pairs, [np.zeros((len(p), 3)) for p in pairs],
+            self._node.get_clock().now().nanoseconds) if any(pairs) else []
 
     def look_for_readers(self) -> None:
         """

@@ -16,10 +16,14 @@ name                           type                                   note
                                                                       Pose Estimate
 ``map_topic`` (sub)            nav_msgs/OccupancyGrid                 instead of the ``map`` file
 ``/tf_static``                 tf2_msgs/TFMessage                     base -> base_scan (mount)
+``map_server/map`` (service)   nav_msgs/srv/GetMap                    the map, when it is ours
 =============================  =====================================  ==========================
 
 (``<robot>/`` is empty for ``base_node``; with ``tf_topic: tf`` the static transforms go on
-``<robot>/tf_static``.) The collisions run inside the simulators' step (the world is handed to
+``<robot>/tf_static``.) The map has one owner: with ``map_topic`` a map_server publishes it
+and this node neither publishes ``map`` nor offers ``map_server/map``; with a ``map`` file
+both are ours (nav2_loopback_sim asks ``map_server/map`` for its map, as Nav2's map_server
+names the service: ``<node name>/map``). The collisions run inside the simulators' step (the world is handed to
 :class:`~diffdrive_ros.core.base.BaseSimulator` and
 :class:`~diffdrive_ros.core.fleet.FleetSimulator`);
 map -> odom goes out in the nodes' own TFMessage. :meth:`NodeWorld.tick`, called after each
@@ -39,8 +43,9 @@ from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
-from diffdrive_ros.messages.outputs import (ScanEncoder, static_tf_layout, transform_columns)
+from diffdrive_ros.messages.outputs import ScanEncoder
 from diffdrive_ros.nodes.common import RELIABLE_10
+from diffdrive_ros.nodes.outputs import publish_static, static_topics
 from diffdrive_ros.params.fleet import placement_fix, placement_pitch
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import scan_config, world_enabled
@@ -48,23 +53,20 @@ from diffdrive_ros.world.mapfile import load_map, MapError, origin_yaw_note, pla
 from diffdrive_ros.world.occupancy import grid_from_occupancy, OccupancyError
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid
+from nav_msgs.srv import GetMap
 import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
 
-try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # pragma: no cover - depends on the machine
-    TFMessage = None
-
 #: map_server's QoS for ``map``: reliable, transient-local, keep-last 1.
 MAP_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: tf2_ros's static broadcaster QoS.
-STATIC_TF_QOS = MAP_QOS
+#: The GetMap service of a map_server named ``map_server`` (nav2_map_server map_server.cpp:
+#: ``<node name>/map``), which nav2_loopback_sim calls; relative to the node's namespace.
+MAP_SERVICE = 'map_server/map'
 _LOG_EVERY_NS = 5 * NS_PER_S
 _POLL_HZ = 10.0
 
@@ -212,7 +214,9 @@ class NodeWorld:
         else:
             self._map_pub = node.create_publisher(OccupancyGrid, 'map', MAP_QOS,
                                                   event_callbacks=quiet)
-            self._map_pub.publish(occupancy_message(world.grid, self._clock.now().nanoseconds))
+            self._map_msg = occupancy_message(world.grid, self._clock.now().nanoseconds)
+            self._map_pub.publish(self._map_msg)
+            self._map_service = node.create_service(GetMap, MAP_SERVICE, self._on_get_map)
         #: The ``initialpose`` requests not yet applied: (robot, pose, frame).
         self._requests: List[tuple] = []
         self._pose_subs = []
@@ -243,28 +247,20 @@ class NodeWorld:
         if world.start_poses is not None:
             self._logger.info(f'map {self._map_source}: {world.placement_line(self.robots)}')
 
+    def _on_get_map(self, request: Any, response: Any) -> Any:
+        """Answer GetMap with the map we publish (nav2_map_server's ``map_server/map``)."""
+        response.map = self._map_msg
+        return response
+
     def _static_tf(self, params: Mapping[str, Any], namespaces: Sequence[str],
                    frames: Sequence[str], owners: Sequence[Node]) -> None:
         """Publish base -> base_scan of every robot, latched, without robot_state_publisher."""
-        if TFMessage is None:
-            return
         bases = [OutputFrames.from_params(params, ns).base_frame for ns in namespaces]
-        mount = np.tile(np.asarray(self.world.scan_config.mount, dtype=float), (len(bases), 1))
-        now = self._clock.now().nanoseconds
-        self._static_pubs = []
-        if params['tf_topic'] == 'tf':
-            pairs = [(robot_name(name, 'tf_static'), [b], [f], owner)
-                     for name, b, f, owner in zip(self.robots, bases, frames, owners)]
-        else:
-            pairs = [('/tf_static', bases, frames, owners[0])]
-        for topic, parents, children, owner in pairs:
-            layout = static_tf_layout(parents, children)
-            columns = {}
-            for k in range(len(parents)):
-                columns.update(transform_columns(now, mount[k:k + 1], f'transforms[{k}].'))
-            pub = owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
-            pub.publish(layout.encode_many(1, columns)[0].tobytes())
-            self._static_pubs.append(pub)
+        mount = np.asarray(self.world.scan_config.mount, dtype=float)[None, :]
+        self._static_pubs = publish_static(
+            owners, static_topics(self.robots, params['tf_topic']),
+            [[(b, f)] for b, f in zip(bases, frames)], [mount] * len(bases),
+            self._clock.now().nanoseconds)
 
     def describe(self) -> str:
         """

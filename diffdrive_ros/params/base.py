@@ -79,6 +79,10 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
     *RESPONSE_PARAMS,
     ParamSpec('odom_frame_id', 'odom', 'Frame of the odometry pose.'),
     ParamSpec('base_frame_id', 'base_link', 'Frame of the robot body (child frame).'),
+    ParamSpec('footprint_frame_id', '',
+              "REP 105 footprint frame, e.g. base_footprint (Nav2's default): odom -> it on "
+              'tf_topic and in odom, it -> base_frame_id (identity) on /tf_static; empty: '
+              'odom -> base_frame_id.', read_only=True),
     *frame_prefix_specs('Prefix frame ids with tf_frame_prefix (or the namespace when it is '
                         'empty).'),
     ParamSpec('left_wheel_joint', 'left_wheel_joint', 'Left wheel name in JointState.'),

@@ -32,6 +32,9 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
               "The map origin's yaw: ignore it, as Nav2's costmap (StaticLayer) and AMCL do "
               '(they use only x and y), or apply it (rotate the walls); a yaw other than 0 is '
               'warned about once.', choices=('ignore', 'apply'), read_only=True),
+    ParamSpec('enable_map_tf', True,
+              'Publish map -> odom (ground-truth localisation, as nav2_loopback_sim); false: '
+              'never, AMCL owns it (initialpose still moves the body).', read_only=True),
     ParamSpec('footprint_radius', 0.27,
               "Radius of each robot's disc body for collisions and other robots' scans "
               "(0.27 m holds the URDF's 0.40 x 0.34 m footprint).", low=0.0, high=100.0,
