@@ -190,6 +190,28 @@ def test_the_laser_link_is_where_the_nodes_put_base_scan() -> None:
     assert default.child == 'base_scan' and default.origin.xyz == [0.0, 0.0, 0.0]
 
 
+def test_base_footprint_is_the_root_only_with_footprint_frame_id(tmp_path: Path) -> None:
+    """
+    footprint_frame_id gives base_footprint -> base_link, fixed, identity; none: no such link.
+
+    REP 105 as TurtleBot3 and nav2_loopback_sim lay it out (base_frame_id base_footprint in
+    navigation2 nav2_loopback_sim/loopback_simulator.py; robot_base_frame base_footprint for
+    AMCL in nav2_bringup params/nav2_params.yaml). From a parameter file as from an argument.
+    """
+    robot = describe(prefix='r1/', footprint_frame_id='base_footprint')
+    assert robot.get_root() == 'r1/base_footprint'
+    (joint,) = [j for j in robot.joints if j.name == 'footprint_joint']
+    assert (joint.parent, joint.child, joint.type) == ('r1/base_footprint', 'r1/base_link',
+                                                       'fixed')
+    assert joint.origin.xyz == [0.0, 0.0, 0.0] and joint.origin.rpy == [0.0, 0.0, 0.0]
+    params = tmp_path / 'nav2.yaml'
+    params.write_text('base_node:\n  ros__parameters:\n    footprint_frame_id: base_footprint\n')
+    assert describe(params_file=str(params)).get_root() == 'base_footprint'
+    default = describe()
+    assert default.get_root() == 'base_link'
+    assert 'base_footprint' not in default.link_map
+
+
 def test_xacro_command_line_as_the_launch_file_runs_it() -> None:
     """The xacro executable (what sim.launch.py's Command runs) gives the same description."""
     xacro_exe = Path(sys.executable).parent / 'xacro'

@@ -17,6 +17,12 @@
   in base_link's plane (z = 0, the plane the 2D scan is cast in), exactly where base_node and
   fleet_node put it on /tf_static; its drawing sits on top of the chassis.
 
+  With footprint_frame_id (e.g. base_footprint, Nav2's and TurtleBot3's REP 105 layout) the
+  model gets that link too, the parent of base_link by a fixed identity joint, exactly as
+  base_node and fleet_node latch base_footprint -> base_link on /tf_static; empty (the
+  default), there is no such link (base_link is then odom's child, and a second parent would
+  break the tree).
+
   prefix is put before every link (frame) name, as base_node prefixes its frames under a
   namespace (robot1/ under /robot1); joint names are not frames and stay as joint_states has
   them.
@@ -37,6 +43,7 @@
   <xacro:arg name="mass" default="${params.get('mass', 10.0)}"/>
   <xacro:arg name="inertia" default="${params.get('inertia', 0.5)}"/>
   <xacro:arg name="base_frame_id" default="${params.get('base_frame_id', 'base_link')}"/>
+  <xacro:arg name="footprint_frame_id" default="${params.get('footprint_frame_id', '')}"/>
   <xacro:arg name="left_wheel_joint"
              default="${params.get('left_wheel_joint', 'left_wheel_joint')}"/>
   <xacro:arg name="right_wheel_joint"
@@ -87,6 +94,15 @@
                iyy="${J / 2 + m * base_height ** 2 / 12}" iyz="0" izz="${J}"/>
     </inertial>
   </link>
+
+  <xacro:if value="${xacro.arg('footprint_frame_id') != ''}">
+    <link name="${prefix}$(arg footprint_frame_id)"/>
+    <joint name="footprint_joint" type="fixed">
+      <parent link="${prefix}$(arg footprint_frame_id)"/>
+      <child link="${prefix}$(arg base_frame_id)"/>
+      <origin xyz="0 0 0"/>
+    </joint>
+  </xacro:if>
 
   <xacro:macro name="wheel" params="side name y">
     <link name="${prefix}${side}_wheel_link">

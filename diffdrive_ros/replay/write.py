@@ -16,13 +16,16 @@ topic                  type                       when
 the command topic      as recorded                the input commands, copied byte for byte
 ``/tf``                tf2_msgs/TFMessage         every tick, when ``enable_odom_tf``: one
                                                   message with every robot's transform
+``/tf_static``         tf2_msgs/TFMessage         with ``footprint_frame_id``: one message at
+                                                  the first tick, every robot's
+                                                  base_footprint -> base_link (latched)
 ``<ns>/scan``          sensor_msgs/LaserScan      with a map (``replay --map``), at the ticks
                                                   the node scans at (:mod:`.world`)
 =====================  =========================  ==========================================
 
 With a map the outputs are labelled as a node with a world labels them: ``/tf`` carries each
 robot's map -> odom after its odom -> base (the identity: a bag's replay has no
-``initialpose``), ``ground_truth`` is in ``map``, and the scans are in each robot's
+``initialpose``; none with ``enable_map_tf: false``), ``ground_truth`` is in ``map``, and the scans are in each robot's
 ``base_scan`` frame (:func:`diffdrive_ros.messages.frames.scan_frame`).
 
 Messages are stamped (header and ``log_time``) with the tick time in nanoseconds. The outputs
@@ -44,7 +47,8 @@ from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
 from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, scan_frame
 from diffdrive_ros.messages.outputs import EncodedRecords, LASER_SCAN, laser_scan_layout
-from diffdrive_ros.messages.outputs import MessageEncoder, stamp_columns, tf_layout
+from diffdrive_ros.messages.outputs import MessageEncoder, stamp_columns, static_tf_layout
+from diffdrive_ros.messages.outputs import tf_layout
 from diffdrive_ros.messages.outputs import transform_columns
 from diffdrive_ros.replay.commands import ReplayError
 from diffdrive_ros.replay.timeline import Robot
@@ -121,16 +125,17 @@ def _topic(robot: Robot, name: str) -> str:
 
 
 def add_topics(writer: BagWriter, robots: Sequence[Robot], tf: bool,
-               truth: bool, scans: bool = False) -> Dict[str, int]:
+               truth: bool, scans: bool = False, static: bool = False) -> Dict[str, int]:
     """
     Add every output topic and every robot's command topic; return them with zero counts.
 
     :param scans: add each robot's ``<ns>/scan`` (a map).
+    :param static: add ``/tf_static`` (transient local, as tf2_ros's static broadcaster).
     :raises ReplayError: if a command topic is one of the outputs.
     """
     outputs = {_topic(r, t) for r in robots
                for t in ('odom', 'joint_states', 'ground_truth', 'scan')}
-    outputs.add('/tf')
+    outputs.update({'/tf', '/tf_static'})
     whose = 'base' if len(robots) == 1 else 'fleet'
     reliable = schema_mod.qos_profile()
     counts: Dict[str, int] = {}
@@ -152,6 +157,10 @@ def add_topics(writer: BagWriter, robots: Sequence[Robot], tf: bool,
     if tf:
         writer.add_topic('/tf', 'tf2_msgs/msg/TFMessage', qos=[schema_mod.qos_profile(depth=100)])
         counts['/tf'] = 0
+    if static:
+        writer.add_topic('/tf_static', 'tf2_msgs/msg/TFMessage', qos=[schema_mod.qos_profile(
+            durability='transient_local', depth=1)])
+        counts['/tf_static'] = 0
     return counts
 
 
@@ -231,10 +240,13 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
     :returns: the messages written per topic.
     """
     scan = world.scan_config if world is not None else None
-    counts = add_topics(writer, robots, tf, truth, scan is not None)
     map_frame = MAP_FRAME if world is not None else None
-    encoders = [MessageEncoder(values, r.namespace, map_frame) for r in robots]
-    layout = tf_layout([e.frames for e in encoders], map_frame) if tf else None
+    map_tf = bool(values.get('enable_map_tf', True))
+    encoders = [MessageEncoder(values, r.namespace, map_frame, map_tf) for r in robots]
+    statics = [pair for e in encoders for pair in e.frames.static_pairs()]
+    counts = add_topics(writer, robots, tf, truth, scan is not None, bool(statics))
+    tf_map = encoders[0].tf_map_frame
+    layout = tf_layout([e.frames for e in encoders], tf_map) if tf else None
     scan_layouts = [laser_scan_layout(scan_frame(values, r.namespace), scan) for r in robots] \
         if scan is not None else []
     finite = [_finite(r.out, _KEYS) for r in robots]
@@ -244,6 +256,13 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
     size = SLAB_TICKS if slab_ticks is None else int(slab_ticks)
     bounds = list(range(0, n, max(1, size))) + [n]
     copies = [_CommandCopy(r, ticks, bounds) for r in robots]
+    if statics and n:  # the footprint's identity, once, as the node latches it
+        static = static_tf_layout([p for p, _ in statics], [c for _, c in statics])
+        columns = {}
+        for k in range(len(statics)):
+            columns.update(transform_columns(ticks[:1], np.zeros((1, 3)), f'transforms[{k}].'))
+        writer.write_many('/tf_static', static.encode_many(1, columns), ticks[:1])
+        counts['/tf_static'] += 1
     for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         items: List[Tuple[str, Any, np.ndarray, Any]] = []
         slow = []
@@ -285,11 +304,11 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
         if layout is not None:
             ok = every[a:b]
             columns = {}
-            parts = 1 if map_frame is None else 2
+            parts = 1 if tf_map is None else 2
             for i, robot in enumerate(robots):
                 columns.update(transform_columns(slab[ok], robot.out['pose'][a:b][ok],
                                                  f'transforms[{parts * i}].'))
-                if map_frame is not None:  # map -> odom, the identity (no initialpose)
+                if tf_map is not None:  # map -> odom, the identity (no initialpose)
                     fixed = np.broadcast_to(world.map_to_odom[i], (int(ok.sum()), 3))
                     columns.update(transform_columns(slab[ok], fixed,
                                                      f'transforms[{parts * i + 1}].'))

@@ -92,3 +92,45 @@ def test_a_340_s_fleet_at_100_hz_keeps_all_34000_commands(tmp_path: Path,
     assert code == 0, err
     assert 'replayed 68000 commands of 2 robots' in out
     assert_every_command_copied(tmp_path / 'out', source, list(times))
+
+
+def _tf_pairs(path: Path, topic: str) -> List[List[tuple]]:
+    """Return each message of a tf topic as its (parent, child) pairs, read back."""
+    from diffdrive_ros.bag.reader import BagReader
+
+    with BagReader(path) as bag:
+        return [[(t.header.frame_id, t.child_frame_id) for t in bag.decode(msg).transforms]
+                for msg in bag.messages([topic])]
+
+
+@pytest.mark.parametrize('map_tf', [True, False], ids=['map_tf', 'amcl'])
+def test_the_footprint_layout_and_map_tf_ownership_reach_the_output_bag(
+        tmp_path: Path, capsys: pytest.CaptureFixture, map_tf: bool) -> None:
+    """
+    footprint_frame_id and enable_map_tf label replay's bag as the nodes label their topics.
+
+    REP 105 as nav2_loopback_sim lays it out (its odom -> base_footprint,
+    navigation2 nav2_loopback_sim/loopback_simulator.py): odom -> base_footprint on /tf,
+    base_footprint -> base_link once on /tf_static (latched), odom's child base_footprint;
+    with enable_map_tf false no map -> odom (AMCL's, nav2_amcl amcl_node.cpp).
+    """
+    source = tmp_path / 'in'
+    commands_bag(source, [''], 20, 50.0)
+    room = Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml'
+    out = tmp_path / 'out'
+    code, _, err = run_replay([str(source), '-o', str(out), '-q', '--map', str(room),
+                               '-p', 'footprint_frame_id:=base_footprint',
+                               '-p', f'enable_map_tf:={str(map_tf).lower()}'], capsys)
+    assert code == 0, err
+    expected = [('odom', 'base_footprint')] + ([('map', 'odom')] if map_tf else [])
+    tf = _tf_pairs(out, '/tf')
+    assert tf and all(pairs == expected for pairs in tf)
+    assert _tf_pairs(out, '/tf_static') == [[('base_footprint', 'base_link')]]
+    assert {m['child'] for m in _odom_children(out)} == {'base_footprint'}
+
+
+def _odom_children(path: Path) -> List[dict]:
+    from diffdrive_ros.bag.reader import BagReader
+
+    with BagReader(path) as bag:
+        return [{'child': bag.decode(msg).child_frame_id} for msg in bag.messages(['/odom'])]
