@@ -231,7 +231,12 @@ def test_nan_and_inf_commands_are_ignored(rig_factory: Any, capfd: Any) -> None:
 
 
 def test_auto_type_with_twist_publisher(rig_factory: Any) -> None:
-    """cmd_vel_type auto subscribes Twist when a Twist publisher is there."""
+    """
+    cmd_vel_type auto subscribes Twist when a Twist publisher is there.
+
+    Nav2 Jazzy: nav2_util include/nav2_util/twist_publisher.hpp / twist_subscriber.hpp send
+    Twist with ``enable_stamped_cmd_vel: false``, its default in Jazzy.
+    """
     rig = rig_factory(cmd_type=Twist)
     assert rig.base.cmd_vel_type == 'twist'
     rig.command(0.5, 0.0)
@@ -239,7 +244,12 @@ def test_auto_type_with_twist_publisher(rig_factory: Any) -> None:
 
 
 def test_auto_type_switches_to_twist_stamped(rig_factory: Any, capfd: Any) -> None:
-    """Only TwistStamped publishers on cmd_vel: auto switches and uses the stamp."""
+    """
+    Only TwistStamped publishers on cmd_vel: auto switches and uses the stamp.
+
+    Nav2 Kilted: nav2_util include/nav2_util/twist_publisher.hpp / twist_subscriber.hpp send
+    TwistStamped with ``enable_stamped_cmd_vel: true``, its default from Kilted on.
+    """
     rig = rig_factory(cmd_type=TwistStamped)
     assert rig.base.cmd_vel_type == 'twist'  # nothing seen yet at start: Twist
     # the node's graph must know the publisher before node time runs (discovery takes wall time)

@@ -216,6 +216,8 @@ def test_namespaced_fleet_topics_frames_reset_and_bad_commands(context: Any,
 
     Topics are /site1/<name>/..., frames site1/<name>/...; reset moves one robot only; a NaN
     command is dropped with a warning naming the robot; auto follows a TwistStamped publisher.
+    Beta's Twist is Nav2 Jazzy's cmd_vel, alpha's TwistStamped Kilted's (nav2_util
+    include/nav2_util/twist_subscriber.hpp, ``enable_stamped_cmd_vel`` false / true).
     """
     proc = _start(['-r', '__ns:=/site1', '-p', 'robots:=[alpha, beta]',
                    '-p', 'initial_poses:=[1.0, 2.0, 0.5, -1.0, 0.0, 0.0]',
