@@ -75,3 +75,23 @@ def test_shared_frames_are_found() -> None:
             for r in ('r0', 'r1')]
     assert shared_frames(same) == ['yard/base_link', 'yard/odom']
     assert shared_frames(same[:1]) == []
+
+
+def test_the_footprint_layout_labels_odom_s_child_and_latches_base_link() -> None:
+    """
+    footprint_frame_id (REP 105): odom's child base_footprint, base_footprint -> base_link fixed.
+
+    The layout of nav2_loopback_sim (navigation2 nav2_loopback_sim/loopback_simulator.py,
+    base_frame_id base_footprint); empty keeps odom -> base_link and no fixed transform.
+    """
+    values = resolve(BASE_PARAMS, {'footprint_frame_id': 'base_footprint'})
+    f = OutputFrames.from_params(values, '/r1')
+    assert (f.odom_frame, f.child_frame, f.base_frame) == ('r1/odom', 'r1/base_footprint',
+                                                           'r1/base_link')
+    assert f.static_pairs() == [('r1/base_footprint', 'r1/base_link')]
+    plain = OutputFrames.from_params(resolve(BASE_PARAMS, {}), '/r1')
+    assert (plain.child_frame, plain.static_pairs()) == ('r1/base_link', [])
+    unprefixed = resolve(BASE_PARAMS, {'footprint_frame_id': 'base_footprint',
+                                       'tf_frame_prefix_enable': False})
+    assert shared_frames([OutputFrames.from_params(unprefixed, ns) for ns in ('/a', '/b')]) \
+        == ['base_footprint', 'base_link', 'odom']

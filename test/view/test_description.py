@@ -58,6 +58,22 @@ def test_wheel_transforms_follow_the_joint_positions() -> None:
         assert rec[off:off + 8].view('<i4').tolist() == [1, 500_000_000]
 
 
+def test_with_footprint_frame_id_the_view_latches_base_footprint_to_base_link(
+        tmp_path: object) -> None:
+    """
+    A parameter file with footprint_frame_id: the view's model holds base_footprint -> base_link.
+
+    So the 3D panel reaches the prefixed model from odom -> base_footprint (the node's /tf),
+    as robot_state_publisher would from the same URDF (REP 105; nav2_loopback_sim's layout).
+    """
+    params = tmp_path / 'nav2.yaml'
+    params.write_text('base_node:\n  ros__parameters:\n    footprint_frame_id: base_footprint\n')
+    joints = JointTransforms(prefixed(expand('', str(params)), 'r1/'))
+    fixed = {(j.parent, j.child) for j in joints.fixed}
+    assert ('r1/base_footprint', 'r1/base_link') in fixed
+    assert joints.static(0) is not None
+
+
 @pytest.mark.parametrize('topic, viewed', [
     ('/odom', True), ('/r7/odom', True), ('/r7/joint_states', True), ('/tf', True),
     ('/tf_static', True), ('/map', True), ('/r2/scan', True), ('/tracking_error', True),
