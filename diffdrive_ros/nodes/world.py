@@ -23,10 +23,10 @@ name                           type                                   note
 ``<robot>/tf_static``.) The map has one owner: with ``map_topic`` a map_server publishes it
 and this node neither publishes ``map`` nor offers ``map_server/map``; with a ``map`` file
 both are ours (nav2_loopback_sim asks ``map_server/map`` for its map, as Nav2's map_server
-names the service: ``<node name>/map``). The collisions run inside the simulators' step (the world is handed to
-:class:`~diffdrive_ros.core.base.BaseSimulator` and
-:class:`~diffdrive_ros.core.fleet.FleetSimulator`);
-map -> odom goes out in the nodes' own TFMessage. :meth:`NodeWorld.tick`, called after each
+names the service: ``<node name>/map``). The collisions run inside the simulators' step
+(the world is handed to :class:`~diffdrive_ros.core.base.BaseSimulator` and
+:class:`~diffdrive_ros.core.fleet.FleetSimulator`); map -> odom goes out in the nodes' own
+TFMessage (unless ``enable_map_tf`` is false). :meth:`NodeWorld.tick`, called after each
 step, applies the ``initialpose`` requests received since the last tick, publishes the scans
 that are due (all robots in one :meth:`~diffdrive_ros.core.world.World.scan` call, encoded with
 numpy by :class:`~diffdrive_ros.messages.outputs.ScanEncoder`) and logs the contact count at

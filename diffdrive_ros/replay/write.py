@@ -25,8 +25,9 @@ the command topic      as recorded                the input commands, copied byt
 
 With a map the outputs are labelled as a node with a world labels them: ``/tf`` carries each
 robot's map -> odom after its odom -> base (the identity: a bag's replay has no
-``initialpose``; none with ``enable_map_tf: false``), ``ground_truth`` is in ``map``, and the scans are in each robot's
-``base_scan`` frame (:func:`diffdrive_ros.messages.frames.scan_frame`).
+``initialpose``; none with ``enable_map_tf: false``), ``ground_truth`` is in ``map``, and
+the scans are in each robot's ``base_scan`` frame
+(:func:`diffdrive_ros.messages.frames.scan_frame`).
 
 Messages are stamped (header and ``log_time``) with the tick time in nanoseconds. The outputs
 are encoded into fixed-layout records (their strings never change) and written in bulk chunks,

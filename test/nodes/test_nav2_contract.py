@@ -9,10 +9,10 @@ Jazzy's Twist and Kilted's TwistStamped) are tested where they were already:
 ``test_base_node.py`` and ``test_fleet_node.py``.
 """
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Dict, Iterator, List, Optional, Sequence, Set, Tuple
 
-from contextlib import contextmanager
 from diffdrive_ros.core.geometry import yaw_to_quaternion
 from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
@@ -20,7 +20,6 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from helpers import spin_until
 from nav_msgs.msg import OccupancyGrid, Odometry
 from nav_msgs.srv import GetMap
-import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
