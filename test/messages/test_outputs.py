@@ -94,6 +94,40 @@ def test_with_a_map_frame_tf_carries_map_to_odom_and_truth_is_in_map() -> None:
     assert scan.scan_time == np.float32(0.2) and len(scan.intensities) == 0
 
 
+def test_footprint_and_amcl_owned_map_to_odom_in_every_layout() -> None:
+    """
+    footprint_frame_id and enable_map_tf: false in the one tree, per robot, a fleet subset, replay.
+
+    odom -> base_footprint (nav2_loopback_sim/loopback_simulator.py's layout), no map -> odom
+    (nav2_amcl src/amcl_node.cpp broadcasts it), odometry's child base_footprint, truth in map.
+    """
+    store = get_typestore(Stores.ROS2_JAZZY)
+    params = resolve(BASE_PARAMS, {'footprint_frame_id': 'base_footprint'})
+    fleet = FleetEncoder(params, ['/a', '/robot10'], 'map', map_tf=False)
+    pose = np.array([[1.0, 2.0, 0.5], [3.0, 4.0, -0.5]])
+    m2o = np.array([[0.1, 0.2, 0.3], [-0.1, -0.2, -0.3]])
+
+    def pairs(data: bytes) -> list:
+        msg = store.deserialize_cdr(data, 'tf2_msgs/msg/TFMessage')
+        return [(t.header.frame_id, t.child_frame_id, t.transform.translation.x)
+                for t in msg.transforms]
+    assert pairs(fleet.transforms(7, pose, m2o)) == [('a/odom', 'a/base_footprint', 1.0),
+                                                     ('robot10/odom', 'robot10/base_footprint',
+                                                      3.0)]
+    each = fleet.split(fleet.robot_tf, fleet.robot_transforms(7, pose, m2o))
+    assert pairs(each[1]) == [('robot10/odom', 'robot10/base_footprint', 3.0)]
+    assert pairs(fleet.transforms_of([1], 7, pose, m2o)) == pairs(each[1])
+    odom = fleet.split(fleet.odom, fleet.odometry(7, pose, np.zeros(2), np.zeros(2)))
+    truth = fleet.split(fleet.truth, fleet.odometry(7, pose, np.zeros(2), np.zeros(2), True))
+    o = store.deserialize_cdr(odom[0], 'nav_msgs/msg/Odometry')
+    t = store.deserialize_cdr(truth[0], 'nav_msgs/msg/Odometry')
+    assert (o.header.frame_id, o.child_frame_id) == ('a/odom', 'a/base_footprint')
+    assert (t.header.frame_id, t.child_frame_id) == ('map', 'a/base_footprint')
+    one = MessageEncoder(params, '/a', 'map', map_tf=False)
+    rec = one.transforms(np.array([7]), pose[:1], map_to_odom=m2o[:1])
+    assert pairs(rec[0].tobytes()) == pairs(each[0]) == [('a/odom', 'a/base_footprint', 1.0)]
+
+
 def test_a_fleet_lays_each_message_out_once_per_shape_of_its_labels(monkeypatch) -> None:
     """
     300 robots with names of three lengths: a few dozen layouts built, not four per robot.

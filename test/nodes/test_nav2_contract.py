@@ -447,3 +447,24 @@ def test_each_namespace_has_a_complete_tree_of_unprefixed_frames_on_its_own_tf(
                     pytest.approx((x, y)), name
         assert probe.count_publishers('/tf') == 0 and probe.count_publishers('/tf_static') == 0
         assert not glob
+
+
+def test_a_new_base_frame_id_re_latches_base_footprint_to_it(
+        context: Any, executor: Any, tf2_msgs: Any) -> None:
+    """
+    base_frame_id changed at run time: a listener joining later gets base_footprint -> it only.
+
+    tf2_ros's static listener (include/tf2_ros/qos.hpp StaticListenerQoS) keeps what each
+    latched writer holds, so the old transform's writer must go with the old label.
+    """
+    node = _node('base', context, [Parameter('footprint_frame_id', value='base_footprint')])
+    probe = rclpy.create_node('relabel_probe', context=context)
+    with _spinning(executor, node, probe):
+        result = node.set_parameters([Parameter('base_frame_id', value='chassis')])[0]
+        assert result.successful, result.reason
+        static: List[Any] = []
+        probe.create_subscription(tf2_msgs.TFMessage, '/tf_static', static.append,
+                                  STATIC_LISTENER_QOS)
+        assert spin_until(executor, lambda: bool(static), timeout=30)
+        assert spin_until(executor, lambda: probe.count_publishers('/tf_static') == 1)
+        assert {p for msg in static for p in _pairs(msg)} == {('base_footprint', 'chassis')}
