@@ -7,9 +7,11 @@ messages with numpy into fixed-layout records (:mod:`diffdrive_ros.bag.cdr`). Th
 :class:`diffdrive_ros.messages.frames.OutputFrames`
 and the values from the column functions below, so the three write identical messages:
 ``odom`` and ``ground_truth`` carry ``header.frame_id = prefix + odom_frame_id``,
-``child_frame_id = prefix + base_frame_id``, the covariance diagonals (ground truth: zero
-covariance) and the pose as ``z = sin(yaw / 2), w = cos(yaw / 2)``; ``joint_states`` names the
-two wheel joints, left first; ``/tf`` holds the transforms odom -> base. ROS-free.
+``child_frame_id = prefix + base_frame_id`` (``prefix + footprint_frame_id`` when that is
+set, :attr:`~diffdrive_ros.messages.frames.OutputFrames.child_frame`), the covariance
+diagonals (ground truth: zero covariance) and the pose as ``z = sin(yaw / 2), w = cos(yaw /
+2)``; ``joint_states`` names the two wheel joints, left first; ``/tf`` holds the transforms
+odom -> base (that same child). ROS-free.
 
 With a world (``map_frame`` given), ``/tf`` also carries each robot's map -> odom in the same
 TFMessage (right after its odom -> base), ``ground_truth`` is labelled in ``map`` (the true body
