@@ -400,9 +400,9 @@ def test_publish_clock_drives_a_sim_time_stack_and_every_stamp_follows_it(
 # -- many robots, as Nav2's cloned multi-robot bringup --------------------------------------
 
 
-@pytest.mark.parametrize('kind', ['fleet', 'base'])
+@pytest.mark.parametrize('kind,map_tf', [('fleet', True), ('base', True), ('fleet', False)])
 def test_each_namespace_has_a_complete_tree_of_unprefixed_frames_on_its_own_tf(
-        context: Any, executor: Any, tf2_msgs: Any, kind: str) -> None:
+        context: Any, executor: Any, tf2_msgs: Any, kind: str, map_tf: bool) -> None:
     """
     Robots in /robot1 and /robot2, /tf remapped to tf: each tree complete, none shared.
 
@@ -412,10 +412,13 @@ def test_each_namespace_has_a_complete_tree_of_unprefixed_frames_on_its_own_tf(
     ``tf_topic: tf`` and ``tf_frame_prefix_enable: false``; base_node, one per namespace, with
     ``-r /tf:=tf -r /tf_static:=tf_static``. Each namespace's tree is map -> odom ->
     base_footprint -> base_link -> base_scan; its odom -> base_footprint is its own robot's
-    pose; nothing reaches the global /tf or /tf_static.
+    pose; nothing reaches the global /tf or /tf_static. With ``enable_map_tf: false`` (an AMCL
+    per namespace, as the cloned bringup's localization) the tree is the same without map ->
+    odom.
     """
     shared = [Parameter('map', value=ROOM), Parameter('tf_frame_prefix_enable', value=False),
-              Parameter('footprint_frame_id', value='base_footprint')]
+              Parameter('footprint_frame_id', value='base_footprint'),
+              Parameter('enable_map_tf', value=map_tf)]
     poses = {'robot1': (-1.0, 0.5), 'robot2': (1.0, -0.5)}
     if kind == 'fleet':
         nodes = [_node('fleet', context, shared + [
@@ -427,8 +430,8 @@ def test_each_namespace_has_a_complete_tree_of_unprefixed_frames_on_its_own_tf(
                        namespace=f'/{name}',
                        cli_args=['--ros-args', '-r', '/tf:=tf', '-r', '/tf_static:=tf_static'])
                  for name, (x, y) in poses.items()]
-    want = {('map', 'odom'), ('odom', 'base_footprint'), ('base_footprint', 'base_link'),
-            ('base_link', 'base_scan')}
+    want = {('odom', 'base_footprint'), ('base_footprint', 'base_link'),
+            ('base_link', 'base_scan')} | ({('map', 'odom')} if map_tf else set())
     probe = rclpy.create_node('trees_probe', context=context)
     glob: List[Any] = []
     probe.create_subscription(tf2_msgs.TFMessage, '/tf', glob.append, DYNAMIC_LISTENER_QOS)
@@ -440,7 +443,7 @@ def test_each_namespace_has_a_complete_tree_of_unprefixed_frames_on_its_own_tf(
                                        f'/{name}/tf_static', want)
             pairs = {p for msg in tf for p in _pairs(msg)} | static
             assert pairs == want, name
-            _assert_tree(pairs, 'map')
+            _assert_tree(pairs, 'map' if map_tf else 'odom')
             for msg in tf:
                 (body,) = [t for t in msg.transforms if t.child_frame_id == 'base_footprint']
                 assert (body.transform.translation.x, body.transform.translation.y) == \
