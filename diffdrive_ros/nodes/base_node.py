@@ -49,7 +49,7 @@ from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name
-from diffdrive_ros.nodes.clock import check_clock, own_clock
+from diffdrive_ros.nodes.clock import check_clock, follow_clock, own_clock
 from diffdrive_ros.nodes.common import (check_robot_names, main_exit, RELIABLE_10, SpecNode,
                                         TF_QOS)
 from diffdrive_ros.nodes.intake import CommandIntake
@@ -94,6 +94,7 @@ class BaseNode(SpecNode):
         super().__init__(node_name, BASE_PARAMS + WORLD_PARAMS, **kwargs)
         p = self.params
         self.sim_clock = own_clock(self, p)  # publish_clock: /clock, before any timer
+        self.clock_follower = follow_clock(self)  # use_sim_time: /clock off the executor
         self.simulator = BaseSimulator(self._config, self._world)
         self._clock = self.get_clock()
         self.last_command = (0.0, 0.0)
@@ -141,6 +142,8 @@ class BaseNode(SpecNode):
             self.intake.finish()
         if getattr(self, 'world', None) is not None:
             self.world.finish()
+        if getattr(self, 'clock_follower', None) is not None:
+            self.clock_follower.destroy()
         super().destroy_node()
 
     def check_parameters(self, values: Mapping[str, Any]) -> None:

@@ -20,8 +20,24 @@ stamps and the intake's receive times are then on the simulated time exactly as 
 exit 2, :func:`check_clock` in the node's cross checks) and at run time (the set is refused
 with the same words). ``speed_factor`` may change at run time; the time already elapsed keeps
 the old factor.
+
+``use_sim_time: true``: the node follows ``/clock`` through :class:`ClockFollower`
+(:func:`follow_clock`), not through rclpy's ``TimeSource`` subscription. rclpy subscribes
+``/clock`` on the node itself, so every message woke the executor, which rebuilt its whole wait
+set for it (twice a message, about 0.9 ms a wake here): 26 % of a core for a 50 Hz node
+following a 500 Hz clock. The follower's subscription is not one of the node's entities, so the
+executor never sees it: a thread of its own waits on it in a wait set of its own (rclpy's
+``WaitSet.wait`` releases the GIL), takes each message raw, reads the ``builtin_interfaces/Time``
+from the CDR and hands it to the node's ``TimeSource`` (``clock_callback``, the very call of
+rclpy's subscription), which sets the clock's ROS time override. rcl then wakes the executor for
+the node's timer only when it is due (the timer's time jump callback), about once per tick.
+Everything else is as before: the same QoS (best effort, keep-last 1), every message applied in
+order (so a jump backwards is seen), a standing clock standing the timers, ``use_sim_time``
+switched on and off at run time (the thread and its subscription come and go with it).
 """
 
+import struct
+import threading
 import time
 from typing import Any, List, Mapping, Optional
 
@@ -30,9 +46,11 @@ from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.params.spec import ParameterError
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.time_source import TimeSource
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time_source import CLOCK_TOPIC, TimeSource, USE_SIM_TIME_NAME
 from rosgraph_msgs.msg import Clock as ClockMessage
 
 #: Simulated seconds per ``/clock`` message (``nav2_loopback_sim``'s resolution).
@@ -151,3 +169,129 @@ def own_clock(node: Node, values: Mapping[str, Any]) -> Optional[SimClock]:
     if not values['publish_clock']:
         return None
     return SimClock(node, values['speed_factor'], 1.0 / values['publish_rate'])
+
+
+#: rclpy's ``/clock`` QoS (``TimeSource._subscribe_to_clock_topic``).
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: How often, s, the follower's thread looks whether its context was shut down under it.
+_POLL_S = 0.5
+_CLOCK_THROTTLE_S = 5.0
+
+
+def clock_time(data: bytes) -> Optional[tuple]:
+    """
+    Read ``(sec, nanosec)`` from a ``rosgraph_msgs/Clock`` record (CDR, either byte order).
+
+    :param data: the serialised message: a 4-byte encapsulation header, then ``int32 sec``,
+        ``uint32 nanosec``.
+    :returns: the two fields, or None if the record is too short or not plain CDR.
+    """
+    if len(data) < 12 or data[0] != 0 or data[1] > 1:
+        return None
+    return struct.unpack_from('<iI' if data[1] else '>iI', data, 4)
+
+
+class ClockFollower:
+    """
+    Follow ``/clock`` under ``use_sim_time`` without waking the node's executor per message.
+
+    Takes over from the node's rclpy ``TimeSource`` the one thing that wakes the executor, its
+    ``/clock`` subscription: the source is detached from the node (its subscription destroyed;
+    it still switches the node's clock on and off at a ``use_sim_time`` set, and still sets
+    it), and this object subscribes ``/clock`` while ROS time is active.
+
+    :param node: the node (its ``TimeSource`` and clock).
+    """
+
+    def __init__(self, node: Node) -> None:
+        """Detach rclpy's source from the node and follow ``/clock`` if sim time is on."""
+        self._node = node
+        # rclpy keeps the node's TimeSource private (rclpy/node.py, Node.__init__).
+        self._source: TimeSource = node._time_source
+        self._source.detach_node()  # destroys its /clock subscription, if any
+        self._message = ClockMessage()
+        self._thread: Optional[threading.Thread] = None
+        self._stop = False
+        self._sub: Any = None
+        self._guard: Any = None
+        #: The ``/clock`` messages applied so far.
+        self.received = 0
+        node.add_post_set_parameters_callback(self._follow_parameter)
+        self._follow(self._source.ros_time_is_active)
+
+    @property
+    def following(self) -> bool:
+        """Return whether ``/clock`` is followed now (``use_sim_time`` is on)."""
+        return self._thread is not None
+
+    def _follow_parameter(self, parameters: List[Parameter]) -> None:
+        if any(param.name == USE_SIM_TIME_NAME for param in parameters):
+            self._follow(self._source.ros_time_is_active)
+
+    def _follow(self, on: bool) -> None:
+        """Start or stop the subscription and its thread."""
+        if on and self._thread is None:
+            node = self._node
+            with node.handle:
+                self._sub = _rclpy.Subscription(node.handle, ClockMessage, CLOCK_TOPIC,
+                                                CLOCK_QOS.get_c_qos_profile())
+            self._guard = _rclpy.GuardCondition(node.context.handle)
+            self._stop = False
+            self._thread = threading.Thread(target=self._run, name=f'{node.get_name()}_clock',
+                                            daemon=True)
+            self._thread.start()
+        elif not on and self._thread is not None:
+            self._stop = True
+            self._guard.trigger_guard_condition()
+            self._thread.join()
+            self._thread = None
+            self._sub.destroy_when_not_in_use()
+            self._guard.destroy_when_not_in_use()
+            self._sub = self._guard = None
+
+    def _run(self) -> None:
+        """Wait on ``/clock`` (and the stop guard), apply every message taken, in order."""
+        context = self._node.context
+        sub = self._sub
+        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
+        try:
+            while not self._stop and context.ok():
+                wait_set.clear_entities()
+                wait_set.add_subscription(sub)
+                wait_set.add_guard_condition(self._guard)
+                wait_set.wait(int(_POLL_S * NS_PER_S))
+                got = sub.take_message(ClockMessage, True)
+                while got is not None and not self._stop:
+                    self._apply(got[0])
+                    got = sub.take_message(ClockMessage, True)
+        finally:
+            wait_set.destroy_when_not_in_use()
+
+    def _apply(self, data: bytes) -> None:
+        fields = clock_time(data)
+        if fields is None or fields[0] < 0:
+            self._node.get_logger().warning(
+                f'/clock: ignored a message that is not a time from 0 on ({len(data)} bytes)',
+                throttle_duration_sec=_CLOCK_THROTTLE_S)
+            return
+        msg = self._message
+        msg.clock.sec, msg.clock.nanosec = fields
+        self._source.clock_callback(msg)
+        self.received += 1
+
+    def destroy(self) -> None:
+        """Stop the thread and destroy the subscription (before the node goes)."""
+        self._follow(False)
+
+
+def follow_clock(node: Node) -> ClockFollower:
+    """
+    Follow ``/clock`` under ``use_sim_time`` off the executor (:class:`ClockFollower`).
+
+    Call it once in the node's constructor, and :meth:`ClockFollower.destroy` before the node
+    is destroyed.
+
+    :param node: the node.
+    :returns: the follower.
+    """
+    return ClockFollower(node)

@@ -24,6 +24,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.messages.frames import robot_name
 from diffdrive_ros.nodes.console import EarlySignals
+from diffdrive_ros.nodes.entities import drop_event_handlers
 from diffdrive_ros.params.files import check_params_args
 from diffdrive_ros.params.spec import format_value, ParameterError, ParamSpec, spec_map
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -156,6 +157,8 @@ class SpecNode(Node):
         :raises ParameterError: if an override is invalid; the node is destroyed first.
         """
         super().__init__(node_name, **kwargs)
+        for pub in self.publishers:  # rclpy's own /parameter_events: no event handlers
+            drop_event_handlers(self, pub)
         self._specs: Dict[str, ParamSpec] = spec_map(specs)
         self.params: Dict[str, Any] = {}
         self._declaring = True

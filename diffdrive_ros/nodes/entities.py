@@ -128,6 +128,22 @@ def create_publishers(node: Node, msg_type: Any, topics: Iterable[str],
             for topic in topics]
 
 
+def drop_event_handlers(node: Node, entity: Any) -> None:
+    """
+    Take rclpy's default QoS event handlers off a publisher or subscription rclpy made.
+
+    Each handler is a waitable of the node, one more entity in every executor wait; rclpy's
+    own ``/parameter_events`` publisher has two. The entity itself stays.
+
+    :param node: the node that holds the entity.
+    :param entity: its publisher or subscription.
+    """
+    for handler in entity.event_handlers:
+        node.remove_waitable(handler)
+        handler.destroy()
+    entity.event_handlers = []
+
+
 def create_subscriptions(node: Node, msg_type: Any, topics: Iterable[str],
                          qos: QoSProfile) -> List[Any]:
     """

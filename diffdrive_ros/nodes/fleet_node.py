@@ -57,7 +57,7 @@ from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, shared_frames
 from diffdrive_ros.messages.outputs import FleetEncoder
-from diffdrive_ros.nodes.clock import check_clock, own_clock
+from diffdrive_ros.nodes.clock import check_clock, follow_clock, own_clock
 from diffdrive_ros.nodes.common import (check_robot_names, main_exit, RELIABLE_10, SpecNode,
                                         TF_QOS)
 from diffdrive_ros.nodes.entities import create_publishers, ignore_local_endpoints, IoNodes
@@ -120,6 +120,7 @@ class FleetNode(SpecNode):
         super().__init__(node_name, FLEET_PARAMS, **kwargs)
         p = self.params
         self.sim_clock = own_clock(self, p)  # publish_clock: /clock, before any timer
+        self.clock_follower = follow_clock(self)  # use_sim_time: /clock off the executor
         self.robots, poses = fleet_layout(p)
         if self._world is not None and self._world.start_poses is not None:
             poses = self._world.start_poses  # no initial_poses: placed in free space of the map
@@ -214,6 +215,8 @@ class FleetNode(SpecNode):
             self.intake.finish()
         if getattr(self, 'world', None) is not None:
             self.world.finish()
+        if getattr(self, 'clock_follower', None) is not None:
+            self.clock_follower.destroy()
         io = getattr(self, '_io', None)
         if io is not None:
             io.destroy()

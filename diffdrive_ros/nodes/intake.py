@@ -39,6 +39,7 @@ from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.nodes.entities import create_subscriptions
 from geometry_msgs.msg import Twist, TwistStamped
 import numpy as np
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 TWIST_TYPE = 'geometry_msgs/msg/Twist'
@@ -120,8 +121,9 @@ class CommandIntake:
                 self._queue(kind, i, data, info.get('received_timestamp', 0)
                             if not self._clock.ros_time_is_active
                             else self._clock.now().nanoseconds)
-            self._subs[i] = owner.create_subscription(msg_type, topic, queue, RELIABLE_10,
-                                                      raw=True)
+            self._subs[i] = owner.create_subscription(
+                msg_type, topic, queue, RELIABLE_10, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         else:
             self._subs[i] = create_subscriptions(owner, msg_type, [topic], RELIABLE_10)[0]
             self._takes[i] = (self._subs[i].handle.take_message, self._subs[i].msg_type)
