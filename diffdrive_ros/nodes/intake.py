@@ -124,6 +124,7 @@ class CommandIntake:
             self._subs[i] = owner.create_subscription(
                 msg_type, topic, queue, RELIABLE_10, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            self._takes[i] = (self._subs[i].handle.take_message, msg_type, queue)
         else:
             self._subs[i] = create_subscriptions(owner, msg_type, [topic], RELIABLE_10)[0]
             self._takes[i] = (self._subs[i].handle.take_message, self._subs[i].msg_type)
@@ -184,6 +185,22 @@ class CommandIntake:
                 self.commands_handled += 1
                 got = take(msg_type, True)
 
+    def _take_waiting(self) -> None:
+        """
+        Queue the records waiting in this node's own subscriptions (``base_node``) first.
+
+        Under ``use_sim_time`` the clock moves outside the executor
+        (:class:`~diffdrive_ros.nodes.clock.ClockFollower`), and the executor runs a due timer
+        before the subscriptions that were ready with it: a command that came before the tick
+        is taken at that tick, as when ``/clock`` woke the executor with it, and with the same
+        receive time (the queueing callback's).
+        """
+        for take, msg_type, queue in self._takes:
+            got = take(msg_type, True)
+            while got is not None:
+                queue(got[0], got[1])
+                got = take(msg_type, True)
+
     # -- the tick ------------------------------------------------------------------------------
 
     def tick(self, now_ns: int) -> float:
@@ -210,6 +227,8 @@ class CommandIntake:
         jumped = last is not None and now_ns < last
         if self._io is not None:
             self._drain(last if jumped else now_ns)
+        else:
+            self._take_waiting()
         for kind, (data, robots, received) in self._queued.items():
             if data and jumped:
                 # received before the backwards jump: never drives (the core's rule,

@@ -11,6 +11,7 @@ simulated to wall time seen by the follower, held within a factor of two of ``sp
 from pathlib import Path
 import subprocess
 import sys
+import threading
 import time
 from typing import Any, List, Tuple
 
@@ -18,12 +19,13 @@ from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
 from diffdrive_ros.params.spec import ParameterError
 from geometry_msgs.msg import Twist
-from helpers import publisher, ros_env, spin_until
+from helpers import drive_clock, publisher, ros_env, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
+from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 
 pytestmark = pytest.mark.ros
@@ -157,3 +159,100 @@ def test_publish_clock_with_use_sim_time_exits_2_with_one_line() -> None:
     assert len(lines) == 1, proc.stderr
     assert "'publish_clock' = True is invalid: cannot be combined with use_sim_time" in lines[0]
     assert 'Traceback' not in proc.stderr
+
+
+# -- use_sim_time: /clock followed off the executor (ClockFollower) ------------------------------
+
+def _wait_set_entities(node: Any) -> dict:
+    """Count what rclpy's executor puts in its wait set for ``node`` (its public attributes)."""
+    return {'subscriptions': sorted(sub.topic_name for sub in node.subscriptions),
+            'timers': len(list(node.timers)), 'services': len(list(node.services)),
+            'clients': len(list(node.clients)), 'guards': len(list(node.guards)),
+            'waitables': len(list(node.waitables))}
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_sim_time_adds_nothing_to_the_wait_set_and_no_event_handler_is_in_it(
+        context: Any, which: str) -> None:
+    """On sim time the executor waits on what it waits on off it: no /clock, no handlers."""
+    counts = {}
+    for sim in (False, True):
+        node = make_node(which, context, p('use_sim_time', sim))
+        try:
+            counts[sim] = _wait_set_entities(node)
+        finally:
+            node.destroy_node()
+    assert counts[True] == counts[False], counts
+    assert '/clock' not in counts[True]['subscriptions']
+    assert counts[True]['waitables'] == 0, counts  # no QoS event handler, base and fleet alike
+
+
+def _publish_until(pub: Any, ns: int, done: Any, timeout: float = 10.0) -> bool:
+    """Publish /clock = ns until ``done()``, without spinning anything (a guard timeout)."""
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(ns, NS)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if done():
+            return True
+        pub.publish(msg)
+        time.sleep(0.005)  # the publisher's pace, not an assertion
+    return bool(done())
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_use_sim_time_follows_clock_without_the_executor_jumps_stands_and_switches(
+        context: Any, executor: Any, which: str) -> None:
+    """/clock moves the node clock unspun; jumps back; stands; use_sim_time off and on; stops."""
+    node = make_node(which, context, p('use_sim_time', True), p('publish_rate', RATE),
+                     p('cmd_vel_timeout', 0.0))
+    peer = rclpy.create_node('clock_peer', context=context)
+    clock_pub = peer.create_publisher(Clock, '/clock', 10)
+    odom: List[int] = []
+    peer.create_subscription(Odometry, '/c/r0/odom', lambda m: odom.append(_stamp(m.header)),
+                             1000)
+    now = node.get_clock().now
+    destroyed = False
+    try:
+        assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 1, 30)
+        # the node clock follows /clock with nobody spinning the node
+        assert _publish_until(clock_pub, 1 * NS, lambda: now().nanoseconds == 1 * NS)
+        executor.add_node(node)
+        executor.add_node(peer)
+        assert spin_until(executor, lambda: 1 * NS in odom), odom
+        # a standing clock: /clock taken again and again, no tick
+        follower = node.clock_follower
+        ticks, taken = len(odom), follower.received
+        for _ in range(20):
+            clock_pub.publish(Clock(clock=Time(seconds=1).to_msg()))
+            executor.spin_once(timeout_sec=0.01)
+        assert spin_until(executor, lambda: follower.received >= taken + 5)
+        executor.spin_once(timeout_sec=0.05)
+        assert len(odom) == ticks and max(odom) == 1 * NS, odom[ticks:]
+        # forward, then a jump backwards: the ticks follow the new time
+        drive_clock(executor, clock_pub, [node], 2 * NS)
+        assert spin_until(executor, lambda: 2 * NS in odom), odom[-3:]
+        drive_clock(executor, clock_pub, [node], NS // 2)
+        drive_clock(executor, clock_pub, [node], NS // 2 + NS // 10)
+        assert spin_until(executor, lambda: NS // 2 < odom[-1] <= NS // 2 + NS // 10), odom[-3:]
+        # use_sim_time off: wall time, /clock no longer subscribed; on: /clock followed again
+        assert node.set_parameters([p('use_sim_time', False)])[0].successful
+        assert not follower.following and now().nanoseconds > 1000 * NS
+        assert spin_until(executor, lambda: clock_pub.get_subscription_count() == 0)
+        assert node.set_parameters([p('use_sim_time', True)])[0].successful
+        assert follower.following and now().nanoseconds == NS // 2 + NS // 10
+        executor.remove_node(node)
+        assert _publish_until(clock_pub, 3 * NS, lambda: now().nanoseconds == 3 * NS)
+        # destroy_node stops the follower's thread (bounded: a hang fails, not blocks)
+        done = threading.Thread(target=node.destroy_node, daemon=True)
+        done.start()
+        done.join(5.0)
+        destroyed = True
+        assert not done.is_alive() and not follower.following
+    finally:
+        executor.remove_node(peer)
+        peer.destroy_node()
+        if not destroyed:
+            executor.remove_node(node)
+            node.destroy_node()
+
