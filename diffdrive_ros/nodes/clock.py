@@ -39,7 +39,7 @@ switched on and off at run time (the thread and its subscription come and go wit
 import struct
 import threading
 import time
-from typing import Any, List, Mapping, Optional
+from typing import Any, List, Mapping, Optional, Tuple
 
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.nodes.common import RELIABLE_10
@@ -51,6 +51,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time_source import CLOCK_TOPIC, TimeSource, USE_SIM_TIME_NAME
+from rclpy.waitable import NumberOfEntities, Waitable
 from rosgraph_msgs.msg import Clock as ClockMessage
 
 #: Simulated seconds per ``/clock`` message (``nav2_loopback_sim``'s resolution).
@@ -178,7 +179,7 @@ _POLL_S = 0.5
 _CLOCK_THROTTLE_S = 5.0
 
 
-def clock_time(data: bytes) -> Optional[tuple]:
+def clock_time(data: bytes) -> Optional[Tuple[int, int]]:
     """
     Read ``(sec, nanosec)`` from a ``rosgraph_msgs/Clock`` record (CDR, either byte order).
 
@@ -214,6 +215,8 @@ class ClockFollower:
         self._stop = False
         self._sub: Any = None
         self._guard: Any = None
+        self._taking = threading.Lock()  # the thread and the executor take in turn, in order
+        self._catch_up = _CatchUp(self, node.default_callback_group)
         #: The ``/clock`` messages applied so far.
         self.received = 0
         node.add_post_set_parameters_callback(self._follow_parameter)
@@ -240,14 +243,18 @@ class ClockFollower:
             self._thread = threading.Thread(target=self._run, name=f'{node.get_name()}_clock',
                                             daemon=True)
             self._thread.start()
+            node.add_waitable(self._catch_up)
         elif not on and self._thread is not None:
+            self._node.remove_waitable(self._catch_up)
             self._stop = True
             self._guard.trigger_guard_condition()
             self._thread.join()
             self._thread = None
-            self._sub.destroy_when_not_in_use()
+            with self._taking:
+                sub, self._sub = self._sub, None
+            sub.destroy_when_not_in_use()
             self._guard.destroy_when_not_in_use()
-            self._sub = self._guard = None
+            self._guard = None
 
     def _run(self) -> None:
         """Wait on ``/clock`` (and the stop guard), apply every message taken, in order."""
@@ -260,12 +267,20 @@ class ClockFollower:
                 wait_set.add_subscription(sub)
                 wait_set.add_guard_condition(self._guard)
                 wait_set.wait(int(_POLL_S * NS_PER_S))
-                got = sub.take_message(ClockMessage, True)
-                while got is not None and not self._stop:
-                    self._apply(got[0])
-                    got = sub.take_message(ClockMessage, True)
+                self.take()
         finally:
             wait_set.destroy_when_not_in_use()
+
+    def take(self) -> None:
+        """Apply every ``/clock`` message waiting, in order (the thread, or the executor)."""
+        with self._taking:
+            sub = self._sub
+            if sub is None or self._stop:
+                return
+            got = sub.take_message(ClockMessage, True)
+            while got is not None:
+                self._apply(got[0])
+                got = sub.take_message(ClockMessage, True)
 
     def _apply(self, data: bytes) -> None:
         fields = clock_time(data)
@@ -282,6 +297,39 @@ class ClockFollower:
     def destroy(self) -> None:
         """Stop the thread and destroy the subscription (before the node goes)."""
         self._follow(False)
+
+
+class _CatchUp(Waitable):
+    """
+    Apply the waiting ``/clock`` messages whenever the executor wakes, for whatever reason.
+
+    A waitable of the node that adds nothing to the wait set and is never ready: the executor
+    calls :meth:`add_to_wait_set` as it builds each wait set, in its own thread. The follower's
+    thread needs the GIL to apply a message, and a busy executor can hold it for up to the
+    interpreter's switch interval (5 ms); so this makes the node's clock, as before, no later
+    than the next wake of its executor: a node that follows ``/clock`` in the same process and
+    executor (a test's rig) never sees the message first and ticks before this node's clock
+    moved.
+    """
+
+    def __init__(self, follower: ClockFollower, callback_group: Any) -> None:
+        super().__init__(callback_group)
+        self._follower = follower
+
+    def get_num_entities(self) -> NumberOfEntities:
+        return NumberOfEntities()
+
+    def add_to_wait_set(self, wait_set: Any) -> None:
+        self._follower.take()
+
+    def is_ready(self, wait_set: Any) -> bool:
+        return False
+
+    def take_data(self) -> None:
+        return None
+
+    async def execute(self, taken_data: Any) -> None:
+        return None
 
 
 def follow_clock(node: Node) -> ClockFollower:

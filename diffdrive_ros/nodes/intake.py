@@ -18,7 +18,8 @@ The one cmd_vel intake of ``base_node`` and ``fleet_node``: ``base_node`` is the
   robot concerned (:class:`diffdrive_ros.messages.commands.ProblemReport`).
 
 The only difference is how messages are taken. ``base_node`` (``io=None``) subscribes on
-itself and queues each record as it arrives (one robot, one entity in the wait set).
+itself and queues each record as it arrives, and at each tick first takes those still waiting
+(one robot, one entity in the wait set).
 ``fleet_node`` subscribes on a hidden node that is never spun and drains every subscription
 once per tick, so the executor is not woken per message, whatever N. Either way the records of
 a tick are decoded together at the tick, and a command's receive time is the node clock when

@@ -26,6 +26,7 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rclpy.time import Time
+from rclpy.waitable import NumberOfEntities
 from rosgraph_msgs.msg import Clock
 
 pytestmark = pytest.mark.ros
@@ -163,12 +164,17 @@ def test_publish_clock_with_use_sim_time_exits_2_with_one_line() -> None:
 
 # -- use_sim_time: /clock followed off the executor (ClockFollower) ------------------------------
 
+def _entities_of(waitables: Any) -> dict:
+    total = sum((w.get_num_entities() for w in waitables), NumberOfEntities())
+    return {name: getattr(total, name) for name in NumberOfEntities.__slots__}
+
+
 def _wait_set_entities(node: Any) -> dict:
     """Count what rclpy's executor puts in its wait set for ``node`` (its public attributes)."""
     return {'subscriptions': sorted(sub.topic_name for sub in node.subscriptions),
             'timers': len(list(node.timers)), 'services': len(list(node.services)),
             'clients': len(list(node.clients)), 'guards': len(list(node.guards)),
-            'waitables': len(list(node.waitables))}
+            'waitable entities': _entities_of(node.waitables)}
 
 
 @pytest.mark.parametrize('which', NODES)
@@ -184,7 +190,8 @@ def test_sim_time_adds_nothing_to_the_wait_set_and_no_event_handler_is_in_it(
             node.destroy_node()
     assert counts[True] == counts[False], counts
     assert '/clock' not in counts[True]['subscriptions']
-    assert counts[True]['waitables'] == 0, counts  # no QoS event handler, base and fleet alike
+    # no QoS event handler: the waitables put nothing in the wait set, base and fleet alike
+    assert not any(counts[True]['waitable entities'].values()), counts
 
 
 def _publish_until(pub: Any, ns: int, done: Any, timeout: float = 10.0) -> bool:
@@ -256,3 +263,18 @@ def test_use_sim_time_follows_clock_without_the_executor_jumps_stands_and_switch
             executor.remove_node(node)
             node.destroy_node()
 
+
+def test_clock_time_reads_both_byte_orders_and_refuses_what_is_not_cdr() -> None:
+    """The follower's decoding of rosgraph_msgs/Clock, against rclpy's own serialisation."""
+    from diffdrive_ros.nodes.clock import clock_time
+    from rclpy.serialization import serialize_message
+
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = 1_700_000_000, 999_999_999
+    little = serialize_message(msg)
+    assert clock_time(little) == (1_700_000_000, 999_999_999)
+    big = b'\x00\x00\x00\x00' + (1_700_000_000).to_bytes(4, 'big') + \
+        (999_999_999).to_bytes(4, 'big')
+    assert clock_time(big) == (1_700_000_000, 999_999_999)
+    assert clock_time(little[:11]) is None
+    assert clock_time(b'\x00\x03' + little[2:]) is None  # parameter-list CDR: not read
