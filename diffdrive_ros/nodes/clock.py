@@ -31,6 +31,9 @@ executor never sees it: a thread of its own waits on it in a wait set of its own
 from the CDR and hands it to the node's ``TimeSource`` (``clock_callback``, the very call of
 rclpy's subscription), which sets the clock's ROS time override. rcl then wakes the executor for
 the node's timer only when it is due (the timer's time jump callback), about once per tick.
+When the executor wakes for anything else it applies the waiting messages itself first
+(:class:`_CatchUp`, which adds nothing to the wait set), so the node clock is never later than
+it was when ``/clock`` was one of the executor's subscriptions.
 Everything else is as before: the same QoS (best effort, keep-last 1), every message applied in
 order (so a jump backwards is seen), a standing clock standing the timers, ``use_sim_time``
 switched on and off at run time (the thread and its subscription come and go with it).
@@ -199,7 +202,8 @@ class ClockFollower:
     Takes over from the node's rclpy ``TimeSource`` the one thing that wakes the executor, its
     ``/clock`` subscription: the source is detached from the node (its subscription destroyed;
     it still switches the node's clock on and off at a ``use_sim_time`` set, and still sets
-    it), and this object subscribes ``/clock`` while ROS time is active.
+    it), and this object subscribes ``/clock`` while ROS time is active. The messages are
+    applied by its thread, or by the executor as it builds a wait set, whichever comes first.
 
     :param node: the node (its ``TimeSource`` and clock).
     """
