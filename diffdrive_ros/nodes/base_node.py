@@ -48,7 +48,7 @@ from typing import Any, List, Mapping, Optional
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, StepOutput
 from diffdrive_ros.messages.frames import MAP_FRAME, robot_name
-from diffdrive_ros.nodes.clock import check_clock, own_clock
+from diffdrive_ros.nodes.clock import check_clock, follow_clock, own_clock
 from diffdrive_ros.nodes.common import check_robot_names, main_exit, SpecNode
 from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.nodes.outputs import NodeOutputs
@@ -82,6 +82,7 @@ class BaseNode(SpecNode):
         super().__init__(node_name, BASE_PARAMS + WORLD_PARAMS, **kwargs)
         p = self.params
         self.sim_clock = own_clock(self, p)  # publish_clock: /clock, before any timer
+        self.clock_follower = follow_clock(self)  # use_sim_time: /clock off the executor
         self.simulator = BaseSimulator(self._config, self._world)
         self._clock = self.get_clock()
         self.last_command = (0.0, 0.0)
@@ -116,6 +117,8 @@ class BaseNode(SpecNode):
             self.intake.finish()
         if getattr(self, 'world', None) is not None:
             self.world.finish()
+        if getattr(self, 'clock_follower', None) is not None:
+            self.clock_follower.destroy()
         super().destroy_node()
 
     def check_parameters(self, values: Mapping[str, Any]) -> None:

@@ -18,7 +18,8 @@ The one cmd_vel intake of ``base_node`` and ``fleet_node``: ``base_node`` is the
   robot concerned (:class:`diffdrive_ros.messages.commands.ProblemReport`).
 
 The only difference is how messages are taken. ``base_node`` (``io=None``) subscribes on
-itself and queues each record as it arrives (one robot, one entity in the wait set).
+itself and queues each record as it arrives, and at each tick first takes those still waiting
+(one robot, one entity in the wait set).
 ``fleet_node`` subscribes on a hidden node that is never spun and drains every subscription
 once per tick, so the executor is not woken per message, whatever N. Either way the records of
 a tick are decoded together at the tick, and a command's receive time is the node clock when
@@ -39,6 +40,7 @@ from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.nodes.entities import create_subscriptions
 from geometry_msgs.msg import Twist, TwistStamped
 import numpy as np
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 TWIST_TYPE = 'geometry_msgs/msg/Twist'
@@ -120,8 +122,10 @@ class CommandIntake:
                 self._queue(kind, i, data, info.get('received_timestamp', 0)
                             if not self._clock.ros_time_is_active
                             else self._clock.now().nanoseconds)
-            self._subs[i] = owner.create_subscription(msg_type, topic, queue, RELIABLE_10,
-                                                      raw=True)
+            self._subs[i] = owner.create_subscription(
+                msg_type, topic, queue, RELIABLE_10, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            self._takes[i] = (self._subs[i].handle.take_message, msg_type, queue)
         else:
             self._subs[i] = create_subscriptions(owner, msg_type, [topic], RELIABLE_10)[0]
             self._takes[i] = (self._subs[i].handle.take_message, self._subs[i].msg_type)
@@ -182,6 +186,22 @@ class CommandIntake:
                 self.commands_handled += 1
                 got = take(msg_type, True)
 
+    def _take_waiting(self) -> None:
+        """
+        Queue the records waiting in this node's own subscriptions (``base_node``) first.
+
+        Under ``use_sim_time`` the clock moves outside the executor
+        (:class:`~diffdrive_ros.nodes.clock.ClockFollower`), and the executor runs a due timer
+        before the subscriptions that were ready with it: a command that came before the tick
+        is taken at that tick, as when ``/clock`` woke the executor with it, and with the same
+        receive time (the queueing callback's).
+        """
+        for take, msg_type, queue in self._takes:
+            got = take(msg_type, True)
+            while got is not None:
+                queue(got[0], got[1])
+                got = take(msg_type, True)
+
     # -- the tick ------------------------------------------------------------------------------
 
     def tick(self, now_ns: int) -> float:
@@ -208,6 +228,8 @@ class CommandIntake:
         jumped = last is not None and now_ns < last
         if self._io is not None:
             self._drain(last if jumped else now_ns)
+        else:
+            self._take_waiting()
         for kind, (data, robots, received) in self._queued.items():
             if data and jumped:
                 # received before the backwards jump: never drives (the core's rule,
