@@ -112,3 +112,34 @@ def received_before_jump(received_ns: ArrayLike,
     if back.any():
         before[:int(np.flatnonzero(back)[-1]) + 1] = True
     return before
+
+
+class RateSchedule:
+    """
+    The schedule of an output at ``rate`` Hz on the node's ticks: at most one per tick.
+
+    The first tick is due; then the first tick at or after each ``1 / rate`` from the previous
+    due time (a tick that finds the schedule a whole period behind restarts it from itself, so
+    a stalled clock never causes a burst). The one schedule of the scans and the IMU, live and
+    in replay.
+
+    :param rate: Hz, > 0.
+    """
+
+    def __init__(self, rate: float) -> None:
+        """Start with the first tick due."""
+        self.period = int(round(NS_PER_S / rate))
+        self._next: Optional[int] = None
+
+    def due(self, now_ns: int) -> bool:
+        """
+        Say whether tick ``now_ns`` is due, and if so advance the schedule.
+
+        :param now_ns: the tick time, ns.
+        """
+        now_ns = int(now_ns)
+        if self._next is not None and now_ns < self._next:
+            return False
+        behind = self._next is None or now_ns - self._next >= self.period
+        self._next = (now_ns if behind else self._next) + self.period
+        return True

@@ -49,6 +49,7 @@ from .geometry import wrap_angle
 from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
 from .noise import noise_keys, normal_pairs
+from .stamps import RateSchedule
 
 #: Offset added to a robot's seed for its scan noise stream, outside the ``seed`` parameter's
 #: range (0 .. 2**31 - 1), so a scan stream never equals any robot's encoder stream.
@@ -339,7 +340,7 @@ class World:
         #: ``(N,)`` whether each robot's last step ended in contact.
         self.touching = np.zeros(self.count, dtype=bool)
         self._scans = np.zeros(self.count, dtype=np.uint64)
-        self._next_scan: Optional[int] = None
+        self._schedule = None if scan is None else RateSchedule(scan.rate)
 
     def place(self, poses: ArrayLike, pitch: float,
               min_pitch: Optional[float] = None) -> np.ndarray:
@@ -395,15 +396,9 @@ class World:
         :param now_ns: the tick time, ns.
         :returns: True when this tick should call :meth:`scan` (False with no scan).
         """
-        if self.scan_config is None:
+        if self._schedule is None:
             return False
-        period = int(round(1e9 / self.scan_config.rate))
-        now_ns = int(now_ns)
-        if self._next_scan is not None and now_ns < self._next_scan:
-            return False
-        behind = self._next_scan is None or now_ns - self._next_scan >= period
-        self._next_scan = (now_ns if behind else self._next_scan) + period
-        return True
+        return self._schedule.due(now_ns)
 
     def set_grid(self, grid: Optional[Grid]) -> None:
         """
