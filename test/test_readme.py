@@ -15,6 +15,7 @@ from typing import Dict, List
 
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.fleet import FLEET_OWN_PARAMS
+from diffdrive_ros.params.imu import IMU_PARAMS
 from diffdrive_ros.params.spec import format_value
 from diffdrive_ros.params.tables import markdown_table
 from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
@@ -85,7 +86,7 @@ def _anchors(text: str) -> set:
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize('module, cls, table', [('base_node', 'BaseNode', 'base+world'),
+@pytest.mark.parametrize('module, cls, table', [('base_node', 'BaseNode', 'base+world+imu'),
                                                 ('trajectory_node', 'TrajectoryNode',
                                                  'trajectory')])
 def test_every_declared_parameter_is_in_the_parameters_page_with_its_default(
@@ -120,7 +121,7 @@ def test_fleet_node_parameters_are_its_table_plus_the_base_table(context: object
     finally:
         node.destroy_node()
     documented = {**_table_defaults('base'), **_table_defaults('fleet'),
-                  **_table_defaults('world')}
+                  **_table_defaults('world'), **_table_defaults('imu')}
     del documented['initial_pose']
     assert set(declared) == set(documented)
     wrong = {n: (declared[n], documented[n]) for n in declared if declared[n] != documented[n]}
@@ -130,7 +131,8 @@ def test_fleet_node_parameters_are_its_table_plus_the_base_table(context: object
 @pytest.mark.parametrize('specs, table', [(BASE_PARAMS, 'base'),
                                           (TRAJECTORY_PARAMS, 'trajectory'),
                                           (FLEET_OWN_PARAMS, 'fleet'),
-                                          (WORLD_PARAMS, 'world')])
+                                          (WORLD_PARAMS, 'world'),
+                                          (IMU_PARAMS, 'imu')])
 def test_parameter_tables_are_the_generated_ones(specs: tuple, table: str) -> None:
     """Each table of the parameters page is exactly what ``markdown_table`` renders."""
     marker = f'<!-- table:{table} -->'

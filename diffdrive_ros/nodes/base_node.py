@@ -54,6 +54,7 @@ from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.nodes.outputs import NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
+from diffdrive_ros.params.imu import IMU_PARAMS, imu_config
 from diffdrive_ros.params.world import WORLD_PARAMS
 import numpy as np
 from std_srvs.srv import Trigger
@@ -79,7 +80,7 @@ class BaseNode(SpecNode):
         """
         self._config: Optional[BaseConfig] = None  # built by check_parameters
         self._world = None  # idem: the core world, None without a map
-        super().__init__(node_name, BASE_PARAMS + WORLD_PARAMS, **kwargs)
+        super().__init__(node_name, BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS, **kwargs)
         p = self.params
         self.sim_clock = own_clock(self, p)  # publish_clock: /clock, before any timer
         self.simulator = BaseSimulator(self._config, self._world)
@@ -131,6 +132,7 @@ class BaseNode(SpecNode):
         check_clock(self, values)
         check_robot_names(self, [''], parameter='namespace')
         self._config = base_config(values)
+        imu_config(values)
         self._world = build_world(values, [values['initial_pose']], [''], [values['seed']],
                                   'initial_pose', self._world,
                                   warn=self.get_logger().warning,

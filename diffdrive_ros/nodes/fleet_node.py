@@ -64,6 +64,7 @@ from diffdrive_ros.nodes.outputs import NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
+from diffdrive_ros.params.imu import imu_config
 from diffdrive_ros.params.spec import ParameterError
 from std_srvs.srv import Trigger
 
@@ -182,6 +183,7 @@ class FleetNode(SpecNode):
         check_robot_names(self, robots)
         check_clock(self, values)
         base_config(base_values(values))
+        imu_config(values)
         self._world = build_world(values, poses, robots,
                                   [robot_seed(values['seed'], name) for name in robots],
                                   'initial_poses', self._world,

@@ -17,6 +17,7 @@ from typing import Any, Dict, List, Mapping, Tuple
 from diffdrive_ros.core.fleet import grid_poses
 from diffdrive_ros.core.limits import POSE_BOUND
 from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.imu import IMU_PARAMS
 from diffdrive_ros.params.spec import ParameterError, ParamSpec, spec_map
 from diffdrive_ros.params.world import WORLD_PARAMS
 import numpy as np
@@ -52,7 +53,7 @@ _SPACING = spec_map(FLEET_OWN_PARAMS)['layout_spacing']
 
 #: Every parameter of ``fleet_node``, declared once each (the world's last, as in base_node).
 FLEET_PARAMS: Tuple[ParamSpec, ...] = FLEET_OWN_PARAMS + tuple(
-    spec for spec in BASE_PARAMS if spec.name != 'initial_pose') + WORLD_PARAMS
+    spec for spec in BASE_PARAMS if spec.name != 'initial_pose') + WORLD_PARAMS + IMU_PARAMS
 
 
 def fleet_layout(values: Mapping[str, Any]) -> Tuple[List[str], np.ndarray]:

@@ -52,6 +52,7 @@ from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.files import (has_entry, load_parameters, load_params_file,
                                         parse_assignment)
 from diffdrive_ros.params.fleet import FLEET_OWN_PARAMS, FLEET_PARAMS
+from diffdrive_ros.params.imu import IMU_PARAMS
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import WORLD_PARAMS
 from diffdrive_ros.replay.commands import is_glob
@@ -149,9 +150,9 @@ def _main(argv: Optional[List[str]]) -> int:
         if fleet_params:
             values = load_parameters(args.params_file, args.param, node_name='fleet_node',
                                      specs=FLEET_PARAMS)
-        else:  # base_node's parameters: the base's and the world's
+        else:  # base_node's parameters: the base's, the world's, the IMU's
             values = load_parameters(args.params_file, args.param,
-                                     specs=BASE_PARAMS + WORLD_PARAMS)
+                                     specs=BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS)
     except ParameterError as err:
         fail(PROG, str(err))
     map_file = args.map or values['map'] or None

@@ -1,0 +1,86 @@
+"""
+Tests of diffdrive_ros.params.imu and config/ekf.yaml (issue 27 section 2).
+
+Each failed before params/imu.py and config/ekf.yaml existed (ImportError, missing file).
+"""
+
+from pathlib import Path
+
+from diffdrive_ros.core.imu import ImuConfig, STANDARD_GRAVITY
+from diffdrive_ros.params.base import BASE_PARAMS
+from diffdrive_ros.params.files import load_parameters
+from diffdrive_ros.params.fleet import FLEET_PARAMS
+from diffdrive_ros.params.imu import IMU_PARAMS, imu_config
+from diffdrive_ros.params.spec import resolve, spec_map
+from diffdrive_ros.params.world import WORLD_PARAMS
+import pytest
+import yaml
+
+EKF = Path(__file__).resolve().parents[2] / 'config' / 'ekf.yaml'
+#: robot_localization's order of the 15 state variables (its params/ekf.yaml template).
+STATE = ('x', 'y', 'z', 'roll', 'pitch', 'yaw', 'vx', 'vy', 'vz', 'vroll', 'vpitch', 'vyaw',
+         'ax', 'ay', 'az')
+
+
+def test_the_imu_is_off_by_default_and_noise_free() -> None:
+    """imu.rate 0: no IMU; every noise term 0 by default (as the scan's)."""
+    values = resolve(IMU_PARAMS, {})
+    assert imu_config(values) is None
+    cfg = imu_config({**values, 'imu.rate': 50.0})
+    assert cfg == ImuConfig(rate=50.0) and not cfg.noisy
+
+
+def test_every_field_of_the_config_comes_from_its_parameter() -> None:
+    """Each ImuConfig field but gravity has the parameter imu.<field> (one place per fact)."""
+    names = {spec.name for spec in IMU_PARAMS}
+    fields = set(ImuConfig.__dataclass_fields__) - {'gravity'}
+    assert {f'imu.{f}' for f in fields} <= names
+    values = resolve(IMU_PARAMS, {'imu.rate': 20.0, 'imu.mount': [0.1, 0.2, 0.3],
+                                  'imu.orientation': False, 'imu.gyro_noise': 0.1,
+                                  'imu.gyro_bias': 0.2, 'imu.gyro_bias_walk': 0.3,
+                                  'imu.accel_noise': 0.4, 'imu.accel_bias': 0.5,
+                                  'imu.accel_bias_walk': 0.6})
+    cfg = imu_config(values)
+    for f in fields:
+        want = values[f'imu.{f}']
+        assert getattr(cfg, f) == (tuple(want) if isinstance(want, list) else want), f
+
+
+def test_both_nodes_and_replay_declare_the_same_imu_parameters() -> None:
+    """fleet_node has every imu.* spec (base_node and replay take IMU_PARAMS too)."""
+    fleet = spec_map(FLEET_PARAMS)
+    assert all(fleet[spec.name] is spec for spec in IMU_PARAMS)
+    assert not {spec.name for spec in IMU_PARAMS} & {spec.name for spec in BASE_PARAMS}
+
+
+def test_ekf_yaml_base_section_turns_the_imu_on_and_the_odom_tf_off() -> None:
+    """config/ekf.yaml's base_node section: the IMU publishes, the EKF owns odom -> base."""
+    values = load_parameters(str(EKF), specs=BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS)
+    assert values['enable_odom_tf'] is False
+    cfg = imu_config(values)
+    assert cfg is not None and cfg.rate > 0
+
+
+def test_ekf_yaml_fuses_odom_vx_vyaw_and_imu_vyaw_ax_in_the_base_frames() -> None:
+    """
+    robot_localization's section: odom (vx, vyaw) and imu (vyaw, ax) on the base's topics.
+
+    Checked against robot_localization's ekf.yaml template (cra-ros-pkg, jazzy-devel):
+    the 15-vector order, world_frame odom for continuous data, gravity removed from an IMU
+    that reports it (+g on z, REP 145).
+    """
+    ekf = yaml.safe_load(EKF.read_text())['ekf_filter_node']['ros__parameters']
+    base = resolve(BASE_PARAMS, {})
+
+    def fused(key: str) -> set:
+        flags = ekf[key]
+        assert len(flags) == 15
+        return {name for name, on in zip(STATE, flags) if on}
+    assert fused('odom0_config') == {'vx', 'vyaw'}
+    assert fused('imu0_config') == {'vyaw', 'ax'}
+    assert ekf['odom0'] == 'odom' and ekf['imu0'] == 'imu'
+    assert ekf['odom_frame'] == ekf['world_frame'] == base['odom_frame_id']
+    assert ekf['base_link_frame'] == base['base_frame_id']
+    assert ekf['two_d_mode'] is True and ekf['publish_tf'] is True
+    assert ekf['imu0_remove_gravitational_acceleration'] is True
+    assert ekf['gravitational_acceleration'] == pytest.approx(STANDARD_GRAVITY)
