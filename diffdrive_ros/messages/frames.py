@@ -25,6 +25,18 @@ def scan_frame(params: Mapping[str, Any], namespace: str = '/') -> str:
     return prefix + params.get('scan.frame_id', 'base_scan')
 
 
+def imu_frame(params: Mapping[str, Any], namespace: str = '/') -> str:
+    """
+    Return the frame of a robot's Imu: ``imu.frame_id``, prefixed like ``base_link``.
+
+    :param params: the node's parameter values (``imu.frame_id`` defaults to ``imu_link``).
+    :param namespace: the robot's namespace, which the prefix falls back to.
+    """
+    prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
+                                  params['tf_frame_prefix_enable'])
+    return prefix + params.get('imu.frame_id', 'imu_link')
+
+
 def resolve_frame_prefix(tf_frame_prefix: str, namespace: str, enable: bool = True) -> str:
     """
     Resolve the prefix for frame ids as diff_drive_controller (Jazzy) does.

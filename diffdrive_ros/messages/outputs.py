@@ -14,6 +14,8 @@ two wheel joints, left first; ``/tf`` holds the transforms odom -> base. ROS-fre
 With a world (``map_frame`` given), ``/tf`` also carries each robot's map -> odom in the same
 TFMessage (right after its odom -> base), ``ground_truth`` is labelled in ``map`` (the true body
 lives there), and :class:`ScanEncoder` writes the robots' ``sensor_msgs/LaserScan``.
+:class:`ImuEncoder` writes their ``sensor_msgs/Imu`` (with or without a world) from
+:class:`diffdrive_ros.core.imu.ImuSamples`, live and in replay alike (:func:`imu_columns`).
 """
 
 import copy
@@ -32,6 +34,7 @@ ODOMETRY = 'nav_msgs/msg/Odometry'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
 LASER_SCAN = 'sensor_msgs/msg/LaserScan'
+IMU = 'sensor_msgs/msg/Imu'
 
 
 def stamp_columns(prefix: str, stamp_ns: Any) -> Dict[str, Any]:
@@ -123,6 +126,24 @@ def static_tf_layout(parents: Sequence[str], children: Sequence[str]) -> cdr.Fix
         'transform': {'rotation': {'w': 1.0}}} for parent, child in zip(parents, children)]})
 
 
+def static_tf_records(parents: Sequence[str], children: Sequence[str], mount: Sequence[float],
+                      stamp_ns: int) -> bytes:
+    """
+    Return one TFMessage of the fixed transforms ``parents[i] -> children[i]``, each ``mount``.
+
+    :param parents: the parent frames.
+    :param children: the child frames.
+    :param mount: ``[x, y, yaw]`` of every child on its parent.
+    :param stamp_ns: the stamp, ns.
+    """
+    layout = static_tf_layout(parents, children)
+    pose = np.asarray(mount, dtype=float).reshape(1, 3)
+    columns: Dict[str, Any] = {}
+    for k in range(len(parents)):
+        columns.update(transform_columns(stamp_ns, pose, f'transforms[{k}].'))
+    return layout.encode_many(1, columns)[0].tobytes()
+
+
 def laser_scan_layout(frame: str, scan: Any) -> cdr.FixedLayout:
     """
     Return the LaserScan layout of one robot's laser (no intensities).
@@ -158,6 +179,67 @@ class ScanEncoder:
         columns = stamp_columns('header.', stamp_ns)
         columns['ranges'] = ranges
         return FleetEncoder.split(self.layout, self.layout.encode(columns))
+
+
+def imu_layout(frame: str, imu: Any) -> cdr.FixedLayout:
+    """
+    Return the Imu layout of one robot's IMU: its frame and covariances (REP 145).
+
+    The covariances follow from the noise (:attr:`diffdrive_ros.core.imu.ImuConfig.gyro_variance`
+    and ``accel_variance`` on the diagonals). The orientation is the true yaw, exact (zero
+    covariance); with ``orientation`` False it is unknown: ``orientation_covariance[0] = -1``
+    (sensor_msgs/Imu's convention) and the identity quaternion (a planar body: roll and pitch
+    are 0, which is what gravity removal needs).
+
+    :param frame: ``header.frame_id`` (:func:`.frames.imu_frame`).
+    :param imu: the :class:`diffdrive_ros.core.imu.ImuConfig`.
+    """
+    def diagonal(value: float) -> List[float]:
+        return [value, 0.0, 0.0, 0.0, value, 0.0, 0.0, 0.0, value]
+    return cdr.FixedLayout(IMU, {
+        'header': {'frame_id': frame}, 'orientation': {'w': 1.0},
+        'orientation_covariance': [0.0] * 9 if imu.orientation else [-1.0] + [0.0] * 8,
+        'angular_velocity_covariance': diagonal(imu.gyro_variance),
+        'linear_acceleration_covariance': diagonal(imu.accel_variance)})
+
+
+def imu_columns(stamp_ns: Any, samples: Any, orientation: bool = True) -> Dict[str, Any]:
+    """
+    Return the Imu leaves of ``(n,)`` samples (n robots or n ticks of one robot).
+
+    :param stamp_ns: the stamps, ns.
+    :param samples: :class:`diffdrive_ros.core.imu.ImuSamples` with one leading axis.
+    :param orientation: write the yaw (False: the layout's identity stays).
+    """
+    columns = stamp_columns('header.', stamp_ns)
+    gyro, accel = samples.angular_velocity, samples.linear_acceleration
+    for k, axis in enumerate('xyz'):
+        columns[f'angular_velocity.{axis}'] = gyro[..., k]
+        columns[f'linear_acceleration.{axis}'] = accel[..., k]
+    if orientation:
+        _, _, qz, qw = yaw_to_quaternion(np.asarray(samples.yaw, dtype=float))
+        columns['orientation.z'] = qz
+        columns['orientation.w'] = qw
+    return columns
+
+
+class ImuEncoder:
+    """
+    Encode the Imu messages of N robots for one sample time.
+
+    :param frames: each robot's IMU frame.
+    :param imu: the :class:`diffdrive_ros.core.imu.ImuConfig` they share.
+    """
+
+    def __init__(self, frames: Sequence[str], imu: Any) -> None:
+        """Build the layouts (one shape per frame length, :class:`LabelShapes`)."""
+        self._orientation = imu.orientation
+        shapes = LabelShapes(lambda labels: imu_layout(labels[0], imu))
+        self.layout = cdr.ScatterLayout.concat([shapes([f]) for f in frames])
+
+    def encode(self, stamp_ns: int, samples: Any) -> np.ndarray:
+        """Return the N messages of ``(N,)`` samples in one buffer (cut with ``pick``)."""
+        return self.layout.encode(imu_columns(stamp_ns, samples, self._orientation))
 
 
 class EncodedRecords(Records):

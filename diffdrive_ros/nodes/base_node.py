@@ -182,6 +182,7 @@ class BaseNode(SpecNode):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         self.simulator.reset()
+        self.outputs.forget([0])
         if self.world is not None:
             self.world.reset([0])
         x, y, yaw = self.simulator.config.initial_pose

@@ -108,9 +108,8 @@ class FleetNode(SpecNode):
         if self._world is not None and self._world.start_poses is not None:
             poses = self._world.start_poses  # no initial_poses: placed in free space of the map
         n = len(self.robots)
-        self.simulator = FleetSimulator(base_config(base_values(p)), poses,
-                                        [robot_seed(p['seed'], name) for name in self.robots],
-                                        self._world)
+        seeds = [robot_seed(p['seed'], name) for name in self.robots]
+        self.simulator = FleetSimulator(base_config(base_values(p)), poses, seeds, self._world)
         self._map_frame = None if self._world is None else MAP_FRAME
         self.namespaces = [_join(self.get_namespace(), name) for name in self.robots]
         self._clock = self.get_clock()
@@ -127,7 +126,7 @@ class FleetNode(SpecNode):
         ios = [self._io.of(i) for i in range(n)]  # the writers'
         #: The output path of both nodes (:class:`NodeOutputs`): CDR for all robots at once.
         self.outputs = NodeOutputs(self, self.robots, self.namespaces, p, self._map_frame,
-                                   owners=ios)
+                                   owners=ios, seeds=seeds)
         self._reset_services = [
             self._io.of(i, 'services').create_service(
                 Trigger, robot_name(name, 'reset_odometry'), lambda _, response: response)
@@ -226,6 +225,7 @@ class FleetNode(SpecNode):
             if got is None or got[1] is None:
                 continue
             self.simulator.reset([i])
+            self.outputs.forget([i])
             if self.world is not None:
                 self.world.reset([i])
             x, y, yaw = self.simulator.initial_poses[i].tolist()

@@ -13,6 +13,10 @@ name                       type                   note
 ``<robot>/ground_truth``   nav_msgs/Odometry      the true body; only while a reader is there
 ``tf_topic`` (``/tf``)     tf2_msgs/TFMessage     one message, every robot's odom -> base
 ``<robot>/tf``             tf2_msgs/TFMessage     ``tf_topic: tf``: a tree per robot
+``<robot>/imu``            sensor_msgs/Imu        ``imu.rate`` > 0: the true body
+                                                  (:mod:`diffdrive_ros.core.imu`)
+``/tf_static``             tf2_msgs/TFMessage     with the IMU: base -> ``imu.frame_id``
+                                                  (``<robot>/tf_static`` with ``tf_topic: tf``)
 =========================  =====================  ============================================
 
 (``<robot>/`` is empty for ``base_node``, whose topics are in its own namespace.) Every message
@@ -29,6 +33,11 @@ robot's writers are asked for readers at every tick up to :data:`ASKED_PER_TICK`
 beyond that about once a second, a share of the robots each tick (2 us a writer). ``/tf`` is
 always written (tf2 listeners come and go).
 
+The IMU (``imu.rate`` > 0) is stepped at every tick, read or not (its derivatives need every
+tick and its noise draws one sample after another, as replay's), and its messages are encoded
+and written only for writers a reader matches. It works with and without a world, so its
+static transform is published here, for both nodes and both tf layouts.
+
 A robot whose state became non-finite (the core put it back at its last finite pose) is named
 in one error line, and a tick whose output is not finite publishes nothing for that robot; the
 others publish as usual.
@@ -36,15 +45,18 @@ others publish as usual.
 
 from typing import Any, List, Mapping, Optional, Sequence
 
+from diffdrive_ros.core.imu import Imu as ImuModel
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.messages.frames import robot_name
-from diffdrive_ros.messages.outputs import FleetEncoder
+from diffdrive_ros.messages.frames import imu_frame, OutputFrames, robot_name
+from diffdrive_ros.messages.outputs import FleetEncoder, ImuEncoder, static_tf_records
 from diffdrive_ros.nodes.common import RELIABLE_10, TF_QOS
 from diffdrive_ros.nodes.entities import create_publishers
+from diffdrive_ros.params.imu import imu_config
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
 
 try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
     from tf2_msgs.msg import TFMessage
@@ -59,6 +71,10 @@ LABELS = frozenset({'odom_frame_id', 'base_frame_id', 'tf_frame_prefix_enable',
 #: about once a second (:meth:`NodeOutputs.look_for_readers`).
 ASKED_PER_TICK = 50
 _THROTTLE_S = 5.0
+#: tf2_ros's static broadcaster QoS: reliable, transient-local, keep-last 1.
+STATIC_TF_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def _rows(out: Any) -> tuple:
@@ -86,12 +102,15 @@ class NodeOutputs:
         nodes; ``base_node`` itself); ``None``: ``node`` for every robot.
     :param tf_owner: the node that holds the one ``tf_topic`` writer (default: the first
         owner).
+    :param seeds: each robot's noise seed (the IMU's streams); default: ``seed`` for each
+        (``base_node``).
     """
 
     def __init__(self, node: Node, robots: Sequence[str], namespaces: Sequence[str],
                  params: Mapping[str, Any], map_frame: Optional[str] = None,
                  owners: Optional[Sequence[Node]] = None,
-                 tf_owner: Optional[Node] = None) -> None:
+                 tf_owner: Optional[Node] = None,
+                 seeds: Optional[Sequence[int]] = None) -> None:
         """Build the encoder and create every robot's writers."""
         self._node = node
         self._logger = node.get_logger()
@@ -139,6 +158,47 @@ class NodeOutputs:
         self._send_tf = [pub.handle.publish_raw for pub in self.tf_pubs]
         self._recoveries = np.zeros(n, dtype=np.int64)
         self._alone = self.robots == ['']  # base_node: its robot is not named
+        imu = imu_config(params)
+        #: The robots' IMUs (:class:`diffdrive_ros.core.imu.Imu`), None with ``imu.rate: 0``.
+        self.imu = None if imu is None else ImuModel(
+            imu, [params['seed']] * n if seeds is None else list(seeds))
+        self._imu_read = [False] * n
+        self._imu_counts: List[Any] = []
+        self._static_pubs: List[Any] = []
+        if self.imu is not None:
+            self._imu_frames = [imu_frame(params, ns) for ns in self.namespaces]
+            self.imu_encoder = ImuEncoder(self._imu_frames, imu)
+            self.imu_pubs = writers(Imu, 'imu')
+            self._send_imu = [pub.handle.publish_raw for pub in self.imu_pubs]
+            self._imu_counts = [pub.handle.get_subscription_count for pub in self.imu_pubs]
+            self._imu_static_tf(params, owners, tf_owner or owners[0])
+
+    def _imu_static_tf(self, params: Mapping[str, Any], owners: Sequence[Node],
+                       tf_owner: Node) -> None:
+        """Publish base -> imu frame of every robot, latched (as the scan's, with no world)."""
+        if TFMessage is None:
+            return
+        bases = [OutputFrames.from_params(params, ns).base_frame for ns in self.namespaces]
+        mount = self.imu.config.mount
+        now = self._node.get_clock().now().nanoseconds
+        if self.tf_per_robot:
+            pairs = [(robot_name(name, 'tf_static'), [b], [f], owner) for name, b, f, owner
+                     in zip(self.robots, bases, self._imu_frames, owners)]
+        else:
+            pairs = [('/tf_static', bases, self._imu_frames, tf_owner)]
+        for topic, parents, children, owner in pairs:
+            pub = owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
+            pub.publish(static_tf_records(parents, children, mount, now))
+            self._static_pubs.append(pub)
+
+    def forget(self, robots: Sequence[int]) -> None:
+        """
+        Tell the IMU that robots ``robots`` were reset to rest (no acceleration spike).
+
+        :param robots: indices.
+        """
+        if self.imu is not None:
+            self.imu.forget(robots)
 
     @property
     def frames(self) -> Any:
@@ -172,6 +232,10 @@ class NodeOutputs:
             self._odom_read[i] = odom() > 0
             self._joints_read[i] = joints() > 0
             self._truth_wanted[i] = truth() > 0
+        if self._imu_counts:
+            counts, read = self._imu_counts, self._imu_read
+            for k in range(first, first + share):
+                read[k % n] = counts[k % n]() > 0
 
     def _who(self, mask: np.ndarray) -> str:
         return ', '.join(self.robots[i] or 'the robot' for i in np.flatnonzero(mask).tolist())
@@ -231,6 +295,8 @@ class NodeOutputs:
                 self._send_tf[0](enc.transforms(now, pose, map_to_odom))
             elif robots:  # one tree: the finite robots' transforms only
                 self._send_tf[0](enc.transforms_of(robots, now, pose, map_to_odom))
+        if self.imu is not None:
+            self._publish_imu(out, now, robots)
         wanted = self._truth_wanted
         if wanted.any():
             true_pose, true_v, true_omega = _truth_rows(out)
@@ -242,6 +308,25 @@ class NodeOutputs:
                 for i, data in zip(which, enc.pick(enc.truth, enc.odometry(
                         now, true_pose, true_v, true_omega, truth=True), which)):
                     send[i](data)
+
+    def _publish_imu(self, out: Any, now: int, robots: Sequence[int]) -> None:
+        """Step the IMU (every tick); write the due samples of the robots read."""
+        true_pose, true_v, true_omega = _truth_rows(out)
+        samples = self.imu.step(now, true_pose, true_v, true_omega)
+        if samples is None:
+            return
+        read = self._imu_read
+        which = [i for i in robots if read[i]]
+        if not which:
+            return
+        ok = np.isfinite(samples.angular_velocity).all(axis=1) \
+            & np.isfinite(samples.linear_acceleration).all(axis=1) & np.isfinite(samples.yaw)
+        which = [i for i in which if ok[i]]
+        if which:
+            send, enc = self._send_imu, self.imu_encoder
+            for i, data in zip(which, FleetEncoder.pick(enc.layout, enc.encode(now, samples),
+                                                        which)):
+                send[i](data)
 
     def _report_recovery(self, recovered: np.ndarray, pose: np.ndarray, now: int) -> None:
         at = f'simulator state became non-finite at t={now / NS_PER_S:.3f} s'

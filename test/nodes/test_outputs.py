@@ -16,14 +16,18 @@ test of the single base that covers the fleet too).
 
 import array
 import copy
+import math
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
+from diffdrive_ros.core.fleet import robot_seed
+from diffdrive_ros.core.imu import Imu, ImuConfig, STANDARD_GRAVITY
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.messages.fields import set_yaw, stamp_from_ns
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, scan_frame
 from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
+from diffdrive_ros.params.imu import imu_config
 from geometry_msgs.msg import TransformStamped, Twist
 from helpers import spin_until
 from nav_msgs.msg import Odometry
@@ -33,7 +37,7 @@ import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import JointState, LaserScan
+from sensor_msgs.msg import Imu as ImuMsg, JointState, LaserScan
 
 ROOM = str(Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml')
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -499,3 +503,177 @@ def test_a_robot_whose_output_is_not_finite_is_left_out_of_the_one_tf_message(
         executor.remove_node(probe)
         probe.destroy_node()
         fleet.destroy_node()
+
+
+# -- the IMU (issue 27 section 2) ----------------------------------------------------------------
+#
+# Each robot's ``imu`` bytes are compared with rclpy's serialisation of a ``sensor_msgs/Imu``
+# filled field by field from :class:`diffdrive_ros.core.imu.Imu` stepped over the very step
+# outputs the node published (recorded by Recorder), with the robot's own seed: so a base_node and
+# a fleet_node robot of the same name and seed publish the same bytes; their fields are checked
+# after rclpy deserialises them (frame prefixed, gyro z = true omega, +g on z, REP 145). The IMU's
+# base -> imu_link goes on /tf_static without a world, and on <robot>/tf_static with
+# ``tf_topic: tf``. These tests failed before the IMU existed (no ``imu.rate`` parameter, no
+# ``imu`` topic).
+
+NOISY = [('imu.rate', 25.0), ('imu.mount', [0.1, -0.05, 0.4]), ('imu.gyro_noise', 0.01),
+         ('imu.gyro_bias', 0.02), ('imu.gyro_bias_walk', 0.001), ('imu.accel_noise', 0.1),
+         ('imu.accel_bias', 0.05), ('imu.accel_bias_walk', 0.01)]
+
+
+def reference(config: ImuConfig, seed: int, ticks: Dict[int, Any], i: int,
+              frame: str) -> Dict[int, bytes]:
+    """Return robot i's Imu messages, filled as rclpy objects, of the recorded ticks."""
+    imu = Imu(config, [seed])
+    out: Dict[int, bytes] = {}
+    for now in sorted(ticks):
+        row = _robot(ticks[now][0], i)
+        got = imu.step(now, [row.true_pose], [row.true_v], [row.true_omega])
+        if got is None:
+            continue
+        msg = ImuMsg()
+        msg.header.frame_id = frame
+        stamp_from_ns(msg.header.stamp, now)
+        if config.orientation:
+            set_yaw(msg.orientation, float(got.yaw[0]))
+        else:
+            msg.orientation.w = 1.0
+            msg.orientation_covariance[0] = -1.0
+        g, a = got.angular_velocity[0], got.linear_acceleration[0]
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = g.tolist()
+        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = \
+            a.tolist()
+        for k in (0, 4, 8):
+            msg.angular_velocity_covariance[k] = config.gyro_variance
+            msg.linear_acceleration_covariance[k] = config.accel_variance
+        out[now] = serialize_message(msg)
+    return out
+
+
+def _run(executor: Any, node: Any, topics: Dict[str, Any], cmd_topics: List[str],
+         count: int = 8) -> Recorder:
+    probe = rclpy.create_node('imu_probe', context=node.context)
+    rec = Recorder(node, probe, topics)
+    pubs = [probe.create_publisher(Twist, topic, 10) for topic in cmd_topics]
+    cmd = Twist()
+    cmd.linear.x, cmd.angular.z = 0.4, 0.7
+    executor.add_node(node)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: [p.publish(cmd) for p in pubs] and rec.ready(count),
+                          timeout=30), str({k: len(v) for k, v in rec.got.items()})
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(probe)
+        probe.destroy_node()
+    return rec
+
+
+def _check_robot(rec: Recorder, key: str, config: ImuConfig, seed: int, i: int,
+                 frame: str) -> None:
+    """Every received message equals the reference bytes; its fields are the closed forms."""
+    want = reference(config, seed, rec.ticks, i, frame)
+    moving = 0
+    for data in rec.got[key]:
+        msg = deserialize_message(data, ImuMsg)
+        now = _stamp(msg)
+        assert_same(data, want[now], ImuMsg, f'{key} at {now} ns')
+        assert msg.header.frame_id == frame
+        row = _robot(rec.ticks[now][0], i)
+        if not config.noisy:
+            assert msg.angular_velocity.z == row.true_omega
+            assert msg.linear_acceleration.z == STANDARD_GRAVITY
+        if config.orientation:
+            yaw = 2.0 * math.atan2(msg.orientation.z, msg.orientation.w)
+            assert math.remainder(yaw - row.true_pose[2] - config.mount[2], 2 * math.pi) \
+                == pytest.approx(0.0, abs=1e-12)
+        else:  # unknown (sensor_msgs/Imu, REP 145)
+            assert msg.orientation_covariance[0] == -1.0
+        moving += abs(row.true_omega) > 0.1
+    assert moving, 'the messages compared were all at rest'
+
+
+def _static(rec: Recorder, key: str, tf2_msgs: Any, parent: str, child: str,
+            mount: List[float]) -> None:
+    """The latched TFMessages on ``key`` hold parent -> child at the mount."""
+    found = [t for data in rec.got[key]
+             for t in deserialize_message(data, tf2_msgs.TFMessage).transforms
+             if t.child_frame_id == child]
+    assert len(found) == 1, [t.child_frame_id for data in rec.got[key]
+                             for t in deserialize_message(data, tf2_msgs.TFMessage).transforms]
+    t = found[0]
+    assert t.header.frame_id == parent
+    assert (t.transform.translation.x, t.transform.translation.y) == pytest.approx(mount[:2])
+    assert 2.0 * math.atan2(t.transform.rotation.z, t.transform.rotation.w) \
+        == pytest.approx(mount[2])
+
+
+@pytest.mark.parametrize('overrides', [
+    [('imu.rate', 25.0)],
+    [('imu.rate', 1000.0), ('imu.orientation', False), ('tf_topic', 'tf')],
+    NOISY,
+], ids=['exact', 'every_tick_no_orientation_tf_per_robot', 'noisy_offset'])
+def test_base_node_publishes_imu_from_the_true_body(
+        context: Any, executor: Any, tf2_msgs: Any, overrides: list) -> None:
+    """base_node /site/a: imu bytes = the reference of robot a's seed; its tf_static frame."""
+    seed = robot_seed(0, 'a')
+    base = BaseNode(context=context, namespace='/site/a', parameter_overrides=[
+        Parameter(name, value=value) for name, value in overrides + [('seed', seed),
+                                                                     ('left_wheel_slip', 0.2)]])
+    try:
+        params = base.params
+        static = '/tf_static' if params['tf_topic'] == '/tf' else '/site/a/tf_static'
+        rec = _run(executor, base, {'imu': ('/site/a/imu', ImuMsg, 100),
+                                    'static': (static, tf2_msgs.TFMessage, LATCHED)},
+                   ['/site/a/cmd_vel'])
+        config = imu_config(params)
+        _check_robot(rec, 'imu', config, seed, 0, 'site/a/imu_link')
+        _static(rec, 'static', tf2_msgs, 'site/a/base_link', 'site/a/imu_link',
+                list(config.mount))
+        # slip: the gyro reads the true yaw rate, odometry's omega is another
+        out = rec.ticks[max(rec.ticks)][0]
+        assert abs(out.true_omega - out.omega) > 0.05
+    finally:
+        base.destroy_node()
+
+
+@pytest.mark.parametrize('tf_topic', ['/tf', 'tf'])
+def test_each_fleet_robot_publishes_the_imu_a_base_node_of_its_name_would(
+        context: Any, executor: Any, tf2_msgs: Any, tf_topic: str) -> None:
+    """fleet_node /site, robots a and b: each's imu is the reference of its own seed."""
+    robots = ['a', 'b']
+    fleet = FleetNode(context=context, namespace='/site', parameter_overrides=[
+        Parameter(name, value=value) for name, value in NOISY + [
+            ('robots', robots), ('tf_topic', tf_topic),
+            ('initial_poses', [0.0, 0.0, 0.0, 1.0, -1.0, 0.5])]])
+    try:
+        params = fleet.params
+        topics = {f'{r}:imu': (f'/site/{r}/imu', ImuMsg, 100) for r in robots}
+        if tf_topic == 'tf':
+            topics.update({f'{r}:static': (f'/site/{r}/tf_static', tf2_msgs.TFMessage, LATCHED)
+                           for r in robots})
+        else:
+            topics['all:static'] = ('/tf_static', tf2_msgs.TFMessage, LATCHED)
+        rec = _run(executor, fleet, topics, [f'/site/{r}/cmd_vel' for r in robots])
+        config = imu_config(params)
+        for i, r in enumerate(robots):
+            _check_robot(rec, f'{r}:imu', config, robot_seed(params['seed'], r), i,
+                         f'site/{r}/imu_link')
+            key = f'{r}:static' if tf_topic == 'tf' else 'all:static'
+            _static(rec, key, tf2_msgs, f'site/{r}/base_link', f'site/{r}/imu_link',
+                    list(config.mount))
+    finally:
+        fleet.destroy_node()
+
+
+def test_no_imu_by_default(context: Any) -> None:
+    """imu.rate 0 (the default): no imu writer and no IMU frame (the outputs as before)."""
+    base = BaseNode(context=context)
+    try:
+        assert base.outputs.imu is None
+        names = {name for name, _ in base.get_publisher_names_and_types_by_node(
+            base.get_name(), base.get_namespace())}
+        assert '/imu' not in names
+        assert not np.any([n.endswith('tf_static') for n in names])
+    finally:
+        base.destroy_node()
