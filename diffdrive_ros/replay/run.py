@@ -34,10 +34,12 @@ from diffdrive_ros.bag.reader import BagReader, BagWarning
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.fleet import robot_seed
 from diffdrive_ros.core.grid import Grid
+from diffdrive_ros.core.imu import imu_series, ImuSamples
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.fleet import base_values, fleet_layout, placement_pitch
+from diffdrive_ros.params.imu import IMU_NAMES, IMU_PARAMS, imu_config
 from diffdrive_ros.params.spec import resolve, spec_map
 from diffdrive_ros.params.world import WORLD_PARAMS
 from diffdrive_ros.replay.commands import (find_command_topic, is_glob, match_topics,
@@ -152,6 +154,10 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
         names = {spec.name for spec in WORLD_PARAMS}
         values = {**values, **resolve(WORLD_PARAMS, {k: v for k, v in values.items()
                                                      if k in names})}
+    # the IMU's parameters: the node's, or their defaults (it needs no world)
+    values = {**values, **resolve(IMU_PARAMS, {k: v for k, v in values.items()
+                                               if k in IMU_NAMES})}
+    imu = imu_config(values)
     out_path, in_path = check_output(bag_path, output, overwrite, compression)
     notes = Notes(warn)
     with warnings.catch_warnings(record=True) as caught:
@@ -196,13 +202,22 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
             for robot, scans in zip(robots, ranges):
                 robot.out['scan_index'] = index
                 robot.out['scans'] = scans
+    if imu is not None:  # the live nodes' samples (core.imu: the same core, a bag at once)
+        index, samples = imu_series(imu, [int(r.seed) for r in robots], ticks,
+                                    np.stack([r.out['true_pose'] for r in robots]),
+                                    np.stack([r.out['true_v'] for r in robots]),
+                                    np.stack([r.out['true_omega'] for r in robots]))
+        for i, robot in enumerate(robots):
+            robot.out['imu_index'] = index
+            robot.out['imu'] = ImuSamples(*(part[i] for part in samples))
     truth = realism_on(config) if ground_truth is None else bool(ground_truth)
     show = (sys.stderr.isatty() and len(ticks) >= PROGRESS_TICKS) if progress is None \
         else progress
     with BagWriter(out_path, compression=compression, overwrite=overwrite,
                    chunk_crc=chunk_crc, io_thread=True) as writer:
         written = write_outputs(writer, values, robots, ticks, bool(values['enable_odom_tf']),
-                                truth, Progress(PROG, len(ticks), show), world=world)
+                                truth, Progress(PROG, len(ticks), show), world=world,
+                                imu=imu)
     return _Run(robots, ticks, written, lost, notes.lines, contacts)
 
 

@@ -18,6 +18,10 @@ the command topic      as recorded                the input commands, copied byt
                                                   message with every robot's transform
 ``<ns>/scan``          sensor_msgs/LaserScan      with a map (``replay --map``), at the ticks
                                                   the node scans at (:mod:`.world`)
+``<ns>/imu``           sensor_msgs/Imu            with ``imu.rate`` > 0, at the ticks the node
+                                                  samples at (:func:`diffdrive_ros.core.imu.
+                                                  imu_series`, the live IMU's core), in
+                                                  ``imu.frame_id``
 =====================  =========================  ==========================================
 
 With a map the outputs are labelled as a node with a world labels them: ``/tf`` carries each
@@ -42,8 +46,9 @@ from diffdrive_ros.bag.errors import BagError
 from diffdrive_ros.bag.reader import RawBatch
 from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
 from diffdrive_ros.core.world import World
-from diffdrive_ros.messages.frames import MAP_FRAME, scan_frame
-from diffdrive_ros.messages.outputs import EncodedRecords, LASER_SCAN, laser_scan_layout
+from diffdrive_ros.messages.frames import imu_frame, MAP_FRAME, scan_frame
+from diffdrive_ros.messages.outputs import EncodedRecords, IMU, imu_columns, imu_layout
+from diffdrive_ros.messages.outputs import LASER_SCAN, laser_scan_layout
 from diffdrive_ros.messages.outputs import MessageEncoder, stamp_columns, tf_layout
 from diffdrive_ros.messages.outputs import transform_columns
 from diffdrive_ros.replay.commands import ReplayError
@@ -121,15 +126,16 @@ def _topic(robot: Robot, name: str) -> str:
 
 
 def add_topics(writer: BagWriter, robots: Sequence[Robot], tf: bool,
-               truth: bool, scans: bool = False) -> Dict[str, int]:
+               truth: bool, scans: bool = False, imu: bool = False) -> Dict[str, int]:
     """
     Add every output topic and every robot's command topic; return them with zero counts.
 
     :param scans: add each robot's ``<ns>/scan`` (a map).
+    :param imu: add each robot's ``<ns>/imu``.
     :raises ReplayError: if a command topic is one of the outputs.
     """
     outputs = {_topic(r, t) for r in robots
-               for t in ('odom', 'joint_states', 'ground_truth', 'scan')}
+               for t in ('odom', 'joint_states', 'ground_truth', 'scan', 'imu')}
     outputs.add('/tf')
     whose = 'base' if len(robots) == 1 else 'fleet'
     reliable = schema_mod.qos_profile()
@@ -149,6 +155,9 @@ def add_topics(writer: BagWriter, robots: Sequence[Robot], tf: bool,
         if scans:
             writer.add_topic(_topic(robot, 'scan'), LASER_SCAN, qos=[reliable])
             counts[_topic(robot, 'scan')] = 0
+        if imu:
+            writer.add_topic(_topic(robot, 'imu'), IMU, qos=[reliable])
+            counts[_topic(robot, 'imu')] = 0
     if tf:
         writer.add_topic('/tf', 'tf2_msgs/msg/TFMessage', qos=[schema_mod.qos_profile(depth=100)])
         counts['/tf'] = 0
@@ -209,11 +218,29 @@ class _CommandCopy:
                 self.pub[a:b])
 
 
+def _imu_item(robot: Robot, imu: Any, layout: Any, ticks: np.ndarray, a: int,
+              b: int) -> Optional[Tuple[str, Any, np.ndarray, Any]]:
+    """Return the batch item of a robot's IMU samples on ticks ``a .. b - 1`` (finite ones)."""
+    index, samples = robot.out['imu_index'], robot.out['imu']
+    rows = np.flatnonzero((index >= a) & (index < b))
+    if rows.size:
+        ok = np.isfinite(samples.angular_velocity[rows]).all(axis=1) \
+            & np.isfinite(samples.linear_acceleration[rows]).all(axis=1) \
+            & np.isfinite(samples.yaw[rows])
+        rows = rows[ok]
+    if not rows.size:
+        return None
+    stamp = ticks[index[rows]]
+    part = type(samples)(*(field[rows] for field in samples))
+    return (_topic(robot, 'imu'), EncodedRecords(layout, rows.size, imu_columns(
+        stamp, part, imu.orientation)), stamp, None)
+
+
 def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence[Robot],
                   ticks: np.ndarray, tf: bool, truth: bool,
                   progress: Optional[Progress] = None,
                   slab_ticks: Optional[int] = None,
-                  world: Optional[World] = None) -> Dict[str, int]:
+                  world: Optional[World] = None, imu: Any = None) -> Dict[str, int]:
     """
     Add the topics and write every robot's outputs and commands, slab by slab.
 
@@ -228,10 +255,14 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
     :param progress: the progress bar, if any.
     :param slab_ticks: ticks per slab (None: :data:`SLAB_TICKS`).
     :param world: the robots' world (a map), or None.
+    :param imu: the robots' :class:`~diffdrive_ros.core.imu.ImuConfig` (their samples in
+        ``out['imu_index']`` and ``out['imu']``), or None.
     :returns: the messages written per topic.
     """
     scan = world.scan_config if world is not None else None
-    counts = add_topics(writer, robots, tf, truth, scan is not None)
+    counts = add_topics(writer, robots, tf, truth, scan is not None, imu is not None)
+    imu_layouts = [imu_layout(imu_frame(values, r.namespace), imu) for r in robots] \
+        if imu is not None else []
     map_frame = MAP_FRAME if world is not None else None
     encoders = [MessageEncoder(values, r.namespace, map_frame) for r in robots]
     layout = tf_layout([e.frames for e in encoders], map_frame) if tf else None
@@ -282,6 +313,10 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
                     columns['ranges'] = out['scans'][rows_k]
                     items.append((_topic(robot, 'scan'), EncodedRecords(
                         scan_layouts[i], rows_k.size, columns), stamp, None))
+            if imu is not None:
+                item = _imu_item(robot, imu, imu_layouts[i], ticks, a, b)
+                if item is not None:
+                    items.append(item)
         if layout is not None:
             ok = every[a:b]
             columns = {}

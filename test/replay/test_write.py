@@ -92,3 +92,83 @@ def test_a_340_s_fleet_at_100_hz_keeps_all_34000_commands(tmp_path: Path,
     assert code == 0, err
     assert 'replayed 68000 commands of 2 robots' in out
     assert_every_command_copied(tmp_path / 'out', source, list(times))
+
+
+#: The IMU of the replay tests: a mount offset, noise of every kind, slip to tell it from odom.
+IMU_ARGS = ['-p', 'imu.rate:=25.0', '-p', 'imu.mount:=[0.1, -0.05, 0.4]',
+            '-p', 'imu.gyro_noise:=0.01', '-p', 'imu.gyro_bias:=0.02',
+            '-p', 'imu.gyro_bias_walk:=0.001', '-p', 'imu.accel_noise:=0.1',
+            '-p', 'imu.accel_bias:=0.05', '-p', 'imu.accel_bias_walk:=0.01',
+            '-p', 'left_wheel_slip:=0.2', '-p', 'seed:=7', '--ground-truth']
+
+
+def _imu_messages(path: Path, topic: str) -> list:
+    """Return the output's Imu messages, read with rosbags and decoded by rclpy."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu
+
+    return [deserialize_message(data, Imu) for _, data in read_back(path, [topic])[topic]]
+
+
+@pytest.mark.parametrize('names', [('',), ROBOTS], ids=['one robot', 'fleet'])
+def test_replay_writes_the_imu_the_live_core_gives_for_its_true_body(
+        tmp_path: Path, capsys: pytest.CaptureFixture, names: Sequence[str]) -> None:
+    """
+    ``<ns>/imu`` is core.imu.Imu stepped tick by tick (the nodes' path) over the replay's body.
+
+    The body is read back from ``ground_truth``; each robot's samples, with its seed (the
+    fleet's robot_seed), match to rounding (the yaw read back from a quaternion); the gyro
+    keeps the true omega while odometry's omega is wrong (left wheel slip). Failed before the
+    IMU existed (no imu topic, no imu.* parameter).
+    """
+    import math
+
+    from diffdrive_ros.core.fleet import robot_seed
+    from diffdrive_ros.core.imu import Imu, ImuConfig
+    from replay_helpers import odometry
+
+    source = tmp_path / 'in'
+    commands_bag(source, names, 150, 10.0)
+    args = [str(source), '-o', str(tmp_path / 'out'), '-q', *IMU_ARGS]
+    if len(names) > 1:
+        args += ['--topic', '/robot*/cmd_vel']
+    code, _, err = run_replay(args, capsys)
+    assert code == 0, err
+    config = ImuConfig(rate=25.0, mount=(0.1, -0.05, 0.4), gyro_noise=0.01, gyro_bias=0.02,
+                       gyro_bias_walk=0.001, accel_noise=0.1, accel_bias=0.05,
+                       accel_bias_walk=0.01)
+    for name in names:
+        ns = f'/{name}' if name else ''
+        truth = odometry(tmp_path / 'out', f'{ns}/ground_truth')
+        odom = odometry(tmp_path / 'out', f'{ns}/odom')
+        msgs = _imu_messages(tmp_path / 'out', f'{ns}/imu')
+        imu = Imu(config, [robot_seed(7, name) if name else 7])
+        want = {}
+        for k, now in enumerate(truth['stamp'].tolist()):
+            got = imu.step(now, [[truth['x'][k], truth['y'][k], truth['yaw'][k]]],
+                           [truth['v'][k]], [truth['omega'][k]])
+            if got is not None:
+                want[now] = got
+        assert len(msgs) == len(want) >= 70            # 25 Hz of the 50 Hz ticks, 15 s
+        for msg in msgs:
+            now = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+            w = want[now]
+            assert msg.header.frame_id == (f'{name}/imu_link' if name else 'imu_link')
+            g, a = msg.angular_velocity, msg.linear_acceleration
+            np.testing.assert_allclose([g.x, g.y, g.z, a.x, a.y, a.z],
+                                       np.r_[w.angular_velocity[0], w.linear_acceleration[0]],
+                                       rtol=0, atol=1e-12)
+            yaw = 2.0 * math.atan2(msg.orientation.z, msg.orientation.w)
+            assert math.remainder(yaw - w.yaw[0], 2 * math.pi) == pytest.approx(0, abs=1e-12)
+            assert msg.angular_velocity_covariance[0] == pytest.approx(0.01 ** 2 + 0.02 ** 2)
+        turning = np.abs(truth['omega']).max()
+        assert turning > 0.1 and np.abs(odom['omega']).max() < 1e-12   # slip: odom is blind
+
+
+def test_replay_writes_no_imu_by_default(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """imu.rate 0 (the default): the output has no imu topic, as before."""
+    source = tmp_path / 'in'
+    commands_bag(source, ('',), 20, 10.0)
+    code, _, err = run_replay([str(source), '-o', str(tmp_path / 'out'), '-q'], capsys)
+    assert code == 0, err
+    assert read_back(tmp_path / 'out', ['/imu'])['/imu'] == []
