@@ -72,7 +72,8 @@ def layout(robots: Sequence[str] = ROBOTS) -> Dict[str, Any]:
             {'value': '/ground_truth.twist.twist.linear.x', 'label': 'v true'}]),
         'Plot!omega': _plot('omega (rad/s)', [
             {'value': '/odom.twist.twist.angular.z', 'label': 'omega odom'},
-            {'value': '/ground_truth.twist.twist.angular.z', 'label': 'omega true'}]),
+            {'value': '/ground_truth.twist.twist.angular.z', 'label': 'omega true'},
+            {'value': '/imu.angular_velocity.z', 'label': 'omega imu'}]),
         'Plot!tracking': _plot('tracking error (m, rad)', [
             {'value': '/tracking_error.vector.x', 'label': 'along-track'},
             {'value': '/tracking_error.vector.y', 'label': 'cross-track'},

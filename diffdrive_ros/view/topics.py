@@ -2,7 +2,8 @@
 Which topics the view bridges, and which robot a topic belongs to (ROS-free).
 
 By default the view bridges every topic of the package's nodes that it finds on the graph:
-each robot's ``odom``, ``ground_truth``, ``joint_states``, ``scan`` and ``robot_description``,
+each robot's ``odom``, ``ground_truth``, ``joint_states``, ``scan``, ``imu`` and
+``robot_description``,
 the trajectory node's ``reference_path``, ``reference_pose`` and ``tracking_error``, the
 world's ``map``, and the transforms (``/tf``, ``/tf_static``, and ``<robot>/tf`` of a fleet
 with ``tf_topic: tf``). A topic is matched by its last name, so every robot of a fleet
@@ -14,7 +15,7 @@ from typing import Iterable, Optional
 #: The last names of the package's topics that the view bridges.
 VIEWED_NAMES = frozenset({
     'odom', 'ground_truth', 'joint_states', 'reference_path', 'reference_pose',
-    'tracking_error', 'map', 'scan', 'robot_description', 'tf', 'tf_static',
+    'tracking_error', 'map', 'scan', 'imu', 'robot_description', 'tf', 'tf_static',
 })
 #: The topic whose messages give a robot: each publisher of it is one base.
 JOINT_STATES = 'joint_states'

@@ -45,6 +45,9 @@ Why 1 cm and 0.01 rad is the right tolerance, and what makes it hold:
   the node's callbacks in wall-clock time, costs half as much sim time: a 4 ms wall clock
   period is 2 ms of sim time, and a callback 16 ms late is still inside the 10 ms phase margin
   above. At full speed this test failed now and then on a loaded 2-core machine.
+* The IMU (``imu.rate`` 50, issue 27) is recorded too: its gyro integrated over the samples is
+  the true heading change, held to the same 0.01 rad (the same jitter moves it as it moves the
+  odometry's heading); replay's equals its own final heading to 1e-9.
 * The bag ends with 1 s of zero commands, because ``play``'s clock stops at the last message:
   the live base must be at rest by then, as replay brings it to rest.
 """
@@ -105,9 +108,33 @@ def pose_error(a: np.ndarray, b: np.ndarray) -> Tuple[float, float]:
 
 
 def _replay(bag: Path, out: Path) -> np.ndarray:
-    code = replay.main([str(bag), '-o', str(out), '-q', '-p', f'cmd_vel_timeout:={TIMEOUT}'])
+    code = replay.main([str(bag), '-o', str(out), '-q', '-p', f'cmd_vel_timeout:={TIMEOUT}',
+                        '-p', f'imu.rate:={IMU_HZ}'])
     assert code == 0
     return last_pose(out)
+
+
+#: The IMU's rate in the base's live run and its replay: every tick.
+IMU_HZ = 50.0
+
+
+def imu_heading(path: Path, topic: str = '/imu') -> Tuple[int, float, float]:
+    """
+    Return an output's IMU: sample count, heading integrated from the gyro, worst |a_z - g|.
+
+    Gyro z at a tick is the true yaw rate over the tick before it (core.imu), so the sum of
+    ``omega_k (t_k - t_{k-1})`` is the true heading change: live and replay must agree on it
+    as on the final pose (samples at rest add nothing).
+    """
+    from diffdrive_ros.core.imu import STANDARD_GRAVITY
+
+    with BagReader(path) as bag:
+        msgs = [bag.decode(m) for m in bag.messages([topic])]
+    stamps = np.array([m.header.stamp.sec * NS + m.header.stamp.nanosec for m in msgs])
+    gyro = np.array([m.angular_velocity.z for m in msgs])
+    heading = float(np.sum(gyro[1:] * np.diff(stamps) / NS))
+    worst_z = max(abs(m.linear_acceleration.z - STANDARD_GRAVITY) for m in msgs)
+    return len(msgs), heading, worst_z
 
 
 def _replay_fleet(bag: Path, out: Path, params: Path) -> Dict[str, np.ndarray]:
@@ -121,7 +148,8 @@ REST_NS = 9 * NS
 
 def _live_run(bag: Path, out: Path, observer: object, executor: object,
               node_args: Sequence[str] = (), namespaces: Sequence[str] = ('',),
-              rest_ns: int = REST_NS) -> Tuple[Dict[str, np.ndarray], Path]:
+              rest_ns: int = REST_NS, extra: Sequence[str] = ()) -> Tuple[Dict[str, np.ndarray],
+                                                                         Path]:
     """
     Play ``bag`` into a live node under sim time, record it; return the last pose of each.
 
@@ -131,8 +159,9 @@ def _live_run(bag: Path, out: Path, observer: object, executor: object,
     """
     live, _ = live_run(bag, out, list(node_args) or [
         str(BIN / 'base_node'), '--ros-args', '-p', 'use_sim_time:=true',
-        '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped'],
-        namespaces, rest_ns, observer, executor, clock_hz=CLOCK_HZ, rate=RATE)
+        '-p', f'cmd_vel_timeout:={TIMEOUT}', '-p', 'cmd_vel_type:=twist_stamped',
+        '-p', f'imu.rate:={IMU_HZ}'],
+        namespaces, rest_ns, observer, executor, clock_hz=CLOCK_HZ, rate=RATE, extra=extra)
     return {ns: last_pose(live, f'{ns}/odom') for ns in namespaces}, live
 
 
@@ -155,6 +184,7 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
     """
     bag = teleop_bag(tmp_path / 'teleop', SEGMENTS)
     offline = _replay(bag, tmp_path / 'offline')
+    offline_imu = imu_heading(tmp_path / 'offline')
     assert np.hypot(*offline[:2]) > 1.2  # the bag really goes somewhere
 
     import rclpy
@@ -164,17 +194,24 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
     try:
         for attempt in range(1, ATTEMPTS + 1):
             poses, live_bag = _live_run(bag, tmp_path / f'attempt{attempt}', observer,
-                                        executor)
+                                        executor, extra=('imu',))
             live = poses['']
             dp, dyaw = pose_error(live, offline)
+            live_imu = imu_heading(live_bag)
+            dimu = abs(live_imu[1] - offline_imu[1])
             print(f'attempt {attempt}: live {live}, offline {offline}: {dp * 1000:.2f} mm, '
-                  f'{dyaw * 1000:.2f} mrad')
-            if dp < 0.01 and dyaw < 0.01:
+                  f'{dyaw * 1000:.2f} mrad; imu heading {dimu * 1000:.2f} mrad')
+            if dp < 0.01 and dyaw < 0.01 and dimu < 0.01:
                 break
     finally:
         executor.remove_node(observer)
         observer.destroy_node()
     assert dp < 0.01 and dyaw < 0.01
+    # the IMU (issue 27): replay's gyro integrates to its true heading; live agrees within
+    # the pose's tolerance (the same jitter of the segments' ends), +g on z throughout
+    assert offline_imu[1] == pytest.approx(offline[2], abs=1e-9)
+    assert dimu < 0.01 and live_imu[2] == 0.0 and offline_imu[2] == 0.0
+    assert live_imu[0] >= 9.0 * IMU_HZ            # every tick sampled, live as replayed
 
     # acceptance: the bag recorded from the live node replays, and its odometry matches
     with BagReader(bag) as src, BagReader(live_bag) as rec:

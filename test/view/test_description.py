@@ -61,6 +61,7 @@ def test_wheel_transforms_follow_the_joint_positions() -> None:
 @pytest.mark.parametrize('topic, viewed', [
     ('/odom', True), ('/r7/odom', True), ('/r7/joint_states', True), ('/tf', True),
     ('/tf_static', True), ('/map', True), ('/r2/scan', True), ('/tracking_error', True),
+    ('/imu', True), ('/r2/imu', True),
     ('/cmd_vel', False), ('/clock', False), ('/rosout', False), ('/parameter_events', False)])
 def test_the_package_topics_are_viewed(topic: str, viewed: bool) -> None:
     """The package's topics, in any namespace; not the commands or the ROS internals."""

@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parents[2]
 SHIPPED = REPO / 'foxglove' / 'diffdrive.json'
 TYPES = {'odom': 'nav_msgs/msg/Odometry', 'ground_truth': 'nav_msgs/msg/Odometry',
          'tracking_error': 'geometry_msgs/msg/Vector3Stamped',
-         'joint_states': 'sensor_msgs/msg/JointState'}
+         'joint_states': 'sensor_msgs/msg/JointState', 'imu': 'sensor_msgs/msg/Imu'}
 
 
 def test_the_shipped_layout_is_the_generated_one() -> None:
@@ -45,7 +45,8 @@ def test_every_plotted_path_is_a_field_of_a_viewed_topic() -> None:
     """Each plot series names a topic the view serves and a field its message has."""
     panels = layout()['configById']
     series = [p['value'] for k, c in panels.items() if k.startswith('Plot!') for p in c['paths']]
-    assert len(series) == 9
+    assert len(series) == 10
+    assert '/imu.angular_velocity.z' in series     # the gyro beside odom's and the true omega
     for value in series:
         topic, _, field = value.partition('.')
         assert is_viewed(topic), value
