@@ -190,6 +190,16 @@ def test_the_laser_link_is_where_the_nodes_put_base_scan() -> None:
     assert default.child == 'base_scan' and default.origin.xyz == [0.0, 0.0, 0.0]
 
 
+def test_the_imu_link_is_where_the_nodes_put_imu_link() -> None:
+    """imu.mount and imu.frame_id give the fixed joint base -> imu, z = 0 (failed before: none)."""
+    robot = describe(prefix='r1/', imu_mount='0.12 -0.05 0.4', imu_frame_id='gyro')
+    (joint,) = [j for j in robot.joints if j.name == 'imu_joint']
+    assert (joint.parent, joint.child, joint.type) == ('r1/base_link', 'r1/gyro', 'fixed')
+    assert joint.origin.xyz == [0.12, -0.05, 0.0] and joint.origin.rpy == [0.0, 0.0, 0.4]
+    (default,) = [j for j in describe().joints if j.name == 'imu_joint']
+    assert default.child == 'imu_link' and default.origin.xyz == [0.0, 0.0, 0.0]
+
+
 def test_xacro_command_line_as_the_launch_file_runs_it() -> None:
     """The xacro executable (what sim.launch.py's Command runs) gives the same description."""
     xacro_exe = Path(sys.executable).parent / 'xacro'
@@ -198,7 +208,7 @@ def test_xacro_command_line_as_the_launch_file_runs_it() -> None:
     robot = URDF.from_xml_string(out)
     assert robot.get_root() == 'robot1/base_link'
     assert sorted(link.name for link in robot.links) == [
-        'robot1/base_link', 'robot1/base_scan', 'robot1/caster_link', 'robot1/left_wheel_link',
-        'robot1/right_wheel_link']
+        'robot1/base_link', 'robot1/base_scan', 'robot1/caster_link', 'robot1/imu_link',
+        'robot1/left_wheel_link', 'robot1/right_wheel_link']
     api = describe(prefix='robot1/')
     assert robot.to_xml_string() == api.to_xml_string()

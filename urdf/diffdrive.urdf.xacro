@@ -17,6 +17,10 @@
   in base_link's plane (z = 0, the plane the 2D scan is cast in), exactly where base_node and
   fleet_node put it on /tf_static; its drawing sits on top of the chassis.
 
+  The IMU link (imu.frame_id, default imu_link) sits at imu.mount [x, y, yaw] on the base, in
+  base_link's plane, where base_node and fleet_node put it on /tf_static when imu.rate > 0 (the
+  accelerometer's lever arm is that x, y); its drawing sits on the chassis.
+
   prefix is put before every link (frame) name, as base_node prefixes its frames under a
   namespace (robot1/ under /robot1); joint names are not frames and stay as joint_states has
   them.
@@ -44,6 +48,9 @@
   <xacro:arg name="scan_frame_id" default="${params.get('scan.frame_id', 'base_scan')}"/>
   <xacro:arg name="scan_mount" default="${' '.join(str(float(v)) for v in
                                                   params.get('scan.mount', [0.0, 0.0, 0.0]))}"/>
+  <xacro:arg name="imu_frame_id" default="${params.get('imu.frame_id', 'imu_link')}"/>
+  <xacro:arg name="imu_mount" default="${' '.join(str(float(v)) for v in
+                                                 params.get('imu.mount', [0.0, 0.0, 0.0]))}"/>
   <xacro:arg name="wheel_width" default="0.04"/>
   <xacro:arg name="base_length" default="0.40"/>
   <xacro:arg name="base_width" default="0.24"/>
@@ -140,5 +147,20 @@
     <parent link="${prefix}$(arg base_frame_id)"/>
     <child link="${prefix}$(arg scan_frame_id)"/>
     <origin xyz="${scan_mount[0]} ${scan_mount[1]} 0" rpy="0 0 ${scan_mount[2]}"/>
+  </joint>
+
+  <xacro:property name="imu_mount" value="${[float(v) for v in
+                                             xacro.arg('imu_mount').split()]}"/>
+  <link name="${prefix}$(arg imu_frame_id)">
+    <visual>
+      <origin xyz="0 0 ${2 * caster_radius + base_height + 0.005}"/>
+      <geometry><box size="0.03 0.03 0.01"/></geometry>
+      <material name="caster"/>
+    </visual>
+  </link>
+  <joint name="imu_joint" type="fixed">
+    <parent link="${prefix}$(arg base_frame_id)"/>
+    <child link="${prefix}$(arg imu_frame_id)"/>
+    <origin xyz="${imu_mount[0]} ${imu_mount[1]} 0" rpy="0 0 ${imu_mount[2]}"/>
   </joint>
 </robot>

@@ -40,7 +40,7 @@ def test_wheel_transforms_follow_the_joint_positions() -> None:
     """Each moving joint: origin, then the position about the axis; caster and laser are static."""
     joints = JointTransforms(expand(''))
     assert joints.joint_names == ['left_wheel_joint', 'right_wheel_joint']
-    assert [j.child for j in joints.fixed] == ['caster_link', 'base_scan']
+    assert [j.child for j in joints.fixed] == ['caster_link', 'base_scan', 'imu_link']
     positions = {'left_wheel_joint': 0.7, 'right_wheel_joint': -2.0}
     data = joints.moving_transforms(1_500_000_000, positions)
     layout = FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [
