@@ -73,5 +73,5 @@ def test_draw_a_replayed_run(tmp_path: Path, tf2_msgs: object) -> None:
     assert result.returncode == 0, result.stderr
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     ticks = int(result.stdout.split(' /tf ticks')[0].rsplit(' ', 1)[1])
-    # base_link, the two wheels, the caster and the laser (base_scan)
-    assert '5 links' in result.stdout and '4 snapshots' in result.stdout and ticks > 100
+    # base_link, the two wheels, the caster, the laser (base_scan) and the IMU (imu_link)
+    assert '6 links' in result.stdout and '4 snapshots' in result.stdout and ticks > 100
