@@ -16,7 +16,8 @@ For each case ``N@RATE`` (``N@RATExK``: the robots split over K fleet_node proce
 While the children run, this process publishes a Twist on every robot's ``cmd_vel`` at 10 Hz (raw
 bytes) and listens to ``robot1/odom`` (a case ``N@RATE+all``: also every robot's ``odom`` and
 ``joint_states``, on a node it never spins, so DDS delivers every message and Python takes none;
-fleet_node writes only to writers some reader matches). Each child spins for a warm-up, then
+fleet_node writes only to writers some reader matches; ``+imu``: every robot's IMU on, at the
+tick rate with noise of every kind, and with ``+all`` its ``imu`` read too). Each child spins for a warm-up, then
 measures for ``--duration`` seconds its own CPU time (``time.process_time``: all threads, DDS
 included) and the ticks its timer ran. A fleet child also reports its start-up (from the child's
 start, before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs "ready") and
@@ -119,6 +120,9 @@ def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, A
     for name in ('odometry', 'joint_states', 'split', 'pick', 'transforms', 'robot_transforms'):
         if hasattr(encoder, name):
             setattr(encoder, name, _timed(totals, 'encode', getattr(encoder, name)))
+    imu = getattr(getattr(node, 'outputs', None), 'imu_encoder', None)
+    if imu is not None:  # the IMU's CDR (its core step counts as publish)
+        imu.encode = _timed(totals, 'encode', imu.encode)
     node._publish = _timed(totals, 'all_publish', node._publish)
     snapshot: Dict[str, float] = {}
     executor.add_node(node)
@@ -186,26 +190,35 @@ def floor_child(n: int, rate: float, warmup: float, duration: float) -> Dict[str
     return _spin(executor, lambda: count[0], warmup, duration, lambda: None)
 
 
-def _params_file(directory: str, names: List[str], first: int, rate: float) -> str:
-    path = Path(directory) / f'fleet_{first}_{len(names)}_{rate:g}.yaml'
+#: The IMU of the ``+imu`` cases: every sample, noise of every kind (the costliest IMU).
+IMU_PARAMS = ('    imu.gyro_noise: 0.005\n    imu.gyro_bias: 0.002\n    imu.gyro_bias_walk: 0.0005\n'
+              '    imu.accel_noise: 0.05\n    imu.accel_bias: 0.02\n'
+              '    imu.accel_bias_walk: 0.001\n    imu.mount: [0.1, 0.0, 0.0]\n')
+
+
+def _params_file(directory: str, names: List[str], first: int, rate: float,
+                 imu: bool = False) -> str:
+    path = Path(directory) / f'fleet_{first}_{len(names)}_{rate:g}{"_imu" if imu else ""}.yaml'
     poses = ', '.join(f'{i % 40 * 2.0}, {i // 40 * 2.0}, 0.0'
                       for i in range(first - 1, first - 1 + len(names)))
     path.write_text('/**:\n  ros__parameters:\n'
                     f'    robots: [{", ".join(names)}]\n'
                     f'    initial_poses: [{poses}]\n'
                     f'    publish_rate: {rate}\n'
-                    '    cmd_vel_type: twist\n')
+                    '    cmd_vel_type: twist\n'
+                    + (f'    imu.rate: {rate}\n' + IMU_PARAMS if imu else ''))
     return str(path)
 
 
 def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup: float,
             duration: float, tree: Optional[str] = None,
-            read_all: bool = False) -> List[Dict[str, Any]]:
+            read_all: bool = False, imu: bool = False) -> List[Dict[str, Any]]:
     """
     Run the children of one case while this process commands every robot; their figures.
 
     ``read_all``: every robot's odom and joint_states also have a reader here (on a node that
-    is never spun: DDS receives every message, Python takes none).
+    is never spun: DDS receives every message, Python takes none); with ``imu`` their imu too.
+    ``imu``: the IMU on (:data:`IMU_PARAMS`).
     """
     import rclpy
     from geometry_msgs.msg import Twist
@@ -220,7 +233,7 @@ def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup
     for k in range(workers):
         first = 1 + n * k // workers
         names = _names(n * (k + 1) // workers - n * k // workers, first)
-        params = _params_file(directory, names, first, rate)
+        params = _params_file(directory, names, first, rate, imu)
         procs.append(subprocess.Popen(
             [sys.executable, __file__, '--child', kind, '--n', str(n), '--rate', str(rate),
              '--params', params, '--warmup', str(warmup), '--duration', str(duration)],
@@ -245,6 +258,10 @@ def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup
             ears.create_subscription(Odometry, f'/{r}/odom', lambda _: None, 10, raw=True)
             ears.create_subscription(JointState, f'/{r}/joint_states', lambda _: None, 10,
                                      raw=True)
+            if imu:
+                from sensor_msgs.msg import Imu
+
+                ears.create_subscription(Imu, f'/{r}/imu', lambda _: None, 10, raw=True)
     outputs = []
     try:
         while any(p.poll() is None for p in procs):
@@ -278,13 +295,15 @@ def _cpu(fleet: List[Dict[str, Any]], key: str) -> str:
 
 
 def _row(n: int, rate: float, workers: int, label: str, fleet: List[Dict[str, Any]],
-         floor: Optional[Dict[str, Any]], duration: float, read_all: bool = False) -> str:
+         floor: Optional[Dict[str, Any]], duration: float, read_all: bool = False,
+         imu: bool = False) -> str:
     nominal = rate * duration
     cpu = sum(f['cpu'] for f in fleet)
     ticks = min(f['ticks'] for f in fleet)
     per_tick = cpu / max(ticks, 1)
     span = max(f['end'] - f['start'] for f in fleet)
-    cells = [f'{n} (all read)' if read_all else str(n), f'{rate:g} Hz', str(workers), label,
+    cells = [str(n) + (' imu' if imu else '') + (' (all read)' if read_all else ''),
+             f'{rate:g} Hz', str(workers), label,
              f'{max(f["startup"] for f in fleet):.2f} s',
              f'{max(f["build"] for f in fleet):.2f} s ({_cpu(fleet, "build_cpu")})',
              f'{max(f["shutdown"] for f in fleet):.2f} s ({_cpu(fleet, "shutdown_cpu")})',
@@ -312,7 +331,8 @@ def main() -> None:
     """Run the cases and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--cases', nargs='+', default=None,
-                        help='N@RATE or N@RATExK, +all: every odom and joint_states read')
+                        help='N@RATE or N@RATExK; +all: every odom and joint_states read; '
+                             '+imu: the IMU on (with +all, read too)')
     parser.add_argument('--large', action='store_true', help='also 3000 robots (slow)')
     parser.add_argument('--before', metavar='DIR', default=None,
                         help='a directory holding an older diffdrive_ros package: its fleet '
@@ -351,13 +371,13 @@ def main() -> None:
     rows: List[str] = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in cases:
-            spec, plus, listened = case.partition('+')
+            spec, *suffixes = case.split('+')
             n_text, _, rest = spec.partition('@')
             rate_text, _, workers_text = rest.partition('x')
             n, rate, workers = int(n_text), float(rate_text), int(workers_text or 1)
-            read_all = bool(plus)
-            if read_all and listened != 'all':
-                parser.error(f'case {case}: the only suffix is +all')
+            if set(suffixes) - {'all', 'imu'}:
+                parser.error(f'case {case}: the suffixes are +all and +imu')
+            read_all, imu = 'all' in suffixes, 'imu' in suffixes
             floor = measure('floor', n, rate, 1, tmp, args.warmup, args.duration,
                             read_all=read_all)[0] if workers == 1 else None
             runs: List[Tuple[str, Optional[str]]] = [('after', None)]
@@ -365,9 +385,9 @@ def main() -> None:
                 runs.insert(0, ('before', args.before))
             for label, tree in runs:
                 fleet = measure('fleet', n, rate, workers, tmp, args.warmup, args.duration,
-                                tree, read_all)
+                                tree, read_all, imu)
                 rows.append(_row(n, rate, workers, label, fleet, floor, args.duration,
-                                 read_all))
+                                 read_all, imu))
                 print(rows[-1], flush=True)
             if args.markdown:  # after every case: an interrupted run keeps the cases it ran
                 run.write(args.markdown, '\n'.join([HEADER, rule, *rows, '', _NOTE.format(
@@ -386,7 +406,9 @@ _NOTE = ('{duration:g} s measured per run after a {warmup:g} s warm-up; cmd_vel 
          '`shutdown`: destroy_node and rclpy.try_shutdown (what follows SIGINT), the slowest '
          "process of the case; `N (all read)`: every robot's odom and joint_states have a "
          'reader in the commanding process (else robot1/odom only); `threads`: the fleet '
-         "process's OS threads once built (DDS included). take, decode, step, encode, "
+         "process's OS threads once built (DDS included); `N imu`: every robot's IMU at the "
+         'tick rate, noise of every kind (its CDR is in encode, its core step in publish). '
+         'take, decode, step, encode, '
          'publish: us per robot per tick. '
          'Targets: 1000 robots ready in <= 5 s and stopped in <= 2 s; 1000 at 50 Hz >= 98 % '
          'of the ticks within one core (stretch).')
