@@ -17,9 +17,9 @@ While the children run, this process publishes a Twist on every robot's ``cmd_ve
 bytes) and listens to ``robot1/odom`` (a case ``N@RATE+all``: also every robot's ``odom`` and
 ``joint_states``, on a node it never spins, so DDS delivers every message and Python takes none;
 fleet_node writes only to writers some reader matches; ``+imu``: every robot's IMU on, at the
-tick rate with noise of every kind, and with ``+all`` its ``imu`` read too). Each child spins for a warm-up, then
-measures for ``--duration`` seconds its own CPU time (``time.process_time``: all threads, DDS
-included) and the ticks its timer ran. A fleet child also reports its start-up (from the child's
+tick rate with noise of every kind, and with ``+all`` its ``imu`` read too). Each child spins
+for a warm-up, then measures for ``--duration`` seconds its own CPU time
+(``time.process_time``: all threads, DDS included) and the ticks its timer ran. A fleet child also reports its start-up (from the child's
 start, before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs "ready") and
 its shutdown (``destroy_node`` and ``rclpy.try_shutdown``: what follows SIGINT), and the time of
 each stage of its ticks per robot: take (the raw takes of every cmd_vel), decode (decoding and
@@ -191,7 +191,8 @@ def floor_child(n: int, rate: float, warmup: float, duration: float) -> Dict[str
 
 
 #: The IMU of the ``+imu`` cases: every sample, noise of every kind (the costliest IMU).
-IMU_PARAMS = ('    imu.gyro_noise: 0.005\n    imu.gyro_bias: 0.002\n    imu.gyro_bias_walk: 0.0005\n'
+IMU_PARAMS = ('    imu.gyro_noise: 0.005\n    imu.gyro_bias: 0.002\n'
+              '    imu.gyro_bias_walk: 0.0005\n'
               '    imu.accel_noise: 0.05\n    imu.accel_bias: 0.02\n'
               '    imu.accel_bias_walk: 0.001\n    imu.mount: [0.1, 0.0, 0.0]\n')
 

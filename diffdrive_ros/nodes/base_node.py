@@ -54,7 +54,7 @@ from diffdrive_ros.nodes.intake import CommandIntake
 from diffdrive_ros.nodes.outputs import NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
-from diffdrive_ros.params.imu import IMU_PARAMS, imu_config
+from diffdrive_ros.params.imu import imu_config, IMU_PARAMS
 from diffdrive_ros.params.world import WORLD_PARAMS
 import numpy as np
 from std_srvs.srv import Trigger

@@ -39,7 +39,7 @@ from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import World
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.fleet import base_values, fleet_layout, placement_pitch
-from diffdrive_ros.params.imu import IMU_NAMES, IMU_PARAMS, imu_config
+from diffdrive_ros.params.imu import imu_config, IMU_NAMES, IMU_PARAMS
 from diffdrive_ros.params.spec import resolve, spec_map
 from diffdrive_ros.params.world import WORLD_PARAMS
 from diffdrive_ros.replay.commands import (find_command_topic, is_glob, match_topics,

@@ -172,8 +172,8 @@ def test_turn_on_bias_and_bias_walk_grow_as_sqrt_t() -> None:
 def test_noise_is_seeded_per_robot() -> None:
     """The same seed draws the same noise; another seed other noise."""
     cfg = ImuConfig(gyro_noise=0.1)
-    a, b = (Imu(cfg, seeds).step(0, np.zeros((2, 3)), [0, 0], [0, 0]) for seeds in ([3, 4],
-                                                                                   [3, 5]))
+    a, b = (Imu(cfg, seeds).step(0, np.zeros((2, 3)), [0, 0], [0, 0])
+            for seeds in ([3, 4], [3, 5]))
     assert a.angular_velocity[0, 2] == b.angular_velocity[0, 2]
     assert a.angular_velocity[1, 2] != b.angular_velocity[1, 2]
 

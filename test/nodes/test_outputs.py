@@ -595,7 +595,7 @@ def _check_robot(rec: Recorder, key: str, config: ImuConfig, seed: int, i: int,
 
 def _static(rec: Recorder, key: str, tf2_msgs: Any, parent: str, child: str,
             mount: List[float]) -> None:
-    """The latched TFMessages on ``key`` hold parent -> child at the mount."""
+    """Assert that the latched TFMessages on ``key`` hold parent -> child at the mount."""
     found = [t for data in rec.got[key]
              for t in deserialize_message(data, tf2_msgs.TFMessage).transforms
              if t.child_frame_id == child]

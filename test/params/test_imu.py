@@ -10,7 +10,7 @@ from diffdrive_ros.core.imu import ImuConfig, STANDARD_GRAVITY
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.files import load_parameters
 from diffdrive_ros.params.fleet import FLEET_PARAMS
-from diffdrive_ros.params.imu import IMU_PARAMS, imu_config
+from diffdrive_ros.params.imu import imu_config, IMU_PARAMS
 from diffdrive_ros.params.spec import resolve, spec_map
 from diffdrive_ros.params.world import WORLD_PARAMS
 import pytest

@@ -148,8 +148,8 @@ REST_NS = 9 * NS
 
 def _live_run(bag: Path, out: Path, observer: object, executor: object,
               node_args: Sequence[str] = (), namespaces: Sequence[str] = ('',),
-              rest_ns: int = REST_NS, extra: Sequence[str] = ()) -> Tuple[Dict[str, np.ndarray],
-                                                                         Path]:
+              rest_ns: int = REST_NS,
+              extra: Sequence[str] = ()) -> Tuple[Dict[str, np.ndarray], Path]:
     """
     Play ``bag`` into a live node under sim time, record it; return the last pose of each.
 

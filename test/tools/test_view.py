@@ -301,8 +301,8 @@ def test_the_model_draws_without_robot_state_publisher(node_client: Path,
         [e for e in client.events if e['event'] not in ('message', 'advertise')])
     urdf = deserialize_message(client.messages('/robot_description')[0], String).data
     assert '<robot' in urdf and 'left_wheel_link' in urdf
-    assert _tf_children(client.messages('/tf_static')[0]) == ['caster_link', 'base_scan',
-                                                               'imu_link']
+    assert _tf_children(client.messages('/tf_static')[0]) == [
+        'caster_link', 'base_scan', 'imu_link']
     # A wheel transform is the joint origin turned by the joint_states position (same stamp).
     joints = JointTransforms(urdf)
     states = {}
