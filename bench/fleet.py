@@ -19,8 +19,8 @@ bytes) and listens to ``robot1/odom`` (a case ``N@RATE+all``: also every robot's
 fleet_node writes only to writers some reader matches; ``+imu``: every robot's IMU on, at the
 tick rate with noise of every kind, and with ``+all`` its ``imu`` read too). Each child spins
 for a warm-up, then measures for ``--duration`` seconds its own CPU time
-(``time.process_time``: all threads, DDS included) and the ticks its timer ran. A fleet child also reports its start-up (from the child's
-start, before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs "ready") and
+(``time.process_time``: all threads, DDS included) and the ticks its timer ran. A fleet child
+also reports its start-up (from the child's start, before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs "ready") and
 its shutdown (``destroy_node`` and ``rclpy.try_shutdown``: what follows SIGINT), and the time of
 each stage of its ticks per robot: take (the raw takes of every cmd_vel), decode (decoding and
 handing the commands over), step (the core), encode (every output's CDR) and publish (the raw
