@@ -16,15 +16,15 @@ For each case ``N@RATE`` (``N@RATExK``: the robots split over K fleet_node proce
 While the children run, this process publishes a Twist on every robot's ``cmd_vel`` at 10 Hz (raw
 bytes) and listens to ``robot1/odom`` (a case ``N@RATE+all``: also every robot's ``odom`` and
 ``joint_states``, on a node it never spins, so DDS delivers every message and Python takes none;
-fleet_node writes only to writers some reader matches; ``+imu``: every robot's IMU on, at the
-tick rate with noise of every kind, and with ``+all`` its ``imu`` read too). Each child spins
-for a warm-up, then measures for ``--duration`` seconds its own CPU time
-(``time.process_time``: all threads, DDS included) and the ticks its timer ran. A fleet child
-also reports its start-up (from the child's start, before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs "ready") and
-its shutdown (``destroy_node`` and ``rclpy.try_shutdown``: what follows SIGINT), and the time of
-each stage of its ticks per robot: take (the raw takes of every cmd_vel), decode (decoding and
-handing the commands over), step (the core), encode (every output's CDR) and publish (the raw
-publishes and the checks around them). The floor's child leaves without tearing down.
+fleet_node writes only to writers some reader matches; ``+imu``: every robot's IMU on, at the tick
+rate with noise of every kind, and with ``+all`` its ``imu`` read too). Each child spins for a
+warm-up, then measures for ``--duration`` seconds its own CPU time (``time.process_time``: all
+threads, DDS included) and the ticks its timer ran. A fleet child also reports its start-up (from
+the child's start, before ``rclpy.init``, to the node being built: the moment ``fleet_node`` logs
+"ready") and its shutdown (``destroy_node`` and ``rclpy.try_shutdown``: what follows SIGINT), and
+the time of each stage of its ticks per robot: take (the raw takes of every cmd_vel), decode
+(decoding and handing the commands over), step (the core), encode (every output's CDR) and publish
+(the raw publishes and the checks around them). The floor's child leaves without tearing down.
 
 Run: ``.venv/bin/python bench/fleet.py [--duration 4] [--cases 10@50 100@50 ...] [--large]
 [--before DIR]`` with the ROS environment of the working rules (SHM, localhost).
