@@ -166,30 +166,28 @@ class NodeOutputs:
         self._imu_counts: List[Any] = []
         self._static_pubs: List[Any] = []
         if self.imu is not None:
-            self._imu_frames = [imu_frame(params, ns) for ns in self.namespaces]
-            self.imu_encoder = ImuEncoder(self._imu_frames, imu)
             self.imu_pubs = writers(Imu, 'imu')
             self._send_imu = [pub.handle.publish_raw for pub in self.imu_pubs]
             self._imu_counts = [pub.handle.get_subscription_count for pub in self.imu_pubs]
-            self._imu_static_tf(params, owners, tf_owner or owners[0])
+            if TFMessage is not None:  # base -> imu frame, one per robot's tree or one for all
+                statics = list(zip([robot_name(r, 'tf_static') for r in self.robots], owners)) \
+                    if self.tf_per_robot else [('/tf_static', tf_owner or owners[0])]
+                self._static_pubs = [owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
+                                     for topic, owner in statics]
+            self._label_imu(params)
 
-    def _imu_static_tf(self, params: Mapping[str, Any], owners: Sequence[Node],
-                       tf_owner: Node) -> None:
-        """Publish base -> imu frame of every robot, latched (as the scan's, with no world)."""
-        if TFMessage is None:
+    def _label_imu(self, params: Mapping[str, Any]) -> None:
+        """Label the IMU's messages; publish base -> imu frame of every robot, latched."""
+        frames = [imu_frame(params, ns) for ns in self.namespaces]
+        self.imu_encoder = ImuEncoder(frames, self.imu.config)
+        if not self._static_pubs:
             return
         bases = [OutputFrames.from_params(params, ns).base_frame for ns in self.namespaces]
-        mount = self.imu.config.mount
         now = self._node.get_clock().now().nanoseconds
-        if self.tf_per_robot:
-            pairs = [(robot_name(name, 'tf_static'), [b], [f], owner) for name, b, f, owner
-                     in zip(self.robots, bases, self._imu_frames, owners)]
-        else:
-            pairs = [('/tf_static', bases, self._imu_frames, tf_owner)]
-        for topic, parents, children, owner in pairs:
-            pub = owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
-            pub.publish(static_tf_records(parents, children, mount, now))
-            self._static_pubs.append(pub)
+        parts = [([b], [f]) for b, f in zip(bases, frames)] if self.tf_per_robot \
+            else [(bases, frames)]
+        for pub, (parents, children) in zip(self._static_pubs, parts):
+            pub.publish(static_tf_records(parents, children, self.imu.config.mount, now))
 
     def forget(self, robots: Sequence[int]) -> None:
         """
@@ -214,6 +212,8 @@ class NodeOutputs:
         """
         if LABELS & set(changed):
             self.encoder = FleetEncoder(params, self.namespaces, self.map_frame)
+            if self.imu is not None:
+                self._label_imu(params)
 
     def look_for_readers(self) -> None:
         """

@@ -677,3 +677,28 @@ def test_no_imu_by_default(context: Any) -> None:
         assert not np.any([n.endswith('tf_static') for n in names])
     finally:
         base.destroy_node()
+
+
+def test_a_new_frame_prefix_relabels_the_imu_and_its_static_frame(
+        context: Any, executor: Any, tf2_msgs: Any) -> None:
+    """tf_frame_prefix changed at run time: imu's frame_id and base -> imu follow (as odom's)."""
+    base = BaseNode(context=context, parameter_overrides=[Parameter('imu.rate', value=50.0)])
+    probe = rclpy.create_node('imu_relabel_probe', context=context)
+    frames: List[str] = []
+    statics: List[Any] = []
+    probe.create_subscription(ImuMsg, '/imu', lambda m: frames.append(m.header.frame_id), 100)
+    executor.add_node(base)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: 'imu_link' in frames, timeout=30)
+        base.set_parameters([Parameter('tf_frame_prefix', value='yard')])
+        assert spin_until(executor, lambda: 'yard/imu_link' in frames, timeout=30)
+        probe.create_subscription(tf2_msgs.TFMessage, '/tf_static', statics.append, LATCHED)
+        assert spin_until(executor, lambda: bool(statics), timeout=30)
+        (t,) = statics[-1].transforms
+        assert (t.header.frame_id, t.child_frame_id) == ('yard/base_link', 'yard/imu_link')
+    finally:
+        executor.remove_node(base)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        base.destroy_node()
