@@ -225,3 +225,13 @@ def test_config_refuses_negative_noise() -> None:
     """A negative noise term is named."""
     with pytest.raises(ValueError, match='gyro_bias_walk'):
         ImuConfig(gyro_bias_walk=-1.0)
+
+
+def test_forget_drops_the_previous_tick_of_a_reset_robot() -> None:
+    """A robot reset to rest (reset_odometry) shows no deceleration spike; the others do."""
+    imu = Imu(ImuConfig(rate=50.0), [0, 1])
+    imu.step(0, np.zeros((2, 3)), [0.5, 0.5], [0.0, 0.0])
+    imu.forget([0])
+    got = imu.step(20 * MS, np.zeros((2, 3)), [0.0, 0.0], [0.0, 0.0])
+    assert got.linear_acceleration[0, 0] == 0.0
+    assert got.linear_acceleration[1, 0] == pytest.approx(-25.0)
