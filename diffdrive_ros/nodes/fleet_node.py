@@ -64,6 +64,7 @@ from diffdrive_ros.nodes.outputs import NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
+from diffdrive_ros.params.imu import imu_config
 from diffdrive_ros.params.spec import ParameterError
 from std_srvs.srv import Trigger
 
@@ -108,9 +109,8 @@ class FleetNode(SpecNode):
         if self._world is not None and self._world.start_poses is not None:
             poses = self._world.start_poses  # no initial_poses: placed in free space of the map
         n = len(self.robots)
-        self.simulator = FleetSimulator(base_config(base_values(p)), poses,
-                                        [robot_seed(p['seed'], name) for name in self.robots],
-                                        self._world)
+        seeds = [robot_seed(p['seed'], name) for name in self.robots]
+        self.simulator = FleetSimulator(base_config(base_values(p)), poses, seeds, self._world)
         self._map_frame = None if self._world is None else MAP_FRAME
         self.namespaces = [_join(self.get_namespace(), name) for name in self.robots]
         self._clock = self.get_clock()
@@ -127,7 +127,7 @@ class FleetNode(SpecNode):
         ios = [self._io.of(i) for i in range(n)]  # the writers'
         #: The output path of both nodes (:class:`NodeOutputs`): CDR for all robots at once.
         self.outputs = NodeOutputs(self, self.robots, self.namespaces, p, self._map_frame,
-                                   owners=ios)
+                                   owners=ios, seeds=seeds)
         self._reset_services = [
             self._io.of(i, 'services').create_service(
                 Trigger, robot_name(name, 'reset_odometry'), lambda _, response: response)
@@ -185,6 +185,7 @@ class FleetNode(SpecNode):
         check_robot_names(self, robots)
         check_clock(self, values)
         base_config(base_values(values))
+        imu_config(values)
         self._world = build_world(values, poses, robots,
                                   [robot_seed(values['seed'], name) for name in robots],
                                   'initial_poses', self._world,
@@ -227,6 +228,7 @@ class FleetNode(SpecNode):
             if got is None or got[1] is None:
                 continue
             self.simulator.reset([i])
+            self.outputs.forget([i])
             if self.world is not None:
                 self.world.reset([i])
             x, y, yaw = self.simulator.initial_poses[i].tolist()

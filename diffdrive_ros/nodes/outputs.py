@@ -13,9 +13,13 @@ name                       type                   note
 ``<robot>/ground_truth``   nav_msgs/Odometry      the true body; only while a reader is there
 ``tf_topic`` (``/tf``)     tf2_msgs/TFMessage     one message, every robot's odom -> base
 ``<robot>/tf``             tf2_msgs/TFMessage     ``tf_topic: tf``: a tree per robot
-``/tf_static``             tf2_msgs/TFMessage     ``footprint_frame_id`` set: base_footprint
-                                                  -> base_link (``<robot>/tf_static`` with
-                                                  ``tf_topic: tf``), latched
+``<robot>/imu``            sensor_msgs/Imu        ``imu.rate`` > 0: the true body
+                                                  (:mod:`diffdrive_ros.core.imu`)
+``/tf_static``             tf2_msgs/TFMessage     latched, in one message per topic:
+                                                  ``footprint_frame_id`` set: base_footprint
+                                                  -> base_link; with the IMU: base ->
+                                                  ``imu.frame_id`` (``<robot>/tf_static``
+                                                  with ``tf_topic: tf``)
 =========================  =====================  ============================================
 
 (``<robot>/`` is empty for ``base_node``, whose topics are in its own namespace.) Every message
@@ -34,6 +38,11 @@ robot's writers are asked for readers at every tick up to :data:`ASKED_PER_TICK`
 beyond that about once a second, a share of the robots each tick (2 us a writer). ``/tf`` is
 always written (tf2 listeners come and go).
 
+The IMU (``imu.rate`` > 0) is stepped at every tick, read or not (its derivatives need every
+tick and its noise draws one sample after another, as replay's), and its messages are encoded
+and written only for writers a reader matches. It works with and without a world, so its
+static transform is published here, for both nodes and both tf layouts.
+
 A robot whose state became non-finite (the core put it back at its last finite pose) is named
 in one error line, and a tick whose output is not finite publishes nothing for that robot; the
 others publish as usual.
@@ -41,16 +50,19 @@ others publish as usual.
 
 from typing import Any, List, Mapping, Optional, Sequence
 
+from diffdrive_ros.core.imu import Imu as ImuModel
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.messages.frames import robot_name
-from diffdrive_ros.messages.outputs import FleetEncoder, static_tf_layout, transform_columns
+from diffdrive_ros.messages.frames import imu_frame, robot_name
+from diffdrive_ros.messages.outputs import FleetEncoder, ImuEncoder, static_tf_layout
+from diffdrive_ros.messages.outputs import transform_columns
 from diffdrive_ros.nodes.common import RELIABLE_10, TF_QOS
 from diffdrive_ros.nodes.entities import create_publishers
+from diffdrive_ros.params.imu import imu_config
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 
 try:  # tf2_msgs is not on PyPI; on a full ROS machine it is there.
     from tf2_msgs.msg import TFMessage
@@ -146,12 +158,15 @@ class NodeOutputs:
         nodes; ``base_node`` itself); ``None``: ``node`` for every robot.
     :param tf_owner: the node that holds the one ``tf_topic`` writer (default: the first
         owner).
+    :param seeds: each robot's noise seed (the IMU's streams); default: ``seed`` for each
+        (``base_node``).
     """
 
     def __init__(self, node: Node, robots: Sequence[str], namespaces: Sequence[str],
                  params: Mapping[str, Any], map_frame: Optional[str] = None,
                  owners: Optional[Sequence[Node]] = None,
-                 tf_owner: Optional[Node] = None) -> None:
+                 tf_owner: Optional[Node] = None,
+                 seeds: Optional[Sequence[int]] = None) -> None:
         """Build the encoder and create every robot's writers."""
         self._node = node
         self._logger = node.get_logger()
@@ -200,11 +215,56 @@ class NodeOutputs:
                 f"{params['tf_topic']} ("
                 + ('odom carries' if n == 1 else 'each odom carries') + ' the same pose)')
         self._send_tf = [pub.handle.publish_raw for pub in self.tf_pubs]
+        self._recoveries = np.zeros(n, dtype=np.int64)
+        self._alone = self.robots == ['']  # base_node: its robot is not named
+        imu = imu_config(params)
+        #: The robots' IMUs (:class:`diffdrive_ros.core.imu.Imu`), None with ``imu.rate: 0``.
+        self.imu = None if imu is None else ImuModel(
+            imu, [params['seed']] * n if seeds is None else list(seeds))
+        self._imu_read = [False] * n
+        self._imu_counts: List[Any] = []
+        if self.imu is not None:
+            self.imu_pubs = writers(Imu, 'imu')
+            self._send_imu = [pub.handle.publish_raw for pub in self.imu_pubs]
+            self._imu_counts = [pub.handle.get_subscription_count for pub in self.imu_pubs]
+            self._label_imu(params)
         self._static_topics = static_topics(self.robots, params['tf_topic'])
         self._static_pubs: List[Any] = []
         self._publish_static()
-        self._recoveries = np.zeros(n, dtype=np.int64)
-        self._alone = self.robots == ['']  # base_node: its robot is not named
+
+    def _label_imu(self, params: Mapping[str, Any]) -> None:
+        """Label the IMU's messages (the frame of each robot, prefixed like base_link)."""
+        self._imu_frames = [imu_frame(params, ns) for ns in self.namespaces]
+        self.imu_encoder = ImuEncoder(self._imu_frames, self.imu.config)
+
+    def _publish_static(self) -> None:
+        """
+        Latch each robot's fixed frames, one message per static topic (tf2_ros's broadcaster).
+
+        footprint -> base_link (REP 105) if the layout has one, and base -> the IMU frame at
+        ``imu.mount`` with the IMU; a relabel destroys the old writers and latches anew.
+        """
+        for owner, pub in self._static_pubs:
+            owner.destroy_publisher(pub)
+        pairs = [list(f.static_pairs()) for f in self.frames]
+        poses = [np.zeros((len(p), 3)) for p in pairs]
+        if self.imu is not None:
+            mount = np.asarray(self.imu.config.mount, dtype=float).reshape(1, 3)
+            for i, f in enumerate(self.frames):
+                pairs[i].append((f.base_frame, self._imu_frames[i]))
+                poses[i] = np.vstack([poses[i], mount])
+        self._static_pubs = publish_static(
+            self._owners, self._static_topics, pairs, poses,
+            self._node.get_clock().now().nanoseconds) if any(pairs) else []
+
+    def forget(self, robots: Sequence[int]) -> None:
+        """
+        Tell the IMU that robots ``robots`` were reset to rest (no acceleration spike).
+
+        :param robots: indices.
+        """
+        if self.imu is not None:
+            self.imu.forget(robots)
 
     @property
     def frames(self) -> Any:
@@ -220,16 +280,9 @@ class NodeOutputs:
         """
         if LABELS & set(changed):
             self.encoder = FleetEncoder(params, self.namespaces, self.map_frame, self.map_tf)
+            if self.imu is not None:
+                self._label_imu(params)
             self._publish_static()
-
-    def _publish_static(self) -> None:
-        """Latch each robot's footprint -> base_link (REP 105), if the layout has one."""
-        for owner, pub in self._static_pubs:
-            owner.destroy_publisher(pub)
-        pairs = [f.static_pairs() for f in self.frames]
-        self._static_pubs = publish_static(
-            self._owners, self._static_topics, pairs, [np.zeros((len(p), 3)) for p in pairs],
-            self._node.get_clock().now().nanoseconds) if any(pairs) else []
 
     def look_for_readers(self) -> None:
         """
@@ -248,6 +301,10 @@ class NodeOutputs:
             self._odom_read[i] = odom() > 0
             self._joints_read[i] = joints() > 0
             self._truth_wanted[i] = truth() > 0
+        if self._imu_counts:
+            counts, read = self._imu_counts, self._imu_read
+            for k in range(first, first + share):
+                read[k % n] = counts[k % n]() > 0
 
     def _who(self, mask: np.ndarray) -> str:
         return ', '.join(self.robots[i] or 'the robot' for i in np.flatnonzero(mask).tolist())
@@ -307,6 +364,8 @@ class NodeOutputs:
                 self._send_tf[0](enc.transforms(now, pose, map_to_odom))
             elif robots:  # one tree: the finite robots' transforms only
                 self._send_tf[0](enc.transforms_of(robots, now, pose, map_to_odom))
+        if self.imu is not None:
+            self._publish_imu(out, now, robots)
         wanted = self._truth_wanted
         if wanted.any():
             true_pose, true_v, true_omega = _truth_rows(out)
@@ -318,6 +377,25 @@ class NodeOutputs:
                 for i, data in zip(which, enc.pick(enc.truth, enc.odometry(
                         now, true_pose, true_v, true_omega, truth=True), which)):
                     send[i](data)
+
+    def _publish_imu(self, out: Any, now: int, robots: Sequence[int]) -> None:
+        """Step the IMU (every tick); write the due samples of the robots read."""
+        true_pose, true_v, true_omega = _truth_rows(out)
+        samples = self.imu.step(now, true_pose, true_v, true_omega)
+        if samples is None:
+            return
+        read = self._imu_read
+        which = [i for i in robots if read[i]]
+        if not which:
+            return
+        ok = np.isfinite(samples.angular_velocity).all(axis=1) \
+            & np.isfinite(samples.linear_acceleration).all(axis=1) & np.isfinite(samples.yaw)
+        which = [i for i in which if ok[i]]
+        if which:
+            send, enc = self._send_imu, self.imu_encoder
+            for i, data in zip(which, FleetEncoder.pick(enc.layout, enc.encode(now, samples),
+                                                        which)):
+                send[i](data)
 
     def _report_recovery(self, recovered: np.ndarray, pose: np.ndarray, now: int) -> None:
         at = f'simulator state became non-finite at t={now / NS_PER_S:.3f} s'

@@ -21,6 +21,10 @@ the command topic      as recorded                the input commands, copied byt
                                                   base_footprint -> base_link (latched)
 ``<ns>/scan``          sensor_msgs/LaserScan      with a map (``replay --map``), at the ticks
                                                   the node scans at (:mod:`.world`)
+``<ns>/imu``           sensor_msgs/Imu            with ``imu.rate`` > 0, at the ticks the node
+                                                  samples at (:func:`diffdrive_ros.core.imu.
+                                                  imu_series`, the live IMU's core), in
+                                                  ``imu.frame_id``
 =====================  =========================  ==========================================
 
 With a map the outputs are labelled as a node with a world labels them: ``/tf`` carries each
@@ -46,8 +50,9 @@ from diffdrive_ros.bag.errors import BagError
 from diffdrive_ros.bag.reader import RawBatch
 from diffdrive_ros.bag.writer import BagWriter, COMPRESSIONS
 from diffdrive_ros.core.world import World
-from diffdrive_ros.messages.frames import MAP_FRAME, scan_frame
-from diffdrive_ros.messages.outputs import EncodedRecords, LASER_SCAN, laser_scan_layout
+from diffdrive_ros.messages.frames import imu_frame, MAP_FRAME, scan_frame
+from diffdrive_ros.messages.outputs import EncodedRecords, IMU, imu_columns, imu_layout
+from diffdrive_ros.messages.outputs import LASER_SCAN, laser_scan_layout
 from diffdrive_ros.messages.outputs import MessageEncoder, stamp_columns, static_tf_layout
 from diffdrive_ros.messages.outputs import tf_layout
 from diffdrive_ros.messages.outputs import transform_columns
@@ -126,16 +131,18 @@ def _topic(robot: Robot, name: str) -> str:
 
 
 def add_topics(writer: BagWriter, robots: Sequence[Robot], tf: bool,
-               truth: bool, scans: bool = False, static: bool = False) -> Dict[str, int]:
+               truth: bool, scans: bool = False, static: bool = False,
+               imu: bool = False) -> Dict[str, int]:
     """
     Add every output topic and every robot's command topic; return them with zero counts.
 
     :param scans: add each robot's ``<ns>/scan`` (a map).
     :param static: add ``/tf_static`` (transient local, as tf2_ros's static broadcaster).
+    :param imu: add each robot's ``<ns>/imu``.
     :raises ReplayError: if a command topic is one of the outputs.
     """
     outputs = {_topic(r, t) for r in robots
-               for t in ('odom', 'joint_states', 'ground_truth', 'scan')}
+               for t in ('odom', 'joint_states', 'ground_truth', 'scan', 'imu')}
     outputs.update({'/tf', '/tf_static'})
     whose = 'base' if len(robots) == 1 else 'fleet'
     reliable = schema_mod.qos_profile()
@@ -155,6 +162,9 @@ def add_topics(writer: BagWriter, robots: Sequence[Robot], tf: bool,
         if scans:
             writer.add_topic(_topic(robot, 'scan'), LASER_SCAN, qos=[reliable])
             counts[_topic(robot, 'scan')] = 0
+        if imu:
+            writer.add_topic(_topic(robot, 'imu'), IMU, qos=[reliable])
+            counts[_topic(robot, 'imu')] = 0
     if tf:
         writer.add_topic('/tf', 'tf2_msgs/msg/TFMessage', qos=[schema_mod.qos_profile(depth=100)])
         counts['/tf'] = 0
@@ -219,11 +229,29 @@ class _CommandCopy:
                 self.pub[a:b])
 
 
+def _imu_item(robot: Robot, imu: Any, layout: Any, ticks: np.ndarray, a: int,
+              b: int) -> Optional[Tuple[str, Any, np.ndarray, Any]]:
+    """Return the batch item of a robot's IMU samples on ticks ``a .. b - 1`` (finite ones)."""
+    index, samples = robot.out['imu_index'], robot.out['imu']
+    rows = np.flatnonzero((index >= a) & (index < b))
+    if rows.size:
+        ok = np.isfinite(samples.angular_velocity[rows]).all(axis=1) \
+            & np.isfinite(samples.linear_acceleration[rows]).all(axis=1) \
+            & np.isfinite(samples.yaw[rows])
+        rows = rows[ok]
+    if not rows.size:
+        return None
+    stamp = ticks[index[rows]]
+    part = type(samples)(*(field[rows] for field in samples))
+    return (_topic(robot, 'imu'), EncodedRecords(layout, rows.size, imu_columns(
+        stamp, part, imu.orientation)), stamp, None)
+
+
 def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence[Robot],
                   ticks: np.ndarray, tf: bool, truth: bool,
                   progress: Optional[Progress] = None,
                   slab_ticks: Optional[int] = None,
-                  world: Optional[World] = None) -> Dict[str, int]:
+                  world: Optional[World] = None, imu: Any = None) -> Dict[str, int]:
     """
     Add the topics and write every robot's outputs and commands, slab by slab.
 
@@ -238,14 +266,24 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
     :param progress: the progress bar, if any.
     :param slab_ticks: ticks per slab (None: :data:`SLAB_TICKS`).
     :param world: the robots' world (a map), or None.
+    :param imu: the robots' :class:`~diffdrive_ros.core.imu.ImuConfig` (their samples in
+        ``out['imu_index']`` and ``out['imu']``), or None.
     :returns: the messages written per topic.
     """
     scan = world.scan_config if world is not None else None
+    imu_layouts = [imu_layout(imu_frame(values, r.namespace), imu) for r in robots] \
+        if imu is not None else []
     map_frame = MAP_FRAME if world is not None else None
     map_tf = bool(values.get('enable_map_tf', True))
     encoders = [MessageEncoder(values, r.namespace, map_frame, map_tf) for r in robots]
     statics = [pair for e in encoders for pair in e.frames.static_pairs()]
-    counts = add_topics(writer, robots, tf, truth, scan is not None, bool(statics))
+    static_poses = [np.zeros(3)] * len(statics)
+    if imu is not None:  # base -> the IMU frame at imu.mount, as the nodes latch it
+        statics += [(e.frames.base_frame, imu_frame(values, r.namespace))
+                    for e, r in zip(encoders, robots)]
+        static_poses += [np.asarray(imu.mount, dtype=float)] * len(robots)
+    counts = add_topics(writer, robots, tf, truth, scan is not None, bool(statics),
+                        imu is not None)
     tf_map = encoders[0].tf_map_frame
     layout = tf_layout([e.frames for e in encoders], tf_map) if tf else None
     scan_layouts = [laser_scan_layout(scan_frame(values, r.namespace), scan) for r in robots] \
@@ -257,11 +295,11 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
     size = SLAB_TICKS if slab_ticks is None else int(slab_ticks)
     bounds = list(range(0, n, max(1, size))) + [n]
     copies = [_CommandCopy(r, ticks, bounds) for r in robots]
-    if statics and n:  # the footprint's identity, once, as the node latches it
+    if statics and n:  # the fixed frames, once, as the nodes latch them
         static = static_tf_layout([p for p, _ in statics], [c for _, c in statics])
         columns = {}
-        for k in range(len(statics)):
-            columns.update(transform_columns(ticks[:1], np.zeros((1, 3)), f'transforms[{k}].'))
+        for k, pose in enumerate(static_poses):
+            columns.update(transform_columns(ticks[:1], pose[None, :], f'transforms[{k}].'))
         writer.write_many('/tf_static', static.encode_many(1, columns), ticks[:1])
         counts['/tf_static'] += 1
     for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
@@ -302,6 +340,10 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
                     columns['ranges'] = out['scans'][rows_k]
                     items.append((_topic(robot, 'scan'), EncodedRecords(
                         scan_layouts[i], rows_k.size, columns), stamp, None))
+            if imu is not None:
+                item = _imu_item(robot, imu, imu_layouts[i], ticks, a, b)
+                if item is not None:
+                    items.append(item)
         if layout is not None:
             ok = every[a:b]
             columns = {}

@@ -40,7 +40,7 @@ def test_wheel_transforms_follow_the_joint_positions() -> None:
     """Each moving joint: origin, then the position about the axis; caster and laser are static."""
     joints = JointTransforms(expand(''))
     assert joints.joint_names == ['left_wheel_joint', 'right_wheel_joint']
-    assert [j.child for j in joints.fixed] == ['caster_link', 'base_scan']
+    assert [j.child for j in joints.fixed] == ['caster_link', 'base_scan', 'imu_link']
     positions = {'left_wheel_joint': 0.7, 'right_wheel_joint': -2.0}
     data = joints.moving_transforms(1_500_000_000, positions)
     layout = FixedLayout('tf2_msgs/msg/TFMessage', {'transforms': [
@@ -77,6 +77,7 @@ def test_with_footprint_frame_id_the_view_latches_base_footprint_to_base_link(
 @pytest.mark.parametrize('topic, viewed', [
     ('/odom', True), ('/r7/odom', True), ('/r7/joint_states', True), ('/tf', True),
     ('/tf_static', True), ('/map', True), ('/r2/scan', True), ('/tracking_error', True),
+    ('/imu', True), ('/r2/imu', True),
     ('/cmd_vel', False), ('/clock', False), ('/rosout', False), ('/parameter_events', False)])
 def test_the_package_topics_are_viewed(topic: str, viewed: bool) -> None:
     """The package's topics, in any namespace; not the commands or the ROS internals."""
