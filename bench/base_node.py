@@ -600,6 +600,7 @@ def main(argv: Optional[List[str]] = None) -> None:
     if not cases:
         parser.error('nothing to run: give --rates or --clock-rates')
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
 
     with contextlib.ExitStack() as stack:
@@ -614,7 +615,8 @@ def main(argv: Optional[List[str]] = None) -> None:
             domain, lock = claim_domain()
             stack.callback(lock.close)
             os.environ['ROS_DOMAIN_ID'] = str(domain)
-        rclpy.init()
+        signal.signal(signal.SIGTERM, signal.default_int_handler)  # as Ctrl-C: children stop
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
         stack.callback(rclpy.try_shutdown)
         load = ' '.join(f'{x:.2f}' for x in os.getloadavg())
         print(f'base_node bench: {os.cpu_count()} cores, load {load}, ROS_DOMAIN_ID '
@@ -654,4 +656,7 @@ def main(argv: Optional[List[str]] = None) -> None:
 
 
 if __name__ == '__main__':
-    main()
+    try:
+        main()
+    except KeyboardInterrupt:  # the children were stopped on the way out
+        sys.exit('base_node bench: interrupted')
