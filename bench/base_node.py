@@ -76,6 +76,8 @@ READY_TIMEOUT = 90.0
 EXIT_TIMEOUT = 30.0
 #: The clock keeps publishing this long after the window, s, so that no tick in it waits.
 CLOCK_LINGER = 0.5
+#: How often the publishers of /clock are counted during a window on sim time, s.
+CLOCK_CHECK_S = 0.5
 
 
 # -- the children ----------------------------------------------------------------------------
@@ -344,6 +346,15 @@ class Child:
                 stream.close()
 
 
+def _one_clock(node: Any, case: Case) -> None:
+    """Refuse a run on sim time that another process's ``/clock`` (a shared domain) drives."""
+    clocks = node.count_publishers('/clock')
+    if clocks > 1:
+        raise RuntimeError(f'{case.label()}: {clocks} publishers of /clock on ROS_DOMAIN_ID '
+                           f'{os.environ.get("ROS_DOMAIN_ID")}, not only the clock child: '
+                           'another process shares the domain (let the bench claim one)')
+
+
 def run_case(case: Case, tree: Optional[str], index: int, warmup: float, duration: float,
              cmd_rate: float, pids: List[int]) -> Dict[str, Dict[str, Any]]:
     """
@@ -390,8 +401,13 @@ def run_case(case: Case, tree: Optional[str], index: int, warmup: float, duratio
         start('base', ['--rate', str(case.rate), '--namespace', namespaces['base'], *sim], env)
         deadline = time.monotonic() + READY_TIMEOUT
         window = None
+        check = 0.0
         while not all(child.gone() for child in children):
             executor.spin_once(timeout_sec=0.01)
+            if case.clock is not None and window is not None and check < time.monotonic() < (
+                    window[1]):
+                _one_clock(node, case)
+                check = time.monotonic() + CLOCK_CHECK_S
             for child in children:
                 if child.gone() and child.result is None:
                     raise RuntimeError(f'{case.label()}: the {child.kind} child exited with '
@@ -660,3 +676,5 @@ if __name__ == '__main__':
         main()
     except KeyboardInterrupt:  # the children were stopped on the way out
         sys.exit('base_node bench: interrupted')
+    except RuntimeError as err:  # a child failed, hung, or a foreign /clock: one line
+        sys.exit(f'base_node bench: {err}')
