@@ -485,7 +485,8 @@ def _verdict(case: Case, med: Dict[str, float]) -> str:
 
 HEADER = ('| mode | rate | /clock | tree | floor CPU/tick | base CPU/tick | base/floor CPU | '
           'floor ticks | base ticks (expected) | base/floor ticks | odom received floor / base '
-          '| base % core | base CPU/tick in callbacks / outside | base wakes/tick | verdict |')
+          '| % core floor / base | base CPU/tick in callbacks / outside | base wakes/tick | '
+          'verdict |')
 
 
 def row(case: Case, tree: str, runs: List[Dict[str, Dict[str, Any]]]) -> Tuple[str, Dict]:
@@ -493,12 +494,14 @@ def row(case: Case, tree: str, runs: List[Dict[str, Dict[str, Any]]]) -> Tuple[s
     per_run = [_figures(run, case.rate) for run in runs]
     med = {key: statistics.median(f[key] for f in per_run) for key in per_run[0]}
     us = 1e6
-    cells = [case.mode, f'{case.rate:g} Hz', '-' if case.clock is None else f'{case.clock:g} Hz',
+    clock = '-' if case.clock is None else (
+        f'{case.clock:g} Hz ({med["clock_rate"]:.0f}/s, {med["clock_core"]:.0f} % core)')
+    cells = [case.mode, f'{case.rate:g} Hz', clock,
              tree, f'{med["floor_cpu"] * us:.0f} us', f'{med["base_cpu"] * us:.0f} us',
              f'{med["cpu_ratio"]:.2f}x', f'{med["floor_ticks"]:.0f}',
              f'{med["base_ticks"]:.0f} ({med["expected"]:.0f})', f'{med["tick_ratio"]:.3f}',
              f'{med["floor_received"]:.0f} / {med["base_received"]:.0f}',
-             f'{med["base_core"]:.1f} %',
+             f'{med["floor_core"]:.1f} / {med["base_core"]:.1f} %',
              f'{med["base_inside"] * us:.0f} / {(med["base_cpu"] - med["base_inside"]) * us:.0f}'
              ' us', f'{med["base_wakes"]:.1f}', _verdict(case, med)]
     return '| ' + ' | '.join(cells) + ' |', med
@@ -506,7 +509,7 @@ def row(case: Case, tree: str, runs: List[Dict[str, Dict[str, Any]]]) -> Tuple[s
 
 def _print_run(case: Case, tree: str, rep: int, run: Dict[str, Dict[str, Any]]) -> None:
     f = _figures(run, case.rate)
-    clock = ('' if 'clock' not in f else
+    clock = ('' if 'clock_rate' not in f else
              f'; clock {f["clock_rate"]:.0f} msg/s at {f["clock_core"]:.1f} % of a core')
     print(f'{case.label()}, {tree}, run {rep + 1}: floor {f["floor_cpu"] * 1e6:.0f} us/tick '
           f'({f["floor_inside"] * 1e6:.0f} in callbacks, {f["floor_wakes"]:.1f} wakes), '
@@ -520,8 +523,8 @@ _NOTE = ('Medians of {repeats} runs of {duration:g} s after a {warmup:g} s warm-
          'the floor (a bare rclpy timer publishing a pre-built Odometry and JointState) and '
          'base_node (its `main`, the base driven by a {cmd:g} Hz cmd_vel circle) run side by '
          'side in one window, in namespaces of their own; `sim`: both with use_sim_time, '
-         'following a /clock published 1:1 with the wall time by a third process (its CPU not '
-         "counted). CPU: each process's own (all threads); `in callbacks`: the spinning "
+         'following a /clock published 1:1 with the wall time by a third process (its messages '
+         "per second and its CPU, not counted as the node's, in brackets). CPU: each process's own (all threads); `in callbacks`: the spinning "
          "thread's CPU inside the node's timer and subscription callbacks, `outside`: the rest "
          '(executor, wait sets, DDS threads); `wakes`: voluntary context switches of the '
          'spinning thread. Each ratio is the median of the ratios of the runs. `tree`: '

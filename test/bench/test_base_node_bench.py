@@ -59,7 +59,7 @@ def test_a_short_run_writes_one_row_per_case_and_tree(tmp_path: Path,
     width = bench.HEADER.count('|')
     rows = [line.split(' | ') for line in lines[2:] if line.startswith('| ')]
     assert all(line.count('|') == width for line in lines[2:] if line.startswith('| '))
-    assert [cells[:4] for cells in rows] == [
+    assert [[*cells[:2], cells[2].split(' (')[0], cells[3]] for cells in rows] == [
         ['| wall', '100 Hz', '-', 'before'], ['| wall', '100 Hz', '-', 'after'],
         ['| sim', '50 Hz', '500 Hz', 'before'], ['| sim', '50 Hz', '500 Hz', 'after']]
     assert all(cells[-1] == 'ok |' or cells[-1].startswith('MISSED: ') for cells in rows)
@@ -72,6 +72,25 @@ def test_a_short_run_writes_one_row_per_case_and_tree(tmp_path: Path,
         assert (figures.get('clock_rate', 0) > 0) == (figures['mode'] == 'sim')
     assert len(result['pids']) == 2 * 2 + 2 * 3  # floor and base; and the clock on sim time
     assert all(_gone(pid) for pid in result['pids'])
+
+
+def test_a_second_clock_on_the_domain_fails_the_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Another process's /clock (a domain shared by mistake) is refused, not measured."""
+    bench = _bench(monkeypatch)
+
+    class Graph:
+        count = 1
+
+        def count_publishers(self, topic: str) -> int:
+            assert topic == '/clock'
+            return self.count
+
+    graph = Graph()
+    case = bench.Case('sim', 50.0, 500.0)
+    bench._one_clock(graph, case)  # the clock child alone (or not yet discovered)
+    graph.count = 2
+    with pytest.raises(RuntimeError, match='2 publishers of /clock'):
+        bench._one_clock(graph, case)
 
 
 def test_before_exports_the_commit_and_names_it(tmp_path: Path,
