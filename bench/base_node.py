@@ -524,8 +524,9 @@ _NOTE = ('Medians of {repeats} runs of {duration:g} s after a {warmup:g} s warm-
          'base_node (its `main`, the base driven by a {cmd:g} Hz cmd_vel circle) run side by '
          'side in one window, in namespaces of their own; `sim`: both with use_sim_time, '
          'following a /clock published 1:1 with the wall time by a third process (its messages '
-         "per second and its CPU, not counted as the node's, in brackets). CPU: each process's own (all threads); `in callbacks`: the spinning "
-         "thread's CPU inside the node's timer and subscription callbacks, `outside`: the rest "
+         "per second and its CPU, not counted as the node's, in brackets). CPU: each "
+         "process's own (all threads); `in callbacks`: the spinning thread's CPU inside the "
+         "node's timer and subscription callbacks, `outside`: the rest "
          '(executor, wait sets, DDS threads); `wakes`: voluntary context switches of the '
          'spinning thread. Each ratio is the median of the ratios of the runs. `tree`: '
          '`before` is the base_node of the --before commit, `after` this one, interleaved in '
