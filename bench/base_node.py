@@ -565,13 +565,26 @@ def old_tree(ref: str, stack: contextlib.ExitStack) -> Tuple[str, str]:
 
 
 def _argv_named(argv: List[str], ref: Optional[str], name: str) -> List[str]:
-    """Return ``argv`` with the value of ``--before`` replaced by ``name`` (for the stamp)."""
-    out = list(argv)
-    for i, arg in enumerate(out):
-        if arg == '--before' and i + 1 < len(out) and out[i + 1] == ref:
-            out[i + 1] = name
+    """
+    Return ``argv`` for the stamp: ``--before``'s value as ``name``, ``--json FILE`` left out.
+
+    (``--markdown`` and a ``--before DIR`` are left to :mod:`docs_tables`.)
+    """
+    out: List[str] = []
+    skip = False
+    for i, arg in enumerate(argv):
+        if skip:
+            skip = False
+        elif arg == '--json':
+            skip = True
+        elif arg.startswith('--json='):
+            pass
         elif arg == f'--before={ref}':
-            out[i] = f'--before={name}'
+            out.append(f'--before={name}')
+        elif i > 0 and argv[i - 1] == '--before' and arg == ref:
+            out.append(name)
+        else:
+            out.append(arg)
     return out
 
 

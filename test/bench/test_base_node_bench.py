@@ -53,7 +53,9 @@ def test_a_short_run_writes_one_row_per_case_and_tree(tmp_path: Path,
     assert done.returncode == 0, done.stderr[-2000:]
     bench = _bench(monkeypatch)
     block = bench.docs_tables.blocks(page.read_text())['base_node']
-    assert f'--before {_head()} ' in block.command  # the commit, not the name given
+    words = block.command.split()
+    assert words[words.index('--before') + 1] == _head()  # the commit, not the name given
+    assert str(tmp_path) not in block.command  # no path of this machine (--json)
     lines = block.table.splitlines()
     assert lines[0] == bench.HEADER
     width = bench.HEADER.count('|')
@@ -67,7 +69,8 @@ def test_a_short_run_writes_one_row_per_case_and_tree(tmp_path: Path,
     for figures in result['rows']:
         for kind in ('floor', 'base'):
             assert figures[f'{kind}_ticks'] > 0 and figures[f'{kind}_received'] > 0, figures
-            assert figures[f'{kind}_cpu'] > 0 and figures[f'{kind}_wakes'] > 0, figures
+            # wakes may be 0 at a high load: a thread that always has work never blocks
+            assert figures[f'{kind}_cpu'] > 0 and figures[f'{kind}_wakes'] >= 0, figures
         assert figures['base_inside'] > 0
         assert (figures.get('clock_rate', 0) > 0) == (figures['mode'] == 'sim')
     assert len(result['pids']) == 2 * 2 + 2 * 3  # floor and base; and the clock on sim time
@@ -112,4 +115,5 @@ def test_before_exports_the_commit_and_names_it(tmp_path: Path,
         bench.old_tree('no-such-rev', contextlib.ExitStack())
     assert bench._argv_named(['--before', 'HEAD', '--repeats', '1'], 'HEAD', name) == [
         '--before', name, '--repeats', '1']
-    assert bench._argv_named(['--before=HEAD'], 'HEAD', name) == [f'--before={name}']
+    assert bench._argv_named(['--before=HEAD', '--json', 'x.json', '--json=y'], 'HEAD',
+                             name) == [f'--before={name}']
