@@ -76,6 +76,8 @@ READY_TIMEOUT = 90.0
 EXIT_TIMEOUT = 30.0
 #: The clock keeps publishing this long after the window, s, so that no tick in it waits.
 CLOCK_LINGER = 0.5
+#: The clock catches up (publishes without sleeping) when it is at most this many periods late.
+CLOCK_CATCH_UP = 5
 #: How often the publishers of /clock are counted during a window on sim time, s.
 CLOCK_CHECK_S = 0.5
 
@@ -262,7 +264,7 @@ def clock_child(rate: float) -> None:
         delay = due - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        elif delay < -period:  # fell behind: no burst to catch up
+        elif delay < -CLOCK_CATCH_UP * period:  # far behind: no long burst to catch up
             due = time.monotonic()
     node.destroy_node()
     rclpy.try_shutdown()
