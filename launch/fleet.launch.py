@@ -6,6 +6,8 @@ Usage on a ROS 2 Jazzy machine (every argument is in the table of docs/launch.md
     ros2 launch diffdrive_ros fleet.launch.py
     ros2 launch diffdrive_ros fleet.launch.py robots:='[a, b]' initial_poses:='[0, 0, 0, 0, 2, 0]'
     ros2 launch diffdrive_ros fleet.launch.py robots:='[r0, r1, r2, r3, r4]' layout_spacing:=2.0
+    ros2 launch diffdrive_ros fleet.launch.py \
+        robots:='robot1={x: 1.0, y: 1.0, yaw: 0.0}; robot2={x: -1.0, y: 1.0, yaw: 1.57}'
     ros2 launch diffdrive_ros fleet.launch.py robots:="[$(seq -s, -f 'r%g' 1 1000)]" workers:=2 \
         description:=false
 
@@ -15,7 +17,9 @@ publishes every robot's transform in one ``/tf`` message. With ``description:=tr
 robot gets a robot_state_publisher in its namespace, fed by its ``joint_states``, with the
 xacro ``prefix`` that matches those frames.
 
-Robots listed without ``initial_poses`` stand on fleet_node's grid, ``layout_spacing`` apart;
+``robots`` also takes Nav2's form, names with their poses, as Nav2's cloned multi-robot
+bringup writes it (:func:`diffdrive_ros.params.robots.parse_robots`); ``initial_poses`` must
+then stay empty. Robots listed without ``initial_poses`` stand on fleet_node's grid, ``layout_spacing`` apart;
 poses that are given win, and a wrong count stops the launch before anything starts. So does
 a missing robot_state_publisher or xacro with ``description:=true`` (one line naming it;
 ``description:=false`` runs without the descriptions).
@@ -37,6 +41,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from diffdrive_ros.messages.frames import push_namespace, resolve_frame_prefix
 from diffdrive_ros.params.fleet import fleet_layout, split_fleet
+from diffdrive_ros.params.robots import parse_robots
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.tools.executables import DESCRIPTION, require
 from launch import LaunchContext, LaunchDescription
@@ -74,9 +79,14 @@ def launch_setup(context: LaunchContext) -> list:
     namespace = LaunchConfiguration('namespace').perform(context)
     fleet_ns = push_namespace(context.launch_configurations.get('ros_namespace', ''), namespace)
     params_file = os.path.abspath(LaunchConfiguration('params_file').perform(context))
-    robots = _list(context, 'robots', str)
     given = _list(context, 'initial_poses', float, True)
     try:
+        robots, nav2_poses = parse_robots(LaunchConfiguration('robots').perform(context))
+        if nav2_poses is not None:
+            if given:
+                raise ValueError("robots:= in Nav2's form gives the poses: leave "
+                                 'initial_poses:=[] empty')
+            given = nav2_poses
         spacing = float(LaunchConfiguration('layout_spacing').perform(context))
         _, poses = fleet_layout({'robots': robots, 'initial_poses': given,
                                  'layout_spacing': spacing})
@@ -127,7 +137,9 @@ def generate_launch_description() -> LaunchDescription:
             description="fleet_node's namespace; the robots' namespaces are under it."),
         DeclareLaunchArgument(
             'robots', default_value='[robot1, robot2, robot3]',
-            description='Robot names (a YAML list); each is a namespace and a frame prefix.'),
+            description="Robot names (a YAML list), or Nav2's form with poses: "
+                        "'robot1={x: 1.0, y: 1.0, yaw: 0.0}; robot2={x: -1.0, y: 1.0}'; each "
+                        'robot is a namespace and a frame prefix.'),
         DeclareLaunchArgument(
             'initial_poses', default_value='[]',
             description='x, y, yaw per robot (a YAML list, 3 values per robot); [] for a grid '

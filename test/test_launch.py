@@ -598,3 +598,58 @@ def test_sim_launch_shapes_are_the_trajectory_nodes() -> None:
     (assign,) = [n for n in _tree('sim.launch.py').body if isinstance(n, ast.Assign)
                  and getattr(n.targets[0], 'id', '') == 'SHAPES']
     assert tuple(ast.literal_eval(assign.value)) == SHAPES
+
+
+# -- robots:= in Nav2's form ------------------------------------------------------------------------
+
+
+def test_fleet_launch_takes_nav2s_robots_form(tmp_path: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    ``robots:='robot1={x: 1.0, y: 1.0, yaw: 0.0}; robot2={...}'`` gives names and poses.
+
+    The form of navigation2 (branch jazzy) nav2_bringup/launch/cloned_multi_tb3_simulation_launch.py
+    (nav2_common.launch.ParseMultiRobotPose); main's ``{name: .., pose: {..}}`` entries too.
+    Before: fleet.launch.py read only a YAML list and refused it.
+    """
+    prefix, bin_dir = _installed(tmp_path, [], xacro=False)
+    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                           description='false',
+                           robots='robot1={x: 1.0, y: 1.0, yaw: 0.0}; '
+                                  'robot2={x: -1.0, y: 1.0, yaw: 1.57}')
+    (fleet,) = nodes
+    assert {'robots': ['robot1', 'robot2'],
+            'initial_poses': [1.0, 1.0, 0.0, -1.0, 1.0, 1.57]} in fleet.kwargs['parameters']
+    _MADE.clear()
+    nodes, _ = _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir,
+                           description='false',
+                           robots="{name: 'a', pose: {x: 0.5, y: 0.5, yaw: 0}}; "
+                                  "{name: 'b', pose: {x: -0.5, y: -0.5, z: 0, roll: 0, "
+                                  'pitch: 0, yaw: 1.5707}}')
+    assert _fleet_poses(nodes) == [0.5, 0.5, 0.0, -0.5, -0.5, 1.5707]
+
+
+@pytest.mark.parametrize('robots, poses, words', [
+    ('robot1={x: 1.0, y: 1.0}; robot2={x: oops}', '[]', ["robot 'robot2'", 'x', 'finite']),
+    ('robot1={x: 1.0, q: 2}', '[]', ["unknown pose key 'q'"]),
+    ('robot1={x: 1.0, pitch: 0.3}', '[]', ['pitch', 'planar']),
+    ('robot1={x: 1.0, y: [}', '[]', ['not YAML']),
+    ('robot1 robot2', '[]', ['neither']),
+    ('robot1={x: 1.0}; robot1={x: 2.0}', '[]', ['listed twice']),
+    ('robot1={x: 1.0}', '[0, 0, 0]', ['initial_poses:=[]']),
+    ('1r={x: 1.0}', '[]', ['not a valid relative ROS name']),
+    ('[a, {b: 1}]', '[]', ['not a YAML list of names']),
+])
+def test_fleet_launch_refuses_a_bad_nav2_robots_form_before_any_node(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, robots: str, poses: str,
+        words: list) -> None:
+    """One line starting with the file's name and naming what is wrong; no Node was built."""
+    prefix, bin_dir = _installed(tmp_path, [], xacro=False)
+    with pytest.raises(ValueError) as err:
+        _run_launch('fleet.launch.py', monkeypatch, [prefix], bin_dir, description='false',
+                    robots=robots, initial_poses=poses)
+    message = str(err.value)
+    assert '\n' not in message and message.startswith('fleet.launch.py: '), message
+    for word in words:
+        assert word in message, message
+    assert not [r for r in _MADE if type(r).__name__ == 'Node']
