@@ -19,7 +19,8 @@ xacro ``prefix`` that matches those frames.
 
 ``robots`` also takes Nav2's form, names with their poses, as Nav2's cloned multi-robot
 bringup writes it (:func:`diffdrive_ros.params.robots.parse_robots`); ``initial_poses`` must
-then stay empty. Robots listed without ``initial_poses`` stand on fleet_node's grid, ``layout_spacing`` apart;
+then stay empty. Robots listed without ``initial_poses`` stand on fleet_node's grid,
+``layout_spacing`` apart;
 poses that are given win, and a wrong count stops the launch before anything starts. So does
 a missing robot_state_publisher or xacro with ``description:=true`` (one line naming it;
 ``description:=false`` runs without the descriptions).

@@ -131,7 +131,15 @@ def test_both_launch_files_are_shipped() -> None:
 @pytest.mark.parametrize('name', LAUNCH_FILES)
 def test_executables_exist_in_the_colcon_install(name: str, colcon_install: Path,
                                                  exec_depends: set) -> None:
-    """Each Node's executable: ours installed under lib/diffdrive_ros, others exec_depends."""
+    """
+    Each Node's executable: ours installed under lib/diffdrive_ros, others exec_depends.
+
+    Or optional: a package the launch file checks for before starting anything (Nav2's,
+    robot_localization), so that the package does not pull Nav2 in.
+    """
+    from diffdrive_ros.tools.executables import AMCL, EKF, NAV2
+
+    optional = {n.package for n in NAV2 + AMCL + EKF}
     nodes = list(_calls(_tree(name), 'Node'))
     assert nodes
     for call in nodes:
@@ -141,7 +149,8 @@ def test_executables_exist_in_the_colcon_install(name: str, colcon_install: Path
             assert executable in _console_scripts(), executable
             assert (colcon_install / 'lib' / 'diffdrive_ros' / executable).is_file(), executable
         else:
-            assert package.value in exec_depends, f'{package.value} is not an exec_depend'
+            assert package.value in exec_depends | optional, \
+                f'{package.value} is not an exec_depend'
 
 
 @pytest.mark.slow  # the colcon build
@@ -237,9 +246,11 @@ def _fake_launch(monkeypatch: pytest.MonkeyPatch) -> None:
 
     classes = {
         'launch': ['LaunchDescription', 'LaunchContext'],
-        'launch.actions': ['DeclareLaunchArgument', 'GroupAction', 'OpaqueFunction'],
+        'launch.actions': ['DeclareLaunchArgument', 'GroupAction', 'OpaqueFunction',
+                           'IncludeLaunchDescription'],
+        'launch.launch_description_sources': ['PythonLaunchDescriptionSource'],
         'launch.substitutions': ['Command', 'FindExecutable'],
-        'launch_ros.actions': ['Node', 'PushRosNamespace'],
+        'launch_ros.actions': ['Node', 'PushRosNamespace', 'SetRemap'],
         'launch_ros.parameter_descriptions': ['ParameterValue'],
     }
     for module, names in classes.items():
@@ -500,7 +511,11 @@ def test_fleet_launch_with_a_map_and_no_poses_lets_fleet_node_place_the_robots(
 def test_without_the_description_nothing_of_it_is_needed(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str) -> None:
     """description:=false: no robot_state_publisher, no xacro on the machine, still launches."""
-    prefix, bin_dir = _installed(tmp_path, [], xacro=False)
+    if name == 'nav2.launch.py':  # Nav2 installed, the description's executables not
+        prefix, bin_dir = _nav2_installed(tmp_path, ['robot_state_publisher', 'xacro'])
+        monkeypatch.chdir(REPO)
+    else:
+        prefix, bin_dir = _installed(tmp_path, [], xacro=False)
     nodes, _ = _run_launch(name, monkeypatch, [prefix], bin_dir, description='false')
     exes = {n.kwargs['executable'] for n in nodes}
     assert 'robot_state_publisher' not in exes and exes & {'base_node', 'fleet_node'}
@@ -600,7 +615,7 @@ def test_sim_launch_shapes_are_the_trajectory_nodes() -> None:
     assert tuple(ast.literal_eval(assign.value)) == SHAPES
 
 
-# -- robots:= in Nav2's form ------------------------------------------------------------------------
+# -- robots:= in Nav2's form ----------------------------------------------------------------------
 
 
 def test_fleet_launch_takes_nav2s_robots_form(tmp_path: Path,
@@ -608,7 +623,8 @@ def test_fleet_launch_takes_nav2s_robots_form(tmp_path: Path,
     """
     ``robots:='robot1={x: 1.0, y: 1.0, yaw: 0.0}; robot2={...}'`` gives names and poses.
 
-    The form of navigation2 (branch jazzy) nav2_bringup/launch/cloned_multi_tb3_simulation_launch.py
+    The form of navigation2 (branch jazzy)
+    nav2_bringup/launch/cloned_multi_tb3_simulation_launch.py
     (nav2_common.launch.ParseMultiRobotPose); main's ``{name: .., pose: {..}}`` entries too.
     Before: fleet.launch.py read only a YAML list and refused it.
     """
@@ -653,3 +669,317 @@ def test_fleet_launch_refuses_a_bad_nav2_robots_form_before_any_node(
     for word in words:
         assert word in message, message
     assert not [r for r in _MADE if type(r).__name__ == 'Node']
+
+
+# -- nav2.launch.py: Nav2's launch files included with the arguments they declare ----------------
+#
+# Nav2 is not installed here (nor on PyPI). Its launch files are stood in for by stubs in a fake
+# nav2_bringup share folder that declare exactly the arguments of the real ones, copied from
+# navigation2's nav2_bringup/launch/navigation_launch.py and localization_launch.py (read at
+# commits 040c585f413732050296070d99db0d9ea362dc14 and 029fab76f61aefe1f7774980339211e159424f7b,
+# the same eight and nine DeclareLaunchArgument names as on branch jazzy). Each stub is loaded
+# as launch's PythonLaunchDescriptionSource loads a file (its generate_launch_description()), and
+# its declared arguments are read from the description, as launch's get_launch_arguments() does.
+
+#: navigation_launch.py's DeclareLaunchArgument names, in its order.
+NAVIGATION_ARGUMENTS = ('namespace', 'use_sim_time', 'params_file', 'autostart',
+                        'use_composition', 'container_name', 'use_respawn', 'log_level')
+#: localization_launch.py's DeclareLaunchArgument names, in its order.
+LOCALIZATION_ARGUMENTS = ('namespace', 'map', 'use_sim_time', 'params_file', 'autostart',
+                          'use_composition', 'container_name', 'use_respawn', 'log_level')
+#: Every executable nav2.launch.py may ask for: (package, executable).
+NAV2_EXECUTABLES = (('nav2_controller', 'controller_server'),
+                    ('nav2_lifecycle_manager', 'lifecycle_manager'),
+                    ('nav2_map_server', 'map_server'), ('nav2_amcl', 'amcl'),
+                    ('robot_localization', 'ekf_node'),
+                    ('robot_state_publisher', 'robot_state_publisher'), ('rviz2', 'rviz2'))
+
+_STUB = '''"""Stub of nav2_bringup's {name}: the arguments the real one declares, and nothing."""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+
+
+def generate_launch_description():
+    return LaunchDescription([DeclareLaunchArgument(n, default_value='') for n in {names!r}])
+'''
+
+
+def _nav2_installed(root: Path, missing: Sequence[str] = ()) -> Tuple[Path, Path]:
+    """
+    Make an install prefix: nav2_bringup (stub launch files), every executable but ``missing``.
+
+    ``missing`` names executables, or ``nav2_bringup`` for the whole share folder.
+    """
+    prefix, bin_dir = _installed(root, [], xacro='xacro' not in missing)
+    index = prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
+    for package, executable in NAV2_EXECUTABLES:
+        if executable in missing:
+            continue
+        (index / package).touch()
+        exe = prefix / 'lib' / package / executable
+        exe.parent.mkdir(parents=True, exist_ok=True)
+        exe.write_text('#!/bin/sh\n')
+        exe.chmod(0o755)
+    if 'nav2_bringup' not in missing:
+        (index / 'nav2_bringup').touch()
+        launch_dir = prefix / 'share' / 'nav2_bringup' / 'launch'
+        launch_dir.mkdir(parents=True)
+        for name, names in (('navigation_launch.py', NAVIGATION_ARGUMENTS),
+                            ('localization_launch.py', LOCALIZATION_ARGUMENTS)):
+            (launch_dir / name).write_text(_STUB.format(name=name, names=names))
+    return prefix, bin_dir
+
+
+def _walk(actions: list, namespace: str = '', remaps: tuple = ()) -> List[_Recorded]:
+    """Nodes and included launch files with the namespace and remaps of their scope."""
+    out = []
+    for action in actions:
+        kind = type(action).__name__
+        if kind == 'PushRosNamespace':
+            pushed = action.args[0]
+            namespace = pushed if pushed.startswith('/') else namespace + '/' + pushed
+            namespace = namespace.rstrip('/')
+        elif kind == 'SetRemap':
+            remaps = remaps + ((action.kwargs['src'], action.kwargs['dst']),)
+        elif kind == 'GroupAction':
+            out += _walk(action.args[0], namespace, remaps)
+        elif kind in ('Node', 'IncludeLaunchDescription'):
+            action.namespace = namespace or '/'
+            action.remaps = dict(remaps)
+            out.append(action)
+    return out
+
+
+def _declared_by(path: str, monkeypatch: pytest.MonkeyPatch) -> List[str]:
+    """Load a launch file as launch does and return the names its description declares."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location('included_launch', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return [e.args[0] for e in module.generate_launch_description().args[0]
+            if type(e).__name__ == 'DeclareLaunchArgument']
+
+
+def _nav2_launch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                 **arguments: str) -> Tuple[List[_Recorded], Dict[str, List[_Recorded]], Path]:
+    """Run nav2.launch.py; return its nodes by executable, its includes by file, the prefix."""
+    prefix, bin_dir = _nav2_installed(tmp_path)
+    monkeypatch.chdir(REPO)
+    _MADE.clear()
+    _fake_launch(monkeypatch)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
+    monkeypatch.setenv('PATH', str(bin_dir))
+    actions = _setup('nav2.launch.py', arguments)
+    nodes = [a for a in actions if type(a).__name__ == 'Node']
+    includes: Dict[str, List[_Recorded]] = {}
+    for include in (a for a in actions if type(a).__name__ == 'IncludeLaunchDescription'):
+        (source,) = include.args
+        assert type(source).__name__ == 'PythonLaunchDescriptionSource'
+        include.path = source.args[0]
+        include.arguments = dict(include.kwargs['launch_arguments'])
+        includes.setdefault(Path(include.path).name, []).append(include)
+    return nodes, includes, prefix
+
+
+def _setup(name: str, arguments: Dict[str, str]) -> list:
+    """Run the file's description and its launch_setup; return what it built."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location('nav2_launch', REPO / 'launch' / name)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    entities = module.generate_launch_description().args[0]
+    declared = {e.args[0]: e for e in entities if type(e).__name__ == 'DeclareLaunchArgument'}
+    for key, value in arguments.items():
+        choices = declared[key].kwargs.get('choices')
+        assert choices is None or value in choices, (key, value, choices)
+    (opaque,) = [e for e in entities if type(e).__name__ == 'OpaqueFunction']
+    context = _Context({**{k: d.kwargs['default_value'] for k, d in declared.items()},
+                        **arguments})
+    (group,) = opaque.kwargs['function'](context)
+    return _walk(group.args[0])
+
+
+def _base_params(node: _Recorded) -> dict:
+    merged = {}
+    for p in node.kwargs['parameters']:
+        if isinstance(p, dict):
+            merged.update(p)
+    return merged
+
+
+def test_nav2_launch_is_shipped_and_its_stubs_declare_what_nav2s_files_declare(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The stub files of the fake nav2_bringup declare the real files' arguments."""
+    assert 'nav2.launch.py' in LAUNCH_FILES
+    prefix, _ = _nav2_installed(tmp_path)
+    _fake_launch(monkeypatch)
+    launch_dir = prefix / 'share' / 'nav2_bringup' / 'launch'
+    assert _declared_by(str(launch_dir / 'navigation_launch.py'), monkeypatch) \
+        == list(NAVIGATION_ARGUMENTS)
+    assert _declared_by(str(launch_dir / 'localization_launch.py'), monkeypatch) \
+        == list(LOCALIZATION_ARGUMENTS)
+
+
+@pytest.mark.parametrize('arguments', [
+    {}, {'localization': 'amcl'}, {'namespace': 'robot1', 'use_sim_time': 'true'},
+    {'robots': 'robot1={x: 1.0, y: 1.0, yaw: 0.0}; robot2={x: 3.0, y: 1.0, yaw: 1.57}'},
+    {'robots': '[a, b, c]', 'localization': 'amcl', 'namespace': 'site'},
+])
+def test_nav2_launch_passes_nav2s_files_the_arguments_they_declare(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arguments: dict) -> None:
+    """
+    Every include is a nav2_bringup file, given only arguments it declares, and the ones it needs.
+
+    navigation_launch.py always; localization_launch.py with localization:=amcl (its map the
+    map:= file). params_file is config/nav2_params.yaml; the namespace passed is the one pushed
+    around the include (nav2_bringup's bringup_launch.py: PushROSNamespace(namespace) and
+    namespace:= for RewrittenYaml's root_key), and /tf, /tf_static are remapped to tf,
+    tf_static in it, as navigation2's cloned_multi_tb3_simulation_launch.py lays robots out.
+    """
+    nodes, includes, prefix = _nav2_launch(tmp_path, monkeypatch, **arguments)
+    bringup = prefix / 'share' / 'nav2_bringup' / 'launch'
+    amcl = arguments.get('localization') == 'amcl'
+    robots = {'': [''], '[a, b, c]': ['a', 'b', 'c']}.get(arguments.get('robots', ''),
+                                                          ['robot1', 'robot2'])
+    top = arguments.get('namespace', '')
+    spaces = ['/'.join(p for p in (top, r) if p) for r in robots]
+    assert set(includes) == ({'navigation_launch.py', 'localization_launch.py'} if amcl
+                             else {'navigation_launch.py'})
+    for name, declared in (('navigation_launch.py', NAVIGATION_ARGUMENTS),
+                           ('localization_launch.py', LOCALIZATION_ARGUMENTS)):
+        for include in includes.get(name, []):
+            assert include.path == str(bringup / name)
+            assert set(include.arguments) <= set(_declared_by(include.path, monkeypatch))
+            assert set(include.arguments) <= set(declared)
+            assert {'namespace', 'use_sim_time', 'params_file', 'autostart'} \
+                <= set(include.arguments)
+            assert include.arguments['params_file'] == str(
+                prefix / 'share' / 'diffdrive_ros' / 'config' / 'nav2_params.yaml')
+            assert include.arguments['use_sim_time'] == arguments.get('use_sim_time', 'false')
+            assert include.namespace == ('/' + include.arguments['namespace']
+                                         if include.arguments['namespace'] else '/')
+            assert include.remaps['/tf'] == 'tf' and include.remaps['/tf_static'] == 'tf_static'
+            if name == 'localization_launch.py':
+                assert include.arguments['map'] == str(
+                    prefix / 'share' / 'diffdrive_ros' / 'maps' / 'room.yaml')
+        assert sorted(i.arguments['namespace'] for i in includes.get(name, [])) \
+            == (sorted(spaces) if name == 'navigation_launch.py' or amcl else [])
+
+
+def test_nav2_launch_one_robot_owns_map_and_map_to_odom_with_sim_localization(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """localization:=sim: base_node loads the map, enable_map_tf; Nav2's frame layout."""
+    nodes, includes, prefix = _nav2_launch(tmp_path, monkeypatch)
+    by_exe = {n.kwargs['executable']: n for n in nodes}
+    assert set(by_exe) == {'base_node', 'robot_state_publisher'}
+    base = _base_params(by_exe['base_node'])
+    assert by_exe['base_node'].kwargs['parameters'][0] == str(
+        prefix / 'share' / 'diffdrive_ros' / 'config' / 'base.yaml')
+    assert base['map'] == str(prefix / 'share' / 'diffdrive_ros' / 'maps' / 'room.yaml')
+    assert 'map_topic' not in base
+    assert base['enable_map_tf'] is True and base['publish_clock'] is False
+    assert base['footprint_frame_id'] == 'base_footprint'
+    assert base['tf_topic'] == 'tf' and base['tf_frame_prefix_enable'] is False
+    assert all(n.remaps['/tf'] == 'tf' for n in nodes)
+
+
+def test_nav2_launch_with_amcl_leaves_map_and_map_to_odom_to_nav2(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    localization:=amcl: map_server serves map, AMCL map -> odom; the base takes map_topic.
+
+    So ``map`` has one publisher (map_server; with map_topic set the base publishes none, as
+    nav2_decisions says) and ``map -> odom`` one (AMCL: enable_map_tf false).
+    """
+    nodes, includes, _ = _nav2_launch(tmp_path, monkeypatch, localization='amcl')
+    (base_node,) = [n for n in nodes if n.kwargs['executable'] == 'base_node']
+    base = _base_params(base_node)
+    assert base['map_topic'] == 'map' and 'map' not in base
+    assert base['enable_map_tf'] is False
+    (localization,) = includes['localization_launch.py']
+    assert localization.namespace == base_node.namespace == '/'
+
+
+def test_nav2_launch_use_sim_time_runs_everything_on_the_bases_clock(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """use_sim_time:=true: the base publishes /clock, the others follow it; namespace pushed."""
+    nodes, includes, _ = _nav2_launch(tmp_path, monkeypatch, use_sim_time='true',
+                                      namespace='robot1', rviz='true')
+    by_exe = {n.kwargs['executable']: n for n in nodes}
+    assert {n.namespace for n in nodes} == {'/robot1'}
+    assert _base_params(by_exe['base_node'])['publish_clock'] is True
+    assert 'use_sim_time' not in _base_params(by_exe['base_node'])
+    for exe in ('robot_state_publisher', 'rviz2'):
+        assert {'use_sim_time': True} in by_exe[exe].kwargs['parameters']
+    assert by_exe['rviz2'].kwargs['arguments'][1].endswith('nav2_default_view.rviz')
+
+
+@pytest.mark.parametrize('localization', ['sim', 'amcl'])
+def test_nav2_launch_robots_start_one_fleet_and_one_nav2_per_robot(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, localization: str) -> None:
+    """
+    robots:= in Nav2's form: one fleet_node (tf_topic: tf, unprefixed frames), a Nav2 each.
+
+    sim: each robot's Nav2 reads the fleet's one map (remapped to it); amcl: each robot's
+    map_server serves <robot>/map and the fleet keeps its file for the shared world, with no
+    map -> odom of its own.
+    """
+    nodes, includes, prefix = _nav2_launch(
+        tmp_path, monkeypatch, localization=localization, description='false',
+        robots='robot1={x: 1.0, y: 1.0, yaw: 0.0}; robot2={x: 3.0, y: 1.0, yaw: 1.57}')
+    (fleet,) = nodes
+    assert fleet.kwargs['executable'] == 'fleet_node' and fleet.namespace == '/'
+    params = _base_params(fleet)
+    assert params['robots'] == ['robot1', 'robot2']
+    assert params['initial_poses'] == [1.0, 1.0, 0.0, 3.0, 1.0, 1.57]
+    assert params['tf_topic'] == 'tf' and params['tf_frame_prefix_enable'] is False
+    assert params['footprint_frame_id'] == 'base_footprint'
+    assert params['map'] == str(prefix / 'share' / 'diffdrive_ros' / 'maps' / 'room.yaml')
+    assert params['enable_map_tf'] is (localization == 'sim')
+    navigation = includes['navigation_launch.py']
+    assert [i.namespace for i in navigation] == ['/robot1', '/robot2']
+    for include in navigation:
+        assert include.remaps.get('map') == ('/map' if localization == 'sim' else None)
+
+
+@pytest.mark.parametrize('arguments, missing, words', [
+    ({}, ['nav2_bringup'], ['nav2_bringup is not installed', 'install ros-jazzy-nav2-bringup']),
+    ({}, ['controller_server'], ['controller_server is not installed',
+                                 'install ros-jazzy-navigation2']),
+    ({'localization': 'amcl'}, ['amcl'], ['amcl is not installed', 'localization:=sim']),
+    ({'rviz': 'true'}, ['rviz2'], ['rviz2 is not installed', 'rviz:=false']),
+    ({'ekf': 'true'}, ['ekf_node'], ['ekf_node is not installed', 'ekf:=false',
+                                     'ros-jazzy-robot-localization']),
+    ({}, ['robot_state_publisher'], ['robot_state_publisher', 'description:=false']),
+])
+def test_nav2_launch_without_nav2_refuses_before_anything(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arguments: dict, missing: list,
+        words: list) -> None:
+    """One line naming the missing package; no Node built and no Nav2 file included."""
+    from diffdrive_ros.tools.executables import MissingExecutable
+
+    prefix, bin_dir = _nav2_installed(tmp_path, missing)
+    _MADE.clear()
+    _fake_launch(monkeypatch)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
+    monkeypatch.setenv('PATH', str(bin_dir))
+    with pytest.raises(MissingExecutable) as err:
+        _setup('nav2.launch.py', arguments)
+    message = str(err.value)
+    assert '\n' not in message and message.startswith('nav2.launch.py: nothing started: ')
+    for word in words:
+        assert word in message, message
+    assert not [r for r in _MADE
+                if type(r).__name__ in ('Node', 'IncludeLaunchDescription')]
+
+
+def test_nav2_launch_refuses_bad_robots_before_anything(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A robots:= entry that is neither form is one line; nothing built."""
+    with pytest.raises(ValueError) as err:
+        _nav2_launch(tmp_path, monkeypatch, robots='robot1={x: 1.0, q: 2}')
+    message = str(err.value)
+    assert '\n' not in message and message.startswith('nav2.launch.py: robots:= ')
+    assert not [r for r in _MADE if type(r).__name__ in ('Node', 'IncludeLaunchDescription')]
