@@ -194,7 +194,6 @@ def launch_setup(context: LaunchContext) -> list:
 def generate_launch_description() -> LaunchDescription:
     """Declare the arguments; :func:`launch_setup` builds the nodes and includes Nav2."""
     share = get_package_share_directory(PACKAGE)
-    config = os.path.join(share, 'config')
     return LaunchDescription([
         DeclareLaunchArgument(
             'namespace', default_value='',
@@ -214,10 +213,10 @@ def generate_launch_description() -> LaunchDescription:
             description='The map (a map_server YAML; relative to the working directory): the '
                         "base's walls and Nav2's map."),
         DeclareLaunchArgument(
-            'params_file', default_value=os.path.join(config, 'base.yaml'),
+            'params_file', default_value=os.path.join(share, 'config', 'base.yaml'),
             description='base_node (fleet_node) parameter file (also read by the description).'),
         DeclareLaunchArgument(
-            'nav2_params_file', default_value=os.path.join(config, 'nav2_params.yaml'),
+            'nav2_params_file', default_value=os.path.join(share, 'config', 'nav2_params.yaml'),
             description="Nav2's parameter file (params_file of nav2_bringup's launch files)."),
         DeclareLaunchArgument(
             'use_sim_time', default_value='false', choices=['true', 'false'],

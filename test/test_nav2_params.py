@@ -53,7 +53,7 @@ def base() -> Dict[str, Any]:
 
 
 def test_the_velocity_smoother_has_the_bases_limits(nav2: dict, base: dict) -> None:
-    """The last stage before cmd_vel: max/min velocity, acceleration, deceleration are the base's."""
+    """The last stage before cmd_vel: its velocity and acceleration limits are the base's."""
     v, w = base['linear.x.max_velocity'], base['angular.z.max_velocity']
     a, b = base['linear.x.max_acceleration'], base['angular.z.max_acceleration']
     d, e = base['linear.x.max_deceleration'], base['angular.z.max_deceleration']
@@ -65,7 +65,7 @@ def test_the_velocity_smoother_has_the_bases_limits(nav2: dict, base: dict) -> N
 
 
 def test_the_controller_and_behaviours_stay_within_the_base(nav2: dict, base: dict) -> None:
-    """MPPI's vx_max, wz_max, ax_max, ax_min, az_max are the base's; the spin stays within it."""
+    """The controller's vx_max, wz_max, ax_max, ax_min, az_max are the base's; the spin within."""
     mppi = {k.split('.', 1)[1]: v for k, v in nav2['controller_server'].items()
             if k.startswith('FollowPath.')}
     assert mppi['plugin'] == 'nav2_mppi_controller::MPPIController'
