@@ -133,7 +133,7 @@ def require(launch_file: str, needed: Sequence[Needed]) -> None:
             what, where = n.executable, 'on the PATH'
         elif n.share:
             what = n.package
-            where = f'{n.executable} in share/{n.package}/ under AMENT_PREFIX_PATH'
+            where = f'at share/{n.package}/{n.executable} under AMENT_PREFIX_PATH'
         else:
             what, where = n.executable, f'in lib/{n.package}/ under AMENT_PREFIX_PATH'
         if n.argument is None:
