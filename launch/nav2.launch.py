@@ -40,6 +40,7 @@ A missing one stops the launch at once with one line naming it.
 """
 
 import os
+from typing import Optional, Sequence
 
 from ament_index_python.packages import get_package_share_directory
 from diffdrive_ros.messages.frames import push_namespace
@@ -52,7 +53,7 @@ from launch.actions import (DeclareLaunchArgument, GroupAction, IncludeLaunchDes
                             OpaqueFunction)
 from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.substitutions import Command, FindExecutable, LaunchConfiguration
-from launch_ros.actions import Node, PushRosNamespace, SetRemap
+from launch_ros.actions import Node, PushRosNamespace, SetParameter, SetRemap
 from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'diffdrive_ros'
@@ -91,21 +92,31 @@ def _scoped(namespace: str, actions: list) -> GroupAction:
 
 
 def _nav2(bringup: str, namespace: str, arguments: dict, amcl: bool, map_file: str,
-          map_remap: str) -> GroupAction:
+          map_remap: str, pose: Optional[Sequence[float]]) -> GroupAction:
     """
     Include nav2_bringup's launch files for one robot namespace, as its bringup_launch.py does.
+
+    The namespace is pushed around the includes and passed to them (RewrittenYaml's root_key),
+    absolute: a Nav2 whose launch file pushes it again (PushROSNamespace inside) gets the same
+    namespace, not ``/robot1/robot1``.
 
     :param arguments: the arguments both of Nav2's files declare (use_sim_time, params_file...).
     :param map_remap: where the robot's ``map`` is when the base owns it in another namespace
         (a fleet's); '' for none.
+    :param pose: the robot's start pose ``[x, y, yaw]`` when the launch knows it (robots:= in
+        Nav2's form): AMCL starts there (its ``set_initial_pose`` and ``initial_pose.*``,
+        nav2_amcl's amcl_node.cpp), so nobody has to give each robot a 2D Pose Estimate.
     """
     actions = [SetRemap(src='map', dst=map_remap)] if map_remap else []
-    common = {'namespace': namespace, **arguments}
+    common = {'namespace': '/' + namespace if namespace else '', **arguments}
     if amcl:
-        actions.append(IncludeLaunchDescription(
+        start = [] if pose is None else [SetParameter(name='set_initial_pose', value=True)] + [
+            SetParameter(name=f'initial_pose.{k}', value=float(v))
+            for k, v in zip(('x', 'y', 'yaw'), pose)]
+        actions.append(GroupAction(start + [IncludeLaunchDescription(  # scoped: AMCL's only
             PythonLaunchDescriptionSource(os.path.join(bringup, 'launch',
                                                        'localization_launch.py')),
-            launch_arguments={**common, 'map': map_file}.items()))
+            launch_arguments={**common, 'map': map_file}.items())]))
     actions.append(IncludeLaunchDescription(
         PythonLaunchDescriptionSource(os.path.join(bringup, 'launch', 'navigation_launch.py')),
         launch_arguments=common.items()))
@@ -162,7 +173,9 @@ def launch_setup(context: LaunchContext) -> list:
         fleet_map = ''
         spaces = [namespace]
         actions = []
-    for space in spaces:
+    # a fleet's one map is on the fleet's namespace: each robot's Nav2 (and RViz) reads it there
+    map_remap = fleet_map if robots and not amcl else ''
+    for k, space in enumerate(spaces):
         here = [] if robots else [sim_node]
         if description:
             xacro_file = os.path.join(share, 'urdf', 'diffdrive.urdf.xacro')
@@ -183,11 +196,11 @@ def launch_setup(context: LaunchContext) -> list:
                 package='rviz2', executable='rviz2', name='rviz2', output='screen',
                 arguments=['-d', os.path.join(bringup, 'rviz', 'nav2_default_view.rviz')],
                 parameters=[sim_time],
-                remappings=[('/map', 'map'), ('/goal_pose', 'goal_pose'),
+                remappings=[('/map', map_remap or 'map'), ('/goal_pose', 'goal_pose'),
                             ('/initialpose', 'initialpose')]))
         actions.append(_scoped(space, here))
-        actions.append(_nav2(bringup, space, arguments, amcl, map_file,
-                             fleet_map if robots and not amcl else ''))
+        pose = poses[3 * k:3 * k + 3] if robots and poses else None
+        actions.append(_nav2(bringup, space, arguments, amcl, map_file, map_remap, pose))
     return [GroupAction(actions)]
 
 

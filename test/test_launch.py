@@ -254,7 +254,7 @@ def _fake_launch(monkeypatch: pytest.MonkeyPatch) -> None:
                            'IncludeLaunchDescription'],
         'launch.launch_description_sources': ['PythonLaunchDescriptionSource'],
         'launch.substitutions': ['Command', 'FindExecutable'],
-        'launch_ros.actions': ['Node', 'PushRosNamespace', 'SetRemap'],
+        'launch_ros.actions': ['Node', 'PushRosNamespace', 'SetParameter', 'SetRemap'],
         'launch_ros.parameter_descriptions': ['ParameterValue'],
     }
     for module, names in classes.items():
@@ -734,8 +734,9 @@ def _nav2_installed(root: Path, missing: Sequence[str] = ()) -> Tuple[Path, Path
     return prefix, bin_dir
 
 
-def _walk(actions: list, namespace: str = '', remaps: tuple = ()) -> List[_Recorded]:
-    """Nodes and included launch files with the namespace and remaps of their scope."""
+def _walk(actions: list, namespace: str = '', remaps: tuple = (),
+          parameters: tuple = ()) -> List[_Recorded]:
+    """Nodes and included launch files with the namespace, remaps, SetParameters of their scope."""
     out = []
     for action in actions:
         kind = type(action).__name__
@@ -745,11 +746,14 @@ def _walk(actions: list, namespace: str = '', remaps: tuple = ()) -> List[_Recor
             namespace = namespace.rstrip('/')
         elif kind == 'SetRemap':
             remaps = remaps + ((action.kwargs['src'], action.kwargs['dst']),)
+        elif kind == 'SetParameter':
+            parameters = parameters + ((action.kwargs['name'], action.kwargs['value']),)
         elif kind == 'GroupAction':
-            out += _walk(action.args[0], namespace, remaps)
+            out += _walk(action.args[0], namespace, remaps, parameters)
         elif kind in ('Node', 'IncludeLaunchDescription'):
             action.namespace = namespace or '/'
             action.remaps = dict(remaps)
+            action.parameters = dict(parameters)
             out.append(action)
     return out
 
@@ -862,14 +866,14 @@ def test_nav2_launch_passes_nav2s_files_the_arguments_they_declare(
             assert include.arguments['params_file'] == str(
                 prefix / 'share' / 'diffdrive_ros' / 'config' / 'nav2_params.yaml')
             assert include.arguments['use_sim_time'] == arguments.get('use_sim_time', 'false')
-            assert include.namespace == ('/' + include.arguments['namespace']
-                                         if include.arguments['namespace'] else '/')
+            assert include.namespace == (include.arguments['namespace'] or '/')
             assert include.remaps['/tf'] == 'tf' and include.remaps['/tf_static'] == 'tf_static'
             if name == 'localization_launch.py':
                 assert include.arguments['map'] == str(
                     prefix / 'share' / 'diffdrive_ros' / 'maps' / 'room.yaml')
         assert sorted(i.arguments['namespace'] for i in includes.get(name, [])) \
-            == (sorted(spaces) if name == 'navigation_launch.py' or amcl else [])
+            == (sorted('/' + s if s else '' for s in spaces)
+                if name == 'navigation_launch.py' or amcl else [])
 
 
 def test_nav2_launch_one_robot_owns_map_and_map_to_odom_with_sim_localization(
@@ -946,6 +950,22 @@ def test_nav2_launch_robots_start_one_fleet_and_one_nav2_per_robot(
     assert [i.namespace for i in navigation] == ['/robot1', '/robot2']
     for include in navigation:
         assert include.remaps.get('map') == ('/map' if localization == 'sim' else None)
+    # with amcl, each robot's AMCL starts at the pose the fleet gives that robot
+    for include, pose in zip(includes.get('localization_launch.py', []),
+                             ([1.0, 1.0, 0.0], [3.0, 1.0, 1.57])):
+        assert include.parameters == {'set_initial_pose': True, 'initial_pose.x': pose[0],
+                                      'initial_pose.y': pose[1], 'initial_pose.yaw': pose[2]}
+    assert len(includes.get('localization_launch.py', [])) == (2 if localization == 'amcl' else 0)
+    assert all(include.parameters == {} for include in navigation)
+    _MADE.clear()
+    nodes, _, _ = _nav2_launch(tmp_path / 'rviz', monkeypatch, localization=localization,
+                               description='false', rviz='true', robots='[a, b]')
+    viewers = [n for n in nodes if n.kwargs['executable'] == 'rviz2']
+    assert [n.namespace for n in viewers] == ['/a', '/b']
+    for viewer in viewers:
+        remaps = dict(viewer.kwargs['remappings'])
+        assert remaps['/map'] == ('/map' if localization == 'sim' else 'map')
+        assert remaps['/initialpose'] == 'initialpose' and viewer.remaps['/tf'] == 'tf'
 
 
 @pytest.mark.parametrize('arguments, missing, words', [
