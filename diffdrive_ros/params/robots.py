@@ -13,8 +13,9 @@ ROS-free, like the rest of :mod:`diffdrive_ros.params`; ``launch/fleet.launch.py
   ``{name: robot1, pose: {x: 0.5, y: 0.5, yaw: 0}}; {name: robot2, pose: {...}}``.
 
 In both Nav2 forms a missing pose key is 0, as there; ``z``, ``roll`` and ``pitch`` are accepted
-(the cloned bringup's keys) and must be 0 for a planar base. Anything else is refused with one
-line naming the entry.
+(the cloned bringup's keys) and must be 0 for a planar base. A number YAML 1.1 reads as a string
+(``1e-3``, with no dot) is taken as the number. Anything else is refused with one line naming
+the entry.
 """
 
 import math
@@ -46,6 +47,11 @@ def _pose(name: str, pose: object, entry: str) -> List[float]:
     values = {}
     for key in POSE_KEYS:
         value = pose.get(key, 0.0)
+        if isinstance(value, str):  # YAML 1.1 reads 1e-3 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or not math.isfinite(value):
             raise ValueError(f"robot '{name}': pose {key}: {value!r} is not a finite number")
