@@ -1007,3 +1007,24 @@ def test_nav2_launch_refuses_bad_robots_before_anything(
     message = str(err.value)
     assert '\n' not in message and message.startswith('nav2.launch.py: robots:= ')
     assert not [r for r in _MADE if type(r).__name__ in ('Node', 'IncludeLaunchDescription')]
+
+
+def test_nav2_launch_ekf_gives_odom_to_base_footprint_to_robot_localization(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    ekf:=true: ekf_node with config/ekf.yaml in the robot's scope; the base's transform off.
+
+    robot_localization publishes odom -> base_footprint from odom and imu, so the base turns
+    its own off (enable_odom_tf: false) and its IMU on (imu.rate), as nav2_decisions names them.
+    """
+    nodes, _, prefix = _nav2_launch(tmp_path, monkeypatch, ekf='true', namespace='robot1')
+    by_exe = {n.kwargs['executable']: n for n in nodes}
+    ekf = by_exe['ekf_node']
+    assert ekf.kwargs['parameters'][0] == str(
+        prefix / 'share' / 'diffdrive_ros' / 'config' / 'ekf.yaml')
+    assert ekf.namespace == '/robot1' and ekf.remaps['/tf'] == 'tf'
+    base = _base_params(by_exe['base_node'])
+    assert base['enable_odom_tf'] is False and base['imu.rate'] > 0.0
+    nodes, _, _ = _nav2_launch(tmp_path / 'no_ekf', monkeypatch)
+    base = _base_params(next(n for n in nodes if n.kwargs['executable'] == 'base_node'))
+    assert 'enable_odom_tf' not in base and 'imu.rate' not in base
