@@ -190,6 +190,8 @@ def launch_setup(context: LaunchContext) -> list:
             here.append(Node(
                 package='robot_localization', executable='ekf_node', name='ekf_filter_node',
                 output='screen', parameters=[os.path.join(share, 'config', 'ekf.yaml'),
+                                             # Nav2's layout: odom's child is base_footprint
+                                             {'base_link_frame': 'base_footprint'},
                                              sim_time]))
         if rviz:
             here.append(Node(

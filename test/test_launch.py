@@ -25,8 +25,6 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted(p.name for p in (REPO / 'launch').glob('*.launch.py'))
-#: Files a launch file names that another branch of issue 27 adds: checked once they exist.
-PENDING = {'config/ekf.yaml': "robot_localization's parameters, from the IMU work (issue 27 2)"}
 #: Share-folder variables of the launch files and the folder each stands for.
 SHARE_VARIABLES = {'share': '', 'config': 'config'}
 
@@ -164,8 +162,6 @@ def test_referenced_files_exist_in_the_colcon_install(name: str, colcon_install:
     if name == 'sim.launch.py':
         assert {'rviz/diffdrive.rviz', 'config/figure_eight.yaml'} <= paths
     for path in paths:
-        if path in PENDING and not (REPO / path).exists():
-            continue  # PENDING says why
         assert (colcon_install / 'share' / 'diffdrive_ros' / path).is_file(), path
 
 
@@ -1023,6 +1019,9 @@ def test_nav2_launch_ekf_gives_odom_to_base_footprint_to_robot_localization(
     assert ekf.kwargs['parameters'][0] == str(
         prefix / 'share' / 'diffdrive_ros' / 'config' / 'ekf.yaml')
     assert ekf.namespace == '/robot1' and ekf.remaps['/tf'] == 'tf'
+    # the file's own base_link_frame is base_link (the default layout); in Nav2's it is the
+    # footprint, else base_link would get two parents (the EKF's odom and base_footprint)
+    assert {'base_link_frame': 'base_footprint'} in ekf.kwargs['parameters'][1:]
     base = _base_params(by_exe['base_node'])
     assert base['enable_odom_tf'] is False and base['imu.rate'] > 0.0
     nodes, _, _ = _nav2_launch(tmp_path / 'no_ekf', monkeypatch)
