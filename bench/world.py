@@ -45,7 +45,6 @@ import tempfile
 import time
 from typing import Any, Dict, List, Optional, Sequence
 
-from base_node import spin_measured  # bench/ is on the path when a bench script runs
 import docs_tables
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,6 +53,21 @@ CMD_RATE = 10.0
 RADIUS = 0.27  # footprint_radius's default
 LISTENED = 5  # robots whose scans this process counts
 KINDS = ('no map', 'world, no scan', 'world')
+
+
+def spin_measured(node: Any, executor: Any, ticks: Any, warmup: float,
+                  duration: float) -> Dict[str, float]:
+    """Spin ``node``; measure CPU and ticks over ``duration`` s after ``warmup`` s."""
+    executor.add_node(node)
+    start = time.monotonic() + warmup
+    end = start + duration
+    while time.monotonic() < start:
+        executor.spin_once(timeout_sec=0.05)
+    t0, cpu0, n0 = time.monotonic(), time.process_time(), ticks()
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    t1, cpu1, n1 = time.monotonic(), time.process_time(), ticks()
+    return {'start': t0, 'end': t1, 'cpu': cpu1 - cpu0, 'ticks': n1 - n0}
 
 
 def _names(n: int) -> List[str]:
