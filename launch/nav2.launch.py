@@ -102,13 +102,17 @@ def _nav2(bringup: str, namespace: str, arguments: dict, amcl: bool, map_file: s
 
     :param arguments: the arguments both of Nav2's files declare (use_sim_time, params_file...).
     :param map_remap: where the robot's ``map`` is when the base owns it in another namespace
-        (a fleet's); '' for none.
+        (a fleet's); '' for none. The rule's left side is absolute, ``<ns>/map``: the costmaps
+        read that name (nav2_costmap_2d costmap_2d_ros.cpp: ``map_topic`` defaults to the parent
+        namespace + ``/map``), and rcl matches a relative ``map`` in the costmap node's own
+        namespace (``<ns>/global_costmap/map``), which would miss it.
     :param pose: the robot's start pose ``[x, y, yaw]`` when the launch knows it (robots:= in
         Nav2's form): AMCL starts there (its ``set_initial_pose`` and ``initial_pose.*``,
         nav2_amcl's amcl_node.cpp), so nobody has to give each robot a 2D Pose Estimate.
     """
-    actions = [SetRemap(src='map', dst=map_remap)] if map_remap else []
-    common = {'namespace': '/' + namespace if namespace else '', **arguments}
+    prefix = '/' + namespace if namespace else ''
+    actions = [SetRemap(src=prefix + '/map', dst=map_remap)] if map_remap else []
+    common = {'namespace': prefix, **arguments}
     if amcl:
         start = [] if pose is None else [SetParameter(name='set_initial_pose', value=True)] + [
             SetParameter(name=f'initial_pose.{k}', value=float(v))

@@ -18,10 +18,11 @@ import os
 from pathlib import Path
 import re
 import sys
-from typing import Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 import xml.etree.ElementTree as ElementTree
 
 import pytest
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted(p.name for p in (REPO / 'launch').glob('*.launch.py'))
@@ -945,7 +946,8 @@ def test_nav2_launch_robots_start_one_fleet_and_one_nav2_per_robot(
     navigation = includes['navigation_launch.py']
     assert [i.namespace for i in navigation] == ['/robot1', '/robot2']
     for include in navigation:
-        assert include.remaps.get('map') == ('/map' if localization == 'sim' else None)
+        assert include.remaps.get(include.namespace + '/map') == \
+            ('/map' if localization == 'sim' else None)
     # with amcl, each robot's AMCL starts at the pose the fleet gives that robot
     for include, pose in zip(includes.get('localization_launch.py', []),
                              ([1.0, 1.0, 0.0], [3.0, 1.0, 1.57])):
@@ -1027,3 +1029,109 @@ def test_nav2_launch_ekf_gives_odom_to_base_footprint_to_robot_localization(
     nodes, _, _ = _nav2_launch(tmp_path / 'no_ekf', monkeypatch)
     base = _base_params(next(n for n in nodes if n.kwargs['executable'] == 'base_node'))
     assert 'enable_odom_tf' not in base and 'imu.rate' not in base
+
+
+def _rcl_name(name: str, namespace: str) -> str:
+    """Expand a topic name for a node in ``namespace`` as rcl does (no ``~``, no ``{}``)."""
+    return name if name.startswith('/') else namespace.rstrip('/') + '/' + name
+
+
+def _rcl_remap(name: str, namespace: str, remaps: Dict[str, str]) -> str:
+    """
+    The topic a node in ``namespace`` subscribes for ``name``, after the remaps in its scope.
+
+    As rcl's remap.c does it: both sides of each rule are expanded in the node's namespace, the
+    first rule whose expanded left side equals the expanded name wins.
+    """
+    full = _rcl_name(name, namespace)
+    for src, dst in remaps.items():
+        if _rcl_name(src, namespace) == full:
+            return _rcl_name(dst, namespace)
+    return full
+
+
+#: Launch arguments that put Nav2 in each namespace layout: root, a robot's, a fleet's.
+LAYOUTS = [
+    {}, {'namespace': 'robot1'}, {'localization': 'amcl', 'namespace': 'robot1'},
+    {'robots': 'robot1={x: 1.0, y: 1.0, yaw: 0.0}; robot2={x: 3.0, y: 1.0, yaw: 1.57}'},
+    {'robots': '[a, b]', 'namespace': 'site'},
+    {'robots': '[a, b]', 'localization': 'amcl'},
+]
+
+
+def _robot_navigations(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                       arguments: dict) -> Iterator[Tuple[_Recorded, str, str, str]]:
+    """
+    Yield each robot's navigation include, its namespace, its base's scan and its map topic.
+
+    The scan: ``robot_name(robot, 'scan')`` in the simulator's namespace; the map: the base's
+    own (one robot) or the fleet's one map with ``localization:=sim``, the robot's map_server's
+    (``map`` in the include's namespace) with ``amcl``.
+    """
+    nodes, includes, _ = _nav2_launch(tmp_path, monkeypatch, **arguments)
+    (sim,) = [n for n in nodes if n.kwargs['executable'] in ('base_node', 'fleet_node')]
+    robots = _base_params(sim).get('robots', [''])
+    amcl = arguments.get('localization') == 'amcl'
+    navigation = includes['navigation_launch.py']
+    assert len(navigation) == len(robots)
+    for robot, include in zip(robots, navigation):
+        ns = include.arguments['namespace'] or ''
+        scan = _rcl_name('/'.join(p for p in (robot, 'scan') if p), sim.namespace)
+        yield include, ns, scan, _rcl_name('map', (ns or '/') if amcl else sim.namespace)
+
+
+def _costmaps() -> Iterator[Tuple[str, Dict[str, Any]]]:
+    """Yield each costmap's name and its ros__parameters in config/nav2_params.yaml."""
+    # the params_file every include is given (the installed copy of this file)
+    params = yaml.safe_load((REPO / 'config' / 'nav2_params.yaml').read_text())
+    for costmap in ('local_costmap', 'global_costmap'):
+        yield costmap, params[costmap][costmap]['ros__parameters']
+
+
+@pytest.mark.parametrize('arguments', LAYOUTS)
+def test_nav2_launch_global_costmap_reads_the_map_its_owner_publishes(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arguments: dict) -> None:
+    """
+    The static layer's map topic, after the remaps in scope, is the map owner's topic.
+
+    As Nav2 Jazzy resolves it: a costmap is a node in ``<ns>/<costmap>`` (nav2_costmap_2d
+    src/costmap_2d_ros.cpp: ``__ns:=`` parent namespace + name) whose static layer reads
+    ``map_topic``, by default the absolute ``<ns>/map`` (built there from the parent
+    namespace); the remaps of the include's scope then apply as rcl applies them. Before: a
+    fleet's remap ``map:=/map`` was relative, so rcl matched it against
+    ``<ns>/global_costmap/map`` and the costmap still read ``<ns>/map``, which nobody publishes
+    with ``localization:=sim``.
+    """
+    for include, ns, _, map_topic in _robot_navigations(tmp_path, monkeypatch, arguments):
+        for costmap, body in _costmaps():
+            for plugin in body['plugins']:
+                if body[plugin]['plugin'] == 'nav2_costmap_2d::StaticLayer':
+                    assert _rcl_remap(ns + '/map', ns + '/' + costmap, include.remaps) \
+                        == map_topic, (costmap, include.remaps)
+
+
+@pytest.mark.parametrize('arguments', LAYOUTS)
+def test_nav2_launch_costmaps_amcl_and_collision_monitor_read_the_bases_scan(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arguments: dict) -> None:
+    """
+    Every observation source, AMCL's scan_topic and the collision monitor's scan: the base's.
+
+    As Nav2 Jazzy resolves them: an observation source's ``topic`` in the costmap's own
+    namespace ``<ns>/<costmap>`` (a relative ``scan`` is ``<ns>/local_costmap/scan``:
+    navigation2 issue #5745, ros-jazzy-navigation2 1.3.10), AMCL's and the collision
+    monitor's in the robot's namespace; then the remaps of the include's scope. Before: the
+    file's relative ``scan`` gave ``<ns>/local_costmap/scan`` and ``<ns>/global_costmap/scan``,
+    so neither costmap saw the laser, for one robot as for a fleet.
+    """
+    params = yaml.safe_load((REPO / 'config' / 'nav2_params.yaml').read_text())
+    for include, ns, scan, _ in _robot_navigations(tmp_path, monkeypatch, arguments):
+        for costmap, body in _costmaps():
+            for plugin in body['plugins']:
+                for source in str(body[plugin].get('observation_sources', '')).split():
+                    topic = body[plugin][source]['topic']
+                    assert _rcl_remap(topic, ns + '/' + costmap, include.remaps) == scan, \
+                        (costmap, plugin, source, include.remaps)
+        for node, topic in (('amcl', params['amcl']['ros__parameters']['scan_topic']),
+                            ('collision_monitor', params['collision_monitor']
+                             ['ros__parameters']['scan']['topic'])):
+            assert _rcl_remap(topic, ns or '/', include.remaps) == scan, node
