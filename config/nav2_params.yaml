@@ -8,7 +8,10 @@
 # ours: no use_sim_time anywhere. The file's value would win over the launch's (a parameter
 # file comes after launch_ros's SetParameter), so the launch argument use_sim_time decides.
 # ours: topics are relative (scan, odom, local_costmap/...), so that one file serves a robot in
-# any namespace (nav2.launch.py robots:=...): Nav2's /scan and /odom would be the root's.
+# any namespace (nav2.launch.py robots:=...): Nav2's /odom would be the root's. Except the
+# costmaps' observation sources: Jazzy's costmap resolves a relative topic in its own namespace
+# (<ns>/local_costmap/scan, navigation2 issue #5745), so they keep Nav2's /scan and
+# nav2.launch.py remaps /scan to the robot's <ns>/scan.
 amcl:
   ros__parameters:
     alpha1: 0.2
@@ -196,7 +199,7 @@ local_costmap:
         enabled: True
         observation_sources: scan
         scan:
-          topic: scan                   # ours: relative (Nav2: /scan)
+          topic: /scan                  # Nav2's; nav2.launch.py remaps it to <ns>/scan
           max_obstacle_height: 2.0
           clearing: True
           marking: True
@@ -223,7 +226,7 @@ global_costmap:
         enabled: True
         observation_sources: scan
         scan:
-          topic: scan                   # ours: relative (Nav2: /scan)
+          topic: /scan                  # Nav2's; nav2.launch.py remaps it to <ns>/scan
           max_obstacle_height: 2.0
           clearing: True
           marking: True

@@ -98,7 +98,11 @@ def _nav2(bringup: str, namespace: str, arguments: dict, amcl: bool, map_file: s
 
     The namespace is pushed around the includes and passed to them (RewrittenYaml's root_key),
     absolute: a Nav2 whose launch file pushes it again (PushROSNamespace inside) gets the same
-    namespace, not ``/robot1/robot1``.
+    namespace, not ``/robot1/robot1``. The costmaps' observation sources are ``/scan`` in the
+    parameter file, as Nav2's, remapped here to ``<ns>/scan``: a relative ``scan`` would be
+    resolved by Jazzy's costmap in its own namespace, ``<ns>/local_costmap/scan`` (navigation2
+    issue #5745), and rcl expands both sides of a rule in the node's namespace, so both are
+    absolute.
 
     :param arguments: the arguments both of Nav2's files declare (use_sim_time, params_file...).
     :param map_remap: where the robot's ``map`` is when the base owns it in another namespace
@@ -112,6 +116,8 @@ def _nav2(bringup: str, namespace: str, arguments: dict, amcl: bool, map_file: s
     """
     prefix = '/' + namespace if namespace else ''
     actions = [SetRemap(src=prefix + '/map', dst=map_remap)] if map_remap else []
+    if namespace:  # the costmaps' /scan (config/nav2_params.yaml): this robot's scan
+        actions.append(SetRemap(src='/scan', dst=prefix + '/scan'))
     common = {'namespace': prefix, **arguments}
     if amcl:
         start = [] if pose is None else [SetParameter(name='set_initial_pose', value=True)] + [

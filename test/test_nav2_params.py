@@ -5,8 +5,8 @@ The file is derived from navigation2 (branch jazzy) nav2_bringup/params/nav2_par
 tests hold what docs/nav2.md says was changed: the limits of the velocity smoother and of the
 MPPI controller are the base's (config/base.yaml, which nav2.launch.py gives the base), the
 costmaps' robot_radius is footprint_radius, the frames are the base's with
-``footprint_frame_id: base_footprint``, every topic is relative and no node gets use_sim_time
-from the file (the launch argument decides).
+``footprint_frame_id: base_footprint``, every topic but the costmaps' ``/scan`` is relative and
+no node gets use_sim_time from the file (the launch argument decides).
 """
 
 from pathlib import Path
@@ -111,13 +111,18 @@ def _strings(nav2: dict) -> Iterator[Tuple[str, str, str]]:
 
 
 def test_topics_are_relative_and_the_scan_is_ours(nav2: dict) -> None:
-    """Every topic resolves in the robot's namespace; the laser is the base's ``scan``."""
+    """
+    Every topic resolves in the robot's namespace; the laser is the base's ``scan``.
+
+    But the costmaps' observation sources, which Jazzy resolves in the costmap's own namespace
+    (navigation2 issue #5745): Nav2's ``/scan``, which nav2.launch.py remaps to ``<ns>/scan``
+    (test_launch.py follows each to the base's scan).
+    """
+    costmaps = ('local_costmap/local_costmap', 'global_costmap/global_costmap')
     absolute = [(n, k, v) for n, k, v in _strings(nav2) if v.startswith('/')]
-    assert absolute == []
+    assert absolute == [(c, 'obstacle_layer.scan.topic', '/scan') for c in costmaps]
     assert nav2['amcl']['scan_topic'] == 'scan'
     assert nav2['collision_monitor']['scan.topic'] == 'scan'
-    for costmap in ('local_costmap/local_costmap', 'global_costmap/global_costmap'):
-        assert nav2[costmap]['obstacle_layer.scan.topic'] == 'scan'
     assert nav2['bt_navigator']['odom_topic'] == 'odom'
 
 
