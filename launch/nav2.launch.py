@@ -40,6 +40,8 @@ A missing one stops the launch at once with one line naming it.
 """
 
 import os
+from pathlib import Path
+import tempfile
 from typing import Optional, Sequence
 
 from ament_index_python.packages import get_package_share_directory
@@ -89,6 +91,31 @@ def _scoped(namespace: str, actions: list) -> GroupAction:
     """Group ``actions`` in the absolute ``namespace`` ('' for the root) with the tf remaps."""
     pushed = [PushRosNamespace('/' + namespace)] if namespace else []
     return GroupAction(pushed + [SetRemap(src=a, dst=b) for a, b in TF_REMAPS] + actions)
+
+
+def _rviz_config(bringup: str, namespace: str) -> str:
+    """
+    Return the RViz config for a robot in ``namespace`` ('' for the root).
+
+    At the root nav2_bringup's ``nav2_default_view.rviz``, whose topics are absolute (``/scan``,
+    ``/plan``...). In a namespace its ``nav2_namespaced_view.rviz`` with ``<robot_namespace>``
+    replaced by the namespace, written to a temporary file, as nav2_bringup's rviz_launch.py
+    does with nav2_common's ReplaceString (and cloned_multi_tb3_simulation_launch.py asks
+    for this view).
+    """
+    views = os.path.join(bringup, 'rviz')
+    if not namespace:
+        return os.path.join(views, 'nav2_default_view.rviz')
+    try:
+        text = Path(views, 'nav2_namespaced_view.rviz').read_text()
+    except OSError as err:
+        raise ValueError(f'nav2.launch.py: nothing started: rviz:=true in namespace '
+                         f'/{namespace} needs nav2_namespaced_view.rviz of nav2_bringup: '
+                         f'{err.strerror}: {err.filename} (or rviz:=false)') from None
+    handle, path = tempfile.mkstemp(prefix=namespace.replace('/', '_') + '_', suffix='.rviz')
+    with os.fdopen(handle, 'w') as out:
+        out.write(text.replace('<robot_namespace>', '/' + namespace))
+    return path
 
 
 def _nav2(bringup: str, namespace: str, arguments: dict, amcl: bool, map_file: str,
@@ -203,12 +230,14 @@ def launch_setup(context: LaunchContext) -> list:
                                              # Nav2's layout: odom's child is base_footprint
                                              {'base_link_frame': 'base_footprint'},
                                              sim_time]))
-        if rviz:
+        if rviz:  # the view's map is <space>/map: the fleet's one map when the fleet owns it
+            own_map = '/' + space + '/map' if space else '/map'
             here.append(Node(
                 package='rviz2', executable='rviz2', name='rviz2', output='screen',
-                arguments=['-d', os.path.join(bringup, 'rviz', 'nav2_default_view.rviz')],
+                arguments=['-d', _rviz_config(bringup, space)],
                 parameters=[sim_time],
-                remappings=[('/map', map_remap or 'map'), ('/goal_pose', 'goal_pose'),
+                remappings=[(own_map, map_remap or own_map), ('/goal_pose', 'goal_pose'),
+                            ('/clicked_point', 'clicked_point'),
                             ('/initialpose', 'initialpose')]))
         actions.append(_scoped(space, here))
         pose = poses[3 * k:3 * k + 3] if robots and poses else None
@@ -254,7 +283,8 @@ def generate_launch_description() -> LaunchDescription:
             description='Start a robot_state_publisher per robot (urdf/diffdrive.urdf.xacro).'),
         DeclareLaunchArgument(
             'rviz', default_value='false', choices=['true', 'false'],
-            description="Start RViz with nav2_bringup's nav2_default_view.rviz, one per robot."),
+            description="Start RViz with nav2_bringup's view, one per robot (in a namespace its "
+                        'nav2_namespaced_view.rviz for that namespace).'),
         DeclareLaunchArgument(
             'ekf', default_value='false', choices=['true', 'false'],
             description='robot_localization fuses odom and imu (config/ekf.yaml) and publishes '

@@ -705,6 +705,35 @@ def generate_launch_description():
 '''
 
 
+#: nav2_bringup's two RViz views, cut to one display of each kind of topic they name (navigation2
+#: nav2_bringup/rviz/nav2_default_view.rviz: absolute topics; nav2_namespaced_view.rviz: the
+#: same under ``<robot_namespace>``, which its rviz_launch.py replaces with the namespace).
+_RVIZ_VIEW = """Visualization Manager:
+  Displays:
+    - Class: rviz_default_plugins/RobotModel
+      Description Topic:
+        Value: {ns}/robot_description
+    - Class: rviz_default_plugins/LaserScan
+      Topic:
+        Value: {ns}/scan
+    - Class: rviz_default_plugins/Map
+      Topic:
+        Value: {ns}/map
+    - Class: rviz_common/Group
+      Displays:
+        - Class: rviz_default_plugins/Map
+          Topic:
+            Value: {ns}/global_costmap/costmap
+        - Class: rviz_default_plugins/Path
+          Topic:
+            Value: {ns}/plan
+  Tools:
+    - Class: rviz_default_plugins/SetInitialPose
+      Topic:
+        Value: {ns}/initialpose
+"""
+
+
 def _nav2_installed(root: Path, missing: Sequence[str] = ()) -> Tuple[Path, Path]:
     """
     Make an install prefix: nav2_bringup (stub launch files), every executable but ``missing``.
@@ -728,6 +757,11 @@ def _nav2_installed(root: Path, missing: Sequence[str] = ()) -> Tuple[Path, Path
         for name, names in (('navigation_launch.py', NAVIGATION_ARGUMENTS),
                             ('localization_launch.py', LOCALIZATION_ARGUMENTS)):
             (launch_dir / name).write_text(_STUB.format(name=name, names=names))
+        rviz_dir = launch_dir.parent / 'rviz'
+        rviz_dir.mkdir()
+        (rviz_dir / 'nav2_default_view.rviz').write_text(_RVIZ_VIEW.format(ns=''))
+        (rviz_dir / 'nav2_namespaced_view.rviz').write_text(
+            _RVIZ_VIEW.format(ns='<robot_namespace>'))
     return prefix, bin_dir
 
 
@@ -769,8 +803,11 @@ def _declared_by(path: str, monkeypatch: pytest.MonkeyPatch) -> List[str]:
 def _nav2_launch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                  **arguments: str) -> Tuple[List[_Recorded], Dict[str, List[_Recorded]], Path]:
     """Run nav2.launch.py; return its nodes by executable, its includes by file, the prefix."""
+    import tempfile
+
     prefix, bin_dir = _nav2_installed(tmp_path)
     monkeypatch.chdir(REPO)
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))  # RViz's namespaced views
     _MADE.clear()
     _fake_launch(monkeypatch)
     monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
@@ -918,7 +955,8 @@ def test_nav2_launch_use_sim_time_runs_everything_on_the_bases_clock(
     assert 'use_sim_time' not in _base_params(by_exe['base_node'])
     for exe in ('robot_state_publisher', 'rviz2'):
         assert {'use_sim_time': True} in by_exe[exe].kwargs['parameters']
-    assert by_exe['rviz2'].kwargs['arguments'][1].endswith('nav2_default_view.rviz')
+    view = Path(by_exe['rviz2'].kwargs['arguments'][1]).read_text()  # the namespaced view's
+    assert '/robot1/scan' in view and '<robot_namespace>' not in view
 
 
 @pytest.mark.parametrize('localization', ['sim', 'amcl'])
@@ -962,7 +1000,8 @@ def test_nav2_launch_robots_start_one_fleet_and_one_nav2_per_robot(
     assert [n.namespace for n in viewers] == ['/a', '/b']
     for viewer in viewers:
         remaps = dict(viewer.kwargs['remappings'])
-        assert remaps['/map'] == ('/map' if localization == 'sim' else 'map')
+        own = viewer.namespace + '/map'  # the namespaced view's map
+        assert remaps[own] == ('/map' if localization == 'sim' else own)
         assert remaps['/initialpose'] == 'initialpose' and viewer.remaps['/tf'] == 'tf'
 
 
@@ -1038,7 +1077,7 @@ def _rcl_name(name: str, namespace: str) -> str:
 
 def _rcl_remap(name: str, namespace: str, remaps: Dict[str, str]) -> str:
     """
-    The topic a node in ``namespace`` subscribes for ``name``, after the remaps in its scope.
+    Return the topic a node in ``namespace`` subscribes for ``name``, after its scope's remaps.
 
     As rcl's remap.c does it: both sides of each rule are expanded in the node's namespace, the
     first rule whose expanded left side equals the expanded name wins.
@@ -1135,3 +1174,67 @@ def test_nav2_launch_costmaps_amcl_and_collision_monitor_read_the_bases_scan(
                             ('collision_monitor', params['collision_monitor']
                              ['ros__parameters']['scan']['topic'])):
             assert _rcl_remap(topic, ns or '/', include.remaps) == scan, node
+
+
+def _view_topics(tree: Any) -> Iterator[str]:
+    """Yield every topic an RViz config names (each ``Topic`` / ``Description Topic`` value)."""
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            if key in ('Topic', 'Description Topic') and isinstance(value, dict):
+                yield value['Value']
+            else:
+                yield from _view_topics(value)
+    elif isinstance(tree, list):
+        for item in tree:
+            yield from _view_topics(item)
+
+
+@pytest.mark.parametrize('arguments', LAYOUTS)
+def test_nav2_launch_rviz_shows_its_robots_topics(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arguments: dict) -> None:
+    """
+    Every topic of each robot's RViz view, after its remaps, is that robot's (its map the owner's).
+
+    As Nav2's own multi-robot bringups do it (nav2_bringup launch/rviz_launch.py with
+    ``use_namespace``; cloned_multi_tb3_simulation_launch.py's ``nav2_namespaced_view.rviz``):
+    in a namespace, the namespaced view with ``<robot_namespace>`` replaced. Before: every RViz
+    got ``nav2_default_view.rviz``, whose topics are absolute (``/scan``, ``/plan``,
+    ``/global_costmap/costmap``, ``/robot_description``), so a robot's RViz under ``/robot1``
+    showed the root's topics, which nothing publishes, and only the remapped map.
+    """
+    arguments = {**arguments, 'rviz': 'true'}
+    navigations = list(_robot_navigations(tmp_path, monkeypatch, arguments))
+    viewers = [a for a in _MADE if type(a).__name__ == 'Node'
+               and a.kwargs['executable'] == 'rviz2']
+    assert len(viewers) == len(navigations)
+    for viewer, (_, ns, _, map_topic) in zip(viewers, navigations):
+        assert viewer.namespace == (ns or '/')
+        args = viewer.kwargs['arguments']
+        config = yaml.safe_load(Path(args[args.index('-d') + 1]).read_text())
+        remaps = {**viewer.remaps, **dict(viewer.kwargs.get('remappings', []))}
+        topics = list(_view_topics(config))
+        # the same displays in the root's view: /scan, /plan... (the template's order)
+        wanted = list(_view_topics(yaml.safe_load(_RVIZ_VIEW.format(ns=''))))
+        assert len(topics) == len(wanted) == 6
+        for topic, root in zip(topics, wanted):
+            got = _rcl_remap(topic, viewer.namespace, remaps)
+            assert got == (map_topic if root == '/map' else ns + root), (topic, remaps)
+
+
+def test_nav2_launch_without_the_namespaced_view_refuses_in_one_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A nav2_bringup without nav2_namespaced_view.rviz: one line naming it, not a traceback."""
+    import tempfile
+
+    prefix, bin_dir = _nav2_installed(tmp_path)
+    (prefix / 'share' / 'nav2_bringup' / 'rviz' / 'nav2_namespaced_view.rviz').unlink()
+    monkeypatch.chdir(REPO)
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
+    _fake_launch(monkeypatch)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
+    monkeypatch.setenv('PATH', str(bin_dir))
+    with pytest.raises(ValueError) as err:
+        _setup('nav2.launch.py', {'namespace': 'robot1', 'rviz': 'true'})
+    message = str(err.value)
+    assert '\n' not in message and message.startswith('nav2.launch.py: nothing started: ')
+    assert 'nav2_namespaced_view.rviz' in message and 'rviz:=false' in message
