@@ -186,10 +186,11 @@ def launch_setup(context: LaunchContext) -> list:
     base = {**NAV2_FRAMES, 'publish_clock': sim, 'enable_map_tf': not amcl}
     if ekf:  # robot_localization publishes odom -> base_footprint from odom and imu
         base.update({'enable_odom_tf': False, 'imu.rate': EKF_IMU_RATE})
+    # the mode decides the base's map source, whatever params_file says (both set: refused)
     if amcl and not robots:  # one robot: map_server's map, so that map has one publisher
-        base['map_topic'] = 'map'
+        base.update({'map_topic': 'map', 'map': ''})
     else:
-        base['map'] = map_file
+        base.update({'map': map_file, 'map_topic': ''})
     arguments = {
         'use_sim_time': 'true' if sim else 'false',
         'params_file': os.path.abspath(LaunchConfiguration('nav2_params_file').perform(context)),

@@ -920,7 +920,7 @@ def test_nav2_launch_one_robot_owns_map_and_map_to_odom_with_sim_localization(
     assert by_exe['base_node'].kwargs['parameters'][0] == str(
         prefix / 'share' / 'diffdrive_ros' / 'config' / 'base.yaml')
     assert base['map'] == str(prefix / 'share' / 'diffdrive_ros' / 'maps' / 'room.yaml')
-    assert 'map_topic' not in base
+    assert base['map_topic'] == ''
     assert base['enable_map_tf'] is True and base['publish_clock'] is False
     assert base['footprint_frame_id'] == 'base_footprint'
     assert base['tf_topic'] == 'tf' and base['tf_frame_prefix_enable'] is False
@@ -938,7 +938,7 @@ def test_nav2_launch_with_amcl_leaves_map_and_map_to_odom_to_nav2(
     nodes, includes, _ = _nav2_launch(tmp_path, monkeypatch, localization='amcl')
     (base_node,) = [n for n in nodes if n.kwargs['executable'] == 'base_node']
     base = _base_params(base_node)
-    assert base['map_topic'] == 'map' and 'map' not in base
+    assert base['map_topic'] == 'map' and base['map'] == ''
     assert base['enable_map_tf'] is False
     (localization,) = includes['localization_launch.py']
     assert localization.namespace == base_node.namespace == '/'
@@ -1238,3 +1238,31 @@ def test_nav2_launch_without_the_namespaced_view_refuses_in_one_line(
     message = str(err.value)
     assert '\n' not in message and message.startswith('nav2.launch.py: nothing started: ')
     assert 'nav2_namespaced_view.rviz' in message and 'rviz:=false' in message
+
+
+@pytest.mark.parametrize('localization, given', [('amcl', {'map': 'maps/warehouse.yaml'}),
+                                                 ('sim', {'map_topic': '/other_map'})])
+def test_nav2_launch_decides_the_bases_map_source_whatever_params_file_says(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, localization: str,
+        given: dict) -> None:
+    """
+    The base gets exactly one of map and map_topic, the mode's, over a params_file's own.
+
+    The parameters as base_node ends up with them: the file first, then the launch's dicts
+    (launch_ros passes them in order, a later one wins). Before: a params_file with ``map``
+    and ``localization:=amcl`` (or one with ``map_topic`` and ``sim``) gave the base both, which
+    it refuses (exit 2: map and map_topic both set), so nothing drove.
+    """
+    params_file = tmp_path / 'mine.yaml'
+    params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': given}}))
+    nodes, _, _ = _nav2_launch(tmp_path / 'prefix', monkeypatch, localization=localization,
+                               params_file=str(params_file))
+    (base_node,) = [n for n in nodes if n.kwargs['executable'] == 'base_node']
+    values: Dict[str, Any] = {}
+    for p in base_node.kwargs['parameters']:
+        values.update(yaml.safe_load(Path(p).read_text())['/**']['ros__parameters']
+                      if isinstance(p, str) else p)
+    if localization == 'amcl':
+        assert values['map_topic'] == 'map' and not values.get('map')
+    else:
+        assert values['map'].endswith('room.yaml') and not values.get('map_topic')
