@@ -108,7 +108,7 @@ controller_server:
       vy_max: 0.5
       wz_max: 3.0                       # ours: angular.z.max_velocity (Nav2: 1.9)
       iteration_count: 1
-      prune_distance: 1.7
+      prune_distance: 3.1               # ours: 2.8 m reach + 0.3 (Nav2: 1.7 for 1.4 m)
       transform_tolerance: 0.1
       temperature: 0.3
       gamma: 0.015
@@ -183,8 +183,10 @@ local_costmap:
       global_frame: odom
       robot_base_frame: base_link
       rolling_window: true
-      width: 3
-      height: 3
+      # ours: 6 x 6 m (Nav2: 3 x 3): MPPI's 2.8 s horizon at vx_max 1.0 m/s reaches 2.8 m, which
+      # must fit in the half-width (nav2_mppi_controller README, costmap sizing)
+      width: 6
+      height: 6
       resolution: 0.05
       robot_radius: 0.27                # ours: footprint_radius (Nav2: 0.22)
       # ours: an obstacle layer (Nav2: a voxel layer): the base has one planar laser and no

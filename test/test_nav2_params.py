@@ -81,6 +81,26 @@ def test_the_controller_and_behaviours_stay_within_the_base(nav2: dict, base: di
     assert behaviours['rotational_acc_lim'] <= base['angular.z.max_acceleration']
 
 
+def test_the_controllers_horizon_fits_in_the_local_costmap_and_the_pruned_path(
+        nav2: dict) -> None:
+    """
+    At vx_max, MPPI's horizon (time_steps * model_dt) reaches no further than the local costmap.
+
+    nav2_mppi_controller README.md, "Prediction Horizon, Costmap Sizing, and Offsets": the
+    distance covered in the horizon at vx_max must fit in the costmap's half-width (else the
+    robot is artificially limited by the costmap), and prune_distance is set in proportion to
+    it (Nav2's defaults: 56 * 0.05 s * 0.5 m/s = 1.4 m, a 3 m costmap, prune_distance 1.7 m).
+    Before: vx_max became the base's 1.0 m/s with Nav2's 3 m costmap and 1.7 m pruning, so
+    the 2.8 m horizon ran off both.
+    """
+    mppi = {k.split('.', 1)[1]: v for k, v in nav2['controller_server'].items()
+            if k.startswith('FollowPath.')}
+    reach = mppi['time_steps'] * mppi['model_dt'] * mppi['vx_max']
+    local = nav2['local_costmap/local_costmap']
+    assert reach <= min(local['width'], local['height']) / 2.0
+    assert mppi['prune_distance'] >= reach
+
+
 def test_the_costmaps_footprint_is_the_bases(nav2: dict, base: dict) -> None:
     """robot_radius of both costmaps is footprint_radius (collisions and others' scans)."""
     for costmap in ('local_costmap/local_costmap', 'global_costmap/global_costmap'):
