@@ -8,7 +8,10 @@
 # ours: no use_sim_time anywhere. The file's value would win over the launch's (a parameter
 # file comes after launch_ros's SetParameter), so the launch argument use_sim_time decides.
 # ours: topics are relative (scan, odom, local_costmap/...), so that one file serves a robot in
-# any namespace (nav2.launch.py robots:=...): Nav2's /scan and /odom would be the root's.
+# any namespace (nav2.launch.py robots:=...): Nav2's /odom would be the root's. Except the
+# costmaps' observation sources: Jazzy's costmap resolves a relative topic in its own namespace
+# (<ns>/local_costmap/scan, navigation2 issue #5745), so they keep Nav2's /scan and
+# nav2.launch.py remaps /scan to the robot's <ns>/scan.
 amcl:
   ros__parameters:
     alpha1: 0.2
@@ -105,7 +108,7 @@ controller_server:
       vy_max: 0.5
       wz_max: 3.0                       # ours: angular.z.max_velocity (Nav2: 1.9)
       iteration_count: 1
-      prune_distance: 1.7
+      prune_distance: 3.1               # ours: 2.8 m reach + 0.3 (Nav2: 1.7 for 1.4 m)
       transform_tolerance: 0.1
       temperature: 0.3
       gamma: 0.015
@@ -180,8 +183,10 @@ local_costmap:
       global_frame: odom
       robot_base_frame: base_link
       rolling_window: true
-      width: 3
-      height: 3
+      # ours: 6 x 6 m (Nav2: 3 x 3): MPPI's 2.8 s horizon at vx_max 1.0 m/s reaches 2.8 m, which
+      # must fit in the half-width (nav2_mppi_controller README, costmap sizing)
+      width: 6
+      height: 6
       resolution: 0.05
       robot_radius: 0.27                # ours: footprint_radius (Nav2: 0.22)
       # ours: an obstacle layer (Nav2: a voxel layer): the base has one planar laser and no
@@ -196,7 +201,7 @@ local_costmap:
         enabled: True
         observation_sources: scan
         scan:
-          topic: scan                   # ours: relative (Nav2: /scan)
+          topic: /scan                  # Nav2's; nav2.launch.py remaps it to <ns>/scan
           max_obstacle_height: 2.0
           clearing: True
           marking: True
@@ -223,7 +228,7 @@ global_costmap:
         enabled: True
         observation_sources: scan
         scan:
-          topic: scan                   # ours: relative (Nav2: /scan)
+          topic: /scan                  # Nav2's; nav2.launch.py remaps it to <ns>/scan
           max_obstacle_height: 2.0
           clearing: True
           marking: True

@@ -40,6 +40,8 @@ A missing one stops the launch at once with one line naming it.
 """
 
 import os
+from pathlib import Path
+import tempfile
 from typing import Optional, Sequence
 
 from ament_index_python.packages import get_package_share_directory
@@ -91,6 +93,31 @@ def _scoped(namespace: str, actions: list) -> GroupAction:
     return GroupAction(pushed + [SetRemap(src=a, dst=b) for a, b in TF_REMAPS] + actions)
 
 
+def _rviz_config(bringup: str, namespace: str) -> str:
+    """
+    Return the RViz config for a robot in ``namespace`` ('' for the root).
+
+    At the root nav2_bringup's ``nav2_default_view.rviz``, whose topics are absolute (``/scan``,
+    ``/plan``...). In a namespace its ``nav2_namespaced_view.rviz`` with ``<robot_namespace>``
+    replaced by the namespace, written to a temporary file, as nav2_bringup's rviz_launch.py
+    does with nav2_common's ReplaceString (and cloned_multi_tb3_simulation_launch.py asks
+    for this view).
+    """
+    views = os.path.join(bringup, 'rviz')
+    if not namespace:
+        return os.path.join(views, 'nav2_default_view.rviz')
+    try:
+        text = Path(views, 'nav2_namespaced_view.rviz').read_text()
+    except OSError as err:
+        raise ValueError(f'nav2.launch.py: nothing started: rviz:=true in namespace '
+                         f'/{namespace} needs nav2_namespaced_view.rviz of nav2_bringup: '
+                         f'{err.strerror}: {err.filename} (or rviz:=false)') from None
+    handle, path = tempfile.mkstemp(prefix=namespace.replace('/', '_') + '_', suffix='.rviz')
+    with os.fdopen(handle, 'w') as out:
+        out.write(text.replace('<robot_namespace>', '/' + namespace))
+    return path
+
+
 def _nav2(bringup: str, namespace: str, arguments: dict, amcl: bool, map_file: str,
           map_remap: str, pose: Optional[Sequence[float]]) -> GroupAction:
     """
@@ -98,17 +125,27 @@ def _nav2(bringup: str, namespace: str, arguments: dict, amcl: bool, map_file: s
 
     The namespace is pushed around the includes and passed to them (RewrittenYaml's root_key),
     absolute: a Nav2 whose launch file pushes it again (PushROSNamespace inside) gets the same
-    namespace, not ``/robot1/robot1``.
+    namespace, not ``/robot1/robot1``. The costmaps' observation sources are ``/scan`` in the
+    parameter file, as Nav2's, remapped here to ``<ns>/scan``: a relative ``scan`` would be
+    resolved by Jazzy's costmap in its own namespace, ``<ns>/local_costmap/scan`` (navigation2
+    issue #5745), and rcl expands both sides of a rule in the node's namespace, so both are
+    absolute.
 
     :param arguments: the arguments both of Nav2's files declare (use_sim_time, params_file...).
     :param map_remap: where the robot's ``map`` is when the base owns it in another namespace
-        (a fleet's); '' for none.
+        (a fleet's); '' for none. The rule's left side is absolute, ``<ns>/map``: the costmaps
+        read that name (nav2_costmap_2d costmap_2d_ros.cpp: ``map_topic`` defaults to the parent
+        namespace + ``/map``), and rcl matches a relative ``map`` in the costmap node's own
+        namespace (``<ns>/global_costmap/map``), which would miss it.
     :param pose: the robot's start pose ``[x, y, yaw]`` when the launch knows it (robots:= in
         Nav2's form): AMCL starts there (its ``set_initial_pose`` and ``initial_pose.*``,
         nav2_amcl's amcl_node.cpp), so nobody has to give each robot a 2D Pose Estimate.
     """
-    actions = [SetRemap(src='map', dst=map_remap)] if map_remap else []
-    common = {'namespace': '/' + namespace if namespace else '', **arguments}
+    prefix = '/' + namespace if namespace else ''
+    actions = [SetRemap(src=prefix + '/map', dst=map_remap)] if map_remap else []
+    if namespace:  # the costmaps' /scan (config/nav2_params.yaml): this robot's scan
+        actions.append(SetRemap(src='/scan', dst=prefix + '/scan'))
+    common = {'namespace': prefix, **arguments}
     if amcl:
         start = [] if pose is None else [SetParameter(name='set_initial_pose', value=True)] + [
             SetParameter(name=f'initial_pose.{k}', value=float(v))
@@ -149,10 +186,11 @@ def launch_setup(context: LaunchContext) -> list:
     base = {**NAV2_FRAMES, 'publish_clock': sim, 'enable_map_tf': not amcl}
     if ekf:  # robot_localization publishes odom -> base_footprint from odom and imu
         base.update({'enable_odom_tf': False, 'imu.rate': EKF_IMU_RATE})
+    # the mode decides the base's map source, whatever params_file says (both set: refused)
     if amcl and not robots:  # one robot: map_server's map, so that map has one publisher
-        base['map_topic'] = 'map'
+        base.update({'map_topic': 'map', 'map': ''})
     else:
-        base['map'] = map_file
+        base.update({'map': map_file, 'map_topic': ''})
     arguments = {
         'use_sim_time': 'true' if sim else 'false',
         'params_file': os.path.abspath(LaunchConfiguration('nav2_params_file').perform(context)),
@@ -193,12 +231,14 @@ def launch_setup(context: LaunchContext) -> list:
                                              # Nav2's layout: odom's child is base_footprint
                                              {'base_link_frame': 'base_footprint'},
                                              sim_time]))
-        if rviz:
+        if rviz:  # the view's map is <space>/map: the fleet's one map when the fleet owns it
+            own_map = '/' + space + '/map' if space else '/map'
             here.append(Node(
                 package='rviz2', executable='rviz2', name='rviz2', output='screen',
-                arguments=['-d', os.path.join(bringup, 'rviz', 'nav2_default_view.rviz')],
+                arguments=['-d', _rviz_config(bringup, space)],
                 parameters=[sim_time],
-                remappings=[('/map', map_remap or 'map'), ('/goal_pose', 'goal_pose'),
+                remappings=[(own_map, map_remap or own_map), ('/goal_pose', 'goal_pose'),
+                            ('/clicked_point', 'clicked_point'),
                             ('/initialpose', 'initialpose')]))
         actions.append(_scoped(space, here))
         pose = poses[3 * k:3 * k + 3] if robots and poses else None
@@ -244,7 +284,8 @@ def generate_launch_description() -> LaunchDescription:
             description='Start a robot_state_publisher per robot (urdf/diffdrive.urdf.xacro).'),
         DeclareLaunchArgument(
             'rviz', default_value='false', choices=['true', 'false'],
-            description="Start RViz with nav2_bringup's nav2_default_view.rviz, one per robot."),
+            description="Start RViz with nav2_bringup's view, one per robot (in a namespace its "
+                        'nav2_namespaced_view.rviz for that namespace).'),
         DeclareLaunchArgument(
             'ekf', default_value='false', choices=['true', 'false'],
             description='robot_localization fuses odom and imu (config/ekf.yaml) and publishes '

@@ -18,10 +18,11 @@ import os
 from pathlib import Path
 import re
 import sys
-from typing import Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 import xml.etree.ElementTree as ElementTree
 
 import pytest
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted(p.name for p in (REPO / 'launch').glob('*.launch.py'))
@@ -704,6 +705,35 @@ def generate_launch_description():
 '''
 
 
+#: nav2_bringup's two RViz views, cut to one display of each kind of topic they name (navigation2
+#: nav2_bringup/rviz/nav2_default_view.rviz: absolute topics; nav2_namespaced_view.rviz: the
+#: same under ``<robot_namespace>``, which its rviz_launch.py replaces with the namespace).
+_RVIZ_VIEW = """Visualization Manager:
+  Displays:
+    - Class: rviz_default_plugins/RobotModel
+      Description Topic:
+        Value: {ns}/robot_description
+    - Class: rviz_default_plugins/LaserScan
+      Topic:
+        Value: {ns}/scan
+    - Class: rviz_default_plugins/Map
+      Topic:
+        Value: {ns}/map
+    - Class: rviz_common/Group
+      Displays:
+        - Class: rviz_default_plugins/Map
+          Topic:
+            Value: {ns}/global_costmap/costmap
+        - Class: rviz_default_plugins/Path
+          Topic:
+            Value: {ns}/plan
+  Tools:
+    - Class: rviz_default_plugins/SetInitialPose
+      Topic:
+        Value: {ns}/initialpose
+"""
+
+
 def _nav2_installed(root: Path, missing: Sequence[str] = ()) -> Tuple[Path, Path]:
     """
     Make an install prefix: nav2_bringup (stub launch files), every executable but ``missing``.
@@ -727,6 +757,11 @@ def _nav2_installed(root: Path, missing: Sequence[str] = ()) -> Tuple[Path, Path
         for name, names in (('navigation_launch.py', NAVIGATION_ARGUMENTS),
                             ('localization_launch.py', LOCALIZATION_ARGUMENTS)):
             (launch_dir / name).write_text(_STUB.format(name=name, names=names))
+        rviz_dir = launch_dir.parent / 'rviz'
+        rviz_dir.mkdir()
+        (rviz_dir / 'nav2_default_view.rviz').write_text(_RVIZ_VIEW.format(ns=''))
+        (rviz_dir / 'nav2_namespaced_view.rviz').write_text(
+            _RVIZ_VIEW.format(ns='<robot_namespace>'))
     return prefix, bin_dir
 
 
@@ -768,8 +803,11 @@ def _declared_by(path: str, monkeypatch: pytest.MonkeyPatch) -> List[str]:
 def _nav2_launch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                  **arguments: str) -> Tuple[List[_Recorded], Dict[str, List[_Recorded]], Path]:
     """Run nav2.launch.py; return its nodes by executable, its includes by file, the prefix."""
+    import tempfile
+
     prefix, bin_dir = _nav2_installed(tmp_path)
     monkeypatch.chdir(REPO)
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))  # RViz's namespaced views
     _MADE.clear()
     _fake_launch(monkeypatch)
     monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
@@ -882,7 +920,7 @@ def test_nav2_launch_one_robot_owns_map_and_map_to_odom_with_sim_localization(
     assert by_exe['base_node'].kwargs['parameters'][0] == str(
         prefix / 'share' / 'diffdrive_ros' / 'config' / 'base.yaml')
     assert base['map'] == str(prefix / 'share' / 'diffdrive_ros' / 'maps' / 'room.yaml')
-    assert 'map_topic' not in base
+    assert base['map_topic'] == ''
     assert base['enable_map_tf'] is True and base['publish_clock'] is False
     assert base['footprint_frame_id'] == 'base_footprint'
     assert base['tf_topic'] == 'tf' and base['tf_frame_prefix_enable'] is False
@@ -900,7 +938,7 @@ def test_nav2_launch_with_amcl_leaves_map_and_map_to_odom_to_nav2(
     nodes, includes, _ = _nav2_launch(tmp_path, monkeypatch, localization='amcl')
     (base_node,) = [n for n in nodes if n.kwargs['executable'] == 'base_node']
     base = _base_params(base_node)
-    assert base['map_topic'] == 'map' and 'map' not in base
+    assert base['map_topic'] == 'map' and base['map'] == ''
     assert base['enable_map_tf'] is False
     (localization,) = includes['localization_launch.py']
     assert localization.namespace == base_node.namespace == '/'
@@ -917,7 +955,8 @@ def test_nav2_launch_use_sim_time_runs_everything_on_the_bases_clock(
     assert 'use_sim_time' not in _base_params(by_exe['base_node'])
     for exe in ('robot_state_publisher', 'rviz2'):
         assert {'use_sim_time': True} in by_exe[exe].kwargs['parameters']
-    assert by_exe['rviz2'].kwargs['arguments'][1].endswith('nav2_default_view.rviz')
+    view = Path(by_exe['rviz2'].kwargs['arguments'][1]).read_text()  # the namespaced view's
+    assert '/robot1/scan' in view and '<robot_namespace>' not in view
 
 
 @pytest.mark.parametrize('localization', ['sim', 'amcl'])
@@ -945,7 +984,8 @@ def test_nav2_launch_robots_start_one_fleet_and_one_nav2_per_robot(
     navigation = includes['navigation_launch.py']
     assert [i.namespace for i in navigation] == ['/robot1', '/robot2']
     for include in navigation:
-        assert include.remaps.get('map') == ('/map' if localization == 'sim' else None)
+        assert include.remaps.get(include.namespace + '/map') == \
+            ('/map' if localization == 'sim' else None)
     # with amcl, each robot's AMCL starts at the pose the fleet gives that robot
     for include, pose in zip(includes.get('localization_launch.py', []),
                              ([1.0, 1.0, 0.0], [3.0, 1.0, 1.57])):
@@ -960,7 +1000,8 @@ def test_nav2_launch_robots_start_one_fleet_and_one_nav2_per_robot(
     assert [n.namespace for n in viewers] == ['/a', '/b']
     for viewer in viewers:
         remaps = dict(viewer.kwargs['remappings'])
-        assert remaps['/map'] == ('/map' if localization == 'sim' else 'map')
+        own = viewer.namespace + '/map'  # the namespaced view's map
+        assert remaps[own] == ('/map' if localization == 'sim' else own)
         assert remaps['/initialpose'] == 'initialpose' and viewer.remaps['/tf'] == 'tf'
 
 
@@ -1027,3 +1068,201 @@ def test_nav2_launch_ekf_gives_odom_to_base_footprint_to_robot_localization(
     nodes, _, _ = _nav2_launch(tmp_path / 'no_ekf', monkeypatch)
     base = _base_params(next(n for n in nodes if n.kwargs['executable'] == 'base_node'))
     assert 'enable_odom_tf' not in base and 'imu.rate' not in base
+
+
+def _rcl_name(name: str, namespace: str) -> str:
+    """Expand a topic name for a node in ``namespace`` as rcl does (no ``~``, no ``{}``)."""
+    return name if name.startswith('/') else namespace.rstrip('/') + '/' + name
+
+
+def _rcl_remap(name: str, namespace: str, remaps: Dict[str, str]) -> str:
+    """
+    Return the topic a node in ``namespace`` subscribes for ``name``, after its scope's remaps.
+
+    As rcl's remap.c does it: both sides of each rule are expanded in the node's namespace, the
+    first rule whose expanded left side equals the expanded name wins.
+    """
+    full = _rcl_name(name, namespace)
+    for src, dst in remaps.items():
+        if _rcl_name(src, namespace) == full:
+            return _rcl_name(dst, namespace)
+    return full
+
+
+#: Launch arguments that put Nav2 in each namespace layout: root, a robot's, a fleet's.
+LAYOUTS = [
+    {}, {'namespace': 'robot1'}, {'localization': 'amcl', 'namespace': 'robot1'},
+    {'robots': 'robot1={x: 1.0, y: 1.0, yaw: 0.0}; robot2={x: 3.0, y: 1.0, yaw: 1.57}'},
+    {'robots': '[a, b]', 'namespace': 'site'},
+    {'robots': '[a, b]', 'localization': 'amcl'},
+]
+
+
+def _robot_navigations(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                       arguments: dict) -> Iterator[Tuple[_Recorded, str, str, str]]:
+    """
+    Yield each robot's navigation include, its namespace, its base's scan and its map topic.
+
+    The scan: ``robot_name(robot, 'scan')`` in the simulator's namespace; the map: the base's
+    own (one robot) or the fleet's one map with ``localization:=sim``, the robot's map_server's
+    (``map`` in the include's namespace) with ``amcl``.
+    """
+    nodes, includes, _ = _nav2_launch(tmp_path, monkeypatch, **arguments)
+    (sim,) = [n for n in nodes if n.kwargs['executable'] in ('base_node', 'fleet_node')]
+    robots = _base_params(sim).get('robots', [''])
+    amcl = arguments.get('localization') == 'amcl'
+    navigation = includes['navigation_launch.py']
+    assert len(navigation) == len(robots)
+    for robot, include in zip(robots, navigation):
+        ns = include.arguments['namespace'] or ''
+        scan = _rcl_name('/'.join(p for p in (robot, 'scan') if p), sim.namespace)
+        yield include, ns, scan, _rcl_name('map', (ns or '/') if amcl else sim.namespace)
+
+
+def _costmaps() -> Iterator[Tuple[str, Dict[str, Any]]]:
+    """Yield each costmap's name and its ros__parameters in config/nav2_params.yaml."""
+    # the params_file every include is given (the installed copy of this file)
+    params = yaml.safe_load((REPO / 'config' / 'nav2_params.yaml').read_text())
+    for costmap in ('local_costmap', 'global_costmap'):
+        yield costmap, params[costmap][costmap]['ros__parameters']
+
+
+@pytest.mark.parametrize('arguments', LAYOUTS)
+def test_nav2_launch_global_costmap_reads_the_map_its_owner_publishes(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arguments: dict) -> None:
+    """
+    The static layer's map topic, after the remaps in scope, is the map owner's topic.
+
+    As Nav2 Jazzy resolves it: a costmap is a node in ``<ns>/<costmap>`` (nav2_costmap_2d
+    src/costmap_2d_ros.cpp: ``__ns:=`` parent namespace + name) whose static layer reads
+    ``map_topic``, by default the absolute ``<ns>/map`` (built there from the parent
+    namespace); the remaps of the include's scope then apply as rcl applies them. Before: a
+    fleet's remap ``map:=/map`` was relative, so rcl matched it against
+    ``<ns>/global_costmap/map`` and the costmap still read ``<ns>/map``, which nobody publishes
+    with ``localization:=sim``.
+    """
+    for include, ns, _, map_topic in _robot_navigations(tmp_path, monkeypatch, arguments):
+        for costmap, body in _costmaps():
+            for plugin in body['plugins']:
+                if body[plugin]['plugin'] == 'nav2_costmap_2d::StaticLayer':
+                    assert _rcl_remap(ns + '/map', ns + '/' + costmap, include.remaps) \
+                        == map_topic, (costmap, include.remaps)
+
+
+@pytest.mark.parametrize('arguments', LAYOUTS)
+def test_nav2_launch_costmaps_amcl_and_collision_monitor_read_the_bases_scan(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arguments: dict) -> None:
+    """
+    Every observation source, AMCL's scan_topic and the collision monitor's scan: the base's.
+
+    As Nav2 Jazzy resolves them: an observation source's ``topic`` in the costmap's own
+    namespace ``<ns>/<costmap>`` (a relative ``scan`` is ``<ns>/local_costmap/scan``:
+    navigation2 issue #5745, ros-jazzy-navigation2 1.3.10), AMCL's and the collision
+    monitor's in the robot's namespace; then the remaps of the include's scope. Before: the
+    file's relative ``scan`` gave ``<ns>/local_costmap/scan`` and ``<ns>/global_costmap/scan``,
+    so neither costmap saw the laser, for one robot as for a fleet.
+    """
+    params = yaml.safe_load((REPO / 'config' / 'nav2_params.yaml').read_text())
+    for include, ns, scan, _ in _robot_navigations(tmp_path, monkeypatch, arguments):
+        for costmap, body in _costmaps():
+            for plugin in body['plugins']:
+                for source in str(body[plugin].get('observation_sources', '')).split():
+                    topic = body[plugin][source]['topic']
+                    assert _rcl_remap(topic, ns + '/' + costmap, include.remaps) == scan, \
+                        (costmap, plugin, source, include.remaps)
+        for node, topic in (('amcl', params['amcl']['ros__parameters']['scan_topic']),
+                            ('collision_monitor', params['collision_monitor']
+                             ['ros__parameters']['scan']['topic'])):
+            assert _rcl_remap(topic, ns or '/', include.remaps) == scan, node
+
+
+def _view_topics(tree: Any) -> Iterator[str]:
+    """Yield every topic an RViz config names (each ``Topic`` / ``Description Topic`` value)."""
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            if key in ('Topic', 'Description Topic') and isinstance(value, dict):
+                yield value['Value']
+            else:
+                yield from _view_topics(value)
+    elif isinstance(tree, list):
+        for item in tree:
+            yield from _view_topics(item)
+
+
+@pytest.mark.parametrize('arguments', LAYOUTS)
+def test_nav2_launch_rviz_shows_its_robots_topics(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arguments: dict) -> None:
+    """
+    Every topic of each robot's RViz view, after its remaps, is that robot's (its map the owner's).
+
+    As Nav2's own multi-robot bringups do it (nav2_bringup launch/rviz_launch.py with
+    ``use_namespace``; cloned_multi_tb3_simulation_launch.py's ``nav2_namespaced_view.rviz``):
+    in a namespace, the namespaced view with ``<robot_namespace>`` replaced. Before: every RViz
+    got ``nav2_default_view.rviz``, whose topics are absolute (``/scan``, ``/plan``,
+    ``/global_costmap/costmap``, ``/robot_description``), so a robot's RViz under ``/robot1``
+    showed the root's topics, which nothing publishes, and only the remapped map.
+    """
+    arguments = {**arguments, 'rviz': 'true'}
+    navigations = list(_robot_navigations(tmp_path, monkeypatch, arguments))
+    viewers = [a for a in _MADE if type(a).__name__ == 'Node'
+               and a.kwargs['executable'] == 'rviz2']
+    assert len(viewers) == len(navigations)
+    for viewer, (_, ns, _, map_topic) in zip(viewers, navigations):
+        assert viewer.namespace == (ns or '/')
+        args = viewer.kwargs['arguments']
+        config = yaml.safe_load(Path(args[args.index('-d') + 1]).read_text())
+        remaps = {**viewer.remaps, **dict(viewer.kwargs.get('remappings', []))}
+        topics = list(_view_topics(config))
+        # the same displays in the root's view: /scan, /plan... (the template's order)
+        wanted = list(_view_topics(yaml.safe_load(_RVIZ_VIEW.format(ns=''))))
+        assert len(topics) == len(wanted) == 6
+        for topic, root in zip(topics, wanted):
+            got = _rcl_remap(topic, viewer.namespace, remaps)
+            assert got == (map_topic if root == '/map' else ns + root), (topic, remaps)
+
+
+def test_nav2_launch_without_the_namespaced_view_refuses_in_one_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A nav2_bringup without nav2_namespaced_view.rviz: one line naming it, not a traceback."""
+    import tempfile
+
+    prefix, bin_dir = _nav2_installed(tmp_path)
+    (prefix / 'share' / 'nav2_bringup' / 'rviz' / 'nav2_namespaced_view.rviz').unlink()
+    monkeypatch.chdir(REPO)
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
+    _fake_launch(monkeypatch)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
+    monkeypatch.setenv('PATH', str(bin_dir))
+    with pytest.raises(ValueError) as err:
+        _setup('nav2.launch.py', {'namespace': 'robot1', 'rviz': 'true'})
+    message = str(err.value)
+    assert '\n' not in message and message.startswith('nav2.launch.py: nothing started: ')
+    assert 'nav2_namespaced_view.rviz' in message and 'rviz:=false' in message
+
+
+@pytest.mark.parametrize('localization, given', [('amcl', {'map': 'maps/warehouse.yaml'}),
+                                                 ('sim', {'map_topic': '/other_map'})])
+def test_nav2_launch_decides_the_bases_map_source_whatever_params_file_says(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, localization: str,
+        given: dict) -> None:
+    """
+    The base gets exactly one of map and map_topic, the mode's, over a params_file's own.
+
+    The parameters as base_node ends up with them: the file first, then the launch's dicts
+    (launch_ros passes them in order, a later one wins). Before: a params_file with ``map``
+    and ``localization:=amcl`` (or one with ``map_topic`` and ``sim``) gave the base both, which
+    it refuses (exit 2: map and map_topic both set), so nothing drove.
+    """
+    params_file = tmp_path / 'mine.yaml'
+    params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': given}}))
+    nodes, _, _ = _nav2_launch(tmp_path / 'prefix', monkeypatch, localization=localization,
+                               params_file=str(params_file))
+    (base_node,) = [n for n in nodes if n.kwargs['executable'] == 'base_node']
+    values: Dict[str, Any] = {}
+    for p in base_node.kwargs['parameters']:
+        values.update(yaml.safe_load(Path(p).read_text())['/**']['ros__parameters']
+                      if isinstance(p, str) else p)
+    if localization == 'amcl':
+        assert values['map_topic'] == 'map' and not values.get('map')
+    else:
+        assert values['map'].endswith('room.yaml') and not values.get('map_topic')

@@ -5,8 +5,8 @@ The file is derived from navigation2 (branch jazzy) nav2_bringup/params/nav2_par
 tests hold what docs/nav2.md says was changed: the limits of the velocity smoother and of the
 MPPI controller are the base's (config/base.yaml, which nav2.launch.py gives the base), the
 costmaps' robot_radius is footprint_radius, the frames are the base's with
-``footprint_frame_id: base_footprint``, every topic is relative and no node gets use_sim_time
-from the file (the launch argument decides).
+``footprint_frame_id: base_footprint``, every topic but the costmaps' ``/scan`` is relative and
+no node gets use_sim_time from the file (the launch argument decides).
 """
 
 from pathlib import Path
@@ -81,6 +81,26 @@ def test_the_controller_and_behaviours_stay_within_the_base(nav2: dict, base: di
     assert behaviours['rotational_acc_lim'] <= base['angular.z.max_acceleration']
 
 
+def test_the_controllers_horizon_fits_in_the_local_costmap_and_the_pruned_path(
+        nav2: dict) -> None:
+    """
+    At vx_max, MPPI's horizon (time_steps * model_dt) reaches no further than the local costmap.
+
+    nav2_mppi_controller README.md, "Prediction Horizon, Costmap Sizing, and Offsets": the
+    distance covered in the horizon at vx_max must fit in the costmap's half-width (else the
+    robot is artificially limited by the costmap), and prune_distance is set in proportion to
+    it (Nav2's defaults: 56 * 0.05 s * 0.5 m/s = 1.4 m, a 3 m costmap, prune_distance 1.7 m).
+    Before: vx_max became the base's 1.0 m/s with Nav2's 3 m costmap and 1.7 m pruning, so
+    the 2.8 m horizon ran off both.
+    """
+    mppi = {k.split('.', 1)[1]: v for k, v in nav2['controller_server'].items()
+            if k.startswith('FollowPath.')}
+    reach = mppi['time_steps'] * mppi['model_dt'] * mppi['vx_max']
+    local = nav2['local_costmap/local_costmap']
+    assert reach <= min(local['width'], local['height']) / 2.0
+    assert mppi['prune_distance'] >= reach
+
+
 def test_the_costmaps_footprint_is_the_bases(nav2: dict, base: dict) -> None:
     """robot_radius of both costmaps is footprint_radius (collisions and others' scans)."""
     for costmap in ('local_costmap/local_costmap', 'global_costmap/global_costmap'):
@@ -111,13 +131,18 @@ def _strings(nav2: dict) -> Iterator[Tuple[str, str, str]]:
 
 
 def test_topics_are_relative_and_the_scan_is_ours(nav2: dict) -> None:
-    """Every topic resolves in the robot's namespace; the laser is the base's ``scan``."""
+    """
+    Every topic resolves in the robot's namespace; the laser is the base's ``scan``.
+
+    But the costmaps' observation sources, which Jazzy resolves in the costmap's own namespace
+    (navigation2 issue #5745): Nav2's ``/scan``, which nav2.launch.py remaps to ``<ns>/scan``
+    (test_launch.py follows each to the base's scan).
+    """
+    costmaps = ('local_costmap/local_costmap', 'global_costmap/global_costmap')
     absolute = [(n, k, v) for n, k, v in _strings(nav2) if v.startswith('/')]
-    assert absolute == []
+    assert absolute == [(c, 'obstacle_layer.scan.topic', '/scan') for c in costmaps]
     assert nav2['amcl']['scan_topic'] == 'scan'
     assert nav2['collision_monitor']['scan.topic'] == 'scan'
-    for costmap in ('local_costmap/local_costmap', 'global_costmap/global_costmap'):
-        assert nav2[costmap]['obstacle_layer.scan.topic'] == 'scan'
     assert nav2['bt_navigator']['odom_topic'] == 'odom'
 
 
