@@ -120,8 +120,9 @@ class RateSchedule:
 
     The first tick is due; then the first tick at or after each ``1 / rate`` from the previous
     due time (a tick that finds the schedule a whole period behind restarts it from itself, so
-    a stalled clock never causes a burst). The one schedule of the scans and the IMU, live and
-    in replay.
+    a stalled clock never causes a burst, and so does a tick earlier than the last due one: a
+    clock that jumped back, as a looped bag's, does not silence the output until the old time
+    comes round again). The one schedule of the scans and the IMU, live and in replay.
 
     :param rate: Hz, > 0.
     """
@@ -130,6 +131,7 @@ class RateSchedule:
         """Start with the first tick due."""
         self.period = int(round(NS_PER_S / rate))
         self._next: Optional[int] = None
+        self._last = 0  # the last due tick
 
     def due(self, now_ns: int) -> bool:
         """
@@ -138,8 +140,10 @@ class RateSchedule:
         :param now_ns: the tick time, ns.
         """
         now_ns = int(now_ns)
-        if self._next is not None and now_ns < self._next:
+        jumped = self._next is not None and now_ns < self._last
+        if self._next is not None and now_ns < self._next and not jumped:
             return False
-        behind = self._next is None or now_ns - self._next >= self.period
+        behind = self._next is None or jumped or now_ns - self._next >= self.period
         self._next = (now_ns if behind else self._next) + self.period
+        self._last = now_ns
         return True

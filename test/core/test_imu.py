@@ -235,3 +235,20 @@ def test_forget_drops_the_previous_tick_of_a_reset_robot() -> None:
     got = imu.step(20 * MS, np.zeros((2, 3)), [0.0, 0.0], [0.0, 0.0])
     assert got.linear_acceleration[0, 0] == 0.0
     assert got.linear_acceleration[1, 0] == pytest.approx(-25.0)
+
+
+def test_a_backwards_clock_jump_keeps_the_samples_coming_with_no_spike() -> None:
+    """
+    After the clock jumps back 1.5 s the IMU samples at once, at its rate, and reads no spike.
+
+    It failed before: no sample until the clock was back at the time before the jump (1.5 s of
+    silence here; a looped 60 s bag went 60 s without an IMU).
+    """
+    imu = Imu(ImuConfig(rate=50.0), [0])
+    rest = np.zeros((1, 3))
+    for k in range(100):                                             # 0 .. 1.98 s at 1 m/s
+        imu.step(k * 20 * MS, rest, [1.0], [0.5])
+    got = [imu.step(500 * MS + k * 20 * MS, rest, [1.0], [0.5]) for k in range(10)]
+    assert all(s is not None for s in got)
+    for s in got:
+        np.testing.assert_allclose(s.linear_acceleration[0], [0.0, 0.5, G], atol=1e-12)

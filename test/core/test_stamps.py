@@ -11,7 +11,8 @@ from typing import Any, Optional
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator
 from diffdrive_ros.core.fleet import FleetSimulator
 from diffdrive_ros.core.kinematics import Geometry
-from diffdrive_ros.core.stamps import command_times, held_command_times, STAMP_TOLERANCE_NS
+from diffdrive_ros.core.stamps import command_times, held_command_times, RateSchedule
+from diffdrive_ros.core.stamps import STAMP_TOLERANCE_NS
 from diffdrive_ros.core.units import NS_PER_S
 from hypothesis import given
 from hypothesis import strategies as st
@@ -150,3 +151,19 @@ def test_the_rule_itself() -> None:
                                      10.0, 60.0)
     np.testing.assert_array_equal(gone, [True, True, False, False])
     np.testing.assert_array_equal(times, [-math.inf, -math.inf, 7.0, -math.inf])
+
+
+def test_rate_schedule_restarts_after_a_backwards_jump() -> None:
+    """
+    A clock that jumps back (a looped bag, a restarted simulator) restarts the schedule.
+
+    It failed before: the schedule waited for the old time to come round again, so the scans
+    and the IMU (its one schedule) fell silent for as long as the clock had jumped back.
+    """
+    ms = 1_000_000
+    schedule = RateSchedule(50.0)
+    assert all(schedule.due(k * 20 * ms) for k in range(100))         # up to 1.98 s
+    after = [schedule.due(500 * ms + k * 20 * ms) for k in range(10)]  # back to 0.5 s
+    assert after == [True] * 10
+    # a tick at the same time as the last due one is not a jump (at most one per tick)
+    assert not schedule.due(500 * ms + 9 * 20 * ms)
