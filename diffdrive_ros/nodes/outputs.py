@@ -327,6 +327,7 @@ class NodeOutputs:
         if recovered.any():
             self._recoveries = recoveries.copy()
             self._report_recovery(recovered, pose, now)
+            self.forget(np.flatnonzero(recovered).tolist())  # put at rest: no IMU spike
         enc = self.encoder
         finite = (np.isfinite(pose).all(axis=1) & np.isfinite(v) & np.isfinite(omega)
                   & np.isfinite(angles).all(axis=1) & np.isfinite(speeds).all(axis=1)

@@ -702,3 +702,32 @@ def test_a_new_frame_prefix_relabels_the_imu_and_its_static_frame(
         executor.remove_node(probe)
         probe.destroy_node()
         base.destroy_node()
+
+
+def test_a_recovery_to_rest_reads_no_deceleration_spike(context: Any, capfd: Any) -> None:
+    """
+    A robot put back at rest after a non-finite state (the core's recovery) is a reset: no spike.
+
+    It failed before: the IMU differenced the speed before the recovery against the rest after
+    it, a deceleration of v / dt (here 1 m/s in 20 ms: -50 m/s^2, five g) fed to the filter.
+    """
+    base = BaseNode(context=context, parameter_overrides=[Parameter('imu.rate', value=50.0)])
+    base._timer.cancel()  # the test publishes the ticks itself
+    try:
+        seen: List[Any] = []
+        imu = base.outputs.imu
+        step = imu.step
+        imu.step = lambda *a: seen.append(step(*a))  # what the IMU reads at each tick
+        moving = base.simulator.step(0.0, 0.0)
+        moving.true_v, moving.true_omega = 1.0, 0.0
+        base.outputs.publish(moving, 0, 0)
+        base.outputs.publish(moving, 20_000_000, 0)
+        rest = copy.deepcopy(moving)
+        rest.true_v = 0.0
+        base.outputs.publish(rest, 40_000_000, 1)                   # recovered: at rest
+        assert seen[-1].linear_acceleration[0, 0] == 0.0
+        base.outputs.publish(rest, 60_000_000, 1)
+        assert seen[-1].linear_acceleration[0, 0] == 0.0
+        assert 'became non-finite' in capfd.readouterr().err
+    finally:
+        base.destroy_node()
