@@ -48,6 +48,27 @@ IMU_PARAMS: Tuple[ParamSpec, ...] = (
 IMU_NAMES = frozenset(spec.name for spec in IMU_PARAMS)
 
 
+def check_imu_frame(values: Mapping[str, Any]) -> None:
+    """
+    Refuse an ``imu.frame_id`` tf2 rejects, or one the base's own frames already use.
+
+    tf2's ``BufferCore::validateFrameId`` (ros2/geometry2, ``tf2/src/buffer_core.cpp``) rejects
+    an empty frame id and one that starts with ``/``, and a transform whose child is its parent
+    (base -> itself) or an ancestor (odom, the footprint) is refused or breaks the tree.
+
+    :param values: the node's typed parameter values (the base's frames where given).
+    :raises ParameterError: naming ``imu.frame_id``, its value and why.
+    """
+    frame = values['imu.frame_id']
+    if not frame or frame.startswith('/') or frame != frame.strip():
+        raise ParameterError('imu.frame_id', frame,
+                             'must be a tf2 frame id: not empty, no leading / or spaces')
+    for name in ('base_frame_id', 'footprint_frame_id', 'odom_frame_id'):
+        if values.get(name) == frame:
+            raise ParameterError('imu.frame_id', frame, f'is {name} too: the IMU needs a '
+                                 'frame of its own (base_frame_id -> imu.frame_id)')
+
+
 def imu_config(values: Mapping[str, Any]) -> Optional[ImuConfig]:
     """
     Build the IMU of the ``imu.`` values, or ``None`` for ``imu.rate: 0``.
@@ -58,6 +79,7 @@ def imu_config(values: Mapping[str, Any]) -> Optional[ImuConfig]:
     """
     if values['imu.rate'] <= 0.0:
         return None
+    check_imu_frame(values)
     try:
         return ImuConfig(rate=values['imu.rate'], mount=tuple(values['imu.mount']),
                          orientation=values['imu.orientation'],
