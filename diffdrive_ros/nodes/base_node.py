@@ -108,7 +108,8 @@ class BaseNode(SpecNode):
             f'base_node ready: {p["publish_rate"]:g} Hz, {p["integration_method"]} odometry, '
             f'model {p["model"]}, frames {self._odom_frame} -> {self._base_frame}, '
             f'cmd_vel type {p["cmd_vel_type"]}'
-            + ('' if self.world is None else f'; {self.world.describe()}'))
+            + ('' if self.world is None else f'; {self.world.describe()}')
+            + self.outputs.describe())
 
     # -- parameters ----------------------------------------------------------------------------
 

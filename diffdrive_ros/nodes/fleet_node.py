@@ -146,7 +146,8 @@ class FleetNode(SpecNode):
         self.get_logger().info(
             f'fleet_node ready: {n} robots ({self.robots[0]}..{self.robots[-1]}) at {rate:g} '
             f'Hz, {p["integration_method"]} odometry, model {p["model"]}, cmd_vel type '
-            f'{p["cmd_vel_type"]}' + ('' if self.world is None else f'; {self.world.describe()}'))
+            f'{p["cmd_vel_type"]}' + ('' if self.world is None else f'; {self.world.describe()}')
+            + self.outputs.describe())
 
     @property
     def commands_handled(self) -> int:

@@ -232,6 +232,21 @@ class NodeOutputs:
         self._static_pubs: List[Any] = []
         self._publish_static()
 
+    def describe(self) -> str:
+        """
+        Describe the IMU for the ready line: ``''`` without one, else its published rate.
+
+        At most one sample per tick (:class:`~diffdrive_ros.core.stamps.RateSchedule`), so an
+        ``imu.rate`` above ``publish_rate`` gives ``publish_rate``, and the line says so (as
+        the scan's, :meth:`diffdrive_ros.nodes.world.NodeWorld.describe`).
+        """
+        if self.imu is None:
+            return ''
+        rate, tick = self.imu.config.rate, self._node.params['publish_rate']
+        if rate > tick:
+            return f'; imu {tick:g} Hz (imu.rate {rate:g} Hz: one sample per tick at most)'
+        return f'; imu {rate:g} Hz'
+
     def _label_imu(self, params: Mapping[str, Any]) -> None:
         """Label the IMU's messages (the frame of each robot, prefixed like base_link)."""
         self._imu_frames = [imu_frame(params, ns) for ns in self.namespaces]
