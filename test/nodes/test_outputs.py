@@ -734,8 +734,8 @@ def test_a_recovery_to_rest_reads_no_deceleration_spike(context: Any, capfd: Any
 
 
 @pytest.mark.parametrize('kind', ['base', 'fleet'])
-def test_the_ready_line_says_the_imu_rate_published(context: Any, capfd: Any,
-                                                     kind: str) -> None:
+def test_the_ready_line_says_the_imu_rate_published(
+        context: Any, capfd: Any, kind: str) -> None:
     """
     imu.rate above publish_rate is published at publish_rate, and the ready line says so.
 
@@ -743,9 +743,9 @@ def test_the_ready_line_says_the_imu_rate_published(context: Any, capfd: Any,
     imu.rate 100 on 50 Hz ticks gave 50 Hz silently.
     """
     over = [Parameter('imu.rate', value=100.0), Parameter('publish_rate', value=50.0)]
+    robots = [Parameter('robots', value=['a'])]
     node = BaseNode(context=context, parameter_overrides=over) if kind == 'base' else \
-        FleetNode(context=context, parameter_overrides=over + [Parameter('robots',
-                                                                         value=['a'])])
+        FleetNode(context=context, parameter_overrides=over + robots)
     node.destroy_node()
     err = capfd.readouterr().err
     ready = [line for line in err.splitlines() if 'ready' in line]
