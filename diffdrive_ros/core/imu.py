@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .noise import noise_keys, normal_pairs
-from .stamps import RateSchedule
+from .stamps import check_rate, RateSchedule
 from .units import NS_PER_S
 
 #: Standard gravity (m/s^2), the specific force on z at rest (REP 145).
@@ -73,7 +73,8 @@ class ImuConfig:
     """
     An IMU as the ``imu.`` parameters describe it (:mod:`diffdrive_ros.params.imu`).
 
-    :param rate: samples per second (Hz), > 0 (at most one per tick).
+    :param rate: samples per second (Hz), at least :data:`.stamps.MIN_RATE_HZ` (at most one
+        per tick).
     :param mount: the IMU frame's pose ``[x, y, yaw]`` on ``base_link``.
     :param orientation: publish the true yaw; False: orientation unknown.
     :param gyro_noise: white noise of each gyro axis, rad/s (standard deviation per sample).
@@ -99,8 +100,7 @@ class ImuConfig:
 
     def __post_init__(self) -> None:
         """Check the fields."""
-        if not (0.0 < self.rate < math.inf):
-            raise ValueError(f'rate = {self.rate!r} is invalid: must be > 0')
+        check_rate(self.rate)
         mount = tuple(float(v) for v in self.mount)
         if len(mount) != 3 or not all(math.isfinite(v) for v in mount):
             raise ValueError(f'mount = {self.mount!r} is invalid: must be 3 finite numbers '

@@ -114,6 +114,23 @@ def received_before_jump(received_ns: ArrayLike,
     return before
 
 
+#: The lowest rate a :class:`RateSchedule` takes, Hz: a period of 10^18 ns (31.7 years). A
+#: lower one's period in ns is not a number a clock can reach (1e-300 Hz: infinite).
+MIN_RATE_HZ = 1e-9
+
+
+def check_rate(rate: float) -> None:
+    """
+    Refuse a rate no :class:`RateSchedule` can follow (the scan's and the IMU's, one check).
+
+    :param rate: Hz.
+    :raises ValueError: ``rate = ... is invalid``, with the allowed range.
+    """
+    if not (MIN_RATE_HZ <= rate < math.inf):
+        raise ValueError(f'rate = {rate!r} is invalid: must be >= {MIN_RATE_HZ:g} Hz '
+                         '(and finite)')
+
+
 class RateSchedule:
     """
     The schedule of an output at ``rate`` Hz on the node's ticks: at most one per tick.
@@ -129,6 +146,7 @@ class RateSchedule:
 
     def __init__(self, rate: float) -> None:
         """Start with the first tick due."""
+        check_rate(rate)
         self.period = int(round(NS_PER_S / rate))
         self._next: Optional[int] = None
         self._last = 0  # the last due tick

@@ -49,7 +49,7 @@ from .geometry import wrap_angle
 from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
 from .noise import noise_keys, normal_pairs
-from .stamps import RateSchedule
+from .stamps import check_rate, RateSchedule
 
 #: Offset added to a robot's seed for its scan noise stream, outside the ``seed`` parameter's
 #: range (0 .. 2**31 - 1), so a scan stream never equals any robot's encoder stream.
@@ -250,7 +250,7 @@ class ScanConfig:
     :param angle_increment: between beams (rad), > 0.
     :param range_min: nearest valid return (m), >= 0.
     :param range_max: farthest valid return (m), > ``range_min``.
-    :param rate: scans per second (Hz), > 0.
+    :param rate: scans per second (Hz), at least :data:`.stamps.MIN_RATE_HZ`.
     :param mount: the sensor's pose ``[x, y, yaw]`` on ``base_link``.
     :param noise_stddev: Gaussian range noise (m), >= 0 (0: exact ranges).
     :param use_inf: REP 117's ``+inf`` for no return; False: ``range_max - 0.1``.
@@ -273,8 +273,7 @@ class ScanConfig:
         if not (0.0 <= self.range_min < self.range_max < math.inf):
             raise ValueError(f'range_min ({self.range_min!r}) and range_max '
                              f'({self.range_max!r}) must satisfy 0 <= range_min < range_max')
-        if not (0.0 < self.rate < math.inf):
-            raise ValueError(f'rate = {self.rate!r} is invalid: must be > 0')
+        check_rate(self.rate)
         mount = tuple(float(v) for v in self.mount)
         if len(mount) != 3 or not all(math.isfinite(v) for v in mount):
             raise ValueError(f'mount = {self.mount!r} is invalid: must be 3 finite numbers '

@@ -252,3 +252,17 @@ def test_a_backwards_clock_jump_keeps_the_samples_coming_with_no_spike() -> None
     assert all(s is not None for s in got)
     for s in got:
         np.testing.assert_allclose(s.linear_acceleration[0], [0.0, 0.5, G], atol=1e-12)
+
+
+def test_a_rate_whose_period_is_no_number_is_refused_by_name() -> None:
+    """
+    imu.rate 1e-300 (inside the parameter's [0, 1000]): one ValueError naming rate.
+
+    It failed before: the config took it and the schedule's period, 1e9 / 1e-300 ns, was
+    infinite: OverflowError and a traceback from base_node (the scan's rate too).
+    """
+    from diffdrive_ros.core.world import ScanConfig
+    for make in (ImuConfig, ScanConfig):
+        with pytest.raises(ValueError, match=r'^rate = 1e-300 is invalid: must be >= 1e-09'):
+            make(rate=1e-300)
+        assert make(rate=1e-9).rate == 1e-9
