@@ -266,3 +266,43 @@ def test_a_rate_whose_period_is_no_number_is_refused_by_name() -> None:
         with pytest.raises(ValueError, match=r'^rate = 1e-300 is invalid: must be >= 1e-09'):
             make(rate=1e-300)
         assert make(rate=1e-9).rate == 1e-9
+
+
+@pytest.mark.parametrize('v, omega', [(0.5, 0.4), (0.5, -0.4), (-0.5, 0.4), (-0.5, -0.4)],
+                         ids=['forward left', 'forward right', 'reverse left', 'reverse right'])
+def test_steady_circle_signs_with_a_mount_in_both_turns_and_reversing(
+        v: float, omega: float) -> None:
+    """
+    Every sign of a steady circle, at a mount turned 90 degrees: the closed form per axis.
+
+    On base_link the IMU point at r = (x, y) reads ``(-omega^2 x, v omega - omega^2 y)``
+    (centripetal towards the turn's centre R = v / omega on y, eq. 1.1; no tangential term on
+    a steady circle); the IMU frame is turned by +90 degrees, so its x reads base_link's y and
+    its y reads minus base_link's x. A review test (it passes on main): the one circle test
+    before had v, omega > 0 only and no mount.
+    """
+    x, y = 0.2, -0.1
+    sim = BaseSimulator(config())
+    _, samples = drive(sim, Imu(ImuConfig(rate=50.0, mount=(x, y, math.pi / 2)), [0]),
+                       v, omega, 20, 50.0)
+    accel = stack(samples, 'linear_acceleration')[2:]
+    base_x, base_y = -omega ** 2 * x, v * omega - omega ** 2 * y
+    np.testing.assert_allclose(accel, np.tile([base_y, -base_x, G], (len(accel), 1)),
+                               atol=1e-12)
+    yaw = stack(samples, 'yaw')
+    assert np.all(np.diff(yaw) * np.sign(omega) > 0)         # the heading turns with omega
+
+
+def test_the_lever_arm_tangential_term_has_the_cross_product_sign() -> None:
+    """alpha x r with alpha on z: (-alpha y, alpha x) on base_link, for both signs of alpha."""
+    for alpha in (2.0, -2.0):
+        got = specific_force(0.0, 0.0, 0.0, alpha, mount=(0.1, 0.3, 0.0))
+        np.testing.assert_allclose(got, [-alpha * 0.3, alpha * 0.1, G], atol=1e-15)
+
+
+def test_the_torque_limited_ramp_in_reverse_reads_minus_two() -> None:
+    """Reversing from rest at the torque limit: accelerometer x = -2.000 m/s^2 (as forward)."""
+    sim = BaseSimulator(config(model='dynamic', mass=10.0, wheel_radius=0.05,
+                               max_wheel_torque=0.5))
+    _, samples = drive(sim, Imu(ImuConfig(rate=1000.0), [0]), -1.0, 0.0, 300, 1000.0)
+    np.testing.assert_allclose(stack(samples, 'linear_acceleration')[:, 0], -2.0, atol=1e-9)
