@@ -294,7 +294,7 @@ def test_steady_circle_signs_with_a_mount_in_both_turns_and_reversing(
 
 
 def test_the_lever_arm_tangential_term_has_the_cross_product_sign() -> None:
-    """alpha x r with alpha on z: (-alpha y, alpha x) on base_link, for both signs of alpha."""
+    """The lever arm alpha x r, alpha on z: (-alpha y, alpha x) on base_link, either sign."""
     for alpha in (2.0, -2.0):
         got = specific_force(0.0, 0.0, 0.0, alpha, mount=(0.1, 0.3, 0.0))
         np.testing.assert_allclose(got, [-alpha * 0.3, alpha * 0.1, G], atol=1e-15)
