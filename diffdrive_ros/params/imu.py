@@ -88,5 +88,9 @@ def imu_config(values: Mapping[str, Any]) -> Optional[ImuConfig]:
                          accel_noise=values['imu.accel_noise'],
                          accel_bias=values['imu.accel_bias'],
                          accel_bias_walk=values['imu.accel_bias_walk'])
-    except ValueError as err:
-        raise ParameterError('imu', '', str(err)) from None
+    except ValueError as err:  # the core names its field: 'rate = 1e-300 is invalid: ...'
+        field, _, rest = str(err).partition(' = ')
+        name = f'imu.{field}'
+        if name not in values or ' is invalid: ' not in rest:
+            raise ParameterError('imu', '', str(err)) from None
+        raise ParameterError(name, values[name], rest.split(' is invalid: ', 1)[1]) from None

@@ -106,3 +106,17 @@ def test_a_frame_tf2_rejects_or_the_base_uses_is_refused_in_one_line(
     assert str(err.value).startswith("parameter 'imu.frame_id' = ")
     assert '\n' not in str(err.value)
     assert imu_config({**values, 'imu.frame_id': 'imu_link'}) is not None
+
+
+def test_a_value_the_core_refuses_is_named_as_its_parameter() -> None:
+    """
+    imu.rate 1e-300 passes the spec's [0, 1000] but not the core: the line names imu.rate.
+
+    It failed before: the line read ``parameter 'imu' = '' is invalid: rate = ...``, naming
+    a parameter that does not exist.
+    """
+    values = resolve(IMU_PARAMS, {'imu.rate': 1e-300})
+    with pytest.raises(ValueError) as err:
+        imu_config(values)
+    assert str(err.value) == ("parameter 'imu.rate' = 1e-300 is invalid: must be >= 1e-09 Hz "
+                              '(and finite)')
