@@ -54,7 +54,9 @@ def check_imu_frame(values: Mapping[str, Any]) -> None:
 
     tf2's ``BufferCore::validateFrameId`` (ros2/geometry2, ``tf2/src/buffer_core.cpp``) rejects
     an empty frame id and one that starts with ``/``, and a transform whose child is its parent
-    (base -> itself) or an ancestor (odom, the footprint) is refused or breaks the tree.
+    (base -> itself) or an ancestor (odom, the footprint) is refused or breaks the tree; the
+    scan's frame is another child of the base at another mount (and a link of the robot
+    description, ``urdf/diffdrive.urdf.xacro``, which would have two links of that name).
 
     :param values: the node's typed parameter values (the base's frames where given).
     :raises ParameterError: naming ``imu.frame_id``, its value and why.
@@ -63,7 +65,7 @@ def check_imu_frame(values: Mapping[str, Any]) -> None:
     if not frame or frame.startswith('/') or frame != frame.strip():
         raise ParameterError('imu.frame_id', frame,
                              'must be a tf2 frame id: not empty, no leading / or spaces')
-    for name in ('base_frame_id', 'footprint_frame_id', 'odom_frame_id'):
+    for name in ('base_frame_id', 'footprint_frame_id', 'odom_frame_id', 'scan.frame_id'):
         if values.get(name) == frame:
             raise ParameterError('imu.frame_id', frame, f'is {name} too: the IMU needs a '
                                  'frame of its own (base_frame_id -> imu.frame_id)')

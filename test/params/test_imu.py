@@ -89,18 +89,21 @@ def test_ekf_yaml_fuses_odom_vx_vyaw_and_imu_vyaw_ax_in_the_base_frames() -> Non
 @pytest.mark.parametrize('frame, why', [('', 'not empty'), ('/imu_link', 'leading /'),
                                         (' imu_link', 'spaces'), ('base_link', 'base_frame_id'),
                                         ('odom', 'odom_frame_id'),
-                                        ('base_footprint', 'footprint_frame_id')])
+                                        ('base_footprint', 'footprint_frame_id'),
+                                        ('base_scan', 'scan.frame_id')])
 def test_a_frame_tf2_rejects_or_the_base_uses_is_refused_in_one_line(
         frame: str, why: str) -> None:
     """
     imu.frame_id empty, with a leading slash, or a frame of the base: one line naming it.
 
     tf2's BufferCore::validateFrameId (ros2/geometry2 tf2/src/buffer_core.cpp) rejects empty
-    ids and ids starting with '/', and base_link -> base_link is a self transform. It failed
-    before: every one was accepted, and the base latched base_link -> '' (or -> itself).
+    ids and ids starting with '/', and base_link -> base_link is a self transform; the scan's
+    frame would get two mounts. It failed before: every one was accepted, and the base latched
+    base_link -> '' (or -> itself, or base_scan at the IMU's mount).
     """
-    values = resolve(BASE_PARAMS + IMU_PARAMS, {'imu.rate': 50.0, 'imu.frame_id': frame,
-                                                'footprint_frame_id': 'base_footprint'})
+    values = resolve(BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS,
+                     {'imu.rate': 50.0, 'imu.frame_id': frame,
+                      'footprint_frame_id': 'base_footprint'})
     with pytest.raises(ValueError, match=why) as err:
         imu_config(values)
     assert str(err.value).startswith("parameter 'imu.frame_id' = ")
