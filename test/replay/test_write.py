@@ -207,6 +207,30 @@ def test_replay_writes_the_imu_the_live_core_gives_for_its_true_body(
         assert turning > 0.1 and np.abs(odom['omega']).max() < 1e-12   # slip: odom is blind
 
 
+def test_the_imu_is_the_same_across_slab_boundaries(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    7-tick slabs (7 is prime to the 25 Hz samples of 50 Hz ticks) write the bytes one slab does.
+
+    The IMU's derivatives and its walk are computed over the whole timeline before the slabs
+    cut it (core.imu.imu_series), so the first tick of a slab differences against the last of
+    the one before. A review test: it passes on main.
+    """
+    source = tmp_path / 'in'
+    commands_bag(source, ROBOTS, 60, 10.0)
+    got = {}
+    for slab in (7, write.SLAB_TICKS):
+        monkeypatch.setattr(write, 'SLAB_TICKS', slab)
+        out = tmp_path / f'out{slab}'
+        code, _, err = run_replay([str(source), '-o', str(out), '-q', '--topic',
+                                   '/robot*/cmd_vel', *IMU_ARGS], capsys)
+        assert code == 0, err
+        got[slab] = read_back(out, [f'/{r}/imu' for r in ROBOTS])
+    small, whole = got.values()
+    assert small == whole and all(len(v) > 100 for v in whole.values())
+
+
 def test_replay_writes_no_imu_by_default(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """imu.rate 0 (the default): the output has no imu topic, as before."""
     source = tmp_path / 'in'
