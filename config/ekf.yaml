@@ -20,6 +20,9 @@ base_node:
     enable_odom_tf: false         # the EKF publishes odom -> base_link
     imu.rate: 50.0
     imu.frame_id: imu_link
+    # at the centre: robot_localization takes ax as base_link's own (it rotates the IMU's
+    # acceleration into base_link, and an offset x would add -omega^2 x to it); ay is not
+    # fused, as its motion model has no centripetal v omega (cra-ros-pkg/robot_localization#494)
     imu.mount: [0.0, 0.0, 0.0]
     imu.orientation: true
     imu.gyro_noise: 0.005         # rad/s, white, per sample

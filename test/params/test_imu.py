@@ -123,3 +123,19 @@ def test_a_value_the_core_refuses_is_named_as_its_parameter() -> None:
         imu_config(values)
     assert str(err.value) == ("parameter 'imu.rate' = 1e-300 is invalid: must be >= 1e-09 Hz "
                               '(and finite)')
+
+
+def test_ekf_yaml_fuses_ax_only_from_an_imu_at_the_centre() -> None:
+    """
+    ax is base_link's dv/dt only at the centre; ay (v omega) is left out.
+
+    robot_localization's motion model has no centripetal term (cra-ros-pkg/robot_localization
+    issue 494: a fused lateral acceleration pulls the estimate into the turn), and it rotates
+    the IMU's acceleration into base_link without lever-arm terms (core.imu: an offset x adds
+    -omega^2 x to ax). A review guard: it passes on main.
+    """
+    ekf = yaml.safe_load(EKF.read_text())['ekf_filter_node']['ros__parameters']
+    values = load_parameters(str(EKF), specs=BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS)
+    flags = dict(zip(STATE, ekf['imu0_config']))
+    assert flags['ax'] and not flags['ay'] and not flags['az']
+    assert list(values['imu.mount'][:2]) == [0.0, 0.0]
