@@ -127,7 +127,7 @@ def test_a_value_the_core_refuses_is_named_as_its_parameter() -> None:
 
 def test_ekf_yaml_fuses_ax_only_from_an_imu_at_the_centre() -> None:
     """
-    ax is base_link's dv/dt only at the centre; ay (v omega) is left out.
+    The accelerometer's x is base_link's dv/dt only at the centre; y (v omega) is left out.
 
     robot_localization's motion model has no centripetal term (cra-ros-pkg/robot_localization
     issue 494: a fused lateral acceleration pulls the estimate into the turn), and it rotates
