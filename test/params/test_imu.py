@@ -84,3 +84,58 @@ def test_ekf_yaml_fuses_odom_vx_vyaw_and_imu_vyaw_ax_in_the_base_frames() -> Non
     assert ekf['two_d_mode'] is True and ekf['publish_tf'] is True
     assert ekf['imu0_remove_gravitational_acceleration'] is True
     assert ekf['gravitational_acceleration'] == pytest.approx(STANDARD_GRAVITY)
+
+
+@pytest.mark.parametrize('frame, why', [('', 'not empty'), ('/imu_link', 'leading /'),
+                                        (' imu_link', 'spaces'), ('base_link', 'base_frame_id'),
+                                        ('odom', 'odom_frame_id'),
+                                        ('base_footprint', 'footprint_frame_id'),
+                                        ('base_scan', 'scan.frame_id')])
+def test_a_frame_tf2_rejects_or_the_base_uses_is_refused_in_one_line(
+        frame: str, why: str) -> None:
+    """
+    imu.frame_id empty, with a leading slash, or a frame of the base: one line naming it.
+
+    tf2's BufferCore::validateFrameId (ros2/geometry2 tf2/src/buffer_core.cpp) rejects empty
+    ids and ids starting with '/', and base_link -> base_link is a self transform; the scan's
+    frame would get two mounts. It failed before: every one was accepted, and the base latched
+    base_link -> '' (or -> itself, or base_scan at the IMU's mount).
+    """
+    values = resolve(BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS,
+                     {'imu.rate': 50.0, 'imu.frame_id': frame,
+                      'footprint_frame_id': 'base_footprint'})
+    with pytest.raises(ValueError, match=why) as err:
+        imu_config(values)
+    assert str(err.value).startswith("parameter 'imu.frame_id' = ")
+    assert '\n' not in str(err.value)
+    assert imu_config({**values, 'imu.frame_id': 'imu_link'}) is not None
+
+
+def test_a_value_the_core_refuses_is_named_as_its_parameter() -> None:
+    """
+    imu.rate 1e-300 passes the spec's [0, 1000] but not the core: the line names imu.rate.
+
+    It failed before: the line read ``parameter 'imu' = '' is invalid: rate = ...``, naming
+    a parameter that does not exist.
+    """
+    values = resolve(IMU_PARAMS, {'imu.rate': 1e-300})
+    with pytest.raises(ValueError) as err:
+        imu_config(values)
+    assert str(err.value) == ("parameter 'imu.rate' = 1e-300 is invalid: must be >= 1e-09 Hz "
+                              '(and finite)')
+
+
+def test_ekf_yaml_fuses_ax_only_from_an_imu_at_the_centre() -> None:
+    """
+    The accelerometer's x is base_link's dv/dt only at the centre; y (v omega) is left out.
+
+    robot_localization's motion model has no centripetal term (cra-ros-pkg/robot_localization
+    issue 494: a fused lateral acceleration pulls the estimate into the turn), and it rotates
+    the IMU's acceleration into base_link without lever-arm terms (core.imu: an offset x adds
+    -omega^2 x to ax). A review guard: it passes on main.
+    """
+    ekf = yaml.safe_load(EKF.read_text())['ekf_filter_node']['ros__parameters']
+    values = load_parameters(str(EKF), specs=BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS)
+    flags = dict(zip(STATE, ekf['imu0_config']))
+    assert flags['ax'] and not flags['ay'] and not flags['az']
+    assert list(values['imu.mount'][:2]) == [0.0, 0.0]
