@@ -28,6 +28,10 @@ COMMAND_BOUND = 1.0e4
 #: without a map: 1000 km, where float64 still resolves 0.1 nm. A map bounds poses further (its
 #: extent, :func:`.world.pose_problem`); the ``initial_pose`` parameters carry it as their range.
 POSE_BOUND = 1.0e6
+#: The largest ``|x|``, ``|y|`` or ``|yaw|`` of a sensor's mount on the base (``scan.mount``,
+#: ``imu.mount``): 100 m (or rad). Beyond it the lever arm's terms and the transforms lose
+#: meaning, and a mount of 1e308 made every sample non-finite, dropped without a word.
+MOUNT_BOUND = 100.0
 
 
 def command_problem(v: float, omega: float) -> Optional[str]:

@@ -10,6 +10,7 @@ into the core's :class:`~diffdrive_ros.core.imu.ImuConfig`. ROS-free.
 from typing import Any, Mapping, Optional, Tuple
 
 from diffdrive_ros.core.imu import ImuConfig
+from diffdrive_ros.core.limits import MOUNT_BOUND
 from diffdrive_ros.params.spec import ParameterError, ParamSpec
 
 #: The parameters of the IMU, the same in ``base_node``, ``fleet_node`` and ``replay``.
@@ -22,7 +23,8 @@ IMU_PARAMS: Tuple[ParamSpec, ...] = (
               'published on /tf_static from imu.mount.', read_only=True),
     ParamSpec('imu.mount', [0.0, 0.0, 0.0],
               'Pose [x, y, yaw] of the IMU frame on base_link (an offset adds the lever-arm '
-              'accelerations).', length=3, read_only=True),
+              'accelerations).', length=3, low=-MOUNT_BOUND, high=MOUNT_BOUND,
+              read_only=True),
     ParamSpec('imu.orientation', True,
               'Publish the true yaw as orientation; false: unknown (orientation_covariance[0] '
               '= -1, REP 145).', read_only=True),

@@ -14,6 +14,7 @@ the map file is :mod:`diffdrive_ros.world.mapfile`'s job (the nodes call it).
 import math
 from typing import Any, Mapping, Optional, Tuple
 
+from diffdrive_ros.core.limits import MOUNT_BOUND
 from diffdrive_ros.core.world import ScanConfig
 from diffdrive_ros.params.spec import ParameterError, ParamSpec
 
@@ -61,7 +62,8 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
               'Farthest valid return, > scan.range_min; no return is +inf (REP 117).',
               low=1e-3, high=1e4, read_only=True, unit='m'),
     ParamSpec('scan.mount', [0.0, 0.0, 0.0], 'Pose [x, y, yaw] of the scan frame on base_link.',
-              length=3, read_only=True),
+              length=3, low=-MOUNT_BOUND, high=MOUNT_BOUND,
+              read_only=True),
     ParamSpec('scan.noise_stddev', 0.0,
               'Gaussian range noise, seeded per robot as the encoder noise; 0: exact ranges.',
               low=0.0, high=100.0, read_only=True, unit='m'),

@@ -139,3 +139,19 @@ def test_ekf_yaml_fuses_ax_only_from_an_imu_at_the_centre() -> None:
     flags = dict(zip(STATE, ekf['imu0_config']))
     assert flags['ax'] and not flags['ay'] and not flags['az']
     assert list(values['imu.mount'][:2]) == [0.0, 0.0]
+
+
+@pytest.mark.parametrize('name', ['imu.mount', 'scan.mount'])
+def test_a_mount_beyond_the_bound_is_refused_in_one_line(name: str) -> None:
+    """
+    A sensor 1e308 m from the base: refused, naming the parameter (MOUNT_BOUND, 100 m).
+
+    It failed before: the mount was taken, every IMU sample came out non-finite and was
+    dropped without a word (the scan's transform was latched at 1e308 m).
+    """
+    from diffdrive_ros.params.spec import ParameterError
+
+    with pytest.raises(ParameterError) as err:
+        resolve(WORLD_PARAMS + IMU_PARAMS, {name: [1e308, 0.0, 0.0]})
+    assert str(err.value).startswith(f"parameter '{name}' = ") and '\n' not in str(err.value)
+    assert resolve(WORLD_PARAMS + IMU_PARAMS, {name: [0.3, -0.2, 3.0]})[name] == [0.3, -0.2, 3.0]
