@@ -44,8 +44,9 @@ and written only for writers a reader matches. It works with and without a world
 static transform is published here, for both nodes and both tf layouts.
 
 A robot whose state became non-finite (the core put it back at its last finite pose) is named
-in one error line, and a tick whose output is not finite publishes nothing for that robot; the
-others publish as usual.
+in one error line (its IMU forgets its previous tick, as after a reset: no deceleration
+spike), and a tick whose output is not finite publishes nothing for that robot; the others
+publish as usual.
 """
 
 from typing import Any, List, Mapping, Optional, Sequence
@@ -327,6 +328,7 @@ class NodeOutputs:
         if recovered.any():
             self._recoveries = recoveries.copy()
             self._report_recovery(recovered, pose, now)
+            self.forget(np.flatnonzero(recovered))  # put back at rest: no spike, as a reset
         enc = self.encoder
         finite = (np.isfinite(pose).all(axis=1) & np.isfinite(v) & np.isfinite(omega)
                   & np.isfinite(angles).all(axis=1) & np.isfinite(speeds).all(axis=1)

@@ -702,3 +702,43 @@ def test_a_new_frame_prefix_relabels_the_imu_and_its_static_frame(
         executor.remove_node(probe)
         probe.destroy_node()
         base.destroy_node()
+
+
+def test_a_recovery_from_a_non_finite_state_leaves_no_deceleration_spike_in_the_imu(
+        context: Any, executor: Any) -> None:
+    """
+    The core puts a robot that went non-finite back at rest: the IMU forgets, as on a reset.
+
+    Before, the sample after the recovery read dv/dt = -v / dt (-25 m/s^2 at 0.5 m/s and
+    50 Hz) for a body that only the simulator's recovery stopped.
+    """
+    base = BaseNode(context=context, parameter_overrides=[Parameter('imu.rate', value=1000.0)])
+    base._timer.cancel()  # the test publishes the ticks itself
+    probe = rclpy.create_node('imu_recovery_probe', context=context)
+    got: List[Any] = []
+    probe.create_subscription(ImuMsg, '/imu', got.append, 100)
+    executor.add_node(base)
+    executor.add_node(probe)
+    try:
+        moving = copy.deepcopy(base.simulator.step(1.0, 0.02))
+        moving.v = moving.true_v = 0.5
+        now = [NS_PER_S]
+
+        def tick(out: Any, recoveries: int) -> None:
+            now[0] += NS_PER_S // 50
+            base.outputs.look_for_readers()
+            base.outputs.publish(out, now[0], recoveries)
+
+        assert spin_until(executor, lambda: tick(moving, 0) or bool(got), timeout=30)
+        rest = copy.deepcopy(moving)
+        rest.v = rest.true_v = 0.0
+        tick(rest, 1)  # recovered: back at the last finite pose, at rest
+        stamp = now[0]
+        assert spin_until(executor, lambda: any(_stamp(m) == stamp for m in got), timeout=30)
+        (sample,) = [m for m in got if _stamp(m) == stamp]
+        assert sample.linear_acceleration.x == 0.0
+    finally:
+        executor.remove_node(base)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        base.destroy_node()
