@@ -120,8 +120,8 @@ class RateSchedule:
 
     The first tick is due; then the first tick at or after each ``1 / rate`` from the previous
     due time (a tick that finds the schedule a whole period behind restarts it from itself, so
-    a stalled clock never causes a burst). The one schedule of the scans and the IMU, live and
-    in replay.
+    a stalled clock never causes a burst, and so does a tick before the previous due time: the
+    clock jumped backwards). The one schedule of the scans and the IMU, live and in replay.
 
     :param rate: Hz, > 0.
     """
@@ -138,8 +138,9 @@ class RateSchedule:
         :param now_ns: the tick time, ns.
         """
         now_ns = int(now_ns)
-        if self._next is not None and now_ns < self._next:
+        back = self._next is not None and now_ns < self._next - self.period  # the clock went back
+        if self._next is not None and now_ns < self._next and not back:
             return False
-        behind = self._next is None or now_ns - self._next >= self.period
+        behind = back or self._next is None or now_ns - self._next >= self.period
         self._next = (now_ns if behind else self._next) + self.period
         return True

@@ -11,7 +11,8 @@ from typing import Any, Optional
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator
 from diffdrive_ros.core.fleet import FleetSimulator
 from diffdrive_ros.core.kinematics import Geometry
-from diffdrive_ros.core.stamps import command_times, held_command_times, STAMP_TOLERANCE_NS
+from diffdrive_ros.core.stamps import command_times, held_command_times, RateSchedule
+from diffdrive_ros.core.stamps import STAMP_TOLERANCE_NS
 from diffdrive_ros.core.units import NS_PER_S
 from hypothesis import given
 from hypothesis import strategies as st
@@ -150,3 +151,20 @@ def test_the_rule_itself() -> None:
                                      10.0, 60.0)
     np.testing.assert_array_equal(gone, [True, True, False, False])
     np.testing.assert_array_equal(times, [-math.inf, -math.inf, 7.0, -math.inf])
+
+
+def test_a_schedule_restarts_when_the_clock_jumps_backwards() -> None:
+    """
+    The scans and the IMU follow a clock that went back (a bag looped, a simulator reset).
+
+    Before, a schedule waited for the clock to come back to where it had been: after a jump
+    from 1000 s to 0 the scan and the IMU said nothing for 1000 s while odom went on.
+    """
+    schedule = RateSchedule(10.0)
+    ticks = [1000 * NS_PER_S + k * NS_PER_S // 50 for k in range(6)]
+    assert [schedule.due(t) for t in ticks] == [True] + [False] * 4 + [True]
+    back = [k * NS_PER_S // 50 for k in range(6)]
+    assert [schedule.due(t) for t in back] == [True] + [False] * 4 + [True]
+    # a tick at the very time of the last due one is no jump: not due twice
+    schedule = RateSchedule(10.0)
+    assert schedule.due(NS_PER_S) and not schedule.due(NS_PER_S)
