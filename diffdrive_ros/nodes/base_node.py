@@ -153,6 +153,8 @@ class BaseNode(SpecNode):
         """
         self.simulator.reconfigure(self._config)
         self.outputs.relabel(self.params, changed)
+        if getattr(self, 'world', None) is not None:  # the scans' frames follow
+            self.world.relabel(self.params, changed)
         frames = self.outputs.frames[0]
         self._odom_frame, self._base_frame = frames.odom_frame, frames.child_frame
         self.get_logger().info('parameters changed: ' + ', '.join(

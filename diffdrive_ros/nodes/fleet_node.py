@@ -211,6 +211,8 @@ class FleetNode(SpecNode):
         """
         self.simulator.reconfigure(base_config(base_values(self.params)))
         self.outputs.relabel(self.params, changed)
+        if getattr(self, 'world', None) is not None:  # the scans' frames follow
+            self.world.relabel(self.params, changed)
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
 

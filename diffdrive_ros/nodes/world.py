@@ -45,7 +45,7 @@ from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
 from diffdrive_ros.messages.outputs import ScanEncoder
 from diffdrive_ros.nodes.common import RELIABLE_10
-from diffdrive_ros.nodes.outputs import publish_static, static_topics
+from diffdrive_ros.nodes.outputs import LABELS, publish_static, static_topics
 from diffdrive_ros.params.fleet import placement_fix, placement_pitch
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import scan_config, world_enabled
@@ -234,13 +234,14 @@ class NodeWorld:
         self._ticks = 0
         scan = world.scan_config
         self._scan_pubs: List[Any] = []
+        self._namespaces = list(namespaces)
+        self._owners = owners
+        self._static_pubs: List[Any] = []
         if scan is not None:
             self._scan_pubs = [owners[i].create_publisher(LaserScan, robot_name(name, 'scan'),
                                                           RELIABLE_10, event_callbacks=quiet)
                                .handle.publish_raw for i, name in enumerate(self.robots)]
-            frames = [scan_frame(params, ns) for ns in namespaces]
-            self._scans = ScanEncoder(frames, scan)
-            self._static_tf(params, namespaces, frames, owners)
+            self._label_scans(params)
         self._logged_contacts = 0
         self._last_log = None
         self._true_poses: Optional[np.ndarray] = None
@@ -252,15 +253,33 @@ class NodeWorld:
         response.map = self._map_msg
         return response
 
-    def _static_tf(self, params: Mapping[str, Any], namespaces: Sequence[str],
-                   frames: Sequence[str], owners: Sequence[Node]) -> None:
-        """Publish base -> base_scan of every robot, latched, without robot_state_publisher."""
-        bases = [OutputFrames.from_params(params, ns).base_frame for ns in namespaces]
+    def _label_scans(self, params: Mapping[str, Any]) -> None:
+        """
+        Label the scans (each robot's frame, prefixed like base_link) and latch base -> scan.
+
+        Every robot's base -> base_scan is published latched, without robot_state_publisher;
+        a relabel destroys the old writers and latches anew (as the outputs' own).
+        """
+        frames = [scan_frame(params, ns) for ns in self._namespaces]
+        self._scans = ScanEncoder(frames, self.world.scan_config)
+        for owner, pub in self._static_pubs:
+            owner.destroy_publisher(pub)
+        bases = [OutputFrames.from_params(params, ns).base_frame for ns in self._namespaces]
         mount = np.asarray(self.world.scan_config.mount, dtype=float)[None, :]
         self._static_pubs = publish_static(
-            owners, static_topics(self.robots, params['tf_topic']),
+            self._owners, static_topics(self.robots, params['tf_topic']),
             [[(b, f)] for b, f in zip(bases, frames)], [mount] * len(bases),
             self._clock.now().nanoseconds)
+
+    def relabel(self, params: Mapping[str, Any], changed: Any) -> None:
+        """
+        Relabel the scans if a changed parameter is a label (:data:`.outputs.LABELS`).
+
+        :param params: the node's parameter values, the change applied.
+        :param changed: the names of the changed parameters.
+        """
+        if self.world.scan_config is not None and LABELS & set(changed):
+            self._label_scans(params)
 
     def describe(self) -> str:
         """

@@ -697,3 +697,46 @@ def test_a_start_pose_given_but_blocked_or_absurd_names_its_parameter(
     assert '\n' not in text
     for word in words:
         assert word in text, text
+
+
+@pytest.mark.parametrize('node', ['base', 'fleet'])
+def test_a_new_frame_prefix_relabels_the_scan_and_its_static_frame(
+        context: Any, executor: Any, tf2_msgs: Any, node: str) -> None:
+    """
+    tf_frame_prefix changed at run time: scan's frame_id and base -> base_scan follow odom's.
+
+    Before, odom and /tf moved to ``yard/...`` while the scan stayed in ``base_scan`` under
+    the old ``base_link`` on /tf_static: a frame no longer in the robot's tree.
+    """
+    if node == 'base':
+        sim = BaseNode(context=context, parameter_overrides=[Parameter('map', value=ROOM)])
+        topic, prefix = '/scan', 'yard/'
+    else:
+        sim = FleetNode(context=context, parameter_overrides=[
+            Parameter('map', value=ROOM), Parameter('robots', value=['a']),
+            Parameter('initial_poses', value=[0.0, 0.0, 0.0])])
+        topic, prefix = '/a/scan', 'yard/a/'
+    probe = rclpy.create_node('scan_relabel_probe', context=context)
+    frames: List[str] = []
+    statics: List[Any] = []
+    probe.create_subscription(LaserScan, topic, lambda m: frames.append(m.header.frame_id), 10)
+    executor.add_node(sim)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: bool(frames), timeout=30)
+        sim.set_parameters([Parameter('tf_frame_prefix', value='yard/~')
+                            if node == 'fleet' else Parameter('tf_frame_prefix', value='yard')])
+        assert spin_until(executor, lambda: frames[-1] == prefix + 'base_scan', timeout=30), \
+            frames[-1]
+        probe.create_subscription(tf2_msgs.TFMessage, '/tf_static', statics.append, LATCHED)
+        assert spin_until(executor, lambda: any(
+            t.child_frame_id == prefix + 'base_scan' for m in statics for t in m.transforms),
+            timeout=30), [t.child_frame_id for m in statics for t in m.transforms]
+        (t,) = [t for m in statics for t in m.transforms
+                if t.child_frame_id == prefix + 'base_scan']
+        assert t.header.frame_id == prefix + 'base_link'
+    finally:
+        executor.remove_node(sim)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        sim.destroy_node()
