@@ -128,7 +128,7 @@ def publish_static(owners: Sequence[Node], topics: Sequence[str],
         columns: dict = {}
         for k, pose in enumerate(topic_poses):
             columns.update(transform_columns(now, pose[None, :], f'transforms[{k}].'))
-        pub = owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
+        pub = create_publishers(owner, TFMessage, [topic], STATIC_TF_QOS)[0]  # no handlers
         pub.publish(layout.encode_many(1, columns)[0].tobytes())
         pubs.append((owner, pub))
     return pubs

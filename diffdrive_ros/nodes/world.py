@@ -225,7 +225,8 @@ class NodeWorld:
             if io is None:
                 self._pose_subs.append(node.create_subscription(
                     PoseWithCovarianceStamped, topic,
-                    lambda msg, i=i: self._requests.append((i, msg)), RELIABLE_10))
+                    lambda msg, i=i: self._requests.append((i, msg)), RELIABLE_10,
+                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False)))
             else:
                 self._pose_subs.append(owners[i].create_subscription(
                     PoseWithCovarianceStamped, topic, lambda _: None, RELIABLE_10,

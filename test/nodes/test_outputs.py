@@ -742,3 +742,25 @@ def test_a_recovery_from_a_non_finite_state_leaves_no_deceleration_spike_in_the_
         executor.remove_node(probe)
         probe.destroy_node()
         base.destroy_node()
+
+
+@pytest.mark.parametrize('overrides', [
+    [('imu.rate', 50.0)], [('footprint_frame_id', 'base_footprint')], [('map', ROOM)],
+], ids=['imu', 'footprint', 'world'])
+def test_the_latched_frames_and_initialpose_put_no_event_handler_in_the_wait_set(
+        context: Any, overrides: list) -> None:
+    """
+    The static tf writers (and the world's initialpose reader) have no QoS event handlers.
+
+    Issue 30: nothing in the executor's wait set that a tick could do without. Before, each
+    /tf_static writer brought rclpy's two default handlers, and base_node's initialpose reader
+    two more (four waitables with a map, two with the IMU or a footprint frame, none without).
+    (``map_topic``'s reader keeps rclpy's: its incompatible-QoS warning tells a user whose
+    map_server offers another durability why no map comes.)
+    """
+    base = BaseNode(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in overrides])
+    try:
+        assert not list(base.waitables), [type(w).__name__ for w in base.waitables]
+    finally:
+        base.destroy_node()
