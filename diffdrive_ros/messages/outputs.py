@@ -96,17 +96,20 @@ def joint_state_layout(frames: OutputFrames) -> cdr.FixedLayout:
         'position': [0.0, 0.0], 'velocity': [0.0, 0.0], 'effort': [0.0, 0.0]})
 
 
-def tf_layout(frames: Sequence[OutputFrames],
-              map_frame: Optional[str] = None) -> cdr.FixedLayout:
+def tf_layout(frames: Sequence[OutputFrames], map_frame: Optional[str] = None, *,
+              odom: bool = True) -> cdr.FixedLayout:
     """
     Return the layout of one TFMessage holding odom -> base of each of ``frames``.
 
     With ``map_frame``, each robot's map -> odom follows its odom -> base (parts 2i, 2i + 1).
+    ``odom`` False (``enable_odom_tf: false``, another node owns odom -> base): each robot's
+    map -> odom alone (part i).
     """
     parts = []
     for f in frames:
-        parts.append({'header': {'frame_id': f.odom_frame}, 'child_frame_id': f.child_frame,
-                      'transform': {'rotation': {'w': 1.0}}})
+        if odom:
+            parts.append({'header': {'frame_id': f.odom_frame}, 'child_frame_id': f.child_frame,
+                          'transform': {'rotation': {'w': 1.0}}})
         if map_frame is not None:
             parts.append({'header': {'frame_id': map_frame}, 'child_frame_id': f.odom_frame,
                           'transform': {'rotation': {'w': 1.0}}})
@@ -434,6 +437,12 @@ class FleetEncoder:
                                           'transforms[{}].', parts)
 
     @cached_property
+    def map_tf(self) -> cdr.ScatterLayout:
+        """Return the layout of the one TFMessage of every robot's map -> odom alone."""
+        return cdr.ScatterLayout.repeated(tf_layout(self.frames, self.tf_map_frame, odom=False),
+                                          'transforms[{}].', len(self.frames))
+
+    @cached_property
     def robot_tf(self) -> cdr.ScatterLayout:
         """Return the layout of N TFMessages, robot i's transforms in the i-th."""
         # with a map: odom -> base, then map -> odom (the map frame is the same for all)
@@ -443,6 +452,19 @@ class FleetEncoder:
         return cdr.ScatterLayout.concat([
             robot_tf([f.odom_frame, f.child_frame] + ([f.odom_frame] if map_frame else []))
             for f in self.frames])
+
+    @cached_property
+    def robot_map_tf(self) -> cdr.ScatterLayout:
+        """Return the layout of N TFMessages, robot i's map -> odom alone in the i-th."""
+        map_frame = self.tf_map_frame
+        robot_tf = LabelShapes(lambda labels: tf_layout([self._relabel(labels[0], '')],
+                                                        map_frame, odom=False))
+        return cdr.ScatterLayout.concat([robot_tf([f.odom_frame]) for f in self.frames])
+
+    @property
+    def map_to_odom(self) -> bool:
+        """Return whether the transforms carry map -> odom (a world, ``enable_map_tf``)."""
+        return self.tf_map_frame is not None
 
     @staticmethod
     def split(layout: cdr.ScatterLayout, buf: np.ndarray) -> List[bytes]:
@@ -470,22 +492,30 @@ class FleetEncoder:
         return self.joints.encode(joint_state_columns(stamp_ns, angles, speeds, efforts))
 
     def transforms(self, stamp_ns: int, pose: np.ndarray,
-                   map_to_odom: Optional[np.ndarray] = None) -> bytes:
-        """Return one TFMessage with every robot's odom -> base (and map -> odom, a world)."""
+                   map_to_odom: Optional[np.ndarray] = None, odom: bool = True) -> bytes:
+        """
+        Return one TFMessage with every robot's odom -> base (and map -> odom, a world).
+
+        ``odom`` False: map -> odom alone (``enable_odom_tf: false``, with a world).
+        """
+        if not odom:
+            return self.map_tf.encode(transform_columns(stamp_ns, map_to_odom)).tobytes()
         if self.tf_map_frame is not None:
             pose = interleave(pose, map_to_odom)
         return self.tf.encode(transform_columns(stamp_ns, pose)).tobytes()
 
     def transforms_of(self, which: Sequence[int], stamp_ns: int, pose: np.ndarray,
-                      map_to_odom: Optional[np.ndarray] = None) -> bytes:
+                      map_to_odom: Optional[np.ndarray] = None, odom: bool = True) -> bytes:
         """
         Return one TFMessage with the transforms of robots ``which`` only (of the N rows).
 
         For a tick where some robots' outputs are not finite; laid out anew at each call.
+        ``odom`` False: their map -> odom alone.
         """
         keep = np.asarray(which, dtype=np.intp)
-        layout = tf_layout([self.frames[i] for i in keep.tolist()], self.tf_map_frame)
-        rows = pose[keep] if self.tf_map_frame is None \
+        layout = tf_layout([self.frames[i] for i in keep.tolist()], self.tf_map_frame,
+                           odom=odom)
+        rows = map_to_odom[keep] if not odom else pose[keep] if self.tf_map_frame is None \
             else interleave(pose[keep], map_to_odom[keep])
         columns = {}
         for k in range(rows.shape[0]):
@@ -493,8 +523,16 @@ class FleetEncoder:
         return layout.encode_many(1, columns)[0].tobytes()
 
     def robot_transforms(self, stamp_ns: int, pose: np.ndarray,
-                         map_to_odom: Optional[np.ndarray] = None) -> np.ndarray:
-        """Return N TFMessages, robot i's odom -> base in the i-th (cut with :meth:`split`)."""
+                         map_to_odom: Optional[np.ndarray] = None,
+                         odom: bool = True) -> np.ndarray:
+        """
+        Return N TFMessages, robot i's odom -> base in the i-th (cut with :meth:`split`).
+
+        ``odom`` False: robot i's map -> odom alone (cut with :attr:`robot_map_tf`).
+        """
+        if not odom:
+            return self.robot_map_tf.encode(transform_columns(stamp_ns, map_to_odom,
+                                                              'transforms[0].'))
         columns = transform_columns(stamp_ns, pose, 'transforms[0].')
         if self.tf_map_frame is not None:
             columns.update(transform_columns(stamp_ns, map_to_odom, 'transforms[1].'))

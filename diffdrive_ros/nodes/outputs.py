@@ -28,7 +28,8 @@ is encoded as CDR for all robots at once by
 published as bytes, so an output is written once for both nodes, and a base costs less than
 filling and serialising rclpy messages (``bench/base_node.py``). With a world, each robot's
 map -> odom goes in the same TFMessage, right after its odom -> base (REP 105), unless
-``enable_map_tf`` is false (AMCL owns it), and ``ground_truth`` is labelled in ``map``. With
+``enable_map_tf`` is false (AMCL owns it); with ``enable_odom_tf`` false (robot_localization
+owns odom -> base) it goes alone; and ``ground_truth`` is labelled in ``map``. With
 ``footprint_frame_id`` (Nav2's and nav2_loopback_sim's layout), odom's child is the footprint
 frame and the footprint -> base_link identity is latched once (:func:`publish_static`).
 
@@ -355,17 +356,19 @@ class NodeOutputs:
             for i, data in zip(which, enc.pick(enc.joints, enc.joint_states(
                     now, angles, speeds, efforts), which)):
                 send[i](data)
-        if self._send_tf and self._node.params['enable_odom_tf']:
+        # enable_odom_tf false (an EKF owns odom -> base): map -> odom, if ours, goes alone
+        odom = bool(self._node.params['enable_odom_tf'])
+        if self._send_tf and (odom or enc.map_to_odom):
             if self.tf_per_robot:
                 send = self._send_tf
-                transforms = enc.split(enc.robot_tf, enc.robot_transforms(now, pose,
-                                                                          map_to_odom))
+                transforms = enc.split(enc.robot_tf if odom else enc.robot_map_tf,
+                                       enc.robot_transforms(now, pose, map_to_odom, odom))
                 for i in robots:
                     send[i](transforms[i])
             elif every:
-                self._send_tf[0](enc.transforms(now, pose, map_to_odom))
+                self._send_tf[0](enc.transforms(now, pose, map_to_odom, odom))
             elif robots:  # one tree: the finite robots' transforms only
-                self._send_tf[0](enc.transforms_of(robots, now, pose, map_to_odom))
+                self._send_tf[0](enc.transforms_of(robots, now, pose, map_to_odom, odom))
         if self.imu is not None:
             self._publish_imu(out, now, robots)
         wanted = self._truth_wanted

@@ -93,7 +93,9 @@ BASE_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('twist_covariance_diagonal', [0.001, 0.001, 0.001, 0.001, 0.001, 0.01],
               'Diagonal of the twist covariance (vx, vy, vz, wx, wy, wz).',
               low=0.0, length=6),
-    ParamSpec('enable_odom_tf', True, 'Publish odom -> base on tf_topic (needs tf2_msgs).'),
+    ParamSpec('enable_odom_tf', True,
+              'Publish odom -> base on tf_topic (needs tf2_msgs); false: another node owns '
+              'it (robot_localization), map -> odom (enable_map_tf) is still published.'),
     ParamSpec('tf_topic', '/tf',
               'Topic of odom -> base: /tf, one tree for every robot; tf, a tree per robot '
               'namespace (<name>/tf in a fleet).', choices=('/tf', 'tf'), read_only=True),

@@ -764,3 +764,61 @@ def test_the_latched_frames_and_initialpose_put_no_event_handler_in_the_wait_set
         assert not list(base.waitables), [type(w).__name__ for w in base.waitables]
     finally:
         base.destroy_node()
+
+
+@pytest.mark.parametrize('which', ['base', 'fleet_one_tree', 'fleet_tree_per_robot'])
+def test_map_to_odom_stays_when_the_odom_transform_is_off(
+        context: Any, executor: Any, tf2_msgs: Any, which: str) -> None:
+    """
+    enable_odom_tf false (robot_localization's EKF owns odom -> base) keeps our map -> odom.
+
+    docs/nav2.md, step 3 (``nav2.launch.py ekf:=true``, ``localization:=sim``): the base owns
+    map -> odom, the EKF odom -> base_footprint (robot_localization's state estimation docs).
+    Before, enable_odom_tf false dropped the whole TFMessage: no map -> odom from anyone, and
+    Nav2's global costmap waited for a transform that never came. Each message is the
+    reference TFMessage (rclpy's serialisation) of the recorded map -> odom, byte for byte.
+    """
+    if which == 'base':
+        node = BaseNode(context=context, namespace='/r1', parameter_overrides=[
+            Parameter('map', value=ROOM), Parameter('enable_odom_tf', value=False)])
+        robots, tf_topics = [''], ['/tf']
+    else:
+        per_robot = which == 'fleet_tree_per_robot'
+        node = FleetNode(context=context, namespace='/site', parameter_overrides=[
+            Parameter('robots', value=['a', 'b']), Parameter('map', value=ROOM),
+            Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, -1.0, 0.5]),
+            Parameter('enable_odom_tf', value=False),
+            Parameter('tf_topic', value='tf' if per_robot else '/tf')])
+        robots = ['a', 'b']
+        tf_topics = ['/site/a/tf', '/site/b/tf'] if per_robot else ['/tf']
+    probe = rclpy.create_node('map_tf_probe', context=context)
+    rec = Recorder(node, probe, {topic: (topic, tf2_msgs.TFMessage, QoSProfile(depth=100))
+                                 for topic in tf_topics})
+    executor.add_node(node)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: rec.ready(5), timeout=30), \
+            {k: len(v) for k, v in rec.got.items()}
+        ns = [node.get_namespace()] if which == 'base' else [f'/site/{r}' for r in robots]
+        odoms = [OutputFrames.from_params(node.params, n).odom_frame for n in ns]
+        for topic, received in rec.got.items():
+            mine = range(len(robots)) if len(tf_topics) == 1 else [tf_topics.index(topic)]
+            for data in received:
+                now = _stamp(deserialize_message(data, tf2_msgs.TFMessage))
+                m2o = rec.ticks[now][1]
+                expected = tf2_msgs.TFMessage()
+                for i in mine:
+                    t = TransformStamped()
+                    t.header.frame_id, t.child_frame_id = MAP_FRAME, odoms[i]
+                    stamp_from_ns(t.header.stamp, now)
+                    t.transform.translation.x, t.transform.translation.y = \
+                        m2o[i, :2].tolist()
+                    set_yaw(t.transform.rotation, float(m2o[i, 2]))
+                    expected.transforms.append(t)
+                assert_same(data, serialize_message(expected), tf2_msgs.TFMessage,
+                            f'{topic} at {now}')
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        node.destroy_node()
