@@ -191,7 +191,9 @@ class FleetNode(SpecNode):
                                   'initial_poses', self._world,
                                   given=bool(values['initial_poses']),
                                   warn=self.get_logger().warning)
-        if values['enable_odom_tf'] and values['tf_topic'] != 'tf' and len(robots) > 1:
+        # one tree: odom -> base, or a world's map -> odom alone (enable_odom_tf false)
+        ours = values['enable_odom_tf'] or (self._world is not None and values['enable_map_tf'])
+        if ours and values['tf_topic'] != 'tf' and len(robots) > 1:
             namespace = self.get_namespace()
             shared = shared_frames([OutputFrames.from_params(values, _join(namespace, name))
                                     for name in robots])

@@ -19,6 +19,7 @@ from diffdrive_ros.core.fleet import robot_seed
 from diffdrive_ros.core.geometry import quaternion_to_yaw
 from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
+from diffdrive_ros.params.spec import ParameterError
 from geometry_msgs.msg import Twist, TwistStamped
 from helpers import drive_clock, ros_env, spin_until
 from nav_msgs.msg import Odometry
@@ -443,3 +444,19 @@ def test_two_processes_disjoint_robots_one_listener_sees_all(context: Any,
     finally:
         for proc in procs:
             _stop(proc)
+
+
+def test_shared_frames_are_refused_when_only_map_to_odom_shares_the_tree(context: Any) -> None:
+    """
+    enable_odom_tf false with a world still publishes each robot's map -> odom on one /tf.
+
+    Two robots both ``odom`` under ``map`` is one frame pulled two ways: refused in one line,
+    as with the odom transform on (before, accepted: both pulled ``odom``).
+    """
+    room = str(Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml')
+    with pytest.raises(ParameterError, match='the same frames \\(base_link, odom\\)'):
+        FleetNode(context=context, parameter_overrides=[
+            Parameter('robots', value=['a', 'b']), Parameter('map', value=room),
+            Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, -1.0, 0.5]),
+            Parameter('enable_odom_tf', value=False),
+            Parameter('tf_frame_prefix_enable', value=False)])
