@@ -14,11 +14,14 @@ topic                  type                       when
                                                   (:func:`.timeline.realism_on`), or always
                                                   with ``--ground-truth``
 the command topic      as recorded                the input commands, copied byte for byte
-``/tf``                tf2_msgs/TFMessage         every tick, when ``enable_odom_tf``: one
-                                                  message with every robot's transform
-``/tf_static``         tf2_msgs/TFMessage         with ``footprint_frame_id``: one message at
-                                                  the first tick, every robot's
-                                                  base_footprint -> base_link (latched)
+``/tf``                tf2_msgs/TFMessage         every tick, when ``enable_odom_tf`` (or a
+                                                  map's map -> odom): one message with every
+                                                  robot's transforms
+``/tf_static``         tf2_msgs/TFMessage         one message at the first tick (latched):
+                                                  every robot's base_footprint -> base_link
+                                                  (``footprint_frame_id``), base -> the IMU
+                                                  frame (the IMU), base -> the scan frame
+                                                  at ``scan.mount`` (a map)
 ``<ns>/scan``          sensor_msgs/LaserScan      with a map (``replay --map``), at the ticks
                                                   the node scans at (:mod:`.world`)
 ``<ns>/imu``           sensor_msgs/Imu            with ``imu.rate`` > 0, at the ticks the node
@@ -29,7 +32,8 @@ the command topic      as recorded                the input commands, copied byt
 
 With a map the outputs are labelled as a node with a world labels them: ``/tf`` carries each
 robot's map -> odom after its odom -> base (the identity: a bag's replay has no
-``initialpose``; none with ``enable_map_tf: false``), ``ground_truth`` is in ``map``, and
+``initialpose``; none with ``enable_map_tf: false``, alone with ``enable_odom_tf: false``),
+``ground_truth`` is in ``map``, and
 the scans are in each robot's ``base_scan`` frame
 (:func:`diffdrive_ros.messages.frames.scan_frame`).
 
@@ -282,10 +286,16 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
         statics += [(e.frames.base_frame, imu_frame(values, r.namespace))
                     for e, r in zip(encoders, robots)]
         static_poses += [np.asarray(imu.mount, dtype=float)] * len(robots)
+    if scan is not None:  # base -> the scan frame at scan.mount, as NodeWorld latches it
+        statics += [(e.frames.base_frame, scan_frame(values, r.namespace))
+                    for e, r in zip(encoders, robots)]
+        static_poses += [np.asarray(scan.mount, dtype=float)] * len(robots)
+    tf_map = encoders[0].tf_map_frame
+    # enable_odom_tf false (an EKF owns odom -> base): a world's map -> odom goes alone
+    odom_tf, tf = tf, tf or tf_map is not None
     counts = add_topics(writer, robots, tf, truth, scan is not None, bool(statics),
                         imu is not None)
-    tf_map = encoders[0].tf_map_frame
-    layout = tf_layout([e.frames for e in encoders], tf_map) if tf else None
+    layout = tf_layout([e.frames for e in encoders], tf_map, odom=odom_tf) if tf else None
     scan_layouts = [laser_scan_layout(scan_frame(values, r.namespace), scan) for r in robots] \
         if scan is not None else []
     finite = [_finite(r.out, _KEYS) for r in robots]
@@ -347,14 +357,15 @@ def write_outputs(writer: BagWriter, values: Mapping[str, Any], robots: Sequence
         if layout is not None:
             ok = every[a:b]
             columns = {}
-            parts = 1 if tf_map is None else 2
+            parts = int(odom_tf) + int(tf_map is not None)
             for i, robot in enumerate(robots):
-                columns.update(transform_columns(slab[ok], robot.out['pose'][a:b][ok],
-                                                 f'transforms[{parts * i}].'))
+                if odom_tf:
+                    columns.update(transform_columns(slab[ok], robot.out['pose'][a:b][ok],
+                                                     f'transforms[{parts * i}].'))
                 if tf_map is not None:  # map -> odom, the identity (no initialpose)
                     fixed = np.broadcast_to(world.map_to_odom[i], (int(ok.sum()), 3))
-                    columns.update(transform_columns(slab[ok], fixed,
-                                                     f'transforms[{parts * i + 1}].'))
+                    columns.update(transform_columns(
+                        slab[ok], fixed, f'transforms[{parts * i + int(odom_tf)}].'))
             items.append(('/tf', EncodedRecords(layout, int(ok.sum()), columns), slab[ok],
                           None))
         # the writer's I/O thread checksums and writes the chunks while the next ones are

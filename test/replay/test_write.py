@@ -125,7 +125,8 @@ def test_the_footprint_layout_and_map_tf_ownership_reach_the_output_bag(
     expected = [('odom', 'base_footprint')] + ([('map', 'odom')] if map_tf else [])
     tf = _tf_pairs(out, '/tf')
     assert tf and all(pairs == expected for pairs in tf)
-    assert _tf_pairs(out, '/tf_static') == [[('base_footprint', 'base_link')]]
+    assert _tf_pairs(out, '/tf_static') == [[('base_footprint', 'base_link'),
+                                             ('base_link', 'base_scan')]]  # the map's scan
     assert {m['child'] for m in _odom_children(out)} == {'base_footprint'}
 
 
@@ -214,3 +215,43 @@ def test_replay_writes_no_imu_by_default(tmp_path: Path, capsys: pytest.CaptureF
     code, _, err = run_replay([str(source), '-o', str(tmp_path / 'out'), '-q'], capsys)
     assert code == 0, err
     assert read_back(tmp_path / 'out', ['/imu'])['/imu'] == []
+
+
+def _static_poses(path: Path) -> Dict[tuple, tuple]:
+    """Return (parent, child) -> (x, y, yaw) of every transform on /tf_static, read back."""
+    import math
+
+    from diffdrive_ros.bag.reader import BagReader
+
+    with BagReader(path) as bag:
+        return {(t.header.frame_id, t.child_frame_id): (
+            t.transform.translation.x, t.transform.translation.y,
+            2.0 * math.atan2(t.transform.rotation.z, t.transform.rotation.w))
+            for msg in bag.messages(['/tf_static']) for t in bag.decode(msg).transforms}
+
+
+@pytest.mark.parametrize('odom_tf', [True, False], ids=['odom_tf', 'ekf'])
+def test_a_world_replay_latches_the_scan_frame_and_keeps_map_to_odom(
+        tmp_path: Path, capsys: pytest.CaptureFixture, odom_tf: bool) -> None:
+    """
+    A map: base_link -> base_scan at scan.mount on /tf_static, and map -> odom on /tf.
+
+    As the nodes: NodeWorld latches the scan's frame, and map -> odom stays with
+    ``enable_odom_tf: false`` (robot_localization owns odom -> base_link). Before, the bag's
+    scans were in a frame no transform reached (no /tf_static), and with the odom transform
+    off the bag had no /tf at all.
+    """
+    source = tmp_path / 'in'
+    commands_bag(source, [''], 20, 50.0)
+    room = Path(__file__).resolve().parents[2] / 'maps' / 'room.yaml'
+    out = tmp_path / 'out'
+    code, _, err = run_replay([str(source), '-o', str(out), '-q', '--map', str(room),
+                               '-p', 'scan.mount:=[0.05, -0.02, 0.3]',
+                               '-p', f'enable_odom_tf:={str(odom_tf).lower()}'], capsys)
+    assert code == 0, err
+    static = _static_poses(out)
+    assert list(static) == [('base_link', 'base_scan')]
+    assert static[('base_link', 'base_scan')] == pytest.approx((0.05, -0.02, 0.3))
+    expected = ([('odom', 'base_link')] if odom_tf else []) + [('map', 'odom')]
+    tf = _tf_pairs(out, '/tf')
+    assert tf and all(pairs == expected for pairs in tf)
