@@ -218,6 +218,9 @@ class NodeOutputs:
                 + ('odom carries' if n == 1 else 'each odom carries') + ' the same pose)')
         self._send_tf = [pub.handle.publish_raw for pub in self.tf_pubs]
         self._recoveries = np.zeros(n, dtype=np.int64)
+        #: Robots recovered since the last recovery line (its throttle held them back).
+        self._unreported = np.zeros(n, dtype=bool)
+        self._recovered_at = (0, np.zeros(3))  # the first such tick, and the base's pose
         self._alone = self.robots == ['']  # base_node: its robot is not named
         imu = imu_config(params)
         #: The robots' IMUs (:class:`diffdrive_ros.core.imu.Imu`), None with ``imu.rate: 0``.
@@ -328,8 +331,12 @@ class NodeOutputs:
         pose, v, omega, angles, speeds, efforts = _rows(out)
         if recovered.any():
             self._recoveries = recoveries.copy()
-            self._report_recovery(recovered, pose, now)
+            if not self._unreported.any():
+                self._recovered_at = (now, pose[0].copy())
+            self._unreported |= recovered
             self.forget(np.flatnonzero(recovered))  # put back at rest: no spike, as a reset
+        if self._unreported.any():  # named at the first tick the throttle lets a line out
+            self._report_recovery()
         enc = self.encoder
         finite = (np.isfinite(pose).all(axis=1) & np.isfinite(v) & np.isfinite(omega)
                   & np.isfinite(angles).all(axis=1) & np.isfinite(speeds).all(axis=1)
@@ -402,12 +409,14 @@ class NodeOutputs:
                                                         which)):
                 send[i](data)
 
-    def _report_recovery(self, recovered: np.ndarray, pose: np.ndarray, now: int) -> None:
+    def _report_recovery(self) -> None:
+        now, pose = self._recovered_at
         at = f'simulator state became non-finite at t={now / NS_PER_S:.3f} s'
         if self._alone:
-            x, y, yaw = pose[0].tolist()
-            self._logger.error(f'{at}; reset to the last finite pose x={x:g} y={y:g} '
-                               f'yaw={yaw:g}, at rest', throttle_duration_sec=_THROTTLE_S)
+            x, y, yaw = pose.tolist()
+            line = f'{at}; reset to the last finite pose x={x:g} y={y:g} yaw={yaw:g}, at rest'
         else:
-            self._logger.error(f'{at} for {self._who(recovered)}; reset to their last finite '
-                               'poses, at rest', throttle_duration_sec=_THROTTLE_S)
+            line = (f'{at} for {self._who(self._unreported)}; reset to their last finite '
+                    'poses, at rest')
+        if self._logger.error(line, throttle_duration_sec=_THROTTLE_S):  # True: it went out
+            self._unreported[:] = False

@@ -18,6 +18,7 @@ import array
 import copy
 import math
 from pathlib import Path
+import time
 from typing import Any, Dict, List, Optional, Tuple
 
 from diffdrive_ros.core.fleet import robot_seed
@@ -822,3 +823,33 @@ def test_map_to_odom_stays_when_the_odom_transform_is_off(
         executor.remove_node(probe)
         probe.destroy_node()
         node.destroy_node()
+
+
+
+def test_every_recovered_robot_is_named_though_the_report_is_throttled(
+        context: Any, capfd: Any) -> None:
+    """
+    Robot a recovers, then b a tick later: b is named when the throttle next lets a line out.
+
+    Before, the 5 s throttle of the one error line swallowed b's recovery for good (only a
+    was ever named); now the robots not yet named are named at the first tick it allows.
+    """
+    fleet = FleetNode(context=context, namespace='/site', parameter_overrides=[
+        Parameter('robots', value=['a', 'b']),
+        Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, -1.0, 0.5])])
+    fleet._timer.cancel()  # the test publishes the ticks itself
+    try:
+        out = fleet.simulator.step(1.0, 0.02)
+        fleet.outputs.publish(out, NS_PER_S, np.array([1, 0]))
+        fleet.outputs.publish(out, NS_PER_S + 1, np.array([1, 1]))  # b: within the throttle
+        first = capfd.readouterr().err
+        assert 'for a; reset' in first and 'for b' not in first, first
+        seen = []
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not any('for b; reset' in e for e in seen):
+            fleet.outputs.publish(out, NS_PER_S + 2, np.array([1, 1]))  # no new recovery
+            seen.append(capfd.readouterr().err)
+            time.sleep(0.05)  # the ticks' pace, not an assertion
+        assert any('at t=1.000 s for b; reset' in e for e in seen), seen  # when it happened
+    finally:
+        fleet.destroy_node()
