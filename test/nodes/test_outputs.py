@@ -825,7 +825,6 @@ def test_map_to_odom_stays_when_the_odom_transform_is_off(
         node.destroy_node()
 
 
-
 def test_every_recovered_robot_is_named_though_the_report_is_throttled(
         context: Any, capfd: Any) -> None:
     """
