@@ -14,6 +14,8 @@ topic                  type                                          note
 ``joint_states``       sensor_msgs/JointState                        wheel angle, speed, effort
 ``ground_truth``       nav_msgs/Odometry                             true pose (slip, dynamics)
 ``/tf``                tf2_msgs/TFMessage                            ``tf_topic``; tf2_msgs
+``imu``                sensor_msgs/Imu                               ``imu.rate`` > 0
+``/tf_static``         tf2_msgs/TFMessage                            latched fixed frames
 ``reset_odometry``     std_srvs/Trigger (service)                    back to ``initial_pose``
 =====================  ============================================  ==========================
 
