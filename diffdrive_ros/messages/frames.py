@@ -6,7 +6,7 @@ take them from :class:`OutputFrames`. This module imports nothing from ROS.
 """
 
 from dataclasses import dataclass
-from typing import Any, List, Mapping, Sequence, Tuple
+from typing import Any, List, Mapping, Optional, Sequence, Tuple
 
 
 #: The map frame of a world: one for a base or a whole fleet, never prefixed (REP 105).
@@ -35,6 +35,40 @@ def imu_frame(params: Mapping[str, Any], namespace: str = '/') -> str:
     prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
                                   params['tf_frame_prefix_enable'])
     return prefix + params.get('imu.frame_id', 'imu_link')
+
+
+def frame_problem(params: Mapping[str, Any], namespace: str = '/',
+                  sensors: Sequence[str] = ()) -> Optional[Tuple[str, str]]:
+    """
+    Return ``(parameter, reason)`` if the output frames cannot form a tree, else None.
+
+    tf2 drops every transform whose frame ids are empty (TF_NO_FRAME_ID, TF_NO_CHILD_FRAME_ID)
+    or equal (TF_SELF_TRANSFORM), and says so in every listener at every tick: the odometry,
+    body and footprint frames must be given and distinct, and so must each sensor's frame
+    from the body's.
+
+    :param params: the node's parameter values.
+    :param namespace: a robot's namespace (the prefix falls back to it).
+    :param sensors: the sensors on (``'imu'``, ``'scan'``): their ``<sensor>.frame_id``.
+    """
+    names = ['odom_frame_id', 'base_frame_id'] + (
+        ['footprint_frame_id'] if params.get('footprint_frame_id') else [])
+    names += [f'{sensor}.frame_id' for sensor in sensors]
+    for name in names:
+        if not str(params.get(name, 'x')).strip('/'):
+            return name, 'must name a frame (tf2 drops a transform with an empty frame id)'
+    frames = OutputFrames.from_params(params, namespace)
+    ours = {'odom_frame_id': frames.odom_frame, 'base_frame_id': frames.base_frame,
+            'footprint_frame_id': frames.footprint_frame,
+            'imu.frame_id': imu_frame(params, namespace) if 'imu' in sensors else '',
+            'scan.frame_id': scan_frame(params, namespace) if 'scan' in sensors else ''}
+    seen: dict = {}
+    for name in names:
+        if ours[name] in seen:
+            return name, (f'is the frame of {seen[ours[name]]} too ({ours[name]!r}): tf2 '
+                          'drops a transform from a frame to itself')
+        seen[ours[name]] = name
+    return None
 
 
 def resolve_frame_prefix(tf_frame_prefix: str, namespace: str, enable: bool = True) -> str:

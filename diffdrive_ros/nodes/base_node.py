@@ -53,7 +53,7 @@ from diffdrive_ros.messages.frames import MAP_FRAME, robot_name
 from diffdrive_ros.nodes.clock import check_clock, follow_clock, own_clock
 from diffdrive_ros.nodes.common import check_robot_names, main_exit, SpecNode
 from diffdrive_ros.nodes.intake import CommandIntake
-from diffdrive_ros.nodes.outputs import NodeOutputs
+from diffdrive_ros.nodes.outputs import check_frames, NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.imu import imu_config, IMU_PARAMS
@@ -142,6 +142,7 @@ class BaseNode(SpecNode):
                                   'initial_pose', self._world,
                                   warn=self.get_logger().warning,
                                   given=self.given('initial_pose', values))
+        check_frames(values, self.get_namespace(), self._world)
         if self._world is not None and self._world.start_poses is not None \
                 and not self.given('initial_pose', values):  # placed in free space of the map
             self._config = replace(self._config,

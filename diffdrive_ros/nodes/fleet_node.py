@@ -60,7 +60,7 @@ from diffdrive_ros.nodes.clock import check_clock, follow_clock, own_clock
 from diffdrive_ros.nodes.common import check_robot_names, main_exit, SpecNode
 from diffdrive_ros.nodes.entities import ignore_local_endpoints, IoNodes
 from diffdrive_ros.nodes.intake import CommandIntake
-from diffdrive_ros.nodes.outputs import NodeOutputs
+from diffdrive_ros.nodes.outputs import check_frames, NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
@@ -191,6 +191,7 @@ class FleetNode(SpecNode):
                                   'initial_poses', self._world,
                                   given=bool(values['initial_poses']),
                                   warn=self.get_logger().warning)
+        check_frames(values, _join(self.get_namespace(), robots[0]), self._world)
         # one tree: odom -> base, or a world's map -> odom alone (enable_odom_tf false)
         ours = values['enable_odom_tf'] or (self._world is not None and values['enable_map_tf'])
         if ours and values['tf_topic'] != 'tf' and len(robots) > 1:

@@ -54,12 +54,13 @@ from typing import Any, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.core.imu import Imu as ImuModel
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.messages.frames import imu_frame, robot_name
+from diffdrive_ros.messages.frames import frame_problem, imu_frame, robot_name
 from diffdrive_ros.messages.outputs import FleetEncoder, ImuEncoder, static_tf_layout
 from diffdrive_ros.messages.outputs import transform_columns
 from diffdrive_ros.nodes.common import RELIABLE_10, TF_QOS
 from diffdrive_ros.nodes.entities import create_publishers
 from diffdrive_ros.params.imu import imu_config
+from diffdrive_ros.params.spec import ParameterError
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
@@ -83,6 +84,25 @@ _THROTTLE_S = 5.0
 STATIC_TF_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def check_frames(values: Mapping[str, Any], namespace: str, world: Any) -> None:
+    """
+    Refuse output frames that cannot form a tf tree (empty, or a frame its own parent).
+
+    The check of both nodes' ``check_parameters`` (:func:`.frames.frame_problem`), at start
+    and at every change.
+
+    :param values: the parameter values, the change applied.
+    :param namespace: a robot's full namespace.
+    :param world: the core world (its scan has a frame), or None.
+    :raises ParameterError: naming the parameter.
+    """
+    sensors = (['imu'] if imu_config(values) is not None else []) + (
+        ['scan'] if world is not None and world.scan_config is not None else [])
+    problem = frame_problem(values, namespace, sensors)
+    if problem is not None:
+        raise ParameterError(problem[0], values[problem[0]], problem[1])
 
 
 def static_topics(robots: Sequence[str], tf_topic: str) -> List[str]:

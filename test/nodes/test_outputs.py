@@ -29,6 +29,7 @@ from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, scan_frame
 from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
 from diffdrive_ros.params.imu import imu_config
+from diffdrive_ros.params.spec import ParameterError
 from geometry_msgs.msg import TransformStamped, Twist
 from helpers import spin_until
 from nav_msgs.msg import Odometry
@@ -852,3 +853,36 @@ def test_every_recovered_robot_is_named_though_the_report_is_throttled(
         assert any('at t=1.000 s for b; reset' in e for e in seen), seen  # when it happened
     finally:
         fleet.destroy_node()
+
+
+@pytest.mark.parametrize('name,value,words', [
+    ('odom_frame_id', '', 'must name a frame'),
+    ('base_frame_id', 'odom', "is the frame of odom_frame_id too ('odom')"),
+    ('imu.frame_id', 'base_link', "is the frame of base_frame_id too ('base_link')"),
+    ('scan.frame_id', 'base_link', "is the frame of base_frame_id too ('base_link')"),
+    ('footprint_frame_id', 'odom', "is the frame of odom_frame_id too ('odom')"),
+])
+@pytest.mark.parametrize('which', ['base', 'fleet'])
+def test_frames_that_cannot_form_a_tree_are_refused_in_one_line(
+        context: Any, which: str, name: str, value: str, words: str) -> None:
+    """
+    An empty frame id, or a frame that is its own parent, is refused, at start and at run time.
+
+    tf2 drops such a transform in every listener at every tick (TF_NO_FRAME_ID,
+    TF_SELF_TRANSFORM; geometry2 tf2/src/buffer_core.cpp). Before, all were accepted.
+    """
+    common = [('imu.rate', 50.0), ('map', ROOM), ('tf_frame_prefix_enable', False)]
+    cls, extra = (BaseNode, []) if which == 'base' else (FleetNode, [
+        ('robots', ['a']), ('initial_poses', [0.0, 0.0, 0.0])])
+    with pytest.raises(ParameterError, match=f"'{name}' = '{value}' is invalid: " + words
+                       .replace('(', '\\(').replace(')', '\\)')):
+        cls(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in common + extra + [(name, value)]])
+    if name in ('odom_frame_id', 'base_frame_id'):  # the two changeable at run time
+        node = cls(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in common + extra])
+        try:
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful and words in result.reason, result.reason
+        finally:
+            node.destroy_node()
