@@ -14,6 +14,8 @@ topic                  type                                          note
 ``joint_states``       sensor_msgs/JointState                        wheel angle, speed, effort
 ``ground_truth``       nav_msgs/Odometry                             true pose (slip, dynamics)
 ``/tf``                tf2_msgs/TFMessage                            ``tf_topic``; tf2_msgs
+``imu``                sensor_msgs/Imu                               ``imu.rate`` > 0
+``/tf_static``         tf2_msgs/TFMessage                            latched fixed frames
 ``reset_odometry``     std_srvs/Trigger (service)                    back to ``initial_pose``
 =====================  ============================================  ==========================
 
@@ -51,7 +53,7 @@ from diffdrive_ros.messages.frames import MAP_FRAME, robot_name
 from diffdrive_ros.nodes.clock import check_clock, follow_clock, own_clock
 from diffdrive_ros.nodes.common import check_robot_names, main_exit, SpecNode
 from diffdrive_ros.nodes.intake import CommandIntake
-from diffdrive_ros.nodes.outputs import NodeOutputs
+from diffdrive_ros.nodes.outputs import check_frames, NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config, BASE_PARAMS
 from diffdrive_ros.params.imu import imu_config, IMU_PARAMS
@@ -141,6 +143,7 @@ class BaseNode(SpecNode):
                                   'initial_pose', self._world,
                                   warn=self.get_logger().warning,
                                   given=self.given('initial_pose', values))
+        check_frames(values, self.get_namespace(), self._world)
         if self._world is not None and self._world.start_poses is not None \
                 and not self.given('initial_pose', values):  # placed in free space of the map
             self._config = replace(self._config,
@@ -154,6 +157,8 @@ class BaseNode(SpecNode):
         """
         self.simulator.reconfigure(self._config)
         self.outputs.relabel(self.params, changed)
+        if getattr(self, 'world', None) is not None:  # the scans' frames follow
+            self.world.relabel(self.params, changed)
         frames = self.outputs.frames[0]
         self._odom_frame, self._base_frame = frames.odom_frame, frames.child_frame
         self.get_logger().info('parameters changed: ' + ', '.join(

@@ -60,7 +60,7 @@ from diffdrive_ros.nodes.clock import check_clock, follow_clock, own_clock
 from diffdrive_ros.nodes.common import check_robot_names, main_exit, SpecNode
 from diffdrive_ros.nodes.entities import ignore_local_endpoints, IoNodes
 from diffdrive_ros.nodes.intake import CommandIntake
-from diffdrive_ros.nodes.outputs import NodeOutputs
+from diffdrive_ros.nodes.outputs import check_frames, NodeOutputs
 from diffdrive_ros.nodes.world import build_world, NodeWorld
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.fleet import base_values, fleet_layout, FLEET_PARAMS
@@ -192,7 +192,10 @@ class FleetNode(SpecNode):
                                   'initial_poses', self._world,
                                   given=bool(values['initial_poses']),
                                   warn=self.get_logger().warning)
-        if values['enable_odom_tf'] and values['tf_topic'] != 'tf' and len(robots) > 1:
+        check_frames(values, _join(self.get_namespace(), robots[0]), self._world)
+        # one tree: odom -> base, or a world's map -> odom alone (enable_odom_tf false)
+        ours = values['enable_odom_tf'] or (self._world is not None and values['enable_map_tf'])
+        if ours and values['tf_topic'] != 'tf' and len(robots) > 1:
             namespace = self.get_namespace()
             shared = shared_frames([OutputFrames.from_params(values, _join(namespace, name))
                                     for name in robots])
@@ -212,6 +215,8 @@ class FleetNode(SpecNode):
         """
         self.simulator.reconfigure(base_config(base_values(self.params)))
         self.outputs.relabel(self.params, changed)
+        if getattr(self, 'world', None) is not None:  # the scans' frames follow
+            self.world.relabel(self.params, changed)
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
 

@@ -28,7 +28,8 @@ is encoded as CDR for all robots at once by
 published as bytes, so an output is written once for both nodes, and a base costs less than
 filling and serialising rclpy messages (``bench/base_node.py``). With a world, each robot's
 map -> odom goes in the same TFMessage, right after its odom -> base (REP 105), unless
-``enable_map_tf`` is false (AMCL owns it), and ``ground_truth`` is labelled in ``map``. With
+``enable_map_tf`` is false (AMCL owns it); with ``enable_odom_tf`` false (robot_localization
+owns odom -> base) it goes alone; and ``ground_truth`` is labelled in ``map``. With
 ``footprint_frame_id`` (Nav2's and nav2_loopback_sim's layout), odom's child is the footprint
 frame and the footprint -> base_link identity is latched once (:func:`publish_static`).
 
@@ -44,20 +45,22 @@ and written only for writers a reader matches. It works with and without a world
 static transform is published here, for both nodes and both tf layouts.
 
 A robot whose state became non-finite (the core put it back at its last finite pose) is named
-in one error line, and a tick whose output is not finite publishes nothing for that robot; the
-others publish as usual.
+in one error line (its IMU forgets its previous tick, as after a reset: no deceleration
+spike), and a tick whose output is not finite publishes nothing for that robot; the others
+publish as usual.
 """
 
 from typing import Any, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.core.imu import Imu as ImuModel
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.messages.frames import imu_frame, robot_name
+from diffdrive_ros.messages.frames import frame_problem, imu_frame, robot_name
 from diffdrive_ros.messages.outputs import FleetEncoder, ImuEncoder, static_tf_layout
 from diffdrive_ros.messages.outputs import transform_columns
 from diffdrive_ros.nodes.common import RELIABLE_10, TF_QOS
 from diffdrive_ros.nodes.entities import create_publishers
 from diffdrive_ros.params.imu import imu_config
+from diffdrive_ros.params.spec import ParameterError
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
@@ -81,6 +84,25 @@ _THROTTLE_S = 5.0
 STATIC_TF_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def check_frames(values: Mapping[str, Any], namespace: str, world: Any) -> None:
+    """
+    Refuse output frames that cannot form a tf tree (empty, or a frame its own parent).
+
+    The check of both nodes' ``check_parameters`` (:func:`.frames.frame_problem`), at start
+    and at every change.
+
+    :param values: the parameter values, the change applied.
+    :param namespace: a robot's full namespace.
+    :param world: the core world (its scan has a frame), or None.
+    :raises ParameterError: naming the parameter.
+    """
+    sensors = (['imu'] if imu_config(values) is not None else []) + (
+        ['scan'] if world is not None and world.scan_config is not None else [])
+    problem = frame_problem(values, namespace, sensors)
+    if problem is not None:
+        raise ParameterError(problem[0], values[problem[0]], problem[1])
 
 
 def static_topics(robots: Sequence[str], tf_topic: str) -> List[str]:
@@ -127,7 +149,7 @@ def publish_static(owners: Sequence[Node], topics: Sequence[str],
         columns: dict = {}
         for k, pose in enumerate(topic_poses):
             columns.update(transform_columns(now, pose[None, :], f'transforms[{k}].'))
-        pub = owner.create_publisher(TFMessage, topic, STATIC_TF_QOS)
+        pub = create_publishers(owner, TFMessage, [topic], STATIC_TF_QOS)[0]  # no handlers
         pub.publish(layout.encode_many(1, columns)[0].tobytes())
         pubs.append((owner, pub))
     return pubs
@@ -216,6 +238,9 @@ class NodeOutputs:
                 + ('odom carries' if n == 1 else 'each odom carries') + ' the same pose)')
         self._send_tf = [pub.handle.publish_raw for pub in self.tf_pubs]
         self._recoveries = np.zeros(n, dtype=np.int64)
+        #: Robots recovered since the last recovery line (its throttle held them back).
+        self._unreported = np.zeros(n, dtype=bool)
+        self._recovered_at = (0, np.zeros(3))  # the first such tick, and the base's pose
         self._alone = self.robots == ['']  # base_node: its robot is not named
         imu = imu_config(params)
         #: The robots' IMUs (:class:`diffdrive_ros.core.imu.Imu`), None with ``imu.rate: 0``.
@@ -341,8 +366,12 @@ class NodeOutputs:
         pose, v, omega, angles, speeds, efforts = _rows(out)
         if recovered.any():
             self._recoveries = recoveries.copy()
-            self._report_recovery(recovered, pose, now)
-            self.forget(np.flatnonzero(recovered).tolist())  # put at rest: no IMU spike
+            if not self._unreported.any():
+                self._recovered_at = (now, pose[0].copy())
+            self._unreported |= recovered
+            self.forget(np.flatnonzero(recovered))  # put back at rest: no spike, as a reset
+        if self._unreported.any():  # named at the first tick the throttle lets a line out
+            self._report_recovery()
         enc = self.encoder
         finite = (np.isfinite(pose).all(axis=1) & np.isfinite(v) & np.isfinite(omega)
                   & np.isfinite(angles).all(axis=1) & np.isfinite(speeds).all(axis=1)
@@ -369,17 +398,19 @@ class NodeOutputs:
             for i, data in zip(which, enc.pick(enc.joints, enc.joint_states(
                     now, angles, speeds, efforts), which)):
                 send[i](data)
-        if self._send_tf and self._node.params['enable_odom_tf']:
+        # enable_odom_tf false (an EKF owns odom -> base): map -> odom, if ours, goes alone
+        odom = bool(self._node.params['enable_odom_tf'])
+        if self._send_tf and (odom or enc.map_to_odom):
             if self.tf_per_robot:
                 send = self._send_tf
-                transforms = enc.split(enc.robot_tf, enc.robot_transforms(now, pose,
-                                                                          map_to_odom))
+                transforms = enc.split(enc.robot_tf if odom else enc.robot_map_tf,
+                                       enc.robot_transforms(now, pose, map_to_odom, odom))
                 for i in robots:
                     send[i](transforms[i])
             elif every:
-                self._send_tf[0](enc.transforms(now, pose, map_to_odom))
+                self._send_tf[0](enc.transforms(now, pose, map_to_odom, odom))
             elif robots:  # one tree: the finite robots' transforms only
-                self._send_tf[0](enc.transforms_of(robots, now, pose, map_to_odom))
+                self._send_tf[0](enc.transforms_of(robots, now, pose, map_to_odom, odom))
         if self.imu is not None:
             self._publish_imu(out, now, robots)
         wanted = self._truth_wanted
@@ -413,12 +444,14 @@ class NodeOutputs:
                                                         which)):
                 send[i](data)
 
-    def _report_recovery(self, recovered: np.ndarray, pose: np.ndarray, now: int) -> None:
+    def _report_recovery(self) -> None:
+        now, pose = self._recovered_at
         at = f'simulator state became non-finite at t={now / NS_PER_S:.3f} s'
         if self._alone:
-            x, y, yaw = pose[0].tolist()
-            self._logger.error(f'{at}; reset to the last finite pose x={x:g} y={y:g} '
-                               f'yaw={yaw:g}, at rest', throttle_duration_sec=_THROTTLE_S)
+            x, y, yaw = pose.tolist()
+            line = f'{at}; reset to the last finite pose x={x:g} y={y:g} yaw={yaw:g}, at rest'
         else:
-            self._logger.error(f'{at} for {self._who(recovered)}; reset to their last finite '
-                               'poses, at rest', throttle_duration_sec=_THROTTLE_S)
+            line = (f'{at} for {self._who(self._unreported)}; reset to their last finite '
+                    'poses, at rest')
+        if self._logger.error(line, throttle_duration_sec=_THROTTLE_S):  # True: it went out
+            self._unreported[:] = False

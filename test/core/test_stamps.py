@@ -167,3 +167,20 @@ def test_rate_schedule_restarts_after_a_backwards_jump() -> None:
     assert after == [True] * 10
     # a tick at the same time as the last due one is not a jump (at most one per tick)
     assert not schedule.due(500 * ms + 9 * 20 * ms)
+
+
+def test_a_schedule_restarts_when_the_clock_jumps_backwards() -> None:
+    """
+    The scans and the IMU follow a clock that went back (a bag looped, a simulator reset).
+
+    Before, a schedule waited for the clock to come back to where it had been: after a jump
+    from 1000 s to 0 the scan and the IMU said nothing for 1000 s while odom went on.
+    """
+    schedule = RateSchedule(10.0)
+    ticks = [1000 * NS_PER_S + k * NS_PER_S // 50 for k in range(6)]
+    assert [schedule.due(t) for t in ticks] == [True] + [False] * 4 + [True]
+    back = [k * NS_PER_S // 50 for k in range(6)]
+    assert [schedule.due(t) for t in back] == [True] + [False] * 4 + [True]
+    # a tick at the very time of the last due one is no jump: not due twice
+    schedule = RateSchedule(10.0)
+    assert schedule.due(NS_PER_S) and not schedule.due(NS_PER_S)

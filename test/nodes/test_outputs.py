@@ -18,6 +18,7 @@ import array
 import copy
 import math
 from pathlib import Path
+import time
 from typing import Any, Dict, List, Optional, Tuple
 
 from diffdrive_ros.core.fleet import robot_seed
@@ -28,6 +29,7 @@ from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, scan_frame
 from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
 from diffdrive_ros.params.imu import imu_config
+from diffdrive_ros.params.spec import ParameterError
 from geometry_msgs.msg import TransformStamped, Twist
 from helpers import spin_until
 from nav_msgs.msg import Odometry
@@ -704,31 +706,64 @@ def test_a_new_frame_prefix_relabels_the_imu_and_its_static_frame(
         base.destroy_node()
 
 
-def test_a_recovery_to_rest_reads_no_deceleration_spike(context: Any, capfd: Any) -> None:
+def test_a_recovery_from_a_non_finite_state_leaves_no_deceleration_spike_in_the_imu(
+        context: Any, executor: Any) -> None:
     """
-    A robot put back at rest after a non-finite state (the core's recovery) is a reset: no spike.
+    The core puts a robot that went non-finite back at rest: the IMU forgets, as on a reset.
 
-    It failed before: the IMU differenced the speed before the recovery against the rest after
-    it, a deceleration of v / dt (here 1 m/s in 20 ms: -50 m/s^2, five g) fed to the filter.
+    Before, the sample after the recovery read dv/dt = -v / dt (-25 m/s^2 at 0.5 m/s and
+    50 Hz) for a body that only the simulator's recovery stopped.
     """
-    base = BaseNode(context=context, parameter_overrides=[Parameter('imu.rate', value=50.0)])
+    base = BaseNode(context=context, parameter_overrides=[Parameter('imu.rate', value=1000.0)])
     base._timer.cancel()  # the test publishes the ticks itself
+    probe = rclpy.create_node('imu_recovery_probe', context=context)
+    got: List[Any] = []
+    probe.create_subscription(ImuMsg, '/imu', got.append, 100)
+    executor.add_node(base)
+    executor.add_node(probe)
     try:
-        seen: List[Any] = []
-        imu = base.outputs.imu
-        step = imu.step
-        imu.step = lambda *a: seen.append(step(*a))  # what the IMU reads at each tick
-        moving = base.simulator.step(0.0, 0.0)
-        moving.true_v, moving.true_omega = 1.0, 0.0
-        base.outputs.publish(moving, 0, 0)
-        base.outputs.publish(moving, 20_000_000, 0)
+        moving = copy.deepcopy(base.simulator.step(1.0, 0.02))
+        moving.v = moving.true_v = 0.5
+        now = [NS_PER_S]
+
+        def tick(out: Any, recoveries: int) -> None:
+            now[0] += NS_PER_S // 50
+            base.outputs.look_for_readers()
+            base.outputs.publish(out, now[0], recoveries)
+
+        assert spin_until(executor, lambda: tick(moving, 0) or bool(got), timeout=30)
         rest = copy.deepcopy(moving)
-        rest.true_v = 0.0
-        base.outputs.publish(rest, 40_000_000, 1)                   # recovered: at rest
-        assert seen[-1].linear_acceleration[0, 0] == 0.0
-        base.outputs.publish(rest, 60_000_000, 1)
-        assert seen[-1].linear_acceleration[0, 0] == 0.0
-        assert 'became non-finite' in capfd.readouterr().err
+        rest.v = rest.true_v = 0.0
+        tick(rest, 1)  # recovered: back at the last finite pose, at rest
+        stamp = now[0]
+        assert spin_until(executor, lambda: any(_stamp(m) == stamp for m in got), timeout=30)
+        (sample,) = [m for m in got if _stamp(m) == stamp]
+        assert sample.linear_acceleration.x == 0.0
+    finally:
+        executor.remove_node(base)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        base.destroy_node()
+
+
+@pytest.mark.parametrize('overrides', [
+    [('imu.rate', 50.0)], [('footprint_frame_id', 'base_footprint')], [('map', ROOM)],
+], ids=['imu', 'footprint', 'world'])
+def test_the_latched_frames_and_initialpose_put_no_event_handler_in_the_wait_set(
+        context: Any, overrides: list) -> None:
+    """
+    The static tf writers (and the world's initialpose reader) have no QoS event handlers.
+
+    Issue 30: nothing in the executor's wait set that a tick could do without. Before, each
+    /tf_static writer brought rclpy's two default handlers, and base_node's initialpose reader
+    two more (four waitables with a map, two with the IMU or a footprint frame, none without).
+    (``map_topic``'s reader keeps rclpy's: its incompatible-QoS warning tells a user whose
+    map_server offers another durability why no map comes.)
+    """
+    base = BaseNode(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in overrides])
+    try:
+        assert not list(base.waitables), [type(w).__name__ for w in base.waitables]
     finally:
         base.destroy_node()
 
@@ -751,3 +786,123 @@ def test_the_ready_line_says_the_imu_rate_published(
     ready = [line for line in err.splitlines() if 'ready' in line]
     assert len(ready) == 1
     assert ready[0].endswith('; imu 50 Hz (imu.rate 100 Hz: one sample per tick at most)')
+
+
+@pytest.mark.parametrize('which', ['base', 'fleet_one_tree', 'fleet_tree_per_robot'])
+def test_map_to_odom_stays_when_the_odom_transform_is_off(
+        context: Any, executor: Any, tf2_msgs: Any, which: str) -> None:
+    """
+    enable_odom_tf false (robot_localization's EKF owns odom -> base) keeps our map -> odom.
+
+    docs/nav2.md, step 3 (``nav2.launch.py ekf:=true``, ``localization:=sim``): the base owns
+    map -> odom, the EKF odom -> base_footprint (robot_localization's state estimation docs).
+    Before, enable_odom_tf false dropped the whole TFMessage: no map -> odom from anyone, and
+    Nav2's global costmap waited for a transform that never came. Each message is the
+    reference TFMessage (rclpy's serialisation) of the recorded map -> odom, byte for byte.
+    """
+    if which == 'base':
+        node = BaseNode(context=context, namespace='/r1', parameter_overrides=[
+            Parameter('map', value=ROOM), Parameter('enable_odom_tf', value=False)])
+        robots, tf_topics = [''], ['/tf']
+    else:
+        per_robot = which == 'fleet_tree_per_robot'
+        node = FleetNode(context=context, namespace='/site', parameter_overrides=[
+            Parameter('robots', value=['a', 'b']), Parameter('map', value=ROOM),
+            Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, -1.0, 0.5]),
+            Parameter('enable_odom_tf', value=False),
+            Parameter('tf_topic', value='tf' if per_robot else '/tf')])
+        robots = ['a', 'b']
+        tf_topics = ['/site/a/tf', '/site/b/tf'] if per_robot else ['/tf']
+    probe = rclpy.create_node('map_tf_probe', context=context)
+    rec = Recorder(node, probe, {topic: (topic, tf2_msgs.TFMessage, QoSProfile(depth=100))
+                                 for topic in tf_topics})
+    executor.add_node(node)
+    executor.add_node(probe)
+    try:
+        assert spin_until(executor, lambda: rec.ready(5), timeout=30), \
+            {k: len(v) for k, v in rec.got.items()}
+        ns = [node.get_namespace()] if which == 'base' else [f'/site/{r}' for r in robots]
+        odoms = [OutputFrames.from_params(node.params, n).odom_frame for n in ns]
+        for topic, received in rec.got.items():
+            mine = range(len(robots)) if len(tf_topics) == 1 else [tf_topics.index(topic)]
+            for data in received:
+                now = _stamp(deserialize_message(data, tf2_msgs.TFMessage))
+                m2o = rec.ticks[now][1]
+                expected = tf2_msgs.TFMessage()
+                for i in mine:
+                    t = TransformStamped()
+                    t.header.frame_id, t.child_frame_id = MAP_FRAME, odoms[i]
+                    stamp_from_ns(t.header.stamp, now)
+                    t.transform.translation.x, t.transform.translation.y = \
+                        m2o[i, :2].tolist()
+                    set_yaw(t.transform.rotation, float(m2o[i, 2]))
+                    expected.transforms.append(t)
+                assert_same(data, serialize_message(expected), tf2_msgs.TFMessage,
+                            f'{topic} at {now}')
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(probe)
+        probe.destroy_node()
+        node.destroy_node()
+
+
+def test_every_recovered_robot_is_named_though_the_report_is_throttled(
+        context: Any, capfd: Any) -> None:
+    """
+    Robot a recovers, then b a tick later: b is named when the throttle next lets a line out.
+
+    Before, the 5 s throttle of the one error line swallowed b's recovery for good (only a
+    was ever named); now the robots not yet named are named at the first tick it allows.
+    """
+    fleet = FleetNode(context=context, namespace='/site', parameter_overrides=[
+        Parameter('robots', value=['a', 'b']),
+        Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, -1.0, 0.5])])
+    fleet._timer.cancel()  # the test publishes the ticks itself
+    try:
+        out = fleet.simulator.step(1.0, 0.02)
+        fleet.outputs.publish(out, NS_PER_S, np.array([1, 0]))
+        fleet.outputs.publish(out, NS_PER_S + 1, np.array([1, 1]))  # b: within the throttle
+        first = capfd.readouterr().err
+        assert 'for a; reset' in first and 'for b' not in first, first
+        seen = []
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not any('for b; reset' in e for e in seen):
+            fleet.outputs.publish(out, NS_PER_S + 2, np.array([1, 1]))  # no new recovery
+            seen.append(capfd.readouterr().err)
+            time.sleep(0.05)  # the ticks' pace, not an assertion
+        assert any('at t=1.000 s for b; reset' in e for e in seen), seen  # when it happened
+    finally:
+        fleet.destroy_node()
+
+
+@pytest.mark.parametrize('name,value,words', [
+    ('odom_frame_id', '', 'must name a frame'),
+    ('base_frame_id', 'odom', "is the frame of odom_frame_id too ('odom')"),
+    ('imu.frame_id', 'base_link', 'is base_frame_id too: the IMU needs a frame of its own'),
+    ('scan.frame_id', 'base_link', "is the frame of base_frame_id too ('base_link')"),
+    ('footprint_frame_id', 'odom', "is the frame of odom_frame_id too ('odom')"),
+])
+@pytest.mark.parametrize('which', ['base', 'fleet'])
+def test_frames_that_cannot_form_a_tree_are_refused_in_one_line(
+        context: Any, which: str, name: str, value: str, words: str) -> None:
+    """
+    An empty frame id, or a frame that is its own parent, is refused, at start and at run time.
+
+    tf2 drops such a transform in every listener at every tick (TF_NO_FRAME_ID,
+    TF_SELF_TRANSFORM; geometry2 tf2/src/buffer_core.cpp). Before, all were accepted.
+    """
+    common = [('imu.rate', 50.0), ('map', ROOM), ('tf_frame_prefix_enable', False)]
+    cls, extra = (BaseNode, []) if which == 'base' else (FleetNode, [
+        ('robots', ['a']), ('initial_poses', [0.0, 0.0, 0.0])])
+    with pytest.raises(ParameterError, match=f"'{name}' = '{value}' is invalid: " + words
+                       .replace('(', '\\(').replace(')', '\\)')):
+        cls(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in common + extra + [(name, value)]])
+    if name in ('odom_frame_id', 'base_frame_id'):  # the two changeable at run time
+        node = cls(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in common + extra])
+        try:
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful and words in result.reason, result.reason
+        finally:
+            node.destroy_node()
