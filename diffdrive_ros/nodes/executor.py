@@ -16,7 +16,9 @@ ticking at 1 kHz, or following a 500 Hz ``/clock``, pays that on every wake.
   ``Node._wake_executor``), and ``add_node``/``remove_node`` change the nodes. Either marks the
   lists stale; the next ``spin_once`` gathers them again (:attr:`TickExecutor.rebuilds` counts
   it). The handles are held in use (``Destroyable.__enter__``) between rebuilds, as rclpy holds
-  them during one wait, so a handle destroyed meanwhile is freed at the next rebuild;
+  them during one wait, so a handle destroyed meanwhile is freed at the next rebuild, and a
+  ``shutdown`` from another thread while a ``spin_once`` is in progress (rclpy's pattern of a
+  spinning thread) leaves their release to that ``spin_once``, after its wait;
 - keeps one ``_rclpy.WaitSet`` sized for them, cleared and refilled at each wake;
 - calls plain callbacks directly, one ready entity per ``spin_once`` as rclpy does (so
   :func:`~diffdrive_ros.nodes.common.run_node` still looks at its signals between callbacks),
@@ -33,6 +35,7 @@ starts, which is what every group allows.
 """
 
 from collections import deque
+import threading
 from types import CoroutineType
 from typing import Any, Callable, Deque, Dict, List, Optional, Tuple, Union
 
@@ -67,6 +70,10 @@ class TickExecutor(SingleThreadedExecutor):
         self._wait_set: Any = None
         self._ready: Deque[Tuple[Callable[[Any], None], Any]] = deque()
         self._tasks_ran = False
+        # A spin_once in progress (in any thread) uses the held handles; a shutdown from another
+        # thread meanwhile leaves their release to it (else rcl_wait runs on freed entities).
+        self._busy = False
+        self._busy_lock = threading.Lock()
         self._clear_lists()
         super().__init__(context=context)
 
@@ -105,11 +112,17 @@ class TickExecutor(SingleThreadedExecutor):
         """
         done = super().shutdown(timeout_sec)
         if done:
-            self._ready.clear()
-            self._wait_set = None
-            self._release()
-            self._clear_lists()
+            with self._busy_lock:
+                if not self._busy:  # else the spin_once in progress drops them as it ends
+                    self._drop()
         return done
+
+    def _drop(self) -> None:
+        """Forget the ready entities, the wait set and the entity lists; release the handles."""
+        self._ready.clear()
+        self._wait_set = None
+        self._release()
+        self._clear_lists()
 
     def __del__(self) -> None:
         """Release the held handles (when the executor was never shut down)."""
@@ -147,8 +160,20 @@ class TickExecutor(SingleThreadedExecutor):
 
     def _spin_once_impl(self, timeout_sec: Optional[Union[float, TimeoutObject]] = None,
                         wait_condition: Callable[[], bool] = _never) -> None:
-        if self._is_shutdown:
-            return
+        with self._busy_lock:
+            if self._is_shutdown:
+                return
+            self._busy = True
+        try:
+            self._spin_once_busy(timeout_sec, wait_condition)
+        finally:
+            with self._busy_lock:
+                self._busy = False
+                if self._is_shutdown:  # shut down meanwhile, from here or another thread
+                    self._drop()
+
+    def _spin_once_busy(self, timeout_sec: Optional[Union[float, TimeoutObject]],
+                        wait_condition: Callable[[], bool]) -> None:
         ready = self._ready
         if not ready:
             if self._tasks and not self._tasks_ran:
@@ -170,6 +195,8 @@ class TickExecutor(SingleThreadedExecutor):
             raise ExternalShutdownException()
         if self._stale:
             self._rebuild()
+        if self._is_shutdown:  # the guard that would end the wait may be gone already
+            return
         wait_set = self._wait_set
         wait_set.clear_entities()
         add = wait_set.add_subscription

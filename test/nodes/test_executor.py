@@ -252,3 +252,47 @@ def test_run_node_stops_on_a_signal(sig: int) -> None:
             proc.wait()
     assert proc.returncode == 0, seen + rest
     assert 'Traceback' not in seen + rest
+
+
+SHUTDOWN_SCRIPT = """
+import threading
+from diffdrive_ros.nodes.executor import TickExecutor
+import rclpy
+from std_msgs.msg import String
+
+rclpy.init()
+for k in range(5):
+    node = rclpy.create_node(f'tick_shutdown_{k}')
+    ex = TickExecutor()
+    ex.add_node(node)
+    subs = [node.create_subscription(String, f'chat{j}', lambda _: None, 10) for j in range(20)]
+    spinning = threading.Event()
+    guard = node.create_guard_condition(spinning.set)
+    ex.spin_once(timeout_sec=0.0)  # the lists are gathered, the guard is in the wait set
+    thread = threading.Thread(target=ex.spin)  # waits with no timeout
+    thread.start()
+    guard.trigger()
+    assert spinning.wait(10.0)
+    for sub in subs:  # their handles are held by the wait in the other thread
+        node.destroy_subscription(sub)
+    ex.shutdown()
+    thread.join()
+    node.destroy_node()
+rclpy.shutdown()
+print('shut down cleanly')
+"""
+
+
+@pytest.mark.ros
+def test_shutdown_from_another_thread_while_it_spins() -> None:
+    """
+    The usual rclpy pattern: spin in a thread, shut down from the main one, join.
+
+    The held handles (of the destroyed subscriptions, the executor's own guard conditions) are
+    released by the spinning thread once its wait has returned, never under the wait: that
+    segfaulted or hung (a guard freed before it woke the wait) in most runs.
+    """
+    proc = subprocess.run([sys.executable, '-c', SHUTDOWN_SCRIPT], env=ros_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert 'shut down cleanly' in proc.stdout
