@@ -7,6 +7,10 @@ The one cmd_vel intake of ``base_node`` and ``fleet_node``: ``base_node`` is the
   auto`` looks at each robot's publishers about once a second, counted in ticks, and switches
   when only publishers of the other type remain; a fixed type says once, naming the robots,
   when a robot's cmd_vel has only publishers of another type, whose commands it never takes);
+- looking at the same time at the publishers' QoS: one of the subscribed type that offers best
+  effort is never received by the reliable subscription, and is named once (rclpy's QoS event
+  handler said so for ``base_node``; the subscriptions have none, so nothing wakes the executor
+  for it, and the fleet says it too);
 - decoding, record by record, and the stamp policy
   (:func:`diffdrive_ros.messages.commands.decode_commands`, ROS-free): a bad record is refused
   for its own robot only, big- and little-endian CDR are both read, a stamp far from the node
@@ -42,6 +46,7 @@ from geometry_msgs.msg import Twist, TwistStamped
 import numpy as np
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.qos import ReliabilityPolicy
 
 TWIST_TYPE = 'geometry_msgs/msg/Twist'
 TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
@@ -98,6 +103,9 @@ class CommandIntake:
         self._types = ProblemReport(f'cmd_vel_type {cmd_vel_type}: ',
                                     '; no command of theirs is taken (cmd_vel_type auto follows '
                                     'the publishers)')
+        self._qos = ProblemReport('cmd_vel QoS: ', '; none of their commands is received '
+                                  '(publish cmd_vel reliable)')
+        self._best_effort: List[frozenset] = [frozenset()] * n  # each robot's, seen last
         self._last_tick_ns: Optional[int] = None
         self._ticks = 0
         # auto: each robot's publishers are looked at once per second of ticks, the robots
@@ -134,25 +142,40 @@ class CommandIntake:
     def _follow_type(self, i: int) -> None:
         """Switch robot i's subscription when only publishers of the other type remain."""
         topic = self._subs[i].topic_name
-        found = {info.topic_type for info in
-                 self._owners[i].get_publishers_info_by_topic(topic)}
+        infos = self._owners[i].get_publishers_info_by_topic(topic)
+        found = {info.topic_type for info in infos}
         current = CMD_VEL_TYPES[self.kinds[i]][1]
         other = 'twist_stamped' if self.kinds[i] == 'twist' else 'twist'
         if current not in found and CMD_VEL_TYPES[other][1] in found:
             self._logger.info(f'cmd_vel_type auto: publishers on {topic} are '
                               f'{CMD_VEL_TYPES[other][1]}; switching from {current}')
             self._subscribe(i, other)
+        self._check_qos(i, infos)
 
     def _check_type(self, i: int) -> None:
         """Note robot i once (fixed type) if its cmd_vel has only publishers of other types."""
-        found = {info.topic_type for info in
-                 self._owners[i].get_publishers_info_by_topic(self._subs[i].topic_name)}
+        infos = self._owners[i].get_publishers_info_by_topic(self._subs[i].topic_name)
+        found = {info.topic_type for info in infos}
         if not found:
             return
+        self._check_qos(i, infos)
         self._unmatched[i] = False
         if CMD_VEL_TYPES[self.kinds[i]][1] not in found:
             types = ', '.join(peer_text(t) for t in sorted(found))
             self._types.add(types, f'only publishers of {types} on cmd_vel', self.robots[i])
+
+    def _check_qos(self, i: int, infos: Sequence[Any]) -> None:
+        """Note, once each, robot i's publishers of its type that offer best effort."""
+        kind = CMD_VEL_TYPES[self.kinds[i]][1]
+        offering = {tuple(info.endpoint_gid): info for info in infos
+                    if info.topic_type == kind
+                    and info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT}
+        seen, self._best_effort[i] = self._best_effort[i], frozenset(offering)
+        for gid in offering.keys() - seen:
+            info = offering[gid]
+            who = peer_text(info.node_namespace.rstrip('/') + '/' + info.node_name)
+            self._qos.add(who, f'{who} publishes best effort, and cmd_vel is subscribed '
+                          'reliable', self.robots[i])
 
     # -- taking --------------------------------------------------------------------------------
 
@@ -281,7 +304,7 @@ class CommandIntake:
     def _report(self, flush: bool = False) -> None:
         """Log the reports that are due (at most one of each kind per 5 s; all if ``flush``)."""
         now = time.monotonic()
-        for report in (self._dropped, self._stamps, self._types):
+        for report in (self._dropped, self._stamps, self._types, self._qos):
             line = report.line(now, flush)
             if line is not None:
                 self._logger.warning(line)

@@ -25,6 +25,7 @@ import pytest
 import rclpy
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -239,6 +240,43 @@ def test_a_fixed_type_with_only_publishers_of_the_other_says_so_once(
                              + (' for b' if which == 'fleet' else '')
                              + '; no command of theirs is taken (cmd_vel_type auto follows '
                              'the publishers)'), lines[0]
+
+
+@pytest.mark.parametrize('which', NODES)
+@pytest.mark.parametrize('cmd_vel_type', ['auto', 'twist'])
+def test_a_best_effort_cmd_vel_publisher_is_named_once(
+        context: Any, executor: Any, which: str, cmd_vel_type: str, capfd: Any) -> None:
+    """A best-effort publisher on b's cmd_vel (never received: reliable): one line, for b."""
+    given = [Parameter('cmd_vel_type', value=cmd_vel_type)]
+    node = BaseNode(context=context, namespace='/yard/b', parameter_overrides=given) \
+        if which == 'base' else FleetNode(context=context, namespace='/yard', parameter_overrides=[
+            *given, Parameter('robots', value=['a', 'b'])])
+    own = rclpy.Context()
+    rclpy.init(context=own)
+    rig = rclpy.create_node('teleop', context=own)
+    rig.create_publisher(Twist, '/yard/a/cmd_vel', 10)
+    rig.create_publisher(Twist, '/yard/b/cmd_vel',
+                         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    executor.add_node(node)
+    err: List[str] = []
+    try:
+        def warned() -> bool:
+            err.append(capfd.readouterr().err)
+            return 'cmd_vel QoS: ' in ''.join(err)
+        assert spin_until(executor, warned)
+        spin_until(executor, lambda: False, timeout=2.5)  # two more rounds of looking
+        err.append(capfd.readouterr().err)
+    finally:
+        executor.remove_node(node)
+        rig.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=own)
+    lines = [line for line in ''.join(err).splitlines() if 'cmd_vel QoS: ' in line]
+    assert len(lines) == 1, lines
+    assert lines[0].endswith('cmd_vel QoS: /teleop publishes best effort, and cmd_vel '
+                             'is subscribed reliable' + (' for b' if which == 'fleet' else '')
+                             + '; none of their commands is received (publish cmd_vel '
+                             'reliable)'), lines[0]
 
 
 @pytest.mark.parametrize('which', NODES)
