@@ -182,17 +182,23 @@ _POLL_S = 0.5
 _CLOCK_THROTTLE_S = 5.0
 
 
+#: The encapsulation kinds whose body is ``int32 sec, uint32 nanosec`` at offset 4: plain CDR
+#: (XCDR1) and plain CDR2 (XCDR2, a final struct of 4-byte fields is laid out alike), big and
+#: little endian, all of which rclpy's typed subscription read.
+_PLAIN_KINDS = (0x00, 0x01, 0x06, 0x07)
+
+
 def clock_time(data: bytes) -> Optional[Tuple[int, int]]:
     """
     Read ``(sec, nanosec)`` from a ``rosgraph_msgs/Clock`` record (CDR, either byte order).
 
     :param data: the serialised message: a 4-byte encapsulation header, then ``int32 sec``,
         ``uint32 nanosec``.
-    :returns: the two fields, or None if the record is too short or not plain CDR.
+    :returns: the two fields, or None if the record is too short or not plain CDR or CDR2.
     """
-    if len(data) < 12 or data[0] != 0 or data[1] > 1:
+    if len(data) < 12 or data[0] != 0 or data[1] not in _PLAIN_KINDS:
         return None
-    return struct.unpack_from('<iI' if data[1] else '>iI', data, 4)
+    return struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
 
 
 class ClockFollower:

@@ -278,3 +278,8 @@ def test_clock_time_reads_both_byte_orders_and_refuses_what_is_not_cdr() -> None
     assert clock_time(big) == (1_700_000_000, 999_999_999)
     assert clock_time(little[:11]) is None
     assert clock_time(b'\x00\x03' + little[2:]) is None  # parameter-list CDR: not read
+    # plain CDR2 (XCDR2), as rclpy's typed subscription read it: a final struct of int32 and
+    # uint32 is laid out as in CDR
+    assert clock_time(b'\x00\x07' + little[2:]) == (1_700_000_000, 999_999_999)
+    assert clock_time(b'\x00\x06' + big[2:]) == (1_700_000_000, 999_999_999)
+    assert clock_time(b'\x00\x09' + little[2:]) is None  # delimited CDR2: a header first
