@@ -223,9 +223,11 @@ TWIST_SIZE = 4 + 48
 #: refused by name.
 CDR_BE = 0x00
 CDR_LE = 0x01
+#: (DDS-XTYPES 1.3, 7.6.3.1.2; Fast CDR's ``EncodingAlgorithmFlag``: PLAIN_CDR2 0x6,
+#: DELIMIT_CDR2 0x8, PL_CDR2 0xa, the low bit little endian.)
 ENCAPSULATION_NAMES = {0x00: 'CDR_BE', 0x01: 'CDR_LE', 0x02: 'PL_CDR_BE', 0x03: 'PL_CDR_LE',
-                       0x06: 'CDR2_BE', 0x07: 'CDR2_LE', 0x08: 'PL_CDR2_BE',
-                       0x09: 'PL_CDR2_LE', 0x0a: 'D_CDR2_BE', 0x0b: 'D_CDR2_LE'}
+                       0x06: 'CDR2_BE', 0x07: 'CDR2_LE', 0x08: 'D_CDR2_BE',
+                       0x09: 'D_CDR2_LE', 0x0a: 'PL_CDR2_BE', 0x0b: 'PL_CDR2_LE'}
 
 
 def encapsulation_kinds(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:

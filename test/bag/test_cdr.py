@@ -425,3 +425,11 @@ def test_scatter_encode_falls_back_to_numpy_where_struct_refuses() -> None:
         {'header': {'frame_id': 'c'}, 'child_frame_id': 'd'}]}), 'transforms[{}].', 2)
     parts = {'header.stamp.sec': 7, 'transform.translation.x': np.array([1.5, -2.5])}
     assert tf.encode(parts).tobytes() == _numpy_encode(tf, parts).tobytes()
+
+
+def test_encapsulation_names_follow_xtypes() -> None:
+    """The kinds' names as DDS-XTYPES 1.3 and Fast CDR give them (0x08 delimited, 0x0a PL)."""
+    from diffdrive_ros.bag.cdr import ENCAPSULATION_NAMES
+
+    assert ENCAPSULATION_NAMES[0x08] == 'D_CDR2_BE' and ENCAPSULATION_NAMES[0x09] == 'D_CDR2_LE'
+    assert ENCAPSULATION_NAMES[0x0a] == 'PL_CDR2_BE' and ENCAPSULATION_NAMES[0x0b] == 'PL_CDR2_LE'
