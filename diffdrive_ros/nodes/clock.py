@@ -44,6 +44,7 @@ import threading
 import time
 from typing import Any, List, Mapping, Optional, Tuple
 
+from diffdrive_ros.bag.cdr import ENCAPSULATION_NAMES
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.params.spec import ParameterError
@@ -201,6 +202,25 @@ def clock_time(data: bytes) -> Optional[Tuple[int, int]]:
     return struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
 
 
+def clock_refusal(data: bytes) -> str:
+    """
+    Say why a ``/clock`` record is not followed (:func:`clock_time` refused it, or sec < 0).
+
+    :param data: the serialised message.
+    :returns: what is wrong with it, one line.
+    """
+    if len(data) < 4:
+        return f'a {len(data)}-byte record is not CDR (no encapsulation header)'
+    kind = int.from_bytes(data[:2], 'big')
+    if data[0] != 0 or data[1] not in _PLAIN_KINDS:
+        name = ENCAPSULATION_NAMES.get(kind, f'0x{kind:04x}')
+        return f'encapsulation {name} is not plain CDR (CDR_LE, CDR_BE, CDR2_LE or CDR2_BE)'
+    if len(data) < 12:
+        return f'a {len(data)}-byte record is too short for a time (12 bytes)'
+    sec = struct.unpack_from('<i' if data[1] & 1 else '>i', data, 4)[0]
+    return f'sec = {sec} is before time 0'
+
+
 class ClockFollower:
     """
     Follow ``/clock`` under ``use_sim_time`` without waking the node's executor per message.
@@ -296,7 +316,7 @@ class ClockFollower:
         fields = clock_time(data)
         if fields is None or fields[0] < 0:
             self._node.get_logger().warning(
-                f'/clock: ignored a message that is not a time from 0 on ({len(data)} bytes)',
+                f'/clock: ignored a message: {clock_refusal(data)}',
                 throttle_duration_sec=_CLOCK_THROTTLE_S)
             return
         msg = self._message

@@ -283,3 +283,32 @@ def test_clock_time_reads_both_byte_orders_and_refuses_what_is_not_cdr() -> None
     assert clock_time(b'\x00\x07' + little[2:]) == (1_700_000_000, 999_999_999)
     assert clock_time(b'\x00\x06' + big[2:]) == (1_700_000_000, 999_999_999)
     assert clock_time(b'\x00\x09' + little[2:]) is None  # delimited CDR2: a header first
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_a_clock_record_that_is_not_followed_is_named_in_one_line(
+        context: Any, executor: Any, which: str, capfd: Any) -> None:
+    """A /clock record the follower cannot read: one line saying what is wrong with it."""
+    node = make_node(which, context, p('use_sim_time', True))
+    peer = rclpy.create_node('clock_peer', context=context)
+    clock_pub = peer.create_publisher(Clock, '/clock', 10)
+    executor.add_node(node)
+    executor.add_node(peer)
+    err: List[str] = []
+    try:
+        assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 1, 30)
+
+        def warned() -> bool:
+            clock_pub.publish(b'\x00\x03\x00\x00' + bytes(8))  # parameter-list CDR
+            err.append(capfd.readouterr().err)
+            return '/clock: ignored' in ''.join(err)
+        assert spin_until(executor, warned)
+    finally:
+        executor.remove_node(peer)
+        executor.remove_node(node)
+        peer.destroy_node()
+        node.destroy_node()
+    lines = [line for line in ''.join(err).splitlines() if '/clock: ignored' in line]
+    assert lines[0].endswith('/clock: ignored a message: encapsulation PL_CDR_LE is not plain '
+                             'CDR (CDR_LE, CDR_BE, CDR2_LE or CDR2_BE)'), lines
+    assert node.get_clock().now().nanoseconds == 0
