@@ -175,10 +175,21 @@ def destroy_entities(node: Node) -> None:
     One subscription per type in use is made first, where Fast DDS's type-in-use walk finds it
     at once (see the module docstring), and destroyed last; the readers go before the writers.
     With them, destroying N robots' entities costs O(N) walks instead of O(N^2).
-    ``node.destroy_node()`` afterwards finds only its timers and guards left.
+    ``node.destroy_node()`` afterwards finds only its timers and guards left. Once the context
+    is shut down (an external shutdown) no entity can be made: they are destroyed without it.
 
     :param node: the node.
     """
+    if not node.context.ok():
+        for entity in list(node.subscriptions):
+            node.destroy_subscription(entity)
+        for entity in list(node.services):
+            node.destroy_service(entity)
+        for entity in list(node.clients):
+            node.destroy_client(entity)
+        for entity in list(node.publishers):
+            node.destroy_publisher(entity)
+        return
     types: Dict[str, Any] = {}
     for entity in list(node.subscriptions) + list(node.publishers):
         types.setdefault(_type_key(entity.msg_type), entity.msg_type)

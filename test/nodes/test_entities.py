@@ -82,6 +82,21 @@ def test_raw_subscriptions_take_and_destroy_leaves_nothing(context: Any) -> None
 
 
 @pytest.mark.ros
+def test_destroy_entities_after_the_context_was_shut_down() -> None:
+    """An external shutdown first (ExternalShutdownException in run_node): still no error."""
+    own = rclpy.Context()
+    rclpy.init(context=own)
+    io = rclpy.create_node('entities_late', context=own, start_parameter_services=False)
+    create_subscriptions(io, Twist, ['r0/cmd_vel'], RELIABLE_10)
+    create_publishers(io, Odometry, ['r0/odom'], RELIABLE_10)
+    io.create_service(Trigger, 'r0/reset_odometry', lambda _, response: response)
+    rclpy.try_shutdown(context=own)
+    destroy_entities(io)  # made a subscription on the dead context: RCLError
+    assert not [*io.subscriptions, *io.publishers, *io.services]
+    io.destroy_node()
+
+
+@pytest.mark.ros
 def test_io_nodes_keep_each_kind_of_each_part_on_a_participant_of_its_own(context: Any) -> None:
     """
     Five robots in parts of two: three writers' nodes, three readers', no services'.
