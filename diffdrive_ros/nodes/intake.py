@@ -28,7 +28,8 @@ itself and queues each record as it arrives, and at each tick first takes those 
 once per tick, so the executor is not woken per message, whatever N. Either way the records of
 a tick are decoded together at the tick, and a command's receive time is the node clock when
 it was taken: the middleware's receive time off sim time; under sim time the node clock at
-arrival (``base_node``) or the tick's time (``fleet_node``).
+arrival (``base_node``) or the tick's time (``fleet_node``, and ``base_node``'s records still
+waiting at the tick), or at the first tick after a backwards jump the tick before it.
 """
 
 import time
@@ -133,7 +134,7 @@ class CommandIntake:
             self._subs[i] = owner.create_subscription(
                 msg_type, topic, queue, RELIABLE_10, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
-            self._takes[i] = (self._subs[i].handle.take_message, msg_type, queue)
+            self._takes[i] = (self._subs[i].handle.take_message, msg_type)
         else:
             self._subs[i] = create_subscriptions(owner, msg_type, [topic], RELIABLE_10)[0]
             self._takes[i] = (self._subs[i].handle.take_message, self._subs[i].msg_type)
@@ -188,7 +189,13 @@ class CommandIntake:
 
     def _drain(self, now_ns: int) -> None:
         """
-        Take every waiting record of every robot (the hidden node's subscriptions).
+        Take every record still waiting for every robot, at the tick.
+
+        The fleet's hidden node's subscriptions hold all its records. ``base_node`` queues its
+        records on arrival, but under ``use_sim_time`` the clock moves outside the executor
+        (:class:`~diffdrive_ros.nodes.clock.ClockFollower`), and the executor runs a due timer
+        before the subscriptions that were ready with it: the records still waiting are taken
+        here, as the fleet's are (the same receipt, the same rule at a backwards jump).
 
         :param now_ns: the receipt of a record whose arrival is not known (under sim time,
             where records wait for the tick): the tick's time, or, at the first tick after a
@@ -207,22 +214,6 @@ class CommandIntake:
                 received.append(now_ns if sim_time
                                 else got[1].get('received_timestamp', 0) or now_ns)
                 self.commands_handled += 1
-                got = take(msg_type, True)
-
-    def _take_waiting(self) -> None:
-        """
-        Queue the records waiting in this node's own subscriptions (``base_node``) first.
-
-        Under ``use_sim_time`` the clock moves outside the executor
-        (:class:`~diffdrive_ros.nodes.clock.ClockFollower`), and the executor runs a due timer
-        before the subscriptions that were ready with it: a command that came before the tick
-        is taken at that tick, as when ``/clock`` woke the executor with it, and with the same
-        receive time (the queueing callback's).
-        """
-        for take, msg_type, queue in self._takes:
-            got = take(msg_type, True)
-            while got is not None:
-                queue(got[0], got[1])
                 got = take(msg_type, True)
 
     # -- the tick ------------------------------------------------------------------------------
@@ -249,10 +240,7 @@ class CommandIntake:
                     self._check_type(i)
         last = self._last_tick_ns
         jumped = last is not None and now_ns < last
-        if self._io is not None:
-            self._drain(last if jumped else now_ns)
-        else:
-            self._take_waiting()
+        self._drain(last if jumped else now_ns)  # base_node: those still waiting
         for kind, (data, robots, received) in self._queued.items():
             if data and jumped:
                 # received before the backwards jump: never drives (the core's rule,

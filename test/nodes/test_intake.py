@@ -458,6 +458,43 @@ def test_a_command_received_just_before_a_backwards_jump_never_drives(robots: An
     assert rig.last('r0').twist.twist.linear.x == 0.0
 
 
+def _clock_unspun(rig: Robots, ns: int) -> None:
+    """Publish /clock = ns, spinning nothing, until every node's clock reads it (the follower)."""
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(ns, NS)
+    deadline = time.monotonic() + 10.0  # a hang guard
+    while any(n.get_clock().now().nanoseconds != ns for n in rig.nodes):
+        assert time.monotonic() < deadline, f'/clock {ns} never reached the node(s)'
+        rig.clock.publish(msg)
+        time.sleep(0.005)  # the publisher's pace, not an assertion
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_a_command_still_waiting_at_the_first_tick_after_a_jump_never_drives(
+        robots: Any, which: str) -> None:
+    """
+    A command that arrived before the jump and waits, untaken, until the tick after it.
+
+    Nothing is spun from the command to that tick, so base_node too takes it at the tick (with
+    the timer ready): like the fleet's drain, its unknown arrival counts as before the jump.
+    Before the fix base_node counted it from the tick, so it drove 0.5 s after the jump.
+    """
+    rig = robots(which, p('cmd_vel_timeout', 0.5))
+    rig.send('r0', twist(0.5))
+    rig.tick(10)
+    x = rig.last('r0').pose.pose.position.x
+    rig.cmd['r0'].publish(twist(0.5))
+    assert rig.cmd['r0'].wait_for_all_acked(Duration(seconds=10))  # waiting in the node's queue
+    rig.now -= 5 * NS
+    _clock_unspun(rig, rig.now)  # the timer re-arms on it
+    rig.now += DT
+    _clock_unspun(rig, rig.now)  # and is due
+    assert spin_until(rig.executor, lambda: _stamp(rig.last('r0').header) == rig.now)
+    rig.tick(30)
+    assert rig.last('r0').pose.pose.position.x == x
+    assert rig.last('r0').twist.twist.linear.x == 0.0
+
+
 def _console(which: str) -> List[str]:
     common = ['-p', 'cmd_vel_type:=twist_stamped', '-p', 'cmd_vel_timeout:=0.5']
     if which == 'base':
