@@ -25,6 +25,7 @@ import pytest
 import rclpy
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -242,6 +243,43 @@ def test_a_fixed_type_with_only_publishers_of_the_other_says_so_once(
 
 
 @pytest.mark.parametrize('which', NODES)
+@pytest.mark.parametrize('cmd_vel_type', ['auto', 'twist'])
+def test_a_best_effort_cmd_vel_publisher_is_named_once(
+        context: Any, executor: Any, which: str, cmd_vel_type: str, capfd: Any) -> None:
+    """A best-effort publisher on b's cmd_vel (never received: reliable): one line, for b."""
+    given = [Parameter('cmd_vel_type', value=cmd_vel_type)]
+    node = BaseNode(context=context, namespace='/yard/b', parameter_overrides=given) \
+        if which == 'base' else FleetNode(context=context, namespace='/yard', parameter_overrides=[
+            *given, Parameter('robots', value=['a', 'b'])])
+    own = rclpy.Context()
+    rclpy.init(context=own)
+    rig = rclpy.create_node('teleop', context=own)
+    rig.create_publisher(Twist, '/yard/a/cmd_vel', 10)
+    rig.create_publisher(Twist, '/yard/b/cmd_vel',
+                         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    executor.add_node(node)
+    err: List[str] = []
+    try:
+        def warned() -> bool:
+            err.append(capfd.readouterr().err)
+            return 'cmd_vel QoS: ' in ''.join(err)
+        assert spin_until(executor, warned)
+        spin_until(executor, lambda: False, timeout=2.5)  # two more rounds of looking
+        err.append(capfd.readouterr().err)
+    finally:
+        executor.remove_node(node)
+        rig.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=own)
+    lines = [line for line in ''.join(err).splitlines() if 'cmd_vel QoS: ' in line]
+    assert len(lines) == 1, lines
+    assert lines[0].endswith('cmd_vel QoS: /teleop publishes best effort, and cmd_vel '
+                             'is subscribed reliable' + (' for b' if which == 'fleet' else '')
+                             + '; none of their commands is received (publish cmd_vel '
+                             'reliable)'), lines[0]
+
+
+@pytest.mark.parametrize('which', NODES)
 def test_big_endian_cdr_is_read_by_both(robots: Any, which: str) -> None:
     """Big-endian Twist and TwistStamped records drive the robot as little-endian ones do."""
     rig = robots(which, p('cmd_vel_timeout', 0.0), p('cmd_vel_type', 'twist_stamped'),
@@ -415,6 +453,43 @@ def test_a_command_received_just_before_a_backwards_jump_never_drives(robots: An
     x = rig.last('r0').pose.pose.position.x
     rig.now -= 5 * NS
     drive_clock(rig.executor, rig.clock, rig.nodes, rig.now)
+    rig.tick(30)
+    assert rig.last('r0').pose.pose.position.x == x
+    assert rig.last('r0').twist.twist.linear.x == 0.0
+
+
+def _clock_unspun(rig: Robots, ns: int) -> None:
+    """Publish /clock = ns, spinning nothing, until every node's clock reads it (the follower)."""
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(ns, NS)
+    deadline = time.monotonic() + 10.0  # a hang guard
+    while any(n.get_clock().now().nanoseconds != ns for n in rig.nodes):
+        assert time.monotonic() < deadline, f'/clock {ns} never reached the node(s)'
+        rig.clock.publish(msg)
+        time.sleep(0.005)  # the publisher's pace, not an assertion
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_a_command_still_waiting_at_the_first_tick_after_a_jump_never_drives(
+        robots: Any, which: str) -> None:
+    """
+    A command that arrived before the jump and waits, untaken, until the tick after it.
+
+    Nothing is spun from the command to that tick, so base_node too takes it at the tick (with
+    the timer ready): like the fleet's drain, its unknown arrival counts as before the jump.
+    Before the fix base_node counted it from the tick, so it drove 0.5 s after the jump.
+    """
+    rig = robots(which, p('cmd_vel_timeout', 0.5))
+    rig.send('r0', twist(0.5))
+    rig.tick(10)
+    x = rig.last('r0').pose.pose.position.x
+    rig.cmd['r0'].publish(twist(0.5))
+    assert rig.cmd['r0'].wait_for_all_acked(Duration(seconds=10))  # waiting in the node's queue
+    rig.now -= 5 * NS
+    _clock_unspun(rig, rig.now)  # the timer re-arms on it
+    rig.now += DT
+    _clock_unspun(rig, rig.now)  # and is due
+    assert spin_until(rig.executor, lambda: _stamp(rig.last('r0').header) == rig.now)
     rig.tick(30)
     assert rig.last('r0').pose.pose.position.x == x
     assert rig.last('r0').twist.twist.linear.x == 0.0
