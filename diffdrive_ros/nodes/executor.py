@@ -30,8 +30,11 @@ ticking at 1 kHz, or following a 500 Hz ``/clock``, pays that on every wake.
   goes on as a ``Task`` of rclpy's, resumed as rclpy resumes them. Exceptions from callbacks
   propagate out of ``spin_once``, as with rclpy's executor.
 
-Callback groups are not consulted: with one thread a callback always ends before the next one
-starts, which is what every group allows.
+Callback groups are not consulted: with one thread a plain callback always ends before the
+next one starts, which is what every group allows. A coroutine callback is the exception: where
+rclpy's executor keeps a mutually exclusive group busy while such a task awaits (so a timer's
+next call waits for it), this one starts the next call anyway. No node of this package has
+an ``async`` callback; a user who runs one on this executor should know it.
 """
 
 from collections import deque
