@@ -240,3 +240,24 @@ def script_module(path: Path, name: str = '') -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def signalled_exit(argv: List[str], ready: str, sig: int, timeout: float = 30.0) -> tuple:
+    """
+    Start ``argv`` (ROS environment), send ``sig`` once ``ready`` is on its stderr, wait.
+
+    The process is killed if it outlives ``timeout`` (a guard, not an assertion about speed).
+
+    :returns: ``(returncode, stderr)``.
+    """
+    proc = subprocess.Popen(argv, env=ros_env(), stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True)
+    try:
+        seen = read_stderr_until(proc, ready)
+        proc.send_signal(sig)
+        _, rest = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, seen + rest

@@ -13,28 +13,28 @@ from typing import Any, List, Mapping, Optional, Sequence, Tuple
 MAP_FRAME = 'map'
 
 
-def scan_frame(params: Mapping[str, Any], namespace: str = '/') -> str:
+def sensor_frame(params: Mapping[str, Any], namespace: str, name: str, default: str) -> str:
     """
-    Return the frame of a robot's LaserScan: ``scan.frame_id``, prefixed like ``base_link``.
+    Return a sensor's frame: ``<name>.frame_id`` (or ``default``), prefixed like ``base_link``.
 
-    :param params: the node's parameter values (``scan.frame_id`` defaults to ``base_scan``).
+    :param params: the node's parameter values.
     :param namespace: the robot's namespace, which the prefix falls back to.
+    :param name: the sensor's parameter prefix (``scan``, ``imu``).
+    :param default: its frame when the parameter is not among ``params``.
     """
     prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
                                   params['tf_frame_prefix_enable'])
-    return prefix + params.get('scan.frame_id', 'base_scan')
+    return prefix + params.get(f'{name}.frame_id', default)
+
+
+def scan_frame(params: Mapping[str, Any], namespace: str = '/') -> str:
+    """Return the frame of a robot's LaserScan (``scan.frame_id``, default ``base_scan``)."""
+    return sensor_frame(params, namespace, 'scan', 'base_scan')
 
 
 def imu_frame(params: Mapping[str, Any], namespace: str = '/') -> str:
-    """
-    Return the frame of a robot's Imu: ``imu.frame_id``, prefixed like ``base_link``.
-
-    :param params: the node's parameter values (``imu.frame_id`` defaults to ``imu_link``).
-    :param namespace: the robot's namespace, which the prefix falls back to.
-    """
-    prefix = resolve_frame_prefix(params['tf_frame_prefix'], namespace,
-                                  params['tf_frame_prefix_enable'])
-    return prefix + params.get('imu.frame_id', 'imu_link')
+    """Return the frame of a robot's Imu (``imu.frame_id``, default ``imu_link``)."""
+    return sensor_frame(params, namespace, 'imu', 'imu_link')
 
 
 def frame_problem(params: Mapping[str, Any], namespace: str = '/',

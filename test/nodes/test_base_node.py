@@ -18,7 +18,7 @@ from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import ParameterError, spec_map
 from geometry_msgs.msg import Twist, TwistStamped
-from helpers import drive_clock, publisher, read_stderr_until, ros_env, spin_until
+from helpers import drive_clock, publisher, ros_env, signalled_exit, spin_until
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
@@ -409,19 +409,10 @@ def test_ground_truth_matches_odometry_without_slip(rig_factory: Any) -> None:
 @pytest.mark.slow
 def test_signal_gives_clean_exit(sig: int) -> None:
     """SIGINT and SIGTERM end base_node with code 0 and no traceback."""
-    proc = subprocess.Popen([BASE_NODE], env=ros_env(), stderr=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, text=True)
-    try:
-        seen = read_stderr_until(proc, 'base_node ready')
-        proc.send_signal(sig)
-        _, rest = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, seen + rest
-    assert 'Traceback' not in seen + rest
-    assert (seen + rest).count('tf2_msgs is not importable') <= 1
+    code, err = signalled_exit([BASE_NODE], 'base_node ready', sig)
+    assert code == 0, err
+    assert 'Traceback' not in err
+    assert err.count('tf2_msgs is not importable') <= 1
 
 
 def test_overflowing_command_is_dropped_and_the_base_keeps_publishing(

@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 from diffdrive_ros.nodes.executor import TickExecutor
-from helpers import read_stderr_until, ros_env, spin_until
+from helpers import ros_env, signalled_exit, spin_until
 import pytest
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -240,18 +240,10 @@ main_exit(build, sys.argv)
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_run_node_stops_on_a_signal(sig: int) -> None:
     """run_node, spinning a 1 kHz timer with TickExecutor, ends on a signal with code 0."""
-    proc = subprocess.Popen([sys.executable, '-c', NODE_SCRIPT], env=ros_env(),
-                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    try:
-        seen = read_stderr_until(proc, 'tick_main spinning')
-        proc.send_signal(sig)
-        _, rest = proc.communicate(timeout=5)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, seen + rest
-    assert 'Traceback' not in seen + rest
+    code, err = signalled_exit([sys.executable, '-c', NODE_SCRIPT], 'tick_main spinning', sig,
+                               timeout=5)
+    assert code == 0, err
+    assert 'Traceback' not in err
 
 
 SHUTDOWN_SCRIPT = """

@@ -206,6 +206,36 @@ def test_problems_still_pending_when_the_node_stops_are_logged(robots: Any, whic
     assert len(stopped) == 1 and 'linear.x' in stopped[0], stopped
 
 
+def _lines_said(executor: Any, capfd: Any, node: Any, rig_name: str, publishers: List[tuple],
+                marker: str) -> List[str]:
+    """
+    Spin ``node`` beside publishers of a context of its own until ``marker`` is logged.
+
+    Then two more rounds of the node's looking at publishers; return the lines with ``marker``.
+    A participant of its own: one may not hold a topic of two types.
+    """
+    own = rclpy.Context()
+    rclpy.init(context=own)
+    rig = rclpy.create_node(rig_name, context=own)
+    for msg_type, topic, qos in publishers:
+        rig.create_publisher(msg_type, topic, qos)
+    executor.add_node(node)
+    err: List[str] = []
+    try:
+        def said() -> bool:
+            err.append(capfd.readouterr().err)
+            return marker in ''.join(err)
+        assert spin_until(executor, said)
+        spin_until(executor, lambda: False, timeout=2.5)  # two more rounds of looking
+        err.append(capfd.readouterr().err)
+    finally:
+        executor.remove_node(node)
+        rig.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=own)
+    return [line for line in ''.join(err).splitlines() if marker in line]
+
+
 @pytest.mark.parametrize('which', NODES)
 def test_a_fixed_type_with_only_publishers_of_the_other_says_so_once(
         context: Any, executor: Any, which: str, capfd: Any) -> None:
@@ -214,26 +244,9 @@ def test_a_fixed_type_with_only_publishers_of_the_other_says_so_once(
     node = BaseNode(context=context, namespace='/yard/b', parameter_overrides=fixed) \
         if which == 'base' else FleetNode(context=context, namespace='/yard', parameter_overrides=[
             *fixed, Parameter('robots', value=['a', 'b'])])
-    own = rclpy.Context()  # a participant of its own: one may not hold a topic of two types
-    rclpy.init(context=own)
-    rig = rclpy.create_node('typed_rig', context=own)
-    rig.create_publisher(Twist, '/yard/a/cmd_vel', 10)
-    rig.create_publisher(TwistStamped, '/yard/b/cmd_vel', 10)
-    executor.add_node(node)
-    err: List[str] = []
-    try:
-        def warned() -> bool:
-            err.append(capfd.readouterr().err)
-            return 'cmd_vel_type twist: ' in ''.join(err)
-        assert spin_until(executor, warned)
-        spin_until(executor, lambda: False, timeout=2.5)  # two more rounds of looking
-        err.append(capfd.readouterr().err)
-    finally:
-        executor.remove_node(node)
-        rig.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown(context=own)
-    lines = [line for line in ''.join(err).splitlines() if 'cmd_vel_type twist: ' in line]
+    lines = _lines_said(executor, capfd, node, 'typed_rig', [
+        (Twist, '/yard/a/cmd_vel', 10), (TwistStamped, '/yard/b/cmd_vel', 10)],
+        'cmd_vel_type twist: ')
     assert len(lines) == 1, lines
     assert lines[0].endswith('cmd_vel_type twist: only publishers of '
                              'geometry_msgs/msg/TwistStamped on cmd_vel'
@@ -251,27 +264,11 @@ def test_a_best_effort_cmd_vel_publisher_is_named_once(
     node = BaseNode(context=context, namespace='/yard/b', parameter_overrides=given) \
         if which == 'base' else FleetNode(context=context, namespace='/yard', parameter_overrides=[
             *given, Parameter('robots', value=['a', 'b'])])
-    own = rclpy.Context()
-    rclpy.init(context=own)
-    rig = rclpy.create_node('teleop', context=own)
-    rig.create_publisher(Twist, '/yard/a/cmd_vel', 10)
-    rig.create_publisher(Twist, '/yard/b/cmd_vel',
-                         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-    executor.add_node(node)
-    err: List[str] = []
-    try:
-        def warned() -> bool:
-            err.append(capfd.readouterr().err)
-            return 'cmd_vel QoS: ' in ''.join(err)
-        assert spin_until(executor, warned)
-        spin_until(executor, lambda: False, timeout=2.5)  # two more rounds of looking
-        err.append(capfd.readouterr().err)
-    finally:
-        executor.remove_node(node)
-        rig.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown(context=own)
-    lines = [line for line in ''.join(err).splitlines() if 'cmd_vel QoS: ' in line]
+    lines = _lines_said(executor, capfd, node, 'teleop', [
+        (Twist, '/yard/a/cmd_vel', 10),
+        (Twist, '/yard/b/cmd_vel',
+         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))],
+        'cmd_vel QoS: ')
     assert len(lines) == 1, lines
     assert lines[0].endswith('cmd_vel QoS: /teleop publishes best effort, and cmd_vel '
                              'is subscribed reliable' + (' for b' if which == 'fleet' else '')
