@@ -20,6 +20,18 @@ from numpy.typing import ArrayLike
 _TWO_PI = 2.0 * math.pi
 
 
+def mount_pose(mount: Any) -> Tuple[float, float, float]:
+    """
+    Return a sensor's mount on the base as 3 floats ``(x, y, yaw)``.
+
+    :raises ValueError: unless it is 3 finite numbers.
+    """
+    pose = tuple(float(v) for v in mount)
+    if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+        raise ValueError(f'mount = {mount!r} is invalid: must be 3 finite numbers [x, y, yaw]')
+    return pose  # type: ignore[return-value]
+
+
 def wrap_angle(a: ArrayLike) -> np.ndarray:
     """
     Wrap angles to ``(-pi, pi]``; angles already in range are returned unchanged (bit-exact).

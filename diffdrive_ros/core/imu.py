@@ -54,6 +54,7 @@ from typing import NamedTuple, Optional, Sequence, Tuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .geometry import mount_pose
 from .noise import noise_keys, normal_pairs
 from .stamps import check_rate, RateSchedule
 from .units import NS_PER_S
@@ -101,11 +102,7 @@ class ImuConfig:
     def __post_init__(self) -> None:
         """Check the fields."""
         check_rate(self.rate)
-        mount = tuple(float(v) for v in self.mount)
-        if len(mount) != 3 or not all(math.isfinite(v) for v in mount):
-            raise ValueError(f'mount = {self.mount!r} is invalid: must be 3 finite numbers '
-                             '[x, y, yaw]')
-        object.__setattr__(self, 'mount', mount)
+        object.__setattr__(self, 'mount', mount_pose(self.mount))
         for name in ('gyro_noise', 'gyro_bias', 'gyro_bias_walk', 'accel_noise', 'accel_bias',
                      'accel_bias_walk', 'gravity'):
             value = getattr(self, name)

@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike
 
 from . import raycast
 from .contact import edge_mask, Motion, move_discs
-from .geometry import wrap_angle
+from .geometry import mount_pose, wrap_angle
 from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
 from .noise import noise_keys, normal_pairs
@@ -274,11 +274,7 @@ class ScanConfig:
             raise ValueError(f'range_min ({self.range_min!r}) and range_max '
                              f'({self.range_max!r}) must satisfy 0 <= range_min < range_max')
         check_rate(self.rate)
-        mount = tuple(float(v) for v in self.mount)
-        if len(mount) != 3 or not all(math.isfinite(v) for v in mount):
-            raise ValueError(f'mount = {self.mount!r} is invalid: must be 3 finite numbers '
-                             '[x, y, yaw]')
-        object.__setattr__(self, 'mount', mount)
+        object.__setattr__(self, 'mount', mount_pose(self.mount))
         if not (0.0 <= self.noise_stddev < math.inf):
             raise ValueError(f'noise_stddev = {self.noise_stddev!r} is invalid: must be '
                              'finite and >= 0')
