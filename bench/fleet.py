@@ -26,15 +26,10 @@ the time of each stage of its ticks per robot: take (the raw takes of every cmd_
 (decoding and handing the commands over), step (the core), encode (every output's CDR) and publish
 (the raw publishes and the checks around them). The floor's child leaves without tearing down.
 
-``--outputs N@RATE`` measures instead, in this process and in CPU time
-(``time.process_time``, so the load of other processes does not count), one tick of the output
-path of ``fleet_node`` (:class:`~diffdrive_ros.nodes.outputs.NodeOutputs`: the readers asked,
-then ``publish`` with no reader but ``/tf``) for N robots stepped at RATE, without the IMU, with
-it exact and with noise of every kind: the IMU's own cost, which the process runs above cannot
-resolve on a loaded machine.
+The IMU's own cost on the output path is ``bench/imu.py``'s.
 
 Run: ``.venv/bin/python bench/fleet.py [--duration 4] [--cases 10@50 100@50 ...] [--large]
-[--before DIR] [--outputs 100@50]`` with the ROS environment of the working rules (SHM, localhost).
+[--before DIR]`` with the ROS environment of the working rules (SHM, localhost).
 """
 
 import argparse
@@ -294,44 +289,6 @@ def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup
     return results
 
 
-def output_cost(n: int, rate: float, ticks: int = 1500) -> Dict[str, float]:
-    """Return the output path's CPU per tick (us) of N robots: no IMU, exact, noisy."""
-    import rclpy
-    from rclpy.parameter import Parameter
-    from diffdrive_ros.nodes.fleet_node import FleetNode
-
-    rclpy.init()
-    names = _names(n)
-    poses = [c for i in range(n) for c in (i % 40 * 2.0, i // 40 * 2.0, 0.0)]
-    noise = [tuple(line.strip().split(': ')) for line in IMU_PARAMS.splitlines()]
-    cases = {'no IMU': [], 'IMU exact': [('imu.rate', str(rate))],
-             'IMU noisy': [('imu.rate', str(rate))] + noise}
-    import yaml
-
-    costs = {}
-    try:
-        for label, extra in cases.items():
-            node = FleetNode(parameter_overrides=[
-                Parameter('robots', value=names), Parameter('initial_poses', value=poses),
-                Parameter('publish_rate', value=rate)]
-                + [Parameter(k, value=yaml.safe_load(v)) for k, v in extra])
-            node._timer.cancel()
-            sim, outputs = node.simulator, node.outputs
-            sim.set_commands(list(range(n)), [0.2] * n, [0.1] * n, [0.0] * n)
-            dt, spent = 1.0 / rate, 0.0
-            for k in range(1, ticks + 1):
-                out = sim.step(k * dt, dt)
-                t0 = time.process_time()
-                outputs.look_for_readers()
-                outputs.publish(out, int(round(k * dt * 1e9)), sim.recoveries)
-                spent += time.process_time() - t0
-            costs[label] = spent / ticks * 1e6
-            node.destroy_node()
-    finally:
-        rclpy.try_shutdown()
-    return costs
-
-
 def _per_tick(f: Dict[str, Any]) -> float:
     return f['cpu'] / max(f['ticks'], 1)
 
@@ -389,22 +346,8 @@ def main() -> None:
     parser.add_argument('--n', type=int)
     parser.add_argument('--rate', type=float)
     parser.add_argument('--params')
-    parser.add_argument('--outputs', metavar='N@RATE', default=None,
-                        help="the output path's CPU per tick without and with the IMU, "
-                             'in this process')
     docs_tables.add_option(parser)
     args = parser.parse_args()
-    if args.outputs:
-        n_text, _, rate_text = args.outputs.partition('@')
-        n, rate = int(n_text), float(rate_text)
-        load = ' '.join(f'{x:.2f}' for x in os.getloadavg())
-        print(f'output path of {n} robots at {rate:g} Hz, CPU per tick (load {load}):')
-        costs = output_cost(n, rate)
-        for label, us in costs.items():
-            extra = us - costs['no IMU']
-            print(f'  {label:10s} {us:6.0f} us   IMU {extra:+5.0f} us = '
-                  f'{100 * extra * 1e-6 * rate:.2f} % of a core')
-        return
     if args.child:
         if args.child == 'fleet':
             result = fleet_child(args.params, args.warmup, args.duration)
