@@ -21,9 +21,11 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- The world: Pillow reads PNG maps (PGM maps need nothing more). The laser's ray caster
-       runs compiled with numba where it imports (pip install numba; docs/world.md) and in
-       numpy otherwise, with the same ranges. -->
+       and the contact kernels run compiled with numba where it imports (rosdep's
+       python3-numba, or pip install numba; docs/world.md) and in numpy otherwise, with the
+       same results: declared so that a colcon user gets the fast engines, never required. -->
   <exec_depend>python3-pil</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <!-- The bag tools also need the mcap Python package (PyPI: pip install mcap), which has no
        rosdep key; rosbag2's MCAP plugin is not needed. -->
   <exec_depend>python3-matplotlib</exec_depend>

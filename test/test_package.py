@@ -127,3 +127,17 @@ def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context
     assert proc.returncode == 0, err
     assert 'Traceback' not in err
     assert got[-1].header.frame_id == 'odom'
+
+
+def test_package_xml_declares_the_optional_engines_rosdep_can_install() -> None:
+    """
+    numba (rosdep key python3-numba) is declared: colcon users get the compiled kernels.
+
+    The package imports it only where it is there (core/jit.py) and runs on numpy without it;
+    failed before: package.xml did not name it, so `rosdep install` left the fast engines out.
+    """
+    root = ElementTree.parse(REPO / 'package.xml').getroot()
+    depends = {e.text for e in root.findall('exec_depend')}
+    assert 'python3-numba' in depends
+    jit = (REPO / 'diffdrive_ros' / 'core' / 'jit.py').read_text()
+    assert 'import numba' in jit and 'except ImportError' in jit
