@@ -131,7 +131,7 @@ def test_colcon_built_base_node_publishes_odometry(colcon_install: Path, context
 
 def test_package_xml_declares_the_optional_engines_rosdep_can_install() -> None:
     """
-    numba (rosdep key python3-numba) is declared: colcon users get the compiled kernels.
+    The numba of rosdep (python3-numba) is declared: colcon users get the compiled kernels.
 
     The package imports it only where it is there (core/jit.py) and runs on numpy without it;
     failed before: package.xml did not name it, so `rosdep install` left the fast engines out.
