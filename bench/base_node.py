@@ -176,6 +176,21 @@ class Probe:
         self._stop()
 
 
+def floor_messages() -> tuple:
+    """Return the floor's pre-built Odometry and JointState (base_node's labels, at rest)."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    odom = Odometry()
+    odom.header.frame_id, odom.child_frame_id = 'odom', 'base_link'
+    joints = JointState()
+    joints.name = ['left_wheel_joint', 'right_wheel_joint']
+    joints.position = array.array('d', [0.0, 0.0])
+    joints.velocity = array.array('d', [0.0, 0.0])
+    joints.effort = array.array('d', [0.0, 0.0])
+    return odom, joints
+
+
 def floor_child(rate: float, namespace: str, sim: bool) -> None:
     """Run the bare rclpy floor: a timer publishing a pre-built Odometry and JointState."""
     import rclpy
@@ -190,13 +205,7 @@ def floor_child(rate: float, namespace: str, sim: bool) -> None:
         Parameter('use_sim_time', value=sim)])
     odom_pub = node.create_publisher(Odometry, 'odom', 10)
     joint_pub = node.create_publisher(JointState, 'joint_states', 10)
-    odom = Odometry()
-    odom.header.frame_id, odom.child_frame_id = 'odom', 'base_link'
-    joints = JointState()
-    joints.name = ['left_wheel_joint', 'right_wheel_joint']
-    joints.position = array.array('d', [0.0, 0.0])
-    joints.velocity = array.array('d', [0.0, 0.0])
-    joints.effort = array.array('d', [0.0, 0.0])
+    odom, joints = floor_messages()
     clock = node.get_clock()
     done = threading.Event()
     probe = Probe(lambda: [node], done.set)

@@ -37,7 +37,8 @@ import threading
 import time
 from typing import Any, Dict, List, Optional
 
-import docs_tables  # bench/ is on the path when a bench script runs
+from base_node import floor_messages  # bench/ is on the path when a bench script runs
+import docs_tables
 import numpy as np
 
 NODE_RATE = 1000.0
@@ -64,8 +65,6 @@ def _load() -> str:
 
 def floor_child(seconds: float, namespace: str) -> None:
     """Run a bare rclpy node with one 1 kHz timer publishing odom and joint_states (the floor)."""
-    import array
-
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
@@ -78,13 +77,7 @@ def floor_child(seconds: float, namespace: str) -> None:
     node = rclpy.create_node('floor', namespace=namespace)
     odom_pub = node.create_publisher(Odometry, 'odom', RELIABLE_10)
     joint_pub = node.create_publisher(JointState, 'joint_states', RELIABLE_10)
-    odom = Odometry()
-    odom.header.frame_id, odom.child_frame_id = 'odom', 'base_link'
-    joints = JointState()
-    joints.name = ['left_wheel_joint', 'right_wheel_joint']
-    joints.position = array.array('d', [0.0, 0.0])
-    joints.velocity = array.array('d', [0.0, 0.0])
-    joints.effort = array.array('d', [0.0, 0.0])
+    odom, joints = floor_messages()  # bench/base_node.py's floor
     clock = node.get_clock()
 
     def tick() -> None:
