@@ -366,6 +366,17 @@ def _one_clock(node: Any, case: Case) -> None:
                            'another process shares the domain (let the bench claim one)')
 
 
+def _heard(arrivals: Dict[str, List[float]], odom_subs: Sequence[Any], cmd_pub: Any) -> bool:
+    """
+    Return whether the window may open: every child's odom matched *and heard*, cmd_vel matched.
+
+    Discovery alone is not enough: a child on sim time has matched its publishers before the
+    first ``/clock`` reaches it, and a window opened then can close before it ticks once.
+    """
+    return all(arrivals.values()) and all(sub.get_publisher_count() for sub in odom_subs) and (
+        bool(cmd_pub.get_subscription_count()))
+
+
 def run_case(case: Case, tree: Optional[str], index: int, warmup: float, duration: float,
              cmd_rate: float, pids: List[int]) -> Dict[str, Dict[str, Any]]:
     """
@@ -424,8 +435,7 @@ def run_case(case: Case, tree: Optional[str], index: int, warmup: float, duratio
                     raise RuntimeError(f'{case.label()}: the {child.kind} child exited with '
                                        f'code {child.proc.returncode} before its figures: '
                                        f'{child.tail()}')
-            found = all(sub.get_publisher_count() for sub in odom_subs) and bool(
-                cmd_pub.get_subscription_count())
+            found = _heard(arrivals, odom_subs, cmd_pub)
             if window is None and found and all(child.ready for child in children):
                 window = (time.monotonic() + warmup, time.monotonic() + warmup + duration)
                 for child in children:
@@ -434,7 +444,7 @@ def run_case(case: Case, tree: Optional[str], index: int, warmup: float, duratio
             if time.monotonic() > deadline:
                 late = [c for c in children if not (c.ready if window is None else c.gone())]
                 what = ('stop' if window is not None else 'start' if late else
-                        'find the odom and cmd_vel of the floor and the base')
+                        'hear the odom of the floor and the base, or find their cmd_vel')
                 raise RuntimeError(f'{case.label()}: did not {what} in time' + ''.join(
                     f'; the {c.kind} child: {c.tail()}' for c in late))
         for child in children:

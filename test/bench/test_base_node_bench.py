@@ -96,6 +96,32 @@ def test_a_second_clock_on_the_domain_fails_the_run(monkeypatch: pytest.MonkeyPa
         bench._one_clock(graph, case)
 
 
+def test_the_window_waits_until_each_child_is_heard(monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    Matched publishers are not enough: a child on sim time matches before its first /clock.
+
+    A CI run on a fresh machine opened the window then, and the base had not ticked once in it
+    (its row 0 ticks, 0 received). Before the fix the window opened on discovery alone.
+    """
+    bench = _bench(monkeypatch)
+
+    class Entity:
+        def __init__(self, count: int) -> None:
+            self.count = count
+
+        def get_publisher_count(self) -> int:
+            return self.count
+
+        def get_subscription_count(self) -> int:
+            return self.count
+
+    subs, cmd = [Entity(1), Entity(1)], Entity(1)
+    assert not bench._heard({'floor': [1.0], 'base': []}, subs, cmd)  # the base not yet heard
+    assert bench._heard({'floor': [1.0], 'base': [2.0]}, subs, cmd)
+    assert not bench._heard({'floor': [1.0], 'base': [2.0]}, subs, Entity(0))  # cmd_vel unseen
+    assert not bench._heard({'floor': [1.0], 'base': [2.0]}, [Entity(1), Entity(0)], cmd)
+
+
 def test_before_exports_the_commit_and_names_it(tmp_path: Path,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     """``--before REV`` is HEAD's diffdrive_ros in a directory named after its commit."""
