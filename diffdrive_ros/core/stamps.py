@@ -165,3 +165,103 @@ class RateSchedule:
         self._next = (now_ns if behind else self._next) + self.period
         self._last = now_ns
         return True
+
+
+class StaggeredSchedule:
+    """
+    The schedule of N robots' outputs at ``rate`` Hz each, their phases spread over the period.
+
+    The scans of a fleet (``base_node`` is the case N = 1), live and in replay. Robot ``i`` is
+    due at the times ``a + phase[i] + m P`` (``m`` an integer) of a grid anchored at ``a``, with
+    ``P = 1 / rate`` in ns and ``phase[i] = floor(i P / N)``: the phases depend on the robot's
+    index and the period only, never on the ticks. A tick claims the grid times in
+    ``(previous tick, now]``: each robot is due at the first tick at or after each of its grid
+    times, at most once per tick, and a tick of length ``d`` finds at most ``ceil(N d / P)``
+    robots due, ``ceil(N / k)`` for ``k`` ticks per period, the robots due being consecutive
+    indices (cyclically). With no tick period given this is :class:`RateSchedule` for N = 1.
+
+    The clock's misbehaviour, by :class:`RateSchedule`'s rules:
+
+    - the first tick **restarts** the schedule: ``a`` is the tick, and it claims the window
+      ``(now - w, now]`` of the new grid (robot 0, and the robots just before it in phase:
+      a tick's share), ``w = min(tick period, P)``;
+    - a tick earlier than the last tick at which a robot was due (a clock that jumped back: a
+      looped bag, a restarted simulator) restarts it, so the outputs do not fall silent until
+      the old time comes round again; a tick at or after that one but before the previous tick
+      finds nothing due;
+    - a standing clock (the tick's time again) finds nothing due;
+    - a tick that finds the oldest grid time not yet claimed ``B`` behind or more (a clock that
+      stalled, or jumped forward), ``B = min(2 tick periods, P)``, restarts it, so no tick
+      scans the robots of more than about two ticks' shares, whatever the clock does (the
+      robots of the window skipped scan at their new phase instead: a delay, once).
+
+    With ``scan.rate`` at or above the tick rate (``w = B = P``) every robot is due every tick.
+
+    :param rate: Hz, > 0.
+    :param count: N, the number of robots, >= 1.
+    :param tick_ns: the tick period (``1 / publish_rate``), ns; None: unknown (``w = B = P``).
+    """
+
+    def __init__(self, rate: float, count: int = 1, tick_ns: Optional[int] = None) -> None:
+        """Start with the first tick a restart."""
+        check_rate(rate)
+        self.period = int(round(NS_PER_S / rate))
+        self.count = int(count)
+        if self.count < 1:
+            raise ValueError(f'count = {count!r} is invalid: must be >= 1')
+        p = self.period
+        #: ``(N,)`` each robot's phase in the period, ns (non-decreasing in the index).
+        self.phases = np.array([i * p // self.count for i in range(self.count)], dtype=np.int64)
+        tick = p if tick_ns is None else max(1, int(tick_ns))
+        self._window = min(tick, p)
+        self._behind = min(2 * tick, p)
+        self._anchor: Optional[int] = None
+        self._prev = 0  # the previous tick
+        self._last = 0  # the last tick at which a robot was due
+        self._all = np.arange(self.count, dtype=np.int64)
+
+    def _after(self, offset: int) -> int:
+        """Return the index of the first phase above ``offset`` (N if none)."""
+        return int(np.searchsorted(self.phases, offset, side='right'))
+
+    def _between(self, lo: int, hi: int) -> np.ndarray:
+        """Return the robots whose phase lies in the cyclic window ``(lo, hi]`` of the period."""
+        a, b = self._after(lo), self._after(hi)
+        if lo <= hi:
+            return self._all[a:b]
+        return np.concatenate([self._all[:b], self._all[a:]])
+
+    def _restart(self, now_ns: int) -> np.ndarray:
+        self._anchor = now_ns
+        # the window (now - w, now] of the grid anchored at now: phase 0, and phases above P - w
+        return self._between(self.period - self._window, 0) if self._window < self.period \
+            else self._all
+
+    def due(self, now_ns: int) -> np.ndarray:
+        """
+        Return the robots due at tick ``now_ns`` (sorted indices), and advance the schedule.
+
+        :param now_ns: the tick time, ns.
+        :returns: ``(M,)`` int64 indices, empty when none is due.
+        """
+        now = int(now_ns)
+        p = self.period
+        if self._anchor is None or now < self._last:
+            robots = self._restart(now)
+        elif now < self._prev:
+            return self._all[:0]
+        else:
+            offset = (self._prev - self._anchor) % p
+            first = self._after(offset)
+            oldest = self._prev - offset + (int(self.phases[first]) if first < self.count
+                                            else p)
+            if now - oldest >= self._behind:
+                robots = self._restart(now)
+            elif now - self._prev >= p:
+                robots = self._all
+            else:
+                robots = self._between(offset, (now - self._anchor) % p)
+        self._prev = now
+        if robots.size:
+            self._last = now
+        return robots

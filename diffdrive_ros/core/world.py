@@ -49,7 +49,7 @@ from .geometry import mount_pose, wrap_angle
 from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
 from .noise import noise_keys, normal_pairs
-from .stamps import check_rate, RateSchedule
+from .stamps import check_rate, StaggeredSchedule
 
 #: Offset added to a robot's seed for its scan noise stream, outside the ``seed`` parameter's
 #: range (0 .. 2**31 - 1), so a scan stream never equals any robot's encoder stream.
@@ -301,11 +301,15 @@ class World:
     :param scan: the laser every robot carries, or ``None`` for no scans.
     :param seeds: the N robots' noise seeds (the ``seed`` of each base, as the encoder noise);
         scan noise draws from a stream of its own per robot.
+    :param tick_rate: the rate of the ticks that ask :meth:`scans_due` (``publish_rate``),
+        Hz, for the scan schedule's restarts (:class:`.stamps.StaggeredSchedule`); None:
+        unknown.
     :raises ValueError: on a negative or non-finite radius or a seed count that is not N.
     """
 
     def __init__(self, grid: Optional[Grid], radius: ArrayLike, count: int = 1,
-                 scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None) -> None:
+                 scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None,
+                 tick_rate: Optional[float] = None) -> None:
         """Build the world with no contact yet and map -> odom the identity."""
         self.count = int(count)
         r = np.broadcast_to(np.asarray(radius, dtype=float), (self.count,)).copy()
@@ -335,7 +339,9 @@ class World:
         #: ``(N,)`` whether each robot's last step ended in contact.
         self.touching = np.zeros(self.count, dtype=bool)
         self._scans = np.zeros(self.count, dtype=np.uint64)
-        self._schedule = None if scan is None else RateSchedule(scan.rate)
+        tick_ns = None if tick_rate is None else int(round(1e9 / tick_rate))
+        self._schedule = None if scan is None \
+            else StaggeredSchedule(scan.rate, self.count, tick_ns)
 
     def place(self, poses: ArrayLike, pitch: float,
               min_pitch: Optional[float] = None) -> np.ndarray:
@@ -380,19 +386,23 @@ class World:
                 f'{self.start_pitch:g} m apart, nearest (0, 0) first: {names[0]} at {at(0)} .. '
                 f'{names[-1]} at {at(self.count - 1)}')
 
-    def scan_due(self, now_ns: int) -> bool:
+    def scans_due(self, now_ns: int) -> np.ndarray:
         """
-        Say whether the scans are due at tick ``now_ns`` (the one schedule of nodes and replay).
+        Return the robots whose scan is due at tick ``now_ns``: the one schedule of all callers.
 
-        The first tick scans; then every ``1 / rate`` after the previous scan time, at the first
-        tick at or after it (a tick that finds the schedule a whole period behind restarts it
-        from itself, so a stalled clock never causes a burst).
+        The scans are staggered (:class:`.stamps.StaggeredSchedule`): robot i scans at its own
+        phase, ``i / N`` of the period after robot 0, at the first tick at or after each of
+        its scan times, so a tick scans a share of the fleet, at most ``ceil(N / k)`` robots
+        for ``k`` ticks per period (``base_node``, N = 1: the first tick, then every ``1 / rate``).
+        A clock that jumps back, or stalls and jumps forward, restarts the schedule from the
+        tick, the phases kept: never a burst of the whole fleet.
 
         :param now_ns: the tick time, ns.
-        :returns: True when this tick should call :meth:`scan` (False with no scan).
+        :returns: ``(M,)`` sorted robot indices to pass to :meth:`scan` (empty: none, or no
+            scan configured).
         """
         if self._schedule is None:
-            return False
+            return np.zeros(0, dtype=np.int64)
         return self._schedule.due(now_ns)
 
     def set_grid(self, grid: Optional[Grid]) -> None:

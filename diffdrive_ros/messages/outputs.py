@@ -169,21 +169,66 @@ def laser_scan_layout(frame: str, scan: Any) -> cdr.FixedLayout:
 
 class ScanEncoder:
     """
-    Encode the LaserScans of N robots for one scan time (float32 ranges, as the message has).
+    Encode the LaserScans of the robots scanned at one time (float32 ranges, as the message has).
+
+    The scans are staggered (:meth:`diffdrive_ros.core.world.World.scans_due`): a tick scans a
+    share of the fleet, consecutive robots mostly. :meth:`encode` writes the messages of those
+    robots only, in one vectorised pass: their templates copied as runs of consecutive robots,
+    the stamps and every range written with one numpy assignment each.
 
     :param frames: each robot's scan frame.
     :param scan: the :class:`diffdrive_ros.core.world.ScanConfig` they share.
     """
 
     def __init__(self, frames: Sequence[str], scan: Any) -> None:
-        """Build the layouts."""
-        self.layout = cdr.ScatterLayout.concat([laser_scan_layout(f, scan) for f in frames])
+        """Build the layouts (one shape per frame length, :class:`LabelShapes`)."""
+        shapes = LabelShapes(lambda labels: laser_scan_layout(labels[0], scan))
+        layouts = [shapes([f]) for f in frames]
+        self.layout = cdr.ScatterLayout.concat(layouts)
+        self.count = len(layouts)
+        self._template = self.layout.template
+        self._starts = self.layout.starts
+        self._sizes = np.diff(self._starts)
+        # every offset is a multiple of 4 (CDR aligns the body; each message's size is one too),
+        # so the stamps and ranges are words of the buffer viewed as 32-bit values
+        self._stamp = np.array([layout.leaves['header.stamp.sec'][0] for layout in layouts],
+                               dtype=np.int64) // 4
+        self._ranges = np.array([layout.leaves['ranges'][0] for layout in layouts],
+                                dtype=np.int64) // 4
+        self._beams = np.arange(scan.angles.size, dtype=np.int64)
+        if np.any(self._sizes % 4) or layouts[0].template[1] != 1:
+            raise ValueError('ScanEncoder: a LaserScan layout is not word-aligned CDR_LE')
 
-    def encode(self, stamp_ns: int, ranges: np.ndarray) -> List[bytes]:
-        """Return the N messages of ``(N, B)`` ranges, as bytes to publish."""
-        columns = stamp_columns('header.', stamp_ns)
-        columns['ranges'] = ranges
-        return FleetEncoder.split(self.layout, self.layout.encode(columns))
+    def encode(self, stamp_ns: int, ranges: np.ndarray,
+               robots: Optional[Sequence[int]] = None) -> List[bytes]:
+        """
+        Return the messages of ``robots``, as bytes to publish, in the order of ``robots``.
+
+        :param stamp_ns: the time the scans were taken, ns.
+        :param ranges: ``(M, B)`` ranges, row k robot ``robots[k]``'s.
+        :param robots: the robots scanned, sorted indices (None: all, in order).
+        """
+        sel = np.arange(self.count) if robots is None else np.asarray(robots, dtype=np.int64)
+        if sel.size == 0:
+            return []
+        sizes = self._sizes[sel]
+        ends = np.cumsum(sizes)
+        begins = ends - sizes
+        # the templates, a slice per run of consecutive robots
+        cut = np.flatnonzero(np.diff(sel) != 1) + 1
+        firsts = sel[np.concatenate([[0], cut])].tolist()
+        lasts = sel[np.concatenate([cut - 1, [sel.size - 1]])].tolist()
+        starts = self._starts
+        buf = np.concatenate([self._template[starts[a]:starts[b + 1]]
+                              for a, b in zip(firsts, lasts)])
+        words = begins // 4
+        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+        buf.view('<i4')[words + self._stamp[sel]] = sec
+        buf.view('<u4')[words + self._stamp[sel] + 1] = nanosec
+        at = (words + self._ranges[sel])[:, None] + self._beams
+        buf.view('<f4')[at] = np.asarray(ranges, dtype='<f4').reshape(at.shape)
+        blob = buf.tobytes()
+        return [blob[a:b] for a, b in zip(begins.tolist(), ends.tolist())]
 
 
 def imu_layout(frame: str, imu: Any) -> cdr.FixedLayout:

@@ -28,9 +28,11 @@ names the service: ``<node name>/map``). The collisions run inside the simulator
 :class:`~diffdrive_ros.core.fleet.FleetSimulator`); map -> odom goes out in the nodes' own
 TFMessage (unless ``enable_map_tf`` is false). :meth:`NodeWorld.tick`, called after each
 step, applies the ``initialpose`` requests received since the last tick, publishes the scans
-that are due (all robots in one :meth:`~diffdrive_ros.core.world.World.scan` call, encoded with
-numpy by :class:`~diffdrive_ros.messages.outputs.ScanEncoder`) and logs the contact count at
-most every 5 s when it changed.
+that are due (staggered, :meth:`~diffdrive_ros.core.world.World.scans_due`: each robot at its
+own phase, a share of the fleet per tick; the robots due in one
+:meth:`~diffdrive_ros.core.world.World.scan` call, encoded with numpy by
+:class:`~diffdrive_ros.messages.outputs.ScanEncoder`) and logs the contact count at most every
+5 s when it changed.
 """
 
 import array
@@ -119,7 +121,8 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
                             origin_yaw=values['map_origin_yaw'], warn=warn)
         except MapError as err:
             raise ParameterError('map', values['map'], str(err)) from None
-    world = World(grid, values['footprint_radius'], len(names), scan, seeds)
+    world = World(grid, values['footprint_radius'], len(names), scan, seeds,
+                  values['publish_rate'])
     if not given and grid is not None:
         try:
             poses = world.place(poses, *placement_pitch(values))
@@ -291,7 +294,7 @@ class NodeWorld:
         far, if any). The map file is named by its file name (the parameter holds the whole
         path), escaped (:func:`~diffdrive_ros.core.text.peer_text`): a name with a newline or
         an escape sequence stays in the one line. The scan rate is the one published: at most
-        one scan per tick (:meth:`~diffdrive_ros.core.world.World.scan_due`), so a
+        one scan per tick (:meth:`~diffdrive_ros.core.world.World.scans_due`), so a
         ``scan.rate`` above ``publish_rate`` gives ``publish_rate``, and the line says so.
         """
         grid = self.world.grid
@@ -377,10 +380,11 @@ class NodeWorld:
         if self._requests:
             true_poses = self._teleport(true_poses, np.atleast_2d(out.pose))
         self._true_poses = true_poses
-        if self._scan_pubs and self.world.scan_due(now):
-            ranges = self.world.scan(true_poses)
-            for send, msg in zip(self._scan_pubs, self._scans.encode(now, ranges)):
-                send(msg)
+        due = self.world.scans_due(now) if self._scan_pubs else ()
+        if len(due):  # the robots whose turn it is (staggered), in one cast and one encoding
+            ranges = self.world.scan(true_poses, due)
+            for i, msg in zip(due.tolist(), self._scans.encode(now, ranges, due)):
+                self._scan_pubs[i](msg)
         self._log_contacts(now)
 
     def _teleport(self, true_poses: np.ndarray, odom: np.ndarray) -> np.ndarray:

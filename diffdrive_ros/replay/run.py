@@ -199,8 +199,8 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
         contacts = world.contacts.tolist()
         if world.scan_config is not None:
             index, ranges = cast_scans(world, [r.out['true_pose'] for r in robots], ticks)
-            for robot, scans in zip(robots, ranges):
-                robot.out['scan_index'] = index
+            for robot, ticks_i, scans in zip(robots, index, ranges):
+                robot.out['scan_index'] = ticks_i  # staggered: each robot's own scan ticks
                 robot.out['scans'] = scans
     if imu is not None:  # the live nodes' samples (core.imu: the same core, a bag at once)
         index, samples = imu_series(imu, [int(r.seed) for r in robots], ticks,

@@ -10,16 +10,17 @@ every robot gets a ``scan``, cast from the true poses of the ticks a live node s
   parameters (``footprint_radius``, ``scan.*``, one seed per robot as the encoder noise), with
   the start poses checked as the node checks them;
 - :func:`cast_scans`: the scans, at the ticks a node scans at (the one schedule of nodes and
-  replay, :meth:`diffdrive_ros.core.world.World.scan_due`: the first tick, then the first tick
-  at or past each scan period), every robot in one :meth:`World.scan` call per scan tick, in
-  tick order, so the seeded range noise draws what the live node draws.
+  replay, :meth:`diffdrive_ros.core.world.World.scans_due`: staggered, each robot at its own
+  phase of the period, at the first tick at or past each of its scan times), the robots due at
+  a tick in one :meth:`World.scan` call, in tick order, so the seeded range noise draws what
+  the live node draws.
 
 The map itself is read by the command line (:mod:`diffdrive_ros.tools.replay`, with
 :func:`diffdrive_ros.world.mapfile.load_map`): this library takes the
 :class:`~diffdrive_ros.core.grid.Grid`.
 """
 
-from typing import Any, Mapping, Optional, Sequence, Tuple
+from typing import Any, List, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import Grid
 from diffdrive_ros.core.world import World
@@ -40,7 +41,8 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
     places them (:meth:`World.place`: kept at ``poses`` if clear, else in free space, in
     :attr:`World.start_poses`).
 
-    :param values: the node's typed parameter values (``footprint_radius``, ``scan.*``).
+    :param values: the node's typed parameter values (``footprint_radius``, ``scan.*``,
+        ``publish_rate``: the ticks of the scan schedule).
     :param grid: the map.
     :param names: the robots' names (``''``: the one robot of ``base_node``).
     :param seeds: each robot's noise seed.
@@ -51,7 +53,7 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
     :raises ParameterError: if the scan configuration is refused.
     """
     world = World(grid, values['footprint_radius'], len(names), scan_config(values),
-                  list(seeds))
+                  list(seeds), values.get('publish_rate'))
     if place is not None:
         try:
             poses = world.place(poses, *place)
@@ -68,21 +70,27 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
 
 
 def cast_scans(world: World, true_poses: Sequence[np.ndarray], ticks_ns: np.ndarray
-               ) -> Tuple[np.ndarray, np.ndarray]:
+               ) -> Tuple[List[np.ndarray], List[np.ndarray]]:
     """
-    Cast every robot's scans at the scan ticks, in tick order, from the true poses.
+    Cast every robot's scans at its scan ticks, in tick order, from the true poses.
 
     :param world: the world the robots drove in (its scan schedule and noise streams advance
         from where the run left them: a world fresh from the simulation starts both).
     :param true_poses: per robot, the ``(T, 3)`` true pose of every tick.
     :param ticks_ns: the ``(T,)`` tick times, ns.
-    :returns: ``(index, ranges)``: the scan ticks' indices ``(K,)`` and the ranges
-        ``(N, K, B)``.
+    :returns: ``(index, ranges)``: per robot, the indices ``(K_i,)`` of its scan ticks and
+        the ranges ``(K_i, B)``.
     """
-    index = np.array([k for k, now in enumerate(np.asarray(ticks_ns).tolist())
-                      if world.scan_due(now)], dtype=np.int64)
-    poses = np.stack([np.asarray(p, dtype=float)[index] for p in true_poses])  # (N, K, 3)
-    ranges = np.empty((poses.shape[0], index.size, world.beam_angles.size))
-    for k in range(index.size):
-        ranges[:, k] = world.scan(poses[:, k])
-    return index, ranges
+    poses = np.stack([np.asarray(p, dtype=float) for p in true_poses], axis=1)  # (T, N, 3)
+    count = poses.shape[1]
+    index: List[List[int]] = [[] for _ in range(count)]
+    rows: List[List[np.ndarray]] = [[] for _ in range(count)]
+    for k, now in enumerate(np.asarray(ticks_ns).tolist()):
+        due = world.scans_due(now)
+        if due.size:
+            for i, ranges in zip(due.tolist(), world.scan(poses[k], due)):
+                index[i].append(k)
+                rows[i].append(ranges)
+    beams = world.beam_angles.size
+    return ([np.array(ix, dtype=np.int64) for ix in index],
+            [np.array(r) if r else np.zeros((0, beams)) for r in rows])

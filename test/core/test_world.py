@@ -9,12 +9,14 @@ interior is exactly [-2.45, 2.45] x [-1.95, 1.95].
 from dataclasses import replace
 import math
 from pathlib import Path
+from typing import List, Sequence
 import warnings
 
 from diffdrive_ros.core.base import BaseConfig, BaseSimulator, simulate
 from diffdrive_ros.core.fleet import FleetSimulator, simulate_fleet
 from diffdrive_ros.core.grid import clearance
 from diffdrive_ros.core.kinematics import Geometry
+from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import (compose, free_places, invert, POSE_BOUND, pose_problem,
                                       ScanConfig, World)
 from diffdrive_ros.world.mapfile import load_map
@@ -434,10 +436,103 @@ def test_scans_are_due_at_the_rate_on_the_tick_clock() -> None:
     """10 Hz on 50 Hz ticks: every 5th tick from the first; a stalled clock gives no burst."""
     world = World(ROOM, R, 1, ScanConfig(rate=10.0))
     ticks = [k * 20_000_000 for k in range(12)]
-    assert [k for k, t in enumerate(ticks) if world.scan_due(t)] == [0, 5, 10]
-    assert world.scan_due(10 * 1_000_000_000)  # long after: one scan, the schedule restarts
-    assert not world.scan_due(10 * 1_000_000_000 + 20_000_000)
-    assert not World(ROOM, R).scan_due(0)  # no scan configured
+    assert [k for k, t in enumerate(ticks) if world.scans_due(t).tolist() == [0]] == [0, 5, 10]
+    assert world.scans_due(10 * 1_000_000_000).tolist() == [0]  # long after: the schedule
+    assert world.scans_due(10 * 1_000_000_000 + 20_000_000).size == 0  # restarts
+    assert World(ROOM, R).scans_due(0).size == 0  # no scan configured
+
+
+def _due(world: World, ticks: Sequence[int]) -> List[np.ndarray]:
+    return [world.scans_due(t).tolist() for t in ticks]
+
+
+@pytest.mark.parametrize('count, rate, tick_rate', [
+    (1000, 10.0, 50.0), (7, 10.0, 50.0), (13, 15.0, 50.0), (300, 10.0, 30.0), (4, 60.0, 50.0)])
+def test_scans_are_staggered_each_robot_at_its_rate(count: int, rate: float,
+                                                    tick_rate: float) -> None:
+    """
+    Each robot scans at its own phase: a share of the fleet per tick, each at the rate.
+
+    ``k`` ticks per scan period: no tick scans more than ``ceil(N / k)`` robots, every robot
+    scans once per period (to the tick), the robots take turns, and the schedule is a function
+    of the tick times alone. Failed before: every robot scanned at the same tick.
+    """
+    tick = int(round(1e9 / tick_rate))
+    period = int(round(1e9 / rate))
+    k = max(1.0, period / tick)
+    start = 1_700_000_000 * NS_PER_S + 10_000_000
+    ticks = [start + n * tick for n in range(int(20 * tick_rate))]
+    due = _due(World(None, R, count, ScanConfig(rate=rate), tick_rate=tick_rate), ticks)
+    assert due == _due(World(None, R, count, ScanConfig(rate=rate), tick_rate=tick_rate), ticks)
+    assert max(len(d) for d in due) <= math.ceil(count / k)
+    times = [[] for _ in range(count)]
+    for t, d in zip(ticks, due):
+        for i in d:
+            times[i].append(t)
+    span = ticks[-1] - ticks[0]
+    for i, got in enumerate(times):
+        gaps = np.diff(got)
+        if rate >= tick_rate:  # one scan per tick at most: every tick
+            assert len(got) == len(ticks)
+            continue
+        assert gaps.min() > period - tick and gaps.max() < period + tick, (i, gaps)
+        assert abs(len(got) - span / period) <= 1.0  # at the rate, over time
+    counts = [len(got) for got in times]
+    assert max(counts) - min(counts) <= 1  # fair: no robot scans more often than another
+    if count > 1 and rate < tick_rate:
+        assert len({got[0] for got in times}) > 1  # staggered: not all at the first tick
+
+
+@pytest.mark.parametrize('count', [1, 2, 1000])
+def test_staggered_scans_survive_clock_jumps(count: int) -> None:
+    """
+    A clock that jumps back restarts the schedule, a standing one scans nothing, a stall no burst.
+
+    By the rules of the one-robot schedule (:class:`RateSchedule`): after a jump back the
+    first tick scans again (the scans do not fall silent until the old time comes round), a
+    tick at the same time as the previous one scans nothing, and after a stall of seconds no
+    tick scans more than its share; every robot scans again within a period and a tick.
+    """
+    tick, period = 20_000_000, 100_000_000
+    share = math.ceil(count / 5)
+    world = World(None, R, count, ScanConfig(rate=10.0), tick_rate=50.0)
+    start = 1000 * NS_PER_S
+    run = [start + n * tick for n in range(50)]
+    back = [5 * NS_PER_S + n * tick for n in range(50)]       # a looped bag: 1000 s -> 5 s
+    stall = [back[-1] + 3 * NS_PER_S + n * tick for n in range(50)]  # 3 s without a tick
+    due = _due(world, run)
+    assert world.scans_due(run[-1]).size == 0  # the same time again: nothing due
+    after_back, after_stall = _due(world, back), _due(world, stall)
+    assert 0 in after_back[0] and 0 in after_stall[0]
+    for part in (due, after_back, after_stall):
+        assert max(len(d) for d in part) <= share
+        first = {}
+        for n, d in enumerate(part):
+            for i in d:
+                first.setdefault(i, n)
+        assert len(first) == count and max(first.values()) * tick <= period + tick
+
+
+def test_a_fleet_of_one_is_the_one_robot_schedule() -> None:
+    """
+    N = 1 scans when the one-robot schedule (RateSchedule, the IMU's) is due, jumps and all.
+
+    ``base_node`` is the fleet of one; with no tick period the staggered schedule is exactly
+    :class:`RateSchedule` on any tick sequence (jitter, a standing clock, stalls, jumps back).
+    """
+    from diffdrive_ros.core.stamps import RateSchedule, StaggeredSchedule
+
+    rng = np.random.default_rng(7)
+    steps = rng.choice([0, 1, 19, 20, 21, 20, 20, 150, -3000, -5, 40, 99, 100, 101], 3000)
+    ticks = 1_000_000_000 + np.cumsum(steps * 1_000_000)
+    for rate in (10.0, 15.0, 50.0, 70.0):
+        one, rated = StaggeredSchedule(rate, 1), RateSchedule(rate)
+        assert [one.due(t).tolist() == [0] for t in ticks] == [rated.due(t) for t in ticks]
+    world = World(None, R, 1, ScanConfig(rate=10.0), tick_rate=50.0)
+    regular = [10_000_000 + n * 20_000_000 for n in range(500)]
+    rated = RateSchedule(10.0)
+    assert [world.scans_due(t).tolist() == [0] for t in regular] == \
+        [rated.due(t) for t in regular]
 
 
 def test_unknown_cells_are_free_unless_unknown_occupied() -> None:

@@ -18,7 +18,7 @@ MS = 1_000_000
 def _scan_ticks(ticks: np.ndarray) -> list:
     grid = load_map(ROOM)
     poses = [np.zeros((ticks.size, 3))]
-    return cast_scans(World(grid, 0.27, 1, ScanConfig(rate=10.0)), poses, ticks)[0].tolist()
+    return cast_scans(World(grid, 0.27, 1, ScanConfig(rate=10.0)), poses, ticks)[0][0].tolist()
 
 
 def test_scans_every_fifth_tick_of_50_hz_at_10_hz() -> None:
@@ -61,14 +61,26 @@ def test_a_start_pose_inside_an_obstacle_is_refused(poses: list, words: str) -> 
 
 
 def test_cast_scans_are_the_worlds_scans_in_tick_order() -> None:
-    """Each scan tick casts every robot from its true pose, noise drawn scan after scan."""
+    """
+    Each robot's scan ticks are its own (staggered), cast from its true pose, noise in order.
+
+    Two robots, 10 Hz on 50 Hz ticks: robot 0 at the first tick and every fifth, robot 1 half a
+    period later (its scan times 50 and 150 ms, at the ticks of 60 and 160 ms). Failed before:
+    every robot scanned at the same ticks.
+    """
     grid = load_map(ROOM)
     scan = ScanConfig(noise_stddev=0.01)
     poses = [np.column_stack([np.linspace(-1, 0, 11), np.zeros(11), np.zeros(11)]),
              np.column_stack([np.linspace(1, 0.6, 11), np.ones(11), np.full(11, 3.0)])]
     ticks = 20 * MS * np.arange(11)
-    index, ranges = cast_scans(World(grid, 0.27, 2, scan, [4, 5]), poses, ticks)
-    assert index.tolist() == [0, 5, 10] and ranges.shape == (2, 3, 360)
+    index, ranges = cast_scans(World(grid, 0.27, 2, scan, [4, 5], tick_rate=50.0), poses,
+                               ticks)
+    assert [ix.tolist() for ix in index] == [[0, 5, 10], [3, 8]]
+    assert [r.shape for r in ranges] == [(3, 360), (2, 360)]
     same = World(grid, 0.27, 2, scan, [4, 5])
-    for k, i in enumerate(index.tolist()):
-        np.testing.assert_array_equal(ranges[:, k], same.scan(np.stack([p[i] for p in poses])))
+    for k in range(11):
+        for i in (0, 1):
+            if k in index[i].tolist():
+                row = index[i].tolist().index(k)
+                got = same.scan(np.stack([p[k] for p in poses]), [i])[0]
+                np.testing.assert_array_equal(ranges[i][row], got)
