@@ -167,3 +167,31 @@ def test_a_fleet_lays_each_message_out_once_per_shape_of_its_labels(monkeypatch)
                                                  efforts[at]).tobytes()
             assert tf[i] == one.transforms(stamps, pose[at],
                                            map_to_odom=m2o[at]).tobytes()
+
+
+def test_scan_encoder_writes_the_robots_scanned_only_as_the_fleets_messages() -> None:
+    """
+    A staggered tick's scans: the messages of the robots given, in order, as rosbags reads them.
+
+    Names of different lengths (``r9``, ``r10``), runs of consecutive robots and a wrap: each
+    message equals that robot's in the encoding of the whole fleet, and deserializes to its
+    frame, stamp and float32 ranges. Failed before: the encoder wrote every robot's scan.
+    """
+    from diffdrive_ros.core.world import ScanConfig
+    from diffdrive_ros.messages.outputs import ScanEncoder
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    frames = [f'r{i}/base_scan' for i in range(14)]
+    scans = ScanEncoder(frames, ScanConfig(angle_increment=0.1, angle_max=3.0))
+    ranges = np.random.default_rng(3).uniform(0.05, 12.0, (14, 62))
+    ranges[2, 5] = np.inf
+    whole = scans.encode(1_700_000_000_123_456_789, ranges)
+    for robots in ([0], [8, 9, 10, 11], [0, 1, 12, 13], [3, 7, 13]):
+        got = scans.encode(1_700_000_000_123_456_789, ranges[robots], robots)
+        assert got == [whole[i] for i in robots]
+        for i, data in zip(robots, got):
+            msg = store.deserialize_cdr(data, 'sensor_msgs/msg/LaserScan')
+            assert msg.header.frame_id == frames[i]
+            assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1_700_000_000, 123456789)
+            np.testing.assert_array_equal(msg.ranges, ranges[i].astype(np.float32))
+    assert scans.encode(0, ranges[:0], []) == []

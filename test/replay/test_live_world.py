@@ -11,7 +11,9 @@ into the node under ``use_sim_time``, 1 cm and 0.01 rad on the final pose), with
 - ``fleet_node`` drives two robots head-on into each other, then each turns and drives off.
 
 In both, the final poses agree, the last scans (taken at rest from those poses) agree to 2 cm on
-nine beams in ten, and the contact count the node logs is the one replay prints.
+nine beams in ten, and the contact count the node logs is the one replay prints. The fleet's
+scans are staggered live and in replay alike (:meth:`World.scans_due`): each robot scans at
+10 Hz, the second half a period after the first.
 """
 
 import math
@@ -103,6 +105,37 @@ def _compare(live: Path, offline: Path, namespaces: Sequence[str]) -> List[str]:
     return problems
 
 
+def _scan_stamps(path: Path, topic: str) -> np.ndarray:
+    with BagReader(path) as bag:
+        return np.array([m.header.stamp.sec * NS + m.header.stamp.nanosec
+                         for m in (bag.decode(r) for r in bag.messages([topic]))])
+
+
+def _stagger(path: Path, namespaces: Sequence[str]) -> List[str]:
+    """
+    Say how the robots' scans in a bag are not staggered at 10 Hz (empty: they are).
+
+    Each robot scans every 100 ms (the median gap, to a tick); robot i scans ``i / N`` of the
+    period after robot 0, to a tick of 20 ms either way (each at the first tick at or after its
+    scan time, which a live tick under sim time may reach a few ms late).
+    """
+    problems = []
+    first = _scan_stamps(path, f'{namespaces[0]}/scan')
+    for i, ns in enumerate(namespaces):
+        stamps = _scan_stamps(path, f'{ns}/scan')
+        gap = float(np.median(np.diff(stamps))) / 1e6
+        # each scan's delay after robot 0's latest scan at or before it
+        before = first[np.searchsorted(first, stamps, side='right') - 1][stamps >= first[0]]
+        offset = float(np.median(stamps[stamps >= first[0]] - before)) / 1e6
+        want = 100.0 * i / len(namespaces)
+        print(f'{path.name} {ns}: {stamps.size} scans, median gap {gap:.1f} ms, '
+              f'{offset:.1f} ms after {namespaces[0]} (its phase {want:.0f} ms)')
+        if not (abs(gap - 100.0) <= 20.0 and abs(offset - want) <= 20.0):
+            problems.append(f'{ns} scans: gap {gap:.1f} ms, {offset:.1f} ms after '
+                            f'{namespaces[0]}, not {want:.0f} ms')
+    return problems
+
+
 @pytest.mark.skipif(not (BIN / 'play').exists() or not (BIN / 'record').exists(),
                     reason='play / record are not installed')
 def test_live_base_node_with_a_map_agrees_with_replay_map(
@@ -140,7 +173,11 @@ def test_live_base_node_with_a_map_agrees_with_replay_map(
 def test_live_fleet_node_with_a_map_agrees_with_fleet_replay(
         tmp_path: Path, capsys: pytest.CaptureFixture, context: object,
         executor: object) -> None:
-    """Two robots head-on: final poses, last scans and contacts as fleet replay's."""
+    """
+    Two robots head-on: final poses, last scans and contacts as fleet replay's; scans staggered.
+
+    The staggered scans failed before: both robots scanned at the same ticks, live and replay.
+    """
     bag = teleop_bag(tmp_path / 'teleop', FLEET_SEGMENTS,
                      {f'/{name}/cmd_vel': 1.0 for name in FLEET})
     params = tmp_path / 'fleet.yaml'
@@ -151,6 +188,8 @@ def test_live_fleet_node_with_a_map_agrees_with_fleet_replay(
     out = _replay([str(bag), '-o', str(tmp_path / 'offline'), '--params-file', str(params)],
                   capsys)
     assert 'contacts: 2 (r0 1, r1 1)' in out
+    namespaces = [f'/{name}' for name in FLEET]
+    assert not _stagger(tmp_path / 'offline', namespaces)
     import rclpy
 
     observer = rclpy.create_node('live_world_fleet_observer', context=context)
@@ -159,8 +198,9 @@ def test_live_fleet_node_with_a_map_agrees_with_fleet_replay(
         for attempt in (1, 2):
             live, log = _live(bag, tmp_path / f'attempt{attempt}', [
                 str(BIN / 'fleet_node'), '--ros-args', '--params-file', str(params)],
-                [f'/{name}' for name in FLEET], int(11.6 * NS), observer, executor)
-            problems = _compare(live, tmp_path / 'offline', [f'/{name}' for name in FLEET])
+                namespaces, int(11.6 * NS), observer, executor)
+            problems = _compare(live, tmp_path / 'offline', namespaces) \
+                + _stagger(live, namespaces)
             if not problems:
                 break
     finally:
