@@ -172,9 +172,10 @@ class ScanEncoder:
     Encode the LaserScans of the robots scanned at one time (float32 ranges, as the message has).
 
     The scans are staggered (:meth:`diffdrive_ros.core.world.World.scans_due`): a tick scans a
-    share of the fleet, consecutive robots mostly. :meth:`encode` writes the messages of those
-    robots only, in one vectorised pass: their templates copied as runs of consecutive robots,
-    the stamps and every range written with one numpy assignment each.
+    share of the fleet, consecutive robots. :meth:`encode` writes the messages of those robots
+    only, in one vectorised pass: the templates of consecutive robots whose messages have one
+    shape (the same label lengths) copied as one slice, and their ranges written as one strided
+    numpy assignment (a few per tick), the stamps as one.
 
     :param frames: each robot's scan frame.
     :param scan: the :class:`diffdrive_ros.core.world.ScanConfig` they share.
@@ -195,7 +196,7 @@ class ScanEncoder:
                                dtype=np.int64) // 4
         self._ranges = np.array([layout.leaves['ranges'][0] for layout in layouts],
                                 dtype=np.int64) // 4
-        self._beams = np.arange(scan.angles.size, dtype=np.int64)
+        self._beams = scan.angles
         if np.any(self._sizes % 4) or layouts[0].template[1] != 1:
             raise ValueError('ScanEncoder: a LaserScan layout is not word-aligned CDR_LE')
 
@@ -214,19 +215,28 @@ class ScanEncoder:
         sizes = self._sizes[sel]
         ends = np.cumsum(sizes)
         begins = ends - sizes
-        # the templates, a slice per run of consecutive robots
-        cut = np.flatnonzero(np.diff(sel) != 1) + 1
-        firsts = sel[np.concatenate([[0], cut])].tolist()
-        lasts = sel[np.concatenate([cut - 1, [sel.size - 1]])].tolist()
+        # groups of consecutive robots whose messages have one shape (their labels' lengths):
+        # each group's templates are one slice, its ranges one strided assignment
+        where = self._ranges[sel]
+        cut = np.flatnonzero((np.diff(sel) != 1) | (np.diff(sizes) != 0)
+                             | (np.diff(where) != 0)) + 1
+        heads = np.concatenate([[0], cut]).tolist()
+        tails = np.concatenate([cut, [sel.size]]).tolist()
         starts = self._starts
-        buf = np.concatenate([self._template[starts[a]:starts[b + 1]]
-                              for a, b in zip(firsts, lasts)])
-        words = begins // 4
+        picked = sel.tolist()
+        buf = np.concatenate([self._template[starts[picked[a]]:starts[picked[b - 1] + 1]]
+                              for a, b in zip(heads, tails)])
+        words = buf.view('<u4')
         sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
-        buf.view('<i4')[words + self._stamp[sel]] = sec
-        buf.view('<u4')[words + self._stamp[sel] + 1] = nanosec
-        at = (words + self._ranges[sel])[:, None] + self._beams
-        buf.view('<f4')[at] = np.asarray(ranges, dtype='<f4').reshape(at.shape)
+        at = begins // 4 + self._stamp[sel]
+        words[at] = np.array(sec, dtype='<i4').view('<u4')
+        words[at + 1] = nanosec
+        values = np.asarray(ranges, dtype='<f4').reshape(sel.size, -1).view('<u4')
+        beams = self._beams.size
+        for a, b, begin, size, first in zip(heads, tails, begins[heads].tolist(),
+                                            sizes[heads].tolist(), where[heads].tolist()):
+            block = words[begin // 4:begin // 4 + (b - a) * (size // 4)].reshape(b - a, -1)
+            block[:, first:first + beams] = values[a:b]
         blob = buf.tobytes()
         return [blob[a:b] for a, b in zip(begins.tolist(), ends.tolist())]
 
