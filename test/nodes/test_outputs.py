@@ -241,7 +241,7 @@ class Recorder:
     def __init__(self, node: Any, probe: Any, topics: Dict[str, Tuple[str, Any, Any]]) -> None:
         """Wrap the node's publish and scan encoder; subscribe every topic raw."""
         self.ticks: Dict[int, Tuple[Any, Optional[np.ndarray]]] = {}
-        self.scans: Dict[int, np.ndarray] = {}
+        self.scans: Dict[int, Dict[int, np.ndarray]] = {}  # stamp -> robot -> its ranges
         self.got: Dict[str, List[bytes]] = {name: [] for name in topics}
         publish = node.outputs.publish
 
@@ -253,9 +253,10 @@ class Recorder:
         if node.world is not None and node.world.world.scan_config is not None:
             encode = node.world._scans.encode
 
-            def scans(stamp_ns: int, ranges: np.ndarray) -> Any:
-                self.scans[stamp_ns] = ranges.copy()
-                return encode(stamp_ns, ranges)
+            def scans(stamp_ns: int, ranges: np.ndarray, robots: Any = None) -> Any:
+                which = range(len(ranges)) if robots is None else np.asarray(robots).tolist()
+                self.scans[stamp_ns] = dict(zip(which, ranges.copy()))
+                return encode(stamp_ns, ranges, robots)
 
             node.world._scans.encode = scans
         for name, (topic, msg_type, qos) in topics.items():
