@@ -182,18 +182,20 @@ class StaggeredSchedule:
 
     The clock's misbehaviour, by :class:`RateSchedule`'s rules:
 
-    - the first tick **restarts** the schedule: ``a`` is the tick, and it claims the window
-      ``(now - w, now]`` of the new grid (robot 0, and the robots just before it in phase:
-      a tick's share), ``w = min(tick period, P)``;
+    - the first tick anchors the grid (``a`` is the tick) and claims the window
+      ``(now - w, now]``, ``w = min(tick period, P)``: robot 0, and the robots just before it
+      in phase, a tick's share;
     - a tick earlier than the last tick at which a robot was due (a clock that jumped back: a
-      looped bag, a restarted simulator) restarts it, so the outputs do not fall silent until
-      the old time comes round again; a tick at or after that one but before the previous tick
-      finds nothing due;
-    - a standing clock (the tick's time again) finds nothing due;
-    - a tick that finds the oldest grid time not yet claimed ``B`` behind or more (a clock that
-      stalled, or jumped forward), ``B = min(2 tick periods, P)``, restarts it, so no tick
-      scans the robots of more than about two ticks' shares, whatever the clock does (the
-      robots of the window skipped scan at their new phase instead: a delay, once).
+      looped bag, a restarted simulator), or one that finds the oldest grid time not yet claimed
+      ``B`` behind or more (a clock that stalled or jumped forward), ``B = min(2 tick periods,
+      P)``, **restarts** the schedule from itself: the grid moves so that the window
+      ``(now - w, now]`` holds the robots whose turn it was (from the oldest time not claimed
+      on; with ``w = P``: every robot, that one's time moved to the tick). So the outputs never
+      fall silent until an old time comes round again, no tick finds more than about two
+      ticks' shares due whatever the clock does, and the robots keep their turns (a clock that
+      stalls at every tick scans each robot every ``k`` ticks, none more often);
+    - a tick at or after the last due tick but before the previous tick, or a standing clock
+      (the tick's time again), finds nothing due.
 
     With ``scan.rate`` at or above the tick rate (``w = B = P``) every robot is due every tick.
 
@@ -203,7 +205,7 @@ class StaggeredSchedule:
     """
 
     def __init__(self, rate: float, count: int = 1, tick_ns: Optional[int] = None) -> None:
-        """Start with the first tick a restart."""
+        """Start with no grid: the first tick anchors it."""
         check_rate(rate)
         self.period = int(round(NS_PER_S / rate))
         self.count = int(count)
@@ -216,7 +218,7 @@ class StaggeredSchedule:
         self._window = min(tick, p)
         self._behind = min(2 * tick, p)
         self._anchor: Optional[int] = None
-        self._prev = 0  # the previous tick
+        self._prev = 0  # the previous tick: every grid time up to it is claimed
         self._last = 0  # the last tick at which a robot was due
         self._all = np.arange(self.count, dtype=np.int64)
 
@@ -231,11 +233,12 @@ class StaggeredSchedule:
             return self._all[a:b]
         return np.concatenate([self._all[:b], self._all[a:]])
 
-    def _restart(self, now_ns: int) -> np.ndarray:
-        self._anchor = now_ns
-        # the window (now - w, now] of the grid anchored at now: phase 0, and phases above P - w
-        return self._between(self.period - self._window, 0) if self._window < self.period \
-            else self._all
+    def _claim(self, now: int) -> np.ndarray:
+        """Return the robots of the window ``(now - w, now]`` (all if ``w = P``)."""
+        if self._window >= self.period:
+            return self._all
+        p = self.period
+        return self._between((now - self._window - self._anchor) % p, (now - self._anchor) % p)
 
     def due(self, now_ns: int) -> np.ndarray:
         """
@@ -246,21 +249,24 @@ class StaggeredSchedule:
         """
         now = int(now_ns)
         p = self.period
-        if self._anchor is None or now < self._last:
-            robots = self._restart(now)
-        elif now < self._prev:
-            return self._all[:0]
-        else:
+        if self._anchor is None:
+            self._anchor = now
+            robots = self._claim(now)
+        elif self._prev <= now or now < self._last:
             offset = (self._prev - self._anchor) % p
             first = self._after(offset)
             oldest = self._prev - offset + (int(self.phases[first]) if first < self.count
-                                            else p)
-            if now - oldest >= self._behind:
-                robots = self._restart(now)
+                                            else p)  # the oldest grid time not claimed
+            if now < self._last or now - oldest >= self._behind:  # restart from the tick
+                to = now if self._window >= p else now - self._window + 1
+                self._anchor += to - oldest
+                robots = self._claim(now)
             elif now - self._prev >= p:
                 robots = self._all
             else:
                 robots = self._between(offset, (now - self._anchor) % p)
+        else:
+            return self._all[:0]
         self._prev = now
         if robots.size:
             self._last = now

@@ -513,6 +513,24 @@ def test_staggered_scans_survive_clock_jumps(count: int) -> None:
         assert len(first) == count and max(first.values()) * tick <= period + tick
 
 
+@pytest.mark.parametrize('late', [3, 7])
+def test_a_clock_late_at_every_tick_keeps_every_robots_turn(late: int) -> None:
+    """
+    Ticks ``late`` times their period apart (an overloaded node): turns kept, shares bounded.
+
+    Each such tick restarts the schedule; the robots take their turns in order all the same:
+    no tick scans more than a tick's share, every robot scans, and none more often than any
+    other. Failed before: each restart claimed the same window, so the robots in it scanned
+    at every tick and the others never.
+    """
+    count, tick = 300, 20_000_000
+    world = World(None, R, count, ScanConfig(rate=10.0), tick_rate=50.0)
+    due = _due(world, [NS_PER_S + n * late * tick for n in range(200)])
+    assert max(len(d) for d in due) <= math.ceil(count / 5)
+    counts = np.bincount(np.concatenate([d for d in due if d]).astype(int), minlength=count)
+    assert counts.min() >= 1 and counts.max() - counts.min() <= 1
+
+
 def test_a_fleet_of_one_is_the_one_robot_schedule() -> None:
     """
     N = 1 scans when the one-robot schedule (RateSchedule, the IMU's) is due, jumps and all.
