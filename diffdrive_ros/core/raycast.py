@@ -329,16 +329,19 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     a = np.asarray(angles, dtype=float).reshape(-1)
     phi = p[:, 2, None] + a[None, :]
     dist = np.full(phi.shape, np.inf)
+    beams = None  # (R, B, 2) the beams' directions in map, if already computed
     if grid is not None:
         o = grid.to_cells(p[:, :2])
         g = grid.to_grid_angle(phi)
-        dirs = np.stack([np.cos(g), np.sin(g)], axis=-1).reshape(-1, 2)
+        dirs = np.stack([np.cos(g), np.sin(g)], axis=-1)
+        if grid.origin[2] == 0.0:  # the grid frame is map's: the same directions, bit for bit
+            beams = dirs
         origins = np.repeat(o, a.size, axis=0)
-        cells = grid_distances(grid, origins, dirs, range_max / grid.resolution, method, table,
-                               jit=jit)
+        cells = grid_distances(grid, origins, dirs.reshape(-1, 2), range_max / grid.resolution,
+                               method, table, jit=jit)
         dist = cells.reshape(phi.shape) * grid.resolution
     if centres is not None:
-        dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1) if beams is None else beams
         kernels = _kernels(jit)
         if kernels is not None and a.size > 1 and np.all(np.diff(a) > 0.0):
             # increasing beams (any LaserScan): each disc is tried on its own fan of beams only
