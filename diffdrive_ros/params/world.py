@@ -43,7 +43,8 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('unknown_occupied', False,
               'Unknown map cells (-1) block and return beams; false: they are free, as in '
               'nav2_loopback_sim.', read_only=True),
-    ParamSpec('scan.rate', 10.0, 'LaserScan rate on scan (per robot); 0: no scan.',
+    ParamSpec('scan.rate', 10.0, 'LaserScan rate on scan (per robot, staggered: each robot '
+              'at its own phase of the period); 0: no scan.',
               low=0.0, high=1000.0, read_only=True, unit='Hz'),
     ParamSpec('scan.frame_id', 'base_scan',
               'Frame of the scan, prefixed like base_frame_id; base_frame_id -> it is '
