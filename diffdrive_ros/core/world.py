@@ -395,7 +395,7 @@ class World:
         its scan times, so a tick scans a share of the fleet, at most ``ceil(N / k)`` robots
         for ``k`` ticks per period (``base_node``, N = 1: the first tick, then every ``1 / rate``).
         A clock that jumps back, or stalls and jumps forward, restarts the schedule from the
-        tick, the phases kept: never a burst of the whole fleet.
+        tick, the robots keeping their turns: never a burst of the whole fleet.
 
         :param now_ns: the tick time, ns.
         :returns: ``(M,)`` sorted robot indices to pass to :meth:`scan` (empty: none, or no
