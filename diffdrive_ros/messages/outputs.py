@@ -169,21 +169,76 @@ def laser_scan_layout(frame: str, scan: Any) -> cdr.FixedLayout:
 
 class ScanEncoder:
     """
-    Encode the LaserScans of N robots for one scan time (float32 ranges, as the message has).
+    Encode the LaserScans of the robots scanned at one time (float32 ranges, as the message has).
+
+    The scans are staggered (:meth:`diffdrive_ros.core.world.World.scans_due`): a tick scans a
+    share of the fleet, consecutive robots. :meth:`encode` writes the messages of those robots
+    only, in one vectorised pass: the templates of consecutive robots whose messages have one
+    shape (the same label lengths) copied as one slice, and their ranges written as one strided
+    numpy assignment (a few per tick), the stamps as one.
 
     :param frames: each robot's scan frame.
     :param scan: the :class:`diffdrive_ros.core.world.ScanConfig` they share.
     """
 
     def __init__(self, frames: Sequence[str], scan: Any) -> None:
-        """Build the layouts."""
-        self.layout = cdr.ScatterLayout.concat([laser_scan_layout(f, scan) for f in frames])
+        """Build the layouts (one shape per frame length, :class:`LabelShapes`)."""
+        shapes = LabelShapes(lambda labels: laser_scan_layout(labels[0], scan))
+        layouts = [shapes([f]) for f in frames]
+        self.layout = cdr.ScatterLayout.concat(layouts)
+        self.count = len(layouts)
+        self._template = self.layout.template
+        self._starts = self.layout.starts
+        self._sizes = np.diff(self._starts)
+        # every offset is a multiple of 4 (CDR aligns the body; each message's size is one too),
+        # so the stamps and ranges are words of the buffer viewed as 32-bit values
+        self._stamp = np.array([layout.leaves['header.stamp.sec'][0] for layout in layouts],
+                               dtype=np.int64) // 4
+        self._ranges = np.array([layout.leaves['ranges'][0] for layout in layouts],
+                                dtype=np.int64) // 4
+        self._beams = scan.angles
+        if np.any(self._sizes % 4) or layouts[0].template[1] != 1:
+            raise ValueError('ScanEncoder: a LaserScan layout is not word-aligned CDR_LE')
 
-    def encode(self, stamp_ns: int, ranges: np.ndarray) -> List[bytes]:
-        """Return the N messages of ``(N, B)`` ranges, as bytes to publish."""
-        columns = stamp_columns('header.', stamp_ns)
-        columns['ranges'] = ranges
-        return FleetEncoder.split(self.layout, self.layout.encode(columns))
+    def encode(self, stamp_ns: int, ranges: np.ndarray,
+               robots: Optional[Sequence[int]] = None) -> List[bytes]:
+        """
+        Return the messages of ``robots``, as bytes to publish, in the order of ``robots``.
+
+        :param stamp_ns: the time the scans were taken, ns.
+        :param ranges: ``(M, B)`` ranges, row k robot ``robots[k]``'s.
+        :param robots: the robots scanned, sorted indices (None: all, in order).
+        """
+        sel = np.arange(self.count) if robots is None else np.asarray(robots, dtype=np.int64)
+        if sel.size == 0:
+            return []
+        sizes = self._sizes[sel]
+        ends = np.cumsum(sizes)
+        begins = ends - sizes
+        # groups of consecutive robots whose messages have one shape (their labels' lengths):
+        # each group's templates are one slice, its ranges one strided assignment
+        where = self._ranges[sel]
+        cut = np.flatnonzero((np.diff(sel) != 1) | (np.diff(sizes) != 0)
+                             | (np.diff(where) != 0)) + 1
+        heads = np.concatenate([[0], cut]).tolist()
+        tails = np.concatenate([cut, [sel.size]]).tolist()
+        starts = self._starts
+        picked = sel.tolist()
+        buf = np.concatenate([self._template[starts[picked[a]]:starts[picked[b - 1] + 1]]
+                              for a, b in zip(heads, tails)])
+        words = buf.view('<u4')
+        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+        at = begins // 4 + self._stamp[sel]
+        words[at] = np.array(sec, dtype='<i4').view('<u4')
+        words[at + 1] = nanosec
+        values = np.asarray(ranges, dtype='<f4').reshape(sel.size, -1).view('<u4')
+        beams = self._beams.size
+        for a, b, begin, size, first in zip(heads, tails, begins[heads].tolist(),
+                                            sizes[heads].tolist(), where[heads].tolist()):
+            block = words[begin // 4:begin // 4 + (b - a) * (size // 4)].reshape(b - a, -1)
+            block[:, first:first + beams] = values[a:b]
+        blob = buf.tobytes()
+        return [blob[a:b] for a, b in zip(begins.tolist(), ends.tolist())]
 
 
 def imu_layout(frame: str, imu: Any) -> cdr.FixedLayout:
