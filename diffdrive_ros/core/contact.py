@@ -37,6 +37,7 @@ first step. The robots' fixed point is numpy for both, vectorised over the pairs
 """
 
 from dataclasses import dataclass
+import math
 from typing import Optional, Tuple
 
 import numpy as np
@@ -416,47 +417,106 @@ def _cells_numpy(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length
     return np.where(buried, 0.0, best)
 
 
+def _expand(lo: np.ndarray, hi: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Return ``(k, m)`` for every ``m`` in ``[lo[k], hi[k])``, all ``k`` (rows of candidates)."""
+    count = np.maximum(hi - lo, 0)
+    first = np.repeat(np.arange(lo.size), count)
+    other = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count) + lo[first]
+    return first, other
+
+
+def _hash_candidates(xy: np.ndarray, side: float) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return the pairs of points ``(k, m)`` in the same or adjacent square cells of ``side``.
+
+    Every pair closer than ``side`` along both axes is listed once (the cell, and four of its
+    eight neighbours: the half stencil); the points are sorted by cell and each cell's
+    neighbours found by bisection, so the cost grows with the points and the candidates only.
+    At most ``2^20`` cells a side: a wider fleet gets wider cells (more candidates, none lost).
+    """
+    lo = xy.min(axis=0)
+    with np.errstate(over='ignore', invalid='ignore'):
+        span = xy.max(axis=0) - lo
+        side = max(side, float(span.max()) / float(1 << 20)) * (1.0 + 1e-6)
+        cell = np.floor((xy - lo) / side) if math.isfinite(side) else np.zeros_like(xy)
+    cell = np.clip(np.nan_to_num(cell), 0, 1 << 21).astype(np.int64)
+    rows = int(cell[:, 1].max()) + 3  # cy + 1 and cy - 1 never alias another column's cell
+    key = cell[:, 0] * rows + cell[:, 1]
+    order = np.argsort(key, kind='stable')
+    keys = key[order]
+    pos = np.arange(keys.size)
+    firsts, others = [], []
+    for dx, dy in ((0, 0), (0, 1), (1, -1), (1, 0), (1, 1)):
+        target = keys + (dx * rows + dy)
+        lo_k = pos + 1 if (dx, dy) == (0, 0) else np.searchsorted(keys, target, side='left')
+        hi_k = np.searchsorted(keys, target, side='right')
+        f, o = _expand(lo_k, hi_k)
+        firsts.append(order[f])
+        others.append(order[o])
+    return np.concatenate(firsts), np.concatenate(others)
+
+
 def near_pairs(start: np.ndarray, end: np.ndarray,
                radius: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Find the pairs of discs that can meet in this step, and the radius each pair keeps apart.
 
-    Pairs farther apart than their radii plus both step lengths are left out. The candidates
-    come from a sweep along x (sorted centres, each robot's window found by bisection), so the
-    cost grows with the pairs near each other, not with ``R^2``. A pair that already overlaps
-    (deeper than :data:`TOLERANCE`) keeps its start distance instead of the sum of the radii:
-    it may slide or part, never come closer, never pass through.
+    Exactly the pairs whose start centres are nearer than their radii plus both step lengths
+    (and :data:`TOLERANCE`) are listed, as all pairs tested one by one would list them; the
+    others cannot meet. The candidates come from a broad phase whose cost grows with the robots
+    and the pairs near each other, not with ``R^2``: a spatial hash of square cells as wide as
+    the robots' windows (``2 (radius + step)``), each robot looking at its own and four
+    adjacent cells; the few robots of a much longer reach (a window beyond four times the
+    median) are not hashed, each finds its candidates in a sweep along x (sorted centres, its
+    window found by bisection), so one fast robot looks at all the others, not all the others
+    at all. A pair that already overlaps (deeper than :data:`TOLERANCE`) keeps its start
+    distance instead of the sum of the radii: it may slide or part, never come closer, never
+    pass through.
 
     :param start: ``(R, 2)`` start centres (m).
     :param end: ``(R, 2)`` proposed end centres (m).
     :param radius: ``(R,)`` radii (m).
-    :returns: pair indices ``i < j`` and the distance each pair may not go below (m).
+    :returns: pair indices ``i < j``, ordered by ``(i, j)``, and the distance each pair may not
+        go below (m).
     """
     d = end - start
     step = np.hypot(d[:, 0], d[:, 1])
     n = start.shape[0]
     ok = np.isfinite(start).all(axis=1) & np.isfinite(step)
     idx = np.flatnonzero(ok)
-    order = idx[np.argsort(start[idx, 0], kind='stable')]
-    xs = start[order, 0]
-    # a pair is found by the robot of the longer reach (radius + step), in its own window:
-    # one fast robot looks at all the others, not all the others at all
-    reach = radius[order] + step[order]
+    if idx.size < 2:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0)
+    reach = radius + step
     window = 2.0 * reach + TOLERANCE
-    k = np.arange(order.size)
-    lo = np.searchsorted(xs, xs - window, side='left')
-    hi = np.searchsorted(xs, xs + window, side='right')
-    count = hi - lo
-    first = np.repeat(k, count)
-    other = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count) + lo[first]
-    mine = (reach[first] > reach[other]) | ((reach[first] == reach[other]) & (first < other))
-    p, q = order[first[mine]], order[other[mine]]
+    w = window[idx]
+    side = float(np.max(w, where=w <= 4.0 * np.median(w), initial=0.0))
+    long = w > side
+    small = idx[~long]
+    firsts, others = [], []
+    if small.size > 1:
+        f, o = _hash_candidates(start[small], side)
+        firsts.append(small[f])
+        others.append(small[o])
+    if long.any():  # a sweep along x for each long reach, over every robot
+        order = idx[np.argsort(start[idx, 0], kind='stable')]
+        xs = start[order, 0]
+        big = idx[long]
+        lo = np.searchsorted(xs, start[big, 0] - window[big], side='left')
+        hi = np.searchsorted(xs, start[big, 0] + window[big], side='right')
+        f, o = _expand(lo, hi)
+        p, q = big[f], order[o]
+        # a pair of two long reaches is found by the longer (the lower index on a tie)
+        mine = (window[q] <= side) | (reach[p] > reach[q]) | ((reach[p] == reach[q]) & (p < q))
+        firsts.append(p[mine])
+        others.append(q[mine])
+    p, q = np.concatenate(firsts), np.concatenate(others)
     i, j = np.minimum(p, q), np.maximum(p, q)
     gap = np.hypot(start[i, 0] - start[j, 0], start[i, 1] - start[j, 1])
     rr = radius[i] + radius[j]
     near = gap < rr + step[i] + step[j] + TOLERANCE
     i, j, gap, rr = i[near], j[near], gap[near], rr[near]
-    keyed = np.argsort(i * n + j, kind='stable')  # the pairs in one order, whatever the sort
+    keyed = np.argsort(i * n + j, kind='stable')  # the pairs in one order, whatever the search
     i, j, gap, rr = i[keyed], j[keyed], gap[keyed], rr[keyed]
     return i, j, np.where(gap < rr - TOLERANCE, gap, rr)
 

@@ -616,3 +616,115 @@ def test_one_fast_robot_does_not_pair_every_robot_with_every_other() -> None:
     assert peak < 16 << 20
     # the fast robot may meet any other (its step bounds it); no other two robots come near
     assert np.all(i == 0) and j.size == start.shape[0] - 1 and np.all(keep == 0.4)
+
+
+def _all_pairs(start: np.ndarray, end: np.ndarray, radius: np.ndarray) -> tuple:
+    """Every pair ``i < j`` of finite robots, one by one: the reference of the broad phase."""
+    from diffdrive_ros.core.contact import TOLERANCE
+
+    step = np.hypot(*(end - start).T)
+    ok = np.isfinite(start).all(axis=1) & np.isfinite(step)
+    i, j = np.triu_indices(start.shape[0], 1)
+    keep = ok[i] & ok[j]
+    i, j = i[keep], j[keep]
+    gap = np.hypot(*(start[i] - start[j]).T)
+    rr = radius[i] + radius[j]
+    near = gap < rr + step[i] + step[j] + TOLERANCE
+    i, j, gap, rr = i[near], j[near], gap[near], rr[near]
+    return i, j, np.where(gap < rr - TOLERANCE, gap, rr)
+
+
+def _fleets(seed: int, count: int = 240):
+    """Seeded random fleets: scattered, dense clusters, overlapping, on a lattice, far apart."""
+    rng = np.random.default_rng(seed)
+    for k in range(count):
+        n = int(rng.integers(2, 90))
+        kind = k % 5
+        if kind == 0:  # scattered over a room
+            a = rng.uniform(0.0, 4.0, (n, 2))
+        elif kind == 1:  # a dense cluster, many overlapping at the start
+            a = rng.normal(1.0, 0.15, (n, 2))
+        elif kind == 2:  # a lattice: columns and rows share a coordinate, some coincide
+            a = np.round(rng.uniform(0.0, 4.0, (n, 2)) * 2.0) / 2.0
+        elif kind == 3:  # two clusters a kilometre apart
+            a = rng.uniform(-1e3, 1e3, (n, 2))
+            a[:n // 2] = rng.uniform(0.0, 1.0, (n // 2, 2))
+        else:  # at the map's edge and beyond it
+            a = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(0.0, SIDE * RES, n)])
+        radius = rng.uniform(0.0, 0.3, n) if k % 3 else np.full(n, 0.27)
+        b = a + rng.normal(0.0, [0.0, 1e-3, 0.012, 0.1, 1.0][k % 5 if k % 2 else 2], (n, 2))
+        if k % 7 == 0:
+            b[0] = [1e6, 0.5]  # one absurdly long step
+        if k % 11 == 0 and n > 3:
+            b[1], a[2] = [np.inf, 0.0], [np.nan, 0.0]  # non-finite: never paired
+        yield a, b, radius
+
+
+def test_the_broad_phase_lists_the_pairs_of_all_pairs() -> None:
+    """Random fleets (clusters, overlaps, radii, lattices, far apart): the pairs one by one."""
+    from diffdrive_ros.core.contact import near_pairs
+
+    for a, b, radius in _fleets(28):
+        got, want = near_pairs(a, b, radius), _all_pairs(a, b, radius)
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize('compiled', ENGINES, ids=lambda c: 'numba' if c else 'numpy')
+def test_the_broad_phase_gives_the_contacts_of_all_pairs(compiled: bool, monkeypatch) -> None:
+    """
+    Random fleets on a map, some overlapping at the start: the motion of all pairs, bit for bit.
+
+    The reference lists every pair (``i < j``) of the fleet with finite poses, each with the
+    distance it keeps.
+    """
+    from diffdrive_ros.core import contact
+
+    values = np.zeros((SIDE, SIDE), dtype=np.int8)
+    values[0, :] = values[:, 0] = values[12:15, 10:30] = 100
+    g = Grid(values, RES)
+    rng = np.random.default_rng(7)
+    for a, b, radius in _fleets(29, 60):
+        heading = rng.uniform(-math.pi, math.pi, (a.shape[0], 1))
+        start, end = np.column_stack([a, heading]), np.column_stack([b, heading + 0.01])
+        got = move_discs(g, start, end, radius, jit=compiled)
+        with monkeypatch.context() as patch:
+            i, j = np.triu_indices(a.shape[0], 1)
+            ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+            i, j = i[ok[i] & ok[j]], j[ok[i] & ok[j]]  # a robot with no finite pose stays
+            gap = np.hypot(*(a[i] - a[j]).T)
+            rr = radius[i] + radius[j]
+            every = (i, j, np.where(gap < rr - contact.TOLERANCE, gap, rr))
+            patch.setattr(contact, 'near_pairs', lambda *args: every)
+            want = move_discs(g, start, end, radius, jit=compiled)
+        np.testing.assert_array_equal(got.fraction, want.fraction)
+        np.testing.assert_array_equal(got.poses, want.poses)
+
+
+def test_a_lattice_fleet_is_not_paired_column_by_column() -> None:
+    """
+    4000 robots 1 m apart on a lattice: the broad phase's candidates stay O(R) (peak < 4 MiB).
+
+    Failed before: the sweep along x paired every robot with its whole column (400 000
+    candidates, a peak of 19 MiB, and 9 ms a step for 3000 robots); the pairs are the same.
+    """
+    import tracemalloc
+
+    from diffdrive_ros.core.contact import near_pairs
+
+    side = np.arange(100.0)
+    start = np.column_stack([np.repeat(side[:40], 100), np.tile(side, 40)])
+    start[::7, 1] += 0.65  # every seventh overlaps the one above it
+    end = start + [0.01, 0.0]
+    radius = np.full(start.shape[0], 0.2)
+    tracemalloc.start()
+    try:
+        i, j, keep = near_pairs(start, end, radius)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 4 << 20
+    want = _all_pairs(start, end, radius)
+    for g, w in zip((i, j, keep), want):
+        np.testing.assert_array_equal(g, w)
+    assert i.size > 0
