@@ -32,8 +32,10 @@ curvature 5 m^-1; the end pose itself is the integrator's whenever the step is f
 **Two engines, one answer.** Where numba imports, :func:`map_entry`'s loop over the cells near
 each chord runs compiled, robot by robot (:mod:`.contact_jit`, the same arithmetic in the same
 order, about 6x faster for 50 robots in the warehouse); otherwise, or with ``jit=False``, it is
-the numpy code here, all robots and cells at once. :func:`warm_up` loads the kernel ahead of the
-first step. The robots' fixed point is numpy for both, vectorised over the pairs near each other.
+the numpy code here, all robots and cells at once. The broad phase of the robot pairs
+(:func:`near_pairs`: a spatial hash) has a compiled twin too. :func:`warm_up` loads the kernels
+ahead of the first step. The robots' fixed point is numpy for both, vectorised over the pairs
+near each other.
 """
 
 from dataclasses import dataclass
@@ -174,7 +176,7 @@ def _cells(mask: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
 
 def warm_up() -> bool:
     """
-    Load (or compile) the numba kernel of :func:`map_entry` now, not in the first contact's tick.
+    Load (or compile) the numba kernels (:func:`map_entry`, the broad phase) now, not in a tick.
 
     :returns: whether the numba engine is available (``False``: numpy is used).
     """
@@ -184,6 +186,8 @@ def warm_up() -> bool:
     cells = np.ones((1, 2))
     mask = np.ones((2, 2), dtype=bool)
     kernels.map_entry(cells, cells, np.ones(1), np.ones(1), TOLERANCE, mask, ~mask)
+    keys = np.zeros(2, dtype=np.int64)
+    kernels.hash_candidates(keys, np.arange(2), cells.reshape(2, 1).repeat(2, axis=1), 3, 1.0)
     return True
 
 
@@ -425,14 +429,18 @@ def _expand(lo: np.ndarray, hi: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return first, other
 
 
-def _hash_candidates(xy: np.ndarray, side: float) -> Tuple[np.ndarray, np.ndarray]:
+def _hash_candidates(xy: np.ndarray, side: float,
+                     jit: Optional[bool] = None) -> Tuple[np.ndarray, np.ndarray]:
     """
-    Return the pairs of points ``(k, m)`` in the same or adjacent square cells of ``side``.
+    Return pairs of points ``(k, m)`` in the same or adjacent square cells of ``side``.
 
     Every pair closer than ``side`` along both axes is listed once (the cell, and four of its
     eight neighbours: the half stencil); the points are sorted by cell and each cell's
     neighbours found by bisection, so the cost grows with the points and the candidates only.
     At most ``2^20`` cells a side: a wider fleet gets wider cells (more candidates, none lost).
+    Compiled (:func:`.contact_jit.hash_candidates`, which also drops the pairs farther than
+    ``side`` along an axis) where numba imports, numpy otherwise: :func:`near_pairs`'s exact
+    test after either lists the same pairs.
     """
     lo = xy.min(axis=0)
     with np.errstate(over='ignore', invalid='ignore'):
@@ -444,6 +452,9 @@ def _hash_candidates(xy: np.ndarray, side: float) -> Tuple[np.ndarray, np.ndarra
     key = cell[:, 0] * rows + cell[:, 1]
     order = np.argsort(key, kind='stable')
     keys = key[order]
+    kernels = _engine.engine('contact_jit', jit)
+    if kernels is not None:
+        return kernels.hash_candidates(keys, order, xy, rows, side)
     pos = np.arange(keys.size)
     firsts, others = [], []
     for dx, dy in ((0, 0), (0, 1), (1, -1), (1, 0), (1, 1)):
@@ -456,8 +467,8 @@ def _hash_candidates(xy: np.ndarray, side: float) -> Tuple[np.ndarray, np.ndarra
     return np.concatenate(firsts), np.concatenate(others)
 
 
-def near_pairs(start: np.ndarray, end: np.ndarray,
-               radius: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def near_pairs(start: np.ndarray, end: np.ndarray, radius: np.ndarray,
+               jit: Optional[bool] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Find the pairs of discs that can meet in this step, and the radius each pair keeps apart.
 
@@ -476,13 +487,15 @@ def near_pairs(start: np.ndarray, end: np.ndarray,
     :param start: ``(R, 2)`` start centres (m).
     :param end: ``(R, 2)`` proposed end centres (m).
     :param radius: ``(R,)`` radii (m).
+    :param jit: the hash's engine (:func:`_hash_candidates`; ``None``: numba where it imports;
+        the same pairs).
     :returns: pair indices ``i < j``, ordered by ``(i, j)``, and the distance each pair may not
         go below (m).
     """
     d = end - start
     step = np.hypot(d[:, 0], d[:, 1])
     n = start.shape[0]
-    ok = np.isfinite(start).all(axis=1) & np.isfinite(step)
+    ok = np.isfinite(start[:, 0]) & np.isfinite(start[:, 1]) & np.isfinite(step)
     idx = np.flatnonzero(ok)
     if idx.size < 2:
         empty = np.zeros(0, dtype=np.int64)
@@ -495,7 +508,7 @@ def near_pairs(start: np.ndarray, end: np.ndarray,
     small = idx[~long]
     firsts, others = [], []
     if small.size > 1:
-        f, o = _hash_candidates(start[small], side)
+        f, o = _hash_candidates(start[small], side, jit)
         firsts.append(small[f])
         others.append(small[o])
     if long.any():  # a sweep along x for each long reach, over every robot
@@ -642,7 +655,8 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     :param radius: disc radii (m), one or ``(R,)`` (``footprint_radius``).
     :param each_other: whether the robots collide with one another.
     :param edges: :func:`edge_mask` of the grid, built once per map (faster, same motion).
-    :param jit: :func:`map_entry`'s engine (``None``: numba where it imports; same motion).
+    :param jit: the engine of :func:`map_entry` and of :func:`near_pairs`'s hash (``None``:
+        numba where it imports; the same motion).
     :returns: the :class:`Motion` taken.
     """
     p0 = np.atleast_2d(np.asarray(start, dtype=float))
@@ -654,7 +668,7 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     entry = np.full(n, np.inf)
     if grid is not None:
         entry = map_entry(grid, a, b, r, edges, jit)
-    pairs = near_pairs(a, b, r) if each_other and n > 1 else None
+    pairs = near_pairs(a, b, r, jit) if each_other and n > 1 else None
     if pairs is not None and pairs[0].size:
         with np.errstate(over='ignore'):  # steps beyond 1e154 m: no contact between them
             s = _settle(a, b - a, length, entry, *pairs)

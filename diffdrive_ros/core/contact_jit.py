@@ -118,3 +118,61 @@ def map_entry(a, d, r, length, eps, mask, occupied):  # pragma: no cover - compi
                 best = min(best, first)
         out[n] = best
     return out
+
+
+@njit
+def _stencil_pass(keys, order, xy, rows, side, fill, first, other):  # pragma: no cover
+    """
+    Count (``fill`` False) or write the candidates of :func:`hash_candidates`.
+
+    For one offset of the stencil the target cells ``keys[k] + offset`` grow with ``k``, so
+    the first and last point of each are found by two pointers that only move forward: one
+    pass over the points per offset, no bisection.
+    """
+    m = keys.size
+    count = 0
+    for o in (0, 1, rows - 1, rows, rows + 1):  # (0, 0), (0, 1), (1, -1), (1, 0), (1, 1)
+        lo = 0
+        hi = 0
+        for k in range(m):
+            target = keys[k] + o
+            while lo < m and keys[lo] < target:
+                lo += 1
+            if hi < lo:
+                hi = lo
+            while hi < m and keys[hi] <= target:
+                hi += 1
+            p = order[k]
+            px, py = xy[p, 0], xy[p, 1]
+            for t in range(k + 1 if o == 0 else lo, hi):
+                q = order[t]
+                if abs(px - xy[q, 0]) < side and abs(py - xy[q, 1]) < side:
+                    if fill:
+                        first[count] = p
+                        other[count] = q
+                    count += 1
+    return count
+
+
+@njit
+def hash_candidates(keys, order, xy, rows, side):  # pragma: no cover - compiled
+    """
+    Return the candidate pairs of :func:`.contact._hash_candidates`, robot by robot.
+
+    The same cells (the points sorted by cell key, each cell's four neighbours of the half
+    stencil found by pointers that move forward), with a box test on the way: a pair farther than ``side`` along
+    an axis is left out here (its distance is larger, the exact test drops it anyway).
+
+    :param keys: ``(M,)`` the sorted cell keys (``column * rows + row``).
+    :param order: ``(M,)`` the points in that order.
+    :param xy: ``(M, 2)`` the points.
+    :param rows: the key's stride between columns.
+    :param side: the box test's half width (the cell side).
+    :returns: ``(first, other)`` indices into ``xy``.
+    """
+    empty = np.zeros(0, dtype=np.int64)
+    count = _stencil_pass(keys, order, xy, rows, side, False, empty, empty)
+    first = np.empty(count, dtype=np.int64)
+    other = np.empty(count, dtype=np.int64)
+    _stencil_pass(keys, order, xy, rows, side, True, first, other)
+    return first, other

@@ -660,12 +660,13 @@ def _fleets(seed: int, count: int = 240):
         yield a, b, radius
 
 
-def test_the_broad_phase_lists_the_pairs_of_all_pairs() -> None:
+@pytest.mark.parametrize('compiled', ENGINES, ids=lambda c: 'numba' if c else 'numpy')
+def test_the_broad_phase_lists_the_pairs_of_all_pairs(compiled: bool) -> None:
     """Random fleets (clusters, overlaps, radii, lattices, far apart): the pairs one by one."""
     from diffdrive_ros.core.contact import near_pairs
 
     for a, b, radius in _fleets(28):
-        got, want = near_pairs(a, b, radius), _all_pairs(a, b, radius)
+        got, want = near_pairs(a, b, radius, compiled), _all_pairs(a, b, radius)
         for g, w in zip(got, want):
             np.testing.assert_array_equal(g, w)
 
