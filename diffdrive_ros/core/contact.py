@@ -106,21 +106,25 @@ def _first_entry(s_in: np.ndarray, s_out: np.ndarray, length: np.ndarray,
     return np.where(entered, a, np.inf)
 
 
-def _far(grid: Grid, a: np.ndarray, reach: np.ndarray) -> np.ndarray:
+def _far(grid: Grid, a: np.ndarray, reach: np.ndarray, eps: float) -> np.ndarray:
     """
     Say which discs cannot touch an occupied cell: the free field of the start cell exceeds reach.
 
     The free field bounds from below, in whole cells, the distance from any point of a cell to
-    any occupied cell (:attr:`.grid.Grid.free_field`), so a centre starting in that cell and
-    moving at most ``length`` stays farther than ``r`` from every occupied cell when the field
-    exceeds ``r + length`` (plus one cell of margin). Starts outside the grid are not skipped.
+    any occupied cell (:attr:`.grid.Grid.free_field`, exact to the floor: an integer ``k`` means
+    every point of the cell is at least ``k`` cells from every occupied cell), so a centre
+    starting in that cell and moving at most ``length`` stays at least ``field - length`` from
+    every occupied cell, farther than ``r`` when the field exceeds ``r + length``: no piece of
+    :func:`map_entry` is entered at all, not even touched. The margin ``2 eps`` (twice
+    :data:`TOLERANCE`, in cells) is far above the rounding of ``r + length``. Starts outside the
+    grid and centres in occupied cells (field 0) are never skipped.
     """
     inside = (a[:, 0] >= 0.0) & (a[:, 0] < grid.width) & (a[:, 1] >= 0.0) & (a[:, 1] < grid.height)
     ci = np.floor(a[inside, 0]).astype(np.int64)  # cast only inside: no overflow far away
     cj = np.floor(a[inside, 1]).astype(np.int64)
     field = np.zeros(a.shape[0])
     field[inside] = grid.free_field[cj, ci]
-    return inside & (field > reach + 1.0)
+    return inside & (field > reach + 2.0 * eps)
 
 
 def _clip(grid: Grid, a: np.ndarray, d: np.ndarray,
@@ -229,7 +233,7 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     length = np.hypot(d[:, 0], d[:, 1])
     moving = np.flatnonzero(finite & (length > 0.0))
     if moving.size:
-        moving = moving[~_far(grid, a[moving], r[moving] + length[moving])]
+        moving = moving[~_far(grid, a[moving], r[moving] + length[moving], eps)]
     s0, s1 = _clip(grid, a[moving], d[moving], r[moving])
     moving, s0, s1 = moving[s0 < s1], s0[s0 < s1], s1[s0 < s1]
     if moving.size == 0:

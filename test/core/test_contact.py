@@ -729,3 +729,66 @@ def test_a_lattice_fleet_is_not_paired_column_by_column() -> None:
     for g, w in zip((i, j, keep), want):
         np.testing.assert_array_equal(g, w)
     assert i.size > 0
+
+
+def _tested(monkeypatch) -> list:
+    """Spy on the narrow phase against the map: the number of chords it is given, per call."""
+    from diffdrive_ros.core import contact
+
+    counts = []
+    for name in ('_cells_entry', '_buried_exit'):
+        real = getattr(contact, name)
+
+        def spy(grid, a, *args, real=real):
+            counts.append(a.shape[0])
+            return real(grid, a, *args)
+        monkeypatch.setattr(contact, name, spy)
+    return counts
+
+
+@pytest.mark.parametrize('compiled', ENGINES, ids=lambda c: 'numba' if c else 'numpy')
+def test_only_bodies_that_can_reach_a_wall_this_step_are_tested(compiled: bool,
+                                                                monkeypatch) -> None:
+    """
+    Bodies whose clearance to a straight wall exceeds their step by a cell skip the narrow phase.
+
+    Along a wall the free field of the start cell is the clearance plus the radius, less under
+    a cell, rounded up to whole cells. Failed before: a margin of one more cell sent the bodies
+    1 to 2 cells beyond their step to the narrow phase (7 of these 60).
+    """
+    g = room()
+    rng = np.random.default_rng(3)
+    n = 60
+    step = rng.uniform(0.0, 0.012, n)
+    clear = step + rng.uniform(1.0, 8.0, n) * RES  # clearance to the +x wall's face, 2.45
+    start = np.column_stack([2.45 - R - clear, rng.uniform(-1.0, 1.0, n), np.zeros(n)])
+    heading = rng.uniform(-math.pi, math.pi, n)
+    end = start + np.column_stack([step * np.cos(heading), step * np.sin(heading), np.ones(n)])
+    counts = _tested(monkeypatch)
+    m = move_discs(g, start, end, R, each_other=False, jit=compiled)
+    assert sum(counts) == 0
+    np.testing.assert_array_equal(m.poses, end)
+    near = start.copy()
+    near[:, 0] = 2.45 - R - step - 0.5 * RES  # within their step and half a cell: all tested
+    move_discs(g, near, near + (end - start), R, each_other=False, jit=compiled)
+    assert sum(counts) == n
+
+
+@settings(max_examples=200, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(worlds(), st.booleans())
+def test_skipping_the_far_bodies_gives_the_motion_of_testing_every_body(world, compiled) -> None:
+    """Random worlds: the free-field skip changes nothing, bit for bit, either engine."""
+    from diffdrive_ros.core import contact
+
+    g, start, end, radius = world
+    use_jit = compiled and jit.available('contact_jit')
+    m = move_discs(g, start, end, radius, jit=use_jit)
+    real = contact._far
+    contact._far = lambda grid, a, reach, eps: np.zeros(a.shape[0], dtype=bool)
+    try:
+        every = move_discs(g, start, end, radius, jit=use_jit)
+    finally:
+        contact._far = real
+    np.testing.assert_array_equal(m.fraction, every.fraction)
+    np.testing.assert_array_equal(m.poses, every.poses)
