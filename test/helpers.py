@@ -261,3 +261,30 @@ def signalled_exit(argv: List[str], ready: str, sig: int, timeout: float = 30.0)
             proc.kill()
             proc.wait()
     return proc.returncode, seen + rest
+
+
+def shelf_map(width: float = 160.0, height: float = 100.0, resolution: float = 0.05) -> object:
+    """
+    Build issue 28's floor: walls 0.1 m thick round it and rows of shelves, 1 m x 12 m.
+
+    The shelves stand in rows 6 m apart (5 m aisles), 14 m apart along a row (2 m cross
+    aisles), from 5 m off the walls; the map is centred on ``(0, 0)``.
+
+    :param width: along x (m).
+    :param height: along y (m).
+    :param resolution: the cell edge (m).
+    :returns: the :class:`diffdrive_ros.core.grid.Grid`.
+    """
+    import numpy as np
+    from diffdrive_ros.core.grid import Grid
+
+    w, h = int(round(width / resolution)), int(round(height / resolution))
+    values = np.zeros((h, w), dtype=np.int8)
+    wall = max(1, int(round(0.1 / resolution)))
+    values[:wall, :] = values[-wall:, :] = values[:, :wall] = values[:, -wall:] = 100
+    depth, length = int(round(1.0 / resolution)), int(round(12.0 / resolution))
+    for y in np.arange(5.0, height - 5.0, 6.0):
+        for x in np.arange(5.0, width - 5.0 - 12.0, 14.0):
+            j, i = int(round(y / resolution)), int(round(x / resolution))
+            values[j:j + depth, i:i + length] = 100
+    return Grid(values, resolution, (-width / 2.0, -height / 2.0, 0.0))

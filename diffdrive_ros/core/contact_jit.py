@@ -9,6 +9,7 @@ rectangles and the four corner discs with the arithmetic of :func:`.contact._sla
 :func:`.contact._circle` and :func:`.contact._first_entry`, in the same order; so the two give
 the same first contact (``test/core/test_contact.py`` holds them equal). A first pass over the
 same cells finds the start distance, to which the radius of a body that overlaps them shrinks.
+:func:`hash_candidates` is the compiled broad phase of :func:`.contact.near_pairs`.
 """
 
 import math
@@ -160,8 +161,9 @@ def hash_candidates(keys, order, xy, rows, side):  # pragma: no cover - compiled
     Return the candidate pairs of :func:`.contact._hash_candidates`, robot by robot.
 
     The same cells (the points sorted by cell key, each cell's four neighbours of the half
-    stencil found by pointers that move forward), with a box test on the way: a pair farther than ``side`` along
-    an axis is left out here (its distance is larger, the exact test drops it anyway).
+    stencil found by pointers that move forward), with a box test on the way: a pair farther
+    than ``side`` along an axis is left out here (its distance is larger, the exact test drops
+    it anyway).
 
     :param keys: ``(M,)`` the sorted cell keys (``column * rows + row``).
     :param order: ``(M,)`` the points in that order.

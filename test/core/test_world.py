@@ -477,3 +477,54 @@ def test_a_new_map_with_a_wall_through_the_robot_lets_it_back_out() -> None:
     t, out = _drive(sim, -0.2, 0.0, 100, t)
     assert out.true_pose[0] < 0.95 - R
     assert float(world.clearances(out.true_pose[None])[0]) >= -1e-12
+
+
+def test_a_thousand_robots_step_on_issue_28s_floor_and_never_overlap() -> None:
+    """
+    1000 robots on the 160 m x 100 m shelf floor, 2 s at 50 Hz: clear every fifth tick.
+
+    Most drive circles (0.3 m/s, 0.4 rad/s); a block of 16 packed 1 mm apart drives into itself
+    and a row drives into a shelf. Functional bounds only: every body clear of the map and of
+    the others, contacts counted, and one pressed step the same with either engine.
+    """
+    from diffdrive_ros.core import jit
+    from diffdrive_ros.core.contact import edge_mask, move_discs
+    from helpers import shelf_map
+
+    grid = shelf_map()
+    n, radius = 1000, 0.27
+    pitch = 2.0 * radius + 1e-3  # the block, in the 5 m aisle above the first row of shelves
+    block = np.array([[-70.0 + pitch * (k % 4), -42.0 + pitch * (k // 4), 0.0] for k in range(16)])
+    row = np.column_stack([np.linspace(-60.0, -50.0, 8), np.full(8, -43.6), np.full(8, -1.2)])
+    places, _ = free_places(grid, radius, n + 100, 4.0, 1.0)
+    special = np.concatenate([block, row])
+    away = np.hypot(*(places[:, None, :2] - special[None, :, :2]).transpose(2, 0, 1)).min(1) > 1.0
+    poses = np.concatenate([special, places[away][:n - 24]])
+    poses[:16, 2] = np.where(np.arange(16) < 8, math.pi / 2, -math.pi / 2)  # into each other
+    assert World(grid, radius, n).start_problems(poses) == []
+    world = World(grid, radius, n)
+    fleet = FleetSimulator(CONFIG, poses, list(range(n)), world)
+    v, w = np.full(n, 0.3), np.full(n, 0.4)
+    v[:24], w[:24] = 0.5, 0.0  # the block straight at its own rows; the row at a shelf
+    fleet.set_commands(np.arange(n), v, w, np.zeros(n))
+    p = poses
+    engines = [False] + ([True] if jit.available('contact_jit') else [])
+    for k in range(100):
+        if k == 60:  # one pressed step of everybody: the same with either engine
+            end = p.copy()
+            end[:, :2] += 0.01 * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+            steps = [move_discs(grid, p, end, radius, edges=edge_mask(grid.occupied), jit=e)
+                     for e in engines]
+            for other in steps[1:]:
+                np.testing.assert_array_equal(other.poses, steps[0].poses)
+            assert steps[0].contact.sum() >= 8
+        p = fleet.step((k + 1) * DT, DT).true_pose
+        if k % 5:
+            continue  # every fifth tick (the pairs cost a million distances)
+        assert float(clearance(grid, p[:, :2], radius, reach=0.05).min()) >= -1e-9
+        d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+        d[np.arange(n), np.arange(n)] = np.inf
+        assert float(d.min()) >= 2.0 * radius - 1e-9
+    assert world.touching[:24].sum() >= 16  # the block and the row are pressed, and counted
+    assert np.all(world.contacts[:24] >= 1) and np.all(world.contact_ticks >= world.contacts)
+    assert world.contacts[24:].sum() < 100  # the circles touch little
