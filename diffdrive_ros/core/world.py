@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import raycast
-from .contact import edge_mask, Motion, move_discs
+from .contact import edge_mask, Motion, move_discs, near_pairs
 from .geometry import mount_pose, wrap_angle
 from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
@@ -451,22 +451,35 @@ class World:
 
     def _overlaps(self, p: np.ndarray, sel: np.ndarray) -> Tuple[np.ndarray, np.ndarray,
                                                                  np.ndarray]:
-        """Return the map clearance, the nearest other robot and the gap to it, per robot."""
+        """
+        Return the map clearance, the nearest other robot and the gap to it, per robot.
+
+        Exact for every body that overlaps something (what :meth:`_refusal` reports); a body
+        clear of the map by more than a cell gets ``+inf``, and one clear of every robot by
+        more than :data:`.contact.TOLERANCE` gets ``(-1, +inf)``. The robots come from the
+        broad phase (:func:`.contact.near_pairs` of standing discs), not from all pairs: a
+        new map for 3000 robots took 2 s and 200 MiB.
+        """
         wall = np.full(sel.size, np.inf)
         if self.grid is not None and sel.size:
-            wall = clearance(self.grid, p[sel, :2], self.radius[sel])
+            wall = clearance(self.grid, p[sel, :2], self.radius[sel], self.grid.resolution)
             # a centre inside an occupied cell is in the obstacle by the radius plus its
             # distance to free space (clearance says only -radius: 0 for a point)
             depth = _depth(self.grid, p[sel, :2])
             wall = np.where(depth > 0, np.minimum(wall, -self.radius[sel] - depth), wall)
         nearest = np.full(sel.size, -1, dtype=np.int64)
         gap = np.full(sel.size, np.inf)
-        if self.count > 1:
-            d = np.hypot(p[sel, 0, None] - p[None, :, 0], p[sel, 1, None] - p[None, :, 1])
-            d = d - self.radius[sel, None] - self.radius[None, :]
-            d[np.arange(sel.size), sel] = np.inf
-            nearest = d.argmin(axis=1)
-            gap = d[np.arange(sel.size), nearest]
+        if self.count > 1 and sel.size:
+            i, j, _ = near_pairs(p[:, :2], p[:, :2], self.radius)
+            row = np.full(self.count, -1, dtype=np.int64)
+            row[sel] = np.arange(sel.size)
+            a, b = np.concatenate([i, j]), np.concatenate([j, i])  # both ways, own row first
+            a, b = a[row[a] >= 0], b[row[a] >= 0]
+            d = np.hypot(p[a, 0] - p[b, 0], p[a, 1] - p[b, 1]) - self.radius[a] - self.radius[b]
+            by = np.lexsort((b, d, row[a]))  # per row the smallest gap, the lowest index first
+            a, b, d = a[by], b[by], d[by]
+            first = np.r_[True, a[1:] != a[:-1]] if a.size else np.zeros(0, dtype=bool)
+            nearest[row[a[first]]], gap[row[a[first]]] = b[first], d[first]
         return wall, nearest, gap
 
     def _refusal(self, robot: int, pose: np.ndarray, wall: float, other: int, gap: float,

@@ -528,3 +528,53 @@ def test_a_thousand_robots_step_on_issue_28s_floor_and_never_overlap() -> None:
     assert world.touching[:24].sum() >= 16  # the block and the row are pressed, and counted
     assert np.all(world.contacts[:24] >= 1) and np.all(world.contact_ticks >= world.contacts)
     assert world.contacts[24:].sum() < 100  # the circles touch little
+
+
+def test_refusals_name_the_nearest_overlapping_robot_as_all_pairs_would() -> None:
+    """A crowd of 300 random bodies (many overlapping, radii 0.1 to 0.3 m) in the warehouse."""
+    rng = np.random.default_rng(28)
+    n = 300
+    poses = np.column_stack([rng.uniform(1.0, 6.0, n), rng.uniform(1.0, 6.0, n), np.zeros(n)])
+    radius = rng.uniform(0.1, 0.3, n)
+    world = World(WAREHOUSE, radius, n)
+    got = world.start_problems(poses)
+    d = np.hypot(poses[:, None, 0] - poses[None, :, 0], poses[:, None, 1] - poses[None, :, 1])
+    d = d - radius[:, None] - radius[None, :]
+    d[np.arange(n), np.arange(n)] = np.inf
+    nearest = d.argmin(axis=1)  # all pairs, one by one: the first of the smallest gaps
+    walls = clearance(WAREHOUSE, poses[:, :2], radius)
+    robots = [f'robot {i}: ' for i in range(n) if d[i, nearest[i]] < -1e-9 or walls[i] < -1e-9]
+    assert [line[:len(who)] for line, who in zip(got, robots)] == robots
+    for line, who in zip(got, robots):
+        i = int(who.split()[1][:-1])
+        if d[i, nearest[i]] < -1e-9:
+            assert f'another robot, robot {nearest[i]} (overlap {-d[i, nearest[i]]:.3g} m)' in line
+        else:
+            assert 'another robot' not in line
+    assert len(robots) > 100
+
+
+def test_a_new_map_for_3000_robots_is_checked_without_all_pairs() -> None:
+    """
+    3000 robots' start poses on issue 28's floor are checked in a peak of 64 MiB at most.
+
+    Failed before: the gaps of all pairs, 3000 x 3000 at once (a peak of 206 MiB and 2 s, at
+    every new map); the refusals are the same as all pairs' (the test above).
+    """
+    import tracemalloc
+
+    from helpers import shelf_map
+
+    grid = shelf_map()
+    poses, _ = free_places(grid, 0.27, 3000, 4.0, 1.0)
+    poses[1, :2] = poses[0, :2] + [0.3, 0.0]  # one pair overlapping
+    world = World(grid, 0.27, 3000)
+    tracemalloc.start()
+    try:
+        problems = world.start_problems(poses)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 << 20
+    assert [p.split(':')[0] for p in problems] == ['robot 0', 'robot 1']
+    assert 'another robot, robot 1 (overlap 0.24 m)' in problems[0]
