@@ -220,14 +220,12 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     """
     with np.errstate(invalid='ignore', over='ignore'):  # inf * 0 of a non-finite pose
         a = grid.to_cells(start)
-        b = grid.to_cells(end)
+        d = grid.to_cells(end) - a
     out = np.full(a.shape[0], np.inf)
-    finite = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
-    d = np.zeros_like(a)
-    with np.errstate(over='ignore'):
-        d[finite] = b[finite] - a[finite]
-    finite &= np.isfinite(d).all(axis=1)
-    d[~finite] = 0.0
+    # a finite start and chord: a finite end too (no arithmetic on the others)
+    finite = np.isfinite(a[:, 0]) & np.isfinite(a[:, 1]) & np.isfinite(d[:, 0]) & \
+        np.isfinite(d[:, 1])
+    d = np.where(finite[:, None], d, 0.0)
     r = radius / grid.resolution
     eps = TOLERANCE / grid.resolution
     length = np.hypot(d[:, 0], d[:, 1])
