@@ -29,6 +29,14 @@ curvature 5 m^-1; the end pose itself is the integrator's whenever the step is f
   as entered only if the chord runs inside it for more than :data:`TOLERANCE`, so touching,
   sliding along a wall and moving away are free.
 
+**Cost in proportion to the robots that can touch something.** A disc whose free field (the
+grid's lower bound of its start cell's distance to the occupied cells) exceeds its radius plus
+its step cannot enter any piece of the map this tick, and is not tested against the map. The
+pairs of robots come from a broad phase (:func:`near_pairs`: a spatial hash of cells as wide as
+the robots' reach), exactly the pairs that all pairs one by one would give, so a fleet of
+``R`` robots costs ``O(R)`` plus the robots near a wall or near each other. Both are exact:
+``test/core/test_contact.py`` holds the motion equal to that of all pairs and of no skip.
+
 **Two engines, one answer.** Where numba imports, :func:`map_entry`'s loop over the cells near
 each chord runs compiled, robot by robot (:mod:`.contact_jit`, the same arithmetic in the same
 order, about 6x faster for 50 robots in the warehouse); otherwise, or with ``jit=False``, it is
