@@ -603,7 +603,8 @@ def _stops(entry: np.ndarray, length: np.ndarray) -> np.ndarray:
 
 
 def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
-            i: np.ndarray, j: np.ndarray, rho: np.ndarray) -> np.ndarray:
+            i: np.ndarray, j: np.ndarray, rho: np.ndarray,
+            fleet: Optional[int] = None) -> np.ndarray:
     """
     Find every robot's largest fraction that stays clear of the map and of the others' motions.
 
@@ -613,9 +614,12 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
     rounds do not settle in ``2 R + 8``, the fractions only decrease from then on (any
     fixed point of that is clear), and a robot still changing after another ``R + 8`` rounds
     keeps its start, until nothing changes; every round is vectorised over the pairs, and
-    recomputes only the pairs whose other robot's stop changed.
+    recomputes only the pairs whose other robot's stop changed. A robot in no pair keeps its
+    map stop in every round, so :func:`move_discs` settles the robots in pairs alone, with the
+    fleet's ``R`` (``fleet``; default: the robots given) for the rounds: the same stops.
     """
     n = a.shape[0]
+    m = n if fleet is None else fleet  # the R of the rounds
     ii, jj, rr = np.concatenate([i, j]), np.concatenate([j, i]), np.concatenate([rho, rho])
     keep = length[ii] > 0.0  # a robot that stands is never cut (its own motion closes nothing)
     by = np.argsort(ii[keep], kind='stable')
@@ -627,7 +631,7 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
     s = _stops(e, length)
     c = np.full(ii.size, np.inf)
     stale = np.ones(ii.size, dtype=bool)  # pairs whose other robot's stop changed
-    for k in range(4 * n + 17):
+    for k in range(4 * m + 17):
         if stale.any():
             c[stale] = _cut_by_robots(a, d, s, e, ii[stale], jj[stale], rr[stale])
         cut = np.full(n, np.inf)
@@ -635,13 +639,13 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
             cut[owners] = np.minimum.reduceat(c, heads)
         e_new = np.where(fixed, 0.0, np.minimum(s_map, cut))
         new = _stops(e_new, length)
-        if k >= 2 * n + 8:  # from here on the fractions only decrease
+        if k >= 2 * m + 8:  # from here on the fractions only decrease
             e_new = np.minimum(e_new, e)
             new = np.minimum(new, s)
         changed = (new != s) | (np.minimum(e_new, 1.0) != np.minimum(e, 1.0))
         if not changed.any():
             break
-        if k >= 3 * n + 16:  # from here on a robot that still changes keeps its start
+        if k >= 3 * m + 16:  # from here on a robot that still changes keeps its start
             fixed |= changed
             e_new = np.where(fixed, 0.0, e_new)
             new = np.where(fixed, 0.0, new)
@@ -679,11 +683,13 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     if grid is not None:
         entry = map_entry(grid, a, b, r, edges, jit)
     pairs = near_pairs(a, b, r, jit) if each_other and n > 1 else None
-    if pairs is not None and pairs[0].size:
+    s = _stops(entry, length)
+    if pairs is not None and pairs[0].size:  # the robots in pairs settle, the others stay
+        i, j, rho = pairs
+        near = np.unique(np.concatenate([i, j]))
         with np.errstate(over='ignore'):  # steps beyond 1e154 m: no contact between them
-            s = _settle(a, b - a, length, entry, *pairs)
-    else:
-        s = _stops(entry, length)
+            s[near] = _settle(a[near], (b - a)[near], length[near], entry[near],
+                              np.searchsorted(near, i), np.searchsorted(near, j), rho, n)
     xy = a + s[:, None] * (b - a)
     poses = np.where((s == 1.0)[:, None], p1, np.column_stack([xy, p1[:, 2]]))
     return Motion(poses=poses, fraction=s, contact=(s < 1.0) & (length > 0.0))

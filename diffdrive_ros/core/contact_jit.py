@@ -7,7 +7,8 @@ visits the cells of the mask in the box that the swept disc can reach (one cell 
 each side, the numpy path's box is wider), and computes for each the entry into the two grown
 rectangles and the four corner discs with the arithmetic of :func:`.contact._slab`,
 :func:`.contact._circle` and :func:`.contact._first_entry`, in the same order; so the two give
-the same first contact (``test/core/test_contact.py`` holds them equal). A first pass over the
+the same first contact (``test/core/test_contact.py`` holds them equal); it skips the cells
+out of the chord's reach (:data:`PRUNE`), whose pieces the numpy path finds not entered. A first pass over the
 same cells finds the start distance, to which the radius of a body that overlaps them shrinks.
 :func:`hash_candidates` is the compiled broad phase of :func:`.contact.near_pairs`.
 """
@@ -17,6 +18,11 @@ import math
 import numpy as np
 
 from .jit import njit
+
+#: Cells farther than ``r + length + PRUNE`` from a chord's start are not tested (cells): the
+#: pieces of a cell are the points nearer to it than ``r``, and the chord stays within ``length``
+#: of its start, so it cannot enter them; the margin is far above the rounding of the pieces.
+PRUNE = 1e-6
 
 
 @njit
@@ -100,12 +106,15 @@ def map_entry(a, d, r, length, eps, mask, occupied):  # pragma: no cover - compi
         if near0 < rn - eps:  # overlapping at the start: the radius shrinks to the distance
             rn = near0
         best = math.inf
+        reach = rn + ln + PRUNE  # a cell farther from the start cannot be entered
         for j in range(j0, j1 + 1):
             fj = float(j)
             for i in range(i0, i1 + 1):
                 if not mask[j, i]:
                     continue
                 fi = float(i)
+                if _square(ax, ay, fi, fj) > reach:
+                    continue
                 first = math.inf
                 for grow_x in (True, False):  # the cell grown along x, then along y
                     gx = rn if grow_x else 0.0

@@ -792,3 +792,22 @@ def test_skipping_the_far_bodies_gives_the_motion_of_testing_every_body(world, c
         contact._far = real
     np.testing.assert_array_equal(m.fraction, every.fraction)
     np.testing.assert_array_equal(m.poses, every.poses)
+
+
+def test_settling_the_robots_in_pairs_alone_gives_the_stops_of_the_whole_fleet() -> None:
+    """Random fleets on a map: the fixed point over every robot, and over those in pairs."""
+    from diffdrive_ros.core import contact
+
+    values = np.zeros((SIDE, SIDE), dtype=np.int8)
+    values[0, :] = values[:, 0] = values[12:15, 10:30] = 100
+    g = Grid(values, RES)
+    for a, b, radius in _fleets(30, 80):
+        ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+        a, b, radius = a[ok], b[ok], radius[ok]
+        start, end = np.column_stack([a, np.zeros(len(a))]), np.column_stack([b, np.ones(len(a))])
+        got = move_discs(g, start, end, radius, jit=False)
+        pairs = contact.near_pairs(a, b, radius)
+        entry = map_entry(g, a, b, radius, jit=False)
+        with np.errstate(over='ignore'):
+            whole = contact._settle(a, b - a, np.hypot(*(b - a).T), entry, *pairs)
+        np.testing.assert_array_equal(got.fraction, whole)
