@@ -8,8 +8,9 @@ each side, the numpy path's box is wider), and computes for each the entry into 
 rectangles and the four corner discs with the arithmetic of :func:`.contact._slab`,
 :func:`.contact._circle` and :func:`.contact._first_entry`, in the same order; so the two give
 the same first contact (``test/core/test_contact.py`` holds them equal); it skips the cells
-out of the chord's reach (:data:`PRUNE`), whose pieces the numpy path finds not entered. A first pass over the
-same cells finds the start distance, to which the radius of a body that overlaps them shrinks.
+out of the chord's reach (:data:`PRUNE`), whose pieces the numpy path finds not entered. A
+first pass over the same cells finds the start distance, to which the radius of a body that
+overlaps them shrinks.
 :func:`hash_candidates` is the compiled broad phase of :func:`.contact.near_pairs`.
 """
 
