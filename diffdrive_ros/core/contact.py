@@ -488,7 +488,7 @@ def near_pairs(start: np.ndarray, end: np.ndarray, radius: np.ndarray,
     and the pairs near each other, not with ``R^2``: a spatial hash of square cells as wide as
     the robots' windows (``2 (radius + step)``), each robot looking at its own and four
     adjacent cells; the few robots of a much longer reach (a window beyond four times the
-    median) are not hashed, each finds its candidates in a sweep along x (sorted centres, its
+    mean) are not hashed, each finds its candidates in a sweep along x (sorted centres, its
     window found by bisection), so one fast robot looks at all the others, not all the others
     at all. A pair that already overlaps (deeper than :data:`TOLERANCE`) keeps its start
     distance instead of the sum of the radii: it may slide or part, never come closer, never
@@ -513,7 +513,8 @@ def near_pairs(start: np.ndarray, end: np.ndarray, radius: np.ndarray,
     reach = radius + step
     window = 2.0 * reach + TOLERANCE
     w = window[idx]
-    side = float(np.max(w, where=w <= 4.0 * np.median(w), initial=0.0))
+    with np.errstate(over='ignore'):  # steps beyond 1e300 m: one cell, the exact test after
+        side = float(np.max(w, where=w <= 4.0 * (w.sum() / w.size), initial=0.0))
     long = w > side
     small = idx[~long]
     firsts, others = [], []
