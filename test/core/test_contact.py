@@ -624,14 +624,18 @@ def _all_pairs(start: np.ndarray, end: np.ndarray, radius: np.ndarray) -> tuple:
 
     step = np.hypot(*(end - start).T)
     ok = np.isfinite(start).all(axis=1) & np.isfinite(step)
-    i, j = np.triu_indices(start.shape[0], 1)
-    keep = ok[i] & ok[j]
-    i, j = i[keep], j[keep]
-    gap = np.hypot(*(start[i] - start[j]).T)
-    rr = radius[i] + radius[j]
-    near = gap < rr + step[i] + step[j] + TOLERANCE
-    i, j, gap, rr = i[near], j[near], gap[near], rr[near]
-    return i, j, np.where(gap < rr - TOLERANCE, gap, rr)
+    n = start.shape[0]
+    out = []
+    for i0 in range(0, n, 256):  # rows of 256 robots against every later one
+        i, j = np.nonzero(np.arange(i0, min(i0 + 256, n))[:, None] < np.arange(n)[None, :])
+        i += i0
+        keep = ok[i] & ok[j]
+        i, j = i[keep], j[keep]
+        gap = np.hypot(*(start[i] - start[j]).T)
+        rr = radius[i] + radius[j]
+        near = gap < rr + step[i] + step[j] + TOLERANCE
+        out.append((i[near], j[near], np.where(gap < rr - TOLERANCE, gap, rr)[near]))
+    return tuple(np.concatenate(part) for part in zip(*out))
 
 
 def _fleets(seed: int, count: int = 240):
