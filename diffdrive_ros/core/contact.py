@@ -29,14 +29,25 @@ curvature 5 m^-1; the end pose itself is the integrator's whenever the step is f
   as entered only if the chord runs inside it for more than :data:`TOLERANCE`, so touching,
   sliding along a wall and moving away are free.
 
+**Cost in proportion to the robots that can touch something.** A disc whose free field (the
+grid's lower bound of its start cell's distance to the occupied cells) exceeds its radius plus
+its step cannot enter any piece of the map this tick, and is not tested against the map. The
+pairs of robots come from a broad phase (:func:`near_pairs`: a spatial hash of cells as wide as
+the robots' reach), exactly the pairs that all pairs one by one would give, so a fleet of
+``R`` robots costs ``O(R)`` plus the robots near a wall or near each other. Both are exact:
+``test/core/test_contact.py`` holds the motion equal to that of all pairs and of no skip.
+
 **Two engines, one answer.** Where numba imports, :func:`map_entry`'s loop over the cells near
 each chord runs compiled, robot by robot (:mod:`.contact_jit`, the same arithmetic in the same
 order, about 6x faster for 50 robots in the warehouse); otherwise, or with ``jit=False``, it is
-the numpy code here, all robots and cells at once. :func:`warm_up` loads the kernel ahead of the
-first step. The robots' fixed point is numpy for both, vectorised over the pairs near each other.
+the numpy code here, all robots and cells at once. The broad phase of the robot pairs
+(:func:`near_pairs`: a spatial hash) has a compiled twin too. :func:`warm_up` loads the kernels
+ahead of the first step. The robots' fixed point is numpy for both, vectorised over the pairs
+near each other.
 """
 
 from dataclasses import dataclass
+import math
 from typing import Optional, Tuple
 
 import numpy as np
@@ -103,21 +114,25 @@ def _first_entry(s_in: np.ndarray, s_out: np.ndarray, length: np.ndarray,
     return np.where(entered, a, np.inf)
 
 
-def _far(grid: Grid, a: np.ndarray, reach: np.ndarray) -> np.ndarray:
+def _far(grid: Grid, a: np.ndarray, reach: np.ndarray, eps: float) -> np.ndarray:
     """
     Say which discs cannot touch an occupied cell: the free field of the start cell exceeds reach.
 
     The free field bounds from below, in whole cells, the distance from any point of a cell to
-    any occupied cell (:attr:`.grid.Grid.free_field`), so a centre starting in that cell and
-    moving at most ``length`` stays farther than ``r`` from every occupied cell when the field
-    exceeds ``r + length`` (plus one cell of margin). Starts outside the grid are not skipped.
+    any occupied cell (:attr:`.grid.Grid.free_field`, exact to the floor: an integer ``k`` means
+    every point of the cell is at least ``k`` cells from every occupied cell), so a centre
+    starting in that cell and moving at most ``length`` stays at least ``field - length`` from
+    every occupied cell, farther than ``r`` when the field exceeds ``r + length``: no piece of
+    :func:`map_entry` is entered at all, not even touched. The margin ``2 eps`` (twice
+    :data:`TOLERANCE`, in cells) is far above the rounding of ``r + length``. Starts outside the
+    grid and centres in occupied cells (field 0) are never skipped.
     """
     inside = (a[:, 0] >= 0.0) & (a[:, 0] < grid.width) & (a[:, 1] >= 0.0) & (a[:, 1] < grid.height)
     ci = np.floor(a[inside, 0]).astype(np.int64)  # cast only inside: no overflow far away
     cj = np.floor(a[inside, 1]).astype(np.int64)
     field = np.zeros(a.shape[0])
     field[inside] = grid.free_field[cj, ci]
-    return inside & (field > reach + 1.0)
+    return inside & (field > reach + 2.0 * eps)
 
 
 def _clip(grid: Grid, a: np.ndarray, d: np.ndarray,
@@ -173,7 +188,7 @@ def _cells(mask: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
 
 def warm_up() -> bool:
     """
-    Load (or compile) the numba kernel of :func:`map_entry` now, not in the first contact's tick.
+    Load (or compile) the numba kernels (:func:`map_entry`, the broad phase) now, not in a tick.
 
     :returns: whether the numba engine is available (``False``: numpy is used).
     """
@@ -183,6 +198,8 @@ def warm_up() -> bool:
     cells = np.ones((1, 2))
     mask = np.ones((2, 2), dtype=bool)
     kernels.map_entry(cells, cells, np.ones(1), np.ones(1), TOLERANCE, mask, ~mask)
+    keys = np.zeros(2, dtype=np.int64)
+    kernels.hash_candidates(keys, np.arange(2), cells.reshape(2, 1).repeat(2, axis=1), 3, 1.0)
     return True
 
 
@@ -211,20 +228,18 @@ def map_entry(grid: Grid, start: np.ndarray, end: np.ndarray, radius: np.ndarray
     """
     with np.errstate(invalid='ignore', over='ignore'):  # inf * 0 of a non-finite pose
         a = grid.to_cells(start)
-        b = grid.to_cells(end)
+        d = grid.to_cells(end) - a
     out = np.full(a.shape[0], np.inf)
-    finite = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
-    d = np.zeros_like(a)
-    with np.errstate(over='ignore'):
-        d[finite] = b[finite] - a[finite]
-    finite &= np.isfinite(d).all(axis=1)
-    d[~finite] = 0.0
+    # a finite start and chord: a finite end too (no arithmetic on the others)
+    finite = np.isfinite(a[:, 0]) & np.isfinite(a[:, 1]) & np.isfinite(d[:, 0]) & \
+        np.isfinite(d[:, 1])
+    d = np.where(finite[:, None], d, 0.0)
     r = radius / grid.resolution
     eps = TOLERANCE / grid.resolution
     length = np.hypot(d[:, 0], d[:, 1])
     moving = np.flatnonzero(finite & (length > 0.0))
     if moving.size:
-        moving = moving[~_far(grid, a[moving], r[moving] + length[moving])]
+        moving = moving[~_far(grid, a[moving], r[moving] + length[moving], eps)]
     s0, s1 = _clip(grid, a[moving], d[moving], r[moving])
     moving, s0, s1 = moving[s0 < s1], s0[s0 < s1], s1[s0 < s1]
     if moving.size == 0:
@@ -416,47 +431,116 @@ def _cells_numpy(grid: Grid, a: np.ndarray, d: np.ndarray, r: np.ndarray, length
     return np.where(buried, 0.0, best)
 
 
-def near_pairs(start: np.ndarray, end: np.ndarray,
-               radius: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _expand(lo: np.ndarray, hi: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Return ``(k, m)`` for every ``m`` in ``[lo[k], hi[k])``, all ``k`` (rows of candidates)."""
+    count = np.maximum(hi - lo, 0)
+    first = np.repeat(np.arange(lo.size), count)
+    other = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count) + lo[first]
+    return first, other
+
+
+def _hash_candidates(xy: np.ndarray, side: float,
+                     jit: Optional[bool] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return pairs of points ``(k, m)`` in the same or adjacent square cells of ``side``.
+
+    Every pair closer than ``side`` along both axes is listed once (the cell, and four of its
+    eight neighbours: the half stencil); the points are sorted by cell and each cell's
+    neighbours found by bisection, so the cost grows with the points and the candidates only.
+    At most ``2^20`` cells a side: a wider fleet gets wider cells (more candidates, none lost).
+    Compiled (:func:`.contact_jit.hash_candidates`, which also drops the pairs farther than
+    ``side`` along an axis) where numba imports, numpy otherwise: :func:`near_pairs`'s exact
+    test after either lists the same pairs.
+    """
+    lo = xy.min(axis=0)
+    with np.errstate(over='ignore', invalid='ignore'):
+        span = xy.max(axis=0) - lo
+        side = max(side, float(span.max()) / float(1 << 20)) * (1.0 + 1e-6)
+        cell = np.floor((xy - lo) / side) if math.isfinite(side) else np.zeros_like(xy)
+    cell = np.clip(np.nan_to_num(cell), 0, 1 << 21).astype(np.int64)
+    rows = int(cell[:, 1].max()) + 3  # cy + 1 and cy - 1 never alias another column's cell
+    key = cell[:, 0] * rows + cell[:, 1]
+    order = np.argsort(key, kind='stable')
+    keys = key[order]
+    kernels = _engine.engine('contact_jit', jit)
+    if kernels is not None:
+        return kernels.hash_candidates(keys, order, xy, rows, side)
+    pos = np.arange(keys.size)
+    firsts, others = [], []
+    for dx, dy in ((0, 0), (0, 1), (1, -1), (1, 0), (1, 1)):
+        target = keys + (dx * rows + dy)
+        lo_k = pos + 1 if (dx, dy) == (0, 0) else np.searchsorted(keys, target, side='left')
+        hi_k = np.searchsorted(keys, target, side='right')
+        f, o = _expand(lo_k, hi_k)
+        firsts.append(order[f])
+        others.append(order[o])
+    return np.concatenate(firsts), np.concatenate(others)
+
+
+def near_pairs(start: np.ndarray, end: np.ndarray, radius: np.ndarray,
+               jit: Optional[bool] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Find the pairs of discs that can meet in this step, and the radius each pair keeps apart.
 
-    Pairs farther apart than their radii plus both step lengths are left out. The candidates
-    come from a sweep along x (sorted centres, each robot's window found by bisection), so the
-    cost grows with the pairs near each other, not with ``R^2``. A pair that already overlaps
-    (deeper than :data:`TOLERANCE`) keeps its start distance instead of the sum of the radii:
-    it may slide or part, never come closer, never pass through.
+    Exactly the pairs whose start centres are nearer than their radii plus both step lengths
+    (and :data:`TOLERANCE`) are listed, as all pairs tested one by one would list them; the
+    others cannot meet. The candidates come from a broad phase whose cost grows with the robots
+    and the pairs near each other, not with ``R^2``: a spatial hash of square cells as wide as
+    the robots' windows (``2 (radius + step)``), each robot looking at its own and four
+    adjacent cells; the few robots of a much longer reach (a window beyond four times the
+    mean) are not hashed, each finds its candidates in a sweep along x (sorted centres, its
+    window found by bisection), so one fast robot looks at all the others, not all the others
+    at all. A pair that already overlaps (deeper than :data:`TOLERANCE`) keeps its start
+    distance instead of the sum of the radii: it may slide or part, never come closer, never
+    pass through.
 
     :param start: ``(R, 2)`` start centres (m).
     :param end: ``(R, 2)`` proposed end centres (m).
     :param radius: ``(R,)`` radii (m).
-    :returns: pair indices ``i < j`` and the distance each pair may not go below (m).
+    :param jit: the hash's engine (:func:`_hash_candidates`; ``None``: numba where it imports;
+        the same pairs).
+    :returns: pair indices ``i < j``, ordered by ``(i, j)``, and the distance each pair may not
+        go below (m).
     """
     d = end - start
     step = np.hypot(d[:, 0], d[:, 1])
     n = start.shape[0]
-    ok = np.isfinite(start).all(axis=1) & np.isfinite(step)
+    ok = np.isfinite(start[:, 0]) & np.isfinite(start[:, 1]) & np.isfinite(step)
     idx = np.flatnonzero(ok)
-    order = idx[np.argsort(start[idx, 0], kind='stable')]
-    xs = start[order, 0]
-    # a pair is found by the robot of the longer reach (radius + step), in its own window:
-    # one fast robot looks at all the others, not all the others at all
-    reach = radius[order] + step[order]
+    if idx.size < 2:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0)
+    reach = radius + step
     window = 2.0 * reach + TOLERANCE
-    k = np.arange(order.size)
-    lo = np.searchsorted(xs, xs - window, side='left')
-    hi = np.searchsorted(xs, xs + window, side='right')
-    count = hi - lo
-    first = np.repeat(k, count)
-    other = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count) + lo[first]
-    mine = (reach[first] > reach[other]) | ((reach[first] == reach[other]) & (first < other))
-    p, q = order[first[mine]], order[other[mine]]
+    w = window[idx]
+    with np.errstate(over='ignore'):  # steps beyond 1e300 m: one cell, the exact test after
+        side = float(np.max(w, where=w <= 4.0 * (w.sum() / w.size), initial=0.0))
+    long = w > side
+    small = idx[~long]
+    firsts, others = [], []
+    if small.size > 1:
+        f, o = _hash_candidates(start[small], side, jit)
+        firsts.append(small[f])
+        others.append(small[o])
+    if long.any():  # a sweep along x for each long reach, over every robot
+        order = idx[np.argsort(start[idx, 0], kind='stable')]
+        xs = start[order, 0]
+        big = idx[long]
+        lo = np.searchsorted(xs, start[big, 0] - window[big], side='left')
+        hi = np.searchsorted(xs, start[big, 0] + window[big], side='right')
+        f, o = _expand(lo, hi)
+        p, q = big[f], order[o]
+        # a pair of two long reaches is found by the longer (the lower index on a tie)
+        mine = (window[q] <= side) | (reach[p] > reach[q]) | ((reach[p] == reach[q]) & (p < q))
+        firsts.append(p[mine])
+        others.append(q[mine])
+    p, q = np.concatenate(firsts), np.concatenate(others)
     i, j = np.minimum(p, q), np.maximum(p, q)
     gap = np.hypot(start[i, 0] - start[j, 0], start[i, 1] - start[j, 1])
     rr = radius[i] + radius[j]
     near = gap < rr + step[i] + step[j] + TOLERANCE
     i, j, gap, rr = i[near], j[near], gap[near], rr[near]
-    keyed = np.argsort(i * n + j, kind='stable')  # the pairs in one order, whatever the sort
+    keyed = np.argsort(i * n + j, kind='stable')  # the pairs in one order, whatever the search
     i, j, gap, rr = i[keyed], j[keyed], gap[keyed], rr[keyed]
     return i, j, np.where(gap < rr - TOLERANCE, gap, rr)
 
@@ -520,7 +604,8 @@ def _stops(entry: np.ndarray, length: np.ndarray) -> np.ndarray:
 
 
 def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
-            i: np.ndarray, j: np.ndarray, rho: np.ndarray) -> np.ndarray:
+            i: np.ndarray, j: np.ndarray, rho: np.ndarray,
+            fleet: Optional[int] = None) -> np.ndarray:
     """
     Find every robot's largest fraction that stays clear of the map and of the others' motions.
 
@@ -530,9 +615,12 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
     rounds do not settle in ``2 R + 8``, the fractions only decrease from then on (any
     fixed point of that is clear), and a robot still changing after another ``R + 8`` rounds
     keeps its start, until nothing changes; every round is vectorised over the pairs, and
-    recomputes only the pairs whose other robot's stop changed.
+    recomputes only the pairs whose other robot's stop changed. A robot in no pair keeps its
+    map stop in every round, so :func:`move_discs` settles the robots in pairs alone, with the
+    fleet's ``R`` (``fleet``; default: the robots given) for the rounds: the same stops.
     """
     n = a.shape[0]
+    m = n if fleet is None else fleet  # the R of the rounds
     ii, jj, rr = np.concatenate([i, j]), np.concatenate([j, i]), np.concatenate([rho, rho])
     keep = length[ii] > 0.0  # a robot that stands is never cut (its own motion closes nothing)
     by = np.argsort(ii[keep], kind='stable')
@@ -544,7 +632,7 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
     s = _stops(e, length)
     c = np.full(ii.size, np.inf)
     stale = np.ones(ii.size, dtype=bool)  # pairs whose other robot's stop changed
-    for k in range(4 * n + 17):
+    for k in range(4 * m + 17):
         if stale.any():
             c[stale] = _cut_by_robots(a, d, s, e, ii[stale], jj[stale], rr[stale])
         cut = np.full(n, np.inf)
@@ -552,13 +640,13 @@ def _settle(a: np.ndarray, d: np.ndarray, length: np.ndarray, s_map: np.ndarray,
             cut[owners] = np.minimum.reduceat(c, heads)
         e_new = np.where(fixed, 0.0, np.minimum(s_map, cut))
         new = _stops(e_new, length)
-        if k >= 2 * n + 8:  # from here on the fractions only decrease
+        if k >= 2 * m + 8:  # from here on the fractions only decrease
             e_new = np.minimum(e_new, e)
             new = np.minimum(new, s)
         changed = (new != s) | (np.minimum(e_new, 1.0) != np.minimum(e, 1.0))
         if not changed.any():
             break
-        if k >= 3 * n + 16:  # from here on a robot that still changes keeps its start
+        if k >= 3 * m + 16:  # from here on a robot that still changes keeps its start
             fixed |= changed
             e_new = np.where(fixed, 0.0, e_new)
             new = np.where(fixed, 0.0, new)
@@ -582,7 +670,8 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     :param radius: disc radii (m), one or ``(R,)`` (``footprint_radius``).
     :param each_other: whether the robots collide with one another.
     :param edges: :func:`edge_mask` of the grid, built once per map (faster, same motion).
-    :param jit: :func:`map_entry`'s engine (``None``: numba where it imports; same motion).
+    :param jit: the engine of :func:`map_entry` and of :func:`near_pairs`'s hash (``None``:
+        numba where it imports; the same motion).
     :returns: the :class:`Motion` taken.
     """
     p0 = np.atleast_2d(np.asarray(start, dtype=float))
@@ -594,12 +683,14 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     entry = np.full(n, np.inf)
     if grid is not None:
         entry = map_entry(grid, a, b, r, edges, jit)
-    pairs = near_pairs(a, b, r) if each_other and n > 1 else None
-    if pairs is not None and pairs[0].size:
+    pairs = near_pairs(a, b, r, jit) if each_other and n > 1 else None
+    s = _stops(entry, length)
+    if pairs is not None and pairs[0].size:  # the robots in pairs settle, the others stay
+        i, j, rho = pairs
+        near = np.unique(np.concatenate([i, j]))
         with np.errstate(over='ignore'):  # steps beyond 1e154 m: no contact between them
-            s = _settle(a, b - a, length, entry, *pairs)
-    else:
-        s = _stops(entry, length)
+            s[near] = _settle(a[near], (b - a)[near], length[near], entry[near],
+                              np.searchsorted(near, i), np.searchsorted(near, j), rho, n)
     xy = a + s[:, None] * (b - a)
     poses = np.where((s == 1.0)[:, None], p1, np.column_stack([xy, p1[:, 2]]))
     return Motion(poses=poses, fraction=s, contact=(s < 1.0) & (length > 0.0))

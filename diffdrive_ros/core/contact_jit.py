@@ -7,8 +7,11 @@ visits the cells of the mask in the box that the swept disc can reach (one cell 
 each side, the numpy path's box is wider), and computes for each the entry into the two grown
 rectangles and the four corner discs with the arithmetic of :func:`.contact._slab`,
 :func:`.contact._circle` and :func:`.contact._first_entry`, in the same order; so the two give
-the same first contact (``test/core/test_contact.py`` holds them equal). A first pass over the
-same cells finds the start distance, to which the radius of a body that overlaps them shrinks.
+the same first contact (``test/core/test_contact.py`` holds them equal); it skips the cells
+out of the chord's reach (:data:`PRUNE`), whose pieces the numpy path finds not entered. A
+first pass over the same cells finds the start distance, to which the radius of a body that
+overlaps them shrinks.
+:func:`hash_candidates` is the compiled broad phase of :func:`.contact.near_pairs`.
 """
 
 import math
@@ -16,6 +19,11 @@ import math
 import numpy as np
 
 from .jit import njit
+
+#: Cells farther than ``r + length + PRUNE`` from a chord's start are not tested (cells): the
+#: pieces of a cell are the points nearer to it than ``r``, and the chord stays within ``length``
+#: of its start, so it cannot enter them; the margin is far above the rounding of the pieces.
+PRUNE = 1e-6
 
 
 @njit
@@ -99,12 +107,15 @@ def map_entry(a, d, r, length, eps, mask, occupied):  # pragma: no cover - compi
         if near0 < rn - eps:  # overlapping at the start: the radius shrinks to the distance
             rn = near0
         best = math.inf
+        reach = rn + ln + PRUNE  # a cell farther from the start cannot be entered
         for j in range(j0, j1 + 1):
             fj = float(j)
             for i in range(i0, i1 + 1):
                 if not mask[j, i]:
                     continue
                 fi = float(i)
+                if _square(ax, ay, fi, fj) > reach:
+                    continue
                 first = math.inf
                 for grow_x in (True, False):  # the cell grown along x, then along y
                     gx = rn if grow_x else 0.0
@@ -118,3 +129,62 @@ def map_entry(a, d, r, length, eps, mask, occupied):  # pragma: no cover - compi
                 best = min(best, first)
         out[n] = best
     return out
+
+
+@njit
+def _stencil_pass(keys, order, xy, rows, side, fill, first, other):  # pragma: no cover
+    """
+    Count (``fill`` False) or write the candidates of :func:`hash_candidates`.
+
+    For one offset of the stencil the target cells ``keys[k] + offset`` grow with ``k``, so
+    the first and last point of each are found by two pointers that only move forward: one
+    pass over the points per offset, no bisection.
+    """
+    m = keys.size
+    count = 0
+    for o in (0, 1, rows - 1, rows, rows + 1):  # (0, 0), (0, 1), (1, -1), (1, 0), (1, 1)
+        lo = 0
+        hi = 0
+        for k in range(m):
+            target = keys[k] + o
+            while lo < m and keys[lo] < target:
+                lo += 1
+            if hi < lo:
+                hi = lo
+            while hi < m and keys[hi] <= target:
+                hi += 1
+            p = order[k]
+            px, py = xy[p, 0], xy[p, 1]
+            for t in range(k + 1 if o == 0 else lo, hi):
+                q = order[t]
+                if abs(px - xy[q, 0]) < side and abs(py - xy[q, 1]) < side:
+                    if fill:
+                        first[count] = p
+                        other[count] = q
+                    count += 1
+    return count
+
+
+@njit
+def hash_candidates(keys, order, xy, rows, side):  # pragma: no cover - compiled
+    """
+    Return the candidate pairs of :func:`.contact._hash_candidates`, robot by robot.
+
+    The same cells (the points sorted by cell key, each cell's four neighbours of the half
+    stencil found by pointers that move forward), with a box test on the way: a pair farther
+    than ``side`` along an axis is left out here (its distance is larger, the exact test drops
+    it anyway).
+
+    :param keys: ``(M,)`` the sorted cell keys (``column * rows + row``).
+    :param order: ``(M,)`` the points in that order.
+    :param xy: ``(M, 2)`` the points.
+    :param rows: the key's stride between columns.
+    :param side: the box test's half width (the cell side).
+    :returns: ``(first, other)`` indices into ``xy``.
+    """
+    empty = np.zeros(0, dtype=np.int64)
+    count = _stencil_pass(keys, order, xy, rows, side, False, empty, empty)
+    first = np.empty(count, dtype=np.int64)
+    other = np.empty(count, dtype=np.int64)
+    _stencil_pass(keys, order, xy, rows, side, True, first, other)
+    return first, other
