@@ -8,6 +8,14 @@ Draw the project's own maps into ``maps/`` as map_server YAML + PGM (trinary, ma
 - ``warehouse``: 30 m x 20 m at 0.05 m with 0.5 m of unknown around the outer walls, four
   bands of racks (1 m deep) split by a cross aisle, 2.5 m aisles between them, and a few
   pillars: the demo's world.
+- ``hall`` (``--hall``, not committed: a 6.4 MB PGM): 160 m x 100 m at 0.05 m, the big map of
+  issue 28's bench (``bench/world.py`` draws it into a temporary folder). Outer walls 0.1 m
+  thick, origin at ``(-2, -2)`` so that the 4 m lattice of
+  :func:`diffdrive_ros.core.world.free_places` (anchored at ``map``'s origin) has its 40 x 25
+  = 1000 points on free floor, and rows of shelves (1 m deep, 18 m long, 4 m cross aisles) in
+  the bands between the lattice's rows: a robot placed on the lattice and driving a circle of
+  radius 0.75 m (0.3 m/s, 0.4 rad/s, the bench's command) clears every shelf and wall, and
+  every other such robot.
 
 Run ``python tools/make_maps.py`` (``--out DIR`` to write elsewhere); the maps are committed.
 """
@@ -61,14 +69,49 @@ def warehouse() -> np.ndarray:
     return values
 
 
+HALL_ORIGIN = (-2.0, -2.0, 0.0)
+#: The hall's size, m, and the pitch of the lattice its shelves leave free.
+HALL_SIZE = (160.0, 100.0)
+HALL_PITCH = 4.0
+
+
+def hall() -> np.ndarray:
+    """Draw the hall: 3200 x 2000 cells (160 m x 100 m), walls, rows of shelves."""
+    o = HALL_ORIGIN
+    width, height = HALL_SIZE
+    x0, y0 = o[0], o[1]
+    x1, y1 = x0 + width, y0 + height
+    values = np.zeros((int(round(height / RESOLUTION)), int(round(width / RESOLUTION))),
+                      dtype=np.int8)
+    for box in ((x0, y0, x1, y0 + 0.1), (x0, y1 - 0.1, x1, y1),
+                (x0, y0, x0 + 0.1, y1), (x1 - 0.1, y0, x1, y1)):
+        _fill(values, o, *box)  # outer walls, 0.1 m
+    rows = int((y1 - 2.0) // HALL_PITCH)  # bands between lattice rows y = 4 j and 4 (j + 1)
+    for j in range(rows):
+        if j == rows // 2:  # a main aisle along the hall
+            continue
+        y = HALL_PITCH * j + 2.25  # 0.48 m clear of a circle's top and of the next row
+        x = 2.0
+        while x + 18.0 <= x1 - 2.0:
+            _fill(values, o, x, y, x + 18.0, y + 1.0)
+            x += 22.0
+    return values
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Write ``room.yaml/.pgm`` and ``warehouse.yaml/.pgm``; returns the exit code."""
+    """Write ``room`` and ``warehouse`` (or, ``--hall``, the hall) as YAML + PGM; exit code."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('--out', default=str(Path(__file__).resolve().parents[1] / 'maps'),
                         help="directory for the maps (default: the repository's maps/)")
+    parser.add_argument('--hall', action='store_true',
+                        help='draw only the 160 m x 100 m hall (hall.yaml/.pgm, 6.4 MB)')
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.hall:
+        save_map(out / 'hall.yaml', hall(), RESOLUTION, HALL_ORIGIN)
+        print(f'wrote the hall map to {out}')
+        return 0
     save_map(out / 'room.yaml', room(), RESOLUTION, ROOM_ORIGIN)
     save_map(out / 'warehouse.yaml', warehouse(), RESOLUTION, WAREHOUSE_ORIGIN)
     print(f'wrote room and warehouse maps to {out}')
