@@ -1,378 +1,650 @@
 """
-Benchmark: fleet_node with a world, 100 robots at 50 Hz with 360-beam scans at 10 Hz (not a test).
+Benchmark: fleet_node in a world, from 100 to 3000 robots at 50 Hz with scans (not a test).
 
-In one run, two child processes run in turn for the same time, each a
-:class:`diffdrive_ros.nodes.fleet_node.FleetNode` with the same ``--robots`` robots at
-``--rate`` Hz, at the same start poses (the nodes' free places of ``maps/warehouse.yaml``,
-every body clear of the walls and of the other robots, checked with
-:meth:`diffdrive_ros.core.world.World.start_problems`):
+Issue 28's measurement, run as a user runs it. For each map of ``--maps`` and each N of
+``--ns``, one child process runs ``fleet_node`` through its console script
+(:func:`diffdrive_ros.nodes.console.fleet_node`, ``--ros-args --params-file``), on this
+process's ROS domain (one of its own, claimed) and DDS on shared memory, localhost only:
 
-* ``no map``: no world (the baseline: no collisions, no scans);
-* ``world``: ``map: maps/warehouse.yaml`` (0.05 m cells), collisions on, ``scan.rate``
-  ``--scan-rate`` Hz, the default 360 beams (``scan.angle_min`` -pi to ``scan.angle_max``
-  pi - 1 deg by 1 deg), ``scan.range_max`` 12 m: every robot's scan in one vectorised call, the
-  robots seeing each other;
-* ``world, no scan``: the same world with ``scan.rate: 0`` (collisions alone), which tells the
-  cost of the scans from that of the collisions.
+* ``hall``: the 160 m x 100 m hall at 0.05 m (3200 x 2000 cells, outer walls and rows of
+  shelves; ``tools/make_maps.py --hall`` draws it into a temporary folder for the run);
+* ``warehouse``: ``maps/warehouse.yaml`` (31 m x 21 m at 0.05 m).
 
-While a child runs, this process publishes on every robot's ``cmd_vel`` at 10 Hz (raw Twist
-bytes; each robot its own seeded forward speed and turn rate, so some drive into walls and into
-each other) and counts the ``scan`` messages of a few robots. Each child spins for a warm-up,
-then measures for ``--duration`` seconds its own CPU time (``time.process_time``: all threads,
-DDS included), the ticks its timer ran, the scan calls and the contacts begun
-(:attr:`diffdrive_ros.core.world.World.contacts`). Printed per case: CPU as % of one core,
-CPU per tick, ticks delivered (of the nominal ``rate * duration``), scans per robot per second
-(published, and received here), the 99th percentile and the longest wall time of one tick (the
-timer drops a tick when one runs later than a whole period) and the ticks longer than a period,
-and the contacts. Then the per-stage split, timed in this
-process on the core without ROS: the fleet's motion step with and without the world, the scan
-of every robot, and its encoding into LaserScan messages.
+The node's parameters: ``robots`` robot1..robotN with no ``initial_poses`` and
+``layout_spacing: 4.0``, so the node places them itself, on free places 4 m apart
+(:meth:`diffdrive_ros.core.world.World.place`; where a map has too few, the node shrinks the
+pitch, and the row gives the pitch used; a map with no room for N is a row of dashes),
+collisions on (``footprint_radius`` 0.27 m), ``scan.rate`` ``--scan-rate`` (10 Hz) with the
+default 360 beams, ``scan.range_max`` 12 m, ``publish_rate`` ``--rate`` (50 Hz),
+``cmd_vel_type: twist``; the rest at their defaults.
 
-Target (issue 17): the world case within one core (<= 100 %) with >= 98 % of the ticks. No
-test asserts it.
+This process is the one peer: it publishes the same Twist (v 0.3 m/s, w 0.4 rad/s: circles of
+0.75 m radius that touch nothing in the hall at 4 m) on every robot's ``cmd_vel`` at 10 Hz, as
+raw bytes (``publish_raw`` of one serialized message: the peer is not the bottleneck), and
+reads the ``odom`` and ``scan`` of :data:`LISTENED` robots spread over the fleet (raw, counted
+by arrival time). Before the window opens every robot must have been *heard*: its ``odom``
+taken here at least once (a reader on every robot's odom, polled with raw takes; discovery
+alone is not enough, a node can be matched and not yet ticking). Those readers then go
+(``--read-all`` keeps them, and adds one on every scan: DDS delivers every message, Python
+takes none), and the window opens ``--warmup`` s later, ``--duration`` s long, on
+CLOCK_MONOTONIC, which the child and this process share.
 
-Run: ``.venv/bin/python bench/world.py [--duration 10] [--robots 100] [--rate 50]`` with the
-ROS environment of the working rules (SHM, localhost, own domain id).
+The child (:func:`child`) measures over the window, in the node's own process: its CPU time
+(``time.process_time``: all threads, DDS included), the ticks its timer ran and the wall time
+of each, the robots scanned (the rows :meth:`~diffdrive_ros.core.world.World.scan` returned),
+the contacts begun (:attr:`~diffdrive_ros.core.world.World.contacts`) and the wall time
+(``perf_counter``) of each stage of the tick: ``take`` (the raw takes of every ``cmd_vel``),
+``decode`` (decoding and handing the commands over), ``step`` (the core's motion step without
+its collision hook), ``contact`` (:meth:`~diffdrive_ros.core.world.World.move`), ``scan`` (the
+ray casts), ``encode`` (every output's and every scan's CDR) and ``publish`` (the rest of the
+tick: the raw publishes, and the polls of readers and services). The stages are timed by
+wrapping those functions of the built node in the child (:class:`StageProbe`), the way
+``bench/fleet.py`` does: the node itself carries no timing code. Then the child stops as on
+SIGINT, and this process notes its exit code and how long it took.
+
+``--before REV`` (a commit, exported with ``git archive``) or ``--before DIR`` (an older
+checkout): the same cases for that tree's fleet_node too, interleaved with this one (the order
+alternates from case to case), in one run at one load. A stage the older node does not have
+(a function renamed) reads ``-``.
+
+Goals (issue 28, two cores): 1000 robots in the hall, >= 98 % of the ticks, every robot's scan
+at >= 9.8 Hz, within 1.5 cores (stretch: 1); 300 in the warehouse within half a core. No test
+asserts them.
+
+Run: ``.venv/bin/python bench/world.py [--ns 100,300,1000,3000] [--maps hall,warehouse]
+[--duration 10] [--before REV|DIR] [--markdown docs/benchmarks.md]`` with the ROS environment
+of the working rules (SHM, localhost; the domain is claimed here).
 """
 
 import argparse
+import contextlib
 import json
+import math
 import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
+from base_node import _die_with_parent, old_tree  # bench/ is on the path (one home for both)
 import docs_tables
 
 REPO = Path(__file__).resolve().parents[1]
-MAP = REPO / 'maps' / 'warehouse.yaml'
-CMD_RATE = 10.0
+MAPS = {'hall': None, 'warehouse': REPO / 'maps' / 'warehouse.yaml'}  # hall: drawn per run
+NS = (100, 300, 1000, 3000)
 RADIUS = 0.27  # footprint_radius's default
-LISTENED = 5  # robots whose scans this process counts
-KINDS = ('no map', 'world, no scan', 'world')
+PITCH = 4.0
+CMD_RATE = 10.0
+COMMAND = (0.3, 0.4)  # v, w: a circle of 0.75 m radius
+LISTENED = 10  # robots whose odom and scan this process counts
+STAGES = ('take', 'decode', 'step', 'contact', 'scan', 'encode', 'publish')
+#: Hang guards, s (never assertions about speed): a child built and heard, then gone.
+READY_TIMEOUT = 240.0
+EXIT_TIMEOUT = 60.0
+#: The encoder methods of the outputs (``bench/fleet.py``'s list) that are timed as encode.
+OUTPUT_ENCODERS = ('odometry', 'joint_states', 'split', 'pick', 'transforms',
+                   'robot_transforms')
 
 
-def spin_measured(node: Any, executor: Any, ticks: Any, warmup: float,
-                  duration: float) -> Dict[str, float]:
-    """Spin ``node``; measure CPU and ticks over ``duration`` s after ``warmup`` s."""
-    executor.add_node(node)
-    start = time.monotonic() + warmup
-    end = start + duration
-    while time.monotonic() < start:
-        executor.spin_once(timeout_sec=0.05)
-    t0, cpu0, n0 = time.monotonic(), time.process_time(), ticks()
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.05)
-    t1, cpu1, n1 = time.monotonic(), time.process_time(), ticks()
-    return {'start': t0, 'end': t1, 'cpu': cpu1 - cpu0, 'ticks': n1 - n0}
+# -- the child -------------------------------------------------------------------------------
+
+
+class StageProbe:
+    """
+    The stages of a built fleet_node's ticks, timed over the window its stdin gives.
+
+    Wraps, on the node object only (nothing in the node's code): the timer's tick callback
+    (counted, its wall time kept), the intake's ``_drain`` and ``_take``, the simulator's
+    ``step``, the world's ``move`` and ``scan``, the outputs' encoders and every ``encode*``
+    method of the world's scan encoders. A function the node does not have is left out (its
+    stage reads as absent).
+
+    :param node: the :class:`~diffdrive_ros.nodes.fleet_node.FleetNode`, just built.
+    """
+
+    def __init__(self, node: Any) -> None:
+        """Wrap the stages, say ``ready`` and start the thread that waits for the window."""
+        self.totals = dict.fromkeys(STAGES + ('tick',), 0.0)
+        self.found: set = set()
+        self.ticks = 0
+        self.scanned = 0
+        self.tick_log: List[Tuple[float, float]] = []  # (start, wall) of every tick
+        self._node = node
+        self._wrap_tick(node)
+        intake = getattr(node, 'intake', None)
+        self._wrap(intake, '_drain', 'take')
+        self._wrap(intake, '_take', 'decode')
+        simulator = getattr(node, 'simulator', None)
+        self._wrap(simulator, 'step', 'step')
+        self.world = getattr(simulator, 'world', None) or getattr(
+            getattr(node, 'world', None), 'world', None)
+        self._wrap(self.world, 'move', 'contact')
+        self._wrap(self.world, 'scan', 'scan', count=True)
+        outputs = getattr(node, 'outputs', None)
+        encoder = getattr(outputs, 'encoder', None) or getattr(node, '_encoder', None)
+        for name in OUTPUT_ENCODERS:
+            self._wrap(encoder, name, 'encode')
+        node_world = getattr(node, 'world', None)
+        for value in list(vars(node_world).values()) if node_world is not None else []:
+            if type(value).__name__.endswith('Encoder'):  # the scans' (ScanEncoder)
+                for name in dir(value):
+                    if name.startswith('encode') and callable(getattr(value, name)):
+                        self._wrap(value, name, 'encode')
+        self.threads = len(os.listdir('/proc/self/task'))
+        print('ready', flush=True)
+        threading.Thread(target=self._measure, daemon=True).start()
+
+    def _wrap_tick(self, node: Any) -> None:
+        for timer in node.timers:
+            if getattr(timer.callback, '__name__', '') == '_tick':
+                tick = timer.callback
+                log, totals = self.tick_log, self.totals
+
+                def counted() -> None:
+                    self.ticks += 1
+                    t0 = time.perf_counter()
+                    try:
+                        tick()
+                    finally:
+                        wall = time.perf_counter() - t0
+                        totals['tick'] += wall
+                        log.append((time.monotonic() - wall, wall))
+
+                timer.callback = counted
+                self.found.add('tick')
+
+    def _wrap(self, owner: Any, name: str, stage: str, count: bool = False) -> None:
+        func = getattr(owner, name, None)
+        if func is None or not callable(func):
+            return
+        totals = self.totals
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                out = func(*args, **kwargs)
+            finally:
+                totals[stage] += time.perf_counter() - t0
+            if count:
+                self.scanned += len(out)
+            return out
+
+        setattr(owner, name, timed)
+        self.found.add(stage)
+
+    def _contacts(self) -> int:
+        return 0 if self.world is None else int(self.world.contacts.sum())
+
+    def _snapshot(self) -> Dict[str, Any]:
+        return {'t': time.monotonic(), 'cpu': time.process_time(), 'ticks': self.ticks,
+                'scanned': self.scanned, 'contacts': self._contacts(),
+                'totals': dict(self.totals)}
+
+    def _measure(self) -> None:
+        line = sys.stdin.readline()
+        if not line:  # the bench went away
+            os.kill(os.getpid(), signal.SIGINT)
+            return
+        start, end = (float(x) for x in line.split())
+        time.sleep(max(0.0, start - time.monotonic()))
+        a = self._snapshot()
+        time.sleep(max(0.0, end - time.monotonic()))
+        b = self._snapshot()
+        import diffdrive_ros
+
+        walls = sorted(w for t, w in list(self.tick_log) if a['t'] <= t <= b['t'])
+        stages = {k: b['totals'][k] - a['totals'][k] for k in self.totals if k in self.found}
+        timed = sum(stages.get(k, 0.0) for k in STAGES if k != 'publish')
+        if 'step' in stages and 'contact' in stages:  # the collision hook runs inside step
+            stages['step'] -= stages['contact']
+            timed -= stages['contact']
+        if 'tick' in stages:
+            stages['publish'] = stages['tick'] - timed  # the rest of the tick
+        result = {key: b[key] - a[key] for key in ('cpu', 'ticks', 'scanned', 'contacts')}
+        result.update(
+            start=a['t'], end=b['t'], stages=stages, threads=self.threads,
+            p99=walls[min(len(walls) - 1, math.ceil(0.99 * len(walls)) - 1)] if walls else 0.0,
+            longest=walls[-1] if walls else 0.0,
+            over=sum(1 for w in walls if w > 1.0 / self._node.params['publish_rate']),
+            touching=0 if self.world is None else int(self.world.touching.sum()),
+            module=str(Path(diffdrive_ros.__file__).resolve().parent))
+        print(json.dumps(result), flush=True)
+        os.kill(os.getpid(), signal.SIGINT)  # as a user stops it
+
+
+def child(params_file: str) -> None:
+    """
+    Run fleet_node as its console script does, its node measured by :class:`StageProbe`.
+
+    Only the module's ``FleetNode`` (the class ``main`` builds) and ``main`` are assumed, so an
+    older tree (``--before``) runs the same way.
+    """
+    from diffdrive_ros.nodes import fleet_node
+
+    class MeasuredFleet(fleet_node.FleetNode):
+        """FleetNode whose ticks' stages are timed once it is built."""
+
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.bench_probe = StageProbe(self)
+
+    fleet_node.FleetNode = MeasuredFleet  # what main builds
+    sys.argv = ['fleet_node', '--ros-args', '--params-file', params_file]
+    try:
+        from diffdrive_ros.nodes.console import fleet_node as script
+    except ImportError:  # an older tree: the module's main
+        script = fleet_node.main
+    script()
+
+
+# -- the peer and one case ---------------------------------------------------------------------
 
 
 def _names(n: int) -> List[str]:
     return [f'robot{i}' for i in range(1, n + 1)]
 
 
-def start_poses(n: int, seed: int) -> Any:
-    """
-    Return ``(n, 3)`` start poses on the map: the nodes' own placement of robots without poses.
+def listened(n: int) -> List[int]:
+    """Return the indices of the robots whose odom and scan are counted: spread, first and last."""
+    m = min(n, LISTENED)
+    return sorted({round(k * (n - 1) / max(1, m - 1)) for k in range(m)})
 
-    :meth:`diffdrive_ros.core.world.World.place` with ``layout_spacing``'s default and bound
-    (:func:`diffdrive_ros.params.fleet.placement_pitch`): free places nearest ``(0, 0)``, every
-    body clear of the walls and of the others, for 1000 robots too (the seeded random poses of
-    before ran out of candidates there, an IndexError). ``seed`` is kept for the commands.
+
+def params_file(directory: str, map_path: Path, n: int, rate: float, scan_rate: float) -> str:
+    """Write the node's parameters for one case; return the file's path."""
+    path = Path(directory) / f'world_{map_path.stem}_{n}.yaml'
+    path.write_text('/**:\n  ros__parameters:\n'
+                    f'    robots: [{", ".join(_names(n))}]\n'
+                    f'    layout_spacing: {PITCH}\n'
+                    f'    publish_rate: {rate}\n'
+                    '    cmd_vel_type: twist\n'
+                    f'    map: {map_path}\n'
+                    f'    footprint_radius: {RADIUS}\n'
+                    '    scan:\n'
+                    f'      rate: {scan_rate}\n'
+                    '      range_max: 12.0\n')
+    return str(path)
+
+
+def placement(map_path: Path, n: int) -> Tuple[Optional[float], str]:
+    """
+    Return the pitch the node will place ``n`` robots at on the map, or None and why not.
+
+    The node's own placement (:meth:`~diffdrive_ros.core.world.World.place` with
+    ``layout_spacing`` and its lower bound), run here before the child starts.
     """
     from diffdrive_ros.core.fleet import grid_poses
     from diffdrive_ros.core.world import World
     from diffdrive_ros.params.fleet import placement_pitch
     from diffdrive_ros.world.mapfile import load_map
 
-    del seed  # the placement is deterministic
-    grid = load_map(str(MAP))
-    world = World(grid, RADIUS, n)
-    pitch, low = placement_pitch({})
+    world = World(load_map(str(map_path)), RADIUS, n)
     try:
-        poses = world.place(grid_poses(n, pitch), pitch, low)
+        world.place(grid_poses(n, PITCH), *placement_pitch({'layout_spacing': PITCH}))
     except ValueError as err:
-        raise SystemExit(f'could not place {n} robots: {err}') from None
-    problems = world.start_problems(poses)
-    if problems:
-        raise SystemExit(f'could not place {n} robots: {problems[0]}')
-    return poses
+        return None, str(err)
+    return (PITCH if world.start_poses is None else float(world.start_pitch)), ''
 
 
-def _params_file(directory: str, kind: str, poses: Any, rate: float, scan_rate: float) -> str:
-    path = Path(directory) / f'world_{kind.replace(" ", "_")}.yaml'
-    flat = ', '.join(f'{v:.4f}' for v in poses.reshape(-1))
-    text = ('/**:\n  ros__parameters:\n'
-            f'    robots: [{", ".join(_names(len(poses)))}]\n'
-            f'    initial_poses: [{flat}]\n'
-            f'    publish_rate: {rate}\n'
-            '    cmd_vel_type: twist\n')
-    if kind != 'no map':
-        text += (f'    map: {MAP}\n'
-                 f'    footprint_radius: {RADIUS}\n'
-                 '    scan:\n'
-                 f'      rate: {scan_rate if kind == "world" else 0.0}\n'
-                 '      range_max: 12.0\n')
-    path.write_text(text)
-    return str(path)
+class Child:
+    """
+    One fleet_node child: its stdout read by a thread (``ready``, then its figures as JSON).
+
+    :param argv: the child's options.
+    :param env: its environment.
+    :param log: where its stderr goes.
+    """
+
+    def __init__(self, argv: List[str], env: Dict[str, str], log: Any) -> None:
+        """Start the child."""
+        self.started = time.monotonic()
+        self.ready_at: Optional[float] = None
+        self.result: Optional[Dict[str, Any]] = None
+        self.result_at: Optional[float] = None
+        self._log = log
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, '--child', '--parent', str(os.getpid()), *argv],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True, env=env)
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            if line.strip() == 'ready':
+                self.ready_at = time.monotonic()
+            elif line.startswith('{'):
+                self.result = json.loads(line)
+                self.result_at = time.monotonic()
+
+    def send(self, line: str) -> None:
+        """Write one line to the child's stdin."""
+        self.proc.stdin.write(line + '\n')
+        self.proc.stdin.flush()
+
+    def tail(self) -> str:
+        """Return the end of the child's stderr, one line."""
+        self._log.flush()
+        self._log.seek(0)
+        return ' | '.join(self._log.read().splitlines()[-4:])[-600:]
+
+    def stop(self) -> None:
+        """End the child if it still runs: SIGINT, then SIGKILL."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        for stream in (self.proc.stdin, self.proc.stdout):
+            with contextlib.suppress(OSError):
+                stream.close()
 
 
-def child(params_file: str, warmup: float, duration: float) -> None:
-    """Run one measured fleet_node and print its figures as JSON."""
+def run_case(map_path: Path, n: int, tree: Optional[str], args: Any,
+             directory: str) -> Dict[str, Any]:
+    """
+    Run one child while this process commands every robot; return its figures and ours.
+
+    :raises RuntimeError: a child that failed, or did not get ready, heard or gone in time.
+    """
     import rclpy
-    from diffdrive_ros.nodes.fleet_node import FleetNode
-    from rclpy.executors import SingleThreadedExecutor
-
-    rclpy.init(args=['bench', '--ros-args', '--params-file', params_file])
-    executor = SingleThreadedExecutor()
-
-    class CountingFleet(FleetNode):
-        """FleetNode that counts its ticks."""
-
-        count = 0
-        durations: List[float] = []
-
-        def _tick(self) -> None:
-            self.count += 1
-            t0 = time.monotonic()
-            super()._tick()
-            self.durations.append(time.monotonic() - t0)
-
-    node = CountingFleet()
-    scans = [0]
-    world = None if node.world is None else node.world.world
-    if world is not None:  # count the scan calls (one per due tick, every robot in it)
-        cast = world.scan
-
-        def counted(*args: Any, **kwargs: Any) -> Any:
-            scans[0] += 1
-            return cast(*args, **kwargs)
-
-        world.scan = counted
-    contacts = (lambda: 0) if world is None else (lambda: int(world.contacts.sum()))
-    marks: Dict[str, int] = {}
-
-    def ticks() -> int:  # called once at the start and once at the end of the window
-        key = 'end' if 'start' in marks else 'start'
-        marks[key + '_scans'], marks[key + '_contacts'] = scans[0], contacts()
-        marks[key + '_ticks'] = len(node.durations)
-        marks[key] = 1
-        return node.count
-
-    sys.stderr.write('child ready\n')
-    result = spin_measured(node, executor, ticks, warmup, duration)
-    result['scans'] = marks['end_scans'] - marks['start_scans']
-    durations = sorted(node.durations[marks['start_ticks']:marks['end_ticks']])
-    result['longest'] = durations[-1] if durations else 0.0
-    result['p99'] = durations[int(0.99 * (len(durations) - 1))] if durations else 0.0
-    period = 1.0 / node.params['publish_rate']
-    result['over'] = sum(1 for d in durations if d > period)
-    result['contacts'] = marks['end_contacts'] - marks['start_contacts']
-    result['contacts_total'] = contacts()
-    result['touching'] = 0 if world is None else int(world.touching.sum())
-    print(json.dumps(result), flush=True)
-    node.destroy_node()
-    rclpy.try_shutdown()
-
-
-def _commands(n: int, seed: int) -> List[bytes]:
-    """Return each robot's Twist, serialized: 0.2 to 0.6 m/s, -0.4 to 0.4 rad/s, seeded."""
-    import numpy as np
     from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.serialization import serialize_message
-
-    rng = np.random.default_rng(seed)
-    out = []
-    for v, w in zip(rng.uniform(0.2, 0.6, n), rng.uniform(-0.4, 0.4, n)):
-        msg = Twist()
-        msg.linear.x, msg.angular.z = float(v), float(w)
-        out.append(serialize_message(msg))
-    return out
-
-
-def measure(n: int, params_file: str, warmup: float, duration: float,
-            commands: Sequence[bytes]) -> Dict[str, float]:
-    """Run one child while this process commands every robot and counts a few robots' scans."""
-    import rclpy
-    from geometry_msgs.msg import Twist
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import LaserScan
 
-    proc = subprocess.Popen(
-        [sys.executable, __file__, '--child', '--params', params_file, '--warmup', str(warmup),
-         '--duration', str(duration)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    rclpy.init()
-    node = rclpy.create_node('commander')
+    env = dict(os.environ)
+    if tree:
+        env['PYTHONPATH'] = tree + os.pathsep + env.get('PYTHONPATH', '')
+    names = _names(n)
+    command = Twist()
+    command.linear.x, command.angular.z = COMMAND
+    data = serialize_message(command)
+    node = rclpy.create_node('bench_commander')
+    ears = rclpy.create_node('bench_ears')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    names = _names(n)
-    pubs = [node.create_publisher(Twist, f'/{r}/cmd_vel', 10) for r in names]
-    stamps: List[float] = []
-    for r in names[:LISTENED]:
-        node.create_subscription(LaserScan, f'/{r}/scan',
-                                 lambda _: stamps.append(time.monotonic()), 10, raw=True)
-    node.create_timer(1.0 / CMD_RATE,
-                      lambda: [p.publish(data) for p, data in zip(pubs, commands)])
+    sends = [node.create_publisher(Twist, f'/{r}/cmd_vel', 10).handle.publish_raw
+             for r in names]
+    node.create_timer(1.0 / CMD_RATE, lambda: [send(data) for send in sends])
+    arrivals: Dict[str, Dict[int, List[float]]] = {'odom': {}, 'scan': {}}
+    for i in listened(n):
+        for kind, msg_type in (('odom', Odometry), ('scan', LaserScan)):
+            got = arrivals[kind].setdefault(i, [])
+            node.create_subscription(msg_type, f'/{names[i]}/{kind}',
+                                     lambda _, got=got: got.append(time.monotonic()), 10,
+                                     raw=True)
+    odoms = [ears.create_subscription(Odometry, f'/{r}/odom', lambda _: None, 10, raw=True)
+             for r in names]
+    if args.read_all:
+        for r in names:
+            ears.create_subscription(LaserScan, f'/{r}/scan', lambda _: None, 10, raw=True)
+    unheard = set(range(n))
+    log = tempfile.TemporaryFile('w+')
+    params = params_file(directory, map_path, n, args.rate, args.scan_rate)
+    kid = Child(['--params', params], env, log)
+    window: Optional[Tuple[float, float]] = None
+    heard_at = None
     try:
-        while proc.poll() is None:
-            executor.spin_once(timeout_sec=0.05)
-        out, err = proc.communicate()
+        deadline = time.monotonic() + READY_TIMEOUT
+        while kid.result is None and kid.proc.poll() is None:
+            executor.spin_once(timeout_sec=0.02)
+            if window is None and kid.ready_at is not None:
+                for i in list(unheard):  # a raw take: no message built
+                    if odoms[i].handle.take_message(Odometry, True) is not None:
+                        unheard.discard(i)
+                if not unheard:
+                    heard_at = time.monotonic()
+                    if not args.read_all:  # the fleet writes only to writers a reader matches
+                        ears.destroy_node()
+                        ears = None
+                    start = time.monotonic() + args.warmup
+                    window = (start, start + args.duration)
+                    kid.send(f'{window[0]!r} {window[1]!r}')
+                    deadline = window[1] + EXIT_TIMEOUT
+            if time.monotonic() > deadline:
+                what = 'get ready' if kid.ready_at is None else \
+                    f'be heard ({len(unheard)} robots unheard)' if window is None else 'report'
+                raise RuntimeError(f'{map_path.stem}, {n} robots: the child did not {what} in '
+                                   f'time: {kid.tail()}')
+        if kid.result is None:
+            raise RuntimeError(f'{map_path.stem}, {n} robots: the child exited with code '
+                               f'{kid.proc.returncode}: {kid.tail()}')
+        try:
+            code = kid.proc.wait(timeout=EXIT_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            code = None
+        gone = time.monotonic()
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        kid.stop()
         node.destroy_node()
-        rclpy.try_shutdown()
-    lines = [line for line in out.splitlines() if line.startswith('{')]
-    if proc.returncode != 0 or not lines:
-        raise RuntimeError(f'child failed ({proc.returncode}): {err[-2000:]}')
-    result = json.loads(lines[-1])
-    result['received'] = sum(1 for t in stamps if result['start'] <= t <= result['end'])
+        if ears is not None:
+            ears.destroy_node()
+    result = kid.result
+    if tree and not Path(result['module']).is_relative_to(Path(tree).resolve()):
+        raise RuntimeError(f'the child ran {result["module"]}, not the tree under {tree}')
+    span = result['end'] - result['start']
+    for kind, robots in arrivals.items():  # per robot listened: its messages in the window
+        inside = [sum(1 for t in got if result['start'] <= t <= result['end'])
+                  for got in robots.values()]
+        result[f'{kind}_received'] = sum(inside) / len(inside) / span
+        result[f'{kind}_fewest'] = min(inside)
+    result.update(ready=kid.ready_at - kid.started, heard=heard_at - kid.ready_at,
+                  exit_code=code, exit_after=gone - kid.result_at, n=n, span=span)
+    if code != 0:
+        print(f'warning: the child exited with code {code}: {kid.tail()}', flush=True)
     return result
 
 
-def stages(poses: Any, rate: float, scan_rate: float, seconds: float = 1.0) -> Dict[str, float]:
-    """
-    Time the stages of a world tick on the core, in this process: s of CPU per call.
+# -- the table -------------------------------------------------------------------------------
 
-    :returns: ``step, no map``, ``step, world`` (motion with the collision hook), ``scan``
-        (every robot) and ``encode`` (the scans into LaserScan messages).
-    """
-    import numpy as np
-    from diffdrive_ros.core.fleet import FleetSimulator, robot_seed
-    from diffdrive_ros.core.world import ScanConfig, World
-    from diffdrive_ros.messages.outputs import ScanEncoder
-    from diffdrive_ros.params.base import BASE_PARAMS, base_config
-    from diffdrive_ros.params.spec import defaults
-    from diffdrive_ros.world.mapfile import load_map
 
-    n = len(poses)
-    names = _names(n)
-    seeds = [robot_seed(0, name) for name in names]
-    config = base_config(defaults(BASE_PARAMS))
-    scan = ScanConfig(rate=scan_rate, range_max=12.0)
-    world = World(load_map(str(MAP)), RADIUS, n, scan, seeds)
-    rng = np.random.default_rng(2)
-    v, w = rng.uniform(0.2, 0.6, n), rng.uniform(-0.4, 0.4, n)
-    dt = 1.0 / rate
+HEADER = ('| map | N | pitch | code | ready | ticks delivered | CPU/tick | % of a core | '
+          'tick wall p99 / max | scans/robot/s cast / received | odom/robot/s received | '
+          'contacts begun | take | decode | step | contact | scan | encode | publish |')
 
-    def timed(fn: Any) -> float:
-        fn()  # compile, caches
-        calls, t0 = 0, time.process_time()
-        while time.process_time() - t0 < seconds:
-            fn()
-            calls += 1
-        return (time.process_time() - t0) / calls
 
-    out: Dict[str, float] = {}
-    for key, hook in (('step, no map', None), ('step, world', world)):
-        sim = FleetSimulator(config, poses, seeds, hook)
-        clock = [0.0, 0]
-        every = max(1, int(round(rate / CMD_RATE)))
+def _us(result: Dict[str, Any], stage: str) -> str:
+    spent = result['stages'].get(stage)
+    if spent is None:
+        return '-'
+    return f'{spent / max(result["ticks"], 1) / result["n"] * 1e6:.2f}'
 
-        def step(sim: Any = sim, clock: List[Any] = clock) -> None:
-            clock[0] += dt
-            clock[1] += 1
-            if clock[1] % every == 0:  # fresh commands at CMD_RATE, as from cmd_vel
-                sim.set_commands(np.arange(n), v, w, np.full(n, clock[0]))
-            sim.step(clock[0], dt)
 
-        sim.set_commands(np.arange(n), v, w, np.zeros(n))
-        out[key] = timed(step)
-    ranges = world.scan(poses)
-    out['scan'] = timed(lambda: world.scan(poses))
-    encoder = ScanEncoder([f'{r}/base_scan' for r in names], scan)
-    out['encode'] = timed(lambda: encoder.encode(10 ** 9, ranges))
-    out['contacts'] = int(world.contacts.sum())
-    return out
+def row(map_name: str, n: int, pitch: str, label: str, f: Optional[Dict[str, Any]],
+        rate: float) -> str:
+    """Return the table's line for one case and tree (dashes when the case did not run)."""
+    cells = [map_name, str(n), pitch, label]
+    if f is None:
+        return '| ' + ' | '.join(cells + ['-'] * (HEADER.count('|') - 1 - len(cells))) + ' |'
+    span = f['span']
+    cells += [f'{f["ready"]:.1f} s', f'{100 * f["ticks"] / (rate * span):.1f} %',
+              f'{f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms',
+              f'{100 * f["cpu"] / span:.0f} %',
+              f'{f["p99"] * 1e3:.1f} / {f["longest"] * 1e3:.1f} ms',
+              f'{f["scanned"] / n / span:.2f} / {f["scan_received"]:.2f}',
+              f'{f["odom_received"]:.1f}', str(f['contacts'])]
+    cells += [_us(f, stage) for stage in STAGES]
+    return '| ' + ' | '.join(cells) + ' |'
+
+
+_NOTE = ('{duration:g} s measured per case after every robot was heard and a {warmup:g} s '
+         'warm-up; fleet_node through its console script, robots placed by the node '
+         '(`layout_spacing` {pitch:g} m; `pitch`: the one it used, smaller where the map has too '
+         'few places at {pitch:g} m), collisions on, scans at {scan:g} Hz (360 beams to 12 m), '
+         '{rate:g} Hz ticks; every robot commanded at {cmd:g} Hz (v {v:g} m/s, w {w:g} rad/s) '
+         'by one peer process (raw publishes), which counts the odom and scans of {listened} '
+         'robots spread over the fleet{read}. `hall`: 160 m x 100 m at 0.05 m '
+         '(`tools/make_maps.py --hall`), `warehouse`: `maps/warehouse.yaml` (31 m x 21 m). '
+         '`code`: `before` is the fleet_node of the --before commit, `after` this one, '
+         'interleaved. `ready`: from the process start to the node built. CPU: the node '
+         "process's `time.process_time` (all threads, DDS included) per tick delivered, and "
+         'as a share of one core. `scans/robot/s cast`: robots scanned per robot per second '
+         'in the node; `received`: at the peer. take ... publish: wall time per robot per '
+         'tick (us) of each stage in the node (`publish`: the rest of the tick: raw publishes, '
+         'polls). Goals (issue 28): 1000 in the hall >= 98 % of the ticks, scans >= 9.8 Hz, '
+         'within 150 % of a core (stretch 100 %); 300 in the warehouse within 50 %.')
+
+
+# -- the command line ------------------------------------------------------------------------
 
 
 def _load() -> str:
     return ' '.join(f'{x:.2f}' for x in os.getloadavg())
 
 
-def main(argv: Optional[Sequence[str]] = None) -> None:
-    """Run both cases and the stage split, and print the tables."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--robots', type=int, default=100)
-    parser.add_argument('--rate', type=float, default=50.0)
-    parser.add_argument('--scan-rate', type=float, default=10.0)
-    parser.add_argument('--duration', type=float, default=10.0)
-    parser.add_argument('--warmup', type=float, default=3.0)
-    parser.add_argument('--seed', type=int, default=1)
-    parser.add_argument('--child', action='store_true')
-    parser.add_argument('--params')
+def _ints(text: str) -> List[int]:
+    try:
+        values = [int(x) for x in text.split(',') if x]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r}: comma-separated robot counts') from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f'{text!r}: counts of at least 1')
+    return values
+
+
+def _maps(text: str) -> List[str]:
+    names = [x for x in text.split(',') if x]
+    unknown = sorted(set(names) - set(MAPS))
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f'{text!r}: comma-separated, of {", ".join(MAPS)}')
+    return names
+
+
+def hall(directory: str) -> Path:
+    """Draw the hall into ``directory`` with ``tools/make_maps.py --hall``; its YAML."""
+    subprocess.run([sys.executable, str(REPO / 'tools' / 'make_maps.py'), '--hall', '--out',
+                    directory], check=True, capture_output=True)
+    return Path(directory) / 'hall.yaml'
+
+
+def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
+    """Run the cases and print the table (or, with ``--child``, be one child); the results."""
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('--ns', type=_ints, default=list(NS), help='robot counts, e.g. 100,300')
+    parser.add_argument('--maps', type=_maps, default=list(MAPS), help='hall,warehouse')
+    parser.add_argument('--rate', type=float, default=50.0, help='publish_rate, Hz')
+    parser.add_argument('--scan-rate', type=float, default=10.0, help='scan.rate, Hz')
+    parser.add_argument('--duration', type=float, default=10.0, help='the window, s')
+    parser.add_argument('--warmup', type=float, default=3.0,
+                        help='from every robot heard to the window, s')
+    parser.add_argument('--read-all', action='store_true',
+                        help="keep a reader on every robot's odom and scan (never taken)")
+    parser.add_argument('--before', metavar='REV|DIR', default=None,
+                        help='a commit (exported with git archive) or an older checkout: its '
+                             'fleet_node runs too, as the "before" rows')
+    parser.add_argument('--json', type=Path, metavar='FILE', default=None,
+                        help="also write every case's figures as JSON")
+    parser.add_argument('--child', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--parent', type=int, help=argparse.SUPPRESS)
+    parser.add_argument('--params', help=argparse.SUPPRESS)
     docs_tables.add_option(parser)
     args = parser.parse_args(argv)
     if args.child:
-        child(args.params, args.warmup, args.duration)
-        return
-    run = docs_tables.start('world', argv)
+        _die_with_parent(args.parent)
+        child(args.params)
+        return []
+    if args.duration <= 0 or args.warmup < 0 or args.rate <= 0:
+        parser.error('--duration > 0, --warmup >= 0 and --rate > 0')
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
 
-    pin_to_this_machine(os.environ)  # the children inherit it
-    lock = None
-    if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
-        domain, lock = claim_domain()
-        os.environ['ROS_DOMAIN_ID'] = str(domain)
-    n, rate = args.robots, args.rate
-    print(f'world bench: {n} robots at {rate:g} Hz, scans at {args.scan_rate:g} Hz (360 beams, '
-          f'range_max 12 m) on {MAP.name}; {os.cpu_count()} cores, load {_load()}, commit '
-          f'{run.commit}; {args.duration:g} s measured per run after {args.warmup:g} s warm-up')
-    poses = start_poses(n, args.seed)
-    commands = _commands(n, args.seed)
-    header = ('| case | CPU, % of a core | CPU/tick | ticks delivered | scans/robot/s '
-              '(published) | scans/robot/s (received) | tick wall p99 / max | ticks > 1 period '
-              '| contacts begun |')
-    rule = '|' + ' --- |' * (header.count('|') - 1)
-    print(header)
-    print(rule)
-    rows = []
-    nominal = rate * args.duration
-    with tempfile.TemporaryDirectory() as tmp:
-        for kind in KINDS:
-            params = _params_file(tmp, kind, poses, rate, args.scan_rate)
-            f = measure(n, params, args.warmup, args.duration, commands)
-            span = f['end'] - f['start']
-            scans = f'{f["scans"] / span:.2f}' if kind == 'world' else '-'
-            received = f'{f["received"] / LISTENED / span:.2f}' if kind == 'world' else '-'
-            contacts = (f'{f["contacts"]} ({f["contacts_total"]} since start, '
-                        f'{f["touching"]} touching at the end)') if kind != 'no map' else '-'
-            wall = f'{f["p99"] * 1e3:.1f} / {f["longest"] * 1e3:.1f} ms'
-            row = (f'| {kind} | {100 * f["cpu"] / span:.0f} % | '
-                   f'{f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms | '
-                   f'{100 * f["ticks"] / nominal:.1f} % | {scans} | {received} | {wall} | '
-                   f'{f["over"]} | {contacts} |')
-            rows.append(row)
-            print(row, flush=True)
-    split = stages(poses, rate, args.scan_rate)
-    per_second = {'step, no map': rate, 'step, world': rate, 'scan': args.scan_rate,
-                  'encode': args.scan_rate}
-    # a list, not a second table: the page's check wants one table width per block
-    stage_header = ('Stages, the core alone in the bench process (CPU per call x calls per '
-                    's = share of a core):')
-    stage_rows = [f'- {key}: {split[key] * 1e3:.2f} ms x {per_second[key]:g}/s = '
-                  f'{100 * split[key] * per_second[key]:.1f} %' for key in per_second]
-    print()
-    print(stage_header)
-    for row in stage_rows:
-        print(row)
-    print(f'load after: {_load()}')
-    if args.markdown:
-        run.write(args.markdown, '\n'.join(
-            [header, rule, *rows, '', stage_header, '', *stage_rows, '',
-             f'{n} robots at {rate:g} Hz on `maps/warehouse.yaml` (0.05 m), random free start '
-             f'poses (seed {args.seed}), cmd_vel at {CMD_RATE:g} Hz per robot from another '
-             f'process (0.2-0.6 m/s, -0.4-0.4 rad/s); scans at {args.scan_rate:g} Hz, 360 beams '
-             f'to 12 m; {args.duration:g} s measured per run after a {args.warmup:g} s warm-up; '
-             f'received: the scans of {LISTENED} robots counted in the commanding process. '
-             'CPU is `time.process_time` of the node process (all threads, DDS included). '
-             'Target: the world within one core with >= 98 % of the ticks.']))
-    if lock is not None:
-        lock.close()
+    results: List[Dict[str, Any]] = []
+    with contextlib.ExitStack() as stack:
+        trees: List[Tuple[str, Optional[str]]] = [('after', None)]
+        name = None
+        if args.before:
+            directory, name = old_tree(args.before, stack)
+            trees.insert(0, ('before', directory))
+        stamp_argv = [name if i and argv[i - 1] == '--before' else a
+                      for i, a in enumerate(argv)]
+        run = docs_tables.start('world', stamp_argv)
+        pin_to_this_machine(os.environ)  # the children inherit it
+        if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
+            domain, lock = claim_domain()
+            stack.callback(lock.close)
+            os.environ['ROS_DOMAIN_ID'] = str(domain)
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        stack.callback(rclpy.try_shutdown)
+        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='bench_world_'))
+        print(f'world bench: {os.cpu_count()} cores, load {_load()}, ROS_DOMAIN_ID '
+              f'{os.environ["ROS_DOMAIN_ID"]}, commit {run.commit}; N {args.ns} on '
+              f'{args.maps}; {args.duration:g} s windows after every robot heard and '
+              f'{args.warmup:g} s' + ('' if name is None else f'; before = {name}'), flush=True)
+        rule = '|' + ' --- |' * (HEADER.count('|') - 1)
+        rows: List[str] = []
+        index = 0
+        for map_name in args.maps:
+            map_path = MAPS[map_name] or hall(tmp)
+            for n in args.ns:
+                pitch, why = placement(map_path, n)
+                if pitch is None:
+                    print(f'{map_name}, {n} robots: not run: {why}', flush=True)
+                    rows.append(row(map_name, n, 'no room', '-', None, args.rate))
+                    continue
+                order = trees if index % 2 == 0 else trees[::-1]
+                index += 1
+                done = {}
+                for label, tree in order:
+                    print(f'{map_name}, {n} robots ({pitch:.2f} m apart), {label}: load '
+                          f'{_load()}', flush=True)
+                    try:
+                        f = run_case(map_path, n, tree, args, tmp)
+                    except RuntimeError as err:
+                        print(f'  failed: {err}', flush=True)
+                        f = None
+                    done[label] = f
+                    if f is not None:
+                        results.append({'map': map_name, 'tree': label, 'pitch': pitch, **f})
+                        print(f'  {_say(f, args.rate)}', flush=True)
+                for label, _ in trees:
+                    rows.append(row(map_name, n, f'{pitch:.2f} m', label, done[label],
+                                    args.rate))
+                if args.markdown:  # after every case: an interrupted run keeps what it ran
+                    run.write(args.markdown, _table(rule, rows, args))
+        print()
+        print(_table(rule, rows, args))
+        print(f'load after: {_load()}', flush=True)
+        if args.json:
+            args.json.write_text(json.dumps(results, indent=1))
+    return results
+
+
+def _say(f: Dict[str, Any], rate: float) -> str:
+    """Return one case's figures in a line: what it measured."""
+    stages = ', '.join(f'{stage} {_us(f, stage)}' for stage in STAGES)
+    return (f'ready {f["ready"]:.1f} s, heard {f["heard"]:.1f} s later; {f["ticks"]} ticks '
+            f'({100 * f["ticks"] / (rate * f["span"]):.1f} %), {100 * f["cpu"] / f["span"]:.0f} '
+            f'% of a core, {f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms CPU/tick, tick wall p99 '
+            f'{f["p99"] * 1e3:.1f} max {f["longest"] * 1e3:.1f} ms ({f["over"]} over a period), '
+            f'scans/robot/s {f["scanned"] / f["n"] / f["span"]:.2f} cast '
+            f'{f["scan_received"]:.2f} received, odom {f["odom_received"]:.1f}/s, contacts '
+            f'{f["contacts"]} ({f["touching"]} touching), {f["threads"]} threads; us/robot/'
+            f'tick: {stages}; exit {f["exit_code"]} {f["exit_after"]:.1f} s after its figures')
+
+
+def _table(rule: str, rows: Sequence[str], args: Any) -> str:
+    read = ("; with --read-all a reader on every robot's odom and scan too" if args.read_all
+            else '')
+    return '\n'.join([HEADER, rule, *rows, '', _NOTE.format(
+        duration=args.duration, warmup=args.warmup, pitch=PITCH, scan=args.scan_rate,
+        rate=args.rate, cmd=CMD_RATE, v=COMMAND[0], w=COMMAND[1], listened=LISTENED,
+        read=read)])
+
+
+def _entry() -> None:
+    try:
+        main()
+    except KeyboardInterrupt:
+        sys.exit('world bench: interrupted')
 
 
 if __name__ == '__main__':
-    main()
+    _entry()
