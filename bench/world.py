@@ -10,10 +10,10 @@ process's ROS domain (one of its own, claimed) and DDS on shared memory, localho
   shelves; ``tools/make_maps.py --hall`` draws it into a temporary folder for the run);
 * ``warehouse``: ``maps/warehouse.yaml`` (31 m x 21 m at 0.05 m).
 
-The node's parameters: ``robots`` robot1..robotN with no ``initial_poses`` and
-``layout_spacing: 4.0``, so the node places them itself, on free places 4 m apart
-(:meth:`diffdrive_ros.core.world.World.place`; where a map has too few, the node shrinks the
-pitch, and the row gives the pitch used; a map with no room for N is a row of dashes),
+The node's parameters: ``robots`` robot1..robotN, ``initial_poses`` the free places 4 m apart
+that the node would choose itself with ``layout_spacing: 4.0`` (:func:`placement`: where a map
+has too few, the pitch shrinks, and the row gives the pitch used; a map with no room for N is a
+row of dashes),
 collisions on (``footprint_radius`` 0.27 m), ``scan.rate`` ``--scan-rate`` (10 Hz) with the
 default 360 beams, ``scan.range_max`` 12 m, ``publish_rate`` ``--rate`` (50 Hz),
 ``cmd_vel_type: twist``; the rest at their defaults.
@@ -254,12 +254,14 @@ def listened(n: int) -> List[int]:
     return sorted({round(k * (n - 1) / max(1, m - 1)) for k in range(m)})
 
 
-def params_file(directory: str, map_path: Path, n: int, rate: float, scan_rate: float) -> str:
+def params_file(directory: str, map_path: Path, poses: Any, rate: float,
+                scan_rate: float) -> str:
     """Write the node's parameters for one case; return the file's path."""
-    path = Path(directory) / f'world_{map_path.stem}_{n}.yaml'
+    path = Path(directory) / f'world_{map_path.stem}_{len(poses)}.yaml'
+    flat = ', '.join(f'{v!r}' for v in poses.reshape(-1).tolist())
     path.write_text('/**:\n  ros__parameters:\n'
-                    f'    robots: [{", ".join(_names(n))}]\n'
-                    f'    layout_spacing: {PITCH}\n'
+                    f'    robots: [{", ".join(_names(len(poses)))}]\n'
+                    f'    initial_poses: [{flat}]\n'
                     f'    publish_rate: {rate}\n'
                     '    cmd_vel_type: twist\n'
                     f'    map: {map_path}\n'
@@ -270,12 +272,14 @@ def params_file(directory: str, map_path: Path, n: int, rate: float, scan_rate: 
     return str(path)
 
 
-def placement(map_path: Path, n: int) -> Tuple[Optional[float], str]:
+def placement(map_path: Path, n: int) -> Tuple[Optional[float], Any]:
     """
-    Return the pitch the node will place ``n`` robots at on the map, or None and why not.
+    Return the pitch and the ``(n, 3)`` poses of ``n`` robots 4 m apart, or None and why not.
 
-    The node's own placement (:meth:`~diffdrive_ros.core.world.World.place` with
-    ``layout_spacing`` and its lower bound), run here before the child starts.
+    The nodes' own placement (:meth:`~diffdrive_ros.core.world.World.place` with
+    ``layout_spacing`` 4 m and its lower bound: free places, the pitch shrunk where there are
+    too few), run here and handed to the node as ``initial_poses``, so that an older node
+    without it (``--before``) stands its robots at the same places.
     """
     from diffdrive_ros.core.fleet import grid_poses
     from diffdrive_ros.core.world import World
@@ -284,10 +288,10 @@ def placement(map_path: Path, n: int) -> Tuple[Optional[float], str]:
 
     world = World(load_map(str(map_path)), RADIUS, n)
     try:
-        world.place(grid_poses(n, PITCH), *placement_pitch({'layout_spacing': PITCH}))
+        poses = world.place(grid_poses(n, PITCH), *placement_pitch({'layout_spacing': PITCH}))
     except ValueError as err:
         return None, str(err)
-    return (PITCH if world.start_poses is None else float(world.start_pitch)), ''
+    return (PITCH if world.start_poses is None else float(world.start_pitch)), poses
 
 
 class Child:
@@ -344,7 +348,7 @@ class Child:
                 stream.close()
 
 
-def run_case(map_path: Path, n: int, tree: Optional[str], args: Any,
+def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
              directory: str) -> Dict[str, Any]:
     """
     Run one child while this process commands every robot; return its figures and ours.
@@ -358,6 +362,7 @@ def run_case(map_path: Path, n: int, tree: Optional[str], args: Any,
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import LaserScan
 
+    n = len(poses)
     env = dict(os.environ)
     if tree:
         env['PYTHONPATH'] = tree + os.pathsep + env.get('PYTHONPATH', '')
@@ -386,7 +391,7 @@ def run_case(map_path: Path, n: int, tree: Optional[str], args: Any,
             ears.create_subscription(LaserScan, f'/{r}/scan', lambda _: None, 10, raw=True)
     unheard = set(range(n))
     log = tempfile.TemporaryFile('w+')
-    params = params_file(directory, map_path, n, args.rate, args.scan_rate)
+    params = params_file(directory, map_path, poses, args.rate, args.scan_rate)
     kid = Child(['--params', params], env, log)
     window: Optional[Tuple[float, float]] = None
     heard_at = None
@@ -584,9 +589,9 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
         for map_name in args.maps:
             map_path = MAPS[map_name] or hall(tmp)
             for n in args.ns:
-                pitch, why = placement(map_path, n)
+                pitch, poses = placement(map_path, n)
                 if pitch is None:
-                    print(f'{map_name}, {n} robots: not run: {why}', flush=True)
+                    print(f'{map_name}, {n} robots: not run: {poses}', flush=True)
                     rows.append(row(map_name, n, 'no room', '-', None, args.rate))
                     continue
                 order = trees if index % 2 == 0 else trees[::-1]
@@ -596,7 +601,7 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
                     print(f'{map_name}, {n} robots ({pitch:.2f} m apart), {label}: load '
                           f'{_load()}', flush=True)
                     try:
-                        f = run_case(map_path, n, tree, args, tmp)
+                        f = run_case(map_path, poses, tree, args, tmp)
                     except RuntimeError as err:
                         print(f'  failed: {err}', flush=True)
                         f = None

@@ -34,11 +34,12 @@ def test_placement_is_the_nodes_and_says_when_there_is_no_room(
         monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     """The hall places 1000 robots 4 m apart; the warehouse has no room for 3000, and says so."""
     bench = _bench(monkeypatch)
-    assert bench.placement(bench.hall(str(tmp_path)), 1000) == (4.0, '')
+    pitch, poses = bench.placement(bench.hall(str(tmp_path)), 1000)
+    assert pitch == 4.0 and poses.shape == (1000, 3)
     pitch, why = bench.placement(bench.MAPS['warehouse'], 3000)
     assert pitch is None and 'free places for 3000 robots' in why
-    pitch, why = bench.placement(bench.MAPS['warehouse'], 300)
-    assert 0.6 <= pitch < 4.0 and why == ''
+    pitch, poses = bench.placement(bench.MAPS['warehouse'], 300)
+    assert 0.6 <= pitch < 4.0 and poses.shape == (300, 3)
 
 
 def test_listened_robots_are_spread_first_and_last(monkeypatch: pytest.MonkeyPatch) -> None:
