@@ -13,8 +13,8 @@ ground_truth with raw takes (no Python object per message), and checks one tick'
 
 from pathlib import Path
 import signal
-import subprocess
 import struct
+import subprocess
 import sys
 from typing import Any, Dict, List
 
