@@ -32,15 +32,19 @@ CLOCK_MONOTONIC, which the child and this process share.
 The child (:func:`child`) measures over the window, in the node's own process: its CPU time
 (``time.process_time``: all threads, DDS included), the ticks its timer ran and the wall time
 of each, the robots scanned (the rows :meth:`~diffdrive_ros.core.world.World.scan` returned),
-the contacts begun (:attr:`~diffdrive_ros.core.world.World.contacts`) and the wall time
-(``perf_counter``) of each stage of the tick: ``take`` (the raw takes of every ``cmd_vel``),
-``decode`` (decoding and handing the commands over), ``step`` (the core's motion step without
-its collision hook), ``contact`` (:meth:`~diffdrive_ros.core.world.World.move`), ``scan`` (the
-ray casts), ``encode`` (every output's and every scan's CDR) and ``publish`` (the rest of the
-tick: the raw publishes, and the polls of readers and services). The stages are timed by
+the contacts begun (:attr:`~diffdrive_ros.core.world.World.contacts`) and the process CPU time
+(``time.process_time``: all threads, so work a stage hands to other threads counts; the table)
+and wall time (``perf_counter``: printed, and in ``--json``) of each stage of the tick:
+``take`` (the raw takes of every ``cmd_vel``), ``decode`` (decoding and handing the commands
+over), ``step`` (the core's motion step without its collision hook), ``contact``
+(:meth:`~diffdrive_ros.core.world.World.move`), ``scan`` (the ray casts), ``encode`` (every
+output's and every scan's CDR) and ``publish`` (the rest of the tick: the raw publishes, and
+the polls of readers and services). The stages are timed by
 wrapping those functions of the built node in the child (:class:`StageProbe`), the way
-``bench/fleet.py`` does: the node itself carries no timing code. Then the child stops as on
-SIGINT, and this process notes its exit code and how long it took.
+``bench/fleet.py`` does: the node itself carries no timing code (the probe's own clock reads,
+about 25 per tick, are in the figures). CPU rather than wall time for the stages: on a shared
+machine a stage's wall time holds the waits for a core. Then the child stops as on SIGINT, and
+this process notes its exit code and how long it took.
 
 ``--before REV`` (a commit, exported with ``git archive``) or ``--before DIR`` (an older
 checkout): the same cases for that tree's fleet_node too, interleaved with this one (the order
@@ -108,7 +112,8 @@ class StageProbe:
 
     def __init__(self, node: Any) -> None:
         """Wrap the stages, say ``ready`` and start the thread that waits for the window."""
-        self.totals = dict.fromkeys(STAGES + ('tick',), 0.0)
+        self.totals = dict.fromkeys(STAGES + ('tick',), 0.0)  # wall, s
+        self.cpu = dict.fromkeys(STAGES + ('tick',), 0.0)  # process CPU (all threads), s
         self.found: set = set()
         self.ticks = 0
         self.scanned = 0
@@ -142,14 +147,15 @@ class StageProbe:
         for timer in node.timers:
             if getattr(timer.callback, '__name__', '') == '_tick':
                 tick = timer.callback
-                log, totals = self.tick_log, self.totals
+                log, totals, cpu = self.tick_log, self.totals, self.cpu
 
                 def counted() -> None:
                     self.ticks += 1
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     try:
                         tick()
                     finally:
+                        cpu['tick'] += time.process_time() - c0
                         wall = time.perf_counter() - t0
                         totals['tick'] += wall
                         log.append((time.monotonic() - wall, wall))
@@ -161,13 +167,14 @@ class StageProbe:
         func = getattr(owner, name, None)
         if func is None or not callable(func):
             return
-        totals = self.totals
+        totals, cpu = self.totals, self.cpu
 
         def timed(*args: Any, **kwargs: Any) -> Any:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 out = func(*args, **kwargs)
             finally:
+                cpu[stage] += time.process_time() - c0
                 totals[stage] += time.perf_counter() - t0
             if count:
                 self.scanned += len(out)
@@ -182,7 +189,18 @@ class StageProbe:
     def _snapshot(self) -> Dict[str, Any]:
         return {'t': time.monotonic(), 'cpu': time.process_time(), 'ticks': self.ticks,
                 'scanned': self.scanned, 'contacts': self._contacts(),
-                'totals': dict(self.totals)}
+                'totals': dict(self.totals), 'stage_cpu': dict(self.cpu)}
+
+    def _stages(self, a: Dict[str, float], b: Dict[str, float]) -> Dict[str, float]:
+        """Return each stage's time between two snapshots; ``publish``: the rest of the tick."""
+        stages = {k: b[k] - a[k] for k in a if k in self.found}
+        timed = sum(stages.get(k, 0.0) for k in STAGES if k != 'publish')
+        if 'step' in stages and 'contact' in stages:  # the collision hook runs inside step
+            stages['step'] -= stages['contact']
+            timed -= stages['contact']
+        if 'tick' in stages:
+            stages['publish'] = stages['tick'] - timed
+        return stages
 
     def _measure(self) -> None:
         line = sys.stdin.readline()
@@ -197,16 +215,10 @@ class StageProbe:
         import diffdrive_ros
 
         walls = sorted(w for t, w in list(self.tick_log) if a['t'] <= t <= b['t'])
-        stages = {k: b['totals'][k] - a['totals'][k] for k in self.totals if k in self.found}
-        timed = sum(stages.get(k, 0.0) for k in STAGES if k != 'publish')
-        if 'step' in stages and 'contact' in stages:  # the collision hook runs inside step
-            stages['step'] -= stages['contact']
-            timed -= stages['contact']
-        if 'tick' in stages:
-            stages['publish'] = stages['tick'] - timed  # the rest of the tick
+        walls_of, cpu_of = (self._stages(a[key], b[key]) for key in ('totals', 'stage_cpu'))
         result = {key: b[key] - a[key] for key in ('cpu', 'ticks', 'scanned', 'contacts')}
         result.update(
-            start=a['t'], end=b['t'], stages=stages, threads=self.threads,
+            start=a['t'], end=b['t'], stages=cpu_of, stage_walls=walls_of, threads=self.threads,
             p99=walls[min(len(walls) - 1, math.ceil(0.99 * len(walls)) - 1)] if walls else 0.0,
             longest=walls[-1] if walls else 0.0,
             over=sum(1 for w in walls if w > 1.0 / self._node.params['publish_rate']),
@@ -454,8 +466,8 @@ HEADER = ('| map | N | pitch | code | ready | ticks delivered | CPU/tick | % of 
           'contacts begun | take | decode | step | contact | scan | encode | publish |')
 
 
-def _us(result: Dict[str, Any], stage: str) -> str:
-    spent = result['stages'].get(stage)
+def _us(result: Dict[str, Any], stage: str, key: str = 'stages') -> str:
+    spent = result[key].get(stage)
     if spent is None:
         return '-'
     return f'{spent / max(result["ticks"], 1) / result["n"] * 1e6:.2f}'
@@ -490,10 +502,11 @@ _NOTE = ('{duration:g} s measured per case after every robot was heard and a {wa
          'interleaved. `ready`: from the process start to the node built. CPU: the node '
          "process's `time.process_time` (all threads, DDS included) per tick delivered, and "
          'as a share of one core. `scans/robot/s cast`: robots scanned per robot per second '
-         'in the node; `received`: at the peer. take ... publish: wall time per robot per '
-         'tick (us) of each stage in the node (`publish`: the rest of the tick: raw publishes, '
-         'polls). Goals (issue 28): 1000 in the hall >= 98 % of the ticks, scans >= 9.8 Hz, '
-         'within 150 % of a core (stretch 100 %); 300 in the warehouse within 50 %.')
+         'in the node; `received`: at the peer. take ... publish: CPU time of the process '
+         '(all threads) per robot per tick (us) in each stage of the tick (`publish`: the rest '
+         'of the tick: raw publishes, polls). Goals (issue 28): 1000 in the hall >= 98 % of '
+         'the ticks, scans >= 9.8 Hz, within 150 % of a core (stretch 100 %); 300 in the '
+         'warehouse within 50 %.')
 
 
 # -- the command line ------------------------------------------------------------------------
@@ -624,7 +637,8 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
 
 def _say(f: Dict[str, Any], rate: float) -> str:
     """Return one case's figures in a line: what it measured."""
-    stages = ', '.join(f'{stage} {_us(f, stage)}' for stage in STAGES)
+    stages = ', '.join(f'{stage} {_us(f, stage)} ({_us(f, stage, "stage_walls")})'
+                       for stage in STAGES)
     return (f'ready {f["ready"]:.1f} s, heard {f["heard"]:.1f} s later; {f["ticks"]} ticks '
             f'({100 * f["ticks"] / (rate * f["span"]):.1f} %), {100 * f["cpu"] / f["span"]:.0f} '
             f'% of a core, {f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms CPU/tick, tick wall p99 '
@@ -632,7 +646,8 @@ def _say(f: Dict[str, Any], rate: float) -> str:
             f'scans/robot/s {f["scanned"] / f["n"] / f["span"]:.2f} cast '
             f'{f["scan_received"]:.2f} received, odom {f["odom_received"]:.1f}/s, contacts '
             f'{f["contacts"]} ({f["touching"]} touching), {f["threads"]} threads; us/robot/'
-            f'tick: {stages}; exit {f["exit_code"]} {f["exit_after"]:.1f} s after its figures')
+            f'tick, CPU (wall): {stages}; exit {f["exit_code"]} {f["exit_after"]:.1f} s after '
+            'its figures')
 
 
 def _table(rule: str, rows: Sequence[str], args: Any) -> str:

@@ -82,8 +82,10 @@ def test_short_run_gives_rows_with_finite_positive_figures(tmp_path: Path) -> No
         assert r['odom_fewest'] > 0 and r['scan_fewest'] > 0, r
         assert set(r['stages']) == {'tick', 'take', 'decode', 'step', 'contact', 'scan',
                                     'encode', 'publish'}
-        assert all(math.isfinite(v) and v >= 0 for v in r['stages'].values()), r['stages']
-        assert r['stages']['step'] > 0 and r['stages']['scan'] > 0 and r['stages']['tick'] > 0
+        for key in ('stages', 'stage_walls'):  # CPU (the table's) and wall
+            assert set(r[key]) == set(r['stages'])
+            assert all(math.isfinite(v) and v >= 0 for v in r[key].values()), r[key]
+            assert r[key]['step'] > 0 and r[key]['scan'] > 0 and r[key]['tick'] > 0
         assert r['p99'] <= r['longest']
     text = page.read_text()
     assert '<!-- bench:world -->' in text
