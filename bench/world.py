@@ -462,8 +462,9 @@ def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
 
 
 HEADER = ('| map | N | pitch | code | ready | ticks delivered | CPU/tick | % of a core | '
-          'tick wall p99 / max | scans/robot/s cast / received | odom/robot/s received | '
-          'contacts begun | take | decode | step | contact | scan | encode | publish |')
+          'tick wall p99 / max | scans/robot/s cast / received | CPU per scan | '
+          'odom/robot/s received | contacts begun | take | decode | step | contact | scan | '
+          'encode | publish |')
 
 
 def _us(result: Dict[str, Any], stage: str, key: str = 'stages') -> str:
@@ -471,6 +472,14 @@ def _us(result: Dict[str, Any], stage: str, key: str = 'stages') -> str:
     if spent is None:
         return '-'
     return f'{spent / max(result["ticks"], 1) / result["n"] * 1e6:.2f}'
+
+
+def _per_scan(result: Dict[str, Any]) -> str:
+    """Return the scan stage's CPU per robot scanned, us: one robot's scan, whatever the rate."""
+    spent = result['stages'].get('scan')
+    if spent is None or not result['scanned']:
+        return '-'
+    return f'{spent / result["scanned"] * 1e6:.0f} us'
 
 
 def row(map_name: str, n: int, pitch: str, label: str, f: Optional[Dict[str, Any]],
@@ -484,16 +493,17 @@ def row(map_name: str, n: int, pitch: str, label: str, f: Optional[Dict[str, Any
               f'{f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms',
               f'{100 * f["cpu"] / span:.0f} %',
               f'{f["p99"] * 1e3:.1f} / {f["longest"] * 1e3:.1f} ms',
-              f'{f["scanned"] / n / span:.2f} / {f["scan_received"]:.2f}',
+              f'{f["scanned"] / n / span:.2f} / {f["scan_received"]:.2f}', _per_scan(f),
               f'{f["odom_received"]:.1f}', str(f['contacts'])]
     cells += [_us(f, stage) for stage in STAGES]
     return '| ' + ' | '.join(cells) + ' |'
 
 
 _NOTE = ('{duration:g} s measured per case after every robot was heard and a {warmup:g} s '
-         'warm-up; fleet_node through its console script, robots placed by the node '
-         '(`layout_spacing` {pitch:g} m; `pitch`: the one it used, smaller where the map has too '
-         'few places at {pitch:g} m), collisions on, scans at {scan:g} Hz (360 beams to 12 m), '
+         'warm-up; fleet_node through its console script, robots on the free places the node '
+         'chooses with `layout_spacing` {pitch:g} m (`pitch`: the one used, smaller where the '
+         'map has too few places at {pitch:g} m), collisions on, scans at {scan:g} Hz (360 '
+         'beams to 12 m), '
          '{rate:g} Hz ticks; every robot commanded at {cmd:g} Hz (v {v:g} m/s, w {w:g} rad/s) '
          'by one peer process (raw publishes), which counts the odom and scans of {listened} '
          'robots spread over the fleet{read}. `hall`: 160 m x 100 m at 0.05 m '
@@ -502,7 +512,9 @@ _NOTE = ('{duration:g} s measured per case after every robot was heard and a {wa
          'interleaved. `ready`: from the process start to the node built. CPU: the node '
          "process's `time.process_time` (all threads, DDS included) per tick delivered, and "
          'as a share of one core. `scans/robot/s cast`: robots scanned per robot per second '
-         'in the node; `received`: at the peer. take ... publish: CPU time of the process '
+         'in the node; `received`: at the peer; `CPU per scan`: the scan stage per robot '
+         'scanned (a tick late enough scans every robot, so the scan column per tick depends on '
+         'the ticks delivered, this does not). take ... publish: CPU time of the process '
          '(all threads) per robot per tick (us) in each stage of the tick (`publish`: the rest '
          'of the tick: raw publishes, polls). Goals (issue 28): 1000 in the hall >= 98 % of '
          'the ticks, scans >= 9.8 Hz, within 150 % of a core (stretch 100 %); 300 in the '
@@ -644,7 +656,8 @@ def _say(f: Dict[str, Any], rate: float) -> str:
             f'% of a core, {f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms CPU/tick, tick wall p99 '
             f'{f["p99"] * 1e3:.1f} max {f["longest"] * 1e3:.1f} ms ({f["over"]} over a period), '
             f'scans/robot/s {f["scanned"] / f["n"] / f["span"]:.2f} cast '
-            f'{f["scan_received"]:.2f} received, odom {f["odom_received"]:.1f}/s, contacts '
+            f'{f["scan_received"]:.2f} received, {_per_scan(f)} CPU per robot scan, odom '
+            f'{f["odom_received"]:.1f}/s, contacts '
             f'{f["contacts"]} ({f["touching"]} touching), {f["threads"]} threads; us/robot/'
             f'tick, CPU (wall): {stages}; exit {f["exit_code"]} {f["exit_after"]:.1f} s after '
             'its figures')

@@ -90,5 +90,5 @@ def test_short_run_gives_rows_with_finite_positive_figures(tmp_path: Path) -> No
     text = page.read_text()
     assert '<!-- bench:world -->' in text
     rows = [line for line in text.splitlines() if line.startswith('| warehouse |')]
-    assert len(rows) == 2 and all(line.count('|') == 20 for line in rows)
+    assert len(rows) == 2 and all(line.count('|') == 21 for line in rows)
     assert 'load' in proc.stdout and 'ticks' in proc.stdout
