@@ -74,7 +74,8 @@ import threading
 import time
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from base_node import _die_with_parent, old_tree  # bench/ is on the path (one home for both)
+# bench/ is on the path: one home for what both benches do
+from base_node import _argv_named, _die_with_parent, old_tree
 import docs_tables
 
 REPO = Path(__file__).resolve().parents[1]
@@ -593,9 +594,7 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
         if args.before:
             directory, name = old_tree(args.before, stack)
             trees.insert(0, ('before', directory))
-        stamp_argv = [name if i and argv[i - 1] == '--before' else a
-                      for i, a in enumerate(argv)]
-        run = docs_tables.start('world', stamp_argv)
+        run = docs_tables.start('world', _argv_named(argv, args.before, name))
         pin_to_this_machine(os.environ)  # the children inherit it
         if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
             domain, lock = claim_domain()

@@ -62,7 +62,8 @@ def test_short_run_gives_rows_with_finite_positive_figures(tmp_path: Path) -> No
 
     Every robot listened to has its odom and scans inside the window (the window opens only
     once every robot was heard, not at discovery), every stage is found, the child exits 0,
-    and the table is written into the page given.
+    and the table is written into the page given, its stamp naming no path of this machine
+    (failed before: ``--json FILE`` was kept in it).
     """
     page = tmp_path / 'page.md'
     out = tmp_path / 'world.json'
@@ -89,6 +90,7 @@ def test_short_run_gives_rows_with_finite_positive_figures(tmp_path: Path) -> No
         assert r['p99'] <= r['longest']
     text = page.read_text()
     assert '<!-- bench:world -->' in text
+    assert str(tmp_path) not in text  # no path of this machine in the stamp (--json left out)
     rows = [line for line in text.splitlines() if line.startswith('| warehouse |')]
     assert len(rows) == 2 and all(line.count('|') == 21 for line in rows)
     assert 'load' in proc.stdout and 'ticks' in proc.stdout
