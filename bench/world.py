@@ -87,8 +87,15 @@ CMD_RATE = 10.0
 COMMAND = (0.3, 0.4)  # v, w: a circle of 0.75 m radius
 LISTENED = 10  # robots whose odom and scan this process counts
 STAGES = ('take', 'decode', 'step', 'contact', 'scan', 'encode', 'publish')
-#: Hang guards, s (never assertions about speed): a child built and heard, then gone.
-READY_TIMEOUT = 240.0
+#: Hang guards, s (never assertions about speed): a child built, then heard (each a fixed part
+#: and a part per robot: the DDS endpoints' discovery grows with N, and a fleet asks its writers
+#: for readers in turn, a share per tick, so an overloaded one, a few ticks a second, takes
+#: minutes to write to every reader: 3000 robots in the hall at load 6-12 had 1112 heard after
+#: 210 s), then gone.
+READY_TIMEOUT = (120.0, 0.1)
+HEARD_TIMEOUT = (60.0, 0.3)
+#: How often the wait for every robot to be heard says how far it got, s.
+PROGRESS_S = 15.0
 EXIT_TIMEOUT = 60.0
 #: The encoder methods of the outputs (``bench/fleet.py``'s list) that are timed as encode.
 OUTPUT_ENCODERS = ('odometry', 'joint_states', 'split', 'pick', 'transforms',
@@ -408,11 +415,20 @@ def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
     kid = Child(['--params', params], env, log)
     window: Optional[Tuple[float, float]] = None
     heard_at = None
+    listening = False
     try:
-        deadline = time.monotonic() + READY_TIMEOUT
+        deadline = time.monotonic() + READY_TIMEOUT[0] + READY_TIMEOUT[1] * n
         while kid.result is None and kid.proc.poll() is None:
             executor.spin_once(timeout_sec=0.02)
             if window is None and kid.ready_at is not None:
+                if not listening:  # built: the time to be heard starts now
+                    listening = True
+                    deadline = kid.ready_at + HEARD_TIMEOUT[0] + HEARD_TIMEOUT[1] * n
+                    said = kid.ready_at
+                if time.monotonic() - said > PROGRESS_S:
+                    said = time.monotonic()
+                    print(f'  {n - len(unheard)} of {n} robots heard, '
+                          f'{said - kid.ready_at:.0f} s after the node was built', flush=True)
                 for i in list(unheard):  # a raw take: no message built
                     if odoms[i].handle.take_message(Odometry, True) is not None:
                         unheard.discard(i)
