@@ -11,6 +11,7 @@ layer          may import                                      what it is
 ``bag``        ``core``                                        MCAP / rosbag2 I/O, CDR
 ``params``     ``core``                                        parameter specs -> config
 ``world``      ``core``                                        map files -> grids
+``learn``      ``core``, ``params``, ``world``                 learning environments, no ROS
 ``messages``   ``core``, ``bag``                               labels and CDR encoding
 ``nodes``      ``core``, ``bag``, ``params``, ``world``,       the ROS nodes
                ``messages``
@@ -40,6 +41,7 @@ ALLOWED: Dict[str, Set[str]] = {
     'bag': {'core'},
     'params': {'core'},
     'world': {'core'},
+    'learn': {'core', 'params', 'world'},
     'messages': {'core', 'bag'},
     'nodes': {'core', 'bag', 'params', 'world', 'messages'},
     'replay': {'core', 'bag', 'params', 'messages'},
