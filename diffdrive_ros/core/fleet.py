@@ -196,6 +196,22 @@ class FleetSimulator:
         self._live = self._live.copy()
         self._live[sel] = False
 
+    def reseed(self, robots: ArrayLike, seeds: Sequence[int]) -> None:
+        """
+        Give some robots new encoder noise seeds and restart their streams (a new episode).
+
+        After a :meth:`reset` of the same robots, robot i draws what a fleet built with these
+        seeds draws from its start.
+
+        :param robots: robot indices.
+        :param seeds: one seed per robot listed.
+        """
+        sel = np.asarray(robots, dtype=np.int64).reshape(-1)
+        self._keys = self._keys.copy()
+        self._keys[sel] = noise_keys(np.asarray(seeds, dtype=np.int64).reshape(-1))
+        self._draws = self._draws.copy()
+        self._draws[sel] = 0
+
     def set_commands(self, robots: ArrayLike, v: ArrayLike, omega: ArrayLike,
                      stamps: ArrayLike) -> np.ndarray:
         """

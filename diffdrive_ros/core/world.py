@@ -301,13 +301,19 @@ class World:
     :param scan: the laser every robot carries, or ``None`` for no scans.
     :param seeds: the N robots' noise seeds (the ``seed`` of each base, as the encoder noise);
         scan noise draws from a stream of its own per robot.
+    :param each_other: whether the robots meet: collide with and see each other (the nodes);
+        False: each body is alone in the map, as N separate worlds sharing one map (the
+        learning environments' vector of sub-environments, :mod:`diffdrive_ros.learn`).
     :raises ValueError: on a negative or non-finite radius or a seed count that is not N.
     """
 
     def __init__(self, grid: Optional[Grid], radius: ArrayLike, count: int = 1,
-                 scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None) -> None:
+                 scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None,
+                 each_other: bool = True) -> None:
         """Build the world with no contact yet and map -> odom the identity."""
         self.count = int(count)
+        #: Whether the robots collide with and see each other.
+        self.each_other = bool(each_other)
         r = np.broadcast_to(np.asarray(radius, dtype=float), (self.count,)).copy()
         if not np.all(np.isfinite(r) & (r >= 0.0)):
             raise ValueError(f'footprint_radius = {radius!r} is invalid: must be >= 0')
@@ -421,7 +427,8 @@ class World:
         :param end: ``(N, 3)`` proposed true poses.
         :returns: the :class:`.contact.Motion` taken (poses, fraction ``s`` and contact mask).
         """
-        motion = move_discs(self.grid, start, end, self.radius, edges=self._edges)
+        motion = move_discs(self.grid, start, end, self.radius, each_other=self.each_other,
+                            edges=self._edges)
         hit = motion.contact
         self.contacts += hit & ~self.touching
         self.contact_ticks += hit
@@ -442,7 +449,7 @@ class World:
         out = np.full(sel.size, np.inf)
         if self.grid is not None:
             out = clearance(self.grid, p[sel, :2], self.radius[sel])
-        if self.count > 1:
+        if self.count > 1 and self.each_other:
             gap = np.hypot(p[sel, 0, None] - p[None, :, 0], p[sel, 1, None] - p[None, :, 1])
             gap = gap - self.radius[sel, None] - self.radius[None, :]
             gap[np.arange(sel.size), sel] = np.inf
@@ -461,7 +468,7 @@ class World:
             wall = np.where(depth > 0, np.minimum(wall, -self.radius[sel] - depth), wall)
         nearest = np.full(sel.size, -1, dtype=np.int64)
         gap = np.full(sel.size, np.inf)
-        if self.count > 1:
+        if self.count > 1 and self.each_other:
             d = np.hypot(p[sel, 0, None] - p[None, :, 0], p[sel, 1, None] - p[None, :, 1])
             d = d - self.radius[sel, None] - self.radius[None, :]
             d[np.arange(sel.size), sel] = np.inf
@@ -569,7 +576,7 @@ class World:
         sel = np.arange(self.count) if robots is None else np.asarray(robots, dtype=np.int64)
         sensors = raycast.sensor_poses(p[sel], cfg.mount)
         kwargs = {}
-        if self.count > 1:
+        if self.count > 1 and self.each_other:
             kwargs = {'centres': p[:, :2], 'radii': self.radius, 'own': sel}
         table = self._table if method == 'march' else None
         ranges = raycast.cast(self.grid, sensors, self._angles, cfg.range_max, cfg.range_min,
@@ -587,6 +594,23 @@ class World:
         self._scans = self._scans.copy()
         self._scans[sel] += np.uint64(1)
         return ranges
+
+    def reseed(self, robots: ArrayLike, seeds: Sequence[int]) -> None:
+        """
+        Restart some robots' scan noise from new seeds (a new episode), their scan count zero.
+
+        Robot i's k-th scan from then on draws what a world built with ``seeds`` draws for its
+        k-th scan, whatever the robot did before.
+
+        :param robots: robot indices.
+        :param seeds: one seed per robot listed.
+        """
+        sel = np.asarray(robots, dtype=np.int64).reshape(-1)
+        self._scan_keys = self._scan_keys.copy()
+        self._scan_keys[sel] = noise_keys(np.asarray(seeds, dtype=np.int64).reshape(-1)
+                                          + SCAN_STREAM)
+        self._scans = self._scans.copy()
+        self._scans[sel] = 0
 
     def reset_counts(self) -> None:
         """Zero the contact counts (the contacts of a new run)."""

@@ -234,3 +234,23 @@ def test_a_command_stamped_after_the_tick_still_times_out_per_robot() -> None:
     assert cmd_v[0].tolist() == [0.2, 0.4] and cmd_v[-1].tolist() == [0.0, 0.0]
     stopped = (cmd_v == 0.0).argmax(axis=0)  # robot 1 counts from the tick after t = 100 s
     assert 24 <= stopped[0] <= 25 and 25 <= stopped[1] <= 26
+
+
+def test_reseed_after_reset_draws_as_a_new_fleet() -> None:
+    """Robot 1 reset and reseeded with 9 then draws the encoder noise of a fleet seeded 9."""
+    cfg = BaseConfig(GEOM, encoder_noise_stddev=0.01, cmd_vel_timeout=0.0)
+    poses = row_poses(2)
+
+    def drive(fleet: FleetSimulator, t0: float) -> np.ndarray:
+        fleet.set_commands([0, 1], [0.5, 0.5], [0.3, 0.3], [t0, t0])
+        for k in range(20):
+            out = fleet.step(t0 + (k + 1) * 0.02, 0.02)
+        return out.pose
+
+    fleet = FleetSimulator(cfg, poses, [3, 4])
+    drive(fleet, 0.0)
+    fleet.reset([1])
+    fleet.reseed([1], [9])
+    mixed = drive(fleet, 1.0)
+    fresh = drive(FleetSimulator(cfg, poses, [3, 9]), 1.0)
+    np.testing.assert_array_equal(mixed[1], fresh[1])

@@ -477,3 +477,37 @@ def test_a_new_map_with_a_wall_through_the_robot_lets_it_back_out() -> None:
     t, out = _drive(sim, -0.2, 0.0, 100, t)
     assert out.true_pose[0] < 0.95 - R
     assert float(world.clearances(out.true_pose[None])[0]) >= -1e-12
+
+
+def test_robots_that_do_not_meet_pass_through_and_do_not_see_each_other() -> None:
+    """each_other=False: two bodies head on pass through; scans and clearances see the map only."""
+    scan = ScanConfig(range_max=10.0, range_min=0.0)
+    poses = np.array([[-0.5, 0.0, 0.0], [0.5, 0.0, math.pi]])
+    world = World(ROOM, R, 2, scan, each_other=False)
+    sim = FleetSimulator(CONFIG, poses, [1, 2], world)
+    sim.set_commands([0, 1], [1.0, 1.0], [0.0, 0.0], [0.0, 0.0])
+    t = 0.0
+    for _ in range(50):  # 1 m each: they cross
+        t += DT
+        out = sim.step(t, DT)
+    np.testing.assert_allclose(out.true_pose[:, 0], [0.5, -0.5], atol=1e-9)
+    assert world.contacts.tolist() == [0, 0]
+    alone = World(ROOM, R, 1, scan)
+    np.testing.assert_array_equal(world.scan(poses), np.concatenate(
+        [alone.scan(poses[:1]), alone.scan(poses[1:])]))
+    np.testing.assert_array_equal(world.clearances(poses), [World(ROOM, R).clearances(p[None])[0]
+                                                            for p in poses])
+    assert world.start_problems(np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])) == []
+
+
+def test_reseeded_scan_noise_draws_as_a_new_world() -> None:
+    """After reseed, robot i's scans are those of a world built with the new seed."""
+    scan = ScanConfig(noise_stddev=0.02, range_max=2.2)
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.0]])
+    world = World(ROOM, 0.0, 2, scan, seeds=[5, 6])
+    world.scan(poses)
+    world.reseed([1], [9])
+    fresh = World(ROOM, 0.0, 2, scan, seeds=[5, 9]).scan(poses)
+    again = world.scan(poses)
+    np.testing.assert_array_equal(again[1], fresh[1])
+    assert not np.array_equal(again[0], fresh[0])  # robot 0 draws its second scan
