@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
 
 from diffdrive_ros.core.fleet import FleetSimulator
-from diffdrive_ros.core.world import World
+from diffdrive_ros.core.world import compose, World
 from diffdrive_ros.learn.config import NavConfig
 from diffdrive_ros.learn.maps import Atlas
 from diffdrive_ros.learn.observation import goal_in_frame, observation_size, observe
@@ -67,6 +67,31 @@ def draw_episode(atlas: Atlas, cfg: NavConfig, rng: np.random.Generator,
     """
     k, start, goal = atlas.sample(rng, tile, cfg.task.goal_distance)
     return Episode(k, start, goal, int(rng.integers(SEED_RANGE)))
+
+
+def placed_episode(atlas: Atlas, rng: np.random.Generator, tile: Optional[int],
+                   start: ArrayLike, goal: ArrayLike) -> Episode:
+    """
+    Return an episode with a given start and goal (in the map's ``map`` frame), its seed drawn.
+
+    For hand-built cases and evaluations; the start is not checked for clearance.
+
+    :param atlas: the maps.
+    :param rng: the generator (the noise seed is drawn from it).
+    :param tile: the map (``None``: the first).
+    :param start: ``[x, y, yaw]`` in ``map``.
+    :param goal: ``[x, y]`` in ``map``.
+    :raises ValueError: on a start or goal that is not 3 or 2 finite numbers.
+    """
+    k = 0 if tile is None else int(tile)
+    s = np.asarray(start, dtype=float).reshape(-1)
+    g = np.asarray(goal, dtype=float).reshape(-1)
+    if s.shape != (3,) or g.shape != (2,) or not (np.isfinite(s).all() and np.isfinite(g).all()):
+        raise ValueError(f'start {s.tolist()} and goal {g.tolist()} must be [x, y, yaw] and '
+                         '[x, y], finite')
+    t = atlas.to_atlas[k]
+    return Episode(k, compose(t, s), compose(t, [g[0], g[1], 0.0])[:2],
+                   int(rng.integers(SEED_RANGE)))
 
 
 class NavBatch:

@@ -16,14 +16,14 @@ by the core as ``base_node`` steps it: the environment is :class:`.batch.NavBatc
 - **Episode** (:class:`.config.TaskConfig`): terminated at the goal (``goal_tolerance``), on
   contact (``terminate_on_contact``) or off the map; truncated at ``time_limit``.
 - **Reset**: map, start and goal drawn in free space from the seed (:func:`.batch.draw_episode`);
-  ``options={'map': k}`` picks map k.
+  ``options={'map': k}`` picks map k, ``options={'start': ..., 'goal': ...}`` places them.
 
 ``info`` holds ``distance`` (m), ``reached``, ``contact``, ``off_map`` and, at reset, ``map``.
 """
 
 from typing import Any, Dict, Optional, Tuple
 
-from diffdrive_ros.learn.batch import draw_episode, NavBatch
+from diffdrive_ros.learn.batch import draw_episode, Episode, NavBatch, placed_episode
 from diffdrive_ros.learn.config import nav_config, NavConfig
 from diffdrive_ros.learn.observation import observation_bounds
 from diffdrive_ros.learn.optional import require
@@ -62,6 +62,26 @@ def build(config: Optional[str], nav: Optional[NavConfig], kwargs: Dict[str, Any
     return nav_config(config, **kwargs)
 
 
+def episode_of(atlas: Any, nav: NavConfig, rng: np.random.Generator,
+               options: Optional[Dict[str, Any]]) -> Episode:
+    """
+    Return the episode ``options`` ask for: drawn (:func:`.batch.draw_episode`), or placed.
+
+    :param atlas: the maps.
+    :param nav: the configuration.
+    :param rng: the generator.
+    :param options: ``map`` (an index), and ``start`` ``[x, y, yaw]`` with ``goal`` ``[x, y]``
+        in that map's ``map`` frame (both or neither).
+    :raises ValueError: on a start without a goal or the reverse.
+    """
+    options = options or {}
+    if ('start' in options) != ('goal' in options):
+        raise ValueError("options 'start' and 'goal' go together")
+    if 'start' in options:
+        return placed_episode(atlas, rng, options.get('map'), options['start'], options['goal'])
+    return draw_episode(atlas, nav, rng, options.get('map'))
+
+
 class DiffDriveNav(gym.Env):
     """
     One robot to a goal in a map (see the module).
@@ -87,11 +107,11 @@ class DiffDriveNav(gym.Env):
         Start an episode drawn from the seed (the environment's generator if ``None``).
 
         :param seed: the episode's seed.
-        :param options: ``{'map': k}`` to choose the map.
+        :param options: ``map`` (an index) to choose the map; ``start`` ``[x, y, yaw]`` and
+            ``goal`` ``[x, y]`` (its ``map`` frame) to place them (:func:`episode_of`).
         """
         super().reset(seed=seed)
-        episode = draw_episode(self.batch.atlas, self.nav, self.np_random,
-                               (options or {}).get('map'))
+        episode = episode_of(self.batch.atlas, self.nav, self.np_random, options)
         self.batch.begin([0], [episode])
         obs = self.batch.observe()[0]
         return obs, {'distance': float(self.batch.distance[0]), 'map': episode.tile}

@@ -1,0 +1,58 @@
+"""DiffDriveFleet: PettingZoo's parallel API test; robots in one world see and stop at each other."""
+
+import math
+
+from diffdrive_ros.learn.fleet import DiffDriveFleet
+from learn_helpers import BASE, ROOM
+import numpy as np
+from pettingzoo.test import parallel_api_test
+import pytest
+
+
+def test_parallel_api_test_passes() -> None:
+    """PettingZoo's own test, over enough cycles for episodes to end."""
+    parallel_api_test(DiffDriveFleet(3, BASE, maps=[ROOM]), num_cycles=300)
+
+
+def test_robots_see_and_stop_at_each_other() -> None:
+    """Two robots head on: each scans the other's disc straight ahead; they stop apart."""
+    env = DiffDriveFleet(2, BASE, maps=[ROOM])
+    env.reset(seed=0)
+    b = env.batch
+    from diffdrive_ros.learn.batch import placed_episode
+    rng = np.random.default_rng(0)
+    b.begin([0, 1], [placed_episode(b.atlas, rng, 0, [-1.0, 0.0, 0.0], [2.0, 1.5]),
+                     placed_episode(b.atlas, rng, 0, [1.0, 0.0, math.pi], [-2.0, -1.5])])
+    ranges = b.world.scan(b.true_pose)
+    ahead = int(np.argmin(np.abs(b.world.beam_angles)))
+    r = env.nav.footprint_radius
+    assert ranges[0, ahead] == pytest.approx(2.0 - r, abs=1e-9)  # the other body, not the wall
+    obs = b.observe()
+    k, beams = env.nav.observation.beams, ranges.shape[1]
+    sector = ahead * k // beams  # the sector that holds the beam straight ahead
+    assert obs[0, sector] == pytest.approx((2.0 - r) / env.nav.observation.range_max, abs=1e-6)
+    for _ in range(30):
+        _, _, terminated, _, info = env.step({'robot1': [1.0, 0.0], 'robot2': [1.0, 0.0]})
+        if any(terminated.values()):
+            break
+    assert info['robot1']['contact'] and terminated['robot1'] and terminated['robot2']
+    gap = math.dist(b.true_pose[0, :2], b.true_pose[1, :2]) - 2 * r
+    assert -1e-12 <= gap <= 1e-5
+    assert env.agents == []
+
+
+def test_an_agent_that_is_done_leaves_and_rests() -> None:
+    """After robot1 reaches its goal it leaves agents; its body stays put."""
+    env = DiffDriveFleet(2, BASE, maps=[ROOM])
+    env.reset(seed=1)
+    b = env.batch
+    from diffdrive_ros.learn.batch import placed_episode
+    rng = np.random.default_rng(0)
+    b.begin([0, 1], [placed_episode(b.atlas, rng, 0, [0.0, 0.0, 0.0], [0.1, 0.0]),
+                     placed_episode(b.atlas, rng, 0, [-2.0, 1.5, 0.0], [2.0, -1.5])])
+    _, _, terminated, _, _ = env.step({'robot1': [0.0, 0.0], 'robot2': [0.0, 0.0]})
+    assert terminated == {'robot1': True, 'robot2': False} and env.agents == ['robot2']
+    pose = b.true_pose[0].copy()
+    obs, *_ = env.step({'robot1': [1.0, 0.0], 'robot2': [0.5, 0.0]})
+    assert list(obs) == ['robot2']
+    np.testing.assert_array_equal(b.true_pose[0], pose)
