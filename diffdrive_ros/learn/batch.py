@@ -231,4 +231,3 @@ class NavBatch:
         """Return the ``(N, 2)`` goals in each robot's own ``map`` frame."""
         g = np.column_stack([self.goals, np.zeros(self.count)])
         return self.atlas.to_map(self.tiles, g)[:, :2]
-

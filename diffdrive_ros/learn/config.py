@@ -1,20 +1,20 @@
 """
 The learning environments' configuration: the node's parameter files, plus the task's own terms.
 
-:func:`nav_config` reads the ``ros__parameters`` of a node's YAML file (``config/*.yaml``) with
-the nodes' own reader and specs (:func:`diffdrive_ros.params.files.load_params_file`,
+:func:`nav_config` reads the ``ros__parameters`` of a node's YAML file (``config/*.yaml``) with the
+nodes' own reader and specs (:func:`diffdrive_ros.params.files.load_params_file`,
 :func:`diffdrive_ros.params.spec.resolve` over ``BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS``, as
-``base_node`` declares them, or ``FLEET_PARAMS`` for a ``fleet_node`` file), and builds the
-core's :class:`~diffdrive_ros.core.base.BaseConfig` with :func:`~diffdrive_ros.params.base.base_config`
+``base_node`` declares them, or ``FLEET_PARAMS`` for a ``fleet_node`` file), and builds the core's
+:class:`~diffdrive_ros.core.base.BaseConfig` with :func:`~diffdrive_ros.params.base.base_config`
 and the laser with :func:`~diffdrive_ros.params.world.scan_config`. So an environment built from
 ``config/base.yaml`` is the node's base: the model, limits, velocity response, noise and
 ``publish_rate`` all come from there. The map is the file's ``map:`` (loaded by
-:func:`diffdrive_ros.world.mapfile.load_map`, with ``unknown_occupied`` and ``map_origin_yaw``),
-or a list of map files, or generated maps (:func:`.maps.rooms_and_corridors`). A file without a
-map gets generated rooms and the ``scan.`` parameters as the node would use them with a map.
+:func:`diffdrive_ros.world.mapfile.load_map`, with ``unknown_occupied`` and ``map_origin_yaw``), or
+a list of map files, or generated maps (:func:`.maps.rooms_and_corridors`). A file without a map
+gets generated rooms and the ``scan.`` parameters as the node would use them with a map.
 
-What the task adds (the reward, the goal tolerance, the time limit) is in :class:`RewardConfig`
-and :class:`TaskConfig`, each term named and documented.
+What the task adds (the reward, the goal tolerance, the time limit) is in :class:`RewardConfig` and
+:class:`TaskConfig`, each term named and documented.
 """
 
 from dataclasses import dataclass, field

@@ -118,7 +118,7 @@ class DiffDriveNav(gym.Env):
 
     def step(self, action: Any) -> Tuple[np.ndarray, float, bool, bool, Dict[str, Any]]:
         """
-        Apply ``[v, omega]`` for one step (:attr:`.config.NavConfig.ticks_per_step` ticks).
+        Command ``[v, omega]`` for :attr:`.config.NavConfig.ticks_per_step` core ticks.
 
         :param action: the command.
         """

@@ -30,7 +30,7 @@ def test_every_benchmark_has_a_block_on_its_page() -> None:
     """The scripts, and no others, each have one parsed block: on their page, or benchmarks.md."""
     assert set(SCRIPTS) == {'base_node', 'batch', 'feedforward', 'fleet', 'fuzz_bags',
                             'fuzz_maps', 'fuzz_view', 'map_load', 'scan', 'replay', 'soak',
-                            'soak_view', 'view', 'world', 'imu'}
+                            'soak_view', 'view', 'world', 'imu', 'learn'}
     assert sorted(docs_tables.blocks(PAGE.read_text())) == sorted(set(SCRIPTS) - set(PAGES))
     for page in set(PAGES.values()):
         assert sorted(docs_tables.blocks(page.read_text())) == sorted(

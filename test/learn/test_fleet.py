@@ -1,4 +1,4 @@
-"""DiffDriveFleet: PettingZoo's parallel API test; robots in one world see and stop at each other."""
+"""DiffDriveFleet: PettingZoo's API test; robots in one world see and stop at each other."""
 
 import math
 
@@ -10,7 +10,7 @@ import pytest
 
 
 def test_parallel_api_test_passes() -> None:
-    """PettingZoo's own test, over enough cycles for episodes to end."""
+    """The parallel API test of PettingZoo, over enough cycles for episodes to end."""
     parallel_api_test(DiffDriveFleet(3, BASE, maps=[ROOM]), num_cycles=300)
 
 

@@ -7,12 +7,12 @@ base.yaml's base ticks at 50 Hz and scans at 10 Hz, so a step is 5 ticks, 0.1 s.
 
 import math
 
-from learn_helpers import BASE, ROOM
 import diffdrive_ros.learn  # noqa: F401 (registers DiffDriveNav-v0)
 from diffdrive_ros.learn.config import RewardConfig, TaskConfig
 from diffdrive_ros.learn.nav import DiffDriveNav
 import gymnasium
 from gymnasium.utils.env_checker import check_env
+from learn_helpers import BASE, ROOM
 import numpy as np
 import pytest
 

@@ -1,7 +1,4 @@
-"""
-The vector environment: one core step for N robots, equal to FleetSimulator; sub-env seeds;
-Gymnasium's NEXT_STEP autoreset.
-"""
+"""The vector environment: FleetSimulator's step for N robots, sub-env seeds, NEXT_STEP."""
 
 from diffdrive_ros.core.fleet import FleetSimulator
 from diffdrive_ros.core.world import World

@@ -1,0 +1,95 @@
+"""The learning maps: generated rooms and corridors, the atlas of several maps, free places."""
+
+import math
+
+from diffdrive_ros.core.world import World
+from diffdrive_ros.learn.maps import Atlas, FREE, OCCUPIED, rooms_and_corridors
+from diffdrive_ros.world.mapfile import load_map
+from learn_helpers import ROOM
+import numpy as np
+import pytest
+
+
+def _components(free: np.ndarray) -> int:
+    """Count the 4-connected components of a boolean mask (flood fill, numpy only)."""
+    label = np.zeros(free.shape, dtype=np.int64)
+    count = 0
+    for j, i in zip(*np.nonzero(free)):
+        if label[j, i]:
+            continue
+        count += 1
+        stack = [(j, i)]
+        label[j, i] = count
+        while stack:
+            y, x = stack.pop()
+            for ny, nx in ((y + 1, x), (y - 1, x), (y, x + 1), (y, x - 1)):
+                if 0 <= ny < free.shape[0] and 0 <= nx < free.shape[1] and free[ny, nx] \
+                        and not label[ny, nx]:
+                    label[ny, nx] = count
+                    stack.append((ny, nx))
+    return count
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_generated_maps_are_seeded_walled_and_connected(seed: int) -> None:
+    """Same seed same map; other seed other map; a closed outer wall; one free region."""
+    g = rooms_and_corridors(seed, width=8.0, height=6.0, resolution=0.1, room_size=(1.5, 3.0))
+    np.testing.assert_array_equal(g.values, rooms_and_corridors(
+        seed, width=8.0, height=6.0, resolution=0.1, room_size=(1.5, 3.0)).values)
+    assert not np.array_equal(g.values, rooms_and_corridors(
+        seed + 10, width=8.0, height=6.0, resolution=0.1, room_size=(1.5, 3.0)).values)
+    assert set(np.unique(g.values).tolist()) == {FREE, OCCUPIED}
+    v = g.values
+    assert (v[0] == OCCUPIED).all() and (v[-1] == OCCUPIED).all()
+    assert (v[:, 0] == OCCUPIED).all() and (v[:, -1] == OCCUPIED).all()
+    assert _components(v == FREE) == 1
+    assert (g.width, g.height) == (80, 60)
+
+
+def test_rooms_that_do_not_fit_are_refused() -> None:
+    """A room larger than the map is refused in one line naming room_size."""
+    with pytest.raises(ValueError, match='room_size'):
+        rooms_and_corridors(0, width=4.0, height=4.0, room_size=(3.0, 5.0))
+
+
+def test_one_map_is_its_own_atlas_in_its_own_frame() -> None:
+    """A single map is used as is: the same grid object, poses in its map frame."""
+    room = load_map(ROOM)
+    atlas = Atlas([room], 0.27, 13.0)
+    assert atlas.grid is room
+    np.testing.assert_array_equal(atlas.to_atlas, [[0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(atlas.bounds[0], [[-2.5, -2.0], [2.5, 2.0]])
+
+
+def test_samples_are_free_seeded_and_within_the_goal_distance() -> None:
+    """Starts and goals clear of the walls by the radius, distance in range, from the seed."""
+    room = load_map(ROOM)
+    atlas = Atlas([room], 0.27, 13.0)
+    world = World(room, 0.27)
+    draws = [atlas.sample(np.random.default_rng(s), None, (1.0, 3.0)) for s in range(50)]
+    for _, start, goal in draws:
+        assert world.clearances(start[None])[0] >= 0.27 - 1e-9
+        assert world.clearances(np.array([[goal[0], goal[1], 0.0]]))[0] >= 0.27 - 1e-9
+        assert 1.0 <= math.dist(start[:2], goal) <= 3.0
+    again = atlas.sample(np.random.default_rng(7), None, (1.0, 3.0))
+    np.testing.assert_array_equal(again[1], draws[7][1])
+
+
+def test_tiles_are_farther_apart_than_the_reach_and_map_back() -> None:
+    """Two maps: no tile within ``reach`` of another; to_map inverts the placement."""
+    a = rooms_and_corridors(0)
+    room = load_map(ROOM)
+    atlas = Atlas([a, room], 0.27, 13.0)
+    (lo0, hi0), (lo1, hi1) = atlas.bounds
+    gap = max(lo1[0] - hi0[0], lo1[1] - hi0[1], lo0[0] - hi1[0], lo0[1] - hi1[1])
+    assert gap >= 13.0
+    poses = np.array([[0.5, 0.25, 0.3], [-1.0, 1.5, -2.0]])
+    inside = np.array([[0.5, 0.25, 0.3], [-1.0 + 2.5, 1.5 + 2.0, -2.0]])  # room: origin -2.5, -2
+    atlas_poses = np.stack([atlas.to_atlas[0] + [0.5, 0.25, 0.3], atlas.to_atlas[1]
+                            + [-1.0, 1.5, -2.0]])
+    np.testing.assert_allclose(atlas.to_map(np.array([0, 1]), atlas_poses), poses, atol=1e-12)
+    # the room's cell (i, j) sits at the tile's corner plus (i, j) cells
+    cells = atlas.grid.to_cells(atlas_poses[1:, :2]) - atlas.grid.to_cells(atlas.bounds[1, :1])
+    np.testing.assert_allclose(cells * room.resolution, inside[1:, :2], atol=1e-9)
+    with pytest.raises(ValueError, match='resolution'):
+        Atlas([a, rooms_and_corridors(0, resolution=0.1)], 0.27, 13.0)
