@@ -302,6 +302,28 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
     return out
 
 
+class _Beams:
+    """
+    The unit vectors of headings ``theta_r + a_b`` by the angle sum, without a trig call per beam.
+
+    ``cos(t + a) = cos t cos a - sin t sin a`` and ``sin(t + a) = sin t cos a + cos t sin a``:
+    2 R + 2 B trig calls and four products per beam, instead of 2 R B trig calls (the cost of
+    the directions was about a third of a 1000-robot, 64-beam scan). The same directions to
+    rounding (a few 1e-16).
+    """
+
+    def __init__(self, angles: np.ndarray) -> None:
+        self._ca, self._sa = np.cos(angles)[None, :], np.sin(angles)[None, :]
+
+    def directions(self, theta: np.ndarray) -> np.ndarray:
+        """Return the ``(R, B, 2)`` unit vectors of headings ``theta[r] + angles[b]``."""
+        c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+        out = np.empty((c.shape[0], self._ca.shape[1], 2))
+        np.subtract(c * self._ca, s * self._sa, out=out[..., 0])
+        np.add(s * self._ca, c * self._sa, out=out[..., 1])
+        return out
+
+
 def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: float,
          range_min: float = 0.0, *, centres: Optional[ArrayLike] = None,
          radii: ArrayLike = 0.0, own: Optional[ArrayLike] = None, method: str = 'march',
@@ -327,18 +349,19 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     """
     p = np.atleast_2d(np.asarray(poses, dtype=float))
     a = np.asarray(angles, dtype=float).reshape(-1)
-    phi = p[:, 2, None] + a[None, :]
-    dist = np.full(phi.shape, np.inf)
+    dist = np.full((p.shape[0], a.size), np.inf)
+    beams = _Beams(a)
+    dirs = None
     if grid is not None:
         o = grid.to_cells(p[:, :2])
-        g = grid.to_grid_angle(phi)
-        dirs = np.stack([np.cos(g), np.sin(g)], axis=-1).reshape(-1, 2)
+        dirs = beams.directions(grid.to_grid_angle(p[:, 2]))
         origins = np.repeat(o, a.size, axis=0)
-        cells = grid_distances(grid, origins, dirs, range_max / grid.resolution, method, table,
-                               jit=jit)
-        dist = cells.reshape(phi.shape) * grid.resolution
+        cells = grid_distances(grid, origins, dirs.reshape(-1, 2), range_max / grid.resolution,
+                               method, table, jit=jit)
+        dist = cells.reshape(dist.shape) * grid.resolution
     if centres is not None:
-        dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        if grid is None or grid.origin[2] != 0.0:  # else the grid's directions are the map's
+            dirs = beams.directions(p[:, 2])
         kernels = _kernels(jit)
         if kernels is not None and a.size > 1 and np.all(np.diff(a) > 0.0):
             # increasing beams (any LaserScan): each disc is tried on its own fan of beams only

@@ -348,3 +348,21 @@ def test_sensor_poses_from_a_mount() -> None:
     """A mount 0.1 m ahead and turned by pi/2 on a body at (1, 2) heading +y."""
     p = sensor_poses([[1.0, 2.0, math.pi / 2]], [0.1, 0.0, math.pi / 2])
     np.testing.assert_allclose(p, [[1.0, 2.1, math.pi]], atol=1e-12)
+
+
+def test_cast_directions_by_the_angle_sum_equal_the_trig_form() -> None:
+    """The beams' unit vectors (cos, sin of theta + a) by the angle sum: the same ranges."""
+    grid = load_map(MAPS / 'warehouse.yaml')
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.uniform(1.0, 29.0, 200), rng.uniform(1.0, 19.0, 200),
+                             rng.uniform(-math.pi, math.pi, 200)])
+    angles = beam_angles(-math.pi, math.pi - 2 * math.pi / 64, 2 * math.pi / 64)
+    phi = poses[:, 2, None] + angles[None, :]
+    dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1).reshape(-1, 2)
+    cells = grid_distances(grid, np.repeat(grid.to_cells(poses[:, :2]), angles.size, axis=0),
+                           dirs, 12.0 / grid.resolution)
+    expected = np.where(cells * grid.resolution > 12.0, np.inf, cells * grid.resolution)
+    got = cast(grid, poses, angles, 12.0)
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(expected.reshape(got.shape)))
+    finite = np.isfinite(got)
+    np.testing.assert_allclose(got[finite], expected.reshape(got.shape)[finite], atol=1e-9)
