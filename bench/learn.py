@@ -64,11 +64,12 @@ def _actions(steps: int, n: int, v: float, w: float) -> Any:
     return rng.uniform([-v, -w], [v, w], size=(steps, n, 2)).astype(np.float32)
 
 
-def vector_case(n: int, steps: int, overrides: Dict[str, Any]) -> Dict[str, float]:
+def vector_case(n: int, steps: int, overrides: Dict[str, Any],
+                maps: Optional[List[str]] = None) -> Dict[str, float]:
     """Step a vector env of ``n`` robots ``steps`` times; return its figures."""
     from diffdrive_ros.learn.vector import DiffDriveNavVector
 
-    env = DiffDriveNavVector(n, BASE, maps=[WAREHOUSE], overrides=overrides)
+    env = DiffDriveNavVector(n, BASE, maps=maps, overrides=overrides)
     env.reset(seed=0)
     actions = _actions(steps + 3, n, *env.nav.action_limits())
     for a in actions[:3]:  # warm-up: the compiled kernels, first allocations
@@ -162,19 +163,18 @@ def fleet_case(n: int, warmup: float, duration: float, tmp: str) -> Dict[str, An
     return json.loads(lines[-1])
 
 
-def _rate(f: Dict[str, Any]) -> float:
-    return f['robots'] * f['steps'] / f['wall']
-
-
-def _row(case: str, what: str, f: Dict[str, Any], rate: float, goal: Optional[int]) -> str:
-    met = '-' if goal is None else ('yes' if rate >= goal else 'no')
+def _row(case: str, what: str, f: Dict[str, Any], goal: Optional[int]) -> str:
+    rate = f['robots'] * f['steps'] / f['wall']
+    per_cpu = f['robots'] * f['steps'] / f['cpu']
+    met = '-' if goal is None else ('yes' if rate >= goal else 'no') + (
+        '' if rate >= goal or per_cpu < goal else ' (yes per CPU s)')
     return (f'| {case} | {what} | {f["robots"]} | {f.get("beams", 64)} | '
-            f'{f.get("ticks", 1)} | {rate:,.0f} | {rate * f.get("ticks", 1):,.0f} | '
-            f'{100 * f["cpu"] / f["wall"]:.0f} % | {met} |')
+            f'{f.get("ticks", 1)} | {rate:,.0f} | {per_cpu:,.0f} | '
+            f'{rate * f.get("ticks", 1):,.0f} | {100 * f["cpu"] / f["wall"]:.0f} % | {met} |')
 
 
-HEADER = ('| case | what | robots | beams | ticks/step | robot steps/s | robot ticks/s | '
-          'CPU/wall | goal met |')
+HEADER = ('| case | what | robots | beams | ticks/step | robot steps/s | robot steps/CPU s | '
+          'robot ticks/s | CPU/wall | goal met |')
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -210,16 +210,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(rule)
     n = args.robots
     scan50 = {**SCAN64, 'scan.rate': 50.0}
-    cases = [('vector', '64-beam scan every step, collisions', scan50, GOAL),
-             ('vector', "64-beam scan at base.yaml's 10 Hz, collisions", SCAN64, GOAL),
-             ('vector', 'no scan, collisions', {'scan.rate': 0.0}, STRETCH)]
-    for case, what, overrides, goal in cases:
-        f = vector_case(n, args.steps, overrides)
-        rows.append(_row(case, what, f, _rate(f), goal))
+    house, rooms = [WAREHOUSE], None  # None: base.yaml has no map: 8 generated maps
+    cases = [('vector', 'warehouse, 64-beam scan every step, collisions', scan50, house, GOAL),
+             ('vector', "warehouse, 64-beam scan at base.yaml's 10 Hz, collisions", SCAN64,
+              house, GOAL),
+             ('vector', '8 generated rooms maps, 64-beam scan every step, collisions', scan50,
+              rooms, GOAL),
+             ('vector', 'warehouse, no scan, collisions', {'scan.rate': 0.0}, house, STRETCH)]
+    for case, what, overrides, maps, goal in cases:
+        f = vector_case(n, args.steps, overrides, maps)
+        rows.append(_row(case, what, f, goal))
         print(rows[-1], flush=True)
     f = single_case(args.singles, args.single_steps, scan50)
-    rows.append(_row('single', f'{args.singles} DiffDriveNav-v0 one by one, 64-beam scan every '
-                     'step', f, _rate(f), None))
+    rows.append(_row('single', f'warehouse, {args.singles} DiffDriveNav-v0 one by one, 64-beam '
+                     'scan every step', f, None))
     print(rows[-1], flush=True)
     if not args.no_ros:
         from diffdrive_ros.tools.local_dds import claim_domain, pin_to_this_machine
@@ -231,17 +235,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             f = fleet_case(n, args.warmup, args.duration, tmp)
         f.update(steps=f['ticks_run'], ticks=1, beams=64)
-        rows.append(_row('fleet_node', f'speed_factor 1000, 64-beam scan every tick, '
-                         f'{f["sim"] / f["wall"]:.2f} x real time', f, _rate(f), None))
+        rows.append(_row('fleet_node', f'warehouse, speed_factor 1000, 64-beam scan every '
+                         f'tick, {f["ticks_run"] / f["wall"]:.1f} ticks/s', f, None))
         print(rows[-1], flush=True)
         if lock is not None:
             lock.close()
     end = ' '.join(f'{x:.2f}' for x in os.getloadavg())
     print(f'load after: {end}')
-    note = (f'One core ({pinned}); warehouse map, base.yaml base (kinematic, trapezoidal, '
-            '50 Hz ticks), random actions, observation encoded every step. A robot step is '
-            'one environment step of one robot (ticks/step core ticks of 20 ms); robot ticks/s '
-            'counts the core ticks. fleet_node: a tick of every robot, its odometry and scan '
+    note = (f'One core ({pinned}); base.yaml base (kinematic, trapezoidal, 50 Hz ticks), '
+            'random actions, observation encoded every step, autoresets included. A robot '
+            'step is one environment step of one robot (ticks/step core ticks of 20 ms); '
+            'robot steps/CPU s divides by the CPU time the process got (the machine is shared: '
+            'CPU/wall below 100 % means other processes ran on the core); robot ticks/s counts '
+            'the core ticks. fleet_node: a tick of every robot, its odometry and scan '
             f'published to no reader. Goal {GOAL:,} robot steps/s with scans, stretch '
             f'{STRETCH:,} without.')
     print(note)
