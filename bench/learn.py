@@ -248,8 +248,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             'robot steps/CPU s divides by the CPU time the process got (the machine is shared: '
             'CPU/wall below 100 % means other processes ran on the core); robot ticks/s counts '
             'the core ticks. fleet_node: a tick of every robot, its odometry and scan '
-            f'published to no reader. Goal {GOAL:,} robot steps/s with scans, stretch '
-            f'{STRETCH:,} without.')
+            'published to no reader, its robots in one world (their scans see each other, '
+            "as DiffDriveFleet's; the vector env's sub-environments do not). "
+            f'Goal {GOAL:,} robot steps/s with scans, stretch {STRETCH:,} without.')
     print(note)
     if args.markdown:
         run.write(args.markdown, '\n'.join(rows + ['', note]))
