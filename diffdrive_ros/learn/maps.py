@@ -208,8 +208,10 @@ class Atlas:
         :param tiles: ``(N,)`` each robot's tile.
         :param xy: ``(N, 2)`` their positions in the atlas.
         """
-        b = self.bounds[tiles]
-        return np.any((xy < b[:, 0]) | (xy > b[:, 1]), axis=1)
+        b = self.bounds[0] if self.count == 1 else self.bounds[tiles]
+        lo, hi = b[..., 0, :], b[..., 1, :]
+        return ((xy[:, 0] < lo[..., 0]) | (xy[:, 0] > hi[..., 0]) | (xy[:, 1] < lo[..., 1])
+                | (xy[:, 1] > hi[..., 1]))
 
     def to_map(self, tiles: np.ndarray, poses: np.ndarray) -> np.ndarray:
         """

@@ -121,8 +121,7 @@ def downsample(ranges: ArrayLike, beams: int, range_max: float) -> np.ndarray:
     :returns: ``(N, K)`` float64.
     """
     r = np.atleast_2d(np.asarray(ranges, dtype=float))
-    r = np.nan_to_num(r, nan=range_max, posinf=range_max, neginf=0.0)
-    r = np.clip(r, 0.0, range_max)
+    r = np.fmax(np.fmin(r, range_max), 0.0)  # fmin takes range_max for NaN; -inf goes to 0
     b = r.shape[1]
     if b == 0:
         return np.ones((r.shape[0], beams))

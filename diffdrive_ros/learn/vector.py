@@ -112,7 +112,9 @@ class DiffDriveNavVector(vector.VectorEnv):
     @staticmethod
     def _infos(info: Dict[str, np.ndarray]) -> Dict[str, Any]:
         out: Dict[str, Any] = {}
+        every = None
         for key, value in info.items():
+            every = np.ones(value.shape[0], dtype=bool) if every is None else every
             out[key] = value
-            out['_' + key] = np.ones(value.shape[0], dtype=bool)
+            out['_' + key] = every  # one mask for all: every sub-environment has each key
         return out
