@@ -96,3 +96,22 @@ def test_several_maps_are_tiles_that_never_meet() -> None:
     pose = env.batch.map_poses()[:1]
     np.testing.assert_allclose(env.batch.world.scan(env.batch.true_pose)[0], alone.scan(pose)[0],
                                atol=1e-9)
+
+
+def test_it_steps_as_gymnasiums_sync_vector_env_of_the_single_env(room_nav) -> None:
+    """Gymnasium's SyncVectorEnv of N DiffDriveNav (its reference NEXT_STEP): the same run."""
+    nav = room_nav(task=TaskConfig(time_limit=0.6))
+    n, steps = 3, 16
+    ours = gymnasium.make_vec('DiffDriveNav-v0', num_envs=n, nav=nav)
+    sync = gymnasium.make_vec('DiffDriveNav-v0', num_envs=n, vectorization_mode='sync', nav=nav)
+    assert isinstance(ours, DiffDriveNavVector)
+    np.testing.assert_array_equal(ours.reset(seed=4)[0], sync.reset(seed=4)[0])
+    rng = np.random.default_rng(2)
+    ended = 0
+    for _ in range(steps):
+        a = rng.uniform([-1.0, -3.0], [1.0, 3.0], size=(n, 2)).astype(np.float32)
+        mine, theirs = ours.step(a), sync.step(a)
+        for x, y in zip(mine[:4], theirs[:4]):
+            np.testing.assert_array_equal(x, y)
+        ended += int(mine[3].sum())
+    assert ended >= n  # every sub-environment was truncated and autoreset at least once
