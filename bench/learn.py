@@ -17,7 +17,8 @@ autoresets included:
   the machine took, and the timer fires as fast as it can), ticks counted over ``--duration``
   wall seconds in a child process (its own ROS domain, shared memory, localhost); a robot step
   is a tick of one robot, its scan at ``scan.rate`` = ``publish_rate`` and its odometry and
-  scan published. No subscriber reads them (fleet_node encodes no message no reader matches).
+  scan published (no subscriber reads them: fleet_node encodes no message no reader matches);
+  once with the scan and once without (``scan.rate: 0``).
 
 The measuring process (and the fleet_node child) is pinned to core 0
 (``os.sched_setaffinity``), so every figure is one core's. The load average is stated.
@@ -142,13 +143,14 @@ def fleet_child(params_file: str, warmup: float, duration: float) -> Dict[str, A
     return {'robots': robots, 'ticks_run': ticks, 'wall': wall, 'cpu': cpu, 'sim': sim}
 
 
-def fleet_case(n: int, warmup: float, duration: float, tmp: str) -> Dict[str, Any]:
+def fleet_case(n: int, warmup: float, duration: float, tmp: str,
+               scan: bool = True) -> Dict[str, Any]:
     """Run :func:`fleet_child` in a process of its own (pinned, its own ROS domain)."""
     import yaml
 
     params = {'robots': [f'robot{i + 1}' for i in range(n)], 'map': WAREHOUSE,
-              'publish_clock': True, 'speed_factor': 1000.0, 'scan.rate': 50.0,
-              'reset_services': False, **SCAN64}
+              'publish_clock': True, 'speed_factor': 1000.0,
+              'scan.rate': 50.0 if scan else 0.0, 'reset_services': False, **SCAN64}
     base = yaml.safe_load(Path(BASE).read_text())['/**']['ros__parameters']
     base.pop('initial_pose', None)
     path = Path(tmp) / 'fleet.yaml'
@@ -232,12 +234,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if 'ROS_DOMAIN_ID' not in os.environ:
             domain, lock = claim_domain()
             os.environ['ROS_DOMAIN_ID'] = str(domain)
-        with tempfile.TemporaryDirectory() as tmp:
-            f = fleet_case(n, args.warmup, args.duration, tmp)
-        f.update(steps=f['ticks_run'], ticks=1, beams=64)
-        rows.append(_row('fleet_node', f'warehouse, speed_factor 1000, 64-beam scan every '
-                         f'tick, {f["ticks_run"] / f["wall"]:.1f} ticks/s', f, None))
-        print(rows[-1], flush=True)
+        for scan in (True, False):
+            with tempfile.TemporaryDirectory() as tmp:
+                f = fleet_case(n, args.warmup, args.duration, tmp, scan)
+            f.update(steps=f['ticks_run'], ticks=1, beams=64 if scan else 0)
+            what = '64-beam scan every tick' if scan else 'no scan'
+            rows.append(_row('fleet_node', f'warehouse, speed_factor 1000, {what}, '
+                             f'{f["ticks_run"] / f["wall"]:.1f} ticks/s', f, None))
+            print(rows[-1], flush=True)
         if lock is not None:
             lock.close()
     end = ' '.join(f'{x:.2f}' for x in os.getloadavg())
