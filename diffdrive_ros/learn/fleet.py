@@ -1,13 +1,14 @@
 """
 ``DiffDriveFleet``: N robots in ONE world that see and hit each other (a PettingZoo ParallelEnv).
 
-:class:`.batch.NavBatch` with ``each_other=True``: the world of ``fleet_node``, where every
-scan includes the other robots' discs (:meth:`~diffdrive_ros.core.world.World.scan`) and bodies
-stop at contact with each other (:func:`~diffdrive_ros.core.contact.move_discs`). Each agent
-(named as ``fleet_node`` names its robots: ``robot1``, ``robot2``...) has its own goal, the
-observation, action and reward of ``DiffDriveNav-v0``. An agent whose episode ends leaves
-``agents``; its body stays where it stopped, at rest, an obstacle to the others. Starts are
-drawn clear of each other (their bodies and ``goal_tolerance`` apart), goals too.
+:class:`.batch.NavBatch` with ``each_other=True``: the world of ``fleet_node``, where every scan
+includes the other robots' discs (:meth:`~diffdrive_ros.core.world.World.scan`) and bodies stop at
+contact with each other (:func:`~diffdrive_ros.core.contact.move_discs`). Each agent (named as
+``fleet_node`` names its robots: ``robot1``, ``robot2``...) has its own goal, the observation,
+action and reward of ``DiffDriveNav-v0``. An agent whose episode ends leaves ``agents``; its body
+is commanded to rest (it stops within the base's deceleration limits) and stays, an obstacle to the
+others. Starts are drawn clear of each other (their bodies and ``goal_tolerance`` apart), goals
+too.
 """
 
 import math
