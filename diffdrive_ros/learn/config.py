@@ -160,7 +160,7 @@ def read_values(config: Optional[str] = None, overrides: Optional[Mapping[str, A
     raw = {} if config is None else load_params_file(str(config), node_name)
     raw.update(overrides or {})
     values = resolve(specs, {k: v for k, v in raw.items() if k not in ROS_NODE_PARAMETERS})
-    return base_values(values) if node_name == 'fleet_node' else values
+    return values
 
 
 def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str, Any]] = None,
@@ -185,7 +185,7 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
     :raises ParameterError: one line naming what is wrong (a parameter, the file, a map).
     """
     values = read_values(config, overrides, node_name)
-    base = base_config(values)
+    base = base_config(base_values(values) if node_name == 'fleet_node' else values)
     scan = scan_config(values)
     sources = [values['map']] if maps is None and values['map'] else \
         [maps] if isinstance(maps, (str, Grid)) else list(maps or [])

@@ -31,7 +31,8 @@ class DiffDriveFleet(parallel.ParallelEnv):
     """
     N robots, one map, each to its own goal (see the module).
 
-    :param count: N (ignored if ``robots`` is given).
+    :param count: N (ignored if ``robots`` is given); ``None``: the ``robots`` of a
+        ``fleet_node`` file (``node_name='fleet_node'``), else 3.
     :param config: a node's parameter file (``fleet_node``'s or ``base_node``'s), or ``None``.
     :param robots: the agents' names (default ``robot1`` .. ``robotN``).
     :param nav: a :class:`.config.NavConfig` instead of ``config`` and the keywords.
@@ -40,12 +41,15 @@ class DiffDriveFleet(parallel.ParallelEnv):
 
     metadata: Dict[str, Any] = {'name': 'diffdrive_fleet_v0', 'render_modes': []}
 
-    def __init__(self, count: int = 3, config: Optional[str] = None, *,
+    def __init__(self, count: Optional[int] = None, config: Optional[str] = None, *,
                  robots: Optional[Sequence[str]] = None, nav: Optional[NavConfig] = None,
                  **kwargs: Any) -> None:
         """Build the shared world; reset before stepping."""
         self.nav = build(config, nav, kwargs)
-        names = list(robots) if robots is not None else [f'robot{i + 1}' for i in range(count)]
+        if robots is None and count is None and 'robots' in self.nav.values:
+            robots = self.nav.values['robots']  # a fleet_node file's robots, in its order
+        names = list(robots) if robots is not None else [f'robot{i + 1}'
+                                                         for i in range(count or 3)]
         self.possible_agents: List[str] = names
         self.agents: List[str] = []
         self._index = {name: i for i, name in enumerate(names)}

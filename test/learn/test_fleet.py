@@ -56,3 +56,12 @@ def test_an_agent_that_is_done_leaves_and_rests() -> None:
     obs, *_ = env.step({'robot1': [1.0, 0.0], 'robot2': [0.5, 0.0]})
     assert list(obs) == ['robot2']
     np.testing.assert_array_equal(b.true_pose[0], pose)
+
+
+def test_a_fleet_file_names_the_agents(tmp_path) -> None:
+    """With a fleet_node file the agents are its robots, in its order."""
+    path = tmp_path / 'fleet.yaml'
+    path.write_text('fleet_node:\n  ros__parameters:\n    robots: [scout, hauler]\n')
+    env = DiffDriveFleet(config=str(path), node_name='fleet_node', maps=[ROOM])
+    assert env.possible_agents == ['scout', 'hauler']
+    assert DiffDriveFleet(maps=[ROOM]).possible_agents == ['robot1', 'robot2', 'robot3']
