@@ -201,7 +201,8 @@ class StaggeredSchedule:
 
     :param rate: Hz, > 0.
     :param count: N, the number of robots, >= 1.
-    :param tick_ns: the tick period (``1 / publish_rate``), ns; None: unknown (``w = B = P``).
+    :param tick_ns: the tick period (``1 / publish_rate``), ns; None: unknown (``w = 1`` ns,
+        ``B = P``: the first tick and a restart scan the robots at the tick's phase only).
     """
 
     def __init__(self, rate: float, count: int = 1, tick_ns: Optional[int] = None) -> None:
@@ -214,9 +215,12 @@ class StaggeredSchedule:
         p = self.period
         #: ``(N,)`` each robot's phase in the period, ns (non-decreasing in the index).
         self.phases = np.array([i * p // self.count for i in range(self.count)], dtype=np.int64)
-        tick = p if tick_ns is None else max(1, int(tick_ns))
-        self._window = min(tick, p)
-        self._behind = min(2 * tick, p)
+        if tick_ns is None:  # a tick's share unknown: the first tick and a restart take their
+            self._window, self._behind = 1, p  # own phase alone (N = 1: RateSchedule), no burst
+        else:
+            tick = max(1, int(tick_ns))
+            self._window = min(tick, p)
+            self._behind = min(2 * tick, p)
         self._anchor: Optional[int] = None
         self._prev = 0  # the previous tick: every grid time up to it is claimed
         self._last = 0  # the last tick at which a robot was due

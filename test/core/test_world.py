@@ -531,6 +531,30 @@ def test_a_clock_late_at_every_tick_keeps_every_robots_turn(late: int) -> None:
     assert counts.min() >= 1 and counts.max() - counts.min() <= 1
 
 
+def test_a_world_with_no_tick_rate_never_scans_its_whole_fleet_at_once() -> None:
+    """
+    ``World``'s default (no ``tick_rate``): the first tick, a jump back and a stall scan robot 0.
+
+    The tick's share is unknown, so no tick takes more than its own phase: no burst of the
+    whole fleet, and no robot scans twice within a period (robot i at its phase after the
+    first tick, not at the first tick and again then). Failed before: the first tick, the jump
+    back and the stall each scanned all 4, and robots 1..3 again 40..80 ms later.
+    """
+    world = World(None, R, 4, ScanConfig(rate=10.0))
+    tick, period = 20_000_000, 100_000_000
+    ticks = [NS_PER_S + n * tick for n in range(30)]
+    ticks += [ticks[-1] - 5 * NS_PER_S + n * tick for n in range(30)]  # a jump back
+    ticks += [ticks[-1] + 3 * NS_PER_S + n * tick for n in range(30)]  # a stall
+    times = [[] for _ in range(4)]
+    for t, d in zip(ticks, _due(world, ticks)):
+        assert len(d) < 4, t
+        for i in d:
+            times[i].append(t)
+    for got in times:
+        gaps = np.diff(got)
+        assert gaps[gaps > 0].min() >= period - tick, gaps
+
+
 def test_a_fleet_of_one_is_the_one_robot_schedule() -> None:
     """
     N = 1 scans when the one-robot schedule (RateSchedule, the IMU's) is due, jumps and all.
