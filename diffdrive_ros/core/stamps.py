@@ -19,7 +19,7 @@ or arrays alike.
 """
 
 import math
-from typing import Optional, Tuple
+from typing import Optional, Sequence, Tuple
 
 from diffdrive_ros.core.units import NS_PER_S
 import numpy as np
@@ -178,7 +178,8 @@ class StaggeredSchedule:
     ``(previous tick, now]``: each robot is due at the first tick at or after each of its grid
     times, at most once per tick, and a tick of length ``d`` finds at most ``ceil(N d / P)``
     robots due, ``ceil(N / k)`` for ``k`` ticks per period, the robots due being consecutive
-    indices (cyclically). With no tick period given this is :class:`RateSchedule` for N = 1.
+    turns (cyclically; the indices, unless ``turns`` says otherwise). With no tick period
+    given this is :class:`RateSchedule` for N = 1.
 
     The clock's misbehaviour, by :class:`RateSchedule`'s rules:
 
@@ -203,9 +204,13 @@ class StaggeredSchedule:
     :param count: N, the number of robots, >= 1.
     :param tick_ns: the tick period (``1 / publish_rate``), ns; None: unknown (``w = 1`` ns,
         ``B = P``: the first tick and a restart scan the robots at the tick's phase only).
+    :param turns: each robot's turn, a permutation of ``0 .. N-1``: robot ``i`` takes the
+        phase of index ``turns[i]`` above (None: its own index), so the turns can follow the
+        robots' names rather than their places in a list.
     """
 
-    def __init__(self, rate: float, count: int = 1, tick_ns: Optional[int] = None) -> None:
+    def __init__(self, rate: float, count: int = 1, tick_ns: Optional[int] = None,
+                 turns: Optional[Sequence[int]] = None) -> None:
         """Start with no grid: the first tick anchors it."""
         check_rate(rate)
         self.period = int(round(NS_PER_S / rate))
@@ -225,6 +230,15 @@ class StaggeredSchedule:
         self._prev = 0  # the previous tick: every grid time up to it is claimed
         self._last = 0  # the last tick at which a robot was due
         self._all = np.arange(self.count, dtype=np.int64)
+        self._robot_of: Optional[np.ndarray] = None  # turn -> robot, if not the identity
+        if turns is not None:
+            order = np.asarray(turns, dtype=np.int64).reshape(-1)
+            if order.size != self.count or \
+                    not np.array_equal(np.sort(order), self._all):
+                raise ValueError(f'turns must be a permutation of 0..{self.count - 1}')
+            if not np.array_equal(order, self._all):
+                self._robot_of = np.empty(self.count, dtype=np.int64)
+                self._robot_of[order] = self._all
 
     def _after(self, offset: int) -> int:
         """Return the index of the first phase above ``offset`` (N if none)."""
@@ -274,4 +288,6 @@ class StaggeredSchedule:
         self._prev = now
         if robots.size:
             self._last = now
+        if self._robot_of is not None:
+            return np.sort(self._robot_of[robots])
         return robots

@@ -38,6 +38,7 @@ Unknown cells (-1) neither block nor return a beam unless the grid was built wit
 
 from dataclasses import dataclass
 import math
+import re
 from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -163,6 +164,28 @@ def free_places(grid: Grid, radius: float, count: int, pitch: float,
     poses = np.zeros((count, 3))
     poses[:, :2] = found[order]
     return poses, p
+
+
+def scan_turns(names: Sequence[str]) -> List[int]:
+    """
+    Return each robot's turn in the staggered scans: the rank of its name in natural order.
+
+    Digits compare as numbers (``robot2`` before ``robot10``), then the names themselves, so
+    a fleet listed ``robot1 .. robot10`` keeps its list's order, and a list in any other order
+    (a glob replay finds the topics sorted: ``robot1, robot10, robot2``) gives each named robot
+    the same turn: live and replay scan it at the same ticks.
+
+    :param names: the robots' names (unique; ``''``: the one robot of ``base_node``).
+    :returns: ``turns[i]``, a permutation of ``0 .. N-1``.
+    """
+    def key(name: str) -> Tuple[List[Tuple[str, int]], str]:
+        return [(text, int(digits) if digits else -1)
+                for text, digits in re.findall(r'(\D*)(\d*)', name)], name
+    order = sorted(range(len(names)), key=lambda i: key(names[i]))
+    turns = [0] * len(names)
+    for turn, i in enumerate(order):
+        turns[i] = turn
+    return turns
 
 
 def _depth(grid: Grid, xy: np.ndarray, reach: int = 8) -> np.ndarray:
@@ -304,12 +327,16 @@ class World:
     :param tick_rate: the rate of the ticks that ask :meth:`scans_due` (``publish_rate``),
         Hz, for the scan schedule's restarts (:class:`.stamps.StaggeredSchedule`); None:
         unknown.
+    :param turns: each robot's turn in the scan schedule (:func:`scan_turns` of the names:
+        the nodes and replay pass it, so the turns do not follow the list's order); None:
+        the index.
     :raises ValueError: on a negative or non-finite radius or a seed count that is not N.
     """
 
     def __init__(self, grid: Optional[Grid], radius: ArrayLike, count: int = 1,
                  scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None,
-                 tick_rate: Optional[float] = None) -> None:
+                 tick_rate: Optional[float] = None,
+                 turns: Optional[Sequence[int]] = None) -> None:
         """Build the world with no contact yet and map -> odom the identity."""
         self.count = int(count)
         r = np.broadcast_to(np.asarray(radius, dtype=float), (self.count,)).copy()
@@ -341,7 +368,7 @@ class World:
         self._scans = np.zeros(self.count, dtype=np.uint64)
         tick_ns = None if tick_rate is None else int(round(1e9 / tick_rate))
         self._schedule = None if scan is None \
-            else StaggeredSchedule(scan.rate, self.count, tick_ns)
+            else StaggeredSchedule(scan.rate, self.count, tick_ns, turns)
 
     def place(self, poses: ArrayLike, pitch: float,
               min_pitch: Optional[float] = None) -> np.ndarray:

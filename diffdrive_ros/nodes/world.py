@@ -43,7 +43,7 @@ from diffdrive_ros.core import contact, raycast
 from diffdrive_ros.core.geometry import quaternion_problem, quaternion_to_yaw, yaw_to_quaternion
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.core.world import World
+from diffdrive_ros.core.world import scan_turns, World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
 from diffdrive_ros.messages.outputs import ScanEncoder
 from diffdrive_ros.nodes.common import RELIABLE_10
@@ -122,7 +122,7 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
         except MapError as err:
             raise ParameterError('map', values['map'], str(err)) from None
     world = World(grid, values['footprint_radius'], len(names), scan, seeds,
-                  values['publish_rate'])
+                  values['publish_rate'], scan_turns(names))
     if not given and grid is not None:
         try:
             poses = world.place(poses, *placement_pitch(values))

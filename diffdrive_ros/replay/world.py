@@ -23,7 +23,7 @@ The map itself is read by the command line (:mod:`diffdrive_ros.tools.replay`, w
 from typing import Any, List, Mapping, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import Grid
-from diffdrive_ros.core.world import World
+from diffdrive_ros.core.world import scan_turns, World
 from diffdrive_ros.params.fleet import placement_fix
 from diffdrive_ros.params.world import scan_config
 from diffdrive_ros.replay.commands import ReplayError
@@ -53,7 +53,7 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
     :raises ParameterError: if the scan configuration is refused.
     """
     world = World(grid, values['footprint_radius'], len(names), scan_config(values),
-                  list(seeds), values.get('publish_rate'))
+                  list(seeds), values.get('publish_rate'), scan_turns(names))
     if place is not None:
         try:
             poses = world.place(poses, *place)

@@ -84,3 +84,30 @@ def test_cast_scans_are_the_worlds_scans_in_tick_order() -> None:
                 row = index[i].tolist().index(k)
                 got = same.scan(np.stack([p[k] for p in poses]), [i])[0]
                 np.testing.assert_array_equal(ranges[i][row], got)
+
+
+def test_a_robots_scan_ticks_do_not_depend_on_the_order_of_the_robot_list() -> None:
+    """
+    The robots' turns follow their names, not their places in the list: live and replay agree.
+
+    ``fleet_node`` lists ``robot1 .. robot10`` in the ``robots`` order; a glob replay
+    (``--topic '/robot*/cmd_vel'``) finds them sorted as topics (``robot1, robot10, robot2``
+    ..). Each named robot scans at the same ticks either way, in the natural order of the
+    names (``robot2`` before ``robot10``). Failed before: the phases followed the list's
+    index, so ``robot10`` scanned at the second phase in the replay and the last one live.
+    """
+    natural = [f'robot{i}' for i in range(1, 11)]
+    listed = sorted(natural)
+    assert listed != natural
+    ticks = 20 * MS * np.arange(60)
+    got = {}
+    for names in (natural, listed):
+        poses = [[3.0 * k - 15.0, 8.0, 0.0] for k in range(len(names))]
+        world = make_world({**_values(), 'publish_rate': 50.0}, None, names, [0] * len(names),
+                           poses)
+        index, _ = cast_scans(world, [np.tile(p, (ticks.size, 1)) for p in poses], ticks)
+        got[tuple(names)] = {name: ix.tolist() for name, ix in zip(names, index)}
+    assert got[tuple(natural)] == got[tuple(listed)]
+    plain = World(None, 0.2, 10, ScanConfig(), tick_rate=50.0)  # turns by index
+    by_index, _ = cast_scans(plain, [np.zeros((ticks.size, 3))] * 10, ticks)
+    assert [got[tuple(natural)][name] for name in natural] == [ix.tolist() for ix in by_index]
