@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import raycast
-from .contact import edge_mask, Motion, move_discs, near_pairs
+from .contact import edge_mask, Motion, move_discs, near_pairs, TOLERANCE
 from .geometry import mount_pose, wrap_angle
 from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
@@ -57,6 +57,9 @@ from .stamps import check_rate, StaggeredSchedule
 SCAN_STREAM = 2 ** 31
 #: nav2_loopback_sim's value for no return with ``use_inf: false``: ``range_max - 0.1``.
 NO_INF_MARGIN = 0.1
+#: Gaps (robots checked x robots) up to which :meth:`World._overlaps` takes rows of gaps, not
+#: the broad phase (an ``initialpose``: one robot's row; 0.5 MiB at most).
+ROW_GAPS = 1 << 16
 
 
 def pose_problem(pose: ArrayLike, grid: Optional[Grid] = None) -> Optional[str]:
@@ -495,7 +498,9 @@ class World:
         clear of the map by more than a cell gets ``+inf``, and one clear of every robot by
         more than :data:`.contact.TOLERANCE` gets ``(-1, +inf)``. The robots come from the
         broad phase (:func:`.contact.near_pairs` of standing discs), not from all pairs: a
-        new map for 3000 robots took 2 s and 200 MiB.
+        new map for 3000 robots took 2 s and 200 MiB; a few robots (up to :data:`ROW_GAPS`
+        gaps: an ``initialpose``) take their rows of gaps instead, the same pairs, 6x faster
+        than hashing the fleet for one robot.
         """
         wall = np.full(sel.size, np.inf)
         if self.grid is not None and sel.size:
@@ -506,7 +511,19 @@ class World:
             wall = np.where(depth > 0, np.minimum(wall, -self.radius[sel] - depth), wall)
         nearest = np.full(sel.size, -1, dtype=np.int64)
         gap = np.full(sel.size, np.inf)
-        if self.count > 1 and sel.size:
+        if self.count > 1 and sel.size and sel.size * self.count <= ROW_GAPS:
+            # a few robots (an initialpose): their rows of gaps, O(N), not a hash of all
+            xy = p[:, :2]
+            dist = np.hypot(xy[sel, 0, None] - xy[None, :, 0], xy[sel, 1, None] - xy[None, :, 1])
+            d = dist - self.radius[sel, None] - self.radius[None, :]
+            # the pairs near_pairs would list (nearer than the radii and TOLERANCE), self aside
+            near = dist < self.radius[sel, None] + self.radius[None, :] + TOLERANCE
+            near[np.arange(sel.size), sel] = False
+            d = np.where(near, d, np.inf)
+            nearest = d.argmin(axis=1)  # the smallest gap, the lowest index on a tie
+            gap = d[np.arange(sel.size), nearest]
+            nearest = np.where(np.isfinite(gap), nearest, -1)
+        elif self.count > 1 and sel.size:
             i, j, _ = near_pairs(p[:, :2], p[:, :2], self.radius)
             row = np.full(self.count, -1, dtype=np.int64)
             row[sel] = np.arange(sel.size)

@@ -715,3 +715,34 @@ def test_a_new_map_for_3000_robots_is_checked_without_all_pairs() -> None:
     assert peak < 64 << 20
     assert [p.split(':')[0] for p in problems] == ['robot 0', 'robot 1']
     assert 'another robot, robot 1 (overlap 0.24 m)' in problems[0]
+
+
+def test_an_initialpose_is_checked_against_the_others_without_the_fleets_broad_phase(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    One robot's teleport in a fleet of 3000: its own row of gaps, not a hash of every robot.
+
+    The refusal names the robot in the way (the lowest index on a tie), as the broad phase
+    would. Failed before: each ``initialpose`` hashed the whole fleet (``near_pairs`` of 3000
+    points, 0.83 ms a request against 0.14 ms for the row, load 15: a script placing every
+    robot stalled a tick for 2.5 s).
+    """
+    import diffdrive_ros.core.world as world_module
+
+    calls = []
+    real = world_module.near_pairs
+
+    def counted(start: np.ndarray, *args: object) -> tuple:
+        calls.append(start.shape[0])
+        return real(start, *args)
+    monkeypatch.setattr(world_module, 'near_pairs', counted)
+    n = 3000
+    k = int(math.ceil(math.sqrt(n)))
+    poses = np.column_stack([np.arange(n) % k * 2.0, np.arange(n) // k * 2.0, np.zeros(n)])
+    world = World(None, 0.6, n)
+    line = world.teleport(7, [1.0, 0.0, 0.0], poses, poses[7])
+    assert 'another robot, robot 0 (overlap 0.2 m)' in line  # robots 0 and 1 tie: robot 0
+    assert world.teleport(7, [1.0, 1.0, 0.0], poses, poses[7]) is None
+    assert calls == []
+    assert [p.split(':')[0] for p in world.start_problems(poses)] == []
+    assert calls == [n]  # the whole fleet's check keeps the broad phase
