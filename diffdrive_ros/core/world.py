@@ -181,8 +181,10 @@ def scan_turns(names: Sequence[str]) -> List[int]:
     :param names: the robots' names (unique; ``''``: the one robot of ``base_node``).
     :returns: ``turns[i]``, a permutation of ``0 .. N-1``.
     """
-    def key(name: str) -> Tuple[List[Tuple[str, int]], str]:
-        return [(text, int(digits) if digits else -1)
+    def key(name: str) -> Tuple[List[Tuple[str, int, str]], str]:
+        # a number compares by its length without leading zeros, then its digits (no int():
+        # a name of 5000 digits is no ValueError)
+        return [(text, len(digits.lstrip('0')), digits.lstrip('0'))
                 for text, digits in re.findall(r'(\D*)(\d*)', name)], name
     order = sorted(range(len(names)), key=lambda i: key(names[i]))
     turns = [0] * len(names)

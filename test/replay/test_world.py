@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from diffdrive_ros.core.world import ScanConfig, World
+from diffdrive_ros.core.world import scan_turns, ScanConfig, World
 from diffdrive_ros.params.spec import resolve
 from diffdrive_ros.params.world import WORLD_PARAMS
 from diffdrive_ros.replay.commands import ReplayError
@@ -111,3 +111,4 @@ def test_a_robots_scan_ticks_do_not_depend_on_the_order_of_the_robot_list() -> N
     plain = World(None, 0.2, 10, ScanConfig(), tick_rate=50.0)  # turns by index
     by_index, _ = cast_scans(plain, [np.zeros((ticks.size, 3))] * 10, ticks)
     assert [got[tuple(natural)][name] for name in natural] == [ix.tolist() for ix in by_index]
+    assert scan_turns(['r' + '9' * 5000, 'r10', 'r9', 'r009x', 'r']) == [4, 3, 1, 2, 0]
