@@ -38,13 +38,14 @@ Unknown cells (-1) neither block nor return a beam unless the grid was built wit
 
 from dataclasses import dataclass
 import math
+import re
 from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from . import raycast
-from .contact import edge_mask, Motion, move_discs, near_pairs
+from .contact import edge_mask, Motion, move_discs, near_pairs, TOLERANCE
 from .geometry import mount_pose, wrap_angle
 from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
@@ -56,6 +57,9 @@ from .stamps import check_rate, StaggeredSchedule
 SCAN_STREAM = 2 ** 31
 #: nav2_loopback_sim's value for no return with ``use_inf: false``: ``range_max - 0.1``.
 NO_INF_MARGIN = 0.1
+#: Gaps (robots checked x robots) up to which :meth:`World._overlaps` takes rows of gaps, not
+#: the broad phase (an ``initialpose``: one robot's row; 0.5 MiB at most).
+ROW_GAPS = 1 << 16
 
 
 def pose_problem(pose: ArrayLike, grid: Optional[Grid] = None) -> Optional[str]:
@@ -163,6 +167,30 @@ def free_places(grid: Grid, radius: float, count: int, pitch: float,
     poses = np.zeros((count, 3))
     poses[:, :2] = found[order]
     return poses, p
+
+
+def scan_turns(names: Sequence[str]) -> List[int]:
+    """
+    Return each robot's turn in the staggered scans: the rank of its name in natural order.
+
+    Digits compare as numbers (``robot2`` before ``robot10``), then the names themselves, so
+    a fleet listed ``robot1 .. robot10`` keeps its list's order, and a list in any other order
+    (a glob replay finds the topics sorted: ``robot1, robot10, robot2``) gives each named robot
+    the same turn: live and replay scan it at the same ticks.
+
+    :param names: the robots' names (unique; ``''``: the one robot of ``base_node``).
+    :returns: ``turns[i]``, a permutation of ``0 .. N-1``.
+    """
+    def key(name: str) -> Tuple[List[Tuple[str, int, str]], str]:
+        # a number compares by its length without leading zeros, then its digits (no int():
+        # a name of 5000 digits is no ValueError)
+        return [(text, len(digits.lstrip('0')), digits.lstrip('0'))
+                for text, digits in re.findall(r'(\D*)(\d*)', name)], name
+    order = sorted(range(len(names)), key=lambda i: key(names[i]))
+    turns = [0] * len(names)
+    for turn, i in enumerate(order):
+        turns[i] = turn
+    return turns
 
 
 def _depth(grid: Grid, xy: np.ndarray, reach: int = 8) -> np.ndarray:
@@ -307,12 +335,16 @@ class World:
     :param each_other: whether the robots meet: collide with and see each other (the nodes);
         False: each body is alone in the map, as N separate worlds sharing one map (the
         learning environments' vector of sub-environments, :mod:`diffdrive_ros.learn`).
+    :param turns: each robot's turn in the scan schedule (:func:`scan_turns` of the names:
+        the nodes and replay pass it, so the turns do not follow the list's order); None:
+        the index.
     :raises ValueError: on a negative or non-finite radius or a seed count that is not N.
     """
 
     def __init__(self, grid: Optional[Grid], radius: ArrayLike, count: int = 1,
                  scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None,
-                 tick_rate: Optional[float] = None, each_other: bool = True) -> None:
+                 tick_rate: Optional[float] = None, each_other: bool = True,
+                 turns: Optional[Sequence[int]] = None) -> None:
         """Build the world with no contact yet and map -> odom the identity."""
         self.count = int(count)
         #: Whether the robots collide with and see each other.
@@ -346,7 +378,7 @@ class World:
         self._scans = np.zeros(self.count, dtype=np.uint64)
         tick_ns = None if tick_rate is None else int(round(1e9 / tick_rate))
         self._schedule = None if scan is None \
-            else StaggeredSchedule(scan.rate, self.count, tick_ns)
+            else StaggeredSchedule(scan.rate, self.count, tick_ns, turns)
 
     def place(self, poses: ArrayLike, pitch: float,
               min_pitch: Optional[float] = None) -> np.ndarray:
@@ -474,7 +506,9 @@ class World:
         clear of the map by more than a cell gets ``+inf``, and one clear of every robot by
         more than :data:`.contact.TOLERANCE` gets ``(-1, +inf)``. The robots come from the
         broad phase (:func:`.contact.near_pairs` of standing discs), not from all pairs: a
-        new map for 3000 robots took 2 s and 200 MiB.
+        new map for 3000 robots took 2 s and 200 MiB; a few robots (up to :data:`ROW_GAPS`
+        gaps: an ``initialpose``) take their rows of gaps instead, the same pairs, 6x faster
+        than hashing the fleet for one robot.
         """
         wall = np.full(sel.size, np.inf)
         if self.grid is not None and sel.size:
@@ -485,7 +519,20 @@ class World:
             wall = np.where(depth > 0, np.minimum(wall, -self.radius[sel] - depth), wall)
         nearest = np.full(sel.size, -1, dtype=np.int64)
         gap = np.full(sel.size, np.inf)
-        if self.count > 1 and sel.size and self.each_other:
+        if self.count > 1 and sel.size and self.each_other and (
+                sel.size * self.count <= ROW_GAPS):
+            # a few robots (an initialpose): their rows of gaps, O(N), not a hash of all
+            xy = p[:, :2]
+            dist = np.hypot(xy[sel, 0, None] - xy[None, :, 0], xy[sel, 1, None] - xy[None, :, 1])
+            d = dist - self.radius[sel, None] - self.radius[None, :]
+            # the pairs near_pairs would list (nearer than the radii and TOLERANCE), self aside
+            near = dist < self.radius[sel, None] + self.radius[None, :] + TOLERANCE
+            near[np.arange(sel.size), sel] = False
+            d = np.where(near, d, np.inf)
+            nearest = d.argmin(axis=1)  # the smallest gap, the lowest index on a tie
+            gap = d[np.arange(sel.size), nearest]
+            nearest = np.where(np.isfinite(gap), nearest, -1)
+        elif self.count > 1 and sel.size and self.each_other:
             i, j, _ = near_pairs(p[:, :2], p[:, :2], self.radius)
             row = np.full(self.count, -1, dtype=np.int64)
             row[sel] = np.arange(sel.size)

@@ -531,6 +531,30 @@ def test_a_clock_late_at_every_tick_keeps_every_robots_turn(late: int) -> None:
     assert counts.min() >= 1 and counts.max() - counts.min() <= 1
 
 
+def test_a_world_with_no_tick_rate_never_scans_its_whole_fleet_at_once() -> None:
+    """
+    ``World``'s default (no ``tick_rate``): the first tick, a jump back and a stall scan robot 0.
+
+    The tick's share is unknown, so no tick takes more than its own phase: no burst of the
+    whole fleet, and no robot scans twice within a period (robot i at its phase after the
+    first tick, not at the first tick and again then). Failed before: the first tick, the jump
+    back and the stall each scanned all 4, and robots 1..3 again 40..80 ms later.
+    """
+    world = World(None, R, 4, ScanConfig(rate=10.0))
+    tick, period = 20_000_000, 100_000_000
+    ticks = [NS_PER_S + n * tick for n in range(30)]
+    ticks += [ticks[-1] - 5 * NS_PER_S + n * tick for n in range(30)]  # a jump back
+    ticks += [ticks[-1] + 3 * NS_PER_S + n * tick for n in range(30)]  # a stall
+    times = [[] for _ in range(4)]
+    for t, d in zip(ticks, _due(world, ticks)):
+        assert len(d) < 4, t
+        for i in d:
+            times[i].append(t)
+    for got in times:
+        gaps = np.diff(got)
+        assert gaps[gaps > 0].min() >= period - tick, gaps
+
+
 def test_a_fleet_of_one_is_the_one_robot_schedule() -> None:
     """
     N = 1 scans when the one-robot schedule (RateSchedule, the IMU's) is due, jumps and all.
@@ -725,3 +749,34 @@ def test_reseeded_scan_noise_draws_as_a_new_world() -> None:
     again = world.scan(poses)
     np.testing.assert_array_equal(again[1], fresh[1])
     assert not np.array_equal(again[0], fresh[0])  # robot 0 draws its second scan
+
+
+def test_an_initialpose_is_checked_against_the_others_without_the_fleets_broad_phase(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    One robot's teleport in a fleet of 3000: its own row of gaps, not a hash of every robot.
+
+    The refusal names the robot in the way (the lowest index on a tie), as the broad phase
+    would. Failed before: each ``initialpose`` hashed the whole fleet (``near_pairs`` of 3000
+    points, 0.83 ms a request against 0.14 ms for the row, load 15: a script placing every
+    robot stalled a tick for 2.5 s).
+    """
+    import diffdrive_ros.core.world as world_module
+
+    calls = []
+    real = world_module.near_pairs
+
+    def counted(start: np.ndarray, *args: object) -> tuple:
+        calls.append(start.shape[0])
+        return real(start, *args)
+    monkeypatch.setattr(world_module, 'near_pairs', counted)
+    n = 3000
+    k = int(math.ceil(math.sqrt(n)))
+    poses = np.column_stack([np.arange(n) % k * 2.0, np.arange(n) // k * 2.0, np.zeros(n)])
+    world = World(None, 0.6, n)
+    line = world.teleport(7, [1.0, 0.0, 0.0], poses, poses[7])
+    assert 'another robot, robot 0 (overlap 0.2 m)' in line  # robots 0 and 1 tie: robot 0
+    assert world.teleport(7, [1.0, 1.0, 0.0], poses, poses[7]) is None
+    assert calls == []
+    assert [p.split(':')[0] for p in world.start_problems(poses)] == []
+    assert calls == [n]  # the whole fleet's check keeps the broad phase
