@@ -332,19 +332,19 @@ class World:
     :param tick_rate: the rate of the ticks that ask :meth:`scans_due` (``publish_rate``),
         Hz, for the scan schedule's restarts (:class:`.stamps.StaggeredSchedule`); None:
         unknown.
-    :param each_other: whether the robots meet: collide with and see each other (the nodes);
-        False: each body is alone in the map, as N separate worlds sharing one map (the
-        learning environments' vector of sub-environments, :mod:`diffdrive_ros.learn`).
     :param turns: each robot's turn in the scan schedule (:func:`scan_turns` of the names:
         the nodes and replay pass it, so the turns do not follow the list's order); None:
         the index.
+    :param each_other: whether the robots meet: collide with and see each other (the nodes);
+        False: each body is alone in the map, as N separate worlds sharing one map (the
+        learning environments' vector of sub-environments, :mod:`diffdrive_ros.learn`).
     :raises ValueError: on a negative or non-finite radius or a seed count that is not N.
     """
 
     def __init__(self, grid: Optional[Grid], radius: ArrayLike, count: int = 1,
                  scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None,
-                 tick_rate: Optional[float] = None, each_other: bool = True,
-                 turns: Optional[Sequence[int]] = None) -> None:
+                 tick_rate: Optional[float] = None, turns: Optional[Sequence[int]] = None,
+                 *, each_other: bool = True) -> None:
         """Build the world with no contact yet and map -> odom the identity."""
         self.count = int(count)
         #: Whether the robots collide with and see each other.
