@@ -1,0 +1,15 @@
+"""Policies named by module path in the tests (test/ is on the path: ``policy_examples:NAME``)."""
+
+import numpy as np
+
+#: Not callable.
+NOT_CALLABLE = 3
+
+
+def slow_forward(obs: np.ndarray) -> np.ndarray:
+    """Drive every robot at 0.1 m/s, straight."""
+    return np.tile([0.1, 0.0], (np.shape(obs)[0], 1))
+
+
+class Constant:
+    """A class, which the loader refuses to instantiate."""
