@@ -14,11 +14,11 @@ layer          may import                                      what it is
 ``learn``      ``core``, ``params``, ``world``                 learning environments, no ROS
 ``messages``   ``core``, ``bag``                               labels and CDR encoding
 ``nodes``      ``core``, ``bag``, ``params``, ``world``,       the ROS nodes
-               ``messages``
+               ``messages``, ``learn``
 ``replay``     ``core``, ``bag``, ``params``, ``messages``     bag replay
 ``view``       ``core``, ``bag``, ``messages``                 the live view's bridge
 ``tools``      ``core``, ``bag``, ``params``, ``world``,       command-line tools
-               ``messages``, ``replay``, ``view``
+               ``messages``, ``replay``, ``view``, ``learn``
 =============  ==============================================  ===========================
 
 So nodes and tools never import each other (a tool starts nodes as processes), and replay runs
@@ -43,10 +43,10 @@ ALLOWED: Dict[str, Set[str]] = {
     'world': {'core'},
     'learn': {'core', 'params', 'world'},
     'messages': {'core', 'bag'},
-    'nodes': {'core', 'bag', 'params', 'world', 'messages'},
+    'nodes': {'core', 'bag', 'params', 'world', 'messages', 'learn'},
     'replay': {'core', 'bag', 'params', 'messages'},
     'view': {'core', 'bag', 'messages'},
-    'tools': {'core', 'bag', 'params', 'world', 'messages', 'replay', 'view'},
+    'tools': {'core', 'bag', 'params', 'world', 'messages', 'replay', 'view', 'learn'},
 }
 
 
