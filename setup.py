@@ -33,6 +33,7 @@ setup(
             'fleet_node = diffdrive_ros.nodes.console:fleet_node',
             'wander_node = diffdrive_ros.nodes.console:wander_node',
             'trajectory_node = diffdrive_ros.nodes.console:trajectory_node',
+            'policy_node = diffdrive_ros.nodes.console:policy_node',
             'replay = diffdrive_ros.tools.replay:main',
             'play = diffdrive_ros.tools.play:main',
             'record = diffdrive_ros.tools.record:main',

@@ -13,3 +13,19 @@ def slow_forward(obs: np.ndarray) -> np.ndarray:
 
 class Constant:
     """A class, which the loader refuses to instantiate."""
+
+
+def _straight():
+    from diffdrive_ros.learn.observation import ObservationConfig
+    from diffdrive_ros.learn.policy import StraightToGoal
+
+    return StraightToGoal(ObservationConfig(beams=16))
+
+
+#: The straight-to-goal heuristic on 16 beams (it carries its observation).
+straight = _straight()
+
+
+def broken(obs: np.ndarray) -> np.ndarray:
+    """A policy that fails."""
+    raise RuntimeError('broken on purpose\nsecond line')

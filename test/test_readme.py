@@ -18,6 +18,7 @@ from diffdrive_ros.params.fleet import FLEET_OWN_PARAMS
 from diffdrive_ros.params.imu import IMU_PARAMS
 from diffdrive_ros.params.spec import format_value
 from diffdrive_ros.params.tables import markdown_table
+from diffdrive_ros.params.policy import POLICY_PARAMS
 from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
 from diffdrive_ros.params.world import WORLD_PARAMS
 import pytest
@@ -132,7 +133,8 @@ def test_fleet_node_parameters_are_its_table_plus_the_base_table(context: object
                                           (TRAJECTORY_PARAMS, 'trajectory'),
                                           (FLEET_OWN_PARAMS, 'fleet'),
                                           (WORLD_PARAMS, 'world'),
-                                          (IMU_PARAMS, 'imu')])
+                                          (IMU_PARAMS, 'imu'),
+                                          (POLICY_PARAMS, 'policy')])
 def test_parameter_tables_are_the_generated_ones(specs: tuple, table: str) -> None:
     """Each table of the parameters page is exactly what ``markdown_table`` renders."""
     marker = f'<!-- table:{table} -->'
