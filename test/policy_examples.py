@@ -27,5 +27,5 @@ straight = _straight()
 
 
 def broken(obs: np.ndarray) -> np.ndarray:
-    """A policy that fails."""
+    """Fail, always."""
     raise RuntimeError('broken on purpose\nsecond line')

@@ -16,9 +16,9 @@ from typing import Dict, List
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.fleet import FLEET_OWN_PARAMS
 from diffdrive_ros.params.imu import IMU_PARAMS
+from diffdrive_ros.params.policy import POLICY_PARAMS
 from diffdrive_ros.params.spec import format_value
 from diffdrive_ros.params.tables import markdown_table
-from diffdrive_ros.params.policy import POLICY_PARAMS
 from diffdrive_ros.params.trajectory import TRAJECTORY_PARAMS
 from diffdrive_ros.params.world import WORLD_PARAMS
 import pytest

@@ -32,7 +32,7 @@ import math
 from typing import Deque, List, NamedTuple, Optional, Tuple
 
 from diffdrive_ros.core.world import compose, invert
-from diffdrive_ros.learn.observation import goal_in_frame, observe, ObservationConfig
+from diffdrive_ros.learn.observation import goal_in_frame, ObservationConfig, observe
 from diffdrive_ros.learn.policy import act, Policy, PolicyError
 import numpy as np
 
@@ -133,8 +133,10 @@ class PolicyDriver:
         robot = self._robots[i]
         if frame == MAP_FRAME or (robot.odom_frame is not None and frame == robot.odom_frame):
             return None
-        odom = robot.odom_frame or '<its odom frame, once odometry came>'
-        return f"frame '{frame}' is neither '{MAP_FRAME}' nor '{odom}'"
+        if robot.odom_frame is None:
+            return (f"frame '{frame}' is not '{MAP_FRAME}', and no odometry came yet to tell "
+                    'the odometry frame')
+        return f"frame '{frame}' is neither '{MAP_FRAME}' nor '{robot.odom_frame}'"
 
     def set_goal(self, i: int, frame: str, xy: np.ndarray) -> None:
         """

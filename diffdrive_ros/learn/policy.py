@@ -34,7 +34,7 @@ from typing import Any, Callable, Dict, List, Sequence, Union
 import zipfile
 
 from diffdrive_ros.core.text import peer_text
-from diffdrive_ros.learn.observation import ObservationConfig, observation_size
+from diffdrive_ros.learn.observation import observation_size, ObservationConfig
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -159,7 +159,7 @@ class MlpPolicy:
         return cls(weights, biases, observation, action_low, action_high)
 
     def vector(self) -> np.ndarray:
-        """Return the parameters as one flat vector (:meth:`from_vector`'s order)."""
+        """Return the flat vector of the parameters (in the order of :meth:`from_vector`)."""
         return np.concatenate([np.concatenate([w.reshape(-1), b]) for w, b in
                                zip(self.weights, self.biases)])
 
@@ -381,7 +381,7 @@ def policy_observation(policy: Policy, default: ObservationConfig) -> Observatio
     if own is None:
         return default
     if not isinstance(own, ObservationConfig):
-        raise PolicyError(f'the policy\'s observation attribute is a {type(own).__name__}, not '
+        raise PolicyError(f"the policy's observation attribute is a {type(own).__name__}, not "
                           'an ObservationConfig')
     return own
 

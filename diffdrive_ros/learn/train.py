@@ -24,7 +24,7 @@ name) on the step that ends an episode.
 from dataclasses import dataclass, field
 from typing import Any, Callable, List, Optional, Sequence, Tuple
 
-from diffdrive_ros.learn.observation import ObservationConfig, observation_size
+from diffdrive_ros.learn.observation import observation_size, ObservationConfig
 from diffdrive_ros.learn.policy import MlpPolicy
 import numpy as np
 from numpy.typing import ArrayLike

@@ -307,8 +307,8 @@ class PolicyNode(SpecNode):
 
     def _tick(self) -> None:
         """Take what is waiting, one driver call for every robot, publish; no math here."""
+        self._take_odometry()  # first: a goal's frame is checked against the odometry's
         self._take_goals()
-        self._take_odometry()
         self._take_map_to_odom()
         self._take_scans()
         out = self.driver.commands()
@@ -341,4 +341,3 @@ def main(args: Optional[List[str]] = None) -> None:
 
 if __name__ == '__main__':
     main()
-

@@ -25,7 +25,7 @@ POLICY_PARAMS: Tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec('robots', [''],
               "Robots to drive, each a namespace under the node's own (<name>/scan, "
-              '<name>/odom and <name>/goal_pose in, <name>/cmd_vel out), as fleet_node\'s '
+              "<name>/odom and <name>/goal_pose in, <name>/cmd_vel out), as fleet_node's "
               "robots; [''] (the default): one robot, the node's own topics.", read_only=True),
     ParamSpec('cmd_vel_type', 'twist',
               'cmd_vel message type; a TwistStamped carries the stamp of the observation.',

@@ -5,7 +5,7 @@ import json
 from pathlib import Path
 import zipfile
 
-from diffdrive_ros.learn.observation import ObservationConfig, observation_size
+from diffdrive_ros.learn.observation import observation_size, ObservationConfig
 from diffdrive_ros.learn.policy import (
     act, load_policy, MAX_WIDTH, MlpPolicy, PolicyError, StraightToGoal)
 import numpy as np
@@ -20,7 +20,6 @@ def _mlp(sizes=(D, 6, 2), seed=0) -> MlpPolicy:
     rng = np.random.default_rng(seed)
     theta = rng.normal(size=MlpPolicy.parameter_count(sizes))
     return MlpPolicy.from_vector(theta, sizes, CFG, LOW, HIGH)
-
 
 
 @pytest.mark.parametrize('sizes', [(D, 2), (D, 6, 2), (D, 4, 4, 2)])
@@ -77,7 +76,7 @@ def _members(policy: MlpPolicy) -> dict:
 
 
 def _huge_header(tmp_path: Path) -> Path:
-    """A member whose header claims a (4096**2)-float array, with 16 bytes behind it."""
+    """Write a member whose header claims a (4096**2)-float array, with 16 bytes behind it."""
     path = tmp_path / 'huge.npz'
     header = io.BytesIO()
     np.lib.format.write_array_header_1_0(header, {'descr': '<f8', 'fortran_order': False,

@@ -1,6 +1,6 @@
 """The cross-entropy method on a tiny stand-in vector env: it learns, reproducibly."""
 
-from diffdrive_ros.learn.observation import goal_in_frame, observe, ObservationConfig
+from diffdrive_ros.learn.observation import goal_in_frame, ObservationConfig, observe
 from diffdrive_ros.learn.policy import MlpPolicy
 from diffdrive_ros.learn.train import (
     evaluate, layer_sizes, population_actions, train, TrainConfig)

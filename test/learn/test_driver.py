@@ -1,0 +1,89 @@
+"""PolicyDriver, policy_node's logic with no ROS: pairing, goals and frames, one policy call."""
+
+from diffdrive_ros.learn.driver import PolicyDriver
+from diffdrive_ros.learn.observation import goal_in_frame, ObservationConfig, observe
+from diffdrive_ros.learn.policy import StraightToGoal
+import numpy as np
+
+CFG = ObservationConfig(beams=4)
+
+
+class Recorder:
+    """A policy that records its calls and returns row numbers as v."""
+
+    def __init__(self) -> None:
+        self.calls = []
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        self.calls.append(obs.copy())
+        return np.stack([np.arange(obs.shape[0]) * 0.1, np.zeros(obs.shape[0])], axis=-1)
+
+
+def _driver(n=2, policy=None):
+    policy = policy or Recorder()
+    return PolicyDriver(n, policy, CFG, 0.3), policy
+
+
+def test_a_scan_waits_for_the_odometry_of_its_stamp_and_is_used_once() -> None:
+    driver, policy = _driver(1)
+    driver.take_odometry(0, 100, 'odom', [0.0, 0.0, 0.0], [0.0, 0.0])
+    driver.set_goal(0, 'odom', [2.0, 0.0])
+    driver.take_scan(0, 200, np.ones(8))
+    assert driver.commands().robots.size == 0  # the odometry of 200 is still to come
+    driver.take_odometry(0, 200, 'odom', [1.0, 0.0, 0.0], [0.5, 0.1])
+    driver.take_odometry(0, 300, 'odom', [1.5, 0.0, 0.0], [0.5, 0.1])
+    out = driver.commands()
+    assert out.robots.tolist() == [0] and out.stamps_ns.tolist() == [200]
+    want = observe(CFG, np.ones((1, 8)), goal_in_frame([[1.0, 0.0, 0.0]], [[2.0, 0.0]]),
+                   [[0.5, 0.1]])
+    np.testing.assert_array_equal(policy.calls[0], want)  # the pose of stamp 200, not 300
+    assert driver.commands().robots.size == 0  # used once
+
+
+def test_one_call_for_every_ready_robot_and_no_goal_no_command() -> None:
+    driver, policy = _driver(3)
+    for i in range(3):
+        driver.take_odometry(i, 10, f'r{i}/odom', [0.0, float(i), 0.0], [0.0, 0.0])
+        driver.take_scan(i, 10, np.ones(8))
+    driver.set_goal(0, 'r0/odom', [3.0, 0.0])
+    driver.set_goal(2, 'r2/odom', [3.0, 2.0])
+    out = driver.commands()
+    assert out.robots.tolist() == [0, 2] and len(policy.calls) == 1
+    assert policy.calls[0].shape == (2, 4 + 5)
+
+
+def test_goal_frames_map_needs_map_to_odom_others_refused() -> None:
+    driver, policy = _driver(1)
+    driver.take_odometry(0, 10, 'r0/odom', [0.0, 0.0, 0.0], [0.0, 0.0])
+    assert driver.goal_problem(0, 'r0/odom') is None and driver.goal_problem(0, 'map') is None
+    assert "frame 'base_link'" in driver.goal_problem(0, 'base_link')
+    driver.set_goal(0, 'map', [2.0, 1.0])
+    driver.take_scan(0, 10, np.ones(8))
+    assert driver.commands().robots.size == 0  # no map -> odom yet: it waits
+    driver.set_map_to_odom(0, [1.0, 0.0, np.pi / 2])
+    assert driver.commands().robots.tolist() == [0]
+    # the goal (2, 1) in map is (1, -1) in odom (odom is at (1, 0), turned by pi / 2)
+    np.testing.assert_allclose(policy.calls[0][0, 4] * CFG.goal_scale, np.sqrt(2), atol=1e-6)
+
+
+def test_a_reached_goal_gives_one_zero_command_then_none() -> None:
+    driver, _ = _driver(1, StraightToGoal(CFG))
+    driver.take_odometry(0, 10, 'odom', [1.9, 0.0, 0.0], [0.0, 0.0])
+    driver.set_goal(0, 'odom', [2.0, 0.0])
+    driver.take_scan(0, 10, np.ones(8))
+    out = driver.commands()
+    assert out.reached.tolist() == [True] and out.v.tolist() == [0.0] and not driver.has_goal(0)
+    driver.take_odometry(0, 20, 'odom', [1.9, 0.0, 0.0], [0.0, 0.0])
+    driver.take_scan(0, 20, np.ones(8))
+    assert driver.commands().robots.size == 0
+
+
+def test_a_failing_policy_gives_zero_commands_and_one_line() -> None:
+    def broken(obs):
+        raise RuntimeError('no\nway')
+    driver, _ = _driver(1, broken)
+    driver.take_odometry(0, 10, 'odom', [0.0, 0.0, 0.0], [0.0, 0.0])
+    driver.set_goal(0, 'odom', [2.0, 0.0])
+    driver.take_scan(0, 10, np.ones(8))
+    out = driver.commands()
+    assert out.v.tolist() == [0.0] and 'RuntimeError' in out.error and '\n' not in out.error
