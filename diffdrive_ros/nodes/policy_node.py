@@ -138,7 +138,6 @@ class PolicyNode(SpecNode):
             subscribe(self._tf_type, 'tf', RELIABLE_10) if p['tf_topic'] == 'tf' else
             [self._io.create_subscription(self._tf_type, '/tf', lambda _: None, RELIABLE_10,
                                           raw=True, event_callbacks=quiet_sub)])
-        self._map_goals = np.zeros(n, dtype=bool)
         msg_type = TwistStamped if self._stamped else Twist
         self._send = [self._io.create_publisher(msg_type, robot_name(name, 'cmd_vel'),
                                                 RELIABLE_10, event_callbacks=quiet_pub)
@@ -210,7 +209,6 @@ class PolicyNode(SpecNode):
                     self._reports['goal'].add(text, text, self.robots[i])
                 else:
                     self.driver.set_goal(i, frame, np.array(xy))
-                    self._map_goals[i] = frame == MAP_FRAME
                 got = sub.handle.take_message(PoseStamped, False)
 
     def _take_odometry(self) -> None:
@@ -261,14 +259,13 @@ class PolicyNode(SpecNode):
             self.driver.take_scan(i, scan.stamp_ns, scan.ranges)
 
     def _take_map_to_odom(self) -> None:
-        """Read the newest tf messages' map -> odom of the robots (only when a goal is in map)."""
+        """Read the newest tf message's map -> odom of every robot whose odom frame is known."""
         if not self._tfs:
             return
         from rclpy.serialization import deserialize_message
 
-        wanted = self._map_goals.any()
         frames = {}
-        for i in np.flatnonzero(self._map_goals).tolist():
+        for i in range(len(self.robots)):
             odom = self.driver.odom_frame(i)
             if odom is not None:
                 frames[odom] = i
@@ -278,7 +275,7 @@ class PolicyNode(SpecNode):
             while got is not None:
                 newest = got[0]
                 got = sub.handle.take_message(self._tf_type, True)
-            if newest is None or not wanted:
+            if newest is None or not frames:
                 continue
             try:
                 msg = deserialize_message(newest, self._tf_type)
@@ -316,7 +313,6 @@ class PolicyNode(SpecNode):
             for i in out.robots.tolist():
                 self._reports['policy'].add(out.error, out.error, self.robots[i])
         for i in out.robots[out.reached].tolist():
-            self._map_goals[i] = False
             self.get_logger().info(f'{self.robots[i] or "the robot"}: goal reached')
         self._report()
         if out.robots.size:
