@@ -24,7 +24,7 @@ TF2_ENV := AMENT_PREFIX_PATH=$(TF2_PREFIX):$(abspath $(VENV)) \
 	PYTHONPATH=$(TF2_PREFIX)/lib/python3.11/site-packages$${PYTHONPATH:+:$$PYTHONPATH} \
 	LD_LIBRARY_PATH=$(TF2_PREFIX)/lib:$(abspath $(VENV))/lib$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}
 
-.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet demo-world calibration-demo rviz-view docs-pictures bench lint clean
+.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet demo-world demo-learn calibration-demo rviz-view docs-pictures bench lint clean
 
 venv: $(STAMP)
 
@@ -73,6 +73,11 @@ demo-fleet: $(STAMP) $(TF2_STAMP)
 # Eight robots wander in the warehouse for 60 s.
 demo-world: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/demo --world 8 --out out/demo-world
+
+# Train a policy with numpy in maps/room then the warehouse, drive fleet_node with it through
+# policy_node, record and plot (docs/learn.md).
+demo-learn: $(STAMP) $(TF2_STAMP)
+	$(TF2_ENV) $(BIN)/demo --learn --out out/demo-learn
 
 calibration-demo: $(STAMP)
 	$(BIN)/calibration_demo --out out/calibration

@@ -269,6 +269,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         'warehouse map, in fleet_node + wander_node + record; draws world.png')
     parser.add_argument('--map', default=None,
                         help="the world demo's map YAML (default: the shipped warehouse)")
+    parser.add_argument('--learn', action='store_true',
+                        help='the learning demo instead: train a policy with numpy in the room '
+                        'and the warehouse, then drive fleet_node with it through policy_node')
+    parser.add_argument('--quick', action='store_true',
+                        help='with --learn: every stage short (a test run)')
     args = parser.parse_args(argv)
     if args.world is not None and not 1 <= args.world <= 100:
         parser.error(f'--world must be 1 to 100 robots, got {args.world}')
@@ -278,7 +283,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         parser.error(f'--fleet must be 1 to 200 robots, got {args.fleet}')
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         parser.error(f'--duration must be a positive number of seconds, got {args.duration}')
+    if args.learn and (args.world is not None or args.fleet is not None):
+        parser.error('--learn, --world and --fleet are three demos: choose one')
     signal.signal(signal.SIGTERM, _interrupt)
+    if args.learn:
+        from diffdrive_ros.tools.learn_demo import run_learn
+
+        return run_learn(args)
     if args.fleet is not None:
         from diffdrive_ros.tools.fleet_demo import run_fleet
 

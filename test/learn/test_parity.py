@@ -55,7 +55,7 @@ BIN = Path(sys.executable).parent
 NS = 1_000_000_000
 SEED = 7
 START_NS = 2 * NS  # the first tick: a multiple of the 20 ms tick
-ATTEMPTS = 2
+ATTEMPTS = 3
 OBS = ObservationConfig(beams=16)
 ENTRY = 'from diffdrive_ros.nodes.console import policy_node; policy_node()'
 
