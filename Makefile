@@ -92,9 +92,10 @@ rviz-view: $(STAMP) $(TF2_STAMP)
 DOCS_PICTURES := out/demo/trajectory.png:docs/trajectory.png \
 	out/demo/tracking.png:docs/tracking.png out/demo-fleet/fleet.png:docs/fleet.png \
 	out/demo-world/world.png:docs/world_demo.png out/calibration/calibration.png:docs/calibration.png \
-	out/rviz_view/rviz_view.png:docs/rviz_view.png
+	out/rviz_view/rviz_view.png:docs/rviz_view.png out/demo-learn/episodes.png:docs/learn.png \
+	out/demo-learn/curve.png:docs/learn_curve.png
 
-docs-pictures: demo demo-fleet demo-world calibration-demo rviz-view
+docs-pictures: demo demo-fleet demo-world calibration-demo rviz-view demo-learn
 	for pair in $(DOCS_PICTURES); do cp "$${pair%%:*}" "$${pair#*:}"; done
 
 bench: $(STAMP)

@@ -15,7 +15,7 @@ import subprocess
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-DEMOS = ('demo', 'demo-fleet', 'demo-world', 'calibration-demo', 'rviz-view')
+DEMOS = ('demo', 'demo-fleet', 'demo-world', 'calibration-demo', 'rviz-view', 'demo-learn')
 #: The pictures in docs/ that no demo draws: the Foxglove view's (tools/view_picture.py needs
 #: node and chromium) and the dynamic model's step, recorded by hand (docs/equations.md).
 NOT_FROM_A_DEMO = {'view.png', 'dynamic_step.png'}
