@@ -44,6 +44,11 @@ STEPS = ('config', 'train room', 'train warehouse', 'evaluate', 'figures', 'star
          'start record', 'start policy_node', 'drive', 'stop', 'plot')
 #: The observation of the learned policy.
 OBSERVATION = ObservationConfig(beams=16)
+#: The laser of the demo, in the environments and in fleet_node alike: 64 beams around (the
+#: default's 360 cost 4 x the time to cast, and the policy sees 16 sectors of them anyway).
+BEAMS = 64
+SCAN = {'scan.angle_increment': 2.0 * math.pi / BEAMS,
+        'scan.angle_max': math.pi - 2.0 * math.pi / BEAMS}
 #: The command box of the policies (m/s, rad/s), inside the base's limits.
 ACTION_LOW, ACTION_HIGH = (-0.2, -1.5), (0.8, 1.5)
 #: The task: episodes of at most 30 s, goals 1 to 6 m away (straight line).
@@ -75,8 +80,9 @@ def repo_map(name: str) -> Path:
 
 
 def navigation(map_file: Path) -> NavConfig:
-    """Return the environments' configuration: the base's defaults, the map, the task."""
-    return nav_config(None, maps=str(map_file), observation=OBSERVATION, task=TASK)
+    """Return the environments' configuration: the base's defaults, the laser, map and task."""
+    return nav_config(None, overrides=SCAN, maps=str(map_file), observation=OBSERVATION,
+                      task=TASK)
 
 
 def vector_maker(nav: NavConfig) -> Any:
@@ -255,7 +261,8 @@ def fleet_parameters_file(path: Path, robots: List[str], poses: np.ndarray,
     path.write_text(yaml.safe_dump({'fleet_node': {'ros__parameters': {
         'robots': robots, 'initial_poses': [round(float(v), 9) for v in poses.ravel()],
         'map': str(map_file), 'publish_clock': True, 'speed_factor': SPEED_FACTOR,
-        'cmd_vel_type': 'twist_stamped', 'reset_services': False}}}, sort_keys=False))
+        'cmd_vel_type': 'twist_stamped', 'reset_services': False, **SCAN}}},
+        sort_keys=False))
     return path
 
 

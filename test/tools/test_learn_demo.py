@@ -38,7 +38,7 @@ def test_the_ros_episodes_are_apart_and_the_same_every_run() -> None:
 @pytest.mark.slow
 @pytest.mark.ros
 def test_a_short_learning_demo_runs_end_to_end(tmp_path: Path) -> None:
-    """demo --learn --quick: three rates printed, pictures, a bag plot draws, exit 0."""
+    """Run demo --learn --quick: three rates printed, pictures, a bag plot draws, exit 0."""
     out = tmp_path / 'out'
     done = subprocess.run([sys.executable, '-m', 'diffdrive_ros.tools.demo', '--learn',
                            '--quick', '--out', str(out)], capture_output=True, text=True,
