@@ -30,7 +30,7 @@ import sys
 import time
 from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
 
-from diffdrive_ros.learn.config import nav_config, NavConfig, TaskConfig
+from diffdrive_ros.learn.config import nav_config, NavConfig, RewardConfig, TaskConfig
 from diffdrive_ros.learn.observation import ObservationConfig
 from diffdrive_ros.learn.policy import MlpPolicy, random_policy, StraightToGoal
 from diffdrive_ros.learn.train import evaluate, Generation, train, TrainConfig
@@ -53,10 +53,12 @@ SCAN = {'scan.angle_increment': 2.0 * math.pi / BEAMS,
 ACTION_LOW, ACTION_HIGH = (-0.2, -1.5), (0.8, 1.5)
 #: The task: episodes of at most 30 s, goals 1 to 6 m away (straight line).
 TASK = TaskConfig(time_limit=30.0, goal_distance=(1.0, 6.0))
+#: The reward's terms (the environments' defaults).
+REWARD = RewardConfig()
 #: The training, per stage (generations; population, episodes per candidate), and its seed.
 ROOM = TrainConfig(generations=8, population=24, episodes=8, max_steps=300, seed=1)
-WAREHOUSE = TrainConfig(generations=22, population=32, episodes=8, max_steps=300, seed=2,
-                        extra_std=0.1, init_std=0.3)
+WAREHOUSE = TrainConfig(generations=20, population=32, episodes=24, max_steps=300, seed=2,
+                        init_std=0.5, extra_std=0.3, extra_decay=15, elite=0.25)
 #: The evaluation's episodes (their seeds), the same for the three policies.
 EVAL_EPISODES = 100
 EVAL_SEED = 100_000
@@ -82,7 +84,7 @@ def repo_map(name: str) -> Path:
 def navigation(map_file: Path) -> NavConfig:
     """Return the environments' configuration: the base's defaults, the laser, map and task."""
     return nav_config(None, overrides=SCAN, maps=str(map_file), observation=OBSERVATION,
-                      task=TASK)
+                      task=TASK, reward=REWARD)
 
 
 def vector_maker(nav: NavConfig) -> Any:
@@ -387,7 +389,7 @@ def run_learn(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
         r.monitor.spin(0.5)
         r.stop_checked()
         log = (logs / 'policy_node.log').read_text(errors='replace')
-        reached = sorted(set(re.findall(r'\] (r\d+): goal reached', log)))
+        reached = sorted(set(re.findall(r'\]: (r\d+): goal reached', log)))
 
         r.begin('plot', f'plot {bag} (/{robots[0]}/odom) and {out / "ros_run.png"}')
         from diffdrive_ros.tools import plot
