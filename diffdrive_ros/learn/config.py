@@ -1,20 +1,20 @@
 """
 The learning environments' configuration: the node's parameter files, plus the task's own terms.
 
-:func:`nav_config` reads the ``ros__parameters`` of a node's YAML file (``config/*.yaml``) with
-the nodes' own reader and specs (:func:`diffdrive_ros.params.files.load_params_file`,
+:func:`nav_config` reads the ``ros__parameters`` of a node's YAML file (``config/*.yaml``) with the
+nodes' own reader and specs (:func:`diffdrive_ros.params.files.load_params_file`,
 :func:`diffdrive_ros.params.spec.resolve` over ``BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS``, as
-``base_node`` declares them, or ``FLEET_PARAMS`` for a ``fleet_node`` file), and builds the
-core's :class:`~diffdrive_ros.core.base.BaseConfig` with :func:`~diffdrive_ros.params.base.base_config`
+``base_node`` declares them, or ``FLEET_PARAMS`` for a ``fleet_node`` file), and builds the core's
+:class:`~diffdrive_ros.core.base.BaseConfig` with :func:`~diffdrive_ros.params.base.base_config`
 and the laser with :func:`~diffdrive_ros.params.world.scan_config`. So an environment built from
 ``config/base.yaml`` is the node's base: the model, limits, velocity response, noise and
 ``publish_rate`` all come from there. The map is the file's ``map:`` (loaded by
-:func:`diffdrive_ros.world.mapfile.load_map`, with ``unknown_occupied`` and ``map_origin_yaw``),
-or a list of map files, or generated maps (:func:`.maps.rooms_and_corridors`). A file without a
-map gets generated rooms and the ``scan.`` parameters as the node would use them with a map.
+:func:`diffdrive_ros.world.mapfile.load_map`, with ``unknown_occupied`` and ``map_origin_yaw``), or
+a list of map files, or generated maps (:func:`.maps.rooms_and_corridors`). A file without a map
+gets generated rooms and the ``scan.`` parameters as the node would use them with a map.
 
-What the task adds (the reward, the goal tolerance, the time limit) is in :class:`RewardConfig`
-and :class:`TaskConfig`, each term named and documented.
+What the task adds (the reward, the goal tolerance, the time limit) is in :class:`RewardConfig` and
+:class:`TaskConfig`, each term named and documented.
 """
 
 from dataclasses import dataclass, field
@@ -160,7 +160,7 @@ def read_values(config: Optional[str] = None, overrides: Optional[Mapping[str, A
     raw = {} if config is None else load_params_file(str(config), node_name)
     raw.update(overrides or {})
     values = resolve(specs, {k: v for k, v in raw.items() if k not in ROS_NODE_PARAMETERS})
-    return base_values(values) if node_name == 'fleet_node' else values
+    return values
 
 
 def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str, Any]] = None,
@@ -185,7 +185,7 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
     :raises ParameterError: one line naming what is wrong (a parameter, the file, a map).
     """
     values = read_values(config, overrides, node_name)
-    base = base_config(values)
+    base = base_config(base_values(values) if node_name == 'fleet_node' else values)
     scan = scan_config(values)
     sources = [values['map']] if maps is None and values['map'] else \
         [maps] if isinstance(maps, (str, Grid)) else list(maps or [])
