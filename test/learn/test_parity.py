@@ -54,7 +54,9 @@ REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 NS = 1_000_000_000
 SEED = 7
-START_NS = 2 * NS  # the first tick: a multiple of the 20 ms tick
+START_NS = 2 * NS  # the episode's first tick: a multiple of the 20 ms tick and of the scan's
+#: Ticks at rest before it, a whole number of scan periods (so START_NS is a scan's tick).
+WARM_UP = 50
 ATTEMPTS = 3
 OBS = ObservationConfig(beams=16)
 ENTRY = 'from diffdrive_ros.nodes.console import policy_node; policy_node()'
@@ -119,7 +121,7 @@ def draw_episode(params: Path) -> Tuple[List[float], List[float]]:
     return env.batch.map_poses()[0].tolist(), env.batch.episode_goal_map()[0].tolist()
 
 
-def live_run(context: Any, executor: Any, params: Path, policy_path: Path, goal: List[float],
+def live_run(context: Any, executor: Any, params: Path, policy_path: Path, goal_xy: List[float],
              steps: int, ticks_per_step: int, dt_ns: int) -> np.ndarray:
     """Run fleet_node and policy_node on the test's /clock in lock-step; odometry per step."""
     import rclpy
@@ -159,22 +161,31 @@ def live_run(context: Any, executor: Any, params: Path, policy_path: Path, goal:
                           and rig.count_publishers('/r0/odom') >= 1
                           and rig.count_publishers('/r0/cmd_vel') >= 1, timeout=60.0), \
             'fleet_node and policy_node did not come up'
-        msg = PoseStamped()
-        msg.header.frame_id = 'map'
-        msg.pose.position.x, msg.pose.position.y = goal
-        goal_pub.publish(msg)
-        poses = []
         tick = Clock()
-        for k in range(steps * ticks_per_step + 1):
-            t = START_NS + k * dt_ns
+
+        def at(t: int, guard: float) -> bool:
+            """Put /clock at t until the tick's odometry is seen (best effort: said again)."""
             tick.clock.sec, tick.clock.nanosec = divmod(t, NS)
 
-            def ticked() -> bool:  # /clock is best effort: said again until the tick is seen
+            def ticked() -> bool:
                 if t in odom:
                     return True
                 clock.publish(tick)
                 return False
-            assert spin_until(executor, ticked, timeout=30.0), f'no odom at {t}'
+            return spin_until(executor, ticked, timeout=guard)
+        # Warm-up, at rest (no goal yet: policy_node sends nothing): the first ticks' messages
+        # may go out before fleet_node's writers know our reader, so they are not awaited.
+        for k in range(WARM_UP, 0, -1):
+            at(START_NS - k * dt_ns, 1.0)
+        goal = PoseStamped()
+        goal.header.frame_id = 'map'
+        goal.pose.position.x, goal.pose.position.y = goal_xy
+        poses = []
+        for k in range(steps * ticks_per_step + 1):
+            t = START_NS + k * dt_ns
+            assert at(t, 30.0), f'no odom at {t}'
+            if k == 0:  # the goal with the episode's first scan, which policy_node keeps
+                goal_pub.publish(goal)
             if k % ticks_per_step == 0:
                 poses.append(odom[t])
                 if k < steps * ticks_per_step:
