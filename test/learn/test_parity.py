@@ -26,9 +26,11 @@ What makes the two runs equal, and how this test holds them to it:
   a normalised range by 1e-7 and so the command by about as much; poses and twists travel as
   float64. The tolerance is ``test_live.py``'s, 1 cm and 0.01 rad, at every step; the run is
   expected to agree to far less (the worst error is printed).
-* A command could in principle reach ``fleet_node`` after the test sees it and moves the
-  clock on (two readers of one writer): a second, independent run is allowed, as in
-  ``test_live.py``, and every attempt is printed.
+* A command can reach ``fleet_node`` after the test sees it and moves the clock on (two
+  readers of one writer, and nothing the test can wait on in between): it then acts a tick
+  late, a different input. At a load of 10 on the two cores one run in three had such a slip
+  (12 mm once; 0.1 mm near the goal, where the robot is slow, otherwise), so up to two more
+  independent runs are allowed, as in ``test_live.py``, and every attempt is printed.
 """
 
 import math
