@@ -302,7 +302,7 @@ def _console_script(tmp_path: Path, name: str) -> Path:
 @pytest.mark.slow
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.parametrize('script', ['base_node', 'fleet_node', 'wander_node',
-                                    'trajectory_node'])
+                                    'trajectory_node', 'policy_node'])
 def test_a_signal_while_the_modules_load_exits_quietly(tmp_path: Path, script: str,
                                                        sig: int) -> None:
     """
@@ -331,7 +331,8 @@ def test_every_node_executable_enters_through_the_console_module() -> None:
 
     nodes = {name: target for name, target in _entry_points().items()
              if target[0].startswith('diffdrive_ros.nodes')}
-    assert set(nodes) == {'base_node', 'fleet_node', 'wander_node', 'trajectory_node'}
+    assert set(nodes) == {'base_node', 'fleet_node', 'wander_node', 'trajectory_node',
+                          'policy_node'}
     for name, (module, func) in nodes.items():
         assert (module, func) == ('diffdrive_ros.nodes.console', name)
         assert callable(getattr(console, func))
