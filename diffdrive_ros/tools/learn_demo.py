@@ -259,11 +259,15 @@ def ros_episodes(nav: NavConfig, count: int, spacing: float = 1.5
 
 def fleet_parameters_file(path: Path, robots: List[str], poses: np.ndarray,
                           map_file: Path) -> Path:
-    """Write fleet_node's file: the robots at their starts, the map, its own clock."""
+    """
+    Write fleet_node's file: the robots at their starts, the map, its own clock.
+
+    cmd_vel is a Twist, as the demos' monitor and ``record`` take it (one type per topic).
+    """
     path.write_text(yaml.safe_dump({'fleet_node': {'ros__parameters': {
         'robots': robots, 'initial_poses': [round(float(v), 9) for v in poses.ravel()],
         'map': str(map_file), 'publish_clock': True, 'speed_factor': SPEED_FACTOR,
-        'cmd_vel_type': 'twist_stamped', 'reset_services': False, **SCAN}}},
+        'cmd_vel_type': 'twist', 'reset_services': False, **SCAN}}},
         sort_keys=False))
     return path
 
@@ -272,7 +276,7 @@ def policy_parameters_file(path: Path, robots: List[str], policy: Path) -> Path:
     """Write policy_node's file: the same robots, the saved policy, sim time."""
     path.write_text(yaml.safe_dump({'policy_node': {'ros__parameters': {
         'robots': robots, 'policy': str(policy), 'use_sim_time': True,
-        'cmd_vel_type': 'twist_stamped', 'goal_tolerance': TASK.goal_tolerance}}},
+        'cmd_vel_type': 'twist', 'goal_tolerance': TASK.goal_tolerance}}},
         sort_keys=False))
     return path
 
@@ -378,8 +382,7 @@ def run_learn(args: argparse.Namespace, stream: TextIO = sys.stdout) -> int:
             msg.pose.position.x, msg.pose.position.y = (float(v) for v in goal)
             msg.pose.orientation.w = 1.0
             pub.publish(msg)
-        r.wait_for("policy_node's cmd_vel publishers", lambda: all(
-            goals_node.count_publishers(f'/{n}/cmd_vel') >= 1 for n in robots))
+        r.wait_for('the first command', lambda: r.monitor.counts['cmd_vel'] > 0)
 
         r.begin('drive', f'{duration:.0f} s of sim time ({duration / SPEED_FACTOR:.0f} s)')
         r.run_for(duration / SPEED_FACTOR)
