@@ -24,7 +24,7 @@ TF2_ENV := AMENT_PREFIX_PATH=$(TF2_PREFIX):$(abspath $(VENV)) \
 	PYTHONPATH=$(TF2_PREFIX)/lib/python3.11/site-packages$${PYTHONPATH:+:$$PYTHONPATH} \
 	LD_LIBRARY_PATH=$(TF2_PREFIX)/lib:$(abspath $(VENV))/lib$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}
 
-.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet demo-world calibration-demo rviz-view docs-pictures bench lint clean
+.PHONY: venv tf2_msgs tf2-env test test-fast demo demo-fleet demo-world demo-learn calibration-demo rviz-view docs-pictures bench lint clean
 
 venv: $(STAMP)
 
@@ -74,6 +74,11 @@ demo-fleet: $(STAMP) $(TF2_STAMP)
 demo-world: $(STAMP) $(TF2_STAMP)
 	$(TF2_ENV) $(BIN)/demo --world 8 --out out/demo-world
 
+# Train a policy with numpy in maps/room then the warehouse, drive fleet_node with it through
+# policy_node, record and plot (docs/learn.md).
+demo-learn: $(STAMP) $(TF2_STAMP)
+	$(TF2_ENV) $(BIN)/demo --learn --out out/demo-learn
+
 calibration-demo: $(STAMP)
 	$(BIN)/calibration_demo --out out/calibration
 
@@ -87,9 +92,10 @@ rviz-view: $(STAMP) $(TF2_STAMP)
 DOCS_PICTURES := out/demo/trajectory.png:docs/trajectory.png \
 	out/demo/tracking.png:docs/tracking.png out/demo-fleet/fleet.png:docs/fleet.png \
 	out/demo-world/world.png:docs/world_demo.png out/calibration/calibration.png:docs/calibration.png \
-	out/rviz_view/rviz_view.png:docs/rviz_view.png
+	out/rviz_view/rviz_view.png:docs/rviz_view.png out/demo-learn/episodes.png:docs/learn.png \
+	out/demo-learn/curve.png:docs/learn_curve.png
 
-docs-pictures: demo demo-fleet demo-world calibration-demo rviz-view
+docs-pictures: demo demo-fleet demo-world calibration-demo rviz-view demo-learn
 	for pair in $(DOCS_PICTURES); do cp "$${pair%%:*}" "$${pair#*:}"; done
 
 bench: $(STAMP)
