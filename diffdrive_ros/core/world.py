@@ -282,6 +282,9 @@ class ScanConfig:
     :param mount: the sensor's pose ``[x, y, yaw]`` on ``base_link``.
     :param noise_stddev: Gaussian range noise (m), >= 0 (0: exact ranges).
     :param use_inf: REP 117's ``+inf`` for no return; False: ``range_max - 0.1``.
+    :param stagger: each robot scans at its own phase of the period (a share of the fleet per
+        tick); False: every robot at the same ticks, robot 0's (a fleet observed at once, as
+        :class:`diffdrive_ros.learn.fleet.DiffDriveFleet` steps every agent together).
     :raises ValueError: naming the field that is out of range.
     """
 
@@ -294,6 +297,7 @@ class ScanConfig:
     mount: Tuple[float, float, float] = (0.0, 0.0, 0.0)
     noise_stddev: float = 0.0
     use_inf: bool = True
+    stagger: bool = True
 
     def __post_init__(self) -> None:
         """Check the fields (the beam angles via :func:`.raycast.beam_angles`)."""
@@ -377,8 +381,11 @@ class World:
         self.touching = np.zeros(self.count, dtype=bool)
         self._scans = np.zeros(self.count, dtype=np.uint64)
         tick_ns = None if tick_rate is None else int(round(1e9 / tick_rate))
-        self._schedule = None if scan is None \
-            else StaggeredSchedule(scan.rate, self.count, tick_ns, turns)
+        together = scan is not None and not scan.stagger
+        self._schedule = None if scan is None else StaggeredSchedule(
+            scan.rate, 1, tick_ns) if together else StaggeredSchedule(
+            scan.rate, self.count, tick_ns, turns)
+        self._together = together
 
     def place(self, poses: ArrayLike, pitch: float,
               min_pitch: Optional[float] = None) -> np.ndarray:
@@ -432,7 +439,8 @@ class World:
         its scan times, so a tick scans a share of the fleet, at most ``ceil(N / k)`` robots
         for ``k`` ticks per period (``base_node``, N = 1: the first tick, then every ``1 / rate``).
         A clock that jumps back, or stalls and jumps forward, restarts the schedule from the
-        tick, the robots keeping their turns: never a burst of the whole fleet.
+        tick, the robots keeping their turns: never a burst of the whole fleet. With
+        ``scan.stagger`` false every robot is due at robot 0's ticks.
 
         :param now_ns: the tick time, ns.
         :returns: ``(M,)`` sorted robot indices to pass to :meth:`scan` (empty: none, or no
@@ -440,6 +448,9 @@ class World:
         """
         if self._schedule is None:
             return np.zeros(0, dtype=np.int64)
+        if self._together:  # scan.stagger false: robot 0's schedule for every robot
+            due = self._schedule.due(now_ns)
+            return np.arange(self.count if due.size else 0, dtype=np.int64)
         return self._schedule.due(now_ns)
 
     def set_grid(self, grid: Optional[Grid]) -> None:

@@ -8,7 +8,9 @@ contact with each other (:func:`~diffdrive_ros.core.contact.move_discs`). Each a
 action and reward of ``DiffDriveNav-v0``. An agent whose episode ends leaves ``agents``; its body
 is commanded to rest (it stops within the base's deceleration limits) and stays, an obstacle to the
 others. Starts are drawn clear of each other (their bodies and ``goal_tolerance`` apart), goals
-too.
+too. Every agent is observed at the end of each step, all at once: the ``fleet_node`` that is this
+environment's twin scans every robot together (``scan.stagger: false``; by default it staggers
+them, each robot at its own phase of the period).
 """
 
 import math

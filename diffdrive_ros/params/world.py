@@ -71,6 +71,10 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('scan.use_inf', True,
               'No return is +inf (REP 117); false: scan.range_max - 0.1, as nav2_loopback_sim.',
               read_only=True),
+    ParamSpec('scan.stagger', True,
+              "Each robot scans at its own phase of the period, a share of the fleet per tick; "
+              "false: every robot at the same ticks (a DiffDriveFleet episode's ROS twin).",
+              read_only=True),
 )
 
 
@@ -107,6 +111,6 @@ def scan_config(values: Mapping[str, Any]) -> Optional[ScanConfig]:
                           range_min=values['scan.range_min'], range_max=values['scan.range_max'],
                           rate=values['scan.rate'], mount=tuple(values['scan.mount']),
                           noise_stddev=values['scan.noise_stddev'],
-                          use_inf=values['scan.use_inf'])
+                          use_inf=values['scan.use_inf'], stagger=values['scan.stagger'])
     except ValueError as err:
         raise ParameterError('scan', '', str(err)) from None

@@ -780,3 +780,20 @@ def test_an_initialpose_is_checked_against_the_others_without_the_fleets_broad_p
     assert calls == []
     assert [p.split(':')[0] for p in world.start_problems(poses)] == []
     assert calls == [n]  # the whole fleet's check keeps the broad phase
+
+
+def test_scan_stagger_false_scans_every_robot_at_robot_zeros_ticks() -> None:
+    """
+    ``scan.stagger: false``: the whole fleet at the ticks robot 0 scans at, and only then.
+
+    DiffDriveFleet observes every agent at once; fleet_node with this parameter is its twin
+    (test/learn/test_parity.py). Failed before: there was no such field, robots took turns.
+    """
+    tick, count = 20_000_000, 7
+    ticks = [NS_PER_S + n * tick for n in range(100)]
+    together = _due(World(None, R, count, ScanConfig(rate=10.0, stagger=False), tick_rate=50.0),
+                    ticks)
+    alone = _due(World(None, R, 1, ScanConfig(rate=10.0), tick_rate=50.0), ticks)
+    assert [d == list(range(count)) for d in together] == [d == [0] for d in alone]
+    assert all(d in ([], list(range(count))) for d in together)
+    assert sum(bool(d) for d in together) == 20  # 10 Hz over 2 s

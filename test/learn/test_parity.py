@@ -94,7 +94,9 @@ def _params_file(path: Path, start: List[float], robots: Sequence[str] = ('r0',)
         'fleet_node:\n  ros__parameters:\n    use_sim_time: true\n'
         f'    robots: [{", ".join(robots)}]\n'
         f'    map: {REPO / "maps" / "room.yaml"}\n    initial_poses: {list(start)}\n'
-        '    cmd_vel_type: twist_stamped\n    reset_services: false\n')
+        '    cmd_vel_type: twist_stamped\n    reset_services: false\n'
+        # DiffDriveFleet observes every agent at once: its twin scans every robot together
+        + ('    scan:\n      stagger: false\n' if len(robots) > 1 else ''))
     return path
 
 
