@@ -23,9 +23,12 @@ occupied cell it enters (or to the first disc it meets), not a cell-centre dista
 
 Cells outside the grid are free, so a ray that leaves the grid's rectangle has no return.
 Other robots are discs: the nearer root of ``|o + t u - c|^2 = r^2``. A sensor's own disc
-(``own``) is left out. Out-of-range values follow REP 117: ``+inf`` for no return within
-``range_max``, ``-inf`` for a return nearer than ``range_min`` (nav2_loopback_sim's
-``use_inf: false`` alternative is the ``no_return`` argument).
+(``own``) is left out. Compiled, the discs come from a broad phase built once per call for all
+its sensors (buckets of ``range_max`` plus the largest radius: a sensor tries the discs of its
+bucket and the eight around it, not all K), each on its own fan of beams. Out-of-range values
+follow REP 117: ``+inf`` for no return within ``range_max``, ``-inf`` for a return nearer than
+``range_min`` (nav2_loopback_sim's ``use_inf: false`` alternative is the ``no_return``
+argument).
 
 **Two engines, one answer.** Where numba can be imported, the loops run compiled, ray by ray
 (:mod:`.raycast_jit`, the same arithmetic in the same order); otherwise, or with
@@ -344,11 +347,12 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1) if beams is None else beams
         kernels = _kernels(jit)
         if kernels is not None and a.size > 1 and np.all(np.diff(a) > 0.0):
-            # increasing beams (any LaserScan): each disc is tried on its own fan of beams only
+            # increasing beams (any LaserScan): each disc near the sensor (a broad phase) is tried
+            # on its own fan of beams only
             c = np.asarray(centres, dtype=float).reshape(-1, 2)
             rad = np.broadcast_to(np.asarray(radii, dtype=float), (c.shape[0],))
             own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(-1)
-            kernels.disc_distances_fan(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(
+            kernels.disc_distances_near(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(
                 p[:, 2]), a, dirs, c, np.ascontiguousarray(rad), own_idx.astype(np.int64),
                 float(range_max), dist)
         else:

@@ -216,22 +216,56 @@ def disc_distances(origins, directions, centres, radii, own, reach, out):  # pra
 
 
 @_njit
-def disc_distances_fan(origins, yaw, angles, directions, centres, radii, own, reach,
-                       out):  # pragma: no cover - compiled
+def _first_at_least(angles, guess, x):  # pragma: no cover - compiled
+    """Return ``searchsorted(angles, x)``: the first index with angle >= ``x``, near ``guess``."""
+    n = angles.shape[0]
+    i = 0 if not guess >= 0.0 else (n if guess >= n else int(guess))  # NaN: 0
+    while i > 0 and angles[i - 1] >= x:
+        i -= 1
+    while i < n and angles[i] < x:
+        i += 1
+    return i
+
+
+@_njit
+def _first_above(angles, guess, x):  # pragma: no cover - compiled
+    """Return ``searchsorted(angles, x, 'right')``: the first index whose angle is > ``x``."""
+    n = angles.shape[0]
+    i = 0 if not guess >= 0.0 else (n if guess >= n else int(guess))  # NaN: 0
+    while i > 0 and angles[i - 1] > x:
+        i -= 1
+    while i < n and angles[i] <= x:
+        i += 1
+    return i
+
+
+@_njit
+def disc_distances_near(origins, yaw, angles, directions, centres, radii, own, reach,
+                        out):  # pragma: no cover - compiled
     """
     Lower ``out`` as :func:`disc_distances` does, for beams at increasing angles on each sensor.
 
-    A disc is tried only on the beams within its angular half-width ``asin(r / d)`` (plus
-    1e-6 rad) of its bearing, found by bisection, so the cost grows with the beams that can
-    meet it.
+    **The broad phase**, built once per call for all its sensors: the discs are sorted
+    (counting sort) into square buckets of edge ``s = 1.001 (max(reach, 0) + max r) + 1e-9``;
+    a disc that can be within ``reach`` of a sensor, or hold it, has its centre within
+    ``s / 1.001`` of it, so in the sensor's bucket or the eight around it. Discs with a
+    non-finite centre never lower a range and are left out; with more buckets than
+    ``16 K + 64`` (discs spread far apart, or an infinite reach), all discs share one bucket.
+    The order in which the discs are tried changes no range (a range is the least root, or 0
+    inside a disc).
 
-    On those beams the arithmetic is :func:`disc_distances`'s, so the ranges are the same; the
-    beams left out miss the disc by far more than rounding (at 1e-6 rad outside the tangent,
-    ``b^2 - c`` is below ``-2e-6 r sqrt(d^2 - r^2)``).
+    **Each disc near** is tried only on the beams within its angular half-width
+    ``asin(r / d)`` (plus 1e-6 rad) of its bearing: ``searchsorted``'s indices, found from the
+    index the even spacing predicts and moved to their exact place. On those beams the
+    arithmetic is :func:`disc_distances`'s, so the ranges are the same; the beams left out miss
+    the disc by far more than rounding (at 1e-6 rad outside the tangent, ``b^2 - c`` is below
+    ``-2e-6 r sqrt(d^2 - r^2)``). A beam whose range is already at most
+    ``d - r - 1e-6 (1 + d)`` is not tried: the root is at least ``d - r`` less its rounding
+    (below ``1e-7 d``, even at a tangent), so it would not lower that range.
 
     :param origins: ``(R, 2)`` sensor positions (m).
     :param yaw: ``(R,)`` sensor headings (rad): beam ``b`` points at ``yaw + angles[b]``.
-    :param angles: ``(B,)`` strictly increasing beam angles on the sensor (rad).
+    :param angles: ``(B,)`` strictly increasing beam angles on the sensor (rad), ``B >= 2``.
     :param directions: ``(R, B, 2)`` the beams' unit directions, ``cos`` and ``sin`` of those.
     :param centres: ``(K, 2)`` disc centres (m).
     :param radii: ``(K,)`` disc radii (m).
@@ -239,34 +273,95 @@ def disc_distances_fan(origins, yaw, angles, directions, centres, radii, own, re
     :param reach: discs beyond this distance (m) are not looked at.
     :param out: ``(R, B)`` ranges (m), lowered in place where a disc is nearer.
     """
+    k_count = centres.shape[0]
+    r_max = 0.0
+    x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
+    finite = 0
+    for k in range(k_count):
+        x, y = centres[k, 0], centres[k, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            finite += 1
+            x0, y0, x1, y1 = min(x0, x), min(y0, y), max(x1, x), max(y1, y)
+            r_max = max(r_max, radii[k])
+    if finite == 0:
+        return
+    s = 1.001 * (max(reach, 0.0) + r_max) + 1e-9
+    nx, ny = math.inf, math.inf
+    if s > 0.0 and math.isfinite(s):
+        nx = math.floor((x1 - x0) / s) + 1.0
+        ny = math.floor((y1 - y0) / s) + 1.0
+    one = not nx * ny <= 16.0 * k_count + 64.0  # NaN too
+    nxi, nyi = (1, 1) if one else (int(nx), int(ny))
+    start = np.zeros(nxi * nyi + 1, dtype=np.int64)
+    bucket = np.full(k_count, -1, dtype=np.int64)
+    for k in range(k_count):
+        x, y = centres[k, 0], centres[k, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            bucket[k] = 0 if one else (min(int((y - y0) / s), nyi - 1) * nxi
+                                       + min(int((x - x0) / s), nxi - 1))
+            start[bucket[k] + 1] += 1
+    for c in range(nxi * nyi):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(finite, dtype=np.int64)
+    for k in range(k_count):
+        if bucket[k] >= 0:
+            order[fill[bucket[k]]] = k
+            fill[bucket[k]] += 1
     two_pi = 2.0 * math.pi
     b_count = angles.shape[0]
     first, last = angles[0], angles[b_count - 1]
+    per_beam = (b_count - 1) / (last - first)
     for r in range(origins.shape[0]):
-        for k in range(centres.shape[0]):
-            if k == own[r]:
+        i_lo, i_hi, j_lo, j_hi = 0, 0, 0, 0
+        if not one:
+            qx = math.floor((origins[r, 0] - x0) / s)
+            qy = math.floor((origins[r, 1] - y0) / s)
+            if not (-1.0 <= qx <= nx and -1.0 <= qy <= ny):  # NaN too: no disc near
                 continue
-            rx = centres[k, 0] - origins[r, 0]
-            ry = centres[k, 1] - origins[r, 1]
-            cc = (rx * rx + ry * ry) - radii[k] * radii[k]
-            if cc <= 0.0:  # inside the disc: every beam sees 0
-                for b in range(b_count):
-                    out[r, b] = 0.0
+            i_lo, i_hi = max(int(qx) - 1, 0), min(int(qx) + 1, nxi - 1)
+            j_lo, j_hi = max(int(qy) - 1, 0), min(int(qy) + 1, nyi - 1)
+        inside = False
+        for j in range(j_lo, j_hi + 1):
+            for i in range(i_lo, i_hi + 1):
+                c = j * nxi + i
+                for m in range(start[c], start[c + 1]):
+                    k = order[m]
+                    if k == own[r]:
+                        continue
+                    rx = centres[k, 0] - origins[r, 0]
+                    ry = centres[k, 1] - origins[r, 1]
+                    cc = (rx * rx + ry * ry) - radii[k] * radii[k]
+                    if cc <= 0.0:  # inside the disc: every beam sees 0
+                        for b in range(b_count):
+                            out[r, b] = 0.0
+                        inside = True
+                        break
+                    dist = math.sqrt(rx * rx + ry * ry)
+                    if dist - radii[k] > reach or not math.isfinite(dist):  # no finite root
+                        continue
+                    lowest = dist - radii[k] - 1e-6 * (1.0 + dist)
+                    half = math.asin(min(radii[k] / dist, 1.0)) + 1e-6
+                    bearing = math.atan2(ry, rx) - yaw[r]
+                    if not math.isfinite(bearing):  # a NaN heading: NaN beams, no root
+                        continue
+                    m_lo = math.ceil((first - bearing - half) / two_pi)
+                    m_hi = math.floor((last - bearing + half) / two_pi)
+                    for turn in range(m_lo, m_hi + 1):
+                        lo = bearing - half + two_pi * turn
+                        hi = bearing + half + two_pi * turn
+                        b0 = _first_at_least(angles, math.ceil((lo - first) * per_beam), lo)
+                        b1 = _first_above(angles, math.floor((hi - first) * per_beam) + 1.0, hi)
+                        for b in range(b0, b1):
+                            if out[r, b] <= lowest:
+                                continue
+                            bb = directions[r, b, 0] * rx + directions[r, b, 1] * ry
+                            disc = bb * bb - cc
+                            if disc >= 0.0:
+                                t = bb - math.sqrt(disc)
+                                if 0.0 <= t < out[r, b]:
+                                    out[r, b] = t
+                if inside:
+                    break
+            if inside:
                 break
-            dist = math.sqrt(rx * rx + ry * ry)
-            if dist - radii[k] > reach:
-                continue
-            half = math.asin(min(radii[k] / dist, 1.0)) + 1e-6
-            bearing = math.atan2(ry, rx) - yaw[r]
-            m_lo = math.ceil((first - bearing - half) / two_pi)
-            m_hi = math.floor((last - bearing + half) / two_pi)
-            for m in range(m_lo, m_hi + 1):
-                lo = bearing - half + two_pi * m
-                hi = bearing + half + two_pi * m
-                for b in range(np.searchsorted(angles, lo), np.searchsorted(angles, hi, 'right')):
-                    bb = directions[r, b, 0] * rx + directions[r, b, 1] * ry
-                    disc = bb * bb - cc
-                    if disc >= 0.0:
-                        t = bb - math.sqrt(disc)
-                        if 0.0 <= t < out[r, b]:
-                            out[r, b] = t

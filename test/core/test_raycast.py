@@ -348,3 +348,55 @@ def test_sensor_poses_from_a_mount() -> None:
     """A mount 0.1 m ahead and turned by pi/2 on a body at (1, 2) heading +y."""
     p = sensor_poses([[1.0, 2.0, math.pi / 2]], [0.1, 0.0, math.pi / 2])
     np.testing.assert_allclose(p, [[1.0, 2.1, math.pi]], atol=1e-12)
+
+
+def _discs_exact(origins, directions, centres, radii, own, reach, out):
+    """Every disc on every beam, the kernels' arithmetic elementwise (no broad phase, no fan)."""
+    out = out.copy()
+    for r in range(origins.shape[0]):
+        rx = centres[:, 0] - origins[r, 0]
+        ry = centres[:, 1] - origins[r, 1]
+        cc = (rx * rx + ry * ry) - radii * radii
+        with np.errstate(invalid='ignore'):
+            other = np.arange(centres.shape[0]) != own[r]
+            use = other & ~(np.sqrt(rx * rx + ry * ry) - radii > reach)
+            if np.any(other & (cc <= 0.0)):  # inside a disc, near or not
+                out[r] = 0.0
+                continue
+            rx, ry, cc = rx[use], ry[use], cc[use]
+            bb = directions[r, :, 0, None] * rx[None, :] + directions[r, :, 1, None] * ry[None, :]
+            disc = bb * bb - cc[None, :]
+            t = bb - np.sqrt(disc)
+            t = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
+        out[r] = np.minimum(out[r], t.min(axis=1, initial=np.inf))
+    return out
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('spread, reach', [(6.0, 12.0), (60.0, 12.0), (60.0, 3.0),
+                                           (1e7, 12.0), (6.0, 0.0), (6.0, -0.1), (6.0, math.inf)])
+def test_the_discs_broad_phase_gives_every_discs_ranges_bit_for_bit(spread, reach) -> None:
+    """Buckets of near discs, the fan's exact indices and skipped beams change no bit."""
+    from diffdrive_ros.core import raycast_jit
+    rng = np.random.default_rng(int(spread) % 1000 + 7)
+    k = 300
+    centres = rng.uniform(-spread, spread, (k, 2))
+    centres[5] = [np.nan, 1.0]
+    centres[6] = [np.inf, 0.0]
+    radii = rng.uniform(0.05, 0.6, k)
+    origins = np.concatenate([centres[10:60] + rng.normal(0.0, 0.01, (50, 2)),
+                              rng.uniform(-spread, spread, (30, 2)),
+                              centres[60:61] + 0.01])  # the last inside disc 60, not its own
+    own = np.concatenate([np.arange(10, 60), np.full(31, -1)]).astype(np.int64)
+    yaw = rng.uniform(-4.0, 4.0, origins.shape[0])
+    for angles in (FULL, np.linspace(-0.3, 1.2, 40)):
+        phi = yaw[:, None] + angles[None, :]
+        dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        grid = np.where(rng.uniform(size=phi.shape) < 0.5, rng.uniform(0.0, 8.0, phi.shape),
+                        np.inf)  # the grid's ranges, which a disc lowers or not
+        want = _discs_exact(origins, dirs, centres, radii, own, reach, grid)
+        got = grid.copy()
+        raycast_jit.disc_distances_near(origins, yaw, angles, dirs, centres, radii, own, reach,
+                                        got)
+        np.testing.assert_array_equal(got, want)
+        assert np.count_nonzero(got < grid) > (0 if spread > 100 or reach <= 0 else 50)
