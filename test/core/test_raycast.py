@@ -400,3 +400,24 @@ def test_the_discs_broad_phase_gives_every_discs_ranges_bit_for_bit(spread, reac
                                         got)
         np.testing.assert_array_equal(got, want)
         assert np.count_nonzero(got < grid) > (0 if spread > 100 or reach <= 0 else 50)
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('rays', [1, 2, 3, 5, 7, 360 * 9 + 1])
+def test_rays_in_flight_leave_every_range_as_one_ray_at_a_time(rays) -> None:
+    """The lanes of the compiled caster: any ray count, the numpy answer and the traversal's."""
+    rng = np.random.default_rng(rays)
+    values = np.where(rng.uniform(size=(90, 120)) < 0.04, 100, 0).astype(np.int8)
+    values[rng.uniform(size=values.shape) < 0.02] = -1
+    g = Grid(values, 0.05, (-1.0, -2.0, 0.0))
+    origins = rng.uniform([-0.5, -0.5], [125.0, 95.0], (rays, 2))  # some outside the grid
+    phi = rng.uniform(-4.0, 4.0, rays)
+    directions = np.column_stack([np.cos(phi), np.sin(phi)])
+    got = grid_distances(g, origins, directions, 80.0, 'march', jit=True)
+    np.testing.assert_array_equal(got, grid_distances(g, origins, directions, 80.0, 'march',
+                                                      jit=False))
+    exact = grid_distances(g, origins, directions, 80.0, 'traverse', jit=True)
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(exact))
+    hit = np.isfinite(exact)
+    np.testing.assert_allclose(got[hit], exact[hit], rtol=0.0, atol=1e-12)
+    assert rays < 100 or hit.mean() > 0.5
