@@ -331,11 +331,12 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     p = np.atleast_2d(np.asarray(poses, dtype=float))
     a = np.asarray(angles, dtype=float).reshape(-1)
     phi = p[:, 2, None] + a[None, :]
-    dist = np.full(phi.shape, np.inf)
     beams = None  # (R, B, 2) the beams' directions in map, if already computed
-    if grid is not None:
+    if grid is None:
+        dist = np.full(phi.shape, np.inf)
+    else:
         o = grid.to_cells(p[:, :2])
-        g = grid.to_grid_angle(phi)
+        g = phi if grid.origin[2] == 0.0 else grid.to_grid_angle(phi)  # phi - 0: phi's bits
         dirs = np.stack([np.cos(g), np.sin(g)], axis=-1)
         if grid.origin[2] == 0.0:  # the grid frame is map's: the same directions, bit for bit
             beams = dirs
@@ -358,5 +359,7 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         else:
             dist = disc_distances(p[:, :2], dirs, centres, radii, own, jit=jit, out=dist,
                                   reach=range_max)
-    out = np.where(dist > range_max, no_return, dist)
-    return np.where(dist < range_min, -np.inf, out)
+    far, near = dist > range_max, dist < range_min
+    dist[far] = no_return  # dist is this call's own array
+    dist[near] = -np.inf
+    return dist
