@@ -49,6 +49,7 @@ from .grid import Grid
 
 METHODS = ('march', 'traverse')
 _DISC_CHUNK = 1 << 20
+_NEAR_FROM = 64  # discs above which numpy looks for the near ones sensor by sensor
 _ENGINE = 'raycast_jit'
 
 
@@ -290,19 +291,40 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
                                np.ascontiguousarray(rad), own_idx.astype(np.int64),
                                float(reach), out)
         return out
+    if k > _NEAR_FROM and math.isfinite(reach):
+        # a broad phase, sensor by sensor: the discs that can be within reach, or hold it
+        # (skipped: d - r > max(reach, 0) + 1e-6 (1 + d), so their roots, rounded, exceed
+        # reach, and cast gives no_return there as before)
+        for r in range(r_count):
+            rel = c - origins[r]
+            with np.errstate(invalid='ignore'):
+                dist = np.hypot(rel[:, 0], rel[:, 1])
+                near = ~(dist - rad > max(reach, 0.0) + 1e-6 * (1.0 + dist))
+            if 0 <= own_idx[r] < k:
+                near[own_idx[r]] = False
+            if near.any():
+                _lower_discs(origins[r:r + 1], directions[r:r + 1], c[near], rad[near],
+                             np.full(1, -1), out[r:r + 1])
+        return out
     rows = max(1, _DISC_CHUNK // max(1, b_count * k))
     for r0 in range(0, r_count, rows):
         sl = slice(r0, r0 + rows)
-        rel = c[None, :, :] - origins[sl, None, :]  # (r, K, 2)
-        cc = np.einsum('rkj,rkj->rk', rel, rel) - rad[None, :] ** 2
-        cc = np.where(own_idx[sl, None] == np.arange(k)[None, :], np.inf, cc)  # own body
-        b = np.einsum('rbj,rkj->rbk', directions[sl], rel)
-        disc = b * b - cc[:, None, :]
-        with np.errstate(invalid='ignore'):
-            t = b - np.sqrt(disc)
-        t = np.where(cc[:, None, :] <= 0.0, 0.0, np.where((disc >= 0.0) & (t >= 0.0), t, np.inf))
-        out[sl] = np.minimum(out[sl], t.min(axis=2))
+        _lower_discs(origins[sl], directions[sl], c, rad, own_idx[sl], out[sl])
     return out
+
+
+def _lower_discs(origins: np.ndarray, directions: np.ndarray, c: np.ndarray, rad: np.ndarray,
+                 own_idx: np.ndarray, out: np.ndarray) -> None:
+    """Lower ``out`` (a view, in place) to the discs' roots on every beam: the numpy kernel."""
+    rel = c[None, :, :] - origins[:, None, :]  # (r, K, 2)
+    cc = np.einsum('rkj,rkj->rk', rel, rel) - rad[None, :] ** 2
+    cc = np.where(own_idx[:, None] == np.arange(c.shape[0])[None, :], np.inf, cc)  # own body
+    b = np.einsum('rbj,rkj->rbk', directions, rel)
+    disc = b * b - cc[:, None, :]
+    with np.errstate(invalid='ignore'):
+        t = b - np.sqrt(disc)
+    t = np.where(cc[:, None, :] <= 0.0, 0.0, np.where((disc >= 0.0) & (t >= 0.0), t, np.inf))
+    np.minimum(out, t.min(axis=2), out=out)
 
 
 def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: float,

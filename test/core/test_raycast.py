@@ -421,3 +421,26 @@ def test_rays_in_flight_leave_every_range_as_one_ray_at_a_time(rays) -> None:
     hit = np.isfinite(exact)
     np.testing.assert_allclose(got[hit], exact[hit], rtol=0.0, atol=1e-12)
     assert rays < 100 or hit.mean() > 0.5
+
+
+@pytest.mark.parametrize('spread, range_max', [(6.0, 8.0), (40.0, 8.0), (40.0, 0.5)])
+def test_numpy_looks_at_the_near_discs_only_and_gives_the_same_scans(spread, range_max) -> None:
+    """Above 64 discs numpy tries each sensor's near discs only: the scans of all discs."""
+    rng = np.random.default_rng(int(spread * range_max))
+    k = 200
+    centres = rng.uniform(-spread, spread, (k, 2))
+    centres[3] = [np.nan, 0.0]
+    radii = rng.uniform(0.05, 0.6, k)
+    poses = np.column_stack([np.concatenate([centres[10:40] + 0.01, centres[40:41] + 0.02,
+                                             rng.uniform(-spread, spread, (9, 2))]),
+                             rng.uniform(-4.0, 4.0, 40)])
+    own = np.concatenate([np.arange(10, 40), np.full(10, -1)])  # poses[30] inside disc 40
+    phi = poses[:, 2, None] + FULL[None, :]
+    dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    every = disc_distances(poses[:, :2], dirs, centres, radii, own, jit=False)  # all K
+    want = np.where(every > range_max, np.inf, every)
+    want = np.where(every < 0.1, -np.inf, want)
+    got = cast(None, poses, FULL, range_max, 0.1, centres=centres, radii=radii, own=own,
+               jit=False)
+    np.testing.assert_array_equal(got, want)
+    assert np.all(got[30] == -np.inf) and np.count_nonzero(np.isfinite(got)) > 100
