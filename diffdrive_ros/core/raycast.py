@@ -372,7 +372,8 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         if kernels is not None and a.size > 1 and np.all(np.diff(a) > 0.0):
             # increasing beams (any LaserScan): each disc near the sensor (a broad phase) is tried
             # on its own fan of beams only
-            c = np.asarray(centres, dtype=float).reshape(-1, 2)
+            # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
+            c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
             rad = np.broadcast_to(np.asarray(radii, dtype=float), (c.shape[0],))
             own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(-1)
             kernels.disc_distances_near(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(

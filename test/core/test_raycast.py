@@ -444,3 +444,17 @@ def test_numpy_looks_at_the_near_discs_only_and_gives_the_same_scans(spread, ran
                jit=False)
     np.testing.assert_array_equal(got, want)
     assert np.all(got[30] == -np.inf) and np.count_nonzero(np.isfinite(got)) > 100
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+def test_warm_up_compiles_what_a_fleets_scan_runs() -> None:
+    """A fleet's first scan after warm_up loads nothing new (its centres are a column slice)."""
+    from diffdrive_ros.core import raycast_jit
+    from diffdrive_ros.core.world import ScanConfig, World
+    warm_up()
+    kernels = (raycast_jit.grid_distances, raycast_jit.disc_distances_near)
+    known = [set(k.signatures) for k in kernels]
+    world = World(Grid(np.zeros((40, 40), np.int8), 0.1), 0.2, 3, scan=ScanConfig())
+    ranges = world.scan(np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.5], [3.0, 1.0, 1.0]]))
+    assert np.isfinite(ranges).any()
+    assert [set(k.signatures) for k in kernels] == known
