@@ -23,9 +23,12 @@ occupied cell it enters (or to the first disc it meets), not a cell-centre dista
 
 Cells outside the grid are free, so a ray that leaves the grid's rectangle has no return.
 Other robots are discs: the nearer root of ``|o + t u - c|^2 = r^2``. A sensor's own disc
-(``own``) is left out. Out-of-range values follow REP 117: ``+inf`` for no return within
-``range_max``, ``-inf`` for a return nearer than ``range_min`` (nav2_loopback_sim's
-``use_inf: false`` alternative is the ``no_return`` argument).
+(``own``) is left out. Compiled, the discs come from a broad phase built once per call for all
+its sensors (buckets of ``range_max`` plus the largest radius: a sensor tries the discs of its
+bucket and the eight around it, not all K), each on its own fan of beams. Out-of-range values
+follow REP 117: ``+inf`` for no return within ``range_max``, ``-inf`` for a return nearer than
+``range_min`` (nav2_loopback_sim's ``use_inf: false`` alternative is the ``no_return``
+argument).
 
 **Two engines, one answer.** Where numba can be imported, the loops run compiled, ray by ray
 (:mod:`.raycast_jit`, the same arithmetic in the same order); otherwise, or with
@@ -46,6 +49,7 @@ from .grid import Grid
 
 METHODS = ('march', 'traverse')
 _DISC_CHUNK = 1 << 20
+_NEAR_FROM = 64  # discs above which numpy looks for the near ones sensor by sensor
 _ENGINE = 'raycast_jit'
 
 
@@ -287,18 +291,25 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
                                np.ascontiguousarray(rad), own_idx.astype(np.int64),
                                float(reach), out)
         return out
+    if k > _NEAR_FROM and math.isfinite(reach):
+        # a broad phase, sensor by sensor: the discs that can be within reach, or hold it
+        # (skipped: d - r > max(reach, 0) + 1e-6 (1 + d), so their roots, rounded, exceed
+        # reach, and cast gives no_return there as before)
+        for r in range(r_count):
+            rel = c - origins[r]
+            with np.errstate(invalid='ignore'):
+                dist = np.hypot(rel[:, 0], rel[:, 1])
+                near = ~(dist - rad > max(reach, 0.0) + 1e-6 * (1.0 + dist))
+            if 0 <= own_idx[r] < k:
+                near[own_idx[r]] = False
+            if near.any():
+                _lower_discs(origins[r:r + 1], directions[r:r + 1], c[near], rad[near],
+                             np.full(1, -1), out[r:r + 1])
+        return out
     rows = max(1, _DISC_CHUNK // max(1, b_count * k))
     for r0 in range(0, r_count, rows):
         sl = slice(r0, r0 + rows)
-        rel = c[None, :, :] - origins[sl, None, :]  # (r, K, 2)
-        cc = np.einsum('rkj,rkj->rk', rel, rel) - rad[None, :] ** 2
-        cc = np.where(own_idx[sl, None] == np.arange(k)[None, :], np.inf, cc)  # own body
-        b = np.einsum('rbj,rkj->rbk', directions[sl], rel)
-        disc = b * b - cc[:, None, :]
-        with np.errstate(invalid='ignore'):
-            t = b - np.sqrt(disc)
-        t = np.where(cc[:, None, :] <= 0.0, 0.0, np.where((disc >= 0.0) & (t >= 0.0), t, np.inf))
-        out[sl] = np.minimum(out[sl], t.min(axis=2))
+        _lower_discs(origins[sl], directions[sl], c, rad, own_idx[sl], out[sl])
     return out
 
 
@@ -322,6 +333,20 @@ class _Beams:
         np.subtract(c * self._ca, s * self._sa, out=out[..., 0])
         np.add(s * self._ca, c * self._sa, out=out[..., 1])
         return out
+
+
+def _lower_discs(origins: np.ndarray, directions: np.ndarray, c: np.ndarray, rad: np.ndarray,
+                 own_idx: np.ndarray, out: np.ndarray) -> None:
+    """Lower ``out`` (a view, in place) to the discs' roots on every beam: the numpy kernel."""
+    rel = c[None, :, :] - origins[:, None, :]  # (r, K, 2)
+    cc = np.einsum('rkj,rkj->rk', rel, rel) - rad[None, :] ** 2
+    cc = np.where(own_idx[:, None] == np.arange(c.shape[0])[None, :], np.inf, cc)  # own body
+    b = np.einsum('rbj,rkj->rbk', directions, rel)
+    disc = b * b - cc[:, None, :]
+    with np.errstate(invalid='ignore'):
+        t = b - np.sqrt(disc)
+    t = np.where(cc[:, None, :] <= 0.0, 0.0, np.where((disc >= 0.0) & (t >= 0.0), t, np.inf))
+    np.minimum(out, t.min(axis=2), out=out)
 
 
 def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: float,
@@ -364,15 +389,19 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
             dirs = beams.directions(p[:, 2])
         kernels = _kernels(jit)
         if kernels is not None and a.size > 1 and np.all(np.diff(a) > 0.0):
-            # increasing beams (any LaserScan): each disc is tried on its own fan of beams only
-            c = np.asarray(centres, dtype=float).reshape(-1, 2)
+            # increasing beams (any LaserScan): each disc near the sensor (a broad phase) is tried
+            # on its own fan of beams only
+            # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
+            c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
             rad = np.broadcast_to(np.asarray(radii, dtype=float), (c.shape[0],))
             own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(-1)
-            kernels.disc_distances_fan(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(
+            kernels.disc_distances_near(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(
                 p[:, 2]), a, dirs, c, np.ascontiguousarray(rad), own_idx.astype(np.int64),
                 float(range_max), dist)
         else:
             dist = disc_distances(p[:, :2], dirs, centres, radii, own, jit=jit, out=dist,
                                   reach=range_max)
-    out = np.where(dist > range_max, no_return, dist)
-    return np.where(dist < range_min, -np.inf, out)
+    far, near = dist > range_max, dist < range_min
+    dist[far] = no_return  # dist is this call's own array
+    dist[near] = -np.inf
+    return dist

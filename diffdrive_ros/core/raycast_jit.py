@@ -106,15 +106,20 @@ def _step(flat, stride, w, h, ox, oy, dx, dy, t, t_end, ix, iy, at, inv_x, inv_y
     return _GOING, t_step, nix, niy, nat
 
 
+#: Rays in flight at a time in :func:`grid_distances`.
+LANES = 4
+
+
 @_njit
 def grid_distances(flat, stride, w, h, origins, directions, t_max, hit, border,
                    out):  # pragma: no cover - compiled
     """
     Fill ``out`` with each ray's distance (cells) to the boundary of the first occupied cell.
 
-    Two rays are in flight at a time, one step of each in turn: a step waits on a table read
-    and the cell index computed from it, and the other ray's step fills part of that wait
-    (about 1.1x the rays/s of one ray at a time). Each ray's arithmetic is unchanged.
+    :data:`LANES` rays are in flight at a time, one step of each in turn: a step waits on a
+    table read and the cell index computed from it, and the other rays' steps fill that wait
+    (4 rays: about 1.15x the rays/s of 2, measured side by side on the hall and the
+    warehouse, 1.7x that of one). Each ray's arithmetic is unchanged, so are its ranges.
 
     :param flat: the padded step table (:func:`.raycast.step_table`), flattened.
     :param stride: its row length, ``width + 2``.
@@ -128,40 +133,42 @@ def grid_distances(flat, stride, w, h, origins, directions, t_max, hit, border,
     :param out: ``(N,)`` float64, written with the distances, ``+inf`` for no hit.
     """
     n = origins.shape[0]
-    if n == 0:
-        return
     o, d = origins, directions
-    ka, kb, nxt = 0, 1, 2
-    sa, ta, tea, ixa, iya, ata, ivxa, ivya, exa, eya, sxa, sya = _start(
-        stride, w, h, o[0, 0], o[0, 1], d[0, 0], d[0, 1], t_max)
-    sb, tb, teb, ixb, iyb, atb, ivxb, ivyb, exb, eyb, sxb, syb = _MISS, 0.0, 0.0, 0, 0, 0, \
-        0.0, 0.0, 0.0, 0.0, 1, 1
-    if n > 1:
-        sb, tb, teb, ixb, iyb, atb, ivxb, ivyb, exb, eyb, sxb, syb = _start(
-            stride, w, h, o[1, 0], o[1, 1], d[1, 0], d[1, 1], t_max)
-    while ka < n or kb < n:
-        if ka < n:
-            if sa == _GOING:
-                sa, ta, ixa, iya, ata = _step(
-                    flat, stride, w, h, o[ka, 0], o[ka, 1], d[ka, 0], d[ka, 1], ta, tea, ixa,
-                    iya, ata, ivxa, ivya, exa, eya, sxa, sya, hit, border)
-            if sa != _GOING:
-                out[ka] = ta if sa == _FOUND else math.inf
-                ka, nxt = nxt, nxt + 1
-                if ka < n:
-                    sa, ta, tea, ixa, iya, ata, ivxa, ivya, exa, eya, sxa, sya = _start(
-                        stride, w, h, o[ka, 0], o[ka, 1], d[ka, 0], d[ka, 1], t_max)
-        if kb < n:
-            if sb == _GOING:
-                sb, tb, ixb, iyb, atb = _step(
-                    flat, stride, w, h, o[kb, 0], o[kb, 1], d[kb, 0], d[kb, 1], tb, teb, ixb,
-                    iyb, atb, ivxb, ivyb, exb, eyb, sxb, syb, hit, border)
-            if sb != _GOING:
-                out[kb] = tb if sb == _FOUND else math.inf
-                kb, nxt = nxt, nxt + 1
-                if kb < n:
-                    sb, tb, teb, ixb, iyb, atb, ivxb, ivyb, exb, eyb, sxb, syb = _start(
-                        stride, w, h, o[kb, 0], o[kb, 1], d[kb, 0], d[kb, 1], t_max)
+    lanes = LANES
+    ray = np.full(lanes, n, dtype=np.int64)  # the ray each lane casts (n: none)
+    st = np.full(lanes, _MISS, dtype=np.int64)
+    at = np.zeros(lanes, dtype=np.int64)
+    ix, iy = np.zeros(lanes, dtype=np.int64), np.zeros(lanes, dtype=np.int64)
+    sx, sy = np.ones(lanes, dtype=np.int64), np.ones(lanes, dtype=np.int64)
+    t, te = np.zeros(lanes), np.zeros(lanes)
+    ivx, ivy, ex, ey = np.zeros(lanes), np.zeros(lanes), np.zeros(lanes), np.zeros(lanes)
+    nxt = 0
+    for m in range(lanes):
+        if nxt < n:
+            ray[m] = nxt
+            st[m], t[m], te[m], ix[m], iy[m], at[m], ivx[m], ivy[m], ex[m], ey[m], sx[m], \
+                sy[m] = _start(stride, w, h, o[nxt, 0], o[nxt, 1], d[nxt, 0], d[nxt, 1], t_max)
+            nxt += 1
+    busy = True
+    while busy:
+        busy = False
+        for m in range(lanes):
+            k = ray[m]
+            if k >= n:
+                continue
+            busy = True
+            if st[m] == _GOING:
+                st[m], t[m], ix[m], iy[m], at[m] = _step(
+                    flat, stride, w, h, o[k, 0], o[k, 1], d[k, 0], d[k, 1], t[m], te[m], ix[m],
+                    iy[m], at[m], ivx[m], ivy[m], ex[m], ey[m], sx[m], sy[m], hit, border)
+            if st[m] != _GOING:
+                out[k] = t[m] if st[m] == _FOUND else math.inf
+                ray[m] = nxt
+                if nxt < n:
+                    st[m], t[m], te[m], ix[m], iy[m], at[m], ivx[m], ivy[m], ex[m], ey[m], \
+                        sx[m], sy[m] = _start(stride, w, h, o[nxt, 0], o[nxt, 1], d[nxt, 0],
+                                              d[nxt, 1], t_max)
+                    nxt += 1
 
 
 @_njit
@@ -216,22 +223,56 @@ def disc_distances(origins, directions, centres, radii, own, reach, out):  # pra
 
 
 @_njit
-def disc_distances_fan(origins, yaw, angles, directions, centres, radii, own, reach,
-                       out):  # pragma: no cover - compiled
+def _first_at_least(angles, guess, x):  # pragma: no cover - compiled
+    """Return ``searchsorted(angles, x)``: the first index with angle >= ``x``, near ``guess``."""
+    n = angles.shape[0]
+    i = 0 if not guess >= 0.0 else (n if guess >= n else int(guess))  # NaN: 0
+    while i > 0 and angles[i - 1] >= x:
+        i -= 1
+    while i < n and angles[i] < x:
+        i += 1
+    return i
+
+
+@_njit
+def _first_above(angles, guess, x):  # pragma: no cover - compiled
+    """Return ``searchsorted(angles, x, 'right')``: the first index whose angle is > ``x``."""
+    n = angles.shape[0]
+    i = 0 if not guess >= 0.0 else (n if guess >= n else int(guess))  # NaN: 0
+    while i > 0 and angles[i - 1] > x:
+        i -= 1
+    while i < n and angles[i] <= x:
+        i += 1
+    return i
+
+
+@_njit
+def disc_distances_near(origins, yaw, angles, directions, centres, radii, own, reach,
+                        out):  # pragma: no cover - compiled
     """
     Lower ``out`` as :func:`disc_distances` does, for beams at increasing angles on each sensor.
 
-    A disc is tried only on the beams within its angular half-width ``asin(r / d)`` (plus
-    1e-6 rad) of its bearing, found by bisection, so the cost grows with the beams that can
-    meet it.
+    **The broad phase**, built once per call for all its sensors: the discs are sorted
+    (counting sort) into square buckets of edge ``s = 1.001 (max(reach, 0) + max r) + 1e-9``;
+    a disc that can be within ``reach`` of a sensor, or hold it, has its centre within
+    ``s / 1.001`` of it, so in the sensor's bucket or the eight around it. Discs with a
+    non-finite centre never lower a range and are left out; with more buckets than
+    ``16 K + 64`` (discs spread far apart, or an infinite reach), all discs share one bucket.
+    The order in which the discs are tried changes no range (a range is the least root, or 0
+    inside a disc).
 
-    On those beams the arithmetic is :func:`disc_distances`'s, so the ranges are the same; the
-    beams left out miss the disc by far more than rounding (at 1e-6 rad outside the tangent,
-    ``b^2 - c`` is below ``-2e-6 r sqrt(d^2 - r^2)``).
+    **Each disc near** is tried only on the beams within its angular half-width
+    ``asin(r / d)`` (plus 1e-6 rad) of its bearing: ``searchsorted``'s indices, found from the
+    index the even spacing predicts and moved to their exact place. On those beams the
+    arithmetic is :func:`disc_distances`'s, so the ranges are the same; the beams left out miss
+    the disc by far more than rounding (at 1e-6 rad outside the tangent, ``b^2 - c`` is below
+    ``-2e-6 r sqrt(d^2 - r^2)``). A beam whose range is already at most
+    ``d - r - 1e-6 (1 + d)`` is not tried: the root is at least ``d - r`` less its rounding
+    (below ``1e-7 d``, even at a tangent), so it would not lower that range.
 
     :param origins: ``(R, 2)`` sensor positions (m).
     :param yaw: ``(R,)`` sensor headings (rad): beam ``b`` points at ``yaw + angles[b]``.
-    :param angles: ``(B,)`` strictly increasing beam angles on the sensor (rad).
+    :param angles: ``(B,)`` strictly increasing beam angles on the sensor (rad), ``B >= 2``.
     :param directions: ``(R, B, 2)`` the beams' unit directions, ``cos`` and ``sin`` of those.
     :param centres: ``(K, 2)`` disc centres (m).
     :param radii: ``(K,)`` disc radii (m).
@@ -239,34 +280,95 @@ def disc_distances_fan(origins, yaw, angles, directions, centres, radii, own, re
     :param reach: discs beyond this distance (m) are not looked at.
     :param out: ``(R, B)`` ranges (m), lowered in place where a disc is nearer.
     """
+    k_count = centres.shape[0]
+    r_max = 0.0
+    x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
+    finite = 0
+    for k in range(k_count):
+        x, y = centres[k, 0], centres[k, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            finite += 1
+            x0, y0, x1, y1 = min(x0, x), min(y0, y), max(x1, x), max(y1, y)
+            r_max = max(r_max, radii[k])
+    if finite == 0:
+        return
+    s = 1.001 * (max(reach, 0.0) + r_max) + 1e-9
+    nx, ny = math.inf, math.inf
+    if s > 0.0 and math.isfinite(s):
+        nx = math.floor((x1 - x0) / s) + 1.0
+        ny = math.floor((y1 - y0) / s) + 1.0
+    one = not nx * ny <= 16.0 * k_count + 64.0  # NaN too
+    nxi, nyi = (1, 1) if one else (int(nx), int(ny))
+    start = np.zeros(nxi * nyi + 1, dtype=np.int64)
+    bucket = np.full(k_count, -1, dtype=np.int64)
+    for k in range(k_count):
+        x, y = centres[k, 0], centres[k, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            bucket[k] = 0 if one else (min(int((y - y0) / s), nyi - 1) * nxi
+                                       + min(int((x - x0) / s), nxi - 1))
+            start[bucket[k] + 1] += 1
+    for c in range(nxi * nyi):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(finite, dtype=np.int64)
+    for k in range(k_count):
+        if bucket[k] >= 0:
+            order[fill[bucket[k]]] = k
+            fill[bucket[k]] += 1
     two_pi = 2.0 * math.pi
     b_count = angles.shape[0]
     first, last = angles[0], angles[b_count - 1]
+    per_beam = (b_count - 1) / (last - first)
     for r in range(origins.shape[0]):
-        for k in range(centres.shape[0]):
-            if k == own[r]:
+        i_lo, i_hi, j_lo, j_hi = 0, 0, 0, 0
+        if not one:
+            qx = math.floor((origins[r, 0] - x0) / s)
+            qy = math.floor((origins[r, 1] - y0) / s)
+            if not (-1.0 <= qx <= nx and -1.0 <= qy <= ny):  # NaN too: no disc near
                 continue
-            rx = centres[k, 0] - origins[r, 0]
-            ry = centres[k, 1] - origins[r, 1]
-            cc = (rx * rx + ry * ry) - radii[k] * radii[k]
-            if cc <= 0.0:  # inside the disc: every beam sees 0
-                for b in range(b_count):
-                    out[r, b] = 0.0
+            i_lo, i_hi = max(int(qx) - 1, 0), min(int(qx) + 1, nxi - 1)
+            j_lo, j_hi = max(int(qy) - 1, 0), min(int(qy) + 1, nyi - 1)
+        inside = False
+        for j in range(j_lo, j_hi + 1):
+            for i in range(i_lo, i_hi + 1):
+                c = j * nxi + i
+                for m in range(start[c], start[c + 1]):
+                    k = order[m]
+                    if k == own[r]:
+                        continue
+                    rx = centres[k, 0] - origins[r, 0]
+                    ry = centres[k, 1] - origins[r, 1]
+                    cc = (rx * rx + ry * ry) - radii[k] * radii[k]
+                    if cc <= 0.0:  # inside the disc: every beam sees 0
+                        for b in range(b_count):
+                            out[r, b] = 0.0
+                        inside = True
+                        break
+                    dist = math.sqrt(rx * rx + ry * ry)
+                    if dist - radii[k] > reach or not math.isfinite(dist):  # no finite root
+                        continue
+                    lowest = dist - radii[k] - 1e-6 * (1.0 + dist)
+                    half = math.asin(min(radii[k] / dist, 1.0)) + 1e-6
+                    bearing = math.atan2(ry, rx) - yaw[r]
+                    if not math.isfinite(bearing):  # a NaN heading: NaN beams, no root
+                        continue
+                    m_lo = math.ceil((first - bearing - half) / two_pi)
+                    m_hi = math.floor((last - bearing + half) / two_pi)
+                    for turn in range(m_lo, m_hi + 1):
+                        lo = bearing - half + two_pi * turn
+                        hi = bearing + half + two_pi * turn
+                        b0 = _first_at_least(angles, math.ceil((lo - first) * per_beam), lo)
+                        b1 = _first_above(angles, math.floor((hi - first) * per_beam) + 1.0, hi)
+                        for b in range(b0, b1):
+                            if out[r, b] <= lowest:
+                                continue
+                            bb = directions[r, b, 0] * rx + directions[r, b, 1] * ry
+                            disc = bb * bb - cc
+                            if disc >= 0.0:
+                                t = bb - math.sqrt(disc)
+                                if 0.0 <= t < out[r, b]:
+                                    out[r, b] = t
+                if inside:
+                    break
+            if inside:
                 break
-            dist = math.sqrt(rx * rx + ry * ry)
-            if dist - radii[k] > reach:
-                continue
-            half = math.asin(min(radii[k] / dist, 1.0)) + 1e-6
-            bearing = math.atan2(ry, rx) - yaw[r]
-            m_lo = math.ceil((first - bearing - half) / two_pi)
-            m_hi = math.floor((last - bearing + half) / two_pi)
-            for m in range(m_lo, m_hi + 1):
-                lo = bearing - half + two_pi * m
-                hi = bearing + half + two_pi * m
-                for b in range(np.searchsorted(angles, lo), np.searchsorted(angles, hi, 'right')):
-                    bb = directions[r, b, 0] * rx + directions[r, b, 1] * ry
-                    disc = bb * bb - cc
-                    if disc >= 0.0:
-                        t = bb - math.sqrt(disc)
-                        if 0.0 <= t < out[r, b]:
-                            out[r, b] = t

@@ -5,6 +5,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+from diffdrive_ros.core import raycast
 from diffdrive_ros.core.grid import Grid
 from diffdrive_ros.core.raycast import (beam_angles, cast, disc_distances, grid_distances,
                                         jit_available, METHODS, sensor_poses, step_table,
@@ -366,3 +367,112 @@ def test_cast_directions_by_the_angle_sum_equal_the_trig_form() -> None:
     np.testing.assert_array_equal(np.isinf(got), np.isinf(expected.reshape(got.shape)))
     finite = np.isfinite(got)
     np.testing.assert_allclose(got[finite], expected.reshape(got.shape)[finite], atol=1e-9)
+
+
+def _discs_exact(origins, directions, centres, radii, own, reach, out):
+    """Every disc on every beam, the kernels' arithmetic elementwise (no broad phase, no fan)."""
+    out = out.copy()
+    for r in range(origins.shape[0]):
+        rx = centres[:, 0] - origins[r, 0]
+        ry = centres[:, 1] - origins[r, 1]
+        cc = (rx * rx + ry * ry) - radii * radii
+        with np.errstate(invalid='ignore'):
+            other = np.arange(centres.shape[0]) != own[r]
+            use = other & ~(np.sqrt(rx * rx + ry * ry) - radii > reach)
+            if np.any(other & (cc <= 0.0)):  # inside a disc, near or not
+                out[r] = 0.0
+                continue
+            rx, ry, cc = rx[use], ry[use], cc[use]
+            bb = directions[r, :, 0, None] * rx[None, :] + directions[r, :, 1, None] * ry[None, :]
+            disc = bb * bb - cc[None, :]
+            t = bb - np.sqrt(disc)
+            t = np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
+        out[r] = np.minimum(out[r], t.min(axis=1, initial=np.inf))
+    return out
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('spread, reach', [(6.0, 12.0), (60.0, 12.0), (60.0, 3.0),
+                                           (1e7, 12.0), (6.0, 0.0), (6.0, -0.1), (6.0, math.inf)])
+def test_the_discs_broad_phase_gives_every_discs_ranges_bit_for_bit(spread, reach) -> None:
+    """Buckets of near discs, the fan's exact indices and skipped beams change no bit."""
+    from diffdrive_ros.core import raycast_jit
+    rng = np.random.default_rng(int(spread) % 1000 + 7)
+    k = 300
+    centres = rng.uniform(-spread, spread, (k, 2))
+    centres[5] = [np.nan, 1.0]
+    centres[6] = [np.inf, 0.0]
+    radii = rng.uniform(0.05, 0.6, k)
+    origins = np.concatenate([centres[10:60] + rng.normal(0.0, 0.01, (50, 2)),
+                              rng.uniform(-spread, spread, (30, 2)),
+                              centres[60:61] + 0.01])  # the last inside disc 60, not its own
+    own = np.concatenate([np.arange(10, 60), np.full(31, -1)]).astype(np.int64)
+    yaw = rng.uniform(-4.0, 4.0, origins.shape[0])
+    for angles in (FULL, np.linspace(-0.3, 1.2, 40)):
+        phi = yaw[:, None] + angles[None, :]
+        dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        grid = np.where(rng.uniform(size=phi.shape) < 0.5, rng.uniform(0.0, 8.0, phi.shape),
+                        np.inf)  # the grid's ranges, which a disc lowers or not
+        want = _discs_exact(origins, dirs, centres, radii, own, reach, grid)
+        got = grid.copy()
+        raycast_jit.disc_distances_near(origins, yaw, angles, dirs, centres, radii, own, reach,
+                                        got)
+        np.testing.assert_array_equal(got, want)
+        assert np.count_nonzero(got < grid) > (0 if spread > 100 or reach <= 0 else 50)
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('rays', [1, 2, 3, 5, 7, 360 * 9 + 1])
+def test_rays_in_flight_leave_every_range_as_one_ray_at_a_time(rays) -> None:
+    """The lanes of the compiled caster: any ray count, the numpy answer and the traversal's."""
+    rng = np.random.default_rng(rays)
+    values = np.where(rng.uniform(size=(90, 120)) < 0.04, 100, 0).astype(np.int8)
+    values[rng.uniform(size=values.shape) < 0.02] = -1
+    g = Grid(values, 0.05, (-1.0, -2.0, 0.0))
+    origins = rng.uniform([-0.5, -0.5], [125.0, 95.0], (rays, 2))  # some outside the grid
+    phi = rng.uniform(-4.0, 4.0, rays)
+    directions = np.column_stack([np.cos(phi), np.sin(phi)])
+    got = grid_distances(g, origins, directions, 80.0, 'march', jit=True)
+    np.testing.assert_array_equal(got, grid_distances(g, origins, directions, 80.0, 'march',
+                                                      jit=False))
+    exact = grid_distances(g, origins, directions, 80.0, 'traverse', jit=True)
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(exact))
+    hit = np.isfinite(exact)
+    np.testing.assert_allclose(got[hit], exact[hit], rtol=0.0, atol=1e-12)
+    assert rays < 100 or hit.mean() > 0.5
+
+
+@pytest.mark.parametrize('spread, range_max', [(6.0, 8.0), (40.0, 8.0), (40.0, 0.5)])
+def test_numpy_looks_at_the_near_discs_only_and_gives_the_same_scans(spread, range_max) -> None:
+    """Above 64 discs numpy tries each sensor's near discs only: the scans of all discs."""
+    rng = np.random.default_rng(int(spread * range_max))
+    k = 200
+    centres = rng.uniform(-spread, spread, (k, 2))
+    centres[3] = [np.nan, 0.0]
+    radii = rng.uniform(0.05, 0.6, k)
+    poses = np.column_stack([np.concatenate([centres[10:40] + 0.01, centres[40:41] + 0.02,
+                                             rng.uniform(-spread, spread, (9, 2))]),
+                             rng.uniform(-4.0, 4.0, 40)])
+    own = np.concatenate([np.arange(10, 40), np.full(10, -1)])  # poses[30] inside disc 40
+    dirs = raycast._Beams(FULL).directions(poses[:, 2])  # cast's directions (the angle sum)
+    every = disc_distances(poses[:, :2], dirs, centres, radii, own, jit=False)  # all K
+    want = np.where(every > range_max, np.inf, every)
+    want = np.where(every < 0.1, -np.inf, want)
+    got = cast(None, poses, FULL, range_max, 0.1, centres=centres, radii=radii, own=own,
+               jit=False)
+    np.testing.assert_array_equal(got, want)
+    assert np.all(got[30] == -np.inf) and np.count_nonzero(np.isfinite(got)) > 100
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+def test_warm_up_compiles_what_a_fleets_scan_runs() -> None:
+    """A fleet's first scan after warm_up loads nothing new (its centres are a column slice)."""
+    from diffdrive_ros.core import raycast_jit
+    from diffdrive_ros.core.world import ScanConfig, World
+    warm_up()
+    kernels = (raycast_jit.grid_distances, raycast_jit.disc_distances_near)
+    known = [set(k.signatures) for k in kernels]
+    world = World(Grid(np.zeros((40, 40), np.int8), 0.1), 0.2, 3, scan=ScanConfig())
+    ranges = world.scan(np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.5], [3.0, 1.0, 1.0]]))
+    assert np.isfinite(ranges).any()
+    assert [set(k.signatures) for k in kernels] == known
