@@ -196,6 +196,23 @@ class FleetSimulator:
         self._live = self._live.copy()
         self._live[sel] = False
 
+    def forget_commands(self, robots: ArrayLike) -> None:
+        """
+        Drop some robots' commands, held and waiting (``cmd_vel_delay``): as if never given.
+
+        A new episode of a learning environment begins with no command of the last one (which
+        :meth:`reset` keeps, as the node does): the robot rests until its first new command
+        takes effect, as a fleet just built.
+
+        :param robots: robot indices.
+        """
+        sel = np.asarray(robots, dtype=np.int64).reshape(-1)
+        self._delayed.forget(sel)
+        self._cmd_v[sel] = 0.0
+        self._cmd_w[sel] = 0.0
+        self._stamp[sel] = -math.inf
+        self._given[sel] = False
+
     def reseed(self, robots: ArrayLike, seeds: Sequence[int]) -> None:
         """
         Give some robots new encoder noise seeds and restart their streams (a new episode).

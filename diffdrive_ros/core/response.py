@@ -114,6 +114,20 @@ class CommandDelay:
         self._size = int(keep.sum())
         self._settled = 0
 
+    def forget(self, robots: ArrayLike) -> None:
+        """
+        Drop every waiting command of some robots (they begin anew: a reset episode).
+
+        :param robots: robot indices.
+        """
+        if not self._size:
+            return
+        robots_, v, omega, times = (np.concatenate(parts) for parts in zip(*self._chunks))
+        keep = ~np.isin(robots_, np.asarray(robots, dtype=np.int64).reshape(-1))
+        self._settled = int(keep[:self._settled].sum())
+        self._chunks = [(robots_[keep], v[keep], omega[keep], times[keep])] if keep.any() else []
+        self._size = int(keep.sum())
+
     def pop_due(self, now: float, delay: float
                 ) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
         """

@@ -152,6 +152,7 @@ class NavBatch:
         starts = np.stack([e.start for e in episodes])
         seeds = [e.seed for e in episodes]
         self.sim.reset(sel, starts)
+        self.sim.forget_commands(sel)  # none of the last episode's, delayed or held
         self.sim.reseed(sel, seeds)
         self.world.reseed(sel, seeds)
         self.sim.set_commands(sel, np.zeros(sel.size), np.zeros(sel.size), self.now)

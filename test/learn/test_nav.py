@@ -114,3 +114,19 @@ def test_the_action_box_is_the_base_limits(room_nav) -> None:
     np.testing.assert_array_equal(env.batch.clip([[5.0, -math.nan]]), [[1.0, 0.0]])
     with pytest.raises(ValueError, match='together'):
         env.reset(options={'start': [0.0, 0.0, 0.0]})
+
+
+def test_an_episode_after_a_reset_is_a_fresh_envs_with_a_command_delay() -> None:
+    """With cmd_vel_delay, no command of the last episode (queued or held) drives the next."""
+    def make():
+        return DiffDriveNav(BASE, maps=[ROOM], overrides={'cmd_vel_delay': 0.2})
+
+    used, fresh = make(), make()
+    used.reset(seed=1)
+    for _ in range(3):
+        used.step([1.0, 3.0])  # still queued (and held) when the episode is reset
+    obs, _ = used.reset(seed=2)
+    np.testing.assert_array_equal(obs, fresh.reset(seed=2)[0])
+    for _ in range(5):
+        np.testing.assert_array_equal(used.step([0.0, 0.0])[0], fresh.step([0.0, 0.0])[0])
+    np.testing.assert_array_equal(used.batch.true_pose, fresh.batch.true_pose)
