@@ -19,6 +19,7 @@ What the task adds (the reward, the goal tolerance, the time limit) is in :class
 
 from dataclasses import dataclass, field
 import math
+from numbers import Integral, Real
 from typing import Any, Mapping, Optional, Sequence, Tuple, Union
 
 from diffdrive_ros.core.base import BaseConfig
@@ -59,6 +60,14 @@ class RewardConfig:
     time_cost: float = 0.1
     goal_bonus: float = 10.0
 
+    def __post_init__(self) -> None:
+        """Check the terms: finite numbers (a NaN would make every reward NaN)."""
+        for name in ('progress', 'collision', 'time_cost', 'goal_bonus'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, Real) \
+                    or not math.isfinite(value):
+                raise ValueError(f'reward {name} = {value!r} is invalid: must be a finite number')
+
 
 @dataclass(frozen=True)
 class TaskConfig:
@@ -80,6 +89,28 @@ class TaskConfig:
     time_limit: float = 60.0
     goal_distance: Tuple[float, float] = (1.0, 8.0)
     ticks_per_step: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        """Check the fields, so a bad one is one line here rather than an error mid-episode."""
+        def number(value: Any) -> bool:
+            return isinstance(value, Real) and not isinstance(value, bool) \
+                and not math.isnan(value)
+
+        if not (number(self.goal_tolerance) and 0.0 <= self.goal_tolerance < math.inf):
+            raise ValueError(f'task goal_tolerance = {self.goal_tolerance!r} is invalid: must '
+                             'be finite and >= 0 (m)')
+        if not (number(self.time_limit) and 0.0 < self.time_limit < math.inf):
+            raise ValueError(f'task time_limit = {self.time_limit!r} is invalid: must be finite '
+                             'and > 0 (s)')
+        gd = self.goal_distance
+        if not (isinstance(gd, (tuple, list)) and len(gd) == 2 and all(map(number, gd))
+                and 0.0 <= gd[0] <= gd[1] and gd[0] < math.inf):
+            raise ValueError(f'task goal_distance = {gd!r} is invalid: must be (low, high) with '
+                             '0 <= low <= high, low finite (m)')
+        t = self.ticks_per_step
+        if t is not None and (isinstance(t, bool) or not isinstance(t, Integral) or t < 1):
+            raise ValueError(f'task ticks_per_step = {t!r} is invalid: must be None or an '
+                             'integer >= 1')
 
 
 @dataclass(frozen=True)

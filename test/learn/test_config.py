@@ -1,6 +1,8 @@
 """The environments' config comes from the nodes' parameter files, through the nodes' specs."""
 
-from diffdrive_ros.learn.config import nav_config, TaskConfig
+import math
+
+from diffdrive_ros.learn.config import nav_config, RewardConfig, TaskConfig
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.files import load_parameters
 from diffdrive_ros.params.fleet import base_values, FLEET_PARAMS
@@ -52,4 +54,20 @@ def test_bad_parameters_are_one_line_naming_them(overrides: dict, name: str) -> 
     """An out-of-range value, an unknown name or a missing map: ParameterError naming it."""
     with pytest.raises(ParameterError, match=name) as err:
         nav_config(BASE, overrides=overrides)
+    assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('make, name', [
+    (lambda: TaskConfig(time_limit=math.nan), 'time_limit'),
+    (lambda: TaskConfig(time_limit=math.inf), 'time_limit'),
+    (lambda: TaskConfig(goal_tolerance=-1.0), 'goal_tolerance'),
+    (lambda: TaskConfig(goal_distance=(5.0, 1.0)), 'goal_distance'),
+    (lambda: TaskConfig(ticks_per_step=0), 'ticks_per_step'),
+    (lambda: RewardConfig(progress=math.nan), 'progress'),
+    (lambda: RewardConfig(collision='1'), 'collision'),
+])
+def test_a_bad_task_or_reward_term_is_one_line_naming_it(make, name) -> None:
+    """A NaN time limit, a reversed goal range... are refused when built, not mid-episode."""
+    with pytest.raises(ValueError, match=name) as err:
+        make()
     assert '\n' not in str(err.value)
