@@ -205,9 +205,16 @@ class Atlas:
         """
         Say which robots left their map's rectangle (beyond it, only free space is simulated).
 
+        A map whose origin has a yaw is a rotated rectangle: it is checked in its cells (its
+        :attr:`bounds`, axis-aligned, hold more than the map).
+
         :param tiles: ``(N,)`` each robot's tile.
         :param xy: ``(N, 2)`` their positions in the atlas.
         """
+        if self.count == 1 and self.grid.origin[2] != 0.0:
+            c = self.grid.to_cells(xy)
+            return ((c[:, 0] < 0.0) | (c[:, 0] > self.grid.width) | (c[:, 1] < 0.0)
+                    | (c[:, 1] > self.grid.height))
         b = self.bounds[0] if self.count == 1 else self.bounds[tiles]
         lo, hi = b[..., 0, :], b[..., 1, :]
         return ((xy[:, 0] < lo[..., 0]) | (xy[:, 0] > hi[..., 0]) | (xy[:, 1] < lo[..., 1])

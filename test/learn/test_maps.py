@@ -93,3 +93,16 @@ def test_tiles_are_farther_apart_than_the_reach_and_map_back() -> None:
     np.testing.assert_allclose(cells * room.resolution, inside[1:, :2], atol=1e-9)
     with pytest.raises(ValueError, match='resolution'):
         Atlas([a, rooms_and_corridors(0, resolution=0.1)], 0.27, 13.0)
+
+
+def test_one_map_with_an_origin_yaw_is_off_beyond_its_rotated_rectangle() -> None:
+    """A point in the yawed map's axis-aligned bounds but outside the map itself is off it."""
+    from diffdrive_ros.core.grid import Grid
+    grid = Grid(np.zeros((20, 100), dtype=np.int8), 0.1, (0.0, 0.0, math.pi / 4))  # 10 x 2 m
+    atlas = Atlas([grid], 0.1, 1.0)
+    inside = grid.to_map(np.array([[50.0, 10.0]]))  # the map's middle
+    outside = grid.to_map(np.array([[50.0, 60.0]]))  # 4 m off its long side
+    lo, hi = atlas.bounds[0]
+    assert np.all(outside >= lo) and np.all(outside <= hi)  # within the axis-aligned bounds
+    tiles = np.zeros(2, dtype=np.int64)
+    assert atlas.off_map(tiles, np.concatenate([inside, outside])).tolist() == [False, True]
