@@ -21,10 +21,14 @@ from typing import List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import free_field, Grid
 from diffdrive_ros.core.world import compose, invert
+from diffdrive_ros.world.occupancy import MAX_CELLS
 import numpy as np
 
 FREE = 0
 OCCUPIED = 100
+#: The most cells an atlas of several maps may have (about 9 bytes each once a world is built
+#: on it): four of the largest map a node loads (:data:`~diffdrive_ros.world.occupancy.MAX_CELLS`).
+ATLAS_MAX_CELLS = 4 * MAX_CELLS
 
 
 def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
@@ -116,7 +120,8 @@ class Atlas:
     :param radius: the bodies' radius (m), for the free places.
     :param reach: the distance no beam or step may cross between tiles (m): the scan's
         ``range_max`` plus a margin.
-    :raises ValueError: on no map, or maps of different resolutions.
+    :raises ValueError: on no map, maps of different resolutions, or an atlas beyond
+        :data:`ATLAS_MAX_CELLS`.
     """
 
     def __init__(self, grids: Sequence[Grid], radius: float, reach: float) -> None:
@@ -143,6 +148,12 @@ class Atlas:
             ph = max(g.height for g in grids) + gap
             cols = math.isqrt(self.count - 1) + 1
             rows = -(-self.count // cols)
+            if rows * ph * cols * pw > ATLAS_MAX_CELLS:
+                raise ValueError(
+                    f'{self.count} maps make an atlas of {cols * pw} x {rows * ph} cells, more '
+                    f'than {ATLAS_MAX_CELLS}: each tile is {pw} x {ph} cells with the gap of the '
+                    f'reach {reach:g} m (scan.range_max); use fewer or smaller maps or a shorter '
+                    'scan.range_max')
             values = np.zeros((rows * ph, cols * pw), dtype=np.int8)  # free, as off a map
             placements = []
             for k, g in enumerate(grids):

@@ -106,3 +106,11 @@ def test_one_map_with_an_origin_yaw_is_off_beyond_its_rotated_rectangle() -> Non
     assert np.all(outside >= lo) and np.all(outside <= hi)  # within the axis-aligned bounds
     tiles = np.zeros(2, dtype=np.int64)
     assert atlas.off_map(tiles, np.concatenate([inside, outside])).tolist() == [False, True]
+
+
+def test_an_atlas_beyond_its_cell_bound_is_one_line_before_any_allocation() -> None:
+    """scan.range_max 10 km (a valid node value) spaces 9 tiles 200,000 cells apart: refused."""
+    maps = [rooms_and_corridors(k) for k in range(9)]
+    with pytest.raises(ValueError, match='scan.range_max') as err:
+        Atlas(maps, 0.27, 1e4 + 1.54)
+    assert '\n' not in str(err.value)
