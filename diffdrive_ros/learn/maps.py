@@ -120,8 +120,8 @@ class Atlas:
     :param radius: the bodies' radius (m), for the free places.
     :param reach: the distance no beam or step may cross between tiles (m): the scan's
         ``range_max`` plus a margin.
-    :raises ValueError: on no map, maps of different resolutions, or an atlas beyond
-        :data:`ATLAS_MAX_CELLS`.
+    :raises ValueError: on no map, maps of different resolutions or occupancy rules, or an
+        atlas beyond :data:`ATLAS_MAX_CELLS`.
     """
 
     def __init__(self, grids: Sequence[Grid], radius: float, reach: float) -> None:
@@ -133,6 +133,10 @@ class Atlas:
         if len(res) > 1:
             raise ValueError(f'maps of one environment must share a resolution, not '
                              f'{sorted(res)} (resample them, or use one per environment)')
+        rules = {(g.occupied_at, g.unknown_occupied) for g in grids}
+        if len(rules) > 1:
+            raise ValueError(f'maps of one environment must share one occupancy rule, not '
+                             f'(occupied_at, unknown_occupied) {sorted(rules)}')
         self.count = len(grids)
         first = grids[0]
         if self.count == 1:

@@ -114,3 +114,12 @@ def test_an_atlas_beyond_its_cell_bound_is_one_line_before_any_allocation() -> N
     with pytest.raises(ValueError, match='scan.range_max') as err:
         Atlas(maps, 0.27, 1e4 + 1.54)
     assert '\n' not in str(err.value)
+
+
+def test_maps_of_different_occupancy_rules_are_refused() -> None:
+    """The atlas has one rule: a second map whose unknown cells block is not silently freed."""
+    from diffdrive_ros.core.grid import Grid
+    values = rooms_and_corridors(0).values
+    known, unknown = Grid(values, 0.05), Grid(values, 0.05, unknown_occupied=True)
+    with pytest.raises(ValueError, match='occupancy rule'):
+        Atlas([known, unknown], 0.27, 14.0)
