@@ -81,9 +81,10 @@ def placed_episode(atlas: Atlas, rng: np.random.Generator, tile: Optional[int],
     :param tile: the map (``None``: the first).
     :param start: ``[x, y, yaw]`` in ``map``.
     :param goal: ``[x, y]`` in ``map``.
-    :raises ValueError: on a start or goal that is not 3 or 2 finite numbers.
+    :raises ValueError: on a start or goal that is not 3 or 2 finite numbers, or a tile that is
+        not a map's index.
     """
-    k = 0 if tile is None else int(tile)
+    k = 0 if tile is None else atlas.tile(tile)
     s = np.asarray(start, dtype=float).reshape(-1)
     g = np.asarray(goal, dtype=float).reshape(-1)
     if s.shape != (3,) or g.shape != (2,) or not (np.isfinite(s).all() and np.isfinite(g).all()):

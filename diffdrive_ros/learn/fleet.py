@@ -69,7 +69,7 @@ class DiffDriveFleet(parallel.ParallelEnv):
     def _episodes(self, rng: np.random.Generator, tile: Optional[int]) -> List[Episode]:
         """Draw every robot's episode on one map, starts and goals clear of each other."""
         atlas, n = self.batch.atlas, len(self.possible_agents)
-        tile = int(rng.integers(atlas.count)) if tile is None else int(tile)
+        tile = int(rng.integers(atlas.count)) if tile is None else atlas.tile(tile)
         apart = 2.0 * self.nav.footprint_radius + 0.05
         goal_apart = max(apart, 2.0 * self.nav.task.goal_tolerance)
         episodes: List[Episode] = []

@@ -17,7 +17,8 @@ Numpy only, no ROS. Three pieces:
 """
 
 import math
-from typing import List, Optional, Sequence, Tuple
+from numbers import Integral
+from typing import Any, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import free_field, Grid
 from diffdrive_ros.core.world import compose, invert
@@ -188,6 +189,17 @@ class Atlas:
             self.places.append(xy)
             self.bounds[k] = [corners.min(axis=0), corners.max(axis=0)]
 
+    def tile(self, k: Any) -> int:
+        """
+        Return the map index ``k`` (a reset's ``options['map']``), checked.
+
+        :param k: an integer in ``[0, count)``.
+        :raises ValueError: ``map = 5 is invalid: must be an integer in [0, 2)``.
+        """
+        if isinstance(k, bool) or not isinstance(k, Integral) or not 0 <= k < self.count:
+            raise ValueError(f'map = {k!r} is invalid: must be an integer in [0, {self.count})')
+        return int(k)
+
     def sample(self, rng: np.random.Generator, tile: Optional[int] = None,
                goal_distance: Tuple[float, float] = (1.0, math.inf), tries: int = 64
                ) -> Tuple[int, np.ndarray, np.ndarray]:
@@ -204,8 +216,9 @@ class Atlas:
         :param goal_distance: ``(low, high)`` straight-line distance start -> goal (m).
         :param tries: goal candidates drawn.
         :returns: ``(tile, start (3,), goal (2,))`` in the atlas frame.
+        :raises ValueError: on a ``tile`` that is not a map's index.
         """
-        k = int(rng.integers(self.count)) if tile is None else int(tile)
+        k = int(rng.integers(self.count)) if tile is None else self.tile(tile)
         places = self.places[k]
         start = places[int(rng.integers(len(places)))]
         yaw = float(rng.uniform(-math.pi, math.pi))

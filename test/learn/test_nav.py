@@ -130,3 +130,12 @@ def test_an_episode_after_a_reset_is_a_fresh_envs_with_a_command_delay() -> None
     for _ in range(5):
         np.testing.assert_array_equal(used.step([0.0, 0.0])[0], fresh.step([0.0, 0.0])[0])
     np.testing.assert_array_equal(used.batch.true_pose, fresh.batch.true_pose)
+
+
+@pytest.mark.parametrize('options', [{'map': 1}, {'map': -1}, {'map': 0.5},
+                                     {'map': 1, 'start': [0.0, 0.0, 0.0], 'goal': [1.0, 0.0]}])
+def test_a_map_option_that_is_no_maps_index_is_one_line(options) -> None:
+    """One map: 1 and 0.5 are no index (an IndexError or map 0 before), nor -1 (the last)."""
+    env = DiffDriveNav(BASE, maps=[ROOM])
+    with pytest.raises(ValueError, match=r'map = .* must be an integer in \[0, 1\)'):
+        env.reset(seed=0, options=options)
