@@ -24,7 +24,8 @@ episode); the reward and the ends use the true pose.
 """
 
 from dataclasses import dataclass
-from typing import Dict, Optional, Tuple
+from numbers import Integral
+from typing import Any, Dict, Optional, Tuple
 
 from diffdrive_ros.core.fleet import FleetSimulator
 from diffdrive_ros.core.world import compose, World
@@ -69,6 +70,19 @@ def draw_episode(atlas: Atlas, cfg: NavConfig, rng: np.random.Generator,
     return Episode(k, start, goal, int(rng.integers(SEED_RANGE)))
 
 
+def robot_count(count: Any, name: str = 'count') -> int:
+    """
+    Return a number of robots, checked: an integer >= 1 (not a bool, not 2.5).
+
+    :param count: the number.
+    :param name: the argument's name, for the message.
+    :raises ValueError: ``num_envs = 0 is invalid: must be an integer >= 1``.
+    """
+    if isinstance(count, bool) or not isinstance(count, Integral) or count < 1:
+        raise ValueError(f'{name} = {count!r} is invalid: must be an integer >= 1')
+    return int(count)
+
+
 def placed_episode(atlas: Atlas, rng: np.random.Generator, tile: Optional[int],
                    start: ArrayLike, goal: ArrayLike) -> Episode:
     """
@@ -100,14 +114,14 @@ class NavBatch:
     N robots driving to goals, stepped together (see the module).
 
     :param cfg: the configuration.
-    :param count: N.
+    :param count: N, an integer >= 1 (:func:`robot_count`).
     :param each_other: whether the robots meet (one shared world) or not (N worlds).
     """
 
     def __init__(self, cfg: NavConfig, count: int, each_other: bool) -> None:
         """Build the atlas, the world and the fleet; every robot at rest, not yet reset."""
         self.cfg = cfg
-        self.count = n = int(count)
+        self.count = n = robot_count(count)
         radius = cfg.footprint_radius
         reach = (cfg.scan.range_max if cfg.scan is not None else 0.0) + 2.0 * radius + 1.0
         #: The maps, as tiles of one grid.

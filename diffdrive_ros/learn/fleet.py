@@ -14,10 +14,11 @@ too.
 import math
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from diffdrive_ros.learn.batch import draw_episode, Episode, NavBatch
+from diffdrive_ros.learn.batch import draw_episode, Episode, NavBatch, robot_count
 from diffdrive_ros.learn.config import NavConfig
 from diffdrive_ros.learn.nav import build, spaces_of
 from diffdrive_ros.learn.optional import require
+from diffdrive_ros.params.fleet import fleet_layout
 import numpy as np
 
 parallel = require('pettingzoo.utils.env')
@@ -34,7 +35,10 @@ class DiffDriveFleet(parallel.ParallelEnv):
     :param count: N (ignored if ``robots`` is given); ``None``: the ``robots`` of a
         ``fleet_node`` file (``node_name='fleet_node'``), else 3.
     :param config: a node's parameter file (``fleet_node``'s or ``base_node``'s), or ``None``.
-    :param robots: the agents' names (default ``robot1`` .. ``robotN``).
+    :param robots: the agents' names (default ``robot1`` .. ``robotN``), checked as
+        ``fleet_node`` checks its ``robots``.
+    :raises ValueError: on a count that is not an integer >= 1, or a name that is invalid or
+        given twice.
     :param nav: a :class:`.config.NavConfig` instead of ``config`` and the keywords.
     :param kwargs: :func:`.config.nav_config`'s keywords.
     """
@@ -48,8 +52,10 @@ class DiffDriveFleet(parallel.ParallelEnv):
         self.nav = build(config, nav, kwargs)
         if robots is None and count is None and 'robots' in self.nav.values:
             robots = self.nav.values['robots']  # a fleet_node file's robots, in its order
-        names = list(robots) if robots is not None else [f'robot{i + 1}'
-                                                         for i in range(count or 3)]
+        if robots is None:
+            robots = [f'robot{i + 1}' for i in range(3 if count is None else robot_count(count))]
+        # fleet_node's checks of its robots: valid relative ROS names, at least one, none twice
+        names, _ = fleet_layout({'robots': list(robots)})
         self.possible_agents: List[str] = names
         self.agents: List[str] = []
         self._index = {name: i for i, name in enumerate(names)}

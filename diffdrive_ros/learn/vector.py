@@ -18,7 +18,7 @@ each with its ``_`` mask (as Gymnasium's vector infos).
 
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
-from diffdrive_ros.learn.batch import draw_episode, NavBatch
+from diffdrive_ros.learn.batch import draw_episode, NavBatch, robot_count
 from diffdrive_ros.learn.config import NavConfig
 from diffdrive_ros.learn.nav import build, spaces_of
 from diffdrive_ros.learn.optional import require
@@ -46,7 +46,7 @@ class DiffDriveNavVector(vector.VectorEnv):
                  nav: Optional[NavConfig] = None, **kwargs: Any) -> None:
         """Build the N worlds; reset before stepping."""
         self.nav = build(config, nav, kwargs)
-        self.num_envs = int(num_envs)
+        self.num_envs = robot_count(num_envs, 'num_envs')
         self.batch = NavBatch(self.nav, self.num_envs, each_other=False)
         self.single_observation_space, self.single_action_space = spaces_of(self.nav)
         self.observation_space = vector_utils.batch_space(self.single_observation_space,

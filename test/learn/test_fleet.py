@@ -65,3 +65,20 @@ def test_a_fleet_file_names_the_agents(tmp_path) -> None:
     env = DiffDriveFleet(config=str(path), node_name='fleet_node', maps=[ROOM])
     assert env.possible_agents == ['scout', 'hauler']
     assert DiffDriveFleet(maps=[ROOM]).possible_agents == ['robot1', 'robot2', 'robot3']
+
+
+@pytest.mark.parametrize('count, robots', [(0, None), (2.5, None), (True, None),
+                                           (None, ['a', 'a']), (None, ['a b']), (None, [])])
+def test_a_bad_count_or_robot_name_is_one_line(count, robots) -> None:
+    """count 0 built 3 robots; ['a', 'a'] two agents of one name (one never commanded)."""
+    with pytest.raises(ValueError) as err:
+        DiffDriveFleet(count, BASE, robots=robots, maps=[ROOM])
+    assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('num_envs', [0, -2, 2.5, True])
+def test_a_bad_num_envs_is_one_line(num_envs) -> None:
+    """-2 raised numpy's broadcast error, 2.5 built 2 sub-environments, True 1."""
+    from diffdrive_ros.learn.vector import DiffDriveNavVector
+    with pytest.raises(ValueError, match=r'num_envs = .* must be an integer >= 1'):
+        DiffDriveNavVector(num_envs, BASE, maps=[ROOM])
