@@ -17,7 +17,7 @@ Numpy only, no ROS. Three pieces:
 """
 
 import math
-from numbers import Integral
+from numbers import Integral, Real
 from typing import Any, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import free_field, Grid
@@ -27,6 +27,9 @@ import numpy as np
 
 FREE = 0
 OCCUPIED = 100
+#: The most rooms and the most boxes per room :func:`rooms_and_corridors` takes.
+MAX_ROOMS = 1000
+MAX_BOXES = 100
 #: The most cells an atlas of several maps may have (about 9 bytes each once a world is built
 #: on it): four of the largest map a node loads (:data:`~diffdrive_ros.world.occupancy.MAX_CELLS`).
 ATLAS_MAX_CELLS = 4 * MAX_CELLS
@@ -53,8 +56,25 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
     :param room_size: a room's side (m), ``[low, high]``.
     :param corridor: the corridors' width (m).
     :param boxes: the most boxes per room.
-    :raises ValueError: if the rooms cannot fit the map.
+    :raises ValueError: if the rooms cannot fit the map, or on a size that is not a finite
+        positive number, counts that are not integers ``low <= high``, or a map beyond
+        :data:`~diffdrive_ros.world.occupancy.MAX_CELLS` (the node's largest).
     """
+    for name, value in (('width', width), ('height', height), ('resolution', resolution),
+                        ('corridor', corridor), ('room_size', room_size[0]),
+                        ('room_size', room_size[1])):
+        if isinstance(value, bool) or not isinstance(value, Real) \
+                or not 0.0 < value < math.inf:
+            raise ValueError(f'{name} = {value!r} is invalid: must be a finite number > 0 (m)')
+    lo_rooms, hi_rooms = rooms
+    for name, value, top in (('rooms', lo_rooms, hi_rooms), ('rooms', hi_rooms, MAX_ROOMS),
+                             ('boxes', boxes, MAX_BOXES)):
+        if isinstance(value, bool) or not isinstance(value, Integral) or not 0 <= value <= top:
+            raise ValueError(f'{name} = {value!r} is invalid: must be an integer in [0, {top}]'
+                             + (' (rooms: low <= high)' if name == 'rooms' else ''))
+    if (width / resolution) * (height / resolution) > MAX_CELLS:
+        raise ValueError(f'a {width:g} x {height:g} m map at {resolution:g} m is more than '
+                         f'{MAX_CELLS} cells')
     rng = np.random.default_rng(seed)
     w, h = int(round(width / resolution)), int(round(height / resolution))
     lo, hi = (int(round(s / resolution)) for s in room_size)
