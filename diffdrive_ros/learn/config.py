@@ -39,6 +39,8 @@ from diffdrive_ros.world.mapfile import load_map, MapError
 BASE_NODE_PARAMS = BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS
 #: How many maps :func:`nav_config` generates when the file names none.
 GENERATED_MAPS = 8
+#: The most maps it generates (more would not fit an atlas: :data:`.maps.ATLAS_MAX_CELLS`).
+MAX_GENERATED_MAPS = 100
 
 
 @dataclass(frozen=True)
@@ -208,7 +210,7 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
     :param maps: map YAML files or grids; ``None``: the file's ``map``, else ``map_count``
         generated maps (:func:`.maps.rooms_and_corridors` seeded ``map_seed``, ``+1``...).
     :param map_seed: the first generated map's seed.
-    :param map_count: how many maps to generate.
+    :param map_count: how many maps to generate, in ``[1, MAX_GENERATED_MAPS]``.
     :param node_name: whose entries of the file apply (``base_node`` or ``fleet_node``).
     :param observation: the observation (default: 64 beams, ``range_max`` the scan's).
     :param reward: the reward's terms (default :class:`RewardConfig`).
@@ -231,6 +233,10 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
         except MapError as err:
             raise ParameterError('map', str(source), str(err)) from None
     if not grids:
+        if isinstance(map_count, bool) or not isinstance(map_count, Integral) \
+                or not 1 <= map_count <= MAX_GENERATED_MAPS:
+            raise ValueError(f'map_count = {map_count!r} is invalid: must be an integer in '
+                             f'[1, {MAX_GENERATED_MAPS}]')
         grids = [rooms_and_corridors(map_seed + k) for k in range(int(map_count))]
     if observation is None:
         observation = ObservationConfig(range_max=scan.range_max if scan else 12.0)

@@ -71,3 +71,18 @@ def test_a_bad_task_or_reward_term_is_one_line_naming_it(make, name) -> None:
     with pytest.raises(ValueError, match=name) as err:
         make()
     assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('count', [0, 2.5, 10 ** 6])
+def test_map_count_is_bounded_before_any_map_is_generated(count) -> None:
+    """A million maps were generated (minutes) before the atlas could refuse; 2.5 made 2."""
+    with pytest.raises(ValueError, match=r'map_count = .* must be an integer in \[1, 100\]'):
+        nav_config(BASE, map_count=count)
+
+
+def test_the_most_generated_maps_fit_an_atlas() -> None:
+    """MAX_GENERATED_MAPS default maps with base.yaml's scan are within ATLAS_MAX_CELLS."""
+    from diffdrive_ros.learn.config import MAX_GENERATED_MAPS
+    from diffdrive_ros.learn.maps import Atlas
+    nav = nav_config(BASE, map_count=MAX_GENERATED_MAPS)
+    Atlas(nav.maps, nav.footprint_radius, nav.scan.range_max + 2 * nav.footprint_radius + 1.0)
