@@ -19,6 +19,7 @@ What the task adds (the reward, the goal tolerance, the time limit) is in :class
 
 from dataclasses import dataclass, field
 import math
+import os
 from numbers import Integral, Real
 from typing import Any, Mapping, Optional, Sequence, Tuple, Union
 
@@ -37,6 +38,8 @@ from diffdrive_ros.world.mapfile import load_map, MapError
 
 #: The specs of ``base_node``, in its order (``nodes/base_node.py``).
 BASE_NODE_PARAMS = BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS
+#: A map :func:`nav_config` takes: a map YAML file's path, or a grid.
+MapSource = Union[str, 'os.PathLike[str]', Grid]
 #: How many maps :func:`nav_config` generates when the file names none.
 GENERATED_MAPS = 8
 #: The most maps it generates (more would not fit an atlas: :data:`.maps.ATLAS_MAX_CELLS`).
@@ -197,7 +200,7 @@ def read_values(config: Optional[str] = None, overrides: Optional[Mapping[str, A
 
 
 def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str, Any]] = None,
-               maps: Union[None, str, Sequence[Union[str, Grid]]] = None,
+               maps: Union[None, MapSource, Sequence[MapSource]] = None,
                map_seed: int = 0, map_count: int = GENERATED_MAPS, node_name: str = 'base_node',
                observation: Optional[ObservationConfig] = None,
                reward: Optional[RewardConfig] = None,
@@ -207,8 +210,9 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
 
     :param config: the parameter file (``config/base.yaml``), or ``None``: the defaults.
     :param overrides: parameter values over the file's (``{'scan.rate': 50.0}``).
-    :param maps: map YAML files or grids; ``None``: the file's ``map``, else ``map_count``
-        generated maps (:func:`.maps.rooms_and_corridors` seeded ``map_seed``, ``+1``...).
+    :param maps: a map YAML file (a ``str`` or a path) or grid, or a list of them; ``None``:
+        the file's ``map``, else ``map_count`` generated maps (:func:`.maps.rooms_and_corridors`
+        seeded ``map_seed``, ``+1``...).
     :param map_seed: the first generated map's seed.
     :param map_count: how many maps to generate, in ``[1, MAX_GENERATED_MAPS]``.
     :param node_name: whose entries of the file apply (``base_node`` or ``fleet_node``).
@@ -221,7 +225,7 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
     base = base_config(base_values(values) if node_name == 'fleet_node' else values)
     scan = scan_config(values)
     sources = [values['map']] if maps is None and values['map'] else \
-        [maps] if isinstance(maps, (str, Grid)) else list(maps or [])
+        [maps] if isinstance(maps, (str, os.PathLike, Grid)) else list(maps or [])
     grids = []
     for source in sources:
         if isinstance(source, Grid):

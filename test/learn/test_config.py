@@ -86,3 +86,11 @@ def test_the_most_generated_maps_fit_an_atlas() -> None:
     from diffdrive_ros.learn.maps import Atlas
     nav = nav_config(BASE, map_count=MAX_GENERATED_MAPS)
     Atlas(nav.maps, nav.footprint_radius, nav.scan.range_max + 2 * nav.footprint_radius + 1.0)
+
+
+def test_a_map_given_as_a_path_is_that_map() -> None:
+    """maps=Path(...) raised "'PosixPath' object is not iterable"; it is the str's map."""
+    from pathlib import Path
+    (got,), (want,) = nav_config(BASE, maps=Path(ROOM)).maps, nav_config(BASE, maps=ROOM).maps
+    assert (got.origin, got.resolution) == (want.origin, want.resolution)
+    assert (got.values == want.values).all()
