@@ -19,8 +19,8 @@ What the task adds (the reward, the goal tolerance, the time limit) is in :class
 
 from dataclasses import dataclass, field
 import math
-import os
 from numbers import Integral, Real
+import os
 from typing import Any, Mapping, Optional, Sequence, Tuple, Union
 
 from diffdrive_ros.core.base import BaseConfig

@@ -70,7 +70,7 @@ def test_a_fleet_file_names_the_agents(tmp_path) -> None:
 @pytest.mark.parametrize('count, robots', [(0, None), (2.5, None), (True, None),
                                            (None, ['a', 'a']), (None, ['a b']), (None, [])])
 def test_a_bad_count_or_robot_name_is_one_line(count, robots) -> None:
-    """count 0 built 3 robots; ['a', 'a'] two agents of one name (one never commanded)."""
+    """A count of 0 built 3 robots; ['a', 'a'] two agents of one name (one never commanded)."""
     with pytest.raises(ValueError) as err:
         DiffDriveFleet(count, BASE, robots=robots, maps=[ROOM])
     assert '\n' not in str(err.value)

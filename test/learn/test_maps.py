@@ -130,7 +130,7 @@ def test_maps_of_different_occupancy_rules_are_refused() -> None:
     ({'width': -5.0}, 'width'), ({'rooms': (5, 2)}, 'rooms'), ({'boxes': 10 ** 9}, 'boxes'),
     ({'width': 1e4, 'height': 1e4}, 'cells'), ({'corridor': math.inf}, 'corridor')])
 def test_a_bad_generator_argument_is_one_line_before_any_work(kwargs, name) -> None:
-    """resolution 0 raised ZeroDivisionError; boxes 10**9 looped for ever; 10 km squared 40 GB."""
+    """A resolution of 0 raised ZeroDivisionError; boxes 10**9 looped; 10 km squared: 40 GB."""
     with pytest.raises(ValueError, match=name) as err:
         rooms_and_corridors(0, **kwargs)
     assert '\n' not in str(err.value)
