@@ -254,3 +254,24 @@ def test_reseed_after_reset_draws_as_a_new_fleet() -> None:
     mixed = drive(fleet, 1.0)
     fresh = drive(FleetSimulator(cfg, poses, [3, 9]), 1.0)
     np.testing.assert_array_equal(mixed[1], fresh[1])
+
+
+def test_forget_commands_drops_the_held_and_the_delayed_of_those_robots_only() -> None:
+    """After a reset and forget_commands robot 0 rests as a fleet just built; robot 1 drives on."""
+    config = replace(_config('kinematic'), cmd_vel_delay=0.1)
+    fleet = FleetSimulator(config, np.zeros((2, 3)), [1, 2])
+    fresh = FleetSimulator(config, np.zeros((2, 3)), [1, 2])
+    dt, now = 0.02, 0.0
+    for _ in range(10):  # commands held and still waiting for both
+        now += dt
+        fleet.set_commands([0, 1], [0.5, 0.5], [1.0, 1.0], now)
+        fleet.step(now, dt)
+    fleet.reset([0], np.zeros((1, 3)))
+    fleet.forget_commands([0])
+    assert fleet.commands[0].tolist() == [0.0, 0.0, -math.inf]
+    for _ in range(10):
+        now += dt
+        out = fleet.step(now, dt)
+        ref = fresh.step(now, dt)
+    np.testing.assert_array_equal(out.true_pose[0], ref.true_pose[0])
+    assert out.v[1] > 0.0  # its waiting commands stayed
