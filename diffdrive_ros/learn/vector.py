@@ -13,7 +13,8 @@ Autoreset is Gymnasium 1.x's default, ``AutoresetMode.NEXT_STEP``
 (``metadata['autoreset_mode']``): the step after a sub-environment terminates or truncates
 ignores its action and returns its new episode's first observation, reward 0, neither
 terminated nor truncated. ``infos`` has ``distance``, ``reached``, ``contact`` and ``off_map``,
-each with its ``_`` mask (as Gymnasium's vector infos).
+each with its ``_`` mask (as Gymnasium's vector infos). ``reset(options={'reset_mask': mask})``
+resets only the sub-environments of the mask, as Gymnasium's own vector environments do.
 """
 
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
@@ -54,6 +55,7 @@ class DiffDriveNavVector(vector.VectorEnv):
         self.action_space = vector_utils.batch_space(self.single_action_space, self.num_envs)
         self._rngs: List[Optional[np.random.Generator]] = [None] * self.num_envs
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)  # the last returned
 
     def _draw(self, robots: Sequence[int], tile: Optional[int] = None) -> None:
         """Draw and begin the next episode of each sub-environment listed, from its generator."""
@@ -64,13 +66,26 @@ class DiffDriveNavVector(vector.VectorEnv):
     def reset(self, *, seed: Union[None, int, Sequence[Optional[int]]] = None,
               options: Optional[Dict[str, Any]] = None) -> Tuple[np.ndarray, Dict[str, Any]]:
         """
-        Reset every sub-environment: sub-environment i with ``seed + i`` (or ``seed[i]``).
+        Reset every sub-environment (or those of ``options['reset_mask']``), i with ``seed + i``.
 
         :param seed: an int, one seed (or ``None``) per sub-environment, or ``None``: each
             generator goes on (a fresh random one the first time).
-        :param options: ``{'map': k}`` to put every sub-environment on map k.
+        :param options: ``{'map': k}`` to put the sub-environments reset on map k;
+            ``{'reset_mask': mask}``, ``(N,)`` bool, to reset only those (Gymnasium's
+            ``SyncVectorEnv`` option): the others keep their episode and their observation,
+            and the infos' ``_`` masks are the mask.
+        :raises ValueError: on seeds that are not N, or a mask that is not ``(N,)`` bool with
+            a True.
         """
         n = self.num_envs
+        options = dict(options or {})  # not the caller's: wrappers read reset_mask after us
+        mask = options.pop('reset_mask', None)
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(f"options['reset_mask'] must be ({n},) bool with a True, not "
+                                 f'{mask.dtype} of shape {mask.shape}')
+        robots = np.arange(n) if mask is None else np.flatnonzero(mask)
         if seed is None:
             seeds: List[Optional[int]] = [None] * n
         elif isinstance(seed, (int, np.integer)):
@@ -79,14 +94,20 @@ class DiffDriveNavVector(vector.VectorEnv):
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(f'{len(seeds)} seeds for {n} sub-environments')
-        for i, s in enumerate(seeds):
-            if s is not None or self._rngs[i] is None:
-                self._rngs[i], _ = seeding.np_random(s)
-        if seed is not None:
+        for i in robots.tolist():
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(seeds[i])
+        if seed is not None and mask is None:
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
-        self._draw(range(n), (options or {}).get('map'))
-        self._autoreset = np.zeros(n, dtype=bool)
-        return self.batch.observe(), self._infos({'distance': self.batch.distance.copy()})
+        self._draw(robots.tolist(), options.get('map'))
+        self._autoreset = self._autoreset.copy()
+        self._autoreset[robots] = False
+        if mask is None:
+            self._obs = self.batch.observe()
+        else:  # only those reset are scanned: the others' scan noise streams stay where they are
+            self._obs = self._obs.copy()
+            self._obs[robots] = self.batch.observe(robots)
+        return self._obs.copy(), self._infos({'distance': self.batch.distance.copy()}, mask)
 
     def step(self, actions: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           Dict[str, Any]]:
@@ -105,14 +126,15 @@ class DiffDriveNavVector(vector.VectorEnv):
             info['distance'][again] = self.batch.distance[again]
             for key in ('reached', 'contact', 'off_map'):
                 info[key][again] = False
-        obs = self.batch.observe()
+        self._obs = self.batch.observe()
         self._autoreset = terminated | truncated
-        return obs, reward, terminated, truncated, self._infos(info)
+        return self._obs.copy(), reward, terminated, truncated, self._infos(info)
 
     @staticmethod
-    def _infos(info: Dict[str, np.ndarray]) -> Dict[str, Any]:
+    def _infos(info: Dict[str, np.ndarray], mask: Optional[np.ndarray] = None
+               ) -> Dict[str, Any]:
         out: Dict[str, Any] = {}
-        every = None
+        every = mask
         for key, value in info.items():
             every = np.ones(value.shape[0], dtype=bool) if every is None else every
             out[key] = value

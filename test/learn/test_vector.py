@@ -115,3 +115,29 @@ def test_it_steps_as_gymnasiums_sync_vector_env_of_the_single_env(room_nav) -> N
             np.testing.assert_array_equal(x, y)
         ended += int(mine[3].sum())
     assert ended >= n  # every sub-environment was truncated and autoreset at least once
+
+
+def test_a_reset_mask_resets_only_those_sub_envs(room_nav) -> None:
+    """options['reset_mask'] (SyncVectorEnv's): the others keep their episode, noise included."""
+    nav = room_nav(overrides={'scan.noise_stddev': 0.05, 'encoder_noise_stddev': 0.01})
+    rng = np.random.default_rng(3)
+    actions = rng.uniform([-0.3, -1.0], [0.3, 1.0], size=(6, 3, 2))
+    partial, whole = DiffDriveNavVector(3, nav=nav), DiffDriveNavVector(3, nav=nav)
+    partial.reset(seed=7)
+    whole.reset(seed=7)
+    for a in actions[:3]:
+        last, *_ = partial.step(a)
+        whole.step(a)
+    mask = np.array([False, True, False])
+    options = {'reset_mask': mask}
+    obs, info = partial.reset(seed=40, options=options)
+    assert 'reset_mask' in options  # left for the wrappers (RecordEpisodeStatistics) to read
+    np.testing.assert_array_equal(obs[~mask], last[~mask])
+    assert info['_distance'].tolist() == mask.tolist()
+    single = DiffDriveNav(nav=nav)
+    np.testing.assert_array_equal(obs[1], single.reset(seed=41)[0])
+    for a in actions[3:]:
+        p_obs, *_ = partial.step(a)
+        w_obs, *_ = whole.step(a)
+        np.testing.assert_array_equal(p_obs[~mask], w_obs[~mask])
+        np.testing.assert_array_equal(p_obs[1], single.step(a[1])[0])
