@@ -16,7 +16,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.learn.batch import draw_episode, Episode, NavBatch, robot_count
 from diffdrive_ros.learn.config import NavConfig
-from diffdrive_ros.learn.nav import build, spaces_of
+from diffdrive_ros.learn.nav import build, no_render, spaces_of
 from diffdrive_ros.learn.optional import require
 from diffdrive_ros.params.fleet import fleet_layout
 import numpy as np
@@ -40,6 +40,7 @@ class DiffDriveFleet(parallel.ParallelEnv):
     :raises ValueError: on a count that is not an integer >= 1, or a name that is invalid or
         given twice.
     :param nav: a :class:`.config.NavConfig` instead of ``config`` and the keywords.
+    :param render_mode: ``None`` (no render mode is implemented).
     :param kwargs: :func:`.config.nav_config`'s keywords.
     """
 
@@ -47,8 +48,9 @@ class DiffDriveFleet(parallel.ParallelEnv):
 
     def __init__(self, count: Optional[int] = None, config: Optional[str] = None, *,
                  robots: Optional[Sequence[str]] = None, nav: Optional[NavConfig] = None,
-                 **kwargs: Any) -> None:
+                 render_mode: Optional[str] = None, **kwargs: Any) -> None:
         """Build the shared world; reset before stepping."""
+        no_render(render_mode, 'DiffDriveFleet')
         self.nav = build(config, nav, kwargs)
         if robots is None and count is None and 'robots' in self.nav.values:
             robots = self.nav.values['robots']  # a fleet_node file's robots, in its order

@@ -62,6 +62,19 @@ def build(config: Optional[str], nav: Optional[NavConfig], kwargs: Dict[str, Any
     return nav_config(config, **kwargs)
 
 
+def no_render(render_mode: Optional[str], name: str) -> None:
+    """
+    Refuse a render mode: the environments draw nothing (``metadata['render_modes']`` is empty).
+
+    :param render_mode: Gymnasium's ``render_mode`` keyword (``None`` is taken).
+    :param name: the environment, for the message.
+    :raises ValueError: ``DiffDriveNav has no render mode ...`` for any other value.
+    """
+    if render_mode is not None:
+        raise ValueError(f'{name} has no render mode (render_modes is empty), not '
+                         f'{render_mode!r}: draw episodes from their poses and scans')
+
+
 def episode_of(atlas: Any, nav: NavConfig, rng: np.random.Generator,
                options: Optional[Dict[str, Any]]) -> Episode:
     """
@@ -88,6 +101,7 @@ class DiffDriveNav(gym.Env):
 
     :param config: a node's parameter file (``config/base.yaml``), or ``None`` for the defaults.
     :param nav: a :class:`.config.NavConfig` instead of ``config`` and the keywords.
+    :param render_mode: ``None`` (no render mode is implemented: :func:`no_render`).
     :param kwargs: :func:`.config.nav_config`'s keywords (``overrides``, ``maps``, ``reward``,
         ``task``, ``observation``...).
     """
@@ -95,8 +109,9 @@ class DiffDriveNav(gym.Env):
     metadata: Dict[str, Any] = {'render_modes': []}
 
     def __init__(self, config: Optional[str] = None, *, nav: Optional[NavConfig] = None,
-                 **kwargs: Any) -> None:
+                 render_mode: Optional[str] = None, **kwargs: Any) -> None:
         """Build the robot's world; reset before stepping."""
+        no_render(render_mode, 'DiffDriveNav')
         self.nav = build(config, nav, kwargs)
         self.batch = NavBatch(self.nav, 1, each_other=False)
         self.observation_space, self.action_space = spaces_of(self.nav)

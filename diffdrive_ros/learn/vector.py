@@ -21,7 +21,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 from diffdrive_ros.learn.batch import draw_episode, NavBatch, robot_count
 from diffdrive_ros.learn.config import NavConfig
-from diffdrive_ros.learn.nav import build, spaces_of
+from diffdrive_ros.learn.nav import build, no_render, spaces_of
 from diffdrive_ros.learn.optional import require
 import numpy as np
 
@@ -38,14 +38,17 @@ class DiffDriveNavVector(vector.VectorEnv):
     :param num_envs: N.
     :param config: a node's parameter file, or ``None`` for the defaults.
     :param nav: a :class:`.config.NavConfig` instead of ``config`` and the keywords.
+    :param render_mode: ``None`` (no render mode is implemented).
     :param kwargs: :func:`.config.nav_config`'s keywords.
     """
 
     metadata: Dict[str, Any] = {'autoreset_mode': vector.AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, config: Optional[str] = None, *,
-                 nav: Optional[NavConfig] = None, **kwargs: Any) -> None:
+                 nav: Optional[NavConfig] = None, render_mode: Optional[str] = None,
+                 **kwargs: Any) -> None:
         """Build the N worlds; reset before stepping."""
+        no_render(render_mode, 'DiffDriveNavVector')
         self.nav = build(config, nav, kwargs)
         self.num_envs = robot_count(num_envs, 'num_envs')
         self.batch = NavBatch(self.nav, self.num_envs, each_other=False)

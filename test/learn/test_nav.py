@@ -139,3 +139,15 @@ def test_a_map_option_that_is_no_maps_index_is_one_line(options) -> None:
     env = DiffDriveNav(BASE, maps=[ROOM])
     with pytest.raises(ValueError, match=r'map = .* must be an integer in \[0, 1\)'):
         env.reset(seed=0, options=options)
+
+
+def test_a_render_mode_is_refused_in_one_line_naming_it() -> None:
+    """render_mode='rgb_array' (RecordVideo's) was "nav_config() got an unexpected keyword"."""
+    from diffdrive_ros.learn.fleet import DiffDriveFleet
+    with pytest.raises(ValueError, match="no render mode .* 'rgb_array'"):
+        gymnasium.make('DiffDriveNav-v0', config=BASE, maps=[ROOM], render_mode='rgb_array')
+    with pytest.raises(ValueError, match="no render mode .* 'rgb_array'"):
+        gymnasium.make_vec('DiffDriveNav-v0', 2, vectorization_mode='vector_entry_point',
+                           config=BASE, maps=[ROOM], render_mode='rgb_array')
+    with pytest.raises(ValueError, match="no render mode .* 'human'"):
+        DiffDriveFleet(2, BASE, maps=[ROOM], render_mode='human')
