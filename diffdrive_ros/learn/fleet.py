@@ -101,10 +101,11 @@ class DiffDriveFleet(parallel.ParallelEnv):
         :param seed: the episode's seed (``None``: the generator goes on).
         :param options: ``{'map': k}`` to choose the map.
         """
+        options = options or {}  # PettingZoo's api test passes keys of its own: others ignored
         if seed is not None or self._rng is None:
             self._rng, _ = seeding.np_random(seed)
         n = len(self.possible_agents)
-        self.batch.begin(range(n), self._episodes(self._rng, (options or {}).get('map')))
+        self.batch.begin(range(n), self._episodes(self._rng, options.get('map')))
         self._alive = np.ones(n, dtype=bool)
         self.agents = list(self.possible_agents)
         obs = self.batch.observe()

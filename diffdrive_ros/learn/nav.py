@@ -75,6 +75,25 @@ def no_render(render_mode: Optional[str], name: str) -> None:
                          f'{render_mode!r}: draw episodes from their poses and scans')
 
 
+def check_options(options: Optional[Dict[str, Any]], allowed: Tuple[str, ...],
+                  name: str) -> Dict[str, Any]:
+    """
+    Return a reset's ``options`` as a dict, every key one the environment takes.
+
+    :param options: the options, or ``None``.
+    :param allowed: the keys taken.
+    :param name: the environment, for the message.
+    :raises ValueError: naming the keys it does not take (``'maps'`` for ``'map'``, or
+        ``'start'`` given to the vector environment).
+    """
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(allowed), key=str)
+    if unknown:
+        raise ValueError(f'{name}.reset does not take options {unknown!r}: only '
+                         f'{list(allowed)!r}')
+    return options
+
+
 def episode_of(atlas: Any, nav: NavConfig, rng: np.random.Generator,
                options: Optional[Dict[str, Any]]) -> Episode:
     """
@@ -85,9 +104,9 @@ def episode_of(atlas: Any, nav: NavConfig, rng: np.random.Generator,
     :param rng: the generator.
     :param options: ``map`` (an index), and ``start`` ``[x, y, yaw]`` with ``goal`` ``[x, y]``
         in that map's ``map`` frame (both or neither).
-    :raises ValueError: on a start without a goal or the reverse.
+    :raises ValueError: on a start without a goal or the reverse, or another key.
     """
-    options = options or {}
+    options = check_options(options, ('map', 'start', 'goal'), 'DiffDriveNav')
     if ('start' in options) != ('goal' in options):
         raise ValueError("options 'start' and 'goal' go together")
     if 'start' in options:

@@ -21,7 +21,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 from diffdrive_ros.learn.batch import draw_episode, NavBatch, robot_count
 from diffdrive_ros.learn.config import NavConfig
-from diffdrive_ros.learn.nav import build, no_render, spaces_of
+from diffdrive_ros.learn.nav import build, check_options, no_render, spaces_of
 from diffdrive_ros.learn.optional import require
 import numpy as np
 
@@ -77,11 +77,12 @@ class DiffDriveNavVector(vector.VectorEnv):
             ``{'reset_mask': mask}``, ``(N,)`` bool, to reset only those (Gymnasium's
             ``SyncVectorEnv`` option): the others keep their episode and their observation,
             and the infos' ``_`` masks are the mask.
-        :raises ValueError: on seeds that are not N, or a mask that is not ``(N,)`` bool with
-            a True.
+        :raises ValueError: on seeds that are not N, a mask that is not ``(N,)`` bool with a
+            True, or another option (``start`` and ``goal`` are the single environment's).
         """
         n = self.num_envs
-        options = dict(options or {})  # not the caller's: wrappers read reset_mask after us
+        # a copy, not the caller's: wrappers read reset_mask after us
+        options = check_options(options, ('map', 'reset_mask'), 'DiffDriveNavVector')
         mask = options.pop('reset_mask', None)
         if mask is not None:
             mask = np.asarray(mask)

@@ -141,3 +141,14 @@ def test_a_reset_mask_resets_only_those_sub_envs(room_nav) -> None:
         w_obs, *_ = whole.step(a)
         np.testing.assert_array_equal(p_obs[~mask], w_obs[~mask])
         np.testing.assert_array_equal(p_obs[1], single.step(a[1])[0])
+
+
+@pytest.mark.parametrize('options', [{'start': [0.0, 0.0, 0.0], 'goal': [1.0, 0.0]},
+                                     {'maps': 0}])
+def test_an_option_the_env_does_not_take_is_one_line(room_nav, options) -> None:
+    """The vector env ignored start/goal (the single env's) and a misspelt 'maps'."""
+    nav = room_nav()
+    with pytest.raises(ValueError, match='does not take options'):
+        DiffDriveNavVector(2, nav=nav).reset(seed=0, options=options)
+    with pytest.raises(ValueError, match=r"does not take options \['maps'\]"):
+        DiffDriveNav(nav=nav).reset(seed=0, options={'maps': 0})
