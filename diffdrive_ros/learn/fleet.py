@@ -119,12 +119,17 @@ class DiffDriveFleet(parallel.ParallelEnv):
         """
         Step every robot once; agents whose episode ends leave :attr:`agents`.
 
-        :param actions: agent -> ``[v, omega]`` (a missing live agent rests).
+        :param actions: agent -> ``[v, omega]`` (a missing live agent rests; a done one's is
+            ignored).
+        :raises ValueError: on an action for a name that is no agent of the fleet.
         """
         a = np.zeros((len(self.possible_agents), 2))
+        unknown = [name for name in actions if name not in self._index]
+        if unknown:  # a misspelt agent would rest without a word
+            raise ValueError(f'actions for {unknown[:5]!r}, not agents of this fleet '
+                             f'(possible_agents: {self.possible_agents[:5]!r}...)')
         for name, action in actions.items():
-            if name in self._index:
-                a[self._index[name]] = np.asarray(action, dtype=float).reshape(2)
+            a[self._index[name]] = np.asarray(action, dtype=float).reshape(2)
         reward, terminated, truncated, info = self.batch.advance(a, hold=~self._alive)
         obs = self.batch.observe()
         live = [(i, name) for i, name in enumerate(self.possible_agents) if self._alive[i]]

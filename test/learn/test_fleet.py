@@ -82,3 +82,11 @@ def test_a_bad_num_envs_is_one_line(num_envs) -> None:
     from diffdrive_ros.learn.vector import DiffDriveNavVector
     with pytest.raises(ValueError, match=r'num_envs = .* must be an integer >= 1'):
         DiffDriveNavVector(num_envs, BASE, maps=[ROOM])
+
+
+def test_an_action_for_no_agent_is_one_line() -> None:
+    """A misspelt agent's action was dropped and the robot rested without a word."""
+    env = DiffDriveFleet(2, BASE, maps=[ROOM])
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="'robot_1'"):
+        env.step({'robot_1': [0.5, 0.0], 'robot2': [0.5, 0.0]})
