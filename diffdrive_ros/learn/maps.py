@@ -46,7 +46,9 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
     ``room_size``, placed at random (they may overlap, which makes larger rooms); room k is
     joined to room k + 1 by an L-shaped corridor ``corridor`` wide, so every free cell is
     reachable from every other. Up to ``boxes`` square boxes (0.3 to 0.6 m) stand in each room,
-    away from its centre. The outer wall is one cell thick at least; the origin is ``(0, 0, 0)``.
+    away from its centre and off the corridors (so a body narrower than ``corridor`` goes from
+    any room to any other). The outer wall is one cell thick at least; the origin is
+    ``(0, 0, 0)``.
 
     :param seed: the map's seed.
     :param width: the map's extent along x (m).
@@ -89,6 +91,7 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
     for (sx, sy), x, y in zip(sizes.tolist(), x0.tolist(), y0.tolist()):
         values[y:y + sy, x:x + sx] = FREE
     half = max(1, int(round(corridor / resolution / 2)))
+    strips = []  # the corridors' rectangles, carved again over the boxes
     for (ax, ay), (bx, by) in zip(centres[:-1].tolist(), centres[1:].tolist()):
         if rng.random() < 0.5:  # along x first, or along y first
             corner = (bx, ay)
@@ -97,8 +100,10 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
         for (px, py), (qx, qy) in (((ax, ay), corner), (corner, (bx, by))):
             xa, xb = sorted((px, qx))
             ya, yb = sorted((py, qy))
-            values[max(1, ya - half):min(h - 1, yb + half + 1),
-                   max(1, xa - half):min(w - 1, xb + half + 1)] = FREE
+            strip = (slice(max(1, ya - half), min(h - 1, yb + half + 1)),
+                     slice(max(1, xa - half), min(w - 1, xb + half + 1)))
+            values[strip] = FREE
+            strips.append(strip)
     for (sx, sy), x, y in zip(sizes.tolist(), x0.tolist(), y0.tolist()):
         for _ in range(int(rng.integers(0, boxes + 1))):
             side = int(rng.integers(int(0.3 / resolution), int(0.6 / resolution) + 1))
@@ -110,6 +115,8 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
             if abs(bx + side / 2 - cx) < side and abs(by + side / 2 - cy) < side:
                 continue  # the room's centre, where a corridor starts, stays free
             values[by:by + side, bx:bx + side] = OCCUPIED
+    for strip in strips:  # a box never narrows a corridor (two of them could close one)
+        values[strip] = FREE
     values[0, :] = values[-1, :] = OCCUPIED
     values[:, 0] = values[:, -1] = OCCUPIED
     return Grid(values, resolution)
