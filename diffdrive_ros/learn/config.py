@@ -42,6 +42,8 @@ BASE_NODE_PARAMS = BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS
 MapSource = Union[str, 'os.PathLike[str]', Grid]
 #: How many maps :func:`nav_config` generates when the file names none.
 GENERATED_MAPS = 8
+#: The generated maps' corridor width (m), or the body's diameter plus 0.2 m if that is more.
+CORRIDOR = 1.2
 #: The most maps it generates (more would not fit an atlas: :data:`.maps.ATLAS_MAX_CELLS`).
 MAX_GENERATED_MAPS = 100
 
@@ -241,7 +243,10 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
                 or not 1 <= map_count <= MAX_GENERATED_MAPS:
             raise ValueError(f'map_count = {map_count!r} is invalid: must be an integer in '
                              f'[1, {MAX_GENERATED_MAPS}]')
-        grids = [rooms_and_corridors(map_seed + k) for k in range(int(map_count))]
+        # corridors wide enough for the body (and a cell or two each side)
+        corridor = max(CORRIDOR, 2.0 * float(values['footprint_radius']) + 0.2)
+        grids = [rooms_and_corridors(map_seed + k, corridor=corridor)
+                 for k in range(int(map_count))]
     if observation is None:
         observation = ObservationConfig(range_max=scan.range_max if scan else 12.0)
     return NavConfig(base, scan, float(values['footprint_radius']),

@@ -94,3 +94,10 @@ def test_a_map_given_as_a_path_is_that_map() -> None:
     (got,), (want,) = nav_config(BASE, maps=Path(ROOM)).maps, nav_config(BASE, maps=ROOM).maps
     assert (got.origin, got.resolution) == (want.origin, want.resolution)
     assert (got.values == want.values).all()
+
+
+def test_generated_corridors_let_the_configs_body_through() -> None:
+    """footprint_radius 0.7 (1.4 m) met 1.2 m corridors: each room's goals were cut off."""
+    from learn_helpers import places_connected
+    nav = nav_config(BASE, overrides={'footprint_radius': 0.7}, map_count=2)
+    assert all(places_connected(g, 0.7) for g in nav.maps)

@@ -139,19 +139,5 @@ def test_a_bad_generator_argument_is_one_line_before_any_work(kwargs, name) -> N
 @pytest.mark.parametrize('seed', [12, 25])
 def test_boxes_never_close_a_corridor_to_a_body_narrower_than_it(seed: int) -> None:
     """A 0.8 m body (radius 0.4, corridors 1.2 m): two boxes at a corridor's mouth cut it off."""
-    from diffdrive_ros.core.grid import free_field
-    from diffdrive_ros.learn.maps import _clear_cells
-    g, radius = rooms_and_corridors(seed), 0.4
-    blocked = np.pad(g.occupied | (g.values < 0), 1, constant_values=True)
-    fits = free_field(blocked)[1:-1, 1:-1] >= radius / g.resolution  # where its centre can be
-    places = (_clear_cells(g, radius) - 0.5).astype(int)  # (i, j) of the start/goal cells
-    reach = np.zeros(fits.shape, dtype=bool)
-    stack = [(places[0, 1], places[0, 0])]
-    reach[stack[0]] = True
-    while stack:  # flood fill from the first place
-        y, x = stack.pop()
-        for ny, nx in ((y + 1, x), (y - 1, x), (y, x + 1), (y, x - 1)):
-            if fits[ny, nx] and not reach[ny, nx]:
-                reach[ny, nx] = True
-                stack.append((ny, nx))
-    assert reach[places[:, 1], places[:, 0]].all()
+    from learn_helpers import places_connected
+    assert places_connected(rooms_and_corridors(seed), 0.4)
