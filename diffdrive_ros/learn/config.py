@@ -11,7 +11,9 @@ and the laser with :func:`~diffdrive_ros.params.world.scan_config`. So an enviro
 ``publish_rate`` all come from there. The map is the file's ``map:`` (loaded by
 :func:`diffdrive_ros.world.mapfile.load_map`, with ``unknown_occupied`` and ``map_origin_yaw``), or
 a list of map files, or generated maps (:func:`.maps.rooms_and_corridors`). A file without a map
-gets generated rooms and the ``scan.`` parameters as the node would use them with a map.
+gets generated rooms and the ``scan.`` parameters as the node would use them with a map. The
+file's ``seed`` is not used: each episode's noise seed is drawn from the environment's own
+(:func:`.batch.draw_episode`), so episodes differ and a reset seed reproduces them.
 
 What the task adds (the reward, the goal tolerance, the time limit) is in :class:`RewardConfig` and
 :class:`TaskConfig`, each term named and documented.
