@@ -11,7 +11,9 @@ and the laser with :func:`~diffdrive_ros.params.world.scan_config`. So an enviro
 ``publish_rate`` all come from there. The map is the file's ``map:`` (loaded by
 :func:`diffdrive_ros.world.mapfile.load_map`, with ``unknown_occupied`` and ``map_origin_yaw``), or
 a list of map files, or generated maps (:func:`.maps.rooms_and_corridors`). A file without a map
-gets generated rooms and the ``scan.`` parameters as the node would use them with a map.
+gets generated rooms and the ``scan.`` parameters as the node would use them with a map. The
+file's ``seed`` is not used: each episode's noise seed is drawn from the environment's own
+(:func:`.batch.draw_episode`), so episodes differ and a reset seed reproduces them.
 
 What the task adds (the reward, the goal tolerance, the time limit) is in :class:`RewardConfig` and
 :class:`TaskConfig`, each term named and documented.
@@ -19,6 +21,8 @@ What the task adds (the reward, the goal tolerance, the time limit) is in :class
 
 from dataclasses import dataclass, field
 import math
+from numbers import Integral, Real
+import os
 from typing import Any, Mapping, Optional, Sequence, Tuple, Union
 
 from diffdrive_ros.core.base import BaseConfig
@@ -36,8 +40,14 @@ from diffdrive_ros.world.mapfile import load_map, MapError
 
 #: The specs of ``base_node``, in its order (``nodes/base_node.py``).
 BASE_NODE_PARAMS = BASE_PARAMS + WORLD_PARAMS + IMU_PARAMS
+#: A map :func:`nav_config` takes: a map YAML file's path, or a grid.
+MapSource = Union[str, 'os.PathLike[str]', Grid]
 #: How many maps :func:`nav_config` generates when the file names none.
 GENERATED_MAPS = 8
+#: The generated maps' corridor width (m), or the body's diameter plus 0.2 m if that is more.
+CORRIDOR = 1.2
+#: The most maps it generates (more would not fit an atlas: :data:`.maps.ATLAS_MAX_CELLS`).
+MAX_GENERATED_MAPS = 100
 
 
 @dataclass(frozen=True)
@@ -58,6 +68,14 @@ class RewardConfig:
     collision: float = 1.0
     time_cost: float = 0.1
     goal_bonus: float = 10.0
+
+    def __post_init__(self) -> None:
+        """Check the terms: finite numbers (a NaN would make every reward NaN)."""
+        for name in ('progress', 'collision', 'time_cost', 'goal_bonus'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, Real) \
+                    or not math.isfinite(value):
+                raise ValueError(f'reward {name} = {value!r} is invalid: must be a finite number')
 
 
 @dataclass(frozen=True)
@@ -80,6 +98,28 @@ class TaskConfig:
     time_limit: float = 60.0
     goal_distance: Tuple[float, float] = (1.0, 8.0)
     ticks_per_step: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        """Check the fields, so a bad one is one line here rather than an error mid-episode."""
+        def number(value: Any) -> bool:
+            return isinstance(value, Real) and not isinstance(value, bool) \
+                and not math.isnan(value)
+
+        if not (number(self.goal_tolerance) and 0.0 <= self.goal_tolerance < math.inf):
+            raise ValueError(f'task goal_tolerance = {self.goal_tolerance!r} is invalid: must '
+                             'be finite and >= 0 (m)')
+        if not (number(self.time_limit) and 0.0 < self.time_limit < math.inf):
+            raise ValueError(f'task time_limit = {self.time_limit!r} is invalid: must be finite '
+                             'and > 0 (s)')
+        gd = self.goal_distance
+        if not (isinstance(gd, (tuple, list)) and len(gd) == 2 and all(map(number, gd))
+                and 0.0 <= gd[0] <= gd[1] and gd[0] < math.inf):
+            raise ValueError(f'task goal_distance = {gd!r} is invalid: must be (low, high) with '
+                             '0 <= low <= high, low finite (m)')
+        t = self.ticks_per_step
+        if t is not None and (isinstance(t, bool) or not isinstance(t, Integral) or t < 1):
+            raise ValueError(f'task ticks_per_step = {t!r} is invalid: must be None or an '
+                             'integer >= 1')
 
 
 @dataclass(frozen=True)
@@ -164,7 +204,7 @@ def read_values(config: Optional[str] = None, overrides: Optional[Mapping[str, A
 
 
 def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str, Any]] = None,
-               maps: Union[None, str, Sequence[Union[str, Grid]]] = None,
+               maps: Union[None, MapSource, Sequence[MapSource]] = None,
                map_seed: int = 0, map_count: int = GENERATED_MAPS, node_name: str = 'base_node',
                observation: Optional[ObservationConfig] = None,
                reward: Optional[RewardConfig] = None,
@@ -174,10 +214,11 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
 
     :param config: the parameter file (``config/base.yaml``), or ``None``: the defaults.
     :param overrides: parameter values over the file's (``{'scan.rate': 50.0}``).
-    :param maps: map YAML files or grids; ``None``: the file's ``map``, else ``map_count``
-        generated maps (:func:`.maps.rooms_and_corridors` seeded ``map_seed``, ``+1``...).
+    :param maps: a map YAML file (a ``str`` or a path) or grid, or a list of them; ``None``:
+        the file's ``map``, else ``map_count`` generated maps (:func:`.maps.rooms_and_corridors`
+        seeded ``map_seed``, ``+1``...).
     :param map_seed: the first generated map's seed.
-    :param map_count: how many maps to generate.
+    :param map_count: how many maps to generate, in ``[1, MAX_GENERATED_MAPS]``.
     :param node_name: whose entries of the file apply (``base_node`` or ``fleet_node``).
     :param observation: the observation (default: 64 beams, ``range_max`` the scan's).
     :param reward: the reward's terms (default :class:`RewardConfig`).
@@ -188,7 +229,7 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
     base = base_config(base_values(values) if node_name == 'fleet_node' else values)
     scan = scan_config(values)
     sources = [values['map']] if maps is None and values['map'] else \
-        [maps] if isinstance(maps, (str, Grid)) else list(maps or [])
+        [maps] if isinstance(maps, (str, os.PathLike, Grid)) else list(maps or [])
     grids = []
     for source in sources:
         if isinstance(source, Grid):
@@ -200,7 +241,14 @@ def nav_config(config: Optional[str] = None, *, overrides: Optional[Mapping[str,
         except MapError as err:
             raise ParameterError('map', str(source), str(err)) from None
     if not grids:
-        grids = [rooms_and_corridors(map_seed + k) for k in range(int(map_count))]
+        if isinstance(map_count, bool) or not isinstance(map_count, Integral) \
+                or not 1 <= map_count <= MAX_GENERATED_MAPS:
+            raise ValueError(f'map_count = {map_count!r} is invalid: must be an integer in '
+                             f'[1, {MAX_GENERATED_MAPS}]')
+        # corridors wide enough for the body (and a cell or two each side)
+        corridor = max(CORRIDOR, 2.0 * float(values['footprint_radius']) + 0.2)
+        grids = [rooms_and_corridors(map_seed + k, corridor=corridor)
+                 for k in range(int(map_count))]
     if observation is None:
         observation = ObservationConfig(range_max=scan.range_max if scan else 12.0)
     return NavConfig(base, scan, float(values['footprint_radius']),

@@ -16,10 +16,11 @@ them, each robot at its own phase of the period).
 import math
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from diffdrive_ros.learn.batch import draw_episode, Episode, NavBatch
+from diffdrive_ros.learn.batch import draw_episode, Episode, NavBatch, robot_count
 from diffdrive_ros.learn.config import NavConfig
-from diffdrive_ros.learn.nav import build, spaces_of
+from diffdrive_ros.learn.nav import build, no_render, spaces_of
 from diffdrive_ros.learn.optional import require
+from diffdrive_ros.params.fleet import fleet_layout
 import numpy as np
 
 parallel = require('pettingzoo.utils.env')
@@ -36,8 +37,12 @@ class DiffDriveFleet(parallel.ParallelEnv):
     :param count: N (ignored if ``robots`` is given); ``None``: the ``robots`` of a
         ``fleet_node`` file (``node_name='fleet_node'``), else 3.
     :param config: a node's parameter file (``fleet_node``'s or ``base_node``'s), or ``None``.
-    :param robots: the agents' names (default ``robot1`` .. ``robotN``).
+    :param robots: the agents' names (default ``robot1`` .. ``robotN``), checked as
+        ``fleet_node`` checks its ``robots``.
+    :raises ValueError: on a count that is not an integer >= 1, or a name that is invalid or
+        given twice.
     :param nav: a :class:`.config.NavConfig` instead of ``config`` and the keywords.
+    :param render_mode: ``None`` (no render mode is implemented).
     :param kwargs: :func:`.config.nav_config`'s keywords.
     """
 
@@ -45,13 +50,16 @@ class DiffDriveFleet(parallel.ParallelEnv):
 
     def __init__(self, count: Optional[int] = None, config: Optional[str] = None, *,
                  robots: Optional[Sequence[str]] = None, nav: Optional[NavConfig] = None,
-                 **kwargs: Any) -> None:
+                 render_mode: Optional[str] = None, **kwargs: Any) -> None:
         """Build the shared world; reset before stepping."""
+        no_render(render_mode, 'DiffDriveFleet')
         self.nav = build(config, nav, kwargs)
         if robots is None and count is None and 'robots' in self.nav.values:
             robots = self.nav.values['robots']  # a fleet_node file's robots, in its order
-        names = list(robots) if robots is not None else [f'robot{i + 1}'
-                                                         for i in range(count or 3)]
+        if robots is None:
+            robots = [f'robot{i + 1}' for i in range(3 if count is None else robot_count(count))]
+        # fleet_node's checks of its robots: valid relative ROS names, at least one, none twice
+        names, _ = fleet_layout({'robots': list(robots)})
         self.possible_agents: List[str] = names
         self.agents: List[str] = []
         self._index = {name: i for i, name in enumerate(names)}
@@ -71,7 +79,7 @@ class DiffDriveFleet(parallel.ParallelEnv):
     def _episodes(self, rng: np.random.Generator, tile: Optional[int]) -> List[Episode]:
         """Draw every robot's episode on one map, starts and goals clear of each other."""
         atlas, n = self.batch.atlas, len(self.possible_agents)
-        tile = int(rng.integers(atlas.count)) if tile is None else int(tile)
+        tile = int(rng.integers(atlas.count)) if tile is None else atlas.tile(tile)
         apart = 2.0 * self.nav.footprint_radius + 0.05
         goal_apart = max(apart, 2.0 * self.nav.task.goal_tolerance)
         episodes: List[Episode] = []
@@ -95,10 +103,11 @@ class DiffDriveFleet(parallel.ParallelEnv):
         :param seed: the episode's seed (``None``: the generator goes on).
         :param options: ``{'map': k}`` to choose the map.
         """
+        options = options or {}  # PettingZoo's api test passes keys of its own: others ignored
         if seed is not None or self._rng is None:
             self._rng, _ = seeding.np_random(seed)
         n = len(self.possible_agents)
-        self.batch.begin(range(n), self._episodes(self._rng, (options or {}).get('map')))
+        self.batch.begin(range(n), self._episodes(self._rng, options.get('map')))
         self._alive = np.ones(n, dtype=bool)
         self.agents = list(self.possible_agents)
         obs = self.batch.observe()
@@ -112,12 +121,17 @@ class DiffDriveFleet(parallel.ParallelEnv):
         """
         Step every robot once; agents whose episode ends leave :attr:`agents`.
 
-        :param actions: agent -> ``[v, omega]`` (a missing live agent rests).
+        :param actions: agent -> ``[v, omega]`` (a missing live agent rests; a done one's is
+            ignored).
+        :raises ValueError: on an action for a name that is no agent of the fleet.
         """
         a = np.zeros((len(self.possible_agents), 2))
+        unknown = [name for name in actions if name not in self._index]
+        if unknown:  # a misspelt agent would rest without a word
+            raise ValueError(f'actions for {unknown[:5]!r}, not agents of this fleet '
+                             f'(possible_agents: {self.possible_agents[:5]!r}...)')
         for name, action in actions.items():
-            if name in self._index:
-                a[self._index[name]] = np.asarray(action, dtype=float).reshape(2)
+            a[self._index[name]] = np.asarray(action, dtype=float).reshape(2)
         reward, terminated, truncated, info = self.batch.advance(a, hold=~self._alive)
         obs = self.batch.observe()
         live = [(i, name) for i, name in enumerate(self.possible_agents) if self._alive[i]]

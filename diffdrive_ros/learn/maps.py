@@ -17,14 +17,22 @@ Numpy only, no ROS. Three pieces:
 """
 
 import math
-from typing import List, Optional, Sequence, Tuple
+from numbers import Integral, Real
+from typing import Any, List, Optional, Sequence, Tuple
 
 from diffdrive_ros.core.grid import free_field, Grid
 from diffdrive_ros.core.world import compose, invert
+from diffdrive_ros.world.occupancy import MAX_CELLS
 import numpy as np
 
 FREE = 0
 OCCUPIED = 100
+#: The most rooms and the most boxes per room :func:`rooms_and_corridors` takes.
+MAX_ROOMS = 1000
+MAX_BOXES = 100
+#: The most cells an atlas of several maps may have (about 9 bytes each once a world is built
+#: on it): four of the largest map a node loads (:data:`~diffdrive_ros.world.occupancy.MAX_CELLS`).
+ATLAS_MAX_CELLS = 4 * MAX_CELLS
 
 
 def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
@@ -38,7 +46,9 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
     ``room_size``, placed at random (they may overlap, which makes larger rooms); room k is
     joined to room k + 1 by an L-shaped corridor ``corridor`` wide, so every free cell is
     reachable from every other. Up to ``boxes`` square boxes (0.3 to 0.6 m) stand in each room,
-    away from its centre. The outer wall is one cell thick at least; the origin is ``(0, 0, 0)``.
+    away from its centre and off the corridors (so a body narrower than ``corridor`` goes from
+    any room to any other). The outer wall is one cell thick at least; the origin is
+    ``(0, 0, 0)``.
 
     :param seed: the map's seed.
     :param width: the map's extent along x (m).
@@ -48,8 +58,25 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
     :param room_size: a room's side (m), ``[low, high]``.
     :param corridor: the corridors' width (m).
     :param boxes: the most boxes per room.
-    :raises ValueError: if the rooms cannot fit the map.
+    :raises ValueError: if the rooms cannot fit the map, or on a size that is not a finite
+        positive number, counts that are not integers ``low <= high``, or a map beyond
+        :data:`~diffdrive_ros.world.occupancy.MAX_CELLS` (the node's largest).
     """
+    for name, value in (('width', width), ('height', height), ('resolution', resolution),
+                        ('corridor', corridor), ('room_size', room_size[0]),
+                        ('room_size', room_size[1])):
+        if isinstance(value, bool) or not isinstance(value, Real) \
+                or not 0.0 < value < math.inf:
+            raise ValueError(f'{name} = {value!r} is invalid: must be a finite number > 0 (m)')
+    lo_rooms, hi_rooms = rooms
+    for name, value, top in (('rooms', lo_rooms, hi_rooms), ('rooms', hi_rooms, MAX_ROOMS),
+                             ('boxes', boxes, MAX_BOXES)):
+        if isinstance(value, bool) or not isinstance(value, Integral) or not 0 <= value <= top:
+            raise ValueError(f'{name} = {value!r} is invalid: must be an integer in [0, {top}]'
+                             + (' (rooms: low <= high)' if name == 'rooms' else ''))
+    if (width / resolution) * (height / resolution) > MAX_CELLS:
+        raise ValueError(f'a {width:g} x {height:g} m map at {resolution:g} m is more than '
+                         f'{MAX_CELLS} cells')
     rng = np.random.default_rng(seed)
     w, h = int(round(width / resolution)), int(round(height / resolution))
     lo, hi = (int(round(s / resolution)) for s in room_size)
@@ -64,6 +91,7 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
     for (sx, sy), x, y in zip(sizes.tolist(), x0.tolist(), y0.tolist()):
         values[y:y + sy, x:x + sx] = FREE
     half = max(1, int(round(corridor / resolution / 2)))
+    strips = []  # the corridors' rectangles, carved again over the boxes
     for (ax, ay), (bx, by) in zip(centres[:-1].tolist(), centres[1:].tolist()):
         if rng.random() < 0.5:  # along x first, or along y first
             corner = (bx, ay)
@@ -72,8 +100,10 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
         for (px, py), (qx, qy) in (((ax, ay), corner), (corner, (bx, by))):
             xa, xb = sorted((px, qx))
             ya, yb = sorted((py, qy))
-            values[max(1, ya - half):min(h - 1, yb + half + 1),
-                   max(1, xa - half):min(w - 1, xb + half + 1)] = FREE
+            strip = (slice(max(1, ya - half), min(h - 1, yb + half + 1)),
+                     slice(max(1, xa - half), min(w - 1, xb + half + 1)))
+            values[strip] = FREE
+            strips.append(strip)
     for (sx, sy), x, y in zip(sizes.tolist(), x0.tolist(), y0.tolist()):
         for _ in range(int(rng.integers(0, boxes + 1))):
             side = int(rng.integers(int(0.3 / resolution), int(0.6 / resolution) + 1))
@@ -85,6 +115,8 @@ def rooms_and_corridors(seed: int, width: float = 16.0, height: float = 12.0,
             if abs(bx + side / 2 - cx) < side and abs(by + side / 2 - cy) < side:
                 continue  # the room's centre, where a corridor starts, stays free
             values[by:by + side, bx:bx + side] = OCCUPIED
+    for strip in strips:  # a box never narrows a corridor (two of them could close one)
+        values[strip] = FREE
     values[0, :] = values[-1, :] = OCCUPIED
     values[:, 0] = values[:, -1] = OCCUPIED
     return Grid(values, resolution)
@@ -116,7 +148,8 @@ class Atlas:
     :param radius: the bodies' radius (m), for the free places.
     :param reach: the distance no beam or step may cross between tiles (m): the scan's
         ``range_max`` plus a margin.
-    :raises ValueError: on no map, or maps of different resolutions.
+    :raises ValueError: on no map, maps of different resolutions or occupancy rules, or an
+        atlas beyond :data:`ATLAS_MAX_CELLS`.
     """
 
     def __init__(self, grids: Sequence[Grid], radius: float, reach: float) -> None:
@@ -128,6 +161,10 @@ class Atlas:
         if len(res) > 1:
             raise ValueError(f'maps of one environment must share a resolution, not '
                              f'{sorted(res)} (resample them, or use one per environment)')
+        rules = {(g.occupied_at, g.unknown_occupied) for g in grids}
+        if len(rules) > 1:
+            raise ValueError(f'maps of one environment must share one occupancy rule, not '
+                             f'(occupied_at, unknown_occupied) {sorted(rules)}')
         self.count = len(grids)
         first = grids[0]
         if self.count == 1:
@@ -143,6 +180,12 @@ class Atlas:
             ph = max(g.height for g in grids) + gap
             cols = math.isqrt(self.count - 1) + 1
             rows = -(-self.count // cols)
+            if rows * ph * cols * pw > ATLAS_MAX_CELLS:
+                raise ValueError(
+                    f'{self.count} maps make an atlas of {cols * pw} x {rows * ph} cells, more '
+                    f'than {ATLAS_MAX_CELLS}: each tile is {pw} x {ph} cells with the gap of the '
+                    f'reach {reach:g} m (scan.range_max); use fewer or smaller maps or a shorter '
+                    'scan.range_max')
             values = np.zeros((rows * ph, cols * pw), dtype=np.int8)  # free, as off a map
             placements = []
             for k, g in enumerate(grids):
@@ -173,6 +216,17 @@ class Atlas:
             self.places.append(xy)
             self.bounds[k] = [corners.min(axis=0), corners.max(axis=0)]
 
+    def tile(self, k: Any) -> int:
+        """
+        Return the map index ``k`` (a reset's ``options['map']``), checked.
+
+        :param k: an integer in ``[0, count)``.
+        :raises ValueError: ``map = 5 is invalid: must be an integer in [0, 2)``.
+        """
+        if isinstance(k, bool) or not isinstance(k, Integral) or not 0 <= k < self.count:
+            raise ValueError(f'map = {k!r} is invalid: must be an integer in [0, {self.count})')
+        return int(k)
+
     def sample(self, rng: np.random.Generator, tile: Optional[int] = None,
                goal_distance: Tuple[float, float] = (1.0, math.inf), tries: int = 64
                ) -> Tuple[int, np.ndarray, np.ndarray]:
@@ -189,8 +243,9 @@ class Atlas:
         :param goal_distance: ``(low, high)`` straight-line distance start -> goal (m).
         :param tries: goal candidates drawn.
         :returns: ``(tile, start (3,), goal (2,))`` in the atlas frame.
+        :raises ValueError: on a ``tile`` that is not a map's index.
         """
-        k = int(rng.integers(self.count)) if tile is None else int(tile)
+        k = int(rng.integers(self.count)) if tile is None else self.tile(tile)
         places = self.places[k]
         start = places[int(rng.integers(len(places)))]
         yaw = float(rng.uniform(-math.pi, math.pi))
@@ -205,9 +260,16 @@ class Atlas:
         """
         Say which robots left their map's rectangle (beyond it, only free space is simulated).
 
+        A map whose origin has a yaw is a rotated rectangle: it is checked in its cells (its
+        :attr:`bounds`, axis-aligned, hold more than the map).
+
         :param tiles: ``(N,)`` each robot's tile.
         :param xy: ``(N, 2)`` their positions in the atlas.
         """
+        if self.count == 1 and self.grid.origin[2] != 0.0:
+            c = self.grid.to_cells(xy)
+            return ((c[:, 0] < 0.0) | (c[:, 0] > self.grid.width) | (c[:, 1] < 0.0)
+                    | (c[:, 1] > self.grid.height))
         b = self.bounds[0] if self.count == 1 else self.bounds[tiles]
         lo, hi = b[..., 0, :], b[..., 1, :]
         return ((xy[:, 0] < lo[..., 0]) | (xy[:, 0] > hi[..., 0]) | (xy[:, 1] < lo[..., 1])

@@ -1,6 +1,8 @@
 """The environments' config comes from the nodes' parameter files, through the nodes' specs."""
 
-from diffdrive_ros.learn.config import nav_config, TaskConfig
+import math
+
+from diffdrive_ros.learn.config import nav_config, RewardConfig, TaskConfig
 from diffdrive_ros.params.base import base_config
 from diffdrive_ros.params.files import load_parameters
 from diffdrive_ros.params.fleet import base_values, FLEET_PARAMS
@@ -53,3 +55,49 @@ def test_bad_parameters_are_one_line_naming_them(overrides: dict, name: str) -> 
     with pytest.raises(ParameterError, match=name) as err:
         nav_config(BASE, overrides=overrides)
     assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('make, name', [
+    (lambda: TaskConfig(time_limit=math.nan), 'time_limit'),
+    (lambda: TaskConfig(time_limit=math.inf), 'time_limit'),
+    (lambda: TaskConfig(goal_tolerance=-1.0), 'goal_tolerance'),
+    (lambda: TaskConfig(goal_distance=(5.0, 1.0)), 'goal_distance'),
+    (lambda: TaskConfig(ticks_per_step=0), 'ticks_per_step'),
+    (lambda: RewardConfig(progress=math.nan), 'progress'),
+    (lambda: RewardConfig(collision='1'), 'collision'),
+])
+def test_a_bad_task_or_reward_term_is_one_line_naming_it(make, name) -> None:
+    """A NaN time limit, a reversed goal range... are refused when built, not mid-episode."""
+    with pytest.raises(ValueError, match=name) as err:
+        make()
+    assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('count', [0, 2.5, 10 ** 6])
+def test_map_count_is_bounded_before_any_map_is_generated(count) -> None:
+    """A million maps were generated (minutes) before the atlas could refuse; 2.5 made 2."""
+    with pytest.raises(ValueError, match=r'map_count = .* must be an integer in \[1, 100\]'):
+        nav_config(BASE, map_count=count)
+
+
+def test_the_most_generated_maps_fit_an_atlas() -> None:
+    """MAX_GENERATED_MAPS default maps with base.yaml's scan are within ATLAS_MAX_CELLS."""
+    from diffdrive_ros.learn.config import MAX_GENERATED_MAPS
+    from diffdrive_ros.learn.maps import Atlas
+    nav = nav_config(BASE, map_count=MAX_GENERATED_MAPS)
+    Atlas(nav.maps, nav.footprint_radius, nav.scan.range_max + 2 * nav.footprint_radius + 1.0)
+
+
+def test_a_map_given_as_a_path_is_that_map() -> None:
+    """maps=Path(...) raised "'PosixPath' object is not iterable"; it is the str's map."""
+    from pathlib import Path
+    (got,), (want,) = nav_config(BASE, maps=Path(ROOM)).maps, nav_config(BASE, maps=ROOM).maps
+    assert (got.origin, got.resolution) == (want.origin, want.resolution)
+    assert (got.values == want.values).all()
+
+
+def test_generated_corridors_let_the_configs_body_through() -> None:
+    """footprint_radius 0.7 (1.4 m) met 1.2 m corridors: each room's goals were cut off."""
+    from learn_helpers import places_connected
+    nav = nav_config(BASE, overrides={'footprint_radius': 0.7}, map_count=2)
+    assert all(places_connected(g, 0.7) for g in nav.maps)

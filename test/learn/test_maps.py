@@ -93,3 +93,51 @@ def test_tiles_are_farther_apart_than_the_reach_and_map_back() -> None:
     np.testing.assert_allclose(cells * room.resolution, inside[1:, :2], atol=1e-9)
     with pytest.raises(ValueError, match='resolution'):
         Atlas([a, rooms_and_corridors(0, resolution=0.1)], 0.27, 13.0)
+
+
+def test_one_map_with_an_origin_yaw_is_off_beyond_its_rotated_rectangle() -> None:
+    """A point in the yawed map's axis-aligned bounds but outside the map itself is off it."""
+    from diffdrive_ros.core.grid import Grid
+    grid = Grid(np.zeros((20, 100), dtype=np.int8), 0.1, (0.0, 0.0, math.pi / 4))  # 10 x 2 m
+    atlas = Atlas([grid], 0.1, 1.0)
+    inside = grid.to_map(np.array([[50.0, 10.0]]))  # the map's middle
+    outside = grid.to_map(np.array([[50.0, 60.0]]))  # 4 m off its long side
+    lo, hi = atlas.bounds[0]
+    assert np.all(outside >= lo) and np.all(outside <= hi)  # within the axis-aligned bounds
+    tiles = np.zeros(2, dtype=np.int64)
+    assert atlas.off_map(tiles, np.concatenate([inside, outside])).tolist() == [False, True]
+
+
+def test_an_atlas_beyond_its_cell_bound_is_one_line_before_any_allocation() -> None:
+    """scan.range_max 10 km (a valid node value) spaces 9 tiles 200,000 cells apart: refused."""
+    maps = [rooms_and_corridors(k) for k in range(9)]
+    with pytest.raises(ValueError, match='scan.range_max') as err:
+        Atlas(maps, 0.27, 1e4 + 1.54)
+    assert '\n' not in str(err.value)
+
+
+def test_maps_of_different_occupancy_rules_are_refused() -> None:
+    """The atlas has one rule: a second map whose unknown cells block is not silently freed."""
+    from diffdrive_ros.core.grid import Grid
+    values = rooms_and_corridors(0).values
+    known, unknown = Grid(values, 0.05), Grid(values, 0.05, unknown_occupied=True)
+    with pytest.raises(ValueError, match='occupancy rule'):
+        Atlas([known, unknown], 0.27, 14.0)
+
+
+@pytest.mark.parametrize('kwargs, name', [
+    ({'resolution': 0.0}, 'resolution'), ({'resolution': math.nan}, 'resolution'),
+    ({'width': -5.0}, 'width'), ({'rooms': (5, 2)}, 'rooms'), ({'boxes': 10 ** 9}, 'boxes'),
+    ({'width': 1e4, 'height': 1e4}, 'cells'), ({'corridor': math.inf}, 'corridor')])
+def test_a_bad_generator_argument_is_one_line_before_any_work(kwargs, name) -> None:
+    """A resolution of 0 raised ZeroDivisionError; boxes 10**9 looped; 10 km squared: 40 GB."""
+    with pytest.raises(ValueError, match=name) as err:
+        rooms_and_corridors(0, **kwargs)
+    assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('seed', [12, 25])
+def test_boxes_never_close_a_corridor_to_a_body_narrower_than_it(seed: int) -> None:
+    """A 0.8 m body (radius 0.4, corridors 1.2 m): two boxes at a corridor's mouth cut it off."""
+    from learn_helpers import places_connected
+    assert places_connected(rooms_and_corridors(seed), 0.4)

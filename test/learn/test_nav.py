@@ -114,3 +114,40 @@ def test_the_action_box_is_the_base_limits(room_nav) -> None:
     np.testing.assert_array_equal(env.batch.clip([[5.0, -math.nan]]), [[1.0, 0.0]])
     with pytest.raises(ValueError, match='together'):
         env.reset(options={'start': [0.0, 0.0, 0.0]})
+
+
+def test_an_episode_after_a_reset_is_a_fresh_envs_with_a_command_delay() -> None:
+    """With cmd_vel_delay, no command of the last episode (queued or held) drives the next."""
+    def make():
+        return DiffDriveNav(BASE, maps=[ROOM], overrides={'cmd_vel_delay': 0.2})
+
+    used, fresh = make(), make()
+    used.reset(seed=1)
+    for _ in range(3):
+        used.step([1.0, 3.0])  # still queued (and held) when the episode is reset
+    obs, _ = used.reset(seed=2)
+    np.testing.assert_array_equal(obs, fresh.reset(seed=2)[0])
+    for _ in range(5):
+        np.testing.assert_array_equal(used.step([0.0, 0.0])[0], fresh.step([0.0, 0.0])[0])
+    np.testing.assert_array_equal(used.batch.true_pose, fresh.batch.true_pose)
+
+
+@pytest.mark.parametrize('options', [{'map': 1}, {'map': -1}, {'map': 0.5},
+                                     {'map': 1, 'start': [0.0, 0.0, 0.0], 'goal': [1.0, 0.0]}])
+def test_a_map_option_that_is_no_maps_index_is_one_line(options) -> None:
+    """One map: 1 and 0.5 are no index (an IndexError or map 0 before), nor -1 (the last)."""
+    env = DiffDriveNav(BASE, maps=[ROOM])
+    with pytest.raises(ValueError, match=r'map = .* must be an integer in \[0, 1\)'):
+        env.reset(seed=0, options=options)
+
+
+def test_a_render_mode_is_refused_in_one_line_naming_it() -> None:
+    """render_mode='rgb_array' (RecordVideo's) was "nav_config() got an unexpected keyword"."""
+    from diffdrive_ros.learn.fleet import DiffDriveFleet
+    with pytest.raises(ValueError, match="no render mode .* 'rgb_array'"):
+        gymnasium.make('DiffDriveNav-v0', config=BASE, maps=[ROOM], render_mode='rgb_array')
+    with pytest.raises(ValueError, match="no render mode .* 'rgb_array'"):
+        gymnasium.make_vec('DiffDriveNav-v0', 2, vectorization_mode='vector_entry_point',
+                           config=BASE, maps=[ROOM], render_mode='rgb_array')
+    with pytest.raises(ValueError, match="no render mode .* 'human'"):
+        DiffDriveFleet(2, BASE, maps=[ROOM], render_mode='human')
