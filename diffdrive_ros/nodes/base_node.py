@@ -21,8 +21,8 @@ topic                  type                                          note
 
 The outputs take the fleet's path with N = 1 (:class:`diffdrive_ros.nodes.outputs.NodeOutputs`):
 encoded as CDR with numpy and published as bytes, on writers without event handlers, and a
-writer no reader matches is not written to (``/tf`` always is). All topics are reliable,
-keep-last 10, except the tf topic (reliable, keep-last 100, volatile:
+writer no reader matches is not written to (the tf writer is asked at every tick). All topics
+are reliable, keep-last 10, except the tf topic (reliable, keep-last 100, volatile:
 tf2's broadcaster QoS): ``/tf`` by default, or ``tf_topic: tf``, ``<namespace>/tf``, a tree of
 the namespace's own. The service follows the rule of both nodes
 (:func:`diffdrive_ros.messages.frames.robot_name`): ``reset_odometry`` in the robot's

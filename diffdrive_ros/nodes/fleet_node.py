@@ -132,6 +132,8 @@ class FleetNode(SpecNode):
             self._io.of(i, 'services').create_service(
                 Trigger, robot_name(name, 'reset_odometry'), lambda _, response: response)
             for i, name in enumerate(self.robots if p['reset_services'] else [])]
+        # each service's take bound once: through Service.handle, a poll cost twice as much
+        self._take_requests = [srv.handle.service_take_request for srv in self._reset_services]
         #: The world's topics (:class:`NodeWorld`), or None without a map.
         self.world = None if self._world is None else NodeWorld(
             self, self._world, self.robots, self.namespaces, p,
@@ -224,15 +226,16 @@ class FleetNode(SpecNode):
 
     def _poll_services(self) -> None:
         """Take the waiting reset requests of a share of the robots: each's every few ticks."""
-        services = self._reset_services
+        takes = self._take_requests
         every = self._service_every  # each service polled at about _SERVICE_POLL_HZ, spread
-        share = -(-len(services) // every)  # over the ticks, not all on one of them
+        share = -(-len(takes) // every)  # over the ticks, not all on one of them
         first = (self._ticks % every) * share
-        for i in range(first, min(len(services), first + share)):
-            srv = services[i]
-            got = srv.handle.service_take_request(Trigger.Request)
+        request = Trigger.Request
+        for i in range(first, min(len(takes), first + share)):
+            got = takes[i](request)
             if got is None or got[1] is None:
                 continue
+            srv = self._reset_services[i]
             self.simulator.reset([i])
             self.outputs.forget([i])
             if self.world is not None:

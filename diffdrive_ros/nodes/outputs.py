@@ -36,8 +36,10 @@ frame and the footprint -> base_link identity is latched once (:func:`publish_st
 The publishers have no QoS event handlers (they never enter an executor's wait set). A writer
 no reader matches is not written to (volatile QoS: the message would reach no one): each
 robot's writers are asked for readers at every tick up to :data:`ASKED_PER_TICK` robots, and
-beyond that about once a second, a share of the robots each tick (2 us a writer). ``/tf`` is
-always written (tf2 listeners come and go).
+beyond that about once a second, a share of the robots each tick (2 us a writer). The tf
+writers (one, or one per robot with ``tf_topic: tf``) are asked at every tick, as tf2 listeners
+come and go: a listener gets the next tick's transforms, and with none the TFMessage, all N
+robots' (30 to 200 kB for 300 to 1000 robots in a world), is neither encoded nor written.
 
 The IMU (``imu.rate`` > 0) is stepped at every tick, read or not (its derivatives need every
 tick and its noise draws one sample after another, as replay's), and its messages are encoded
@@ -237,6 +239,10 @@ class NodeOutputs:
                 f"{params['tf_topic']} ("
                 + ('odom carries' if n == 1 else 'each odom carries') + ' the same pose)')
         self._send_tf = [pub.handle.publish_raw for pub in self.tf_pubs]
+        # The tf writers are asked for readers at every tick (look_for_readers): a TFMessage
+        # no reader would get is neither encoded nor written.
+        self._tf_counts = [pub.handle.get_subscription_count for pub in self.tf_pubs]
+        self._tf_read = [False] * len(self.tf_pubs)
         self._recoveries = np.zeros(n, dtype=np.int64)
         #: Robots recovered since the last recovery line (its throttle held them back).
         self._unreported = np.zeros(n, dtype=bool)
@@ -345,6 +351,8 @@ class NodeOutputs:
             counts, read = self._imu_counts, self._imu_read
             for k in range(first, first + share):
                 read[k % n] = counts[k % n]() > 0
+        # the tf writers at every tick (tf2 listeners come and go; each gets the next tick's)
+        self._tf_read = [count() > 0 for count in self._tf_counts]
 
     def _who(self, mask: np.ndarray) -> str:
         return ', '.join(self.robots[i] or 'the robot' for i in np.flatnonzero(mask).tolist())
@@ -400,13 +408,16 @@ class NodeOutputs:
                 send[i](data)
         # enable_odom_tf false (an EKF owns odom -> base): map -> odom, if ours, goes alone
         odom = bool(self._node.params['enable_odom_tf'])
-        if self._send_tf and (odom or enc.map_to_odom):
+        tf_read = self._tf_read
+        if self._send_tf and (odom or enc.map_to_odom) and any(tf_read):
             if self.tf_per_robot:
-                send = self._send_tf
-                transforms = enc.split(enc.robot_tf if odom else enc.robot_map_tf,
-                                       enc.robot_transforms(now, pose, map_to_odom, odom))
-                for i in robots:
-                    send[i](transforms[i])
+                which = [i for i in robots if tf_read[i]]
+                if which:
+                    send = self._send_tf
+                    for i, data in zip(which, enc.pick(
+                            enc.robot_tf if odom else enc.robot_map_tf,
+                            enc.robot_transforms(now, pose, map_to_odom, odom), which)):
+                        send[i](data)
             elif every:
                 self._send_tf[0](enc.transforms(now, pose, map_to_odom, odom))
             elif robots:  # one tree: the finite robots' transforms only

@@ -907,3 +907,50 @@ def test_frames_that_cannot_form_a_tree_are_refused_in_one_line(
             assert not result.successful and words in result.reason, result.reason
         finally:
             node.destroy_node()
+
+
+@pytest.mark.parametrize('tf_topic', ['/tf', 'tf'])
+def test_no_tf_message_is_encoded_until_a_reader_matches_its_writer(
+        context: Any, executor: Any, tf2_msgs: Any, tf_topic: str) -> None:
+    """
+    The TFMessage of a tf writer no reader matches is neither encoded nor written.
+
+    It is N robots' transforms (30 to 200 kB for 300 to 1000 robots in a world), and it went
+    out at every tick with no reader (volatile: it reached no one). A reader that matches
+    gets the next tick's, as before. Before, the encoder ran at every tick with no reader.
+    """
+    fleet = FleetNode(context=context, namespace='/site', parameter_overrides=[
+        Parameter('robots', value=['a', 'b']), Parameter('tf_topic', value=tf_topic),
+        Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, -1.0, 0.5])])
+    fleet._timer.cancel()  # the test publishes the ticks itself
+    encoder = fleet.outputs.encoder
+    encoded: List[str] = []
+    for name in ('transforms', 'robot_transforms'):
+        def counted(*args: Any, name: str = name, real: Any = getattr(encoder, name)) -> Any:
+            encoded.append(name)
+            return real(*args)
+        setattr(encoder, name, counted)
+    probe = rclpy.create_node('tf_unread_probe', context=context)
+    tfs: List[Any] = []
+    try:
+        out = fleet.simulator.step(1.0, 0.02)
+
+        def tick() -> None:
+            fleet.outputs.look_for_readers()
+            fleet._publish(out, NS_PER_S)
+
+        for _ in range(5):
+            tick()
+        assert encoded == []
+        topic = tf_topic if tf_topic != 'tf' else '/site/b/tf'
+        probe.create_subscription(tf2_msgs.TFMessage, topic, tfs.append, QoSProfile(depth=100))
+        executor.add_node(probe)
+        assert spin_until(executor, lambda: tick() or tfs, timeout=30)
+        assert encoded
+        assert {(t.header.frame_id, t.child_frame_id) for t in tfs[-1].transforms} == (
+            {('site/b/odom', 'site/b/base_link')} if tf_topic == 'tf' else
+            {('site/a/odom', 'site/a/base_link'), ('site/b/odom', 'site/b/base_link')})
+    finally:
+        executor.remove_node(probe)
+        probe.destroy_node()
+        fleet.destroy_node()
