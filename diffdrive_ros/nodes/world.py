@@ -47,6 +47,7 @@ from diffdrive_ros.core.world import World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
 from diffdrive_ros.messages.outputs import ScanEncoder
 from diffdrive_ros.nodes.common import RELIABLE_10
+from diffdrive_ros.nodes.entities import create_subscriptions
 from diffdrive_ros.nodes.outputs import LABELS, publish_static, static_topics
 from diffdrive_ros.params.fleet import placement_fix, placement_pitch
 from diffdrive_ros.params.spec import ParameterError
@@ -60,6 +61,7 @@ import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
 
 #: map_server's QoS for ``map``: reliable, transient-local, keep-last 1.
@@ -230,10 +232,10 @@ class NodeWorld:
                     PoseWithCovarianceStamped, topic,
                     lambda msg, i=i: self._requests.append((i, msg)), RELIABLE_10,
                     event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False)))
-            else:
-                self._pose_subs.append(owners[i].create_subscription(
-                    PoseWithCovarianceStamped, topic, lambda _: None, RELIABLE_10,
-                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False)))
+            else:  # raw, taken by hand: an empty take costs a third of a message take's
+                self._pose_subs.append(create_subscriptions(
+                    owners[i], PoseWithCovarianceStamped, [topic], RELIABLE_10)[0])
+        self._pose_takes = [sub.handle.take_message for sub in self._pose_subs]
         self._poll_every = max(1, int(params['publish_rate'] / _POLL_HZ))
         self._ticks = 0
         scan = world.scan_config
@@ -370,12 +372,8 @@ class NodeWorld:
         :param out: the step's :class:`~diffdrive_ros.core.base.StepOutput` (one robot or N).
         """
         self._ticks += 1
-        if self._io is not None and self._ticks % self._poll_every == 0:
-            for i, sub in enumerate(self._pose_subs):
-                got = sub.handle.take_message(sub.msg_type, False)
-                while got is not None:
-                    self._requests.append((i, got[0]))
-                    got = sub.handle.take_message(sub.msg_type, False)
+        if self._io is not None:
+            self._poll_poses()
         true_poses = np.atleast_2d(out.true_pose)
         if self._requests:
             true_poses = self._teleport(true_poses, np.atleast_2d(out.pose))
@@ -386,6 +384,24 @@ class NodeWorld:
             for i, msg in zip(due.tolist(), self._scans.encode(now, ranges, due)):
                 self._scan_pubs[i](msg)
         self._log_contacts(now)
+
+    def _poll_poses(self) -> None:
+        """
+        Take the waiting ``initialpose`` requests of a share of the robots, in turn.
+
+        Each robot's every few ticks (about :data:`_POLL_HZ`), the robots spread over the
+        ticks (as the reset services are), not all of them on one tick.
+        """
+        takes = self._pose_takes
+        every = self._poll_every
+        share = -(-len(takes) // every)
+        first = (self._ticks % every) * share
+        for i in range(first, min(len(takes), first + share)):
+            got = takes[i](PoseWithCovarianceStamped, True)
+            while got is not None:
+                self._requests.append((i, deserialize_message(got[0],
+                                                              PoseWithCovarianceStamped)))
+                got = takes[i](PoseWithCovarianceStamped, True)
 
     def _teleport(self, true_poses: np.ndarray, odom: np.ndarray) -> np.ndarray:
         requests, self._requests = self._requests, []
