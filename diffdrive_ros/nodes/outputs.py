@@ -221,8 +221,9 @@ class NodeOutputs:
                          truth.handle.get_subscription_count)
                         for odom, joints, truth in zip(self.odom_pubs, self.joint_pubs,
                                                        self.truth_pubs)]
-        self._odom_read = [False] * n
-        self._joints_read = [False] * n
+        # whose writers a reader matches, as masks: a tick picks them with one numpy call
+        self._odom_read = np.zeros(n, dtype=bool)
+        self._joints_read = np.zeros(n, dtype=bool)
         self._truth_wanted = np.zeros(n, dtype=bool)
         self._asked = 0  # the next robot whose writers look_for_readers asks
         self._per_second = max(1, int(round(params['publish_rate'])))
@@ -242,7 +243,7 @@ class NodeOutputs:
         # The tf writers are asked for readers at every tick (look_for_readers): a TFMessage
         # no reader would get is neither encoded nor written.
         self._tf_counts = [pub.handle.get_subscription_count for pub in self.tf_pubs]
-        self._tf_read = [False] * len(self.tf_pubs)
+        self._tf_read = np.zeros(len(self.tf_pubs), dtype=bool)
         self._recoveries = np.zeros(n, dtype=np.int64)
         #: Robots recovered since the last recovery line (its throttle held them back).
         self._unreported = np.zeros(n, dtype=bool)
@@ -252,7 +253,7 @@ class NodeOutputs:
         #: The robots' IMUs (:class:`diffdrive_ros.core.imu.Imu`), None with ``imu.rate: 0``.
         self.imu = None if imu is None else ImuModel(
             imu, [params['seed']] * n if seeds is None else list(seeds))
-        self._imu_read = [False] * n
+        self._imu_read = np.zeros(n, dtype=bool)
         self._imu_counts: List[Any] = []
         if self.imu is not None:
             self.imu_pubs = writers(Imu, 'imu')
@@ -352,7 +353,7 @@ class NodeOutputs:
             for k in range(first, first + share):
                 read[k % n] = counts[k % n]() > 0
         # the tf writers at every tick (tf2 listeners come and go; each gets the next tick's)
-        self._tf_read = [count() > 0 for count in self._tf_counts]
+        self._tf_read[:] = [count() > 0 for count in self._tf_counts]
 
     def _who(self, mask: np.ndarray) -> str:
         return ', '.join(self.robots[i] or 'the robot' for i in np.flatnonzero(mask).tolist())
@@ -390,17 +391,15 @@ class NodeOutputs:
                 '; nothing published this tick' if self._alone else
                 f' for {self._who(~finite)}; nothing published for them this tick'),
                 throttle_duration_sec=_THROTTLE_S)
-        robots = range(len(self.robots)) if every else np.flatnonzero(finite).tolist()
         # Only the messages of writers a reader matches are cut out and sent (none encoded if
         # no robot's has a reader).
-        odom_read, joints_read = self._odom_read, self._joints_read
-        which = [i for i in robots if odom_read[i]]
+        which = np.flatnonzero(self._odom_read & finite).tolist()
         if which:
             send = self._send_odom
             for i, data in zip(which, enc.pick(enc.odom, enc.odometry(now, pose, v, omega),
                                                which)):
                 send[i](data)
-        which = [i for i in robots if joints_read[i]]
+        which = np.flatnonzero(self._joints_read & finite).tolist()
         if which:
             send = self._send_joints
             for i, data in zip(which, enc.pick(enc.joints, enc.joint_states(
@@ -409,9 +408,9 @@ class NodeOutputs:
         # enable_odom_tf false (an EKF owns odom -> base): map -> odom, if ours, goes alone
         odom = bool(self._node.params['enable_odom_tf'])
         tf_read = self._tf_read
-        if self._send_tf and (odom or enc.map_to_odom) and any(tf_read):
+        if self._send_tf and (odom or enc.map_to_odom) and tf_read.any():
             if self.tf_per_robot:
-                which = [i for i in robots if tf_read[i]]
+                which = np.flatnonzero(tf_read & finite).tolist()
                 if which:
                     send = self._send_tf
                     for i, data in zip(which, enc.pick(
@@ -420,10 +419,11 @@ class NodeOutputs:
                         send[i](data)
             elif every:
                 self._send_tf[0](enc.transforms(now, pose, map_to_odom, odom))
-            elif robots:  # one tree: the finite robots' transforms only
-                self._send_tf[0](enc.transforms_of(robots, now, pose, map_to_odom, odom))
+            elif finite.any():  # one tree: the finite robots' transforms only
+                self._send_tf[0](enc.transforms_of(np.flatnonzero(finite).tolist(), now, pose,
+                                                   map_to_odom, odom))
         if self.imu is not None:
-            self._publish_imu(out, now, robots)
+            self._publish_imu(out, now, finite)
         wanted = self._truth_wanted
         if wanted.any():
             true_pose, true_v, true_omega = _truth_rows(out)
@@ -436,19 +436,18 @@ class NodeOutputs:
                         now, true_pose, true_v, true_omega, truth=True), which)):
                     send[i](data)
 
-    def _publish_imu(self, out: Any, now: int, robots: Sequence[int]) -> None:
-        """Step the IMU (every tick); write the due samples of the robots read."""
+    def _publish_imu(self, out: Any, now: int, finite: np.ndarray) -> None:
+        """Step the IMU (every tick); write the due samples of the robots read (``finite``)."""
         true_pose, true_v, true_omega = _truth_rows(out)
         samples = self.imu.step(now, true_pose, true_v, true_omega)
         if samples is None:
             return
-        read = self._imu_read
-        which = [i for i in robots if read[i]]
-        if not which:
+        read = self._imu_read & finite
+        if not read.any():
             return
         ok = np.isfinite(samples.angular_velocity).all(axis=1) \
             & np.isfinite(samples.linear_acceleration).all(axis=1) & np.isfinite(samples.yaw)
-        which = [i for i in which if ok[i]]
+        which = np.flatnonzero(read & ok).tolist()
         if which:
             send, enc = self._send_imu, self.imu_encoder
             for i, data in zip(which, FleetEncoder.pick(enc.layout, enc.encode(now, samples),
