@@ -243,10 +243,13 @@ class NodeWorld:
         self._namespaces = list(namespaces)
         self._owners = owners
         self._static_pubs: List[Any] = []
+        self._scan_counts: List[Any] = []
         if scan is not None:
-            self._scan_pubs = [owners[i].create_publisher(LaserScan, robot_name(name, 'scan'),
-                                                          RELIABLE_10, event_callbacks=quiet)
-                               .handle.publish_raw for i, name in enumerate(self.robots)]
+            writers = [owners[i].create_publisher(LaserScan, robot_name(name, 'scan'),
+                                                  RELIABLE_10, event_callbacks=quiet).handle
+                       for i, name in enumerate(self.robots)]
+            self._scan_pubs = [writer.publish_raw for writer in writers]
+            self._scan_counts = [writer.get_subscription_count for writer in writers]
             self._label_scans(params)
         self._logged_contacts = 0
         self._last_log = None
@@ -380,9 +383,17 @@ class NodeWorld:
         self._true_poses = true_poses
         due = self.world.scans_due(now) if self._scan_pubs else ()
         if len(due):  # the robots whose turn it is (staggered), in one cast and one encoding
+            # every due robot is cast (its noise draws as in replay, read or not); only those
+            # whose writer a reader matches now are encoded and written (a count costs a
+            # fifteenth of a write; a reader that comes gets the robot's next scan)
             ranges = self.world.scan(true_poses, due)
-            for i, msg in zip(due.tolist(), self._scans.encode(now, ranges, due)):
-                self._scan_pubs[i](msg)
+            counts = self._scan_counts
+            read = [k for k, i in enumerate(due.tolist()) if counts[i]() > 0]
+            if read:
+                sel = due[read] if len(read) < len(due) else due
+                rows = ranges[read] if len(read) < len(due) else ranges
+                for i, msg in zip(sel.tolist(), self._scans.encode(now, rows, sel)):
+                    self._scan_pubs[i](msg)
         self._log_contacts(now)
 
     def _poll_poses(self) -> None:

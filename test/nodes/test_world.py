@@ -740,3 +740,58 @@ def test_a_new_frame_prefix_relabels_the_scan_and_its_static_frame(
         executor.remove_node(probe)
         probe.destroy_node()
         sim.destroy_node()
+
+
+@pytest.mark.parametrize('node', ['base', 'fleet'])
+def test_a_scan_no_reader_matches_is_cast_but_neither_encoded_nor_written(
+        context: Any, executor: Any, node: str) -> None:
+    """
+    Robot ``b`` has a scan reader, ``a`` none: ``b``'s scans are written, ``a``'s only cast.
+
+    The cast keeps the noise streams as replay draws them (read or not); the encoding and the
+    write (about 5 us a robot) wait for a reader, as odom's do. The base, a fleet of one: its
+    scans are encoded once a reader comes. Failed before: every due robot was encoded and
+    written, read or not.
+    """
+    if node == 'fleet':
+        sim = FleetNode(context=context, parameter_overrides=[
+            Parameter('map', value=ROOM), Parameter('robots', value=['a', 'b']),
+            Parameter('initial_poses', value=[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]),
+            Parameter('scan.rate', value=50.0)])
+        topics, read = ['/b/scan'], {1}
+    else:
+        sim = BaseNode(context=context, parameter_overrides=[
+            Parameter('map', value=ROOM), Parameter('scan.rate', value=50.0)])
+        topics, read = [], set()
+    encoded: List[List[int]] = []
+    cast: List[List[int]] = []
+    world = sim.world
+    encode, scan = world._scans.encode, world.world.scan
+
+    def encode_spy(stamp: int, ranges: Any, robots: Any) -> Any:
+        encoded.append(np.asarray(robots).tolist())
+        return encode(stamp, ranges, robots)
+
+    def scan_spy(poses: Any, robots: Any = None, **kwargs: Any) -> Any:
+        cast.append(np.asarray(robots).tolist())
+        return scan(poses, robots, **kwargs)
+
+    world._scans.encode, world.world.scan = encode_spy, scan_spy
+    probe = rclpy.create_node('scan_reader_probe', context=context)
+    got: List[Any] = []
+    for topic in topics:
+        probe.create_subscription(LaserScan, topic, got.append, 10)
+    executor.add_node(sim)
+    executor.add_node(probe)
+    try:
+        if topics:
+            assert spin_until(executor, lambda: len(got) >= 3, timeout=30.0)
+        else:
+            assert spin_until(executor, lambda: len(cast) >= 10, timeout=30.0)
+    finally:
+        executor.remove_node(probe)
+        executor.remove_node(sim)
+        probe.destroy_node()
+        sim.destroy_node()
+    assert cast and all(robots for robots in cast)
+    assert {i for robots in encoded for i in robots} == read
