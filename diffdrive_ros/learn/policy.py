@@ -28,10 +28,12 @@ what is wrong.
 
 import importlib
 import json
+import lzma
 from pathlib import Path
 import re
 from typing import Any, Callable, Dict, List, Sequence, Union
 import zipfile
+import zlib
 
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.learn.observation import observation_size, ObservationConfig
@@ -288,8 +290,10 @@ def load_saved_policy(path: Union[str, Path]) -> MlpPolicy:
                     members[name] = _read_member(archive, info)
                 except PolicyError as err:
                     raise PolicyError(f'{peer_text(path)}: {err}') from None
-    except (OSError, zipfile.BadZipFile, EOFError, RuntimeError) as err:
-        # a broken archive (bad CRC, truncated, encrypted), found while reading a member
+    except (OSError, zipfile.BadZipFile, EOFError, RuntimeError, zlib.error,
+            lzma.LZMAError) as err:
+        # a broken archive (bad CRC, truncated, encrypted, a corrupt deflate or lzma stream),
+        # found while reading a member
         raise PolicyError(f'{peer_text(path)}: cannot be read as a saved policy '
                           f'({peer_text(_first_line(err))})') from None
     fmt = _member(members, 'format', path)
@@ -298,7 +302,11 @@ def load_saved_policy(path: Union[str, Path]) -> MlpPolicy:
                           f'{FORMAT!r}')
     try:
         layers = int(_member(members, 'layers', path))
-        fields = json.loads(str(_member(members, 'observation', path)))
+        text = str(_member(members, 'observation', path))
+        try:
+            fields = json.loads(text)
+        except (ValueError, RecursionError) as err:  # RecursionError: deeply nested json
+            raise ValueError(f'member observation is not JSON ({_first_line(err)})') from None
         if not isinstance(fields, dict) or set(fields) != set(_observation_fields(
                 ObservationConfig())):
             raise ValueError('observation fields are not beams, range_max, goal_scale, '
@@ -317,9 +325,13 @@ def load_saved_policy(path: Union[str, Path]) -> MlpPolicy:
     for array in weights + biases:
         if array.dtype.kind != 'f':
             raise PolicyError(f'{peer_text(path)}: weights of dtype {array.dtype} (floats only)')
+    bounds = [_member(members, name, path) for name in ('action_low', 'action_high')]
+    for array in bounds:
+        if array.dtype.kind not in 'fiu':
+            raise PolicyError(f'{peer_text(path)}: action bounds of dtype {array.dtype} '
+                              '(numbers only)')
     try:
-        return MlpPolicy(weights, biases, observation, _member(members, 'action_low', path),
-                         _member(members, 'action_high', path))
+        return MlpPolicy(weights, biases, observation, *bounds)
     except PolicyError as err:
         raise PolicyError(f'{peer_text(path)}: {err}') from None
 

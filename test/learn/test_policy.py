@@ -138,3 +138,40 @@ def test_straight_to_goal_turns_toward_the_goal() -> None:
     obs = observe(CFG, np.ones((2, 8)), [[1.0, 1.0], [1.0, -1.0]], np.zeros((2, 2)))
     a = StraightToGoal(CFG)(obs)
     assert a[0, 1] > 0 > a[1, 1] and np.all(a[:, 0] > 0)
+
+
+@pytest.mark.parametrize('change, words', [
+    (lambda m: m.update(action_low=np.array(['ab', 'cd'])), 'action bounds'),
+    (lambda m: m.update(observation=np.array('[' * 100_000)), 'observation'),
+])
+def test_text_bounds_and_deep_json_are_one_line(tmp_path: Path, change, words) -> None:
+    """Failed before: a ValueError (float of text) and a RecursionError (json) escaped."""
+    members = _members(_mlp())
+    change(members)
+    path = _write_npz(tmp_path / 'bad.npz', members)
+    with pytest.raises(PolicyError) as err:
+        load_policy(str(path))
+    assert words in str(err.value) and '\n' not in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize('compression', [zipfile.ZIP_DEFLATED, zipfile.ZIP_LZMA,
+                                         zipfile.ZIP_BZIP2])
+def test_a_corrupt_compressed_member_is_one_line(tmp_path: Path, compression) -> None:
+    """Failed before: zlib.error and lzma.LZMAError escaped (not OSError nor BadZipFile)."""
+    path = tmp_path / 'corrupt.npz'
+    with zipfile.ZipFile(path, 'w', compression=compression) as z:
+        for name, value in _members(_mlp()).items():
+            buf = io.BytesIO()
+            np.save(buf, value)
+            z.writestr(name + '.npy', buf.getvalue())
+    with zipfile.ZipFile(path) as z:
+        info = z.infolist()[0]
+        data_at = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+        size = info.compress_size
+    data = bytearray(path.read_bytes())
+    for at in range(data_at + 2, data_at + size - 1, 3):
+        data[at] ^= 0x5A
+    path.write_bytes(bytes(data))
+    with pytest.raises(PolicyError) as err:
+        load_policy(str(path))
+    assert 'cannot be read' in str(err.value) and '\n' not in str(err.value), str(err.value)
