@@ -22,6 +22,10 @@ The rules:
 - **No goal**: the robot gets no command (its base stops by its own ``cmd_vel_timeout``).
   **A goal reached** (nearer than ``goal_tolerance``): one zero command, then none until a new
   goal, as the environments end an episode there.
+- **A backwards clock jump** (``use_sim_time``: a looped bag, a restarted simulator): an
+  odometry message older than the newest drops the odometry and the waiting scan from before
+  it; the scans after it are used on the new time (a scan older than the last one used is
+  dropped until then).
 - **Bad input** (a scan of no beams, non-finite poses or goals) is refused by the caller with
   one line; a policy that raises or returns a bad shape is a :class:`.policy.PolicyError`, and
   every robot of that call gets a zero command instead.
@@ -107,6 +111,11 @@ class PolicyDriver:
         :param twist: measured ``[v, omega]``.
         """
         robot = self._robots[i]
+        if robot.odom and stamp_ns < robot.odom[-1][0]:
+            # the clock went back: nothing from before the jump is paired or waited for
+            robot.odom.clear()
+            robot.acted_ns = -1
+            robot.scan = None
         robot.odom.append((int(stamp_ns), np.asarray(pose, dtype=float),
                            np.asarray(twist, dtype=float)))
         robot.odom_frame = frame

@@ -87,3 +87,23 @@ def test_a_failing_policy_gives_zero_commands_and_one_line() -> None:
     driver.take_scan(0, 10, np.ones(8))
     out = driver.commands()
     assert out.v.tolist() == [0.0] and 'RuntimeError' in out.error and '\n' not in out.error
+
+
+def test_after_a_backwards_clock_jump_the_robot_acts_on_the_new_time() -> None:
+    """Failed before: a scan older than the last one used was dropped, forever (a looped bag,
+    a restarted simulator on use_sim_time: the robot never got a command again)."""
+    driver, policy = _driver(1)
+    driver.set_goal(0, 'odom', [2.0, 0.0])
+    for stamp in (100, 200):
+        driver.take_odometry(0, stamp, 'odom', [stamp / 1000, 0.0, 0.0], [0.5, 0.0])
+    driver.take_scan(0, 200, np.ones(8))
+    assert driver.commands().stamps_ns.tolist() == [200]
+    driver.take_odometry(0, 50, 'odom', [0.0, 0.0, 0.0], [0.0, 0.0])  # the clock went back
+    driver.take_scan(0, 50, np.ones(8))
+    out = driver.commands()
+    assert out.stamps_ns.tolist() == [50]
+    want = observe(CFG, np.ones((1, 8)), goal_in_frame([[0.0, 0.0, 0.0]], [[2.0, 0.0]]),
+                   [[0.0, 0.0]])
+    np.testing.assert_array_equal(policy.calls[-1], want)  # the new pose, none from before
+    driver.take_scan(0, 150, np.ones(8))  # odometry of 150 only from before the jump
+    assert driver.commands().robots.size == 0
