@@ -29,3 +29,11 @@ straight = _straight()
 def broken(obs: np.ndarray) -> np.ndarray:
     """Fail, always."""
     raise RuntimeError('broken on purpose\nsecond line')
+
+
+def bad_observation(obs: np.ndarray) -> np.ndarray:
+    """Stand still; its ``observation`` attribute is not an ObservationConfig."""
+    return np.zeros((np.shape(obs)[0], 2))
+
+
+bad_observation.observation = 'sixteen beams'

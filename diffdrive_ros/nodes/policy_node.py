@@ -18,7 +18,7 @@ name                        type                                        note
 ==========================  ==========================================  ======================
 
 With ``robots: ['']`` (the default) the node drives one robot on its own topics:
-``policy_node --ros-args -r __ns:=/robot1 -p policy:=out/learn/policy.npz`` beside a
+``policy_node --ros-args -r __ns:=/robot1 -p policy:=out/demo-learn/policy.npz`` beside a
 ``base_node`` in ``/robot1``. With the names of a ``fleet_node``'s robots it drives them all.
 
 ``policy`` is a saved numpy policy (``.npz``, :mod:`diffdrive_ros.learn.policy`) or a callable
@@ -177,7 +177,9 @@ class PolicyNode(SpecNode):
             raise ParameterError('observation', '', str(err)) from None
         if self._policy is None:
             try:
-                self._policy = load_policy(values['policy'])
+                policy = load_policy(values['policy'])
+                policy_observation(policy, ObservationConfig())  # its own, if any, is one
+                self._policy = policy
             except PolicyError as err:
                 raise ParameterError('policy', values['policy'], str(err)) from None
 

@@ -142,6 +142,8 @@ def test_bad_goals_are_refused_and_the_node_keeps_running(context: Any, executor
     ('policy_examples:nothing', "'nothing' not found"),
     ('no/such/policy.npz', 'cannot be read as a saved policy'),
     ('os.path', 'neither a saved policy'),
+    # failed before: the PolicyError was raised after the parameters' check, a traceback, exit 1
+    ('policy_examples:bad_observation', 'not an ObservationConfig'),
 ])
 def test_a_bad_policy_is_one_line_and_exit_2(policy: str, words: str) -> None:
     env = ros_env()
