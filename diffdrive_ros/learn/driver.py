@@ -28,7 +28,9 @@ The rules:
   dropped until then).
 - **Bad input** (a scan of no beams, non-finite poses or goals) is refused by the caller with
   one line; a policy that raises or returns a bad shape is a :class:`.policy.PolicyError`, and
-  every robot of that call gets a zero command instead.
+  every robot of that call gets a zero command instead. A robot whose observation is not
+  finite (a finite goal or pose past float32's range) gets a zero command and is not passed
+  to the policy, so one robot's input never stops the others.
 """
 
 from collections import deque
@@ -55,7 +57,8 @@ class Commands(NamedTuple):
     :param omega: ``(M,)`` angular velocities, rad/s.
     :param stamps_ns: ``(M,)`` the observations' stamps, ns (a TwistStamped's stamp).
     :param reached: ``(M,)`` True where the goal was reached (the command is zero).
-    :param error: a policy's failure, one line, or None.
+    :param error: a policy's failure, or observations that are not finite, one line, or None.
+    :param failed: ``(M,)`` True where ``error`` applies (the command is zero).
     """
 
     robots: np.ndarray
@@ -64,6 +67,7 @@ class Commands(NamedTuple):
     stamps_ns: np.ndarray
     reached: np.ndarray
     error: Optional[str]
+    failed: np.ndarray
 
 
 class _Robot:
@@ -213,7 +217,8 @@ class PolicyDriver:
         empty = np.zeros(0)
         if not rows:
             return Commands(np.zeros(0, dtype=np.int64), empty, empty,
-                            np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), None)
+                            np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), None,
+                            np.zeros(0, dtype=bool))
         robots = np.array([r[0] for r in rows], dtype=np.int64)
         stamps = np.array([r[1] for r in rows], dtype=np.int64)
         poses = np.array([r[3] for r in rows])
@@ -223,20 +228,30 @@ class PolicyDriver:
         reached = np.hypot(goal_rel[:, 0], goal_rel[:, 1]) < self.goal_tolerance
         action = np.zeros((len(rows), 2))
         error = None
+        failed = np.zeros(len(rows), dtype=bool)
         acting = np.flatnonzero(~reached)
         if acting.size:
             last = np.array([self._robots[i].last_action for i in robots[acting]])
-            try:
+            with np.errstate(over='ignore', invalid='ignore'):  # found just below, one line
                 obs = self._observe([rows[k][2] for k in acting.tolist()], goal_rel[acting],
                                     twists[acting], last)
+            finite = np.isfinite(obs).all(axis=1)  # a goal or pose past float32's range
+            if not finite.all():
+                failed[acting[~finite]] = True
+                error = 'an observation is not finite (a goal or pose too far away)'
+                acting, obs = acting[finite], obs[finite]
+        if acting.size:
+            try:
                 action[acting] = act(self.policy, obs)
             except PolicyError as err:
                 error = str(err)
+                failed[acting] = True
         for k, i in enumerate(robots.tolist()):
             self._robots[i].last_action = action[k].copy()
             if reached[k]:
                 self._robots[i].goal = None
-        return Commands(robots, action[:, 0].copy(), action[:, 1].copy(), stamps, reached, error)
+        return Commands(robots, action[:, 0].copy(), action[:, 1].copy(), stamps, reached, error,
+                        failed)
 
     def _observe(self, scans: List[np.ndarray], goal_rel: np.ndarray, twists: np.ndarray,
                  last: np.ndarray) -> np.ndarray:

@@ -312,7 +312,7 @@ class PolicyNode(SpecNode):
         self._take_scans()
         out = self.driver.commands()
         if out.error is not None:
-            for i in out.robots.tolist():
+            for i in out.robots[out.failed].tolist():
                 self._reports['policy'].add(out.error, out.error, self.robots[i])
         for i in out.robots[out.reached].tolist():
             self.get_logger().info(f'{self.robots[i] or "the robot"}: goal reached')

@@ -107,3 +107,24 @@ def test_after_a_backwards_clock_jump_the_robot_acts_on_the_new_time() -> None:
     np.testing.assert_array_equal(policy.calls[-1], want)  # the new pose, none from before
     driver.take_scan(0, 150, np.ones(8))  # odometry of 150 only from before the jump
     assert driver.commands().robots.size == 0
+
+
+def test_one_robots_huge_goal_does_not_stop_the_others() -> None:
+    """Failed before: a finite goal past float32's range made that row's observation inf, a ReLU
+    network's output NaN, and the whole call's commands zero: one robot's goal_pose stopped
+    every robot."""
+    rng = np.random.default_rng(3)
+    w1, w2 = rng.normal(size=(9, 8)), rng.normal(size=(8, 2))
+
+    def relu_mlp(obs):  # as Stable-Baselines3's SAC networks are
+        return np.tanh(np.maximum(obs @ w1, 0.0) @ w2)
+    driver = PolicyDriver(2, relu_mlp, CFG, 0.3)
+    for i, goal in enumerate(([2.0, 1.0], [1e40, 0.0])):
+        driver.take_odometry(i, 10, f'r{i}/odom', [0.0, 0.0, 0.0], [0.1, 0.0])
+        driver.set_goal(i, f'r{i}/odom', goal)
+        driver.take_scan(i, 10, np.ones(8))
+    out = driver.commands()
+    want = relu_mlp(observe(CFG, np.ones((1, 8)), [[2.0, 1.0]], [[0.1, 0.0]]))[0]
+    np.testing.assert_allclose([out.v[0], out.omega[0]], want)
+    assert out.failed.tolist() == [False, True] and [out.v[1], out.omega[1]] == [0.0, 0.0]
+    assert 'not finite' in out.error and '\n' not in out.error
