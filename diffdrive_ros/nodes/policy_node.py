@@ -261,7 +261,12 @@ class PolicyNode(SpecNode):
             self.driver.take_scan(i, scan.stamp_ns, scan.ranges)
 
     def _take_map_to_odom(self) -> None:
-        """Read the newest tf message's map -> odom of every robot whose odom frame is known."""
+        """
+        Read map -> odom of every robot whose odom frame is known, from every waiting tf message.
+
+        Every message (at most the queue's depth), not only the newest: /tf has many
+        publishers (a base per robot, robot_state_publisher), each with its own transforms.
+        """
         if not self._tfs:
             return
         from rclpy.serialization import deserialize_message
@@ -272,27 +277,32 @@ class PolicyNode(SpecNode):
             if odom is not None:
                 frames[odom] = i
         for sub in self._tfs:
-            newest = None
+            records = []
             got = sub.handle.take_message(self._tf_type, True)
             while got is not None:
-                newest = got[0]
+                records.append(got[0])
                 got = sub.handle.take_message(self._tf_type, True)
-            if newest is None or not frames:
+            if frames:
+                for record in records:
+                    self._read_map_to_odom(deserialize_message, record, frames)
+
+    def _read_map_to_odom(self, deserialize: Any, record: bytes, frames: Mapping[str, int]
+                          ) -> None:
+        """Note the map -> odom transforms of one raw tf message."""
+        try:
+            msg = deserialize(record, self._tf_type)
+        except Exception as err:  # noqa: B902 - rclpy raises its own error types
+            text = peer_text(f'an unreadable tf message ({type(err).__name__})')
+            self._reports['tf'].add(text, text, '')
+            return
+        for t in msg.transforms:
+            i = frames.get(t.child_frame_id)
+            if i is None or t.header.frame_id != MAP_FRAME:
                 continue
-            try:
-                msg = deserialize_message(newest, self._tf_type)
-            except Exception as err:  # noqa: B902 - rclpy raises its own error types
-                text = peer_text(f'an unreadable tf message ({type(err).__name__})')
-                self._reports['tf'].add(text, text, '')
-                continue
-            for t in msg.transforms:
-                i = frames.get(t.child_frame_id)
-                if i is None or t.header.frame_id != MAP_FRAME:
-                    continue
-                q, p = t.transform.rotation, t.transform.translation
-                pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
-                if np.all(np.isfinite(pose)):
-                    self.driver.set_map_to_odom(i, pose)
+            q, p = t.transform.rotation, t.transform.translation
+            pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
+            if np.all(np.isfinite(pose)):
+                self.driver.set_map_to_odom(i, pose)
 
     def _report(self, flush: bool = False) -> None:
         """Log the problem reports that are due (all that are noted if ``flush``)."""

@@ -155,3 +155,45 @@ def test_a_bad_policy_is_one_line_and_exit_2(policy: str, words: str) -> None:
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and 'Traceback' not in proc.stderr
+
+
+def test_every_tf_message_of_a_poll_is_read(context: Any, executor: Any) -> None:
+    """
+    Two bases' map -> odom in two /tf messages taken at one poll: both are kept.
+
+    Failed before: only the newest /tf message of a poll was read, so with several publishers
+    on /tf (a base_node per robot, robot_state_publisher) a robot's map -> odom could be
+    missed again and again, and its goal in map never driven to.
+    """
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+
+    names = ['r1', 'r2']
+    node = PolicyNode(context=context, parameter_overrides=[
+        Parameter('robots', value=names), Parameter('policy', value='policy_examples:straight'),
+        Parameter('poll_rate', value=1.0)])  # both messages wait for the same poll
+    rig = rclpy.create_node('rig', context=context)
+    odoms = [rig.create_publisher(Odometry, f'/{n}/odom', 10) for n in names]
+    tf = rig.create_publisher(TFMessage, '/tf', 10)
+    executor.add_node(node)
+    executor.add_node(rig)
+    try:
+        assert spin_until(executor, lambda: tf.get_subscription_count() and all(
+            p.get_subscription_count() for p in odoms))
+        for pub, n in zip(odoms, names):
+            pub.publish(_odom(5 * NS, f'{n}/odom', (0.0, 0.0, 0.0), (0.0, 0.0)))
+        for k, n in enumerate(names):
+            t = TransformStamped()
+            t.header.frame_id, t.child_frame_id = 'map', f'{n}/odom'
+            t.transform.translation.x = float(k + 1)
+            t.transform.rotation.w = 1.0
+            tf.publish(TFMessage(transforms=[t]))
+        robots = node.driver._robots
+        assert spin_until(executor, lambda: all(r.map_to_odom is not None for r in robots)), \
+            [r.map_to_odom for r in robots]
+        assert [r.map_to_odom[0] for r in robots] == [1.0, 2.0]
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(rig)
+        node.destroy_node()
+        rig.destroy_node()
