@@ -351,9 +351,12 @@ def load_callable(path: str) -> Policy:
     try:
         obj: Any = importlib.import_module(module_name)
     except Exception as err:  # noqa: B902 - any error of a user's module is one line
+        # a console script (ros2 run) has its own directory on sys.path, not the working one
+        hint = ('; is its directory on PYTHONPATH?' if isinstance(err, ModuleNotFoundError)
+                and err.name == module_name.split('.')[0] else '')
         raise PolicyError(f"policy '{peer_text(path)}': module {module_name} cannot be "
                           f'imported ({type(err).__name__}: {peer_text(_first_line(err))})'
-                          ) from None
+                          f'{hint}') from None
     for attribute in attributes.split('.'):
         if not hasattr(obj, attribute):
             raise PolicyError(f"policy '{peer_text(path)}': {attribute!r} not found")

@@ -46,6 +46,8 @@ def test_module_path_policy() -> None:
     ('', 'no policy given'),
     ('not a path', 'neither a saved policy'),
     ('no_such_module_xyz:f', 'cannot be imported'),
+    # failed before: ros2 run's console script has no cwd on sys.path, and nothing said so
+    ('no_such_module_xyz:f', 'PYTHONPATH'),
     ('policy_examples:missing', "'missing' not found"),
     ('policy_examples:NOT_CALLABLE', 'not a callable'),
     ('policy_examples:Constant', 'is a class'),
