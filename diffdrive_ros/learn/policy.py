@@ -390,7 +390,8 @@ def policy_observation(policy: Policy, default: ObservationConfig) -> Observatio
 
     :param policy: the policy.
     :param default: the caller's configuration.
-    :raises PolicyError: if the attribute is there but is not an :class:`ObservationConfig`.
+    :raises PolicyError: if the attribute is there but is not an :class:`ObservationConfig`,
+        or has more than :data:`MAX_WIDTH` beams (as a saved policy may not).
     """
     own = getattr(policy, 'observation', None)
     if own is None:
@@ -398,6 +399,9 @@ def policy_observation(policy: Policy, default: ObservationConfig) -> Observatio
     if not isinstance(own, ObservationConfig):
         raise PolicyError(f"the policy's observation attribute is a {type(own).__name__}, not "
                           'an ObservationConfig')
+    if own.beams > MAX_WIDTH:
+        raise PolicyError(f"the policy's observation has {own.beams} beams (at most "
+                          f'{MAX_WIDTH})')
     return own
 
 

@@ -7,7 +7,7 @@ import zipfile
 
 from diffdrive_ros.learn.observation import observation_size, ObservationConfig
 from diffdrive_ros.learn.policy import (
-    act, load_policy, MAX_WIDTH, MlpPolicy, PolicyError, StraightToGoal)
+    act, load_policy, MAX_WIDTH, MlpPolicy, policy_observation, PolicyError, StraightToGoal)
 import numpy as np
 import pytest
 
@@ -177,3 +177,12 @@ def test_a_corrupt_compressed_member_is_one_line(tmp_path: Path, compression) ->
     with pytest.raises(PolicyError) as err:
         load_policy(str(path))
     assert 'cannot be read' in str(err.value) and '\n' not in str(err.value), str(err.value)
+
+
+def test_a_callables_observation_is_bounded_as_a_saved_policys() -> None:
+    """Failed before: a module path's observation of 10**8 beams was taken, and policy_node's
+    first observation allocated 10**8 floats per robot (a MemoryError in the timer)."""
+    policy = StraightToGoal(ObservationConfig(beams=10 ** 8))
+    with pytest.raises(PolicyError, match='beams'):
+        policy_observation(policy, CFG)
+    assert policy_observation(StraightToGoal(CFG), ObservationConfig()) == CFG
