@@ -19,6 +19,9 @@ The rules:
   Any other frame is refused with one line (the node has no tf tree to look it up in); only the
   position is used. The observation holds the goal in the robot's frame,
   :func:`.observation.goal_in_frame` of the odometry pose and the goal in the odometry frame.
+- **Waiting**: a robot with a goal whose scans go unused for want of odometry, or of
+  ``map -> odom`` for a goal in ``map``, is named by :meth:`PolicyDriver.waiting` (the node
+  logs it, throttled) after :data:`WAITING_SCANS` scans.
 - **No goal**: the robot gets no command (its base stops by its own ``cmd_vel_timeout``).
   **A goal reached** (nearer than ``goal_tolerance``): one zero command, then none until a new
   goal, as the environments end an episode there.
@@ -46,6 +49,8 @@ import numpy as np
 MAP_FRAME = 'map'
 #: Odometry messages kept per robot to pair with a scan of the same stamp.
 ODOM_HISTORY = 16
+#: Scans a robot with a goal leaves unused before :meth:`PolicyDriver.waiting` names it.
+WAITING_SCANS = 10
 
 
 class Commands(NamedTuple):
@@ -81,6 +86,7 @@ class _Robot:
         self.goal: Optional[Tuple[str, np.ndarray]] = None
         self.map_to_odom: Optional[np.ndarray] = None
         self.last_action = np.zeros(2)
+        self.unused = 0  # scans replaced before they were used, since the last one used
 
 
 class PolicyDriver:
@@ -134,6 +140,8 @@ class PolicyDriver:
         """
         robot = self._robots[i]
         if stamp_ns > robot.acted_ns:
+            if robot.scan is not None and robot.goal is not None:
+                robot.unused += 1
             robot.scan = (int(stamp_ns), np.asarray(ranges, dtype=float))
 
     def goal_problem(self, i: int, frame: str) -> Optional[str]:
@@ -178,6 +186,22 @@ class PolicyDriver:
         """Return True if robot i has a goal not yet reached."""
         return self._robots[i].goal is not None
 
+    def waiting(self) -> List[Tuple[int, str]]:
+        """
+        Return ``(robot, why)`` of each robot with a goal that left many scans unused for want
+        of its odometry or, for a goal in ``map``, of its ``map -> odom`` (a wrong topic, a
+        base that publishes no tf): what would otherwise be silence.
+        """
+        out = []
+        for i, robot in enumerate(self._robots):
+            if robot.goal is None or robot.unused < WAITING_SCANS:
+                continue
+            if not robot.odom:
+                out.append((i, 'no odometry came'))
+            elif robot.goal[0] == MAP_FRAME != robot.odom_frame and robot.map_to_odom is None:
+                out.append((i, f"no {MAP_FRAME} -> '{robot.odom_frame}' came"))
+        return out
+
     # -- the call ------------------------------------------------------------------------------
 
     def _ready(self, robot: _Robot) -> Optional[Tuple[int, np.ndarray, np.ndarray, np.ndarray,
@@ -214,6 +238,7 @@ class PolicyDriver:
                 rows.append((i,) + got)
                 robot.acted_ns = got[0]
                 robot.scan = None
+                robot.unused = 0
         empty = np.zeros(0)
         if not rows:
             return Commands(np.zeros(0, dtype=np.int64), empty, empty,

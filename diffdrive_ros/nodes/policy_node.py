@@ -116,7 +116,8 @@ class PolicyNode(SpecNode):
             'odom': ProblemReport('odom dropped: ', '; waiting for readable odometry'),
             'goal': ProblemReport('goal_pose refused: ', '; keeping the previous goal'),
             'policy': ProblemReport('policy failed: ', '; those robots get a zero command'),
-            'tf': ProblemReport('map goal: ', '; the robot waits')}
+            'tf': ProblemReport('map goal: ', '; the robot waits'),
+            'waiting': ProblemReport('no command: ', '; the robot waits (its goal is kept)')}
 
         io_name = f'_{self.get_name()}_io'
         self._io = Node(io_name, namespace=self.get_namespace(), context=self.context,
@@ -324,6 +325,9 @@ class PolicyNode(SpecNode):
         if out.error is not None:
             for i in out.robots[out.failed].tolist():
                 self._reports['policy'].add(out.error, out.error, self.robots[i])
+        for i, why in self.driver.waiting():
+            text = peer_text(why)  # an odometry frame id, from a peer
+            self._reports['waiting'].add(text, text, self.robots[i])
         for i in out.robots[out.reached].tolist():
             self.get_logger().info(f'{self.robots[i] or "the robot"}: goal reached')
         self._report()

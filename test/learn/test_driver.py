@@ -1,6 +1,6 @@
 """PolicyDriver, policy_node's logic with no ROS: pairing, goals and frames, one policy call."""
 
-from diffdrive_ros.learn.driver import PolicyDriver
+from diffdrive_ros.learn.driver import PolicyDriver, WAITING_SCANS
 from diffdrive_ros.learn.observation import goal_in_frame, ObservationConfig, observe
 from diffdrive_ros.learn.policy import StraightToGoal
 import numpy as np
@@ -128,3 +128,22 @@ def test_one_robots_huge_goal_does_not_stop_the_others() -> None:
     np.testing.assert_allclose([out.v[0], out.omega[0]], want)
     assert out.failed.tolist() == [False, True] and [out.v[1], out.omega[1]] == [0.0, 0.0]
     assert 'not finite' in out.error and '\n' not in out.error
+
+
+def test_a_robot_that_waits_for_odometry_or_map_to_odom_says_why() -> None:
+    """Failed before (no such method): a robot with a goal and scans but no odometry, or a map
+    goal and no map -> odom, waited in silence: policy_node gave no command and no line."""
+    driver, _ = _driver(2)
+    driver.set_goal(0, 'map', [2.0, 0.0])
+    driver.set_goal(1, 'map', [2.0, 0.0])
+    driver.take_odometry(1, 0, 'r1/odom', [0.0, 0.0, 0.0], [0.0, 0.0])
+    for k in range(1, WAITING_SCANS + 2):
+        assert driver.waiting() == []  # not before WAITING_SCANS scans went unused
+        driver.take_odometry(1, k, 'r1/odom', [0.0, 0.0, 0.0], [0.0, 0.0])
+        for i in range(2):
+            driver.take_scan(i, k, np.ones(8))
+        assert driver.commands().robots.size == 0
+    assert driver.waiting() == [(0, 'no odometry came'), (1, "no map -> 'r1/odom' came")]
+    driver.set_map_to_odom(1, [0.0, 0.0, 0.0])
+    assert driver.commands().robots.tolist() == [1]
+    assert driver.waiting() == [(0, 'no odometry came')]
