@@ -188,9 +188,11 @@ class PolicyDriver:
 
     def waiting(self) -> List[Tuple[int, str]]:
         """
-        Return ``(robot, why)`` of each robot with a goal that left many scans unused for want
-        of its odometry or, for a goal in ``map``, of its ``map -> odom`` (a wrong topic, a
-        base that publishes no tf): what would otherwise be silence.
+        Return ``(robot, why)`` of each robot kept from its goal by a missing input.
+
+        A robot with a goal that left :data:`WAITING_SCANS` scans unused for want of its
+        odometry or, for a goal in ``map``, of its ``map -> odom`` (a wrong topic, a base that
+        publishes no tf): what would otherwise be silence.
         """
         out = []
         for i, robot in enumerate(self._robots):

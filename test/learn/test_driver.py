@@ -90,8 +90,12 @@ def test_a_failing_policy_gives_zero_commands_and_one_line() -> None:
 
 
 def test_after_a_backwards_clock_jump_the_robot_acts_on_the_new_time() -> None:
-    """Failed before: a scan older than the last one used was dropped, forever (a looped bag,
-    a restarted simulator on use_sim_time: the robot never got a command again)."""
+    """
+    A backwards jump of the odometry's clock: the robot acts on the new time.
+
+    Failed before: a scan older than the last one used was dropped, forever (a looped bag, a
+    restarted simulator on use_sim_time: the robot never got a command again).
+    """
     driver, policy = _driver(1)
     driver.set_goal(0, 'odom', [2.0, 0.0])
     for stamp in (100, 200):
@@ -110,9 +114,13 @@ def test_after_a_backwards_clock_jump_the_robot_acts_on_the_new_time() -> None:
 
 
 def test_one_robots_huge_goal_does_not_stop_the_others() -> None:
-    """Failed before: a finite goal past float32's range made that row's observation inf, a ReLU
+    """
+    A robot whose observation is not finite gets a zero command; the others their policy's.
+
+    Failed before: a finite goal past float32's range made that row's observation inf, a ReLU
     network's output NaN, and the whole call's commands zero: one robot's goal_pose stopped
-    every robot."""
+    every robot.
+    """
     rng = np.random.default_rng(3)
     w1, w2 = rng.normal(size=(9, 8)), rng.normal(size=(8, 2))
 
@@ -131,8 +139,12 @@ def test_one_robots_huge_goal_does_not_stop_the_others() -> None:
 
 
 def test_a_robot_that_waits_for_odometry_or_map_to_odom_says_why() -> None:
-    """Failed before (no such method): a robot with a goal and scans but no odometry, or a map
-    goal and no map -> odom, waited in silence: policy_node gave no command and no line."""
+    """
+    A robot that waits for its odometry or its map -> odom is named, with why.
+
+    Failed before (no such method): a robot with a goal and scans but no odometry, or a map
+    goal and no map -> odom, waited in silence: policy_node gave no command and no line.
+    """
     driver, _ = _driver(2)
     driver.set_goal(0, 'map', [2.0, 0.0])
     driver.set_goal(1, 'map', [2.0, 0.0])

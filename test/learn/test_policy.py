@@ -180,8 +180,12 @@ def test_a_corrupt_compressed_member_is_one_line(tmp_path: Path, compression) ->
 
 
 def test_a_callables_observation_is_bounded_as_a_saved_policys() -> None:
-    """Failed before: a module path's observation of 10**8 beams was taken, and policy_node's
-    first observation allocated 10**8 floats per robot (a MemoryError in the timer)."""
+    """
+    A callable's own observation is bounded in beams.
+
+    Failed before: a module path's observation of 10**8 beams was taken, and policy_node's
+    first observation allocated 10**8 floats per robot (a MemoryError in the timer).
+    """
     policy = StraightToGoal(ObservationConfig(beams=10 ** 8))
     with pytest.raises(PolicyError, match='beams'):
         policy_observation(policy, CFG)
