@@ -19,12 +19,21 @@ The rules:
   Any other frame is refused with one line (the node has no tf tree to look it up in); only the
   position is used. The observation holds the goal in the robot's frame,
   :func:`.observation.goal_in_frame` of the odometry pose and the goal in the odometry frame.
+- **Waiting**: a robot with a goal whose scans go unused for want of odometry, or of
+  ``map -> odom`` for a goal in ``map``, is named by :meth:`PolicyDriver.waiting` (the node
+  logs it, throttled) after :data:`WAITING_SCANS` scans.
 - **No goal**: the robot gets no command (its base stops by its own ``cmd_vel_timeout``).
   **A goal reached** (nearer than ``goal_tolerance``): one zero command, then none until a new
   goal, as the environments end an episode there.
+- **A backwards clock jump** (``use_sim_time``: a looped bag, a restarted simulator): an
+  odometry message older than the newest drops the odometry and the waiting scan from before
+  it; the scans after it are used on the new time (a scan older than the last one used is
+  dropped until then).
 - **Bad input** (a scan of no beams, non-finite poses or goals) is refused by the caller with
   one line; a policy that raises or returns a bad shape is a :class:`.policy.PolicyError`, and
-  every robot of that call gets a zero command instead.
+  every robot of that call gets a zero command instead. A robot whose observation is not
+  finite (a finite goal or pose past float32's range) gets a zero command and is not passed
+  to the policy, so one robot's input never stops the others.
 """
 
 from collections import deque
@@ -40,6 +49,8 @@ import numpy as np
 MAP_FRAME = 'map'
 #: Odometry messages kept per robot to pair with a scan of the same stamp.
 ODOM_HISTORY = 16
+#: Scans a robot with a goal leaves unused before :meth:`PolicyDriver.waiting` names it.
+WAITING_SCANS = 10
 
 
 class Commands(NamedTuple):
@@ -51,7 +62,8 @@ class Commands(NamedTuple):
     :param omega: ``(M,)`` angular velocities, rad/s.
     :param stamps_ns: ``(M,)`` the observations' stamps, ns (a TwistStamped's stamp).
     :param reached: ``(M,)`` True where the goal was reached (the command is zero).
-    :param error: a policy's failure, one line, or None.
+    :param error: a policy's failure, or observations that are not finite, one line, or None.
+    :param failed: ``(M,)`` True where ``error`` applies (the command is zero).
     """
 
     robots: np.ndarray
@@ -60,6 +72,7 @@ class Commands(NamedTuple):
     stamps_ns: np.ndarray
     reached: np.ndarray
     error: Optional[str]
+    failed: np.ndarray
 
 
 class _Robot:
@@ -73,6 +86,7 @@ class _Robot:
         self.goal: Optional[Tuple[str, np.ndarray]] = None
         self.map_to_odom: Optional[np.ndarray] = None
         self.last_action = np.zeros(2)
+        self.unused = 0  # scans replaced before they were used, since the last one used
 
 
 class PolicyDriver:
@@ -107,6 +121,11 @@ class PolicyDriver:
         :param twist: measured ``[v, omega]``.
         """
         robot = self._robots[i]
+        if robot.odom and stamp_ns < robot.odom[-1][0]:
+            # the clock went back: nothing from before the jump is paired or waited for
+            robot.odom.clear()
+            robot.acted_ns = -1
+            robot.scan = None
         robot.odom.append((int(stamp_ns), np.asarray(pose, dtype=float),
                            np.asarray(twist, dtype=float)))
         robot.odom_frame = frame
@@ -121,6 +140,8 @@ class PolicyDriver:
         """
         robot = self._robots[i]
         if stamp_ns > robot.acted_ns:
+            if robot.scan is not None and robot.goal is not None:
+                robot.unused += 1
             robot.scan = (int(stamp_ns), np.asarray(ranges, dtype=float))
 
     def goal_problem(self, i: int, frame: str) -> Optional[str]:
@@ -165,6 +186,24 @@ class PolicyDriver:
         """Return True if robot i has a goal not yet reached."""
         return self._robots[i].goal is not None
 
+    def waiting(self) -> List[Tuple[int, str]]:
+        """
+        Return ``(robot, why)`` of each robot kept from its goal by a missing input.
+
+        A robot with a goal that left :data:`WAITING_SCANS` scans unused for want of its
+        odometry or, for a goal in ``map``, of its ``map -> odom`` (a wrong topic, a base that
+        publishes no tf): what would otherwise be silence.
+        """
+        out = []
+        for i, robot in enumerate(self._robots):
+            if robot.goal is None or robot.unused < WAITING_SCANS:
+                continue
+            if not robot.odom:
+                out.append((i, 'no odometry came'))
+            elif robot.goal[0] == MAP_FRAME != robot.odom_frame and robot.map_to_odom is None:
+                out.append((i, f"no {MAP_FRAME} -> '{robot.odom_frame}' came"))
+        return out
+
     # -- the call ------------------------------------------------------------------------------
 
     def _ready(self, robot: _Robot) -> Optional[Tuple[int, np.ndarray, np.ndarray, np.ndarray,
@@ -201,10 +240,12 @@ class PolicyDriver:
                 rows.append((i,) + got)
                 robot.acted_ns = got[0]
                 robot.scan = None
+                robot.unused = 0
         empty = np.zeros(0)
         if not rows:
             return Commands(np.zeros(0, dtype=np.int64), empty, empty,
-                            np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), None)
+                            np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), None,
+                            np.zeros(0, dtype=bool))
         robots = np.array([r[0] for r in rows], dtype=np.int64)
         stamps = np.array([r[1] for r in rows], dtype=np.int64)
         poses = np.array([r[3] for r in rows])
@@ -214,20 +255,30 @@ class PolicyDriver:
         reached = np.hypot(goal_rel[:, 0], goal_rel[:, 1]) < self.goal_tolerance
         action = np.zeros((len(rows), 2))
         error = None
+        failed = np.zeros(len(rows), dtype=bool)
         acting = np.flatnonzero(~reached)
         if acting.size:
             last = np.array([self._robots[i].last_action for i in robots[acting]])
-            try:
+            with np.errstate(over='ignore', invalid='ignore'):  # found just below, one line
                 obs = self._observe([rows[k][2] for k in acting.tolist()], goal_rel[acting],
                                     twists[acting], last)
+            finite = np.isfinite(obs).all(axis=1)  # a goal or pose past float32's range
+            if not finite.all():
+                failed[acting[~finite]] = True
+                error = 'an observation is not finite (a goal or pose too far away)'
+                acting, obs = acting[finite], obs[finite]
+        if acting.size:
+            try:
                 action[acting] = act(self.policy, obs)
             except PolicyError as err:
                 error = str(err)
+                failed[acting] = True
         for k, i in enumerate(robots.tolist()):
             self._robots[i].last_action = action[k].copy()
             if reached[k]:
                 self._robots[i].goal = None
-        return Commands(robots, action[:, 0].copy(), action[:, 1].copy(), stamps, reached, error)
+        return Commands(robots, action[:, 0].copy(), action[:, 1].copy(), stamps, reached, error,
+                        failed)
 
     def _observe(self, scans: List[np.ndarray], goal_rel: np.ndarray, twists: np.ndarray,
                  last: np.ndarray) -> np.ndarray:

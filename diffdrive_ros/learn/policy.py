@@ -28,10 +28,12 @@ what is wrong.
 
 import importlib
 import json
+import lzma
 from pathlib import Path
 import re
 from typing import Any, Callable, Dict, List, Sequence, Union
 import zipfile
+import zlib
 
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.learn.observation import observation_size, ObservationConfig
@@ -288,8 +290,10 @@ def load_saved_policy(path: Union[str, Path]) -> MlpPolicy:
                     members[name] = _read_member(archive, info)
                 except PolicyError as err:
                     raise PolicyError(f'{peer_text(path)}: {err}') from None
-    except (OSError, zipfile.BadZipFile, EOFError, RuntimeError) as err:
-        # a broken archive (bad CRC, truncated, encrypted), found while reading a member
+    except (OSError, zipfile.BadZipFile, EOFError, RuntimeError, zlib.error,
+            lzma.LZMAError) as err:
+        # a broken archive (bad CRC, truncated, encrypted, a corrupt deflate or lzma stream),
+        # found while reading a member
         raise PolicyError(f'{peer_text(path)}: cannot be read as a saved policy '
                           f'({peer_text(_first_line(err))})') from None
     fmt = _member(members, 'format', path)
@@ -298,7 +302,11 @@ def load_saved_policy(path: Union[str, Path]) -> MlpPolicy:
                           f'{FORMAT!r}')
     try:
         layers = int(_member(members, 'layers', path))
-        fields = json.loads(str(_member(members, 'observation', path)))
+        text = str(_member(members, 'observation', path))
+        try:
+            fields = json.loads(text)
+        except (ValueError, RecursionError) as err:  # RecursionError: deeply nested json
+            raise ValueError(f'member observation is not JSON ({_first_line(err)})') from None
         if not isinstance(fields, dict) or set(fields) != set(_observation_fields(
                 ObservationConfig())):
             raise ValueError('observation fields are not beams, range_max, goal_scale, '
@@ -317,9 +325,13 @@ def load_saved_policy(path: Union[str, Path]) -> MlpPolicy:
     for array in weights + biases:
         if array.dtype.kind != 'f':
             raise PolicyError(f'{peer_text(path)}: weights of dtype {array.dtype} (floats only)')
+    bounds = [_member(members, name, path) for name in ('action_low', 'action_high')]
+    for array in bounds:
+        if array.dtype.kind not in 'fiu':
+            raise PolicyError(f'{peer_text(path)}: action bounds of dtype {array.dtype} '
+                              '(numbers only)')
     try:
-        return MlpPolicy(weights, biases, observation, _member(members, 'action_low', path),
-                         _member(members, 'action_high', path))
+        return MlpPolicy(weights, biases, observation, *bounds)
     except PolicyError as err:
         raise PolicyError(f'{peer_text(path)}: {err}') from None
 
@@ -339,9 +351,12 @@ def load_callable(path: str) -> Policy:
     try:
         obj: Any = importlib.import_module(module_name)
     except Exception as err:  # noqa: B902 - any error of a user's module is one line
+        # a console script (ros2 run) has its own directory on sys.path, not the working one
+        hint = ('; is its directory on PYTHONPATH?' if isinstance(err, ModuleNotFoundError)
+                and err.name == module_name.split('.')[0] else '')
         raise PolicyError(f"policy '{peer_text(path)}': module {module_name} cannot be "
                           f'imported ({type(err).__name__}: {peer_text(_first_line(err))})'
-                          ) from None
+                          f'{hint}') from None
     for attribute in attributes.split('.'):
         if not hasattr(obj, attribute):
             raise PolicyError(f"policy '{peer_text(path)}': {attribute!r} not found")
@@ -375,7 +390,8 @@ def policy_observation(policy: Policy, default: ObservationConfig) -> Observatio
 
     :param policy: the policy.
     :param default: the caller's configuration.
-    :raises PolicyError: if the attribute is there but is not an :class:`ObservationConfig`.
+    :raises PolicyError: if the attribute is there but is not an :class:`ObservationConfig`,
+        or has more than :data:`MAX_WIDTH` beams (as a saved policy may not).
     """
     own = getattr(policy, 'observation', None)
     if own is None:
@@ -383,6 +399,9 @@ def policy_observation(policy: Policy, default: ObservationConfig) -> Observatio
     if not isinstance(own, ObservationConfig):
         raise PolicyError(f"the policy's observation attribute is a {type(own).__name__}, not "
                           'an ObservationConfig')
+    if own.beams > MAX_WIDTH:
+        raise PolicyError(f"the policy's observation has {own.beams} beams (at most "
+                          f'{MAX_WIDTH})')
     return own
 
 

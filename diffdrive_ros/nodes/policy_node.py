@@ -18,7 +18,7 @@ name                        type                                        note
 ==========================  ==========================================  ======================
 
 With ``robots: ['']`` (the default) the node drives one robot on its own topics:
-``policy_node --ros-args -r __ns:=/robot1 -p policy:=out/learn/policy.npz`` beside a
+``policy_node --ros-args -r __ns:=/robot1 -p policy:=out/demo-learn/policy.npz`` beside a
 ``base_node`` in ``/robot1``. With the names of a ``fleet_node``'s robots it drives them all.
 
 ``policy`` is a saved numpy policy (``.npz``, :mod:`diffdrive_ros.learn.policy`) or a callable
@@ -116,7 +116,8 @@ class PolicyNode(SpecNode):
             'odom': ProblemReport('odom dropped: ', '; waiting for readable odometry'),
             'goal': ProblemReport('goal_pose refused: ', '; keeping the previous goal'),
             'policy': ProblemReport('policy failed: ', '; those robots get a zero command'),
-            'tf': ProblemReport('map goal: ', '; the robot waits')}
+            'tf': ProblemReport('map goal: ', '; the robot waits'),
+            'waiting': ProblemReport('no command: ', '; the robot waits (its goal is kept)')}
 
         io_name = f'_{self.get_name()}_io'
         self._io = Node(io_name, namespace=self.get_namespace(), context=self.context,
@@ -177,7 +178,9 @@ class PolicyNode(SpecNode):
             raise ParameterError('observation', '', str(err)) from None
         if self._policy is None:
             try:
-                self._policy = load_policy(values['policy'])
+                policy = load_policy(values['policy'])
+                policy_observation(policy, ObservationConfig())  # its own, if any, is one
+                self._policy = policy
             except PolicyError as err:
                 raise ParameterError('policy', values['policy'], str(err)) from None
 
@@ -259,7 +262,12 @@ class PolicyNode(SpecNode):
             self.driver.take_scan(i, scan.stamp_ns, scan.ranges)
 
     def _take_map_to_odom(self) -> None:
-        """Read the newest tf message's map -> odom of every robot whose odom frame is known."""
+        """
+        Read map -> odom of every robot whose odom frame is known, from every waiting tf message.
+
+        Every message (at most the queue's depth), not only the newest: /tf has many
+        publishers (a base per robot, robot_state_publisher), each with its own transforms.
+        """
         if not self._tfs:
             return
         from rclpy.serialization import deserialize_message
@@ -270,27 +278,32 @@ class PolicyNode(SpecNode):
             if odom is not None:
                 frames[odom] = i
         for sub in self._tfs:
-            newest = None
+            records = []
             got = sub.handle.take_message(self._tf_type, True)
             while got is not None:
-                newest = got[0]
+                records.append(got[0])
                 got = sub.handle.take_message(self._tf_type, True)
-            if newest is None or not frames:
+            if frames:
+                for record in records:
+                    self._read_map_to_odom(deserialize_message, record, frames)
+
+    def _read_map_to_odom(self, deserialize: Any, record: bytes, frames: Mapping[str, int]
+                          ) -> None:
+        """Note the map -> odom transforms of one raw tf message."""
+        try:
+            msg = deserialize(record, self._tf_type)
+        except Exception as err:  # noqa: B902 - rclpy raises its own error types
+            text = peer_text(f'an unreadable tf message ({type(err).__name__})')
+            self._reports['tf'].add(text, text, '')
+            return
+        for t in msg.transforms:
+            i = frames.get(t.child_frame_id)
+            if i is None or t.header.frame_id != MAP_FRAME:
                 continue
-            try:
-                msg = deserialize_message(newest, self._tf_type)
-            except Exception as err:  # noqa: B902 - rclpy raises its own error types
-                text = peer_text(f'an unreadable tf message ({type(err).__name__})')
-                self._reports['tf'].add(text, text, '')
-                continue
-            for t in msg.transforms:
-                i = frames.get(t.child_frame_id)
-                if i is None or t.header.frame_id != MAP_FRAME:
-                    continue
-                q, p = t.transform.rotation, t.transform.translation
-                pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
-                if np.all(np.isfinite(pose)):
-                    self.driver.set_map_to_odom(i, pose)
+            q, p = t.transform.rotation, t.transform.translation
+            pose = np.array([p.x, p.y, float(quaternion_to_yaw(q.x, q.y, q.z, q.w))])
+            if np.all(np.isfinite(pose)):
+                self.driver.set_map_to_odom(i, pose)
 
     def _report(self, flush: bool = False) -> None:
         """Log the problem reports that are due (all that are noted if ``flush``)."""
@@ -310,8 +323,11 @@ class PolicyNode(SpecNode):
         self._take_scans()
         out = self.driver.commands()
         if out.error is not None:
-            for i in out.robots.tolist():
+            for i in out.robots[out.failed].tolist():
                 self._reports['policy'].add(out.error, out.error, self.robots[i])
+        for i, why in self.driver.waiting():
+            text = peer_text(why)  # an odometry frame id, from a peer
+            self._reports['waiting'].add(text, text, self.robots[i])
         for i in out.robots[out.reached].tolist():
             self.get_logger().info(f'{self.robots[i] or "the robot"}: goal reached')
         self._report()
