@@ -304,12 +304,12 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
                 near[own_idx[r]] = False
             if near.any():
                 _lower_discs(origins[r:r + 1], directions[r:r + 1], c[near], rad[near],
-                             np.full(1, -1), out[r:r + 1])
+                             np.full(1, -1), out[r:r + 1], reach)
         return out
     rows = max(1, _DISC_CHUNK // max(1, b_count * k))
     for r0 in range(0, r_count, rows):
         sl = slice(r0, r0 + rows)
-        _lower_discs(origins[sl], directions[sl], c, rad, own_idx[sl], out[sl])
+        _lower_discs(origins[sl], directions[sl], c, rad, own_idx[sl], out[sl], reach)
     return out
 
 
@@ -336,11 +336,22 @@ class _Beams:
 
 
 def _lower_discs(origins: np.ndarray, directions: np.ndarray, c: np.ndarray, rad: np.ndarray,
-                 own_idx: np.ndarray, out: np.ndarray) -> None:
-    """Lower ``out`` (a view, in place) to the discs' roots on every beam: the numpy kernel."""
+                 own_idx: np.ndarray, out: np.ndarray, reach: float = math.inf) -> None:
+    """
+    Lower ``out`` (a view, in place) to the discs' roots on every beam: the numpy kernel.
+
+    A disc with ``sqrt(|c - o|^2) - r > reach`` is left out, as the compiled kernels leave it
+    (the same arithmetic): its root, rounded, may come out at ``reach`` or just below, which
+    would be a return where numba gives none.
+    """
     rel = c[None, :, :] - origins[:, None, :]  # (r, K, 2)
-    cc = np.einsum('rkj,rkj->rk', rel, rel) - rad[None, :] ** 2
-    cc = np.where(own_idx[:, None] == np.arange(c.shape[0])[None, :], np.inf, cc)  # own body
+    d2 = np.einsum('rkj,rkj->rk', rel, rel)
+    cc = d2 - rad[None, :] ** 2
+    with np.errstate(invalid='ignore'):
+        beyond = np.sqrt(d2) - rad[None, :] > reach
+    # own body, and discs beyond reach (never one holding the sensor: there d <= r)
+    cc = np.where((own_idx[:, None] == np.arange(c.shape[0])[None, :]) | (beyond & (cc > 0.0)),
+                  np.inf, cc)
     b = np.einsum('rbj,rkj->rbk', directions, rel)
     disc = b * b - cc[:, None, :]
     with np.errstate(invalid='ignore'):

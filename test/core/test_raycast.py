@@ -476,3 +476,25 @@ def test_warm_up_compiles_what_a_fleets_scan_runs() -> None:
     ranges = world.scan(np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.5], [3.0, 1.0, 1.0]]))
     assert np.isfinite(ranges).any()
     assert [set(k.signatures) for k in kernels] == known
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('extra', [0, 70])
+def test_a_disc_just_beyond_range_max_is_no_return_on_both_engines(extra: int) -> None:
+    """``d - r`` one ulp above range_max, its root rounded to range_max: no return on both."""
+    rng = np.random.default_rng(28)
+    cases = []
+    while len(cases) < 20:  # centres d one or a few ulps past range_max + r
+        range_max, r = rng.uniform(0.5, 12.0), rng.uniform(0.05, 0.6)
+        d = np.nextafter(range_max + r, np.inf)
+        for _ in range(int(rng.integers(0, 3))):
+            d = np.nextafter(d, np.inf)
+        if d - r > range_max and d - math.sqrt(d * d - (d * d - r * r)) <= range_max:
+            cases.append((range_max, r, float(d)))
+    far = np.column_stack([np.full(extra, -50.0), np.linspace(-50.0, 50.0, extra)])
+    for range_max, r, d in cases:
+        kw = {'centres': np.vstack([[[d, 0.0]], far]), 'radii': r}
+        got = [cast(None, [[0.0, 0.0, 0.0]], [0.0, 0.1], range_max, jit=j, **kw) for j in
+               (True, False)]
+        np.testing.assert_array_equal(got[0], got[1])
+        assert got[1][0, 0] == math.inf  # the exact root, d - r, is beyond range_max
