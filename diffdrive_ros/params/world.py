@@ -72,7 +72,7 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
               'No return is +inf (REP 117); false: scan.range_max - 0.1, as nav2_loopback_sim.',
               read_only=True),
     ParamSpec('scan.stagger', True,
-              "Each robot scans at its own phase of the period, a share of the fleet per tick; "
+              'Each robot scans at its own phase of the period, a share of the fleet per tick; '
               "false: every robot at the same ticks (a DiffDriveFleet episode's ROS twin).",
               read_only=True),
 )
