@@ -16,6 +16,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 from typing import Any, Dict, List
 
 from diffdrive_ros.core.world import World
@@ -64,10 +65,14 @@ def test_300_robots_in_the_warehouse_publish_odom_and_scans_never_overlap_exit_0
     """
     300 robots placed by the node, driven: every odom and scan arrives, no body overlaps.
 
-    Each robot's odom and 360-beam scan reach a peer; the robots move; at one tick (a stamp
-    every robot's ground_truth carries) no body overlaps a rack, a wall or another body
-    (:meth:`World.clearances` >= 0, contact backs off by 1 um), though contacts happened (the
-    node's final contact line); SIGINT: exit 0, no traceback.
+    Each robot's odom and 360-beam scan reach a peer; the robots move; once the node has
+    logged contacts (waited for: how soon bodies meet depends on how fast the node ticks), at
+    one tick (a stamp every robot's ground_truth carries) no body overlaps a rack, a wall or
+    another body (:meth:`World.clearances` >= 0, contact backs off by 1 um); SIGINT: exit 0,
+    no traceback.
+
+    Failed before, 1 run in 3 at load 10: SIGINT came before the robots had met anything, and
+    the check that contacts happened (the node's last lines) found none.
     """
     node = rclpy.create_node('world_scale_peer', context=context)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
@@ -102,25 +107,39 @@ def test_300_robots_in_the_warehouse_publish_odom_and_scans_never_overlap_exit_0
         return all(m is not None for m in latest[kind])
 
     proc = _start(tmp_path)
+    later: List[str] = []  # stderr after 'ready', read as it comes (the contact lines)
+
+    def read_later() -> None:
+        for line in proc.stderr:
+            later.append(line)
+
+    reader = threading.Thread(target=read_later, daemon=True)
     try:
         seen = read_stderr_until(proc, 'fleet_node ready', timeout=120)
         assert 'placed in free space' in seen, seen
+        reader.start()
         for kind in kinds:
             assert spin_until(executor, lambda kind=kind: heard(kind), timeout=60), (
                 kind, sum(m is None for m in latest[kind]))
         for raw in (latest['scan'][0], latest['scan'][-1]):
             assert decode_scan(raw).ranges.size == 360
         first = [deserialize_message(m, Odometry).pose.pose.position for m in latest['odom']]
+        moved = [False, False]
+
+        def touched() -> bool:  # bodies met racks or robots: the overlap check has cases
+            take_all()
+            return any('contacts: ' in line for line in list(later))
+
+        assert spin_until(executor, touched, timeout=120), ''.join(later)
         for t in truths:
             t.clear()
 
         def moved_and_common() -> bool:  # every robot driven, and one tick seen for all
             take_all()
-            odom = [deserialize_message(latest['odom'][i], Odometry).pose.pose.position
-                    for i in (0, N - 1)]
-            away = all(np.hypot(o.x - f.x, o.y - f.y) > 0.1
-                       for o, f in zip(odom, (first[0], first[-1])))
-            return away and bool(set.intersection(*(set(t) for t in truths)))
+            for k, i in enumerate((0, N - 1)):
+                o = deserialize_message(latest['odom'][i], Odometry).pose.pose.position
+                moved[k] = moved[k] or np.hypot(o.x - first[i].x, o.y - first[i].y) > 0.1
+            return all(moved) and bool(set.intersection(*(set(t) for t in truths)))
 
         assert spin_until(executor, moved_and_common, timeout=60)
         stamp = max(set.intersection(*(set(t) for t in truths)))
@@ -131,9 +150,11 @@ def test_300_robots_in_the_warehouse_publish_odom_and_scans_never_overlap_exit_0
         assert gaps.min() >= -1e-9, (int(gaps.argmin()), float(gaps.min()))
         proc.send_signal(signal.SIGINT)
         try:
-            _, rest = proc.communicate(timeout=30)
+            proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             raise AssertionError('fleet_node still running 30 s after SIGINT')
+        reader.join(timeout=30)
+        rest = ''.join(later)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -142,4 +163,3 @@ def test_300_robots_in_the_warehouse_publish_odom_and_scans_never_overlap_exit_0
         node.destroy_node()
     assert proc.returncode == 0, seen + rest
     assert 'Traceback' not in seen + rest
-    assert 'contacts: ' in seen + rest  # bodies did meet racks or robots: the check had cases
