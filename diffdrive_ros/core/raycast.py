@@ -360,6 +360,22 @@ def _lower_discs(origins: np.ndarray, directions: np.ndarray, c: np.ndarray, rad
     np.minimum(out, t.min(axis=2), out=out)
 
 
+#: The largest ``|angle| + |heading|`` (rad) whose fans the compiled discs find: the bearing
+#: ``atan2 - heading`` and the fan's bounds ``bearing +- half + 2 pi m`` round by about 1e-16 of
+#: it, far below the fans' 1e-6 rad margin here; beyond it (a heading of 1e11 rad lost beams)
+#: every disc is tried on every beam, as numpy does.
+_FAN_ANGLES = 1e6
+
+
+def _fans_hold(angles: np.ndarray, yaw: np.ndarray) -> bool:
+    """Whether the compiled discs may be tried on their fans: increasing beams, angles small."""
+    if angles.size < 2 or not np.all(np.diff(angles) > 0.0):
+        return False
+    finite = np.isfinite(yaw)  # a heading that is not finite has no return either way
+    heading = float(np.max(np.abs(yaw), where=finite, initial=0.0))
+    return max(abs(float(angles[0])), abs(float(angles[-1]))) + heading <= _FAN_ANGLES
+
+
 def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: float,
          range_min: float = 0.0, *, centres: Optional[ArrayLike] = None,
          radii: ArrayLike = 0.0, own: Optional[ArrayLike] = None, method: str = 'march',
@@ -399,7 +415,7 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         if grid is None or grid.origin[2] != 0.0:  # else the grid's directions are the map's
             dirs = beams.directions(p[:, 2])
         kernels = _kernels(jit)
-        if kernels is not None and a.size > 1 and np.all(np.diff(a) > 0.0):
+        if kernels is not None and _fans_hold(a, p[:, 2]):
             # increasing beams (any LaserScan): each disc near the sensor (a broad phase) is tried
             # on its own fan of beams only
             # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new

@@ -272,7 +272,9 @@ def disc_distances_near(origins, yaw, angles, directions, centres, radii, own, r
 
     :param origins: ``(R, 2)`` sensor positions (m).
     :param yaw: ``(R,)`` sensor headings (rad): beam ``b`` points at ``yaw + angles[b]``.
-    :param angles: ``(B,)`` strictly increasing beam angles on the sensor (rad), ``B >= 2``.
+    :param angles: ``(B,)`` strictly increasing beam angles on the sensor (rad), ``B >= 2``;
+        ``|angle| + |yaw|`` at most 1e6 rad (:func:`.raycast.cast` checks it), so that the
+        fans' bounds round far below their 1e-6 rad margin.
     :param directions: ``(R, B, 2)`` the beams' unit directions, ``cos`` and ``sin`` of those.
     :param centres: ``(K, 2)`` disc centres (m).
     :param radii: ``(K,)`` disc radii (m).

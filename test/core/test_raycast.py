@@ -498,3 +498,19 @@ def test_a_disc_just_beyond_range_max_is_no_return_on_both_engines(extra: int) -
                (True, False)]
         np.testing.assert_array_equal(got[0], got[1])
         assert got[1][0, 0] == math.inf  # the exact root, d - r, is beyond range_max
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('yaw, first', [(1e14, -math.pi), (0.0, 1e15), (1e16, 1e15)])
+def test_discs_of_headings_and_beam_angles_far_from_zero_agree_with_numpy(yaw, first) -> None:
+    """Headings of 1e14 rad, beams at 1e15 rad: the fans of the compiled discs lost the beams."""
+    rng = np.random.default_rng(11)
+    centres = rng.uniform(-5.0, 5.0, (100, 2))
+    poses = np.column_stack([rng.uniform(-5.0, 5.0, (200, 2)), yaw + rng.uniform(0, 100, 200)])
+    increment = max(2 * math.pi / 360, 4 * float(np.spacing(first)))
+    angles = beam_angles(first, first + 359 * increment, increment)
+    assert angles.size == 360 and np.all(np.diff(angles) > 0.0)
+    got = [cast(None, poses, angles, 12.0, centres=centres, radii=0.3, jit=j) for j in (True,
+                                                                                        False)]
+    np.testing.assert_array_equal(got[0], got[1])
+    assert np.count_nonzero(np.isfinite(got[1])) > 1000
