@@ -421,7 +421,9 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
             # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
             c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
             rad = np.broadcast_to(np.asarray(radii, dtype=float), (c.shape[0],))
-            own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(-1)
+            # one per sensor, as disc_distances reshapes it (the kernel reads own[r] unchecked)
+            own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(
+                p.shape[0])
             kernels.disc_distances_near(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(
                 p[:, 2]), a, dirs, c, np.ascontiguousarray(rad), own_idx.astype(np.int64),
                 float(range_max), dist)

@@ -514,3 +514,15 @@ def test_discs_of_headings_and_beam_angles_far_from_zero_agree_with_numpy(yaw, f
                                                                                         False)]
     np.testing.assert_array_equal(got[0], got[1])
     assert np.count_nonzero(np.isfinite(got[1])) > 1000
+
+
+@pytest.mark.parametrize('jit', ENGINES)
+def test_an_own_index_per_sensor_or_a_value_error(jit: bool) -> None:
+    """``own`` of the wrong length is refused on both engines (numba read past its end)."""
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    for angles in ([0.0, 0.1], [0.0]):
+        with pytest.raises(ValueError, match='reshape'):
+            cast(None, poses, angles, 5.0, centres=poses[:, :2], radii=0.2, own=[0], jit=jit)
+    got = cast(None, poses, [0.0, 0.1], 5.0, centres=poses[:, :2], radii=0.2, own=[0, 1, 2],
+               jit=jit)
+    assert got[:, 0].tolist() == pytest.approx([0.8, 0.8, math.inf])
