@@ -266,7 +266,7 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
     :param origins: ``(R, 2)`` sensor positions (m).
     :param directions: ``(R, B, 2)`` unit beam directions.
     :param centres: ``(K, 2)`` disc centres (m).
-    :param radii: ``(K,)`` disc radii (m), or one radius.
+    :param radii: ``(K,)`` disc radii (m), or one radius; each >= 0.
     :param own: ``(R,)`` index of each sensor's own disc, left out (-1: none).
     :param jit: numba (``True``), numpy (``False``) or numba where it imports (``None``).
     :param out: ``(R, B)`` float64 ranges to lower in place (the grid's), or ``None``.
@@ -274,6 +274,7 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
         (their ranges would exceed it; :func:`cast` passes ``range_max``).
     :returns: ``(R, B)`` distances (m), ``out`` lowered where a disc is nearer (``+inf`` for no
         disc when ``out`` is ``None``); 0 from inside a disc.
+    :raises ValueError: on a radius that is negative or NaN.
     """
     c = np.asarray(centres, dtype=float).reshape(-1, 2)
     k = c.shape[0]
@@ -282,7 +283,7 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
         out = np.full((r_count, b_count), np.inf)
     if k == 0:
         return out
-    rad = np.broadcast_to(np.asarray(radii, dtype=float), (k,))
+    rad = _radii(radii, k)
     own_idx = np.full(r_count, -1) if own is None else np.asarray(own).reshape(r_count)
     kernels = _kernels(jit)
     if kernels is not None:
@@ -311,6 +312,14 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
         sl = slice(r0, r0 + rows)
         _lower_discs(origins[sl], directions[sl], c, rad, own_idx[sl], out[sl], reach)
     return out
+
+
+def _radii(radii: ArrayLike, k: int) -> np.ndarray:
+    """Return the ``(K,)`` radii; refuse one that is negative or NaN (the engines differed)."""
+    rad = np.broadcast_to(np.asarray(radii, dtype=float), (k,))
+    if not np.all(rad >= 0.0):
+        raise ValueError(f'radii must be >= 0, not {float(rad[~(rad >= 0.0)][0])!r}')
+    return rad
 
 
 class _Beams:
@@ -390,7 +399,7 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     :param range_max: longest valid return (m); beyond it, ``no_return``.
     :param range_min: shortest valid return (m); nearer returns are ``-inf``.
     :param centres: ``(K, 2)`` disc centres (other robots), or ``None``.
-    :param radii: disc radii (m), one or ``(K,)``.
+    :param radii: disc radii (m), one or ``(K,)``, each >= 0.
     :param own: ``(R,)`` index into ``centres`` of each sensor's own body (-1: none).
     :param method: ray casting on the grid, one of :data:`METHODS`.
     :param no_return: the value for no return within ``range_max`` (REP 117: ``+inf``).
@@ -398,6 +407,7 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     :param jit: numba (``True``), numpy (``False``) or numba where it imports (``None``); the
         ranges are the same.
     :returns: ``(R, B)`` ranges (m).
+    :raises ValueError: on a disc radius that is negative or NaN.
     """
     p = np.atleast_2d(np.asarray(poses, dtype=float))
     a = np.asarray(angles, dtype=float).reshape(-1)
@@ -420,7 +430,7 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
             # on its own fan of beams only
             # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
             c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
-            rad = np.broadcast_to(np.asarray(radii, dtype=float), (c.shape[0],))
+            rad = _radii(radii, c.shape[0])
             # one per sensor, as disc_distances reshapes it (the kernel reads own[r] unchecked)
             own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(
                 p.shape[0])

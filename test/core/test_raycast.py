@@ -526,3 +526,17 @@ def test_an_own_index_per_sensor_or_a_value_error(jit: bool) -> None:
     got = cast(None, poses, [0.0, 0.1], 5.0, centres=poses[:, :2], radii=0.2, own=[0, 1, 2],
                jit=jit)
     assert got[:, 0].tolist() == pytest.approx([0.8, 0.8, math.inf])
+
+
+@pytest.mark.parametrize('jit', ENGINES)
+@pytest.mark.parametrize('angles', [[-0.1, 0.0, 0.1], [0.0]])
+def test_a_negative_or_nan_radius_is_refused(jit: bool, angles) -> None:
+    """A disc of radius -0.5 m: numpy saw it at 2.5 m, numba's fans not at all; now refused."""
+    for bad in (-0.5, math.nan):
+        with pytest.raises(ValueError, match='radii'):
+            cast(None, [[0.0, 0.0, 0.0]], angles, 5.0, centres=[[3.0, 0.0]], radii=bad,
+                 jit=jit)
+    with pytest.raises(ValueError, match='radii'):
+        disc_distances(np.zeros((1, 2)), np.ones((1, 1, 2)), [[3.0, 0.0]], [-0.5], jit=jit)
+    assert cast(None, [[0.0, 0.0, 0.0]], angles, 5.0, centres=[[3.0, 0.0]], radii=0.0,
+                jit=jit)[0, angles.index(0.0)] == 3.0  # a point: seen on its bearing
