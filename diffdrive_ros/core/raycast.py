@@ -266,7 +266,7 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
     :param origins: ``(R, 2)`` sensor positions (m).
     :param directions: ``(R, B, 2)`` unit beam directions.
     :param centres: ``(K, 2)`` disc centres (m).
-    :param radii: ``(K,)`` disc radii (m), or one radius.
+    :param radii: ``(K,)`` disc radii (m), or one radius; each >= 0.
     :param own: ``(R,)`` index of each sensor's own disc, left out (-1: none).
     :param jit: numba (``True``), numpy (``False``) or numba where it imports (``None``).
     :param out: ``(R, B)`` float64 ranges to lower in place (the grid's), or ``None``.
@@ -274,6 +274,7 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
         (their ranges would exceed it; :func:`cast` passes ``range_max``).
     :returns: ``(R, B)`` distances (m), ``out`` lowered where a disc is nearer (``+inf`` for no
         disc when ``out`` is ``None``); 0 from inside a disc.
+    :raises ValueError: on a radius that is negative or NaN.
     """
     c = np.asarray(centres, dtype=float).reshape(-1, 2)
     k = c.shape[0]
@@ -282,7 +283,7 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
         out = np.full((r_count, b_count), np.inf)
     if k == 0:
         return out
-    rad = np.broadcast_to(np.asarray(radii, dtype=float), (k,))
+    rad = _radii(radii, k)
     own_idx = np.full(r_count, -1) if own is None else np.asarray(own).reshape(r_count)
     kernels = _kernels(jit)
     if kernels is not None:
@@ -304,13 +305,21 @@ def disc_distances(origins: np.ndarray, directions: np.ndarray, centres: ArrayLi
                 near[own_idx[r]] = False
             if near.any():
                 _lower_discs(origins[r:r + 1], directions[r:r + 1], c[near], rad[near],
-                             np.full(1, -1), out[r:r + 1])
+                             np.full(1, -1), out[r:r + 1], reach)
         return out
     rows = max(1, _DISC_CHUNK // max(1, b_count * k))
     for r0 in range(0, r_count, rows):
         sl = slice(r0, r0 + rows)
-        _lower_discs(origins[sl], directions[sl], c, rad, own_idx[sl], out[sl])
+        _lower_discs(origins[sl], directions[sl], c, rad, own_idx[sl], out[sl], reach)
     return out
+
+
+def _radii(radii: ArrayLike, k: int) -> np.ndarray:
+    """Return the ``(K,)`` radii; refuse one that is negative or NaN (the engines differed)."""
+    rad = np.broadcast_to(np.asarray(radii, dtype=float), (k,))
+    if not np.all(rad >= 0.0):
+        raise ValueError(f'radii must be >= 0, not {float(rad[~(rad >= 0.0)][0])!r}')
+    return rad
 
 
 class _Beams:
@@ -336,17 +345,44 @@ class _Beams:
 
 
 def _lower_discs(origins: np.ndarray, directions: np.ndarray, c: np.ndarray, rad: np.ndarray,
-                 own_idx: np.ndarray, out: np.ndarray) -> None:
-    """Lower ``out`` (a view, in place) to the discs' roots on every beam: the numpy kernel."""
+                 own_idx: np.ndarray, out: np.ndarray, reach: float = math.inf) -> None:
+    """
+    Lower ``out`` (a view, in place) to the discs' roots on every beam: the numpy kernel.
+
+    A disc with ``sqrt(|c - o|^2) - r > reach`` is left out, as the compiled kernels leave it
+    (the same arithmetic): its root, rounded, may come out at ``reach`` or just below, which
+    would be a return where numba gives none.
+    """
     rel = c[None, :, :] - origins[:, None, :]  # (r, K, 2)
-    cc = np.einsum('rkj,rkj->rk', rel, rel) - rad[None, :] ** 2
-    cc = np.where(own_idx[:, None] == np.arange(c.shape[0])[None, :], np.inf, cc)  # own body
+    d2 = np.einsum('rkj,rkj->rk', rel, rel)
+    cc = d2 - rad[None, :] ** 2
+    with np.errstate(invalid='ignore'):
+        beyond = np.sqrt(d2) - rad[None, :] > reach
+    # own body, and discs beyond reach (never one holding the sensor: there d <= r)
+    cc = np.where((own_idx[:, None] == np.arange(c.shape[0])[None, :]) | (beyond & (cc > 0.0)),
+                  np.inf, cc)
     b = np.einsum('rbj,rkj->rbk', directions, rel)
     disc = b * b - cc[:, None, :]
     with np.errstate(invalid='ignore'):
         t = b - np.sqrt(disc)
     t = np.where(cc[:, None, :] <= 0.0, 0.0, np.where((disc >= 0.0) & (t >= 0.0), t, np.inf))
     np.minimum(out, t.min(axis=2), out=out)
+
+
+#: The largest ``|angle| + |heading|`` (rad) whose fans the compiled discs find: the bearing
+#: ``atan2 - heading`` and the fan's bounds ``bearing +- half + 2 pi m`` round by about 1e-16 of
+#: it, far below the fans' 1e-6 rad margin here; beyond it (a heading of 1e11 rad lost beams)
+#: every disc is tried on every beam, as numpy does.
+_FAN_ANGLES = 1e6
+
+
+def _fans_hold(angles: np.ndarray, yaw: np.ndarray) -> bool:
+    """Whether the compiled discs may be tried on their fans: increasing beams, angles small."""
+    if angles.size < 2 or not np.all(np.diff(angles) > 0.0):
+        return False
+    finite = np.isfinite(yaw)  # a heading that is not finite has no return either way
+    heading = float(np.max(np.abs(yaw), where=finite, initial=0.0))
+    return max(abs(float(angles[0])), abs(float(angles[-1]))) + heading <= _FAN_ANGLES
 
 
 def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: float,
@@ -363,7 +399,7 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     :param range_max: longest valid return (m); beyond it, ``no_return``.
     :param range_min: shortest valid return (m); nearer returns are ``-inf``.
     :param centres: ``(K, 2)`` disc centres (other robots), or ``None``.
-    :param radii: disc radii (m), one or ``(K,)``.
+    :param radii: disc radii (m), one or ``(K,)``, each >= 0.
     :param own: ``(R,)`` index into ``centres`` of each sensor's own body (-1: none).
     :param method: ray casting on the grid, one of :data:`METHODS`.
     :param no_return: the value for no return within ``range_max`` (REP 117: ``+inf``).
@@ -371,6 +407,7 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     :param jit: numba (``True``), numpy (``False``) or numba where it imports (``None``); the
         ranges are the same.
     :returns: ``(R, B)`` ranges (m).
+    :raises ValueError: on a disc radius that is negative or NaN.
     """
     p = np.atleast_2d(np.asarray(poses, dtype=float))
     a = np.asarray(angles, dtype=float).reshape(-1)
@@ -388,13 +425,15 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         if grid is None or grid.origin[2] != 0.0:  # else the grid's directions are the map's
             dirs = beams.directions(p[:, 2])
         kernels = _kernels(jit)
-        if kernels is not None and a.size > 1 and np.all(np.diff(a) > 0.0):
+        if kernels is not None and _fans_hold(a, p[:, 2]):
             # increasing beams (any LaserScan): each disc near the sensor (a broad phase) is tried
             # on its own fan of beams only
             # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
             c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
-            rad = np.broadcast_to(np.asarray(radii, dtype=float), (c.shape[0],))
-            own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(-1)
+            rad = _radii(radii, c.shape[0])
+            # one per sensor, as disc_distances reshapes it (the kernel reads own[r] unchecked)
+            own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(
+                p.shape[0])
             kernels.disc_distances_near(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(
                 p[:, 2]), a, dirs, c, np.ascontiguousarray(rad), own_idx.astype(np.int64),
                 float(range_max), dist)

@@ -476,3 +476,67 @@ def test_warm_up_compiles_what_a_fleets_scan_runs() -> None:
     ranges = world.scan(np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.5], [3.0, 1.0, 1.0]]))
     assert np.isfinite(ranges).any()
     assert [set(k.signatures) for k in kernels] == known
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('extra', [0, 70])
+def test_a_disc_just_beyond_range_max_is_no_return_on_both_engines(extra: int) -> None:
+    """``d - r`` one ulp above range_max, its root rounded to range_max: no return on both."""
+    rng = np.random.default_rng(28)
+    cases = []
+    while len(cases) < 20:  # centres d one or a few ulps past range_max + r
+        range_max, r = rng.uniform(0.5, 12.0), rng.uniform(0.05, 0.6)
+        d = np.nextafter(range_max + r, np.inf)
+        for _ in range(int(rng.integers(0, 3))):
+            d = np.nextafter(d, np.inf)
+        if d - r > range_max and d - math.sqrt(d * d - (d * d - r * r)) <= range_max:
+            cases.append((range_max, r, float(d)))
+    far = np.column_stack([np.full(extra, -50.0), np.linspace(-50.0, 50.0, extra)])
+    for range_max, r, d in cases:
+        kw = {'centres': np.vstack([[[d, 0.0]], far]), 'radii': r}
+        got = [cast(None, [[0.0, 0.0, 0.0]], [0.0, 0.1], range_max, jit=j, **kw) for j in
+               (True, False)]
+        np.testing.assert_array_equal(got[0], got[1])
+        assert got[1][0, 0] == math.inf  # the exact root, d - r, is beyond range_max
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('yaw, first', [(1e14, -math.pi), (0.0, 1e15), (1e16, 1e15)])
+def test_discs_of_headings_and_beam_angles_far_from_zero_agree_with_numpy(yaw, first) -> None:
+    """Headings of 1e14 rad, beams at 1e15 rad: the fans of the compiled discs lost the beams."""
+    rng = np.random.default_rng(11)
+    centres = rng.uniform(-5.0, 5.0, (100, 2))
+    poses = np.column_stack([rng.uniform(-5.0, 5.0, (200, 2)), yaw + rng.uniform(0, 100, 200)])
+    increment = max(2 * math.pi / 360, 4 * float(np.spacing(first)))
+    angles = beam_angles(first, first + 359 * increment, increment)
+    assert angles.size == 360 and np.all(np.diff(angles) > 0.0)
+    got = [cast(None, poses, angles, 12.0, centres=centres, radii=0.3, jit=j) for j in (True,
+                                                                                        False)]
+    np.testing.assert_array_equal(got[0], got[1])
+    assert np.count_nonzero(np.isfinite(got[1])) > 1000
+
+
+@pytest.mark.parametrize('jit', ENGINES)
+def test_an_own_index_per_sensor_or_a_value_error(jit: bool) -> None:
+    """``own`` of the wrong length is refused on both engines (numba read past its end)."""
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    for angles in ([0.0, 0.1], [0.0]):
+        with pytest.raises(ValueError, match='reshape'):
+            cast(None, poses, angles, 5.0, centres=poses[:, :2], radii=0.2, own=[0], jit=jit)
+    got = cast(None, poses, [0.0, 0.1], 5.0, centres=poses[:, :2], radii=0.2, own=[0, 1, 2],
+               jit=jit)
+    assert got[:, 0].tolist() == pytest.approx([0.8, 0.8, math.inf])
+
+
+@pytest.mark.parametrize('jit', ENGINES)
+@pytest.mark.parametrize('angles', [[-0.1, 0.0, 0.1], [0.0]])
+def test_a_negative_or_nan_radius_is_refused(jit: bool, angles) -> None:
+    """A disc of radius -0.5 m: numpy saw it at 2.5 m, numba's fans not at all; now refused."""
+    for bad in (-0.5, math.nan):
+        with pytest.raises(ValueError, match='radii'):
+            cast(None, [[0.0, 0.0, 0.0]], angles, 5.0, centres=[[3.0, 0.0]], radii=bad,
+                 jit=jit)
+    with pytest.raises(ValueError, match='radii'):
+        disc_distances(np.zeros((1, 2)), np.ones((1, 1, 2)), [[3.0, 0.0]], [-0.5], jit=jit)
+    assert cast(None, [[0.0, 0.0, 0.0]], angles, 5.0, centres=[[3.0, 0.0]], radii=0.0,
+                jit=jit)[0, angles.index(0.0)] == 3.0  # a point: seen on its bearing
