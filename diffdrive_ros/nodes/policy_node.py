@@ -53,7 +53,8 @@ from diffdrive_ros.messages.commands import ProblemReport
 from diffdrive_ros.messages.frames import robot_name
 from diffdrive_ros.messages.scans import decode_scan
 from diffdrive_ros.nodes.common import check_robot_names, main_exit, RELIABLE_10, SpecNode
-from diffdrive_ros.params.policy import observation_fields, POLICY_PARAMS, policy_robots
+from diffdrive_ros.params.fleet import client_robots
+from diffdrive_ros.params.policy import observation_fields, POLICY_PARAMS
 from diffdrive_ros.params.spec import ParameterError
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
@@ -101,7 +102,7 @@ class PolicyNode(SpecNode):
         self._policy: Any = None
         super().__init__(node_name, POLICY_PARAMS, **kwargs)
         p = self.params
-        self.robots = policy_robots(p)
+        self.robots = client_robots(p)
         n = len(self.robots)
         observation = policy_observation(self._policy, ObservationConfig(**observation_fields(p)))
         self.driver = PolicyDriver(n, self._policy, observation, p['goal_tolerance'])
@@ -170,7 +171,7 @@ class PolicyNode(SpecNode):
         :param values: every parameter's typed value.
         :raises ParameterError: naming what is wrong.
         """
-        check_robot_names(self, policy_robots(values), ('scan', 'odom', 'goal_pose',
+        check_robot_names(self, client_robots(values), ('scan', 'odom', 'goal_pose',
                                                         'cmd_vel', 'tf'))
         try:
             ObservationConfig(**observation_fields(values))

@@ -42,7 +42,8 @@ from diffdrive_ros.messages.commands import ProblemReport
 from diffdrive_ros.messages.frames import robot_name
 from diffdrive_ros.messages.scans import decode_scan
 from diffdrive_ros.nodes.common import check_robot_names, main_exit, RELIABLE_10, SpecNode
-from diffdrive_ros.params.wander import wander_config, WANDER_PARAMS, wander_robots, wander_seeds
+from diffdrive_ros.params.fleet import client_robots
+from diffdrive_ros.params.wander import wander_config, WANDER_PARAMS, wander_seeds
 from geometry_msgs.msg import Twist
 import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -70,7 +71,7 @@ class WanderNode(SpecNode):
         """
         super().__init__(node_name, WANDER_PARAMS, **kwargs)
         p = self.params
-        self.robots = wander_robots(p)
+        self.robots = client_robots(p)
         n = len(self.robots)
         self.wanderer = Wanderer(wander_config(p), wander_seeds(p, self.robots))
         self.scans = LatestScans(n)
@@ -120,7 +121,7 @@ class WanderNode(SpecNode):
         :param values: every parameter's typed value.
         :raises ParameterError: naming what is wrong.
         """
-        check_robot_names(self, wander_robots(values), ('scan', 'cmd_vel'))
+        check_robot_names(self, client_robots(values), ('scan', 'cmd_vel'))
         wander_config(values)
 
     def on_parameters_changed(self, changed: Mapping[str, Any]) -> None:

@@ -150,3 +150,22 @@ def split_fleet(robots: List[str], poses: np.ndarray,
                              f'({len(robots)})')
     bounds = [len(robots) * k // workers for k in range(workers + 1)]
     return [(robots[a:b], poses[a:b]) for a, b in zip(bounds, bounds[1:])]
+
+
+def client_robots(values: Mapping[str, Any]) -> List[str]:
+    """
+    Return the robots a client node drives, checked as ``fleet_node`` checks its own.
+
+    ``wander_node`` and ``policy_node`` take ``robots`` in this form; ``['']`` is one robot, on
+    the node's own topics.
+
+    :param values: ``robots`` (typed).
+    :raises ParameterError: naming an invalid or duplicate name, an empty list, or ``''``
+        beside other names.
+    """
+    robots = list(values['robots'])
+    if robots == ['']:
+        return robots
+    if '' in robots:
+        raise ParameterError('robots', robots, "'' (the node's own topics) must be alone")
+    return fleet_layout({'robots': robots})[0]

@@ -7,13 +7,12 @@ parameter once (the node declares them through :class:`diffdrive_ros.nodes.commo
 :func:`observation_fields` gives the fields of the
 :class:`~diffdrive_ros.learn.observation.ObservationConfig` of the ``observation.*`` values
 (used for a policy named by module path that does not carry its own; a saved policy carries
-the one it was trained with) and :func:`policy_robots` checks the robot list.
+the one it was trained with); ``fleet.client_robots`` checks the robot list.
 """
 
-from typing import Any, Dict, List, Mapping, Tuple
+from typing import Any, Dict, Mapping, Tuple
 
-from diffdrive_ros.params.fleet import fleet_layout
-from diffdrive_ros.params.spec import ParameterError, ParamSpec
+from diffdrive_ros.params.spec import ParamSpec
 
 _PREFIX = 'observation.'
 
@@ -61,18 +60,3 @@ def observation_fields(values: Mapping[str, Any]) -> Dict[str, Any]:
     :param values: the ``observation.*`` values (typed).
     """
     return {name[len(_PREFIX):]: values[name] for name in values if name.startswith(_PREFIX)}
-
-
-def policy_robots(values: Mapping[str, Any]) -> List[str]:
-    """
-    Return the robot names, checked as ``fleet_node`` checks its own; ``['']`` is one robot.
-
-    :param values: ``robots`` (typed).
-    :raises ParameterError: naming an invalid or duplicate name, or an empty list.
-    """
-    robots = list(values['robots'])
-    if robots == ['']:
-        return robots
-    if '' in robots:
-        raise ParameterError('robots', robots, "'' (the node's own topics) must be alone")
-    return fleet_layout({'robots': robots})[0]

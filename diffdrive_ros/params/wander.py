@@ -5,14 +5,13 @@ ROS-free, like the rest of :mod:`diffdrive_ros.params`. :data:`WANDER_PARAMS` de
 parameter once (the node declares them through :class:`diffdrive_ros.nodes.common.SpecNode`,
 ``docs/world.md`` shows the table :func:`~.tables.markdown_table` renders);
 :func:`wander_config` builds the plain :class:`~diffdrive_ros.core.wander.WanderConfig`,
-:func:`wander_robots` checks the robot list and :func:`wander_seeds` gives each robot its seed.
+:func:`wander_seeds` gives each robot its seed (``fleet.client_robots`` checks the robot list).
 """
 
 from typing import Any, List, Mapping, Tuple
 
 from diffdrive_ros.core.fleet import robot_seed
 from diffdrive_ros.core.wander import WanderConfig
-from diffdrive_ros.params.fleet import fleet_layout
 from diffdrive_ros.params.spec import ParameterError, ParamSpec
 
 #: Parameters of ``wander_node``.
@@ -73,19 +72,6 @@ def wander_config(values: Mapping[str, Any]) -> WanderConfig:
     kwargs = {field: values[name] for name, field in _CONFIG.items()}
     kwargs['mount'] = tuple(kwargs['mount'])
     return WanderConfig(**kwargs)
-
-
-def wander_robots(values: Mapping[str, Any]) -> List[str]:
-    """
-    Return the robot names, checked as ``fleet_node`` checks its own; ``['']`` is one robot.
-
-    :param values: ``robots`` (typed).
-    :raises ParameterError: naming an invalid or duplicate name, or an empty list.
-    """
-    robots = list(values['robots'])
-    if robots == ['']:
-        return robots
-    return fleet_layout({'robots': robots})[0]
 
 
 def wander_seeds(values: Mapping[str, Any], robots: List[str]) -> List[int]:

@@ -4,9 +4,10 @@ from pathlib import Path
 
 from diffdrive_ros.core.fleet import robot_seed
 from diffdrive_ros.core.wander import WanderConfig
+from diffdrive_ros.params.fleet import client_robots
 from diffdrive_ros.params.spec import ParameterError, resolve
 from diffdrive_ros.params.tables import markdown_table
-from diffdrive_ros.params.wander import wander_config, WANDER_PARAMS, wander_robots, wander_seeds
+from diffdrive_ros.params.wander import wander_config, WANDER_PARAMS, wander_seeds
 import pytest
 
 WORLD_DOCS = Path(__file__).resolve().parents[2] / 'docs' / 'world.md'
@@ -34,13 +35,13 @@ def test_slow_below_stop_is_refused_naming_both() -> None:
 def test_robots_and_seeds() -> None:
     """[''] is the node's own robot, seeded with seed; names are seeded as fleet_node does."""
     values = resolve(WANDER_PARAMS, {'seed': 3})
-    assert wander_robots(values) == ['']
+    assert client_robots(values) == ['']
     assert wander_seeds(values, ['']) == [3]
     assert wander_seeds(values, ['r1', 'r2']) == [robot_seed(3, 'r1'), robot_seed(3, 'r2')]
     with pytest.raises(ParameterError, match='listed twice'):
-        wander_robots({'robots': ['a', 'a']})
-    with pytest.raises(ParameterError, match='not a valid relative ROS name'):
-        wander_robots({'robots': ['a', '']})
+        client_robots({'robots': ['a', 'a']})
+    with pytest.raises(ParameterError, match="'' .the node's own topics. must be alone"):
+        client_robots({'robots': ['a', '']})  # wander_node's and policy_node's one check
 
 
 def test_the_world_page_has_the_generated_table() -> None:
