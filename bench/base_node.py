@@ -345,16 +345,27 @@ class Child:
 
     def stop(self) -> None:
         """End the child if it still runs: SIGTERM, then SIGKILL."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=3.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        for stream in (self.proc.stdin, self.proc.stdout):
-            with contextlib.suppress(OSError):
-                stream.close()
+        end_child(self.proc, signal.SIGTERM, 3.0)
+
+
+def end_child(proc: subprocess.Popen, first: int, timeout: float) -> None:
+    """
+    End a bench child if it still runs (``first``, then SIGKILL), and close its pipes.
+
+    :param proc: the child, with ``stdin`` and ``stdout`` pipes.
+    :param first: the signal it is given first.
+    :param timeout: seconds it has to exit before SIGKILL.
+    """
+    if proc.poll() is None:
+        proc.send_signal(first)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    for stream in (proc.stdin, proc.stdout):
+        with contextlib.suppress(OSError):
+            stream.close()
 
 
 def _one_clock(node: Any, case: Case) -> None:

@@ -75,7 +75,7 @@ import time
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 # bench/ is on the path: one home for what both benches do
-from base_node import _argv_named, _die_with_parent, old_tree
+from base_node import _argv_named, _die_with_parent, end_child, old_tree
 import docs_tables
 
 REPO = Path(__file__).resolve().parents[1]
@@ -356,16 +356,7 @@ class Child:
 
     def stop(self) -> None:
         """End the child if it still runs: SIGINT, then SIGKILL."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        for stream in (self.proc.stdin, self.proc.stdout):
-            with contextlib.suppress(OSError):
-                stream.close()
+        end_child(self.proc, signal.SIGINT, 10.0)
 
 
 def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,

@@ -368,6 +368,43 @@ class SpecNode(Node):
 
 # -- main() ------------------------------------------------------------------------------------
 
+class ClientNode(SpecNode):
+    """
+    A node that drives robots through a hidden I/O node: ``wander_node`` and ``policy_node``.
+
+    Its raw subscriptions and writers live on ``_<name>_io``, a node that is never spun (its
+    takes are drained at each tick), so the spun node's wait set holds its timer alone. The
+    subclass keeps its problem reports and says them in :meth:`_report`.
+    """
+
+    def _open_io(self) -> Node:
+        """Create the hidden I/O node in this node's namespace; it is destroyed with this one."""
+        name = f'_{self.get_name()}_io'
+        self._io: Optional[Node] = Node(
+            name, namespace=self.get_namespace(), context=self.context,
+            cli_args=['--ros-args', '-r', f'__node:={name}'], start_parameter_services=False,
+            enable_rosout=False)
+        return self._io
+
+    def robots_text(self, robots: Sequence[str]) -> str:
+        """Return the ready line's robots: ``3 robots (r1..r3)``, ``1 robot (/ns)``."""
+        n = len(robots)
+        first = robots[0] or self.get_namespace()
+        return f'{n} robot{"s" if n > 1 else ""} ({first}{".." + robots[-1] if n > 1 else ""})'
+
+    def _report(self, flush: bool = False) -> None:
+        """Log the problem reports that are due (all that are noted if ``flush``)."""
+
+    def destroy_node(self) -> None:
+        """Log the pending problem reports; destroy the hidden I/O node with this one."""
+        self._report(flush=True)
+        io = getattr(self, '_io', None)
+        if io is not None:
+            io.destroy_node()
+            self._io = None
+        super().destroy_node()
+
+
 def run_node(node_factory: Callable[[], Union[Node, Sequence[Node]]],
              args: Optional[List[str]] = None, prog: Optional[str] = None,
              restore_signals: bool = True) -> int:

@@ -52,7 +52,7 @@ from diffdrive_ros.learn.policy import load_policy, policy_observation, PolicyEr
 from diffdrive_ros.messages.commands import ProblemReport
 from diffdrive_ros.messages.frames import robot_name
 from diffdrive_ros.messages.scans import decode_scan
-from diffdrive_ros.nodes.common import check_robot_names, main_exit, RELIABLE_10, SpecNode
+from diffdrive_ros.nodes.common import check_robot_names, ClientNode, main_exit, RELIABLE_10
 from diffdrive_ros.params.fleet import client_robots
 from diffdrive_ros.params.policy import observation_fields, POLICY_PARAMS
 from diffdrive_ros.params.spec import ParameterError
@@ -61,7 +61,6 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 
@@ -81,7 +80,7 @@ def _tf_type() -> Any:
     return TFMessage
 
 
-class PolicyNode(SpecNode):
+class PolicyNode(ClientNode):
     """
     ROS front end of :class:`PolicyDriver`: parameters, each robot's topics, one timer.
 
@@ -120,10 +119,7 @@ class PolicyNode(SpecNode):
             'tf': ProblemReport('map goal: ', '; the robot waits'),
             'waiting': ProblemReport('no command: ', '; the robot waits (its goal is kept)')}
 
-        io_name = f'_{self.get_name()}_io'
-        self._io = Node(io_name, namespace=self.get_namespace(), context=self.context,
-                        cli_args=['--ros-args', '-r', f'__node:={io_name}'],
-                        start_parameter_services=False, enable_rosout=False)
+        self._open_io()
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
         quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
 
@@ -146,21 +142,10 @@ class PolicyNode(SpecNode):
                       .handle.publish_raw for name in self.robots]
         self._timer = self.create_timer(1.0 / p['poll_rate'], self._tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
-        first = self.robots[0] or self.get_namespace()
         self.get_logger().info(
-            f'policy_node ready: {n} robot{"s" if n > 1 else ""} ({first}'
-            f'{".." + self.robots[-1] if n > 1 else ""}), policy {peer_text(p["policy"])} '
+            f'policy_node ready: {self.robots_text(self.robots)}, policy {peer_text(p["policy"])} '
             f'({observation.beams} beams{", last action" if observation.last_action else ""}'
             f'), cmd_vel {p["cmd_vel_type"]}')
-
-    def destroy_node(self) -> None:
-        """Log the pending problem reports; destroy the hidden I/O node with this one."""
-        self._report(flush=True)
-        io = getattr(self, '_io', None)
-        if io is not None:
-            io.destroy_node()
-            self._io = None
-        super().destroy_node()
 
     # -- parameters ----------------------------------------------------------------------------
 

@@ -41,18 +41,17 @@ from diffdrive_ros.core.wander import LatestScans, Wanderer
 from diffdrive_ros.messages.commands import ProblemReport
 from diffdrive_ros.messages.frames import robot_name
 from diffdrive_ros.messages.scans import decode_scan
-from diffdrive_ros.nodes.common import check_robot_names, main_exit, RELIABLE_10, SpecNode
+from diffdrive_ros.nodes.common import check_robot_names, ClientNode, main_exit, RELIABLE_10
 from diffdrive_ros.params.fleet import client_robots
 from diffdrive_ros.params.wander import wander_config, WANDER_PARAMS, wander_seeds
 from geometry_msgs.msg import Twist
 import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 
 
-class WanderNode(SpecNode):
+class WanderNode(ClientNode):
     """
     ROS front end of :class:`Wanderer`: parameters, each robot's scan and cmd_vel, one timer.
 
@@ -82,10 +81,7 @@ class WanderNode(SpecNode):
         self._unreadable = ProblemReport('scan dropped: ', '; keeping the last good scan')
         self._refused = ProblemReport('scan refused: ', '; stopped until a sound scan comes')
 
-        io_name = f'_{self.get_name()}_io'
-        self._io = Node(io_name, namespace=self.get_namespace(), context=self.context,
-                        cli_args=['--ros-args', '-r', f'__node:={io_name}'],
-                        start_parameter_services=False, enable_rosout=False)
+        self._open_io()
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
         quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
         self._subs = [self._io.create_subscription(
@@ -97,20 +93,9 @@ class WanderNode(SpecNode):
                       for name in self.robots]
         self._send = [pub.handle.publish_raw for pub in self._pubs]
         self._timer = self.create_timer(1.0 / p['rate'], self._tick)
-        first = self.robots[0] or self.get_namespace()
         self.get_logger().info(
-            f'wander_node ready: {n} robot{"s" if n > 1 else ""} ({first}'
-            f'{".." + self.robots[-1] if n > 1 else ""}) at {p["rate"]:g} Hz, speed '
+            f'wander_node ready: {self.robots_text(self.robots)} at {p["rate"]:g} Hz, speed '
             f'{p["speed"]:g} m/s, stop at {p["stop_distance"]:g} m')
-
-    def destroy_node(self) -> None:
-        """Log the pending problem reports; destroy the hidden I/O node with this one."""
-        self._report(flush=True)
-        io = getattr(self, '_io', None)
-        if io is not None:
-            io.destroy_node()
-            self._io = None
-        super().destroy_node()
 
     # -- parameters ----------------------------------------------------------------------------
 
