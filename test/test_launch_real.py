@@ -22,6 +22,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from typing import Dict, List, Sequence, Tuple
 
 from helpers import ros_env
@@ -33,8 +34,8 @@ for _module in ('launch.launch_service', 'launch_ros.actions'):
     pytest.importorskip(_module, reason=f'{_module} is not importable (launch and launch_ros '
                         'are not on PyPI; docs/launch.md, the real launch)')
 
-from test_launch import (_nav2_installed, LOCALIZATION_ARGUMENTS,  # noqa: E402
-                         NAVIGATION_ARGUMENTS)
+from test_launch import (_console_scripts, _nav2_installed,  # noqa: E402
+                         LOCALIZATION_ARGUMENTS, NAVIGATION_ARGUMENTS)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -60,7 +61,10 @@ _MARKER = '#!/bin/sh\n: > "$DIFFDRIVE_STARTED/${0##*/}"\n'
 
 
 def _mark_executables(prefix: Path) -> None:
-    """Make every fake executable under ``prefix`` (lib/ and bin/) a marker."""
+    """Give ``prefix`` this package's executables; make every executable in it a marker."""
+    for name in _console_scripts():
+        (prefix / 'lib' / 'diffdrive_ros').mkdir(parents=True, exist_ok=True)
+        (prefix / 'lib' / 'diffdrive_ros' / name).touch(mode=0o755)
     for exe in [*(prefix / 'lib').glob('*/*'), *(prefix / 'bin').glob('*')]:
         exe.write_text(_MARKER)
 
@@ -69,8 +73,9 @@ def _ros2_launch(name: str, prefix: Path, bin_dir: Path, started: Path,
                  arguments: Sequence[str]) -> subprocess.CompletedProcess:
     """Run ``ros2 launch diffdrive_ros NAME ARGUMENTS`` with the real launch, to its end."""
     started.mkdir()
-    env = ros_env()
-    env.update(AMENT_PREFIX_PATH=str(prefix), PATH=str(bin_dir), DIFFDRIVE_STARTED=str(started))
+    env = ros_env()  # this session's ROS_DOMAIN_ID and the DDS pinning
+    env.update(AMENT_PREFIX_PATH=str(prefix), PATH=str(bin_dir), DIFFDRIVE_STARTED=str(started),
+               ROS_LOG_DIR=str(started.parent / 'log'))
     return subprocess.run(
         [sys.executable, '-c', _ROS2_LAUNCH, str(REPO / 'launch' / name), *arguments],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
@@ -224,11 +229,14 @@ def test_sim_launch_runs_base_node_and_shuts_down_cleanly(colcon_install: Path,
 
     description:=false and trajectory:=none: no robot_state_publisher (not installed here),
     one process. The test waits for base_node's ready line, then interrupts launch as ctrl-c
-    does; launch stops its process and exits 0, and the process is gone.
+    does. Non-interactive, launch passes the SIGINT on to its process itself (launch's
+    ExecuteLocal: ``send_sigint=not due_to_sigint or context.noninteractive``); it exits 0
+    and the process is gone.
     """
     env = ros_env()  # this session's ROS_DOMAIN_ID and the DDS pinning
     env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(colcon_install),
                                                 env.get('AMENT_PREFIX_PATH', sys.prefix)])
+    env['ROS_LOG_DIR'] = str(tmp_path / 'log')
     proc = subprocess.Popen(
         [sys.executable, '-c', _ROS2_LAUNCH, str(REPO / 'launch' / 'sim.launch.py'),
          'description:=false', 'trajectory:=none'],
@@ -239,12 +247,14 @@ def test_sim_launch_runs_base_node_and_shuts_down_cleanly(colcon_install: Path,
     reader.start()
     seen: List[str] = []
     try:
+        deadline = time.monotonic() + 120  # a guard against a hang, never a timing
         while not any('base_node ready' in line for line in seen):
             try:
-                seen.append(lines.get(timeout=60))  # a guard against a hang, not a timing
+                seen.append(lines.get(timeout=1))
             except queue.Empty:
-                pytest.fail('no ready line from base_node:\n' + ''.join(seen))
-        proc.send_signal(signal.SIGINT)
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    pytest.fail('no ready line from base_node:\n' + ''.join(seen))
+        proc.send_signal(signal.SIGINT)  # as ctrl-c: launch stops its processes
         assert proc.wait(timeout=60) == 0, ''.join(seen)
     finally:
         if proc.poll() is None:
