@@ -118,9 +118,9 @@ def _replay(bag: Path, out: Path) -> np.ndarray:
 IMU_HZ = 50.0
 
 
-def imu_heading(path: Path, topic: str = '/imu') -> Tuple[int, float, float]:
+def imu_heading(path: Path, topic: str = '/imu') -> Tuple[int, float, float, float]:
     """
-    Return an output's IMU: sample count, heading integrated from the gyro, worst |a_z - g|.
+    Return an output's IMU: samples, heading from the gyro, worst |a_z - g|, largest gap (s).
 
     Gyro z at a tick is the true yaw rate over the tick before it (core.imu), so the sum of
     ``omega_k (t_k - t_{k-1})`` is the true heading change: live and replay must agree on it
@@ -134,7 +134,8 @@ def imu_heading(path: Path, topic: str = '/imu') -> Tuple[int, float, float]:
     gyro = np.array([m.angular_velocity.z for m in msgs])
     heading = float(np.sum(gyro[1:] * np.diff(stamps) / NS))
     worst_z = max(abs(m.linear_acceleration.z - STANDARD_GRAVITY) for m in msgs)
-    return len(msgs), heading, worst_z
+    gap = float(np.max(np.diff(stamps)) / NS) if len(stamps) > 1 else math.inf
+    return len(msgs), heading, worst_z, gap
 
 
 def _replay_fleet(bag: Path, out: Path, params: Path) -> Dict[str, np.ndarray]:
@@ -211,7 +212,11 @@ def test_live_play_into_base_node_agrees_with_replay(tmp_path: Path, context: ob
     # the pose's tolerance (the same jitter of the segments' ends), +g on z throughout
     assert offline_imu[1] == pytest.approx(offline[2], abs=1e-9)
     assert dimu < 0.01 and live_imu[2] == 0.0 and offline_imu[2] == 0.0
-    assert live_imu[0] >= 9.0 * IMU_HZ            # every tick sampled, live as replayed
+    # replay samples every 1 / IMU_HZ of the 9.5 s; live most of it (how much of its start and
+    # end the recorder catches, and whether a tick is late under load, depends on the machine:
+    # 'at least 9.0 s of samples' failed 1 run in 3 at load 2, with gaps of 30-166 ms live)
+    assert offline_imu[0] >= 9.4 * IMU_HZ and offline_imu[3] == pytest.approx(1 / IMU_HZ)
+    assert live_imu[0] >= 8.0 * IMU_HZ
 
     # acceptance: the bag recorded from the live node replays, and its odometry matches
     with BagReader(bag) as src, BagReader(live_bag) as rec:
