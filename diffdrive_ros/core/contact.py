@@ -439,6 +439,32 @@ def _expand(lo: np.ndarray, hi: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return first, other
 
 
+def _cell_side(xy: np.ndarray, side: float) -> float:
+    """Return the side of the hash's cells: ``side``, or wider for a fleet of 2^20 cells."""
+    with np.errstate(over='ignore', invalid='ignore'):
+        span = xy.max(axis=0) - xy.min(axis=0)
+        return max(side, float(span.max()) / float(1 << 20)) * (1.0 + 1e-6)
+
+
+def _cell_keys(xy: np.ndarray, side: float) -> Tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """
+    Hash points into square cells of ``side`` (:func:`_cell_side`) for the broad phases.
+
+    :returns: ``(keys, order, rows, cells)``: the sorted keys ``column * rows + row``, the
+        points in that order, the stride (``cy + 1`` and ``cy - 1`` never alias another
+        column's cell) and each point's ``(column, row)``.
+    """
+    side = _cell_side(xy, side)
+    with np.errstate(over='ignore', invalid='ignore'):
+        cell = np.floor((xy - xy.min(axis=0)) / side) if math.isfinite(side) \
+            else np.zeros_like(xy)
+    cell = np.clip(np.nan_to_num(cell), 0, 1 << 21).astype(np.int64)
+    rows = int(cell[:, 1].max()) + 3
+    key = cell[:, 0] * rows + cell[:, 1]
+    order = np.argsort(key, kind='stable')
+    return key[order], order, rows, cell
+
+
 def _hash_candidates(xy: np.ndarray, side: float,
                      jit: Optional[bool] = None) -> Tuple[np.ndarray, np.ndarray]:
     """
@@ -452,16 +478,8 @@ def _hash_candidates(xy: np.ndarray, side: float,
     ``side`` along an axis) where numba imports, numpy otherwise: :func:`near_pairs`'s exact
     test after either lists the same pairs.
     """
-    lo = xy.min(axis=0)
-    with np.errstate(over='ignore', invalid='ignore'):
-        span = xy.max(axis=0) - lo
-        side = max(side, float(span.max()) / float(1 << 20)) * (1.0 + 1e-6)
-        cell = np.floor((xy - lo) / side) if math.isfinite(side) else np.zeros_like(xy)
-    cell = np.clip(np.nan_to_num(cell), 0, 1 << 21).astype(np.int64)
-    rows = int(cell[:, 1].max()) + 3  # cy + 1 and cy - 1 never alias another column's cell
-    key = cell[:, 0] * rows + cell[:, 1]
-    order = np.argsort(key, kind='stable')
-    keys = key[order]
+    keys, order, rows, _ = _cell_keys(xy, side)
+    side = _cell_side(xy, side)
     kernels = _engine.engine('contact_jit', jit)
     if kernels is not None:
         return kernels.hash_candidates(keys, order, xy, rows, side)
@@ -475,6 +493,81 @@ def _hash_candidates(xy: np.ndarray, side: float,
         firsts.append(order[f])
         others.append(order[o])
     return np.concatenate(firsts), np.concatenate(others)
+
+
+#: Candidate pairs per chunk of :meth:`StandingDiscs.nearest` (about 40 bytes each).
+PAIR_CHUNK = 1 << 18
+
+
+class StandingDiscs:
+    """
+    The broad phase of standing discs (start poses, an ``initialpose``): each one's nearest other.
+
+    The discs are hashed once into square cells of ``2 max(radius) + TOLERANCE`` (so any two
+    discs nearer than their radii and :data:`TOLERANCE` lie in the same or adjacent cells, as
+    in :func:`_hash_candidates`; at most ``2^20`` cells a side). :meth:`nearest` then looks at
+    the nine cells around each asked disc, in chunks of at most :data:`PAIR_CHUNK` candidate
+    pairs (one disc's candidates at least), so the memory is bounded whatever the crowd:
+    3000 discs at one point took 584 MiB as one list of every pair (:func:`near_pairs`), and
+    take a few MiB here. The time is the candidates of the discs asked: a caller that stops at
+    the first discs found overlapping (:meth:`.world.World.start_problems` with ``limit``)
+    pays ``limit x N`` for N discs at one point, not ``N^2``.
+
+    :param xy: ``(R, 2)`` centres (m), finite.
+    :param radius: ``(R,)`` radii (m).
+    """
+
+    def __init__(self, xy: np.ndarray, radius: np.ndarray) -> None:
+        """Hash the centres."""
+        self.xy = np.asarray(xy, dtype=float)
+        self.radius = np.asarray(radius, dtype=float)
+        self.keys, self.order, self.rows, self.cells = _cell_keys(
+            self.xy, 2.0 * float(self.radius.max(initial=0.0)) + TOLERANCE)
+
+    def nearest(self, robots: np.ndarray,
+                chunk: int = PAIR_CHUNK) -> Tuple[np.ndarray, np.ndarray]:
+        """
+        Return, for each disc asked, the other nearer than the radii and TOLERANCE with the least gap.
+
+        The pairs :func:`near_pairs` lists for standing discs, seen from each disc: the gap
+        is ``|c_i - c_j| - r_i - r_j`` (negative: they overlap), the lowest index on a tie.
+
+        :param robots: ``(M,)`` the discs asked.
+        :param chunk: the most candidate pairs held at once (one disc's candidates at least).
+        :returns: ``(nearest, gap)``: ``(M,)`` the other's index (-1: none) and the gap (m,
+            ``+inf``: none).
+        """
+        robots = np.asarray(robots, dtype=np.int64).reshape(-1)
+        nearest = np.full(robots.size, -1, dtype=np.int64)
+        gap = np.full(robots.size, np.inf)
+        if robots.size == 0 or self.xy.shape[0] < 2:
+            return nearest, gap
+        cell = self.cells[robots]
+        lo = np.empty((robots.size, 3), dtype=np.int64)
+        hi = np.empty((robots.size, 3), dtype=np.int64)
+        for k, dx in enumerate((-1, 0, 1)):  # a column's three cells are consecutive keys
+            base = (cell[:, 0] + dx) * self.rows + cell[:, 1]
+            lo[:, k] = np.searchsorted(self.keys, base - 1, side='left')
+            hi[:, k] = np.searchsorted(self.keys, base + 1, side='right')
+        count = (hi - lo).sum(axis=1)
+        total = np.cumsum(count)
+        start = 0
+        while start < robots.size:  # whole discs per chunk: each one's minimum is local
+            stop = max(start + 1, int(np.searchsorted(total, (total[start] - count[start])
+                                                      + chunk, side='right')))
+            rows, others = _expand(lo[start:stop].reshape(-1), hi[start:stop].reshape(-1))
+            row = rows // 3 + start
+            a, b = robots[row], self.order[others]
+            d = np.hypot(self.xy[a, 0] - self.xy[b, 0], self.xy[a, 1] - self.xy[b, 1])
+            rr = self.radius[a] + self.radius[b]
+            keep = (a != b) & (d < rr + TOLERANCE)
+            row, b, g = row[keep], b[keep], (d - rr)[keep]
+            by = np.lexsort((b, g, row))  # per disc the least gap, the lowest index first
+            row, b, g = row[by], b[by], g[by]
+            first = np.r_[True, row[1:] != row[:-1]] if row.size else np.zeros(0, dtype=bool)
+            nearest[row[first]], gap[row[first]] = b[first], g[first]
+            start = stop
+        return nearest, gap
 
 
 def near_pairs(start: np.ndarray, end: np.ndarray, radius: np.ndarray,
@@ -683,7 +776,10 @@ def move_discs(grid: Optional[Grid], start: ArrayLike, end: ArrayLike, radius: A
     entry = np.full(n, np.inf)
     if grid is not None:
         entry = map_entry(grid, a, b, r, edges, jit)
-    pairs = near_pairs(a, b, r, jit) if each_other and n > 1 else None
+    # points (every radius 0) never meet: no pairs, so a crowd of them at one place is not
+    # the N^2 pairs of one hash cell
+    meet = each_other and n > 1 and float(r.max(initial=0.0)) > 0.0
+    pairs = near_pairs(a, b, r, jit) if meet else None
     s = _stops(entry, length)
     if pairs is not None and pairs[0].size:  # the robots in pairs settle, the others stay
         i, j, rho = pairs

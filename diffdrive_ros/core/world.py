@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import raycast
-from .contact import edge_mask, Motion, move_discs, near_pairs, TOLERANCE
+from .contact import edge_mask, Motion, move_discs, StandingDiscs, TOLERANCE
 from .geometry import mount_pose, wrap_angle
 from .grid import clearance, FIELD_CAP, free_field, Grid, square_distance
 from .limits import POSE_BOUND
@@ -60,6 +60,9 @@ NO_INF_MARGIN = 0.1
 #: Gaps (robots checked x robots) up to which :meth:`World._overlaps` takes rows of gaps, not
 #: the broad phase (an ``initialpose``: one robot's row; 0.5 MiB at most).
 ROW_GAPS = 1 << 16
+#: How many refused start poses :meth:`World.start_refusal` looks for before it stops: the
+#: first is named, the others counted (``and at least 9 more``).
+START_LIMIT = 10
 
 
 def pose_problem(pose: ArrayLike, grid: Optional[Grid] = None) -> Optional[str]:
@@ -404,7 +407,7 @@ class World:
         :raises ValueError: if the map has no room for the robots.
         """
         p = np.atleast_2d(np.asarray(poses, dtype=float))
-        if self.grid is None or not self.start_problems(p):
+        if self.grid is None or not self.start_problems(p, limit=1):
             return p
         self.start_poses, self.start_pitch = free_places(
             self.grid, float(self.radius.max(initial=0.0)), self.count, pitch, min_pitch)
@@ -508,16 +511,18 @@ class World:
             out = np.minimum(out, gap.min(axis=1))
         return out
 
-    def _overlaps(self, p: np.ndarray, sel: np.ndarray) -> Tuple[np.ndarray, np.ndarray,
-                                                                 np.ndarray]:
+    def _overlaps(self, p: np.ndarray, sel: np.ndarray,
+                  discs: Optional[StandingDiscs] = None) -> Tuple[np.ndarray, np.ndarray,
+                                                                  np.ndarray]:
         """
         Return the map clearance, the nearest other robot and the gap to it, per robot.
 
         Exact for every body that overlaps something (what :meth:`_refusal` reports); a body
         clear of the map by more than a cell gets ``+inf``, and one clear of every robot by
         more than :data:`.contact.TOLERANCE` gets ``(-1, +inf)``. The robots come from the
-        broad phase (:func:`.contact.near_pairs` of standing discs), not from all pairs: a
-        new map for 3000 robots took 2 s and 200 MiB; a few robots (up to :data:`ROW_GAPS`
+        broad phase (:class:`.contact.StandingDiscs`, ``discs`` if given: the fleet hashed
+        once), not from all pairs, in chunks of bounded memory: a new map for 3000 robots took
+        2 s and 200 MiB, and 3000 at one point 584 MiB; a few robots (up to :data:`ROW_GAPS`
         gaps: an ``initialpose``) take their rows of gaps instead, the same pairs, 6x faster
         than hashing the fleet for one robot.
         """
@@ -530,7 +535,7 @@ class World:
             wall = np.where(depth > 0, np.minimum(wall, -self.radius[sel] - depth), wall)
         nearest = np.full(sel.size, -1, dtype=np.int64)
         gap = np.full(sel.size, np.inf)
-        if self.count > 1 and sel.size and self.each_other and (
+        if self.count > 1 and sel.size and self.each_other and discs is None and (
                 sel.size * self.count <= ROW_GAPS):
             # a few robots (an initialpose): their rows of gaps, O(N), not a hash of all
             xy = p[:, :2]
@@ -544,16 +549,9 @@ class World:
             gap = d[np.arange(sel.size), nearest]
             nearest = np.where(np.isfinite(gap), nearest, -1)
         elif self.count > 1 and sel.size and self.each_other:
-            i, j, _ = near_pairs(p[:, :2], p[:, :2], self.radius)
-            row = np.full(self.count, -1, dtype=np.int64)
-            row[sel] = np.arange(sel.size)
-            a, b = np.concatenate([i, j]), np.concatenate([j, i])  # both ways, own row first
-            a, b = a[row[a] >= 0], b[row[a] >= 0]
-            d = np.hypot(p[a, 0] - p[b, 0], p[a, 1] - p[b, 1]) - self.radius[a] - self.radius[b]
-            by = np.lexsort((b, d, row[a]))  # per row the smallest gap, the lowest index first
-            a, b, d = a[by], b[by], d[by]
-            first = np.r_[True, a[1:] != a[:-1]] if a.size else np.zeros(0, dtype=bool)
-            nearest[row[a[first]]], gap[row[a[first]]] = b[first], d[first]
+            if discs is None:
+                discs = StandingDiscs(p[:, :2], self.radius)
+            nearest, gap = discs.nearest(sel)
         return wall, nearest, gap
 
     def _refusal(self, robot: int, pose: np.ndarray, wall: float, other: int, gap: float,
@@ -572,16 +570,20 @@ class World:
                 f'inside ' + ' and '.join(inside))
 
     def start_problems(self, poses: ArrayLike, names: Optional[Sequence[str]] = None,
-                       tolerance: float = 1e-9) -> List[str]:
+                       tolerance: float = 1e-9, limit: Optional[int] = None) -> List[str]:
         """
         Say which start poses are refused, one line each, and why.
 
         A pose off the map or beyond :data:`POSE_BOUND` (:func:`pose_problem`), or one that puts
-        the body inside an obstacle of the map or another robot (named), is refused.
+        the body inside an obstacle of the map or another robot (named), is refused. The robots
+        are checked in blocks in their order, so with ``limit`` the check stops at the block
+        where ``limit`` refusals are found: 3000 robots at one point cost a few blocks, not
+        every pair (the memory is bounded either way, :class:`.contact.StandingDiscs`).
 
         :param poses: ``(N, 3)`` start poses (the ``initial_pose`` parameters).
         :param names: robot names for the messages (default: ``robot 0``, ``robot 1``...).
         :param tolerance: overlap accepted (m).
+        :param limit: the most lines returned (the first robots refused, in order); None: all.
         :returns: the problems, empty if every body is clear.
         """
         p = np.array(np.atleast_2d(np.asarray(poses, dtype=float)))
@@ -591,12 +593,47 @@ class World:
             far = 2.0 * POSE_BOUND + np.arange(int(bad.sum())) * (2.0 * self.radius.max() + 1.0)
             p[bad] = np.stack([far, np.zeros_like(far), np.zeros_like(far)], axis=-1)
         good = np.flatnonzero(~bad)
-        wall, nearest, gap = self._overlaps(p, good)
-        for k, i in enumerate(good.tolist()):
-            lines[i] = self._refusal(i, p[i], float(wall[k]), int(nearest[k]), float(gap[k]),
-                                     names, tolerance)
-        return [f"{names[i] if names is not None else f'robot {i}'}: start {line}"
-                for i, line in enumerate(lines) if line is not None]
+        wanted = len(lines) if limit is None else max(1, int(limit))
+        discs = StandingDiscs(p[:, :2], self.radius) if (
+            self.count > 1 and self.each_other and good.size * self.count > ROW_GAPS) else None
+        size, done = 64, 0
+        while done < good.size:  # blocks in robot order, growing: stop once enough are found
+            block = good[done:done + size]
+            wall, nearest, gap = self._overlaps(p, block, discs)
+            for k, i in enumerate(block.tolist()):
+                lines[i] = self._refusal(i, p[i], float(wall[k]), int(nearest[k]),
+                                         float(gap[k]), names, tolerance)
+            done += block.size
+            size *= 4
+            upto = int(block[-1]) + 1
+            refused = sum(line is not None for line in lines[:upto])
+            if refused >= wanted:
+                lines = lines[:upto]
+                break
+        found = [f"{names[i] if names is not None else f'robot {i}'}: start {line}"
+                 for i, line in enumerate(lines) if line is not None]
+        return found[:wanted]
+
+    def start_refusal(self, poses: ArrayLike, names: Optional[Sequence[str]] = None,
+                      tolerance: float = 1e-9) -> Optional[str]:
+        """
+        Say in one line why the start poses are refused, or None: the nodes' and replay's check.
+
+        The first robot refused (:meth:`start_problems`), and how many more were found before
+        the check stopped at :data:`START_LIMIT`.
+
+        :param poses: ``(N, 3)`` start poses.
+        :param names: robot names for the message (default: ``robot 0``, ``robot 1``...).
+        :param tolerance: overlap accepted (m).
+        """
+        problems = self.start_problems(poses, names, tolerance, START_LIMIT)
+        if not problems:
+            return None
+        extra = len(problems) - 1
+        if not extra:
+            return problems[0]
+        least = 'at least ' if len(problems) >= START_LIMIT else ''
+        return f'{problems[0]} (and {least}{extra} more)'
 
     def teleport(self, robot: int, pose: ArrayLike, true_poses: ArrayLike,
                  odom_pose: ArrayLike, tolerance: float = 1e-9,

@@ -43,7 +43,7 @@ from diffdrive_ros.core import contact, raycast
 from diffdrive_ros.core.geometry import quaternion_problem, quaternion_to_yaw, yaw_to_quaternion
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
-from diffdrive_ros.core.world import scan_turns, World
+from diffdrive_ros.core.world import scan_turns, START_LIMIT, World
 from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, scan_frame
 from diffdrive_ros.messages.outputs import ScanEncoder
 from diffdrive_ros.nodes.common import RELIABLE_10
@@ -141,12 +141,11 @@ def build_world(values: Mapping[str, Any], poses: Any, names: Sequence[str],
 
 def _check_poses(world: World, values: Mapping[str, Any], poses: Any, names: Sequence[str],
                  pose_parameter: str) -> None:
-    problems = world.start_problems(poses, [n or 'the robot' for n in names])
-    if problems:
-        more = f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''
+    problem = world.start_refusal(poses, [n or 'the robot' for n in names])
+    if problem is not None:
         raise ParameterError(pose_parameter, values.get(pose_parameter, ''),
                              f"in map {values['map'] or values['map_topic']}: "
-                             f'{problems[0]}{more}; change {pose_parameter}, or leave it '
+                             f'{problem}; change {pose_parameter}, or leave it '
                              'unset to place the robots in free space')
 
 
@@ -347,7 +346,8 @@ class NodeWorld:
                           f'at {grid.resolution:g} m')
         if self._true_poses is not None:
             for problem in self.world.start_problems(self._true_poses,
-                                                     [n or 'the robot' for n in self.robots]):
+                                                     [n or 'the robot' for n in self.robots],
+                                                     limit=START_LIMIT):
                 self._logger.warning(f'map from {self._map_source}: {problem}; it may move '
                                      'out, not deeper')
 

@@ -61,11 +61,10 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
             parameter = 'initial_pose' if list(names) == [''] else 'initial_poses'
             raise ReplayError(f'in map {source}: {err}: '
                               + placement_fix(parameter, len(names))) from None
-    problems = world.start_problems(np.asarray(poses, dtype=float),
-                                    [n or 'the robot' for n in names])
-    if problems:
-        more = f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''
-        raise ReplayError(f'in map {source}: {problems[0]}{more}')
+    problem = world.start_refusal(np.asarray(poses, dtype=float),
+                                  [n or 'the robot' for n in names])
+    if problem is not None:
+        raise ReplayError(f'in map {source}: {problem}')
     return world
 
 

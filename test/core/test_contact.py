@@ -815,3 +815,61 @@ def test_settling_the_robots_in_pairs_alone_gives_the_stops_of_the_whole_fleet()
         with np.errstate(over='ignore'):
             whole = contact._settle(a, b - a, np.hypot(*(b - a).T), entry, *pairs)
         np.testing.assert_array_equal(got.fraction, whole)
+
+
+def test_standing_discs_give_each_disc_the_nearest_of_the_broad_phase() -> None:
+    """Random fleets, in chunks of a few pairs: each disc's least gap of ``near_pairs``' pairs."""
+    from diffdrive_ros.core.contact import near_pairs, StandingDiscs
+
+    for a, _, radius in _fleets(31, 120):
+        ok = np.isfinite(a).all(axis=1)
+        a, radius = a[ok], radius[ok]
+        n = a.shape[0]
+        i, j, _ = near_pairs(a, a, radius)
+        want_other = np.full(n, -1)
+        want_gap = np.full(n, np.inf)
+        for p, q in zip(np.r_[i, j].tolist(), np.r_[j, i].tolist()):
+            g = math.hypot(*(a[p] - a[q])) - radius[p] - radius[q]
+            if g < want_gap[p] or (g == want_gap[p] and q < want_other[p]):
+                want_other[p], want_gap[p] = q, g
+        for chunk in (1, 7, 1 << 18):
+            rows = np.arange(n)[::-1]
+            other, gap = StandingDiscs(a, radius).nearest(rows, chunk)
+            np.testing.assert_array_equal(other, want_other[rows])
+            np.testing.assert_allclose(gap, want_gap[rows], rtol=0, atol=1e-12)
+
+
+def test_a_crowd_in_one_place_costs_its_pairs_that_can_meet_not_every_pair() -> None:
+    """
+    3000 robots crowded into one place each tick: the pairs stay ``O(N)``, the memory bounded.
+
+    Discs of one radius never overlap (the start check refuses it, contact never goes deeper),
+    so a hash cell of ``2 (r + step)`` holds a few of them: 3000 packed as tightly as they go
+    (touching, hexagonally), all driven at the centre at 1 m/s on 50 Hz ticks, give about 3 N
+    pairs. Points (radius 0) may stand at one place; they never meet, so they are not paired
+    at all. Failed before for the points: 3000 of them at one pose listed 4.5 million pairs a
+    tick.
+    """
+    import tracemalloc
+
+    from diffdrive_ros.core.contact import near_pairs
+
+    r, n = 0.27, 3000
+    k = int(math.ceil(math.sqrt(n)))
+    col, row = np.arange(n) % k, np.arange(n) // k
+    a = np.column_stack([(col + 0.5 * (row % 2)) * 2 * r, row * math.sqrt(3.0) * r]) * (1 + 1e-9)
+    to = a.mean(axis=0) - a
+    b = a + 0.02 * to / np.maximum(np.hypot(*to.T), 1e-9)[:, None]
+    radius = np.full(n, r)
+    tracemalloc.start()
+    try:
+        i, _, _ = near_pairs(a, b, radius)
+        packed = tracemalloc.get_traced_memory()[1]
+        tracemalloc.reset_peak()
+        points = np.zeros((n, 3))
+        m = move_discs(None, points, points + [0.01, 0.0, 0.0], 0.0)
+        stacked = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert i.size <= 3 * n and packed < 16 << 20
+    assert stacked < 16 << 20 and np.all(m.fraction == 1.0)

@@ -764,12 +764,12 @@ def test_an_initialpose_is_checked_against_the_others_without_the_fleets_broad_p
     import diffdrive_ros.core.world as world_module
 
     calls = []
-    real = world_module.near_pairs
+    real = world_module.StandingDiscs
 
-    def counted(start: np.ndarray, *args: object) -> tuple:
-        calls.append(start.shape[0])
-        return real(start, *args)
-    monkeypatch.setattr(world_module, 'near_pairs', counted)
+    def counted(xy: np.ndarray, *args: object) -> object:
+        calls.append(xy.shape[0])
+        return real(xy, *args)
+    monkeypatch.setattr(world_module, 'StandingDiscs', counted)
     n = 3000
     k = int(math.ceil(math.sqrt(n)))
     poses = np.column_stack([np.arange(n) % k * 2.0, np.arange(n) // k * 2.0, np.zeros(n)])
@@ -797,3 +797,53 @@ def test_scan_stagger_false_scans_every_robot_at_robot_zeros_ticks() -> None:
     assert [d == list(range(count)) for d in together] == [d == [0] for d in alone]
     assert all(d in ([], list(range(count))) for d in together)
     assert sum(bool(d) for d in together) == 20  # 10 Hz over 2 s
+
+
+def test_3000_robots_at_one_start_pose_are_refused_in_one_line_in_bounded_memory() -> None:
+    """
+    3000 identical start poses: one line naming the first two robots, a few MiB, not every pair.
+
+    Failed before: the check listed every pair (4.5 million, 584 MiB and 4.2 CPU-s at load
+    0.3 to refuse); now the whole check peaks at 27 MiB and the nodes' refusal (it stops at
+    :data:`START_LIMIT` robots) at 18 MiB in 0.07 s.
+    """
+    import tracemalloc
+
+    from diffdrive_ros.core.world import START_LIMIT
+
+    n = 3000
+    names = [f'robot{i}' for i in range(n)]
+    world = World(None, 0.27, n)
+    poses = np.zeros((n, 3))
+    tracemalloc.start()
+    try:
+        every = world.start_problems(poses, names)
+        whole = tracemalloc.get_traced_memory()[1]
+        tracemalloc.reset_peak()
+        line = world.start_refusal(poses, names)
+        first = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(every) == n and every[0] == line.split(' (and ')[0]
+    assert line == ('robot0: start pose [0, 0, 0] puts the body (radius 0.27 m) inside another '
+                    f'robot, robot1 (overlap 0.54 m) (and at least {START_LIMIT - 1} more)')
+    assert whole < 64 << 20 and first < 64 << 20
+    assert world.start_problems(poses, names, limit=3) == every[:3]
+
+
+def test_the_start_check_stops_at_its_limit_and_keeps_the_robot_order() -> None:
+    """Off-map, walled-in and overlapping robots: the first ``limit`` refusals, in order."""
+    n = 400
+    poses = np.column_stack([np.arange(n) % 20 * 0.2 - 2.0, np.arange(n) // 20 * 0.09 - 1.92,
+                             np.zeros(n)])  # row 0 in the wall, each row in the next
+    poses[1] = [np.nan, 0.0, 0.0]
+    world = World(ROOM, 0.05, n)
+    every = world.start_problems(poses)
+    assert len(every) == n and 'not 3 finite numbers' in every[1]
+    assert 'an obstacle of the map' in every[0] and 'robot 20' in every[0]
+    for limit in (1, 2, 5, 12):
+        assert world.start_problems(poses, limit=limit) == every[:limit]
+    assert world.start_refusal(poses).endswith(f'(and at least {9} more)')
+    clear = World(ROOM, 0.05, 2)
+    assert clear.start_refusal([[0, 0, 0], [1, 0, 0]]) is None
+    assert clear.start_refusal([[0, 0, 0], [0.05, 0, 0]]).endswith(' (and 1 more)')
