@@ -139,7 +139,8 @@ class RateSchedule:
     due time (a tick that finds the schedule a whole period behind restarts it from itself, so
     a stalled clock never causes a burst, and so does a tick earlier than the last due one: a
     clock that jumped back, as a looped bag's, does not silence the output until the old time
-    comes round again). The one schedule of the scans and the IMU, live and in replay.
+    comes round again). The IMU's schedule, live and in replay (the scans' is
+    :class:`StaggeredSchedule`, whose grid is anchored on the clock, not on the first tick).
 
     :param rate: Hz, > 0.
     """
@@ -172,91 +173,93 @@ class StaggeredSchedule:
     The schedule of N robots' outputs at ``rate`` Hz each, their phases spread over the period.
 
     The scans of a fleet (``base_node`` is the case N = 1), live and in replay. Robot ``i`` is
-    due at the times ``a + phase[i] + m P`` (``m`` an integer) of a grid anchored at ``a``, with
-    ``P = 1 / rate`` in ns and ``phase[i] = floor(i P / N)``: the phases depend on the robot's
-    index and the period only, never on the ticks. A tick claims the grid times in
-    ``(previous tick, now]``: each robot is due at the first tick at or after each of its grid
-    times, at most once per tick, and a tick of length ``d`` finds at most ``ceil(N d / P)``
-    robots due, ``ceil(N / k)`` for ``k`` ticks per period, the robots due being consecutive
-    turns (cyclically; the indices, unless ``turns`` says otherwise). With no tick period
-    given this is :class:`RateSchedule` for N = 1.
+    due at the times ``phase[i] + m P`` of the clock (``m`` an integer, the times measured from
+    the clock's zero), ``P = 1 / rate`` in ns and ``phase[i] = floor(turn[i] P / S)`` for the
+    robot's turn among ``S`` slots (the live fleet's size; ``S = N``, the turns the indices,
+    unless given). **The grid is anchored on the clock, not on a tick**: the phases depend on
+    the turn, the slots and the period only, so a live node (whenever it started) and a replay
+    (whose ticks start at the bag's first command) find every robot due at the same grid times,
+    and on the same ticks wherever their ticks coincide; a replay of part of a fleet, given the
+    live turns and slots, scans each robot at its live ticks. Nothing needs to be recorded.
 
-    The clock's misbehaviour, by :class:`RateSchedule`'s rules:
+    Each tick claims the grid times in ``(previous tick, now]``: each robot is due at the first
+    tick at or after each of its grid times, at most once per tick; a tick of length ``d``
+    finds at most ``ceil(S d / P)`` robots due, ``ceil(S / k)`` for ``k`` ticks per period.
 
-    - the first tick anchors the grid (``a`` is the tick) and claims the window
-      ``(now - w, now]``, ``w = min(tick period, P)``: robot 0, and the robots just before it
-      in phase, a tick's share;
+    The clock's misbehaviour:
+
+    - the first tick claims the window ``(now - w, now]``, ``w = min(tick period, P)``: what
+      it would have claimed had the clock ticked before (with no tick period given, ``w`` is
+      one turn's share, ``P / S``: about one robot, and for N = 1 the whole period, so the
+      first tick is due, as :class:`RateSchedule`'s);
+    - **a late tick catches up at most one period** (the overload rule): it claims
+      ``(max(previous tick, now - P), now]``, so every scan whose time passed is taken at the
+      first tick after it, unless more than a period passed, when each robot is due once. A
+      node too loaded to tick on time so keeps every robot at ``rate`` while its ticks are
+      less than a period apart, and at one scan a tick (the most a tick can give) beyond;
+      the catch-up is bounded: no tick scans a robot twice, nor more than the fleet once.
+      (The rule before restarted the schedule from a tick two tick periods late, which kept
+      late ticks light but, with every tick late by three, scanned each robot at a third of
+      ``rate``.) A clock that stalls or jumps forward is a tick late by more than a period:
+      the whole fleet is due once;
     - a tick earlier than the last tick at which a robot was due (a clock that jumped back: a
-      looped bag, a restarted simulator), or one that finds the oldest grid time not yet claimed
-      ``B`` behind or more (a clock that stalled or jumped forward), ``B = min(2 tick periods,
-      P)``, **restarts** the schedule from itself: the grid moves so that the window
-      ``(now - w, now]`` holds the robots whose turn it was (from the oldest time not claimed
-      on; with ``w = P``: every robot, that one's time moved to the tick). So the outputs never
-      fall silent until an old time comes round again, no tick finds more than about two
-      ticks' shares due whatever the clock does, and the robots keep their turns (a clock that
-      stalls at every tick scans each robot every ``k`` ticks, none more often);
-    - a tick at or after the last due tick but before the previous tick, or a standing clock
-      (the tick's time again), finds nothing due.
+      looped bag, a restarted simulator) is a first tick again, so the outputs never fall
+      silent until an old time comes round; a tick at or after that one but not after the
+      previous tick, or a standing clock (the tick's time again), finds nothing due.
 
-    With ``scan.rate`` at or above the tick rate (``w = B = P``) every robot is due every tick.
+    With ``scan.rate`` at or above the tick rate (``w = P``) every robot is due every tick.
 
     :param rate: Hz, > 0.
     :param count: N, the number of robots, >= 1.
-    :param tick_ns: the tick period (``1 / publish_rate``), ns; None: unknown (``w = 1`` ns,
-        ``B = P``: the first tick and a restart scan the robots at the tick's phase only).
-    :param turns: each robot's turn, a permutation of ``0 .. N-1``: robot ``i`` takes the
-        phase of index ``turns[i]`` above (None: its own index), so the turns can follow the
-        robots' names rather than their places in a list.
+    :param tick_ns: the tick period (``1 / publish_rate``), ns; None: unknown (``w = P / S``).
+    :param turns: each robot's turn, distinct integers in ``0 .. S-1`` (None: its index), so
+        the turns can follow the robots' names rather than their places in a list
+        (:func:`diffdrive_ros.core.world.scan_turns`).
+    :param slots: S, the turns of the fleet the phases are spread over (the live fleet's
+        size, for a replay of part of it), >= N; None: N.
     """
 
     def __init__(self, rate: float, count: int = 1, tick_ns: Optional[int] = None,
-                 turns: Optional[Sequence[int]] = None) -> None:
-        """Start with no grid: the first tick anchors it."""
+                 turns: Optional[Sequence[int]] = None, slots: Optional[int] = None) -> None:
+        """Claim nothing yet: the first tick claims its window."""
         check_rate(rate)
         self.period = int(round(NS_PER_S / rate))
         self.count = int(count)
         if self.count < 1:
             raise ValueError(f'count = {count!r} is invalid: must be >= 1')
+        self.slots = self.count if slots is None else int(slots)
+        if self.slots < self.count:
+            raise ValueError(f'slots = {slots!r} is invalid: must be >= count ({self.count})')
+        order = np.arange(self.count, dtype=np.int64) if turns is None else \
+            np.asarray(turns, dtype=np.int64).reshape(-1)
+        if order.size != self.count or np.unique(order).size != self.count or (
+                order.size and (order.min() < 0 or order.max() >= self.slots)):
+            raise ValueError(f'turns must be {self.count} distinct integers in '
+                             f'0..{self.slots - 1}')
         p = self.period
-        #: ``(N,)`` each robot's phase in the period, ns (non-decreasing in the index).
-        self.phases = np.array([i * p // self.count for i in range(self.count)], dtype=np.int64)
-        if tick_ns is None:  # a tick's share unknown: the first tick and a restart take their
-            self._window, self._behind = 1, p  # own phase alone (N = 1: RateSchedule), no burst
-        else:
-            tick = max(1, int(tick_ns))
-            self._window = min(tick, p)
-            self._behind = min(2 * tick, p)
-        self._anchor: Optional[int] = None
-        self._prev = 0  # the previous tick: every grid time up to it is claimed
+        #: ``(N,)`` each robot's phase in the period, ns.
+        self.phases = np.array([t * p // self.slots for t in order.tolist()], dtype=np.int64)
+        self._robots = np.argsort(self.phases, kind='stable')  # the robots in phase order
+        self._sorted = self.phases[self._robots]
+        # the first tick's window: a tick's share; with no tick period, one turn's (N = 1:
+        # the period, so the first tick is due, as RateSchedule's)
+        self._window = max(1, p // self.slots) if tick_ns is None else \
+            min(max(1, int(tick_ns)), p)
+        self._prev: Optional[int] = None  # the previous tick: every grid time up to it claimed
         self._last = 0  # the last tick at which a robot was due
-        self._all = np.arange(self.count, dtype=np.int64)
-        self._robot_of: Optional[np.ndarray] = None  # turn -> robot, if not the identity
-        if turns is not None:
-            order = np.asarray(turns, dtype=np.int64).reshape(-1)
-            if order.size != self.count or \
-                    not np.array_equal(np.sort(order), self._all):
-                raise ValueError(f'turns must be a permutation of 0..{self.count - 1}')
-            if not np.array_equal(order, self._all):
-                self._robot_of = np.empty(self.count, dtype=np.int64)
-                self._robot_of[order] = self._all
 
-    def _after(self, offset: int) -> int:
-        """Return the index of the first phase above ``offset`` (N if none)."""
-        return int(np.searchsorted(self.phases, offset, side='right'))
-
-    def _between(self, lo: int, hi: int) -> np.ndarray:
-        """Return the robots whose phase lies in the cyclic window ``(lo, hi]`` of the period."""
-        a, b = self._after(lo), self._after(hi)
-        if lo <= hi:
-            return self._all[a:b]
-        return np.concatenate([self._all[:b], self._all[a:]])
-
-    def _claim(self, now: int) -> np.ndarray:
-        """Return the robots of the window ``(now - w, now]`` (all if ``w = P``)."""
-        if self._window >= self.period:
-            return self._all
+    def _claim(self, lo: int, hi: int) -> np.ndarray:
+        """Return the robots with a grid time in ``(lo, hi]`` (``hi - lo <= P``), sorted."""
         p = self.period
-        return self._between((now - self._window - self._anchor) % p, (now - self._anchor) % p)
+        if hi - lo >= p:
+            return np.arange(self.count, dtype=np.int64)
+        a = int(np.searchsorted(self._sorted, lo % p, side='right'))
+        b = int(np.searchsorted(self._sorted, hi % p, side='right'))
+        if lo % p <= hi % p:
+            robots = self._robots[a:b]
+        else:
+            robots = np.concatenate([self._robots[:b], self._robots[a:]])
+        return np.sort(robots)
 
     def due(self, now_ns: int) -> np.ndarray:
         """
@@ -266,28 +269,13 @@ class StaggeredSchedule:
         :returns: ``(M,)`` int64 indices, empty when none is due.
         """
         now = int(now_ns)
-        p = self.period
-        if self._anchor is None:
-            self._anchor = now
-            robots = self._claim(now)
-        elif self._prev <= now or now < self._last:
-            offset = (self._prev - self._anchor) % p
-            first = self._after(offset)
-            oldest = self._prev - offset + (int(self.phases[first]) if first < self.count
-                                            else p)  # the oldest grid time not claimed
-            if now < self._last or now - oldest >= self._behind:  # restart from the tick
-                to = now if self._window >= p else now - self._window + 1
-                self._anchor += to - oldest
-                robots = self._claim(now)
-            elif now - self._prev >= p:
-                robots = self._all
-            else:
-                robots = self._between(offset, (now - self._anchor) % p)
-        else:
-            return self._all[:0]
+        if self._prev is None or now < self._last:  # the first tick, or the clock jumped back
+            robots = self._claim(now - self._window, now)
+        elif now <= self._prev:
+            return np.zeros(0, dtype=np.int64)
+        else:  # the grid times since the previous tick, at most one period of them
+            robots = self._claim(max(self._prev, now - self.period), now)
         self._prev = now
         if robots.size:
             self._last = now
-        if self._robot_of is not None:
-            return np.sort(self._robot_of[robots])
         return robots

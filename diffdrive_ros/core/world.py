@@ -172,28 +172,34 @@ def free_places(grid: Grid, radius: float, count: int, pitch: float,
     return poses, p
 
 
-def scan_turns(names: Sequence[str]) -> List[int]:
+def scan_turns(names: Sequence[str], fleet: Optional[Sequence[str]] = None) -> List[int]:
     """
     Return each robot's turn in the staggered scans: the rank of its name in natural order.
 
     Digits compare as numbers (``robot2`` before ``robot10``), then the names themselves, so
     a fleet listed ``robot1 .. robot10`` keeps its list's order, and a list in any other order
     (a glob replay finds the topics sorted: ``robot1, robot10, robot2``) gives each named robot
-    the same turn: live and replay scan it at the same ticks.
+    the same turn: live and replay scan it at the same ticks. A replay of part of a fleet
+    ranks its robots among the whole ``fleet`` (and spreads the phases over
+    ``len(fleet)`` slots: :class:`World`'s ``slots``), so each keeps its live turn.
 
     :param names: the robots' names (unique; ``''``: the one robot of ``base_node``).
-    :returns: ``turns[i]``, a permutation of ``0 .. N-1``.
+    :param fleet: the whole fleet's names, ``names`` among them (None: ``names``).
+    :returns: ``turns[i]``, distinct integers in ``0 .. len(fleet) - 1`` (a permutation of
+        ``0 .. N-1`` without ``fleet``).
+    :raises ValueError: if a name is not in ``fleet``.
     """
     def key(name: str) -> Tuple[List[Tuple[str, int, str]], str]:
         # a number compares by its length without leading zeros, then its digits (no int():
         # a name of 5000 digits is no ValueError)
         return [(text, len(digits.lstrip('0')), digits.lstrip('0'))
                 for text, digits in re.findall(r'(\D*)(\d*)', name)], name
-    order = sorted(range(len(names)), key=lambda i: key(names[i]))
-    turns = [0] * len(names)
-    for turn, i in enumerate(order):
-        turns[i] = turn
-    return turns
+    whole = list(names) if fleet is None else list(fleet)
+    rank = {name: turn for turn, name in enumerate(sorted(whole, key=key))}
+    missing = [name for name in names if name not in rank]
+    if missing:
+        raise ValueError(f'robot {missing[0]!r} is not in the fleet')
+    return [rank[name] for name in names]
 
 
 def _depth(grid: Grid, xy: np.ndarray, reach: int = 8) -> np.ndarray:
@@ -342,6 +348,8 @@ class World:
     :param turns: each robot's turn in the scan schedule (:func:`scan_turns` of the names:
         the nodes and replay pass it, so the turns do not follow the list's order); None:
         the index.
+    :param slots: the number of turns the scan phases are spread over: the live fleet's
+        size, for a replay of part of it (:func:`scan_turns` with ``fleet``); None: N.
     :param each_other: whether the robots meet: collide with and see each other (the nodes);
         False: each body is alone in the map, as N separate worlds sharing one map (the
         learning environments' vector of sub-environments, :mod:`diffdrive_ros.learn`).
@@ -351,7 +359,7 @@ class World:
     def __init__(self, grid: Optional[Grid], radius: ArrayLike, count: int = 1,
                  scan: Optional[ScanConfig] = None, seeds: Optional[Sequence[int]] = None,
                  tick_rate: Optional[float] = None, turns: Optional[Sequence[int]] = None,
-                 *, each_other: bool = True) -> None:
+                 *, each_other: bool = True, slots: Optional[int] = None) -> None:
         """Build the world with no contact yet and map -> odom the identity."""
         self.count = int(count)
         #: Whether the robots collide with and see each other.
@@ -387,7 +395,7 @@ class World:
         together = scan is not None and not scan.stagger
         self._schedule = None if scan is None else StaggeredSchedule(
             scan.rate, 1, tick_ns) if together else StaggeredSchedule(
-            scan.rate, self.count, tick_ns, turns)
+            scan.rate, self.count, tick_ns, turns, slots)
         self._together = together
 
     def place(self, poses: ArrayLike, pitch: float,
@@ -438,12 +446,13 @@ class World:
         Return the robots whose scan is due at tick ``now_ns``: the one schedule of all callers.
 
         The scans are staggered (:class:`.stamps.StaggeredSchedule`): robot i scans at its own
-        phase, ``i / N`` of the period after robot 0, at the first tick at or after each of
-        its scan times, so a tick scans a share of the fleet, at most ``ceil(N / k)`` robots
-        for ``k`` ticks per period (``base_node``, N = 1: the first tick, then every ``1 / rate``).
-        A clock that jumps back, or stalls and jumps forward, restarts the schedule from the
-        tick, the robots keeping their turns: never a burst of the whole fleet. With
-        ``scan.stagger`` false every robot is due at robot 0's ticks.
+        phase, ``turn / N`` of the period, on a grid anchored on the clock (the times
+        ``phase + m / rate``), at the first tick at or after each of its scan times, so a tick
+        scans a share of the fleet, at most ``ceil(N / k)`` robots for ``k`` ticks per period
+        (``base_node``, N = 1: the first tick at or after each multiple of ``1 / rate``). A
+        late tick catches up at most one period (each robot at most once); a clock that jumps
+        back starts again at the tick. With ``scan.stagger`` false every robot is due at
+        robot 0's ticks.
 
         :param now_ns: the tick time, ns.
         :returns: ``(M,)`` sorted robot indices to pass to :meth:`scan` (empty: none, or no

@@ -18,7 +18,7 @@ from diffdrive_ros.core.grid import clearance
 from diffdrive_ros.core.kinematics import Geometry
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import (compose, free_places, invert, POSE_BOUND, pose_problem,
-                                      ScanConfig, World)
+                                      scan_turns, ScanConfig, World)
 from diffdrive_ros.world.mapfile import load_map
 import numpy as np
 import pytest
@@ -486,12 +486,12 @@ def test_scans_are_staggered_each_robot_at_its_rate(count: int, rate: float,
 @pytest.mark.parametrize('count', [1, 2, 1000])
 def test_staggered_scans_survive_clock_jumps(count: int) -> None:
     """
-    A clock that jumps back restarts the schedule, a standing one scans nothing, a stall no burst.
+    A clock that jumps back starts again, a standing one scans nothing, a stall catches up once.
 
-    By the rules of the one-robot schedule (:class:`RateSchedule`): after a jump back the
-    first tick scans again (the scans do not fall silent until the old time comes round), a
-    tick at the same time as the previous one scans nothing, and after a stall of seconds no
-    tick scans more than its share; every robot scans again within a period and a tick.
+    After a jump back the first tick scans its share again (the scans do not fall silent
+    until the old time comes round), a tick at the same time as the previous one scans
+    nothing, and after a stall of seconds the first tick scans each robot once (at most one
+    period of catch-up), then the shares go on; every robot scans within a period and a tick.
     """
     tick, period = 20_000_000, 100_000_000
     share = math.ceil(count / 5)
@@ -503,8 +503,8 @@ def test_staggered_scans_survive_clock_jumps(count: int) -> None:
     due = _due(world, run)
     assert world.scans_due(run[-1]).size == 0  # the same time again: nothing due
     after_back, after_stall = _due(world, back), _due(world, stall)
-    assert 0 in after_back[0] and 0 in after_stall[0]
-    for part in (due, after_back, after_stall):
+    assert 0 in after_back[0] and after_stall[0] == list(range(count))
+    for part in (due, after_back, after_stall[1:]):
         assert max(len(d) for d in part) <= share
         first = {}
         for n, d in enumerate(part):
@@ -514,40 +514,48 @@ def test_staggered_scans_survive_clock_jumps(count: int) -> None:
 
 
 @pytest.mark.parametrize('late', [3, 7])
-def test_a_clock_late_at_every_tick_keeps_every_robots_turn(late: int) -> None:
+def test_a_clock_late_at_every_tick_keeps_every_robots_rate(late: int) -> None:
     """
-    Ticks ``late`` times their period apart (an overloaded node): turns kept, shares bounded.
+    Ticks ``late`` times their period apart (an overloaded node): each robot keeps its rate.
 
-    Each such tick restarts the schedule; the robots take their turns in order all the same:
-    no tick scans more than a tick's share, every robot scans, and none more often than any
-    other. Failed before: each restart claimed the same window, so the robots in it scanned
-    at every tick and the others never.
+    A late tick catches up at most one period: 60 ms ticks scan every robot at 10 Hz (each
+    scan at the first tick after its time), 140 ms ticks, more than a period apart, scan each
+    robot at every tick (7.1 Hz, the most one scan a tick gives); no tick scans more than the
+    robots whose times passed since the previous tick, nor any robot twice. Failed before:
+    each late tick restarted the schedule with one tick's share, so each robot scanned every
+    fifth late tick (3.3 Hz at 60 ms, 1.4 Hz at 140 ms: the issue wants 9.8 Hz).
     """
-    count, tick = 300, 20_000_000
+    count, tick, period = 300, 20_000_000, 100_000_000
     world = World(None, R, count, ScanConfig(rate=10.0), tick_rate=50.0)
-    due = _due(world, [NS_PER_S + n * late * tick for n in range(200)])
-    assert max(len(d) for d in due) <= math.ceil(count / 5)
+    ticks = [NS_PER_S + n * late * tick for n in range(200)]
+    due = _due(world, ticks)
+    gap = min(late * tick, period)
+    assert max(len(d) for d in due) <= math.ceil(count * gap / period)
+    assert all(len(set(d)) == len(d) for d in due)
     counts = np.bincount(np.concatenate([d for d in due if d]).astype(int), minlength=count)
-    assert counts.min() >= 1 and counts.max() - counts.min() <= 1
+    span = ticks[-1] - ticks[0]
+    want = span / max(late * tick, period)  # scans a robot can get: min(rate, tick rate)
+    assert counts.min() >= want - 1 and counts.max() <= want + 1, (counts.min(), want)
 
 
-def test_a_world_with_no_tick_rate_never_scans_its_whole_fleet_at_once() -> None:
+def test_a_world_with_no_tick_rate_scans_each_robot_once_a_period() -> None:
     """
-    ``World``'s default (no ``tick_rate``): the first tick, a jump back and a stall scan robot 0.
+    ``World``'s default (no ``tick_rate``): the first tick claims about one robot's share.
 
-    The tick's share is unknown, so no tick takes more than its own phase: no burst of the
-    whole fleet, and no robot scans twice within a period (robot i at its phase after the
-    first tick, not at the first tick and again then). Failed before: the first tick, the jump
-    back and the stall each scanned all 4, and robots 1..3 again 40..80 ms later.
+    The tick's share is unknown, so the first tick and a jump back take one turn's share
+    (``P / N``), no robot scans twice within a period, and a stall (3 s) catches up once: each
+    robot scans at its first tick after (a scan late by up to a period: its next, on time,
+    may come sooner than a period after it).
     """
     world = World(None, R, 4, ScanConfig(rate=10.0))
     tick, period = 20_000_000, 100_000_000
     ticks = [NS_PER_S + n * tick for n in range(30)]
     ticks += [ticks[-1] - 5 * NS_PER_S + n * tick for n in range(30)]  # a jump back
     ticks += [ticks[-1] + 3 * NS_PER_S + n * tick for n in range(30)]  # a stall
+    due = _due(world, ticks)
+    assert len(due[0]) <= 1 and len(due[30]) <= 1 and due[60] == [0, 1, 2, 3]
     times = [[] for _ in range(4)]
-    for t, d in zip(ticks, _due(world, ticks)):
-        assert len(d) < 4, t
+    for t, d in zip(ticks[:60] + ticks[61:], due[:60] + due[61:]):  # the catch-up aside
         for i in d:
             times[i].append(t)
     for got in times:
@@ -555,26 +563,57 @@ def test_a_world_with_no_tick_rate_never_scans_its_whole_fleet_at_once() -> None
         assert gaps[gaps > 0].min() >= period - tick, gaps
 
 
-def test_a_fleet_of_one_is_the_one_robot_schedule() -> None:
+def test_a_fleet_of_one_scans_at_the_first_tick_after_each_period_of_the_clock() -> None:
     """
-    N = 1 scans when the one-robot schedule (RateSchedule, the IMU's) is due, jumps and all.
+    N = 1: due at the first tick at or after each multiple of the period, jumps and all.
 
-    ``base_node`` is the fleet of one; with no tick period the staggered schedule is exactly
-    :class:`RateSchedule` on any tick sequence (jitter, a standing clock, stalls, jumps back).
+    ``base_node`` is the fleet of one. The grid is the clock's (its zero, not the first tick),
+    a late tick catches up one scan at most, a jump back is a first tick again (due, with no
+    tick period; with one, if a multiple lies within the tick before it), and a standing or
+    slightly earlier clock is not due: a reference written from those rules, on jittered,
+    standing, stalled and jumping ticks.
     """
-    from diffdrive_ros.core.stamps import RateSchedule, StaggeredSchedule
+    from diffdrive_ros.core.stamps import StaggeredSchedule
 
     rng = np.random.default_rng(7)
     steps = rng.choice([0, 1, 19, 20, 21, 20, 20, 150, -3000, -5, 40, 99, 100, 101], 3000)
-    ticks = 1_000_000_000 + np.cumsum(steps * 1_000_000)
-    for rate in (10.0, 15.0, 50.0, 70.0):
-        one, rated = StaggeredSchedule(rate, 1), RateSchedule(rate)
-        assert [one.due(t).tolist() == [0] for t in ticks] == [rated.due(t) for t in ticks]
-    world = World(None, R, 1, ScanConfig(rate=10.0), tick_rate=50.0)
-    regular = [10_000_000 + n * 20_000_000 for n in range(500)]
-    rated = RateSchedule(10.0)
-    assert [world.scans_due(t).tolist() == [0] for t in regular] == \
-        [rated.due(t) for t in regular]
+    ticks = 1_000_000_007 + np.cumsum(steps * 1_000_000)
+    for rate, tick in ((10.0, None), (15.0, None), (10.0, 20_000_000), (70.0, 20_000_000)):
+        one = StaggeredSchedule(rate, 1, tick)
+        p = one.period
+        w = p if tick is None else min(tick, p)
+        prev, last, want = None, 0, []
+        for t in ticks.tolist():
+            if prev is None or t < last:
+                lo = t - w
+            elif t <= prev:
+                want.append(False)
+                continue
+            else:
+                lo = max(prev, t - p)
+            hit = t // p > lo // p  # a multiple of the period in (lo, t]
+            want.append(hit)
+            prev = t
+            last = t if hit else last
+        assert [one.due(t).tolist() == [0] for t in ticks.tolist()] == want, rate
+
+
+def test_live_and_replay_scan_a_fleet_at_the_same_ticks_whenever_each_started() -> None:
+    """
+    A node ticking since 1000.013 s and a replay whose ticks start 37 ticks later (1000.753 s,
+    not on a period boundary): the same robots due at every tick of the replay.
+
+    The grid is anchored on the clock, so when either started changes nothing. Failed before:
+    each anchored the grid at its own first tick, so the replay's phases were 40 ms off the
+    node's.
+    """
+    tick, n = 20_000_000, 4
+    live_ticks = [1000 * NS_PER_S + 13_000_000 + k * tick for k in range(300)]
+    names = ['robot1', 'robot2', 'robot3', 'robot4']
+    live = World(None, R, n, ScanConfig(rate=10.0), tick_rate=50.0, turns=scan_turns(names))
+    replay = World(None, R, n, ScanConfig(rate=10.0), tick_rate=50.0, turns=scan_turns(names))
+    due_live = _due(live, live_ticks)
+    assert _due(replay, live_ticks[37:]) == due_live[37:]
 
 
 def test_unknown_cells_are_free_unless_unknown_occupied() -> None:

@@ -24,14 +24,16 @@ def _scan_ticks(ticks: np.ndarray) -> list:
 def test_scans_every_fifth_tick_of_50_hz_at_10_hz() -> None:
     """Regular 20 ms ticks and 100 ms scans: the first tick, then every fifth."""
     assert _scan_ticks(7 * MS + 20 * MS * np.arange(23)) == [0, 5, 10, 15, 20]
+    # the grid is the clock's: ticks from 47 ms scan first at 107 ms
+    assert _scan_ticks(47 * MS + 20 * MS * np.arange(23))[:2] == [0, 3]
 
 
 def test_scans_follow_the_nodes_schedule_on_late_and_skipped_ticks() -> None:
-    """Late ticks keep the scan grid; a tick a whole period behind restarts it from itself."""
-    # scan times: 0 (due 100), 103 (due 200), 230 (due 300), then 520 is >= 100 behind 300:
-    # restart, due 620; 610 no; 625 yes (due 720).
+    """Late ticks keep the scan grid; a tick late by more than a period catches up once."""
+    # the scan times 0, 100, 200...: 0 at 0, 100 at 103, 200 at 230; 520 catches up (420,
+    # 520]: 500; 600 at 610; 625 nothing (700 not yet).
     ticks = np.array([0, 50, 99, 103, 180, 230, 290, 520, 610, 625]) * MS
-    assert _scan_ticks(ticks) == [0, 3, 5, 7, 9]
+    assert _scan_ticks(ticks) == [0, 3, 5, 7, 8]
 
 
 def _values(**overrides: object) -> dict:
