@@ -30,7 +30,7 @@ import sys
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import warnings
 
-from diffdrive_ros.bag.reader import BagReader, BagWarning
+from diffdrive_ros.bag.reader import BagReader, BagWarning, TopicInfo, TWIST_TYPES
 from diffdrive_ros.bag.writer import BagWriter
 from diffdrive_ros.core.fleet import robot_seed
 from diffdrive_ros.core.grid import Grid
@@ -142,12 +142,15 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
                    compression: str, chunk_crc: bool, ground_truth: Optional[bool],
                    progress: Optional[bool], warn: Optional[Callable[[str], None]],
                    max_ticks: int, grid: Optional[Grid] = None, map_source: str = '',
-                   place: Optional[Tuple[float, float]] = None) -> _Run:
+                   place: Optional[Tuple[float, float]] = None,
+                   fleet: Optional[List[str]] = None) -> _Run:
     """
     Read the robots ``select`` picks, simulate them on one timeline, write the output.
 
     ``place``: no start poses were given, so with a map the robots are placed as the nodes
-    place them (:func:`.world.make_world`), with a note saying where.
+    place them (:func:`.world.make_world`), with a note saying where. ``fleet``: the whole
+    fleet the robots are part of (filled by ``select``; empty: the robots picked), for the
+    scans' turns.
     """
     config = base_config(values)
     if grid is not None:  # the world's parameters: the node's, or their defaults
@@ -182,7 +185,8 @@ def _replay_robots(bag_path: str, output: str, select: Callable[[BagReader], Lis
         nonlocal place
         names = [r.name for r in robots]
         world = make_world(values, grid, names, [int(r.seed) for r in robots],
-                           [r.pose for r in robots], map_source or 'the map', place)
+                           [r.pose for r in robots], map_source or 'the map', place,
+                           fleet or None)
         if world.start_poses is not None:  # placed once; the later runs start there too
             for robot, pose in zip(robots, world.start_poses.tolist()):
                 robot.pose = tuple(pose)
@@ -291,6 +295,31 @@ def _join(namespace: str, name: str) -> str:
     return namespace.rstrip('/') + '/' + name.strip('/')
 
 
+def bag_fleet(bag: BagReader, infos: Sequence[TopicInfo], namespace: str) -> List[str]:
+    """
+    Return the fleet a bag's robots came from: every robot with a command topic of that name.
+
+    A glob replay may pick part of a fleet (``/robot[12]/cmd_vel``); the scans' turns are
+    ranks among the whole fleet (:func:`diffdrive_ros.core.world.scan_turns` with ``fleet``),
+    so the robots picked scan at their live ticks. The fleet is every robot in ``namespace``
+    whose command topic has the name of a picked one (``cmd_vel``) and a command type.
+
+    :param bag: the open bag.
+    :param infos: the command topics picked.
+    :param namespace: the fleet's namespace.
+    :returns: the robots' names (those picked among them).
+    """
+    bases = {info.name.rsplit('/', 1)[-1] for info in infos}
+    inside = namespace.rstrip('/') + '/'
+    names = {relative_name(namespace_of(info.name), namespace) for info in infos}
+    for info in bag.topics.values():
+        ns = namespace_of(info.name)
+        if info.name.rsplit('/', 1)[-1] in bases and info.type in TWIST_TYPES and \
+                ns.startswith(inside) and ns != inside.rstrip('/'):
+            names.add(ns[len(inside):])
+    return sorted(names)
+
+
 def relative_name(topic_namespace: str, namespace: str) -> str:
     """
     Return a robot's name: its topic's namespace relative to the fleet's, as fleet_node names it.
@@ -347,6 +376,7 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
     layout = fleet_layout(values) if 'robots' in values else None
     base = base_values(values) if layout is not None else values
     ns = '/' + namespace.strip('/')
+    fleet: List[str] = []  # a glob's whole fleet in the bag, for the scans' turns
 
     def select(bag: BagReader) -> List[Robot]:
         if layout is not None:
@@ -360,6 +390,7 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
         else:
             infos = match_topics(bag, topics)
             names = [relative_name(namespace_of(i.name), ns) for i in infos]
+            fleet.extend(bag_fleet(bag, infos, ns))
             poses = np.tile(np.asarray(values['initial_pose'], dtype=float), (len(infos), 1))
         return [Robot(info, namespace_of(info.name), name, robot_seed(base['seed'], name),
                       tuple(float(x) for x in pose), read_commands(bag, info))
@@ -369,7 +400,7 @@ def fleet_replay(bag_path: str, output: str, *, topics: Sequence[str] = ('cmd_ve
                          compression=compression, chunk_crc=chunk_crc,
                          ground_truth=ground_truth, progress=progress, warn=warn,
                          max_ticks=max_ticks, grid=grid, map_source=map_source,
-                         place=None if given else placement_pitch(values))
+                         place=None if given else placement_pitch(values), fleet=fleet)
     robots, ticks = run.robots, run.ticks
     return FleetReplayResult(Path(output), [r.name for r in robots],
                              sum(len(r.cmds.time_ns) for r in robots), len(ticks),

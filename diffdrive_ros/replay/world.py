@@ -32,7 +32,8 @@ import numpy as np
 
 def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
                seeds: Sequence[int], poses: Any, source: str = 'the map',
-               place: Optional[Tuple[float, float]] = None) -> World:
+               place: Optional[Tuple[float, float]] = None,
+               fleet: Optional[Sequence[str]] = None) -> World:
     """
     Build the world of a replay as the node builds it, and check the start poses.
 
@@ -48,12 +49,16 @@ def make_world(values: Mapping[str, Any], grid: Grid, names: Sequence[str],
     :param seeds: each robot's noise seed.
     :param poses: ``(N, 3)`` start poses, in ``map``.
     :param source: what to call the map in errors (its file).
+    :param place: the pitches to place the robots at, if no start poses were given.
+    :param fleet: the whole fleet the robots are part of (a glob replay of some of its
+        robots: their scans keep their live turns, :func:`scan_turns`); None: the robots.
     :returns: the world, with no contact yet.
     :raises ReplayError: if a start pose puts a body inside an obstacle or another robot.
     :raises ParameterError: if the scan configuration is refused.
     """
     world = World(grid, values['footprint_radius'], len(names), scan_config(values),
-                  list(seeds), values.get('publish_rate'), scan_turns(names))
+                  list(seeds), values.get('publish_rate'), scan_turns(names, fleet),
+                  slots=None if fleet is None else len(fleet))
     if place is not None:
         try:
             poses = world.place(poses, *place)

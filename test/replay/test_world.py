@@ -114,3 +114,65 @@ def test_a_robots_scan_ticks_do_not_depend_on_the_order_of_the_robot_list() -> N
     by_index, _ = cast_scans(plain, [np.zeros((ticks.size, 3))] * 10, ticks)
     assert [got[tuple(natural)][name] for name in natural] == [ix.tolist() for ix in by_index]
     assert scan_turns(['r' + '9' * 5000, 'r10', 'r9', 'r009x', 'r']) == [4, 3, 1, 2, 0]
+
+
+def _robots_bag(path: Path, names: list, start_ns: int) -> Path:
+    """Each robot drives forward at 0.1 m/s for 2 s (10 Hz Twist) from ``start_ns``."""
+    from diffdrive_ros.bag.cdr import FixedLayout
+    from diffdrive_ros.bag.writer import BagWriter
+
+    layout = FixedLayout('geometry_msgs/msg/Twist')
+    log = start_ns + 100 * MS * np.arange(20, dtype=np.int64)
+    with BagWriter(path) as writer:
+        for name in names:
+            writer.add_topic(f'/{name}/cmd_vel', 'geometry_msgs/msg/Twist')
+        for k in range(log.size):
+            for name in names:
+                writer.write_many(f'/{name}/cmd_vel', layout.encode_many(
+                    1, {'linear.x': [0.1], 'angular.z': [0.0]}), log[k:k + 1])
+    return path
+
+
+def _stamps(path: Path, topic: str) -> list:
+    from diffdrive_ros.bag.reader import BagReader
+
+    with BagReader(path) as bag:
+        return [(lambda s: s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec)(
+            bag.decode(m)) for m in bag.messages([topic])]
+
+
+def test_a_replay_of_part_of_a_fleet_scans_each_robot_at_its_live_ticks(
+        tmp_path: Path) -> None:
+    """
+    A live fleet of 4, a glob replay of 2 of them: their scan stamps are the live ones.
+
+    The bag's first command is at 1700000000.737 s, not on a period boundary; the live node
+    ticked from 37 ticks before it. The live stamps are the node's schedule
+    (``World.scans_due`` of the 4 robots on its ticks); the replay of all 4 and of robots 2
+    and 3 give the same. Failed before: the replay of 2 spread its phases over 2 robots (and
+    the grid was anchored at the replay's first tick, 40 ms off the live node's).
+    """
+    from diffdrive_ros.replay.run import fleet_replay
+
+    names = ['robot1', 'robot2', 'robot3', 'robot4']
+    t0 = 1_700_000_000 * 1_000_000_000 + 737 * MS
+    bag = _robots_bag(tmp_path / 'in', names, t0)
+    grid = load_map(ROOM)
+    got = {}
+    for label, topics in (('all', ['/robot*/cmd_vel']), ('part', ['/robot[23]/cmd_vel'])):
+        out = tmp_path / label
+        result = fleet_replay(str(bag), str(out), topics=topics, grid=grid,
+                              params=None, poses_given=False)
+        got[label] = {n: _stamps(out, f'/{n}/scan') for n in result.robots}
+        ticks = _stamps(out, '/robot2/odom')
+    assert sorted(got['part']) == ['robot2', 'robot3']
+    live = World(grid, 0.27, 4, ScanConfig(rate=10.0), tick_rate=50.0, turns=scan_turns(names))
+    before = [ticks[0] - k * 20 * MS for k in range(37, 0, -1)]
+    want = {n: [] for n in names}
+    for now in before + ticks:
+        for i in live.scans_due(now).tolist():
+            if now >= ticks[0]:
+                want[names[i]].append(now)
+    for name in ('robot2', 'robot3'):
+        assert got['part'][name] == want[name] and got['all'][name] == want[name], name
+    assert got['all'] == want
