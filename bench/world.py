@@ -32,14 +32,16 @@ CLOCK_MONOTONIC, which the child and this process share.
 The child (:func:`child`) measures over the window, in the node's own process: its CPU time
 (``time.process_time``: all threads, DDS included), the ticks its timer ran and the wall time
 of each, the robots scanned (the rows :meth:`~diffdrive_ros.core.world.World.scan` returned),
-the contacts begun (:attr:`~diffdrive_ros.core.world.World.contacts`) and the process CPU time
-(``time.process_time``: all threads, so work a stage hands to other threads counts; the table)
-and wall time (``perf_counter``: printed, and in ``--json``) of each stage of the tick:
+the contacts begun (:attr:`~diffdrive_ros.core.world.World.contacts`) and the CPU time of
+the thread that runs each stage (``time.thread_time``; the scan's on every thread that casts a
+share, :mod:`diffdrive_ros.core.scan_threads`, added up: stages that run at once on two threads
+are not counted twice; the table) and its wall time (``perf_counter``: printed, and in
+``--json``) of each stage of the tick:
 ``take`` (the raw takes of every ``cmd_vel``), ``decode`` (decoding and handing the commands
 over), ``step`` (the core's motion step without its collision hook), ``contact``
 (:meth:`~diffdrive_ros.core.world.World.move`), ``scan`` (the ray casts), ``encode`` (every
-output's and every scan's CDR) and ``publish`` (the rest of the tick: the raw publishes, and
-the polls of readers and services). The stages are timed by
+output's and every scan's CDR) and ``publish`` (the rest of the tick's process CPU, all
+threads: the raw publishes, the polls of readers and services, DDS's threads meanwhile). The stages are timed by
 wrapping those functions of the built node in the child (:class:`StageProbe`), the way
 ``bench/fleet.py`` does: the node itself carries no timing code (the probe's own clock reads,
 about 25 per tick, are in the figures). CPU rather than wall time for the stages: on a shared
@@ -121,7 +123,9 @@ class StageProbe:
     def __init__(self, node: Any) -> None:
         """Wrap the stages, say ``ready`` and start the thread that waits for the window."""
         self.totals = dict.fromkeys(STAGES + ('tick',), 0.0)  # wall, s
-        self.cpu = dict.fromkeys(STAGES + ('tick',), 0.0)  # process CPU (all threads), s
+        # the tick: process CPU (all threads); a stage: its thread's CPU (added up over threads)
+        self.cpu = dict.fromkeys(STAGES + ('tick',), 0.0)  # s
+        self._lock = threading.Lock()  # the scan stage runs on several threads at once
         self.found: set = set()
         self.ticks = 0
         self.scanned = 0
@@ -175,17 +179,20 @@ class StageProbe:
         func = getattr(owner, name, None)
         if func is None or not callable(func):
             return
-        totals, cpu = self.totals, self.cpu
+        totals, cpu, lock = self.totals, self.cpu, self._lock
 
         def timed(*args: Any, **kwargs: Any) -> Any:
-            t0, c0 = time.perf_counter(), time.process_time()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 out = func(*args, **kwargs)
             finally:
-                cpu[stage] += time.process_time() - c0
-                totals[stage] += time.perf_counter() - t0
+                spent, wall = time.thread_time() - c0, time.perf_counter() - t0
+                with lock:
+                    cpu[stage] += spent
+                    totals[stage] += wall
             if count:
-                self.scanned += len(out)
+                with lock:
+                    self.scanned += len(out)
             return out
 
         setattr(owner, name, timed)
@@ -522,9 +529,10 @@ _NOTE = ('{duration:g} s measured per case after every robot was heard and a {wa
          'as a share of one core. `scans/robot/s cast`: robots scanned per robot per second '
          'in the node; `received`: at the peer; `CPU per scan`: the scan stage per robot '
          'scanned (a tick late enough scans every robot, so the scan column per tick depends on '
-         'the ticks delivered, this does not). take ... publish: CPU time of the process '
-         '(all threads) per robot per tick (us) in each stage of the tick (`publish`: the rest '
-         'of the tick: raw publishes, polls). Goals (issue 28): 1000 in the hall >= 98 % of '
+         'the ticks delivered, this does not). take ... publish: CPU time per robot per '
+         'tick (us) in each stage of the tick, of the thread that runs it (`scan`: of every '
+         'thread that casts, added up; `publish`: the rest of the tick\'s process CPU, all '
+         'threads: raw publishes, polls, DDS). Goals (issue 28): 1000 in the hall >= 98 % of '
          'the ticks, scans >= 9.8 Hz, within 150 % of a core (stretch 100 %); 300 in the '
          'warehouse within 50 %.')
 

@@ -633,7 +633,7 @@ class World:
         return None
 
     def scan(self, poses: ArrayLike, robots: Optional[ArrayLike] = None,
-             method: str = 'march') -> np.ndarray:
+             method: str = 'march', *, advance: bool = True) -> np.ndarray:
         """
         Cast every listed robot's scan in one call, from the true poses; advance its noise.
 
@@ -646,6 +646,10 @@ class World:
         :param poses: ``(N, 3)`` true poses of every robot.
         :param robots: the robots to scan (indices); all by default.
         :param method: :data:`.raycast.METHODS`.
+        :param advance: advance the listed robots' noise streams (count the scan); False: the
+            world is only read, so several threads may cast shares of one tick's robots at
+            once, and the caller then counts them with :meth:`advance_scans`
+            (:class:`.scan_threads.ScanThreads`).
         :returns: ``(M, B)`` ranges (m), REP 117 out-of-range values.
         :raises ValueError: if the world has no scan.
         """
@@ -671,9 +675,20 @@ class World:
             ranges = np.where(ret, noisy, ranges)
         if not cfg.use_inf:
             ranges = np.where(ranges == np.inf, cfg.no_return, ranges)
-        self._scans = self._scans.copy()
-        self._scans[sel] += np.uint64(1)
+        if advance:
+            self.advance_scans(sel)
         return ranges
+
+    def advance_scans(self, robots: ArrayLike) -> None:
+        """
+        Count a scan of each listed robot: its next scan draws the next noise (``k + 1``).
+
+        :meth:`scan` does it, unless told not to (shares of a tick cast on several threads).
+
+        :param robots: robot indices, each once.
+        """
+        self._scans = self._scans.copy()
+        self._scans[np.asarray(robots, dtype=np.int64)] += np.uint64(1)
 
     def reseed(self, robots: ArrayLike, seeds: Sequence[int]) -> None:
         """

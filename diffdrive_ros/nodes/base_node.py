@@ -206,9 +206,10 @@ class BaseNode(SpecNode):
         """Take the commands, step the simulator over the measured dt and publish."""
         now = self._clock.now().nanoseconds
         out = self.simulator.step(now * 1e-9, self.intake.tick(now))
-        if self.world is not None:
-            self.world.tick(now, out)
-        self._publish(out, now)
+        if self.world is None:
+            self._publish(out, now)
+        else:  # the outputs go out while the scan is cast, as in fleet_node
+            self.world.tick(now, out, lambda: self._publish(out, now))
 
     def _publish(self, out: StepOutput, now: int) -> None:
         """Publish a tick's output through the fleet's path (:class:`NodeOutputs`, N = 1)."""

@@ -257,9 +257,10 @@ class FleetNode(SpecNode):
         self._poll_services()
         self.outputs.look_for_readers()
         out = self.simulator.step(now * 1e-9, dt)
-        if self.world is not None:
-            self.world.tick(now, out)
-        self._publish(out, now)
+        if self.world is None:
+            self._publish(out, now)
+        else:  # the outputs go out while the scans are cast
+            self.world.tick(now, out, lambda: self._publish(out, now))
 
     def _publish(self, out: StepOutput, now: int) -> None:
         """Publish a tick's output (:class:`NodeOutputs`, the path ``base_node`` uses too)."""

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import contact, raycast
+from diffdrive_ros.core.scan_threads import ScanThreads
 from diffdrive_ros.core.geometry import quaternion_problem, quaternion_to_yaw, yaw_to_quaternion
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
@@ -251,6 +252,8 @@ class NodeWorld:
             self._scan_pubs = [writer.publish_raw for writer in writers]
             self._scan_counts = [writer.get_subscription_count for writer in writers]
             self._label_scans(params)
+        #: The tick's scan casts, shared with ``scan.threads - 1`` worker threads.
+        self.casts = ScanThreads(world, params['scan.threads'] if scan is not None else 1)
         self._logged_contacts = 0
         self._last_log = None
         self._true_poses: Optional[np.ndarray] = None
@@ -367,12 +370,21 @@ class NodeWorld:
         m[robots] = 0.0
         self.world.map_to_odom = m
 
-    def tick(self, now: int, out: Any) -> None:
+    def tick(self, now: int, out: Any, meanwhile: Optional[Callable[[], None]] = None) -> None:
         """
-        After a step: apply ``initialpose`` requests, publish due scans, log contacts.
+        After a step: apply ``initialpose`` requests, cast and publish due scans, log contacts.
+
+        The due scans are cast from the new poses (after the ``initialpose`` requests), on
+        ``scan.threads`` threads (:class:`~diffdrive_ros.core.scan_threads.ScanThreads`):
+        the workers start, ``meanwhile`` runs on this thread (the node publishes its odometry,
+        joint states and tf, map -> odom included), then this thread casts what is left and
+        publishes the scans. So the messages, their stamps and their order are the same with
+        one thread or several. A worker's exception is logged in one line, once; the scans are
+        then cast on this thread alone.
 
         :param now: the tick time, ns.
         :param out: the step's :class:`~diffdrive_ros.core.base.StepOutput` (one robot or N).
+        :param meanwhile: what the node does while the workers cast (its outputs), or None.
         """
         self._ticks += 1
         if self._io is not None:
@@ -383,10 +395,20 @@ class NodeWorld:
         self._true_poses = true_poses
         due = self.world.scans_due(now) if self._scan_pubs else ()
         if len(due):  # the robots whose turn it is (staggered), in one cast and one encoding
+            self.casts.start(true_poses, due)
+        try:
+            if meanwhile is not None:
+                meanwhile()
+        finally:
+            ranges = self.casts.finish() if len(due) else None
+            failure = self.casts.take_failure()
+            if failure is not None:
+                self._logger.error(f'scan thread: {failure}; the scans are cast on the '
+                                   "tick's thread alone from now on")
+        if len(due):
             # every due robot is cast (its noise draws as in replay, read or not); only those
             # whose writer a reader matches now are encoded and written (a count costs a
             # fifteenth of a write; a reader that comes gets the robot's next scan)
-            ranges = self.world.scan(true_poses, due)
             counts = self._scan_counts
             read = [k for k, i in enumerate(due.tolist()) if counts[i]() > 0]
             if read:
@@ -444,7 +466,9 @@ class NodeWorld:
 
         The ticks log a changed count at most every 5 s; this line makes the log end with the
         run's final count, so a tool reading it (``demo --world``) need not wait 5 s for it.
+        The scan workers end (:meth:`~diffdrive_ros.core.scan_threads.ScanThreads.close`).
         """
+        self.casts.close()
         self._log_contacts(None)
 
     def _log_contacts(self, now: Optional[int]) -> None:

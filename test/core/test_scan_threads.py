@@ -1,0 +1,151 @@
+"""
+A tick's scans cast on several threads (core.scan_threads): the same bytes as on one, or a line.
+
+No ROS. The fleets are random robots in the warehouse (seen by each other, with noise), cast
+by one ``World.scan`` call and by :class:`ScanThreads` with 1 to 4 threads and several chunk
+sizes, on numba and on numpy: the ranges must be the same bits, and so must the noise of the
+scans that follow (each robot's scan counted once). A worker that raises is reported in one
+line, its chunk cast on the caller, and the workers stop; close ends the worker threads.
+"""
+
+from pathlib import Path
+import threading
+import time
+
+from diffdrive_ros.core import raycast
+from diffdrive_ros.core.scan_threads import ScanThreads
+from diffdrive_ros.core.world import free_places, ScanConfig, World
+from diffdrive_ros.world.mapfile import load_map
+import numpy as np
+import pytest
+
+MAPS = Path(__file__).resolve().parents[2] / 'maps'
+WAREHOUSE = load_map(MAPS / 'warehouse.yaml')
+N = 120
+SCAN = ScanConfig(range_max=12.0, noise_stddev=0.01)
+ENGINES = [False] + ([None] if raycast.jit_available() else [])
+
+
+def _worlds(count: int = N):
+    """Two equal worlds of ``count`` robots on free places of the warehouse, and the poses."""
+    poses, _ = free_places(WAREHOUSE, 0.27, count, 1.0)
+    rng = np.random.default_rng(7)
+    poses[:, 2] = rng.uniform(-np.pi, np.pi, count)
+    seeds = list(range(count))
+    return (World(WAREHOUSE, 0.27, count, SCAN, seeds), World(WAREHOUSE, 0.27, count, SCAN,
+                                                              seeds), poses)
+
+
+@pytest.fixture(params=ENGINES, ids=lambda jit: 'numpy' if jit is False else 'numba')
+def engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch):
+    """Run the world's casts on numpy or numba (``raycast.cast``'s ``jit``)."""
+    cast = raycast.cast
+    monkeypatch.setattr(raycast, 'cast', lambda *a, **k: cast(*a, **{**k, 'jit': request.param}))
+    return request.param
+
+
+@pytest.mark.parametrize('threads, chunk', [(1, 8), (2, 1), (2, 8), (2, 1000), (4, 3)])
+def test_threads_give_the_bits_of_one_call_and_count_each_scan_once(
+        engine, threads: int, chunk: int) -> None:
+    """Three ticks of due robots (all, a share, one): the same bytes as World.scan's."""
+    one, shared, poses = _worlds()
+    casts = ScanThreads(shared, threads, chunk)
+    try:
+        for due in (np.arange(N), np.arange(17, 70), np.array([5]), np.arange(N)):
+            expected = one.scan(poses, due)
+            casts.start(poses, due)
+            got = casts.finish()
+            assert got.dtype == expected.dtype and got.shape == expected.shape
+            assert got.tobytes() == expected.tobytes()  # noise included: counts advanced once
+    finally:
+        casts.close()
+    assert casts.failure is None
+
+
+def test_the_caller_may_change_its_poses_while_the_workers_cast() -> None:
+    """start copies the poses: moving the caller's array meanwhile changes no range."""
+    one, shared, poses = _worlds()
+    expected = one.scan(poses, np.arange(N))
+    casts = ScanThreads(shared, 2)
+    mine = poses.copy()
+    try:
+        casts.start(mine, np.arange(N))
+        mine[:] += 1.0
+        assert casts.finish().tobytes() == expected.tobytes()
+    finally:
+        casts.close()
+
+
+def test_a_worker_that_raises_is_one_line_its_chunk_cast_here_and_the_workers_stop() -> None:
+    """
+    The first chunk a worker takes raises: the tick still returns every range, exact.
+
+    The failure is one line, given once by take_failure; the worker thread has ended, and the
+    next tick casts on the caller alone, as with one thread.
+    """
+    one, shared, poses = _worlds()
+    scan = shared.scan
+    main = threading.get_ident()
+
+    def failing(*args, **kwargs):
+        if threading.get_ident() != main:
+            raise RuntimeError('a kernel went wrong\nsecond line')
+        return scan(*args, **kwargs)
+
+    shared.scan = failing
+    casts = ScanThreads(shared, 2, chunk=4)
+    before = {t.ident for t in threading.enumerate()}
+    try:
+        for due in (np.arange(N), np.arange(N)):
+            expected = one.scan(poses, due)
+            casts.start(poses, due)
+            assert casts.finish().tobytes() == expected.tobytes()
+        assert casts.failure == 'RuntimeError: a kernel went wrong'
+        assert casts.take_failure() == casts.failure and casts.take_failure() is None
+        assert not [t for t in threading.enumerate()
+                    if t.name.startswith('scan') and t.ident not in before]
+    finally:
+        casts.close()
+
+
+def test_an_error_in_a_cast_propagates_as_world_scans_once_the_workers_finish() -> None:
+    """A bad index raises as World.scan would (after the workers stop); the next tick casts."""
+    _, shared, poses = _worlds()
+    casts = ScanThreads(shared, 2)
+    bad = poses.copy()
+    try:
+        casts.start(bad, np.array([0, N + 5]))  # an index past the fleet
+        with pytest.raises(IndexError):
+            casts.finish()
+        casts.start(poses, np.arange(N))  # the next tick is a good one
+        assert casts.finish().shape == (N, SCAN.angles.size)
+    finally:
+        casts.close()
+
+
+def test_close_ends_the_worker_threads_promptly() -> None:
+    """The workers exit on close (idle, or after the chunk they hold): no thread is left."""
+    _, shared, poses = _worlds()
+    casts = ScanThreads(shared, 3)
+    casts.start(poses, np.arange(N))
+    casts.finish()
+    workers = [t for t in threading.enumerate() if t.name.startswith('scan')]
+    assert len(workers) == 2
+    start = time.monotonic()
+    casts.close()
+    casts.close()  # twice is harmless
+    assert all(not t.is_alive() for t in workers)
+    assert time.monotonic() - start < 30.0  # a hang guard, not a speed bound
+    casts.start(poses, np.arange(N))  # after close: the caller alone
+    assert casts.finish().shape == (N, SCAN.angles.size)
+
+
+def test_one_thread_starts_none_and_bad_counts_are_refused() -> None:
+    """threads=1 is the caller alone; threads or chunk below 1 is a ValueError naming them."""
+    _, shared, _ = _worlds(4)
+    before = threading.active_count()
+    ScanThreads(shared, 1).close()
+    assert threading.active_count() == before
+    for threads, chunk in ((0, 8), (2, 0)):
+        with pytest.raises(ValueError, match='threads .* and chunk .* must be >= 1'):
+            ScanThreads(shared, threads, chunk)
