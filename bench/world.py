@@ -41,12 +41,12 @@ are not counted twice; the table) and its wall time (``perf_counter``: printed, 
 over), ``step`` (the core's motion step without its collision hook), ``contact``
 (:meth:`~diffdrive_ros.core.world.World.move`), ``scan`` (the ray casts), ``encode`` (every
 output's and every scan's CDR) and ``publish`` (the rest of the tick's process CPU, all
-threads: the raw publishes, the polls of readers and services, DDS's threads meanwhile). The stages are timed by
-wrapping those functions of the built node in the child (:class:`StageProbe`), the way
-``bench/fleet.py`` does: the node itself carries no timing code (the probe's own clock reads,
-about 25 per tick, are in the figures). CPU rather than wall time for the stages: on a shared
-machine a stage's wall time holds the waits for a core. Then the child stops as on SIGINT, and
-this process notes its exit code and how long it took.
+threads: the raw publishes, the polls of readers and services, DDS's threads meanwhile). The
+stages are timed by wrapping those functions of the built node in the child
+(:class:`StageProbe`), the way ``bench/fleet.py`` does: the node itself carries no timing code
+(the probe's own clock reads, about 25 per tick, are in the figures). CPU rather than wall time
+for the stages: on a shared machine a stage's wall time holds the waits for a core. Then the
+child stops as on SIGINT, and this process notes its exit code and how long it took.
 
 ``--before REV`` (a commit, exported with ``git archive``) or ``--before DIR`` (an older
 checkout): the same cases for that tree's fleet_node too, interleaved with this one (the order
@@ -531,7 +531,7 @@ _NOTE = ('{duration:g} s measured per case after every robot was heard and a {wa
          'scanned (a tick late enough scans every robot, so the scan column per tick depends on '
          'the ticks delivered, this does not). take ... publish: CPU time per robot per '
          'tick (us) in each stage of the tick, of the thread that runs it (`scan`: of every '
-         'thread that casts, added up; `publish`: the rest of the tick\'s process CPU, all '
+         "thread that casts, added up; `publish`: the rest of the tick's process CPU, all "
          'threads: raw publishes, polls, DDS). Goals (issue 28): 1000 in the hall >= 98 % of '
          'the ticks, scans >= 9.8 Hz, within 150 % of a core (stretch 100 %); 300 in the '
          'warehouse within 50 %.')

@@ -147,7 +147,7 @@ class ScanThreads:
         self._out[a:b] = self.world.scan(self._poses, self._due[a:b], advance=False)
 
     def _work(self) -> None:
-        """A worker's loop: chunks from the front until the ends meet; an error keeps its chunk."""
+        """Cast chunks from the front until the ends meet (a worker); an error keeps its chunk."""
         while True:
             got = self._claim(front=True)
             if got is None:

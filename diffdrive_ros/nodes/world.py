@@ -40,8 +40,8 @@ from pathlib import Path
 from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import contact, raycast
-from diffdrive_ros.core.scan_threads import ScanThreads
 from diffdrive_ros.core.geometry import quaternion_problem, quaternion_to_yaw, yaw_to_quaternion
+from diffdrive_ros.core.scan_threads import ScanThreads
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import scan_turns, World

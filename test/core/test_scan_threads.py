@@ -63,7 +63,7 @@ def test_threads_give_the_bits_of_one_call_and_count_each_scan_once(
 
 
 def test_the_caller_may_change_its_poses_while_the_workers_cast() -> None:
-    """start copies the poses: moving the caller's array meanwhile changes no range."""
+    """Start copies the poses: moving the caller's array meanwhile changes no range."""
     one, shared, poses = _worlds()
     expected = one.scan(poses, np.arange(N))
     casts = ScanThreads(shared, 2)
