@@ -20,6 +20,14 @@ and stamps are those of one thread; only the wall time of a tick changes. On one
 threads take turns (a switch or two per tick). With numpy alone (no numba) the cast holds the
 GIL for most of its time (Python between the array operations), so a worker overlaps less.
 
+**The GIL between the kernels.** A worker needs the GIL for the Python around its kernels (a
+few short stretches per chunk), and a thread waiting for it gets it only when the holder lets
+go: at once if the holder waits or calls code that releases it, else after the interpreter's
+switch interval (5 ms by default). The caller's meanwhile is mostly Python (the nodes' publish
+loops), so with 5 ms a worker waited most of the meanwhile before its first chunk. From
+:meth:`ScanThreads.start` to the end of :meth:`ScanThreads.finish` the interval is
+:data:`SWITCH_S` (``sys.setswitchinterval``), then put back as it was.
+
 A worker that raises is not lost and does not hang :meth:`finish`: its unfinished chunk is cast
 on the calling thread, the workers stop for good (every later tick casts on the caller alone,
 as with ``threads=1``), and :attr:`failure` says what happened in one line, once, for the
@@ -30,6 +38,7 @@ finish what they hold first).
 
 from concurrent.futures import Future, ThreadPoolExecutor
 import math
+import sys
 import threading
 from typing import List, Optional, Tuple
 
@@ -38,6 +47,8 @@ from numpy.typing import ArrayLike
 
 #: The fewest robots a thread takes at once (about 0.5 ms of casting in the 160 m hall).
 CHUNK = 8
+#: The interpreter's switch interval while workers cast, s (Python's default: 5 ms).
+SWITCH_S = 0.0002
 
 
 class ScanThreads:
@@ -72,6 +83,7 @@ class ScanThreads:
         self._front = self._back = 0
         self._lost: List[Tuple[int, int]] = []
         self._stop = False  # a worker failed: the workers take no more chunks
+        self._switch: Optional[float] = None  # the switch interval before start, to put back
 
     def start(self, poses: ArrayLike, robots: ArrayLike) -> None:
         """
@@ -87,6 +99,8 @@ class ScanThreads:
         self._lost = []
         self._futures = []
         if self._pool is not None and self._due.size:
+            self._switch = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._switch, SWITCH_S))
             self._futures = [self._pool.submit(self._work) for _ in range(self.threads - 1)]
 
     def finish(self) -> np.ndarray:
@@ -105,6 +119,9 @@ class ScanThreads:
         finally:
             errors = [f.exception() for f in self._futures]  # waits for the chunks they hold
             self._futures = []
+            if self._switch is not None:
+                sys.setswitchinterval(self._switch)
+                self._switch = None
         failed = [e for e in errors if e is not None]
         if failed:
             err = failed[0]

@@ -9,11 +9,12 @@ line, its chunk cast on the caller, and the workers stop; close ends the worker 
 """
 
 from pathlib import Path
+import sys
 import threading
 import time
 
 from diffdrive_ros.core import raycast
-from diffdrive_ros.core.scan_threads import ScanThreads
+from diffdrive_ros.core.scan_threads import ScanThreads, SWITCH_S
 from diffdrive_ros.core.world import free_places, ScanConfig, World
 from diffdrive_ros.world.mapfile import load_map
 import numpy as np
@@ -149,3 +150,26 @@ def test_one_thread_starts_none_and_bad_counts_are_refused() -> None:
     for threads, chunk in ((0, 8), (2, 0)):
         with pytest.raises(ValueError, match='threads .* and chunk .* must be >= 1'):
             ScanThreads(shared, threads, chunk)
+
+
+def test_the_switch_interval_is_short_while_workers_cast_and_put_back_after() -> None:
+    """From start to finish the GIL changes hands within SWITCH_S; then the old interval."""
+    _, shared, poses = _worlds()
+    seen = []
+    scan = shared.scan
+
+    def spy(*args, **kwargs):
+        seen.append(sys.getswitchinterval())
+        return scan(*args, **kwargs)
+
+    shared.scan = spy
+    old = sys.getswitchinterval()
+    casts = ScanThreads(shared, 2, chunk=4)
+    try:
+        casts.start(poses, np.arange(N))
+        assert sys.getswitchinterval() == pytest.approx(min(old, SWITCH_S))
+        casts.finish()
+    finally:
+        casts.close()
+    assert seen and all(value == pytest.approx(min(old, SWITCH_S)) for value in seen)
+    assert sys.getswitchinterval() == old
