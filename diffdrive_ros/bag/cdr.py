@@ -402,7 +402,7 @@ class ScatterLayout:
             offsets = np.asarray(offsets, dtype=np.int64)
             index = offsets[:, None] + np.arange(width)
             self._leaves[name] = (index, dtype, k)
-            code = _STRUCT_CODES.get((dtype.kind, dtype.itemsize))
+            code = STRUCT_CODES.get((dtype.kind, dtype.itemsize))
             if code is not None and offsets.size * k <= _PACKED:
                 self._packers[name] = ([(int(o), struct.Struct('<' + code * k))
                                         for o in offsets.tolist()], k)
@@ -445,6 +445,19 @@ class ScatterLayout:
                 offsets = [layout.leaves[pattern.format(i) + rest][0] for i in range(count)]
                 leaves[rest] = (np.array(offsets), dtype, k)
         return cls(layout.template, leaves, np.array([0, layout.size]))
+
+    def leaf(self, name: str) -> Tuple[np.ndarray, np.dtype, int]:
+        """
+        Return a leaf's ``(offsets (N,), dtype, values per leaf k)``.
+
+        :param name: the leaf name.
+        :raises CdrError: on an unknown leaf name.
+        """
+        try:
+            index, dtype, k = self._leaves[name]
+        except KeyError:
+            raise CdrError(f"no numeric field '{name}' in this layout") from None
+        return index[:, 0], dtype, k
 
     def encode(self, columns: Mapping[str, Any]) -> np.ndarray:
         """
@@ -492,9 +505,9 @@ class ScatterLayout:
 
 
 #: numpy (kind, itemsize) -> struct code, for :class:`ScatterLayout`'s packed leaves.
-_STRUCT_CODES = {('f', 4): 'f', ('f', 8): 'd', ('i', 1): 'b', ('i', 2): 'h', ('i', 4): 'i',
-                 ('i', 8): 'q', ('u', 1): 'B', ('u', 2): 'H', ('u', 4): 'I', ('u', 8): 'Q',
-                 ('b', 1): '?'}
+STRUCT_CODES = {('f', 4): 'f', ('f', 8): 'd', ('i', 1): 'b', ('i', 2): 'h', ('i', 4): 'i',
+                ('i', 8): 'q', ('u', 1): 'B', ('u', 2): 'H', ('u', 4): 'I', ('u', 8): 'Q',
+                ('b', 1): '?'}
 #: The most values a leaf may hold in all to be packed with struct.
 _PACKED = 8
 

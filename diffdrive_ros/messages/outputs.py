@@ -23,6 +23,8 @@ lives there), and :class:`ScanEncoder` writes the robots' ``sensor_msgs/LaserSca
 import copy
 from dataclasses import replace
 from functools import cached_property
+import operator
+import struct
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.bag import cdr
@@ -74,6 +76,98 @@ def transform_columns(stamp_ns: Any, pose: np.ndarray, prefix: str = '') -> Dict
         prefix + 'transform.rotation.z': qz,
         prefix + 'transform.rotation.w': qw})
     return columns
+
+
+# The scalar twins of the three column functions above, for one message of one robot (the
+# N = 1 fast path of FleetEncoder, :class:`OnePacker`): the same leaves, in the same order, as
+# a flat tuple of Python numbers. test/messages/test_outputs.py holds their bytes equal.
+
+
+def odometry_values(stamp_ns: int, pose: Sequence[float], v: float, omega: float) -> tuple:
+    """Return :func:`odometry_columns`' leaves of one pose ``(x, y, yaw)``, in its order."""
+    x, y, yaw = pose
+    _, _, qz, qw = yaw_to_quaternion(yaw)
+    sec, nanosec = divmod(stamp_ns, NS_PER_S)
+    return sec, nanosec, x, y, qz, qw, v, omega
+
+
+def joint_state_values(stamp_ns: int, angles: Sequence[float], speeds: Sequence[float],
+                       efforts: Sequence[float]) -> tuple:
+    """Return :func:`joint_state_columns`' leaves of one base (``[left, right]`` each)."""
+    sec, nanosec = divmod(stamp_ns, NS_PER_S)
+    return (sec, nanosec, *angles, *speeds, *efforts)
+
+
+def transform_values(stamp_ns: int, pose: Sequence[float]) -> tuple:
+    """Return :func:`transform_columns`' leaves of one pose ``(x, y, yaw)``, in its order."""
+    x, y, yaw = pose
+    _, _, qz, qw = yaw_to_quaternion(yaw)
+    sec, nanosec = divmod(stamp_ns, NS_PER_S)
+    return sec, nanosec, x, y, qz, qw
+
+
+class OnePacker:
+    """
+    Pack one message of a layout with one ``struct`` call: the N = 1 twin of its ``encode``.
+
+    Each message a node publishes for one robot is its template with a few numbers written in
+    (a stamp, a pose, a twist). :meth:`cdr.ScatterLayout.encode` writes them through a dict of
+    columns, leaf by leaf; here one ``struct.Struct`` spans the whole message, the template's
+    bytes between the numbers as ``s`` fields, so a message is one C call (a tenth of the
+    Python a tick runs for one base). The same bytes (test/messages/test_outputs.py).
+
+    :param layout: a layout of one message (``concat`` of one) or of one message of ``m``
+        repeated parts (``repeated``: the transforms of one TFMessage).
+    :param leaves: the leaves given, in the order of the values of :meth:`pack`.
+    :raises ValueError: if the layout holds more than one message, or a leaf has no struct code.
+    """
+
+    def __init__(self, layout: cdr.ScatterLayout, leaves: Sequence[str]) -> None:
+        """Compile the struct: the leaves' values in offset order, the template between."""
+        if layout.starts.size != 2:
+            raise ValueError('OnePacker: the layout holds more than one message')
+        template = layout.template.tobytes()
+        spots = []  # (offset, size, code, part, leaf position)
+        width = 0  # values per part
+        for name in leaves:
+            offsets, dtype, k = layout.leaf(name)
+            code = cdr.STRUCT_CODES[(dtype.kind, dtype.itemsize)]
+            for part, offset in enumerate(offsets.tolist()):
+                for e in range(k):
+                    spots.append((offset + e * dtype.itemsize, dtype.itemsize, code, part,
+                                  width + e))
+            width += k
+        count = len(spots)
+        fmt, order, chunks, at = ['<'], [], [], 0
+        for offset, size, code, part, position in sorted(spots):
+            if offset < at:
+                raise ValueError('OnePacker: two leaves overlap')
+            if offset > at:
+                fmt.append(f'{offset - at}s')
+                order.append(count + len(chunks))
+                chunks.append(template[at:offset])
+            fmt.append(code)
+            order.append(part * width + position)  # values are given part after part
+            at = offset + size
+        if at < len(template):
+            fmt.append(f'{len(template) - at}s')
+            order.append(count + len(chunks))
+            chunks.append(template[at:])
+        self._struct = struct.Struct(''.join(fmt))
+        self._chunks = tuple(chunks)
+        self._order = operator.itemgetter(*order)
+        #: How many values :meth:`pack` takes.
+        self.count = count
+
+    def pack(self, values: tuple) -> bytes:
+        """
+        Return the message with ``values`` written in.
+
+        :param values: each part's leaves in the order given, part after part (a flat tuple
+            of :attr:`count` Python numbers).
+        :raises struct.error: on a value the struct refuses (e.g. a stamp beyond int32).
+        """
+        return self._struct.pack(*self._order(values + self._chunks))
 
 
 def odometry_layout(frames: OutputFrames, truth: bool = False,
@@ -470,6 +564,7 @@ class FleetEncoder:
         joints = LabelShapes(lambda labels: joint_state_layout(replace(first,
                                                                        joints=tuple(labels))))
         self.joints = cdr.ScatterLayout.concat([joints(list(f.joints)) for f in frames])
+        self._packers: Dict[str, OnePacker] = {}  # N = 1: each layout's, on first use
 
     def _relabel(self, odom: str, child: str) -> OutputFrames:
         return replace(self.frames[0], odom_frame=odom, base_frame=child, footprint_frame='')
@@ -592,3 +687,89 @@ class FleetEncoder:
         if self.tf_map_frame is not None:
             columns.update(transform_columns(stamp_ns, map_to_odom, 'transforms[1].'))
         return self.robot_tf.encode(columns)
+
+    # -- one robot (``base_node``, N = 1): the same messages, each one struct call ------------
+
+    def _packer(self, name: str) -> OnePacker:
+        """Return the :class:`OnePacker` of layout ``name`` (built on first use; N = 1)."""
+        packer = self._packers.get(name)
+        if packer is None:
+            if self.count != 1:
+                raise ValueError(f'FleetEncoder: {self.count} robots, the scalar path is N = 1')
+            one = np.zeros((1, 3))
+            if name in ('odom', 'truth'):
+                leaves = list(odometry_columns(0, one, one[:, 0], one[:, 0]))
+            elif name == 'joints':
+                leaves = list(joint_state_columns(0, one[:, :2], one[:, :2], one[:, :2]))
+            elif name in ('tf', 'map_tf'):  # the parts of one TFMessage, part after part
+                leaves = list(transform_columns(0, one))
+            else:  # robot_tf, robot_map_tf: transforms[0] (and [1]) of the one TFMessage
+                parts = 2 if name == 'robot_tf' and self.tf_map_frame is not None else 1
+                leaves = [leaf for k in range(parts)
+                          for leaf in transform_columns(0, one, f'transforms[{k}].')]
+            packer = self._packers[name] = OnePacker(getattr(self, name), leaves)
+        return packer
+
+    def odometry_one(self, stamp_ns: int, pose: Sequence[float], v: float, omega: float,
+                     truth: bool = False) -> bytes:
+        """
+        Return the one robot's Odometry: :meth:`odometry`'s bytes for N = 1, one struct call.
+
+        :param stamp_ns: the stamp, ns.
+        :param pose: ``(x, y, yaw)``, Python floats.
+        :param v: the linear velocity.
+        :param omega: the angular velocity.
+        :param truth: the ground-truth labels.
+        """
+        try:
+            return self._packer('truth' if truth else 'odom').pack(
+                odometry_values(stamp_ns, pose, v, omega))
+        except (struct.error, OverflowError, TypeError):  # what numpy makes of it
+            return self.odometry(stamp_ns, np.array([pose], dtype=float), np.array([v]),
+                                 np.array([omega]), truth).tobytes()
+
+    def joint_states_one(self, stamp_ns: int, angles: Sequence[float], speeds: Sequence[float],
+                         efforts: Sequence[float]) -> bytes:
+        """Return the one robot's JointState: :meth:`joint_states`' bytes for N = 1."""
+        try:
+            return self._packer('joints').pack(
+                joint_state_values(stamp_ns, angles, speeds, efforts))
+        except (struct.error, OverflowError, TypeError):
+            return self.joint_states(stamp_ns, np.array([angles], dtype=float),
+                                     np.array([speeds], dtype=float),
+                                     np.array([efforts], dtype=float)).tobytes()
+
+    def transforms_one(self, stamp_ns: int, pose: Sequence[float],
+                       map_to_odom: Optional[Sequence[float]] = None, odom: bool = True,
+                       per_robot: bool = False) -> bytes:
+        """
+        Return the one robot's TFMessage: the bytes of :meth:`transforms` for N = 1.
+
+        ``per_robot``: those of :meth:`robot_transforms` (``tf_topic: tf``), which for one
+        robot are the same message, laid out by its own layout.
+
+        :param stamp_ns: the stamp, ns.
+        :param pose: odom -> base ``(x, y, yaw)``.
+        :param map_to_odom: with a world, map -> odom ``(x, y, yaw)``.
+        :param odom: False: map -> odom alone (``enable_odom_tf: false``).
+        :param per_robot: the layout of :meth:`robot_transforms`.
+        """
+        if not odom:
+            name = 'robot_map_tf' if per_robot else 'map_tf'
+        else:
+            name = 'robot_tf' if per_robot else 'tf'
+        try:
+            if not odom:
+                values = transform_values(stamp_ns, map_to_odom)
+            elif self.tf_map_frame is not None:
+                values = transform_values(stamp_ns, pose) + transform_values(stamp_ns,
+                                                                             map_to_odom)
+            else:
+                values = transform_values(stamp_ns, pose)
+            return self._packer(name).pack(values)
+        except (struct.error, OverflowError, TypeError):
+            rows = np.array([pose], dtype=float)
+            other = None if map_to_odom is None else np.array([map_to_odom], dtype=float)
+            if per_robot:
+                return self.robot_transforms(stamp_ns, rows, other, odom).tobytes()
+            return self.transforms(stamp_ns, rows, other, odom)

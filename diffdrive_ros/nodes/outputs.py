@@ -52,6 +52,7 @@ spike), and a tick whose output is not finite publishes nothing for that robot; 
 publish as usual.
 """
 
+import math
 from typing import Any, List, Mapping, Optional, Sequence
 
 from diffdrive_ros.core.imu import Imu as ImuModel
@@ -338,6 +339,16 @@ class NodeOutputs:
         Every robot's at each tick up to :data:`ASKED_PER_TICK` robots, else each robot's
         about once a second.
         """
+        if self._alone:  # base_node: its one robot's writers, each tick
+            odom, joints, truth = self._counts[0]
+            self._odom_read[0] = odom() > 0
+            self._joints_read[0] = joints() > 0
+            self._truth_wanted[0] = truth() > 0
+            if self._imu_counts:
+                self._imu_read[0] = self._imu_counts[0]() > 0
+            if self._tf_counts:
+                self._tf_read[0] = self._tf_counts[0]() > 0
+            return
         n = len(self.robots)
         share = min(n, max(ASKED_PER_TICK, -(-n // self._per_second)))
         first = self._asked
@@ -370,6 +381,9 @@ class NodeOutputs:
             robot (or the one count); a count that grew is reported.
         :param map_to_odom: with a world, the ``(N, 3)`` map -> odom transforms.
         """
+        if self._alone:  # base_node: the scalar twin (the same writes)
+            self._publish_one(out, now, recoveries, map_to_odom)
+            return
         recoveries = np.atleast_1d(recoveries)
         recovered = recoveries != self._recoveries
         pose, v, omega, angles, speeds, efforts = _rows(out)
@@ -435,6 +449,60 @@ class NodeOutputs:
                 for i, data in zip(which, enc.pick(enc.truth, enc.odometry(
                         now, true_pose, true_v, true_omega, truth=True), which)):
                     send[i](data)
+
+    def _publish_one(self, out: Any, now: int, recoveries: int,
+                     map_to_odom: Optional[np.ndarray] = None) -> None:
+        """
+        Publish one tick of ``base_node``'s robot: :meth:`publish` for N = 1, in scalars.
+
+        The twin of :meth:`publish` for one robot, kept beside it for speed (as
+        ``BaseSimulator`` beside ``FleetSimulator``): the same rules and the same bytes (the
+        encoder's scalar path, :meth:`FleetEncoder.odometry_one`...), in Python numbers
+        rather than arrays of one, about a third of the CPU a cold tick spent here.
+        test/nodes/test_outputs.py holds base_node's bytes (this path) and each fleet robot's
+        (:meth:`publish`) equal to the same rclpy reference, tick by tick, and
+        test/messages/test_outputs.py the encoder's two paths equal.
+
+        :param out: the step's :class:`~diffdrive_ros.core.base.StepOutput` (scalars).
+        :param now: the tick time, ns.
+        :param recoveries: the simulator's count of recoveries from a non-finite state.
+        :param map_to_odom: with a world, the ``(1, 3)`` map -> odom transform.
+        """
+        pose = out.pose.tolist()
+        v, omega = out.v, out.omega
+        angles, speeds = out.wheel_angles.tolist(), out.wheel_speeds.tolist()
+        efforts = out.wheel_efforts.tolist()
+        if recoveries != self._recoveries[0]:
+            self._recoveries[0] = recoveries
+            if not self._unreported[0]:
+                self._recovered_at = (now, np.array(pose))
+            self._unreported[0] = True
+            self.forget([0])
+        if self._unreported[0]:
+            self._report_recovery()
+        isfinite = math.isfinite
+        finite = all(isfinite(x) for x in (*pose, v, omega, *angles, *speeds, *efforts))
+        if not finite:
+            self._logger.error('simulator produced a non-finite value; nothing published '
+                               'this tick', throttle_duration_sec=_THROTTLE_S)
+        enc = self.encoder
+        if finite and self._odom_read[0]:
+            self._send_odom[0](enc.odometry_one(now, pose, v, omega))
+        if finite and self._joints_read[0]:
+            self._send_joints[0](enc.joint_states_one(now, angles, speeds, efforts))
+        odom = self._node.params['enable_odom_tf']
+        if finite and self._send_tf and (odom or enc.map_to_odom) and self._tf_read[0]:
+            self._send_tf[0](enc.transforms_one(
+                now, pose, None if map_to_odom is None else map_to_odom[0].tolist(),
+                bool(odom), self.tf_per_robot))
+        if self.imu is not None:
+            self._publish_imu(out, now, np.array([finite]))
+        if self._truth_wanted[0]:
+            true_pose = out.true_pose.tolist()
+            true_v, true_omega = out.true_v, out.true_omega
+            if all(isfinite(x) for x in (*true_pose, true_v, true_omega)):
+                self._send_truth[0](enc.odometry_one(now, true_pose, true_v, true_omega,
+                                                     truth=True))
 
     def _publish_imu(self, out: Any, now: int, finite: np.ndarray) -> None:
         """Step the IMU (every tick); write the due samples of the robots read (``finite``)."""

@@ -1,5 +1,7 @@
 """Tests of outputs.py: the base's messages as CDR records, for many ticks or many robots."""
 
+from typing import Any
+
 from diffdrive_ros.messages.outputs import EncodedRecords, FleetEncoder, MessageEncoder
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
@@ -195,3 +197,56 @@ def test_scan_encoder_writes_the_robots_scanned_only_as_the_fleets_messages() ->
             assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1_700_000_000, 123456789)
             np.testing.assert_array_equal(msg.ranges, ranges[i].astype(np.float32))
     assert scans.encode(0, ranges[:0], []) == []
+
+
+def test_the_scalar_path_of_one_robot_is_the_fleet_paths_bytes() -> None:
+    """
+    The N = 1 twins of FleetEncoder (``*_one``, :class:`OnePacker`) give the array path's bytes.
+
+    Every layout (odom, truth, joints, the one tree and a tree per robot, with and without a
+    world, map -> odom ours or AMCL's, odom -> base ours or an EKF's), labels of odd lengths,
+    random values and stamps up to and beyond int32 seconds (both paths then refuse alike).
+    """
+    rng = np.random.default_rng(30)
+    layouts = [({}, '/r0'), ({'footprint_frame_id': 'base_footprint'}, '/'),
+               ({'tf_frame_prefix': 'site/~', 'left_wheel_joint': 'l'}, '/a/bc')]
+    checked = 0
+    for overrides, namespace in layouts:
+        params = resolve(BASE_PARAMS, overrides)
+        for map_frame, map_tf in ((None, True), ('map', True), ('map', False)):
+            enc = FleetEncoder(params, [namespace], map_frame, map_tf)
+            for k in range(60):
+                now = int(rng.integers(0, 2**31 * 10**9 if k % 10 else 2**63 - 1))
+                pose, m2o = rng.normal(size=(2, 1, 3)) * 10.0 ** rng.integers(-3, 8)
+                v, w = rng.normal(size=(2, 1))
+                wheels = rng.normal(size=(3, 1, 2))
+
+                def both(fleet: Any, one: Any) -> None:
+                    try:
+                        expected = fleet()
+                    except (OverflowError, ValueError) as err:  # numpy's, as struct's
+                        expected = type(err)
+                    try:
+                        got = one()
+                    except (OverflowError, ValueError) as err:
+                        got = type(err)
+                    assert got == expected, (now, pose, k)
+                both(lambda: enc.pick(enc.odom, enc.odometry(now, pose, v, w), [0])[0],
+                     lambda: enc.odometry_one(now, pose[0].tolist(), float(v[0]), float(w[0])))
+                both(lambda: enc.pick(enc.truth, enc.odometry(now, pose, v, w, truth=True),
+                                      [0])[0],
+                     lambda: enc.odometry_one(now, pose[0].tolist(), float(v[0]), float(w[0]),
+                                              truth=True))
+                both(lambda: enc.pick(enc.joints, enc.joint_states(now, *wheels), [0])[0],
+                     lambda: enc.joint_states_one(now, *(a[0].tolist() for a in wheels)))
+                for odom in (True, False) if enc.map_to_odom else (True,):
+                    layout = enc.robot_tf if odom else enc.robot_map_tf
+                    both(lambda: enc.transforms(now, pose, m2o, odom),
+                         lambda: enc.transforms_one(now, pose[0].tolist(), m2o[0].tolist(),
+                                                    odom))
+                    both(lambda: enc.pick(layout, enc.robot_transforms(now, pose, m2o, odom),
+                                          [0])[0],
+                         lambda: enc.transforms_one(now, pose[0].tolist(), m2o[0].tolist(),
+                                                    odom, per_robot=True))
+                checked += 1
+    assert checked == 3 * 3 * 60
