@@ -88,6 +88,7 @@ class BaseNode(SpecNode):
         self.clock_follower = follow_clock(self)  # use_sim_time: /clock off the executor
         self.simulator = BaseSimulator(self._config, self._world)
         self._clock = self.get_clock()
+        self._clock_handle = self._clock.handle
         self.last_command = (0.0, 0.0)
 
         # The fleet's output path with N = 1: CDR for odom, joint_states, ground_truth and /tf,
@@ -204,7 +205,9 @@ class BaseNode(SpecNode):
 
     def _tick(self) -> None:
         """Take the commands, step the simulator over the measured dt and publish."""
-        now = self._clock.now().nanoseconds
+        clock = self._clock_handle  # Clock.now() without its Time object: the same reading
+        with clock:
+            now = clock.get_now().nanoseconds
         out = self.simulator.step(now * 1e-9, self.intake.tick(now))
         if self.world is not None:
             self.world.tick(now, out)

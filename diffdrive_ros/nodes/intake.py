@@ -201,12 +201,12 @@ class CommandIntake:
             where records wait for the tick): the tick's time, or, at the first tick after a
             backwards jump, the tick before it (they may have arrived before the jump).
         """
-        sim_time = self._clock.ros_time_is_active
         queued = self._queued
         for i, (take, msg_type) in enumerate(self._takes):
             got = take(msg_type, True)
             if got is None:
                 continue
+            sim_time = self._clock.ros_time_is_active
             data, robots, received = queued[self.kinds[i]]
             while got is not None:
                 data.append(got[0])
