@@ -54,6 +54,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from rclpy.time_source import CLOCK_TOPIC, TimeSource, USE_SIM_TIME_NAME
 from rclpy.waitable import NumberOfEntities, Waitable
 from rosgraph_msgs.msg import Clock as ClockMessage
@@ -240,7 +241,7 @@ class ClockFollower:
         # rclpy keeps the node's TimeSource private (rclpy/node.py, Node.__init__).
         self._source: TimeSource = node._time_source
         self._source.detach_node()  # destroys its /clock subscription, if any
-        self._message = ClockMessage()
+        self._last: Optional[Tuple[int, int]] = None  # the (sec, nanosec) set last
         self._thread: Optional[threading.Thread] = None
         self._stop = False
         self._sub: Any = None
@@ -270,6 +271,7 @@ class ClockFollower:
                                                 CLOCK_QOS.get_c_qos_profile())
             self._guard = _rclpy.GuardCondition(node.context.handle)
             self._stop = False
+            self._last = None  # anything may have set the clocks meanwhile
             self._thread = threading.Thread(target=self._run, name=f'{node.get_name()}_clock',
                                             daemon=True)
             self._thread.start()
@@ -297,12 +299,19 @@ class ClockFollower:
                 wait_set.add_subscription(sub)
                 wait_set.add_guard_condition(self._guard)
                 wait_set.wait(int(_POLL_S * NS_PER_S))
-                self.take()
+                # one message a wake: at a clock's rate there is one, and a second take would
+                # find none (keep-last 1); one more waiting makes the next wait return at once
+                self.take(drain=False)
         finally:
             wait_set.destroy_when_not_in_use()
 
-    def take(self) -> None:
-        """Apply every ``/clock`` message waiting, in order (the thread, or the executor)."""
+    def take(self, drain: bool = True) -> None:
+        """
+        Apply the ``/clock`` messages waiting, in order (the thread, or the executor).
+
+        :param drain: take every message waiting (the executor's catch-up); False: one at
+            most (the thread, which waits again at once if more are there).
+        """
         with self._taking:
             sub = self._sub
             if sub is None or self._stop:
@@ -310,19 +319,33 @@ class ClockFollower:
             got = sub.take_message(ClockMessage, True)
             while got is not None:
                 self._apply(got[0])
-                got = sub.take_message(ClockMessage, True)
+                got = sub.take_message(ClockMessage, True) if drain else None
 
     def _apply(self, data: bytes) -> None:
+        """
+        Set the node's clocks to a ``/clock`` record's time, as rclpy's ``clock_callback``.
+
+        ``TimeSource.clock_callback`` (rclpy/time_source.py) without the message object: the
+        same ``Time`` kept for a clock attached later and set on every clock attached. A time
+        equal to the one set last is not set again: rcl's ``rcl_set_ros_time_override``
+        (rcl/src/rcl/time.c) would store the same value and call no jump callback for a jump
+        of 0 (a timer's needs 1 ns forward or back), so a standing clock costs only the take.
+        """
         fields = clock_time(data)
         if fields is None or fields[0] < 0:
             self._node.get_logger().warning(
                 f'/clock: ignored a message: {clock_refusal(data)}',
                 throttle_duration_sec=_CLOCK_THROTTLE_S)
             return
-        msg = self._message
-        msg.clock.sec, msg.clock.nanosec = fields
-        self._source.clock_callback(msg)
         self.received += 1
+        if fields == self._last:
+            return
+        self._last = fields
+        time_set = Time(seconds=fields[0], nanoseconds=fields[1], clock_type=ClockType.ROS_TIME)
+        source = self._source
+        source._last_time_set = time_set
+        for clock in source._associated_clocks:
+            clock.set_ros_time_override(time_set)
 
     def destroy(self) -> None:
         """Stop the thread and destroy the subscription (before the node goes)."""
