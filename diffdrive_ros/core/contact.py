@@ -527,7 +527,7 @@ class StandingDiscs:
     def nearest(self, robots: np.ndarray,
                 chunk: int = PAIR_CHUNK) -> Tuple[np.ndarray, np.ndarray]:
         """
-        Return, for each disc asked, the other nearer than the radii and TOLERANCE with the least gap.
+        Return, for each disc asked, the nearest other disc within the radii and TOLERANCE.
 
         The pairs :func:`near_pairs` lists for standing discs, seen from each disc: the gap
         is ``|c_i - c_j| - r_i - r_j`` (negative: they overlap), the lowest index on a tie.
