@@ -282,9 +282,9 @@ def listened(n: int) -> List[int]:
 
 
 def params_file(directory: str, map_path: Path, poses: Any, rate: float,
-                scan_rate: float) -> str:
+                scan_rate: float, threads: Optional[int] = None) -> str:
     """Write the node's parameters for one case; return the file's path."""
-    path = Path(directory) / f'world_{map_path.stem}_{len(poses)}.yaml'
+    path = Path(directory) / f'world_{map_path.stem}_{len(poses)}_{threads}.yaml'
     flat = ', '.join(f'{v!r}' for v in poses.reshape(-1).tolist())
     path.write_text('/**:\n  ros__parameters:\n'
                     f'    robots: [{", ".join(_names(len(poses)))}]\n'
@@ -295,7 +295,8 @@ def params_file(directory: str, map_path: Path, poses: Any, rate: float,
                     f'    footprint_radius: {RADIUS}\n'
                     '    scan:\n'
                     f'      rate: {scan_rate}\n'
-                    '      range_max: 12.0\n')
+                    '      range_max: 12.0\n'
+                    + ('' if threads is None else f'      threads: {threads}\n'))
     return str(path)
 
 
@@ -367,7 +368,7 @@ class Child:
 
 
 def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
-             directory: str) -> Dict[str, Any]:
+             directory: str, threads: Optional[int] = None) -> Dict[str, Any]:
     """
     Run one child while this process commands every robot; return its figures and ours.
 
@@ -409,7 +410,7 @@ def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
             ears.create_subscription(LaserScan, f'/{r}/scan', lambda _: None, 10, raw=True)
     unheard = set(range(n))
     log = tempfile.TemporaryFile('w+')
-    params = params_file(directory, map_path, poses, args.rate, args.scan_rate)
+    params = params_file(directory, map_path, poses, args.rate, args.scan_rate, threads)
     kid = Child(['--params', params], env, log)
     window: Optional[Tuple[float, float]] = None
     heard_at = None
@@ -523,8 +524,8 @@ _NOTE = ('{duration:g} s measured per case after every robot was heard and a {wa
          'by one peer process (raw publishes), which counts the odom and scans of {listened} '
          'robots spread over the fleet{read}. `hall`: 160 m x 100 m at 0.05 m '
          '(`tools/make_maps.py --hall`), `warehouse`: `maps/warehouse.yaml` (31 m x 21 m). '
-         '`code`: `before` is the fleet_node of the --before commit, `after` this one, '
-         'interleaved. `ready`: from the process start to the node built. CPU: the node '
+         '`code`: `before` is the fleet_node of the --before commit, `after` this one '
+         '(`after, k threads`: with `scan.threads: k`), interleaved. `ready`: from the process start to the node built. CPU: the node '
          "process's `time.process_time` (all threads, DDS included) per tick delivered, and "
          'as a share of one core. `scans/robot/s cast`: robots scanned per robot per second '
          'in the node; `received`: at the peer; `CPU per scan`: the scan stage per robot '
@@ -582,6 +583,9 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
                         help='from every robot heard to the window, s')
     parser.add_argument('--read-all', action='store_true',
                         help="keep a reader on every robot's odom and scan (never taken)")
+    parser.add_argument('--threads', type=_ints, default=None,
+                        help='scan.threads values for this tree, e.g. 1,2: a row each '
+                             '(none: the default)')
     parser.add_argument('--before', metavar='REV|DIR', default=None,
                         help='a commit (exported with git archive) or an older checkout: its '
                              'fleet_node runs too, as the "before" rows')
@@ -604,11 +608,13 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
 
     results: List[Dict[str, Any]] = []
     with contextlib.ExitStack() as stack:
-        trees: List[Tuple[str, Optional[str]]] = [('after', None)]
+        trees: List[Tuple[str, Optional[str], Optional[int]]] = [
+            ('after', None, None)] if not args.threads else [
+            (f'after, {t} thread{"s" * (t != 1)}', None, t) for t in args.threads]
         name = None
         if args.before:
             directory, name = old_tree(args.before, stack)
-            trees.insert(0, ('before', directory))
+            trees.insert(0, ('before', directory, None))
         run = docs_tables.start('world', _argv_named(argv, args.before, name))
         pin_to_this_machine(os.environ)  # the children inherit it
         if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
@@ -636,11 +642,11 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
                 order = trees if index % 2 == 0 else trees[::-1]
                 index += 1
                 done = {}
-                for label, tree in order:
+                for label, tree, threads in order:
                     print(f'{map_name}, {n} robots ({pitch:.2f} m apart), {label}: load '
                           f'{_load()}', flush=True)
                     try:
-                        f = run_case(map_path, poses, tree, args, tmp)
+                        f = run_case(map_path, poses, tree, args, tmp, threads)
                     except RuntimeError as err:
                         print(f'  failed: {err}', flush=True)
                         f = None
@@ -648,7 +654,7 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
                     if f is not None:
                         results.append({'map': map_name, 'tree': label, 'pitch': pitch, **f})
                         print(f'  {_say(f, args.rate)}', flush=True)
-                for label, _ in trees:
+                for label, _, _ in trees:
                     rows.append(row(map_name, n, f'{pitch:.2f} m', label, done[label],
                                     args.rate))
                 if args.markdown:  # after every case: an interrupted run keeps what it ran
