@@ -724,7 +724,8 @@ class FleetEncoder:
         try:
             return self._packer('truth' if truth else 'odom').pack(
                 odometry_values(stamp_ns, pose, v, omega))
-        except (struct.error, OverflowError, TypeError):  # what numpy makes of it
+        except (struct.error, OverflowError, TypeError, ValueError):  # numpy's bytes then
+            # (ValueError: math.sin of a yaw of +-inf, where np.sin gives NaN)
             return self.odometry(stamp_ns, np.array([pose], dtype=float), np.array([v]),
                                  np.array([omega]), truth).tobytes()
 
@@ -767,7 +768,7 @@ class FleetEncoder:
             else:
                 values = transform_values(stamp_ns, pose)
             return self._packer(name).pack(values)
-        except (struct.error, OverflowError, TypeError):
+        except (struct.error, OverflowError, TypeError, ValueError):
             rows = np.array([pose], dtype=float)
             other = None if map_to_odom is None else np.array([map_to_odom], dtype=float)
             if per_robot:

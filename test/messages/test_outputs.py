@@ -6,6 +6,7 @@ from diffdrive_ros.messages.outputs import EncodedRecords, FleetEncoder, Message
 from diffdrive_ros.params.base import BASE_PARAMS
 from diffdrive_ros.params.spec import resolve
 import numpy as np
+import pytest
 from rosbags.typesys import get_typestore, Stores
 
 
@@ -250,3 +251,36 @@ def test_the_scalar_path_of_one_robot_is_the_fleet_paths_bytes() -> None:
                                                     odom, per_robot=True))
                 checked += 1
     assert checked == 3 * 3 * 60
+
+
+@pytest.mark.parametrize('world', [None, 'map'])
+def test_the_scalar_path_gives_the_fleet_paths_bytes_for_non_finite_and_huge_values(
+        world: Any) -> None:
+    """
+    NaN, +-inf and huge values, in every field the twins write, give the array path's bytes.
+
+    A yaw of +-inf has no sine (``math.sin`` raises where ``np.sin`` gives NaN): the twin must
+    still give the NaN quaternion the fleet path writes, not raise.
+    """
+    params = resolve(BASE_PARAMS, {'footprint_frame_id': 'base_footprint'})
+    enc = FleetEncoder(params, ['/r0'], world)
+    values = [0.0, -0.0, float('nan'), float('inf'), -float('inf'), 1e308, -5e-324]
+    now = 1_700_000_000 * 10**9 + 999_999_999
+    for a in values:
+        for b in values:
+            pose, m2o = np.array([[a, b, b]]), np.array([[b, a, a]])
+            one, w = pose[0].tolist(), [a, b]
+            wheels = np.array([w])
+            with np.errstate(invalid='ignore'):
+                assert enc.odometry_one(now, one, a, b) == \
+                    enc.odometry(now, pose, np.array([a]), np.array([b])).tobytes()
+                assert enc.odometry_one(now, one, a, b, truth=True) == enc.odometry(
+                    now, pose, np.array([a]), np.array([b]), truth=True).tobytes()
+                assert enc.joint_states_one(now, w, w, w) == \
+                    enc.joint_states(now, wheels, wheels, wheels).tobytes()
+                for odom in (True, False) if world else (True,):
+                    assert enc.transforms_one(now, one, m2o[0].tolist(), odom) == \
+                        enc.transforms(now, pose, m2o, odom), (a, b, odom)
+                    assert enc.transforms_one(now, one, m2o[0].tolist(), odom,
+                                              per_robot=True) == \
+                        enc.robot_transforms(now, pose, m2o, odom).tobytes(), (a, b, odom)
