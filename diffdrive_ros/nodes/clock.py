@@ -45,7 +45,7 @@ import time
 from typing import Any, List, Mapping, Optional, Tuple
 
 from diffdrive_ros.bag.cdr import ENCAPSULATION_NAMES
-from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.core.units import NS_PER_S, STAMP_MAX_NS
 from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.params.spec import ParameterError
 from rcl_interfaces.msg import SetParametersResult
@@ -205,7 +205,7 @@ def clock_time(data: bytes) -> Optional[Tuple[int, int]]:
 
 def clock_refusal(data: bytes) -> str:
     """
-    Say why a ``/clock`` record is not followed (:func:`clock_time` refused it, or sec < 0).
+    Say why a ``/clock`` record is not followed (:func:`clock_followed` refused it).
 
     :param data: the serialised message.
     :returns: what is wrong with it, one line.
@@ -218,8 +218,26 @@ def clock_refusal(data: bytes) -> str:
         return f'encapsulation {name} is not plain CDR (CDR_LE, CDR_BE, CDR2_LE or CDR2_BE)'
     if len(data) < 12:
         return f'a {len(data)}-byte record is too short for a time (12 bytes)'
-    sec = struct.unpack_from('<i' if data[1] & 1 else '>i', data, 4)[0]
+    sec, nanosec = clock_time(data)
+    if sec >= 0:
+        return (f'sec = {sec}, nanosec = {nanosec} is past the last time a stamp holds '
+                f'({STAMP_MAX_NS // NS_PER_S}.{STAMP_MAX_NS % NS_PER_S:09d} s)')
     return f'sec = {sec} is before time 0'
+
+
+def clock_followed(fields: Optional[Tuple[int, int]]) -> bool:
+    """
+    Return whether a ``/clock`` time (:func:`clock_time`) is one the node can run on.
+
+    Not before 0, and not past the last time a ``builtin_interfaces/Time`` holds
+    (:data:`~diffdrive_ros.core.units.STAMP_MAX_NS`): ``nanosec`` is a uint32 and carries
+    into the seconds (``sec = 2**31 - 1, nanosec = 4e9`` is 2147483651 s), and every stamp
+    of a tick on such a time (odom, joint_states, tf, scan, imu) is beyond ``int32`` seconds.
+
+    :param fields: ``(sec, nanosec)``, or None (not read).
+    """
+    return fields is not None and fields[0] >= 0 and \
+        fields[0] * NS_PER_S + fields[1] <= STAMP_MAX_NS
 
 
 class ClockFollower:
@@ -332,7 +350,7 @@ class ClockFollower:
         of 0 (a timer's needs 1 ns forward or back), so a standing clock costs only the take.
         """
         fields = clock_time(data)
-        if fields is None or fields[0] < 0:
+        if not clock_followed(fields):
             self._node.get_logger().warning(
                 f'/clock: ignored a message: {clock_refusal(data)}',
                 throttle_duration_sec=_CLOCK_THROTTLE_S)

@@ -19,7 +19,7 @@ import math
 import struct
 from typing import Dict, Sequence, Tuple
 
-from diffdrive_ros.core.units import NS_PER_S
+from diffdrive_ros.core.units import NS_PER_S, STAMP_MAX_NS, STAMP_MIN_NS
 
 Pose = Tuple[float, float, float, float, float, float, float]  # x y z, qx qy qz qw
 #: The longest frame id or joint name the view keeps, bytes: a track holds its frame id once per
@@ -27,9 +27,6 @@ Pose = Tuple[float, float, float, float, float, float, float]  # x y z, qx qy qz
 MAX_NAME_BYTES = 256
 #: The most joints of one ``JointState`` the view reads (a robot model has a few).
 MAX_JOINTS = 256
-#: The span of ``builtin_interfaces/Time``: ``sec`` is an int32, ``0 <= nanosec < 1e9``.
-STAMP_MIN_NS = -2 ** 31 * NS_PER_S
-STAMP_MAX_NS = (2 ** 31 - 1) * NS_PER_S + NS_PER_S - 1
 
 
 def stamp_fields(stamp_ns: int) -> Tuple[int, int]:

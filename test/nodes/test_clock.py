@@ -312,3 +312,61 @@ def test_a_clock_record_that_is_not_followed_is_named_in_one_line(
     assert lines[0].endswith('/clock: ignored a message: encapsulation PL_CDR_LE is not plain '
                              'CDR (CDR_LE, CDR_BE, CDR2_LE or CDR2_BE)'), lines
     assert node.get_clock().now().nanoseconds == 0
+
+
+@pytest.mark.parametrize('which', NODES)
+def test_a_clock_past_the_last_stamp_is_ignored_in_one_line_and_the_node_runs_on(
+        context: Any, executor: Any, which: str, capfd: Any) -> None:
+    """
+    /clock ``sec = 2**31 - 1, nanosec = 4e9``: past any stamp (int32 seconds), not followed.
+
+    Followed, the next tick stamped its odom at 2147483651 s, which no ``builtin_interfaces/
+    Time`` holds: the tick raised (OverflowError out of the executor, the node gone). Now the
+    record is named in one line, the clock stays, and a good /clock drives the node on.
+    """
+    node = make_node(which, context, p('use_sim_time', True), p('publish_rate', RATE))
+    peer = rclpy.create_node('clock_peer', context=context)
+    clock_pub = peer.create_publisher(Clock, '/clock', 10)
+    odom: List[int] = []
+    peer.create_subscription(Odometry, '/c/r0/odom', lambda m: odom.append(_stamp(m.header)),
+                             100)
+    executor.add_node(node)
+    executor.add_node(peer)
+    err: List[str] = []
+    late = Clock()
+    late.clock.sec, late.clock.nanosec = 2**31 - 1, 4_000_000_000
+    try:
+        assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 1
+                          and peer.count_publishers('/c/r0/odom') >= 1, 30)
+
+        def warned() -> bool:
+            clock_pub.publish(late)
+            err.append(capfd.readouterr().err)
+            return '/clock: ignored' in ''.join(err)
+        assert spin_until(executor, warned)
+        for _ in range(10):  # a tick would be due at once had the clock moved
+            clock_pub.publish(late)
+            executor.spin_once(timeout_sec=0.01)
+        assert node.get_clock().now().nanoseconds == 0 and not odom
+        drive_clock(executor, clock_pub, [node], 5 * NS)
+        assert spin_until(executor, lambda: 5 * NS in odom), odom
+    finally:
+        executor.remove_node(peer)
+        executor.remove_node(node)
+        peer.destroy_node()
+        node.destroy_node()
+    lines = [line for line in ''.join(err).splitlines() if '/clock: ignored' in line]
+    assert lines[0].endswith('/clock: ignored a message: sec = 2147483647, nanosec = '
+                             '4000000000 is past the last time a stamp holds '
+                             '(2147483647.999999999 s)'), lines
+
+
+def test_clock_followed_is_the_span_of_a_stamp() -> None:
+    """From time 0 to the last time a builtin_interfaces/Time holds, nanosec carrying over."""
+    from diffdrive_ros.nodes.clock import clock_followed
+
+    last = 2**31 - 1
+    assert clock_followed((0, 0)) and clock_followed((last, NS - 1))
+    assert clock_followed((last - 1, 2 * NS - 1)) and not clock_followed((last - 1, 2 * NS))
+    assert not clock_followed((last, NS)) and not clock_followed((last, 2**32 - 1))
+    assert not clock_followed((-1, NS)) and not clock_followed(None)
