@@ -107,10 +107,13 @@ def test_the_node_owns_clock_at_speed_factor_and_use_sim_time_nodes_follow(
     assert SPEED / 2 < ratio < SPEED * 2, ratio
     # the follower's clock is the node's simulated time (not the wall clock's 1.8e9 s)
     assert 8 * NS <= follower_now <= sim_now
-    # odom is stamped on the simulated time, at most once per tick of it...
+    # odom is stamped on the simulated time, at most once per tick of it (n ticks are due
+    # (n - 1) periods apart; each is stamped when it runs, at or after its due time, and the
+    # first may be up to a period late: the simulated time leaps when the executor starts,
+    # and rcl skips the periods missed, so n - 1 < span / period + 1)...
     stamps = [_stamp(o.header) for o in odom]
     assert stamps == sorted(set(stamps)) and stamps[-1] <= sim_now
-    assert len(odom) <= (stamps[-1] - stamps[0]) / NS * RATE + 1
+    assert len(odom) < (stamps[-1] - stamps[0]) / NS * RATE + 2
     # ...and the simulator steps over it: x grows by v times the stamps' difference
     first = moving[0]
     for later in moving[1:]:
