@@ -202,11 +202,13 @@ class CommandIntake:
             backwards jump, the tick before it (they may have arrived before the jump).
         """
         queued = self._queued
+        sim_time = None  # asked once, when a record waits (a lock and a C call)
         for i, (take, msg_type) in enumerate(self._takes):
             got = take(msg_type, True)
             if got is None:
                 continue
-            sim_time = self._clock.ros_time_is_active
+            if sim_time is None:
+                sim_time = self._clock.ros_time_is_active
             data, robots, received = queued[self.kinds[i]]
             while got is not None:
                 data.append(got[0])

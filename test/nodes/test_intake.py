@@ -536,3 +536,29 @@ def test_off_sim_time_an_hour_ahead_stamp_stops_once_commands_stop(context: Any,
     assert proc.returncode == 0, err
     assert 'cmd_vel stamp not believed: header.stamp 3' in err
     assert 's ahead of the node clock (more than 1 s)' in err
+
+
+def test_the_fleet_asks_whether_sim_time_is_on_once_a_tick_whatever_its_robots_records(
+        robots: Any, monkeypatch: Any) -> None:
+    """
+    The drain reads ``ros_time_is_active`` (a lock and a C call, 2 us) once a tick, not per robot.
+
+    Asked only when a record waits (base_node's tick, nothing waiting, asks nothing), and then
+    once for every robot of the fleet: before, once per robot with a record (2 us x 1000
+    robots a tick).
+    """
+    from rclpy.clock import ROSClock
+
+    rig = robots('fleet')
+    for robot in ROBOTS:
+        rig.send(robot, twist(0.3))
+    calls: List[int] = []
+    real = ROSClock.ros_time_is_active
+    monkeypatch.setattr(ROSClock, 'ros_time_is_active',
+                        property(lambda clock: calls.append(1) or real.fget(clock)))
+    rig.tick()
+    assert [rig.last(r).twist.twist.linear.x for r in ROBOTS] == [0.3, 0.3]
+    assert len(calls) == 1, calls
+    calls.clear()
+    rig.tick()  # nothing waiting: not asked
+    assert not calls
