@@ -28,8 +28,11 @@ set for it (twice a message, about 0.9 ms a wake here): 26 % of a core for a 50 
 following a 500 Hz clock. The follower's subscription is not one of the node's entities, so the
 executor never sees it: a thread of its own waits on it in a wait set of its own (rclpy's
 ``WaitSet.wait`` releases the GIL), takes each message raw, reads the ``builtin_interfaces/Time``
-from the CDR and hands it to the node's ``TimeSource`` (``clock_callback``, the very call of
-rclpy's subscription), which sets the clock's ROS time override. rcl then wakes the executor for
+from the CDR and sets it as the node's ``TimeSource`` does for its subscription
+(``clock_callback``: the time kept for a clock attached later, and the ROS time override of
+every clock attached; :meth:`ClockFollower._apply`, which reads the source's private
+``_last_time_set`` and ``_associated_clocks``, Jazzy's rclpy/time_source.py), and not again
+for a time equal to the one set last (a jump of 0 wakes nothing). rcl then wakes the executor for
 the node's timer only when it is due (the timer's time jump callback), about once per tick.
 When the executor wakes for anything else it applies the waiting messages itself first
 (:class:`_CatchUp`, which adds nothing to the wait set), so the node clock is never later than
