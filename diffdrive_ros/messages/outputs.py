@@ -721,9 +721,9 @@ class FleetEncoder:
         :param omega: the angular velocity.
         :param truth: the ground-truth labels.
         """
+        packer = self._packer('truth' if truth else 'odom')  # (ValueError: N > 1)
         try:
-            return self._packer('truth' if truth else 'odom').pack(
-                odometry_values(stamp_ns, pose, v, omega))
+            return packer.pack(odometry_values(stamp_ns, pose, v, omega))
         except (struct.error, OverflowError, TypeError, ValueError):  # numpy's bytes then
             # (ValueError: math.sin of a yaw of +-inf, where np.sin gives NaN)
             return self.odometry(stamp_ns, np.array([pose], dtype=float), np.array([v]),
@@ -759,6 +759,7 @@ class FleetEncoder:
             name = 'robot_map_tf' if per_robot else 'map_tf'
         else:
             name = 'robot_tf' if per_robot else 'tf'
+        packer = self._packer(name)  # (ValueError: N > 1)
         try:
             if not odom:
                 values = transform_values(stamp_ns, map_to_odom)
@@ -767,7 +768,7 @@ class FleetEncoder:
                                                                              map_to_odom)
             else:
                 values = transform_values(stamp_ns, pose)
-            return self._packer(name).pack(values)
+            return packer.pack(values)
         except (struct.error, OverflowError, TypeError, ValueError):
             rows = np.array([pose], dtype=float)
             other = None if map_to_odom is None else np.array([map_to_odom], dtype=float)

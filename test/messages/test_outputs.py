@@ -284,3 +284,16 @@ def test_the_scalar_path_gives_the_fleet_paths_bytes_for_non_finite_and_huge_val
                     assert enc.transforms_one(now, one, m2o[0].tolist(), odom,
                                               per_robot=True) == \
                         enc.robot_transforms(now, pose, m2o, odom).tobytes(), (a, b, odom)
+
+
+def test_the_scalar_path_refuses_a_fleet_of_more_than_one() -> None:
+    """``*_one`` on a fleet's encoder is a ValueError naming N, not N messages of one pose."""
+    enc = FleetEncoder(resolve(BASE_PARAMS, {}), ['/a', '/b'], 'map')
+    for call in (lambda: enc.odometry_one(0, [0.0, 0.0, 0.0], 0.0, 0.0),
+                 lambda: enc.odometry_one(0, [0.0, 0.0, float('inf')], 0.0, 0.0, truth=True),
+                 lambda: enc.joint_states_one(0, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]),
+                 lambda: enc.transforms_one(0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+                 lambda: enc.transforms_one(0, [0.0, 0.0, 0.0], [0.0, 0.0, float('inf')],
+                                            odom=False, per_robot=True)):
+        with pytest.raises(ValueError, match='2 robots, the scalar path is N = 1'):
+            call()
