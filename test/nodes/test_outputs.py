@@ -21,6 +21,7 @@ from pathlib import Path
 import time
 from typing import Any, Dict, List, Optional, Tuple
 
+from diffdrive_ros.core.base import StepOutput
 from diffdrive_ros.core.fleet import robot_seed
 from diffdrive_ros.core.imu import Imu, ImuConfig, STANDARD_GRAVITY
 from diffdrive_ros.core.units import NS_PER_S
@@ -954,3 +955,70 @@ def test_no_tf_message_is_encoded_until_a_reader_matches_its_writer(
         executor.remove_node(probe)
         probe.destroy_node()
         fleet.destroy_node()
+
+
+TWIN_CASES = {
+    'plain': [], 'footprint': [('footprint_frame_id', 'base_footprint')],
+    'prefix_tf_per_robot': [('tf_frame_prefix', 'site/~'), ('tf_topic', 'tf')],
+    'odom_tf_off': [('enable_odom_tf', False)],
+    'world_footprint': [('map', ROOM), ('footprint_frame_id', 'base_footprint')],
+    'world_odom_tf_off': [('map', ROOM), ('enable_odom_tf', False)],
+    'world_odom_tf_off_per_robot': [('map', ROOM), ('enable_odom_tf', False), ('tf_topic', 'tf')],
+    'world_map_tf_off': [('map', ROOM), ('enable_map_tf', False)],
+    'imu_world_per_robot': [('imu.rate', 100.0), ('map', ROOM), ('tf_topic', 'tf')],
+    'long_labels': [('odom_frame_id', 'o' * 3000), ('left_wheel_joint', 'w' * 999)],
+}
+
+
+@pytest.mark.parametrize('case', sorted(TWIN_CASES))
+def test_base_nodes_scalar_twin_writes_what_the_fleet_path_writes(context: Any,
+                                                                  case: str) -> None:
+    """
+    ``NodeOutputs._publish_one`` (base_node's tick) and :meth:`NodeOutputs.publish` for N = 1.
+
+    Two base_nodes of one configuration are handed the same 40 step outputs (non-finite and
+    huge values among them, a recovery every 10 ticks, ground truth not finite now and then),
+    one through the twin, one through the fleet's array path: every writer (odom,
+    joint_states, ground_truth, tf, imu), every readers' rule and every layout the tests above
+    check against rclpy write the same bytes in the same order. The writers are replaced by
+    recorders and every writer is taken as read (the private hooks of the twin under test).
+    """
+    nodes = [BaseNode(context=context, namespace='/r9', parameter_overrides=[
+        Parameter(name, value=value) for name, value in TWIN_CASES[case]]) for _ in range(2)]
+    sent: List[List[Tuple[str, bytes]]] = [[], []]
+    try:
+        for j, node in enumerate(nodes):
+            outputs = node.outputs
+            for writers in ('_send_odom', '_send_joints', '_send_truth', '_send_tf',
+                            '_send_imu'):
+                if hasattr(outputs, writers):
+                    setattr(outputs, writers, [
+                        lambda data, w=writers, j=j: sent[j].append((w, data))
+                        for _ in getattr(outputs, writers)])
+            for read in ('_odom_read', '_joints_read', '_truth_wanted', '_imu_read',
+                         '_tf_read'):
+                getattr(outputs, read)[:] = True
+        nodes[1].outputs._alone = False  # the fleet's path, N = 1
+        rng = np.random.default_rng(30)
+        m2o = None if nodes[0].world is None else np.array([[0.5, -0.2, 0.7]])
+        odd = [0.3, float('nan'), float('inf'), 1e300]
+        for k in range(40):
+            now = 1_700_000_000 * NS_PER_S + k * 20_000_000 + (999_999_999 if k == 3 else 0)
+            pose, true_pose = rng.normal(size=3), rng.normal(size=3)
+            if k % 7 == 5:
+                pose[k % 3] = odd[k % 4]
+            if k % 9 == 4:
+                true_pose[2] = float('nan')
+            out = StepOutput(now * 1e-9, pose, float(rng.normal()), float(rng.normal()),
+                             rng.normal(size=2), rng.normal(size=2), rng.normal(size=2),
+                             true_pose, float(rng.normal()), float(rng.normal()), 0.0, 0.0)
+            for node in nodes:
+                node.outputs.publish(copy.deepcopy(out), now, k // 10, m2o)
+        assert sent[0] == sent[1]
+        kinds = {writer for writer, _ in sent[0]}
+        assert {'_send_odom', '_send_joints', '_send_truth'} <= kinds, kinds
+        assert ('_send_tf' in kinds) == (dict(TWIN_CASES[case]).get('enable_odom_tf', True)
+                                         or m2o is not None)
+    finally:
+        for node in nodes:
+            node.destroy_node()
