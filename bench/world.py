@@ -525,7 +525,8 @@ _NOTE = ('{duration:g} s measured per case after every robot was heard and a {wa
          'robots spread over the fleet{read}. `hall`: 160 m x 100 m at 0.05 m '
          '(`tools/make_maps.py --hall`), `warehouse`: `maps/warehouse.yaml` (31 m x 21 m). '
          '`code`: `before` is the fleet_node of the --before commit, `after` this one '
-         '(`after, k threads`: with `scan.threads: k`), interleaved. `ready`: from the process start to the node built. CPU: the node '
+         '(`after, k threads`: with `scan.threads: k`), interleaved. `ready`: from the '
+         'process start to the node built. CPU: the node '
          "process's `time.process_time` (all threads, DDS included) per tick delivered, and "
          'as a share of one core. `scans/robot/s cast`: robots scanned per robot per second '
          'in the node; `received`: at the peer; `CPU per scan`: the scan stage per robot '
