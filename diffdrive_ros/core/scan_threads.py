@@ -33,10 +33,12 @@ on the calling thread, the workers stop for good (every later tick casts on the 
 as with ``threads=1``), and :attr:`failure` says what happened in one line, once, for the
 caller to report. An exception of the caller's own cast propagates as ``World.scan``'s would,
 after the workers' chunks are done. :meth:`close` ends the workers (idle between ticks; they
-finish what they hold first).
+finish what they hold first); closed between :meth:`~ScanThreads.start` and
+:meth:`~ScanThreads.finish`, the tick's share of a worker that had not begun is cast by the
+caller.
 """
 
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 import math
 import sys
 import threading
@@ -117,11 +119,18 @@ class ScanThreads:
                     break
                 self._cast(*got)
         finally:
-            errors = [f.exception() for f in self._futures]  # waits for the chunks they hold
-            self._futures = []
-            if self._switch is not None:
-                sys.setswitchinterval(self._switch)
-                self._switch = None
+            errors = []
+            try:
+                for future in self._futures:  # waits for the chunks they hold
+                    try:
+                        errors.append(future.exception())
+                    except CancelledError:  # closed before it began: the caller cast its share
+                        pass
+            finally:  # a signal's exception while waiting (SIGINT) puts the interval back too
+                self._futures = []
+                if self._switch is not None:
+                    sys.setswitchinterval(self._switch)
+                    self._switch = None
         failed = [e for e in errors if e is not None]
         if failed:
             err = failed[0]

@@ -9,6 +9,7 @@ line, its chunk cast on the caller, and the workers stop; close ends the worker 
 """
 
 from pathlib import Path
+import signal
 import sys
 import threading
 import time
@@ -173,3 +174,79 @@ def test_the_switch_interval_is_short_while_workers_cast_and_put_back_after() ->
         casts.close()
     assert seen and all(value == pytest.approx(min(old, SWITCH_S)) for value in seen)
     assert sys.getswitchinterval() == old
+
+
+def test_close_while_a_tick_is_in_flight_still_gives_every_range_and_the_interval_back() -> None:
+    """
+    Closed between start and finish (a node destroyed mid-tick): the tick's bits, no error.
+
+    close cancels a worker's call that has not begun; finish then cast that share on the
+    caller (it raised CancelledError and left the switch interval at SWITCH_S before).
+    """
+    one, shared, poses = _worlds()
+    old = sys.getswitchinterval()
+    for _ in range(5):
+        casts = ScanThreads(shared, 2)
+        expected = one.scan(poses, np.arange(N))
+        casts.start(poses, np.arange(N))
+        assert casts.finish().tobytes() == expected.tobytes()  # the worker idle now
+        expected = one.scan(poses, np.arange(N))
+        casts.start(poses, np.arange(N))
+        casts.close()
+        assert casts.finish().tobytes() == expected.tobytes()
+        assert sys.getswitchinterval() == old
+        assert casts.failure is None
+
+
+def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interrupted() -> None:
+    """
+    A signal's exception while finish waits for a worker (SIGINT's KeyboardInterrupt).
+
+    The interval is put back all the same (before, the exception left it at SWITCH_S).
+    """
+    _, shared, poses = _worlds()
+    scan = shared.scan
+    main = threading.main_thread().ident
+
+    class Interrupted(Exception):
+        pass
+
+    def interrupt(signum, frame):
+        raise Interrupted()
+
+    def waiting() -> bool:  # the main thread is blocked in a wait in finish (for the worker)
+        frame = sys._current_frames().get(main)
+        names = []
+        while frame is not None:
+            names.append(frame.f_code.co_name)
+            frame = frame.f_back
+        return names[:1] == ['wait'] and 'finish' in names
+
+    entered = threading.Event()
+
+    def slow(*args, **kwargs):
+        if threading.get_ident() == main:
+            entered.wait(30.0)  # the worker holds a chunk before the caller casts its own
+        else:
+            entered.set()
+            deadline = time.monotonic() + 30.0
+            while not waiting() and time.monotonic() < deadline:
+                time.sleep(0.001)
+            signal.pthread_kill(main, signal.SIGUSR1)
+        return scan(*args, **kwargs)
+
+    old = sys.getswitchinterval()
+    previous = signal.signal(signal.SIGUSR1, interrupt)
+    casts = ScanThreads(shared, 2, chunk=1)
+    try:
+        casts.start(poses, np.arange(N))  # the worker thread begins
+        casts.finish()
+        shared.scan = slow
+        casts.start(poses, np.arange(N))
+        with pytest.raises(Interrupted):
+            casts.finish()
+        assert sys.getswitchinterval() == old
+    finally:
+        casts.close()
+        signal.signal(signal.SIGUSR1, previous)
+        sys.setswitchinterval(old)
