@@ -527,7 +527,10 @@ class StandingDiscs:
     def nearest(self, robots: np.ndarray,
                 chunk: int = PAIR_CHUNK) -> Tuple[np.ndarray, np.ndarray]:
         """
-        Return, for each disc asked, the other nearer than the radii and TOLERANCE with the least gap.
+        Return, for each disc asked, its nearest other within the radii and TOLERANCE.
+
+        The other is the one with the least gap among those nearer than the radii and
+        :data:`TOLERANCE`.
 
         The pairs :func:`near_pairs` lists for standing discs, seen from each disc: the gap
         is ``|c_i - c_j| - r_i - r_j`` (negative: they overlap), the lowest index on a tie.

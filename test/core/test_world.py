@@ -600,12 +600,12 @@ def test_a_fleet_of_one_scans_at_the_first_tick_after_each_period_of_the_clock()
 
 def test_live_and_replay_scan_a_fleet_at_the_same_ticks_whenever_each_started() -> None:
     """
-    A node ticking since 1000.013 s and a replay whose ticks start 37 ticks later (1000.753 s,
-    not on a period boundary): the same robots due at every tick of the replay.
+    A node ticking since 1000.013 s and a replay starting 37 ticks later: the same robots due.
 
-    The grid is anchored on the clock, so when either started changes nothing. Failed before:
-    each anchored the grid at its own first tick, so the replay's phases were 40 ms off the
-    node's.
+    The replay's ticks start at 1000.753 s, not on a period boundary; at every one of them
+    the same robots are due as at the node's. The grid is anchored on the clock, so when
+    either started changes nothing. Failed before: each anchored the grid at its own first
+    tick, so the replay's phases were 40 ms off the node's.
     """
     tick, n = 20_000_000, 4
     live_ticks = [1000 * NS_PER_S + 13_000_000 + k * tick for k in range(300)]
