@@ -202,8 +202,9 @@ class StaggeredSchedule:
       late ticks light but, with every tick late by three, scanned each robot at a third of
       ``rate``.) A clock that stalls or jumps forward is a tick late by more than a period:
       the whole fleet is due once;
-    - a tick earlier than the last tick at which a robot was due (a clock that jumped back: a
-      looped bag, a restarted simulator) is a first tick again, so the outputs never fall
+    - a tick earlier than the last tick at which a robot was due (before any was, than the
+      previous tick: the clock's zero is no special time; a clock that jumped back: a looped
+      bag, a restarted simulator) is a first tick again, so the outputs never fall
       silent until an old time comes round; a tick at or after that one but not after the
       previous tick, or a standing clock (the tick's time again), finds nothing due.
 
@@ -246,7 +247,7 @@ class StaggeredSchedule:
         self._window = max(1, p // self.slots) if tick_ns is None else \
             min(max(1, int(tick_ns)), p)
         self._prev: Optional[int] = None  # the previous tick: every grid time up to it claimed
-        self._last = 0  # the last tick at which a robot was due
+        self._last: Optional[int] = None  # the last tick at which a robot was due
 
     def _claim(self, lo: int, hi: int) -> np.ndarray:
         """Return the robots with a grid time in ``(lo, hi]`` (``hi - lo <= P``), sorted."""
@@ -269,7 +270,8 @@ class StaggeredSchedule:
         :returns: ``(M,)`` int64 indices, empty when none is due.
         """
         now = int(now_ns)
-        if self._prev is None or now < self._last:  # the first tick, or the clock jumped back
+        last = self._prev if self._last is None else self._last  # none due yet: the tick
+        if self._prev is None or now < last:  # the first tick, or the clock jumped back
             robots = self._claim(now - self._window, now)
         elif now <= self._prev:
             return np.zeros(0, dtype=np.int64)

@@ -184,3 +184,42 @@ def test_a_schedule_restarts_when_the_clock_jumps_backwards() -> None:
     # a tick at the very time of the last due one is no jump: not due twice
     schedule = RateSchedule(10.0)
     assert schedule.due(NS_PER_S) and not schedule.due(NS_PER_S)
+
+
+
+@pytest.mark.parametrize('shift', [-20, -1, 3, -(2 ** 63) // 100_000_000 + 1,
+                                   (2 ** 63 - 2 * NS_PER_S) // 100_000_000])
+def test_a_staggered_schedule_is_the_same_shifted_by_whole_periods(shift: int) -> None:
+    """
+    Ticks moved by whole periods find the same robots due: negative times and 2**63 alike.
+
+    The grid is the clock's, ``phase + m P`` for every integer ``m``, so the clock's zero is
+    no special time, nor are the ends of int64. Failed before: until a robot was due, a tick
+    earlier than 0 counted as a jump back (the last due tick started at 0) and claimed one
+    tick's share, so a late tick lost robots (robot 1 not due at the second tick here).
+    """
+    from diffdrive_ros.core.stamps import StaggeredSchedule
+
+    tick, period = 10_000_000, 100_000_000
+    steps = [0, 30, 30, 10, 0, 25, 140, 10, 10, -60, 20, 20, 20]  # late, standing, back
+    ticks = [12_000_000 + 1_000_000 * sum(steps[:k + 1]) for k in range(len(steps))]
+    here, there = StaggeredSchedule(10.0, 4, tick), StaggeredSchedule(10.0, 4, tick)
+    want = [here.due(t).tolist() for t in ticks]
+    assert want[1] == [1]
+    assert [there.due(np.int64(t + shift * period)).tolist() for t in ticks] == want
+
+
+def test_a_jump_back_before_any_robot_was_due_is_a_first_tick_again() -> None:
+    """
+    The first tick finds no robot due, then the clock jumps back 995 s: the scans go on.
+
+    Failed before: the jump was not seen (no robot due yet), so nothing was due until the
+    clock came back to 1000 s.
+    """
+    from diffdrive_ros.core.stamps import StaggeredSchedule
+
+    schedule = StaggeredSchedule(10.0, 4, 10_000_000)
+    assert schedule.due(1000 * NS_PER_S + 12_000_000).size == 0  # (1000.002, 1000.012]: none
+    ticks = [5 * NS_PER_S + 12_000_000 + k * 10_000_000 for k in range(10)]
+    assert [schedule.due(t).tolist() for t in ticks] == [
+        [], [], [1], [], [2], [], [], [3], [], [0]]
