@@ -19,6 +19,7 @@ or arrays alike.
 """
 
 import math
+import operator
 from typing import Optional, Sequence, Tuple
 
 from diffdrive_ros.core.units import NS_PER_S
@@ -231,15 +232,18 @@ class StaggeredSchedule:
         self.slots = self.count if slots is None else int(slots)
         if self.slots < self.count:
             raise ValueError(f'slots = {slots!r} is invalid: must be >= count ({self.count})')
-        order = np.arange(self.count, dtype=np.int64) if turns is None else \
-            np.asarray(turns, dtype=np.int64).reshape(-1)
-        if order.size != self.count or np.unique(order).size != self.count or (
-                order.size and (order.min() < 0 or order.max() >= self.slots)):
+        try:  # integers only (operator.index): a float turn is not truncated into another's
+            order = list(range(self.count)) if turns is None else \
+                [operator.index(t) for t in np.asarray(turns, dtype=object).reshape(-1)]
+        except TypeError:
+            order = []
+        if len(order) != self.count or len(set(order)) != self.count or not all(
+                0 <= t < self.slots for t in order):
             raise ValueError(f'turns must be {self.count} distinct integers in '
                              f'0..{self.slots - 1}')
         p = self.period
         #: ``(N,)`` each robot's phase in the period, ns.
-        self.phases = np.array([t * p // self.slots for t in order.tolist()], dtype=np.int64)
+        self.phases = np.array([t * p // self.slots for t in order], dtype=np.int64)
         self._robots = np.argsort(self.phases, kind='stable')  # the robots in phase order
         self._sorted = self.phases[self._robots]
         # the first tick's window: a tick's share; with no tick period, one turn's (N = 1:

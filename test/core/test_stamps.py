@@ -223,3 +223,21 @@ def test_a_jump_back_before_any_robot_was_due_is_a_first_tick_again() -> None:
     ticks = [5 * NS_PER_S + 12_000_000 + k * 10_000_000 for k in range(10)]
     assert [schedule.due(t).tolist() for t in ticks] == [
         [], [], [1], [], [2], [], [], [3], [], [0]]
+
+
+@pytest.mark.parametrize('turns', [[0.5, 1.5], [0.0, 1.0], [0, 2 ** 64], ['0', '1'], [0, -1],
+                                   [1, 1], [0]])
+def test_a_staggered_schedule_refuses_turns_that_are_not_distinct_integers_below_slots(
+        turns: list) -> None:
+    """
+    Turns are distinct integers in ``0 .. S-1``: anything else is one ValueError saying so.
+
+    Failed before: 0.5 and 1.5 were truncated to turns 0 and 1 (and 0.0, 1.0 taken), 2**64
+    was an OverflowError, and '0', '1' were parsed.
+    """
+    from diffdrive_ros.core.stamps import StaggeredSchedule
+
+    with pytest.raises(ValueError, match=r'turns must be 2 distinct integers in 0\.\.2'):
+        StaggeredSchedule(10.0, 2, turns=turns, slots=3)
+    assert StaggeredSchedule(10.0, 2, turns=np.array([2, 0]), slots=3).phases.tolist() == [
+        66_666_666, 0]
