@@ -533,7 +533,8 @@ class World:
         once), not from all pairs, in chunks of bounded memory: a new map for 3000 robots took
         2 s and 200 MiB, and 3000 at one point 584 MiB; a few robots (up to :data:`ROW_GAPS`
         gaps: an ``initialpose``) take their rows of gaps instead, the same pairs, 6x faster
-        than hashing the fleet for one robot.
+        than hashing the fleet for one robot. Points (every radius 0) overlap nothing: no
+        robot is looked at.
         """
         wall = np.full(sel.size, np.inf)
         if self.grid is not None and sel.size:
@@ -544,8 +545,10 @@ class World:
             wall = np.where(depth > 0, np.minimum(wall, -self.radius[sel] - depth), wall)
         nearest = np.full(sel.size, -1, dtype=np.int64)
         gap = np.full(sel.size, np.inf)
-        if self.count > 1 and sel.size and self.each_other and discs is None and (
-                sel.size * self.count <= ROW_GAPS):
+        # points (every radius 0) never overlap: no pairs, as in move_discs (else a crowd of
+        # them at one place is every pair of one hash cell)
+        meet = self.count > 1 and sel.size and self.each_other and float(self.radius.max()) > 0
+        if meet and discs is None and sel.size * self.count <= ROW_GAPS:
             # a few robots (an initialpose): their rows of gaps, O(N), not a hash of all
             xy = p[:, :2]
             dist = np.hypot(xy[sel, 0, None] - xy[None, :, 0], xy[sel, 1, None] - xy[None, :, 1])
@@ -557,7 +560,7 @@ class World:
             nearest = d.argmin(axis=1)  # the smallest gap, the lowest index on a tie
             gap = d[np.arange(sel.size), nearest]
             nearest = np.where(np.isfinite(gap), nearest, -1)
-        elif self.count > 1 and sel.size and self.each_other:
+        elif meet:
             if discs is None:
                 discs = StandingDiscs(p[:, :2], self.radius)
             nearest, gap = discs.nearest(sel)
@@ -604,7 +607,8 @@ class World:
         good = np.flatnonzero(~bad)
         wanted = len(lines) if limit is None else max(1, int(limit))
         discs = StandingDiscs(p[:, :2], self.radius) if (
-            self.count > 1 and self.each_other and good.size * self.count > ROW_GAPS) else None
+            self.count > 1 and self.each_other and float(self.radius.max()) > 0
+            and good.size * self.count > ROW_GAPS) else None
         size, done = 64, 0
         while done < good.size:  # blocks in robot order, growing: stop once enough are found
             block = good[done:done + size]

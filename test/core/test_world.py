@@ -9,6 +9,7 @@ interior is exactly [-2.45, 2.45] x [-1.95, 1.95].
 from dataclasses import replace
 import math
 from pathlib import Path
+import time
 from typing import List, Sequence
 import warnings
 
@@ -886,3 +887,21 @@ def test_the_start_check_stops_at_its_limit_and_keeps_the_robot_order() -> None:
     clear = World(ROOM, 0.05, 2)
     assert clear.start_refusal([[0, 0, 0], [1, 0, 0]]) is None
     assert clear.start_refusal([[0, 0, 0], [0.05, 0, 0]]).endswith(' (and 1 more)')
+
+
+def test_points_at_one_start_pose_are_accepted_without_pairing_them() -> None:
+    """
+    20000 robots of radius 0 at one pose: points never overlap, so no pair is looked at.
+
+    Accepted, as every tick's move_discs takes them; the check is the poses' own (on the
+    map, within the bound), not the 200 million pairs of one hash cell. Failed before: 30
+    CPU-s (the broad phase listed every pair of the cell).
+    """
+    n = 20000
+    world = World(WAREHOUSE, 0.0, n)
+    poses = np.tile([2.0, 2.0, 0.0], (n, 1))
+    start = time.process_time()
+    assert world.start_refusal(poses) is None and world.start_problems(poses) == []
+    assert time.process_time() - start < 10.0
+    poses[7] = [1e7, 0.0, 0.0]  # the poses' own check still runs
+    assert world.start_refusal(poses).startswith('robot 7: start pose [1e+07, 0, 0] is beyond')
