@@ -26,7 +26,8 @@ go: at once if the holder waits or calls code that releases it, else after the i
 switch interval (5 ms by default). The caller's meanwhile is mostly Python (the nodes' publish
 loops), so with 5 ms a worker waited most of the meanwhile before its first chunk. From
 :meth:`ScanThreads.start` to the end of :meth:`ScanThreads.finish` the interval is
-:data:`SWITCH_S` (``sys.setswitchinterval``), then put back as it was.
+:data:`SWITCH_S` (``sys.setswitchinterval``), then put back as it was (the interval is the
+process's: while two nodes' casts overlap, until the last one finishes).
 
 A worker that raises is not lost and does not hang :meth:`finish`: its unfinished chunk is cast
 on the calling thread, the workers stop for good (every later tick casts on the caller alone,
@@ -51,6 +52,40 @@ from numpy.typing import ArrayLike
 CHUNK = 8
 #: The interpreter's switch interval while workers cast, s (Python's default: 5 ms).
 SWITCH_S = 0.0002
+
+
+class _SwitchInterval:
+    """
+    The process's switch interval, shortened while any :class:`ScanThreads` casts.
+
+    The interval is one per process, so two nodes' casts that overlap (two executors' threads)
+    share it: the first start keeps the interval to put back, the last finish puts it back.
+    """
+
+    def __init__(self) -> None:
+        """Hold no cast."""
+        self._lock = threading.Lock()
+        self._casts = 0
+        self._saved = 0.0
+
+    def shorten(self) -> None:
+        """Begin a cast: the interval at most :data:`SWITCH_S`."""
+        with self._lock:
+            if not self._casts:
+                self._saved = sys.getswitchinterval()
+                sys.setswitchinterval(min(self._saved, SWITCH_S))
+            self._casts += 1
+
+    def restore(self) -> None:
+        """End a cast: the interval before the first one, if it was the last."""
+        with self._lock:
+            self._casts -= 1
+            if not self._casts:
+                sys.setswitchinterval(self._saved)
+
+
+#: The one per process (as the interval it stands for).
+_SWITCH = _SwitchInterval()
 
 
 class ScanThreads:
@@ -85,7 +120,7 @@ class ScanThreads:
         self._front = self._back = 0
         self._lost: List[Tuple[int, int]] = []
         self._stop = False  # a worker failed: the workers take no more chunks
-        self._switch: Optional[float] = None  # the switch interval before start, to put back
+        self._switch = False  # whether this tick's cast holds the interval short
 
     def start(self, poses: ArrayLike, robots: ArrayLike) -> None:
         """
@@ -101,8 +136,9 @@ class ScanThreads:
         self._lost = []
         self._futures = []
         if self._pool is not None and self._due.size:
-            self._switch = sys.getswitchinterval()
-            sys.setswitchinterval(min(self._switch, SWITCH_S))
+            if not self._switch:
+                _SWITCH.shorten()
+                self._switch = True
             self._futures = [self._pool.submit(self._work) for _ in range(self.threads - 1)]
 
     def finish(self) -> np.ndarray:
@@ -128,9 +164,9 @@ class ScanThreads:
                         pass
             finally:  # a signal's exception while waiting (SIGINT) puts the interval back too
                 self._futures = []
-                if self._switch is not None:
-                    sys.setswitchinterval(self._switch)
-                    self._switch = None
+                if self._switch:
+                    self._switch = False
+                    _SWITCH.restore()
         failed = [e for e in errors if e is not None]
         if failed:
             err = failed[0]

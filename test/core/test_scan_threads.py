@@ -250,3 +250,28 @@ def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interru
         casts.close()
         signal.signal(signal.SIGUSR1, previous)
         sys.setswitchinterval(old)
+
+
+def test_two_fleets_casting_at_once_put_the_interval_back_when_both_are_done() -> None:
+    """
+    Two nodes' casts overlapping (two executors' threads in one process): the interval is one.
+
+    The switch interval is the process's: it stays short while either casts and is put back
+    when the last finishes. Failed before: the second start kept SWITCH_S as the interval to
+    put back, so it was left at 0.2 ms for good.
+    """
+    _, a, poses = _worlds()
+    _, b, _ = _worlds()
+    old = sys.getswitchinterval()
+    first, second = ScanThreads(a, 2), ScanThreads(b, 2)
+    try:
+        first.start(poses, np.arange(N))
+        second.start(poses, np.arange(N))
+        first.finish()
+        assert sys.getswitchinterval() == pytest.approx(min(old, SWITCH_S))  # b still casts
+        second.finish()
+        assert sys.getswitchinterval() == old
+    finally:
+        first.close()
+        second.close()
+        sys.setswitchinterval(old)

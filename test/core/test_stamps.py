@@ -186,7 +186,6 @@ def test_a_schedule_restarts_when_the_clock_jumps_backwards() -> None:
     assert schedule.due(NS_PER_S) and not schedule.due(NS_PER_S)
 
 
-
 @pytest.mark.parametrize('shift', [-20, -1, 3, -(2 ** 63) // 100_000_000 + 1,
                                    (2 ** 63 - 2 * NS_PER_S) // 100_000_000])
 def test_a_staggered_schedule_is_the_same_shifted_by_whole_periods(shift: int) -> None:
