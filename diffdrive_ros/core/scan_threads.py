@@ -33,10 +33,10 @@ A worker that raises is not lost and does not hang :meth:`finish`: its unfinishe
 on the calling thread, the workers stop for good (every later tick casts on the caller alone,
 as with ``threads=1``), and :attr:`failure` says what happened in one line, once, for the
 caller to report. An exception of the caller's own cast propagates as ``World.scan``'s would,
-after the workers' chunks are done. :meth:`close` ends the workers (idle between ticks; they
-finish what they hold first); closed between :meth:`~ScanThreads.start` and
-:meth:`~ScanThreads.finish`, the tick's share of a worker that had not begun is cast by the
-caller.
+after the workers' chunks are done (a worker's in the same tick is still said and stops
+them). :meth:`close` ends the workers (idle between ticks; they finish what they hold first);
+closed between :meth:`~ScanThreads.start` and :meth:`~ScanThreads.finish`, the tick's share
+of a worker that had not begun is cast by the caller.
 """
 
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
@@ -167,13 +167,13 @@ class ScanThreads:
                 if self._switch:
                     self._switch = False
                     _SWITCH.restore()
-        failed = [e for e in errors if e is not None]
-        if failed:
-            err = failed[0]
-            self.failure = f'{type(err).__name__}: {err}'.splitlines()[0]
-            self.close()  # for good: the next ticks cast on this thread alone
-            for a, b in self._lost:
-                self._cast(a, b)
+            failed = [e for e in errors if e is not None]
+            if failed:  # said and stopped even when the caller's own cast raised too
+                err = failed[0]
+                self.failure = f'{type(err).__name__}: {err}'.splitlines()[0]
+                self.close()  # for good: the next ticks cast on this thread alone
+        for a, b in self._lost:
+            self._cast(a, b)
         self.world.advance_scans(self._due)
         out, self._out = self._out, np.zeros((0, 0))
         return out

@@ -275,3 +275,34 @@ def test_two_fleets_casting_at_once_put_the_interval_back_when_both_are_done() -
         first.close()
         second.close()
         sys.setswitchinterval(old)
+
+
+def test_a_worker_that_raises_while_the_callers_cast_raises_too_is_still_reported() -> None:
+    """
+    Both raise in one tick: the caller's error propagates, and the worker's is one line.
+
+    The workers stop for good then, as after a worker's error alone, and the next tick casts
+    on the caller. Failed before: the worker's error was dropped with the caller's, and the
+    workers took no more chunks, with no line saying so.
+    """
+    one, shared, poses = _worlds()
+    scan = shared.scan
+    main = threading.get_ident()
+
+    def failing(*args, **kwargs):
+        if threading.get_ident() != main:
+            raise RuntimeError('a kernel went wrong')
+        return scan(*args, **kwargs)
+
+    shared.scan = failing
+    casts = ScanThreads(shared, 2, chunk=4)
+    try:
+        casts.start(poses, np.append(np.arange(N), N + 5))  # the caller's first chunk: bad
+        with pytest.raises(IndexError):
+            casts.finish()
+        assert casts.take_failure() == 'RuntimeError: a kernel went wrong'
+        expected = one.scan(poses, np.arange(N))
+        casts.start(poses, np.arange(N))
+        assert casts.finish().tobytes() == expected.tobytes()
+    finally:
+        casts.close()
