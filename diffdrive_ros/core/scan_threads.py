@@ -39,7 +39,7 @@ closed between :meth:`~ScanThreads.start` and :meth:`~ScanThreads.finish`, the t
 of a worker that had not begun is cast by the caller.
 """
 
-from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
+from concurrent.futures import CancelledError, Future, ThreadPoolExecutor, wait
 import math
 import sys
 import threading
@@ -129,6 +129,8 @@ class ScanThreads:
         :param poses: ``(N, 3)`` true poses of every robot (copied: the caller may go on).
         :param robots: the robots due (indices), as for :meth:`.world.World.scan`.
         """
+        if self._futures:  # a finish interrupted while it waited: those chunks end first
+            wait(self._futures)
         self._poses = np.array(np.atleast_2d(poses), dtype=float)
         self._due = np.asarray(robots, dtype=np.int64).reshape(-1)
         self._out = np.empty((self._due.size, self.world.beam_angles.size))
@@ -163,7 +165,7 @@ class ScanThreads:
                     except CancelledError:  # closed before it began: the caller cast its share
                         pass
             finally:  # a signal's exception while waiting (SIGINT) puts the interval back too
-                self._futures = []
+                self._futures = [f for f in self._futures if not f.done()]  # start waits
                 if self._switch:
                     self._switch = False
                     _SWITCH.restore()

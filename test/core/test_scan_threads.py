@@ -306,3 +306,74 @@ def test_a_worker_that_raises_while_the_callers_cast_raises_too_is_still_reporte
         assert casts.finish().tobytes() == expected.tobytes()
     finally:
         casts.close()
+
+
+def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers() -> None:
+    """
+    A finish interrupted while a worker holds its chunk: the next tick's ranges are its own.
+
+    The worker still casting the old tick's chunk ends it before the next tick begins.
+    Failed before: it wrote the old poses' ranges into the next tick's rows once its cast
+    returned, after the next tick's own casts (rows 0 .. 19 of the robots at the old poses).
+    """
+    one, shared, poses = _worlds()
+    moved = poses.copy()
+    moved[:, 2] += 1.0
+    scan = shared.scan
+    main = threading.main_thread().ident
+    state = {'stale': None}
+    again = threading.Event()
+
+    class Interrupted(Exception):
+        pass
+
+    def interrupt(signum, frame):
+        raise Interrupted()
+
+    def waiting() -> bool:  # the main thread is blocked in a wait in finish
+        frame = sys._current_frames().get(main)
+        names = []
+        while frame is not None:
+            names.append(frame.f_code.co_name)
+            frame = frame.f_back
+        return names[:1] == ['wait'] and 'finish' in names
+
+    def until(condition) -> None:
+        deadline = time.monotonic() + 30.0
+        while not condition() and time.monotonic() < deadline:
+            time.sleep(0.001)
+
+    def slow(*args, **kwargs):
+        me = threading.get_ident()
+        if me == main or state['stale'] not in (None, me):
+            return scan(*args, **kwargs)
+        if state['stale'] is None:  # the first worker's first chunk: the one interrupted
+            state['stale'] = me
+            until(waiting)
+            out = scan(*args, **kwargs)
+            signal.pthread_kill(main, signal.SIGUSR1)
+            if again.wait(2.0):  # the next tick began without waiting for this chunk
+                until(waiting)
+            state['stale'] = -1
+            return out
+        return scan(*args, **kwargs)
+
+    old = sys.getswitchinterval()
+    previous = signal.signal(signal.SIGUSR1, interrupt)
+    casts = ScanThreads(shared, 3)
+    try:
+        casts.start(poses, np.arange(N))  # the worker threads begin
+        casts.finish()
+        one.scan(poses, np.arange(N))
+        shared.scan = slow
+        casts.start(poses, np.arange(N))
+        with pytest.raises(Interrupted):
+            casts.finish()  # no scan counted: the next tick draws this tick's noise
+        shared.scan = scan
+        casts.start(moved, np.arange(N))
+        again.set()
+        assert casts.finish().tobytes() == one.scan(moved, np.arange(N)).tobytes()
+    finally:
+        casts.close()
+        signal.signal(signal.SIGUSR1, previous)
+        sys.setswitchinterval(old)
