@@ -26,17 +26,20 @@ go: at once if the holder waits or calls code that releases it, else after the i
 switch interval (5 ms by default). The caller's meanwhile is mostly Python (the nodes' publish
 loops), so with 5 ms a worker waited most of the meanwhile before its first chunk. From
 :meth:`ScanThreads.start` to the end of :meth:`ScanThreads.finish` the interval is
-:data:`SWITCH_S` (``sys.setswitchinterval``), then put back as it was.
+:data:`SWITCH_S` (``sys.setswitchinterval``), then put back as it was (the interval is the
+process's: while two nodes' casts overlap, until the last one finishes).
 
 A worker that raises is not lost and does not hang :meth:`finish`: its unfinished chunk is cast
 on the calling thread, the workers stop for good (every later tick casts on the caller alone,
 as with ``threads=1``), and :attr:`failure` says what happened in one line, once, for the
 caller to report. An exception of the caller's own cast propagates as ``World.scan``'s would,
-after the workers' chunks are done. :meth:`close` ends the workers (idle between ticks; they
-finish what they hold first).
+after the workers' chunks are done (a worker's in the same tick is still said and stops
+them). :meth:`close` ends the workers (idle between ticks; they finish what they hold first);
+closed between :meth:`~ScanThreads.start` and :meth:`~ScanThreads.finish`, the tick's share
+of a worker that had not begun is cast by the caller.
 """
 
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import CancelledError, Future, ThreadPoolExecutor, wait
 import math
 import sys
 import threading
@@ -49,6 +52,40 @@ from numpy.typing import ArrayLike
 CHUNK = 8
 #: The interpreter's switch interval while workers cast, s (Python's default: 5 ms).
 SWITCH_S = 0.0002
+
+
+class _SwitchInterval:
+    """
+    The process's switch interval, shortened while any :class:`ScanThreads` casts.
+
+    The interval is one per process, so two nodes' casts that overlap (two executors' threads)
+    share it: the first start keeps the interval to put back, the last finish puts it back.
+    """
+
+    def __init__(self) -> None:
+        """Hold no cast."""
+        self._lock = threading.Lock()
+        self._casts = 0
+        self._saved = 0.0
+
+    def shorten(self) -> None:
+        """Begin a cast: the interval at most :data:`SWITCH_S`."""
+        with self._lock:
+            if not self._casts:
+                self._saved = sys.getswitchinterval()
+                sys.setswitchinterval(min(self._saved, SWITCH_S))
+            self._casts += 1
+
+    def restore(self) -> None:
+        """End a cast: the interval before the first one, if it was the last."""
+        with self._lock:
+            self._casts -= 1
+            if not self._casts:
+                sys.setswitchinterval(self._saved)
+
+
+#: The one per process (as the interval it stands for).
+_SWITCH = _SwitchInterval()
 
 
 class ScanThreads:
@@ -83,7 +120,7 @@ class ScanThreads:
         self._front = self._back = 0
         self._lost: List[Tuple[int, int]] = []
         self._stop = False  # a worker failed: the workers take no more chunks
-        self._switch: Optional[float] = None  # the switch interval before start, to put back
+        self._switch = False  # whether this tick's cast holds the interval short
 
     def start(self, poses: ArrayLike, robots: ArrayLike) -> None:
         """
@@ -92,6 +129,8 @@ class ScanThreads:
         :param poses: ``(N, 3)`` true poses of every robot (copied: the caller may go on).
         :param robots: the robots due (indices), as for :meth:`.world.World.scan`.
         """
+        if self._futures:  # a finish interrupted while it waited: those chunks end first
+            wait(self._futures)
         self._poses = np.array(np.atleast_2d(poses), dtype=float)
         self._due = np.asarray(robots, dtype=np.int64).reshape(-1)
         self._out = np.empty((self._due.size, self.world.beam_angles.size))
@@ -99,8 +138,9 @@ class ScanThreads:
         self._lost = []
         self._futures = []
         if self._pool is not None and self._due.size:
-            self._switch = sys.getswitchinterval()
-            sys.setswitchinterval(min(self._switch, SWITCH_S))
+            if not self._switch:
+                _SWITCH.shorten()
+                self._switch = True
             self._futures = [self._pool.submit(self._work) for _ in range(self.threads - 1)]
 
     def finish(self) -> np.ndarray:
@@ -117,18 +157,25 @@ class ScanThreads:
                     break
                 self._cast(*got)
         finally:
-            errors = [f.exception() for f in self._futures]  # waits for the chunks they hold
-            self._futures = []
-            if self._switch is not None:
-                sys.setswitchinterval(self._switch)
-                self._switch = None
-        failed = [e for e in errors if e is not None]
-        if failed:
-            err = failed[0]
-            self.failure = f'{type(err).__name__}: {err}'.splitlines()[0]
-            self.close()  # for good: the next ticks cast on this thread alone
-            for a, b in self._lost:
-                self._cast(a, b)
+            errors = []
+            try:
+                for future in self._futures:  # waits for the chunks they hold
+                    try:
+                        errors.append(future.exception())
+                    except CancelledError:  # closed before it began: the caller cast its share
+                        pass
+            finally:  # a signal's exception while waiting (SIGINT) puts the interval back too
+                self._futures = [f for f in self._futures if not f.done()]  # start waits
+                if self._switch:
+                    self._switch = False
+                    _SWITCH.restore()
+            failed = [e for e in errors if e is not None]
+            if failed:  # said and stopped even when the caller's own cast raised too
+                err = failed[0]
+                self.failure = f'{type(err).__name__}: {err}'.splitlines()[0]
+                self.close()  # for good: the next ticks cast on this thread alone
+        for a, b in self._lost:
+            self._cast(a, b)
         self.world.advance_scans(self._due)
         out, self._out = self._out, np.zeros((0, 0))
         return out

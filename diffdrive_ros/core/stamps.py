@@ -19,6 +19,7 @@ or arrays alike.
 """
 
 import math
+import operator
 from typing import Optional, Sequence, Tuple
 
 from diffdrive_ros.core.units import NS_PER_S
@@ -202,8 +203,9 @@ class StaggeredSchedule:
       late ticks light but, with every tick late by three, scanned each robot at a third of
       ``rate``.) A clock that stalls or jumps forward is a tick late by more than a period:
       the whole fleet is due once;
-    - a tick earlier than the last tick at which a robot was due (a clock that jumped back: a
-      looped bag, a restarted simulator) is a first tick again, so the outputs never fall
+    - a tick earlier than the last tick at which a robot was due (before any was, than the
+      previous tick: the clock's zero is no special time; a clock that jumped back: a looped
+      bag, a restarted simulator) is a first tick again, so the outputs never fall
       silent until an old time comes round; a tick at or after that one but not after the
       previous tick, or a standing clock (the tick's time again), finds nothing due.
 
@@ -230,15 +232,18 @@ class StaggeredSchedule:
         self.slots = self.count if slots is None else int(slots)
         if self.slots < self.count:
             raise ValueError(f'slots = {slots!r} is invalid: must be >= count ({self.count})')
-        order = np.arange(self.count, dtype=np.int64) if turns is None else \
-            np.asarray(turns, dtype=np.int64).reshape(-1)
-        if order.size != self.count or np.unique(order).size != self.count or (
-                order.size and (order.min() < 0 or order.max() >= self.slots)):
+        try:  # integers only (operator.index): a float turn is not truncated into another's
+            order = list(range(self.count)) if turns is None else \
+                [operator.index(t) for t in np.asarray(turns, dtype=object).reshape(-1)]
+        except TypeError:
+            order = []
+        if len(order) != self.count or len(set(order)) != self.count or not all(
+                0 <= t < self.slots for t in order):
             raise ValueError(f'turns must be {self.count} distinct integers in '
                              f'0..{self.slots - 1}')
         p = self.period
         #: ``(N,)`` each robot's phase in the period, ns.
-        self.phases = np.array([t * p // self.slots for t in order.tolist()], dtype=np.int64)
+        self.phases = np.array([t * p // self.slots for t in order], dtype=np.int64)
         self._robots = np.argsort(self.phases, kind='stable')  # the robots in phase order
         self._sorted = self.phases[self._robots]
         # the first tick's window: a tick's share; with no tick period, one turn's (N = 1:
@@ -246,7 +251,7 @@ class StaggeredSchedule:
         self._window = max(1, p // self.slots) if tick_ns is None else \
             min(max(1, int(tick_ns)), p)
         self._prev: Optional[int] = None  # the previous tick: every grid time up to it claimed
-        self._last = 0  # the last tick at which a robot was due
+        self._last: Optional[int] = None  # the last tick at which a robot was due
 
     def _claim(self, lo: int, hi: int) -> np.ndarray:
         """Return the robots with a grid time in ``(lo, hi]`` (``hi - lo <= P``), sorted."""
@@ -269,7 +274,8 @@ class StaggeredSchedule:
         :returns: ``(M,)`` int64 indices, empty when none is due.
         """
         now = int(now_ns)
-        if self._prev is None or now < self._last:  # the first tick, or the clock jumped back
+        last = self._prev if self._last is None else self._last  # none due yet: the tick
+        if self._prev is None or now < last:  # the first tick, or the clock jumped back
             robots = self._claim(now - self._window, now)
         elif now <= self._prev:
             return np.zeros(0, dtype=np.int64)

@@ -9,6 +9,7 @@ line, its chunk cast on the caller, and the workers stop; close ends the worker 
 """
 
 from pathlib import Path
+import signal
 import sys
 import threading
 import time
@@ -173,3 +174,206 @@ def test_the_switch_interval_is_short_while_workers_cast_and_put_back_after() ->
         casts.close()
     assert seen and all(value == pytest.approx(min(old, SWITCH_S)) for value in seen)
     assert sys.getswitchinterval() == old
+
+
+def test_close_while_a_tick_is_in_flight_still_gives_every_range_and_the_interval_back() -> None:
+    """
+    Closed between start and finish (a node destroyed mid-tick): the tick's bits, no error.
+
+    close cancels a worker's call that has not begun; finish then cast that share on the
+    caller (it raised CancelledError and left the switch interval at SWITCH_S before).
+    """
+    one, shared, poses = _worlds()
+    old = sys.getswitchinterval()
+    for _ in range(5):
+        casts = ScanThreads(shared, 2)
+        expected = one.scan(poses, np.arange(N))
+        casts.start(poses, np.arange(N))
+        assert casts.finish().tobytes() == expected.tobytes()  # the worker idle now
+        expected = one.scan(poses, np.arange(N))
+        casts.start(poses, np.arange(N))
+        casts.close()
+        assert casts.finish().tobytes() == expected.tobytes()
+        assert sys.getswitchinterval() == old
+        assert casts.failure is None
+
+
+def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interrupted() -> None:
+    """
+    A signal's exception while finish waits for a worker (SIGINT's KeyboardInterrupt).
+
+    The interval is put back all the same (before, the exception left it at SWITCH_S).
+    """
+    _, shared, poses = _worlds()
+    scan = shared.scan
+    main = threading.main_thread().ident
+
+    class Interrupted(Exception):
+        pass
+
+    def interrupt(signum, frame):
+        raise Interrupted()
+
+    def waiting() -> bool:  # the main thread is blocked in a wait in finish (for the worker)
+        frame = sys._current_frames().get(main)
+        names = []
+        while frame is not None:
+            names.append(frame.f_code.co_name)
+            frame = frame.f_back
+        return names[:1] == ['wait'] and 'finish' in names
+
+    entered = threading.Event()
+
+    def slow(*args, **kwargs):
+        if threading.get_ident() == main:
+            entered.wait(30.0)  # the worker holds a chunk before the caller casts its own
+        else:
+            entered.set()
+            deadline = time.monotonic() + 30.0
+            while not waiting() and time.monotonic() < deadline:
+                time.sleep(0.001)
+            signal.pthread_kill(main, signal.SIGUSR1)
+        return scan(*args, **kwargs)
+
+    old = sys.getswitchinterval()
+    previous = signal.signal(signal.SIGUSR1, interrupt)
+    casts = ScanThreads(shared, 2, chunk=1)
+    try:
+        casts.start(poses, np.arange(N))  # the worker thread begins
+        casts.finish()
+        shared.scan = slow
+        casts.start(poses, np.arange(N))
+        with pytest.raises(Interrupted):
+            casts.finish()
+        assert sys.getswitchinterval() == old
+    finally:
+        casts.close()
+        signal.signal(signal.SIGUSR1, previous)
+        sys.setswitchinterval(old)
+
+
+def test_two_fleets_casting_at_once_put_the_interval_back_when_both_are_done() -> None:
+    """
+    Two nodes' casts overlapping (two executors' threads in one process): the interval is one.
+
+    The switch interval is the process's: it stays short while either casts and is put back
+    when the last finishes. Failed before: the second start kept SWITCH_S as the interval to
+    put back, so it was left at 0.2 ms for good.
+    """
+    _, a, poses = _worlds()
+    _, b, _ = _worlds()
+    old = sys.getswitchinterval()
+    first, second = ScanThreads(a, 2), ScanThreads(b, 2)
+    try:
+        first.start(poses, np.arange(N))
+        second.start(poses, np.arange(N))
+        first.finish()
+        assert sys.getswitchinterval() == pytest.approx(min(old, SWITCH_S))  # b still casts
+        second.finish()
+        assert sys.getswitchinterval() == old
+    finally:
+        first.close()
+        second.close()
+        sys.setswitchinterval(old)
+
+
+def test_a_worker_that_raises_while_the_callers_cast_raises_too_is_still_reported() -> None:
+    """
+    Both raise in one tick: the caller's error propagates, and the worker's is one line.
+
+    The workers stop for good then, as after a worker's error alone, and the next tick casts
+    on the caller. Failed before: the worker's error was dropped with the caller's, and the
+    workers took no more chunks, with no line saying so.
+    """
+    one, shared, poses = _worlds()
+    scan = shared.scan
+    main = threading.get_ident()
+
+    def failing(*args, **kwargs):
+        if threading.get_ident() != main:
+            raise RuntimeError('a kernel went wrong')
+        return scan(*args, **kwargs)
+
+    shared.scan = failing
+    casts = ScanThreads(shared, 2, chunk=4)
+    try:
+        casts.start(poses, np.append(np.arange(N), N + 5))  # the caller's first chunk: bad
+        with pytest.raises(IndexError):
+            casts.finish()
+        assert casts.take_failure() == 'RuntimeError: a kernel went wrong'
+        expected = one.scan(poses, np.arange(N))
+        casts.start(poses, np.arange(N))
+        assert casts.finish().tobytes() == expected.tobytes()
+    finally:
+        casts.close()
+
+
+def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers() -> None:
+    """
+    A finish interrupted while a worker holds its chunk: the next tick's ranges are its own.
+
+    The worker still casting the old tick's chunk ends it before the next tick begins.
+    Failed before: it wrote the old poses' ranges into the next tick's rows once its cast
+    returned, after the next tick's own casts (rows 0 .. 19 of the robots at the old poses).
+    """
+    one, shared, poses = _worlds()
+    moved = poses.copy()
+    moved[:, 2] += 1.0
+    scan = shared.scan
+    main = threading.main_thread().ident
+    state = {'stale': None}
+    again = threading.Event()
+
+    class Interrupted(Exception):
+        pass
+
+    def interrupt(signum, frame):
+        raise Interrupted()
+
+    def waiting() -> bool:  # the main thread is blocked in a wait in finish
+        frame = sys._current_frames().get(main)
+        names = []
+        while frame is not None:
+            names.append(frame.f_code.co_name)
+            frame = frame.f_back
+        return names[:1] == ['wait'] and 'finish' in names
+
+    def until(condition) -> None:
+        deadline = time.monotonic() + 30.0
+        while not condition() and time.monotonic() < deadline:
+            time.sleep(0.001)
+
+    def slow(*args, **kwargs):
+        me = threading.get_ident()
+        if me == main or state['stale'] not in (None, me):
+            return scan(*args, **kwargs)
+        if state['stale'] is None:  # the first worker's first chunk: the one interrupted
+            state['stale'] = me
+            until(waiting)
+            out = scan(*args, **kwargs)
+            signal.pthread_kill(main, signal.SIGUSR1)
+            if again.wait(2.0):  # the next tick began without waiting for this chunk
+                until(waiting)
+            state['stale'] = -1
+            return out
+        return scan(*args, **kwargs)
+
+    old = sys.getswitchinterval()
+    previous = signal.signal(signal.SIGUSR1, interrupt)
+    casts = ScanThreads(shared, 3)
+    try:
+        casts.start(poses, np.arange(N))  # the worker threads begin
+        casts.finish()
+        one.scan(poses, np.arange(N))
+        shared.scan = slow
+        casts.start(poses, np.arange(N))
+        with pytest.raises(Interrupted):
+            casts.finish()  # no scan counted: the next tick draws this tick's noise
+        shared.scan = scan
+        casts.start(moved, np.arange(N))
+        again.set()
+        assert casts.finish().tobytes() == one.scan(moved, np.arange(N)).tobytes()
+    finally:
+        casts.close()
+        signal.signal(signal.SIGUSR1, previous)
+        sys.setswitchinterval(old)

@@ -9,6 +9,7 @@ interior is exactly [-2.45, 2.45] x [-1.95, 1.95].
 from dataclasses import replace
 import math
 from pathlib import Path
+import time
 from typing import List, Sequence
 import warnings
 
@@ -600,14 +601,12 @@ def test_a_fleet_of_one_scans_at_the_first_tick_after_each_period_of_the_clock()
 
 def test_live_and_replay_scan_a_fleet_at_the_same_ticks_whenever_each_started() -> None:
     """
-    Live ticks since 1000.013 s and replay's from 37 ticks later: the same robots due.
+    A node ticking since 1000.013 s and a replay starting 37 ticks later: the same robots due.
 
-    The replay's ticks start at 1000.753 s, not on a period boundary; the same robots are due
-    at every tick of the replay.
-
-    The grid is anchored on the clock, so when either started changes nothing. Failed before:
-    each anchored the grid at its own first tick, so the replay's phases were 40 ms off the
-    node's.
+    The replay's ticks start at 1000.753 s, not on a period boundary; at every one of them
+    the same robots are due as at the node's. The grid is anchored on the clock, so when
+    either started changes nothing. Failed before: each anchored the grid at its own first
+    tick, so the replay's phases were 40 ms off the node's.
     """
     tick, n = 20_000_000, 4
     live_ticks = [1000 * NS_PER_S + 13_000_000 + k * tick for k in range(300)]
@@ -888,3 +887,21 @@ def test_the_start_check_stops_at_its_limit_and_keeps_the_robot_order() -> None:
     clear = World(ROOM, 0.05, 2)
     assert clear.start_refusal([[0, 0, 0], [1, 0, 0]]) is None
     assert clear.start_refusal([[0, 0, 0], [0.05, 0, 0]]).endswith(' (and 1 more)')
+
+
+def test_points_at_one_start_pose_are_accepted_without_pairing_them() -> None:
+    """
+    20000 robots of radius 0 at one pose: points never overlap, so no pair is looked at.
+
+    Accepted, as every tick's move_discs takes them; the check is the poses' own (on the
+    map, within the bound), not the 200 million pairs of one hash cell. Failed before: 30
+    CPU-s (the broad phase listed every pair of the cell).
+    """
+    n = 20000
+    world = World(WAREHOUSE, 0.0, n)
+    poses = np.tile([2.0, 2.0, 0.0], (n, 1))
+    start = time.process_time()
+    assert world.start_refusal(poses) is None and world.start_problems(poses) == []
+    assert time.process_time() - start < 10.0
+    poses[7] = [1e7, 0.0, 0.0]  # the poses' own check still runs
+    assert world.start_refusal(poses).startswith('robot 7: start pose [1e+07, 0, 0] is beyond')
