@@ -200,7 +200,11 @@ class ScanThreads:
             left = self._back - self._front
             if left <= 0 or (front and self._stop):
                 return None
-            size = min(left, max(self._chunk, math.ceil(left / (2 * self.threads))))
+            # alone (no worker, or the workers stopped), the caller takes the rest in one call:
+            # a cast has a cost per call that grows with the fleet (the other robots' discs)
+            alone = not front and (self._pool is None or self._stop)
+            size = left if alone else \
+                min(left, max(self._chunk, math.ceil(left / (2 * self.threads))))
             if front:
                 self._front += size
                 return self._front - size, self._front

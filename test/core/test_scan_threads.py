@@ -377,3 +377,30 @@ def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers() -> N
         casts.close()
         signal.signal(signal.SIGUSR1, previous)
         sys.setswitchinterval(old)
+
+
+def test_one_thread_casts_a_tick_in_one_call_as_world_scan_does() -> None:
+    """
+    With no worker the caller casts every robot due in one World.scan call.
+
+    A cast costs per call in proportion to the fleet (every other robot's disc), so chunks on
+    one thread only added calls: 20 % more CPU per scan in bench/world.py at 300 robots.
+    Failed before: the caller took shrinking chunks (5 calls for 120 robots).
+    """
+    one, shared, poses = _worlds()
+    calls = []
+    scan = shared.scan
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return scan(*args, **kwargs)
+
+    shared.scan = spy
+    casts = ScanThreads(shared, 1, chunk=8)
+    try:
+        casts.start(poses, np.arange(N))
+        got = casts.finish()
+    finally:
+        casts.close()
+    assert len(calls) == 1
+    assert got.tobytes() == one.scan(poses, np.arange(N)).tobytes()
