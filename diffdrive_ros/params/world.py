@@ -75,10 +75,11 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
               'Each robot scans at its own phase of the period, a share of the fleet per tick; '
               "false: every robot at the same ticks (a DiffDriveFleet episode's ROS twin).",
               read_only=True),
-    ParamSpec('scan.threads', 2,
-              "Threads that cast a tick's scans: 2 casts on a worker thread while the tick "
-              'publishes odometry and tf, then on both (the ranges, stamps and order are the '
-              "same as with 1, the tick's own thread alone; 1 starts no thread).",
+    ParamSpec('scan.threads', 1,
+              "Threads that cast a tick's scans: 1, the tick's own thread (no other thread); "
+              '2 casts on a worker thread while the tick publishes odometry and tf, then on '
+              'both (the same ranges, stamps and order; it needs a free core, and costs more '
+              'CPU per scan: docs/world.md).',
               low=1, high=64, read_only=True),
 )
 
