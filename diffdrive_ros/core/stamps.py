@@ -193,16 +193,17 @@ class StaggeredSchedule:
       it would have claimed had the clock ticked before (with no tick period given, ``w`` is
       one turn's share, ``P / S``: about one robot, and for N = 1 the whole period, so the
       first tick is due, as :class:`RateSchedule`'s);
-    - **a late tick catches up at most one period** (the overload rule): it claims
-      ``(max(previous tick, now - P), now]``, so every scan whose time passed is taken at the
-      first tick after it, unless more than a period passed, when each robot is due once. A
-      node too loaded to tick on time so keeps every robot at ``rate`` while its ticks are
-      less than a period apart, and at one scan a tick (the most a tick can give) beyond;
-      the catch-up is bounded: no tick scans a robot twice, nor more than the fleet once.
-      (The rule before restarted the schedule from a tick two tick periods late, which kept
-      late ticks light but, with every tick late by three, scanned each robot at a third of
-      ``rate``.) A clock that stalls or jumps forward is a tick late by more than a period:
-      the whole fleet is due once;
+    - **a late tick catches up at most two ticks** (the overload rule): it claims
+      ``(max(previous tick, now - c), now]``, ``c = min(2 tick periods, P)`` (``P`` with no
+      tick period given), so a scan whose time passed is taken at the first tick after it
+      if that tick is at most two tick periods after it, and skipped otherwise: no tick scans
+      more than two ticks' shares, nor a robot twice. A node whose scans make it late so does
+      not scan more for being late (a whole period of catch-up, the rule before, scanned the
+      whole fleet at every tick once ticks were a period apart: 1000 robots in bench/world.py
+      delivered 16 % of their ticks, 39 % with this rule, the scans at the same 7.8 Hz a
+      robot); ticks late by three scan each robot at 2/3 of ``rate`` (the rule before that
+      restarted the schedule at one tick's share: 1/3). A clock that stalls or jumps forward
+      is a tick late by more than two ticks: two ticks' shares are due;
     - a tick earlier than the last tick at which a robot was due (before any was, than the
       previous tick: the clock's zero is no special time; a clock that jumped back: a looped
       bag, a restarted simulator) is a first tick again, so the outputs never fall
@@ -250,6 +251,8 @@ class StaggeredSchedule:
         # the period, so the first tick is due, as RateSchedule's)
         self._window = max(1, p // self.slots) if tick_ns is None else \
             min(max(1, int(tick_ns)), p)
+        # how far back a late tick claims: two ticks' shares (the period, unknown ticks)
+        self._catch_up = p if tick_ns is None else min(2 * max(1, int(tick_ns)), p)
         self._prev: Optional[int] = None  # the previous tick: every grid time up to it claimed
         self._last: Optional[int] = None  # the last tick at which a robot was due
 
@@ -279,8 +282,8 @@ class StaggeredSchedule:
             robots = self._claim(now - self._window, now)
         elif now <= self._prev:
             return np.zeros(0, dtype=np.int64)
-        else:  # the grid times since the previous tick, at most one period of them
-            robots = self._claim(max(self._prev, now - self.period), now)
+        else:  # the grid times since the previous tick, at most two ticks of them
+            robots = self._claim(max(self._prev, now - self._catch_up), now)
         self._prev = now
         if robots.size:
             self._last = now

@@ -450,7 +450,7 @@ class World:
         ``phase + m / rate``), at the first tick at or after each of its scan times, so a tick
         scans a share of the fleet, at most ``ceil(N / k)`` robots for ``k`` ticks per period
         (``base_node``, N = 1: the first tick at or after each multiple of ``1 / rate``). A
-        late tick catches up at most one period (each robot at most once); a clock that jumps
+        late tick catches up at most two ticks (each robot at most once); a clock that jumps
         back starts again at the tick. With ``scan.stagger`` false every robot is due at
         robot 0's ticks.
 

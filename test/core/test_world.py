@@ -487,12 +487,13 @@ def test_scans_are_staggered_each_robot_at_its_rate(count: int, rate: float,
 @pytest.mark.parametrize('count', [1, 2, 1000])
 def test_staggered_scans_survive_clock_jumps(count: int) -> None:
     """
-    A clock that jumps back starts again, a standing one scans nothing, a stall catches up once.
+    A clock that jumps back starts again, a standing one scans nothing, a stall is no burst.
 
     After a jump back the first tick scans its share again (the scans do not fall silent
     until the old time comes round), a tick at the same time as the previous one scans
-    nothing, and after a stall of seconds the first tick scans each robot once (at most one
-    period of catch-up), then the shares go on; every robot scans within a period and a tick.
+    nothing, and after a stall of seconds the first tick scans at most two ticks' shares (the
+    catch-up is two ticks at most), then the shares go on; every robot scans within a period
+    and a tick.
     """
     tick, period = 20_000_000, 100_000_000
     share = math.ceil(count / 5)
@@ -504,9 +505,10 @@ def test_staggered_scans_survive_clock_jumps(count: int) -> None:
     due = _due(world, run)
     assert world.scans_due(run[-1]).size == 0  # the same time again: nothing due
     after_back, after_stall = _due(world, back), _due(world, stall)
-    assert 0 in after_back[0] and after_stall[0] == list(range(count))
+    assert 0 in after_back[0] and len(after_stall[0]) <= math.ceil(2 * count / 5)
     for part in (due, after_back, after_stall[1:]):
         assert max(len(d) for d in part) <= share
+    for part in (due, after_back, after_stall):
         first = {}
         for n, d in enumerate(part):
             for i in d:
@@ -515,27 +517,27 @@ def test_staggered_scans_survive_clock_jumps(count: int) -> None:
 
 
 @pytest.mark.parametrize('late', [3, 7])
-def test_a_clock_late_at_every_tick_keeps_every_robots_rate(late: int) -> None:
+def test_a_late_tick_catches_up_at_most_two_ticks_shares(late: int) -> None:
     """
-    Ticks ``late`` times their period apart (an overloaded node): each robot keeps its rate.
+    Ticks ``late`` times their period apart (an overloaded node): each claims two ticks' times.
 
-    A late tick catches up at most one period: 60 ms ticks scan every robot at 10 Hz (each
-    scan at the first tick after its time), 140 ms ticks, more than a period apart, scan each
-    robot at every tick (7.1 Hz, the most one scan a tick gives); no tick scans more than the
-    robots whose times passed since the previous tick, nor any robot twice. Failed before:
-    each late tick restarted the schedule with one tick's share, so each robot scanned every
-    fifth late tick (3.3 Hz at 60 ms, 1.4 Hz at 140 ms: the issue wants 9.8 Hz).
+    A late tick scans the robots whose times fell in the two tick periods before it (40 ms at
+    50 Hz), each once: 60 ms ticks scan each robot at 6.7 Hz, 140 ms ticks at 2.9 Hz, and no
+    tick scans more than two ticks' shares. So a node whose scans make it late does not scan
+    more for being late. Failed before (bench/world.py, 1000 robots in the hall, load 1.4-4):
+    the catch-up was a whole period, every robot at every tick once ticks were 100 ms apart,
+    and the node delivered 16 % of its ticks (56.7 % under the rule before that, which
+    restarted at one tick's share); with two ticks, 39 %, the scans at the same 7.8 Hz.
     """
     count, tick, period = 300, 20_000_000, 100_000_000
     world = World(None, R, count, ScanConfig(rate=10.0), tick_rate=50.0)
     ticks = [NS_PER_S + n * late * tick for n in range(200)]
     due = _due(world, ticks)
-    gap = min(late * tick, period)
-    assert max(len(d) for d in due) <= math.ceil(count * gap / period)
+    window = min(late, 2) * tick
+    assert max(len(d) for d in due) <= math.ceil(count * window / period)
     assert all(len(set(d)) == len(d) for d in due)
     counts = np.bincount(np.concatenate([d for d in due if d]).astype(int), minlength=count)
-    span = ticks[-1] - ticks[0]
-    want = span / max(late * tick, period)  # scans a robot can get: min(rate, tick rate)
+    want = (len(ticks) - 1) * window / period  # the grid times the ticks claim, a robot's
     assert counts.min() >= want - 1 and counts.max() <= want + 1, (counts.min(), want)
 
 
@@ -569,8 +571,9 @@ def test_a_fleet_of_one_scans_at_the_first_tick_after_each_period_of_the_clock()
     N = 1: due at the first tick at or after each multiple of the period, jumps and all.
 
     ``base_node`` is the fleet of one. The grid is the clock's (its zero, not the first tick),
-    a late tick catches up one scan at most, a jump back is a first tick again (due, with no
-    tick period; with one, if a multiple lies within the tick before it), and a standing or
+    a late tick catches up two ticks at most (one scan at most), a jump back is a first tick
+    again (due, with no tick period; with one, if a multiple lies within the tick before it),
+    and a standing or
     slightly earlier clock is not due: a reference written from those rules, on jittered,
     standing, stalled and jumping ticks.
     """
@@ -583,6 +586,7 @@ def test_a_fleet_of_one_scans_at_the_first_tick_after_each_period_of_the_clock()
         one = StaggeredSchedule(rate, 1, tick)
         p = one.period
         w = p if tick is None else min(tick, p)
+        c = p if tick is None else min(2 * tick, p)  # a late tick's catch-up: two ticks
         prev, last, want = None, 0, []
         for t in ticks.tolist():
             if prev is None or t < last:
@@ -591,7 +595,7 @@ def test_a_fleet_of_one_scans_at_the_first_tick_after_each_period_of_the_clock()
                 want.append(False)
                 continue
             else:
-                lo = max(prev, t - p)
+                lo = max(prev, t - c)
             hit = t // p > lo // p  # a multiple of the period in (lo, t]
             want.append(hit)
             prev = t
