@@ -137,12 +137,17 @@ def test_nav2s_exact_profiles_receive_map_scan_odom_tf_and_tf_static(
                                   DYNAMIC_LISTENER_QOS)
         probe.create_subscription(tf2_msgs.TFMessage, '/tf_static', got['static'].append,
                                   STATIC_LISTENER_QOS)
-        assert spin_until(executor, lambda: all(got.values()), timeout=30), \
-            [k for k, v in got.items() if not v]
-        assert len(got['map']) == 1 and got['map'][0].info.width == 100
-        statics = {p for msg in got['static'] for p in _pairs(msg)}
         prefix = '' if kind == 'base' else 'r1/'
-        assert (f'{prefix}base_footprint', f'{prefix}base_link') in statics
+        footprint = (f'{prefix}base_footprint', f'{prefix}base_link')
+
+        def statics() -> Set[Pair]:
+            return {p for msg in got['static'] for p in _pairs(msg)}
+
+        # two writers latch on /tf_static (the base's frames, the world's scan mount), each
+        # found by discovery in its own time: wait for the pair, not for a first message
+        assert spin_until(executor, lambda: all(got.values()) and footprint in statics(),
+                          timeout=30), ([k for k, v in got.items() if not v], statics())
+        assert len(got['map']) == 1 and got['map'][0].info.width == 100
 
 
 # -- frames (REP 105) ------------------------------------------------------------------------
