@@ -384,27 +384,17 @@ class NodeOutputs:
         if self._alone:  # base_node: the scalar twin (the same writes)
             self._publish_one(out, now, recoveries, map_to_odom)
             return
-        recoveries = np.atleast_1d(recoveries)
-        recovered = recoveries != self._recoveries
         pose, v, omega, angles, speeds, efforts = _rows(out)
-        if recovered.any():
-            self._recoveries = recoveries.copy()
-            if not self._unreported.any():
-                self._recovered_at = (now, pose[0].copy())
-            self._unreported |= recovered
-            self.forget(np.flatnonzero(recovered))  # put back at rest: no spike, as a reset
-        if self._unreported.any():  # named at the first tick the throttle lets a line out
-            self._report_recovery()
+        self._take_recoveries(np.atleast_1d(recoveries), now, pose[0])
         enc = self.encoder
         finite = (np.isfinite(pose).all(axis=1) & np.isfinite(v) & np.isfinite(omega)
                   & np.isfinite(angles).all(axis=1) & np.isfinite(speeds).all(axis=1)
                   & np.isfinite(efforts).all(axis=1))
         every = bool(finite.all())
         if not every:
-            self._logger.error('simulator produced a non-finite value' + (
-                '; nothing published this tick' if self._alone else
-                f' for {self._who(~finite)}; nothing published for them this tick'),
-                throttle_duration_sec=_THROTTLE_S)
+            self._logger.error(f'simulator produced a non-finite value for '
+                               f'{self._who(~finite)}; nothing published for them this tick',
+                               throttle_duration_sec=_THROTTLE_S)
         # Only the messages of writers a reader matches are cut out and sent (none encoded if
         # no robot's has a reader).
         which = np.flatnonzero(self._odom_read & finite).tolist()
@@ -472,14 +462,8 @@ class NodeOutputs:
         v, omega = out.v, out.omega
         angles, speeds = out.wheel_angles.tolist(), out.wheel_speeds.tolist()
         efforts = out.wheel_efforts.tolist()
-        if recoveries != self._recoveries[0]:
-            self._recoveries[0] = recoveries
-            if not self._unreported[0]:
-                self._recovered_at = (now, np.array(pose))
-            self._unreported[0] = True
-            self.forget([0])
-        if self._unreported[0]:
-            self._report_recovery()
+        if recoveries != self._recoveries[0] or self._unreported[0]:  # rare: the fleet's rule
+            self._take_recoveries(np.array([recoveries]), now, pose)
         isfinite = math.isfinite
         finite = all(isfinite(x) for x in (*pose, v, omega, *angles, *speeds, *efforts))
         if not finite:
@@ -503,6 +487,23 @@ class NodeOutputs:
             if all(isfinite(x) for x in (*true_pose, true_v, true_omega)):
                 self._send_truth[0](enc.odometry_one(now, true_pose, true_v, true_omega,
                                                      truth=True))
+
+    def _take_recoveries(self, recoveries: np.ndarray, now: int, first_pose: Any) -> None:
+        """
+        Note the robots whose recovery count grew; name them in a line the throttle lets out.
+
+        A recovered robot's IMU and derivatives are put back at rest (:meth:`forget`: no
+        spike, as a reset); ``first_pose`` (the first robot's) is where the line says it was.
+        """
+        recovered = recoveries != self._recoveries
+        if recovered.any():
+            self._recoveries = recoveries.copy()
+            if not self._unreported.any():
+                self._recovered_at = (now, np.array(first_pose, dtype=float))
+            self._unreported |= recovered
+            self.forget(np.flatnonzero(recovered))
+        if self._unreported.any():  # named at the first tick the throttle lets a line out
+            self._report_recovery()
 
     def _publish_imu(self, out: Any, now: int, finite: np.ndarray) -> None:
         """Step the IMU (every tick); write the due samples of the robots read (``finite``)."""
