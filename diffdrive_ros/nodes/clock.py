@@ -365,7 +365,7 @@ class ClockFollower:
         time_set = Time(seconds=fields[0], nanoseconds=fields[1], clock_type=ClockType.ROS_TIME)
         source = self._source
         source._last_time_set = time_set
-        for clock in source._associated_clocks:
+        for clock in tuple(source._associated_clocks):  # a copy: attach_clock may run meanwhile
             clock.set_ros_time_override(time_set)
 
     def destroy(self) -> None:
