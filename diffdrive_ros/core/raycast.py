@@ -409,8 +409,166 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     :returns: ``(R, B)`` ranges (m).
     :raises ValueError: on a disc radius that is negative or NaN.
     """
+    job = plan(grid, poses, angles, range_max, range_min, centres=centres, radii=radii, own=own,
+               method=method, no_return=no_return, table=table, jit=jit)
+    job.finish()
+    return job.ranges()
+
+
+#: Sensors a thread casts at a time in a :class:`CastPlan` (1440 rays with 360 beams).
+CHUNK = 4
+
+
+def plan(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: float,
+         range_min: float = 0.0, *, centres: Optional[ArrayLike] = None,
+         radii: ArrayLike = 0.0, own: Optional[ArrayLike] = None, method: str = 'march',
+         no_return: float = math.inf, table: Optional[np.ndarray] = None,
+         jit: Optional[bool] = None, chunk: int = CHUNK) -> 'CastPlan':
+    """
+    Prepare the :func:`cast` of the same arguments, to be cast by one thread or several.
+
+    Everything that needs the interpreter (the arrays, the directions, the discs' broad phase)
+    is done here. Compiled, with beams at increasing angles (any LaserScan) or no discs, the
+    plan is :attr:`~CastPlan.threadable`: its sensors are cast in chunks by one kernel call per
+    thread (:meth:`CastPlan.share`), which releases the GIL for the whole share. Otherwise
+    (numpy, or compiled discs on beams that are not increasing) :meth:`CastPlan.finish` makes
+    the one call that :func:`cast` made before plans were (the same code).
+
+    :param chunk: sensors per chunk (>= 1).
+    :returns: the plan; :meth:`CastPlan.finish` then :meth:`CastPlan.ranges` give
+        :func:`cast`'s ranges.
+    :raises ValueError: as :func:`cast`.
+    """
     p = np.atleast_2d(np.asarray(poses, dtype=float))
-    a = np.asarray(angles, dtype=float).reshape(-1)
+    a = np.ascontiguousarray(np.asarray(angles, dtype=float).reshape(-1))
+    kernels = _kernels(jit)
+    if kernels is None or (centres is not None and not _fans_hold(a, p[:, 2])):
+        def one_call() -> np.ndarray:
+            return _cast_one_call(grid, p, a, range_max, range_min, centres, radii, own, method,
+                                  table, jit)
+        return CastPlan(None, one_call, (p.shape[0], a.size), range_max, range_min, no_return)
+    args = _kernel_args(kernels, grid, p, a, range_max, centres, radii, own, method, table)
+    return CastPlan(kernels, args, (p.shape[0], a.size), range_max, range_min, no_return,
+                    chunk)
+
+
+def _kernel_args(kernels: ModuleType, grid: Optional[Grid], p: np.ndarray, a: np.ndarray,
+                 range_max: float, centres: Optional[ArrayLike], radii: ArrayLike,
+                 own: Optional[ArrayLike], method: str, table: Optional[np.ndarray]) -> tuple:
+    """The arguments of :func:`.raycast_jit.cast_share` before ``cells`` (see :func:`plan`)."""
+    b = a.size
+    beams = _Beams(a)
+    dirs = None
+    none2, none1 = np.zeros((0, 2)), np.zeros(0)
+    grid_part: tuple = (np.zeros(1, np.uint8), 1, 0, 0, none2, none2, 0.0, _HIT, _OUT, 1.0,
+                        False)
+    if grid is not None:
+        if table is None:
+            table = step_table(grid, method)
+        w, h = grid.width, grid.height
+        if table.shape != (h + 2, w + 2) or table.dtype != np.uint8:
+            raise ValueError(f'table must be the uint8 step_table of this grid, shape '
+                             f'{(h + 2, w + 2)}, not {table.dtype} {table.shape}')
+        o = grid.to_cells(p[:, :2])
+        dirs = beams.directions(grid.to_grid_angle(p[:, 2]))
+        grid_part = (np.ascontiguousarray(table).reshape(-1), w + 2, w, h,
+                     np.ascontiguousarray(np.repeat(o, b, axis=0), dtype=float),
+                     np.ascontiguousarray(dirs.reshape(-1, 2), dtype=float),
+                     float(range_max / grid.resolution), _HIT, _OUT, float(grid.resolution),
+                     True)
+    disc_part: tuple = (none2, none1, a, np.zeros((0, b, 2)), none2, none1,
+                        np.zeros(0, np.int64), 0.0, False, True, math.inf, math.inf, 1, 1, 0.0,
+                        0.0, 0.0, np.zeros(2, np.int64), np.zeros(0, np.int64))
+    if centres is not None:
+        if grid is None or grid.origin[2] != 0.0:  # else the grid's directions are the map's
+            dirs = beams.directions(p[:, 2])
+        # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
+        c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
+        rad = np.ascontiguousarray(_radii(radii, c.shape[0]))
+        # one per sensor (the kernel reads own[r] unchecked)
+        own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(p.shape[0])
+        finite, *broad = kernels.disc_buckets(c, rad, float(range_max))
+        if finite:
+            disc_part = (np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(p[:, 2]), a,
+                         np.ascontiguousarray(dirs), c, rad, own_idx.astype(np.int64),
+                         float(range_max), True, *broad)
+    return grid_part + disc_part
+
+
+class CastPlan:
+    """
+    One :func:`cast`, prepared by :func:`plan`: cast on one thread, or shared between several.
+
+    Compiled (:attr:`threadable`), the sensors go in chunks that threads claim
+    (:func:`.raycast_jit.cast_share`): each thread calls :meth:`share` with its own side, the
+    workers from the front, the tick's thread from the back, each until every chunk is
+    claimed; then, once the workers have returned, :meth:`finish` casts any chunk not done (a
+    worker that failed, or none ran) and :meth:`ranges` applies REP 117. Each row is the same
+    whichever thread cast it. Not threadable, :meth:`share` does nothing and :meth:`finish`
+    casts everything in one call.
+    """
+
+    def __init__(self, kernels: Optional[ModuleType], work, shape: tuple, range_max: float,
+                 range_min: float, no_return: float, chunk: int = CHUNK) -> None:
+        """Hold the work: the kernels' arguments, or the one call (``kernels`` None)."""
+        if int(chunk) < 1:
+            raise ValueError(f'chunk must be >= 1, not {chunk!r}')
+        self._kernels = kernels
+        self._work = work
+        self._limits = (float(range_max), float(range_min), float(no_return))
+        self._out = np.full(shape, np.inf)
+        self._chunk = int(chunk)
+        count = -(-shape[0] // self._chunk)
+        self._claimed = np.zeros(count, np.uint8)
+        self._done = np.zeros(count, np.uint8)
+        self._cells = np.empty(shape[0] * shape[1] if kernels is not None and work[10] else 0)
+        self._finished = False
+
+    @property
+    def threadable(self) -> bool:
+        """Whether :meth:`share` casts (compiled kernels that release the GIL)."""
+        return self._kernels is not None
+
+    def share(self, side: int) -> None:
+        """
+        Cast the chunks not claimed yet from one end (:data:`.raycast_jit.FRONT` or ``BACK``).
+
+        Call it from any number of threads at once; the GIL is released for the whole share.
+        """
+        if self._kernels is not None and not self._finished:
+            self._run(side)
+
+    def finish(self) -> None:
+        """Cast every chunk not done (everything, if no thread shared): call it last, alone."""
+        if self._finished:
+            return
+        if self._kernels is None:
+            self._out = self._work()
+        else:
+            self._run(self._kernels.REST)
+        self._finished = True
+
+    def ranges(self) -> np.ndarray:
+        """Return the ``(R, B)`` ranges of :func:`cast` (after :meth:`finish`)."""
+        if not self._finished:
+            raise RuntimeError('CastPlan.ranges before finish')
+        range_max, range_min, no_return = self._limits
+        dist = self._out  # the plan's own array
+        far, near = dist > range_max, dist < range_min
+        dist[far] = no_return
+        dist[near] = -np.inf
+        return dist
+
+    def _run(self, side: int) -> None:
+        self._kernels.cast_share(*self._work, self._cells, self._out, self._chunk,
+                                 self._claimed, self._done, int(side))
+
+
+def _cast_one_call(grid: Optional[Grid], p: np.ndarray, a: np.ndarray, range_max: float,
+                   range_min: float, centres: Optional[ArrayLike], radii: ArrayLike,
+                   own: Optional[ArrayLike], method: str, table: Optional[np.ndarray],
+                   jit: Optional[bool]) -> np.ndarray:
+    """:func:`cast` in one call, before REP 117: numpy, or compiled discs on any beams."""
     dist = np.full((p.shape[0], a.size), np.inf)
     beams = _Beams(a)
     dirs = None
@@ -424,23 +582,6 @@ def cast(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     if centres is not None:
         if grid is None or grid.origin[2] != 0.0:  # else the grid's directions are the map's
             dirs = beams.directions(p[:, 2])
-        kernels = _kernels(jit)
-        if kernels is not None and _fans_hold(a, p[:, 2]):
-            # increasing beams (any LaserScan): each disc near the sensor (a broad phase) is tried
-            # on its own fan of beams only
-            # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
-            c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
-            rad = _radii(radii, c.shape[0])
-            # one per sensor, as disc_distances reshapes it (the kernel reads own[r] unchecked)
-            own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(
-                p.shape[0])
-            kernels.disc_distances_near(np.ascontiguousarray(p[:, :2]), np.ascontiguousarray(
-                p[:, 2]), a, dirs, c, np.ascontiguousarray(rad), own_idx.astype(np.int64),
-                float(range_max), dist)
-        else:
-            dist = disc_distances(p[:, :2], dirs, centres, radii, own, jit=jit, out=dist,
-                                  reach=range_max)
-    far, near = dist > range_max, dist < range_min
-    dist[far] = no_return  # dist is this call's own array
-    dist[near] = -np.inf
+        dist = disc_distances(p[:, :2], dirs, centres, radii, own, jit=jit, out=dist,
+                              reach=range_max)
     return dist

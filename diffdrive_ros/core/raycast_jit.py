@@ -282,6 +282,28 @@ def disc_distances_near(origins, yaw, angles, directions, centres, radii, own, r
     :param reach: discs beyond this distance (m) are not looked at.
     :param out: ``(R, B)`` ranges (m), lowered in place where a disc is nearer.
     """
+    finite, one, nx, ny, nxi, nyi, x0, y0, s, start, order = disc_buckets(centres, radii, reach)
+    if finite == 0:
+        return
+    for r in range(origins.shape[0]):
+        _lower_sensor(r, origins, yaw, angles, directions, centres, radii, own, reach, out, one,
+                      nx, ny, nxi, nyi, x0, y0, s, start, order)
+
+
+@_njit
+def disc_buckets(centres, radii, reach):  # pragma: no cover - compiled
+    """
+    Build the broad phase of :func:`disc_distances_near` once, for every sensor of a cast.
+
+    :param centres: ``(K, 2)`` disc centres (m).
+    :param radii: ``(K,)`` disc radii (m).
+    :param reach: discs beyond this distance (m) are not looked at.
+    :returns: ``(finite, one, nx, ny, nxi, nyi, x0, y0, s, start, order)``: how many discs
+        have a finite centre (0: no disc lowers a range, and the rest is not read), whether
+        all share one bucket, the bucket counts (as floats, then as ints), the lower corner,
+        the bucket edge ``s``, and the counting sort (each bucket's first index into
+        ``order``, then ``order``, the discs bucket by bucket).
+    """
     k_count = centres.shape[0]
     r_max = 0.0
     x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
@@ -292,11 +314,9 @@ def disc_distances_near(origins, yaw, angles, directions, centres, radii, own, r
             finite += 1
             x0, y0, x1, y1 = min(x0, x), min(y0, y), max(x1, x), max(y1, y)
             r_max = max(r_max, radii[k])
-    if finite == 0:
-        return
     s = 1.001 * (max(reach, 0.0) + r_max) + 1e-9
     nx, ny = math.inf, math.inf
-    if s > 0.0 and math.isfinite(s):
+    if finite > 0 and s > 0.0 and math.isfinite(s):
         nx = math.floor((x1 - x0) / s) + 1.0
         ny = math.floor((y1 - y0) / s) + 1.0
     one = not nx * ny <= 16.0 * k_count + 64.0  # NaN too
@@ -317,60 +337,127 @@ def disc_distances_near(origins, yaw, angles, directions, centres, radii, own, r
         if bucket[k] >= 0:
             order[fill[bucket[k]]] = k
             fill[bucket[k]] += 1
+    return finite, one, nx, ny, nxi, nyi, x0, y0, s, start, order
+
+
+@_njit
+def _lower_sensor(r, origins, yaw, angles, directions, centres, radii, own, reach, out, one, nx,
+                  ny, nxi, nyi, x0, y0, s, start, order):  # pragma: no cover - compiled
+    """Lower sensor ``r``'s row of ``out`` to the discs of :func:`disc_buckets`' buckets."""
     two_pi = 2.0 * math.pi
     b_count = angles.shape[0]
     first, last = angles[0], angles[b_count - 1]
     per_beam = (b_count - 1) / (last - first)
-    for r in range(origins.shape[0]):
-        i_lo, i_hi, j_lo, j_hi = 0, 0, 0, 0
-        if not one:
-            qx = math.floor((origins[r, 0] - x0) / s)
-            qy = math.floor((origins[r, 1] - y0) / s)
-            if not (-1.0 <= qx <= nx and -1.0 <= qy <= ny):  # NaN too: no disc near
+    i_lo, i_hi, j_lo, j_hi = 0, 0, 0, 0
+    if not one:
+        qx = math.floor((origins[r, 0] - x0) / s)
+        qy = math.floor((origins[r, 1] - y0) / s)
+        if not (-1.0 <= qx <= nx and -1.0 <= qy <= ny):  # NaN too: no disc near
+            return
+        i_lo, i_hi = max(int(qx) - 1, 0), min(int(qx) + 1, nxi - 1)
+        j_lo, j_hi = max(int(qy) - 1, 0), min(int(qy) + 1, nyi - 1)
+    for j in range(j_lo, j_hi + 1):
+        for i in range(i_lo, i_hi + 1):
+            c = j * nxi + i
+            for m in range(start[c], start[c + 1]):
+                k = order[m]
+                if k == own[r]:
+                    continue
+                rx = centres[k, 0] - origins[r, 0]
+                ry = centres[k, 1] - origins[r, 1]
+                cc = (rx * rx + ry * ry) - radii[k] * radii[k]
+                if cc <= 0.0:  # inside the disc: every beam sees 0
+                    for b in range(b_count):
+                        out[r, b] = 0.0
+                    return
+                dist = math.sqrt(rx * rx + ry * ry)
+                if dist - radii[k] > reach or not math.isfinite(dist):  # no finite root
+                    continue
+                lowest = dist - radii[k] - 1e-6 * (1.0 + dist)
+                half = math.asin(min(radii[k] / dist, 1.0)) + 1e-6
+                bearing = math.atan2(ry, rx) - yaw[r]
+                if not math.isfinite(bearing):  # a NaN heading: NaN beams, no root
+                    continue
+                m_lo = math.ceil((first - bearing - half) / two_pi)
+                m_hi = math.floor((last - bearing + half) / two_pi)
+                for turn in range(m_lo, m_hi + 1):
+                    lo = bearing - half + two_pi * turn
+                    hi = bearing + half + two_pi * turn
+                    b0 = _first_at_least(angles, math.ceil((lo - first) * per_beam), lo)
+                    b1 = _first_above(angles, math.floor((hi - first) * per_beam) + 1.0, hi)
+                    for b in range(b0, b1):
+                        if out[r, b] <= lowest:
+                            continue
+                        bb = directions[r, b, 0] * rx + directions[r, b, 1] * ry
+                        disc = bb * bb - cc
+                        if disc >= 0.0:
+                            t = bb - math.sqrt(disc)
+                            if 0.0 <= t < out[r, b]:
+                                out[r, b] = t
+
+
+#: Sides of :func:`cast_share`: from the front, from the back, every chunk not yet done.
+FRONT, BACK, REST = 0, 1, 2
+
+
+@_njit
+def _cast_chunk(a, b, flat, stride, w, h, cells_origins, grid_dirs, t_max, hit, border, res,
+                grid_on, xy, yaw, angles, dirs, centres, radii, own, reach, discs_on, one, nx,
+                ny, nxi, nyi, x0, y0, s, start, order, cells, out):  # pragma: no cover
+    """Cast sensors ``a`` to ``b`` (exclusive) of a plan: the grid, then the discs."""
+    b_count = angles.shape[0]
+    if grid_on:
+        lo, hi = a * b_count, b * b_count
+        grid_distances(flat, stride, w, h, cells_origins[lo:hi], grid_dirs[lo:hi], t_max, hit,
+                       border, cells[lo:hi])
+        for r in range(a, b):
+            for k in range(b_count):
+                out[r, k] = cells[r * b_count + k] * res
+    if discs_on:
+        for r in range(a, b):
+            _lower_sensor(r, xy, yaw, angles, dirs, centres, radii, own, reach, out, one, nx, ny,
+                          nxi, nyi, x0, y0, s, start, order)
+
+
+@_njit
+def cast_share(flat, stride, w, h, cells_origins, grid_dirs, t_max, hit, border, res, grid_on,
+               xy, yaw, angles, dirs, centres, radii, own, reach, discs_on, one, nx, ny, nxi,
+               nyi, x0, y0, s, start, order, cells, out, chunk, claimed, done,
+               side):  # pragma: no cover - compiled
+    """
+    Cast the chunks of a plan's sensors that no other thread claimed, from one end of the list.
+
+    The sensors go in chunks of ``chunk``. A thread claims chunk ``c`` by reading
+    ``claimed[c]`` as 0 and setting it, then casts it and sets ``done[c]``; a claimed chunk is
+    skipped. Two threads that read the same 0 at once both cast it, the same values into the
+    same rows; a chunk is never left out, since a thread skips only a chunk some thread
+    claimed, and that thread casts it. ``side`` :data:`FRONT` goes up the list (the workers),
+    :data:`BACK` down it (the tick's thread), :data:`REST` casts every chunk not yet done,
+    claimed or not (alone, or after the workers ended: a worker that failed in a chunk left it
+    claimed and not done).
+
+    The arithmetic of each sensor is that of :func:`grid_distances` (the rays), the product
+    by the resolution of :func:`.raycast.cast`, then :func:`disc_distances_near` (the discs, with
+    the broad phase :func:`disc_buckets` built once for the plan): the same ranges as one
+    :func:`.raycast.cast` call, whatever the chunks and the threads.
+
+    :param chunk: sensors per chunk (>= 1).
+    :param claimed: ``(C,)`` uint8, the chunks a thread took.
+    :param done: ``(C,)`` uint8, the chunks cast.
+    :param side: :data:`FRONT`, :data:`BACK` or :data:`REST`.
+    """
+    n = out.shape[0]
+    count = claimed.shape[0]
+    for q in range(count):
+        c = q if side != BACK else count - 1 - q
+        if side == REST:
+            if done[c]:
                 continue
-            i_lo, i_hi = max(int(qx) - 1, 0), min(int(qx) + 1, nxi - 1)
-            j_lo, j_hi = max(int(qy) - 1, 0), min(int(qy) + 1, nyi - 1)
-        inside = False
-        for j in range(j_lo, j_hi + 1):
-            for i in range(i_lo, i_hi + 1):
-                c = j * nxi + i
-                for m in range(start[c], start[c + 1]):
-                    k = order[m]
-                    if k == own[r]:
-                        continue
-                    rx = centres[k, 0] - origins[r, 0]
-                    ry = centres[k, 1] - origins[r, 1]
-                    cc = (rx * rx + ry * ry) - radii[k] * radii[k]
-                    if cc <= 0.0:  # inside the disc: every beam sees 0
-                        for b in range(b_count):
-                            out[r, b] = 0.0
-                        inside = True
-                        break
-                    dist = math.sqrt(rx * rx + ry * ry)
-                    if dist - radii[k] > reach or not math.isfinite(dist):  # no finite root
-                        continue
-                    lowest = dist - radii[k] - 1e-6 * (1.0 + dist)
-                    half = math.asin(min(radii[k] / dist, 1.0)) + 1e-6
-                    bearing = math.atan2(ry, rx) - yaw[r]
-                    if not math.isfinite(bearing):  # a NaN heading: NaN beams, no root
-                        continue
-                    m_lo = math.ceil((first - bearing - half) / two_pi)
-                    m_hi = math.floor((last - bearing + half) / two_pi)
-                    for turn in range(m_lo, m_hi + 1):
-                        lo = bearing - half + two_pi * turn
-                        hi = bearing + half + two_pi * turn
-                        b0 = _first_at_least(angles, math.ceil((lo - first) * per_beam), lo)
-                        b1 = _first_above(angles, math.floor((hi - first) * per_beam) + 1.0, hi)
-                        for b in range(b0, b1):
-                            if out[r, b] <= lowest:
-                                continue
-                            bb = directions[r, b, 0] * rx + directions[r, b, 1] * ry
-                            disc = bb * bb - cc
-                            if disc >= 0.0:
-                                t = bb - math.sqrt(disc)
-                                if 0.0 <= t < out[r, b]:
-                                    out[r, b] = t
-                if inside:
-                    break
-            if inside:
-                break
+        elif claimed[c]:
+            continue
+        claimed[c] = 1
+        a = c * chunk
+        _cast_chunk(a, min(a + chunk, n), flat, stride, w, h, cells_origins, grid_dirs, t_max,
+                    hit, border, res, grid_on, xy, yaw, angles, dirs, centres, radii, own, reach,
+                    discs_on, one, nx, ny, nxi, nyi, x0, y0, s, start, order, cells, out)
+        done[c] = 1
