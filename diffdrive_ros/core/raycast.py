@@ -455,7 +455,7 @@ def plan(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
 def _kernel_args(kernels: ModuleType, grid: Optional[Grid], p: np.ndarray, a: np.ndarray,
                  range_max: float, centres: Optional[ArrayLike], radii: ArrayLike,
                  own: Optional[ArrayLike], method: str, table: Optional[np.ndarray]) -> tuple:
-    """The arguments of :func:`.raycast_jit.cast_share` before ``cells`` (see :func:`plan`)."""
+    """Return the arguments of :func:`.raycast_jit.cast_share` before ``cells`` (:func:`plan`)."""
     b = a.size
     beams = _Beams(a)
     dirs = None
@@ -568,7 +568,7 @@ def _cast_one_call(grid: Optional[Grid], p: np.ndarray, a: np.ndarray, range_max
                    range_min: float, centres: Optional[ArrayLike], radii: ArrayLike,
                    own: Optional[ArrayLike], method: str, table: Optional[np.ndarray],
                    jit: Optional[bool]) -> np.ndarray:
-    """:func:`cast` in one call, before REP 117: numpy, or compiled discs on any beams."""
+    """Cast in one call, before REP 117 (numpy, or compiled discs on any beams)."""
     dist = np.full((p.shape[0], a.size), np.inf)
     beams = _Beams(a)
     dirs = None

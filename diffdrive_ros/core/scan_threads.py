@@ -1,57 +1,62 @@
 """
 A tick's scans shared between the calling thread and worker threads: the same ranges, sooner.
 
-The scans of one tick are independent of each other (:meth:`.world.World.scan` of a share of
-the robots due gives those robots' rows of the whole call, bit for bit: each beam is its own
-ray, each robot's noise its own stream), and the compiled kernels release the GIL
-(:mod:`.raycast_jit`, ``nogil``). So :class:`ScanThreads` casts a tick in two halves of time:
+The scans of one tick are independent of each other (each beam is its own ray, each robot's
+noise its own stream), and the compiled kernels release the GIL (:mod:`.raycast_jit`,
+``nogil``). So :class:`ScanThreads` casts a tick in two halves of time:
 
-1. :meth:`ScanThreads.start`, after the step, on the new poses: the workers begin casting
-   the robots due, in chunks taken from the front of the list;
+1. :meth:`ScanThreads.start`, after the step, on the new poses: the tick's cast is prepared
+   on the caller (:meth:`.world.World.scan_plan`: the arrays, the beams' directions, the
+   discs' broad phase), and the workers begin casting it, each in **one** call of the compiled
+   kernel (:func:`.raycast_jit.cast_share`) that holds no GIL until it returns;
 2. the caller does other work meanwhile (the nodes publish odometry, joint states and tf);
-3. :meth:`ScanThreads.finish`: the caller casts chunks from the back of the list until the
-   two ends meet, waits for the chunks the workers hold, counts every robot's scan once
-   (:meth:`.world.World.advance_scans`) and returns the ``(M, B)`` ranges that one
-   :meth:`~.world.World.scan` call would have returned.
+3. :meth:`ScanThreads.finish`: the caller casts from the other end of the list, in the same
+   kernel, until every chunk of sensors is claimed, waits for the workers, casts any chunk not
+   done (:meth:`.raycast.CastPlan.finish`), and returns what one :meth:`~.world.World.scan`
+   call would have returned (:meth:`.world.World.scan_ranges`: noise, REP 117; each robot's
+   scan counted once).
 
-The chunks shrink as the list empties (a share of what is left, at least ``chunk`` robots),
-so the ends meet within a small chunk whatever the meanwhile costs: no split to tune. Outputs
-and stamps are those of one thread; only the wall time of a tick changes. On one core the
-threads take turns (a switch or two per tick). With numpy alone (no numba) the cast holds the
-GIL for most of its time (Python between the array operations), so a worker overlaps less.
+The threads claim chunks of :data:`.raycast.CHUNK` sensors inside the kernel, so the ends meet
+within a chunk whatever the meanwhile costs (no split to tune), and a worker costs no
+interpreter time per chunk: the whole tick's preparation is done once, as for one thread.
+Outputs and stamps are those of one thread; only the wall time of a tick changes. With numpy
+alone (no numba), or compiled discs on beams that are not at increasing angles, the plan is not
+threadable (:attr:`.raycast.CastPlan.threadable`): the caller casts the tick in one call, as
+with ``threads=1``.
 
-**The GIL between the kernels.** A worker needs the GIL for the Python around its kernels (a
-few short stretches per chunk), and a thread waiting for it gets it only when the holder lets
-go: at once if the holder waits or calls code that releases it, else after the interpreter's
-switch interval (5 ms by default). The caller's meanwhile is mostly Python (the nodes' publish
-loops), so with 5 ms a worker waited most of the meanwhile before its first chunk. From
-:meth:`ScanThreads.start` to the end of :meth:`ScanThreads.finish` the interval is
-:data:`SWITCH_S` (``sys.setswitchinterval``), then put back as it was (the interval is the
-process's: while two nodes' casts overlap, until the last one finishes).
+**The GIL around the kernels.** A worker needs the GIL twice a tick (to enter its kernel, and
+when it returns), and a thread waiting for it gets it only when the holder lets go: at once if
+the holder waits or calls code that releases it, else after the interpreter's switch interval
+(5 ms by default). The caller's meanwhile is mostly Python (the nodes' publish loops), so with
+5 ms a worker could wait most of the meanwhile before it began. From :meth:`ScanThreads.start`
+to the end of :meth:`ScanThreads.finish` the interval is :data:`SWITCH_S`
+(``sys.setswitchinterval``), then put back as it was (the interval is the process's: while two
+nodes' casts overlap, until the last one finishes).
 
-A worker that raises is not lost and does not hang :meth:`finish`: its unfinished chunk is cast
-on the calling thread, the workers stop for good (every later tick casts on the caller alone,
-as with ``threads=1``), and :attr:`failure` says what happened in one line, once, for the
+A worker that raises is not lost and does not hang :meth:`finish`: the chunks it did not cast
+are cast on the calling thread, the workers stop for good (every later tick casts on the caller
+alone, as with ``threads=1``), and :attr:`failure` says what happened in one line, once, for the
 caller to report. An exception of the caller's own cast propagates as ``World.scan``'s would,
-after the workers' chunks are done (a worker's in the same tick is still said and stops
-them). :meth:`close` ends the workers (idle between ticks; they finish what they hold first);
-closed between :meth:`~ScanThreads.start` and :meth:`~ScanThreads.finish`, the tick's share
-of a worker that had not begun is cast by the caller.
+after the workers are done (a worker's in the same tick is still said and stops them).
+:meth:`close` ends the workers (idle between ticks; they finish what they hold first); closed
+between :meth:`~ScanThreads.start` and :meth:`~ScanThreads.finish`, the tick's share of a worker
+that had not begun is cast by the caller.
 """
 
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor, wait
-import math
 import sys
 import threading
-from typing import List, Optional, Tuple
+from typing import List, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-#: The fewest robots a thread takes at once (about 0.5 ms of casting in the 160 m hall).
-CHUNK = 8
+from . import raycast
+
 #: The interpreter's switch interval while workers cast, s (Python's default: 5 ms).
 SWITCH_S = 0.0002
+#: The end of the list the workers cast from, and the caller's end (:mod:`.raycast_jit`).
+FRONT, BACK = 0, 1
 
 
 class _SwitchInterval:
@@ -92,14 +97,14 @@ class ScanThreads:
     """
     Cast the robots due at a tick on the caller and ``threads - 1`` workers (see the module).
 
-    :param world: the :class:`.world.World` whose :meth:`~.world.World.scan` is called.
+    :param world: the :class:`.world.World` whose :meth:`~.world.World.scan_plan` is cast.
     :param threads: how many threads share a tick's cast, the caller included; 1: the caller
         alone (no worker thread is started).
-    :param chunk: the fewest robots a thread takes at once.
+    :param chunk: sensors per chunk a thread claims (:data:`.raycast.CHUNK`).
     :raises ValueError: on ``threads`` or ``chunk`` below 1.
     """
 
-    def __init__(self, world, threads: int = 2, chunk: int = CHUNK) -> None:
+    def __init__(self, world, threads: int = 2, chunk: int = raycast.CHUNK) -> None:
         """Start the workers (idle until :meth:`start`)."""
         if int(threads) < 1 or int(chunk) < 1:
             raise ValueError(f'threads ({threads!r}) and chunk ({chunk!r}) must be >= 1')
@@ -112,36 +117,39 @@ class ScanThreads:
         #: One line on the first exception a worker raised (the workers stopped then), or None.
         self.failure: Optional[str] = None
         self._reported = False
-        self._lock = threading.Lock()
         self._futures: List[Future] = []
-        self._poses = np.zeros((0, 3))
+        self._plan: Optional[raycast.CastPlan] = None
         self._due = np.zeros(0, dtype=np.int64)
-        self._out = np.zeros((0, 0))
-        self._front = self._back = 0
-        self._lost: List[Tuple[int, int]] = []
-        self._stop = False  # a worker failed: the workers take no more chunks
         self._switch = False  # whether this tick's cast holds the interval short
 
     def start(self, poses: ArrayLike, robots: ArrayLike) -> None:
         """
-        Begin casting ``robots`` from ``poses`` on the workers; :meth:`finish` must follow.
+        Prepare the cast of ``robots`` from ``poses`` and begin it on the workers.
 
-        :param poses: ``(N, 3)`` true poses of every robot (copied: the caller may go on).
+        :meth:`finish` must follow.
+
+        :param poses: ``(N, 3)`` true poses of every robot (read now: the caller may go on).
         :param robots: the robots due (indices), as for :meth:`.world.World.scan`.
         """
-        if self._futures:  # a finish interrupted while it waited: those chunks end first
+        if self._futures:  # a finish interrupted while it waited: those workers end first
             wait(self._futures)
-        self._poses = np.array(np.atleast_2d(poses), dtype=float)
-        self._due = np.asarray(robots, dtype=np.int64).reshape(-1)
-        self._out = np.empty((self._due.size, self.world.beam_angles.size))
-        self._front, self._back = 0, self._due.size
-        self._lost = []
         self._futures = []
-        if self._pool is not None and self._due.size:
-            if not self._switch:
-                _SWITCH.shorten()
-                self._switch = True
-            self._futures = [self._pool.submit(self._work) for _ in range(self.threads - 1)]
+        self._plan = None
+        self._plan, self._due = self.world.scan_plan(np.array(np.atleast_2d(poses), dtype=float),
+                                                     robots, chunk=self._chunk)
+        pool = self._pool
+        if pool is None or not self._due.size or not self._plan.threadable:
+            return
+        if not self._switch:
+            _SWITCH.shorten()
+            self._switch = True
+        try:
+            self._futures = [pool.submit(self._plan.share, FRONT)
+                             for _ in range(self.threads - 1)]
+        except RuntimeError:  # the pool was shut down (interpreter exit): the caller casts all
+            if not self._futures:
+                self._switch = False
+                _SWITCH.restore()
 
     def finish(self) -> np.ndarray:
         """
@@ -150,19 +158,19 @@ class ScanThreads:
         :returns: the rows of the robots given to :meth:`start`, in their order, as one
             :meth:`.world.World.scan` call returns them; each robot's scan counted once.
         """
+        job = self._plan
+        if job is None:
+            raise RuntimeError('ScanThreads.finish without a start')
         try:
-            while True:
-                got = self._claim(front=False)
-                if got is None:
-                    break
-                self._cast(*got)
+            if self._futures:
+                job.share(BACK)
         finally:
             errors = []
             try:
-                for future in self._futures:  # waits for the chunks they hold
+                for future in self._futures:  # waits for the shares they hold
                     try:
                         errors.append(future.exception())
-                    except CancelledError:  # closed before it began: the caller cast its share
+                    except CancelledError:  # closed before it began: the caller casts its share
                         pass
             finally:  # a signal's exception while waiting (SIGINT) puts the interval back too
                 self._futures = [f for f in self._futures if not f.done()]  # start waits
@@ -174,11 +182,9 @@ class ScanThreads:
                 err = failed[0]
                 self.failure = f'{type(err).__name__}: {err}'.splitlines()[0]
                 self.close()  # for good: the next ticks cast on this thread alone
-        for a, b in self._lost:
-            self._cast(a, b)
-        self.world.advance_scans(self._due)
-        out, self._out = self._out, np.zeros((0, 0))
-        return out
+        job.finish()  # every chunk not done: all of them with no worker, else normally none
+        self._plan = None
+        return self.world.scan_ranges(job, self._due)
 
     def take_failure(self) -> Optional[str]:
         """Return :attr:`failure` the first time it is set (to be reported once), else None."""
@@ -188,42 +194,7 @@ class ScanThreads:
         return self.failure
 
     def close(self) -> None:
-        """End the workers: each finishes the chunk it holds, takes no other, and exits."""
+        """End the workers: each finishes the share it holds, takes no other, and exits."""
         pool, self._pool = self._pool, None
-        self._stop = True
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
-
-    def _claim(self, front: bool) -> Optional[Tuple[int, int]]:
-        """Take the next chunk from the front (a worker) or the back (the caller)."""
-        with self._lock:
-            left = self._back - self._front
-            if left <= 0 or (front and self._stop):
-                return None
-            # alone (no worker, or the workers stopped), the caller takes the rest in one call:
-            # a cast has a cost per call that grows with the fleet (the other robots' discs)
-            alone = not front and (self._pool is None or self._stop)
-            size = left if alone else \
-                min(left, max(self._chunk, math.ceil(left / (2 * self.threads))))
-            if front:
-                self._front += size
-                return self._front - size, self._front
-            self._back -= size
-            return self._back, self._back + size
-
-    def _cast(self, a: int, b: int) -> None:
-        self._out[a:b] = self.world.scan(self._poses, self._due[a:b], advance=False)
-
-    def _work(self) -> None:
-        """Cast chunks from the front until the ends meet (a worker); an error keeps its chunk."""
-        while True:
-            got = self._claim(front=True)
-            if got is None:
-                return
-            try:
-                self._cast(*got)
-            except BaseException:
-                with self._lock:
-                    self._lost.append(got)  # the caller casts it again
-                    self._stop = True  # and the rest: the workers take no more
-                raise

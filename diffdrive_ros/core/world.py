@@ -703,6 +703,27 @@ class World:
         :returns: ``(M, B)`` ranges (m), REP 117 out-of-range values.
         :raises ValueError: if the world has no scan.
         """
+        job, sel = self.scan_plan(poses, robots, method)
+        job.finish()
+        return self.scan_ranges(job, sel, advance=advance)
+
+    def scan_plan(self, poses: ArrayLike, robots: Optional[ArrayLike] = None,
+                  method: str = 'march', *,
+                  chunk: int = raycast.CHUNK) -> Tuple[raycast.CastPlan, np.ndarray]:
+        """
+        Prepare :meth:`scan`'s cast (:func:`.raycast.plan`), for one thread or several.
+
+        :meth:`scan` is ``scan_plan``, :meth:`.raycast.CastPlan.finish`, :meth:`scan_ranges`;
+        threads may call :meth:`.raycast.CastPlan.share` on the plan before the finish
+        (:class:`.scan_threads.ScanThreads`). The world is only read until :meth:`scan_ranges`.
+
+        :param poses: ``(N, 3)`` true poses of every robot.
+        :param robots: the robots to scan (indices); all by default.
+        :param method: :data:`.raycast.METHODS`.
+        :param chunk: sensors per chunk a thread claims (:func:`.raycast.plan`).
+        :returns: the plan, and the robots it casts (indices).
+        :raises ValueError: if the world has no scan.
+        """
         cfg = self.scan_config
         if cfg is None:
             raise ValueError('this world has no scan configured')
@@ -713,8 +734,23 @@ class World:
         if self.count > 1 and self.each_other:
             kwargs = {'centres': p[:, :2], 'radii': self.radius, 'own': sel}
         table = self._table if method == 'march' else None
-        ranges = raycast.cast(self.grid, sensors, self._angles, cfg.range_max, cfg.range_min,
-                              method=method, table=table, **kwargs)
+        job = raycast.plan(self.grid, sensors, self._angles, cfg.range_max, cfg.range_min,
+                           method=method, table=table, chunk=chunk, **kwargs)
+        return job, sel
+
+    def scan_ranges(self, job: raycast.CastPlan, robots: np.ndarray, *,
+                    advance: bool = True) -> np.ndarray:
+        """
+        Return the ranges of a finished :meth:`scan_plan`: REP 117 values, noise, ``use_inf``.
+
+        :param job: the plan, after :meth:`.raycast.CastPlan.finish`.
+        :param robots: the robots it cast, as :meth:`scan_plan` returned them.
+        :param advance: advance their noise streams (count the scan), as :meth:`scan` does.
+        :returns: ``(M, B)`` ranges (m).
+        """
+        cfg = self.scan_config
+        sel = robots
+        ranges = job.ranges()
         if cfg.noise_stddev > 0.0:
             b = self._angles.size
             half = (b + 1) // 2
