@@ -470,7 +470,8 @@ def test_warm_up_compiles_what_a_fleets_scan_runs() -> None:
     from diffdrive_ros.core import raycast_jit
     from diffdrive_ros.core.world import ScanConfig, World
     warm_up()
-    kernels = (raycast_jit.grid_distances, raycast_jit.disc_distances_near)
+    kernels = (raycast_jit.grid_distances, raycast_jit.disc_distances_near,
+               raycast_jit.cast_share, raycast_jit.disc_buckets)
     known = [set(k.signatures) for k in kernels]
     world = World(Grid(np.zeros((40, 40), np.int8), 0.1), 0.2, 3, scan=ScanConfig())
     ranges = world.scan(np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.5], [3.0, 1.0, 1.0]]))
@@ -540,3 +541,75 @@ def test_a_negative_or_nan_radius_is_refused(jit: bool, angles) -> None:
         disc_distances(np.zeros((1, 2)), np.ones((1, 1, 2)), [[3.0, 0.0]], [-0.5], jit=jit)
     assert cast(None, [[0.0, 0.0, 0.0]], angles, 5.0, centres=[[3.0, 0.0]], radii=0.0,
                 jit=jit)[0, angles.index(0.0)] == 3.0  # a point: seen on its bearing
+
+
+def _fleet_case(n: int = 60, seed: int = 3):
+    """Return the warehouse, ``n`` sensors at random poses and headings, and their discs."""
+    grid = load_map(MAPS / 'warehouse.yaml')
+    rng = np.random.default_rng(seed)
+    lo = np.asarray(grid.origin[:2])
+    hi = lo + [grid.width * grid.resolution, grid.height * grid.resolution]
+    poses = np.column_stack([rng.uniform(lo[0], hi[0], n), rng.uniform(lo[1], hi[1], n),
+                             rng.uniform(-4.0, 4.0, n)])
+    return grid, poses, {'centres': poses[:, :2], 'radii': rng.uniform(0.1, 0.4, n),
+                         'own': np.arange(n)}
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+@pytest.mark.parametrize('chunk', [1, 4, 7, 1000])
+def test_a_plan_shared_by_threads_gives_the_bits_of_one_cast(chunk: int) -> None:
+    """
+    Two threads share a plan from both ends, four from the front: every row, bit for bit.
+
+    The rows any thread casts are those of the numpy engine to 1e-9 (the kernels' own test
+    above) and those of one compiled call bit for bit, whatever the chunks; the chunks left
+    when the threads stop (none here) are cast by finish.
+    """
+    import threading
+    grid, poses, discs = _fleet_case()
+    expected = cast(grid, poses, FULL, 12.0, 0.1, **discs, jit=True)
+    assert np.allclose(expected, cast(grid, poses, FULL, 12.0, 0.1, **discs, jit=False),
+                       atol=1e-9, rtol=0)
+    for sides in ([0, 1], [0, 0, 0, 1], [1, 1]):
+        job = raycast.plan(grid, poses, FULL, 12.0, 0.1, **discs, jit=True, chunk=chunk)
+        assert job.threadable
+        threads = [threading.Thread(target=job.share, args=(side,)) for side in sides]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert job._done.all()  # the threads cast every chunk
+        job.finish()
+        assert job.ranges().tobytes() == expected.tobytes()
+
+
+def test_a_plan_not_shared_casts_everything_at_finish_and_refuses_misuse() -> None:
+    """A finish alone is a cast; ranges before finish and a chunk below 1 are refused."""
+    grid, poses, discs = _fleet_case(20)
+    for jit in [False] + ([True] if jit_available() else []):
+        job = raycast.plan(grid, poses, FULL, 12.0, 0.1, **discs, jit=jit)
+        assert job.threadable is jit
+        with pytest.raises(RuntimeError, match='before finish'):
+            job.ranges()
+        job.share(1)  # numpy: nothing; numba: the whole list from the back
+        job.finish()
+        job.finish()  # twice is harmless
+        assert job.ranges().tobytes() == cast(grid, poses, FULL, 12.0, 0.1, **discs,
+                                              jit=jit).tobytes()
+    with pytest.raises(ValueError, match='chunk must be >= 1'):
+        raycast.plan(grid, poses, FULL, 12.0, chunk=0)
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+def test_discs_on_beams_not_increasing_make_a_plan_of_one_call() -> None:
+    """Beams out of order: the compiled discs of any fan, in one call (not threadable)."""
+    grid, poses, discs = _fleet_case(20)
+    shuffled = FULL[np.random.default_rng(1).permutation(FULL.size)]
+    job = raycast.plan(grid, poses, shuffled, 12.0, **discs, jit=True)
+    assert not job.threadable
+    job.finish()
+    assert np.allclose(job.ranges(), cast(grid, poses, shuffled, 12.0, **discs, jit=False),
+                       atol=1e-9, rtol=0)
+    plane = raycast.plan(None, poses, FULL, 12.0, jit=True)  # no grid, no discs: all +inf
+    plane.finish()
+    assert np.isposinf(plane.ranges()).all()

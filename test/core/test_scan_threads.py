@@ -4,8 +4,10 @@ A tick's scans cast on several threads (core.scan_threads): the same bytes as on
 No ROS. The fleets are random robots in the warehouse (seen by each other, with noise), cast
 by one ``World.scan`` call and by :class:`ScanThreads` with 1 to 4 threads and several chunk
 sizes, on numba and on numpy: the ranges must be the same bits, and so must the noise of the
-scans that follow (each robot's scan counted once). A worker that raises is reported in one
-line, its chunk cast on the caller, and the workers stop; close ends the worker threads.
+scans that follow (each robot's scan counted once). A worker's share is one call of
+:meth:`~diffdrive_ros.core.raycast.CastPlan.share` (one kernel call), which the tests replace
+to make a worker fail, wait or report. A worker that raises is reported in one line, its share
+cast on the caller, and the workers stop; close ends the worker threads.
 """
 
 from pathlib import Path
@@ -40,10 +42,16 @@ def _worlds(count: int = N):
 
 @pytest.fixture(params=ENGINES, ids=lambda jit: 'numpy' if jit is False else 'numba')
 def engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch):
-    """Run the world's casts on numpy or numba (``raycast.cast``'s ``jit``)."""
-    cast = raycast.cast
-    monkeypatch.setattr(raycast, 'cast', lambda *a, **k: cast(*a, **{**k, 'jit': request.param}))
+    """Run the world's casts on numpy or numba (``raycast.plan``'s ``jit``)."""
+    plan = raycast.plan
+    monkeypatch.setattr(raycast, 'plan', lambda *a, **k: plan(*a, **{**k, 'jit': request.param}))
     return request.param
+
+
+def _replace_share(monkeypatch: pytest.MonkeyPatch, fn) -> None:
+    """Make every thread's share call ``fn(share, plan, side)``, ``share`` the real one."""
+    share = raycast.CastPlan.share
+    monkeypatch.setattr(raycast.CastPlan, 'share', lambda self, side: fn(share, self, side))
 
 
 @pytest.mark.parametrize('threads, chunk', [(1, 8), (2, 1), (2, 8), (2, 1000), (4, 3)])
@@ -78,23 +86,23 @@ def test_the_caller_may_change_its_poses_while_the_workers_cast() -> None:
         casts.close()
 
 
-def test_a_worker_that_raises_is_one_line_its_chunk_cast_here_and_the_workers_stop() -> None:
+def test_a_worker_that_raises_is_one_line_its_chunk_cast_here_and_the_workers_stop(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """
-    The first chunk a worker takes raises: the tick still returns every range, exact.
+    A worker's share raises: the tick still returns every range, exact.
 
     The failure is one line, given once by take_failure; the worker thread has ended, and the
     next tick casts on the caller alone, as with one thread.
     """
     one, shared, poses = _worlds()
-    scan = shared.scan
     main = threading.get_ident()
 
-    def failing(*args, **kwargs):
+    def failing(share, plan, side):
         if threading.get_ident() != main:
             raise RuntimeError('a kernel went wrong\nsecond line')
-        return scan(*args, **kwargs)
+        return share(plan, side)
 
-    shared.scan = failing
+    _replace_share(monkeypatch, failing)
     casts = ScanThreads(shared, 2, chunk=4)
     before = {t.ident for t in threading.enumerate()}
     try:
@@ -110,14 +118,15 @@ def test_a_worker_that_raises_is_one_line_its_chunk_cast_here_and_the_workers_st
         casts.close()
 
 
-def test_an_error_in_a_cast_propagates_as_world_scans_once_the_workers_finish() -> None:
-    """A bad index raises as World.scan would (after the workers stop); the next tick casts."""
+def test_an_error_in_a_cast_propagates_as_world_scans_and_the_next_tick_casts() -> None:
+    """A bad index raises as World.scan would (in the plan, at start); the next tick casts."""
     _, shared, poses = _worlds()
     casts = ScanThreads(shared, 2)
     bad = poses.copy()
     try:
-        casts.start(bad, np.array([0, N + 5]))  # an index past the fleet
         with pytest.raises(IndexError):
+            casts.start(bad, np.array([0, N + 5]))  # an index past the fleet
+        with pytest.raises(RuntimeError, match='finish without a start'):
             casts.finish()
         casts.start(poses, np.arange(N))  # the next tick is a good one
         assert casts.finish().shape == (N, SCAN.angles.size)
@@ -153,17 +162,17 @@ def test_one_thread_starts_none_and_bad_counts_are_refused() -> None:
             ScanThreads(shared, threads, chunk)
 
 
-def test_the_switch_interval_is_short_while_workers_cast_and_put_back_after() -> None:
+def test_the_switch_interval_is_short_while_workers_cast_and_put_back_after(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """From start to finish the GIL changes hands within SWITCH_S; then the old interval."""
     _, shared, poses = _worlds()
     seen = []
-    scan = shared.scan
 
-    def spy(*args, **kwargs):
+    def spy(share, plan, side):
         seen.append(sys.getswitchinterval())
-        return scan(*args, **kwargs)
+        return share(plan, side)
 
-    shared.scan = spy
+    _replace_share(monkeypatch, spy)
     old = sys.getswitchinterval()
     casts = ScanThreads(shared, 2, chunk=4)
     try:
@@ -172,7 +181,8 @@ def test_the_switch_interval_is_short_while_workers_cast_and_put_back_after() ->
         casts.finish()
     finally:
         casts.close()
-    assert seen and all(value == pytest.approx(min(old, SWITCH_S)) for value in seen)
+    assert len(seen) == 2  # the worker's share and the caller's
+    assert all(value == pytest.approx(min(old, SWITCH_S)) for value in seen)
     assert sys.getswitchinterval() == old
 
 
@@ -198,14 +208,14 @@ def test_close_while_a_tick_is_in_flight_still_gives_every_range_and_the_interva
         assert casts.failure is None
 
 
-def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interrupted() -> None:
+def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interrupted(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """
     A signal's exception while finish waits for a worker (SIGINT's KeyboardInterrupt).
 
     The interval is put back all the same (before, the exception left it at SWITCH_S).
     """
     _, shared, poses = _worlds()
-    scan = shared.scan
     main = threading.main_thread().ident
 
     class Interrupted(Exception):
@@ -224,16 +234,16 @@ def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interru
 
     entered = threading.Event()
 
-    def slow(*args, **kwargs):
+    def slow(share, plan, side):
         if threading.get_ident() == main:
-            entered.wait(30.0)  # the worker holds a chunk before the caller casts its own
+            entered.wait(30.0)  # the worker is in its share before the caller casts its own
         else:
             entered.set()
             deadline = time.monotonic() + 30.0
             while not waiting() and time.monotonic() < deadline:
                 time.sleep(0.001)
             signal.pthread_kill(main, signal.SIGUSR1)
-        return scan(*args, **kwargs)
+        return share(plan, side)
 
     old = sys.getswitchinterval()
     previous = signal.signal(signal.SIGUSR1, interrupt)
@@ -241,7 +251,7 @@ def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interru
     try:
         casts.start(poses, np.arange(N))  # the worker thread begins
         casts.finish()
-        shared.scan = slow
+        _replace_share(monkeypatch, slow)
         casts.start(poses, np.arange(N))
         with pytest.raises(Interrupted):
             casts.finish()
@@ -277,30 +287,35 @@ def test_two_fleets_casting_at_once_put_the_interval_back_when_both_are_done() -
         sys.setswitchinterval(old)
 
 
-def test_a_worker_that_raises_while_the_callers_cast_raises_too_is_still_reported() -> None:
+def test_a_worker_that_raises_while_the_callers_cast_raises_too_is_still_reported(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """
     Both raise in one tick: the caller's error propagates, and the worker's is one line.
 
     The workers stop for good then, as after a worker's error alone, and the next tick casts
-    on the caller. Failed before: the worker's error was dropped with the caller's, and the
-    workers took no more chunks, with no line saying so.
+    on the caller. Failed before its fix, when threads shared chunks of World.scan calls: the
+    worker's error was dropped with the caller's, and the workers took no more chunks, with no
+    line saying so.
     """
     one, shared, poses = _worlds()
-    scan = shared.scan
     main = threading.get_ident()
+    failing = {'on': True}
 
-    def failing(*args, **kwargs):
-        if threading.get_ident() != main:
-            raise RuntimeError('a kernel went wrong')
-        return scan(*args, **kwargs)
+    def fail(share, plan, side):
+        if failing['on']:
+            if threading.get_ident() != main:
+                raise RuntimeError('a kernel went wrong')
+            raise IndexError('the cast of the caller went wrong')
+        return share(plan, side)
 
-    shared.scan = failing
+    _replace_share(monkeypatch, fail)
     casts = ScanThreads(shared, 2, chunk=4)
     try:
-        casts.start(poses, np.append(np.arange(N), N + 5))  # the caller's first chunk: bad
+        casts.start(poses, np.arange(N))
         with pytest.raises(IndexError):
             casts.finish()
         assert casts.take_failure() == 'RuntimeError: a kernel went wrong'
+        failing['on'] = False
         expected = one.scan(poses, np.arange(N))
         casts.start(poses, np.arange(N))
         assert casts.finish().tobytes() == expected.tobytes()
@@ -308,18 +323,20 @@ def test_a_worker_that_raises_while_the_callers_cast_raises_too_is_still_reporte
         casts.close()
 
 
-def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers() -> None:
+def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """
     A finish interrupted while a worker holds its chunk: the next tick's ranges are its own.
 
-    The worker still casting the old tick's chunk ends it before the next tick begins.
-    Failed before: it wrote the old poses' ranges into the next tick's rows once its cast
-    returned, after the next tick's own casts (rows 0 .. 19 of the robots at the old poses).
+    The worker still casting the old tick's share ends it before the next tick begins (and a
+    share writes only its own tick's plan). Failed before its fix, when threads shared chunks
+    of World.scan calls: a worker wrote the old poses' ranges into the next tick's rows once
+    its cast returned, after the next tick's own casts (rows 0 .. 19, at the old poses).
     """
     one, shared, poses = _worlds()
     moved = poses.copy()
     moved[:, 2] += 1.0
-    scan = shared.scan
+    real_share = raycast.CastPlan.share
     main = threading.main_thread().ident
     state = {'stale': None}
     again = threading.Event()
@@ -343,20 +360,20 @@ def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers() -> N
         while not condition() and time.monotonic() < deadline:
             time.sleep(0.001)
 
-    def slow(*args, **kwargs):
+    def slow(share, plan, side):
         me = threading.get_ident()
         if me == main or state['stale'] not in (None, me):
-            return scan(*args, **kwargs)
-        if state['stale'] is None:  # the first worker's first chunk: the one interrupted
+            return share(plan, side)
+        if state['stale'] is None:  # the first worker's share: the one interrupted
             state['stale'] = me
             until(waiting)
-            out = scan(*args, **kwargs)
+            out = share(plan, side)
             signal.pthread_kill(main, signal.SIGUSR1)
             if again.wait(2.0):  # the next tick began without waiting for this chunk
                 until(waiting)
             state['stale'] = -1
             return out
-        return scan(*args, **kwargs)
+        return share(plan, side)
 
     old = sys.getswitchinterval()
     previous = signal.signal(signal.SIGUSR1, interrupt)
@@ -365,11 +382,11 @@ def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers() -> N
         casts.start(poses, np.arange(N))  # the worker threads begin
         casts.finish()
         one.scan(poses, np.arange(N))
-        shared.scan = slow
+        _replace_share(monkeypatch, slow)
         casts.start(poses, np.arange(N))
         with pytest.raises(Interrupted):
             casts.finish()  # no scan counted: the next tick draws this tick's noise
-        shared.scan = scan
+        monkeypatch.setattr(raycast.CastPlan, 'share', real_share)
         casts.start(moved, np.arange(N))
         again.set()
         assert casts.finish().tobytes() == one.scan(moved, np.arange(N)).tobytes()
@@ -379,28 +396,53 @@ def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers() -> N
         sys.setswitchinterval(old)
 
 
-def test_one_thread_casts_a_tick_in_one_call_as_world_scan_does() -> None:
+@pytest.mark.skipif(not raycast.jit_available(), reason='numba is not installed here')
+@pytest.mark.parametrize('threads', [1, 2, 3])
+def test_a_tick_is_prepared_once_and_each_thread_casts_it_in_one_kernel_call(
+        monkeypatch: pytest.MonkeyPatch, threads: int) -> None:
     """
-    With no worker the caller casts every robot due in one World.scan call.
+    One plan a tick (World.scan_plan), one kernel call per thread, and one to finish.
 
-    A cast costs per call in proportion to the fleet (every other robot's disc), so chunks on
-    one thread only added calls: 20 % more CPU per scan in bench/world.py at 300 robots.
-    Failed before: the caller took shrinking chunks (5 calls for 120 robots).
+    Preparing a cast costs in proportion to the fleet (every robot's disc, the broad phase),
+    and each kernel call needs the GIL. Failed before (964e4ab): a thread called World.scan
+    per chunk, each call preparing the whole fleet again, and the chunks shrank as the list
+    emptied (12 calls for 120 robots on two threads): 40 to 60 % more CPU per scan with two
+    threads in bench/world.py.
     """
     one, shared, poses = _worlds()
-    calls = []
-    scan = shared.scan
-
-    def spy(*args, **kwargs):
-        calls.append(1)
-        return scan(*args, **kwargs)
-
-    shared.scan = spy
-    casts = ScanThreads(shared, 1, chunk=8)
+    plans, runs = [], []
+    scan_plan = shared.scan_plan
+    shared.scan_plan = lambda *a, **k: plans.append(1) or scan_plan(*a, **k)
+    run = raycast.CastPlan._run
+    monkeypatch.setattr(raycast.CastPlan, '_run',
+                        lambda self, side: runs.append(side) or run(self, side))
+    casts = ScanThreads(shared, threads, chunk=1)
     try:
         casts.start(poses, np.arange(N))
         got = casts.finish()
     finally:
         casts.close()
-    assert len(calls) == 1
+    assert plans == [1]
+    assert sorted(runs) == sorted([0] * (threads - 1) + [1] * (threads > 1) + [2])
     assert got.tobytes() == one.scan(poses, np.arange(N)).tobytes()
+
+
+@pytest.mark.skipif(not raycast.jit_available(), reason='numba is not installed here')
+def test_the_worker_casts_while_the_caller_does_other_work() -> None:
+    """
+    Between start and finish the worker casts the tick on its own (the GIL is not held).
+
+    The caller only waits here (its "meanwhile"); the worker's one kernel call casts every
+    chunk, and finish has nothing left to cast but returns the same bits.
+    """
+    one, shared, poses = _worlds()
+    casts = ScanThreads(shared, 2, chunk=2)
+    try:
+        casts.start(poses, np.arange(N))
+        deadline = time.monotonic() + 30.0
+        while not all(f.done() for f in casts._futures) and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert casts._plan._done.all()
+        assert casts.finish().tobytes() == one.scan(poses, np.arange(N)).tobytes()
+    finally:
+        casts.close()

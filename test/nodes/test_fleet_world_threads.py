@@ -16,6 +16,7 @@ import sys
 import threading
 from typing import Any, Dict, List
 
+from diffdrive_ros.core import raycast
 from diffdrive_ros.messages.scans import decode_scan
 from diffdrive_ros.nodes.fleet_node import FleetNode
 from helpers import drive_clock, ros_env, spin_until
@@ -92,7 +93,7 @@ def _scan_threads() -> List[threading.Thread]:
 
 
 def test_a_failing_worker_is_one_line_the_scans_go_on_and_the_thread_ends_with_the_node(
-        context: Any, executor: Any, capfd: Any) -> None:
+        context: Any, executor: Any, capfd: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     """
     The worker's casts raise: one error line, once; every robot is still scanned each tick.
 
@@ -100,14 +101,14 @@ def test_a_failing_worker_is_one_line_the_scans_go_on_and_the_thread_ends_with_t
     """
     before = {t.ident for t in _scan_threads()}
     node = _fleet(context, '/bad', 2)
-    scan, main = node.world.world.scan, threading.get_ident()
+    share, main = raycast.CastPlan.share, threading.get_ident()
 
-    def failing(*args: Any, **kwargs: Any) -> Any:
+    def failing(plan: Any, side: int) -> Any:  # a worker's share of a tick, its one kernel call
         if threading.get_ident() != main:
             raise RuntimeError('kernel fault\nwith a second line')
-        return scan(*args, **kwargs)
+        return share(plan, side)
 
-    node.world.world.scan = failing
+    monkeypatch.setattr(raycast.CastPlan, 'share', failing)
     rig = rclpy.create_node('rig', context=context)
     clock = rig.create_publisher(Clock, '/clock', 10)
     got = _scans(rig, '/bad')
@@ -139,13 +140,13 @@ def test_the_worker_thread_ends_on_destroy_node(context: Any, executor: Any) -> 
     before = {t.ident for t in _scan_threads()}
     node = _fleet(context, '/ends', 2, use_sim_time=False)
     cast: List[int] = []
-    scan = node.world.world.scan
+    scan_plan = node.world.world.scan_plan
 
-    def counted(*args: Any, **kwargs: Any) -> Any:
+    def counted(*args: Any, **kwargs: Any) -> Any:  # a tick's cast, prepared
         cast.append(threading.get_ident())
-        return scan(*args, **kwargs)
+        return scan_plan(*args, **kwargs)
 
-    node.world.world.scan = counted
+    node.world.world.scan_plan = counted
     executor.add_node(node)
     try:
         assert spin_until(executor, lambda: len(cast) >= 20, timeout=60.0)
