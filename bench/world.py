@@ -111,10 +111,12 @@ class StageProbe:
     """
     The stages of a built fleet_node's ticks, timed over the window its stdin gives.
 
-    Wraps, on the node object only (nothing in the node's code): the timer's tick callback
+    Wraps, on the node object (nothing in the node's code): the timer's tick callback
     (counted, its wall time kept), the intake's ``_drain`` and ``_take``, the simulator's
-    ``step``, the world's ``move`` and ``scan``, the outputs' encoders and every ``encode*``
-    method of the world's scan encoders. A function the node does not have is left out (its
+    ``step``, the world's ``move`` and its scans (``scan_plan`` and ``scan_ranges``, and, on
+    the class, :class:`~diffdrive_ros.core.raycast.CastPlan`'s ``share`` and ``finish`` on
+    every thread that casts; ``scan`` in a tree before plans), the outputs' encoders and every
+    ``encode*`` method of the world's scan encoders. A function the node does not have is left out (its
     stage reads as absent).
 
     :param node: the :class:`~diffdrive_ros.nodes.fleet_node.FleetNode`, just built.
@@ -140,7 +142,14 @@ class StageProbe:
         self.world = getattr(simulator, 'world', None) or getattr(
             getattr(node, 'world', None), 'world', None)
         self._wrap(self.world, 'move', 'contact')
-        self._wrap(self.world, 'scan', 'scan', count=True)
+        if hasattr(self.world, 'scan_plan'):  # a tick's cast: prepared, shared, finished, read
+            from diffdrive_ros.core import raycast
+            self._wrap(self.world, 'scan_plan', 'scan')
+            self._wrap(raycast.CastPlan, 'share', 'scan')
+            self._wrap(raycast.CastPlan, 'finish', 'scan')
+            self._wrap(self.world, 'scan_ranges', 'scan', count=True)
+        else:  # a tree before plans: one World.scan call (or one per chunk)
+            self._wrap(self.world, 'scan', 'scan', count=True)
         outputs = getattr(node, 'outputs', None)
         encoder = getattr(outputs, 'encoder', None) or getattr(node, '_encoder', None)
         for name in OUTPUT_ENCODERS:
