@@ -595,9 +595,15 @@ class World:
         :param poses: ``(N, 3)`` start poses (the ``initial_pose`` parameters).
         :param names: robot names for the messages (default: ``robot 0``, ``robot 1``...).
         :param tolerance: overlap accepted (m).
-        :param limit: the most lines returned (the first robots refused, in order); None: all.
+        :param limit: the most lines returned (the first robots refused, in order), at least
+            1; None: all.
         :returns: the problems, empty if every body is clear.
+        :raises ValueError: if ``limit`` is below 1: an empty list says every body is clear,
+            so no limit may ask for none (the callers pass 1, :data:`START_LIMIT` or None).
         """
+        if limit is not None and int(limit) < 1:
+            raise ValueError(f'limit = {limit!r} is invalid: must be >= 1 (or None: every '
+                             'refusal)')
         p = np.array(np.atleast_2d(np.asarray(poses, dtype=float)))
         lines: List[Optional[str]] = [pose_problem(pose, self.grid) for pose in p]
         bad = np.array([line is not None for line in lines], dtype=bool)
@@ -605,7 +611,7 @@ class World:
             far = 2.0 * POSE_BOUND + np.arange(int(bad.sum())) * (2.0 * self.radius.max() + 1.0)
             p[bad] = np.stack([far, np.zeros_like(far), np.zeros_like(far)], axis=-1)
         good = np.flatnonzero(~bad)
-        wanted = len(lines) if limit is None else max(1, int(limit))
+        wanted = len(lines) if limit is None else int(limit)
         discs = StandingDiscs(p[:, :2], self.radius) if (
             self.count > 1 and self.each_other and float(self.radius.max()) > 0
             and good.size * self.count > ROW_GAPS) else None

@@ -893,6 +893,23 @@ def test_the_start_check_stops_at_its_limit_and_keeps_the_robot_order() -> None:
     assert clear.start_refusal([[0, 0, 0], [0.05, 0, 0]]).endswith(' (and 1 more)')
 
 
+@pytest.mark.parametrize('limit', [0, -1, -10])
+def test_a_start_check_limit_below_one_is_refused_naming_it(limit: int) -> None:
+    """
+    ``limit`` < 1 is a ValueError naming it: an empty list says every body is clear.
+
+    Failed before: ``max(1, limit)`` returned the first refusal for ``limit=0`` (and for any
+    negative limit), one line where at most ``limit`` were asked for; returning none instead
+    would tell a caller (``place``, ``start_refusal``: "no lines, the poses are clear") that
+    two bodies at one point are clear.
+    """
+    world = World(ROOM, 0.2, 2)
+    poses = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    with pytest.raises(ValueError, match=rf'^limit = {limit} is invalid: must be >= 1 '):
+        world.start_problems(poses, limit=limit)
+    assert len(world.start_problems(poses, limit=1)) == 1 and len(world.start_problems(poses)) == 2
+
+
 def test_points_at_one_start_pose_are_accepted_without_pairing_them() -> None:
     """
     20000 robots of radius 0 at one pose: points never overlap, so no pair is looked at.
