@@ -304,18 +304,26 @@ def bag_fleet(bag: BagReader, infos: Sequence[TopicInfo], namespace: str) -> Lis
     so the robots picked scan at their live ticks. The fleet is every robot in ``namespace``
     whose command topic has the name of a picked one (``cmd_vel``) and a command type.
 
+    A robot is named as ``fleet_node`` names it, by its topic's whole namespace below the
+    fleet's (:func:`relative_name`): ``fleet_node`` takes names with slashes
+    (:func:`diffdrive_ros.params.fleet.fleet_layout`), so ``/robot1/sub/cmd_vel`` is robot
+    ``robot1/sub``, and a glob picks it as that robot. The fleet's own namespace is none of
+    its robots (``fleet_node`` has no robot ``''``): ``/cmd_vel`` in ``/`` is a base's or a
+    teleop's, with a world of its own, unless it is picked.
+
     :param bag: the open bag.
     :param infos: the command topics picked.
     :param namespace: the fleet's namespace.
     :returns: the robots' names (those picked among them).
     """
     bases = {info.name.rsplit('/', 1)[-1] for info in infos}
-    inside = namespace.rstrip('/') + '/'
+    own = '/' + namespace.strip('/')
+    inside = own.rstrip('/') + '/'
     names = {relative_name(namespace_of(info.name), namespace) for info in infos}
     for info in bag.topics.values():
         ns = namespace_of(info.name)
         if info.name.rsplit('/', 1)[-1] in bases and info.type in TWIST_TYPES and \
-                ns.startswith(inside) and ns != inside.rstrip('/'):
+                ns.startswith(inside) and ns != own:
             names.add(ns[len(inside):])
     return sorted(names)
 

@@ -124,3 +124,68 @@ def test_fleet_parameters_on_the_command_line_and_their_errors(
                            '-p', 'initial_poses:=[0.0, 0.0, 0.0]', '--topic', '/r*/cmd_vel'],
                           capsys)
     assert "with fleet_node parameters, give the robots' one relative command topic" in line
+
+
+def test_the_fleet_of_a_bag_is_every_namespace_with_the_command_topic_slashes_and_all(
+        tmp_path: Path) -> None:
+    """
+    bag_fleet: ``/robot1/sub/cmd_vel`` is robot ``robot1/sub``, as fleet_node names it.
+
+    fleet_node takes ``robots: [robot1, robot1/sub]`` (a relative name, single slashes:
+    ``params.fleet.fleet_layout``) and gives the second ``/robot1/sub/cmd_vel``; a glob
+    (``/robot[12]*/cmd_vel``: fnmatch's ``*`` takes slashes) picks it as that robot too.
+    Not in the fleet: another command name, a topic that is not a Twist, and topics outside
+    the fleet's namespace. (Pins the rule; it passed before the root fix too.)
+    """
+    from diffdrive_ros.bag.reader import BagReader
+    from diffdrive_ros.params.fleet import fleet_layout
+    from diffdrive_ros.replay.commands import match_topics
+    from diffdrive_ros.replay.run import bag_fleet
+
+    assert fleet_layout({'robots': ['robot1', 'robot1/sub', 'robot2']})[0][1] == 'robot1/sub'
+    topics = {'/robot1/cmd_vel': 'geometry_msgs/msg/Twist',
+              '/robot1/sub/cmd_vel': 'geometry_msgs/msg/TwistStamped',
+              '/robot2/cmd_vel': 'geometry_msgs/msg/Twist',
+              '/robot3/cmd_vel_nav': 'geometry_msgs/msg/Twist',
+              '/robot4/cmd_vel': 'std_msgs/msg/String',
+              '/site/r0/cmd_vel': 'geometry_msgs/msg/Twist'}
+    with BagWriter(tmp_path / 'in') as writer:
+        for topic, msgtype in topics.items():
+            writer.add_topic(topic, msgtype)
+    with BagReader(tmp_path / 'in') as bag:
+        part = match_topics(bag, ['/robot[12]/cmd_vel'])
+        assert [i.name for i in part] == ['/robot1/cmd_vel', '/robot2/cmd_vel']
+        assert bag_fleet(bag, part, '/') == ['robot1', 'robot1/sub', 'robot2', 'site/r0']
+        every = match_topics(bag, ['/robot[12]*/cmd_vel'])
+        assert [i.name for i in every] == ['/robot1/cmd_vel', '/robot1/sub/cmd_vel',
+                                           '/robot2/cmd_vel']
+        assert bag_fleet(bag, match_topics(bag, ['/site/r0/cmd_vel']), '/site') == ['r0']
+        assert bag_fleet(bag, match_topics(bag, ['/robot1/sub/cmd_vel']), '/robot1') == [
+            'sub']
+
+
+def test_the_root_command_topic_is_no_robot_of_a_fleet_in_the_root(tmp_path: Path) -> None:
+    """
+    bag_fleet in ``/``: ``/cmd_vel`` is not robot ``''``, as ``/site/cmd_vel`` is none in /site.
+
+    fleet_node has no robot ``''`` (``fleet_layout`` refuses it); a ``/cmd_vel`` in the bag is
+    a base_node's or a teleop's (teleop_twist_keyboard's default), with a world of its own.
+    Failed before: the fleet's own namespace was left out by ``ns != inside.rstrip('/')``,
+    which is ``''`` in the root, so ``''`` was counted, ranked first, and every robot of a
+    partial replay scanned one turn late over one slot more. Picked, it stays in the fleet.
+    """
+    from diffdrive_ros.bag.reader import BagReader
+    from diffdrive_ros.replay.commands import match_topics
+    from diffdrive_ros.replay.run import bag_fleet
+
+    with BagWriter(tmp_path / 'in') as writer:
+        for topic in ('/cmd_vel', '/robot1/cmd_vel', '/robot2/cmd_vel', '/site/cmd_vel',
+                      '/site/r0/cmd_vel'):
+            writer.add_topic(topic, 'geometry_msgs/msg/Twist')
+    with BagReader(tmp_path / 'in') as bag:
+        assert bag_fleet(bag, match_topics(bag, ['/robot2/cmd_vel']), '/') == [
+            'robot1', 'robot2', 'site', 'site/r0']
+        assert bag_fleet(bag, match_topics(bag, ['/site/r0/cmd_vel']), '/site') == ['r0']
+        assert bag_fleet(bag, match_topics(bag, ['/site/r0/cmd_vel']), '/site/') == ['r0']
+        assert bag_fleet(bag, match_topics(bag, ['/cmd_vel', '/robot1/cmd_vel']), '/') == [
+            '', 'robot1', 'robot2', 'site', 'site/r0']

@@ -123,14 +123,27 @@ def _robots_bag(path: Path, names: list, start_ns: int) -> Path:
 
     layout = FixedLayout('geometry_msgs/msg/Twist')
     log = start_ns + 100 * MS * np.arange(20, dtype=np.int64)
+    topics = [f'/{name}/cmd_vel' if name else '/cmd_vel' for name in names]  # '': the root's
     with BagWriter(path) as writer:
-        for name in names:
-            writer.add_topic(f'/{name}/cmd_vel', 'geometry_msgs/msg/Twist')
+        for topic in topics:
+            writer.add_topic(topic, 'geometry_msgs/msg/Twist')
         for k in range(log.size):
-            for name in names:
-                writer.write_many(f'/{name}/cmd_vel', layout.encode_many(
+            for topic in topics:
+                writer.write_many(topic, layout.encode_many(
                     1, {'linear.x': [0.1], 'angular.z': [0.0]}), log[k:k + 1])
     return path
+
+
+def _live_scans(grid: object, fleet: list, ticks: list, before: int = 37) -> dict:
+    """Return each robot's scan stamps from ``ticks[0]`` on, as a live ``fleet`` scans them."""
+    world = World(grid, 0.27, len(fleet), ScanConfig(rate=10.0), tick_rate=50.0,
+                  turns=scan_turns(fleet))
+    due = {n: [] for n in fleet}
+    for now in [ticks[0] - k * 20 * MS for k in range(before, 0, -1)] + ticks:
+        for i in world.scans_due(now).tolist():
+            if now >= ticks[0]:
+                due[fleet[i]].append(now)
+    return due
 
 
 def _stamps(path: Path, topic: str) -> list:
@@ -176,3 +189,55 @@ def test_a_replay_of_part_of_a_fleet_scans_each_robot_at_its_live_ticks(
     for name in ('robot2', 'robot3'):
         assert got['part'][name] == want[name] and got['all'][name] == want[name], name
     assert got['all'] == want
+
+
+def test_a_robot_name_with_a_slash_keeps_its_turn_in_a_replay_of_part_of_the_fleet(
+        tmp_path: Path) -> None:
+    """
+    Live ``robots: [robot1, robot1/sub, robot2]``; a replay of robot1 and robot2 alone.
+
+    fleet_node accepts a name with slashes (``params.fleet._NAME``: ``site1/robot1``) beside
+    one that is its prefix, and its world ranks ``robot1/sub`` among the three; so
+    ``/robot1/sub/cmd_vel`` in the bag is robot ``robot1/sub`` of the fleet
+    (:func:`diffdrive_ros.replay.run.bag_fleet`) and robot2 keeps its turn 2 of 3 slots.
+    Counting it out (the fleet as the single-token namespaces, robot1 and robot2) spreads
+    their phases over 2 slots and moves robot2's scans off its live ticks.
+    """
+    from diffdrive_ros.replay.run import fleet_replay
+
+    names = ['robot1', 'robot1/sub', 'robot2']
+    t0 = 1_700_000_000 * 1_000_000_000 + 737 * MS
+    bag = _robots_bag(tmp_path / 'in', names, t0)
+    grid = load_map(ROOM)
+    result = fleet_replay(str(bag), str(tmp_path / 'part'), topics=['/robot[12]/cmd_vel'],
+                          grid=grid, params=None, poses_given=False)
+    assert result.robots == ['robot1', 'robot2']
+    got = {n: _stamps(tmp_path / 'part', f'/{n}/scan') for n in result.robots}
+    ticks = _stamps(tmp_path / 'part', '/robot2/odom')
+    live = _live_scans(grid, names, ticks)
+    assert got == {n: live[n] for n in result.robots}
+    assert got['robot2'] != _live_scans(grid, result.robots, ticks)['robot2']  # tells apart
+
+
+def test_a_teleops_root_cmd_vel_is_not_counted_in_a_replay_of_part_of_the_fleet(
+        tmp_path: Path) -> None:
+    """
+    A live fleet of 4 in ``/`` and a ``/cmd_vel`` in the bag: robots 2 and 3 keep their ticks.
+
+    ``/cmd_vel`` is no robot of fleet_node (it has no robot ``''``): a teleop's, say
+    (teleop_twist_keyboard's default topic). Failed before: bag_fleet counted it as robot
+    ``''``, first in the ranks, so robot2 and robot3 scanned at turns 2 and 3 of 5 slots, not
+    1 and 2 of 4.
+    """
+    from diffdrive_ros.replay.run import fleet_replay
+
+    names = ['robot1', 'robot2', 'robot3', 'robot4']
+    t0 = 1_700_000_000 * 1_000_000_000 + 737 * MS
+    bag = _robots_bag(tmp_path / 'in', [''] + names, t0)
+    grid = load_map(ROOM)
+    result = fleet_replay(str(bag), str(tmp_path / 'part'), topics=['/robot[23]/cmd_vel'],
+                          grid=grid, params=None, poses_given=False)
+    assert result.robots == ['robot2', 'robot3']
+    got = {n: _stamps(tmp_path / 'part', f'/{n}/scan') for n in result.robots}
+    live = _live_scans(grid, names, _stamps(tmp_path / 'part', '/robot2/odom'))
+    assert got == {n: live[n] for n in result.robots}
