@@ -114,10 +114,10 @@ class StageProbe:
     Wraps, on the node object (nothing in the node's code): the timer's tick callback
     (counted, its wall time kept), the intake's ``_drain`` and ``_take``, the simulator's
     ``step``, the world's ``move`` and its scans (``scan_plan`` and ``scan_ranges``, and, on
-    the class, :class:`~diffdrive_ros.core.raycast.CastPlan`'s ``share`` and ``finish`` on
-    every thread that casts; ``scan`` in a tree before plans), the outputs' encoders and every
-    ``encode*`` method of the world's scan encoders. A function the node does not have is left out (its
-    stage reads as absent).
+    the class, ``raycast.CastPlan``'s ``share`` and ``finish`` on every thread that casts;
+    ``scan`` in a tree before plans), the outputs' encoders and every ``encode*`` method of
+    the world's scan encoders. A function the node does not have is left out (its stage reads
+    as absent).
 
     :param node: the :class:`~diffdrive_ros.nodes.fleet_node.FleetNode`, just built.
     """

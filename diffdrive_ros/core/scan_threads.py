@@ -44,6 +44,7 @@ that had not begun is cast by the caller.
 """
 
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor, wait
+import os
 import sys
 import threading
 from typing import List, Optional
@@ -53,10 +54,36 @@ from numpy.typing import ArrayLike
 
 from . import raycast
 
+#: The fewest robots for which ``scan.threads: 0`` (auto) starts a worker: four chunks.
+AUTO_FROM = 4 * raycast.CHUNK
 #: The interpreter's switch interval while workers cast, s (Python's default: 5 ms).
 SWITCH_S = 0.0002
 #: The end of the list the workers cast from, and the caller's end (:mod:`.raycast_jit`).
 FRONT, BACK = 0, 1
+
+
+def thread_count(requested: int, robots: int, cores: Optional[int] = None) -> int:
+    """
+    Return the threads to cast with for ``scan.threads``: itself, or for 0 (auto) 1 or 2.
+
+    Auto is 2 where the process may run on two cores or more (its CPU affinity) and there are
+    at least :data:`AUTO_FROM` robots, else 1: a worker for a scan or two a tick costs its
+    hand-overs and casts nothing the tick's thread would not. In ``bench/world.py`` (1000 robots
+    in the hall, two cores, load about 4) two threads delivered 91 % of the ticks against 55 %
+    for one.
+
+    :param requested: the parameter's value, >= 0.
+    :param robots: the robots the node scans.
+    :param cores: the cores the process may run on (default: ``os.sched_getaffinity``).
+    """
+    if requested > 0:
+        return int(requested)
+    if cores is None:
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):  # not Linux
+            cores = os.cpu_count() or 1
+    return 2 if cores >= 2 and robots >= AUTO_FROM else 1
 
 
 class _SwitchInterval:

@@ -41,7 +41,7 @@ from typing import Any, Callable, List, Mapping, Optional, Sequence, Union
 
 from diffdrive_ros.core import contact, raycast
 from diffdrive_ros.core.geometry import quaternion_problem, quaternion_to_yaw, yaw_to_quaternion
-from diffdrive_ros.core.scan_threads import ScanThreads
+from diffdrive_ros.core.scan_threads import ScanThreads, thread_count
 from diffdrive_ros.core.text import peer_text
 from diffdrive_ros.core.units import NS_PER_S
 from diffdrive_ros.core.world import scan_turns, START_LIMIT, World
@@ -252,7 +252,8 @@ class NodeWorld:
             self._scan_counts = [writer.get_subscription_count for writer in writers]
             self._label_scans(params)
         #: The tick's scan casts, shared with ``scan.threads - 1`` worker threads.
-        self.casts = ScanThreads(world, params['scan.threads'] if scan is not None else 1)
+        self.casts = ScanThreads(world, thread_count(params['scan.threads'], len(self.robots))
+                                 if scan is not None else 1)
         self._logged_contacts = 0
         self._last_log = None
         self._true_poses: Optional[np.ndarray] = None
@@ -302,7 +303,9 @@ class NodeWorld:
         path), escaped (:func:`~diffdrive_ros.core.text.peer_text`): a name with a newline or
         an escape sequence stays in the one line. The scan rate is the one published: at most
         one scan per tick (:meth:`~diffdrive_ros.core.world.World.scans_due`), so a
-        ``scan.rate`` above ``publish_rate`` gives ``publish_rate``, and the line says so.
+        ``scan.rate`` above ``publish_rate`` gives ``publish_rate``, and the line says so. More
+        than one thread casting the scans (``scan.threads``, auto by default) is said too:
+        ``scan 10 Hz on 2 threads``.
         """
         grid = self.world.grid
         source = f'map {peer_text(Path(self._map_source).name)}' if self._map_file \
@@ -315,10 +318,11 @@ class NodeWorld:
         scan = self.world.scan_config
         if scan is None:
             return source + size + ', no scan'
+        threads = '' if self.casts.threads == 1 else f' on {self.casts.threads} threads'
         if scan.rate > self._tick_rate:
             return source + size + (f', scan {self._tick_rate:g} Hz (scan.rate {scan.rate:g} '
-                                    'Hz: one scan per tick at most)')
-        return source + size + f', scan {scan.rate:g} Hz'
+                                    'Hz: one scan per tick at most)') + threads
+        return source + size + f', scan {scan.rate:g} Hz{threads}'
 
     # -- the map topic -------------------------------------------------------------------------
 

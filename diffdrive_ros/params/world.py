@@ -75,12 +75,13 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
               'Each robot scans at its own phase of the period, a share of the fleet per tick; '
               "false: every robot at the same ticks (a DiffDriveFleet episode's ROS twin).",
               read_only=True),
-    ParamSpec('scan.threads', 1,
-              "Threads that cast a tick's scans: 1, the tick's own thread (no other thread); "
-              '2 casts on a worker thread while the tick publishes odometry and tf, then on '
-              'both (the same ranges, stamps and order; it needs a free core, and costs more '
-              'CPU per scan: docs/world.md).',
-              low=1, high=64, read_only=True),
+    ParamSpec('scan.threads', 0,
+              "Threads that cast a tick's scans: 0 (auto), 2 where the process may run on two "
+              'cores or more and the node has at least 16 robots, else 1; 1: only the '
+              "tick's thread; 2 or more: workers cast while the tick publishes "
+              'odometry and tf, then the tick casts with them (the same ranges, stamps and '
+              'order: docs/world.md).',
+              low=0, high=64, read_only=True),
 )
 
 

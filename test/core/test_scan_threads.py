@@ -17,7 +17,7 @@ import threading
 import time
 
 from diffdrive_ros.core import raycast
-from diffdrive_ros.core.scan_threads import ScanThreads, SWITCH_S
+from diffdrive_ros.core.scan_threads import AUTO_FROM, ScanThreads, SWITCH_S, thread_count
 from diffdrive_ros.core.world import free_places, ScanConfig, World
 from diffdrive_ros.world.mapfile import load_map
 import numpy as np
@@ -446,3 +446,14 @@ def test_the_worker_casts_while_the_caller_does_other_work() -> None:
         assert casts.finish().tobytes() == one.scan(poses, np.arange(N)).tobytes()
     finally:
         casts.close()
+
+
+def test_auto_threads_are_two_for_a_fleet_on_two_cores_else_one() -> None:
+    """scan.threads 0: 2 with two cores and AUTO_FROM robots or more; a number is itself."""
+    assert AUTO_FROM == 16
+    assert thread_count(0, AUTO_FROM, cores=2) == 2
+    assert thread_count(0, 1000, cores=8) == 2
+    assert thread_count(0, AUTO_FROM - 1, cores=2) == 1  # a worker for a scan or two a tick
+    assert thread_count(0, 1000, cores=1) == 1  # one core: the worker would only take turns
+    assert thread_count(0, 1) == 1  # base_node, on this machine
+    assert thread_count(1, 1000, cores=8) == 1 and thread_count(3, 1, cores=1) == 3

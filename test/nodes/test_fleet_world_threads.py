@@ -92,6 +92,23 @@ def _scan_threads() -> List[threading.Thread]:
     return [t for t in threading.enumerate() if t.name.startswith('scan')]
 
 
+def test_scan_threads_auto_is_two_for_this_fleet_on_two_cores_and_its_ready_line_says_so(
+        context: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The default (0, auto): 40 robots on two cores cast on 2 threads; on one core on 1."""
+    import os
+    for cores, threads in (({0, 1}, 2), ({0}, 1)):
+        monkeypatch.setattr(os, 'sched_getaffinity', lambda pid, cores=cores: cores)
+        node = FleetNode(context=context, namespace='/auto', parameter_overrides=[
+            Parameter('map', value=WAREHOUSE), Parameter('robots', value=ROBOTS),
+            Parameter('layout_spacing', value=1.0)])
+        try:
+            assert node.world.casts.threads == threads
+            assert node.world.describe().endswith(
+                ', scan 10 Hz on 2 threads' if threads == 2 else ', scan 10 Hz')
+        finally:
+            node.destroy_node()
+
+
 def test_a_failing_worker_is_one_line_the_scans_go_on_and_the_thread_ends_with_the_node(
         context: Any, executor: Any, capfd: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     """

@@ -766,17 +766,17 @@ def test_a_scan_no_reader_matches_is_cast_but_neither_encoded_nor_written(
     encoded: List[List[int]] = []
     cast: List[List[int]] = []
     world = sim.world
-    encode, scan = world._scans.encode, world.world.scan
+    encode, scan_plan = world._scans.encode, world.world.scan_plan
 
     def encode_spy(stamp: int, ranges: Any, robots: Any) -> Any:
         encoded.append(np.asarray(robots).tolist())
         return encode(stamp, ranges, robots)
 
-    def scan_spy(poses: Any, robots: Any = None, **kwargs: Any) -> Any:
-        cast.append(np.asarray(robots).tolist())
-        return scan(poses, robots, **kwargs)
+    def scan_spy(poses: Any, robots: Any = None, *args: Any, **kwargs: Any) -> Any:
+        cast.append(np.asarray(robots).tolist())  # a tick's cast (World.scan_plan)
+        return scan_plan(poses, robots, *args, **kwargs)
 
-    world._scans.encode, world.world.scan = encode_spy, scan_spy
+    world._scans.encode, world.world.scan_plan = encode_spy, scan_spy
     probe = rclpy.create_node('scan_reader_probe', context=context)
     got: List[Any] = []
     for topic in topics:
