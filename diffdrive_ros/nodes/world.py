@@ -49,7 +49,7 @@ from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, s
 from diffdrive_ros.messages.outputs import ScanEncoder
 from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.nodes.entities import create_subscriptions
-from diffdrive_ros.nodes.outputs import LABELS, publish_static, static_topics
+from diffdrive_ros.nodes.outputs import ASKED_PER_TICK, LABELS, publish_static, static_topics
 from diffdrive_ros.params.fleet import placement_fix, placement_pitch
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import scan_config, world_enabled
@@ -244,6 +244,13 @@ class NodeWorld:
         self._owners = owners
         self._static_pubs: List[Any] = []
         self._scan_counts: List[Any] = []
+        n = len(self.robots)
+        #: Whether a reader matched each robot's scan writer when last asked, and at what tick:
+        #: beyond :data:`~.outputs.ASKED_PER_TICK` robots a due robot's writer is asked at most
+        #: once per ``publish_rate`` ticks (about a second, as odom's), not at every scan.
+        self._scan_read = np.zeros(n, dtype=bool)
+        self._scan_asked = np.full(n, -(1 << 40), dtype=np.int64)
+        self._ask_every = 1 if n <= ASKED_PER_TICK else max(1, int(round(params['publish_rate'])))
         if scan is not None:
             writers = [owners[i].create_publisher(LaserScan, robot_name(name, 'scan'),
                                                   RELIABLE_10, event_callbacks=quiet).handle
@@ -407,13 +414,22 @@ class NodeWorld:
                                    "tick's thread alone from now on")
         if len(due):
             # every due robot is cast (its noise draws as in replay, read or not); only those
-            # whose writer a reader matches now are encoded and written (a count costs a
-            # fifteenth of a write; a reader that comes gets the robot's next scan)
-            counts = self._scan_counts
-            read = [k for k, i in enumerate(due.tolist()) if counts[i]() > 0]
-            if read:
-                sel = due[read] if len(read) < len(due) else due
-                rows = ranges[read] if len(read) < len(due) else ranges
+            # whose writer a reader matched when last asked are encoded and written. Up to
+            # ASKED_PER_TICK robots each due writer is asked (a reader that comes gets the
+            # robot's next scan); beyond, at most once a second each (1.3 us a count: 1000
+            # robots' every scan cost 0.3 to 0.6 ms a tick, bench/world.py)
+            asked, ticks = self._scan_asked, self._ticks
+            ask = due if self._ask_every == 1 else due[ticks - asked[due] >= self._ask_every]
+            if len(ask):
+                counts, read = self._scan_counts, self._scan_read
+                for i in ask.tolist():
+                    read[i] = counts[i]() > 0
+                asked[ask] = ticks
+            read = self._scan_read[due]
+            if read.any():
+                every = bool(read.all())
+                sel = due if every else due[read]
+                rows = ranges if every else ranges[read]
                 for i, msg in zip(sel.tolist(), self._scans.encode(now, rows, sel)):
                     self._scan_pubs[i](msg)
         self._log_contacts(now)

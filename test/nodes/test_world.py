@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 import subprocess
 import sys
+import types
 from typing import Any, Dict, List
 
 from diffdrive_ros.core.geometry import quaternion_to_yaw, yaw_to_quaternion
@@ -17,6 +18,7 @@ from diffdrive_ros.core.text import PEER_TEXT_LIMIT
 from diffdrive_ros.core.world import compose, invert
 from diffdrive_ros.nodes.base_node import BaseNode
 from diffdrive_ros.nodes.fleet_node import FleetNode
+from diffdrive_ros.nodes.outputs import ASKED_PER_TICK
 from diffdrive_ros.params.spec import ParameterError
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from helpers import png_claiming, ros_env, spin_until
@@ -740,6 +742,37 @@ def test_a_new_frame_prefix_relabels_the_scan_and_its_static_frame(
         executor.remove_node(probe)
         probe.destroy_node()
         sim.destroy_node()
+
+
+def test_beyond_asked_per_tick_robots_each_scan_writer_is_asked_about_once_a_second(
+        context: Any) -> None:
+    """
+    Beyond ASKED_PER_TICK robots, a due scan writer is asked for readers once a second at most.
+
+    Once per publish_rate ticks; the robot read is still written at every one of its scans.
+
+    Failed before: every due robot's writer was asked at each of its scans (1.3 us a count,
+    0.3 to 0.6 ms a tick for 1000 robots in bench/world.py's hall), 20 times each here.
+    """
+    n = ASKED_PER_TICK + 10
+    sim = FleetNode(context=context, parameter_overrides=[
+        Parameter('map', value=WAREHOUSE), Parameter('robots', value=[f'r{i}' for i in range(n)])])
+    try:
+        world = sim.world
+        asked: List[int] = []
+        written: List[int] = []
+        world._scan_counts = [lambda i=i: asked.append(i) or int(i == 7) for i in range(n)]
+        world._scan_pubs = [lambda data, i=i: written.append(i) for i in range(n)]
+        poses = np.array(sim.simulator.initial_poses, dtype=float)
+        out = types.SimpleNamespace(true_pose=poses, pose=poses)
+        start = sim.get_clock().now().nanoseconds
+        for k in range(100):  # 2 s of 50 Hz ticks: each robot due 20 times (10 Hz)
+            world.tick(start + k * 20_000_000, out)
+    finally:
+        sim.destroy_node()
+    assert set(asked) == set(range(n))
+    assert max(asked.count(i) for i in range(n)) <= 3, sorted(asked.count(i) for i in range(n))
+    assert set(written) == {7} and written.count(7) >= 19, written
 
 
 @pytest.mark.parametrize('node', ['base', 'fleet'])
