@@ -236,7 +236,13 @@ class NodeWorld:
                 self._pose_subs.append(create_subscriptions(
                     owners[i], PoseWithCovarianceStamped, [topic], RELIABLE_10)[0])
         self._pose_takes = [sub.handle.take_message for sub in self._pose_subs]
+        self._pose_publishers = [sub.handle.get_publisher_count for sub in self._pose_subs]
         self._poll_every = max(1, int(params['publish_rate'] / _POLL_HZ))
+        #: The robots whose ``initialpose`` a publisher matched when last looked at (taken at
+        #: about :data:`_POLL_HZ`); every robot is looked at and taken about once a second.
+        self._pose_live: List[int] = []
+        self._pose_turn = 0
+        self._pose_share = -(-len(self._pose_subs) // max(1, int(round(params['publish_rate']))))
         self._ticks = 0
         scan = world.scan_config
         self._scan_pubs: List[Any] = []
@@ -436,16 +442,31 @@ class NodeWorld:
 
     def _poll_poses(self) -> None:
         """
-        Take the waiting ``initialpose`` requests of a share of the robots, in turn.
+        Take the waiting ``initialpose`` requests: at about :data:`_POLL_HZ` where a publisher is.
 
-        Each robot's every few ticks (about :data:`_POLL_HZ`), the robots spread over the
-        ticks (as the reset services are), not all of them on one tick.
+        A share of the robots per tick, in turn, is looked at (its publishers counted) and
+        taken, so each robot about once a second (a publisher gone before it was seen still
+        had its requests taken); the robots a publisher matched then are taken every few ticks
+        (about :data:`_POLL_HZ`), spread over the ticks. A count costs about half an empty
+        take, and a fleet's robots mostly have no publisher: 1000 robots took 200 empty
+        ``initialpose`` a tick, 0.5-0.6 ms (bench/world.py).
         """
-        takes = self._pose_takes
-        every = self._poll_every
-        share = -(-len(takes) // every)
-        first = (self._ticks % every) * share
-        for i in range(first, min(len(takes), first + share)):
+        takes, n = self._pose_takes, len(self._pose_takes)
+        if not n:
+            return
+        first, share = self._pose_turn, min(n, self._pose_share)
+        self._pose_turn = (first + share) % n
+        looked = [k % n for k in range(first, first + share)]
+        live = set(self._pose_live)
+        for i in looked:
+            if self._pose_publishers[i]() > 0:
+                live.add(i)
+            else:
+                live.discard(i)
+        self._pose_live = sorted(live)
+        slot = self._ticks % self._poll_every
+        due = set(looked) | {i for i in self._pose_live if i % self._poll_every == slot}
+        for i in sorted(due):
             got = takes[i](PoseWithCovarianceStamped, True)
             while got is not None:
                 self._requests.append((i, deserialize_message(got[0],

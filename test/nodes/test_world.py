@@ -744,6 +744,32 @@ def test_a_new_frame_prefix_relabels_the_scan_and_its_static_frame(
         sim.destroy_node()
 
 
+def test_initialpose_is_taken_at_10_hz_where_a_publisher_is_and_once_a_second_elsewhere(
+        context: Any) -> None:
+    """
+    A fleet's robots are looked at and taken in turn once a second; those published to at 10 Hz.
+
+    Failed before: every robot's initialpose was taken at 10 Hz, publisher or not (200 empty
+    takes a tick for 1000 robots, 0.5-0.6 ms in bench/world.py's hall), 20 times each here.
+    """
+    n = 60
+    sim = FleetNode(context=context, parameter_overrides=[
+        Parameter('map', value=WAREHOUSE), Parameter('robots', value=[f'r{i}' for i in range(n)])])
+    try:
+        world = sim.world
+        taken: List[int] = []
+        world._pose_takes = [lambda *_, i=i: taken.append(i) for i in range(n)]
+        world._pose_publishers = [lambda i=i: int(i == 3) for i in range(n)]
+        for _ in range(100):  # 2 s of 50 Hz ticks
+            world._ticks += 1
+            world._poll_poses()
+    finally:
+        sim.destroy_node()
+    counts = [taken.count(i) for i in range(n)]
+    assert min(counts) >= 1 and max(counts[:3] + counts[4:]) <= 4, counts  # every 30 ticks
+    assert counts[3] >= 19, counts
+
+
 def test_beyond_asked_per_tick_robots_each_scan_writer_is_asked_about_once_a_second(
         context: Any) -> None:
     """
