@@ -49,7 +49,7 @@ from diffdrive_ros.messages.frames import MAP_FRAME, OutputFrames, robot_name, s
 from diffdrive_ros.messages.outputs import ScanEncoder
 from diffdrive_ros.nodes.common import RELIABLE_10
 from diffdrive_ros.nodes.entities import create_subscriptions
-from diffdrive_ros.nodes.outputs import LABELS, publish_static, static_topics
+from diffdrive_ros.nodes.outputs import ASKED_PER_TICK, LABELS, publish_static, static_topics
 from diffdrive_ros.params.fleet import placement_fix, placement_pitch
 from diffdrive_ros.params.spec import ParameterError
 from diffdrive_ros.params.world import scan_config, world_enabled
@@ -236,7 +236,13 @@ class NodeWorld:
                 self._pose_subs.append(create_subscriptions(
                     owners[i], PoseWithCovarianceStamped, [topic], RELIABLE_10)[0])
         self._pose_takes = [sub.handle.take_message for sub in self._pose_subs]
+        self._pose_publishers = [sub.handle.get_publisher_count for sub in self._pose_subs]
         self._poll_every = max(1, int(params['publish_rate'] / _POLL_HZ))
+        #: The robots whose ``initialpose`` a publisher matched when last looked at (taken at
+        #: about :data:`_POLL_HZ`); every robot is looked at and taken about once a second.
+        self._pose_live: List[int] = []
+        self._pose_turn = 0
+        self._pose_share = -(-len(self._pose_subs) // max(1, int(round(params['publish_rate']))))
         self._ticks = 0
         scan = world.scan_config
         self._scan_pubs: List[Any] = []
@@ -244,6 +250,13 @@ class NodeWorld:
         self._owners = owners
         self._static_pubs: List[Any] = []
         self._scan_counts: List[Any] = []
+        n = len(self.robots)
+        #: Whether a reader matched each robot's scan writer when last asked, and at what tick:
+        #: beyond :data:`~.outputs.ASKED_PER_TICK` robots a due robot's writer is asked at most
+        #: once per ``publish_rate`` ticks (about a second, as odom's), not at every scan.
+        self._scan_read = np.zeros(n, dtype=bool)
+        self._scan_asked = np.full(n, -(1 << 40), dtype=np.int64)
+        self._ask_every = 1 if n <= ASKED_PER_TICK else max(1, int(round(params['publish_rate'])))
         if scan is not None:
             writers = [owners[i].create_publisher(LaserScan, robot_name(name, 'scan'),
                                                   RELIABLE_10, event_callbacks=quiet).handle
@@ -411,29 +424,53 @@ class NodeWorld:
                                    "tick's thread alone from now on")
         if len(due):
             # every due robot is cast (its noise draws as in replay, read or not); only those
-            # whose writer a reader matches now are encoded and written (a count costs a
-            # fifteenth of a write; a reader that comes gets the robot's next scan)
-            counts = self._scan_counts
-            read = [k for k, i in enumerate(due.tolist()) if counts[i]() > 0]
-            if read:
-                sel = due[read] if len(read) < len(due) else due
-                rows = ranges[read] if len(read) < len(due) else ranges
+            # whose writer a reader matched when last asked are encoded and written. Up to
+            # ASKED_PER_TICK robots each due writer is asked (a reader that comes gets the
+            # robot's next scan); beyond, at most once a second each (1.3 us a count: 1000
+            # robots' every scan cost 0.3 to 0.6 ms a tick, bench/world.py)
+            asked, ticks = self._scan_asked, self._ticks
+            ask = due if self._ask_every == 1 else due[ticks - asked[due] >= self._ask_every]
+            if len(ask):
+                counts, read = self._scan_counts, self._scan_read
+                for i in ask.tolist():
+                    read[i] = counts[i]() > 0
+                asked[ask] = ticks
+            read = self._scan_read[due]
+            if read.any():
+                every = bool(read.all())
+                sel = due if every else due[read]
+                rows = ranges if every else ranges[read]
                 for i, msg in zip(sel.tolist(), self._scans.encode(now, rows, sel)):
                     self._scan_pubs[i](msg)
         self._log_contacts(now)
 
     def _poll_poses(self) -> None:
         """
-        Take the waiting ``initialpose`` requests of a share of the robots, in turn.
+        Take the waiting ``initialpose`` requests: at about :data:`_POLL_HZ` where a publisher is.
 
-        Each robot's every few ticks (about :data:`_POLL_HZ`), the robots spread over the
-        ticks (as the reset services are), not all of them on one tick.
+        A share of the robots per tick, in turn, is looked at (its publishers counted) and
+        taken, so each robot about once a second (a publisher gone before it was seen still
+        had its requests taken); the robots a publisher matched then are taken every few ticks
+        (about :data:`_POLL_HZ`), spread over the ticks. A count costs about half an empty
+        take, and a fleet's robots mostly have no publisher: 1000 robots took 200 empty
+        ``initialpose`` a tick, 0.5-0.6 ms (bench/world.py).
         """
-        takes = self._pose_takes
-        every = self._poll_every
-        share = -(-len(takes) // every)
-        first = (self._ticks % every) * share
-        for i in range(first, min(len(takes), first + share)):
+        takes, n = self._pose_takes, len(self._pose_takes)
+        if not n:
+            return
+        first, share = self._pose_turn, min(n, self._pose_share)
+        self._pose_turn = (first + share) % n
+        looked = [k % n for k in range(first, first + share)]
+        live = set(self._pose_live)
+        for i in looked:
+            if self._pose_publishers[i]() > 0:
+                live.add(i)
+            else:
+                live.discard(i)
+        self._pose_live = sorted(live)
+        slot = self._ticks % self._poll_every
+        due = set(looked) | {i for i in self._pose_live if i % self._poll_every == slot}
+        for i in sorted(due):
             got = takes[i](PoseWithCovarianceStamped, True)
             while got is not None:
                 self._requests.append((i, deserialize_message(got[0],
