@@ -350,7 +350,7 @@ class NodeOutputs:
                 self._tf_read[0] = self._tf_counts[0]() > 0
             return
         n = len(self.robots)
-        share = min(n, max(ASKED_PER_TICK, -(-n // self._per_second)))
+        share = n if n <= ASKED_PER_TICK else min(n, -(-n // self._per_second))
         first = self._asked
         self._asked = (first + share) % n
         for k in range(first, first + share):

@@ -1022,3 +1022,35 @@ def test_base_nodes_scalar_twin_writes_what_the_fleet_path_writes(context: Any,
     finally:
         for node in nodes:
             node.destroy_node()
+
+
+@pytest.mark.parametrize('n, most', [(60, 2), (1000, 1), (20, 50)])
+def test_beyond_asked_per_tick_each_robots_writers_are_asked_about_once_a_second(
+        context: Any, n: int, most: int) -> None:
+    """
+    50 ticks at 50 Hz: up to ASKED_PER_TICK robots every tick, beyond that once or twice each.
+
+    A count costs about 2 us a writer. Failed before: at least 50 robots were asked a tick
+    whatever N (each of 60 robots about 42 times a second, each of 1000 every 0.4 s), as the
+    docstring's "about once a second" did not say (bench/world.py, 1000 in the hall:
+    0.30-0.34 ms of the tick's thread; 0.16 once a second).
+    """
+    from diffdrive_ros.nodes.outputs import ASKED_PER_TICK
+    assert ASKED_PER_TICK == 50
+    fleet = FleetNode(context=context, namespace='/asked', parameter_overrides=[
+        Parameter('robots', value=[f'r{i}' for i in range(n)]),
+        Parameter('publish_rate', value=50.0)])
+    try:
+        fleet._timer.cancel()
+        asked = np.zeros(n, dtype=np.int64)
+        outputs = fleet.outputs
+        for i in range(n):
+            def count(i: int = i) -> int:
+                asked[i] += 1
+                return 0
+            outputs._counts[i] = (count, lambda: 0, lambda: 0)
+        for _ in range(50):
+            outputs.look_for_readers()
+        assert asked.min() >= 1 and asked.max() <= most, (asked.min(), asked.max())
+    finally:
+        fleet.destroy_node()
