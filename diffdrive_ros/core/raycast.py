@@ -484,7 +484,9 @@ def _kernel_args(kernels: ModuleType, grid: Optional[Grid], p: np.ndarray, a: np
             dirs = beams.directions(p[:, 2])
         # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
         c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
-        rad = np.ascontiguousarray(_radii(radii, c.shape[0]))
+        # a writable copy, as the no-disc default's: numba types a read-only array (radii
+        # broadcast from one, as warm_up's) apart, and would compile cast_share again
+        rad = np.array(_radii(radii, c.shape[0]))
         # one per sensor (the kernel reads own[r] unchecked)
         own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(p.shape[0])
         finite, *broad = kernels.disc_buckets(c, rad, float(range_max))

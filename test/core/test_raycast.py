@@ -480,6 +480,40 @@ def test_warm_up_compiles_what_a_fleets_scan_runs() -> None:
 
 
 @pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+def test_warm_up_compiles_what_base_node_and_fleet_node_scans_run() -> None:
+    """
+    After warm_up, no scan the nodes make compiles (or loads) a kernel signature.
+
+    In a fresh process (the kernels' signatures are the process's): base_node (one robot, a
+    map or none: no discs) and fleet_node (a map or none, seen by each other or not). Failed
+    on s9-plan: the first scan of a robot with no discs compiled a second ``cast_share``,
+    its empty radii writable where warm_up's (a broadcast radius) were read-only.
+    """
+    code = '\n'.join([
+        'import numpy as np',
+        'from diffdrive_ros.core import raycast, raycast_jit',
+        'from diffdrive_ros.core.grid import Grid',
+        'from diffdrive_ros.core.world import ScanConfig, World',
+        'raycast.warm_up()',
+        'ks = [getattr(raycast_jit, n) for n in dir(raycast_jit)',
+        '      if hasattr(getattr(raycast_jit, n), "signatures")]',
+        'known = [set(k.signatures) for k in ks]',
+        'grid = Grid(np.zeros((40, 40), np.int8), 0.1)',
+        'poses = np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.5], [3.0, 1.0, 1.0]])',
+        'for g, n, each in [(grid, 1, True), (None, 1, True), (grid, 3, True),',
+        '                   (None, 3, True), (grid, 3, False)]:',
+        '    World(g, 0.2, n, scan=ScanConfig(), each_other=each).scan(poses[:n])',
+        'for k, old in zip(ks, known):',
+        '    for sig in set(k.signatures) - old:',
+        '        print("new", k.__name__, sig)',
+    ])
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == ''
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
 @pytest.mark.parametrize('extra', [0, 70])
 def test_a_disc_just_beyond_range_max_is_no_return_on_both_engines(extra: int) -> None:
     """``d - r`` one ulp above range_max, its root rounded to range_max: no return on both."""
