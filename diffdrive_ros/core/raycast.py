@@ -455,7 +455,7 @@ def plan(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
 def _kernel_args(kernels: ModuleType, grid: Optional[Grid], p: np.ndarray, a: np.ndarray,
                  range_max: float, centres: Optional[ArrayLike], radii: ArrayLike,
                  own: Optional[ArrayLike], method: str, table: Optional[np.ndarray]) -> tuple:
-    """Return the arguments of :func:`.raycast_jit.cast_share` before ``cells`` (:func:`plan`)."""
+    """Return the arguments of :func:`.raycast_jit.cast_share` before ``out`` (:func:`plan`)."""
     b = a.size
     beams = _Beams(a)
     dirs = None
@@ -523,7 +523,6 @@ class CastPlan:
         count = -(-shape[0] // self._chunk)
         self._claimed = np.zeros(count, np.uint8)
         self._done = np.zeros(count, np.uint8)
-        self._cells = np.empty(shape[0] * shape[1] if kernels is not None and work[10] else 0)
         self._finished = False
 
     @property
@@ -562,8 +561,8 @@ class CastPlan:
         return dist
 
     def _run(self, side: int) -> None:
-        self._kernels.cast_share(*self._work, self._cells, self._out, self._chunk,
-                                 self._claimed, self._done, int(side))
+        self._kernels.cast_share(*self._work, self._out, self._chunk, self._claimed,
+                                 self._done, int(side))
 
 
 def _cast_one_call(grid: Optional[Grid], p: np.ndarray, a: np.ndarray, range_max: float,

@@ -286,8 +286,8 @@ def disc_distances_near(origins, yaw, angles, directions, centres, radii, own, r
     if finite == 0:
         return
     for r in range(origins.shape[0]):
-        _lower_sensor(r, origins, yaw, angles, directions, centres, radii, own, reach, out, one,
-                      nx, ny, nxi, nyi, x0, y0, s, start, order)
+        _lower_sensor(r, origins, yaw, angles, directions, centres, radii, own, reach, out[r],
+                      one, nx, ny, nxi, nyi, x0, y0, s, start, order)
 
 
 @_njit
@@ -341,9 +341,9 @@ def disc_buckets(centres, radii, reach):  # pragma: no cover - compiled
 
 
 @_njit
-def _lower_sensor(r, origins, yaw, angles, directions, centres, radii, own, reach, out, one, nx,
+def _lower_sensor(r, origins, yaw, angles, directions, centres, radii, own, reach, row, one, nx,
                   ny, nxi, nyi, x0, y0, s, start, order):  # pragma: no cover - compiled
-    """Lower sensor ``r``'s row of ``out`` to the discs of :func:`disc_buckets`' buckets."""
+    """Lower ``row``, sensor ``r``'s ``(B,)`` ranges, to the discs of :func:`disc_buckets`."""
     two_pi = 2.0 * math.pi
     b_count = angles.shape[0]
     first, last = angles[0], angles[b_count - 1]
@@ -368,7 +368,7 @@ def _lower_sensor(r, origins, yaw, angles, directions, centres, radii, own, reac
                 cc = (rx * rx + ry * ry) - radii[k] * radii[k]
                 if cc <= 0.0:  # inside the disc: every beam sees 0
                     for b in range(b_count):
-                        out[r, b] = 0.0
+                        row[b] = 0.0
                     return
                 dist = math.sqrt(rx * rx + ry * ry)
                 if dist - radii[k] > reach or not math.isfinite(dist):  # no finite root
@@ -386,14 +386,14 @@ def _lower_sensor(r, origins, yaw, angles, directions, centres, radii, own, reac
                     b0 = _first_at_least(angles, math.ceil((lo - first) * per_beam), lo)
                     b1 = _first_above(angles, math.floor((hi - first) * per_beam) + 1.0, hi)
                     for b in range(b0, b1):
-                        if out[r, b] <= lowest:
+                        if row[b] <= lowest:
                             continue
                         bb = directions[r, b, 0] * rx + directions[r, b, 1] * ry
                         disc = bb * bb - cc
                         if disc >= 0.0:
                             t = bb - math.sqrt(disc)
-                            if 0.0 <= t < out[r, b]:
-                                out[r, b] = t
+                            if 0.0 <= t < row[b]:
+                                row[b] = t
 
 
 #: Sides of :func:`cast_share`: from the front, from the back, every chunk not yet done.
@@ -403,38 +403,52 @@ FRONT, BACK, REST = 0, 1, 2
 @_njit
 def _cast_chunk(a, b, flat, stride, w, h, cells_origins, grid_dirs, t_max, hit, border, res,
                 grid_on, xy, yaw, angles, dirs, centres, radii, own, reach, discs_on, one, nx,
-                ny, nxi, nyi, x0, y0, s, start, order, cells, out):  # pragma: no cover
-    """Cast sensors ``a`` to ``b`` (exclusive) of a plan: the grid, then the discs."""
+                ny, nxi, nyi, x0, y0, s, start, order, cells, rows, out):  # pragma: no cover
+    """
+    Cast sensors ``a`` to ``b`` (exclusive) of a plan: the grid, then the discs, then copy.
+
+    The rows are cast in this thread's own ``cells`` and ``rows`` (at least ``(b - a) B``
+    each) and only then copied into ``out``, the plan's: a thread that casts the same chunk at
+    once writes there the same final values, never a grid range over the other's lowering.
+    """
     b_count = angles.shape[0]
+    m = b - a
     if grid_on:
         lo, hi = a * b_count, b * b_count
         grid_distances(flat, stride, w, h, cells_origins[lo:hi], grid_dirs[lo:hi], t_max, hit,
-                       border, cells[lo:hi])
-        for r in range(a, b):
+                       border, cells[:m * b_count])
+        for i in range(m):
             for k in range(b_count):
-                out[r, k] = cells[r * b_count + k] * res
+                rows[i, k] = cells[i * b_count + k] * res
+    else:
+        for i in range(m):
+            for k in range(b_count):
+                rows[i, k] = math.inf
     if discs_on:
-        for r in range(a, b):
-            _lower_sensor(r, xy, yaw, angles, dirs, centres, radii, own, reach, out, one, nx, ny,
-                          nxi, nyi, x0, y0, s, start, order)
+        for i in range(m):
+            _lower_sensor(a + i, xy, yaw, angles, dirs, centres, radii, own, reach, rows[i],
+                          one, nx, ny, nxi, nyi, x0, y0, s, start, order)
+    for i in range(m):
+        for k in range(b_count):
+            out[a + i, k] = rows[i, k]
 
 
 @_njit
 def cast_share(flat, stride, w, h, cells_origins, grid_dirs, t_max, hit, border, res, grid_on,
                xy, yaw, angles, dirs, centres, radii, own, reach, discs_on, one, nx, ny, nxi,
-               nyi, x0, y0, s, start, order, cells, out, chunk, claimed, done,
+               nyi, x0, y0, s, start, order, out, chunk, claimed, done,
                side):  # pragma: no cover - compiled
     """
     Cast the chunks of a plan's sensors that no other thread claimed, from one end of the list.
 
     The sensors go in chunks of ``chunk``. A thread claims chunk ``c`` by reading
     ``claimed[c]`` as 0 and setting it, then casts it and sets ``done[c]``; a claimed chunk is
-    skipped. Two threads that read the same 0 at once both cast it, the same values into the
-    same rows; a chunk is never left out, since a thread skips only a chunk some thread
-    claimed, and that thread casts it. ``side`` :data:`FRONT` goes up the list (the workers),
-    :data:`BACK` down it (the tick's thread), :data:`REST` casts every chunk not yet done,
-    claimed or not (alone, or after the workers ended: a worker that failed in a chunk left it
-    claimed and not done).
+    skipped. Two threads that read the same 0 at once both cast it, each in its own buffers
+    (:func:`_cast_chunk`), and both copy the same values into the same rows; a chunk is never
+    left out, since a thread skips only a chunk some thread claimed, and that thread casts it.
+    ``side`` :data:`FRONT` goes up the list (the workers), :data:`BACK` down it (the tick's
+    thread), :data:`REST` casts every chunk not yet done, claimed or not (alone, or after the
+    workers ended: a worker that failed in a chunk left it claimed and not done).
 
     The arithmetic of each sensor is that of :func:`grid_distances` (the rays), the product
     by the resolution of :func:`.raycast.cast`, then :func:`disc_distances_near` (the discs, with
@@ -448,6 +462,10 @@ def cast_share(flat, stride, w, h, cells_origins, grid_dirs, t_max, hit, border,
     """
     n = out.shape[0]
     count = claimed.shape[0]
+    b_count = angles.shape[0]
+    m = min(chunk, n)
+    cells = np.empty(m * b_count if grid_on else 0)  # this thread's: see _cast_chunk
+    rows = np.empty((m, b_count))
     for q in range(count):
         c = q if side != BACK else count - 1 - q
         if side == REST:
@@ -459,5 +477,6 @@ def cast_share(flat, stride, w, h, cells_origins, grid_dirs, t_max, hit, border,
         a = c * chunk
         _cast_chunk(a, min(a + chunk, n), flat, stride, w, h, cells_origins, grid_dirs, t_max,
                     hit, border, res, grid_on, xy, yaw, angles, dirs, centres, radii, own, reach,
-                    discs_on, one, nx, ny, nxi, nyi, x0, y0, s, start, order, cells, out)
+                    discs_on, one, nx, ny, nxi, nyi, x0, y0, s, start, order, cells, rows,
+                    out)
         done[c] = 1

@@ -1,6 +1,7 @@
 """Exact ray casting (diffdrive_ros.core.raycast) against closed forms and a brute marcher."""
 
 import math
+import os
 from pathlib import Path
 import subprocess
 import sys
@@ -647,3 +648,97 @@ def test_discs_on_beams_not_increasing_make_a_plan_of_one_call() -> None:
     plane = raycast.plan(None, poses, FULL, 12.0, jit=True)  # no grid, no discs: all +inf
     plane.finish()
     assert np.isposinf(plane.ranges()).all()
+
+
+# Two threads that both read chunk 0 unclaimed (the race cast_share allows), run as Python
+# (NUMBA_DISABLE_JIT) so that the test can order their steps: thread A casts the chunk and
+# lowers beam 0.0 to disc 0 (1.7 m); thread B writes the grid's range over it (its own cast
+# of the chunk); A reads that and, before writing disc 1's root (3.7 m, hidden behind disc 0),
+# waits until B has lowered the beam again and returned. Any order of these steps is one two
+# compiled threads may take (each is one load or store), only far less often.
+_TWO_CLAIMS = """
+import threading
+import numpy as np
+from diffdrive_ros.core import raycast, raycast_jit
+from diffdrive_ros.core.grid import Grid
+
+grid = Grid(np.zeros((20, 100), np.int8), 0.1)
+pose, beams = [[0.5, 0.5, 0.0]], [-0.1, 0.0, 0.1]
+discs = {'centres': [[2.5, 0.5], [4.5, 0.5]], 'radii': 0.3}
+want = raycast.cast(grid, pose, beams, 9.0, **discs)
+job = raycast.plan(grid, pose, beams, 9.0, **discs)
+ev = {k: threading.Event() for k in ('a1', 'reset', 'pending', 'b_done')}
+names, both = {}, threading.Barrier(2)
+
+
+class Claimed(np.ndarray):
+    def __getitem__(self, key):
+        value = super().__getitem__(key)
+        if not names.get(('claim', names[threading.get_ident()])):
+            names[('claim', names[threading.get_ident()])] = True
+            both.wait(30.0)  # both read chunk 0 unclaimed
+        return value
+
+
+class Out(np.ndarray):
+    def __setitem__(self, key, value):
+        if not (isinstance(key, tuple) and key == (0, 1)):
+            return super().__setitem__(key, value)
+        me = names[threading.get_ident()]
+        n = names[(me, 'writes')] = names.get((me, 'writes'), 0) + 1
+        if me == 'A' and n == 3:
+            ev['pending'].set()
+            ev['b_done'].wait(30.0)
+        elif me == 'B' and n == 1:
+            ev['a1'].wait(30.0)
+        elif me == 'B' and n == 2:
+            ev['pending'].wait(30.0)
+        super().__setitem__(key, value)
+        if me == 'A' and n == 2:
+            ev['a1'].set()
+            ev['reset'].wait(30.0)
+        elif me == 'B' and n == 1:
+            ev['reset'].set()
+
+
+job._claimed = job._claimed.view(Claimed)
+job._out = job._out.view(Out)
+
+
+def run(name, side, after):
+    names[threading.get_ident()] = name
+    try:
+        job.share(side)
+    finally:
+        for e in after:
+            ev[e].set()
+
+
+threads = [threading.Thread(target=run, args=('A', raycast_jit.FRONT, ('a1', 'pending'))),
+           threading.Thread(target=run, args=('B', raycast_jit.BACK, ('reset', 'b_done')))]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+job._out = job._out.view(np.ndarray)
+job.finish()
+print(want.tolist(), job.ranges().tolist())
+"""
+
+
+@pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
+def test_a_chunk_two_threads_claim_at_once_still_gives_one_casts_ranges() -> None:
+    """
+    Two threads that cast one chunk at once leave its ranges as one cast does.
+
+    cast_share lets two threads that read a chunk unclaimed at once both cast it. Failed on
+    s9-plan: each lowered the rows of ``out`` in place to the discs, after writing the grid's
+    ranges there, so one thread's grid range could undo the other's lowering, and a stale
+    root be written last: beam 0.0 read 3.7 m, the disc hidden behind the one at 1.7 m.
+    """
+    env = {**os.environ, 'NUMBA_DISABLE_JIT': '1'}
+    out = subprocess.run([sys.executable, '-c', _TWO_CLAIMS], capture_output=True, text=True,
+                         timeout=300, env=env)
+    assert out.returncode == 0, out.stderr
+    want, got = out.stdout.strip().split('] [')
+    assert got.strip('[]') == want.strip('[]')
