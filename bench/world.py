@@ -116,8 +116,8 @@ class StageProbe:
     ``step``, the world's ``move`` and its scans (``scan_plan`` and ``scan_ranges``, and, on
     the class, :class:`~diffdrive_ros.core.raycast.CastPlan`'s ``share`` and ``finish`` on
     every thread that casts; ``scan`` in a tree before plans), the outputs' encoders and every
-    ``encode*`` method of the world's scan encoders. A function the node does not have is left out (its
-    stage reads as absent).
+    ``encode*`` method of the world's scan encoders. A function the node does not have is left
+    out (its stage reads as absent).
 
     :param node: the :class:`~diffdrive_ros.nodes.fleet_node.FleetNode`, just built.
     """
