@@ -446,7 +446,8 @@ def plan(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         def one_call() -> np.ndarray:
             return _cast_one_call(grid, p, a, range_max, range_min, centres, radii, own, method,
                                   table, jit)
-        return CastPlan(None, one_call, (p.shape[0], a.size), range_max, range_min, no_return)
+        return CastPlan(None, one_call, (p.shape[0], a.size), range_max, range_min, no_return,
+                        chunk)
     args = _kernel_args(kernels, grid, p, a, range_max, centres, radii, own, method, table)
     return CastPlan(kernels, args, (p.shape[0], a.size), range_max, range_min, no_return,
                     chunk)
@@ -524,6 +525,7 @@ class CastPlan:
         self._claimed = np.zeros(count, np.uint8)
         self._done = np.zeros(count, np.uint8)
         self._finished = False
+        self._ranged = False  # REP 117 applied (once: a no_return below range_min is kept)
 
     @property
     def threadable(self) -> bool:
@@ -550,14 +552,16 @@ class CastPlan:
         self._finished = True
 
     def ranges(self) -> np.ndarray:
-        """Return the ``(R, B)`` ranges of :func:`cast` (after :meth:`finish`)."""
+        """Return the ``(R, B)`` ranges of :func:`cast` (after :meth:`finish`): one array."""
         if not self._finished:
             raise RuntimeError('CastPlan.ranges before finish')
-        range_max, range_min, no_return = self._limits
         dist = self._out  # the plan's own array
-        far, near = dist > range_max, dist < range_min
-        dist[far] = no_return
-        dist[near] = -np.inf
+        if not self._ranged:
+            range_max, range_min, no_return = self._limits
+            far, near = dist > range_max, dist < range_min
+            dist[far] = no_return
+            dist[near] = -np.inf
+            self._ranged = True
         return dist
 
     def _run(self, side: int) -> None:

@@ -742,3 +742,23 @@ def test_a_chunk_two_threads_claim_at_once_still_gives_one_casts_ranges() -> Non
     assert out.returncode == 0, out.stderr
     want, got = out.stdout.strip().split('] [')
     assert got.strip('[]') == want.strip('[]')
+
+
+@pytest.mark.parametrize('jit', ENGINES)
+def test_a_plans_ranges_read_twice_are_the_same_and_chunk_is_checked_on_every_engine(
+        jit: bool) -> None:
+    """
+    ranges() twice gives the same values; a chunk below 1 is refused by any plan.
+
+    Failed on s9-plan: ranges applied REP 117 again to its own array, so a ``no_return``
+    nearer than ``range_min`` (0 m) became ``-inf`` at the second read; and a numpy plan
+    took ``chunk=0`` silently (only a compiled one refused it).
+    """
+    grid, poses, discs = _fleet_case(10)
+    job = raycast.plan(grid, poses, FULL, 2.0, 0.5, **discs, no_return=0.0, jit=jit)
+    job.finish()
+    first = job.ranges().copy()
+    assert (first == 0.0).any()  # no return here
+    np.testing.assert_array_equal(job.ranges(), first)
+    with pytest.raises(ValueError, match='chunk must be >= 1'):
+        raycast.plan(grid, poses, FULL, 12.0, chunk=0, jit=jit)
