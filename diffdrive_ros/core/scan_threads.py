@@ -144,10 +144,10 @@ class ScanThreads:
             _SWITCH.shorten()
             self._switch = True
         try:
-            self._futures = [pool.submit(self._plan.share, FRONT)
-                             for _ in range(self.threads - 1)]
-        except RuntimeError:  # the pool was shut down (interpreter exit): the caller casts all
-            if not self._futures:
+            for _ in range(self.threads - 1):  # one by one: finish waits for each one started
+                self._futures.append(pool.submit(self._plan.share, FRONT))
+        except RuntimeError:  # the pool was shut down (interpreter exit, or a close meanwhile)
+            if not self._futures:  # none started: the caller casts all
                 self._switch = False
                 _SWITCH.restore()
 

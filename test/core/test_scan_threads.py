@@ -446,3 +446,52 @@ def test_the_worker_casts_while_the_caller_does_other_work() -> None:
         assert casts.finish().tobytes() == one.scan(poses, np.arange(N)).tobytes()
     finally:
         casts.close()
+
+
+@pytest.mark.skipif(not raycast.jit_available(), reason='numba is not installed here')
+def test_a_pool_shut_down_between_two_workers_submits_is_waited_for_by_finish(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    The pool refuses the second worker's share (closed on another thread meanwhile).
+
+    finish still waits for the worker that did start, and the interval stays short until it
+    has. Failed on s9-plan: start's list of futures was built in one expression, so the first
+    future was dropped with the error; finish cast the tick alone and returned while that
+    worker was still to cast, the interval already put back.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    one, shared, poses = _worlds()
+    submit = ThreadPoolExecutor.submit
+    calls = []
+
+    def second_refused(pool, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError('cannot schedule new futures after shutdown')
+        return submit(pool, *args, **kwargs)
+
+    back = threading.Event()
+    worker = {}
+
+    def share(real, plan, side):
+        if threading.get_ident() == threading.main_thread().ident:
+            back.set()
+        else:
+            back.wait(2.0)  # until the caller casts its end (never, on s9-plan)
+            worker['interval'] = sys.getswitchinterval()
+        real(plan, side)
+        if threading.get_ident() != threading.main_thread().ident:
+            worker['done'] = True
+
+    monkeypatch.setattr(ThreadPoolExecutor, 'submit', second_refused)
+    _replace_share(monkeypatch, share)
+    old = sys.getswitchinterval()
+    casts = ScanThreads(shared, 3)
+    try:
+        casts.start(poses, np.arange(N))
+        assert casts.finish().tobytes() == one.scan(poses, np.arange(N)).tobytes()
+        assert worker.get('done')  # the worker it started has ended
+        assert worker['interval'] == pytest.approx(min(old, SWITCH_S))
+        assert sys.getswitchinterval() == old
+    finally:
+        casts.close()
