@@ -761,7 +761,8 @@ class World:
             b = self._angles.size
             half = (b + 1) // 2
             draws = self._scans[sel, None] * np.uint64(half) + np.arange(half, dtype=np.uint64)
-            noise = normal_pairs(self._scan_keys[sel, None], draws).reshape(sel.size, -1)[:, :b]
+            pairs = normal_pairs(self._scan_keys[sel, None], draws)
+            noise = pairs.reshape(sel.size, 2 * half)[:, :b]  # (0, 2 half) for no robot
             ret = (ranges >= cfg.range_min) & (ranges <= cfg.range_max)
             noisy = np.clip(ranges + cfg.noise_stddev * noise, cfg.range_min, cfg.range_max)
             ranges = np.where(ret, noisy, ranges)

@@ -495,3 +495,22 @@ def test_a_pool_shut_down_between_two_workers_submits_is_waited_for_by_finish(
         assert sys.getswitchinterval() == old
     finally:
         casts.close()
+
+
+@pytest.mark.parametrize('threads', [1, 2])
+def test_a_tick_with_no_robot_due_gives_no_rows_with_noise_on(threads: int) -> None:
+    """
+    start and finish of an empty list: ``(0, B)`` ranges, as 964e4ab gave, and World.scan.
+
+    Failed on s9-plan: finish now reads the noise of the rows (World.scan_ranges), whose
+    reshape of zero robots' draws to ``(0, -1)`` raised ValueError (World.scan of no robot
+    with noise raised so on 964e4ab too).
+    """
+    one, shared, poses = _worlds()
+    casts = ScanThreads(shared, threads)
+    try:
+        casts.start(poses, np.zeros(0, np.int64))
+        assert casts.finish().shape == (0, SCAN.angles.size)
+        assert one.scan(poses, np.zeros(0, np.int64)).shape == (0, SCAN.angles.size)
+    finally:
+        casts.close()
