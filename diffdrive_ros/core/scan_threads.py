@@ -66,11 +66,12 @@ def thread_count(requested: int, robots: int, cores: Optional[int] = None) -> in
     """
     Return the threads to cast with for ``scan.threads``: itself, or for 0 (auto) 1 or 2.
 
-    Auto is 2 where the process may run on two cores or more (its CPU affinity) and there are
-    at least :data:`AUTO_FROM` robots, else 1: a worker for a scan or two a tick costs its
-    hand-overs and casts nothing the tick's thread would not. In ``bench/world.py`` (1000 robots
-    in the hall, two cores, load about 4) two threads delivered 91 % of the ticks against 55 %
-    for one.
+    Auto is 2 where the process may run on two cores or more (its CPU affinity), there are
+    at least :data:`AUTO_FROM` robots and numba imports, else 1: a worker for a scan or two a
+    tick costs its hand-overs and casts nothing the tick's thread would not, and with numpy
+    alone no plan is threadable (:attr:`.raycast.CastPlan.threadable`), so it casts nothing.
+    In ``bench/world.py`` (1000 robots in the hall, two cores, load about 4) two threads
+    delivered 91 % of the ticks against 55 % for one.
 
     :param requested: the parameter's value, >= 0.
     :param robots: the robots the node scans.
@@ -78,6 +79,8 @@ def thread_count(requested: int, robots: int, cores: Optional[int] = None) -> in
     """
     if requested > 0:
         return int(requested)
+    if not raycast.jit_available():
+        return 1
     if cores is None:
         try:
             cores = len(os.sched_getaffinity(0))

@@ -525,3 +525,16 @@ def test_auto_threads_are_two_for_a_fleet_on_two_cores_else_one() -> None:
     assert thread_count(0, 1000, cores=1) == 1  # one core: the worker would only take turns
     assert thread_count(0, 1) == 1  # base_node, on this machine
     assert thread_count(1, 1000, cores=8) == 1 and thread_count(3, 1, cores=1) == 3
+
+
+def test_auto_threads_are_one_where_numba_is_missing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    scan.threads 0 without numba: 1, since no plan is threadable there (numpy casts).
+
+    Failed on s9-plan: auto gave 2 for 1000 robots on two cores without numba, so a worker
+    thread stood idle (every tick cast on the tick's thread alone, in one call) and the
+    ready line said ``on 2 threads``.
+    """
+    monkeypatch.setattr(raycast, 'jit_available', lambda: False)
+    assert thread_count(0, 1000, cores=2) == 1
+    assert thread_count(2, 1000, cores=2) == 2  # asked for: as given
