@@ -428,11 +428,12 @@ def plan(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     Prepare the :func:`cast` of the same arguments, to be cast by one thread or several.
 
     Everything that needs the interpreter (the arrays, the directions, the discs' broad phase)
-    is done here. Compiled, with beams at increasing angles (any LaserScan) or no discs, the
-    plan is :attr:`~CastPlan.threadable`: its sensors are cast in chunks by one kernel call per
-    thread (:meth:`CastPlan.share`), which releases the GIL for the whole share. Otherwise
-    (numpy, or compiled discs on beams that are not increasing) :meth:`CastPlan.finish` makes
-    the one call that :func:`cast` made before plans were (the same code).
+    is done here. Compiled, with no discs, or beams at increasing angles (any LaserScan) and
+    every ``|angle| + |heading|`` at most 1e6 rad (:data:`_FAN_ANGLES`), the plan is
+    :attr:`~CastPlan.threadable`: its sensors are cast in chunks by one kernel call per thread
+    (:meth:`CastPlan.share`), which releases the GIL for the whole share. Otherwise (numpy, or
+    compiled discs on other beams or headings) :meth:`CastPlan.finish` makes the one call that
+    :func:`cast` made before plans were (the same code).
 
     :param chunk: sensors per chunk (>= 1).
     :returns: the plan; :meth:`CastPlan.finish` then :meth:`CastPlan.ranges` give

@@ -703,9 +703,8 @@ class World:
         :param robots: the robots to scan (indices); all by default.
         :param method: :data:`.raycast.METHODS`.
         :param advance: advance the listed robots' noise streams (count the scan); False: the
-            world is only read, so several threads may cast shares of one tick's robots at
-            once, and the caller then counts them with :meth:`advance_scans`
-            (:class:`.scan_threads.ScanThreads`).
+            world is only read, and the caller counts them with :meth:`advance_scans`
+            (:class:`.scan_threads.ScanThreads` shares a :meth:`scan_plan` instead).
         :returns: ``(M, B)`` ranges (m), REP 117 out-of-range values.
         :raises ValueError: if the world has no scan.
         """
@@ -776,7 +775,7 @@ class World:
         """
         Count a scan of each listed robot: its next scan draws the next noise (``k + 1``).
 
-        :meth:`scan` does it, unless told not to (shares of a tick cast on several threads).
+        :meth:`scan` and :meth:`scan_ranges` do it, unless told not to.
 
         :param robots: robot indices, each once.
         """
