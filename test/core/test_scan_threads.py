@@ -500,7 +500,7 @@ def test_a_pool_shut_down_between_two_workers_submits_is_waited_for_by_finish(
 @pytest.mark.parametrize('threads', [1, 2])
 def test_a_tick_with_no_robot_due_gives_no_rows_with_noise_on(threads: int) -> None:
     """
-    start and finish of an empty list: ``(0, B)`` ranges, as 964e4ab gave, and World.scan.
+    An empty list started and finished gives ``(0, B)`` ranges, as on 964e4ab and World.scan.
 
     Failed on s9-plan: finish now reads the noise of the rows (World.scan_ranges), whose
     reshape of zero robots' draws to ``(0, -1)`` raised ValueError (World.scan of no robot
