@@ -428,11 +428,12 @@ def plan(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
     Prepare the :func:`cast` of the same arguments, to be cast by one thread or several.
 
     Everything that needs the interpreter (the arrays, the directions, the discs' broad phase)
-    is done here. Compiled, with beams at increasing angles (any LaserScan) or no discs, the
-    plan is :attr:`~CastPlan.threadable`: its sensors are cast in chunks by one kernel call per
-    thread (:meth:`CastPlan.share`), which releases the GIL for the whole share. Otherwise
-    (numpy, or compiled discs on beams that are not increasing) :meth:`CastPlan.finish` makes
-    the one call that :func:`cast` made before plans were (the same code).
+    is done here. Compiled, with no discs, or beams at increasing angles (any LaserScan) and
+    every ``|angle| + |heading|`` at most 1e6 rad (:data:`_FAN_ANGLES`), the plan is
+    :attr:`~CastPlan.threadable`: its sensors are cast in chunks by one kernel call per thread
+    (:meth:`CastPlan.share`), which releases the GIL for the whole share. Otherwise (numpy, or
+    compiled discs on other beams or headings) :meth:`CastPlan.finish` makes the one call that
+    :func:`cast` made before plans were (the same code).
 
     :param chunk: sensors per chunk (>= 1).
     :returns: the plan; :meth:`CastPlan.finish` then :meth:`CastPlan.ranges` give
@@ -446,7 +447,8 @@ def plan(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
         def one_call() -> np.ndarray:
             return _cast_one_call(grid, p, a, range_max, range_min, centres, radii, own, method,
                                   table, jit)
-        return CastPlan(None, one_call, (p.shape[0], a.size), range_max, range_min, no_return)
+        return CastPlan(None, one_call, (p.shape[0], a.size), range_max, range_min, no_return,
+                        chunk)
     args = _kernel_args(kernels, grid, p, a, range_max, centres, radii, own, method, table)
     return CastPlan(kernels, args, (p.shape[0], a.size), range_max, range_min, no_return,
                     chunk)
@@ -455,7 +457,7 @@ def plan(grid: Optional[Grid], poses: ArrayLike, angles: ArrayLike, range_max: f
 def _kernel_args(kernels: ModuleType, grid: Optional[Grid], p: np.ndarray, a: np.ndarray,
                  range_max: float, centres: Optional[ArrayLike], radii: ArrayLike,
                  own: Optional[ArrayLike], method: str, table: Optional[np.ndarray]) -> tuple:
-    """Return the arguments of :func:`.raycast_jit.cast_share` before ``cells`` (:func:`plan`)."""
+    """Return the arguments of :func:`.raycast_jit.cast_share` before ``out`` (:func:`plan`)."""
     b = a.size
     beams = _Beams(a)
     dirs = None
@@ -484,7 +486,9 @@ def _kernel_args(kernels: ModuleType, grid: Optional[Grid], p: np.ndarray, a: np
             dirs = beams.directions(p[:, 2])
         # contiguous, as warm_up's: a fleet's centres (a column slice) compile nothing new
         c = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
-        rad = np.ascontiguousarray(_radii(radii, c.shape[0]))
+        # a writable copy, as the no-disc default's: numba types a read-only array (radii
+        # broadcast from one, as warm_up's) apart, and would compile cast_share again
+        rad = np.array(_radii(radii, c.shape[0]))
         # one per sensor (the kernel reads own[r] unchecked)
         own_idx = np.full(p.shape[0], -1) if own is None else np.asarray(own).reshape(p.shape[0])
         finite, *broad = kernels.disc_buckets(c, rad, float(range_max))
@@ -521,8 +525,8 @@ class CastPlan:
         count = -(-shape[0] // self._chunk)
         self._claimed = np.zeros(count, np.uint8)
         self._done = np.zeros(count, np.uint8)
-        self._cells = np.empty(shape[0] * shape[1] if kernels is not None and work[10] else 0)
         self._finished = False
+        self._ranged = False  # REP 117 applied (once: a no_return below range_min is kept)
 
     @property
     def threadable(self) -> bool:
@@ -549,19 +553,21 @@ class CastPlan:
         self._finished = True
 
     def ranges(self) -> np.ndarray:
-        """Return the ``(R, B)`` ranges of :func:`cast` (after :meth:`finish`)."""
+        """Return the ``(R, B)`` ranges of :func:`cast` (after :meth:`finish`): one array."""
         if not self._finished:
             raise RuntimeError('CastPlan.ranges before finish')
-        range_max, range_min, no_return = self._limits
         dist = self._out  # the plan's own array
-        far, near = dist > range_max, dist < range_min
-        dist[far] = no_return
-        dist[near] = -np.inf
+        if not self._ranged:
+            range_max, range_min, no_return = self._limits
+            far, near = dist > range_max, dist < range_min
+            dist[far] = no_return
+            dist[near] = -np.inf
+            self._ranged = True
         return dist
 
     def _run(self, side: int) -> None:
-        self._kernels.cast_share(*self._work, self._cells, self._out, self._chunk,
-                                 self._claimed, self._done, int(side))
+        self._kernels.cast_share(*self._work, self._out, self._chunk, self._claimed,
+                                 self._done, int(side))
 
 
 def _cast_one_call(grid: Optional[Grid], p: np.ndarray, a: np.ndarray, range_max: float,

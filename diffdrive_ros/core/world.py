@@ -703,9 +703,8 @@ class World:
         :param robots: the robots to scan (indices); all by default.
         :param method: :data:`.raycast.METHODS`.
         :param advance: advance the listed robots' noise streams (count the scan); False: the
-            world is only read, so several threads may cast shares of one tick's robots at
-            once, and the caller then counts them with :meth:`advance_scans`
-            (:class:`.scan_threads.ScanThreads`).
+            world is only read, and the caller counts them with :meth:`advance_scans`
+            (:class:`.scan_threads.ScanThreads` shares a :meth:`scan_plan` instead).
         :returns: ``(M, B)`` ranges (m), REP 117 out-of-range values.
         :raises ValueError: if the world has no scan.
         """
@@ -761,7 +760,8 @@ class World:
             b = self._angles.size
             half = (b + 1) // 2
             draws = self._scans[sel, None] * np.uint64(half) + np.arange(half, dtype=np.uint64)
-            noise = normal_pairs(self._scan_keys[sel, None], draws).reshape(sel.size, -1)[:, :b]
+            pairs = normal_pairs(self._scan_keys[sel, None], draws)
+            noise = pairs.reshape(sel.size, 2 * half)[:, :b]  # (0, 2 half) for no robot
             ret = (ranges >= cfg.range_min) & (ranges <= cfg.range_max)
             noisy = np.clip(ranges + cfg.noise_stddev * noise, cfg.range_min, cfg.range_max)
             ranges = np.where(ret, noisy, ranges)
@@ -775,7 +775,7 @@ class World:
         """
         Count a scan of each listed robot: its next scan draws the next noise (``k + 1``).
 
-        :meth:`scan` does it, unless told not to (shares of a tick cast on several threads).
+        :meth:`scan` and :meth:`scan_ranges` do it, unless told not to.
 
         :param robots: robot indices, each once.
         """

@@ -448,6 +448,74 @@ def test_the_worker_casts_while_the_caller_does_other_work() -> None:
         casts.close()
 
 
+@pytest.mark.skipif(not raycast.jit_available(), reason='numba is not installed here')
+def test_a_pool_shut_down_between_two_workers_submits_is_waited_for_by_finish(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    The pool refuses the second worker's share (closed on another thread meanwhile).
+
+    finish still waits for the worker that did start, and the interval stays short until it
+    has. Failed on s9-plan: start's list of futures was built in one expression, so the first
+    future was dropped with the error; finish cast the tick alone and returned while that
+    worker was still to cast, the interval already put back.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    one, shared, poses = _worlds()
+    submit = ThreadPoolExecutor.submit
+    calls = []
+
+    def second_refused(pool, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError('cannot schedule new futures after shutdown')
+        return submit(pool, *args, **kwargs)
+
+    back = threading.Event()
+    worker = {}
+
+    def share(real, plan, side):
+        if threading.get_ident() == threading.main_thread().ident:
+            back.set()
+        else:
+            back.wait(2.0)  # until the caller casts its end (never, on s9-plan)
+            worker['interval'] = sys.getswitchinterval()
+        real(plan, side)
+        if threading.get_ident() != threading.main_thread().ident:
+            worker['done'] = True
+
+    monkeypatch.setattr(ThreadPoolExecutor, 'submit', second_refused)
+    _replace_share(monkeypatch, share)
+    old = sys.getswitchinterval()
+    casts = ScanThreads(shared, 3)
+    try:
+        casts.start(poses, np.arange(N))
+        assert casts.finish().tobytes() == one.scan(poses, np.arange(N)).tobytes()
+        assert worker.get('done')  # the worker it started has ended
+        assert worker['interval'] == pytest.approx(min(old, SWITCH_S))
+        assert sys.getswitchinterval() == old
+    finally:
+        casts.close()
+
+
+@pytest.mark.parametrize('threads', [1, 2])
+def test_a_tick_with_no_robot_due_gives_no_rows_with_noise_on(threads: int) -> None:
+    """
+    An empty list started and finished gives ``(0, B)`` ranges, as on 964e4ab and World.scan.
+
+    Failed on s9-plan: finish now reads the noise of the rows (World.scan_ranges), whose
+    reshape of zero robots' draws to ``(0, -1)`` raised ValueError (World.scan of no robot
+    with noise raised so on 964e4ab too).
+    """
+    one, shared, poses = _worlds()
+    casts = ScanThreads(shared, threads)
+    try:
+        casts.start(poses, np.zeros(0, np.int64))
+        assert casts.finish().shape == (0, SCAN.angles.size)
+        assert one.scan(poses, np.zeros(0, np.int64)).shape == (0, SCAN.angles.size)
+    finally:
+        casts.close()
+
+
 def test_auto_threads_are_two_for_a_fleet_on_two_cores_else_one() -> None:
     """scan.threads 0: 2 with two cores and AUTO_FROM robots or more; a number is itself."""
     assert AUTO_FROM == 16
@@ -457,3 +525,16 @@ def test_auto_threads_are_two_for_a_fleet_on_two_cores_else_one() -> None:
     assert thread_count(0, 1000, cores=1) == 1  # one core: the worker would only take turns
     assert thread_count(0, 1) == 1  # base_node, on this machine
     assert thread_count(1, 1000, cores=8) == 1 and thread_count(3, 1, cores=1) == 3
+
+
+def test_auto_threads_are_one_where_numba_is_missing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """
+    scan.threads 0 without numba: 1, since no plan is threadable there (numpy casts).
+
+    Failed on s9-plan: auto gave 2 for 1000 robots on two cores without numba, so a worker
+    thread stood idle (every tick cast on the tick's thread alone, in one call) and the
+    ready line said ``on 2 threads``.
+    """
+    monkeypatch.setattr(raycast, 'jit_available', lambda: False)
+    assert thread_count(0, 1000, cores=2) == 1
+    assert thread_count(2, 1000, cores=2) == 2  # asked for: as given
