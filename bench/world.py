@@ -386,6 +386,7 @@ def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
     import rclpy
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
+    from rclpy.event_handler import PublisherEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import LaserScan
@@ -402,8 +403,11 @@ def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
     ears = rclpy.create_node('bench_ears')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    sends = [node.create_publisher(Twist, f'/{r}/cmd_vel', 10).handle.publish_raw
-             for r in names]
+    # no QoS event handlers: rclpy's defaults put two events per publisher in every wait set
+    # the executor builds, and 1000 of them took 93 % of a core here (8 % without)
+    quiet = PublisherEventCallbacks(use_default_callbacks=False)
+    sends = [node.create_publisher(Twist, f'/{r}/cmd_vel', 10,
+                                   event_callbacks=quiet).handle.publish_raw for r in names]
     node.create_timer(1.0 / CMD_RATE, lambda: [send(data) for send in sends])
     arrivals: Dict[str, Dict[int, List[float]]] = {'odom': {}, 'scan': {}}
     for i in listened(n):
@@ -426,8 +430,11 @@ def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
     listening = False
     try:
         deadline = time.monotonic() + READY_TIMEOUT[0] + READY_TIMEOUT[1] * n
+        peer: List[Tuple[float, float]] = []  # (monotonic, this process's CPU) in the window
         while kid.result is None and kid.proc.poll() is None:
             executor.spin_once(timeout_sec=0.02)
+            if window is not None and window[0] <= time.monotonic() <= window[1]:
+                peer.append((time.monotonic(), time.process_time()))
             if window is None and kid.ready_at is not None:
                 if not listening:  # built: the time to be heard starts now
                     listening = True
@@ -468,6 +475,8 @@ def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
         if ears is not None:
             ears.destroy_node()
     result = kid.result
+    result['peer_cpu'] = ((peer[-1][1] - peer[0][1]) / (peer[-1][0] - peer[0][0])
+                          if len(peer) > 1 and peer[-1][0] > peer[0][0] else float('nan'))
     if tree and not Path(result['module']).is_relative_to(Path(tree).resolve()):
         raise RuntimeError(f'the child ran {result["module"]}, not the tree under {tree}')
     span = result['end'] - result['start']
@@ -487,9 +496,9 @@ def run_case(map_path: Path, poses: Any, tree: Optional[str], args: Any,
 
 
 HEADER = ('| map | N | pitch | code | ready | ticks delivered | CPU/tick | % of a core | '
-          'tick wall p99 / max | scans/robot/s cast / received | CPU per scan | '
-          'odom/robot/s received | contacts begun | take | decode | step | contact | scan | '
-          'encode | publish |')
+          'peer % of a core | tick wall p99 / max | scans/robot/s cast / received | '
+          'CPU per scan | odom/robot/s received | contacts begun | take | decode | step | '
+          'contact | scan | encode | publish |')
 
 
 def _us(result: Dict[str, Any], stage: str, key: str = 'stages') -> str:
@@ -507,6 +516,12 @@ def _per_scan(result: Dict[str, Any]) -> str:
     return f'{spent / result["scanned"] * 1e6:.0f} us'
 
 
+def _peer(result: Dict[str, Any]) -> str:
+    """Return the commanding peer's CPU over the window, as a share of a core (or a dash)."""
+    peer = result.get('peer_cpu', float('nan'))
+    return '-' if not math.isfinite(peer) else f'{100 * peer:.0f} %'
+
+
 def row(map_name: str, n: int, pitch: str, label: str, f: Optional[Dict[str, Any]],
         rate: float) -> str:
     """Return the table's line for one case and tree (dashes when the case did not run)."""
@@ -516,7 +531,7 @@ def row(map_name: str, n: int, pitch: str, label: str, f: Optional[Dict[str, Any
     span = f['span']
     cells += [f'{f["ready"]:.1f} s', f'{100 * f["ticks"] / (rate * span):.1f} %',
               f'{f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms',
-              f'{100 * f["cpu"] / span:.0f} %',
+              f'{100 * f["cpu"] / span:.0f} %', _peer(f),
               f'{f["p99"] * 1e3:.1f} / {f["longest"] * 1e3:.1f} ms',
               f'{f["scanned"] / n / span:.2f} / {f["scan_received"]:.2f}', _per_scan(f),
               f'{f["odom_received"]:.1f}', str(f['contacts'])]
@@ -537,7 +552,10 @@ _NOTE = ('{duration:g} s measured per case after every robot was heard and a {wa
          '(`after, k threads`: with `scan.threads: k`), interleaved. `ready`: from the '
          'process start to the node built. CPU: the node '
          "process's `time.process_time` (all threads, DDS included) per tick delivered, and "
-         'as a share of one core. `scans/robot/s cast`: robots scanned per robot per second '
+         "as a share of one core; `peer`: the commanding process's own CPU over the window "
+         "(its publishers have no QoS event handlers: with rclpy's defaults it took 93 % of "
+         'a core for 1000 robots, and the node had one core left). `scans/robot/s cast`: '
+         'robots scanned per robot per second '
          'in the node; `received`: at the peer; `CPU per scan`: the scan stage per robot '
          'scanned (a tick late enough scans every robot, so the scan column per tick depends on '
          'the ticks delivered, this does not). take ... publish: CPU time per robot per '
@@ -683,7 +701,8 @@ def _say(f: Dict[str, Any], rate: float) -> str:
                        for stage in STAGES)
     return (f'ready {f["ready"]:.1f} s, heard {f["heard"]:.1f} s later; {f["ticks"]} ticks '
             f'({100 * f["ticks"] / (rate * f["span"]):.1f} %), {100 * f["cpu"] / f["span"]:.0f} '
-            f'% of a core, {f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms CPU/tick, tick wall p99 '
+            f'% of a core (the peer {_peer(f)}), {f["cpu"] / max(f["ticks"], 1) * 1e3:.2f} ms '
+            'CPU/tick, tick wall p99 '
             f'{f["p99"] * 1e3:.1f} max {f["longest"] * 1e3:.1f} ms ({f["over"]} over a period), '
             f'scans/robot/s {f["scanned"] / f["n"] / f["span"]:.2f} cast '
             f'{f["scan_received"]:.2f} received, {_per_scan(f)} CPU per robot scan, odom '

@@ -77,7 +77,7 @@ def test_short_run_gives_rows_with_finite_positive_figures(tmp_path: Path) -> No
         ('warehouse', 2, 'after'), ('warehouse', 3, 'after')]
     for r in results:
         for key in ('cpu', 'ticks', 'span', 'ready', 'odom_received', 'scan_received',
-                    'scanned', 'p99', 'longest', 'threads'):
+                    'scanned', 'p99', 'longest', 'threads', 'peer_cpu'):
             assert math.isfinite(r[key]) and r[key] > 0, (key, r)
         assert r['heard'] >= 0 and r['contacts'] >= 0 and r['exit_code'] == 0
         assert r['odom_fewest'] > 0 and r['scan_fewest'] > 0, r
@@ -92,5 +92,5 @@ def test_short_run_gives_rows_with_finite_positive_figures(tmp_path: Path) -> No
     assert '<!-- bench:world -->' in text
     assert str(tmp_path) not in text  # no path of this machine in the stamp (--json left out)
     rows = [line for line in text.splitlines() if line.startswith('| warehouse |')]
-    assert len(rows) == 2 and all(line.count('|') == 21 for line in rows)
+    assert len(rows) == 2 and all(line.count('|') == 22 for line in rows)
     assert 'load' in proc.stdout and 'ticks' in proc.stdout
