@@ -70,8 +70,10 @@ def thread_count(requested: int, robots: int, cores: Optional[int] = None) -> in
     at least :data:`AUTO_FROM` robots and numba imports, else 1: a worker for a scan or two a
     tick costs its hand-overs and casts nothing the tick's thread would not, and with numpy
     alone no plan is threadable (:attr:`.raycast.CastPlan.threadable`), so it casts nothing.
-    In ``bench/world.py`` (1000 robots in the hall, two cores, load about 4) two threads
-    delivered 91 % of the ticks against 55 % for one.
+    Not the default (``scan.threads`` is 1): in ``bench/world.py`` on this project's two
+    shared cores two threads gave from 91 % of the ticks against 55 % for one (a run with the
+    commanding peer taking a core) to 82 % against 98 % (with the peer at a third of a core),
+    the CPU per scan 1.6 times one thread's: the two cores do not cast as two here.
 
     :param requested: the parameter's value, >= 0.
     :param robots: the robots the node scans.

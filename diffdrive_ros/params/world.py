@@ -75,12 +75,13 @@ WORLD_PARAMS: Tuple[ParamSpec, ...] = (
               'Each robot scans at its own phase of the period, a share of the fleet per tick; '
               "false: every robot at the same ticks (a DiffDriveFleet episode's ROS twin).",
               read_only=True),
-    ParamSpec('scan.threads', 0,
-              "Threads that cast a tick's scans: 0 (auto), 2 where the process may run on two "
-              'cores or more and the node has at least 16 robots, else 1; 1: only the '
-              "tick's thread; 2 or more: workers cast while the tick publishes "
-              'odometry and tf, then the tick casts with them (the same ranges, stamps and '
-              'order: docs/world.md).',
+    ParamSpec('scan.threads', 1,
+              "Threads that cast a tick's scans: 1, the tick's own thread; 2 or more, workers "
+              'cast while the tick publishes odometry and tf, then the tick casts with them '
+              '(the same ranges, stamps and order; compiled kernels only: with numpy the tick '
+              'casts alone); 0, auto: 2 where the process may run on two cores or more, numba '
+              'imports and the node has at least 16 robots, else 1 (docs/world.md: on this '
+              "project's 2-core machine one thread cost less CPU a scan).",
               low=0, high=64, read_only=True),
 )
 

@@ -92,15 +92,19 @@ def _scan_threads() -> List[threading.Thread]:
     return [t for t in threading.enumerate() if t.name.startswith('scan')]
 
 
-def test_scan_threads_auto_is_two_for_this_fleet_on_two_cores_and_its_ready_line_says_so(
+def test_scan_threads_is_one_by_default_and_auto_is_two_for_this_fleet_on_two_cores(
         context: Any, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The default (0, auto): 40 robots on two cores cast on 2 threads; on one core on 1."""
+    """The default casts on the tick's thread; 0 (auto): 40 robots on two cores on 2 threads."""
     import os
-    for cores, threads in (({0, 1}, 2), ({0}, 1)):
+    cases = [(None, {0, 1}, 1), (0, {0}, 1)]
+    if raycast.jit_available():
+        cases.append((0, {0, 1}, 2))
+    for value, cores, threads in cases:
         monkeypatch.setattr(os, 'sched_getaffinity', lambda pid, cores=cores: cores)
+        extra = [] if value is None else [Parameter('scan.threads', value=value)]
         node = FleetNode(context=context, namespace='/auto', parameter_overrides=[
             Parameter('map', value=WAREHOUSE), Parameter('robots', value=ROBOTS),
-            Parameter('layout_spacing', value=1.0)])
+            Parameter('layout_spacing', value=1.0)] + extra)
         try:
             assert node.world.casts.threads == threads
             assert node.world.describe().endswith(
