@@ -58,7 +58,8 @@ at >= 9.8 Hz, within 1.5 cores (stretch: 1); 300 in the warehouse within half a 
 asserts them.
 
 Run: ``.venv/bin/python bench/world.py [--ns 100,300,1000,3000] [--maps hall,warehouse]
-[--duration 10] [--before REV|DIR] [--markdown docs/benchmarks.md]`` with the ROS environment
+[--duration 10] [--before REV|DIR] [--markdown docs/benchmarks.md [--block world-large]]`` with
+the ROS environment
 of the working rules (SHM, localhost; the domain is claimed here).
 """
 
@@ -68,6 +69,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -591,6 +593,12 @@ def _maps(text: str) -> List[str]:
     return names
 
 
+def _block(text: str) -> str:
+    if not re.fullmatch(r'world(-[a-z0-9]+)?', text):
+        raise argparse.ArgumentTypeError(f'{text!r}: world or world-NAME (lower case)')
+    return text
+
+
 def hall(directory: str) -> Path:
     """Draw the hall into ``directory`` with ``tools/make_maps.py --hall``; its YAML."""
     subprocess.run([sys.executable, str(REPO / 'tools' / 'make_maps.py'), '--hall', '--out',
@@ -619,6 +627,9 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
                              'fleet_node runs too, as the "before" rows')
     parser.add_argument('--json', type=Path, metavar='FILE', default=None,
                         help="also write every case's figures as JSON")
+    parser.add_argument('--block', default='world', type=_block,
+                        help='the block of --markdown written (default world; world-large: '
+                             'the 3000-robot run, kept beside the main table)')
     parser.add_argument('--child', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--parent', type=int, help=argparse.SUPPRESS)
     parser.add_argument('--params', help=argparse.SUPPRESS)
@@ -643,7 +654,7 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
         if args.before:
             directory, name = old_tree(args.before, stack)
             trees.insert(0, ('before', directory, None))
-        run = docs_tables.start('world', _argv_named(argv, args.before, name))
+        run = docs_tables.start(args.block, _argv_named(argv, args.before, name))
         pin_to_this_machine(os.environ)  # the children inherit it
         if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
             domain, lock = claim_domain()
