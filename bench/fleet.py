@@ -226,6 +226,7 @@ def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup
     import rclpy
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
+    from rclpy.event_handler import PublisherEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.serialization import serialize_message
 
@@ -245,7 +246,11 @@ def measure(kind: str, n: int, rate: float, workers: int, directory: str, warmup
     node = rclpy.create_node('commander')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    pubs = [node.create_publisher(Twist, f'/{r}/cmd_vel', 10) for r in _names(n)]
+    # no QoS event handlers: rclpy's defaults put two events per publisher in every wait set
+    # the executor builds (1000 of them: 93 % of a core for the commander, 8 % without)
+    quiet = PublisherEventCallbacks(use_default_callbacks=False)
+    pubs = [node.create_publisher(Twist, f'/{r}/cmd_vel', 10, event_callbacks=quiet)
+            for r in _names(n)]
     command = Twist()
     command.linear.x, command.angular.z = 0.2, 0.1
     data = serialize_message(command)
