@@ -41,8 +41,10 @@ STAMP = re.compile(
     r'\*`(?P<command>[^`]+)`: (?P<date>\d{4}-\d\d-\d\d \d\d:\d\d) UTC, commit '
     r'(?P<commit>[0-9a-f]{7,40}(?:-dirty)?), load (?P<load_start>' + _LOAD + r') at the start '
     r'and (?P<load_end>' + _LOAD + r') at the end \(1, 5, 15 min\), (?P<cores>\d+) cores\.\*')
-BLOCK = re.compile(r'^<!-- bench:(?P<name>\w+) -->\n(?P<body>.*?)\n<!-- /bench:(?P=name) -->$',
-                   re.MULTILINE | re.DOTALL)
+#: A block's name: a script's, or ``NAME-SUFFIX`` for its second table (``--block``).
+NAME = r'\w+(?:-[a-z0-9]+)?'
+BLOCK = re.compile(r'^<!-- bench:(?P<name>' + NAME + r') -->\n(?P<body>.*?)\n'
+                   r'<!-- /bench:(?P=name) -->$', re.MULTILINE | re.DOTALL)
 
 Load = Tuple[float, float, float]
 
@@ -112,7 +114,7 @@ def blocks(text: str) -> Dict[str, Block]:
             name, fields['command'], fields['date'], fields['commit'],
             tuple(float(x) for x in fields['load_start'].split()),
             tuple(float(x) for x in fields['load_end'].split()), int(fields['cores']), table)
-    opened = set(re.findall(r'<!-- bench:(\w+) -->', text))
+    opened = set(re.findall(r'<!-- bench:(' + NAME + r') -->', text))
     if opened != set(found):
         raise ValueError(f'blocks with no table written by their script, or no closing marker: '
                          f'{sorted(opened - set(found))}')
@@ -197,10 +199,15 @@ class Run:
 
     :param name: the benchmark (``bench/NAME.py``).
     :param argv: its arguments.
+    :param block: the block it writes: ``NAME`` (default), or ``NAME-SUFFIX`` for a second
+        table of the same script (``bench/world.py --block world-large``).
     """
 
-    def __init__(self, name: str, argv: Optional[Sequence[str]]) -> None:
-        self.name = name
+    def __init__(self, name: str, argv: Optional[Sequence[str]],
+                 block: Optional[str] = None) -> None:
+        if block is not None and not re.fullmatch(re.escape(name) + r'(-[a-z0-9]+)?', block):
+            raise ValueError(f'block {block!r}: {name} or {name}-SUFFIX (lower case)')
+        self.name = name if block is None else block
         self.command = _command(name, sys.argv[1:] if argv is None else argv)
         self.date = datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M')
         self.commit = commit()  # at the start: the code that runs, and no git is found late
@@ -229,12 +236,14 @@ class Run:
         print(f'table written into {path} (bench:{self.name})', flush=True)
 
 
-def start(name: str, argv: Optional[Sequence[str]] = None) -> Run:
+def start(name: str, argv: Optional[Sequence[str]] = None, block: Optional[str] = None) -> Run:
     """
     Note the start of a benchmark run: the time, the commit, the load and the command line.
 
     :param name: the benchmark (``bench/NAME.py``).
     :param argv: its arguments (default ``sys.argv[1:]``).
+    :param block: the block written, ``NAME`` or ``NAME-SUFFIX`` (default ``NAME``).
     :returns: the run, whose :meth:`Run.write` writes the table.
+    :raises ValueError: on a block not of this benchmark.
     """
-    return Run(name, argv)
+    return Run(name, argv, block)

@@ -654,7 +654,7 @@ def main(argv: Optional[List[str]] = None) -> List[Dict[str, Any]]:
         if args.before:
             directory, name = old_tree(args.before, stack)
             trees.insert(0, ('before', directory, None))
-        run = docs_tables.start(args.block, _argv_named(argv, args.before, name))
+        run = docs_tables.start('world', _argv_named(argv, args.before, name), args.block)
         pin_to_this_machine(os.environ)  # the children inherit it
         if 'ROS_DOMAIN_ID' not in os.environ:  # a domain of its own: another run cannot mix in
             domain, lock = claim_domain()

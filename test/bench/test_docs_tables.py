@@ -23,6 +23,10 @@ SCRIPTS = sorted(p.stem for p in (REPO / 'bench').glob('*.py') if p.stem != 'doc
 PAGES = {name: REPO / 'docs' / 'hostile-input.md' for name in ('fuzz_maps', 'fuzz_view')}
 
 
+#: Second tables of a script, in blocks ``NAME-SUFFIX`` (``--block``): the block, its script.
+SECOND = {'world-large': 'world'}
+
+
 docs_tables = script_module(REPO / 'bench' / 'docs_tables.py')
 
 
@@ -31,7 +35,9 @@ def test_every_benchmark_has_a_block_on_its_page() -> None:
     assert set(SCRIPTS) == {'base_node', 'batch', 'feedforward', 'fleet', 'fuzz_bags',
                             'fuzz_maps', 'fuzz_view', 'map_load', 'scan', 'replay', 'soak',
                             'soak_view', 'view', 'world', 'imu', 'learn'}
-    assert sorted(docs_tables.blocks(PAGE.read_text())) == sorted(set(SCRIPTS) - set(PAGES))
+    assert sorted(set(docs_tables.blocks(PAGE.read_text())) - set(SECOND)) == sorted(
+        set(SCRIPTS) - set(PAGES))
+    assert set(SECOND) <= set(docs_tables.blocks(PAGE.read_text()))
     for page in set(PAGES.values()):
         assert sorted(docs_tables.blocks(page.read_text())) == sorted(
             name for name, where in PAGES.items() if where == page)
@@ -51,13 +57,13 @@ def test_the_view_page_shows_the_soak_as_the_benchmarks_page_does() -> None:
     assert view['soak_view'] == docs_tables.blocks(PAGE.read_text())['soak_view']
 
 
-@pytest.mark.parametrize('name', SCRIPTS)
+@pytest.mark.parametrize('name', SCRIPTS + sorted(SECOND))
 def test_each_block_is_what_the_script_wrote(name: str) -> None:
     """The block renders back to itself, and its stamp holds a date, a commit and the load."""
     text = PAGES.get(name, PAGE).read_text()
     block = docs_tables.blocks(text)[name]
     assert docs_tables.render(block) in text
-    assert block.command.split()[0] == f'bench/{name}.py'
+    assert block.command.split()[0] == f'bench/{SECOND.get(name, name)}.py'
     assert '--markdown' not in block.command
     started = datetime.datetime.strptime(block.date, '%Y-%m-%d %H:%M')
     assert datetime.datetime(2026, 1, 1) < started
@@ -138,3 +144,16 @@ def test_an_older_checkout_is_named_by_its_commit_not_its_path(tmp_path: Path) -
     run = docs_tables.start('view', [f'--before={export}', '--readme', 'README.md'])
     assert run.command == 'bench/view.py --before=d97e4a1 --readme README.md'
     assert str(tmp_path) not in run.command
+
+
+def test_a_second_block_of_a_script_is_named_after_it_and_stamped_with_the_script(
+        tmp_path: Path) -> None:
+    """--block world-large writes that block, its stamp naming bench/world.py; others refused."""
+    page = tmp_path / 'benchmarks.md'
+    run = docs_tables.start('world', ['--ns', '3000', '--block', 'world-large'], 'world-large')
+    assert run.command == 'bench/world.py --ns 3000 --block world-large'
+    run.write(page, '| a |\n| --- |\n| 1 |')
+    assert set(docs_tables.blocks(page.read_text())) == {'world-large'}
+    for bad in ('fleet', 'world-', 'worldx', 'world-Large'):
+        with pytest.raises(ValueError, match='world or world-SUFFIX'):
+            docs_tables.start('world', [], bad)
