@@ -168,6 +168,17 @@ def step_table(grid: Grid, method: str = 'march') -> np.ndarray:
     return table
 
 
+def _table_of(grid: Grid, method: str, table: Optional[np.ndarray]) -> np.ndarray:
+    """Return ``table``, or build it, once checked to be the step table of ``grid``'s shape."""
+    if table is None:
+        table = step_table(grid, method)
+    w, h = grid.width, grid.height
+    if table.shape != (h + 2, w + 2) or table.dtype != np.uint8:
+        raise ValueError(f'table must be the uint8 step_table of this grid, shape {(h + 2, w + 2)}'
+                         f', not {table.dtype} {table.shape}')
+    return table
+
+
 def grid_distances(grid: Grid, origins: np.ndarray, directions: np.ndarray, t_max: float,
                    method: str = 'march', table: Optional[np.ndarray] = None, *,
                    jit: Optional[bool] = None) -> np.ndarray:
@@ -188,12 +199,8 @@ def grid_distances(grid: Grid, origins: np.ndarray, directions: np.ndarray, t_ma
     :returns: ``(N,)`` distances (cells), ``+inf`` where nothing is hit within ``t_max``.
     :raises ValueError: on an unknown method or a table not of this grid's shape.
     """
-    if table is None:
-        table = step_table(grid, method)
+    table = _table_of(grid, method, table)
     w, h = grid.width, grid.height
-    if table.shape != (h + 2, w + 2) or table.dtype != np.uint8:
-        raise ValueError(f'table must be the uint8 step_table of this grid, shape {(h + 2, w + 2)}'
-                         f', not {table.dtype} {table.shape}')
     kernels = _kernels(jit)
     if kernels is not None:
         out = np.empty(origins.shape[0])
@@ -465,12 +472,8 @@ def _kernel_args(kernels: ModuleType, grid: Optional[Grid], p: np.ndarray, a: np
     grid_part: tuple = (np.zeros(1, np.uint8), 1, 0, 0, none2, none2, 0.0, _HIT, _OUT, 1.0,
                         False)
     if grid is not None:
-        if table is None:
-            table = step_table(grid, method)
+        table = _table_of(grid, method, table)
         w, h = grid.width, grid.height
-        if table.shape != (h + 2, w + 2) or table.dtype != np.uint8:
-            raise ValueError(f'table must be the uint8 step_table of this grid, shape '
-                             f'{(h + 2, w + 2)}, not {table.dtype} {table.shape}')
         o = grid.to_cells(p[:, :2])
         dirs = beams.directions(grid.to_grid_angle(p[:, 2]))
         grid_part = (np.ascontiguousarray(table).reshape(-1), w + 2, w, h,

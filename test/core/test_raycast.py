@@ -42,6 +42,14 @@ def room_closed_form(x: float, y: float, phi: np.ndarray) -> np.ndarray:
     return np.minimum(tx, ty)
 
 
+def _python(code: str, timeout: float) -> str:
+    """Run ``code`` in a fresh interpreter; return what it printed (it must exit 0)."""
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=timeout)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
 FULL = beam_angles(-math.pi, math.pi - 2 * math.pi / 360, 2 * math.pi / 360)
 
 
@@ -284,10 +292,7 @@ def test_without_numba_the_numpy_engine_runs() -> None:
         'except RuntimeError as err:',
         '    print(err)',
     ])
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert 'jit=True needs numba' in out.stdout
+    assert 'jit=True needs numba' in _python(code, 120)
 
 
 def test_step_table_marks_hits_and_the_border() -> None:
@@ -508,10 +513,7 @@ def test_warm_up_compiles_what_base_node_and_fleet_node_scans_run() -> None:
         '    for sig in set(k.signatures) - old:',
         '        print("new", k.__name__, sig)',
     ])
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=600)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout == ''
+    assert _python(code, 600) == ''
 
 
 @pytest.mark.skipif(not jit_available(), reason='numba cannot be imported here')
