@@ -48,6 +48,16 @@ def engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch):
     return request.param
 
 
+def _waiting_in_finish(ident: int) -> bool:
+    """Whether thread ``ident`` is blocked in a wait inside ScanThreads.finish."""
+    frame = sys._current_frames().get(ident)
+    names = []
+    while frame is not None:
+        names.append(frame.f_code.co_name)
+        frame = frame.f_back
+    return names[:1] == ['wait'] and 'finish' in names
+
+
 def _replace_share(monkeypatch: pytest.MonkeyPatch, fn) -> None:
     """Make every thread's share call ``fn(share, plan, side)``, ``share`` the real one."""
     share = raycast.CastPlan.share
@@ -224,13 +234,8 @@ def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interru
     def interrupt(signum, frame):
         raise Interrupted()
 
-    def waiting() -> bool:  # the main thread is blocked in a wait in finish (for the worker)
-        frame = sys._current_frames().get(main)
-        names = []
-        while frame is not None:
-            names.append(frame.f_code.co_name)
-            frame = frame.f_back
-        return names[:1] == ['wait'] and 'finish' in names
+    def waiting() -> bool:  # the main thread is blocked in a wait in finish (for a worker)
+        return _waiting_in_finish(main)
 
     entered = threading.Event()
 
@@ -347,13 +352,8 @@ def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers(
     def interrupt(signum, frame):
         raise Interrupted()
 
-    def waiting() -> bool:  # the main thread is blocked in a wait in finish
-        frame = sys._current_frames().get(main)
-        names = []
-        while frame is not None:
-            names.append(frame.f_code.co_name)
-            frame = frame.f_back
-        return names[:1] == ['wait'] and 'finish' in names
+    def waiting() -> bool:  # the main thread is blocked in a wait in finish (for a worker)
+        return _waiting_in_finish(main)
 
     def until(condition) -> None:
         deadline = time.monotonic() + 30.0
