@@ -48,6 +48,14 @@ def engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch):
     return request.param
 
 
+class _Interrupted(Exception):
+    """What the tests' SIGUSR1 raises in the main thread (a signal's exception, as SIGINT's)."""
+
+
+def _interrupt(signum, frame) -> None:
+    raise _Interrupted()
+
+
 def _waiting_in_finish(ident: int) -> bool:
     """Whether thread ``ident`` is blocked in a wait inside ScanThreads.finish."""
     frame = sys._current_frames().get(ident)
@@ -228,12 +236,6 @@ def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interru
     _, shared, poses = _worlds()
     main = threading.main_thread().ident
 
-    class Interrupted(Exception):
-        pass
-
-    def interrupt(signum, frame):
-        raise Interrupted()
-
     def waiting() -> bool:  # the main thread is blocked in a wait in finish (for a worker)
         return _waiting_in_finish(main)
 
@@ -251,14 +253,14 @@ def test_the_switch_interval_is_put_back_when_waiting_for_the_workers_is_interru
         return share(plan, side)
 
     old = sys.getswitchinterval()
-    previous = signal.signal(signal.SIGUSR1, interrupt)
+    previous = signal.signal(signal.SIGUSR1, _interrupt)
     casts = ScanThreads(shared, 2, chunk=1)
     try:
         casts.start(poses, np.arange(N))  # the worker thread begins
         casts.finish()
         _replace_share(monkeypatch, slow)
         casts.start(poses, np.arange(N))
-        with pytest.raises(Interrupted):
+        with pytest.raises(_Interrupted):
             casts.finish()
         assert sys.getswitchinterval() == old
     finally:
@@ -346,12 +348,6 @@ def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers(
     state = {'stale': None}
     again = threading.Event()
 
-    class Interrupted(Exception):
-        pass
-
-    def interrupt(signum, frame):
-        raise Interrupted()
-
     def waiting() -> bool:  # the main thread is blocked in a wait in finish (for a worker)
         return _waiting_in_finish(main)
 
@@ -376,7 +372,7 @@ def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers(
         return share(plan, side)
 
     old = sys.getswitchinterval()
-    previous = signal.signal(signal.SIGUSR1, interrupt)
+    previous = signal.signal(signal.SIGUSR1, _interrupt)
     casts = ScanThreads(shared, 3)
     try:
         casts.start(poses, np.arange(N))  # the worker threads begin
@@ -384,7 +380,7 @@ def test_a_tick_after_an_interrupted_finish_is_not_written_by_its_workers(
         one.scan(poses, np.arange(N))
         _replace_share(monkeypatch, slow)
         casts.start(poses, np.arange(N))
-        with pytest.raises(Interrupted):
+        with pytest.raises(_Interrupted):
             casts.finish()  # no scan counted: the next tick draws this tick's noise
         monkeypatch.setattr(raycast.CastPlan, 'share', real_share)
         casts.start(moved, np.arange(N))

@@ -288,6 +288,22 @@ def test_clock_time_reads_both_byte_orders_and_refuses_what_is_not_cdr() -> None
     assert clock_time(b'\x00\x09' + little[2:]) is None  # delimited CDR2: a header first
 
 
+def _remove(executor: Any, *nodes: Any) -> None:
+    """Take the nodes off the executor and destroy them."""
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+
+
+def _until_warned(executor: Any, send: Any, capfd: Any, err: List[str]) -> None:
+    """Send a /clock record until the node says it ignored one; keep what stderr said."""
+    def warned() -> bool:
+        send()
+        err.append(capfd.readouterr().err)
+        return '/clock: ignored' in ''.join(err)
+    assert spin_until(executor, warned)
+
+
 @pytest.mark.parametrize('which', NODES)
 def test_a_clock_record_that_is_not_followed_is_named_in_one_line(
         context: Any, executor: Any, which: str, capfd: Any) -> None:
@@ -300,17 +316,10 @@ def test_a_clock_record_that_is_not_followed_is_named_in_one_line(
     err: List[str] = []
     try:
         assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 1, 30)
-
-        def warned() -> bool:
-            clock_pub.publish(b'\x00\x03\x00\x00' + bytes(8))  # parameter-list CDR
-            err.append(capfd.readouterr().err)
-            return '/clock: ignored' in ''.join(err)
-        assert spin_until(executor, warned)
+        _until_warned(executor, lambda: clock_pub.publish(b'\x00\x03\x00\x00' + bytes(8)),
+                      capfd, err)  # parameter-list CDR
     finally:
-        executor.remove_node(peer)
-        executor.remove_node(node)
-        peer.destroy_node()
-        node.destroy_node()
+        _remove(executor, peer, node)
     lines = [line for line in ''.join(err).splitlines() if '/clock: ignored' in line]
     assert lines[0].endswith('/clock: ignored a message: encapsulation PL_CDR_LE is not plain '
                              'CDR (CDR_LE, CDR_BE, CDR2_LE or CDR2_BE)'), lines
@@ -342,11 +351,7 @@ def test_a_clock_past_the_last_stamp_is_ignored_in_one_line_and_the_node_runs_on
         assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 1
                           and peer.count_publishers('/c/r0/odom') >= 1, 30)
 
-        def warned() -> bool:
-            clock_pub.publish(late)
-            err.append(capfd.readouterr().err)
-            return '/clock: ignored' in ''.join(err)
-        assert spin_until(executor, warned)
+        _until_warned(executor, lambda: clock_pub.publish(late), capfd, err)
         for _ in range(10):  # a tick would be due at once had the clock moved
             clock_pub.publish(late)
             executor.spin_once(timeout_sec=0.01)
@@ -354,10 +359,7 @@ def test_a_clock_past_the_last_stamp_is_ignored_in_one_line_and_the_node_runs_on
         drive_clock(executor, clock_pub, [node], 5 * NS)
         assert spin_until(executor, lambda: 5 * NS in odom), odom
     finally:
-        executor.remove_node(peer)
-        executor.remove_node(node)
-        peer.destroy_node()
-        node.destroy_node()
+        _remove(executor, peer, node)
     lines = [line for line in ''.join(err).splitlines() if '/clock: ignored' in line]
     assert lines[0].endswith('/clock: ignored a message: sec = 2147483647, nanosec = '
                              '4000000000 is past the last time a stamp holds '

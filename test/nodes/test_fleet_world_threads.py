@@ -59,6 +59,18 @@ def _scans(rig: Any, namespace: str) -> Dict[str, Dict[int, bytes]]:
 
 
 @pytest.mark.slow
+def _drive(executor: Any, rig: Any, clock: Any, nodes: List[Any], ticks: int,
+           arrived: Any) -> None:
+    """Once every scan and the clock are matched, tick ``nodes``; each tick's scans arrive."""
+    assert spin_until(executor, lambda: all(s.get_publisher_count() >= 1
+                                            for s in rig.subscriptions)
+                      and clock.get_subscription_count() >= len(nodes), timeout=60.0)
+    for k in range(ticks):
+        now = T0 + k * TICK
+        drive_clock(executor, clock, nodes, now)
+        assert spin_until(executor, lambda: arrived(now), timeout=60.0), k
+
+
 def test_one_thread_and_two_publish_the_same_scans(context: Any, executor: Any) -> None:
     """40 robots in the warehouse, 12 ticks: every scan of both fleets, stamp and bytes equal."""
     one, two = _fleet(context, '/one', 1), _fleet(context, '/two', 2)
@@ -68,14 +80,8 @@ def test_one_thread_and_two_publish_the_same_scans(context: Any, executor: Any) 
     for node in (one, two, rig):
         executor.add_node(node)
     try:
-        assert spin_until(executor, lambda: all(s.get_publisher_count() >= 1
-                                                for s in rig.subscriptions)
-                          and clock.get_subscription_count() >= 2, timeout=60.0)
-        for k in range(12):
-            now = T0 + k * TICK
-            drive_clock(executor, clock, [one, two], now)
-            assert spin_until(executor, lambda: all(
-                now in got[fleet][name] for fleet in got for name in ROBOTS), timeout=60.0), k
+        _drive(executor, rig, clock, [one, two], 12, lambda now: all(
+            now in got[fleet][name] for fleet in got for name in ROBOTS))
     finally:
         for node in (one, two, rig):
             executor.remove_node(node)
@@ -136,14 +142,8 @@ def test_a_failing_worker_is_one_line_the_scans_go_on_and_the_thread_ends_with_t
     executor.add_node(node)
     executor.add_node(rig)
     try:
-        assert spin_until(executor, lambda: all(s.get_publisher_count() >= 1
-                                                for s in rig.subscriptions)
-                          and clock.get_subscription_count() >= 1, timeout=60.0)
-        for k in range(4):
-            now = T0 + k * TICK
-            drive_clock(executor, clock, [node], now)
-            assert spin_until(executor, lambda: all(now in got[name] for name in ROBOTS),
-                              timeout=60.0), k
+        _drive(executor, rig, clock, [node], 4,
+               lambda now: all(now in got[name] for name in ROBOTS))
     finally:
         executor.remove_node(node)
         executor.remove_node(rig)
